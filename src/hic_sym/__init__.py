@@ -1,0 +1,22 @@
+"""hic_sym: symbolic modelling and C code generation of a redundant rehabilitation arm under hybrid
+impedance control, after Wang & Li, "Hybrid impedance control of a 3-DOF robotic arm used for
+rehabilitation treatment".
+
+Convention: F_e is the force the hand exerts on the environment; the plant is
+M(q) ddq + C(q, dq) dq + G(q) = tau - J(q)^T F_e.
+"""
+
+from .api import SimResult, SimulationError, controller, horizon_function, simulate
+from .codegen import BuildError, FallbackWarning, HicSymWarning, StaleBuildWarning
+from .model import ArmModel
+from .params import ArmParams, ControllerGains, WallParams
+from .scenarios import PAPER_SCENARIOS, Scenario, scenario
+from .trajectories import Reference
+
+__version__ = "0.1.0"
+
+__all__ = [
+    "ArmParams", "ArmModel", "ControllerGains", "WallParams", "Reference", "Scenario", "scenario",
+    "PAPER_SCENARIOS", "controller", "simulate", "horizon_function", "SimResult", "SimulationError",
+    "BuildError", "HicSymWarning", "StaleBuildWarning", "FallbackWarning", "__version__",
+]

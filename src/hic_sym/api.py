@@ -1,0 +1,229 @@
+"""The package's entry points: ``controller()`` and ``simulate()``, which pick a backend.
+
+``backend="compiled"`` loads the generated C (building it first if it is missing or stale, with a
+message); if it cannot be built it falls back to the interpreted Function with a ``FallbackWarning``.
+``backend="interpreted"`` evaluates the same CasADi graphs in CasADi's SX/MX virtual machines.
+"""
+
+from __future__ import annotations
+
+import csv
+import dataclasses
+import functools
+import math
+import warnings
+from dataclasses import dataclass
+from pathlib import Path
+
+import casadi as ca
+import numpy as np
+
+from . import codegen
+from .controller import GAIN_NAMES, build_controller
+from .params import ArmParams, ControllerGains, WallParams, as_vector
+from .scenarios import Scenario, scenario as named_scenario
+from .simulation import LOG_NAMES, build_closed_loop, build_horizon
+from .trajectories import Reference
+
+__all__ = ["controller", "simulate", "SimResult", "SimulationError", "horizon_function"]
+
+BACKENDS = ("compiled", "interpreted")
+_GAIN_FIELDS = tuple(f.name for f in dataclasses.fields(ControllerGains))
+_WALL_FIELDS = ("y_wall", "K_e", "B_e")
+_OVERRIDES = ("q0", "dq0", "h", "T", "ctrl", "plant", "ref", "wall", *_GAIN_FIELDS, *_WALL_FIELDS)
+
+
+class SimulationError(RuntimeError):
+    """The simulation diverged; the message names the step and the time."""
+
+
+def _check_backend(backend: str) -> None:
+    if backend not in BACKENDS:
+        raise ValueError(f"backend must be one of {BACKENDS}, got {backend!r}")
+
+
+@functools.lru_cache(maxsize=None)
+def _compiled(fn_name: str, config: codegen.BuildConfig) -> ca.Function:
+    return codegen.load(fn_name, config)
+
+
+def _compiled_or_none(fn_name: str, config: codegen.BuildConfig) -> ca.Function | None:
+    try:
+        return _compiled(fn_name, config)
+    except codegen.BuildError as exc:
+        warnings.warn(
+            f"compiled backend unavailable ({exc}); using the interpreted Function",
+            codegen.FallbackWarning, stacklevel=3,
+        )
+        return None
+
+
+@functools.lru_cache(maxsize=None)
+def _interpreted_controller(params: ArmParams) -> ca.Function:
+    return build_controller(params)
+
+
+@functools.lru_cache(maxsize=None)
+def _interpreted_horizon(ctrl: ArmParams, plant: ArmParams | None, N: int) -> ca.Function:
+    return build_horizon(build_closed_loop(ctrl, plant), N, name="hic_horizon")
+
+
+def controller(backend: str = "compiled", params: ArmParams | None = None) -> ca.Function:
+    """The ``hic_controller`` Function (see ``hic_sym.controller`` module), for ``params`` (default:
+    the paper's arm). Its parameter inputs default to the paper's gains."""
+    _check_backend(backend)
+    params = ArmParams.paper() if params is None else params
+    if backend == "compiled":
+        fn = _compiled_or_none("hic_controller", codegen.BuildConfig(ctrl=params))
+        if fn is not None:
+            return fn
+    return _interpreted_controller(params)
+
+
+def horizon_function(N: int, backend: str = "compiled", ctrl: ArmParams | None = None,
+                     plant: ArmParams | None = None) -> ca.Function:
+    """The full-horizon Function for N steps: (s0, h, gains..., wall, ref) -> s, logs."""
+    _check_backend(backend)
+    ctrl = ArmParams.paper() if ctrl is None else ctrl
+    config = codegen.BuildConfig(ctrl=ctrl, plant=plant, N=N)
+    if backend == "compiled":
+        fn = _compiled_or_none("hic_horizon", config)
+        if fn is not None:
+            return fn
+    return _interpreted_horizon(config.ctrl, config.plant, config.N)
+
+
+@dataclass(frozen=True)
+class SimResult:
+    """Time series of a closed-loop run; column k of each array is at t[k] (k = 0..N).
+
+    Attributes (SI units; arrays are (N+1,) or (N+1, dim)):
+        t (s); q (rad); dq (rad/s); x, x_d: hand and desired hand (m); F_e: force the hand exerts on
+        the wall (N); F_d: desired force (N); tau: joint torques (N m); Phi: JLA cost (-);
+        z: additional-task value; scenario: what was run; backend: which code ran it.
+    """
+
+    t: np.ndarray
+    q: np.ndarray
+    dq: np.ndarray
+    x: np.ndarray
+    x_d: np.ndarray
+    F_e: np.ndarray
+    F_d: np.ndarray
+    tau: np.ndarray
+    Phi: np.ndarray
+    z: np.ndarray
+    scenario: Scenario
+    backend: str
+    params: ArmParams
+
+    @property
+    def columns(self) -> list[str]:
+        n = self.q.shape[1]
+        return (["t"] + [f"q{i + 1}" for i in range(n)] + [f"dq{i + 1}" for i in range(n)]
+                + ["x", "y", "xd", "yd", "Fx", "Fy", "Fdx", "Fdy"] + [f"tau{i + 1}" for i in range(n)])
+
+    def table(self) -> np.ndarray:
+        return np.column_stack([self.t, self.q, self.dq, self.x, self.x_d, self.F_e, self.F_d, self.tau])
+
+    def to_csv(self, path) -> None:
+        path = Path(path)
+        with path.open("w", newline="") as f:
+            w = csv.writer(f)
+            w.writerow(self.columns)
+            for row in self.table():
+                w.writerow([f"{v:.10g}" for v in row])
+
+    def tracking_error(self) -> np.ndarray:
+        """x - x_d (m), (N+1, 2)."""
+        return self.x - self.x_d
+
+
+def _number(name: str, value) -> float:
+    try:
+        v = float(value)
+    except (TypeError, ValueError):
+        raise ValueError(f"{name} must be a number, got {value!r}") from None
+    if not math.isfinite(v):
+        raise ValueError(f"{name} must be finite, got {value!r}")
+    return v
+
+
+def _steps(h: float, T: float) -> int:
+    h, T = _number("h", h), _number("T", T)
+    if h <= 0:
+        raise ValueError(f"h must be positive, got {h!r}")
+    if T <= 0:
+        raise ValueError(f"T must be positive, got {T!r}")
+    N = round(T / h)
+    if N < 1 or abs(N * h - T) > 1e-9 * T:
+        raise ValueError(f"T must be a whole number of steps h: T = {T!r}, h = {h!r}, T/h = {T / h!r}")
+    return N
+
+
+def simulate(scenario="hic", jla: bool = True, backend: str = "compiled", **overrides) -> SimResult:
+    """Run a closed-loop scenario over its whole horizon in one Function call.
+
+    Args:
+        scenario: "ic", "hic" or a ``Scenario``.
+        jla: additional (JLA) task on or off (ignored if ``scenario`` is a ``Scenario``).
+        backend: "compiled" or "interpreted".
+        overrides: any of q0, dq0 (rad, rad/s), h, T (s), ctrl and plant (``ArmParams``), ref
+            (``Reference``), wall (``WallParams``), a field of ``ControllerGains`` (S, M_d, B_d, K_d, W_e,
+            W_c, W_v, M_z, B_z, K_z) or of ``WallParams`` (y_wall, K_e, B_e).
+    """
+    _check_backend(backend)
+    for key in overrides:
+        if key not in _OVERRIDES:
+            raise ValueError(f"unknown override {key!r}; expected one of {_OVERRIDES}")
+    sc = scenario if isinstance(scenario, Scenario) else named_scenario(scenario, jla)
+    ctrl = overrides.get("ctrl") or ArmParams.paper()
+    plant = overrides.get("plant")
+    for name in ("ctrl", "plant"):
+        v = overrides.get(name)
+        if v is not None and not isinstance(v, ArmParams):
+            raise ValueError(f"{name} must be an ArmParams, got {type(v).__name__}")
+    n = ctrl.n
+    q0 = as_vector("q0", overrides.get("q0", sc.q0), n)
+    dq0 = as_vector("dq0", overrides.get("dq0", sc.dq0 if len(sc.dq0) == n else (0.0,) * n), n)
+    h = _number("h", overrides.get("h", sc.h))
+    T = _number("T", overrides.get("T", sc.T))
+    N = _steps(h, T)
+
+    gain_kw = {k: overrides[k] for k in _GAIN_FIELDS if k in overrides}
+    gain_kw.setdefault("S", sc.S)
+    gain_kw.setdefault("jla", 1.0 if sc.jla else 0.0)
+    gain_kw.setdefault("W_v", (20.0,) * n)
+    gains = ControllerGains(**gain_kw)
+    wall = overrides.get("wall", sc.wall)
+    if not isinstance(wall, WallParams):
+        raise ValueError(f"wall must be a WallParams, got {type(wall).__name__}")
+    wall_kw = {k: overrides[k] for k in _WALL_FIELDS if k in overrides}
+    if wall_kw:
+        wall = dataclasses.replace(wall, **wall_kw)
+    ref = overrides.get("ref", sc.ref)
+    if not isinstance(ref, Reference):
+        raise ValueError(f"ref must be a Reference, got {type(ref).__name__}")
+    sc = dataclasses.replace(sc, S=gains.S, wall=wall, ref=ref, jla=gains.jla > 0,
+                             q0=tuple(q0), dq0=tuple(dq0), h=h, T=T)
+
+    fn = horizon_function(N, backend, ctrl, plant)
+    used = "compiled" if fn.class_name() == "External" else "interpreted"
+    args = {"s0": np.concatenate([q0, dq0]), "h": h, "wall": [wall.y_wall, wall.K_e, wall.B_e],
+            "ref": ref.vector()}
+    for name in GAIN_NAMES:
+        v = getattr(gains, name)
+        args[name] = np.atleast_1d(np.asarray(v, dtype=float))
+    out = fn.call(args)
+    s = np.asarray(out["s"]).T
+    t = h * np.arange(N + 1)
+    bad = ~np.all(np.isfinite(s), axis=1)
+    if bad.any():
+        k = int(np.argmax(bad))
+        raise SimulationError(f"the state became non-finite at step {k} (t = {t[k]:.6g} s)")
+    logs = {name: np.asarray(out[name]).T for name in LOG_NAMES}
+    return SimResult(
+        t=t, q=s[:, :n], dq=s[:, n:], x=logs["x"], x_d=logs["x_d"], F_e=logs["F_e"], F_d=logs["F_d"],
+        tau=logs["tau"], Phi=logs["Phi"].ravel(), z=logs["z"].ravel(), scenario=sc, backend=used,
+        params=ctrl,
+    )

@@ -1,0 +1,94 @@
+"""Figures shared by the CLI and the notebooks (matplotlib only; nothing here computes the model)."""
+
+from __future__ import annotations
+
+import matplotlib.pyplot as plt
+import numpy as np
+
+from .api import SimResult
+
+__all__ = ["arm_points", "plot_tracking_error", "plot_joints", "plot_paths", "plot_force", "figure"]
+
+_DEG = 180.0 / np.pi
+
+
+def arm_points(lengths, q) -> np.ndarray:
+    """Joint and hand positions of a planar arm, (n+1, 2), for drawing."""
+    theta = np.cumsum(q)
+    steps = np.column_stack([np.asarray(lengths) * np.cos(theta), np.asarray(lengths) * np.sin(theta)])
+    return np.vstack([[0.0, 0.0], np.cumsum(steps, axis=0)])
+
+
+def plot_tracking_error(ax, r: SimResult) -> None:
+    e = r.tracking_error() * 1e3
+    ax.plot(r.t, e[:, 0], label="x - x_d")
+    if r.scenario.S[1] == 1.0:
+        ax.plot(r.t, e[:, 1], label="y - y_d")
+    ax.set_xlabel("t (s)")
+    ax.set_ylabel("tracking error (mm)")
+    ax.legend()
+    ax.grid(True, alpha=0.3)
+
+
+def plot_joints(ax, r: SimResult) -> None:
+    colors = plt.rcParams["axes.prop_cycle"].by_key()["color"]
+    for i in range(r.q.shape[1]):
+        c = colors[i % len(colors)]
+        ax.plot(r.t, r.q[:, i] * _DEG, color=c, label=f"q{i + 1}")
+        ax.axhline(r.params.q_min[i] * _DEG, color=c, ls="--", lw=0.8)
+        ax.axhline(r.params.q_max[i] * _DEG, color=c, ls=":", lw=0.8)
+    ax.set_xlabel("t (s)")
+    ax.set_ylabel("joint angle (deg); limits dashed (min), dotted (max)")
+    ax.legend()
+    ax.grid(True, alpha=0.3)
+
+
+def plot_paths(ax, r: SimResult, t0: float, t1: float, title: str, n_arms: int = 4) -> None:
+    m = (r.t >= t0) & (r.t <= t1)
+    ax.plot(r.x_d[m, 0], r.x_d[m, 1], "k--", lw=1, label="desired")
+    ax.plot(r.x[m, 0], r.x[m, 1], lw=1.5, label="hand")
+    idx = np.flatnonzero(m)
+    for k in idx[np.linspace(0, len(idx) - 1, n_arms).astype(int)]:
+        p = arm_points(r.params.lengths, r.q[k])
+        ax.plot(p[:, 0], p[:, 1], "o-", color="0.5", lw=1, ms=3)
+    if r.scenario.wall.K_e > 0:
+        ax.axhline(r.scenario.wall.y_wall, color="brown", lw=1, label="wall")
+    ax.set_aspect("equal")
+    ax.set_xlabel("x (m)")
+    ax.set_ylabel("y (m)")
+    ax.set_title(title)
+    ax.legend(fontsize="small")
+    ax.grid(True, alpha=0.3)
+
+
+def plot_force(ax, r: SimResult) -> None:
+    ax.plot(r.t, r.F_e[:, 1], label="F_e,y (hand on wall)")
+    ax.plot(r.t, r.F_d[:, 1], "k--", label="F_d,y")
+    ax.set_xlabel("t (s)")
+    ax.set_ylabel("force (N)")
+    ax.legend()
+    ax.grid(True, alpha=0.3)
+
+
+def figure(r: SimResult, title: str | None = None):
+    """The paper's four panels (a) error, (b) joints, (c) forward and (d) backward path; for a case
+    with a wall, a fifth panel with the force."""
+    has_wall = r.scenario.wall.K_e > 0
+    ncols = 3 if has_wall else 2
+    fig, axes = plt.subplots(2, ncols, figsize=(5 * ncols, 8.5), constrained_layout=True)
+    axes = axes.T.ravel() if not has_wall else axes.ravel()
+    half = 0.5 * r.t[-1]
+    if has_wall:
+        plot_force(axes[0], r)
+        plot_tracking_error(axes[1], r)
+        plot_joints(axes[2], r)
+        plot_paths(axes[3], r, 0.0, half, "(c) forward path")
+        plot_paths(axes[4], r, half, r.t[-1], "(d) backward path")
+        axes[5].axis("off")
+    else:
+        plot_tracking_error(axes[0], r)
+        plot_joints(axes[1], r)
+        plot_paths(axes[2], r, 0.0, half, "(c) forward path")
+        plot_paths(axes[3], r, half, r.t[-1], "(d) backward path")
+    fig.suptitle(title or r.scenario.label)
+    return fig

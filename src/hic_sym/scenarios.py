@@ -1,0 +1,66 @@
+"""The paper's case studies (section VI) as named scenarios.
+
+- ``ic``: impedance control, S = diag(1, 1), free space, the reference of section VI-B.
+- ``hic``: hybrid impedance control, position in X and force in Y, S = diag(1, 0) (ones mark the
+  position-controlled directions, by the paper's own rule), the hand pressing down in -Y on a wall
+  whose surface is at the paper's printed initial hand height y_wall = 0.1299 m (the exact height is
+  0.129904 m, so contact begins a moment after t = 0), K_e = 1e4 N/m; the reference of section VI-C.
+
+Each runs with JLA on or off; "off" means no additional task (W_c = 0), plain weighted DLS.
+Defaults: h = 1 ms, T = 4 s, q0 = (pi/3, -pi/3, -pi/3), dq0 = 0.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+from .params import FREE_SPACE, WallParams
+from .trajectories import Reference
+
+__all__ = ["Scenario", "scenario", "PAPER_SCENARIOS", "SCENARIO_NAMES", "Q0"]
+
+Q0 = (math.pi / 3, -math.pi / 3, -math.pi / 3)
+SCENARIO_NAMES = ("ic", "hic")
+
+
+@dataclass(frozen=True)
+class Scenario:
+    """A closed-loop case.
+
+    Attributes:
+        name: "ic" or "hic".
+        S: selection diagonal (1 = position, 0 = force).
+        wall: the environment (free space has K_e = 0).
+        ref: the desired position and force.
+        jla: whether the additional (JLA) task is on.
+        q0: initial joint angles (rad); dq0: initial joint rates (rad/s).
+        h: step (s); T: horizon (s).
+    """
+
+    name: str
+    S: tuple[float, float]
+    wall: WallParams
+    ref: Reference
+    jla: bool = True
+    q0: tuple[float, ...] = Q0
+    dq0: tuple[float, ...] = (0.0, 0.0, 0.0)
+    h: float = 1e-3
+    T: float = 4.0
+
+    @property
+    def label(self) -> str:
+        return f"{self.name}_{'jla' if self.jla else 'nojla'}"
+
+
+def scenario(name: str, jla: bool = True) -> Scenario:
+    """One of the paper's scenarios by name ("ic" or "hic")."""
+    if name == "ic":
+        return Scenario("ic", (1.0, 1.0), FREE_SPACE, Reference.paper_ic(), jla=bool(jla))
+    if name == "hic":
+        wall = WallParams(y_wall=0.1299, K_e=1.0e4, B_e=0.0)
+        return Scenario("hic", (1.0, 0.0), wall, Reference.paper_hic(wall.y_wall), jla=bool(jla))
+    raise ValueError(f"scenario must be one of {SCENARIO_NAMES}, got {name!r}")
+
+
+PAPER_SCENARIOS = tuple(scenario(name, jla) for name in SCENARIO_NAMES for jla in (True, False))

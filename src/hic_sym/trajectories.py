@@ -1,0 +1,79 @@
+"""Desired trajectories, built as CasADi expressions of t inside the graph.
+
+Both of the paper's references (section VI-B and VI-C) belong to one family, a constant plus a
+harmonic of angular frequency w on each axis:
+
+    x_d(t) = c_x + a_x cos(w t) + b_x sin(w t)        (m, per axis)
+    F_d(t) = c_F + a_F cos(w t) + b_F sin(w t)        (N, per axis)
+
+The coefficients are an input of the generated code, so a study can change them without
+regenerating it; their time derivatives are exact.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import casadi as ca
+import numpy as np
+
+from .params import as_vector
+
+__all__ = ["Reference", "reference_expr", "N_REF"]
+
+N_REF = 13  # length of Reference.vector()
+
+
+@dataclass(frozen=True)
+class Reference:
+    """Coefficients of the reference family above.
+
+    Attributes:
+        c, a, b: constant, cosine and sine parts of the desired hand position (m), one per axis.
+        c_F, a_F, b_F: the same for the desired force F_d exerted on the environment (N).
+        w: angular frequency (rad/s).
+    """
+
+    c: tuple[float, float]
+    a: tuple[float, float] = (0.0, 0.0)
+    b: tuple[float, float] = (0.0, 0.0)
+    c_F: tuple[float, float] = (0.0, 0.0)
+    a_F: tuple[float, float] = (0.0, 0.0)
+    b_F: tuple[float, float] = (0.0, 0.0)
+    w: float = math.pi / 2
+
+    def __post_init__(self) -> None:
+        for name in ("c", "a", "b", "c_F", "a_F", "b_F"):
+            object.__setattr__(self, name, tuple(float(v) for v in as_vector(name, getattr(self, name), 2)))
+        object.__setattr__(self, "w", float(as_vector("w", self.w, 1)[0]))
+
+    def vector(self) -> np.ndarray:
+        """Packed as the generated code's ``ref`` input."""
+        return np.array([*self.c, *self.a, *self.b, *self.c_F, *self.a_F, *self.b_F, self.w])
+
+    @classmethod
+    def paper_ic(cls) -> Reference:
+        """Section VI-B: X_d = 0.3250 + 0.1 cos(pi t/2), Y_d = 0.1799 - 0.05 cos(pi t/2)."""
+        return cls(c=(0.3250, 0.1799), a=(0.1, -0.05))
+
+    @classmethod
+    def paper_hic(cls, y_wall: float) -> Reference:
+        """Section VI-C: X_d = 0.3250 + 0.1 cos(pi t/2), F_d,y = -30 + 5 sin(pi t/2).
+
+        y is force-controlled, so its desired position only labels the plots: the wall's surface.
+        """
+        return cls(c=(0.3250, y_wall), a=(0.1, 0.0), c_F=(0.0, -30.0), b_F=(0.0, 5.0))
+
+
+def reference_expr(ref, t):
+    """x_d, dx_d, ddx_d and F_d at time t, for a packed reference ``ref`` (SX or MX)."""
+    c, a, b = ref[0:2], ref[2:4], ref[4:6]
+    c_F, a_F, b_F = ref[6:8], ref[8:10], ref[10:12]
+    w = ref[12]
+    cw, sw = ca.cos(w * t), ca.sin(w * t)
+    x_d = c + a * cw + b * sw
+    dx_d = w * (b * cw - a * sw)
+    ddx_d = -(w**2) * (a * cw + b * sw)
+    F_d = c_F + a_F * cw + b_F * sw
+    return x_d, dx_d, ddx_d, F_d

@@ -1,0 +1,156 @@
+"""The derived model against Pinocchio, finite differences and the paper's printed M and C."""
+
+import casadi as ca
+import numpy as np
+import pytest
+from conftest import random_states
+from reference_pinocchio import PinArm
+
+from hic_sym import ArmModel, ArmParams
+
+# Both sides are double-precision evaluations of the same rigid-body quantities with O(1) magnitudes
+# and a few hundred operations, so agreement is limited by rounding (~1e-15); 1e-10 leaves margin.
+TOL_PIN = 1e-10
+
+
+def _np(x):
+    return np.array(x, dtype=float)
+
+
+def test_against_pinocchio(arm):
+    params, model = arm
+    ref = PinArm(params)
+    for q, dq in zip(*random_states(params, 20, seed=11)):
+        np.testing.assert_allclose(_np(model.M(q)), ref.M(q), atol=TOL_PIN, rtol=0)
+        np.testing.assert_allclose(_np(model.C(q, dq)) @ dq, ref.Cdq(q, dq), atol=TOL_PIN, rtol=0)
+        np.testing.assert_allclose(_np(model.bias(q, dq)).ravel(), ref.Cdq(q, dq) + ref.G(q),
+                                   atol=TOL_PIN, rtol=0)
+        np.testing.assert_allclose(_np(model.G(q)).ravel(), ref.G(q), atol=TOL_PIN, rtol=0)
+        np.testing.assert_allclose(_np(model.fk(q)).ravel(), ref.fk(q), atol=TOL_PIN, rtol=0)
+        np.testing.assert_allclose(_np(model.J(q)), ref.J(q), atol=TOL_PIN, rtol=0)
+        np.testing.assert_allclose(_np(model.Jdot(q, dq)) @ dq, ref.Jdot_dq(q, dq), atol=TOL_PIN, rtol=0)
+
+
+def test_forward_dynamics_against_aba(arm):
+    params, model = arm
+    ref = PinArm(params)
+    rng = np.random.default_rng(3)
+    for q, dq in zip(*random_states(params, 10, seed=12)):
+        tau = rng.uniform(-5, 5, params.n)
+        # F_e = 0 here; ddq is M^-1 (...), and M's condition number (< 1e4 for these arms) scales the
+        # rounding of the 1e-10 check above, so 1e-8 is the matching bound
+        np.testing.assert_allclose(_np(model.fd(q, dq, tau, [0, 0])).ravel(), ref.aba(q, dq, tau),
+                                   atol=1e-8, rtol=0)
+
+
+def test_forward_dynamics_contact_force_sign(arm):
+    """M ddq + C dq + G = tau - J^T F_e: F_e is the force the hand exerts on the environment."""
+    params, model = arm
+    q, dq = random_states(params, 1, seed=13)
+    q, dq = q[0], dq[0]
+    F = np.array([3.0, -7.0])
+    lhs = _np(model.M(q)) @ _np(model.fd(q, dq, np.zeros(params.n), F)).ravel() + _np(model.bias(q, dq)).ravel()
+    np.testing.assert_allclose(lhs, -_np(model.J(q)).T @ F, atol=1e-10)  # rounding of M ddq, as above
+
+
+def test_mass_matrix_spd(arm):
+    params, model = arm
+    for q in random_states(params, 50, seed=14)[0]:
+        M = _np(model.M(q))
+        np.testing.assert_allclose(M, M.T, atol=1e-15)  # built as a Hessian: symmetric to rounding
+        assert np.linalg.eigvalsh(M).min() > 0
+
+
+def test_Mdot_minus_2C_skew(arm):
+    params, model = arm
+    q_s, dq_s = ca.SX.sym("q", params.n), ca.SX.sym("dq", params.n)
+    Mdot = ca.Function("Mdot", [q_s, dq_s], [ca.reshape(ca.jtimes(ca.vec(model.M(q_s)), q_s, dq_s),
+                                                        params.n, params.n)])
+    for q, dq in zip(*random_states(params, 20, seed=15)):
+        N = _np(Mdot(q, dq)) - 2 * _np(model.C(q, dq))
+        # entries are O(1); skew-symmetry is an identity of the Christoffel form, so rounding only
+        np.testing.assert_allclose(N + N.T, 0, atol=1e-12)
+
+
+def test_jacobians_against_finite_differences(arm):
+    params, model = arm
+    eps = 1e-6
+    for q, dq in zip(*random_states(params, 10, seed=16)):
+        # central differences: truncation O(eps^2 |f'''|) ~ 1e-12, rounding O(1e-16 / eps) ~ 1e-10
+        J_fd = np.column_stack([
+            (_np(model.fk(q + eps * e)) - _np(model.fk(q - eps * e))).ravel() / (2 * eps)
+            for e in np.eye(params.n)
+        ])
+        np.testing.assert_allclose(_np(model.J(q)), J_fd, atol=1e-8)
+        Jdot_fd = (_np(model.J(q + eps * dq)) - _np(model.J(q - eps * dq))) / (2 * eps)
+        np.testing.assert_allclose(_np(model.Jdot(q, dq)), Jdot_fd, atol=1e-8)
+
+
+# --- the paper's printed model (section VI-A) -------------------------------------------------------
+
+def printed_M(q):
+    c2, c3, c23 = np.cos(q[1]), np.cos(q[2]), np.cos(q[1] + q[2])
+    M = np.zeros((3, 3))
+    M[0, 0] = 0.4381 + 0.025 * (10 * c2 + c3 + c23)
+    M[0, 1] = 0.1413 + 0.0125 * (10 * c2 + 2 * c3 + c23)
+    M[0, 2] = 0.0058 + 0.0125 * (c3 + c23)
+    M[1, 1] = 0.1415 + 0.025 * c3
+    M[1, 2] = 0.0058 + 0.0125 * c3
+    M[2, 2] = 0.0058
+    return np.triu(M) + np.triu(M, 1).T
+
+
+def printed_C(q, dq):
+    s2, s3, s23 = np.sin(q[1]), np.sin(q[2]), np.sin(q[1] + q[2])
+    d1, d2, d3 = dq
+    C = np.zeros((3, 3))
+    C[0, 0] = -0.0125 * (10 * d2 * s2 + d3 * s3 + (d2 + d3) * s23)
+    C[0, 1] = 0.0125 * (10 * d1 * s2 - d3 * s3 + d1 * s23)
+    C[0, 2] = 0.0125 * d2 * s3
+    C[1, 0] = -0.0125 * (10 * (d1 + d2) * s2 + d3 * s3 + (d1 + d2 + d3) * s23)
+    C[1, 1] = -0.0125 * d3 * s3
+    C[1, 2] = 0.0125 * (d1 + d2) * s3
+    C[2, 0] = -0.0125 * (d1 + d2 + d3) * (s3 + s23)
+    C[2, 1] = -0.0125 * (d1 + d2 + d3) * s3
+    return C
+
+
+@pytest.fixture(scope="module")
+def paper_model():
+    return ArmModel(ArmParams.paper())
+
+
+def test_printed_M_matches_to_its_rounding_except_M22(paper_model):
+    """Printed constants have 4 decimals, so they can be off by half a unit: 5e-5 (+ rounding).
+    M22's printed constant 0.1415 is the exception: the derivation gives 0.14125."""
+    q, _ = random_states(ArmParams.paper(), 30, seed=17)
+    half_unit = 5e-5 + 1e-12
+    for qi in q:
+        diff = _np(paper_model.M(qi)) - printed_M(qi)
+        mask = np.ones((3, 3), bool)
+        mask[1, 1] = False
+        assert np.abs(diff[mask]).max() <= half_unit
+        # the exception: a constant offset of 0.1415 - 0.14125 = 2.5e-4, five half-units
+        assert diff[1, 1] == pytest.approx(0.14125 - 0.1415, abs=1e-12)
+    # the printed constants are the derivation's, rounded; e.g. M11's constant is 0.438125
+    np.testing.assert_allclose(_np(paper_model.M([0, np.pi / 2, np.pi / 2]))[0, 0], 0.438125 + 0.025 * -1,
+                               atol=1e-12)
+
+
+def test_printed_C_breaks_skew_symmetry(paper_model):
+    """The printed C is not a valid Coriolis matrix: Mdot - 2C is not skew, and C dq is wrong.
+    It equals the transpose of the derived C except for its (1,3) entry."""
+    params = ArmParams.paper()
+    q_s, dq_s = ca.SX.sym("q", 3), ca.SX.sym("dq", 3)
+    Mdot = ca.Function("Mdot", [q_s, dq_s], [ca.reshape(ca.jtimes(ca.vec(paper_model.M(q_s)), q_s, dq_s), 3, 3)])
+    worst = 0.0
+    for q, dq in zip(*random_states(params, 20, seed=18)):
+        N = _np(Mdot(q, dq)) - 2 * printed_C(q, dq)
+        worst = max(worst, np.abs(N + N.T).max())
+        Cd = _np(paper_model.C(q, dq))
+        T = printed_C(q, dq) - Cd.T
+        T[0, 2] = 0.0
+        # the printed constants are exact multiples of 0.0125 here, so rounding only
+        np.testing.assert_allclose(T, 0, atol=1e-14)
+    # a skew part of order 1e-2 N m s, where a correct C gives rounding (1e-17)
+    assert worst > 1e-2
