@@ -53,7 +53,7 @@ extern "C" {
 casadi_real casadi_sq(casadi_real x) { return x*x;}
 
 /* Configuration this file was compiled with */
-CASADI_SYMBOL_EXPORT void hic_controller__casadi_version(int* major, int* minor, int* patch) {
+CASADI_SYMBOL_EXPORT void hic_controller__casadi_version(int* major, int* minor, int* patch) { (void)major; (void)minor; (void)patch;
   *major = 3;
   *minor = 8;
   *patch = 2;
@@ -66,7 +66,7 @@ static const casadi_int casadi_s1[3] = {2, 1, 1};
 static const casadi_int casadi_s2[3] = {1, 1, 1};
 
 /* hic_controller:(q[3],dq[3],x_d[2],dx_d[2],ddx_d[2],F_d[2],F_e[2],S[2],M_d[2],B_d[2],K_d[2],W_e[2],W_c,W_v[3],M_z,B_z,K_z,jla)->(tau[3],ddq_cmd[3],x[2],dx[2],Phi,z) */
-static int casadi_f0(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f0(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) { (void)arg; (void)res; (void)iw; (void)w; (void)mem;
   casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
   casadi_real a12, a13, a14, a15, a16, a17, a18, a19, a20, a21, a22, a23;
   casadi_real a24, a25, a26, a27, a28, a29, a30, a31, a32, a33, a34, a35;
@@ -740,7 +740,7 @@ static int casadi_f0(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   return 0;
 }
 
-CASADI_SYMBOL_EXPORT int hic_controller(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
+CASADI_SYMBOL_EXPORT int hic_controller(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) { (void)arg; (void)res; (void)iw; (void)w; (void)mem;
   return casadi_f0(arg, res, iw, w, mem);
 }
 
@@ -748,7 +748,7 @@ CASADI_SYMBOL_EXPORT int hic_controller_checkout(void) {
   return 0;
 }
 
-CASADI_SYMBOL_EXPORT void hic_controller_release(int mem) {
+CASADI_SYMBOL_EXPORT void hic_controller_release(int mem) { (void)mem;
 }
 
 CASADI_SYMBOL_EXPORT void hic_controller_incref(void) {
@@ -761,7 +761,7 @@ CASADI_SYMBOL_EXPORT casadi_int hic_controller_n_in(void) { return 18;}
 
 CASADI_SYMBOL_EXPORT casadi_int hic_controller_n_out(void) { return 6;}
 
-CASADI_SYMBOL_EXPORT casadi_real hic_controller_default_in(casadi_int i) {
+CASADI_SYMBOL_EXPORT casadi_real hic_controller_default_in(casadi_int i) { (void)i;
   switch (i) {
     case 7: return 1.;
     case 8: return 5.;
@@ -778,7 +778,7 @@ CASADI_SYMBOL_EXPORT casadi_real hic_controller_default_in(casadi_int i) {
   }
 }
 
-CASADI_SYMBOL_EXPORT const char* hic_controller_name_in(casadi_int i) {
+CASADI_SYMBOL_EXPORT const char* hic_controller_name_in(casadi_int i) { (void)i;
   switch (i) {
     case 0: return "q";
     case 1: return "dq";
@@ -802,7 +802,7 @@ CASADI_SYMBOL_EXPORT const char* hic_controller_name_in(casadi_int i) {
   }
 }
 
-CASADI_SYMBOL_EXPORT const char* hic_controller_name_out(casadi_int i) {
+CASADI_SYMBOL_EXPORT const char* hic_controller_name_out(casadi_int i) { (void)i;
   switch (i) {
     case 0: return "tau";
     case 1: return "ddq_cmd";
@@ -814,7 +814,7 @@ CASADI_SYMBOL_EXPORT const char* hic_controller_name_out(casadi_int i) {
   }
 }
 
-CASADI_SYMBOL_EXPORT const casadi_int* hic_controller_sparsity_in(casadi_int i) {
+CASADI_SYMBOL_EXPORT const casadi_int* hic_controller_sparsity_in(casadi_int i) { (void)i;
   switch (i) {
     case 0: return casadi_s0;
     case 1: return casadi_s0;
@@ -838,7 +838,7 @@ CASADI_SYMBOL_EXPORT const casadi_int* hic_controller_sparsity_in(casadi_int i) 
   }
 }
 
-CASADI_SYMBOL_EXPORT const casadi_int* hic_controller_sparsity_out(casadi_int i) {
+CASADI_SYMBOL_EXPORT const casadi_int* hic_controller_sparsity_out(casadi_int i) { (void)i;
   switch (i) {
     case 0: return casadi_s0;
     case 1: return casadi_s0;
@@ -850,7 +850,7 @@ CASADI_SYMBOL_EXPORT const casadi_int* hic_controller_sparsity_out(casadi_int i)
   }
 }
 
-CASADI_SYMBOL_EXPORT int hic_controller_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+CASADI_SYMBOL_EXPORT int hic_controller_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) { (void)sz_arg; (void)sz_res; (void)sz_iw; (void)sz_w;
   if (sz_arg) *sz_arg = 18;
   if (sz_res) *sz_res = 6;
   if (sz_iw) *sz_iw = 0;
@@ -858,7 +858,7 @@ CASADI_SYMBOL_EXPORT int hic_controller_work(casadi_int *sz_arg, casadi_int* sz_
   return 0;
 }
 
-CASADI_SYMBOL_EXPORT int hic_controller_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+CASADI_SYMBOL_EXPORT int hic_controller_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) { (void)sz_arg; (void)sz_res; (void)sz_iw; (void)sz_w;
   if (sz_arg) *sz_arg = 18*sizeof(const casadi_real*);
   if (sz_res) *sz_res = 6*sizeof(casadi_real*);
   if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
@@ -873,4 +873,4 @@ CASADI_SYMBOL_EXPORT int hic_controller_work_bytes(casadi_int *sz_arg, casadi_in
 
 /* hic_sym: SHA-256 of the inputs these sources were generated from */
 CASADI_SYMBOL_EXPORT const char* hic_controller_source_hash(void);
-const char* hic_controller_source_hash(void) { return "99c474c3812e30ea9e78878f18569bd9fcf4da1a4735e35c1b05ec6b2dfde154"; }
+const char* hic_controller_source_hash(void) { return "7caeac8375e1f451762f1c4c3e28b8aebc353902f16e195e18b2ac16e840b0cd"; }

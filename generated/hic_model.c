@@ -63,7 +63,7 @@ extern "C" {
 casadi_real casadi_sq(casadi_real x) { return x*x;}
 
 /* Configuration this file was compiled with */
-CASADI_SYMBOL_EXPORT void hic_model__casadi_version(int* major, int* minor, int* patch) {
+CASADI_SYMBOL_EXPORT void hic_model__casadi_version(int* major, int* minor, int* patch) { (void)major; (void)minor; (void)patch;
   *major = 3;
   *minor = 8;
   *patch = 2;
@@ -78,7 +78,7 @@ static const casadi_int casadi_s3[3] = {2, 3, 1};
 static const casadi_int casadi_s4[3] = {1, 1, 1};
 
 /* hic_M:(q[3])->(M[3x3]) */
-static int casadi_f0(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f0(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) { (void)arg; (void)res; (void)iw; (void)w; (void)mem;
   casadi_real a0, a1, a2, a3, a4, a5, a6;
   a0=1.2500000000000001e-02;
   a1=arg[0]? arg[0][1] : 0;
@@ -123,7 +123,7 @@ static int casadi_f0(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   return 0;
 }
 
-CASADI_SYMBOL_EXPORT int hic_M(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
+CASADI_SYMBOL_EXPORT int hic_M(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) { (void)arg; (void)res; (void)iw; (void)w; (void)mem;
   return casadi_f0(arg, res, iw, w, mem);
 }
 
@@ -131,7 +131,7 @@ CASADI_SYMBOL_EXPORT int hic_M_checkout(void) {
   return 0;
 }
 
-CASADI_SYMBOL_EXPORT void hic_M_release(int mem) {
+CASADI_SYMBOL_EXPORT void hic_M_release(int mem) { (void)mem;
 }
 
 CASADI_SYMBOL_EXPORT void hic_M_incref(void) {
@@ -144,41 +144,41 @@ CASADI_SYMBOL_EXPORT casadi_int hic_M_n_in(void) { return 1;}
 
 CASADI_SYMBOL_EXPORT casadi_int hic_M_n_out(void) { return 1;}
 
-CASADI_SYMBOL_EXPORT casadi_real hic_M_default_in(casadi_int i) {
+CASADI_SYMBOL_EXPORT casadi_real hic_M_default_in(casadi_int i) { (void)i;
   switch (i) {
     default: return 0;
   }
 }
 
-CASADI_SYMBOL_EXPORT const char* hic_M_name_in(casadi_int i) {
+CASADI_SYMBOL_EXPORT const char* hic_M_name_in(casadi_int i) { (void)i;
   switch (i) {
     case 0: return "q";
     default: return 0;
   }
 }
 
-CASADI_SYMBOL_EXPORT const char* hic_M_name_out(casadi_int i) {
+CASADI_SYMBOL_EXPORT const char* hic_M_name_out(casadi_int i) { (void)i;
   switch (i) {
     case 0: return "M";
     default: return 0;
   }
 }
 
-CASADI_SYMBOL_EXPORT const casadi_int* hic_M_sparsity_in(casadi_int i) {
+CASADI_SYMBOL_EXPORT const casadi_int* hic_M_sparsity_in(casadi_int i) { (void)i;
   switch (i) {
     case 0: return casadi_s0;
     default: return 0;
   }
 }
 
-CASADI_SYMBOL_EXPORT const casadi_int* hic_M_sparsity_out(casadi_int i) {
+CASADI_SYMBOL_EXPORT const casadi_int* hic_M_sparsity_out(casadi_int i) { (void)i;
   switch (i) {
     case 0: return casadi_s1;
     default: return 0;
   }
 }
 
-CASADI_SYMBOL_EXPORT int hic_M_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+CASADI_SYMBOL_EXPORT int hic_M_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) { (void)sz_arg; (void)sz_res; (void)sz_iw; (void)sz_w;
   if (sz_arg) *sz_arg = 1;
   if (sz_res) *sz_res = 1;
   if (sz_iw) *sz_iw = 0;
@@ -186,7 +186,7 @@ CASADI_SYMBOL_EXPORT int hic_M_work(casadi_int *sz_arg, casadi_int* sz_res, casa
   return 0;
 }
 
-CASADI_SYMBOL_EXPORT int hic_M_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+CASADI_SYMBOL_EXPORT int hic_M_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) { (void)sz_arg; (void)sz_res; (void)sz_iw; (void)sz_w;
   if (sz_arg) *sz_arg = 1*sizeof(const casadi_real*);
   if (sz_res) *sz_res = 1*sizeof(casadi_real*);
   if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
@@ -195,7 +195,7 @@ CASADI_SYMBOL_EXPORT int hic_M_work_bytes(casadi_int *sz_arg, casadi_int* sz_res
 }
 
 /* hic_C:(q[3],dq[3])->(C[3x3]) */
-static int casadi_f1(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f1(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) { (void)arg; (void)res; (void)iw; (void)w; (void)mem;
   casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
   casadi_real a12, a13, a14, a15, a16, a17, a18, a19;
   a00=5.0000000000000000e-01;
@@ -317,7 +317,7 @@ static int casadi_f1(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   return 0;
 }
 
-CASADI_SYMBOL_EXPORT int hic_C(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
+CASADI_SYMBOL_EXPORT int hic_C(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) { (void)arg; (void)res; (void)iw; (void)w; (void)mem;
   return casadi_f1(arg, res, iw, w, mem);
 }
 
@@ -325,7 +325,7 @@ CASADI_SYMBOL_EXPORT int hic_C_checkout(void) {
   return 0;
 }
 
-CASADI_SYMBOL_EXPORT void hic_C_release(int mem) {
+CASADI_SYMBOL_EXPORT void hic_C_release(int mem) { (void)mem;
 }
 
 CASADI_SYMBOL_EXPORT void hic_C_incref(void) {
@@ -338,13 +338,13 @@ CASADI_SYMBOL_EXPORT casadi_int hic_C_n_in(void) { return 2;}
 
 CASADI_SYMBOL_EXPORT casadi_int hic_C_n_out(void) { return 1;}
 
-CASADI_SYMBOL_EXPORT casadi_real hic_C_default_in(casadi_int i) {
+CASADI_SYMBOL_EXPORT casadi_real hic_C_default_in(casadi_int i) { (void)i;
   switch (i) {
     default: return 0;
   }
 }
 
-CASADI_SYMBOL_EXPORT const char* hic_C_name_in(casadi_int i) {
+CASADI_SYMBOL_EXPORT const char* hic_C_name_in(casadi_int i) { (void)i;
   switch (i) {
     case 0: return "q";
     case 1: return "dq";
@@ -352,14 +352,14 @@ CASADI_SYMBOL_EXPORT const char* hic_C_name_in(casadi_int i) {
   }
 }
 
-CASADI_SYMBOL_EXPORT const char* hic_C_name_out(casadi_int i) {
+CASADI_SYMBOL_EXPORT const char* hic_C_name_out(casadi_int i) { (void)i;
   switch (i) {
     case 0: return "C";
     default: return 0;
   }
 }
 
-CASADI_SYMBOL_EXPORT const casadi_int* hic_C_sparsity_in(casadi_int i) {
+CASADI_SYMBOL_EXPORT const casadi_int* hic_C_sparsity_in(casadi_int i) { (void)i;
   switch (i) {
     case 0: return casadi_s0;
     case 1: return casadi_s0;
@@ -367,14 +367,14 @@ CASADI_SYMBOL_EXPORT const casadi_int* hic_C_sparsity_in(casadi_int i) {
   }
 }
 
-CASADI_SYMBOL_EXPORT const casadi_int* hic_C_sparsity_out(casadi_int i) {
+CASADI_SYMBOL_EXPORT const casadi_int* hic_C_sparsity_out(casadi_int i) { (void)i;
   switch (i) {
     case 0: return casadi_s1;
     default: return 0;
   }
 }
 
-CASADI_SYMBOL_EXPORT int hic_C_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+CASADI_SYMBOL_EXPORT int hic_C_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) { (void)sz_arg; (void)sz_res; (void)sz_iw; (void)sz_w;
   if (sz_arg) *sz_arg = 2;
   if (sz_res) *sz_res = 1;
   if (sz_iw) *sz_iw = 0;
@@ -382,7 +382,7 @@ CASADI_SYMBOL_EXPORT int hic_C_work(casadi_int *sz_arg, casadi_int* sz_res, casa
   return 0;
 }
 
-CASADI_SYMBOL_EXPORT int hic_C_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+CASADI_SYMBOL_EXPORT int hic_C_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) { (void)sz_arg; (void)sz_res; (void)sz_iw; (void)sz_w;
   if (sz_arg) *sz_arg = 2*sizeof(const casadi_real*);
   if (sz_res) *sz_res = 1*sizeof(casadi_real*);
   if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
@@ -391,7 +391,7 @@ CASADI_SYMBOL_EXPORT int hic_C_work_bytes(casadi_int *sz_arg, casadi_int* sz_res
 }
 
 /* hic_G:(q[3])->(G[3]) */
-static int casadi_f2(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f2(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) { (void)arg; (void)res; (void)iw; (void)w; (void)mem;
   casadi_real a0;
   a0=0.;
   if (res[0]!=0) res[0][0]=a0;
@@ -400,7 +400,7 @@ static int casadi_f2(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   return 0;
 }
 
-CASADI_SYMBOL_EXPORT int hic_G(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
+CASADI_SYMBOL_EXPORT int hic_G(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) { (void)arg; (void)res; (void)iw; (void)w; (void)mem;
   return casadi_f2(arg, res, iw, w, mem);
 }
 
@@ -408,7 +408,7 @@ CASADI_SYMBOL_EXPORT int hic_G_checkout(void) {
   return 0;
 }
 
-CASADI_SYMBOL_EXPORT void hic_G_release(int mem) {
+CASADI_SYMBOL_EXPORT void hic_G_release(int mem) { (void)mem;
 }
 
 CASADI_SYMBOL_EXPORT void hic_G_incref(void) {
@@ -421,41 +421,41 @@ CASADI_SYMBOL_EXPORT casadi_int hic_G_n_in(void) { return 1;}
 
 CASADI_SYMBOL_EXPORT casadi_int hic_G_n_out(void) { return 1;}
 
-CASADI_SYMBOL_EXPORT casadi_real hic_G_default_in(casadi_int i) {
+CASADI_SYMBOL_EXPORT casadi_real hic_G_default_in(casadi_int i) { (void)i;
   switch (i) {
     default: return 0;
   }
 }
 
-CASADI_SYMBOL_EXPORT const char* hic_G_name_in(casadi_int i) {
+CASADI_SYMBOL_EXPORT const char* hic_G_name_in(casadi_int i) { (void)i;
   switch (i) {
     case 0: return "q";
     default: return 0;
   }
 }
 
-CASADI_SYMBOL_EXPORT const char* hic_G_name_out(casadi_int i) {
+CASADI_SYMBOL_EXPORT const char* hic_G_name_out(casadi_int i) { (void)i;
   switch (i) {
     case 0: return "G";
     default: return 0;
   }
 }
 
-CASADI_SYMBOL_EXPORT const casadi_int* hic_G_sparsity_in(casadi_int i) {
+CASADI_SYMBOL_EXPORT const casadi_int* hic_G_sparsity_in(casadi_int i) { (void)i;
   switch (i) {
     case 0: return casadi_s0;
     default: return 0;
   }
 }
 
-CASADI_SYMBOL_EXPORT const casadi_int* hic_G_sparsity_out(casadi_int i) {
+CASADI_SYMBOL_EXPORT const casadi_int* hic_G_sparsity_out(casadi_int i) { (void)i;
   switch (i) {
     case 0: return casadi_s0;
     default: return 0;
   }
 }
 
-CASADI_SYMBOL_EXPORT int hic_G_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+CASADI_SYMBOL_EXPORT int hic_G_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) { (void)sz_arg; (void)sz_res; (void)sz_iw; (void)sz_w;
   if (sz_arg) *sz_arg = 1;
   if (sz_res) *sz_res = 1;
   if (sz_iw) *sz_iw = 0;
@@ -463,7 +463,7 @@ CASADI_SYMBOL_EXPORT int hic_G_work(casadi_int *sz_arg, casadi_int* sz_res, casa
   return 0;
 }
 
-CASADI_SYMBOL_EXPORT int hic_G_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+CASADI_SYMBOL_EXPORT int hic_G_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) { (void)sz_arg; (void)sz_res; (void)sz_iw; (void)sz_w;
   if (sz_arg) *sz_arg = 1*sizeof(const casadi_real*);
   if (sz_res) *sz_res = 1*sizeof(casadi_real*);
   if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
@@ -472,7 +472,7 @@ CASADI_SYMBOL_EXPORT int hic_G_work_bytes(casadi_int *sz_arg, casadi_int* sz_res
 }
 
 /* hic_fk:(q[3])->(x[2]) */
-static int casadi_f3(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f3(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) { (void)arg; (void)res; (void)iw; (void)w; (void)mem;
   casadi_real a0, a1, a2, a3, a4, a5, a6;
   a0=2.5000000000000000e-01;
   a1=arg[0]? arg[0][0] : 0;
@@ -503,7 +503,7 @@ static int casadi_f3(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   return 0;
 }
 
-CASADI_SYMBOL_EXPORT int hic_fk(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
+CASADI_SYMBOL_EXPORT int hic_fk(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) { (void)arg; (void)res; (void)iw; (void)w; (void)mem;
   return casadi_f3(arg, res, iw, w, mem);
 }
 
@@ -511,7 +511,7 @@ CASADI_SYMBOL_EXPORT int hic_fk_checkout(void) {
   return 0;
 }
 
-CASADI_SYMBOL_EXPORT void hic_fk_release(int mem) {
+CASADI_SYMBOL_EXPORT void hic_fk_release(int mem) { (void)mem;
 }
 
 CASADI_SYMBOL_EXPORT void hic_fk_incref(void) {
@@ -524,41 +524,41 @@ CASADI_SYMBOL_EXPORT casadi_int hic_fk_n_in(void) { return 1;}
 
 CASADI_SYMBOL_EXPORT casadi_int hic_fk_n_out(void) { return 1;}
 
-CASADI_SYMBOL_EXPORT casadi_real hic_fk_default_in(casadi_int i) {
+CASADI_SYMBOL_EXPORT casadi_real hic_fk_default_in(casadi_int i) { (void)i;
   switch (i) {
     default: return 0;
   }
 }
 
-CASADI_SYMBOL_EXPORT const char* hic_fk_name_in(casadi_int i) {
+CASADI_SYMBOL_EXPORT const char* hic_fk_name_in(casadi_int i) { (void)i;
   switch (i) {
     case 0: return "q";
     default: return 0;
   }
 }
 
-CASADI_SYMBOL_EXPORT const char* hic_fk_name_out(casadi_int i) {
+CASADI_SYMBOL_EXPORT const char* hic_fk_name_out(casadi_int i) { (void)i;
   switch (i) {
     case 0: return "x";
     default: return 0;
   }
 }
 
-CASADI_SYMBOL_EXPORT const casadi_int* hic_fk_sparsity_in(casadi_int i) {
+CASADI_SYMBOL_EXPORT const casadi_int* hic_fk_sparsity_in(casadi_int i) { (void)i;
   switch (i) {
     case 0: return casadi_s0;
     default: return 0;
   }
 }
 
-CASADI_SYMBOL_EXPORT const casadi_int* hic_fk_sparsity_out(casadi_int i) {
+CASADI_SYMBOL_EXPORT const casadi_int* hic_fk_sparsity_out(casadi_int i) { (void)i;
   switch (i) {
     case 0: return casadi_s2;
     default: return 0;
   }
 }
 
-CASADI_SYMBOL_EXPORT int hic_fk_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+CASADI_SYMBOL_EXPORT int hic_fk_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) { (void)sz_arg; (void)sz_res; (void)sz_iw; (void)sz_w;
   if (sz_arg) *sz_arg = 1;
   if (sz_res) *sz_res = 1;
   if (sz_iw) *sz_iw = 0;
@@ -566,7 +566,7 @@ CASADI_SYMBOL_EXPORT int hic_fk_work(casadi_int *sz_arg, casadi_int* sz_res, cas
   return 0;
 }
 
-CASADI_SYMBOL_EXPORT int hic_fk_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+CASADI_SYMBOL_EXPORT int hic_fk_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) { (void)sz_arg; (void)sz_res; (void)sz_iw; (void)sz_w;
   if (sz_arg) *sz_arg = 1*sizeof(const casadi_real*);
   if (sz_res) *sz_res = 1*sizeof(casadi_real*);
   if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
@@ -575,7 +575,7 @@ CASADI_SYMBOL_EXPORT int hic_fk_work_bytes(casadi_int *sz_arg, casadi_int* sz_re
 }
 
 /* hic_J:(q[3])->(J[2x3]) */
-static int casadi_f4(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f4(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) { (void)arg; (void)res; (void)iw; (void)w; (void)mem;
   casadi_real a0, a1, a2, a3, a4, a5, a6, a7, a8;
   a0=2.5000000000000000e-01;
   a1=arg[0]? arg[0][0] : 0;
@@ -621,7 +621,7 @@ static int casadi_f4(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   return 0;
 }
 
-CASADI_SYMBOL_EXPORT int hic_J(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
+CASADI_SYMBOL_EXPORT int hic_J(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) { (void)arg; (void)res; (void)iw; (void)w; (void)mem;
   return casadi_f4(arg, res, iw, w, mem);
 }
 
@@ -629,7 +629,7 @@ CASADI_SYMBOL_EXPORT int hic_J_checkout(void) {
   return 0;
 }
 
-CASADI_SYMBOL_EXPORT void hic_J_release(int mem) {
+CASADI_SYMBOL_EXPORT void hic_J_release(int mem) { (void)mem;
 }
 
 CASADI_SYMBOL_EXPORT void hic_J_incref(void) {
@@ -642,41 +642,41 @@ CASADI_SYMBOL_EXPORT casadi_int hic_J_n_in(void) { return 1;}
 
 CASADI_SYMBOL_EXPORT casadi_int hic_J_n_out(void) { return 1;}
 
-CASADI_SYMBOL_EXPORT casadi_real hic_J_default_in(casadi_int i) {
+CASADI_SYMBOL_EXPORT casadi_real hic_J_default_in(casadi_int i) { (void)i;
   switch (i) {
     default: return 0;
   }
 }
 
-CASADI_SYMBOL_EXPORT const char* hic_J_name_in(casadi_int i) {
+CASADI_SYMBOL_EXPORT const char* hic_J_name_in(casadi_int i) { (void)i;
   switch (i) {
     case 0: return "q";
     default: return 0;
   }
 }
 
-CASADI_SYMBOL_EXPORT const char* hic_J_name_out(casadi_int i) {
+CASADI_SYMBOL_EXPORT const char* hic_J_name_out(casadi_int i) { (void)i;
   switch (i) {
     case 0: return "J";
     default: return 0;
   }
 }
 
-CASADI_SYMBOL_EXPORT const casadi_int* hic_J_sparsity_in(casadi_int i) {
+CASADI_SYMBOL_EXPORT const casadi_int* hic_J_sparsity_in(casadi_int i) { (void)i;
   switch (i) {
     case 0: return casadi_s0;
     default: return 0;
   }
 }
 
-CASADI_SYMBOL_EXPORT const casadi_int* hic_J_sparsity_out(casadi_int i) {
+CASADI_SYMBOL_EXPORT const casadi_int* hic_J_sparsity_out(casadi_int i) { (void)i;
   switch (i) {
     case 0: return casadi_s3;
     default: return 0;
   }
 }
 
-CASADI_SYMBOL_EXPORT int hic_J_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+CASADI_SYMBOL_EXPORT int hic_J_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) { (void)sz_arg; (void)sz_res; (void)sz_iw; (void)sz_w;
   if (sz_arg) *sz_arg = 1;
   if (sz_res) *sz_res = 1;
   if (sz_iw) *sz_iw = 0;
@@ -684,7 +684,7 @@ CASADI_SYMBOL_EXPORT int hic_J_work(casadi_int *sz_arg, casadi_int* sz_res, casa
   return 0;
 }
 
-CASADI_SYMBOL_EXPORT int hic_J_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+CASADI_SYMBOL_EXPORT int hic_J_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) { (void)sz_arg; (void)sz_res; (void)sz_iw; (void)sz_w;
   if (sz_arg) *sz_arg = 1*sizeof(const casadi_real*);
   if (sz_res) *sz_res = 1*sizeof(casadi_real*);
   if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
@@ -693,7 +693,7 @@ CASADI_SYMBOL_EXPORT int hic_J_work_bytes(casadi_int *sz_arg, casadi_int* sz_res
 }
 
 /* hic_Jdot:(q[3],dq[3])->(Jdot[2x3]) */
-static int casadi_f5(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f5(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) { (void)arg; (void)res; (void)iw; (void)w; (void)mem;
   casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
   a00=2.5000000000000000e-01;
   a01=arg[0]? arg[0][0] : 0;
@@ -754,7 +754,7 @@ static int casadi_f5(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   return 0;
 }
 
-CASADI_SYMBOL_EXPORT int hic_Jdot(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
+CASADI_SYMBOL_EXPORT int hic_Jdot(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) { (void)arg; (void)res; (void)iw; (void)w; (void)mem;
   return casadi_f5(arg, res, iw, w, mem);
 }
 
@@ -762,7 +762,7 @@ CASADI_SYMBOL_EXPORT int hic_Jdot_checkout(void) {
   return 0;
 }
 
-CASADI_SYMBOL_EXPORT void hic_Jdot_release(int mem) {
+CASADI_SYMBOL_EXPORT void hic_Jdot_release(int mem) { (void)mem;
 }
 
 CASADI_SYMBOL_EXPORT void hic_Jdot_incref(void) {
@@ -775,13 +775,13 @@ CASADI_SYMBOL_EXPORT casadi_int hic_Jdot_n_in(void) { return 2;}
 
 CASADI_SYMBOL_EXPORT casadi_int hic_Jdot_n_out(void) { return 1;}
 
-CASADI_SYMBOL_EXPORT casadi_real hic_Jdot_default_in(casadi_int i) {
+CASADI_SYMBOL_EXPORT casadi_real hic_Jdot_default_in(casadi_int i) { (void)i;
   switch (i) {
     default: return 0;
   }
 }
 
-CASADI_SYMBOL_EXPORT const char* hic_Jdot_name_in(casadi_int i) {
+CASADI_SYMBOL_EXPORT const char* hic_Jdot_name_in(casadi_int i) { (void)i;
   switch (i) {
     case 0: return "q";
     case 1: return "dq";
@@ -789,14 +789,14 @@ CASADI_SYMBOL_EXPORT const char* hic_Jdot_name_in(casadi_int i) {
   }
 }
 
-CASADI_SYMBOL_EXPORT const char* hic_Jdot_name_out(casadi_int i) {
+CASADI_SYMBOL_EXPORT const char* hic_Jdot_name_out(casadi_int i) { (void)i;
   switch (i) {
     case 0: return "Jdot";
     default: return 0;
   }
 }
 
-CASADI_SYMBOL_EXPORT const casadi_int* hic_Jdot_sparsity_in(casadi_int i) {
+CASADI_SYMBOL_EXPORT const casadi_int* hic_Jdot_sparsity_in(casadi_int i) { (void)i;
   switch (i) {
     case 0: return casadi_s0;
     case 1: return casadi_s0;
@@ -804,14 +804,14 @@ CASADI_SYMBOL_EXPORT const casadi_int* hic_Jdot_sparsity_in(casadi_int i) {
   }
 }
 
-CASADI_SYMBOL_EXPORT const casadi_int* hic_Jdot_sparsity_out(casadi_int i) {
+CASADI_SYMBOL_EXPORT const casadi_int* hic_Jdot_sparsity_out(casadi_int i) { (void)i;
   switch (i) {
     case 0: return casadi_s3;
     default: return 0;
   }
 }
 
-CASADI_SYMBOL_EXPORT int hic_Jdot_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+CASADI_SYMBOL_EXPORT int hic_Jdot_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) { (void)sz_arg; (void)sz_res; (void)sz_iw; (void)sz_w;
   if (sz_arg) *sz_arg = 2;
   if (sz_res) *sz_res = 1;
   if (sz_iw) *sz_iw = 0;
@@ -819,7 +819,7 @@ CASADI_SYMBOL_EXPORT int hic_Jdot_work(casadi_int *sz_arg, casadi_int* sz_res, c
   return 0;
 }
 
-CASADI_SYMBOL_EXPORT int hic_Jdot_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+CASADI_SYMBOL_EXPORT int hic_Jdot_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) { (void)sz_arg; (void)sz_res; (void)sz_iw; (void)sz_w;
   if (sz_arg) *sz_arg = 2*sizeof(const casadi_real*);
   if (sz_res) *sz_res = 1*sizeof(casadi_real*);
   if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
@@ -828,7 +828,7 @@ CASADI_SYMBOL_EXPORT int hic_Jdot_work_bytes(casadi_int *sz_arg, casadi_int* sz_
 }
 
 /* hic_bias:(q[3],dq[3])->(h[3]) */
-static int casadi_f6(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f6(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) { (void)arg; (void)res; (void)iw; (void)w; (void)mem;
   casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
   casadi_real a12, a13, a14;
   a00=1.2500000000000001e-02;
@@ -899,7 +899,7 @@ static int casadi_f6(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   return 0;
 }
 
-CASADI_SYMBOL_EXPORT int hic_bias(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
+CASADI_SYMBOL_EXPORT int hic_bias(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) { (void)arg; (void)res; (void)iw; (void)w; (void)mem;
   return casadi_f6(arg, res, iw, w, mem);
 }
 
@@ -907,7 +907,7 @@ CASADI_SYMBOL_EXPORT int hic_bias_checkout(void) {
   return 0;
 }
 
-CASADI_SYMBOL_EXPORT void hic_bias_release(int mem) {
+CASADI_SYMBOL_EXPORT void hic_bias_release(int mem) { (void)mem;
 }
 
 CASADI_SYMBOL_EXPORT void hic_bias_incref(void) {
@@ -920,13 +920,13 @@ CASADI_SYMBOL_EXPORT casadi_int hic_bias_n_in(void) { return 2;}
 
 CASADI_SYMBOL_EXPORT casadi_int hic_bias_n_out(void) { return 1;}
 
-CASADI_SYMBOL_EXPORT casadi_real hic_bias_default_in(casadi_int i) {
+CASADI_SYMBOL_EXPORT casadi_real hic_bias_default_in(casadi_int i) { (void)i;
   switch (i) {
     default: return 0;
   }
 }
 
-CASADI_SYMBOL_EXPORT const char* hic_bias_name_in(casadi_int i) {
+CASADI_SYMBOL_EXPORT const char* hic_bias_name_in(casadi_int i) { (void)i;
   switch (i) {
     case 0: return "q";
     case 1: return "dq";
@@ -934,14 +934,14 @@ CASADI_SYMBOL_EXPORT const char* hic_bias_name_in(casadi_int i) {
   }
 }
 
-CASADI_SYMBOL_EXPORT const char* hic_bias_name_out(casadi_int i) {
+CASADI_SYMBOL_EXPORT const char* hic_bias_name_out(casadi_int i) { (void)i;
   switch (i) {
     case 0: return "h";
     default: return 0;
   }
 }
 
-CASADI_SYMBOL_EXPORT const casadi_int* hic_bias_sparsity_in(casadi_int i) {
+CASADI_SYMBOL_EXPORT const casadi_int* hic_bias_sparsity_in(casadi_int i) { (void)i;
   switch (i) {
     case 0: return casadi_s0;
     case 1: return casadi_s0;
@@ -949,14 +949,14 @@ CASADI_SYMBOL_EXPORT const casadi_int* hic_bias_sparsity_in(casadi_int i) {
   }
 }
 
-CASADI_SYMBOL_EXPORT const casadi_int* hic_bias_sparsity_out(casadi_int i) {
+CASADI_SYMBOL_EXPORT const casadi_int* hic_bias_sparsity_out(casadi_int i) { (void)i;
   switch (i) {
     case 0: return casadi_s0;
     default: return 0;
   }
 }
 
-CASADI_SYMBOL_EXPORT int hic_bias_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+CASADI_SYMBOL_EXPORT int hic_bias_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) { (void)sz_arg; (void)sz_res; (void)sz_iw; (void)sz_w;
   if (sz_arg) *sz_arg = 2;
   if (sz_res) *sz_res = 1;
   if (sz_iw) *sz_iw = 0;
@@ -964,7 +964,7 @@ CASADI_SYMBOL_EXPORT int hic_bias_work(casadi_int *sz_arg, casadi_int* sz_res, c
   return 0;
 }
 
-CASADI_SYMBOL_EXPORT int hic_bias_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+CASADI_SYMBOL_EXPORT int hic_bias_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) { (void)sz_arg; (void)sz_res; (void)sz_iw; (void)sz_w;
   if (sz_arg) *sz_arg = 2*sizeof(const casadi_real*);
   if (sz_res) *sz_res = 1*sizeof(casadi_real*);
   if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
@@ -973,7 +973,7 @@ CASADI_SYMBOL_EXPORT int hic_bias_work_bytes(casadi_int *sz_arg, casadi_int* sz_
 }
 
 /* hic_fd:(q[3],dq[3],tau[3],F_e[2])->(ddq[3]) */
-static int casadi_f7(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f7(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) { (void)arg; (void)res; (void)iw; (void)w; (void)mem;
   casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
   casadi_real a12, a13, a14, a15, a16, a17, a18, a19, a20, a21, a22, a23;
   casadi_real a24, a25, a26, a27, a28, a29, a30, a31, a32;
@@ -1150,7 +1150,7 @@ static int casadi_f7(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   return 0;
 }
 
-CASADI_SYMBOL_EXPORT int hic_fd(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
+CASADI_SYMBOL_EXPORT int hic_fd(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) { (void)arg; (void)res; (void)iw; (void)w; (void)mem;
   return casadi_f7(arg, res, iw, w, mem);
 }
 
@@ -1158,7 +1158,7 @@ CASADI_SYMBOL_EXPORT int hic_fd_checkout(void) {
   return 0;
 }
 
-CASADI_SYMBOL_EXPORT void hic_fd_release(int mem) {
+CASADI_SYMBOL_EXPORT void hic_fd_release(int mem) { (void)mem;
 }
 
 CASADI_SYMBOL_EXPORT void hic_fd_incref(void) {
@@ -1171,13 +1171,13 @@ CASADI_SYMBOL_EXPORT casadi_int hic_fd_n_in(void) { return 4;}
 
 CASADI_SYMBOL_EXPORT casadi_int hic_fd_n_out(void) { return 1;}
 
-CASADI_SYMBOL_EXPORT casadi_real hic_fd_default_in(casadi_int i) {
+CASADI_SYMBOL_EXPORT casadi_real hic_fd_default_in(casadi_int i) { (void)i;
   switch (i) {
     default: return 0;
   }
 }
 
-CASADI_SYMBOL_EXPORT const char* hic_fd_name_in(casadi_int i) {
+CASADI_SYMBOL_EXPORT const char* hic_fd_name_in(casadi_int i) { (void)i;
   switch (i) {
     case 0: return "q";
     case 1: return "dq";
@@ -1187,14 +1187,14 @@ CASADI_SYMBOL_EXPORT const char* hic_fd_name_in(casadi_int i) {
   }
 }
 
-CASADI_SYMBOL_EXPORT const char* hic_fd_name_out(casadi_int i) {
+CASADI_SYMBOL_EXPORT const char* hic_fd_name_out(casadi_int i) { (void)i;
   switch (i) {
     case 0: return "ddq";
     default: return 0;
   }
 }
 
-CASADI_SYMBOL_EXPORT const casadi_int* hic_fd_sparsity_in(casadi_int i) {
+CASADI_SYMBOL_EXPORT const casadi_int* hic_fd_sparsity_in(casadi_int i) { (void)i;
   switch (i) {
     case 0: return casadi_s0;
     case 1: return casadi_s0;
@@ -1204,14 +1204,14 @@ CASADI_SYMBOL_EXPORT const casadi_int* hic_fd_sparsity_in(casadi_int i) {
   }
 }
 
-CASADI_SYMBOL_EXPORT const casadi_int* hic_fd_sparsity_out(casadi_int i) {
+CASADI_SYMBOL_EXPORT const casadi_int* hic_fd_sparsity_out(casadi_int i) { (void)i;
   switch (i) {
     case 0: return casadi_s0;
     default: return 0;
   }
 }
 
-CASADI_SYMBOL_EXPORT int hic_fd_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+CASADI_SYMBOL_EXPORT int hic_fd_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) { (void)sz_arg; (void)sz_res; (void)sz_iw; (void)sz_w;
   if (sz_arg) *sz_arg = 4;
   if (sz_res) *sz_res = 1;
   if (sz_iw) *sz_iw = 0;
@@ -1219,7 +1219,7 @@ CASADI_SYMBOL_EXPORT int hic_fd_work(casadi_int *sz_arg, casadi_int* sz_res, cas
   return 0;
 }
 
-CASADI_SYMBOL_EXPORT int hic_fd_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+CASADI_SYMBOL_EXPORT int hic_fd_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) { (void)sz_arg; (void)sz_res; (void)sz_iw; (void)sz_w;
   if (sz_arg) *sz_arg = 4*sizeof(const casadi_real*);
   if (sz_res) *sz_res = 1*sizeof(casadi_real*);
   if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
@@ -1228,7 +1228,7 @@ CASADI_SYMBOL_EXPORT int hic_fd_work_bytes(casadi_int *sz_arg, casadi_int* sz_re
 }
 
 /* hic_energy:(q[3],dq[3])->(E) */
-static int casadi_f8(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f8(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) { (void)arg; (void)res; (void)iw; (void)w; (void)mem;
   casadi_real a0, a1, a2, a3, a4, a5, a6;
   a0=1.4843750000000000e-01;
   a1=arg[1]? arg[1][0] : 0;
@@ -1271,7 +1271,7 @@ static int casadi_f8(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   return 0;
 }
 
-CASADI_SYMBOL_EXPORT int hic_energy(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
+CASADI_SYMBOL_EXPORT int hic_energy(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) { (void)arg; (void)res; (void)iw; (void)w; (void)mem;
   return casadi_f8(arg, res, iw, w, mem);
 }
 
@@ -1279,7 +1279,7 @@ CASADI_SYMBOL_EXPORT int hic_energy_checkout(void) {
   return 0;
 }
 
-CASADI_SYMBOL_EXPORT void hic_energy_release(int mem) {
+CASADI_SYMBOL_EXPORT void hic_energy_release(int mem) { (void)mem;
 }
 
 CASADI_SYMBOL_EXPORT void hic_energy_incref(void) {
@@ -1292,13 +1292,13 @@ CASADI_SYMBOL_EXPORT casadi_int hic_energy_n_in(void) { return 2;}
 
 CASADI_SYMBOL_EXPORT casadi_int hic_energy_n_out(void) { return 1;}
 
-CASADI_SYMBOL_EXPORT casadi_real hic_energy_default_in(casadi_int i) {
+CASADI_SYMBOL_EXPORT casadi_real hic_energy_default_in(casadi_int i) { (void)i;
   switch (i) {
     default: return 0;
   }
 }
 
-CASADI_SYMBOL_EXPORT const char* hic_energy_name_in(casadi_int i) {
+CASADI_SYMBOL_EXPORT const char* hic_energy_name_in(casadi_int i) { (void)i;
   switch (i) {
     case 0: return "q";
     case 1: return "dq";
@@ -1306,14 +1306,14 @@ CASADI_SYMBOL_EXPORT const char* hic_energy_name_in(casadi_int i) {
   }
 }
 
-CASADI_SYMBOL_EXPORT const char* hic_energy_name_out(casadi_int i) {
+CASADI_SYMBOL_EXPORT const char* hic_energy_name_out(casadi_int i) { (void)i;
   switch (i) {
     case 0: return "E";
     default: return 0;
   }
 }
 
-CASADI_SYMBOL_EXPORT const casadi_int* hic_energy_sparsity_in(casadi_int i) {
+CASADI_SYMBOL_EXPORT const casadi_int* hic_energy_sparsity_in(casadi_int i) { (void)i;
   switch (i) {
     case 0: return casadi_s0;
     case 1: return casadi_s0;
@@ -1321,14 +1321,14 @@ CASADI_SYMBOL_EXPORT const casadi_int* hic_energy_sparsity_in(casadi_int i) {
   }
 }
 
-CASADI_SYMBOL_EXPORT const casadi_int* hic_energy_sparsity_out(casadi_int i) {
+CASADI_SYMBOL_EXPORT const casadi_int* hic_energy_sparsity_out(casadi_int i) { (void)i;
   switch (i) {
     case 0: return casadi_s4;
     default: return 0;
   }
 }
 
-CASADI_SYMBOL_EXPORT int hic_energy_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+CASADI_SYMBOL_EXPORT int hic_energy_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) { (void)sz_arg; (void)sz_res; (void)sz_iw; (void)sz_w;
   if (sz_arg) *sz_arg = 2;
   if (sz_res) *sz_res = 1;
   if (sz_iw) *sz_iw = 0;
@@ -1336,7 +1336,7 @@ CASADI_SYMBOL_EXPORT int hic_energy_work(casadi_int *sz_arg, casadi_int* sz_res,
   return 0;
 }
 
-CASADI_SYMBOL_EXPORT int hic_energy_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+CASADI_SYMBOL_EXPORT int hic_energy_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) { (void)sz_arg; (void)sz_res; (void)sz_iw; (void)sz_w;
   if (sz_arg) *sz_arg = 2*sizeof(const casadi_real*);
   if (sz_res) *sz_res = 1*sizeof(casadi_real*);
   if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
@@ -1351,4 +1351,4 @@ CASADI_SYMBOL_EXPORT int hic_energy_work_bytes(casadi_int *sz_arg, casadi_int* s
 
 /* hic_sym: SHA-256 of the inputs these sources were generated from */
 CASADI_SYMBOL_EXPORT const char* hic_model_source_hash(void);
-const char* hic_model_source_hash(void) { return "99c474c3812e30ea9e78878f18569bd9fcf4da1a4735e35c1b05ec6b2dfde154"; }
+const char* hic_model_source_hash(void) { return "7caeac8375e1f451762f1c4c3e28b8aebc353902f16e195e18b2ac16e840b0cd"; }

@@ -22,6 +22,7 @@ import hashlib
 import json
 import logging
 import os
+import re
 import shlex
 import shutil
 import subprocess
@@ -158,6 +159,26 @@ def unit_functions(config: BuildConfig) -> dict[str, list[ca.Function]]:
     }
 
 
+_FUNC_DEF = re.compile(r"^((?:static |CASADI_SYMBOL_EXPORT )*[A-Za-z_][\w \*]*?\b\w+)\(([^()]*)\)\s*\{[ \t]*$",
+                       re.MULTILINE)
+
+
+def _mark_parameters_used(src: str) -> str:
+    """Open every function body with ``(void)param;`` so that the CasADi templates' unused work
+    pointers and ``mem`` arguments compile under -Wall -Wextra -Werror (CasADi issue #2014)."""
+
+    def fix(match: re.Match) -> str:
+        names = []
+        for decl in match.group(2).split(","):
+            decl = decl.strip()
+            if decl and decl != "void":
+                names.append(re.findall(r"\w+", decl)[-1])
+        used = "".join(f" (void){name};" for name in names)
+        return f"{match.group(1)}({match.group(2)}) {{{used}"
+
+    return _FUNC_DEF.sub(fix, src)
+
+
 def _atomic_write(path: Path, data: bytes) -> None:
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
@@ -187,7 +208,7 @@ def generate(config: BuildConfig | None = None, out_dir: Path | None = None) -> 
             for fn in fns:
                 cg.add(fn)
             cg.generate(tmp + os.sep)
-            src = (Path(tmp) / f"{unit}.c").read_bytes()
+            src = _mark_parameters_used((Path(tmp) / f"{unit}.c").read_text()).encode()
             src += (
                 f"\n/* hic_sym: SHA-256 of the inputs these sources were generated from */\n"
                 f"CASADI_SYMBOL_EXPORT const char* {unit}_source_hash(void);\n"

@@ -93,23 +93,37 @@ def build_closed_loop(ctrl: ArmParams | None = None, plant: ArmParams | None = N
 def build_horizon(loop: ClosedLoop, N: int, name: str = "horizon") -> ca.Function:
     """N steps as one Function: (s0, h, params...) -> s (2n x N+1), and each log (. x N+1).
 
-    Column k is the state at t = k h and what is logged there; t = N h is the end.
+    Column k is the state at t = k h and what is logged there; t = N h is the end. Inside, the step
+    is repacked with a two-input interface, accumulator (s, k) and one parameter vector (h and the
+    gains, wall and reference), so that ``mapaccum``'s tower of nested loops passes few pointers and
+    t = k h is exact at every step.
     """
     if int(N) != N or N < 1:
         raise ValueError(f"N must be a positive whole number of steps, got {N!r}")
     N = int(N)
     n = loop.n
+    sizes = [loop.step.size1_in(k) for k in PARAM_NAMES]
+    xk = ca.SX.sym("xk", 2 * n + 1)
+    p = ca.SX.sym("p", 1 + sum(sizes))
+    split = np.cumsum([1] + sizes).tolist()
+    h = p[0]
+    pv = [p[a:b] for a, b in zip(split[:-1], split[1:])]
+    out = loop.step(xk[: 2 * n], xk[2 * n] * h, h, *pv)
+    packed = ca.Function("tick", [xk, p], [ca.vertcat(out[0], xk[2 * n] + 1), ca.vertcat(*out[1:])],
+                         ["xk", "p"], ["xk_next", "log"], {"cse": True})
+
     s0 = ca.MX.sym("s0", 2 * n)
-    h = ca.MX.sym("h")
+    hm = ca.MX.sym("h")
     p_in = [ca.MX.sym(k, loop.step.size_in(k)) for k in PARAM_NAMES]
-    acc = loop.step.mapaccum("steps", N)
-    tgrid = h * ca.DM(np.arange(N)).T
-    res = acc(s0, tgrid, h, *p_in)
-    s_all = ca.horzcat(s0, res[0])
-    final = loop.log(res[0][:, -1], N * h, *p_in)
-    logs = [ca.horzcat(res[1 + i], final[i]) for i in range(len(LOG_NAMES))]
+    pm = ca.vertcat(hm, *p_in)
+    X, L = packed.mapaccum("steps", N)(ca.vertcat(s0, 0), pm)
+    final = loop.log(X[: 2 * n, -1], N * hm, *p_in)
+    L = ca.horzcat(L, ca.vertcat(*final))
+    rows = np.cumsum([0] + [loop.log.size1_out(i) for i in range(loop.log.n_out())]).tolist()
+    logs = [L[a:b, :] for a, b in zip(rows[:-1], rows[1:])]
+    s_all = ca.horzcat(s0, X[: 2 * n, :])
     return ca.Function(
-        name, [s0, h] + p_in, [s_all] + logs, ["s0", "h", *PARAM_NAMES], ["s", *LOG_NAMES]
+        name, [s0, hm] + p_in, [s_all] + logs, ["s0", "h", *PARAM_NAMES], ["s", *LOG_NAMES]
     )
 
 

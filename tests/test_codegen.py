@@ -1,0 +1,167 @@
+"""Generated C: compiled against interpreted, strict compilation, committed sources current,
+and the loader's handling of stale, tampered or uncompilable code."""
+
+import json
+import shutil
+import subprocess
+from pathlib import Path
+
+import casadi as ca
+import numpy as np
+import pytest
+
+import hic_sym
+from hic_sym import codegen
+from hic_sym.api import _interpreted_horizon
+from hic_sym.controller import build_controller
+
+REPO = Path(__file__).resolve().parents[1]
+
+
+def _controller_args(rng):
+    return {
+        "q": rng.uniform(-1.5, 1.5, 3), "dq": rng.uniform(-2, 2, 3),
+        "x_d": rng.uniform(0.1, 0.5, 2), "dx_d": rng.uniform(-1, 1, 2), "ddx_d": rng.uniform(-1, 1, 2),
+        "F_d": rng.uniform(-40, 40, 2), "F_e": rng.uniform(-40, 40, 2),
+        "S": rng.integers(0, 2, 2).astype(float), "W_v": rng.uniform(1e-3, 20, 3),
+        "jla": float(rng.integers(0, 2)),
+    }
+
+
+def test_compiled_controller_matches_interpreted():
+    compiled = hic_sym.controller("compiled")
+    interpreted = hic_sym.controller("interpreted")
+    assert compiled.class_name() == "External"
+    assert compiled.name_in() == interpreted.name_in() and compiled.name_out() == interpreted.name_out()
+    rng = np.random.default_rng(21)
+    for _ in range(50):
+        args = _controller_args(rng)
+        a, b = compiled.call(args), interpreted.call(args)
+        for k in interpreted.name_out():
+            # same operations in the same order, compiled without fast-math: they agree to rounding.
+            # Outputs reach ~1e3 (tau at large errors), so 1e-12 is relative, with a 1e-12 floor.
+            np.testing.assert_allclose(np.array(a[k]), np.array(b[k]), rtol=1e-12, atol=1e-12, err_msg=k)
+
+
+def test_compiled_defaults_are_the_papers():
+    f = hic_sym.controller("compiled")
+    names = f.name_in()
+    defaults = {names[i]: f.default_in(i) for i in range(f.n_in())}
+    assert defaults["M_d"] == 5 and defaults["B_d"] == 200 and defaults["K_d"] == 3000
+    assert defaults["W_e"] == 10 and defaults["W_c"] == 100 and defaults["W_v"] == 20
+    # a call naming only the state and the references works, and equals the explicit call
+    q, dq, x_d = [1.0, -1.0, -1.0], [0.1, 0.2, -0.3], [0.4, 0.15]
+    short = f(q=q, dq=dq, x_d=x_d)["tau"]
+    full = f(q=q, dq=dq, x_d=x_d, S=[1, 1], M_d=5, B_d=200, K_d=3000, W_e=10, W_c=100, W_v=20,
+             M_z=5, B_z=200, K_z=3000, jla=1)["tau"]
+    np.testing.assert_array_equal(np.array(short), np.array(full))
+
+
+@pytest.mark.parametrize("name", ["hic", "ic"])
+def test_compiled_horizon_matches_interpreted(name):
+    a = hic_sym.simulate(name, backend="compiled")
+    b = hic_sym.simulate(name, backend="interpreted")
+    assert a.backend == "compiled" and b.backend == "interpreted"
+    for k in ("q", "dq", "x", "F_e", "tau"):
+        # 4000 steps of the same arithmetic; the run is well damped, so rounding does not grow
+        # beyond ~1e-13 (relative). 1e-12 as the issue asks.
+        np.testing.assert_allclose(getattr(a, k), getattr(b, k), rtol=1e-12, atol=1e-12, err_msg=k)
+
+
+def test_generated_c_compiles_strictly(tmp_path):
+    cc = shutil.which("cc") or shutil.which("gcc")
+    if cc is None:
+        pytest.fail("no C compiler on this machine; the generated code cannot be checked")
+    for unit in codegen.UNITS:
+        src = REPO / "generated" / f"{unit}.c"
+        cmd = [cc, "-std=c99", "-Wall", "-Wextra", "-Werror", "-pedantic", "-fPIC", "-shared", str(src),
+               "-o", str(tmp_path / f"{unit}.so"), "-lm"]
+        proc = subprocess.run(cmd, capture_output=True, text=True)
+        assert proc.returncode == 0, proc.stderr
+
+
+def test_committed_sources_are_current(tmp_path):
+    codegen.generate(codegen.BuildConfig(), tmp_path)
+    manifest = json.loads((tmp_path / "manifest.json").read_text())
+    committed = json.loads((REPO / "generated" / "manifest.json").read_text())
+    assert committed == manifest, "generated/ is stale: run `python build.py` and commit generated/"
+    for unit in codegen.UNITS:
+        for ext in (".c", ".h"):
+            fresh = (tmp_path / f"{unit}{ext}").read_bytes()
+            assert fresh == (REPO / "generated" / f"{unit}{ext}").read_bytes(), f"{unit}{ext} is stale"
+
+
+def test_symbols_carry_prefix():
+    src = (REPO / "generated" / "hic_controller.c").read_text()
+    assert "CASADI_SYMBOL_EXPORT int hic_controller(" in src
+    assert "#define casadi_f0 CASADI_PREFIX(f0)" in src and "hic_controller__ ## ID" in src
+    header = (REPO / "generated" / "hic_controller.h").read_text()
+    assert "hic_controller_source_hash" in header
+
+
+def test_code_does_not_grow_with_horizon(tmp_path):
+    short = codegen.generate(codegen.BuildConfig(N=10), tmp_path / "a")
+    long = codegen.generate(codegen.BuildConfig(N=40000), tmp_path / "b")
+    la, lb = short["units"]["hic_closed_loop"]["lines"], long["units"]["hic_closed_loop"]["lines"]
+    # mapaccum may split N into a few nested loops (its factorisation of N), never N copies
+    assert lb < 2 * la
+
+
+@pytest.fixture
+def scratch_generated(tmp_path, monkeypatch):
+    """A private copy of generated/ (sources and built libraries) that the loader uses."""
+    dst = tmp_path / "generated"
+    shutil.copytree(REPO / "generated", dst, ignore=shutil.ignore_patterns("cache"))
+    monkeypatch.setenv("HIC_SYM_GENERATED", str(dst))
+    return dst
+
+
+def test_stale_manifest_is_regenerated_with_a_warning(scratch_generated):
+    m = json.loads((scratch_generated / "manifest.json").read_text())
+    m["source_hash"] = "0" * 64
+    (scratch_generated / "manifest.json").write_text(json.dumps(m))
+    with pytest.warns(codegen.StaleBuildWarning, match="stale"):
+        f = codegen.load("hic_controller")
+    ref = build_controller()
+    args = {"q": [1.0, -1.0, -1.0], "dq": [0.0, 0.1, 0.0], "x_d": [0.42, 0.13]}
+    np.testing.assert_allclose(np.array(f.call(args)["tau"]), np.array(ref.call(args)["tau"]), rtol=1e-12)
+    assert json.loads((scratch_generated / "manifest.json").read_text())["source_hash"] != "0" * 64
+
+
+def test_edited_source_is_rebuilt_with_a_warning(scratch_generated):
+    c = scratch_generated / "hic_controller.c"
+    c.write_text(c.read_text() + "\n/* edited */\n")
+    with pytest.warns(codegen.StaleBuildWarning, match="differs from the manifest"):
+        codegen.load("hic_controller")
+
+
+def test_library_with_wrong_embedded_hash_is_refused(scratch_generated):
+    codegen.build()
+    # replace the library by one built from the model unit: it embeds the same hash under another
+    # name, so the controller's hash function is missing and the loader must refuse it
+    lib = scratch_generated / "lib"
+    shutil.copy(lib / "hic_model.so", lib / "hic_controller.so")
+    with pytest.raises(codegen.BuildError, match="refusing"):
+        codegen.load("hic_controller")
+
+
+def test_no_compiler_falls_back_to_interpreted(scratch_generated, monkeypatch):
+    shutil.rmtree(scratch_generated / "lib")
+    monkeypatch.setenv("CC", "/nonexistent/cc")
+    hic_sym.api._compiled.cache_clear()
+    try:
+        with pytest.warns(codegen.FallbackWarning, match="no C compiler"):
+            f = hic_sym.controller("compiled")
+        assert f.class_name() != "External"
+    finally:
+        hic_sym.api._compiled.cache_clear()
+
+
+def test_cflags_override(monkeypatch):
+    monkeypatch.setenv("HIC_SYM_CFLAGS", "-O1 -g")
+    assert codegen.cflags() == ["-O1", "-g", "-std=c99", "-fPIC", "-shared"]
+
+
+def test_interpreted_horizon_is_one_function():
+    f = _interpreted_horizon(hic_sym.ArmParams.paper(), None, 4000)
+    assert isinstance(f, ca.Function) and f.size_out("s") == (6, 4001)
