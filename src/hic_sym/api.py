@@ -21,7 +21,8 @@ import numpy as np
 from . import codegen
 from .controller import GAIN_NAMES, build_controller
 from .params import ArmParams, ControllerGains, WallParams, as_vector
-from .scenarios import Scenario, scenario as named_scenario
+from .scenarios import Scenario
+from .scenarios import scenario as named_scenario
 from .simulation import LOG_NAMES, build_closed_loop, build_horizon
 from .trajectories import Reference
 
@@ -42,7 +43,7 @@ def _check_backend(backend: str) -> None:
         raise ValueError(f"backend must be one of {BACKENDS}, got {backend!r}")
 
 
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def _compiled(fn_name: str, config: codegen.BuildConfig) -> ca.Function:
     return codegen.load(fn_name, config)
 
@@ -58,12 +59,12 @@ def _compiled_or_none(fn_name: str, config: codegen.BuildConfig) -> ca.Function 
         return None
 
 
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def _interpreted_controller(params: ArmParams) -> ca.Function:
     return build_controller(params)
 
 
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def _interpreted_horizon(ctrl: ArmParams, plant: ArmParams | None, N: int) -> ca.Function:
     return build_horizon(build_closed_loop(ctrl, plant), N, name="hic_horizon")
 

@@ -6,8 +6,8 @@ Nothing here touches CasADi; these are the numbers everything else is derived fr
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Sequence
 
 import numpy as np
 

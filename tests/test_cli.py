@@ -1,0 +1,37 @@
+import csv
+import subprocess
+import sys
+
+import pytest
+
+from hic_sym.cli import main
+
+
+def test_simulate_writes_csv(tmp_path):
+    out = tmp_path / "r.csv"
+    assert main(["simulate", "--scenario", "hic", "--T", "0.5", "--out", str(out), "--plot", str(tmp_path / "r.png")]) == 0
+    rows = list(csv.reader(out.open()))
+    assert rows[0] == ["t", "q1", "q2", "q3", "dq1", "dq2", "dq3", "x", "y", "xd", "yd", "Fx", "Fy", "Fdx",
+                       "Fdy", "tau1", "tau2", "tau3"]
+    assert len(rows) == 1 + 501  # header, then t = 0 .. T every h
+    assert float(rows[1][0]) == 0.0 and float(rows[-1][0]) == pytest.approx(0.5)
+    assert (tmp_path / "r.png").stat().st_size > 10_000
+
+
+@pytest.mark.parametrize(
+    "args, needle",
+    [
+        (["simulate", "--scenario", "walk", "--out", "x.csv"], "invalid choice"),
+        (["simulate", "--scenario", "ic", "--h", "0", "--out", "x.csv"], "h must be positive"),
+        (["simulate", "--scenario", "ic", "--h=-1e-3", "--out", "x.csv"], "h must be positive"),
+        (["simulate", "--scenario", "ic", "--T", "inf", "--out", "x.csv"], "T must be finite"),
+        (["simulate", "--scenario", "ic", "--out", "/nonexistent-dir/x.csv"], "cannot write"),
+    ],
+)
+def test_bad_arguments_one_line_no_traceback(args, needle, tmp_path):
+    proc = subprocess.run([sys.executable, "-m", "hic_sym.cli", *args], capture_output=True, text=True,
+                          cwd=tmp_path)
+    assert proc.returncode != 0
+    lines = proc.stderr.strip().splitlines()
+    assert len(lines) == 1 and needle in lines[0], proc.stderr
+    assert "Traceback" not in proc.stderr
