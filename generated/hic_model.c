@@ -1351,4 +1351,4 @@ CASADI_SYMBOL_EXPORT int hic_energy_work_bytes(casadi_int *sz_arg, casadi_int* s
 
 /* hic_sym: SHA-256 of the inputs these sources were generated from */
 CASADI_SYMBOL_EXPORT const char* hic_model_source_hash(void);
-const char* hic_model_source_hash(void) { return "541a06fcfc4aaa04384162210a59e7f383faf416e6411fe19d2a05087c491c25"; }
+const char* hic_model_source_hash(void) { return "0a0c372977c0d159cf44776ff767620725c2f50d3302179b7452d1fdd030f599"; }

@@ -20,6 +20,7 @@ import numpy as np
 
 from . import codegen
 from .controller import GAIN_NAMES, build_controller
+from .runtime import CFunction
 from .params import ArmParams, ControllerGains, WallParams, as_vector
 from .scenarios import Scenario
 from .scenarios import scenario as named_scenario
@@ -57,6 +58,11 @@ def _compiled_or_none(fn_name: str, config: codegen.BuildConfig) -> ca.Function 
             codegen.FallbackWarning, stacklevel=3,
         )
         return None
+
+
+@functools.cache
+def _compiled_c(fn_name: str, config: codegen.BuildConfig) -> CFunction:
+    return CFunction(codegen.library(fn_name, config), fn_name)
 
 
 @functools.cache
@@ -140,6 +146,23 @@ class SimResult:
         return self.x - self.x_d
 
 
+def _run_horizon(N: int, backend: str, ctrl: ArmParams, plant: ArmParams | None, args: dict):
+    """Evaluate the full horizon; returns each output as a (N+1, dim) array, and the backend used.
+    The compiled path calls the library directly (``runtime.CFunction``), with no per-step Python."""
+    config = codegen.BuildConfig(ctrl=ctrl, plant=plant, N=N)
+    if backend == "compiled":
+        try:
+            fn = _compiled_c("hic_horizon", config)
+        except codegen.BuildError as exc:
+            warnings.warn(f"compiled backend unavailable ({exc}); using the interpreted Function",
+                          codegen.FallbackWarning, stacklevel=3)
+        else:
+            return fn(copy=True, **args), "compiled"
+    fn = _interpreted_horizon(config.ctrl, config.plant, config.N)
+    out = fn.call(args)
+    return {k: np.asarray(v).T for k, v in out.items()}, "interpreted"
+
+
 def _number(name: str, value) -> float:
     try:
         v = float(value)
@@ -208,21 +231,19 @@ def simulate(scenario="hic", jla: bool = True, backend: str = "compiled", **over
     sc = dataclasses.replace(sc, S=gains.S, wall=wall, ref=ref, jla=gains.jla > 0,
                              q0=tuple(q0), dq0=tuple(dq0), h=h, T=T)
 
-    fn = horizon_function(N, backend, ctrl, plant)
-    used = "compiled" if fn.class_name() == "External" else "interpreted"
     args = {"s0": np.concatenate([q0, dq0]), "h": h, "wall": [wall.y_wall, wall.K_e, wall.B_e],
             "ref": ref.vector()}
     for name in GAIN_NAMES:
         v = getattr(gains, name)
         args[name] = np.atleast_1d(np.asarray(v, dtype=float))
-    out = fn.call(args)
-    s = np.asarray(out["s"]).T
+    out, used = _run_horizon(N, backend, ctrl, plant, args)
+    s = out["s"]
     t = h * np.arange(N + 1)
     bad = ~np.all(np.isfinite(s), axis=1)
     if bad.any():
         k = int(np.argmax(bad))
         raise SimulationError(f"the state became non-finite at step {k} (t = {t[k]:.6g} s)")
-    logs = {name: np.asarray(out[name]).T for name in LOG_NAMES}
+    logs = {name: out[name] for name in LOG_NAMES}
     return SimResult(
         t=t, q=s[:, :n], dq=s[:, n:], x=logs["x"], x_d=logs["x_d"], F_e=logs["F_e"], F_d=logs["F_d"],
         tau=logs["tau"], Phi=logs["Phi"].ravel(), z=logs["z"].ravel(), scenario=sc, backend=used,

@@ -40,7 +40,7 @@ from .simulation import build_closed_loop, build_horizon
 
 __all__ = [
     "BuildConfig", "HicSymWarning", "StaleBuildWarning", "FallbackWarning", "BuildError",
-    "source_hash", "generate", "build", "load", "generated_dir", "config_dir", "cflags", "UNITS",
+    "source_hash", "generate", "build", "load", "library", "generated_dir", "config_dir", "cflags", "UNITS",
 ]
 
 log = logging.getLogger("hic_sym")
@@ -322,13 +322,13 @@ def build(config: BuildConfig | None = None, out_dir: Path | None = None, force:
     return out_dir
 
 
-def load(fn_name: str, config: BuildConfig | None = None) -> ca.Function:
-    """The compiled ``fn_name`` (e.g. "hic_controller") via ``casadi.external``, building it first if
-    it is missing or stale. Raises BuildError if it cannot be built, or if the loaded library's embedded
-    hash is not the expected one."""
+def library(fn_name: str, config: BuildConfig | None = None) -> Path:
+    """The compiled library that holds ``fn_name`` (e.g. "hic_controller"), built first if it is
+    missing or stale. Raises BuildError if it cannot be built, or if the library's embedded hash is
+    not the expected one."""
     config = BuildConfig() if config is None else config
     out_dir = config_dir(config)
-    unit = next((u for u in UNITS if fn_name == u or fn_name in _unit_function_names(u)), None)
+    unit = next((u for u in UNITS if fn_name in _unit_function_names(u)), None)
     if unit is None:
         raise ValueError(f"fn_name must be a generated Function, got {fn_name!r}")
     digest = source_hash(config)
@@ -343,7 +343,12 @@ def load(fn_name: str, config: BuildConfig | None = None) -> ca.Function:
         raise BuildError(
             f"refusing {so_path}: it embeds hash {str(embedded)[:12]}, expected {digest[:12]}"
         )
-    return ca.external(fn_name, str(so_path))
+    return so_path
+
+
+def load(fn_name: str, config: BuildConfig | None = None) -> ca.Function:
+    """The compiled ``fn_name`` as a ``casadi.external`` Function (see ``library``)."""
+    return ca.external(fn_name, str(library(fn_name, config)))
 
 
 def _unit_function_names(unit: str) -> tuple[str, ...]:

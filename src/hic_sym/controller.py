@@ -17,7 +17,8 @@ The law, per evaluation:
    ddx_cmd = S ddx_d - M_d^-1 [B_d (dx - S dx_d) + K_d S (x - x_d) - (I - S) F_d + F_e].
 2. Additional task, eq. (8). The paper leaves it implicit. We take the optimality condition of the
    JLA cost Phi(q) of eq. (15) under the main task: z = N_e(q)^T grad Phi(q), where N_e spans the null
-   space of J_e; for a 3-joint arm with a 2-D task N_e = J_e[0,:] x J_e[1,:] (cross product). Phi is
+   space of J_e; for a 3-joint arm with a 2-D task N_e = J_e[0,:] x J_e[1,:] (cross product, written
+   in closed form by ``null_vector_expr``). Phi is
    stationary along the self-motion exactly where z = 0, so z_d = dz_d = ddz_d = 0, S_z = 1, no
    force, and ddz_cmd = -M_z^-1 (B_z dz + K_z z), with J_c = dz/dq and dJ_c/dt from CasADi's AD.
 3. Weighted DLS, eq. (11):
@@ -66,6 +67,21 @@ def jla_cost_expr(params: ArmParams, q):
     return sum(terms) / params.n
 
 
+def null_vector_expr(params: ArmParams, q):
+    """N_e = J_e[0,:] x J_e[1,:] for a planar 3-joint arm, in relative-angle form.
+
+    Column i of J_e is r_i rotated by +90 deg, with r_i the vector from joint i to the hand, so
+    N_e = (r_2 x r_3, r_3 x r_1, r_1 x r_2) (planar cross products). With r_i = sum_{a >= i} l_a e(theta_a)
+    and e(a) x e(b) = sin(b - a):
+        N_1 = l2 l3 sin q3,  N_2 = -l1 l3 sin(q2 + q3) - l2 l3 sin q3,  N_3 = l1 l2 sin q2 + l1 l3 sin(q2 + q3).
+    It spans J_e's null space wherever J_e has full rank, and costs a few operations instead of the
+    cross product of two AD-built rows (tests check both agree).
+    """
+    l1, l2, l3 = params.lengths
+    s2, s3, s23 = ca.sin(q[1]), ca.sin(q[2]), ca.sin(q[1] + q[2])
+    return ca.vertcat(l2 * l3 * s3, -l1 * l3 * s23 - l2 * l3 * s3, l1 * l2 * s2 + l1 * l3 * s23)
+
+
 def controller_expr(model: ArmModel, q, dq, x_d, dx_d, ddx_d, F_d, F_e, g: dict):
     """The law's outputs as expressions of its inputs (SX), in CONTROLLER_OUTPUTS order."""
     params = model.params
@@ -82,16 +98,15 @@ def controller_expr(model: ArmModel, q, dq, x_d, dx_d, ddx_d, F_d, F_e, g: dict)
     # 1. outer loop, eq. (7)
     ddx_cmd = S * ddx_d - (
         g["B_d"] * (dx - S * dx_d) + g["K_d"] * S * (x - x_d) - (1 - S) * F_d + F_e
-    ) / g["M_d"]
+    ) * (1 / g["M_d"])
 
     # 2. additional task: z = N_e^T grad Phi, N_e = J[0,:] x J[1,:]
     Phi = jla_cost_expr(params, q)
-    N_e = ca.cross(J[0, :].T, J[1, :].T)
-    z = ca.dot(N_e, ca.gradient(Phi, q))
+    z = ca.dot(null_vector_expr(params, q), ca.gradient(Phi, q))
     J_c = ca.jacobian(z, q)
     dz = ca.mtimes(J_c, dq)
     Jcdot_dq = ca.jtimes(dz, q, dq)  # d/dt(J_c) dq = d(J_c dq)/dq dq
-    ddz_cmd = -(g["B_z"] * dz + g["K_z"] * z) / g["M_z"]
+    ddz_cmd = -(g["B_z"] * dz + g["K_z"] * z) * (1 / g["M_z"])
 
     # 3. weighted DLS, eq. (11)
     W_e = g["W_e"]

@@ -25,21 +25,24 @@ def spd_solve(A: ca.SX, b: ca.SX) -> ca.SX:
     """Solve A x = b for a small symmetric positive-definite SX matrix by an unrolled LDL^T.
 
     CasADi's generic symbolic ``solve`` builds a QR with far more operations; A here is SPD by
-    construction (an inertia matrix, or a DLS normal matrix with a positive damping term).
+    construction (an inertia matrix, or a DLS normal matrix with a positive damping term). Only the
+    lower triangle of A is read, and each pivot is inverted once (n divisions in all).
     """
     n = A.shape[0]
     L = [[None] * n for _ in range(n)]
     d = [None] * n
+    inv_d = [None] * n
     for j in range(n):
         dj = A[j, j]
         for k in range(j):
             dj = dj - L[j][k] * L[j][k] * d[k]
         d[j] = dj
+        inv_d[j] = 1 / dj
         for i in range(j + 1, n):
             lij = A[i, j]
             for k in range(j):
                 lij = lij - L[i][k] * L[j][k] * d[k]
-            L[i][j] = lij / dj
+            L[i][j] = lij * inv_d[j]
     y = [None] * n
     for i in range(n):
         yi = b[i]
@@ -48,7 +51,7 @@ def spd_solve(A: ca.SX, b: ca.SX) -> ca.SX:
         y[i] = yi
     x = [None] * n
     for i in reversed(range(n)):
-        xi = y[i] / d[i]
+        xi = y[i] * inv_d[i]
         for k in range(i + 1, n):
             xi = xi - L[k][i] * x[k]
         x[i] = xi

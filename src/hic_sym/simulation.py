@@ -15,10 +15,10 @@ from dataclasses import dataclass
 import casadi as ca
 import numpy as np
 
-from .controller import GAIN_NAMES, _gain_symbols, controller_expr
+from .controller import GAIN_NAMES, _gain_symbols, _scalar_default, controller_expr
 from .environment import N_WALL, wall_force_expr
 from .model import ArmModel
-from .params import ArmParams
+from .params import ArmParams, ControllerGains
 from .trajectories import N_REF, reference_expr
 
 __all__ = ["ClosedLoop", "build_closed_loop", "build_horizon", "rk4_step", "build_free_step",
@@ -26,6 +26,12 @@ __all__ = ["ClosedLoop", "build_closed_loop", "build_horizon", "rk4_step", "buil
 
 PARAM_NAMES = GAIN_NAMES + ("wall", "ref")
 LOG_NAMES = ("x", "x_d", "F_e", "F_d", "tau", "Phi", "z")
+
+
+def _param_defaults(n: int) -> list[float]:
+    """default_in for PARAM_NAMES: the paper's gains; wall and reference have no uniform default (0)."""
+    gains = ControllerGains.paper(n)
+    return [_scalar_default(gains, k) for k in GAIN_NAMES] + [0.0, 0.0]
 
 
 def rk4_step(ode: ca.Function, s, t, h, p: dict):
@@ -85,7 +91,7 @@ def build_closed_loop(ctrl: ArmParams | None = None, plant: ArmParams | None = N
     s_next = rk4_step(ode, s, t, h, params)
     step = ca.Function(
         "step", [s, t, h] + p_in, [s_next] + log_out, ["s", "t", "h", *PARAM_NAMES],
-        ["s_next", *LOG_NAMES], {"cse": True},
+        ["s_next", *LOG_NAMES], {"cse": True, "default_in": [0.0, 0.0, 0.0] + _param_defaults(n)},
     )
     return ClosedLoop(ode=ode, log=log, step=step, n=n)
 
@@ -123,7 +129,8 @@ def build_horizon(loop: ClosedLoop, N: int, name: str = "horizon") -> ca.Functio
     logs = [L[a:b, :] for a, b in zip(rows[:-1], rows[1:])]
     s_all = ca.horzcat(s0, X[: 2 * n, :])
     return ca.Function(
-        name, [s0, hm] + p_in, [s_all] + logs, ["s0", "h", *PARAM_NAMES], ["s", *LOG_NAMES]
+        name, [s0, hm] + p_in, [s_all] + logs, ["s0", "h", *PARAM_NAMES], ["s", *LOG_NAMES],
+        {"default_in": [0.0, 0.0] + _param_defaults(n)},
     )
 
 
