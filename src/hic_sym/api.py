@@ -20,8 +20,8 @@ import numpy as np
 
 from . import codegen
 from .controller import GAIN_NAMES, build_controller
-from .runtime import CFunction
 from .params import ArmParams, ControllerGains, WallParams, as_vector
+from .runtime import CFunction
 from .scenarios import Scenario
 from .scenarios import scenario as named_scenario
 from .simulation import LOG_NAMES, build_closed_loop, build_horizon
