@@ -20,6 +20,7 @@ import numpy as np
 
 from . import codegen
 from .controller import GAIN_NAMES, build_controller
+from .model import ArmModel
 from .params import ArmParams, ControllerGains, WallParams, as_vector
 from .runtime import CFunction
 from .scenarios import Scenario
@@ -27,16 +28,44 @@ from .scenarios import scenario as named_scenario
 from .simulation import LOG_NAMES, build_closed_loop, build_horizon
 from .trajectories import Reference
 
-__all__ = ["controller", "simulate", "SimResult", "SimulationError", "horizon_function"]
+__all__ = ["controller", "simulate", "SimResult", "SimulationError", "StepSizeWarning", "horizon_function",
+           "contact_step_ratio"]
 
 BACKENDS = ("compiled", "interpreted")
 _GAIN_FIELDS = tuple(f.name for f in dataclasses.fields(ControllerGains))
 _WALL_FIELDS = ("y_wall", "K_e", "B_e")
-_OVERRIDES = ("q0", "dq0", "h", "T", "ctrl", "plant", "ref", "wall", *_GAIN_FIELDS, *_WALL_FIELDS)
+_OVERRIDES = ("q0", "dq0", "h", "T", "ctrl", "plant", "ref", "wall", "E_max", "p_max",
+              *_GAIN_FIELDS, *_WALL_FIELDS)
+# RK4 resolves an oscillation of angular frequency w well while h w <= 2 pi / 10 (ten steps a period);
+# it goes unstable at h w = 2.83.
+STEP_LIMIT = 2 * math.pi / 10
 
 
 class SimulationError(RuntimeError):
     """The simulation diverged; the message names the step and the time."""
+
+
+class StepSizeWarning(codegen.HicSymWarning):
+    """The step is too large for the stiffest mode of the contact."""
+
+
+@functools.cache
+def _model(params: ArmParams) -> ArmModel:
+    return ArmModel(params)
+
+
+def contact_step_ratio(h: float, wall: WallParams, plant: ArmParams, q0, M_d: float) -> float:
+    """h w for the stiffest contact mode, w = sqrt(K_e / m) + B_e / m, with m the smaller of the
+    plant's effective mass along the wall's normal at q0 and the target inertia M_d (the controller
+    makes the hand behave like M_d; a mismatch or a saturation exposes the plant's own mass)."""
+    if wall.K_e == 0.0 and wall.B_e == 0.0:
+        return 0.0
+    model = _model(plant)
+    J = np.array(model.J(q0))
+    Minv_JT = np.linalg.solve(np.array(model.M(q0)), J.T)
+    m_eff = 1.0 / (J @ Minv_JT)[1, 1]
+    m = min(m_eff, M_d)
+    return h * (math.sqrt(wall.K_e / m) + wall.B_e / m)
 
 
 def _check_backend(backend: str) -> None:
@@ -107,7 +136,8 @@ class SimResult:
     Attributes (SI units; arrays are (N+1,) or (N+1, dim)):
         t (s); q (rad); dq (rad/s); x, x_d: hand and desired hand (m); F_e: force the hand exerts on
         the wall (N); F_d: desired force (N); tau: joint torques (N m); Phi: JLA cost (-);
-        z: additional-task value; scenario: what was run; backend: which code ran it.
+        z: additional-task value; fault: the controller's fault bits (see ``controller.FAULT_BITS``);
+        E: the plant's energy T + V (J); scenario: what was run; backend: which code ran it.
     """
 
     t: np.ndarray
@@ -120,6 +150,8 @@ class SimResult:
     tau: np.ndarray
     Phi: np.ndarray
     z: np.ndarray
+    fault: np.ndarray
+    E: np.ndarray
     scenario: Scenario
     backend: str
     params: ArmParams
@@ -163,6 +195,27 @@ def _run_horizon(N: int, backend: str, ctrl: ArmParams, plant: ArmParams | None,
     return {k: np.asarray(v).T for k, v in out.items()}, "interpreted"
 
 
+def _check_divergence(t, s, logs, wall: WallParams, E_max: float, p_max: float) -> None:
+    """Raise SimulationError at the first step where the state is non-finite, the plant's energy has
+    grown by more than E_max, or the hand is deeper than p_max in the wall."""
+    checks = [
+        (~np.all(np.isfinite(s), axis=1), "the state became non-finite"),
+        (logs["E"].ravel() - logs["E"].ravel()[0] > E_max, f"the energy grew by more than E_max = {E_max:g} J"),
+    ]
+    if wall.K_e > 0.0:
+        checks.append((wall.y_wall - logs["x"][:, 1] > p_max,
+                       f"the hand went deeper than p_max = {p_max:g} m into the wall"))
+    first = None
+    for mask, why in checks:
+        if mask.any():
+            k = int(np.argmax(mask))
+            if first is None or k < first[0]:
+                first = (k, why)
+    if first is not None:
+        k, why = first
+        raise SimulationError(f"simulation diverged: {why} at step {k} (t = {t[k]:.6g} s)")
+
+
 def _number(name: str, value) -> float:
     try:
         v = float(value)
@@ -194,7 +247,12 @@ def simulate(scenario="hic", jla: bool = True, backend: str = "compiled", **over
         backend: "compiled" or "interpreted".
         overrides: any of q0, dq0 (rad, rad/s), h, T (s), ctrl and plant (``ArmParams``), ref
             (``Reference``), wall (``WallParams``), a field of ``ControllerGains`` (S, M_d, B_d, K_d, W_e,
-            W_c, W_v, M_z, B_z, K_z) or of ``WallParams`` (y_wall, K_e, B_e).
+            W_c, W_v, M_z, B_z, K_z, tau_max, F_max, D_safe, w_0, lambda_max) or of ``WallParams``
+            (y_wall, K_e, B_e); E_max (J) and p_max (m), the divergence bounds on the energy growth
+            and on the penetration (defaults 100 J and 0.05 m).
+
+    Raises ValueError for bad arguments, SimulationError if the run diverges (naming the step and
+    the time), and warns (StepSizeWarning) before running if h is too large for the wall.
     """
     _check_backend(backend)
     for key in overrides:
@@ -218,6 +276,7 @@ def simulate(scenario="hic", jla: bool = True, backend: str = "compiled", **over
     gain_kw.setdefault("S", sc.S)
     gain_kw.setdefault("jla", 1.0 if sc.jla else 0.0)
     gain_kw.setdefault("W_v", (20.0,) * n)
+    gain_kw.setdefault("tau_max", (40.0,) * n)
     gains = ControllerGains(**gain_kw)
     wall = overrides.get("wall", sc.wall)
     if not isinstance(wall, WallParams):
@@ -230,6 +289,19 @@ def simulate(scenario="hic", jla: bool = True, backend: str = "compiled", **over
         raise ValueError(f"ref must be a Reference, got {type(ref).__name__}")
     sc = dataclasses.replace(sc, S=gains.S, wall=wall, ref=ref, jla=gains.jla > 0,
                              q0=tuple(q0), dq0=tuple(dq0), h=h, T=T)
+    E_max = _number("E_max", overrides.get("E_max", 100.0))
+    p_max = _number("p_max", overrides.get("p_max", 0.05))
+    for name, v in (("E_max", E_max), ("p_max", p_max)):
+        if v <= 0:
+            raise ValueError(f"{name} must be positive, got {v!r}")
+    ratio = contact_step_ratio(h, wall, plant or ctrl, q0, gains.M_d[1])
+    if ratio > STEP_LIMIT:
+        warnings.warn(
+            f"h = {h:g} s is too large for the wall (K_e = {wall.K_e:g} N/m, B_e = {wall.B_e:g} N s/m): "
+            f"h w = {ratio:.2f} for its stiffest mode, above {STEP_LIMIT:.2f} (ten steps a period); RK4 "
+            f"is unstable beyond 2.83. Use h <= {h * STEP_LIMIT / ratio:.2g} s.",
+            StepSizeWarning, stacklevel=2,
+        )
 
     args = {"s0": np.concatenate([q0, dq0]), "h": h, "wall": [wall.y_wall, wall.K_e, wall.B_e],
             "ref": ref.vector()}
@@ -239,13 +311,11 @@ def simulate(scenario="hic", jla: bool = True, backend: str = "compiled", **over
     out, used = _run_horizon(N, backend, ctrl, plant, args)
     s = out["s"]
     t = h * np.arange(N + 1)
-    bad = ~np.all(np.isfinite(s), axis=1)
-    if bad.any():
-        k = int(np.argmax(bad))
-        raise SimulationError(f"the state became non-finite at step {k} (t = {t[k]:.6g} s)")
     logs = {name: out[name] for name in LOG_NAMES}
+    _check_divergence(t, s, logs, wall, E_max, p_max)
     return SimResult(
         t=t, q=s[:, :n], dq=s[:, n:], x=logs["x"], x_d=logs["x_d"], F_e=logs["F_e"], F_d=logs["F_d"],
-        tau=logs["tau"], Phi=logs["Phi"].ravel(), z=logs["z"].ravel(), scenario=sc, backend=used,
+        tau=logs["tau"], Phi=logs["Phi"].ravel(), z=logs["z"].ravel(), fault=logs["fault"].ravel().astype(int),
+        E=logs["E"].ravel(), scenario=sc, backend=used,
         params=ctrl,
     )

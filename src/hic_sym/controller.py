@@ -25,6 +25,24 @@ The law, per evaluation:
    ddq_cmd = [J_e^T W_e J_e + J_c^T W_c J_c + W_v]^-1 [J_e^T W_e (ddx_cmd - dJ_e dq)
              + J_c^T W_c (ddz_cmd - dJ_c dq)],  with W_c scaled by the on/off weight ``jla``.
 4. Inner loop, eq. (14) in our sign convention, as in 1.
+
+Safety layer (inside the Function, so the deployed C has it):
+
+- **Invalid input.** If any input is NaN or infinite, or a gain that must be positive is not
+  (M_d, M_z, W_v, tau_max, F_max), or the law's result is not finite, the law is bypassed and the
+  torque is pure joint damping, tau = -D_safe dq, when dq and D_safe are finite (else zero torque).
+  Every output is then finite: ddq_cmd = 0, and x, dx, Phi, z, w are 0 where they cannot be computed.
+- **Torque limit.** The torque is scaled by alpha = min(1, min_i tau_max_i / |tau_i|): the whole
+  vector shrinks, keeping its direction, so the hand is never pushed in a direction the law did not
+  ask for (clipping joints one by one would turn the hand's force).
+- **Force limit.** If |F_e| > F_max, the desired force in the force-controlled directions goes to 0,
+  so those directions follow M_d ddx + B_d dx = -F_e: they back off, compliant. Below the limit F_d
+  is clipped to [-F_max, F_max].
+- **Singularity.** w = sqrt(det(J_e J_e^T)) = |N_e| (the manipulability). W_v > 0 keeps the DLS
+  finite everywhere, the stretched-out arm included. Optional Nakamura-Hanafusa damping adds
+  lambda^2 = lambda_max^2 (1 - w / w_0)^2 to W_v when w < w_0 (lambda_max = 0, the default, is off).
+- **Fault bits** (output ``fault``, an integer-valued double): 1 invalid input or result, 2 torque
+  saturated, 4 force limit exceeded, 8 a joint outside its limits, 16 near a singularity (w < w_0).
 """
 
 from __future__ import annotations
@@ -37,10 +55,31 @@ from .params import ArmParams, ControllerGains
 __all__ = ["build_controller", "CONTROLLER_INPUTS", "CONTROLLER_OUTPUTS", "GAIN_NAMES", "gain_values"]
 
 # Parameter inputs, in order, that a study changes without regenerating code.
-GAIN_NAMES = ("S", "M_d", "B_d", "K_d", "W_e", "W_c", "W_v", "M_z", "B_z", "K_z", "jla")
+GAIN_NAMES = ("S", "M_d", "B_d", "K_d", "W_e", "W_c", "W_v", "M_z", "B_z", "K_z", "jla",
+              "tau_max", "F_max", "D_safe", "w_0", "lambda_max")
 STATE_NAMES = ("q", "dq", "x_d", "dx_d", "ddx_d", "F_d", "F_e")
 CONTROLLER_INPUTS = STATE_NAMES + GAIN_NAMES
-CONTROLLER_OUTPUTS = ("tau", "ddq_cmd", "x", "dx", "Phi", "z")
+CONTROLLER_OUTPUTS = ("tau", "ddq_cmd", "x", "dx", "Phi", "z", "fault", "w")
+
+FAULT_INVALID_INPUT = 1
+FAULT_TORQUE_SATURATED = 2
+FAULT_FORCE_LIMIT = 4
+FAULT_JOINT_LIMIT = 8
+FAULT_NEAR_SINGULARITY = 16
+FAULT_BITS = {
+    FAULT_INVALID_INPUT: "invalid input or result (NaN, Inf, or a non-positive gain); joint damping applied",
+    FAULT_TORQUE_SATURATED: "torque scaled down to tau_max",
+    FAULT_FORCE_LIMIT: "|F_e| > F_max; desired force set to 0",
+    FAULT_JOINT_LIMIT: "a joint outside [q_min, q_max]",
+    FAULT_NEAR_SINGULARITY: "manipulability w < w_0",
+}
+_DBL_MAX = 1.7976931348623157e308
+
+
+def decode_fault(fault) -> list[str]:
+    """The descriptions of the bits set in a fault value."""
+    f = int(fault)
+    return [text for bit, text in FAULT_BITS.items() if f & bit]
 
 
 def gain_values(gains: ControllerGains) -> dict[str, list[float]]:
@@ -54,7 +93,8 @@ def gain_values(gains: ControllerGains) -> dict[str, list[float]]:
 
 def _gain_symbols(n: int) -> dict[str, ca.SX]:
     sizes = {"S": 2, "M_d": 2, "B_d": 2, "K_d": 2, "W_e": 2, "W_c": 1, "W_v": n,
-             "M_z": 1, "B_z": 1, "K_z": 1, "jla": 1}
+             "M_z": 1, "B_z": 1, "K_z": 1, "jla": 1,
+             "tau_max": n, "F_max": 1, "D_safe": 1, "w_0": 1, "lambda_max": 1}
     return {name: ca.SX.sym(name, sizes[name]) for name in GAIN_NAMES}
 
 
@@ -82,13 +122,16 @@ def null_vector_expr(params: ArmParams, q):
     return ca.vertcat(l2 * l3 * s3, -l1 * l3 * s23 - l2 * l3 * s3, l1 * l2 * s2 + l1 * l3 * s23)
 
 
-def controller_expr(model: ArmModel, q, dq, x_d, dx_d, ddx_d, F_d, F_e, g: dict):
-    """The law's outputs as expressions of its inputs (SX), in CONTROLLER_OUTPUTS order."""
+def _finite(*values):
+    """1 if every entry is finite. One sum and one comparison: a NaN or an infinity in any entry makes
+    the sum non-finite (Inf - Inf is NaN); a sum that overflows only errs on the safe side."""
+    total = sum(ca.sum1(ca.vec(v)) for v in values)
+    return ca.fabs(total) <= _DBL_MAX
+
+
+def _law_expr(model: ArmModel, q, dq, x_d, dx_d, ddx_d, F_d, F_e, g: dict, W_v):
+    """The paper's law (steps 1-4 above): tau, ddq_cmd, x, dx, Phi, z, w."""
     params = model.params
-    if params.n != 3:
-        raise ValueError(
-            f"the cross-product additional task needs a 3-joint arm (a 1-D null space), got n = {params.n}"
-        )
     S = g["S"]
     x = model.fk(q)
     J = model.J(q)
@@ -102,22 +145,78 @@ def controller_expr(model: ArmModel, q, dq, x_d, dx_d, ddx_d, F_d, F_e, g: dict)
 
     # 2. additional task: z = N_e^T grad Phi, N_e = J[0,:] x J[1,:]
     Phi = jla_cost_expr(params, q)
-    z = ca.dot(null_vector_expr(params, q), ca.gradient(Phi, q))
+    N_e = null_vector_expr(params, q)
+    z = ca.dot(N_e, ca.gradient(Phi, q))
     J_c = ca.jacobian(z, q)
     dz = ca.mtimes(J_c, dq)
     Jcdot_dq = ca.jtimes(dz, q, dq)  # d/dt(J_c) dq = d(J_c dq)/dq dq
     ddz_cmd = -(g["B_z"] * dz + g["K_z"] * z) * (1 / g["M_z"])
 
+    # singularity: w = sqrt(det(J J^T)) = |J[0,:] x J[1,:]| (Lagrange's identity)
+    w = ca.norm_2(N_e)
+    lam2 = ca.if_else(w < g["w_0"], (g["lambda_max"] * (1 - w / g["w_0"])) ** 2, 0)
+
     # 3. weighted DLS, eq. (11)
     W_e = g["W_e"]
     W_c = g["jla"] * g["W_c"]
-    A = ca.mtimes(J.T, W_e * J) + W_c * ca.mtimes(J_c.T, J_c) + ca.diag(g["W_v"])
+    A = ca.mtimes(J.T, W_e * J) + W_c * ca.mtimes(J_c.T, J_c) + ca.diag(W_v + lam2)
     b = ca.mtimes(J.T, W_e * (ddx_cmd - Jdot_dq)) + J_c.T * (W_c * (ddz_cmd - Jcdot_dq))
     ddq_cmd = spd_solve(A, b)
 
     # 4. inner loop, eq. (14) in the force-on-environment convention
     tau = ca.mtimes(model.M(q), ddq_cmd) + model.bias(q, dq) + ca.mtimes(J.T, F_e)
-    return tau, ddq_cmd, x, dx, Phi, z
+    return tau, ddq_cmd, x, dx, Phi, z, w
+
+
+def controller_expr(model: ArmModel, q, dq, x_d, dx_d, ddx_d, F_d, F_e, g: dict):
+    """The law with its safety layer, as expressions of its inputs (SX), in CONTROLLER_OUTPUTS order."""
+    params = model.params
+    if params.n != 3:
+        raise ValueError(
+            f"the cross-product additional task needs a 3-joint arm (a 1-D null space), got n = {params.n}"
+        )
+    state_ok = _finite(q, dq, x_d, dx_d, ddx_d, F_d, F_e)
+    gains_ok = _finite(*g.values()) * (ca.mmin(ca.vertcat(g["M_d"], g["M_z"], g["W_v"], g["tau_max"],
+                                                          g["F_max"])) > 0)
+    # force limit: beyond F_max the force-controlled directions get no desired force
+    F_max = g["F_max"]
+    over = ca.norm_2(F_e) > F_max
+    F_d_eff = ca.if_else(over, ca.DM.zeros(2), ca.fmin(ca.fmax(F_d, -F_max), F_max))
+
+    tau_law, ddq_law, x, dx, Phi, z, w = _law_expr(model, q, dq, x_d, dx_d, ddx_d, F_d_eff, F_e, g, g["W_v"])
+    ok = state_ok * gains_ok * _finite(tau_law, ddq_law)
+
+    D = g["D_safe"]
+    damp_ok = _finite(dq, D) * (D >= 0)
+    tau_safe = ca.if_else(damp_ok, -D * dq, ca.DM.zeros(params.n))
+    tau_cmd = ca.if_else(ok, tau_law, tau_safe)
+    # torque limit: scale the whole vector (direction kept); an invalid tau_max gives zero torque
+    tau_max = ca.if_else(gains_ok, g["tau_max"], ca.DM.zeros(params.n))
+    alpha = ca.fmin(1, ca.mmin(tau_max / ca.fmax(ca.fabs(tau_cmd), 1e-300)))
+    tau = alpha * tau_cmd
+
+    q_ok = _finite(q)
+    qs_ok = q_ok * _finite(dq)
+    lo, hi = ca.DM(params.q_min), ca.DM(params.q_max)
+    outside = ca.sum1((q < lo) + (q > hi)) > 0
+    fault = (
+        FAULT_INVALID_INPUT * (1 - ok)
+        + FAULT_TORQUE_SATURATED * (alpha < 1)
+        + FAULT_FORCE_LIMIT * over
+        + FAULT_JOINT_LIMIT * outside
+        + FAULT_NEAR_SINGULARITY * ca.if_else(q_ok, w < g["w_0"], 0)
+    )
+    zero2 = ca.DM.zeros(2)
+    return (
+        tau,
+        ca.if_else(ok, ddq_law, ca.DM.zeros(params.n)),
+        ca.if_else(q_ok, x, zero2),
+        ca.if_else(qs_ok, dx, zero2),
+        ca.if_else(q_ok, Phi, 0),
+        ca.if_else(q_ok, z, 0),
+        fault,
+        ca.if_else(q_ok, w, 0),
+    )
 
 
 def build_controller(

@@ -169,6 +169,15 @@ class ControllerGains:
         M_z, B_z, K_z: target inertia, damping and stiffness of the additional task z (its units
             follow z's, m^2/rad); the paper gives none, so the main task's values are used.
         jla: 1 turns the additional task on, 0 off (it scales W_c).
+        tau_max: per-joint torque limit (N m); the torque vector is scaled to respect it. The
+            default, 40 N m, is 2.1x the largest torque of the paper's four scenarios (18.8 N m).
+        F_max: contact-force limit (N); beyond it the desired force goes to 0. The default, 80 N, is
+            1.76x the largest contact force of the paper's scenarios (45.5 N, at first contact).
+        D_safe: joint damping applied on invalid input (N m s/rad).
+        w_0: manipulability sqrt(det(J J^T)) under which the arm counts as near-singular (m^2);
+            the paper's scenarios stay within 0.059..0.093.
+        lambda_max: adaptive damping at the singularity (Nakamura-Hanafusa), added to W_v as
+            lambda_max^2 (1 - w/w_0)^2 for w < w_0; 0 (the default) turns it off.
     """
 
     S: tuple[float, ...] = (1.0, 1.0)
@@ -182,6 +191,11 @@ class ControllerGains:
     B_z: float = 200.0
     K_z: float = 3000.0
     jla: float = 1.0
+    tau_max: tuple[float, ...] = (40.0, 40.0, 40.0)
+    F_max: float = 80.0
+    D_safe: float = 1.0
+    w_0: float = 0.01
+    lambda_max: float = 0.0
 
     def __post_init__(self) -> None:
         S = as_vector("S", self.S, 2)
@@ -193,9 +207,13 @@ class ControllerGains:
             object.__setattr__(self, name, _positive(name, getattr(self, name), 2))
         w_v = as_vector("W_v", self.W_v)
         object.__setattr__(self, "W_v", _positive("W_v", w_v, w_v.size))
-        for name in ("M_z", "B_z", "K_z"):
+        t_max = as_vector("tau_max", self.tau_max)
+        object.__setattr__(self, "tau_max", _positive("tau_max", t_max, t_max.size))
+        if t_max.size != w_v.size:
+            raise ValueError(f"tau_max has {t_max.size} entries but W_v has {w_v.size}")
+        for name in ("M_z", "B_z", "K_z", "F_max", "w_0"):
             object.__setattr__(self, name, _positive(name, getattr(self, name), 1)[0])
-        for name in ("W_c", "jla"):
+        for name in ("W_c", "jla", "D_safe", "lambda_max"):
             v = float(as_vector(name, getattr(self, name), 1)[0])
             if v < 0.0:
                 raise ValueError(f"{name} must be non-negative, got {v!r}")
@@ -204,7 +222,7 @@ class ControllerGains:
     @classmethod
     def paper(cls, n: int = 3) -> ControllerGains:
         """Section VI-A: M_d = 5, B_d = 200, K_d = 3000, w_e = 10, w_c = 100, w_v = 20."""
-        return cls(W_v=(20.0,) * n)
+        return cls(W_v=(20.0,) * n, tau_max=(40.0,) * n)
 
 
 @dataclass(frozen=True)

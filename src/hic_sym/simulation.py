@@ -25,7 +25,7 @@ __all__ = ["ClosedLoop", "build_closed_loop", "build_horizon", "rk4_step", "buil
            "PARAM_NAMES", "LOG_NAMES"]
 
 PARAM_NAMES = GAIN_NAMES + ("wall", "ref")
-LOG_NAMES = ("x", "x_d", "F_e", "F_d", "tau", "Phi", "z")
+LOG_NAMES = ("x", "x_d", "F_e", "F_d", "tau", "Phi", "z", "fault", "E")
 
 
 def _param_defaults(n: int) -> list[float]:
@@ -48,9 +48,10 @@ class ClosedLoop:
     """The closed loop's Functions (all SX).
 
     - ``ode(s, t, params...) -> ds``
-    - ``log(s, t, params...) -> x, x_d, F_e, F_d, tau, Phi, z``: what is logged at a state.
-    - ``step(s, t, h, params...) -> s_next, x, x_d, F_e, F_d, tau, Phi, z``: one RK4 step, with the log
-      at the step's initial state.
+    - ``log(s, t, params...) -> x, x_d, F_e, F_d, tau, Phi, z, fault, E``: what is logged at a state
+      (E is the plant's energy T + V, without the wall's).
+    - ``step(s, t, h, params...) -> s_next, x, x_d, F_e, F_d, tau, Phi, z, fault, E``: one RK4 step,
+      with the log at the step's initial state.
     """
 
     ode: ca.Function
@@ -82,11 +83,12 @@ def build_closed_loop(ctrl: ArmParams | None = None, plant: ArmParams | None = N
     dx_true = ca.mtimes(pmodel.J(q), dq)
     F_e = wall_force_expr(x_true, dx_true, wall)
     x_d, dx_d, ddx_d, F_d = reference_expr(ref, t)
-    tau, _ddq_cmd, _x, _dx, Phi, z = controller_expr(cmodel, q, dq, x_d, dx_d, ddx_d, F_d, F_e, g)
+    tau, _ddq_cmd, _x, _dx, Phi, z, fault, _w = controller_expr(cmodel, q, dq, x_d, dx_d, ddx_d, F_d, F_e, g)
     ddq = pmodel.fd(q, dq, tau, F_e)
+    E = pmodel.energy(q, dq)
 
     ode = ca.Function("ode", [s, t] + p_in, [ca.vertcat(dq, ddq)], ["s", "t", *PARAM_NAMES], ["ds"])
-    log_out = [x_true, x_d, F_e, F_d, tau, Phi, z]
+    log_out = [x_true, x_d, F_e, F_d, tau, Phi, z, fault, E]
     log = ca.Function("log", [s, t] + p_in, log_out, ["s", "t", *PARAM_NAMES], list(LOG_NAMES))
     s_next = rk4_step(ode, s, t, h, params)
     step = ca.Function(

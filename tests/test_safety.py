@@ -1,0 +1,257 @@
+"""The safety layer inside the controller Function, and the simulator's divergence and step checks."""
+
+import json
+import math
+import multiprocessing
+import os
+import shutil
+import subprocess
+from pathlib import Path
+
+import numpy as np
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+import hic_sym
+from hic_sym import ArmParams, codegen
+from hic_sym.controller import (
+    FAULT_FORCE_LIMIT,
+    FAULT_INVALID_INPUT,
+    FAULT_JOINT_LIMIT,
+    FAULT_NEAR_SINGULARITY,
+    FAULT_TORQUE_SATURATED,
+    decode_fault,
+)
+
+REPO = Path(__file__).resolve().parents[1]
+PAPER = ArmParams.paper()
+COMPILED = hic_sym.controller("compiled")
+INTERPRETED = hic_sym.controller("interpreted")
+TAU_MAX = np.array([40.0, 40.0, 40.0])
+F_MAX = 80.0
+W_0 = 0.01
+
+
+def _out(f, args):
+    return {k: np.array(v, dtype=float).ravel() for k, v in f.call(args).items()}
+
+
+def _manipulability(q):
+    import casadi as ca
+
+    from hic_sym.controller import null_vector_expr
+    return float(ca.norm_2(null_vector_expr(PAPER, ca.DM(q))))
+
+
+finite = st.floats(-1e3, 1e3, allow_nan=False)
+bad_value = st.sampled_from([math.nan, math.inf, -math.inf])
+
+
+@st.composite
+def controller_inputs(draw):
+    lo, hi = np.array(PAPER.q_min), np.array(PAPER.q_max)
+    # states inside the limits and up to 1 rad beyond them
+    q = np.array([draw(st.floats(a - 1.0, b + 1.0)) for a, b in zip(lo, hi)])
+    args = {
+        "q": q,
+        "dq": np.array([draw(st.floats(-5, 5)) for _ in range(3)]),
+        "x_d": np.array([draw(st.floats(-0.7, 0.7)) for _ in range(2)]),
+        "dx_d": np.array([draw(st.floats(-2, 2)) for _ in range(2)]),
+        "ddx_d": np.array([draw(st.floats(-10, 10)) for _ in range(2)]),
+        "F_d": np.array([draw(st.floats(-150, 150)) for _ in range(2)]),
+        "F_e": np.array([draw(st.floats(-150, 150)) for _ in range(2)]),
+        "S": np.array([draw(st.sampled_from([0.0, 1.0])) for _ in range(2)]),
+        "jla": draw(st.sampled_from([0.0, 1.0])),
+    }
+    injected = draw(st.booleans())
+    if injected:
+        key = draw(st.sampled_from(["q", "dq", "x_d", "dx_d", "ddx_d", "F_d", "F_e"]))
+        i = draw(st.integers(0, args[key].size - 1))
+        args[key] = args[key].copy()
+        args[key][i] = draw(bad_value)
+    return args, injected
+
+
+@settings(max_examples=300, deadline=None, derandomize=True, suppress_health_check=[HealthCheck.too_slow])
+@given(controller_inputs())
+def test_property_finite_bounded_and_flagged(case):
+    args, injected = case
+    a, b = _out(COMPILED, args), _out(INTERPRETED, args)
+    for k in a:
+        assert np.all(np.isfinite(a[k])), k
+        # same arithmetic compiled and interpreted: agreement to rounding (outputs reach ~1e3)
+        np.testing.assert_allclose(a[k], b[k], rtol=1e-12, atol=1e-12, err_msg=k)
+    tau, fault = a["tau"], int(a["fault"][0])
+    assert np.all(np.abs(tau) <= TAU_MAX * (1 + 1e-12))  # rounding of the scaling only
+    assert bool(fault & FAULT_INVALID_INPUT) == injected
+    assert bool(fault & FAULT_TORQUE_SATURATED) == bool(np.isclose(np.max(np.abs(tau) / TAU_MAX), 1.0, rtol=1e-12))
+    if np.all(np.isfinite(args["F_e"])):
+        assert bool(fault & FAULT_FORCE_LIMIT) == (np.linalg.norm(args["F_e"]) > F_MAX)
+    if np.all(np.isfinite(args["q"])):
+        q = args["q"]
+        outside = np.any(q < PAPER.q_min) or np.any(q > PAPER.q_max)
+        assert bool(fault & FAULT_JOINT_LIMIT) == outside
+        assert bool(fault & FAULT_NEAR_SINGULARITY) == (_manipulability(q) < W_0)
+    if injected:
+        dq = args["dq"]
+        expected = -1.0 * dq if np.all(np.isfinite(dq)) else np.zeros(3)  # D_safe = 1 N m s/rad
+        scale = min(1.0, np.min(TAU_MAX / np.maximum(np.abs(expected), 1e-300)))
+        np.testing.assert_allclose(tau, scale * expected, rtol=1e-12, atol=0)
+
+
+def test_saturation_keeps_direction():
+    args = {"q": [1.0, -1.0, -1.0], "dq": [2.0, -1.0, 3.0], "x_d": [0.2, 0.3]}  # far from x: big torque
+    free = _out(COMPILED, {**args, "tau_max": 1e9})
+    capped = _out(COMPILED, {**args, "tau_max": [5.0, 5.0, 5.0]})
+    assert np.abs(free["tau"]).max() > 5.0
+    assert capped["fault"][0] == FAULT_TORQUE_SATURATED
+    alpha = 5.0 / np.abs(free["tau"]).max()
+    np.testing.assert_allclose(capped["tau"], alpha * free["tau"], rtol=1e-12)  # parallel, scaled
+    assert np.abs(capped["tau"]).max() == pytest.approx(5.0, rel=1e-12)
+
+
+def test_force_limit_backs_off():
+    args = {"q": [1.0, -1.0, -1.0], "dq": [0.0, 0.1, 0.0], "x_d": [0.42, 0.13], "S": [1.0, 0.0],
+            "F_d": [0.0, -30.0]}
+    over = _out(COMPILED, {**args, "F_e": [0.0, -90.0]})
+    assert int(over["fault"][0]) & FAULT_FORCE_LIMIT
+    # beyond F_max the law runs as if F_d were 0: the hand is pushed back by F_e alone
+    no_fd = _out(COMPILED, {**args, "F_e": [0.0, -90.0], "F_d": [0.0, 0.0], "F_max": 1e9})
+    np.testing.assert_allclose(over["tau"], no_fd["tau"], rtol=1e-12)
+    # the hand is commanded away from the wall (+y); below the limit, F_d = -30 N against a measured
+    # -20 N presses on (-y). J ddq_cmd is the commanded hand acceleration less dJ dq (0 at dq = 0 up
+    # to the small dq[1] here), so its sign is the direction.
+    J = np.array(hic_sym.ArmModel(PAPER).J(args["q"]))
+    assert (J @ over["ddq_cmd"])[1] > 0
+    below = _out(COMPILED, {**args, "F_e": [0.0, -20.0]})
+    assert not int(below["fault"][0]) & FAULT_FORCE_LIMIT
+    assert (J @ below["ddq_cmd"])[1] < 0
+    # a desired force beyond F_max is clipped to it
+    big = _out(COMPILED, {**args, "F_e": [0.0, -20.0], "F_d": [0.0, -500.0]})
+    clip = _out(COMPILED, {**args, "F_e": [0.0, -20.0], "F_d": [0.0, -F_MAX]})
+    np.testing.assert_allclose(big["tau"], clip["tau"], rtol=1e-12)
+
+
+def test_decode_fault():
+    assert decode_fault(FAULT_INVALID_INPUT | FAULT_JOINT_LIMIT) == [
+        decode_fault(1)[0], decode_fault(8)[0]]
+    assert decode_fault(0) == []
+
+
+def test_paper_scenarios_unchanged_by_the_safety_layer():
+    for sc in hic_sym.PAPER_SCENARIOS:
+        a = hic_sym.simulate(sc)
+        b = hic_sym.simulate(sc, tau_max=(1e12,) * 3, F_max=1e12)
+        # no limit is active at the defaults, so both runs do the same arithmetic: bitwise equal
+        np.testing.assert_array_equal(a.q, b.q)
+        np.testing.assert_array_equal(a.tau, b.tau)
+        assert not np.any(a.fault & (FAULT_INVALID_INPUT | FAULT_TORQUE_SATURATED | FAULT_FORCE_LIMIT))
+        # the margins quoted in ControllerGains' docstring
+        assert np.abs(a.tau).max() < 40.0 / 2.1 and np.abs(a.F_e).max() < 80.0 / 1.75
+
+
+@pytest.mark.parametrize("lambda_max", [0.0, 5.0])
+def test_path_through_the_singularity(lambda_max):
+    """The reference leaves the workspace (reach 0.6 m) along the x axis, so the arm must stretch out:
+    the DLS stays finite, torques bounded, and the fault bit says where."""
+    ref = hic_sym.Reference(c=(0.45, 0.0), a=(0.25, 0.0), w=math.pi / 2)  # x_d from 0.7 to 0.2
+    q0 = (0.2, -0.5, -0.3)
+    r = hic_sym.simulate("ic", ref=ref, q0=q0, W_v=(1.0,) * 3, lambda_max=lambda_max, w_0=0.02)
+    assert np.all(np.isfinite(r.q)) and np.all(np.isfinite(r.tau))
+    assert np.all(np.abs(r.tau) <= 40.0 * (1 + 1e-12))
+    singular = (r.fault & FAULT_NEAR_SINGULARITY) > 0
+    print(f"lambda_max={lambda_max}: near-singular for {singular.mean() * 100:.1f} % of the run, "
+          f"max |dq| {np.abs(r.dq).max():.2f} rad/s, max |tau| {np.abs(r.tau).max():.2f} N m")
+    assert singular.any()  # the path does pass the singularity
+    assert np.abs(r.dq).max() < 20.0
+
+
+def test_adaptive_damping_slows_the_arm_at_the_singularity():
+    ref = hic_sym.Reference(c=(0.45, 0.0), a=(0.25, 0.0), w=math.pi / 2)
+    common = dict(ref=ref, q0=(0.2, -0.5, -0.3), W_v=(1e-3,) * 3, w_0=0.02)
+    plain = hic_sym.simulate("ic", **common)
+    damped = hic_sym.simulate("ic", lambda_max=5.0, **common)
+    print(f"max |dq|: {np.abs(plain.dq).max():.2f} rad/s undamped DLS, {np.abs(damped.dq).max():.2f} adaptive")
+    assert np.abs(damped.dq).max() < np.abs(plain.dq).max()
+
+
+def test_step_size_warning():
+    with pytest.warns(hic_sym.StepSizeWarning, match="K_e = 1e\\+06"):
+        hic_sym.simulate("hic", K_e=1e6, T=0.2)
+    hic_sym.simulate("hic", T=0.2)  # the paper's 1e4 N/m at 1 ms: no warning (warnings are errors here)
+
+
+def test_divergence_unstable_step_names_step_and_time():
+    """With an exact inner loop (W_v -> 0) and no torque limit, IC is the impedance alone, with poles
+    of modulus sqrt(K_d / M_d) = 24.5 rad/s: h = 0.1 s puts h |lambda| = 2.4 outside RK4's region on
+    their angle, so the run blows up. (A stiff unilateral wall does not do this: the hand bounces off.)"""
+    with pytest.raises(hic_sym.SimulationError, match=r"diverged: .* at step \d+ \(t = [0-9.]+ s\)"):
+        hic_sym.simulate("ic", W_v=(1e-6,) * 3, h=0.1, T=20.0, tau_max=(1e6,) * 3, backend="interpreted")
+
+
+def test_divergence_non_finite_state():
+    with pytest.raises(hic_sym.SimulationError, match=r"non-finite at step \d+"):
+        hic_sym.simulate("ic", W_v=(1e-6,) * 3, h=0.1, T=200.0, tau_max=(1e300,) * 3, E_max=1e308,
+                         backend="interpreted")
+
+
+def test_divergence_energy():
+    with pytest.raises(hic_sym.SimulationError, match="energy grew by more than E_max = 0.001 J at step"):
+        hic_sym.simulate("ic", E_max=1e-3)
+
+
+def test_divergence_penetration():
+    with pytest.raises(hic_sym.SimulationError, match="deeper than p_max = 0.001 m into the wall at step"):
+        hic_sym.simulate("hic", p_max=1e-3)
+
+
+@pytest.mark.parametrize("field, value", [("tau_max", (40.0, 0.0, 40.0)), ("F_max", -1.0), ("w_0", 0.0),
+                                          ("D_safe", -1.0), ("lambda_max", math.nan), ("E_max", 0.0),
+                                          ("p_max", -1.0)])
+def test_safety_parameters_validated(field, value):
+    with pytest.raises(ValueError, match=field):
+        hic_sym.simulate("ic", **{field: value})
+
+
+def test_c_program_with_nan_inputs(tmp_path):
+    cc = shutil.which(os.environ.get("CC", "cc"))
+    assert cc is not None, "no C compiler"
+    exe = tmp_path / "nan_inputs"
+    gen = REPO / "generated"
+    cmd = [cc, "-std=c99", "-Wall", "-Wextra", "-Werror", f"-I{gen}", str(REPO / "tests" / "c" / "nan_inputs.c"),
+           str(gen / "hic_controller.c"), "-o", str(exe), "-lm"]
+    build = subprocess.run(cmd, capture_output=True, text=True)
+    assert build.returncode == 0, build.stderr
+    run = subprocess.run([str(exe)], capture_output=True, text=True)
+    print(run.stdout)
+    assert run.returncode == 0, run.stdout + run.stderr
+    assert run.stdout.strip().endswith("OK")
+
+
+def _build_into(path: str) -> None:
+    os.environ["HIC_SYM_GENERATED"] = path
+    codegen.build(force=True)
+
+
+def test_concurrent_builds_do_not_corrupt(tmp_path):
+    dst = tmp_path / "generated"
+    shutil.copytree(REPO / "generated", dst, ignore=shutil.ignore_patterns("cache", "lib"))
+    ctx = multiprocessing.get_context("spawn")
+    procs = [ctx.Process(target=_build_into, args=(str(dst),)) for _ in range(2)]
+    for p in procs:
+        p.start()
+    for p in procs:
+        p.join(120)
+        assert p.exitcode == 0
+    manifest = json.loads((dst / "manifest.json").read_text())
+    for unit in codegen.UNITS:
+        assert (REPO / "generated" / f"{unit}.c").read_bytes() == (dst / f"{unit}.c").read_bytes()
+        assert manifest["units"][unit]["sha256"] == codegen._sha((dst / f"{unit}.c").read_bytes())
+    assert not list(dst.glob(".*.tmp")) and not list((dst / "lib").glob(".*.tmp"))
+    os.environ["HIC_SYM_GENERATED"] = str(dst)
+    try:
+        f = codegen.load("hic_controller")
+        assert np.isfinite(float(f(q=[1, -1, -1], dq=[0, 0, 0], x_d=[0.4, 0.13])["tau"][0]))
+    finally:
+        del os.environ["HIC_SYM_GENERATED"]
