@@ -21,7 +21,7 @@ import numpy as np
 from . import codegen
 from .controller import GAIN_NAMES, build_controller
 from .model import ArmModel
-from .params import ArmParams, ControllerGains, WallParams, as_vector
+from .params import ArmParams, ControllerGains, WallParams, as_vector, check_finite
 from .runtime import CFunction
 from .scenarios import Scenario
 from .scenarios import scenario as named_scenario
@@ -34,7 +34,7 @@ __all__ = ["controller", "simulate", "SimResult", "SimulationError", "StepSizeWa
 BACKENDS = ("compiled", "interpreted")
 _GAIN_FIELDS = tuple(f.name for f in dataclasses.fields(ControllerGains))
 _WALL_FIELDS = ("y_wall", "K_e", "B_e")
-_OVERRIDES = ("q0", "dq0", "h", "T", "ctrl", "plant", "ref", "wall", "E_max", "p_max",
+_OVERRIDES = ("q0", "dq0", "h", "T", "ctrl", "plant", "ref", "wall", "E_max", "p_max", "F_delay", "F_noise",
               *_GAIN_FIELDS, *_WALL_FIELDS)
 # RK4 resolves an oscillation of angular frequency w well while h w <= 2 pi / 10 (ten steps a period);
 # it goes unstable at h w = 2.83.
@@ -100,8 +100,8 @@ def _interpreted_controller(params: ArmParams) -> ca.Function:
 
 
 @functools.cache
-def _interpreted_horizon(ctrl: ArmParams, plant: ArmParams | None, N: int) -> ca.Function:
-    return build_horizon(build_closed_loop(ctrl, plant), N, name="hic_horizon")
+def _interpreted_horizon(ctrl: ArmParams, plant: ArmParams | None, N: int, uncertain_plant: bool = False) -> ca.Function:
+    return build_horizon(build_closed_loop(ctrl, plant, uncertain_plant), N, name="hic_horizon")
 
 
 def controller(backend: str = "compiled", params: ArmParams | None = None) -> ca.Function:
@@ -117,16 +117,18 @@ def controller(backend: str = "compiled", params: ArmParams | None = None) -> ca
 
 
 def horizon_function(N: int, backend: str = "compiled", ctrl: ArmParams | None = None,
-                     plant: ArmParams | None = None) -> ca.Function:
-    """The full-horizon Function for N steps: (s0, h, gains..., wall, ref) -> s, logs."""
+                     plant: ArmParams | None = None, uncertain_plant: bool = False) -> ca.Function:
+    """The full-horizon Function for N steps: (s0, h, gains..., wall, ref, F_delay[, inertial], noise)
+    -> s, logs (see ``simulation.build_horizon``). With ``uncertain_plant`` the plant's masses, centres
+    of mass and inertias are the input ``inertial``; ``Function.map`` batches it (e.g. a Monte Carlo)."""
     _check_backend(backend)
     ctrl = ArmParams.paper() if ctrl is None else ctrl
-    config = codegen.BuildConfig(ctrl=ctrl, plant=plant, N=N)
+    config = codegen.BuildConfig(ctrl=ctrl, plant=plant, N=N, uncertain_plant=uncertain_plant)
     if backend == "compiled":
         fn = _compiled_or_none("hic_horizon", config)
         if fn is not None:
             return fn
-    return _interpreted_horizon(config.ctrl, config.plant, config.N)
+    return _interpreted_horizon(config.ctrl, config.plant, config.N, config.uncertain_plant)
 
 
 @dataclass(frozen=True)
@@ -191,7 +193,7 @@ def _run_horizon(N: int, backend: str, ctrl: ArmParams, plant: ArmParams | None,
         else:
             return fn(copy=True, **args), "compiled"
     fn = _interpreted_horizon(config.ctrl, config.plant, config.N)
-    out = fn.call(args)
+    out = fn.call({**args, "noise": args["noise"].T})
     return {k: np.asarray(v).T for k, v in out.items()}, "interpreted"
 
 
@@ -249,7 +251,8 @@ def simulate(scenario="hic", jla: bool = True, backend: str = "compiled", **over
             (``Reference``), wall (``WallParams``), a field of ``ControllerGains`` (S, M_d, B_d, K_d, W_e,
             W_c, W_v, M_z, B_z, K_z, tau_max, F_max, D_safe, w_0, lambda_max) or of ``WallParams``
             (y_wall, K_e, B_e); E_max (J) and p_max (m), the divergence bounds on the energy growth
-            and on the penetration (defaults 100 J and 0.05 m).
+            and on the penetration (defaults 100 J and 0.05 m); the force sensor's F_delay (0 or 1
+            step) and F_noise, an array (T/h, 2) added to the reading at each step (N).
 
     Raises ValueError for bad arguments, SimulationError if the run diverges (naming the step and
     the time), and warns (StepSizeWarning) before running if h is too large for the wall.
@@ -303,8 +306,19 @@ def simulate(scenario="hic", jla: bool = True, backend: str = "compiled", **over
             StepSizeWarning, stacklevel=2,
         )
 
+    F_delay = overrides.get("F_delay", 0)
+    if F_delay not in (0, 1, False, True):
+        raise ValueError(f"F_delay must be 0 (none) or 1 (one step), got {F_delay!r}")
+    noise = np.zeros((N, 2))
+    if overrides.get("F_noise") is not None:
+        try:
+            noise = np.array(overrides["F_noise"], dtype=float).reshape(N, 2)
+        except ValueError:
+            raise ValueError(f"F_noise must have shape (T/h, 2) = ({N}, 2), got "
+                             f"{np.shape(overrides['F_noise'])}") from None
+        check_finite("F_noise", noise)
     args = {"s0": np.concatenate([q0, dq0]), "h": h, "wall": [wall.y_wall, wall.K_e, wall.B_e],
-            "ref": ref.vector()}
+            "ref": ref.vector(), "F_delay": float(F_delay), "noise": noise}
     for name in GAIN_NAMES:
         v = getattr(gains, name)
         args[name] = np.atleast_1d(np.asarray(v, dtype=float))

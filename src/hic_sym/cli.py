@@ -90,6 +90,14 @@ def _cmd_reproduce(args) -> int:
     return 0
 
 
+def _cmd_bench(args) -> int:
+    from . import bench
+
+    bench.run(Path(args.out), peers=not args.no_peers, quick=args.quick)
+    print(f"wrote {Path(args.out) / 'bench.md'} and {Path(args.out) / 'bench.png'}")
+    return 0
+
+
 def _parser() -> argparse.ArgumentParser:
     p = _Parser(prog="hic-sym", description=__doc__)
     sub = p.add_subparsers(dest="cmd", required=True, parser_class=_Parser)
@@ -108,6 +116,11 @@ def _parser() -> argparse.ArgumentParser:
     r = sub.add_parser("reproduce", help="the paper's four scenarios: CSV and PNG each")
     r.add_argument("--out", required=True, help="output folder")
     r.set_defaults(fn=_cmd_reproduce)
+    be = sub.add_parser("bench", help="time every benchmark case side by side; table, Markdown and bar chart")
+    be.add_argument("--out", default="out", help="folder for bench.md and bench.png")
+    be.add_argument("--no-peers", action="store_true", help="skip Pinocchio and MuJoCo")
+    be.add_argument("--quick", action="store_true", help="fewer repeats")
+    be.set_defaults(fn=_cmd_bench)
     return p
 
 

@@ -14,7 +14,6 @@ Cartesian positions, with fewer operations, and it leaves M depending on relativ
 from __future__ import annotations
 
 import casadi as ca
-import numpy as np
 
 from .params import ArmParams
 
@@ -70,9 +69,13 @@ class ArmModel:
     - ``bias(q, dq) -> h``: C(q, dq) dq + G(q), computed as dM/dt dq - d(T)/dq + G.
     - ``fd(q, dq, tau, F_e) -> ddq``: forward dynamics of the plant above.
     - ``energy(q, dq) -> E``: T + V.
+
+    With ``symbolic_inertia=True`` the masses, centres of mass and inertias are not the numbers of
+    ``params`` but an extra last input ``inertial`` = (masses, com, inertias) of every Function, so a
+    study can vary the plant without regenerating code (the lengths and limits stay those of params).
     """
 
-    def __init__(self, params: ArmParams):
+    def __init__(self, params: ArmParams, symbolic_inertia: bool = False):
         if not isinstance(params, ArmParams):
             raise ValueError(f"params must be an ArmParams, got {type(params).__name__}")
         self.params = params
@@ -82,24 +85,31 @@ class ArmModel:
         dq = ca.SX.sym("dq", n)
         tau = ca.SX.sym("tau", n)
         F_e = ca.SX.sym("F_e", 2)
-        l, m, c, inertia = params.lengths, params.masses, params.com, params.inertias
+        l = params.lengths
+        if symbolic_inertia:
+            inertial = ca.SX.sym("inertial", 3 * n)
+            m, c, inertia = ([inertial[j * n + i] for i in range(n)] for j in range(3))
+            extra, extra_name = [inertial], ["inertial"]
+        else:
+            m, c, inertia = params.masses, params.com, params.inertias
+            extra, extra_name = [], []
 
         theta = [ca.sum1(q[: i + 1]) for i in range(n)]
         dtheta = [ca.sum1(dq[: i + 1]) for i in range(n)]
 
         # Kinetic energy in relative-angle form; D[a][b] collects sum_k m_k r_ka r_kb.
-        D = np.zeros((n, n))
+        D = [[0.0] * n for _ in range(n)]
         for k in range(n):
             r = [l[a] for a in range(k)] + [c[k]]
             for a in range(k + 1):
                 for b in range(k + 1):
-                    D[a, b] += m[k] * r[a] * r[b]
+                    D[a][b] = D[a][b] + m[k] * r[a] * r[b]
         T = 0
         for a in range(n):
-            T += 0.5 * (D[a, a] + inertia[a]) * dtheta[a] ** 2
+            T += 0.5 * (D[a][a] + inertia[a]) * dtheta[a] ** 2
             for b in range(a):
                 # theta_a - theta_b = q_{b+1} + ... + q_a
-                T += D[a, b] * ca.cos(ca.sum1(q[b + 1 : a + 1])) * dtheta[a] * dtheta[b]
+                T += D[a][b] * ca.cos(ca.sum1(q[b + 1 : a + 1])) * dtheta[a] * dtheta[b]
 
         # Potential energy: gravity along -y.
         V = 0
@@ -130,16 +140,19 @@ class ArmModel:
         Jdot = ca.reshape(ca.jtimes(ca.vec(J), q, dq), 2, n)
         ddq = spd_solve(M, tau - h - ca.mtimes(J.T, F_e))
 
-        self.T_expr, self.V_expr = T, V
-        self.M = ca.Function("M", [q], [M], ["q"], ["M"])
-        self.C = ca.Function("C", [q, dq], [C], ["q", "dq"], ["C"])
-        self.G = ca.Function("G", [q], [G], ["q"], ["G"])
+        def fn(name, ins, in_names, out, out_name):
+            return ca.Function(name, ins + extra, [out], in_names + extra_name, [out_name])
+
+        self.symbolic_inertia = symbolic_inertia
+        self.M = fn("M", [q], ["q"], M, "M")
+        self.C = fn("C", [q, dq], ["q", "dq"], C, "C")
+        self.G = fn("G", [q], ["q"], G, "G")
         self.fk = ca.Function("fk", [q], [x], ["q"], ["x"])
         self.J = ca.Function("J", [q], [J], ["q"], ["J"])
         self.Jdot = ca.Function("Jdot", [q, dq], [Jdot], ["q", "dq"], ["Jdot"])
-        self.bias = ca.Function("bias", [q, dq], [h], ["q", "dq"], ["h"])
-        self.fd = ca.Function("fd", [q, dq, tau, F_e], [ddq], ["q", "dq", "tau", "F_e"], ["ddq"])
-        self.energy = ca.Function("energy", [q, dq], [T + V], ["q", "dq"], ["E"])
+        self.bias = fn("bias", [q, dq], ["q", "dq"], h, "h")
+        self.fd = fn("fd", [q, dq, tau, F_e], ["q", "dq", "tau", "F_e"], ddq, "ddq")
+        self.energy = fn("energy", [q, dq], ["q", "dq"], T + V, "E")
 
     @property
     def functions(self) -> dict[str, ca.Function]:

@@ -7,8 +7,10 @@ instance is guarded by a lock, so calling it from several threads is safe (they 
 parallel threads, give each its own instance (``copy()``).
 
 Inputs not given keep their previous value; at construction they hold the Function's ``default_in``
-(the paper's gains). Outputs are numpy views on the instance's buffers, overwritten by the next call:
-copy them to keep them.
+(the paper's gains). An input or output of CasADi shape (nrow, ncol) with ncol > 1 is a numpy array
+of shape (ncol, nrow), one row per column (per time step for the horizon): the same memory, so no
+copy or transpose. Outputs are views on the instance's buffers, overwritten by the next call: copy
+them to keep them (or call with ``copy=True``).
 """
 
 from __future__ import annotations
@@ -123,10 +125,10 @@ class CFunction:
             buf = self.inputs.get(key)
             if buf is None:
                 raise ValueError(f"{self.name} has no input {key!r}; inputs are {self.names_in}")
-            v = np.asarray(value, dtype=float)
-            if v.size == 1:
-                buf[:] = v.reshape(-1)[0]
-            elif v.size == buf.size:
-                buf[:] = v.reshape(-1, order="F") if v.ndim == 2 else v.reshape(-1)
-            else:
-                raise ValueError(f"{key} must have {buf.size} entries (or 1), got {v.size}")
+            try:
+                buf[:] = value  # a scalar fills the input, as in CasADi; a sequence of the right size
+            except (ValueError, TypeError):
+                v = np.asarray(value, dtype=float).reshape(-1)  # (ncol, nrow): one row per column
+                if v.size != buf.size:
+                    raise ValueError(f"{key} must have {buf.size} entries (or 1), got {v.size}") from None
+                buf[:] = v

@@ -1,11 +1,17 @@
-"""The closed loop as CasADi Functions: plant + controller + wall + references, a fixed-step RK4 step
-written in CasADi, and the whole horizon as one Function (``mapaccum``), so that the generated code does
-not grow with the number of steps.
+"""The closed loop as CasADi Functions: plant + controller + wall + references + force sensor, a
+fixed-step RK4 step written in CasADi, and the whole horizon as one Function (``mapaccum``), so that
+the generated code does not grow with the number of steps.
 
-The state is s = (q, dq). At every RK4 stage the wall's force is computed from the plant's hand at the
-stage state, the controller is evaluated with that force as its measurement, and the plant's forward
-dynamics give ddq. The controller and the plant each have their own ``ArmParams``, so a study can
-give the plant a mismatched model.
+The state is s = (q, dq). At every RK4 stage the wall's force F_e is computed from the plant's hand
+at the stage state, the controller is evaluated with the sensor's reading of it, and the plant's
+forward dynamics give ddq. The controller and the plant each have their own ``ArmParams``, so a study
+can give the plant a mismatched model; with ``uncertain_plant`` the plant's masses, centres of mass
+and inertias are an input (``inertial``), so a Monte Carlo over them runs through one compiled map.
+
+The force sensor reads F_meas = (1 - F_delay) F_e(stage) + F_delay F_prev + noise_k, where F_prev is
+the wall's force at the previous step's start (a one-step delay when F_delay = 1; it starts at the
+force at s0) and noise_k is the k-th column of the ``noise`` input, held over step k. With
+F_delay = 0 and no noise the controller sees the true force, as in the paper.
 """
 
 from __future__ import annotations
@@ -22,16 +28,20 @@ from .params import ArmParams, ControllerGains
 from .trajectories import N_REF, reference_expr
 
 __all__ = ["ClosedLoop", "build_closed_loop", "build_horizon", "rk4_step", "build_free_step",
-           "PARAM_NAMES", "LOG_NAMES"]
+           "param_names", "LOG_NAMES"]
 
-PARAM_NAMES = GAIN_NAMES + ("wall", "ref")
 LOG_NAMES = ("x", "x_d", "F_e", "F_d", "tau", "Phi", "z", "fault", "E")
 
 
-def _param_defaults(n: int) -> list[float]:
-    """default_in for PARAM_NAMES: the paper's gains; wall and reference have no uniform default (0)."""
+def param_names(uncertain_plant: bool = False) -> tuple[str, ...]:
+    """The closed loop's parameter inputs, in order."""
+    return GAIN_NAMES + ("wall", "ref", "F_delay") + (("inertial",) if uncertain_plant else ())
+
+
+def _param_defaults(n: int, uncertain_plant: bool) -> list[float]:
+    """default_in for the parameters: the paper's gains; no uniform default for the rest (0)."""
     gains = ControllerGains.paper(n)
-    return [_scalar_default(gains, k) for k in GAIN_NAMES] + [0.0, 0.0]
+    return [_scalar_default(gains, k) for k in GAIN_NAMES] + [0.0] * (3 + uncertain_plant)
 
 
 def rk4_step(ode: ca.Function, s, t, h, p: dict):
@@ -45,94 +55,122 @@ def rk4_step(ode: ca.Function, s, t, h, p: dict):
 
 @dataclass(frozen=True)
 class ClosedLoop:
-    """The closed loop's Functions (all SX).
+    """The closed loop's Functions (all SX); ``params`` stands for ``param_names(uncertain_plant)``.
 
-    - ``ode(s, t, params...) -> ds``
-    - ``log(s, t, params...) -> x, x_d, F_e, F_d, tau, Phi, z, fault, E``: what is logged at a state
-      (E is the plant's energy T + V, without the wall's).
-    - ``step(s, t, h, params...) -> s_next, x, x_d, F_e, F_d, tau, Phi, z, fault, E``: one RK4 step,
-      with the log at the step's initial state.
+    - ``ode(s, t, params..., F_prev, noise) -> ds``
+    - ``log(s, t, params..., F_prev, noise) -> x, x_d, F_e, F_d, tau, Phi, z, fault, E``: what is
+      logged at a state (F_e is the true wall force; E is the plant's T + V, without the wall's).
+    - ``step(s, t, h, params..., F_prev, noise) -> s_next, x, ..., E``: one RK4 step, with the log at
+      the step's start; its F_e is the next step's F_prev.
+    - ``wall(s, wall) -> F_e``: the wall's force at a state.
     """
 
     ode: ca.Function
     log: ca.Function
     step: ca.Function
+    wall: ca.Function
     n: int
+    uncertain_plant: bool
+
+    @property
+    def param_names(self) -> tuple[str, ...]:
+        return param_names(self.uncertain_plant)
 
 
-def build_closed_loop(ctrl: ArmParams | None = None, plant: ArmParams | None = None) -> ClosedLoop:
+def build_closed_loop(ctrl: ArmParams | None = None, plant: ArmParams | None = None,
+                      uncertain_plant: bool = False) -> ClosedLoop:
     ctrl = ArmParams.paper() if ctrl is None else ctrl
     plant = ctrl if plant is None else plant
     if plant.n != ctrl.n:
         raise ValueError(f"plant has {plant.n} joints but the controller's model has {ctrl.n}")
     n = ctrl.n
     cmodel = ArmModel(ctrl)
-    pmodel = cmodel if plant == ctrl else ArmModel(plant)
+    if uncertain_plant:
+        pmodel = ArmModel(plant, symbolic_inertia=True)
+    else:
+        pmodel = cmodel if plant == ctrl else ArmModel(plant)
+    names = param_names(uncertain_plant)
 
     s = ca.SX.sym("s", 2 * n)
     t = ca.SX.sym("t")
     h = ca.SX.sym("h")
     g = _gain_symbols(n)
-    wall = ca.SX.sym("wall", N_WALL)
-    ref = ca.SX.sym("ref", N_REF)
-    params = {**g, "wall": wall, "ref": ref}
-    p_in = [params[k] for k in PARAM_NAMES]
+    params = {**g, "wall": ca.SX.sym("wall", N_WALL), "ref": ca.SX.sym("ref", N_REF),
+              "F_delay": ca.SX.sym("F_delay")}
+    inertial = []
+    if uncertain_plant:
+        params["inertial"] = ca.SX.sym("inertial", 3 * n)
+        inertial = [params["inertial"]]
+    F_prev = ca.SX.sym("F_prev", 2)
+    noise = ca.SX.sym("noise", 2)
+    p_in = [params[k] for k in names]
 
     q, dq = s[:n], s[n:]
     x_true = pmodel.fk(q)
-    dx_true = ca.mtimes(pmodel.J(q), dq)
-    F_e = wall_force_expr(x_true, dx_true, wall)
-    x_d, dx_d, ddx_d, F_d = reference_expr(ref, t)
-    tau, _ddq_cmd, _x, _dx, Phi, z, fault, _w = controller_expr(cmodel, q, dq, x_d, dx_d, ddx_d, F_d, F_e, g)
-    ddq = pmodel.fd(q, dq, tau, F_e)
-    E = pmodel.energy(q, dq)
+    F_e = wall_force_expr(x_true, ca.mtimes(pmodel.J(q), dq), params["wall"])
+    F_meas = (1 - params["F_delay"]) * F_e + params["F_delay"] * F_prev + noise
+    x_d, dx_d, ddx_d, F_d = reference_expr(params["ref"], t)
+    tau, _ddq, _x, _dx, Phi, z, fault, _w = controller_expr(cmodel, q, dq, x_d, dx_d, ddx_d, F_d, F_meas, g)
+    ddq = pmodel.fd(q, dq, tau, F_e, *inertial)
+    E = pmodel.energy(q, dq, *inertial)
 
-    ode = ca.Function("ode", [s, t] + p_in, [ca.vertcat(dq, ddq)], ["s", "t", *PARAM_NAMES], ["ds"])
+    ins, in_names = [s, t] + p_in + [F_prev, noise], ["s", "t", *names, "F_prev", "noise"]
+    ode = ca.Function("ode", ins, [ca.vertcat(dq, ddq)], in_names, ["ds"])
     log_out = [x_true, x_d, F_e, F_d, tau, Phi, z, fault, E]
-    log = ca.Function("log", [s, t] + p_in, log_out, ["s", "t", *PARAM_NAMES], list(LOG_NAMES))
-    s_next = rk4_step(ode, s, t, h, params)
+    log = ca.Function("log", ins, log_out, in_names, list(LOG_NAMES))
+    all_p = {**params, "F_prev": F_prev, "noise": noise}
+    s_next = rk4_step(ode, s, t, h, {k: all_p[k] for k in in_names[2:]})
+    defaults = [0.0, 0.0, 0.0] + _param_defaults(n, uncertain_plant) + [0.0, 0.0]
     step = ca.Function(
-        "step", [s, t, h] + p_in, [s_next] + log_out, ["s", "t", "h", *PARAM_NAMES],
-        ["s_next", *LOG_NAMES], {"cse": True, "default_in": [0.0, 0.0, 0.0] + _param_defaults(n)},
+        "step", [s, t, h] + p_in + [F_prev, noise], [s_next] + log_out,
+        ["s", "t", "h", *names, "F_prev", "noise"], ["s_next", *LOG_NAMES],
+        {"cse": True, "default_in": defaults},
     )
-    return ClosedLoop(ode=ode, log=log, step=step, n=n)
+    wall = ca.Function("wall", [s, params["wall"]], [F_e], ["s", "wall"], ["F_e"])
+    return ClosedLoop(ode=ode, log=log, step=step, wall=wall, n=n, uncertain_plant=uncertain_plant)
 
 
 def build_horizon(loop: ClosedLoop, N: int, name: str = "horizon") -> ca.Function:
-    """N steps as one Function: (s0, h, params...) -> s (2n x N+1), and each log (. x N+1).
+    """N steps as one Function: (s0, h, params..., noise (2 x N)) -> s (2n x N+1), and each log
+    (. x N+1). Column k is the state at t = k h and what is logged there; t = N h is the end (its
+    log is taken without noise).
 
-    Column k is the state at t = k h and what is logged there; t = N h is the end. Inside, the step
-    is repacked with a two-input interface, accumulator (s, k) and one parameter vector (h and the
-    gains, wall and reference), so that ``mapaccum``'s tower of nested loops passes few pointers and
-    t = k h is exact at every step.
+    Inside, the step is repacked with a three-input interface, accumulator (s, k, F_prev), one
+    parameter vector (h and the parameters) and the step's noise, so that ``mapaccum``'s tower of
+    nested loops passes few pointers, and t = k h is exact at every step.
     """
     if int(N) != N or N < 1:
         raise ValueError(f"N must be a positive whole number of steps, got {N!r}")
     N = int(N)
     n = loop.n
-    sizes = [loop.step.size1_in(k) for k in PARAM_NAMES]
-    xk = ca.SX.sym("xk", 2 * n + 1)
+    names = loop.param_names
+    sizes = [loop.step.size1_in(k) for k in names]
+    xk = ca.SX.sym("xk", 2 * n + 3)
     p = ca.SX.sym("p", 1 + sum(sizes))
+    nk = ca.SX.sym("nk", 2)
     split = np.cumsum([1] + sizes).tolist()
     h = p[0]
     pv = [p[a:b] for a, b in zip(split[:-1], split[1:])]
-    out = loop.step(xk[: 2 * n], xk[2 * n] * h, h, *pv)
-    packed = ca.Function("tick", [xk, p], [ca.vertcat(out[0], xk[2 * n] + 1), ca.vertcat(*out[1:])],
-                         ["xk", "p"], ["xk_next", "log"], {"cse": True})
+    sk, k, F_prev = xk[: 2 * n], xk[2 * n], xk[2 * n + 1:]
+    out = loop.step(sk, k * h, h, *pv, F_prev, nk)
+    F_now = out[1 + list(loop.step.name_out()[1:]).index("F_e")]
+    packed = ca.Function("tick", [xk, p, nk], [ca.vertcat(out[0], k + 1, F_now), ca.vertcat(*out[1:])],
+                         ["xk", "p", "noise"], ["xk_next", "log"], {"cse": True})
 
     s0 = ca.MX.sym("s0", 2 * n)
     hm = ca.MX.sym("h")
-    p_in = [ca.MX.sym(k, loop.step.size_in(k)) for k in PARAM_NAMES]
-    pm = ca.vertcat(hm, *p_in)
-    X, L = packed.mapaccum("steps", N)(ca.vertcat(s0, 0), pm)
-    final = loop.log(X[: 2 * n, -1], N * hm, *p_in)
+    p_in = [ca.MX.sym(k, loop.step.size_in(k)) for k in names]
+    noise = ca.MX.sym("noise", 2, N)
+    F0 = loop.wall(s0, dict(zip(names, p_in))["wall"])
+    X, L = packed.mapaccum("steps", N)(ca.vertcat(s0, 0, F0), ca.vertcat(hm, *p_in), noise)
+    final = loop.log(X[: 2 * n, -1], N * hm, *p_in, X[2 * n + 1:, -1], ca.DM.zeros(2))
     L = ca.horzcat(L, ca.vertcat(*final))
     rows = np.cumsum([0] + [loop.log.size1_out(i) for i in range(loop.log.n_out())]).tolist()
     logs = [L[a:b, :] for a, b in zip(rows[:-1], rows[1:])]
     s_all = ca.horzcat(s0, X[: 2 * n, :])
     return ca.Function(
-        name, [s0, hm] + p_in, [s_all] + logs, ["s0", "h", *PARAM_NAMES], ["s", *LOG_NAMES],
-        {"default_in": [0.0, 0.0] + _param_defaults(n)},
+        name, [s0, hm] + p_in + [noise], [s_all] + logs, ["s0", "h", *names, "noise"], ["s", *LOG_NAMES],
+        {"default_in": [0.0, 0.0] + _param_defaults(n, loop.uncertain_plant) + [0.0]},
     )
 
 

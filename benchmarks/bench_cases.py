@@ -1,0 +1,46 @@
+"""pytest-benchmark wrappers of hic_sym.bench's cases: each times its case, then checks its result
+against the reference. Under the project's default options (--benchmark-disable) each runs once."""
+
+import importlib.util
+
+import pytest
+
+from hic_sym import bench
+
+# the peers come with the 'dev' and 'bench' extras; without them their cases are left out
+HAVE_PEERS = all(importlib.util.find_spec(m) for m in ("pinocchio", "mujoco"))
+CASES = bench.cases("hic", True, peers=HAVE_PEERS) + [
+    c for c in bench.cases("ic", True, peers=False, python_loops=False) if c.group == "horizon"]
+
+
+@pytest.mark.parametrize("case", CASES, ids=[c.name for c in CASES])
+def test_bench(benchmark, case):
+    benchmark.group = case.group
+    result = benchmark(case.fn)
+    case.check(result)
+
+
+def test_numpy_controller_matches_ours():
+    """The numpy port the peers use is the same law (checked at states of a real run)."""
+    import numpy as np
+
+    import hic_sym
+    from hic_sym.bench import NumpyController
+    from hic_sym.params import ControllerGains
+
+    p = hic_sym.ArmParams.paper()
+    model = hic_sym.ArmModel(p)
+    r = hic_sym.simulate("hic")
+    for jla in (0.0, 1.0):
+        gains = ControllerGains(S=(1.0, 0.0), jla=jla)
+        npc = NumpyController(p, gains)
+        ours = hic_sym.controller("interpreted")
+        for k in range(0, 4001, 400):
+            q, dq = r.q[k], r.dq[k]
+            x_d, F_d, F_e = r.x_d[k], r.F_d[k], r.F_e[k]
+            args = dict(q=q, dq=dq, x_d=x_d, dx_d=[0.1, 0.0], ddx_d=[0.0, 0.2], F_d=F_d, F_e=F_e)
+            tau, _ = npc(q, dq, np.asarray(x_d), np.array([0.1, 0.0]), np.array([0.0, 0.2]), np.asarray(F_d),
+                         np.asarray(F_e), np.array(model.M(q)), np.array(model.bias(q, dq)).ravel())
+            ref = np.array(ours.call({**args, "S": [1, 0], "jla": jla})["tau"]).ravel()
+            # same law, different operation order: rounding only (torques up to ~20 N m)
+            np.testing.assert_allclose(tau, ref, rtol=1e-10, atol=1e-10)

@@ -1,0 +1,469 @@
+"""Benchmarks: generated against interpreted code, and against what a user would write instead.
+
+Every case returns the trajectory (or output) it computed, and is checked against the reference (the
+compiled full-horizon run) before it is timed. ``hic-sym bench`` times all cases side by side in one
+run; the pytest-benchmark files in ``benchmarks/`` reuse the same cases.
+
+Peers (optional extra ``bench``): Pinocchio's ABA in a Python RK4 loop, and MuJoCo with
+``integrator="RK4"``, each with our compiled controller (through ``runtime.CFunction``) or with a
+numpy port of the law, the controller evaluated at every RK4 stage as in our closed loop.
+"""
+
+from __future__ import annotations
+
+import math
+import statistics
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+
+import casadi as ca
+import numpy as np
+
+from . import codegen
+from .api import _compiled, _compiled_c, _interpreted_controller, _interpreted_horizon, simulate
+from .controller import GAIN_NAMES
+from .params import ArmParams, ControllerGains
+from .scenarios import scenario as named_scenario
+from .simulation import build_closed_loop, param_names
+
+__all__ = ["Case", "cases", "measure", "run", "NumpyController", "op_counts"]
+
+
+@dataclass
+class Case:
+    """A timed computation: ``fn()`` returns what it computed; ``check(result)`` asserts it is right
+    and returns its largest deviation from the reference."""
+
+    name: str
+    group: str
+    fn: Callable[[], object]
+    check: Callable[[object], None]
+
+
+# --------------------------------------------------------------------------- the closed-loop inputs
+
+
+def _inputs(name: str, jla: bool):
+    sc = named_scenario(name, jla)
+    n = 3
+    gains = ControllerGains(S=sc.S, jla=1.0 if jla else 0.0, W_v=(20.0,) * n)
+    params = {k: np.atleast_1d(np.asarray(getattr(gains, k), dtype=float)) for k in GAIN_NAMES}
+    params["wall"] = np.array([sc.wall.y_wall, sc.wall.K_e, sc.wall.B_e])
+    params["ref"] = sc.ref.vector()
+    params["F_delay"] = np.zeros(1)
+    s0 = np.concatenate([sc.q0, sc.dq0])
+    N = round(sc.T / sc.h)
+    return sc, gains, params, s0, N
+
+
+def _reference(t, x):
+    """x_d, dx_d, ddx_d, F_d at t (numpy), the same family as trajectories.reference_expr."""
+    c, a, b = x[0:2], x[2:4], x[4:6]
+    cF, aF, bF, w = x[6:8], x[8:10], x[10:12], x[12]
+    cw, sw = math.cos(w * t), math.sin(w * t)
+    return c + a * cw + b * sw, w * (b * cw - a * sw), -(w**2) * (a * cw + b * sw), cF + aF * cw + bF * sw
+
+
+def _wall(x, dx, wall):
+    y_wall, K_e, B_e = wall
+    p = y_wall - x[1]
+    f = max(K_e * p - B_e * dx[1], 0.0) if p > 0 else 0.0
+    return np.array([0.0, -f])
+
+
+# --------------------------------------------------------------------------- a numpy port of the law
+
+
+class NumpyController:
+    """The HIC + DLS + JLA law (without the safety layer) in numpy, as a user would port it: planar
+    kinematics by hand, M and C dq from the peer engine, and the additional task's derivatives in
+    closed form. Checked against ``hic_controller`` in the tests."""
+
+    def __init__(self, params: ArmParams, gains: ControllerGains):
+        self.l = np.asarray(params.lengths)
+        self.mid = 0.5 * (np.asarray(params.q_min) + np.asarray(params.q_max))
+        self.range = np.asarray(params.q_max) - np.asarray(params.q_min)
+        self.n = params.n
+        self.g = gains
+
+    def kinematics(self, q, dq):
+        th, dth = np.cumsum(q), np.cumsum(dq)
+        c, s = np.cos(th), np.sin(th)
+        x = np.array([self.l @ c, self.l @ s])
+        # column i of J is the vector from joint i to the hand, turned by +90 deg
+        rx, ry = np.cumsum((self.l * c)[::-1])[::-1], np.cumsum((self.l * s)[::-1])[::-1]
+        J = np.vstack([-ry, rx])
+        Jdot_dq = -np.array([np.sum(self.l * dth**2 * c), np.sum(self.l * dth**2 * s)])
+        return x, J, Jdot_dq
+
+    def task(self, q, dq):
+        """z = N_e . grad Phi, its gradient J_c and dJ_c/dt dq, in closed form (see controller.py)."""
+        l1, l2, l3 = self.l
+        k = 2.0 / (self.n * self.range**2)
+        g = k * (q - self.mid)
+        phi = np.array([q[2], q[1] + q[2], q[1]])
+        dphi = np.array([dq[2], dq[1] + dq[2], dq[1]])
+        Dphi = np.array([[0, 0, 1.0], [0, 1.0, 1.0], [0, 1.0, 0]])
+        u = np.array([l2 * l3 * (g[0] - g[1]), l1 * l3 * (g[2] - g[1]), l1 * l2 * g[2]])
+        Du = np.array([[l2 * l3 * k[0], -l2 * l3 * k[1], 0], [0, -l1 * l3 * k[1], l1 * l3 * k[2]],
+                       [0, 0, l1 * l2 * k[2]]])
+        du = Du @ dq
+        sp, cp = np.sin(phi), np.cos(phi)
+        z = float(sp @ u)
+        J_c = (cp * u) @ Dphi + sp @ Du
+        Jcdot_dq = float(np.sum(-sp * u * dphi**2 + 2 * cp * dphi * du))
+        return z, J_c, Jcdot_dq
+
+    def __call__(self, q, dq, x_d, dx_d, ddx_d, F_d, F_e, M, h):
+        g = self.g
+        S = np.asarray(g.S)
+        x, J, Jdot_dq = self.kinematics(q, dq)
+        dx = J @ dq
+        ddx = S * ddx_d - (np.asarray(g.B_d) * (dx - S * dx_d) + np.asarray(g.K_d) * S * (x - x_d)
+                           - (1 - S) * F_d + F_e) / np.asarray(g.M_d)
+        z, J_c, Jcdot_dq = self.task(q, dq)
+        ddz = -(g.B_z * (J_c @ dq) + g.K_z * z) / g.M_z
+        W_e, W_c = np.asarray(g.W_e), g.W_c * g.jla
+        A = J.T @ (W_e[:, None] * J) + W_c * np.outer(J_c, J_c) + np.diag(g.W_v)
+        b = J.T @ (W_e * (ddx - Jdot_dq)) + J_c * (W_c * (ddz - Jcdot_dq))
+        ddq = np.linalg.solve(A, b)
+        return M @ ddq + h + J.T @ F_e, J
+
+
+# --------------------------------------------------------------------------- Python loops
+
+
+def _rk4_loop(s0, N, h, deriv):
+    s = np.array(s0, dtype=float)
+    out = np.empty((N + 1, s.size))
+    out[0] = s
+    for k in range(N):
+        t = k * h
+        k1 = deriv(s, t)
+        k2 = deriv(s + 0.5 * h * k1, t + 0.5 * h)
+        k3 = deriv(s + 0.5 * h * k2, t + 0.5 * h)
+        k4 = deriv(s + h * k3, t + h)
+        s = s + (h / 6.0) * (k1 + 2 * k2 + 2 * k3 + k4)
+        out[k + 1] = s
+    return out
+
+
+def loop_one_step(step: ca.Function, s0, N, h, params):
+    """A Python loop over the compiled one-step Function (casadi.external, numpy arguments)."""
+    s = np.array(s0, dtype=float)
+    out = np.empty((N + 1, s.size))
+    out[0] = s
+    p = [params[n] for n in param_names()]
+    zero = np.zeros(2)  # no sensor delay: F_prev is unused; no noise
+    for k in range(N):
+        s = np.asarray(step(s, k * h, h, *p, zero, zero)[0]).ravel()
+        out[k + 1] = s
+    return out
+
+
+def loop_naive(ctrl: ca.Function, fk: ca.Function, J: ca.Function, fd: ca.Function, s0, N, h, params):
+    """The naive way: a Python RK4 loop calling the compiled controller and model once per stage."""
+    gains = {k: params[k] for k in GAIN_NAMES}
+
+    def deriv(s, t):
+        q, dq = s[:3], s[3:]
+        x = np.asarray(fk(q)).ravel()
+        dx = np.asarray(J(q)) @ dq
+        F_e = _wall(x, dx, params["wall"])
+        x_d, dx_d, ddx_d, F_d = _reference(t, params["ref"])
+        tau = ctrl(q=q, dq=dq, x_d=x_d, dx_d=dx_d, ddx_d=ddx_d, F_d=F_d, F_e=F_e, **gains)["tau"]
+        return np.concatenate([dq, np.asarray(fd(q, dq, tau, F_e)).ravel()])
+
+    return _rk4_loop(s0, N, h, deriv)
+
+
+def _tick_controller(params):
+    """Our compiled controller through the ctypes path, parameters preset."""
+    tick = _compiled_c("hic_controller", codegen.BuildConfig()).copy()
+    for k in GAIN_NAMES:
+        tick.inputs[k][:] = params[k]
+    return tick
+
+
+def _pin_model(p: ArmParams):
+    import pinocchio as pin
+
+    model = pin.Model()
+    parent, placement = 0, pin.SE3.Identity()
+    for i in range(p.n):
+        jid = model.addJoint(parent, pin.JointModelRZ(), placement, f"j{i + 1}")
+        I_c = np.diag([p.inertias[i] + 1e-3, p.inertias[i] + 1e-3, p.inertias[i]])
+        model.appendBodyToJoint(jid, pin.Inertia(p.masses[i], np.array([p.com[i], 0, 0]), I_c), pin.SE3.Identity())
+        placement, parent = pin.SE3(np.eye(3), np.array([p.lengths[i], 0, 0])), jid
+    hand = model.addFrame(pin.Frame("hand", parent, 0, placement, pin.FrameType.OP_FRAME))
+    model.gravity.linear = np.array([0, -p.gravity, 0])
+    return model, model.createData(), hand
+
+
+def loop_pinocchio(s0, N, h, params, gains: ControllerGains, numpy_controller: bool):
+    """Pinocchio's ABA in a Python RK4 loop, the controller evaluated at each stage from Python."""
+    import pinocchio as pin
+
+    p = ArmParams.paper()
+    model, data, hand = _pin_model(p)
+    npc = NumpyController(p, gains)
+    tick = None if numpy_controller else _tick_controller(params)
+    W = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
+
+    def deriv(s, t):
+        q, dq = s[:3], s[3:]
+        pin.computeJointJacobians(model, data, q)
+        pin.framesForwardKinematics(model, data, q)
+        x = data.oMf[hand].translation[:2]
+        J = pin.getFrameJacobian(model, data, hand, W)[:2]
+        F_e = _wall(x, J @ dq, params["wall"])
+        x_d, dx_d, ddx_d, F_d = _reference(t, params["ref"])
+        if tick is None:
+            M = pin.crba(model, data, q)
+            M = np.triu(M) + np.triu(M, 1).T
+            hb = pin.rnea(model, data, q, dq, np.zeros(3))
+            tau, _ = npc(q, dq, x_d, dx_d, ddx_d, F_d, F_e, M, hb)
+        else:
+            tau = tick(q=q, dq=dq, x_d=x_d, dx_d=dx_d, ddx_d=ddx_d, F_d=F_d, F_e=F_e)["tau"]
+        return np.concatenate([dq, pin.aba(model, data, q, dq, tau - J.T @ F_e)])
+
+    return _rk4_loop(s0, N, h, deriv)
+
+
+def mjcf(p: ArmParams, h: float) -> str:
+    """The arm as MJCF: hinges about z, explicit inertials, no armature, damping or contacts."""
+    body = ""
+    for i in reversed(range(p.n)):
+        pos = "0 0 0" if i == 0 else f"{p.lengths[i - 1]} 0 0"
+        site = f'<site name="hand" pos="{p.lengths[i]} 0 0"/>' if i == p.n - 1 else ""
+        Ixy = p.inertias[i] + 1e-3
+        body = (f'<body name="l{i + 1}" pos="{pos}"><joint name="j{i + 1}" type="hinge" axis="0 0 1" '
+                f'armature="0" damping="0"/><inertial pos="{p.com[i]} 0 0" mass="{p.masses[i]}" '
+                f'diaginertia="{Ixy} {Ixy} {p.inertias[i]}"/>{site}{body}</body>')
+    motors = "".join(f'<motor joint="j{i + 1}" gear="1"/>' for i in range(p.n))
+    return (f'<mujoco><option timestep="{h}" integrator="RK4" gravity="0 {-p.gravity} 0">'
+            f'<flag contact="disable"/></option><worldbody>{body}</worldbody>'
+            f'<actuator>{motors}</actuator></mujoco>')
+
+
+def loop_mujoco(s0, N, h, params, gains: ControllerGains, numpy_controller: bool):
+    """MuJoCo's RK4, the controller evaluated at every stage from Python (control callback)."""
+    import mujoco
+
+    p = ArmParams.paper()
+    m = mujoco.MjModel.from_xml_string(mjcf(p, h))
+    d = mujoco.MjData(m)
+    d.qpos[:], d.qvel[:] = s0[:3], s0[3:]
+    site = m.site("hand").id
+    npc = NumpyController(p, gains)
+    tick = None if numpy_controller else _tick_controller(params)
+    jacp = np.zeros((3, 3))
+    Mfull = np.zeros((3, 3))
+
+    def control(m, d):
+        q, dq = d.qpos.copy(), d.qvel.copy()
+        mujoco.mj_jacSite(m, d, jacp, None, site)
+        J = jacp[:2]
+        x = d.site_xpos[site][:2]
+        F_e = _wall(x, J @ dq, params["wall"])
+        x_d, dx_d, ddx_d, F_d = _reference(d.time, params["ref"])
+        if tick is None:
+            mujoco.mj_fullM(m, d, Mfull)
+            tau, _ = npc(q, dq, x_d, dx_d, ddx_d, F_d, F_e, Mfull, d.qfrc_bias.copy())
+        else:
+            tau = tick(q=q, dq=dq, x_d=x_d, dx_d=dx_d, ddx_d=ddx_d, F_d=F_d, F_e=F_e)["tau"]
+        d.ctrl[:] = tau - J.T @ F_e
+
+    out = np.empty((N + 1, 6))
+    out[0] = s0
+    mujoco.set_mjcb_control(control)
+    try:
+        for k in range(N):
+            mujoco.mj_step(m, d)
+            out[k + 1, :3], out[k + 1, 3:] = d.qpos, d.qvel
+    finally:
+        mujoco.set_mjcb_control(None)
+    return out
+
+
+# --------------------------------------------------------------------------- cases
+
+
+def op_counts() -> dict[str, int]:
+    """n_instructions after common-subexpression elimination."""
+    loop = build_closed_loop()
+
+    def cse(f):
+        sx = f.sx_in()
+        return ca.Function(f.name(), sx, f.call(sx), {"cse": True}).n_instructions()
+
+    from .controller import build_controller
+    from .simulation import build_horizon
+
+    H = build_horizon(loop, 10)
+    body = next(H.instruction_MX(k).which_function() for k in range(H.n_instructions())
+                if H.instruction_id(k) == ca.OP_CALL)
+    tick = body
+    while tick.name() != "tick":  # mapaccum's tower of loops wraps the packed step
+        tick = next(tick.instruction_MX(k).which_function() for k in range(tick.n_instructions())
+                    if tick.instruction_id(k) == ca.OP_CALL)
+    return {"controller": cse(build_controller()), "one step": cse(loop.step),
+            "full-horizon body (packed step)": cse(tick)}
+
+
+def cases(name: str = "hic", jla: bool = True, peers: bool = True, python_loops: bool = True) -> list[Case]:
+    """The benchmark cases for one scenario; each checks its result against the reference run."""
+    sc, gains, params, s0, N = _inputs(name, jla)
+    ref = simulate(sc)
+    ref_s = np.column_stack([ref.q, ref.dq])
+    h = sc.h
+
+    def same_traj(tol):
+        def check(traj):
+            err = np.abs(np.asarray(traj) - ref_s).max()
+            assert err <= tol, f"trajectory differs from the reference by {err:.3g} (tolerance {tol:g})"
+            return float(err)
+        return check
+
+    state = {"q": ref.q[100], "dq": ref.dq[100], "F_e": ref.F_e[100]}
+    x_d, dx_d, ddx_d, F_d = _reference(100 * h, params["ref"])
+    state.update(x_d=x_d, dx_d=dx_d, ddx_d=ddx_d, F_d=F_d)
+    gains_in = {k: params[k] for k in GAIN_NAMES}
+    tau_ref = np.array(_interpreted_controller(ArmParams.paper()).call({**state, **gains_in})["tau"]).ravel()
+    dm_args = {k: ca.DM(v) for k, v in {**state, **gains_in}.items()}
+
+    def same_tau(out):
+        out = np.asarray(out, dtype=float).ravel()
+        np.testing.assert_allclose(out, tau_ref, rtol=1e-12, atol=1e-12)
+        return float(np.abs(out - tau_ref).max())
+
+    interp_ctrl = _interpreted_controller(ArmParams.paper())
+    ext_ctrl = _compiled("hic_controller", codegen.BuildConfig())
+    tick = _tick_controller(params)
+    for k, v in state.items():
+        tick.inputs[k][:] = v
+    loop = build_closed_loop()
+    step_args = [s0, 0.0, h, *(params[k] for k in param_names()), np.zeros(2), np.zeros(2)]
+    step_ref = np.asarray(loop.step(*step_args)[0]).ravel()
+    ext_step = _compiled("hic_step", codegen.BuildConfig())
+    c_step = _compiled_c("hic_step", codegen.BuildConfig()).copy()
+    c_step(s=s0, t=0.0, h=h, **params)
+
+    def same_step(out):
+        out = np.asarray(out, dtype=float).ravel()
+        np.testing.assert_allclose(out, step_ref, rtol=1e-12, atol=1e-14)
+        return float(np.abs(out - step_ref).max())
+
+    label = sc.label
+    np_args = {**state, **gains_in}
+    out = [
+        Case("controller: interpreted SX, numpy args", "controller",
+             lambda: interp_ctrl.call(np_args)["tau"], same_tau),
+        Case("controller: compiled external, numpy args", "controller",
+             lambda: ext_ctrl.call(np_args)["tau"], same_tau),
+        Case("controller: compiled external, DM args", "controller", lambda: ext_ctrl.call(dm_args)["tau"], same_tau),
+        Case("controller: compiled, ctypes tick (runtime.CFunction)", "controller",
+             lambda: tick(**state)["tau"].copy(), same_tau),
+        Case("one RK4 step: interpreted SX", "step", lambda: loop.step(*step_args)[0], same_step),
+        Case("one RK4 step: compiled external", "step", lambda: ext_step(*step_args)[0], same_step),
+        Case("one RK4 step: compiled, ctypes", "step", lambda: (c_step.eval(), c_step.outputs["s_next"].copy())[1], same_step),
+        Case(f"{label} 4 s: compiled full horizon (simulate)", "horizon",
+             lambda: np.column_stack([(r := simulate(sc)).q, r.dq]), same_traj(0.0)),
+        Case(f"{label} 4 s: interpreted full horizon", "horizon",
+             lambda: np.asarray(_interpreted_horizon(ArmParams.paper(), None, N).call({"s0": s0, "h": h, **params})["s"]).T,
+             same_traj(1e-12)),
+    ]
+    if python_loops:
+        fk, J, fd = (_compiled(f"hic_{k}", codegen.BuildConfig()) for k in ("fk", "J", "fd"))
+        out += [
+            Case(f"{label} 4 s: Python loop over compiled one-step", "horizon",
+                 lambda: loop_one_step(ext_step, s0, N, h, params), same_traj(1e-12)),
+            Case(f"{label} 4 s: naive Python RK4, compiled controller + model per stage", "horizon",
+                 lambda: loop_naive(ext_ctrl, fk, J, fd, s0, N, h, params), same_traj(1e-10)),
+        ]
+    if peers:
+        # different engines and operation orders: rounding, amplified over 4000 steps, stays < 1e-9
+        for engine, fn in (("Pinocchio ABA", loop_pinocchio), ("MuJoCo RK4", loop_mujoco)):
+            for numpy_ctrl in (False, True):
+                what = "numpy controller" if numpy_ctrl else "our compiled controller (ctypes)"
+                out.append(Case(f"{label} 4 s: {engine}, {what}", "peer",
+                                (lambda fn=fn, nc=numpy_ctrl: fn(s0, N, h, params, gains, nc)), same_traj(1e-8)))
+    return out
+
+
+def measure(fn: Callable[[], object], min_time: float = 0.5, min_repeats: int = 5, max_repeats: int = 2000):
+    """Time fn() repeatedly: (median, min, max) in seconds and the number of repeats."""
+    times = []
+    start = time.perf_counter()
+    while len(times) < max_repeats and (len(times) < min_repeats or time.perf_counter() - start < min_time):
+        t0 = time.perf_counter()
+        fn()
+        times.append(time.perf_counter() - t0)
+    return statistics.median(times), min(times), max(times), len(times)
+
+
+def _fmt(seconds: float) -> str:
+    if seconds < 1e-3:
+        return f"{seconds * 1e6:.2f} µs"
+    if seconds < 1:
+        return f"{seconds * 1e3:.3f} ms"
+    return f"{seconds:.3f} s"
+
+
+def run(out_dir: Path | None = None, peers: bool = True, quick: bool = False) -> list[dict]:
+    """Check and time every case, side by side; print one table; write bench.md and bench.png."""
+    import platform
+
+    rows = []
+    all_cases = cases("hic", True, peers=peers) + [c for c in cases("ic", True, peers=False, python_loops=False)
+                                                   if c.group == "horizon"]
+    deviation = {case.name: case.check(case.fn()) for case in all_cases}
+    for case in all_cases:
+        slow = case.group in ("peer",) or "Python" in case.name
+        med, lo, hi, n = measure(case.fn, min_time=0.0 if (slow or quick) else 0.5,
+                                 min_repeats=3 if slow else 20)
+        rows.append({"case": case.name, "group": case.group, "median": med, "min": lo, "max": hi, "n": n,
+                     "deviation": deviation[case.name]})
+    base = next(r["median"] for r in rows if "hic_jla 4 s: compiled full horizon" in r["case"])
+    for r in rows:
+        r["ratio"] = r["median"] / base
+    machine = f"{platform.processor() or platform.machine()}, {platform.system()}, Python {platform.python_version()}"
+    try:
+        cpu = next(line.split(":", 1)[1].strip() for line in open("/proc/cpuinfo") if line.startswith("model name"))
+        import os
+        machine = f"{cpu} ({os.cpu_count()} cores), {platform.system()}, Python {platform.python_version()}"
+    except (OSError, StopIteration):
+        pass
+    ops = op_counts()
+    lines = [f"Machine: {machine}. Median, min and max of n runs, measured side by side in one run; "
+             "ratio = median / median of the compiled full HIC+JLA horizon; deviation = largest difference "
+             "from the reference result (tau in N m, or the state trajectory) checked before timing.", "",
+             "| case | median | min | max | n | ratio | deviation |",
+             "| --- | ---: | ---: | ---: | ---: | ---: | ---: |"]
+    for r in rows:
+        lines.append(f"| {r['case']} | {_fmt(r['median'])} | {_fmt(r['min'])} | {_fmt(r['max'])} | {r['n']} | "
+                     f"{r['ratio']:.3g} | {r['deviation']:.1e} |")
+    lines += ["", "| SX instructions after cse | count |", "| --- | ---: |"]
+    lines += [f"| {k} | {v} |" for k, v in ops.items()]
+    text = "\n".join(lines)
+    print(text)
+    if out_dir is not None:
+        out_dir = Path(out_dir)
+        out_dir.mkdir(parents=True, exist_ok=True)
+        (out_dir / "bench.md").write_text(text + "\n")
+        import matplotlib
+
+        matplotlib.use("Agg")
+        import matplotlib.pyplot as plt
+
+        fig, ax = plt.subplots(figsize=(10, 0.4 * len(rows) + 1.5), constrained_layout=True)
+        ax.barh([r["case"] for r in rows][::-1], [r["median"] for r in rows][::-1], color="tab:blue")
+        ax.set_xscale("log")
+        ax.set_xlabel("median time per call (s, log scale)")
+        ax.set_title(f"hic_sym benchmarks — {machine}", fontsize=9)
+        fig.savefig(out_dir / "bench.png", dpi=110)
+        plt.close(fig)
+    return rows
+
