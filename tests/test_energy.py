@@ -1,11 +1,10 @@
 """With tau = 0 and no wall the arm is conservative: RK4 at h = 1 ms must keep its energy."""
 
-import casadi as ca
 import numpy as np
 import pytest
-from conftest import ARMS
 
-from hic_sym import ArmModel
+from conftest import ARMS
+from hic_sym import ArmModel, paper
 from hic_sym.simulation import build_free_step
 
 
@@ -48,35 +47,12 @@ def test_energy_drift_under_gravity_is_integration_error_only(name):
 
 def test_energy_drift_detects_a_wrong_coriolis_term():
     """The check above can fail: a plant with the paper's printed C (not skew) drifts."""
-    from test_model import printed_C
-
     params = ARMS["paper"]
     model = ArmModel(params)
-    q, dq = ca.SX.sym("q", 3), ca.SX.sym("dq", 3)
-    s2, s3, s23 = ca.sin(q[1]), ca.sin(q[2]), ca.sin(q[1] + q[2])
-    d1, d2, d3 = dq[0], dq[1], dq[2]
-    Cp = ca.SX(3, 3)
-    # same expressions as test_model.printed_C, symbolically
-    Cp[0, 0] = -0.0125 * (10 * d2 * s2 + d3 * s3 + (d2 + d3) * s23)
-    Cp[0, 1] = 0.0125 * (10 * d1 * s2 - d3 * s3 + d1 * s23)
-    Cp[0, 2] = 0.0125 * d2 * s3
-    Cp[1, 0] = -0.0125 * (10 * (d1 + d2) * s2 + d3 * s3 + (d1 + d2 + d3) * s23)
-    Cp[1, 1] = -0.0125 * d3 * s3
-    Cp[1, 2] = 0.0125 * (d1 + d2) * s3
-    Cp[2, 0] = -0.0125 * (d1 + d2 + d3) * (s3 + s23)
-    Cp[2, 1] = -0.0125 * (d1 + d2 + d3) * s3
+    step = paper.printed_free_step()
     rng = np.random.default_rng(1)
     qv, dqv = rng.uniform(-1, 1, 3), rng.uniform(-1, 1, 3)
-    np.testing.assert_allclose(np.array(ca.Function("c", [q, dq], [Cp])(qv, dqv)), printed_C(qv, dqv),
-                               atol=1e-15)
-    s = ca.vertcat(q, dq)
-    ddq = ca.solve(model.M(q), -ca.mtimes(Cp, dq))
-    h = 1e-3
-    f = ca.Function("f", [s], [ca.vertcat(dq, ddq)])
-    k1 = f(s); k2 = f(s + h / 2 * k1); k3 = f(s + h / 2 * k2); k4 = f(s + h * k3)  # noqa: E702
-    step = ca.Function("step", [s], [s + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)])
-    s0 = np.concatenate([qv, dqv])
-    traj = np.array(step.mapaccum("run", 4000)(s0))
+    traj = np.array(step.mapaccum("run", 4000)(np.concatenate([qv, dqv]), 1e-3))
     E0 = float(model.energy(qv, dqv))
     drift = max(abs(float(model.energy(traj[:3, k], traj[3:, k])) - E0) for k in range(0, 4000, 50)) / E0
     print(f"printed C as the plant: relative energy drift over 4 s = {drift:.2e}")

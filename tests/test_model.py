@@ -3,10 +3,10 @@
 import casadi as ca
 import numpy as np
 import pytest
-from conftest import random_states
 from reference_pinocchio import PinArm
 
-from hic_sym import ArmModel, ArmParams
+from conftest import random_states
+from hic_sym import ArmModel, ArmParams, paper
 
 # Both sides are double-precision evaluations of the same rigid-body quantities with O(1) magnitudes
 # and a few hundred operations, so agreement is limited by rounding (~1e-15); 1e-10 leaves margin.
@@ -89,35 +89,29 @@ def test_jacobians_against_finite_differences(arm):
 # --- the paper's printed model (section VI-A) -------------------------------------------------------
 
 def printed_M(q):
-    c2, c3, c23 = np.cos(q[1]), np.cos(q[2]), np.cos(q[1] + q[2])
-    M = np.zeros((3, 3))
-    M[0, 0] = 0.4381 + 0.025 * (10 * c2 + c3 + c23)
-    M[0, 1] = 0.1413 + 0.0125 * (10 * c2 + 2 * c3 + c23)
-    M[0, 2] = 0.0058 + 0.0125 * (c3 + c23)
-    M[1, 1] = 0.1415 + 0.025 * c3
-    M[1, 2] = 0.0058 + 0.0125 * c3
-    M[2, 2] = 0.0058
-    return np.triu(M) + np.triu(M, 1).T
+    return np.array(paper.printed_M(q))
 
 
 def printed_C(q, dq):
-    s2, s3, s23 = np.sin(q[1]), np.sin(q[2]), np.sin(q[1] + q[2])
-    d1, d2, d3 = dq
-    C = np.zeros((3, 3))
-    C[0, 0] = -0.0125 * (10 * d2 * s2 + d3 * s3 + (d2 + d3) * s23)
-    C[0, 1] = 0.0125 * (10 * d1 * s2 - d3 * s3 + d1 * s23)
-    C[0, 2] = 0.0125 * d2 * s3
-    C[1, 0] = -0.0125 * (10 * (d1 + d2) * s2 + d3 * s3 + (d1 + d2 + d3) * s23)
-    C[1, 1] = -0.0125 * d3 * s3
-    C[1, 2] = 0.0125 * (d1 + d2) * s3
-    C[2, 0] = -0.0125 * (d1 + d2 + d3) * (s3 + s23)
-    C[2, 1] = -0.0125 * (d1 + d2 + d3) * s3
-    return C
+    return np.array(paper.printed_C(q, dq))
 
 
 @pytest.fixture(scope="module")
 def paper_model():
     return ArmModel(ArmParams.paper())
+
+
+def test_printed_transcription_spot_values():
+    """The transcription in hic_sym.paper against the printed formulas evaluated by hand at
+    q = (0, 0, 0) and dq = (1, 0, 0): M11 = 0.4381 + 0.025 * 12, C21 = -0.0125 * (0 + 0 + 0) = 0."""
+    M = printed_M([0.0, 0.0, 0.0])
+    assert M[0, 0] == pytest.approx(0.4381 + 0.3, abs=1e-15)
+    assert M[0, 1] == pytest.approx(0.1413 + 0.0125 * 13, abs=1e-15)
+    assert M[1, 1] == pytest.approx(0.1415 + 0.025, abs=1e-15)
+    C = printed_C([0.0, np.pi / 2, 0.0], [1.0, 0.0, 0.0])  # s2 = 1, s3 = 0, s23 = 1
+    assert C[0, 1] == pytest.approx(0.0125 * (10 + 1), abs=1e-15)
+    assert C[1, 0] == pytest.approx(-0.0125 * (10 + 1), abs=1e-15)
+    assert C[2, 0] == pytest.approx(-0.0125 * 1, abs=1e-15)
 
 
 def test_printed_M_matches_to_its_rounding_except_M22(paper_model):

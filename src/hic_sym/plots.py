@@ -7,7 +7,8 @@ import numpy as np
 
 from .api import SimResult
 
-__all__ = ["arm_points", "plot_tracking_error", "plot_joints", "plot_paths", "plot_force", "figure"]
+__all__ = ["arm_points", "plot_tracking_error", "plot_joints", "plot_paths", "plot_force", "plot_force_error",
+           "figure"]
 
 _DEG = 180.0 / np.pi
 
@@ -70,9 +71,18 @@ def plot_force(ax, r: SimResult) -> None:
     ax.grid(True, alpha=0.3)
 
 
+def plot_force_error(ax, r: SimResult) -> None:
+    ax.plot(r.t, r.F_e[:, 1] - r.F_d[:, 1], color="tab:red", label="F_e,y - F_d,y")
+    ax.axhline(0.0, color="k", lw=0.8)
+    ax.set_xlabel("t (s)")
+    ax.set_ylabel("force error (N)")
+    ax.legend()
+    ax.grid(True, alpha=0.3)
+
+
 def figure(r: SimResult, title: str | None = None):
     """The paper's four panels (a) error, (b) joints, (c) forward and (d) backward path; for a case
-    with a wall, a fifth panel with the force."""
+    with a wall, the contact force against F_d and the force error as well."""
     has_wall = r.scenario.wall.K_e > 0
     ncols = 3 if has_wall else 2
     fig, axes = plt.subplots(2, ncols, figsize=(5 * ncols, 8.5), constrained_layout=True)
@@ -84,7 +94,7 @@ def figure(r: SimResult, title: str | None = None):
         plot_joints(axes[2], r)
         plot_paths(axes[3], r, 0.0, half, "(c) forward path")
         plot_paths(axes[4], r, half, r.t[-1], "(d) backward path")
-        axes[5].axis("off")
+        plot_force_error(axes[5], r)
     else:
         plot_tracking_error(axes[0], r)
         plot_joints(axes[1], r)
