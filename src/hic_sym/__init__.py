@@ -6,7 +6,7 @@ Convention: F_e is the force the hand exerts on the environment; the plant is
 M(q) ddq + C(q, dq) dq + G(q) = tau - J(q)^T F_e.
 """
 
-from .api import SimResult, SimulationError, StepSizeWarning, controller, horizon_function, simulate
+from .api import SimResult, SimulationError, StepSizeWarning, controller, horizon_function, simulate, simulate_batch
 from .codegen import BuildError, FallbackWarning, HicSymWarning, StaleBuildWarning
 from .model import ArmModel
 from .params import ArmParams, ControllerGains, WallParams
@@ -17,6 +17,6 @@ __version__ = "0.1.0"
 
 __all__ = [
     "ArmParams", "ArmModel", "ControllerGains", "WallParams", "Reference", "Scenario", "scenario",
-    "PAPER_SCENARIOS", "controller", "simulate", "horizon_function", "SimResult", "SimulationError",
+    "PAPER_SCENARIOS", "controller", "simulate", "simulate_batch", "horizon_function", "SimResult", "SimulationError",
     "StepSizeWarning", "BuildError", "HicSymWarning", "StaleBuildWarning", "FallbackWarning", "__version__",
 ]

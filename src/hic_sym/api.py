@@ -28,7 +28,7 @@ from .scenarios import scenario as named_scenario
 from .simulation import LOG_NAMES, build_closed_loop, build_horizon
 from .trajectories import Reference
 
-__all__ = ["controller", "simulate", "SimResult", "SimulationError", "StepSizeWarning", "horizon_function",
+__all__ = ["controller", "simulate", "simulate_batch", "SimResult", "SimulationError", "StepSizeWarning", "horizon_function",
            "contact_step_ratio"]
 
 BACKENDS = ("compiled", "interpreted")
@@ -139,7 +139,8 @@ class SimResult:
         t (s); q (rad); dq (rad/s); x, x_d: hand and desired hand (m); F_e: force the hand exerts on
         the wall (N); F_d: desired force (N); tau: joint torques (N m); Phi: JLA cost (-);
         z: additional-task value; fault: the controller's fault bits (see ``controller.FAULT_BITS``);
-        E: the plant's energy T + V (J); scenario: what was run; backend: which code ran it.
+        E: the plant's energy T + V (J); scenario: what was run; backend: which code ran it;
+        diverged: why the run diverged, for a batch run kept with on_divergence="keep" (else None).
     """
 
     t: np.ndarray
@@ -157,6 +158,7 @@ class SimResult:
     scenario: Scenario
     backend: str
     params: ArmParams
+    diverged: str | None = None
 
     @property
     def columns(self) -> list[str]:
@@ -180,10 +182,10 @@ class SimResult:
         return self.x - self.x_d
 
 
-def _run_horizon(N: int, backend: str, ctrl: ArmParams, plant: ArmParams | None, args: dict):
+def _run_horizon(p: _Prepared, backend: str):
     """Evaluate the full horizon; returns each output as a (N+1, dim) array, and the backend used.
     The compiled path calls the library directly (``runtime.CFunction``), with no per-step Python."""
-    config = codegen.BuildConfig(ctrl=ctrl, plant=plant, N=N)
+    config, args = p.config, p.args
     if backend == "compiled":
         try:
             fn = _compiled_c("hic_horizon", config)
@@ -192,7 +194,7 @@ def _run_horizon(N: int, backend: str, ctrl: ArmParams, plant: ArmParams | None,
                           codegen.FallbackWarning, stacklevel=3)
         else:
             return fn(copy=True, **args), "compiled"
-    fn = _interpreted_horizon(config.ctrl, config.plant, config.N)
+    fn = _interpreted_horizon(config.ctrl, config.plant, config.N, config.uncertain_plant)
     out = fn.call({**args, "noise": args["noise"].T})
     return {k: np.asarray(v).T for k, v in out.items()}, "interpreted"
 
@@ -240,24 +242,26 @@ def _steps(h: float, T: float) -> int:
     return N
 
 
-def simulate(scenario="hic", jla: bool = True, backend: str = "compiled", **overrides) -> SimResult:
-    """Run a closed-loop scenario over its whole horizon in one Function call.
+@dataclass(frozen=True)
+class _Prepared:
+    """A validated run: what the horizon Function is called with, and how to read its result."""
 
-    Args:
-        scenario: "ic", "hic" or a ``Scenario``.
-        jla: additional (JLA) task on or off (ignored if ``scenario`` is a ``Scenario``).
-        backend: "compiled" or "interpreted".
-        overrides: any of q0, dq0 (rad, rad/s), h, T (s), ctrl and plant (``ArmParams``), ref
-            (``Reference``), wall (``WallParams``), a field of ``ControllerGains`` (S, M_d, B_d, K_d, W_e,
-            W_c, W_v, M_z, B_z, K_z, tau_max, F_max, D_safe, w_0, lambda_max) or of ``WallParams``
-            (y_wall, K_e, B_e); E_max (J) and p_max (m), the divergence bounds on the energy growth
-            and on the penetration (defaults 100 J and 0.05 m); the force sensor's F_delay (0 or 1
-            step) and F_noise, an array (T/h, 2) added to the reading at each step (N).
+    sc: Scenario
+    ctrl: ArmParams
+    plant: ArmParams | None
+    uncertain_plant: bool
+    N: int
+    args: dict
+    E_max: float
+    p_max: float
 
-    Raises ValueError for bad arguments, SimulationError if the run diverges (naming the step and
-    the time), and warns (StepSizeWarning) before running if h is too large for the wall.
-    """
-    _check_backend(backend)
+    @property
+    def config(self) -> codegen.BuildConfig:
+        plant = None if self.uncertain_plant else self.plant
+        return codegen.BuildConfig(ctrl=self.ctrl, plant=plant, N=self.N, uncertain_plant=self.uncertain_plant)
+
+
+def _prepare(scenario, jla: bool, overrides: dict, uncertain_plant: bool = False) -> _Prepared:
     for key in overrides:
         if key not in _OVERRIDES:
             raise ValueError(f"unknown override {key!r}; expected one of {_OVERRIDES}")
@@ -268,6 +272,9 @@ def simulate(scenario="hic", jla: bool = True, backend: str = "compiled", **over
         v = overrides.get(name)
         if v is not None and not isinstance(v, ArmParams):
             raise ValueError(f"{name} must be an ArmParams, got {type(v).__name__}")
+    if uncertain_plant and plant is not None and plant.lengths != ctrl.lengths:
+        raise ValueError(f"plant.lengths = {plant.lengths} must equal the controller's {ctrl.lengths} "
+                         "when only the plant's inertia is an input (uncertain_plant)")
     n = ctrl.n
     q0 = as_vector("q0", overrides.get("q0", sc.q0), n)
     dq0 = as_vector("dq0", overrides.get("dq0", sc.dq0 if len(sc.dq0) == n else (0.0,) * n), n)
@@ -303,7 +310,7 @@ def simulate(scenario="hic", jla: bool = True, backend: str = "compiled", **over
             f"h = {h:g} s is too large for the wall (K_e = {wall.K_e:g} N/m, B_e = {wall.B_e:g} N s/m): "
             f"h w = {ratio:.2f} for its stiffest mode, above {STEP_LIMIT:.2f} (ten steps a period); RK4 "
             f"is unstable beyond 2.83. Use h <= {h * STEP_LIMIT / ratio:.2g} s.",
-            StepSizeWarning, stacklevel=2,
+            StepSizeWarning, stacklevel=3,
         )
 
     F_delay = overrides.get("F_delay", 0)
@@ -317,19 +324,102 @@ def simulate(scenario="hic", jla: bool = True, backend: str = "compiled", **over
             raise ValueError(f"F_noise must have shape (T/h, 2) = ({N}, 2), got "
                              f"{np.shape(overrides['F_noise'])}") from None
         check_finite("F_noise", noise)
-    args = {"s0": np.concatenate([q0, dq0]), "h": h, "wall": [wall.y_wall, wall.K_e, wall.B_e],
-            "ref": ref.vector(), "F_delay": float(F_delay), "noise": noise}
+    args = {"s0": np.concatenate([q0, dq0]), "h": np.array([h]), "wall": np.array([wall.y_wall, wall.K_e, wall.B_e]),
+            "ref": ref.vector(), "F_delay": np.array([float(F_delay)]), "noise": noise}
     for name in GAIN_NAMES:
-        v = getattr(gains, name)
-        args[name] = np.atleast_1d(np.asarray(v, dtype=float))
-    out, used = _run_horizon(N, backend, ctrl, plant, args)
+        args[name] = np.atleast_1d(np.asarray(getattr(gains, name), dtype=float))
+    if uncertain_plant:
+        pl = plant or ctrl
+        args["inertial"] = np.concatenate([pl.masses, pl.com, pl.inertias])
+    return _Prepared(sc, ctrl, plant, uncertain_plant, N, args, E_max, p_max)
+
+
+def _finish(p: _Prepared, out: dict, used: str, raise_on_divergence: bool = True) -> SimResult:
+    n = p.ctrl.n
     s = out["s"]
-    t = h * np.arange(N + 1)
+    t = p.args["h"][0] * np.arange(p.N + 1)
     logs = {name: out[name] for name in LOG_NAMES}
-    _check_divergence(t, s, logs, wall, E_max, p_max)
+    diverged = None
+    try:
+        _check_divergence(t, s, logs, p.sc.wall, p.E_max, p.p_max)
+    except SimulationError as exc:
+        if raise_on_divergence:
+            raise
+        diverged = str(exc)
     return SimResult(
         t=t, q=s[:, :n], dq=s[:, n:], x=logs["x"], x_d=logs["x_d"], F_e=logs["F_e"], F_d=logs["F_d"],
         tau=logs["tau"], Phi=logs["Phi"].ravel(), z=logs["z"].ravel(), fault=logs["fault"].ravel().astype(int),
-        E=logs["E"].ravel(), scenario=sc, backend=used,
-        params=ctrl,
+        E=logs["E"].ravel(), scenario=p.sc, backend=used, params=p.ctrl, diverged=diverged,
     )
+
+
+def simulate(scenario="hic", jla: bool = True, backend: str = "compiled", **overrides) -> SimResult:
+    """Run a closed-loop scenario over its whole horizon in one Function call.
+
+    Args:
+        scenario: "ic", "hic" or a ``Scenario``.
+        jla: additional (JLA) task on or off (ignored if ``scenario`` is a ``Scenario``).
+        backend: "compiled" or "interpreted".
+        overrides: any of q0, dq0 (rad, rad/s), h, T (s), ctrl and plant (``ArmParams``), ref
+            (``Reference``), wall (``WallParams``), a field of ``ControllerGains`` (S, M_d, B_d, K_d, W_e,
+            W_c, W_v, M_z, B_z, K_z, tau_max, F_max, D_safe, w_0, lambda_max) or of ``WallParams``
+            (y_wall, K_e, B_e); E_max (J) and p_max (m), the divergence bounds on the energy growth
+            and on the penetration (defaults 100 J and 0.05 m); the force sensor's F_delay (0 or 1
+            step) and F_noise, an array (T/h, 2) added to the reading at each step (N).
+
+    Raises ValueError for bad arguments, SimulationError if the run diverges (naming the step and
+    the time), and warns (StepSizeWarning) before running if h is too large for the wall.
+    """
+    _check_backend(backend)
+    p = _prepare(scenario, jla, overrides)
+    out, used = _run_horizon(p, backend)
+    return _finish(p, out, used)
+
+
+def simulate_batch(scenario="hic", batch=(), jla: bool = True, backend: str = "compiled",
+                   uncertain_plant: bool = False, on_divergence: str = "raise", chunk: int = 50,
+                   progress: bool = False, **common) -> list[SimResult]:
+    """Run many variants of one scenario through the full-horizon Function mapped over them
+    (``Function.map``, two threads when compiled), ``chunk`` at a time.
+
+    Args:
+        batch: one dict of overrides per run (as ``simulate``'s), on top of ``common``. All runs share
+            the horizon length T/h, the controller's model and, unless ``uncertain_plant``, the plant.
+        uncertain_plant: the plant's masses, centres of mass and inertias are an input, so each run
+            may give its own ``plant`` (with the controller's lengths).
+        on_divergence: "raise", or "keep": return the run with ``diverged`` set to the reason.
+        progress: show a tqdm progress bar over the chunks.
+    """
+    _check_backend(backend)
+    if on_divergence not in ("raise", "keep"):
+        raise ValueError(f"on_divergence must be 'raise' or 'keep', got {on_divergence!r}")
+    if int(chunk) != chunk or chunk < 1:
+        raise ValueError(f"chunk must be a positive whole number, got {chunk!r}")
+    preps = [_prepare(scenario, jla, {**common, **b}, uncertain_plant) for b in batch]
+    if not preps:
+        raise ValueError("batch must hold at least one run")
+    config = preps[0].config
+    for i, p in enumerate(preps):
+        if p.config != config:
+            raise ValueError(f"batch[{i}] needs other generated code ({p.config}) than batch[0] ({config}): "
+                             "runs must share T/h, the controller's model and the plant")
+    fn = horizon_function(config.N, backend, config.ctrl, config.plant, config.uncertain_plant)
+    used = "compiled" if fn.class_name() == "External" else "interpreted"
+    starts = range(0, len(preps), chunk)
+    if progress:
+        from tqdm.auto import tqdm
+
+        starts = tqdm(starts, desc=f"{len(preps)} runs", unit="chunk")
+    results = []
+    for a in starts:
+        part = preps[a:a + chunk]
+        mapped = fn.map(len(part), "thread" if used == "compiled" else "serial", 2)
+        args = {k: np.hstack([np.reshape(p.args[k], (-1, 1)) if k != "noise" else p.args[k].T for p in part])
+                for k in part[0].args}
+        out = {k: np.asarray(v).T.reshape(len(part), -1, v.size1()) for k, v in mapped.call(args).items()}
+        for j, p in enumerate(part):
+            cols = {k: v[j] for k, v in out.items()}
+            results.append(_finish(p, cols, used, raise_on_divergence=on_divergence == "raise"))
+    return results
+
+
