@@ -1351,4 +1351,4 @@ CASADI_SYMBOL_EXPORT int hic_energy_work_bytes(casadi_int *sz_arg, casadi_int* s
 
 /* hic_sym: SHA-256 of the inputs these sources were generated from */
 CASADI_SYMBOL_EXPORT const char* hic_model_source_hash(void);
-const char* hic_model_source_hash(void) { return "b0b1e3080f3e31290806db1571bfe21c2649ca2bb1ed50ecd810fb7a8f84be90"; }
+const char* hic_model_source_hash(void) { return "8bc5cf7bfc8a34769400411492fda067581e8b5617e458ef2847fe3520266ad9"; }

@@ -55,3 +55,54 @@ def test_other_horizon_compiles_on_demand():
     assert r.backend == "compiled" and r.t.shape == (501,)
     ref = hic_sym.simulate("ic", T=0.5, backend="interpreted")
     np.testing.assert_allclose(r.q, ref.q, rtol=1e-12, atol=1e-12)  # same arithmetic, see test_codegen
+
+
+def test_batch_equals_single_runs():
+    """simulate_batch maps the same compiled horizon: each run equals its own simulate() bitwise."""
+    batch = [{"W_v": (w,) * 3} for w in (20.0, 1.0, 0.01)] + [{"K_e": 3e3}, {"q0": (1.0, -1.0, -1.1)}]
+    runs = hic_sym.simulate_batch("hic", batch, chunk=2)
+    for b, r in zip(batch, runs):
+        single = hic_sym.simulate("hic", **b)
+        np.testing.assert_array_equal(r.q, single.q)
+        np.testing.assert_array_equal(r.F_e, single.F_e)
+        assert r.diverged is None
+
+
+def test_batch_rejects_mixed_horizons_and_keeps_divergence():
+    with pytest.raises(ValueError, match="batch\\[1\\]"):
+        hic_sym.simulate_batch("ic", [{"T": 4.0}, {"T": 2.0}])
+    with pytest.raises(ValueError, match="on_divergence"):
+        hic_sym.simulate_batch("ic", [{}], on_divergence="ignore")
+    runs = hic_sym.simulate_batch("hic", [{}, {"p_max": 1e-3}], on_divergence="keep")
+    assert runs[0].diverged is None and "p_max" in runs[1].diverged
+    with pytest.raises(hic_sym.SimulationError):
+        hic_sym.simulate_batch("hic", [{"p_max": 1e-3}])
+
+
+def test_uncertain_plant_batch_matches_specialised_plant():
+    import dataclasses
+    p = hic_sym.ArmParams.paper()
+    heavy = dataclasses.replace(p, masses=tuple(1.2 * m for m in p.masses), inertias=tuple(0.9 * i for i in p.inertias))
+    a, b = hic_sym.simulate_batch("hic", [{"plant": heavy}, {"plant": p}], uncertain_plant=True, T=1.0)
+    # the plant's inertia as an input or as constants: the same arithmetic up to constant folding
+    np.testing.assert_allclose(a.q, hic_sym.simulate("hic", plant=heavy, T=1.0).q, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(b.q, hic_sym.simulate("hic", T=1.0).q, rtol=0, atol=1e-12)
+    assert np.abs(a.q - b.q).max() > 1e-4  # and the plant change is visible
+
+
+def test_zoh_sampling_converges_to_stage_sampling():
+    """Holding the torque over a step is first-order in h: halving h halves the gap to the
+    controller-at-every-stage run."""
+    gaps = []
+    for h in (2e-3, 1e-3, 5e-4):
+        a = hic_sym.simulate("ic", h=h, T=1.0, backend="interpreted")
+        b = hic_sym.simulate("ic", h=h, T=1.0, sampling="zoh", backend="interpreted")
+        gaps.append(np.abs(a.q[-1] - b.q[-1]).max())
+    print("ZOH gap at t = 1 s:", gaps)
+    # first order: ratios near 2 (1.8..2.2 allows the O(h^2) remainder)
+    assert all(1.8 < gaps[i] / gaps[i + 1] < 2.2 for i in range(2))
+    c = hic_sym.simulate("ic", T=1.0, sampling="zoh")
+    np.testing.assert_allclose(c.q, hic_sym.simulate("ic", T=1.0, sampling="zoh", backend="interpreted").q,
+                               rtol=1e-12, atol=1e-12)  # compiled = interpreted, as everywhere
+    with pytest.raises(ValueError, match="sampling"):
+        hic_sym.simulate("ic", sampling="foh")

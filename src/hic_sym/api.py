@@ -25,7 +25,7 @@ from .params import ArmParams, ControllerGains, WallParams, as_vector, check_fin
 from .runtime import CFunction
 from .scenarios import Scenario
 from .scenarios import scenario as named_scenario
-from .simulation import LOG_NAMES, build_closed_loop, build_horizon
+from .simulation import LOG_NAMES, SAMPLING, build_closed_loop, build_horizon
 from .trajectories import Reference
 
 __all__ = ["controller", "simulate", "simulate_batch", "SimResult", "SimulationError", "StepSizeWarning", "horizon_function",
@@ -34,7 +34,7 @@ __all__ = ["controller", "simulate", "simulate_batch", "SimResult", "SimulationE
 BACKENDS = ("compiled", "interpreted")
 _GAIN_FIELDS = tuple(f.name for f in dataclasses.fields(ControllerGains))
 _WALL_FIELDS = ("y_wall", "K_e", "B_e")
-_OVERRIDES = ("q0", "dq0", "h", "T", "ctrl", "plant", "ref", "wall", "E_max", "p_max", "F_delay", "F_noise",
+_OVERRIDES = ("q0", "dq0", "h", "T", "ctrl", "plant", "ref", "wall", "E_max", "p_max", "F_delay", "F_noise", "sampling",
               *_GAIN_FIELDS, *_WALL_FIELDS)
 # RK4 resolves an oscillation of angular frequency w well while h w <= 2 pi / 10 (ten steps a period);
 # it goes unstable at h w = 2.83.
@@ -54,17 +54,21 @@ def _model(params: ArmParams) -> ArmModel:
     return ArmModel(params)
 
 
+@functools.cache
+def _effective_mass_y(plant: ArmParams, q0: tuple) -> float:
+    """The plant's effective mass at the hand along y at q0 (kg): 1 / (J M^-1 J^T)_yy."""
+    model = _model(plant)
+    J = np.array(model.J(q0))
+    return 1.0 / (J @ np.linalg.solve(np.array(model.M(q0)), J.T))[1, 1]
+
+
 def contact_step_ratio(h: float, wall: WallParams, plant: ArmParams, q0, M_d: float) -> float:
     """h w for the stiffest contact mode, w = sqrt(K_e / m) + B_e / m, with m the smaller of the
     plant's effective mass along the wall's normal at q0 and the target inertia M_d (the controller
     makes the hand behave like M_d; a mismatch or a saturation exposes the plant's own mass)."""
     if wall.K_e == 0.0 and wall.B_e == 0.0:
         return 0.0
-    model = _model(plant)
-    J = np.array(model.J(q0))
-    Minv_JT = np.linalg.solve(np.array(model.M(q0)), J.T)
-    m_eff = 1.0 / (J @ Minv_JT)[1, 1]
-    m = min(m_eff, M_d)
+    m = min(_effective_mass_y(plant, tuple(float(v) for v in q0)), M_d)
     return h * (math.sqrt(wall.K_e / m) + wall.B_e / m)
 
 
@@ -100,8 +104,9 @@ def _interpreted_controller(params: ArmParams) -> ca.Function:
 
 
 @functools.cache
-def _interpreted_horizon(ctrl: ArmParams, plant: ArmParams | None, N: int, uncertain_plant: bool = False) -> ca.Function:
-    return build_horizon(build_closed_loop(ctrl, plant, uncertain_plant), N, name="hic_horizon")
+def _interpreted_horizon(ctrl: ArmParams, plant: ArmParams | None, N: int, uncertain_plant: bool = False,
+                         sampling: str = "stage") -> ca.Function:
+    return build_horizon(build_closed_loop(ctrl, plant, uncertain_plant, sampling), N, name="hic_horizon")
 
 
 def controller(backend: str = "compiled", params: ArmParams | None = None) -> ca.Function:
@@ -117,18 +122,21 @@ def controller(backend: str = "compiled", params: ArmParams | None = None) -> ca
 
 
 def horizon_function(N: int, backend: str = "compiled", ctrl: ArmParams | None = None,
-                     plant: ArmParams | None = None, uncertain_plant: bool = False) -> ca.Function:
+                     plant: ArmParams | None = None, uncertain_plant: bool = False,
+                     sampling: str = "stage") -> ca.Function:
     """The full-horizon Function for N steps: (s0, h, gains..., wall, ref, F_delay[, inertial], noise)
     -> s, logs (see ``simulation.build_horizon``). With ``uncertain_plant`` the plant's masses, centres
     of mass and inertias are the input ``inertial``; ``Function.map`` batches it (e.g. a Monte Carlo)."""
     _check_backend(backend)
     ctrl = ArmParams.paper() if ctrl is None else ctrl
-    config = codegen.BuildConfig(ctrl=ctrl, plant=plant, N=N, uncertain_plant=uncertain_plant)
+    if sampling not in SAMPLING:
+        raise ValueError(f"sampling must be one of {SAMPLING}, got {sampling!r}")
+    config = codegen.BuildConfig(ctrl=ctrl, plant=plant, N=N, uncertain_plant=uncertain_plant, sampling=sampling)
     if backend == "compiled":
         fn = _compiled_or_none("hic_horizon", config)
         if fn is not None:
             return fn
-    return _interpreted_horizon(config.ctrl, config.plant, config.N, config.uncertain_plant)
+    return _interpreted_horizon(config.ctrl, config.plant, config.N, config.uncertain_plant, config.sampling)
 
 
 @dataclass(frozen=True)
@@ -194,7 +202,7 @@ def _run_horizon(p: _Prepared, backend: str):
                           codegen.FallbackWarning, stacklevel=3)
         else:
             return fn(copy=True, **args), "compiled"
-    fn = _interpreted_horizon(config.ctrl, config.plant, config.N, config.uncertain_plant)
+    fn = _interpreted_horizon(config.ctrl, config.plant, config.N, config.uncertain_plant, config.sampling)
     out = fn.call({**args, "noise": args["noise"].T})
     return {k: np.asarray(v).T for k, v in out.items()}, "interpreted"
 
@@ -254,11 +262,13 @@ class _Prepared:
     args: dict
     E_max: float
     p_max: float
+    sampling: str
 
     @property
     def config(self) -> codegen.BuildConfig:
         plant = None if self.uncertain_plant else self.plant
-        return codegen.BuildConfig(ctrl=self.ctrl, plant=plant, N=self.N, uncertain_plant=self.uncertain_plant)
+        return codegen.BuildConfig(ctrl=self.ctrl, plant=plant, N=self.N, uncertain_plant=self.uncertain_plant,
+                                   sampling=self.sampling)
 
 
 def _prepare(scenario, jla: bool, overrides: dict, uncertain_plant: bool = False) -> _Prepared:
@@ -331,7 +341,10 @@ def _prepare(scenario, jla: bool, overrides: dict, uncertain_plant: bool = False
     if uncertain_plant:
         pl = plant or ctrl
         args["inertial"] = np.concatenate([pl.masses, pl.com, pl.inertias])
-    return _Prepared(sc, ctrl, plant, uncertain_plant, N, args, E_max, p_max)
+    sampling = overrides.get("sampling", "stage")
+    if sampling not in SAMPLING:
+        raise ValueError(f"sampling must be one of {SAMPLING}, got {sampling!r}")
+    return _Prepared(sc, ctrl, plant, uncertain_plant, N, args, E_max, p_max, sampling)
 
 
 def _finish(p: _Prepared, out: dict, used: str, raise_on_divergence: bool = True) -> SimResult:
@@ -365,7 +378,9 @@ def simulate(scenario="hic", jla: bool = True, backend: str = "compiled", **over
             W_c, W_v, M_z, B_z, K_z, tau_max, F_max, D_safe, w_0, lambda_max) or of ``WallParams``
             (y_wall, K_e, B_e); E_max (J) and p_max (m), the divergence bounds on the energy growth
             and on the penetration (defaults 100 J and 0.05 m); the force sensor's F_delay (0 or 1
-            step) and F_noise, an array (T/h, 2) added to the reading at each step (N).
+            step) and F_noise, an array (T/h, 2) added to the reading at each step (N); sampling,
+            "stage" (the controller at every RK4 stage, the default) or "zoh" (once per step, its
+            torque held: a controller ticking at 1/h).
 
     Raises ValueError for bad arguments, SimulationError if the run diverges (naming the step and
     the time), and warns (StepSizeWarning) before running if h is too large for the wall.
@@ -403,7 +418,7 @@ def simulate_batch(scenario="hic", batch=(), jla: bool = True, backend: str = "c
         if p.config != config:
             raise ValueError(f"batch[{i}] needs other generated code ({p.config}) than batch[0] ({config}): "
                              "runs must share T/h, the controller's model and the plant")
-    fn = horizon_function(config.N, backend, config.ctrl, config.plant, config.uncertain_plant)
+    fn = horizon_function(config.N, backend, config.ctrl, config.plant, config.uncertain_plant, config.sampling)
     used = "compiled" if fn.class_name() == "External" else "interpreted"
     starts = range(0, len(preps), chunk)
     if progress:

@@ -310,7 +310,8 @@ def op_counts() -> dict[str, int]:
         tick = next(tick.instruction_MX(k).which_function() for k in range(tick.n_instructions())
                     if tick.instruction_id(k) == ca.OP_CALL)
     return {"controller": cse(build_controller()), "one step": cse(loop.step),
-            "full-horizon body (packed step)": cse(tick)}
+            "full-horizon body (packed step)": cse(tick),
+            "one step, sampling='zoh'": cse(build_closed_loop(sampling="zoh").step)}
 
 
 def cases(name: str = "hic", jla: bool = True, peers: bool = True, python_loops: bool = True) -> list[Case]:
@@ -324,6 +325,16 @@ def cases(name: str = "hic", jla: bool = True, peers: bool = True, python_loops:
         def check(traj):
             err = np.abs(np.asarray(traj) - ref_s).max()
             assert err <= tol, f"trajectory differs from the reference by {err:.3g} (tolerance {tol:g})"
+            return float(err)
+        return check
+
+    zoh = simulate(sc, sampling="zoh", backend="interpreted")
+    zoh_s = np.column_stack([zoh.q, zoh.dq])
+
+    def same_zoh(tol):
+        def check(traj):
+            err = np.abs(np.asarray(traj) - zoh_s).max()
+            assert err <= tol, f"ZOH trajectory differs from the interpreted ZOH run by {err:.3g}"
             return float(err)
         return check
 
@@ -371,6 +382,8 @@ def cases(name: str = "hic", jla: bool = True, peers: bool = True, python_loops:
         Case("one RK4 step: compiled, ctypes", "step", lambda: (c_step.eval(), c_step.outputs["s_next"].copy())[1], same_step),
         Case(f"{label} 4 s: compiled full horizon (simulate)", "horizon",
              lambda: np.column_stack([(r := simulate(sc)).q, r.dq]), same_traj(0.0)),
+        Case(f"{label} 4 s: compiled full horizon, controller held over each step (sampling='zoh')", "horizon",
+             lambda: np.column_stack([(r := simulate(sc, sampling="zoh")).q, r.dq]), same_zoh(1e-12)),
         Case(f"{label} 4 s: interpreted full horizon", "horizon",
              lambda: np.asarray(_interpreted_horizon(ArmParams.paper(), None, N).call({"s0": s0, "h": h, **params})["s"]).T,
              same_traj(1e-12)),

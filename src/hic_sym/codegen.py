@@ -76,12 +76,14 @@ class BuildConfig:
         plant: the simulated plant's arm (None: the controller's).
         N: number of steps of the full-horizon Function (T = N h; h is a run-time input).
         uncertain_plant: the plant's masses, centres of mass and inertias are an input.
+        sampling: "stage" (the controller at every RK4 stage) or "zoh" (once per step, held).
     """
 
     ctrl: ArmParams = field(default_factory=ArmParams.paper)
     plant: ArmParams | None = None
     N: int = 4000
     uncertain_plant: bool = False
+    sampling: str = "stage"
 
     def __post_init__(self) -> None:
         if not isinstance(self.N, int) or self.N < 1:
@@ -99,6 +101,7 @@ class BuildConfig:
             "plant": None if self.plant is None else self.plant.as_dict(),
             "N": self.N,
             "uncertain_plant": self.uncertain_plant,
+            "sampling": self.sampling,
             "gains_default": ControllerGains.paper(self.ctrl.n).__dict__,
         }
 
@@ -151,7 +154,7 @@ def _renamed(fn: ca.Function, name: str) -> ca.Function:
 def unit_functions(config: BuildConfig) -> dict[str, list[ca.Function]]:
     """The Functions of each generated unit."""
     model = ArmModel(config.ctrl)
-    loop = build_closed_loop(config.ctrl, config.plant, config.uncertain_plant)
+    loop = build_closed_loop(config.ctrl, config.plant, config.uncertain_plant, config.sampling)
     return {
         "hic_controller": [build_controller(config.ctrl, name="hic_controller")],
         "hic_model": [_renamed(f, f"hic_{k}") for k, f in model.functions.items()],

@@ -57,11 +57,12 @@ def rk4_step(ode: ca.Function, s, t, h, p: dict):
 class ClosedLoop:
     """The closed loop's Functions (all SX); ``params`` stands for ``param_names(uncertain_plant)``.
 
-    - ``ode(s, t, params..., F_prev, noise) -> ds``
+    - ``ode(s, t, params..., F_prev, noise) -> ds``: the closed-loop vector field
     - ``log(s, t, params..., F_prev, noise) -> x, x_d, F_e, F_d, tau, Phi, z, fault, E``: what is
       logged at a state (F_e is the true wall force; E is the plant's T + V, without the wall's).
-    - ``step(s, t, h, params..., F_prev, noise) -> s_next, x, ..., E``: one RK4 step, with the log at
-      the step's start; its F_e is the next step's F_prev.
+    - ``step(s, t, h, params..., F_prev, noise) -> s_next, x, ..., E``: one RK4 step (controller at
+      every stage, or held over the step: ``sampling``), with the log at the step's start; its F_e
+      is the next step's F_prev.
     - ``wall(s, wall) -> F_e``: the wall's force at a state.
     """
 
@@ -71,14 +72,28 @@ class ClosedLoop:
     wall: ca.Function
     n: int
     uncertain_plant: bool
+    sampling: str = "stage"
 
     @property
     def param_names(self) -> tuple[str, ...]:
         return param_names(self.uncertain_plant)
 
 
+SAMPLING = ("stage", "zoh")
+
+
 def build_closed_loop(ctrl: ArmParams | None = None, plant: ArmParams | None = None,
-                      uncertain_plant: bool = False) -> ClosedLoop:
+                      uncertain_plant: bool = False, sampling: str = "stage") -> ClosedLoop:
+    """The closed loop's Functions. ``sampling`` says when the controller runs:
+
+    - "stage" (default): at every RK4 stage, a continuous-time controller, as in the paper's
+      simulation; the RK4 step then integrates the closed-loop vector field.
+    - "zoh": once per step, at the step's start, its torque held over the step (zero-order hold),
+      as a controller ticking at 1/h on a device does; RK4 integrates the plant under that torque
+      (the wall still acts at every stage). One controller evaluation a step instead of four.
+    """
+    if sampling not in SAMPLING:
+        raise ValueError(f"sampling must be one of {SAMPLING}, got {sampling!r}")
     ctrl = ArmParams.paper() if ctrl is None else ctrl
     plant = ctrl if plant is None else plant
     if plant.n != ctrl.n:
@@ -119,7 +134,15 @@ def build_closed_loop(ctrl: ArmParams | None = None, plant: ArmParams | None = N
     log_out = [x_true, x_d, F_e, F_d, tau, Phi, z, fault, E]
     log = ca.Function("log", ins, log_out, in_names, list(LOG_NAMES))
     all_p = {**params, "F_prev": F_prev, "noise": noise}
-    s_next = rk4_step(ode, s, t, h, {k: all_p[k] for k in in_names[2:]})
+    if sampling == "stage":
+        s_next = rk4_step(ode, s, t, h, {k: all_p[k] for k in in_names[2:]})
+    else:
+        held = ca.SX.sym("tau", n)
+        plant_ode = ca.Function("plant_ode", [s, t, held, params["wall"]] + inertial,
+                                [ca.vertcat(dq, pmodel.fd(q, dq, held, F_e, *inertial))],
+                                ["s", "t", "tau", "wall"] + ["inertial"] * uncertain_plant, ["ds"])
+        s_next = rk4_step(plant_ode, s, t, h, {"tau": tau, "wall": params["wall"],
+                                                **({"inertial": params["inertial"]} if uncertain_plant else {})})
     defaults = [0.0, 0.0, 0.0] + _param_defaults(n, uncertain_plant) + [0.0, 0.0]
     step = ca.Function(
         "step", [s, t, h] + p_in + [F_prev, noise], [s_next] + log_out,
@@ -127,7 +150,8 @@ def build_closed_loop(ctrl: ArmParams | None = None, plant: ArmParams | None = N
         {"cse": True, "default_in": defaults},
     )
     wall = ca.Function("wall", [s, params["wall"]], [F_e], ["s", "wall"], ["F_e"])
-    return ClosedLoop(ode=ode, log=log, step=step, wall=wall, n=n, uncertain_plant=uncertain_plant)
+    return ClosedLoop(ode=ode, log=log, step=step, wall=wall, n=n, uncertain_plant=uncertain_plant,
+                      sampling=sampling)
 
 
 def build_horizon(loop: ClosedLoop, N: int, name: str = "horizon") -> ca.Function:
