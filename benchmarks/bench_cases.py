@@ -44,3 +44,14 @@ def test_numpy_controller_matches_ours():
             ref = np.array(ours.call({**args, "S": [1, 0], "jla": jla})["tau"]).ravel()
             # same law, different operation order: rounding only (torques up to ~20 N m)
             np.testing.assert_allclose(tau, ref, rtol=1e-10, atol=1e-10)
+
+
+def test_op_counts(benchmark):
+    """Operation counts (n_instructions after cse): the packed horizon body is the one-step Function
+    plus its bookkeeping (the step counter and the force handed to the next step)."""
+    ops = benchmark(bench.op_counts)
+    print(ops)
+    assert 0 < ops["controller"] < ops["one step"]
+    assert 0 <= ops["full-horizon body (packed step)"] - ops["one step"] <= 10
+    # the held controller runs once a step instead of four times
+    assert ops["one step, sampling='zoh'"] < 0.6 * ops["one step"]

@@ -302,13 +302,20 @@ def op_counts() -> dict[str, int]:
     from .controller import build_controller
     from .simulation import build_horizon
 
-    H = build_horizon(loop, 10)
-    body = next(H.instruction_MX(k).which_function() for k in range(H.n_instructions())
-                if H.instruction_id(k) == ca.OP_CALL)
-    tick = body
-    while tick.name() != "tick":  # mapaccum's tower of loops wraps the packed step
-        tick = next(tick.instruction_MX(k).which_function() for k in range(tick.n_instructions())
-                    if tick.instruction_id(k) == ca.OP_CALL)
+    def find(fn, name):
+        """The Function called ``name`` somewhere inside fn's call tree (mapaccum nests loops)."""
+        if fn.name() == name:
+            return fn
+        if not fn.is_a("MXFunction"):
+            return None
+        for k in range(fn.n_instructions()):
+            if fn.instruction_id(k) == ca.OP_CALL:
+                found = find(fn.instruction_MX(k).which_function(), name)
+                if found is not None:
+                    return found
+        return None
+
+    tick = find(build_horizon(loop, 10), "tick")
     return {"controller": cse(build_controller()), "one step": cse(loop.step),
             "full-horizon body (packed step)": cse(tick),
             "one step, sampling='zoh'": cse(build_closed_loop(sampling="zoh").step)}
