@@ -4,24 +4,13 @@ import numpy as np
 import pinocchio as pin
 
 from hic_sym import ArmParams
+from hic_sym.bench import pinocchio_model
 
 
 class PinArm:
     def __init__(self, p: ArmParams):
-        model = pin.Model()
-        parent = 0
-        placement = pin.SE3.Identity()
-        for i in range(p.n):
-            jid = model.addJoint(parent, pin.JointModelRZ(), placement, f"j{i + 1}")
-            # inertia about the centre of mass: Izz from the arm; Ixx, Iyy do not act in the plane
-            I_c = np.diag([p.inertias[i] + 1e-3, p.inertias[i] + 1e-3, p.inertias[i]])
-            model.appendBodyToJoint(jid, pin.Inertia(p.masses[i], np.array([p.com[i], 0.0, 0.0]), I_c),
-                                    pin.SE3.Identity())
-            placement = pin.SE3(np.eye(3), np.array([p.lengths[i], 0.0, 0.0]))
-            parent = jid
-        self.hand = model.addFrame(pin.Frame("hand", parent, 0, placement, pin.FrameType.OP_FRAME))
-        model.gravity.linear = np.array([0.0, -p.gravity, 0.0])
-        self.model, self.data = model, model.createData()
+        # the model is built by the same function the Pinocchio peer benchmark uses
+        self.model, self.data, self.hand = pinocchio_model(p)
 
     def M(self, q):
         M = pin.crba(self.model, self.data, q)

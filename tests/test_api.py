@@ -106,3 +106,16 @@ def test_zoh_sampling_converges_to_stage_sampling():
                                rtol=1e-12, atol=1e-12)  # compiled = interpreted, as everywhere
     with pytest.raises(ValueError, match="sampling"):
         hic_sym.simulate("ic", sampling="foh")
+
+
+def test_entry_points_name_bad_arguments():
+    with pytest.raises(ValueError, match="params"):
+        hic_sym.controller(params="paper")
+    with pytest.raises(ValueError, match="N must be"):
+        hic_sym.horizon_function(0)
+    with pytest.raises(ValueError, match="plant"):
+        hic_sym.horizon_function(10, plant="heavy")
+    with pytest.raises(ValueError, match=r"batch\[0\]"):
+        hic_sym.simulate_batch("ic", [1])
+    with pytest.raises(ValueError, match="n = 2"):
+        hic_sym.controller(params=hic_sym.ArmParams.uniform_rods([1.0, 1.0], [1.0, 1.0]))

@@ -114,6 +114,8 @@ def controller(backend: str = "compiled", params: ArmParams | None = None) -> ca
     the paper's arm). Its parameter inputs default to the paper's gains."""
     _check_backend(backend)
     params = ArmParams.paper() if params is None else params
+    if not isinstance(params, ArmParams):
+        raise ValueError(f"params must be an ArmParams, got {type(params).__name__}")
     if backend == "compiled":
         fn = _compiled_or_none("hic_controller", codegen.BuildConfig(ctrl=params))
         if fn is not None:
@@ -129,6 +131,9 @@ def horizon_function(N: int, backend: str = "compiled", ctrl: ArmParams | None =
     of mass and inertias are the input ``inertial``; ``Function.map`` batches it (e.g. a Monte Carlo)."""
     _check_backend(backend)
     ctrl = ArmParams.paper() if ctrl is None else ctrl
+    for name, v in (("ctrl", ctrl), ("plant", plant)):
+        if v is not None and not isinstance(v, ArmParams):
+            raise ValueError(f"{name} must be an ArmParams, got {type(v).__name__}")
     if sampling not in SAMPLING:
         raise ValueError(f"sampling must be one of {SAMPLING}, got {sampling!r}")
     config = codegen.BuildConfig(ctrl=ctrl, plant=plant, N=N, uncertain_plant=uncertain_plant, sampling=sampling)
@@ -410,6 +415,9 @@ def simulate_batch(scenario="hic", batch=(), jla: bool = True, backend: str = "c
         raise ValueError(f"on_divergence must be 'raise' or 'keep', got {on_divergence!r}")
     if int(chunk) != chunk or chunk < 1:
         raise ValueError(f"chunk must be a positive whole number, got {chunk!r}")
+    for i, b in enumerate(batch):
+        if not isinstance(b, dict):
+            raise ValueError(f"batch[{i}] must be a dict of overrides, got {type(b).__name__}")
     preps = [_prepare(scenario, jla, {**common, **b}, uncertain_plant) for b in batch]
     if not preps:
         raise ValueError("batch must hold at least one run")

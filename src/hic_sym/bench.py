@@ -11,7 +11,6 @@ numpy port of the law, the controller evaluated at every RK4 stage as in our clo
 
 from __future__ import annotations
 
-import math
 import statistics
 import time
 from collections.abc import Callable
@@ -27,6 +26,7 @@ from .controller import GAIN_NAMES
 from .params import ArmParams, ControllerGains
 from .scenarios import scenario as named_scenario
 from .simulation import build_closed_loop, param_names
+from .trajectories import reference_expr
 
 __all__ = ["Case", "cases", "measure", "run", "NumpyController", "op_counts"]
 
@@ -59,11 +59,8 @@ def _inputs(name: str, jla: bool):
 
 
 def _reference(t, x):
-    """x_d, dx_d, ddx_d, F_d at t (numpy), the same family as trajectories.reference_expr."""
-    c, a, b = x[0:2], x[2:4], x[4:6]
-    cF, aF, bF, w = x[6:8], x[8:10], x[10:12], x[12]
-    cw, sw = math.cos(w * t), math.sin(w * t)
-    return c + a * cw + b * sw, w * (b * cw - a * sw), -(w**2) * (a * cw + b * sw), cF + aF * cw + bF * sw
+    """x_d, dx_d, ddx_d, F_d at t as numpy arrays (trajectories.reference_expr on numbers)."""
+    return reference_expr(x, t)
 
 
 def _wall(x, dx, wall):
@@ -187,7 +184,8 @@ def _tick_controller(params):
     return tick
 
 
-def _pin_model(p: ArmParams):
+def pinocchio_model(p: ArmParams):
+    """The arm in Pinocchio: (model, data, hand frame id); Ixx, Iyy do not act in the plane."""
     import pinocchio as pin
 
     model = pin.Model()
@@ -207,7 +205,7 @@ def loop_pinocchio(s0, N, h, params, gains: ControllerGains, numpy_controller: b
     import pinocchio as pin
 
     p = ArmParams.paper()
-    model, data, hand = _pin_model(p)
+    model, data, hand = pinocchio_model(p)
     npc = NumpyController(p, gains)
     tick = None if numpy_controller else _tick_controller(params)
     W = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
