@@ -52,7 +52,7 @@ import casadi as ca
 from .model import ArmModel, spd_solve
 from .params import ArmParams, ControllerGains
 
-__all__ = ["build_controller", "CONTROLLER_INPUTS", "CONTROLLER_OUTPUTS", "GAIN_NAMES", "gain_values"]
+__all__ = ["build_controller", "CONTROLLER_INPUTS", "CONTROLLER_OUTPUTS", "GAIN_NAMES", "FAULT_BITS", "decode_fault"]
 
 # Parameter inputs, in order, that a study changes without regenerating code.
 GAIN_NAMES = ("S", "M_d", "B_d", "K_d", "W_e", "W_c", "W_v", "M_z", "B_z", "K_z", "jla",
@@ -80,15 +80,6 @@ def decode_fault(fault) -> list[str]:
     """The descriptions of the bits set in a fault value."""
     f = int(fault)
     return [text for bit, text in FAULT_BITS.items() if f & bit]
-
-
-def gain_values(gains: ControllerGains) -> dict[str, list[float]]:
-    """The gains as the controller's named parameter inputs."""
-    out = {}
-    for name in GAIN_NAMES:
-        v = getattr(gains, name)
-        out[name] = list(v) if isinstance(v, tuple) else [v]
-    return out
 
 
 def _gain_symbols(n: int) -> dict[str, ca.SX]:

@@ -129,10 +129,6 @@ class ArmParams:
             gravity=gravity,
         )
 
-    def q_mid(self) -> np.ndarray:
-        """Middle of each joint's range (rad)."""
-        return 0.5 * (np.asarray(self.q_min) + np.asarray(self.q_max))
-
     def as_dict(self) -> dict:
         return {
             "lengths": self.lengths,
