@@ -1351,4 +1351,4 @@ CASADI_SYMBOL_EXPORT int hic_energy_work_bytes(casadi_int *sz_arg, casadi_int* s
 
 /* hic_sym: SHA-256 of the inputs these sources were generated from */
 CASADI_SYMBOL_EXPORT const char* hic_model_source_hash(void);
-const char* hic_model_source_hash(void) { return "accc0ccd6ea7d43b714fb8d389318afba15788fa966503b33df75b2cd009ace4"; }
+const char* hic_model_source_hash(void) { return "9a83853c9d0fc90cd604a3cb71f4870f6d546515cde1a6a35c7e13488553374b"; }

@@ -5,6 +5,7 @@ Nothing here touches CasADi; these are the numbers everything else is derived fr
 
 from __future__ import annotations
 
+import functools
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -28,8 +29,7 @@ def as_vector(name: str, value, n: int | None = None) -> np.ndarray:
 
 def check_finite(name: str, value) -> None:
     """Raise ``ValueError`` naming ``name`` if ``value`` holds a NaN or an infinity."""
-    arr = np.asarray(value, dtype=float)
-    if not np.all(np.isfinite(arr)):
+    if not np.isfinite(np.asarray(value, dtype=float)).all():
         raise ValueError(f"{name} must be finite, got {value!r}")
 
 
@@ -99,7 +99,12 @@ class ArmParams:
 
     @classmethod
     def paper(cls) -> ArmParams:
-        """The arm of Wang & Li, section VI-A (horizontal plane, so no gravity)."""
+        """The arm of Wang & Li, section VI-A (horizontal plane, so no gravity). Frozen, so one
+        instance serves every call."""
+        return _paper_arm()
+
+    @classmethod
+    def _paper(cls) -> ArmParams:
         deg = math.pi / 180.0
         lengths = (0.25, 0.25, 0.1)
         return cls(
@@ -139,6 +144,11 @@ class ArmParams:
             "q_max": self.q_max,
             "gravity": self.gravity,
         }
+
+
+@functools.cache
+def _paper_arm() -> ArmParams:
+    return ArmParams._paper()
 
 
 def _positive(name: str, value, n: int) -> tuple[float, ...]:

@@ -111,14 +111,25 @@ class CFunction:
 
     def __call__(self, copy: bool = False, **inputs) -> dict[str, np.ndarray]:
         """Set the named inputs (others keep their values; a scalar fills its input, as in CasADi),
-        evaluate, and return the outputs: views on the buffers, or copies taken under the lock."""
+        evaluate, and return the outputs: views on the instance's buffers, or, with ``copy``, arrays
+        of their own (the library writes straight into new arrays: nothing is copied)."""
         with self._lock:
             self._set(inputs)
-            if self._f(*self._ptrs, 0) != 0:
-                raise RuntimeError(f"{self.name} returned an error")
-            if copy:
-                return {k: v.copy() for k, v in self.outputs.items()}
-            return self.outputs
+            if not copy:
+                if self._f(*self._ptrs, 0) != 0:
+                    raise RuntimeError(f"{self.name} returned an error")
+                return self.outputs
+            fresh = [np.empty_like(b) for b in self._out]
+            for i, b in enumerate(fresh):
+                self._res[i] = b.ctypes.data
+            try:
+                if self._f(*self._ptrs, 0) != 0:
+                    raise RuntimeError(f"{self.name} returned an error")
+            finally:
+                for i, b in enumerate(self._out):
+                    self._res[i] = b.ctypes.data
+            return {k: (b if c == 1 else b.reshape(c, r))
+                    for k, b, (r, c) in zip(self.names_out, fresh, self.shape_out)}
 
     def _set(self, inputs: dict) -> None:
         for key, value in inputs.items():

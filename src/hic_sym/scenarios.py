@@ -12,6 +12,7 @@ Defaults: h = 1 ms, T = 4 s, q0 = (pi/3, -pi/3, -pi/3), dq0 = 0.
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
 
@@ -53,8 +54,9 @@ class Scenario:
         return f"{self.name}_{'jla' if self.jla else 'nojla'}"
 
 
+@functools.cache
 def scenario(name: str, jla: bool = True) -> Scenario:
-    """One of the paper's scenarios by name ("ic" or "hic")."""
+    """One of the paper's scenarios by name ("ic" or "hic"); frozen, so one instance serves every call."""
     if name == "ic":
         return Scenario("ic", (1.0, 1.0), FREE_SPACE, Reference.paper_ic(), jla=bool(jla))
     if name == "hic":
