@@ -974,4 +974,4 @@ CASADI_SYMBOL_EXPORT int hic_controller_work_bytes(casadi_int *sz_arg, casadi_in
 
 /* hic_sym: SHA-256 of the inputs these sources were generated from */
 CASADI_SYMBOL_EXPORT const char* hic_controller_source_hash(void);
-const char* hic_controller_source_hash(void) { return "9a83853c9d0fc90cd604a3cb71f4870f6d546515cde1a6a35c7e13488553374b"; }
+const char* hic_controller_source_hash(void) { return "b72c2c53407f912b6b57c0d5b1fec7dcc5024c8e788e758e40c5dfd7585e2b62"; }

@@ -295,7 +295,7 @@ def _sources_reason(config: BuildConfig, out_dir: Path) -> str | None:
     return None
 
 
-def _library_reason(unit: str, out_dir: Path, digest: str) -> str | None:
+def _library_reason(unit: str, out_dir: Path) -> str | None:
     """Why the compiled library of ``unit`` cannot be loaded as it is, or None if it can."""
     so_path = out_dir / "lib" / f"{unit}.so"
     stamp_path = so_path.with_suffix(".json")
@@ -318,9 +318,8 @@ def build(config: BuildConfig | None = None, out_dir: Path | None = None, force:
         if reason is not None and (out_dir / "manifest.json").is_file():
             warnings.warn(f"{reason}; regenerating", StaleBuildWarning, stacklevel=2)
         generate(config, out_dir)
-    digest = source_hash(config)
     for unit in UNITS:
-        why = None if force else _library_reason(unit, out_dir, digest)
+        why = None if force else _library_reason(unit, out_dir)
         if force or why is not None:
             if why is not None and why != "missing":
                 warnings.warn(f"library {unit}: {why}; recompiling", StaleBuildWarning, stacklevel=2)
@@ -338,7 +337,7 @@ def library(fn_name: str, config: BuildConfig | None = None) -> Path:
     if unit is None:
         raise ValueError(f"fn_name must be a generated Function, got {fn_name!r}")
     digest = source_hash(config)
-    reason = _sources_reason(config, out_dir) or _library_reason(unit, out_dir, digest)
+    reason = _sources_reason(config, out_dir) or _library_reason(unit, out_dir)
     if reason is not None:
         if reason == "missing" or reason.startswith("no generated sources"):
             log.warning("hic_sym: compiled %s not built yet in %s; building it now", unit, out_dir)
