@@ -408,7 +408,7 @@ def simulate_batch(scenario="hic", batch=(), jla: bool = True, backend: str = "c
         uncertain_plant: the plant's masses, centres of mass and inertias are an input, so each run
             may give its own ``plant`` (with the controller's lengths).
         on_divergence: "raise", or "keep": return the run with ``diverged`` set to the reason.
-        progress: show a tqdm progress bar over the chunks.
+        progress: show a tqdm progress bar over the chunks (if tqdm is installed).
     """
     _check_backend(backend)
     if on_divergence not in ("raise", "keep"):
@@ -430,9 +430,12 @@ def simulate_batch(scenario="hic", batch=(), jla: bool = True, backend: str = "c
     used = "compiled" if fn.class_name() == "External" else "interpreted"
     starts = range(0, len(preps), chunk)
     if progress:
-        from tqdm.auto import tqdm
-
-        starts = tqdm(starts, desc=f"{len(preps)} runs", unit="chunk")
+        try:
+            from tqdm.auto import tqdm
+        except ImportError:  # tqdm comes with the dev extra; without it, no bar
+            pass
+        else:
+            starts = tqdm(starts, desc=f"{len(preps)} runs", unit="chunk")
     results = []
     for a in starts:
         part = preps[a:a + chunk]
