@@ -35,3 +35,19 @@ def test_bad_arguments_one_line_no_traceback(args, needle, tmp_path):
     lines = proc.stderr.strip().splitlines()
     assert len(lines) == 1 and needle in lines[0], proc.stderr
     assert "Traceback" not in proc.stderr
+
+
+def test_reproduce_writes_four_csv_and_png(tmp_path):
+    assert main(["reproduce", "--out", str(tmp_path)]) == 0
+    for label in ("ic_jla", "ic_nojla", "hic_jla", "hic_nojla"):
+        rows = list(csv.reader((tmp_path / f"{label}.csv").open()))
+        assert len(rows) == 1 + 4001
+        assert (tmp_path / f"{label}.png").stat().st_size > 10_000
+
+
+def test_bench_command_writes_table_and_chart(tmp_path, capsys):
+    assert main(["bench", "--only", "controller: compiled", "--no-peers", "--quick", "--out", str(tmp_path)]) == 0
+    table = (tmp_path / "bench.md").read_text()
+    assert "ctypes tick" in table and "compiled full horizon (simulate) |" in table
+    assert "| one step |" in table  # the operation counts
+    assert (tmp_path / "bench.png").stat().st_size > 5_000

@@ -165,3 +165,12 @@ def test_cflags_override(monkeypatch):
 def test_interpreted_horizon_is_one_function():
     f = _interpreted_horizon(hic_sym.ArmParams.paper(), None, 4000)
     assert isinstance(f, ca.Function) and f.size_out("s") == (6, 4001)
+
+
+def test_changed_flags_recompile_with_a_warning(scratch_generated, monkeypatch):
+    codegen.build()
+    monkeypatch.setenv("HIC_SYM_CFLAGS", "-O1")
+    with pytest.warns(codegen.StaleBuildWarning, match="compiled with flags"):
+        codegen.load("hic_controller")
+    stamp = json.loads((scratch_generated / "lib" / "hic_controller.json").read_text())
+    assert stamp["cflags"][0] == "-O1"

@@ -430,13 +430,19 @@ def _fmt(seconds: float) -> str:
     return f"{seconds:.3f} s"
 
 
-def run(out_dir: Path | None = None, peers: bool = True, quick: bool = False) -> list[dict]:
-    """Check and time every case, side by side; print one table; write bench.md and bench.png."""
+BASE_CASE = "hic_jla 4 s: compiled full horizon (simulate)"
+
+
+def run(out_dir: Path | None = None, peers: bool = True, quick: bool = False, only: str | None = None) -> list[dict]:
+    """Check and time every case (or those whose name contains ``only``, and the compiled full
+    horizon the ratios refer to), side by side; print one table; write bench.md and bench.png."""
     import platform
 
     rows = []
     all_cases = cases("hic", True, peers=peers) + [c for c in cases("ic", True, peers=False, python_loops=False)
                                                    if c.group == "horizon"]
+    if only is not None:
+        all_cases = [c for c in all_cases if only in c.name or c.name == BASE_CASE]
     deviation = {case.name: case.check(case.fn()) for case in all_cases}
     for case in all_cases:
         slow = case.group in ("peer",) or "Python" in case.name
@@ -444,7 +450,7 @@ def run(out_dir: Path | None = None, peers: bool = True, quick: bool = False) ->
                                  min_repeats=3 if slow else 20)
         rows.append({"case": case.name, "group": case.group, "median": med, "min": lo, "max": hi, "n": n,
                      "deviation": deviation[case.name]})
-    base = next(r["median"] for r in rows if "hic_jla 4 s: compiled full horizon" in r["case"])
+    base = next(r["median"] for r in rows if r["case"] == BASE_CASE)
     for r in rows:
         r["ratio"] = r["median"] / base
     machine = f"{platform.processor() or platform.machine()}, {platform.system()}, Python {platform.python_version()}"

@@ -93,7 +93,7 @@ def _cmd_reproduce(args) -> int:
 def _cmd_bench(args) -> int:
     from . import bench
 
-    bench.run(Path(args.out), peers=not args.no_peers, quick=args.quick)
+    bench.run(Path(args.out), peers=not args.no_peers, quick=args.quick, only=args.only)
     print(f"wrote {Path(args.out) / 'bench.md'} and {Path(args.out) / 'bench.png'}")
     return 0
 
@@ -120,6 +120,7 @@ def _parser() -> argparse.ArgumentParser:
     be.add_argument("--out", default="out", help="folder for bench.md and bench.png")
     be.add_argument("--no-peers", action="store_true", help="skip Pinocchio and MuJoCo")
     be.add_argument("--quick", action="store_true", help="fewer repeats")
+    be.add_argument("--only", help="only the cases whose name contains this text (and the reference case)")
     be.set_defaults(fn=_cmd_bench)
     return p
 
