@@ -20,7 +20,8 @@ static int run(double in[MAX_IN][MAX_NNZ], double tau[3], double *fault) {
   casadi_int i;
   for (i = 0; i < hic_controller_n_in(); ++i) arg[i] = in[i];
   for (i = 0; i < hic_controller_n_out(); ++i) res[i] = outs[i];
-  int flag = hic_controller(arg, res, iw, w, 0);
+  /* no work memory is needed (SZ_IW = SZ_W = 0): pass NULL then, as the README shows */
+  int flag = hic_controller(arg, res, sz_iw ? iw : NULL, sz_w ? w : NULL, 0);
   for (i = 0; i < 3; ++i) tau[i] = outs[0][i];
   *fault = outs[6][0];
   free(arg); free(res); free(iw); free(w);
