@@ -134,9 +134,10 @@ def test_force_limit_backs_off():
 
 
 def test_decode_fault():
-    assert decode_fault(FAULT_INVALID_INPUT | FAULT_JOINT_LIMIT) == [
-        decode_fault(1)[0], decode_fault(8)[0]]
+    both = decode_fault(FAULT_INVALID_INPUT | FAULT_JOINT_LIMIT)
+    assert len(both) == 2 and "invalid input" in both[0] and "joint outside" in both[1]
     assert decode_fault(0) == []
+    assert len(decode_fault(31)) == 5  # the five documented bits
 
 
 def test_paper_scenarios_unchanged_by_the_safety_layer():

@@ -6,6 +6,7 @@ Convention: F_e is the force the hand exerts on the environment; the plant is
 M(q) ddq + C(q, dq) dq + G(q) = tau - J(q)^T F_e.
 """
 
+from . import paper
 from .api import SimResult, SimulationError, StepSizeWarning, controller, horizon_function, simulate, simulate_batch
 from .codegen import BuildError, FallbackWarning, HicSymWarning, StaleBuildWarning
 from .model import ArmModel
