@@ -19,5 +19,5 @@ __version__ = "0.1.0"
 __all__ = [
     "ArmParams", "ArmModel", "ControllerGains", "WallParams", "Reference", "Scenario", "scenario",
     "PAPER_SCENARIOS", "controller", "simulate", "simulate_batch", "horizon_function", "SimResult", "SimulationError",
-    "StepSizeWarning", "BuildError", "HicSymWarning", "StaleBuildWarning", "FallbackWarning", "__version__",
+    "StepSizeWarning", "paper", "BuildError", "HicSymWarning", "StaleBuildWarning", "FallbackWarning", "__version__",
 ]
