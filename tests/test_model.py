@@ -148,3 +148,27 @@ def test_printed_C_breaks_skew_symmetry(paper_model):
         np.testing.assert_allclose(T, 0, atol=1e-14)
     # a skew part of order 1e-2 N m s, where a correct C gives rounding (1e-17)
     assert worst > 1e-2
+
+
+def test_against_mujoco(arm):
+    """A second independent engine: MuJoCo's mass matrix, bias force and site kinematics for the MJCF
+    the MuJoCo peer benchmark uses."""
+    import mujoco
+
+    from hic_sym.bench import mjcf
+
+    params, model = arm
+    m = mujoco.MjModel.from_xml_string(mjcf(params, 1e-3))
+    d = mujoco.MjData(m)
+    site = m.site("hand").id
+    Mfull, jacp = np.zeros((params.n, params.n)), np.zeros((3, params.n))
+    for q, dq in zip(*random_states(params, 10, seed=19)):
+        d.qpos[:], d.qvel[:] = q, dq
+        mujoco.mj_forward(m, d)
+        mujoco.mj_fullM(m, d, Mfull)
+        mujoco.mj_jacSite(m, d, jacp, None, site)
+        # MuJoCo computes in double precision from the same inertials: rounding only (as Pinocchio)
+        np.testing.assert_allclose(_np(model.M(q)), Mfull, atol=TOL_PIN, rtol=0)
+        np.testing.assert_allclose(_np(model.bias(q, dq)).ravel(), d.qfrc_bias, atol=TOL_PIN, rtol=0)
+        np.testing.assert_allclose(_np(model.fk(q)).ravel(), d.site_xpos[site][:2], atol=TOL_PIN, rtol=0)
+        np.testing.assert_allclose(_np(model.J(q)), jacp[:2], atol=TOL_PIN, rtol=0)
