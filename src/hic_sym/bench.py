@@ -326,20 +326,13 @@ def cases(name: str = "hic", jla: bool = True, peers: bool = True, python_loops:
     ref_s = np.column_stack([ref.q, ref.dq])
     h = sc.h
 
-    def same_traj(tol):
-        def check(traj):
-            err = np.abs(np.asarray(traj) - ref_s).max()
-            assert err <= tol, f"trajectory differs from the reference by {err:.3g} (tolerance {tol:g})"
-            return float(err)
-        return check
-
     zoh = simulate(sc, sampling="zoh", backend="interpreted")
     zoh_s = np.column_stack([zoh.q, zoh.dq])
 
-    def same_zoh(tol):
+    def same_traj(tol, reference=ref_s, what="the reference"):
         def check(traj):
-            err = np.abs(np.asarray(traj) - zoh_s).max()
-            assert err <= tol, f"ZOH trajectory differs from the interpreted ZOH run by {err:.3g}"
+            err = np.abs(np.asarray(traj) - reference).max()
+            assert err <= tol, f"trajectory differs from {what} by {err:.3g} (tolerance {tol:g})"
             return float(err)
         return check
 
@@ -388,7 +381,7 @@ def cases(name: str = "hic", jla: bool = True, peers: bool = True, python_loops:
         Case(f"{label} 4 s: compiled full horizon (simulate)", "horizon",
              lambda: np.column_stack([(r := simulate(sc)).q, r.dq]), same_traj(0.0)),
         Case(f"{label} 4 s: compiled full horizon, controller held over each step (sampling='zoh')", "horizon",
-             lambda: np.column_stack([(r := simulate(sc, sampling="zoh")).q, r.dq]), same_zoh(1e-12)),
+             lambda: np.column_stack([(r := simulate(sc, sampling="zoh")).q, r.dq]), same_traj(1e-12, zoh_s, "the interpreted ZOH run")),
         Case(f"{label} 4 s: interpreted full horizon", "horizon",
              lambda: np.asarray(_interpreted_horizon(ArmParams.paper(), None, N).call({"s0": s0, "h": h, **params})["s"]).T,
              same_traj(1e-12)),
