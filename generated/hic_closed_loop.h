@@ -31,7 +31,7 @@ const casadi_int* hic_step_sparsity_in(casadi_int i);
 const casadi_int* hic_step_sparsity_out(casadi_int i);
 int hic_step_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
 int hic_step_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
-#define hic_step_SZ_ARG 24
+#define hic_step_SZ_ARG 26
 #define hic_step_SZ_RES 10
 #define hic_step_SZ_IW 0
 #define hic_step_SZ_W 0
@@ -49,10 +49,10 @@ const casadi_int* hic_horizon_sparsity_in(casadi_int i);
 const casadi_int* hic_horizon_sparsity_out(casadi_int i);
 int hic_horizon_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
 int hic_horizon_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
-#define hic_horizon_SZ_ARG 45
+#define hic_horizon_SZ_ARG 49
 #define hic_horizon_SZ_RES 20
 #define hic_horizon_SZ_IW 0
-#define hic_horizon_SZ_W 512989
+#define hic_horizon_SZ_W 523222
 void hic_closed_loop__casadi_version(int* major, int* minor, int* patch);
 int hic_closed_loop__casadi_int_size(void);
 int hic_closed_loop__casadi_real_size(void);

@@ -31,7 +31,7 @@ const casadi_int* hic_controller_sparsity_in(casadi_int i);
 const casadi_int* hic_controller_sparsity_out(casadi_int i);
 int hic_controller_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
 int hic_controller_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
-#define hic_controller_SZ_ARG 23
+#define hic_controller_SZ_ARG 25
 #define hic_controller_SZ_RES 8
 #define hic_controller_SZ_IW 0
 #define hic_controller_SZ_W 0

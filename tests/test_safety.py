@@ -256,3 +256,19 @@ def test_concurrent_builds_do_not_corrupt(tmp_path):
         assert np.isfinite(float(f(q=[1, -1, -1], dq=[0, 0, 0], x_d=[0.4, 0.13])["tau"][0]))
     finally:
         del os.environ["HIC_SYM_GENERATED"]
+
+
+def test_joint_limit_barrier_trades_the_path_for_the_limits():
+    """The IC path is unreachable within the limits by up to 102.6 mm (notebook 03). With the barrier
+    the joints stay near their limits and the hand leaves the path by at least that much; without it
+    the hand tracks and q1 passes its limit by 32 deg."""
+    from hic_sym.analysis import limit_crossings, tracking_stats
+
+    free = hic_sym.simulate("ic", W_v=(0.1,) * 3)
+    held = hic_sym.simulate("ic", W_v=(0.1,) * 3, K_jl=2500.0, B_jl=100.0)
+    worst = {name: max(c.excess_deg for c in limit_crossings(r)) for name, r in (("free", free), ("held", held))}
+    err = {name: tracking_stats(r)["e_max"] for name, r in (("free", free), ("held", held))}
+    print(f"worst excursion {worst} deg; max tracking error {err} m")
+    assert worst["free"] > 30 and worst["held"] < 5  # a 50 rad/s barrier: overshoot of a few degrees
+    assert err["free"] < 1e-3 and err["held"] > 0.1026  # at least the workspace distance
+    assert np.abs(held.tau).max() < 40.0  # within tau_max: the barrier is not the saturation

@@ -380,7 +380,7 @@ def simulate(scenario="hic", jla: bool = True, backend: str = "compiled", **over
         backend: "compiled" or "interpreted".
         overrides: any of q0, dq0 (rad, rad/s), h, T (s), ctrl and plant (``ArmParams``), ref
             (``Reference``), wall (``WallParams``), a field of ``ControllerGains`` (S, M_d, B_d, K_d, W_e,
-            W_c, W_v, M_z, B_z, K_z, tau_max, F_max, D_safe, w_0, lambda_max) or of ``WallParams``
+            W_c, W_v, M_z, B_z, K_z, tau_max, F_max, D_safe, w_0, lambda_max, K_jl, B_jl) or of ``WallParams``
             (y_wall, K_e, B_e); E_max (J) and p_max (m), the divergence bounds on the energy growth
             and on the penetration (defaults 100 J and 0.05 m); the force sensor's F_delay (0 or 1
             step) and F_noise, an array (T/h, 2) added to the reading at each step (N); sampling,

@@ -41,6 +41,9 @@ Safety layer (inside the Function, so the deployed C has it):
 - **Singularity.** w = sqrt(det(J_e J_e^T)) = |N_e| (the manipulability). W_v > 0 keeps the DLS
   finite everywhere, the stretched-out arm included. Optional Nakamura-Hanafusa damping adds
   lambda^2 = lambda_max^2 (1 - w / w_0)^2 to W_v when w < w_0 (lambda_max = 0, the default, is off).
+- **Joint-limit barrier** (optional): beyond a limit, ddq_cmd gets -K_jl (q - limit) - B_jl dq for
+  that joint: the joint is held near its limit and the hand gives way instead (K_jl = 0, the
+  default, is off: the paper's law).
 - **Fault bits** (output ``fault``, an integer-valued double): 1 invalid input or result, 2 torque
   saturated, 4 force limit exceeded, 8 a joint outside its limits, 16 near a singularity (w < w_0).
 """
@@ -56,7 +59,7 @@ __all__ = ["build_controller", "CONTROLLER_INPUTS", "CONTROLLER_OUTPUTS", "GAIN_
 
 # Parameter inputs, in order, that a study changes without regenerating code.
 GAIN_NAMES = ("S", "M_d", "B_d", "K_d", "W_e", "W_c", "W_v", "M_z", "B_z", "K_z", "jla",
-              "tau_max", "F_max", "D_safe", "w_0", "lambda_max")
+              "tau_max", "F_max", "D_safe", "w_0", "lambda_max", "K_jl", "B_jl")
 STATE_NAMES = ("q", "dq", "x_d", "dx_d", "ddx_d", "F_d", "F_e")
 CONTROLLER_INPUTS = STATE_NAMES + GAIN_NAMES
 CONTROLLER_OUTPUTS = ("tau", "ddq_cmd", "x", "dx", "Phi", "z", "fault", "w")
@@ -85,7 +88,7 @@ def decode_fault(fault) -> list[str]:
 def _gain_symbols(n: int) -> dict[str, ca.SX]:
     sizes = {"S": 2, "M_d": 2, "B_d": 2, "K_d": 2, "W_e": 2, "W_c": 1, "W_v": n,
              "M_z": 1, "B_z": 1, "K_z": 1, "jla": 1,
-             "tau_max": n, "F_max": 1, "D_safe": 1, "w_0": 1, "lambda_max": 1}
+             "tau_max": n, "F_max": 1, "D_safe": 1, "w_0": 1, "lambda_max": 1, "K_jl": 1, "B_jl": 1}
     return {name: ca.SX.sym(name, sizes[name]) for name in GAIN_NAMES}
 
 
@@ -153,6 +156,12 @@ def _law_expr(model: ArmModel, q, dq, x_d, dx_d, ddx_d, F_d, F_e, g: dict, W_v):
     A = ca.mtimes(J.T, W_e * J) + W_c * ca.mtimes(J_c.T, J_c) + ca.diag(W_v + lam2)
     b = ca.mtimes(J.T, W_e * (ddx_cmd - Jdot_dq)) + J_c.T * (W_c * (ddz_cmd - Jcdot_dq))
     ddq_cmd = spd_solve(A, b)
+
+    # optional joint-limit barrier: beyond a limit, a joint is pulled back like a stiff spring-damper
+    # (K_jl = 0, the default, turns it off and leaves ddq_cmd bitwise unchanged)
+    lo, hi = ca.DM(params.q_min), ca.DM(params.q_max)
+    beyond = ca.fmax(q - hi, 0) - ca.fmax(lo - q, 0)
+    ddq_cmd = ddq_cmd - g["K_jl"] * beyond - g["B_jl"] * ca.if_else(beyond != 0, dq, ca.DM.zeros(params.n))
 
     # 4. inner loop, eq. (14) in the force-on-environment convention
     tau = ca.mtimes(model.M(q), ddq_cmd) + model.bias(q, dq) + ca.mtimes(J.T, F_e)

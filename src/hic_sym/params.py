@@ -184,6 +184,8 @@ class ControllerGains:
             the paper's scenarios stay within 0.059..0.093.
         lambda_max: adaptive damping at the singularity (Nakamura-Hanafusa), added to W_v as
             lambda_max^2 (1 - w/w_0)^2 for w < w_0; 0 (the default) turns it off.
+        K_jl, B_jl: joint-limit barrier stiffness (1/s^2) and damping (1/s): beyond a limit the joint's
+            commanded acceleration gets -K_jl (q - limit) - B_jl dq; 0 (the default) turns it off.
     """
 
     S: tuple[float, ...] = (1.0, 1.0)
@@ -202,6 +204,8 @@ class ControllerGains:
     D_safe: float = 1.0
     w_0: float = 0.01
     lambda_max: float = 0.0
+    K_jl: float = 0.0
+    B_jl: float = 0.0
 
     def __post_init__(self) -> None:
         S = as_vector("S", self.S, 2)
@@ -219,7 +223,7 @@ class ControllerGains:
             raise ValueError(f"tau_max has {t_max.size} entries but W_v has {w_v.size}")
         for name in ("M_z", "B_z", "K_z", "F_max", "w_0"):
             object.__setattr__(self, name, _positive(name, getattr(self, name), 1)[0])
-        for name in ("W_c", "jla", "D_safe", "lambda_max"):
+        for name in ("W_c", "jla", "D_safe", "lambda_max", "K_jl", "B_jl"):
             v = float(as_vector(name, getattr(self, name), 1)[0])
             if v < 0.0:
                 raise ValueError(f"{name} must be non-negative, got {v!r}")
