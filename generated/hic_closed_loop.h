@@ -52,7 +52,7 @@ int hic_horizon_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *s
 #define hic_horizon_SZ_ARG 49
 #define hic_horizon_SZ_RES 20
 #define hic_horizon_SZ_IW 0
-#define hic_horizon_SZ_W 523222
+#define hic_horizon_SZ_W 523225
 void hic_closed_loop__casadi_version(int* major, int* minor, int* patch);
 int hic_closed_loop__casadi_int_size(void);
 int hic_closed_loop__casadi_real_size(void);

@@ -123,8 +123,9 @@ def _finite(*values):
     return ca.fabs(total) <= _DBL_MAX
 
 
-def _law_expr(model: ArmModel, q, dq, x_d, dx_d, ddx_d, F_d, F_e, g: dict, W_v):
-    """The paper's law (steps 1-4 above): tau, ddq_cmd, x, dx, Phi, z, w."""
+def _law_expr(model: ArmModel, q, dq, x_d, dx_d, ddx_d, F_d, F_e, g: dict, W_v, beyond):
+    """The paper's law (steps 1-4 above), with the optional joint-limit barrier on ``beyond`` (how
+    far each joint is past its limits, signed): tau, ddq_cmd, x, dx, Phi, z, w."""
     params = model.params
     S = g["S"]
     x = model.fk(q)
@@ -158,10 +159,8 @@ def _law_expr(model: ArmModel, q, dq, x_d, dx_d, ddx_d, F_d, F_e, g: dict, W_v):
     ddq_cmd = spd_solve(A, b)
 
     # optional joint-limit barrier: beyond a limit, a joint is pulled back like a stiff spring-damper
-    # (K_jl = 0, the default, turns it off and leaves ddq_cmd bitwise unchanged)
-    lo, hi = ca.DM(params.q_min), ca.DM(params.q_max)
-    beyond = ca.fmax(q - hi, 0) - ca.fmax(lo - q, 0)
-    ddq_cmd = ddq_cmd - g["K_jl"] * beyond - g["B_jl"] * ca.if_else(beyond != 0, dq, ca.DM.zeros(params.n))
+    # (K_jl = B_jl = 0, the default, turns it off and leaves ddq_cmd bitwise unchanged)
+    ddq_cmd = ddq_cmd - (g["K_jl"] * beyond + g["B_jl"] * ((beyond != 0) * dq))
 
     # 4. inner loop, eq. (14) in the force-on-environment convention
     tau = ca.mtimes(model.M(q), ddq_cmd) + model.bias(q, dq) + ca.mtimes(J.T, F_e)
@@ -183,7 +182,9 @@ def controller_expr(model: ArmModel, q, dq, x_d, dx_d, ddx_d, F_d, F_e, g: dict)
     over = ca.norm_2(F_e) > F_max
     F_d_eff = ca.if_else(over, ca.DM.zeros(2), ca.fmin(ca.fmax(F_d, -F_max), F_max))
 
-    tau_law, ddq_law, x, dx, Phi, z, w = _law_expr(model, q, dq, x_d, dx_d, ddx_d, F_d_eff, F_e, g, g["W_v"])
+    lo, hi = ca.DM(params.q_min), ca.DM(params.q_max)
+    beyond = q - ca.fmin(ca.fmax(q, lo), hi)  # 0 within the limits
+    tau_law, ddq_law, x, dx, Phi, z, w = _law_expr(model, q, dq, x_d, dx_d, ddx_d, F_d_eff, F_e, g, g["W_v"], beyond)
     ok = state_ok * gains_ok * _finite(tau_law, ddq_law)
 
     D = g["D_safe"]
@@ -197,8 +198,7 @@ def controller_expr(model: ArmModel, q, dq, x_d, dx_d, ddx_d, F_d, F_e, g: dict)
 
     q_ok = _finite(q)
     qs_ok = q_ok * _finite(dq)
-    lo, hi = ca.DM(params.q_min), ca.DM(params.q_max)
-    outside = ca.sum1((q < lo) + (q > hi)) > 0
+    outside = ca.sum1(beyond != 0) > 0
     fault = (
         FAULT_INVALID_INPUT * (1 - ok)
         + FAULT_TORQUE_SATURATED * (alpha < 1)
