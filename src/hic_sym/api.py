@@ -188,7 +188,7 @@ class SimResult:
             w = csv.writer(f)
             w.writerow(self.columns)
             for row in self.table():
-                w.writerow([f"{v:.10g}" for v in row])
+                w.writerow([f"{v + 0.0:.10g}" for v in row])  # + 0.0: no "-0" in the file
 
     def tracking_error(self) -> np.ndarray:
         """x - x_d (m), (N+1, 2)."""

@@ -26,13 +26,14 @@ def _writable(path: Path) -> Path:
 
 
 def _cmd_build(args) -> int:
+    import json
     import time
 
     from . import codegen
 
     t0 = time.perf_counter()
     out = codegen.build(force=args.force)
-    manifest = codegen.json.loads((out / "manifest.json").read_text())
+    manifest = json.loads((out / "manifest.json").read_text())
     for unit, info in manifest["units"].items():
         print(f"{unit}: {info['lines']} lines, functions {', '.join(info['functions'])}")
     print(f"built {out} in {time.perf_counter() - t0:.1f} s (hash {manifest['source_hash'][:12]})")
