@@ -7191,4 +7191,4 @@ CASADI_SYMBOL_EXPORT int hic_horizon_work_bytes(casadi_int *sz_arg, casadi_int* 
 
 /* hic_sym: SHA-256 of the inputs these sources were generated from */
 CASADI_SYMBOL_EXPORT const char* hic_closed_loop_source_hash(void);
-const char* hic_closed_loop_source_hash(void) { return "84a1c83248ff8e4d303d70ae48c13e09b4cbbb3435165fc137053c3b8a34c58b"; }
+const char* hic_closed_loop_source_hash(void) { return "ec0fef14a70198c7d8f7c70f5b1016bc11ede8b7b06e6d5d60d571c994c312db"; }

@@ -89,19 +89,29 @@ def markdown_table(rows: list[dict]) -> str:
     return "\n".join(lines)
 
 
-def reachable_points(params: ArmParams, per_joint: int = 40) -> np.ndarray:
-    """Hand positions on a grid of joint angles within the limits, (per_joint^n, 2)."""
+def _joint_grid(params: ArmParams, per_joint: int) -> tuple[np.ndarray, np.ndarray]:
+    """A grid of joint angles within the limits, (per_joint^n, n), and the hand at each, (., 2),
+    from the model's forward kinematics mapped over the grid."""
     axes = [np.linspace(lo, hi, per_joint) for lo, hi in zip(params.q_min, params.q_max)]
     Q = np.stack(np.meshgrid(*axes, indexing="ij"), -1).reshape(-1, params.n)
-    th = np.cumsum(Q, axis=1)
-    L = np.asarray(params.lengths)
-    return np.column_stack([np.cos(th) @ L, np.sin(th) @ L])
+    X = np.asarray(_model(params).fk.map(len(Q))(Q.T)).T
+    return Q, X
+
+
+def reachable_points(params: ArmParams, per_joint: int = 40) -> np.ndarray:
+    """Hand positions on a grid of joint angles within the limits, (per_joint^n, 2)."""
+    return _joint_grid(params, per_joint)[1]
+
+
+@functools.cache
+def _model(params: ArmParams) -> ArmModel:
+    return ArmModel(params)
 
 
 @functools.cache
 def _projector(params: ArmParams):
     """min |fk(q) - p|^2 over q within the limits, as an IPOPT problem with p a parameter."""
-    model = ArmModel(params)
+    model = _model(params)
     q = ca.MX.sym("q", params.n)
     p = ca.MX.sym("p", 2)
     d = model.fk(q) - p
@@ -118,11 +128,7 @@ def path_distance_to_workspace(params: ArmParams, points: np.ndarray, starts: in
     """
     solver = _projector(params)
     n = params.n
-    axes = [np.linspace(lo, hi, 25) for lo, hi in zip(params.q_min, params.q_max)]
-    Q = np.stack(np.meshgrid(*axes, indexing="ij"), -1).reshape(-1, n)
-    th = np.cumsum(Q, axis=1)
-    L = np.asarray(params.lengths)
-    X = np.column_stack([np.cos(th) @ L, np.sin(th) @ L])
+    Q, X = _joint_grid(params, 25)
     dist = np.empty(len(points))
     best_q = np.empty((len(points), n))
     for k, p in enumerate(np.asarray(points)):

@@ -359,6 +359,6 @@ def load(fn_name: str, config: BuildConfig | None = None) -> ca.Function:
 def _unit_function_names(unit: str) -> tuple[str, ...]:
     return {
         "hic_controller": ("hic_controller",),
-        "hic_model": tuple(f"hic_{k}" for k in ("M", "C", "G", "fk", "J", "Jdot", "bias", "fd", "energy")),
+        "hic_model": tuple(f"hic_{k}" for k in ArmModel.FUNCTION_NAMES),
         "hic_closed_loop": ("hic_step", "hic_horizon"),
     }[unit]

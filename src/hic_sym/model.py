@@ -154,10 +154,9 @@ class ArmModel:
         self.fd = fn("fd", [q, dq, tau, F_e], ["q", "dq", "tau", "F_e"], ddq, "ddq")
         self.energy = fn("energy", [q, dq], ["q", "dq"], T + V, "E")
 
+    FUNCTION_NAMES = ("M", "C", "G", "fk", "J", "Jdot", "bias", "fd", "energy")
+
     @property
     def functions(self) -> dict[str, ca.Function]:
         """The model's Functions by name, in a fixed order."""
-        return {
-            name: getattr(self, name)
-            for name in ("M", "C", "G", "fk", "J", "Jdot", "bias", "fd", "energy")
-        }
+        return {name: getattr(self, name) for name in self.FUNCTION_NAMES}
