@@ -37,12 +37,26 @@ def test_bad_arguments_one_line_no_traceback(args, needle, tmp_path):
     assert "Traceback" not in proc.stderr
 
 
-def test_reproduce_writes_four_csv_and_png(tmp_path):
+def test_reproduce_writes_four_csv_and_png(tmp_path, capsys):
+    import re
+
+    import numpy as np
+
     assert main(["reproduce", "--out", str(tmp_path)]) == 0
+    printed = capsys.readouterr().out
     for label in ("ic_jla", "ic_nojla", "hic_jla", "hic_nojla"):
         rows = list(csv.reader((tmp_path / f"{label}.csv").open()))
         assert len(rows) == 1 + 4001
         assert (tmp_path / f"{label}.png").stat().st_size > 10_000
+        # the printed tracking error is the package's one metric, named, recomputed here from the
+        # CSV: the Euclidean norm of x - x_d on the position-controlled axes (both for IC, X for HIC)
+        col = {k: i for i, k in enumerate(rows[0])}
+        data = np.array(rows[1:], dtype=float)
+        e = data[:, [col["x"], col["y"]]] - data[:, [col["xd"], col["yd"]]]
+        axes = [0, 1] if label.startswith("ic") else [0]
+        expected = np.linalg.norm(e[:, axes], axis=1).max() * 1e3
+        got = float(re.search(rf"^{label}: max \|S\(x - x_d\)\| ([0-9.]+) mm", printed, re.M).group(1))
+        assert got == pytest.approx(expected, abs=0.05)  # printed to 0.1 mm; the CSV holds 10 digits
 
 
 def test_bench_command_writes_table_and_chart(tmp_path, capsys):

@@ -136,6 +136,24 @@ def test_edited_source_is_rebuilt_with_a_warning(scratch_generated):
 
 
 def test_library_with_wrong_embedded_hash_is_refused(scratch_generated):
+    """A library whose stamp matches its source but which was compiled from other sources (here the
+    same controller with another hash embedded) is refused: the loader reads the hash from the
+    library itself."""
+    codegen.build()
+    lib = scratch_generated / "lib"
+    src = (scratch_generated / "hic_controller.c").read_text()
+    digest = json.loads((scratch_generated / "manifest.json").read_text())["source_hash"]
+    other = "f" * 64
+    assert src.count(digest) == 1
+    forged = scratch_generated / "forged.c"
+    forged.write_text(src.replace(digest, other))
+    codegen.compile_unit(forged, lib / "forged.so")
+    shutil.copy(lib / "forged.so", lib / "hic_controller.so")  # the stamp still names the real source
+    with pytest.raises(codegen.BuildError, match=f"embeds hash {other[:12]}, expected {digest[:12]}"):
+        codegen.load("hic_controller")
+
+
+def test_library_without_the_hash_symbol_is_refused(scratch_generated):
     codegen.build()
     # replace the library by one built from the model unit: it embeds the same hash under another
     # name, so the controller's hash function is missing and the loader must refuse it

@@ -152,25 +152,44 @@ def test_paper_scenarios_unchanged_by_the_safety_layer():
         assert np.abs(a.tau).max() < 40.0 / 2.1 and np.abs(a.F_e).max() < 80.0 / 1.75
 
 
+_THROUGH_SINGULARITY = dict(ref=hic_sym.Reference(c=(0.45, 0.0), a=(0.25, 0.0), w=math.pi / 2),  # x_d from 0.7 to 0.2
+                            q0=(0.2, -0.5, -0.3), w_0=0.02)
+
+
+def _near_singular_steps_are_the_laws_own(r) -> np.ndarray:
+    """At every near-singular step (bit 16) of a run, the law's result was valid (no bit 1) and its
+    torque within tau_max (no bit 2): the torque there is the law's, not the safety layer's."""
+    singular = (r.fault & FAULT_NEAR_SINGULARITY) > 0
+    assert singular.any()  # the path does pass the singularity
+    assert not np.any(r.fault & FAULT_INVALID_INPUT)
+    assert not np.any(r.fault[singular] & FAULT_TORQUE_SATURATED), \
+        f"saturated at {np.mean(r.fault[singular] & FAULT_TORQUE_SATURATED > 0) * 100:.0f} % of the near-singular steps"
+    return singular
+
+
 @pytest.mark.parametrize("lambda_max", [0.0, 5.0])
 def test_path_through_the_singularity(lambda_max):
-    """The reference leaves the workspace (reach 0.6 m) along the x axis, so the arm must stretch out:
-    the DLS stays finite, torques bounded, and the fault bit says where."""
-    ref = hic_sym.Reference(c=(0.45, 0.0), a=(0.25, 0.0), w=math.pi / 2)  # x_d from 0.7 to 0.2
-    q0 = (0.2, -0.5, -0.3)
-    r = hic_sym.simulate("ic", ref=ref, q0=q0, W_v=(1.0,) * 3, lambda_max=lambda_max, w_0=0.02)
-    assert np.all(np.isfinite(r.q)) and np.all(np.isfinite(r.tau))
-    assert np.all(np.abs(r.tau) <= 40.0 * (1 + 1e-12))
-    singular = (r.fault & FAULT_NEAR_SINGULARITY) > 0
+    """The reference leaves the workspace (reach 0.6 m) along the x axis, so the arm must stretch out.
+    With W_v = 1 the DLS alone keeps the law bounded there: no fault but the flag, and the torque is
+    never scaled down at the near-singular steps (it saturates only in the first 7 ms, on the
+    jump from q0 to the path)."""
+    r = hic_sym.simulate("ic", W_v=(1.0,) * 3, lambda_max=lambda_max, **_THROUGH_SINGULARITY)
+    singular = _near_singular_steps_are_the_laws_own(r)
     print(f"lambda_max={lambda_max}: near-singular for {singular.mean() * 100:.1f} % of the run, "
-          f"max |dq| {np.abs(r.dq).max():.2f} rad/s, max |tau| {np.abs(r.tau).max():.2f} N m")
-    assert singular.any()  # the path does pass the singularity
+          f"max |dq| {np.abs(r.dq).max():.2f} rad/s, max |tau| there {np.abs(r.tau[singular]).max():.2f} N m")
     assert np.abs(r.dq).max() < 20.0
 
 
+def test_path_through_the_singularity_check_fails_without_damping():
+    """The broken variant: with W_v = 1e-3 the same run saturates at most near-singular steps
+    (the undamped DLS asks for unbounded joint accelerations), and the check above says so."""
+    r = hic_sym.simulate("ic", W_v=(1e-3,) * 3, **_THROUGH_SINGULARITY)
+    with pytest.raises(AssertionError, match="saturated at"):
+        _near_singular_steps_are_the_laws_own(r)
+
+
 def test_adaptive_damping_slows_the_arm_at_the_singularity():
-    ref = hic_sym.Reference(c=(0.45, 0.0), a=(0.25, 0.0), w=math.pi / 2)
-    common = dict(ref=ref, q0=(0.2, -0.5, -0.3), W_v=(1e-3,) * 3, w_0=0.02)
+    common = dict(W_v=(1e-3,) * 3, **_THROUGH_SINGULARITY)
     plain = hic_sym.simulate("ic", **common)
     damped = hic_sym.simulate("ic", lambda_max=5.0, **common)
     print(f"max |dq|: {np.abs(plain.dq).max():.2f} rad/s undamped DLS, {np.abs(damped.dq).max():.2f} adaptive")
@@ -260,15 +279,25 @@ def test_concurrent_builds_do_not_corrupt(tmp_path):
 
 def test_joint_limit_barrier_trades_the_path_for_the_limits():
     """The IC path is unreachable within the limits by up to 102.6 mm (notebook 03). With the barrier
-    the joints stay near their limits and the hand leaves the path by at least that much; without it
-    the hand tracks and q1 passes its limit by 32 deg."""
-    from hic_sym.analysis import limit_crossings, tracking_stats
+    the joints stay near their limits and the hand leaves the path; without it the hand tracks and
+    q1 passes its limit by more than 30 deg.
+
+    The bound: a run whose joints never pass their limits by more than d degrees keeps the hand in
+    the workspace of the limits widened by d, so at every t its error is at least the distance of
+    x_d(t) from that workspace. That is checked pointwise, with d the run's own worst excursion."""
+    from hic_sym.analysis import path_distance_to_workspace, tracking_stats, widened, worst_excursion
 
     free = hic_sym.simulate("ic", W_v=(0.1,) * 3)
     held = hic_sym.simulate("ic", W_v=(0.1,) * 3, K_jl=2500.0, B_jl=100.0)
-    worst = {name: max(c.excess_deg for c in limit_crossings(r)) for name, r in (("free", free), ("held", held))}
+    worst = {name: worst_excursion(r) for name, r in (("free", free), ("held", held))}
     err = {name: tracking_stats(r)["e_max"] for name, r in (("free", free), ("held", held))}
     print(f"worst excursion {worst} deg; max tracking error {err} m")
     assert worst["free"] > 30 and worst["held"] < 5  # a 50 rad/s barrier: overshoot of a few degrees
-    assert err["free"] < 1e-3 and err["held"] > 0.1026  # at least the workspace distance
+    assert err["free"] < 1e-3
+    k = np.arange(0, len(held.t), 50)
+    bound, _ = path_distance_to_workspace(widened(PAPER, worst["held"]), held.x_d[k])
+    e = np.linalg.norm(held.tracking_error()[k], axis=1)
+    print(f"bound from the widened workspace: max {bound.max() * 1e3:.1f} mm (within the limits: 102.6 mm)")
+    assert bound.max() > 0.05  # 4.5 deg of slack still leaves the path far outside
+    assert np.all(e >= bound - 1e-6)  # IPOPT's tolerance on the projection, 1e-12 on the squared distance
     assert np.abs(held.tau).max() < 40.0  # within tau_max: the barrier is not the saturation

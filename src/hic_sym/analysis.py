@@ -7,6 +7,7 @@ asks the model's forward kinematics (``ArmModel.fk``) through a small bounded le
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 from dataclasses import dataclass
 
@@ -17,14 +18,24 @@ from .api import SimResult
 from .model import ArmModel
 from .params import ArmParams
 
-__all__ = ["tracking_stats", "force_stats", "limit_crossings", "summary_row", "markdown_table",
-           "path_distance_to_workspace", "reachable_points"]
+__all__ = ["tracking_stats", "force_stats", "limit_crossings", "worst_excursion", "summary_row", "markdown_table",
+           "path_distance_to_workspace", "reachable_points", "widened", "joint_needed", "ProjectionError",
+           "TRACKING_METRIC", "Claim", "check_claims"]
 
 _DEG = 180.0 / np.pi
 
+TRACKING_METRIC = "max |S(x - x_d)|"
+"""The package's one tracking-error metric: the Euclidean norm of x - x_d on the position-controlled
+axes (both for IC, X only for the paper's HIC), its maximum over the whole run (t = 0..T)."""
+
+
+class ProjectionError(RuntimeError):
+    """IPOPT failed on every start of a projection; the message names the point."""
+
 
 def tracking_stats(r: SimResult) -> dict:
-    """Max and RMS of the position error (m) over the run, on the position-controlled axes."""
+    """Max and RMS over the run (m) of |S (x - x_d)|, the Euclidean norm of the position error on
+    the position-controlled axes (``TRACKING_METRIC``)."""
     e = r.tracking_error()[:, np.asarray(r.scenario.S) == 1.0]
     norm = np.linalg.norm(e, axis=1)
     return {"e_max": float(norm.max()), "e_rms": float(np.sqrt(np.mean(norm**2)))}
@@ -58,6 +69,11 @@ def limit_crossings(r: SimResult) -> list[Crossing]:
                 out.append(Crossing(i + 1, name, float(excess.max() * _DEG), float(r.t[np.argmax(beyond)]),
                                     float(beyond.sum() * dt)))
     return out
+
+
+def worst_excursion(r: SimResult) -> float:
+    """The largest angle (deg) by which any joint passes any of its limits over the run (0: none)."""
+    return max((c.excess_deg for c in limit_crossings(r)), default=0.0)
 
 
 def summary_row(r: SimResult, force_from: float | None = None) -> dict:
@@ -131,14 +147,73 @@ def path_distance_to_workspace(params: ArmParams, points: np.ndarray, starts: in
     Q, X = _joint_grid(params, 25)
     dist = np.empty(len(points))
     best_q = np.empty((len(points), n))
-    for k, p in enumerate(np.asarray(points)):
+    for k, p in enumerate(np.asarray(points, dtype=float)):
+        if not np.all(np.isfinite(p)):
+            raise ValueError(f"points[{k}] must be finite, got {p!r}")
         idx = np.argsort(np.sum((X - p) ** 2, axis=1))[:starts]
         best = (np.inf, None)
+        statuses = []
         for i in idx:
             sol = solver(x0=Q[i], p=p, lbx=params.q_min, ubx=params.q_max)
+            stats = solver.stats()
+            statuses.append(stats["return_status"])
+            if not stats["success"]:  # a failed start is dropped, not trusted
+                continue
             f = float(sol["f"])
             if f < best[0]:
                 best = (f, np.array(sol["x"]).ravel())
+        if best[1] is None:
+            raise ProjectionError(f"projecting points[{k}] = {p.tolist()} onto the workspace failed from all "
+                                  f"{len(idx)} starts (IPOPT: {sorted(set(statuses))})")
         dist[k] = np.sqrt(max(best[0], 0.0))
         best_q[k] = best[1]
     return dist, best_q
+
+
+def widened(params: ArmParams, deg: float) -> ArmParams:
+    """The same arm with every joint's limits widened by ``deg`` degrees on both sides."""
+    d = float(deg) / _DEG
+    return dataclasses.replace(params, q_min=tuple(v - d for v in params.q_min), q_max=tuple(v + d for v in params.q_max))
+
+
+@functools.cache
+def _excess_solver(params: ArmParams, joint: int):
+    """min s s.t. fk(q) = p, q_j in [lo_j - s, hi_j + s], the other joints within their limits."""
+    model = _model(params)
+    q = ca.MX.sym("q", params.n)
+    s = ca.MX.sym("s")
+    p = ca.MX.sym("p", 2)
+    g = ca.vertcat(model.fk(q) - p, q[joint] + s, q[joint] - s)
+    opts = {"ipopt.print_level": 0, "print_time": False, "ipopt.tol": 1e-10, "ipopt.sb": "yes"}
+    return ca.nlpsol("excess", "ipopt", {"x": ca.vertcat(q, s), "p": p, "f": s, "g": g}, opts)
+
+
+def joint_needed(params: ArmParams, points: np.ndarray, joint: int, starts: int = 6) -> np.ndarray:
+    """For each hand point, the least angle (rad) by which joint ``joint`` (0-based) must pass one of
+    its limits for the hand to reach the point with every other joint within its limits (0: the
+    point is reachable within all the limits; inf: not even then). IPOPT from ``starts`` grid
+    samples (the other joints within their limits, the joint free over +-pi around its range): of
+    the 5 ``starts`` samples nearest the point, those with the joint least beyond its limits (the
+    problem is not convex: a start on the far side converges to the far side); failed starts are
+    dropped."""
+    if not 0 <= joint < params.n:
+        raise ValueError(f"joint must be in 0..{params.n - 1}, got {joint!r}")
+    solver = _excess_solver(params, joint)
+    lo, hi = params.q_min[joint], params.q_max[joint]
+    free = dataclasses.replace(params, q_min=tuple(lo - np.pi if i == joint else v for i, v in enumerate(params.q_min)),
+                               q_max=tuple(hi + np.pi if i == joint else v for i, v in enumerate(params.q_max)))
+    Q, X = _joint_grid(free, 25)
+    lbx = [*params.q_min, 0.0]
+    ubx = [*params.q_max, np.pi]
+    lbx[joint], ubx[joint] = -np.inf, np.inf
+    out = np.empty(len(points))
+    for k, p in enumerate(np.asarray(points, dtype=float)):
+        best = np.inf
+        near = np.argsort(np.sum((X - p) ** 2, axis=1))[:5 * starts]
+        s_near = np.maximum(0.0, np.maximum(lo - Q[near, joint], Q[near, joint] - hi))
+        for i, s0 in zip(near[np.argsort(s_near)[:starts]], np.sort(s_near)[:starts]):
+            sol = solver(x0=[*Q[i], s0], p=p, lbx=lbx, ubx=ubx, lbg=[0, 0, lo, -np.inf], ubg=[0, 0, np.inf, hi])
+            if solver.stats()["success"]:
+                best = min(best, float(sol["f"]))
+        out[k] = max(best, 0.0)
+    return out

@@ -114,6 +114,7 @@ class NumpyController:
         return z, J_c, Jcdot_dq
 
     def __call__(self, q, dq, x_d, dx_d, ddx_d, F_d, F_e, M, h):
+        """(tau, ddq_cmd) for the state, references and measured force, given M(q) and h = C dq + G."""
         g = self.g
         S = np.asarray(g.S)
         x, J, Jdot_dq = self.kinematics(q, dq)
@@ -126,7 +127,7 @@ class NumpyController:
         A = J.T @ (W_e[:, None] * J) + W_c * np.outer(J_c, J_c) + np.diag(g.W_v)
         b = J.T @ (W_e * (ddx - Jdot_dq)) + J_c * (W_c * (ddz - Jcdot_dq))
         ddq = np.linalg.solve(A, b)
-        return M @ ddq + h + J.T @ F_e, J
+        return M @ ddq + h + J.T @ F_e, ddq
 
 
 # --------------------------------------------------------------------------- Python loops

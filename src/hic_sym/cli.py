@@ -70,6 +70,7 @@ def _cmd_simulate(args) -> int:
 def _cmd_reproduce(args) -> int:
     import numpy as np
 
+    from .analysis import TRACKING_METRIC, force_stats, tracking_stats
     from .api import simulate
     from .scenarios import PAPER_SCENARIOS
 
@@ -83,10 +84,13 @@ def _cmd_reproduce(args) -> int:
         csv_path = _writable(out / f"{sc.label}.csv")
         r.to_csv(csv_path)
         _save_figure(r, out / f"{sc.label}.png")
-        e = np.abs(r.tracking_error()[:, 0]).max() * 1e3
+        e = tracking_stats(r)["e_max"] * 1e3
         qr = " ".join(f"q{i + 1}[{np.degrees(r.q[:, i].min()):.1f},{np.degrees(r.q[:, i].max()):.1f}]"
                       for i in range(r.q.shape[1]))
-        print(f"{sc.label}: max|x-x_d| {e:.2f} mm; joint ranges (deg) {qr}")
+        force = ""
+        if 0.0 in sc.S:
+            force = f"; max |F_e,y - F_d,y| after 0.5 s {force_stats(r, 0.5)['F_err_max']:.1f} N"
+        print(f"{sc.label}: {TRACKING_METRIC} {e:.1f} mm{force}; joint ranges (deg) {qr}")
     print(f"wrote {len(PAPER_SCENARIOS)} CSV and PNG pairs to {out}")
     return 0
 

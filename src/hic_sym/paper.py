@@ -54,14 +54,14 @@ printed_M = ca.Function("printed_M", [_q], [_printed_M_expr(_q)], ["q"], ["M"])
 printed_C = ca.Function("printed_C", [_q, _dq], [_printed_C_expr(_q, _dq)], ["q", "dq"], ["C"])
 
 
-def printed_free_step(use_printed_M: bool = False) -> ca.Function:
-    """RK4 step (s, h) -> s_next of the unforced paper arm whose Coriolis term is the printed C
-    (and whose M is the derived one, or the printed one)."""
+def printed_free_step() -> ca.Function:
+    """RK4 step (s, h) -> s_next of the unforced paper arm whose Coriolis term is the printed C and
+    whose M is the derived one (so the energy drift is the printed C's alone)."""
     model = ArmModel(ArmParams.paper())
     s = ca.SX.sym("s", 6)
     t, h = ca.SX.sym("t"), ca.SX.sym("h")
     q, dq = s[:3], s[3:]
-    M = printed_M(q) if use_printed_M else model.M(q)
+    M = model.M(q)
     ddq = spd_solve(M, -ca.mtimes(printed_C(q, dq), dq))
     ode = ca.Function("printed_ode", [s, t], [ca.vertcat(dq, ddq)], ["s", "t"], ["ds"])
     return ca.Function("printed_free_step", [s, h], [rk4_step(ode, s, t, h, {})], ["s", "h"], ["s_next"])
