@@ -68,3 +68,18 @@ def test_projection_failure_is_an_error(monkeypatch):
     monkeypatch.setattr(analysis, "_projector", lambda params: Failing())
     with pytest.raises(analysis.ProjectionError, match=r"points\[0\].*Maximum_Iterations_Exceeded"):
         analysis.path_distance_to_workspace(P, np.array([[0.4, 0.2]]))
+
+
+def test_claim_verdicts_follow_their_numbers():
+    ok = analysis.Claim("no joint beyond its limits", 36.4, "<=", 0.5, "deg")
+    assert not ok.holds and ok.verdict == "does not hold" and ok.criterion == "<= 0.5 deg"
+    analysis.check_claims([ok], {"no joint beyond its limits": "does not hold"})
+    # a wrong verdict in the prose is caught, with the number and the criterion in the message
+    with pytest.raises(AssertionError, match=r"measured 36.4 deg <= 0.5 deg gives 'does not hold'"):
+        analysis.check_claims([ok], {"no joint beyond its limits": "holds"})
+    with pytest.raises(AssertionError, match="differ in"):
+        analysis.check_claims([ok], {})
+    with pytest.raises(ValueError, match="op"):
+        analysis.Claim("x", 1.0, "=<", 0.5, "deg")
+    with pytest.raises(ValueError, match="measured"):
+        analysis.Claim("x", math.nan, "<=", 0.5, "deg")

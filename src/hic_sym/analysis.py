@@ -217,3 +217,53 @@ def joint_needed(params: ArmParams, points: np.ndarray, joint: int, starts: int 
                 best = min(best, float(sol["f"]))
         out[k] = max(best, 0.0)
     return out
+
+
+_OPS = {"<=": np.less_equal, "<": np.less, ">=": np.greater_equal, ">": np.greater}
+
+
+@dataclass(frozen=True)
+class Claim:
+    """A claim of the paper, the number measured for it and the criterion that decides it.
+
+    The claim holds when ``measured <op> threshold`` (e.g. "worst excursion <= 0.5 deg"); the
+    criterion is fixed before the number is computed, and ``unit`` is the unit of both.
+    ``reading`` names the interpretation where a claim's wording admits several.
+    """
+
+    text: str
+    measured: float
+    op: str
+    threshold: float
+    unit: str
+    reading: str = ""
+
+    def __post_init__(self) -> None:
+        if self.op not in _OPS:
+            raise ValueError(f"op must be one of {tuple(_OPS)}, got {self.op!r}")
+        if not np.isfinite(self.measured):
+            raise ValueError(f"measured must be finite, got {self.measured!r} for {self.text!r}")
+
+    @property
+    def holds(self) -> bool:
+        return bool(_OPS[self.op](self.measured, self.threshold))
+
+    @property
+    def criterion(self) -> str:
+        return f"{self.op} {self.threshold:g} {self.unit}".strip()
+
+    @property
+    def verdict(self) -> str:
+        return "holds" if self.holds else "does not hold"
+
+
+def check_claims(claims: list[Claim], stated: dict[str, str]) -> None:
+    """Assert that each claim's verdict, recomputed from its number and criterion, is the one the
+    prose ``stated`` ("holds" or "does not hold", keyed by the claim's text and reading)."""
+    keys = {f"{c.text} [{c.reading}]" if c.reading else c.text: c for c in claims}
+    missing = set(keys) ^ set(stated)
+    assert not missing, f"claims and stated verdicts differ in: {sorted(missing)}"
+    for key, c in keys.items():
+        derived = "holds" if _OPS[c.op](c.measured, c.threshold) else "does not hold"
+        assert derived == stated[key], (f"{key}: measured {c.measured:.4g} {c.unit} {c.criterion} gives "
+                                        f"{derived!r}, the prose says {stated[key]!r}")
