@@ -1,20 +1,19 @@
 """pytest-benchmark wrappers of hic_sym.bench's cases: each times its case, then checks its result
 against the reference. Under the project's default options (--benchmark-disable) each runs once."""
 
-import importlib.util
-
 import pytest
 
 from hic_sym import bench
 
-# the peers come with the 'dev' and 'bench' extras; without them their cases are left out
-HAVE_PEERS = all(importlib.util.find_spec(m) for m in ("pinocchio", "mujoco"))
-CASES = bench.cases("hic", True, peers=HAVE_PEERS) + [
+# the peers come with the 'dev' and 'bench' extras; without them their cases are skipped, with the reason
+CASES = bench.cases("hic", True, peers=True) + [
     c for c in bench.cases("ic", True, peers=False, python_loops=False) if c.group == "horizon"]
 
 
 @pytest.mark.parametrize("case", CASES, ids=[c.name for c in CASES])
 def test_bench(benchmark, case):
+    if case.skip:
+        pytest.skip(case.skip)
     benchmark.group = case.group
     result = benchmark(case.fn)
     case.check(result)
@@ -55,3 +54,25 @@ def test_op_counts(benchmark):
     assert 0 <= ops["full-horizon body (packed step)"] - ops["one step"] <= 10
     # the held controller runs once a step instead of four times
     assert ops["one step, sampling='zoh'"] < 0.6 * ops["one step"]
+
+
+@pytest.mark.parametrize("case", [c for c in CASES if c.skip is None and c.group in ("controller", "step")
+                                  or "compiled full horizon (simulate)" in c.name], ids=lambda c: c.name)
+def test_bench_check_fails_on_a_perturbed_result(case):
+    """The deviation column means something: each check rejects its own result moved by more than
+    its tolerance (1e-7 relative, well above the 1e-9 to 1e-12 tolerances and below any real error)."""
+    import numpy as np
+
+    result = np.asarray(case.fn(), dtype=float)
+    case.check(result)
+    with pytest.raises(AssertionError):
+        case.check(result * (1 + 1e-7) + 1e-7)
+
+
+def test_missing_peer_is_a_skipped_case_with_its_reason(monkeypatch, tmp_path):
+    monkeypatch.setattr(bench, "_missing", lambda m: f"{m} not installed (pip install -e '.[bench]')" if m == "mujoco" else None)
+    rows = bench.run(tmp_path, peers=True, quick=True, only="MuJoCo")
+    skipped = [r for r in rows if r["skip"]]
+    assert [r["case"] for r in skipped] == ["hic_jla 4 s: MuJoCo RK4, our compiled controller (ctypes)",
+                                            "hic_jla 4 s: MuJoCo RK4, numpy controller"]
+    assert "| hic_jla 4 s: MuJoCo RK4, numpy controller | skipped: mujoco not installed" in (tmp_path / "bench.md").read_text()

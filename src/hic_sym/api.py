@@ -29,7 +29,7 @@ from .simulation import LOG_NAMES, SAMPLING, build_closed_loop, build_horizon
 from .trajectories import Reference
 
 __all__ = ["controller", "simulate", "simulate_batch", "SimResult", "SimulationError", "StepSizeWarning", "horizon_function",
-           "contact_step_ratio"]
+           "contact_step_ratio", "compiled", "c_function"]
 
 BACKENDS = ("compiled", "interpreted")
 _GAIN_FIELDS = tuple(f.name for f in dataclasses.fields(ControllerGains))
@@ -96,6 +96,20 @@ def _compiled_or_none(fn_name: str, config: codegen.BuildConfig) -> ca.Function 
 @functools.cache
 def _compiled_c(fn_name: str, config: codegen.BuildConfig) -> CFunction:
     return CFunction(codegen.library(fn_name, config), fn_name)
+
+
+def compiled(fn_name: str, config: codegen.BuildConfig | None = None) -> ca.Function:
+    """A generated Function (``hic_controller``, ``hic_step``, ``hic_horizon``, ``hic_M``, ...) of
+    ``config`` (default: the paper's) as a ``casadi.external``, built first if missing or stale;
+    loaded once per process. Raises ``BuildError`` if it cannot be built (no fallback)."""
+    return _compiled(fn_name, codegen.BuildConfig() if config is None else config)
+
+
+def c_function(fn_name: str, config: codegen.BuildConfig | None = None) -> CFunction:
+    """A new ``runtime.CFunction`` instance (its own buffers, inputs at their defaults) calling the
+    generated ``fn_name`` of ``config`` through ctypes; the library is built and checked once per
+    process. Raises ``BuildError`` if it cannot be built."""
+    return _compiled_c(fn_name, codegen.BuildConfig() if config is None else config).copy()
 
 
 @functools.cache

@@ -11,6 +11,7 @@ numpy port of the law, the controller evaluated at every RK4 stage as in our clo
 
 from __future__ import annotations
 
+import functools
 import statistics
 import time
 from collections.abc import Callable
@@ -20,8 +21,7 @@ from pathlib import Path
 import casadi as ca
 import numpy as np
 
-from . import codegen
-from .api import _compiled, _compiled_c, _interpreted_controller, _interpreted_horizon, simulate
+from .api import c_function, compiled, controller, horizon_function, simulate
 from .controller import GAIN_NAMES
 from .params import ArmParams, ControllerGains
 from .scenarios import scenario as named_scenario
@@ -34,12 +34,15 @@ __all__ = ["Case", "cases", "measure", "run", "NumpyController", "op_counts"]
 @dataclass
 class Case:
     """A timed computation: ``fn()`` returns what it computed; ``check(result)`` asserts it is right
-    and returns its largest deviation from the reference."""
+    and returns its largest deviation from a reference computed by another path (named by
+    ``reference``). A case that cannot run here has ``skip``, the reason, and no ``fn``."""
 
     name: str
     group: str
-    fn: Callable[[], object]
-    check: Callable[[object], None]
+    fn: Callable[[], object] | None
+    check: Callable[[object], float] | None
+    reference: str = ""
+    skip: str | None = None
 
 
 # --------------------------------------------------------------------------- the closed-loop inputs
@@ -177,9 +180,54 @@ def loop_naive(ctrl: ca.Function, fk: ca.Function, J: ca.Function, fd: ca.Functi
     return _rk4_loop(s0, N, h, deriv)
 
 
+def loop_one_step_c(s0, N, h, params):
+    """A Python loop over the compiled one-step Function through ``runtime.CFunction`` (ctypes,
+    parameters set once, the state and time each step)."""
+    step = c_function("hic_step")
+    step(**params)
+    s = np.array(s0, dtype=float)
+    out = np.empty((N + 1, s.size))
+    out[0] = s
+    for k in range(N):
+        s = step(s=s, t=k * h, h=h)["s_next"].copy()
+        out[k + 1] = s
+    return out
+
+
+def loop_naive_c(s0, N, h, params):
+    """The naive loop of ``loop_naive``, with the controller and the model through ``runtime.CFunction``
+    (the ~2 us ctypes path the README shows) instead of ``casadi.external``."""
+    ctrl = _tick_controller(params)
+    fk, J, fd = (c_function(f"hic_{k}") for k in ("fk", "J", "fd"))
+
+    def deriv(s, t):
+        q, dq = s[:3], s[3:]
+        x = fk(q=q)["x"].copy()
+        dx = J(q=q)["J"].T @ dq  # a (2, 3) output comes back as its (3, 2) column-major buffer
+        F_e = _wall(x, dx, params["wall"])
+        x_d, dx_d, ddx_d, F_d = _reference(t, params["ref"])
+        tau = ctrl(q=q, dq=dq, x_d=x_d, dx_d=dx_d, ddx_d=ddx_d, F_d=F_d, F_e=F_e)["tau"]
+        return np.concatenate([dq, fd(q=q, dq=dq, tau=tau, F_e=F_e)["ddq"]])
+
+    return _rk4_loop(s0, N, h, deriv)
+
+
+def loop_numpy_reference(s0, N, h, params, gains: ControllerGains):
+    """The reference trajectory for the horizon cases, by a path that shares no generated code with
+    them: Pinocchio's ABA and the numpy law if Pinocchio is installed, else the numpy law with our
+    model's interpreted M, h and J. Returns (trajectory, what it is)."""
+    try:
+        import pinocchio  # noqa: F401
+    except ImportError:
+        pass
+    else:
+        return loop_pinocchio(s0, N, h, params, gains, True), "Pinocchio ABA + numpy law"
+    return _rk4_loop(s0, N, h, _numpy_deriv(ArmParams.paper(), gains, params)), "numpy law + interpreted model"
+
+
 def _tick_controller(params):
     """Our compiled controller through the ctypes path, parameters preset."""
-    tick = _compiled_c("hic_controller", codegen.BuildConfig()).copy()
+    tick = c_function("hic_controller")
     for k in GAIN_NAMES:
         tick.inputs[k][:] = params[k]
     return tick
@@ -320,90 +368,141 @@ def op_counts() -> dict[str, int]:
             "one step, sampling='zoh'": cse(build_closed_loop(sampling="zoh").step)}
 
 
+def _missing(*modules: str) -> str | None:
+    import importlib.util
+
+    gone = [m for m in modules if importlib.util.find_spec(m) is None]
+    return f"{', '.join(gone)} not installed (pip install -e '.[bench]')" if gone else None
+
+
 def cases(name: str = "hic", jla: bool = True, peers: bool = True, python_loops: bool = True) -> list[Case]:
-    """The benchmark cases for one scenario; each checks its result against the reference run."""
+    """The benchmark cases for one scenario. Each checks its result against a reference computed by
+    another path: the controller and step cases against the numpy law, the compiled horizons against
+    the numpy/Pinocchio reference run, the interpreted horizons and the peers against the compiled
+    run. Peers that cannot run here are returned as skipped cases, with the reason."""
     sc, gains, params, s0, N = _inputs(name, jla)
+    h = sc.h
+    P = ArmParams.paper()
     ref = simulate(sc)
     ref_s = np.column_stack([ref.q, ref.dq])
-    h = sc.h
-
+    np_s, np_what = loop_numpy_reference(s0, N, h, params, gains)
     zoh = simulate(sc, sampling="zoh", backend="interpreted")
     zoh_s = np.column_stack([zoh.q, zoh.dq])
 
-    def same_traj(tol, reference=ref_s, what="the reference"):
+    def same_traj(tol, reference, what):
         def check(traj):
             err = np.abs(np.asarray(traj) - reference).max()
             assert err <= tol, f"trajectory differs from {what} by {err:.3g} (tolerance {tol:g})"
             return float(err)
         return check
 
+    # different arithmetic (numpy against generated code), rounding amplified over 4000 steps
+    vs_numpy = same_traj(1e-9, np_s, np_what)
+    # the same graph, compiled against interpreted: rounding only
+    vs_compiled = same_traj(1e-12, ref_s, "the compiled run")
+
+    # one state of the reference run, and the numpy law's torque there
     state = {"q": ref.q[100], "dq": ref.dq[100], "F_e": ref.F_e[100]}
     x_d, dx_d, ddx_d, F_d = _reference(100 * h, params["ref"])
     state.update(x_d=x_d, dx_d=dx_d, ddx_d=ddx_d, F_d=F_d)
+    model_M = np.array(_model_fn("M")(state["q"]))
+    model_h = np.array(_model_fn("bias")(state["q"], state["dq"])).ravel()
+    tau_np, _ = NumpyController(P, gains)(state["q"], state["dq"], x_d, dx_d, ddx_d, F_d, state["F_e"], model_M, model_h)
     gains_in = {k: params[k] for k in GAIN_NAMES}
-    tau_ref = np.array(_interpreted_controller(ArmParams.paper()).call({**state, **gains_in})["tau"]).ravel()
-    dm_args = {k: ca.DM(v) for k, v in {**state, **gains_in}.items()}
+    np_args = {**state, **gains_in}
+    dm_args = {k: ca.DM(v) for k, v in np_args.items()}
 
     def same_tau(out):
         out = np.asarray(out, dtype=float).ravel()
-        np.testing.assert_allclose(out, tau_ref, rtol=1e-12, atol=1e-12)
-        return float(np.abs(out - tau_ref).max())
+        # two implementations of the law: rounding of O(10) N m torques through a well-conditioned solve
+        np.testing.assert_allclose(out, tau_np, rtol=1e-10, atol=1e-10)
+        return float(np.abs(out - tau_np).max())
 
-    interp_ctrl = _interpreted_controller(ArmParams.paper())
-    ext_ctrl = _compiled("hic_controller", codegen.BuildConfig())
-    tick = _tick_controller(params)
-    for k, v in state.items():
-        tick.inputs[k][:] = v
+    interp_ctrl = controller("interpreted")
+    ext_ctrl = compiled("hic_controller")
+    tick = c_function("hic_controller")
     loop = build_closed_loop()
     step_args = [s0, 0.0, h, *(params[k] for k in param_names()), np.zeros(2), np.zeros(2)]
-    step_ref = np.asarray(loop.step(*step_args)[0]).ravel()
-    ext_step = _compiled("hic_step", codegen.BuildConfig())
-    c_step = _compiled_c("hic_step", codegen.BuildConfig()).copy()
+    step_np = _rk4_loop(s0, 1, h, _numpy_deriv(P, gains, params))[1]
+    ext_step = compiled("hic_step")
+    c_step = c_function("hic_step")
     c_step(s=s0, t=0.0, h=h, **params)
 
     def same_step(out):
         out = np.asarray(out, dtype=float).ravel()
-        np.testing.assert_allclose(out, step_ref, rtol=1e-12, atol=1e-14)
-        return float(np.abs(out - step_ref).max())
+        # one RK4 step by numpy and by generated code: rounding of the state (O(1))
+        np.testing.assert_allclose(out, step_np, rtol=1e-12, atol=1e-13)
+        return float(np.abs(out - step_np).max())
 
     label = sc.label
-    np_args = {**state, **gains_in}
+    law = "the numpy law"
     out = [
-        Case("controller: interpreted SX, numpy args", "controller",
-             lambda: interp_ctrl.call(np_args)["tau"], same_tau),
-        Case("controller: compiled external, numpy args", "controller",
-             lambda: ext_ctrl.call(np_args)["tau"], same_tau),
-        Case("controller: compiled external, DM args", "controller", lambda: ext_ctrl.call(dm_args)["tau"], same_tau),
+        Case("controller: interpreted SX, numpy args", "controller", lambda: interp_ctrl.call(np_args)["tau"], same_tau, law),
+        Case("controller: compiled external, numpy args", "controller", lambda: ext_ctrl.call(np_args)["tau"], same_tau, law),
+        Case("controller: compiled external, DM args", "controller", lambda: ext_ctrl.call(dm_args)["tau"], same_tau, law),
         Case("controller: compiled, ctypes tick (runtime.CFunction)", "controller",
-             lambda: tick(**state)["tau"].copy(), same_tau),
-        Case("one RK4 step: interpreted SX", "step", lambda: loop.step(*step_args)[0], same_step),
-        Case("one RK4 step: compiled external", "step", lambda: ext_step(*step_args)[0], same_step),
-        Case("one RK4 step: compiled, ctypes", "step", lambda: (c_step.eval(), c_step.outputs["s_next"].copy())[1], same_step),
+             lambda: tick(**np_args)["tau"].copy(), same_tau, law),
+        Case("one RK4 step: interpreted SX", "step", lambda: loop.step(*step_args)[0], same_step, law),
+        Case("one RK4 step: compiled external", "step", lambda: ext_step(*step_args)[0], same_step, law),
+        Case("one RK4 step: compiled, ctypes", "step", lambda: (c_step.eval(), c_step.outputs["s_next"].copy())[1],
+             same_step, law),
         Case(f"{label} 4 s: compiled full horizon (simulate)", "horizon",
-             lambda: np.column_stack([(r := simulate(sc)).q, r.dq]), same_traj(0.0)),
+             lambda: np.column_stack([(r := simulate(sc)).q, r.dq]), vs_numpy, np_what),
         Case(f"{label} 4 s: compiled full horizon, controller held over each step (sampling='zoh')", "horizon",
              lambda: np.column_stack([(r := simulate(sc, sampling="zoh")).q, r.dq]),
-             same_traj(1e-12, zoh_s, "the interpreted ZOH run")),
+             same_traj(1e-12, zoh_s, "the interpreted ZOH run"), "the interpreted ZOH run"),
         Case(f"{label} 4 s: interpreted full horizon", "horizon",
-             lambda: np.asarray(_interpreted_horizon(ArmParams.paper(), None, N).call({"s0": s0, "h": h, **params})["s"]).T,
-             same_traj(1e-12)),
+             lambda: np.asarray(horizon_function(N, "interpreted").call({"s0": s0, "h": h, **params})["s"]).T,
+             vs_compiled, "the compiled run"),
     ]
     if python_loops:
-        fk, J, fd = (_compiled(f"hic_{k}", codegen.BuildConfig()) for k in ("fk", "J", "fd"))
+        fk, J, fd = (compiled(f"hic_{k}") for k in ("fk", "J", "fd"))
         out += [
-            Case(f"{label} 4 s: Python loop over compiled one-step", "horizon",
-                 lambda: loop_one_step(ext_step, s0, N, h, params), same_traj(1e-12)),
-            Case(f"{label} 4 s: naive Python RK4, compiled controller + model per stage", "horizon",
-                 lambda: loop_naive(ext_ctrl, fk, J, fd, s0, N, h, params), same_traj(1e-10)),
+            Case(f"{label} 4 s: Python loop over compiled one-step, casadi.external", "horizon",
+                 lambda: loop_one_step(ext_step, s0, N, h, params), vs_numpy, np_what),
+            Case(f"{label} 4 s: Python loop over compiled one-step, ctypes (runtime.CFunction)", "horizon",
+                 lambda: loop_one_step_c(s0, N, h, params), vs_numpy, np_what),
+            Case(f"{label} 4 s: naive Python RK4, compiled controller + model per stage, casadi.external", "horizon",
+                 lambda: loop_naive(ext_ctrl, fk, J, fd, s0, N, h, params), vs_numpy, np_what),
+            Case(f"{label} 4 s: naive Python RK4, compiled controller + model per stage, ctypes", "horizon",
+                 lambda: loop_naive_c(s0, N, h, params), vs_numpy, np_what),
         ]
     if peers:
         # different engines and operation orders: rounding, amplified over 4000 steps, stays < 1e-9
-        for engine, fn in (("Pinocchio ABA", loop_pinocchio), ("MuJoCo RK4", loop_mujoco)):
+        vs_ours = same_traj(1e-8, ref_s, "the compiled run")
+        for engine, fn, module in (("Pinocchio ABA", loop_pinocchio, "pinocchio"), ("MuJoCo RK4", loop_mujoco, "mujoco")):
             for numpy_ctrl in (False, True):
                 what = "numpy controller" if numpy_ctrl else "our compiled controller (ctypes)"
-                out.append(Case(f"{label} 4 s: {engine}, {what}", "peer",
-                                (lambda fn=fn, nc=numpy_ctrl: fn(s0, N, h, params, gains, nc)), same_traj(1e-8)))
+                case_name = f"{label} 4 s: {engine}, {what}"
+                why = _missing(module)
+                if why:
+                    out.append(Case(case_name, "peer", None, None, skip=why))
+                else:
+                    out.append(Case(case_name, "peer", (lambda fn=fn, nc=numpy_ctrl: fn(s0, N, h, params, gains, nc)),
+                                    vs_ours, "the compiled run"))
     return out
+
+
+@functools.cache
+def _model_fn(name: str) -> ca.Function:
+    from .model import ArmModel
+
+    return ArmModel(ArmParams.paper()).functions[name]
+
+
+def _numpy_deriv(p: ArmParams, gains: ControllerGains, params):
+    """The closed loop's vector field with the numpy law and numpy kinematics; M and h from the model."""
+    npc = NumpyController(p, gains)
+
+    def deriv(s, t):
+        q, dq = s[:3], s[3:]
+        x, J, _ = npc.kinematics(q, dq)
+        F_e = _wall(x, J @ dq, params["wall"])
+        M, hb = np.array(_model_fn("M")(q)), np.array(_model_fn("bias")(q, dq)).ravel()
+        tau, _ = npc(q, dq, *_reference(t, params["ref"]), F_e, M, hb)
+        return np.concatenate([dq, np.linalg.solve(M, tau - J.T @ F_e - hb)])
+
+    return deriv
 
 
 def measure(fn: Callable[[], object], min_time: float = 0.5, min_repeats: int = 5, max_repeats: int = 2000):
@@ -438,16 +537,21 @@ def run(out_dir: Path | None = None, peers: bool = True, quick: bool = False, on
                                                    if c.group == "horizon"]
     if only is not None:
         all_cases = [c for c in all_cases if only in c.name or c.name == BASE_CASE]
-    deviation = {case.name: case.check(case.fn()) for case in all_cases}
+    runnable = [c for c in all_cases if c.skip is None]
+    deviation = {case.name: case.check(case.fn()) for case in runnable}
     for case in all_cases:
+        if case.skip is not None:
+            rows.append({"case": case.name, "group": case.group, "skip": case.skip})
+            continue
         slow = case.group in ("peer",) or "Python" in case.name
         med, lo, hi, n = measure(case.fn, min_time=0.0 if (slow or quick) else 0.5,
                                  min_repeats=3 if slow else 20)
         rows.append({"case": case.name, "group": case.group, "median": med, "min": lo, "max": hi, "n": n,
-                     "deviation": deviation[case.name]})
+                     "deviation": deviation[case.name], "reference": case.reference, "skip": None})
     base = next(r["median"] for r in rows if r["case"] == BASE_CASE)
     for r in rows:
-        r["ratio"] = r["median"] / base
+        if r["skip"] is None:
+            r["ratio"] = r["median"] / base
     machine = f"{platform.processor() or platform.machine()}, {platform.system()}, Python {platform.python_version()}"
     try:
         cpu = next(line.split(":", 1)[1].strip() for line in open("/proc/cpuinfo") if line.startswith("model name"))
@@ -458,12 +562,16 @@ def run(out_dir: Path | None = None, peers: bool = True, quick: bool = False, on
     ops = op_counts()
     lines = [f"Machine: {machine}. Median, min and max of n runs, measured side by side in one run; "
              "ratio = median / median of the compiled full HIC+JLA horizon; deviation = largest difference "
-             "from the reference result (tau in N m, or the state trajectory) checked before timing.", "",
-             "| case | median | min | max | n | ratio | deviation |",
-             "| --- | ---: | ---: | ---: | ---: | ---: | ---: |"]
+             "(tau in N m, or the state trajectory) from the reference named, computed by another path and "
+             "checked before timing.", "",
+             "| case | median | min | max | n | ratio | deviation | against |",
+             "| --- | ---: | ---: | ---: | ---: | ---: | ---: | --- |"]
     for r in rows:
+        if r["skip"] is not None:
+            lines.append(f"| {r['case']} | skipped: {r['skip']} | | | | | | |")
+            continue
         lines.append(f"| {r['case']} | {_fmt(r['median'])} | {_fmt(r['min'])} | {_fmt(r['max'])} | {r['n']} | "
-                     f"{r['ratio']:.3g} | {r['deviation']:.1e} |")
+                     f"{r['ratio']:.3g} | {r['deviation']:.1e} | {r['reference']} |")
     lines += ["", "| SX instructions after cse | count |", "| --- | ---: |"]
     lines += [f"| {k} | {v} |" for k, v in ops.items()]
     text = "\n".join(lines)
@@ -477,8 +585,9 @@ def run(out_dir: Path | None = None, peers: bool = True, quick: bool = False, on
         matplotlib.use("Agg")
         import matplotlib.pyplot as plt
 
-        fig, ax = plt.subplots(figsize=(10, 0.4 * len(rows) + 1.5), constrained_layout=True)
-        ax.barh([r["case"] for r in rows][::-1], [r["median"] for r in rows][::-1], color="tab:blue")
+        timed = [r for r in rows if r["skip"] is None]
+        fig, ax = plt.subplots(figsize=(10, 0.4 * len(timed) + 1.5), constrained_layout=True)
+        ax.barh([r["case"] for r in timed][::-1], [r["median"] for r in timed][::-1], color="tab:blue")
         ax.set_xscale("log")
         ax.set_xlabel("median time per call (s, log scale)")
         ax.set_title(f"hic_sym benchmarks — {machine}", fontsize=9)
