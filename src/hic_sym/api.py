@@ -29,7 +29,7 @@ from .simulation import LOG_NAMES, SAMPLING, build_closed_loop, build_horizon
 from .trajectories import Reference
 
 __all__ = ["controller", "simulate", "simulate_batch", "SimResult", "SimulationError", "StepSizeWarning", "horizon_function",
-           "contact_step_ratio", "compiled", "c_function"]
+           "contact_step_ratio", "compiled", "c_function", "prepare", "PreparedRun"]
 
 BACKENDS = ("compiled", "interpreted")
 _GAIN_FIELDS = tuple(f.name for f in dataclasses.fields(ControllerGains))
@@ -209,7 +209,7 @@ class SimResult:
         return self.x - self.x_d
 
 
-def _run_horizon(p: _Prepared, backend: str):
+def _run_horizon(p: PreparedRun, backend: str):
     """Evaluate the full horizon; returns each output as a (N+1, dim) array, and the backend used.
     The compiled path calls the library directly (``runtime.CFunction``), with no per-step Python."""
     config, args = p.config, p.args
@@ -270,8 +270,10 @@ def _steps(h: float, T: float) -> int:
 
 
 @dataclass(frozen=True)
-class _Prepared:
-    """A validated run: what the horizon Function is called with, and how to read its result."""
+class PreparedRun:
+    """A validated run (``prepare``): the scenario as run, the generated code it needs (``config``),
+    the horizon Function's arguments (``args``: s0, h, each gain, wall, ref, F_delay, noise (N, 2),
+    and inertial with ``uncertain_plant``) and the divergence bounds."""
 
     sc: Scenario
     ctrl: ArmParams
@@ -290,7 +292,8 @@ class _Prepared:
                                    sampling=self.sampling)
 
 
-def _prepare(scenario, jla: bool, overrides: dict, uncertain_plant: bool = False) -> _Prepared:
+def prepare(scenario, jla: bool, overrides: dict, uncertain_plant: bool = False) -> PreparedRun:
+    """Validate a run's overrides (as ``simulate``'s) without running it; ValueError names a bad field."""
     for key in overrides:
         if key not in _OVERRIDES:
             raise ValueError(f"unknown override {key!r}; expected one of {_OVERRIDES}")
@@ -363,10 +366,10 @@ def _prepare(scenario, jla: bool, overrides: dict, uncertain_plant: bool = False
     sampling = overrides.get("sampling", "stage")
     if sampling not in SAMPLING:
         raise ValueError(f"sampling must be one of {SAMPLING}, got {sampling!r}")
-    return _Prepared(sc, ctrl, plant, uncertain_plant, N, args, E_max, p_max, sampling)
+    return PreparedRun(sc, ctrl, plant, uncertain_plant, N, args, E_max, p_max, sampling)
 
 
-def _finish(p: _Prepared, out: dict, used: str, raise_on_divergence: bool = True) -> SimResult:
+def _finish(p: PreparedRun, out: dict, used: str, raise_on_divergence: bool = True) -> SimResult:
     n = p.ctrl.n
     s = out["s"]
     t = p.args["h"][0] * np.arange(p.N + 1)
@@ -405,7 +408,7 @@ def simulate(scenario="hic", jla: bool = True, backend: str = "compiled", **over
     the time), and warns (StepSizeWarning) before running if h is too large for the wall.
     """
     _check_backend(backend)
-    p = _prepare(scenario, jla, overrides)
+    p = prepare(scenario, jla, overrides)
     out, used = _run_horizon(p, backend)
     return _finish(p, out, used)
 
@@ -432,7 +435,7 @@ def simulate_batch(scenario="hic", batch=(), jla: bool = True, backend: str = "c
     for i, b in enumerate(batch):
         if not isinstance(b, dict):
             raise ValueError(f"batch[{i}] must be a dict of overrides, got {type(b).__name__}")
-    preps = [_prepare(scenario, jla, {**common, **b}, uncertain_plant) for b in batch]
+    preps = [prepare(scenario, jla, {**common, **b}, uncertain_plant) for b in batch]
     if not preps:
         raise ValueError("batch must hold at least one run")
     config = preps[0].config

@@ -40,7 +40,8 @@ from .simulation import build_closed_loop, build_horizon
 
 __all__ = [
     "BuildConfig", "HicSymWarning", "StaleBuildWarning", "FallbackWarning", "BuildError",
-    "source_hash", "generate", "build", "load", "library", "generated_dir", "config_dir", "cflags", "UNITS",
+    "source_hash", "generate", "build", "load", "library", "extra_library", "generated_dir", "config_dir", "cflags",
+    "UNITS",
 ]
 
 log = logging.getLogger("hic_sym")
@@ -206,10 +207,15 @@ def generate(config: BuildConfig | None = None, out_dir: Path | None = None) -> 
     """Generate every unit's C source and the manifest into ``out_dir``; returns the manifest."""
     config = BuildConfig() if config is None else config
     out_dir = config_dir(config) if out_dir is None else Path(out_dir)
-    digest = source_hash(config)
+    return _write_units(unit_functions(config), out_dir, source_hash(config), config.describe())
+
+
+def _write_units(units: dict[str, list[ca.Function]], out_dir: Path, digest: str, describe: dict) -> dict:
+    """Generate each unit's C source and header (prefix ``<unit>_``, the hash embedded) and the
+    manifest into ``out_dir``, every file written atomically; returns the manifest."""
     files = {}
     with tempfile.TemporaryDirectory() as tmp:
-        for unit, fns in unit_functions(config).items():
+        for unit, fns in units.items():
             cg = ca.CodeGenerator(f"{unit}.c", {"prefix": f"{unit}_", "with_header": True})
             for fn in fns:
                 cg.add(fn)
@@ -234,7 +240,7 @@ def generate(config: BuildConfig | None = None, out_dir: Path | None = None) -> 
         "casadi": ca.__version__,
         "default_cflags": DEFAULT_CFLAGS,
         "fixed_cflags": list(_FIXED_CFLAGS),
-        "config": config.describe(),
+        "config": describe,
         "units": files,
     }
     _atomic_write(out_dir / "manifest.json", (json.dumps(manifest, indent=2, sort_keys=True) + "\n").encode())
@@ -273,8 +279,9 @@ def _library_hash(so_path: Path, unit: str) -> str | None:
     return fn().decode()
 
 
-def _sources_reason(config: BuildConfig, out_dir: Path) -> str | None:
-    """Why the sources in out_dir cannot be used as they are, or None if they are current."""
+def _sources_reason(config: BuildConfig, out_dir: Path, units: tuple[str, ...] = UNITS,
+                    expected: str | None = None) -> str | None:
+    """Why the sources of ``units`` in out_dir cannot be used as they are, or None if they are current."""
     manifest_path = out_dir / "manifest.json"
     if not manifest_path.is_file():
         return f"no generated sources in {out_dir}"
@@ -282,11 +289,11 @@ def _sources_reason(config: BuildConfig, out_dir: Path) -> str | None:
         manifest = json.loads(manifest_path.read_text())
     except (OSError, json.JSONDecodeError) as exc:
         return f"unreadable manifest {manifest_path}: {exc}"
-    expected = source_hash(config)
+    expected = source_hash(config) if expected is None else expected
     if manifest.get("source_hash") != expected:
         return (f"generated sources in {out_dir} are stale: manifest hash "
                 f"{str(manifest.get('source_hash'))[:12]}, expected {expected[:12]}")
-    for unit in UNITS:
+    for unit in units:
         c_path = out_dir / f"{unit}.c"
         if not c_path.is_file():
             return f"{c_path} is missing"
@@ -348,6 +355,40 @@ def library(fn_name: str, config: BuildConfig | None = None) -> Path:
         raise BuildError(
             f"refusing {so_path}: it embeds hash {str(embedded)[:12]}, expected {digest[:12]}"
         )
+    return so_path
+
+
+def extra_library(unit: str, make_functions, describe: dict, modules: tuple[str, ...] = ()) -> Path:
+    """The compiled library of a unit built on demand (not part of ``python build.py``): its
+    Functions come from ``make_functions()`` (called only when the sources must be generated), and
+    it lives in ``generated/cache/<hash>/``, the hash covering ``describe``, the CasADi version and
+    the package modules that build the graphs plus ``modules``. The same rules as the other units:
+    stale or edited sources are regenerated and a stale library recompiled, each with a
+    ``StaleBuildWarning``; the library's embedded hash is checked before it is returned."""
+    here = Path(__file__).parent
+    payload = {
+        "unit": unit, "config": describe, "casadi": ca.__version__,
+        "modules": {m: hashlib.sha256((here / f"{m}.py").read_bytes()).hexdigest()
+                    for m in (*_GRAPH_MODULES, *modules)},
+    }
+    digest = hashlib.sha256(json.dumps(payload, sort_keys=True).encode()).hexdigest()
+    out_dir = generated_dir() / "cache" / digest[:16]
+    reason = _sources_reason(BuildConfig(), out_dir, (unit,), digest)
+    if reason is not None:
+        if (out_dir / "manifest.json").is_file():
+            warnings.warn(f"{reason}; regenerating", StaleBuildWarning, stacklevel=2)
+        else:
+            log.warning("hic_sym: generating %s in %s (once; later runs load it)", unit, out_dir)
+        _write_units({unit: list(make_functions())}, out_dir, digest, describe)
+    why = _library_reason(unit, out_dir)
+    if why is not None:
+        if why != "missing":
+            warnings.warn(f"library {unit}: {why}; recompiling", StaleBuildWarning, stacklevel=2)
+        compile_unit(out_dir / f"{unit}.c", out_dir / "lib" / f"{unit}.so")
+    so_path = out_dir / "lib" / f"{unit}.so"
+    embedded = _library_hash(so_path, unit)
+    if embedded != digest:
+        raise BuildError(f"refusing {so_path}: it embeds hash {str(embedded)[:12]}, expected {digest[:12]}")
     return so_path
 
 

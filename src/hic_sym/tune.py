@@ -1,0 +1,540 @@
+"""Gain tuning through the compiled closed loop: ``tune`` and ``TuneResult``.
+
+The whole horizon is one CasADi graph, so a cost on the run and its exact gradient with respect to
+every gain come from CasADi's reverse-mode AD through all N RK4 steps. Both are generated to C as
+the unit ``hic_tune`` (``hic_tune_cost``: the cost and its terms; ``hic_tune_grad``: the same and the
+gradient, one forward and one backward sweep), built on first use into ``generated/cache/<hash>/``
+with the staleness rules of the other units (``codegen.extra_library``). IPOPT (``casadi.nlpsol``)
+searches the free gains in log space, within bounds, with a limited-memory (L-BFGS) Hessian.
+
+**The cost**, on the run from ``t_settle`` (default 0.5 s) to T, each term a time average:
+
+- ``position``: |S (x - x_d)|^2, the squared error on the position-controlled axes (mm^2);
+- ``force``: |(I - S)(F_e - F_d)|^2, the squared force error on the force-controlled axes (N^2);
+- ``effort``: |tau|^2 ((N m)^2);
+- ``limits``: the squared angle by which each joint is beyond its limits, summed (deg^2): zero
+  within the limits and continuously differentiable, so the trade-off with a path that leaves the
+  workspace is a weight the user sets, not a hidden constraint.
+
+J = sum_i weights[i] * term_i. A run that diverges (the state non-finite, the energy grown by more
+than E_max, the hand deeper than p_max in the wall) costs +inf, which IPOPT's line search rejects.
+
+**Why limited-memory.** The gradient costs one reverse sweep whatever the number of free gains; an
+exact Hessian would cost one forward-over-reverse sweep per free gain (and second-order code for the
+whole horizon). IPOPT with L-BFGS converges on the problems here in tens of iterations, each one
+gradient, so it is the faster choice (see notebook 06 and ``hic-sym bench`` for the figures).
+
+**Robust mode** (``robust=N``): the cost is averaged over N plants whose link masses and inertias are
+drawn uniformly within +-20 % (seeded), through the horizon with the plant's inertia as an input,
+mapped over the plants (two threads); the worst sample is reported, and the tuned gains are checked
+on ``held_out`` plants drawn with another seed.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import casadi as ca
+import numpy as np
+
+from . import codegen
+from .api import SimResult, prepare, simulate, simulate_batch
+from .controller import GAIN_NAMES, _gain_symbols
+from .params import ArmParams, ControllerGains
+from .simulation import build_closed_loop, build_horizon
+
+__all__ = ["tune", "TuneResult", "TuneError", "COST_TERMS", "DEFAULT_WEIGHTS", "DEFAULT_BOUNDS", "TUNABLE",
+           "cost_functions", "Evaluator", "cost_of", "run_metrics", "sample_plants", "load_overrides"]
+
+COST_TERMS = ("position", "force", "effort", "limits")
+TERM_UNITS = {"position": "mm^2", "force": "N^2", "effort": "(N m)^2", "limits": "deg^2"}
+DEFAULT_WEIGHTS = {"position": 1.0, "force": 1.0, "effort": 1e-6, "limits": 0.0}
+"""mm^2 and N^2 count alike; the effort's 1e-4 makes 10 N m of RMS torque cost as much as 0.1 mm of
+RMS error; the joint-limit penalty is off unless asked for (the paper's paths leave the workspace)."""
+
+# Physical bounds (the gain's units) applied to every entry of a free gain; log space needs them > 0.
+DEFAULT_BOUNDS = {
+    "M_d": (0.1, 100.0), "B_d": (1.0, 1e4), "K_d": (10.0, 1e5), "W_e": (1e-2, 1e3), "W_c": (1e-3, 1e4),
+    "W_v": (1e-4, 1e2), "M_z": (0.1, 100.0), "B_z": (1.0, 1e4), "K_z": (10.0, 1e5),
+    "tau_max": (1.0, 1e3), "F_max": (1.0, 1e3), "D_safe": (1e-3, 100.0), "w_0": (1e-4, 0.1),
+    "lambda_max": (1e-3, 100.0), "K_jl": (1.0, 1e5), "B_jl": (0.1, 1e3),
+}
+TUNABLE = tuple(DEFAULT_BOUNDS)  # every gain input but the selectors S and jla
+_DEG = 180.0 / math.pi
+
+
+class TuneError(RuntimeError):
+    """IPOPT did not converge. ``status`` is its return status; ``best`` the best iterate's overrides
+    (the lowest finite cost seen), ``best_cost`` its cost."""
+
+    def __init__(self, message: str, status: str, best: dict, best_cost: float):
+        super().__init__(message)
+        self.status, self.best, self.best_cost = status, best, best_cost
+
+
+def _sizes(n: int) -> dict[str, int]:
+    return {k: v.numel() for k, v in _gain_symbols(n).items()}
+
+
+def cost_functions(config: codegen.BuildConfig) -> list[ca.Function]:
+    """``hic_tune_cost(theta, s0, h, wall, ref, F_delay, [inertial,] noise, t_settle, weights, bounds)
+    -> J, terms, diverged`` and ``hic_tune_grad`` (the same, and ``grad``, dJ/dtheta), where theta is
+    every gain input of the controller stacked in ``GAIN_NAMES`` order and bounds = (E_max, p_max)."""
+    loop = build_closed_loop(config.ctrl, config.plant, config.uncertain_plant, config.sampling)
+    horizon = build_horizon(loop, config.N, name="horizon")
+    n, N = config.ctrl.n, config.N
+    sizes = _sizes(n)
+    theta = ca.MX.sym("theta", sum(sizes.values()))
+    split = np.cumsum([0] + [sizes[k] for k in GAIN_NAMES]).tolist()
+    gains = {k: theta[a:b] for k, a, b in zip(GAIN_NAMES, split[:-1], split[1:])}
+    ins = {"s0": ca.MX.sym("s0", 2 * n), "h": ca.MX.sym("h"), "wall": ca.MX.sym("wall", 3),
+           "ref": ca.MX.sym("ref", horizon.size1_in("ref")), "F_delay": ca.MX.sym("F_delay")}
+    if config.uncertain_plant:
+        ins["inertial"] = ca.MX.sym("inertial", 3 * n)
+    ins["noise"] = ca.MX.sym("noise", 2, N)
+    settle, weights, bounds = ca.MX.sym("t_settle"), ca.MX.sym("weights", len(COST_TERMS)), ca.MX.sym("bounds", 2)
+    out = horizon(**ins, **gains)
+
+    t = ins["h"] * ca.DM(np.arange(N + 1)).T
+    mask = t >= settle
+    count = ca.fmax(ca.sum2(mask), 1)
+    S = ca.repmat(gains["S"], 1, N + 1)
+    e_pos = S * (out["x"] - out["x_d"])
+    e_F = (1 - S) * (out["F_e"] - out["F_d"])
+    q = out["s"][:n, :]
+    lo, hi = ca.repmat(ca.DM(config.ctrl.q_min), 1, N + 1), ca.repmat(ca.DM(config.ctrl.q_max), 1, N + 1)
+    beyond = q - ca.fmin(ca.fmax(q, lo), hi)
+
+    def mean(sq):
+        return ca.sum2(mask * ca.sum1(sq)) / count
+
+    terms = ca.vertcat(mean(1e6 * e_pos**2), mean(e_F**2), mean(out["tau"] ** 2), mean((_DEG * beyond) ** 2))
+    J = ca.dot(weights, terms)
+    E = out["E"]
+    diverged = (ca.mmax(E - E[0]) > bounds[0]) + (ins["wall"][1] > 0) * (ca.mmax(ins["wall"][0] - out["x"][1, :]) > bounds[1])
+    diverged = diverged > 0
+    J_out = ca.if_else(diverged, np.inf, J)
+    in_list = [theta, *ins.values(), settle, weights, bounds]
+    in_names = ["theta", *ins.keys(), "t_settle", "weights", "bounds"]
+    cost = ca.Function("hic_tune_cost", in_list, [J_out, terms, diverged], in_names, ["J", "terms", "diverged"])
+    grad = ca.Function("hic_tune_grad", in_list, [J_out, terms, diverged, ca.gradient(J, theta)], in_names,
+                       ["J", "terms", "diverged", "grad"])
+    return [cost, grad]
+
+
+def _library(config: codegen.BuildConfig) -> Path:
+    return codegen.extra_library("hic_tune", lambda: cost_functions(config), {"tune": config.describe()}, ("tune",))
+
+
+def theta_of(args: dict) -> np.ndarray:
+    """The gain inputs of a prepared run's arguments, stacked in ``GAIN_NAMES`` order."""
+    return np.concatenate([np.atleast_1d(args[k]).astype(float) for k in GAIN_NAMES])
+
+
+class Evaluator:
+    """The compiled cost (and gradient) of one prepared run, or of the mean over several plants.
+
+    ``cost(theta)`` -> (J, terms), ``grad(theta)`` -> (J, terms, dJ/dtheta); a non-finite J is +inf.
+    With ``plants`` (inertial vectors, one per row) the run must be prepared with ``uncertain_plant``
+    and J, terms and grad are means over the plants (the map runs on two threads)."""
+
+    def __init__(self, run, t_settle: float, weights: dict, plants: np.ndarray | None = None):
+        self.run = run
+        self.config = run.config
+        so = _library(self.config)
+        self.fixed = {k: np.asarray(v, dtype=float) for k, v in run.args.items() if k not in GAIN_NAMES}
+        self.fixed["noise"] = self.fixed["noise"].T
+        self.fixed["t_settle"] = float(t_settle)
+        self.fixed["weights"] = np.array([weights[k] for k in COST_TERMS], dtype=float)
+        self.fixed["bounds"] = np.array([run.E_max, run.p_max])
+        self.plants = plants
+        self._cost = ca.external("hic_tune_cost", str(so))
+        self._grad = ca.external("hic_tune_grad", str(so))
+        if plants is not None:
+            m = len(plants)
+            self._cost, self._grad = self._cost.map(m, "thread", 2), self._grad.map(m, "thread", 2)
+            self.fixed["inertial"] = np.asarray(plants, dtype=float).T
+        self.evaluations = 0
+
+    def _call(self, fn, theta):
+        self.evaluations += 1
+        out = fn.call({**self.fixed, "theta": np.asarray(theta, dtype=float)})
+        J = np.asarray(out["J"], dtype=float).ravel()
+        J = np.where(np.isfinite(J), J, np.inf)
+        terms = np.asarray(out["terms"], dtype=float).reshape(len(COST_TERMS), -1)
+        return J, terms, out
+
+    def cost(self, theta) -> tuple[float, dict]:
+        J, terms, _ = self._call(self._cost, theta)
+        return float(J.mean()), dict(zip(COST_TERMS, terms.mean(axis=1)))
+
+    def per_plant(self, theta) -> np.ndarray:
+        """J for each plant (robust mode), or a one-element array."""
+        return self._call(self._cost, theta)[0]
+
+    def grad(self, theta) -> tuple[float, dict, np.ndarray]:
+        J, terms, out = self._call(self._grad, theta)
+        g = np.asarray(out["grad"], dtype=float).reshape(len(theta), -1).mean(axis=1)
+        return float(J.mean()), dict(zip(COST_TERMS, terms.mean(axis=1))), g
+
+
+class _Objective(ca.Callback):
+    """IPOPT's objective: x (log of the free gain entries) -> J, with its gradient from the compiled
+    reverse sweep (the last gradient is reused when IPOPT asks for it at the point it just costed)."""
+
+    def __init__(self, tuner: _Tuner):
+        ca.Callback.__init__(self)
+        self.tuner = tuner
+        self.construct("hic_tune_objective", {"enable_fd": False})
+
+    def get_n_in(self):
+        return 1
+
+    def get_n_out(self):
+        return 1
+
+    def get_sparsity_in(self, i):
+        return ca.Sparsity.dense(self.tuner.n_free, 1)
+
+    def get_sparsity_out(self, i):
+        return ca.Sparsity.dense(1, 1)
+
+    def eval(self, arg):
+        return [self.tuner.f(np.asarray(arg[0]).ravel())]
+
+    def has_jacobian(self):
+        return True
+
+    def get_jacobian(self, name, inames, onames, opts):
+        self._jac = _Gradient(name, self.tuner, opts)
+        return self._jac
+
+
+class _Gradient(ca.Callback):
+    def __init__(self, name, tuner: _Tuner, opts):
+        ca.Callback.__init__(self)
+        self.tuner = tuner
+        self.construct(name, {**opts, "enable_fd": False})
+
+    def get_n_in(self):
+        return 2
+
+    def get_n_out(self):
+        return 1
+
+    def get_sparsity_in(self, i):
+        return ca.Sparsity.dense(self.tuner.n_free, 1) if i == 0 else ca.Sparsity.dense(1, 1)
+
+    def get_sparsity_out(self, i):
+        return ca.Sparsity.dense(1, self.tuner.n_free)
+
+    def eval(self, arg):
+        return [self.tuner.g(np.asarray(arg[0]).ravel()).reshape(1, -1)]
+
+
+@dataclass
+class _Tuner:
+    """Maps IPOPT's x (log of the free entries) to theta, and records the best point seen."""
+
+    ev: Evaluator
+    theta0: np.ndarray
+    idx: np.ndarray
+    best_x: np.ndarray | None = None
+    best_J: float = math.inf
+    _last: tuple | None = field(default=None, repr=False)
+
+    @property
+    def n_free(self) -> int:
+        return len(self.idx)
+
+    def theta(self, x) -> np.ndarray:
+        th = self.theta0.copy()
+        th[self.idx] = np.exp(x)
+        return th
+
+    def _record(self, x, J):
+        if J < self.best_J:
+            self.best_J, self.best_x = J, np.array(x)
+
+    def f(self, x) -> float:
+        if self._last is not None and np.array_equal(self._last[0], x):
+            return self._last[1]
+        J, _ = self.ev.cost(self.theta(x))
+        self._record(x, J)
+        return J
+
+    def g(self, x) -> np.ndarray:
+        if self._last is not None and np.array_equal(self._last[0], x):
+            return self._last[2]
+        J, _, grad = self.ev.grad(self.theta(x))
+        self._record(x, J)
+        # chain rule through theta = exp(x)
+        gx = grad[self.idx] * np.exp(x) if np.isfinite(J) else np.full(self.n_free, np.nan)
+        self._last = (np.array(x), J, gx)
+        return gx
+
+
+@dataclass(frozen=True)
+class TuneResult:
+    """The outcome of ``tune``.
+
+    Attributes:
+        gains: the tuned gains (``ControllerGains``); overrides: the tuned free gains as ``simulate``
+            overrides (``simulate(scenario, jla, **overrides)`` reruns the tuned run, with the other
+            overrides given to ``tune``); free: the free gains; x_names: one name per free entry.
+        cost_before, cost_after: J at the start and at the result; terms_before, terms_after: each
+            term (units in ``TERM_UNITS``), weighted by nothing; weights, t_settle (s): the cost.
+        metrics_before, metrics_after: ``run_metrics`` of the nominal run (mm, N, deg, N m).
+        status: IPOPT's return status; success: whether it converged; iterations: IPOPT's history
+            (objective, primal and dual infeasibility per iteration); evaluations: cost and gradient
+            calls; seconds: wall time of the search (building the code excluded, in build_seconds).
+        robust: for robust mode, the plants' count, the worst sample's cost and index, and the
+            held-out check's metrics (None otherwise).
+    """
+
+    gains: ControllerGains
+    overrides: dict
+    free: tuple[str, ...]
+    x_names: tuple[str, ...]
+    cost_before: float
+    cost_after: float
+    terms_before: dict
+    terms_after: dict
+    weights: dict
+    t_settle: float
+    metrics_before: dict
+    metrics_after: dict
+    status: str
+    success: bool
+    iterations: dict
+    evaluations: int
+    seconds: float
+    build_seconds: float
+    robust: dict | None = None
+
+    def to_json(self, path, scenario: str, jla: bool) -> None:
+        """Write the tuned gains as JSON, loadable back with ``load_overrides``."""
+        data = {"scenario": scenario, "jla": jla, "overrides": {k: list(v) if isinstance(v, tuple) else v
+                                                                for k, v in self.overrides.items()},
+                "cost_before": self.cost_before, "cost_after": self.cost_after,
+                "terms_before": self.terms_before, "terms_after": self.terms_after, "weights": self.weights,
+                "t_settle": self.t_settle, "metrics_before": self.metrics_before, "metrics_after": self.metrics_after,
+                "status": self.status, "iterations": len(self.iterations.get("obj", [])), "seconds": self.seconds,
+                "robust": self.robust}
+        Path(path).write_text(json.dumps(data, indent=2, default=float) + "\n")
+
+
+def load_overrides(path) -> dict:
+    """The ``simulate`` overrides saved by ``TuneResult.to_json`` (or ``hic-sym tune``)."""
+    try:
+        data = json.loads(Path(path).read_text())
+        ov = data["overrides"]
+    except (OSError, json.JSONDecodeError, KeyError, TypeError) as exc:
+        raise ValueError(f"{str(path)!r} is not a tuned-gains file: {exc}") from None
+    return {k: tuple(v) if isinstance(v, list) else v for k, v in ov.items()}
+
+
+def cost_of(r: SimResult, t_settle: float, weights: dict | None = None) -> tuple[float, dict]:
+    """The tuning cost of a finished run, in numpy from its logged arrays (the compiled cost's
+    definition, written a second time, so each checks the other): (J, terms)."""
+    w = {**DEFAULT_WEIGHTS, **(weights or {})}
+    m = r.t >= t_settle
+    S = np.asarray(r.scenario.S)
+    lo, hi = np.asarray(r.params.q_min), np.asarray(r.params.q_max)
+    beyond = r.q - np.clip(r.q, lo, hi)
+    terms = {
+        "position": float(np.mean(np.sum((1e3 * S * (r.x - r.x_d))[m] ** 2, axis=1))),
+        "force": float(np.mean(np.sum(((1 - S) * (r.F_e - r.F_d))[m] ** 2, axis=1))),
+        "effort": float(np.mean(np.sum(r.tau[m] ** 2, axis=1))),
+        "limits": float(np.mean(np.sum((_DEG * beyond[m]) ** 2, axis=1))),
+    }
+    J = sum(w[k] * terms[k] for k in COST_TERMS)
+    return (math.inf if r.diverged else J), terms
+
+
+def run_metrics(r: SimResult, t_settle: float) -> dict:
+    """RMS and max of the position error on the position-controlled axes (mm) and of the force error
+    on the force-controlled axes (N) from t_settle on, the worst joint-limit excursion (deg) and the
+    peak torque (N m) over the run."""
+    from .analysis import worst_excursion
+
+    m = r.t >= t_settle
+    S = np.asarray(r.scenario.S)
+    e = np.linalg.norm(((r.x - r.x_d) * S)[m], axis=1) * 1e3
+    f = np.linalg.norm(((r.F_e - r.F_d) * (1 - S))[m], axis=1)
+    return {"rms_position_mm": float(np.sqrt(np.mean(e**2))), "max_position_mm": float(e.max()),
+            "rms_force_N": float(np.sqrt(np.mean(f**2))), "max_force_N": float(f.max()),
+            "excursion_deg": worst_excursion(r), "peak_torque_Nm": float(np.abs(r.tau).max())}
+
+
+def sample_plants(params: ArmParams, count: int, seed: int, spread: float = 0.2) -> list[ArmParams]:
+    """``count`` plants with each link's mass and inertia scaled by factors uniform in [1 - spread,
+    1 + spread], seeded (the Monte Carlo of notebook 05)."""
+    rng = np.random.default_rng(seed)
+    a = rng.uniform(1 - spread, 1 + spread, (count, params.n))
+    b = rng.uniform(1 - spread, 1 + spread, (count, params.n))
+    return [dataclasses.replace(params, masses=tuple(np.array(params.masses) * x), inertias=tuple(np.array(params.inertias) * y))
+            for x, y in zip(a, b)]
+
+
+def _inertial(p: ArmParams) -> np.ndarray:
+    return np.concatenate([p.masses, p.com, p.inertias])
+
+
+def _check_args(free, bounds, weights, robust, t_settle, held_out):
+    if isinstance(free, str):
+        free = tuple(f for f in free.split(",") if f)
+    free = tuple(free)
+    if not free:
+        raise ValueError("free must name at least one gain, got none")
+    for name in free:
+        if name not in TUNABLE:
+            raise ValueError(f"free: unknown or non-tunable gain {name!r}; tunable gains are {TUNABLE}")
+    if len(set(free)) != len(free):
+        raise ValueError(f"free names a gain twice: {free}")
+    b = {k: DEFAULT_BOUNDS[k] for k in free}
+    for k, v in (bounds or {}).items():
+        if k not in free:
+            raise ValueError(f"bounds: {k!r} is not a free gain (free: {free})")
+        try:
+            lo, hi = (float(x) for x in v)
+        except (TypeError, ValueError):
+            raise ValueError(f"bounds[{k!r}] must be (lower, upper), got {v!r}") from None
+        if not (math.isfinite(lo) and math.isfinite(hi)):
+            raise ValueError(f"bounds[{k!r}] must be finite, got {v!r}")
+        if not 0 < lo < hi:
+            raise ValueError(f"bounds[{k!r}] must satisfy 0 < lower < upper (log space), got {v!r}")
+        b[k] = (lo, hi)
+    w = dict(DEFAULT_WEIGHTS)
+    for k, v in (weights or {}).items():
+        if k not in COST_TERMS:
+            raise ValueError(f"weights: unknown term {k!r}; terms are {COST_TERMS}")
+        try:
+            v = float(v)
+        except (TypeError, ValueError):
+            raise ValueError(f"weights[{k!r}] must be a number, got {v!r}") from None
+        if not math.isfinite(v) or v < 0:
+            raise ValueError(f"weights[{k!r}] must be finite and >= 0, got {v!r}")
+        w[k] = v
+    if robust is not None and (int(robust) != robust or robust < 1):
+        raise ValueError(f"robust must be a positive whole number of plants, got {robust!r}")
+    if int(held_out) != held_out or held_out < 0:
+        raise ValueError(f"held_out must be a whole number >= 0, got {held_out!r}")
+    t_settle = float(t_settle)
+    if not math.isfinite(t_settle) or t_settle < 0:
+        raise ValueError(f"t_settle must be finite and >= 0, got {t_settle!r}")
+    return free, b, w, t_settle
+
+
+def tune(scenario="hic", jla: bool = True, free=("W_v", "B_d", "K_d", "M_d"), bounds: dict | None = None,
+         weights: dict | None = None, robust: int | None = None, t_settle: float = 0.5, max_iter: int = 100,
+         tol: float = 1e-6, held_out: int = 200, seed: int = 0, **overrides) -> TuneResult:
+    """Tune the free gains of a scenario by IPOPT on the compiled closed loop's cost and gradient.
+
+    Args:
+        scenario, jla, overrides: the run, as for ``simulate``; the overrides' gains are the start.
+        free: gain names (``TUNABLE``), or a comma-separated string; every entry of each is free
+            (W_v has one per joint).
+        bounds: {gain: (lower, upper)} in the gain's units, replacing ``DEFAULT_BOUNDS``; 0 < lower < upper.
+        weights: {term: weight >= 0} over ``COST_TERMS``, replacing ``DEFAULT_WEIGHTS``'s.
+        robust: N plants (+-20 % masses and inertias, seeded by ``seed``) to average the cost over;
+            the result is then checked on ``held_out`` plants drawn with seed + 1.
+        t_settle: the cost starts here (s). max_iter, tol: IPOPT's.
+
+    Raises ValueError for bad arguments (naming them), TuneError when IPOPT fails (with its status and
+    the best iterate).
+    """
+    free, b, w, t_settle = _check_args(free, bounds, weights, robust, t_settle, held_out)
+    base = ArmParams.paper() if overrides.get("plant") is None else overrides["plant"]
+    plants = sample_plants(base, int(robust), seed) if robust else None
+    run = prepare(scenario, jla, {k: v for k, v in overrides.items() if not (robust and k == "plant")},
+                  uncertain_plant=bool(robust))
+    theta0 = theta_of(run.args)
+    sizes = _sizes(run.ctrl.n)
+    offsets = dict(zip(GAIN_NAMES, np.cumsum([0] + [sizes[k] for k in GAIN_NAMES]).tolist()))
+    idx = np.concatenate([np.arange(offsets[k], offsets[k] + sizes[k]) for k in free])
+    x_names = tuple(f"{k}[{i}]" for k in free for i in range(sizes[k]))
+    lbx = np.concatenate([[math.log(b[k][0])] * sizes[k] for k in free])
+    ubx = np.concatenate([[math.log(b[k][1])] * sizes[k] for k in free])
+    x0 = np.clip(np.log(np.maximum(theta0[idx], 1e-300)), lbx, ubx)
+
+    t_build = time.perf_counter()
+    ev = Evaluator(run, t_settle, w, None if plants is None else np.array([_inertial(p) for p in plants]))
+    build_seconds = time.perf_counter() - t_build
+    tuner = _Tuner(ev, theta0, idx)
+    J0, terms0 = ev.cost(tuner.theta(x0))
+    if not math.isfinite(J0):
+        raise ValueError("the starting gains diverge: give finite-cost starting gains as overrides")
+
+    t0 = time.perf_counter()
+    obj = _Objective(tuner)
+    x = ca.MX.sym("x", len(idx))
+    opts = {"ipopt.hessian_approximation": "limited-memory", "ipopt.max_iter": int(max_iter), "ipopt.tol": float(tol),
+            "ipopt.print_level": 0, "ipopt.sb": "yes", "print_time": False, "show_eval_warnings": False,
+            # the cost is scaled so that J is O(1..1e3); IPOPT's gradient-based scaling would undo that
+            "ipopt.nlp_scaling_method": "none"}
+    solver = ca.nlpsol("hic_tune", "ipopt", {"x": x, "f": obj(x)}, opts)
+    sol = solver(x0=x0, lbx=lbx, ubx=ubx)
+    seconds = time.perf_counter() - t0
+    stats = solver.stats()
+    status = stats["return_status"]
+    success = bool(stats["success"])
+    x_opt = np.asarray(sol["x"]).ravel()
+    J_opt = tuner.f(x_opt)
+    if not math.isfinite(J_opt) or tuner.best_J < J_opt:
+        x_opt, J_opt = tuner.best_x, tuner.best_J
+    theta = tuner.theta(x_opt)
+
+    def as_overrides(th):
+        out = {}
+        for k in free:
+            v = th[offsets[k]:offsets[k] + sizes[k]]
+            out[k] = tuple(float(u) for u in v) if sizes[k] > 1 else float(v[0])
+        return out
+
+    tuned = as_overrides(theta)
+    if not success:
+        raise TuneError(f"IPOPT stopped with status {status!r} after {len(stats.get('iterations', {}).get('obj', []))} "
+                        f"iterations; the best iterate (J = {tuner.best_J:.6g}) is on the exception",
+                        status, as_overrides(tuner.theta(tuner.best_x)) if tuner.best_x is not None else {},
+                        tuner.best_J)
+    _, terms1 = ev.cost(theta)
+    sim_kw = {k: v for k, v in overrides.items()}
+    before = simulate(scenario, jla, **sim_kw)
+    after = simulate(scenario, jla, **{**sim_kw, **tuned})
+    robust_info = None
+    if plants is not None:
+        per = ev.per_plant(theta)
+        robust_info = {"plants": len(plants), "worst_cost": float(per.max()), "worst_index": int(per.argmax()),
+                       "mean_cost": float(per.mean())}
+        if held_out:
+            test = sample_plants(base, int(held_out), seed + 1)
+            common = {k: v for k, v in sim_kw.items() if k != "plant"}
+            runs = simulate_batch(scenario, [{"plant": p} for p in test], jla=jla, uncertain_plant=True,
+                                  on_divergence="keep", **{**common, **tuned})
+            ms = [run_metrics(r, t_settle) for r in runs if r.diverged is None]
+            robust_info["held_out"] = {
+                "plants": int(held_out), "seed": seed + 1, "diverged": sum(r.diverged is not None for r in runs),
+                **{f"p95_{k}": float(np.percentile([m[k] for m in ms], 95)) for k in ("rms_position_mm", "rms_force_N",
+                                                                                      "max_position_mm", "max_force_N")},
+            }
+    cfg = dict(zip(GAIN_NAMES, (np.atleast_1d(run.args[k]) for k in GAIN_NAMES)))
+    for k, v in tuned.items():
+        cfg[k] = v
+    gains = ControllerGains(**{k: tuple(float(u) for u in np.atleast_1d(v)) if np.size(v) > 1 or k in
+                               ("S", "M_d", "B_d", "K_d", "W_e", "W_v", "tau_max") else float(np.atleast_1d(v)[0])
+                               for k, v in cfg.items()})
+    return TuneResult(
+        gains=gains, overrides=tuned, free=free, x_names=x_names, cost_before=J0, cost_after=float(J_opt),
+        terms_before={k: float(v) for k, v in terms0.items()}, terms_after={k: float(v) for k, v in terms1.items()},
+        weights=w, t_settle=t_settle, metrics_before=run_metrics(before, t_settle),
+        metrics_after=run_metrics(after, t_settle), status=status, success=success,
+        iterations={k: list(map(float, v)) for k, v in stats.get("iterations", {}).items()
+                    if k in ("obj", "inf_pr", "inf_du", "alpha_pr")},
+        evaluations=ev.evaluations, seconds=seconds, build_seconds=build_seconds, robust=robust_info,
+    )

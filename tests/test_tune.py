@@ -1,0 +1,171 @@
+"""Gain tuning: the compiled cost and its AD gradient against numpy and finite differences of
+``simulate``, the bars of the nominal tuning, robust mode, errors and the generated unit's cache."""
+
+import json
+import math
+
+import numpy as np
+import pytest
+
+import hic_sym
+from hic_sym import api, codegen, tune
+from hic_sym.controller import GAIN_NAMES
+
+T_SETTLE = 0.5
+
+
+@pytest.fixture(scope="module")
+def hic_run():
+    return api.prepare("hic", True, {})
+
+
+@pytest.fixture(scope="module")
+def evaluator(hic_run):
+    return tune.Evaluator(hic_run, T_SETTLE, tune.DEFAULT_WEIGHTS)
+
+
+def _theta_overrides(theta, n=3):
+    sizes = tune._sizes(n)
+    out, a = {}, 0
+    for k in GAIN_NAMES:
+        v = theta[a:a + sizes[k]]
+        out[k] = tuple(v) if sizes[k] > 1 else float(v[0])
+        a += sizes[k]
+    return out
+
+
+def test_compiled_cost_equals_the_numpy_cost_of_simulate(evaluator, hic_run):
+    th = tune.theta_of(hic_run.args)
+    J, terms = evaluator.cost(th)
+    J_np, terms_np = tune.cost_of(hic_sym.simulate("hic"), T_SETTLE)
+    # the same run and the same sums, in another order: rounding of O(1e3) sums over 3500 samples
+    for k in tune.COST_TERMS:
+        assert terms[k] == pytest.approx(terms_np[k], rel=1e-10, abs=1e-12), k
+    assert J == pytest.approx(J_np, rel=1e-10)
+    assert terms["force"] > 1 and terms["position"] > 100  # the paper's gains: ~6 N and ~20 mm RMS
+
+
+@pytest.mark.parametrize("name, i", [("W_v", 0), ("W_v", 2), ("B_d", 0), ("B_d", 1), ("K_d", 0), ("M_d", 1),
+                                     ("W_c", 0), ("K_z", 0)])
+def test_gradient_matches_central_differences_of_simulate(evaluator, hic_run, name, i):
+    """dJ/dgain from the compiled reverse sweep against (J(g + d) - J(g - d)) / 2d, each J from
+    ``simulate`` and the numpy cost. With d = 1e-4 g the truncation error is ~(d/g)^2 = 1e-8 of the
+    curvature and the rounding ~1e-15 J / 1e-4 = 1e-11 J: 1e-6 relative covers both."""
+    th = tune.theta_of(hic_run.args)
+    _, _, grad = evaluator.grad(th)
+    k = GAIN_NAMES.index(name)
+    offset = sum(tune._sizes(3)[g] for g in GAIN_NAMES[:k]) + i
+    d = 1e-4 * th[offset]
+    plus, minus = th.copy(), th.copy()
+    plus[offset] += d
+    minus[offset] -= d
+    fd = (tune.cost_of(hic_sym.simulate("hic", **_theta_overrides(plus)), T_SETTLE)[0]
+          - tune.cost_of(hic_sym.simulate("hic", **_theta_overrides(minus)), T_SETTLE)[0]) / (2 * d)
+    print(f"dJ/d{name}[{i}]: AD {grad[offset]:.9g}, central difference {fd:.9g}")
+    assert abs(grad[offset]) > 1e-6  # a gain that matters
+    assert grad[offset] == pytest.approx(fd, rel=1e-6)
+
+
+def test_nominal_tuning_meets_the_bars():
+    """HIC + JLA from the paper's gains, the joint-limit penalty off: RMS error in x <= 0.1 mm and
+    RMS force error <= 0.1 N after t_settle, re-simulated through simulate(**overrides)."""
+    r = tune.tune("hic", True)
+    assert r.success and r.status == "Solve_Succeeded"
+    rerun = hic_sym.simulate("hic", True, **r.overrides)
+    m = tune.run_metrics(rerun, T_SETTLE)
+    print(f"tuned in {r.seconds:.1f} s, {len(r.iterations['obj'])} iterations: {r.overrides}; {m}")
+    assert m["rms_position_mm"] <= 0.1 and m["rms_force_N"] <= 0.1
+    assert r.metrics_before["rms_position_mm"] > 10 and r.metrics_before["rms_force_N"] > 3  # the paper's: ~20 mm, ~6 N
+    assert m == pytest.approx(r.metrics_after, rel=1e-12)  # what the result reports is what simulate gives
+    assert r.cost_after < 1e-3 * r.cost_before
+    assert r.cost_after == pytest.approx(tune.cost_of(rerun, T_SETTLE)[0], rel=1e-9)
+    # the history: the objective falls from the start to the end
+    assert r.iterations["obj"][0] == pytest.approx(r.cost_before, rel=1e-12)
+    assert r.iterations["obj"][-1] == pytest.approx(r.cost_after, rel=1e-9)
+    g = r.gains
+    assert g.W_v == r.overrides["W_v"] and g.M_d == r.overrides["M_d"] and g.S == (1.0, 0.0)
+
+
+def test_tuned_gains_round_trip_through_json(tmp_path):
+    r = tune.tune("hic", True, free=("W_v",), tol=1e-4)
+    path = tmp_path / "gains.json"
+    r.to_json(path, "hic", True)
+    ov = tune.load_overrides(path)
+    assert ov == r.overrides
+    assert json.loads(path.read_text())["status"] == r.status
+    with pytest.raises(ValueError, match="not a tuned-gains file"):
+        (tmp_path / "bad.json").write_text("{}")
+        tune.load_overrides(tmp_path / "bad.json")
+
+
+def test_robust_mode_averages_over_plants():
+    plants = tune.sample_plants(hic_sym.ArmParams.paper(), 4, seed=0)
+    run = api.prepare("hic", True, {}, uncertain_plant=True)
+    ev = tune.Evaluator(run, T_SETTLE, tune.DEFAULT_WEIGHTS, np.array([tune._inertial(p) for p in plants]))
+    th = tune.theta_of(run.args)
+    per = ev.per_plant(th)
+    # each plant's cost, from simulate and the numpy cost
+    ref = [tune.cost_of(hic_sym.simulate("hic", plant=p), T_SETTLE)[0] for p in plants]
+    np.testing.assert_allclose(per, ref, rtol=1e-9)
+    assert ev.cost(th)[0] == pytest.approx(np.mean(ref), rel=1e-9)
+    assert len(set(np.round(per, 6))) == 4  # the plants differ
+    r = tune.tune("hic", True, free=("W_v",), robust=4, held_out=6, tol=1e-4)
+    assert r.robust["plants"] == 4 and 0 <= r.robust["worst_index"] < 4
+    assert r.robust["worst_cost"] >= r.robust["mean_cost"]
+    assert r.robust["held_out"]["plants"] == 6 and r.robust["held_out"]["diverged"] == 0
+
+
+@pytest.mark.parametrize("kwargs, match", [
+    ({"free": ("W_x",)}, "free: unknown or non-tunable gain 'W_x'"),
+    ({"free": ("S",)}, "free: unknown or non-tunable gain 'S'"),
+    ({"free": ()}, "free must name at least one gain"),
+    ({"free": ""}, "free must name at least one gain"),
+    ({"bounds": {"W_v": (1.0, 0.1)}}, r"bounds\['W_v'\] must satisfy 0 < lower < upper"),
+    ({"bounds": {"B_d": (1.0, math.inf)}}, r"bounds\['B_d'\] must be finite"),
+    ({"bounds": {"K_z": (1.0, 2.0)}}, "bounds: 'K_z' is not a free gain"),
+    ({"weights": {"force": -1.0}}, r"weights\['force'\] must be finite and >= 0"),
+    ({"weights": {"speed": 1.0}}, "weights: unknown term 'speed'"),
+    ({"robust": 0}, "robust must be a positive whole number"),
+    ({"t_settle": math.nan}, "t_settle must be finite"),
+    ({"K_e": -1.0}, "K_e must be non-negative"),
+])
+def test_bad_input_is_a_value_error_naming_it(kwargs, match):
+    with pytest.raises(ValueError, match=match):
+        tune.tune("hic", True, **kwargs)
+
+
+def test_solver_failure_raises_tune_error_with_the_best_iterate():
+    with pytest.raises(tune.TuneError) as info:
+        tune.tune("hic", True, max_iter=2)
+    err = info.value
+    assert err.status == "Maximum_Iterations_Exceeded"
+    assert set(err.best) == {"W_v", "B_d", "K_d", "M_d"}
+    # the best iterate is better than the start, and its cost is what simulate gives for it
+    start = tune.cost_of(hic_sym.simulate("hic"), T_SETTLE)[0]
+    assert err.best_cost < start
+    assert err.best_cost == pytest.approx(tune.cost_of(hic_sym.simulate("hic", **err.best), T_SETTLE)[0], rel=1e-9)
+
+
+def test_a_diverging_run_costs_inf_not_a_crash(hic_run):
+    """A trial point whose run goes deeper than p_max into the wall (or grows its energy past E_max)
+    is +inf to the line search; the gradient there is not trusted (NaN)."""
+    run = api.prepare("hic", True, {"p_max": 1e-3})
+    ev = tune.Evaluator(run, T_SETTLE, tune.DEFAULT_WEIGHTS)
+    th = tune.theta_of(run.args)
+    assert ev.cost(th)[0] == math.inf
+    tuner = tune._Tuner(ev, th, np.array([11, 12, 13]))
+    assert tuner.f(np.log(th[[11, 12, 13]])) == math.inf
+    assert np.all(np.isnan(tuner.g(np.log(th[[11, 12, 13]]))))
+    with pytest.raises(hic_sym.SimulationError):
+        hic_sym.simulate("hic", p_max=1e-3)  # the same run, as simulate sees it
+
+
+def test_tune_unit_is_regenerated_when_edited(tmp_path, monkeypatch):
+    monkeypatch.setenv("HIC_SYM_GENERATED", str(tmp_path / "generated"))
+    cfg = codegen.BuildConfig(N=50)
+    so = tune._library(cfg)
+    c = so.parent.parent / "hic_tune.c"
+    c.write_text(c.read_text() + "\n/* edited */\n")
+    with pytest.warns(codegen.StaleBuildWarning, match="differs from the manifest"):
+        assert tune._library(cfg) == so
+    assert "/* edited */" not in c.read_text()
