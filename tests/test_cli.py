@@ -65,3 +65,37 @@ def test_bench_command_writes_table_and_chart(tmp_path, capsys):
     assert "ctypes tick" in table and "compiled full horizon (simulate) |" in table
     assert "| one step |" in table  # the operation counts
     assert (tmp_path / "bench.png").stat().st_size > 5_000
+
+
+def test_tune_writes_gains_figure_and_csv(tmp_path, capsys):
+    import numpy as np
+
+    import hic_sym
+    from hic_sym import tune
+
+    assert main(["tune", "--scenario", "hic", "--free", "W_v", "--out", str(tmp_path)]) == 0
+    printed = capsys.readouterr().out
+    assert "Solve_Succeeded" in printed and "RMS |S(x - x_d)|" in printed
+    ov = tune.load_overrides(tmp_path / "gains.json")
+    assert set(ov) == {"W_v"} and len(ov["W_v"]) == 3
+    assert (tmp_path / "before_after.png").stat().st_size > 20_000
+    rows = list(csv.reader((tmp_path / "tuned.csv").open()))
+    # the CSV is the tuned run: the gains loaded back from the JSON reproduce it
+    r = hic_sym.simulate("hic", **ov)
+    np.testing.assert_allclose(np.array(rows[1:], dtype=float)[:, 1:4], r.q, rtol=1e-9, atol=1e-9)  # 10 digits
+
+
+@pytest.mark.parametrize("argv, match", [
+    (["--free", "W_x"], "free: unknown or non-tunable gain 'W_x'"),
+    (["--weight", "force=-1"], r"weights\['force'\] must be finite and >= 0"),
+    (["--weight", "force"], "--weight must be NAME=VALUE"),
+    (["--bound", "W_v=1:0.1"], r"bounds\['W_v'\] must satisfy 0 < lower < upper"),
+    (["--robust", "0"], "robust must be a positive whole number"),
+])
+def test_tune_bad_input_is_one_line(tmp_path, capsys, argv, match):
+    import re
+
+    assert main(["tune", "--scenario", "hic", "--out", str(tmp_path), *argv]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and re.search(match, err), err
+    assert list(tmp_path.iterdir()) == []  # nothing written

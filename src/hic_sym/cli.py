@@ -95,6 +95,85 @@ def _cmd_reproduce(args) -> int:
     return 0
 
 
+def _key_values(items, what: str) -> dict:
+    out = {}
+    for item in items or ():
+        key, sep, value = item.partition("=")
+        if not sep:
+            raise ValueError(f"{what} must be NAME=VALUE, got {item!r}")
+        try:
+            out[key] = float(value)
+        except ValueError:
+            raise ValueError(f"{what} {key}: {value!r} is not a number") from None
+    return out
+
+
+def _bounds(items) -> dict:
+    out = {}
+    for item in items or ():
+        key, sep, value = item.partition("=")
+        lo, sep2, hi = value.partition(":")
+        if not (sep and sep2):
+            raise ValueError(f"--bound must be NAME=LOWER:UPPER, got {item!r}")
+        try:
+            out[key] = (float(lo), float(hi))
+        except ValueError:
+            raise ValueError(f"--bound {key}: {value!r} is not LOWER:UPPER") from None
+    return out
+
+
+def _cmd_tune(args) -> int:
+    import json
+
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from . import tune
+    from .api import simulate
+    from .plots import before_after_figure, gains_caption
+
+    out = Path(args.out)
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise ValueError(f"cannot create {str(out)!r}: {exc.strerror}") from None
+    probe = _writable(out / ".hic-sym-write-test")  # fail before the search, leave nothing behind
+    probe.unlink()
+    jla = not args.no_jla
+    try:
+        r = tune.tune(args.scenario, jla, free=args.free, bounds=_bounds(args.bound),
+                      weights=_key_values(args.weight, "--weight"), robust=args.robust, t_settle=args.t_settle,
+                      max_iter=args.max_iter)
+    except tune.TuneError as exc:
+        if exc.best:
+            (out / "best_iterate.json").write_text(json.dumps({"overrides": exc.best}, indent=2) + "\n")
+        raise ValueError(f"{exc} (written to {out / 'best_iterate.json'})") from None
+    r.to_json(out / "gains.json", args.scenario, jla)
+    before, after = simulate(args.scenario, jla), simulate(args.scenario, jla, **r.overrides)
+    after.to_csv(out / "tuned.csv")
+    label = before.scenario.label
+    fig = before_after_figure(before, after, f"{label}: paper gains (before) and tuned: {gains_caption(r.overrides)}",
+                              r.t_settle)
+    fig.savefig(out / "before_after.png", dpi=110)
+    plt.close(fig)
+    mb, ma = r.metrics_before, r.metrics_after
+    print(f"{label}: IPOPT {r.status} in {r.seconds:.1f} s ({len(r.iterations.get('obj', []))} iterations, "
+          f"{r.evaluations} evaluations; code built in {r.build_seconds:.1f} s)")
+    print(f"  cost {r.cost_before:.4g} -> {r.cost_after:.4g}; after t = {r.t_settle:g} s: RMS |S(x - x_d)| "
+          f"{mb['rms_position_mm']:.4g} -> {ma['rms_position_mm']:.4g} mm, RMS force error {mb['rms_force_N']:.4g} -> "
+          f"{ma['rms_force_N']:.4g} N, worst joint excursion {mb['excursion_deg']:.1f} -> {ma['excursion_deg']:.1f} deg")
+    if r.robust:
+        ho = r.robust.get("held_out", {})
+        print(f"  robust over {r.robust['plants']} plants (worst sample {r.robust['worst_index']}, cost "
+              f"{r.robust['worst_cost']:.4g}); held-out {ho.get('plants', 0)} plants: 95th percentile RMS "
+              f"{ho.get('p95_rms_position_mm', float('nan')):.4g} mm, {ho.get('p95_rms_force_N', float('nan')):.4g} N")
+    print(f"  {gains_caption(r.overrides)}")
+    print(f"wrote {out / 'gains.json'}, {out / 'before_after.png'} and {out / 'tuned.csv'}")
+    return 0
+
+
 def _cmd_bench(args) -> int:
     from . import bench
 
@@ -121,6 +200,17 @@ def _parser() -> argparse.ArgumentParser:
     r = sub.add_parser("reproduce", help="the paper's four scenarios: CSV and PNG each")
     r.add_argument("--out", required=True, help="output folder")
     r.set_defaults(fn=_cmd_reproduce)
+    t = sub.add_parser("tune", help="tune gains by IPOPT on the compiled closed loop; JSON, figure and CSV")
+    t.add_argument("--scenario", required=True, choices=("ic", "hic"))
+    t.add_argument("--no-jla", action="store_true", help="no additional (JLA) task")
+    t.add_argument("--free", default="W_v,B_d,K_d,M_d", help="comma-separated gains to tune (default W_v,B_d,K_d,M_d)")
+    t.add_argument("--robust", type=int, help="average the cost over N plants with +-20 %% masses and inertias")
+    t.add_argument("--weight", action="append", metavar="TERM=W", help="cost weight (position, force, effort, limits)")
+    t.add_argument("--bound", action="append", metavar="GAIN=LO:HI", help="bounds of a free gain")
+    t.add_argument("--t-settle", type=float, default=0.5, help="the cost starts here (s)")
+    t.add_argument("--max-iter", type=int, default=100, help="IPOPT iterations")
+    t.add_argument("--out", required=True, help="folder for gains.json, before_after.png, tuned.csv")
+    t.set_defaults(fn=_cmd_tune)
     be = sub.add_parser("bench", help="time every benchmark case side by side; table, Markdown and bar chart")
     be.add_argument("--out", default="out", help="folder for bench.md and bench.png")
     be.add_argument("--no-peers", action="store_true", help="skip Pinocchio and MuJoCo")

@@ -8,7 +8,7 @@ import numpy as np
 from .api import SimResult
 
 __all__ = ["arm_points", "plot_tracking_error", "plot_joints", "plot_paths", "plot_force", "plot_force_error",
-           "figure"]
+           "figure", "before_after_figure", "gains_caption"]
 
 _DEG = 180.0 / np.pi
 
@@ -101,4 +101,46 @@ def figure(r: SimResult, title: str | None = None):
         plot_paths(axes[2], r, 0.0, half, "(c) forward path")
         plot_paths(axes[3], r, half, r.t[-1], "(d) backward path")
     fig.suptitle(title or r.scenario.label)
+    return fig
+
+
+def gains_caption(overrides: dict, digits: int = 3) -> str:
+    """A one-line caption of gain overrides, e.g. "W_v = (0.62, 1.5, 6.2), B_d = (160, 20)"."""
+    def fmt(v):
+        if isinstance(v, (tuple, list, np.ndarray)):
+            return "(" + ", ".join(f"{float(u):.{digits}g}" for u in v) + ")"
+        return f"{float(v):.{digits}g}"
+    return ", ".join(f"{k} = {fmt(v)}" for k, v in overrides.items())
+
+
+def before_after_figure(before: SimResult, after: SimResult, title: str, t_settle: float = 0.5):
+    """Two runs of one scenario side by side: the tracking error on the position-controlled axes, the
+    force error (with a wall) and the joints with their limits; the cost window t >= t_settle shaded."""
+    has_wall = before.scenario.wall.K_e > 0
+    ncols = 3 if has_wall else 2
+    fig, axes = plt.subplots(1, ncols, figsize=(5.2 * ncols, 4.2), constrained_layout=True)
+    for r, name, style in ((before, "before", "-"), (after, "after", "-")):
+        S = np.asarray(r.scenario.S)
+        e = np.linalg.norm((r.x - r.x_d) * S, axis=1) * 1e3
+        axes[0].semilogy(r.t, np.maximum(e, 1e-6), style, label=name)
+        if has_wall:
+            axes[1].semilogy(r.t, np.maximum(np.abs(r.F_e[:, 1] - r.F_d[:, 1]), 1e-6), style, label=name)
+    axes[0].set_ylabel("|S(x - x_d)| (mm, log)")
+    if has_wall:
+        axes[1].set_ylabel("|F_e,y - F_d,y| (N, log)")
+    colors = plt.rcParams["axes.prop_cycle"].by_key()["color"]
+    ax = axes[-1]
+    for i in range(after.q.shape[1]):
+        c = colors[i % len(colors)]
+        ax.plot(before.t, before.q[:, i] * _DEG, color=c, ls=":", lw=1)
+        ax.plot(after.t, after.q[:, i] * _DEG, color=c, label=f"q{i + 1} (dotted: before)")
+        ax.axhline(after.params.q_min[i] * _DEG, color=c, ls="--", lw=0.6)
+        ax.axhline(after.params.q_max[i] * _DEG, color=c, ls="--", lw=0.6)
+    ax.set_ylabel("joint angle (deg); limits dashed")
+    for a in axes:
+        a.set_xlabel("t (s)")
+        a.axvspan(t_settle, after.t[-1], color="0.9", zorder=0)
+        a.grid(True, alpha=0.3, which="both")
+        a.legend(fontsize="small")
+    fig.suptitle(title, fontsize=9)
     return fig
