@@ -7,7 +7,7 @@ from hic_sym import bench
 
 # the peers come with the 'dev' and 'bench' extras; without them their cases are skipped, with the reason
 CASES = bench.cases("hic", True, peers=True) + [
-    c for c in bench.cases("ic", True, peers=False, python_loops=False) if c.group == "horizon"]
+    c for c in bench.cases("ic", True, peers=False, python_loops=False, tuning=False) if c.group == "horizon"]
 
 
 @pytest.mark.parametrize("case", CASES, ids=[c.name for c in CASES])

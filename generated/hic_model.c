@@ -1351,4 +1351,4 @@ CASADI_SYMBOL_EXPORT int hic_energy_work_bytes(casadi_int *sz_arg, casadi_int* s
 
 /* hic_sym: SHA-256 of the inputs these sources were generated from */
 CASADI_SYMBOL_EXPORT const char* hic_model_source_hash(void);
-const char* hic_model_source_hash(void) { return "bd88c0d3721055acca4d643107e6d6d7de1d215124aef85be5662588e411af13"; }
+const char* hic_model_source_hash(void) { return "9abb53de0eb89d257d091378ca404e3128e5cadd56859bf077baa69fb0382881"; }

@@ -9,7 +9,7 @@ import pytest
 
 import hic_sym
 from hic_sym import api, codegen, tune
-from hic_sym.controller import GAIN_NAMES
+from hic_sym.controller import GAIN_NAMES, gain_sizes
 
 T_SETTLE = 0.5
 
@@ -25,7 +25,7 @@ def evaluator(hic_run):
 
 
 def _theta_overrides(theta, n=3):
-    sizes = tune._sizes(n)
+    sizes = gain_sizes(n)
     out, a = {}, 0
     for k in GAIN_NAMES:
         v = theta[a:a + sizes[k]]
@@ -54,7 +54,7 @@ def test_gradient_matches_central_differences_of_simulate(evaluator, hic_run, na
     th = tune.theta_of(hic_run.args)
     _, _, grad = evaluator.grad(th)
     k = GAIN_NAMES.index(name)
-    offset = sum(tune._sizes(3)[g] for g in GAIN_NAMES[:k]) + i
+    offset = sum(gain_sizes(3)[g] for g in GAIN_NAMES[:k]) + i
     d = 1e-4 * th[offset]
     plus, minus = th.copy(), th.copy()
     plus[offset] += d

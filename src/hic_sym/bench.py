@@ -375,7 +375,8 @@ def _missing(*modules: str) -> str | None:
     return f"{', '.join(gone)} not installed (pip install -e '.[bench]')" if gone else None
 
 
-def cases(name: str = "hic", jla: bool = True, peers: bool = True, python_loops: bool = True) -> list[Case]:
+def cases(name: str = "hic", jla: bool = True, peers: bool = True, python_loops: bool = True,
+          tuning: bool = True) -> list[Case]:
     """The benchmark cases for one scenario. Each checks its result against a reference computed by
     another path: the controller and step cases against the numpy law, the compiled horizons against
     the numpy/Pinocchio reference run, the interpreted horizons and the peers against the compiled
@@ -467,6 +468,8 @@ def cases(name: str = "hic", jla: bool = True, peers: bool = True, python_loops:
             Case(f"{label} 4 s: naive Python RK4, compiled controller + model per stage, ctypes", "horizon",
                  lambda: loop_naive_c(s0, N, h, params), vs_numpy, np_what),
         ]
+    if tuning:
+        out += _tuning_cases(sc, label)
     if peers:
         # different engines and operation orders: rounding, amplified over 4000 steps, stays < 1e-9
         vs_ours = same_traj(1e-8, ref_s, "the compiled run")
@@ -480,6 +483,73 @@ def cases(name: str = "hic", jla: bool = True, peers: bool = True, python_loops:
                 else:
                     out.append(Case(case_name, "peer", (lambda fn=fn, nc=numpy_ctrl: fn(s0, N, h, params, gains, nc)),
                                     vs_ours, "the compiled run"))
+    return out
+
+
+def _tuning_cases(sc, label: str) -> list[Case]:
+    """The tuning cost, its gradient and a whole nominal tuning run (``hic_sym.tune``)."""
+    from . import api, tune
+
+    run = api.prepare(sc, sc.jla, {})
+    ev = tune.Evaluator(run, 0.5, tune.DEFAULT_WEIGHTS)
+    theta = tune.theta_of(run.args)
+    J_np, _ = tune.cost_of(simulate(sc), 0.5)
+    # central differences of simulate + the numpy cost for three entries (W_v[0], B_d[1], K_d[0])
+    probe = {11: "W_v[0]", 5: "B_d[1]", 6: "K_d[0]"}
+    fd = {}
+    for i in probe:
+        d = 1e-4 * theta[i]
+        J = []
+        for sgn in (1, -1):
+            th = theta.copy()
+            th[i] += sgn * d
+            ov = {k: tuple(v) if np.size(v) > 1 else float(v[0]) for k, v in _split_theta(th).items()}
+            J.append(tune.cost_of(simulate(sc, **ov), 0.5)[0])
+        fd[i] = (J[0] - J[1]) / (2 * d)
+
+    def same_cost(J):
+        J = float(np.asarray(J[0] if isinstance(J, tuple) else J))
+        # the same sums in another order: rounding of O(1e3) sums
+        assert abs(J - J_np) <= 1e-10 * abs(J_np), f"cost {J!r} differs from numpy's {J_np!r}"
+        return abs(J - J_np)
+
+    def same_grad(out):
+        J, _, g = out
+        dev = same_cost(J)
+        for i, name in probe.items():
+            # central differences with d = 1e-4 g: truncation and rounding ~1e-8 relative
+            assert abs(g[i] - fd[i]) <= 1e-6 * abs(fd[i]), f"dJ/d{name} = {g[i]!r}, central difference {fd[i]!r}"
+            dev = max(dev, abs(g[i] - fd[i]))
+        return float(dev)
+
+    def tuned():
+        r = tune.tune(sc, sc.jla)
+        return r, simulate(sc, **r.overrides)
+
+    def tuned_ok(out):
+        r, rerun = out
+        m = tune.run_metrics(rerun, r.t_settle)
+        assert r.success, r.status
+        assert m["rms_position_mm"] <= 0.1 and m["rms_force_N"] <= 0.1, m
+        return float(tune.cost_of(rerun, r.t_settle)[0] - r.cost_after)
+
+    return [
+        Case(f"{label} 4 s: tuning cost, compiled (hic_tune_cost)", "tune", lambda: ev.cost(theta), same_cost,
+             "numpy cost of simulate"),
+        Case(f"{label} 4 s: tuning cost + AD gradient, compiled (hic_tune_grad)", "tune", lambda: ev.grad(theta),
+             same_grad, "numpy cost; central differences of simulate"),
+        Case(f"{label}: nominal tuning run to IPOPT's convergence (hic_sym.tune, W_v, B_d, K_d, M_d)", "tune", tuned,
+             tuned_ok, "re-simulated tuned gains (bars: RMS <= 0.1 mm and 0.1 N)"),
+    ]
+
+
+def _split_theta(theta) -> dict:
+    from .controller import gain_sizes
+
+    out, a = {}, 0
+    for k, size in gain_sizes(3).items():
+        out[k] = theta[a:a + size]
+        a += size
     return out
 
 
@@ -533,8 +603,8 @@ def run(out_dir: Path | None = None, peers: bool = True, quick: bool = False, on
     import platform
 
     rows = []
-    all_cases = cases("hic", True, peers=peers) + [c for c in cases("ic", True, peers=False, python_loops=False)
-                                                   if c.group == "horizon"]
+    all_cases = cases("hic", True, peers=peers) + [c for c in cases("ic", True, peers=False, python_loops=False,
+                                                                    tuning=False) if c.group == "horizon"]
     if only is not None:
         all_cases = [c for c in all_cases if only in c.name or c.name == BASE_CASE]
     runnable = [c for c in all_cases if c.skip is None]
@@ -543,7 +613,7 @@ def run(out_dir: Path | None = None, peers: bool = True, quick: bool = False, on
         if case.skip is not None:
             rows.append({"case": case.name, "group": case.group, "skip": case.skip})
             continue
-        slow = case.group in ("peer",) or "Python" in case.name
+        slow = case.group in ("peer",) or "Python" in case.name or "tuning run" in case.name
         med, lo, hi, n = measure(case.fn, min_time=0.0 if (slow or quick) else 0.5,
                                  min_repeats=3 if slow else 20)
         rows.append({"case": case.name, "group": case.group, "median": med, "min": lo, "max": hi, "n": n,

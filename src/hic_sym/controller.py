@@ -55,7 +55,8 @@ import casadi as ca
 from .model import ArmModel, spd_solve
 from .params import ArmParams, ControllerGains
 
-__all__ = ["build_controller", "CONTROLLER_INPUTS", "CONTROLLER_OUTPUTS", "GAIN_NAMES", "FAULT_BITS", "decode_fault"]
+__all__ = ["build_controller", "CONTROLLER_INPUTS", "CONTROLLER_OUTPUTS", "GAIN_NAMES", "FAULT_BITS", "decode_fault",
+           "gain_sizes"]
 
 # Parameter inputs, in order, that a study changes without regenerating code.
 GAIN_NAMES = ("S", "M_d", "B_d", "K_d", "W_e", "W_c", "W_v", "M_z", "B_z", "K_z", "jla",
@@ -85,11 +86,16 @@ def decode_fault(fault) -> list[str]:
     return [text for bit, text in FAULT_BITS.items() if f & bit]
 
 
-def _gain_symbols(n: int) -> dict[str, ca.SX]:
+def gain_sizes(n: int) -> dict[str, int]:
+    """The number of entries of each gain input, in ``GAIN_NAMES`` order, for an n-joint arm."""
     sizes = {"S": 2, "M_d": 2, "B_d": 2, "K_d": 2, "W_e": 2, "W_c": 1, "W_v": n,
              "M_z": 1, "B_z": 1, "K_z": 1, "jla": 1,
              "tau_max": n, "F_max": 1, "D_safe": 1, "w_0": 1, "lambda_max": 1, "K_jl": 1, "B_jl": 1}
-    return {name: ca.SX.sym(name, sizes[name]) for name in GAIN_NAMES}
+    return {name: sizes[name] for name in GAIN_NAMES}
+
+
+def _gain_symbols(n: int) -> dict[str, ca.SX]:
+    return {name: ca.SX.sym(name, size) for name, size in gain_sizes(n).items()}
 
 
 def jla_cost_expr(params: ArmParams, q):

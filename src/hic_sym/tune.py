@@ -17,7 +17,9 @@ searches the free gains in log space, within bounds, with a limited-memory (L-BF
   workspace is a weight the user sets, not a hidden constraint.
 
 J = sum_i weights[i] * term_i. A run that diverges (the state non-finite, the energy grown by more
-than E_max, the hand deeper than p_max in the wall) costs +inf, which IPOPT's line search rejects.
+than E_max, the hand deeper than p_max in the wall) costs +inf, which IPOPT's line search rejects;
+so does a run whose gradient is not finite: its closed loop is locally unstable (bounded only by a
+saturation, its sensitivities growing exponentially over the steps), so its gradient means nothing.
 
 **Why limited-memory.** The gradient costs one reverse sweep whatever the number of free gains; an
 exact Hessian would cost one forward-over-reverse sweep per free gain (and second-order code for the
@@ -44,7 +46,7 @@ import numpy as np
 
 from . import codegen
 from .api import SimResult, prepare, simulate, simulate_batch
-from .controller import GAIN_NAMES, _gain_symbols
+from .controller import GAIN_NAMES, gain_sizes
 from .params import ArmParams, ControllerGains
 from .simulation import build_closed_loop, build_horizon
 
@@ -78,7 +80,7 @@ class TuneError(RuntimeError):
 
 
 def _sizes(n: int) -> dict[str, int]:
-    return {k: v.numel() for k, v in _gain_symbols(n).items()}
+    return gain_sizes(n)
 
 
 def cost_functions(config: codegen.BuildConfig) -> list[ca.Function]:
@@ -246,6 +248,7 @@ class _Tuner:
     idx: np.ndarray
     best_x: np.ndarray | None = None
     best_J: float = math.inf
+    rejected: int = 0
     _last: tuple | None = field(default=None, repr=False)
 
     @property
@@ -261,22 +264,27 @@ class _Tuner:
         if J < self.best_J:
             self.best_J, self.best_x = J, np.array(x)
 
+    def _eval(self, x):
+        if self._last is None or not np.array_equal(self._last[0], x):
+            J, _, grad = self.ev.grad(self.theta(x))
+            gx = grad[self.idx] * np.exp(x)  # chain rule through theta = exp(x)
+            if not (math.isfinite(J) and np.all(np.isfinite(gx))):
+                # diverged, or the sensitivities overflowed: the loop is locally unstable there
+                # (e.g. RK4 at its stability edge, sensitivities growing ~1.4x a step), so its
+                # gradient means nothing; +inf makes IPOPT's line search step back
+                J, gx = math.inf, np.full(self.n_free, np.nan)
+                self.rejected += 1
+            self._last = (np.array(x), J, gx)
+            self._record(x, J)
+        return self._last
+
     def f(self, x) -> float:
-        if self._last is not None and np.array_equal(self._last[0], x):
-            return self._last[1]
-        J, _ = self.ev.cost(self.theta(x))
-        self._record(x, J)
-        return J
+        """J at x; each point is costed with its gradient (one reverse sweep), so that a point whose
+        gradient is not finite is never accepted."""
+        return self._eval(x)[1]
 
     def g(self, x) -> np.ndarray:
-        if self._last is not None and np.array_equal(self._last[0], x):
-            return self._last[2]
-        J, _, grad = self.ev.grad(self.theta(x))
-        self._record(x, J)
-        # chain rule through theta = exp(x)
-        gx = grad[self.idx] * np.exp(x) if np.isfinite(J) else np.full(self.n_free, np.nan)
-        self._last = (np.array(x), J, gx)
-        return gx
+        return self._eval(x)[2]
 
 
 @dataclass(frozen=True)
@@ -292,7 +300,7 @@ class TuneResult:
         metrics_before, metrics_after: ``run_metrics`` of the nominal run (mm, N, deg, N m).
         status: IPOPT's return status; success: whether it converged; iterations: IPOPT's history
             (objective, primal and dual infeasibility per iteration); evaluations: cost and gradient
-            calls; seconds: wall time of the search (building the code excluded, in build_seconds).
+            calls; rejected: trial points costed +inf (diverged, or a non-finite gradient); seconds: wall time of the search (building the code excluded, in build_seconds).
         robust: for robust mode, the plants' count, the worst sample's cost and index, and the
             held-out check's metrics (None otherwise).
     """
@@ -313,6 +321,7 @@ class TuneResult:
     success: bool
     iterations: dict
     evaluations: int
+    rejected: int
     seconds: float
     build_seconds: float
     robust: dict | None = None
@@ -536,5 +545,5 @@ def tune(scenario="hic", jla: bool = True, free=("W_v", "B_d", "K_d", "M_d"), bo
         metrics_after=run_metrics(after, t_settle), status=status, success=success,
         iterations={k: list(map(float, v)) for k, v in stats.get("iterations", {}).items()
                     if k in ("obj", "inf_pr", "inf_du", "alpha_pr")},
-        evaluations=ev.evaluations, seconds=seconds, build_seconds=build_seconds, robust=robust_info,
+        evaluations=ev.evaluations, rejected=tuner.rejected, seconds=seconds, build_seconds=build_seconds, robust=robust_info,
     )
