@@ -300,7 +300,8 @@ class TuneResult:
         metrics_before, metrics_after: ``run_metrics`` of the nominal run (mm, N, deg, N m).
         status: IPOPT's return status; success: whether it converged; iterations: IPOPT's history
             (objective, primal and dual infeasibility per iteration); evaluations: cost and gradient
-            calls; rejected: trial points costed +inf (diverged, or a non-finite gradient); seconds: wall time of the search (building the code excluded, in build_seconds).
+            calls; rejected: trial points costed +inf (diverged, or a non-finite gradient);
+            seconds: wall time of the search (building the code excluded, in build_seconds).
         robust: for robust mode, the plants' count, the worst sample's cost and index, and the
             held-out check's metrics (None otherwise).
     """
