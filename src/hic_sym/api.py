@@ -29,7 +29,8 @@ from .simulation import LOG_NAMES, SAMPLING, build_closed_loop, build_horizon
 from .trajectories import Reference
 
 __all__ = ["controller", "simulate", "simulate_batch", "SimResult", "SimulationError", "StepSizeWarning", "horizon_function",
-           "contact_step_ratio", "compiled", "c_function", "prepare", "PreparedRun"]
+           "contact_step_ratio", "compiled", "c_function", "prepare", "PreparedRun",
+           "finish"]
 
 BACKENDS = ("compiled", "interpreted")
 _GAIN_FIELDS = tuple(f.name for f in dataclasses.fields(ControllerGains))
@@ -369,7 +370,9 @@ def prepare(scenario, jla: bool, overrides: dict, uncertain_plant: bool = False)
     return PreparedRun(sc, ctrl, plant, uncertain_plant, N, args, E_max, p_max, sampling)
 
 
-def _finish(p: PreparedRun, out: dict, used: str, raise_on_divergence: bool = True) -> SimResult:
+def finish(p: PreparedRun, out: dict, used: str, raise_on_divergence: bool = True) -> SimResult:
+    """A ``SimResult`` from a prepared run and its outputs ((N+1, dim) arrays: s and each of
+    ``LOG_NAMES``), checked for divergence (``SimulationError``, or ``diverged`` set)."""
     n = p.ctrl.n
     s = out["s"]
     t = p.args["h"][0] * np.arange(p.N + 1)
@@ -401,16 +404,24 @@ def simulate(scenario="hic", jla: bool = True, backend: str = "compiled", **over
             (y_wall, K_e, B_e); E_max (J) and p_max (m), the divergence bounds on the energy growth
             and on the penetration (defaults 100 J and 0.05 m); the force sensor's F_delay (0 or 1
             step) and F_noise, an array (T/h, 2) added to the reading at each step (N); sampling,
-            "stage" (the controller at every RK4 stage, the default) or "zoh" (once per step, its
-            torque held: a controller ticking at 1/h).
+            "stage" (the controller at every RK4 stage, the default), "zoh" (once per step, its
+            torque held: a controller ticking at 1/h) or "tick" (the device controller ``hic_tick``
+            once per step, with its force filter, torque-rate limit, latch and watchdog; its
+            parameters f_c, dtau_max, k_stale as overrides: see ``hic_sym.device``).
 
     Raises ValueError for bad arguments, SimulationError if the run diverges (naming the step and
     the time), and warns (StepSizeWarning) before running if h is too large for the wall.
     """
     _check_backend(backend)
+    if overrides.get("sampling") == "tick":
+        if backend != "compiled":
+            raise ValueError(f"sampling='tick' runs the compiled hic_tick; backend must be 'compiled', got {backend!r}")
+        from .device import run as run_device
+
+        return run_device(scenario, jla, **{k: v for k, v in overrides.items() if k != "sampling"})
     p = prepare(scenario, jla, overrides)
     out, used = _run_horizon(p, backend)
-    return _finish(p, out, used)
+    return finish(p, out, used)
 
 
 def simulate_batch(scenario="hic", batch=(), jla: bool = True, backend: str = "compiled",
@@ -462,7 +473,7 @@ def simulate_batch(scenario="hic", batch=(), jla: bool = True, backend: str = "c
         out = {k: np.asarray(v).T.reshape(len(part), -1, v.size1()) for k, v in mapped.call(args).items()}
         for j, p in enumerate(part):
             cols = {k: v[j] for k, v in out.items()}
-            results.append(_finish(p, cols, used, raise_on_divergence=on_divergence == "raise"))
+            results.append(finish(p, cols, used, raise_on_divergence=on_divergence == "raise"))
     return results
 
 

@@ -33,9 +33,11 @@ def _cmd_build(args) -> int:
 
     t0 = time.perf_counter()
     out = codegen.build(force=args.force)
+    replay = codegen.write_replay(out)
     manifest = json.loads((out / "manifest.json").read_text())
     for unit, info in manifest["units"].items():
         print(f"{unit}: {info['lines']} lines, functions {', '.join(info['functions'])}")
+    print(f"{replay.name}: the firmware's recorded tick sequence")
     print(f"built {out} in {time.perf_counter() - t0:.1f} s (hash {manifest['source_hash'][:12]})")
     return 0
 

@@ -34,20 +34,22 @@ from pathlib import Path
 import casadi as ca
 
 from .controller import build_controller
+from .device import build_tick, to_float32
 from .model import ArmModel
 from .params import ArmParams, ControllerGains
-from .simulation import build_closed_loop, build_horizon
+from .simulation import build_closed_loop, build_horizon, build_plant_step
 
 __all__ = [
     "BuildConfig", "HicSymWarning", "StaleBuildWarning", "FallbackWarning", "BuildError",
-    "source_hash", "generate", "build", "load", "library", "extra_library", "generated_dir", "config_dir", "cflags",
+    "source_hash", "generate", "build", "load", "library", "library_f32", "extra_library", "generated_dir", "config_dir", "cflags",
     "UNITS",
 ]
 
 log = logging.getLogger("hic_sym")
 
-UNITS = ("hic_controller", "hic_model", "hic_closed_loop")
-_GRAPH_MODULES = ("params", "model", "controller", "environment", "trajectories", "simulation", "codegen")
+UNITS = ("hic_controller", "hic_model", "hic_closed_loop", "hic_tick")
+_GRAPH_MODULES = ("params", "model", "controller", "environment", "trajectories", "simulation", "codegen", "device")
+FLOAT32_UNITS = ("hic_tick",)  # also written as <unit>_f32.c / .h, casadi_real = float
 DEFAULT_CFLAGS = "-O3"
 _FIXED_CFLAGS = ("-std=c99", "-fPIC", "-shared")
 
@@ -162,7 +164,9 @@ def unit_functions(config: BuildConfig) -> dict[str, list[ca.Function]]:
         "hic_closed_loop": [
             _renamed(loop.step, "hic_step"),
             build_horizon(loop, config.N, name="hic_horizon"),
+            _renamed(build_plant_step(config.plant or config.ctrl), "hic_plant_step"),
         ],
+        "hic_tick": [build_tick(config.ctrl, name="hic_tick")],
     }
 
 
@@ -207,7 +211,20 @@ def generate(config: BuildConfig | None = None, out_dir: Path | None = None) -> 
     """Generate every unit's C source and the manifest into ``out_dir``; returns the manifest."""
     config = BuildConfig() if config is None else config
     out_dir = config_dir(config) if out_dir is None else Path(out_dir)
-    return _write_units(unit_functions(config), out_dir, source_hash(config), config.describe())
+    manifest = _write_units(unit_functions(config), out_dir, source_hash(config), config.describe())
+    return manifest
+
+
+def write_replay(out_dir: Path | None = None) -> Path:
+    """``hic_tick_replay.h`` (the firmware's recorded tick inputs, from a simulation) beside the
+    paper configuration's sources; written only when its content changes."""
+    from .device import replay_header
+
+    path = (generated_dir() if out_dir is None else Path(out_dir)) / "hic_tick_replay.h"
+    text = replay_header().encode()
+    if not path.is_file() or path.read_bytes() != text:
+        _atomic_write(path, text)
+    return path
 
 
 def _write_units(units: dict[str, list[ca.Function]], out_dir: Path, digest: str, describe: dict) -> dict:
@@ -235,6 +252,14 @@ def _write_units(units: dict[str, list[ca.Function]], out_dir: Path, digest: str
                 "functions": [fn.name() for fn in fns],
                 "lines": src.count(b"\n"),
             }
+            if unit in FLOAT32_UNITS:
+                src32 = to_float32(src.decode()).encode()
+                if digest.encode() not in src32:
+                    raise BuildError(f"the float32 rewrite of {unit}.c changed its embedded hash")
+                hdr32 = hdr.replace(b"#define casadi_real double", b"#define casadi_real float")
+                _atomic_write(out_dir / f"{unit}_f32.c", src32)
+                _atomic_write(out_dir / f"{unit}_f32.h", hdr32)
+                files[unit]["float32"] = {"sha256": _sha(src32), "header_sha256": _sha(hdr32)}
     manifest = {
         "source_hash": digest,
         "casadi": ca.__version__,
@@ -297,8 +322,15 @@ def _sources_reason(config: BuildConfig, out_dir: Path, units: tuple[str, ...] =
         c_path = out_dir / f"{unit}.c"
         if not c_path.is_file():
             return f"{c_path} is missing"
-        if _sha(c_path.read_bytes()) != manifest["units"][unit]["sha256"]:
+        info = manifest["units"].get(unit)
+        if info is None:
+            return f"the manifest in {out_dir} does not list {unit}"
+        if _sha(c_path.read_bytes()) != info["sha256"]:
             return f"{c_path} differs from the manifest (edited by hand?)"
+        if "float32" in info:
+            f32 = out_dir / f"{unit}_f32.c"
+            if not f32.is_file() or _sha(f32.read_bytes()) != info["float32"]["sha256"]:
+                return f"{f32} is missing or differs from the manifest (edited by hand?)"
     return None
 
 
@@ -325,7 +357,8 @@ def build(config: BuildConfig | None = None, out_dir: Path | None = None, force:
         if reason is not None and (out_dir / "manifest.json").is_file():
             warnings.warn(f"{reason}; regenerating", StaleBuildWarning, stacklevel=2)
         generate(config, out_dir)
-    for unit in UNITS:
+    f32 = tuple(f"{u}_f32" for u in FLOAT32_UNITS) if config.is_default else ()
+    for unit in UNITS + f32:
         why = None if force else _library_reason(unit, out_dir)
         if force or why is not None:
             if why is not None and why != "missing":
@@ -392,6 +425,25 @@ def extra_library(unit: str, make_functions, describe: dict, modules: tuple[str,
     return so_path
 
 
+def library_f32(unit: str = "hic_tick") -> Path:
+    """The host build of ``<unit>_f32.c`` (casadi_real = float) of the paper configuration, compiled
+    like the other units (built first if missing or stale, its embedded hash checked)."""
+    if unit not in FLOAT32_UNITS:
+        raise ValueError(f"unit must be one of {FLOAT32_UNITS}, got {unit!r}")
+    library(unit)  # the sources are current
+    out_dir = config_dir(BuildConfig())
+    name = f"{unit}_f32"
+    why = _library_reason(name, out_dir)
+    if why is not None:
+        if why != "missing":
+            warnings.warn(f"library {name}: {why}; recompiling", StaleBuildWarning, stacklevel=2)
+        compile_unit(out_dir / f"{name}.c", out_dir / "lib" / f"{name}.so")
+    so_path = out_dir / "lib" / f"{name}.so"
+    if _library_hash(so_path, unit) != source_hash(BuildConfig()):
+        raise BuildError(f"refusing {so_path}: its embedded hash is not the current one")
+    return so_path
+
+
 def load(fn_name: str, config: BuildConfig | None = None) -> ca.Function:
     """The compiled ``fn_name`` as a ``casadi.external`` Function (see ``library``)."""
     return ca.external(fn_name, str(library(fn_name, config)))
@@ -401,5 +453,6 @@ def _unit_function_names(unit: str) -> tuple[str, ...]:
     return {
         "hic_controller": ("hic_controller",),
         "hic_model": tuple(f"hic_{k}" for k in ArmModel.FUNCTION_NAMES),
-        "hic_closed_loop": ("hic_step", "hic_horizon"),
+        "hic_closed_loop": ("hic_step", "hic_horizon", "hic_plant_step"),
+        "hic_tick": ("hic_tick",),
     }[unit]

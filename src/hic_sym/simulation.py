@@ -27,7 +27,7 @@ from .model import ArmModel
 from .params import ArmParams, ControllerGains
 from .trajectories import N_REF, reference_expr
 
-__all__ = ["ClosedLoop", "build_closed_loop", "build_horizon", "rk4_step", "build_free_step",
+__all__ = ["ClosedLoop", "build_closed_loop", "build_horizon", "rk4_step", "build_free_step", "build_plant_step",
            "param_names", "LOG_NAMES"]
 
 LOG_NAMES = ("x", "x_d", "F_e", "F_d", "tau", "Phi", "z", "fault", "E")
@@ -196,6 +196,23 @@ def build_horizon(loop: ClosedLoop, N: int, name: str = "horizon") -> ca.Functio
         name, [s0, hm] + p_in + [noise], [s_all] + logs, ["s0", "h", *names, "noise"], ["s", *LOG_NAMES],
         {"default_in": [0.0, 0.0] + _param_defaults(n, loop.uncertain_plant) + [0.0]},
     )
+
+
+def build_plant_step(plant: ArmParams) -> ca.Function:
+    """The plant alone, its torque held over one RK4 step (a device's zero-order hold), against the
+    wall: (s, tau, wall, h) -> s_next, and the wall's force F_e and the hand x at s (the sensor
+    reading and the log at the step's start)."""
+    model = ArmModel(plant)
+    n = plant.n
+    s, t, h, tau, wall = ca.SX.sym("s", 2 * n), ca.SX.sym("t"), ca.SX.sym("h"), ca.SX.sym("tau", n), ca.SX.sym("wall", N_WALL)
+    q, dq = s[:n], s[n:]
+    x = model.fk(q)
+    F_e = wall_force_expr(x, ca.mtimes(model.J(q), dq), wall)
+    ode = ca.Function("plant_ode", [s, t, tau, wall], [ca.vertcat(dq, model.fd(q, dq, tau, F_e))],
+                      ["s", "t", "tau", "wall"], ["ds"])
+    s_next = rk4_step(ode, s, t, h, {"tau": tau, "wall": wall})
+    return ca.Function("plant_step", [s, tau, wall, h], [s_next, F_e, x, model.energy(q, dq)],
+                       ["s", "tau", "wall", "h"], ["s_next", "F_e", "x", "E"], {"cse": True})
 
 
 def build_free_step(params: ArmParams) -> ca.Function:

@@ -1,0 +1,350 @@
+"""The device controller: ``hic_tick``, one control tick with its state explicit, and ``Device``,
+which owns that state and calls the compiled tick.
+
+``hic_tick`` is the law of ``hic_controller`` (same inputs, same safety layer) with what a controller
+on a real arm keeps from one tick to the next, in an explicit state vector ``xs`` (in and out, no
+hidden globals):
+
+- a first-order low-pass filter on the measured force, F_f += a (F_e - F_f), a = dt / (dt + 1/(2 pi f_c)),
+  started at the first reading; the law sees F_f;
+- a torque-rate limit: the change of the torque vector from the last tick is scaled down (direction
+  kept) to at most ``dtau_max`` dt per joint (from 0 at the first tick: the torque ramps up), fault
+  bit 64 when it acts; the torque limit is applied again after it;
+- fault latching: an invalid input or result (fault bit 1), an invalid tick parameter or a stale force
+  sensor latches; while latched the torque is the safe damping torque -D_safe dq (0 if dq is not
+  finite), and the latch clears only on a tick with ``reset`` = 1 and valid inputs;
+- a stale-sensor watchdog: a force reading whose sequence counter ``F_seq`` has not advanced for
+  ``k_stale`` ticks is a fault (bit 32).
+
+Tick parameters are invalid (fault bit 1) when dt <= 0, f_c <= 0 or f_c >= 1 / (2 dt) (Nyquist),
+dtau_max <= 0, k_stale < 1, or any of them, F_seq or reset is not finite.
+
+Defaults, from notebook 05 and the paper's runs: ``f_c`` = 100 Hz, the lowest cutoff of those tried
+(30, 50, 100, 150, 200 Hz) whose noise-free HIC run stays within 3 mm RMS of the unfiltered one
+(26.5 mm against 23.6 mm with the paper's gains); a lower cutoff delays the inner loop's
+cancellation of the wall's force (tau contains J^T F_f) and destabilises the contact: at 30 Hz the arm
+winds round by 340 deg. It cuts white sensor noise at 1 kHz by sqrt(100 / 500) = 0.45 in RMS.
+``dtau_max`` = 1000 N m/s (libfranka's limit, 1 N m a tick at 1 kHz), eight times the fastest
+torque change of the paper's four scenarios (124 N m/s, at first contact); ``k_stale`` = 10 ticks
+(10 ms at 1 kHz); ``dt`` = 1 ms.
+
+State layout (``xs``, 2 + n + 4 entries): F_f (2), tau_prev (n), latch, seq_prev, stale_count, started.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import casadi as ca
+import numpy as np
+
+from .controller import CONTROLLER_INPUTS, CONTROLLER_OUTPUTS, GAIN_NAMES, STATE_NAMES, _gain_symbols, _scalar_default, controller_expr
+from .model import ArmModel
+from .params import ArmParams, ControllerGains
+
+__all__ = ["build_tick", "TICK_INPUTS", "TICK_OUTPUTS", "TICK_DEFAULTS", "FAULT_STALE_SENSOR", "FAULT_RATE_LIMITED",
+           "state_size", "Device", "to_float32", "check_tick_params"]
+
+FAULT_STALE_SENSOR = 32
+FAULT_RATE_LIMITED = 64
+TICK_PARAMS = ("dt", "f_c", "dtau_max", "k_stale")
+TICK_DEFAULTS = {"dt": 1e-3, "f_c": 100.0, "dtau_max": 1000.0, "k_stale": 10.0}
+TICK_INPUTS = CONTROLLER_INPUTS + TICK_PARAMS + ("F_seq", "reset", "xs")
+TICK_OUTPUTS = CONTROLLER_OUTPUTS + ("latched", "F_f", "xs_next")
+
+
+def state_size(n: int) -> int:
+    return 2 + n + 4
+
+
+def _ok(*values):
+    total = sum(ca.sum1(ca.vec(v)) for v in values)
+    return ca.fabs(total) <= 3.0e38  # finite in float32 as in double (FLT_MAX = 3.4e38)
+
+
+def build_tick(params: ArmParams | None = None, gains: ControllerGains | None = None, name: str = "hic_tick") -> ca.Function:
+    """``hic_tick(controller inputs..., dt, f_c, dtau_max, k_stale, F_seq, reset, xs) -> controller
+    outputs..., latched, F_f, xs_next`` (see the module's docstring)."""
+    params = ArmParams.paper() if params is None else params
+    gains = ControllerGains.paper(params.n) if gains is None else gains
+    n = params.n
+    model = ArmModel(params)
+    st = {"q": ca.SX.sym("q", n), "dq": ca.SX.sym("dq", n), "x_d": ca.SX.sym("x_d", 2), "dx_d": ca.SX.sym("dx_d", 2),
+          "ddx_d": ca.SX.sym("ddx_d", 2), "F_d": ca.SX.sym("F_d", 2), "F_e": ca.SX.sym("F_e", 2)}
+    g = _gain_symbols(n)
+    tp = {k: ca.SX.sym(k) for k in TICK_PARAMS}
+    F_seq, reset, xs = ca.SX.sym("F_seq"), ca.SX.sym("reset"), ca.SX.sym("xs", state_size(n))
+    state_ok = _ok(xs)
+    # a corrupted state (NaN, Inf) is replaced by the zero state, latched
+    xs_s = ca.if_else(state_ok, xs, ca.vertcat(ca.DM.zeros(2 + n), 1, 0, 0, 0))
+    F_f_prev, tau_prev = xs_s[0:2], xs_s[2:2 + n]
+    latch, seq_prev, stale_count, started = xs_s[2 + n], xs_s[3 + n], xs_s[4 + n], xs_s[5 + n]
+    dt, f_c, dtau_max, k_stale = tp["dt"], tp["f_c"], tp["dtau_max"], tp["k_stale"]
+
+    tick_ok = _ok(dt, f_c, dtau_max, k_stale, F_seq, reset) * (dt > 0) * (f_c > 0) * (f_c * dt < 0.5) * (dtau_max > 0) * (k_stale >= 1)
+    # watchdog: the counter must advance at least once every k_stale ticks
+    same = (F_seq == seq_prev) * started
+    stale_next = ca.if_else(same, stale_count + 1, 0)
+    stale = stale_next >= k_stale
+    # low-pass filter; a non-finite reading (or state) leaves the filter where it was
+    a = ca.if_else(tick_ok, dt / (dt + 1 / (2 * math.pi * ca.if_else(f_c > 0, f_c, 1))), 1)
+    F_ok = _ok(st["F_e"])
+    F_f = ca.if_else(started, F_f_prev + a * (st["F_e"] - F_f_prev), st["F_e"])
+    F_f = ca.if_else(F_ok, F_f, F_f_prev)
+    # the law, on the filtered force (its safety layer screens the filter output too)
+    F_in = ca.if_else(F_ok, F_f, st["F_e"])  # a non-finite reading reaches the law, which flags it
+    outs = controller_expr(model, st["q"], st["dq"], st["x_d"], st["dx_d"], st["ddx_d"], st["F_d"], F_in, g)
+    tau_law, ddq, x, dx, Phi, z, fault, w = outs
+    invalid_now = ((fault - 2 * ca.floor(fault / 2)) > 0) + (1 - tick_ok) + (1 - state_ok) + stale > 0
+    latched = ca.if_else(reset, 0, latch) + invalid_now > 0
+    D = g["D_safe"]
+    damp_ok = _ok(st["dq"], D) * (D >= 0)
+    tau_safe = ca.if_else(damp_ok, -D * st["dq"], ca.DM.zeros(n))
+    tau_cmd = ca.if_else(latched, tau_safe, tau_law)
+    # rate limit, direction of the change kept; from a corrupted state, no history to limit against
+    dtau = tau_cmd - tau_prev
+    step_max = ca.if_else(tick_ok, dtau_max * dt, 0)
+    beta = ca.fmin(1, step_max / ca.fmax(ca.mmax(ca.fabs(dtau)), 1e-30))
+    # (from the zero state of the first tick too: a device's torque ramps up from 0)
+    limited = (beta < 1) * tick_ok
+    tau = ca.if_else(tick_ok, tau_prev + beta * dtau, tau_cmd)
+    # the torque limit holds after the rate limit as before it (tau_prev may exceed a lowered tau_max)
+    tau_max = ca.if_else(_ok(g["tau_max"]) * (ca.mmin(g["tau_max"]) > 0), g["tau_max"], ca.DM.zeros(n))
+    tau = ca.fmin(ca.fmax(tau, -tau_max), tau_max)
+    tau = ca.if_else(_ok(tau), tau, ca.DM.zeros(n))
+    fault_out = (fault - (fault - 2 * ca.floor(fault / 2)) + FAULT_RATE_LIMITED * limited
+                 + FAULT_STALE_SENSOR * stale + latched)  # bit 1 = latched (this tick's or held)
+    seq_next = ca.if_else(_ok(F_seq), F_seq, seq_prev)
+    xs_next = ca.vertcat(F_f, tau, latched, seq_next, ca.if_else(stale_next < 1e9, stale_next, 1e9), 1)
+    xs_next = ca.if_else(_ok(xs_next), xs_next, ca.vertcat(ca.DM.zeros(2 + n), 1, 0, 0, 0))
+    ins = [st[k] for k in STATE_NAMES] + [g[k] for k in GAIN_NAMES] + [tp[k] for k in TICK_PARAMS] + [F_seq, reset, xs]
+    defaults = ([0.0] * len(STATE_NAMES) + [_scalar_default(gains, k) for k in GAIN_NAMES]
+                + [TICK_DEFAULTS[k] for k in TICK_PARAMS] + [0.0, 0.0, 0.0])
+    return ca.Function(name, ins, [tau, ddq, x, dx, Phi, z, fault_out, w, latched, F_f, xs_next],
+                       list(TICK_INPUTS), list(TICK_OUTPUTS), {"default_in": defaults, "cse": True})
+
+
+def check_tick_params(dt: float, f_c: float, dtau_max: float, k_stale: float) -> dict:
+    """The tick parameters as floats, or ValueError naming the first invalid one."""
+    vals = {}
+    for k, v in (("dt", dt), ("f_c", f_c), ("dtau_max", dtau_max), ("k_stale", k_stale)):
+        try:
+            vals[k] = float(v)
+        except (TypeError, ValueError):
+            raise ValueError(f"{k} must be a number, got {v!r}") from None
+        if not math.isfinite(vals[k]):
+            raise ValueError(f"{k} must be finite, got {v!r}")
+    if vals["dt"] <= 0:
+        raise ValueError(f"dt must be positive, got {dt!r}")
+    if not 0 < vals["f_c"] < 0.5 / vals["dt"]:
+        raise ValueError(f"f_c must be in (0, 1 / (2 dt)) = (0, {0.5 / vals['dt']:g}) Hz, got {f_c!r}")
+    if vals["dtau_max"] <= 0:
+        raise ValueError(f"dtau_max must be positive, got {dtau_max!r}")
+    if vals["k_stale"] < 1 or vals["k_stale"] != int(vals["k_stale"]):
+        raise ValueError(f"k_stale must be a whole number >= 1, got {k_stale!r}")
+    return vals
+
+
+@dataclass
+class Device:
+    """A controller tick as a device runs it: owns the state, calls the compiled ``hic_tick`` through
+    ``runtime.CFunction``. ``tick(q=..., dq=..., x_d=..., F_e=..., F_seq=...)`` returns the outputs
+    (copies); gains and references not given keep their values (the paper's gains at the start)."""
+
+    dt: float = TICK_DEFAULTS["dt"]
+    f_c: float = TICK_DEFAULTS["f_c"]
+    dtau_max: float = TICK_DEFAULTS["dtau_max"]
+    k_stale: float = TICK_DEFAULTS["k_stale"]
+
+    def __post_init__(self) -> None:
+        from .api import c_function
+
+        vals = check_tick_params(self.dt, self.f_c, self.dtau_max, self.k_stale)
+        self._fn = c_function("hic_tick")
+        self._fn(**vals)
+        self.state = np.zeros(self._fn.inputs["xs"].size)
+
+    def set(self, **inputs) -> None:
+        """Set inputs (gains, references) for the following ticks; tick parameters are checked."""
+        tp = {k: inputs.pop(k) for k in TICK_PARAMS if k in inputs}
+        if tp:
+            vals = check_tick_params(**{k: tp.get(k, getattr(self, k)) for k in TICK_PARAMS})
+            for k, v in vals.items():
+                setattr(self, k, v)
+            self._fn(**vals)
+        self._fn.set(**inputs)
+
+    def tick(self, reset: bool = False, **inputs) -> dict:
+        self.set(**inputs)
+        out = self._fn(copy=True, xs=self.state, reset=float(reset))
+        self.state = out["xs_next"].copy()
+        return out
+
+    @property
+    def latched(self) -> bool:
+        return bool(self.state[self.state.size - 4])
+
+
+def to_float32(src: str) -> str:
+    """A generated double source rewritten for ``casadi_real`` = float with no hidden double:
+    literals get the ``f`` suffix (those beyond float's range become FLT_MAX or FLT_MIN), and the
+    math functions their float versions (sinf, cosf, sqrtf, fabsf, fminf, fmaxf, floorf)."""
+    import re
+
+    flt_max, flt_min = 3.4028234663852886e38, 1.1754943508222875e-38
+
+    def lit(m):
+        v = float(m.group(0))
+        if abs(v) > flt_max:
+            return "3.40282347e+38f"
+        if 0 < abs(v) < flt_min:
+            return "1.17549435e-38f"
+        return m.group(0) + "f"
+
+    src = src.replace("#define casadi_real double", "#define casadi_real float")
+    src = re.sub(r"(?<![\w.])(\d+\.\d*(?:[eE][+-]?\d+)?|\d+[eE][+-]?\d+)(?![\w.])", lit, src)
+    for fn in ("sin", "cos", "sqrt", "fabs", "fmin", "fmax", "floor", "tan", "exp", "log", "pow", "atan2"):
+        src = re.sub(rf"(?<![\w]){fn}\(", f"{fn}f(", src)
+    return src
+
+
+def run(scenario="hic", jla: bool = True, dt: float | None = None, f_c: float = TICK_DEFAULTS["f_c"],
+        dtau_max: float = TICK_DEFAULTS["dtau_max"], k_stale: float = TICK_DEFAULTS["k_stale"], **overrides):
+    """The closed loop with the device controller: ``hic_tick`` once per step of h (= dt), its torque
+    held over the step (zero-order hold) on the plant's RK4 step (``hic_plant_step``), the sensor
+    reading the wall's force at the step's start plus ``F_noise[k]`` (and a one-step delay with
+    ``F_delay``), its counter advancing every tick. Returns a ``SimResult`` (backend "device"),
+    raising ``SimulationError`` on divergence as ``simulate`` does; ``simulate(..., sampling="tick",
+    f_c=..., dtau_max=...)`` calls this."""
+    from . import api
+    from .api import c_function
+    from .trajectories import reference_expr
+
+    run_ = api.prepare(scenario, jla, {k: v for k, v in overrides.items()})
+    h = float(run_.args["h"][0])
+    dt = h if dt is None else dt
+    if abs(dt - h) > 1e-12 * h:
+        raise ValueError(f"dt must equal the step h = {h:g} s (one tick a step), got {dt!r}")
+    dev = Device(dt=dt, f_c=f_c, dtau_max=dtau_max, k_stale=k_stale)
+    dev.set(**{k: run_.args[k] for k in GAIN_NAMES})
+    plant = c_function("hic_plant_step", run_.config)
+    wall, ref = run_.args["wall"], run_.args["ref"]
+    plant.set(wall=wall, h=h)
+    N, n = run_.N, run_.ctrl.n
+    s = np.array(run_.args["s0"], dtype=float)
+    noise, delay = run_.args["noise"], float(run_.args["F_delay"][0])
+    S = np.zeros((N + 1, 2 * n))
+    logs = {k: np.zeros((N + 1, d)) for k, d in (("x", 2), ("x_d", 2), ("F_e", 2), ("F_d", 2), ("tau", n))}
+    Phi, z, fault, E = (np.zeros(N + 1) for _ in range(4))
+    F_prev = None
+    r_sym, t_sym = ca.SX.sym("ref", len(ref)), ca.SX.sym("t")
+    ref_fn = ca.Function("ref", [r_sym, t_sym], list(reference_expr(r_sym, t_sym))).map(N + 1)
+    refs = [np.asarray(v, dtype=float).T for v in ref_fn(ref, h * np.arange(N + 1)[None, :])]  # (N+1, 2) each
+    for k in range(N + 1):
+        x_d, dx_d, ddx_d, F_d = (v[k] for v in refs)
+        pl = plant(s=s, tau=np.zeros(n))
+        F_e, x, E[k] = pl["F_e"].copy(), pl["x"].copy(), float(pl["E"][0])
+        F_prev = F_e if F_prev is None else F_prev
+        reading = (1 - delay) * F_e + delay * F_prev + (noise[k] if k < N else 0.0)
+        out = dev.tick(q=s[:n], dq=s[n:], x_d=x_d, dx_d=dx_d, ddx_d=ddx_d, F_d=F_d, F_e=reading, F_seq=float(k + 1))
+        S[k] = s
+        for key, v in (("x", x), ("x_d", x_d), ("F_e", F_e), ("F_d", F_d), ("tau", out["tau"])):
+            logs[key][k] = v
+        Phi[k], z[k], fault[k] = out["Phi"][0], out["z"][0], out["fault"][0]
+        F_prev = F_e
+        if k < N:
+            s = plant(s=s, tau=out["tau"])["s_next"].copy()
+    out = {"s": S, **logs, "Phi": Phi[:, None], "z": z[:, None], "fault": fault[:, None], "E": E[:, None]}
+    return api.finish(run_, out, "device")
+
+
+REPLAY_FIELDS = (("q", 3), ("dq", 3), ("x_d", 2), ("dx_d", 2), ("ddx_d", 2), ("F_d", 2), ("F_e", 2), ("F_seq", 1),
+                 ("reset", 1), ("f_c", 1))
+REPLAY_CONTACT_TICKS = 200
+
+
+def replay_sequence() -> np.ndarray:
+    """The recorded tick inputs the firmware replays, one row per tick in ``REPLAY_FIELDS`` order:
+    the first 200 ticks of the HIC + JLA scenario run through the device controller (first contact,
+    the filter and the rate limit at work), then faults injected into a held state: a NaN or an
+    infinity in q, dq, x_d, F_d and F_e (each followed by valid ticks, still latched), a reset, a force
+    sensor whose counter stops for 12 ticks (stale at the 10th), a reset, f_c above Nyquist, a reset."""
+    r = run("hic", True)
+    from .trajectories import reference_expr
+
+    ref = r.scenario.ref.vector()
+    rows = []
+    for k in range(REPLAY_CONTACT_TICKS):
+        x_d, dx_d, ddx_d, F_d = (np.asarray(v, dtype=float).ravel() for v in reference_expr(ref, k * r.scenario.h))
+        rows.append(np.concatenate([r.q[k], r.dq[k], x_d, dx_d, ddx_d, F_d, r.F_e[k], [k + 1, 0, TICK_DEFAULTS["f_c"]]]))
+    base = rows[-1].copy()
+    seq = [REPLAY_CONTACT_TICKS]
+
+    def tick(change=None, reset=0.0, advance=True):
+        row = base.copy()
+        if advance:
+            seq[0] += 1
+        row[16], row[17] = seq[0], reset
+        for idx, v in (change or {}).items():
+            row[idx] = v
+        rows.append(row)
+
+    for idx, v in ((0, math.nan), (4, math.inf), (6, math.nan), (13, math.nan), (15, -math.inf)):  # q, dq, x_d, F_d, F_e
+        tick({idx: v})
+        tick()
+        tick()
+    tick(reset=1.0)
+    tick()
+    for _ in range(12):
+        tick(advance=False)
+    tick(reset=1.0)
+    tick()
+    tick({18: 600.0})  # f_c above Nyquist at 1 kHz
+    tick({18: 0.0})
+    tick({18: math.nan})
+    tick(reset=1.0)
+    for _ in range(5):
+        tick()
+    return np.array(rows)
+
+
+def _c_float(v: float) -> str:
+    if math.isnan(v):
+        return "NAN"
+    if math.isinf(v):
+        return "INFINITY" if v > 0 else "-INFINITY"
+    text = f"{float(np.float32(v)):.9g}"
+    return (text if ("." in text or "e" in text) else text + ".0") + "f"
+
+
+def replay_header(n: int = 3) -> str:
+    """``hic_tick_replay.h``: the recorded sequence and where each field goes in hic_tick's inputs."""
+    fn = build_tick()
+    sizes_in = [fn.nnz_in(i) for i in range(fn.n_in())]
+    offs = np.cumsum([0] + sizes_in).tolist()
+    names = fn.name_in()
+    field_offsets = []
+    for name, size in REPLAY_FIELDS:
+        field_offsets += [offs[names.index(name)] + j for j in range(size)]
+    data = replay_sequence()
+    out_names = fn.name_out()
+    lines = [
+        "/* hic_sym: a recorded sequence of hic_tick inputs (written by python build.py from a simulation;",
+        " * see hic_sym.device.replay_sequence). Fields per tick: "
+        + ", ".join(f"{k}[{s}]" for k, s in REPLAY_FIELDS) + ". */",
+        "#ifndef HIC_TICK_REPLAY_H", "#define HIC_TICK_REPLAY_H", "#include <math.h>",
+        f"#define HIC_REPLAY_TICKS {len(data)}", f"#define HIC_REPLAY_FIELDS {data.shape[1]}",
+        f"#define HIC_REPLAY_N_IN_TOTAL {offs[-1]}",
+        f"#define HIC_REPLAY_N_OUT_TOTAL {sum(fn.nnz_out(i) for i in range(fn.n_out()))}",
+        f"#define HIC_REPLAY_NXS {state_size(n)}", f"#define HIC_REPLAY_NTAU {n}",
+        f"#define HIC_REPLAY_S_OFFSET {offs[names.index('S')]}", f"#define HIC_REPLAY_XS_INPUT {names.index('xs')}",
+        f"#define HIC_REPLAY_XS_OUTPUT {out_names.index('xs_next')}",
+        f"#define HIC_REPLAY_FAULT_OUTPUT {out_names.index('fault')}",
+        f"#define HIC_REPLAY_LATCHED_OUTPUT {out_names.index('latched')}",
+        "static const int hic_replay_offset[HIC_REPLAY_FIELDS] = {" + ", ".join(map(str, field_offsets)) + "};",
+        "static const float hic_replay[HIC_REPLAY_TICKS][HIC_REPLAY_FIELDS] = {",
+    ]
+    lines += ["  {" + ", ".join(_c_float(v) for v in row) + "}," for row in data]
+    lines += ["};", "#endif", ""]
+    return "\n".join(lines)

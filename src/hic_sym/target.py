@@ -1,0 +1,131 @@
+"""The device controller on its target, emulated: the float32 tick cross-compiled for a Cortex-M4F
+(``arm-none-eabi-gcc -mcpu=cortex-m4 -mthumb -mfpu=fpv4-sp-d16 -mfloat-abi=hard``, newlib's libm),
+linked into a small firmware (``firmware/``: a start file, a linker script for QEMU's mps2-an386
+and ``replay.c``) that replays ``generated/hic_tick_replay.h`` and prints each tick's torque, fault
+bits and latch as float bit patterns, with the SysTick counts each tick took; run under
+``qemu-system-arm -machine mps2-an386 -semihosting -icount shift=0``.
+
+Instructions a tick come from SysTick under ``-icount shift=0`` (one instruction per nanosecond of
+virtual time), calibrated in the firmware by a loop of a known instruction count, so the figure does
+not depend on the board's clock: instructions = counts x 200000 / calibration counts. The Debian
+packages are gcc-arm-none-eabi, libnewlib-arm-none-eabi and qemu-system-arm.
+"""
+
+from __future__ import annotations
+
+import re
+import shutil
+import subprocess
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from . import codegen
+
+__all__ = ["TARGET_FLAGS", "missing_tools", "cross_compile", "build_firmware", "run_firmware", "FirmwareRun",
+           "parse_replay", "run_host_replay"]
+
+TARGET_FLAGS = ["-mcpu=cortex-m4", "-mthumb", "-mfpu=fpv4-sp-d16", "-mfloat-abi=hard"]
+STRICT = ["-std=c99", "-O2", "-Wall", "-Wextra", "-Werror", "-Wdouble-promotion"]
+FIRMWARE = Path(__file__).parent / "firmware"
+CALIBRATION_INSTRUCTIONS = 200000  # the firmware's delay loop: 100000 x (subs, bne)
+
+
+def missing_tools() -> str | None:
+    """None if the cross-compiler and QEMU are on the PATH, else what to install."""
+    gone = [t for t in ("arm-none-eabi-gcc", "arm-none-eabi-objdump", "arm-none-eabi-size", "qemu-system-arm")
+            if shutil.which(t) is None]
+    if gone:
+        return f"{', '.join(gone)} not found (apt install gcc-arm-none-eabi libnewlib-arm-none-eabi qemu-system-arm)"
+    return None
+
+
+def _run(cmd, **kw):
+    proc = subprocess.run([str(c) for c in cmd], capture_output=True, text=True, **kw)
+    if proc.returncode != 0:
+        raise codegen.BuildError(f"{' '.join(map(str, cmd))} failed:\n{proc.stderr.strip()}")
+    return proc
+
+
+def cross_compile(out_dir: Path) -> Path:
+    """``hic_tick_f32.c`` for the target, with -Wdouble-promotion -Werror and -fstack-usage."""
+    codegen.library("hic_tick")  # the sources are current
+    gen = codegen.generated_dir()
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    obj = out_dir / "hic_tick_f32.o"
+    _run(["arm-none-eabi-gcc", *STRICT, *TARGET_FLAGS, "-fstack-usage", "-c", gen / "hic_tick_f32.c", "-o", obj])
+    return obj
+
+
+def build_firmware(out_dir: Path) -> Path:
+    """The replay firmware (ELF) for QEMU's mps2-an386."""
+    out_dir = Path(out_dir)
+    tick = cross_compile(out_dir)
+    gen = codegen.generated_dir()
+    objs = [tick]
+    for src in ("replay.c", "startup.c"):
+        obj = out_dir / src.replace(".c", ".o")
+        _run(["arm-none-eabi-gcc", *STRICT, *TARGET_FLAGS, "-fstack-usage", "-DHIC_TARGET", f"-I{gen}", "-c", FIRMWARE / src,
+              "-o", obj])
+        objs.append(obj)
+    elf = out_dir / "replay.elf"
+    _run(["arm-none-eabi-gcc", *TARGET_FLAGS, "-nostartfiles", "-T", FIRMWARE / "mps2_an386.ld", "--specs=nosys.specs",
+          *objs, "-lm", "-o", elf])
+    return elf
+
+
+def parse_replay(text: str):
+    """(tau (ticks, n), fault (ticks,), latched (ticks,), counts (ticks,), calibration) from the
+    replay program's output; raises ValueError if it did not finish."""
+    if not text.strip().endswith("OK"):
+        raise ValueError(f"the replay did not finish:\n{text[-500:]}")
+    calib = int(re.search(r"^calib ([0-9a-f]{8})", text, re.M).group(1), 16)
+    rows = [line.split()[1:] for line in text.splitlines() if line.startswith("tick ")]
+    words = np.array([[int(w, 16) for w in r] for r in rows], dtype=np.uint32)
+    vals = words[:, :-1].copy().view(np.float32).astype(float)
+    return vals[:, :-2], vals[:, -2], vals[:, -1], words[:, -1].astype(int), calib
+
+
+@dataclass(frozen=True)
+class FirmwareRun:
+    """The replay on the emulated target: outputs per tick, instructions per tick, sizes (bytes)."""
+
+    tau: np.ndarray
+    fault: np.ndarray
+    latched: np.ndarray
+    instructions: np.ndarray
+    tick_text: int
+    tick_data: int
+    tick_bss: int
+    tick_stack: int
+    heap_symbols: tuple[str, ...]
+
+
+def run_firmware(out_dir: Path, timeout: float = 120.0) -> FirmwareRun:
+    elf = build_firmware(out_dir)
+    proc = _run(["qemu-system-arm", "-machine", "mps2-an386", "-cpu", "cortex-m4", "-nographic", "-monitor", "none",
+                 "-serial", "none", "-semihosting-config", "enable=on,target=native", "-icount", "shift=0",
+                 "-kernel", elf], timeout=timeout)
+    tau, fault, latched, counts, calib = parse_replay(proc.stdout + proc.stderr)  # semihosting prints to stderr
+    instructions = counts * CALIBRATION_INSTRUCTIONS / calib
+    size = _run(["arm-none-eabi-size", Path(out_dir) / "hic_tick_f32.o"]).stdout.splitlines()[1].split()
+    su = (Path(out_dir) / "hic_tick_f32.su").read_text()
+    stack = max(int(line.split("\t")[1]) for line in su.splitlines() if line.strip())
+    nm = _run(["arm-none-eabi-nm", elf]).stdout
+    heap = tuple(sorted({m for m in re.findall(r"\b(malloc|_malloc_r|_sbrk|free|calloc|realloc)\b", nm)}))
+    return FirmwareRun(tau, fault, latched, instructions, int(size[0]), int(size[1]), int(size[2]), stack, heap)
+
+
+def run_host_replay(out_dir: Path, double: bool = False) -> tuple:
+    """The same replay program built for the host (float32 build, or the double one): parse_replay's tuple."""
+    import os
+
+    gen = codegen.generated_dir()
+    codegen.library("hic_tick")
+    exe = Path(out_dir) / ("replay64" if double else "replay32")
+    src = gen / ("hic_tick.c" if double else "hic_tick_f32.c")
+    _run([os.environ.get("CC", "cc"), *STRICT, *(["-DHIC_DOUBLE"] if double else []), f"-I{gen}", FIRMWARE / "replay.c",
+          src, "-o", exe, "-lm"])
+    return parse_replay(_run([exe]).stdout)
