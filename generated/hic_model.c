@@ -1351,4 +1351,4 @@ CASADI_SYMBOL_EXPORT int hic_energy_work_bytes(casadi_int *sz_arg, casadi_int* s
 
 /* hic_sym: SHA-256 of the inputs these sources were generated from */
 CASADI_SYMBOL_EXPORT const char* hic_model_source_hash(void);
-const char* hic_model_source_hash(void) { return "4999998a08678f63c87fe10da5d0ab7a92b6f9eac0136f01d4628adade15df8f"; }
+const char* hic_model_source_hash(void) { return "fe82aaa4c09c6a43992eab44096647090ce7298007a7046e9d1cd2544e931083"; }

@@ -28,7 +28,7 @@ def _ticks(fn, n, xs=None, **inputs):
     """n ticks of a CFunction with the same inputs, the state carried: the outputs of each."""
     xs = np.zeros(fn.inputs["xs"].size) if xs is None else xs
     outs = []
-    for k in range(n):
+    for _ in range(n):
         out = fn(copy=True, xs=xs, F_seq=float(len(outs) + 1 + inputs.pop("_seq0", 0)), **inputs)
         xs = out["xs_next"].copy()
         outs.append(out)

@@ -488,7 +488,8 @@ def cases(name: str = "hic", jla: bool = True, peers: bool = True, python_loops:
 
 def _tuning_cases(sc, label: str) -> list[Case]:
     """The tuning cost, its gradient and a whole nominal tuning run (``hic_sym.tune``)."""
-    from . import api, tune
+    from . import api
+    from . import tuning as tune
 
     run = api.prepare(sc, sc.jla, {})
     ev = tune.Evaluator(run, 0.5, tune.DEFAULT_WEIGHTS)

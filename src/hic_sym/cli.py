@@ -132,7 +132,7 @@ def _cmd_tune(args) -> int:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from . import tune
+    from . import tuning as tune
     from .api import simulate
     from .plots import before_after_figure, gains_caption
 

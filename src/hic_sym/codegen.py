@@ -41,7 +41,8 @@ from .simulation import build_closed_loop, build_horizon, build_plant_step
 
 __all__ = [
     "BuildConfig", "HicSymWarning", "StaleBuildWarning", "FallbackWarning", "BuildError",
-    "source_hash", "generate", "build", "load", "library", "library_f32", "extra_library", "generated_dir", "config_dir", "cflags",
+    "source_hash", "generate", "build", "load", "library", "library_f32", "extra_library", "generated_dir", "config_dir",
+    "cflags",
     "UNITS",
 ]
 

@@ -39,7 +39,15 @@ from dataclasses import dataclass
 import casadi as ca
 import numpy as np
 
-from .controller import CONTROLLER_INPUTS, CONTROLLER_OUTPUTS, GAIN_NAMES, STATE_NAMES, _gain_symbols, _scalar_default, controller_expr
+from .controller import (
+    CONTROLLER_INPUTS,
+    CONTROLLER_OUTPUTS,
+    GAIN_NAMES,
+    STATE_NAMES,
+    _gain_symbols,
+    _scalar_default,
+    controller_expr,
+)
 from .model import ArmModel
 from .params import ArmParams, ControllerGains
 
@@ -82,7 +90,8 @@ def build_tick(params: ArmParams | None = None, gains: ControllerGains | None = 
     latch, seq_prev, stale_count, started = xs_s[2 + n], xs_s[3 + n], xs_s[4 + n], xs_s[5 + n]
     dt, f_c, dtau_max, k_stale = tp["dt"], tp["f_c"], tp["dtau_max"], tp["k_stale"]
 
-    tick_ok = _ok(dt, f_c, dtau_max, k_stale, F_seq, reset) * (dt > 0) * (f_c > 0) * (f_c * dt < 0.5) * (dtau_max > 0) * (k_stale >= 1)
+    tick_ok = (_ok(dt, f_c, dtau_max, k_stale, F_seq, reset) * (dt > 0) * (f_c > 0) * (f_c * dt < 0.5)
+               * (dtau_max > 0) * (k_stale >= 1))
     # watchdog: the counter must advance at least once every k_stale ticks
     same = (F_seq == seq_prev) * started
     stale_next = ca.if_else(same, stale_count + 1, 0)
@@ -96,7 +105,8 @@ def build_tick(params: ArmParams | None = None, gains: ControllerGains | None = 
     F_in = ca.if_else(F_ok, F_f, st["F_e"])  # a non-finite reading reaches the law, which flags it
     outs = controller_expr(model, st["q"], st["dq"], st["x_d"], st["dx_d"], st["ddx_d"], st["F_d"], F_in, g)
     tau_law, ddq, x, dx, Phi, z, fault, w = outs
-    invalid_now = ((fault - 2 * ca.floor(fault / 2)) > 0) + (1 - tick_ok) + (1 - state_ok) + stale > 0
+    law_invalid = (fault - 2 * ca.floor(fault / 2)) > 0  # bit 1 of the law's fault
+    invalid_now = law_invalid + (1 - tick_ok) + (1 - state_ok) + stale > 0
     latched = ca.if_else(reset, 0, latch) + invalid_now > 0
     D = g["D_safe"]
     damp_ok = _ok(st["dq"], D) * (D >= 0)

@@ -130,7 +130,7 @@ def cost_functions(config: codegen.BuildConfig) -> list[ca.Function]:
 
 
 def _library(config: codegen.BuildConfig) -> Path:
-    return codegen.extra_library("hic_tune", lambda: cost_functions(config), {"tune": config.describe()}, ("tune",))
+    return codegen.extra_library("hic_tune", lambda: cost_functions(config), {"tune": config.describe()}, ("tuning",))
 
 
 def theta_of(args: dict) -> np.ndarray:

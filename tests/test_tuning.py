@@ -8,7 +8,8 @@ import numpy as np
 import pytest
 
 import hic_sym
-from hic_sym import api, codegen, tune
+from hic_sym import api, codegen
+from hic_sym import tuning as tune
 from hic_sym.controller import GAIN_NAMES, gain_sizes
 
 T_SETTLE = 0.5
