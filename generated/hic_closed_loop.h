@@ -53,6 +53,24 @@ int hic_horizon_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *s
 #define hic_horizon_SZ_RES 20
 #define hic_horizon_SZ_IW 0
 #define hic_horizon_SZ_W 523225
+int hic_plant_sense(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
+int hic_plant_sense_checkout(void);
+void hic_plant_sense_release(int mem);
+void hic_plant_sense_incref(void);
+void hic_plant_sense_decref(void);
+casadi_int hic_plant_sense_n_in(void);
+casadi_int hic_plant_sense_n_out(void);
+casadi_real hic_plant_sense_default_in(casadi_int i);
+const char* hic_plant_sense_name_in(casadi_int i);
+const char* hic_plant_sense_name_out(casadi_int i);
+const casadi_int* hic_plant_sense_sparsity_in(casadi_int i);
+const casadi_int* hic_plant_sense_sparsity_out(casadi_int i);
+int hic_plant_sense_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+int hic_plant_sense_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+#define hic_plant_sense_SZ_ARG 2
+#define hic_plant_sense_SZ_RES 3
+#define hic_plant_sense_SZ_IW 0
+#define hic_plant_sense_SZ_W 0
 int hic_plant_step(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
 int hic_plant_step_checkout(void);
 void hic_plant_step_release(int mem);
@@ -68,7 +86,7 @@ const casadi_int* hic_plant_step_sparsity_out(casadi_int i);
 int hic_plant_step_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
 int hic_plant_step_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
 #define hic_plant_step_SZ_ARG 4
-#define hic_plant_step_SZ_RES 4
+#define hic_plant_step_SZ_RES 1
 #define hic_plant_step_SZ_IW 0
 #define hic_plant_step_SZ_W 0
 void hic_closed_loop__casadi_version(int* major, int* minor, int* patch);

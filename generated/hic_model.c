@@ -1351,4 +1351,4 @@ CASADI_SYMBOL_EXPORT int hic_energy_work_bytes(casadi_int *sz_arg, casadi_int* s
 
 /* hic_sym: SHA-256 of the inputs these sources were generated from */
 CASADI_SYMBOL_EXPORT const char* hic_model_source_hash(void);
-const char* hic_model_source_hash(void) { return "fe82aaa4c09c6a43992eab44096647090ce7298007a7046e9d1cd2544e931083"; }
+const char* hic_model_source_hash(void) { return "f15de022a8cc601eae60a8634279f29208c8b18d7bc6448d77100ef6e787b1d5"; }

@@ -833,9 +833,8 @@ static int casadi_f0(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a09=floor(a09);
   a09=(2.*a09);
   a09=(a85-a09);
-  a39=(a08<a09);
-  a17=(a10-a02);
-  a39=(a39+a17);
+  a39=(a10-a02);
+  a39=(a09+a39);
   a17=(a10-a13);
   a39=(a39+a17);
   a18=(a13?a18:0);
@@ -1195,4 +1194,4 @@ CASADI_SYMBOL_EXPORT int hic_tick_work_bytes(casadi_int *sz_arg, casadi_int* sz_
 
 /* hic_sym: SHA-256 of the inputs these sources were generated from */
 CASADI_SYMBOL_EXPORT const char* hic_tick_source_hash(void);
-const char* hic_tick_source_hash(void) { return "fe82aaa4c09c6a43992eab44096647090ce7298007a7046e9d1cd2544e931083"; }
+const char* hic_tick_source_hash(void) { return "f15de022a8cc601eae60a8634279f29208c8b18d7bc6448d77100ef6e787b1d5"; }

@@ -27,9 +27,10 @@ def builds():
 def _ticks(fn, n, xs=None, **inputs):
     """n ticks of a CFunction with the same inputs, the state carried: the outputs of each."""
     xs = np.zeros(fn.inputs["xs"].size) if xs is None else xs
+    seq0 = inputs.pop("_seq0", 0)  # the sensor counter runs seq0 + 1, seq0 + 2, ...
     outs = []
     for _ in range(n):
-        out = fn(copy=True, xs=xs, F_seq=float(len(outs) + 1 + inputs.pop("_seq0", 0)), **inputs)
+        out = fn(copy=True, xs=xs, F_seq=float(seq0 + len(outs) + 1), **inputs)
         xs = out["xs_next"].copy()
         outs.append(out)
     return outs, xs

@@ -25,16 +25,6 @@ def evaluator(hic_run):
     return tune.Evaluator(hic_run, T_SETTLE, tune.DEFAULT_WEIGHTS)
 
 
-def _theta_overrides(theta, n=3):
-    sizes = gain_sizes(n)
-    out, a = {}, 0
-    for k in GAIN_NAMES:
-        v = theta[a:a + sizes[k]]
-        out[k] = tuple(v) if sizes[k] > 1 else float(v[0])
-        a += sizes[k]
-    return out
-
-
 def test_compiled_cost_equals_the_numpy_cost_of_simulate(evaluator, hic_run):
     th = tune.theta_of(hic_run.args)
     J, terms = evaluator.cost(th)
@@ -60,8 +50,8 @@ def test_gradient_matches_central_differences_of_simulate(evaluator, hic_run, na
     plus, minus = th.copy(), th.copy()
     plus[offset] += d
     minus[offset] -= d
-    fd = (tune.cost_of(hic_sym.simulate("hic", **_theta_overrides(plus)), T_SETTLE)[0]
-          - tune.cost_of(hic_sym.simulate("hic", **_theta_overrides(minus)), T_SETTLE)[0]) / (2 * d)
+    fd = (tune.cost_of(hic_sym.simulate("hic", **tune.overrides_of(plus, 3)), T_SETTLE)[0]
+          - tune.cost_of(hic_sym.simulate("hic", **tune.overrides_of(minus, 3)), T_SETTLE)[0]) / (2 * d)
     print(f"dJ/d{name}[{i}]: AD {grad[offset]:.9g}, central difference {fd:.9g}")
     assert abs(grad[offset]) > 1e-6  # a gain that matters
     assert grad[offset] == pytest.approx(fd, rel=1e-6)

@@ -504,7 +504,7 @@ def _tuning_cases(sc, label: str) -> list[Case]:
         for sgn in (1, -1):
             th = theta.copy()
             th[i] += sgn * d
-            ov = {k: tuple(v) if np.size(v) > 1 else float(v[0]) for k, v in _split_theta(th).items()}
+            ov = tune.overrides_of(th, 3)
             J.append(tune.cost_of(simulate(sc, **ov), 0.5)[0])
         fd[i] = (J[0] - J[1]) / (2 * d)
 
@@ -542,16 +542,6 @@ def _tuning_cases(sc, label: str) -> list[Case]:
         Case(f"{label}: nominal tuning run to IPOPT's convergence (hic_sym.tune, W_v, B_d, K_d, M_d)", "tune", tuned,
              tuned_ok, "re-simulated tuned gains (bars: RMS <= 0.1 mm and 0.1 N)"),
     ]
-
-
-def _split_theta(theta) -> dict:
-    from .controller import gain_sizes
-
-    out, a = {}, 0
-    for k, size in gain_sizes(3).items():
-        out[k] = theta[a:a + size]
-        a += size
-    return out
 
 
 @functools.cache

@@ -119,17 +119,20 @@ def compiler() -> str:
     return os.environ.get("CC", "cc")
 
 
-def source_hash(config: BuildConfig) -> str:
-    """SHA-256 of everything that shapes the generated sources."""
+def _digest(payload: dict, modules: tuple[str, ...] = ()) -> str:
+    """SHA-256 of ``payload``, the CasADi version and the package modules that build the graphs."""
     here = Path(__file__).parent
     payload = {
-        "config": config.describe(),
+        **payload,
         "casadi": ca.__version__,
-        "modules": {
-            m: hashlib.sha256((here / f"{m}.py").read_bytes()).hexdigest() for m in _GRAPH_MODULES
-        },
+        "modules": {m: hashlib.sha256((here / f"{m}.py").read_bytes()).hexdigest() for m in (*_GRAPH_MODULES, *modules)},
     }
     return hashlib.sha256(json.dumps(payload, sort_keys=True).encode()).hexdigest()
+
+
+def source_hash(config: BuildConfig) -> str:
+    """SHA-256 of everything that shapes the generated sources."""
+    return _digest({"config": config.describe()})
 
 
 def generated_dir() -> Path:
@@ -165,7 +168,7 @@ def unit_functions(config: BuildConfig) -> dict[str, list[ca.Function]]:
         "hic_closed_loop": [
             _renamed(loop.step, "hic_step"),
             build_horizon(loop, config.N, name="hic_horizon"),
-            _renamed(build_plant_step(config.plant or config.ctrl), "hic_plant_step"),
+            *(_renamed(f, f"hic_{f.name()}") for f in build_plant_step(config.plant or config.ctrl)),
         ],
         "hic_tick": [build_tick(config.ctrl, name="hic_tick")],
     }
@@ -360,12 +363,18 @@ def build(config: BuildConfig | None = None, out_dir: Path | None = None, force:
         generate(config, out_dir)
     f32 = tuple(f"{u}_f32" for u in FLOAT32_UNITS) if config.is_default else ()
     for unit in UNITS + f32:
-        why = None if force else _library_reason(unit, out_dir)
-        if force or why is not None:
-            if why is not None and why != "missing":
-                warnings.warn(f"library {unit}: {why}; recompiling", StaleBuildWarning, stacklevel=2)
-            compile_unit(out_dir / f"{unit}.c", out_dir / "lib" / f"{unit}.so")
+        _compiled_current(unit, out_dir, force)
     return out_dir
+
+
+def _compiled_current(unit: str, out_dir: Path, force: bool = False) -> Path:
+    """Compile ``<unit>.c`` in out_dir if its library is missing or stale (saying why), or if ``force``."""
+    why = None if force else _library_reason(unit, out_dir)
+    if force or why is not None:
+        if why is not None and why != "missing":
+            warnings.warn(f"library {unit}: {why}; recompiling", StaleBuildWarning, stacklevel=3)
+        compile_unit(out_dir / f"{unit}.c", out_dir / "lib" / f"{unit}.so")
+    return out_dir / "lib" / f"{unit}.so"
 
 
 def library(fn_name: str, config: BuildConfig | None = None) -> Path:
@@ -399,13 +408,7 @@ def extra_library(unit: str, make_functions, describe: dict, modules: tuple[str,
     the package modules that build the graphs plus ``modules``. The same rules as the other units:
     stale or edited sources are regenerated and a stale library recompiled, each with a
     ``StaleBuildWarning``; the library's embedded hash is checked before it is returned."""
-    here = Path(__file__).parent
-    payload = {
-        "unit": unit, "config": describe, "casadi": ca.__version__,
-        "modules": {m: hashlib.sha256((here / f"{m}.py").read_bytes()).hexdigest()
-                    for m in (*_GRAPH_MODULES, *modules)},
-    }
-    digest = hashlib.sha256(json.dumps(payload, sort_keys=True).encode()).hexdigest()
+    digest = _digest({"unit": unit, "config": describe}, modules)
     out_dir = generated_dir() / "cache" / digest[:16]
     reason = _sources_reason(BuildConfig(), out_dir, (unit,), digest)
     if reason is not None:
@@ -414,12 +417,7 @@ def extra_library(unit: str, make_functions, describe: dict, modules: tuple[str,
         else:
             log.warning("hic_sym: generating %s in %s (once; later runs load it)", unit, out_dir)
         _write_units({unit: list(make_functions())}, out_dir, digest, describe)
-    why = _library_reason(unit, out_dir)
-    if why is not None:
-        if why != "missing":
-            warnings.warn(f"library {unit}: {why}; recompiling", StaleBuildWarning, stacklevel=2)
-        compile_unit(out_dir / f"{unit}.c", out_dir / "lib" / f"{unit}.so")
-    so_path = out_dir / "lib" / f"{unit}.so"
+    so_path = _compiled_current(unit, out_dir)
     embedded = _library_hash(so_path, unit)
     if embedded != digest:
         raise BuildError(f"refusing {so_path}: it embeds hash {str(embedded)[:12]}, expected {digest[:12]}")
@@ -433,13 +431,7 @@ def library_f32(unit: str = "hic_tick") -> Path:
         raise ValueError(f"unit must be one of {FLOAT32_UNITS}, got {unit!r}")
     library(unit)  # the sources are current
     out_dir = config_dir(BuildConfig())
-    name = f"{unit}_f32"
-    why = _library_reason(name, out_dir)
-    if why is not None:
-        if why != "missing":
-            warnings.warn(f"library {name}: {why}; recompiling", StaleBuildWarning, stacklevel=2)
-        compile_unit(out_dir / f"{name}.c", out_dir / "lib" / f"{name}.so")
-    so_path = out_dir / "lib" / f"{name}.so"
+    so_path = _compiled_current(f"{unit}_f32", out_dir)
     if _library_hash(so_path, unit) != source_hash(BuildConfig()):
         raise BuildError(f"refusing {so_path}: its embedded hash is not the current one")
     return so_path
@@ -454,6 +446,6 @@ def _unit_function_names(unit: str) -> tuple[str, ...]:
     return {
         "hic_controller": ("hic_controller",),
         "hic_model": tuple(f"hic_{k}" for k in ArmModel.FUNCTION_NAMES),
-        "hic_closed_loop": ("hic_step", "hic_horizon", "hic_plant_step"),
+        "hic_closed_loop": ("hic_step", "hic_horizon", "hic_plant_sense", "hic_plant_step"),
         "hic_tick": ("hic_tick",),
     }[unit]

@@ -105,7 +105,7 @@ def build_tick(params: ArmParams | None = None, gains: ControllerGains | None = 
     F_in = ca.if_else(F_ok, F_f, st["F_e"])  # a non-finite reading reaches the law, which flags it
     outs = controller_expr(model, st["q"], st["dq"], st["x_d"], st["dx_d"], st["ddx_d"], st["F_d"], F_in, g)
     tau_law, ddq, x, dx, Phi, z, fault, w = outs
-    law_invalid = (fault - 2 * ca.floor(fault / 2)) > 0  # bit 1 of the law's fault
+    law_invalid = fault - 2 * ca.floor(fault / 2)  # bit 1 of the law's fault (0 or 1)
     invalid_now = law_invalid + (1 - tick_ok) + (1 - state_ok) + stale > 0
     latched = ca.if_else(reset, 0, latch) + invalid_now > 0
     D = g["D_safe"]
@@ -123,7 +123,7 @@ def build_tick(params: ArmParams | None = None, gains: ControllerGains | None = 
     tau_max = ca.if_else(_ok(g["tau_max"]) * (ca.mmin(g["tau_max"]) > 0), g["tau_max"], ca.DM.zeros(n))
     tau = ca.fmin(ca.fmax(tau, -tau_max), tau_max)
     tau = ca.if_else(_ok(tau), tau, ca.DM.zeros(n))
-    fault_out = (fault - (fault - 2 * ca.floor(fault / 2)) + FAULT_RATE_LIMITED * limited
+    fault_out = (fault - law_invalid + FAULT_RATE_LIMITED * limited
                  + FAULT_STALE_SENSOR * stale + latched)  # bit 1 = latched (this tick's or held)
     seq_next = ca.if_else(_ok(F_seq), F_seq, seq_prev)
     xs_next = ca.vertcat(F_f, tau, latched, seq_next, ca.if_else(stale_next < 1e9, stale_next, 1e9), 1)
@@ -223,6 +223,7 @@ def run(scenario="hic", jla: bool = True, dt: float | None = None, f_c: float = 
         dtau_max: float = TICK_DEFAULTS["dtau_max"], k_stale: float = TICK_DEFAULTS["k_stale"], **overrides):
     """The closed loop with the device controller: ``hic_tick`` once per step of h (= dt), its torque
     held over the step (zero-order hold) on the plant's RK4 step (``hic_plant_step``), the sensor
+    (``hic_plant_sense``)
     reading the wall's force at the step's start plus ``F_noise[k]`` (and a one-step delay with
     ``F_delay``), its counter advancing every tick. Returns a ``SimResult`` (backend "device"),
     raising ``SimulationError`` on divergence as ``simulate`` does; ``simulate(..., sampling="tick",
@@ -231,15 +232,16 @@ def run(scenario="hic", jla: bool = True, dt: float | None = None, f_c: float = 
     from .api import c_function
     from .trajectories import reference_expr
 
-    run_ = api.prepare(scenario, jla, {k: v for k, v in overrides.items()})
+    run_ = api.prepare(scenario, jla, overrides)
     h = float(run_.args["h"][0])
     dt = h if dt is None else dt
     if abs(dt - h) > 1e-12 * h:
         raise ValueError(f"dt must equal the step h = {h:g} s (one tick a step), got {dt!r}")
     dev = Device(dt=dt, f_c=f_c, dtau_max=dtau_max, k_stale=k_stale)
     dev.set(**{k: run_.args[k] for k in GAIN_NAMES})
-    plant = c_function("hic_plant_step", run_.config)
+    sense, plant = c_function("hic_plant_sense", run_.config), c_function("hic_plant_step", run_.config)
     wall, ref = run_.args["wall"], run_.args["ref"]
+    sense.set(wall=wall)
     plant.set(wall=wall, h=h)
     N, n = run_.N, run_.ctrl.n
     s = np.array(run_.args["s0"], dtype=float)
@@ -253,7 +255,7 @@ def run(scenario="hic", jla: bool = True, dt: float | None = None, f_c: float = 
     refs = [np.asarray(v, dtype=float).T for v in ref_fn(ref, h * np.arange(N + 1)[None, :])]  # (N+1, 2) each
     for k in range(N + 1):
         x_d, dx_d, ddx_d, F_d = (v[k] for v in refs)
-        pl = plant(s=s, tau=np.zeros(n))
+        pl = sense(s=s)
         F_e, x, E[k] = pl["F_e"].copy(), pl["x"].copy(), float(pl["E"][0])
         F_prev = F_e if F_prev is None else F_prev
         reading = (1 - delay) * F_e + delay * F_prev + (noise[k] if k < N else 0.0)
@@ -272,6 +274,16 @@ def run(scenario="hic", jla: bool = True, dt: float | None = None, f_c: float = 
 REPLAY_FIELDS = (("q", 3), ("dq", 3), ("x_d", 2), ("dx_d", 2), ("ddx_d", 2), ("F_d", 2), ("F_e", 2), ("F_seq", 1),
                  ("reset", 1), ("f_c", 1))
 REPLAY_CONTACT_TICKS = 200
+
+
+def _field(name: str, j: int = 0) -> int:
+    """The column of entry j of ``name`` in a replay row."""
+    pos = 0
+    for key, size in REPLAY_FIELDS:
+        if key == name:
+            return pos + j
+        pos += size
+    raise KeyError(name)
 
 
 def replay_sequence() -> np.ndarray:
@@ -295,12 +307,13 @@ def replay_sequence() -> np.ndarray:
         row = base.copy()
         if advance:
             seq[0] += 1
-        row[16], row[17] = seq[0], reset
+        row[_field("F_seq")], row[_field("reset")] = seq[0], reset
         for idx, v in (change or {}).items():
             row[idx] = v
         rows.append(row)
 
-    for idx, v in ((0, math.nan), (4, math.inf), (6, math.nan), (13, math.nan), (15, -math.inf)):  # q, dq, x_d, F_d, F_e
+    for idx, v in ((_field("q"), math.nan), (_field("dq", 1), math.inf), (_field("x_d"), math.nan),
+                   (_field("F_d", 1), math.nan), (_field("F_e", 1), -math.inf)):
         tick({idx: v})
         tick()
         tick()
@@ -310,9 +323,9 @@ def replay_sequence() -> np.ndarray:
         tick(advance=False)
     tick(reset=1.0)
     tick()
-    tick({18: 600.0})  # f_c above Nyquist at 1 kHz
-    tick({18: 0.0})
-    tick({18: math.nan})
+    tick({_field("f_c"): 600.0})  # f_c above Nyquist at 1 kHz
+    tick({_field("f_c"): 0.0})
+    tick({_field("f_c"): math.nan})
     tick(reset=1.0)
     for _ in range(5):
         tick()

@@ -137,10 +137,7 @@ def build_closed_loop(ctrl: ArmParams | None = None, plant: ArmParams | None = N
     if sampling == "stage":
         s_next = rk4_step(ode, s, t, h, {k: all_p[k] for k in in_names[2:]})
     else:
-        held = ca.SX.sym("tau", n)
-        plant_ode = ca.Function("plant_ode", [s, t, held, params["wall"]] + inertial,
-                                [ca.vertcat(dq, pmodel.fd(q, dq, held, F_e, *inertial))],
-                                ["s", "t", "tau", "wall"] + ["inertial"] * uncertain_plant, ["ds"])
+        plant_ode = _held_torque_ode(pmodel, s, t, F_e, params["wall"], inertial)
         s_next = rk4_step(plant_ode, s, t, h, {"tau": tau, "wall": params["wall"],
                                                 **({"inertial": params["inertial"]} if uncertain_plant else {})})
     defaults = [0.0, 0.0, 0.0] + _param_defaults(n, uncertain_plant) + [0.0, 0.0]
@@ -198,21 +195,31 @@ def build_horizon(loop: ClosedLoop, N: int, name: str = "horizon") -> ca.Functio
     )
 
 
-def build_plant_step(plant: ArmParams) -> ca.Function:
-    """The plant alone, its torque held over one RK4 step (a device's zero-order hold), against the
-    wall: (s, tau, wall, h) -> s_next, and the wall's force F_e and the hand x at s (the sensor
-    reading and the log at the step's start)."""
+def _held_torque_ode(pmodel: ArmModel, s, t, F_e, wall, inertial: list) -> ca.Function:
+    """The plant's vector field under a torque held over the step (a zero-order hold), against the
+    wall's force F_e (an expression of s and wall): (s, t, tau, wall[, inertial]) -> ds."""
+    n = pmodel.params.n
+    q, dq = s[:n], s[n:]
+    held = ca.SX.sym("tau", n)
+    return ca.Function("plant_ode", [s, t, held, wall] + inertial,
+                       [ca.vertcat(dq, pmodel.fd(q, dq, held, F_e, *inertial))],
+                       ["s", "t", "tau", "wall"] + ["inertial"] * len(inertial), ["ds"])
+
+
+def build_plant_step(plant: ArmParams) -> tuple[ca.Function, ca.Function]:
+    """The plant alone, as a device sees it: ``plant_sense(s, wall) -> F_e, x, E`` (the wall's force,
+    the hand and the plant's energy at s: the sensor reading and the log) and ``plant_step(s, tau,
+    wall, h) -> s_next`` (one RK4 step with the torque held, the wall acting at every stage)."""
     model = ArmModel(plant)
     n = plant.n
     s, t, h, tau, wall = ca.SX.sym("s", 2 * n), ca.SX.sym("t"), ca.SX.sym("h"), ca.SX.sym("tau", n), ca.SX.sym("wall", N_WALL)
     q, dq = s[:n], s[n:]
     x = model.fk(q)
     F_e = wall_force_expr(x, ca.mtimes(model.J(q), dq), wall)
-    ode = ca.Function("plant_ode", [s, t, tau, wall], [ca.vertcat(dq, model.fd(q, dq, tau, F_e))],
-                      ["s", "t", "tau", "wall"], ["ds"])
-    s_next = rk4_step(ode, s, t, h, {"tau": tau, "wall": wall})
-    return ca.Function("plant_step", [s, tau, wall, h], [s_next, F_e, x, model.energy(q, dq)],
-                       ["s", "tau", "wall", "h"], ["s_next", "F_e", "x", "E"], {"cse": True})
+    sense = ca.Function("plant_sense", [s, wall], [F_e, x, model.energy(q, dq)], ["s", "wall"], ["F_e", "x", "E"])
+    s_next = rk4_step(_held_torque_ode(model, s, t, F_e, wall, []), s, t, h, {"tau": tau, "wall": wall})
+    step = ca.Function("plant_step", [s, tau, wall, h], [s_next], ["s", "tau", "wall", "h"], ["s_next"], {"cse": True})
+    return sense, step
 
 
 def build_free_step(params: ArmParams) -> ca.Function:

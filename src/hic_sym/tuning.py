@@ -51,7 +51,7 @@ from .params import ArmParams, ControllerGains
 from .simulation import build_closed_loop, build_horizon
 
 __all__ = ["tune", "TuneResult", "TuneError", "COST_TERMS", "DEFAULT_WEIGHTS", "DEFAULT_BOUNDS", "TUNABLE",
-           "cost_functions", "Evaluator", "cost_of", "run_metrics", "sample_plants", "load_overrides"]
+           "cost_functions", "Evaluator", "cost_of", "run_metrics", "theta_of", "overrides_of", "sample_plants", "load_overrides"]
 
 COST_TERMS = ("position", "force", "effort", "limits")
 TERM_UNITS = {"position": "mm^2", "force": "N^2", "effort": "(N m)^2", "limits": "deg^2"}
@@ -79,8 +79,16 @@ class TuneError(RuntimeError):
         self.status, self.best, self.best_cost = status, best, best_cost
 
 
-def _sizes(n: int) -> dict[str, int]:
-    return gain_sizes(n)
+def overrides_of(theta, n: int, names=GAIN_NAMES) -> dict:
+    """The gains ``names`` of a stacked theta (``GAIN_NAMES`` order, ``theta_of``'s inverse) as
+    ``simulate`` overrides: a tuple per vector gain, a float per scalar one."""
+    sizes = gain_sizes(n)
+    offsets = dict(zip(GAIN_NAMES, np.cumsum([0] + [sizes[k] for k in GAIN_NAMES]).tolist()))
+    out = {}
+    for k in names:
+        v = np.asarray(theta, dtype=float)[offsets[k]:offsets[k] + sizes[k]]
+        out[k] = tuple(float(u) for u in v) if sizes[k] > 1 else float(v[0])
+    return out
 
 
 def cost_functions(config: codegen.BuildConfig) -> list[ca.Function]:
@@ -90,7 +98,7 @@ def cost_functions(config: codegen.BuildConfig) -> list[ca.Function]:
     loop = build_closed_loop(config.ctrl, config.plant, config.uncertain_plant, config.sampling)
     horizon = build_horizon(loop, config.N, name="horizon")
     n, N = config.ctrl.n, config.N
-    sizes = _sizes(n)
+    sizes = gain_sizes(n)
     theta = ca.MX.sym("theta", sum(sizes.values()))
     split = np.cumsum([0] + [sizes[k] for k in GAIN_NAMES]).tolist()
     gains = {k: theta[a:b] for k, a, b in zip(GAIN_NAMES, split[:-1], split[1:])}
@@ -465,7 +473,7 @@ def tune(scenario="hic", jla: bool = True, free=("W_v", "B_d", "K_d", "M_d"), bo
     run = prepare(scenario, jla, {k: v for k, v in overrides.items() if not (robust and k == "plant")},
                   uncertain_plant=bool(robust))
     theta0 = theta_of(run.args)
-    sizes = _sizes(run.ctrl.n)
+    sizes = gain_sizes(run.ctrl.n)
     offsets = dict(zip(GAIN_NAMES, np.cumsum([0] + [sizes[k] for k in GAIN_NAMES]).tolist()))
     idx = np.concatenate([np.arange(offsets[k], offsets[k] + sizes[k]) for k in free])
     x_names = tuple(f"{k}[{i}]" for k in free for i in range(sizes[k]))
@@ -500,21 +508,15 @@ def tune(scenario="hic", jla: bool = True, free=("W_v", "B_d", "K_d", "M_d"), bo
         x_opt, J_opt = tuner.best_x, tuner.best_J
     theta = tuner.theta(x_opt)
 
-    def as_overrides(th):
-        out = {}
-        for k in free:
-            v = th[offsets[k]:offsets[k] + sizes[k]]
-            out[k] = tuple(float(u) for u in v) if sizes[k] > 1 else float(v[0])
-        return out
-
-    tuned = as_overrides(theta)
+    n = run.ctrl.n
+    tuned = overrides_of(theta, n, free)
     if not success:
         raise TuneError(f"IPOPT stopped with status {status!r} after {len(stats.get('iterations', {}).get('obj', []))} "
                         f"iterations; the best iterate (J = {tuner.best_J:.6g}) is on the exception",
-                        status, as_overrides(tuner.theta(tuner.best_x)) if tuner.best_x is not None else {},
+                        status, overrides_of(tuner.theta(tuner.best_x), n, free) if tuner.best_x is not None else {},
                         tuner.best_J)
     _, terms1 = ev.cost(theta)
-    sim_kw = {k: v for k, v in overrides.items()}
+    sim_kw = dict(overrides)
     before = simulate(scenario, jla, **sim_kw)
     after = simulate(scenario, jla, **{**sim_kw, **tuned})
     robust_info = None
@@ -533,12 +535,7 @@ def tune(scenario="hic", jla: bool = True, free=("W_v", "B_d", "K_d", "M_d"), bo
                 **{f"p95_{k}": float(np.percentile([m[k] for m in ms], 95)) for k in ("rms_position_mm", "rms_force_N",
                                                                                       "max_position_mm", "max_force_N")},
             }
-    cfg = dict(zip(GAIN_NAMES, (np.atleast_1d(run.args[k]) for k in GAIN_NAMES)))
-    for k, v in tuned.items():
-        cfg[k] = v
-    gains = ControllerGains(**{k: tuple(float(u) for u in np.atleast_1d(v)) if np.size(v) > 1 or k in
-                               ("S", "M_d", "B_d", "K_d", "W_e", "W_v", "tau_max") else float(np.atleast_1d(v)[0])
-                               for k, v in cfg.items()})
+    gains = ControllerGains(**overrides_of(theta, n))
     return TuneResult(
         gains=gains, overrides=tuned, free=free, x_names=x_names, cost_before=J0, cost_after=float(J_opt),
         terms_before={k: float(v) for k, v in terms0.items()}, terms_after={k: float(v) for k, v in terms1.items()},
