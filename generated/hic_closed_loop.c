@@ -8142,4 +8142,4 @@ CASADI_SYMBOL_EXPORT int hic_plant_step_work_bytes(casadi_int *sz_arg, casadi_in
 
 /* hic_sym: SHA-256 of the inputs these sources were generated from */
 CASADI_SYMBOL_EXPORT const char* hic_closed_loop_source_hash(void);
-const char* hic_closed_loop_source_hash(void) { return "f15de022a8cc601eae60a8634279f29208c8b18d7bc6448d77100ef6e787b1d5"; }
+const char* hic_closed_loop_source_hash(void) { return "a16e89c312c8b85b9f31906fc71af0a6e352e96a5072d82959eb34b9d13346cc"; }

@@ -127,9 +127,9 @@ static int casadi_f0(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a02=(a02*a09);
   a09=(a08<a01);
   a02=(a02*a09);
-  a10=(a01*a00);
-  a11=5.0000000000000000e-01f;
-  a10=(a10<a11);
+  a10=5.0000000000000000e-01f;
+  a10=(a10/a00);
+  a10=(a01<a10);
   a02=(a02*a10);
   a10=(a08<a03);
   a02=(a02*a10);
@@ -1194,4 +1194,4 @@ CASADI_SYMBOL_EXPORT int hic_tick_work_bytes(casadi_int *sz_arg, casadi_int* sz_
 
 /* hic_sym: SHA-256 of the inputs these sources were generated from */
 CASADI_SYMBOL_EXPORT const char* hic_tick_source_hash(void);
-const char* hic_tick_source_hash(void) { return "f15de022a8cc601eae60a8634279f29208c8b18d7bc6448d77100ef6e787b1d5"; }
+const char* hic_tick_source_hash(void) { return "a16e89c312c8b85b9f31906fc71af0a6e352e96a5072d82959eb34b9d13346cc"; }

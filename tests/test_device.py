@@ -8,6 +8,8 @@ import subprocess
 
 import numpy as np
 import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
 
 import hic_sym
 from hic_sym import codegen, device, target
@@ -197,3 +199,122 @@ def test_firmware_on_emulated_cortex_m4f(tmp_path):
     np.testing.assert_array_equal(run.latched, l64)
     assert run.instructions.max() <= 5000 and run.tick_text <= 16 * 1024 and run.tick_stack <= 1024
     assert run.tick_data == 0 and run.tick_bss == 0 and run.heap_symbols == ()
+
+
+# --- property tests: the tick's guarantees, in both builds -------------------------------------------
+
+_BUILDS = builds()
+_DEFAULTS = {k: v.copy() for k, v in _BUILDS["double"].copy().inputs.items()}  # the Function's default_in
+finite_val = st.floats(-1e3, 1e3, allow_nan=False, allow_infinity=False)
+
+
+@st.composite
+def tick_inputs(draw):
+    """Every input of hic_tick: a random state and references, valid or invalid tick parameters, a
+    random prior state, and NaN or Inf in one entry of any input (in a quarter of the cases)."""
+    P = hic_sym.ArmParams.paper()
+    args = {k: v.copy() for k, v in _DEFAULTS.items()}
+    lo, hi = np.array(P.q_min), np.array(P.q_max)
+    args["q"] = np.array([draw(st.floats(a - 1.0, b + 1.0)) for a, b in zip(lo, hi)])
+    args["dq"] = np.array([draw(st.floats(-5, 5)) for _ in range(3)])
+    for k, (a, b) in {"x_d": (-0.7, 0.7), "dx_d": (-2, 2), "ddx_d": (-10, 10), "F_d": (-150, 150),
+                      "F_e": (-150, 150)}.items():
+        args[k] = np.array([draw(st.floats(a, b)) for _ in range(2)])
+    args["S"] = np.array([draw(st.sampled_from([0.0, 1.0])) for _ in range(2)])
+    args["jla"] = np.array([draw(st.sampled_from([0.0, 1.0]))])
+    # tick parameters: valid, away from the boundaries (so that float32 and double agree on validity)
+    dt = draw(st.floats(2e-4, 5e-3))
+    tp = {"dt": dt, "f_c": draw(st.floats(0.02, 0.95)) * 0.5 / dt, "dtau_max": draw(st.floats(1.0, 5000.0)),
+          "k_stale": float(draw(st.sampled_from([1, 3, 10])))}
+    invalid_param = draw(st.sampled_from([None] * 6 + list(device.TICK_PARAMS)))
+    if invalid_param is not None:
+        tp[invalid_param] = draw(st.sampled_from({"dt": [0.0, -1e-3], "f_c": [0.0, -5.0, 0.5 / dt * (1 + 1e-6), 2.0 / dt],
+                                                  "dtau_max": [0.0, -1.0], "k_stale": [0.0, 0.5]}[invalid_param]))
+    args.update({k: np.array([v]) for k, v in tp.items()})
+    # the prior state: F_f (2), tau_prev (3, within the torque limit), latch, seq_prev, stale_count, started
+    seq_prev = float(draw(st.integers(0, 1000)))
+    xs = np.concatenate([[draw(st.floats(-100, 100)) for _ in range(2)], [draw(st.floats(-40, 40)) for _ in range(3)],
+                         [draw(st.sampled_from([0.0, 1.0])), seq_prev, float(draw(st.integers(0, 12))),
+                          draw(st.sampled_from([0.0, 1.0]))]])
+    args["xs"] = xs
+    args["F_seq"] = np.array([seq_prev + draw(st.sampled_from([0.0, 1.0, 1.0, 2.0]))])
+    args["reset"] = np.array([draw(st.sampled_from([0.0, 1.0]))])
+    injected = None
+    if draw(st.integers(0, 3)) == 0:
+        key = draw(st.sampled_from(list(device.TICK_INPUTS)))
+        j = draw(st.integers(0, args[key].size - 1))
+        args[key] = args[key].copy()
+        args[key][j] = draw(st.sampled_from([math.nan, math.inf, -math.inf]))
+        injected = (key, j)
+    return args, injected, invalid_param
+
+
+@pytest.mark.parametrize("build", ["double", "float32"])
+@settings(max_examples=250, deadline=None, derandomize=True, suppress_health_check=[HealthCheck.too_slow])
+@given(case=tick_inputs())
+def test_property_tick_guarantees(build, case):
+    """Each build, input by input: finite outputs; |tau| <= tau_max; fault bit 1 and the latch exactly
+    when an entry is not finite, a tick parameter is invalid, the sensor is stale, or the latch was
+    held without reset; the torque moves at most dtau_max dt from the last tick's; while latched it
+    heads for the safe damping torque; the filter is its closed form."""
+    args, injected, invalid_param = case
+    fn = _BUILDS[build]
+    out = {k: v.astype(float) for k, v in fn(copy=True, **args).items()}
+    for k, v in out.items():
+        assert np.all(np.isfinite(v)), (build, k, injected)
+    # float32: the inputs are rounded to float, 6e-8 relative; the comparisons get 1e-5 relative
+    rtol = 1e-5 if build == "float32" else 1e-12
+    xs = args["xs"]
+    state_ok = bool(np.all(np.isfinite(xs)))
+    tick_ok = invalid_param is None and injected is None or (injected is not None and injected[0] not in
+                                                             (*device.TICK_PARAMS, "F_seq", "reset")
+                                                             and invalid_param is None)
+    tau_max = 40.0
+    if injected is not None and injected[0] == "tau_max":
+        tau_max = 0.0  # a non-finite limit holds the torque at 0
+    assert np.all(np.abs(out["tau"]) <= tau_max * (1 + rtol)), (build, out["tau"])
+    stale = (state_ok and xs[8] == 1 and np.isfinite(args["F_seq"][0]) and args["F_seq"][0] == xs[6]
+             and xs[7] + 1 >= args["k_stale"][0] and tick_ok)
+    held = state_ok and xs[5] == 1 and args["reset"][0] == 0
+    must_latch = injected is not None or invalid_param is not None or stale or held
+    fault = int(out["fault"][0])
+    assert bool(out["latched"][0]) == bool(fault & 1), build
+    if must_latch:
+        assert out["latched"][0] == 1, (build, injected, invalid_param, stale, held)
+    # unlatched with finite inputs is the law's (not flagged) or a stale/hold case, which latches
+    if out["latched"][0] == 0:
+        assert not must_latch
+    tau_prev = xs[2:5] if state_ok else np.zeros(3)
+    step = args["dtau_max"][0] * args["dt"][0]
+    if tick_ok and tau_max > 0:  # (a non-finite torque limit drops the torque to 0 at once)
+        assert np.all(np.abs(out["tau"] - tau_prev) <= step * (1 + rtol) + 40 * rtol), (build, out["tau"], tau_prev)
+        if fault & device.FAULT_RATE_LIMITED:  # it acted: the full step was taken, or the torque limit cut it
+            assert (np.max(np.abs(out["tau"] - tau_prev)) >= step * (1 - rtol) - 40 * rtol
+                    or np.any(np.abs(out["tau"]) >= tau_max * (1 - rtol))), (build, out["tau"], tau_prev, step)
+    if out["latched"][0] == 1 and injected is None:
+        # towards -D_safe dq (D_safe = 1 N m s/rad), rate limited from tau_prev, inside the torque limit
+        target_tau = -args["dq"]
+        if tick_ok:
+            d = target_tau - tau_prev
+            beta = min(1.0, step / max(np.max(np.abs(d)), 1e-30))
+            target_tau = tau_prev + beta * d
+            if abs(beta - 1) > 1e-4:  # (clear of the boundary, where float32 may round either way)
+                assert bool(fault & device.FAULT_RATE_LIMITED) == (beta < 1), (build, beta)
+        np.testing.assert_allclose(out["tau"], np.clip(target_tau, -40, 40), rtol=rtol, atol=40 * rtol)
+    if injected is None and tick_ok and state_ok and xs[8] == 1:
+        a = args["dt"][0] / (args["dt"][0] + 1 / (2 * math.pi * args["f_c"][0]))
+        np.testing.assert_allclose(out["F_f"], xs[:2] + a * (args["F_e"] - xs[:2]), rtol=rtol, atol=150 * rtol)
+
+
+@pytest.mark.parametrize("double", [True, False])
+def test_host_timing_harness_keeps_every_tick_finite(tmp_path, double):
+    """The C harness behind `hic-sym bench`'s worst-case table, short: 10^4 ticks, half random with
+    NaN or Inf in one entry in eight; it fails (BuildError) if any torque or state is not finite."""
+    t = target.host_tick_timing(tmp_path, double=double, ticks=10_000)
+    # one random tick in eight injects a bad entry, 625 in all; each latches, and a reset (one
+    # random tick in four) clears it, so the ticks with bit 1 are at least those injected
+    assert 625 * 0.7 <= t.invalid <= 10_000, t.invalid
+    for stats in (t.recorded, t.random, t.all, t.clock):
+        assert 0 <= stats[0] <= stats[1] <= stats[2], stats  # median <= p99.9 <= max
+    with pytest.raises(ValueError, match="ticks"):
+        target.host_tick_timing(tmp_path, ticks=0)

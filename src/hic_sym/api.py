@@ -391,7 +391,8 @@ def finish(p: PreparedRun, out: dict, used: str, raise_on_divergence: bool = Tru
     )
 
 
-def simulate(scenario="hic", jla: bool = True, backend: str = "compiled", **overrides) -> SimResult:
+def simulate(scenario="hic", jla: bool = True, backend: str = "compiled", on_divergence: str = "raise",
+             **overrides) -> SimResult:
     """Run a closed-loop scenario over its whole horizon in one Function call.
 
     Args:
@@ -409,19 +410,30 @@ def simulate(scenario="hic", jla: bool = True, backend: str = "compiled", **over
             once per step, with its force filter, torque-rate limit, latch and watchdog; its
             parameters f_c, dtau_max, k_stale as overrides: see ``hic_sym.device``).
 
+        on_divergence: "raise" (the default) or "keep": return the run with ``diverged`` set to the
+            reason (the step and the time) instead of raising.
+
     Raises ValueError for bad arguments, SimulationError if the run diverges (naming the step and
     the time), and warns (StepSizeWarning) before running if h is too large for the wall.
     """
     _check_backend(backend)
+    _check_on_divergence(on_divergence)
+    keep = on_divergence == "keep"
     if overrides.get("sampling") == "tick":
         if backend != "compiled":
             raise ValueError(f"sampling='tick' runs the compiled hic_tick; backend must be 'compiled', got {backend!r}")
         from .device import run as run_device
 
-        return run_device(scenario, jla, **{k: v for k, v in overrides.items() if k != "sampling"})
+        return run_device(scenario, jla, raise_on_divergence=not keep,
+                          **{k: v for k, v in overrides.items() if k != "sampling"})
     p = prepare(scenario, jla, overrides)
     out, used = _run_horizon(p, backend)
-    return finish(p, out, used)
+    return finish(p, out, used, raise_on_divergence=not keep)
+
+
+def _check_on_divergence(on_divergence) -> None:
+    if on_divergence not in ("raise", "keep"):
+        raise ValueError(f"on_divergence must be 'raise' or 'keep', got {on_divergence!r}")
 
 
 def simulate_batch(scenario="hic", batch=(), jla: bool = True, backend: str = "compiled",
@@ -439,8 +451,7 @@ def simulate_batch(scenario="hic", batch=(), jla: bool = True, backend: str = "c
         progress: show a tqdm progress bar over the chunks (if tqdm is installed).
     """
     _check_backend(backend)
-    if on_divergence not in ("raise", "keep"):
-        raise ValueError(f"on_divergence must be 'raise' or 'keep', got {on_divergence!r}")
+    _check_on_divergence(on_divergence)
     if int(chunk) != chunk or chunk < 1:
         raise ValueError(f"chunk must be a positive whole number, got {chunk!r}")
     for i, b in enumerate(batch):

@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import functools
 import statistics
+import subprocess
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -21,6 +22,7 @@ from pathlib import Path
 import casadi as ca
 import numpy as np
 
+from . import codegen
 from .api import c_function, compiled, controller, horizon_function, simulate
 from .controller import GAIN_NAMES
 from .params import ArmParams, ControllerGains
@@ -585,6 +587,32 @@ def _fmt(seconds: float) -> str:
     return f"{seconds:.3f} s"
 
 
+def tick_timing_table(quick: bool = False) -> list[str]:
+    """The host's worst case for one hic_tick, both builds (``target.host_tick_timing``): 10^6 ticks
+    (10^5 with ``quick``), half recorded, half random with NaN and Inf; Markdown lines."""
+    import tempfile
+
+    from . import target
+
+    ticks = 100_000 if quick else 1_000_000
+    lines = [f"hic_tick on the host, {ticks} ticks each timed alone (clock_gettime, its own cost included), "
+             "half replaying the recorded run, half random with NaN or Inf in one input entry in eight; "
+             "built without -fPIC. The max includes the OS preempting the process (a shared VM, not a real-time kernel):", "",
+             "| build | inputs | median | p99.9 | max | flags |", "| --- | --- | ---: | ---: | ---: | --- |"]
+    with tempfile.TemporaryDirectory() as tmp:
+        for double in (True, False):
+            try:
+                t = target.host_tick_timing(Path(tmp), double=double, ticks=ticks)
+            except (codegen.BuildError, OSError, subprocess.TimeoutExpired) as exc:
+                lines.append(f"| {'double' if double else 'float32'} | skipped: {str(exc).splitlines()[0]} | | | | |")
+                continue
+            for what in ("recorded", "random", "all"):
+                med, p999, mx = getattr(t, what)
+                lines.append(f"| {t.build} | {what} | {med} ns | {p999} ns | {mx} ns | {' '.join(t.flags[:1])} |")
+            lines.append(f"| {t.build} | clock alone | {t.clock[0]} ns | {t.clock[1]} ns | {t.clock[2]} ns | |")
+    return lines
+
+
 BASE_CASE = "hic_jla 4 s: compiled full horizon (simulate)"
 
 
@@ -635,6 +663,7 @@ def run(out_dir: Path | None = None, peers: bool = True, quick: bool = False, on
                      f"{r['ratio']:.3g} | {r['deviation']:.1e} | {r['reference']} |")
     lines += ["", "| SX instructions after cse | count |", "| --- | ---: |"]
     lines += [f"| {k} | {v} |" for k, v in ops.items()]
+    lines += ["", *tick_timing_table(quick)]
     text = "\n".join(lines)
     print(text)
     if out_dir is not None:

@@ -110,9 +110,14 @@ class BuildConfig:
         }
 
 
+def user_cflags() -> list[str]:
+    """The optimisation flags the user chose: $HIC_SYM_CFLAGS (default -O3)."""
+    return shlex.split(os.environ.get("HIC_SYM_CFLAGS", DEFAULT_CFLAGS))
+
+
 def cflags() -> list[str]:
-    """The compiler flags: $HIC_SYM_CFLAGS (default -O3), then -std=c99 -fPIC -shared."""
-    return shlex.split(os.environ.get("HIC_SYM_CFLAGS", DEFAULT_CFLAGS)) + list(_FIXED_CFLAGS)
+    """The compiler flags for a library: $HIC_SYM_CFLAGS (default -O3), then -std=c99 -fPIC -shared."""
+    return user_cflags() + list(_FIXED_CFLAGS)
 
 
 def compiler() -> str:

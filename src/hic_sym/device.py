@@ -90,7 +90,7 @@ def build_tick(params: ArmParams | None = None, gains: ControllerGains | None = 
     latch, seq_prev, stale_count, started = xs_s[2 + n], xs_s[3 + n], xs_s[4 + n], xs_s[5 + n]
     dt, f_c, dtau_max, k_stale = tp["dt"], tp["f_c"], tp["dtau_max"], tp["k_stale"]
 
-    tick_ok = (_ok(dt, f_c, dtau_max, k_stale, F_seq, reset) * (dt > 0) * (f_c > 0) * (f_c * dt < 0.5)
+    tick_ok = (_ok(dt, f_c, dtau_max, k_stale, F_seq, reset) * (dt > 0) * (f_c > 0) * (f_c < 0.5 / dt)
                * (dtau_max > 0) * (k_stale >= 1))
     # watchdog: the counter must advance at least once every k_stale ticks
     same = (F_seq == seq_prev) * started
@@ -220,7 +220,8 @@ def to_float32(src: str) -> str:
 
 
 def run(scenario="hic", jla: bool = True, dt: float | None = None, f_c: float = TICK_DEFAULTS["f_c"],
-        dtau_max: float = TICK_DEFAULTS["dtau_max"], k_stale: float = TICK_DEFAULTS["k_stale"], **overrides):
+        dtau_max: float = TICK_DEFAULTS["dtau_max"], k_stale: float = TICK_DEFAULTS["k_stale"],
+        raise_on_divergence: bool = True, **overrides):
     """The closed loop with the device controller: ``hic_tick`` once per step of h (= dt), its torque
     held over the step (zero-order hold) on the plant's RK4 step (``hic_plant_step``), the sensor
     (``hic_plant_sense``)
@@ -268,7 +269,7 @@ def run(scenario="hic", jla: bool = True, dt: float | None = None, f_c: float = 
         if k < N:
             s = plant(s=s, tau=out["tau"])["s_next"].copy()
     out = {"s": S, **logs, "Phi": Phi[:, None], "z": z[:, None], "fault": fault[:, None], "E": E[:, None]}
-    return api.finish(run_, out, "device")
+    return api.finish(run_, out, "device", raise_on_divergence=raise_on_divergence)
 
 
 REPLAY_FIELDS = (("q", 3), ("dq", 3), ("x_d", 2), ("dx_d", 2), ("ddx_d", 2), ("F_d", 2), ("F_e", 2), ("F_seq", 1),

@@ -24,7 +24,7 @@ import numpy as np
 from . import codegen
 
 __all__ = ["TARGET_FLAGS", "missing_tools", "cross_compile", "build_firmware", "run_firmware", "FirmwareRun",
-           "parse_replay", "run_host_replay"]
+           "parse_replay", "run_host_replay", "TickTiming", "host_tick_timing"]
 
 TARGET_FLAGS = ["-mcpu=cortex-m4", "-mthumb", "-mfpu=fpv4-sp-d16", "-mfloat-abi=hard"]
 STRICT = ["-std=c99", "-O2", "-Wall", "-Wextra", "-Werror", "-Wdouble-promotion"]
@@ -129,3 +129,49 @@ def run_host_replay(out_dir: Path, double: bool = False) -> tuple:
     _run([os.environ.get("CC", "cc"), *STRICT, *(["-DHIC_DOUBLE"] if double else []), f"-I{gen}", FIRMWARE / "replay.c",
           src, "-o", exe, "-lm"])
     return parse_replay(_run([exe]).stdout)
+
+
+@dataclass(frozen=True)
+class TickTiming:
+    """The host's timing of one hic_tick over many ticks (``firmware/host_timing.c``), in ns:
+    (median, p99.9, max) for the recorded ticks, the random ones (NaN and Inf included) and all, the
+    clock's own cost (an empty timed region: included in every figure), and how many ticks faulted
+    with bit 1."""
+
+    build: str
+    ticks: int
+    recorded: tuple[int, int, int]
+    random: tuple[int, int, int]
+    all: tuple[int, int, int]
+    clock: tuple[int, int, int]
+    invalid: int
+    flags: tuple[str, ...]
+
+
+def host_tick_timing(out_dir: Path, double: bool = True, ticks: int = 1_000_000) -> TickTiming:
+    """Build ``firmware/host_timing.c`` against the double (or float32) tick, not position-independent,
+    with ``$HIC_SYM_CFLAGS`` (default -O3), run it and parse its report. Raises ``BuildError`` if a
+    tick's torque or state was not finite."""
+    import os
+
+    if ticks < 10 or ticks > 50_000_000:
+        raise ValueError(f"ticks must be in [10, 5e7], got {ticks!r}")
+    codegen.library("hic_tick")  # the sources are current
+    gen = codegen.generated_dir()
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    exe = out_dir / ("host_timing64" if double else "host_timing32")
+    flags = [*codegen.user_cflags(), "-std=c99", "-Wall", "-Wextra", "-Werror", f"-DHIC_TIMING_TICKS={int(ticks)}",
+             *(["-DHIC_DOUBLE"] if double else [])]
+    _run([os.environ.get("CC", "cc"), *flags, f"-I{gen}", FIRMWARE / "host_timing.c",
+          gen / ("hic_tick.c" if double else "hic_tick_f32.c"), "-o", exe, "-lm"])
+    proc = subprocess.run([str(exe)], capture_output=True, text=True, timeout=600)
+    if proc.returncode != 0 or not proc.stdout.strip().endswith("OK"):
+        raise codegen.BuildError(f"{exe} failed (a non-finite torque or state?):\n{proc.stdout[-500:]}{proc.stderr}")
+    rows = {line.split()[0]: line.split()[1:] for line in proc.stdout.splitlines() if line.strip()}
+
+    def stats(key):
+        return tuple(int(v) for v in rows[key][1:4])
+
+    return TickTiming("double" if double else "float32", int(ticks), stats("recorded"), stats("random"), stats("all"),
+                      stats("clock"), int(rows["invalid"][0]), tuple(flags))
