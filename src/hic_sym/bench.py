@@ -378,7 +378,7 @@ def _missing(*modules: str) -> str | None:
 
 
 def cases(name: str = "hic", jla: bool = True, peers: bool = True, python_loops: bool = True,
-          tuning: bool = True) -> list[Case]:
+          tuning: bool = True, explorer: bool = True) -> list[Case]:
     """The benchmark cases for one scenario. Each checks its result against a reference computed by
     another path: the controller and step cases against the numpy law, the compiled horizons against
     the numpy/Pinocchio reference run, the interpreted horizons and the peers against the compiled
@@ -472,6 +472,8 @@ def cases(name: str = "hic", jla: bool = True, peers: bool = True, python_loops:
         ]
     if tuning:
         out += _tuning_cases(sc, label)
+    if explorer and name == "hic":
+        out += _explorer_cases()
     if peers:
         # different engines and operation orders: rounding, amplified over 4000 steps, stays < 1e-9
         vs_ours = same_traj(1e-8, ref_s, "the compiled run")
@@ -486,6 +488,40 @@ def cases(name: str = "hic", jla: bool = True, peers: bool = True, python_loops:
                     out.append(Case(case_name, "peer", (lambda fn=fn, nc=numpy_ctrl: fn(s0, N, h, params, gains, nc)),
                                     vs_ours, "the compiled run"))
     return out
+
+
+def _explorer_cases() -> list[Case]:
+    """The live explorer's update (notebook 00): the compiled run, the blitted redraw, and the PNG
+    the widget shows; checked against simulate called directly with the same gains."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    from .analysis import tracking_stats
+    from .explorer import Explorer
+
+    ex = Explorer("hic")
+    moves = iter(np.tile([19.0, 21.0], 10**6))  # a slider moved back and forth: a new run every call
+    direct = {w: tracking_stats(simulate("hic", W_v=(w,) * 3))["e_max"] * 1e3 for w in (19.0, 21.0)}
+
+    def update():
+        w = float(next(moves))
+        return w, ex.update(W_v=w)["e_max_mm"]
+
+    def update_png():
+        w, e = update()
+        ex.png()
+        return w, e
+
+    def same(out):
+        w, e = out
+        err = abs(e - direct[w]) / direct[w]
+        assert err <= 1e-12, f"the explorer's tracking error differs from simulate's by {err:.3g} (relative)"
+        return err
+
+    ref = "simulate called directly (relative)"
+    return [Case("explorer update (notebook 00): run + blitted redraw", "explorer", update, same, ref),
+            Case("explorer update (notebook 00): run + blitted redraw + PNG for the widget", "explorer", update_png,
+                 same, ref)]
 
 
 def _tuning_cases(sc, label: str) -> list[Case]:

@@ -1,4 +1,4 @@
-"""The ``hic-sym`` command line: build, simulate, reproduce."""
+"""The ``hic-sym`` command line: build, simulate, reproduce, tune, animate, bench."""
 
 from __future__ import annotations
 
@@ -176,6 +176,59 @@ def _cmd_tune(args) -> int:
     return 0
 
 
+def gain_overrides(items) -> dict:
+    """``NAME=V`` or ``NAME=V1,V2,...`` items as simulate's gain overrides; one value for a vector
+    gain is repeated over its entries. ValueError names an unknown gain or a bad value."""
+    from .controller import GAIN_NAMES
+    from .params import ControllerGains
+
+    paper = ControllerGains.paper(3)
+    out = {}
+    for item in items or ():
+        key, sep, value = item.partition("=")
+        if not sep:
+            raise ValueError(f"--gain must be NAME=VALUE, got {item!r}")
+        if key not in GAIN_NAMES:
+            raise ValueError(f"--gain: unknown gain {key!r} (one of {', '.join(GAIN_NAMES)})")
+        try:
+            vals = tuple(float(v) for v in value.split(","))
+        except ValueError:
+            raise ValueError(f"--gain {key}: {value!r} is not a number or a comma-separated list") from None
+        default = getattr(paper, key)
+        if isinstance(default, tuple):
+            out[key] = vals * len(default) if len(vals) == 1 else vals
+        elif len(vals) == 1:
+            out[key] = vals[0]
+        else:
+            raise ValueError(f"--gain {key} is a scalar, got {value!r}")
+    return out
+
+
+def _cmd_animate(args) -> int:
+    import time
+
+    import matplotlib
+
+    matplotlib.use("Agg")
+
+    from . import animation
+    from .api import simulate
+    from .plots import gains_caption
+
+    t0 = time.perf_counter()
+    path = animation.check_output(args.out)  # before any work
+    gains = gain_overrides(args.gain)
+    r = simulate(args.scenario, jla=not args.no_jla, T=args.T, on_divergence="keep", **gains)
+    jla = "JLA off" if args.no_jla else "JLA on"
+    caption = f"gains: {gains_caption(gains)}" if gains else "the paper's gains"
+    study = {"ic": "IC: position in x and y", "hic": "HIC: position in x, force in y"}[args.scenario]
+    anim = animation.animate(r, fps=args.fps, speed=args.speed, title=f"{study}, {jla}", caption=caption)
+    animation.save(anim, path)
+    print(f"{r.scenario.label}: {len(anim.frame_indices)} frames at {args.fps:g} fps ({args.speed:g}x real time)"
+          f"{'; diverged: ' + r.diverged if r.diverged else ''} -> {path} in {time.perf_counter() - t0:.1f} s")
+    return 0
+
+
 def _cmd_bench(args) -> int:
     from . import bench
 
@@ -213,6 +266,15 @@ def _parser() -> argparse.ArgumentParser:
     t.add_argument("--max-iter", type=int, default=100, help="IPOPT iterations")
     t.add_argument("--out", required=True, help="folder for gains.json, before_after.png, tuned.csv")
     t.set_defaults(fn=_cmd_tune)
+    a = sub.add_parser("animate", help="the arm moving: links, wall, paths, contact force; GIF or MP4")
+    a.add_argument("--scenario", required=True, choices=("ic", "hic"))
+    a.add_argument("--no-jla", action="store_true", help="no additional (JLA) task")
+    a.add_argument("--gain", action="append", metavar="NAME=V[,V...]", help="a gain override, e.g. W_v=0.1")
+    a.add_argument("--T", type=float, default=4.0, help="horizon (s)")
+    a.add_argument("--fps", type=float, default=25.0, help="frames a second")
+    a.add_argument("--speed", type=float, default=1.0, help="seconds of the run a second (1 = real time)")
+    a.add_argument("--out", required=True, help="arm.gif (Pillow) or arm.mp4 (needs ffmpeg)")
+    a.set_defaults(fn=_cmd_animate)
     be = sub.add_parser("bench", help="time every benchmark case side by side; table, Markdown and bar chart")
     be.add_argument("--out", default="out", help="folder for bench.md and bench.png")
     be.add_argument("--no-peers", action="store_true", help="skip Pinocchio and MuJoCo")

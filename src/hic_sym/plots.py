@@ -7,7 +7,7 @@ import numpy as np
 
 from .api import SimResult
 
-__all__ = ["arm_points", "plot_tracking_error", "plot_joints", "plot_paths", "plot_force", "plot_force_error",
+__all__ = ["animate", "arm_points", "plot_tracking_error", "plot_joints", "plot_paths", "plot_force", "plot_force_error",
            "figure", "before_after_figure", "gains_caption"]
 
 _DEG = 180.0 / np.pi
@@ -144,3 +144,11 @@ def before_after_figure(before: SimResult, after: SimResult, title: str, t_settl
         a.legend(fontsize="small")
     fig.suptitle(title, fontsize=9)
     return fig
+
+
+def animate(r: SimResult, **kw):
+    """The arm animated (``hic_sym.animation.animate``): links, joints beyond their limits in red, the
+    wall, the desired path, the hand's trace and the contact force; save with ``animation.save``."""
+    from .animation import animate as _animate
+
+    return _animate(r, **kw)

@@ -1,0 +1,145 @@
+"""The arm animated: ``animate(result)`` gives a ``matplotlib.animation.FuncAnimation`` of a run,
+``save(anim, path)`` writes it as GIF (Pillow) or MP4 (ffmpeg, when on the PATH).
+
+Each frame draws the links and joints (a joint and the link it drives in red while the joint is beyond
+its limits), the wall, the desired path, the hand's trace so far, the contact force as an arrow from
+the hand (the force the hand exerts on the wall, scaled in N: the legend gives the scale), and the
+time. Frames are subsampled from the run's steps to ``fps`` frames a second of animation, real time
+by default (``speed`` = 1).
+"""
+
+from __future__ import annotations
+
+import shutil
+from pathlib import Path
+
+import numpy as np
+
+from .api import SimResult
+
+__all__ = ["animate", "save", "FORMATS", "check_output"]
+
+FORMATS = (".gif", ".mp4")
+_OK, _BAD = "tab:blue", "tab:red"
+
+
+def _frames(t: np.ndarray, fps: float, speed: float) -> np.ndarray:
+    """Indices of the steps shown: one every 1/fps s of animation, speed x real time, last included."""
+    shown = np.arange(t[0], t[-1] + 1e-12, speed / fps)
+    idx = np.unique(np.clip(np.searchsorted(t, shown - 1e-12), 0, len(t) - 1))
+    if idx[-1] != len(t) - 1:
+        idx = np.append(idx, len(t) - 1)
+    return idx
+
+
+def animate(r: SimResult, fps: float = 25.0, speed: float = 1.0, force_scale: float = 0.002,
+            title: str | None = None, caption: str | None = None, dpi: float = 80.0, figsize=(6.4, 4.6)):
+    """A ``FuncAnimation`` of the run ``r``.
+
+    Args:
+        fps: frames a second of animation (> 0).
+        speed: seconds of the run a second of animation (1 = real time).
+        force_scale: arrow length per newton (m/N): 0.002 draws 30 N as 6 cm.
+        title: the figure's title (default: the scenario's label); caption: a second line (for
+            example the gains, ``plots.gains_caption``); a diverged run's reason is appended to it.
+    """
+    import matplotlib.pyplot as plt
+    from matplotlib.animation import FuncAnimation
+
+    from .plots import arm_points
+
+    for name, v in (("fps", fps), ("speed", speed), ("force_scale", force_scale), ("dpi", dpi)):
+        if not (isinstance(v, (int, float)) and np.isfinite(v) and v > 0):
+            raise ValueError(f"{name} must be a positive number, got {v!r}")
+    p = r.params
+    lengths = np.asarray(p.lengths)
+    q_lo, q_hi = np.asarray(p.q_min), np.asarray(p.q_max)
+    idx = _frames(r.t, fps, speed)
+    reach = float(lengths.sum())
+    every = np.vstack([arm_points(lengths, r.q[i]) for i in idx] + [r.x_d])
+    every = every[np.all(np.isfinite(every), axis=1)]
+    lo, hi = every.min(axis=0) - 0.08 * reach, every.max(axis=0) + 0.08 * reach
+
+    fig, ax = plt.subplots(figsize=figsize, dpi=dpi, constrained_layout=True)
+    ax.set_xlim(lo[0], hi[0])
+    ax.set_ylim(lo[1], hi[1])
+    ax.set_aspect("equal")
+    ax.set_xlabel("x (m)")
+    ax.set_ylabel("y (m)")
+    ax.grid(alpha=0.3)
+    head = title if title is not None else r.scenario.label
+    sub = caption if caption is not None else ""
+    if r.diverged:
+        sub = (sub + "; " if sub else "") + f"DIVERGED: {r.diverged}"
+    ax.set_title(head + ("\n" + sub if sub else ""), fontsize=8)
+    wall = r.scenario.wall
+    if wall.K_e > 0:
+        ax.axhspan(ax.get_ylim()[0], wall.y_wall, color="peru", alpha=0.15, lw=0)
+        ax.axhline(wall.y_wall, color="saddlebrown", lw=1.2, label=f"wall, K_e = {wall.K_e:g} N/m")
+    ax.plot(r.x_d[:, 0], r.x_d[:, 1], "k--", lw=0.8, label="desired path")
+    trace, = ax.plot([], [], color="tab:green", lw=1.2, label="hand")
+    n = len(lengths)
+    links = [ax.plot([], [], "-", lw=4, color=_OK, solid_capstyle="round")[0] for _ in range(n)]
+    joints = ax.scatter(np.zeros(n), np.zeros(n), s=40, c=[_OK] * n, zorder=3, edgecolors="k")
+    ax.plot([0], [0], "ks", ms=11, zorder=2.5)  # the base, under the shoulder joint
+    arrow = ax.quiver([0.0], [0.0], [0.0], [0.0], angles="xy", scale_units="xy", scale=1.0, color="tab:purple",
+                      width=0.008, zorder=4)
+    ax.plot([], [], color="tab:purple", lw=2, label=f"contact force (10 N = {10 * force_scale * 100:g} cm)")
+    ax.plot([], [], "o", color=_BAD, label="joint beyond its limit")
+    fig.legend(loc="outside lower center", ncol=3, fontsize=7)
+    clock = ax.text(0.98, 0.97, "", transform=ax.transAxes, ha="right", va="top", fontsize=9, family="monospace")
+
+    def draw(k):
+        i = idx[k]
+        pts = arm_points(lengths, r.q[i])
+        beyond = (r.q[i] < q_lo) | (r.q[i] > q_hi)
+        for j, line in enumerate(links):
+            line.set_data(pts[j:j + 2, 0], pts[j:j + 2, 1])
+            line.set_color(_BAD if beyond[j] else _OK)
+        joints.set_offsets(pts[:-1])
+        joints.set_facecolors([_BAD if b else _OK for b in beyond])
+        trace.set_data(r.x[:i + 1, 0], r.x[:i + 1, 1])
+        arrow.set_offsets([pts[-1]])
+        arrow.set_UVC([r.F_e[i, 0] * force_scale], [r.F_e[i, 1] * force_scale])
+        f = float(np.hypot(*r.F_e[i]))
+        q_deg = " ".join(f"{v:6.1f}" for v in np.degrees(r.q[i]))
+        clock.set_text(f"t = {r.t[i]:5.2f} s   |F_e| = {f:5.1f} N\nq = ({q_deg}) deg")
+        return [*links, joints, trace, arrow, clock]
+
+    anim = FuncAnimation(fig, draw, frames=len(idx), interval=1000.0 / fps, blit=False)
+    anim.frame_indices = idx  # the run's steps shown, for tests and captions
+    anim.draw_frame = draw  # draws frame k, returns its artists (links, joints, trace, arrow, text)
+    anim.fps = fps
+    return anim
+
+
+def check_output(path) -> Path:
+    """The output path, or ValueError (one line) for an unknown format, a missing ffmpeg or a path
+    that cannot be written; checked before any frame is drawn."""
+    path = Path(path)
+    suffix = path.suffix.lower()
+    if suffix not in FORMATS:
+        raise ValueError(f"unknown animation format {path.suffix or '(none)'!r} for {str(path)!r}: use .gif or .mp4")
+    if suffix == ".mp4" and shutil.which("ffmpeg") is None:
+        raise ValueError(f"cannot write {str(path)!r}: MP4 needs ffmpeg on the PATH (not found); write a .gif instead")
+    existed = path.exists()
+    try:
+        with path.open("ab"):
+            pass
+    except OSError as exc:
+        raise ValueError(f"cannot write {str(path)!r}: {exc.strerror}") from None
+    if not existed:
+        path.unlink()
+    return path
+
+
+def save(anim, path) -> Path:
+    """Write the animation: GIF through Pillow, MP4 through ffmpeg."""
+    import matplotlib.pyplot as plt
+    from matplotlib.animation import FFMpegWriter, PillowWriter
+
+    path = check_output(path)
+    writer = PillowWriter(fps=anim.fps) if path.suffix.lower() == ".gif" else FFMpegWriter(fps=anim.fps)
+    anim.save(str(path), writer=writer)
+    plt.close(anim._fig)
+    return path

@@ -1,0 +1,154 @@
+"""The arm animated (plots.animate, hic-sym animate), the README's picture, and the live explorer's
+callback driven without a browser."""
+
+import math
+
+import matplotlib
+
+matplotlib.use("Agg")
+
+from pathlib import Path  # noqa: E402
+
+import numpy as np  # noqa: E402
+import pytest  # noqa: E402
+from PIL import Image  # noqa: E402
+
+import hic_sym  # noqa: E402
+from hic_sym import analysis, animation, plots  # noqa: E402
+from hic_sym.cli import main  # noqa: E402
+from hic_sym.explorer import SLIDERS, Explorer  # noqa: E402
+
+REPO = Path(__file__).resolve().parents[1]
+
+README_GIF = REPO / "media" / "hic_jla.gif"
+README_CMD = ["animate", "--scenario", "hic", "--fps", "15"]  # the README picture's command, less --out
+
+
+@pytest.fixture(scope="module")
+def hic_run():
+    return hic_sym.simulate("hic", jla=True)
+
+
+def test_frames_cover_the_whole_run_in_real_time(hic_run):
+    anim = plots.animate(hic_run, fps=25)
+    idx = anim.frame_indices
+    assert idx[0] == 0 and idx[-1] == len(hic_run.t) - 1  # the whole 4 s
+    # real time: one frame every 1/25 s of the run (40 steps of 1 ms), 101 frames for 4 s
+    assert len(idx) == 101
+    np.testing.assert_allclose(np.diff(hic_run.t[idx]), 0.04, atol=1e-9)
+    half = plots.animate(hic_run, fps=25, speed=2.0).frame_indices
+    assert len(half) == 51  # twice real time: half the frames
+
+
+def test_frame_draws_the_arm_the_force_and_the_limits(hic_run):
+    anim = plots.animate(hic_run, fps=10, force_scale=0.002)
+    k = int(np.argmax(hic_run.q[anim.frame_indices, 0]))  # the frame where q1 is highest
+    i = anim.frame_indices[k]
+    artists = anim.draw_frame(k)
+    links, joints, arrow = artists[:3], artists[3], artists[5]
+    # the hand's end of the last link is the forward kinematics of the run at that step
+    np.testing.assert_allclose([links[2].get_xdata()[1], links[2].get_ydata()[1]], hic_run.x[i], atol=1e-12)
+    # the arrow is the force on the wall, 0.002 m per N
+    np.testing.assert_allclose([arrow.U[0], arrow.V[0]], hic_run.F_e[i] * 0.002, rtol=1e-12)
+    # q1 is beyond its 80 deg limit there (notebook 02: by 30.2 deg): the shoulder's link is red
+    assert hic_run.q[i, 0] > hic_run.params.q_max[0]
+    assert matplotlib.colors.same_color(links[0].get_color(), "tab:red")
+    assert matplotlib.colors.same_color(joints.get_facecolors()[0], "tab:red")
+    inside = [j for j in range(3) if hic_run.params.q_min[j] <= hic_run.q[i, j] <= hic_run.params.q_max[j]]
+    for j in inside:
+        assert matplotlib.colors.same_color(links[j].get_color(), "tab:blue")
+
+
+@pytest.mark.parametrize("name, value", [("fps", 0), ("speed", -1.0), ("force_scale", math.nan)])
+def test_bad_animation_arguments(hic_run, name, value):
+    with pytest.raises(ValueError, match=name):
+        plots.animate(hic_run, **{name: value})
+
+
+def test_cli_animate_regenerates_the_readme_picture(tmp_path, capsys):
+    """The README's GIF, made again by its command: at least 50 frames over the whole 4 s, the same
+    number of frames and pixel size as the committed one."""
+    out = tmp_path / "arm.gif"
+    assert main([*README_CMD, "--out", str(out)]) == 0
+    made, committed = Image.open(out), Image.open(README_GIF)
+    assert made.n_frames >= 50 and made.n_frames == committed.n_frames == 61  # 4 s at 15 fps, both ends
+    assert made.size == committed.size
+    assert 20_000 < out.stat().st_size < 3_000_000  # an animation, not an empty or a runaway file
+    assert "61 frames" in capsys.readouterr().out
+
+
+@pytest.mark.parametrize("out, message", [("arm.avi", "unknown animation format '.avi'"),
+                                          ("no/such/dir/arm.gif", "cannot write")])
+def test_cli_animate_bad_output_is_one_line(tmp_path, capsys, out, message):
+    assert main(["animate", "--scenario", "hic", "--out", str(tmp_path / out)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert message in err and len(err.splitlines()) == 1
+
+
+def test_cli_animate_mp4_without_ffmpeg_says_so(tmp_path, capsys, monkeypatch):
+    monkeypatch.setattr(animation.shutil, "which", lambda name: None)
+    assert main(["animate", "--scenario", "ic", "--out", str(tmp_path / "arm.mp4")]) == 2
+    assert "ffmpeg" in capsys.readouterr().err
+    assert not (tmp_path / "arm.mp4").exists()
+
+
+def test_cli_animate_gain_overrides(tmp_path, capsys):
+    assert main(["animate", "--scenario", "ic", "--gain", "W_v=0.1", "--fps", "5", "--T", "1",
+                 "--out", str(tmp_path / "a.gif")]) == 0
+    assert main(["animate", "--scenario", "ic", "--gain", "W_q=1", "--out", str(tmp_path / "b.gif")]) == 2
+    assert "unknown gain 'W_q'" in capsys.readouterr().err
+
+
+# --- the explorer ------------------------------------------------------------------------------------
+
+@pytest.fixture(scope="module")
+def explorer():
+    return Explorer("hic")
+
+
+@pytest.mark.parametrize("name", list(SLIDERS))
+def test_explorer_sliders_at_their_extremes(explorer, name):
+    """Each slider at each end (the others at the paper's values): draws, and prints finite errors
+    equal to those of simulate called directly with the same gains."""
+    for value in (SLIDERS[name].lo, SLIDERS[name].hi):
+        values = {k: s.default for k, s in SLIDERS.items()} | {name: value, "jla": True}
+        stats = explorer.update(**values)
+        assert stats["problem"] is None and stats["diverged"] is None, (name, value, stats)
+        assert math.isfinite(stats["e_max_mm"]) and math.isfinite(stats["F_err_max_N"]), (name, value)
+        direct = hic_sym.simulate("hic", jla=True, **explorer.overrides(values))
+        assert stats["e_max_mm"] == pytest.approx(analysis.tracking_stats(direct)["e_max"] * 1e3, rel=1e-12)
+        assert stats["F_err_max_N"] == pytest.approx(analysis.force_stats(direct, 0.5)["F_err_max"], rel=1e-12)
+        assert f"{name} = {value:.3g}" in explorer.caption(stats)
+        png = explorer.png()
+        assert png[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def test_explorer_shows_a_diverged_run_not_a_traceback(explorer):
+    # a soft wall with a soft, barely damped impedance: the hand sinks 5 cm into it at t = 0.525 s
+    stats = explorer.update(K_e=1e3, K_d=100.0, B_d=10.0, W_v=20.0, M_d=5.0, K_jl=0.0, jla=True)
+    assert stats["diverged"] is not None and "p_max" in stats["diverged"]
+    assert "DIVERGED" in explorer._title.get_text() and "0.525 s" in explorer._title.get_text()
+    assert math.isnan(stats["e_max_mm"])
+    refused = explorer.update(K_d=-1.0)
+    assert refused["problem"] is not None and "K_d" in refused["problem"]
+    assert "REFUSED" in explorer._title.get_text()
+    explorer.update(**{k: s.default for k, s in SLIDERS.items()})
+
+
+def test_explorer_jla_switch(explorer):
+    on = explorer.update(**{k: s.default for k, s in SLIDERS.items()}, jla=True)["e_max_mm"]
+    off = explorer.update(jla=False)["e_max_mm"]
+    assert off == pytest.approx(analysis.tracking_stats(hic_sym.simulate("hic", jla=False))["e_max"] * 1e3, rel=1e-12)
+    assert on != off
+    with pytest.raises(ValueError, match="W_q"):
+        explorer.update(W_q=1.0)
+    explorer.update(jla=True)
+
+
+def test_simulate_keeps_a_diverged_run_when_asked():
+    r = hic_sym.simulate("hic", K_e=1e3, K_d=(100.0, 100.0), B_d=(10.0, 10.0), on_divergence="keep")
+    assert "t = 0.525 s" in r.diverged
+    with pytest.raises(hic_sym.SimulationError, match="t = 0.525 s"):
+        hic_sym.simulate("hic", K_e=1e3, K_d=(100.0, 100.0), B_d=(10.0, 10.0))
+    with pytest.raises(ValueError, match="on_divergence"):
+        hic_sym.simulate("hic", on_divergence="ignore")
