@@ -12,6 +12,16 @@ class PinArm:
         # the model is built by the same function the Pinocchio peer benchmark uses
         self.model, self.data, self.hand = pinocchio_model(p)
 
+    @classmethod
+    def from_urdf(cls, urdf: str, gravity: float) -> "PinArm":
+        """The arm as Pinocchio's own URDF parser reads it (hand frame "hand")."""
+        self = cls.__new__(cls)
+        self.model = pin.buildModelFromXML(urdf)
+        self.model.gravity.linear = np.array([0.0, -gravity, 0.0])
+        self.data = self.model.createData()
+        self.hand = self.model.getFrameId("hand")
+        return self
+
     def M(self, q):
         M = pin.crba(self.model, self.data, q)
         return np.triu(M) + np.triu(M, 1).T

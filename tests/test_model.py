@@ -155,10 +155,8 @@ def test_against_mujoco(arm):
     the MuJoCo peer benchmark uses."""
     import mujoco
 
-    from hic_sym.bench import mjcf
-
     params, model = arm
-    m = mujoco.MjModel.from_xml_string(mjcf(params, 1e-3))
+    m = mujoco.MjModel.from_xml_string(params.to_mjcf(1e-3))
     d = mujoco.MjData(m)
     site = m.site("hand").id
     Mfull, jacp = np.zeros((params.n, params.n)), np.zeros((3, params.n))

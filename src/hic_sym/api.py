@@ -28,14 +28,15 @@ from .scenarios import scenario as named_scenario
 from .simulation import LOG_NAMES, SAMPLING, build_closed_loop, build_horizon
 from .trajectories import Reference
 
-__all__ = ["controller", "simulate", "simulate_batch", "SimResult", "SimulationError", "StepSizeWarning", "horizon_function",
+__all__ = ["OVERRIDES",
+           "controller", "simulate", "simulate_batch", "SimResult", "SimulationError", "StepSizeWarning", "horizon_function",
            "contact_step_ratio", "compiled", "c_function", "prepare", "PreparedRun",
            "finish"]
 
 BACKENDS = ("compiled", "interpreted")
 _GAIN_FIELDS = tuple(f.name for f in dataclasses.fields(ControllerGains))
 _WALL_FIELDS = ("y_wall", "K_e", "B_e")
-_OVERRIDES = ("q0", "dq0", "h", "T", "ctrl", "plant", "ref", "wall", "E_max", "p_max", "F_delay", "F_noise", "sampling",
+OVERRIDES = ("q0", "dq0", "h", "T", "ctrl", "plant", "ref", "wall", "E_max", "p_max", "F_delay", "F_noise", "sampling",
               *_GAIN_FIELDS, *_WALL_FIELDS)
 # RK4 resolves an oscillation of angular frequency w well while h w <= 2 pi / 10 (ten steps a period);
 # it goes unstable at h w = 2.83.
@@ -56,11 +57,21 @@ def _model(params: ArmParams) -> ArmModel:
 
 
 @functools.cache
+def _inertia_model(geometry: ArmParams) -> ArmModel:
+    """The model of an arm with these lengths, its inertial parameters an input (built once, so a
+    Monte Carlo over the plant's masses does not build a symbolic model per sample)."""
+    return ArmModel(geometry, symbolic_inertia=True)
+
+
 def _effective_mass_y(plant: ArmParams, q0: tuple) -> float:
     """The plant's effective mass at the hand along y at q0 (kg): 1 / (J M^-1 J^T)_yy."""
-    model = _model(plant)
+    n = plant.n
+    geometry = dataclasses.replace(plant, masses=(1.0,) * n, com=tuple(0.5 * v for v in plant.lengths),
+                                   inertias=(1.0,) * n)
+    model = _inertia_model(geometry)
+    inertial = np.concatenate([plant.masses, plant.com, plant.inertias])
     J = np.array(model.J(q0))
-    return 1.0 / (J @ np.linalg.solve(np.array(model.M(q0)), J.T))[1, 1]
+    return 1.0 / (J @ np.linalg.solve(np.array(model.M(q0, inertial)), J.T))[1, 1]
 
 
 def contact_step_ratio(h: float, wall: WallParams, plant: ArmParams, q0, M_d: float) -> float:
@@ -166,7 +177,7 @@ class SimResult:
     Attributes (SI units; arrays are (N+1,) or (N+1, dim)):
         t (s); q (rad); dq (rad/s); x, x_d: hand and desired hand (m); F_e: force the hand exerts on
         the wall (N); F_d: desired force (N); tau: joint torques (N m); Phi: JLA cost (-);
-        z: additional-task value; fault: the controller's fault bits (see ``controller.FAULT_BITS``);
+        z: additional-task value (n - 2 columns for n >= 4 joints); fault: the controller's fault bits (see ``controller.FAULT_BITS``);
         E: the plant's energy T + V (J); scenario: what was run; backend: which code ran it;
         diverged: why the run diverged, for a batch run kept with on_divergence="keep" (else None).
     """
@@ -296,8 +307,8 @@ class PreparedRun:
 def prepare(scenario, jla: bool, overrides: dict, uncertain_plant: bool = False) -> PreparedRun:
     """Validate a run's overrides (as ``simulate``'s) without running it; ValueError names a bad field."""
     for key in overrides:
-        if key not in _OVERRIDES:
-            raise ValueError(f"unknown override {key!r}; expected one of {_OVERRIDES}")
+        if key not in OVERRIDES:
+            raise ValueError(f"unknown override {key!r}; expected one of {OVERRIDES}")
     sc = scenario if isinstance(scenario, Scenario) else named_scenario(scenario, jla)
     ctrl = overrides.get("ctrl") or ArmParams.paper()
     plant = overrides.get("plant")
@@ -386,7 +397,8 @@ def finish(p: PreparedRun, out: dict, used: str, raise_on_divergence: bool = Tru
         diverged = str(exc)
     return SimResult(
         t=t, q=s[:, :n], dq=s[:, n:], x=logs["x"], x_d=logs["x_d"], F_e=logs["F_e"], F_d=logs["F_d"],
-        tau=logs["tau"], Phi=logs["Phi"].ravel(), z=logs["z"].ravel(), fault=logs["fault"].ravel().astype(int),
+        tau=logs["tau"], Phi=logs["Phi"].ravel(), z=logs["z"][:, 0] if logs["z"].shape[1] == 1 else logs["z"],
+        fault=logs["fault"].ravel().astype(int),
         E=logs["E"].ravel(), scenario=p.sc, backend=used, params=p.ctrl, diverged=diverged,
     )
 
@@ -438,9 +450,10 @@ def _check_on_divergence(on_divergence) -> None:
 
 def simulate_batch(scenario="hic", batch=(), jla: bool = True, backend: str = "compiled",
                    uncertain_plant: bool = False, on_divergence: str = "raise", chunk: int = 50,
-                   progress: bool = False, **common) -> list[SimResult]:
-    """Run many variants of one scenario through the full-horizon Function mapped over them
-    (``Function.map``, two threads when compiled), ``chunk`` at a time.
+                   progress: bool = False, executor=None, threads: int = 2, **common) -> list[SimResult]:
+    """Run many variants of one scenario through the full-horizon Function, ``chunk`` at a time: the
+    compiled library called through ctypes on ``threads`` threads (the interpreted Function mapped
+    over the chunk, serially).
 
     Args:
         batch: one dict of overrides per run (as ``simulate``'s), on top of ``common``. All runs share
@@ -449,6 +462,13 @@ def simulate_batch(scenario="hic", batch=(), jla: bool = True, backend: str = "c
             may give its own ``plant`` (with the controller's lengths).
         on_divergence: "raise", or "keep": return the run with ``diverged`` set to the reason.
         progress: show a tqdm progress bar over the chunks (if tqdm is installed).
+        executor: a ``concurrent.futures.Executor`` (``ProcessPoolExecutor``, a Dask
+            ``Client.get_executor()``, ...) that runs the chunks, each on one thread of its worker; the
+            results come back in batch order whatever order the chunks finish in. Every run is
+            checked here before any chunk is sent. Each worker process builds or loads the compiled
+            library once (the hash-addressed cache; concurrent builds are safe).
+        threads: threads calling the compiled library in this process (1 = serial; ignored with an
+            executor, whose workers each run one chunk on one thread).
     """
     _check_backend(backend)
     _check_on_divergence(on_divergence)
@@ -465,26 +485,64 @@ def simulate_batch(scenario="hic", batch=(), jla: bool = True, backend: str = "c
         if p.config != config:
             raise ValueError(f"batch[{i}] needs other generated code ({p.config}) than batch[0] ({config}): "
                              "runs must share T/h, the controller's model and the plant")
+    if int(threads) != threads or threads < 1:
+        raise ValueError(f"threads must be a positive whole number, got {threads!r}")
+    if executor is not None:
+        if not callable(getattr(executor, "submit", None)):
+            raise ValueError(f"executor must be a concurrent.futures.Executor, got {type(executor).__name__}")
+        futures = [executor.submit(_batch_chunk, scenario, list(batch[a:a + chunk]), jla, backend, uncertain_plant,
+                                   on_divergence, common) for a in range(0, len(batch), chunk)]
+        results = []
+        for f in _progress(futures, progress, f"{len(preps)} runs"):
+            results.extend(f.result())
+        return results
     fn = horizon_function(config.N, backend, config.ctrl, config.plant, config.uncertain_plant, config.sampling)
     used = "compiled" if fn.class_name() == "External" else "interpreted"
-    starts = range(0, len(preps), chunk)
-    if progress:
-        try:
-            from tqdm.auto import tqdm
-        except ImportError:  # tqdm comes with the dev extra; without it, no bar
-            pass
-        else:
-            starts = tqdm(starts, desc=f"{len(preps)} runs", unit="chunk")
+    raise_ = on_divergence == "raise"
     results = []
-    for a in starts:
+    if used == "compiled":
+        # the library straight through ctypes, one instance (own buffers) per thread: the GIL is
+        # released during each call, so the threads run in parallel, and nothing is converted
+        import concurrent.futures as cf
+        import threading
+
+        base, local = _compiled_c("hic_horizon", config), threading.local()
+
+        def one(p):
+            if not hasattr(local, "fn"):
+                local.fn = base.copy()
+            return finish(p, local.fn(copy=True, **p.args), used, raise_on_divergence=raise_)
+
+        with cf.ThreadPoolExecutor(int(threads)) as pool:
+            for a in _progress(range(0, len(preps), chunk), progress, f"{len(preps)} runs"):
+                results.extend(pool.map(one, preps[a:a + chunk]) if threads > 1 else map(one, preps[a:a + chunk]))
+        return results
+    for a in _progress(range(0, len(preps), chunk), progress, f"{len(preps)} runs"):
         part = preps[a:a + chunk]
-        mapped = fn.map(len(part), "thread" if used == "compiled" else "serial", 2)
+        mapped = fn.map(len(part), "serial")
         args = {k: np.hstack([np.reshape(p.args[k], (-1, 1)) if k != "noise" else p.args[k].T for p in part])
                 for k in part[0].args}
         out = {k: np.asarray(v).T.reshape(len(part), -1, v.size1()) for k, v in mapped.call(args).items()}
         for j, p in enumerate(part):
             cols = {k: v[j] for k, v in out.items()}
-            results.append(finish(p, cols, used, raise_on_divergence=on_divergence == "raise"))
+            results.append(finish(p, cols, used, raise_on_divergence=raise_))
     return results
+
+
+def _batch_chunk(scenario, batch, jla, backend, uncertain_plant, on_divergence, common) -> list[SimResult]:
+    """One chunk of ``simulate_batch`` on an executor's worker: serial, one thread."""
+    return simulate_batch(scenario, batch, jla=jla, backend=backend, uncertain_plant=uncertain_plant,
+                          on_divergence=on_divergence, chunk=max(1, len(batch)), threads=1, **common)
+
+
+def _progress(items, show: bool, desc: str):
+    """``items`` behind a tqdm bar if asked for and tqdm is installed (it comes with the dev extra)."""
+    if show:
+        try:
+            from tqdm.auto import tqdm
+        except ImportError:
+            return items
+        return tqdm(items, desc=desc, unit="chunk")
+    return items
 
 

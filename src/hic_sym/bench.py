@@ -281,28 +281,12 @@ def loop_pinocchio(s0, N, h, params, gains: ControllerGains, numpy_controller: b
     return _rk4_loop(s0, N, h, deriv)
 
 
-def mjcf(p: ArmParams, h: float) -> str:
-    """The arm as MJCF: hinges about z, explicit inertials, no armature, damping or contacts."""
-    body = ""
-    for i in reversed(range(p.n)):
-        pos = "0 0 0" if i == 0 else f"{p.lengths[i - 1]} 0 0"
-        site = f'<site name="hand" pos="{p.lengths[i]} 0 0"/>' if i == p.n - 1 else ""
-        Ixy = p.inertias[i] + 1e-3
-        body = (f'<body name="l{i + 1}" pos="{pos}"><joint name="j{i + 1}" type="hinge" axis="0 0 1" '
-                f'armature="0" damping="0"/><inertial pos="{p.com[i]} 0 0" mass="{p.masses[i]}" '
-                f'diaginertia="{Ixy} {Ixy} {p.inertias[i]}"/>{site}{body}</body>')
-    motors = "".join(f'<motor joint="j{i + 1}" gear="1"/>' for i in range(p.n))
-    return (f'<mujoco><option timestep="{h}" integrator="RK4" gravity="0 {-p.gravity} 0">'
-            f'<flag contact="disable"/></option><worldbody>{body}</worldbody>'
-            f'<actuator>{motors}</actuator></mujoco>')
-
-
 def loop_mujoco(s0, N, h, params, gains: ControllerGains, numpy_controller: bool):
     """MuJoCo's RK4, the controller evaluated at every stage from Python (control callback)."""
     import mujoco
 
     p = ArmParams.paper()
-    m = mujoco.MjModel.from_xml_string(mjcf(p, h))
+    m = mujoco.MjModel.from_xml_string(p.to_mjcf(h))
     d = mujoco.MjData(m)
     d.qpos[:], d.qvel[:] = s0[:3], s0[3:]
     site = m.site("hand").id
@@ -649,6 +633,71 @@ def tick_timing_table(quick: bool = False) -> list[str]:
     return lines
 
 
+SWEEP_SPEC = {"scenario": "hic", "chunk": 100, "seed": 1,
+              "vary": {"mass_scale": {"dist": "uniform", "low": 1.0, "high": 1.5},
+                       "K_e": {"dist": "loguniform", "low": 1e3, "high": 1e5},
+                       "noise_sigma": {"dist": "uniform", "low": 0.0, "high": 1.0},
+                       "W_v": {"dist": "loguniform", "low": 0.1, "high": 20.0}}}
+
+
+def sweep_throughput(runs: int = 2000) -> dict:
+    """Runs a second of the 4-s HIC Monte Carlo (patient mass, wall, sensor noise, W_v): in this
+    process without Dask, and on local Dask clusters of 1 and 2 worker processes (one thread each),
+    each after a warm-up sweep that loads the library on every worker; the tables are checked equal."""
+    import shutil
+    import tempfile
+
+    from . import sweep
+
+    spec = sweep.load_spec({**SWEEP_SPEC, "runs": runs})
+    out: dict = {"runs": runs}
+    with tempfile.TemporaryDirectory() as tmp:
+        tmp = Path(tmp)
+        t0 = time.perf_counter()
+        sweep.sweep(spec, tmp / "serial")
+        out["serial"] = runs / (time.perf_counter() - t0)
+        reference = sweep.read_results(tmp / "serial")
+        try:
+            import distributed  # noqa: F401
+        except ImportError:
+            out["skip"] = 'Dask is not installed (pip install -e ".[dask]")'
+            return out
+        for n in (1, 2):
+            cluster, client = sweep.local_cluster(n)
+            try:
+                warm = sweep.load_spec({**SWEEP_SPEC, "runs": 200 * n, "seed": 2})
+                sweep.sweep(warm, tmp / f"warm{n}", executor=client)
+                t0 = time.perf_counter()
+                sweep.sweep(spec, tmp / f"dask{n}", executor=client)
+                out[n] = runs / (time.perf_counter() - t0)
+                got = sweep.read_results(tmp / f"dask{n}")
+                for k in reference:
+                    if not np.array_equal(reference[k], got[k]):
+                        raise AssertionError(f"the {n}-worker sweep differs from the serial one in {k}")
+            finally:
+                client.close()
+                cluster.close()
+            shutil.rmtree(tmp / f"dask{n}", ignore_errors=True)
+    return out
+
+
+def sweep_throughput_table(quick: bool = False) -> list[str]:
+    t = sweep_throughput(600 if quick else 2000)
+    lines = [f"Sweep throughput, the 4-s HIC Monte Carlo (bench.SWEEP_SPEC), {t['runs']} runs, chunks of 100, "
+             "each table checked equal to the serial one:", "",
+             "| executor | runs/s | ratio to 1 worker |", "| --- | ---: | ---: |",
+             f"| this process, no Dask (1 thread) | {t['serial']:.0f} | |"]
+    if "skip" in t:
+        return lines + [f"| Dask | skipped: {t['skip']} | |"]
+    for n in (1, 2):
+        lines.append(f"| Dask LocalCluster, {n} worker{'s' if n > 1 else ''} | {t[n]:.0f} | {t[n] / t[1]:.2f} |")
+    per_core_hour = t[1] * 3600
+    lines += ["", f"At {t[1]:.0f} runs/s a worker: {per_core_hour:,.0f} runs an hour a core; a 10^6-run study takes "
+              f"{1e6 / t[1] / 60:.0f} min on 1 worker, {1e6 / t[1] / 60 / 8:.1f} min on 8, {1e6 / t[1] / 60 / 64:.1f} min "
+              "on 64 (if the scaling measured on 2 holds)."]
+    return lines
+
+
 BASE_CASE = "hic_jla 4 s: compiled full horizon (simulate)"
 
 
@@ -699,7 +748,7 @@ def run(out_dir: Path | None = None, peers: bool = True, quick: bool = False, on
                      f"{r['ratio']:.3g} | {r['deviation']:.1e} | {r['reference']} |")
     lines += ["", "| SX instructions after cse | count |", "| --- | ---: |"]
     lines += [f"| {k} | {v} |" for k, v in ops.items()]
-    lines += ["", *tick_timing_table(quick)]
+    lines += ["", *tick_timing_table(quick), "", *sweep_throughput_table(quick)]
     text = "\n".join(lines)
     print(text)
     if out_dir is not None:

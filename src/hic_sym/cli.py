@@ -1,4 +1,4 @@
-"""The ``hic-sym`` command line: build, simulate, reproduce, tune, animate, bench."""
+"""The ``hic-sym`` command line: build, simulate, reproduce, tune, animate, sweep, bench."""
 
 from __future__ import annotations
 
@@ -229,6 +229,46 @@ def _cmd_animate(args) -> int:
     return 0
 
 
+def _cmd_sweep(args) -> int:
+    import time
+
+    from . import sweep
+
+    spec = sweep.load_spec(args.spec)  # every field checked before anything starts
+    if args.scheduler and args.local_cluster:
+        raise ValueError("give --scheduler or --local-cluster, not both")
+    cluster = client = None
+    try:
+        if args.local_cluster:
+            cluster, client = sweep.local_cluster(args.local_cluster)
+            print(f"local Dask cluster of {args.local_cluster} workers; dashboard: {client.dashboard_link}")
+        elif args.scheduler:
+            client = sweep.connect(args.scheduler)
+            print(f"Dask scheduler {args.scheduler}; dashboard: {client.dashboard_link}")
+        t0 = time.perf_counter()
+        if args.sobol:
+            res = sweep.sensitivity(spec, args.out, n=args.sobol, executor=client, progress=not args.no_progress)
+            seconds = time.perf_counter() - t0
+            print(f"Sobol' indices over {res.runs} runs ({seconds:.1f} s); S1 and ST with 95 % half-widths:")
+            for m in res.metrics:
+                print(f"  {m}" + (f" ({res.replaced[m]} non-finite values replaced)" if res.replaced[m] else ""))
+                for name in res.inputs:
+                    print(f"    {name:12s} S1 {res.S1[m][name]:6.3f} +- {res.S1_conf[m][name]:.3f}   "
+                          f"ST {res.ST[m][name]:6.3f} +- {res.ST_conf[m][name]:.3f}")
+            return 0
+        done = sweep.sweep(spec, args.out, executor=client, progress=not args.no_progress)
+        seconds = time.perf_counter() - t0
+        rate = done["written"] and (done["runs"] * done["written"] / done["chunks"]) / seconds
+        print(f"{done['runs']} runs in {done['chunks']} chunks: {done['written']} written, {done['skipped']} already on "
+              f"disk; {seconds:.1f} s ({rate:.0f} runs/s) -> {done['out']}")
+        return 0
+    finally:
+        if client is not None:
+            client.close()
+        if cluster is not None:
+            cluster.close()
+
+
 def _cmd_bench(args) -> int:
     from . import bench
 
@@ -275,6 +315,14 @@ def _parser() -> argparse.ArgumentParser:
     a.add_argument("--speed", type=float, default=1.0, help="seconds of the run a second (1 = real time)")
     a.add_argument("--out", required=True, help="arm.gif (Pillow) or arm.mp4 (needs ffmpeg)")
     a.set_defaults(fn=_cmd_animate)
+    sw = sub.add_parser("sweep", help="a sweep or Monte Carlo from a TOML spec into a Parquet dataset (resumes)")
+    sw.add_argument("spec", help="the spec, a TOML file (see hic_sym.sweep)")
+    sw.add_argument("--out", required=True, help="the Parquet dataset (a directory), e.g. results.parquet")
+    sw.add_argument("--scheduler", help="a Dask scheduler's address (tcp://host:8786)")
+    sw.add_argument("--local-cluster", type=int, metavar="N", help="start a local Dask cluster of N worker processes")
+    sw.add_argument("--sobol", type=int, metavar="N", help="Sobol' indices (SALib) from N (D + 2) runs, N a power of 2")
+    sw.add_argument("--no-progress", action="store_true", help="no progress bar")
+    sw.set_defaults(fn=_cmd_sweep)
     be = sub.add_parser("bench", help="time every benchmark case side by side; table, Markdown and bar chart")
     be.add_argument("--out", default="out", help="folder for bench.md and bench.png")
     be.add_argument("--no-peers", action="store_true", help="skip Pinocchio and MuJoCo")
@@ -294,7 +342,7 @@ def main(argv: list[str] | None = None) -> int:
         warnings.formatwarning = lambda msg, cat, *a, **k: f"hic-sym: {cat.__name__}: {msg}\n"
         try:
             return args.fn(args)
-        except (ValueError, OSError, BuildError, SimulationError) as exc:
+        except (ValueError, OSError, BuildError, SimulationError, ImportError) as exc:
             print(f"hic-sym: error: {exc}".splitlines()[0], file=sys.stderr)
             return 2
 

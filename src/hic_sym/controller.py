@@ -18,7 +18,8 @@ The law, per evaluation:
 2. Additional task, eq. (8). The paper leaves it implicit. We take the optimality condition of the
    JLA cost Phi(q) of eq. (15) under the main task: z = N_e(q)^T grad Phi(q), where N_e spans the null
    space of J_e; for a 3-joint arm with a 2-D task N_e = J_e[0,:] x J_e[1,:] (cross product, written
-   in closed form by ``null_vector_expr``). Phi is
+   in closed form by ``null_vector_expr``), for n >= 4 joints the n - 2 columns of
+   ``null_basis_expr`` (z has n - 2 entries, with the same scalar M_z, B_z, K_z on each). Phi is
    stationary along the self-motion exactly where z = 0, so z_d = dz_d = ddz_d = 0, S_z = 1, no
    force, and ddz_cmd = -M_z^-1 (B_z dz + K_z z), with J_c = dz/dq and dJ_c/dt from CasADi's AD.
 3. Weighted DLS, eq. (11):
@@ -55,8 +56,8 @@ import casadi as ca
 from .model import ArmModel, spd_solve
 from .params import ArmParams, ControllerGains
 
-__all__ = ["build_controller", "CONTROLLER_INPUTS", "CONTROLLER_OUTPUTS", "GAIN_NAMES", "FAULT_BITS", "decode_fault",
-           "gain_sizes"]
+__all__ = ["build_controller", "null_basis_expr", "null_vector_expr", "CONTROLLER_INPUTS", "CONTROLLER_OUTPUTS",
+           "GAIN_NAMES", "FAULT_BITS", "decode_fault", "gain_sizes"]
 
 # Parameter inputs, in order, that a study changes without regenerating code.
 GAIN_NAMES = ("S", "M_d", "B_d", "K_d", "W_e", "W_c", "W_v", "M_z", "B_z", "K_z", "jla",
@@ -122,6 +123,36 @@ def null_vector_expr(params: ArmParams, q):
     return ca.vertcat(l2 * l3 * s3, -l1 * l3 * s23 - l2 * l3 * s3, l1 * l2 * s2 + l1 * l3 * s23)
 
 
+def null_basis_expr(params: ArmParams, q, J, closed_form: bool = True):
+    """A basis N (n x (n - 2)) of the null space of the 2 x n task Jacobian J = J_e(q).
+
+    For n = 3 it is ``null_vector_expr`` (the closed form of J[0,:] x J[1,:]). For n >= 4, column
+    k - 2 (k = 3 .. n) is the null vector of the 2 x 3 block of J's columns 1, 2 and k, put back in
+    place: with c_i the columns and a x b = a_x b_y - a_y b_x,
+        N[1, k-2] = c_2 x c_k,  N[2, k-2] = c_k x c_1,  N[k, k-2] = c_1 x c_2   (zero elsewhere),
+    and J N[:, k-2] = c_1 (c_2 x c_k) + c_2 (c_k x c_1) + c_k (c_1 x c_2) = 0 (an identity of plane
+    vectors). The columns are independent wherever c_1 x c_2 != 0, i.e. unless the hand lies on the
+    line of the first link (c_1 x c_2 = l_1 times the hand's distance from that line); there the basis
+    degenerates (and for n = 3 too: that is where N_e vanishes). It is smooth in q, and for n = 3 its
+    one column is N_e itself, so both formulations agree (tests; ``closed_form=False`` builds the
+    general one for n = 3 too)."""
+    n = params.n
+    if n == 3 and closed_form:
+        return null_vector_expr(params, q)
+
+    def cross(a, b):
+        return a[0] * b[1] - a[1] * b[0]
+
+    c = [J[:, i] for i in range(n)]
+    d12 = cross(c[0], c[1])
+    N = ca.SX.zeros(n, n - 2)
+    for k in range(2, n):
+        N[0, k - 2] = cross(c[1], c[k])
+        N[1, k - 2] = cross(c[k], c[0])
+        N[k, k - 2] = d12
+    return N
+
+
 def _finite(*values):
     """1 if every entry is finite. One sum and one comparison: a NaN or an infinity in any entry makes
     the sum non-finite (Inf - Inf is NaN); a sum that overflows only errs on the safe side."""
@@ -144,24 +175,29 @@ def _law_expr(model: ArmModel, q, dq, x_d, dx_d, ddx_d, F_d, F_e, g: dict, W_v, 
         g["B_d"] * (dx - S * dx_d) + g["K_d"] * S * (x - x_d) - (1 - S) * F_d + F_e
     ) * (1 / g["M_d"])
 
-    # 2. additional task: z = N_e^T grad Phi, N_e = J[0,:] x J[1,:]
+    # 2. additional task: z = N^T grad Phi, N a basis of J's null space (n - 2 entries; for n = 3
+    # N = N_e = J[0,:] x J[1,:])
     Phi = jla_cost_expr(params, q)
-    N_e = null_vector_expr(params, q)
-    z = ca.dot(N_e, ca.gradient(Phi, q))
+    N_e = null_basis_expr(params, q, J)
+    z = ca.mtimes(N_e.T, ca.gradient(Phi, q))
     J_c = ca.jacobian(z, q)
     dz = ca.mtimes(J_c, dq)
     Jcdot_dq = ca.jtimes(dz, q, dq)  # d/dt(J_c) dq = d(J_c dq)/dq dq
     ddz_cmd = -(g["B_z"] * dz + g["K_z"] * z) * (1 / g["M_z"])
 
-    # singularity: w = sqrt(det(J J^T)) = |J[0,:] x J[1,:]| (Lagrange's identity)
-    w = ca.norm_2(N_e)
+    # singularity: w = sqrt(det(J J^T)), = |J[0,:] x J[1,:]| for n = 3 (Lagrange's identity)
+    if params.n == 3:
+        w = ca.norm_2(N_e)
+    else:
+        JJt = ca.mtimes(J, J.T)
+        w = ca.sqrt(ca.fmax(JJt[0, 0] * JJt[1, 1] - JJt[0, 1] * JJt[1, 0], 0))
     lam2 = ca.if_else(w < g["w_0"], (g["lambda_max"] * (1 - w / g["w_0"])) ** 2, 0)
 
     # 3. weighted DLS, eq. (11)
     W_e = g["W_e"]
     W_c = g["jla"] * g["W_c"]
     A = ca.mtimes(J.T, W_e * J) + W_c * ca.mtimes(J_c.T, J_c) + ca.diag(W_v + lam2)
-    b = ca.mtimes(J.T, W_e * (ddx_cmd - Jdot_dq)) + J_c.T * (W_c * (ddz_cmd - Jcdot_dq))
+    b = ca.mtimes(J.T, W_e * (ddx_cmd - Jdot_dq)) + ca.mtimes(J_c.T, W_c * (ddz_cmd - Jcdot_dq))
     ddq_cmd = spd_solve(A, b)
 
     # optional joint-limit barrier: beyond a limit, a joint is pulled back like a stiff spring-damper
@@ -176,10 +212,8 @@ def _law_expr(model: ArmModel, q, dq, x_d, dx_d, ddx_d, F_d, F_e, g: dict, W_v, 
 def controller_expr(model: ArmModel, q, dq, x_d, dx_d, ddx_d, F_d, F_e, g: dict):
     """The law with its safety layer, as expressions of its inputs (SX), in CONTROLLER_OUTPUTS order."""
     params = model.params
-    if params.n != 3:
-        raise ValueError(
-            f"the cross-product additional task needs a 3-joint arm (a 1-D null space), got n = {params.n}"
-        )
+    if params.n < 3:
+        raise ValueError(f"the redundancy resolution needs n >= 3 joints for the 2-D task, got n = {params.n}")
     state_ok = _finite(q, dq, x_d, dx_d, ddx_d, F_d, F_e)
     gains_ok = _finite(*g.values()) * (ca.mmin(ca.vertcat(g["M_d"], g["M_z"], g["W_v"], g["tau_max"],
                                                           g["F_max"])) > 0)
@@ -219,7 +253,7 @@ def controller_expr(model: ArmModel, q, dq, x_d, dx_d, ddx_d, F_d, F_e, g: dict)
         ca.if_else(q_ok, x, zero2),
         ca.if_else(qs_ok, dx, zero2),
         ca.if_else(q_ok, Phi, 0),
-        ca.if_else(q_ok, z, 0),
+        ca.if_else(q_ok, z, ca.DM.zeros(params.n - 2)),
         fault,
         ca.if_else(q_ok, w, 0),
     )

@@ -134,6 +134,28 @@ class ArmParams:
             gravity=gravity,
         )
 
+    @classmethod
+    def from_urdf(cls, source, base_link: str | None = None, tip_link: str | None = None,
+                  gravity: float = 0.0) -> ArmParams:
+        """The planar chain of a URDF (a file path or the XML as a string), read with yourdfpy; see
+        ``hic_sym.urdf`` for what is read and what is refused (a ValueError naming the joint or link).
+        ``gravity`` (m/s^2, along -y) is not in a URDF."""
+        from .urdf import read_urdf
+
+        return read_urdf(source, base_link, tip_link, gravity)
+
+    def to_urdf(self, name: str = "hic_arm") -> str:
+        """This arm as URDF (for Pinocchio, RViz, ros2_control): ``hic_sym.urdf.write_urdf``."""
+        from .urdf import write_urdf
+
+        return write_urdf(self, name)
+
+    def to_mjcf(self, h: float = 1e-3) -> str:
+        """This arm as MuJoCo MJCF with torque motors, RK4 at step h (s): ``hic_sym.urdf.write_mjcf``."""
+        from .urdf import write_mjcf
+
+        return write_mjcf(self, h)
+
     def as_dict(self) -> dict:
         return {
             "lengths": self.lengths,

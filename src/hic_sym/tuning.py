@@ -468,7 +468,7 @@ def tune(scenario="hic", jla: bool = True, free=("W_v", "B_d", "K_d", "M_d"), bo
     the best iterate).
     """
     free, b, w, t_settle = _check_args(free, bounds, weights, robust, t_settle, held_out)
-    base = ArmParams.paper() if overrides.get("plant") is None else overrides["plant"]
+    base = next((overrides[k] for k in ("plant", "ctrl") if overrides.get(k) is not None), ArmParams.paper())
     plants = sample_plants(base, int(robust), seed) if robust else None
     run = prepare(scenario, jla, {k: v for k, v in overrides.items() if not (robust and k == "plant")},
                   uncertain_plant=bool(robust))

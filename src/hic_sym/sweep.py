@@ -1,0 +1,558 @@
+"""Studies past one machine: a sweep spec (TOML) of fixed and varied overrides, run in chunks on an
+executor (serial in this process, a ``concurrent.futures`` executor, or a Dask ``Client``), written
+chunk by chunk into a Parquet dataset that a rerun resumes; and Sobol' sensitivity indices (SALib).
+
+A spec::
+
+    scenario = "hic"          # "ic" or "hic"
+    jla = true
+    chunk = 100               # runs a task
+    seed = 1                  # every random draw and every run's sensor noise derive from it
+    runs = 1000               # random draws (per grid point, if there is a grid)
+    metrics = ["tracking_mm", "force_err_N", "excursion_deg", "peak_tau_Nm", "faults", "diverged"]
+
+    [fixed]                   # simulate's overrides for every run; a number for a vector gain fills it
+    W_v = 0.1
+
+    [grid]                    # crossed: every combination
+    K_d = [1000, 3000]
+
+    [vary.K_e]                # drawn: uniform (low, high), loguniform (low, high > 0),
+    dist = "loguniform"       # normal (mean, sd, and optional low, high: truncated)
+    low = 1e3
+    high = 1e5
+
+Besides simulate's overrides, two study inputs: ``mass_scale``, the patient's arm: every link's mass
+and inertia about its centre of mass scaled by it in the plant (the controller keeps the nominal
+model); and ``noise_sigma`` (N), white noise on the force sensor, seeded per run.
+
+The output ``--out results.parquet`` is a directory (a Parquet dataset, as Dask and Spark write
+them): ``_spec.json`` (the spec and its hash) and one ``chunk-NNNNNN.parquet`` per chunk, each
+written to a temporary name and renamed, so a crashed or interrupted sweep leaves only whole chunks;
+a rerun skips the chunks on disk (and refuses a folder written from another spec or by another
+version of the code, whose results would be stale). Read it with ``pyarrow.parquet.read_table(path)``. Each row: ``run``,
+``chunk``, the varied inputs, and the metrics; ``diverged`` and ``diverged_reason`` for a run stopped
+by the simulator's divergence checks (its metrics are then those of the run up to the horizon).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import itertools
+import json
+import math
+import os
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+__all__ = ["SweepSpec", "Varied", "SpecError", "METRICS", "DISTRIBUTIONS", "STUDY_INPUTS", "load_spec", "sweep",
+           "run_chunk", "read_results", "code_hash", "sensitivity", "SensitivityResult", "local_cluster", "connect"]
+
+METRICS = ("tracking_mm", "force_err_N", "excursion_deg", "peak_tau_Nm", "faults", "diverged")
+DISTRIBUTIONS = ("uniform", "loguniform", "normal")
+STUDY_INPUTS = ("mass_scale", "noise_sigma")
+_NOT_SWEPT = ("ctrl", "plant", "ref", "wall", "F_noise", "q0", "dq0", "sampling", "h", "T")  # not numbers, or fix N
+
+
+class SpecError(ValueError):
+    """A sweep spec with a bad field; raised before any run starts."""
+
+
+@dataclass(frozen=True)
+class Varied:
+    """One drawn input: its distribution and parameters (in the input's own unit)."""
+
+    name: str
+    dist: str
+    low: float | None = None
+    high: float | None = None
+    mean: float | None = None
+    sd: float | None = None
+
+    def from_unit(self, u: np.ndarray) -> np.ndarray:
+        """The values at unit-interval points u (inverse CDF), for random draws and Sobol' samples."""
+        if self.dist == "uniform":
+            return self.low + u * (self.high - self.low)
+        if self.dist == "loguniform":
+            return np.exp(np.log(self.low) + u * (np.log(self.high) - np.log(self.low)))
+        from scipy.stats import truncnorm
+
+        lo = -np.inf if self.low is None else (self.low - self.mean) / self.sd
+        hi = np.inf if self.high is None else (self.high - self.mean) / self.sd
+        return truncnorm.ppf(u, lo, hi, loc=self.mean, scale=self.sd)
+
+
+@dataclass(frozen=True)
+class SweepSpec:
+    """A validated sweep: see the module's docstring for the fields."""
+
+    scenario: str = "hic"
+    jla: bool = True
+    chunk: int = 100
+    seed: int = 0
+    runs: int = 1
+    metrics: tuple[str, ...] = METRICS
+    fixed: dict = field(default_factory=dict)
+    grid: dict = field(default_factory=dict)
+    vary: tuple[Varied, ...] = ()
+
+    @property
+    def uncertain_plant(self) -> bool:
+        return "mass_scale" in self.inputs_named
+
+    @property
+    def inputs_named(self) -> tuple[str, ...]:
+        return tuple(self.grid) + tuple(v.name for v in self.vary)
+
+    @property
+    def n_runs(self) -> int:
+        return math.prod(len(v) for v in self.grid.values()) * (self.runs if self.vary else 1)
+
+    def as_dict(self) -> dict:
+        d = dataclasses.asdict(self)
+        d["vary"] = {v["name"]: {k: x for k, x in v.items() if k != "name" and x is not None} for v in d["vary"]}
+        d["metrics"] = list(self.metrics)
+        return d
+
+    def digest(self) -> str:
+        return hashlib.sha256(json.dumps(self.as_dict(), sort_keys=True).encode()).hexdigest()
+
+    def rows(self, unit: np.ndarray | None = None) -> list[dict]:
+        """Every run's inputs: {"run": i, name: value, ...}. Random draws come from the seed (run i's
+        from its own stream, so a row does not depend on the others), or from ``unit`` (runs x
+        len(vary) points in [0, 1), e.g. a Sobol' sample) when given."""
+        grid_points = list(itertools.product(*self.grid.values())) or [()]
+        n_draw = (len(unit) if unit is not None else self.runs) if self.vary else 1
+        out = []
+        for g, point in enumerate(grid_points):
+            for d in range(n_draw):
+                i = g * n_draw + d
+                row = {"run": i, **dict(zip(self.grid, point))}
+                if self.vary:
+                    u = unit[d] if unit is not None else np.random.default_rng([self.seed, i]).random(len(self.vary))
+                    for v, x in zip(self.vary, u):
+                        row[v.name] = float(v.from_unit(np.asarray(x)))
+                out.append(row)
+        return out
+
+
+def _number(where: str, value) -> float:
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+        raise SpecError(f"{where} must be a finite number, got {value!r}")
+    return float(value)
+
+
+def _check_name(where: str, name: str) -> None:
+    from .api import OVERRIDES
+
+    if name in STUDY_INPUTS:
+        return
+    if name not in OVERRIDES or name in _NOT_SWEPT:
+        allowed = sorted(set(OVERRIDES) - set(_NOT_SWEPT)) + list(STUDY_INPUTS)
+        raise SpecError(f"{where}: unknown override {name!r} (one of {', '.join(allowed)})")
+
+
+def load_spec(spec, check: bool = True) -> SweepSpec:
+    """A ``SweepSpec`` from a TOML file path, a TOML string or a dict; ``SpecError`` names the first
+    bad field (unknown override, distribution or metric, low > high, a non-positive chunk, ...)."""
+    if isinstance(spec, SweepSpec):
+        return spec
+    if isinstance(spec, (str, Path)) and not (isinstance(spec, str) and "\n" in spec):
+        path = Path(spec)
+        try:
+            text = path.read_text()
+        except OSError as exc:
+            raise SpecError(f"cannot read the spec {str(path)!r}: {exc.strerror}") from None
+        spec = _toml(text, str(path))
+    elif isinstance(spec, str):
+        spec = _toml(spec, "the spec")
+    if not isinstance(spec, dict):
+        raise SpecError(f"a spec must be a TOML file, a TOML string or a dict, got {type(spec).__name__}")
+    d = dict(spec)
+    known = {"scenario", "jla", "chunk", "seed", "runs", "metrics", "fixed", "grid", "vary"}
+    for k in d:
+        if k not in known:
+            raise SpecError(f"unknown spec field {k!r} (one of {', '.join(sorted(known))})")
+    scenario = d.get("scenario", "hic")
+    if scenario not in ("ic", "hic"):
+        raise SpecError(f"scenario must be 'ic' or 'hic', got {scenario!r}")
+    jla = d.get("jla", True)
+    if not isinstance(jla, bool):
+        raise SpecError(f"jla must be true or false, got {jla!r}")
+    ints = {}
+    for k, default, lo in (("chunk", 100, 1), ("seed", 0, 0), ("runs", 1, 1)):
+        v = d.get(k, default)
+        if isinstance(v, bool) or not isinstance(v, int) or v < lo:
+            raise SpecError(f"{k} must be a whole number >= {lo}, got {v!r}")
+        ints[k] = v
+    metrics = d.get("metrics", list(METRICS))
+    if not isinstance(metrics, (list, tuple)) or not metrics:
+        raise SpecError(f"metrics must be a non-empty list, got {metrics!r}")
+    for m in metrics:
+        if m not in METRICS:
+            raise SpecError(f"unknown metric {m!r} (one of {', '.join(METRICS)})")
+    fixed = {}
+    for k, v in dict(d.get("fixed", {})).items():
+        if k in ("h", "T", "sampling"):
+            fixed[k] = v
+            continue
+        _check_name("fixed", k)
+        fixed[k] = (tuple(_number(f"fixed.{k}", x) for x in v) if isinstance(v, (list, tuple))
+                    else _number(f"fixed.{k}", v))
+    grid = {}
+    for k, vals in dict(d.get("grid", {})).items():
+        _check_name("grid", k)
+        if not isinstance(vals, (list, tuple)) or not vals:
+            raise SpecError(f"grid.{k} must be a non-empty list of numbers, got {vals!r}")
+        grid[k] = tuple(_number(f"grid.{k}", x) for x in vals)
+    vary = []
+    for k, p in dict(d.get("vary", {})).items():
+        _check_name("vary", k)
+        if k in grid or k in fixed:
+            raise SpecError(f"vary.{k} is also in {'grid' if k in grid else 'fixed'}")
+        if not isinstance(p, dict):
+            raise SpecError(f"vary.{k} must be a table with dist = ..., got {p!r}")
+        dist = p.get("dist")
+        if dist not in DISTRIBUTIONS:
+            raise SpecError(f"vary.{k}: unknown distribution {dist!r} (one of {', '.join(DISTRIBUTIONS)})")
+        extra = set(p) - {"dist", "low", "high", "mean", "sd"}
+        if extra:
+            raise SpecError(f"vary.{k}: unknown field {sorted(extra)[0]!r}")
+        num = {f: _number(f"vary.{k}.{f}", p[f]) for f in ("low", "high", "mean", "sd") if f in p}
+        if dist in ("uniform", "loguniform"):
+            for f in ("low", "high"):
+                if f not in num:
+                    raise SpecError(f"vary.{k}: a {dist} distribution needs {f}")
+        else:
+            for f in ("mean", "sd"):
+                if f not in num:
+                    raise SpecError(f"vary.{k}: a normal distribution needs {f}")
+            if num["sd"] <= 0:
+                raise SpecError(f"vary.{k}.sd must be positive, got {num['sd']!r}")
+        if "low" in num and "high" in num and num["low"] > num["high"]:
+            raise SpecError(f"vary.{k}: low = {num['low']:g} > high = {num['high']:g}")
+        if dist == "normal" and "low" in num and "high" in num and num["low"] == num["high"]:
+            raise SpecError(f"vary.{k}: a truncated normal needs low < high, got {num['low']:g} = {num['high']:g}")
+        if dist == "loguniform" and num["low"] <= 0:
+            raise SpecError(f"vary.{k}: a loguniform distribution needs low > 0, got {num['low']:g}")
+        vary.append(Varied(k, dist, num.get("low"), num.get("high"), num.get("mean"), num.get("sd")))
+    spec = SweepSpec(scenario, jla, ints["chunk"], ints["seed"], ints["runs"], tuple(metrics), fixed, grid, tuple(vary))
+    if check:
+        _dry_check(spec)
+    return spec
+
+
+def _toml(text: str, where: str) -> dict:
+    try:
+        import tomllib
+    except ImportError:  # Python 3.10
+        import tomli as tomllib
+    try:
+        return tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise SpecError(f"{where} is not valid TOML: {exc}") from None
+
+
+def _overrides(spec: SweepSpec, row: dict) -> dict:
+    """simulate's overrides for one row: the fixed ones, the row's values (a number fills a vector
+    gain), the patient's plant and the run's seeded sensor noise."""
+    from .params import ArmParams, ControllerGains
+    from .scenarios import scenario as named
+
+    paper = ControllerGains.paper(3)
+    out = {}
+    for k, v in {**spec.fixed, **{k: v for k, v in row.items() if k != "run"}}.items():
+        if k in STUDY_INPUTS:
+            continue
+        default = getattr(paper, k, None)
+        out[k] = (float(v),) * len(default) if isinstance(default, tuple) and not isinstance(v, tuple) else v
+    values = {**spec.fixed, **row}
+    if "mass_scale" in values:
+        P, s = ArmParams.paper(), float(values["mass_scale"])
+        out["plant"] = dataclasses.replace(P, masses=tuple(np.array(P.masses) * s),
+                                           inertias=tuple(np.array(P.inertias) * s))
+    if "noise_sigma" in values:
+        sc = named(spec.scenario, spec.jla)
+        N = int(round(float(spec.fixed.get("T", sc.T)) / float(spec.fixed.get("h", sc.h))))
+        rng = np.random.default_rng([spec.seed, 1, int(row["run"])])
+        out["F_noise"] = float(values["noise_sigma"]) * rng.normal(0.0, 1.0, (N, 2))
+    return out
+
+
+def _dry_check(spec: SweepSpec) -> None:
+    """Prepare (do not run) the first run and the extremes of every input: a value simulate refuses
+    is a SpecError before any run starts."""
+    from .api import prepare
+
+    probes = [{"run": 0}]
+    for k, vals in spec.grid.items():
+        probes += [{"run": 0, k: min(vals)}, {"run": 0, k: max(vals)}]
+    for v in spec.vary:
+        lo = v.low if v.low is not None else v.mean - 4 * v.sd
+        hi = v.high if v.high is not None else v.mean + 4 * v.sd
+        probes += [{"run": 0, v.name: lo}, {"run": 0, v.name: hi}]
+    for row in probes:
+        try:
+            if row.get("mass_scale", 1.0) <= 0:
+                raise ValueError(f"mass_scale must be positive, got {row['mass_scale']!r}")
+            if row.get("noise_sigma", 0.0) < 0:
+                raise ValueError(f"noise_sigma must be >= 0, got {row['noise_sigma']!r}")
+            prepare(spec.scenario, spec.jla, _overrides(spec, row), spec.uncertain_plant)
+        except ValueError as exc:
+            raise SpecError(f"the spec's runs would be refused: {exc}") from None
+
+
+def _metrics(r, names) -> dict:
+    from .analysis import force_stats, tracking_stats, worst_excursion
+
+    out = {}
+    if "tracking_mm" in names:
+        out["tracking_mm"] = float(tracking_stats(r)["e_max"] * 1e3)
+    if "force_err_N" in names:
+        out["force_err_N"] = float(force_stats(r, 0.5)["F_err_max"]) if 0.0 in r.scenario.S else float("nan")
+    if "excursion_deg" in names:
+        out["excursion_deg"] = float(worst_excursion(r))
+    if "peak_tau_Nm" in names:
+        out["peak_tau_Nm"] = float(np.max(np.abs(r.tau)))
+    if "faults" in names:
+        out["faults"] = int(np.bitwise_or.reduce(r.fault.astype(np.int64)))
+    if "diverged" in names:
+        out["diverged"] = r.diverged is not None
+        out["diverged_reason"] = r.diverged or ""
+    return out
+
+
+def run_chunk(spec_dict: dict, chunk: int, rows: list[dict]) -> dict:
+    """Run one chunk's rows (on a worker): columns {name: list}, with ``chunk`` and the metrics."""
+    from .api import simulate_batch
+
+    spec = load_spec(spec_dict, check=False)  # checked where the sweep started
+    batch = [_overrides(spec, row) for row in rows]
+    results = simulate_batch(spec.scenario, batch, jla=spec.jla, uncertain_plant=spec.uncertain_plant,
+                             on_divergence="keep", chunk=max(1, len(batch)), threads=1)
+    cols: dict[str, list] = {}
+    for row, r in zip(rows, results):
+        for k, v in {**row, "chunk": chunk, **_metrics(r, spec.metrics)}.items():
+            cols.setdefault(k, []).append(v)
+    return cols
+
+
+def _chunk_path(out: Path, i: int) -> Path:
+    return out / f"chunk-{i:06d}.parquet"
+
+
+def _pyarrow():
+    try:
+        import pyarrow as pa
+        import pyarrow.parquet as pq
+    except ImportError:
+        raise ImportError('the sweep\'s Parquet tables need pyarrow: pip install -e ".[dask]"') from None
+    return pa, pq
+
+
+def _write_chunk(out: Path, i: int, cols: dict) -> None:
+    pa, pq = _pyarrow()
+
+    path = _chunk_path(out, i)
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    pq.write_table(pa.table(cols), tmp)
+    os.replace(tmp, path)
+
+
+def code_hash() -> str:
+    """What the results depend on besides the spec: the generated code's source hash (the graph
+    modules, CasADi's version) and the modules that compute the metrics."""
+    from . import codegen
+
+    here = Path(__file__).parent
+    parts = [codegen.source_hash(codegen.BuildConfig())] + [
+        hashlib.sha256((here / f"{m}.py").read_bytes()).hexdigest() for m in ("sweep", "analysis", "api")]
+    return hashlib.sha256("".join(parts).encode()).hexdigest()
+
+
+def _prepare_out(spec: SweepSpec, out: Path, unit) -> None:
+    marker = out / "_spec.json"
+    record = {"spec": spec.as_dict(), "hash": spec.digest(), "code": code_hash(),
+              "unit": None if unit is None else hashlib.sha256(np.ascontiguousarray(unit).tobytes()).hexdigest()}
+    if out.exists() and not out.is_dir():
+        raise SpecError(f"--out {str(out)!r} exists and is not a Parquet dataset directory")
+    if marker.exists():
+        old = json.loads(marker.read_text())
+        if old.get("hash") != record["hash"] or old.get("unit") != record["unit"]:
+            raise SpecError(f"{str(out)!r} holds the results of another spec (hash {old.get('hash', '?')[:12]}); "
+                            "use another --out or delete it")
+        if old.get("code") != record["code"]:
+            raise SpecError(f"{str(out)!r} was written by another version of hic_sym's code (its results would be "
+                            "stale); use another --out or delete it")
+        return
+    if out.exists() and any(out.iterdir()):
+        raise SpecError(f"{str(out)!r} is not empty and holds no sweep; use another --out")
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+        tmp = out / f"._spec.json.{os.getpid()}.tmp"
+        tmp.write_text(json.dumps(record, indent=1) + "\n")
+        os.replace(tmp, marker)
+    except OSError as exc:
+        raise SpecError(f"cannot write {str(out)!r}: {exc.strerror}") from None
+
+
+def sweep(spec, out, executor=None, progress: bool = False, unit: np.ndarray | None = None) -> dict:
+    """Run a sweep into the Parquet dataset ``out`` (a directory), resuming: chunks already on disk
+    are skipped. ``executor``: None (this process), a ``concurrent.futures.Executor`` or a Dask
+    ``distributed.Client`` (its futures are retried on another worker if one is lost). Returns
+    {"runs", "chunks", "skipped", "written", "out"}. ``unit``: points in [0, 1) for the varied inputs
+    instead of random draws (``sensitivity`` passes a Sobol' sample)."""
+    spec = load_spec(spec)
+    out = Path(out)
+    rows = spec.rows(unit)
+    chunks = [rows[a:a + spec.chunk] for a in range(0, len(rows), spec.chunk)]
+    _prepare_out(spec, out, unit)
+    todo = [i for i in range(len(chunks)) if not _chunk_path(out, i).exists()]
+    spec_dict = spec.as_dict()
+    bar = None
+    if progress:
+        try:
+            from tqdm.auto import tqdm
+
+            bar = tqdm(total=len(chunks), initial=len(chunks) - len(todo), desc=f"{len(rows)} runs", unit="chunk")
+        except ImportError:
+            bar = None
+    written = 0
+    try:
+        if executor is None:
+            for i in todo:
+                _write_chunk(out, i, run_chunk(spec_dict, i, chunks[i]))
+                written += 1
+                if bar is not None:
+                    bar.update()
+        else:
+            for i, cols in _completed(executor, [(i, spec_dict, chunks[i]) for i in todo]):
+                _write_chunk(out, i, cols)
+                written += 1
+                if bar is not None:
+                    bar.update()
+    finally:
+        if bar is not None:
+            bar.close()
+    return {"runs": len(rows), "chunks": len(chunks), "skipped": len(chunks) - len(todo), "written": written,
+            "out": out}
+
+
+def _completed(executor, tasks):
+    """(chunk index, columns) as the chunks finish, on a Dask Client or any Executor."""
+    try:
+        from distributed import Client, as_completed
+    except ImportError:
+        Client = None
+    if Client is not None and isinstance(executor, Client):
+        futures = {executor.submit(run_chunk, d, i, rows, pure=False): i for i, d, rows in tasks}
+        for f in as_completed(futures):
+            yield futures[f], f.result()
+        return
+    import concurrent.futures as cf
+
+    futures = {executor.submit(run_chunk, d, i, rows): i for i, d, rows in tasks}
+    for f in cf.as_completed(futures):
+        yield futures[f], f.result()
+
+
+def read_results(out) -> dict:
+    """The sweep's table as numpy columns, sorted by run."""
+    pa, pq = _pyarrow()
+    files = sorted(Path(out).glob("chunk-*.parquet"))
+    if not files:
+        raise ValueError(f"no sweep results in {str(out)!r}")
+
+    table = pa.concat_tables([pq.read_table(f) for f in files])
+    cols = {k: table.column(k).to_numpy(zero_copy_only=False) for k in table.column_names}
+    order = np.argsort(cols["run"], kind="stable")
+    return {k: v[order] for k, v in cols.items()}
+
+
+# --- Dask -------------------------------------------------------------------------------------------
+
+def _need_dask():
+    try:
+        import distributed
+    except ImportError:
+        raise ImportError('Dask is not installed: pip install -e ".[dask]" (or pip install "dask[distributed]")') from None
+    return distributed
+
+
+def local_cluster(n_workers: int):
+    """A ``distributed.LocalCluster`` of ``n_workers`` processes, one thread each, and its Client."""
+    distributed = _need_dask()
+    if int(n_workers) != n_workers or n_workers < 1:
+        raise ValueError(f"--local-cluster must be a positive whole number of workers, got {n_workers!r}")
+    cluster = distributed.LocalCluster(n_workers=int(n_workers), threads_per_worker=1, processes=True,
+                                       dashboard_address=":0")
+    return cluster, distributed.Client(cluster)
+
+
+def connect(address: str, timeout: float = 10.0):
+    """A Client of the scheduler at ``address``; ValueError (one line) if it cannot be reached."""
+    distributed = _need_dask()
+    try:
+        return distributed.Client(address, timeout=timeout)
+    except (OSError, TimeoutError) as exc:
+        raise ValueError(f"cannot reach the Dask scheduler at {address!r}: {str(exc).splitlines()[0]}") from None
+
+
+# --- sensitivity ------------------------------------------------------------------------------------
+
+@dataclass(frozen=True)
+class SensitivityResult:
+    """Sobol' indices of each metric over the varied inputs: first order S1 and total order ST with
+    their 95 % confidence half-widths; ``replaced``: runs whose metric was not finite (a diverged run),
+    set to the largest finite value before the analysis."""
+
+    inputs: tuple[str, ...]
+    metrics: tuple[str, ...]
+    S1: dict
+    S1_conf: dict
+    ST: dict
+    ST_conf: dict
+    runs: int
+    replaced: dict
+
+
+def sensitivity(spec, out, n: int = 256, executor=None, progress: bool = False, log10: bool = False) -> SensitivityResult:
+    """Sobol' indices (SALib: Saltelli's sampling, scrambled Sobol' sequence seeded by the spec's
+    seed, n (D + 2) runs for D varied inputs, no second order) of each of the spec's metrics, the runs
+    made by ``sweep`` into ``out`` (so a rerun resumes). ``log10``: the indices of log10(metric +
+    1e-3) instead, for metrics whose few large values would otherwise dominate the variance."""
+    try:
+        from SALib.analyze import sobol as sobol_analyze
+        from SALib.sample import sobol as sobol_sample
+    except ImportError:
+        raise ImportError('Sobol\' indices need SALib: pip install -e ".[dask]"') from None
+
+    spec = load_spec(spec)
+    if not spec.vary or spec.grid:
+        raise SpecError("a sensitivity spec needs [vary] inputs and no [grid]")
+    if int(n) != n or n < 2 or (int(n) & (int(n) - 1)):
+        raise SpecError(f"n must be a power of two >= 2 (Sobol' sequence), got {n!r}")
+    names = tuple(v.name for v in spec.vary)
+    problem = {"num_vars": len(names), "names": list(names), "bounds": [[0.0, 1.0]] * len(names)}
+    unit = sobol_sample.sample(problem, int(n), calc_second_order=False, seed=spec.seed)
+    unit = np.clip(unit, 0.0, np.nextafter(1.0, 0.0))
+    sweep(spec, out, executor=executor, progress=progress, unit=unit)
+    cols = read_results(out)
+    metrics = tuple(m for m in spec.metrics if m in ("tracking_mm", "force_err_N", "excursion_deg", "peak_tau_Nm"))
+    S1, S1c, ST, STc, replaced = {}, {}, {}, {}, {}
+    for m in metrics:
+        y = np.asarray(cols[m], dtype=float)
+        bad = ~np.isfinite(y)
+        replaced[m] = int(bad.sum())
+        if bad.all():
+            continue
+        y = np.where(bad, np.nanmax(np.where(bad, np.nan, y)), y)
+        if log10:
+            y = np.log10(y + 1e-3)
+        res = sobol_analyze.analyze(problem, y, calc_second_order=False, seed=spec.seed)
+        S1[m], S1c[m] = dict(zip(names, res["S1"])), dict(zip(names, res["S1_conf"]))
+        ST[m], STc[m] = dict(zip(names, res["ST"])), dict(zip(names, res["ST_conf"]))
+    return SensitivityResult(names, metrics, S1, S1c, ST, STc, len(unit), replaced)
