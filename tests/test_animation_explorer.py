@@ -29,6 +29,10 @@ def hic_run():
     return hic_sym.simulate("hic", jla=True)
 
 
+# animations built to inspect their frames, never saved: matplotlib warns on deleting them
+pytestmark = pytest.mark.filterwarnings("ignore:Animation was deleted without rendering")
+
+
 def test_frames_cover_the_whole_run_in_real_time(hic_run):
     anim = plots.animate(hic_run, fps=25)
     idx = anim.frame_indices

@@ -34,7 +34,7 @@ class ProjectionError(RuntimeError):
 
 
 def tracking_stats(r: SimResult) -> dict:
-    """Max and RMS over the run (m) of |S (x - x_d)|, the Euclidean norm of the position error on
+    """Max and RMS over the run (m) of ``|S (x - x_d)|``, the Euclidean norm of the position error on
     the position-controlled axes (``TRACKING_METRIC``)."""
     e = r.tracking_error()[:, np.asarray(r.scenario.S) == 1.0]
     norm = np.linalg.norm(e, axis=1)

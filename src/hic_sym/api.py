@@ -177,7 +177,8 @@ class SimResult:
     Attributes (SI units; arrays are (N+1,) or (N+1, dim)):
         t (s); q (rad); dq (rad/s); x, x_d: hand and desired hand (m); F_e: force the hand exerts on
         the wall (N); F_d: desired force (N); tau: joint torques (N m); Phi: JLA cost (-);
-        z: additional-task value (n - 2 columns for n >= 4 joints); fault: the controller's fault bits (see ``controller.FAULT_BITS``);
+        z: additional-task value (n - 2 columns for n >= 4 joints); fault: the controller's fault bits
+        (see ``controller.FAULT_BITS``);
         E: the plant's energy T + V (J); scenario: what was run; backend: which code ran it;
         diverged: why the run diverged, for a batch run kept with on_divergence="keep" (else None).
     """

@@ -22,9 +22,11 @@ The law, per evaluation:
    ``null_basis_expr`` (z has n - 2 entries, with the same scalar M_z, B_z, K_z on each). Phi is
    stationary along the self-motion exactly where z = 0, so z_d = dz_d = ddz_d = 0, S_z = 1, no
    force, and ddz_cmd = -M_z^-1 (B_z dz + K_z z), with J_c = dz/dq and dJ_c/dt from CasADi's AD.
-3. Weighted DLS, eq. (11):
-   ddq_cmd = [J_e^T W_e J_e + J_c^T W_c J_c + W_v]^-1 [J_e^T W_e (ddx_cmd - dJ_e dq)
-             + J_c^T W_c (ddz_cmd - dJ_c dq)],  with W_c scaled by the on/off weight ``jla``.
+3. Weighted DLS, eq. (11), with W_c scaled by the on/off weight ``jla``::
+
+     ddq_cmd = [J_e^T W_e J_e + J_c^T W_c J_c + W_v]^-1 [J_e^T W_e (ddx_cmd - dJ_e dq)
+               + J_c^T W_c (ddz_cmd - dJ_c dq)]
+
 4. Inner loop, eq. (14) in our sign convention, as in 1.
 
 Safety layer (inside the Function, so the deployed C has it):
@@ -33,13 +35,13 @@ Safety layer (inside the Function, so the deployed C has it):
   (M_d, M_z, W_v, tau_max, F_max), or the law's result is not finite, the law is bypassed and the
   torque is pure joint damping, tau = -D_safe dq, when dq and D_safe are finite (else zero torque).
   Every output is then finite: ddq_cmd = 0, and x, dx, Phi, z, w are 0 where they cannot be computed.
-- **Torque limit.** The torque is scaled by alpha = min(1, min_i tau_max_i / |tau_i|): the whole
+- **Torque limit.** The torque is scaled by alpha = min(1, min_i tau_max_i / ``|tau_i|``): the whole
   vector shrinks, keeping its direction, so the hand is never pushed in a direction the law did not
   ask for (clipping joints one by one would turn the hand's force).
-- **Force limit.** If |F_e| > F_max, the desired force in the force-controlled directions goes to 0,
+- **Force limit.** If ``|F_e| > F_max``, the desired force in the force-controlled directions goes to 0,
   so those directions follow M_d ddx + B_d dx = -F_e: they back off, compliant. Below the limit F_d
   is clipped to [-F_max, F_max].
-- **Singularity.** w = sqrt(det(J_e J_e^T)) = |N_e| (the manipulability). W_v > 0 keeps the DLS
+- **Singularity.** w = sqrt(det(J_e J_e^T)) = ``|N_e|`` (the manipulability). W_v > 0 keeps the DLS
   finite everywhere, the stretched-out arm included. Optional Nakamura-Hanafusa damping adds
   lambda^2 = lambda_max^2 (1 - w / w_0)^2 to W_v when w < w_0 (lambda_max = 0, the default, is off).
 - **Joint-limit barrier** (optional): beyond a limit, ddq_cmd gets -K_jl (q - limit) - B_jl dq for
@@ -113,8 +115,10 @@ def null_vector_expr(params: ArmParams, q):
 
     Column i of J_e is r_i rotated by +90 deg, with r_i the vector from joint i to the hand, so
     N_e = (r_2 x r_3, r_3 x r_1, r_1 x r_2) (planar cross products). With r_i = sum_{a >= i} l_a e(theta_a)
-    and e(a) x e(b) = sin(b - a):
-        N_1 = l2 l3 sin q3,  N_2 = -l1 l3 sin(q2 + q3) - l2 l3 sin q3,  N_3 = l1 l2 sin q2 + l1 l3 sin(q2 + q3).
+    and e(a) x e(b) = sin(b - a)::
+
+        N_1 = l2 l3 sin q3,  N_2 = -l1 l3 sin(q2 + q3) - l2 l3 sin q3,  N_3 = l1 l2 sin q2 + l1 l3 sin(q2 + q3)
+
     It spans J_e's null space wherever J_e has full rank, and costs a few operations instead of the
     cross product of two AD-built rows (tests check both agree).
     """
@@ -128,8 +132,10 @@ def null_basis_expr(params: ArmParams, q, J, closed_form: bool = True):
 
     For n = 3 it is ``null_vector_expr`` (the closed form of J[0,:] x J[1,:]). For n >= 4, column
     k - 2 (k = 3 .. n) is the null vector of the 2 x 3 block of J's columns 1, 2 and k, put back in
-    place: with c_i the columns and a x b = a_x b_y - a_y b_x,
-        N[1, k-2] = c_2 x c_k,  N[2, k-2] = c_k x c_1,  N[k, k-2] = c_1 x c_2   (zero elsewhere),
+    place: with c_i the columns and a x b = a_x b_y - a_y b_x::
+
+        N[1, k-2] = c_2 x c_k,  N[2, k-2] = c_k x c_1,  N[k, k-2] = c_1 x c_2   (zero elsewhere)
+
     and J N[:, k-2] = c_1 (c_2 x c_k) + c_2 (c_k x c_1) + c_k (c_1 x c_2) = 0 (an identity of plane
     vectors). The columns are independent wherever c_1 x c_2 != 0, i.e. unless the hand lies on the
     line of the first link (c_1 x c_2 = l_1 times the hand's distance from that line); there the basis

@@ -1,13 +1,14 @@
 """The arm's dynamics, derived symbolically in CasADi SX from the Lagrangian L = T - V.
 
 Conventions:
+
 - q_i is joint i's angle relative to link i-1; the absolute angle of link i is theta_i = q_1 + ... + q_i.
 - The plant is  M(q) ddq + C(q, dq) dq + G(q) = tau - J(q)^T F_e,  where F_e is the force the hand
   exerts on the environment (Anderson & Spong's convention, used throughout the package).
 
 T is written in relative-angle form: the velocity of link k's centre of mass is
-v_k = sum_a r_ka dtheta_a e_perp(theta_a), so |v_k|^2 = sum_ab r_ka r_kb cos(theta_a - theta_b)
-dtheta_a dtheta_b, with r_ka = l_a for a < k and r_kk = com_k. This is the same T as the one built from
+v_k = sum_a r_ka dtheta_a e_perp(theta_a), so ``|v_k|^2 = sum_ab r_ka r_kb cos(theta_a - theta_b)
+dtheta_a dtheta_b``, with r_ka = l_a for a < k and r_kk = com_k. This is the same T as the one built from
 Cartesian positions, with fewer operations, and it leaves M depending on relative angles only.
 """
 

@@ -65,4 +65,5 @@ def scenario(name: str, jla: bool = True) -> Scenario:
     raise ValueError(f"scenario must be one of {SCENARIO_NAMES}, got {name!r}")
 
 
+#: The paper's four runs: IC and HIC, each with JLA on and off (section VI).
 PAPER_SCENARIOS = tuple(scenario(name, jla) for name in SCENARIO_NAMES for jla in (True, False))

@@ -9,9 +9,9 @@ searches the free gains in log space, within bounds, with a limited-memory (L-BF
 
 **The cost**, on the run from ``t_settle`` (default 0.5 s) to T, each term a time average:
 
-- ``position``: |S (x - x_d)|^2, the squared error on the position-controlled axes (mm^2);
-- ``force``: |(I - S)(F_e - F_d)|^2, the squared force error on the force-controlled axes (N^2);
-- ``effort``: |tau|^2 ((N m)^2);
+- ``position``: ``|S (x - x_d)|^2``, the squared error on the position-controlled axes (mm^2);
+- ``force``: ``|(I - S)(F_e - F_d)|^2``, the squared force error on the force-controlled axes (N^2);
+- ``effort``: ``|tau|^2`` ((N m)^2);
 - ``limits``: the squared angle by which each joint is beyond its limits, summed (deg^2): zero
   within the limits and continuously differentiable, so the trade-off with a path that leaves the
   workspace is a weight the user sets, not a hidden constraint.
