@@ -1003,4 +1003,4 @@ CASADI_SYMBOL_EXPORT int hic_controller_work_bytes(casadi_int *sz_arg, casadi_in
 
 /* hic_sym: SHA-256 of the inputs these sources were generated from */
 CASADI_SYMBOL_EXPORT const char* hic_controller_source_hash(void);
-const char* hic_controller_source_hash(void) { return "cc24a2ad0d44f4a1ef0020225a9b4853f4b62a22ea26133b48374bb6bc452db4"; }
+const char* hic_controller_source_hash(void) { return "7579749a02797f89c7674e597011a6bc86f95a69f8592d4d9ee4f859ee964450"; }

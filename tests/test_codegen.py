@@ -177,7 +177,7 @@ def test_no_compiler_falls_back_to_interpreted(scratch_generated, monkeypatch):
 
 def test_cflags_override(monkeypatch):
     monkeypatch.setenv("HIC_SYM_CFLAGS", "-O1 -g")
-    assert codegen.cflags() == ["-O1", "-g", "-std=c99", "-fPIC", "-shared"]
+    assert codegen.cflags() == ["-O1", "-g", "-std=c99", "-fPIC", "-shared", "-fvisibility=hidden", "-DGCC_HASCLASSVISIBILITY"]
 
 
 def test_interpreted_horizon_is_one_function():
@@ -192,3 +192,26 @@ def test_changed_flags_recompile_with_a_warning(scratch_generated, monkeypatch):
         codegen.load("hic_controller")
     stamp = json.loads((scratch_generated / "lib" / "hic_controller.json").read_text())
     assert stamp["cflags"][0] == "-O1"
+
+
+def test_libraries_export_only_the_hic_api_and_keep_ieee_semantics():
+    """The fixed flags hide CasADi's internal helpers (the PIC penalty, see codegen's docstring) and
+    export the hic_* API; no flag relaxes IEEE semantics, which the NaN/Inf guards rely on (the
+    safety tests exercise those guards on these same libraries)."""
+    import shutil
+    import subprocess
+
+    flags = codegen.cflags()
+    assert "-fvisibility=hidden" in flags and "-DGCC_HASCLASSVISIBILITY" in flags
+    for bad in ("-ffast-math", "-ffinite-math-only", "-Ofast", "-fno-signed-zeros"):
+        assert bad not in flags, bad
+    if shutil.which("nm") is None:
+        pytest.skip("no nm on this machine")
+    for unit in codegen.UNITS:
+        so = codegen.library(codegen._unit_function_names(unit)[0])
+        names = subprocess.run(["nm", "-D", "--defined-only", str(so)], capture_output=True, text=True,
+                               check=True).stdout.split()[2::3]
+        assert names, unit
+        assert all(n.startswith(("hic_", unit)) for n in names), (unit, [n for n in names if not n.startswith("hic_")])
+        for helper in ("sq", "fmin", "fmax", "fabs"):
+            assert f"{unit}_{helper}" not in names and f"{unit}__{helper}" not in names, (unit, helper)

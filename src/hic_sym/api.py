@@ -63,6 +63,7 @@ def _inertia_model(geometry: ArmParams) -> ArmModel:
     return ArmModel(geometry, symbolic_inertia=True)
 
 
+@functools.lru_cache(maxsize=1024)  # bounded: a Monte Carlo brings a new plant every run
 def _effective_mass_y(plant: ArmParams, q0: tuple) -> float:
     """The plant's effective mass at the hand along y at q0 (kg): 1 / (J M^-1 J^T)_yy."""
     n = plant.n

@@ -351,7 +351,49 @@ def op_counts() -> dict[str, int]:
     tick = find(build_horizon(loop, 10), "tick")
     return {"controller": cse(build_controller()), "one step": cse(loop.step),
             "full-horizon body (packed step)": cse(tick),
-            "one step, sampling='zoh'": cse(build_closed_loop(sampling="zoh").step)}
+            "one step, sampling='zoh'": cse(build_closed_loop(sampling="zoh").step),
+            **op_counts_by_part()}
+
+
+def op_counts_by_part() -> dict[str, int]:
+    """SX instructions after cse of the parts of one step of the HIC + JLA loop, each counted alone
+    (shared subexpressions are counted in each part that uses them, so the parts add up to more than
+    a stage): the plant model (forward dynamics), the paper's law (tau, no safety layer), its
+    additional task (z, J_c, dJ_c dq), the safety layer (the controller's tau less the law's), the
+    wall and the sensor, and the logs (the step with its logs less the step without)."""
+    from .controller import STATE_NAMES, _gain_symbols, _law_expr, controller_expr, jla_cost_expr, null_vector_expr
+    from .environment import wall_force_expr
+    from .model import ArmModel
+    from .params import ArmParams
+
+    P = ArmParams.paper()
+    m = ArmModel(P)
+
+    def count(ins, outs):
+        return ca.Function("part", ins, outs, {"cse": True}).n_instructions()
+
+    st = {k: ca.SX.sym(k, 3 if k in ("q", "dq") else 2) for k in STATE_NAMES}
+    g = _gain_symbols(3)
+    ins = [st[k] for k in STATE_NAMES] + list(g.values())
+    q, dq = st["q"], st["dq"]
+    tau = ca.SX.sym("tau", 3)
+    law = _law_expr(m, q, dq, st["x_d"], st["dx_d"], st["ddx_d"], st["F_d"], st["F_e"], g, g["W_v"], ca.SX.zeros(3))
+    full = controller_expr(m, *(st[k] for k in STATE_NAMES), g)
+    N_e = null_vector_expr(P, q)
+    z = ca.dot(N_e, ca.gradient(jla_cost_expr(P, q), q))
+    J_c = ca.jacobian(z, q)
+    wall = ca.SX.sym("wall", 3)
+    loop = build_closed_loop()
+    sx = loop.step.sx_in()
+    outs = loop.step.call(sx)
+    return {
+        "part: plant model (forward dynamics)": count([q, dq, tau, st["F_e"]], [m.fd(q, dq, tau, st["F_e"])]),
+        "part: the paper's law (tau, no safety layer)": count(ins, [law[0]]),
+        "part: its additional task (z, J_c, dJ_c dq)": count([q, dq], [z, J_c, ca.jtimes(ca.mtimes(J_c, dq), q, dq)]),
+        "part: safety layer (controller's tau less the law's)": count(ins, [full[0]]) - count(ins, [law[0]]),
+        "part: wall and sensor": count([q, dq, wall], [wall_force_expr(m.fk(q), ca.mtimes(m.J(q), dq), wall)]),
+        "part: logs (step with its logs less without)": count(sx, outs) - count(sx, [outs[0]]),
+    }
 
 
 def _missing(*modules: str) -> str | None:
@@ -607,6 +649,58 @@ def _fmt(seconds: float) -> str:
     return f"{seconds:.3f} s"
 
 
+def c_floor(repeats: int = 200, flags: list[str] | None = None) -> dict:
+    """The C floor of ``simulate("hic", jla=True)``: ``firmware/horizon_floor.c`` calls the generated
+    ``hic_horizon`` linked into the program (no shared library, no Python) on the inputs simulate
+    passes, ``repeats`` times; returns its median and min (s), the flags, and the final state's sum
+    checked against simulate's (ValueError if they differ beyond rounding)."""
+    import os
+    import tempfile
+
+    from .api import c_function, prepare
+    from .target import FIRMWARE
+
+    p = prepare("hic", True, {})
+    cf = c_function("hic_horizon", p.config)
+    cf.set(**p.args)
+    flags = [*codegen.user_cflags(), "-std=c99"] if flags is None else list(flags)
+    gen = codegen.config_dir(p.config)
+    with tempfile.TemporaryDirectory() as tmp:
+        tmp = Path(tmp)
+        with open(tmp / "inputs.bin", "wb") as f:
+            for name in cf.names_in:
+                f.write(np.ascontiguousarray(cf.inputs[name], dtype=np.float64).tobytes())
+        exe = tmp / "floor"
+        cmd = [os.environ.get("CC", "cc"), *flags, f"-DHIC_FLOOR_REPEATS={int(repeats)}", f"-I{gen}",
+               str(FIRMWARE / "horizon_floor.c"), str(gen / "hic_closed_loop.c"), "-o", str(exe), "-lm"]
+        build = subprocess.run(cmd, capture_output=True, text=True)
+        if build.returncode != 0:
+            raise codegen.BuildError(f"{' '.join(cmd)} failed:\n{build.stderr.strip()}")
+        run = subprocess.run([str(exe), str(tmp / "inputs.bin")], capture_output=True, text=True, timeout=600)
+    if run.returncode != 0 or not run.stdout.strip().endswith("OK"):
+        raise codegen.BuildError(f"the C floor program failed: {run.stdout}{run.stderr}")
+    out = {line.split()[0]: line.split()[1] for line in run.stdout.splitlines() if " " in line}
+    expected = float(simulate("hic", jla=True).q[-1].sum() + simulate("hic", jla=True).dq[-1].sum())
+    check = float(out["check"])
+    if abs(check - expected) > 1e-9 * max(1.0, abs(expected)):
+        raise ValueError(f"the C floor's final state ({check!r}) is not simulate's ({expected!r})")
+    return {"median": int(out["median"]) * 1e-9, "min": int(out["min"]) * 1e-9, "flags": flags,
+            "deviation": abs(check - expected)}
+
+
+def c_floor_table(simulate_median: float, quick: bool = False) -> list[str]:
+    """simulate's time against the C floor (``c_floor``), measured in the same run."""
+    try:
+        f = c_floor(50 if quick else 200)
+    except (codegen.BuildError, ValueError, OSError, subprocess.TimeoutExpired) as exc:
+        return [f"C floor: skipped: {str(exc).splitlines()[0]}"]
+    return ["The C floor: the generated hic_horizon linked into a C program (no shared library, no Python), "
+            f"the same inputs as simulate, {' '.join(f['flags'])}; its final state checked against simulate's "
+            f"(deviation {f['deviation']:.1e}):", "",
+            "| case | median | min | simulate / floor |", "| --- | ---: | ---: | ---: |",
+            f"| hic_jla 4 s: C floor | {_fmt(f['median'])} | {_fmt(f['min'])} | {simulate_median / f['median']:.3f} |"]
+
+
 def tick_timing_table(quick: bool = False) -> list[str]:
     """The host's worst case for one hic_tick, both builds (``target.host_tick_timing``): 10^6 ticks
     (10^5 with ``quick``), half recorded, half random with NaN and Inf; Markdown lines."""
@@ -748,7 +842,7 @@ def run(out_dir: Path | None = None, peers: bool = True, quick: bool = False, on
                      f"{r['ratio']:.3g} | {r['deviation']:.1e} | {r['reference']} |")
     lines += ["", "| SX instructions after cse | count |", "| --- | ---: |"]
     lines += [f"| {k} | {v} |" for k, v in ops.items()]
-    lines += ["", *tick_timing_table(quick), "", *sweep_throughput_table(quick)]
+    lines += ["", *c_floor_table(base, quick), "", *tick_timing_table(quick), "", *sweep_throughput_table(quick)]
     text = "\n".join(lines)
     print(text)
     if out_dir is not None:

@@ -7,8 +7,15 @@
   gains, the CasADi version and the package modules that build the graphs) decides whether to
   regenerate. It is written to ``manifest.json`` beside the sources, and into each compiled library.
 - Libraries are compiled with ``$CC`` (default ``cc``) and ``$HIC_SYM_CFLAGS`` (default ``-O3``), always
-  with ``-std=c99 -fPIC -shared``, into ``lib/`` beside the sources; a stamp beside each library records
-  the source's SHA-256 and the flags. Every file is written to a temporary name and renamed, so two
+  with ``-std=c99 -fPIC -shared -fvisibility=hidden -DGCC_HASCLASSVISIBILITY``, into ``lib/`` beside the
+  sources; a stamp beside each library records the source's SHA-256 and the flags. Why the visibility
+  flags: CasADi's helpers (``<unit>_sq``, ``_fmin``, ``_fmax``, ``_fabs``) are global functions; in a
+  shared library with default visibility every call to them goes through the PLT and cannot be
+  inlined (semantic interposition), which cost the 4-s closed loop 13 % (3.15 -> 2.73 ms, measured
+  side by side; the C floor, the same code linked into a program, 2.58 ms). Hidden visibility keeps
+  them internal, and ``GCC_HASCLASSVISIBILITY`` makes CasADi's ``CASADI_SYMBOL_EXPORT`` export the
+  ``hic_*`` API (only it). Nothing here changes IEEE semantics (no ``-ffast-math``): the safety layer's
+  NaN and infinity checks hold (tests). Every file is written to a temporary name and renamed, so two
   builds at once never leave a half-written file.
 - The paper's configuration lives in the repository's ``generated/`` (sources and manifest committed,
   libraries not). Any other configuration (a mismatched plant, another horizon) is generated on first
@@ -52,7 +59,7 @@ UNITS = ("hic_controller", "hic_model", "hic_closed_loop", "hic_tick")
 _GRAPH_MODULES = ("params", "model", "controller", "environment", "trajectories", "simulation", "codegen", "device")
 FLOAT32_UNITS = ("hic_tick",)  # also written as <unit>_f32.c / .h, casadi_real = float
 DEFAULT_CFLAGS = "-O3"
-_FIXED_CFLAGS = ("-std=c99", "-fPIC", "-shared")
+_FIXED_CFLAGS = ("-std=c99", "-fPIC", "-shared", "-fvisibility=hidden", "-DGCC_HASCLASSVISIBILITY")
 
 
 class HicSymWarning(UserWarning):
@@ -116,7 +123,8 @@ def user_cflags() -> list[str]:
 
 
 def cflags() -> list[str]:
-    """The compiler flags for a library: $HIC_SYM_CFLAGS (default -O3), then -std=c99 -fPIC -shared."""
+    """The compiler flags for a library: $HIC_SYM_CFLAGS (default -O3), then the fixed ones (C99, a
+    shared library, only the ``hic_*`` API exported: see the module's docstring)."""
     return user_cflags() + list(_FIXED_CFLAGS)
 
 
