@@ -266,9 +266,7 @@ def test_property_tick_guarantees(build, case):
     rtol = 1e-5 if build == "float32" else 1e-12
     xs = args["xs"]
     state_ok = bool(np.all(np.isfinite(xs)))
-    tick_ok = invalid_param is None and injected is None or (injected is not None and injected[0] not in
-                                                             (*device.TICK_PARAMS, "F_seq", "reset")
-                                                             and invalid_param is None)
+    tick_ok = invalid_param is None and (injected is None or injected[0] not in (*device.TICK_PARAMS, "F_seq", "reset"))
     tau_max = 40.0
     if injected is not None and injected[0] == "tau_max":
         tau_max = 0.0  # a non-finite limit holds the torque at 0

@@ -53,7 +53,7 @@ class ReversedExecutor(cf.Executor):
         self.pending.clear()
 
 
-def test_simulate_batch_on_an_executor_keeps_batch_order():
+def test_simulate_batch_on_an_executor_keeps_batch_order(monkeypatch):
     batch = [{"K_e": k} for k in (2e3, 5e3, 1e4, 2e4, 5e4)]
     serial = hic_sym.simulate_batch("hic", batch, chunk=2)
     ex = ReversedExecutor()
@@ -65,11 +65,9 @@ def test_simulate_batch_on_an_executor_keeps_batch_order():
             ex.run_all()
         return orig(self, timeout)
 
-    cf.Future.result = result
-    try:
-        out = hic_sym.simulate_batch("hic", batch, chunk=2, executor=ex)
-    finally:
-        cf.Future.result = orig
+    monkeypatch.setattr(cf.Future, "result", result)
+    out = hic_sym.simulate_batch("hic", batch, chunk=2, executor=ex)
+    monkeypatch.undo()
     assert [r.scenario.wall.K_e for r in out] == [b["K_e"] for b in batch]
     for a, b in zip(serial, out):
         np.testing.assert_array_equal(a.q, b.q)

@@ -141,9 +141,11 @@ def _numpy_law(p, gains, q, dq, x_d, dx_d, ddx_d, F_d, F_e):
         return N_of(qv).T @ grad
 
     eps = 1e-6
-    J_c = np.column_stack([(z_of(q + eps * e) - z_of(q - eps * e)) / (2 * eps) for e in np.eye(n)])
-    Jc_of = lambda qv: np.column_stack([(z_of(qv + eps * e) - z_of(qv - eps * e)) / (2 * eps)  # noqa: E731
-                                        for e in np.eye(n)])
+
+    def Jc_of(qv):
+        return np.column_stack([(z_of(qv + eps * e) - z_of(qv - eps * e)) / (2 * eps) for e in np.eye(n)])
+
+    J_c = Jc_of(q)
     dt = 1e-5
     Jcdot_dq = (Jc_of(q + dt * dq) @ dq - Jc_of(q - dt * dq) @ dq) / (2 * dt)
     S, M_d, B_d, K_d = (np.array(getattr(gains, k)) for k in ("S", "M_d", "B_d", "K_d"))

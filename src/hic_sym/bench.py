@@ -12,6 +12,7 @@ numpy port of the law, the controller evaluated at every RK4 stage as in our clo
 from __future__ import annotations
 
 import functools
+import itertools
 import statistics
 import subprocess
 import time
@@ -526,7 +527,7 @@ def _explorer_cases() -> list[Case]:
     from .explorer import Explorer
 
     ex = Explorer("hic")
-    moves = iter(np.tile([19.0, 21.0], 10**6))  # a slider moved back and forth: a new run every call
+    moves = itertools.cycle([19.0, 21.0])  # a slider moved back and forth: a new run every call
     direct = {w: tracking_stats(simulate("hic", W_v=(w,) * 3))["e_max"] * 1e3 for w in (19.0, 21.0)}
 
     def update():
@@ -680,7 +681,8 @@ def c_floor(repeats: int = 200, flags: list[str] | None = None) -> dict:
     if run.returncode != 0 or not run.stdout.strip().endswith("OK"):
         raise codegen.BuildError(f"the C floor program failed: {run.stdout}{run.stderr}")
     out = {line.split()[0]: line.split()[1] for line in run.stdout.splitlines() if " " in line}
-    expected = float(simulate("hic", jla=True).q[-1].sum() + simulate("hic", jla=True).dq[-1].sum())
+    ref = simulate("hic", jla=True)
+    expected = float(ref.q[-1].sum() + ref.dq[-1].sum())
     check = float(out["check"])
     if abs(check - expected) > 1e-9 * max(1.0, abs(expected)):
         raise ValueError(f"the C floor's final state ({check!r}) is not simulate's ({expected!r})")

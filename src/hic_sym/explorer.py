@@ -142,8 +142,7 @@ class Explorer:
         with warnings.catch_warnings(record=True) as caught:
             warnings.simplefilter("always")
             try:
-                r = simulate(self.scenario, jla=jla, on_divergence="keep",
-                             **self.overrides({k: v for k, v in self.values.items()}))
+                r = simulate(self.scenario, jla=jla, on_divergence="keep", **self.overrides(self.values))
             except (ValueError, SimulationError) as exc:
                 problem = str(exc).splitlines()[0]
         warned = [str(w.message).splitlines()[0] for w in caught]

@@ -420,20 +420,16 @@ def sweep(spec, out, executor=None, progress: bool = False, unit: np.ndarray | N
             bar = tqdm(total=len(chunks), initial=len(chunks) - len(todo), desc=f"{len(rows)} runs", unit="chunk")
         except ImportError:
             bar = None
+    tasks = [(i, spec_dict, chunks[i]) for i in todo]
+    done = (((i, run_chunk(d, i, rows)) for i, d, rows in tasks) if executor is None
+            else _completed(executor, tasks))
     written = 0
     try:
-        if executor is None:
-            for i in todo:
-                _write_chunk(out, i, run_chunk(spec_dict, i, chunks[i]))
-                written += 1
-                if bar is not None:
-                    bar.update()
-        else:
-            for i, cols in _completed(executor, [(i, spec_dict, chunks[i]) for i in todo]):
-                _write_chunk(out, i, cols)
-                written += 1
-                if bar is not None:
-                    bar.update()
+        for i, cols in done:
+            _write_chunk(out, i, cols)
+            written += 1
+            if bar is not None:
+                bar.update()
     finally:
         if bar is not None:
             bar.close()

@@ -165,7 +165,7 @@ def read_urdf(source, base_link: str | None = None, tip_link: str | None = None,
         T = T @ (np.eye(4) if j.origin is None else np.asarray(j.origin, dtype=float))
     hx, hy = T[0, 3], T[1, 3]
     if abs(hy) > TOLERANCE or hx <= 0:
-        raise ValueError(f"{name}: the hand ({link.name if not chain[last + 1:] else chain[-1].child!r}) is at "
+        raise ValueError(f"{name}: the hand ({chain[-1].child!r}) is at "
                          f"({hx:g}, {hy:g}) in the last moving link; it must be on that link's +x axis")
     lengths.append(float(hx))
     return ArmParams(lengths=tuple(lengths), masses=tuple(masses), com=tuple(com), inertias=tuple(inertias),

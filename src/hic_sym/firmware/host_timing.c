@@ -22,6 +22,7 @@
 #include "hic_tick_f32.h"
 #endif
 #include "hic_tick_replay.h"
+#include "tick_io.h"
 
 #ifndef HIC_TIMING_TICKS
 #define HIC_TIMING_TICKS 1000000
@@ -63,28 +64,11 @@ int main(void) {
   static casadi_real xs[HIC_REPLAY_NXS], xs_next[HIC_REPLAY_NXS];
   const casadi_real *arg[hic_tick_SZ_ARG];
   casadi_real *res[hic_tick_SZ_RES];
-  int i, pos;
+  int i;
   long k;
   size_t n_rec = 0, n_rnd = 0, not_finite = 0, faulted = 0;
   casadi_real seq = 0;
-  pos = 0;
-  for (i = 0; i < hic_tick_SZ_ARG && i < (int)hic_tick_n_in(); ++i) {
-    const casadi_int *sp = hic_tick_sparsity_in(i);
-    int nnz = (int)(sp[0] * sp[1]), j;
-    for (j = 0; j < nnz; ++j) in[pos + j] = (casadi_real)hic_tick_default_in(i);
-    arg[i] = in + pos;
-    pos += nnz;
-  }
-  in[HIC_REPLAY_S_OFFSET + 1] = 0; /* S = diag(1, 0): the HIC study */
-  arg[HIC_REPLAY_XS_INPUT] = xs;
-  pos = 0;
-  for (i = 0; i < (int)hic_tick_n_out(); ++i) {
-    const casadi_int *sp = hic_tick_sparsity_out(i);
-    res[i] = res_buf + pos;
-    pos += (int)(sp[0] * sp[1]);
-  }
-  res[HIC_REPLAY_XS_OUTPUT] = xs_next;
-  memset(xs, 0, sizeof xs);
+  hic_tick_io(in, arg, res_buf, res, xs, xs_next);
   for (k = 0; k < HIC_TIMING_TICKS / 10; ++k) { /* the clock's own cost */
     uint64_t t0 = now_ns(), t1 = now_ns();
     clock_t_[k] = (uint32_t)(t1 - t0);

@@ -11,6 +11,7 @@
 #include "hic_tick_f32.h"
 #endif
 #include "hic_tick_replay.h"
+#include "tick_io.h"
 
 #ifndef HIC_TARGET
 #include <stdio.h>
@@ -86,7 +87,7 @@ int main(void) {
   static casadi_real xs[HIC_REPLAY_NXS], xs_next[HIC_REPLAY_NXS];
   const casadi_real *arg[hic_tick_SZ_ARG];
   casadi_real *res[hic_tick_SZ_RES];
-  int i, k, pos;
+  int i, k;
   unsigned long calib;
   ticks_start();
   calib = calibrate();
@@ -94,24 +95,7 @@ int main(void) {
   out_uint(calib);
   out("\n");
   /* every input from its default (the paper's gains), then the replayed entries each tick */
-  pos = 0;
-  for (i = 0; i < hic_tick_SZ_ARG && i < (int)hic_tick_n_in(); ++i) {
-    const casadi_int *sp = hic_tick_sparsity_in(i);
-    int nnz = (int)(sp[0] * sp[1]), j;
-    for (j = 0; j < nnz; ++j) in[pos + j] = (casadi_real)hic_tick_default_in(i);
-    arg[i] = in + pos;
-    pos += nnz;
-  }
-  in[HIC_REPLAY_S_OFFSET + 1] = 0; /* S = diag(1, 0): the HIC study */
-  arg[HIC_REPLAY_XS_INPUT] = xs;
-  pos = 0;
-  for (i = 0; i < (int)hic_tick_n_out(); ++i) {
-    const casadi_int *sp = hic_tick_sparsity_out(i);
-    res[i] = res_buf + pos;
-    pos += (int)(sp[0] * sp[1]);
-  }
-  res[HIC_REPLAY_XS_OUTPUT] = xs_next;
-  memset(xs, 0, sizeof xs);
+  hic_tick_io(in, arg, res_buf, res, xs, xs_next);
   for (k = 0; k < HIC_REPLAY_TICKS; ++k) {
     unsigned long t0, t1;
     for (i = 0; i < HIC_REPLAY_FIELDS; ++i) in[hic_replay_offset[i]] = (casadi_real)hic_replay[k][i];
