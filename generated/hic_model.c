@@ -31,6 +31,7 @@ extern "C" {
 /* Add prefix to internal symbols */
 #define casadi_f0 CASADI_PREFIX(f0)
 #define casadi_f1 CASADI_PREFIX(f1)
+#define casadi_f10 CASADI_PREFIX(f10)
 #define casadi_f2 CASADI_PREFIX(f2)
 #define casadi_f3 CASADI_PREFIX(f3)
 #define casadi_f4 CASADI_PREFIX(f4)
@@ -38,6 +39,7 @@ extern "C" {
 #define casadi_f6 CASADI_PREFIX(f6)
 #define casadi_f7 CASADI_PREFIX(f7)
 #define casadi_f8 CASADI_PREFIX(f8)
+#define casadi_f9 CASADI_PREFIX(f9)
 #define casadi_s0 CASADI_PREFIX(s0)
 #define casadi_s1 CASADI_PREFIX(s1)
 #define casadi_s2 CASADI_PREFIX(s2)
@@ -80,46 +82,46 @@ static const casadi_int casadi_s4[3] = {1, 1, 1};
 /* hic_M:(q[3])->(M[3x3]) */
 static int casadi_f0(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) { (void)arg; (void)res; (void)iw; (void)w; (void)mem;
   casadi_real a0, a1, a2, a3, a4, a5, a6;
-  a0=1.2500000000000001e-02;
-  a1=arg[0]? arg[0][1] : 0;
-  a2=arg[0]? arg[0][2] : 0;
-  a3=(a1+a2);
-  a3=cos(a3);
-  a3=(a0*a3);
-  a2=cos(a2);
-  a0=(a0*a2);
-  a2=(a0+a3);
-  a4=5.8000000000000005e-03;
+  a0=4.3812500000000004e-01;
+  a1=2.5000000000000000e-01;
+  a2=arg[0]? arg[0][1] : 0;
+  a3=cos(a2);
+  a1=(a1*a3);
+  a0=(a0+a1);
+  a1=2.5000000000000001e-02;
+  a4=arg[0]? arg[0][2] : 0;
   a2=(a2+a4);
-  a2=(a3+a2);
+  a2=cos(a2);
+  a5=(a1*a2);
+  a0=(a0+a5);
+  a4=cos(a4);
+  a5=(a1*a4);
+  a0=(a0+a5);
+  if (res[0]!=0) res[0][0]=a0;
+  a0=1.4125000000000001e-01;
   a5=1.2500000000000000e-01;
-  a1=cos(a1);
-  a5=(a5*a1);
-  a2=(a2+a5);
-  a1=(a0+a5);
-  a6=1.3545000000000001e-01;
-  a1=(a1+a6);
-  a2=(a2+a1);
-  a1=2.9687500000000000e-01;
-  a2=(a2+a1);
-  if (res[0]!=0) res[0][0]=a2;
-  a2=(a0+a4);
-  a1=(a3+a2);
-  a1=(a1+a5);
-  a6=(a0+a6);
-  a1=(a1+a6);
-  if (res[0]!=0) res[0][1]=a1;
-  a3=(a3+a4);
-  a3=(a3+a0);
-  if (res[0]!=0) res[0][2]=a3;
-  if (res[0]!=0) res[0][3]=a1;
-  a2=(a2+a6);
-  if (res[0]!=0) res[0][4]=a2;
-  a0=(a4+a0);
-  if (res[0]!=0) res[0][5]=a0;
-  if (res[0]!=0) res[0][6]=a3;
-  if (res[0]!=0) res[0][7]=a0;
-  if (res[0]!=0) res[0][8]=a4;
+  a5=(a5*a3);
+  a5=(a0+a5);
+  a3=1.2500000000000001e-02;
+  a2=(a3*a2);
+  a5=(a5+a2);
+  a6=(a1*a4);
+  a5=(a5+a6);
+  if (res[0]!=0) res[0][1]=a5;
+  a6=5.8000000000000005e-03;
+  a2=(a6+a2);
+  a3=(a3*a4);
+  a2=(a2+a3);
+  if (res[0]!=0) res[0][2]=a2;
+  if (res[0]!=0) res[0][3]=a5;
+  a1=(a1*a4);
+  a0=(a0+a1);
+  if (res[0]!=0) res[0][4]=a0;
+  a3=(a6+a3);
+  if (res[0]!=0) res[0][5]=a3;
+  if (res[0]!=0) res[0][6]=a2;
+  if (res[0]!=0) res[0][7]=a3;
+  if (res[0]!=0) res[0][8]=a6;
   return 0;
 }
 
@@ -473,7 +475,7 @@ CASADI_SYMBOL_EXPORT int hic_G_work_bytes(casadi_int *sz_arg, casadi_int* sz_res
 
 /* hic_fk:(q[3])->(x[2]) */
 static int casadi_f3(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) { (void)arg; (void)res; (void)iw; (void)w; (void)mem;
-  casadi_real a0, a1, a2, a3, a4, a5, a6;
+  casadi_real a0, a1, a2, a3, a4, a5, a6, a7;
   a0=2.5000000000000000e-01;
   a1=arg[0]? arg[0][0] : 0;
   a2=cos(a1);
@@ -482,23 +484,23 @@ static int casadi_f3(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a4=(a1+a3);
   a5=cos(a4);
   a5=(a0*a5);
-  a2=(a2+a5);
-  a5=1.0000000000000001e-01;
+  a6=1.0000000000000001e-01;
   a3=(a1+a3);
-  a6=arg[0]? arg[0][2] : 0;
-  a3=(a3+a6);
-  a6=cos(a3);
-  a6=(a5*a6);
-  a2=(a2+a6);
+  a7=arg[0]? arg[0][2] : 0;
+  a3=(a3+a7);
+  a7=cos(a3);
+  a7=(a6*a7);
+  a5=(a5+a7);
+  a2=(a2+a5);
   if (res[0]!=0) res[0][0]=a2;
   a1=sin(a1);
   a1=(a0*a1);
   a4=sin(a4);
   a0=(a0*a4);
-  a1=(a1+a0);
   a3=sin(a3);
-  a5=(a5*a3);
-  a1=(a1+a5);
+  a6=(a6*a3);
+  a0=(a0+a6);
+  a1=(a1+a0);
   if (res[0]!=0) res[0][1]=a1;
   return 0;
 }
@@ -576,7 +578,7 @@ CASADI_SYMBOL_EXPORT int hic_fk_work_bytes(casadi_int *sz_arg, casadi_int* sz_re
 
 /* hic_J:(q[3])->(J[2x3]) */
 static int casadi_f4(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) { (void)arg; (void)res; (void)iw; (void)w; (void)mem;
-  casadi_real a0, a1, a2, a3, a4, a5, a6, a7, a8;
+  casadi_real a0, a1, a2, a3, a4, a5, a6, a7;
   a0=2.5000000000000000e-01;
   a1=arg[0]? arg[0][0] : 0;
   a2=sin(a1);
@@ -584,39 +586,31 @@ static int casadi_f4(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a3=arg[0]? arg[0][1] : 0;
   a4=(a1+a3);
   a5=sin(a4);
-  a6=(a0*a5);
-  a2=(a2+a6);
+  a5=(a0*a5);
   a6=1.0000000000000001e-01;
   a3=(a1+a3);
   a7=arg[0]? arg[0][2] : 0;
   a3=(a3+a7);
   a7=sin(a3);
-  a8=(a6*a7);
-  a2=(a2+a8);
+  a7=(a6*a7);
+  a5=(a5+a7);
+  a2=(a2+a5);
   a2=(-a2);
   if (res[0]!=0) res[0][0]=a2;
   a1=cos(a1);
   a1=(a0*a1);
   a4=cos(a4);
-  a2=(a0*a4);
-  a1=(a1+a2);
+  a0=(a0*a4);
   a3=cos(a3);
-  a2=(a6*a3);
-  a1=(a1+a2);
+  a6=(a6*a3);
+  a0=(a0+a6);
+  a1=(a1+a0);
   if (res[0]!=0) res[0][1]=a1;
-  a5=(a0*a5);
-  a1=(a6*a7);
-  a5=(a5+a1);
   a5=(-a5);
   if (res[0]!=0) res[0][2]=a5;
-  a0=(a0*a4);
-  a4=(a6*a3);
-  a0=(a0+a4);
   if (res[0]!=0) res[0][3]=a0;
-  a7=(a6*a7);
   a7=(-a7);
   if (res[0]!=0) res[0][4]=a7;
-  a6=(a6*a3);
   if (res[0]!=0) res[0][5]=a6;
   return 0;
 }
@@ -707,8 +701,7 @@ static int casadi_f5(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a07=arg[1]? arg[1][1] : 0;
   a08=(a03+a07);
   a06=(a06*a08);
-  a09=(a00*a06);
-  a02=(a02+a09);
+  a06=(a00*a06);
   a09=1.0000000000000001e-01;
   a04=(a01+a04);
   a10=arg[0]? arg[0][2] : 0;
@@ -718,8 +711,9 @@ static int casadi_f5(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a11=arg[1]? arg[1][2] : 0;
   a07=(a07+a11);
   a10=(a10*a07);
-  a11=(a09*a10);
-  a02=(a02+a11);
+  a10=(a09*a10);
+  a06=(a06+a10);
+  a02=(a02+a06);
   a02=(-a02);
   if (res[0]!=0) res[0][0]=a02;
   a01=sin(a01);
@@ -727,28 +721,20 @@ static int casadi_f5(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a01=(a00*a01);
   a05=sin(a05);
   a05=(a05*a08);
-  a08=(a00*a05);
-  a01=(a01+a08);
+  a00=(a00*a05);
   a04=sin(a04);
   a04=(a04*a07);
-  a07=(a09*a04);
-  a01=(a01+a07);
+  a09=(a09*a04);
+  a00=(a00+a09);
+  a01=(a01+a00);
   a01=(-a01);
   if (res[0]!=0) res[0][1]=a01;
-  a06=(a00*a06);
-  a01=(a09*a10);
-  a06=(a06+a01);
   a06=(-a06);
   if (res[0]!=0) res[0][2]=a06;
-  a00=(a00*a05);
-  a05=(a09*a04);
-  a00=(a00+a05);
   a00=(-a00);
   if (res[0]!=0) res[0][3]=a00;
-  a10=(a09*a10);
   a10=(-a10);
   if (res[0]!=0) res[0][4]=a10;
-  a09=(a09*a04);
   a09=(-a09);
   if (res[0]!=0) res[0][5]=a09;
   return 0;
@@ -827,80 +813,170 @@ CASADI_SYMBOL_EXPORT int hic_Jdot_work_bytes(casadi_int *sz_arg, casadi_int* sz_
   return 0;
 }
 
-/* hic_bias:(q[3],dq[3])->(h[3]) */
+/* hic_Jdot_dq:(q[3],dq[3])->(a[2]) */
 static int casadi_f6(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) { (void)arg; (void)res; (void)iw; (void)w; (void)mem;
-  casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
-  casadi_real a12, a13, a14;
-  a00=1.2500000000000001e-02;
-  a01=arg[0]? arg[0][1] : 0;
-  a02=arg[0]? arg[0][2] : 0;
-  a03=(a01+a02);
-  a04=sin(a03);
-  a05=arg[1]? arg[1][1] : 0;
-  a06=arg[1]? arg[1][2] : 0;
-  a07=(a05+a06);
-  a04=(a04*a07);
-  a04=(a00*a04);
-  a07=sin(a02);
-  a07=(a07*a06);
-  a08=(a00*a07);
-  a09=(a08+a04);
-  a09=(a04+a09);
-  a10=1.2500000000000000e-01;
-  a11=sin(a01);
-  a11=(a11*a05);
-  a11=(a10*a11);
-  a09=(a09+a11);
-  a12=(a08+a11);
-  a09=(a09+a12);
-  a12=arg[1]? arg[1][0] : 0;
-  a09=(a09*a12);
-  a13=(a04+a08);
-  a13=(a13+a11);
-  a13=(a13+a08);
-  a11=(a13*a05);
-  a09=(a09+a11);
-  a04=(a04+a08);
-  a11=(a04*a06);
-  a09=(a09+a11);
-  a09=(-a09);
-  if (res[0]!=0) res[0][0]=a09;
-  a03=sin(a03);
-  a09=(a12+a05);
-  a09=(a09+a06);
-  a11=(a09*a12);
-  a11=(a00*a11);
-  a03=(a03*a11);
+  casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10;
+  a00=2.5000000000000000e-01;
+  a01=arg[0]? arg[0][0] : 0;
+  a02=cos(a01);
+  a02=(a00*a02);
+  a03=arg[1]? arg[1][0] : 0;
+  a04=casadi_sq(a03);
+  a02=(a02*a04);
+  a05=arg[0]? arg[0][1] : 0;
+  a06=(a01+a05);
+  a07=cos(a06);
+  a07=(a00*a07);
+  a08=arg[1]? arg[1][1] : 0;
+  a09=(a03+a08);
+  a09=casadi_sq(a09);
+  a07=(a07*a09);
+  a02=(a02+a07);
+  a07=1.0000000000000001e-01;
+  a05=(a01+a05);
+  a10=arg[0]? arg[0][2] : 0;
+  a05=(a05+a10);
+  a10=cos(a05);
+  a10=(a07*a10);
+  a03=(a03+a08);
+  a08=arg[1]? arg[1][2] : 0;
+  a03=(a03+a08);
+  a03=casadi_sq(a03);
+  a10=(a10*a03);
+  a02=(a02+a10);
+  a02=(-a02);
+  if (res[0]!=0) res[0][0]=a02;
   a01=sin(a01);
-  a11=(a12+a05);
-  a14=(a11*a12);
-  a10=(a10*a14);
-  a01=(a01*a10);
-  a01=(a03+a01);
-  a13=(a13*a12);
-  a10=2.5000000000000001e-02;
-  a10=(a10*a07);
-  a10=(a10*a05);
-  a13=(a13+a10);
-  a06=(a08*a06);
-  a13=(a13+a06);
-  a01=(a01-a13);
-  if (res[0]!=0) res[0][1]=a01;
-  a02=sin(a02);
-  a09=(a09*a11);
+  a01=(a00*a01);
+  a01=(a01*a04);
+  a06=sin(a06);
+  a00=(a00*a06);
   a00=(a00*a09);
-  a02=(a02*a00);
-  a02=(a02+a03);
-  a04=(a04*a12);
-  a08=(a08*a05);
-  a04=(a04+a08);
-  a02=(a02-a04);
-  if (res[0]!=0) res[0][2]=a02;
+  a01=(a01+a00);
+  a05=sin(a05);
+  a07=(a07*a05);
+  a07=(a07*a03);
+  a01=(a01+a07);
+  a01=(-a01);
+  if (res[0]!=0) res[0][1]=a01;
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int hic_Jdot_dq(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) { (void)arg; (void)res; (void)iw; (void)w; (void)mem;
+  return casadi_f6(arg, res, iw, w, mem);
+}
+
+CASADI_SYMBOL_EXPORT int hic_Jdot_dq_checkout(void) {
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT void hic_Jdot_dq_release(int mem) { (void)mem;
+}
+
+CASADI_SYMBOL_EXPORT void hic_Jdot_dq_incref(void) {
+}
+
+CASADI_SYMBOL_EXPORT void hic_Jdot_dq_decref(void) {
+}
+
+CASADI_SYMBOL_EXPORT casadi_int hic_Jdot_dq_n_in(void) { return 2;}
+
+CASADI_SYMBOL_EXPORT casadi_int hic_Jdot_dq_n_out(void) { return 1;}
+
+CASADI_SYMBOL_EXPORT casadi_real hic_Jdot_dq_default_in(casadi_int i) { (void)i;
+  switch (i) {
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* hic_Jdot_dq_name_in(casadi_int i) { (void)i;
+  switch (i) {
+    case 0: return "q";
+    case 1: return "dq";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* hic_Jdot_dq_name_out(casadi_int i) { (void)i;
+  switch (i) {
+    case 0: return "a";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* hic_Jdot_dq_sparsity_in(casadi_int i) { (void)i;
+  switch (i) {
+    case 0: return casadi_s0;
+    case 1: return casadi_s0;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* hic_Jdot_dq_sparsity_out(casadi_int i) { (void)i;
+  switch (i) {
+    case 0: return casadi_s2;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT int hic_Jdot_dq_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) { (void)sz_arg; (void)sz_res; (void)sz_iw; (void)sz_w;
+  if (sz_arg) *sz_arg = 2;
+  if (sz_res) *sz_res = 1;
+  if (sz_iw) *sz_iw = 0;
+  if (sz_w) *sz_w = 0;
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int hic_Jdot_dq_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) { (void)sz_arg; (void)sz_res; (void)sz_iw; (void)sz_w;
+  if (sz_arg) *sz_arg = 2*sizeof(const casadi_real*);
+  if (sz_res) *sz_res = 1*sizeof(casadi_real*);
+  if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
+  if (sz_w) *sz_w = 0*sizeof(casadi_real);
+  return 0;
+}
+
+/* hic_bias:(q[3],dq[3])->(h[3]) */
+static int casadi_f7(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) { (void)arg; (void)res; (void)iw; (void)w; (void)mem;
+  casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10;
+  a00=1.2500000000000000e-01;
+  a01=arg[0]? arg[0][1] : 0;
+  a02=sin(a01);
+  a00=(a00*a02);
+  a02=arg[1]? arg[1][0] : 0;
+  a03=casadi_sq(a02);
+  a04=(a00*a03);
+  a05=1.2500000000000001e-02;
+  a06=arg[0]? arg[0][2] : 0;
+  a07=sin(a06);
+  a07=(a05*a07);
+  a08=arg[1]? arg[1][1] : 0;
+  a09=(a02+a08);
+  a10=arg[1]? arg[1][2] : 0;
+  a09=(a09+a10);
+  a09=casadi_sq(a09);
+  a10=(a07*a09);
+  a04=(a04-a10);
+  a01=(a01+a06);
+  a01=sin(a01);
+  a05=(a05*a01);
+  a03=(a05*a03);
+  a02=(a02+a08);
+  a02=casadi_sq(a02);
+  a07=(a07*a02);
+  a03=(a03+a07);
+  a04=(a04+a03);
+  a00=(a00*a02);
+  a05=(a05*a09);
+  a00=(a00+a05);
+  a00=(a04-a00);
+  if (res[0]!=0) res[0][0]=a00;
+  if (res[0]!=0) res[0][1]=a04;
+  if (res[0]!=0) res[0][2]=a03;
   return 0;
 }
 
 CASADI_SYMBOL_EXPORT int hic_bias(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) { (void)arg; (void)res; (void)iw; (void)w; (void)mem;
-  return casadi_f6(arg, res, iw, w, mem);
+  return casadi_f7(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int hic_bias_checkout(void) {
@@ -972,186 +1048,295 @@ CASADI_SYMBOL_EXPORT int hic_bias_work_bytes(casadi_int *sz_arg, casadi_int* sz_
   return 0;
 }
 
-/* hic_fd:(q[3],dq[3],tau[3],F_e[2])->(ddq[3]) */
-static int casadi_f7(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) { (void)arg; (void)res; (void)iw; (void)w; (void)mem;
+/* hic_ID:(q[3],dq[3],ddq[3])->(tau[3]) */
+static int casadi_f8(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) { (void)arg; (void)res; (void)iw; (void)w; (void)mem;
   casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
-  casadi_real a12, a13, a14, a15, a16, a17, a18, a19, a20, a21, a22, a23;
-  casadi_real a24, a25, a26, a27, a28, a29, a30, a31, a32;
-  a00=arg[2]? arg[2][0] : 0;
-  a01=1.2500000000000001e-02;
-  a02=arg[0]? arg[0][1] : 0;
-  a03=arg[0]? arg[0][2] : 0;
-  a04=(a02+a03);
-  a05=sin(a04);
-  a06=arg[1]? arg[1][1] : 0;
-  a07=arg[1]? arg[1][2] : 0;
-  a08=(a06+a07);
-  a05=(a05*a08);
-  a05=(a01*a05);
-  a08=sin(a03);
-  a08=(a08*a07);
-  a09=(a01*a08);
-  a10=(a09+a05);
-  a10=(a05+a10);
-  a11=1.2500000000000000e-01;
-  a12=sin(a02);
-  a12=(a12*a06);
-  a12=(a11*a12);
-  a10=(a10+a12);
-  a13=(a09+a12);
-  a10=(a10+a13);
-  a13=arg[1]? arg[1][0] : 0;
-  a10=(a10*a13);
-  a14=(a05+a09);
-  a14=(a14+a12);
-  a14=(a14+a09);
-  a12=(a14*a06);
-  a10=(a10+a12);
-  a05=(a05+a09);
-  a12=(a05*a07);
-  a10=(a10+a12);
-  a00=(a00+a10);
-  a10=2.5000000000000000e-01;
-  a12=arg[0]? arg[0][0] : 0;
-  a15=cos(a12);
-  a15=(a10*a15);
-  a16=(a12+a02);
-  a17=cos(a16);
-  a18=(a10*a17);
-  a15=(a15+a18);
-  a18=1.0000000000000001e-01;
-  a19=(a12+a02);
-  a19=(a19+a03);
-  a20=cos(a19);
-  a21=(a18*a20);
-  a15=(a15+a21);
-  a21=arg[3]? arg[3][1] : 0;
-  a15=(a15*a21);
-  a12=sin(a12);
-  a12=(a10*a12);
-  a16=sin(a16);
-  a22=(a10*a16);
-  a12=(a12+a22);
-  a19=sin(a19);
-  a22=(a18*a19);
-  a12=(a12+a22);
-  a22=arg[3]? arg[3][0] : 0;
-  a12=(a12*a22);
-  a15=(a15-a12);
-  a00=(a00-a15);
-  a15=cos(a04);
-  a15=(a01*a15);
-  a12=cos(a03);
-  a12=(a01*a12);
-  a23=(a12+a15);
-  a24=5.8000000000000005e-03;
-  a23=(a23+a24);
-  a23=(a15+a23);
-  a25=cos(a02);
-  a25=(a11*a25);
-  a23=(a23+a25);
-  a26=(a12+a25);
-  a27=1.3545000000000001e-01;
-  a26=(a26+a27);
-  a23=(a23+a26);
-  a26=2.9687500000000000e-01;
-  a23=(a23+a26);
-  a26=(a00/a23);
-  a28=(a12+a24);
-  a29=(a15+a28);
-  a29=(a29+a25);
-  a27=(a12+a27);
-  a29=(a29+a27);
-  a29=(a29/a23);
-  a25=arg[2]? arg[2][1] : 0;
-  a04=sin(a04);
-  a30=(a13+a06);
-  a30=(a30+a07);
-  a31=(a30*a13);
-  a31=(a01*a31);
-  a04=(a04*a31);
-  a02=sin(a02);
-  a31=(a13+a06);
-  a32=(a31*a13);
-  a11=(a11*a32);
-  a02=(a02*a11);
-  a02=(a04+a02);
-  a14=(a14*a13);
-  a11=2.5000000000000001e-02;
-  a11=(a11*a08);
-  a11=(a11*a06);
-  a14=(a14+a11);
-  a07=(a09*a07);
-  a14=(a14+a07);
-  a02=(a02-a14);
-  a25=(a25-a02);
-  a17=(a10*a17);
-  a02=(a18*a20);
-  a17=(a17+a02);
-  a17=(a17*a21);
-  a10=(a10*a16);
-  a16=(a18*a19);
-  a10=(a10+a16);
-  a10=(a10*a22);
-  a17=(a17-a10);
-  a25=(a25-a17);
-  a17=(a29*a00);
-  a25=(a25-a17);
-  a28=(a28+a27);
-  a27=casadi_sq(a29);
-  a27=(a27*a23);
-  a28=(a28-a27);
-  a27=(a25/a28);
-  a17=(a24+a12);
-  a15=(a15+a24);
-  a15=(a15+a12);
-  a15=(a15/a23);
-  a12=(a15*a29);
-  a12=(a12*a23);
-  a17=(a17-a12);
-  a17=(a17/a28);
-  a12=arg[2]? arg[2][2] : 0;
+  casadi_real a12, a13, a14;
+  a00=2.9687500000000000e-01;
+  a01=arg[2]? arg[2][0] : 0;
+  a00=(a00*a01);
+  a02=1.2500000000000000e-01;
+  a03=arg[0]? arg[0][1] : 0;
+  a04=cos(a03);
+  a04=(a02*a04);
+  a05=arg[2]? arg[2][1] : 0;
+  a06=(a01+a05);
+  a07=(a04*a06);
+  a00=(a00+a07);
+  a07=1.2500000000000001e-02;
+  a08=arg[0]? arg[0][2] : 0;
+  a09=(a03+a08);
+  a10=cos(a09);
+  a10=(a07*a10);
+  a05=(a01+a05);
+  a11=arg[2]? arg[2][2] : 0;
+  a05=(a05+a11);
+  a11=(a10*a05);
+  a00=(a00+a11);
   a03=sin(a03);
-  a30=(a30*a31);
-  a01=(a01*a30);
-  a03=(a03*a01);
-  a03=(a03+a04);
-  a05=(a05*a13);
-  a09=(a09*a06);
+  a02=(a02*a03);
+  a03=arg[1]? arg[1][0] : 0;
+  a11=arg[1]? arg[1][1] : 0;
+  a12=(a03+a11);
+  a12=casadi_sq(a12);
+  a13=(a02*a12);
+  a09=sin(a09);
+  a09=(a07*a09);
+  a11=(a03+a11);
+  a14=arg[1]? arg[1][2] : 0;
+  a11=(a11+a14);
+  a11=casadi_sq(a11);
+  a14=(a09*a11);
+  a13=(a13+a14);
+  a00=(a00-a13);
+  a13=1.3545000000000001e-01;
+  a13=(a13*a06);
+  a04=(a04*a01);
+  a13=(a13+a04);
+  a04=cos(a08);
+  a04=(a07*a04);
+  a14=(a04*a05);
+  a13=(a13+a14);
+  a03=casadi_sq(a03);
+  a02=(a02*a03);
+  a08=sin(a08);
+  a07=(a07*a08);
+  a11=(a07*a11);
+  a02=(a02-a11);
+  a13=(a13+a02);
+  a02=5.8000000000000005e-03;
+  a02=(a02*a05);
+  a10=(a10*a01);
+  a02=(a02+a10);
+  a04=(a04*a06);
+  a02=(a02+a04);
+  a09=(a09*a03);
+  a07=(a07*a12);
+  a09=(a09+a07);
+  a02=(a02+a09);
+  a13=(a13+a02);
+  a00=(a00+a13);
+  if (res[0]!=0) res[0][0]=a00;
+  if (res[0]!=0) res[0][1]=a13;
+  if (res[0]!=0) res[0][2]=a02;
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int hic_ID(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) { (void)arg; (void)res; (void)iw; (void)w; (void)mem;
+  return casadi_f8(arg, res, iw, w, mem);
+}
+
+CASADI_SYMBOL_EXPORT int hic_ID_checkout(void) {
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT void hic_ID_release(int mem) { (void)mem;
+}
+
+CASADI_SYMBOL_EXPORT void hic_ID_incref(void) {
+}
+
+CASADI_SYMBOL_EXPORT void hic_ID_decref(void) {
+}
+
+CASADI_SYMBOL_EXPORT casadi_int hic_ID_n_in(void) { return 3;}
+
+CASADI_SYMBOL_EXPORT casadi_int hic_ID_n_out(void) { return 1;}
+
+CASADI_SYMBOL_EXPORT casadi_real hic_ID_default_in(casadi_int i) { (void)i;
+  switch (i) {
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* hic_ID_name_in(casadi_int i) { (void)i;
+  switch (i) {
+    case 0: return "q";
+    case 1: return "dq";
+    case 2: return "ddq";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* hic_ID_name_out(casadi_int i) { (void)i;
+  switch (i) {
+    case 0: return "tau";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* hic_ID_sparsity_in(casadi_int i) { (void)i;
+  switch (i) {
+    case 0: return casadi_s0;
+    case 1: return casadi_s0;
+    case 2: return casadi_s0;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* hic_ID_sparsity_out(casadi_int i) { (void)i;
+  switch (i) {
+    case 0: return casadi_s0;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT int hic_ID_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) { (void)sz_arg; (void)sz_res; (void)sz_iw; (void)sz_w;
+  if (sz_arg) *sz_arg = 3;
+  if (sz_res) *sz_res = 1;
+  if (sz_iw) *sz_iw = 0;
+  if (sz_w) *sz_w = 0;
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int hic_ID_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) { (void)sz_arg; (void)sz_res; (void)sz_iw; (void)sz_w;
+  if (sz_arg) *sz_arg = 3*sizeof(const casadi_real*);
+  if (sz_res) *sz_res = 1*sizeof(casadi_real*);
+  if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
+  if (sz_w) *sz_w = 0*sizeof(casadi_real);
+  return 0;
+}
+
+/* hic_fd:(q[3],dq[3],tau[3],F_e[2])->(ddq[3]) */
+static int casadi_f9(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) { (void)arg; (void)res; (void)iw; (void)w; (void)mem;
+  casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
+  casadi_real a12, a13, a14, a15, a16, a17;
+  a00=arg[2]? arg[2][0] : 0;
+  a01=1.2500000000000000e-01;
+  a02=arg[0]? arg[0][1] : 0;
+  a03=sin(a02);
+  a03=(a01*a03);
+  a04=arg[1]? arg[1][0] : 0;
+  a05=casadi_sq(a04);
+  a06=(a03*a05);
+  a07=1.2500000000000001e-02;
+  a08=arg[0]? arg[0][2] : 0;
+  a09=sin(a08);
+  a09=(a07*a09);
+  a10=arg[1]? arg[1][1] : 0;
+  a11=(a04+a10);
+  a12=arg[1]? arg[1][2] : 0;
+  a11=(a11+a12);
+  a11=casadi_sq(a11);
+  a12=(a09*a11);
+  a06=(a06-a12);
+  a12=(a02+a08);
+  a13=sin(a12);
+  a13=(a07*a13);
+  a05=(a13*a05);
+  a04=(a04+a10);
+  a04=casadi_sq(a04);
+  a09=(a09*a04);
   a05=(a05+a09);
-  a03=(a03-a05);
-  a12=(a12-a03);
-  a20=(a18*a20);
-  a20=(a20*a21);
-  a18=(a18*a19);
-  a18=(a18*a22);
-  a20=(a20-a18);
-  a12=(a12-a20);
-  a00=(a15*a00);
-  a12=(a12-a00);
-  a25=(a17*a25);
-  a12=(a12-a25);
-  a25=casadi_sq(a15);
-  a25=(a25*a23);
-  a24=(a24-a25);
-  a25=casadi_sq(a17);
-  a25=(a25*a28);
-  a24=(a24-a25);
-  a12=(a12/a24);
-  a17=(a17*a12);
-  a27=(a27-a17);
-  a29=(a29*a27);
-  a26=(a26-a29);
-  a15=(a15*a12);
-  a26=(a26-a15);
-  if (res[0]!=0) res[0][0]=a26;
-  if (res[0]!=0) res[0][1]=a27;
-  if (res[0]!=0) res[0][2]=a12;
+  a06=(a06+a05);
+  a03=(a03*a04);
+  a13=(a13*a11);
+  a03=(a03+a13);
+  a03=(a06-a03);
+  a00=(a00-a03);
+  a03=2.5000000000000000e-01;
+  a13=arg[0]? arg[0][0] : 0;
+  a11=cos(a13);
+  a11=(a03*a11);
+  a04=(a13+a02);
+  a09=cos(a04);
+  a09=(a03*a09);
+  a10=1.0000000000000001e-01;
+  a14=(a13+a02);
+  a14=(a14+a08);
+  a15=cos(a14);
+  a15=(a10*a15);
+  a09=(a09+a15);
+  a11=(a11+a09);
+  a16=arg[3]? arg[3][1] : 0;
+  a11=(a11*a16);
+  a13=sin(a13);
+  a13=(a03*a13);
+  a04=sin(a04);
+  a04=(a03*a04);
+  a14=sin(a14);
+  a10=(a10*a14);
+  a04=(a04+a10);
+  a13=(a13+a04);
+  a14=arg[3]? arg[3][0] : 0;
+  a13=(a13*a14);
+  a11=(a11-a13);
+  a00=(a00-a11);
+  a11=4.3812500000000004e-01;
+  a02=cos(a02);
+  a03=(a03*a02);
+  a11=(a11+a03);
+  a03=2.5000000000000001e-02;
+  a12=cos(a12);
+  a13=(a03*a12);
+  a11=(a11+a13);
+  a08=cos(a08);
+  a13=(a03*a08);
+  a11=(a11+a13);
+  a13=(a00/a11);
+  a17=1.4125000000000001e-01;
+  a01=(a01*a02);
+  a01=(a17+a01);
+  a12=(a07*a12);
+  a01=(a01+a12);
+  a02=(a03*a08);
+  a01=(a01+a02);
+  a01=(a01/a11);
+  a02=arg[2]? arg[2][1] : 0;
+  a02=(a02-a06);
+  a09=(a09*a16);
+  a04=(a04*a14);
+  a09=(a09-a04);
+  a02=(a02-a09);
+  a09=(a01*a00);
+  a02=(a02-a09);
+  a03=(a03*a08);
+  a17=(a17+a03);
+  a03=casadi_sq(a01);
+  a03=(a03*a11);
+  a17=(a17-a03);
+  a03=(a02/a17);
+  a09=5.8000000000000005e-03;
+  a07=(a07*a08);
+  a08=(a09+a07);
+  a12=(a09+a12);
+  a12=(a12+a07);
+  a12=(a12/a11);
+  a07=(a12*a01);
+  a07=(a07*a11);
+  a08=(a08-a07);
+  a08=(a08/a17);
+  a07=arg[2]? arg[2][2] : 0;
+  a07=(a07-a05);
+  a15=(a15*a16);
+  a10=(a10*a14);
+  a15=(a15-a10);
+  a07=(a07-a15);
+  a00=(a12*a00);
+  a07=(a07-a00);
+  a02=(a08*a02);
+  a07=(a07-a02);
+  a02=casadi_sq(a12);
+  a02=(a02*a11);
+  a09=(a09-a02);
+  a02=casadi_sq(a08);
+  a02=(a02*a17);
+  a09=(a09-a02);
+  a07=(a07/a09);
+  a08=(a08*a07);
+  a03=(a03-a08);
+  a01=(a01*a03);
+  a13=(a13-a01);
+  a12=(a12*a07);
+  a13=(a13-a12);
+  if (res[0]!=0) res[0][0]=a13;
+  if (res[0]!=0) res[0][1]=a03;
+  if (res[0]!=0) res[0][2]=a07;
   return 0;
 }
 
 CASADI_SYMBOL_EXPORT int hic_fd(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) { (void)arg; (void)res; (void)iw; (void)w; (void)mem;
-  return casadi_f7(arg, res, iw, w, mem);
+  return casadi_f9(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int hic_fd_checkout(void) {
@@ -1228,51 +1413,53 @@ CASADI_SYMBOL_EXPORT int hic_fd_work_bytes(casadi_int *sz_arg, casadi_int* sz_re
 }
 
 /* hic_energy:(q[3],dq[3])->(E) */
-static int casadi_f8(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) { (void)arg; (void)res; (void)iw; (void)w; (void)mem;
+static int casadi_f10(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) { (void)arg; (void)res; (void)iw; (void)w; (void)mem;
   casadi_real a0, a1, a2, a3, a4, a5, a6;
-  a0=1.4843750000000000e-01;
-  a1=arg[1]? arg[1][0] : 0;
-  a2=casadi_sq(a1);
-  a0=(a0*a2);
-  a2=6.7725000000000007e-02;
-  a3=arg[1]? arg[1][1] : 0;
-  a4=(a1+a3);
-  a5=casadi_sq(a4);
-  a2=(a2*a5);
-  a0=(a0+a2);
-  a2=1.2500000000000000e-01;
-  a5=arg[0]? arg[0][1] : 0;
-  a6=cos(a5);
-  a2=(a2*a6);
-  a2=(a2*a4);
-  a2=(a2*a1);
-  a0=(a0+a2);
-  a2=2.9000000000000002e-03;
-  a3=(a1+a3);
+  a0=5.0000000000000000e-01;
+  a1=2.9687500000000000e-01;
+  a2=arg[1]? arg[1][0] : 0;
+  a3=casadi_sq(a2);
+  a1=(a1*a3);
+  a3=1.3545000000000001e-01;
+  a4=arg[1]? arg[1][1] : 0;
+  a5=(a2+a4);
+  a6=casadi_sq(a5);
+  a3=(a3*a6);
+  a1=(a1+a3);
+  a3=5.8000000000000005e-03;
+  a4=(a2+a4);
   a6=arg[1]? arg[1][2] : 0;
-  a3=(a3+a6);
-  a6=casadi_sq(a3);
-  a2=(a2*a6);
-  a0=(a0+a2);
-  a2=1.2500000000000001e-02;
+  a4=(a4+a6);
+  a6=casadi_sq(a4);
+  a3=(a3*a6);
+  a1=(a1+a3);
+  a0=(a0*a1);
+  a1=1.2500000000000000e-01;
+  a3=arg[0]? arg[0][1] : 0;
+  a6=cos(a3);
+  a1=(a1*a6);
+  a6=(a5*a2);
+  a1=(a1*a6);
+  a0=(a0+a1);
+  a1=1.2500000000000001e-02;
   a6=arg[0]? arg[0][2] : 0;
-  a5=(a5+a6);
-  a5=cos(a5);
-  a5=(a2*a5);
-  a5=(a5*a3);
-  a5=(a5*a1);
-  a0=(a0+a5);
+  a3=(a3+a6);
+  a3=cos(a3);
+  a3=(a1*a3);
+  a2=(a4*a2);
+  a3=(a3*a2);
+  a0=(a0+a3);
   a6=cos(a6);
-  a2=(a2*a6);
-  a2=(a2*a3);
-  a2=(a2*a4);
-  a0=(a0+a2);
+  a1=(a1*a6);
+  a4=(a4*a5);
+  a1=(a1*a4);
+  a0=(a0+a1);
   if (res[0]!=0) res[0][0]=a0;
   return 0;
 }
 
 CASADI_SYMBOL_EXPORT int hic_energy(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) { (void)arg; (void)res; (void)iw; (void)w; (void)mem;
-  return casadi_f8(arg, res, iw, w, mem);
+  return casadi_f10(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int hic_energy_checkout(void) {
@@ -1351,4 +1538,4 @@ CASADI_SYMBOL_EXPORT int hic_energy_work_bytes(casadi_int *sz_arg, casadi_int* s
 
 /* hic_sym: SHA-256 of the inputs these sources were generated from */
 CASADI_SYMBOL_EXPORT const char* hic_model_source_hash(void);
-const char* hic_model_source_hash(void) { return "7579749a02797f89c7674e597011a6bc86f95a69f8592d4d9ee4f859ee964450"; }
+const char* hic_model_source_hash(void) { return "9ec518ebb8a852f14581108cd3fb9661150d118d2a2a74af5374d416371b9866"; }

@@ -125,6 +125,24 @@ int hic_Jdot_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_i
 #define hic_Jdot_SZ_RES 1
 #define hic_Jdot_SZ_IW 0
 #define hic_Jdot_SZ_W 0
+int hic_Jdot_dq(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
+int hic_Jdot_dq_checkout(void);
+void hic_Jdot_dq_release(int mem);
+void hic_Jdot_dq_incref(void);
+void hic_Jdot_dq_decref(void);
+casadi_int hic_Jdot_dq_n_in(void);
+casadi_int hic_Jdot_dq_n_out(void);
+casadi_real hic_Jdot_dq_default_in(casadi_int i);
+const char* hic_Jdot_dq_name_in(casadi_int i);
+const char* hic_Jdot_dq_name_out(casadi_int i);
+const casadi_int* hic_Jdot_dq_sparsity_in(casadi_int i);
+const casadi_int* hic_Jdot_dq_sparsity_out(casadi_int i);
+int hic_Jdot_dq_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+int hic_Jdot_dq_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+#define hic_Jdot_dq_SZ_ARG 2
+#define hic_Jdot_dq_SZ_RES 1
+#define hic_Jdot_dq_SZ_IW 0
+#define hic_Jdot_dq_SZ_W 0
 int hic_bias(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
 int hic_bias_checkout(void);
 void hic_bias_release(int mem);
@@ -143,6 +161,24 @@ int hic_bias_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_i
 #define hic_bias_SZ_RES 1
 #define hic_bias_SZ_IW 0
 #define hic_bias_SZ_W 0
+int hic_ID(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
+int hic_ID_checkout(void);
+void hic_ID_release(int mem);
+void hic_ID_incref(void);
+void hic_ID_decref(void);
+casadi_int hic_ID_n_in(void);
+casadi_int hic_ID_n_out(void);
+casadi_real hic_ID_default_in(casadi_int i);
+const char* hic_ID_name_in(casadi_int i);
+const char* hic_ID_name_out(casadi_int i);
+const casadi_int* hic_ID_sparsity_in(casadi_int i);
+const casadi_int* hic_ID_sparsity_out(casadi_int i);
+int hic_ID_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+int hic_ID_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+#define hic_ID_SZ_ARG 3
+#define hic_ID_SZ_RES 1
+#define hic_ID_SZ_IW 0
+#define hic_ID_SZ_W 0
 int hic_fd(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
 int hic_fd_checkout(void);
 void hic_fd_release(int mem);

@@ -50,5 +50,13 @@ class PinArm:
                                               pin.ReferenceFrame.LOCAL_WORLD_ALIGNED)
         return a.linear[:2].copy()
 
+    def rnea(self, q, dq, ddq):
+        return pin.rnea(self.model, self.data, q, dq, ddq)
+
+    def energy(self, q, dq):
+        """Kinetic plus potential energy; the potential's zero is the base's height (as our V's)."""
+        return pin.computeKineticEnergy(self.model, self.data, q, dq) + pin.computePotentialEnergy(
+            self.model, self.data, q)
+
     def aba(self, q, dq, tau):
         return pin.aba(self.model, self.data, q, dq, tau)

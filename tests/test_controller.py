@@ -29,6 +29,28 @@ def test_jla_cost_values():
     assert float(Phi(hi)) == pytest.approx(0.25, abs=1e-15)  # every joint at a limit: (1/2)^2
 
 
+@pytest.mark.parametrize("params", [P, ArmParams(lengths=(0.4, 0.3, 0.2), masses=(2.0, 1.5, 0.5), com=(0.2, 0.15, 0.1),
+                                                inertias=(0.03, 0.02, 0.005), q_min=(-1.0, -0.5, -2.0),
+                                                q_max=(2.0, 2.5, 0.3))], ids=["paper", "other_arm"])
+def test_additional_task_closed_form_is_the_ad_one(params):
+    """z, J_c and dJ_c/dt dq written out for n = 3 equal CasADi's AD of z = N^T grad Phi (the general
+    null basis, and J from the model), and J_c equals central differences of z."""
+    from hic_sym.controller import additional_task_expr
+
+    model = ArmModel(params)
+    q, dq = ca.SX.sym("q", 3), ca.SX.sym("dq", 3)
+    closed = ca.Function("c", [q, dq], list(additional_task_expr(params, q, dq, model.J(q))))
+    ad = ca.Function("a", [q, dq], list(additional_task_expr(params, q, dq, model.J(q), closed_form=False)))
+    for qv, dqv in zip(*random_states(params, 30, seed=32)):
+        for a, b in zip(closed(qv, dqv), ad(qv, dqv)):
+            np.testing.assert_allclose(np.array(a), np.array(b), atol=1e-14, rtol=0)  # O(0.1) terms, rounding
+        eps = 1e-6
+        J_fd = [(float(closed(qv + eps * e, dqv)[0]) - float(closed(qv - eps * e, dqv)[0])) / (2 * eps)
+                for e in np.eye(3)]
+        # central differences: truncation ~eps^2, rounding ~1e-16 / eps
+        np.testing.assert_allclose(np.array(closed(qv, dqv)[1]).ravel(), J_fd, atol=1e-9)
+
+
 def test_null_vector_is_the_cross_product_of_J_rows():
     f = ca.Function("N", [q := ca.SX.sym("q", 3)], [null_vector_expr(P, q)])
     for q in random_states(P, 30, seed=31)[0]:

@@ -31,6 +31,30 @@ def test_against_pinocchio(arm):
         np.testing.assert_allclose(_np(model.Jdot(q, dq)) @ dq, ref.Jdot_dq(q, dq), atol=TOL_PIN, rtol=0)
 
 
+def test_closed_forms_against_pinocchio_and_ad(arm):
+    """ID, Jdot_dq, M and the energy are closed forms of T (model docstring); each is held to
+    Pinocchio (rnea, classical acceleration, crba, kinetic + potential energy) and to CasADi's AD of
+    the same T (the Hessian, the Christoffel C, jtimes of J) at seeded random states."""
+    params, model = arm
+    ref = PinArm(params)
+    q_s, dq_s = ca.SX.sym("q", params.n), ca.SX.sym("dq", params.n)
+    E = model.energy(q_s, dq_s)
+    M_ad = ca.Function("M_ad", [q_s], [ca.hessian(E, dq_s)[0]])
+    rng = np.random.default_rng(21)
+    for q, dq in zip(*random_states(params, 10, seed=22)):
+        ddq = rng.uniform(-3, 3, params.n)
+        tau = _np(model.ID(q, dq, ddq)).ravel()
+        np.testing.assert_allclose(tau, ref.rnea(q, dq, ddq), atol=TOL_PIN, rtol=0)
+        tau_ad = _np(model.M(q)) @ ddq + _np(model.C(q, dq)) @ dq + _np(model.G(q)).ravel()
+        np.testing.assert_allclose(tau, tau_ad, atol=TOL_PIN, rtol=0)
+        np.testing.assert_allclose(_np(model.bias(q, dq)).ravel(), _np(model.ID(q, dq, 0 * ddq)).ravel(),
+                                   atol=TOL_PIN, rtol=0)
+        np.testing.assert_allclose(_np(model.M(q)), _np(M_ad(q)), atol=TOL_PIN, rtol=0)
+        np.testing.assert_allclose(_np(model.Jdot_dq(q, dq)).ravel(), _np(model.Jdot(q, dq)) @ dq, atol=TOL_PIN, rtol=0)
+        np.testing.assert_allclose(_np(model.Jdot_dq(q, dq)).ravel(), ref.Jdot_dq(q, dq), atol=TOL_PIN, rtol=0)
+        np.testing.assert_allclose(float(model.energy(q, dq)), ref.energy(q, dq), atol=TOL_PIN, rtol=0)
+
+
 def test_forward_dynamics_against_aba(arm):
     params, model = arm
     ref = PinArm(params)

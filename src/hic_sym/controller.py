@@ -58,7 +58,7 @@ import casadi as ca
 from .model import ArmModel, spd_solve
 from .params import ArmParams, ControllerGains
 
-__all__ = ["build_controller", "null_basis_expr", "null_vector_expr", "CONTROLLER_INPUTS", "CONTROLLER_OUTPUTS",
+__all__ = ["build_controller", "additional_task_expr", "null_basis_expr", "null_vector_expr", "CONTROLLER_INPUTS", "CONTROLLER_OUTPUTS",
            "GAIN_NAMES", "FAULT_BITS", "decode_fault", "gain_sizes"]
 
 # Parameter inputs, in order, that a study changes without regenerating code.
@@ -122,9 +122,14 @@ def null_vector_expr(params: ArmParams, q):
     It spans J_e's null space wherever J_e has full rank, and costs a few operations instead of the
     cross product of two AD-built rows (tests check both agree).
     """
+    As3, Bs23, Cs2 = _null_terms(params, q)
+    return ca.vertcat(As3, -(As3 + Bs23), Cs2 + Bs23)
+
+
+def _null_terms(params: ArmParams, q):
+    """A s3, B s23, C s2 with A = l2 l3, B = l1 l3, C = l1 l2: the products N_e, z, J_c and w share."""
     l1, l2, l3 = params.lengths
-    s2, s3, s23 = ca.sin(q[1]), ca.sin(q[2]), ca.sin(q[1] + q[2])
-    return ca.vertcat(l2 * l3 * s3, -l1 * l3 * s23 - l2 * l3 * s3, l1 * l2 * s2 + l1 * l3 * s23)
+    return l2 * l3 * ca.sin(q[2]), l1 * l3 * ca.sin(q[1] + q[2]), l1 * l2 * ca.sin(q[1])
 
 
 def null_basis_expr(params: ArmParams, q, J, closed_form: bool = True):
@@ -159,6 +164,48 @@ def null_basis_expr(params: ArmParams, q, J, closed_form: bool = True):
     return N
 
 
+def additional_task_expr(params: ArmParams, q, dq, J, closed_form: bool = True):
+    """The additional task of step 2: z = N^T grad Phi (n - 2 entries), J_c = dz/dq and dJ_c/dt dq.
+
+    For n >= 4 (and with ``closed_form=False``) J_c and dJ_c/dt dq come from CasADi's AD (jacobian,
+    then jtimes of J_c dq): 108 instructions after cse for n = 3 on the closed-form N_e (239 on the
+    general basis). For n = 3 they are written out (84, inputs, outputs and constants included): with g = grad Phi, g_i = k_i (q_i - mid_i), k_i = 2 / (n range_i^2), and
+    N_e = (A s3, -B s23 - A s3, C s2 + B s23) (``null_vector_expr``; A = l2 l3, B = l1 l3, C = l1 l2,
+    s23 = sin(q2 + q3))::
+
+        z = A s3 u + B s23 v + C s2 g3,             u = g1 - g2, v = g3 - g2
+        J_c = (A k1 s3,
+               -(A s3 + B s23) k2 + B c23 v + C c2 g3,
+               A c3 u + (B s23 + C s2) k3 + B c23 v)
+        dJ_c/dt dq = -A s3 dq3^2 u + 2 A c3 dq3 du - B s23 w23^2 v + 2 B c23 w23 dv
+                     - C s2 dq2^2 g3 + 2 C c2 dq2 k3 dq3
+
+    with du = k1 dq1 - k2 dq2, dv = k3 dq3 - k2 dq2, w23 = dq2 + dq3 (g is linear in q, so its second
+    derivative is 0). Tests hold the two to each other to rounding."""
+    n = params.n
+    if n != 3 or not closed_form:
+        z = ca.mtimes(null_basis_expr(params, q, J, closed_form=closed_form).T, ca.gradient(jla_cost_expr(params, q), q))
+        J_c = ca.jacobian(z, q)
+        return z, J_c, ca.jtimes(ca.mtimes(J_c, dq), q, dq)  # d/dt(J_c) dq = d(J_c dq)/dq dq
+    l1, l2, l3 = params.lengths
+    A, B, C = l2 * l3, l1 * l3, l1 * l2
+    As3, Bs23, Cs2 = _null_terms(params, q)
+    mid = [0.5 * (lo + hi) for lo, hi in zip(params.q_min, params.q_max)]
+    k = [2.0 / (n * (hi - lo) ** 2) for lo, hi in zip(params.q_min, params.q_max)]
+    g1, g2, g3 = (k[i] * (q[i] - mid[i]) for i in range(3))
+    u, v = g1 - g2, g3 - g2
+    Ac3, Bc23, Cc2 = A * ca.cos(q[2]), B * ca.cos(q[1] + q[2]), C * ca.cos(q[1])
+    z = As3 * u + Bs23 * v + Cs2 * g3
+    Bc23v = Bc23 * v
+    J_c = ca.horzcat(k[0] * As3, Bc23v + Cc2 * g3 - k[1] * (As3 + Bs23), Ac3 * u + Bc23v + k[2] * (Bs23 + Cs2))
+    dq1, dq2, dq3 = dq[0], dq[1], dq[2]
+    w23 = dq2 + dq3
+    du, dv, dg3 = k[0] * dq1 - k[1] * dq2, k[2] * dq3 - k[1] * dq2, k[2] * dq3
+    Jcdot_dq = (dq3 * (2 * Ac3 * du - As3 * dq3 * u) + w23 * (2 * Bc23 * dv - Bs23 * w23 * v)
+                + dq2 * (2 * Cc2 * dg3 - Cs2 * dq2 * g3))
+    return z, J_c, Jcdot_dq
+
+
 def _finite(*values):
     """1 if every entry is finite. One sum and one comparison: a NaN or an infinity in any entry makes
     the sum non-finite (Inf - Inf is NaN); a sum that overflows only errs on the safe side."""
@@ -174,7 +221,7 @@ def _law_expr(model: ArmModel, q, dq, x_d, dx_d, ddx_d, F_d, F_e, g: dict, W_v, 
     x = model.fk(q)
     J = model.J(q)
     dx = ca.mtimes(J, dq)
-    Jdot_dq = ca.mtimes(model.Jdot(q, dq), dq)
+    Jdot_dq = model.Jdot_dq(q, dq)
 
     # 1. outer loop, eq. (7)
     ddx_cmd = S * ddx_d - (
@@ -184,16 +231,14 @@ def _law_expr(model: ArmModel, q, dq, x_d, dx_d, ddx_d, F_d, F_e, g: dict, W_v, 
     # 2. additional task: z = N^T grad Phi, N a basis of J's null space (n - 2 entries; for n = 3
     # N = N_e = J[0,:] x J[1,:])
     Phi = jla_cost_expr(params, q)
-    N_e = null_basis_expr(params, q, J)
-    z = ca.mtimes(N_e.T, ca.gradient(Phi, q))
-    J_c = ca.jacobian(z, q)
+    z, J_c, Jcdot_dq = additional_task_expr(params, q, dq, J)
     dz = ca.mtimes(J_c, dq)
-    Jcdot_dq = ca.jtimes(dz, q, dq)  # d/dt(J_c) dq = d(J_c dq)/dq dq
     ddz_cmd = -(g["B_z"] * dz + g["K_z"] * z) * (1 / g["M_z"])
 
     # singularity: w = sqrt(det(J J^T)), = |J[0,:] x J[1,:]| for n = 3 (Lagrange's identity)
     if params.n == 3:
-        w = ca.norm_2(N_e)
+        As3, Bs23, Cs2 = _null_terms(params, q)
+        w = ca.sqrt(As3 ** 2 + (As3 + Bs23) ** 2 + (Cs2 + Bs23) ** 2)  # |N_e|
     else:
         JJt = ca.mtimes(J, J.T)
         w = ca.sqrt(ca.fmax(JJt[0, 0] * JJt[1, 1] - JJt[0, 1] * JJt[1, 0], 0))
@@ -211,7 +256,7 @@ def _law_expr(model: ArmModel, q, dq, x_d, dx_d, ddx_d, F_d, F_e, g: dict, W_v, 
     ddq_cmd = ddq_cmd - (g["K_jl"] * beyond + g["B_jl"] * ((beyond != 0) * dq))
 
     # 4. inner loop, eq. (14) in the force-on-environment convention
-    tau = ca.mtimes(model.M(q), ddq_cmd) + model.bias(q, dq) + ca.mtimes(J.T, F_e)
+    tau = model.ID(q, dq, ddq_cmd) + ca.mtimes(J.T, F_e)
     return tau, ddq_cmd, x, dx, Phi, z, w
 
 
@@ -220,23 +265,28 @@ def controller_expr(model: ArmModel, q, dq, x_d, dx_d, ddx_d, F_d, F_e, g: dict)
     params = model.params
     if params.n < 3:
         raise ValueError(f"the redundancy resolution needs n >= 3 joints for the 2-D task, got n = {params.n}")
-    state_ok = _finite(q, dq, x_d, dx_d, ddx_d, F_d, F_e)
     gains_ok = _finite(*g.values()) * (ca.mmin(ca.vertcat(g["M_d"], g["M_z"], g["W_v"], g["tau_max"],
                                                           g["F_max"])) > 0)
     # force limit: beyond F_max the force-controlled directions get no desired force
+    # (|F_e|^2 > F_max |F_max| is |F_e| > F_max without the square root, for any sign of F_max)
     F_max = g["F_max"]
-    over = ca.norm_2(F_e) > F_max
+    over = ca.sumsqr(F_e) > F_max * ca.fabs(F_max)
     F_d_eff = ca.if_else(over, ca.DM.zeros(2), ca.fmin(ca.fmax(F_d, -F_max), F_max))
 
     lo, hi = ca.DM(params.q_min), ca.DM(params.q_max)
     beyond = q - ca.fmin(ca.fmax(q, lo), hi)  # 0 within the limits
     tau_law, ddq_law, x, dx, Phi, z, w = _law_expr(model, q, dq, x_d, dx_d, ddx_d, F_d_eff, F_e, g, g["W_v"], beyond)
-    ok = state_ok * gains_ok * _finite(tau_law, ddq_law)
+    # The state needs no check of its own: a NaN or an infinity in q, dq, x_d, dx_d, ddx_d or F_e
+    # reaches tau_law through arithmetic alone (no comparison, clip or if_else on its way, and no
+    # division by it), so tau_law is then not finite; F_d is clipped on its way, so it is checked
+    # (the property tests inject NaN and Inf into every entry of every input). ddq_law needs no
+    # check either: tau_law = M ddq_law + ..., with M positive definite.
+    ok = gains_ok * _finite(F_d, tau_law)
 
     D = g["D_safe"]
-    damp_ok = _finite(dq, D) * (D >= 0)
-    tau_safe = ca.if_else(damp_ok, -D * dq, ca.DM.zeros(params.n))
-    tau_cmd = ca.if_else(ok, tau_law, tau_safe)
+    tau_damp = -D * dq
+    damp_ok = _finite(tau_damp) * (D >= 0)  # 0 * Inf is NaN: a finite product means finite D and dq
+    tau_cmd = ca.if_else(ok, tau_law, ca.if_else(damp_ok, tau_damp, ca.DM.zeros(params.n)))
     # torque limit: scale the whole vector (direction kept); an invalid tau_max gives zero torque
     tau_max = ca.if_else(gains_ok, g["tau_max"], ca.DM.zeros(params.n))
     alpha = ca.fmin(1, ca.mmin(tau_max / ca.fmax(ca.fabs(tau_cmd), 1e-300)))

@@ -10,6 +10,27 @@ T is written in relative-angle form: the velocity of link k's centre of mass is
 v_k = sum_a r_ka dtheta_a e_perp(theta_a), so ``|v_k|^2 = sum_ab r_ka r_kb cos(theta_a - theta_b)
 dtheta_a dtheta_b``, with r_ka = l_a for a < k and r_kk = com_k. This is the same T as the one built from
 Cartesian positions, with fewer operations, and it leaves M depending on relative angles only.
+
+M and C come from T by CasADi's AD (the Hessian and the Christoffel symbols). The functions the
+closed loop evaluates at every RK4 stage use closed forms of the same T instead, where AD's
+expressions are longer than needed (n_instructions after cse, inputs and outputs included, paper's
+arm; ``hic-sym bench`` counts the whole step):
+
+- ``ID(q, dq, ddq) = M ddq + C dq + G`` (inverse dynamics; ``bias`` is ``ID(q, dq, 0)``): the
+  Euler-Lagrange equations in the absolute angles theta = L q (L lower-triangular ones), where
+  T = 1/2 sum_a I'_a w_a^2 + sum_{a>b} D_ab cos(theta_a - theta_b) w_a w_b (w = dtheta) gives::
+
+      tau_theta,a = sum_b M_theta,ab ddtheta_b + sum_{b != a} D_ab sin(theta_a - theta_b) w_b^2 + G_theta,a
+
+  with M_theta,ab = D_ab cos(theta_a - theta_b), M_theta,aa = I'_a, and tau = L^T tau_theta
+  (virtual work). M ddq + bias by AD (Hessian, and dM/dt dq - dT/dq): 105; this form 65. The bias
+  alone: 60 by AD, 33 here.
+- ``M = L^T M_theta L``, its constants summed once and its cosines shared with ID: 35 (36 by AD).
+- ``Jdot_dq(q, dq) = dJ/dt dq`` = -sum_a l_a w_a^2 (cos theta_a, sin theta_a) (the hand's
+  centripetal acceleration): 37 operations beyond J by AD (jtimes of J, times dq), 22 here; J is
+  the suffix sums of the links' vectors that fk adds up anyway.
+
+Tests hold the closed forms to the AD ones (and both to Pinocchio) at random states.
 """
 
 from __future__ import annotations
@@ -19,6 +40,14 @@ import casadi as ca
 from .params import ArmParams
 
 __all__ = ["ArmModel", "spd_solve"]
+
+
+def _suffix_sums(terms: list) -> list:
+    """[sum(terms[i:]) for each i], with n - 1 additions (L^T y for L lower-triangular ones)."""
+    out = [terms[-1]]
+    for t in reversed(terms[:-1]):
+        out.append(t + out[-1])
+    return out[::-1]
 
 
 def spd_solve(A: ca.SX, b: ca.SX) -> ca.SX:
@@ -67,7 +96,9 @@ class ArmModel:
     - ``fk(q) -> x``: the hand (end of the last link) in the plane (m).
     - ``J(q) -> J``: dfk/dq.
     - ``Jdot(q, dq) -> Jdot``: dJ/dt.
-    - ``bias(q, dq) -> h``: C(q, dq) dq + G(q), computed as dM/dt dq - d(T)/dq + G.
+    - ``Jdot_dq(q, dq) -> a``: dJ/dt dq (closed form).
+    - ``bias(q, dq) -> h``: C(q, dq) dq + G(q) (closed form, = ID(q, dq, 0)).
+    - ``ID(q, dq, ddq) -> tau``: inverse dynamics M ddq + C dq + G (closed form).
     - ``fd(q, dq, tau, F_e) -> ddq``: forward dynamics of the plant above.
     - ``energy(q, dq) -> E``: T + V.
 
@@ -119,9 +150,9 @@ class ArmModel:
                 y_k = sum(l[a] * ca.sin(theta[a]) for a in range(k)) + c[k] * ca.sin(theta[k])
                 V += m[k] * params.gravity * y_k
 
-        M = ca.hessian(T, dq)[0]
+        M_ad = ca.hessian(T, dq)[0]  # the Hessian of T; M below is its closed form (tests: equal)
         # Christoffel symbols of the first kind: C_kj = sum_i 1/2 (dM_kj/dq_i + dM_ki/dq_j - dM_ij/dq_k) dq_i
-        dM = [ca.jacobian(M[:, j], q) for j in range(n)]  # dM[j][k, i] = dM_kj / dq_i
+        dM = [ca.jacobian(M_ad[:, j], q) for j in range(n)]  # dM[j][k, i] = dM_kj / dq_i
         C = ca.SX(n, n)
         for k in range(n):
             for j in range(n):
@@ -129,16 +160,56 @@ class ArmModel:
                     0.5 * (dM[j][k, i] + dM[i][k, j] - dM[j][i, k]) * dq[i] for i in range(n)
                 )
         G = ca.gradient(V, q) if params.gravity != 0.0 else ca.SX.zeros(n, 1)
-        # C dq by the cheaper identity C dq = dM/dt dq - dT/dq (dT/dq = 1/2 d(dq^T M dq)/dq).
-        Mdot = ca.reshape(ca.jtimes(ca.vec(M), q, dq), n, n)
-        h = ca.mtimes(Mdot, dq) - ca.gradient(T, q) + G
 
-        x = ca.vertcat(
-            sum(l[a] * ca.cos(theta[a]) for a in range(n)),
-            sum(l[a] * ca.sin(theta[a]) for a in range(n)),
-        )
-        J = ca.jacobian(x, q)
+        # closed forms (module docstring): the hand, J, dJ/dt dq from u_a, v_a = l_a (cos, sin) theta_a
+        u = [l[a] * ca.cos(theta[a]) for a in range(n)]
+        v = [l[a] * ca.sin(theta[a]) for a in range(n)]
+        su, sv = _suffix_sums(u), _suffix_sums(v)  # column i of J is the sum over links a >= i
+        x = ca.vertcat(su[0], sv[0])
+        J = ca.vertcat(ca.horzcat(*[-e for e in sv]), ca.horzcat(*su))
         Jdot = ca.reshape(ca.jtimes(ca.vec(J), q, dq), 2, n)
+        w2 = [dtheta[a] ** 2 for a in range(n)]
+        Jdot_dq = -ca.vertcat(sum(u[a] * w2[a] for a in range(n)), sum(v[a] * w2[a] for a in range(n)))
+
+        # inverse dynamics in absolute angles, tau = L^T (M_theta ddtheta + h_theta + G_theta)
+        ddq_in = ca.SX.sym("ddq", n)
+        ddtheta = [ca.sum1(ddq_in[: i + 1]) for i in range(n)]
+        if params.gravity != 0.0:
+            # dV/dtheta_a = g cos(theta_a) (m_a c_a + l_a sum_{k > a} m_k)
+            G_theta = [params.gravity * (m[a] * c[a] + l[a] * sum(m[k] for k in range(a + 1, n))) * ca.cos(theta[a])
+                       for a in range(n)]
+        else:
+            G_theta = [0.0] * n
+        # D_ab cos and D_ab sin of theta_a - theta_b (a > b), once for M, ID and bias
+        Pc, Ps = {}, {}
+        for a in range(n):
+            for b in range(a):
+                rel = ca.sum1(q[b + 1 : a + 1])  # theta_a - theta_b, as T's cosine above
+                Pc[a, b] = Pc[b, a] = D[a][b] * ca.cos(rel)
+                Ps[a, b] = D[a][b] * ca.sin(rel)
+                Ps[b, a] = -Ps[a, b]
+        rows_id, rows_h = [], []
+        for a in range(n):
+            acc, cor = (D[a][a] + inertia[a]) * ddtheta[a], G_theta[a]
+            for b in range(n):
+                if b != a:
+                    acc = acc + Pc[a, b] * ddtheta[b]
+                    cor = cor + Ps[a, b] * w2[b]
+            rows_id.append(acc + cor)
+            rows_h.append(cor)
+        tau_id = ca.vertcat(*_suffix_sums(rows_id))
+        h = ca.vertcat(*_suffix_sums(rows_h))
+        # M = L^T M_theta L: M_ij = sum_{a >= i, b >= j} M_theta,ab, constants summed first
+        M = ca.SX(n, n)
+        for i in range(n):
+            for j in range(i + 1):
+                entry = sum(D[a][a] + inertia[a] for a in range(i, n))
+                for a in range(n):
+                    for b in range(a):
+                        times = (a >= i and b >= j) + (b >= i and a >= j)
+                        if times:
+                            entry = entry + (Pc[a, b] if times == 1 else 2 * Pc[a, b])
+                M[i, j] = M[j, i] = entry
         ddq = spd_solve(M, tau - h - ca.mtimes(J.T, F_e))
 
         def fn(name, ins, in_names, out, out_name):
@@ -151,11 +222,18 @@ class ArmModel:
         self.fk = ca.Function("fk", [q], [x], ["q"], ["x"])
         self.J = ca.Function("J", [q], [J], ["q"], ["J"])
         self.Jdot = ca.Function("Jdot", [q, dq], [Jdot], ["q", "dq"], ["Jdot"])
+        self.Jdot_dq = ca.Function("Jdot_dq", [q, dq], [Jdot_dq], ["q", "dq"], ["a"])
         self.bias = fn("bias", [q, dq], ["q", "dq"], h, "h")
+        self.ID = fn("ID", [q, dq, ddq_in], ["q", "dq", "ddq"], tau_id, "tau")
         self.fd = fn("fd", [q, dq, tau, F_e], ["q", "dq", "tau", "F_e"], ddq, "ddq")
-        self.energy = fn("energy", [q, dq], ["q", "dq"], T + V, "E")
+        # T again, from the products above (the same T; 27 operations from the form above, 15 here)
+        T_cf = 0.5 * sum((D[a][a] + inertia[a]) * w2[a] for a in range(n))
+        for a in range(n):
+            for b in range(a):
+                T_cf = T_cf + Pc[a, b] * (dtheta[a] * dtheta[b])
+        self.energy = fn("energy", [q, dq], ["q", "dq"], T_cf + V, "E")
 
-    FUNCTION_NAMES = ("M", "C", "G", "fk", "J", "Jdot", "bias", "fd", "energy")
+    FUNCTION_NAMES = ("M", "C", "G", "fk", "J", "Jdot", "Jdot_dq", "bias", "ID", "fd", "energy")
 
     @property
     def functions(self) -> dict[str, ca.Function]:

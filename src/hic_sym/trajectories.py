@@ -73,7 +73,8 @@ def reference_expr(ref, t):
     w = ref[12]
     cw, sw = ca.cos(w * t), ca.sin(w * t)
     x_d = c + a * cw + b * sw
-    dx_d = w * (b * cw - a * sw)
-    ddx_d = -(w**2) * (a * cw + b * sw)
+    # (w b) and (w a), w^2 depend on the coefficients only: evaluated once, not at every t
+    dx_d = (w * b) * cw - (w * a) * sw
+    ddx_d = (w * w) * (c - x_d)
     F_d = c_F + a_F * cw + b_F * sw
     return x_d, dx_d, ddx_d, F_d
