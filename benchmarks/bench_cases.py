@@ -47,13 +47,20 @@ def test_numpy_controller_matches_ours():
 
 def test_op_counts(benchmark):
     """Operation counts (n_instructions after cse): the packed horizon body is the one-step Function
-    plus its bookkeeping (the step counter and the force handed to the next step)."""
+    less the parameter-only parts (hoisted, computed once) plus its bookkeeping; no logs is fewer."""
     ops = benchmark(bench.op_counts)
     print(ops)
     assert 0 < ops["controller"] < ops["one step"]
-    assert 0 <= ops["full-horizon body (packed step)"] - ops["one step"] <= 10
+    for label in ("", ", sampling='zoh'"):
+        step, body = ops[f"one step{label}"], ops[f"full-horizon body per step{label}"]
+        hoisted = ops[f"parameter-only parts{label}, once per horizon"]
+        assert ops[f"one step{label}, no logs"] < step
+        # hoisting removes work from the body (it reads the hoisted values as inputs instead)
+        assert body < step < body + hoisted
     # the held controller runs once a step instead of four times
     assert ops["one step, sampling='zoh'"] < 0.6 * ops["one step"]
+    for name in ("Phi", "fault", "E"):
+        assert ops[f"part: log {name} (computed only when asked)"] > 0
 
 
 @pytest.mark.parametrize("case", [c for c in CASES if c.skip is None and c.group in ("controller", "step")

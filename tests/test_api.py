@@ -119,3 +119,38 @@ def test_entry_points_name_bad_arguments():
         hic_sym.simulate_batch("ic", [1])
     with pytest.raises(ValueError, match="n = 2"):
         hic_sym.controller(params=hic_sym.ArmParams.uniform_rods([1.0, 1.0], [1.0, 1.0]))
+
+
+def test_logs_on_demand():
+    """A run computes the logs asked for (and E, x when its divergence checks read them): the others
+    are None, the horizon Function has no output for them, and the trajectory is the same bit for
+    bit (the logs do not feed back)."""
+    full = hic_sym.simulate("hic", T=0.5)
+    some = hic_sym.simulate("hic", T=0.5, logs=("tau", "F_e"), E_max=None)
+    assert some.logs == ("x", "F_e", "tau")  # x: the penetration check reads it
+    assert some.E is None and some.Phi is None and some.fault is None and some.x_d is None
+    np.testing.assert_array_equal(some.q, full.q)
+    np.testing.assert_array_equal(some.tau, full.tau)
+    np.testing.assert_array_equal(some.x, full.x)
+    none = hic_sym.simulate("hic", T=0.5, logs=(), E_max=None, p_max=None, backend="interpreted")
+    assert none.logs == () and none.x is None
+    np.testing.assert_allclose(none.q, full.q, rtol=0, atol=1e-12)  # compiled against interpreted: rounding
+    fn = hic_sym.horizon_function(500, logs=("z", "x"))
+    assert fn.name_out() == ["s", "x", "z"]
+    with pytest.raises(ValueError, match="F_d"):
+        some.table()
+    with pytest.raises(ValueError, match="'energy'"):
+        hic_sym.simulate("hic", T=0.5, logs=("x", "energy"))
+    with pytest.raises(ValueError, match="logs"):
+        hic_sym.simulate("hic", T=0.5, logs="x")
+
+
+def test_divergence_bounds_can_be_switched_off():
+    """E_max=None skips the energy check (and does not compute E); a bound of 0 is still refused."""
+    kw = {"T": 0.5, "h": 1e-3, "dq0": (0.0, 0.0, 0.0), "E_max": 1e-9}
+    with pytest.raises(hic_sym.SimulationError, match="energy"):
+        hic_sym.simulate("ic", **kw)
+    r = hic_sym.simulate("ic", **{**kw, "E_max": None})
+    assert r.E is None and "E" not in r.logs
+    with pytest.raises(ValueError, match="E_max"):
+        hic_sym.simulate("ic", T=0.5, E_max=0.0)

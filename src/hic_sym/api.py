@@ -25,7 +25,7 @@ from .params import ArmParams, ControllerGains, WallParams, as_vector, check_fin
 from .runtime import CFunction
 from .scenarios import Scenario
 from .scenarios import scenario as named_scenario
-from .simulation import LOG_NAMES, SAMPLING, build_closed_loop, build_horizon
+from .simulation import LOG_NAMES, SAMPLING, build_closed_loop, build_horizon, check_logs
 from .trajectories import Reference
 
 __all__ = ["OVERRIDES",
@@ -37,6 +37,7 @@ BACKENDS = ("compiled", "interpreted")
 _GAIN_FIELDS = tuple(f.name for f in dataclasses.fields(ControllerGains))
 _WALL_FIELDS = ("y_wall", "K_e", "B_e")
 OVERRIDES = ("q0", "dq0", "h", "T", "ctrl", "plant", "ref", "wall", "E_max", "p_max", "F_delay", "F_noise", "sampling",
+             "logs",
               *_GAIN_FIELDS, *_WALL_FIELDS)
 # RK4 resolves an oscillation of angular frequency w well while h w <= 2 pi / 10 (ten steps a period);
 # it goes unstable at h w = 2.83.
@@ -132,8 +133,8 @@ def _interpreted_controller(params: ArmParams) -> ca.Function:
 
 @functools.cache
 def _interpreted_horizon(ctrl: ArmParams, plant: ArmParams | None, N: int, uncertain_plant: bool = False,
-                         sampling: str = "stage") -> ca.Function:
-    return build_horizon(build_closed_loop(ctrl, plant, uncertain_plant, sampling), N, name="hic_horizon")
+                         sampling: str = "stage", logs: tuple = LOG_NAMES) -> ca.Function:
+    return build_horizon(build_closed_loop(ctrl, plant, uncertain_plant, sampling, logs), N, name="hic_horizon")
 
 
 def controller(backend: str = "compiled", params: ArmParams | None = None) -> ca.Function:
@@ -152,10 +153,11 @@ def controller(backend: str = "compiled", params: ArmParams | None = None) -> ca
 
 def horizon_function(N: int, backend: str = "compiled", ctrl: ArmParams | None = None,
                      plant: ArmParams | None = None, uncertain_plant: bool = False,
-                     sampling: str = "stage") -> ca.Function:
+                     sampling: str = "stage", logs=LOG_NAMES) -> ca.Function:
     """The full-horizon Function for N steps: (s0, h, gains..., wall, ref, F_delay[, inertial], noise)
-    -> s, logs (see ``simulation.build_horizon``). With ``uncertain_plant`` the plant's masses, centres
-    of mass and inertias are the input ``inertial``; ``Function.map`` batches it (e.g. a Monte Carlo)."""
+    -> s, logs (see ``simulation.build_horizon``; ``logs``, names from LOG_NAMES, are the ones it
+    computes). With ``uncertain_plant`` the plant's masses, centres of mass and inertias are the
+    input ``inertial``; ``Function.map`` batches it (e.g. a Monte Carlo)."""
     _check_backend(backend)
     ctrl = ArmParams.paper() if ctrl is None else ctrl
     for name, v in (("ctrl", ctrl), ("plant", plant)):
@@ -163,12 +165,14 @@ def horizon_function(N: int, backend: str = "compiled", ctrl: ArmParams | None =
             raise ValueError(f"{name} must be an ArmParams, got {type(v).__name__}")
     if sampling not in SAMPLING:
         raise ValueError(f"sampling must be one of {SAMPLING}, got {sampling!r}")
-    config = codegen.BuildConfig(ctrl=ctrl, plant=plant, N=N, uncertain_plant=uncertain_plant, sampling=sampling)
+    config = codegen.BuildConfig(ctrl=ctrl, plant=plant, N=N, uncertain_plant=uncertain_plant, sampling=sampling,
+                                 logs=logs)
     if backend == "compiled":
         fn = _compiled_or_none("hic_horizon", config)
         if fn is not None:
             return fn
-    return _interpreted_horizon(config.ctrl, config.plant, config.N, config.uncertain_plant, config.sampling)
+    return _interpreted_horizon(config.ctrl, config.plant, config.N, config.uncertain_plant, config.sampling,
+                                config.logs)
 
 
 @dataclass(frozen=True)
@@ -181,25 +185,33 @@ class SimResult:
         z: additional-task value (n - 2 columns for n >= 4 joints); fault: the controller's fault bits
         (see ``controller.FAULT_BITS``);
         E: the plant's energy T + V (J); scenario: what was run; backend: which code ran it;
-        diverged: why the run diverged, for a batch run kept with on_divergence="keep" (else None).
+        diverged: why the run diverged, for a batch run kept with on_divergence="keep" (else None);
+        logs: the logs this run computed (``simulate(..., logs=...)``): a log not among them is None.
     """
 
     t: np.ndarray
     q: np.ndarray
     dq: np.ndarray
-    x: np.ndarray
-    x_d: np.ndarray
-    F_e: np.ndarray
-    F_d: np.ndarray
-    tau: np.ndarray
-    Phi: np.ndarray
-    z: np.ndarray
-    fault: np.ndarray
-    E: np.ndarray
+    x: np.ndarray | None
+    x_d: np.ndarray | None
+    F_e: np.ndarray | None
+    F_d: np.ndarray | None
+    tau: np.ndarray | None
+    Phi: np.ndarray | None
+    z: np.ndarray | None
+    fault: np.ndarray | None
+    E: np.ndarray | None
     scenario: Scenario
     backend: str
     params: ArmParams
     diverged: str | None = None
+    logs: tuple[str, ...] = LOG_NAMES
+
+    def _need(self, *names: str) -> None:
+        missing = [k for k in names if k not in self.logs]
+        if missing:
+            raise ValueError(f"this run did not compute {', '.join(missing)} (logs = {self.logs}); "
+                             f"run it with logs including {missing}")
 
     @property
     def columns(self) -> list[str]:
@@ -208,6 +220,7 @@ class SimResult:
                 + ["x", "y", "xd", "yd", "Fx", "Fy", "Fdx", "Fdy"] + [f"tau{i + 1}" for i in range(n)])
 
     def table(self) -> np.ndarray:
+        self._need("x", "x_d", "F_e", "F_d", "tau")
         return np.column_stack([self.t, self.q, self.dq, self.x, self.x_d, self.F_e, self.F_d, self.tau])
 
     def to_csv(self, path) -> None:
@@ -220,6 +233,7 @@ class SimResult:
 
     def tracking_error(self) -> np.ndarray:
         """x - x_d (m), (N+1, 2)."""
+        self._need("x", "x_d")
         return self.x - self.x_d
 
 
@@ -235,21 +249,28 @@ def _run_horizon(p: PreparedRun, backend: str):
                           codegen.FallbackWarning, stacklevel=3)
         else:
             return fn(copy=True, **args), "compiled"
-    fn = _interpreted_horizon(config.ctrl, config.plant, config.N, config.uncertain_plant, config.sampling)
+    fn = _interpreted_horizon(config.ctrl, config.plant, config.N, config.uncertain_plant, config.sampling,
+                              config.logs)
     out = fn.call({**args, "noise": args["noise"].T})
     return {k: np.asarray(v).T for k, v in out.items()}, "interpreted"
 
 
-def _check_divergence(t, s, logs, wall: WallParams, E_max: float, p_max: float) -> None:
+def _check_divergence(t, s, logs, wall: WallParams, E_max: float | None, p_max: float | None) -> None:
     """Raise SimulationError at the first step where the state is non-finite, the plant's energy has
-    grown by more than E_max, or the hand is deeper than p_max in the wall."""
-    checks = [
-        (~np.all(np.isfinite(s), axis=1), "the state became non-finite"),
-        (logs["E"].ravel() - logs["E"].ravel()[0] > E_max, f"the energy grew by more than E_max = {E_max:g} J"),
-    ]
-    if wall.K_e > 0.0:
-        checks.append((wall.y_wall - logs["x"][:, 1] > p_max,
-                       f"the hand went deeper than p_max = {p_max:g} m into the wall"))
+    grown by more than E_max, or the hand is deeper than p_max in the wall (a bound of None: not
+    checked)."""
+    E = None if E_max is None else logs["E"].ravel()
+    y = None if p_max is None or wall.K_e <= 0.0 else logs["x"][:, 1]
+    # the common case first, with whole-array reductions (a NaN or an infinity makes the sum
+    # non-finite); the per-step masks below only when a check trips
+    if (math.isfinite(s.sum()) and (E is None or not E.max() - E[0] > E_max)
+            and (y is None or not wall.y_wall - y.min() > p_max)):
+        return
+    checks = [(~np.all(np.isfinite(s), axis=1), "the state became non-finite")]
+    if E is not None:
+        checks.append((E - E[0] > E_max, f"the energy grew by more than E_max = {E_max:g} J"))
+    if y is not None:
+        checks.append((wall.y_wall - y > p_max, f"the hand went deeper than p_max = {p_max:g} m into the wall"))
     first = None
     for mask, why in checks:
         if mask.any():
@@ -287,7 +308,8 @@ def _steps(h: float, T: float) -> int:
 class PreparedRun:
     """A validated run (``prepare``): the scenario as run, the generated code it needs (``config``),
     the horizon Function's arguments (``args``: s0, h, each gain, wall, ref, F_delay, noise (N, 2),
-    and inertial with ``uncertain_plant``) and the divergence bounds."""
+    and inertial with ``uncertain_plant``), the divergence bounds (None: not checked) and the logs
+    the run computes (those asked for, and E and x when the bounds need them)."""
 
     sc: Scenario
     ctrl: ArmParams
@@ -295,15 +317,16 @@ class PreparedRun:
     uncertain_plant: bool
     N: int
     args: dict
-    E_max: float
-    p_max: float
+    E_max: float | None
+    p_max: float | None
     sampling: str
+    logs: tuple[str, ...] = LOG_NAMES
 
     @property
     def config(self) -> codegen.BuildConfig:
         plant = None if self.uncertain_plant else self.plant
         return codegen.BuildConfig(ctrl=self.ctrl, plant=plant, N=self.N, uncertain_plant=self.uncertain_plant,
-                                   sampling=self.sampling)
+                                   sampling=self.sampling, logs=self.logs)
 
 
 def prepare(scenario, jla: bool, overrides: dict, uncertain_plant: bool = False) -> PreparedRun:
@@ -345,11 +368,15 @@ def prepare(scenario, jla: bool, overrides: dict, uncertain_plant: bool = False)
         raise ValueError(f"ref must be a Reference, got {type(ref).__name__}")
     sc = dataclasses.replace(sc, S=gains.S, wall=wall, ref=ref, jla=gains.jla > 0,
                              q0=tuple(q0), dq0=tuple(dq0), h=h, T=T)
-    E_max = _number("E_max", overrides.get("E_max", 100.0))
-    p_max = _number("p_max", overrides.get("p_max", 0.05))
-    for name, v in (("E_max", E_max), ("p_max", p_max)):
-        if v <= 0:
-            raise ValueError(f"{name} must be positive, got {v!r}")
+    bounds = {}
+    for name, default in (("E_max", 100.0), ("p_max", 0.05)):
+        v = overrides.get(name, default)
+        if v is not None:
+            v = _number(name, v)
+            if v <= 0:
+                raise ValueError(f"{name} must be positive (or None: not checked), got {v!r}")
+        bounds[name] = v
+    E_max, p_max = bounds["E_max"], bounds["p_max"]
     ratio = contact_step_ratio(h, wall, plant or ctrl, q0, gains.M_d[1])
     if ratio > STEP_LIMIT:
         warnings.warn(
@@ -373,14 +400,18 @@ def prepare(scenario, jla: bool, overrides: dict, uncertain_plant: bool = False)
     args = {"s0": np.concatenate([q0, dq0]), "h": np.array([h]), "wall": np.array([wall.y_wall, wall.K_e, wall.B_e]),
             "ref": ref.vector(), "F_delay": np.array([float(F_delay)]), "noise": noise}
     for name in GAIN_NAMES:
-        args[name] = np.atleast_1d(np.asarray(getattr(gains, name), dtype=float))
+        args[name] = np.array(getattr(gains, name), dtype=float, ndmin=1)
     if uncertain_plant:
         pl = plant or ctrl
         args["inertial"] = np.concatenate([pl.masses, pl.com, pl.inertias])
     sampling = overrides.get("sampling", "stage")
     if sampling not in SAMPLING:
         raise ValueError(f"sampling must be one of {SAMPLING}, got {sampling!r}")
-    return PreparedRun(sc, ctrl, plant, uncertain_plant, N, args, E_max, p_max, sampling)
+    logs = check_logs(overrides["logs"]) if "logs" in overrides else LOG_NAMES
+    needed = ("E",) * (E_max is not None) + ("x",) * (p_max is not None and wall.K_e > 0.0)
+    if not set(needed) <= set(logs):
+        logs = check_logs(logs + needed)  # what the divergence checks read is computed too
+    return PreparedRun(sc, ctrl, plant, uncertain_plant, N, args, E_max, p_max, sampling, logs)
 
 
 def finish(p: PreparedRun, out: dict, used: str, raise_on_divergence: bool = True) -> SimResult:
@@ -389,7 +420,7 @@ def finish(p: PreparedRun, out: dict, used: str, raise_on_divergence: bool = Tru
     n = p.ctrl.n
     s = out["s"]
     t = p.args["h"][0] * np.arange(p.N + 1)
-    logs = {name: out[name] for name in LOG_NAMES}
+    logs = {name: out[name] if name in p.logs else None for name in LOG_NAMES}
     diverged = None
     try:
         _check_divergence(t, s, logs, p.sc.wall, p.E_max, p.p_max)
@@ -397,12 +428,17 @@ def finish(p: PreparedRun, out: dict, used: str, raise_on_divergence: bool = Tru
         if raise_on_divergence:
             raise
         diverged = str(exc)
+    z = logs["z"]
     return SimResult(
         t=t, q=s[:, :n], dq=s[:, n:], x=logs["x"], x_d=logs["x_d"], F_e=logs["F_e"], F_d=logs["F_d"],
-        tau=logs["tau"], Phi=logs["Phi"].ravel(), z=logs["z"][:, 0] if logs["z"].shape[1] == 1 else logs["z"],
-        fault=logs["fault"].ravel().astype(int),
-        E=logs["E"].ravel(), scenario=p.sc, backend=used, params=p.ctrl, diverged=diverged,
+        tau=logs["tau"], Phi=_column(logs["Phi"]), z=z[:, 0] if z is not None and z.shape[1] == 1 else z,
+        fault=None if logs["fault"] is None else logs["fault"].ravel().astype(int),
+        E=_column(logs["E"]), scenario=p.sc, backend=used, params=p.ctrl, diverged=diverged, logs=p.logs,
     )
+
+
+def _column(v):
+    return None if v is None else v.ravel()
 
 
 def simulate(scenario="hic", jla: bool = True, backend: str = "compiled", on_divergence: str = "raise",
@@ -417,7 +453,9 @@ def simulate(scenario="hic", jla: bool = True, backend: str = "compiled", on_div
             (``Reference``), wall (``WallParams``), a field of ``ControllerGains`` (S, M_d, B_d, K_d, W_e,
             W_c, W_v, M_z, B_z, K_z, tau_max, F_max, D_safe, w_0, lambda_max, K_jl, B_jl) or of ``WallParams``
             (y_wall, K_e, B_e); E_max (J) and p_max (m), the divergence bounds on the energy growth
-            and on the penetration (defaults 100 J and 0.05 m); the force sensor's F_delay (0 or 1
+            and on the penetration (defaults 100 J and 0.05 m; None: not checked); logs, the logs
+            to compute (names from ``simulation.LOG_NAMES``, default all; E and x are computed too
+            when E_max and p_max need them; the others are None in the result); the force sensor's F_delay (0 or 1
             step) and F_noise, an array (T/h, 2) added to the reading at each step (N); sampling,
             "stage" (the controller at every RK4 stage, the default), "zoh" (once per step, its
             torque held: a controller ticking at 1/h) or "tick" (the device controller ``hic_tick``
@@ -498,7 +536,8 @@ def simulate_batch(scenario="hic", batch=(), jla: bool = True, backend: str = "c
         for f in _progress(futures, progress, f"{len(preps)} runs"):
             results.extend(f.result())
         return results
-    fn = horizon_function(config.N, backend, config.ctrl, config.plant, config.uncertain_plant, config.sampling)
+    fn = horizon_function(config.N, backend, config.ctrl, config.plant, config.uncertain_plant, config.sampling,
+                          config.logs)
     used = "compiled" if fn.class_name() == "External" else "interpreted"
     raise_ = on_divergence == "raise"
     results = []

@@ -326,15 +326,17 @@ def loop_mujoco(s0, N, h, params, gains: ControllerGains, numpy_controller: bool
 
 
 def op_counts() -> dict[str, int]:
-    """n_instructions after common-subexpression elimination."""
-    loop = build_closed_loop()
+    """n_instructions after common-subexpression elimination (inputs, outputs and constants
+    included) of the controller, of one RK4 step of the HIC + JLA loop (controller at every stage,
+    or held: sampling='zoh') with every log and with none, of the full horizon's body per step (the
+    parameter-only parts hoisted out of the loop by ``extract_parametric``, counted on their own
+    line, once per horizon), and of the step's parts (``op_counts_by_part``)."""
+    from .controller import build_controller
+    from .simulation import build_horizon
 
     def cse(f):
         sx = f.sx_in()
         return ca.Function(f.name(), sx, f.call(sx), {"cse": True}).n_instructions()
-
-    from .controller import build_controller
-    from .simulation import build_horizon
 
     def find(fn, name):
         """The Function called ``name`` somewhere inside fn's call tree (mapaccum nests loops)."""
@@ -349,11 +351,15 @@ def op_counts() -> dict[str, int]:
                     return found
         return None
 
-    tick = find(build_horizon(loop, 10), "tick")
-    return {"controller": cse(build_controller()), "one step": cse(loop.step),
-            "full-horizon body (packed step)": cse(tick),
-            "one step, sampling='zoh'": cse(build_closed_loop(sampling="zoh").step),
-            **op_counts_by_part()}
+    out = {"controller": cse(build_controller())}
+    for sampling, label in (("stage", ""), ("zoh", ", sampling='zoh'")):
+        loop = build_closed_loop(sampling=sampling)
+        horizon = build_horizon(loop, 10)
+        out[f"one step{label}"] = cse(loop.step)
+        out[f"one step{label}, no logs"] = cse(build_closed_loop(sampling=sampling, logs=()).step)
+        out[f"full-horizon body per step{label}"] = cse(find(horizon, "tick"))
+        out[f"parameter-only parts{label}, once per horizon"] = cse(find(horizon, "invariants"))
+    return {**out, **op_counts_by_part()}
 
 
 def op_counts_by_part() -> dict[str, int]:
@@ -361,8 +367,9 @@ def op_counts_by_part() -> dict[str, int]:
     (shared subexpressions are counted in each part that uses them, so the parts add up to more than
     a stage): the plant model (forward dynamics), the paper's law (tau, no safety layer), its
     additional task (z, J_c, dJ_c dq), the safety layer (the controller's tau less the law's), the
-    wall and the sensor, and the logs (the step with its logs less the step without)."""
-    from .controller import STATE_NAMES, _gain_symbols, _law_expr, controller_expr, jla_cost_expr, null_vector_expr
+    wall and the sensor, and each log the step computes only when asked (the step with it less the
+    step without any)."""
+    from .controller import STATE_NAMES, _gain_symbols, _law_expr, additional_task_expr, controller_expr
     from .environment import wall_force_expr
     from .model import ArmModel
     from .params import ArmParams
@@ -380,21 +387,22 @@ def op_counts_by_part() -> dict[str, int]:
     tau = ca.SX.sym("tau", 3)
     law = _law_expr(m, q, dq, st["x_d"], st["dx_d"], st["ddx_d"], st["F_d"], st["F_e"], g, g["W_v"], ca.SX.zeros(3))
     full = controller_expr(m, *(st[k] for k in STATE_NAMES), g)
-    N_e = null_vector_expr(P, q)
-    z = ca.dot(N_e, ca.gradient(jla_cost_expr(P, q), q))
-    J_c = ca.jacobian(z, q)
     wall = ca.SX.sym("wall", 3)
-    loop = build_closed_loop()
-    sx = loop.step.sx_in()
-    outs = loop.step.call(sx)
-    return {
+    parts = {
         "part: plant model (forward dynamics)": count([q, dq, tau, st["F_e"]], [m.fd(q, dq, tau, st["F_e"])]),
         "part: the paper's law (tau, no safety layer)": count(ins, [law[0]]),
-        "part: its additional task (z, J_c, dJ_c dq)": count([q, dq], [z, J_c, ca.jtimes(ca.mtimes(J_c, dq), q, dq)]),
+        "part: its additional task (z, J_c, dJ_c dq)": count([q, dq], list(additional_task_expr(P, q, dq, m.J(q)))),
         "part: safety layer (controller's tau less the law's)": count(ins, [full[0]]) - count(ins, [law[0]]),
         "part: wall and sensor": count([q, dq, wall], [wall_force_expr(m.fk(q), ca.mtimes(m.J(q), dq), wall)]),
-        "part: logs (step with its logs less without)": count(sx, outs) - count(sx, [outs[0]]),
     }
+    bare = build_closed_loop(logs=()).step
+    sx = bare.sx_in()
+    none = count(sx, bare.call(sx))
+    for name in ("Phi", "fault", "E"):
+        one = build_closed_loop(logs=(name,)).step
+        sx = one.sx_in()
+        parts[f"part: log {name} (computed only when asked)"] = count(sx, one.call(sx)) - none
+    return parts
 
 
 def _missing(*modules: str) -> str | None:

@@ -44,7 +44,7 @@ from .controller import build_controller
 from .device import build_tick, to_float32
 from .model import ArmModel
 from .params import ArmParams, ControllerGains
-from .simulation import build_closed_loop, build_horizon, build_plant_step
+from .simulation import LOG_NAMES, build_closed_loop, build_horizon, build_plant_step, check_logs
 
 __all__ = [
     "BuildConfig", "HicSymWarning", "StaleBuildWarning", "FallbackWarning", "BuildError",
@@ -88,6 +88,7 @@ class BuildConfig:
         N: number of steps of the full-horizon Function (T = N h; h is a run-time input).
         uncertain_plant: the plant's masses, centres of mass and inertias are an input.
         sampling: "stage" (the controller at every RK4 stage) or "zoh" (once per step, held).
+        logs: the logs the closed loop computes (``simulation.LOG_NAMES`` order; default all).
     """
 
     ctrl: ArmParams = field(default_factory=ArmParams.paper)
@@ -95,10 +96,12 @@ class BuildConfig:
     N: int = 4000
     uncertain_plant: bool = False
     sampling: str = "stage"
+    logs: tuple[str, ...] = LOG_NAMES
 
     def __post_init__(self) -> None:
         if not isinstance(self.N, int) or self.N < 1:
             raise ValueError(f"N must be a positive whole number of steps, got {self.N!r}")
+        object.__setattr__(self, "logs", check_logs(self.logs))
         if self.plant == self.ctrl:
             object.__setattr__(self, "plant", None)
 
@@ -113,6 +116,7 @@ class BuildConfig:
             "N": self.N,
             "uncertain_plant": self.uncertain_plant,
             "sampling": self.sampling,
+            **({} if self.logs == LOG_NAMES else {"logs": list(self.logs)}),
             "gains_default": ControllerGains.paper(self.ctrl.n).__dict__,
         }
 
@@ -174,7 +178,7 @@ def _renamed(fn: ca.Function, name: str) -> ca.Function:
 def unit_functions(config: BuildConfig) -> dict[str, list[ca.Function]]:
     """The Functions of each generated unit."""
     model = ArmModel(config.ctrl)
-    loop = build_closed_loop(config.ctrl, config.plant, config.uncertain_plant, config.sampling)
+    loop = build_closed_loop(config.ctrl, config.plant, config.uncertain_plant, config.sampling, config.logs)
     return {
         "hic_controller": [build_controller(config.ctrl, name="hic_controller")],
         "hic_model": [_renamed(f, f"hic_{k}") for k, f in model.functions.items()],

@@ -34,7 +34,23 @@ def check_finite(name: str, value) -> None:
 
 
 def _tuple(name: str, value) -> tuple[float, ...]:
-    return tuple(float(v) for v in as_vector(name, value))
+    return _floats(name, value)
+
+
+def _floats(name: str, value, n: int | None = None) -> tuple[float, ...]:
+    """``as_vector`` as a tuple; Python numbers and short tuples or lists of them are checked without
+    numpy (a run's gains are two dozen of these, validated on every simulate call)."""
+    if isinstance(value, (int, float)) and not isinstance(value, bool):
+        vals = (float(value),)
+    elif isinstance(value, (tuple, list)) and all(type(v) in (float, int) for v in value):
+        vals = tuple(float(v) for v in value)
+    else:
+        return tuple(float(v) for v in as_vector(name, value, n))
+    if n is not None and len(vals) != n:
+        raise ValueError(f"{name} must have {n} entries, got {len(vals)}: {value!r}")
+    if not all(map(math.isfinite, vals)):
+        raise ValueError(f"{name} must be finite, got {value!r}")
+    return vals
 
 
 @dataclass(frozen=True)
@@ -173,12 +189,12 @@ def _paper_arm() -> ArmParams:
     return ArmParams._paper()
 
 
-def _positive(name: str, value, n: int) -> tuple[float, ...]:
-    arr = as_vector(name, value, n)
-    for i, v in enumerate(arr):
+def _positive(name: str, value, n: int | None) -> tuple[float, ...]:
+    vals = _floats(name, value, n)
+    for i, v in enumerate(vals):
         if v <= 0.0:
             raise ValueError(f"{name}[{i}] must be positive, got {v!r}")
-    return tuple(float(v) for v in arr)
+    return vals
 
 
 @dataclass(frozen=True)
@@ -230,23 +246,23 @@ class ControllerGains:
     B_jl: float = 0.0
 
     def __post_init__(self) -> None:
-        S = as_vector("S", self.S, 2)
+        S = _floats("S", self.S, 2)
         for i, v in enumerate(S):
             if v not in (0.0, 1.0):
                 raise ValueError(f"S[{i}] must be 0 (force) or 1 (position), got {v!r}")
-        object.__setattr__(self, "S", tuple(float(v) for v in S))
+        object.__setattr__(self, "S", S)
         for name in ("M_d", "B_d", "K_d", "W_e"):
             object.__setattr__(self, name, _positive(name, getattr(self, name), 2))
-        w_v = as_vector("W_v", self.W_v)
-        object.__setattr__(self, "W_v", _positive("W_v", w_v, w_v.size))
-        t_max = as_vector("tau_max", self.tau_max)
-        object.__setattr__(self, "tau_max", _positive("tau_max", t_max, t_max.size))
-        if t_max.size != w_v.size:
-            raise ValueError(f"tau_max has {t_max.size} entries but W_v has {w_v.size}")
+        w_v = _positive("W_v", self.W_v, None)
+        object.__setattr__(self, "W_v", w_v)
+        t_max = _positive("tau_max", self.tau_max, None)
+        object.__setattr__(self, "tau_max", t_max)
+        if len(t_max) != len(w_v):
+            raise ValueError(f"tau_max has {len(t_max)} entries but W_v has {len(w_v)}")
         for name in ("M_z", "B_z", "K_z", "F_max", "w_0"):
             object.__setattr__(self, name, _positive(name, getattr(self, name), 1)[0])
         for name in ("W_c", "jla", "D_safe", "lambda_max", "K_jl", "B_jl"):
-            v = float(as_vector(name, getattr(self, name), 1)[0])
+            v = _floats(name, getattr(self, name), 1)[0]
             if v < 0.0:
                 raise ValueError(f"{name} must be non-negative, got {v!r}")
             object.__setattr__(self, name, v)
@@ -277,7 +293,7 @@ class WallParams:
 
     def __post_init__(self) -> None:
         for name in ("y_wall", "K_e", "B_e"):
-            v = float(as_vector(name, getattr(self, name), 1)[0])
+            v = _floats(name, getattr(self, name), 1)[0]
             if name != "y_wall" and v < 0.0:
                 raise ValueError(f"{name} must be non-negative, got {v!r}")
             object.__setattr__(self, name, v)

@@ -28,9 +28,19 @@ from .params import ArmParams, ControllerGains
 from .trajectories import N_REF, reference_expr
 
 __all__ = ["ClosedLoop", "build_closed_loop", "build_horizon", "rk4_step", "build_free_step", "build_plant_step",
-           "param_names", "LOG_NAMES"]
+           "param_names", "LOG_NAMES", "check_logs"]
 
 LOG_NAMES = ("x", "x_d", "F_e", "F_d", "tau", "Phi", "z", "fault", "E")
+
+
+def check_logs(logs) -> tuple[str, ...]:
+    """``logs`` as a tuple in LOG_NAMES order, or ValueError naming what is not a log."""
+    if isinstance(logs, str) or not all(isinstance(k, str) for k in logs):
+        raise ValueError(f"logs must be a sequence of names from {LOG_NAMES}, got {logs!r}")
+    unknown = [k for k in logs if k not in LOG_NAMES]
+    if unknown:
+        raise ValueError(f"unknown log {unknown[0]!r} in logs; expected names from {LOG_NAMES}")
+    return tuple(k for k in LOG_NAMES if k in logs)
 
 
 def param_names(uncertain_plant: bool = False) -> tuple[str, ...]:
@@ -58,12 +68,12 @@ class ClosedLoop:
     """The closed loop's Functions (all SX); ``params`` stands for ``param_names(uncertain_plant)``.
 
     - ``ode(s, t, params..., F_prev, noise) -> ds``: the closed-loop vector field
-    - ``log(s, t, params..., F_prev, noise) -> x, x_d, F_e, F_d, tau, Phi, z, fault, E``: what is
-      logged at a state (F_e is the true wall force; E is the plant's T + V, without the wall's).
-    - ``step(s, t, h, params..., F_prev, noise) -> s_next, x, ..., E``: one RK4 step (controller at
-      every stage, or held over the step: ``sampling``), with the log at the step's start; its F_e
-      is the next step's F_prev.
-    - ``wall(s, wall) -> F_e``: the wall's force at a state.
+    - ``log(s, t, params..., F_prev, noise) -> logs``: what is logged at a state, the names of
+      ``logs`` (all of x, x_d, F_e, F_d, tau, Phi, z, fault, E by default; F_e is the true wall
+      force; E is the plant's T + V, without the wall's). A log not asked for is not computed.
+    - ``step(s, t, h, params..., F_prev, noise) -> s_next, logs...``: one RK4 step (controller at
+      every stage, or held over the step: ``sampling``), with the log at the step's start.
+    - ``wall(s, wall) -> F_e``: the wall's force at a state (the next step's F_prev).
     """
 
     ode: ca.Function
@@ -73,6 +83,7 @@ class ClosedLoop:
     n: int
     uncertain_plant: bool
     sampling: str = "stage"
+    logs: tuple[str, ...] = LOG_NAMES
 
     @property
     def param_names(self) -> tuple[str, ...]:
@@ -83,8 +94,11 @@ SAMPLING = ("stage", "zoh")
 
 
 def build_closed_loop(ctrl: ArmParams | None = None, plant: ArmParams | None = None,
-                      uncertain_plant: bool = False, sampling: str = "stage") -> ClosedLoop:
-    """The closed loop's Functions. ``sampling`` says when the controller runs:
+                      uncertain_plant: bool = False, sampling: str = "stage",
+                      logs=LOG_NAMES) -> ClosedLoop:
+    """The closed loop's Functions, logging ``logs`` (names from LOG_NAMES; the others are not
+    computed: the energy alone is 16 SX instructions a step, Phi 17, the fault bits 20).
+    ``sampling`` says when the controller runs:
 
     - "stage" (default): at every RK4 stage, a continuous-time controller, as in the paper's
       simulation; the RK4 step then integrates the closed-loop vector field.
@@ -94,6 +108,7 @@ def build_closed_loop(ctrl: ArmParams | None = None, plant: ArmParams | None = N
     """
     if sampling not in SAMPLING:
         raise ValueError(f"sampling must be one of {SAMPLING}, got {sampling!r}")
+    logs = check_logs(logs)
     ctrl = ArmParams.paper() if ctrl is None else ctrl
     plant = ctrl if plant is None else plant
     if plant.n != ctrl.n:
@@ -127,12 +142,14 @@ def build_closed_loop(ctrl: ArmParams | None = None, plant: ArmParams | None = N
     x_d, dx_d, ddx_d, F_d = reference_expr(params["ref"], t)
     tau, _ddq, _x, _dx, Phi, z, fault, _w = controller_expr(cmodel, q, dq, x_d, dx_d, ddx_d, F_d, F_meas, g)
     ddq = pmodel.fd(q, dq, tau, F_e, *inertial)
-    E = pmodel.energy(q, dq, *inertial)
 
     ins, in_names = [s, t] + p_in + [F_prev, noise], ["s", "t", *names, "F_prev", "noise"]
     ode = ca.Function("ode", ins, [ca.vertcat(dq, ddq)], in_names, ["ds"])
-    log_out = [x_true, x_d, F_e, F_d, tau, Phi, z, fault, E]
-    log = ca.Function("log", ins, log_out, in_names, list(LOG_NAMES))
+    every = {"x": x_true, "x_d": x_d, "F_e": F_e, "F_d": F_d, "tau": tau, "Phi": Phi, "z": z, "fault": fault}
+    if "E" in logs:
+        every["E"] = pmodel.energy(q, dq, *inertial)
+    log_out = [every[k] for k in logs]
+    log = ca.Function("log", ins, log_out, in_names, list(logs))
     all_p = {**params, "F_prev": F_prev, "noise": noise}
     if sampling == "stage":
         s_next = rk4_step(ode, s, t, h, {k: all_p[k] for k in in_names[2:]})
@@ -143,12 +160,12 @@ def build_closed_loop(ctrl: ArmParams | None = None, plant: ArmParams | None = N
     defaults = [0.0, 0.0, 0.0] + _param_defaults(n, uncertain_plant) + [0.0, 0.0]
     step = ca.Function(
         "step", [s, t, h] + p_in + [F_prev, noise], [s_next] + log_out,
-        ["s", "t", "h", *names, "F_prev", "noise"], ["s_next", *LOG_NAMES],
+        ["s", "t", "h", *names, "F_prev", "noise"], ["s_next", *logs],
         {"cse": True, "default_in": defaults},
     )
     wall = ca.Function("wall", [s, params["wall"]], [F_e], ["s", "wall"], ["F_e"])
     return ClosedLoop(ode=ode, log=log, step=step, wall=wall, n=n, uncertain_plant=uncertain_plant,
-                      sampling=sampling)
+                      sampling=sampling, logs=logs)
 
 
 def build_horizon(loop: ClosedLoop, N: int, name: str = "horizon") -> ca.Function:
@@ -156,9 +173,10 @@ def build_horizon(loop: ClosedLoop, N: int, name: str = "horizon") -> ca.Functio
     (. x N+1). Column k is the state at t = k h and what is logged there; t = N h is the end (its
     log is taken without noise).
 
-    Inside, the step is repacked with a three-input interface, accumulator (s, k, F_prev), one
-    parameter vector (h and the parameters) and the step's noise, so that ``mapaccum``'s tower of
-    nested loops passes few pointers, and t = k h is exact at every step.
+    Inside, the step is repacked with a four-input interface, accumulator (s, k, F_prev), one
+    parameter vector p (h and the parameters), the parts of the step that depend on p alone
+    (computed once, before the loop) and the step's noise, so that ``mapaccum``'s tower of nested
+    loops passes few pointers, and t = k h is exact at every step.
     """
     if int(N) != N or N < 1:
         raise ValueError(f"N must be a positive whole number of steps, got {N!r}")
@@ -173,24 +191,29 @@ def build_horizon(loop: ClosedLoop, N: int, name: str = "horizon") -> ca.Functio
     h = p[0]
     pv = [p[a:b] for a, b in zip(split[:-1], split[1:])]
     sk, k, F_prev = xk[: 2 * n], xk[2 * n], xk[2 * n + 1:]
-    out = loop.step(sk, k * h, h, *pv, F_prev, nk)
-    F_now = out[1 + list(loop.step.name_out()[1:]).index("F_e")]
-    packed = ca.Function("tick", [xk, p, nk], [ca.vertcat(out[0], k + 1, F_now), ca.vertcat(*out[1:])],
-                         ["xk", "p", "noise"], ["xk_next", "log"], {"cse": True})
+    out = loop.step.call([sk, k * h, h, *pv, F_prev, nk])  # a list, even with no logs
+    F_now = loop.wall(sk, pv[names.index("wall")])  # the step's own F_e at its start (shared by cse)
+    # what depends on the parameters alone (the gains' checks and products, h / 6, ...) is computed
+    # once per horizon, not once per step: CasADi's extract_parametric splits it off exactly
+    body, e_syms, e_exprs = ca.extract_parametric([ca.vertcat(out[0], k + 1, F_now), ca.vertcat(*out[1:])], p)
+    e = ca.vertcat(*e_syms)
+    invariants = ca.Function("invariants", [p], [ca.vertcat(*e_exprs)], ["p"], ["e"], {"cse": True})
+    packed = ca.Function("tick", [xk, p, e, nk], body, ["xk", "p", "e", "noise"], ["xk_next", "log"], {"cse": True})
 
     s0 = ca.MX.sym("s0", 2 * n)
     hm = ca.MX.sym("h")
     p_in = [ca.MX.sym(k, loop.step.size_in(k)) for k in names]
     noise = ca.MX.sym("noise", 2, N)
     F0 = loop.wall(s0, dict(zip(names, p_in))["wall"])
-    X, L = packed.mapaccum("steps", N)(ca.vertcat(s0, 0, F0), ca.vertcat(hm, *p_in), noise)
-    final = loop.log(X[: 2 * n, -1], N * hm, *p_in, X[2 * n + 1:, -1], ca.DM.zeros(2))
-    L = ca.horzcat(L, ca.vertcat(*final))
+    pm = ca.vertcat(hm, *p_in)
+    X, L = packed.mapaccum("steps", N)(ca.vertcat(s0, 0, F0), pm, invariants(pm), noise)
+    final = loop.log.call([X[: 2 * n, -1], N * hm, *p_in, X[2 * n + 1:, -1], ca.DM.zeros(2)])
+    L = ca.horzcat(L, ca.vertcat(*final)) if loop.logs else L
     rows = np.cumsum([0] + [loop.log.size1_out(i) for i in range(loop.log.n_out())]).tolist()
     logs = [L[a:b, :] for a, b in zip(rows[:-1], rows[1:])]
     s_all = ca.horzcat(s0, X[: 2 * n, :])
     return ca.Function(
-        name, [s0, hm] + p_in + [noise], [s_all] + logs, ["s0", "h", *names, "noise"], ["s", *LOG_NAMES],
+        name, [s0, hm] + p_in + [noise], [s_all] + logs, ["s0", "h", *names, "noise"], ["s", *loop.logs],
         {"default_in": [0.0, 0.0] + _param_defaults(n, loop.uncertain_plant) + [0.0]},
     )
 

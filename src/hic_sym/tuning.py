@@ -95,7 +95,7 @@ def cost_functions(config: codegen.BuildConfig) -> list[ca.Function]:
     """``hic_tune_cost(theta, s0, h, wall, ref, F_delay, [inertial,] noise, t_settle, weights, bounds)
     -> J, terms, diverged`` and ``hic_tune_grad`` (the same, and ``grad``, dJ/dtheta), where theta is
     every gain input of the controller stacked in ``GAIN_NAMES`` order and bounds = (E_max, p_max)."""
-    loop = build_closed_loop(config.ctrl, config.plant, config.uncertain_plant, config.sampling)
+    loop = build_closed_loop(config.ctrl, config.plant, config.uncertain_plant, config.sampling, config.logs)
     horizon = build_horizon(loop, config.N, name="horizon")
     n, N = config.ctrl.n, config.N
     sizes = gain_sizes(n)
