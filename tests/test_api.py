@@ -146,11 +146,16 @@ def test_logs_on_demand():
 
 
 def test_divergence_bounds_can_be_switched_off():
-    """E_max=None skips the energy check (and does not compute E); a bound of 0 is still refused."""
+    """E_max=None skips the energy check (so E is computed only if logs ask for it); a bound of 0 is
+    still refused."""
     kw = {"T": 0.5, "h": 1e-3, "dq0": (0.0, 0.0, 0.0), "E_max": 1e-9}
     with pytest.raises(hic_sym.SimulationError, match="energy"):
         hic_sym.simulate("ic", **kw)
+    with pytest.raises(hic_sym.SimulationError, match="energy"):
+        hic_sym.simulate("ic", **kw, logs=("x",))  # the check computes E though the logs leave it out
     r = hic_sym.simulate("ic", **{**kw, "E_max": None})
+    assert r.diverged is None and r.E is not None  # every log by default
+    r = hic_sym.simulate("ic", **{**kw, "E_max": None}, logs=("x",))
     assert r.E is None and "E" not in r.logs
     with pytest.raises(ValueError, match="E_max"):
         hic_sym.simulate("ic", T=0.5, E_max=0.0)
