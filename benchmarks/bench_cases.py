@@ -83,3 +83,11 @@ def test_missing_peer_is_a_skipped_case_with_its_reason(monkeypatch, tmp_path):
     assert [r["case"] for r in skipped] == ["hic_jla 4 s: MuJoCo RK4, our compiled controller (ctypes)",
                                             "hic_jla 4 s: MuJoCo RK4, numpy controller"]
     assert "| hic_jla 4 s: MuJoCo RK4, numpy controller | skipped: mujoco not installed" in (tmp_path / "bench.md").read_text()
+
+
+def test_c_floor_runs_the_same_horizon():
+    """The C floor program computes simulate's run (its final state checked inside c_floor, which
+    raises otherwise) and times both in the same rounds; here only that it ran, not how fast."""
+    f = bench.c_floor(repeats=3, rounds=2)
+    assert f["deviation"] <= 1e-9 and f["rounds"] == 2
+    assert f["median"] > 0 and f["simulate"] > 0 and f["min"] <= f["median"]

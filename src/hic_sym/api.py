@@ -329,6 +329,33 @@ class PreparedRun:
                                    sampling=self.sampling, logs=self.logs)
 
 
+def _gains(gain_kw: dict) -> ControllerGains:
+    """ControllerGains(**gain_kw), validated once per distinct value (gains are immutable values;
+    a run's two dozen checks cost more than the rest of prepare)."""
+    try:
+        key = tuple(sorted(gain_kw.items()))
+        hash(key)
+    except TypeError:  # an unhashable value (an array, say): validate it now
+        return ControllerGains(**gain_kw)
+    return _gains_cached(key)
+
+
+@functools.lru_cache(maxsize=256)
+def _gains_cached(key: tuple) -> ControllerGains:
+    return ControllerGains(**dict(key))
+
+
+@functools.lru_cache(maxsize=256)
+def _gain_args(gains: ControllerGains) -> dict:
+    """The gains as the horizon's inputs: read-only arrays, shared by the runs with these gains."""
+    out = {}
+    for name in GAIN_NAMES:
+        a = np.array(getattr(gains, name), dtype=float, ndmin=1)
+        a.flags.writeable = False
+        out[name] = a
+    return out
+
+
 def prepare(scenario, jla: bool, overrides: dict, uncertain_plant: bool = False) -> PreparedRun:
     """Validate a run's overrides (as ``simulate``'s) without running it; ValueError names a bad field."""
     for key in overrides:
@@ -356,7 +383,7 @@ def prepare(scenario, jla: bool, overrides: dict, uncertain_plant: bool = False)
     gain_kw.setdefault("jla", 1.0 if sc.jla else 0.0)
     gain_kw.setdefault("W_v", (20.0,) * n)
     gain_kw.setdefault("tau_max", (40.0,) * n)
-    gains = ControllerGains(**gain_kw)
+    gains = _gains(gain_kw)
     wall = overrides.get("wall", sc.wall)
     if not isinstance(wall, WallParams):
         raise ValueError(f"wall must be a WallParams, got {type(wall).__name__}")
@@ -399,8 +426,7 @@ def prepare(scenario, jla: bool, overrides: dict, uncertain_plant: bool = False)
         check_finite("F_noise", noise)
     args = {"s0": np.concatenate([q0, dq0]), "h": np.array([h]), "wall": np.array([wall.y_wall, wall.K_e, wall.B_e]),
             "ref": ref.vector(), "F_delay": np.array([float(F_delay)]), "noise": noise}
-    for name in GAIN_NAMES:
-        args[name] = np.array(getattr(gains, name), dtype=float, ndmin=1)
+    args.update(_gain_args(gains))
     if uncertain_plant:
         pl = plant or ctrl
         args["inertial"] = np.concatenate([pl.masses, pl.com, pl.inertias])

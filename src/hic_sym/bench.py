@@ -358,6 +358,8 @@ def op_counts() -> dict[str, int]:
         out[f"one step{label}"] = cse(loop.step)
         out[f"one step{label}, no logs"] = cse(build_closed_loop(sampling=sampling, logs=()).step)
         out[f"full-horizon body per step{label}"] = cse(find(horizon, "tick"))
+        out[f"full-horizon body per step{label}, no logs"] = cse(
+            find(build_horizon(build_closed_loop(sampling=sampling, logs=()), 10), "tick"))
         out[f"parameter-only parts{label}, once per horizon"] = cse(find(horizon, "invariants"))
     return {**out, **op_counts_by_part()}
 
@@ -658,10 +660,12 @@ def _fmt(seconds: float) -> str:
     return f"{seconds:.3f} s"
 
 
-def c_floor(repeats: int = 200, flags: list[str] | None = None) -> dict:
+def c_floor(repeats: int = 200, flags: list[str] | None = None, rounds: int = 1) -> dict:
     """The C floor of ``simulate("hic", jla=True)``: ``firmware/horizon_floor.c`` calls the generated
     ``hic_horizon`` linked into the program (no shared library, no Python) on the inputs simulate
-    passes, ``repeats`` times; returns its median and min (s), the flags, and the final state's sum
+    passes, ``repeats`` times a round; between rounds ``simulate("hic", jla=True)`` itself is timed
+    as many times, so that both see the same state of a shared machine. Returns the floor's median
+    and min (s), simulate's median over the same rounds, the flags, and the final state's sum
     checked against simulate's (ValueError if they differ beyond rounding)."""
     import os
     import tempfile
@@ -674,6 +678,8 @@ def c_floor(repeats: int = 200, flags: list[str] | None = None) -> dict:
     cf.set(**p.args)
     flags = [*codegen.user_cflags(), "-std=c99"] if flags is None else list(flags)
     gen = codegen.config_dir(p.config)
+    ref = simulate("hic", jla=True)
+    floor, sim = [], []
     with tempfile.TemporaryDirectory() as tmp:
         tmp = Path(tmp)
         with open(tmp / "inputs.bin", "wb") as f:
@@ -685,30 +691,38 @@ def c_floor(repeats: int = 200, flags: list[str] | None = None) -> dict:
         build = subprocess.run(cmd, capture_output=True, text=True)
         if build.returncode != 0:
             raise codegen.BuildError(f"{' '.join(cmd)} failed:\n{build.stderr.strip()}")
-        run = subprocess.run([str(exe), str(tmp / "inputs.bin")], capture_output=True, text=True, timeout=600)
-    if run.returncode != 0 or not run.stdout.strip().endswith("OK"):
-        raise codegen.BuildError(f"the C floor program failed: {run.stdout}{run.stderr}")
-    out = {line.split()[0]: line.split()[1] for line in run.stdout.splitlines() if " " in line}
-    ref = simulate("hic", jla=True)
+        for _ in range(int(rounds)):
+            run = subprocess.run([str(exe), str(tmp / "inputs.bin")], capture_output=True, text=True, timeout=600)
+            if run.returncode != 0 or not run.stdout.strip().endswith("OK"):
+                raise codegen.BuildError(f"the C floor program failed: {run.stdout}{run.stderr}")
+            out = {line.split()[0]: line.split()[1] for line in run.stdout.splitlines() if " " in line}
+            floor.append((int(out["median"]) * 1e-9, int(out["min"]) * 1e-9))
+            for _ in range(int(repeats)):
+                t0 = time.perf_counter()
+                simulate("hic", jla=True)
+                sim.append(time.perf_counter() - t0)
     expected = float(ref.q[-1].sum() + ref.dq[-1].sum())
     check = float(out["check"])
     if abs(check - expected) > 1e-9 * max(1.0, abs(expected)):
         raise ValueError(f"the C floor's final state ({check!r}) is not simulate's ({expected!r})")
-    return {"median": int(out["median"]) * 1e-9, "min": int(out["min"]) * 1e-9, "flags": flags,
-            "deviation": abs(check - expected)}
+    return {"median": statistics.median(m for m, _ in floor), "min": min(lo for _, lo in floor), "flags": flags,
+            "deviation": abs(check - expected), "simulate": statistics.median(sim), "rounds": int(rounds)}
 
 
-def c_floor_table(simulate_median: float, quick: bool = False) -> list[str]:
-    """simulate's time against the C floor (``c_floor``), measured in the same run."""
+def c_floor_table(quick: bool = False) -> list[str]:
+    """simulate's time against the C floor (``c_floor``), interleaved in rounds in the same run."""
     try:
-        f = c_floor(50 if quick else 200)
+        f = c_floor(40 if quick else 100, rounds=2 if quick else 5)
     except (codegen.BuildError, ValueError, OSError, subprocess.TimeoutExpired) as exc:
         return [f"C floor: skipped: {str(exc).splitlines()[0]}"]
     return ["The C floor: the generated hic_horizon linked into a C program (no shared library, no Python), "
             f"the same inputs as simulate, {' '.join(f['flags'])}; its final state checked against simulate's "
-            f"(deviation {f['deviation']:.1e}):", "",
+            f"(deviation {f['deviation']:.1e}); {f['rounds']} rounds, each the floor program then as many "
+            "`simulate(\"hic\", jla=True)` calls:", "",
             "| case | median | min | simulate / floor |", "| --- | ---: | ---: | ---: |",
-            f"| hic_jla 4 s: C floor | {_fmt(f['median'])} | {_fmt(f['min'])} | {simulate_median / f['median']:.3f} |"]
+            f"| hic_jla 4 s: C floor | {_fmt(f['median'])} | {_fmt(f['min'])} | |",
+            f"| hic_jla 4 s: simulate(\"hic\", jla=True), between the floor's rounds | {_fmt(f['simulate'])} | | "
+            f"{f['simulate'] / f['median']:.3f} |"]
 
 
 def tick_timing_table(quick: bool = False) -> list[str]:
@@ -852,7 +866,7 @@ def run(out_dir: Path | None = None, peers: bool = True, quick: bool = False, on
                      f"{r['ratio']:.3g} | {r['deviation']:.1e} | {r['reference']} |")
     lines += ["", "| SX instructions after cse | count |", "| --- | ---: |"]
     lines += [f"| {k} | {v} |" for k, v in ops.items()]
-    lines += ["", *c_floor_table(base, quick), "", *tick_timing_table(quick), "", *sweep_throughput_table(quick)]
+    lines += ["", *c_floor_table(quick), "", *tick_timing_table(quick), "", *sweep_throughput_table(quick)]
     text = "\n".join(lines)
     print(text)
     if out_dir is not None:

@@ -124,9 +124,13 @@ class CFunction:
                 if self._f(*self._ptrs, 0) != 0:
                     raise RuntimeError(f"{self.name} returned an error")
                 return self.outputs
-            fresh = [np.empty_like(b) for b in self._out]
-            for i, b in enumerate(fresh):
-                self._res[i] = b.ctypes.data
+            # one block for all the outputs (one allocation), each output a view on it
+            block = np.empty(sum(b.size for b in self._out), dtype=self.real)
+            base, fresh, at = block.ctypes.data, [], 0
+            for i, b in enumerate(self._out):
+                fresh.append(block[at:at + b.size])
+                self._res[i] = base + at * self.real.itemsize
+                at += b.size
             try:
                 if self._f(*self._ptrs, 0) != 0:
                     raise RuntimeError(f"{self.name} returned an error")
