@@ -1538,4 +1538,4 @@ CASADI_SYMBOL_EXPORT int hic_energy_work_bytes(casadi_int *sz_arg, casadi_int* s
 
 /* hic_sym: SHA-256 of the inputs these sources were generated from */
 CASADI_SYMBOL_EXPORT const char* hic_model_source_hash(void);
-const char* hic_model_source_hash(void) { return "17f58da0d00aa1bda6979bb59c5f1f7befd41c74cbd7dd119ed41b7c081c7460"; }
+const char* hic_model_source_hash(void) { return "cd53fcd6bca0ce893c145c16edb2888f36edea73143e0e62117de1bc1ede896c"; }

@@ -277,10 +277,11 @@ def controller_expr(model: ArmModel, q, dq, x_d, dx_d, ddx_d, F_d, F_e, g: dict)
     beyond = q - ca.fmin(ca.fmax(q, lo), hi)  # 0 within the limits
     tau_law, ddq_law, x, dx, Phi, z, w = _law_expr(model, q, dq, x_d, dx_d, ddx_d, F_d_eff, F_e, g, g["W_v"], beyond)
     # The state needs no check of its own: a NaN or an infinity in q, dq, x_d, dx_d, ddx_d or F_e
-    # reaches tau_law through arithmetic alone (no comparison, clip or if_else on its way, and no
-    # division by it), so tau_law is then not finite; F_d is clipped on its way, so it is checked
-    # (the property tests inject NaN and Inf into every entry of every input). ddq_law needs no
-    # check either: tau_law = M ddq_law + ..., with M positive definite.
+    # reaches tau_law along a path of sums, products and sines (besides any comparison or clip it
+    # also meets), and none of them divides by it, so tau_law is then not finite; F_d reaches the
+    # law only through its clip, so it is checked (the property tests inject NaN and Inf into every
+    # entry of every input). ddq_law needs no check either: tau_law = M ddq_law + ..., with M
+    # positive definite.
     ok = gains_ok * _finite(F_d, tau_law)
 
     D = g["D_safe"]

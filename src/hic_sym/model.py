@@ -26,6 +26,7 @@ arm; ``hic-sym bench`` counts the whole step):
   (virtual work). M ddq + bias by AD (Hessian, and dM/dt dq - dT/dq): 105; this form 65. The bias
   alone: 60 by AD, 33 here.
 - ``M = L^T M_theta L``, its constants summed once and its cosines shared with ID: 35 (36 by AD).
+- ``energy`` from the same products: 16 instructions a step as the closed loop's log (18 from T above).
 - ``Jdot_dq(q, dq) = dJ/dt dq`` = -sum_a l_a w_a^2 (cos theta_a, sin theta_a) (the hand's
   centripetal acceleration): 37 operations beyond J by AD (jtimes of J, times dq), 22 here; J is
   the suffix sums of the links' vectors that fk adds up anyway.
@@ -226,7 +227,8 @@ class ArmModel:
         self.bias = fn("bias", [q, dq], ["q", "dq"], h, "h")
         self.ID = fn("ID", [q, dq, ddq_in], ["q", "dq", "ddq"], tau_id, "tau")
         self.fd = fn("fd", [q, dq, tau, F_e], ["q", "dq", "tau", "F_e"], ddq, "ddq")
-        # T again, from the products above (the same T; 27 operations from the form above, 15 here)
+        # T again, from the products above (the same T; in the closed loop it shares w^2 and the
+        # D_ab cos products with the dynamics: 16 instructions a step as a log, 18 from the form above)
         T_cf = 0.5 * sum((D[a][a] + inertia[a]) * w2[a] for a in range(n))
         for a in range(n):
             for b in range(a):
