@@ -33,6 +33,19 @@ def hic_run():
 pytestmark = pytest.mark.filterwarnings("ignore:Animation was deleted without rendering")
 
 
+@pytest.fixture(autouse=True)
+def _collect_unsaved_animations():
+    """Delete this module's unsaved animations here, under the filter above, and not whenever the
+    garbage collector next runs (in another module's test, where the warning would show)."""
+    yield
+    import gc
+    import warnings
+
+    with warnings.catch_warnings():
+        warnings.filterwarnings("ignore", "Animation was deleted without rendering")
+        gc.collect()
+
+
 def test_frames_cover_the_whole_run_in_real_time(hic_run):
     anim = plots.animate(hic_run, fps=25)
     idx = anim.frame_indices
