@@ -7406,4 +7406,4 @@ CASADI_SYMBOL_EXPORT int hic_plant_step_work_bytes(casadi_int *sz_arg, casadi_in
 
 /* hic_sym: SHA-256 of the inputs these sources were generated from */
 CASADI_SYMBOL_EXPORT const char* hic_closed_loop_source_hash(void);
-const char* hic_closed_loop_source_hash(void) { return "cd53fcd6bca0ce893c145c16edb2888f36edea73143e0e62117de1bc1ede896c"; }
+const char* hic_closed_loop_source_hash(void) { return "fe2640dbd441a38ba7dcca0633bb18c7fbf9183bf2e966678a7187269a0d20b8"; }

@@ -141,8 +141,9 @@ def test_logs_on_demand():
         some.table()
     with pytest.raises(ValueError, match="'energy'"):
         hic_sym.simulate("hic", T=0.5, logs=("x", "energy"))
-    with pytest.raises(ValueError, match="logs"):
-        hic_sym.simulate("hic", T=0.5, logs="x")
+    for bad in ("x", 3, ("x", 3)):
+        with pytest.raises(ValueError, match="logs"):
+            hic_sym.simulate("hic", T=0.5, logs=bad)
 
 
 def test_divergence_bounds_can_be_switched_off():

@@ -18,7 +18,7 @@ def wall_force_expr(x, dx, wall):
     """F_e (2-vector) for hand position x, velocity dx and packed wall = (y_wall, K_e, B_e)."""
     y_wall, K_e, B_e = wall[0], wall[1], wall[2]
     p = y_wall - x[1]
-    # out of contact (p <= 0) the force is 0: multiplied by the comparison (0 or 1), not if_else,
-    # which CasADi would push into every product with f (one operation a use instead of one)
+    # out of contact (p <= 0) the force is 0: f times the comparison (0 or 1), not an if_else, which
+    # CasADi would push into every product with f (one operation per use of f instead of one in all)
     f = ca.fmax(K_e * p - B_e * dx[1], 0) * (p > 0)
     return ca.vertcat(0, -f)

@@ -35,8 +35,13 @@ LOG_NAMES = ("x", "x_d", "F_e", "F_d", "tau", "Phi", "z", "fault", "E")
 
 def check_logs(logs) -> tuple[str, ...]:
     """``logs`` as a tuple in LOG_NAMES order, or ValueError naming what is not a log."""
-    if isinstance(logs, str) or not all(isinstance(k, str) for k in logs):
+    try:
+        names = None if isinstance(logs, str) else list(logs)
+    except TypeError:
+        names = None
+    if names is None or not all(isinstance(k, str) for k in names):
         raise ValueError(f"logs must be a sequence of names from {LOG_NAMES}, got {logs!r}")
+    logs = names
     unknown = [k for k in logs if k not in LOG_NAMES]
     if unknown:
         raise ValueError(f"unknown log {unknown[0]!r} in logs; expected names from {LOG_NAMES}")
