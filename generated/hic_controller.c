@@ -894,4 +894,4 @@ CASADI_SYMBOL_EXPORT int hic_controller_work_bytes(casadi_int *sz_arg, casadi_in
 
 /* hic_sym: SHA-256 of the inputs these sources were generated from */
 CASADI_SYMBOL_EXPORT const char* hic_controller_source_hash(void);
-const char* hic_controller_source_hash(void) { return "fe2640dbd441a38ba7dcca0633bb18c7fbf9183bf2e966678a7187269a0d20b8"; }
+const char* hic_controller_source_hash(void) { return "3b01ec48943a35c51fabb49e479aa54e3666ff2c7a81ae91a7be54578a2e2960"; }

@@ -58,8 +58,8 @@ import casadi as ca
 from .model import ArmModel, spd_solve
 from .params import ArmParams, ControllerGains
 
-__all__ = ["build_controller", "additional_task_expr", "null_basis_expr", "null_vector_expr", "CONTROLLER_INPUTS", "CONTROLLER_OUTPUTS",
-           "GAIN_NAMES", "FAULT_BITS", "decode_fault", "gain_sizes"]
+__all__ = ["build_controller", "additional_task_expr", "null_basis_expr", "null_vector_expr", "CONTROLLER_INPUTS",
+           "CONTROLLER_OUTPUTS", "GAIN_NAMES", "FAULT_BITS", "decode_fault", "gain_sizes"]
 
 # Parameter inputs, in order, that a study changes without regenerating code.
 GAIN_NAMES = ("S", "M_d", "B_d", "K_d", "W_e", "W_c", "W_v", "M_z", "B_z", "K_z", "jla",
@@ -101,13 +101,16 @@ def _gain_symbols(n: int) -> dict[str, ca.SX]:
     return {name: ca.SX.sym(name, size) for name, size in gain_sizes(n).items()}
 
 
+def _mid_range(params: ArmParams) -> tuple[list[float], list[float]]:
+    """Each joint's mid-range and range (rad), as Phi of eq. (15) measures them."""
+    return ([0.5 * (lo + hi) for lo, hi in zip(params.q_min, params.q_max)],
+            [hi - lo for lo, hi in zip(params.q_min, params.q_max)])
+
+
 def jla_cost_expr(params: ArmParams, q):
     """Phi(q) of eq. (15): the mean squared distance from mid-range, in units of the range."""
-    terms = [
-        ((q[i] - 0.5 * (lo + hi)) / (hi - lo)) ** 2
-        for i, (lo, hi) in enumerate(zip(params.q_min, params.q_max))
-    ]
-    return sum(terms) / params.n
+    mid, rng = _mid_range(params)
+    return sum(((q[i] - mid[i]) / rng[i]) ** 2 for i in range(params.n)) / params.n
 
 
 def null_vector_expr(params: ArmParams, q):
@@ -169,7 +172,8 @@ def additional_task_expr(params: ArmParams, q, dq, J, closed_form: bool = True):
 
     For n >= 4 (and with ``closed_form=False``) J_c and dJ_c/dt dq come from CasADi's AD (jacobian,
     then jtimes of J_c dq): 108 instructions after cse for n = 3 on the closed-form N_e (239 on the
-    general basis). For n = 3 they are written out (84, inputs, outputs and constants included): with g = grad Phi, g_i = k_i (q_i - mid_i), k_i = 2 / (n range_i^2), and
+    general basis). For n = 3 they are written out (84, inputs, outputs and constants included):
+    with g = grad Phi, g_i = k_i (q_i - mid_i), k_i = 2 / (n range_i^2), and
     N_e = (A s3, -B s23 - A s3, C s2 + B s23) (``null_vector_expr``; A = l2 l3, B = l1 l3, C = l1 l2,
     s23 = sin(q2 + q3))::
 
@@ -190,8 +194,8 @@ def additional_task_expr(params: ArmParams, q, dq, J, closed_form: bool = True):
     l1, l2, l3 = params.lengths
     A, B, C = l2 * l3, l1 * l3, l1 * l2
     As3, Bs23, Cs2 = _null_terms(params, q)
-    mid = [0.5 * (lo + hi) for lo, hi in zip(params.q_min, params.q_max)]
-    k = [2.0 / (n * (hi - lo) ** 2) for lo, hi in zip(params.q_min, params.q_max)]
+    mid, rng = _mid_range(params)
+    k = [2.0 / (n * r ** 2) for r in rng]  # grad Phi = k (q - mid)
     g1, g2, g3 = (k[i] * (q[i] - mid[i]) for i in range(3))
     u, v = g1 - g2, g3 - g2
     Ac3, Bc23, Cc2 = A * ca.cos(q[2]), B * ca.cos(q[1] + q[2]), C * ca.cos(q[1])

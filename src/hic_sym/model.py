@@ -11,10 +11,10 @@ v_k = sum_a r_ka dtheta_a e_perp(theta_a), so ``|v_k|^2 = sum_ab r_ka r_kb cos(t
 dtheta_a dtheta_b``, with r_ka = l_a for a < k and r_kk = com_k. This is the same T as the one built from
 Cartesian positions, with fewer operations, and it leaves M depending on relative angles only.
 
-M and C come from T by CasADi's AD (the Hessian and the Christoffel symbols). The functions the
-closed loop evaluates at every RK4 stage use closed forms of the same T instead, where AD's
-expressions are longer than needed (n_instructions after cse, inputs and outputs included, paper's
-arm; ``hic-sym bench`` counts the whole step):
+C comes from M by CasADi's AD (the Christoffel symbols). M itself, and the functions the closed
+loop evaluates at every RK4 stage, are closed forms of the same T, where AD's expressions are longer
+than needed (n_instructions after cse, inputs and outputs included, paper's arm; ``hic-sym bench``
+counts the whole step):
 
 - ``ID(q, dq, ddq) = M ddq + C dq + G`` (inverse dynamics; ``bias`` is ``ID(q, dq, 0)``): the
   Euler-Lagrange equations in the absolute angles theta = L q (L lower-triangular ones), where
@@ -25,8 +25,10 @@ arm; ``hic-sym bench`` counts the whole step):
   with M_theta,ab = D_ab cos(theta_a - theta_b), M_theta,aa = I'_a, and tau = L^T tau_theta
   (virtual work). M ddq + bias by AD (Hessian, and dM/dt dq - dT/dq): 105; this form 65. The bias
   alone: 60 by AD, 33 here.
-- ``M = L^T M_theta L``, its constants summed once and its cosines shared with ID: 35 (36 by AD).
-- ``energy`` from the same products: 16 instructions a step as the closed loop's log (18 from T above).
+- ``M = L^T M_theta L``, T's Hessian with its constants summed once and its cosines shared with ID:
+  35 (36 by AD).
+- T itself is built from those products (the energy: 16 instructions a step as the closed loop's
+  log, 18 when T had its own cosines).
 - ``Jdot_dq(q, dq) = dJ/dt dq`` = -sum_a l_a w_a^2 (cos theta_a, sin theta_a) (the hand's
   centripetal acceleration): 37 operations beyond J by AD (jtimes of J, times dq), 22 here; J is
   the suffix sums of the links' vectors that fk adds up anyway.
@@ -130,19 +132,27 @@ class ArmModel:
         theta = [ca.sum1(q[: i + 1]) for i in range(n)]
         dtheta = [ca.sum1(dq[: i + 1]) for i in range(n)]
 
-        # Kinetic energy in relative-angle form; D[a][b] collects sum_k m_k r_ka r_kb.
+        # Kinetic energy in relative-angle form; D[a][b] collects sum_k m_k r_ka r_kb, and
+        # Pc, Ps are D_ab cos and D_ab sin of theta_a - theta_b (a > b; theta_a - theta_b = q_{b+1}
+        # + ... + q_a), shared by T, M, ID and bias.
         D = [[0.0] * n for _ in range(n)]
         for k in range(n):
             r = [l[a] for a in range(k)] + [c[k]]
             for a in range(k + 1):
                 for b in range(k + 1):
                     D[a][b] = D[a][b] + m[k] * r[a] * r[b]
-        T = 0
+        Pc, Ps = {}, {}
         for a in range(n):
-            T += 0.5 * (D[a][a] + inertia[a]) * dtheta[a] ** 2
             for b in range(a):
-                # theta_a - theta_b = q_{b+1} + ... + q_a
-                T += D[a][b] * ca.cos(ca.sum1(q[b + 1 : a + 1])) * dtheta[a] * dtheta[b]
+                rel = ca.sum1(q[b + 1 : a + 1])
+                Pc[a, b] = Pc[b, a] = D[a][b] * ca.cos(rel)
+                Ps[a, b] = D[a][b] * ca.sin(rel)
+                Ps[b, a] = -Ps[a, b]
+        w2 = [dtheta[a] ** 2 for a in range(n)]
+        T = 0.5 * sum((D[a][a] + inertia[a]) * w2[a] for a in range(n))
+        for a in range(n):
+            for b in range(a):
+                T = T + Pc[a, b] * (dtheta[a] * dtheta[b])
 
         # Potential energy: gravity along -y.
         V = 0
@@ -151,9 +161,20 @@ class ArmModel:
                 y_k = sum(l[a] * ca.sin(theta[a]) for a in range(k)) + c[k] * ca.sin(theta[k])
                 V += m[k] * params.gravity * y_k
 
-        M_ad = ca.hessian(T, dq)[0]  # the Hessian of T; M below is its closed form (tests: equal)
+        # M, the Hessian of T in dq, written out: M = L^T M_theta L, M_ij = sum_{a >= i, b >= j}
+        # M_theta,ab, constants summed first (tests: equal to CasADi's Hessian of the energy)
+        M = ca.SX(n, n)
+        for i in range(n):
+            for j in range(i + 1):
+                entry = sum(D[a][a] + inertia[a] for a in range(i, n))
+                for a in range(n):
+                    for b in range(a):
+                        times = (a >= i and b >= j) + (b >= i and a >= j)
+                        if times:
+                            entry = entry + (Pc[a, b] if times == 1 else 2 * Pc[a, b])
+                M[i, j] = M[j, i] = entry
         # Christoffel symbols of the first kind: C_kj = sum_i 1/2 (dM_kj/dq_i + dM_ki/dq_j - dM_ij/dq_k) dq_i
-        dM = [ca.jacobian(M_ad[:, j], q) for j in range(n)]  # dM[j][k, i] = dM_kj / dq_i
+        dM = [ca.jacobian(M[:, j], q) for j in range(n)]  # dM[j][k, i] = dM_kj / dq_i
         C = ca.SX(n, n)
         for k in range(n):
             for j in range(n):
@@ -169,7 +190,6 @@ class ArmModel:
         x = ca.vertcat(su[0], sv[0])
         J = ca.vertcat(ca.horzcat(*[-e for e in sv]), ca.horzcat(*su))
         Jdot = ca.reshape(ca.jtimes(ca.vec(J), q, dq), 2, n)
-        w2 = [dtheta[a] ** 2 for a in range(n)]
         Jdot_dq = -ca.vertcat(sum(u[a] * w2[a] for a in range(n)), sum(v[a] * w2[a] for a in range(n)))
 
         # inverse dynamics in absolute angles, tau = L^T (M_theta ddtheta + h_theta + G_theta)
@@ -181,14 +201,6 @@ class ArmModel:
                        for a in range(n)]
         else:
             G_theta = [0.0] * n
-        # D_ab cos and D_ab sin of theta_a - theta_b (a > b), once for M, ID and bias
-        Pc, Ps = {}, {}
-        for a in range(n):
-            for b in range(a):
-                rel = ca.sum1(q[b + 1 : a + 1])  # theta_a - theta_b, as T's cosine above
-                Pc[a, b] = Pc[b, a] = D[a][b] * ca.cos(rel)
-                Ps[a, b] = D[a][b] * ca.sin(rel)
-                Ps[b, a] = -Ps[a, b]
         rows_id, rows_h = [], []
         for a in range(n):
             acc, cor = (D[a][a] + inertia[a]) * ddtheta[a], G_theta[a]
@@ -200,17 +212,6 @@ class ArmModel:
             rows_h.append(cor)
         tau_id = ca.vertcat(*_suffix_sums(rows_id))
         h = ca.vertcat(*_suffix_sums(rows_h))
-        # M = L^T M_theta L: M_ij = sum_{a >= i, b >= j} M_theta,ab, constants summed first
-        M = ca.SX(n, n)
-        for i in range(n):
-            for j in range(i + 1):
-                entry = sum(D[a][a] + inertia[a] for a in range(i, n))
-                for a in range(n):
-                    for b in range(a):
-                        times = (a >= i and b >= j) + (b >= i and a >= j)
-                        if times:
-                            entry = entry + (Pc[a, b] if times == 1 else 2 * Pc[a, b])
-                M[i, j] = M[j, i] = entry
         ddq = spd_solve(M, tau - h - ca.mtimes(J.T, F_e))
 
         def fn(name, ins, in_names, out, out_name):
@@ -227,13 +228,7 @@ class ArmModel:
         self.bias = fn("bias", [q, dq], ["q", "dq"], h, "h")
         self.ID = fn("ID", [q, dq, ddq_in], ["q", "dq", "ddq"], tau_id, "tau")
         self.fd = fn("fd", [q, dq, tau, F_e], ["q", "dq", "tau", "F_e"], ddq, "ddq")
-        # T again, from the products above (the same T; in the closed loop it shares w^2 and the
-        # D_ab cos products with the dynamics: 16 instructions a step as a log, 18 from the form above)
-        T_cf = 0.5 * sum((D[a][a] + inertia[a]) * w2[a] for a in range(n))
-        for a in range(n):
-            for b in range(a):
-                T_cf = T_cf + Pc[a, b] * (dtheta[a] * dtheta[b])
-        self.energy = fn("energy", [q, dq], ["q", "dq"], T_cf + V, "E")
+        self.energy = fn("energy", [q, dq], ["q", "dq"], T + V, "E")
 
     FUNCTION_NAMES = ("M", "C", "G", "fk", "J", "Jdot", "Jdot_dq", "bias", "ID", "fd", "energy")
 
