@@ -7406,4 +7406,4 @@ CASADI_SYMBOL_EXPORT int hic_plant_step_work_bytes(casadi_int *sz_arg, casadi_in
 
 /* hic_sym: SHA-256 of the inputs these sources were generated from */
 CASADI_SYMBOL_EXPORT const char* hic_closed_loop_source_hash(void);
-const char* hic_closed_loop_source_hash(void) { return "3b01ec48943a35c51fabb49e479aa54e3666ff2c7a81ae91a7be54578a2e2960"; }
+const char* hic_closed_loop_source_hash(void) { return "e2cb6b20764e9026b1b01e8f2d0894634fdd7fd72defc0fc892f41bffacfe080"; }

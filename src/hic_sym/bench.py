@@ -371,7 +371,7 @@ def op_counts_by_part() -> dict[str, int]:
     additional task (z, J_c, dJ_c dq), the safety layer (the controller's tau less the law's), the
     wall and the sensor, and each log the step computes only when asked (the step with it less the
     step without any)."""
-    from .controller import STATE_NAMES, _gain_symbols, _law_expr, additional_task_expr, controller_expr
+    from .controller import STATE_NAMES, additional_task_expr, controller_expr, gain_symbols, law_expr
     from .environment import wall_force_expr
     from .model import ArmModel
     from .params import ArmParams
@@ -383,11 +383,11 @@ def op_counts_by_part() -> dict[str, int]:
         return ca.Function("part", ins, outs, {"cse": True}).n_instructions()
 
     st = {k: ca.SX.sym(k, 3 if k in ("q", "dq") else 2) for k in STATE_NAMES}
-    g = _gain_symbols(3)
+    g = gain_symbols(3)
     ins = [st[k] for k in STATE_NAMES] + list(g.values())
     q, dq = st["q"], st["dq"]
     tau = ca.SX.sym("tau", 3)
-    law = _law_expr(m, q, dq, st["x_d"], st["dx_d"], st["ddx_d"], st["F_d"], st["F_e"], g, g["W_v"], ca.SX.zeros(3))
+    law = law_expr(m, q, dq, st["x_d"], st["dx_d"], st["ddx_d"], st["F_d"], st["F_e"], g, g["W_v"], ca.SX.zeros(3))
     full = controller_expr(m, *(st[k] for k in STATE_NAMES), g)
     wall = ca.SX.sym("wall", 3)
     parts = {

@@ -58,7 +58,7 @@ import casadi as ca
 from .model import ArmModel, spd_solve
 from .params import ArmParams, ControllerGains
 
-__all__ = ["build_controller", "additional_task_expr", "null_basis_expr", "null_vector_expr", "CONTROLLER_INPUTS",
+__all__ = ["build_controller", "law_expr", "gain_symbols", "scalar_default", "additional_task_expr", "null_basis_expr", "null_vector_expr", "CONTROLLER_INPUTS",
            "CONTROLLER_OUTPUTS", "GAIN_NAMES", "FAULT_BITS", "decode_fault", "gain_sizes"]
 
 # Parameter inputs, in order, that a study changes without regenerating code.
@@ -97,7 +97,7 @@ def gain_sizes(n: int) -> dict[str, int]:
     return {name: sizes[name] for name in GAIN_NAMES}
 
 
-def _gain_symbols(n: int) -> dict[str, ca.SX]:
+def gain_symbols(n: int) -> dict[str, ca.SX]:
     return {name: ca.SX.sym(name, size) for name, size in gain_sizes(n).items()}
 
 
@@ -217,7 +217,7 @@ def _finite(*values):
     return ca.fabs(total) <= _DBL_MAX
 
 
-def _law_expr(model: ArmModel, q, dq, x_d, dx_d, ddx_d, F_d, F_e, g: dict, W_v, beyond):
+def law_expr(model: ArmModel, q, dq, x_d, dx_d, ddx_d, F_d, F_e, g: dict, W_v, beyond):
     """The paper's law (steps 1-4 above), with the optional joint-limit barrier on ``beyond`` (how
     far each joint is past its limits, signed): tau, ddq_cmd, x, dx, Phi, z, w."""
     params = model.params
@@ -279,7 +279,7 @@ def controller_expr(model: ArmModel, q, dq, x_d, dx_d, ddx_d, F_d, F_e, g: dict)
 
     lo, hi = ca.DM(params.q_min), ca.DM(params.q_max)
     beyond = q - ca.fmin(ca.fmax(q, lo), hi)  # 0 within the limits
-    tau_law, ddq_law, x, dx, Phi, z, w = _law_expr(model, q, dq, x_d, dx_d, ddx_d, F_d_eff, F_e, g, g["W_v"], beyond)
+    tau_law, ddq_law, x, dx, Phi, z, w = law_expr(model, q, dq, x_d, dx_d, ddx_d, F_d_eff, F_e, g, g["W_v"], beyond)
     # The state needs no check of its own: a NaN or an infinity in q, dq, x_d, dx_d, ddx_d or F_e
     # reaches tau_law along a path of sums, products and sines (besides any comparison or clip it
     # also meets), and none of them divides by it, so tau_law is then not finite; F_d reaches the
@@ -339,9 +339,9 @@ def build_controller(
         "x_d": ca.SX.sym("x_d", 2), "dx_d": ca.SX.sym("dx_d", 2), "ddx_d": ca.SX.sym("ddx_d", 2),
         "F_d": ca.SX.sym("F_d", 2), "F_e": ca.SX.sym("F_e", 2),
     }
-    g = _gain_symbols(n)
+    g = gain_symbols(n)
     outs = controller_expr(model, *(state[k] for k in STATE_NAMES), g)
-    defaults = [0.0] * len(STATE_NAMES) + [_scalar_default(gains, k) for k in GAIN_NAMES]
+    defaults = [0.0] * len(STATE_NAMES) + [scalar_default(gains, k) for k in GAIN_NAMES]
     return ca.Function(
         name,
         [state[k] for k in STATE_NAMES] + [g[k] for k in GAIN_NAMES],
@@ -352,7 +352,7 @@ def build_controller(
     )
 
 
-def _scalar_default(gains: ControllerGains, name: str) -> float:
+def scalar_default(gains: ControllerGains, name: str) -> float:
     """default_in holds one number per input; a non-uniform default cannot be expressed there."""
     v = getattr(gains, name)
     vals = v if isinstance(v, tuple) else (v,)

@@ -44,9 +44,9 @@ from .controller import (
     CONTROLLER_OUTPUTS,
     GAIN_NAMES,
     STATE_NAMES,
-    _gain_symbols,
-    _scalar_default,
     controller_expr,
+    gain_symbols,
+    scalar_default,
 )
 from .model import ArmModel
 from .params import ArmParams, ControllerGains
@@ -80,7 +80,7 @@ def build_tick(params: ArmParams | None = None, gains: ControllerGains | None = 
     model = ArmModel(params)
     st = {"q": ca.SX.sym("q", n), "dq": ca.SX.sym("dq", n), "x_d": ca.SX.sym("x_d", 2), "dx_d": ca.SX.sym("dx_d", 2),
           "ddx_d": ca.SX.sym("ddx_d", 2), "F_d": ca.SX.sym("F_d", 2), "F_e": ca.SX.sym("F_e", 2)}
-    g = _gain_symbols(n)
+    g = gain_symbols(n)
     tp = {k: ca.SX.sym(k) for k in TICK_PARAMS}
     F_seq, reset, xs = ca.SX.sym("F_seq"), ca.SX.sym("reset"), ca.SX.sym("xs", state_size(n))
     state_ok = _ok(xs)
@@ -129,7 +129,7 @@ def build_tick(params: ArmParams | None = None, gains: ControllerGains | None = 
     xs_next = ca.vertcat(F_f, tau, latched, seq_next, ca.if_else(stale_next < 1e9, stale_next, 1e9), 1)
     xs_next = ca.if_else(_ok(xs_next), xs_next, ca.vertcat(ca.DM.zeros(2 + n), 1, 0, 0, 0))
     ins = [st[k] for k in STATE_NAMES] + [g[k] for k in GAIN_NAMES] + [tp[k] for k in TICK_PARAMS] + [F_seq, reset, xs]
-    defaults = ([0.0] * len(STATE_NAMES) + [_scalar_default(gains, k) for k in GAIN_NAMES]
+    defaults = ([0.0] * len(STATE_NAMES) + [scalar_default(gains, k) for k in GAIN_NAMES]
                 + [TICK_DEFAULTS[k] for k in TICK_PARAMS] + [0.0, 0.0, 0.0])
     return ca.Function(name, ins, [tau, ddq, x, dx, Phi, z, fault_out, w, latched, F_f, xs_next],
                        list(TICK_INPUTS), list(TICK_OUTPUTS), {"default_in": defaults, "cse": True})

@@ -21,7 +21,7 @@ from dataclasses import dataclass
 import casadi as ca
 import numpy as np
 
-from .controller import GAIN_NAMES, _gain_symbols, _scalar_default, controller_expr
+from .controller import GAIN_NAMES, controller_expr, gain_symbols, scalar_default
 from .environment import N_WALL, wall_force_expr
 from .model import ArmModel
 from .params import ArmParams, ControllerGains
@@ -56,7 +56,7 @@ def param_names(uncertain_plant: bool = False) -> tuple[str, ...]:
 def _param_defaults(n: int, uncertain_plant: bool) -> list[float]:
     """default_in for the parameters: the paper's gains; no uniform default for the rest (0)."""
     gains = ControllerGains.paper(n)
-    return [_scalar_default(gains, k) for k in GAIN_NAMES] + [0.0] * (3 + uncertain_plant)
+    return [scalar_default(gains, k) for k in GAIN_NAMES] + [0.0] * (3 + uncertain_plant)
 
 
 def rk4_step(ode: ca.Function, s, t, h, p: dict):
@@ -129,7 +129,7 @@ def build_closed_loop(ctrl: ArmParams | None = None, plant: ArmParams | None = N
     s = ca.SX.sym("s", 2 * n)
     t = ca.SX.sym("t")
     h = ca.SX.sym("h")
-    g = _gain_symbols(n)
+    g = gain_symbols(n)
     params = {**g, "wall": ca.SX.sym("wall", N_WALL), "ref": ca.SX.sym("ref", N_REF),
               "F_delay": ca.SX.sym("F_delay")}
     inertial = []
