@@ -894,4 +894,4 @@ CASADI_SYMBOL_EXPORT int hic_controller_work_bytes(casadi_int *sz_arg, casadi_in
 
 /* hic_sym: SHA-256 of the inputs these sources were generated from */
 CASADI_SYMBOL_EXPORT const char* hic_controller_source_hash(void);
-const char* hic_controller_source_hash(void) { return "e2cb6b20764e9026b1b01e8f2d0894634fdd7fd72defc0fc892f41bffacfe080"; }
+const char* hic_controller_source_hash(void) { return "2e34956a46910d12d49c6b5a9fa651ee23585446c6c32f650530b4f98a0e2125"; }
