@@ -56,7 +56,7 @@ __all__ = [
 log = logging.getLogger("hic_sym")
 
 UNITS = ("hic_controller", "hic_model", "hic_closed_loop", "hic_tick")
-_GRAPH_MODULES = ("params", "model", "controller", "environment", "trajectories", "simulation", "codegen", "device")
+_GRAPH_MODULES = ("ranges", "params", "model", "controller", "environment", "trajectories", "simulation", "codegen", "device")
 FLOAT32_UNITS = ("hic_tick",)  # also written as <unit>_f32.c / .h, casadi_real = float
 DEFAULT_CFLAGS = "-O3"
 _FIXED_CFLAGS = ("-std=c99", "-fPIC", "-shared", "-fvisibility=hidden", "-DGCC_HASCLASSVISIBILITY")

@@ -29,15 +29,21 @@ The law, per evaluation:
 
 4. Inner loop, eq. (14) in our sign convention, as in 1.
 
-Safety layer (inside the Function, so the deployed C has it):
+Safety layer (inside the Function, so the deployed C has it). The requirements are numbered in
+docs/safety.md (SR-1 .. SR-10), with the tests that try to break them:
 
-- **Invalid input.** If any input is NaN or infinite, or a gain that must be positive is not
-  (M_d, M_z, W_v, tau_max, F_max), or the law's result is not finite, the law is bypassed and the
-  torque is pure joint damping, tau = -D_safe dq, when dq and D_safe are finite (else zero torque).
-  Every output is then finite: ddq_cmd = 0, and x, dx, Phi, z, w are 0 where they cannot be computed.
-- **Torque limit.** The torque is scaled by alpha = min(1, min_i tau_max_i / ``|tau_i|``): the whole
-  vector shrinks, keeping its direction, so the hand is never pushed in a direction the law did not
-  ask for (clipping joints one by one would turn the hand's force).
+- **Invalid input** (SR-3). A gain outside its range in the one table ``hic_sym.ranges.GAIN_RANGES``
+  (NaN and infinities included), a non-finite state or reference, or a law result that is not
+  finite: the law is bypassed and the torque is the **safe torque** tau_safe = G(q) - D_safe dq
+  (pure joint damping on a horizontal arm such as the paper's; gravity held on a vertical one), each
+  term only where its input is finite, scaled into tau_max. Fault bit 1. An invalid tau_max, D_safe,
+  F_max or w_0 is replaced by the build's own default (``fallback``, the paper's gains unless given)
+  for the safe reaction and the bits: a NULL input pointer reads 0, which is invalid, and must not
+  give zero torque. Every output is then finite: ddq_cmd = 0, and x, dx, Phi, z, w are 0 where they
+  cannot be computed.
+- **Torque limit** (SR-2). The torque is scaled by alpha = min(1, min_i tau_max_i / ``|tau_i|``): the
+  whole vector shrinks, keeping its direction, so the hand is never pushed in a direction the law did
+  not ask for (clipping joints one by one would turn the hand's force). Bit 2 only when alpha < 1.
 - **Force limit.** If ``|F_e| > F_max``, the desired force in the force-controlled directions goes to 0,
   so those directions follow M_d ddx + B_d dx = -F_e: they back off, compliant. Below the limit F_d
   is clipped to [-F_max, F_max].
@@ -48,19 +54,25 @@ Safety layer (inside the Function, so the deployed C has it):
   that joint: the joint is held near its limit and the hand gives way instead (K_jl = 0, the
   default, is off: the paper's law).
 - **Fault bits** (output ``fault``, an integer-valued double): 1 invalid input or result, 2 torque
-  saturated, 4 force limit exceeded, 8 a joint outside its limits, 16 near a singularity (w < w_0).
+  scaled down, 4 force limit exceeded, 8 a joint outside its limits, 16 near a singularity (w < w_0).
+- At the defaults the layer leaves the paper's four scenarios bitwise the law alone (SR-10; the law
+  alone is ``controller_expr(..., safety=False)``, tested against a horizon built from it).
 """
 
 from __future__ import annotations
+
+from dataclasses import dataclass
 
 import casadi as ca
 
 from .model import ArmModel, spd_solve
 from .params import ArmParams, ControllerGains
+from .ranges import GAIN_RANGES, REAL_MAX, in_range
 
 __all__ = ["build_controller", "law_expr", "gain_symbols", "scalar_default", "additional_task_expr", "null_basis_expr",
            "null_vector_expr", "CONTROLLER_INPUTS", "CONTROLLER_OUTPUTS", "GAIN_NAMES", "FAULT_BITS", "decode_fault",
-           "gain_sizes"]
+           "gain_sizes", "finite_expr", "ranges_ok_expr", "safety_layer_expr", "SafetyLayer", "scale_to_limit",
+           "state_symbols", "STATE_NAMES"]
 
 # Parameter inputs, in order, that a study changes without regenerating code.
 GAIN_NAMES = ("S", "M_d", "B_d", "K_d", "W_e", "W_c", "W_v", "M_z", "B_z", "K_z", "jla",
@@ -75,13 +87,12 @@ FAULT_FORCE_LIMIT = 4
 FAULT_JOINT_LIMIT = 8
 FAULT_NEAR_SINGULARITY = 16
 FAULT_BITS = {
-    FAULT_INVALID_INPUT: "invalid input or result (NaN, Inf, or a non-positive gain); joint damping applied",
+    FAULT_INVALID_INPUT: "invalid input or result (NaN, Inf, or a gain outside its range); safe torque applied",
     FAULT_TORQUE_SATURATED: "torque scaled down to tau_max",
     FAULT_FORCE_LIMIT: "|F_e| > F_max; desired force set to 0",
     FAULT_JOINT_LIMIT: "a joint outside [q_min, q_max]",
     FAULT_NEAR_SINGULARITY: "manipulability w < w_0",
 }
-_DBL_MAX = 1.7976931348623157e308
 
 
 def decode_fault(fault) -> list[str]:
@@ -99,7 +110,14 @@ def gain_sizes(n: int) -> dict[str, int]:
 
 
 def gain_symbols(n: int) -> dict[str, ca.SX]:
+    """One SX symbol per gain input, sized for an n-joint arm, by name."""
     return {name: ca.SX.sym(name, size) for name, size in gain_sizes(n).items()}
+
+
+def state_symbols(n: int) -> dict[str, ca.SX]:
+    """One SX symbol per state and reference input (``STATE_NAMES``), sized for an n-joint arm."""
+    sizes = {"q": n, "dq": n, "x_d": 2, "dx_d": 2, "ddx_d": 2, "F_d": 2, "F_e": 2}
+    return {name: ca.SX.sym(name, sizes[name]) for name in STATE_NAMES}
 
 
 def _mid_range(params: ArmParams) -> tuple[list[float], list[float]]:
@@ -211,16 +229,38 @@ def additional_task_expr(params: ArmParams, q, dq, J, closed_form: bool = True):
     return z, J_c, Jcdot_dq
 
 
-def _finite(*values):
+def finite_expr(*values):
     """1 if every entry is finite. One sum and one comparison: a NaN or an infinity in any entry makes
-    the sum non-finite (Inf - Inf is NaN); a sum that overflows only errs on the safe side."""
+    the sum non-finite (Inf - Inf is NaN); a sum that overflows only errs on the safe side. REAL_MAX
+    is DBL_MAX, and FLT_MAX in the float32 source (its literals are rewritten)."""
     total = sum(ca.sum1(ca.vec(v)) for v in values)
-    return ca.fabs(total) <= _DBL_MAX
+    return ca.fabs(total) <= REAL_MAX
 
 
-def law_expr(model: ArmModel, q, dq, x_d, dx_d, ddx_d, F_d, F_e, g: dict, W_v, beyond):
+def ranges_ok_expr(table: dict, values: dict) -> dict:
+    """For each field of ``table`` (a ``hic_sym.ranges`` table), 1 if every entry of ``values[name]``
+    is in its range: the same predicate ``ControllerGains`` and ``check_tick_params`` apply."""
+    out = {}
+    for name, r in table.items():
+        v = values[name]
+        ok = 1
+        for i in range(v.numel()):
+            ok = ok * in_range(r, v[i], ca.floor)
+        out[name] = ok
+    return out
+
+
+def scale_to_limit(tau, tau_max):
+    """The torque scaled into the limit, direction kept: (alpha tau, alpha), alpha = min(1, min_i
+    tau_max_i / ``|tau_i|``) (SR-2)."""
+    alpha = ca.fmin(1, ca.mmin(tau_max / ca.fmax(ca.fabs(tau), 1e-300)))
+    return alpha * tau, alpha
+
+
+def law_expr(model: ArmModel, q, dq, x_d, dx_d, ddx_d, F_d, F_e, g: dict, W_v, beyond, adaptive_damping: bool = True):
     """The paper's law (steps 1-4 above), with the optional joint-limit barrier on ``beyond`` (how
-    far each joint is past its limits, signed): tau, ddq_cmd, x, dx, Phi, z, w."""
+    far each joint is past its limits, signed; None: no barrier) and the optional adaptive damping
+    (``adaptive_damping``): tau, ddq_cmd, x, dx, Phi, z, w."""
     params = model.params
     S = g["S"]
     x = model.fk(q)
@@ -247,7 +287,7 @@ def law_expr(model: ArmModel, q, dq, x_d, dx_d, ddx_d, F_d, F_e, g: dict, W_v, b
     else:
         JJt = ca.mtimes(J, J.T)
         w = ca.sqrt(ca.fmax(JJt[0, 0] * JJt[1, 1] - JJt[0, 1] * JJt[1, 0], 0))
-    lam2 = ca.if_else(w < g["w_0"], (g["lambda_max"] * (1 - w / g["w_0"])) ** 2, 0)
+    lam2 = ca.if_else(w < g["w_0"], (g["lambda_max"] * (1 - w / g["w_0"])) ** 2, 0) if adaptive_damping else 0
 
     # 3. weighted DLS, eq. (11)
     W_e = g["W_e"]
@@ -258,24 +298,67 @@ def law_expr(model: ArmModel, q, dq, x_d, dx_d, ddx_d, F_d, F_e, g: dict, W_v, b
 
     # optional joint-limit barrier: beyond a limit, a joint is pulled back like a stiff spring-damper
     # (K_jl = B_jl = 0, the default, turns it off and leaves ddq_cmd bitwise unchanged)
-    ddq_cmd = ddq_cmd - (g["K_jl"] * beyond + g["B_jl"] * ((beyond != 0) * dq))
+    if beyond is not None:
+        ddq_cmd = ddq_cmd - (g["K_jl"] * beyond + g["B_jl"] * ((beyond != 0) * dq))
 
     # 4. inner loop, eq. (14) in the force-on-environment convention
     tau = model.ID(q, dq, ddq_cmd) + ca.mtimes(J.T, F_e)
     return tau, ddq_cmd, x, dx, Phi, z, w
 
 
-def controller_expr(model: ArmModel, q, dq, x_d, dx_d, ddx_d, F_d, F_e, g: dict):
-    """The law with its safety layer, as expressions of its inputs (SX), in CONTROLLER_OUTPUTS order."""
+@dataclass(frozen=True)
+class SafetyLayer:
+    """The law with its safety layer, as expressions (SX). ``tau`` is the controller's torque; the
+    parts the device tick reuses: ``ok`` (1 when the law's torque is used: every gain in range, the
+    state finite, the result finite), the safe torque scaled into the limit ``tau_safe`` with its
+    ``alpha_safe``, the law's torque scaled ``tau_law`` with ``alpha_law``, the limit in force
+    ``tau_max`` (the build's default where the input is invalid) and the fault bits without bit 1
+    and 2 (``observed``: 4, 8 and 16)."""
+
+    tau: ca.SX
+    ddq_cmd: ca.SX
+    x: ca.SX
+    dx: ca.SX
+    Phi: ca.SX
+    z: ca.SX
+    fault: ca.SX
+    w: ca.SX
+    ok: ca.SX
+    tau_law: ca.SX
+    alpha_law: ca.SX
+    tau_safe: ca.SX
+    alpha_safe: ca.SX
+    tau_max: ca.SX
+    observed: ca.SX
+
+    def outputs(self) -> tuple:
+        """The controller's outputs, in CONTROLLER_OUTPUTS order."""
+        return self.tau, self.ddq_cmd, self.x, self.dx, self.Phi, self.z, self.fault, self.w
+
+
+def _valid_or_default(g: dict, ok: dict, fallback: ControllerGains, name: str):
+    """The gain where every entry is in its range, else the build's default (SR-3)."""
+    v = getattr(fallback, name)
+    return ca.if_else(ok[name], g[name], ca.DM(list(v) if isinstance(v, tuple) else [v]))
+
+
+def safety_layer_expr(model: ArmModel, q, dq, x_d, dx_d, ddx_d, F_d, F_e, g: dict,
+                      fallback: ControllerGains | None = None) -> SafetyLayer:
+    """The law (steps 1-4) inside its safety layer (the module's docstring; docs/safety.md)."""
     params = model.params
     if params.n < 3:
         raise ValueError(f"the redundancy resolution needs n >= 3 joints for the 2-D task, got n = {params.n}")
-    gains_ok = _finite(*g.values()) * (ca.mmin(ca.vertcat(g["M_d"], g["M_z"], g["W_v"], g["tau_max"],
-                                                          g["F_max"])) > 0)
+    fallback = ControllerGains.paper(params.n) if fallback is None else fallback
+    in_table = ranges_ok_expr(GAIN_RANGES, g)
+    gains_ok = 1
+    for v in in_table.values():
+        gains_ok = gains_ok * v
+    tau_max = _valid_or_default(g, in_table, fallback, "tau_max")
+    D_safe = _valid_or_default(g, in_table, fallback, "D_safe")
+    F_max = _valid_or_default(g, in_table, fallback, "F_max")
+    w_0 = _valid_or_default(g, in_table, fallback, "w_0")
     # force limit: beyond F_max the force-controlled directions get no desired force
-    # (|F_e|^2 > F_max |F_max| is |F_e| > F_max without the square root, for any sign of F_max)
-    F_max = g["F_max"]
-    over = ca.sumsqr(F_e) > F_max * ca.fabs(F_max)
+    over = ca.sumsqr(F_e) > F_max * F_max
     F_d_eff = ca.if_else(over, ca.DM.zeros(2), ca.fmin(ca.fmax(F_d, -F_max), F_max))
 
     lo, hi = ca.DM(params.q_min), ca.DM(params.q_max)
@@ -287,38 +370,45 @@ def controller_expr(model: ArmModel, q, dq, x_d, dx_d, ddx_d, F_d, F_e, g: dict)
     # law only through its clip, so it is checked (the property tests inject NaN and Inf into every
     # entry of every input). ddq_law needs no check either: tau_law = M ddq_law + ..., with M
     # positive definite.
-    ok = gains_ok * _finite(F_d, tau_law)
+    ok = gains_ok * finite_expr(F_d, tau_law)
 
-    D = g["D_safe"]
-    tau_damp = -D * dq
-    damp_ok = _finite(tau_damp) * (D >= 0)  # 0 * Inf is NaN: a finite product means finite D and dq
-    tau_cmd = ca.if_else(ok, tau_law, ca.if_else(damp_ok, tau_damp, ca.DM.zeros(params.n)))
-    # torque limit: scale the whole vector (direction kept); an invalid tau_max gives zero torque
-    tau_max = ca.if_else(gains_ok, g["tau_max"], ca.DM.zeros(params.n))
-    alpha = ca.fmin(1, ca.mmin(tau_max / ca.fmax(ca.fabs(tau_cmd), 1e-300)))
-    tau = alpha * tau_cmd
+    # the safe torque: G(q) - D_safe dq, each term where its input is finite (SR-3)
+    damp = -D_safe * dq
+    tau_safe = ca.if_else(finite_expr(damp), damp, ca.DM.zeros(params.n))
+    q_ok = finite_expr(q)
+    if params.gravity != 0.0:
+        tau_safe = tau_safe + ca.if_else(q_ok, model.G(q), ca.DM.zeros(params.n))
+    tau_law_s, alpha_law = scale_to_limit(tau_law, tau_max)
+    tau_safe_s, alpha_safe = scale_to_limit(tau_safe, tau_max)
+    tau = ca.if_else(ok, tau_law_s, tau_safe_s)
+    saturated = ca.if_else(ok, alpha_law < 1, alpha_safe < 1)
 
-    q_ok = _finite(q)
-    qs_ok = q_ok * _finite(dq)
+    qs_ok = q_ok * finite_expr(dq)
     outside = ca.sum1(beyond != 0) > 0
-    fault = (
-        FAULT_INVALID_INPUT * (1 - ok)
-        + FAULT_TORQUE_SATURATED * (alpha < 1)
-        + FAULT_FORCE_LIMIT * over
-        + FAULT_JOINT_LIMIT * outside
-        + FAULT_NEAR_SINGULARITY * ca.if_else(q_ok, w < g["w_0"], 0)
-    )
+    observed = (FAULT_FORCE_LIMIT * over + FAULT_JOINT_LIMIT * outside
+                + FAULT_NEAR_SINGULARITY * ca.if_else(q_ok, w < w_0, 0))
+    fault = FAULT_INVALID_INPUT * (1 - ok) + FAULT_TORQUE_SATURATED * saturated + observed
     zero2 = ca.DM.zeros(2)
-    return (
-        tau,
-        ca.if_else(ok, ddq_law, ca.DM.zeros(params.n)),
-        ca.if_else(q_ok, x, zero2),
-        ca.if_else(qs_ok, dx, zero2),
-        ca.if_else(q_ok, Phi, 0),
-        ca.if_else(q_ok, z, ca.DM.zeros(params.n - 2)),
-        fault,
-        ca.if_else(q_ok, w, 0),
-    )
+    return SafetyLayer(
+        tau=tau, ddq_cmd=ca.if_else(ok, ddq_law, ca.DM.zeros(params.n)),
+        x=ca.if_else(q_ok, x, zero2), dx=ca.if_else(qs_ok, dx, zero2), Phi=ca.if_else(q_ok, Phi, 0),
+        z=ca.if_else(q_ok, z, ca.DM.zeros(params.n - 2)), fault=fault, w=ca.if_else(q_ok, w, 0),
+        ok=ok, tau_law=tau_law_s, alpha_law=alpha_law, tau_safe=tau_safe_s, alpha_safe=alpha_safe, tau_max=tau_max,
+        observed=observed)
+
+
+def controller_expr(model: ArmModel, q, dq, x_d, dx_d, ddx_d, F_d, F_e, g: dict,
+                    fallback: ControllerGains | None = None, safety: bool = True):
+    """The law with its safety layer, as expressions of its inputs (SX), in CONTROLLER_OUTPUTS order.
+    ``safety=False``: the paper's law alone (no limits, no barrier, no adaptive damping, no checks;
+    fault and the rest as the law computes them), the reference SR-10 is tested against."""
+    if not safety:
+        if model.params.n < 3:
+            raise ValueError(f"the redundancy resolution needs n >= 3 joints for the 2-D task, got n = {model.params.n}")
+        tau, ddq, x, dx, Phi, z, w = law_expr(model, q, dq, x_d, dx_d, ddx_d, F_d, F_e, g, g["W_v"], None,
+                                              adaptive_damping=False)
+        return tau, ddq, x, dx, Phi, z, ca.SX(0), w
+    return safety_layer_expr(model, q, dq, x_d, dx_d, ddx_d, F_d, F_e, g, fallback).outputs()
 
 
 def build_controller(
@@ -335,13 +425,9 @@ def build_controller(
         raise ValueError(f"W_v has {len(gains.W_v)} entries but the arm has {params.n} joints")
     model = ArmModel(params)
     n = params.n
-    state = {
-        "q": ca.SX.sym("q", n), "dq": ca.SX.sym("dq", n),
-        "x_d": ca.SX.sym("x_d", 2), "dx_d": ca.SX.sym("dx_d", 2), "ddx_d": ca.SX.sym("ddx_d", 2),
-        "F_d": ca.SX.sym("F_d", 2), "F_e": ca.SX.sym("F_e", 2),
-    }
+    state = state_symbols(n)
     g = gain_symbols(n)
-    outs = controller_expr(model, *(state[k] for k in STATE_NAMES), g)
+    outs = controller_expr(model, *(state[k] for k in STATE_NAMES), g, fallback=gains)
     defaults = [0.0] * len(STATE_NAMES) + [scalar_default(gains, k) for k in GAIN_NAMES]
     return ca.Function(
         name,

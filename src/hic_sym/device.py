@@ -42,17 +42,23 @@ import numpy as np
 from .controller import (
     CONTROLLER_INPUTS,
     CONTROLLER_OUTPUTS,
+    FAULT_TORQUE_SATURATED,
     GAIN_NAMES,
     STATE_NAMES,
-    controller_expr,
+    finite_expr,
     gain_symbols,
+    ranges_ok_expr,
+    safety_layer_expr,
     scalar_default,
+    state_symbols,
 )
 from .model import ArmModel
 from .params import ArmParams, ControllerGains
+from .ranges import SEQ_MODULUS, STATE_FIELDS, STATE_RANGES, TICK_INPUT_RANGES, TICK_RANGES, check_range
 
 __all__ = ["build_tick", "TICK_INPUTS", "TICK_OUTPUTS", "TICK_DEFAULTS", "FAULT_STALE_SENSOR", "FAULT_RATE_LIMITED",
-           "state_size", "Device", "to_float32", "check_tick_params"]
+           "state_size", "state_layout", "state_index", "reset_state", "torque_output_expr", "Device", "to_float32",
+           "check_tick_params"]
 
 FAULT_STALE_SENSOR = 32
 FAULT_RATE_LIMITED = 64
@@ -63,96 +69,119 @@ TICK_OUTPUTS = CONTROLLER_OUTPUTS + ("latched", "F_f", "xs_next")
 
 
 def state_size(n: int) -> int:
-    return 2 + n + 4
+    """Entries of the tick's state ``xs`` for an n-joint arm (``ranges.STATE_FIELDS``)."""
+    return sum(state_layout(n).values())
 
 
-def _ok(*values):
-    total = sum(ca.sum1(ca.vec(v)) for v in values)
-    return ca.fabs(total) <= 3.0e38  # finite in float32 as in double (FLT_MAX = 3.4e38)
+def state_layout(n: int) -> dict[str, int]:
+    """The entries of each field of ``xs``, in order."""
+    return {name: {"F_f": 2, "tau_prev": n}.get(name, 1) for name in STATE_FIELDS}
+
+
+def state_index(n: int, name: str) -> int:
+    """The position of field ``name`` (its first entry) in ``xs``."""
+    layout = state_layout(n)
+    return sum(layout[k] for k in STATE_FIELDS[:STATE_FIELDS.index(name)])
+
+
+def reset_state(n: int) -> list[float]:
+    """The state a corrupted ``xs`` is replaced by (SR-7): zeros, latched, and the reset seen as held
+    high, so that only a new rising edge clears it."""
+    return [1.0 if k in ("latch", "reset_prev") else 0.0 for k, size in state_layout(n).items() for _ in range(size)]
+
+
+def _product(values) -> ca.SX:
+    out = 1
+    for v in values:
+        out = out * v
+    return out
 
 
 def build_tick(params: ArmParams | None = None, gains: ControllerGains | None = None, name: str = "hic_tick") -> ca.Function:
     """``hic_tick(controller inputs..., dt, f_c, dtau_max, k_stale, F_seq, reset, xs) -> controller
-    outputs..., latched, F_f, xs_next`` (see the module's docstring)."""
+    outputs..., latched, F_f, xs_next`` (see the module's docstring and docs/safety.md)."""
     params = ArmParams.paper() if params is None else params
     gains = ControllerGains.paper(params.n) if gains is None else gains
     n = params.n
     model = ArmModel(params)
-    st = {"q": ca.SX.sym("q", n), "dq": ca.SX.sym("dq", n), "x_d": ca.SX.sym("x_d", 2), "dx_d": ca.SX.sym("dx_d", 2),
-          "ddx_d": ca.SX.sym("ddx_d", 2), "F_d": ca.SX.sym("F_d", 2), "F_e": ca.SX.sym("F_e", 2)}
+    st = state_symbols(n)
     g = gain_symbols(n)
     tp = {k: ca.SX.sym(k) for k in TICK_PARAMS}
     F_seq, reset, xs = ca.SX.sym("F_seq"), ca.SX.sym("reset"), ca.SX.sym("xs", state_size(n))
-    state_ok = _ok(xs)
-    # a corrupted state (NaN, Inf) is replaced by the zero state, latched
-    xs_s = ca.if_else(state_ok, xs, ca.vertcat(ca.DM.zeros(2 + n), 1, 0, 0, 0))
-    F_f_prev, tau_prev = xs_s[0:2], xs_s[2:2 + n]
-    latch, seq_prev, stale_count, started = xs_s[2 + n], xs_s[3 + n], xs_s[4 + n], xs_s[5 + n]
+    layout = state_layout(n)
+    split = np.cumsum([0] + list(layout.values())).tolist()
+    parts = {k: xs[a:b] for k, a, b in zip(STATE_FIELDS, split[:-1], split[1:])}
+    # SR-7: every entry of the state in its range, else the reset state (latched)
+    state_ok = _product(ranges_ok_expr(STATE_RANGES, parts).values())
+    xs_s = ca.if_else(state_ok, xs, ca.DM(reset_state(n)))
+    v = {k: xs_s[a:b] for k, a, b in zip(STATE_FIELDS, split[:-1], split[1:])}
+    F_f_prev, tau_prev = v["F_f"], v["tau_prev"]
+    latch, seq_prev, stale_count, started, reset_prev = (v[k] for k in STATE_FIELDS[2:])
     dt, f_c, dtau_max, k_stale = tp["dt"], tp["f_c"], tp["dtau_max"], tp["k_stale"]
 
-    tick_ok = (_ok(dt, f_c, dtau_max, k_stale, F_seq, reset) * (dt > 0) * (f_c > 0) * (f_c < 0.5 / dt)
-               * (dtau_max > 0) * (k_stale >= 1))
-    # watchdog: the counter must advance at least once every k_stale ticks
-    same = (F_seq == seq_prev) * started
-    stale_next = ca.if_else(same, stale_count + 1, 0)
+    # SR-5, SR-6: tick parameters, F_seq and reset in their ranges (the one table)
+    tick_ok = _product(ranges_ok_expr(TICK_RANGES, tp).values()) * (f_c < 0.5 / dt)
+    in_ok = ranges_ok_expr(TICK_INPUT_RANGES, {"F_seq": F_seq, "reset": reset})
+    seq_ok, reset_ok = in_ok["F_seq"], in_ok["reset"]
+    # SR-6: the watchdog; an advance is a new value of the counter (a non-zero difference modulo
+    # 2^16: both are whole numbers in 0..65535); an invalid F_seq is no new reading
+    advanced = seq_ok * (F_seq != seq_prev)
+    stale_next = ca.if_else(started * (1 - advanced), ca.fmin(stale_count + 1, SEQ_MODULUS - 1), 0)
     stale = stale_next >= k_stale
     # low-pass filter; a non-finite reading (or state) leaves the filter where it was
     a = ca.if_else(tick_ok, dt / (dt + 1 / (2 * math.pi * ca.if_else(f_c > 0, f_c, 1))), 1)
-    F_ok = _ok(st["F_e"])
+    F_ok = finite_expr(st["F_e"])
     F_f = ca.if_else(started, F_f_prev + a * (st["F_e"] - F_f_prev), st["F_e"])
     F_f = ca.if_else(F_ok, F_f, F_f_prev)
     # the law, on the filtered force (its safety layer screens the filter output too)
     F_in = ca.if_else(F_ok, F_f, st["F_e"])  # a non-finite reading reaches the law, which flags it
-    outs = controller_expr(model, st["q"], st["dq"], st["x_d"], st["dx_d"], st["ddx_d"], st["F_d"], F_in, g)
-    tau_law, ddq, x, dx, Phi, z, fault, w = outs
-    law_invalid = fault - 2 * ca.floor(fault / 2)  # bit 1 of the law's fault (0 or 1)
-    invalid_now = law_invalid + (1 - tick_ok) + (1 - state_ok) + stale > 0
-    latched = ca.if_else(reset, 0, latch) + invalid_now > 0
-    D = g["D_safe"]
-    damp_ok = _ok(st["dq"], D) * (D >= 0)
-    tau_safe = ca.if_else(damp_ok, -D * st["dq"], ca.DM.zeros(n))
-    tau_cmd = ca.if_else(latched, tau_safe, tau_law)
-    # rate limit, direction of the change kept; from a corrupted state, no history to limit against
-    dtau = tau_cmd - tau_prev
-    step_max = ca.if_else(tick_ok, dtau_max * dt, 0)
-    beta = ca.fmin(1, step_max / ca.fmax(ca.mmax(ca.fabs(dtau)), 1e-30))
-    # (from the zero state of the first tick too: a device's torque ramps up from 0)
-    limited = (beta < 1) * tick_ok
-    tau = ca.if_else(tick_ok, tau_prev + beta * dtau, tau_cmd)
-    # the torque limit holds after the rate limit as before it (tau_prev may exceed a lowered tau_max)
-    tau_max = ca.if_else(_ok(g["tau_max"]) * (ca.mmin(g["tau_max"]) > 0), g["tau_max"], ca.DM.zeros(n))
-    tau = ca.fmin(ca.fmax(tau, -tau_max), tau_max)
-    tau = ca.if_else(_ok(tau), tau, ca.DM.zeros(n))
-    fault_out = (fault - law_invalid + FAULT_RATE_LIMITED * limited
-                 + FAULT_STALE_SENSOR * stale + latched)  # bit 1 = latched (this tick's or held)
-    seq_next = ca.if_else(_ok(F_seq), F_seq, seq_prev)
-    xs_next = ca.vertcat(F_f, tau, latched, seq_next, ca.if_else(stale_next < 1e9, stale_next, 1e9), 1)
-    xs_next = ca.if_else(_ok(xs_next), xs_next, ca.vertcat(ca.DM.zeros(2 + n), 1, 0, 0, 0))
+    layer = safety_layer_expr(model, st["q"], st["dq"], st["x_d"], st["dx_d"], st["ddx_d"], st["F_d"], F_in, g,
+                              fallback=gains)
+    # SR-3, SR-4: any invalid input latches at once; the latch clears only on a rising edge of
+    # reset (0 -> 1) on a tick whose inputs are all valid; a reset held high clears nothing more
+    valid_now = layer.ok * tick_ok * state_ok * seq_ok * reset_ok * (1 - stale)
+    rising = reset_ok * (reset == 1) * (reset_prev == 0)
+    # rate limit on the law's torque, direction of the change kept (from 0 at the first tick: the
+    # torque ramps up); the per-joint limit holds after it (tau_prev may exceed a lowered tau_max)
+    tau_max = layer.tau_max
+    dtau = layer.tau_law - tau_prev
+    beta = ca.fmin(1, dtau_max * dt / ca.fmax(ca.mmax(ca.fabs(dtau)), 1e-30))
+    tau_rl = tau_prev + beta * dtau
+    # SR-1: the last guard stands before the clip (fmax drops a NaN): a non-finite torque latches
+    held = (1 - valid_now) + latch * (1 - rising) > 0
+    tau, latched, clipped = torque_output_expr(tau_rl, layer.tau_safe, tau_max, held)
+    # SR-3: latched, the safe torque is commanded on this tick: no rate limit delays it
+    saturated = ca.if_else(latched, layer.alpha_safe < 1, (layer.alpha_law < 1) + clipped > 0)
+    fault_out = (latched + FAULT_TORQUE_SATURATED * saturated + layer.observed
+                 + FAULT_RATE_LIMITED * (beta < 1) * (1 - latched) + FAULT_STALE_SENSOR * stale)
+    seq_next = ca.if_else(seq_ok, F_seq, seq_prev)
+    reset_next = ca.if_else(reset_ok, reset, 1)  # an invalid reset counts as held high
+    xs_next = ca.vertcat(F_f, tau, latched, seq_next, stale_next, 1, reset_next)
+    xs_next = ca.if_else(finite_expr(xs_next), xs_next, ca.DM(reset_state(n)))
     ins = [st[k] for k in STATE_NAMES] + [g[k] for k in GAIN_NAMES] + [tp[k] for k in TICK_PARAMS] + [F_seq, reset, xs]
     defaults = ([0.0] * len(STATE_NAMES) + [scalar_default(gains, k) for k in GAIN_NAMES]
                 + [TICK_DEFAULTS[k] for k in TICK_PARAMS] + [0.0, 0.0, 0.0])
-    return ca.Function(name, ins, [tau, ddq, x, dx, Phi, z, fault_out, w, latched, F_f, xs_next],
-                       list(TICK_INPUTS), list(TICK_OUTPUTS), {"default_in": defaults, "cse": True})
+    outs = [tau, layer.ddq_cmd, layer.x, layer.dx, layer.Phi, layer.z, fault_out, layer.w, latched, F_f, xs_next]
+    return ca.Function(name, ins, outs, list(TICK_INPUTS), list(TICK_OUTPUTS), {"default_in": defaults, "cse": True})
+
+
+def torque_output_expr(tau_candidate, tau_safe, tau_max, held):
+    """The tick's last stage (SR-1, SR-3): the safe torque when ``held`` or when the candidate is not
+    finite (checked before the clip, which would turn a NaN into -tau_max), else the candidate
+    clipped into the limit: (tau, latched, clipped), ``clipped`` 1 where the clip acted."""
+    latched = (held + (1 - finite_expr(tau_candidate))) > 0
+    clip = ca.fmin(ca.fmax(tau_candidate, -tau_max), tau_max)
+    clipped = ca.sum1(clip != tau_candidate) > 0
+    return ca.if_else(latched, tau_safe, clip), latched, clipped
 
 
 def check_tick_params(dt: float, f_c: float, dtau_max: float, k_stale: float) -> dict:
-    """The tick parameters as floats, or ValueError naming the first invalid one."""
-    vals = {}
-    for k, v in (("dt", dt), ("f_c", f_c), ("dtau_max", dtau_max), ("k_stale", k_stale)):
-        try:
-            vals[k] = float(v)
-        except (TypeError, ValueError):
-            raise ValueError(f"{k} must be a number, got {v!r}") from None
-        if not math.isfinite(vals[k]):
-            raise ValueError(f"{k} must be finite, got {v!r}")
-    if vals["dt"] <= 0:
-        raise ValueError(f"dt must be positive, got {dt!r}")
-    if not 0 < vals["f_c"] < 0.5 / vals["dt"]:
-        raise ValueError(f"f_c must be in (0, 1 / (2 dt)) = (0, {0.5 / vals['dt']:g}) Hz, got {f_c!r}")
-    if vals["dtau_max"] <= 0:
-        raise ValueError(f"dtau_max must be positive, got {dtau_max!r}")
-    if vals["k_stale"] < 1 or vals["k_stale"] != int(vals["k_stale"]):
-        raise ValueError(f"k_stale must be a whole number >= 1, got {k_stale!r}")
+    """The tick parameters as floats, or ValueError naming the first invalid one: the table
+    ``ranges.TICK_RANGES`` and f_c < 0.5 / dt, the decision the generated C makes (SR-5)."""
+    vals = {k: check_range(k, TICK_RANGES[k], v) for k, v in (("dt", dt), ("f_c", f_c), ("dtau_max", dtau_max),
+                                                              ("k_stale", k_stale))}
+    if not vals["f_c"] < 0.5 / vals["dt"]:
+        raise ValueError(f"f_c must be below 1 / (2 dt) = {0.5 / vals['dt']:g} Hz (Nyquist), got {f_c!r}")
     return vals
 
 
@@ -186,6 +215,12 @@ class Device:
         self._fn.set(**inputs)
 
     def tick(self, reset: bool = False, **inputs) -> dict:
+        """One tick. ``reset`` is the operator's reset line: the latch clears on its rising edge
+        (False on the last tick, True now) on a tick whose inputs are all valid. ``F_seq`` is the
+        force reading's counter; a whole number is taken modulo 2^16, as the tick expects."""
+        seq = inputs.get("F_seq")
+        if isinstance(seq, int | float) and not isinstance(seq, bool) and float(seq).is_integer():
+            inputs["F_seq"] = float(int(seq) % SEQ_MODULUS)
         self.set(**inputs)
         out = self._fn(copy=True, xs=self.state, reset=float(reset))
         self.state = out["xs_next"].copy()
@@ -193,7 +228,8 @@ class Device:
 
     @property
     def latched(self) -> bool:
-        return bool(self.state[self.state.size - 4])
+        """The latch, as the state holds it after the last tick."""
+        return bool(self.state[state_index(self._fn.inputs["q"].size, "latch")])
 
 
 def to_float32(src: str) -> str:
@@ -260,7 +296,7 @@ def run(scenario="hic", jla: bool = True, dt: float | None = None, f_c: float = 
         F_e, x, E[k] = pl["F_e"].copy(), pl["x"].copy(), float(pl["E"][0])
         F_prev = F_e if F_prev is None else F_prev
         reading = (1 - delay) * F_e + delay * F_prev + (noise[k] if k < N else 0.0)
-        out = dev.tick(q=s[:n], dq=s[n:], x_d=x_d, dx_d=dx_d, ddx_d=ddx_d, F_d=F_d, F_e=reading, F_seq=float(k + 1))
+        out = dev.tick(q=s[:n], dq=s[n:], x_d=x_d, dx_d=dx_d, ddx_d=ddx_d, F_d=F_d, F_e=reading, F_seq=k + 1)
         S[k] = s
         for key, v in (("x", x), ("x_d", x_d), ("F_e", F_e), ("F_d", F_d), ("tau", out["tau"])):
             logs[key][k] = v

@@ -12,6 +12,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .ranges import GAIN_RANGES, check_range
+
 __all__ = ["ArmParams", "ControllerGains", "WallParams", "FREE_SPACE", "check_finite", "as_vector"]
 
 
@@ -189,12 +191,8 @@ def _paper_arm() -> ArmParams:
     return ArmParams._paper()
 
 
-def _positive(name: str, value, n: int | None) -> tuple[float, ...]:
-    vals = _floats(name, value, n)
-    for i, v in enumerate(vals):
-        if v <= 0.0:
-            raise ValueError(f"{name}[{i}] must be positive, got {v!r}")
-    return vals
+_GAIN_LENGTH = {"S": 2, "M_d": 2, "B_d": 2, "K_d": 2, "W_e": 2}  # W_v and tau_max: one per joint
+_VECTOR_GAINS = (*_GAIN_LENGTH, "W_v", "tau_max")
 
 
 @dataclass(frozen=True)
@@ -217,13 +215,17 @@ class ControllerGains:
             default, 40 N m, is 2.1x the largest torque of the paper's four scenarios (18.8 N m).
         F_max: contact-force limit (N); beyond it the desired force goes to 0. The default, 80 N, is
             1.76x the largest contact force of the paper's scenarios (45.5 N, at first contact).
-        D_safe: joint damping applied on invalid input (N m s/rad).
+        D_safe: joint damping of the safe torque G(q) - D_safe dq, commanded on an invalid input
+            (N m s/rad).
         w_0: manipulability sqrt(det(J J^T)) under which the arm counts as near-singular (m^2);
             the paper's scenarios stay within 0.059..0.093.
         lambda_max: adaptive damping at the singularity (Nakamura-Hanafusa), added to W_v as
             lambda_max^2 (1 - w/w_0)^2 for w < w_0; 0 (the default) turns it off.
         K_jl, B_jl: joint-limit barrier stiffness (1/s^2) and damping (1/s): beyond a limit the joint's
             commanded acceleration gets -K_jl (q - limit) - B_jl dq; 0 (the default) turns it off.
+
+    Valid values: ``hic_sym.ranges.GAIN_RANGES``, the one table the generated C checks too (fault
+    bit 1 there, a ValueError naming the field and the value here).
     """
 
     S: tuple[float, ...] = (1.0, 1.0)
@@ -246,26 +248,17 @@ class ControllerGains:
     B_jl: float = 0.0
 
     def __post_init__(self) -> None:
-        S = _floats("S", self.S, 2)
-        for i, v in enumerate(S):
-            if v not in (0.0, 1.0):
-                raise ValueError(f"S[{i}] must be 0 (force) or 1 (position), got {v!r}")
-        object.__setattr__(self, "S", S)
-        for name in ("M_d", "B_d", "K_d", "W_e"):
-            object.__setattr__(self, name, _positive(name, getattr(self, name), 2))
-        w_v = _positive("W_v", self.W_v, None)
-        object.__setattr__(self, "W_v", w_v)
-        t_max = _positive("tau_max", self.tau_max, None)
-        object.__setattr__(self, "tau_max", t_max)
-        if len(t_max) != len(w_v):
-            raise ValueError(f"tau_max has {len(t_max)} entries but W_v has {len(w_v)}")
-        for name in ("M_z", "B_z", "K_z", "F_max", "w_0"):
-            object.__setattr__(self, name, _positive(name, getattr(self, name), 1)[0])
-        for name in ("W_c", "jla", "D_safe", "lambda_max", "K_jl", "B_jl"):
-            v = _floats(name, getattr(self, name), 1)[0]
-            if v < 0.0:
-                raise ValueError(f"{name} must be non-negative, got {v!r}")
-            object.__setattr__(self, name, v)
+        # one table decides, here and in the generated C (hic_sym.ranges; docs/safety.md, SR-5)
+        for name, r in GAIN_RANGES.items():
+            vals = _floats(name, getattr(self, name), _GAIN_LENGTH.get(name))
+            for i, v in enumerate(vals):
+                check_range(name, r, v, i if len(vals) > 1 or name in _VECTOR_GAINS else None)
+            scalar = name not in _VECTOR_GAINS
+            if scalar and len(vals) != 1:
+                raise ValueError(f"{name} must be one number, got {getattr(self, name)!r}")
+            object.__setattr__(self, name, vals[0] if scalar else vals)
+        if len(self.tau_max) != len(self.W_v):
+            raise ValueError(f"tau_max has {len(self.tau_max)} entries but W_v has {len(self.W_v)}")
 
     @classmethod
     def paper(cls, n: int = 3) -> ControllerGains:

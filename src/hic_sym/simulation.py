@@ -100,7 +100,7 @@ SAMPLING = ("stage", "zoh")
 
 def build_closed_loop(ctrl: ArmParams | None = None, plant: ArmParams | None = None,
                       uncertain_plant: bool = False, sampling: str = "stage",
-                      logs=LOG_NAMES) -> ClosedLoop:
+                      logs=LOG_NAMES, safety: bool = True) -> ClosedLoop:
     """The closed loop's Functions, logging ``logs`` (names from LOG_NAMES; the others are not
     computed: the energy alone is 16 SX instructions a step, Phi 17, the fault bits 20).
     ``sampling`` says when the controller runs:
@@ -110,6 +110,9 @@ def build_closed_loop(ctrl: ArmParams | None = None, plant: ArmParams | None = N
     - "zoh": once per step, at the step's start, its torque held over the step (zero-order hold),
       as a controller ticking at 1/h on a device does; RK4 integrates the plant under that torque
       (the wall still acts at every stage). One controller evaluation a step instead of four.
+
+    ``safety=False`` closes the loop with the paper's law alone (``controller_expr(..., safety=False)``:
+    no limits, checks or barrier), the reference the safety layer is held to at the defaults (SR-10).
     """
     if sampling not in SAMPLING:
         raise ValueError(f"sampling must be one of {SAMPLING}, got {sampling!r}")
@@ -145,7 +148,8 @@ def build_closed_loop(ctrl: ArmParams | None = None, plant: ArmParams | None = N
     F_e = wall_force_expr(x_true, ca.mtimes(pmodel.J(q), dq), params["wall"])
     F_meas = (1 - params["F_delay"]) * F_e + params["F_delay"] * F_prev + noise
     x_d, dx_d, ddx_d, F_d = reference_expr(params["ref"], t)
-    tau, _ddq, _x, _dx, Phi, z, fault, _w = controller_expr(cmodel, q, dq, x_d, dx_d, ddx_d, F_d, F_meas, g)
+    tau, _ddq, _x, _dx, Phi, z, fault, _w = controller_expr(cmodel, q, dq, x_d, dx_d, ddx_d, F_d, F_meas, g,
+                                                            safety=safety)
     ddq = pmodel.fd(q, dq, tau, F_e, *inertial)
 
     ins, in_names = [s, t] + p_in + [F_prev, noise], ["s", "t", *names, "F_prev", "noise"]

@@ -78,7 +78,7 @@ int main(void) {
     const float *row = hic_replay[(k / 2) % HIC_REPLAY_TICKS];
     uint64_t t0, t1;
     for (i = 0; i < HIC_REPLAY_FIELDS; ++i) in[hic_replay_offset[i]] = (casadi_real)row[i];
-    seq += 1; /* the sensor counter advances every tick */
+    seq = (seq >= 65535) ? 0 : seq + 1; /* the sensor counter advances every tick, modulo 2^16 */
     in[hic_replay_offset[HIC_REPLAY_FIELDS - 3]] = seq;
     in[hic_replay_offset[HIC_REPLAY_FIELDS - 2]] = 0; /* no reset */
     if (random_tick) {

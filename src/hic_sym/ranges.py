@@ -1,0 +1,147 @@
+"""The one table of valid ranges: every gain, every tick parameter, the tick's own inputs and the
+entries of its state ``xs``.
+
+Both sides decide from this table and nothing else: ``ControllerGains`` and
+``device.check_tick_params`` (a ``ValueError`` naming the field and the value) and the generated C
+(fault bit 1, through ``in_range`` on the symbols: the safety specification, docs/safety.md, SR-5).
+The predicate ``in_range`` is written once, for Python numbers and for CasADi symbols alike (a
+product of comparisons: a NaN fails every comparison, an infinity the finite bound).
+
+Every bound is a number that float32 represents exactly (``_f32``: 1e-3 is stored as its float32
+value, 0.0010000000474974513), so the float32 build, whose inputs are floats, decides exactly as the
+double one for every float: a rounded bound would let a float within half an ulp of it fall on
+different sides in the two builds. Values beyond float's range are outside every range here.
+
+This module imports nothing of the package: it is parameters, below the symbols.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+__all__ = ["Range", "GAIN_RANGES", "TICK_RANGES", "TICK_INPUT_RANGES", "STATE_RANGES", "STATE_FIELDS", "in_range",
+           "check_range", "REAL_MAX", "SEQ_MODULUS", "K_STALE_MAX", "GAIN_MAX"]
+
+REAL_MAX = 1.7976931348623157e308
+"""The largest double: 'finite' means within +-REAL_MAX (the float32 source's literal becomes FLT_MAX)."""
+GAIN_MAX = 1e9
+"""The upper bound of every continuous gain (exact in float32)."""
+SEQ_MODULUS = 65536
+"""The force sensor's sequence counter counts modulo 2^16: 0 .. 65535, exact in float32."""
+K_STALE_MAX = 1000
+"""The longest watchdog window, in ticks (1 s at 1 kHz)."""
+
+
+def _f32(v: float) -> float:
+    """v rounded to float32 (an exact double)."""
+    return float(np.float32(v))
+
+
+@dataclass(frozen=True)
+class Range:
+    """The valid values of one field: ``lo <= v <= hi`` (``lo < v`` when ``lo_open``), whole numbers
+    only when ``integer``. Units in ``unit``; ``meaning`` says what the field is."""
+
+    lo: float
+    hi: float
+    unit: str = ""
+    lo_open: bool = False
+    integer: bool = False
+    meaning: str = ""
+
+    def describe(self) -> str:
+        """The range as text: ``(0, 1e+09]``, ``{0, 1}``, ``whole numbers in [1, 1000]``."""
+        if self.integer and self.lo == 0 and self.hi == 1:
+            return "{0, 1}"
+        if self.lo == -REAL_MAX and self.hi == REAL_MAX:
+            return "finite"
+        text = f"{'(' if self.lo_open else '['}{self.lo:.6g}, {self.hi:.6g}]"
+        return f"whole numbers in {text}" if self.integer else text
+
+
+def in_range(r: Range, v, floor=None):
+    """1 where ``v`` is in ``r``, else 0, for a Python number (``floor`` None) or a CasADi expression
+    (``floor`` = ``casadi.floor``): the same comparisons on both. A NaN fails them all."""
+    if r.integer and r.lo == 0 and r.hi == 1:  # {0, 1}: two comparisons, no floor (a call on a Cortex-M4)
+        return (v == 0) + (v == 1)
+    ok = ((v > r.lo) if r.lo_open else (v >= r.lo)) * (v <= r.hi)
+    if r.integer:
+        if floor is None:
+            ok = ok * (math.isfinite(v) and math.floor(v) == v)
+        else:
+            ok = ok * (floor(v) == v)
+    return ok
+
+
+def check_range(name: str, r: Range, value, index: int | None = None) -> float:
+    """``value`` as a float, or ``ValueError`` naming the field (and entry) and the value."""
+    label = name if index is None else f"{name}[{index}]"
+    try:
+        v = float(value)
+    except (TypeError, ValueError):
+        raise ValueError(f"{label} must be a number, got {value!r}") from None
+    if not in_range(r, v):
+        unit = f" {r.unit}" if r.unit else ""
+        raise ValueError(f"{label} must be in {r.describe()}{unit}, got {value!r}")
+    return v
+
+
+_POS = dict(lo=0.0, hi=GAIN_MAX, lo_open=True)
+_NONNEG = dict(lo=0.0, hi=GAIN_MAX)
+_BINARY = dict(lo=0.0, hi=1.0, integer=True)
+_FINITE = dict(lo=-REAL_MAX, hi=REAL_MAX)
+_MASS = dict(lo=_f32(1e-3), hi=GAIN_MAX)  # the law divides by it: 1/M <= 1000 keeps the law finite
+
+GAIN_RANGES = {
+    "S": Range(**_BINARY, meaning="selection diagonal: 1 position-controlled, 0 force-controlled"),
+    "M_d": Range(**_MASS, unit="kg", meaning="target inertia of the main task"),
+    "B_d": Range(**_POS, unit="N s/m", meaning="target damping of the main task"),
+    "K_d": Range(**_POS, unit="N/m", meaning="target stiffness of the main task"),
+    "W_e": Range(**_POS, meaning="weight of the main task in the DLS"),
+    "W_c": Range(**_NONNEG, meaning="weight of the additional (JLA) task in the DLS"),
+    "W_v": Range(**_POS, meaning="damping weight on the joint accelerations, per joint"),
+    "M_z": Range(**_MASS, unit="m^2/rad units of z", meaning="target inertia of the additional task"),
+    "B_z": Range(**_POS, meaning="target damping of the additional task"),
+    "K_z": Range(**_POS, meaning="target stiffness of the additional task"),
+    "jla": Range(**_BINARY, meaning="1 the additional task on, 0 off"),
+    "tau_max": Range(**_POS, unit="N m", meaning="per-joint torque limit"),
+    "F_max": Range(**_POS, unit="N", meaning="contact-force limit"),
+    "D_safe": Range(**_POS, unit="N m s/rad", meaning="joint damping of the safe torque (it must dissipate)"),
+    "w_0": Range(**_POS, unit="m^2", meaning="manipulability under which the arm is near-singular"),
+    "lambda_max": Range(**_NONNEG, meaning="adaptive singularity damping (0 off)"),
+    "K_jl": Range(**_NONNEG, unit="1/s^2", meaning="joint-limit barrier stiffness (0 off)"),
+    "B_jl": Range(**_NONNEG, unit="1/s", meaning="joint-limit barrier damping (0 off)"),
+}
+"""Every gain input of the controller, each entry of a vector gain alike."""
+
+TICK_RANGES = {
+    "dt": Range(lo=0.0, hi=1.0, lo_open=True, unit="s", meaning="tick period"),
+    "f_c": Range(lo=0.0, hi=GAIN_MAX, lo_open=True, unit="Hz",
+                 meaning="force filter cutoff; also f_c < 0.5 / dt (Nyquist)"),
+    "dtau_max": Range(lo=0.0, hi=GAIN_MAX, lo_open=True, unit="N m/s", meaning="torque-rate limit"),
+    "k_stale": Range(lo=1.0, hi=float(K_STALE_MAX), integer=True, unit="ticks",
+                     meaning="watchdog: ticks without a new force reading before a fault"),
+}
+"""The tick's parameters (besides the relation f_c < 0.5 / dt, checked by both sides as a division)."""
+
+TICK_INPUT_RANGES = {
+    "F_seq": Range(lo=0.0, hi=float(SEQ_MODULUS - 1), integer=True,
+                   meaning="the force reading's sequence counter, modulo 2^16"),
+    "reset": Range(**_BINARY, meaning="the operator's reset: the latch clears on a rising edge 0 -> 1"),
+}
+
+STATE_FIELDS = ("F_f", "tau_prev", "latch", "seq_prev", "stale_count", "started", "reset_prev")
+"""The entries of the tick's state ``xs``, in order (F_f has 2 entries, tau_prev n, the rest 1)."""
+STATE_RANGES = {
+    "F_f": Range(**_FINITE, unit="N", meaning="the filtered force"),
+    "tau_prev": Range(**_FINITE, unit="N m", meaning="the last tick's torque"),
+    "latch": Range(**_BINARY, meaning="1 latched"),
+    "seq_prev": Range(lo=0.0, hi=float(SEQ_MODULUS - 1), integer=True, meaning="the last F_seq"),
+    "stale_count": Range(lo=0.0, hi=float(SEQ_MODULUS - 1), integer=True, unit="ticks",
+                         meaning="ticks without a new reading (saturates at 65535)"),
+    "started": Range(**_BINARY, meaning="1 after the first tick"),
+    "reset_prev": Range(**_BINARY, meaning="the last tick's reset (for the rising edge)"),
+}

@@ -1,0 +1,117 @@
+"""A small Python model of the safety specification (docs/safety.md), written from the requirement
+table and the ranges in ``hic_sym.ranges``, not from the generated C: which ticks must latch, which
+fault bits must be set, what the state must carry, and the torque where the specification fixes it
+(the safe torque while latched; the rate and torque limits otherwise).
+
+It models the paper's arm (no gravity: the safe torque is -D_safe dq) with the law's own result
+finite, which the tests ensure by drawing states and valid gains where the law is well conditioned.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from hic_sym.ranges import GAIN_RANGES, SEQ_MODULUS, STATE_RANGES, TICK_INPUT_RANGES, TICK_RANGES
+
+N = 3
+DEFAULT_TAU_MAX = np.array([40.0] * N)  # the build's defaults: the fallbacks of SR-2 and SR-3
+DEFAULT_D_SAFE = 1.0
+
+
+def _one(value) -> float:
+    return float(np.asarray(value, dtype=float).ravel()[0])
+
+
+def _entries(value) -> list[float]:
+    return [float(v) for v in np.atleast_1d(np.asarray(value, dtype=float))]
+
+
+def accepts(r, value) -> bool:
+    """The requirement's own reading of a range: lo <= v <= hi (lo < v if open), whole if integer."""
+    v = _one(value)
+    if math.isnan(v):
+        return False
+    low_ok = v > r.lo if r.lo_open else v >= r.lo
+    return bool(low_ok and v <= r.hi and (not r.integer or (math.isfinite(v) and v == math.floor(v))))
+
+
+def gains_valid(gains: dict) -> bool:
+    return all(accepts(GAIN_RANGES[k], v) for k in GAIN_RANGES for v in _entries(gains[k]))
+
+
+def tick_params_valid(tp: dict) -> bool:
+    return (all(accepts(TICK_RANGES[k], tp[k]) for k in TICK_RANGES)
+            and _one(tp["f_c"]) < 0.5 / _one(tp["dt"]))
+
+
+def split_state(xs) -> dict:
+    xs = np.asarray(xs, dtype=float)
+    return {"F_f": xs[0:2], "tau_prev": xs[2:2 + N], "latch": float(xs[2 + N]), "seq_prev": float(xs[3 + N]),
+            "stale_count": float(xs[4 + N]), "started": float(xs[5 + N]), "reset_prev": float(xs[6 + N])}
+
+
+def state_valid(xs) -> bool:
+    parts = split_state(xs)
+    return all(accepts(STATE_RANGES[k], v) for k in STATE_RANGES for v in _entries(parts[k]))
+
+
+def safe_torque(dq, gains: dict, scaled: bool = True) -> np.ndarray:
+    """SR-3: -D_safe dq (the default D_safe if the input is invalid; 0 for a non-finite dq), scaled
+    into tau_max (the default limit if the input is invalid), direction kept."""
+    D = _one(gains["D_safe"]) if accepts(GAIN_RANGES["D_safe"], gains["D_safe"]) else DEFAULT_D_SAFE
+    dq = np.asarray(dq, dtype=float)
+    tau = -D * dq if np.all(np.isfinite(dq)) else np.zeros(N)
+    if not np.all(np.isfinite(tau)):
+        tau = np.zeros(N)
+    if not scaled:
+        return tau
+    tmax = limit(gains)
+    alpha = min(1.0, float(np.min(tmax / np.maximum(np.abs(tau), 1e-300))))
+    return alpha * tau
+
+
+def limit(gains: dict) -> np.ndarray:
+    tm = _entries(gains["tau_max"])
+    return np.array(tm) if all(accepts(GAIN_RANGES["tau_max"], v) for v in tm) else DEFAULT_TAU_MAX
+
+
+@dataclass
+class Expected:
+    """What the specification requires of one tick."""
+
+    latched: bool
+    invalid: bool  # an invalid input this tick (SR-3), the watchdog's fault included
+    stale: bool
+    latch: float
+    seq_prev: float
+    stale_count: float
+    reset_prev: float
+    safe_tau: np.ndarray | None  # the torque required on a latched tick
+    tau_prev: np.ndarray  # the torque the rate limit starts from
+
+
+def tick(inputs: dict, xs) -> Expected:
+    """The specification's reading of one tick, given every input and the prior state."""
+    ok_state = state_valid(xs)
+    s = split_state(xs) if ok_state else {"F_f": np.zeros(2), "tau_prev": np.zeros(N), "latch": 1.0,
+                                          "seq_prev": 0.0, "stale_count": 0.0, "started": 0.0, "reset_prev": 1.0}
+    seq, reset = _one(inputs["F_seq"]), _one(inputs["reset"])
+    seq_ok = accepts(TICK_INPUT_RANGES["F_seq"], seq)
+    reset_ok = accepts(TICK_INPUT_RANGES["reset"], reset)
+    finite_state = all(np.all(np.isfinite(np.asarray(inputs[k], dtype=float)))
+                       for k in ("q", "dq", "x_d", "dx_d", "ddx_d", "F_d", "F_e"))
+    # SR-6: an advance is a new counter value; no advance for k_stale ticks is stale
+    advanced = seq_ok and seq != s["seq_prev"]
+    count = 0.0 if (not s["started"] or advanced) else min(s["stale_count"] + 1, SEQ_MODULUS - 1)
+    stale = count >= _one(inputs["k_stale"])
+    invalid = (not (gains_valid(inputs) and tick_params_valid(inputs) and finite_state and ok_state
+                    and seq_ok and reset_ok)) or stale
+    rising = reset_ok and reset == 1 and s["reset_prev"] == 0
+    latched = invalid or (s["latch"] == 1 and not rising)
+    return Expected(
+        latched=latched, invalid=invalid, stale=stale, latch=float(latched),
+        seq_prev=seq if seq_ok else s["seq_prev"], stale_count=count, reset_prev=reset if reset_ok else 1.0,
+        safe_tau=safe_torque(inputs["dq"], inputs) if latched else None, tau_prev=np.asarray(s["tau_prev"]))

@@ -1,0 +1,534 @@
+"""The safety specification (docs/safety.md), requirement by requirement, on the generated C of both
+tick builds (double and float32) and the controller: the seven findings of issue 20 (each fails on
+the code before it), the one table of ranges decided alike on both sides of every bound, Hypothesis
+properties drawing every input, and a stateful machine checked against ``spec_model`` (a Python
+model written from the table, not from the C)."""
+
+import math
+
+import casadi as ca
+import numpy as np
+import pytest
+import spec_model
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+from hypothesis.stateful import RuleBasedStateMachine, initialize, invariant, precondition, rule
+
+import hic_sym
+from hic_sym import codegen, device
+from hic_sym.api import prepare
+from hic_sym.ranges import GAIN_RANGES, STATE_FIELDS, STATE_RANGES, TICK_INPUT_RANGES, TICK_RANGES
+from hic_sym.runtime import CFunction
+from hic_sym.simulation import build_closed_loop, build_horizon
+
+BUILDS = {"double": CFunction(codegen.library("hic_tick"), "hic_tick"),
+          "float32": CFunction(codegen.library_f32(), "hic_tick", real=np.float32)}
+REAL = {"double": np.float64, "float32": np.float32}
+DEFAULTS = {k: v.copy() for k, v in BUILDS["double"].copy().inputs.items()}  # the Function's default_in
+N = 3
+XS = device.state_index
+# a regular state (w = 0.09, far from the limits of the law's conditioning), HIC in contact
+STATE = {"q": [1.0, -1.0, -1.0], "dq": [0.1, -0.2, 0.3], "x_d": [0.42, 0.13], "dx_d": [0.0, 0.0],
+         "ddx_d": [0.0, 0.0], "F_e": [0.0, -20.0], "F_d": [0.0, -30.0], "S": [1.0, 0.0]}
+# float32: inputs rounded to float (6e-8 relative), a tick's few hundred operations: 1e-5 relative
+RTOL = {"double": 1e-12, "float32": 1e-5}
+
+
+def call(build: str, xs=None, **inputs) -> dict:
+    """One tick with every input set: the defaults, STATE, then ``inputs`` (the CFunction keeps its
+    buffers between calls, so every call sets all of them)."""
+    fn = BUILDS[build]
+    args = {k: v.copy() for k, v in DEFAULTS.items()}
+    for k, v in {**STATE, "F_seq": 1.0, **inputs}.items():
+        args[k] = np.atleast_1d(np.asarray(v, dtype=float))
+    args["xs"] = np.zeros(device.state_size(N)) if xs is None else np.asarray(xs, dtype=float)
+    return {k: v.astype(float) for k, v in fn(copy=True, **args).items()}
+
+
+def running_state(build: str, ticks: int = 300, **inputs) -> np.ndarray:
+    """The state after ``ticks`` valid ticks (filter and rate limit settled), counter at ``ticks``."""
+    xs = None
+    for k in range(ticks):
+        xs = call(build, xs, F_seq=float(k + 1), **inputs)["xs_next"]
+    return xs
+
+
+def f32(v: float) -> float:
+    return float(np.float32(v))
+
+
+def neighbours(build: str, b: float) -> list[float]:
+    """b and the next representable values on both sides, in the build's type."""
+    t = REAL[build]
+    b = t(b)
+    return [float(np.nextafter(b, t(-np.inf))), float(b), float(np.nextafter(b, t(np.inf)))]
+
+
+# ---- the seven findings of issue 20 ------------------------------------------------------------------
+
+@pytest.mark.parametrize("build", ["double", "float32"])
+@pytest.mark.parametrize("gain, value", [("M_d", 0.0), ("W_v", -1.0), ("tau_max", math.nan), ("D_safe", math.nan)])
+def test_finding_1_invalid_gain_gives_the_safe_torque_not_zero(build, gain, value):
+    """SR-3, SR-8: an invalid gain commands -D_safe dq (D_safe's default where it is the invalid
+    one), with bit 1 only (bit 2 was set though nothing saturated); in the tick and in the controller."""
+    out = call(build, **{gain: value})
+    np.testing.assert_allclose(out["tau"], -1.0 * np.array(STATE["dq"]), rtol=RTOL[build])
+    assert int(out["fault"][0]) & 3 == 1 and out["latched"][0] == 1
+    ctrl = {k: np.asarray(v, dtype=float).ravel() for k, v in
+            hic_sym.controller("compiled").call({**STATE, gain: value}).items()}
+    np.testing.assert_allclose(ctrl["tau"], -1.0 * np.array(STATE["dq"]), rtol=1e-12)
+    assert int(ctrl["fault"][0]) & 3 == 1
+
+
+@pytest.mark.parametrize("build", ["double", "float32"])
+def test_finding_1_all_gains_zero_as_a_null_pointer_reads_them(build):
+    """A NULL input pointer reads zeros: every gain 0 is invalid and gives the build's safe torque
+    (D_safe = 1 by default), not zero torque."""
+    out = call(build, **{k: np.zeros(v.size) for k, v in DEFAULTS.items() if k in GAIN_RANGES})
+    np.testing.assert_allclose(out["tau"], -1.0 * np.array(STATE["dq"]), rtol=RTOL[build])
+    assert int(out["fault"][0]) & 1
+
+
+@pytest.mark.parametrize("build", ["double", "float32"])
+@pytest.mark.parametrize("dtau_max", [1e-9, 1000.0])
+def test_finding_2_latching_is_not_rate_limited(build, dtau_max):
+    """SR-3: from 39 N m, a NaN input commands the safe torque on the same tick, for any dtau_max."""
+    xs = running_state(build, 5, dtau_max=dtau_max)
+    xs[XS(N, "tau_prev"):XS(N, "tau_prev") + N] = [39.0, -39.0, 39.0]
+    out = call(build, xs, F_seq=6.0, dtau_max=dtau_max, F_e=[0.0, math.nan])
+    assert out["latched"][0] == 1
+    np.testing.assert_allclose(out["tau"], -1.0 * np.array(STATE["dq"]), rtol=RTOL[build])
+
+
+@pytest.mark.parametrize("build", ["double", "float32"])
+def test_finding_3_latch_clears_only_on_a_rising_edge(build):
+    """SR-4, SR-7: reset = 0.001 is an invalid input, not a reset; a reset held high does not clear a
+    new latch; a latch entry of -1 in xs is a corrupted state: latched, bit 1."""
+    xs = running_state(build, 5)
+    bad = call(build, xs, F_seq=6.0, F_e=[0.0, math.nan])
+    assert bad["latched"][0] == 1
+    odd = call(build, bad["xs_next"], F_seq=7.0, reset=0.001)
+    assert odd["latched"][0] == 1 and int(odd["fault"][0]) & 1
+    # released, then a rising edge on valid inputs clears it
+    rel = call(build, odd["xs_next"], F_seq=8.0, reset=0.0)
+    clear = call(build, rel["xs_next"], F_seq=9.0, reset=1.0)
+    assert rel["latched"][0] == 1 and clear["latched"][0] == 0
+    # held high: a NaN tick latches and stays latched on the following valid ticks
+    nan = call(build, clear["xs_next"], F_seq=10.0, reset=1.0, q=[math.nan, -1.0, -1.0])
+    xs = nan["xs_next"]
+    for k in range(5):
+        out = call(build, xs, F_seq=11.0 + k, reset=1.0)
+        assert out["latched"][0] == 1
+        xs = out["xs_next"]
+    corrupt = running_state(build, 5)
+    corrupt[XS(N, "latch")] = -1.0
+    out = call(build, corrupt, F_seq=6.0, q=[math.nan, -1.0, -1.0])
+    assert out["latched"][0] == 1 and int(out["fault"][0]) & 1
+    # the tick ran from the reset state: latched, this tick's counter, started, the reset released
+    np.testing.assert_array_equal(out["xs_next"][XS(N, "latch"):], [1.0, 6.0, 0.0, 1.0, 0.0])
+
+
+@pytest.mark.parametrize("build", ["double", "float32"])
+def test_finding_4_watchdog_works_across_the_counter_wrap(build):
+    """SR-6: the counter is modulo 2^16, so it never reaches float32's 2^24 (the old float counter read
+    a live sensor as stale from 2^27 on); 140000 ticks (two wraps) at 1 kHz: never stale. A counter
+    of 2^27 is now an invalid input."""
+    fn = BUILDS[build]
+    fn(copy=True, **{**{k: v.copy() for k, v in DEFAULTS.items()}, **{k: np.asarray(v, float) for k, v in STATE.items()}})
+    xs = np.zeros(device.state_size(N))
+    faults = 0
+    for k in range(140_000):
+        fn.inputs["F_seq"][0] = (k + 1) % 65536
+        fn.inputs["xs"][:] = xs
+        fn.eval()
+        faults |= int(fn.outputs["fault"][0])
+        xs = fn.outputs["xs_next"].astype(float).copy()
+    assert not faults & (device.FAULT_STALE_SENSOR | 1)
+    out = call(build, xs, F_seq=float(2 ** 27))
+    assert int(out["fault"][0]) & 1
+
+
+@pytest.mark.parametrize("build", ["double", "float32"])
+@pytest.mark.parametrize("field, value", [("K_d", -1.0), ("B_d", -1.0), ("W_e", -1.0), ("W_c", -1.0), ("K_jl", -1e6),
+                                          ("S", 0.5), ("S", 2.0), ("jla", 0.5), ("w_0", -1.0), ("k_stale", 2e9)])
+def test_finding_5_the_c_refuses_what_python_refuses(build, field, value):
+    """SR-5: each value the review fed the C (it ran with no fault) is refused on both sides."""
+    with pytest.raises(ValueError, match=field):
+        if field == "k_stale":
+            device.check_tick_params(1e-3, 100.0, 1000.0, value)
+        else:
+            hic_sym.ControllerGains(**{field: value if field in ("W_c", "K_jl", "jla", "w_0") else (value, value)})
+    out = call(build, **{field: value})
+    assert int(out["fault"][0]) & 1 and out["latched"][0] == 1
+
+
+def test_finding_6_the_last_guard_stands_before_the_clip():
+    """SR-1: a NaN torque candidate leaves as the safe torque and latches. The order before (clip,
+    then check) turned it into -tau_max: fmax drops a NaN."""
+    cand, safe, tmax, held = ca.SX.sym("c", 3), ca.SX.sym("s", 3), ca.SX.sym("m", 3), ca.SX.sym("h")
+    tau, latched, _ = device.torque_output_expr(cand, safe, tmax, held)
+    f = ca.Function("stage", [cand, safe, tmax, held], [tau, latched])
+    t, lat = f([math.nan, 1.0, 2.0], [0.1, 0.2, 0.3], [40.0, 40.0, 40.0], 0)
+    np.testing.assert_array_equal(np.array(t).ravel(), [0.1, 0.2, 0.3])
+    assert float(lat) == 1
+    old = ca.Function("old", [cand, tmax], [ca.fmin(ca.fmax(cand, -tmax), tmax)])
+    assert float(np.array(old([math.nan, 1.0, 2.0], [40.0] * 3))[0, 0]) == -40.0  # what the old order gave
+
+
+@pytest.mark.parametrize("jla", [True, False])
+@pytest.mark.parametrize("scenario", ["ic", "hic"])
+def test_finding_7_paper_scenarios_are_bitwise_the_law_alone(scenario, jla):
+    """SR-10: at the defaults the safety layer changes no bit of the paper's runs, against a horizon
+    built from the law alone (no limits, no checks, no barrier, no adaptive damping)."""
+    p = prepare(scenario, jla, {})
+    c = p.config
+    law = build_horizon(build_closed_loop(c.ctrl, c.plant, c.uncertain_plant, c.sampling, c.logs, safety=False), c.N)
+    ref = {k: np.asarray(v).T for k, v in law.call({**p.args, "noise": p.args["noise"].T}).items()}
+    r = hic_sym.simulate(scenario, jla)
+    np.testing.assert_array_equal(r.q, ref["s"][:, :N])
+    np.testing.assert_array_equal(r.dq, ref["s"][:, N:])
+    np.testing.assert_array_equal(r.tau, ref["tau"])
+    assert not np.any(r.fault & 7)  # no limit acted, nothing invalid
+    # the margins quoted in ControllerGains' docstring
+    assert np.abs(r.tau).max() < 40.0 / 2.1 and np.abs(r.F_e).max() < 80.0 / 1.75
+
+
+# ---- SR-5: one table, the same decision on both sides of every bound ---------------------------------
+
+def _gain_cases():
+    for name, r in GAIN_RANGES.items():
+        bounds = {r.lo, r.hi} if not (r.integer and r.hi == 1) else {0.0, 0.5, 1.0}
+        for b in sorted(bounds):
+            yield name, b
+        yield name, math.nan
+        yield name, -math.inf
+
+
+def _python_accepts_gain(name: str, value: float) -> bool:
+    size = DEFAULTS[name].size
+    v = (value,) * size if size > 1 else value
+    try:
+        hic_sym.ControllerGains(**{name: v}) if name not in ("W_v", "tau_max") else \
+            hic_sym.ControllerGains(**{name: v, "W_v" if name == "tau_max" else "tau_max": (20.0 if name == "tau_max" else 40.0,) * 3})
+    except ValueError:
+        return False
+    return True
+
+
+@pytest.mark.parametrize("build", ["double", "float32"])
+@pytest.mark.parametrize("name, bound", list(_gain_cases()))
+def test_gain_table_decides_alike_in_python_and_c(build, name, bound):
+    """Values of the build's type at, just below and just above each bound: ControllerGains accepts
+    exactly when the C's bit 1 stays clear (jla = 1 keeps the DLS regular as W_v -> 0)."""
+    values = [bound] if math.isnan(bound) or math.isinf(bound) else neighbours(build, bound)
+    for v in values:
+        accepted = _python_accepts_gain(name, v)
+        out = call(build, **{name: np.full(DEFAULTS[name].size, v)})
+        assert bool(int(out["fault"][0]) & 1) == (not accepted), (build, name, v, accepted)
+        assert np.all(np.isfinite(out["tau"]))
+
+
+def _tick_cases():
+    # each parameter's bounds, with the others where the relation f_c < 0.5 / dt holds
+    yield from (("dt", b, {"f_c": 0.1}) for b in (0.0, 1.0))
+    yield from (("f_c", b, {"dt": 1e-10}) for b in (0.0, 1e9))
+    yield from (("dtau_max", b, {}) for b in (0.0, 1e9))
+    yield from (("k_stale", b, {}) for b in (1.0, 1000.0, 10.5))
+    yield from (("F_seq", b, {}) for b in (0.0, 65535.0, 7.5))
+    yield from (("reset", b, {}) for b in (0.0, 0.5, 1.0))
+
+
+@pytest.mark.parametrize("build", ["double", "float32"])
+@pytest.mark.parametrize("name, bound, others", list(_tick_cases()))
+def test_tick_table_decides_alike_in_python_and_c(build, name, bound, others):
+    for v in neighbours(build, bound) + [math.nan, math.inf]:
+        tp = {**device.TICK_DEFAULTS, **others}
+        if name in TICK_RANGES:
+            tp[name] = v
+            try:
+                device.check_tick_params(**tp)
+                accepted = True
+            except ValueError:
+                accepted = False
+        else:
+            accepted = spec_model.accepts(TICK_INPUT_RANGES[name], v)
+            tp[name] = v
+        out = call(build, **tp)
+        assert bool(int(out["fault"][0]) & 1) == (not accepted), (build, name, v, accepted)
+
+
+@pytest.mark.parametrize("build", ["double", "float32"])
+def test_nyquist_relation_decides_alike_off_the_boundary(build):
+    """f_c < 0.5 / dt: both sides divide, so the double build decides exactly as Python; a float32
+    quotient may round either way within its 6e-8 of the boundary, so that build is checked 1e-6
+    off it."""
+    for dt in (1e-3, 3.7e-4, 2.5e-3):
+        for rel, accepted in ((1 - 1e-6, True), (1 + 1e-6, False)):
+            out = call(build, dt=dt, f_c=0.5 / dt * rel)
+            assert bool(int(out["fault"][0]) & 1) == (not accepted), (build, dt, rel)
+    if build == "double":
+        for dt in (1e-3, 3.7e-4, 2.5e-3):
+            for v in neighbours("double", 0.5 / dt):
+                accepted = v < 0.5 / dt
+                assert bool(int(call(build, dt=dt, f_c=v)["fault"][0]) & 1) == (not accepted)
+
+
+@pytest.mark.parametrize("build", ["double", "float32"])
+@pytest.mark.parametrize("field", [f for f in STATE_FIELDS if f not in ("F_f", "tau_prev")])
+def test_state_table_decides_alike_in_python_and_c(build, field):
+    """SR-7: each state entry at its bounds and beyond (and not whole): the model's reading of the
+    table against the C's; a refused state gives bit 1, the latch and the reset state."""
+    r = STATE_RANGES[field]
+    base = running_state(build, 5)
+    for v in sorted({*neighbours(build, r.lo), *neighbours(build, r.hi), 0.5, math.nan, -math.inf}):
+        xs = base.copy()
+        xs[XS(N, field)] = v
+        accepted = spec_model.state_valid(xs)
+        out = call(build, xs, F_seq=6.0)
+        if not accepted:
+            assert out["latched"][0] == 1 and int(out["fault"][0]) & 1, (build, field, v)
+            np.testing.assert_array_equal(out["xs_next"][XS(N, "latch"):], [1.0, 6.0, 0.0, 1.0, 0.0])
+        else:
+            # a valid state: only its own latch can hold the tick (latch = 1 with no edge)
+            assert out["latched"][0] == (xs[XS(N, "latch")] == 1), (build, field, v)
+
+
+# ---- Hypothesis: every input drawn, inside and outside the table -------------------------------------
+
+def _valid_gain(draw, name, size):
+    r = GAIN_RANGES[name]
+    if r.integer:
+        return [float(draw(st.sampled_from([0.0, 1.0]))) for _ in range(size)]
+    lo = max(r.lo, 1e-3)  # where the law stays well conditioned (the model assumes a finite result)
+    hi = {"tau_max": 200.0, "F_max": 500.0, "K_d": 1e5, "K_z": 1e5, "K_jl": 1e5, "D_safe": 100.0}.get(name, 1e4)
+    if r.lo == 0 and not r.lo_open and draw(st.booleans()):
+        return [0.0] * size
+    return [draw(st.floats(lo, hi)) for _ in range(size)]
+
+
+def _invalid(draw, r):
+    """A value outside the range r: beyond a bound, not whole, NaN or infinite."""
+    outside = [math.nan, math.inf, -math.inf, r.hi * 2 + 1, r.lo - 1.0, -1e30]
+    if r.integer:
+        outside += [r.lo + 0.5]
+    if r.lo_open:
+        outside += [r.lo]
+    return draw(st.sampled_from(outside))
+
+
+@st.composite
+def every_input(draw):
+    """Every input of hic_tick: state and references, gains and tick parameters (each valid or
+    not), F_seq and reset (valid or not), and a prior state valid, corrupted or garbage."""
+    P = hic_sym.ArmParams.paper()
+    args = {}
+    args["q"] = [draw(st.floats(a + 0.2, b - 0.05)) if b - a > 0.3 else a for a, b in zip(P.q_min, P.q_max)]
+    args["q"][1] = draw(st.floats(-2.0, -0.3))  # the elbow bent: the law regular
+    args["dq"] = [draw(st.floats(-3, 3)) for _ in range(N)]
+    for k, (a, b) in {"x_d": (-0.5, 0.5), "dx_d": (-1, 1), "ddx_d": (-5, 5), "F_d": (-100, 100),
+                      "F_e": (-100, 100)}.items():
+        args[k] = [draw(st.floats(a, b)) for _ in range(2)]
+    for name in GAIN_RANGES:
+        size = DEFAULTS[name].size
+        vals = _valid_gain(draw, name, size)
+        if draw(st.integers(0, 11)) == 0:
+            vals[draw(st.integers(0, size - 1))] = _invalid(draw, GAIN_RANGES[name])
+        args[name] = vals
+    dt = draw(st.floats(2e-4, 5e-3))
+    args.update(dt=dt, f_c=draw(st.floats(0.02, 0.95)) * 0.5 / dt, dtau_max=draw(st.floats(1e-3, 1e4)),
+                k_stale=float(draw(st.integers(1, 12))))
+    if draw(st.integers(0, 5)) == 0:
+        name = draw(st.sampled_from(list(TICK_RANGES)))
+        # beyond a bound, or f_c above Nyquist
+        args[name] = _invalid(draw, TICK_RANGES[name]) if draw(st.booleans()) or name != "f_c" else 1.0 / dt
+    xs = np.concatenate([[draw(st.floats(-100, 100)) for _ in range(2)], [draw(st.floats(-40, 40)) for _ in range(N)],
+                         [draw(st.sampled_from([0.0, 1.0])), float(draw(st.integers(0, 65535))),
+                          float(draw(st.integers(0, 14))), draw(st.sampled_from([0.0, 1.0])),
+                          draw(st.sampled_from([0.0, 1.0]))]])
+    if draw(st.integers(0, 4)) == 0:  # corrupt one entry
+        field = draw(st.sampled_from(STATE_FIELDS))
+        xs[XS(N, field)] = _invalid(draw, STATE_RANGES[field]) if field not in ("F_f", "tau_prev") else \
+            draw(st.sampled_from([math.nan, math.inf, -math.inf]))
+    args["xs"] = xs
+    prev = xs[XS(N, "seq_prev")]
+    args["F_seq"] = draw(st.sampled_from([prev, (prev + 1) % 65536, (prev + 7) % 65536, 65536.0, -1.0, 3.5,
+                                          math.nan])) if np.isfinite(prev) else 1.0
+    args["reset"] = draw(st.sampled_from([0.0, 1.0, 1.0, 0.0, 0.5, -1.0, math.nan]))
+    if draw(st.integers(0, 5)) == 0:  # NaN or Inf in a state or reference entry
+        key = draw(st.sampled_from(["q", "dq", "x_d", "dx_d", "ddx_d", "F_d", "F_e"]))
+        args[key][draw(st.integers(0, len(args[key]) - 1))] = draw(st.sampled_from([math.nan, math.inf, -math.inf]))
+    return args
+
+
+def _as_build(build, args):
+    """The inputs as the build sees them (float32 rounds them)."""
+    return {k: np.atleast_1d(np.asarray(v, dtype=float)).astype(REAL[build]).astype(float) for k, v in args.items()}
+
+
+@pytest.mark.parametrize("build", ["double", "float32"])
+@settings(max_examples=400, deadline=None, derandomize=True, suppress_health_check=[HealthCheck.too_slow])
+@given(args=every_input())
+def test_property_every_input(build, args):
+    """SR-1 .. SR-9 on one tick with every input drawn, against the specification's model."""
+    a = _as_build(build, args)
+    xs = a.pop("xs")
+    out = call(build, xs, **a)
+    exp = spec_model.tick(a, xs)
+    for k, v in out.items():
+        assert np.all(np.isfinite(v)), (build, k)  # SR-1
+    fault = int(out["fault"][0])
+    assert bool(out["latched"][0]) == exp.latched, (build, exp)  # SR-3, SR-4, SR-7
+    assert bool(fault & 1) == exp.latched
+    assert bool(fault & device.FAULT_STALE_SENSOR) == exp.stale  # SR-6, SR-8
+    nxt = out["xs_next"]
+    assert (nxt[XS(N, "latch")], nxt[XS(N, "seq_prev")], nxt[XS(N, "stale_count")], nxt[XS(N, "reset_prev")]) == \
+        (exp.latch, exp.seq_prev, exp.stale_count, exp.reset_prev)
+    tmax = spec_model.limit(a)
+    rtol = RTOL[build]
+    assert np.all(np.abs(out["tau"]) <= tmax * (1 + rtol)), (build, out["tau"], tmax)  # SR-2
+    if exp.latched:  # SR-3: the safe torque on this very tick
+        np.testing.assert_allclose(out["tau"], exp.safe_tau, rtol=rtol, atol=1e-30)
+        assert not fault & device.FAULT_RATE_LIMITED  # SR-8
+    elif np.all(np.abs(exp.tau_prev) <= tmax):  # SR-9 (from above a lowered limit the clip jumps)
+        step = a["dtau_max"][0] * a["dt"][0]
+        assert np.all(np.abs(out["tau"] - exp.tau_prev) <= step * (1 + rtol) + 40 * rtol)
+        # SR-8: bit 64 only when the change was cut to the step
+        if fault & device.FAULT_RATE_LIMITED:
+            assert np.max(np.abs(out["tau"] - exp.tau_prev)) >= step * (1 - rtol) - 40 * rtol or \
+                np.any(np.abs(out["tau"]) >= tmax * (1 - rtol))
+    if exp.latched:  # SR-8: bit 2 exactly when the safe torque had to be scaled down
+        unscaled = spec_model.safe_torque(a["dq"], a, scaled=False)
+        if np.all(np.abs(np.abs(unscaled) - tmax) > 1e-4 * tmax):  # (clear of the boundary's rounding)
+            assert bool(fault & 2) == bool(np.any(np.abs(unscaled) > tmax)), (build, unscaled, tmax)
+
+
+@pytest.mark.parametrize("build", ["double", "float32"])
+def test_exhaustive_non_finite_entries_of_every_input(build):
+    """SR-1, SR-3: NaN, +Inf and -Inf in each entry of each input (gains, tick parameters, F_seq,
+    reset and the state included), after 50 valid ticks: finite outputs, bit 1, latched, the safe
+    torque within the limit."""
+    xs0 = running_state(build, 50)
+    count = 0
+    for name in device.TICK_INPUTS:
+        size = DEFAULTS[name].size
+        for j in range(size):
+            for bad in (math.nan, math.inf, -math.inf):
+                base = np.asarray({**DEFAULTS, **STATE}.get(name, DEFAULTS[name]), dtype=float).copy()
+                if name == "xs":
+                    base = xs0.copy()
+                elif name == "F_seq":
+                    base = np.array([51.0])
+                base[j] = bad
+                out = call(build, base if name == "xs" else xs0, **({} if name == "xs" else {name: base}),
+                           **({"F_seq": 51.0} if name != "F_seq" else {}))
+                for key, v in out.items():
+                    assert np.all(np.isfinite(v)), (build, name, j, bad, key)
+                assert int(out["fault"][0]) & 1 and out["latched"][0] == 1, (build, name, j, bad)
+                assert np.all(np.abs(out["tau"]) <= 40.0 * (1 + RTOL[build])), (build, name, j, bad)
+                count += 1
+    assert count == 3 * sum(v.size for v in DEFAULTS.values())
+
+
+# ---- a stateful machine: sequences of ticks against the model ---------------------------------------
+
+class TickMachine(RuleBasedStateMachine):
+    """Random sequences of ticks: valid ticks, NaN inputs, resets pressed, held and released, a sensor
+    stalling and its counter wrapping, parameter changes (dtau_max down to the smallest accepted, k_stale,
+    tau_max lowered), a corrupted state. After every tick the C is checked against ``spec_model``;
+    the reaction time (ticks from an invalid input to the safe torque) is recorded."""
+
+    build = "double"
+
+    @initialize()
+    def start(self):
+        self.xs = np.zeros(device.state_size(N))
+        self.seq = 0.0
+        self.params = {"dtau_max": 1000.0, "k_stale": 10.0, "tau_max": [40.0] * 3}
+        self.reset = 0.0
+        self.reactions = []
+
+    def _tick(self, advance=True, **inputs):
+        if advance:
+            self.seq = (self.seq + 1) % 65536
+        gains = {k: v for k, v in DEFAULTS.items() if k != "xs"}
+        a = _as_build(self.build, {**gains, **STATE, **device.TICK_DEFAULTS, **self.params, "F_seq": self.seq,
+                                   "reset": self.reset, **inputs})
+        exp = spec_model.tick(a, self.xs)
+        out = call(self.build, self.xs, **a)
+        assert bool(out["latched"][0]) == exp.latched, (exp, inputs)
+        assert bool(int(out["fault"][0]) & device.FAULT_STALE_SENSOR) == exp.stale
+        for v in out.values():
+            assert np.all(np.isfinite(v))
+        assert np.all(np.abs(out["tau"]) <= spec_model.limit(a) * (1 + RTOL[self.build]))
+        if exp.latched:
+            np.testing.assert_allclose(out["tau"], exp.safe_tau, rtol=RTOL[self.build], atol=1e-30)
+        if exp.invalid:
+            # the reaction: the safe torque on the tick of the invalid input itself (0 ticks)
+            self.reactions.append(0 if np.allclose(out["tau"], exp.safe_tau, rtol=RTOL[self.build]) else 1)
+        self.xs = out["xs_next"]
+        return out
+
+    @rule()
+    def valid(self):
+        self._tick()
+
+    @rule(key=st.sampled_from(["q", "dq", "F_e", "F_d", "x_d", "M_d", "dtau_max", "xs"]),
+          bad=st.sampled_from([math.nan, math.inf, -math.inf]))
+    def non_finite(self, key, bad):
+        if key == "xs":
+            self.xs = self.xs.copy()
+            self.xs[XS(N, "stale_count")] = bad
+            self._tick()
+            return
+        value = np.asarray({**STATE, **self.params}.get(key, DEFAULTS[key]), dtype=float).copy()
+        value.flat[0] = bad
+        self._tick(**{key: value})
+
+    @rule(ticks=st.integers(1, 14))
+    def stall(self, ticks):
+        for _ in range(ticks):
+            self._tick(advance=False)
+
+    @rule()
+    def wrap(self):
+        self.seq = 65534.0
+        self._tick()
+        self._tick()
+
+    @rule(level=st.sampled_from([0.0, 1.0, 0.5]))
+    def reset_line(self, level):
+        self.reset = level
+        self._tick()
+        if level == 0.5:
+            self.reset = 0.0
+
+    @rule(dtau_max=st.sampled_from([float(np.finfo(np.float32).tiny), 1e-9, 30.0, 1000.0, 1e9]))
+    def rate(self, dtau_max):
+        self.params["dtau_max"] = dtau_max
+        self._tick()
+
+    @rule(k=st.sampled_from([1.0, 3.0, 10.0, 1000.0]))
+    def watchdog(self, k):
+        self.params["k_stale"] = k
+        self._tick()
+
+    @rule(tm=st.sampled_from([5.0, 40.0, 1e-3]))
+    def limit(self, tm):
+        self.params["tau_max"] = [tm] * 3
+        self._tick()
+
+    @precondition(lambda self: True)
+    @invariant()
+    def reaction_is_immediate(self):
+        assert all(r == 0 for r in getattr(self, "reactions", []))
+
+
+class TickMachineFloat32(TickMachine):
+    build = "float32"
+
+
+TestTickMachine = TickMachine.TestCase
+TestTickMachine.settings = settings(max_examples=60, stateful_step_count=40, deadline=None, derandomize=True,
+                                    suppress_health_check=[HealthCheck.too_slow])
+TestTickMachineFloat32 = TickMachineFloat32.TestCase
+TestTickMachineFloat32.settings = TestTickMachine.settings
