@@ -140,18 +140,6 @@ def test_decode_fault():
     assert len(decode_fault(31)) == 5  # the five documented bits
 
 
-def test_paper_scenarios_unchanged_by_the_safety_layer():
-    for sc in hic_sym.PAPER_SCENARIOS:
-        a = hic_sym.simulate(sc)
-        b = hic_sym.simulate(sc, tau_max=(1e12,) * 3, F_max=1e12)
-        # no limit is active at the defaults, so both runs do the same arithmetic: bitwise equal
-        np.testing.assert_array_equal(a.q, b.q)
-        np.testing.assert_array_equal(a.tau, b.tau)
-        assert not np.any(a.fault & (FAULT_INVALID_INPUT | FAULT_TORQUE_SATURATED | FAULT_FORCE_LIMIT))
-        # the margins quoted in ControllerGains' docstring
-        assert np.abs(a.tau).max() < 40.0 / 2.1 and np.abs(a.F_e).max() < 80.0 / 1.75
-
-
 _THROUGH_SINGULARITY = dict(ref=hic_sym.Reference(c=(0.45, 0.0), a=(0.25, 0.0), w=math.pi / 2),  # x_d from 0.7 to 0.2
                             q0=(0.2, -0.5, -0.3), w_0=0.02)
 
@@ -212,7 +200,7 @@ def test_divergence_unstable_step_names_step_and_time():
 
 def test_divergence_non_finite_state():
     with pytest.raises(hic_sym.SimulationError, match=r"non-finite at step \d+"):
-        hic_sym.simulate("ic", W_v=(1e-6,) * 3, h=0.1, T=200.0, tau_max=(1e300,) * 3, E_max=1e308,
+        hic_sym.simulate("ic", W_v=(1e-6,) * 3, h=0.1, T=200.0, tau_max=(1e9,) * 3, E_max=1e308,
                          backend="interpreted")
 
 

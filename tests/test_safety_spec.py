@@ -208,8 +208,7 @@ def _python_accepts_gain(name: str, value: float) -> bool:
     size = DEFAULTS[name].size
     v = (value,) * size if size > 1 else value
     try:
-        hic_sym.ControllerGains(**{name: v}) if name not in ("W_v", "tau_max") else \
-            hic_sym.ControllerGains(**{name: v, "W_v" if name == "tau_max" else "tau_max": (20.0 if name == "tau_max" else 40.0,) * 3})
+        hic_sym.ControllerGains(**{name: v})
     except ValueError:
         return False
     return True
@@ -532,3 +531,15 @@ TestTickMachine.settings = settings(max_examples=60, stateful_step_count=40, dea
                                     suppress_health_check=[HealthCheck.too_slow])
 TestTickMachineFloat32 = TickMachineFloat32.TestCase
 TestTickMachineFloat32.settings = TestTickMachine.settings
+
+
+def test_docs_table_is_the_code_table():
+    """docs/safety.md prints the one table; every row there is the code's range, and every field is there."""
+    from pathlib import Path
+
+    text = (Path(__file__).resolve().parents[1] / "docs" / "safety.md").read_text()
+    for table in (GAIN_RANGES, TICK_RANGES, TICK_INPUT_RANGES, STATE_RANGES):
+        for name, r in table.items():
+            assert f"| `{name}` | {r.describe()} | {r.unit} |" in text, name
+    for k in range(1, 11):
+        assert f"| SR-{k} |" in text

@@ -103,7 +103,7 @@ GAIN_RANGES = {
     "W_e": Range(**_POS, meaning="weight of the main task in the DLS"),
     "W_c": Range(**_NONNEG, meaning="weight of the additional (JLA) task in the DLS"),
     "W_v": Range(**_POS, meaning="damping weight on the joint accelerations, per joint"),
-    "M_z": Range(**_MASS, unit="m^2/rad units of z", meaning="target inertia of the additional task"),
+    "M_z": Range(**_MASS, meaning="target inertia of the additional task (in the units of z)"),
     "B_z": Range(**_POS, meaning="target damping of the additional task"),
     "K_z": Range(**_POS, meaning="target stiffness of the additional task"),
     "jla": Range(**_BINARY, meaning="1 the additional task on, 0 off"),
