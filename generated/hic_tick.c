@@ -1234,4 +1234,4 @@ CASADI_SYMBOL_EXPORT int hic_tick_work_bytes(casadi_int *sz_arg, casadi_int* sz_
 
 /* hic_sym: SHA-256 of the inputs these sources were generated from */
 CASADI_SYMBOL_EXPORT const char* hic_tick_source_hash(void);
-const char* hic_tick_source_hash(void) { return "bb5f81287ce249c1a02db5c0140637540500519deebac50dc25b8d670680b9e3"; }
+const char* hic_tick_source_hash(void) { return "e1174fced8c4421b7c0183f1f456fada0160974f14b88a47fcc23303fb87844a"; }

@@ -7,17 +7,20 @@ hidden globals):
 
 - a first-order low-pass filter on the measured force, F_f += a (F_e - F_f), a = dt / (dt + 1/(2 pi f_c)),
   started at the first reading; the law sees F_f;
-- a torque-rate limit: the change of the torque vector from the last tick is scaled down (direction
-  kept) to at most ``dtau_max`` dt per joint (from 0 at the first tick: the torque ramps up), fault
-  bit 64 when it acts; the torque limit is applied again after it;
-- fault latching: an invalid input or result (fault bit 1), an invalid tick parameter or a stale force
-  sensor latches; while latched the torque is the safe damping torque -D_safe dq (0 if dq is not
-  finite), and the latch clears only on a tick with ``reset`` = 1 and valid inputs;
-- a stale-sensor watchdog: a force reading whose sequence counter ``F_seq`` has not advanced for
-  ``k_stale`` ticks is a fault (bit 32).
+- a torque-rate limit: the change of the law's torque vector from the last tick is scaled down
+  (direction kept) to at most ``dtau_max`` dt per joint (from 0 at the first tick: the torque ramps
+  up), fault bit 64 when it acts; the per-joint torque limit holds after it;
+- fault latching (docs/safety.md, SR-3 and SR-4): an invalid input (a state or reference not finite,
+  a gain, tick parameter, ``F_seq``, ``reset`` or state entry outside its range in ``hic_sym.ranges``),
+  a non-finite law result or a stale force sensor latches, and the torque is the safe torque
+  G(q) - D_safe dq **on that very tick** (the rate limit never delays it), scaled into tau_max; the
+  latch clears only on a rising edge of ``reset`` (0 on the last tick, 1 now) on a tick whose inputs
+  are all valid;
+- a stale-sensor watchdog (SR-6): ``F_seq`` is the sensor's counter modulo 2^16 (0..65535); a reading
+  whose counter has not changed for ``k_stale`` ticks is a fault (bit 32);
+- a corrupted state ``xs`` (an entry outside its range) is replaced by the reset state, latched (SR-7).
 
-Tick parameters are invalid (fault bit 1) when dt <= 0, f_c <= 0 or f_c >= 1 / (2 dt) (Nyquist),
-dtau_max <= 0, k_stale < 1, or any of them, F_seq or reset is not finite.
+Tick parameters are valid in the ranges of ``ranges.TICK_RANGES`` with f_c < 1 / (2 dt) (Nyquist).
 
 Defaults, from notebook 05 and the paper's runs: ``f_c`` = 100 Hz, the lowest cutoff of those tried
 (30, 50, 100, 150, 200 Hz) whose noise-free HIC run stays within 3 mm RMS of the unfiltered one
@@ -28,7 +31,8 @@ winds round by 340 deg. It cuts white sensor noise at 1 kHz by sqrt(100 / 500) =
 torque change of the paper's four scenarios (124 N m/s, at first contact); ``k_stale`` = 10 ticks
 (10 ms at 1 kHz); ``dt`` = 1 ms.
 
-State layout (``xs``, 2 + n + 4 entries): F_f (2), tau_prev (n), latch, seq_prev, stale_count, started.
+State layout (``xs``, 2 + n + 5 entries, ``ranges.STATE_FIELDS``): F_f (2), tau_prev (n), latch,
+seq_prev, stale_count, started, reset_prev.
 """
 
 from __future__ import annotations
