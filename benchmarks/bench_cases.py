@@ -24,7 +24,7 @@ def test_numpy_controller_matches_ours():
     import numpy as np
 
     import hic_sym
-    from hic_sym.bench import NumpyController
+    from hic_sym.bench.oracle import NumpyController
     from hic_sym.params import ControllerGains
 
     p = hic_sym.ArmParams.paper()
@@ -63,8 +63,8 @@ def test_op_counts(benchmark):
         assert ops[f"part: log {name} (computed only when asked)"] > 0
 
 
-@pytest.mark.parametrize("case", [c for c in CASES if c.skip is None and c.group in ("controller", "step")
-                                  or "compiled full horizon (simulate)" in c.name], ids=lambda c: c.name)
+@pytest.mark.parametrize("case", [c for c in CASES if c.skip is None and (
+    c.group in ("controller", "step") or c.group == "horizon" and "Python" not in c.name)], ids=lambda c: c.name)
 def test_bench_check_fails_on_a_perturbed_result(case):
     """The deviation column means something: each check rejects its own result moved by more than
     its tolerance (1e-7 relative, well above the 1e-9 to 1e-12 tolerances and below any real error)."""
@@ -77,12 +77,53 @@ def test_bench_check_fails_on_a_perturbed_result(case):
 
 
 def test_missing_peer_is_a_skipped_case_with_its_reason(monkeypatch, tmp_path):
-    monkeypatch.setattr(bench, "_missing", lambda m: f"{m} not installed (pip install -e '.[bench]')" if m == "mujoco" else None)
+    from hic_sym.bench import peers
+
+    monkeypatch.setattr(peers, "missing", lambda m: f"{m} not installed (pip install -e '.[bench]')" if m == "mujoco" else None)
     rows = bench.run(tmp_path, peers=True, quick=True, only="MuJoCo")
     skipped = [r for r in rows if r["skip"]]
     assert [r["case"] for r in skipped] == ["hic_jla 4 s: MuJoCo RK4, our compiled controller (ctypes)",
                                             "hic_jla 4 s: MuJoCo RK4, numpy controller"]
     assert "| hic_jla 4 s: MuJoCo RK4, numpy controller | skipped: mujoco not installed" in (tmp_path / "bench.md").read_text()
+
+
+def test_a_missing_compiler_skips_the_c_tables_with_its_reason(monkeypatch):
+    monkeypatch.setenv("CC", "no-such-cc-for-hic-sym")
+    assert bench.c_floor_table(quick=True) == ["C floor: skipped: no C compiler: 'no-such-cc-for-hic-sym' was not found "
+                                               "(set $CC)"]
+    rows = bench.tick_timing_table(quick=True)[-2:]
+    assert rows == [f"| {b} | skipped: no C compiler: 'no-such-cc-for-hic-sym' was not found (set $CC) | | | | |"
+                    for b in ("double", "float32")]
+
+
+def test_a_wrong_c_floor_fails_the_table_instead_of_skipping(monkeypatch):
+    """The C floor program run from another initial state (s0 moved by 1e-3 rad) ends elsewhere than
+    simulate: the table raises the check's ValueError, it does not show the floor as skipped."""
+    import dataclasses
+
+    from hic_sym.bench import floor
+
+    real = floor.prepare
+
+    def moved(*args, **kw):
+        p = real(*args, **kw)
+        return dataclasses.replace(p, args={**p.args, "s0": p.args["s0"] + 1e-3})
+
+    monkeypatch.setattr(floor, "prepare", moved)
+    with pytest.raises(ValueError, match=r"the C floor's final state \(check = .*\) is not simulate's"):
+        bench.c_floor_table(quick=True)
+
+
+def test_a_non_finite_tick_fails_the_table_instead_of_skipping(monkeypatch):
+    """host_tick_timing's BuildError for a non-finite torque reaches the caller of the table."""
+    from hic_sym import codegen, target
+
+    def non_finite(*args, **kw):
+        raise codegen.BuildError("host_timing64 failed (a non-finite torque or state?): tau[0] = nan")
+
+    monkeypatch.setattr(target, "host_tick_timing", non_finite)
+    with pytest.raises(codegen.BuildError, match="non-finite torque"):
+        bench.tick_timing_table(quick=True)
 
 
 def test_c_floor_runs_the_same_horizon():
@@ -91,3 +132,15 @@ def test_c_floor_runs_the_same_horizon():
     f = bench.c_floor(repeats=3, rounds=2)
     assert f["deviation"] <= 1e-9 and f["rounds"] == 2
     assert f["median"] > 0 and f["simulate"] > 0 and f["min"] <= f["median"]
+
+
+def test_each_reference_says_whether_it_is_independent():
+    """No horizon is checked against another run of our own graph; the explorer, which is checked
+    against simulate (the same code), says so in its "against" column."""
+    horizons = {c.name: c.reference for c in CASES if c.group == "horizon"}
+    assert horizons["hic_jla 4 s: compiled full horizon, controller held over each step (sampling='zoh')"].endswith(
+        "numpy law, torque held over each step")
+    assert not any("compiled run" in r or "interpreted" in r.split("+")[0] for r in horizons.values()), horizons
+    for c in CASES:
+        if c.group == "explorer":
+            assert "same code, not independent" in c.reference, c.reference

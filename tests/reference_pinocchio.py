@@ -4,7 +4,7 @@ import numpy as np
 import pinocchio as pin
 
 from hic_sym import ArmParams
-from hic_sym.bench import pinocchio_model
+from hic_sym.bench.oracle import pinocchio_model
 
 
 class PinArm:

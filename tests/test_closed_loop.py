@@ -89,9 +89,9 @@ def test_wall_force_is_unilateral():
 def _check_law_at_singularity(f, W_v: float) -> None:
     """The law itself, not the safety layer, at and near the stretched-out arm (q2 = q3 = 0, where J
     has rank 1): no invalid-result fault (bit 1), no torque saturation (bit 2, so tau_max is not what
-    bounds the torque), and ddq_cmd and tau equal to the numpy law (bench.NumpyController, with its
+    bounds the torque), and ddq_cmd and tau equal to the numpy law (bench.oracle.NumpyController, with its
     own kinematics and closed-form task derivatives)."""
-    from hic_sym.bench import NumpyController
+    from hic_sym.bench.oracle import NumpyController
     from hic_sym.controller import FAULT_INVALID_INPUT, FAULT_TORQUE_SATURATED
     from hic_sym.params import ControllerGains
 

@@ -1,0 +1,115 @@
+"""What the generated C costs without Python: the C floor of ``simulate`` (the generated horizon
+linked into a C program) and the worst case of one ``hic_tick`` on the host.
+
+A wrong result fails: the floor's final state is checked against simulate's (ValueError), a tick
+whose torque or state is not finite is a ``BuildError``, and so is a program that does not compile
+or run. Only a missing C compiler makes a table say "skipped", with the reason.
+"""
+
+from __future__ import annotations
+
+import shutil
+import statistics
+import subprocess
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+from .. import codegen, target
+from ..api import c_function, prepare, simulate
+from .timing import format_seconds
+
+__all__ = ["missing_compiler", "c_floor", "c_floor_table", "tick_timing_table"]
+
+
+def missing_compiler() -> str | None:
+    """Why no C program can be built here (the compiler ``$CC``, default cc, not found), or None."""
+    cc = codegen.compiler()
+    return None if shutil.which(cc) else f"no C compiler: {cc!r} was not found (set $CC)"
+
+
+def c_floor(repeats: int = 200, flags: list[str] | None = None, rounds: int = 1) -> dict:
+    """The C floor of ``simulate("hic", jla=True)``: ``firmware/horizon_floor.c`` calls the generated
+    ``hic_horizon`` linked into the program (no shared library, no Python) on the inputs simulate
+    passes, ``repeats`` times a round; between rounds ``simulate("hic", jla=True)`` itself is timed
+    as many times, so that both see the same state of a shared machine. Returns the floor's median
+    and min (s), simulate's median over the same rounds, the flags, and the final state's sum
+    checked against simulate's (ValueError if they differ beyond rounding)."""
+    p = prepare("hic", True, {})
+    cf = c_function("hic_horizon", p.config)
+    cf.set(**p.args)
+    flags = [*codegen.user_cflags(), "-std=c99"] if flags is None else list(flags)
+    gen = codegen.config_dir(p.config)
+    ref = simulate("hic", jla=True)
+    floor, sim = [], []
+    with tempfile.TemporaryDirectory() as tmp:
+        tmp = Path(tmp)
+        with open(tmp / "inputs.bin", "wb") as f:
+            for name in cf.names_in:
+                f.write(np.ascontiguousarray(cf.inputs[name], dtype=np.float64).tobytes())
+        exe = tmp / "floor"
+        cmd = [codegen.compiler(), *flags, f"-DHIC_FLOOR_REPEATS={int(repeats)}", f"-I{gen}",
+               str(target.FIRMWARE / "horizon_floor.c"), str(gen / "hic_closed_loop.c"), "-o", str(exe), "-lm"]
+        build = subprocess.run(cmd, capture_output=True, text=True)
+        if build.returncode != 0:
+            raise codegen.BuildError(f"{' '.join(cmd)} failed:\n{build.stderr.strip()}")
+        for _ in range(int(rounds)):
+            run = subprocess.run([str(exe), str(tmp / "inputs.bin")], capture_output=True, text=True, timeout=600)
+            if run.returncode != 0 or not run.stdout.strip().endswith("OK"):
+                raise codegen.BuildError(f"the C floor program failed: {run.stdout}{run.stderr}")
+            out = {line.split()[0]: line.split()[1] for line in run.stdout.splitlines() if " " in line}
+            floor.append((int(out["median"]) * 1e-9, int(out["min"]) * 1e-9))
+            for _ in range(int(repeats)):
+                t0 = time.perf_counter()
+                simulate("hic", jla=True)
+                sim.append(time.perf_counter() - t0)
+    expected = float(ref.q[-1].sum() + ref.dq[-1].sum())
+    check = float(out["check"])
+    # the same generated code on the same inputs, compiled twice: equal but for rounding of an O(1) sum
+    if abs(check - expected) > 1e-9 * max(1.0, abs(expected)):
+        raise ValueError(f"the C floor's final state (check = {check!r}, the sum of q and dq) is not "
+                         f"simulate's ({expected!r}): they differ by {abs(check - expected):.3g}")
+    return {"median": statistics.median(m for m, _ in floor), "min": min(lo for _, lo in floor), "flags": flags,
+            "deviation": abs(check - expected), "simulate": statistics.median(sim), "rounds": int(rounds)}
+
+
+def c_floor_table(quick: bool = False) -> list[str]:
+    """simulate's time against the C floor (``c_floor``), interleaved in rounds in the same run;
+    Markdown lines. Skipped (with the reason) only if there is no C compiler."""
+    why = missing_compiler()
+    if why:
+        return [f"C floor: skipped: {why}"]
+    f = c_floor(40 if quick else 100, rounds=2 if quick else 5)
+    return ["The C floor: the generated hic_horizon linked into a C program (no shared library, no Python), "
+            f"the same inputs as simulate, {' '.join(f['flags'])}; its final state checked against simulate's "
+            f"(deviation {f['deviation']:.1e}); {f['rounds']} rounds, each the floor program then as many "
+            "`simulate(\"hic\", jla=True)` calls:", "",
+            "| case | median | min | simulate / floor |", "| --- | ---: | ---: | ---: |",
+            f"| hic_jla 4 s: C floor | {format_seconds(f['median'])} | {format_seconds(f['min'])} | |",
+            f"| hic_jla 4 s: simulate(\"hic\", jla=True), between the floor's rounds | {format_seconds(f['simulate'])} "
+            f"| | {f['simulate'] / f['median']:.3f} |"]
+
+
+def tick_timing_table(quick: bool = False) -> list[str]:
+    """The host's worst case for one hic_tick, both builds (``target.host_tick_timing``): 10^6 ticks
+    (10^5 with ``quick``), half recorded, half random with NaN and Inf; Markdown lines. Skipped
+    (with the reason) only if there is no C compiler; a non-finite torque raises ``BuildError``."""
+    ticks = 100_000 if quick else 1_000_000
+    lines = [f"hic_tick on the host, {ticks} ticks each timed alone (clock_gettime, its own cost included), "
+             "half replaying the recorded run, half random with NaN or Inf in one input entry in eight; "
+             "built without -fPIC. The max includes the OS preempting the process (a shared VM, not a real-time "
+             "kernel):", "",
+             "| build | inputs | median | p99.9 | max | flags |", "| --- | --- | ---: | ---: | ---: | --- |"]
+    why = missing_compiler()
+    if why:
+        return lines + [f"| {build} | skipped: {why} | | | | |" for build in ("double", "float32")]
+    with tempfile.TemporaryDirectory() as tmp:
+        for double in (True, False):
+            t = target.host_tick_timing(Path(tmp), double=double, ticks=ticks)
+            for what in ("recorded", "random", "all"):
+                med, p999, mx = getattr(t, what)
+                lines.append(f"| {t.build} | {what} | {med} ns | {p999} ns | {mx} ns | {' '.join(t.flags[:1])} |")
+            lines.append(f"| {t.build} | clock alone | {t.clock[0]} ns | {t.clock[1]} ns | {t.clock[2]} ns | |")
+    return lines
