@@ -2,13 +2,14 @@
 
 Theme: furo (maintained, readable, light and dark, a clean API reference; used by pip, attrs,
 urllib3). Notebooks: myst-nb, executed at build time, so every figure is the current code's; the
-execution is cached in ``.jupyter_cache/<hash>``, one folder per version of the code (the generated
-code's source hash and the package's modules), so a cache never serves figures of other code.
+execution is cached in ``.jupyter_cache/<hash>``, one folder per version of the code (``nbcache.py``),
+so a cache never serves figures of other code. The test command fills that cache with nbmake's own
+execution of each notebook (the root ``conftest.py``), so its docs build executes none again.
 Build: ``sphinx-build -W -b html docs docs/_build`` (warnings are errors: a broken reference, a
 docstring that does not parse, or a public name of ``hic_sym.__all__`` without a docstring fail it).
 """
 
-import hashlib
+import importlib.util
 import shutil
 from pathlib import Path
 
@@ -38,19 +39,13 @@ napoleon_google_docstring = True
 napoleon_numpy_docstring = False
 
 
-def _code_hash() -> str:
-    from hic_sym import codegen
-
-    src = ROOT / "src" / "hic_sym"
-    h = hashlib.sha256(codegen.source_hash(codegen.BuildConfig()).encode())
-    for path in sorted(src.rglob("*.py")):
-        h.update(path.read_bytes())
-    return h.hexdigest()[:16]
-
+_spec = importlib.util.spec_from_file_location("hic_sym_docs_nbcache", HERE / "nbcache.py")
+nbcache = importlib.util.module_from_spec(_spec)
+_spec.loader.exec_module(nbcache)
 
 # the notebooks, executed at build time (copied in; docs/notebooks is not tracked)
 nb_execution_mode = "cache"
-nb_execution_cache_path = str(HERE / ".jupyter_cache" / _code_hash())
+nb_execution_cache_path = str(nbcache.cache_path())
 nb_execution_timeout = 1200
 nb_execution_raise_on_error = True
 nb_execution_show_tb = True

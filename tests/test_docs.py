@@ -1,6 +1,10 @@
 """The documentation site, built as a user would (``sphinx-build -W -b html docs <out>``): warnings are
 errors, every page exists, every public name of ``hic_sym`` is in the API reference with its
-docstring, and every notebook page (executed at build time) shows at least one figure."""
+docstring, and every notebook page shows at least one figure.
+
+The notebooks' outputs come from the execution cache (``docs/nbcache.py``). Under the test command
+these tests run after the notebooks (the root ``conftest.py`` orders them so), and nbmake's execution
+of each notebook is stored there: the build executes none again. Run alone, the build executes them."""
 
 import re
 import subprocess
@@ -24,7 +28,7 @@ NOTEBOOKS = sorted(p.stem for p in (REPO / "notebooks").glob("*.ipynb"))
 @pytest.fixture(scope="module")
 def site(tmp_path_factory):
     out = tmp_path_factory.mktemp("site")
-    # the notebooks' execution is cached per version of the code (docs/conf.py), so a rerun is quick
+    # the notebooks' outputs: nbmake's execution in this session, or the build's own (docs/nbcache.py)
     proc = subprocess.run([sys.executable, "-m", "sphinx", "-W", "-b", "html", "-q", "docs", str(out)], cwd=REPO,
                           capture_output=True, text=True, timeout=2400)
     assert proc.returncode == 0, (proc.stdout[-4000:] + proc.stderr[-4000:])
