@@ -21,13 +21,15 @@ def _drift(params, h, T=4.0, seed=7):
     return np.abs(E - E0).max() / abs(E0), np.abs(s[:, -1] - s0).max()
 
 
-@pytest.mark.parametrize("name", ["paper", "rand2", "rand5"])
-def test_energy_drift_free_arm(name):
+@pytest.mark.parametrize("name, bound", [("paper", 1e-13), ("rand2", 1e-13), ("rand5", 1e-9)])
+def test_energy_drift_free_arm(name, bound):
     drift, moved = _drift(ARMS[name], 1e-3)
     print(f"{name}: relative energy drift over 4 s = {drift:.2e}")
-    # RK4's local error is O(h^5); over 4000 steps at h = 1 ms that is ~1e-13 for these arms in the
-    # horizontal plane. The bound is the issue's 1e-8; a non-conservative bias (see below) gives 5e-2.
-    assert drift < 1e-8
+    # RK4's local error is O(h^5); over 4000 steps at h = 1 ms the paper's arm and the 2-link arm in
+    # the horizontal plane drift by ~1e-14 (2.4e-14 and 7.7e-15 measured), the faster-moving 5-link
+    # arm by ~2e-10. The bounds are the README's "below 1e-13" for the paper's arm (and docs/audit.md's),
+    # with the 5-link arm's own; a non-conservative bias (see below) gives 5e-2.
+    assert drift < bound
     assert moved > 0.1  # the run actually moved: a frozen state would pass trivially
 
 

@@ -197,20 +197,37 @@ def _redundant_run(n, jla, q0_deg):
     return P, hic_sym.simulate(sc, ctrl=P, W_v=(0.1,) * n, tau_max=(40.0,) * n)
 
 
-@pytest.mark.parametrize("n, jla_excursion, free_excursion", [(4, 4.4, 20.2), (5, 0.0, 15.3)])
-def test_redundant_arm_tracks_and_the_joint_limit_task_helps(n, jla_excursion, free_excursion):
+@pytest.mark.parametrize("n, jla_error, free_error, jla_excursion, free_excursion",
+                         [(4, 2.89, 1.67, 4.4, 20.2), (5, 4.18, 1.69, 0.0, 15.3)])
+def test_redundant_arm_tracks_and_the_joint_limit_task_helps(n, jla_error, free_error, jla_excursion, free_excursion):
     """Starting with the elbow at its -60 deg limit, the circle is reachable: both runs track it
     within 5 mm (1.7 mm without JLA; with it up to 4.2 mm for n = 5, where the DLS weighs the
     additional task against the path, W_c = 100 against W_e = 10); without JLA the elbow stays
     pinned and another joint leaves its range by ~15-20 deg, with JLA the arm uses its redundancy to
-    stay within (n = 5) or nearly (n = 4, 4.4 deg). Excursions to 0.05 deg (the closing note's
-    figures, rounded)."""
+    stay within (n = 5) or nearly (n = 4, 4.4 deg). The figures of the README and docs/own_arm.md, at
+    their printed rounding: max |x - x_d| to 0.005 mm, excursions to 0.05 deg."""
     q0 = [40, -60] + [-10] * (n - 2)
     _, with_jla = _redundant_run(n, True, q0)
     _, without = _redundant_run(n, False, q0)
-    for r in (with_jla, without):
-        assert analysis.tracking_stats(r)["e_max"] < 5e-3 and r.diverged is None
+    for r, error in ((with_jla, jla_error), (without, free_error)):
+        assert r.diverged is None
+        assert analysis.tracking_stats(r)["e_max"] * 1e3 == pytest.approx(error, abs=0.005)
     assert analysis.worst_excursion(with_jla) == pytest.approx(jla_excursion, abs=0.05)
     assert analysis.worst_excursion(without) == pytest.approx(free_excursion, abs=0.05)
     assert with_jla.Phi[-1] < without.Phi[-1]  # the mean squared distance from mid-range, lower
     assert with_jla.z.shape == (len(with_jla.t), n - 2)
+
+
+def test_the_joint_limit_task_does_not_bound_the_worst_joint():
+    """JLA drives z = N^T grad(Phi) to zero, which lowers the *mean* squared distance from mid-range
+    and holds at any stationary point of Phi along the self-motion: it does not bound the worst
+    joint. From q0 = (30, -30, -30, -30) deg on the 4-link arm, a joint passes its limit by 4.1 deg
+    with JLA, where the run without it stays at least 10.3 deg inside every limit (docs/own_arm.md's
+    figures, to 0.05 deg)."""
+    q0 = [30, -30, -30, -30]
+    P, with_jla = _redundant_run(4, True, q0)
+    _, without = _redundant_run(4, False, q0)
+    q = np.degrees(without.q)
+    margin = np.minimum(np.degrees(P.q_max) - q, q - np.degrees(P.q_min)).min()
+    assert analysis.worst_excursion(with_jla) == pytest.approx(4.1, abs=0.05)
+    assert analysis.worst_excursion(without) == 0.0 and margin == pytest.approx(10.3, abs=0.05)
