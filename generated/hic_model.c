@@ -1537,4 +1537,4 @@ CASADI_SYMBOL_EXPORT int hic_energy_work_bytes(casadi_int *sz_arg, casadi_int* s
 
 /* hic_sym: SHA-256 of the inputs these sources were generated from */
 CASADI_SYMBOL_EXPORT const char* hic_model_source_hash(void);
-const char* hic_model_source_hash(void) { return "2e34956a46910d12d49c6b5a9fa651ee23585446c6c32f650530b4f98a0e2125"; }
+const char* hic_model_source_hash(void) { return "fc09b863cd6a56fa82c38c77c7a124517ac35b4185a446f10ac065265e38d258"; }

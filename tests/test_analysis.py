@@ -1,5 +1,6 @@
 """Study metrics: the feasibility analysis against brute-force grids, the claim verdicts, errors."""
 
+import dataclasses
 import math
 
 import numpy as np
@@ -56,7 +57,7 @@ def test_projection_refuses_a_non_finite_point():
 def test_projection_failure_is_an_error(monkeypatch):
     """A solver that fails on every start raises ProjectionError naming the point and IPOPT's status,
     instead of returning its last iterate as a distance."""
-    real = analysis._projector(P)
+    real = analysis.projector(P)
 
     class Failing:
         def __call__(self, **kw):
@@ -65,7 +66,7 @@ def test_projection_failure_is_an_error(monkeypatch):
         def stats(self):
             return {"success": False, "return_status": "Maximum_Iterations_Exceeded"}
 
-    monkeypatch.setattr(analysis, "_projector", lambda params: Failing())
+    monkeypatch.setattr(analysis, "projector", lambda params: Failing())
     with pytest.raises(analysis.ProjectionError, match=r"points\[0\].*Maximum_Iterations_Exceeded"):
         analysis.path_distance_to_workspace(P, np.array([[0.4, 0.2]]))
 
@@ -83,3 +84,28 @@ def test_claim_verdicts_follow_their_numbers():
         analysis.Claim("x", 1.0, "=<", 0.5, "deg")
     with pytest.raises(ValueError, match="measured"):
         analysis.Claim("x", math.nan, "<=", 0.5, "deg")
+
+
+def test_the_two_metrics_against_the_arrays_written_out():
+    """max_tracking_error and rms_force_error against the logged columns, axis by axis (no masks, no
+    S): IC's both axes, HIC's X for position and Y for force from t = 0.5 s."""
+    ic, hic = hic_sym.simulate("ic"), hic_sym.simulate("hic")
+    dx, dy = ic.x[:, 0] - ic.x_d[:, 0], ic.x[:, 1] - ic.x_d[:, 1]
+    # rel 1e-12: the same floating-point sums in another order
+    assert analysis.max_tracking_error(ic) == pytest.approx(max(math.hypot(a, b) for a, b in zip(dx, dy)), rel=1e-12)
+    assert analysis.max_tracking_error(hic) == pytest.approx(np.abs(hic.x[:, 0] - hic.x_d[:, 0]).max(), rel=1e-12)
+    late = [f - fd for t, f, fd in zip(hic.t, hic.F_e[:, 1], hic.F_d[:, 1]) if t >= 0.5]
+    assert analysis.rms_force_error(hic) == pytest.approx(math.sqrt(sum(v * v for v in late) / len(late)), rel=1e-12)
+    assert math.isnan(analysis.rms_force_error(ic))  # IC has no force-controlled axis
+    # the same run read with the other selection matrix gives other numbers: S is what picks the axes
+    swapped = dataclasses.replace(hic, scenario=dataclasses.replace(hic.scenario, S=(0.0, 1.0)))
+    assert analysis.max_tracking_error(swapped) == pytest.approx(np.abs(hic.x[:, 1] - hic.x_d[:, 1]).max(), rel=1e-12)
+    assert analysis.max_tracking_error(swapped) != pytest.approx(analysis.max_tracking_error(hic), rel=1e-3)
+    # the summary row and the tables carry the same two numbers, headed by their metric
+    row = analysis.summary_row(hic)
+    assert (row["max_tracking_error"], row["rms_force_error"]) == (analysis.max_tracking_error(hic),
+                                                                   analysis.rms_force_error(hic))
+    assert "max \\|S(x - x_d)\\| (mm)" in analysis.markdown_table([row])
+    for bad in (-0.1, 5.0, math.nan, "soon"):
+        with pytest.raises(ValueError, match="t_settle"):
+            analysis.rms_force_error(hic, bad)

@@ -123,18 +123,30 @@ def explorer():
     return Explorer("hic")
 
 
+def _gains_by_hand(values: dict) -> dict:
+    """simulate's overrides for the explorer's slider values, written out here rather than with
+    ``Explorer.overrides`` (the code under test): W_v on the 3 joints, B_d, K_d, M_d on the 2 axes,
+    the wall's K_e, and the barrier's K_jl with B_jl = 2 sqrt(K_jl) (critical damping) when on."""
+    ov = {"W_v": (values["W_v"],) * 3, **{k: (values[k],) * 2 for k in ("B_d", "K_d", "M_d")},
+          "K_e": values["K_e"], "K_jl": values["K_jl"]}
+    if values["K_jl"] > 0:
+        ov["B_jl"] = 2.0 * math.sqrt(values["K_jl"])
+    return ov
+
+
 @pytest.mark.parametrize("name", list(SLIDERS))
 def test_explorer_sliders_at_their_extremes(explorer, name):
-    """Each slider at each end (the others at the paper's values): draws, and prints finite errors
-    equal to those of simulate called directly with the same gains."""
+    """Each slider at each end (the others at the paper's values): draws, and prints finite metrics
+    equal to those of simulate called directly with the same gains, written out by hand."""
     for value in (SLIDERS[name].lo, SLIDERS[name].hi):
         values = {k: s.default for k, s in SLIDERS.items()} | {name: value, "jla": True}
         stats = explorer.update(**values)
         assert stats["problem"] is None and stats["diverged"] is None, (name, value, stats)
-        assert math.isfinite(stats["e_max_mm"]) and math.isfinite(stats["F_err_max_N"]), (name, value)
-        direct = hic_sym.simulate("hic", jla=True, **explorer.overrides(values))
-        assert stats["e_max_mm"] == pytest.approx(analysis.tracking_stats(direct)["e_max"] * 1e3, rel=1e-12)
-        assert stats["F_err_max_N"] == pytest.approx(analysis.force_stats(direct, 0.5)["F_err_max"], rel=1e-12)
+        assert math.isfinite(stats["e_max_mm"]) and math.isfinite(stats["force_err_N"]), (name, value)
+        direct = hic_sym.simulate("hic", jla=True, **_gains_by_hand(values))
+        # rel 1e-12: the same compiled run, called twice
+        assert stats["e_max_mm"] == pytest.approx(analysis.max_tracking_error(direct) * 1e3, rel=1e-12)
+        assert stats["force_err_N"] == pytest.approx(analysis.rms_force_error(direct), rel=1e-12)
         assert f"{name} = {value:.3g}" in explorer.caption(stats)
         png = explorer.png()
         assert png[:8] == b"\x89PNG\r\n\x1a\n"
@@ -144,18 +156,18 @@ def test_explorer_shows_a_diverged_run_not_a_traceback(explorer):
     # a soft wall with a soft, barely damped impedance: the hand sinks 5 cm into it at t = 0.525 s
     stats = explorer.update(K_e=1e3, K_d=100.0, B_d=10.0, W_v=20.0, M_d=5.0, K_jl=0.0, jla=True)
     assert stats["diverged"] is not None and "p_max" in stats["diverged"]
-    assert "DIVERGED" in explorer._title.get_text() and "0.525 s" in explorer._title.get_text()
+    assert "DIVERGED" in explorer.title and "0.525 s" in explorer.title
     assert math.isnan(stats["e_max_mm"])
     refused = explorer.update(K_d=-1.0)
     assert refused["problem"] is not None and "K_d" in refused["problem"]
-    assert "REFUSED" in explorer._title.get_text()
+    assert "REFUSED" in explorer.title
     explorer.update(**{k: s.default for k, s in SLIDERS.items()})
 
 
 def test_explorer_jla_switch(explorer):
     on = explorer.update(**{k: s.default for k, s in SLIDERS.items()}, jla=True)["e_max_mm"]
     off = explorer.update(jla=False)["e_max_mm"]
-    assert off == pytest.approx(analysis.tracking_stats(hic_sym.simulate("hic", jla=False))["e_max"] * 1e3, rel=1e-12)
+    assert off == pytest.approx(analysis.max_tracking_error(hic_sym.simulate("hic", jla=False)) * 1e3, rel=1e-12)
     assert on != off
     with pytest.raises(ValueError, match="W_q"):
         explorer.update(W_q=1.0)

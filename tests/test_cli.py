@@ -7,9 +7,11 @@ import pytest
 from hic_sym.cli import main
 
 
-def test_simulate_writes_csv(tmp_path):
+def test_simulate_writes_csv(tmp_path, capsys):
     out = tmp_path / "r.csv"
     assert main(["simulate", "--scenario", "hic", "--T", "0.5", "--out", str(out), "--plot", str(tmp_path / "r.png")]) == 0
+    printed = capsys.readouterr().out
+    assert "max |S(x - x_d)|" in printed and "RMS |(I - S)(F_e - F_d)| from t = 0.5 s" in printed
     rows = list(csv.reader(out.open()))
     assert rows[0] == ["t", "q1", "q2", "q3", "dq1", "dq2", "dq3", "x", "y", "xd", "yd", "Fx", "Fy", "Fdx",
                        "Fdy", "tau1", "tau2", "tau3"]
@@ -57,6 +59,13 @@ def test_reproduce_writes_four_csv_and_png(tmp_path, capsys):
         expected = np.linalg.norm(e[:, axes], axis=1).max() * 1e3
         got = float(re.search(rf"^{label}: max \|S\(x - x_d\)\| ([0-9.]+) mm", printed, re.M).group(1))
         assert got == pytest.approx(expected, abs=0.05)  # printed to 0.1 mm; the CSV holds 10 digits
+        # the force metric likewise, for the HIC runs: RMS of F_e,y - F_d,y from t = 0.5 s
+        force = re.search(rf"^{label}: .*RMS \|\(I - S\)\(F_e - F_d\)\| from t = 0.5 s ([0-9.]+) N", printed, re.M)
+        assert (force is None) == label.startswith("ic")
+        if force:
+            late = data[:, col["t"]] >= 0.5
+            f = data[late, col["Fy"]] - data[late, col["Fdy"]]
+            assert float(force.group(1)) == pytest.approx(np.sqrt(np.mean(f**2)), abs=0.005)  # printed to 0.01 N
 
 
 def test_bench_command_writes_table_and_chart(tmp_path, capsys):
@@ -75,7 +84,7 @@ def test_tune_writes_gains_figure_and_csv(tmp_path, capsys):
 
     assert main(["tune", "--scenario", "hic", "--free", "W_v", "--out", str(tmp_path)]) == 0
     printed = capsys.readouterr().out
-    assert "Solve_Succeeded" in printed and "RMS |S(x - x_d)|" in printed
+    assert "Solve_Succeeded" in printed and "max |S(x - x_d)|" in printed and "RMS |(I - S)(F_e - F_d)|" in printed
     ov = tune.load_overrides(tmp_path / "gains.json")
     assert set(ov) == {"W_v"} and len(ov["W_v"]) == 3
     assert (tmp_path / "before_after.png").stat().st_size > 20_000

@@ -12,7 +12,6 @@ import pytest
 
 import hic_sym
 from hic_sym import codegen
-from hic_sym.api import _interpreted_horizon
 from hic_sym.controller import build_controller
 
 REPO = Path(__file__).resolve().parents[1]
@@ -166,13 +165,13 @@ def test_library_without_the_hash_symbol_is_refused(scratch_generated):
 def test_no_compiler_falls_back_to_interpreted(scratch_generated, monkeypatch):
     shutil.rmtree(scratch_generated / "lib")
     monkeypatch.setenv("CC", "/nonexistent/cc")
-    hic_sym.api._compiled.cache_clear()
+    hic_sym.api.clear_compiled()
     try:
         with pytest.warns(codegen.FallbackWarning, match="no C compiler"):
             f = hic_sym.controller("compiled")
         assert f.class_name() != "External"
     finally:
-        hic_sym.api._compiled.cache_clear()
+        hic_sym.api.clear_compiled()
 
 
 def test_cflags_override(monkeypatch):
@@ -181,7 +180,7 @@ def test_cflags_override(monkeypatch):
 
 
 def test_interpreted_horizon_is_one_function():
-    f = _interpreted_horizon(hic_sym.ArmParams.paper(), None, 4000)
+    f = hic_sym.horizon_function(4000, backend="interpreted")
     assert isinstance(f, ca.Function) and f.size_out("s") == (6, 4001)
 
 
@@ -208,7 +207,7 @@ def test_libraries_export_only_the_hic_api_and_keep_ieee_semantics():
     if shutil.which("nm") is None:
         pytest.skip("no nm on this machine")
     for unit in codegen.UNITS:
-        so = codegen.library(codegen._unit_function_names(unit)[0])
+        so = codegen.library(codegen.unit_function_names(unit)[0])
         names = subprocess.run(["nm", "-D", "--defined-only", str(so)], capture_output=True, text=True,
                                check=True).stdout.split()[2::3]
         assert names, unit

@@ -13,10 +13,14 @@ import numpy as np
 import pytest
 
 import hic_sym
-from hic_sym import analysis, sweep
+from hic_sym import sweep
 from hic_sym.cli import main
 
-distributed = pytest.importorskip("distributed", reason="the dask extra is not installed")
+
+def _extra(module: str):
+    """A module of the dask extra (distributed, pyarrow, SALib), or a skip of the one test that
+    needs it: the tests of simulate_batch's executors and of the spec run without the extra."""
+    return pytest.importorskip(module, reason="the dask extra is not installed")
 
 SPEC = {"scenario": "hic", "chunk": 7, "seed": 11, "runs": 10,
         "fixed": {"W_v": 0.5},
@@ -106,6 +110,7 @@ def test_rows_are_seeded_and_independent():
 def test_sweep_rows_are_the_runs_of_simulate(tmp_path):
     """Two rows of the table against simulate called directly with the same overrides (the plant's
     masses and inertias scaled by hand here)."""
+    _extra("pyarrow")
     spec = sweep.load_spec(SPEC)
     sweep.sweep(spec, tmp_path / "r.parquet")
     t = _table(tmp_path / "r.parquet")
@@ -115,15 +120,21 @@ def test_sweep_rows_are_the_runs_of_simulate(tmp_path):
         s = row["mass_scale"]
         plant = dataclasses.replace(P, masses=tuple(m * s for m in P.masses), inertias=tuple(v * s for v in P.inertias))
         r = hic_sym.simulate("hic", W_v=(0.5,) * 3, K_d=(row["K_d"],) * 2, K_e=row["K_e"], plant=plant)
-        assert t["tracking_mm"][i] == pytest.approx(analysis.tracking_stats(r)["e_max"] * 1e3, rel=1e-12)
-        assert t["force_err_N"][i] == pytest.approx(analysis.force_stats(r, 0.5)["F_err_max"], rel=1e-12)
-        assert t["excursion_deg"][i] == pytest.approx(analysis.worst_excursion(r), rel=1e-12)
+        # the metrics written out from the logged columns, not with the functions that compute them:
+        # HIC's position axis is X, its force axis Y, the force metric from t = 0.5 s; rel 1e-12: the
+        # same sums in another order
+        late = r.t >= 0.5
+        assert t["tracking_mm"][i] == pytest.approx(np.abs(r.x[:, 0] - r.x_d[:, 0]).max() * 1e3, rel=1e-12)
+        assert t["force_err_N"][i] == pytest.approx(np.sqrt(np.mean((r.F_e[late, 1] - r.F_d[late, 1]) ** 2)), rel=1e-12)
+        beyond = np.maximum(np.asarray(P.q_min) - r.q, r.q - np.asarray(P.q_max)).max()
+        assert t["excursion_deg"][i] == pytest.approx(max(np.degrees(beyond), 0.0), rel=1e-12)
         assert t["peak_tau_Nm"][i] == pytest.approx(np.abs(r.tau).max(), rel=1e-12)
         assert t["faults"][i] == np.bitwise_or.reduce(r.fault)
         assert not t["diverged"][i]
 
 
 def test_resume_skips_the_chunks_on_disk(tmp_path):
+    _extra("pyarrow")
     out = tmp_path / "r.parquet"
     first = sweep.sweep(SPEC, out)
     assert first == {**first, "runs": 20, "chunks": 3, "skipped": 0, "written": 3}
@@ -137,6 +148,7 @@ def test_resume_skips_the_chunks_on_disk(tmp_path):
 
 
 def test_results_of_other_code_are_not_resumed(tmp_path, monkeypatch):
+    _extra("pyarrow")
     out = tmp_path / "r.parquet"
     sweep.sweep({**SPEC, "runs": 2}, out)
     monkeypatch.setattr(sweep, "code_hash", lambda: "0" * 64)  # as if the generated code had changed
@@ -145,6 +157,7 @@ def test_results_of_other_code_are_not_resumed(tmp_path, monkeypatch):
 
 
 def test_noise_and_divergence_columns(tmp_path):
+    _extra("pyarrow")
     spec = {"scenario": "hic", "chunk": 4, "runs": 4, "seed": 2,
             "fixed": {"K_d": 100.0, "B_d": 10.0},
             "vary": {"K_e": {"dist": "uniform", "low": 1000.0, "high": 1000.0},
@@ -192,6 +205,7 @@ def test_bad_spec_is_refused_before_any_run(tmp_path, capsys, patch, message):
 
 
 def test_unreachable_scheduler_is_one_line(tmp_path, capsys):
+    _extra("distributed")
     path = tmp_path / "s.toml"
     path.write_text('scenario = "hic"\nruns = 2\n[vary.K_e]\ndist = "uniform"\nlow = 1e3\nhigh = 2e3\n')
     assert main(["sweep", str(path), "--out", str(tmp_path / "o.parquet"), "--scheduler", "tcp://127.0.0.1:9",
@@ -205,6 +219,8 @@ def test_unreachable_scheduler_is_one_line(tmp_path, capsys):
 
 @pytest.fixture(scope="module")
 def cluster():
+    distributed = _extra("distributed")
+    _extra("pyarrow")
     c = distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=":0")
     client = distributed.Client(c)
     yield c, client
@@ -231,9 +247,12 @@ def test_a_worker_killed_mid_sweep_loses_and_duplicates_no_run(tmp_path, cluster
     deadline = time.monotonic() + 120
     while len(list(out.glob("chunk-*.parquet"))) < 3 and time.monotonic() < deadline:
         time.sleep(0.05)
-    pids = sorted(client.run(os.getpid).values())
+    pids = client.run(os.getpid)  # {worker address: pid}
+    held = {a: keys for a, keys in client.processing().items() if keys and a in pids}
     on_disk_at_kill = len(list(out.glob("chunk-*.parquet")))
-    os.kill(pids[0], signal.SIGKILL)  # the worker process dies mid-task; its nanny starts another
+    victim = sorted(held)[0] if held else None
+    assert victim is not None, "no worker held a chunk when the kill was due: the test would kill an idle one"
+    os.kill(pids[victim], signal.SIGKILL)  # the worker process dies mid-task; its nanny starts another
     t.join(timeout=300)
     assert not t.is_alive() and result["written"] + result["skipped"] == 30
     assert on_disk_at_kill < 30  # killed mid-sweep
@@ -249,6 +268,7 @@ def test_a_worker_killed_mid_sweep_loses_and_duplicates_no_run(tmp_path, cluster
 def test_sobol_indices_find_the_input_that_matters_and_the_one_that_does_not(tmp_path):
     """IC, no wall: the force limit F_max never acts (no contact), so its indices are exactly 0;
     W_v drives the tracking error, so it carries most of the variance."""
+    _extra("SALib"), _extra("pyarrow")
     spec = {"scenario": "ic", "chunk": 64, "seed": 5, "metrics": ["tracking_mm"],
             "vary": {"W_v": {"dist": "loguniform", "low": 0.1, "high": 20.0},
                      "F_max": {"dist": "uniform", "low": 80.0, "high": 200.0}}}

@@ -11,6 +11,7 @@ import hic_sym
 from hic_sym import api, codegen
 from hic_sym import tuning as tune
 from hic_sym.controller import GAIN_NAMES, gain_sizes
+from hic_sym.model import inertial_vector
 
 T_SETTLE = 0.5
 
@@ -58,15 +59,18 @@ def test_gradient_matches_central_differences_of_simulate(evaluator, hic_run, na
 
 
 def test_nominal_tuning_meets_the_bars():
-    """HIC + JLA from the paper's gains, the joint-limit penalty off: RMS error in x <= 0.1 mm and
-    RMS force error <= 0.1 N after t_settle, re-simulated through simulate(**overrides)."""
+    """HIC + JLA from the paper's gains, the joint-limit penalty off, re-simulated through
+    simulate(**overrides): the tracking metric (max over the whole run) <= 0.25 mm and the force
+    metric (RMS from t_settle) <= 0.01 N."""
     r = tune.tune("hic", True)
     assert r.success and r.status == "Solve_Succeeded"
     rerun = hic_sym.simulate("hic", True, **r.overrides)
     m = tune.run_metrics(rerun, T_SETTLE)
     print(f"tuned in {r.seconds:.1f} s, {len(r.iterations['obj'])} iterations: {r.overrides}; {m}")
-    assert m["rms_position_mm"] <= 0.1 and m["rms_force_N"] <= 0.1
-    assert r.metrics_before["rms_position_mm"] > 10 and r.metrics_before["rms_force_N"] > 3  # the paper's: ~20 mm, ~6 N
+    # 0.196 mm, reached at t = 0.01 s: the cost starts at t_settle = 0.5 s, so the first steps' transient
+    # is not tuned (0.0008 mm after 0.5 s); 0.25 mm is that with margin. The force: 0.0033 N.
+    assert m["tracking_mm"] <= 0.25 and m["force_err_N"] <= 0.01
+    assert r.metrics_before["tracking_mm"] > 40 and r.metrics_before["force_err_N"] > 6  # the paper's: 42.4 mm, 6.44 N
     assert m == pytest.approx(r.metrics_after, rel=1e-12)  # what the result reports is what simulate gives
     assert r.cost_after < 1e-3 * r.cost_before
     assert r.cost_after == pytest.approx(tune.cost_of(rerun, T_SETTLE)[0], rel=1e-9)
@@ -92,7 +96,7 @@ def test_tuned_gains_round_trip_through_json(tmp_path):
 def test_robust_mode_averages_over_plants():
     plants = tune.sample_plants(hic_sym.ArmParams.paper(), 4, seed=0)
     run = api.prepare("hic", True, {}, uncertain_plant=True)
-    ev = tune.Evaluator(run, T_SETTLE, tune.DEFAULT_WEIGHTS, np.array([tune._inertial(p) for p in plants]))
+    ev = tune.Evaluator(run, T_SETTLE, tune.DEFAULT_WEIGHTS, np.array([inertial_vector(p) for p in plants]))
     th = tune.theta_of(run.args)
     per = ev.per_plant(th)
     # each plant's cost, from simulate and the numpy cost
@@ -144,7 +148,7 @@ def test_a_diverging_run_costs_inf_not_a_crash(hic_run):
     ev = tune.Evaluator(run, T_SETTLE, tune.DEFAULT_WEIGHTS)
     th = tune.theta_of(run.args)
     assert ev.cost(th)[0] == math.inf
-    tuner = tune._Tuner(ev, th, np.array([11, 12, 13]))
+    tuner = tune.LogSpaceTuner(ev, th, np.array([11, 12, 13]))
     assert tuner.f(np.log(th[[11, 12, 13]])) == math.inf
     assert np.all(np.isnan(tuner.g(np.log(th[[11, 12, 13]]))))
     with pytest.raises(hic_sym.SimulationError):
@@ -154,9 +158,9 @@ def test_a_diverging_run_costs_inf_not_a_crash(hic_run):
 def test_tune_unit_is_regenerated_when_edited(tmp_path, monkeypatch):
     monkeypatch.setenv("HIC_SYM_GENERATED", str(tmp_path / "generated"))
     cfg = codegen.BuildConfig(N=50)
-    so = tune._library(cfg)
+    so = tune.tune_library(cfg)
     c = so.parent.parent / "hic_tune.c"
     c.write_text(c.read_text() + "\n/* edited */\n")
     with pytest.warns(codegen.StaleBuildWarning, match="differs from the manifest"):
-        assert tune._library(cfg) == so
+        assert tune.tune_library(cfg) == so
     assert "/* edited */" not in c.read_text()

@@ -2,6 +2,7 @@
 MuJoCo's MJCF compiler, in test_model), and the controller for planar arms of n >= 3 joints (the law against a
 numpy re-derivation on Pinocchio's model, the closed loop, the joint-limit task)."""
 
+import importlib.util
 import math
 
 import casadi as ca
@@ -15,12 +16,15 @@ from hic_sym import ArmParams, Reference, Scenario, analysis
 from hic_sym.controller import null_basis_expr, null_vector_expr
 from hic_sym.params import FREE_SPACE, ControllerGains
 
-pytest.importorskip("yourdfpy", reason="the urdf extra is not installed")
+# only the tests that read a URDF need yourdfpy (writing one, the null bases, do not)
+needs_yourdfpy = pytest.mark.skipif(importlib.util.find_spec("yourdfpy") is None,
+                                    reason="the urdf extra is not installed")
 
 DEG = math.pi / 180
 URDF_ARMS = {name: ARMS[name] for name in ("paper", "paper_gravity", "rand4", "rand4_g", "rand5", "rand5_g")}
 
 
+@needs_yourdfpy
 @pytest.mark.parametrize("name", sorted(URDF_ARMS))
 def test_round_trip_is_exact(name):
     p = URDF_ARMS[name]
@@ -28,6 +32,7 @@ def test_round_trip_is_exact(name):
     assert q == p  # repr-formatted floats: exact, so well within the 1e-12 asked
 
 
+@needs_yourdfpy
 @pytest.mark.parametrize("name", sorted(URDF_ARMS))
 def test_model_from_urdf_agrees_with_pinocchio_reading_the_same_urdf(name):
     """At seeded random states: M, C dq, G, fk and J of our model built from the URDF, against
@@ -56,6 +61,7 @@ def _edit(text: str, old: str, new: str) -> str:
 BASE = ARMS["rand4"].to_urdf()
 
 
+@needs_yourdfpy
 @pytest.mark.parametrize("urdf, message", [
     (_edit(BASE, '<joint name="joint2" type="revolute">', '<joint name="joint2" type="prismatic">'),
      "joint 'joint2' is prismatic"),
@@ -76,6 +82,7 @@ def test_refusals_name_the_joint_or_link(urdf, message):
         ArmParams.from_urdf(urdf)
 
 
+@needs_yourdfpy
 def test_a_file_that_does_not_parse_names_the_file(tmp_path):
     bad = tmp_path / "arm.urdf"
     bad.write_text("<robot name='x'><link name='a'></robot>")
@@ -85,6 +92,7 @@ def test_a_file_that_does_not_parse_names_the_file(tmp_path):
         ArmParams.from_urdf(tmp_path / "missing.urdf")
 
 
+@needs_yourdfpy
 def test_base_and_tip_links_choose_the_chain():
     # a fixed tool after the last joint is the hand; naming the tip picks it
     tool = _edit(BASE, "</robot>", '<link name="tool"/><joint name="tool_joint" type="fixed"><parent link="hand"/>'
@@ -162,6 +170,7 @@ def _numpy_law(p, gains, q, dq, x_d, dx_d, ddx_d, F_d, F_e):
     return pin.M(q) @ ddq + pin.Cdq(q, dq) + pin.G(q) + J.T @ F_e
 
 
+@needs_yourdfpy
 @pytest.mark.parametrize("n", [4, 5])
 def test_law_for_n_joints_against_numpy_on_pinocchio(n):
     """tau of our controller (built from the URDF) against the numpy law on Pinocchio's model.
@@ -197,6 +206,7 @@ def _redundant_run(n, jla, q0_deg):
     return P, hic_sym.simulate(sc, ctrl=P, W_v=(0.1,) * n, tau_max=(40.0,) * n)
 
 
+@needs_yourdfpy
 @pytest.mark.parametrize("n, jla_excursion, free_excursion", [(4, 4.4, 20.2), (5, 0.0, 15.3)])
 def test_redundant_arm_tracks_and_the_joint_limit_task_helps(n, jla_excursion, free_excursion):
     """Starting with the elbow at its -60 deg limit, the circle is reachable: both runs track it
@@ -209,7 +219,7 @@ def test_redundant_arm_tracks_and_the_joint_limit_task_helps(n, jla_excursion, f
     _, with_jla = _redundant_run(n, True, q0)
     _, without = _redundant_run(n, False, q0)
     for r in (with_jla, without):
-        assert analysis.tracking_stats(r)["e_max"] < 5e-3 and r.diverged is None
+        assert analysis.max_tracking_error(r) < 5e-3 and r.diverged is None
     assert analysis.worst_excursion(with_jla) == pytest.approx(jla_excursion, abs=0.05)
     assert analysis.worst_excursion(without) == pytest.approx(free_excursion, abs=0.05)
     assert with_jla.Phi[-1] < without.Phi[-1]  # the mean squared distance from mid-range, lower

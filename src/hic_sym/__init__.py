@@ -6,7 +6,7 @@ Convention: F_e is the force the hand exerts on the environment; the plant is
 M(q) ddq + C(q, dq) dq + G(q) = tau - J(q)^T F_e.
 """
 
-from . import device, paper, tuning
+from . import device, paper, tuning, urdf  # urdf binds ArmParams.from_urdf, .to_urdf, .to_mjcf
 from .api import SimResult, SimulationError, StepSizeWarning, controller, horizon_function, simulate, simulate_batch
 from .codegen import BuildError, FallbackWarning, HicSymWarning, StaleBuildWarning
 from .model import ArmModel
@@ -21,5 +21,5 @@ __all__ = [
     "ArmParams", "ArmModel", "ControllerGains", "WallParams", "Reference", "Scenario", "scenario",
     "PAPER_SCENARIOS", "controller", "simulate", "simulate_batch", "horizon_function", "SimResult", "SimulationError",
     "StepSizeWarning", "paper", "BuildError", "HicSymWarning", "StaleBuildWarning", "FallbackWarning", "__version__",
-    "tune", "TuneResult", "TuneError", "tuning", "device",
+    "tune", "TuneResult", "TuneError", "tuning", "device", "urdf",
 ]

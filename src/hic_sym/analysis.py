@@ -2,7 +2,8 @@
 limit crossings, and the feasibility of a desired path within the joint limits.
 
 Nothing here builds the model or the controller: it reads ``SimResult``s, and the feasibility check
-asks the model's forward kinematics (``ArmModel.fk``) through a small bounded least-squares problem.
+asks the model's forward kinematics (``ArmModel.fk``, from the cached ``model.arm_model``) through a
+small bounded least-squares problem.
 """
 
 from __future__ import annotations
@@ -15,37 +16,89 @@ import casadi as ca
 import numpy as np
 
 from .api import SimResult
-from .model import ArmModel
-from .params import ArmParams
+from .model import arm_model
+from .params import ArmParams, finite_number
 
-__all__ = ["tracking_stats", "force_stats", "limit_crossings", "worst_excursion", "summary_row", "markdown_table",
-           "path_distance_to_workspace", "reachable_points", "widened", "joint_needed", "ProjectionError",
-           "TRACKING_METRIC", "Claim", "check_claims"]
+__all__ = ["max_tracking_error", "rms_force_error", "T_SETTLE", "TRACKING_METRIC", "FORCE_METRIC",
+           "force_metric_name",
+           "tracking_stats", "force_stats", "limit_crossings", "worst_excursion", "summary_row", "markdown_table",
+           "path_distance_to_workspace", "reachable_points", "widened", "joint_needed", "projector",
+           "ProjectionError", "Claim", "check_claims"]
 
 _DEG = 180.0 / np.pi
 
+T_SETTLE = 0.5
+"""s: where the force metric starts. Every run starts out of balance with its force reference: the
+hand rests on the wall with F_e = 0 while F_d,y = -30 N. The force impedance closes that gap to
+within 1 N by t = 0.11 s with the paper's gains (0.05 s at w_v = 0.1, HIC with and without JLA);
+0.5 s, over four times that, leaves the transient out, so the metric measures how the desired force
+is followed once in contact. The tuning cost starts at the same time (``tune(t_settle=0.5)``)."""
+
 TRACKING_METRIC = "max |S(x - x_d)|"
-"""The package's one tracking-error metric: the Euclidean norm of x - x_d on the position-controlled
-axes (both for IC, X only for the paper's HIC), its maximum over the whole run (t = 0..T)."""
+"""The package's one tracking-error metric (``max_tracking_error``): the Euclidean norm of x - x_d
+on the position-controlled axes (both for IC, X only for the paper's HIC), its maximum over the whole
+run (t = 0..T)."""
+
+
+
+def force_metric_name(t_settle: float = T_SETTLE) -> str:
+    """The force metric's name for a window starting at t_settle (s), for captions and headers."""
+    return f"RMS |(I - S)(F_e - F_d)| from t = {t_settle:g} s"
+
+
+FORCE_METRIC = force_metric_name()
+"""The package's one force-error metric (``rms_force_error``): the Euclidean norm of F_e - F_d on the
+force-controlled axes, its root mean square over the samples from t_settle (``T_SETTLE``) on."""
 
 
 class ProjectionError(RuntimeError):
     """IPOPT failed on every start of a projection; the message names the point."""
 
 
+def _axes(r: SimResult, position: bool) -> np.ndarray:
+    S = np.asarray(r.scenario.S, dtype=float)
+    return S == 1.0 if position else S == 0.0
+
+
+def max_tracking_error(r: SimResult) -> float:
+    """The tracking metric, ``TRACKING_METRIC`` (m): max over the run (t = 0..T) of the Euclidean
+    norm of x - x_d on the position-controlled axes (S = 1). NaN for a run with no such axis."""
+    axes = _axes(r, position=True)
+    if not axes.any():
+        return float("nan")
+    return float(np.linalg.norm(r.tracking_error()[:, axes], axis=1).max())
+
+
+def rms_force_error(r: SimResult, t_settle: float = T_SETTLE) -> float:
+    """The force metric, ``FORCE_METRIC`` (N): the RMS over the samples with t >= t_settle of the
+    Euclidean norm of F_e - F_d on the force-controlled axes (S = 0); t_settle defaults to
+    ``T_SETTLE`` (0.5 s, past the initial contact transient). NaN for a run with no such axis."""
+    t_settle = finite_number("t_settle", t_settle)
+    if not 0.0 <= t_settle <= r.t[-1]:
+        raise ValueError(f"t_settle must be within the run, 0..{r.t[-1]:g} s, got {t_settle!r}")
+    axes = _axes(r, position=False)
+    if not axes.any():
+        return float("nan")
+    e = (r.F_e - r.F_d)[r.t >= t_settle][:, axes]
+    return float(np.sqrt(np.mean(np.sum(e**2, axis=1))))
+
+
 def tracking_stats(r: SimResult) -> dict:
-    """Max and RMS over the run (m) of ``|S (x - x_d)|``, the Euclidean norm of the position error on
-    the position-controlled axes (``TRACKING_METRIC``)."""
-    e = r.tracking_error()[:, np.asarray(r.scenario.S) == 1.0]
+    """The tracking metric and a second, different statistic: ``e_max`` is ``max_tracking_error``
+    (m); ``e_rms`` is the RMS over the whole run of the same norm (m), not the package's metric."""
+    e = r.tracking_error()[:, _axes(r, position=True)]
     norm = np.linalg.norm(e, axis=1)
-    return {"e_max": float(norm.max()), "e_rms": float(np.sqrt(np.mean(norm**2)))}
+    return {"e_max": max_tracking_error(r), "e_rms": float(np.sqrt(np.mean(norm**2)))}
 
 
-def force_stats(r: SimResult, t_start: float) -> dict:
-    """Max and RMS of F_e,y - F_d,y (N) from t_start on."""
+def force_stats(r: SimResult, t_start: float = T_SETTLE) -> dict:
+    """The force metric and a second, different statistic, on the force-controlled axes from
+    t_start on: ``F_err_rms`` is ``rms_force_error`` (N); ``F_err_max`` the peak of the same norm (N),
+    not the package's metric."""
     m = r.t >= t_start
-    e = r.F_e[m, 1] - r.F_d[m, 1]
-    return {"F_err_max": float(np.abs(e).max()), "F_err_rms": float(np.sqrt(np.mean(e**2))), "t_start": t_start}
+    e = np.linalg.norm((r.F_e - r.F_d)[m][:, _axes(r, position=False)], axis=1)
+    return {"F_err_max": float(e.max()) if e.size else float("nan"), "F_err_rms": rms_force_error(r, t_start),
+            "t_start": t_start}
 
 
 @dataclass(frozen=True)
@@ -76,31 +129,39 @@ def worst_excursion(r: SimResult) -> float:
     return max((c.excess_deg for c in limit_crossings(r)), default=0.0)
 
 
-def summary_row(r: SimResult, force_from: float | None = None) -> dict:
-    row = {"scenario": r.scenario.label, **tracking_stats(r)}
+def summary_row(r: SimResult, t_settle: float = T_SETTLE) -> dict:
+    """One run's row: the tracking metric ``max_tracking_error`` (m), the force metric
+    ``rms_force_error`` from t_settle on (N; only for a run with a force-controlled axis), each
+    joint's range (deg) and its limit crossings."""
+    row = {"scenario": r.scenario.label, "max_tracking_error": max_tracking_error(r)}
+    if _axes(r, position=False).any():
+        row["rms_force_error"] = rms_force_error(r, t_settle)
+        row["t_settle"] = float(t_settle)
     for i in range(r.q.shape[1]):
         row[f"q{i + 1}_min"] = float(r.q[:, i].min() * _DEG)
         row[f"q{i + 1}_max"] = float(r.q[:, i].max() * _DEG)
     row["crossings"] = limit_crossings(r)
-    if force_from is not None:
-        row.update(force_stats(r, force_from))
     return row
 
 
 def markdown_table(rows: list[dict]) -> str:
-    """A Markdown table of summary rows (errors in mm and N, angles in deg)."""
-    force = "F_err_max" in rows[0]
+    """A Markdown table of summary rows (errors in mm and N, angles in deg), each error column headed
+    by its metric (``TRACKING_METRIC``, ``FORCE_METRIC``)."""
+    force = "rms_force_error" in rows[0]
     n = sum(1 for k in rows[0] if k.endswith("_min"))
-    head = ["scenario", "max error (mm)", "RMS error (mm)"] + [f"q{i + 1} range (deg)" for i in range(n)]
-    head += (["max force error (N)", "RMS force error (N)"] if force else []) + ["limits crossed"]
+    head = ["scenario", f"{TRACKING_METRIC} (mm)"]
+    if force:
+        head.append(f"{force_metric_name(rows[0]['t_settle'])} (N)")
+    head = [h.replace("|", "\\|") for h in head]  # a bare | would end the cell
+    head += [f"q{i + 1} range (deg)" for i in range(n)] + ["limits crossed"]
     lines = ["| " + " | ".join(head) + " |", "|" + " --- |" * len(head)]
     for r in rows:
         cross = "; ".join(f"q{c.joint} {c.limit} by {c.excess_deg:.1f} deg from t = {c.first_t:.2f} s "
                           f"for {c.duration:.2f} s" for c in r["crossings"]) or "none"
-        cells = [r["scenario"], f"{r['e_max'] * 1e3:.2f}", f"{r['e_rms'] * 1e3:.2f}"]
-        cells += [f"[{r[f'q{i + 1}_min']:.1f}, {r[f'q{i + 1}_max']:.1f}]" for i in range(n)]
+        cells = [r["scenario"], f"{r['max_tracking_error'] * 1e3:.2f}"]
         if force:
-            cells += [f"{r['F_err_max']:.2f}", f"{r['F_err_rms']:.2f}"]
+            cells.append(f"{r['rms_force_error']:.2f}")
+        cells += [f"[{r[f'q{i + 1}_min']:.1f}, {r[f'q{i + 1}_max']:.1f}]" for i in range(n)]
         lines.append("| " + " | ".join(cells + [cross]) + " |")
     return "\n".join(lines)
 
@@ -110,7 +171,7 @@ def _joint_grid(params: ArmParams, per_joint: int) -> tuple[np.ndarray, np.ndarr
     from the model's forward kinematics mapped over the grid."""
     axes = [np.linspace(lo, hi, per_joint) for lo, hi in zip(params.q_min, params.q_max)]
     Q = np.stack(np.meshgrid(*axes, indexing="ij"), -1).reshape(-1, params.n)
-    X = np.asarray(_model(params).fk.map(len(Q))(Q.T)).T
+    X = np.asarray(arm_model(params).fk.map(len(Q))(Q.T)).T
     return Q, X
 
 
@@ -120,14 +181,11 @@ def reachable_points(params: ArmParams, per_joint: int = 40) -> np.ndarray:
 
 
 @functools.cache
-def _model(params: ArmParams) -> ArmModel:
-    return ArmModel(params)
-
-
-@functools.cache
-def _projector(params: ArmParams):
-    """min |fk(q) - p|^2 over q within the limits, as an IPOPT problem with p a parameter."""
-    model = _model(params)
+def projector(params: ArmParams) -> ca.Function:
+    """The IPOPT problem ``path_distance_to_workspace`` solves per point (cached per arm):
+    min |fk(q) - p|^2 over q, with the hand point p its parameter ``p`` and the joint limits given as
+    ``lbx``/``ubx`` by the caller."""
+    model = arm_model(params)
     q = ca.MX.sym("q", params.n)
     p = ca.MX.sym("p", 2)
     d = model.fk(q) - p
@@ -142,7 +200,7 @@ def path_distance_to_workspace(params: ArmParams, points: np.ndarray, starts: in
     Each point is projected by a bounded least-squares problem started from the ``starts`` nearest
     grid samples (the problem is not convex); the best local optimum is kept.
     """
-    solver = _projector(params)
+    solver = projector(params)
     n = params.n
     Q, X = _joint_grid(params, 25)
     dist = np.empty(len(points))
@@ -179,7 +237,7 @@ def widened(params: ArmParams, deg: float) -> ArmParams:
 @functools.cache
 def _excess_solver(params: ArmParams, joint: int):
     """min s s.t. fk(q) = p, q_j in [lo_j - s, hi_j + s], the other joints within their limits."""
-    model = _model(params)
+    model = arm_model(params)
     q = ca.MX.sym("q", params.n)
     s = ca.MX.sym("s")
     p = ca.MX.sym("p", 2)

@@ -17,10 +17,17 @@ import numpy as np
 
 from .api import SimResult
 
-__all__ = ["animate", "save", "FORMATS", "check_output"]
+__all__ = ["animate", "arm_points", "save", "FORMATS", "check_output"]
 
 FORMATS = (".gif", ".mp4")
 _OK, _BAD = "tab:blue", "tab:red"
+
+
+def arm_points(lengths, q) -> np.ndarray:
+    """Joint and hand positions of a planar arm, (n+1, 2), for drawing (the base first)."""
+    theta = np.cumsum(q)
+    steps = np.column_stack([np.asarray(lengths) * np.cos(theta), np.asarray(lengths) * np.sin(theta)])
+    return np.vstack([[0.0, 0.0], np.cumsum(steps, axis=0)])
 
 
 def _frames(t: np.ndarray, fps: float, speed: float) -> np.ndarray:
@@ -45,8 +52,6 @@ def animate(r: SimResult, fps: float = 25.0, speed: float = 1.0, force_scale: fl
     """
     import matplotlib.pyplot as plt
     from matplotlib.animation import FuncAnimation
-
-    from .plots import arm_points
 
     for name, v in (("fps", fps), ("speed", speed), ("force_scale", force_scale), ("dpi", dpi)):
         if not (isinstance(v, (int, float)) and np.isfinite(v) and v > 0):

@@ -20,8 +20,8 @@ import numpy as np
 
 from . import codegen
 from .controller import GAIN_NAMES, build_controller
-from .model import ArmModel
-from .params import ArmParams, ControllerGains, WallParams, as_vector, check_finite
+from .model import arm_model, inertial_vector
+from .params import ArmParams, ControllerGains, WallParams, as_vector, check_finite, finite_number
 from .runtime import CFunction
 from .scenarios import Scenario
 from .scenarios import scenario as named_scenario
@@ -30,7 +30,7 @@ from .trajectories import Reference
 
 __all__ = ["OVERRIDES",
            "controller", "simulate", "simulate_batch", "SimResult", "SimulationError", "StepSizeWarning", "horizon_function",
-           "contact_step_ratio", "compiled", "c_function", "prepare", "PreparedRun",
+           "contact_step_ratio", "compiled", "clear_compiled", "c_function", "prepare", "PreparedRun",
            "finish"]
 
 BACKENDS = ("compiled", "interpreted")
@@ -52,26 +52,16 @@ class StepSizeWarning(codegen.HicSymWarning):
     """The step is too large for the stiffest mode of the contact."""
 
 
-@functools.cache
-def _model(params: ArmParams) -> ArmModel:
-    return ArmModel(params)
-
-
-@functools.cache
-def _inertia_model(geometry: ArmParams) -> ArmModel:
-    """The model of an arm with these lengths, its inertial parameters an input (built once, so a
-    Monte Carlo over the plant's masses does not build a symbolic model per sample)."""
-    return ArmModel(geometry, symbolic_inertia=True)
-
-
 @functools.lru_cache(maxsize=1024)  # bounded: a Monte Carlo brings a new plant every run
 def _effective_mass_y(plant: ArmParams, q0: tuple) -> float:
     """The plant's effective mass at the hand along y at q0 (kg): 1 / (J M^-1 J^T)_yy."""
     n = plant.n
     geometry = dataclasses.replace(plant, masses=(1.0,) * n, com=tuple(0.5 * v for v in plant.lengths),
                                    inertias=(1.0,) * n)
-    model = _inertia_model(geometry)
-    inertial = np.concatenate([plant.masses, plant.com, plant.inertias])
+    # one model for every plant of these lengths (its inertial parameters an input), so a Monte Carlo
+    # over the masses does not build a symbolic model per sample
+    model = arm_model(geometry, symbolic_inertia=True)
+    inertial = inertial_vector(plant)
     J = np.array(model.J(q0))
     return 1.0 / (J @ np.linalg.solve(np.array(model.M(q0, inertial)), J.T))[1, 1]
 
@@ -117,6 +107,14 @@ def compiled(fn_name: str, config: codegen.BuildConfig | None = None) -> ca.Func
     ``config`` (default: the paper's) as a ``casadi.external``, built first if missing or stale;
     loaded once per process. Raises ``BuildError`` if it cannot be built (no fallback)."""
     return _compiled(fn_name, codegen.BuildConfig() if config is None else config)
+
+
+def clear_compiled() -> None:
+    """Forget the compiled Functions loaded so far (``compiled`` and ``c_function`` load each once per
+    process): the next call loads, or builds, again, e.g. after the compiler or ``generated/``
+    changed under a running process."""
+    _compiled.cache_clear()
+    _compiled_c.cache_clear()
 
 
 def c_function(fn_name: str, config: codegen.BuildConfig | None = None) -> CFunction:
@@ -282,18 +280,8 @@ def _check_divergence(t, s, logs, wall: WallParams, E_max: float | None, p_max: 
         raise SimulationError(f"simulation diverged: {why} at step {k} (t = {t[k]:.6g} s)")
 
 
-def _number(name: str, value) -> float:
-    try:
-        v = float(value)
-    except (TypeError, ValueError):
-        raise ValueError(f"{name} must be a number, got {value!r}") from None
-    if not math.isfinite(v):
-        raise ValueError(f"{name} must be finite, got {value!r}")
-    return v
-
-
 def _steps(h: float, T: float) -> int:
-    h, T = _number("h", h), _number("T", T)
+    h, T = finite_number("h", h), finite_number("T", T)
     if h <= 0:
         raise ValueError(f"h must be positive, got {h!r}")
     if T <= 0:
@@ -374,8 +362,8 @@ def prepare(scenario, jla: bool, overrides: dict, uncertain_plant: bool = False)
     n = ctrl.n
     q0 = as_vector("q0", overrides.get("q0", sc.q0), n)
     dq0 = as_vector("dq0", overrides.get("dq0", sc.dq0 if len(sc.dq0) == n else (0.0,) * n), n)
-    h = _number("h", overrides.get("h", sc.h))
-    T = _number("T", overrides.get("T", sc.T))
+    h = finite_number("h", overrides.get("h", sc.h))
+    T = finite_number("T", overrides.get("T", sc.T))
     N = _steps(h, T)
 
     gain_kw = {k: overrides[k] for k in _GAIN_FIELDS if k in overrides}
@@ -399,7 +387,7 @@ def prepare(scenario, jla: bool, overrides: dict, uncertain_plant: bool = False)
     for name, default in (("E_max", 100.0), ("p_max", 0.05)):
         v = overrides.get(name, default)
         if v is not None:
-            v = _number(name, v)
+            v = finite_number(name, v)
             if v <= 0:
                 raise ValueError(f"{name} must be positive (or None: not checked), got {v!r}")
         bounds[name] = v

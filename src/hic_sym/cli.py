@@ -55,6 +55,18 @@ def _save_figure(r, path: Path) -> None:
     plt.close(fig)
 
 
+def _metrics_line(r) -> str:
+    """The run's two metrics, each named: the tracking metric and (with a force-controlled axis) the
+    force metric."""
+    from .analysis import FORCE_METRIC, T_SETTLE, TRACKING_METRIC, max_tracking_error, rms_force_error
+
+    line = f"{TRACKING_METRIC} {max_tracking_error(r) * 1e3:.1f} mm"
+    if 0.0 in r.scenario.S:
+        line += (f"; {FORCE_METRIC} {rms_force_error(r):.2f} N" if r.t[-1] >= T_SETTLE
+                 else f"; no force metric (the run ends before t = {T_SETTLE:g} s)")
+    return line
+
+
 def _cmd_simulate(args) -> int:
     from .api import simulate
 
@@ -65,14 +77,13 @@ def _cmd_simulate(args) -> int:
     r.to_csv(out)
     if plot:
         _save_figure(r, plot)
-    print(f"{r.scenario.label} ({r.backend}): {len(r.t)} rows -> {out}")
+    print(f"{r.scenario.label} ({r.backend}): {len(r.t)} rows -> {out}; {_metrics_line(r)}")
     return 0
 
 
 def _cmd_reproduce(args) -> int:
     import numpy as np
 
-    from .analysis import TRACKING_METRIC, force_stats, tracking_stats
     from .api import simulate
     from .scenarios import PAPER_SCENARIOS
 
@@ -86,13 +97,9 @@ def _cmd_reproduce(args) -> int:
         csv_path = _writable(out / f"{sc.label}.csv")
         r.to_csv(csv_path)
         _save_figure(r, out / f"{sc.label}.png")
-        e = tracking_stats(r)["e_max"] * 1e3
         qr = " ".join(f"q{i + 1}[{np.degrees(r.q[:, i].min()):.1f},{np.degrees(r.q[:, i].max()):.1f}]"
                       for i in range(r.q.shape[1]))
-        force = ""
-        if 0.0 in sc.S:
-            force = f"; max |F_e,y - F_d,y| after 0.5 s {force_stats(r, 0.5)['F_err_max']:.1f} N"
-        print(f"{sc.label}: {TRACKING_METRIC} {e:.1f} mm{force}; joint ranges (deg) {qr}")
+        print(f"{sc.label}: {_metrics_line(r)}; joint ranges (deg) {qr}")
     print(f"wrote {len(PAPER_SCENARIOS)} CSV and PNG pairs to {out}")
     return 0
 
@@ -133,6 +140,7 @@ def _cmd_tune(args) -> int:
     import matplotlib.pyplot as plt
 
     from . import tuning as tune
+    from .analysis import TRACKING_METRIC, force_metric_name
     from .api import simulate
     from .plots import before_after_figure, gains_caption
 
@@ -163,14 +171,17 @@ def _cmd_tune(args) -> int:
     mb, ma = r.metrics_before, r.metrics_after
     print(f"{label}: IPOPT {r.status} in {r.seconds:.1f} s ({len(r.iterations.get('obj', []))} iterations, "
           f"{r.evaluations} evaluations; code built in {r.build_seconds:.1f} s)")
-    print(f"  cost {r.cost_before:.4g} -> {r.cost_after:.4g}; after t = {r.t_settle:g} s: RMS |S(x - x_d)| "
-          f"{mb['rms_position_mm']:.4g} -> {ma['rms_position_mm']:.4g} mm, RMS force error {mb['rms_force_N']:.4g} -> "
-          f"{ma['rms_force_N']:.4g} N, worst joint excursion {mb['excursion_deg']:.1f} -> {ma['excursion_deg']:.1f} deg")
+    force = (f"{force_metric_name(r.t_settle)} {mb['force_err_N']:.4g} -> {ma['force_err_N']:.4g} N, "
+             if 0.0 in before.scenario.S else "")
+    print(f"  cost (a sum of time-averaged squares, from t = {r.t_settle:g} s) {r.cost_before:.4g} -> {r.cost_after:.4g}; "
+          f"{TRACKING_METRIC} {mb['tracking_mm']:.4g} -> {ma['tracking_mm']:.4g} mm, {force}"
+          f"worst joint excursion {mb['excursion_deg']:.1f} -> {ma['excursion_deg']:.1f} deg")
     if r.robust:
         ho = r.robust.get("held_out", {})
         print(f"  robust over {r.robust['plants']} plants (worst sample {r.robust['worst_index']}, cost "
-              f"{r.robust['worst_cost']:.4g}); held-out {ho.get('plants', 0)} plants: 95th percentile RMS "
-              f"{ho.get('p95_rms_position_mm', float('nan')):.4g} mm, {ho.get('p95_rms_force_N', float('nan')):.4g} N")
+              f"{r.robust['worst_cost']:.4g}); held-out {ho.get('plants', 0)} plants: 95th percentiles "
+              f"{TRACKING_METRIC} {ho.get('p95_tracking_mm', float('nan')):.4g} mm, "
+              f"force {ho.get('p95_force_err_N', float('nan')):.4g} N")
     print(f"  {gains_caption(r.overrides)}")
     print(f"wrote {out / 'gains.json'}, {out / 'before_after.png'} and {out / 'tuned.csv'}")
     return 0

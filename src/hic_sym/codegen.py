@@ -49,7 +49,7 @@ from .simulation import LOG_NAMES, build_closed_loop, build_horizon, build_plant
 __all__ = [
     "BuildConfig", "HicSymWarning", "StaleBuildWarning", "FallbackWarning", "BuildError",
     "source_hash", "generate", "build", "load", "library", "library_f32", "extra_library", "generated_dir", "config_dir",
-    "cflags",
+    "cflags", "sha256_hex", "unit_function_names",
     "UNITS",
 ]
 
@@ -224,8 +224,12 @@ def _atomic_write(path: Path, data: bytes) -> None:
         raise
 
 
-def _sha(data: bytes) -> str:
+def sha256_hex(data: bytes) -> str:
+    """The SHA-256 of ``data`` as hex: how the manifest and the build stamps name a file's content."""
     return hashlib.sha256(data).hexdigest()
+
+
+_sha = sha256_hex  # the old private name, still used by tests/test_safety.py until it moves to sha256_hex
 
 
 def generate(config: BuildConfig | None = None, out_dir: Path | None = None) -> dict:
@@ -269,7 +273,7 @@ def _write_units(units: dict[str, list[ca.Function]], out_dir: Path, digest: str
             _atomic_write(out_dir / f"{unit}.c", src)
             _atomic_write(out_dir / f"{unit}.h", hdr)
             files[unit] = {
-                "sha256": _sha(src),
+                "sha256": sha256_hex(src),
                 "functions": [fn.name() for fn in fns],
                 "lines": src.count(b"\n"),
             }
@@ -280,7 +284,7 @@ def _write_units(units: dict[str, list[ca.Function]], out_dir: Path, digest: str
                 hdr32 = hdr.replace(b"#define casadi_real double", b"#define casadi_real float")
                 _atomic_write(out_dir / f"{unit}_f32.c", src32)
                 _atomic_write(out_dir / f"{unit}_f32.h", hdr32)
-                files[unit]["float32"] = {"sha256": _sha(src32), "header_sha256": _sha(hdr32)}
+                files[unit]["float32"] = {"sha256": sha256_hex(src32), "header_sha256": sha256_hex(hdr32)}
     manifest = {
         "source_hash": digest,
         "casadi": ca.__version__,
@@ -311,7 +315,7 @@ def compile_unit(c_path: Path, so_path: Path, flags: list[str] | None = None) ->
         os.replace(tmp, so_path)
     finally:
         Path(tmp).unlink(missing_ok=True)
-    stamp = {"source_sha256": _sha(c_path.read_bytes()), "cflags": flags, "cc": cc}
+    stamp = {"source_sha256": sha256_hex(c_path.read_bytes()), "cflags": flags, "cc": cc}
     _atomic_write(so_path.with_suffix(".json"), json.dumps(stamp, indent=2).encode())
 
 
@@ -346,11 +350,11 @@ def _sources_reason(config: BuildConfig, out_dir: Path, units: tuple[str, ...] =
         info = manifest["units"].get(unit)
         if info is None:
             return f"the manifest in {out_dir} does not list {unit}"
-        if _sha(c_path.read_bytes()) != info["sha256"]:
+        if sha256_hex(c_path.read_bytes()) != info["sha256"]:
             return f"{c_path} differs from the manifest (edited by hand?)"
         if "float32" in info:
             f32 = out_dir / f"{unit}_f32.c"
-            if not f32.is_file() or _sha(f32.read_bytes()) != info["float32"]["sha256"]:
+            if not f32.is_file() or sha256_hex(f32.read_bytes()) != info["float32"]["sha256"]:
                 return f"{f32} is missing or differs from the manifest (edited by hand?)"
     return None
 
@@ -362,7 +366,7 @@ def _library_reason(unit: str, out_dir: Path) -> str | None:
     if not so_path.is_file() or not stamp_path.is_file():
         return "missing"
     stamp = json.loads(stamp_path.read_text())
-    if stamp.get("source_sha256") != _sha((out_dir / f"{unit}.c").read_bytes()):
+    if stamp.get("source_sha256") != sha256_hex((out_dir / f"{unit}.c").read_bytes()):
         return f"stale: {so_path.name} was compiled from another version of {unit}.c"
     if stamp.get("cflags") != cflags():
         return f"stale: {so_path.name} was compiled with flags {stamp.get('cflags')}, now {cflags()}"
@@ -400,7 +404,7 @@ def library(fn_name: str, config: BuildConfig | None = None) -> Path:
     not the expected one."""
     config = BuildConfig() if config is None else config
     out_dir = config_dir(config)
-    unit = next((u for u in UNITS if fn_name in _unit_function_names(u)), None)
+    unit = next((u for u in UNITS if fn_name in unit_function_names(u)), None)
     if unit is None:
         raise ValueError(f"fn_name must be a generated Function, got {fn_name!r}")
     digest = source_hash(config)
@@ -459,7 +463,8 @@ def load(fn_name: str, config: BuildConfig | None = None) -> ca.Function:
     return ca.external(fn_name, str(library(fn_name, config)))
 
 
-def _unit_function_names(unit: str) -> tuple[str, ...]:
+def unit_function_names(unit: str) -> tuple[str, ...]:
+    """The generated Functions a unit of ``UNITS`` holds (its library exports them)."""
     return {
         "hic_controller": ("hic_controller",),
         "hic_model": tuple(f"hic_{k}" for k in ArmModel.FUNCTION_NAMES),

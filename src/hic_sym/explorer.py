@@ -44,9 +44,10 @@ SLIDERS = {
 
 
 class Explorer:
-    """The figure and its callback. ``update(**values)`` returns what it printed: the tracking error
-    ``max |S(x - x_d)|`` (mm), the force error after 0.5 s (N, with a wall), the worst joint excursion
-    beyond a limit (deg), ``diverged`` (the reason or None) and the seconds the run and the redraw took."""
+    """The figure and its callback. ``update(**values)`` returns what it printed: ``e_max_mm``, the
+    tracking metric (``analysis.max_tracking_error``, mm), ``force_err_N``, the force metric
+    (``analysis.rms_force_error`` from t = 0.5 s, N, with a wall), the worst joint excursion beyond a
+    limit (deg), ``diverged`` (the reason or None) and the seconds the run and the redraw took."""
 
     def __init__(self, scenario: str = "hic", figsize=(12.0, 3.8)):
         import matplotlib.pyplot as plt
@@ -129,7 +130,7 @@ class Explorer:
 
     def update(self, **values) -> dict:
         """Rerun with these slider values (the others keep theirs) and redraw; returns the figures."""
-        from .analysis import force_stats, tracking_stats, worst_excursion
+        from .analysis import max_tracking_error, rms_force_error, worst_excursion
         from .api import SimulationError, simulate
 
         t0 = time.perf_counter()
@@ -147,7 +148,7 @@ class Explorer:
                 problem = str(exc).splitlines()[0]
         warned = [str(w.message).splitlines()[0] for w in caught]
         t_run = time.perf_counter() - t0
-        stats = {"e_max_mm": float("nan"), "F_err_max_N": float("nan"), "excursion_deg": float("nan"),
+        stats = {"e_max_mm": float("nan"), "force_err_N": float("nan"), "excursion_deg": float("nan"),
                  "diverged": None, "problem": problem, "warnings": warned}
         if r is not None:
             stop = len(r.t)
@@ -160,10 +161,10 @@ class Explorer:
             for i, line in enumerate(self._q):
                 line.set_data(r.t[:stop], r.q[:stop, i] * _DEG)
             if r.diverged is None:
-                stats["e_max_mm"] = tracking_stats(r)["e_max"] * 1e3
+                stats["e_max_mm"] = max_tracking_error(r) * 1e3
                 stats["excursion_deg"] = float(worst_excursion(r))
                 if self.has_wall:
-                    stats["F_err_max_N"] = force_stats(r, 0.5)["F_err_max"]
+                    stats["force_err_N"] = rms_force_error(r)
         else:
             for line in (self._path, self._force, *self._q):
                 line.set_data([], [])
@@ -179,6 +180,12 @@ class Explorer:
         self.last = stats
         return stats
 
+    @property
+    def title(self) -> str:
+        """The figure's title as the last update drew it: the gains, then the metrics, or DIVERGED /
+        REFUSED with the reason."""
+        return self._title.get_text()
+
     def png(self) -> bytes:
         """The figure as drawn by the last update, PNG-encoded (fast compression) for a widget."""
         import io
@@ -190,6 +197,8 @@ class Explorer:
         return buf.getvalue()
 
     def caption(self, stats: dict) -> str:
+        from .analysis import FORCE_METRIC, TRACKING_METRIC
+
         v = self.values
         gains = ", ".join(f"{k} = {v[k]:.3g}" for k in SLIDERS) + f", JLA {'on' if v['jla'] else 'off'}"
         head = f"{self.scenario.upper()}: {gains}"
@@ -197,9 +206,9 @@ class Explorer:
             return f"{head}\nREFUSED: {stats['problem']}"
         if stats["diverged"]:
             return f"{head}\nDIVERGED: {stats['diverged']}"
-        line = f"max |S(x - x_d)| = {stats['e_max_mm']:.3g} mm"
+        line = f"{TRACKING_METRIC} = {stats['e_max_mm']:.3g} mm"
         if self.has_wall:
-            line += f", max force error after 0.5 s = {stats['F_err_max_N']:.3g} N"
+            line += f", {FORCE_METRIC} = {stats['force_err_N']:.3g} N"
         line += f", worst joint excursion {stats['excursion_deg']:.1f} deg"
         if stats["warnings"]:
             line += f"  (warning: {stats['warnings'][0]})"

@@ -38,11 +38,14 @@ Tests hold the closed forms to the AD ones (and both to Pinocchio) at random sta
 
 from __future__ import annotations
 
+import functools
+
 import casadi as ca
+import numpy as np
 
 from .params import ArmParams
 
-__all__ = ["ArmModel", "spd_solve"]
+__all__ = ["ArmModel", "arm_model", "inertial_vector", "spd_solve"]
 
 
 def _suffix_sums(terms: list) -> list:
@@ -107,7 +110,8 @@ class ArmModel:
 
     With ``symbolic_inertia=True`` the masses, centres of mass and inertias are not the numbers of
     ``params`` but an extra last input ``inertial`` = (masses, com, inertias) of every Function, so a
-    study can vary the plant without regenerating code (the lengths and limits stay those of params).
+    study can vary the plant without regenerating code (the lengths and limits stay those of params);
+    ``inertial_vector(plant)`` is that input for a plant.
     """
 
     def __init__(self, params: ArmParams, symbolic_inertia: bool = False):
@@ -236,3 +240,17 @@ class ArmModel:
     def functions(self) -> dict[str, ca.Function]:
         """The model's Functions by name, in a fixed order."""
         return {name: getattr(self, name) for name in self.FUNCTION_NAMES}
+
+
+@functools.cache
+def arm_model(params: ArmParams, symbolic_inertia: bool = False) -> ArmModel:
+    """The package's one cache of ``ArmModel(params, symbolic_inertia)``: built once per arm (an
+    ``ArmParams`` is frozen, so it is its own key), shared by every module that needs the model's
+    Functions for an arm it did not build (the simulator's checks, the analysis' projections)."""
+    return ArmModel(params, symbolic_inertia)
+
+
+def inertial_vector(p: ArmParams) -> np.ndarray:
+    """The arm's inertial parameters as the ``inertial`` input of a ``symbolic_inertia`` model (and
+    of the uncertain-plant horizon): (masses, com, inertias) stacked, 3 n floats."""
+    return np.concatenate([p.masses, p.com, p.inertias])

@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import functools
 import math
+import numbers
 from collections.abc import Sequence
 from dataclasses import dataclass
 
@@ -31,6 +32,18 @@ def check_finite(name: str, value) -> None:
     """Raise ``ValueError`` naming ``name`` if ``value`` holds a NaN or an infinity."""
     if not np.isfinite(np.asarray(value, dtype=float)).all():
         raise ValueError(f"{name} must be finite, got {value!r}")
+
+
+def finite_number(name: str, value) -> float:
+    """``value`` as a float, or ``ValueError`` naming ``name`` and the value: a real number (Python's
+    or numpy's; not a bool, not a string), finite. The one scalar validator of the package's inputs
+    (``simulate``'s overrides, the sweep's spec, the metrics' t_settle)."""
+    if isinstance(value, (bool, np.bool_)) or not isinstance(value, numbers.Real):
+        raise ValueError(f"{name} must be a number, got {value!r}")
+    v = float(value)
+    if not math.isfinite(v):
+        raise ValueError(f"{name} must be finite, got {value!r}")
+    return v
 
 
 def _tuple(name: str, value) -> tuple[float, ...]:
@@ -150,27 +163,8 @@ class ArmParams:
             gravity=gravity,
         )
 
-    @classmethod
-    def from_urdf(cls, source, base_link: str | None = None, tip_link: str | None = None,
-                  gravity: float = 0.0) -> ArmParams:
-        """The planar chain of a URDF (a file path or the XML as a string), read with yourdfpy; see
-        ``hic_sym.urdf`` for what is read and what is refused (a ValueError naming the joint or link).
-        ``gravity`` (m/s^2, along -y) is not in a URDF."""
-        from .urdf import read_urdf
-
-        return read_urdf(source, base_link, tip_link, gravity)
-
-    def to_urdf(self, name: str = "hic_arm") -> str:
-        """This arm as URDF (for Pinocchio, RViz, ros2_control): ``hic_sym.urdf.write_urdf``."""
-        from .urdf import write_urdf
-
-        return write_urdf(self, name)
-
-    def to_mjcf(self, h: float = 1e-3) -> str:
-        """This arm as MuJoCo MJCF with torque motors, RK4 at step h (s): ``hic_sym.urdf.write_mjcf``."""
-        from .urdf import write_mjcf
-
-        return write_mjcf(self, h)
+    # ArmParams.from_urdf, .to_urdf and .to_mjcf (the README's spelling) are bound by hic_sym.urdf to
+    # its read_urdf, write_urdf and write_mjcf: this module is below urdf and never imports it.
 
     def as_dict(self) -> dict:
         return {

@@ -1,10 +1,14 @@
-"""Figures shared by the CLI and the notebooks (matplotlib only; nothing here computes the model)."""
+"""Figures shared by the CLI and the notebooks (matplotlib only; nothing here computes the model).
+``animate`` and ``arm_points`` are ``hic_sym.animation``'s, re-exported: the animation sits below the
+figures, so the imports run one way."""
 
 from __future__ import annotations
 
 import matplotlib.pyplot as plt
 import numpy as np
 
+from .analysis import T_SETTLE, TRACKING_METRIC, force_metric_name, max_tracking_error, rms_force_error
+from .animation import animate, arm_points
 from .api import SimResult
 
 __all__ = ["animate", "arm_points", "plot_tracking_error", "plot_joints", "plot_paths", "plot_force", "plot_force_error",
@@ -13,14 +17,17 @@ __all__ = ["animate", "arm_points", "plot_tracking_error", "plot_joints", "plot_
 _DEG = 180.0 / np.pi
 
 
-def arm_points(lengths, q) -> np.ndarray:
-    """Joint and hand positions of a planar arm, (n+1, 2), for drawing."""
-    theta = np.cumsum(q)
-    steps = np.column_stack([np.asarray(lengths) * np.cos(theta), np.asarray(lengths) * np.sin(theta)])
-    return np.vstack([[0.0, 0.0], np.cumsum(steps, axis=0)])
+def _force_metric(r: SimResult, t_settle: float = T_SETTLE) -> str:
+    """The force metric as a caption, or why there is none (a run shorter than t_settle)."""
+    if r.t[-1] < t_settle:
+        return f"no force metric: the run ends before t = {t_settle:g} s"
+    return f"{force_metric_name(t_settle)} = {rms_force_error(r, t_settle):.3g} N"
 
 
 def plot_tracking_error(ax, r: SimResult) -> None:
+    """x - x_d (and y - y_d where y is position-controlled) over time, titled with the tracking
+    metric."""
+    ax.set_title(f"{TRACKING_METRIC} = {max_tracking_error(r) * 1e3:.3g} mm", fontsize=9)
     e = r.tracking_error() * 1e3
     ax.plot(r.t, e[:, 0], label="x - x_d")
     if r.scenario.S[1] == 1.0:
@@ -72,6 +79,8 @@ def plot_force(ax, r: SimResult) -> None:
 
 
 def plot_force_error(ax, r: SimResult) -> None:
+    """F_e,y - F_d,y over time, titled with the force metric."""
+    ax.set_title(_force_metric(r), fontsize=9)
     ax.plot(r.t, r.F_e[:, 1] - r.F_d[:, 1], color="tab:red", label="F_e,y - F_d,y")
     ax.axhline(0.0, color="k", lw=0.8)
     ax.set_xlabel("t (s)")
@@ -115,16 +124,19 @@ def gains_caption(overrides: dict, digits: int = 3) -> str:
 
 def before_after_figure(before: SimResult, after: SimResult, title: str, t_settle: float = 0.5):
     """Two runs of one scenario side by side: the tracking error on the position-controlled axes, the
-    force error (with a wall) and the joints with their limits; the cost window t >= t_settle shaded."""
+    force error (with a wall) and the joints with their limits; the cost window t >= t_settle shaded.
+    Each run's legend gives its tracking metric and its force metric."""
     has_wall = before.scenario.wall.K_e > 0
     ncols = 3 if has_wall else 2
     fig, axes = plt.subplots(1, ncols, figsize=(5.2 * ncols, 4.2), constrained_layout=True)
     for r, name, style in ((before, "before", "-"), (after, "after", "-")):
         S = np.asarray(r.scenario.S)
         e = np.linalg.norm((r.x - r.x_d) * S, axis=1) * 1e3
-        axes[0].semilogy(r.t, np.maximum(e, 1e-6), style, label=name)
+        axes[0].semilogy(r.t, np.maximum(e, 1e-6), style,
+                         label=f"{name}: {TRACKING_METRIC} = {max_tracking_error(r) * 1e3:.3g} mm")
         if has_wall:
-            axes[1].semilogy(r.t, np.maximum(np.abs(r.F_e[:, 1] - r.F_d[:, 1]), 1e-6), style, label=name)
+            axes[1].semilogy(r.t, np.maximum(np.abs(r.F_e[:, 1] - r.F_d[:, 1]), 1e-6), style,
+                             label=f"{name}: {_force_metric(r, t_settle)}")
     axes[0].set_ylabel("|S(x - x_d)| (mm, log)")
     if has_wall:
         axes[1].set_ylabel("|F_e,y - F_d,y| (N, log)")
@@ -144,11 +156,3 @@ def before_after_figure(before: SimResult, after: SimResult, title: str, t_settl
         a.legend(fontsize="small")
     fig.suptitle(title, fontsize=9)
     return fig
-
-
-def animate(r: SimResult, **kw):
-    """The arm animated (``hic_sym.animation.animate``): links, joints beyond their limits in red, the
-    wall, the desired path, the hand's trace and the contact force; save with ``animation.save``."""
-    from .animation import animate as _animate
-
-    return _animate(r, **kw)

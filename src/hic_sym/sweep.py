@@ -31,7 +31,10 @@ them): ``_spec.json`` (the spec and its hash) and one ``chunk-NNNNNN.parquet`` p
 written to a temporary name and renamed, so a crashed or interrupted sweep leaves only whole chunks;
 a rerun skips the chunks on disk (and refuses a folder written from another spec or by another
 version of the code, whose results would be stale). Read it with ``pyarrow.parquet.read_table(path)``. Each row: ``run``,
-``chunk``, the varied inputs, and the metrics; ``diverged`` and ``diverged_reason`` for a run stopped
+``chunk``, the varied inputs, and the metrics (``tracking_mm``: the tracking metric,
+``analysis.max_tracking_error``, mm; ``force_err_N``: the force metric, ``analysis.rms_force_error``
+from t = 0.5 s, N; ``excursion_deg``: ``analysis.worst_excursion``; ``peak_tau_Nm``: max |tau_i|;
+``faults``: the OR of the safety layer's bits); ``diverged`` and ``diverged_reason`` for a run stopped
 by the simulator's divergence checks (its metrics are then those of the run up to the horizon).
 """
 
@@ -47,6 +50,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
+
+from .params import finite_number
 
 __all__ = ["SweepSpec", "Varied", "SpecError", "METRICS", "DISTRIBUTIONS", "STUDY_INPUTS", "load_spec", "sweep",
            "run_chunk", "read_results", "code_hash", "sensitivity", "SensitivityResult", "local_cluster", "connect"]
@@ -140,9 +145,11 @@ class SweepSpec:
 
 
 def _number(where: str, value) -> float:
-    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
-        raise SpecError(f"{where} must be a finite number, got {value!r}")
-    return float(value)
+    """``params.finite_number``, its ValueError as the spec's ``SpecError``."""
+    try:
+        return finite_number(where, value)
+    except ValueError as exc:
+        raise SpecError(str(exc)) from None
 
 
 def _check_name(where: str, name: str) -> None:
@@ -306,13 +313,16 @@ def _dry_check(spec: SweepSpec) -> None:
 
 
 def _metrics(r, names) -> dict:
-    from .analysis import force_stats, tracking_stats, worst_excursion
+    """The requested metric columns of one run: ``tracking_mm`` is the tracking metric
+    (``analysis.max_tracking_error``, in mm) and ``force_err_N`` the force metric
+    (``analysis.rms_force_error`` from t = 0.5 s, in N; NaN without a force-controlled axis)."""
+    from .analysis import max_tracking_error, rms_force_error, worst_excursion
 
     out = {}
     if "tracking_mm" in names:
-        out["tracking_mm"] = float(tracking_stats(r)["e_max"] * 1e3)
+        out["tracking_mm"] = max_tracking_error(r) * 1e3
     if "force_err_N" in names:
-        out["force_err_N"] = float(force_stats(r, 0.5)["F_err_max"]) if 0.0 in r.scenario.S else float("nan")
+        out["force_err_N"] = rms_force_error(r)
     if "excursion_deg" in names:
         out["excursion_deg"] = float(worst_excursion(r))
     if "peak_tau_Nm" in names:

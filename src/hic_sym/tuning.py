@@ -7,7 +7,10 @@ gradient, one forward and one backward sweep), built on first use into ``generat
 with the staleness rules of the other units (``codegen.extra_library``). IPOPT (``casadi.nlpsol``)
 searches the free gains in log space, within bounds, with a limited-memory (L-BFGS) Hessian.
 
-**The cost**, on the run from ``t_settle`` (default 0.5 s) to T, each term a time average:
+**The cost**, on the run from ``t_settle`` (default 0.5 s) to T, each term a time average. It is a
+cost, smooth for the optimiser, not the package's metrics: what ``tune`` reports (``run_metrics``)
+are the tracking metric ``analysis.max_tracking_error`` and the force metric
+``analysis.rms_force_error``.
 
 - ``position``: ``|S (x - x_d)|^2``, the squared error on the position-controlled axes (mm^2);
 - ``force``: ``|(I - S)(F_e - F_d)|^2``, the squared force error on the force-controlled axes (N^2);
@@ -47,11 +50,13 @@ import numpy as np
 from . import codegen
 from .api import SimResult, prepare, simulate, simulate_batch
 from .controller import GAIN_NAMES, gain_sizes
+from .model import inertial_vector
 from .params import ArmParams, ControllerGains
 from .simulation import build_closed_loop, build_horizon
 
 __all__ = ["tune", "TuneResult", "TuneError", "COST_TERMS", "DEFAULT_WEIGHTS", "DEFAULT_BOUNDS", "TUNABLE",
-           "cost_functions", "Evaluator", "cost_of", "run_metrics", "theta_of", "overrides_of", "sample_plants", "load_overrides"]
+           "cost_functions", "Evaluator", "cost_of", "run_metrics", "theta_of", "tune_library",
+           "LogSpaceTuner", "overrides_of", "sample_plants", "load_overrides"]
 
 COST_TERMS = ("position", "force", "effort", "limits")
 TERM_UNITS = {"position": "mm^2", "force": "N^2", "effort": "(N m)^2", "limits": "deg^2"}
@@ -137,7 +142,10 @@ def cost_functions(config: codegen.BuildConfig) -> list[ca.Function]:
     return [cost, grad]
 
 
-def _library(config: codegen.BuildConfig) -> Path:
+def tune_library(config: codegen.BuildConfig) -> Path:
+    """The shared library of the ``hic_tune`` unit (``hic_tune_cost``, ``hic_tune_grad``) for this
+    build config, generated and compiled on first use, regenerated when stale
+    (``codegen.extra_library``)."""
     return codegen.extra_library("hic_tune", lambda: cost_functions(config), {"tune": config.describe()}, ("tuning",))
 
 
@@ -156,7 +164,7 @@ class Evaluator:
     def __init__(self, run, t_settle: float, weights: dict, plants: np.ndarray | None = None):
         self.run = run
         self.config = run.config
-        so = _library(self.config)
+        so = tune_library(self.config)
         self.fixed = {k: np.asarray(v, dtype=float) for k, v in run.args.items() if k not in GAIN_NAMES}
         self.fixed["noise"] = self.fixed["noise"].T
         self.fixed["t_settle"] = float(t_settle)
@@ -197,7 +205,7 @@ class _Objective(ca.Callback):
     """IPOPT's objective: x (log of the free gain entries) -> J, with its gradient from the compiled
     reverse sweep (the last gradient is reused when IPOPT asks for it at the point it just costed)."""
 
-    def __init__(self, tuner: _Tuner):
+    def __init__(self, tuner: LogSpaceTuner):
         ca.Callback.__init__(self)
         self.tuner = tuner
         self.construct("hic_tune_objective", {"enable_fd": False})
@@ -226,7 +234,7 @@ class _Objective(ca.Callback):
 
 
 class _Gradient(ca.Callback):
-    def __init__(self, name, tuner: _Tuner, opts):
+    def __init__(self, name, tuner: LogSpaceTuner, opts):
         ca.Callback.__init__(self)
         self.tuner = tuner
         self.construct(name, {**opts, "enable_fd": False})
@@ -248,8 +256,11 @@ class _Gradient(ca.Callback):
 
 
 @dataclass
-class _Tuner:
-    """Maps IPOPT's x (log of the free entries) to theta, and records the best point seen."""
+class LogSpaceTuner:
+    """What IPOPT sees of an ``Evaluator``: maps x (the log of the free entries ``idx`` of theta,
+    the others fixed at ``theta0``) to theta, gives J at x (``f``) and its gradient in x (``g``), a
+    point whose run diverges or whose gradient is not finite costed +inf with a NaN gradient (counted
+    in ``rejected``), and records the best point seen (``best_x``, ``best_J``)."""
 
     ev: Evaluator
     theta0: np.ndarray
@@ -305,7 +316,8 @@ class TuneResult:
             overrides given to ``tune``); free: the free gains; x_names: one name per free entry.
         cost_before, cost_after: J at the start and at the result; terms_before, terms_after: each
             term (units in ``TERM_UNITS``), weighted by nothing; weights, t_settle (s): the cost.
-        metrics_before, metrics_after: ``run_metrics`` of the nominal run (mm, N, deg, N m).
+        metrics_before, metrics_after: ``run_metrics`` of the nominal run: the package's tracking and
+            force metrics (mm, N), the worst excursion (deg), the peak torque (N m).
         status: IPOPT's return status; success: whether it converged; iterations: IPOPT's history
             (objective, primal and dual infeasibility per iteration); evaluations: cost and gradient
             calls; rejected: trial points costed +inf (diverged, or a non-finite gradient);
@@ -376,17 +388,15 @@ def cost_of(r: SimResult, t_settle: float, weights: dict | None = None) -> tuple
 
 
 def run_metrics(r: SimResult, t_settle: float) -> dict:
-    """RMS and max of the position error on the position-controlled axes (mm) and of the force error
-    on the force-controlled axes (N) from t_settle on, the worst joint-limit excursion (deg) and the
-    peak torque (N m) over the run."""
-    from .analysis import worst_excursion
+    """The reported metrics of a run (not the cost, which is a sum of time-averaged squares chosen
+    to be smooth for the optimiser): ``tracking_mm``, the tracking metric
+    (``analysis.max_tracking_error``, over the whole run, mm); ``force_err_N``, the force metric
+    (``analysis.rms_force_error`` from t_settle on, N; NaN without a force-controlled axis); the worst
+    joint-limit excursion (deg) and the peak torque (N m) over the run. The names are the sweep's
+    columns."""
+    from .analysis import max_tracking_error, rms_force_error, worst_excursion
 
-    m = r.t >= t_settle
-    S = np.asarray(r.scenario.S)
-    e = np.linalg.norm(((r.x - r.x_d) * S)[m], axis=1) * 1e3
-    f = np.linalg.norm(((r.F_e - r.F_d) * (1 - S))[m], axis=1)
-    return {"rms_position_mm": float(np.sqrt(np.mean(e**2))), "max_position_mm": float(e.max()),
-            "rms_force_N": float(np.sqrt(np.mean(f**2))), "max_force_N": float(f.max()),
+    return {"tracking_mm": max_tracking_error(r) * 1e3, "force_err_N": rms_force_error(r, t_settle),
             "excursion_deg": worst_excursion(r), "peak_torque_Nm": float(np.abs(r.tau).max())}
 
 
@@ -398,10 +408,6 @@ def sample_plants(params: ArmParams, count: int, seed: int, spread: float = 0.2)
     b = rng.uniform(1 - spread, 1 + spread, (count, params.n))
     return [dataclasses.replace(params, masses=tuple(np.array(params.masses) * x), inertias=tuple(np.array(params.inertias) * y))
             for x, y in zip(a, b)]
-
-
-def _inertial(p: ArmParams) -> np.ndarray:
-    return np.concatenate([p.masses, p.com, p.inertias])
 
 
 def _check_args(free, bounds, weights, robust, t_settle, held_out):
@@ -482,9 +488,9 @@ def tune(scenario="hic", jla: bool = True, free=("W_v", "B_d", "K_d", "M_d"), bo
     x0 = np.clip(np.log(np.maximum(theta0[idx], 1e-300)), lbx, ubx)
 
     t_build = time.perf_counter()
-    ev = Evaluator(run, t_settle, w, None if plants is None else np.array([_inertial(p) for p in plants]))
+    ev = Evaluator(run, t_settle, w, None if plants is None else np.array([inertial_vector(p) for p in plants]))
     build_seconds = time.perf_counter() - t_build
-    tuner = _Tuner(ev, theta0, idx)
+    tuner = LogSpaceTuner(ev, theta0, idx)
     J0, terms0 = ev.cost(tuner.theta(x0))
     if not math.isfinite(J0):
         raise ValueError("the starting gains diverge: give finite-cost starting gains as overrides")
@@ -532,8 +538,7 @@ def tune(scenario="hic", jla: bool = True, free=("W_v", "B_d", "K_d", "M_d"), bo
             ms = [run_metrics(r, t_settle) for r in runs if r.diverged is None]
             robust_info["held_out"] = {
                 "plants": int(held_out), "seed": seed + 1, "diverged": sum(r.diverged is not None for r in runs),
-                **{f"p95_{k}": float(np.percentile([m[k] for m in ms], 95)) for k in ("rms_position_mm", "rms_force_N",
-                                                                                      "max_position_mm", "max_force_N")},
+                **{f"p95_{k}": float(np.percentile([m[k] for m in ms], 95)) for k in ("tracking_mm", "force_err_N")},
             }
     gains = ControllerGains(**overrides_of(theta, n))
     return TuneResult(

@@ -1,6 +1,8 @@
 """Arms in the ecosystem's formats: ``read_urdf`` (a planar serial chain from a URDF file or string)
 and ``write_urdf`` / ``write_mjcf`` (the same arm for Pinocchio, MuJoCo, RViz, ros2_control).
-``ArmParams.from_urdf``, ``ArmParams.to_urdf`` and ``ArmParams.to_mjcf`` call these.
+``ArmParams.from_urdf``, ``ArmParams.to_urdf`` and ``ArmParams.to_mjcf`` are these, bound to
+``ArmParams`` at the end of this module (``hic_sym`` imports it), so that ``params``, the lower
+module, never imports this one.
 
 The URDF is parsed with **yourdfpy** (maintained, pure Python on lxml, a strict reader of the URDF
 spec with the file name in its errors; ``urdf_parser_py``, ROS's parser, has had no release since
@@ -59,14 +61,6 @@ def _load(source):
                                   build_collision_scene_graph=False, load_collision_meshes=False), name
     except Exception as exc:  # noqa: BLE001 - lxml and yourdfpy raise several types; all mean "did not parse"
         raise ValueError(f"{name} does not parse as URDF: {str(exc).splitlines()[0]}") from None
-
-
-def _rpy_matrix(rpy) -> np.ndarray:
-    r, p, y = rpy
-    cr, sr, cp, sp, cy, sy = math.cos(r), math.sin(r), math.cos(p), math.sin(p), math.cos(y), math.sin(y)
-    return np.array([[cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr],
-                     [sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr],
-                     [-sp, cp * sr, cp * cr]])
 
 
 def read_urdf(source, base_link: str | None = None, tip_link: str | None = None, gravity: float = 0.0) -> ArmParams:
@@ -227,3 +221,15 @@ def write_mjcf(p: ArmParams, h: float = 1e-3) -> str:
     return (f'<mujoco><option timestep="{h}" integrator="RK4" gravity="0 {-p.gravity} 0">'
             f'<flag contact="disable"/></option><worldbody>{body}</worldbody>'
             f'<actuator>{motors}</actuator></mujoco>')
+
+
+def _from_urdf(cls, source, base_link: str | None = None, tip_link: str | None = None,
+               gravity: float = 0.0) -> ArmParams:
+    """The planar chain of a URDF (a file path or the XML as a string): ``hic_sym.urdf.read_urdf``."""
+    return read_urdf(source, base_link, tip_link, gravity)
+
+
+# The README's spelling, bound here and not defined in params: params stays below this module.
+ArmParams.from_urdf = classmethod(_from_urdf)
+ArmParams.to_urdf = write_urdf
+ArmParams.to_mjcf = write_mjcf
