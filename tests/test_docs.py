@@ -72,4 +72,4 @@ def test_every_notebook_page_shows_a_figure(site):
                 if path.is_file() and path.suffix in (".png", ".jpg", ".svg", ".gif"):
                     figures.append(path.stat().st_size)
         assert figures and max(figures) > 5000, f"{nb}: no figure on its page"
-        assert "Traceback" not in html or nb == "03_paper_audit", nb  # (03 shows a caught wrong verdict)
+        assert "Traceback" not in html, nb  # 03 shows a caught wrong verdict as its message, not a traceback

@@ -29,10 +29,11 @@ _DEG = 180.0 / np.pi
 
 T_SETTLE = 0.5
 """s: where the force metric starts. Every run starts out of balance with its force reference: the
-hand rests on the wall with F_e = 0 while F_d,y = -30 N. The force impedance closes that gap to
-within 1 N by t = 0.11 s with the paper's gains (0.05 s at w_v = 0.1, HIC with and without JLA);
-0.5 s, over four times that, leaves the transient out, so the metric measures how the desired force
-is followed once in contact. The tuning cost starts at the same time (``tune(t_settle=0.5)``)."""
+hand reaches the wall at rest with F_e = 0 while F_d,y = -30 N, and with the paper's gains the force
+overshoots to -45.5 N at t = 0.20 s while the hand sinks in (notebook 02). 0.5 s is past that first
+peak and ten time constants 2 M_d / B_d = 50 ms of the force loop, so the metric measures how the
+desired force is followed once in contact, not the landing. The tuning cost starts at the same
+time (``tune(t_settle=0.5)``)."""
 
 TRACKING_METRIC = "max |S(x - x_d)|"
 """The package's one tracking-error metric (``max_tracking_error``): the Euclidean norm of x - x_d
