@@ -105,8 +105,13 @@ def test_robust_mode_averages_over_plants():
     assert ev.cost(th)[0] == pytest.approx(np.mean(ref), rel=1e-9)
     assert len(set(np.round(per, 6))) == 4  # the plants differ
     r = tune.tune("hic", True, free=("W_v",), robust=4, held_out=6, tol=1e-4)
-    assert r.robust["plants"] == 4 and 0 <= r.robust["worst_index"] < 4
-    assert r.robust["worst_cost"] >= r.robust["mean_cost"]
+    assert r.robust["plants"] == 4
+    # the worst and the mean reported, against each plant's cost at the tuned gains from simulate and
+    # the numpy cost (the same 4 plants: seed 0); rtol 1e-9 as above (compiled against numpy sums)
+    tuned = [tune.cost_of(hic_sym.simulate("hic", plant=p, **r.overrides), T_SETTLE)[0] for p in plants]
+    assert r.robust["worst_index"] == int(np.argmax(tuned))
+    assert r.robust["worst_cost"] == pytest.approx(max(tuned), rel=1e-9)
+    assert r.robust["mean_cost"] == pytest.approx(np.mean(tuned), rel=1e-9)
     assert r.robust["held_out"]["plants"] == 6 and r.robust["held_out"]["diverged"] == 0
 
 
