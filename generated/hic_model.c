@@ -1537,4 +1537,4 @@ CASADI_SYMBOL_EXPORT int hic_energy_work_bytes(casadi_int *sz_arg, casadi_int* s
 
 /* hic_sym: SHA-256 of the inputs these sources were generated from */
 CASADI_SYMBOL_EXPORT const char* hic_model_source_hash(void);
-const char* hic_model_source_hash(void) { return "53df16b3c5fc27f18a4b0fb89fea0b456ae80f3446f9041f9443f80fce17a66f"; }
+const char* hic_model_source_hash(void) { return "c9ee05209481fc537b94e707a93f149c91792c0c4d5c4ae934a1de506d34f8d3"; }

@@ -14,7 +14,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from hic_sym.ranges import GAIN_RANGES, SEQ_MODULUS, STATE_RANGES, TICK_INPUT_RANGES, TICK_RANGES
+from hic_sym.ranges import GAIN_RANGES, INPUT_RANGES, SEQ_MODULUS, STATE_RANGES, TICK_INPUT_RANGES, TICK_RANGES
 
 N = 3
 DEFAULT_TAU_MAX = np.array([40.0] * N)  # the build's defaults: the fallbacks of SR-2 and SR-3
@@ -59,18 +59,18 @@ def state_valid(xs) -> bool:
 
 
 def safe_torque(dq, gains: dict, scaled: bool = True) -> np.ndarray:
-    """SR-3: -D_safe dq (the default D_safe if the input is invalid; 0 for a non-finite dq), scaled
-    into tau_max (the default limit if the input is invalid), direction kept."""
+    """SR-3: -D_safe dq (the default D_safe if the input is invalid), each entry where it is finite
+    (else 0), scaled into tau_max (the default limit if the input is invalid), direction kept."""
     D = _one(gains["D_safe"]) if accepts(GAIN_RANGES["D_safe"], gains["D_safe"]) else DEFAULT_D_SAFE
-    dq = np.asarray(dq, dtype=float)
-    tau = -D * dq if np.all(np.isfinite(dq)) else np.zeros(N)
-    if not np.all(np.isfinite(tau)):
-        tau = np.zeros(N)
+    with np.errstate(invalid="ignore", over="ignore"):
+        tau = -D * np.asarray(dq, dtype=float)
+    tau = np.where(np.isfinite(tau), tau, 0.0)
     if not scaled:
         return tau
     tmax = limit(gains)
-    alpha = min(1.0, float(np.min(tmax / np.maximum(np.abs(tau), 1e-300))))
-    return alpha * tau
+    with np.errstate(divide="ignore", over="ignore"):  # a zero or denormal entry: an infinite ratio
+        ratio = float(np.min(tmax / np.abs(tau)))
+    return tau * min(1.0, ratio * (1 - 2.0 ** -20))  # SR-2: the limit acts at tau_max (1 - 2^-20)
 
 
 def limit(gains: dict) -> np.ndarray:
@@ -101,12 +101,11 @@ def tick(inputs: dict, xs) -> Expected:
     seq, reset = _one(inputs["F_seq"]), _one(inputs["reset"])
     seq_ok = accepts(TICK_INPUT_RANGES["F_seq"], seq)
     reset_ok = accepts(TICK_INPUT_RANGES["reset"], reset)
-    finite_state = all(np.all(np.isfinite(np.asarray(inputs[k], dtype=float)))
-                       for k in ("q", "dq", "x_d", "dx_d", "ddx_d", "F_d", "F_e"))
+    finite_state = all(accepts(INPUT_RANGES[k], v) for k in INPUT_RANGES for v in _entries(inputs[k]))
     # SR-6: an advance is a new counter value; no advance for k_stale ticks is stale
     advanced = seq_ok and seq != s["seq_prev"]
     count = 0.0 if (not s["started"] or advanced) else min(s["stale_count"] + 1, SEQ_MODULUS - 1)
-    stale = count >= _one(inputs["k_stale"])
+    stale = accepts(TICK_RANGES["k_stale"], inputs["k_stale"]) and count >= _one(inputs["k_stale"])
     invalid = (not (gains_valid(inputs) and tick_params_valid(inputs) and finite_state and ok_state
                     and seq_ok and reset_ok)) or stale
     rising = reset_ok and reset == 1 and s["reset_prev"] == 0

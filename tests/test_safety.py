@@ -83,9 +83,9 @@ def test_property_finite_bounded_and_flagged(case):
         # same arithmetic compiled and interpreted: agreement to rounding (outputs reach ~1e3)
         np.testing.assert_allclose(a[k], b[k], rtol=1e-12, atol=1e-12, err_msg=k)
     tau, fault = a["tau"], int(a["fault"][0])
-    assert np.all(np.abs(tau) <= TAU_MAX * (1 + 1e-12))  # rounding of the scaling only
+    assert np.all(np.abs(tau) <= TAU_MAX)  # SR-2, strictly: the limit acts at tau_max (1 - 2^-20)
     assert bool(fault & FAULT_INVALID_INPUT) == injected
-    assert bool(fault & FAULT_TORQUE_SATURATED) == bool(np.isclose(np.max(np.abs(tau) / TAU_MAX), 1.0, rtol=1e-12))
+    assert bool(fault & FAULT_TORQUE_SATURATED) == bool(np.isclose(np.max(np.abs(tau) / TAU_MAX), 1 - 2.0 ** -20, rtol=1e-12))
     if np.all(np.isfinite(args["F_e"])):
         assert bool(fault & FAULT_FORCE_LIMIT) == (np.linalg.norm(args["F_e"]) > F_MAX)
     if np.all(np.isfinite(args["q"])):
@@ -95,8 +95,9 @@ def test_property_finite_bounded_and_flagged(case):
         assert bool(fault & FAULT_NEAR_SINGULARITY) == (_manipulability(q) < W_0)
     if injected:
         dq = args["dq"]
-        expected = -1.0 * dq if np.all(np.isfinite(dq)) else np.zeros(3)  # D_safe = 1 N m s/rad
-        scale = min(1.0, np.min(TAU_MAX / np.maximum(np.abs(expected), 1e-300)))
+        expected = np.where(np.isfinite(dq), -1.0 * dq, 0.0)  # D_safe = 1 N m s/rad, entry by entry (SR-3)
+        with np.errstate(divide="ignore"):
+            scale = min(1.0, np.min(TAU_MAX / np.abs(expected)) * (1 - 2.0 ** -20))  # SR-2's margin
         np.testing.assert_allclose(tau, scale * expected, rtol=1e-12, atol=0)
 
 
@@ -106,9 +107,10 @@ def test_saturation_keeps_direction():
     capped = _out(COMPILED, {**args, "tau_max": [5.0, 5.0, 5.0]})
     assert np.abs(free["tau"]).max() > 5.0
     assert capped["fault"][0] == FAULT_TORQUE_SATURATED
-    alpha = 5.0 / np.abs(free["tau"]).max()
+    alpha = 5.0 / np.abs(free["tau"]).max() * (1 - 2.0 ** -20)  # SR-2: the limit acts at 5 (1 - 2^-20)
     np.testing.assert_allclose(capped["tau"], alpha * free["tau"], rtol=1e-12)  # parallel, scaled
-    assert np.abs(capped["tau"]).max() == pytest.approx(5.0, rel=1e-12)
+    assert np.abs(capped["tau"]).max() == pytest.approx(5.0 * (1 - 2.0 ** -20), rel=1e-12)
+    assert np.abs(capped["tau"]).max() <= 5.0
 
 
 def test_force_limit_backs_off():

@@ -12,12 +12,12 @@ import pytest
 import spec_model
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
-from hypothesis.stateful import RuleBasedStateMachine, initialize, invariant, precondition, rule
+from hypothesis.stateful import RuleBasedStateMachine, initialize, invariant, rule
 
 import hic_sym
 from hic_sym import codegen, device
 from hic_sym.api import prepare
-from hic_sym.ranges import GAIN_RANGES, STATE_FIELDS, STATE_RANGES, TICK_INPUT_RANGES, TICK_RANGES
+from hic_sym.ranges import GAIN_RANGES, INPUT_RANGES, STATE_FIELDS, STATE_RANGES, TICK_INPUT_RANGES, TICK_RANGES
 from hic_sym.runtime import CFunction
 from hic_sym.simulation import build_closed_loop, build_horizon
 
@@ -225,6 +225,9 @@ def test_gain_table_decides_alike_in_python_and_c(build, name, bound):
         out = call(build, **{name: np.full(DEFAULTS[name].size, v)})
         assert bool(int(out["fault"][0]) & 1) == (not accepted), (build, name, v, accepted)
         assert np.all(np.isfinite(out["tau"]))
+        if build == "double":  # the stateless controller decides alike
+            ctrl = hic_sym.controller("compiled").call({**STATE, name: np.full(DEFAULTS[name].size, v)})
+            assert bool(int(float(ctrl["fault"])) & 1) == (not accepted), ("controller", name, v)
 
 
 def _tick_cases():
@@ -315,53 +318,72 @@ def _invalid(draw, r):
     return draw(st.sampled_from(outside))
 
 
+TINY = st.sampled_from([0.0, -0.0, 5e-324, 1e-40, -1e-45])  # signed zeros and denormals (double, float32)
+
+
+def _entry(draw, lo, hi, big=None):
+    """A state entry: mostly moderate, sometimes a zero or denormal, sometimes large (``big``)."""
+    kind = draw(st.integers(0, 9))
+    if kind == 0:
+        return draw(TINY)
+    if kind == 1 and big is not None:
+        return draw(st.sampled_from([big, -big]))
+    return draw(st.floats(lo, hi))
+
+
 @st.composite
 def every_input(draw):
-    """Every input of hic_tick: state and references, gains and tick parameters (each valid or
-    not), F_seq and reset (valid or not), and a prior state valid, corrupted or garbage."""
+    """Every input of hic_tick. Half the cases are valid throughout (so that the unlatched rules,
+    SR-2, SR-8 and SR-9, are exercised); the others make one class of input invalid: a gain, a tick
+    parameter, a state entry of xs, F_seq, reset, or a state or reference entry (NaN, an infinity,
+    or beyond +-1e9 by far: 1e10, 1e38, 1e300)."""
     P = hic_sym.ArmParams.paper()
+    bad = draw(st.sampled_from([None] * 6 + ["gain", "tick", "xs", "seq", "reset", "state"]))
     args = {}
-    args["q"] = [draw(st.floats(a + 0.2, b - 0.05)) if b - a > 0.3 else a for a, b in zip(P.q_min, P.q_max)]
+    args["q"] = [draw(st.floats(a + 0.2, b - 0.05)) for a, b in zip(P.q_min, P.q_max)]
     args["q"][1] = draw(st.floats(-2.0, -0.3))  # the elbow bent: the law regular
-    args["dq"] = [draw(st.floats(-3, 3)) for _ in range(N)]
+    args["dq"] = [_entry(draw, -3, 3, big=1e6) for _ in range(N)]
     for k, (a, b) in {"x_d": (-0.5, 0.5), "dx_d": (-1, 1), "ddx_d": (-5, 5), "F_d": (-100, 100),
                       "F_e": (-100, 100)}.items():
-        args[k] = [draw(st.floats(a, b)) for _ in range(2)]
+        args[k] = [_entry(draw, a, b, big=1e6 if k == "F_e" else None) for _ in range(2)]
     for name in GAIN_RANGES:
-        size = DEFAULTS[name].size
-        vals = _valid_gain(draw, name, size)
-        if draw(st.integers(0, 11)) == 0:
-            vals[draw(st.integers(0, size - 1))] = _invalid(draw, GAIN_RANGES[name])
-        args[name] = vals
+        args[name] = _valid_gain(draw, name, DEFAULTS[name].size)
+    if bad == "gain":
+        name = draw(st.sampled_from(list(GAIN_RANGES)))
+        args[name][draw(st.integers(0, DEFAULTS[name].size - 1))] = _invalid(draw, GAIN_RANGES[name])
     dt = draw(st.floats(2e-4, 5e-3))
     args.update(dt=dt, f_c=draw(st.floats(0.02, 0.95)) * 0.5 / dt, dtau_max=draw(st.floats(1e-3, 1e4)),
                 k_stale=float(draw(st.integers(1, 12))))
-    if draw(st.integers(0, 5)) == 0:
+    if bad == "tick":
         name = draw(st.sampled_from(list(TICK_RANGES)))
         # beyond a bound, or f_c above Nyquist
         args[name] = _invalid(draw, TICK_RANGES[name]) if draw(st.booleans()) or name != "f_c" else 1.0 / dt
-    xs = np.concatenate([[draw(st.floats(-100, 100)) for _ in range(2)], [draw(st.floats(-40, 40)) for _ in range(N)],
+    xs = np.concatenate([[_entry(draw, -100, 100) for _ in range(2)], [_entry(draw, -40, 40) for _ in range(N)],
                          [draw(st.sampled_from([0.0, 1.0])), float(draw(st.integers(0, 65535))),
                           float(draw(st.integers(0, 14))), draw(st.sampled_from([0.0, 1.0])),
                           draw(st.sampled_from([0.0, 1.0]))]])
-    if draw(st.integers(0, 4)) == 0:  # corrupt one entry
+    if bad == "xs":
         field = draw(st.sampled_from(STATE_FIELDS))
-        xs[XS(N, field)] = _invalid(draw, STATE_RANGES[field]) if field not in ("F_f", "tau_prev") else \
-            draw(st.sampled_from([math.nan, math.inf, -math.inf]))
+        xs[XS(N, field)] = _invalid(draw, STATE_RANGES[field])
     args["xs"] = xs
     prev = xs[XS(N, "seq_prev")]
-    args["F_seq"] = draw(st.sampled_from([prev, (prev + 1) % 65536, (prev + 7) % 65536, 65536.0, -1.0, 3.5,
-                                          math.nan])) if np.isfinite(prev) else 1.0
-    args["reset"] = draw(st.sampled_from([0.0, 1.0, 1.0, 0.0, 0.5, -1.0, math.nan]))
-    if draw(st.integers(0, 5)) == 0:  # NaN or Inf in a state or reference entry
-        key = draw(st.sampled_from(["q", "dq", "x_d", "dx_d", "ddx_d", "F_d", "F_e"]))
-        args[key][draw(st.integers(0, len(args[key]) - 1))] = draw(st.sampled_from([math.nan, math.inf, -math.inf]))
+    args["F_seq"] = draw(st.sampled_from([prev, (prev + 1) % 65536, (prev + 7) % 65536])) if np.isfinite(prev) else 1.0
+    if bad == "seq":
+        args["F_seq"] = draw(st.sampled_from([65536.0, -1.0, 3.5, 2.0 ** 27, math.nan, math.inf]))
+    args["reset"] = draw(st.sampled_from([0.0, 1.0]))
+    if bad == "reset":
+        args["reset"] = draw(st.sampled_from([0.5, -1.0, 2.0, 1e-3, math.nan]))
+    if bad == "state":
+        key = draw(st.sampled_from(list(INPUT_RANGES)))
+        args[key][draw(st.integers(0, len(args[key]) - 1))] = draw(
+            st.sampled_from([math.nan, math.inf, -math.inf, 1e10, -1e38, 1e300]))
     return args
 
 
 def _as_build(build, args):
     """The inputs as the build sees them (float32 rounds them)."""
-    return {k: np.atleast_1d(np.asarray(v, dtype=float)).astype(REAL[build]).astype(float) for k, v in args.items()}
+    with np.errstate(over="ignore"):  # beyond FLT_MAX a float32 input is an infinity, as on the device
+        return {k: np.atleast_1d(np.asarray(v, dtype=float)).astype(REAL[build]).astype(float) for k, v in args.items()}
 
 
 @pytest.mark.parametrize("build", ["double", "float32"])
@@ -384,7 +406,10 @@ def test_property_every_input(build, args):
         (exp.latch, exp.seq_prev, exp.stale_count, exp.reset_prev)
     tmax = spec_model.limit(a)
     rtol = RTOL[build]
-    assert np.all(np.abs(out["tau"]) <= tmax * (1 + rtol)), (build, out["tau"], tmax)  # SR-2
+    assert np.all(np.abs(out["tau"]) <= tmax), (build, out["tau"], tmax)  # SR-2, strictly
+    q_valid = all(spec_model.accepts(INPUT_RANGES["q"], v) for v in a["q"])
+    if not q_valid:
+        assert not fault & 8  # SR-8: an invalid joint is not a joint outside its limits
     if exp.latched:  # SR-3: the safe torque on this very tick
         np.testing.assert_allclose(out["tau"], exp.safe_tau, rtol=rtol, atol=1e-30)
         assert not fault & device.FAULT_RATE_LIMITED  # SR-8
@@ -395,8 +420,13 @@ def test_property_every_input(build, args):
         if fault & device.FAULT_RATE_LIMITED:
             assert np.max(np.abs(out["tau"] - exp.tau_prev)) >= step * (1 - rtol) - 40 * rtol or \
                 np.any(np.abs(out["tau"]) >= tmax * (1 - rtol))
+    if not exp.latched and nxt[XS(N, "started")] == 1 and xs[XS(N, "started")] == 1:
+        # the filter's closed form, from the prior state (valid: the tick did not latch)
+        dt = a["dt"][0]
+        alpha_f = dt / (dt + 1 / (2 * math.pi * a["f_c"][0]))
+        np.testing.assert_allclose(out["F_f"], xs[:2] + alpha_f * (a["F_e"] - xs[:2]), rtol=rtol, atol=1e6 * rtol)
     if exp.latched:  # SR-8: bit 2 exactly when the safe torque had to be scaled down
-        unscaled = spec_model.safe_torque(a["dq"], a, scaled=False)
+        unscaled = spec_model.safe_torque(a["dq"], a, scaled=False) * (1 - 2.0 ** -20)
         if np.all(np.abs(np.abs(unscaled) - tmax) > 1e-4 * tmax):  # (clear of the boundary's rounding)
             assert bool(fault & 2) == bool(np.any(np.abs(unscaled) > tmax)), (build, unscaled, tmax)
 
@@ -423,7 +453,7 @@ def test_exhaustive_non_finite_entries_of_every_input(build):
                 for key, v in out.items():
                     assert np.all(np.isfinite(v)), (build, name, j, bad, key)
                 assert int(out["fault"][0]) & 1 and out["latched"][0] == 1, (build, name, j, bad)
-                assert np.all(np.abs(out["tau"]) <= 40.0 * (1 + RTOL[build])), (build, name, j, bad)
+                assert np.all(np.abs(out["tau"]) <= 40.0), (build, name, j, bad)
                 count += 1
     assert count == 3 * sum(v.size for v in DEFAULTS.values())
 
@@ -444,7 +474,7 @@ class TickMachine(RuleBasedStateMachine):
         self.seq = 0.0
         self.params = {"dtau_max": 1000.0, "k_stale": 10.0, "tau_max": [40.0] * 3}
         self.reset = 0.0
-        self.reactions = []
+        self.reactions, self.pending = [], None
 
     def _tick(self, advance=True, **inputs):
         if advance:
@@ -458,12 +488,19 @@ class TickMachine(RuleBasedStateMachine):
         assert bool(int(out["fault"][0]) & device.FAULT_STALE_SENSOR) == exp.stale
         for v in out.values():
             assert np.all(np.isfinite(v))
-        assert np.all(np.abs(out["tau"]) <= spec_model.limit(a) * (1 + RTOL[self.build]))
-        if exp.latched:
-            np.testing.assert_allclose(out["tau"], exp.safe_tau, rtol=RTOL[self.build], atol=1e-30)
+        assert np.all(np.abs(out["tau"]) <= spec_model.limit(a))
         if exp.invalid:
-            # the reaction: the safe torque on the tick of the invalid input itself (0 ticks)
-            self.reactions.append(0 if np.allclose(out["tau"], exp.safe_tau, rtol=RTOL[self.build]) else 1)
+            self.pending = 0 if self.pending is None else self.pending
+        if exp.latched:
+            if self.pending is not None:
+                # the reaction time: ticks from an invalid input to the safe torque (SR-3 requires 0)
+                if np.allclose(out["tau"], exp.safe_tau, rtol=RTOL[self.build], atol=1e-30):
+                    self.reactions.append(self.pending)
+                    self.pending = None
+                else:
+                    self.pending += 1
+        else:
+            self.pending = None
         self.xs = out["xs_next"]
         return out
 
@@ -501,7 +538,9 @@ class TickMachine(RuleBasedStateMachine):
         if level == 0.5:
             self.reset = 0.0
 
-    @rule(dtau_max=st.sampled_from([float(np.finfo(np.float32).tiny), 1e-9, 30.0, 1000.0, 1e9]))
+    # down to the smallest accepted: the smallest positive float32 (a denormal, 1.4e-45; in the double
+    # build too), FLT_MIN, then up to the largest
+    @rule(dtau_max=st.sampled_from([1.4e-45, float(np.finfo(np.float32).tiny), 1e-9, 30.0, 1000.0, 1e9]))
     def rate(self, dtau_max):
         self.params["dtau_max"] = dtau_max
         self._tick()
@@ -516,10 +555,11 @@ class TickMachine(RuleBasedStateMachine):
         self.params["tau_max"] = [tm] * 3
         self._tick()
 
-    @precondition(lambda self: True)
     @invariant()
     def reaction_is_immediate(self):
-        assert all(r == 0 for r in getattr(self, "reactions", []))
+        # every reaction measured is 0 ticks, and none is still pending (a latched tick that did not
+        # command the safe torque)
+        assert all(r == 0 for r in getattr(self, "reactions", [])) and getattr(self, "pending", None) is None
 
 
 class TickMachineFloat32(TickMachine):
@@ -538,7 +578,7 @@ def test_docs_table_is_the_code_table():
     from pathlib import Path
 
     text = (Path(__file__).resolve().parents[1] / "docs" / "safety.md").read_text()
-    for table in (GAIN_RANGES, TICK_RANGES, TICK_INPUT_RANGES, STATE_RANGES):
+    for table in (GAIN_RANGES, INPUT_RANGES, TICK_RANGES, TICK_INPUT_RANGES, STATE_RANGES):
         for name, r in table.items():
             assert f"| `{name}` | {r.describe()} | {r.unit} |" in text, name
     for k in range(1, 11):

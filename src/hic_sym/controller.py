@@ -33,15 +33,16 @@ Safety layer (inside the Function, so the deployed C has it). The requirements a
 docs/safety.md (SR-1 .. SR-10), with the tests that try to break them:
 
 - **Invalid input** (SR-3). A gain outside its range in the one table ``hic_sym.ranges.GAIN_RANGES``
-  (NaN and infinities included), a non-finite state or reference, or a law result that is not
-  finite: the law is bypassed and the torque is the **safe torque** tau_safe = G(q) - D_safe dq
-  (pure joint damping on a horizontal arm such as the paper's; gravity held on a vertical one), each
-  term only where its input is finite, scaled into tau_max. Fault bit 1. An invalid tau_max, D_safe,
+  (NaN and infinities included), a state or reference entry outside ``INPUT_RANGES`` (+-1e9, which
+  refuses NaN and infinities), or a law result that is not finite: the law is bypassed and the
+  torque is the **safe torque** tau_safe = G(q) - D_safe dq (pure joint damping on a horizontal arm
+  such as the paper's; gravity held on a vertical one), each entry only where its inputs are valid,
+  scaled into tau_max. Fault bit 1. An invalid tau_max, D_safe,
   F_max or w_0 is replaced by the build's own default (``fallback``, the paper's gains unless given)
   for the safe reaction and the bits: a NULL input pointer reads 0, which is invalid, and must not
-  give zero torque. Every output is then finite: ddq_cmd = 0, and x, dx, Phi, z, w are 0 where they
-  cannot be computed.
-- **Torque limit** (SR-2). The torque is scaled by alpha = min(1, min_i tau_max_i / ``|tau_i|``): the
+  give zero torque. Every output is finite: ddq_cmd = 0 then, and x, dx, Phi, z, w are 0 where they
+  are not finite.
+- **Torque limit** (SR-2). The torque is scaled by alpha = min(1, min_i tau_max_i / ``|tau_i|`` (1 - 2^-20)): the
   whole vector shrinks, keeping its direction, so the hand is never pushed in a direction the law did
   not ask for (clipping joints one by one would turn the hand's force). Bit 2 only when alpha < 1.
 - **Force limit.** If ``|F_e| > F_max``, the desired force in the force-controlled directions goes to 0,
@@ -67,7 +68,7 @@ import casadi as ca
 
 from .model import ArmModel, spd_solve
 from .params import ArmParams, ControllerGains
-from .ranges import GAIN_RANGES, REAL_MAX, in_range
+from .ranges import GAIN_RANGES, INPUT_RANGES, REAL_MAX, in_range
 
 __all__ = ["build_controller", "law_expr", "gain_symbols", "scalar_default", "additional_task_expr", "null_basis_expr",
            "null_vector_expr", "CONTROLLER_INPUTS", "CONTROLLER_OUTPUTS", "GAIN_NAMES", "FAULT_BITS", "decode_fault",
@@ -250,10 +251,17 @@ def ranges_ok_expr(table: dict, values: dict) -> dict:
     return out
 
 
+LIMIT_MARGIN = 1 - 2.0 ** -20
+"""Where the limit acts it scales to tau_max (1 - 2^-20): the rounding of the division and the two
+products (1.5 ulp, 9e-8 relative in float32) then cannot carry a joint above tau_max (SR-2)."""
+
+
 def scale_to_limit(tau, tau_max):
     """The torque scaled into the limit, direction kept: (alpha tau, alpha), alpha = min(1, min_i
-    tau_max_i / ``|tau_i|``) (SR-2)."""
-    alpha = ca.fmin(1, ca.mmin(tau_max / ca.fmax(ca.fabs(tau), 1e-300)))
+    tau_max_i / ``|tau_i|`` (1 - 2^-20)) (SR-2). tau_max > 0 always (the build's default replaces an
+    invalid one), so tau_i = 0 gives an infinite ratio, never a NaN; within the limit alpha is 1 and
+    tau unchanged, bit for bit."""
+    alpha = ca.fmin(1, ca.mmin(tau_max / ca.fabs(tau)) * LIMIT_MARGIN)
     return alpha * tau, alpha
 
 
@@ -353,6 +361,11 @@ def safety_layer_expr(model: ArmModel, q, dq, x_d, dx_d, ddx_d, F_d, F_e, g: dic
     gains_ok = 1
     for v in in_table.values():
         gains_ok = gains_ok * v
+    state_ok = ranges_ok_expr(INPUT_RANGES, {"q": q, "dq": dq, "x_d": x_d, "dx_d": dx_d, "ddx_d": ddx_d,
+                                             "F_d": F_d, "F_e": F_e})
+    inputs_ok = 1
+    for v in state_ok.values():
+        inputs_ok = inputs_ok * v
     tau_max = _valid_or_default(g, in_table, fallback, "tau_max")
     D_safe = _valid_or_default(g, in_table, fallback, "D_safe")
     F_max = _valid_or_default(g, in_table, fallback, "F_max")
@@ -364,18 +377,15 @@ def safety_layer_expr(model: ArmModel, q, dq, x_d, dx_d, ddx_d, F_d, F_e, g: dic
     lo, hi = ca.DM(params.q_min), ca.DM(params.q_max)
     beyond = q - ca.fmin(ca.fmax(q, lo), hi)  # 0 within the limits
     tau_law, ddq_law, x, dx, Phi, z, w = law_expr(model, q, dq, x_d, dx_d, ddx_d, F_d_eff, F_e, g, g["W_v"], beyond)
-    # The state needs no check of its own: a NaN or an infinity in q, dq, x_d, dx_d, ddx_d or F_e
-    # reaches tau_law along a path of sums, products and sines (besides any comparison or clip it
-    # also meets), and none of them divides by it, so tau_law is then not finite; F_d reaches the
-    # law only through its clip, so it is checked (the property tests inject NaN and Inf into every
-    # entry of every input). ddq_law needs no check either: tau_law = M ddq_law + ..., with M
-    # positive definite.
-    ok = gains_ok * finite_expr(F_d, tau_law)
+    # Every state and reference entry is in its range (within +-INPUT_MAX, which also refuses NaN and
+    # infinities), and the law's result must be finite (ddq_law needs no check of its own:
+    # tau_law = M ddq_law + ..., with M positive definite).
+    ok = gains_ok * inputs_ok * finite_expr(tau_law)
 
-    # the safe torque: G(q) - D_safe dq, each term where its input is finite (SR-3)
+    # the safe torque: G(q) - D_safe dq, each entry where its inputs are valid (SR-3)
     damp = -D_safe * dq
-    tau_safe = ca.if_else(finite_expr(damp), damp, ca.DM.zeros(params.n))
-    q_ok = finite_expr(q)
+    tau_safe = ca.vertcat(*[ca.if_else(ca.fabs(damp[i]) <= REAL_MAX, damp[i], 0) for i in range(params.n)])
+    q_ok = state_ok["q"]
     if params.gravity != 0.0:
         tau_safe = tau_safe + ca.if_else(q_ok, model.G(q), ca.DM.zeros(params.n))
     tau_law_s, alpha_law = scale_to_limit(tau_law, tau_max)
@@ -383,16 +393,17 @@ def safety_layer_expr(model: ArmModel, q, dq, x_d, dx_d, ddx_d, F_d, F_e, g: dic
     tau = ca.if_else(ok, tau_law_s, tau_safe_s)
     saturated = ca.if_else(ok, alpha_law < 1, alpha_safe < 1)
 
-    qs_ok = q_ok * finite_expr(dq)
-    outside = ca.sum1(beyond != 0) > 0
+    outside = (ca.sum1(beyond != 0) > 0) * q_ok  # (a NaN joint is invalid, not outside)
     observed = (FAULT_FORCE_LIMIT * over + FAULT_JOINT_LIMIT * outside
                 + FAULT_NEAR_SINGULARITY * ca.if_else(q_ok, w < w_0, 0))
     fault = FAULT_INVALID_INPUT * (1 - ok) + FAULT_TORQUE_SATURATED * saturated + observed
-    zero2 = ca.DM.zeros(2)
+
+    def shown(v):  # an output where it is finite, else 0 (SR-1)
+        return ca.if_else(finite_expr(v), v, ca.DM.zeros(v.shape))
+
     return SafetyLayer(
         tau=tau, ddq_cmd=ca.if_else(ok, ddq_law, ca.DM.zeros(params.n)),
-        x=ca.if_else(q_ok, x, zero2), dx=ca.if_else(qs_ok, dx, zero2), Phi=ca.if_else(q_ok, Phi, 0),
-        z=ca.if_else(q_ok, z, ca.DM.zeros(params.n - 2)), fault=fault, w=ca.if_else(q_ok, w, 0),
+        x=shown(x), dx=shown(dx), Phi=shown(Phi), z=shown(z), fault=fault, w=shown(w),
         ok=ok, tau_law=tau_law_s, alpha_law=alpha_law, tau_safe=tau_safe_s, alpha_safe=alpha_safe, tau_max=tau_max,
         observed=observed)
 

@@ -54,11 +54,12 @@ from .controller import (
     ranges_ok_expr,
     safety_layer_expr,
     scalar_default,
+    scale_to_limit,
     state_symbols,
 )
 from .model import ArmModel
 from .params import ArmParams, ControllerGains
-from .ranges import SEQ_MODULUS, STATE_FIELDS, STATE_RANGES, TICK_INPUT_RANGES, TICK_RANGES, check_range
+from .ranges import INPUT_RANGES, SEQ_MODULUS, STATE_FIELDS, STATE_RANGES, TICK_INPUT_RANGES, TICK_RANGES, check_range
 
 __all__ = ["build_tick", "TICK_INPUTS", "TICK_OUTPUTS", "TICK_DEFAULTS", "FAULT_STALE_SENSOR", "FAULT_RATE_LIMITED",
            "state_size", "state_layout", "state_index", "reset_state", "torque_output_expr", "Device", "to_float32",
@@ -124,21 +125,23 @@ def build_tick(params: ArmParams | None = None, gains: ControllerGains | None = 
     dt, f_c, dtau_max, k_stale = tp["dt"], tp["f_c"], tp["dtau_max"], tp["k_stale"]
 
     # SR-5, SR-6: tick parameters, F_seq and reset in their ranges (the one table)
-    tick_ok = _product(ranges_ok_expr(TICK_RANGES, tp).values()) * (f_c < 0.5 / dt)
+    tick_in = ranges_ok_expr(TICK_RANGES, tp)
+    in_k = tick_in["k_stale"]
+    tick_ok = _product(tick_in.values()) * (f_c < 0.5 / dt)
     in_ok = ranges_ok_expr(TICK_INPUT_RANGES, {"F_seq": F_seq, "reset": reset})
     seq_ok, reset_ok = in_ok["F_seq"], in_ok["reset"]
     # SR-6: the watchdog; an advance is a new value of the counter (a non-zero difference modulo
     # 2^16: both are whole numbers in 0..65535); an invalid F_seq is no new reading
     advanced = seq_ok * (F_seq != seq_prev)
     stale_next = ca.if_else(started * (1 - advanced), ca.fmin(stale_count + 1, SEQ_MODULUS - 1), 0)
-    stale = stale_next >= k_stale
+    stale = (stale_next >= k_stale) * in_k  # (an invalid k_stale is a fault of its own, not a stale sensor)
     # low-pass filter; a non-finite reading (or state) leaves the filter where it was
     a = ca.if_else(tick_ok, dt / (dt + 1 / (2 * math.pi * ca.if_else(f_c > 0, f_c, 1))), 1)
-    F_ok = finite_expr(st["F_e"])
+    F_ok = _product(ranges_ok_expr({"F_e": INPUT_RANGES["F_e"]}, st).values())
     F_f = ca.if_else(started, F_f_prev + a * (st["F_e"] - F_f_prev), st["F_e"])
     F_f = ca.if_else(F_ok, F_f, F_f_prev)
     # the law, on the filtered force (its safety layer screens the filter output too)
-    F_in = ca.if_else(F_ok, F_f, st["F_e"])  # a non-finite reading reaches the law, which flags it
+    F_in = ca.if_else(F_ok, F_f, st["F_e"])  # an invalid reading reaches the law, which flags it
     layer = safety_layer_expr(model, st["q"], st["dq"], st["x_d"], st["dx_d"], st["ddx_d"], st["F_d"], F_in, g,
                               fallback=gains)
     # SR-3, SR-4: any invalid input latches at once; the latch clears only on a rising edge of
@@ -146,7 +149,7 @@ def build_tick(params: ArmParams | None = None, gains: ControllerGains | None = 
     valid_now = layer.ok * tick_ok * state_ok * seq_ok * reset_ok * (1 - stale)
     rising = reset_ok * (reset == 1) * (reset_prev == 0)
     # rate limit on the law's torque, direction of the change kept (from 0 at the first tick: the
-    # torque ramps up); the per-joint limit holds after it (tau_prev may exceed a lowered tau_max)
+    # torque ramps up); the limit holds after it, direction kept (tau_prev may exceed a lowered tau_max)
     tau_max = layer.tau_max
     dtau = layer.tau_law - tau_prev
     beta = ca.fmin(1, dtau_max * dt / ca.fmax(ca.mmax(ca.fabs(dtau)), 1e-30))
@@ -170,13 +173,13 @@ def build_tick(params: ArmParams | None = None, gains: ControllerGains | None = 
 
 
 def torque_output_expr(tau_candidate, tau_safe, tau_max, held):
-    """The tick's last stage (SR-1, SR-3): the safe torque when ``held`` or when the candidate is not
-    finite (checked before the clip, which would turn a NaN into -tau_max), else the candidate
-    clipped into the limit: (tau, latched, clipped), ``clipped`` 1 where the clip acted."""
+    """The tick's last stage (SR-1, SR-2, SR-3): the safe torque when ``held`` or when the candidate is
+    not finite (checked first: a clip or a scaling would hide a NaN, fmax and fmin drop it), else the
+    candidate scaled into the limit, direction kept: (tau, latched, limited), ``limited`` 1 where the
+    scaling acted."""
     latched = (held + (1 - finite_expr(tau_candidate))) > 0
-    clip = ca.fmin(ca.fmax(tau_candidate, -tau_max), tau_max)
-    clipped = ca.sum1(clip != tau_candidate) > 0
-    return ca.if_else(latched, tau_safe, clip), latched, clipped
+    scaled, alpha = scale_to_limit(tau_candidate, tau_max)
+    return ca.if_else(latched, tau_safe, scaled), latched, alpha < 1
 
 
 def check_tick_params(dt: float, f_c: float, dtau_max: float, k_stale: float) -> dict:
@@ -222,9 +225,9 @@ class Device:
         """One tick. ``reset`` is the operator's reset line: the latch clears on its rising edge
         (False on the last tick, True now) on a tick whose inputs are all valid. ``F_seq`` is the
         force reading's counter; a whole number is taken modulo 2^16, as the tick expects."""
-        seq = inputs.get("F_seq")
-        if isinstance(seq, int | float) and not isinstance(seq, bool) and float(seq).is_integer():
-            inputs["F_seq"] = float(int(seq) % SEQ_MODULUS)
+        seq = np.asarray(inputs.get("F_seq", np.nan), dtype=float).ravel()
+        if seq.size == 1 and np.isfinite(seq[0]) and seq[0] == np.floor(seq[0]):
+            inputs["F_seq"] = float(int(seq[0]) % SEQ_MODULUS)
         self.set(**inputs)
         out = self._fn(copy=True, xs=self.state, reset=float(reset))
         self.state = out["xs_next"].copy()

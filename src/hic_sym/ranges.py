@@ -7,8 +7,8 @@ Both sides decide from this table and nothing else: ``ControllerGains`` and
 The predicate ``in_range`` is written once, for Python numbers and for CasADi symbols alike (a
 product of comparisons: a NaN fails every comparison, an infinity the finite bound).
 
-Every bound is a number that float32 represents exactly (``_f32``: 1e-3 is stored as its float32
-value, 0.0010000000474974513), so the float32 build, whose inputs are floats, decides exactly as the
+Every bound is a number that float32 represents exactly (``_f32_below``: 1e-3 is stored as the
+largest float32 not above it, 0.00099999993108212948), so the float32 build, whose inputs are floats, decides exactly as the
 double one for every float: a rounded bound would let a float within half an ulp of it fall on
 different sides in the two builds. Values beyond float's range are outside every range here.
 
@@ -22,22 +22,27 @@ from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["Range", "GAIN_RANGES", "TICK_RANGES", "TICK_INPUT_RANGES", "STATE_RANGES", "STATE_FIELDS", "in_range",
-           "check_range", "REAL_MAX", "SEQ_MODULUS", "K_STALE_MAX", "GAIN_MAX"]
+__all__ = ["Range", "GAIN_RANGES", "INPUT_RANGES", "INPUT_MAX", "TICK_RANGES", "TICK_INPUT_RANGES", "STATE_RANGES",
+           "STATE_FIELDS", "in_range", "check_range", "REAL_MAX", "SEQ_MODULUS", "K_STALE_MAX", "GAIN_MAX"]
 
 REAL_MAX = 1.7976931348623157e308
 """The largest double: 'finite' means within +-REAL_MAX (the float32 source's literal becomes FLT_MAX)."""
 GAIN_MAX = 1e9
 """The upper bound of every continuous gain (exact in float32)."""
+INPUT_MAX = 1e9
+"""The bound on every entry of the state and the references (rad, rad/s, m, m/s, m/s^2, N): far beyond
+any arm, and far enough inside float32 that nothing the law computes from them overflows."""
 SEQ_MODULUS = 65536
 """The force sensor's sequence counter counts modulo 2^16: 0 .. 65535, exact in float32."""
 K_STALE_MAX = 1000
 """The longest watchdog window, in ticks (1 s at 1 kHz)."""
 
 
-def _f32(v: float) -> float:
-    """v rounded to float32 (an exact double)."""
-    return float(np.float32(v))
+def _f32_below(v: float) -> float:
+    """The largest float32 at or below v (an exact double): a bound typed as v is then accepted by
+    both builds (float32's nearest value to 1e-3 is above 1e-3)."""
+    f = np.float32(v)
+    return float(f if float(f) <= v else np.nextafter(f, np.float32(-np.inf)))
 
 
 @dataclass(frozen=True)
@@ -93,7 +98,7 @@ _POS = dict(lo=0.0, hi=GAIN_MAX, lo_open=True)
 _NONNEG = dict(lo=0.0, hi=GAIN_MAX)
 _BINARY = dict(lo=0.0, hi=1.0, integer=True)
 _FINITE = dict(lo=-REAL_MAX, hi=REAL_MAX)
-_MASS = dict(lo=_f32(1e-3), hi=GAIN_MAX)  # the law divides by it: 1/M <= 1000 keeps the law finite
+_MASS = dict(lo=_f32_below(1e-3), hi=GAIN_MAX)  # the law divides by it: 1/M <= 1000 keeps the law finite
 
 GAIN_RANGES = {
     "S": Range(**_BINARY, meaning="selection diagonal: 1 position-controlled, 0 force-controlled"),
@@ -117,6 +122,18 @@ GAIN_RANGES = {
 }
 """Every gain input of the controller, each entry of a vector gain alike."""
 
+_INPUT = dict(lo=-INPUT_MAX, hi=INPUT_MAX)
+INPUT_RANGES = {
+    "q": Range(**_INPUT, unit="rad", meaning="joint angles"),
+    "dq": Range(**_INPUT, unit="rad/s", meaning="joint rates"),
+    "x_d": Range(**_INPUT, unit="m", meaning="desired hand position"),
+    "dx_d": Range(**_INPUT, unit="m/s", meaning="desired hand velocity"),
+    "ddx_d": Range(**_INPUT, unit="m/s^2", meaning="desired hand acceleration"),
+    "F_d": Range(**_INPUT, unit="N", meaning="desired contact force"),
+    "F_e": Range(**_INPUT, unit="N", meaning="measured contact force (the hand on the environment)"),
+}
+"""The controller's state and reference inputs, each entry alike."""
+
 TICK_RANGES = {
     "dt": Range(lo=0.0, hi=1.0, lo_open=True, unit="s", meaning="tick period"),
     "f_c": Range(lo=0.0, hi=GAIN_MAX, lo_open=True, unit="Hz",
@@ -136,8 +153,8 @@ TICK_INPUT_RANGES = {
 STATE_FIELDS = ("F_f", "tau_prev", "latch", "seq_prev", "stale_count", "started", "reset_prev")
 """The entries of the tick's state ``xs``, in order (F_f has 2 entries, tau_prev n, the rest 1)."""
 STATE_RANGES = {
-    "F_f": Range(**_FINITE, unit="N", meaning="the filtered force"),
-    "tau_prev": Range(**_FINITE, unit="N m", meaning="the last tick's torque"),
+    "F_f": Range(**_INPUT, unit="N", meaning="the filtered force"),
+    "tau_prev": Range(lo=-GAIN_MAX, hi=GAIN_MAX, unit="N m", meaning="the last tick's torque"),
     "latch": Range(**_BINARY, meaning="1 latched"),
     "seq_prev": Range(lo=0.0, hi=float(SEQ_MODULUS - 1), integer=True, meaning="the last F_seq"),
     "stale_count": Range(lo=0.0, hi=float(SEQ_MODULUS - 1), integer=True, unit="ticks",
