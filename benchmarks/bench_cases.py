@@ -25,7 +25,7 @@ def test_numpy_controller_matches_ours():
 
     import hic_sym
     from hic_sym.bench.oracle import NumpyController
-    from hic_sym.params import ControllerGains
+    from hic_sym.control.gains import ControllerGains
 
     p = hic_sym.ArmParams.paper()
     model = hic_sym.ArmModel(p)
@@ -116,7 +116,8 @@ def test_a_wrong_c_floor_fails_the_table_instead_of_skipping(monkeypatch):
 
 def test_a_non_finite_tick_fails_the_table_instead_of_skipping(monkeypatch):
     """host_tick_timing's BuildError for a non-finite torque reaches the caller of the table."""
-    from hic_sym import codegen, target
+    from hic_sym.codegen import build as codegen
+    from hic_sym.codegen import target
 
     def non_finite(*args, **kw):
         raise codegen.BuildError("host_timing64 failed (a non-finite torque or state?): tau[0] = nan")

@@ -12,7 +12,7 @@ ROOT = HERE.parent
 
 
 def code_hash() -> str:
-    from hic_sym import codegen
+    from hic_sym.codegen import build as codegen
 
     src = ROOT / "src" / "hic_sym"
     h = hashlib.sha256(codegen.source_hash(codegen.BuildConfig()).encode())

@@ -1073,4 +1073,4 @@ CASADI_SYMBOL_EXPORT int hic_controller_work_bytes(casadi_int *sz_arg, casadi_in
 
 /* hic_sym: SHA-256 of the inputs these sources were generated from */
 CASADI_SYMBOL_EXPORT const char* hic_controller_source_hash(void);
-const char* hic_controller_source_hash(void) { return "c9ee05209481fc537b94e707a93f149c91792c0c4d5c4ae934a1de506d34f8d3"; }
+const char* hic_controller_source_hash(void) { return "99c3b89a856ecb66bcceab02b401bdb2aa556683da60396eee71060f9e3b26c7"; }

@@ -1,8 +1,9 @@
 /* hic_sym: a recorded sequence of hic_tick inputs (written by python build.py from a simulation;
- * see hic_sym.device.replay_sequence). Fields per tick: q[3], dq[3], x_d[2], dx_d[2], ddx_d[2], F_d[2], F_e[2], F_seq[1], reset[1], f_c[1]. */
+ * see hic_sym.sim.device.replay_sequence). Fields per tick: q[3], dq[3], x_d[2], dx_d[2], ddx_d[2], F_d[2], F_e[2], F_seq[1], reset[1], f_c[1]. */
 #ifndef HIC_TICK_REPLAY_H
 #define HIC_TICK_REPLAY_H
 #include <math.h>
+#define HIC_REPLAY_TICK_SHA256 "c8acb6949bedb25d7101cfe3d052ede0e620a7e44df2ac7d847e7d3dc354a8b2"
 #define HIC_REPLAY_TICKS 240
 #define HIC_REPLAY_FIELDS 19
 #define HIC_REPLAY_N_IN_TOTAL 59

@@ -1,5 +1,5 @@
 """A small Python model of the safety specification (docs/safety.md), written from the requirement
-table and the ranges in ``hic_sym.ranges``, not from the generated C: which ticks must latch, which
+table and the ranges in ``hic_sym.control.ranges``, not from the generated C: which ticks must latch, which
 fault bits must be set, what the state must carry, and the torque where the specification fixes it
 (the safe torque while latched; the rate and torque limits otherwise).
 
@@ -14,7 +14,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from hic_sym.ranges import GAIN_RANGES, INPUT_RANGES, SEQ_MODULUS, STATE_RANGES, TICK_INPUT_RANGES, TICK_RANGES
+from hic_sym.control.ranges import GAIN_RANGES, INPUT_RANGES, SEQ_MODULUS, STATE_RANGES, TICK_INPUT_RANGES, TICK_RANGES
 
 N = 3
 DEFAULT_TAU_MAX = np.array([40.0] * N)  # the build's defaults: the fallbacks of SR-2 and SR-3

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 import hic_sym
-from hic_sym import analysis
+from hic_sym.studies import analysis
 
 P = hic_sym.ArmParams.paper()
 

@@ -14,9 +14,10 @@ import pytest  # noqa: E402
 from PIL import Image  # noqa: E402
 
 import hic_sym  # noqa: E402
-from hic_sym import analysis, animation, plots  # noqa: E402
-from hic_sym.cli import main  # noqa: E402
-from hic_sym.explorer import SLIDERS, Explorer  # noqa: E402
+from hic_sym.cli import main
+from hic_sym.studies import analysis
+from hic_sym.viz import animation, plots
+from hic_sym.viz.explorer import SLIDERS, Explorer
 
 REPO = Path(__file__).resolve().parents[1]
 

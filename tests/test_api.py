@@ -46,7 +46,7 @@ def test_result_shape_and_start():
     assert r.t[-1] == pytest.approx(0.1, abs=1e-15)
     np.testing.assert_array_equal(r.q[0], [math.pi / 3, -math.pi / 3, -math.pi / 3])
     # the paper's printed initial hand position, to its 4 decimals
-    np.testing.assert_allclose(r.x[0], hic_sym.paper.PRINTED_INITIAL_HAND, atol=5e-5)
+    np.testing.assert_allclose(r.x[0], hic_sym.studies.paper.PRINTED_INITIAL_HAND, atol=5e-5)
     assert r.scenario.S == (1.0, 0.0) and r.scenario.label == "hic_jla"
 
 

@@ -80,7 +80,7 @@ def test_tune_writes_gains_figure_and_csv(tmp_path, capsys):
     import numpy as np
 
     import hic_sym
-    from hic_sym import tuning as tune
+    from hic_sym.studies import tuning as tune
 
     assert main(["tune", "--scenario", "hic", "--free", "W_v", "--out", str(tmp_path)]) == 0
     printed = capsys.readouterr().out

@@ -5,7 +5,7 @@ import pytest
 
 import hic_sym
 from hic_sym import ArmParams
-from hic_sym.analysis import TRACKING_METRIC, tracking_stats
+from hic_sym.studies.analysis import TRACKING_METRIC, tracking_stats
 
 FAST = 1e-6  # W_v small enough that the DLS is an exact inverse to ~1e-6 relative
 
@@ -75,7 +75,7 @@ def test_hic_force_with_paper_gains(runs, jla):
 def test_wall_force_is_unilateral():
     import casadi as ca
 
-    from hic_sym.environment import wall_force_expr
+    from hic_sym.sim.environment import wall_force_expr
     x, dx, wall = ca.SX.sym("x", 2), ca.SX.sym("dx", 2), ca.SX.sym("wall", 3)
     f = ca.Function("f", [x, dx, wall], [wall_force_expr(x, dx, wall)])
     w = [0.1, 1e4, 50.0]
@@ -92,8 +92,8 @@ def _check_law_at_singularity(f, W_v: float) -> None:
     bounds the torque), and ddq_cmd and tau equal to the numpy law (bench.oracle.NumpyController, with its
     own kinematics and closed-form task derivatives)."""
     from hic_sym.bench.oracle import NumpyController
-    from hic_sym.controller import FAULT_INVALID_INPUT, FAULT_TORQUE_SATURATED
-    from hic_sym.params import ControllerGains
+    from hic_sym.control.gains import ControllerGains
+    from hic_sym.control.law import FAULT_INVALID_INPUT, FAULT_TORQUE_SATURATED
 
     p = ArmParams.paper()
     model = hic_sym.ArmModel(p)

@@ -11,8 +11,8 @@ import numpy as np
 import pytest
 
 import hic_sym
-from hic_sym import codegen
-from hic_sym.controller import build_controller
+from hic_sym.codegen import build as codegen
+from hic_sym.control.law import build_controller
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -165,13 +165,13 @@ def test_library_without_the_hash_symbol_is_refused(scratch_generated):
 def test_no_compiler_falls_back_to_interpreted(scratch_generated, monkeypatch):
     shutil.rmtree(scratch_generated / "lib")
     monkeypatch.setenv("CC", "/nonexistent/cc")
-    hic_sym.api.clear_compiled()
+    hic_sym.sim.library.clear_compiled()
     try:
         with pytest.warns(codegen.FallbackWarning, match="no C compiler"):
             f = hic_sym.controller("compiled")
         assert f.class_name() != "External"
     finally:
-        hic_sym.api.clear_compiled()
+        hic_sym.sim.library.clear_compiled()
 
 
 def test_cflags_override(monkeypatch):

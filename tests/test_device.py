@@ -11,8 +11,11 @@ import numpy as np
 import pytest
 
 import hic_sym
-from hic_sym import codegen, device, target
-from hic_sym.runtime import CFunction
+from hic_sym.codegen import build as codegen
+from hic_sym.codegen import target
+from hic_sym.codegen.runtime import CFunction
+from hic_sym.control import tick as device
+from hic_sym.sim.device import REPLAY_FIELDS, Device, replay_sequence
 
 TOOLS = target.missing_tools()
 # Without the toolchain the target tests skip, saying why; .ci/run sets HIC_SYM_REQUIRE_TARGET=1 when it
@@ -117,7 +120,7 @@ def test_invalid_tick_parameter_faults_in_c_and_raises_in_python(field, value):
         assert int(out["fault"][0]) & 1 and out["latched"][0] == 1, (name, field, value)
         assert np.all(np.isfinite(out["tau"]))
     with pytest.raises(ValueError, match=field):
-        device.Device(**{field: value})
+        Device(**{field: value})
 
 
 def test_float32_matches_double_over_the_recorded_sequence(tmp_path):
@@ -137,7 +140,7 @@ def test_float32_matches_double_over_the_recorded_sequence(tmp_path):
 
 def test_replay_outputs_are_the_python_device_outputs(tmp_path):
     """The C replay (double) against the same sequence through the Python Device (float-rounded inputs)."""
-    seq = device.replay_sequence().astype(np.float32).astype(float)
+    seq = replay_sequence().astype(np.float32).astype(float)
     fn = builds()["double"]
     fn.set(S=[1.0, 0.0])
     xs = np.zeros(fn.inputs["xs"].size)
@@ -145,7 +148,7 @@ def test_replay_outputs_are_the_python_device_outputs(tmp_path):
     pos = 0
     for row in seq:
         kw, pos = {}, 0
-        for name, size in device.REPLAY_FIELDS:
+        for name, size in REPLAY_FIELDS:
             kw[name] = row[pos:pos + size]
             pos += size
         out = fn(copy=True, xs=xs, **kw)
@@ -202,3 +205,13 @@ def test_host_timing_harness_keeps_every_tick_finite(tmp_path, double):
         assert 0 <= stats[0] <= stats[1] <= stats[2], stats  # median <= p99.9 <= max
     with pytest.raises(ValueError, match="ticks"):
         target.host_tick_timing(tmp_path, ticks=0)
+
+
+def test_a_stale_replay_header_is_refused(tmp_path):
+    """The replay header records the hic_tick.c it was made for; another source is refused by name."""
+    gen = codegen.generated_dir()
+    assert target.check_replay(gen).name == "hic_tick_replay.h"
+    (tmp_path / "hic_tick.c").write_bytes((gen / "hic_tick.c").read_bytes() + b"/* edited */\n")
+    (tmp_path / "hic_tick_replay.h").write_bytes((gen / "hic_tick_replay.h").read_bytes())
+    with pytest.raises(codegen.BuildError, match="stale"):
+        target.check_replay(tmp_path)

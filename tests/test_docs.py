@@ -20,7 +20,8 @@ pytest.importorskip("myst_nb", reason="the docs extra is not installed")
 pytest.importorskip("furo", reason="the docs extra is not installed")
 
 REPO = Path(__file__).resolve().parents[1]
-PAGES = ("index", "getting_started", "conventions", "simulate", "tuning", "device", "safety", "own_arm", "sweeps", "look",
+PAGES = ("index", "getting_started", "conventions", "simulate", "tuning", "device", "safety", "architecture", "own_arm",
+         "sweeps", "look",
          "audit", "benchmarks", "api")
 NOTEBOOKS = sorted(p.stem for p in (REPO / "notebooks").glob("*.ipynb"))
 
@@ -53,7 +54,7 @@ def test_every_public_name_is_in_the_api_reference_with_its_docstring(site):
             anchor = f'id="module-{obj.__name__}"'
             doc = obj.__doc__
         elif name == "PAPER_SCENARIOS":
-            anchor, doc = 'id="hic_sym.scenarios.PAPER_SCENARIOS"', "The paper"
+            anchor, doc = 'id="hic_sym.sim.scenarios.PAPER_SCENARIOS"', "The paper"
         else:
             anchor, doc = f'id="{obj.__module__}.{obj.__qualname__}"', obj.__doc__
         assert anchor in html, name

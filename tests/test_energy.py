@@ -4,8 +4,9 @@ import numpy as np
 import pytest
 
 from conftest import ARMS
-from hic_sym import ArmModel, paper
-from hic_sym.simulation import build_free_step
+from hic_sym import ArmModel
+from hic_sym.sim.closed_loop import build_free_step
+from hic_sym.studies import paper
 
 
 def _drift(params, h, T=4.0, seed=7):

@@ -1,47 +1,177 @@
-"""The package's imports run one way where issue 21 broke a circle: read from the source with ast
-(every import, at module level or inside a function), not from what happens to be imported."""
+"""The house's rules, read from the source with ast (every import, at module level or inside a
+function), not from what happens to be imported: imports run one way, down a fixed order of layers
+(parameters, symbols, Functions, generated C, the loaded library, results, studies, pictures,
+bench, cli); no circle; no ``_private`` name imported across modules (tests included); no module
+over ~450 lines and no function over ~80 lines outside the listed exceptions. Run as a script
+(``python tests/test_imports.py``) it prints the import graph by layer (docs/architecture.md)."""
 
 import ast
+import sys
 from pathlib import Path
 
 import pytest
 
-import hic_sym
-from hic_sym import urdf
-from hic_sym.params import ArmParams
+SRC = Path(__file__).resolve().parents[1] / "src" / "hic_sym"
+TESTS = Path(__file__).resolve().parent
 
-SRC = Path(hic_sym.__file__).parent
+# the order: a module may import only modules before it (wing __init__ files hold docstrings only)
+ORDER = (
+    "control.ranges", "arm.params", "control.gains", "sim.environment", "sim.references", "sim.scenarios",
+    "arm.model", "arm.urdf", "control.law", "control.tick", "sim.closed_loop",
+    "codegen.float32", "codegen.build", "codegen.runtime", "codegen.target",
+    "sim.library", "sim.runs", "sim.device", "sim.simulate",
+    "studies.paper", "studies.analysis", "studies.cost", "studies.tuning", "studies.spec", "studies.sweep",
+    "viz.animation", "viz.plots", "viz.explorer",
+    "bench.timing", "bench.oracle", "bench.loops", "bench.peers", "bench.ops", "bench.suite", "bench.floor",
+    "bench.throughput", "bench.report", "bench",
+    "cli", "",
+)
+LAYER = {"control.ranges": "parameters", "arm.params": "parameters", "control.gains": "parameters",
+         "sim.environment": "symbols", "sim.references": "symbols", "sim.scenarios": "parameters",
+         "arm.model": "symbols", "arm.urdf": "parameters", "control.law": "symbols", "control.tick": "symbols",
+         "sim.closed_loop": "symbols", "codegen.float32": "generated C", "codegen.build": "generated C",
+         "codegen.runtime": "loaded library", "codegen.target": "generated C", "sim.library": "loaded library",
+         "sim.runs": "results", "sim.device": "results", "sim.simulate": "results"}
+# functions longer than ~80 lines, each with its reason
+LONG_FUNCTIONS = {
+    "arm.model.__init__": "the model written out once: M, C, G, fk, J, ID and the energy share their products "
+                          "(cosines, D, Pc, Ps); split, they would be passed between pieces as a dozen arguments",
+    "arm.urdf.read_urdf": "the URDF reader, rewritten by issue 27 (real arms' URDFs): left whole until then",
+    "studies.spec.load_spec": "one validation pass over a spec's fields, in the order the file gives them",
+    "studies.tuning.tune": "the tuning run, start to report: its steps are the function's paragraphs",
+}
+# modules longer than ~450 lines, each with its reason
+LONG_MODULES = {}
 
 
-def imported_modules(module: str) -> set[str]:
-    """The hic_sym modules that ``hic_sym.<module>`` imports anywhere in its source."""
-    out = set()
-    for node in ast.walk(ast.parse((SRC / f"{module}.py").read_text())):
-        if isinstance(node, ast.ImportFrom) and node.level == 1:
-            if node.module:
-                out.add(node.module.split(".")[0])
-            else:
-                out.update(a.name for a in node.names)
-        elif isinstance(node, ast.ImportFrom) and (node.module or "").startswith("hic_sym."):
-            out.add(node.module.split(".")[1])
-        elif isinstance(node, ast.Import):
-            out.update(a.name.split(".")[1] for a in node.names if a.name.startswith("hic_sym."))
+def modules() -> dict[str, Path]:
+    """Every module of the package by its dotted name below hic_sym ("" for the package itself)."""
+    out = {}
+    for f in sorted(SRC.rglob("*.py")):
+        parts = f.relative_to(SRC).with_suffix("").parts
+        name = ".".join(parts[:-1] if parts[-1] == "__init__" else parts)
+        out[name] = f
     return out
 
 
-@pytest.mark.parametrize("lower, upper", [("params", "urdf"), ("animation", "plots")])
-def test_the_lower_module_does_not_import_the_upper(lower, upper):
-    assert upper in imported_modules(upper) | {upper} and lower in imported_modules(upper)
-    assert upper not in imported_modules(lower), f"{lower} imports {upper}: the circle is back"
+def imports_of(path: Path, name: str, known: set[str]) -> set[str]:
+    """The package modules ``path`` (module ``name``) imports anywhere in its source."""
+    package = name.split(".") if path.name == "__init__.py" else name.split(".")[:-1]
+    out = set()
+    for node in ast.walk(ast.parse(path.read_text())):
+        if isinstance(node, ast.ImportFrom):
+            if node.level:
+                base = package[: len(package) - node.level + 1] if node.level > 1 else package
+                target = ".".join([*base, *([node.module] if node.module else [])]).strip(".")
+            elif (node.module or "").split(".")[0] == "hic_sym":
+                target = ".".join(node.module.split(".")[1:])
+            else:
+                continue
+            for a in node.names:
+                sub = f"{target}.{a.name}".strip(".")
+                out.add(sub if sub in known else target)
+        elif isinstance(node, ast.Import):
+            out.update(".".join(a.name.split(".")[1:]) for a in node.names if a.name.split(".")[0] == "hic_sym")
+    return out - {name}
 
 
-def test_the_reader_sees_an_import_inside_a_function(tmp_path, monkeypatch):
-    """The check can fail: a lazy import inside a function counts."""
-    (tmp_path / "lazy.py").write_text("def f():\n    from .urdf import read_urdf\n    return read_urdf\n")
-    monkeypatch.setattr(f"{__name__}.SRC", tmp_path)
-    assert imported_modules("lazy") == {"urdf"}
+def graph() -> dict[str, set[str]]:
+    mods = modules()
+    return {name: imports_of(path, name, set(mods)) for name, path in mods.items()}
+
+
+def test_every_module_has_its_place():
+    wings = {"arm", "control", "sim", "codegen", "studies", "viz"}
+    assert set(modules()) - wings == set(ORDER), "a module is missing from ORDER, or ORDER names one that is gone"
+
+
+def test_wing_packages_import_nothing():
+    g = graph()
+    for wing in ("arm", "control", "sim", "codegen", "studies", "viz"):
+        assert g[wing] == set(), (wing, g[wing])
+
+
+def test_imports_run_one_way():
+    g = graph()
+    rank = {m: i for i, m in enumerate(ORDER)}
+    wings = {"arm", "control", "sim", "codegen", "studies", "viz"}
+    bad = [(m, d) for m, deps in g.items() if m in rank for d in deps if d not in wings and rank[d] >= rank[m]]
+    assert not bad, f"imports against the order (module -> what it imports): {bad}"
+
+
+def test_the_check_can_fail(tmp_path, monkeypatch):
+    """A lower module importing a higher one, even lazily inside a function, is seen."""
+    (tmp_path / "arm").mkdir()
+    (tmp_path / "arm" / "model.py").write_text("def f():\n    from hic_sym.sim.simulate import simulate\n")
+    assert imports_of(tmp_path / "arm" / "model.py", "arm.model", {"sim.simulate"}) == {"sim.simulate"}
+    (tmp_path / "arm" / "model.py").write_text("from ..sim import runs\n")
+    assert imports_of(tmp_path / "arm" / "model.py", "arm.model", {"sim.runs"}) == {"sim.runs"}
+
+
+def _private_imports(path: Path) -> list[str]:
+    out = []
+    for node in ast.walk(ast.parse(path.read_text())):
+        if isinstance(node, ast.ImportFrom) and (node.level or (node.module or "").startswith("hic_sym")):
+            out += [f"{path.name}:{node.lineno} {a.name}" for a in node.names if a.name.startswith("_") and a.name != "__all__"]
+    return out
+
+
+def test_no_private_name_crosses_a_module():
+    found = [p for f in [*SRC.rglob("*.py"), *TESTS.rglob("*.py")] for p in _private_imports(f)]
+    assert not found, found
+
+
+def test_no_private_attribute_of_the_package_in_tests():
+    """Tests use public seams: no ``module._name`` on a hic_sym module."""
+    found = []
+    for f in TESTS.rglob("*.py"):
+        tree = ast.parse(f.read_text())
+        aliases = {a.asname or a.name for n in ast.walk(tree) if isinstance(n, ast.ImportFrom)
+                   and (n.module or "").startswith("hic_sym") for a in n.names} | {"hic_sym"}
+        found += [f"{f.name}:{n.lineno} {n.value.id}.{n.attr}" for n in ast.walk(tree)
+                  if isinstance(n, ast.Attribute) and isinstance(n.value, ast.Name) and n.value.id in aliases
+                  and n.attr.startswith("_") and not n.attr.startswith("__")]
+    assert not found, found
+
+
+def test_module_and_function_sizes():
+    long_modules = {n: len(p.read_text().splitlines()) for n, p in modules().items()}
+    over = {n: k for n, k in long_modules.items() if k > 460 and n not in LONG_MODULES}
+    assert not over, f"modules over ~450 lines: {over}"
+    long_functions = []
+    for n, p in modules().items():
+        for node in ast.walk(ast.parse(p.read_text())):
+            if isinstance(node, (ast.FunctionDef, ast.AsyncFunctionDef)):
+                length = node.end_lineno - node.lineno + 1
+                if length > 85 and f"{n}.{node.name}" not in LONG_FUNCTIONS:  # ~80, a few lines of grace
+                    long_functions.append((f"{n}.{node.name}", length))
+    assert not long_functions, f"functions over ~80 lines: {long_functions}"
 
 
 def test_the_readme_spelling_is_the_urdf_module():
+    from hic_sym import ArmParams
+    from hic_sym.arm import urdf
+
     assert ArmParams.to_urdf is urdf.write_urdf and ArmParams.to_mjcf is urdf.write_mjcf
-    assert ArmParams.from_urdf.__func__.__module__ == "hic_sym.urdf"
+    assert ArmParams.from_urdf.__func__.__module__ == "hic_sym.arm.urdf"
+
+
+def architecture() -> str:
+    """The import graph as markdown: each module in order, its layer, what it imports."""
+    g = graph()
+    rows = ["| module | layer | imports (from the package) |", "| --- | --- | --- |"]
+    for m in ORDER:
+        layer = LAYER.get(m, {"studies": "studies", "viz": "pictures", "bench": "bench", "cli": "cli"}.get(
+            m.split(".")[0], "the package's top"))
+        rows.append(f"| `hic_sym{'.' + m if m else ''}` | {layer} | {', '.join(sorted(g[m])) or '—'} |")
+    return "\n".join(rows)
+
+
+def test_docs_architecture_is_current():
+    page = (TESTS.parent / "docs" / "architecture.md").read_text()
+    assert architecture() in page, "docs/architecture.md is stale: python tests/test_imports.py > the table there"
+
+
+if __name__ == "__main__":
+    sys.stdout.write(architecture() + "\n")
+    pytest.main([__file__, "-q"])

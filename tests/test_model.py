@@ -6,7 +6,8 @@ import pytest
 from reference_pinocchio import PinArm
 
 from conftest import random_states
-from hic_sym import ArmModel, ArmParams, paper
+from hic_sym import ArmModel, ArmParams
+from hic_sym.studies import paper
 
 # Both sides are double-precision evaluations of the same rigid-body quantities with O(1) magnitudes
 # and a few hundred operations, so agreement is limited by rounding (~1e-15); 1e-10 leaves margin.
@@ -126,7 +127,7 @@ def paper_model():
 
 
 def test_printed_transcription_spot_values():
-    """The transcription in hic_sym.paper against the printed formulas evaluated by hand at
+    """The transcription in hic_sym.studies.paper against the printed formulas evaluated by hand at
     q = (0, 0, 0) and dq = (1, 0, 0): M11 = 0.4381 + 0.025 * 12, C21 = -0.0125 * (0 + 0 + 0) = 0."""
     M = printed_M([0.0, 0.0, 0.0])
     assert M[0, 0] == pytest.approx(0.4381 + 0.3, abs=1e-15)

@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 
 import hic_sym
-from hic_sym import codegen
-from hic_sym.runtime import CFunction
+from hic_sym.codegen import build as codegen
+from hic_sym.codegen.runtime import CFunction
 
 
 @pytest.fixture(scope="module")

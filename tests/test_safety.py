@@ -14,8 +14,9 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 import hic_sym
-from hic_sym import ArmParams, codegen
-from hic_sym.controller import (
+from hic_sym import ArmParams
+from hic_sym.codegen import build as codegen
+from hic_sym.control.law import (
     FAULT_FORCE_LIMIT,
     FAULT_INVALID_INPUT,
     FAULT_JOINT_LIMIT,
@@ -40,7 +41,7 @@ def _out(f, args):
 def _manipulability(q):
     import casadi as ca
 
-    from hic_sym.controller import null_vector_expr
+    from hic_sym.control.law import null_vector_expr
     return float(ca.norm_2(null_vector_expr(PAPER, ca.DM(q))))
 
 
@@ -257,7 +258,7 @@ def test_concurrent_builds_do_not_corrupt(tmp_path):
     manifest = json.loads((dst / "manifest.json").read_text())
     for unit in codegen.UNITS:
         assert (REPO / "generated" / f"{unit}.c").read_bytes() == (dst / f"{unit}.c").read_bytes()
-        assert manifest["units"][unit]["sha256"] == codegen._sha((dst / f"{unit}.c").read_bytes())
+        assert manifest["units"][unit]["sha256"] == codegen.sha256_hex((dst / f"{unit}.c").read_bytes())
     assert not list(dst.glob(".*.tmp")) and not list((dst / "lib").glob(".*.tmp"))
     os.environ["HIC_SYM_GENERATED"] = str(dst)
     try:
@@ -275,7 +276,7 @@ def test_joint_limit_barrier_trades_the_path_for_the_limits():
     The bound: a run whose joints never pass their limits by more than d degrees keeps the hand in
     the workspace of the limits widened by d, so at every t its error is at least the distance of
     x_d(t) from that workspace. That is checked pointwise, with d the run's own worst excursion."""
-    from hic_sym.analysis import path_distance_to_workspace, tracking_stats, widened, worst_excursion
+    from hic_sym.studies.analysis import path_distance_to_workspace, tracking_stats, widened, worst_excursion
 
     free = hic_sym.simulate("ic", W_v=(0.1,) * 3)
     held = hic_sym.simulate("ic", W_v=(0.1,) * 3, K_jl=2500.0, B_jl=100.0)

@@ -15,11 +15,12 @@ from hypothesis import strategies as st
 from hypothesis.stateful import RuleBasedStateMachine, initialize, invariant, rule
 
 import hic_sym
-from hic_sym import codegen, device
-from hic_sym.api import prepare
-from hic_sym.ranges import GAIN_RANGES, INPUT_RANGES, STATE_FIELDS, STATE_RANGES, TICK_INPUT_RANGES, TICK_RANGES
-from hic_sym.runtime import CFunction
-from hic_sym.simulation import build_closed_loop, build_horizon
+from hic_sym.codegen import build as codegen
+from hic_sym.codegen.runtime import CFunction
+from hic_sym.control import tick as device
+from hic_sym.control.ranges import GAIN_RANGES, INPUT_RANGES, STATE_FIELDS, STATE_RANGES, TICK_INPUT_RANGES, TICK_RANGES
+from hic_sym.sim.closed_loop import build_closed_loop, build_horizon
+from hic_sym.sim.runs import prepare
 
 BUILDS = {"double": CFunction(codegen.library("hic_tick"), "hic_tick"),
           "float32": CFunction(codegen.library_f32(), "hic_tick", real=np.float32)}

@@ -13,8 +13,8 @@ import numpy as np
 import pytest
 
 import hic_sym
-from hic_sym import sweep
 from hic_sym.cli import main
+from hic_sym.studies import sweep
 
 
 def _extra(module: str):

@@ -8,10 +8,11 @@ import numpy as np
 import pytest
 
 import hic_sym
-from hic_sym import api, codegen
-from hic_sym import tuning as tune
-from hic_sym.controller import GAIN_NAMES, gain_sizes
-from hic_sym.model import inertial_vector
+from hic_sym.arm.model import inertial_vector
+from hic_sym.codegen import build as codegen
+from hic_sym.control.law import GAIN_NAMES, gain_sizes
+from hic_sym.sim import runs as api
+from hic_sym.studies import tuning as tune
 
 T_SETTLE = 0.5
 

@@ -12,9 +12,11 @@ from reference_pinocchio import PinArm
 
 import hic_sym
 from conftest import ARMS, random_arm, random_states
-from hic_sym import ArmParams, Reference, Scenario, analysis
-from hic_sym.controller import null_basis_expr, null_vector_expr
-from hic_sym.params import FREE_SPACE, ControllerGains
+from hic_sym import ArmParams, Reference, Scenario
+from hic_sym.control.gains import ControllerGains
+from hic_sym.control.law import null_basis_expr, null_vector_expr
+from hic_sym.sim.environment import FREE_SPACE
+from hic_sym.studies import analysis
 
 # only the tests that read a URDF need yourdfpy (writing one, the null bases, do not)
 needs_yourdfpy = pytest.mark.skipif(importlib.util.find_spec("yourdfpy") is None,

@@ -29,11 +29,12 @@ def _cmd_build(args) -> int:
     import json
     import time
 
-    from . import codegen
+    from hic_sym.codegen import build as codegen
+    from hic_sym.sim.device import write_replay
 
     t0 = time.perf_counter()
     out = codegen.build(force=args.force)
-    replay = codegen.write_replay(out)
+    replay = write_replay(out)  # a build step above the simulator: it runs the HIC scenario
     manifest = json.loads((out / "manifest.json").read_text())
     for unit, info in manifest["units"].items():
         print(f"{unit}: {info['lines']} lines, functions {', '.join(info['functions'])}")
@@ -48,7 +49,7 @@ def _save_figure(r, path: Path) -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from .plots import figure
+    from hic_sym.viz.plots import figure
 
     fig = figure(r)
     fig.savefig(path, dpi=110)
@@ -58,7 +59,7 @@ def _save_figure(r, path: Path) -> None:
 def _metrics_line(r) -> str:
     """The run's two metrics, each named: the tracking metric and (with a force-controlled axis) the
     force metric."""
-    from .analysis import FORCE_METRIC, T_SETTLE, TRACKING_METRIC, max_tracking_error, rms_force_error
+    from hic_sym.studies.analysis import FORCE_METRIC, T_SETTLE, TRACKING_METRIC, max_tracking_error, rms_force_error
 
     line = f"{TRACKING_METRIC} {max_tracking_error(r) * 1e3:.1f} mm"
     if 0.0 in r.scenario.S:
@@ -68,7 +69,7 @@ def _metrics_line(r) -> str:
 
 
 def _cmd_simulate(args) -> int:
-    from .api import simulate
+    from hic_sym.sim.simulate import simulate
 
     out = _writable(Path(args.out))
     plot = _writable(Path(args.plot)) if args.plot else None
@@ -84,8 +85,8 @@ def _cmd_simulate(args) -> int:
 def _cmd_reproduce(args) -> int:
     import numpy as np
 
-    from .api import simulate
-    from .scenarios import PAPER_SCENARIOS
+    from hic_sym.sim.scenarios import PAPER_SCENARIOS
+    from hic_sym.sim.simulate import simulate
 
     out = Path(args.out)
     try:
@@ -139,10 +140,10 @@ def _cmd_tune(args) -> int:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from . import tuning as tune
-    from .analysis import TRACKING_METRIC, force_metric_name
-    from .api import simulate
-    from .plots import before_after_figure, gains_caption
+    from hic_sym.sim.simulate import simulate
+    from hic_sym.studies import tuning as tune
+    from hic_sym.studies.analysis import TRACKING_METRIC, force_metric_name
+    from hic_sym.viz.plots import before_after_figure, gains_caption
 
     out = Path(args.out)
     try:
@@ -190,8 +191,8 @@ def _cmd_tune(args) -> int:
 def gain_overrides(items) -> dict:
     """``NAME=V`` or ``NAME=V1,V2,...`` items as simulate's gain overrides; one value for a vector
     gain is repeated over its entries. ValueError names an unknown gain or a bad value."""
-    from .controller import GAIN_NAMES
-    from .params import ControllerGains
+    from hic_sym.control.gains import ControllerGains
+    from hic_sym.control.law import GAIN_NAMES
 
     paper = ControllerGains.paper(3)
     out = {}
@@ -222,9 +223,9 @@ def _cmd_animate(args) -> int:
 
     matplotlib.use("Agg")
 
-    from . import animation
-    from .api import simulate
-    from .plots import gains_caption
+    from hic_sym.sim.simulate import simulate
+    from hic_sym.viz import animation
+    from hic_sym.viz.plots import gains_caption
 
     t0 = time.perf_counter()
     path = animation.check_output(args.out)  # before any work
@@ -243,7 +244,7 @@ def _cmd_animate(args) -> int:
 def _cmd_sweep(args) -> int:
     import time
 
-    from . import sweep
+    from hic_sym.studies import sweep
 
     spec = sweep.load_spec(args.spec)  # every field checked before anything starts
     if args.scheduler and args.local_cluster:
@@ -281,7 +282,7 @@ def _cmd_sweep(args) -> int:
 
 
 def _cmd_bench(args) -> int:
-    from . import bench
+    from hic_sym import bench
 
     bench.run(Path(args.out), peers=not args.no_peers, quick=args.quick, only=args.only)
     print(f"wrote {Path(args.out) / 'bench.md'} and {Path(args.out) / 'bench.png'}")
@@ -327,7 +328,7 @@ def _parser() -> argparse.ArgumentParser:
     a.add_argument("--out", required=True, help="arm.gif (Pillow) or arm.mp4 (needs ffmpeg)")
     a.set_defaults(fn=_cmd_animate)
     sw = sub.add_parser("sweep", help="a sweep or Monte Carlo from a TOML spec into a Parquet dataset (resumes)")
-    sw.add_argument("spec", help="the spec, a TOML file (see hic_sym.sweep)")
+    sw.add_argument("spec", help="the spec, a TOML file (see hic_sym.studies.sweep)")
     sw.add_argument("--out", required=True, help="the Parquet dataset (a directory), e.g. results.parquet")
     sw.add_argument("--scheduler", help="a Dask scheduler's address (tcp://host:8786)")
     sw.add_argument("--local-cluster", type=int, metavar="N", help="start a local Dask cluster of N worker processes")
@@ -344,8 +345,8 @@ def _parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
-    from .api import SimulationError
-    from .codegen import BuildError, HicSymWarning
+    from hic_sym.codegen.build import BuildError, HicSymWarning
+    from hic_sym.sim.runs import SimulationError
 
     args = _parser().parse_args(argv)
     with warnings.catch_warnings():

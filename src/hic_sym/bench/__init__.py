@@ -19,15 +19,15 @@ The modules, each importing only those above it:
 - ``report``: ``run``, the table and the chart ``hic-sym bench`` writes.
 """
 
-from .floor import c_floor, c_floor_table, missing_compiler, tick_timing_table
-from .loops import loop_naive, loop_naive_c, loop_one_step, loop_one_step_c
-from .ops import op_counts, op_counts_by_part
-from .oracle import NumpyController, pinocchio_model, reference_run
-from .peers import loop_mujoco, loop_pinocchio
-from .report import BASE_CASE, USER_BASELINE, run
-from .suite import Case, cases
-from .throughput import SWEEP_SPEC, sweep_throughput, sweep_throughput_table
-from .timing import measure
+from hic_sym.bench.floor import c_floor, c_floor_table, missing_compiler, tick_timing_table
+from hic_sym.bench.loops import loop_naive, loop_naive_c, loop_one_step, loop_one_step_c
+from hic_sym.bench.ops import op_counts, op_counts_by_part
+from hic_sym.bench.oracle import NumpyController, pinocchio_model, reference_run
+from hic_sym.bench.peers import loop_mujoco, loop_pinocchio
+from hic_sym.bench.report import BASE_CASE, USER_BASELINE, run
+from hic_sym.bench.suite import Case, cases
+from hic_sym.bench.throughput import SWEEP_SPEC, sweep_throughput, sweep_throughput_table
+from hic_sym.bench.timing import measure
 
 __all__ = ["Case", "cases", "measure", "run", "NumpyController", "pinocchio_model", "reference_run", "op_counts",
            "op_counts_by_part", "loop_one_step", "loop_one_step_c", "loop_naive", "loop_naive_c", "loop_pinocchio",

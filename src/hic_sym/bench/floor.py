@@ -17,9 +17,12 @@ from pathlib import Path
 
 import numpy as np
 
-from .. import codegen, target
-from ..api import c_function, prepare, simulate
-from .timing import format_seconds
+from hic_sym.bench.timing import format_seconds
+from hic_sym.codegen import build as codegen
+from hic_sym.codegen import target
+from hic_sym.sim.library import c_function
+from hic_sym.sim.runs import prepare
+from hic_sym.sim.simulate import simulate
 
 __all__ = ["missing_compiler", "c_floor", "c_floor_table", "tick_timing_table"]
 

@@ -7,10 +7,10 @@ from __future__ import annotations
 import casadi as ca
 import numpy as np
 
-from ..api import c_function
-from ..controller import GAIN_NAMES
-from ..simulation import param_names
-from .oracle import reference_at, rk4_loop, wall_force
+from hic_sym.bench.oracle import reference_at, rk4_loop, wall_force
+from hic_sym.control.law import GAIN_NAMES
+from hic_sym.sim.closed_loop import param_names
+from hic_sym.sim.library import c_function
 
 __all__ = ["loop_one_step", "loop_one_step_c", "loop_naive", "loop_naive_c", "tick_controller", "tick_torque"]
 

@@ -5,11 +5,11 @@ from __future__ import annotations
 
 import casadi as ca
 
-from ..controller import STATE_NAMES, additional_task_expr, build_controller, controller_expr, gain_symbols, law_expr
-from ..environment import wall_force_expr
-from ..model import ArmModel
-from ..params import ArmParams
-from ..simulation import build_closed_loop, build_horizon
+from hic_sym.arm.model import ArmModel
+from hic_sym.arm.params import ArmParams
+from hic_sym.control.law import STATE_NAMES, additional_task_expr, build_controller, controller_expr, gain_symbols, law_expr
+from hic_sym.sim.closed_loop import build_closed_loop, build_horizon
+from hic_sym.sim.environment import wall_force_expr
 
 __all__ = ["op_counts", "op_counts_by_part"]
 

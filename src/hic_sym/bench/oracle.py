@@ -2,7 +2,7 @@
 
 ``NumpyController`` is an independent numpy implementation of the HIC + DLS + JLA law, written from
 the paper's equations (the impedance target, the weighted damped least squares, the additional
-task's closed-form derivatives), not from the CasADi graph in ``hic_sym.controller``. Both the
+task's closed-form derivatives), not from the CasADi graph in ``hic_sym.control.law``. Both the
 bench's checks (``hic_sym.bench.suite``) and the tests (``tests/test_closed_loop.py``,
 ``benchmarks/bench_cases.py``) use it as their reference. ``pinocchio_model`` builds the same arm in
 Pinocchio, an independent rigid-body library (``tests/reference_pinocchio.py`` builds on it), and
@@ -19,8 +19,9 @@ import functools
 import casadi as ca
 import numpy as np
 
-from ..params import ArmParams, ControllerGains
-from ..trajectories import reference_expr
+from hic_sym.arm.params import ArmParams
+from hic_sym.control.gains import ControllerGains
+from hic_sym.sim.references import reference_expr
 
 __all__ = ["NumpyController", "pinocchio_model", "PinocchioArm", "InterpretedArm", "wall_force", "reference_at",
            "model_function", "rk4_loop", "closed_loop_field", "law_torque", "reference_run"]
@@ -131,7 +132,7 @@ class PinocchioArm:
 @functools.cache
 def model_function(name: str) -> ca.Function:
     """The paper's arm's interpreted ``ArmModel`` Function ``name`` (built once)."""
-    from ..model import ArmModel
+    from hic_sym.arm.model import ArmModel
 
     return ArmModel(ArmParams.paper()).functions[name]
 

@@ -9,9 +9,10 @@ import importlib.util
 
 import numpy as np
 
-from ..params import ArmParams, ControllerGains
-from .loops import tick_torque
-from .oracle import NumpyController, PinocchioArm, closed_loop_field, law_torque, reference_at, rk4_loop, wall_force
+from hic_sym.arm.params import ArmParams
+from hic_sym.bench.loops import tick_torque
+from hic_sym.bench.oracle import NumpyController, PinocchioArm, closed_loop_field, law_torque, reference_at, rk4_loop, wall_force
+from hic_sym.control.gains import ControllerGains
 
 __all__ = ["PEERS", "missing", "loop_pinocchio", "loop_mujoco"]
 

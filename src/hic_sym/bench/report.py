@@ -8,11 +8,11 @@ import os
 import platform
 from pathlib import Path
 
-from .floor import c_floor_table, tick_timing_table
-from .ops import op_counts
-from .suite import Case, cases
-from .throughput import sweep_throughput_table
-from .timing import format_seconds, measure
+from hic_sym.bench.floor import c_floor_table, tick_timing_table
+from hic_sym.bench.ops import op_counts
+from hic_sym.bench.suite import Case, cases
+from hic_sym.bench.throughput import sweep_throughput_table
+from hic_sym.bench.timing import format_seconds, measure
 
 __all__ = ["BASE_CASE", "USER_BASELINE", "run", "time_cases", "machine", "case_table", "write_chart"]
 

@@ -17,15 +17,10 @@ from dataclasses import dataclass
 import casadi as ca
 import numpy as np
 
-from ..api import c_function, compiled, controller, horizon_function, simulate
-from ..controller import GAIN_NAMES
-from ..params import ArmParams, ControllerGains
-from ..scenarios import Scenario
-from ..scenarios import scenario as named_scenario
-from ..simulation import build_closed_loop, param_names
-from . import peers as engines
-from .loops import loop_naive, loop_naive_c, loop_one_step, loop_one_step_c
-from .oracle import (
+from hic_sym.arm.params import ArmParams
+from hic_sym.bench import peers as engines
+from hic_sym.bench.loops import loop_naive, loop_naive_c, loop_one_step, loop_one_step_c
+from hic_sym.bench.oracle import (
     InterpretedArm,
     NumpyController,
     closed_loop_field,
@@ -35,6 +30,13 @@ from .oracle import (
     reference_run,
     rk4_loop,
 )
+from hic_sym.control.gains import ControllerGains
+from hic_sym.control.law import GAIN_NAMES
+from hic_sym.sim.closed_loop import build_closed_loop, param_names
+from hic_sym.sim.library import c_function, compiled, controller, horizon_function
+from hic_sym.sim.scenarios import Scenario
+from hic_sym.sim.scenarios import scenario as named_scenario
+from hic_sym.sim.simulate import simulate
 
 __all__ = ["Case", "Inputs", "inputs", "trajectory_check", "cases", "controller_cases", "step_cases",
            "horizon_cases", "python_loop_cases", "peer_cases", "tuning_cases", "explorer_cases"]
@@ -237,8 +239,8 @@ def explorer_cases() -> list[Case]:
     import matplotlib
 
     matplotlib.use("Agg")
-    from ..analysis import tracking_stats
-    from ..explorer import Explorer
+    from hic_sym.studies.analysis import tracking_stats
+    from hic_sym.viz.explorer import Explorer
 
     ex = Explorer("hic")
     moves = itertools.cycle([19.0, 21.0])  # a slider moved back and forth: a new run every call
@@ -268,8 +270,8 @@ def explorer_cases() -> list[Case]:
 
 def tuning_cases(sc: Scenario) -> list[Case]:
     """The tuning cost, its gradient and a whole nominal tuning run (``hic_sym.tune``)."""
-    from .. import api
-    from .. import tuning as tune
+    from hic_sym.sim import runs as api
+    from hic_sym.studies import tuning as tune
 
     run = api.prepare(sc, sc.jla, {})
     ev = tune.Evaluator(run, 0.5, tune.DEFAULT_WEIGHTS)

@@ -10,7 +10,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .. import sweep
+from hic_sym.studies import sweep
 
 __all__ = ["SWEEP_SPEC", "sweep_throughput", "sweep_throughput_table"]
 

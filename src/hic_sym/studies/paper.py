@@ -11,9 +11,9 @@ from __future__ import annotations
 
 import casadi as ca
 
-from .model import ArmModel, spd_solve
-from .params import ArmParams
-from .simulation import rk4_step
+from hic_sym.arm.model import ArmModel, spd_solve
+from hic_sym.arm.params import ArmParams
+from hic_sym.sim.closed_loop import rk4_step
 
 __all__ = ["printed_M", "printed_C", "printed_free_step", "PRINTED_INITIAL_HAND"]
 

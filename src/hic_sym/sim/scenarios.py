@@ -16,8 +16,8 @@ import functools
 import math
 from dataclasses import dataclass
 
-from .params import FREE_SPACE, WallParams
-from .trajectories import Reference
+from hic_sym.sim.environment import FREE_SPACE, WallParams
+from hic_sym.sim.references import Reference
 
 __all__ = ["Scenario", "scenario", "PAPER_SCENARIOS", "SCENARIO_NAMES", "Q0"]
 

@@ -32,7 +32,7 @@ The law, per evaluation:
 Safety layer (inside the Function, so the deployed C has it). The requirements are numbered in
 docs/safety.md (SR-1 .. SR-10), with the tests that try to break them:
 
-- **Invalid input** (SR-3). A gain outside its range in the one table ``hic_sym.ranges.GAIN_RANGES``
+- **Invalid input** (SR-3). A gain outside its range in the one table ``hic_sym.control.ranges.GAIN_RANGES``
   (NaN and infinities included), a state or reference entry outside ``INPUT_RANGES`` (+-1e9, which
   refuses NaN and infinities), or a law result that is not finite: the law is bypassed and the
   torque is the **safe torque** tau_safe = G(q) - D_safe dq (pure joint damping on a horizontal arm
@@ -66,9 +66,10 @@ from dataclasses import dataclass
 
 import casadi as ca
 
-from .model import ArmModel, spd_solve
-from .params import ArmParams, ControllerGains
-from .ranges import GAIN_RANGES, INPUT_RANGES, REAL_MAX, in_range
+from hic_sym.arm.model import ArmModel, spd_solve
+from hic_sym.arm.params import ArmParams
+from hic_sym.control.gains import ControllerGains
+from hic_sym.control.ranges import GAIN_RANGES, INPUT_RANGES, REAL_MAX, in_range
 
 __all__ = ["build_controller", "law_expr", "gain_symbols", "scalar_default", "additional_task_expr", "null_basis_expr",
            "null_vector_expr", "CONTROLLER_INPUTS", "CONTROLLER_OUTPUTS", "GAIN_NAMES", "FAULT_BITS", "decode_fault",
@@ -239,7 +240,7 @@ def finite_expr(*values):
 
 
 def ranges_ok_expr(table: dict, values: dict) -> dict:
-    """For each field of ``table`` (a ``hic_sym.ranges`` table), 1 if every entry of ``values[name]``
+    """For each field of ``table`` (a ``hic_sym.control.ranges`` table), 1 if every entry of ``values[name]``
     is in its range: the same predicate ``ControllerGains`` and ``check_tick_params`` apply."""
     out = {}
     for name, r in table.items():

@@ -43,7 +43,7 @@ import functools
 import casadi as ca
 import numpy as np
 
-from .params import ArmParams
+from hic_sym.arm.params import ArmParams
 
 __all__ = ["ArmModel", "arm_model", "inertial_vector", "spd_solve"]
 

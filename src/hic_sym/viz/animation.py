@@ -15,7 +15,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .api import SimResult
+from hic_sym.sim.runs import SimResult
 
 __all__ = ["animate", "arm_points", "save", "FORMATS", "check_output"]
 

@@ -15,9 +15,9 @@ from dataclasses import dataclass
 import casadi as ca
 import numpy as np
 
-from .api import SimResult
-from .model import arm_model
-from .params import ArmParams, finite_number
+from hic_sym.arm.model import arm_model
+from hic_sym.arm.params import ArmParams, finite_number
+from hic_sym.sim.runs import SimResult
 
 __all__ = ["max_tracking_error", "rms_force_error", "T_SETTLE", "TRACKING_METRIC", "FORCE_METRIC",
            "force_metric_name",

@@ -33,7 +33,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .params import ArmParams
+from hic_sym.arm.params import ArmParams
 
 __all__ = ["read_urdf", "write_urdf", "write_mjcf", "TOLERANCE"]
 
@@ -225,7 +225,7 @@ def write_mjcf(p: ArmParams, h: float = 1e-3) -> str:
 
 def _from_urdf(cls, source, base_link: str | None = None, tip_link: str | None = None,
                gravity: float = 0.0) -> ArmParams:
-    """The planar chain of a URDF (a file path or the XML as a string): ``hic_sym.urdf.read_urdf``."""
+    """The planar chain of a URDF (a file path or the XML as a string): ``hic_sym.arm.urdf.read_urdf``."""
     return read_urdf(source, base_link, tip_link, gravity)
 
 

@@ -1,7 +1,5 @@
-"""Parameters: frozen dataclasses, SI units, validated on construction.
-
-Nothing here touches CasADi; these are the numbers everything else is derived from.
-"""
+"""The arm's parameters: frozen dataclasses, SI units, validated on construction, and the
+validators of numbers every parameter uses. Nothing here touches CasADi."""
 
 from __future__ import annotations
 
@@ -13,10 +11,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .ranges import GAIN_RANGES, check_range
-
-__all__ = ["ArmParams", "ControllerGains", "WallParams", "FREE_SPACE", "check_finite", "as_vector"]
-
+__all__ = ["as_vector", "check_finite", "finite_number", "floats", "ArmParams"]
 
 def as_vector(name: str, value, n: int | None = None) -> np.ndarray:
     """``value`` as a finite 1-D float array (of length ``n`` if given), or ``ValueError`` naming ``name``."""
@@ -48,12 +43,9 @@ def finite_number(name: str, value) -> float:
     return v
 
 
-def _tuple(name: str, value) -> tuple[float, ...]:
-    return _floats(name, value)
-
-
-def _floats(name: str, value, n: int | None = None) -> tuple[float, ...]:
-    """``as_vector`` as a tuple; Python numbers and short tuples or lists of them are checked without
+def floats(name: str, value, n: int | None = None) -> tuple[float, ...]:
+    """``value`` as a tuple of finite floats (of length ``n`` if given), or ValueError naming ``name``:
+    ``as_vector`` as a tuple; Python numbers and short tuples or lists of them are checked without
     numpy (a run's gains are two dozen of these, validated on every simulate call)."""
     if isinstance(value, (int, float)) and not isinstance(value, bool):
         vals = (float(value),)
@@ -92,7 +84,7 @@ class ArmParams:
 
     def __post_init__(self) -> None:
         for name in ("lengths", "masses", "com", "inertias", "q_min", "q_max"):
-            object.__setattr__(self, name, _tuple(name, getattr(self, name)))
+            object.__setattr__(self, name, floats(name, getattr(self, name)))
         n = len(self.lengths)
         if n < 2:
             raise ValueError(f"lengths must describe at least 2 links, got {n}: {self.lengths!r}")
@@ -165,7 +157,7 @@ class ArmParams:
             gravity=gravity,
         )
 
-    # ArmParams.from_urdf, .to_urdf and .to_mjcf (the README's spelling) are bound by hic_sym.urdf to
+    # ArmParams.from_urdf, .to_urdf and .to_mjcf (the README's spelling) are bound by hic_sym.arm.urdf to
     # its read_urdf, write_urdf and write_mjcf: this module is below urdf and never imports it.
 
     def as_dict(self) -> dict:
@@ -184,107 +176,3 @@ class ArmParams:
 def _paper_arm() -> ArmParams:
     return ArmParams._paper()
 
-
-_GAIN_LENGTH = {"S": 2, "M_d": 2, "B_d": 2, "K_d": 2, "W_e": 2}  # W_v and tau_max: one per joint
-_VECTOR_GAINS = (*_GAIN_LENGTH, "W_v", "tau_max")
-
-
-@dataclass(frozen=True)
-class ControllerGains:
-    """Gains and weights of the HIC + DLS + JLA law; these are inputs of the generated controller,
-    so changing them never needs new code. Every matrix is diagonal and given by its diagonal.
-
-    Attributes:
-        S: selection diagonal of the main task, 1 = position-controlled, 0 = force-controlled.
-        M_d: target inertia of the main task (kg).
-        B_d: target damping of the main task (N s/m).
-        K_d: target stiffness of the main task (N/m).
-        W_e: weight of the main task in the DLS (dimensionless).
-        W_c: weight of the additional (JLA) task in the DLS (dimensionless).
-        W_v: damping (singularity-robustness) weight on the joint accelerations, one per joint.
-        M_z, B_z, K_z: target inertia, damping and stiffness of the additional task z (its units
-            follow z's, m^2/rad); the paper gives none, so the main task's values are used.
-        jla: 1 turns the additional task on, 0 off (it scales W_c).
-        tau_max: per-joint torque limit (N m); the torque vector is scaled to respect it. The
-            default, 40 N m, is 2.1x the largest torque of the paper's four scenarios (18.8 N m).
-        F_max: contact-force limit (N); beyond it the desired force goes to 0. The default, 80 N, is
-            1.76x the largest contact force of the paper's scenarios (45.5 N, at first contact).
-        D_safe: joint damping of the safe torque G(q) - D_safe dq, commanded on an invalid input
-            (N m s/rad).
-        w_0: manipulability sqrt(det(J J^T)) under which the arm counts as near-singular (m^2);
-            the paper's scenarios stay within 0.059..0.093.
-        lambda_max: adaptive damping at the singularity (Nakamura-Hanafusa), added to W_v as
-            lambda_max^2 (1 - w/w_0)^2 for w < w_0; 0 (the default) turns it off.
-        K_jl, B_jl: joint-limit barrier stiffness (1/s^2) and damping (1/s): beyond a limit the joint's
-            commanded acceleration gets -K_jl (q - limit) - B_jl dq; 0 (the default) turns it off.
-
-    Valid values: ``hic_sym.ranges.GAIN_RANGES``, the one table the generated C checks too (fault
-    bit 1 there, a ValueError naming the field and the value here).
-    """
-
-    S: tuple[float, ...] = (1.0, 1.0)
-    M_d: tuple[float, ...] = (5.0, 5.0)
-    B_d: tuple[float, ...] = (200.0, 200.0)
-    K_d: tuple[float, ...] = (3000.0, 3000.0)
-    W_e: tuple[float, ...] = (10.0, 10.0)
-    W_c: float = 100.0
-    W_v: tuple[float, ...] = (20.0, 20.0, 20.0)
-    M_z: float = 5.0
-    B_z: float = 200.0
-    K_z: float = 3000.0
-    jla: float = 1.0
-    tau_max: tuple[float, ...] = (40.0, 40.0, 40.0)
-    F_max: float = 80.0
-    D_safe: float = 1.0
-    w_0: float = 0.01
-    lambda_max: float = 0.0
-    K_jl: float = 0.0
-    B_jl: float = 0.0
-
-    def __post_init__(self) -> None:
-        # one table decides, here and in the generated C (hic_sym.ranges; docs/safety.md, SR-5)
-        for name, r in GAIN_RANGES.items():
-            vals = _floats(name, getattr(self, name), _GAIN_LENGTH.get(name))
-            for i, v in enumerate(vals):
-                check_range(name, r, v, i if len(vals) > 1 or name in _VECTOR_GAINS else None)
-            scalar = name not in _VECTOR_GAINS
-            if scalar and len(vals) != 1:
-                raise ValueError(f"{name} must be one number, got {getattr(self, name)!r}")
-            object.__setattr__(self, name, vals[0] if scalar else vals)
-        if len(self.tau_max) != len(self.W_v):
-            raise ValueError(f"tau_max has {len(self.tau_max)} entries but W_v has {len(self.W_v)}")
-
-    @classmethod
-    def paper(cls, n: int = 3) -> ControllerGains:
-        """Section VI-A: M_d = 5, B_d = 200, K_d = 3000, w_e = 10, w_c = 100, w_v = 20."""
-        return cls(W_v=(20.0,) * n, tau_max=(40.0,) * n)
-
-
-@dataclass(frozen=True)
-class WallParams:
-    """A unilateral compliant wall below the hand: its surface is the line y = y_wall.
-
-    It pushes the hand up with K_e * p + B_e * dp/dt for a penetration p = y_wall - y > 0, clipped
-    at zero so that it never pulls. By this package's convention F_e is the force the hand exerts on
-    the wall, so F_e = (0, -that).
-
-    Attributes:
-        y_wall: height of the surface (m).
-        K_e: stiffness (N/m), 0 for free space.
-        B_e: damping (N s/m).
-    """
-
-    y_wall: float = 0.1299
-    K_e: float = 1.0e4
-    B_e: float = 0.0
-
-    def __post_init__(self) -> None:
-        for name in ("y_wall", "K_e", "B_e"):
-            v = _floats(name, getattr(self, name), 1)[0]
-            if name != "y_wall" and v < 0.0:
-                raise ValueError(f"{name} must be non-negative, got {v!r}")
-            object.__setattr__(self, name, v)
-
-
-# A free-space "wall": zero stiffness and damping, so it never produces a force.
-FREE_SPACE = WallParams(y_wall=0.0, K_e=0.0, B_e=0.0)

@@ -1,5 +1,5 @@
 """Figures shared by the CLI and the notebooks (matplotlib only; nothing here computes the model).
-``animate`` and ``arm_points`` are ``hic_sym.animation``'s, re-exported: the animation sits below the
+``animate`` and ``arm_points`` are ``hic_sym.viz.animation``'s, re-exported: the animation sits below the
 figures, so the imports run one way."""
 
 from __future__ import annotations
@@ -7,9 +7,9 @@ from __future__ import annotations
 import matplotlib.pyplot as plt
 import numpy as np
 
-from .analysis import T_SETTLE, TRACKING_METRIC, force_metric_name, max_tracking_error, rms_force_error
-from .animation import animate, arm_points
-from .api import SimResult
+from hic_sym.sim.runs import SimResult
+from hic_sym.studies.analysis import T_SETTLE, TRACKING_METRIC, force_metric_name, max_tracking_error, rms_force_error
+from hic_sym.viz.animation import animate, arm_points
 
 __all__ = ["animate", "arm_points", "plot_tracking_error", "plot_joints", "plot_paths", "plot_force", "plot_force_error",
            "figure", "before_after_figure", "gains_caption"]

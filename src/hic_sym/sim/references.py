@@ -18,7 +18,7 @@ from dataclasses import dataclass
 import casadi as ca
 import numpy as np
 
-from .params import as_vector
+from hic_sym.arm.params import as_vector
 
 __all__ = ["Reference", "reference_expr", "N_REF"]
 

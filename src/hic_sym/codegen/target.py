@@ -21,10 +21,10 @@ from pathlib import Path
 
 import numpy as np
 
-from . import codegen
+from hic_sym.codegen import build as codegen
 
 __all__ = ["TARGET_FLAGS", "missing_tools", "cross_compile", "build_firmware", "run_firmware", "FirmwareRun",
-           "parse_replay", "run_host_replay", "TickTiming", "host_tick_timing"]
+           "parse_replay", "check_replay", "run_host_replay", "TickTiming", "host_tick_timing"]
 
 TARGET_FLAGS = ["-mcpu=cortex-m4", "-mthumb", "-mfpu=fpv4-sp-d16", "-mfloat-abi=hard"]
 STRICT = ["-std=c99", "-O2", "-Wall", "-Wextra", "-Werror", "-Wdouble-promotion"]
@@ -52,6 +52,7 @@ def cross_compile(out_dir: Path) -> Path:
     """``hic_tick_f32.c`` for the target, with -Wdouble-promotion -Werror and -fstack-usage."""
     codegen.library("hic_tick")  # the sources are current
     gen = codegen.generated_dir()
+    check_replay(gen)
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     obj = out_dir / "hic_tick_f32.o"
@@ -59,11 +60,25 @@ def cross_compile(out_dir: Path) -> Path:
     return obj
 
 
+def check_replay(gen: Path) -> Path:
+    """``hic_tick_replay.h`` in ``gen``, or BuildError if it is missing or was recorded for another
+    ``hic_tick.c`` (it is written by ``python build.py``, a step above the simulator)."""
+    header = Path(gen) / "hic_tick_replay.h"
+    if not header.is_file():
+        raise codegen.BuildError(f"{header} is missing: run python build.py")
+    m = re.search(r'#define HIC_REPLAY_TICK_SHA256 "([0-9a-f]*)"', header.read_text())
+    current = codegen.sha256_hex((Path(gen) / "hic_tick.c").read_bytes())
+    if m is None or m.group(1) != current:
+        raise codegen.BuildError(f"{header} was recorded for another hic_tick.c (stale): run python build.py")
+    return header
+
+
 def build_firmware(out_dir: Path) -> Path:
     """The replay firmware (ELF) for QEMU's mps2-an386."""
     out_dir = Path(out_dir)
     tick = cross_compile(out_dir)
     gen = codegen.generated_dir()
+    check_replay(gen)
     objs = [tick]
     for src in ("replay.c", "startup.c"):
         obj = out_dir / src.replace(".c", ".o")
@@ -124,6 +139,7 @@ def run_host_replay(out_dir: Path, double: bool = False) -> tuple:
 
     gen = codegen.generated_dir()
     codegen.library("hic_tick")
+    check_replay(gen)
     exe = Path(out_dir) / ("replay64" if double else "replay32")
     src = gen / ("hic_tick.c" if double else "hic_tick_f32.c")
     _run([os.environ.get("CC", "cc"), *STRICT, *(["-DHIC_DOUBLE"] if double else []), f"-I{gen}", FIRMWARE / "replay.c",
@@ -158,6 +174,7 @@ def host_tick_timing(out_dir: Path, double: bool = True, ticks: int = 1_000_000)
         raise ValueError(f"ticks must be in [10, 5e7], got {ticks!r}")
     codegen.library("hic_tick")  # the sources are current
     gen = codegen.generated_dir()
+    check_replay(gen)
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     exe = out_dir / ("host_timing64" if double else "host_timing32")

@@ -52,7 +52,7 @@ class Explorer:
     def __init__(self, scenario: str = "hic", figsize=(12.0, 3.8)):
         import matplotlib.pyplot as plt
 
-        from .api import simulate
+        from hic_sym.sim.simulate import simulate
 
         if scenario not in ("ic", "hic"):
             raise ValueError(f"scenario must be 'ic' or 'hic', got {scenario!r}")
@@ -114,7 +114,7 @@ class Explorer:
 
     def overrides(self, values: dict) -> dict:
         """simulate's overrides for slider values (vector gains repeated over their entries)."""
-        from .params import ControllerGains
+        from hic_sym.control.gains import ControllerGains
 
         paper = ControllerGains.paper(3)
         out = {}
@@ -130,8 +130,9 @@ class Explorer:
 
     def update(self, **values) -> dict:
         """Rerun with these slider values (the others keep theirs) and redraw; returns the figures."""
-        from .analysis import max_tracking_error, rms_force_error, worst_excursion
-        from .api import SimulationError, simulate
+        from hic_sym.sim.runs import SimulationError
+        from hic_sym.sim.simulate import simulate
+        from hic_sym.studies.analysis import max_tracking_error, rms_force_error, worst_excursion
 
         t0 = time.perf_counter()
         unknown = sorted(set(values) - set(SLIDERS) - {"jla"})
@@ -197,7 +198,7 @@ class Explorer:
         return buf.getvalue()
 
     def caption(self, stats: dict) -> str:
-        from .analysis import FORCE_METRIC, TRACKING_METRIC
+        from hic_sym.studies.analysis import FORCE_METRIC, TRACKING_METRIC
 
         v = self.values
         gains = ", ".join(f"{k} = {v[k]:.3g}" for k in SLIDERS) + f", JLA {'on' if v['jla'] else 'off'}"

@@ -21,11 +21,12 @@ from dataclasses import dataclass
 import casadi as ca
 import numpy as np
 
-from .controller import GAIN_NAMES, controller_expr, gain_symbols, scalar_default
-from .environment import N_WALL, wall_force_expr
-from .model import ArmModel
-from .params import ArmParams, ControllerGains
-from .trajectories import N_REF, reference_expr
+from hic_sym.arm.model import ArmModel
+from hic_sym.arm.params import ArmParams
+from hic_sym.control.gains import ControllerGains
+from hic_sym.control.law import GAIN_NAMES, controller_expr, gain_symbols, scalar_default
+from hic_sym.sim.environment import N_WALL, wall_force_expr
+from hic_sym.sim.references import N_REF, reference_expr
 
 __all__ = ["ClosedLoop", "build_closed_loop", "build_horizon", "rk4_step", "build_free_step", "build_plant_step",
            "param_names", "LOG_NAMES", "check_logs"]

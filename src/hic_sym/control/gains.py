@@ -1,0 +1,85 @@
+"""The controller's gains, validated against the one table of ranges (``control.ranges``)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from hic_sym.arm.params import floats
+from hic_sym.control.ranges import GAIN_RANGES, check_range
+
+__all__ = ["ControllerGains"]
+
+_GAIN_LENGTH = {"S": 2, "M_d": 2, "B_d": 2, "K_d": 2, "W_e": 2}  # W_v and tau_max: one per joint
+_VECTOR_GAINS = (*_GAIN_LENGTH, "W_v", "tau_max")
+
+
+@dataclass(frozen=True)
+class ControllerGains:
+    """Gains and weights of the HIC + DLS + JLA law; these are inputs of the generated controller,
+    so changing them never needs new code. Every matrix is diagonal and given by its diagonal.
+
+    Attributes:
+        S: selection diagonal of the main task, 1 = position-controlled, 0 = force-controlled.
+        M_d: target inertia of the main task (kg).
+        B_d: target damping of the main task (N s/m).
+        K_d: target stiffness of the main task (N/m).
+        W_e: weight of the main task in the DLS (dimensionless).
+        W_c: weight of the additional (JLA) task in the DLS (dimensionless).
+        W_v: damping (singularity-robustness) weight on the joint accelerations, one per joint.
+        M_z, B_z, K_z: target inertia, damping and stiffness of the additional task z (its units
+            follow z's, m^2/rad); the paper gives none, so the main task's values are used.
+        jla: 1 turns the additional task on, 0 off (it scales W_c).
+        tau_max: per-joint torque limit (N m); the torque vector is scaled to respect it. The
+            default, 40 N m, is 2.1x the largest torque of the paper's four scenarios (18.8 N m).
+        F_max: contact-force limit (N); beyond it the desired force goes to 0. The default, 80 N, is
+            1.76x the largest contact force of the paper's scenarios (45.5 N, at first contact).
+        D_safe: joint damping of the safe torque G(q) - D_safe dq, commanded on an invalid input
+            (N m s/rad).
+        w_0: manipulability sqrt(det(J J^T)) under which the arm counts as near-singular (m^2);
+            the paper's scenarios stay within 0.059..0.093.
+        lambda_max: adaptive damping at the singularity (Nakamura-Hanafusa), added to W_v as
+            lambda_max^2 (1 - w/w_0)^2 for w < w_0; 0 (the default) turns it off.
+        K_jl, B_jl: joint-limit barrier stiffness (1/s^2) and damping (1/s): beyond a limit the joint's
+            commanded acceleration gets -K_jl (q - limit) - B_jl dq; 0 (the default) turns it off.
+
+    Valid values: ``hic_sym.control.ranges.GAIN_RANGES``, the one table the generated C checks too (fault
+    bit 1 there, a ValueError naming the field and the value here).
+    """
+
+    S: tuple[float, ...] = (1.0, 1.0)
+    M_d: tuple[float, ...] = (5.0, 5.0)
+    B_d: tuple[float, ...] = (200.0, 200.0)
+    K_d: tuple[float, ...] = (3000.0, 3000.0)
+    W_e: tuple[float, ...] = (10.0, 10.0)
+    W_c: float = 100.0
+    W_v: tuple[float, ...] = (20.0, 20.0, 20.0)
+    M_z: float = 5.0
+    B_z: float = 200.0
+    K_z: float = 3000.0
+    jla: float = 1.0
+    tau_max: tuple[float, ...] = (40.0, 40.0, 40.0)
+    F_max: float = 80.0
+    D_safe: float = 1.0
+    w_0: float = 0.01
+    lambda_max: float = 0.0
+    K_jl: float = 0.0
+    B_jl: float = 0.0
+
+    def __post_init__(self) -> None:
+        # one table decides, here and in the generated C (hic_sym.control.ranges; docs/safety.md, SR-5)
+        for name, r in GAIN_RANGES.items():
+            vals = floats(name, getattr(self, name), _GAIN_LENGTH.get(name))
+            for i, v in enumerate(vals):
+                check_range(name, r, v, i if len(vals) > 1 or name in _VECTOR_GAINS else None)
+            scalar = name not in _VECTOR_GAINS
+            if scalar and len(vals) != 1:
+                raise ValueError(f"{name} must be one number, got {getattr(self, name)!r}")
+            object.__setattr__(self, name, vals[0] if scalar else vals)
+        if len(self.tau_max) != len(self.W_v):
+            raise ValueError(f"tau_max has {len(self.tau_max)} entries but W_v has {len(self.W_v)}")
+
+    @classmethod
+    def paper(cls, n: int = 3) -> ControllerGains:
+        """Section VI-A: M_d = 5, B_d = 200, K_d = 3000, w_e = 10, w_c = 100, w_v = 20."""
+        return cls(W_v=(20.0,) * n, tau_max=(40.0,) * n)
+

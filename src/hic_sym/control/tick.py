@@ -1,0 +1,165 @@
+
+from __future__ import annotations
+
+import math
+
+import casadi as ca
+import numpy as np
+
+from hic_sym.arm.model import ArmModel
+from hic_sym.arm.params import ArmParams
+from hic_sym.control.gains import ControllerGains
+from hic_sym.control.law import (
+    CONTROLLER_INPUTS,
+    CONTROLLER_OUTPUTS,
+    FAULT_TORQUE_SATURATED,
+    GAIN_NAMES,
+    STATE_NAMES,
+    finite_expr,
+    gain_symbols,
+    ranges_ok_expr,
+    safety_layer_expr,
+    scalar_default,
+    scale_to_limit,
+    state_symbols,
+)
+from hic_sym.control.ranges import (
+    INPUT_RANGES,
+    SEQ_MODULUS,
+    STATE_FIELDS,
+    STATE_RANGES,
+    TICK_INPUT_RANGES,
+    TICK_RANGES,
+    check_range,
+)
+
+__all__ = ["FAULT_STALE_SENSOR", "FAULT_RATE_LIMITED", "TICK_PARAMS", "TICK_DEFAULTS", "TICK_INPUTS", "TICK_OUTPUTS",
+           "state_size", "state_layout", "state_index", "reset_state", "build_tick", "torque_output_expr",
+           "check_tick_params"]
+
+FAULT_STALE_SENSOR = 32
+FAULT_RATE_LIMITED = 64
+TICK_PARAMS = ("dt", "f_c", "dtau_max", "k_stale")
+TICK_DEFAULTS = {"dt": 1e-3, "f_c": 100.0, "dtau_max": 1000.0, "k_stale": 10.0}
+TICK_INPUTS = CONTROLLER_INPUTS + TICK_PARAMS + ("F_seq", "reset", "xs")
+TICK_OUTPUTS = CONTROLLER_OUTPUTS + ("latched", "F_f", "xs_next")
+
+
+def state_size(n: int) -> int:
+    """Entries of the tick's state ``xs`` for an n-joint arm (``ranges.STATE_FIELDS``)."""
+    return sum(state_layout(n).values())
+
+
+def state_layout(n: int) -> dict[str, int]:
+    """The entries of each field of ``xs``, in order."""
+    return {name: {"F_f": 2, "tau_prev": n}.get(name, 1) for name in STATE_FIELDS}
+
+
+def state_index(n: int, name: str) -> int:
+    """The position of field ``name`` (its first entry) in ``xs``."""
+    layout = state_layout(n)
+    return sum(layout[k] for k in STATE_FIELDS[:STATE_FIELDS.index(name)])
+
+
+def reset_state(n: int) -> list[float]:
+    """The state a corrupted ``xs`` is replaced by (SR-7): zeros, latched, and the reset seen as held
+    high, so that only a new rising edge clears it."""
+    return [1.0 if k in ("latch", "reset_prev") else 0.0 for k, size in state_layout(n).items() for _ in range(size)]
+
+
+def _product(values) -> ca.SX:
+    out = 1
+    for v in values:
+        out = out * v
+    return out
+
+
+def build_tick(params: ArmParams | None = None, gains: ControllerGains | None = None, name: str = "hic_tick") -> ca.Function:
+    """``hic_tick(controller inputs..., dt, f_c, dtau_max, k_stale, F_seq, reset, xs) -> controller
+    outputs..., latched, F_f, xs_next`` (see the module's docstring and docs/safety.md)."""
+    params = ArmParams.paper() if params is None else params
+    gains = ControllerGains.paper(params.n) if gains is None else gains
+    n = params.n
+    model = ArmModel(params)
+    st = state_symbols(n)
+    g = gain_symbols(n)
+    tp = {k: ca.SX.sym(k) for k in TICK_PARAMS}
+    F_seq, reset, xs = ca.SX.sym("F_seq"), ca.SX.sym("reset"), ca.SX.sym("xs", state_size(n))
+    layout = state_layout(n)
+    split = np.cumsum([0] + list(layout.values())).tolist()
+    parts = {k: xs[a:b] for k, a, b in zip(STATE_FIELDS, split[:-1], split[1:])}
+    # SR-7: every entry of the state in its range, else the reset state (latched)
+    state_ok = _product(ranges_ok_expr(STATE_RANGES, parts).values())
+    xs_s = ca.if_else(state_ok, xs, ca.DM(reset_state(n)))
+    v = {k: xs_s[a:b] for k, a, b in zip(STATE_FIELDS, split[:-1], split[1:])}
+    F_f_prev, tau_prev = v["F_f"], v["tau_prev"]
+    latch, seq_prev, stale_count, started, reset_prev = (v[k] for k in STATE_FIELDS[2:])
+    dt, f_c, dtau_max, k_stale = tp["dt"], tp["f_c"], tp["dtau_max"], tp["k_stale"]
+
+    # SR-5, SR-6: tick parameters, F_seq and reset in their ranges (the one table)
+    tick_in = ranges_ok_expr(TICK_RANGES, tp)
+    in_k = tick_in["k_stale"]
+    tick_ok = _product(tick_in.values()) * (f_c < 0.5 / dt)
+    in_ok = ranges_ok_expr(TICK_INPUT_RANGES, {"F_seq": F_seq, "reset": reset})
+    seq_ok, reset_ok = in_ok["F_seq"], in_ok["reset"]
+    # SR-6: the watchdog; an advance is a new value of the counter (a non-zero difference modulo
+    # 2^16: both are whole numbers in 0..65535); an invalid F_seq is no new reading
+    advanced = seq_ok * (F_seq != seq_prev)
+    stale_next = ca.if_else(started * (1 - advanced), ca.fmin(stale_count + 1, SEQ_MODULUS - 1), 0)
+    stale = (stale_next >= k_stale) * in_k  # (an invalid k_stale is a fault of its own, not a stale sensor)
+    # low-pass filter; a non-finite reading (or state) leaves the filter where it was
+    a = ca.if_else(tick_ok, dt / (dt + 1 / (2 * math.pi * ca.if_else(f_c > 0, f_c, 1))), 1)
+    F_ok = _product(ranges_ok_expr({"F_e": INPUT_RANGES["F_e"]}, st).values())
+    F_f = ca.if_else(started, F_f_prev + a * (st["F_e"] - F_f_prev), st["F_e"])
+    F_f = ca.if_else(F_ok, F_f, F_f_prev)
+    # the law, on the filtered force (its safety layer screens the filter output too)
+    F_in = ca.if_else(F_ok, F_f, st["F_e"])  # an invalid reading reaches the law, which flags it
+    layer = safety_layer_expr(model, st["q"], st["dq"], st["x_d"], st["dx_d"], st["ddx_d"], st["F_d"], F_in, g,
+                              fallback=gains)
+    # SR-3, SR-4: any invalid input latches at once; the latch clears only on a rising edge of
+    # reset (0 -> 1) on a tick whose inputs are all valid; a reset held high clears nothing more
+    valid_now = layer.ok * tick_ok * state_ok * seq_ok * reset_ok * (1 - stale)
+    rising = reset_ok * (reset == 1) * (reset_prev == 0)
+    # rate limit on the law's torque, direction of the change kept (from 0 at the first tick: the
+    # torque ramps up); the limit holds after it, direction kept (tau_prev may exceed a lowered tau_max)
+    tau_max = layer.tau_max
+    dtau = layer.tau_law - tau_prev
+    beta = ca.fmin(1, dtau_max * dt / ca.fmax(ca.mmax(ca.fabs(dtau)), 1e-30))
+    tau_rl = tau_prev + beta * dtau
+    # SR-1: the last guard stands before the clip (fmax drops a NaN): a non-finite torque latches
+    held = (1 - valid_now) + latch * (1 - rising) > 0
+    tau, latched, clipped = torque_output_expr(tau_rl, layer.tau_safe, tau_max, held)
+    # SR-3: latched, the safe torque is commanded on this tick: no rate limit delays it
+    saturated = ca.if_else(latched, layer.alpha_safe < 1, (layer.alpha_law < 1) + clipped > 0)
+    fault_out = (latched + FAULT_TORQUE_SATURATED * saturated + layer.observed
+                 + FAULT_RATE_LIMITED * (beta < 1) * (1 - latched) + FAULT_STALE_SENSOR * stale)
+    seq_next = ca.if_else(seq_ok, F_seq, seq_prev)
+    reset_next = ca.if_else(reset_ok, reset, 1)  # an invalid reset counts as held high
+    xs_next = ca.vertcat(F_f, tau, latched, seq_next, stale_next, 1, reset_next)
+    xs_next = ca.if_else(finite_expr(xs_next), xs_next, ca.DM(reset_state(n)))
+    ins = [st[k] for k in STATE_NAMES] + [g[k] for k in GAIN_NAMES] + [tp[k] for k in TICK_PARAMS] + [F_seq, reset, xs]
+    defaults = ([0.0] * len(STATE_NAMES) + [scalar_default(gains, k) for k in GAIN_NAMES]
+                + [TICK_DEFAULTS[k] for k in TICK_PARAMS] + [0.0, 0.0, 0.0])
+    outs = [tau, layer.ddq_cmd, layer.x, layer.dx, layer.Phi, layer.z, fault_out, layer.w, latched, F_f, xs_next]
+    return ca.Function(name, ins, outs, list(TICK_INPUTS), list(TICK_OUTPUTS), {"default_in": defaults, "cse": True})
+
+
+def torque_output_expr(tau_candidate, tau_safe, tau_max, held):
+    """The tick's last stage (SR-1, SR-2, SR-3): the safe torque when ``held`` or when the candidate is
+    not finite (checked first: a clip or a scaling would hide a NaN, fmax and fmin drop it), else the
+    candidate scaled into the limit, direction kept: (tau, latched, limited), ``limited`` 1 where the
+    scaling acted."""
+    latched = (held + (1 - finite_expr(tau_candidate))) > 0
+    scaled, alpha = scale_to_limit(tau_candidate, tau_max)
+    return ca.if_else(latched, tau_safe, scaled), latched, alpha < 1
+
+
+def check_tick_params(dt: float, f_c: float, dtau_max: float, k_stale: float) -> dict:
+    """The tick parameters as floats, or ValueError naming the first invalid one: the table
+    ``ranges.TICK_RANGES`` and f_c < 0.5 / dt, the decision the generated C makes (SR-5)."""
+    vals = {k: check_range(k, TICK_RANGES[k], v) for k, v in (("dt", dt), ("f_c", f_c), ("dtau_max", dtau_max),
+                                                              ("k_stale", k_stale))}
+    if not vals["f_c"] < 0.5 / vals["dt"]:
+        raise ValueError(f"f_c must be below 1 / (2 dt) = {0.5 / vals['dt']:g} Hz (Nyquist), got {f_c!r}")
+    return vals
+

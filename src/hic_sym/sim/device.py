@@ -1,0 +1,236 @@
+"""The device runtime: ``Device`` owns the tick's state and calls the compiled ``hic_tick``;
+``run`` closes the loop through it (``simulate(..., sampling="tick")``); the recorded replay
+the firmware plays (``hic_tick_replay.h``, written by ``python build.py``, above the simulator)."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from pathlib import Path
+
+import casadi as ca
+import numpy as np
+
+from hic_sym.codegen.build import atomic_write, generated_dir, sha256_hex
+from hic_sym.control.law import GAIN_NAMES
+from hic_sym.control.ranges import SEQ_MODULUS
+from hic_sym.control.tick import TICK_DEFAULTS, TICK_PARAMS, build_tick, check_tick_params, state_index, state_size
+
+__all__ = ["Device", "run", "REPLAY_FIELDS", "REPLAY_CONTACT_TICKS", "replay_sequence", "replay_header", "write_replay"]
+
+
+@dataclass
+class Device:
+    """A controller tick as a device runs it: owns the state, calls the compiled ``hic_tick`` through
+    ``runtime.CFunction``. ``tick(q=..., dq=..., x_d=..., F_e=..., F_seq=...)`` returns the outputs
+    (copies); gains and references not given keep their values (the paper's gains at the start)."""
+
+    dt: float = TICK_DEFAULTS["dt"]
+    f_c: float = TICK_DEFAULTS["f_c"]
+    dtau_max: float = TICK_DEFAULTS["dtau_max"]
+    k_stale: float = TICK_DEFAULTS["k_stale"]
+
+    def __post_init__(self) -> None:
+        from hic_sym.sim.library import c_function
+
+        vals = check_tick_params(self.dt, self.f_c, self.dtau_max, self.k_stale)
+        self._fn = c_function("hic_tick")
+        self._fn(**vals)
+        self.state = np.zeros(self._fn.inputs["xs"].size)
+
+    def set(self, **inputs) -> None:
+        """Set inputs (gains, references) for the following ticks; tick parameters are checked."""
+        tp = {k: inputs.pop(k) for k in TICK_PARAMS if k in inputs}
+        if tp:
+            vals = check_tick_params(**{k: tp.get(k, getattr(self, k)) for k in TICK_PARAMS})
+            for k, v in vals.items():
+                setattr(self, k, v)
+            self._fn(**vals)
+        self._fn.set(**inputs)
+
+    def tick(self, reset: bool = False, **inputs) -> dict:
+        """One tick. ``reset`` is the operator's reset line: the latch clears on its rising edge
+        (False on the last tick, True now) on a tick whose inputs are all valid. ``F_seq`` is the
+        force reading's counter; a whole number is taken modulo 2^16, as the tick expects."""
+        seq = np.asarray(inputs.get("F_seq", np.nan), dtype=float).ravel()
+        if seq.size == 1 and np.isfinite(seq[0]) and seq[0] == np.floor(seq[0]):
+            inputs["F_seq"] = float(int(seq[0]) % SEQ_MODULUS)
+        self.set(**inputs)
+        out = self._fn(copy=True, xs=self.state, reset=float(reset))
+        self.state = out["xs_next"].copy()
+        return out
+
+    @property
+    def latched(self) -> bool:
+        """The latch, as the state holds it after the last tick."""
+        return bool(self.state[state_index(self._fn.inputs["q"].size, "latch")])
+
+
+def run(scenario="hic", jla: bool = True, dt: float | None = None, f_c: float = TICK_DEFAULTS["f_c"],
+        dtau_max: float = TICK_DEFAULTS["dtau_max"], k_stale: float = TICK_DEFAULTS["k_stale"],
+        raise_on_divergence: bool = True, **overrides):
+    """The closed loop with the device controller: ``hic_tick`` once per step of h (= dt), its torque
+    held over the step (zero-order hold) on the plant's RK4 step (``hic_plant_step``), the sensor
+    (``hic_plant_sense``)
+    reading the wall's force at the step's start plus ``F_noise[k]`` (and a one-step delay with
+    ``F_delay``), its counter advancing every tick. Returns a ``SimResult`` (backend "device"),
+    raising ``SimulationError`` on divergence as ``simulate`` does; ``simulate(..., sampling="tick",
+    f_c=..., dtau_max=...)`` calls this."""
+    from hic_sym.sim import runs as api
+    from hic_sym.sim.library import c_function
+    from hic_sym.sim.references import reference_expr
+
+    run_ = api.prepare(scenario, jla, overrides)
+    h = float(run_.args["h"][0])
+    dt = h if dt is None else dt
+    if abs(dt - h) > 1e-12 * h:
+        raise ValueError(f"dt must equal the step h = {h:g} s (one tick a step), got {dt!r}")
+    dev = Device(dt=dt, f_c=f_c, dtau_max=dtau_max, k_stale=k_stale)
+    dev.set(**{k: run_.args[k] for k in GAIN_NAMES})
+    sense, plant = c_function("hic_plant_sense", run_.config), c_function("hic_plant_step", run_.config)
+    wall, ref = run_.args["wall"], run_.args["ref"]
+    sense.set(wall=wall)
+    plant.set(wall=wall, h=h)
+    N, n = run_.N, run_.ctrl.n
+    s = np.array(run_.args["s0"], dtype=float)
+    noise, delay = run_.args["noise"], float(run_.args["F_delay"][0])
+    S = np.zeros((N + 1, 2 * n))
+    logs = {k: np.zeros((N + 1, d)) for k, d in (("x", 2), ("x_d", 2), ("F_e", 2), ("F_d", 2), ("tau", n))}
+    Phi, z, fault, E = (np.zeros(N + 1) for _ in range(4))
+    F_prev = None
+    r_sym, t_sym = ca.SX.sym("ref", len(ref)), ca.SX.sym("t")
+    ref_fn = ca.Function("ref", [r_sym, t_sym], list(reference_expr(r_sym, t_sym))).map(N + 1)
+    refs = [np.asarray(v, dtype=float).T for v in ref_fn(ref, h * np.arange(N + 1)[None, :])]  # (N+1, 2) each
+    for k in range(N + 1):
+        x_d, dx_d, ddx_d, F_d = (v[k] for v in refs)
+        pl = sense(s=s)
+        F_e, x, E[k] = pl["F_e"].copy(), pl["x"].copy(), float(pl["E"][0])
+        F_prev = F_e if F_prev is None else F_prev
+        reading = (1 - delay) * F_e + delay * F_prev + (noise[k] if k < N else 0.0)
+        out = dev.tick(q=s[:n], dq=s[n:], x_d=x_d, dx_d=dx_d, ddx_d=ddx_d, F_d=F_d, F_e=reading, F_seq=k + 1)
+        S[k] = s
+        for key, v in (("x", x), ("x_d", x_d), ("F_e", F_e), ("F_d", F_d), ("tau", out["tau"])):
+            logs[key][k] = v
+        Phi[k], z[k], fault[k] = out["Phi"][0], out["z"][0], out["fault"][0]
+        F_prev = F_e
+        if k < N:
+            s = plant(s=s, tau=out["tau"])["s_next"].copy()
+    out = {"s": S, **logs, "Phi": Phi[:, None], "z": z[:, None], "fault": fault[:, None], "E": E[:, None]}
+    return api.finish(run_, out, "device", raise_on_divergence=raise_on_divergence)
+
+
+REPLAY_FIELDS = (("q", 3), ("dq", 3), ("x_d", 2), ("dx_d", 2), ("ddx_d", 2), ("F_d", 2), ("F_e", 2), ("F_seq", 1),
+                 ("reset", 1), ("f_c", 1))
+REPLAY_CONTACT_TICKS = 200
+
+
+def _field(name: str, j: int = 0) -> int:
+    """The column of entry j of ``name`` in a replay row."""
+    pos = 0
+    for key, size in REPLAY_FIELDS:
+        if key == name:
+            return pos + j
+        pos += size
+    raise KeyError(name)
+
+
+def replay_sequence() -> np.ndarray:
+    """The recorded tick inputs the firmware replays, one row per tick in ``REPLAY_FIELDS`` order:
+    the first 200 ticks of the HIC + JLA scenario run through the device controller (first contact,
+    the filter and the rate limit at work), then faults injected into a held state: a NaN or an
+    infinity in q, dq, x_d, F_d and F_e (each followed by valid ticks, still latched), a reset, a force
+    sensor whose counter stops for 12 ticks (stale at the 10th), a reset, f_c above Nyquist, a reset."""
+    r = run("hic", True)
+    from hic_sym.sim.references import reference_expr
+
+    ref = r.scenario.ref.vector()
+    rows = []
+    for k in range(REPLAY_CONTACT_TICKS):
+        x_d, dx_d, ddx_d, F_d = (np.asarray(v, dtype=float).ravel() for v in reference_expr(ref, k * r.scenario.h))
+        rows.append(np.concatenate([r.q[k], r.dq[k], x_d, dx_d, ddx_d, F_d, r.F_e[k], [k + 1, 0, TICK_DEFAULTS["f_c"]]]))
+    base = rows[-1].copy()
+    seq = [REPLAY_CONTACT_TICKS]
+
+    def tick(change=None, reset=0.0, advance=True):
+        row = base.copy()
+        if advance:
+            seq[0] += 1
+        row[_field("F_seq")], row[_field("reset")] = seq[0], reset
+        for idx, v in (change or {}).items():
+            row[idx] = v
+        rows.append(row)
+
+    for idx, v in ((_field("q"), math.nan), (_field("dq", 1), math.inf), (_field("x_d"), math.nan),
+                   (_field("F_d", 1), math.nan), (_field("F_e", 1), -math.inf)):
+        tick({idx: v})
+        tick()
+        tick()
+    tick(reset=1.0)
+    tick()
+    for _ in range(12):
+        tick(advance=False)
+    tick(reset=1.0)
+    tick()
+    tick({_field("f_c"): 600.0})  # f_c above Nyquist at 1 kHz
+    tick({_field("f_c"): 0.0})
+    tick({_field("f_c"): math.nan})
+    tick(reset=1.0)
+    for _ in range(5):
+        tick()
+    return np.array(rows)
+
+
+def _c_float(v: float) -> str:
+    if math.isnan(v):
+        return "NAN"
+    if math.isinf(v):
+        return "INFINITY" if v > 0 else "-INFINITY"
+    text = f"{float(np.float32(v)):.9g}"
+    return (text if ("." in text or "e" in text) else text + ".0") + "f"
+
+
+def replay_header(n: int = 3, tick_sha256: str = "") -> str:
+    """``hic_tick_replay.h``: the recorded sequence and where each field goes in hic_tick's inputs;
+    ``tick_sha256``, the SHA-256 of the ``hic_tick.c`` it was recorded for (``codegen.target`` refuses
+    a header recorded for another source: the layout of the inputs may differ)."""
+    fn = build_tick()
+    sizes_in = [fn.nnz_in(i) for i in range(fn.n_in())]
+    offs = np.cumsum([0] + sizes_in).tolist()
+    names = fn.name_in()
+    field_offsets = []
+    for name, size in REPLAY_FIELDS:
+        field_offsets += [offs[names.index(name)] + j for j in range(size)]
+    data = replay_sequence()
+    out_names = fn.name_out()
+    lines = [
+        "/* hic_sym: a recorded sequence of hic_tick inputs (written by python build.py from a simulation;",
+        " * see hic_sym.sim.device.replay_sequence). Fields per tick: "
+        + ", ".join(f"{k}[{s}]" for k, s in REPLAY_FIELDS) + ". */",
+        "#ifndef HIC_TICK_REPLAY_H", "#define HIC_TICK_REPLAY_H", "#include <math.h>",
+        f'#define HIC_REPLAY_TICK_SHA256 "{tick_sha256}"',
+        f"#define HIC_REPLAY_TICKS {len(data)}", f"#define HIC_REPLAY_FIELDS {data.shape[1]}",
+        f"#define HIC_REPLAY_N_IN_TOTAL {offs[-1]}",
+        f"#define HIC_REPLAY_N_OUT_TOTAL {sum(fn.nnz_out(i) for i in range(fn.n_out()))}",
+        f"#define HIC_REPLAY_NXS {state_size(n)}", f"#define HIC_REPLAY_NTAU {n}",
+        f"#define HIC_REPLAY_S_OFFSET {offs[names.index('S')]}", f"#define HIC_REPLAY_XS_INPUT {names.index('xs')}",
+        f"#define HIC_REPLAY_XS_OUTPUT {out_names.index('xs_next')}",
+        f"#define HIC_REPLAY_FAULT_OUTPUT {out_names.index('fault')}",
+        f"#define HIC_REPLAY_LATCHED_OUTPUT {out_names.index('latched')}",
+        "static const int hic_replay_offset[HIC_REPLAY_FIELDS] = {" + ", ".join(map(str, field_offsets)) + "};",
+        "static const float hic_replay[HIC_REPLAY_TICKS][HIC_REPLAY_FIELDS] = {",
+    ]
+    lines += ["  {" + ", ".join(_c_float(v) for v in row) + "}," for row in data]
+    lines += ["};", "#endif", ""]
+    return "\n".join(lines)
+
+
+def write_replay(out_dir: Path | None = None) -> Path:
+    """``hic_tick_replay.h`` (the firmware's recorded tick inputs, from a simulation) beside the
+    paper configuration's sources; written only when its content changes."""
+    out = generated_dir() if out_dir is None else Path(out_dir)
+    path = out / "hic_tick_replay.h"
+    text = replay_header(tick_sha256=sha256_hex((out / "hic_tick.c").read_bytes())).encode()
+    if not path.is_file() or path.read_bytes() != text:
+        atomic_write(path, text)
+    return path
+

@@ -1,0 +1,58 @@
+"""The compliant environment of section III: a unilateral spring-damper wall below the hand.
+
+Convention: F_e is the force the hand exerts on the wall. The wall's surface is y = y_wall; with
+penetration p = y_wall - y > 0 the wall pushes the hand up with f = K_e p + B_e dp/dt, clipped at 0 so
+that it only pushes, never pulls, so F_e = (0, -f). Out of contact F_e = 0. There is no friction.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import casadi as ca
+
+from hic_sym.arm.params import floats
+
+__all__ = ["WallParams", "FREE_SPACE", "wall_force_expr", "N_WALL"]
+
+
+@dataclass(frozen=True)
+class WallParams:
+    """A unilateral compliant wall below the hand: its surface is the line y = y_wall.
+
+    It pushes the hand up with K_e * p + B_e * dp/dt for a penetration p = y_wall - y > 0, clipped
+    at zero so that it never pulls. By this package's convention F_e is the force the hand exerts on
+    the wall, so F_e = (0, -that).
+
+    Attributes:
+        y_wall: height of the surface (m).
+        K_e: stiffness (N/m), 0 for free space.
+        B_e: damping (N s/m).
+    """
+
+    y_wall: float = 0.1299
+    K_e: float = 1.0e4
+    B_e: float = 0.0
+
+    def __post_init__(self) -> None:
+        for name in ("y_wall", "K_e", "B_e"):
+            v = floats(name, getattr(self, name), 1)[0]
+            if name != "y_wall" and v < 0.0:
+                raise ValueError(f"{name} must be non-negative, got {v!r}")
+            object.__setattr__(self, name, v)
+
+
+# A free-space "wall": zero stiffness and damping, so it never produces a force.
+FREE_SPACE = WallParams(y_wall=0.0, K_e=0.0, B_e=0.0)
+
+N_WALL = 3  # (y_wall, K_e, B_e), the generated code's ``wall`` input
+
+
+def wall_force_expr(x, dx, wall):
+    """F_e (2-vector) for hand position x, velocity dx and packed wall = (y_wall, K_e, B_e)."""
+    y_wall, K_e, B_e = wall[0], wall[1], wall[2]
+    p = y_wall - x[1]
+    # out of contact (p <= 0) the force is 0: f times the comparison (0 or 1), not an if_else, which
+    # CasADi would push into every product with f (one operation per use of f instead of one in all)
+    f = ca.fmax(K_e * p - B_e * dx[1], 0) * (p > 0)
+    return ca.vertcat(0, -f)

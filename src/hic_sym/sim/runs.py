@@ -1,0 +1,352 @@
+
+from __future__ import annotations
+
+import csv
+import dataclasses
+import functools
+import math
+import warnings
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from hic_sym.arm.model import arm_model, inertial_vector
+from hic_sym.arm.params import ArmParams, as_vector, check_finite, finite_number
+from hic_sym.codegen import build as codegen
+from hic_sym.control.gains import ControllerGains
+from hic_sym.control.law import GAIN_NAMES
+from hic_sym.sim.closed_loop import LOG_NAMES, SAMPLING, check_logs
+from hic_sym.sim.environment import WallParams
+from hic_sym.sim.library import compiled_c, interpreted_horizon
+from hic_sym.sim.references import Reference
+from hic_sym.sim.scenarios import Scenario
+from hic_sym.sim.scenarios import scenario as named_scenario
+
+__all__ = ["OVERRIDES", "STEP_LIMIT", "SimulationError", "StepSizeWarning", "contact_step_ratio", "SimResult",
+           "PreparedRun", "prepare", "finish"]
+
+_GAIN_FIELDS = tuple(f.name for f in dataclasses.fields(ControllerGains))
+_WALL_FIELDS = ("y_wall", "K_e", "B_e")
+OVERRIDES = ("q0", "dq0", "h", "T", "ctrl", "plant", "ref", "wall", "E_max", "p_max", "F_delay", "F_noise", "sampling",
+             "logs",
+              *_GAIN_FIELDS, *_WALL_FIELDS)
+# RK4 resolves an oscillation of angular frequency w well while h w <= 2 pi / 10 (ten steps a period);
+# it goes unstable at h w = 2.83.
+STEP_LIMIT = 2 * math.pi / 10
+
+
+class SimulationError(RuntimeError):
+    """The simulation diverged; the message names the step and the time."""
+
+
+class StepSizeWarning(codegen.HicSymWarning):
+    """The step is too large for the stiffest mode of the contact."""
+
+
+@functools.lru_cache(maxsize=1024)  # bounded: a Monte Carlo brings a new plant every run
+def _effective_mass_y(plant: ArmParams, q0: tuple) -> float:
+    """The plant's effective mass at the hand along y at q0 (kg): 1 / (J M^-1 J^T)_yy."""
+    n = plant.n
+    geometry = dataclasses.replace(plant, masses=(1.0,) * n, com=tuple(0.5 * v for v in plant.lengths),
+                                   inertias=(1.0,) * n)
+    # one model for every plant of these lengths (its inertial parameters an input), so a Monte Carlo
+    # over the masses does not build a symbolic model per sample
+    model = arm_model(geometry, symbolic_inertia=True)
+    inertial = inertial_vector(plant)
+    J = np.array(model.J(q0))
+    return 1.0 / (J @ np.linalg.solve(np.array(model.M(q0, inertial)), J.T))[1, 1]
+
+
+def contact_step_ratio(h: float, wall: WallParams, plant: ArmParams, q0, M_d: float) -> float:
+    """h w for the stiffest contact mode, w = sqrt(K_e / m) + B_e / m, with m the smaller of the
+    plant's effective mass along the wall's normal at q0 and the target inertia M_d (the controller
+    makes the hand behave like M_d; a mismatch or a saturation exposes the plant's own mass)."""
+    if wall.K_e == 0.0 and wall.B_e == 0.0:
+        return 0.0
+    m = min(_effective_mass_y(plant, tuple(float(v) for v in q0)), M_d)
+    return h * (math.sqrt(wall.K_e / m) + wall.B_e / m)
+
+
+@dataclass(frozen=True)
+class SimResult:
+    """Time series of a closed-loop run; column k of each array is at t[k] (k = 0..N).
+
+    Attributes (SI units; arrays are (N+1,) or (N+1, dim)):
+        t (s); q (rad); dq (rad/s); x, x_d: hand and desired hand (m); F_e: force the hand exerts on
+        the wall (N); F_d: desired force (N); tau: joint torques (N m); Phi: JLA cost (-);
+        z: additional-task value (n - 2 columns for n >= 4 joints); fault: the controller's fault bits
+        (see ``controller.FAULT_BITS``);
+        E: the plant's energy T + V (J); scenario: what was run; backend: which code ran it;
+        diverged: why the run diverged, for a batch run kept with on_divergence="keep" (else None);
+        logs: the logs this run computed (``simulate(..., logs=...)``): a log not among them is None.
+    """
+
+    t: np.ndarray
+    q: np.ndarray
+    dq: np.ndarray
+    x: np.ndarray | None
+    x_d: np.ndarray | None
+    F_e: np.ndarray | None
+    F_d: np.ndarray | None
+    tau: np.ndarray | None
+    Phi: np.ndarray | None
+    z: np.ndarray | None
+    fault: np.ndarray | None
+    E: np.ndarray | None
+    scenario: Scenario
+    backend: str
+    params: ArmParams
+    diverged: str | None = None
+    logs: tuple[str, ...] = LOG_NAMES
+
+    def _need(self, *names: str) -> None:
+        missing = [k for k in names if k not in self.logs]
+        if missing:
+            raise ValueError(f"this run did not compute {', '.join(missing)} (logs = {self.logs}); "
+                             f"run it with logs including {missing}")
+
+    @property
+    def columns(self) -> list[str]:
+        n = self.q.shape[1]
+        return (["t"] + [f"q{i + 1}" for i in range(n)] + [f"dq{i + 1}" for i in range(n)]
+                + ["x", "y", "xd", "yd", "Fx", "Fy", "Fdx", "Fdy"] + [f"tau{i + 1}" for i in range(n)])
+
+    def table(self) -> np.ndarray:
+        self._need("x", "x_d", "F_e", "F_d", "tau")
+        return np.column_stack([self.t, self.q, self.dq, self.x, self.x_d, self.F_e, self.F_d, self.tau])
+
+    def to_csv(self, path) -> None:
+        path = Path(path)
+        with path.open("w", newline="") as f:
+            w = csv.writer(f)
+            w.writerow(self.columns)
+            for row in self.table():
+                w.writerow([f"{v + 0.0:.10g}" for v in row])  # + 0.0: no "-0" in the file
+
+    def tracking_error(self) -> np.ndarray:
+        """x - x_d (m), (N+1, 2)."""
+        self._need("x", "x_d")
+        return self.x - self.x_d
+
+
+def run_horizon(p: PreparedRun, backend: str):
+    """Evaluate the full horizon; returns each output as a (N+1, dim) array, and the backend used.
+    The compiled path calls the library directly (``runtime.CFunction``), with no per-step Python."""
+    config, args = p.config, p.args
+    if backend == "compiled":
+        try:
+            fn = compiled_c("hic_horizon", config)
+        except codegen.BuildError as exc:
+            warnings.warn(f"compiled backend unavailable ({exc}); using the interpreted Function",
+                          codegen.FallbackWarning, stacklevel=3)
+        else:
+            return fn(copy=True, **args), "compiled"
+    fn = interpreted_horizon(config.ctrl, config.plant, config.N, config.uncertain_plant, config.sampling,
+                              config.logs)
+    out = fn.call({**args, "noise": args["noise"].T})
+    return {k: np.asarray(v).T for k, v in out.items()}, "interpreted"
+
+
+def _check_divergence(t, s, logs, wall: WallParams, E_max: float | None, p_max: float | None) -> None:
+    """Raise SimulationError at the first step where the state is non-finite, the plant's energy has
+    grown by more than E_max, or the hand is deeper than p_max in the wall (a bound of None: not
+    checked)."""
+    E = None if E_max is None else logs["E"].ravel()
+    y = None if p_max is None or wall.K_e <= 0.0 else logs["x"][:, 1]
+    # the common case first, with whole-array reductions (a NaN or an infinity makes the sum
+    # non-finite); the per-step masks below only when a check trips
+    if (math.isfinite(s.sum()) and (E is None or not E.max() - E[0] > E_max)
+            and (y is None or not wall.y_wall - y.min() > p_max)):
+        return
+    checks = [(~np.all(np.isfinite(s), axis=1), "the state became non-finite")]
+    if E is not None:
+        checks.append((E - E[0] > E_max, f"the energy grew by more than E_max = {E_max:g} J"))
+    if y is not None:
+        checks.append((wall.y_wall - y > p_max, f"the hand went deeper than p_max = {p_max:g} m into the wall"))
+    first = None
+    for mask, why in checks:
+        if mask.any():
+            k = int(np.argmax(mask))
+            if first is None or k < first[0]:
+                first = (k, why)
+    if first is not None:
+        k, why = first
+        raise SimulationError(f"simulation diverged: {why} at step {k} (t = {t[k]:.6g} s)")
+
+
+def _steps(h: float, T: float) -> int:
+    h, T = finite_number("h", h), finite_number("T", T)
+    if h <= 0:
+        raise ValueError(f"h must be positive, got {h!r}")
+    if T <= 0:
+        raise ValueError(f"T must be positive, got {T!r}")
+    N = round(T / h)
+    if N < 1 or abs(N * h - T) > 1e-9 * T:
+        raise ValueError(f"T must be a whole number of steps h: T = {T!r}, h = {h!r}, T/h = {T / h!r}")
+    return N
+
+
+@dataclass(frozen=True)
+class PreparedRun:
+    """A validated run (``prepare``): the scenario as run, the generated code it needs (``config``),
+    the horizon Function's arguments (``args``: s0, h, each gain, wall, ref, F_delay, noise (N, 2),
+    and inertial with ``uncertain_plant``), the divergence bounds (None: not checked) and the logs
+    the run computes (those asked for, and E and x when the bounds need them)."""
+
+    sc: Scenario
+    ctrl: ArmParams
+    plant: ArmParams | None
+    uncertain_plant: bool
+    N: int
+    args: dict
+    E_max: float | None
+    p_max: float | None
+    sampling: str
+    logs: tuple[str, ...] = LOG_NAMES
+
+    @property
+    def config(self) -> codegen.BuildConfig:
+        plant = None if self.uncertain_plant else self.plant
+        return codegen.BuildConfig(ctrl=self.ctrl, plant=plant, N=self.N, uncertain_plant=self.uncertain_plant,
+                                   sampling=self.sampling, logs=self.logs)
+
+
+def _gains(gain_kw: dict) -> ControllerGains:
+    """ControllerGains(**gain_kw), validated once per distinct value (gains are immutable values;
+    a run's two dozen checks cost more than the rest of prepare)."""
+    try:
+        key = tuple(sorted(gain_kw.items()))
+        hash(key)
+    except TypeError:  # an unhashable value (an array, say): validate it now
+        return ControllerGains(**gain_kw)
+    return _gains_cached(key)
+
+
+@functools.lru_cache(maxsize=256)
+def _gains_cached(key: tuple) -> ControllerGains:
+    return ControllerGains(**dict(key))
+
+
+@functools.lru_cache(maxsize=256)
+def _gain_args(gains: ControllerGains) -> dict:
+    """The gains as the horizon's inputs: read-only arrays, shared by the runs with these gains."""
+    out = {}
+    for name in GAIN_NAMES:
+        a = np.array(getattr(gains, name), dtype=float, ndmin=1)
+        a.flags.writeable = False
+        out[name] = a
+    return out
+
+
+def prepare(scenario, jla: bool, overrides: dict, uncertain_plant: bool = False) -> PreparedRun:
+    """Validate a run's overrides (as ``simulate``'s) without running it; ValueError names a bad field."""
+    for key in overrides:
+        if key not in OVERRIDES:
+            raise ValueError(f"unknown override {key!r}; expected one of {OVERRIDES}")
+    sc = scenario if isinstance(scenario, Scenario) else named_scenario(scenario, jla)
+    ctrl = overrides.get("ctrl") or ArmParams.paper()
+    plant = overrides.get("plant")
+    for name in ("ctrl", "plant"):
+        v = overrides.get(name)
+        if v is not None and not isinstance(v, ArmParams):
+            raise ValueError(f"{name} must be an ArmParams, got {type(v).__name__}")
+    if uncertain_plant and plant is not None and plant.lengths != ctrl.lengths:
+        raise ValueError(f"plant.lengths = {plant.lengths} must equal the controller's {ctrl.lengths} "
+                         "when only the plant's inertia is an input (uncertain_plant)")
+    n = ctrl.n
+    q0 = as_vector("q0", overrides.get("q0", sc.q0), n)
+    dq0 = as_vector("dq0", overrides.get("dq0", sc.dq0 if len(sc.dq0) == n else (0.0,) * n), n)
+    h = finite_number("h", overrides.get("h", sc.h))
+    T = finite_number("T", overrides.get("T", sc.T))
+    N = _steps(h, T)
+
+    gain_kw = {k: overrides[k] for k in _GAIN_FIELDS if k in overrides}
+    gain_kw.setdefault("S", sc.S)
+    gain_kw.setdefault("jla", 1.0 if sc.jla else 0.0)
+    gain_kw.setdefault("W_v", (20.0,) * n)
+    gain_kw.setdefault("tau_max", (40.0,) * n)
+    gains = _gains(gain_kw)
+    wall = overrides.get("wall", sc.wall)
+    if not isinstance(wall, WallParams):
+        raise ValueError(f"wall must be a WallParams, got {type(wall).__name__}")
+    wall_kw = {k: overrides[k] for k in _WALL_FIELDS if k in overrides}
+    if wall_kw:
+        wall = dataclasses.replace(wall, **wall_kw)
+    ref = overrides.get("ref", sc.ref)
+    if not isinstance(ref, Reference):
+        raise ValueError(f"ref must be a Reference, got {type(ref).__name__}")
+    sc = dataclasses.replace(sc, S=gains.S, wall=wall, ref=ref, jla=gains.jla > 0,
+                             q0=tuple(q0), dq0=tuple(dq0), h=h, T=T)
+    bounds = {}
+    for name, default in (("E_max", 100.0), ("p_max", 0.05)):
+        v = overrides.get(name, default)
+        if v is not None:
+            v = finite_number(name, v)
+            if v <= 0:
+                raise ValueError(f"{name} must be positive (or None: not checked), got {v!r}")
+        bounds[name] = v
+    E_max, p_max = bounds["E_max"], bounds["p_max"]
+    ratio = contact_step_ratio(h, wall, plant or ctrl, q0, gains.M_d[1])
+    if ratio > STEP_LIMIT:
+        warnings.warn(
+            f"h = {h:g} s is too large for the wall (K_e = {wall.K_e:g} N/m, B_e = {wall.B_e:g} N s/m): "
+            f"h w = {ratio:.2f} for its stiffest mode, above {STEP_LIMIT:.2f} (ten steps a period); RK4 "
+            f"is unstable beyond 2.83. Use h <= {h * STEP_LIMIT / ratio:.2g} s.",
+            StepSizeWarning, stacklevel=3,
+        )
+
+    F_delay = overrides.get("F_delay", 0)
+    if F_delay not in (0, 1, False, True):
+        raise ValueError(f"F_delay must be 0 (none) or 1 (one step), got {F_delay!r}")
+    noise = np.zeros((N, 2))
+    if overrides.get("F_noise") is not None:
+        try:
+            noise = np.array(overrides["F_noise"], dtype=float).reshape(N, 2)
+        except ValueError:
+            raise ValueError(f"F_noise must have shape (T/h, 2) = ({N}, 2), got "
+                             f"{np.shape(overrides['F_noise'])}") from None
+        check_finite("F_noise", noise)
+    args = {"s0": np.concatenate([q0, dq0]), "h": np.array([h]), "wall": np.array([wall.y_wall, wall.K_e, wall.B_e]),
+            "ref": ref.vector(), "F_delay": np.array([float(F_delay)]), "noise": noise}
+    args.update(_gain_args(gains))
+    if uncertain_plant:
+        pl = plant or ctrl
+        args["inertial"] = np.concatenate([pl.masses, pl.com, pl.inertias])
+    sampling = overrides.get("sampling", "stage")
+    if sampling not in SAMPLING:
+        raise ValueError(f"sampling must be one of {SAMPLING}, got {sampling!r}")
+    logs = check_logs(overrides["logs"]) if "logs" in overrides else LOG_NAMES
+    needed = ("E",) * (E_max is not None) + ("x",) * (p_max is not None and wall.K_e > 0.0)
+    if not set(needed) <= set(logs):
+        logs = check_logs(logs + needed)  # what the divergence checks read is computed too
+    return PreparedRun(sc, ctrl, plant, uncertain_plant, N, args, E_max, p_max, sampling, logs)
+
+
+def finish(p: PreparedRun, out: dict, used: str, raise_on_divergence: bool = True) -> SimResult:
+    """A ``SimResult`` from a prepared run and its outputs ((N+1, dim) arrays: s and each of
+    ``LOG_NAMES``), checked for divergence (``SimulationError``, or ``diverged`` set)."""
+    n = p.ctrl.n
+    s = out["s"]
+    t = p.args["h"][0] * np.arange(p.N + 1)
+    logs = {name: out[name] if name in p.logs else None for name in LOG_NAMES}
+    diverged = None
+    try:
+        _check_divergence(t, s, logs, p.sc.wall, p.E_max, p.p_max)
+    except SimulationError as exc:
+        if raise_on_divergence:
+            raise
+        diverged = str(exc)
+    z = logs["z"]
+    return SimResult(
+        t=t, q=s[:, :n], dq=s[:, n:], x=logs["x"], x_d=logs["x_d"], F_e=logs["F_e"], F_d=logs["F_d"],
+        tau=logs["tau"], Phi=column(logs["Phi"]), z=z[:, 0] if z is not None and z.shape[1] == 1 else z,
+        fault=None if logs["fault"] is None else logs["fault"].ravel().astype(int),
+        E=column(logs["E"]), scenario=p.sc, backend=used, params=p.ctrl, diverged=diverged, logs=p.logs,
+    )
+
+
+
+def column(v):
+    """A log or state as a 2-D (N+1, dim) array."""
+    return None if v is None else v.ravel()

@@ -1,0 +1,158 @@
+"""``simulate`` and ``simulate_batch``: the package's entry points for a run."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from hic_sym.sim.library import check_backend, compiled_c, horizon_function
+from hic_sym.sim.runs import SimResult, finish, prepare, run_horizon
+
+__all__ = ["simulate", "simulate_batch"]
+
+
+
+def simulate(scenario="hic", jla: bool = True, backend: str = "compiled", on_divergence: str = "raise",
+             **overrides) -> SimResult:
+    """Run a closed-loop scenario over its whole horizon in one Function call.
+
+    Args:
+        scenario: "ic", "hic" or a ``Scenario``.
+        jla: additional (JLA) task on or off (ignored if ``scenario`` is a ``Scenario``).
+        backend: "compiled" or "interpreted".
+        overrides: any of q0, dq0 (rad, rad/s), h, T (s), ctrl and plant (``ArmParams``), ref
+            (``Reference``), wall (``WallParams``), a field of ``ControllerGains`` (S, M_d, B_d, K_d, W_e,
+            W_c, W_v, M_z, B_z, K_z, tau_max, F_max, D_safe, w_0, lambda_max, K_jl, B_jl) or of ``WallParams``
+            (y_wall, K_e, B_e); E_max (J) and p_max (m), the divergence bounds on the energy growth
+            and on the penetration (defaults 100 J and 0.05 m; None: not checked); logs, the logs
+            to compute (names from ``simulation.LOG_NAMES``, default all; E and x are computed too
+            when E_max and p_max need them; the others are None in the result); the force sensor's F_delay (0 or 1
+            step) and F_noise, an array (T/h, 2) added to the reading at each step (N); sampling,
+            "stage" (the controller at every RK4 stage, the default), "zoh" (once per step, its
+            torque held: a controller ticking at 1/h) or "tick" (the device controller ``hic_tick``
+            once per step, with its force filter, torque-rate limit, latch and watchdog; its
+            parameters f_c, dtau_max, k_stale as overrides: see ``hic_sym.control.tick``).
+
+        on_divergence: "raise" (the default) or "keep": return the run with ``diverged`` set to the
+            reason (the step and the time) instead of raising.
+
+    Raises ValueError for bad arguments, SimulationError if the run diverges (naming the step and
+    the time), and warns (StepSizeWarning) before running if h is too large for the wall.
+    """
+    check_backend(backend)
+    _check_on_divergence(on_divergence)
+    keep = on_divergence == "keep"
+    if overrides.get("sampling") == "tick":
+        if backend != "compiled":
+            raise ValueError(f"sampling='tick' runs the compiled hic_tick; backend must be 'compiled', got {backend!r}")
+        from hic_sym.sim.device import run as run_device
+
+        return run_device(scenario, jla, raise_on_divergence=not keep,
+                          **{k: v for k, v in overrides.items() if k != "sampling"})
+    p = prepare(scenario, jla, overrides)
+    out, used = run_horizon(p, backend)
+    return finish(p, out, used, raise_on_divergence=not keep)
+
+
+def _check_on_divergence(on_divergence) -> None:
+    if on_divergence not in ("raise", "keep"):
+        raise ValueError(f"on_divergence must be 'raise' or 'keep', got {on_divergence!r}")
+
+
+def simulate_batch(scenario="hic", batch=(), jla: bool = True, backend: str = "compiled",
+                   uncertain_plant: bool = False, on_divergence: str = "raise", chunk: int = 50,
+                   progress: bool = False, executor=None, threads: int = 2, **common) -> list[SimResult]:
+    """Run many variants of one scenario through the full-horizon Function, ``chunk`` at a time: the
+    compiled library called through ctypes on ``threads`` threads (the interpreted Function mapped
+    over the chunk, serially).
+
+    Args:
+        batch: one dict of overrides per run (as ``simulate``'s), on top of ``common``. All runs share
+            the horizon length T/h, the controller's model and, unless ``uncertain_plant``, the plant.
+        uncertain_plant: the plant's masses, centres of mass and inertias are an input, so each run
+            may give its own ``plant`` (with the controller's lengths).
+        on_divergence: "raise", or "keep": return the run with ``diverged`` set to the reason.
+        progress: show a tqdm progress bar over the chunks (if tqdm is installed).
+        executor: a ``concurrent.futures.Executor`` (``ProcessPoolExecutor``, a Dask
+            ``Client.get_executor()``, ...) that runs the chunks, each on one thread of its worker; the
+            results come back in batch order whatever order the chunks finish in. Every run is
+            checked here before any chunk is sent. Each worker process builds or loads the compiled
+            library once (the hash-addressed cache; concurrent builds are safe).
+        threads: threads calling the compiled library in this process (1 = serial; ignored with an
+            executor, whose workers each run one chunk on one thread).
+    """
+    check_backend(backend)
+    _check_on_divergence(on_divergence)
+    if int(chunk) != chunk or chunk < 1:
+        raise ValueError(f"chunk must be a positive whole number, got {chunk!r}")
+    for i, b in enumerate(batch):
+        if not isinstance(b, dict):
+            raise ValueError(f"batch[{i}] must be a dict of overrides, got {type(b).__name__}")
+    preps = [prepare(scenario, jla, {**common, **b}, uncertain_plant) for b in batch]
+    if not preps:
+        raise ValueError("batch must hold at least one run")
+    config = preps[0].config
+    for i, p in enumerate(preps):
+        if p.config != config:
+            raise ValueError(f"batch[{i}] needs other generated code ({p.config}) than batch[0] ({config}): "
+                             "runs must share T/h, the controller's model and the plant")
+    if int(threads) != threads or threads < 1:
+        raise ValueError(f"threads must be a positive whole number, got {threads!r}")
+    if executor is not None:
+        if not callable(getattr(executor, "submit", None)):
+            raise ValueError(f"executor must be a concurrent.futures.Executor, got {type(executor).__name__}")
+        futures = [executor.submit(_batch_chunk, scenario, list(batch[a:a + chunk]), jla, backend, uncertain_plant,
+                                   on_divergence, common) for a in range(0, len(batch), chunk)]
+        results = []
+        for f in _progress(futures, progress, f"{len(preps)} runs"):
+            results.extend(f.result())
+        return results
+    fn = horizon_function(config.N, backend, config.ctrl, config.plant, config.uncertain_plant, config.sampling,
+                          config.logs)
+    used = "compiled" if fn.class_name() == "External" else "interpreted"
+    raise_ = on_divergence == "raise"
+    results = []
+    if used == "compiled":
+        # the library straight through ctypes, one instance (own buffers) per thread: the GIL is
+        # released during each call, so the threads run in parallel, and nothing is converted
+        import concurrent.futures as cf
+        import threading
+
+        base, local = compiled_c("hic_horizon", config), threading.local()
+
+        def one(p):
+            if not hasattr(local, "fn"):
+                local.fn = base.copy()
+            return finish(p, local.fn(copy=True, **p.args), used, raise_on_divergence=raise_)
+
+        with cf.ThreadPoolExecutor(int(threads)) as pool:
+            for a in _progress(range(0, len(preps), chunk), progress, f"{len(preps)} runs"):
+                results.extend(pool.map(one, preps[a:a + chunk]) if threads > 1 else map(one, preps[a:a + chunk]))
+        return results
+    for a in _progress(range(0, len(preps), chunk), progress, f"{len(preps)} runs"):
+        part = preps[a:a + chunk]
+        mapped = fn.map(len(part), "serial")
+        args = {k: np.hstack([np.reshape(p.args[k], (-1, 1)) if k != "noise" else p.args[k].T for p in part])
+                for k in part[0].args}
+        out = {k: np.asarray(v).T.reshape(len(part), -1, v.size1()) for k, v in mapped.call(args).items()}
+        for j, p in enumerate(part):
+            cols = {k: v[j] for k, v in out.items()}
+            results.append(finish(p, cols, used, raise_on_divergence=raise_))
+    return results
+
+
+def _batch_chunk(scenario, batch, jla, backend, uncertain_plant, on_divergence, common) -> list[SimResult]:
+    """One chunk of ``simulate_batch`` on an executor's worker: serial, one thread."""
+    return simulate_batch(scenario, batch, jla=jla, backend=backend, uncertain_plant=uncertain_plant,
+                          on_divergence=on_divergence, chunk=max(1, len(batch)), threads=1, **common)
+
+
+def _progress(items, show: bool, desc: str):
+    """``items`` behind a tqdm bar if asked for and tqdm is installed (it comes with the dev extra)."""
+    if show:
+        try:
+            from tqdm.auto import tqdm
+        except ImportError:
+            return items
+        return tqdm(items, desc=desc, unit="chunk")
+    return items
+

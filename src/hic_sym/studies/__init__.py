@@ -1,0 +1,2 @@
+"""The studies: the paper's numbers, analysis and the metrics, tuning, sweeps.
+"""

@@ -1,0 +1,275 @@
+"""Sweep specifications: the TOML format, validated before any run (``load_spec``), its varied
+inputs and their draws."""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import itertools
+import json
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from hic_sym.arm.params import finite_number
+
+__all__ = ["METRICS", "DISTRIBUTIONS", "STUDY_INPUTS", "SpecError", "Varied", "SweepSpec", "number", "load_spec",
+           "overrides_of_row", "dry_check"]
+
+METRICS = ("tracking_mm", "force_err_N", "excursion_deg", "peak_tau_Nm", "faults", "diverged")
+DISTRIBUTIONS = ("uniform", "loguniform", "normal")
+STUDY_INPUTS = ("mass_scale", "noise_sigma")
+_NOT_SWEPT = ("ctrl", "plant", "ref", "wall", "F_noise", "q0", "dq0", "sampling", "h", "T")  # not numbers, or fix N
+
+
+class SpecError(ValueError):
+    """A sweep spec with a bad field; raised before any run starts."""
+
+
+@dataclass(frozen=True)
+class Varied:
+    """One drawn input: its distribution and parameters (in the input's own unit)."""
+
+    name: str
+    dist: str
+    low: float | None = None
+    high: float | None = None
+    mean: float | None = None
+    sd: float | None = None
+
+    def from_unit(self, u: np.ndarray) -> np.ndarray:
+        """The values at unit-interval points u (inverse CDF), for random draws and Sobol' samples."""
+        if self.dist == "uniform":
+            return self.low + u * (self.high - self.low)
+        if self.dist == "loguniform":
+            return np.exp(np.log(self.low) + u * (np.log(self.high) - np.log(self.low)))
+        from scipy.stats import truncnorm
+
+        lo = -np.inf if self.low is None else (self.low - self.mean) / self.sd
+        hi = np.inf if self.high is None else (self.high - self.mean) / self.sd
+        return truncnorm.ppf(u, lo, hi, loc=self.mean, scale=self.sd)
+
+
+@dataclass(frozen=True)
+class SweepSpec:
+    """A validated sweep: see the module's docstring for the fields."""
+
+    scenario: str = "hic"
+    jla: bool = True
+    chunk: int = 100
+    seed: int = 0
+    runs: int = 1
+    metrics: tuple[str, ...] = METRICS
+    fixed: dict = field(default_factory=dict)
+    grid: dict = field(default_factory=dict)
+    vary: tuple[Varied, ...] = ()
+
+    @property
+    def uncertain_plant(self) -> bool:
+        return "mass_scale" in self.inputs_named
+
+    @property
+    def inputs_named(self) -> tuple[str, ...]:
+        return tuple(self.grid) + tuple(v.name for v in self.vary)
+
+    @property
+    def n_runs(self) -> int:
+        return math.prod(len(v) for v in self.grid.values()) * (self.runs if self.vary else 1)
+
+    def as_dict(self) -> dict:
+        d = dataclasses.asdict(self)
+        d["vary"] = {v["name"]: {k: x for k, x in v.items() if k != "name" and x is not None} for v in d["vary"]}
+        d["metrics"] = list(self.metrics)
+        return d
+
+    def digest(self) -> str:
+        return hashlib.sha256(json.dumps(self.as_dict(), sort_keys=True).encode()).hexdigest()
+
+    def rows(self, unit: np.ndarray | None = None) -> list[dict]:
+        """Every run's inputs: {"run": i, name: value, ...}. Random draws come from the seed (run i's
+        from its own stream, so a row does not depend on the others), or from ``unit`` (runs x
+        len(vary) points in [0, 1), e.g. a Sobol' sample) when given."""
+        grid_points = list(itertools.product(*self.grid.values())) or [()]
+        n_draw = (len(unit) if unit is not None else self.runs) if self.vary else 1
+        out = []
+        for g, point in enumerate(grid_points):
+            for d in range(n_draw):
+                i = g * n_draw + d
+                row = {"run": i, **dict(zip(self.grid, point))}
+                if self.vary:
+                    u = unit[d] if unit is not None else np.random.default_rng([self.seed, i]).random(len(self.vary))
+                    for v, x in zip(self.vary, u):
+                        row[v.name] = float(v.from_unit(np.asarray(x)))
+                out.append(row)
+        return out
+
+
+def number(where: str, value) -> float:
+    """``params.finite_number``, its ValueError as the spec's ``SpecError``."""
+    try:
+        return finite_number(where, value)
+    except ValueError as exc:
+        raise SpecError(str(exc)) from None
+
+
+def _check_name(where: str, name: str) -> None:
+    from hic_sym.sim.runs import OVERRIDES
+
+    if name in STUDY_INPUTS:
+        return
+    if name not in OVERRIDES or name in _NOT_SWEPT:
+        allowed = sorted(set(OVERRIDES) - set(_NOT_SWEPT)) + list(STUDY_INPUTS)
+        raise SpecError(f"{where}: unknown override {name!r} (one of {', '.join(allowed)})")
+
+
+def load_spec(spec, check: bool = True) -> SweepSpec:
+    """A ``SweepSpec`` from a TOML file path, a TOML string or a dict; ``SpecError`` names the first
+    bad field (unknown override, distribution or metric, low > high, a non-positive chunk, ...)."""
+    if isinstance(spec, SweepSpec):
+        return spec
+    if isinstance(spec, (str, Path)) and not (isinstance(spec, str) and "\n" in spec):
+        path = Path(spec)
+        try:
+            text = path.read_text()
+        except OSError as exc:
+            raise SpecError(f"cannot read the spec {str(path)!r}: {exc.strerror}") from None
+        spec = _toml(text, str(path))
+    elif isinstance(spec, str):
+        spec = _toml(spec, "the spec")
+    if not isinstance(spec, dict):
+        raise SpecError(f"a spec must be a TOML file, a TOML string or a dict, got {type(spec).__name__}")
+    d = dict(spec)
+    known = {"scenario", "jla", "chunk", "seed", "runs", "metrics", "fixed", "grid", "vary"}
+    for k in d:
+        if k not in known:
+            raise SpecError(f"unknown spec field {k!r} (one of {', '.join(sorted(known))})")
+    scenario = d.get("scenario", "hic")
+    if scenario not in ("ic", "hic"):
+        raise SpecError(f"scenario must be 'ic' or 'hic', got {scenario!r}")
+    jla = d.get("jla", True)
+    if not isinstance(jla, bool):
+        raise SpecError(f"jla must be true or false, got {jla!r}")
+    ints = {}
+    for k, default, lo in (("chunk", 100, 1), ("seed", 0, 0), ("runs", 1, 1)):
+        v = d.get(k, default)
+        if isinstance(v, bool) or not isinstance(v, int) or v < lo:
+            raise SpecError(f"{k} must be a whole number >= {lo}, got {v!r}")
+        ints[k] = v
+    metrics = d.get("metrics", list(METRICS))
+    if not isinstance(metrics, (list, tuple)) or not metrics:
+        raise SpecError(f"metrics must be a non-empty list, got {metrics!r}")
+    for m in metrics:
+        if m not in METRICS:
+            raise SpecError(f"unknown metric {m!r} (one of {', '.join(METRICS)})")
+    fixed = {}
+    for k, v in dict(d.get("fixed", {})).items():
+        if k in ("h", "T", "sampling"):
+            fixed[k] = v
+            continue
+        _check_name("fixed", k)
+        fixed[k] = (tuple(number(f"fixed.{k}", x) for x in v) if isinstance(v, (list, tuple))
+                    else number(f"fixed.{k}", v))
+    grid = {}
+    for k, vals in dict(d.get("grid", {})).items():
+        _check_name("grid", k)
+        if not isinstance(vals, (list, tuple)) or not vals:
+            raise SpecError(f"grid.{k} must be a non-empty list of numbers, got {vals!r}")
+        grid[k] = tuple(number(f"grid.{k}", x) for x in vals)
+    vary = []
+    for k, p in dict(d.get("vary", {})).items():
+        _check_name("vary", k)
+        if k in grid or k in fixed:
+            raise SpecError(f"vary.{k} is also in {'grid' if k in grid else 'fixed'}")
+        if not isinstance(p, dict):
+            raise SpecError(f"vary.{k} must be a table with dist = ..., got {p!r}")
+        dist = p.get("dist")
+        if dist not in DISTRIBUTIONS:
+            raise SpecError(f"vary.{k}: unknown distribution {dist!r} (one of {', '.join(DISTRIBUTIONS)})")
+        extra = set(p) - {"dist", "low", "high", "mean", "sd"}
+        if extra:
+            raise SpecError(f"vary.{k}: unknown field {sorted(extra)[0]!r}")
+        num = {f: number(f"vary.{k}.{f}", p[f]) for f in ("low", "high", "mean", "sd") if f in p}
+        if dist in ("uniform", "loguniform"):
+            for f in ("low", "high"):
+                if f not in num:
+                    raise SpecError(f"vary.{k}: a {dist} distribution needs {f}")
+        else:
+            for f in ("mean", "sd"):
+                if f not in num:
+                    raise SpecError(f"vary.{k}: a normal distribution needs {f}")
+            if num["sd"] <= 0:
+                raise SpecError(f"vary.{k}.sd must be positive, got {num['sd']!r}")
+        if "low" in num and "high" in num and num["low"] > num["high"]:
+            raise SpecError(f"vary.{k}: low = {num['low']:g} > high = {num['high']:g}")
+        if dist == "normal" and "low" in num and "high" in num and num["low"] == num["high"]:
+            raise SpecError(f"vary.{k}: a truncated normal needs low < high, got {num['low']:g} = {num['high']:g}")
+        if dist == "loguniform" and num["low"] <= 0:
+            raise SpecError(f"vary.{k}: a loguniform distribution needs low > 0, got {num['low']:g}")
+        vary.append(Varied(k, dist, num.get("low"), num.get("high"), num.get("mean"), num.get("sd")))
+    spec = SweepSpec(scenario, jla, ints["chunk"], ints["seed"], ints["runs"], tuple(metrics), fixed, grid, tuple(vary))
+    if check:
+        dry_check(spec)
+    return spec
+
+
+def _toml(text: str, where: str) -> dict:
+    try:
+        import tomllib
+    except ImportError:  # Python 3.10
+        import tomli as tomllib
+    try:
+        return tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise SpecError(f"{where} is not valid TOML: {exc}") from None
+
+
+def overrides_of_row(spec: SweepSpec, row: dict) -> dict:
+    """simulate's overrides for one row: the fixed ones, the row's values (a number fills a vector
+    gain), the patient's plant and the run's seeded sensor noise."""
+    from hic_sym.arm.params import ArmParams
+    from hic_sym.control.gains import ControllerGains
+    from hic_sym.sim.scenarios import scenario as named
+
+    paper = ControllerGains.paper(3)
+    out = {}
+    for k, v in {**spec.fixed, **{k: v for k, v in row.items() if k != "run"}}.items():
+        if k in STUDY_INPUTS:
+            continue
+        default = getattr(paper, k, None)
+        out[k] = (float(v),) * len(default) if isinstance(default, tuple) and not isinstance(v, tuple) else v
+    values = {**spec.fixed, **row}
+    if "mass_scale" in values:
+        P, s = ArmParams.paper(), float(values["mass_scale"])
+        out["plant"] = dataclasses.replace(P, masses=tuple(np.array(P.masses) * s),
+                                           inertias=tuple(np.array(P.inertias) * s))
+    if "noise_sigma" in values:
+        sc = named(spec.scenario, spec.jla)
+        N = int(round(float(spec.fixed.get("T", sc.T)) / float(spec.fixed.get("h", sc.h))))
+        rng = np.random.default_rng([spec.seed, 1, int(row["run"])])
+        out["F_noise"] = float(values["noise_sigma"]) * rng.normal(0.0, 1.0, (N, 2))
+    return out
+
+
+def dry_check(spec: SweepSpec) -> None:
+    """Prepare (do not run) the first run and the extremes of every input: a value simulate refuses
+    is a SpecError before any run starts."""
+    from hic_sym.sim.runs import prepare
+
+    probes = [{"run": 0}]
+    for k, vals in spec.grid.items():
+        probes += [{"run": 0, k: min(vals)}, {"run": 0, k: max(vals)}]
+    for v in spec.vary:
+        lo = v.low if v.low is not None else v.mean - 4 * v.sd
+        hi = v.high if v.high is not None else v.mean + 4 * v.sd
+        probes += [{"run": 0, v.name: lo}, {"run": 0, v.name: hi}]
+    for row in probes:
+        try:
+            if row.get("mass_scale", 1.0) <= 0:
+                raise ValueError(f"mass_scale must be positive, got {row['mass_scale']!r}")
+            if row.get("noise_sigma", 0.0) < 0:
+                raise ValueError(f"noise_sigma must be >= 0, got {row['noise_sigma']!r}")
+            prepare(spec.scenario, spec.jla, overrides_of_row(spec, row), spec.uncertain_plant)
+        except ValueError as exc:
+            raise SpecError(f"the spec's runs would be refused: {exc}") from None

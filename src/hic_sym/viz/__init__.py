@@ -1,0 +1,2 @@
+"""Pictures: plots, the animation and the live explorer.
+"""
