@@ -78,12 +78,7 @@ class Explorer:
         self.has_wall = base.scenario.wall.K_e > 0
         ax.plot(base.t, base.F_d[:, 1], "k--", lw=1, label="F_d,y")
         self._force, = ax.plot([], [], color="tab:blue", lw=1.2, label="F_e,y")
-        ax.set_xlim(base.t[0], base.t[-1])
-        ax.set_ylim(-80, 20)
-        ax.set_xlabel("t (s)")
-        ax.set_ylabel("force on the wall, y (N)")
-        ax.legend(fontsize=7, loc="upper right")
-        ax.grid(alpha=0.3)
+        _time_axes(ax, base.t, (-80, 20), "force on the wall, y (N)")
         ax = self.ax_q
         colors = ["tab:blue", "tab:orange", "tab:green"]
         self._q = []
@@ -92,12 +87,7 @@ class Explorer:
             self._q.append(ax.plot([], [], color=c, label=f"q{i + 1}")[0])
             ax.axhline(base.params.q_min[i] * _DEG, color=c, ls="--", lw=0.7)
             ax.axhline(base.params.q_max[i] * _DEG, color=c, ls=":", lw=0.7)
-        ax.set_xlim(base.t[0], base.t[-1])
-        ax.set_ylim(-180, 180)
-        ax.set_xlabel("t (s)")
-        ax.set_ylabel("joint angle (deg); limits dashed/dotted")
-        ax.legend(fontsize=7, loc="upper right")
-        ax.grid(alpha=0.3)
+        _time_axes(ax, base.t, (-180, 180), "joint angle (deg); limits dashed/dotted")
         self.values = {k: s.default for k, s in SLIDERS.items()} | {"jla": True}
         self.last: dict = {}
         # Draw the static parts once (the layout computed with a two-line title), then only the lines
@@ -243,3 +233,13 @@ class Explorer:
             c.observe(redraw, names="value")
         redraw()
         return w.VBox([w.HBox(list(controls.values())[:4]), w.HBox(list(controls.values())[4:]), text, image])
+
+
+def _time_axes(ax, t, ylim, ylabel: str) -> None:
+    """A panel against time over the run: limits, labels, legend and grid."""
+    ax.set_xlim(t[0], t[-1])
+    ax.set_ylim(*ylim)
+    ax.set_xlabel("t (s)")
+    ax.set_ylabel(ylabel)
+    ax.legend(fontsize=7, loc="upper right")
+    ax.grid(alpha=0.3)

@@ -9,17 +9,14 @@
 #include <stdio.h>
 #include <stdlib.h>
 #include <time.h>
+
+#include "host_clock.h"
 #include "hic_closed_loop.h"
 
 #ifndef HIC_FLOOR_REPEATS
 #define HIC_FLOOR_REPEATS 200
 #endif
 
-static uint64_t now_ns(void) {
-  struct timespec ts;
-  clock_gettime(CLOCK_MONOTONIC, &ts);
-  return (uint64_t)ts.tv_sec * 1000000000ULL + (uint64_t)ts.tv_nsec;
-}
 
 static int cmp_u64(const void *a, const void *b) {
   uint64_t x = *(const uint64_t *)a, y = *(const uint64_t *)b;
