@@ -1537,4 +1537,4 @@ CASADI_SYMBOL_EXPORT int hic_energy_work_bytes(casadi_int *sz_arg, casadi_int* s
 
 /* hic_sym: SHA-256 of the inputs these sources were generated from */
 CASADI_SYMBOL_EXPORT const char* hic_model_source_hash(void);
-const char* hic_model_source_hash(void) { return "99c3b89a856ecb66bcceab02b401bdb2aa556683da60396eee71060f9e3b26c7"; }
+const char* hic_model_source_hash(void) { return "97530cb8cbd97988d151c1cf7621611fb69a63d28bc0b6ed23e9ed532a706eba"; }

@@ -86,7 +86,7 @@ def test_wall_force_is_unilateral():
     np.testing.assert_allclose(np.array(f([0.3, 0.099], [0, -0.1], w)).ravel(), [0, -15.0], atol=1e-9)
 
 
-def _check_law_at_singularity(f, W_v: float) -> None:
+def _check_law_at_singularity(f, W_v: float, compare: bool = True) -> None:
     """The law itself, not the safety layer, at and near the stretched-out arm (q2 = q3 = 0, where J
     has rank 1): no invalid-result fault (bit 1), no torque saturation (bit 2, so tau_max is not what
     bounds the torque), and ddq_cmd and tau equal to the numpy law (bench.oracle.NumpyController, with its
@@ -109,7 +109,9 @@ def _check_law_at_singularity(f, W_v: float) -> None:
             out = {k: np.array(v).ravel() for k, v in f.call({**args, "S": [1, 0], "W_v": W_v}).items()}
             fault = int(out["fault"][0])
             assert not fault & FAULT_INVALID_INPUT, (q, fault)
-            assert not fault & FAULT_TORQUE_SATURATED, (q, out["tau"])
+            assert not fault & FAULT_TORQUE_SATURATED, f"saturated at q = {q}: tau = {out['tau']}"
+            if not compare:  # (the negative control checks the saturation alone)
+                continue
             tau, ddq = npc(q, args["dq"], *(np.asarray(args[k], dtype=float) for k in
                                             ("x_d", "dx_d", "ddx_d", "F_d", "F_e")),
                            np.array(model.M(q)), np.array(model.bias(q, args["dq"])).ravel())
@@ -128,8 +130,8 @@ def test_law_is_finite_and_unsaturated_at_the_singularity(backend, W_v):
 def test_without_dls_damping_the_law_fails_at_the_singularity():
     """The damping is what keeps the law bounded: with W_v -> 0 the same check fails (the DLS gain
     grows like 1 / W_v near rank loss, the torque reaches 1e5 N m and saturates)."""
-    with pytest.raises(AssertionError):
-        _check_law_at_singularity(hic_sym.controller("compiled"), 1e-12)
+    with pytest.raises(AssertionError, match="saturated at q"):
+        _check_law_at_singularity(hic_sym.controller("compiled"), 1e-12, compare=False)
 
 
 def test_mismatched_plant_runs_and_differs():

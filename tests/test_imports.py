@@ -16,9 +16,9 @@ TESTS = Path(__file__).resolve().parent
 
 # the order: a module may import only modules before it (wing __init__ files hold docstrings only)
 ORDER = (
-    "control.ranges", "arm.params", "control.gains", "sim.environment", "sim.references", "sim.scenarios",
-    "arm.model", "arm.urdf", "control.law", "control.tick", "sim.closed_loop",
-    "codegen.float32", "codegen.build", "codegen.runtime", "codegen.target",
+    "control.ranges", "arm.params", "arm.urdf", "control.gains", "sim.environment", "sim.references", "sim.scenarios",
+    "arm.model", "control.law", "control.tick", "sim.closed_loop",
+    "codegen.float32", "codegen.build", "codegen.target", "codegen.runtime",
     "sim.library", "sim.runs", "sim.device", "sim.simulate",
     "studies.paper", "studies.analysis", "studies.cost", "studies.tuning", "studies.spec", "studies.sweep",
     "viz.animation", "viz.plots", "viz.explorer",
@@ -27,7 +27,7 @@ ORDER = (
     "cli", "",
 )
 LAYER = {"control.ranges": "parameters", "arm.params": "parameters", "control.gains": "parameters",
-         "sim.environment": "symbols", "sim.references": "symbols", "sim.scenarios": "parameters",
+         "sim.environment": "parameters, symbols", "sim.references": "parameters, symbols", "sim.scenarios": "parameters",
          "arm.model": "symbols", "arm.urdf": "parameters", "control.law": "symbols", "control.tick": "symbols",
          "sim.closed_loop": "symbols", "codegen.float32": "generated C", "codegen.build": "generated C",
          "codegen.runtime": "loaded library", "codegen.target": "generated C", "sim.library": "loaded library",

@@ -52,7 +52,7 @@ class NumpyController:
         return x, J, Jdot_dq
 
     def task(self, q, dq):
-        """z = N_e . grad Phi, its gradient J_c and dJ_c/dt dq, in closed form (see controller.py)."""
+        """z = N_e . grad Phi, its gradient J_c and dJ_c/dt dq, in closed form (see control/law.py)."""
         l1, l2, l3 = self.l
         k = 2.0 / (self.n * self.range**2)
         g = k * (q - self.mid)
@@ -131,10 +131,10 @@ class PinocchioArm:
 
 @functools.cache
 def model_function(name: str) -> ca.Function:
-    """The paper's arm's interpreted ``ArmModel`` Function ``name`` (built once)."""
-    from hic_sym.arm.model import ArmModel
+    """The paper's arm's interpreted ``ArmModel`` Function ``name`` (the package's one model cache)."""
+    from hic_sym.arm.model import arm_model
 
-    return ArmModel(ArmParams.paper()).functions[name]
+    return arm_model(ArmParams.paper()).functions[name]
 
 
 class InterpretedArm:
@@ -169,7 +169,7 @@ def wall_force(x, dx, wall):
 
 
 def reference_at(t, ref):
-    """x_d, dx_d, ddx_d, F_d at t as numpy arrays (trajectories.reference_expr on numbers)."""
+    """x_d, dx_d, ddx_d, F_d at t as numpy arrays (sim.references.reference_expr on numbers)."""
     return reference_expr(ref, t)
 
 

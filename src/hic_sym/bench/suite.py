@@ -59,7 +59,7 @@ class Case:
 @dataclass(frozen=True)
 class Inputs:
     """One scenario's closed-loop inputs as the horizon Function takes them: the scenario, its
-    gains, the parameter arrays by name (``simulation.param_names``), the initial state, N steps."""
+    gains, the parameter arrays by name (``sim.closed_loop.param_names``), the initial state, N steps."""
 
     sc: Scenario
     gains: ControllerGains

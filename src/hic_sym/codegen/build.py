@@ -67,7 +67,7 @@ class BuildConfig:
         N: number of steps of the full-horizon Function (T = N h; h is a run-time input).
         uncertain_plant: the plant's masses, centres of mass and inertias are an input.
         sampling: "stage" (the controller at every RK4 stage) or "zoh" (once per step, held).
-        logs: the logs the closed loop computes (``simulation.LOG_NAMES`` order; default all).
+        logs: the logs the closed loop computes (``sim.closed_loop.LOG_NAMES`` order; default all).
     """
 
     ctrl: ArmParams = field(default_factory=ArmParams.paper)

@@ -7,10 +7,20 @@ from dataclasses import dataclass
 from hic_sym.arm.params import floats
 from hic_sym.control.ranges import GAIN_RANGES, check_range
 
-__all__ = ["ControllerGains"]
+__all__ = ["ControllerGains", "gain_sizes"]
 
-_GAIN_LENGTH = {"S": 2, "M_d": 2, "B_d": 2, "K_d": 2, "W_e": 2}  # W_v and tau_max: one per joint
-_VECTOR_GAINS = (*_GAIN_LENGTH, "W_v", "tau_max")
+_PER_JOINT = "n"
+
+
+def gain_sizes(n: int) -> dict[str, int]:
+    """The number of entries of each gain input, in ``GAIN_RANGES`` order (the generated Function's
+    order), for an n-joint arm: the main task's gains one per task axis, W_v and tau_max one per joint."""
+    sizes = {"S": 2, "M_d": 2, "B_d": 2, "K_d": 2, "W_e": 2, "W_v": _PER_JOINT, "tau_max": _PER_JOINT}
+    return {name: n if sizes.get(name) == _PER_JOINT else sizes.get(name, 1) for name in GAIN_RANGES}
+
+
+_VECTOR_GAINS = tuple(k for k, v in gain_sizes(0).items() if v != 1)
+_GAIN_LENGTH = {k: v for k, v in gain_sizes(0).items() if v == 2}  # W_v and tau_max: one per joint
 
 
 @dataclass(frozen=True)

@@ -68,7 +68,7 @@ import casadi as ca
 
 from hic_sym.arm.model import ArmModel, spd_solve
 from hic_sym.arm.params import ArmParams
-from hic_sym.control.gains import ControllerGains
+from hic_sym.control.gains import ControllerGains, gain_sizes
 from hic_sym.control.ranges import GAIN_RANGES, INPUT_RANGES, REAL_MAX, in_range
 
 __all__ = ["build_controller", "law_expr", "gain_symbols", "scalar_default", "additional_task_expr", "null_basis_expr",
@@ -77,8 +77,7 @@ __all__ = ["build_controller", "law_expr", "gain_symbols", "scalar_default", "ad
            "state_symbols", "STATE_NAMES"]
 
 # Parameter inputs, in order, that a study changes without regenerating code.
-GAIN_NAMES = ("S", "M_d", "B_d", "K_d", "W_e", "W_c", "W_v", "M_z", "B_z", "K_z", "jla",
-              "tau_max", "F_max", "D_safe", "w_0", "lambda_max", "K_jl", "B_jl")
+GAIN_NAMES = tuple(GAIN_RANGES)  # every gain input, in the one table's order
 STATE_NAMES = ("q", "dq", "x_d", "dx_d", "ddx_d", "F_d", "F_e")
 CONTROLLER_INPUTS = STATE_NAMES + GAIN_NAMES
 CONTROLLER_OUTPUTS = ("tau", "ddq_cmd", "x", "dx", "Phi", "z", "fault", "w")
@@ -101,14 +100,6 @@ def decode_fault(fault) -> list[str]:
     """The descriptions of the bits set in a fault value."""
     f = int(fault)
     return [text for bit, text in FAULT_BITS.items() if f & bit]
-
-
-def gain_sizes(n: int) -> dict[str, int]:
-    """The number of entries of each gain input, in ``GAIN_NAMES`` order, for an n-joint arm."""
-    sizes = {"S": 2, "M_d": 2, "B_d": 2, "K_d": 2, "W_e": 2, "W_c": 1, "W_v": n,
-             "M_z": 1, "B_z": 1, "K_z": 1, "jla": 1,
-             "tau_max": n, "F_max": 1, "D_safe": 1, "w_0": 1, "lambda_max": 1, "K_jl": 1, "B_jl": 1}
-    return {name: sizes[name] for name in GAIN_NAMES}
 
 
 def gain_symbols(n: int) -> dict[str, ca.SX]:

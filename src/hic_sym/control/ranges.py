@@ -2,7 +2,7 @@
 entries of its state ``xs``.
 
 Both sides decide from this table and nothing else: ``ControllerGains`` and
-``device.check_tick_params`` (a ``ValueError`` naming the field and the value) and the generated C
+``control.tick.check_tick_params`` (a ``ValueError`` naming the field and the value) and the generated C
 (fault bit 1, through ``in_range`` on the symbols: the safety specification, docs/safety.md, SR-5).
 The predicate ``in_range`` is written once, for Python numbers and for CasADi symbols alike (a
 product of comparisons: a NaN fails every comparison, an infinity the finite bound).
@@ -72,6 +72,8 @@ def in_range(r: Range, v, floor=None):
     (``floor`` = ``casadi.floor``): the same comparisons on both. A NaN fails them all."""
     if r.integer and r.lo == 0 and r.hi == 1:  # {0, 1}: two comparisons, no floor (a call on a Cortex-M4)
         return (v == 0) + (v == 1)
+    if r.lo == -r.hi and not r.lo_open and not r.integer:  # [-b, b]: |v| <= b, one comparison (NaN fails it)
+        return abs(v) <= r.hi
     ok = ((v > r.lo) if r.lo_open else (v >= r.lo)) * (v <= r.hi)
     if r.integer:
         if floor is None:

@@ -96,7 +96,7 @@ def horizon_function(N: int, backend: str = "compiled", ctrl: ArmParams | None =
                      plant: ArmParams | None = None, uncertain_plant: bool = False,
                      sampling: str = "stage", logs=LOG_NAMES) -> ca.Function:
     """The full-horizon Function for N steps: (s0, h, gains..., wall, ref, F_delay[, inertial], noise)
-    -> s, logs (see ``simulation.build_horizon``; ``logs``, names from LOG_NAMES, are the ones it
+    -> s, logs (see ``sim.closed_loop.build_horizon``; ``logs``, names from LOG_NAMES, are the ones it
     computes). With ``uncertain_plant`` the plant's masses, centres of mass and inertias are the
     input ``inertial``; ``Function.map`` batches it (e.g. a Monte Carlo)."""
     check_backend(backend)

@@ -21,6 +21,7 @@ from hic_sym.sim.environment import WallParams
 from hic_sym.sim.library import compiled_c, interpreted_horizon
 from hic_sym.sim.references import Reference
 from hic_sym.sim.scenarios import Scenario
+from hic_sym.sim.scenarios import check_jla
 from hic_sym.sim.scenarios import scenario as named_scenario
 
 __all__ = ["OVERRIDES", "STEP_LIMIT", "SimulationError", "StepSizeWarning", "contact_step_ratio", "SimResult",
@@ -76,7 +77,7 @@ class SimResult:
         t (s); q (rad); dq (rad/s); x, x_d: hand and desired hand (m); F_e: force the hand exerts on
         the wall (N); F_d: desired force (N); tau: joint torques (N m); Phi: JLA cost (-);
         z: additional-task value (n - 2 columns for n >= 4 joints); fault: the controller's fault bits
-        (see ``controller.FAULT_BITS``);
+        (see ``control.law.FAULT_BITS``);
         E: the plant's energy T + V (J); scenario: what was run; backend: which code ran it;
         diverged: why the run diverged, for a batch run kept with on_divergence="keep" (else None);
         logs: the logs this run computed (``simulate(..., logs=...)``): a log not among them is None.
@@ -244,7 +245,7 @@ def prepare(scenario, jla: bool, overrides: dict, uncertain_plant: bool = False)
     for key in overrides:
         if key not in OVERRIDES:
             raise ValueError(f"unknown override {key!r}; expected one of {OVERRIDES}")
-    sc = scenario if isinstance(scenario, Scenario) else named_scenario(scenario, jla)
+    sc = scenario if isinstance(scenario, Scenario) else named_scenario(scenario, check_jla(jla))
     ctrl = overrides.get("ctrl") or ArmParams.paper()
     plant = overrides.get("plant")
     for name in ("ctrl", "plant"):
@@ -315,7 +316,7 @@ def prepare(scenario, jla: bool, overrides: dict, uncertain_plant: bool = False)
         args["inertial"] = np.concatenate([pl.masses, pl.com, pl.inertias])
     sampling = overrides.get("sampling", "stage")
     if sampling not in SAMPLING:
-        raise ValueError(f"sampling must be one of {SAMPLING}, got {sampling!r}")
+        raise ValueError(f"sampling must be one of {(*SAMPLING, 'tick')}, got {sampling!r}")
     logs = check_logs(overrides["logs"]) if "logs" in overrides else LOG_NAMES
     needed = ("E",) * (E_max is not None) + ("x",) * (p_max is not None and wall.K_e > 0.0)
     if not set(needed) <= set(logs):

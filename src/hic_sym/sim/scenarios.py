@@ -19,7 +19,7 @@ from dataclasses import dataclass
 from hic_sym.sim.environment import FREE_SPACE, WallParams
 from hic_sym.sim.references import Reference
 
-__all__ = ["Scenario", "scenario", "PAPER_SCENARIOS", "SCENARIO_NAMES", "Q0"]
+__all__ = ["Scenario", "scenario", "check_jla", "PAPER_SCENARIOS", "SCENARIO_NAMES", "Q0"]
 
 Q0 = (math.pi / 3, -math.pi / 3, -math.pi / 3)
 SCENARIO_NAMES = ("ic", "hic")
@@ -55,13 +55,23 @@ class Scenario:
 
 
 @functools.cache
+def check_jla(jla) -> bool:
+    """``jla`` as a bool: True, False, 1 or 0 (the one table's {0, 1}); anything else, a string such as
+    "false" included, is a ValueError naming it (``bool("false")`` would be True)."""
+    if isinstance(jla, bool):
+        return jla
+    if isinstance(jla, (int, float)) and not isinstance(jla, bool) and jla in (0, 1):
+        return bool(jla)
+    raise ValueError(f"jla must be True or False (or 1 or 0), got {jla!r}")
+
+
 def scenario(name: str, jla: bool = True) -> Scenario:
     """One of the paper's scenarios by name ("ic" or "hic"); frozen, so one instance serves every call."""
     if name == "ic":
-        return Scenario("ic", (1.0, 1.0), FREE_SPACE, Reference.paper_ic(), jla=bool(jla))
+        return Scenario("ic", (1.0, 1.0), FREE_SPACE, Reference.paper_ic(), jla=check_jla(jla))
     if name == "hic":
         wall = WallParams(y_wall=0.1299, K_e=1.0e4, B_e=0.0)
-        return Scenario("hic", (1.0, 0.0), wall, Reference.paper_hic(wall.y_wall), jla=bool(jla))
+        return Scenario("hic", (1.0, 0.0), wall, Reference.paper_hic(wall.y_wall), jla=check_jla(jla))
     raise ValueError(f"scenario must be one of {SCENARIO_NAMES}, got {name!r}")
 
 

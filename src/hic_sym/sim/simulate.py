@@ -24,7 +24,7 @@ def simulate(scenario="hic", jla: bool = True, backend: str = "compiled", on_div
             W_c, W_v, M_z, B_z, K_z, tau_max, F_max, D_safe, w_0, lambda_max, K_jl, B_jl) or of ``WallParams``
             (y_wall, K_e, B_e); E_max (J) and p_max (m), the divergence bounds on the energy growth
             and on the penetration (defaults 100 J and 0.05 m; None: not checked); logs, the logs
-            to compute (names from ``simulation.LOG_NAMES``, default all; E and x are computed too
+            to compute (names from ``sim.closed_loop.LOG_NAMES``, default all; E and x are computed too
             when E_max and p_max need them; the others are None in the result); the force sensor's F_delay (0 or 1
             step) and F_noise, an array (T/h, 2) added to the reading at each step (N); sampling,
             "stage" (the controller at every RK4 stage, the default), "zoh" (once per step, its

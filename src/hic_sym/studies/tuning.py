@@ -226,7 +226,7 @@ class TuneResult:
     robust: dict | None = None
 
     def to_json(self, path, scenario: str, jla: bool) -> None:
-        """Write the tuned gains as JSON, loadable back with ``load_overrides``."""
+        """Write the tuned gains as JSON (its folder made if missing), loadable back with ``load_overrides``."""
         data = {"scenario": scenario, "jla": jla, "overrides": {k: list(v) if isinstance(v, tuple) else v
                                                                 for k, v in self.overrides.items()},
                 "cost_before": self.cost_before, "cost_after": self.cost_after,
@@ -234,6 +234,7 @@ class TuneResult:
                 "t_settle": self.t_settle, "metrics_before": self.metrics_before, "metrics_after": self.metrics_after,
                 "status": self.status, "iterations": len(self.iterations.get("obj", [])), "seconds": self.seconds,
                 "robust": self.robust}
+        Path(path).parent.mkdir(parents=True, exist_ok=True)
         Path(path).write_text(json.dumps(data, indent=2, default=float) + "\n")
 
 
