@@ -20,8 +20,7 @@ from hic_sym.sim.closed_loop import LOG_NAMES, SAMPLING, check_logs
 from hic_sym.sim.environment import WallParams
 from hic_sym.sim.library import compiled_c, interpreted_horizon
 from hic_sym.sim.references import Reference
-from hic_sym.sim.scenarios import Scenario
-from hic_sym.sim.scenarios import check_jla
+from hic_sym.sim.scenarios import Scenario, check_jla
 from hic_sym.sim.scenarios import scenario as named_scenario
 
 __all__ = ["OVERRIDES", "STEP_LIMIT", "SimulationError", "StepSizeWarning", "contact_step_ratio", "SimResult",
