@@ -187,9 +187,9 @@ def test_firmware_on_emulated_cortex_m4f(tmp_path):
     assert dev <= 1e-4  # the float32 bound of the host comparison (newlib's sinf/cosf differ from glibc's)
     np.testing.assert_array_equal(run.fault, f64)
     np.testing.assert_array_equal(run.latched, l64)
-    # regression bounds 10-15 % above this build's measured figures (3880 instructions a tick, 11983 B
-    # of .text, 416 B of stack; issue 20's bar: within 10 % of the 3680 before the specification)
-    assert run.instructions.max() <= 4400 and run.tick_text <= 13500 and run.tick_stack <= 464
+    # regression bounds 10-15 % above this build's measured figures (3760 instructions a tick, max 3800;
+    # 11727 B of .text; 464 B of stack; issue 20's bar: within 10 % of the 3680 before the specification)
+    assert run.instructions.max() <= 4300 and run.tick_text <= 13300 and run.tick_stack <= 528
     assert run.tick_data == 0 and run.tick_bss == 0 and run.heap_symbols == ()
 
 
