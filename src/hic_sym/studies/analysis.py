@@ -184,7 +184,7 @@ def reachable_points(params: ArmParams, per_joint: int = 40) -> np.ndarray:
 @functools.cache
 def projector(params: ArmParams) -> ca.Function:
     """The IPOPT problem ``path_distance_to_workspace`` solves per point (cached per arm):
-    min |fk(q) - p|^2 over q, with the hand point p its parameter ``p`` and the joint limits given as
+    min ``|fk(q) - p|^2`` over q, with the hand point p its parameter ``p`` and the joint limits given as
     ``lbx``/``ubx`` by the caller."""
     model = arm_model(params)
     q = ca.MX.sym("q", params.n)

@@ -33,7 +33,7 @@ a rerun skips the chunks on disk (and refuses a folder written from another spec
 version of the code, whose results would be stale). Read it with ``pyarrow.parquet.read_table(path)``. Each row: ``run``,
 ``chunk``, the varied inputs, and the metrics (``tracking_mm``: the tracking metric,
 ``analysis.max_tracking_error``, mm; ``force_err_N``: the force metric, ``analysis.rms_force_error``
-from t = 0.5 s, N; ``excursion_deg``: ``analysis.worst_excursion``; ``peak_tau_Nm``: max |tau_i|;
+from t = 0.5 s, N; ``excursion_deg``: ``analysis.worst_excursion``; ``peak_tau_Nm``: max ``|tau_i|``;
 ``faults``: the OR of the safety layer's bits); ``diverged`` and ``diverged_reason`` for a run stopped
 by the simulator's divergence checks (its metrics are then those of the run up to the horizon).
 """
