@@ -1537,4 +1537,4 @@ CASADI_SYMBOL_EXPORT int hic_energy_work_bytes(casadi_int *sz_arg, casadi_int* s
 
 /* hic_sym: SHA-256 of the inputs these sources were generated from */
 CASADI_SYMBOL_EXPORT const char* hic_model_source_hash(void);
-const char* hic_model_source_hash(void) { return "97530cb8cbd97988d151c1cf7621611fb69a63d28bc0b6ed23e9ed532a706eba"; }
+const char* hic_model_source_hash(void) { return "aea1c60fd954566e33d16aa528304c1b98ef082f86c1eff91024cb6bdb8b52d5"; }

@@ -59,18 +59,18 @@ def state_valid(xs) -> bool:
 
 
 def safe_torque(dq, gains: dict, scaled: bool = True) -> np.ndarray:
-    """SR-3: -D_safe dq (the default D_safe if the input is invalid), each entry where it is finite
-    (else 0), scaled into tau_max (the default limit if the input is invalid), direction kept."""
+    """SR-3: -D_safe dq (the default D_safe if the input is invalid), each entry where dq's entry is
+    valid (else 0), scaled into tau_max (the default limit if the input is invalid), direction kept."""
     D = _one(gains["D_safe"]) if accepts(GAIN_RANGES["D_safe"], gains["D_safe"]) else DEFAULT_D_SAFE
-    with np.errstate(invalid="ignore", over="ignore"):
-        tau = -D * np.asarray(dq, dtype=float)
-    tau = np.where(np.isfinite(tau), tau, 0.0)
+    dq = np.asarray(dq, dtype=float)
+    valid = np.array([accepts(INPUT_RANGES["dq"], v) for v in dq])  # each entry where its input is valid
+    tau = np.where(valid, -D * np.where(valid, dq, 0.0), 0.0)
     if not scaled:
         return tau
     tmax = limit(gains)
-    with np.errstate(divide="ignore", over="ignore"):  # a zero or denormal entry: an infinite ratio
-        ratio = float(np.min(tmax / np.abs(tau)))
-    return tau * min(1.0, ratio * (1 - 2.0 ** -20))  # SR-2: the limit acts at tau_max (1 - 2^-20)
+    with np.errstate(over="ignore"):  # an overshoot beyond the range: an infinite divisor, zero torque
+        over = max(1.0, float(np.max(np.abs(tau) / tmax)) * (1 / (1 - 2.0 ** -20)))
+    return tau / over  # SR-2: the limit acts at tau_max (1 - 2^-20)
 
 
 def limit(gains: dict) -> np.ndarray:

@@ -14,7 +14,7 @@ import hic_sym
 from hic_sym.codegen import build as codegen
 from hic_sym.codegen import target
 from hic_sym.codegen.runtime import CFunction
-from hic_sym.control import tick as device
+from hic_sym.control import tick
 from hic_sym.sim.device import REPLAY_FIELDS, Device, replay_sequence
 
 TOOLS = target.missing_tools()
@@ -70,11 +70,11 @@ def test_rate_limit_and_convergence_to_the_law():
     tau = np.array([o["tau"] for o in outs])
     step = np.abs(np.diff(np.vstack([np.zeros(3), tau]), axis=0)).max(axis=1)
     assert np.all(step <= 1000.0 * 1e-3 * (1 + 1e-12))
-    assert int(outs[0]["fault"][0]) & device.FAULT_RATE_LIMITED
+    assert int(outs[0]["fault"][0]) & tick.FAULT_RATE_LIMITED
     ref = np.array(hic_sym.controller("interpreted").call(STATE)["tau"]).ravel()
     assert np.abs(ref).max() > 3.0  # a torque that needs several ticks of ramp
     np.testing.assert_allclose(tau[-1], ref, rtol=1e-9, atol=1e-9)  # the filter has converged to 1e-17
-    assert not int(outs[-1]["fault"][0]) & device.FAULT_RATE_LIMITED
+    assert not int(outs[-1]["fault"][0]) & tick.FAULT_RATE_LIMITED
 
 
 def test_latch_holds_the_safe_torque_until_reset():
@@ -106,7 +106,7 @@ def test_stale_sensor_watchdog():
         out = fn(copy=True, xs=xs, F_seq=5.0, **STATE)
         xs = out["xs_next"].copy()
         outs.append(out)
-    stale = [bool(int(o["fault"][0]) & device.FAULT_STALE_SENSOR) for o in outs]
+    stale = [bool(int(o["fault"][0]) & tick.FAULT_STALE_SENSOR) for o in outs]
     # the reading of tick 5 repeated: 1 tick not advanced after the first repeat ... 10 at the 10th repeat
     assert stale == [False] * 9 + [True] * 3
     assert outs[9]["latched"][0] == 1
@@ -187,8 +187,8 @@ def test_firmware_on_emulated_cortex_m4f(tmp_path):
     assert dev <= 1e-4  # the float32 bound of the host comparison (newlib's sinf/cosf differ from glibc's)
     np.testing.assert_array_equal(run.fault, f64)
     np.testing.assert_array_equal(run.latched, l64)
-    # regression bounds 10-15 % above this build's measured figures (3760 instructions a tick, max 3800;
-    # 11727 B of .text; 464 B of stack; issue 20's bar: within 10 % of the 3680 before the specification)
+    # regression bounds 10-15 % above this build's measured figures (3760 instructions a tick, median and
+    # max; 11919 B of .text; 480 B of stack; issue 20's bar: within 10 % of the 3680 before the specification)
     assert run.instructions.max() <= 4300 and run.tick_text <= 13300 and run.tick_stack <= 528
     assert run.tick_data == 0 and run.tick_bss == 0 and run.heap_symbols == ()
 

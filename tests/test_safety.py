@@ -96,10 +96,9 @@ def test_property_finite_bounded_and_flagged(case):
         assert bool(fault & FAULT_NEAR_SINGULARITY) == (_manipulability(q) < W_0)
     if injected:
         dq = args["dq"]
-        expected = np.where(np.isfinite(dq), -1.0 * dq, 0.0)  # D_safe = 1 N m s/rad, entry by entry (SR-3)
-        with np.errstate(divide="ignore"):
-            scale = min(1.0, np.min(TAU_MAX / np.abs(expected)) * (1 - 2.0 ** -20))  # SR-2's margin
-        np.testing.assert_allclose(tau, scale * expected, rtol=1e-12, atol=0)
+        expected = np.where(np.abs(dq) <= 1e9, -1.0 * np.where(np.isfinite(dq), dq, 0.0), 0.0)  # D_safe = 1, per entry (SR-3)
+        over = max(1.0, np.max(np.abs(expected) / TAU_MAX) / (1 - 2.0 ** -20))  # SR-2's margin
+        np.testing.assert_allclose(tau, expected / over, rtol=1e-12, atol=0)
 
 
 def test_saturation_keeps_direction():

@@ -17,7 +17,7 @@ from hypothesis.stateful import RuleBasedStateMachine, initialize, invariant, ru
 import hic_sym
 from hic_sym.codegen import build as codegen
 from hic_sym.codegen.runtime import CFunction
-from hic_sym.control import tick as device
+from hic_sym.control import tick
 from hic_sym.control.ranges import GAIN_RANGES, INPUT_RANGES, STATE_FIELDS, STATE_RANGES, TICK_INPUT_RANGES, TICK_RANGES
 from hic_sym.sim.closed_loop import build_closed_loop, build_horizon
 from hic_sym.sim.runs import prepare
@@ -27,7 +27,7 @@ BUILDS = {"double": CFunction(codegen.library("hic_tick"), "hic_tick"),
 REAL = {"double": np.float64, "float32": np.float32}
 DEFAULTS = {k: v.copy() for k, v in BUILDS["double"].copy().inputs.items()}  # the Function's default_in
 N = 3
-XS = device.state_index
+XS = tick.state_index
 # a regular state (w = 0.09, far from the limits of the law's conditioning), HIC in contact
 STATE = {"q": [1.0, -1.0, -1.0], "dq": [0.1, -0.2, 0.3], "x_d": [0.42, 0.13], "dx_d": [0.0, 0.0],
          "ddx_d": [0.0, 0.0], "F_e": [0.0, -20.0], "F_d": [0.0, -30.0], "S": [1.0, 0.0]}
@@ -42,7 +42,7 @@ def call(build: str, xs=None, **inputs) -> dict:
     args = {k: v.copy() for k, v in DEFAULTS.items()}
     for k, v in {**STATE, "F_seq": 1.0, **inputs}.items():
         args[k] = np.atleast_1d(np.asarray(v, dtype=float))
-    args["xs"] = np.zeros(device.state_size(N)) if xs is None else np.asarray(xs, dtype=float)
+    args["xs"] = np.zeros(tick.state_size(N)) if xs is None else np.asarray(xs, dtype=float)
     return {k: v.astype(float) for k, v in fn(copy=True, **args).items()}
 
 
@@ -136,7 +136,7 @@ def test_finding_4_watchdog_works_across_the_counter_wrap(build):
     of 2^27 is now an invalid input."""
     fn = BUILDS[build]
     fn(copy=True, **{**{k: v.copy() for k, v in DEFAULTS.items()}, **{k: np.asarray(v, float) for k, v in STATE.items()}})
-    xs = np.zeros(device.state_size(N))
+    xs = np.zeros(tick.state_size(N))
     faults = 0
     for k in range(140_000):
         fn.inputs["F_seq"][0] = (k + 1) % 65536
@@ -144,7 +144,7 @@ def test_finding_4_watchdog_works_across_the_counter_wrap(build):
         fn.eval()
         faults |= int(fn.outputs["fault"][0])
         xs = fn.outputs["xs_next"].astype(float).copy()
-    assert not faults & (device.FAULT_STALE_SENSOR | 1)
+    assert not faults & (tick.FAULT_STALE_SENSOR | 1)
     out = call(build, xs, F_seq=float(2 ** 27))
     assert int(out["fault"][0]) & 1
 
@@ -156,7 +156,7 @@ def test_finding_5_the_c_refuses_what_python_refuses(build, field, value):
     """SR-5: each value the review fed the C (it ran with no fault) is refused on both sides."""
     with pytest.raises(ValueError, match=field):
         if field == "k_stale":
-            device.check_tick_params(1e-3, 100.0, 1000.0, value)
+            tick.check_tick_params(1e-3, 100.0, 1000.0, value)
         else:
             hic_sym.ControllerGains(**{field: value if field in ("W_c", "K_jl", "jla", "w_0") else (value, value)})
     out = call(build, **{field: value})
@@ -167,7 +167,7 @@ def test_finding_6_the_last_guard_stands_before_the_clip():
     """SR-1: a NaN torque candidate leaves as the safe torque and latches. The order before (clip,
     then check) turned it into -tau_max: fmax drops a NaN."""
     cand, safe, tmax, held = ca.SX.sym("c", 3), ca.SX.sym("s", 3), ca.SX.sym("m", 3), ca.SX.sym("h")
-    tau, latched, _ = device.torque_output_expr(cand, safe, tmax, held)
+    tau, latched, _ = tick.torque_output_expr(cand, safe, tmax, held)
     f = ca.Function("stage", [cand, safe, tmax, held], [tau, latched])
     t, lat = f([math.nan, 1.0, 2.0], [0.1, 0.2, 0.3], [40.0, 40.0, 40.0], 0)
     np.testing.assert_array_equal(np.array(t).ravel(), [0.1, 0.2, 0.3])
@@ -245,11 +245,11 @@ def _tick_cases():
 @pytest.mark.parametrize("name, bound, others", list(_tick_cases()))
 def test_tick_table_decides_alike_in_python_and_c(build, name, bound, others):
     for v in neighbours(build, bound) + [math.nan, math.inf]:
-        tp = {**device.TICK_DEFAULTS, **others}
+        tp = {**tick.TICK_DEFAULTS, **others}
         if name in TICK_RANGES:
             tp[name] = v
             try:
-                device.check_tick_params(**tp)
+                tick.check_tick_params(**tp)
                 accepted = True
             except ValueError:
                 accepted = False
@@ -401,7 +401,7 @@ def test_property_every_input(build, args):
     fault = int(out["fault"][0])
     assert bool(out["latched"][0]) == exp.latched, (build, exp)  # SR-3, SR-4, SR-7
     assert bool(fault & 1) == exp.latched
-    assert bool(fault & device.FAULT_STALE_SENSOR) == exp.stale  # SR-6, SR-8
+    assert bool(fault & tick.FAULT_STALE_SENSOR) == exp.stale  # SR-6, SR-8
     nxt = out["xs_next"]
     assert (nxt[XS(N, "latch")], nxt[XS(N, "seq_prev")], nxt[XS(N, "stale_count")], nxt[XS(N, "reset_prev")]) == \
         (exp.latch, exp.seq_prev, exp.stale_count, exp.reset_prev)
@@ -413,12 +413,12 @@ def test_property_every_input(build, args):
         assert not fault & 8  # SR-8: an invalid joint is not a joint outside its limits
     if exp.latched:  # SR-3: the safe torque on this very tick
         np.testing.assert_allclose(out["tau"], exp.safe_tau, rtol=rtol, atol=1e-30)
-        assert not fault & device.FAULT_RATE_LIMITED  # SR-8
+        assert not fault & tick.FAULT_RATE_LIMITED  # SR-8
     elif np.all(np.abs(exp.tau_prev) <= tmax):  # SR-9 (from above a lowered limit the clip jumps)
         step = a["dtau_max"][0] * a["dt"][0]
         assert np.all(np.abs(out["tau"] - exp.tau_prev) <= step * (1 + rtol) + 40 * rtol)
         # SR-8: bit 64 only when the change was cut to the step
-        if fault & device.FAULT_RATE_LIMITED:
+        if fault & tick.FAULT_RATE_LIMITED:
             assert np.max(np.abs(out["tau"] - exp.tau_prev)) >= step * (1 - rtol) - 40 * rtol or \
                 np.any(np.abs(out["tau"]) >= tmax * (1 - rtol))
     if not exp.latched and nxt[XS(N, "started")] == 1 and xs[XS(N, "started")] == 1:
@@ -439,7 +439,7 @@ def test_exhaustive_non_finite_entries_of_every_input(build):
     torque within the limit."""
     xs0 = running_state(build, 50)
     count = 0
-    for name in device.TICK_INPUTS:
+    for name in tick.TICK_INPUTS:
         size = DEFAULTS[name].size
         for j in range(size):
             for bad in (math.nan, math.inf, -math.inf):
@@ -471,7 +471,7 @@ class TickMachine(RuleBasedStateMachine):
 
     @initialize()
     def start(self):
-        self.xs = np.zeros(device.state_size(N))
+        self.xs = np.zeros(tick.state_size(N))
         self.seq = 0.0
         self.params = {"dtau_max": 1000.0, "k_stale": 10.0, "tau_max": [40.0] * 3}
         self.reset = 0.0
@@ -481,12 +481,12 @@ class TickMachine(RuleBasedStateMachine):
         if advance:
             self.seq = (self.seq + 1) % 65536
         gains = {k: v for k, v in DEFAULTS.items() if k != "xs"}
-        a = _as_build(self.build, {**gains, **STATE, **device.TICK_DEFAULTS, **self.params, "F_seq": self.seq,
+        a = _as_build(self.build, {**gains, **STATE, **tick.TICK_DEFAULTS, **self.params, "F_seq": self.seq,
                                    "reset": self.reset, **inputs})
         exp = spec_model.tick(a, self.xs)
         out = call(self.build, self.xs, **a)
         assert bool(out["latched"][0]) == exp.latched, (exp, inputs)
-        assert bool(int(out["fault"][0]) & device.FAULT_STALE_SENSOR) == exp.stale
+        assert bool(int(out["fault"][0]) & tick.FAULT_STALE_SENSOR) == exp.stale
         for v in out.values():
             assert np.all(np.isfinite(v))
         assert np.all(np.abs(out["tau"]) <= spec_model.limit(a))

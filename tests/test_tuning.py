@@ -11,7 +11,7 @@ import hic_sym
 from hic_sym.arm.model import inertial_vector
 from hic_sym.codegen import build as codegen
 from hic_sym.control.law import GAIN_NAMES, gain_sizes
-from hic_sym.sim import runs as api
+from hic_sym.sim import runs
 from hic_sym.studies import tuning as tune
 
 T_SETTLE = 0.5
@@ -19,7 +19,7 @@ T_SETTLE = 0.5
 
 @pytest.fixture(scope="module")
 def hic_run():
-    return api.prepare("hic", True, {})
+    return runs.prepare("hic", True, {})
 
 
 @pytest.fixture(scope="module")
@@ -96,7 +96,7 @@ def test_tuned_gains_round_trip_through_json(tmp_path):
 
 def test_robust_mode_averages_over_plants():
     plants = tune.sample_plants(hic_sym.ArmParams.paper(), 4, seed=0)
-    run = api.prepare("hic", True, {}, uncertain_plant=True)
+    run = runs.prepare("hic", True, {}, uncertain_plant=True)
     ev = tune.Evaluator(run, T_SETTLE, tune.DEFAULT_WEIGHTS, np.array([inertial_vector(p) for p in plants]))
     th = tune.theta_of(run.args)
     per = ev.per_plant(th)
@@ -150,7 +150,7 @@ def test_solver_failure_raises_tune_error_with_the_best_iterate():
 def test_a_diverging_run_costs_inf_not_a_crash(hic_run):
     """A trial point whose run goes deeper than p_max into the wall (or grows its energy past E_max)
     is +inf to the line search; the gradient there is not trusted (NaN)."""
-    run = api.prepare("hic", True, {"p_max": 1e-3})
+    run = runs.prepare("hic", True, {"p_max": 1e-3})
     ev = tune.Evaluator(run, T_SETTLE, tune.DEFAULT_WEIGHTS)
     th = tune.theta_of(run.args)
     assert ev.cost(th)[0] == math.inf

@@ -270,10 +270,10 @@ def explorer_cases() -> list[Case]:
 
 def tuning_cases(sc: Scenario) -> list[Case]:
     """The tuning cost, its gradient and a whole nominal tuning run (``hic_sym.tune``)."""
-    from hic_sym.sim import runs as api
+    from hic_sym.sim.runs import prepare
     from hic_sym.studies import tuning as tune
 
-    run = api.prepare(sc, sc.jla, {})
+    run = prepare(sc, sc.jla, {})
     ev = tune.Evaluator(run, 0.5, tune.DEFAULT_WEIGHTS)
     theta = tune.theta_of(run.args)
     J_np, _ = tune.cost_of(simulate(sc), 0.5)

@@ -42,9 +42,9 @@ docs/safety.md (SR-1 .. SR-10), with the tests that try to break them:
   for the safe reaction and the bits: a NULL input pointer reads 0, which is invalid, and must not
   give zero torque. Every output is finite: ddq_cmd = 0 then, and x, dx, Phi, z, w are 0 where they
   are not finite.
-- **Torque limit** (SR-2). The torque is scaled by alpha = min(1, min_i tau_max_i / ``|tau_i|`` (1 - 2^-20)): the
+- **Torque limit** (SR-2). The torque is divided by s = max(1, max_i ``|tau_i|`` / tau_max_i / (1 - 2^-20)): the
   whole vector shrinks, keeping its direction, so the hand is never pushed in a direction the law did
-  not ask for (clipping joints one by one would turn the hand's force). Bit 2 only when alpha < 1.
+  not ask for (clipping joints one by one would turn the hand's force). Bit 2 only when s > 1.
 - **Force limit.** If ``|F_e| > F_max``, the desired force in the force-controlled directions goes to 0,
   so those directions follow M_d ddx + B_d dx = -F_e: they back off, compliant. Below the limit F_d
   is clipped to [-F_max, F_max].
@@ -244,17 +244,19 @@ def ranges_ok_expr(table: dict, values: dict) -> dict:
 
 
 LIMIT_MARGIN = 1 - 2.0 ** -20
-"""Where the limit acts it scales to tau_max (1 - 2^-20): the rounding of the division and the two
-products (1.5 ulp, 9e-8 relative in float32) then cannot carry a joint above tau_max (SR-2)."""
+"""Where the limit acts it scales to tau_max (1 - 2^-20): the rounding of the two divisions and the
+product (1.5 ulp, 9e-8 relative in float32) then cannot carry a joint above tau_max (SR-2)."""
 
 
 def scale_to_limit(tau, tau_max):
-    """The torque scaled into the limit, direction kept: (alpha tau, alpha), alpha = min(1, min_i
-    tau_max_i / ``|tau_i|`` (1 - 2^-20)) (SR-2). tau_max > 0 always (the build's default replaces an
-    invalid one), so tau_i = 0 gives an infinite ratio, never a NaN; within the limit alpha is 1 and
-    tau unchanged, bit for bit."""
-    alpha = ca.fmin(1, ca.mmin(tau_max / ca.fabs(tau)) * LIMIT_MARGIN)
-    return alpha * tau, alpha
+    """The torque scaled into the limit, direction kept: (tau / s, s), s = max(1, max_i ``|tau_i|`` /
+    tau_max_i / (1 - 2^-20)) (SR-2). A division by the overshoot, not a product with its reciprocal:
+    for a torque far beyond the limit the reciprocal would be a denormal in float32 and lose the
+    precision that keeps the result within the limit (a division's result stays normal; an overshoot
+    beyond float's range gives an infinite s and zero torque). tau_max > 0 always (the build's default
+    replaces an invalid one); within the limit s is 1 and tau unchanged, bit for bit."""
+    s = ca.fmax(1, ca.mmax(ca.fabs(tau) / tau_max) * (1 / LIMIT_MARGIN))
+    return tau / s, s
 
 
 def law_expr(model: ArmModel, q, dq, x_d, dx_d, ddx_d, F_d, F_e, g: dict, W_v, beyond, adaptive_damping: bool = True):
@@ -311,7 +313,8 @@ class SafetyLayer:
     """The law with its safety layer, as expressions (SX). ``tau`` is the controller's torque; the
     parts the device tick reuses: ``ok`` (1 when the law's torque is used: every gain in range, the
     state finite, the result finite), the safe torque scaled into the limit ``tau_safe`` with its
-    ``alpha_safe``, the law's torque scaled ``tau_law`` with ``alpha_law``, the limit in force
+    ``over_safe`` (the factor it was divided by, 1 within the limit), the law's torque scaled
+    ``tau_law`` with ``over_law``, the limit in force
     ``tau_max`` (the build's default where the input is invalid) and the fault bits without bit 1
     and 2 (``observed``: 4, 8 and 16)."""
 
@@ -325,9 +328,9 @@ class SafetyLayer:
     w: ca.SX
     ok: ca.SX
     tau_law: ca.SX
-    alpha_law: ca.SX
+    over_law: ca.SX
     tau_safe: ca.SX
-    alpha_safe: ca.SX
+    over_safe: ca.SX
     tau_max: ca.SX
     observed: ca.SX
 
@@ -376,14 +379,15 @@ def safety_layer_expr(model: ArmModel, q, dq, x_d, dx_d, ddx_d, F_d, F_e, g: dic
 
     # the safe torque: G(q) - D_safe dq, each entry where its inputs are valid (SR-3)
     damp = -D_safe * dq
-    tau_safe = ca.vertcat(*[ca.if_else(ca.fabs(damp[i]) <= REAL_MAX, damp[i], 0) for i in range(params.n)])
+    dq_valid = INPUT_RANGES["dq"]
+    tau_safe = ca.vertcat(*[ca.if_else(in_range(dq_valid, dq[i], ca.floor), damp[i], 0) for i in range(params.n)])
     q_ok = state_ok["q"]
     if params.gravity != 0.0:
         tau_safe = tau_safe + ca.if_else(q_ok, model.G(q), ca.DM.zeros(params.n))
-    tau_law_s, alpha_law = scale_to_limit(tau_law, tau_max)
-    tau_safe_s, alpha_safe = scale_to_limit(tau_safe, tau_max)
+    tau_law_s, over_law = scale_to_limit(tau_law, tau_max)
+    tau_safe_s, over_safe = scale_to_limit(tau_safe, tau_max)
     tau = ca.if_else(ok, tau_law_s, tau_safe_s)
-    saturated = ca.if_else(ok, alpha_law < 1, alpha_safe < 1)
+    saturated = ca.if_else(ok, over_law > 1, over_safe > 1)
 
     outside = (ca.sum1(beyond != 0) > 0) * q_ok  # (a NaN joint is invalid, not outside)
     observed = (FAULT_FORCE_LIMIT * over + FAULT_JOINT_LIMIT * outside
@@ -396,7 +400,7 @@ def safety_layer_expr(model: ArmModel, q, dq, x_d, dx_d, ddx_d, F_d, F_e, g: dic
     return SafetyLayer(
         tau=tau, ddq_cmd=ca.if_else(ok, ddq_law, ca.DM.zeros(params.n)),
         x=shown(x), dx=shown(dx), Phi=shown(Phi), z=shown(z), fault=fault, w=shown(w),
-        ok=ok, tau_law=tau_law_s, alpha_law=alpha_law, tau_safe=tau_safe_s, alpha_safe=alpha_safe, tau_max=tau_max,
+        ok=ok, tau_law=tau_law_s, over_law=over_law, tau_safe=tau_safe_s, over_safe=over_safe, tau_max=tau_max,
         observed=observed)
 
 

@@ -114,7 +114,8 @@ GAIN_RANGES = {
     "B_z": Range(**_POS, meaning="target damping of the additional task"),
     "K_z": Range(**_POS, meaning="target stiffness of the additional task"),
     "jla": Range(**_BINARY, meaning="1 the additional task on, 0 off"),
-    "tau_max": Range(**_POS, unit="N m", meaning="per-joint torque limit"),
+    # a normal float32 far above the denormals: the scaled torque keeps its precision (SR-2)
+    "tau_max": Range(lo=_f32_below(1e-3), hi=GAIN_MAX, unit="N m", meaning="per-joint torque limit"),
     "F_max": Range(**_POS, unit="N", meaning="contact-force limit"),
     "D_safe": Range(**_POS, unit="N m s/rad", meaning="joint damping of the safe torque (it must dissipate)"),
     "w_0": Range(**_POS, unit="m^2", meaning="manipulability under which the arm is near-singular"),

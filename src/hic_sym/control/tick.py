@@ -130,7 +130,7 @@ def build_tick(params: ArmParams | None = None, gains: ControllerGains | None = 
     held = (1 - valid_now) + latch * (1 - rising) > 0
     tau, latched, clipped = torque_output_expr(tau_rl, layer.tau_safe, tau_max, held)
     # SR-3: latched, the safe torque is commanded on this tick: no rate limit delays it
-    saturated = ca.if_else(latched, layer.alpha_safe < 1, (layer.alpha_law < 1) + clipped > 0)
+    saturated = ca.if_else(latched, layer.over_safe > 1, (layer.over_law > 1) + clipped > 0)
     fault_out = (latched + FAULT_TORQUE_SATURATED * saturated + layer.observed
                  + FAULT_RATE_LIMITED * (beta < 1) * (1 - latched) + FAULT_STALE_SENSOR * stale)
     seq_next = ca.if_else(seq_ok, F_seq, seq_prev)
@@ -150,8 +150,8 @@ def torque_output_expr(tau_candidate, tau_safe, tau_max, held):
     candidate scaled into the limit, direction kept: (tau, latched, limited), ``limited`` 1 where the
     scaling acted."""
     latched = (held + (1 - finite_expr(tau_candidate))) > 0
-    scaled, alpha = scale_to_limit(tau_candidate, tau_max)
-    return ca.if_else(latched, tau_safe, scaled), latched, alpha < 1
+    scaled, over = scale_to_limit(tau_candidate, tau_max)
+    return ca.if_else(latched, tau_safe, scaled), latched, over > 1
 
 
 def check_tick_params(dt: float, f_c: float, dtau_max: float, k_stale: float) -> dict:

@@ -15,6 +15,7 @@ from hic_sym.codegen.build import atomic_write, generated_dir, sha256_hex
 from hic_sym.control.law import GAIN_NAMES
 from hic_sym.control.ranges import SEQ_MODULUS
 from hic_sym.control.tick import TICK_DEFAULTS, TICK_PARAMS, build_tick, check_tick_params, state_index, state_size
+from hic_sym.sim.runs import finish, prepare
 
 __all__ = ["Device", "run", "REPLAY_FIELDS", "REPLAY_CONTACT_TICKS", "replay_sequence", "replay_header", "write_replay"]
 
@@ -76,11 +77,10 @@ def run(scenario="hic", jla: bool = True, dt: float | None = None, f_c: float = 
     ``F_delay``), its counter advancing every tick. Returns a ``SimResult`` (backend "device"),
     raising ``SimulationError`` on divergence as ``simulate`` does; ``simulate(..., sampling="tick",
     f_c=..., dtau_max=...)`` calls this."""
-    from hic_sym.sim import runs as api
     from hic_sym.sim.library import c_function
     from hic_sym.sim.references import reference_expr
 
-    run_ = api.prepare(scenario, jla, overrides)
+    run_ = prepare(scenario, jla, overrides)
     h = float(run_.args["h"][0])
     dt = h if dt is None else dt
     if abs(dt - h) > 1e-12 * h:
@@ -116,7 +116,7 @@ def run(scenario="hic", jla: bool = True, dt: float | None = None, f_c: float = 
         if k < N:
             s = plant(s=s, tau=out["tau"])["s_next"].copy()
     out = {"s": S, **logs, "Phi": Phi[:, None], "z": z[:, None], "fault": fault[:, None], "E": E[:, None]}
-    return api.finish(run_, out, "device", raise_on_divergence=raise_on_divergence)
+    return finish(run_, out, "device", raise_on_divergence=raise_on_divergence)
 
 
 REPLAY_FIELDS = (("q", 3), ("dq", 3), ("x_d", 2), ("dx_d", 2), ("ddx_d", 2), ("F_d", 2), ("F_e", 2), ("F_seq", 1),
