@@ -73,7 +73,7 @@ from hic_sym.control.ranges import GAIN_RANGES, INPUT_RANGES, REAL_MAX, in_range
 
 __all__ = ["build_controller", "law_expr", "gain_symbols", "scalar_default", "additional_task_expr", "null_basis_expr",
            "null_vector_expr", "CONTROLLER_INPUTS", "CONTROLLER_OUTPUTS", "GAIN_NAMES", "FAULT_BITS", "decode_fault",
-           "gain_sizes", "finite_expr", "ranges_ok_expr", "safety_layer_expr", "SafetyLayer", "scale_to_limit",
+           "gain_sizes", "finite_expr", "ranges_ok_expr", "all_ok", "safety_layer_expr", "SafetyLayer", "scale_to_limit",
            "state_symbols", "STATE_NAMES"]
 
 # Parameter inputs, in order, that a study changes without regenerating code.
@@ -248,6 +248,14 @@ LIMIT_MARGIN = 1 - 2.0 ** -20
 product (1.5 ulp, 9e-8 relative in float32) then cannot carry a joint above tau_max (SR-2)."""
 
 
+def all_ok(checks: dict):
+    """1 if every check of ``ranges_ok_expr``'s result is 1: their product."""
+    out = 1
+    for v in checks.values():
+        out = out * v
+    return out
+
+
 def scale_to_limit(tau, tau_max):
     """The torque scaled into the limit, direction kept: (tau / s, s), s = max(1, max_i ``|tau_i|`` /
     tau_max_i / (1 - 2^-20)) (SR-2). A division by the overshoot, not a product with its reciprocal:
@@ -353,14 +361,10 @@ def safety_layer_expr(model: ArmModel, q, dq, x_d, dx_d, ddx_d, F_d, F_e, g: dic
         raise ValueError(f"the redundancy resolution needs n >= 3 joints for the 2-D task, got n = {params.n}")
     fallback = ControllerGains.paper(params.n) if fallback is None else fallback
     in_table = ranges_ok_expr(GAIN_RANGES, g)
-    gains_ok = 1
-    for v in in_table.values():
-        gains_ok = gains_ok * v
+    gains_ok = all_ok(in_table)
     state_ok = ranges_ok_expr(INPUT_RANGES, {"q": q, "dq": dq, "x_d": x_d, "dx_d": dx_d, "ddx_d": ddx_d,
                                              "F_d": F_d, "F_e": F_e})
-    inputs_ok = 1
-    for v in state_ok.values():
-        inputs_ok = inputs_ok * v
+    inputs_ok = all_ok(state_ok)
     tau_max = _valid_or_default(g, in_table, fallback, "tau_max")
     D_safe = _valid_or_default(g, in_table, fallback, "D_safe")
     F_max = _valid_or_default(g, in_table, fallback, "F_max")

@@ -1,3 +1,39 @@
+"""The device tick's graph: ``hic_tick``, one control tick with its state explicit (the device
+runtime that owns the state and calls the compiled tick, ``Device``, is ``sim.device``).
+
+``hic_tick`` is the law of ``hic_controller`` (same inputs, same safety layer) with what a controller
+on a real arm keeps from one tick to the next, in an explicit state vector ``xs`` (in and out, no
+hidden globals):
+
+- a first-order low-pass filter on the measured force, F_f += a (F_e - F_f), a = dt / (dt + 1/(2 pi f_c)),
+  started at the first reading; the law sees F_f;
+- a torque-rate limit: the change of the law's torque vector from the last tick is scaled down
+  (direction kept) to at most ``dtau_max`` dt per joint (from 0 at the first tick: the torque ramps
+  up), fault bit 64 when it acts; the per-joint torque limit holds after it;
+- fault latching (docs/safety.md, SR-3 and SR-4): an invalid input (a state or reference not finite,
+  a gain, tick parameter, ``F_seq``, ``reset`` or state entry outside its range in ``hic_sym.ranges``),
+  a non-finite law result or a stale force sensor latches, and the torque is the safe torque
+  G(q) - D_safe dq **on that very tick** (the rate limit never delays it), scaled into tau_max; the
+  latch clears only on a rising edge of ``reset`` (0 on the last tick, 1 now) on a tick whose inputs
+  are all valid;
+- a stale-sensor watchdog (SR-6): ``F_seq`` is the sensor's counter modulo 2^16 (0..65535); a reading
+  whose counter has not changed for ``k_stale`` ticks is a fault (bit 32);
+- a corrupted state ``xs`` (an entry outside its range) is replaced by the reset state, latched (SR-7).
+
+Tick parameters are valid in the ranges of ``ranges.TICK_RANGES`` with f_c < 1 / (2 dt) (Nyquist).
+
+Defaults, from notebook 05 and the paper's runs: ``f_c`` = 100 Hz, the lowest cutoff of those tried
+(30, 50, 100, 150, 200 Hz) whose noise-free HIC run stays within 3 mm RMS of the unfiltered one
+(26.5 mm against 23.6 mm with the paper's gains); a lower cutoff delays the inner loop's
+cancellation of the wall's force (tau contains J^T F_f) and destabilises the contact: at 30 Hz the arm
+winds round by 340 deg. It cuts white sensor noise at 1 kHz by sqrt(100 / 500) = 0.45 in RMS.
+``dtau_max`` = 1000 N m/s (libfranka's limit, 1 N m a tick at 1 kHz), eight times the fastest
+torque change of the paper's four scenarios (124 N m/s, at first contact); ``k_stale`` = 10 ticks
+(10 ms at 1 kHz); ``dt`` = 1 ms.
+
+State layout (``xs``, 2 + n + 5 entries, ``ranges.STATE_FIELDS``): F_f (2), tau_prev (n), latch,
+seq_prev, stale_count, started, reset_prev.
+"""
 
 from __future__ import annotations
 
@@ -15,6 +51,7 @@ from hic_sym.control.law import (
     FAULT_TORQUE_SATURATED,
     GAIN_NAMES,
     STATE_NAMES,
+    all_ok,
     finite_expr,
     gain_symbols,
     ranges_ok_expr,
@@ -67,13 +104,6 @@ def reset_state(n: int) -> list[float]:
     return [1.0 if k in ("latch", "reset_prev") else 0.0 for k, size in state_layout(n).items() for _ in range(size)]
 
 
-def _product(values) -> ca.SX:
-    out = 1
-    for v in values:
-        out = out * v
-    return out
-
-
 def build_tick(params: ArmParams | None = None, gains: ControllerGains | None = None, name: str = "hic_tick") -> ca.Function:
     """``hic_tick(controller inputs..., dt, f_c, dtau_max, k_stale, F_seq, reset, xs) -> controller
     outputs..., latched, F_f, xs_next`` (see the module's docstring and docs/safety.md)."""
@@ -89,7 +119,7 @@ def build_tick(params: ArmParams | None = None, gains: ControllerGains | None = 
     split = np.cumsum([0] + list(layout.values())).tolist()
     parts = {k: xs[a:b] for k, a, b in zip(STATE_FIELDS, split[:-1], split[1:])}
     # SR-7: every entry of the state in its range, else the reset state (latched)
-    state_ok = _product(ranges_ok_expr(STATE_RANGES, parts).values())
+    state_ok = all_ok(ranges_ok_expr(STATE_RANGES, parts))
     xs_s = ca.if_else(state_ok, xs, ca.DM(reset_state(n)))
     v = {k: xs_s[a:b] for k, a, b in zip(STATE_FIELDS, split[:-1], split[1:])}
     F_f_prev, tau_prev = v["F_f"], v["tau_prev"]
@@ -99,7 +129,7 @@ def build_tick(params: ArmParams | None = None, gains: ControllerGains | None = 
     # SR-5, SR-6: tick parameters, F_seq and reset in their ranges (the one table)
     tick_in = ranges_ok_expr(TICK_RANGES, tp)
     in_k = tick_in["k_stale"]
-    tick_ok = _product(tick_in.values()) * (f_c < 0.5 / dt)
+    tick_ok = all_ok(tick_in) * (f_c < 0.5 / dt)
     in_ok = ranges_ok_expr(TICK_INPUT_RANGES, {"F_seq": F_seq, "reset": reset})
     seq_ok, reset_ok = in_ok["F_seq"], in_ok["reset"]
     # SR-6: the watchdog; an advance is a new value of the counter (a non-zero difference modulo
@@ -109,7 +139,7 @@ def build_tick(params: ArmParams | None = None, gains: ControllerGains | None = 
     stale = (stale_next >= k_stale) * in_k  # (an invalid k_stale is a fault of its own, not a stale sensor)
     # low-pass filter; a non-finite reading (or state) leaves the filter where it was
     a = ca.if_else(tick_ok, dt / (dt + 1 / (2 * math.pi * ca.if_else(f_c > 0, f_c, 1))), 1)
-    F_ok = _product(ranges_ok_expr({"F_e": INPUT_RANGES["F_e"]}, st).values())
+    F_ok = ranges_ok_expr({"F_e": INPUT_RANGES["F_e"]}, st)["F_e"]
     F_f = ca.if_else(started, F_f_prev + a * (st["F_e"] - F_f_prev), st["F_e"])
     F_f = ca.if_else(F_ok, F_f, F_f_prev)
     # the law, on the filtered force (its safety layer screens the filter output too)
@@ -126,7 +156,7 @@ def build_tick(params: ArmParams | None = None, gains: ControllerGains | None = 
     dtau = layer.tau_law - tau_prev
     beta = ca.fmin(1, dtau_max * dt / ca.fmax(ca.mmax(ca.fabs(dtau)), 1e-30))
     tau_rl = tau_prev + beta * dtau
-    # SR-1: the last guard stands before the clip (fmax drops a NaN): a non-finite torque latches
+    # SR-1: the last guard stands before the limit (fmin/fmax drop a NaN): a non-finite torque latches
     held = (1 - valid_now) + latch * (1 - rising) > 0
     tau, latched, clipped = torque_output_expr(tau_rl, layer.tau_safe, tau_max, held)
     # SR-3: latched, the safe torque is commanded on this tick: no rate limit delays it

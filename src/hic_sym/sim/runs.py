@@ -1,3 +1,13 @@
+"""Runs and their results: ``prepare`` (a validated run: the scenario, its overrides and the
+horizon's arguments), ``run_horizon`` (one call of the full-horizon Function, on a backend),
+``finish`` (the divergence checks and the ``SimResult``). ``simulate`` (``sim.simulate``) and the
+device runtime (``sim.device``) build on them.
+
+``backend="compiled"`` calls the generated C (``sim.library``: built first if it is missing or stale,
+with a message); if it cannot be built it falls back to the interpreted Function with a
+``FallbackWarning``. ``backend="interpreted"`` evaluates the same CasADi graphs in CasADi's SX/MX
+virtual machines.
+"""
 
 from __future__ import annotations
 
