@@ -133,8 +133,17 @@ class ArmModel:
             m, c, inertia = params.masses, params.com, params.inertias
             extra, extra_name = [], []
 
-        theta = [ca.sum1(q[: i + 1]) for i in range(n)]
-        dtheta = [ca.sum1(dq[: i + 1]) for i in range(n)]
+        # the links' relative angles psi = axis_sign q + q_offset (psi = q on the paper's kind of arm,
+        # whose graphs stay as they were); derivatives in q are sign times those in psi
+        sgn, off = params.axis_sign, params.q_offset
+        def signed(v):
+            return v if all(s_ == 1 for s_ in sgn) else ca.vertcat(*[v[i] if sgn[i] == 1 else -v[i] for i in range(n)])
+
+        psi = signed(q) + ca.DM(off) if any(off) else signed(q)
+        dpsi = signed(dq)
+        theta = [ca.sum1(psi[: i + 1]) for i in range(n)]
+        dtheta = [ca.sum1(dpsi[: i + 1]) for i in range(n)]
+        cy = params.com_y  # the centres of mass off the links' lines (numbers, not symbols)
 
         # Kinetic energy in relative-angle form; D[a][b] collects sum_k m_k r_ka r_kb, and
         # Pc, Ps are D_ab cos and D_ab sin of theta_a - theta_b (a > b; theta_a - theta_b = q_{b+1}
@@ -145,12 +154,21 @@ class ArmModel:
             for a in range(k + 1):
                 for b in range(k + 1):
                     D[a][b] = D[a][b] + m[k] * r[a] * r[b]
+            if cy[k]:
+                D[k][k] = D[k][k] + m[k] * cy[k] ** 2  # |r_kk|^2 = com_k^2 + com_y_k^2
+        # A centre of mass off its line adds Di_ab = m_a com_y_a l_b (a > b) to D's imaginary part
+        # (D_ab = sum_k m_k r_ka conj(r_kb) with r_kk = com_k + i com_y_k): Pc gains -Di sin(rel) and
+        # Ps (Pc's -d/d rel) gains Di cos(rel).
         Pc, Ps = {}, {}
         for a in range(n):
             for b in range(a):
-                rel = ca.sum1(q[b + 1 : a + 1])
+                rel = ca.sum1(psi[b + 1 : a + 1])
                 Pc[a, b] = Pc[b, a] = D[a][b] * ca.cos(rel)
                 Ps[a, b] = D[a][b] * ca.sin(rel)
+                if cy[a]:
+                    Di = m[a] * cy[a] * l[b]
+                    Pc[a, b] = Pc[b, a] = Pc[a, b] - Di * ca.sin(rel)
+                    Ps[a, b] = Ps[a, b] + Di * ca.cos(rel)
                 Ps[b, a] = -Ps[a, b]
         w2 = [dtheta[a] ** 2 for a in range(n)]
         T = 0.5 * sum((D[a][a] + inertia[a]) * w2[a] for a in range(n))
@@ -163,6 +181,8 @@ class ArmModel:
         if params.gravity != 0.0:
             for k in range(n):
                 y_k = sum(l[a] * ca.sin(theta[a]) for a in range(k)) + c[k] * ca.sin(theta[k])
+                if cy[k]:
+                    y_k = y_k + cy[k] * ca.cos(theta[k])
                 V += m[k] * params.gravity * y_k
 
         # M, the Hessian of T in dq, written out: M = L^T M_theta L, M_ij = sum_{a >= i, b >= j}
@@ -176,7 +196,7 @@ class ArmModel:
                         times = (a >= i and b >= j) + (b >= i and a >= j)
                         if times:
                             entry = entry + (Pc[a, b] if times == 1 else 2 * Pc[a, b])
-                M[i, j] = M[j, i] = entry
+                M[i, j] = M[j, i] = entry if sgn[i] == sgn[j] else -entry
         # Christoffel symbols of the first kind: C_kj = sum_i 1/2 (dM_kj/dq_i + dM_ki/dq_j - dM_ij/dq_k) dq_i
         dM = [ca.jacobian(M[:, j], q) for j in range(n)]  # dM[j][k, i] = dM_kj / dq_i
         C = ca.SX(n, n)
@@ -191,17 +211,21 @@ class ArmModel:
         u = [l[a] * ca.cos(theta[a]) for a in range(n)]
         v = [l[a] * ca.sin(theta[a]) for a in range(n)]
         su, sv = _suffix_sums(u), _suffix_sums(v)  # column i of J is the sum over links a >= i
-        x = ca.vertcat(su[0], sv[0])
-        J = ca.vertcat(ca.horzcat(*[-e for e in sv]), ca.horzcat(*su))
+        x = ca.vertcat(su[0], sv[0]) + ca.DM(params.base) if any(params.base) else ca.vertcat(su[0], sv[0])
+        J = ca.vertcat(ca.horzcat(*[-sv[i] if sgn[i] == 1 else sv[i] for i in range(n)]),
+                      ca.horzcat(*[su[i] if sgn[i] == 1 else -su[i] for i in range(n)]))
         Jdot = ca.reshape(ca.jtimes(ca.vec(J), q, dq), 2, n)
         Jdot_dq = -ca.vertcat(sum(u[a] * w2[a] for a in range(n)), sum(v[a] * w2[a] for a in range(n)))
 
         # inverse dynamics in absolute angles, tau = L^T (M_theta ddtheta + h_theta + G_theta)
         ddq_in = ca.SX.sym("ddq", n)
-        ddtheta = [ca.sum1(ddq_in[: i + 1]) for i in range(n)]
+        ddpsi = signed(ddq_in)
+        ddtheta = [ca.sum1(ddpsi[: i + 1]) for i in range(n)]
         if params.gravity != 0.0:
-            # dV/dtheta_a = g cos(theta_a) (m_a c_a + l_a sum_{k > a} m_k)
+            # dV/dtheta_a = g cos(theta_a) (m_a c_a + l_a sum_{k > a} m_k) - g m_a com_y_a sin(theta_a)
             G_theta = [params.gravity * (m[a] * c[a] + l[a] * sum(m[k] for k in range(a + 1, n))) * ca.cos(theta[a])
+                       for a in range(n)]
+            G_theta = [G_theta[a] - params.gravity * m[a] * cy[a] * ca.sin(theta[a]) if cy[a] else G_theta[a]
                        for a in range(n)]
         else:
             G_theta = [0.0] * n
@@ -214,8 +238,8 @@ class ArmModel:
                     cor = cor + Ps[a, b] * w2[b]
             rows_id.append(acc + cor)
             rows_h.append(cor)
-        tau_id = ca.vertcat(*_suffix_sums(rows_id))
-        h = ca.vertcat(*_suffix_sums(rows_h))
+        tau_id = signed(ca.vertcat(*_suffix_sums(rows_id)))  # tau_q = sign * tau_psi (virtual work)
+        h = signed(ca.vertcat(*_suffix_sums(rows_h)))
         ddq = spd_solve(M, tau - h - ca.mtimes(J.T, F_e))
 
         def fn(name, ins, in_names, out, out_name):

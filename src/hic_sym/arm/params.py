@@ -7,7 +7,7 @@ import functools
 import math
 import numbers
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -62,16 +62,35 @@ def floats(name: str, value, n: int | None = None) -> tuple[float, ...]:
 
 @dataclass(frozen=True)
 class ArmParams:
-    """An n-link planar revolute arm (n >= 2), joints about z, links along their local x axis.
+    """An n-link planar revolute arm (n >= 2), joints about the plane's normal.
+
+    Each link has its own planar frame, with its x axis from its joint to the next joint (or to the
+    hand, for the last link). The fields after ``gravity`` describe arms read from real URDFs; their
+    defaults are the paper's kind of arm (links along x, joints at the origin and on the links' ends,
+    centres of mass on the links' lines).
 
     Attributes:
-        lengths: link lengths l_i (m).
+        lengths: link lengths l_i, joint i to joint i + 1 (the hand, for the last) (m).
         masses: link masses m_i (kg).
-        com: distance of each link's centre of mass from its joint, along the link (m).
-        inertias: each link's inertia about its centre of mass, about z (kg m^2).
-        q_min: lower joint limits (rad). q is relative: q_i is link i's angle from link i-1.
+        com: each link's centre of mass from its joint, along the link (m; negative is behind the joint).
+        inertias: each link's inertia about its centre of mass, about the plane's normal (kg m^2).
+        q_min: lower joint limits (rad), of q as the device (the URDF) counts it.
         q_max: upper joint limits (rad).
         gravity: acceleration along -y of the arm's plane (m/s^2); 0 means a horizontal plane.
+        com_y: each link's centre of mass off the link's line, to its left (+90 deg) (m); default 0.
+        q_offset: constant angles (rad): link i's angle from link i - 1 is
+            axis_sign_i q_i + q_offset_i (link 0 is the plane's x axis); default 0.
+        axis_sign: +1 or -1 per joint: the joint turns about the plane's normal (+1) or against it;
+            q keeps the device's sign either way; default +1.
+        base: the first joint's position in the plane (m); default (0, 0).
+        tau_max: joint torque limits (N m), the default of the controller's tau_max gain (a URDF's
+            ``effort``); None: the package's default (``ControllerGains.paper``).
+        dq_max: joint velocity limits (rad/s, a URDF's ``velocity``), kept for the user; None: unknown.
+        joint_names: the joints' names (a URDF's); None: ``joint1`` .. ``jointn``.
+        plane: the task plane in the frame the arm came from (a URDF's root link): its origin and its
+            x and y unit vectors, 9 floats (m, -); None: that frame's x-y plane.
+        notes: what a reader assumed or dropped, in words (not part of the arm's identity: ignored by
+            ``==``, ``hash`` and the code generator's hash).
     """
 
     lengths: tuple[float, ...]
@@ -81,6 +100,15 @@ class ArmParams:
     q_min: tuple[float, ...]
     q_max: tuple[float, ...]
     gravity: float = 0.0
+    com_y: tuple[float, ...] | None = None
+    q_offset: tuple[float, ...] | None = None
+    axis_sign: tuple[int, ...] | None = None
+    base: tuple[float, float] = (0.0, 0.0)
+    tau_max: tuple[float, ...] | None = None
+    dq_max: tuple[float, ...] | None = None
+    joint_names: tuple[str, ...] | None = None
+    plane: tuple[float, ...] | None = None
+    notes: tuple[str, ...] = field(default=(), compare=False)
 
     def __post_init__(self) -> None:
         for name in ("lengths", "masses", "com", "inertias", "q_min", "q_max"):
@@ -101,9 +129,6 @@ class ArmParams:
         for i, v in enumerate(self.inertias):
             if v < 0.0:
                 raise ValueError(f"inertias[{i}] must be non-negative, got {v!r}")
-        for i, v in enumerate(self.com):
-            if v < 0.0:
-                raise ValueError(f"com[{i}] must be non-negative, got {v!r}")
         for i, (lo, hi) in enumerate(zip(self.q_min, self.q_max)):
             if not lo < hi:
                 raise ValueError(f"q_min[{i}] = {lo!r} must be below q_max[{i}] = {hi!r}")
@@ -114,11 +139,58 @@ class ArmParams:
         if not math.isfinite(g):
             raise ValueError(f"gravity must be finite, got {self.gravity!r}")
         object.__setattr__(self, "gravity", g)
+        for name, default in (("com_y", 0.0), ("q_offset", 0.0), ("axis_sign", 1)):
+            v = getattr(self, name)
+            object.__setattr__(self, name, (default,) * n if v is None else floats(name, v, n))
+        for i, v in enumerate(self.axis_sign):
+            if v not in (1.0, -1.0):
+                raise ValueError(f"axis_sign[{i}] must be 1 or -1, got {v:g}")
+        object.__setattr__(self, "axis_sign", tuple(int(v) for v in self.axis_sign))
+        object.__setattr__(self, "base", floats("base", self.base, 2))
+        for name in ("tau_max", "dq_max"):
+            v = getattr(self, name)
+            if v is not None:
+                vals = floats(name, v, n)
+                for i, x in enumerate(vals):
+                    if x <= 0.0:
+                        raise ValueError(f"{name}[{i}] must be positive, got {x:g}")
+                object.__setattr__(self, name, vals)
+        if self.joint_names is not None:
+            names = tuple(str(v) for v in self.joint_names)
+            if len(names) != n or len(set(names)) != n:
+                raise ValueError(f"joint_names must be {n} distinct names, got {self.joint_names!r}")
+            object.__setattr__(self, "joint_names", names)
+        if self.plane is not None:
+            object.__setattr__(self, "plane", floats("plane", self.plane, 9))
+        object.__setattr__(self, "notes", tuple(str(v) for v in self.notes))
 
     @property
     def n(self) -> int:
         """Number of links (and joints)."""
         return len(self.lengths)
+
+    @property
+    def is_standard(self) -> bool:
+        """True for the paper's kind of arm: no angle offsets, every axis +1, centres of mass on the
+        links' lines and the first joint at the origin (the model's closed forms assume it)."""
+        return (not any(self.q_offset) and all(s == 1 for s in self.axis_sign) and not any(self.com_y)
+                and self.base == (0.0, 0.0))
+
+    def names(self) -> tuple[str, ...]:
+        """The joints' names: ``joint_names``, or ``joint1`` .. ``jointn``."""
+        return self.joint_names or tuple(f"joint{i + 1}" for i in range(self.n))
+
+    def link_angles(self, q) -> np.ndarray:
+        """Each link's absolute angle in the plane (rad) at joint angles q: the cumulative sums of
+        axis_sign q + q_offset."""
+        return np.cumsum(np.asarray(self.axis_sign) * np.asarray(q, dtype=float) + np.asarray(self.q_offset))
+
+    def joint_points(self, q) -> np.ndarray:
+        """The joints and the hand in the plane at joint angles q, (n + 1) x 2 (m): the first joint
+        at ``base``, the hand last (numpy; the symbolic model's ``fk`` is the hand)."""
+        th = self.link_angles(q)
+        steps = np.column_stack([np.asarray(self.lengths) * np.cos(th), np.asarray(self.lengths) * np.sin(th)])
+        return np.vstack([np.zeros(2), np.cumsum(steps, axis=0)]) + np.asarray(self.base)
 
     @classmethod
     def paper(cls) -> ArmParams:
@@ -161,15 +233,8 @@ class ArmParams:
     # its read_urdf, write_urdf and write_mjcf: this module is below urdf and never imports it.
 
     def as_dict(self) -> dict:
-        return {
-            "lengths": self.lengths,
-            "masses": self.masses,
-            "com": self.com,
-            "inertias": self.inertias,
-            "q_min": self.q_min,
-            "q_max": self.q_max,
-            "gravity": self.gravity,
-        }
+        """The fields that make the arm (``notes`` aside), by name: ``ArmParams(**p.as_dict()) == p``."""
+        return {name: getattr(self, name) for name in self.__dataclass_fields__ if name != "notes"}
 
 
 @functools.cache

@@ -90,13 +90,22 @@ def pinocchio_model(p: ArmParams):
     """The arm in Pinocchio: (model, data, hand frame id); Ixx, Iyy do not act in the plane."""
     import pinocchio as pin
 
+    def rz(a):
+        c, s = np.cos(a), np.sin(a)
+        return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+
     model = pin.Model()
-    parent, placement = 0, pin.SE3.Identity()
+    parent, origin = 0, np.array([p.base[0], p.base[1], 0.0])
     for i in range(p.n):
-        jid = model.addJoint(parent, pin.JointModelRZ(), placement, f"j{i + 1}")
+        # joint i sits at the end of link i - 1 (the base for the first), turned by its angle offset,
+        # and turns about +z or -z: link i's frame has its x axis along the link
+        joint = pin.JointModelRZ() if p.axis_sign[i] == 1 else pin.JointModelRevoluteUnaligned(np.array([0.0, 0.0, -1.0]))
+        jid = model.addJoint(parent, joint, pin.SE3(rz(p.q_offset[i]), origin), f"j{i + 1}")
         I_c = np.diag([p.inertias[i] + 1e-3, p.inertias[i] + 1e-3, p.inertias[i]])
-        model.appendBodyToJoint(jid, pin.Inertia(p.masses[i], np.array([p.com[i], 0, 0]), I_c), pin.SE3.Identity())
-        placement, parent = pin.SE3(np.eye(3), np.array([p.lengths[i], 0, 0])), jid
+        model.appendBodyToJoint(jid, pin.Inertia(p.masses[i], np.array([p.com[i], p.com_y[i], 0]), I_c),
+                                pin.SE3.Identity())
+        parent, origin = jid, np.array([p.lengths[i], 0.0, 0.0])
+    placement = pin.SE3(np.eye(3), origin)
     hand = model.addFrame(pin.Frame("hand", parent, 0, placement, pin.FrameType.OP_FRAME))
     model.gravity.linear = np.array([0, -p.gravity, 0])
     return model, model.createData(), hand

@@ -163,7 +163,7 @@ def null_basis_expr(params: ArmParams, q, J, closed_form: bool = True):
     one column is N_e itself, so both formulations agree (tests; ``closed_form=False`` builds the
     general one for n = 3 too)."""
     n = params.n
-    if n == 3 and closed_form:
+    if n == 3 and closed_form and params.is_standard:
         return null_vector_expr(params, q)
 
     def cross(a, b):
@@ -199,7 +199,7 @@ def additional_task_expr(params: ArmParams, q, dq, J, closed_form: bool = True):
     with du = k1 dq1 - k2 dq2, dv = k3 dq3 - k2 dq2, w23 = dq2 + dq3 (g is linear in q, so its second
     derivative is 0). Tests hold the two to each other to rounding."""
     n = params.n
-    if n != 3 or not closed_form:
+    if n != 3 or not closed_form or not params.is_standard:  # closed forms: links along x, axes +z
         z = ca.mtimes(null_basis_expr(params, q, J, closed_form=closed_form).T, ca.gradient(jla_cost_expr(params, q), q))
         J_c = ca.jacobian(z, q)
         return z, J_c, ca.jtimes(ca.mtimes(J_c, dq), q, dq)  # d/dt(J_c) dq = d(J_c dq)/dq dq
@@ -291,7 +291,7 @@ def law_expr(model: ArmModel, q, dq, x_d, dx_d, ddx_d, F_d, F_e, g: dict, W_v, b
     ddz_cmd = -(g["B_z"] * dz + g["K_z"] * z) * (1 / g["M_z"])
 
     # singularity: w = sqrt(det(J J^T)), = |J[0,:] x J[1,:]| for n = 3 (Lagrange's identity)
-    if params.n == 3:
+    if params.n == 3 and params.is_standard:
         As3, Bs23, Cs2 = _null_terms(params, q)
         w = ca.sqrt(As3 ** 2 + (As3 + Bs23) ** 2 + (Cs2 + Bs23) ** 2)  # |N_e|
     else:
