@@ -16,7 +16,7 @@ TESTS = Path(__file__).resolve().parent
 
 # the order: a module may import only modules before it (wing __init__ files hold docstrings only)
 ORDER = (
-    "control.ranges", "arm.params", "arm.urdf", "control.gains", "sim.environment", "sim.references", "sim.scenarios",
+    "progress", "control.ranges", "arm.params", "arm.urdf", "control.gains", "sim.environment", "sim.references", "sim.scenarios",
     "arm.model", "control.law", "control.tick", "sim.closed_loop",
     "codegen.float32", "codegen.build", "codegen.target", "codegen.runtime",
     "sim.library", "sim.runs", "sim.device", "sim.simulate",
@@ -26,7 +26,7 @@ ORDER = (
     "bench.throughput", "bench.report", "bench",
     "cli", "",
 )
-LAYER = {"control.ranges": "parameters", "arm.params": "parameters", "control.gains": "parameters",
+LAYER = {"progress": "parameters", "control.ranges": "parameters", "arm.params": "parameters", "control.gains": "parameters",
          "sim.environment": "parameters, symbols", "sim.references": "parameters, symbols", "sim.scenarios": "parameters",
          "arm.model": "symbols", "arm.urdf": "parameters", "control.law": "symbols", "control.tick": "symbols",
          "sim.closed_loop": "symbols", "codegen.float32": "generated C", "codegen.build": "generated C",

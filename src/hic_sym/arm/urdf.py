@@ -63,7 +63,8 @@ def _load(source):
         raise ValueError(f"{name} does not parse as URDF: {str(exc).splitlines()[0]}") from None
 
 
-def read_urdf(source, base_link: str | None = None, tip_link: str | None = None, gravity: float = 0.0) -> ArmParams:
+def read_urdf(source, base_link: str | None = None, tip_link: str | None = None, tip_offset=None,
+              joint_limits: dict | None = None, gravity: float | None = None) -> ArmParams:
     """An ``ArmParams`` from a URDF file path or string (see the module's docstring for what is read
     and what is refused). ``base_link``: the chain's start (default: the URDF's root); ``tip_link``:
     the hand (default: the one leaf below base_link)."""
@@ -223,10 +224,11 @@ def write_mjcf(p: ArmParams, h: float = 1e-3) -> str:
             f'<actuator>{motors}</actuator></mujoco>')
 
 
-def _from_urdf(cls, source, base_link: str | None = None, tip_link: str | None = None,
-               gravity: float = 0.0) -> ArmParams:
+def _from_urdf(cls, source, base_link: str | None = None, tip_link: str | None = None, tip_offset=None,
+               joint_limits: dict | None = None, gravity: float | None = None) -> ArmParams:
     """The planar chain of a URDF (a file path or the XML as a string): ``hic_sym.arm.urdf.read_urdf``."""
-    return read_urdf(source, base_link, tip_link, gravity)
+    return read_urdf(source, base_link=base_link, tip_link=tip_link, tip_offset=tip_offset, joint_limits=joint_limits,
+                     gravity=gravity)
 
 
 # The README's spelling, bound here and not defined in params: params stays below this module.
