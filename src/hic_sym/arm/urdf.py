@@ -164,7 +164,7 @@ def read_urdf(source, base_link: str | None = None, tip_link: str | None = None,
                          f"({hx:g}, {hy:g}) in the last moving link; it must be on that link's +x axis")
     lengths.append(float(hx))
     return ArmParams(lengths=tuple(lengths), masses=tuple(masses), com=tuple(com), inertias=tuple(inertias),
-                     q_min=tuple(q_min), q_max=tuple(q_max), gravity=gravity)
+                     q_min=tuple(q_min), q_max=tuple(q_max), gravity=0.0 if gravity is None else gravity)
 
 
 def _leads_to(link: str, tip: str, children: dict) -> bool:
