@@ -16,7 +16,8 @@ TESTS = Path(__file__).resolve().parent
 
 # the order: a module may import only modules before it (wing __init__ files hold docstrings only)
 ORDER = (
-    "progress", "control.ranges", "arm.params", "arm.urdf", "control.gains", "sim.environment", "sim.references", "sim.scenarios",
+    "progress", "control.ranges", "arm.params", "arm.export", "arm.urdf", "control.gains", "sim.environment",
+    "sim.references", "sim.scenarios",
     "arm.model", "control.law", "control.tick", "sim.closed_loop",
     "codegen.float32", "codegen.build", "codegen.target", "codegen.runtime",
     "sim.library", "sim.runs", "sim.device", "sim.simulate",
@@ -28,7 +29,8 @@ ORDER = (
 )
 LAYER = {"progress": "parameters", "control.ranges": "parameters", "arm.params": "parameters", "control.gains": "parameters",
          "sim.environment": "parameters, symbols", "sim.references": "parameters, symbols", "sim.scenarios": "parameters",
-         "arm.model": "symbols", "arm.urdf": "parameters", "control.law": "symbols", "control.tick": "symbols",
+         "arm.model": "symbols", "arm.export": "parameters",
+         "arm.urdf": "parameters", "control.law": "symbols", "control.tick": "symbols",
          "sim.closed_loop": "symbols", "codegen.float32": "generated C", "codegen.build": "generated C",
          "codegen.runtime": "loaded library", "codegen.target": "generated C", "sim.library": "loaded library",
          "sim.runs": "results", "sim.device": "results", "sim.simulate": "results"}
@@ -36,7 +38,6 @@ LAYER = {"progress": "parameters", "control.ranges": "parameters", "arm.params":
 LONG_FUNCTIONS = {
     "arm.model.__init__": "the model written out once: M, C, G, fk, J, ID and the energy share their products "
                           "(cosines, D, Pc, Ps); split, they would be passed between pieces as a dozen arguments",
-    "arm.urdf.read_urdf": "the URDF reader, rewritten by issue 27 (real arms' URDFs): left whole until then",
     "studies.spec.load_spec": "one validation pass over a spec's fields, in the order the file gives them",
     "studies.tuning.tune": "the tuning run, start to report: its steps are the function's paragraphs",
 }

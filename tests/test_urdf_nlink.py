@@ -68,16 +68,15 @@ BASE = ARMS["rand4"].to_urdf()
     (_edit(BASE, '<joint name="joint2" type="revolute">', '<joint name="joint2" type="prismatic">'),
      "joint 'joint2' is prismatic"),
     (_edit(BASE, '<joint name="joint3" type="revolute">', '<joint name="joint3" type="continuous">'),
-     "joint 'joint3' is continuous"),
+     "joint 'joint3' is continuous; the joint-limit task needs them"),
     (_edit(BASE.replace('<axis xyz="0 0 1"/>', '<axis xyz="0 1 0"/>', 2), '<axis xyz="0 1 0"/>', '<axis xyz="0 0 1"/>'),
-     "joint 'joint2' has axis"),
-    (_edit(BASE, '<link name="hand"/>', '<link name="hand"/><link name="spur"/><joint name="spur_joint" type="fixed">'
-           '<parent link="link2"/><child link="spur"/></joint>'), "branches at link 'link2'"),
-    (_edit(BASE, '<origin xyz="{} 0 0" rpy="0 0 0"/>\n      <mass'.format(repr(ARMS["rand4"].com[2])),
-           '<origin xyz="{} 0 0.01" rpy="0 0 0"/>\n      <mass'.format(repr(ARMS["rand4"].com[2]))),
-     "link 'link3''s centre of mass is off its x axis"),
+     "not a planar arm: the axis of joint 'joint2' (0, 1, 0) is not parallel to that of joint 'joint1' (0, 0, 1)"),
+    (_edit(BASE, '<link name="hand"/>', '<link name="hand"/><link name="spur"/><joint name="spur_joint" type="revolute">'
+           '<parent link="link2"/><child link="spur"/><axis xyz="0 0 1"/><limit lower="-1" upper="1"/>'
+           '</joint><link name="spur2"/><joint name="spur2_joint" type="revolute"><parent link="spur"/><child link="spur2"/>'
+           '<axis xyz="0 0 1"/><limit lower="-1" upper="1"/></joint>'), "the chain branches at link 'link2'"),
     (BASE.replace(BASE[BASE.index('<link name="link4">'):BASE.index('</link>', BASE.index('<link name="link4">')) + 7],
-                  '<link name="link4"/>'), "link 'link4' (moved by joint 'joint4') has no inertial"),
+                  '<link name="link4"/>'), "link 'link4' (moved by joint 'joint4') has no mass"),
 ])
 def test_refusals_name_the_joint_or_link(urdf, message):
     with pytest.raises(ValueError, match=message.replace("(", r"\(").replace(")", r"\)")):
@@ -85,10 +84,23 @@ def test_refusals_name_the_joint_or_link(urdf, message):
 
 
 @needs_yourdfpy
+def test_out_of_plane_centres_of_mass_and_fixed_sensors_are_accepted():
+    """A centre of mass 1 cm off the plane is dropped (planar motion does not see it; said in the
+    notes), and a massless sensor fixed to link2 is merged into it (no change): the same arm."""
+    com = repr(ARMS["rand4"].com[2])
+    off = _edit(BASE, f'<origin xyz="{com} 0.0 0" rpy="0 0 0"/>', f'<origin xyz="{com} 0.0 0.01" rpy="0 0 0"/>')
+    p = ArmParams.from_urdf(off, gravity=0.0)
+    assert p == ARMS["rand4"]
+    sensor = _edit(BASE, '<link name="hand"/>', '<link name="hand"/><link name="spur"/><joint name="spur_joint" type="fixed">'
+                   '<parent link="link2"/><child link="spur"/></joint>')
+    assert ArmParams.from_urdf(sensor, gravity=0.0) == ARMS["rand4"]
+
+
+@needs_yourdfpy
 def test_a_file_that_does_not_parse_names_the_file(tmp_path):
     bad = tmp_path / "arm.urdf"
     bad.write_text("<robot name='x'><link name='a'></robot>")
-    with pytest.raises(ValueError, match="arm.urdf does not parse"):
+    with pytest.raises(ValueError, match="arm.urdf is not well-formed XML"):
         ArmParams.from_urdf(bad)
     with pytest.raises(ValueError, match="cannot read the URDF"):
         ArmParams.from_urdf(tmp_path / "missing.urdf")

@@ -60,6 +60,9 @@ def floats(name: str, value, n: int | None = None) -> tuple[float, ...]:
     return vals
 
 
+_XY_PLANE = (0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0, 0.0)  # plane=None: the origin, x and y of the arm's frame
+
+
 @dataclass(frozen=True)
 class ArmParams:
     """An n-link planar revolute arm (n >= 2), joints about the plane's normal.
@@ -159,9 +162,11 @@ class ArmParams:
             names = tuple(str(v) for v in self.joint_names)
             if len(names) != n or len(set(names)) != n:
                 raise ValueError(f"joint_names must be {n} distinct names, got {self.joint_names!r}")
-            object.__setattr__(self, "joint_names", names)
+            # the default names are no names: an arm written to URDF and read back is the same arm
+            object.__setattr__(self, "joint_names", None if names == tuple(f"joint{i + 1}" for i in range(n)) else names)
         if self.plane is not None:
-            object.__setattr__(self, "plane", floats("plane", self.plane, 9))
+            plane = floats("plane", self.plane, 9)
+            object.__setattr__(self, "plane", None if plane == _XY_PLANE else plane)
         object.__setattr__(self, "notes", tuple(str(v) for v in self.notes))
 
     @property

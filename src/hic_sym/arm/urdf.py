@@ -1,227 +1,414 @@
-"""Arms in the ecosystem's formats: ``read_urdf`` (a planar serial chain from a URDF file or string)
-and ``write_urdf`` / ``write_mjcf`` (the same arm for Pinocchio, MuJoCo, RViz, ros2_control).
-``ArmParams.from_urdf``, ``ArmParams.to_urdf`` and ``ArmParams.to_mjcf`` are these, bound to
-``ArmParams`` at the end of this module (``hic_sym`` imports it), so that ``params``, the lower
-module, never imports this one.
+"""Arms in the ecosystem's formats: ``read_urdf`` (a planar serial chain from a URDF file or string,
+as real arms publish it) and ``write_urdf`` / ``write_mjcf`` (the same arm for Pinocchio, MuJoCo,
+RViz, ros2_control). ``ArmParams.from_urdf``, ``ArmParams.to_urdf`` and ``ArmParams.to_mjcf`` are
+these, bound to ``ArmParams`` at the end of this module (``hic_sym`` imports it), so that ``params``,
+the lower module, never imports this one.
 
-The URDF is parsed with **yourdfpy** (maintained, pure Python on lxml, a strict reader of the URDF
-spec with the file name in its errors; ``urdf_parser_py``, ROS's parser, has had no release since
-2020). Meshes are not loaded: only the kinematic and inertial elements are read.
+The XML is parsed with lxml, strictly (a syntax error is refused with the parser's message and
+line), and the URDF elements with **yourdfpy** (maintained, pure Python on lxml, a strict reader of
+the URDF spec). Meshes are not loaded: only the kinematic and inertial elements are read, and
+nothing is printed.
 
-What hic_sym's model is, and therefore what a URDF must describe (each refusal is a ValueError naming
-the joint or link):
+What a URDF must describe, and how it becomes an ``ArmParams`` (each refusal is one ValueError
+naming the file and the joint or link):
 
-- a serial chain of revolute joints from ``base_link`` to ``tip_link`` (no branch between them; fixed
-  joints after the last revolute one place the hand), every axis along +z of its frame, parallel
-  (the arm's plane is x-y);
-- each joint's origin on the previous link's x axis, with no rotation about x or y and none about z
-  (link i runs along its x axis; a rotation about z would be a joint offset): the link length is
-  the origin's x; offsets along z (out of the plane) are allowed and ignored; the first joint sits at
-  the model's origin (an in-plane offset from ``base_link`` is refused);
-- each moving link's inertial: its centre of mass on the link's x axis (off it in y, or off the plane
-  in z, by more than ``TOLERANCE`` = 1e-9 m: refused), its mass, and its inertia about the centre of
-  mass about z (the inertial frame's rotation applied); a link without one is refused;
-- joint limits: a revolute joint's lower and upper; a continuous joint (no limits) is refused, since
-  the joint-limit task needs them. Gravity is not in a URDF: ``gravity`` (m/s^2, along -y of the
-  plane) is an argument.
+- **A serial chain of revolute joints** (``revolute`` or ``continuous``) from ``base_link`` (default:
+  the URDF's root) to ``tip_link``. Fixed joints before the first moving one (``world -> link1``)
+  are folded into the base; links fixed to a moving link (a sensor, a camera, a handle) have their
+  inertials merged into it, as Pinocchio does; a moving joint off the chain to the tip is held at 0
+  and merged likewise (said in ``notes``).
+- **Parallel axes**, in any direction: the arm's plane is normal to them. The first check of a
+  non-planar arm is "not a planar arm: the axis of joint X is not parallel to joint Y's"
+  (``AXIS_TOLERANCE``). A joint whose axis is the opposite of the first's has ``axis_sign`` -1:
+  **q stays the URDF's joint angle**, same sign, so commands go to the device unchanged.
+- **The plane's coordinates** (the task space: x_d, the wall, F_e). Its y axis points up (against
+  the URDF world's -z projected into the plane) when gravity has a component in the plane, and its
+  x axis is the base link's x (or y) axis projected into the plane otherwise; x, y and the first
+  joint's axis (or its opposite) are right-handed, the origin is the base link's origin. ``plane``
+  records the embedding in the URDF root's frame.
+- **Geometry at q = 0.** Each joint's in-plane offset (any direction) and the rotations about the
+  axis become the links' lengths (joint to joint, the last to the hand), the constant angle offsets
+  ``q_offset`` and the base offset ``base``. Offsets along the axis are out of the plane: dropped,
+  and said in ``notes``.
+- **The hand**: the origin of ``tip_link`` (default: the one leaf of the chain), plus ``tip_offset``
+  (m, in the tip link's frame) for chains with no hand frame.
+- **Inertials**: a link's centre of mass anywhere in the plane (``com`` along the link, ``com_y``
+  off it), its mass, and the inertia about the axis through the centre of mass from the full tensor
+  (rotated, merged). A moving link with no mass is refused.
+- **Joint limits**: ``lower`` and ``upper``; a continuous joint, or an exporter's ``lower = upper = 0``
+  ("no limit"), needs ``joint_limits={name: (lo, hi)}`` (rad), which may also override a file's.
+  ``effort`` becomes ``tau_max`` (the controller's default torque limit) and ``velocity`` ``dq_max``,
+  where every joint of the chain gives a positive one.
+- **Gravity**: ``gravity=None`` is the URDF world's -z at 9.81 m/s^2 projected into the plane (a
+  vertical arm gets all of it, a horizontal one none), said in ``notes``; a number is used as given,
+  along the plane's -y.
 """
 
 from __future__ import annotations
 
+import contextlib
+import io
+import logging
 import math
 from pathlib import Path
 
 import numpy as np
 
-from hic_sym.arm.params import ArmParams
+from hic_sym.arm.export import write_mjcf, write_urdf
+from hic_sym.arm.params import ArmParams, floats
 
-__all__ = ["read_urdf", "write_urdf", "write_mjcf", "TOLERANCE"]
+__all__ = ["read_urdf", "write_urdf", "write_mjcf", "TOLERANCE", "AXIS_TOLERANCE", "G_WORLD"]
 
-TOLERANCE = 1e-9  # m (and rad for rotations): what is refused as off the plane or off the link's axis
+TOLERANCE = 1e-9  # m: a length below this is zero (a joint on the previous one's axis)
+AXIS_TOLERANCE = 1e-9  # rad: how far from parallel two joint axes may be (exporters write exact unit axes)
+G_WORLD = 9.81  # m/s^2 along the URDF world's -z (REP 103; Gazebo's and Pinocchio's default)
+
+
+def _num(v: float) -> str:
+    """A number in plain text: 0.1, not np.float64(0.1)."""
+    v = float(v)
+    return "0" if abs(v) < 1e-12 else f"{v:.6g}"
+
+
+def _vec(v) -> str:
+    return "(" + ", ".join(_num(x) for x in v) + ")"
 
 
 def _load(source):
+    """(robot, name): the URDF parsed by yourdfpy, or ValueError naming the file."""
     try:
         import yourdfpy
+        from lxml import etree
     except ImportError:
         raise ImportError('reading a URDF needs yourdfpy: pip install -e ".[urdf]"') from None
-    import io
-
-    text, name = None, None
     if isinstance(source, Path) or (isinstance(source, str) and "<" not in source):
         name = str(source)
         try:
-            text = Path(source).read_text()
+            data = Path(source).read_bytes()
         except OSError as exc:
             raise ValueError(f"cannot read the URDF {name!r}: {exc.strerror}") from None
+    elif isinstance(source, (str, bytes)):
+        data, name = (source.encode() if isinstance(source, str) else source), "the URDF string"
     else:
-        text, name = str(source), "the URDF string"
+        raise ValueError(f"a URDF is a file path or the XML text, got {type(source).__name__}")
+    if b"${" in data or b"<xacro:" in data:  # xacro's expressions and macros (an expanded file keeps only xmlns:xacro)
+        shown = name if name != "the URDF string" else "file.xacro"
+        out = Path(shown).stem + ".urdf" if shown.endswith(".xacro") else "file.urdf"
+        raise ValueError(f"{name} is xacro: expand it first (`xacro {shown} > {out}`)")
     try:
-        return yourdfpy.URDF.load(io.StringIO(text), build_scene_graph=False, load_meshes=False,
-                                  build_collision_scene_graph=False, load_collision_meshes=False), name
-    except Exception as exc:  # noqa: BLE001 - lxml and yourdfpy raise several types; all mean "did not parse"
+        root = etree.fromstring(data, etree.XMLParser(remove_blank_text=True, resolve_entities=False))
+    except etree.XMLSyntaxError as exc:
+        raise ValueError(f"{name} is not well-formed XML: {exc.msg} (line {exc.lineno})") from None
+    if root.tag != "robot":
+        raise ValueError(f"{name} is not a URDF: its root element is <{root.tag}>, not <robot>")
+    log = logging.getLogger("yourdfpy")
+    level, log.level = log.level, logging.CRITICAL
+    try:
+        with contextlib.redirect_stdout(io.StringIO()):
+            robot = yourdfpy.URDF.load(io.BytesIO(data), build_scene_graph=False, load_meshes=False,
+                                       build_collision_scene_graph=False, load_collision_meshes=False)
+    except Exception as exc:  # noqa: BLE001 - yourdfpy raises several types; all mean "not a URDF it can read"
         raise ValueError(f"{name} does not parse as URDF: {str(exc).splitlines()[0]}") from None
+    finally:
+        log.level = level
+    return robot, name
+
+
+def _origin(element) -> np.ndarray:
+    return np.eye(4) if element is None or element.origin is None else np.asarray(element.origin, dtype=float)
+
+
+def _inertial(link):
+    """(mass, com, inertia about the com in the link's frame) of a link, zeros without an inertial."""
+    inertial = link.inertial
+    if inertial is None or inertial.mass is None:
+        return 0.0, np.zeros(3), np.zeros((3, 3))
+    T = _origin(inertial)
+    I = np.zeros((3, 3)) if inertial.inertia is None else np.asarray(inertial.inertia, dtype=float)
+    return float(inertial.mass), T[:3, 3], T[:3, :3] @ I @ T[:3, :3].T
+
+
+class _Tree:
+    """The URDF's links and joints with their parents and children."""
+
+    def __init__(self, robot, name):
+        self.name = name
+        self.joints = {j.name: j for j in robot.robot.joints}
+        self.links = {link.name: link for link in robot.robot.links}
+        self.children: dict[str, list] = {}
+        self.parent_joint = {}
+        for j in self.joints.values():
+            self.children.setdefault(j.parent, []).append(j)
+            self.parent_joint[j.child] = j
+        roots = [n for n in self.links if n not in self.parent_joint]
+        if len(roots) != 1:
+            raise ValueError(f"{name}: the URDF has {len(roots)} root links ({', '.join(roots)}); it must have one")
+        self.root = roots[0]
+
+    def link(self, what: str, link: str | None) -> str | None:
+        if link is not None and link not in self.links:
+            raise ValueError(f"{self.name}: no link named {link!r} for {what} (links: {', '.join(self.links)})")
+        return link
+
+    def leads_to(self, link: str, tip: str) -> bool:
+        return link == tip or any(self.leads_to(j.child, tip) for j in self.children.get(link, []))
+
+    def moving_below(self, link: str) -> bool:
+        return any(j.type != "fixed" or self.moving_below(j.child) for j in self.children.get(link, []))
+
+    def relative(self, top: str, link: str) -> np.ndarray:
+        """The frame of ``link`` in that of ``top`` (a link above it) at q = 0: the origins between."""
+        T = np.eye(4)
+        while link != top:
+            j = self.parent_joint[link]
+            T = _origin(j) @ T
+            link = j.parent
+        return T
+
+    def world(self, link: str) -> np.ndarray:
+        """The link's frame in the root's at q = 0."""
+        T = np.eye(4)
+        while link in self.parent_joint:
+            j = self.parent_joint[link]
+            T = _origin(j) @ T
+            link = j.parent
+        return T
+
+    def chain(self, base: str, tip: str | None) -> tuple[list, str, str | None]:
+        """The joints from base to the tip (tip_link, or else the end of the moving joints, then down a
+        single line of fixed joints, a hand frame, if there is one), the tip, and why the walk stopped
+        short (None if it did not): the caller checks the joints found so far (a non-planar arm is
+        said first) before it refuses."""
+        chain, link = [], base
+        while link != tip:
+            below = self.children.get(link, [])
+            if tip is not None:
+                below = [j for j in below if self.leads_to(j.child, tip)]
+                if not below:
+                    return chain, link, f"link {tip!r} is not below {base!r}"
+            else:
+                moving = [j for j in below if j.type != "fixed" or self.moving_below(j.child)]
+                if len(moving) > 1:
+                    return chain, link, (f"the chain branches at link {link!r} (joints "
+                                         f"{', '.join(j.name for j in moving)}); name tip_link to choose a branch")
+                if not moving and len(below) > 1:
+                    return chain, link, (f"after link {link!r} the hand could be any of "
+                                         f"{', '.join(j.child for j in below)}; name tip_link")
+                below = moving or below
+                if not below:
+                    return chain, link, None
+            chain.append(below[0])
+            link = below[0].child
+        return chain, link, None
+
+
+def _axis(j) -> np.ndarray:
+    a = np.asarray(j.axis if j.axis is not None else (1.0, 0.0, 0.0), dtype=float)
+    norm = np.linalg.norm(a)
+    return a / norm if norm > 0 else a
 
 
 def read_urdf(source, base_link: str | None = None, tip_link: str | None = None, tip_offset=None,
               joint_limits: dict | None = None, gravity: float | None = None) -> ArmParams:
-    """An ``ArmParams`` from a URDF file path or string (see the module's docstring for what is read
-    and what is refused). ``base_link``: the chain's start (default: the URDF's root); ``tip_link``:
-    the hand (default: the one leaf below base_link)."""
+    """An ``ArmParams`` from a URDF file path or string (the module's docstring says what is read,
+    how, and what is refused). ``base_link``: the chain's start (default: the root); ``tip_link``: the
+    hand's link (default: the chain's one leaf); ``tip_offset``: the hand in the tip link's frame (m,
+    3 floats); ``joint_limits``: {joint name: (lo, hi)} (rad); ``gravity``: m/s^2 along the plane's -y,
+    or None for the URDF world's."""
     robot, name = _load(source)
-    joints = {j.name: j for j in robot.robot.joints}
-    links = {link.name: link for link in robot.robot.links}
-    children: dict[str, list] = {}
-    parent_joint = {}
-    for j in joints.values():
-        children.setdefault(j.parent, []).append(j)
-        parent_joint[j.child] = j
-    root = next((n for n in links if n not in parent_joint), None)
-    base = root if base_link is None else base_link
-    if base not in links:
-        raise ValueError(f"{name}: no link named {base!r} (links: {', '.join(links)})")
-    # walk from the base to the tip
-    chain, link = [], base
-    while True:
-        below = children.get(link, [])
-        if tip_link is not None and link == tip_link:
-            break
-        if not below:
-            if tip_link is not None:
-                raise ValueError(f"{name}: link {tip_link!r} is not below {base!r}")
-            break
-        if len(below) > 1:
-            if tip_link is None:
-                raise ValueError(f"{name}: the chain branches at link {link!r} (joints "
-                                 f"{', '.join(j.name for j in below)}); name tip_link to choose a branch")
-            # follow the branch that leads to the tip
-            path = [j for j in below if _leads_to(j.child, tip_link, children)]
-            if not path:
-                raise ValueError(f"{name}: link {tip_link!r} is not below {base!r}")
-            below = path
-        j = below[0]
-        chain.append(j)
-        link = j.child
-    revolute = [j for j in chain if j.type != "fixed"]
-    if len(revolute) < 2:
-        raise ValueError(f"{name}: the chain from {base!r} has {len(revolute)} moving joints; hic_sym needs at least 2")
-    last = chain.index(revolute[-1])
-    for j in chain[:last]:
-        if j.type == "fixed":
-            raise ValueError(f"{name}: joint {j.name!r} is fixed between moving joints; merge its links")
-    lengths, masses, com, inertias, q_min, q_max = [], [], [], [], [], []
-    for k, j in enumerate(revolute):
-        if j.type == "prismatic":
-            raise ValueError(f"{name}: joint {j.name!r} is prismatic; hic_sym models revolute joints only")
-        if j.type == "continuous":
-            raise ValueError(f"{name}: joint {j.name!r} is continuous (no limits); the joint-limit task needs "
-                             "lower and upper limits: make it revolute with a <limit>")
-        if j.type != "revolute":
-            raise ValueError(f"{name}: joint {j.name!r} is {j.type}; hic_sym models planar revolute joints only")
-        axis = np.asarray(j.axis if j.axis is not None else (1.0, 0.0, 0.0), dtype=float)
-        axis = axis / np.linalg.norm(axis)
-        if np.linalg.norm(axis - (0.0, 0.0, 1.0)) > TOLERANCE:
-            raise ValueError(f"{name}: joint {j.name!r} has axis {tuple(axis)}; the axes must be parallel, along "
-                             "+z (the arm's plane is x-y)")
-        T = np.eye(4) if j.origin is None else np.asarray(j.origin, dtype=float)
-        if np.linalg.norm(T[:3, :3] - np.eye(3)) > TOLERANCE:
-            raise ValueError(f"{name}: joint {j.name!r}'s origin is rotated; hic_sym's links run along x with no "
-                             "offset angle (fold it into the previous joint's zero)")
-        x, y = T[0, 3], T[1, 3]
-        if k == 0:
-            if math.hypot(x, y) > TOLERANCE:
-                raise ValueError(f"{name}: joint {j.name!r} is at ({x:g}, {y:g}) in {base!r}'s plane; hic_sym puts the "
-                                 "first joint at the origin (pass base_link = the link it turns)")
-        else:
-            if abs(y) > TOLERANCE or x <= 0:
-                raise ValueError(f"{name}: joint {j.name!r} is at ({x:g}, {y:g}) in link {j.parent!r}; it must be "
-                                 "on that link's +x axis")
-            lengths.append(float(x))
-        if j.limit is None or j.limit.lower is None or j.limit.upper is None:
-            raise ValueError(f"{name}: joint {j.name!r} has no lower and upper limits")
-        q_min.append(float(j.limit.lower))
-        q_max.append(float(j.limit.upper))
-        link = links[j.child]
-        inertial = link.inertial
-        if inertial is None or inertial.mass is None:
-            raise ValueError(f"{name}: link {link.name!r} (moved by joint {j.name!r}) has no inertial")
-        Ti = np.eye(4) if inertial.origin is None else np.asarray(inertial.origin, dtype=float)
-        cx, cy, cz = Ti[:3, 3]
-        if abs(cy) > TOLERANCE or abs(cz) > TOLERANCE:
-            raise ValueError(f"{name}: link {link.name!r}'s centre of mass is off its x axis by ({cy:g}, {cz:g}) m "
-                             f"(more than {TOLERANCE:g} m)")
-        I_com = Ti[:3, :3] @ np.asarray(inertial.inertia, dtype=float) @ Ti[:3, :3].T
-        masses.append(float(inertial.mass))
-        com.append(float(cx))
-        inertias.append(float(I_com[2, 2]))
-    # the hand: the tip's origin in the last moving link, through the fixed joints after it
-    T = np.eye(4)
-    for j in chain[last + 1:]:
-        T = T @ (np.eye(4) if j.origin is None else np.asarray(j.origin, dtype=float))
-    hx, hy = T[0, 3], T[1, 3]
-    if abs(hy) > TOLERANCE or hx <= 0:
-        raise ValueError(f"{name}: the hand ({chain[-1].child!r}) is at "
-                         f"({hx:g}, {hy:g}) in the last moving link; it must be on that link's +x axis")
-    lengths.append(float(hx))
+    tree = _Tree(robot, name)
+    base = tree.link("base_link", base_link) or tree.root
+    tip = tree.link("tip_link", tip_link)
+    offset = np.zeros(3) if tip_offset is None else np.asarray(floats("tip_offset", tip_offset, 3))
+    link = base
+    while link in tree.parent_joint:  # the base must not move
+        j = tree.parent_joint[link]
+        if j.type != "fixed":
+            raise ValueError(f"{name}: base_link {base!r} is below moving joint {j.name!r}; choose a link above it")
+        link = j.parent
+    chain, tip, short = tree.chain(base, tip)
+    moving = [j for j in chain if j.type != "fixed"]
+    # each moving joint's frame in the base's, at q = 0, and its axis there: parallel, or not an arm
+    # for hic_sym (said before anything else, since nothing else would help)
+    T_base = np.linalg.inv(tree.world(base))
+    frames = [T_base @ tree.world(j.child) for j in moving]
+    axes = [F[:3, :3] @ _axis(j) for F, j in zip(frames, moving)]
+    for j, a in zip(moving[1:], axes[1:]):
+        if np.linalg.norm(np.cross(a, axes[0])) > AXIS_TOLERANCE:
+            raise ValueError(f"{name}: not a planar arm: the axis of joint {j.name!r} {_vec(a)} is not parallel to "
+                             f"that of joint {moving[0].name!r} {_vec(axes[0])} (in the frame of link {base!r})")
+    if short is not None:
+        raise ValueError(f"{name}: {short}")
+    for j in moving:
+        if j.type not in ("revolute", "continuous"):
+            raise ValueError(f"{name}: joint {j.name!r} is {j.type}; hic_sym models revolute joints only")
+    if len(moving) < 2:
+        raise ValueError(f"{name}: the chain from {base!r} to {tip!r} has {len(moving)} moving joints; hic_sym needs at least 2")
+    if chain[-1].type != "fixed" and tip_offset is None:
+        raise ValueError(f"{name}: the chain ends at link {tip!r}, moved by joint {chain[-1].name!r}: there is no hand "
+                         f"frame; give tip_offset (the hand in the frame of {tip!r}, m; CLI: --tip-offset X,Y,Z)")
+    notes = []
+    E, normal, g_plane, g_note = _plane(axes[0], T_base, gravity)
+    notes.append(g_note)
+    sign = [1 if float(a @ normal) > 0 else -1 for a in axes]
+    # points in the plane: the joints, then the hand
+    hand = T_base @ tree.world(tip) @ np.append(offset, 1.0)
+    points3 = [F[:3, 3] for F in frames] + [hand[:3]]
+    P = [E.T @ p for p in points3]
+    height = [float(normal @ p) for p in points3]
+    # each link's vector to the next joint (the hand, for the last) in its own frame, composed of the
+    # file's origins alone, then turned into the plane: exact for links the file writes along an axis
+    ends = [moving[i + 1].child for i in range(len(moving) - 1)]
+    rel = [tree.relative(moving[i].child, ends[i])[:3, 3] for i in range(len(ends))]
+    rel.append((tree.relative(moving[-1].child, tip) @ np.append(offset, 1.0))[:3])
+    lengths, angles = [], []
+    for i in range(len(moving)):
+        d = E.T @ (frames[i][:3, :3] @ rel[i])
+        length = float(np.hypot(*d))
+        if length < TOLERANCE:
+            what = f"joint {moving[i + 1].name!r}" if i + 1 < len(moving) else f"the hand ({tip!r})"
+            raise ValueError(f"{name}: link {moving[i].child!r} has no length in the plane: {what} is on the axis of "
+                             f"joint {moving[i].name!r}" + ("; give tip_offset" if i + 1 == len(moving) else ""))
+        lengths.append(length)
+        angles.append(math.atan2(d[1], d[0]))
+    q_offset = [angles[0]] + [_wrap(angles[i] - angles[i - 1]) for i in range(1, len(angles))]
+    if max(height) - min(height) > TOLERANCE:
+        notes.append(f"offsets along the joint axes (out of the plane) dropped: up to {_num(max(height) - min(height))} m")
+    masses, com, com_y, inertias, held = _bodies(tree, chain, moving, frames, E, normal, angles)
+    notes += held
+    q_min, q_max = _limits(name, moving, joint_limits)
+    effort = _per_joint(moving, "effort")
+    velocity = _per_joint(moving, "velocity")
+    if effort is None:
+        notes.append("no effort limit on every joint: tau_max is the controller's default")
+    origin = normal * float(normal @ hand[:3])  # the plane through the hand
+    T_root = tree.world(base)
+    plane = np.concatenate([T_root[:3, :3] @ origin + T_root[:3, 3], T_root[:3, :3] @ E[:, 0], T_root[:3, :3] @ E[:, 1]])
     return ArmParams(lengths=tuple(lengths), masses=tuple(masses), com=tuple(com), inertias=tuple(inertias),
-                     q_min=tuple(q_min), q_max=tuple(q_max), gravity=0.0 if gravity is None else gravity)
+                     q_min=q_min, q_max=q_max, gravity=g_plane, com_y=_snap(com_y), q_offset=_snap(q_offset),
+                     axis_sign=tuple(sign), base=_snap(P[0]), tau_max=effort, dq_max=velocity,
+                     joint_names=tuple(j.name for j in moving), plane=tuple(float(v) for v in plane), notes=tuple(notes))
 
 
-def _leads_to(link: str, tip: str, children: dict) -> bool:
-    if link == tip:
-        return True
-    return any(_leads_to(j.child, tip, children) for j in children.get(link, []))
+def _snap(values) -> tuple[float, ...]:
+    """Rotations' rounding (1e-17 where the file says 0) set to 0, so a file's straight links stay
+    straight (the model's closed forms apply): below 1e-12 (m or rad), far under any file's digits."""
+    return tuple(0.0 if abs(float(v)) < 1e-12 else float(v) for v in values)
 
 
-def _f(v: float) -> str:
-    return repr(float(v))  # shortest repr: a round trip is exact
+def _wrap(a: float) -> float:
+    """An angle in (-pi, pi]."""
+    w = math.remainder(a, 2 * math.pi)
+    return math.pi if w == -math.pi else w
 
 
-def write_urdf(p: ArmParams, name: str = "hic_arm") -> str:
-    """The arm as URDF: ``base_link``, ``link1`` .. ``linkn`` turned by revolute ``joint1`` ..
-    ``jointn`` about z, and a ``hand`` link on a fixed joint at the end of the last link. Each link's
-    inertia is izz about the centre of mass (ixx = iyy = izz keep the tensor physical; planar motion
-    does not see them); effort and velocity limits are placeholders (1e3 N m, 1e2 rad/s)."""
-    out = ['<?xml version="1.0"?>', f'<robot name="{name}">', '  <link name="base_link"/>']
-    for i in range(p.n):
-        I = _f(p.inertias[i])
-        out += [f'  <link name="link{i + 1}">',
-                '    <inertial>',
-                f'      <origin xyz="{_f(p.com[i])} 0 0" rpy="0 0 0"/>',
-                f'      <mass value="{_f(p.masses[i])}"/>',
-                f'      <inertia ixx="{I}" ixy="0" ixz="0" iyy="{I}" iyz="0" izz="{I}"/>',
-                '    </inertial>',
-                '  </link>']
-        parent = "base_link" if i == 0 else f"link{i}"
-        x = "0" if i == 0 else _f(p.lengths[i - 1])
-        out += [f'  <joint name="joint{i + 1}" type="revolute">',
-                f'    <parent link="{parent}"/>', f'    <child link="link{i + 1}"/>',
-                f'    <origin xyz="{x} 0 0" rpy="0 0 0"/>', '    <axis xyz="0 0 1"/>',
-                f'    <limit lower="{_f(p.q_min[i])}" upper="{_f(p.q_max[i])}" effort="1000" velocity="100"/>',
-                '  </joint>']
-    out += ['  <link name="hand"/>', '  <joint name="hand_joint" type="fixed">', f'    <parent link="link{p.n}"/>',
-            '    <child link="hand"/>', f'    <origin xyz="{_f(p.lengths[-1])} 0 0" rpy="0 0 0"/>', '  </joint>',
-            '</robot>']
-    return "\n".join(out) + "\n"
+def _plane(axis, T_base, gravity):
+    """(E, normal, gravity in the plane, the note): E's columns the plane's x and y in the base's frame."""
+    g_world = T_base[:3, :3] @ np.array([0.0, 0.0, -G_WORLD])  # the root's -z, in the base's frame
+    g_in = g_world - (g_world @ axis) * axis
+    g_mag = float(np.linalg.norm(g_in))
+    if g_mag > 1e-9 * G_WORLD:
+        ey = -g_in / g_mag
+        normal = axis
+        ex = np.cross(ey, normal)
+        ref = next(v for v in np.eye(3) if abs(v @ ex) > 1e-9)  # the base's x (or y, z) seen along ex
+        if ex @ ref < 0:
+            normal, ex = -normal, -ex
+    else:
+        normal = axis if (axis @ -g_world) > 0 else -axis
+        ref = next(v for v in np.eye(3) if np.linalg.norm(v - (v @ normal) * normal) > 1e-6)
+        ex = ref - (ref @ normal) * normal
+        ex = ex / np.linalg.norm(ex)
+        ey = np.cross(normal, ex)
+    tilt = math.degrees(math.acos(min(1.0, g_mag / G_WORLD)))
+    if gravity is None:
+        g = g_mag if g_mag > 1e-9 * G_WORLD else 0.0
+        if g == 0.0:
+            note = "gravity 0: the arm's plane is horizontal (the URDF world's -z is normal to it)"
+        elif tilt < 1e-6:
+            note = f"gravity {_num(g)} m/s^2 along the plane's -y: the arm's plane is vertical"
+        else:
+            note = f"gravity {_num(g)} m/s^2 along the plane's -y: the arm's plane is {_num(90 - tilt)} deg from horizontal"
+    else:
+        g = float(gravity)
+        note = f"gravity {_num(g)} m/s^2 along the plane's -y, as given (the URDF world's would be {_num(g_mag)})"
+    return np.column_stack([ex, ey]), normal, g, note
 
 
-def write_mjcf(p: ArmParams, h: float = 1e-3) -> str:
-    """The arm as MuJoCo MJCF: hinges ``j1`` .. ``jn`` about z in bodies ``l1`` .. ``ln``, each with its
-    mass, centre of mass and inertia about z (the two others I + 1e-3, which planar motion does not
-    see), no armature, damping or contact, a torque motor on each joint, gravity along -y, RK4 with
-    step ``h`` (s), and a ``hand`` site at the end of the last link."""
-    body = ""
-    for i in reversed(range(p.n)):
-        pos = "0 0 0" if i == 0 else f"{p.lengths[i - 1]} 0 0"
-        site = f'<site name="hand" pos="{p.lengths[i]} 0 0"/>' if i == p.n - 1 else ""
-        Ixy = p.inertias[i] + 1e-3
-        body = (f'<body name="l{i + 1}" pos="{pos}"><joint name="j{i + 1}" type="hinge" axis="0 0 1" '
-                f'armature="0" damping="0"/><inertial pos="{p.com[i]} 0 0" mass="{p.masses[i]}" '
-                f'diaginertia="{Ixy} {Ixy} {p.inertias[i]}"/>{site}{body}</body>')
-    motors = "".join(f'<motor joint="j{i + 1}" gear="1"/>' for i in range(p.n))
-    return (f'<mujoco><option timestep="{h}" integrator="RK4" gravity="0 {-p.gravity} 0">'
-            f'<flag contact="disable"/></option><worldbody>{body}</worldbody>'
-            f'<actuator>{motors}</actuator></mujoco>')
+def _bodies(tree, chain, moving, frames, E, normal, angles):
+    """Each moving link's mass, com, com_y and inertia about the axis, with what is fixed to it merged,
+    computed in the link's own frame (exact for a link alone whose inertial the file writes on an axis)."""
+    masses, com, com_y, inertias, held = [], [], [], [], []
+    on_chain = {j.name for j in chain}
+    for i, j in enumerate(moving):
+        parts = [j.child]
+        # the links fixed to this one up to the next moving joint of the chain, and their subtrees off it
+        stack = [j.child]
+        while stack:
+            link = stack.pop()
+            for k in tree.children.get(link, []):
+                if k.name in on_chain and k.type != "fixed":
+                    continue  # the next moving link
+                if k.type != "fixed":
+                    held.append(f"joint {k.name!r} is off the chain: held at 0, its links merged into {j.child!r}")
+                parts.append(k.child)
+                stack.append(k.child)
+        bodies = []
+        for link in parts:
+            m, c, I = _inertial(tree.links[link])
+            F = tree.relative(j.child, link)
+            bodies.append((m, F[:3, :3] @ c + F[:3, 3], F[:3, :3] @ I @ F[:3, :3].T))
+        m_total = sum(b[0] for b in bodies)
+        if m_total <= 0.0:
+            raise ValueError(f"{tree.name}: link {j.child!r} (moved by joint {j.name!r}) has no mass"
+                             + (f" (nor the links fixed to it: {', '.join(parts[1:])})" if len(parts) > 1 else ""))
+        if len(bodies) == 1:
+            c, I_c = bodies[0][1], bodies[0][2]
+        else:  # the merged body: its centre of mass, and the parallel-axis theorem
+            c = sum(m * ck for m, ck, _ in bodies) / m_total
+            I_c = sum(Ik + m * ((ck - c) @ (ck - c) * np.eye(3) - np.outer(ck - c, ck - c)) for m, ck, Ik in bodies)
+        R = frames[i][:3, :3]
+        r = E.T @ (R @ c)  # from the joint, in the plane
+        ca_, sa = math.cos(angles[i]), math.sin(angles[i])
+        n_local = R.T @ normal
+        masses.append(m_total)
+        com.append(float(ca_ * r[0] + sa * r[1]))
+        com_y.append(float(-sa * r[0] + ca_ * r[1]))
+        inertias.append(max(0.0, float(n_local @ I_c @ n_local)))
+    return masses, com, com_y, inertias, held
+
+
+def _limits(name, moving, joint_limits):
+    given = dict(joint_limits or {})
+    names = {j.name for j in moving}
+    for k in given:
+        if k not in names:
+            raise ValueError(f"{name}: joint_limits names {k!r}, not a moving joint of the chain ({', '.join(sorted(names))})")
+    q_min, q_max = [], []
+    for j in moving:
+        if j.name in given:
+            lo, hi = floats(f"joint_limits[{j.name!r}]", given[j.name], 2)
+        else:
+            lim = j.limit
+            lo = None if lim is None or lim.lower is None else float(lim.lower)
+            hi = None if lim is None or lim.upper is None else float(lim.upper)
+            if j.type == "continuous" or lo is None or hi is None or lo == hi:
+                why = "is continuous" if j.type == "continuous" else (
+                    "has lower = upper = " + _num(lo) + " (no limit)" if lo is not None and lo == hi else "has no limits")
+                raise ValueError(f"{name}: joint {j.name!r} {why}; the joint-limit task needs them: pass "
+                                 f"joint_limits={{{j.name!r}: (lo, hi)}} in rad (CLI: --joint-limit {j.name}=LO:HI)")
+        if not lo < hi:
+            raise ValueError(f"{name}: joint {j.name!r}'s limits must have lower < upper, got {_num(lo)} and {_num(hi)}")
+        q_min.append(lo)
+        q_max.append(hi)
+    return tuple(q_min), tuple(q_max)
+
+
+def _per_joint(moving, attr):
+    vals = [None if j.limit is None else getattr(j.limit, attr) for j in moving]
+    if all(v is not None and float(v) > 0 for v in vals):
+        return tuple(float(v) for v in vals)
+    return None
 
 
 def _from_urdf(cls, source, base_link: str | None = None, tip_link: str | None = None, tip_offset=None,
