@@ -11,16 +11,30 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-__all__ = ["as_vector", "check_finite", "finite_number", "floats", "ArmParams"]
+__all__ = ["as_vector", "check_finite", "finite_number", "floats", "plain", "ArmParams"]
+
+def plain(value) -> str:
+    """A value as a user wrote it: numbers and sequences of them in plain text (0.1, (nan, -1.0)),
+    not numpy's reprs (np.float64(0.1), array([nan, -1.]))."""
+    if isinstance(value, (str, bytes)):
+        return repr(value)
+    try:
+        arr = np.asarray(value, dtype=float)
+    except (TypeError, ValueError):
+        return repr(value)
+    if arr.ndim == 0:
+        return repr(float(arr))
+    return "(" + ", ".join(repr(float(v)) for v in arr.reshape(-1)) + ")"
+
 
 def as_vector(name: str, value, n: int | None = None) -> np.ndarray:
     """``value`` as a finite 1-D float array (of length ``n`` if given), or ``ValueError`` naming ``name``."""
     try:
         arr = np.asarray(value, dtype=float).reshape(-1)
     except (TypeError, ValueError):
-        raise ValueError(f"{name} must be a sequence of numbers, got {value!r}") from None
+        raise ValueError(f"{name} must be a sequence of numbers, got {plain(value)}") from None
     if n is not None and arr.size != n:
-        raise ValueError(f"{name} must have {n} entries, got {arr.size}: {value!r}")
+        raise ValueError(f"{name} must have {n} entries, got {arr.size}: {plain(value)}")
     check_finite(name, arr)
     return arr
 
@@ -28,7 +42,7 @@ def as_vector(name: str, value, n: int | None = None) -> np.ndarray:
 def check_finite(name: str, value) -> None:
     """Raise ``ValueError`` naming ``name`` if ``value`` holds a NaN or an infinity."""
     if not np.isfinite(np.asarray(value, dtype=float)).all():
-        raise ValueError(f"{name} must be finite, got {value!r}")
+        raise ValueError(f"{name} must be finite, got {plain(value)}")
 
 
 def finite_number(name: str, value) -> float:
@@ -54,9 +68,9 @@ def floats(name: str, value, n: int | None = None) -> tuple[float, ...]:
     else:
         return tuple(float(v) for v in as_vector(name, value, n))
     if n is not None and len(vals) != n:
-        raise ValueError(f"{name} must have {n} entries, got {len(vals)}: {value!r}")
+        raise ValueError(f"{name} must have {n} entries, got {len(vals)}: {plain(value)}")
     if not all(map(math.isfinite, vals)):
-        raise ValueError(f"{name} must be finite, got {value!r}")
+        raise ValueError(f"{name} must be finite, got {plain(value)}")
     return vals
 
 

@@ -284,10 +284,13 @@ def read_urdf(source, base_link: str | None = None, tip_link: str | None = None,
     origin = normal * float(normal @ hand[:3])  # the plane through the hand
     T_root = tree.world(base)
     plane = np.concatenate([T_root[:3, :3] @ origin + T_root[:3, 3], T_root[:3, :3] @ E[:, 0], T_root[:3, :3] @ E[:, 1]])
-    return ArmParams(lengths=tuple(lengths), masses=tuple(masses), com=tuple(com), inertias=tuple(inertias),
-                     q_min=q_min, q_max=q_max, gravity=g_plane, com_y=_snap(com_y), q_offset=_snap(q_offset),
-                     axis_sign=tuple(sign), base=_snap(P[0]), tau_max=effort, dq_max=velocity,
-                     joint_names=tuple(j.name for j in moving), plane=tuple(float(v) for v in plane), notes=tuple(notes))
+    try:
+        return ArmParams(lengths=tuple(lengths), masses=tuple(masses), com=tuple(com), inertias=tuple(inertias),
+                         q_min=q_min, q_max=q_max, gravity=g_plane, com_y=_snap(com_y), q_offset=_snap(q_offset),
+                         axis_sign=tuple(sign), base=_snap(P[0]), tau_max=effort, dq_max=velocity,
+                         joint_names=tuple(j.name for j in moving), plane=tuple(float(v) for v in plane), notes=tuple(notes))
+    except ValueError as exc:  # the arm's own checks (a negative inertia, say), named for the file
+        raise ValueError(f"{name}: {exc}") from None
 
 
 def _snap(values) -> tuple[float, ...]:
