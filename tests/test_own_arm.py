@@ -1,0 +1,45 @@
+"""A public arm's URDF, end to end: Drake's 3-link arm (tests/data/three_dof_robot.urdf, a vertical
+arm with a base offset and no hand frame) loaded as published, simulated, and tuned."""
+
+import importlib.util
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import hic_sym
+from hic_sym import ArmParams, Reference, Scenario
+from hic_sym.sim.environment import FREE_SPACE
+
+pytestmark = pytest.mark.skipif(importlib.util.find_spec("yourdfpy") is None, reason="the urdf extra is not installed")
+
+DATA = Path(__file__).resolve().parent / "data"
+
+
+def drake_arm():
+    return ArmParams.from_urdf(DATA / "three_dof_robot.urdf", tip_offset=(0.0, 0.0, 0.6))
+
+
+def drake_circle(P):
+    """A 10-cm circle from a bent pose, in free space (the arm stands up: gravity acts on every link)."""
+    q0 = np.radians([-30.0, 40.0, 40.0])
+    x0 = np.array(hic_sym.ArmModel(P).fk(q0)).ravel()
+    return Scenario("ic", (1.0, 1.0), FREE_SPACE, Reference(c=tuple(x0 - [0.1, 0.0]), a=(0.1, 0.0), b=(0.0, 0.1)),
+                    q0=tuple(q0), dq0=(0.0,) * P.n)
+
+
+@pytest.mark.slow
+def test_tuning_converges_on_the_public_three_link_arm():
+    """From W_v = 0.1, IPOPT converges (Solve_Succeeded) in well under its 100 iterations and lowers
+    the cost, with the file's effort (30 N m) as the torque limit, never reached (the arm holds
+    itself up with about a third of it)."""
+    P = drake_arm()
+    assert P.tau_max == (30.0,) * 3
+    sc = drake_circle(P)
+    t = hic_sym.tune(sc, True, free="W_v,B_d,K_d", ctrl=P, W_v=(0.1,) * P.n)
+    assert t.success and t.status == "Solve_Succeeded", t.status
+    assert len(t.iterations["obj"]) < 50  # 13 iterations on this session's machine; deterministic up to BLAS
+    assert t.cost_after < 0.2 * t.cost_before  # measured 2.8e-5 from 3.5e-4
+    assert t.metrics_after["peak_torque_Nm"] < 30.0  # 11.0 N m measured
+    r = hic_sym.simulate(sc, ctrl=P, **t.overrides)
+    assert np.abs(r.tau).max() < 30.0 and not r.diverged
