@@ -116,7 +116,7 @@ class BuildConfig:
             "uncertain_plant": self.uncertain_plant,
             "sampling": self.sampling,
             **({} if self.logs == LOG_NAMES else {"logs": list(self.logs)}),
-            "gains_default": ControllerGains.paper(self.ctrl.n).__dict__,
+            "gains_default": ControllerGains.for_arm(self.ctrl).__dict__,
         }
 
 
@@ -431,15 +431,15 @@ def extra_library(unit: str, make_functions, describe: dict, modules: tuple[str,
     return so_path
 
 
-def library_f32(unit: str = "hic_tick") -> Path:
-    """The host build of ``<unit>_f32.c`` (casadi_real = float) of the paper configuration, compiled
-    like the other units (built first if missing or stale, its embedded hash checked)."""
+def library_f32(unit: str = "hic_tick", config: BuildConfig | None = None) -> Path:
+    """The host build of ``<unit>_f32.c`` (casadi_real = float) of ``config`` (default: the paper's),
+    compiled like the other units (built first if missing or stale, its embedded hash checked)."""
     if unit not in FLOAT32_UNITS:
         raise ValueError(f"unit must be one of {FLOAT32_UNITS}, got {unit!r}")
-    library(unit)  # the sources are current
-    out_dir = config_dir(BuildConfig())
+    out_dir = config_dir(config := BuildConfig() if config is None else config)
+    library(unit, config)  # the sources are current
     so_path = _compiled_current(f"{unit}_f32", out_dir)
-    if _library_hash(so_path, unit) != source_hash(BuildConfig()):
+    if _library_hash(so_path, unit) != source_hash(config):
         raise BuildError(f"refusing {so_path}: its embedded hash is not the current one")
     return so_path
 

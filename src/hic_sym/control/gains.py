@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 
 from hic_sym.arm.params import floats
@@ -38,7 +39,8 @@ class ControllerGains:
         W_v: damping (singularity-robustness) weight on the joint accelerations, one per joint.
         M_z, B_z, K_z: target inertia, damping and stiffness of the additional task z (its units
             follow z's, m^2/rad); the paper gives none, so the main task's values are used.
-        jla: 1 turns the additional task on, 0 off (it scales W_c).
+        jla: 1 turns the additional task on, 0 off (it scales W_c). A 2-joint arm has no additional
+            task: W_c, M_z, B_z, K_z and jla are then still inputs, range-checked, but unused.
         tau_max: per-joint torque limit (N m); the torque vector is scaled to respect it. The
             default, 40 N m, is 2.1x the largest torque of the paper's four scenarios (18.8 N m).
         F_max: contact-force limit (N); beyond it the desired force goes to 0. The default, 80 N, is
@@ -92,4 +94,12 @@ class ControllerGains:
     def paper(cls, n: int = 3) -> ControllerGains:
         """Section VI-A: M_d = 5, B_d = 200, K_d = 3000, w_e = 10, w_c = 100, w_v = 20."""
         return cls(W_v=(20.0,) * n, tau_max=(40.0,) * n)
+
+    @classmethod
+    def for_arm(cls, params) -> ControllerGains:
+        """The default gains of an arm (an ``ArmParams``): the paper's, sized for ``params.n`` (W_v and
+        tau_max per joint), with tau_max the arm's own limits (``params.tau_max``, a URDF's effort)
+        when it has them; ValueError naming tau_max if one is outside the range the law accepts."""
+        gains = cls.paper(params.n)
+        return gains if params.tau_max is None else dataclasses.replace(gains, tau_max=tuple(params.tau_max))
 

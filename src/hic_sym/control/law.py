@@ -22,6 +22,8 @@ The law, per evaluation:
    ``null_basis_expr`` (z has n - 2 entries, with the same scalar M_z, B_z, K_z on each). Phi is
    stationary along the self-motion exactly where z = 0, so z_d = dz_d = ddz_d = 0, S_z = 1, no
    force, and ddz_cmd = -M_z^-1 (B_z dz + K_z z), with J_c = dz/dq and dJ_c/dt from CasADi's AD.
+   n = 2 (no redundancy): no additional task, z is a 0 x 1 output, J_c 0 x 2, so step 3 is the DLS on J
+   alone; W_c, M_z, B_z, K_z and jla stay inputs (range-checked, unused); Phi is still reported.
 3. Weighted DLS, eq. (11), with W_c scaled by the on/off weight ``jla``::
 
      ddq_cmd = [J_e^T W_e J_e + J_c^T W_c J_c + W_v]^-1 [J_e^T W_e (ddx_cmd - dJ_e dq)
@@ -37,18 +39,17 @@ docs/safety.md (SR-1 .. SR-10), with the tests that try to break them:
   refuses NaN and infinities), or a law result that is not finite: the law is bypassed and the
   torque is the **safe torque** tau_safe = G(q) - D_safe dq (pure joint damping on a horizontal arm
   such as the paper's; gravity held on a vertical one), each entry only where its inputs are valid,
-  scaled into tau_max. Fault bit 1. An invalid tau_max, D_safe,
-  F_max or w_0 is replaced by the build's own default (``fallback``, the paper's gains unless given)
-  for the safe reaction and the bits: a NULL input pointer reads 0, which is invalid, and must not
-  give zero torque. Every output is finite: ddq_cmd = 0 then, and x, dx, Phi, z, w are 0 where they
-  are not finite.
+  scaled into tau_max. Fault bit 1. An invalid tau_max, D_safe, F_max or w_0 is replaced by the
+  build's own default (``fallback``, ``ControllerGains.for_arm`` unless given) for the safe reaction
+  and the bits: a NULL input pointer reads 0, which is invalid, and must not give zero torque. Every
+  output is finite: ddq_cmd = 0 then, and x, dx, Phi, z, w are 0 where they are not finite.
 - **Torque limit** (SR-2). The torque is divided by s = max(1, max_i ``|tau_i|`` / tau_max_i / (1 - 2^-20)): the
   whole vector shrinks, keeping its direction, so the hand is never pushed in a direction the law did
   not ask for (clipping joints one by one would turn the hand's force). Bit 2 only when s > 1.
 - **Force limit.** If ``|F_e| > F_max``, the desired force in the force-controlled directions goes to 0,
   so those directions follow M_d ddx + B_d dx = -F_e: they back off, compliant. Below the limit F_d
   is clipped to [-F_max, F_max].
-- **Singularity.** w = sqrt(det(J_e J_e^T)) = ``|N_e|`` (the manipulability). W_v > 0 keeps the DLS
+- **Singularity.** w = sqrt(det(J_e J_e^T)) = ``|N_e|`` (the manipulability; ``|det J|`` for n = 2). W_v > 0 keeps the DLS
   finite everywhere, the stretched-out arm included. Optional Nakamura-Hanafusa damping adds
   lambda^2 = lambda_max^2 (1 - w / w_0)^2 to W_v when w < w_0 (lambda_max = 0, the default, is off).
 - **Joint-limit barrier** (optional): beyond a limit, ddq_cmd gets -K_jl (q - limit) - B_jl dq for
@@ -180,7 +181,8 @@ def null_basis_expr(params: ArmParams, q, J, closed_form: bool = True):
 
 
 def additional_task_expr(params: ArmParams, q, dq, J, closed_form: bool = True):
-    """The additional task of step 2: z = N^T grad Phi (n - 2 entries), J_c = dz/dq and dJ_c/dt dq.
+    """The additional task of step 2: z = N^T grad Phi (n - 2 entries), J_c = dz/dq and dJ_c/dt dq
+    (for n = 2 none: z 0 x 1, J_c 0 x 2, dJ_c/dt dq 0 x 1, empty: they add nothing to the DLS).
 
     For n >= 4 (and with ``closed_form=False``) J_c and dJ_c/dt dq come from CasADi's AD (jacobian,
     then jtimes of J_c dq): 108 instructions after cse for n = 3 on the closed-form N_e (239 on the
@@ -199,6 +201,8 @@ def additional_task_expr(params: ArmParams, q, dq, J, closed_form: bool = True):
     with du = k1 dq1 - k2 dq2, dv = k3 dq3 - k2 dq2, w23 = dq2 + dq3 (g is linear in q, so its second
     derivative is 0). Tests hold the two to each other to rounding."""
     n = params.n
+    if n == 2:  # non-redundant: no self-motion, no additional task
+        return ca.SX(0, 1), ca.SX(0, n), ca.SX(0, 1)
     if n != 3 or not closed_form or not params.is_standard:  # closed forms: links along x, axes +z
         z = ca.mtimes(null_basis_expr(params, q, J, closed_form=closed_form).T, ca.gradient(jla_cost_expr(params, q), q))
         J_c = ca.jacobian(z, q)
@@ -284,16 +288,18 @@ def law_expr(model: ArmModel, q, dq, x_d, dx_d, ddx_d, F_d, F_e, g: dict, W_v, b
     ) * (1 / g["M_d"])
 
     # 2. additional task: z = N^T grad Phi, N a basis of J's null space (n - 2 entries; for n = 3
-    # N = N_e = J[0,:] x J[1,:])
+    # N = N_e = J[0,:] x J[1,:]; for n = 2 none: z, J_c and dJ_c dq are empty and add nothing below)
     Phi = jla_cost_expr(params, q)
     z, J_c, Jcdot_dq = additional_task_expr(params, q, dq, J)
     dz = ca.mtimes(J_c, dq)
     ddz_cmd = -(g["B_z"] * dz + g["K_z"] * z) * (1 / g["M_z"])
 
-    # singularity: w = sqrt(det(J J^T)), = |J[0,:] x J[1,:]| for n = 3 (Lagrange's identity)
+    # singularity: w = sqrt(det(J J^T)), = |J[0,:] x J[1,:]| for n = 3 (Lagrange's identity), |det J| for n = 2
     if params.n == 3 and params.is_standard:
         As3, Bs23, Cs2 = _null_terms(params, q)
         w = ca.sqrt(As3 ** 2 + (As3 + Bs23) ** 2 + (Cs2 + Bs23) ** 2)  # |N_e|
+    elif params.n == 2:
+        w = ca.fabs(J[0, 0] * J[1, 1] - J[0, 1] * J[1, 0])
     else:
         JJt = ca.mtimes(J, J.T)
         w = ca.sqrt(ca.fmax(JJt[0, 0] * JJt[1, 1] - JJt[0, 1] * JJt[1, 0], 0))
@@ -322,9 +328,8 @@ class SafetyLayer:
     parts the device tick reuses: ``ok`` (1 when the law's torque is used: every gain in range, the
     state finite, the result finite), the safe torque scaled into the limit ``tau_safe`` with its
     ``over_safe`` (the factor it was divided by, 1 within the limit), the law's torque scaled
-    ``tau_law`` with ``over_law``, the limit in force
-    ``tau_max`` (the build's default where the input is invalid) and the fault bits without bit 1
-    and 2 (``observed``: 4, 8 and 16)."""
+    ``tau_law`` with ``over_law``, the limit in force ``tau_max`` (the build's default where the
+    input is invalid) and the fault bits without bit 1 and 2 (``observed``: 4, 8 and 16)."""
 
     tau: ca.SX
     ddq_cmd: ca.SX
@@ -357,9 +362,7 @@ def safety_layer_expr(model: ArmModel, q, dq, x_d, dx_d, ddx_d, F_d, F_e, g: dic
                       fallback: ControllerGains | None = None) -> SafetyLayer:
     """The law (steps 1-4) inside its safety layer (the module's docstring; docs/safety.md)."""
     params = model.params
-    if params.n < 3:
-        raise ValueError(f"the redundancy resolution needs n >= 3 joints for the 2-D task, got n = {params.n}")
-    fallback = ControllerGains.paper(params.n) if fallback is None else fallback
+    fallback = ControllerGains.for_arm(params) if fallback is None else fallback
     in_table = ranges_ok_expr(GAIN_RANGES, g)
     gains_ok = all_ok(in_table)
     state_ok = ranges_ok_expr(INPUT_RANGES, {"q": q, "dq": dq, "x_d": x_d, "dx_d": dx_d, "ddx_d": ddx_d,
@@ -414,8 +417,6 @@ def controller_expr(model: ArmModel, q, dq, x_d, dx_d, ddx_d, F_d, F_e, g: dict,
     ``safety=False``: the paper's law alone (no limits, no barrier, no adaptive damping, no checks;
     fault and the rest as the law computes them), the reference SR-10 is tested against."""
     if not safety:
-        if model.params.n < 3:
-            raise ValueError(f"the redundancy resolution needs n >= 3 joints for the 2-D task, got n = {model.params.n}")
         tau, ddq, x, dx, Phi, z, w = law_expr(model, q, dq, x_d, dx_d, ddx_d, F_d, F_e, g, g["W_v"], None,
                                               adaptive_damping=False)
         return tau, ddq, x, dx, Phi, z, ca.SX(0), w
@@ -427,11 +428,12 @@ def build_controller(
 ) -> ca.Function:
     """The law as one SX Function with named inputs CONTROLLER_INPUTS and outputs CONTROLLER_OUTPUTS.
 
-    The parameter inputs default to ``gains`` (the paper's values unless given) through the Function
-    option ``default_in``, so a call naming only the state and the references works.
+    The parameter inputs default to ``gains`` (``ControllerGains.for_arm(params)`` unless given: the
+    paper's values, tau_max the arm's own when it has one) through the Function option ``default_in``,
+    so a call naming only the state and the references works.
     """
     params = ArmParams.paper() if params is None else params
-    gains = ControllerGains.paper(params.n) if gains is None else gains
+    gains = ControllerGains.for_arm(params) if gains is None else gains
     if len(gains.W_v) != params.n:
         raise ValueError(f"W_v has {len(gains.W_v)} entries but the arm has {params.n} joints")
     model = ArmModel(params)
@@ -440,20 +442,17 @@ def build_controller(
     g = gain_symbols(n)
     outs = controller_expr(model, *(state[k] for k in STATE_NAMES), g, fallback=gains)
     defaults = [0.0] * len(STATE_NAMES) + [scalar_default(gains, k) for k in GAIN_NAMES]
-    return ca.Function(
-        name,
-        [state[k] for k in STATE_NAMES] + [g[k] for k in GAIN_NAMES],
-        list(outs),
-        list(CONTROLLER_INPUTS),
-        list(CONTROLLER_OUTPUTS),
-        {"default_in": defaults},
-    )
+    return ca.Function(name, [state[k] for k in STATE_NAMES] + [g[k] for k in GAIN_NAMES], list(outs),
+                       list(CONTROLLER_INPUTS), list(CONTROLLER_OUTPUTS), {"default_in": defaults})
 
 
 def scalar_default(gains: ControllerGains, name: str) -> float:
-    """default_in holds one number per input; a non-uniform default cannot be expressed there."""
+    """default_in holds one number per input: a non-uniform default is refused, but tau_max's (an
+    arm's efforts) is its smallest entry, which holds every joint within its own."""
     v = getattr(gains, name)
     vals = v if isinstance(v, tuple) else (v,)
+    if name == "tau_max":
+        return float(min(vals))
     if any(x != vals[0] for x in vals):
         raise ValueError(f"{name} = {v!r}: a compiled default must be uniform; pass it as an input instead")
     return float(vals[0])

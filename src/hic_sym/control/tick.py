@@ -32,7 +32,8 @@ torque change of the paper's four scenarios (124 N m/s, at first contact); ``k_s
 (10 ms at 1 kHz); ``dt`` = 1 ms.
 
 State layout (``xs``, 2 + n + 5 entries, ``ranges.STATE_FIELDS``): F_f (2), tau_prev (n), latch,
-seq_prev, stale_count, started, reset_prev.
+seq_prev, stale_count, started, reset_prev. The additional task keeps no state: for n = 2 (no
+additional task) the output ``z`` has 0 entries and the layout is the same, 9 entries.
 """
 
 from __future__ import annotations
@@ -108,7 +109,7 @@ def build_tick(params: ArmParams | None = None, gains: ControllerGains | None = 
     """``hic_tick(controller inputs..., dt, f_c, dtau_max, k_stale, F_seq, reset, xs) -> controller
     outputs..., latched, F_f, xs_next`` (see the module's docstring and docs/safety.md)."""
     params = ArmParams.paper() if params is None else params
-    gains = ControllerGains.paper(params.n) if gains is None else gains
+    gains = ControllerGains.for_arm(params) if gains is None else gains
     n = params.n
     model = ArmModel(params)
     st = state_symbols(n)

@@ -54,9 +54,10 @@ def param_names(uncertain_plant: bool = False) -> tuple[str, ...]:
     return GAIN_NAMES + ("wall", "ref", "F_delay") + (("inertial",) if uncertain_plant else ())
 
 
-def _param_defaults(n: int, uncertain_plant: bool) -> list[float]:
-    """default_in for the parameters: the paper's gains; no uniform default for the rest (0)."""
-    gains = ControllerGains.paper(n)
+def _param_defaults(ctrl: ArmParams, uncertain_plant: bool) -> list[float]:
+    """default_in for the parameters: the arm's default gains (``ControllerGains.for_arm``); no
+    uniform default for the rest (0)."""
+    gains = ControllerGains.for_arm(ctrl)
     return [scalar_default(gains, k) for k in GAIN_NAMES] + [0.0] * (3 + uncertain_plant)
 
 
@@ -90,6 +91,7 @@ class ClosedLoop:
     uncertain_plant: bool
     sampling: str = "stage"
     logs: tuple[str, ...] = LOG_NAMES
+    ctrl: ArmParams | None = None  # the controller's arm (its default gains); None: the paper's
 
     @property
     def param_names(self) -> tuple[str, ...]:
@@ -167,7 +169,7 @@ def build_closed_loop(ctrl: ArmParams | None = None, plant: ArmParams | None = N
         plant_ode = _held_torque_ode(pmodel, s, t, F_e, params["wall"], inertial)
         s_next = rk4_step(plant_ode, s, t, h, {"tau": tau, "wall": params["wall"],
                                                 **({"inertial": params["inertial"]} if uncertain_plant else {})})
-    defaults = [0.0, 0.0, 0.0] + _param_defaults(n, uncertain_plant) + [0.0, 0.0]
+    defaults = [0.0, 0.0, 0.0] + _param_defaults(ctrl, uncertain_plant) + [0.0, 0.0]
     step = ca.Function(
         "step", [s, t, h] + p_in + [F_prev, noise], [s_next] + log_out,
         ["s", "t", "h", *names, "F_prev", "noise"], ["s_next", *logs],
@@ -175,7 +177,7 @@ def build_closed_loop(ctrl: ArmParams | None = None, plant: ArmParams | None = N
     )
     wall = ca.Function("wall", [s, params["wall"]], [F_e], ["s", "wall"], ["F_e"])
     return ClosedLoop(ode=ode, log=log, step=step, wall=wall, n=n, uncertain_plant=uncertain_plant,
-                      sampling=sampling, logs=logs)
+                      sampling=sampling, logs=logs, ctrl=ctrl)
 
 
 def build_horizon(loop: ClosedLoop, N: int, name: str = "horizon") -> ca.Function:
@@ -224,7 +226,7 @@ def build_horizon(loop: ClosedLoop, N: int, name: str = "horizon") -> ca.Functio
     s_all = ca.horzcat(s0, X[: 2 * n, :])
     return ca.Function(
         name, [s0, hm] + p_in + [noise], [s_all] + logs, ["s0", "h", *names, "noise"], ["s", *loop.logs],
-        {"default_in": [0.0, 0.0] + _param_defaults(n, loop.uncertain_plant) + [0.0]},
+        {"default_in": [0.0, 0.0] + _param_defaults(loop.ctrl or ArmParams.paper(), loop.uncertain_plant) + [0.0]},
     )
 
 

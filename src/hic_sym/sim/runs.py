@@ -85,7 +85,7 @@ class SimResult:
     Attributes (SI units; arrays are (N+1,) or (N+1, dim)):
         t (s); q (rad); dq (rad/s); x, x_d: hand and desired hand (m); F_e: force the hand exerts on
         the wall (N); F_d: desired force (N); tau: joint torques (N m); Phi: JLA cost (-);
-        z: additional-task value (n - 2 columns for n >= 4 joints); fault: the controller's fault bits
+        z: additional-task value (one column for n = 3, n - 2 for n >= 4, none (N+1, 0) for n = 2); fault: the controller's fault bits
         (see ``control.law.FAULT_BITS``);
         E: the plant's energy T + V (J); scenario: what was run; backend: which code ran it;
         diverged: why the run diverged, for a batch run kept with on_divergence="keep" (else None);
@@ -274,8 +274,9 @@ def prepare(scenario, jla: bool, overrides: dict, uncertain_plant: bool = False)
     gain_kw = {k: overrides[k] for k in _GAIN_FIELDS if k in overrides}
     gain_kw.setdefault("S", sc.S)
     gain_kw.setdefault("jla", 1.0 if sc.jla else 0.0)
-    gain_kw.setdefault("W_v", (20.0,) * n)
-    gain_kw.setdefault("tau_max", (40.0,) * n)
+    arm_gains = ControllerGains.for_arm(ctrl)  # the paper's gains for n joints, tau_max the arm's effort
+    gain_kw.setdefault("W_v", arm_gains.W_v)
+    gain_kw.setdefault("tau_max", arm_gains.tau_max)
     gains = _gains(gain_kw)
     wall = overrides.get("wall", sc.wall)
     if not isinstance(wall, WallParams):
