@@ -29,11 +29,18 @@ __all__ = ["NumpyController", "pinocchio_model", "PinocchioArm", "InterpretedArm
 
 class NumpyController:
     """The HIC + DLS + JLA law (without the safety layer) in numpy, written from the paper's
-    equations as a user would port it: planar kinematics by hand, M and C dq + G given by the
-    caller (a peer engine's), and the additional task's derivatives in closed form. The tests check
-    it against ``hic_controller``; the bench checks the generated code against it."""
+    equations as a user would port it: planar kinematics by hand (angle offsets, axis signs and the
+    base included), M and C dq + G given by the caller (a peer engine's), and the additional task's
+    derivatives in closed form (n = 3, the paper's kind of arm). For n = 2 there is no additional
+    task: ddq_cmd = [J^T W_e J + W_v]^-1 J^T W_e (ddx_cmd - dJ dq). The tests check it against
+    ``hic_controller``; the bench checks the generated code against it."""
 
     def __init__(self, params: ArmParams, gains: ControllerGains):
+        if not (params.n == 2 or (params.n == 3 and params.is_standard)):
+            raise ValueError(f"params: NumpyController writes out n = 2 and the standard n = 3 arm, got n = {params.n}"
+                             f"{'' if params.is_standard else ' with offsets, signs or a base'}")
+        self.sign, self.offset, self.base = (np.asarray(v, dtype=float) for v in
+                                             (params.axis_sign, params.q_offset, params.base))
         self.l = np.asarray(params.lengths)
         self.mid = 0.5 * (np.asarray(params.q_min) + np.asarray(params.q_max))
         self.range = np.asarray(params.q_max) - np.asarray(params.q_min)
@@ -42,12 +49,13 @@ class NumpyController:
 
     def kinematics(self, q, dq):
         """The hand's position x, its Jacobian J and J-dot dq."""
-        th, dth = np.cumsum(q), np.cumsum(dq)
+        # the links' absolute angles and rates (exact for the standard arm: 1 q + 0 is q)
+        th, dth = np.cumsum(self.sign * q + self.offset), np.cumsum(self.sign * dq)
         c, s = np.cos(th), np.sin(th)
-        x = np.array([self.l @ c, self.l @ s])
-        # column i of J is the vector from joint i to the hand, turned by +90 deg
+        x = self.base + np.array([self.l @ c, self.l @ s])
+        # column i of J is the vector from joint i to the hand, turned by +90 deg (and by the axis sign)
         rx, ry = np.cumsum((self.l * c)[::-1])[::-1], np.cumsum((self.l * s)[::-1])[::-1]
-        J = np.vstack([-ry, rx])
+        J = np.vstack([-ry, rx]) * self.sign
         Jdot_dq = -np.array([np.sum(self.l * dth**2 * c), np.sum(self.l * dth**2 * s)])
         return x, J, Jdot_dq
 
@@ -77,11 +85,15 @@ class NumpyController:
         dx = J @ dq
         ddx = S * ddx_d - (np.asarray(g.B_d) * (dx - S * dx_d) + np.asarray(g.K_d) * S * (x - x_d)
                            - (1 - S) * F_d + F_e) / np.asarray(g.M_d)
-        z, J_c, Jcdot_dq = self.task(q, dq)
-        ddz = -(g.B_z * (J_c @ dq) + g.K_z * z) / g.M_z
         W_e, W_c = np.asarray(g.W_e), g.W_c * g.jla
-        A = J.T @ (W_e[:, None] * J) + W_c * np.outer(J_c, J_c) + np.diag(g.W_v)
-        b = J.T @ (W_e * (ddx - Jdot_dq)) + J_c * (W_c * (ddz - Jcdot_dq))
+        A = J.T @ (W_e[:, None] * J)
+        b = J.T @ (W_e * (ddx - Jdot_dq))
+        if self.n == 3:  # the additional task (none for n = 2: no redundancy)
+            z, J_c, Jcdot_dq = self.task(q, dq)
+            ddz = -(g.B_z * (J_c @ dq) + g.K_z * z) / g.M_z
+            A = A + W_c * np.outer(J_c, J_c)
+            b = b + J_c * (W_c * (ddz - Jcdot_dq))
+        A = A + np.diag(g.W_v)  # (the sums in the order of eq. (11))
         ddq = np.linalg.solve(A, b)
         return M @ ddq + h + J.T @ F_e, ddq
 

@@ -11,7 +11,7 @@ from pathlib import Path
 import casadi as ca
 import numpy as np
 
-from hic_sym.codegen.build import atomic_write, generated_dir, sha256_hex
+from hic_sym.codegen.build import BuildConfig, atomic_write, generated_dir, sha256_hex
 from hic_sym.control.law import GAIN_NAMES
 from hic_sym.control.ranges import SEQ_MODULUS
 from hic_sym.control.tick import TICK_DEFAULTS, TICK_PARAMS, build_tick, check_tick_params, state_index, state_size
@@ -24,18 +24,23 @@ __all__ = ["Device", "run", "REPLAY_FIELDS", "REPLAY_CONTACT_TICKS", "replay_seq
 class Device:
     """A controller tick as a device runs it: owns the state, calls the compiled ``hic_tick`` through
     ``runtime.CFunction``. ``tick(q=..., dq=..., x_d=..., F_e=..., F_seq=...)`` returns the outputs
-    (copies); gains and references not given keep their values (the paper's gains at the start)."""
+    (copies); gains and references not given keep their values (the arm's default gains at the start,
+    ``ControllerGains.for_arm``). ``config``: the generated code whose ``hic_tick`` it calls (its
+    ``ctrl`` is the arm; None: the paper's configuration)."""
 
     dt: float = TICK_DEFAULTS["dt"]
     f_c: float = TICK_DEFAULTS["f_c"]
     dtau_max: float = TICK_DEFAULTS["dtau_max"]
     k_stale: float = TICK_DEFAULTS["k_stale"]
+    config: BuildConfig | None = None
 
     def __post_init__(self) -> None:
         from hic_sym.sim.library import c_function
 
         vals = check_tick_params(self.dt, self.f_c, self.dtau_max, self.k_stale)
-        self._fn = c_function("hic_tick")
+        if self.config is not None and not isinstance(self.config, BuildConfig):
+            raise ValueError(f"config must be a BuildConfig or None, got {type(self.config).__name__}")
+        self._fn = c_function("hic_tick", self.config)
         self._fn(**vals)
         self.state = np.zeros(self._fn.inputs["xs"].size)
 
@@ -61,6 +66,10 @@ class Device:
         self.state = out["xs_next"].copy()
         return out
 
+    def outputs_size(self, name: str) -> int:
+        """The entries of the tick's output ``name`` (``z``: n - 2 for n >= 3, 0 for n = 2)."""
+        return self._fn.outputs[name].size
+
     @property
     def latched(self) -> bool:
         """The latch, as the state holds it after the last tick."""
@@ -85,7 +94,7 @@ def run(scenario="hic", jla: bool = True, dt: float | None = None, f_c: float = 
     dt = h if dt is None else dt
     if abs(dt - h) > 1e-12 * h:
         raise ValueError(f"dt must equal the step h = {h:g} s (one tick a step), got {dt!r}")
-    dev = Device(dt=dt, f_c=f_c, dtau_max=dtau_max, k_stale=k_stale)
+    dev = Device(dt=dt, f_c=f_c, dtau_max=dtau_max, k_stale=k_stale, config=run_.config)  # the run's arm
     dev.set(**{k: run_.args[k] for k in GAIN_NAMES})
     sense, plant = c_function("hic_plant_sense", run_.config), c_function("hic_plant_step", run_.config)
     wall, ref = run_.args["wall"], run_.args["ref"]
@@ -96,7 +105,8 @@ def run(scenario="hic", jla: bool = True, dt: float | None = None, f_c: float = 
     noise, delay = run_.args["noise"], float(run_.args["F_delay"][0])
     S = np.zeros((N + 1, 2 * n))
     logs = {k: np.zeros((N + 1, d)) for k, d in (("x", 2), ("x_d", 2), ("F_e", 2), ("F_d", 2), ("tau", n))}
-    Phi, z, fault, E = (np.zeros(N + 1) for _ in range(4))
+    Phi, fault, E = (np.zeros(N + 1) for _ in range(3))
+    z = np.zeros((N + 1, dev.outputs_size("z")))  # n - 2 entries (one for n = 3, none for n = 2)
     F_prev = None
     r_sym, t_sym = ca.SX.sym("ref", len(ref)), ca.SX.sym("t")
     ref_fn = ca.Function("ref", [r_sym, t_sym], list(reference_expr(r_sym, t_sym))).map(N + 1)
@@ -111,11 +121,11 @@ def run(scenario="hic", jla: bool = True, dt: float | None = None, f_c: float = 
         S[k] = s
         for key, v in (("x", x), ("x_d", x_d), ("F_e", F_e), ("F_d", F_d), ("tau", out["tau"])):
             logs[key][k] = v
-        Phi[k], z[k], fault[k] = out["Phi"][0], out["z"][0], out["fault"][0]
+        Phi[k], z[k], fault[k] = out["Phi"][0], out["z"], out["fault"][0]
         F_prev = F_e
         if k < N:
             s = plant(s=s, tau=out["tau"])["s_next"].copy()
-    out = {"s": S, **logs, "Phi": Phi[:, None], "z": z[:, None], "fault": fault[:, None], "E": E[:, None]}
+    out = {"s": S, **logs, "Phi": Phi[:, None], "z": z, "fault": fault[:, None], "E": E[:, None]}
     return finish(run_, out, "device", raise_on_divergence=raise_on_divergence)
 
 
