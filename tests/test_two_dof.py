@@ -20,8 +20,16 @@ from hic_sym.bench.oracle import NumpyController, PinocchioArm
 from hic_sym.codegen import build as codegen
 from hic_sym.codegen.runtime import CFunction
 from hic_sym.control.gains import ControllerGains
-from hic_sym.control.law import (CONTROLLER_INPUTS, CONTROLLER_OUTPUTS, GAIN_NAMES, STATE_NAMES, build_controller,
-                                 controller_expr, gain_symbols, state_symbols)
+from hic_sym.control.law import (
+    CONTROLLER_INPUTS,
+    CONTROLLER_OUTPUTS,
+    GAIN_NAMES,
+    STATE_NAMES,
+    build_controller,
+    controller_expr,
+    gain_symbols,
+    state_symbols,
+)
 from hic_sym.sim.environment import WallParams
 from hic_sym.sim.library import c_function
 from hic_sym.sim.references import Reference
@@ -75,9 +83,10 @@ def test_two_joint_law_is_the_non_redundant_hic(arm, safety):
     states, with S mixed and W_v small (0.5: the DLS then carries J's conditioning). Tolerance 1e-10
     relative to the entry's scale (tau O(10) N m, ddq O(100) rad/s^2): rounding in two independent
     computations (Pinocchio's RNEA against our model's closed form, LDL against numpy's LU on a 2 x 2
-    system), ~1e-14 relative, amplified by the DLS's condition number (up to ~1e3 near the elbow's
-    5 deg limit). z has 0 entries; the safety layer (tau_max = 1e6, within the limits, |F| < F_max)
-    leaves the law's torque and raises no fault but the near-singularity bit where w < w_0."""
+    system), amplified by the DLS's condition number (up to ~1e3 near the elbow's 5 deg limit);
+    measured 9e-15 (tau) and 2e-15 (ddq_cmd) relative at worst. z has 0 entries; the safety layer
+    (tau_max = 1e6, within the limits, |F| < F_max) leaves the law's torque and raises no fault but
+    the near-singularity bit where w < w_0."""
     p = ARMS[arm]
     gains = ControllerGains(**{**ControllerGains.for_arm(p).__dict__, "S": (1.0, 0.0), "W_v": (0.5, 0.5),
                                "tau_max": (1e6, 1e6)})
@@ -121,8 +130,9 @@ def _circle_and_wall(p: ArmParams, q0) -> Scenario:
 def test_circle_and_wall_on_a_two_link_arm(arm):
     """The circle-and-wall study through ``hic_sym.simulate`` (the compiled closed loop, built for
     this arm). With W_v = 0.1 the hand tracks the cosine within 0.5 mm (measured 0.066 mm on the
-    rods) and the force converges to F_d: RMS error from 0.5 s below 0.5 N (measured 0.084 N) and
-    within 1 N at every sample after 1 s (measured 0.14 N); no fault, no joint past a limit, the
+    rods, 0.085 mm on the general arm) and the force converges to F_d: RMS error from 0.5 s below
+    0.5 N (measured 0.084 and 0.074 N) and within 1 N at every sample after 1 s (measured 0.14 and
+    0.12 N); no fault, no joint past a limit, the
     torques within the arm's limits (its efforts for the general arm), z with no columns."""
     p = ARMS[arm]
     r = hic_sym.simulate(_circle_and_wall(p, Q0[arm]), ctrl=p, W_v=(0.1, 0.1))
@@ -176,13 +186,13 @@ def ticks():
 @pytest.mark.parametrize("build", ["double", "float32"])
 def test_two_joint_tick_agrees_with_the_controller(ticks, build):
     """The first tick (the filter starts at the reading; a rate limit of 1e9 N m/s lets the torque
-    through) equals the controller at 20 seeded states: tau to 1e-12 relative in double (the tick's
-    graph is cse'd: the same operations, possibly grouped otherwise) and 2e-4 relative to the largest
-    entry in float32 (float's 6e-8 times the DLS's amplification, up to ~1e3 near the elbow's limit);
+    through) equals the controller at 20 seeded states: to 1e-12 relative in double (the tick's graph
+    is cse'd, the same operations possibly grouped otherwise; measured 0, bitwise) and 1e-5 relative
+    to the largest entry in float32 (float's 6e-8 amplified by the DLS; measured 4e-7);
     x and Phi alike; z and the tick's state layout: 0 and 2 + n + 5 = 9 entries."""
     tick = ticks[build]
     ctrl = hic_sym.controller("compiled", params=RODS)
-    tol = 1e-12 if build == "double" else 2e-4
+    tol = 1e-12 if build == "double" else 1e-5
     assert tick.outputs["z"].size == 0 and tick.inputs["xs"].size == 9
     for inputs in _random_inputs(RODS, 20, seed=11):
         out = tick(copy=True, **inputs, dtau_max=1e9, xs=np.zeros(9), F_seq=1.0, reset=0.0)
@@ -196,7 +206,7 @@ def test_two_joint_tick_agrees_with_the_controller(ticks, build):
 def test_device_runs_the_two_link_study():
     """``simulate(..., sampling="tick")``: the device runtime calls the n = 2 tick (its arm's build)
     each step of 1 ms, the torque held; the study stays within 1 mm and 1 N RMS of the force (the filter
-    and the rate limit at their defaults; measured figures in the assertion messages)."""
+    and the rate limit at their defaults; measured 0.061 mm and 0.11 N; the rate limit acts, bit 64)."""
     r = hic_sym.simulate(_circle_and_wall(RODS, Q0["rods"]), ctrl=RODS, W_v=(0.1, 0.1), sampling="tick")
     assert r.backend == "device" and r.z.shape == (len(r.t), 0)
     e, f = analysis.max_tracking_error(r), analysis.rms_force_error(r)

@@ -85,8 +85,8 @@ class SimResult:
     Attributes (SI units; arrays are (N+1,) or (N+1, dim)):
         t (s); q (rad); dq (rad/s); x, x_d: hand and desired hand (m); F_e: force the hand exerts on
         the wall (N); F_d: desired force (N); tau: joint torques (N m); Phi: JLA cost (-);
-        z: additional-task value (one column for n = 3, n - 2 for n >= 4, none (N+1, 0) for n = 2); fault: the controller's fault bits
-        (see ``control.law.FAULT_BITS``);
+        z: additional-task value (one column for n = 3, n - 2 for n >= 4, none (N+1, 0) for n = 2);
+        fault: the controller's fault bits (see ``control.law.FAULT_BITS``);
         E: the plant's energy T + V (J); scenario: what was run; backend: which code ran it;
         diverged: why the run diverged, for a batch run kept with on_divergence="keep" (else None);
         logs: the logs this run computed (``simulate(..., logs=...)``): a log not among them is None.
