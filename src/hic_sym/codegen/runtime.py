@@ -7,10 +7,12 @@ instance is guarded by a lock, so calling it from several threads is safe (they 
 parallel threads, give each its own instance (``copy()``).
 
 Inputs not given keep their previous value; at construction they hold the Function's ``default_in``
-(the paper's gains). An input or output of CasADi shape (nrow, ncol) with ncol > 1 is a numpy array
-of shape (ncol, nrow), one row per column (per time step for the horizon): the same memory, so no
-copy or transpose. Outputs are views on the instance's buffers, overwritten by the next call: copy
-them to keep them (or call with ``copy=True``).
+(the arm's default gains, ``ControllerGains.for_arm``). An input or output of CasADi shape
+(nrow, ncol) with ncol > 1 is a numpy array of shape (ncol, nrow), one row per column (per time
+step for the horizon): the same memory, so no copy or transpose. Outputs are views on the
+instance's buffers, overwritten by the next call: copy them to keep them (or call with
+``copy=True``). An output with no entries (``z`` of a 2-joint arm, 0 x 1; the generated code writes
+nothing there) is an empty array.
 """
 
 from __future__ import annotations

@@ -42,7 +42,8 @@ class ControllerGains:
         jla: 1 turns the additional task on, 0 off (it scales W_c). A 2-joint arm has no additional
             task: W_c, M_z, B_z, K_z and jla are then still inputs, range-checked, but unused.
         tau_max: per-joint torque limit (N m); the torque vector is scaled to respect it. The
-            default, 40 N m, is 2.1x the largest torque of the paper's four scenarios (18.8 N m).
+            default (``for_arm``: the arm's own effort when it has one), 40 N m, is 2.1x the largest
+            torque of the paper's four scenarios (18.8 N m).
         F_max: contact-force limit (N); beyond it the desired force goes to 0. The default, 80 N, is
             1.76x the largest contact force of the paper's scenarios (45.5 N, at first contact).
         D_safe: joint damping of the safe torque G(q) - D_safe dq, commanded on an invalid input

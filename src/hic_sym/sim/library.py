@@ -80,7 +80,8 @@ def interpreted_horizon(ctrl: ArmParams, plant: ArmParams | None, N: int, uncert
 
 def controller(backend: str = "compiled", params: ArmParams | None = None) -> ca.Function:
     """The ``hic_controller`` Function (see ``hic_sym.control.law`` module), for ``params`` (default:
-    the paper's arm). Its parameter inputs default to the paper's gains."""
+    the paper's arm; a 2-joint arm's is the non-redundant HIC, its ``z`` with 0 entries). Its parameter
+    inputs default to the arm's gains, ``ControllerGains.for_arm(params)``."""
     check_backend(backend)
     params = ArmParams.paper() if params is None else params
     if not isinstance(params, ArmParams):

@@ -21,7 +21,8 @@ def simulate(scenario="hic", jla: bool = True, backend: str = "compiled", on_div
         backend: "compiled" or "interpreted".
         overrides: any of q0, dq0 (rad, rad/s), h, T (s), ctrl and plant (``ArmParams``), ref
             (``Reference``), wall (``WallParams``), a field of ``ControllerGains`` (S, M_d, B_d, K_d, W_e,
-            W_c, W_v, M_z, B_z, K_z, tau_max, F_max, D_safe, w_0, lambda_max, K_jl, B_jl) or of ``WallParams``
+            W_c, W_v, M_z, B_z, K_z, tau_max, F_max, D_safe, w_0, lambda_max, K_jl, B_jl; by default
+            ``ControllerGains.for_arm(ctrl)``'s W_v and tau_max, the scenario's S and jla) or of ``WallParams``
             (y_wall, K_e, B_e); E_max (J) and p_max (m), the divergence bounds on the energy growth
             and on the penetration (defaults 100 J and 0.05 m; None: not checked); logs, the logs
             to compute (names from ``sim.closed_loop.LOG_NAMES``, default all; E and x are computed too
