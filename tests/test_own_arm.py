@@ -43,3 +43,28 @@ def test_tuning_converges_on_the_public_three_link_arm():
     assert t.metrics_after["peak_torque_Nm"] < 30.0  # 11.0 N m measured
     r = hic_sym.simulate(sc, ctrl=P, **t.overrides)
     assert np.abs(r.tau).max() < 30.0 and not r.diverged
+
+
+def test_two_dof_hic_runs_the_circle_and_wall_study_on_a_public_urdf():
+    """The paper-style HIC study (position in X on a 3-cm cosine, force in Y against a wall at the
+    start's height, F_d = -10 + 2.5 sin(pi t / 2) N, K_e = 1e4 N/m, 4 s at 1 ms) on example-robot-data's
+    double pendulum, a SolidWorks export loaded as published (its 0/0 limits given, and the hand 0.2 m
+    up link2, where the file has none). Non-redundant HIC (n = 2), gravity from the URDF's world.
+    Measured: 0.31 mm tracking, 0.33 N RMS force error from 0.5 s; bounds 1 mm and 1 N leave room for
+    another BLAS, not for a loop that stops tracking (the same run with W_v = 20 lags by millimetres)."""
+    from hic_sym.sim.environment import WallParams
+    from hic_sym.studies import analysis
+
+    P = ArmParams.from_urdf(DATA / "double_pendulum.urdf", tip_offset=(0.0, 0.0, 0.2),
+                            joint_limits={"joint1": (-3.0, 3.0), "joint2": (-3.0, 3.0)})
+    assert P.n == 2 and P.gravity == 9.81
+    q0 = (-0.8, 1.6)
+    x0 = np.array(hic_sym.ArmModel(P).fk(q0)).ravel()
+    wall = WallParams(y_wall=float(x0[1]), K_e=1.0e4, B_e=0.0)
+    ref = Reference(c=(x0[0] - 0.03, x0[1]), a=(0.03, 0.0), c_F=(0.0, -10.0), b_F=(0.0, 2.5))
+    r = hic_sym.simulate(Scenario("hic", (1.0, 0.0), wall, ref, jla=False, q0=q0, dq0=(0.0, 0.0)), ctrl=P,
+                         W_v=(0.1, 0.1))
+    assert r.backend == "compiled" and r.diverged is None
+    assert analysis.max_tracking_error(r) < 1e-3
+    assert analysis.rms_force_error(r) < 1.0
+    assert not r.fault.any() and analysis.worst_excursion(r) == 0.0
