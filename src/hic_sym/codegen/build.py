@@ -24,7 +24,6 @@ from __future__ import annotations
 import ctypes
 import hashlib
 import json
-import logging
 import os
 import re
 import shlex
@@ -39,6 +38,7 @@ import casadi as ca
 
 from hic_sym.arm.model import ArmModel
 from hic_sym.arm.params import ArmParams
+from hic_sym.progress import note
 from hic_sym.codegen.float32 import to_float32
 from hic_sym.control.gains import ControllerGains
 from hic_sym.control.law import build_controller
@@ -49,8 +49,6 @@ __all__ = ["UNITS", "FLOAT32_UNITS", "DEFAULT_CFLAGS", "HicSymWarning", "StaleBu
            "BuildError", "BuildConfig", "user_cflags", "cflags", "compiler", "source_hash", "generated_dir",
            "config_dir", "unit_functions", "sha256_hex", "generate", "compile_unit", "build", "library",
            "extra_library", "library_f32", "load", "unit_function_names"]
-
-log = logging.getLogger("hic_sym")
 
 UNITS = ("hic_controller", "hic_model", "hic_closed_loop", "hic_tick")
 # the package modules (paths from the package's root) whose source shapes the generated graphs
@@ -174,20 +172,19 @@ def _renamed(fn: ca.Function, name: str) -> ca.Function:
     return ca.Function(name, sx_in, fn.call(sx_in), fn.name_in(), fn.name_out())
 
 
-def unit_functions(config: BuildConfig) -> dict[str, list[ca.Function]]:
-    """The Functions of each generated unit."""
-    model = ArmModel(config.ctrl)
-    loop = build_closed_loop(config.ctrl, config.plant, config.uncertain_plant, config.sampling, config.logs)
-    return {
-        "hic_controller": [build_controller(config.ctrl, name="hic_controller")],
-        "hic_model": [_renamed(f, f"hic_{k}") for k, f in model.functions.items()],
-        "hic_closed_loop": [
-            _renamed(loop.step, "hic_step"),
-            build_horizon(loop, config.N, name="hic_horizon"),
-            *(_renamed(f, f"hic_{f.name()}") for f in build_plant_step(config.plant or config.ctrl)),
-        ],
-        "hic_tick": [build_tick(config.ctrl, name="hic_tick")],
+def unit_functions(config: BuildConfig, units: tuple[str, ...] = UNITS) -> dict[str, list[ca.Function]]:
+    """The Functions of each generated unit of ``units`` (only those are built)."""
+    def closed_loop():
+        loop = build_closed_loop(config.ctrl, config.plant, config.uncertain_plant, config.sampling, config.logs)
+        return [_renamed(loop.step, "hic_step"), build_horizon(loop, config.N, name="hic_horizon"),
+                *(_renamed(f, f"hic_{f.name()}") for f in build_plant_step(config.plant or config.ctrl))]
+    makers = {
+        "hic_controller": lambda: [build_controller(config.ctrl, name="hic_controller")],
+        "hic_model": lambda: [_renamed(f, f"hic_{k}") for k, f in ArmModel(config.ctrl).functions.items()],
+        "hic_closed_loop": closed_loop,
+        "hic_tick": lambda: [build_tick(config.ctrl, name="hic_tick")],
     }
+    return {u: makers[u]() for u in units}
 
 
 _FUNC_DEF = re.compile(r"^((?:static |CASADI_SYMBOL_EXPORT )*[A-Za-z_][\w \*]*?\b\w+)\(([^()]*)\)\s*\{[ \t]*$",
@@ -228,14 +225,12 @@ def sha256_hex(data: bytes) -> str:
     return hashlib.sha256(data).hexdigest()
 
 
-
-
-def generate(config: BuildConfig | None = None, out_dir: Path | None = None) -> dict:
-    """Generate every unit's C source and the manifest into ``out_dir``; returns the manifest."""
+def generate(config: BuildConfig | None = None, out_dir: Path | None = None, units: tuple[str, ...] = UNITS) -> dict:
+    """Generate the C source of each unit of ``units`` (default all) and the manifest into ``out_dir``;
+    returns the manifest (the one code generator: ``build`` and ``codegen.export`` call it)."""
     config = BuildConfig() if config is None else config
     out_dir = config_dir(config) if out_dir is None else Path(out_dir)
-    manifest = _write_units(unit_functions(config), out_dir, source_hash(config), config.describe())
-    return manifest
+    return _write_units(unit_functions(config, units), out_dir, source_hash(config), config.describe())
 
 
 def _write_units(units: dict[str, list[ca.Function]], out_dir: Path, digest: str, describe: dict) -> dict:
@@ -396,8 +391,10 @@ def library(fn_name: str, config: BuildConfig | None = None) -> Path:
     digest = source_hash(config)
     reason = _sources_reason(config, out_dir) or _library_reason(unit, out_dir)
     if reason is not None:
-        if reason == "missing" or reason.startswith("no generated sources"):
-            log.warning("hic_sym: compiled %s not built yet in %s; building it now", unit, out_dir)
+        if reason.startswith("no generated sources"):
+            note(f"hic-sym: generating C for arm {digest[:12]} (about 40 s; later runs load it from {out_dir})...")
+        elif reason == "missing":
+            note(f"hic-sym: compiling {unit} in {out_dir} (once; later runs load it)...")
         build(config, out_dir)
     so_path = out_dir / "lib" / f"{unit}.so"
     embedded = _library_hash(so_path, unit)
@@ -422,7 +419,7 @@ def extra_library(unit: str, make_functions, describe: dict, modules: tuple[str,
         if (out_dir / "manifest.json").is_file():
             warnings.warn(f"{reason}; regenerating", StaleBuildWarning, stacklevel=2)
         else:
-            log.warning("hic_sym: generating %s in %s (once; later runs load it)", unit, out_dir)
+            note(f"hic-sym: generating {unit} in {out_dir} (once; later runs load it)...")
         _write_units({unit: list(make_functions())}, out_dir, digest, describe)
     so_path = _compiled_current(unit, out_dir)
     embedded = _library_hash(so_path, unit)

@@ -53,6 +53,24 @@ class Reference:
         return np.array([*self.c, *self.a, *self.b, *self.c_F, *self.a_F, *self.b_F, self.w])
 
     @classmethod
+    def circle(cls, centre, radius: float, period: float, F_d=(0.0, 0.0)) -> Reference:
+        """A circle of ``radius`` (m) about ``centre`` (m), once every ``period`` (s), anticlockwise,
+        from centre + (radius, 0); a constant desired force F_d (N)."""
+        (r,), (P,) = as_vector("radius", radius, 1), as_vector("period", period, 1)
+        if r <= 0.0 or P <= 0.0:
+            raise ValueError(f"radius and period must be positive, got radius = {r!r}, period = {P!r}")
+        return cls(c=centre, a=(r, 0.0), b=(0.0, r), c_F=F_d, w=2 * math.pi / P)
+
+    @classmethod
+    def line(cls, start, end, period: float, F_d=(0.0, 0.0)) -> Reference:
+        """Back and forth along the segment from ``start`` to ``end`` (m), smoothly (a cosine in time):
+        at ``start`` at t = 0, at ``end`` at period / 2, back at ``period`` (s); a constant F_d (N)."""
+        s, e, (P,) = as_vector("start", start, 2), as_vector("end", end, 2), as_vector("period", period, 1)
+        if P <= 0.0:
+            raise ValueError(f"period must be positive, got {P!r}")
+        return cls(c=(s + e) / 2, a=(s - e) / 2, c_F=F_d, w=2 * math.pi / P)
+
+    @classmethod
     def paper_ic(cls) -> Reference:
         """Section VI-B: X_d = 0.3250 + 0.1 cos(pi t/2), Y_d = 0.1799 - 0.05 cos(pi t/2)."""
         return cls(c=(0.3250, 0.1799), a=(0.1, -0.05))

@@ -5,10 +5,11 @@ from __future__ import annotations
 import numpy as np
 
 from hic_sym.sim.library import check_backend, compiled_c, horizon_function
-from hic_sym.sim.runs import SimResult, finish, prepare, run_horizon
+from hic_sym.sim.runs import PreparedRun, SimResult, finish, prepare, run_horizon
 
-__all__ = ["simulate", "simulate_batch"]
+__all__ = ["simulate", "simulate_batch", "check_start_pose"]
 
+_TICK_ONLY = ("sampling", "dt", "f_c", "dtau_max", "k_stale")  # device.run's own arguments
 
 
 def simulate(scenario="hic", jla: bool = True, backend: str = "compiled", on_divergence: str = "raise",
@@ -42,6 +43,7 @@ def simulate(scenario="hic", jla: bool = True, backend: str = "compiled", on_div
     _check_on_divergence(on_divergence)
     keep = on_divergence == "keep"
     if overrides.get("sampling") == "tick":
+        check_start_pose(prepare(scenario, jla, {k: v for k, v in overrides.items() if k not in _TICK_ONLY}))
         if backend != "compiled":
             raise ValueError(f"sampling='tick' runs the compiled hic_tick; backend must be 'compiled', got {backend!r}")
         from hic_sym.sim.device import run as run_device
@@ -49,8 +51,25 @@ def simulate(scenario="hic", jla: bool = True, backend: str = "compiled", on_div
         return run_device(scenario, jla, raise_on_divergence=not keep,
                           **{k: v for k, v in overrides.items() if k != "sampling"})
     p = prepare(scenario, jla, overrides)
+    check_start_pose(p)  # before any code is generated
     out, used = run_horizon(p, backend)
     return finish(p, out, used, raise_on_divergence=not keep)
+
+
+def check_start_pose(p: PreparedRun) -> None:
+    """Refuse, before any code is generated, a start pose outside the arm's joint limits or with the
+    hand already deeper in the wall than p_max (the run would diverge at its first step): a
+    ValueError naming q0 and the bound."""
+    arm = p.plant or p.ctrl
+    for i, (q, lo, hi) in enumerate(zip(p.sc.q0, arm.q_min, arm.q_max)):
+        if not lo <= q <= hi:
+            raise ValueError(f"q0[{i}] = {q:.6g} rad is outside {arm.names()[i]}'s limits [{lo:.6g}, {hi:.6g}] rad")
+    wall = p.sc.wall
+    if p.p_max is not None and wall.K_e > 0.0:
+        depth = wall.y_wall - float(arm.joint_points(p.sc.q0)[-1, 1])
+        if depth > p.p_max:
+            raise ValueError(f"q0 = {[round(float(v), 6) for v in p.sc.q0]} puts the hand {depth:.4g} m into the wall "
+                             f"(y_wall = {wall.y_wall:g} m), deeper than p_max = {p.p_max:g} m")
 
 
 def _check_on_divergence(on_divergence) -> None:

@@ -114,6 +114,8 @@ class Evaluator:
     and J, terms and grad are means over the plants (the map runs on two threads)."""
 
     def __init__(self, run, t_settle: float, weights: dict, plants: np.ndarray | None = None):
+        if not 0.0 <= float(t_settle) < run.sc.T:  # before the cost's code is generated
+            raise ValueError(f"t_settle must be in [0, T) = [0, {run.sc.T:g}) s (the cost starts there), got {t_settle!r}")
         self.run = run
         self.config = run.config
         so = tune_library(self.config)
