@@ -47,7 +47,7 @@ from hic_sym.sim.closed_loop import LOG_NAMES, build_closed_loop, build_horizon,
 
 __all__ = ["UNITS", "FLOAT32_UNITS", "DEFAULT_CFLAGS", "HicSymWarning", "StaleBuildWarning", "FallbackWarning",
            "BuildError", "BuildConfig", "user_cflags", "cflags", "compiler", "source_hash", "generated_dir",
-           "config_dir", "unit_functions", "sha256_hex", "generate", "compile_unit", "build", "library",
+           "config_dir", "unit_functions", "sha256_hex", "generate", "write_units", "compile_unit", "build", "library",
            "extra_library", "library_f32", "load", "unit_function_names"]
 
 UNITS = ("hic_controller", "hic_model", "hic_closed_loop", "hic_tick")
@@ -230,10 +230,10 @@ def generate(config: BuildConfig | None = None, out_dir: Path | None = None, uni
     returns the manifest (the one code generator: ``build`` and ``codegen.export`` call it)."""
     config = BuildConfig() if config is None else config
     out_dir = config_dir(config) if out_dir is None else Path(out_dir)
-    return _write_units(unit_functions(config, units), out_dir, source_hash(config), config.describe())
+    return write_units(unit_functions(config, units), out_dir, source_hash(config), config.describe())
 
 
-def _write_units(units: dict[str, list[ca.Function]], out_dir: Path, digest: str, describe: dict) -> dict:
+def write_units(units: dict[str, list[ca.Function]], out_dir: Path, digest: str, describe: dict) -> dict:
     """Generate each unit's C source and header (prefix ``<unit>_``, the hash embedded) and the
     manifest into ``out_dir``, every file written atomically; returns the manifest."""
     files = {}
@@ -420,7 +420,7 @@ def extra_library(unit: str, make_functions, describe: dict, modules: tuple[str,
             warnings.warn(f"{reason}; regenerating", StaleBuildWarning, stacklevel=2)
         else:
             note(f"hic-sym: generating {unit} in {out_dir} (once; later runs load it)...")
-        _write_units({unit: list(make_functions())}, out_dir, digest, describe)
+        write_units({unit: list(make_functions())}, out_dir, digest, describe)
     so_path = _compiled_current(unit, out_dir)
     embedded = _library_hash(so_path, unit)
     if embedded != digest:
