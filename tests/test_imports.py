@@ -17,21 +17,22 @@ TESTS = Path(__file__).resolve().parent
 # the order: a module may import only modules before it (wing __init__ files hold docstrings only)
 ORDER = (
     "progress", "control.ranges", "arm.params", "arm.urdf", "control.gains", "sim.environment", "sim.references", "sim.scenarios",
+    "sim.scenario_file",
     "arm.model", "control.law", "control.tick", "sim.closed_loop",
-    "codegen.float32", "codegen.build", "codegen.target", "codegen.runtime",
+    "codegen.float32", "codegen.build", "codegen.export", "codegen.target", "codegen.runtime",
     "sim.library", "sim.runs", "sim.device", "sim.simulate",
     "studies.paper", "studies.analysis", "studies.cost", "studies.tuning", "studies.spec", "studies.sweep",
     "viz.animation", "viz.plots", "viz.explorer",
     "bench.timing", "bench.oracle", "bench.loops", "bench.peers", "bench.ops", "bench.suite", "bench.floor",
     "bench.throughput", "bench.report", "bench",
-    "cli", "",
+    "options", "cli", "",
 )
 LAYER = {"progress": "parameters", "control.ranges": "parameters", "arm.params": "parameters", "control.gains": "parameters",
-         "sim.environment": "parameters, symbols", "sim.references": "parameters, symbols", "sim.scenarios": "parameters",
+         "sim.environment": "parameters, symbols", "sim.references": "parameters, symbols", "sim.scenarios": "parameters", "sim.scenario_file": "parameters",
          "arm.model": "symbols", "arm.urdf": "parameters", "control.law": "symbols", "control.tick": "symbols",
-         "sim.closed_loop": "symbols", "codegen.float32": "generated C", "codegen.build": "generated C",
+         "sim.closed_loop": "symbols", "codegen.float32": "generated C", "codegen.build": "generated C", "codegen.export": "generated C",
          "codegen.runtime": "loaded library", "codegen.target": "generated C", "sim.library": "loaded library",
-         "sim.runs": "results", "sim.device": "results", "sim.simulate": "results"}
+         "sim.runs": "results", "sim.device": "results", "sim.simulate": "results", "options": "cli"}
 # functions longer than ~80 lines, each with its reason
 LONG_FUNCTIONS = {
     "arm.model.__init__": "the model written out once: M, C, G, fk, J, ID and the energy share their products "

@@ -1,4 +1,8 @@
-"""The ``hic-sym`` command line: build, simulate, reproduce, tune, animate, sweep, bench."""
+"""The ``hic-sym`` command line: build, simulate, reproduce, tune, animate, sweep, export, bench.
+
+Each command is a function here; the options they share (the arm, its gains, the run) and the
+staging of outputs (written to temporary names, renamed when the command succeeds) are in
+``hic_sym.options``."""
 
 from __future__ import annotations
 
@@ -7,22 +11,14 @@ import sys
 import warnings
 from pathlib import Path
 
+from hic_sym.options import Staged, arm_from_args, arm_options, gains_from_args, run_from_args, run_options
+
 __all__ = ["main"]
 
 
 class _Parser(argparse.ArgumentParser):
     def error(self, message: str):  # one line, no usage dump
         self.exit(2, f"{self.prog}: error: {message}\n")
-
-
-def _writable(path: Path) -> Path:
-    """Fail early, with the path in the message, if ``path`` cannot be written."""
-    try:
-        with path.open("a"):
-            pass
-    except OSError as exc:
-        raise ValueError(f"cannot write {str(path)!r}: {exc.strerror}") from None
-    return path
 
 
 def _cmd_build(args) -> int:
@@ -68,17 +64,31 @@ def _metrics_line(r) -> str:
     return line
 
 
+def _metrics_line(r) -> str:
+    """The run's two metrics, each named: the tracking metric and (with a force-controlled axis) the
+    force metric."""
+    from hic_sym.studies.analysis import FORCE_METRIC, T_SETTLE, TRACKING_METRIC, max_tracking_error, rms_force_error
+
+    line = f"{TRACKING_METRIC} {max_tracking_error(r) * 1e3:.1f} mm"
+    if 0.0 in r.scenario.S:
+        line += (f"; {FORCE_METRIC} {rms_force_error(r):.2f} N" if r.t[-1] >= T_SETTLE
+                 else f"; no force metric (the run ends before t = {T_SETTLE:g} s)")
+    return line
+
+
 def _cmd_simulate(args) -> int:
     from hic_sym.sim.simulate import simulate
 
-    out = _writable(Path(args.out))
-    plot = _writable(Path(args.plot)) if args.plot else None
-    r = simulate(args.scenario, jla=not args.no_jla,
-                 backend="interpreted" if args.interpreted else "compiled", h=args.h, T=args.T)
-    r.to_csv(out)
-    if plot:
-        _save_figure(r, plot)
-    print(f"{r.scenario.label} ({r.backend}): {len(r.t)} rows -> {out}; {_metrics_line(r)}")
+    scenario, jla, overrides = run_from_args(args)  # the scenario file checked before any work
+    overrides.update({k: v for k, v in (("h", args.h), ("T", args.T)) if v is not None})
+    with Staged() as staged:
+        out = staged.file(args.out)
+        plot = staged.file(args.plot) if args.plot else None
+        r = simulate(scenario, jla=jla, backend="interpreted" if args.interpreted else "compiled", **overrides)
+        r.to_csv(out)
+        if plot:
+            _save_figure(r, plot)
+    print(f"{r.scenario.label} ({r.backend}): {len(r.t)} rows -> {args.out}; {_metrics_line(r)}")
     return 0
 
 
@@ -88,20 +98,16 @@ def _cmd_reproduce(args) -> int:
     from hic_sym.sim.scenarios import PAPER_SCENARIOS
     from hic_sym.sim.simulate import simulate
 
-    out = Path(args.out)
-    try:
-        out.mkdir(parents=True, exist_ok=True)
-    except OSError as exc:
-        raise ValueError(f"cannot create {str(out)!r}: {exc.strerror}") from None
-    for sc in PAPER_SCENARIOS:
-        r = simulate(sc)
-        csv_path = _writable(out / f"{sc.label}.csv")
-        r.to_csv(csv_path)
-        _save_figure(r, out / f"{sc.label}.png")
-        qr = " ".join(f"q{i + 1}[{np.degrees(r.q[:, i].min()):.1f},{np.degrees(r.q[:, i].max()):.1f}]"
-                      for i in range(r.q.shape[1]))
-        print(f"{sc.label}: {_metrics_line(r)}; joint ranges (deg) {qr}")
-    print(f"wrote {len(PAPER_SCENARIOS)} CSV and PNG pairs to {out}")
+    with Staged() as staged:
+        tmp = staged.folder(args.out)
+        for sc in PAPER_SCENARIOS:
+            r = simulate(sc)
+            r.to_csv(tmp / f"{sc.label}.csv")
+            _save_figure(r, tmp / f"{sc.label}.png")
+            qr = " ".join(f"q{i + 1}[{np.degrees(r.q[:, i].min()):.1f},{np.degrees(r.q[:, i].max()):.1f}]"
+                          for i in range(r.q.shape[1]))
+            print(f"{sc.label}: {_metrics_line(r)}; joint ranges (deg) {qr}")
+    print(f"wrote {len(PAPER_SCENARIOS)} CSV and PNG pairs to {args.out}")
     return 0
 
 
@@ -146,29 +152,34 @@ def _cmd_tune(args) -> int:
     from hic_sym.viz.plots import before_after_figure, gains_caption
 
     out = Path(args.out)
+    scenario, jla, overrides = run_from_args(args)
+    start = {k: v for k, v in overrides.items() if k != "ctrl"}  # the starting gains
+    arm = {k: v for k, v in overrides.items() if k == "ctrl"}
+    name = scenario if isinstance(scenario, str) else scenario.name
+    staged = Staged()
+    tmp = staged.folder(out)  # fails before the search if the folder cannot be made
     try:
-        out.mkdir(parents=True, exist_ok=True)
-    except OSError as exc:
-        raise ValueError(f"cannot create {str(out)!r}: {exc.strerror}") from None
-    probe = _writable(out / ".hic-sym-write-test")  # fail before the search, leave nothing behind
-    probe.unlink()
-    jla = not args.no_jla
-    try:
-        r = tune.tune(args.scenario, jla, free=args.free, bounds=_bounds(args.bound),
-                      weights=_key_values(args.weight, "--weight"), robust=args.robust, t_settle=args.t_settle,
-                      max_iter=args.max_iter)
-    except tune.TuneError as exc:
-        if exc.best:
-            (out / "best_iterate.json").write_text(json.dumps({"overrides": exc.best}, indent=2) + "\n")
-        raise ValueError(f"{exc} (written to {out / 'best_iterate.json'})") from None
-    r.to_json(out / "gains.json", args.scenario, jla)
-    before, after = simulate(args.scenario, jla), simulate(args.scenario, jla, **r.overrides)
-    after.to_csv(out / "tuned.csv")
-    label = before.scenario.label
-    fig = before_after_figure(before, after, f"{label}: paper gains (before) and tuned: {gains_caption(r.overrides)}",
-                              r.t_settle)
-    fig.savefig(out / "before_after.png", dpi=110)
-    plt.close(fig)
+        try:
+            r = tune.tune(scenario, jla, free=args.free, bounds=_bounds(args.bound),
+                          weights=_key_values(args.weight, "--weight"), robust=args.robust, t_settle=args.t_settle,
+                          max_iter=args.max_iter, **overrides)
+        except tune.TuneError as exc:
+            if exc.best:
+                (tmp / "best_iterate.json").write_text(json.dumps({"overrides": exc.best}, indent=2) + "\n")
+                staged.commit()  # the best iterate is the failed command's output
+            raise ValueError(f"{exc} (written to {out / 'best_iterate.json'})") from None
+        r.to_json(tmp / "gains.json", name, jla)
+        before, after = simulate(scenario, jla, **arm, **start), simulate(scenario, jla, **arm, **r.overrides)
+        after.to_csv(tmp / "tuned.csv")
+        label = before.scenario.label
+        fig = before_after_figure(before, after, f"{label}: starting gains (before) and tuned: "
+                                  f"{gains_caption(r.overrides)}", r.t_settle)
+        fig.savefig(tmp / "before_after.png", dpi=110)
+        plt.close(fig)
+    except BaseException:
+        staged.discard()
+        raise
+    staged.commit()
     mb, ma = r.metrics_before, r.metrics_after
     print(f"{label}: IPOPT {r.status} in {r.seconds:.1f} s ({len(r.iterations.get('obj', []))} iterations, "
           f"{r.evaluations} evaluations; code built in {r.build_seconds:.1f} s)")
@@ -188,34 +199,6 @@ def _cmd_tune(args) -> int:
     return 0
 
 
-def gain_overrides(items) -> dict:
-    """``NAME=V`` or ``NAME=V1,V2,...`` items as simulate's gain overrides; one value for a vector
-    gain is repeated over its entries. ValueError names an unknown gain or a bad value."""
-    from hic_sym.control.gains import ControllerGains
-    from hic_sym.control.law import GAIN_NAMES
-
-    paper = ControllerGains.paper(3)
-    out = {}
-    for item in items or ():
-        key, sep, value = item.partition("=")
-        if not sep:
-            raise ValueError(f"--gain must be NAME=VALUE, got {item!r}")
-        if key not in GAIN_NAMES:
-            raise ValueError(f"--gain: unknown gain {key!r} (one of {', '.join(GAIN_NAMES)})")
-        try:
-            vals = tuple(float(v) for v in value.split(","))
-        except ValueError:
-            raise ValueError(f"--gain {key}: {value!r} is not a number or a comma-separated list") from None
-        default = getattr(paper, key)
-        if isinstance(default, tuple):
-            out[key] = vals * len(default) if len(vals) == 1 else vals
-        elif len(vals) == 1:
-            out[key] = vals[0]
-        else:
-            raise ValueError(f"--gain {key} is a scalar, got {value!r}")
-    return out
-
-
 def _cmd_animate(args) -> int:
     import time
 
@@ -229,13 +212,20 @@ def _cmd_animate(args) -> int:
 
     t0 = time.perf_counter()
     path = animation.check_output(args.out)  # before any work
-    gains = gain_overrides(args.gain)
-    r = simulate(args.scenario, jla=not args.no_jla, T=args.T, on_divergence="keep", **gains)
-    jla = "JLA off" if args.no_jla else "JLA on"
+    scenario, jla, overrides = run_from_args(args)
+    if args.T is not None:
+        overrides["T"] = args.T
+    gains = {k: v for k, v in overrides.items() if k not in ("ctrl", "T")}
+    r = simulate(scenario, jla=jla, on_divergence="keep", **overrides)
     caption = f"gains: {gains_caption(gains)}" if gains else "the paper's gains"
-    study = {"ic": "IC: position in x and y", "hic": "HIC: position in x, force in y"}[args.scenario]
-    anim = animation.animate(r, fps=args.fps, speed=args.speed, title=f"{study}, {jla}", caption=caption)
-    animation.save(anim, path)
+    S = r.scenario.S
+    study = {(1.0, 1.0): "position in x and y", (1.0, 0.0): "position in x, force in y",
+             (0.0, 1.0): "force in x, position in y", (0.0, 0.0): "force in x and y"}[tuple(S)]
+    kind = {(1.0, 1.0): "IC"}.get(tuple(S), "HIC")
+    anim = animation.animate(r, fps=args.fps, speed=args.speed, title=f"{kind}: {study}, JLA {'on' if r.scenario.jla else 'off'}",
+                             caption=caption)
+    with Staged() as staged:
+        animation.save(anim, staged.file(path))
     print(f"{r.scenario.label}: {len(anim.frame_indices)} frames at {args.fps:g} fps ({args.speed:g}x real time)"
           f"{'; diverged: ' + r.diverged if r.diverged else ''} -> {path} in {time.perf_counter() - t0:.1f} s")
     return 0
@@ -247,6 +237,13 @@ def _cmd_sweep(args) -> int:
     from hic_sym.studies import sweep
 
     spec = sweep.load_spec(args.spec)  # every field checked before anything starts
+    arm = arm_from_args(args)
+    gains = gains_from_args(args, spec.ctrl.n if arm is None else arm.n)
+    if arm is not None or gains:
+        d = spec.as_dict()
+        d["fixed"] = {**d["fixed"], **gains}
+        d["arm"] = arm.as_dict() if arm is not None else d["arm"]
+        spec = sweep.load_spec(d)
     if args.scheduler and args.local_cluster:
         raise ValueError("give --scheduler or --local-cluster, not both")
     cluster = client = None
@@ -281,60 +278,77 @@ def _cmd_sweep(args) -> int:
             cluster.close()
 
 
+def _cmd_export(args) -> int:
+    from hic_sym.codegen.export import export_c
+
+    arm = arm_from_args(args)
+    gains = gains_from_args(args, 3 if arm is None else arm.n)
+    with Staged() as staged:
+        manifest = export_c(staged.folder(args.out), arm, gains)
+    files = sorted(p.name for p in Path(args.out).iterdir() if p.is_file())
+    print(f"exported the controller and the tick (hash {manifest['source_hash'][:12]}) -> {args.out}: {', '.join(files)}")
+    return 0
+
+
 def _cmd_bench(args) -> int:
     from hic_sym import bench
 
-    bench.run(Path(args.out), peers=not args.no_peers, quick=args.quick, only=args.only)
+    with Staged() as staged:
+        bench.run(staged.folder(args.out), peers=not args.no_peers, quick=args.quick, only=args.only)
     print(f"wrote {Path(args.out) / 'bench.md'} and {Path(args.out) / 'bench.png'}")
     return 0
 
 
 def _parser() -> argparse.ArgumentParser:
-    p = _Parser(prog="hic-sym", description=__doc__)
-    sub = p.add_subparsers(dest="cmd", required=True, parser_class=_Parser)
+    from hic_sym import __version__
+
+    p = _Parser(prog="hic-sym", description=__doc__.split("\n\n")[0])
+    p.add_argument("--version", action="version", version=f"hic-sym {__version__}", help="print the version and exit")
+    p.add_argument("--quiet", action="store_true", help="no progress bars or notes on stderr (also HIC_SYM_QUIET=1)")
+    sub = p.add_subparsers(dest="cmd", parser_class=_Parser, metavar="COMMAND")
+    arm, run = arm_options(), run_options()
     b = sub.add_parser("build", help="generate and compile the C code into generated/")
     b.add_argument("--force", action="store_true", help="regenerate and recompile even if current")
     b.set_defaults(fn=_cmd_build)
-    s = sub.add_parser("simulate", help="run one scenario and write its time series as CSV")
-    s.add_argument("--scenario", required=True, choices=("ic", "hic"))
-    s.add_argument("--no-jla", action="store_true", help="no additional (JLA) task")
+    s = sub.add_parser("simulate", parents=[run, arm], help="run one scenario and write its time series as CSV")
     s.add_argument("--interpreted", action="store_true", help="use the interpreted Functions")
-    s.add_argument("--h", type=float, default=1e-3, help="step (s)")
-    s.add_argument("--T", type=float, default=4.0, help="horizon (s)")
+    s.add_argument("--h", type=float, help="step (s; default 1e-3, or the scenario file's)")
+    s.add_argument("--T", type=float, help="horizon (s; default 4, or the scenario file's)")
     s.add_argument("--out", required=True, help="CSV file")
     s.add_argument("--plot", help="PNG file")
     s.set_defaults(fn=_cmd_simulate)
     r = sub.add_parser("reproduce", help="the paper's four scenarios: CSV and PNG each")
     r.add_argument("--out", required=True, help="output folder")
     r.set_defaults(fn=_cmd_reproduce)
-    t = sub.add_parser("tune", help="tune gains by IPOPT on the compiled closed loop; JSON, figure and CSV")
-    t.add_argument("--scenario", required=True, choices=("ic", "hic"))
-    t.add_argument("--no-jla", action="store_true", help="no additional (JLA) task")
+    t = sub.add_parser("tune", parents=[run, arm],
+                       help="tune gains by IPOPT on the compiled closed loop; JSON, figure and CSV")
     t.add_argument("--free", default="W_v,B_d,K_d,M_d", help="comma-separated gains to tune (default W_v,B_d,K_d,M_d)")
-    t.add_argument("--robust", type=int, help="average the cost over N plants with +-20 %% masses and inertias")
+    t.add_argument("--robust", type=int, metavar="N", help="average the cost over N plants with +-20 %% masses and inertias")
     t.add_argument("--weight", action="append", metavar="TERM=W", help="cost weight (position, force, effort, limits)")
     t.add_argument("--bound", action="append", metavar="GAIN=LO:HI", help="bounds of a free gain")
-    t.add_argument("--t-settle", type=float, default=0.5, help="the cost starts here (s)")
+    t.add_argument("--t-settle", type=float, default=0.5, help="the cost starts here (s; below the horizon T)")
     t.add_argument("--max-iter", type=int, default=100, help="IPOPT iterations")
     t.add_argument("--out", required=True, help="folder for gains.json, before_after.png, tuned.csv")
     t.set_defaults(fn=_cmd_tune)
-    a = sub.add_parser("animate", help="the arm moving: links, wall, paths, contact force; GIF or MP4")
-    a.add_argument("--scenario", required=True, choices=("ic", "hic"))
-    a.add_argument("--no-jla", action="store_true", help="no additional (JLA) task")
-    a.add_argument("--gain", action="append", metavar="NAME=V[,V...]", help="a gain override, e.g. W_v=0.1")
-    a.add_argument("--T", type=float, default=4.0, help="horizon (s)")
+    a = sub.add_parser("animate", parents=[run, arm], help="the arm moving: links, wall, paths, contact force; GIF or MP4")
+    a.add_argument("--T", type=float, help="horizon (s; default 4, or the scenario file's)")
     a.add_argument("--fps", type=float, default=25.0, help="frames a second")
     a.add_argument("--speed", type=float, default=1.0, help="seconds of the run a second (1 = real time)")
     a.add_argument("--out", required=True, help="arm.gif (Pillow) or arm.mp4 (needs ffmpeg)")
     a.set_defaults(fn=_cmd_animate)
-    sw = sub.add_parser("sweep", help="a sweep or Monte Carlo from a TOML spec into a Parquet dataset (resumes)")
-    sw.add_argument("spec", help="the spec, a TOML file (see hic_sym.studies.sweep)")
+    sw = sub.add_parser("sweep", parents=[arm],
+                        help="a sweep or Monte Carlo from a TOML spec into a Parquet dataset (resumes)")
+    sw.add_argument("spec", help="the spec, a TOML file (docs/sweeps.md; scenario_file = ... names a scenario file)")
     sw.add_argument("--out", required=True, help="the Parquet dataset (a directory), e.g. results.parquet")
     sw.add_argument("--scheduler", help="a Dask scheduler's address (tcp://host:8786)")
     sw.add_argument("--local-cluster", type=int, metavar="N", help="start a local Dask cluster of N worker processes")
     sw.add_argument("--sobol", type=int, metavar="N", help="Sobol' indices (SALib) from N (D + 2) runs, N a power of 2")
     sw.add_argument("--no-progress", action="store_true", help="no progress bar")
     sw.set_defaults(fn=_cmd_sweep)
+    ex = sub.add_parser("export", parents=[arm], help="the controller and the tick for an arm as C sources to take away")
+    ex.add_argument("what", choices=("c",), help="what to export: c (sources, headers, manifest, README.md)")
+    ex.add_argument("--out", required=True, help="the folder to write into")
+    ex.set_defaults(fn=_cmd_export)
     be = sub.add_parser("bench", help="time every benchmark case side by side; table, Markdown and bar chart")
     be.add_argument("--out", default="out", help="folder for bench.md and bench.png")
     be.add_argument("--no-peers", action="store_true", help="skip Pinocchio and MuJoCo")
@@ -346,9 +360,16 @@ def _parser() -> argparse.ArgumentParser:
 
 def main(argv: list[str] | None = None) -> int:
     from hic_sym.codegen.build import BuildError, HicSymWarning
+    from hic_sym.progress import set_quiet
     from hic_sym.sim.runs import SimulationError
 
-    args = _parser().parse_args(argv)
+    parser = _parser()
+    args = parser.parse_args(argv)
+    if args.cmd is None:  # a bare hic-sym: the commands
+        parser.print_help()
+        return 0
+    if args.quiet:
+        set_quiet(True)
     with warnings.catch_warnings():
         warnings.simplefilter("always", HicSymWarning)
         warnings.formatwarning = lambda msg, cat, *a, **k: f"hic-sym: {cat.__name__}: {msg}\n"

@@ -13,6 +13,7 @@ from hic_sym.bench.ops import op_counts
 from hic_sym.bench.suite import Case, cases
 from hic_sym.bench.throughput import sweep_throughput_table
 from hic_sym.bench.timing import format_seconds, measure
+from hic_sym.progress import progress
 
 __all__ = ["BASE_CASE", "USER_BASELINE", "run", "time_cases", "machine", "case_table", "write_chart"]
 
@@ -26,9 +27,10 @@ def time_cases(all_cases: list[Case], quick: bool = False) -> list[dict]:
     """Check every runnable case (its check raises if the result is wrong), then time each; one row
     a case, the skipped ones with their reason, each timed row with its ratio to ``BASE_CASE``."""
     runnable = [c for c in all_cases if c.skip is None]
-    deviation = {case.name: case.check(case.fn()) for case in runnable}
+    deviation = {case.name: case.check(case.fn())
+                 for case in progress(runnable, desc="bench: checking", unit="case")}
     rows = []
-    for case in all_cases:
+    for case in progress(all_cases, desc="bench: timing", unit="case"):
         if case.skip is not None:
             rows.append({"case": case.name, "group": case.group, "skip": case.skip})
             continue

@@ -38,11 +38,11 @@ import casadi as ca
 
 from hic_sym.arm.model import ArmModel
 from hic_sym.arm.params import ArmParams
-from hic_sym.progress import note
 from hic_sym.codegen.float32 import to_float32
 from hic_sym.control.gains import ControllerGains
 from hic_sym.control.law import build_controller
 from hic_sym.control.tick import build_tick
+from hic_sym.progress import note
 from hic_sym.sim.closed_loop import LOG_NAMES, build_closed_loop, build_horizon, build_plant_step, check_logs
 
 __all__ = ["UNITS", "FLOAT32_UNITS", "DEFAULT_CFLAGS", "HicSymWarning", "StaleBuildWarning", "FallbackWarning",

@@ -14,8 +14,8 @@ A file (every field optional but ``reference``; the defaults are the paper's HIC
 
     [reference]                # kind = "circle": centre, radius, period
     kind = "line"              # or "line": start, end, period (there and back)
-    start = [0.225, 0.1299]
-    end = [0.425, 0.1299]
+    start = [0.425, 0.1299]    # the paper's start pose puts the hand here
+    end = [0.225, 0.1299]
     period = 4.0
 
     [wall]                     # or wall = "none" (free space)

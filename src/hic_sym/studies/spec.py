@@ -65,6 +65,25 @@ class SweepSpec:
     fixed: dict = field(default_factory=dict)
     grid: dict = field(default_factory=dict)
     vary: tuple[Varied, ...] = ()
+    scenario_file: str | None = None
+    arm: dict | None = None
+
+    @property
+    def run_scenario(self):
+        """What the runs simulate: the ``Scenario`` of ``scenario_file`` (read again here, so a worker
+        sees the same file), else the scenario's name."""
+        if self.scenario_file is None:
+            return self.scenario
+        from hic_sym.sim.scenario_file import load_scenario_file
+
+        return dataclasses.replace(load_scenario_file(self.scenario_file), jla=self.jla)
+
+    @property
+    def ctrl(self):
+        """The arm the runs use (``arm``, an ``ArmParams.as_dict()``), or the paper's."""
+        from hic_sym.arm.params import ArmParams
+
+        return ArmParams.paper() if self.arm is None else ArmParams(**self.arm)
 
     @property
     def uncertain_plant(self) -> bool:
@@ -129,6 +148,7 @@ def load_spec(spec, check: bool = True) -> SweepSpec:
     bad field (unknown override, distribution or metric, low > high, a non-positive chunk, ...)."""
     if isinstance(spec, SweepSpec):
         return spec
+    path = None
     if isinstance(spec, (str, Path)) and not (isinstance(spec, str) and "\n" in spec):
         path = Path(spec)
         try:
@@ -141,16 +161,36 @@ def load_spec(spec, check: bool = True) -> SweepSpec:
     if not isinstance(spec, dict):
         raise SpecError(f"a spec must be a TOML file, a TOML string or a dict, got {type(spec).__name__}")
     d = dict(spec)
-    known = {"scenario", "jla", "chunk", "seed", "runs", "metrics", "fixed", "grid", "vary"}
+    known = {"scenario", "jla", "chunk", "seed", "runs", "metrics", "fixed", "grid", "vary", "scenario_file", "arm"}
     for k in d:
         if k not in known:
             raise SpecError(f"unknown spec field {k!r} (one of {', '.join(sorted(known))})")
     scenario = d.get("scenario", "hic")
     if scenario not in ("ic", "hic"):
         raise SpecError(f"scenario must be 'ic' or 'hic', got {scenario!r}")
-    jla = d.get("jla", True)
+    scenario_file = d.get("scenario_file")
+    if scenario_file is not None:
+        if "scenario" in d:
+            raise SpecError("give scenario or scenario_file, not both")
+        base = path.parent if isinstance(path, Path) else Path.cwd()
+        scenario_file = str((base / str(scenario_file)).resolve())
+        try:
+            from hic_sym.sim.scenario_file import load_scenario_file
+
+            file_jla = load_scenario_file(scenario_file).jla
+        except ValueError as exc:
+            raise SpecError(f"scenario_file: {exc}") from None
+    jla = d.get("jla", True if scenario_file is None else file_jla)
     if not isinstance(jla, bool):
         raise SpecError(f"jla must be true or false, got {jla!r}")
+    arm = d.get("arm")
+    if arm is not None:
+        from hic_sym.arm.params import ArmParams
+
+        try:
+            arm = ArmParams(**arm).as_dict()
+        except (TypeError, ValueError) as exc:
+            raise SpecError(f"arm: {exc}") from None
     ints = {}
     for k, default, lo in (("chunk", 100, 1), ("seed", 0, 0), ("runs", 1, 1)):
         v = d.get(k, default)
@@ -208,7 +248,8 @@ def load_spec(spec, check: bool = True) -> SweepSpec:
         if dist == "loguniform" and num["low"] <= 0:
             raise SpecError(f"vary.{k}: a loguniform distribution needs low > 0, got {num['low']:g}")
         vary.append(Varied(k, dist, num.get("low"), num.get("high"), num.get("mean"), num.get("sd")))
-    spec = SweepSpec(scenario, jla, ints["chunk"], ints["seed"], ints["runs"], tuple(metrics), fixed, grid, tuple(vary))
+    spec = SweepSpec(scenario, jla, ints["chunk"], ints["seed"], ints["runs"], tuple(metrics), fixed, grid, tuple(vary),
+                     scenario_file, arm)
     if check:
         dry_check(spec)
     return spec
@@ -228,12 +269,12 @@ def _toml(text: str, where: str) -> dict:
 def overrides_of_row(spec: SweepSpec, row: dict) -> dict:
     """simulate's overrides for one row: the fixed ones, the row's values (a number fills a vector
     gain), the patient's plant and the run's seeded sensor noise."""
-    from hic_sym.arm.params import ArmParams
     from hic_sym.control.gains import ControllerGains
     from hic_sym.sim.scenarios import scenario as named
 
-    paper = ControllerGains.paper(3)
-    out = {}
+    P = spec.ctrl
+    paper = ControllerGains.paper(P.n)
+    out = {} if spec.arm is None else {"ctrl": P}
     for k, v in {**spec.fixed, **{k: v for k, v in row.items() if k != "run"}}.items():
         if k in STUDY_INPUTS:
             continue
@@ -241,11 +282,11 @@ def overrides_of_row(spec: SweepSpec, row: dict) -> dict:
         out[k] = (float(v),) * len(default) if isinstance(default, tuple) and not isinstance(v, tuple) else v
     values = {**spec.fixed, **row}
     if "mass_scale" in values:
-        P, s = ArmParams.paper(), float(values["mass_scale"])
+        s = float(values["mass_scale"])
         out["plant"] = dataclasses.replace(P, masses=tuple(np.array(P.masses) * s),
                                            inertias=tuple(np.array(P.inertias) * s))
     if "noise_sigma" in values:
-        sc = named(spec.scenario, spec.jla)
+        sc = spec.run_scenario if spec.scenario_file else named(spec.scenario, spec.jla)
         N = int(round(float(spec.fixed.get("T", sc.T)) / float(spec.fixed.get("h", sc.h))))
         rng = np.random.default_rng([spec.seed, 1, int(row["run"])])
         out["F_noise"] = float(values["noise_sigma"]) * rng.normal(0.0, 1.0, (N, 2))
@@ -270,6 +311,6 @@ def dry_check(spec: SweepSpec) -> None:
                 raise ValueError(f"mass_scale must be positive, got {row['mass_scale']!r}")
             if row.get("noise_sigma", 0.0) < 0:
                 raise ValueError(f"noise_sigma must be >= 0, got {row['noise_sigma']!r}")
-            prepare(spec.scenario, spec.jla, overrides_of_row(spec, row), spec.uncertain_plant)
+            prepare(spec.run_scenario, spec.jla, overrides_of_row(spec, row), spec.uncertain_plant)
         except ValueError as exc:
             raise SpecError(f"the spec's runs would be refused: {exc}") from None

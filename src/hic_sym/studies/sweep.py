@@ -83,7 +83,7 @@ def run_chunk(spec_dict: dict, chunk: int, rows: list[dict]) -> dict:
 
     spec = load_spec(spec_dict, check=False)  # checked where the sweep started
     batch = [overrides_of_row(spec, row) for row in rows]
-    results = simulate_batch(spec.scenario, batch, jla=spec.jla, uncertain_plant=spec.uncertain_plant,
+    results = simulate_batch(spec.run_scenario, batch, jla=spec.jla, uncertain_plant=spec.uncertain_plant,
                              on_divergence="keep", chunk=max(1, len(batch)), threads=1)
     cols: dict[str, list] = {}
     for row, r in zip(rows, results):
@@ -167,12 +167,10 @@ def sweep(spec, out, executor=None, progress: bool = False, unit: np.ndarray | N
     spec_dict = spec.as_dict()
     bar = None
     if progress:
-        try:
-            from tqdm.auto import tqdm
+        from hic_sym.progress import progress as bar_of
 
-            bar = tqdm(total=len(chunks), initial=len(chunks) - len(todo), desc=f"{len(rows)} runs", unit="chunk")
-        except ImportError:
-            bar = None
+        bar = bar_of(total=len(rows), desc=f"sweep: {len(rows)} runs", unit="run")
+        bar.update(sum(len(chunks[i]) for i in range(len(chunks)) if i not in set(todo)))
     tasks = [(i, spec_dict, chunks[i]) for i in todo]
     done = (((i, run_chunk(d, i, rows)) for i, d, rows in tasks) if executor is None
             else _completed(executor, tasks))
@@ -182,7 +180,7 @@ def sweep(spec, out, executor=None, progress: bool = False, unit: np.ndarray | N
             _write_chunk(out, i, cols)
             written += 1
             if bar is not None:
-                bar.update()
+                bar.update(len(chunks[i]))
     finally:
         if bar is not None:
             bar.close()

@@ -1,0 +1,220 @@
+"""The command line's shared options and its outputs, kept out of ``cli`` so that it stays a table
+of commands: the arm (``--urdf`` and its companions), the gains (``--gains FILE``, ``--gain NAME=V``),
+the run (``--scenario`` or ``--scenario-file``), and ``Staged``, which writes every output to a
+temporary name beside its target and renames it there only when the whole command succeeded."""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import os
+import shutil
+import sys
+import tempfile
+from pathlib import Path
+
+__all__ = ["arm_options", "run_options", "parse_floats", "parse_joint_limits", "gain_overrides", "arm_from_args",
+           "gains_from_args", "run_from_args", "Staged"]
+
+
+def arm_options() -> argparse.ArgumentParser:
+    """The argparse parent of every command that takes an arm and gains (simulate, tune, animate,
+    sweep, export)."""
+    p = argparse.ArgumentParser(add_help=False)
+    g = p.add_argument_group("the arm and its gains")
+    g.add_argument("--urdf", metavar="PATH", help="the arm from a URDF file (default: the paper's 3-link arm)")
+    g.add_argument("--base-link", metavar="NAME", help="the URDF link the arm starts at (default: the root)")
+    g.add_argument("--tip-link", metavar="NAME", help="the URDF link that carries the hand (default: the only leaf)")
+    g.add_argument("--tip-offset", metavar="X,Y,Z", help="the hand point in the tip link's frame (m)")
+    g.add_argument("--joint-limit", action="append", metavar="NAME=LO:HI",
+                   help="a joint's limits (rad), replacing the URDF's; repeatable")
+    g.add_argument("--gravity", type=float, metavar="G",
+                   help="gravity along -y of the arm's plane (m/s^2; default: the URDF world's -z projected into it)")
+    g.add_argument("--gains", metavar="FILE", help="gains from a gains.json written by 'hic-sym tune'")
+    g.add_argument("--gain", action="append", metavar="NAME=V[,V...]",
+                   help="a gain, e.g. W_v=0.1 or M_d=5,5 (a vector as a comma list; one value fills it); "
+                        "repeatable, on top of --gains")
+    return p
+
+
+def run_options(required_out: bool = True) -> argparse.ArgumentParser:
+    """The argparse parent of the commands that run one scenario (simulate, tune, animate)."""
+    p = argparse.ArgumentParser(add_help=False)
+    g = p.add_argument_group("the run")
+    g.add_argument("--scenario", choices=("ic", "hic"),
+                   help="the paper's case: ic (position in x and y, free space) or hic (position in x, force in y "
+                        "on a wall); default hic unless --scenario-file")
+    g.add_argument("--scenario-file", metavar="FILE",
+                   help="a scenario in TOML: q0, reference (circle or line), wall, F_d, S, T, h (docs/cli.md)")
+    g.add_argument("--no-jla", action="store_true", help="no additional (JLA) task")
+    return p
+
+
+def parse_floats(text: str, what: str, n: int | None = None) -> tuple[float, ...]:
+    """``"a,b,c"`` as floats (n of them, if given); ValueError names ``what`` and the text."""
+    try:
+        vals = tuple(float(v) for v in str(text).split(","))
+    except ValueError:
+        raise ValueError(f"{what}: {text!r} is not a comma-separated list of numbers") from None
+    if n is not None and len(vals) != n:
+        raise ValueError(f"{what} must be {n} comma-separated numbers, got {text!r}")
+    return vals
+
+
+def parse_joint_limits(items) -> dict | None:
+    """``NAME=LO:HI`` items (rad) as {name: (lo, hi)}; None for none."""
+    out = {}
+    for item in items or ():
+        name, sep, value = item.partition("=")
+        lo, sep2, hi = value.partition(":")
+        if not (sep and sep2 and name):
+            raise ValueError(f"--joint-limit must be NAME=LO:HI (rad), got {item!r}")
+        try:
+            out[name] = (float(lo), float(hi))
+        except ValueError:
+            raise ValueError(f"--joint-limit {name}: {value!r} is not LO:HI (rad)") from None
+        if not out[name][0] < out[name][1]:
+            raise ValueError(f"--joint-limit {name}: LO must be below HI, got {value!r}")
+    return out or None
+
+
+def gain_overrides(items, n: int = 3) -> dict:
+    """``NAME=V`` or ``NAME=V1,V2,...`` items as simulate's gain overrides for an n-joint arm; one
+    value for a vector gain is repeated over its entries. ValueError names an unknown gain or a bad value."""
+    from hic_sym.control.gains import ControllerGains
+    from hic_sym.control.law import GAIN_NAMES
+
+    paper = ControllerGains.paper(n)
+    out = {}
+    for item in items or ():
+        key, sep, value = item.partition("=")
+        if not sep:
+            raise ValueError(f"--gain must be NAME=VALUE, got {item!r}")
+        if key not in GAIN_NAMES:
+            raise ValueError(f"--gain: unknown gain {key!r} (one of {', '.join(GAIN_NAMES)})")
+        vals = parse_floats(value, f"--gain {key}")
+        default = getattr(paper, key)
+        if isinstance(default, tuple):
+            out[key] = vals * len(default) if len(vals) == 1 else vals
+        elif len(vals) == 1:
+            out[key] = vals[0]
+        else:
+            raise ValueError(f"--gain {key} is a scalar, got {value!r}")
+    return out
+
+
+def arm_from_args(args):
+    """The ``ArmParams`` the options name (None: the paper's arm), its reader's notes on stderr with
+    one line saying which gravity it uses."""
+    if not getattr(args, "urdf", None):
+        for opt in ("base_link", "tip_link", "tip_offset", "joint_limit", "gravity"):
+            if getattr(args, opt, None) is not None:
+                raise ValueError(f"--{opt.replace('_', '-')} needs --urdf (it describes the URDF arm)")
+        return None
+    from hic_sym.arm.params import ArmParams
+
+    offset = None if args.tip_offset is None else parse_floats(args.tip_offset, "--tip-offset", 3)
+    arm = ArmParams.from_urdf(args.urdf, base_link=args.base_link, tip_link=args.tip_link, tip_offset=offset,
+                              joint_limits=parse_joint_limits(args.joint_limit), gravity=args.gravity)
+    why = "--gravity" if args.gravity is not None else "the URDF world's -z projected into the arm's plane"
+    print(f"hic-sym: {args.urdf}: {arm.n} joints; gravity {arm.gravity:g} m/s^2 along the plane's -y ({why})",
+          file=sys.stderr)
+    for line in arm.notes:
+        print(f"hic-sym: {args.urdf}: {line}", file=sys.stderr)
+    return arm
+
+
+def gains_from_args(args, n: int = 3) -> dict:
+    """The gain overrides of ``--gains FILE`` (the one reader, ``studies.tuning.load_overrides``) with
+    ``--gain`` items on top."""
+    out = {}
+    if getattr(args, "gains", None):
+        from hic_sym.studies.tuning import load_overrides
+
+        out.update(load_overrides(args.gains))
+    out.update(gain_overrides(getattr(args, "gain", None), n))
+    return out
+
+
+def run_from_args(args):
+    """(scenario, jla, overrides) for simulate or tune from the options: the scenario (a name or the
+    ``Scenario`` of ``--scenario-file``, checked whole before anything is generated), the arm as
+    ``ctrl`` and the gains."""
+    if args.scenario and args.scenario_file:
+        raise ValueError("give --scenario or --scenario-file, not both")
+    jla = not args.no_jla
+    scenario = args.scenario or "hic"
+    if args.scenario_file:
+        from hic_sym.sim.scenario_file import load_scenario_file
+
+        scenario = load_scenario_file(args.scenario_file)
+        if args.no_jla:
+            scenario = dataclasses.replace(scenario, jla=False)
+    arm = arm_from_args(args)
+    overrides = {} if arm is None else {"ctrl": arm}
+    overrides.update(gains_from_args(args, 3 if arm is None else arm.n))
+    return scenario, jla, overrides
+
+
+class Staged:
+    """Outputs written to temporary names beside their targets, renamed onto them by ``commit`` (the
+    command succeeded) or removed by ``discard``. As a context manager: commit on success, discard
+    on an exception."""
+
+    def __init__(self):
+        self._files: list[tuple[Path, Path]] = []
+        self._folders: list[tuple[Path, Path]] = []
+
+    def file(self, target) -> Path:
+        """A temporary path for ``target`` (same folder and suffix), created now so that an
+        unwritable target fails before any work (ValueError naming it)."""
+        target = Path(target)
+        try:
+            fd, tmp = tempfile.mkstemp(dir=target.parent, prefix=f".{target.stem}.", suffix=f".partial{target.suffix}")
+        except OSError as exc:
+            raise ValueError(f"cannot write {str(target)!r}: {exc.strerror}") from None
+        os.close(fd)
+        self._files.append((Path(tmp), target))
+        return Path(tmp)
+
+    def folder(self, target) -> Path:
+        """A temporary folder whose files ``commit`` moves into ``target`` (made then)."""
+        target = Path(target)
+        parent = target.resolve().parent
+        try:
+            parent.mkdir(parents=True, exist_ok=True)
+            tmp = Path(tempfile.mkdtemp(dir=parent, prefix=f".{target.name}.", suffix=".partial"))
+        except OSError as exc:
+            raise ValueError(f"cannot create {str(target)!r}: {exc.strerror}") from None
+        self._folders.append((tmp, target))
+        return tmp
+
+    def commit(self) -> None:
+        for tmp, target in self._files:
+            os.chmod(tmp, 0o644)
+            os.replace(tmp, target)
+        for tmp, target in self._folders:
+            target.mkdir(parents=True, exist_ok=True)
+            for f in sorted(tmp.rglob("*")):
+                if f.is_file():
+                    dest = target / f.relative_to(tmp)
+                    dest.parent.mkdir(parents=True, exist_ok=True)
+                    os.replace(f, dest)
+            shutil.rmtree(tmp, ignore_errors=True)
+        self._files, self._folders = [], []
+
+    def discard(self) -> None:
+        for tmp, _ in self._files:
+            tmp.unlink(missing_ok=True)
+        for tmp, _ in self._folders:
+            shutil.rmtree(tmp, ignore_errors=True)
+        self._files, self._folders = [], []
+
+    def __enter__(self) -> Staged:
+        return self
+
+    def __exit__(self, exc_type, exc, tb) -> None:
+        if exc_type is None:
+            self.commit()
+        else:
+            self.discard()
