@@ -108,3 +108,214 @@ def test_tune_bad_input_is_one_line(tmp_path, capsys, argv, match):
     err = capsys.readouterr().err.strip()
     assert len(err.splitlines()) == 1 and re.search(match, err), err
     assert list(tmp_path.iterdir()) == []  # nothing written
+
+
+# issue 28: the arm from the command line, scenario files, export c, bad input
+
+
+def _three_link_urdf(tmp_path):
+    from hic_sym import ArmParams
+
+    P = ArmParams.uniform_rods([0.3, 0.25, 0.15], [2.0, 1.5, 0.5])
+    path = tmp_path / "arm3.urdf"
+    path.write_text(P.to_urdf())
+    return path, ArmParams.from_urdf(str(path))
+
+
+def test_export_c_compiles_and_agrees_with_the_controller(tmp_path, capsys):
+    """The exported sources compile with -Werror (float32 with -Wdouble-promotion), load back with
+    casadi.external and agree with hic_sym.controller(params=P) to 1e-12 at seeded random inputs."""
+    import json
+    import shutil
+
+    import casadi as ca
+    import numpy as np
+
+    import hic_sym
+
+    if shutil.which("gcc") is None:
+        pytest.skip("no gcc")
+    urdf, P = _three_link_urdf(tmp_path)
+    out = tmp_path / "arm_c"
+    assert main(["export", "c", "--urdf", str(urdf), "--gain", "W_v=5", "--out", str(out)]) == 0
+    err = capsys.readouterr().err
+    assert "gravity 0 m/s^2" in err  # the one line saying which gravity the arm uses
+    names = {p.name for p in out.iterdir()}
+    assert {"hic_controller.c", "hic_controller.h", "hic_tick.c", "hic_tick.h", "hic_tick_f32.c", "hic_tick_f32.h",
+            "manifest.json", "README.md"} <= names
+    manifest = json.loads((out / "manifest.json").read_text())
+    assert manifest["export"]["gains_default"]["W_v"] == [5.0, 5.0, 5.0]
+    readme = (out / "README.md").read_text()
+    assert "| 13 | `W_v` | 3 | 5, 5, 5 |" in readme and "-mfpu=fpv4-sp-d16 -mfloat-abi=hard" in readme
+    libs = {}
+    for unit, extra in (("hic_controller", []), ("hic_tick", []), ("hic_tick_f32", ["-Wdouble-promotion"])):
+        so = tmp_path / f"{unit}.so"
+        cmd = ["gcc", "-std=c99", "-Wall", "-Wextra", "-Werror", *extra, "-fPIC", "-shared", str(out / f"{unit}.c"),
+               "-o", str(so), "-lm"]
+        proc = subprocess.run(cmd, capture_output=True, text=True)
+        assert proc.returncode == 0, proc.stderr
+        libs[unit] = so
+    mine = ca.external("hic_controller", str(libs["hic_controller"]))
+    ref = hic_sym.controller(params=P)
+    tick = ca.external("hic_tick", str(libs["hic_tick"]))
+    assert tick.n_in() == 32 and ca.external("hic_tick", str(libs["hic_tick_f32"])).n_out() == tick.n_out()
+    rng = np.random.default_rng(28)
+    for _ in range(20):
+        args = {mine.name_in(i): ref.default_in(i) * np.ones(mine.size1_in(i)) for i in range(mine.n_in())}
+        args.update(q=rng.uniform(P.q_min, P.q_max), dq=rng.uniform(-2, 2, 3), x_d=rng.uniform(-0.3, 0.5, 2),
+                    dx_d=rng.normal(size=2), ddx_d=rng.normal(size=2), F_d=rng.normal(0, 10, 2),
+                    F_e=rng.normal(0, 10, 2), W_v=rng.uniform(0.1, 30, 3))
+        a, b = mine.call(args), ref.call(args)
+        for k in a:
+            assert np.allclose(np.array(a[k]), np.array(b[k]), rtol=1e-12, atol=1e-12), k
+
+
+def test_simulate_urdf_scenario_file_and_gains_file(tmp_path, capsys):
+    """simulate --urdf --scenario-file --gains --gain runs what Python runs with the same inputs."""
+    import json
+
+    import numpy as np
+
+    import hic_sym
+    from hic_sym.sim.scenario_file import load_scenario_file
+
+    urdf = tmp_path / "paper.urdf"
+    urdf.write_text(hic_sym.ArmParams.paper().to_urdf())
+    sc_path = tmp_path / "press.toml"
+    sc_path.write_text('name = "press"\nT = 0.6\nF_d = [0, -20]\n[reference]\nkind = "line"\n'
+                       'start = [0.425, 0.1299]\nend = [0.325, 0.1299]\nperiod = 2\n[wall]\nstiffness = 1e4\n')
+    gains = tmp_path / "gains.json"
+    gains.write_text(json.dumps({"scenario": "press", "jla": True, "overrides": {"W_v": [10, 10, 10], "K_d": [2000, 2000]}}))
+    out = tmp_path / "r.csv"
+    assert main(["simulate", "--urdf", str(urdf), "--scenario-file", str(sc_path), "--gains", str(gains),
+                 "--gain", "B_d=150", "--out", str(out)]) == 0
+    assert "press_jla" in capsys.readouterr().out
+    data = np.loadtxt(out, delimiter=",", skiprows=1)
+    r = hic_sym.simulate(load_scenario_file(sc_path), ctrl=hic_sym.ArmParams.from_urdf(str(urdf)),
+                         W_v=(10.0,) * 3, K_d=(2000.0, 2000.0), B_d=(150.0, 150.0))
+    assert data.shape == (601, 18) and np.allclose(data, r.table(), rtol=1e-8, atol=1e-9)
+
+
+@pytest.mark.parametrize("text, needle", [
+    ('[reference]\nkind = "circle"\ncentre = [0.3, 0.1]\nradius = 0.05\nperiod = 2\ncolour = 1\n', "unknown key 'colour'"),
+    ('[reference]\nkind = "spiral"\n', "reference.kind must be one of circle, line, got 'spiral'"),
+    ('[reference]\nkind = "line"\nstart = [0, 0]\nperiod = 2\n', "needs 'end'"),
+    ('h = 0\n[reference]\nkind = "circle"\ncentre = [0.3, 0.1]\nradius = 0.05\nperiod = 2\n', "h must be positive, got 0.0"),
+    ('q0 = "up"\n[reference]\nkind = "circle"\ncentre = [0.3, 0.1]\nradius = 0.05\nperiod = 2\n', "q0 must be a list"),
+    ('wall = { normal = [1, 0] }\n[reference]\nkind = "circle"\ncentre = [0.3, 0.1]\nradius = 0.05\nperiod = 2\n',
+     "wall.normal must be (0, 1)"),
+    ('S = [1, 0.5]\n[reference]\nkind = "circle"\ncentre = [0.3, 0.1]\nradius = 0.05\nperiod = 2\n', "S must hold 0"),
+    ('T = 4\n', "needs a [reference] table"),
+    ('T = [\n', "not valid TOML"),
+])
+def test_scenario_file_errors_are_one_line_naming_the_field(tmp_path, text, needle):
+    path = tmp_path / "bad.toml"
+    path.write_text(text)
+    proc = subprocess.run([sys.executable, "-m", "hic_sym", "simulate", "--scenario-file", str(path), "--out", "x.csv"],
+                          capture_output=True, text=True, cwd=tmp_path)
+    lines = proc.stderr.strip().splitlines()
+    assert proc.returncode == 2 and len(lines) == 1 and needle in lines[0] and "bad.toml" in lines[0], proc.stderr
+    assert not (tmp_path / "x.csv").exists()
+
+
+def test_start_pose_refused_before_any_code_is_generated():
+    from hic_sym import ArmParams, simulate
+    from hic_sym.codegen import build as codegen
+
+    P = ArmParams.uniform_rods([0.31, 0.27, 0.12], [2.0, 1.0, 0.5])  # a new arm: no cache for it
+    assert not codegen.config_dir(codegen.BuildConfig(ctrl=P)).exists()
+    with pytest.raises(ValueError, match=r"q0\[1\] = -3 rad is outside joint2's limits"):
+        simulate("hic", ctrl=P, q0=(0.5, -3.0, 0.0))
+    with pytest.raises(ValueError, match="puts the hand 0.1.* m into the wall .* deeper than p_max = 0.05 m"):
+        simulate("hic", ctrl=P, q0=(0.0, 0.0, 0.0), y_wall=0.15)
+    assert not codegen.config_dir(codegen.BuildConfig(ctrl=P)).exists()
+
+
+def test_tune_t_settle_beyond_the_horizon_is_one_line(capsys, tmp_path):
+    assert main(["tune", "--scenario", "hic", "--t-settle", "10", "--out", str(tmp_path / "t")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "t_settle must be in [0, T) = [0, 4) s" in err[0]
+    assert not (tmp_path / "t").exists()
+
+
+def test_a_failed_command_leaves_no_output(tmp_path, capsys):
+    """The CSV is written, then the plot fails (an unknown image format): neither is left behind."""
+    assert main(["simulate", "--scenario", "ic", "--T", "0.2", "--out", str(tmp_path / "a.csv"),
+                 "--plot", str(tmp_path / "a.xyz")]) == 2
+    assert list(tmp_path.iterdir()) == []
+    assert main(["simulate", "--scenario", "ic", "--T", "0.2", "--out", str(tmp_path / "a.csv"),
+                 "--plot", "/nonexistent-dir/a.png"]) == 2
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_version_module_bare_command_and_help_everywhere(tmp_path):
+    import argparse
+
+    from hic_sym import __version__
+    from hic_sym.cli import parser
+
+    proc = subprocess.run([sys.executable, "-m", "hic_sym", "--version"], capture_output=True, text=True, cwd=tmp_path)
+    assert proc.returncode == 0 and proc.stdout.strip() == f"hic-sym {__version__}"
+    bare = subprocess.run([sys.executable, "-m", "hic_sym"], capture_output=True, text=True, cwd=tmp_path)
+    assert bare.returncode == 0
+    for cmd in ("build", "simulate", "reproduce", "tune", "animate", "sweep", "export", "bench"):
+        assert f"    {cmd}" in bare.stdout
+    missing = []
+
+    def walk(p, where):
+        for action in p._actions:
+            if isinstance(action, argparse._SubParsersAction):
+                for choice in action._choices_actions:
+                    if not choice.help:
+                        missing.append(f"{where} {choice.dest}")
+                for name, sub in action.choices.items():
+                    walk(sub, f"{where} {name}")
+            elif not action.help:
+                missing.append(f"{where} {action.option_strings or action.dest}")
+
+    walk(parser(), "hic-sym")
+    assert not missing, missing
+
+
+def test_quiet_silences_progress_and_nothing_goes_to_stdout(tmp_path, capsys):
+    import hic_sym.progress as progress
+
+    try:
+        assert main(["--quiet", "export", "c", "--out", str(tmp_path / "c")]) == 0
+        captured = capsys.readouterr()
+        assert captured.err == "" and captured.out.startswith("exported the controller and the tick")
+    finally:
+        progress.set_quiet(False)
+
+
+def test_sweep_spec_names_a_scenario_file(tmp_path):
+    from hic_sym.studies import sweep
+
+    (tmp_path / "sc").mkdir()
+    (tmp_path / "sc" / "circle.toml").write_text(
+        'T = 0.5\nwall = "none"\nS = [1, 1]\n[reference]\nkind = "circle"\ncentre = [0.375, 0.1799]\nradius = 0.05\nperiod = 2\n')
+    spec_path = tmp_path / "spec.toml"
+    spec_path.write_text('scenario_file = "sc/circle.toml"\nruns = 2\n[vary.W_v]\ndist = "uniform"\nlow = 5\nhigh = 20\n')
+    spec = sweep.load_spec(spec_path)
+    sc = spec.run_scenario
+    assert sc.name == "circle" and sc.T == 0.5 and sc.wall.K_e == 0.0
+    assert sweep.load_spec(spec.as_dict()) == spec  # what a worker reads back
+    (tmp_path / "sc" / "circle.toml").write_text('[reference]\nkind = "circle"\n')
+    with pytest.raises(sweep.SpecError, match="scenario_file: circle.toml: reference \\(circle\\) needs 'centre'"):
+        sweep.load_spec(spec_path)
+
+
+def test_line_and_circle_references():
+    import math
+
+    import numpy as np
+
+    from hic_sym import Reference
+
+    line = Reference.line((0.4, 0.1), (0.2, 0.1), 2.0)
+    at = lambda r, t: np.array(r.c) + np.array(r.a) * math.cos(r.w * t) + np.array(r.b) * math.sin(r.w * t)  # noqa: E731
+    assert np.allclose(at(line, 0), (0.4, 0.1)) and np.allclose(at(line, 1.0), (0.2, 0.1))
+    circle = Reference.circle((0.3, 0.2), 0.05, 4.0)
+    assert np.allclose(at(circle, 0), (0.35, 0.2)) and np.allclose(at(circle, 1.0), (0.3, 0.25))
+    with pytest.raises(ValueError, match="period must be positive"):
+        Reference.line((0, 0), (1, 0), 0.0)

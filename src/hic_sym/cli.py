@@ -13,7 +13,7 @@ from pathlib import Path
 
 from hic_sym.options import Staged, arm_from_args, arm_options, gains_from_args, run_from_args, run_options
 
-__all__ = ["main"]
+__all__ = ["main", "parser"]
 
 
 class _Parser(argparse.ArgumentParser):
@@ -299,7 +299,8 @@ def _cmd_bench(args) -> int:
     return 0
 
 
-def _parser() -> argparse.ArgumentParser:
+def parser() -> argparse.ArgumentParser:
+    """The command line's argparse parser (every command, every option with its help)."""
     from hic_sym import __version__
 
     p = _Parser(prog="hic-sym", description=__doc__.split("\n\n")[0])
@@ -307,20 +308,22 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--quiet", action="store_true", help="no progress bars or notes on stderr (also HIC_SYM_QUIET=1)")
     sub = p.add_subparsers(dest="cmd", parser_class=_Parser, metavar="COMMAND")
     arm, run = arm_options(), run_options()
-    b = sub.add_parser("build", help="generate and compile the C code into generated/")
+    quiet = argparse.ArgumentParser(add_help=False)  # --quiet after the command too
+    quiet.add_argument("--quiet", action="store_true", default=argparse.SUPPRESS, help="no progress bars or notes on stderr")
+    b = sub.add_parser("build", parents=[quiet], help="generate and compile the C code into generated/")
     b.add_argument("--force", action="store_true", help="regenerate and recompile even if current")
     b.set_defaults(fn=_cmd_build)
-    s = sub.add_parser("simulate", parents=[run, arm], help="run one scenario and write its time series as CSV")
+    s = sub.add_parser("simulate", parents=[run, arm, quiet], help="run one scenario and write its time series as CSV")
     s.add_argument("--interpreted", action="store_true", help="use the interpreted Functions")
     s.add_argument("--h", type=float, help="step (s; default 1e-3, or the scenario file's)")
     s.add_argument("--T", type=float, help="horizon (s; default 4, or the scenario file's)")
     s.add_argument("--out", required=True, help="CSV file")
     s.add_argument("--plot", help="PNG file")
     s.set_defaults(fn=_cmd_simulate)
-    r = sub.add_parser("reproduce", help="the paper's four scenarios: CSV and PNG each")
+    r = sub.add_parser("reproduce", parents=[quiet], help="the paper's four scenarios: CSV and PNG each")
     r.add_argument("--out", required=True, help="output folder")
     r.set_defaults(fn=_cmd_reproduce)
-    t = sub.add_parser("tune", parents=[run, arm],
+    t = sub.add_parser("tune", parents=[run, arm, quiet],
                        help="tune gains by IPOPT on the compiled closed loop; JSON, figure and CSV")
     t.add_argument("--free", default="W_v,B_d,K_d,M_d", help="comma-separated gains to tune (default W_v,B_d,K_d,M_d)")
     t.add_argument("--robust", type=int, metavar="N", help="average the cost over N plants with +-20 %% masses and inertias")
@@ -330,13 +333,13 @@ def _parser() -> argparse.ArgumentParser:
     t.add_argument("--max-iter", type=int, default=100, help="IPOPT iterations")
     t.add_argument("--out", required=True, help="folder for gains.json, before_after.png, tuned.csv")
     t.set_defaults(fn=_cmd_tune)
-    a = sub.add_parser("animate", parents=[run, arm], help="the arm moving: links, wall, paths, contact force; GIF or MP4")
+    a = sub.add_parser("animate", parents=[run, arm, quiet], help="the arm moving: links, wall, paths, contact force; GIF or MP4")
     a.add_argument("--T", type=float, help="horizon (s; default 4, or the scenario file's)")
     a.add_argument("--fps", type=float, default=25.0, help="frames a second")
     a.add_argument("--speed", type=float, default=1.0, help="seconds of the run a second (1 = real time)")
     a.add_argument("--out", required=True, help="arm.gif (Pillow) or arm.mp4 (needs ffmpeg)")
     a.set_defaults(fn=_cmd_animate)
-    sw = sub.add_parser("sweep", parents=[arm],
+    sw = sub.add_parser("sweep", parents=[arm, quiet],
                         help="a sweep or Monte Carlo from a TOML spec into a Parquet dataset (resumes)")
     sw.add_argument("spec", help="the spec, a TOML file (docs/sweeps.md; scenario_file = ... names a scenario file)")
     sw.add_argument("--out", required=True, help="the Parquet dataset (a directory), e.g. results.parquet")
@@ -345,11 +348,11 @@ def _parser() -> argparse.ArgumentParser:
     sw.add_argument("--sobol", type=int, metavar="N", help="Sobol' indices (SALib) from N (D + 2) runs, N a power of 2")
     sw.add_argument("--no-progress", action="store_true", help="no progress bar")
     sw.set_defaults(fn=_cmd_sweep)
-    ex = sub.add_parser("export", parents=[arm], help="the controller and the tick for an arm as C sources to take away")
+    ex = sub.add_parser("export", parents=[arm, quiet], help="the controller and the tick for an arm as C sources to take away")
     ex.add_argument("what", choices=("c",), help="what to export: c (sources, headers, manifest, README.md)")
     ex.add_argument("--out", required=True, help="the folder to write into")
     ex.set_defaults(fn=_cmd_export)
-    be = sub.add_parser("bench", help="time every benchmark case side by side; table, Markdown and bar chart")
+    be = sub.add_parser("bench", parents=[quiet], help="time every benchmark case side by side; table, Markdown and bar chart")
     be.add_argument("--out", default="out", help="folder for bench.md and bench.png")
     be.add_argument("--no-peers", action="store_true", help="skip Pinocchio and MuJoCo")
     be.add_argument("--quick", action="store_true", help="fewer repeats")
@@ -363,10 +366,10 @@ def main(argv: list[str] | None = None) -> int:
     from hic_sym.progress import set_quiet
     from hic_sym.sim.runs import SimulationError
 
-    parser = _parser()
-    args = parser.parse_args(argv)
+    p = parser()
+    args = p.parse_args(argv)
     if args.cmd is None:  # a bare hic-sym: the commands
-        parser.print_help()
+        p.print_help()
         return 0
     if args.quiet:
         set_quiet(True)

@@ -101,6 +101,8 @@ class SweepSpec:
         d = dataclasses.asdict(self)
         d["vary"] = {v["name"]: {k: x for k, x in v.items() if k != "name" and x is not None} for v in d["vary"]}
         d["metrics"] = list(self.metrics)
+        if self.scenario_file is not None:
+            del d["scenario"]  # the file's
         return d
 
     def digest(self) -> str:
