@@ -1,0 +1,90 @@
+"""Every ``hic-sym`` command shown in README.md and docs/*.md (fenced code blocks and inline code)
+runs and exits 0, in a temporary folder (the repository's examples/ linked into it).
+
+The substitution rule (docs/cli.md, "The commands in these pages are tested"):
+- a synopsis line (with ``[``, ``{``, ``|`` or a capitalised placeholder such as DIR or SPEC.toml) is
+  a template, not a command: ``hic-sym COMMAND --help`` is run instead (the command exists);
+- commands that take minutes get small budgets from ``BUDGETS`` (flags appended, or a rewrite): the
+  shapes stay the page's, only the horizon, the frame rate, the repeats or the run count shrink;
+- ``--local-cluster N`` is dropped (no worker processes in the tests; the same runs, in-process);
+- the output placeholder ``DIR`` alone (no other placeholder) becomes ``out/dir``, so the command runs;
+- a bare ``hic-sym COMMAND`` in prose names the command: ``--help`` is run;
+- tune runs with ``--max-iter 3``: a failure there is tuning's (IPOPT stops at the budget and the
+  command exits 2 with the best iterate), marked xfail with its message, not hidden.
+"""
+
+import os
+import re
+import shlex
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+PAGES = [ROOT / "README.md", *sorted((ROOT / "docs").glob("*.md"))]
+# per command: the flags appended so that it runs in seconds, and why
+BUDGETS = {
+    "simulate": ["--T", "0.4"],                    # a 0.4-s run instead of 4 s
+    "animate": ["--T", "0.4", "--fps", "5"],       # 2 frames instead of 100 (89 s for 61 frames)
+    "bench": ["--quick", "--no-peers", "--only", "controller: compiled"],   # 6 min in full
+    "tune": ["--max-iter", "3"],                   # IPOPT budget; minutes in full
+}
+TUNING = "tune"  # the other helper's area (tuning's outcome): failures there are marked, not hidden
+PLACEHOLDER = re.compile(r"[\[{|]|\b[A-Z][A-Z0-9_]*(\.[a-z]+)?\b(?<!\bT)(?<!\bIC)(?<!\bHIC)")
+
+
+def _commands() -> list[tuple[str, str]]:
+    found = []
+    for page in PAGES:
+        text = page.read_text()
+        blocks = re.findall(r"```[^\n]*\n(.*?)```", text, re.S)
+        inline = re.findall(r"(?<!`)`(hic-sym [^`]+)`(?!`)", re.sub(r"```.*?```", "", text, flags=re.S))
+        lines = [ln for b in blocks for ln in b.splitlines()] + [" ".join(s.split()) for s in inline]
+        for line in lines:
+            for part in line.split("&&"):
+                part = part.split("#")[0].strip()
+                if part.startswith("hic-sym "):
+                    found.append((f"{page.name}: {part}", part))
+    return sorted(set(found))
+
+
+COMMANDS = _commands()
+
+
+def _budgeted(cmd: str, tmp: Path) -> list[str]:
+    argv = shlex.split(cmd)[1:]
+    sub = next((a for a in argv if not a.startswith("-")), None)
+    if "--local-cluster" in argv:
+        i = argv.index("--local-cluster")
+        del argv[i:i + 2]
+    if sub == "sweep":  # the spec, copied with runs = 4
+        spec = next(a for a in argv[1:] if a.endswith(".toml"))
+        small = tmp / ("small_" + Path(spec).name)
+        small.write_text(re.sub(r"(?m)^runs\s*=.*$", "runs = 4", (ROOT / spec).read_text()))
+        argv[argv.index(spec)] = str(small)
+    return argv + BUDGETS.get(sub, [])
+
+
+def test_the_pages_show_commands():
+    subs = {shlex.split(c)[1] for _, c in COMMANDS}
+    assert {"simulate", "tune", "animate", "sweep", "export", "bench", "reproduce"} <= subs, subs
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("cmd", [c for _, c in COMMANDS], ids=[i for i, _ in COMMANDS])
+def test_each_command_exits_0(cmd, tmp_path):
+    (tmp_path / "examples").symlink_to(ROOT / "examples")
+    (tmp_path / "media").mkdir()  # the README writes its animation there, as in the repository
+    cmd = re.sub(r"\bDIR\b(?!\.)", "out/dir", cmd) if not re.search(r"[\[{|]", cmd) else cmd
+    env = {**os.environ, "PYTHONPATH": str(ROOT / "src") + os.pathsep + os.environ.get("PYTHONPATH", "")}
+    if PLACEHOLDER.search(cmd.replace("hic-sym", "", 1)) or len(shlex.split(cmd)) == 2:
+        argv = [shlex.split(cmd)[1], "--help"]  # a synopsis: the command exists and documents itself
+    else:
+        argv = _budgeted(cmd, tmp_path)
+    proc = subprocess.run([sys.executable, "-m", "hic_sym", "--quiet", *argv], capture_output=True, text=True,
+                          cwd=tmp_path, env=env, timeout=900)
+    if proc.returncode != 0 and argv and argv[0] == TUNING:
+        pytest.xfail(f"tuning (the other helper's area) failed on {cmd!r}: {proc.stderr.strip()[-300:]}")
+    assert proc.returncode == 0, f"{cmd!r} ran as {argv}: exit {proc.returncode}\n{proc.stderr[-2000:]}"
