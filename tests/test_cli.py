@@ -251,11 +251,11 @@ def test_a_failed_command_leaves_no_output(tmp_path, capsys):
 def test_version_module_bare_command_and_help_everywhere(tmp_path):
     import argparse
 
-    from hic_sym import __version__
+    import hic_sym
     from hic_sym.cli import parser
 
     proc = subprocess.run([sys.executable, "-m", "hic_sym", "--version"], capture_output=True, text=True, cwd=tmp_path)
-    assert proc.returncode == 0 and proc.stdout.strip() == f"hic-sym {__version__}"
+    assert proc.returncode == 0 and proc.stdout.strip() == f"hic-sym {hic_sym.__version__}"
     bare = subprocess.run([sys.executable, "-m", "hic_sym"], capture_output=True, text=True, cwd=tmp_path)
     assert bare.returncode == 0
     for cmd in ("build", "simulate", "reproduce", "tune", "animate", "sweep", "export", "bench"):

@@ -25,12 +25,14 @@ ORDER = (
     "viz.animation", "viz.plots", "viz.explorer",
     "bench.timing", "bench.oracle", "bench.loops", "bench.peers", "bench.ops", "bench.suite", "bench.floor",
     "bench.throughput", "bench.report", "bench",
-    "options", "cli", "",
+    "options", "cli", "", "__main__",
 )
 LAYER = {"progress": "parameters", "control.ranges": "parameters", "arm.params": "parameters", "control.gains": "parameters",
-         "sim.environment": "parameters, symbols", "sim.references": "parameters, symbols", "sim.scenarios": "parameters", "sim.scenario_file": "parameters",
+         "sim.environment": "parameters, symbols", "sim.references": "parameters, symbols", "sim.scenarios": "parameters",
+         "sim.scenario_file": "parameters",
          "arm.model": "symbols", "arm.urdf": "parameters", "control.law": "symbols", "control.tick": "symbols",
-         "sim.closed_loop": "symbols", "codegen.float32": "generated C", "codegen.build": "generated C", "codegen.export": "generated C",
+         "sim.closed_loop": "symbols", "codegen.float32": "generated C", "codegen.build": "generated C",
+         "codegen.export": "generated C",
          "codegen.runtime": "loaded library", "codegen.target": "generated C", "sim.library": "loaded library",
          "sim.runs": "results", "sim.device": "results", "sim.simulate": "results", "options": "cli"}
 # functions longer than ~80 lines, each with its reason

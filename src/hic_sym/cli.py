@@ -301,8 +301,12 @@ def _cmd_bench(args) -> int:
 
 def parser() -> argparse.ArgumentParser:
     """The command line's argparse parser (every command, every option with its help)."""
-    from hic_sym import __version__
+    from importlib.metadata import PackageNotFoundError, version
 
+    try:
+        __version__ = version("hic_sym")
+    except PackageNotFoundError:  # a source tree on PYTHONPATH, not installed
+        __version__ = "unknown (not installed)"
     p = _Parser(prog="hic-sym", description=__doc__.split("\n\n")[0])
     p.add_argument("--version", action="version", version=f"hic-sym {__version__}", help="print the version and exit")
     p.add_argument("--quiet", action="store_true", help="no progress bars or notes on stderr (also HIC_SYM_QUIET=1)")
