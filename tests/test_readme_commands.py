@@ -80,7 +80,8 @@ def test_each_command_exits_0(cmd, tmp_path):
     cmd = re.sub(r"\bDIR\b(?!\.)", "out/dir", cmd) if not re.search(r"[\[{|]", cmd) else cmd
     env = {**os.environ, "PYTHONPATH": str(ROOT / "src") + os.pathsep + os.environ.get("PYTHONPATH", "")}
     if PLACEHOLDER.search(cmd.replace("hic-sym", "", 1)) or len(shlex.split(cmd)) == 2:
-        argv = [shlex.split(cmd)[1], "--help"]  # a synopsis: the command exists and documents itself
+        sub = shlex.split(cmd)[1]  # a synopsis: the command exists and documents itself (COMMAND: the list)
+        argv = [sub, "--help"] if sub.islower() or sub.startswith("-") else ["--help"]
     else:
         argv = _budgeted(cmd, tmp_path)
     proc = subprocess.run([sys.executable, "-m", "hic_sym", "--quiet", *argv], capture_output=True, text=True,
