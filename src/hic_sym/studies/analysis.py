@@ -19,9 +19,10 @@ from hic_sym.arm.model import arm_model
 from hic_sym.arm.params import ArmParams, finite_number
 from hic_sym.sim.runs import SimResult
 
-__all__ = ["max_tracking_error", "rms_force_error", "T_SETTLE", "TRACKING_METRIC", "FORCE_METRIC",
+__all__ = ["max_tracking_error", "rms_force_error", "check_t_settle", "T_SETTLE", "TRACKING_METRIC", "FORCE_METRIC",
            "force_metric_name",
-           "tracking_stats", "force_stats", "limit_crossings", "worst_excursion", "summary_row", "markdown_table",
+           "tracking_stats", "force_stats", "limit_crossings", "worst_excursion", "WallCrossing", "wall_crossings",
+           "summary_row", "markdown_table",
            "path_distance_to_workspace", "reachable_points", "widened", "joint_needed", "projector",
            "ProjectionError", "Claim", "check_claims"]
 
@@ -61,6 +62,17 @@ def _axes(r: SimResult, position: bool) -> np.ndarray:
     return S == 1.0 if position else S == 0.0
 
 
+def check_t_settle(t_settle, T: float) -> float:
+    """t_settle (s) as a float, or a one-line ValueError: the metrics and the tuning cost average from
+    t_settle to the run's end T, so it must be finite and in [0, T) (at or past T there is no sample
+    to average). The one validator of t_settle (``rms_force_error``, ``tune``)."""
+    v = finite_number("t_settle", t_settle)
+    if not 0.0 <= v < T:
+        raise ValueError(f"t_settle must be in [0, T) = [0, {T:g}) s, the window the metrics average over, "
+                         f"got {t_settle!r}")
+    return v
+
+
 def max_tracking_error(r: SimResult) -> float:
     """The tracking metric, ``TRACKING_METRIC`` (m): max over the run (t = 0..T) of the Euclidean
     norm of x - x_d on the position-controlled axes (S = 1). NaN for a run with no such axis."""
@@ -74,9 +86,7 @@ def rms_force_error(r: SimResult, t_settle: float = T_SETTLE) -> float:
     """The force metric, ``FORCE_METRIC`` (N): the RMS over the samples with t >= t_settle of the
     Euclidean norm of F_e - F_d on the force-controlled axes (S = 0); t_settle defaults to
     ``T_SETTLE`` (0.5 s, past the initial contact transient). NaN for a run with no such axis."""
-    t_settle = finite_number("t_settle", t_settle)
-    if not 0.0 <= t_settle <= r.t[-1]:
-        raise ValueError(f"t_settle must be within the run, 0..{r.t[-1]:g} s, got {t_settle!r}")
+    check_t_settle(t_settle, r.t[-1])
     axes = _axes(r, position=False)
     if not axes.any():
         return float("nan")
@@ -128,6 +138,47 @@ def limit_crossings(r: SimResult) -> list[Crossing]:
 def worst_excursion(r: SimResult) -> float:
     """The largest angle (deg) by which any joint passes any of its limits over the run (0: none)."""
     return max((c.excess_deg for c in limit_crossings(r)), default=0.0)
+
+
+@dataclass(frozen=True)
+class WallCrossing:
+    """A link through the wall: ``link`` (1-based, the link driven by that joint) had a joint other than
+    the base and the hand below the wall's surface from ``first_t`` (s) for ``duration`` (s), at worst
+    ``depth`` (m) below it."""
+
+    link: int
+    first_t: float
+    duration: float
+    depth: float
+
+
+def wall_crossings(r: SimResult) -> tuple[list[WallCrossing], np.ndarray]:
+    """The links that cross the wall, and a (N+1, n) mask of them per step.
+
+    The model's wall acts on the hand only, so nothing stops a link. The criterion: a link crosses
+    the wall when one of its ends, other than the base and the hand, is below the surface y = y_wall
+    of a wall with K_e > 0 (the links on both sides of an elbow below it are flagged). The base is
+    left out, fixed where the user put it (the paper's base is 0.13 m below the surface: the first
+    link always spans the line), and so is the hand, whose penetration is the contact itself (bounded
+    by p_max). Free space (K_e = 0) crosses nothing."""
+    n = r.q.shape[1]
+    mask = np.zeros((len(r.t), n), dtype=bool)
+    wall = r.scenario.wall
+    if wall.K_e <= 0 or n < 2:
+        return [], mask
+    pts = np.stack([r.params.joint_points(q) for q in r.q])  # (N+1, n+1, 2)
+    depth = wall.y_wall - pts[:, 1:n, 1]  # the joints between the base and the hand, > 0: below
+    below = depth > 0
+    mask[:, :n - 1] |= below  # the link ending at that joint
+    mask[:, 1:] |= below  # and the link it drives
+    dt = r.t[1] - r.t[0] if len(r.t) > 1 else 0.0
+    out = []
+    for j in range(n):
+        if mask[:, j].any():
+            ends = [e for e in (j, j + 1) if 1 <= e <= n - 1]
+            out.append(WallCrossing(j + 1, float(r.t[np.argmax(mask[:, j])]), float(mask[:, j].sum() * dt),
+                                    float(max(depth[:, e - 1].max() for e in ends))))
+    return out, mask
 
 
 def summary_row(r: SimResult, t_settle: float = T_SETTLE) -> dict:

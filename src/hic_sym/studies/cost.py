@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import casadi as ca
@@ -17,7 +18,8 @@ from hic_sym.sim.closed_loop import build_closed_loop, build_horizon
 from hic_sym.sim.runs import SimResult
 
 __all__ = ["COST_TERMS", "TERM_UNITS", "DEFAULT_WEIGHTS", "DEFAULT_BOUNDS", "TUNABLE", "overrides_of",
-           "cost_functions", "tune_library", "theta_of", "Evaluator", "cost_of", "run_metrics", "sample_plants"]
+           "cost_functions", "tune_library", "theta_of", "Evaluator", "LogSpaceTuner", "cost_of", "run_metrics", "sample_plants",
+           "BOUND_MARGIN", "SATURATED", "EXCURSION_TOL_DEG", "IMPEDANCE_HZ", "near_bounds", "tuned_run_warnings"]
 
 COST_TERMS = ("position", "force", "effort", "limits")
 TERM_UNITS = {"position": "mm^2", "force": "N^2", "effort": "(N m)^2", "limits": "deg^2"}
@@ -50,8 +52,9 @@ def overrides_of(theta, n: int, names=GAIN_NAMES) -> dict:
 
 def cost_functions(config: codegen.BuildConfig) -> list[ca.Function]:
     """``hic_tune_cost(theta, s0, h, wall, ref, F_delay, [inertial,] noise, t_settle, weights, bounds)
-    -> J, terms, diverged`` and ``hic_tune_grad`` (the same, and ``grad``, dJ/dtheta), where theta is
-    every gain input of the controller stacked in ``GAIN_NAMES`` order and bounds = (E_max, p_max)."""
+    -> J, terms, diverged, track`` and ``hic_tune_grad`` (the same, and ``grad``, dJ/dtheta), where theta
+    is every gain input of the controller stacked in ``GAIN_NAMES`` order, bounds = (E_max, p_max) and
+    track is the tracking metric ``analysis.max_tracking_error`` (m), for the progress lines."""
     loop = build_closed_loop(config.ctrl, config.plant, config.uncertain_plant, config.sampling, config.logs)
     horizon = build_horizon(loop, config.N, name="horizon")
     n, N = config.ctrl.n, config.N
@@ -81,6 +84,7 @@ def cost_functions(config: codegen.BuildConfig) -> list[ca.Function]:
         return ca.sum2(mask * ca.sum1(sq)) / count
 
     terms = ca.vertcat(mean(1e6 * e_pos**2), mean(e_F**2), mean(out["tau"] ** 2), mean((_DEG * beyond) ** 2))
+    track = ca.sqrt(ca.mmax(ca.sum1(e_pos**2)))  # the tracking metric (m): max over the whole run
     J = ca.dot(weights, terms)
     E = out["E"]
     diverged = (ca.mmax(E - E[0]) > bounds[0]) + (ins["wall"][1] > 0) * (ca.mmax(ins["wall"][0] - out["x"][1, :]) > bounds[1])
@@ -88,9 +92,10 @@ def cost_functions(config: codegen.BuildConfig) -> list[ca.Function]:
     J_out = ca.if_else(diverged, np.inf, J)
     in_list = [theta, *ins.values(), settle, weights, bounds]
     in_names = ["theta", *ins.keys(), "t_settle", "weights", "bounds"]
-    cost = ca.Function("hic_tune_cost", in_list, [J_out, terms, diverged], in_names, ["J", "terms", "diverged"])
-    grad = ca.Function("hic_tune_grad", in_list, [J_out, terms, diverged, ca.gradient(J, theta)], in_names,
-                       ["J", "terms", "diverged", "grad"])
+    cost = ca.Function("hic_tune_cost", in_list, [J_out, terms, diverged, track], in_names,
+                       ["J", "terms", "diverged", "track"])
+    grad = ca.Function("hic_tune_grad", in_list, [J_out, terms, diverged, track, ca.gradient(J, theta)], in_names,
+                       ["J", "terms", "diverged", "track", "grad"])
     return [cost, grad]
 
 
@@ -98,7 +103,7 @@ def tune_library(config: codegen.BuildConfig) -> Path:
     """The shared library of the ``hic_tune`` unit (``hic_tune_cost``, ``hic_tune_grad``) for this
     build config, generated and compiled on first use, regenerated when stale
     (``codegen.extra_library``)."""
-    return codegen.extra_library("hic_tune", lambda: cost_functions(config), {"tune": config.describe()}, ("studies/tuning",))
+    return codegen.extra_library("hic_tune", lambda: cost_functions(config), {"tune": config.describe()}, ("studies/cost",))
 
 
 def theta_of(args: dict) -> np.ndarray:
@@ -110,7 +115,10 @@ class Evaluator:
     """The compiled cost (and gradient) of one prepared run, or of the mean over several plants.
 
     ``cost(theta)`` -> (J, terms), ``grad(theta)`` -> (J, terms, dJ/dtheta); a non-finite J is +inf.
-    With ``plants`` (inertial vectors, one per row) the run must be prepared with ``uncertain_plant``
+    After each call ``last_metrics`` holds that point's two metrics, ``tracking_mm`` (the tracking
+    metric, from the compiled run) and ``force_err_N`` (the force metric: the square root of the
+    force term, the same mean from t_settle; NaN without a force-controlled axis); with plants, their
+    means over the plants. With ``plants`` (inertial vectors, one per row) the run must be prepared with ``uncertain_plant``
     and J, terms and grad are means over the plants (the map runs on two threads)."""
 
     def __init__(self, run, t_settle: float, weights: dict, plants: np.ndarray | None = None):
@@ -130,6 +138,8 @@ class Evaluator:
             self._cost, self._grad = self._cost.map(m, "thread", 2), self._grad.map(m, "thread", 2)
             self.fixed["inertial"] = np.asarray(plants, dtype=float).T
         self.evaluations = 0
+        self.last_metrics: dict = {}
+        self._force_axis = bool(np.any(np.asarray(run.args["S"]) == 0.0))
 
     def _call(self, fn, theta):
         self.evaluations += 1
@@ -137,6 +147,9 @@ class Evaluator:
         J = np.asarray(out["J"], dtype=float).ravel()
         J = np.where(np.isfinite(J), J, np.inf)
         terms = np.asarray(out["terms"], dtype=float).reshape(len(COST_TERMS), -1)
+        force = float(np.mean(np.sqrt(terms[COST_TERMS.index("force")]))) if self._force_axis else math.nan
+        self.last_metrics = {"tracking_mm": 1e3 * float(np.mean(np.asarray(out["track"], dtype=float))),
+                             "force_err_N": force}
         return J, terms, out
 
     def cost(self, theta) -> tuple[float, dict]:
@@ -151,6 +164,60 @@ class Evaluator:
         J, terms, out = self._call(self._grad, theta)
         g = np.asarray(out["grad"], dtype=float).reshape(len(theta), -1).mean(axis=1)
         return float(J.mean()), dict(zip(COST_TERMS, terms.mean(axis=1))), g
+
+
+@dataclass
+class LogSpaceTuner:
+    """What IPOPT sees of an ``Evaluator``: maps x (the log of the free entries ``idx`` of theta,
+    the others fixed at ``theta0``) to theta, gives J at x (``f``) and its gradient in x (``g``), a
+    point whose run diverges or whose gradient is not finite costed +inf with a NaN gradient (counted
+    in ``rejected``), and records the best point seen (``best_x``, ``best_J``) and each point's two
+    metrics (``metrics``, keyed by ``x.tobytes()``, for the progress lines)."""
+
+    ev: Evaluator
+    theta0: np.ndarray
+    idx: np.ndarray
+    best_x: np.ndarray | None = None
+    best_J: float = math.inf
+    rejected: int = 0
+    metrics: dict = field(default_factory=dict, repr=False)
+    _last: tuple | None = field(default=None, repr=False)
+
+    @property
+    def n_free(self) -> int:
+        return len(self.idx)
+
+    def theta(self, x) -> np.ndarray:
+        th = self.theta0.copy()
+        th[self.idx] = np.exp(x)
+        return th
+
+    def _record(self, x, J):
+        if J < self.best_J:
+            self.best_J, self.best_x = J, np.array(x)
+
+    def _eval(self, x):
+        if self._last is None or not np.array_equal(self._last[0], x):
+            J, _, grad = self.ev.grad(self.theta(x))
+            gx = grad[self.idx] * np.exp(x)  # chain rule through theta = exp(x)
+            if not (math.isfinite(J) and np.all(np.isfinite(gx))):
+                # diverged, or the sensitivities overflowed: the loop is locally unstable there
+                # (e.g. RK4 at its stability edge, sensitivities growing ~1.4x a step), so its
+                # gradient means nothing; +inf makes IPOPT's line search step back
+                J, gx = math.inf, np.full(self.n_free, np.nan)
+                self.rejected += 1
+            self._last = (np.array(x), J, gx)
+            self.metrics[np.asarray(x, dtype=float).tobytes()] = self.ev.last_metrics
+            self._record(x, J)
+        return self._last
+
+    def f(self, x) -> float:
+        """J at x; each point is costed with its gradient (one reverse sweep), so that a point whose
+        gradient is not finite is never accepted."""
+        return self._eval(x)[1]
+
+    def g(self, x) -> np.ndarray:
+        return self._eval(x)[2]
 
 
 def cost_of(r: SimResult, t_settle: float, weights: dict | None = None) -> tuple[float, dict]:
@@ -193,3 +260,91 @@ def sample_plants(params: ArmParams, count: int, seed: int, spread: float = 0.2)
     return [dataclasses.replace(params, masses=tuple(np.array(params.masses) * x), inertias=tuple(np.array(params.inertias) * y))
             for x, y in zip(a, b)]
 
+
+
+BOUND_MARGIN = 0.01
+"""A gain entry is on its bound when within 1 % of the bounds' span from it, measured in log space
+(where IPOPT searches): (log v - log lo) / (log hi - log lo) < 0.01, or the same from hi. For M_d in
+(0.1, 100) that is M_d < 0.107 or > 93.3."""
+SATURATED = 1e-4
+"""A step is torque-saturated when some joint's |tau| >= (1 - 1e-4) tau_max: the law scales the torque
+vector down to the limit, which it meets to ~1e-6 relative (39.99996 N m for 40)."""
+EXCURSION_TOL_DEG = 0.05
+"""The tuned run's worst excursion is worse than before when it passes a limit by more than 0.05 deg
+more (``analysis.worst_excursion``, the largest angle by which a joint passes a limit)."""
+IMPEDANCE_HZ = 10.0
+"""The impedance regime's default bound: the target's natural frequency sqrt(K_d / M_d) / 2 pi (Hz) on
+each position-controlled axis at most 10 Hz. Above it the target is stiff position control, not an
+impedance a person can move against (the paper's gains: 3.9 Hz; the nominal tuning's x axis: 144 Hz)."""
+
+
+def near_bounds(names, values, lo, hi, margin: float = BOUND_MARGIN) -> list[dict]:
+    """The entries within ``margin`` of the bounds' span of a bound, in log space (``BOUND_MARGIN``):
+    [{"gain", "value", "bound", "side"}]."""
+    out = []
+    for name, v, a, b in zip(names, values, lo, hi):
+        frac = (math.log(v) - math.log(a)) / (math.log(b) - math.log(a))
+        if frac < margin or frac > 1 - margin:
+            side = "lower" if frac < margin else "upper"
+            out.append({"gain": name, "value": float(v), "bound": float(a if side == "lower" else b), "side": side})
+    return out
+
+
+def _saturation(r: SimResult, tau_max) -> dict | None:
+    tm = np.asarray(tau_max, dtype=float)
+    sat = np.any(np.abs(r.tau) >= (1 - SATURATED) * tm, axis=1)
+    if not sat.any():
+        return None
+    peak = np.abs(r.tau).max(axis=0)
+    j = int(np.argmax(peak / tm))
+    frac = float(sat.mean())
+    return {"kind": "saturation", "fraction": frac, "seconds": float(sat.sum() * (r.t[1] - r.t[0])),
+            "first_t": float(r.t[np.argmax(sat)]), "joint": j + 1, "peak_Nm": float(peak[j]), "tau_max_Nm": float(tm[j]),
+            "message": f"the tuned run's torque is saturated {100 * frac:.2g} % of the time "
+                       f"({sat.sum()} steps from t = {r.t[np.argmax(sat)]:.3f} s): peak |tau_{j + 1}| "
+                       f"{peak[j]:.7g} N m against tau_max {tm[j]:g} N m; its tracking relies on the limit"}
+
+
+def _regime(S, M_d, K_d, impedance_hz: float, at_bound: list[dict]) -> list[dict]:
+    out = []
+    on = {(d["gain"], d["side"]) for d in at_bound}
+    for i, axis in enumerate("xy"):
+        if S[i] != 1.0:
+            continue  # K_d acts only on the position-controlled axes
+        f = math.sqrt(K_d[i] / M_d[i]) / (2 * math.pi)
+        if f > impedance_hz:
+            extra = (f"; M_d[{i}] is on its lower bound and K_d[{i}] on its upper one"
+                     if (f"M_d[{i}]", "lower") in on and (f"K_d[{i}]", "upper") in on else "")
+            out.append({"kind": "regime", "axis": axis, "natural_hz": f, "limit_hz": float(impedance_hz),
+                        "M_d": float(M_d[i]), "K_d": float(K_d[i]),
+                        "message": f"axis {axis}: the target's natural frequency sqrt(K_d/M_d)/2pi = {f:.3g} Hz "
+                                   f"(K_d {K_d[i]:.4g} N/m, M_d {M_d[i]:.3g} kg) exceeds impedance_hz = "
+                                   f"{impedance_hz:g} Hz{extra}: stiff position control, not impedance"})
+    return out
+
+
+def tuned_run_warnings(before: SimResult, after: SimResult, gains, at_bound: list[dict],
+                       impedance_hz: float = IMPEDANCE_HZ) -> list[dict]:
+    """What a tuned run hides, one dict each ({"kind", "message", and its numbers}): gains on their
+    bounds (``at_bound``, from ``near_bounds``), torque saturation in the tuned run (``SATURATED``), a
+    worse joint excursion than before (``EXCURSION_TOL_DEG``), an M_d / K_d pair outside the
+    impedance regime (``IMPEDANCE_HZ``), and links through the wall (``analysis.wall_crossings``)."""
+    from hic_sym.studies.analysis import wall_crossings, worst_excursion
+
+    out = [{"kind": "bound", **d, "message": f"{d['gain']} = {d['value']:.6g} is on its {d['side']} bound "
+                                            f"{d['bound']:g} (within {100 * BOUND_MARGIN:g} % of the log span): "
+                                            f"the optimum may lie beyond it"} for d in at_bound]
+    sat = _saturation(after, gains.tau_max)
+    if sat:
+        out.append(sat)
+    e0, e1 = worst_excursion(before), worst_excursion(after)
+    if e1 > e0 + EXCURSION_TOL_DEG:
+        out.append({"kind": "excursion", "before_deg": e0, "after_deg": e1,
+                    "message": f"the worst joint excursion beyond a limit grew from {e0:.1f} deg before tuning "
+                               f"to {e1:.1f} deg (the cost's limits weight prices it)"})
+    out += _regime(gains.S, gains.M_d, gains.K_d, impedance_hz, at_bound)
+    for c in wall_crossings(after)[0]:
+        out.append({"kind": "wall", "link": c.link, "first_t": c.first_t, "seconds": c.duration, "depth_m": c.depth,
+                    "message": f"link {c.link} crosses the wall (the model's wall stops only the hand): from "
+                               f"t = {c.first_t:.3f} s for {c.duration:.3f} s, {c.depth:.3g} m below its surface"})
+    return out

@@ -40,7 +40,7 @@ from __future__ import annotations
 import json
 import math
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 
 import casadi as ca
@@ -50,21 +50,27 @@ from hic_sym.arm.model import inertial_vector
 from hic_sym.arm.params import ArmParams
 from hic_sym.control.gains import ControllerGains
 from hic_sym.control.law import GAIN_NAMES, gain_sizes
-from hic_sym.sim.runs import prepare
+from hic_sym.progress import note
+from hic_sym.sim.runs import SimulationError, prepare
 from hic_sym.sim.simulate import simulate, simulate_batch
+from hic_sym.studies.analysis import check_t_settle
 from hic_sym.studies.cost import (  # noqa: F401 (part of tuning's API)
     COST_TERMS,
     DEFAULT_BOUNDS,
     DEFAULT_WEIGHTS,
+    IMPEDANCE_HZ,
     TERM_UNITS,
     TUNABLE,
     Evaluator,
+    LogSpaceTuner,
     cost_of,
+    near_bounds,
     overrides_of,
     run_metrics,
     sample_plants,
     theta_of,
     tune_library,
+    tuned_run_warnings,
 )
 
 __all__ = ["TuneError", "LogSpaceTuner", "TuneResult", "load_overrides", "tune"]
@@ -72,11 +78,23 @@ __all__ = ["TuneError", "LogSpaceTuner", "TuneResult", "load_overrides", "tune"]
 
 class TuneError(RuntimeError):
     """IPOPT did not converge. ``status`` is its return status; ``best`` the best iterate's overrides
-    (the lowest finite cost seen), ``best_cost`` its cost."""
+    (the lowest finite cost seen), ``best_cost`` its cost; ``metrics`` the best iterate's
+    ``run_metrics`` (its nominal run re-simulated; {} if that run fails); ``advice`` what to try, in
+    plain words (also in the one-line message); ``iterations`` IPOPT's count."""
 
-    def __init__(self, message: str, status: str, best: dict, best_cost: float):
+    def __init__(self, message: str, status: str, best: dict, best_cost: float, metrics: dict | None = None,
+                 advice: tuple[str, ...] = (), iterations: int = 0):
         super().__init__(message)
         self.status, self.best, self.best_cost = status, best, best_cost
+        self.metrics, self.advice, self.iterations = dict(metrics or {}), tuple(advice), iterations
+
+    def to_json(self, path) -> None:
+        """Write the best iterate (overrides, cost, metrics, status, advice) as JSON; ``load_overrides``
+        reads its overrides."""
+        data = {"overrides": {k: list(v) if isinstance(v, tuple) else v for k, v in self.best.items()},
+                "cost": self.best_cost, "metrics": self.metrics, "status": self.status,
+                "iterations": self.iterations, "advice": list(self.advice)}
+        Path(path).write_text(json.dumps(data, indent=2, default=float) + "\n")
 
 
 class _Objective(ca.Callback):
@@ -111,6 +129,42 @@ class _Objective(ca.Callback):
         return self._jac
 
 
+class _Iterations(ca.Callback):
+    """IPOPT's iteration callback: one progress line per iteration (``progress.note``: off when
+    quiet) with the iterate's cost and its two metrics, as the compiled cost computed them."""
+
+    def __init__(self, tuner: LogSpaceTuner, force_axis: bool):
+        ca.Callback.__init__(self)
+        self.tuner, self.force_axis, self.count = tuner, force_axis, 0
+        self.construct("hic_tune_iterations", {})
+
+    def get_n_in(self):
+        return ca.nlpsol_n_out()
+
+    def get_n_out(self):
+        return 1
+
+    def get_name_in(self, i):
+        return ca.nlpsol_out(i)
+
+    def get_sparsity_in(self, i):
+        name = ca.nlpsol_out(i)
+        if name == "f":
+            return ca.Sparsity.dense(1, 1)
+        if name in ("x", "lam_x"):
+            return ca.Sparsity.dense(self.tuner.n_free, 1)
+        return ca.Sparsity(0, 0)
+
+    def eval(self, arg):
+        x = np.asarray(arg[0]).ravel()
+        m = self.tuner.metrics.get(x.tobytes(), {})
+        force = (f"; RMS force error {m.get('force_err_N', math.nan):.4g} N" if self.force_axis else "")
+        note(f"tune: iteration {self.count:3d}  cost {float(arg[1]):.6g}; max tracking error "
+             f"{m.get('tracking_mm', math.nan):.4g} mm{force}")
+        self.count += 1
+        return [0]
+
+
 class _Gradient(ca.Callback):
     def __init__(self, name, tuner: LogSpaceTuner, opts):
         ca.Callback.__init__(self)
@@ -133,57 +187,6 @@ class _Gradient(ca.Callback):
         return [self.tuner.g(np.asarray(arg[0]).ravel()).reshape(1, -1)]
 
 
-@dataclass
-class LogSpaceTuner:
-    """What IPOPT sees of an ``Evaluator``: maps x (the log of the free entries ``idx`` of theta,
-    the others fixed at ``theta0``) to theta, gives J at x (``f``) and its gradient in x (``g``), a
-    point whose run diverges or whose gradient is not finite costed +inf with a NaN gradient (counted
-    in ``rejected``), and records the best point seen (``best_x``, ``best_J``)."""
-
-    ev: Evaluator
-    theta0: np.ndarray
-    idx: np.ndarray
-    best_x: np.ndarray | None = None
-    best_J: float = math.inf
-    rejected: int = 0
-    _last: tuple | None = field(default=None, repr=False)
-
-    @property
-    def n_free(self) -> int:
-        return len(self.idx)
-
-    def theta(self, x) -> np.ndarray:
-        th = self.theta0.copy()
-        th[self.idx] = np.exp(x)
-        return th
-
-    def _record(self, x, J):
-        if J < self.best_J:
-            self.best_J, self.best_x = J, np.array(x)
-
-    def _eval(self, x):
-        if self._last is None or not np.array_equal(self._last[0], x):
-            J, _, grad = self.ev.grad(self.theta(x))
-            gx = grad[self.idx] * np.exp(x)  # chain rule through theta = exp(x)
-            if not (math.isfinite(J) and np.all(np.isfinite(gx))):
-                # diverged, or the sensitivities overflowed: the loop is locally unstable there
-                # (e.g. RK4 at its stability edge, sensitivities growing ~1.4x a step), so its
-                # gradient means nothing; +inf makes IPOPT's line search step back
-                J, gx = math.inf, np.full(self.n_free, np.nan)
-                self.rejected += 1
-            self._last = (np.array(x), J, gx)
-            self._record(x, J)
-        return self._last
-
-    def f(self, x) -> float:
-        """J at x; each point is costed with its gradient (one reverse sweep), so that a point whose
-        gradient is not finite is never accepted."""
-        return self._eval(x)[1]
-
-    def g(self, x) -> np.ndarray:
-        return self._eval(x)[2]
-
-
 @dataclass(frozen=True)
 class TuneResult:
     """The outcome of ``tune``.
@@ -202,6 +205,10 @@ class TuneResult:
             seconds: wall time of the search (building the code excluded, in build_seconds).
         robust: for robust mode, the plants' count, the worst sample's cost and index, and the
             held-out check's metrics (None otherwise).
+        warnings: what the tuned run hides, one dict each with its ``kind`` ("bound", "saturation",
+            "excursion", "regime", "wall"), a one-line ``message`` and its numbers
+            (``cost.tuned_run_warnings``; the CLI prints them on stderr). Not Python warnings: a
+            tuned result with warnings is still a result.
     """
 
     gains: ControllerGains
@@ -224,6 +231,7 @@ class TuneResult:
     seconds: float
     build_seconds: float
     robust: dict | None = None
+    warnings: tuple = ()
 
     def to_json(self, path, scenario: str, jla: bool) -> None:
         """Write the tuned gains as JSON (its folder made if missing), loadable back with ``load_overrides``."""
@@ -233,7 +241,7 @@ class TuneResult:
                 "terms_before": self.terms_before, "terms_after": self.terms_after, "weights": self.weights,
                 "t_settle": self.t_settle, "metrics_before": self.metrics_before, "metrics_after": self.metrics_after,
                 "status": self.status, "iterations": len(self.iterations.get("obj", [])), "seconds": self.seconds,
-                "robust": self.robust}
+                "robust": self.robust, "warnings": list(self.warnings)}
         Path(path).parent.mkdir(parents=True, exist_ok=True)
         Path(path).write_text(json.dumps(data, indent=2, default=float) + "\n")
 
@@ -293,9 +301,41 @@ def _check_args(free, bounds, weights, robust, t_settle, held_out):
     return free, b, w, t_settle
 
 
+def _advice(status: str, iterations: int, max_iter: int, free, at_bound: list[dict], rejected: int) -> list[str]:
+    """What to try after a failed search, in plain words."""
+    out = []
+    if status in ("Maximum_Iterations_Exceeded", "Maximum_CpuTime_Exceeded", "Maximum_WallTime_Exceeded"):
+        out.append(f"raise max_iter (it was {max_iter}; {iterations} iterations ran)")
+    for gain in dict.fromkeys(d["gain"].split("[")[0] for d in at_bound):
+        d = next(d for d in at_bound if d["gain"].startswith(gain + "[") or d["gain"] == gain)
+        out.append(f"widen the bound on {gain} ({d['gain']} = {d['value']:.4g} is on its {d['side']} bound {d['bound']:g})")
+    if len(free) > 1:
+        out.append(f"free fewer gains ({len(free)} free: {', '.join(free)})")
+    if rejected:
+        out.append(f"narrow the bounds or start from other gains ({rejected} trial points diverged)")
+    return out
+
+
+def _failure(status, iterations, max_iter, tuner, free, at_bound, best, rerun) -> TuneError:
+    """The TuneError of a failed search: the best iterate, its metrics (``rerun(best)``, re-simulated;
+    {} if that run fails) and the advice, in a one-line message."""
+    try:
+        metrics = rerun(best) if best else {}
+    except (SimulationError, ValueError):
+        metrics = {}
+    advice = _advice(status, iterations, max_iter, free, at_bound, tuner.rejected)
+    m = (f" (max tracking error {metrics['tracking_mm']:.4g} mm, RMS force error {metrics['force_err_N']:.4g} N, "
+         f"worst excursion {metrics['excursion_deg']:.1f} deg, peak torque {metrics['peak_torque_Nm']:.4g} N m)"
+         if metrics else "")
+    msg = (f"IPOPT stopped with status {status!r} after {iterations} iterations; the best iterate has "
+           f"J = {tuner.best_J:.6g}{m} and is on the exception. Try: {'; '.join(advice) or 'other starting gains'}")
+    return TuneError(msg, status, best, tuner.best_J, metrics, tuple(advice), iterations)
+
+
 def tune(scenario="hic", jla: bool = True, free=("W_v", "B_d", "K_d", "M_d"), bounds: dict | None = None,
          weights: dict | None = None, robust: int | None = None, t_settle: float = 0.5, max_iter: int = 100,
-         tol: float = 1e-6, held_out: int = 200, seed: int = 0, **overrides) -> TuneResult:
+         tol: float = 1e-6, held_out: int = 200, seed: int = 0, impedance_hz: float = IMPEDANCE_HZ,
+         **overrides) -> TuneResult:
     """Tune the free gains of a scenario by IPOPT on the compiled closed loop's cost and gradient.
 
     Args:
@@ -306,16 +346,26 @@ def tune(scenario="hic", jla: bool = True, free=("W_v", "B_d", "K_d", "M_d"), bo
         weights: {term: weight >= 0} over ``COST_TERMS``, replacing ``DEFAULT_WEIGHTS``'s.
         robust: N plants (+-20 % masses and inertias, seeded by ``seed``) to average the cost over;
             the result is then checked on ``held_out`` plants drawn with seed + 1.
-        t_settle: the cost starts here (s). max_iter, tol: IPOPT's.
+        t_settle: the cost starts here (s), in [0, T). max_iter, tol: IPOPT's.
+        impedance_hz: the impedance regime asked for: a tuned target whose natural frequency
+            sqrt(K_d / M_d) / 2 pi exceeds it on a position-controlled axis is flagged in
+            ``warnings`` (default ``IMPEDANCE_HZ``, 10 Hz).
 
-    Raises ValueError for bad arguments (naming them), TuneError when IPOPT fails (with its status and
-    the best iterate).
+    Progress: one line per IPOPT iteration on stderr (``hic_sym.progress``; off when quiet): the
+    cost and the two metrics (with ``robust``, their means over the plants).
+
+    Raises ValueError for bad arguments (naming them), TuneError when IPOPT fails (with its status, the
+    best iterate, its metrics and what to try).
     """
     free, b, w, t_settle = _check_args(free, bounds, weights, robust, t_settle, held_out)
+    impedance_hz = float(impedance_hz)
+    if not (math.isfinite(impedance_hz) and impedance_hz > 0):
+        raise ValueError(f"impedance_hz must be a positive number (Hz), got {impedance_hz!r}")
     base = next((overrides[k] for k in ("plant", "ctrl") if overrides.get(k) is not None), ArmParams.paper())
     plants = sample_plants(base, int(robust), seed) if robust else None
     run = prepare(scenario, jla, {k: v for k, v in overrides.items() if not (robust and k == "plant")},
                   uncertain_plant=bool(robust))
+    check_t_settle(t_settle, run.N * float(np.ravel(run.args["h"])[0]))
     theta0 = theta_of(run.args)
     sizes = gain_sizes(run.ctrl.n)
     offsets = dict(zip(GAIN_NAMES, np.cumsum([0] + [sizes[k] for k in GAIN_NAMES]).tolist()))
@@ -339,7 +389,9 @@ def tune(scenario="hic", jla: bool = True, free=("W_v", "B_d", "K_d", "M_d"), bo
     opts = {"ipopt.hessian_approximation": "limited-memory", "ipopt.max_iter": int(max_iter), "ipopt.tol": float(tol),
             "ipopt.print_level": 0, "ipopt.sb": "yes", "print_time": False, "show_eval_warnings": False,
             # the cost is scaled so that J is O(1..1e3); IPOPT's gradient-based scaling would undo that
-            "ipopt.nlp_scaling_method": "none"}
+            "ipopt.nlp_scaling_method": "none",
+            "iteration_callback": _Iterations(tuner, bool(np.any(np.asarray(run.args["S"]) == 0.0)))}
+    note(f"tune: IPOPT on {len(idx)} free entries ({', '.join(free)}), at most {int(max_iter)} iterations")
     solver = ca.nlpsol("hic_tune", "ipopt", {"x": x, "f": obj(x)}, opts)
     sol = solver(x0=x0, lbx=lbx, ubx=ubx)
     seconds = time.perf_counter() - t0
@@ -354,13 +406,15 @@ def tune(scenario="hic", jla: bool = True, free=("W_v", "B_d", "K_d", "M_d"), bo
 
     n = run.ctrl.n
     tuned = overrides_of(theta, n, free)
-    if not success:
-        raise TuneError(f"IPOPT stopped with status {status!r} after {len(stats.get('iterations', {}).get('obj', []))} "
-                        f"iterations; the best iterate (J = {tuner.best_J:.6g}) is on the exception",
-                        status, overrides_of(tuner.theta(tuner.best_x), n, free) if tuner.best_x is not None else {},
-                        tuner.best_J)
-    _, terms1 = ev.cost(theta)
     sim_kw = dict(overrides)
+    lo, hi = np.exp(lbx), np.exp(ubx)
+    if not success:
+        best_x = tuner.best_x
+        raise _failure(status, len(stats.get("iterations", {}).get("obj", [])), max_iter, tuner, free,
+                       near_bounds(x_names, np.exp(best_x), lo, hi) if best_x is not None else [],
+                       overrides_of(tuner.theta(best_x), n, free) if best_x is not None else {},
+                       lambda best: run_metrics(simulate(scenario, jla, **{**sim_kw, **best}), t_settle))
+    _, terms1 = ev.cost(theta)
     before = simulate(scenario, jla, **sim_kw)
     after = simulate(scenario, jla, **{**sim_kw, **tuned})
     robust_info = None
@@ -379,6 +433,7 @@ def tune(scenario="hic", jla: bool = True, free=("W_v", "B_d", "K_d", "M_d"), bo
                 **{f"p95_{k}": float(np.percentile([m[k] for m in ms], 95)) for k in ("tracking_mm", "force_err_N")},
             }
     gains = ControllerGains(**overrides_of(theta, n))
+    found = tuned_run_warnings(before, after, gains, near_bounds(x_names, theta[idx], lo, hi), impedance_hz)
     return TuneResult(
         gains=gains, overrides=tuned, free=free, x_names=x_names, cost_before=J0, cost_after=float(J_opt),
         terms_before={k: float(v) for k, v in terms0.items()}, terms_after={k: float(v) for k, v in terms1.items()},
@@ -387,5 +442,6 @@ def tune(scenario="hic", jla: bool = True, free=("W_v", "B_d", "K_d", "M_d"), bo
         iterations={k: list(map(float, v)) for k, v in stats.get("iterations", {}).items()
                     if k in ("obj", "inf_pr", "inf_du", "alpha_pr")},
         evaluations=ev.evaluations, rejected=tuner.rejected, seconds=seconds, build_seconds=build_seconds, robust=robust_info,
+        warnings=tuple(found),
     )
 
