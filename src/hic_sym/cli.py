@@ -133,7 +133,6 @@ def _bounds(items) -> dict:
 
 
 def _cmd_tune(args) -> int:
-    import json
 
     import matplotlib
 
@@ -159,7 +158,7 @@ def _cmd_tune(args) -> int:
                       max_iter=args.max_iter)
     except tune.TuneError as exc:
         if exc.best:
-            (out / "best_iterate.json").write_text(json.dumps({"overrides": exc.best}, indent=2) + "\n")
+            exc.to_json(out / "best_iterate.json")  # the gains, their metrics and the advice
         raise ValueError(f"{exc} (written to {out / 'best_iterate.json'})") from None
     r.to_json(out / "gains.json", args.scenario, jla)
     before, after = simulate(args.scenario, jla), simulate(args.scenario, jla, **r.overrides)
@@ -185,6 +184,8 @@ def _cmd_tune(args) -> int:
               f"force {ho.get('p95_force_err_N', float('nan')):.4g} N")
     print(f"  {gains_caption(r.overrides)}")
     print(f"wrote {out / 'gains.json'}, {out / 'before_after.png'} and {out / 'tuned.csv'}")
+    for w in r.warnings:  # also in gains.json
+        print(f"hic-sym: warning: {w['message']}", file=sys.stderr)
     return 0
 
 
@@ -236,6 +237,9 @@ def _cmd_animate(args) -> int:
     study = {"ic": "IC: position in x and y", "hic": "HIC: position in x, force in y"}[args.scenario]
     anim = animation.animate(r, fps=args.fps, speed=args.speed, title=f"{study}, {jla}", caption=caption)
     animation.save(anim, path)
+    for c in anim.wall_crossings:
+        print(f"hic-sym: warning: link {c.link} crosses the wall (drawn red) from t = {c.first_t:.3f} s for "
+              f"{c.duration:.3f} s, {c.depth:.3g} m below its surface", file=sys.stderr)
     print(f"{r.scenario.label}: {len(anim.frame_indices)} frames at {args.fps:g} fps ({args.speed:g}x real time)"
           f"{'; diverged: ' + r.diverged if r.diverged else ''} -> {path} in {time.perf_counter() - t0:.1f} s")
     return 0

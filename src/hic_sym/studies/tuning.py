@@ -410,7 +410,7 @@ def tune(scenario="hic", jla: bool = True, free=("W_v", "B_d", "K_d", "M_d"), bo
     lo, hi = np.exp(lbx), np.exp(ubx)
     if not success:
         best_x = tuner.best_x
-        raise _failure(status, len(stats.get("iterations", {}).get("obj", [])), max_iter, tuner, free,
+        raise _failure(status, int(stats.get("iter_count", 0)), max_iter, tuner, free,
                        near_bounds(x_names, np.exp(best_x), lo, hi) if best_x is not None else [],
                        overrides_of(tuner.theta(best_x), n, free) if best_x is not None else {},
                        lambda best: run_metrics(simulate(scenario, jla, **{**sim_kw, **best}), t_settle))

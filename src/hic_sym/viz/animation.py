@@ -2,10 +2,12 @@
 ``save(anim, path)`` writes it as GIF (Pillow) or MP4 (ffmpeg, when on the PATH).
 
 Each frame draws the links and joints (a joint and the link it drives in red while the joint is beyond
-its limits), the wall, the desired path, the hand's trace so far, the contact force as an arrow from
-the hand (the force the hand exerts on the wall, scaled in N: the legend gives the scale), and the
-time. Frames are subsampled from the run's steps to ``fps`` frames a second of animation, real time
-by default (``speed`` = 1).
+its limits; a link in red while it crosses the wall, ``analysis.wall_crossings``, listed on the
+animation as ``wall_crossings``), the wall, the desired path, the hand's trace so far, the contact
+force as an arrow from the hand (the force the hand exerts on the wall; by default 300 N draws the
+arm's reach, so the arrow scales with the arm: the legend gives the scale), and the time. Frames are
+subsampled from the run's steps to ``fps`` frames a second of animation, real time by default
+(``speed`` = 1); ``save`` shows a progress bar over them (``hic_sym.progress``).
 """
 
 from __future__ import annotations
@@ -15,19 +17,29 @@ from pathlib import Path
 
 import numpy as np
 
+from hic_sym.arm.params import ArmParams
+from hic_sym.progress import progress
 from hic_sym.sim.runs import SimResult
+from hic_sym.studies.analysis import wall_crossings
 
-__all__ = ["animate", "arm_points", "save", "FORMATS", "check_output"]
+__all__ = ["animate", "arm_points", "save", "FORMATS", "check_output", "FORCE_REACH_N"]
 
 FORMATS = (".gif", ".mp4")
 _OK, _BAD = "tab:blue", "tab:red"
+FORCE_REACH_N = 300.0
+"""The default force scale: an arrow of 300 N is as long as the arm's reach (the sum of its links),
+so 30 N draws a tenth of the arm whatever its size (0.002 m/N, 10 N = 2 cm, on the paper's 0.6-m
+arm; 10 N = 10 cm on a 3-m arm)."""
 
 
-def arm_points(lengths, q) -> np.ndarray:
-    """Joint and hand positions of a planar arm, (n+1, 2), for drawing (the base first)."""
-    theta = np.cumsum(q)
-    steps = np.column_stack([np.asarray(lengths) * np.cos(theta), np.asarray(lengths) * np.sin(theta)])
-    return np.vstack([[0.0, 0.0], np.cumsum(steps, axis=0)])
+def arm_points(arm, q) -> np.ndarray:
+    """Joint and hand positions, (n+1, 2), the base first: ``ArmParams.joint_points(q)`` for an arm
+    (its base and angle offsets included), or for a bare sequence of link lengths the standard arm
+    with those links, its base at the origin (the notebooks' ``arm_points(P.lengths, q)``)."""
+    if not isinstance(arm, ArmParams):
+        lengths = tuple(float(v) for v in arm)
+        arm = ArmParams.uniform_rods(lengths, (1.0,) * len(lengths))
+    return arm.joint_points(q)
 
 
 def _frames(t: np.ndarray, fps: float, speed: float) -> np.ndarray:
@@ -39,29 +51,33 @@ def _frames(t: np.ndarray, fps: float, speed: float) -> np.ndarray:
     return idx
 
 
-def animate(r: SimResult, fps: float = 25.0, speed: float = 1.0, force_scale: float = 0.002,
+def animate(r: SimResult, fps: float = 25.0, speed: float = 1.0, force_scale: float | None = None,
             title: str | None = None, caption: str | None = None, dpi: float = 80.0, figsize=(6.4, 4.6)):
     """A ``FuncAnimation`` of the run ``r``.
 
     Args:
         fps: frames a second of animation (> 0).
         speed: seconds of the run a second of animation (1 = real time).
-        force_scale: arrow length per newton (m/N): 0.002 draws 30 N as 6 cm.
+        force_scale: arrow length per newton (m/N); None (default): the reach / ``FORCE_REACH_N``
+            (0.002 m/N on the paper's arm, 30 N as 6 cm).
         title: the figure's title (default: the scenario's label); caption: a second line (for
             example the gains, ``plots.gains_caption``); a diverged run's reason is appended to it.
     """
     import matplotlib.pyplot as plt
     from matplotlib.animation import FuncAnimation
 
+    p = r.params
+    lengths = np.asarray(p.lengths)
+    reach = float(lengths.sum())
+    if force_scale is None:
+        force_scale = reach / FORCE_REACH_N
     for name, v in (("fps", fps), ("speed", speed), ("force_scale", force_scale), ("dpi", dpi)):
         if not (isinstance(v, (int, float)) and np.isfinite(v) and v > 0):
             raise ValueError(f"{name} must be a positive number, got {v!r}")
-    p = r.params
-    lengths = np.asarray(p.lengths)
     q_lo, q_hi = np.asarray(p.q_min), np.asarray(p.q_max)
     idx = _frames(r.t, fps, speed)
-    reach = float(lengths.sum())
-    every = np.vstack([arm_points(lengths, r.q[i]) for i in idx] + [r.x_d])
+    crossings, through = wall_crossings(r)
+    every = np.vstack([p.joint_points(r.q[i]) for i in idx] + [r.x_d])
     every = every[np.all(np.isfinite(every), axis=1)]
     lo, hi = every.min(axis=0) - 0.08 * reach, every.max(axis=0) + 0.08 * reach
 
@@ -86,21 +102,23 @@ def animate(r: SimResult, fps: float = 25.0, speed: float = 1.0, force_scale: fl
     n = len(lengths)
     links = [ax.plot([], [], "-", lw=4, color=_OK, solid_capstyle="round")[0] for _ in range(n)]
     joints = ax.scatter(np.zeros(n), np.zeros(n), s=40, c=[_OK] * n, zorder=3, edgecolors="k")
-    ax.plot([0], [0], "ks", ms=11, zorder=2.5)  # the base, under the shoulder joint
+    ax.plot([p.base[0]], [p.base[1]], "ks", ms=11, zorder=2.5)  # the base, under the shoulder joint
     arrow = ax.quiver([0.0], [0.0], [0.0], [0.0], angles="xy", scale_units="xy", scale=1.0, color="tab:purple",
                       width=0.008, zorder=4)
-    ax.plot([], [], color="tab:purple", lw=2, label=f"contact force (10 N = {10 * force_scale * 100:g} cm)")
+    ax.plot([], [], color="tab:purple", lw=2, label=f"contact force (10 N = {10 * force_scale * 100:.3g} cm)")
     ax.plot([], [], "o", color=_BAD, label="joint beyond its limit")
+    if crossings:
+        ax.plot([], [], "-", lw=4, color=_BAD, label="link through the wall")
     fig.legend(loc="outside lower center", ncol=3, fontsize=7)
     clock = ax.text(0.98, 0.97, "", transform=ax.transAxes, ha="right", va="top", fontsize=9, family="monospace")
 
     def draw(k):
         i = idx[k]
-        pts = arm_points(lengths, r.q[i])
+        pts = p.joint_points(r.q[i])
         beyond = (r.q[i] < q_lo) | (r.q[i] > q_hi)
         for j, line in enumerate(links):
             line.set_data(pts[j:j + 2, 0], pts[j:j + 2, 1])
-            line.set_color(_BAD if beyond[j] else _OK)
+            line.set_color(_BAD if beyond[j] or through[i, j] else _OK)
         joints.set_offsets(pts[:-1])
         joints.set_facecolors([_BAD if b else _OK for b in beyond])
         trace.set_data(r.x[:i + 1, 0], r.x[:i + 1, 1])
@@ -115,6 +133,8 @@ def animate(r: SimResult, fps: float = 25.0, speed: float = 1.0, force_scale: fl
     anim.frame_indices = idx  # the run's steps shown, for tests and captions
     anim.draw_frame = draw  # draws frame k, returns its artists (links, joints, trace, arrow, text)
     anim.fps = fps
+    anim.force_scale = force_scale  # m/N, as the legend states it
+    anim.wall_crossings = crossings  # the links through the wall (analysis.WallCrossing), drawn red
     return anim
 
 
@@ -145,6 +165,7 @@ def save(anim, path) -> Path:
 
     path = check_output(path)
     writer = PillowWriter(fps=anim.fps) if path.suffix.lower() == ".gif" else FFMpegWriter(fps=anim.fps)
-    anim.save(str(path), writer=writer)
+    with progress(total=len(anim.frame_indices), desc=f"animating {path.name}", unit="frame") as bar:
+        anim.save(str(path), writer=writer, progress_callback=lambda i, n: bar.update(1))
     plt.close(anim._fig)
     return path

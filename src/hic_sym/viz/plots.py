@@ -1,5 +1,6 @@
 """Figures shared by the CLI and the notebooks (matplotlib only; nothing here computes the model).
-``animate`` and ``arm_points`` are ``hic_sym.viz.animation``'s, re-exported: the animation sits below the
+``animate`` and ``arm_points`` (the notebooks' ``arm_points(P.lengths, q)``; ``ArmParams.joint_points``
+for an arm) are ``hic_sym.viz.animation``'s, re-exported: the animation sits below the
 figures, so the imports run one way."""
 
 from __future__ import annotations
@@ -57,7 +58,7 @@ def plot_paths(ax, r: SimResult, t0: float, t1: float, title: str, n_arms: int =
     ax.plot(r.x[m, 0], r.x[m, 1], lw=1.5, label="hand")
     idx = np.flatnonzero(m)
     for k in idx[np.linspace(0, len(idx) - 1, n_arms).astype(int)]:
-        p = arm_points(r.params.lengths, r.q[k])
+        p = r.params.joint_points(r.q[k])
         ax.plot(p[:, 0], p[:, 1], "o-", color="0.5", lw=1, ms=3)
     if r.scenario.wall.K_e > 0:
         ax.axhline(r.scenario.wall.y_wall, color="brown", lw=1, label="wall")
