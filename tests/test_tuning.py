@@ -59,11 +59,26 @@ def test_gradient_matches_central_differences_of_simulate(evaluator, hic_run, na
     assert grad[offset] == pytest.approx(fd, rel=1e-6)
 
 
-def test_nominal_tuning_meets_the_bars():
+README_FREE = ("W_v", "B_d", "K_d", "M_d")  # the README's hic_sym.tune("hic", jla=True, free=...)
+
+
+@pytest.fixture(scope="module")
+def readme_tuned():
+    """The README's tuning example, run once for the module."""
+    return tune.tune("hic", jla=True, free=README_FREE)
+
+
+@pytest.fixture(scope="module")
+def quiet_tuned():
+    """A tuning whose run saturates nothing: W_v alone, to 1e-4 (15 iterations, ~3 s)."""
+    return tune.tune("hic", True, free=("W_v",), tol=1e-4)
+
+
+def test_nominal_tuning_meets_the_bars(readme_tuned):
     """HIC + JLA from the paper's gains, the joint-limit penalty off, re-simulated through
     simulate(**overrides): the tracking metric (max over the whole run) <= 0.25 mm and the force
     metric (RMS from t_settle) <= 0.01 N."""
-    r = tune.tune("hic", True)
+    r = readme_tuned
     assert r.success and r.status == "Solve_Succeeded"
     rerun = hic_sym.simulate("hic", True, **r.overrides)
     m = tune.run_metrics(rerun, T_SETTLE)
@@ -82,13 +97,14 @@ def test_nominal_tuning_meets_the_bars():
     assert g.W_v == r.overrides["W_v"] and g.M_d == r.overrides["M_d"] and g.S == (1.0, 0.0)
 
 
-def test_tuned_gains_round_trip_through_json(tmp_path):
-    r = tune.tune("hic", True, free=("W_v",), tol=1e-4)
+def test_tuned_gains_round_trip_through_json(tmp_path, quiet_tuned):
+    r = quiet_tuned
     path = tmp_path / "gains.json"
     r.to_json(path, "hic", True)
     ov = tune.load_overrides(path)
     assert ov == r.overrides
     assert json.loads(path.read_text())["status"] == r.status
+    assert json.loads(path.read_text())["warnings"] == []
     with pytest.raises(ValueError, match="not a tuned-gains file"):
         (tmp_path / "bad.json").write_text("{}")
         tune.load_overrides(tmp_path / "bad.json")
@@ -128,6 +144,10 @@ def test_robust_mode_averages_over_plants():
     ({"weights": {"speed": 1.0}}, "weights: unknown term 'speed'"),
     ({"robust": 0}, "robust must be a positive whole number"),
     ({"t_settle": math.nan}, "t_settle must be finite"),
+    ({"t_settle": 10.0}, r"t_settle must be in \[0, T\) = \[0, 4\) s, the window the metrics average over, got 10.0"),
+    ({"t_settle": 4.0}, r"t_settle must be in \[0, T\) = \[0, 4\) s"),  # T itself: no sample to average
+    ({"t_settle": 0.5, "T": 0.5}, r"t_settle must be in \[0, T\) = \[0, 0.5\) s"),
+    ({"impedance_hz": 0.0}, "impedance_hz must be a positive number"),
     ({"K_e": -1.0}, "K_e must be non-negative"),
 ])
 def test_bad_input_is_a_value_error_naming_it(kwargs, match):
@@ -135,16 +155,41 @@ def test_bad_input_is_a_value_error_naming_it(kwargs, match):
         tune.tune("hic", True, **kwargs)
 
 
-def test_solver_failure_raises_tune_error_with_the_best_iterate():
+def test_solver_failure_raises_tune_error_with_the_best_iterate(tmp_path):
     with pytest.raises(tune.TuneError) as info:
         tune.tune("hic", True, max_iter=2)
     err = info.value
-    assert err.status == "Maximum_Iterations_Exceeded"
+    assert err.status == "Maximum_Iterations_Exceeded" and err.iterations == 2
     assert set(err.best) == {"W_v", "B_d", "K_d", "M_d"}
     # the best iterate is better than the start, and its cost is what simulate gives for it
     start = tune.cost_of(hic_sym.simulate("hic"), T_SETTLE)[0]
     assert err.best_cost < start
-    assert err.best_cost == pytest.approx(tune.cost_of(hic_sym.simulate("hic", **err.best), T_SETTLE)[0], rel=1e-9)
+    best_run = hic_sym.simulate("hic", **err.best)
+    assert err.best_cost == pytest.approx(tune.cost_of(best_run, T_SETTLE)[0], rel=1e-9)
+    # its metrics are its run's (the same simulate call: exact)
+    assert err.metrics == tune.run_metrics(best_run, T_SETTLE)
+    assert err.metrics["tracking_mm"] < 42  # better than the paper's 42.4 mm
+    msg = str(err)
+    assert len(msg.splitlines()) == 1 and f"{err.metrics['tracking_mm']:.4g} mm" in msg
+    assert err.advice[0] == "raise max_iter (it was 2; 2 iterations ran)" and "raise max_iter" in msg
+    assert "free fewer gains (4 free: W_v, B_d, K_d, M_d)" in err.advice
+    err.to_json(tmp_path / "best_iterate.json")
+    data = json.loads((tmp_path / "best_iterate.json").read_text())
+    assert data["metrics"] == pytest.approx(err.metrics, rel=1e-15) and data["advice"] == list(err.advice)
+    assert tune.load_overrides(tmp_path / "best_iterate.json") == err.best
+
+
+def test_failure_advice_names_the_bound_to_widen():
+    """A gain on its bound at the best iterate: the advice says to widen that bound, in words."""
+    with pytest.raises(tune.TuneError) as info:
+        tune.tune("hic", True, free=("W_v",), bounds={"W_v": (1.0, 20.0)}, max_iter=3)
+    err = info.value
+    print(err.advice)
+    # W_v = 20 (the paper's) starts on the upper bound, and the descent takes W_v toward its optimum
+    # (~0.1, below the bounds): the best iterate has an entry on one of them, and the advice names W_v once
+    on = [a for a in err.advice if a.startswith("widen the bound on W_v (W_v[")]
+    assert len(on) == 1, err.advice
+    assert "free fewer gains" not in str(err)  # one gain free: nothing to free less
 
 
 def test_a_diverging_run_costs_inf_not_a_crash(hic_run):
@@ -170,3 +215,95 @@ def test_tune_unit_is_regenerated_when_edited(tmp_path, monkeypatch):
     with pytest.warns(codegen.StaleBuildWarning, match="differs from the manifest"):
         assert tune.tune_library(cfg) == so
     assert "/* edited */" not in c.read_text()
+
+
+# --- tuning that tells the truth (issue 28) ---------------------------------------------------------------
+
+
+def test_the_readme_example_warns_of_what_its_success_hides(readme_tuned):
+    """The README's tuning converges, but its run saturates the torque, two gains sit on their bounds,
+    the worst excursion grows and the x target is stiff position control: each is in ``warnings``."""
+    r = readme_tuned
+    by = {}
+    for w in r.warnings:
+        by.setdefault(w["kind"], []).append(w)
+        assert len(w["message"].splitlines()) == 1
+    assert set(by) == {"bound", "saturation", "excursion", "regime"}
+    sat = by["saturation"][0]
+    # the law scales the torque vector to the limit, met to ~1e-6 relative (float rounding of the scale)
+    assert sat["joint"] == 1 and sat["peak_Nm"] == pytest.approx(40.0, rel=1e-5) and sat["tau_max_Nm"] == 40.0
+    assert 0 < sat["fraction"] < 0.01  # 11 of 4001 steps, all in the landing (0.27 %)
+    assert sat["peak_Nm"] == pytest.approx(r.metrics_after["peak_torque_Nm"], rel=1e-12)
+    exc = by["excursion"][0]
+    # notebook 02's 30.2 deg before, 33.8 after: 0.05 deg covers their rounding
+    assert exc["before_deg"] == pytest.approx(30.2, abs=0.05) and exc["after_deg"] == pytest.approx(33.8, abs=0.05)
+    assert "30.2 deg before tuning to 33.8 deg" in exc["message"]
+    bounds = {(w["gain"], w["side"]) for w in by["bound"]}
+    assert bounds == {("K_d[0]", "upper"), ("M_d[1]", "lower")}
+    reg = by["regime"]
+    assert [w["axis"] for w in reg] == ["x"]  # y is force-controlled: K_d does not act there
+    g = r.overrides
+    assert reg[0]["natural_hz"] == pytest.approx(math.sqrt(g["K_d"][0] / g["M_d"][0]) / (2 * math.pi), rel=1e-12)
+    assert reg[0]["natural_hz"] > 100  # 144 Hz, against the paper's 3.9 Hz and the 10 Hz bound
+    assert "stiff position control, not impedance" in reg[0]["message"]
+
+
+def test_a_tuning_that_saturates_nothing_warns_of_nothing(quiet_tuned):
+    r = quiet_tuned
+    assert r.success and r.warnings == ()
+    assert r.metrics_after["peak_torque_Nm"] < 20  # 13.6 N m: far from tau_max = 40
+    assert r.metrics_after["excursion_deg"] < r.metrics_before["excursion_deg"]  # 25.3 from 30.2 deg
+
+
+def test_the_regime_is_a_parameter(quiet_tuned):
+    """The paper's M_d = 5, K_d = 3000 (left fixed by the W_v-only tuning): sqrt(600) / 2 pi = 3.90 Hz,
+    inside the default 10 Hz and outside 3 Hz."""
+    before, after = hic_sym.simulate("hic"), hic_sym.simulate("hic", **quiet_tuned.overrides)
+    w = tune.tuned_run_warnings(before, after, quiet_tuned.gains, [], impedance_hz=3.0)
+    assert [x["kind"] for x in w] == ["regime"]
+    assert w[0]["natural_hz"] == pytest.approx(math.sqrt(600) / (2 * math.pi), rel=1e-12)
+    assert tune.tuned_run_warnings(before, after, quiet_tuned.gains, []) == []
+
+
+@pytest.mark.parametrize("value, flagged", [(0.1069, "lower"), (0.108, None), (93.4, "upper"), (93.0, None)])
+def test_on_a_bound_is_one_percent_of_the_log_span(value, flagged):
+    """M_d in (0.1, 100): the log span is ln 1000; 1 % of it is a factor 1000^0.01 = 1.0715 from a bound."""
+    got = tune.near_bounds(["M_d[0]"], [value], [0.1], [100.0])
+    assert [d["side"] for d in got] == ([flagged] if flagged else [])
+
+
+def test_progress_lines_give_the_cost_and_both_metrics(capsys, monkeypatch):
+    from hic_sym import progress
+
+    monkeypatch.setattr(progress, "_state", {"quiet": False})
+    r = tune.tune("hic", True, free=("W_v",), tol=1e-4)
+    lines = [x for x in capsys.readouterr().err.splitlines() if x.startswith("tune: iteration")]
+    assert len(lines) == len(r.iterations["obj"])  # one a line per IPOPT iteration, iteration 0 the start
+    m = r.metrics_before
+    # iteration 0 is the start: the paper's run, its metrics from the compiled cost printed to 4 digits
+    assert lines[0] == (f"tune: iteration   0  cost {r.cost_before:.6g}; max tracking error {m['tracking_mm']:.4g} mm; "
+                        f"RMS force error {m['force_err_N']:.4g} N")
+    progress.set_quiet(True)
+    tune.tune("hic", True, free=("W_v",), tol=1e-4)
+    assert "tune:" not in capsys.readouterr().err
+
+
+def test_cli_tune_readme_example_prints_the_warnings(tmp_path, capsys):
+    """The README's ``hic-sym tune --scenario hic --free W_v,B_d,K_d,M_d --out DIR``: exit 0, the
+    warnings on stderr and in gains.json."""
+    from hic_sym.cli import main
+
+    assert main(["tune", "--scenario", "hic", "--free", "W_v,B_d,K_d,M_d", "--out", str(tmp_path)]) == 0
+    err = capsys.readouterr().err
+    assert "hic-sym: warning: the tuned run's torque is saturated" in err
+    assert "stiff position control, not impedance" in err
+    kinds = {w["kind"] for w in json.loads((tmp_path / "gains.json").read_text())["warnings"]}
+    assert kinds == {"bound", "saturation", "excursion", "regime"}
+
+
+def test_cli_t_settle_past_the_run_is_one_line(tmp_path, capsys):
+    from hic_sym.cli import main
+
+    assert main(["tune", "--scenario", "hic", "--t-settle", "10", "--out", str(tmp_path)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err == "hic-sym: error: t_settle must be in [0, T) = [0, 4) s, the window the metrics average over, got 10.0"
