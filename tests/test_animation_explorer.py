@@ -77,6 +77,61 @@ def test_frame_draws_the_arm_the_force_and_the_limits(hic_run):
         assert matplotlib.colors.same_color(links[j].get_color(), "tab:blue")
 
 
+def _elbow_dive(r, t0=1.0, t1=1.5, q1_deg=-40.0):
+    """The run with q1 set to q1_deg from t0 to t1 s: the elbow 0.25 sin(40 deg) = 0.161 m below y = 0,
+    0.29 m below the wall's surface y = 0.1299 (the hand's columns left as run: only the drawing reads q)."""
+    import dataclasses
+
+    q = r.q.copy()
+    window = (r.t >= t0) & (r.t < t1)
+    q[window, 0] = math.radians(q1_deg)
+    return dataclasses.replace(r, q=q), window
+
+
+def test_a_link_through_the_wall_is_listed_and_drawn_red(hic_run):
+    assert analysis.wall_crossings(hic_run)[0] == []  # the paper's elbow and wrist stay above y_wall (min 0.157 m)
+    assert plots.animate(hic_run, fps=5).wall_crossings == []
+    dive, window = _elbow_dive(hic_run)
+    crossings, mask = analysis.wall_crossings(dive)
+    # the elbow (joint 2) and the wrist (joint 3) below the surface: every link touches one of them
+    assert [c.link for c in crossings] == [1, 2, 3]
+    elbow = 0.1299 - 0.25 * math.sin(math.radians(-40.0))  # 0.2906 m
+    for c in crossings:
+        # 500 steps of 1 ms, from t = 1 s
+        assert c.first_t == pytest.approx(1.0, abs=1e-9) and c.duration == pytest.approx(0.5, abs=1e-9)
+    assert crossings[0].depth == pytest.approx(elbow, rel=1e-12)  # link 1 ends at the elbow: the same sine
+    assert crossings[1].depth >= crossings[0].depth  # link 2 spans the elbow and the wrist: the deeper of both
+    assert all(np.array_equal(mask[:, j], window) for j in range(3))
+    anim = plots.animate(dive, fps=10)
+    assert [c.link for c in anim.wall_crossings] == [1, 2, 3]
+    k = int(np.flatnonzero(window[anim.frame_indices])[0])
+    links = anim.draw_frame(k)[:3]
+    assert all(matplotlib.colors.same_color(x.get_color(), "tab:red") for x in links)
+    k_before = int(np.flatnonzero(hic_run.t[anim.frame_indices] < 0.2)[-1])  # q1 inside its limits, above the wall
+    assert not any(matplotlib.colors.same_color(x.get_color(), "tab:red") for x in anim.draw_frame(k_before)[:3])
+
+
+def test_the_force_arrow_scales_with_the_arm(hic_run):
+    import dataclasses
+
+    assert plots.animate(hic_run, fps=5).force_scale == pytest.approx(0.6 / 300, rel=1e-12)  # 0.002 m/N, as before
+    big = dataclasses.replace(hic_run.params, lengths=(1.25, 1.25, 0.5))  # a 3-m arm (the drawing reads lengths)
+    r = dataclasses.replace(hic_run, params=big)
+    anim = plots.animate(r, fps=5)
+    assert anim.force_scale == pytest.approx(3.0 / 300, rel=1e-12)  # 10 N = 10 cm
+    k = len(anim.frame_indices) - 1
+    arrow = anim.draw_frame(k)[5]
+    np.testing.assert_allclose([arrow.U[0], arrow.V[0]], r.F_e[anim.frame_indices[k]] * 0.01, rtol=1e-12)
+    labels = [t.get_text() for t in anim._fig.legends[0].get_texts()]
+    assert "contact force (10 N = 10 cm)" in labels
+
+
+def test_arm_points_is_the_arms_joint_points(hic_run):
+    q = hic_run.q[100]
+    np.testing.assert_array_equal(plots.arm_points(hic_run.params.lengths, q), hic_run.params.joint_points(q))
+    np.testing.assert_array_equal(plots.arm_points(hic_run.params, q), hic_run.params.joint_points(q))
+
+
 @pytest.mark.parametrize("name, value", [("fps", 0), ("speed", -1.0), ("force_scale", math.nan)])
 def test_bad_animation_arguments(hic_run, name, value):
     with pytest.raises(ValueError, match=name):
