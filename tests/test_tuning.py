@@ -307,3 +307,21 @@ def test_cli_t_settle_past_the_run_is_one_line(tmp_path, capsys):
     assert main(["tune", "--scenario", "hic", "--t-settle", "10", "--out", str(tmp_path)]) == 2
     err = capsys.readouterr().err.strip()
     assert err == "hic-sym: error: t_settle must be in [0, T) = [0, 4) s, the window the metrics average over, got 10.0"
+
+
+@pytest.mark.slow
+def test_cli_docs_robust_example_converges(tmp_path, capsys):
+    """docs/tuning.md's robust command with the joint-limit penalty (about 80 s): it converges, and
+    warns that W_v[0] and W_v[1] sit on the 1e-3 bound."""
+    from hic_sym.cli import main
+
+    argv = ["tune", "--scenario", "hic", "--free", "W_v", "--robust", "32", "--weight", "limits=1",
+            "--bound", "W_v=1e-3:10", "--out", str(tmp_path)]
+    assert main(argv) == 0
+    data = json.loads((tmp_path / "gains.json").read_text())
+    assert data["status"] == "Solve_Succeeded"
+    assert {(w["gain"], w["side"]) for w in data["warnings"] if w["kind"] == "bound"} == {("W_v[0]", "lower"),
+                                                                                          ("W_v[1]", "lower")}
+    # the documented metrics, to their printed digits (1.73 mm, 20.2 deg)
+    assert data["metrics_after"]["tracking_mm"] == pytest.approx(1.73, abs=0.01)
+    assert data["metrics_after"]["excursion_deg"] == pytest.approx(20.2, abs=0.1)
