@@ -63,8 +63,8 @@ def _metrics_line(r) -> str:
 
     line = f"{TRACKING_METRIC} {max_tracking_error(r) * 1e3:.1f} mm"
     if 0.0 in r.scenario.S:
-        line += (f"; {FORCE_METRIC} {rms_force_error(r):.2f} N" if r.t[-1] >= T_SETTLE
-                 else f"; no force metric (the run ends before t = {T_SETTLE:g} s)")
+        line += (f"; {FORCE_METRIC} {rms_force_error(r):.2f} N" if r.t[-1] > T_SETTLE
+                 else f"; no force metric (the run ends by t = {T_SETTLE:g} s)")
     return line
 
 

@@ -20,8 +20,8 @@ _DEG = 180.0 / np.pi
 
 def _force_metric(r: SimResult, t_settle: float = T_SETTLE) -> str:
     """The force metric as a caption, or why there is none (a run shorter than t_settle)."""
-    if r.t[-1] < t_settle:
-        return f"no force metric: the run ends before t = {t_settle:g} s"
+    if r.t[-1] <= t_settle:  # analysis.check_t_settle: t_settle in [0, T)
+        return f"no force metric: the run ends by t = {t_settle:g} s"
     return f"{force_metric_name(t_settle)} = {rms_force_error(r, t_settle):.3g} N"
 
 
