@@ -59,8 +59,8 @@ def _metrics_line(r) -> str:
 
     line = f"{TRACKING_METRIC} {max_tracking_error(r) * 1e3:.1f} mm"
     if 0.0 in r.scenario.S:
-        line += (f"; {FORCE_METRIC} {rms_force_error(r):.2f} N" if r.t[-1] >= T_SETTLE
-                 else f"; no force metric (the run ends before t = {T_SETTLE:g} s)")
+        line += (f"; {FORCE_METRIC} {rms_force_error(r):.2f} N" if r.t[-1] > T_SETTLE
+                 else f"; no force metric (the run ends by t = {T_SETTLE:g} s)")
     return line
 
 
@@ -139,7 +139,6 @@ def _bounds(items) -> dict:
 
 
 def _cmd_tune(args) -> int:
-    import json
 
     import matplotlib
 
@@ -165,7 +164,7 @@ def _cmd_tune(args) -> int:
                           max_iter=args.max_iter, **overrides)
         except tune.TuneError as exc:
             if exc.best:
-                (tmp / "best_iterate.json").write_text(json.dumps({"overrides": exc.best}, indent=2) + "\n")
+                exc.to_json(tmp / "best_iterate.json")  # the gains, their metrics and the advice
                 staged.commit()  # the best iterate is the failed command's output
             raise ValueError(f"{exc} (written to {out / 'best_iterate.json'})") from None
         r.to_json(tmp / "gains.json", name, jla)
@@ -196,6 +195,8 @@ def _cmd_tune(args) -> int:
               f"force {ho.get('p95_force_err_N', float('nan')):.4g} N")
     print(f"  {gains_caption(r.overrides)}")
     print(f"wrote {out / 'gains.json'}, {out / 'before_after.png'} and {out / 'tuned.csv'}")
+    for w in r.warnings:  # also in gains.json
+        print(f"hic-sym: warning: {w['message']}", file=sys.stderr)
     return 0
 
 
@@ -226,6 +227,9 @@ def _cmd_animate(args) -> int:
                              caption=caption)
     with Staged() as staged:
         animation.save(anim, staged.file(path))
+    for c in anim.wall_crossings:
+        print(f"hic-sym: warning: link {c.link} crosses the wall (drawn red) from t = {c.first_t:.3f} s for "
+              f"{c.duration:.3f} s, {c.depth:.3g} m below its surface", file=sys.stderr)
     print(f"{r.scenario.label}: {len(anim.frame_indices)} frames at {args.fps:g} fps ({args.speed:g}x real time)"
           f"{'; diverged: ' + r.diverged if r.diverged else ''} -> {path} in {time.perf_counter() - t0:.1f} s")
     return 0

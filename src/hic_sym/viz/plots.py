@@ -1,5 +1,6 @@
 """Figures shared by the CLI and the notebooks (matplotlib only; nothing here computes the model).
-``animate`` and ``arm_points`` are ``hic_sym.viz.animation``'s, re-exported: the animation sits below the
+``animate`` and ``arm_points`` (the notebooks' ``arm_points(P.lengths, q)``; ``ArmParams.joint_points``
+for an arm) are ``hic_sym.viz.animation``'s, re-exported: the animation sits below the
 figures, so the imports run one way."""
 
 from __future__ import annotations
@@ -19,8 +20,8 @@ _DEG = 180.0 / np.pi
 
 def _force_metric(r: SimResult, t_settle: float = T_SETTLE) -> str:
     """The force metric as a caption, or why there is none (a run shorter than t_settle)."""
-    if r.t[-1] < t_settle:
-        return f"no force metric: the run ends before t = {t_settle:g} s"
+    if r.t[-1] <= t_settle:  # analysis.check_t_settle: t_settle in [0, T)
+        return f"no force metric: the run ends by t = {t_settle:g} s"
     return f"{force_metric_name(t_settle)} = {rms_force_error(r, t_settle):.3g} N"
 
 
@@ -57,7 +58,7 @@ def plot_paths(ax, r: SimResult, t0: float, t1: float, title: str, n_arms: int =
     ax.plot(r.x[m, 0], r.x[m, 1], lw=1.5, label="hand")
     idx = np.flatnonzero(m)
     for k in idx[np.linspace(0, len(idx) - 1, n_arms).astype(int)]:
-        p = arm_points(r.params.lengths, r.q[k])
+        p = r.params.joint_points(r.q[k])
         ax.plot(p[:, 0], p[:, 1], "o-", color="0.5", lw=1, ms=3)
     if r.scenario.wall.K_e > 0:
         ax.axhline(r.scenario.wall.y_wall, color="brown", lw=1, label="wall")
