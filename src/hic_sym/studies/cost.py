@@ -16,6 +16,7 @@ from hic_sym.codegen import build as codegen
 from hic_sym.control.law import GAIN_NAMES, gain_sizes
 from hic_sym.sim.closed_loop import build_closed_loop, build_horizon
 from hic_sym.sim.runs import SimResult
+from hic_sym.studies.analysis import check_t_settle
 
 __all__ = ["COST_TERMS", "TERM_UNITS", "DEFAULT_WEIGHTS", "DEFAULT_BOUNDS", "TUNABLE", "overrides_of",
            "cost_functions", "tune_library", "theta_of", "Evaluator", "LogSpaceTuner", "cost_of", "run_metrics", "sample_plants",
@@ -122,8 +123,7 @@ class Evaluator:
     and J, terms and grad are means over the plants (the map runs on two threads)."""
 
     def __init__(self, run, t_settle: float, weights: dict, plants: np.ndarray | None = None):
-        if not 0.0 <= float(t_settle) < run.sc.T:  # before the cost's code is generated
-            raise ValueError(f"t_settle must be in [0, T) = [0, {run.sc.T:g}) s (the cost starts there), got {t_settle!r}")
+        t_settle = check_t_settle(t_settle, run.sc.T)  # before the cost's code is generated
         self.run = run
         self.config = run.config
         so = tune_library(self.config)
