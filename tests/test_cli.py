@@ -1,6 +1,7 @@
 import csv
 import subprocess
 import sys
+from pathlib import Path
 
 import pytest
 
@@ -135,11 +136,13 @@ def test_export_c_compiles_and_agrees_with_the_controller(tmp_path, capsys):
 
     if shutil.which("gcc") is None:
         pytest.skip("no gcc")
-    urdf, P = _three_link_urdf(tmp_path)
+    # the public 3-link arm of the URDF tests (Drake's, a vertical arm with no hand frame), as published
+    urdf = Path(__file__).resolve().parent / "data" / "three_dof_robot.urdf"
+    P = hic_sym.ArmParams.from_urdf(urdf, tip_offset=(0.0, 0.0, 0.6))
     out = tmp_path / "arm_c"
-    assert main(["export", "c", "--urdf", str(urdf), "--gain", "W_v=5", "--out", str(out)]) == 0
+    assert main(["export", "c", "--urdf", str(urdf), "--tip-offset", "0,0,0.6", "--gain", "W_v=5", "--out", str(out)]) == 0
     err = capsys.readouterr().err
-    assert "gravity 0 m/s^2" in err  # the one line saying which gravity the arm uses
+    assert "gravity 9.81 m/s^2" in err  # the one line saying which gravity the arm uses
     names = {p.name for p in out.iterdir()}
     assert {"hic_controller.c", "hic_controller.h", "hic_tick.c", "hic_tick.h", "hic_tick_f32.c", "hic_tick_f32.h",
             "manifest.json", "README.md"} <= names
