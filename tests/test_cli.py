@@ -114,15 +114,6 @@ def test_tune_bad_input_is_one_line(tmp_path, capsys, argv, match):
 # issue 28: the arm from the command line, scenario files, export c, bad input
 
 
-def _three_link_urdf(tmp_path):
-    from hic_sym import ArmParams
-
-    P = ArmParams.uniform_rods([0.3, 0.25, 0.15], [2.0, 1.5, 0.5])
-    path = tmp_path / "arm3.urdf"
-    path.write_text(P.to_urdf())
-    return path, ArmParams.from_urdf(str(path))
-
-
 def test_export_c_compiles_and_agrees_with_the_controller(tmp_path, capsys):
     """The exported sources compile with -Werror (float32 with -Wdouble-promotion), load back with
     casadi.external and agree with hic_sym.controller(params=P) to 1e-12 at seeded random inputs."""
