@@ -68,3 +68,34 @@ def test_two_dof_hic_runs_the_circle_and_wall_study_on_a_public_urdf():
     assert analysis.max_tracking_error(r) < 1e-3
     assert analysis.rms_force_error(r) < 1.0
     assert not r.fault.any() and analysis.worst_excursion(r) == 0.0
+
+
+def test_a_sweep_runs_on_a_two_dof_urdf_arm(tmp_path):
+    """The sweep on the double pendulum (n = 2, from its URDF): a spec naming the arm and a scenario
+    file (a 3-cm line along a wall at the start's height, F_d = -10 N), a grid over the wall's
+    stiffness. Each row's metrics are those of simulate called directly with the same inputs
+    (rel 1e-12: the same run, the metric's sums in another order)."""
+    pytest.importorskip("pyarrow")
+    from hic_sym.studies import sweep
+
+    P = ArmParams.from_urdf(DATA / "double_pendulum.urdf", tip_offset=(0.0, 0.0, 0.2),
+                            joint_limits={"joint1": (-3.0, 3.0), "joint2": (-3.0, 3.0)})
+    q0 = (-0.8, 1.6)
+    x0 = [float(v) for v in np.array(hic_sym.ArmModel(P).fk(q0)).ravel()]
+    file = tmp_path / "press.toml"
+    file.write_text(f"q0 = [{q0[0]}, {q0[1]}]\nS = [1, 0]\nF_d = [0, -10]\nT = 2.0\njla = false\n"
+                    f"[reference]\nkind = \"line\"\nstart = [{x0[0]!r}, {x0[1]!r}]\nend = [{x0[0] - 0.03!r}, {x0[1]!r}]\n"
+                    f"period = 2.0\n[wall]\nposition = [0, {x0[1]!r}]\nnormal = [0, 1]\nstiffness = 1e4\ndamping = 0\n")
+    spec = sweep.load_spec({"scenario_file": str(file), "jla": False, "arm": P.as_dict(),
+                            "fixed": {"W_v": 0.1}, "grid": {"K_e": [5e3, 2e4]}})
+    sweep.sweep(spec, tmp_path / "r.parquet")
+    table = sweep.read_results(tmp_path / "r.parquet")
+    from hic_sym.sim.scenario_file import load_scenario_file
+    from hic_sym.studies import analysis
+
+    sc = load_scenario_file(file)
+    for i, K_e in enumerate((5e3, 2e4)):
+        r = hic_sym.simulate(sc, jla=False, ctrl=P, W_v=(0.1, 0.1), K_e=K_e)
+        assert table["tracking_mm"][i] == pytest.approx(analysis.max_tracking_error(r) * 1e3, rel=1e-12)
+        assert table["force_err_N"][i] == pytest.approx(analysis.rms_force_error(r), rel=1e-12)
+        assert table["force_err_N"][i] < 1.0  # a sane press on both walls (measured in the run above)
