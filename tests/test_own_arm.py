@@ -99,3 +99,33 @@ def test_a_sweep_runs_on_a_two_dof_urdf_arm(tmp_path):
         assert table["tracking_mm"][i] == pytest.approx(analysis.max_tracking_error(r) * 1e3, rel=1e-12)
         assert table["force_err_N"][i] == pytest.approx(analysis.rms_force_error(r), rel=1e-12)
         assert table["force_err_N"][i] < 1.0  # a sane press on both walls (measured in the run above)
+
+
+@pytest.mark.slow
+def test_cli_simulate_with_the_gains_tune_wrote_reproduces_its_metrics(tmp_path, capsys):
+    """The bar of issue 28: ``hic-sym tune --urdf ... --scenario-file ...`` on the public 3-link arm,
+    with a gain held fixed (--gain B_d=150), then ``hic-sym simulate`` with the same arm, the same
+    file and ``--gains gains.json``: the run tune reported. Its metrics, recomputed from the CSV,
+    equal those gains.json records (rel 1e-6: the same compiled run; the CSV's digits and a sub-mm
+    difference of positions near 2 m lose the rest)."""
+    import json
+
+    from hic_sym.cli import main
+
+    P = drake_arm()
+    sc = drake_circle(P)
+    file = tmp_path / "circle.toml"
+    c = [float(v) for v in sc.ref.c]
+    file.write_text(f"q0 = {[float(v) for v in sc.q0]}\nS = [1, 1]\nT = 4.0\njla = true\n[reference]\nkind = \"circle\"\n"
+                    f"centre = {c}\nradius = 0.1\nperiod = 4.0\n")
+    urdf = ["--urdf", str(DATA / "three_dof_robot.urdf"), "--tip-offset", "0,0,0.6", "--scenario-file", str(file)]
+    assert main(["--quiet", "tune", *urdf, "--free", "W_v,K_d", "--gain", "W_v=0.1", "--gain", "B_d=150",
+                 "--out", str(tmp_path / "tuned")]) == 0
+    saved = json.loads((tmp_path / "tuned" / "gains.json").read_text())
+    assert saved["overrides"]["B_d"] == [150.0, 150.0]  # the held gain is in the file: it alone replays the run
+    out = tmp_path / "replay.csv"
+    assert main(["--quiet", "simulate", *urdf, "--gains", str(tmp_path / "tuned" / "gains.json"), "--out", str(out)]) == 0
+    capsys.readouterr()
+    data = np.genfromtxt(out, delimiter=",", names=True)
+    err = np.hypot(data["x"] - data["xd"], data["y"] - data["yd"]).max() * 1e3
+    assert err == pytest.approx(saved["metrics_after"]["tracking_mm"], rel=1e-6)

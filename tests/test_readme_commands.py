@@ -9,8 +9,9 @@ The substitution rule (docs/cli.md, "The commands in these pages are tested"):
 - ``--local-cluster N`` is dropped (no worker processes in the tests; the same runs, in-process);
 - the output placeholder ``DIR`` alone (no other placeholder) becomes ``out/dir``, so the command runs;
 - a bare ``hic-sym COMMAND`` in prose names the command: ``--help`` is run;
-- tune runs with ``--max-iter 3``: a failure there is tuning's (IPOPT stops at the budget and the
-  command exits 2 with the best iterate), marked xfail with its message, not hidden.
+- tune runs as shown: every tune command on the pages converges within its budget (seconds for the
+  README's, about a minute for the robust one of docs/tuning.md), and must exit 0 like the rest;
+- the pages' paths (examples/, tests/data/) are the repository's, linked into the folder.
 """
 
 import os
@@ -29,9 +30,7 @@ BUDGETS = {
     "simulate": ["--T", "0.4"],                    # a 0.4-s run instead of 4 s
     "animate": ["--T", "0.4", "--fps", "5"],       # 2 frames instead of 100 (89 s for 61 frames)
     "bench": ["--quick", "--no-peers", "--only", "controller: compiled"],   # 6 min in full
-    "tune": ["--max-iter", "3"],                   # IPOPT budget; minutes in full
 }
-TUNING = "tune"  # the other helper's area (tuning's outcome): failures there are marked, not hidden
 PLACEHOLDER = re.compile(r"[\[{|]|\b[A-Z][A-Z0-9_]*(\.[a-z]+)?\b(?<!\bT)(?<!\bIC)(?<!\bHIC)")
 
 
@@ -76,6 +75,7 @@ def test_the_pages_show_commands():
 @pytest.mark.parametrize("cmd", [c for _, c in COMMANDS], ids=[i for i, _ in COMMANDS])
 def test_each_command_exits_0(cmd, tmp_path):
     (tmp_path / "examples").symlink_to(ROOT / "examples")
+    (tmp_path / "tests").symlink_to(ROOT / "tests")  # the public URDFs the pages load (tests/data)
     (tmp_path / "media").mkdir()  # the README writes its animation there, as in the repository
     cmd = re.sub(r"\bDIR\b(?!\.)", "out/dir", cmd) if not re.search(r"[\[{|]", cmd) else cmd
     env = {**os.environ, "PYTHONPATH": str(ROOT / "src") + os.pathsep + os.environ.get("PYTHONPATH", "")}
@@ -86,6 +86,4 @@ def test_each_command_exits_0(cmd, tmp_path):
         argv = _budgeted(cmd, tmp_path)
     proc = subprocess.run([sys.executable, "-m", "hic_sym", "--quiet", *argv], capture_output=True, text=True,
                           cwd=tmp_path, env=env, timeout=900)
-    if proc.returncode != 0 and argv and argv[0] == TUNING:
-        pytest.xfail(f"tuning (the other helper's area) failed on {cmd!r}: {proc.stderr.strip()[-300:]}")
     assert proc.returncode == 0, f"{cmd!r} ran as {argv}: exit {proc.returncode}\n{proc.stderr[-2000:]}"

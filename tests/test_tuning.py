@@ -184,7 +184,6 @@ def test_failure_advice_names_the_bound_to_widen():
     with pytest.raises(tune.TuneError) as info:
         tune.tune("hic", True, free=("W_v",), bounds={"W_v": (1.0, 20.0)}, max_iter=3)
     err = info.value
-    print(err.advice)
     # W_v = 20 (the paper's) starts on the upper bound, and the descent takes W_v toward its optimum
     # (~0.1, below the bounds): the best iterate has an entry on one of them, and the advice names W_v once
     on = [a for a in err.advice if a.startswith("widen the bound on W_v (W_v[")]

@@ -72,7 +72,7 @@ def states(p, count, seed):
 
 @pytest.mark.parametrize("key", sorted(REAL))
 def test_real_urdf_agrees_with_pinocchio_reading_the_same_file(key):
-    """M and G to 1e-9 (the issue's bar), C dq, ID and the hand to 1e-10: the same rigid-body
+    """M, G, C dq and ID to 1e-10 (measured 1e-14 at most), the hand to 1e-12: the same rigid-body
     physics in two exact formulations in double, rounding only (the files' numbers are O(1))."""
     path, p, kwargs, tip = load(key)
     model = hic_sym.ArmModel(p)
@@ -81,8 +81,8 @@ def test_real_urdf_agrees_with_pinocchio_reading_the_same_file(key):
     o, ex, ey = np.reshape(p.plane, (3, 3))
     for q, dq, ddq in zip(*states(p, 10, seed=27)):
         zero = np.zeros(p.n)
-        np.testing.assert_allclose(np.array(model.M(q)), ref.M(q), atol=1e-9)
-        np.testing.assert_allclose(np.array(model.G(q)).ravel(), ref.rnea(q, zero, zero), atol=1e-9)
+        np.testing.assert_allclose(np.array(model.M(q)), ref.M(q), atol=1e-10)
+        np.testing.assert_allclose(np.array(model.G(q)).ravel(), ref.rnea(q, zero, zero), atol=1e-10)
         np.testing.assert_allclose(np.array(model.C(q, dq)) @ dq, ref.rnea(q, dq, zero) - ref.rnea(q, zero, zero),
                                    atol=1e-10)
         np.testing.assert_allclose(np.array(model.ID(q, dq, ddq)).ravel(), ref.rnea(q, dq, ddq), atol=1e-10)

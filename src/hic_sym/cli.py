@@ -64,18 +64,6 @@ def _metrics_line(r) -> str:
     return line
 
 
-def _metrics_line(r) -> str:
-    """The run's two metrics, each named: the tracking metric and (with a force-controlled axis) the
-    force metric."""
-    from hic_sym.studies.analysis import FORCE_METRIC, T_SETTLE, TRACKING_METRIC, max_tracking_error, rms_force_error
-
-    line = f"{TRACKING_METRIC} {max_tracking_error(r) * 1e3:.1f} mm"
-    if 0.0 in r.scenario.S:
-        line += (f"; {FORCE_METRIC} {rms_force_error(r):.2f} N" if r.t[-1] >= T_SETTLE
-                 else f"; no force metric (the run ends before t = {T_SETTLE:g} s)")
-    return line
-
-
 def _cmd_simulate(args) -> int:
     from hic_sym.sim.simulate import simulate
 
@@ -88,8 +76,19 @@ def _cmd_simulate(args) -> int:
         r.to_csv(out)
         if plot:
             _save_figure(r, plot)
-    print(f"{r.scenario.label} ({r.backend}): {len(r.t)} rows -> {args.out}; {_metrics_line(r)}")
+        metrics = _metrics_line(r)  # inside: a failure here leaves no output either
+    print(f"{r.scenario.label} ({r.backend}): {len(r.t)} rows -> {args.out}; {metrics}")
+    _warn_wall_crossings(r)
     return 0
+
+
+def _warn_wall_crossings(r) -> None:
+    """One warning line per link through the wall (the model's wall stops the hand only)."""
+    from hic_sym.studies.analysis import wall_crossings
+
+    for c in wall_crossings(r)[0]:
+        print(f"hic-sym: warning: link {c.link} crosses the wall from t = {c.first_t:.3f} s for "
+              f"{c.duration:.3f} s, {c.depth:.3g} m below its surface", file=sys.stderr)
 
 
 def _cmd_reproduce(args) -> int:
@@ -167,7 +166,7 @@ def _cmd_tune(args) -> int:
                 exc.to_json(tmp / "best_iterate.json")  # the gains, their metrics and the advice
                 staged.commit()  # the best iterate is the failed command's output
             raise ValueError(f"{exc} (written to {out / 'best_iterate.json'})") from None
-        r.to_json(tmp / "gains.json", name, jla)
+        r.to_json(tmp / "gains.json", name, jla, fixed=start)
         before, after = simulate(scenario, jla, **arm, **start), simulate(scenario, jla, **arm, **r.overrides)
         after.to_csv(tmp / "tuned.csv")
         label = before.scenario.label
@@ -227,9 +226,7 @@ def _cmd_animate(args) -> int:
                              caption=caption)
     with Staged() as staged:
         animation.save(anim, staged.file(path))
-    for c in anim.wall_crossings:
-        print(f"hic-sym: warning: link {c.link} crosses the wall (drawn red) from t = {c.first_t:.3f} s for "
-              f"{c.duration:.3f} s, {c.depth:.3g} m below its surface", file=sys.stderr)
+    _warn_wall_crossings(r)  # the links drawn red
     print(f"{r.scenario.label}: {len(anim.frame_indices)} frames at {args.fps:g} fps ({args.speed:g}x real time)"
           f"{'; diverged: ' + r.diverged if r.diverged else ''} -> {path} in {time.perf_counter() - t0:.1f} s")
     return 0

@@ -9,9 +9,10 @@ import argparse
 import dataclasses
 import os
 import shutil
-import sys
 import tempfile
 from pathlib import Path
+
+from hic_sym.progress import note
 
 __all__ = ["arm_options", "run_options", "parse_floats", "parse_joint_limits", "gain_overrides", "arm_from_args",
            "gains_from_args", "run_from_args", "Staged"]
@@ -116,11 +117,8 @@ def arm_from_args(args):
     offset = None if args.tip_offset is None else parse_floats(args.tip_offset, "--tip-offset", 3)
     arm = ArmParams.from_urdf(args.urdf, base_link=args.base_link, tip_link=args.tip_link, tip_offset=offset,
                               joint_limits=parse_joint_limits(args.joint_limit), gravity=args.gravity)
-    why = "--gravity" if args.gravity is not None else "the URDF world's -z projected into the arm's plane"
-    print(f"hic-sym: {args.urdf}: {arm.n} joints; gravity {arm.gravity:g} m/s^2 along the plane's -y ({why})",
-          file=sys.stderr)
-    for line in arm.notes:
-        print(f"hic-sym: {args.urdf}: {line}", file=sys.stderr)
+    # the reader's notes: the first says which gravity the arm uses and why (the URDF world's, or --gravity)
+    note(f"hic-sym: {args.urdf}: {arm.n} joints ({', '.join(arm.names())}); {'; '.join(arm.notes)}")
     return arm
 
 
@@ -151,6 +149,9 @@ def run_from_args(args):
         if args.no_jla:
             scenario = dataclasses.replace(scenario, jla=False)
     arm = arm_from_args(args)
+    if arm is not None and arm.n != 3 and not args.scenario_file:
+        raise ValueError(f"--scenario {scenario} is the paper's study of its 3-joint arm (its start pose and path); "
+                         f"for this {arm.n}-joint arm give --scenario-file FILE (docs/cli.md)")
     overrides = {} if arm is None else {"ctrl": arm}
     overrides.update(gains_from_args(args, 3 if arm is None else arm.n))
     return scenario, jla, overrides

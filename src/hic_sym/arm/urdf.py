@@ -377,7 +377,11 @@ def _bodies(tree, chain, moving, frames, E, normal, angles):
         masses.append(m_total)
         com.append(float(ca_ * r[0] + sa * r[1]))
         com_y.append(float(-sa * r[0] + ca_ * r[1]))
-        inertias.append(max(0.0, float(n_local @ I_c @ n_local)))
+        inertia = float(n_local @ I_c @ n_local)
+        if inertia < -1e-12:  # rounding of a zero inertia is allowed, a negative one is an error in the file
+            raise ValueError(f"{tree.name}: link {j.child!r} has a negative inertia about joint {j.name!r}'s axis "
+                             f"({_num(inertia)} kg m^2)")
+        inertias.append(max(0.0, inertia))
     return masses, com, com_y, inertias, held
 
 

@@ -32,10 +32,7 @@ def export_gains(params: ArmParams, overrides: dict | None = None) -> Controller
     for key in overrides:
         if key not in fields:
             raise ValueError(f"gains: {key!r} is not a gain of the controller (one of {', '.join(sorted(fields))})")
-    base = ControllerGains.paper(params.n)
-    if params.tau_max is not None:
-        base = dataclasses.replace(base, tau_max=params.tau_max)
-    return dataclasses.replace(base, **overrides)
+    return dataclasses.replace(ControllerGains.for_arm(params), **overrides)
 
 
 def _fmt(v) -> str:

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from hic_sym.progress import progress
 from hic_sym.sim.library import check_backend, compiled_c, horizon_function
 from hic_sym.sim.runs import PreparedRun, SimResult, finish, prepare, run_horizon
 
@@ -167,12 +168,6 @@ def _batch_chunk(scenario, batch, jla, backend, uncertain_plant, on_divergence, 
 
 
 def _progress(items, show: bool, desc: str):
-    """``items`` behind a tqdm bar if asked for and tqdm is installed (it comes with the dev extra)."""
-    if show:
-        try:
-            from tqdm.auto import tqdm
-        except ImportError:
-            return items
-        return tqdm(items, desc=desc, unit="chunk")
-    return items
+    """``items`` behind ``hic_sym.progress``'s bar if asked for (off when quiet)."""
+    return progress(items, desc=desc, unit="chunk") if show else items
 

@@ -52,7 +52,7 @@ from hic_sym.control.gains import ControllerGains
 from hic_sym.control.law import GAIN_NAMES, gain_sizes
 from hic_sym.progress import note
 from hic_sym.sim.runs import SimulationError, prepare
-from hic_sym.sim.simulate import simulate, simulate_batch
+from hic_sym.sim.simulate import check_start_pose, simulate, simulate_batch
 from hic_sym.studies.analysis import check_t_settle
 from hic_sym.studies.cost import (  # noqa: F401 (part of tuning's API)
     COST_TERMS,
@@ -233,10 +233,13 @@ class TuneResult:
     robust: dict | None = None
     warnings: tuple = ()
 
-    def to_json(self, path, scenario: str, jla: bool) -> None:
-        """Write the tuned gains as JSON (its folder made if missing), loadable back with ``load_overrides``."""
+    def to_json(self, path, scenario: str, jla: bool, fixed: dict | None = None) -> None:
+        """Write the tuned gains as JSON (its folder made if missing), loadable back with ``load_overrides``:
+        ``fixed`` (the run's other gain overrides, held during the search) and the tuned ones over them,
+        so that the file alone replays the tuned run."""
+        gains = {**(fixed or {}), **self.overrides}
         data = {"scenario": scenario, "jla": jla, "overrides": {k: list(v) if isinstance(v, tuple) else v
-                                                                for k, v in self.overrides.items()},
+                                                                for k, v in gains.items()},
                 "cost_before": self.cost_before, "cost_after": self.cost_after,
                 "terms_before": self.terms_before, "terms_after": self.terms_after, "weights": self.weights,
                 "t_settle": self.t_settle, "metrics_before": self.metrics_before, "metrics_after": self.metrics_after,
@@ -295,10 +298,7 @@ def _check_args(free, bounds, weights, robust, t_settle, held_out):
         raise ValueError(f"robust must be a positive whole number of plants, got {robust!r}")
     if int(held_out) != held_out or held_out < 0:
         raise ValueError(f"held_out must be a whole number >= 0, got {held_out!r}")
-    t_settle = float(t_settle)
-    if not math.isfinite(t_settle) or t_settle < 0:
-        raise ValueError(f"t_settle must be finite and >= 0, got {t_settle!r}")
-    return free, b, w, t_settle
+    return free, b, w, t_settle  # t_settle: checked against the run's T by check_t_settle
 
 
 def _advice(status: str, iterations: int, max_iter: int, free, at_bound: list[dict], rejected: int) -> list[str]:
@@ -365,7 +365,8 @@ def tune(scenario="hic", jla: bool = True, free=("W_v", "B_d", "K_d", "M_d"), bo
     plants = sample_plants(base, int(robust), seed) if robust else None
     run = prepare(scenario, jla, {k: v for k, v in overrides.items() if not (robust and k == "plant")},
                   uncertain_plant=bool(robust))
-    check_t_settle(t_settle, run.N * float(np.ravel(run.args["h"])[0]))
+    t_settle = check_t_settle(t_settle, run.N * float(np.ravel(run.args["h"])[0]))
+    check_start_pose(run)  # before the cost's code is generated
     theta0 = theta_of(run.args)
     sizes = gain_sizes(run.ctrl.n)
     offsets = dict(zip(GAIN_NAMES, np.cumsum([0] + [sizes[k] for k in GAIN_NAMES]).tolist()))
