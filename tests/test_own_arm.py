@@ -14,6 +14,7 @@ from hic_sym.sim.environment import FREE_SPACE
 pytestmark = pytest.mark.skipif(importlib.util.find_spec("yourdfpy") is None, reason="the urdf extra is not installed")
 
 DATA = Path(__file__).resolve().parent / "data"
+ROOT = DATA.parents[1]
 
 
 def drake_arm():
@@ -129,3 +130,28 @@ def test_cli_simulate_with_the_gains_tune_wrote_reproduces_its_metrics(tmp_path,
     data = np.genfromtxt(out, delimiter=",", names=True)
     err = np.hypot(data["x"] - data["xd"], data["y"] - data["yd"]).max() * 1e3
     assert err == pytest.approx(saved["metrics_after"]["tracking_mm"], rel=1e-6)
+
+
+def test_cli_sweep_takes_the_urdf_arm_and_outputs_refuse_what_is_in_the_way(tmp_path, capsys):
+    """``hic-sym sweep SPEC --urdf`` checks the spec's runs with the URDF's arm (a 2-joint arm; it was
+    checked against the paper's 3 joints first), and an output whose name is taken by a folder (or a
+    file, for a folder output) is one line before any work, leaving nothing behind."""
+    pytest.importorskip("pyarrow")
+    from hic_sym.cli import main
+
+    spec = tmp_path / "press.toml"
+    spec.write_text(f'scenario_file = "{ROOT / "examples" / "double_pendulum_press.toml"}"\njla = false\n'
+                    "[grid]\nK_e = [5e3, 2e4]\n")
+    arm = ["--urdf", str(DATA / "double_pendulum.urdf"), "--tip-offset", "0,0,0.2", "--joint-limit", "joint1=-3:3",
+           "--joint-limit", "joint2=-3:3", "--gain", "W_v=0.1"]
+    assert main(["--quiet", "sweep", str(spec), *arm, "--out", str(tmp_path / "r.parquet")]) == 0
+    (tmp_path / "adir").mkdir()
+    (tmp_path / "afile").write_text("x")
+    before = sorted(p.name for p in tmp_path.iterdir())
+    capsys.readouterr()
+    assert main(["simulate", *arm, "--scenario-file", str(ROOT / "examples" / "double_pendulum_press.toml"),
+                 "--out", str(tmp_path / "adir")]) == 2
+    assert "it is a folder" in capsys.readouterr().err
+    assert main(["export", "c", *arm, "--out", str(tmp_path / "afile")]) == 2
+    assert "a file of that name is in the way" in capsys.readouterr().err
+    assert sorted(p.name for p in tmp_path.iterdir()) == before  # no partial files

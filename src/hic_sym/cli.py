@@ -71,6 +71,8 @@ def _cmd_simulate(args) -> int:
     overrides.update({k: v for k, v in (("h", args.h), ("T", args.T)) if v is not None})
     with Staged() as staged:
         out = staged.file(args.out)
+        if args.plot and not Path(args.plot).suffix:
+            raise ValueError(f"--plot needs a file extension (.png, .pdf, .svg), got {args.plot!r}")
         plot = staged.file(args.plot) if args.plot else None
         r = simulate(scenario, jla=jla, backend="interpreted" if args.interpreted else "compiled", **overrides)
         r.to_csv(out)
@@ -237,8 +239,11 @@ def _cmd_sweep(args) -> int:
 
     from hic_sym.studies import sweep
 
-    spec = sweep.load_spec(args.spec)  # every field checked before anything starts
     arm = arm_from_args(args)
+    given = arm is not None or bool(getattr(args, "gains", None) or getattr(args, "gain", None))
+    # every field checked before anything starts: here, or (with the arm and gains of the options,
+    # which the spec's runs are checked with) below
+    spec = sweep.load_spec(args.spec, check=not given)
     gains = gains_from_args(args, spec.ctrl.n if arm is None else arm.n)
     if arm is not None or gains:
         d = spec.as_dict()

@@ -170,6 +170,8 @@ class Staged:
         """A temporary path for ``target`` (same folder and suffix), created now so that an
         unwritable target fails before any work (ValueError naming it)."""
         target = Path(target)
+        if target.is_dir():
+            raise ValueError(f"cannot write {str(target)!r}: it is a folder (name a file)")
         try:
             fd, tmp = tempfile.mkstemp(dir=target.parent, prefix=f".{target.stem}.", suffix=f".partial{target.suffix}")
         except OSError as exc:
@@ -181,6 +183,8 @@ class Staged:
     def folder(self, target) -> Path:
         """A temporary folder whose files ``commit`` moves into ``target`` (made then)."""
         target = Path(target)
+        if target.exists() and not target.is_dir():
+            raise ValueError(f"cannot create the folder {str(target)!r}: a file of that name is in the way")
         parent = target.resolve().parent
         try:
             parent.mkdir(parents=True, exist_ok=True)
@@ -191,6 +195,13 @@ class Staged:
         return tmp
 
     def commit(self) -> None:
+        try:
+            self._move()
+        except OSError as exc:  # a target that appeared meanwhile, or a full disk: nothing left behind
+            self.discard()
+            raise ValueError(f"cannot write {exc.filename!r}: {exc.strerror}") from None
+
+    def _move(self) -> None:
         for tmp, target in self._files:
             os.chmod(tmp, 0o644)
             os.replace(tmp, target)
