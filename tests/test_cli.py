@@ -10,14 +10,15 @@ from hic_sym.cli import main
 
 def test_simulate_writes_csv(tmp_path, capsys):
     out = tmp_path / "r.csv"
-    assert main(["simulate", "--scenario", "hic", "--T", "0.5", "--out", str(out), "--plot", str(tmp_path / "r.png")]) == 0
+    # T = 0.6: the force metric (from t = 0.5 s, where T must be later) has a window
+    assert main(["simulate", "--scenario", "hic", "--T", "0.6", "--out", str(out), "--plot", str(tmp_path / "r.png")]) == 0
     printed = capsys.readouterr().out
     assert "max |S(x - x_d)|" in printed and "RMS |(I - S)(F_e - F_d)| from t = 0.5 s" in printed
     rows = list(csv.reader(out.open()))
     assert rows[0] == ["t", "q1", "q2", "q3", "dq1", "dq2", "dq3", "x", "y", "xd", "yd", "Fx", "Fy", "Fdx",
                        "Fdy", "tau1", "tau2", "tau3"]
-    assert len(rows) == 1 + 501  # header, then t = 0 .. T every h
-    assert float(rows[1][0]) == 0.0 and float(rows[-1][0]) == pytest.approx(0.5)
+    assert len(rows) == 1 + 601  # header, then t = 0 .. T every h
+    assert float(rows[1][0]) == 0.0 and float(rows[-1][0]) == pytest.approx(0.6)
     assert (tmp_path / "r.png").stat().st_size > 10_000
 
 
@@ -313,3 +314,11 @@ def test_line_and_circle_references():
     assert np.allclose(at(circle, 0), (0.35, 0.2)) and np.allclose(at(circle, 1.0), (0.3, 0.25))
     with pytest.raises(ValueError, match="period must be positive"):
         Reference.line((0, 0), (1, 0), 0.0)
+
+
+def test_simulate_ending_at_t_settle_says_no_force_metric_and_keeps_its_output(tmp_path, capsys):
+    """T = 0.5 s = t_settle: no window for the force metric, said in the line, exit 0 (it wrote the
+    CSV, then failed on the metric, before)."""
+    out = tmp_path / "r.csv"
+    assert main(["simulate", "--scenario", "hic", "--T", "0.5", "--out", str(out)]) == 0
+    assert "no force metric (the run ends by t = 0.5 s)" in capsys.readouterr().out and out.is_file()
