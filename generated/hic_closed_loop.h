@@ -96,4 +96,10 @@ int hic_closed_loop__casadi_real_size(void);
 } /* extern "C" */
 #endif
 
+#ifdef __cplusplus
+extern "C" {
+#endif
 const char* hic_closed_loop_source_hash(void);
+#ifdef __cplusplus
+} /* extern "C" */
+#endif

@@ -42,4 +42,10 @@ int hic_controller__casadi_real_size(void);
 } /* extern "C" */
 #endif
 
+#ifdef __cplusplus
+extern "C" {
+#endif
 const char* hic_controller_source_hash(void);
+#ifdef __cplusplus
+} /* extern "C" */
+#endif

@@ -222,4 +222,10 @@ int hic_model__casadi_real_size(void);
 } /* extern "C" */
 #endif
 
+#ifdef __cplusplus
+extern "C" {
+#endif
 const char* hic_model_source_hash(void);
+#ifdef __cplusplus
+} /* extern "C" */
+#endif

@@ -42,4 +42,10 @@ int hic_tick__casadi_real_size(void);
 } /* extern "C" */
 #endif
 
+#ifdef __cplusplus
+extern "C" {
+#endif
 const char* hic_tick_source_hash(void);
+#ifdef __cplusplus
+} /* extern "C" */
+#endif

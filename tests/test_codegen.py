@@ -79,6 +79,29 @@ def test_generated_c_compiles_strictly(tmp_path):
         assert proc.returncode == 0, proc.stderr
 
 
+def test_a_cpp_program_links_the_c_sources(tmp_path):
+    """The headers declare every function (the hash getter included) as C for a C++ caller: a C++
+    program calls the controller's and the hash getter, compiled by gcc as C and linked by g++."""
+    cxx = shutil.which("g++") or shutil.which("c++")
+    cc = shutil.which("cc") or shutil.which("gcc")
+    if cxx is None or cc is None:
+        pytest.skip("no C++ compiler on this machine")
+    gen = REPO / "generated"
+    obj = tmp_path / "hic_controller.o"
+    proc = subprocess.run([cc, "-std=c99", "-c", str(gen / "hic_controller.c"), "-o", str(obj)], capture_output=True,
+                          text=True)
+    assert proc.returncode == 0, proc.stderr
+    main = tmp_path / "main.cpp"
+    main.write_text('#include "hic_controller.h"\n#include <cstdio>\nint main() { std::printf("%s %d\\n", '
+                    "hic_controller_source_hash(), (int) hic_controller_n_in()); return 0; }\n")
+    exe = tmp_path / "main"
+    proc = subprocess.run([cxx, f"-I{gen}", str(main), str(obj), "-o", str(exe), "-lm"], capture_output=True, text=True)
+    assert proc.returncode == 0, proc.stderr
+    out = subprocess.run([str(exe)], capture_output=True, text=True).stdout.split()
+    manifest = json.loads((gen / "manifest.json").read_text())
+    assert out == [manifest["source_hash"], str(build_controller().n_in())]
+
+
 def test_committed_sources_are_current(tmp_path):
     codegen.generate(codegen.BuildConfig(), tmp_path)
     manifest = json.loads((tmp_path / "manifest.json").read_text())

@@ -250,7 +250,9 @@ def write_units(units: dict[str, list[ca.Function]], out_dir: Path, digest: str,
                 f'const char* {unit}_source_hash(void) {{ return "{digest}"; }}\n'
             ).encode()
             hdr = (Path(tmp) / f"{unit}.h").read_bytes()
-            hdr += f"\nconst char* {unit}_source_hash(void);\n".encode()
+            hdr += (f'\n#ifdef __cplusplus\nextern "C" {{\n#endif\n'  # C++ callers link it as C, as the rest
+                    f"const char* {unit}_source_hash(void);\n"
+                    f'#ifdef __cplusplus\n}} /* extern "C" */\n#endif\n').encode()
             atomic_write(out_dir / f"{unit}.c", src)
             atomic_write(out_dir / f"{unit}.h", hdr)
             files[unit] = {
