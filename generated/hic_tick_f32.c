@@ -1269,4 +1269,4 @@ CASADI_SYMBOL_EXPORT int hic_tick_work_bytes(casadi_int *sz_arg, casadi_int* sz_
 
 /* hic_sym: SHA-256 of the inputs these sources were generated from */
 CASADI_SYMBOL_EXPORT const char* hic_tick_source_hash(void);
-const char* hic_tick_source_hash(void) { return "e7c171b07dd535a6ca4013e24a978cca6a5c792878362d21c875df0f07008643"; }
+const char* hic_tick_source_hash(void) { return "5fc566d47b0b3f183c2ec9de704ee0695bce2a32103a111d944c29090176ad90"; }

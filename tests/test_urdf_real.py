@@ -147,7 +147,7 @@ def test_refusals_are_one_line_naming_file_and_cause(file, kwargs, message, caps
 
 @pytest.mark.parametrize("text, message", [
     ("<robot name='x'><link name='a'></robot>", "is not well-formed XML: Opening and ending tag mismatch"),
-    ("<?xml version='1.0' encoding='utf-8'?>\n<robot name='x'>\n<link name='a'>\n</robot>", "(line 4)"),
+    ("<?xml version='1.0' encoding='utf-8'?>\n<robot name='x'>\n<link name='a'>\n</robot>", "robot, line 4, column 9"),
     ("<sdf version='1.6'/>", "is not a URDF: its root element is <sdf>"),
 ])
 def test_malformed_xml_gives_the_parsers_message_and_line(tmp_path, text, message, capsys):

@@ -391,6 +391,9 @@ def main(argv: list[str] | None = None) -> int:
         except (ValueError, OSError, BuildError, SimulationError, ImportError) as exc:
             print(f"hic-sym: error: {exc}".splitlines()[0], file=sys.stderr)
             return 2
+        except KeyboardInterrupt:  # the staged outputs are already removed; no traceback
+            print("hic-sym: interrupted", file=sys.stderr)
+            return 130
 
 
 if __name__ == "__main__":

@@ -149,9 +149,12 @@ def run_from_args(args):
         if args.no_jla:
             scenario = dataclasses.replace(scenario, jla=False)
     arm = arm_from_args(args)
-    if arm is not None and arm.n != 3 and not args.scenario_file:
-        raise ValueError(f"--scenario {scenario} is the paper's study of its 3-joint arm (its start pose and path); "
-                         f"for this {arm.n}-joint arm give --scenario-file FILE (docs/cli.md)")
+    if arm is not None and not args.scenario_file:
+        from hic_sym.arm.params import ArmParams
+
+        if arm != ArmParams.paper():  # its start pose and path would be meaningless (or refused) on another arm
+            raise ValueError(f"--scenario {scenario} is the paper's study of the paper's arm (its start pose and "
+                             f"path); for the arm of {args.urdf} give --scenario-file FILE (docs/cli.md)")
     overrides = {} if arm is None else {"ctrl": arm}
     overrides.update(gains_from_args(args, 3 if arm is None else arm.n))
     return scenario, jla, overrides

@@ -24,8 +24,9 @@ naming the file and the joint or link):
 - **The plane's coordinates** (the task space: x_d, the wall, F_e). Its y axis points up (against
   the URDF world's -z projected into the plane) when gravity has a component in the plane, and its
   x axis is the base link's x (or y) axis projected into the plane otherwise; x, y and the first
-  joint's axis (or its opposite) are right-handed, the origin is the base link's origin. ``plane``
-  records the embedding in the URDF root's frame.
+  joint's axis (or its opposite) are right-handed, the origin is the base link's origin (seen along
+  the axis). ``plane`` records the embedding in the URDF root's frame: its origin there is that point
+  moved along the axis to the hand's height (the plane through the hand), and its x and y axes.
 - **Geometry at q = 0.** Each joint's in-plane offset (any direction) and the rotations about the
   axis become the links' lengths (joint to joint, the last to the hand), the constant angle offsets
   ``q_offset`` and the base offset ``base``. Offsets along the axis are out of the plane: dropped,
@@ -98,7 +99,8 @@ def _load(source):
     try:
         root = etree.fromstring(data, etree.XMLParser(remove_blank_text=True, resolve_entities=False))
     except etree.XMLSyntaxError as exc:
-        raise ValueError(f"{name} is not well-formed XML: {exc.msg} (line {exc.lineno})") from None
+        where = "" if "line" in str(exc.msg) else f" (line {exc.lineno})"  # lxml's message may say it already
+        raise ValueError(f"{name} is not well-formed XML: {exc.msg}{where}") from None
     if root.tag != "robot":
         raise ValueError(f"{name} is not a URDF: its root element is <{root.tag}>, not <robot>")
     log = logging.getLogger("yourdfpy")
@@ -405,7 +407,7 @@ def _limits(name, moving, joint_limits):
                 raise ValueError(f"{name}: joint {j.name!r} {why}; the joint-limit task needs them: pass "
                                  f"joint_limits={{{j.name!r}: (lo, hi)}} in rad (CLI: --joint-limit {j.name}=LO:HI)")
         if not lo < hi:
-            raise ValueError(f"{name}: joint {j.name!r}'s limits must have lower < upper, got {_num(lo)} and {_num(hi)}")
+            raise ValueError(f"{name}: the limits of joint {j.name!r} must have lower < upper, got {_num(lo)} and {_num(hi)}")
         q_min.append(lo)
         q_max.append(hi)
     return tuple(q_min), tuple(q_max)

@@ -394,7 +394,8 @@ def library(fn_name: str, config: BuildConfig | None = None) -> Path:
     reason = _sources_reason(config, out_dir) or _library_reason(unit, out_dir)
     if reason is not None:
         if reason.startswith("no generated sources"):
-            note(f"hic-sym: generating C for arm {digest[:12]} (about 40 s; later runs load it from {out_dir})...")
+            note(f"hic-sym: generating C for arm {digest[:12]} (seconds to a minute, once; later runs load it "
+                 f"from {out_dir})...")
         elif reason == "missing":
             note(f"hic-sym: compiling {unit} in {out_dir} (once; later runs load it)...")
         build(config, out_dir)

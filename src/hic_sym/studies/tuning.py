@@ -253,9 +253,14 @@ def load_overrides(path) -> dict:
     """The ``simulate`` overrides saved by ``TuneResult.to_json`` (or ``hic-sym tune``)."""
     try:
         data = json.loads(Path(path).read_text())
-        ov = data["overrides"]
-    except (OSError, json.JSONDecodeError, KeyError, TypeError) as exc:
-        raise ValueError(f"{str(path)!r} is not a tuned-gains file: {exc}") from None
+    except OSError as exc:
+        raise ValueError(f"cannot read the gains file {str(path)!r}: {exc.strerror}") from None
+    except json.JSONDecodeError as exc:
+        raise ValueError(f"{str(path)!r} is not a tuned-gains file: not JSON ({exc.msg}, line {exc.lineno})") from None
+    ov = data.get("overrides") if isinstance(data, dict) else None
+    if not isinstance(ov, dict):
+        raise ValueError(f"{str(path)!r} is not a tuned-gains file: it has no \"overrides\" table of gains "
+                         "(what hic-sym tune writes)")
     return {k: tuple(v) if isinstance(v, list) else v for k, v in ov.items()}
 
 
@@ -267,9 +272,9 @@ def _check_args(free, bounds, weights, robust, t_settle, held_out):
         raise ValueError("free must name at least one gain, got none")
     for name in free:
         if name not in TUNABLE:
-            raise ValueError(f"free: unknown or non-tunable gain {name!r}; tunable gains are {TUNABLE}")
+            raise ValueError(f"free: unknown or non-tunable gain {name!r}; tunable gains are {', '.join(TUNABLE)}")
     if len(set(free)) != len(free):
-        raise ValueError(f"free names a gain twice: {free}")
+        raise ValueError(f"free names a gain twice: {', '.join(free)}")
     b = {k: DEFAULT_BOUNDS[k] for k in free}
     for k, v in (bounds or {}).items():
         if k not in free:
