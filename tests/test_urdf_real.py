@@ -220,3 +220,28 @@ def test_general_arm_round_trips_and_agrees_with_pinocchio_and_mujoco(n, seed):
         np.testing.assert_allclose(np.array(model.M(q)), Mfull, atol=1e-10)
         np.testing.assert_allclose(np.array(model.bias(q, dq)).ravel(), d.qfrc_bias, atol=1e-10)
         np.testing.assert_allclose(np.array(model.fk(q)).ravel(), d.site_xpos[site][:2], atol=1e-12)
+
+
+@pytest.mark.parametrize("pitch, gravity", [(0.5, 9.81 * math.cos(0.5)), (-math.pi / 2, 0.0)])
+def test_tilted_and_horizontal_planes_take_the_worlds_gravity(tmp_path, pitch, gravity):
+    """The double pendulum on a world joint pitched about y: its axes (x) tilt out of the horizontal,
+    so the world's -z lies partly in the plane (9.81 cos 0.5 there, the rest along the axes, which no
+    joint feels), or, pitched by -90 deg, the axes are vertical and the plane horizontal (gravity 0).
+    M, G and the hand against Pinocchio's parser with its default gravity (1e-10: rounding)."""
+    text = (DATA / "double_pendulum.urdf").read_text()
+    world = (f'<link name="world"/><joint name="mount" type="fixed"><parent link="world"/><child link="base_link"/>'
+             f'<origin xyz="0.1 0.2 0.3" rpy="0 {pitch!r} 0"/></joint>')
+    path = tmp_path / "tilted.urdf"
+    path.write_text(text.replace("<link", world + "<link", 1))  # the first link element, inside <robot>
+    _, _, kwargs, tip = load("double_pendulum")
+    p = ArmParams.from_urdf(path, **kwargs)
+    assert p.gravity == pytest.approx(gravity, abs=1e-12)
+    assert any(("horizontal" if gravity == 0 else "deg from horizontal") in n for n in p.notes), p.notes
+    model, ref = hic_sym.ArmModel(p), PinFile(path, tip, kwargs["tip_offset"])
+    o, ex, ey = np.reshape(p.plane, (3, 3))
+    for q, _, _ in zip(*states(p, 6, seed=31)):
+        zero = np.zeros(p.n)
+        np.testing.assert_allclose(np.array(model.M(q)), ref.M(q), atol=1e-10)
+        np.testing.assert_allclose(np.array(model.G(q)).ravel(), ref.rnea(q, zero, zero), atol=1e-10)
+        x = np.array(model.fk(q)).ravel()
+        np.testing.assert_allclose(o + x[0] * ex + x[1] * ey, ref.hand(q), atol=1e-12)

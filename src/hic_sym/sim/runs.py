@@ -22,7 +22,7 @@ from pathlib import Path
 import numpy as np
 
 from hic_sym.arm.model import arm_model, inertial_vector
-from hic_sym.arm.params import ArmParams, as_vector, check_finite, finite_number
+from hic_sym.arm.params import ArmParams, as_vector, check_finite, finite_number, plain
 from hic_sym.codegen import build as codegen
 from hic_sym.control.gains import ControllerGains
 from hic_sym.control.law import GAIN_NAMES
@@ -272,6 +272,10 @@ def prepare(scenario, jla: bool, overrides: dict, uncertain_plant: bool = False)
     N = _steps(h, T)
 
     gain_kw = {k: overrides[k] for k in _GAIN_FIELDS if k in overrides}
+    for name in ("W_v", "tau_max"):  # one entry per joint: said against the arm, not against each other
+        v = gain_kw.get(name)
+        if isinstance(v, (tuple, list, np.ndarray)) and len(v) != n:
+            raise ValueError(f"{name} has {len(v)} entries but the arm has {n} joints: {plain(v)}")
     gain_kw.setdefault("S", sc.S)
     gain_kw.setdefault("jla", 1.0 if sc.jla else 0.0)
     arm_gains = ControllerGains.for_arm(ctrl)  # the paper's gains for n joints, tau_max the arm's effort
