@@ -57,6 +57,18 @@ def _io_table(fn, defaults: dict) -> str:
     return "\n".join(rows)
 
 
+def _frames(params: ArmParams) -> str:
+    """What q, tau, x_d and F_e are for this arm, in words: the joints in order, their sign, the plane."""
+    signs = ", ".join(f"`{name}`" for name in params.names()) + " (each angle and torque as the URDF counts them)"
+    plane = ("the arm's x-y plane" if params.plane is None else
+             "the plane through origin ({}) with x along ({}) and y along ({}) in the URDF's root frame".format(
+                 *(_fmt(params.plane[3 * k:3 * k + 3]) for k in range(3))))
+    return (f"\nJoints, in the order of every per-joint vector (q, dq, tau, W_v, tau_max): {signs}. "
+            f"The task space (x, x_d, F_d, F_e: the force the hand exerts, N) is {plane}, in m; the wall "
+            "is a floor y = y_wall below the hand. The tick's state `xs` (out of one tick, into the next) "
+            "starts at zeros: the force filter starts at its first reading, the torque ramps from 0.\n")
+
+
 def _readme(params: ArmParams, digest: str, fns: dict, gains: ControllerGains, overridden: bool) -> str:
     defaults = {k: v for k, v in gains.__dict__.items()}
     given = ", with the gains given to the export on top" if overridden else ""
@@ -65,6 +77,7 @@ def _readme(params: ArmParams, digest: str, fns: dict, gains: ControllerGains, o
 
 Source hash `{digest}` (in `manifest.json`, and returned by each unit's `<unit>_source_hash()`).
 The arm ({params.n} joints): {arm}.
+{_frames(params)}
 
 Files: `hic_controller.c/.h` (the control law, double), `hic_tick.c/.h` (the device tick: force
 filter, torque-rate limit, latch and watchdog around the law; double) and `hic_tick_f32.c/.h` (the
