@@ -9,8 +9,9 @@ The substitution rule (docs/cli.md, "The commands in these pages are tested"):
 - ``--local-cluster N`` is dropped (no worker processes in the tests; the same runs, in-process);
 - the output placeholder ``DIR`` alone (no other placeholder) becomes ``out/dir``, so the command runs;
 - a bare ``hic-sym COMMAND`` in prose names the command: ``--help`` is run;
-- tune runs as shown: every tune command on the pages converges within its budget (seconds for the
-  README's, about a minute for the robust one of docs/tuning.md), and must exit 0 like the rest;
+- tune runs as shown: every tune command on the pages converges within its budget, and must exit 0
+  like the rest; the two that a test of tests/test_tuning.py already runs, word for word, with more
+  checks (``COVERED``) are not run twice (the robust one takes about a minute);
 - the pages' paths (examples/, tests/data/) are the repository's, linked into the folder.
 """
 
@@ -30,6 +31,12 @@ BUDGETS = {
     "simulate": ["--T", "0.4"],                    # a 0.4-s run instead of 4 s
     "animate": ["--T", "0.4", "--fps", "5"],       # 2 frames instead of 100 (89 s for 61 frames)
     "bench": ["--quick", "--no-peers", "--only", "controller: compiled"],   # 6 min in full
+}
+# commands another test runs with these very arguments (and checks more than the exit code)
+COVERED = {
+    "tune --scenario hic --free W_v,B_d,K_d,M_d --out DIR": "test_tuning.py::test_cli_tune_readme_example_prints_the_warnings",
+    "tune --scenario hic --free W_v --robust 32 --weight limits=1 --bound W_v=1e-3:10 --out DIR":
+        "test_tuning.py::test_cli_docs_robust_example_converges",
 }
 PLACEHOLDER = re.compile(r"[\[{|]|\b[A-Z][A-Z0-9_]*(\.[a-z]+)?\b(?<!\bT)(?<!\bIC)(?<!\bHIC)")
 
@@ -67,6 +74,8 @@ def _budgeted(cmd: str, tmp: Path) -> list[str]:
 
 
 def test_the_pages_show_commands():
+    shown = {c for _, c in COMMANDS}
+    assert {"hic-sym " + c for c in COVERED} <= shown  # the covered commands are still the pages'
     subs = {shlex.split(c)[1] for _, c in COMMANDS}
     assert {"simulate", "tune", "animate", "sweep", "export", "bench", "reproduce"} <= subs, subs
 
@@ -74,6 +83,8 @@ def test_the_pages_show_commands():
 @pytest.mark.slow
 @pytest.mark.parametrize("cmd", [c for _, c in COMMANDS], ids=[i for i, _ in COMMANDS])
 def test_each_command_exits_0(cmd, tmp_path):
+    if cmd.replace("hic-sym ", "", 1) in COVERED:
+        pytest.skip(f"run word for word by {COVERED[cmd.replace('hic-sym ', '', 1)]}")
     (tmp_path / "examples").symlink_to(ROOT / "examples")
     (tmp_path / "tests").symlink_to(ROOT / "tests")  # the public URDFs the pages load (tests/data)
     (tmp_path / "media").mkdir()  # the README writes its animation there, as in the repository
