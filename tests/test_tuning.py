@@ -171,7 +171,7 @@ def test_solver_failure_raises_tune_error_with_the_best_iterate(tmp_path):
     assert err.metrics["tracking_mm"] < 42  # better than the paper's 42.4 mm
     msg = str(err)
     assert len(msg.splitlines()) == 1 and f"{err.metrics['tracking_mm']:.4g} mm" in msg
-    assert err.advice[0] == "raise max_iter (it was 2; 2 iterations ran)" and "raise max_iter" in msg
+    assert err.advice[0] == "raise max_iter (--max-iter; it was 2; 2 iterations ran)" and "raise max_iter" in msg
     assert "free fewer gains (4 free: W_v, B_d, K_d, M_d)" in err.advice
     err.to_json(tmp_path / "best_iterate.json")
     data = json.loads((tmp_path / "best_iterate.json").read_text())

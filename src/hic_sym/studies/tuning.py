@@ -310,7 +310,7 @@ def _advice(status: str, iterations: int, max_iter: int, free, at_bound: list[di
     """What to try after a failed search, in plain words."""
     out = []
     if status in ("Maximum_Iterations_Exceeded", "Maximum_CpuTime_Exceeded", "Maximum_WallTime_Exceeded"):
-        out.append(f"raise max_iter (it was {max_iter}; {iterations} iterations ran)")
+        out.append(f"raise max_iter (--max-iter; it was {max_iter}; {iterations} iterations ran)")
     for gain in dict.fromkeys(d["gain"].split("[")[0] for d in at_bound):
         d = next(d for d in at_bound if d["gain"].startswith(gain + "[") or d["gain"] == gain)
         out.append(f"widen the bound on {gain} ({d['gain']} = {d['value']:.4g} is on its {d['side']} bound {d['bound']:g})")
@@ -333,7 +333,7 @@ def _failure(status, iterations, max_iter, tuner, free, at_bound, best, rerun) -
          f"worst excursion {metrics['excursion_deg']:.1f} deg, peak torque {metrics['peak_torque_Nm']:.4g} N m)"
          if metrics else "")
     msg = (f"IPOPT stopped with status {status!r} after {iterations} iterations; the best iterate has "
-           f"J = {tuner.best_J:.6g}{m} and is on the exception. Try: {'; '.join(advice) or 'other starting gains'}")
+           f"J = {tuner.best_J:.6g}{m} (kept: TuneError.best; the CLI writes it to best_iterate.json). Try: {'; '.join(advice) or 'other starting gains'}")
     return TuneError(msg, status, best, tuner.best_J, metrics, tuple(advice), iterations)
 
 
