@@ -313,7 +313,7 @@ def parser() -> argparse.ArgumentParser:
         __version__ = version("hic_sym")
     except PackageNotFoundError:  # a source tree on PYTHONPATH, not installed
         __version__ = "unknown (not installed)"
-    p = _Parser(prog="hic-sym", description=__doc__.split("\n\n")[0])
+    p = _Parser(prog="hic-sym", description=__doc__.split("\n\n")[0].replace("``", ""))
     p.add_argument("--version", action="version", version=f"hic-sym {__version__}", help="print the version and exit")
     p.add_argument("--quiet", action="store_true", help="no progress bars or notes on stderr (also HIC_SYM_QUIET=1)")
     sub = p.add_subparsers(dest="cmd", parser_class=_Parser, metavar="COMMAND")
