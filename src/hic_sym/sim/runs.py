@@ -33,7 +33,7 @@ from hic_sym.sim.references import Reference
 from hic_sym.sim.scenarios import Scenario, check_jla
 from hic_sym.sim.scenarios import scenario as named_scenario
 
-__all__ = ["OVERRIDES", "STEP_LIMIT", "SimulationError", "StepSizeWarning", "contact_step_ratio", "SimResult",
+__all__ = ["OVERRIDES", "check_joint_gains", "STEP_LIMIT", "SimulationError", "StepSizeWarning", "contact_step_ratio", "SimResult",
            "PreparedRun", "prepare", "finish"]
 
 _GAIN_FIELDS = tuple(f.name for f in dataclasses.fields(ControllerGains))
@@ -249,6 +249,15 @@ def _gain_args(gains: ControllerGains) -> dict:
     return out
 
 
+def check_joint_gains(gains: dict, n: int) -> None:
+    """The per-joint gains (W_v, tau_max) given as vectors have n entries: a ValueError says so against
+    the arm, not (as ControllerGains would) against each other."""
+    for name in ("W_v", "tau_max"):
+        v = gains.get(name)
+        if isinstance(v, (tuple, list, np.ndarray)) and len(v) != n:
+            raise ValueError(f"{name} has {len(v)} entries but the arm has {n} joints: {plain(v)}")
+
+
 def prepare(scenario, jla: bool, overrides: dict, uncertain_plant: bool = False) -> PreparedRun:
     """Validate a run's overrides (as ``simulate``'s) without running it; ValueError names a bad field."""
     for key in overrides:
@@ -272,10 +281,7 @@ def prepare(scenario, jla: bool, overrides: dict, uncertain_plant: bool = False)
     N = _steps(h, T)
 
     gain_kw = {k: overrides[k] for k in _GAIN_FIELDS if k in overrides}
-    for name in ("W_v", "tau_max"):  # one entry per joint: said against the arm, not against each other
-        v = gain_kw.get(name)
-        if isinstance(v, (tuple, list, np.ndarray)) and len(v) != n:
-            raise ValueError(f"{name} has {len(v)} entries but the arm has {n} joints: {plain(v)}")
+    check_joint_gains(gain_kw, n)
     gain_kw.setdefault("S", sc.S)
     gain_kw.setdefault("jla", 1.0 if sc.jla else 0.0)
     arm_gains = ControllerGains.for_arm(ctrl)  # the paper's gains for n joints, tau_max the arm's effort
