@@ -1,0 +1,273 @@
+"""``hic-sym export fmu``: the device tick ``hic_tick`` of one arm as an FMI 2.0 co-simulation FMU
+(docs/fmu.md), for Simulink, OpenModelica, Dymola, dSPACE VEOS or fmpy.
+
+The FMU is a zip of ``modelDescription.xml``, ``sources/`` (the tick as ``codegen.export.export_c``
+generates it, double or float32, the hand-written wrapper ``firmware/hic_fmu.c``, the
+``hic_fmu_config.h`` written here and the FMI 2.0 headers), ``binaries/linux64/<model>.so`` built here
+from those sources, and ``documentation/README.md`` (the export's). Every entry of the tick's inputs
+but the state ``xs`` is one scalar variable (``q[1]``, ``W_c``, ...): the state and the references
+are inputs, the gains and the tick parameters parameters (defaults, the ranges of
+``control.ranges`` as min/max, units); tau, fault, latched and F_f are outputs. Each ``doStep`` whose
+step equals ``dt`` is one tick; any other step is refused (fmi2Error, logged).
+"""
+
+from __future__ import annotations
+
+import io
+import json
+import shutil
+import subprocess
+import tempfile
+import uuid
+import zipfile
+from dataclasses import dataclass
+from pathlib import Path
+from xml.sax.saxutils import quoteattr
+
+import numpy as np
+
+from hic_sym.arm.params import ArmParams
+from hic_sym.codegen.build import BuildError, atomic_write, compiler
+from hic_sym.codegen.export import export_c, export_gains
+from hic_sym.control.law import GAIN_NAMES, STATE_NAMES
+from hic_sym.control.ranges import GAIN_RANGES, INPUT_RANGES, TICK_INPUT_RANGES, TICK_RANGES, Range
+from hic_sym.control.tick import TICK_DEFAULTS, TICK_INPUTS, TICK_OUTPUTS, TICK_PARAMS, build_tick
+from hic_sym.progress import note
+
+__all__ = ["FMU_OUTPUTS", "FMU_HEADERS", "FmuVariable", "fmu_variables", "fmu_cflags", "export_fmu"]
+
+FMU_OUTPUTS = ("tau", "F_f", "fault", "latched")
+"""The tick's outputs the FMU shows, in value-reference order (tau and F_f Real, fault an Integer,
+latched a Boolean)."""
+FMU_HEADERS = ("fmi2Functions.h", "fmi2FunctionTypes.h", "fmi2TypesPlatform.h")
+"""The FMI 2.0 headers (the Modelica Association's, 2-clause BSD; copied from fmpy 0.3.32's c-code/,
+whose fmi2Functions.h always exports the functions and adds no prefix), in ``firmware/``."""
+_FIRMWARE = Path(__file__).resolve().parent / "firmware"
+_OUT_UNITS = {"tau": "N m", "F_f": "N"}
+_OUT_MEANING = {"tau": "the joint torque to command", "F_f": "the filtered contact force",
+                "fault": "the fault bits (docs/safety.md; bit 1: latched on an invalid input)",
+                "latched": "the latch: the safe torque is commanded until a reset's rising edge"}
+
+
+@dataclass(frozen=True)
+class FmuVariable:
+    """One scalar variable of the FMU: its name (``q[1]``: entry 1 of q, 1-based as FMI's structured
+    names), value reference, causality ("input", "parameter", "output"), variability, FMI type,
+    start (None for an output), range (None: no min/max) and description."""
+
+    name: str
+    vr: int
+    causality: str
+    variability: str
+    type: str
+    start: float | None
+    range: Range | None
+    description: str
+
+    def xml(self) -> str:
+        attrs = {}
+        if self.start is not None:
+            attrs["start"] = _num(self.start)
+        r = self.range
+        if r is not None and self.type == "Real":
+            attrs["min"], attrs["max"] = _num(r.lo), _num(r.hi)
+            if r.unit:
+                attrs["unit"] = r.unit
+        elif self.causality == "output" and self.type == "Real":
+            attrs["unit"] = _OUT_UNITS[self.name.split("[")[0]]
+        inner = " ".join(f"{k}={quoteattr(v)}" for k, v in attrs.items())
+        return (f'    <ScalarVariable name={quoteattr(self.name)} valueReference="{self.vr}" '
+                f'causality="{self.causality}" variability="{self.variability}" '
+                f'description={quoteattr(self.description)}>\n      <{self.type} {inner}/>\n    </ScalarVariable>')
+
+
+def _num(v: float) -> str:
+    """A number as the XML has it: the shortest text that reads back as the same double."""
+    v = float(v)
+    return repr(int(v)) if v.is_integer() and abs(v) < 1e15 else repr(v)
+
+
+def _entries(name: str, size: int) -> list[str]:
+    return [name] if size == 1 and name not in ("q", "dq", "W_v", "tau_max", "tau") else [
+        f"{name}[{j + 1}]" for j in range(size)]
+
+
+def _describe(r: Range) -> str:
+    extra = " (above 0)" if r.lo_open else ""
+    if r.integer:
+        extra += " (a whole number)"
+    return f"{r.meaning}; valid {r.describe()}{extra}"
+
+
+def fmu_variables(fn, defaults: dict) -> list[FmuVariable]:
+    """The FMU's scalar variables for the tick Function ``fn``: every entry of its inputs but ``xs``
+    (value reference = its position in the tick's flat input), then ``FMU_OUTPUTS``' entries.
+    ``defaults``: the start value of each gain and tick parameter by name."""
+    tables = {**INPUT_RANGES, **GAIN_RANGES, **TICK_RANGES, **TICK_INPUT_RANGES}
+    out, vr = [], 0
+    for i, name in enumerate(TICK_INPUTS[:-1]):
+        r = tables[name]
+        if name in STATE_NAMES or name in TICK_INPUT_RANGES:
+            causality, variability, start = "input", "continuous", np.zeros(fn.size1_in(i))
+        else:
+            causality, start = "parameter", np.atleast_1d(np.asarray(defaults[name], dtype=float))
+            variability = "fixed" if name == "dt" else "tunable"
+        desc = _describe(r) + (", f_c < 1 / (2 dt)" if name in ("dt", "f_c") else "")
+        for j, label in enumerate(_entries(name, fn.size1_in(i))):
+            out.append(FmuVariable(label, vr, causality, variability, "Real", float(start[j]), r, desc))
+            vr += 1
+    for name in FMU_OUTPUTS:
+        size = fn.size1_out(TICK_OUTPUTS.index(name))
+        typ = {"fault": "Integer", "latched": "Boolean"}.get(name, "Real")
+        for label in _entries(name, size):
+            out.append(FmuVariable(label, vr, "output", "discrete", typ, None, None, _OUT_MEANING[name]))
+            vr += 1
+    return out
+
+
+def _model_description(variables: list[FmuVariable], guid: str, model: str, sources: list[str], dt: float,
+                       description: str) -> str:
+    units = sorted({v.range.unit for v in variables if v.range is not None and v.range.unit} | set(_OUT_UNITS.values()))
+    index = {v.vr: k + 1 for k, v in enumerate(variables)}
+    outputs = [v for v in variables if v.causality == "output"]
+    unknowns = "\n".join(f'      <Unknown index="{index[v.vr]}"/>' for v in outputs)
+    files = "\n".join(f"        <File name={quoteattr(s)}/>" for s in sources)
+    return f"""<?xml version="1.0" encoding="UTF-8"?>
+<fmiModelDescription fmiVersion="2.0" modelName={quoteattr(model)} guid={quoteattr(guid)}
+  description={quoteattr(description)} generationTool="hic_sym (hic_sym.codegen.fmu)"
+  variableNamingConvention="structured" numberOfEventIndicators="0">
+  <CoSimulation modelIdentifier={quoteattr(model)} canHandleVariableCommunicationStepSize="false"
+    canGetAndSetFMUstate="true" canSerializeFMUstate="false" canNotUseMemoryManagementFunctions="false"
+    canBeInstantiatedOnlyOncePerProcess="false" canInterpolateInputs="false" maxOutputDerivativeOrder="0">
+    <SourceFiles>
+{files}
+    </SourceFiles>
+  </CoSimulation>
+  <UnitDefinitions>
+{chr(10).join(f"    <Unit name={quoteattr(u)}/>" for u in units)}
+  </UnitDefinitions>
+  <LogCategories>
+    <Category name="logStatusError" description="a refused call: the step size, a value reference, dt after initialization"/>
+  </LogCategories>
+  <DefaultExperiment startTime="0" stepSize="{_num(dt)}"/>
+  <ModelVariables>
+{chr(10).join(v.xml() for v in variables)}
+  </ModelVariables>
+  <ModelStructure>
+    <Outputs>
+{unknowns}
+    </Outputs>
+    <InitialUnknowns>
+{unknowns}
+    </InitialUnknowns>
+  </ModelStructure>
+</fmiModelDescription>
+"""
+
+
+def _c_array(ctype: str, name: str, values) -> str:
+    return f"static const {ctype} {name}[{len(values)}] = {{{', '.join(values)}}};"
+
+
+def _config_header(fn, variables: list[FmuVariable], guid: str, header: str) -> str:
+    """``hic_fmu_config.h``: where each variable lives in the tick's inputs and outputs, for the wrapper."""
+    n_args = len(TICK_INPUTS) - 1
+    in_sizes = [fn.size1_in(i) for i in range(n_args)]
+    out_sizes = [fn.size1_out(i) for i in range(fn.n_out())]
+    in_off, out_off = np.cumsum([0] + in_sizes).tolist(), np.cumsum([0] + out_sizes).tolist()
+    n_in = in_off[-1]
+    out_pos = []
+    for name in FMU_OUTPUTS:
+        k = TICK_OUTPUTS.index(name)
+        out_pos += [out_off[k] + j for j in range(out_sizes[k])]
+    vr = {v.name: v.vr for v in variables}
+    n_real_out = sum(v.causality == "output" and v.type == "Real" for v in variables)
+    start = [v.start for v in variables if v.causality != "output"]
+    return "\n".join([
+        "/* hic_sym: where the FMU's variables live in hic_tick's arguments (written by hic_sym.codegen.fmu). */",
+        "#ifndef HIC_FMU_CONFIG_H", "#define HIC_FMU_CONFIG_H", f'#include "{header}"',
+        "typedef casadi_real hic_real;", f'#define HIC_FMU_GUID "{guid}"',
+        f"#define HIC_FMU_N_IN_ARGS {n_args} /* the tick's inputs before xs; their entries are in[], vr = position */",
+        f"#define HIC_FMU_N_IN {n_in}", f"#define HIC_FMU_NXS {fn.size1_in(n_args)}",
+        f"#define HIC_FMU_XS_ARG {n_args}", f"#define HIC_FMU_SEQ_ARG {TICK_INPUTS.index('F_seq')}",
+        f"#define HIC_FMU_N_OUT_ARGS {fn.n_out()}", f"#define HIC_FMU_N_OUT {out_off[-1]}",
+        f"#define HIC_FMU_XS_RES {TICK_OUTPUTS.index('xs_next')}",
+        f"#define HIC_FMU_VR_OUT {n_in} /* output variable k has vr HIC_FMU_VR_OUT + k */",
+        f"#define HIC_FMU_N_REAL_OUT {n_real_out}",
+        f"#define HIC_FMU_VR_DT {vr['dt']}", f"#define HIC_FMU_VR_SEQ {vr['F_seq']}",
+        f"#define HIC_FMU_VR_FAULT {vr['fault']}", f"#define HIC_FMU_VR_LATCHED {vr['latched']}",
+        _c_array("int", "hic_fmu_in_offset", [str(v) for v in in_off[:-1]]),
+        _c_array("int", "hic_fmu_out_offset", [str(v) for v in out_off[:-1]]),
+        _c_array("int", "hic_fmu_out_var", [str(v) for v in out_pos]),
+        _c_array("double", "hic_fmu_start", [f"{s:.17g}" for s in start]),
+        "#endif", ""])
+
+
+def fmu_cflags(float32: bool = False) -> list[str]:
+    """The flags the FMU's binary is built with (and its sources are checked with): C99, every warning
+    an error (and no hidden double in the float32 build), only the fmi2 functions exported."""
+    return (["-std=c99", "-O2", "-Wall", "-Wextra", "-Werror"] + ["-Wdouble-promotion"] * float32
+            + ["-fPIC", "-shared", "-fvisibility=hidden"])
+
+
+def _compile(src: Path, sources: list[str], so_path: Path, float32: bool) -> None:
+    cc = compiler()
+    if shutil.which(cc) is None:
+        raise BuildError(f"no C compiler: {cc!r} was not found (set $CC)")
+    so_path.parent.mkdir(parents=True, exist_ok=True)
+    cmd = [cc, *fmu_cflags(float32), *sources, "-o", str(so_path), "-lm"]
+    proc = subprocess.run(cmd, cwd=src, capture_output=True, text=True)
+    if proc.returncode != 0:
+        raise BuildError(f"compiling the FMU failed ({' '.join(cmd)}):\n{proc.stderr.strip()}")
+
+
+def export_fmu(path, params: ArmParams | None = None, gains: dict | None = None, float32: bool = False) -> dict:
+    """Write the FMI 2.0 co-simulation FMU of ``params``' tick (default: the paper's arm) to ``path``
+    (a ``.fmu`` file), its parameters' defaults the paper's gains with ``gains`` (overrides by name) on
+    top and the tick's defaults; ``float32``: the tick in single precision (``hic_tick_f32.c``).
+    Returns what it wrote: the path, the GUID, the model identifier, the source hash, the variables."""
+    params = ArmParams.paper() if params is None else params
+    if not isinstance(params, ArmParams):
+        raise ValueError(f"params must be an ArmParams, got {type(params).__name__}")
+    if float32 not in (True, False):
+        raise ValueError(f"float32 must be True or False, got {float32!r}")
+    path = Path(path)
+    if path.suffix != ".fmu":
+        raise ValueError(f"path must name a .fmu file, got {str(path)!r}")
+    g = export_gains(params, gains)
+    model = "hic_tick_f32" if float32 else "hic_tick"
+    fn = build_tick(params, g)
+    defaults = {**{k: getattr(g, k) for k in GAIN_NAMES}, **{k: TICK_DEFAULTS[k] for k in TICK_PARAMS}}
+    variables = fmu_variables(fn, defaults)
+    with tempfile.TemporaryDirectory(prefix="hic_fmu.") as tmp:
+        tmp = Path(tmp)
+        manifest = export_c(tmp / "c", params, gains)
+        digest = manifest["source_hash"]
+        guid = "{" + str(uuid.uuid5(uuid.NAMESPACE_URL, json.dumps(
+            [digest, model, defaults], sort_keys=True, default=list))) + "}"
+        src = tmp / "sources"
+        src.mkdir()
+        for name in (f"{model}.c", f"{model}.h"):
+            shutil.copy(tmp / "c" / name, src / name)
+        for name in ("hic_fmu.c", *FMU_HEADERS):
+            shutil.copy(_FIRMWARE / name, src / name)
+        (src / "hic_fmu_config.h").write_text(_config_header(fn, variables, guid, f"{model}.h"))
+        sources = ["hic_fmu.c", f"{model}.c"]
+        note(f"hic-sym: building the FMU {model} ({'float32' if float32 else 'double'}) for arm {digest[:12]}...")
+        _compile(src, sources, tmp / "binaries" / "linux64" / f"{model}.so", float32)
+        text = (f"hic_sym's device tick hic_tick ({'float32' if float32 else 'double'}) for a {params.n}-joint arm "
+                f"({', '.join(params.names())}), source hash {digest[:12]}: each doStep of dt is one tick")
+        (tmp / "modelDescription.xml").write_text(
+            _model_description(variables, guid, model, sources, TICK_DEFAULTS["dt"], text))
+        shutil.copy(tmp / "c" / "README.md", tmp / "README.md")
+        buf = io.BytesIO()
+        with zipfile.ZipFile(buf, "w", zipfile.ZIP_DEFLATED) as z:
+            z.write(tmp / "modelDescription.xml", "modelDescription.xml")
+            for f in sorted(src.iterdir()):
+                z.write(f, f"sources/{f.name}")
+            z.write(tmp / "binaries" / "linux64" / f"{model}.so", f"binaries/linux64/{model}.so")
+            z.write(tmp / "README.md", "documentation/README.md")
+    path.parent.mkdir(parents=True, exist_ok=True)
+    atomic_write(path, buf.getvalue())
+    return {"path": str(path), "guid": guid, "model_identifier": model, "source_hash": digest,
+            "float32": float32, "variables": [v.name for v in variables]}
