@@ -287,8 +287,17 @@ def _cmd_sweep(args) -> int:
 def _cmd_export(args) -> int:
     from hic_sym.codegen.export import export_c
 
+    if args.float32 and args.what != "fmu":
+        raise ValueError("--float32 is for 'export fmu' (export c writes both precisions)")
     arm = arm_from_args(args)
     gains = gains_from_args(args, 3 if arm is None else arm.n)
+    if args.what == "fmu":
+        from hic_sym.codegen.fmu import export_fmu
+
+        out = export_fmu(args.out, arm, gains, float32=args.float32)
+        print(f"exported the tick as an FMI 2.0 co-simulation FMU ({out['model_identifier']}, "
+              f"{len(out['variables'])} variables, hash {out['source_hash'][:12]}) -> {args.out}")
+        return 0
     with Staged() as staged:
         manifest = export_c(staged.folder(args.out), arm, gains)
     files = sorted(p.name for p in Path(args.out).iterdir() if p.is_file())
@@ -358,9 +367,12 @@ def parser() -> argparse.ArgumentParser:
     sw.add_argument("--sobol", type=int, metavar="N", help="Sobol' indices (SALib) from N (D + 2) runs, N a power of 2")
     sw.add_argument("--no-progress", action="store_true", help="no progress bar")
     sw.set_defaults(fn=_cmd_sweep)
-    ex = sub.add_parser("export", parents=[arm, quiet], help="the controller and the tick for an arm as C sources to take away")
-    ex.add_argument("what", choices=("c",), help="what to export: c (sources, headers, manifest, README.md)")
-    ex.add_argument("--out", required=True, help="the folder to write into")
+    ex = sub.add_parser("export", parents=[arm, quiet],
+                        help="the controller and the tick for an arm as C sources, or the tick as an FMU")
+    ex.add_argument("what", choices=("c", "fmu"), help="what to export: c (sources, headers, manifest, README.md) "
+                                                       "or fmu (an FMI 2.0 co-simulation FMU of the tick, docs/fmu.md)")
+    ex.add_argument("--out", required=True, help="the folder to write into (c) or the .fmu file (fmu)")
+    ex.add_argument("--float32", action="store_true", help="fmu: the tick in single precision (hic_tick_f32)")
     ex.set_defaults(fn=_cmd_export)
     be = sub.add_parser("bench", parents=[quiet], help="time every benchmark case side by side; table, Markdown and bar chart")
     be.add_argument("--out", default="out", help="folder for bench.md and bench.png")

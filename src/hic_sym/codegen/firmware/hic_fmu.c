@@ -303,7 +303,8 @@ FMI2_Export fmi2Status fmi2GetRealOutputDerivatives(fmi2Component c, const fmi2V
   return hic_unsupported(c, "fmi2GetRealOutputDerivatives");
 }
 
-/* one tick: dt must be the communication step (a relative 1e-9 allows a time grid's rounding) */
+/* one tick: dt must be the communication step, rounded as dt is (float32: to a float), within a
+ * relative 1e-9 (a time grid's rounding) */
 FMI2_Export fmi2Status fmi2DoStep(fmi2Component c, fmi2Real currentCommunicationPoint, fmi2Real communicationStepSize,
                                   fmi2Boolean noSetFMUStatePriorToCurrentCommunicationPoint) {
   HicInstance* h = (HicInstance*)c;
@@ -311,7 +312,7 @@ FMI2_Export fmi2Status fmi2DoStep(fmi2Component c, fmi2Real currentCommunication
   double seq = (double)h->s.in[HIC_FMU_VR_SEQ];
   (void)noSetFMUStatePriorToCurrentCommunicationPoint;
   /* a valid dt (0 < dt <= 1 s) must be the step; an invalid one reaches the tick, which latches (SR-5) */
-  if (dt > 0.0 && dt <= 1.0 && !(fabs(communicationStepSize - dt) <= 1e-9 * dt)) {
+  if (dt > 0.0 && dt <= 1.0 && !(fabs((double)(hic_real)communicationStepSize - dt) <= 1e-9 * dt)) {
     hic_log(h, fmi2Error, "logStatusError",
             "communicationStepSize %.17g s is not the tick's dt = %.17g s: each doStep is one tick", communicationStepSize, dt);
     return fmi2Error;
