@@ -24,9 +24,15 @@ from hic_sym.sim.runs import prepare
 from hic_sym.sim.simulate import simulate
 
 fmpy = pytest.importorskip("fmpy", reason="fmpy is not installed (pip install fmpy, in the dev extra)")
-from fmpy import extract, read_model_description  # noqa: E402
+from fmpy import calloc, extract, free, read_model_description  # noqa: E402
 from fmpy.fmi1 import FMICallException  # noqa: E402
-from fmpy.fmi2 import FMU2Slave  # noqa: E402
+from fmpy.fmi2 import (  # noqa: E402
+    FMU2Slave,
+    fmi2CallbackAllocateMemoryTYPE,
+    fmi2CallbackFreeMemoryTYPE,
+    fmi2CallbackFunctions,
+    fmi2CallbackLoggerTYPE,
+)
 from fmpy.validation import validate_fmu  # noqa: E402
 
 pytestmark = pytest.mark.skipif(shutil.which(compiler()) is None, reason=f"no C compiler ({compiler()!r}) to build the FMU")
@@ -43,12 +49,19 @@ def fmus(tmp_path_factory):
 class Slave:
     """An FMU instance through fmpy, its variables by name."""
 
-    def __init__(self, path, name="ctrl"):
+    def __init__(self, path, name="ctrl", logger=None):
         self.md = read_model_description(path)
         self.vr = {v.name: v.valueReference for v in self.md.modelVariables}
         self.fmu = FMU2Slave(guid=self.md.guid, unzipDirectory=extract(path),
                              modelIdentifier=self.md.coSimulation.modelIdentifier, instanceName=name)
-        self.fmu.instantiate()
+        callbacks = None
+        if logger is not None:  # fmpy's default callbacks with the messages kept (the format string is the message)
+            callbacks = fmi2CallbackFunctions()
+            callbacks.logger = fmi2CallbackLoggerTYPE(lambda env, inst, status, cat, msg: logger(msg))
+            callbacks.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
+            callbacks.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
+            self._callbacks = callbacks  # kept alive as long as the instance
+        self.fmu.instantiate(callbacks=callbacks)
         self.fmu.setupExperiment(startTime=0.0)
         self.fmu.enterInitializationMode()
         self.fmu.exitInitializationMode()
@@ -208,9 +221,11 @@ def test_bad_value_through_fmi_gives_the_safe_torque_and_the_latch(fmus, float32
 
 
 def test_a_step_other_than_dt_is_refused(fmus):
-    ctrl = Slave(fmus[False])
-    with pytest.raises(FMICallException):
+    logged = []
+    ctrl = Slave(fmus[False], logger=logged.append)
+    with pytest.raises(FMICallException, match="fmi2DoStep failed with status 3"):
         ctrl.fmu.doStep(currentCommunicationPoint=0.0, communicationStepSize=2e-3)
+    assert logged == [b"communicationStepSize 0.002 s is not the tick's dt = 0.001 s: each doStep is one tick"]
     ctrl.step(**_POSE, F_seq=1)  # dt itself is one tick
     ctrl.close()
 
@@ -269,3 +284,11 @@ def test_cli_export_fmu(tmp_path, capsys):
     assert float({v.name: v for v in md.modelVariables}["W_v[2]"].start) == 0.5
     assert "FMU" in capsys.readouterr().out
     assert main(["export", "c", "--out", str(tmp_path / "c"), "--float32"]) == 2
+
+
+def test_another_fmus_guid_is_refused(fmus):
+    md = read_model_description(fmus[False])
+    fmu = FMU2Slave(guid="{00000000-0000-0000-0000-000000000000}", unzipDirectory=extract(fmus[False]),
+                    modelIdentifier=md.coSimulation.modelIdentifier, instanceName="wrong")
+    with pytest.raises(Exception, match="Failed to instantiate"):
+        fmu.instantiate()

@@ -47,7 +47,9 @@ static void hic_log(const HicInstance* h, fmi2Status status, const char* categor
   va_start(ap, fmt);
   vsnprintf(msg, sizeof msg, fmt, ap);
   va_end(ap);
-  h->cb.logger(h->cb.componentEnvironment, h->name, status, category, "%s", msg);
+  /* the message as the format, as importers that print it without formatting (fmpy) need; the messages
+   * hold no %: numbers and value references only */
+  h->cb.logger(h->cb.componentEnvironment, h->name, status, category, msg);
 }
 
 static void hic_start(HicInstance* h) {
