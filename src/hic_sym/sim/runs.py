@@ -33,8 +33,8 @@ from hic_sym.sim.references import Reference
 from hic_sym.sim.scenarios import Scenario, check_jla
 from hic_sym.sim.scenarios import scenario as named_scenario
 
-__all__ = ["OVERRIDES", "check_joint_gains", "STEP_LIMIT", "SimulationError", "StepSizeWarning", "contact_step_ratio", "SimResult",
-           "PreparedRun", "prepare", "finish"]
+__all__ = ["OVERRIDES", "check_joint_gains", "STEP_LIMIT", "SimulationError", "StepSizeWarning", "contact_step_ratio",
+           "SimResult", "PreparedRun", "prepare", "finish"]
 
 _GAIN_FIELDS = tuple(f.name for f in dataclasses.fields(ControllerGains))
 _WALL_FIELDS = ("y_wall", "K_e", "B_e")

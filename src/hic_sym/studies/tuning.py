@@ -333,7 +333,8 @@ def _failure(status, iterations, max_iter, tuner, free, at_bound, best, rerun) -
          f"worst excursion {metrics['excursion_deg']:.1f} deg, peak torque {metrics['peak_torque_Nm']:.4g} N m)"
          if metrics else "")
     msg = (f"IPOPT stopped with status {status!r} after {iterations} iterations; the best iterate has "
-           f"J = {tuner.best_J:.6g}{m} (kept: TuneError.best; the CLI writes it to best_iterate.json). Try: {'; '.join(advice) or 'other starting gains'}")
+           f"J = {tuner.best_J:.6g}{m} (kept: TuneError.best; the CLI writes it to best_iterate.json). "
+           f"Try: {'; '.join(advice) or 'other starting gains'}")
     return TuneError(msg, status, best, tuner.best_J, metrics, tuple(advice), iterations)
 
 
