@@ -17,6 +17,7 @@ from hic_sym.codegen import build as codegen
 from hic_sym.codegen.build import compiler
 from hic_sym.codegen.fmu import export_fmu, fmu_cflags
 from hic_sym.codegen.runtime import CFunction
+from hic_sym.control.gains import ControllerGains
 from hic_sym.control.law import GAIN_NAMES
 from hic_sym.sim.library import c_function
 from hic_sym.sim.references import reference_expr
@@ -166,9 +167,9 @@ def test_closed_loop_through_fmpy_matches_simulate_tick(fmus, float32, tol):
     assert not np.any(faults & 1)  # no latch on the way
 
 
-def _safe_torque(q, dq, D_safe):
+def _safe_torque(arm, q, dq, D_safe):
     """G(q) - D_safe dq, the safe torque of docs/safety.md (SR-3), from the model (not the C)."""
-    model = ArmModel(ArmParams.paper())
+    model = ArmModel(arm)
     return np.array(ca.DM(model.G(q))).ravel() - D_safe * np.asarray(dq)
 
 
@@ -210,9 +211,12 @@ def test_bad_value_through_fmi_gives_the_safe_torque_and_the_latch(fmus, float32
     np.testing.assert_array_equal(out["tau"], want["tau"])  # bit for bit the generated C's reaction
     assert out["fault"] == int(want["fault"][0])
     if np.all(np.isfinite(inputs["q"])) and "tau_max" not in bad:
-        # float32 rounds G(q) (~20 N m) to ~1e-6 N m; double: the same expression evaluated apart, 1e-12
-        assert np.allclose(out["tau"], _safe_torque(inputs["q"], inputs["dq"], 1.0), rtol=0,
-                           atol=1e-5 if float32 else 1e-12)
+        # the paper's arm is horizontal (G = 0): the safe torque is -D_safe dq (O(0.2) N m); float32
+        # rounds it to ~1e-8 N m, double evaluates the same expression apart (1e-12). The gravity arm
+        # below checks G(q) too.
+        D_safe = ControllerGains.paper(3).D_safe
+        assert np.allclose(out["tau"], _safe_torque(ArmParams.paper(), inputs["q"], inputs["dq"], D_safe), rtol=0,
+                           atol=1e-6 if float32 else 1e-12)
     # still latched on a valid tick; a rising edge of reset clears it
     ctrl.set(**_VALID)
     assert ctrl.step(**_POSE, F_seq=5, reset=0)["latched"]
@@ -292,3 +296,74 @@ def test_another_fmus_guid_is_refused(fmus):
                     modelIdentifier=md.coSimulation.modelIdentifier, instanceName="wrong")
     with pytest.raises(Exception, match="Failed to instantiate"):
         fmu.instantiate()
+
+
+def test_a_nan_on_a_gravity_arm_gives_gravity_held_and_damping(tmp_path):
+    """On a vertical arm (the paper's with gravity 9.81) the latched torque is G(q) - D_safe dq from
+    the model: gravity is held (O(10) N m here). Tolerance 1e-12: the same expression, double."""
+    arm = ArmParams(**{**ArmParams.paper().as_dict(), "gravity": 9.81})
+    ctrl = Slave(export_fmu(tmp_path / "g.fmu", params=arm)["path"])
+    ctrl.step(**_POSE, F_seq=1, reset=0)
+    out = ctrl.step(**{**_POSE, "F_e": [np.nan, 0.0]}, F_seq=2, reset=0)
+    want = _safe_torque(arm, _POSE["q"], _POSE["dq"], ControllerGains.paper(3).D_safe)
+    assert out["latched"] and np.abs(want).max() > 1.0
+    np.testing.assert_allclose(out["tau"], want, rtol=0, atol=1e-12)
+    ctrl.close()
+
+
+def test_the_call_sequence_and_a_refused_set_are_enforced(fmus):
+    """doStep before initialization or after terminate is refused (logged); a setReal with one bad
+    value reference writes none of its values."""
+    logged = []
+    md = read_model_description(fmus[False])
+    fmu = FMU2Slave(guid=md.guid, unzipDirectory=extract(fmus[False]), modelIdentifier=md.coSimulation.modelIdentifier,
+                    instanceName="seq")
+    callbacks = fmi2CallbackFunctions()
+    callbacks.logger = fmi2CallbackLoggerTYPE(lambda env, inst, status, cat, msg: logged.append(msg))
+    callbacks.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
+    callbacks.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
+    fmu.instantiate(callbacks=callbacks)
+    with pytest.raises(FMICallException, match="fmi2DoStep failed"):
+        fmu.doStep(currentCommunicationPoint=0.0, communicationStepSize=1e-3)
+    assert logged[-1] == b"fmi2DoStep before fmi2ExitInitializationMode"
+    vr = {v.name: v.valueReference for v in md.modelVariables}
+    with pytest.raises(FMICallException, match="fmi2SetReal failed"):
+        fmu.setReal([vr["q[1]"], 99999], [0.777, 1.0])
+    assert fmu.getReal([vr["q[1]"]]) == [0.0]  # untouched: nothing of a refused call is written
+    fmu.setupExperiment(startTime=0.0)
+    fmu.enterInitializationMode()
+    fmu.exitInitializationMode()
+    fmu.doStep(currentCommunicationPoint=0.0, communicationStepSize=1e-3)
+    fmu.terminate()
+    with pytest.raises(FMICallException, match="fmi2DoStep failed"):
+        fmu.doStep(currentCommunicationPoint=1e-3, communicationStepSize=1e-3)
+    assert logged[-1] == b"fmi2DoStep after fmi2Terminate (fmi2Reset first)"
+    fmu.freeInstance()
+
+
+def test_a_guid_with_percent_signs_is_refused_not_crashed(fmus):
+    """The refusal's message quotes the caller's GUID; a % in it is printed, not formatted (a
+    '%s%s%s' GUID crashed the importer's logger before)."""
+    logged = []
+    md = read_model_description(fmus[False])
+    fmu = FMU2Slave(guid="%s%s%s%n%x", unzipDirectory=extract(fmus[False]),
+                    modelIdentifier=md.coSimulation.modelIdentifier, instanceName="pct")
+    callbacks = fmi2CallbackFunctions()
+    callbacks.logger = fmi2CallbackLoggerTYPE(lambda env, inst, status, cat, msg: logged.append(msg))
+    callbacks.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
+    callbacks.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
+    with pytest.raises(Exception, match="Failed to instantiate"):
+        fmu.instantiate(callbacks=callbacks)
+    assert logged == [f"GUID %%s%%s%%s%%n%%x is not this FMU's {md.guid}".encode()]
+
+
+def test_the_sensor_counter_wraps_as_the_device_takes_it(fmus):
+    """F_seq counting past 65535 (and from -1) is taken modulo 2^16, as sim.device.Device takes it:
+    no stale-sensor fault (bit 32) across the wrap, the same torques as the C tick fed the wrapped
+    counter (bit for bit)."""
+    ctrl, ref = Slave(fmus[False]), Tick(False)
+    for seq in (65533, 65534, 65535, 65536, 65537, 131071, 131072):
+        out, want = ctrl.step(**_POSE, F_seq=seq, reset=0), ref.step(**_POSE, F_seq=seq % 65536, reset=0)
+        assert not out["fault"] & (1 | 32) and not out["latched"]
+        np.testing.assert_array_equal(out["tau"], want["tau"])
+    ctrl.close()

@@ -30,7 +30,7 @@ from hic_sym.arm.params import ArmParams
 from hic_sym.codegen.build import BuildError, atomic_write, compiler
 from hic_sym.codegen.export import export_c, export_gains
 from hic_sym.control.law import GAIN_NAMES, STATE_NAMES
-from hic_sym.control.ranges import GAIN_RANGES, INPUT_RANGES, TICK_INPUT_RANGES, TICK_RANGES, Range
+from hic_sym.control.ranges import GAIN_RANGES, INPUT_RANGES, SEQ_MODULUS, TICK_INPUT_RANGES, TICK_RANGES, Range
 from hic_sym.control.tick import TICK_DEFAULTS, TICK_INPUTS, TICK_OUTPUTS, TICK_PARAMS, build_tick
 from hic_sym.progress import note
 
@@ -70,7 +70,9 @@ class FmuVariable:
             attrs["start"] = _num(self.start)
         r = self.range
         if r is not None and self.type == "Real":
-            attrs["min"], attrs["max"] = _num(r.lo), _num(r.hi)
+            attrs["min"] = _num(r.lo)
+            if self.name != "F_seq":  # the wrapper takes a whole counter modulo 2^16: it may keep counting
+                attrs["max"] = _num(r.hi)
             if r.unit:
                 attrs["unit"] = r.unit
         elif self.causality == "output" and self.type == "Real":
@@ -195,6 +197,9 @@ def _config_header(fn, variables: list[FmuVariable], guid: str, header: str) -> 
         f"#define HIC_FMU_VR_OUT {n_in} /* output variable k has vr HIC_FMU_VR_OUT + k */",
         f"#define HIC_FMU_N_REAL_OUT {n_real_out}",
         f"#define HIC_FMU_VR_DT {vr['dt']}", f"#define HIC_FMU_VR_SEQ {vr['F_seq']}",
+        f"#define HIC_FMU_SEQ_MODULUS {float(SEQ_MODULUS)!r} /* control.ranges.SEQ_MODULUS */",
+        f"#define HIC_FMU_DT_LO {float(TICK_RANGES['dt'].lo)!r} /* control.ranges.TICK_RANGES['dt'] */",
+        f"#define HIC_FMU_DT_HI {float(TICK_RANGES['dt'].hi)!r}",
         f"#define HIC_FMU_VR_FAULT {vr['fault']}", f"#define HIC_FMU_VR_LATCHED {vr['latched']}",
         _c_array("int", "hic_fmu_in_offset", [str(v) for v in in_off[:-1]]),
         _c_array("int", "hic_fmu_out_offset", [str(v) for v in out_off[:-1]]),

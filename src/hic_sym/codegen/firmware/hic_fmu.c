@@ -31,7 +31,8 @@ typedef struct {
   fmi2CallbackFunctions cb;
   char name[HIC_NAME_LEN];
   int logging;
-  int initialized;
+  int initialized; /* fmi2ExitInitializationMode called: doStep allowed, dt fixed */
+  int terminated;  /* fmi2Terminate called: doStep refused until fmi2Reset */
   HicState s;
   hic_real seq; /* F_seq as the tick reads it (modulo 2^16, as sim.device.Device.tick takes it) */
   const hic_real* arg[hic_tick_SZ_ARG];
@@ -44,12 +45,19 @@ static void hic_log(const HicInstance* h, fmi2Status status, const char* categor
   char msg[512];
   va_list ap;
   if (h == NULL || h->cb.logger == NULL || (status == fmi2OK && !h->logging)) return;
+  char safe[2 * sizeof msg];
+  size_t i, k = 0;
   va_start(ap, fmt);
   vsnprintf(msg, sizeof msg, fmt, ap);
   va_end(ap);
-  /* the message as the format, as importers that print it without formatting (fmpy) need; the messages
-   * hold no %: numbers and value references only */
-  h->cb.logger(h->cb.componentEnvironment, h->name, status, category, msg);
+  /* the logger formats its message (fmpy's does): every % of ours (a caller's GUID or name may hold
+   * one) is written %%, so the message is printed as it is and nothing is read from the stack */
+  for (i = 0; msg[i] != '\0' && k + 2 < sizeof safe; ++i) {
+    if (msg[i] == '%') safe[k++] = '%';
+    safe[k++] = msg[i];
+  }
+  safe[k] = '\0';
+  h->cb.logger(h->cb.componentEnvironment, h->name, status, category, safe);
 }
 
 static void hic_start(HicInstance* h) {
@@ -59,7 +67,14 @@ static void hic_start(HicInstance* h) {
   for (i = 0; i < HIC_FMU_NXS; ++i) h->s.xs[i] = 0;
   for (i = 0; i < HIC_FMU_N_OUT; ++i) h->s.out[i] = 0;
   h->initialized = 0;
+  h->terminated = 0;
 }
+
+/* every call on an instance needs one (FMI leaves a NULL component undefined: refused here) */
+#define HIC_NEED(p) \
+  do {              \
+    if ((p) == NULL) return fmi2Error; \
+  } while (0)
 
 /* where each argument and result of hic_tick points: into in[], xs, out[] (fixed at instantiation) */
 static void hic_wire(HicInstance* h) {
@@ -79,6 +94,7 @@ FMI2_Export fmi2Status fmi2SetDebugLogging(fmi2Component c, fmi2Boolean loggingO
                                            const fmi2String categories[]) {
   (void)nCategories;
   (void)categories;
+  HIC_NEED(c);
   ((HicInstance*)c)->logging = loggingOn ? 1 : 0;
   return fmi2OK;
 }
@@ -123,20 +139,30 @@ FMI2_Export fmi2Status fmi2SetupExperiment(fmi2Component c, fmi2Boolean toleranc
   (void)tolerance;
   (void)stopTimeDefined;
   (void)stopTime;
+  HIC_NEED(c);
   ((HicInstance*)c)->s.time = startTime;
   return fmi2OK;
 }
 
-FMI2_Export fmi2Status fmi2EnterInitializationMode(fmi2Component c) { (void)c; return fmi2OK; }
+FMI2_Export fmi2Status fmi2EnterInitializationMode(fmi2Component c) {
+  HIC_NEED(c);
+  return fmi2OK;
+}
 
 FMI2_Export fmi2Status fmi2ExitInitializationMode(fmi2Component c) {
+  HIC_NEED(c);
   ((HicInstance*)c)->initialized = 1;
   return fmi2OK;
 }
 
-FMI2_Export fmi2Status fmi2Terminate(fmi2Component c) { (void)c; return fmi2OK; }
+FMI2_Export fmi2Status fmi2Terminate(fmi2Component c) {
+  HIC_NEED(c);
+  ((HicInstance*)c)->terminated = 1;
+  return fmi2OK;
+}
 
 FMI2_Export fmi2Status fmi2Reset(fmi2Component c) {
+  HIC_NEED(c);
   hic_start((HicInstance*)c); /* the start values, xs at zeros (unlatched), the outputs at zeros */
   return fmi2OK;
 }
@@ -149,6 +175,8 @@ static fmi2Status hic_bad_vr(const HicInstance* h, const char* what, fmi2ValueRe
 FMI2_Export fmi2Status fmi2GetReal(fmi2Component c, const fmi2ValueReference vr[], size_t nvr, fmi2Real value[]) {
   HicInstance* h = (HicInstance*)c;
   size_t i;
+  HIC_NEED(c);
+  if (nvr > 0 && (vr == NULL || value == NULL)) return fmi2Error;
   for (i = 0; i < nvr; ++i) {
     if (vr[i] < HIC_FMU_N_IN) {
       value[i] = (fmi2Real)h->s.in[vr[i]];
@@ -164,6 +192,8 @@ FMI2_Export fmi2Status fmi2GetReal(fmi2Component c, const fmi2ValueReference vr[
 FMI2_Export fmi2Status fmi2GetInteger(fmi2Component c, const fmi2ValueReference vr[], size_t nvr, fmi2Integer value[]) {
   HicInstance* h = (HicInstance*)c;
   size_t i;
+  HIC_NEED(c);
+  if (nvr > 0 && (vr == NULL || value == NULL)) return fmi2Error;
   for (i = 0; i < nvr; ++i) {
     if (vr[i] != HIC_FMU_VR_FAULT) return hic_bad_vr(h, "fmi2GetInteger", vr[i]);
     value[i] = (fmi2Integer)h->s.out[hic_fmu_out_var[HIC_FMU_VR_FAULT - HIC_FMU_VR_OUT]];
@@ -174,6 +204,8 @@ FMI2_Export fmi2Status fmi2GetInteger(fmi2Component c, const fmi2ValueReference 
 FMI2_Export fmi2Status fmi2GetBoolean(fmi2Component c, const fmi2ValueReference vr[], size_t nvr, fmi2Boolean value[]) {
   HicInstance* h = (HicInstance*)c;
   size_t i;
+  HIC_NEED(c);
+  if (nvr > 0 && (vr == NULL || value == NULL)) return fmi2Error;
   for (i = 0; i < nvr; ++i) {
     if (vr[i] != HIC_FMU_VR_LATCHED) return hic_bad_vr(h, "fmi2GetBoolean", vr[i]);
     value[i] = h->s.out[hic_fmu_out_var[HIC_FMU_VR_LATCHED - HIC_FMU_VR_OUT]] != 0 ? fmi2True : fmi2False;
@@ -190,14 +222,16 @@ FMI2_Export fmi2Status fmi2GetString(fmi2Component c, const fmi2ValueReference v
 FMI2_Export fmi2Status fmi2SetReal(fmi2Component c, const fmi2ValueReference vr[], size_t nvr, const fmi2Real value[]) {
   HicInstance* h = (HicInstance*)c;
   size_t i;
-  for (i = 0; i < nvr; ++i) {
+  HIC_NEED(c);
+  if (nvr > 0 && (vr == NULL || value == NULL)) return fmi2Error;
+  for (i = 0; i < nvr; ++i) { /* every reference first: a refused call writes nothing */
     if (vr[i] >= HIC_FMU_N_IN) return hic_bad_vr(h, "fmi2SetReal (an input or a parameter)", vr[i]);
     if (vr[i] == HIC_FMU_VR_DT && h->initialized) {
       hic_log(h, fmi2Error, "logStatusError", "dt is a fixed parameter: set it before initialization");
       return fmi2Error;
     }
-    h->s.in[vr[i]] = (hic_real)value[i];
   }
+  for (i = 0; i < nvr; ++i) h->s.in[vr[i]] = (hic_real)value[i];
   return fmi2OK;
 }
 
@@ -218,7 +252,10 @@ FMI2_Export fmi2Status fmi2SetString(fmi2Component c, const fmi2ValueReference v
 
 FMI2_Export fmi2Status fmi2GetFMUstate(fmi2Component c, fmi2FMUstate* FMUstate) {
   HicInstance* h = (HicInstance*)c;
-  HicState* s = (HicState*)*FMUstate;
+  HicState* s;
+  HIC_NEED(c);
+  HIC_NEED(FMUstate);
+  s = (HicState*)*FMUstate;
   if (s == NULL) s = (HicState*)h->cb.allocateMemory(1, sizeof(HicState));
   if (s == NULL) {
     hic_log(h, fmi2Error, "logStatusError", "fmi2GetFMUstate: out of memory");
@@ -231,6 +268,7 @@ FMI2_Export fmi2Status fmi2GetFMUstate(fmi2Component c, fmi2FMUstate* FMUstate) 
 
 FMI2_Export fmi2Status fmi2SetFMUstate(fmi2Component c, fmi2FMUstate FMUstate) {
   HicInstance* h = (HicInstance*)c;
+  HIC_NEED(c);
   if (FMUstate == NULL) {
     hic_log(h, fmi2Error, "logStatusError", "fmi2SetFMUstate: no state given");
     return fmi2Error;
@@ -241,6 +279,7 @@ FMI2_Export fmi2Status fmi2SetFMUstate(fmi2Component c, fmi2FMUstate FMUstate) {
 
 FMI2_Export fmi2Status fmi2FreeFMUstate(fmi2Component c, fmi2FMUstate* FMUstate) {
   HicInstance* h = (HicInstance*)c;
+  HIC_NEED(c);
   if (FMUstate != NULL && *FMUstate != NULL) {
     h->cb.freeMemory(*FMUstate);
     *FMUstate = NULL;
@@ -310,19 +349,26 @@ FMI2_Export fmi2Status fmi2GetRealOutputDerivatives(fmi2Component c, const fmi2V
 FMI2_Export fmi2Status fmi2DoStep(fmi2Component c, fmi2Real currentCommunicationPoint, fmi2Real communicationStepSize,
                                   fmi2Boolean noSetFMUStatePriorToCurrentCommunicationPoint) {
   HicInstance* h = (HicInstance*)c;
-  const double dt = (double)h->s.in[HIC_FMU_VR_DT];
-  double seq = (double)h->s.in[HIC_FMU_VR_SEQ];
+  double dt, seq;
   (void)noSetFMUStatePriorToCurrentCommunicationPoint;
-  /* a valid dt (0 < dt <= 1 s) must be the step; an invalid one reaches the tick, which latches (SR-5) */
-  if (dt > 0.0 && dt <= 1.0 && !(fabs((double)(hic_real)communicationStepSize - dt) <= 1e-9 * dt)) {
+  HIC_NEED(c);
+  if (!h->initialized || h->terminated) {
+    hic_log(h, fmi2Error, "logStatusError", "fmi2DoStep %s", h->terminated ? "after fmi2Terminate (fmi2Reset first)"
+                                                                           : "before fmi2ExitInitializationMode");
+    return fmi2Error;
+  }
+  dt = (double)h->s.in[HIC_FMU_VR_DT];
+  seq = (double)h->s.in[HIC_FMU_VR_SEQ];
+  /* a valid dt (in TICK_RANGES['dt']) must be the step; an invalid one reaches the tick, which latches (SR-5) */
+  if (dt > HIC_FMU_DT_LO && dt <= HIC_FMU_DT_HI && !(fabs((double)(hic_real)communicationStepSize - dt) <= 1e-9 * dt)) {
     hic_log(h, fmi2Error, "logStatusError",
             "communicationStepSize %.17g s is not the tick's dt = %.17g s: each doStep is one tick", communicationStepSize, dt);
     return fmi2Error;
   }
   /* the sensor's counter modulo 2^16, a whole number only (anything else reaches the tick as it is) */
   if (isfinite(seq) && floor(seq) == seq) {
-    seq = fmod(seq, 65536.0);
-    if (seq < 0.0) seq += 65536.0;
+    seq = fmod(seq, HIC_FMU_SEQ_MODULUS);
+    if (seq < 0.0) seq += HIC_FMU_SEQ_MODULUS;
   }
   h->seq = (hic_real)seq;
   if (hic_tick(h->arg, h->res, h->iw, h->w, 0) != 0) {
@@ -344,6 +390,8 @@ FMI2_Export fmi2Status fmi2GetStatus(fmi2Component c, const fmi2StatusKind s, fm
 
 FMI2_Export fmi2Status fmi2GetRealStatus(fmi2Component c, const fmi2StatusKind s, fmi2Real* value) {
   HicInstance* h = (HicInstance*)c;
+  HIC_NEED(c);
+  HIC_NEED(value);
   if (s == fmi2LastSuccessfulTime) {
     *value = h->s.time;
     return fmi2OK;
