@@ -367,3 +367,18 @@ def test_the_sensor_counter_wraps_as_the_device_takes_it(fmus):
         assert not out["fault"] & (1 | 32) and not out["latched"]
         np.testing.assert_array_equal(out["tau"], want["tau"])
     ctrl.close()
+
+
+def test_vector_gains_of_any_entries_are_start_values(tmp_path):
+    """S = (1, 0), the HIC study's own selection, and a number for W_v (every joint) become the FMU's
+    per-entry start values (the C's compiled defaults play no part: the FMU sets every input), and the
+    FMU's own documentation lists them."""
+    path = export_fmu(tmp_path / "s.fmu", gains={"S": (1.0, 0.0), "W_v": 0.1})["path"]
+    start = {v.name: float(v.start) for v in read_model_description(path).modelVariables if v.start is not None}
+    assert (start["S[1]"], start["S[2]"]) == (1.0, 0.0) and start["W_v[3]"] == 0.1
+    with zipfile.ZipFile(path) as z:
+        doc = z.read("documentation/README.md").decode()
+    assert "| `S[2]` |" in doc and "output_interval=dt" in doc
+    ctrl = Slave(path)
+    assert np.all(np.isfinite(ctrl.step(**_POSE, F_seq=1)["tau"]))
+    ctrl.close()

@@ -32,7 +32,11 @@ def export_gains(params: ArmParams, overrides: dict | None = None) -> Controller
     for key in overrides:
         if key not in fields:
             raise ValueError(f"gains: {key!r} is not a gain of the controller (one of {', '.join(sorted(fields))})")
-    return dataclasses.replace(ControllerGains.for_arm(params), **overrides)
+    base = ControllerGains.for_arm(params)
+    for key, v in overrides.items():  # a number for a vector gain is every entry (as the CLI's --gain)
+        if isinstance(getattr(base, key), tuple) and isinstance(v, (int, float)) and not isinstance(v, bool):
+            overrides[key] = (float(v),) * len(getattr(base, key))
+    return dataclasses.replace(base, **overrides)
 
 
 def _fmt(v) -> str:

@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import io
 import json
+import platform
 import shutil
 import subprocess
 import tempfile
@@ -226,6 +227,25 @@ def _compile(src: Path, sources: list[str], so_path: Path, float32: bool) -> Non
         raise BuildError(f"compiling the FMU failed ({' '.join(cmd)}):\n{proc.stderr.strip()}")
 
 
+def _fmu_readme(variables: list[FmuVariable], model: str, text: str) -> str:
+    """The FMU's own documentation: the step rule, the safety reaction, every variable."""
+    rows = [f"| `{v.name}` | {v.vr} | {v.causality} | {v.type} | {'' if v.start is None else _num(v.start)} | "
+            f"{v.description} |" for v in variables]
+    return "\n".join([
+        f"# {model}: an FMI 2.0 co-simulation FMU of hic_sym's device tick", "", text + ".", "",
+        "- Each `fmi2DoStep` whose communication step is the parameter `dt` (default 1 ms) is one tick; any other "
+        "step is refused (fmi2Error, logged). With fmpy's `simulate_fmu`, pass `output_interval=dt`.",
+        "- A NaN or out-of-range input or parameter gives, on that tick, the safe torque G(q) - D_safe dq "
+        "(scaled into tau_max), `latched` true and fault bit 1; the latch clears on a rising edge of `reset` "
+        "on a tick whose inputs are all valid.",
+        "- Fault bits (`fault`): 1 latched (invalid input, result or stale sensor), 2 torque scaled to tau_max, "
+        "4 |F_e| > F_max, 8 a joint outside its limits, 16 near a singularity, 32 stale force sensor, "
+        "64 torque rate limited.",
+        "- `F_seq`, the force sensor's counter, is taken modulo 2^16 (it may keep counting).", "",
+        "| name | value reference | causality | type | start | description |", "| --- | --- | --- | --- | --- | --- |",
+        *rows, ""])
+
+
 def export_fmu(path, params: ArmParams | None = None, gains: dict | None = None, float32: bool = False) -> dict:
     """Write the FMI 2.0 co-simulation FMU of ``params``' tick (default: the paper's arm) to ``path``
     (a ``.fmu`` file), its parameters' defaults the paper's gains with ``gains`` (overrides by name) on
@@ -239,14 +259,17 @@ def export_fmu(path, params: ArmParams | None = None, gains: dict | None = None,
     path = Path(path)
     if path.suffix != ".fmu":
         raise ValueError(f"path must name a .fmu file, got {str(path)!r}")
-    g = export_gains(params, gains)
+    if platform.system() != "Linux" or platform.machine() not in ("x86_64", "AMD64"):
+        raise ValueError(f"the FMU carries a linux64 binary, built here: this is {platform.system()} "
+                         f"{platform.machine()}, not Linux x86_64")
+    g = export_gains(params, gains)  # the parameters' start values, entry by entry (any vector)
     model = "hic_tick_f32" if float32 else "hic_tick"
-    fn = build_tick(params, g)
+    fn = build_tick(params)  # its sizes and names; the values are the FMU's start values, not C defaults
     defaults = {**{k: getattr(g, k) for k in GAIN_NAMES}, **{k: TICK_DEFAULTS[k] for k in TICK_PARAMS}}
     variables = fmu_variables(fn, defaults)
     with tempfile.TemporaryDirectory(prefix="hic_fmu.") as tmp:
         tmp = Path(tmp)
-        manifest = export_c(tmp / "c", params, gains)
+        manifest = export_c(tmp / "c", params)  # the one generator; the FMU sets every input itself
         digest = manifest["source_hash"]
         guid = "{" + str(uuid.uuid5(uuid.NAMESPACE_URL, json.dumps(
             [digest, model, defaults], sort_keys=True, default=list))) + "}"
@@ -264,7 +287,7 @@ def export_fmu(path, params: ArmParams | None = None, gains: dict | None = None,
                 f"({', '.join(params.names())}), source hash {digest[:12]}: each doStep of dt is one tick")
         (tmp / "modelDescription.xml").write_text(
             _model_description(variables, guid, model, sources, TICK_DEFAULTS["dt"], text))
-        shutil.copy(tmp / "c" / "README.md", tmp / "README.md")
+        (tmp / "README.md").write_text(_fmu_readme(variables, model, text))
         buf = io.BytesIO()
         with zipfile.ZipFile(buf, "w", zipfile.ZIP_DEFLATED) as z:
             z.write(tmp / "modelDescription.xml", "modelDescription.xml")

@@ -345,7 +345,8 @@ FMI2_Export fmi2Status fmi2GetRealOutputDerivatives(fmi2Component c, const fmi2V
 }
 
 /* one tick: dt must be the communication step, rounded as dt is (float32: to a float), within a
- * relative 1e-9 (a time grid's rounding) */
+ * relative 1e-6 (a time grid's rounding: steps taken as differences of times near 1e4 s are off by
+ * 2e-9 relative; 1e-6 of 1 ms is 1 ns) */
 FMI2_Export fmi2Status fmi2DoStep(fmi2Component c, fmi2Real currentCommunicationPoint, fmi2Real communicationStepSize,
                                   fmi2Boolean noSetFMUStatePriorToCurrentCommunicationPoint) {
   HicInstance* h = (HicInstance*)c;
@@ -360,7 +361,7 @@ FMI2_Export fmi2Status fmi2DoStep(fmi2Component c, fmi2Real currentCommunication
   dt = (double)h->s.in[HIC_FMU_VR_DT];
   seq = (double)h->s.in[HIC_FMU_VR_SEQ];
   /* a valid dt (in TICK_RANGES['dt']) must be the step; an invalid one reaches the tick, which latches (SR-5) */
-  if (dt > HIC_FMU_DT_LO && dt <= HIC_FMU_DT_HI && !(fabs((double)(hic_real)communicationStepSize - dt) <= 1e-9 * dt)) {
+  if (dt > HIC_FMU_DT_LO && dt <= HIC_FMU_DT_HI && !(fabs((double)(hic_real)communicationStepSize - dt) <= 1e-6 * dt)) {
     hic_log(h, fmi2Error, "logStatusError",
             "communicationStepSize %.17g s is not the tick's dt = %.17g s: each doStep is one tick", communicationStepSize, dt);
     return fmi2Error;
