@@ -9,6 +9,7 @@ from reference_pinocchio import PinArm
 from conftest import ARMS, random_states
 from hic_sym import ArmModel, ArmParams
 from hic_sym.arm.regressor import base_parameters, inertial_parameters, parameter_names, regressor, stacked
+from hic_sym.studies.identify import FourierTrajectory, Identification, identify, read_log, synthetic_log
 
 # Y pi and the model's ID (or Pinocchio's regressor) are double-precision evaluations of the same
 # rigid-body sums with O(1) magnitudes and a few hundred operations: rounding is ~1e-15, 1e-10 leaves margin.
@@ -89,3 +90,92 @@ def test_base_parameter_count_is_the_numerical_rank(name):
     np.testing.assert_allclose(W[:, list(b.independent)] @ b.of(pi), W @ pi, atol=TOL, rtol=0)
     # 3 (n - 1) + 1 inertial combinations in a horizontal plane, 2 more (mx1, my1) under gravity, 2 n friction
     assert b.count == 5 * p.n - 2 + (2 if p.gravity else 0), b.describe()
+
+
+# --- the estimator on simulated logs --------------------------------------------------------------
+
+FV, FC = (0.05, 0.04, 0.02), (0.1, 0.08, 0.05)  # N m s/rad, N m: a small device's joints
+Q_STEP = 2 * np.pi / 2**16  # a 16-bit encoder
+NOISE = 0.05  # N m, the torque sensor's standard deviation
+
+
+def _traj(p, seed=0):
+    rng = np.random.default_rng(seed)
+    mid = 0.5 * (np.asarray(p.q_min) + np.asarray(p.q_max))
+    return FourierTrajectory(10.0, tuple(mid), rng.uniform(-0.3, 0.3, (p.n, 5)), rng.uniform(-0.3, 0.3, (p.n, 5)))
+
+
+def test_noise_free_log_gives_the_truth():
+    p = ArmParams.paper()
+    log = synthetic_log(p, _traj(p), 30.0, 1000.0, FV, FC)
+    ident = identify(p, log)
+    truth = ident.base.of(inertial_parameters(p, FV, FC))
+    # what is left is the filter's and the centred differences' error on a 10 Hz band of a trajectory
+    # with harmonics up to 0.5 Hz (measured ~1e-4 relative); 1e-3 of the largest parameter bounds it
+    np.testing.assert_allclose(ident.beta, truth, atol=1e-3 * np.abs(truth).max(), rtol=0)
+    # the torque error on the log itself, raw torques (measured 4e-4 N m on joint 1, at the Coulomb
+    # steps the filter smooths): a few times that
+    assert ident.validate(log).max() < 2e-3
+
+
+def test_noisy_log_is_noise_limited_and_within_three_sigma():
+    p = ArmParams.paper()
+    traj = _traj(p)
+    log = synthetic_log(p, traj, 60.0, 1000.0, FV, FC, q_step=Q_STEP, tau_noise=NOISE, seed=1)
+    val = synthetic_log(p, traj, 20.0, 1000.0, FV, FC, q_step=Q_STEP, tau_noise=NOISE, seed=2)
+    ident = identify(p, log)
+    clean = identify(p, synthetic_log(p, traj, 60.0, 1000.0, FV, FC))
+    clean_val = synthetic_log(p, traj, 20.0, 1000.0, FV, FC)
+    rms, clean_rms = ident.validate(val), clean.validate(clean_val)
+    # the issue's bar: within 1.2 x the noise-free model's error plus the noise, this log's noise (its
+    # sample RMS, 0.05 +- 0.4 %: NOISE itself would make the bar a coin toss)
+    noise = np.sqrt(np.mean((val.tau - clean_val.tau) ** 2, axis=0))
+    assert (rms < 1.2 * clean_rms + noise).all(), (rms, clean_rms, noise)
+    z = (ident.beta - ident.base.of(inertial_parameters(p, FV, FC))) / ident.std
+    # 13 z-scores, about standard normal if the standard deviations are honest (over 8 seeds the
+    # RMS z was 1.11, the largest 3.4): this seed's are all within 3 (measured max 2.6)
+    assert np.abs(z).max() < 3.0, np.round(z, 2)
+    assert 0.5 < np.sqrt(np.mean(z**2)) < 2.0, np.round(z, 2)  # neither over- nor under-confident
+    assert "| beta1 | Izz1 + 0.0625 m2 + 0.0625 m3 |" in ident.table()
+
+
+def test_a_wrong_model_fails_validation():
+    """The check can fail: the paper's CAD values (no friction) predict the log's torques far worse."""
+    p = ArmParams.paper()
+    log = synthetic_log(p, _traj(p), 20.0, 1000.0, FV, FC)
+    ident = identify(p, log)
+    cad = Identification(**{**ident.__dict__, "beta": ident.base.of(inertial_parameters(p, (0,) * 3, (0,) * 3)) * 1.3})
+    assert (cad.validate(log) > 10 * ident.validate(log)).all()
+
+
+def test_a_log_that_does_not_move_a_joint_is_not_exciting():
+    p = ArmParams.paper()
+    traj = _traj(p)
+    still = FourierTrajectory(traj.period, traj.q0, traj.a * [[1], [1], [0]], traj.b * [[1], [1], [0]])
+    # joint 3's friction is lost; link 3's inertials are not: joint 3's torque still measures them
+    with pytest.raises(ValueError, match=r"^log: not exciting enough: these parameters cannot be identified: fv3; fc3$"):
+        identify(p, synthetic_log(p, still, 20.0, 1000.0, FV, FC))
+
+
+def test_log_csv_round_trip_and_bad_logs(tmp_path):
+    p = ArmParams.paper()
+    log = synthetic_log(p, _traj(p), 2.0, 100.0, FV, FC)
+    path = tmp_path / "log.csv"
+    log.to_csv(path)
+    back = read_log(path, 3)
+    np.testing.assert_array_equal(back.q, log.q)  # %.17g round-trips doubles exactly
+    text = path.read_text()
+    with pytest.raises(ValueError, match=r"^log: columns must be t,q1,q2,q3,tau1,tau2,tau3 .*got t,q1,q2,tau1,tau2"):
+        read_log("t,q1,q2,tau1,tau2\n0,1,2,3,4\n", 3)
+    lines = text.splitlines()
+    lines[5] = ",".join(["nan"] + lines[5].split(",")[1:])
+    with pytest.raises(ValueError, match=r"^log: row 5 holds a NaN"):
+        read_log("\n".join(lines) + "\n", 3)
+    lines = text.splitlines()
+    del lines[7]
+    with pytest.raises(ValueError, match=r"^log: t is not at a fixed rate: step 0.02 s after row 6, the median step is 0.01 s$"):
+        read_log("\n".join(lines) + "\n", 3)
+    with pytest.raises(ValueError, match=r"^log: 3 joints, the arm has 2"):
+        identify(ARMS["rand2"], log)
+    with pytest.raises(ValueError, match=r"^cutoff must be in \(0, 50\) Hz"):
+        identify(p, log, cutoff=60.0)

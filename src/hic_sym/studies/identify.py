@@ -1,0 +1,290 @@
+"""Identify the arm's base parameters and friction from a log of q and tau (Gautier and Khalil).
+
+A log is ``t, q1..qn, tau1..taun`` sampled at a fixed rate (``read_log``, ``Log``). The estimator
+(``identify``):
+
+1. dq and ddq from q by zero-phase filtering: a 4th-order Butterworth low-pass run forwards and
+   backwards (``scipy.signal.filtfilt``, no delay), then centred differences of the filtered q. The
+   torques go through the same filter, so both sides of tau = Y beta see the same band ("parallel
+   filtering"). Why not the trajectory's Fourier basis: it needs the period and the harmonics of the
+   trajectory the device played, and a log that is one exactly, while a filter takes any log (a
+   Fourier-basis fit would be the better choice for a periodic log with a known period: no edge
+   samples lost, the noise averaged over periods). The filter's edge transients are dropped (two
+   cutoff periods at each end), and the rows are decimated to about 5 samples per cutoff period,
+   where the filtered residuals are close to uncorrelated, so the standard deviations mean what
+   they say.
+2. Ordinary least squares on the base parameters, then each joint's residual variance sigma_j^2,
+   then weighted least squares with rows divided by sigma_j; the standard deviations are the
+   square roots of diag(sigma^2 (W^T W)^-1) of the weighted problem.
+3. ``Identification.validate(log)``: the torque prediction error on another log, RMS per joint.
+
+``FourierTrajectory`` is the exciting trajectory's form (Swevers et al., 1997), and ``synthetic_log``
+a simulated log (the model's ID plus friction on such a trajectory, with seeded noise) for tests and
+notebooks.
+"""
+
+from __future__ import annotations
+
+import io
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import scipy.linalg
+import scipy.signal
+
+from hic_sym.arm.model import arm_model
+from hic_sym.arm.params import ArmParams, as_vector, finite_number
+from hic_sym.arm.regressor import FRICTION_EPS, BaseParameters, base_parameters, regressor, stacked
+
+__all__ = ["Log", "read_log", "FourierTrajectory", "synthetic_log", "filtered", "Identification", "identify",
+           "RCOND"]
+
+RCOND = 1e-6  # a base parameter the data leave below this fraction of the best-excited one is lost
+UNIFORM = 1e-6  # relative spread of the time steps a fixed rate allows (CSV rounding is far below)
+
+
+@dataclass(frozen=True)
+class Log:
+    """A log: times t (K), joint angles q (K x n, rad) and joint torques tau (K x n, N m)."""
+
+    t: np.ndarray
+    q: np.ndarray
+    tau: np.ndarray
+
+    def __post_init__(self) -> None:
+        t = np.asarray(self.t, dtype=float).reshape(-1)
+        q, tau = (np.atleast_2d(np.asarray(getattr(self, k), dtype=float)) for k in ("q", "tau"))
+        if q.shape != tau.shape or q.shape[0] != t.size:
+            raise ValueError(f"log: q {q.shape}, tau {tau.shape} and t ({t.size},) do not match")
+        if t.size < 3:
+            raise ValueError(f"log: {t.size} samples, need at least 3")
+        bad = ~np.isfinite(np.column_stack([t, q, tau])).all(axis=1)
+        if bad.any():
+            raise ValueError(f"log: row {int(np.argmax(bad)) + 1} holds a NaN or an infinity "
+                             f"({int(bad.sum())} such rows)")
+        dt = np.diff(t)
+        step = float(np.median(dt))
+        if step <= 0.0 or np.abs(dt - step).max() > UNIFORM * step:
+            k = int(np.argmax(np.abs(dt - step)))
+            raise ValueError(f"log: t is not at a fixed rate: step {dt[k]:.6g} s after row {k + 1}, "
+                             f"the median step is {step:.6g} s")
+        for name, v in (("t", t), ("q", q), ("tau", tau)):
+            object.__setattr__(self, name, v)
+
+    @property
+    def n(self) -> int:
+        return self.q.shape[1]
+
+    @property
+    def dt(self) -> float:
+        return float(self.t[1] - self.t[0])
+
+    def to_csv(self, path) -> None:
+        """Write the log as CSV with the header ``t,q1..qn,tau1..taun``."""
+        header = ",".join(["t"] + [f"q{i + 1}" for i in range(self.n)] + [f"tau{i + 1}" for i in range(self.n)])
+        np.savetxt(path, np.column_stack([self.t, self.q, self.tau]), delimiter=",", header=header,
+                   comments="", fmt="%.17g")
+
+
+def read_log(source, n: int) -> Log:
+    """A log from a CSV file (a path) or its text: header ``t,q1..qn,tau1..taun`` exactly, then
+    one row per sample. ``ValueError`` on any other columns, unparsable or NaN rows, or a time
+    that is not at a fixed rate."""
+    text = Path(source).read_text() if isinstance(source, Path) or "\n" not in str(source) else str(source)
+    lines = text.strip().splitlines()
+    want = ["t"] + [f"q{i + 1}" for i in range(n)] + [f"tau{i + 1}" for i in range(n)]
+    got = [c.strip() for c in lines[0].split(",")] if lines else []
+    if got != want:
+        raise ValueError(f"log: columns must be {','.join(want)} (an {n}-joint arm), got {','.join(got) or 'nothing'}")
+    try:
+        data = np.loadtxt(io.StringIO("\n".join(lines[1:])), delimiter=",", ndmin=2)
+    except ValueError as e:
+        raise ValueError(f"log: a row is not {len(want)} numbers ({e})") from None
+    if data.shape[1] != len(want):
+        raise ValueError(f"log: rows have {data.shape[1]} values, the header {len(want)}")
+    return Log(data[:, 0], data[:, 1: n + 1], data[:, n + 1:])
+
+
+@dataclass(frozen=True)
+class FourierTrajectory:
+    """q_j(t) = q0_j + sum_l (a_jl sin(l w t) - b_jl cos(l w t)) / (l w), w = 2 pi / period: a
+    finite Fourier series per joint, periodic, its velocity sum_l a_jl cos + b_jl sin.
+
+    Attributes: period (s); q0 (n, rad); a, b (n x harmonics, rad/s)."""
+
+    period: float
+    q0: tuple[float, ...]
+    a: np.ndarray
+    b: np.ndarray
+
+    def __post_init__(self) -> None:
+        period = finite_number("period", self.period)
+        if period <= 0.0:
+            raise ValueError(f"period must be positive, got {self.period!r}")
+        q0 = tuple(as_vector("q0", self.q0))
+        a, b = (np.asarray(getattr(self, k), dtype=float).reshape(len(q0), -1) for k in ("a", "b"))
+        if a.shape != b.shape:
+            raise ValueError(f"a {a.shape} and b {b.shape} must have the same shape")
+        as_vector("a", a)
+        as_vector("b", b)
+        object.__setattr__(self, "period", period)
+        object.__setattr__(self, "q0", q0)
+        object.__setattr__(self, "a", a)
+        object.__setattr__(self, "b", b)
+
+    def __call__(self, t):
+        """(q, dq, ddq) at times t, each len(t) x n."""
+        t = np.asarray(t, dtype=float).reshape(-1, 1, 1)
+        w = 2 * np.pi / self.period
+        lw = w * np.arange(1, self.a.shape[1] + 1)  # (harmonics,)
+        s, c = np.sin(lw * t), np.cos(lw * t)  # K x 1 x harmonics
+        q = np.asarray(self.q0) + ((self.a * s - self.b * c) / lw).sum(-1)
+        dq = (self.a * c + self.b * s).sum(-1)
+        ddq = ((-self.a * s + self.b * c) * lw).sum(-1)
+        return q, dq, ddq
+
+
+def synthetic_log(p: ArmParams, traj: FourierTrajectory, duration: float, rate: float = 1000.0,
+                  fv=None, fc=None, q_step: float = 0.0, tau_noise: float = 0.0, seed: int = 0,
+                  eps: float = FRICTION_EPS) -> Log:
+    """A simulated log: the arm playing ``traj`` exactly, tau = ID + fv dq + fc tanh(dq / eps) plus
+    seeded Gaussian noise of standard deviation ``tau_noise`` (N m), q rounded to ``q_step`` (rad,
+    an encoder's quantisation; 0: none)."""
+    t = np.arange(int(round(finite_number("duration", duration) * finite_number("rate", rate)))) / rate
+    q, dq, ddq = traj(t)
+    ID = arm_model(p).ID.map(t.size)
+    tau = np.asarray(ID(q.T, dq.T, ddq.T)).T
+    for f, column in ((fv, dq), (fc, np.tanh(dq / eps))):
+        if f is not None:
+            tau = tau + as_vector("friction", f, p.n) * column
+    rng = np.random.default_rng(seed)
+    tau = tau + tau_noise * rng.standard_normal(tau.shape)
+    if q_step:
+        q = np.round(q / q_step) * q_step
+    return Log(t, q, tau)
+
+
+def lowpass(x: np.ndarray, fs: float, cutoff: float) -> np.ndarray:
+    """x (rows in time) through the zero-phase 4th-order Butterworth low-pass at ``cutoff`` Hz."""
+    b, a = scipy.signal.butter(4, cutoff / (0.5 * fs))
+    return scipy.signal.filtfilt(b, a, x, axis=0)
+
+
+def filtered(log: Log, cutoff: float):
+    """(q, dq, ddq, tau, rows) of a log at its full rate: q and tau zero-phase low-passed at
+    ``cutoff`` Hz, dq and ddq centred differences of the filtered q (module docstring); ``rows`` is
+    the slice of rows to use: the edges dropped, decimated."""
+    cutoff = finite_number("cutoff", cutoff)
+    fs = 1.0 / log.dt
+    if not 0.0 < cutoff < 0.5 * fs:
+        raise ValueError(f"cutoff must be in (0, {0.5 * fs:g}) Hz (half the log's rate), got {cutoff!r}")
+    edge = int(np.ceil(2 * fs / cutoff))
+    if log.t.size <= 2 * edge + 10:
+        raise ValueError(f"log: {log.t.size} samples is too short for a {cutoff:g} Hz filter "
+                         f"(it drops {edge} at each end)")
+    qf = lowpass(log.q, fs, cutoff)
+    dq = np.gradient(qf, log.dt, axis=0)
+    ddq = np.gradient(dq, log.dt, axis=0)
+    return qf, dq, ddq, lowpass(log.tau, fs, cutoff), slice(edge, log.t.size - edge, max(1, int(fs / (2 * cutoff))))
+
+
+@dataclass(frozen=True)
+class Identification:
+    """What ``identify`` found.
+
+    Attributes:
+        params: the arm whose kinematics were used (its inertials are not).
+        base: the base parameters' definition (names, beta = E pi, in words).
+        beta: the identified base parameters, base.count floats.
+        std: their standard deviations.
+        sigma: each joint's residual standard deviation of the filtered torques (N m).
+        fit_rms: each joint's RMS torque error on the identification log itself (N m, raw torques).
+        cutoff: the filter's cutoff (Hz); friction, eps: the friction model used.
+    """
+
+    params: ArmParams
+    base: BaseParameters
+    beta: np.ndarray
+    std: np.ndarray
+    sigma: np.ndarray
+    fit_rms: np.ndarray
+    cutoff: float
+    friction: bool
+    eps: float
+
+    def predict(self, q, dq, ddq) -> np.ndarray:
+        """The torques (K x n) the identified model gives along (q, dq, ddq) (K x n each)."""
+        W = stacked(regressor(self.params, self.friction, self.eps), q, dq, ddq)[:, list(self.base.independent)]
+        return (W @ self.beta).reshape(-1, self.params.n)
+
+    def validate(self, log: Log) -> np.ndarray:
+        """The RMS error per joint (N m) of the predicted against the logged torques, over every row
+        of the log but the filter's edges (the logged torques as they are, unfiltered)."""
+        return rms_error(self, log)
+
+    def table(self) -> str:
+        """The base parameters as a markdown table: definition, estimate, standard deviation, 3-sigma %."""
+        rows = ["| base parameter | definition | estimate | std | 3 std, % of estimate |", "| --- | --- | --- | --- | --- |"]
+        for i, (w, v, s) in enumerate(zip(self.base.words, self.beta, self.std)):
+            rel = f"{300 * s / abs(v):.2g}" if v else "-"
+            rows.append(f"| beta{i + 1} | {w} | {v:.6g} | {s:.2g} | {rel} |")
+        return "\n".join(rows)
+
+
+def rms_error(ident: Identification, log: Log) -> np.ndarray:
+    """``Identification.validate``: the filtered q gives dq and ddq, the raw tau is compared."""
+    if log.n != ident.params.n:
+        raise ValueError(f"log: {log.n} joints, the identified arm has {ident.params.n}")
+    q, dq, ddq, _, keep = filtered(log, ident.cutoff)
+    keep = slice(keep.start, keep.stop)  # every row between the edges: the RMS of many samples
+    return np.sqrt(np.mean((ident.predict(q[keep], dq[keep], ddq[keep]) - log.tau[keep]) ** 2, axis=0))
+
+
+def _check_excitation(Wb: np.ndarray, base: BaseParameters) -> None:
+    """``ValueError`` naming the base parameters the data cannot separate: those whose columns are
+    below RCOND of the largest (a joint that never moves leaves its friction's at rounding), then,
+    by a pivoted QR of the others normalised, one of each set that acts only together (its last in
+    the pivoting order), below RCOND."""
+    norms = np.linalg.norm(Wb, axis=0)
+    still = norms <= RCOND * norms.max()
+    lost = [base.words[i] for i in np.flatnonzero(still)]
+    live = np.flatnonzero(~still)
+    R, piv = scipy.linalg.qr(Wb[:, live] / norms[live], mode="r", pivoting=True)
+    d = np.abs(np.diag(R))
+    lost += [base.words[live[piv[k]]] for k in np.flatnonzero(d < RCOND * d[0])]
+    if lost:
+        raise ValueError("log: not exciting enough: these parameters cannot be identified: " + "; ".join(lost))
+
+
+def identify(p: ArmParams, log: Log, cutoff: float = 10.0, friction: bool = True,
+             eps: float = FRICTION_EPS) -> Identification:
+    """The base parameters (and friction) of arm ``p``'s kinematics from ``log`` by weighted least
+    squares (module docstring); ``ValueError`` if the log does not fit the arm or does not excite
+    every base parameter."""
+    if not isinstance(p, ArmParams):
+        raise ValueError(f"p must be an ArmParams, got {type(p).__name__}")
+    if not isinstance(log, Log):
+        raise ValueError(f"log must be a Log, got {type(log).__name__}")
+    if log.n != p.n:
+        raise ValueError(f"log: {log.n} joints, the arm has {p.n}")
+    base = base_parameters(p, friction)
+    q, dq, ddq, tau, keep = filtered(log, cutoff)
+    # the regressor through the torques' filter too (parallel filtering): the Coulomb term's steps
+    # at the velocity's zero crossings are smoothed on both sides alike
+    K, n, r = q.shape[0], p.n, base.count
+    W = stacked(regressor(p, friction, eps), q, dq, ddq)[:, list(base.independent)]
+    W = lowpass(W.reshape(K, n * r), 1.0 / log.dt, cutoff).reshape(K, n, r)[keep].reshape(-1, r)
+    y = tau[keep].reshape(-1)
+    _check_excitation(W, base)
+    beta = np.linalg.lstsq(W, y, rcond=None)[0]
+    res = (y - W @ beta).reshape(-1, n)
+    sigma = np.sqrt((res**2).sum(axis=0) * n / (y.size - r))
+    sigma = np.maximum(sigma, 1e-12 * max(sigma.max(), 1e-300))  # a noise-free joint keeps a finite weight
+    w = np.tile(1.0 / sigma, y.size // n)
+    Ww, yw = W * w[:, None], y * w
+    beta, _, _, _ = np.linalg.lstsq(Ww, yw, rcond=None)
+    s2 = float(np.sum((yw - Ww @ beta) ** 2) / (y.size - r))
+    cov = s2 * np.linalg.inv(Ww.T @ Ww)
+    ident = Identification(p, base, beta, np.sqrt(np.diag(cov)), sigma, np.zeros(n), float(cutoff), friction, eps)
+    return Identification(**{**ident.__dict__, "fit_rms": rms_error(ident, log)})
