@@ -9,6 +9,7 @@ from reference_pinocchio import PinArm
 from conftest import ARMS, random_states
 from hic_sym import ArmModel, ArmParams
 from hic_sym.arm.regressor import base_parameters, inertial_parameters, parameter_names, regressor, stacked
+from hic_sym.studies.excite import condition_number, exciting_trajectory, write_trajectory
 from hic_sym.studies.identify import FourierTrajectory, Identification, identify, read_log, synthetic_log
 
 # Y pi and the model's ID (or Pinocchio's regressor) are double-precision evaluations of the same
@@ -179,3 +180,34 @@ def test_log_csv_round_trip_and_bad_logs(tmp_path):
         identify(ARMS["rand2"], log)
     with pytest.raises(ValueError, match=r"^cutoff must be in \(0, 50\) Hz"):
         identify(p, log, cutoff=60.0)
+
+
+# --- the exciting trajectory ------------------------------------------------------------------------
+
+def test_exciting_trajectory_is_better_conditioned_and_inside_the_limits(tmp_path):
+    p = ArmParams.paper()
+    traj = exciting_trajectory(p, max_iter=20, samples=60, seed=0)  # 20 iterations: ~1.5 s
+    # IPOPT's result against the hand-made random trajectory of the tests above (cond 31.4): the
+    # optimum measured 4.3 (100 iterations), 5.6 after 20; below 10 says the optimiser did its job
+    assert condition_number(p, traj, samples=400) < 10.0 < condition_number(p, _traj(p), samples=400)
+    q, dq, ddq = traj(np.linspace(0.0, traj.period, 4001))
+    assert (q >= np.asarray(p.q_min)).all() and (q <= np.asarray(p.q_max)).all()
+    # IPOPT holds the rate limits at its 60 samples (tol 1e-4); between them a few % more is possible
+    assert np.abs(dq).max() < 2.0 * 1.05 and np.abs(ddq).max() < 5.0 * 1.05
+    write_trajectory(p, traj, tmp_path / "qd.csv", rate=100.0)
+    data = np.loadtxt(tmp_path / "qd.csv", delimiter=",", skiprows=1)
+    assert data.shape == (1000, 4)
+    np.testing.assert_allclose(data[:, 1:], traj(data[:, 0])[0], rtol=0, atol=1e-15)  # %.17g: exact
+    # and it identifies: a noisy log of it, 30 s, within 3 sigma of the truth (z-scores, as above)
+    ident = identify(p, synthetic_log(p, traj, 30.0, 1000.0, FV, FC, q_step=Q_STEP, tau_noise=NOISE, seed=3))
+    z = (ident.beta - ident.base.of(inertial_parameters(p, FV, FC))) / ident.std
+    assert np.abs(z).max() < 3.0, np.round(z, 2)
+
+
+def test_a_trajectory_outside_the_limits_is_refused(tmp_path):
+    p = ArmParams.paper()
+    traj = _traj(p)
+    wide = FourierTrajectory(traj.period, traj.q0, 3 * traj.a, 3 * traj.b)
+    with pytest.raises(ValueError, match=r"^trajectory leaves the joint limits: q\d = -?[\d.]+ rad at t = [\d.]+ s"):
+        write_trajectory(p, wide, tmp_path / "qd.csv")
+    assert not (tmp_path / "qd.csv").exists()

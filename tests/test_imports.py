@@ -21,7 +21,7 @@ ORDER = (
     "arm.model", "arm.regressor", "control.law", "control.tick", "sim.closed_loop",
     "codegen.float32", "codegen.build", "codegen.export", "codegen.target", "codegen.runtime",
     "sim.library", "sim.runs", "sim.device", "sim.simulate",
-    "studies.paper", "studies.analysis", "studies.cost", "studies.tuning", "studies.spec", "studies.sweep", "studies.identify",
+    "studies.paper", "studies.analysis", "studies.cost", "studies.tuning", "studies.spec", "studies.sweep", "studies.identify", "studies.excite",
     "viz.animation", "viz.plots", "viz.explorer",
     "bench.timing", "bench.oracle", "bench.loops", "bench.peers", "bench.ops", "bench.suite", "bench.floor",
     "bench.throughput", "bench.report", "bench",
