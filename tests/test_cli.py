@@ -253,7 +253,7 @@ def test_version_module_bare_command_and_help_everywhere(tmp_path):
     assert proc.returncode == 0 and proc.stdout.strip() == f"hic-sym {hic_sym.__version__}"
     bare = subprocess.run([sys.executable, "-m", "hic_sym"], capture_output=True, text=True, cwd=tmp_path)
     assert bare.returncode == 0
-    for cmd in ("build", "simulate", "reproduce", "tune", "animate", "sweep", "export", "bench"):
+    for cmd in ("build", "simulate", "reproduce", "tune", "animate", "sweep", "export", "identify", "bench"):
         assert f"    {cmd}" in bare.stdout
     missing = []
 

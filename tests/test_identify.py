@@ -10,7 +10,7 @@ from conftest import ARMS, random_states
 from hic_sym import ArmModel, ArmParams
 from hic_sym.arm.regressor import base_parameters, inertial_parameters, parameter_names, regressor, stacked
 from hic_sym.studies.excite import condition_number, exciting_trajectory, write_trajectory
-from hic_sym.studies.identify import FourierTrajectory, Identification, identify, read_log, synthetic_log
+from hic_sym.studies.identify import FourierTrajectory, Identification, consistent, identify, read_log, synthetic_log
 
 # Y pi and the model's ID (or Pinocchio's regressor) are double-precision evaluations of the same
 # rigid-body sums with O(1) magnitudes and a few hundred operations: rounding is ~1e-15, 1e-10 leaves margin.
@@ -211,3 +211,55 @@ def test_a_trajectory_outside_the_limits_is_refused(tmp_path):
     with pytest.raises(ValueError, match=r"^trajectory leaves the joint limits: q\d = -?[\d.]+ rad at t = [\d.]+ s"):
         write_trajectory(p, wide, tmp_path / "qd.csv")
     assert not (tmp_path / "qd.csv").exists()
+
+
+# --- physically consistent parameters, the command line --------------------------------------------
+
+def _cad(p):
+    """The paper's arm as a CAD model that is wrong: masses and inertias 25-35 % off."""
+    return ArmParams(**{**p.as_dict(), "masses": tuple(np.multiply(p.masses, (1.3, 0.7, 1.25))),
+                        "inertias": tuple(np.multiply(p.inertias, (0.75, 1.35, 0.7)))})
+
+
+def test_consistent_parameters_fit_the_truths_base_parameters():
+    truth = ArmParams.paper()
+    cad = _cad(truth)
+    ident = identify(cad, synthetic_log(truth, _traj(truth), 30.0, 1000.0, FV, FC))
+    arm = consistent(ident, cad)
+    b_true = ident.base.of(inertial_parameters(truth, FV, FC))
+    b_cad = ident.base.of(inertial_parameters(cad, (0,) * 3, (0,) * 3))
+    b_arm = ident.base.of(inertial_parameters(arm.params, arm.fv, arm.fc))
+    scale = np.abs(b_true).max()
+    assert np.abs(b_cad - b_true).max() > 0.1 * scale  # the check can fail: the CAD's are 10 %+ off
+    # the noise-free identification's own error (1e-3 of the largest, test above) bounds this one
+    np.testing.assert_allclose(b_arm, b_true, atol=1e-3 * scale, rtol=0)
+    assert min(arm.params.masses) > 0 and min(arm.params.inertias) >= 0 and min(arm.fv + arm.fc) >= 0
+    assert arm.params.lengths == truth.lengths and arm.params.q_min == truth.q_min
+
+
+def test_identify_command_writes_urdf_and_report(tmp_path, capsys):
+    from hic_sym.cli import main
+
+    truth = ArmParams.paper()
+    (tmp_path / "cad.urdf").write_text(_cad(truth).to_urdf())
+    traj = _traj(truth)
+    synthetic_log(truth, traj, 30.0, 1000.0, FV, FC, q_step=Q_STEP, tau_noise=NOISE, seed=1).to_csv(tmp_path / "a.csv")
+    synthetic_log(truth, traj, 10.0, 1000.0, FV, FC, q_step=Q_STEP, tau_noise=NOISE, seed=2).to_csv(tmp_path / "b.csv")
+    out = tmp_path / "out"
+    argv = ["identify", str(tmp_path / "a.csv"), "--urdf", str(tmp_path / "cad.urdf"), "--validate",
+            str(tmp_path / "b.csv"), "--out", str(out), "--quiet"]
+    assert main(argv) == 0
+    assert "identified 13 base parameters" in capsys.readouterr().out
+    assert sorted(f.name for f in out.iterdir()) == ["identified.urdf", "report.md", "torques.png"]
+    page = (out / "report.md").read_text()
+    assert "| beta1 | Izz1 + 0.0625 m2 + 0.0625 m3 |" in page and "| b.csv (validation) |" in page
+    text = (out / "identified.urdf").read_text()
+    assert text.count("<dynamics damping=") == 3
+    back = ArmParams.from_urdf(text, gravity=0.0)
+    assert back.lengths == truth.lengths and min(back.masses) > 0
+    # bad input: one line naming the problem, nothing written
+    (tmp_path / "bad.csv").write_text("t,q1,q2,tau1,tau2\n0,0,0,0,0\n")
+    assert main(["identify", str(tmp_path / "bad.csv"), "--out", str(tmp_path / "none"), "--quiet"]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("hic-sym: error: log: columns must be t,q1,q2,q3,tau1,tau2,tau3") and err.count("\n") == 1
+    assert not (tmp_path / "none").exists()

@@ -1,4 +1,4 @@
-"""The ``hic-sym`` command line: build, simulate, reproduce, tune, animate, sweep, export, bench.
+"""The ``hic-sym`` command line: build, simulate, reproduce, tune, animate, sweep, export, identify, bench.
 
 Each command is a function here; the options they share (the arm, its gains, the run) and the
 staging of outputs (written to temporary names, renamed when the command succeeds) are in
@@ -296,6 +296,36 @@ def _cmd_export(args) -> int:
     return 0
 
 
+def _cmd_identify(args) -> int:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from hic_sym.arm.params import ArmParams
+    from hic_sym.studies.identify import consistent, identify, read_log, report
+    from hic_sym.viz.plots import torque_figure
+
+    prior = arm_from_args(args) or ArmParams.paper()
+    log = read_log(Path(args.log), prior.n)
+    checks = {Path(v).name: read_log(Path(v), prior.n) for v in args.validate or ()}
+    ident = identify(prior, log, cutoff=args.cutoff, friction=not args.no_friction)
+    validation = {name: ident.validate(v) for name, v in checks.items()}
+    arm = consistent(ident, prior)
+    with Staged() as staged:
+        out = staged.folder(args.out)
+        (out / "identified.urdf").write_text(arm.params.to_urdf(damping=arm.fv, friction=arm.fc))
+        fig = torque_figure(ident, next(iter(checks.values()), log))
+        fig.savefig(out / "torques.png", dpi=110)
+        plt.close(fig)
+        (out / "report.md").write_text(report(ident, arm, Path(args.log).name, validation, "torques.png"))
+    worst = max(validation.values(), key=lambda v: v.max()) if validation else ident.fit_rms
+    print(f"identified {ident.base.count} base parameters from {args.log}; torque RMS "
+          f"{', '.join(f'{v:.3g}' for v in worst)} N m ({'validation' if validation else 'fit'}) -> "
+          f"{Path(args.out) / 'identified.urdf'}, report.md, torques.png")
+    return 0
+
+
 def _cmd_bench(args) -> int:
     from hic_sym import bench
 
@@ -362,6 +392,14 @@ def parser() -> argparse.ArgumentParser:
     ex.add_argument("what", choices=("c",), help="what to export: c (sources, headers, manifest, README.md)")
     ex.add_argument("--out", required=True, help="the folder to write into")
     ex.set_defaults(fn=_cmd_export)
+    idf = sub.add_parser("identify", parents=[arm_options(gains=False), quiet],
+                         help="the arm's base inertial parameters and friction from a log; URDF and report")
+    idf.add_argument("log", help="CSV with columns t,q1..qn,tau1..taun at a fixed rate (rad, N m)")
+    idf.add_argument("--validate", action="append", metavar="LOG", help="another log to check the torques on; repeatable")
+    idf.add_argument("--cutoff", type=float, default=10.0, help="the low-pass filter's cutoff (Hz; default 10)")
+    idf.add_argument("--no-friction", action="store_true", help="no joint friction in the model")
+    idf.add_argument("--out", required=True, help="folder for identified.urdf, report.md, torques.png")
+    idf.set_defaults(fn=_cmd_identify)
     be = sub.add_parser("bench", parents=[quiet], help="time every benchmark case side by side; table, Markdown and bar chart")
     be.add_argument("--out", default="out", help="folder for bench.md and bench.png")
     be.add_argument("--no-peers", action="store_true", help="skip Pinocchio and MuJoCo")

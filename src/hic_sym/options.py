@@ -18,11 +18,11 @@ __all__ = ["arm_options", "run_options", "parse_floats", "parse_joint_limits", "
            "gains_from_args", "run_from_args", "Staged"]
 
 
-def arm_options() -> argparse.ArgumentParser:
+def arm_options(gains: bool = True) -> argparse.ArgumentParser:
     """The argparse parent of every command that takes an arm and gains (simulate, tune, animate,
-    sweep, export)."""
+    sweep, export); ``gains=False``: the arm alone (identify)."""
     p = argparse.ArgumentParser(add_help=False)
-    g = p.add_argument_group("the arm and its gains")
+    g = p.add_argument_group("the arm and its gains" if gains else "the arm")
     g.add_argument("--urdf", metavar="PATH", help="the arm from a URDF file (default: the paper's 3-link arm)")
     g.add_argument("--base-link", metavar="NAME", help="the URDF link the arm starts at (default: the root)")
     g.add_argument("--tip-link", metavar="NAME", help="the URDF link that carries the hand (default: the only leaf)")
@@ -31,6 +31,8 @@ def arm_options() -> argparse.ArgumentParser:
                    help="a joint's limits (rad), replacing the URDF's; repeatable")
     g.add_argument("--gravity", type=float, metavar="G",
                    help="gravity along -y of the arm's plane (m/s^2; default: the URDF world's -z projected into it)")
+    if not gains:
+        return p
     g.add_argument("--gains", metavar="FILE", help="gains from a gains.json written by 'hic-sym tune'")
     g.add_argument("--gain", action="append", metavar="NAME=V[,V...]",
                    help="a gain, e.g. W_v=0.1 or M_d=5,5 (a vector as a comma list; one value fills it); "

@@ -117,7 +117,7 @@ def exciting_trajectory(p: ArmParams, period: float = 10.0, harmonics: int = 5, 
     objective = _Objective(log_cond, size)
     nlp = {"x": x, "f": objective(x), "g": ca.vertcat(*g)}
     opts = {"ipopt.hessian_approximation": "limited-memory", "ipopt.max_iter": int(max_iter),
-            "ipopt.print_level": 0, "print_time": False, "ipopt.tol": 1e-4}
+            "ipopt.print_level": 0, "ipopt.sb": "yes", "print_time": False, "ipopt.tol": 1e-4}
     solver = ca.nlpsol("excite", "ipopt", nlp, opts)
     rng = np.random.default_rng(seed)
     # a start inside the limits: amplitudes small against the range and the rate limits

@@ -37,7 +37,8 @@ from hic_sym.arm.model import arm_model
 from hic_sym.arm.params import ArmParams, as_vector, finite_number
 from hic_sym.arm.regressor import FRICTION_EPS, BaseParameters, base_parameters, regressor, stacked
 
-__all__ = ["Log", "read_log", "FourierTrajectory", "synthetic_log", "filtered", "Identification", "identify",
+__all__ = ["Log", "read_log", "FourierTrajectory", "synthetic_log", "filtered", "lowpass", "Identification", "identify",
+           "IdentifiedArm", "consistent", "report",
            "RCOND"]
 
 RCOND = 1e-6  # a base parameter the data leave below this fraction of the best-excited one is lost
@@ -288,3 +289,87 @@ def identify(p: ArmParams, log: Log, cutoff: float = 10.0, friction: bool = True
     cov = s2 * np.linalg.inv(Ww.T @ Ww)
     ident = Identification(p, base, beta, np.sqrt(np.diag(cov)), sigma, np.zeros(n), float(cutoff), friction, eps)
     return Identification(**{**ident.__dict__, "fit_rms": rms_error(ident, log)})
+
+
+@dataclass(frozen=True)
+class IdentifiedArm:
+    """A physically consistent arm whose base parameters are (close to) the identified ones:
+    ``params`` (masses > 0, inertias about the centres of mass >= 0, the prior's kinematics and
+    limits) and the joints' friction ``fv`` (N m s/rad) and ``fc`` (N m), both >= 0."""
+
+    params: ArmParams
+    fv: tuple[float, ...]
+    fc: tuple[float, ...]
+
+
+def consistent(ident: Identification, prior: ArmParams | None = None) -> IdentifiedArm:
+    """The full parameters, physically consistent, nearest ``prior``'s inertials (the CAD's; default
+    the identification's arm) among those whose base parameters fit ``ident.beta``: IPOPT on
+    (m, c_x, c_y, I) per link with m > 0 and I >= 0 (so the inertia about the centre of mass stays
+    non-negative), minimising sum((E pi - beta) / std)^2 plus the squared relative distance from the
+    prior (the torques do not see the combinations the base parameters leave out; the prior picks
+    them)."""
+    import casadi as ca
+
+    prior = ident.params if prior is None else prior
+    p, n = ident.params, ident.params.n
+    if prior.n != n:
+        raise ValueError(f"prior: {prior.n} links, the identified arm has {n}")
+    x = ca.SX.sym("x", 4 * n)  # per link m, cx, cy, I (about the centre of mass)
+    pi = []
+    for k in range(n):
+        m, cx, cy, inertia = (x[4 * k + j] for j in range(4))
+        pi += [m, m * cx, m * cy, inertia + m * (cx * cx + cy * cy)]
+    f = ca.SX.sym("f", 2 * n if ident.friction else 0)
+    E = ca.DM(ident.base.E[:, : 4 * n + f.numel()])
+    resid = (ca.mtimes(E, ca.vertcat(*pi, f)) - ident.beta) / ident.std
+    x0 = np.ravel([[m, cx, cy, inertia] for m, cx, cy, inertia in
+                   zip(prior.masses, prior.com, prior.com_y, prior.inertias)])
+    scale = np.ravel([[m, l, l, m * l * l] for m, l in zip(prior.masses, prior.lengths)])
+    objective = ca.sumsqr(resid) + ca.sumsqr((x - x0) / scale)
+    solver = ca.nlpsol("consistent", "ipopt", {"x": ca.vertcat(x, f), "f": objective},
+                       {"ipopt.print_level": 0, "ipopt.sb": "yes", "print_time": False, "ipopt.tol": 1e-10})
+    lbx = np.concatenate([np.ravel([[1e-6 * m, -np.inf, -np.inf, 0.0] for m in prior.masses]), np.zeros(f.numel())])
+    f0 = np.maximum(ident.beta[-f.numel():], 0.0) if f.numel() else np.zeros(0)
+    sol = np.asarray(solver(x0=np.concatenate([x0, f0]), lbx=lbx)["x"]).ravel()
+    links = sol[: 4 * n].reshape(n, 4)
+    arm = ArmParams(**{**prior.as_dict(), **{k: getattr(p, k) for k in ("lengths", "q_offset", "axis_sign", "base",
+                                                                       "gravity")},
+                       "masses": links[:, 0], "com": links[:, 1], "com_y": links[:, 2],
+                       "inertias": np.maximum(links[:, 3], 0.0)})
+    zeros = (0.0,) * n
+    fv, fc = (tuple(sol[4 * n:5 * n]), tuple(sol[5 * n:])) if ident.friction else (zeros, zeros)
+    return IdentifiedArm(arm, fv, fc)
+
+
+def report(ident: Identification, arm: IdentifiedArm, log_name: str, validation: dict | None = None,
+           figure: str | None = None) -> str:
+    """``report.md``: the base parameters (definition, estimate, 3-sigma interval), the fit and
+    validation RMS per joint, the consistent parameters written to the URDF, the figure."""
+    n, names = ident.params.n, ident.params.names()
+    lines = [f"# Identified arm, from {log_name}", "",
+             f"{ident.base.count} base parameters (of {len(ident.base.names)}), weighted least squares on "
+             f"torques and q low-passed at {ident.cutoff:g} Hz (zero-phase Butterworth, 4th order); "
+             f"Coulomb friction as fc tanh(dq / {ident.eps:g} rad/s)." if ident.friction else
+             f"{ident.base.count} base parameters, no friction, filter {ident.cutoff:g} Hz.", "",
+             "## Base parameters (estimate +- 3 std)", "", ident.table(), ""]
+    if ident.base.unused:
+        lines += [f"Never acting on the torques (kept from the URDF): {', '.join(ident.base.unused)}.", ""]
+    lines += ["## Torque errors, RMS per joint (N m)", "", "| log | " + " | ".join(names) + " |",
+              "| --- |" + " --- |" * n,
+              f"| {log_name} (fit) | " + " | ".join(f"{v:.4g}" for v in ident.fit_rms) + " |"]
+    for name, rms in (validation or {}).items():
+        lines.append(f"| {name} (validation) | " + " | ".join(f"{v:.4g}" for v in rms) + " |")
+    lines += ["", f"Residual standard deviation of the filtered torques: {', '.join(f'{v:.3g}' for v in ident.sigma)} N m.",
+              "", "## Physically consistent parameters (identified.urdf)", "",
+              "| link | mass (kg) | com (m) | com_y (m) | inertia about the com (kg m^2) | fv (N m s/rad) | fc (N m) |",
+              "| --- | --- | --- | --- | --- | --- | --- |"]
+    q = arm.params
+    for k in range(n):
+        lines.append(f"| {k + 1} | {q.masses[k]:.5g} | {q.com[k]:.5g} | {q.com_y[k]:.3g} | {q.inertias[k]:.5g} | "
+                     f"{arm.fv[k]:.4g} | {arm.fc[k]:.4g} |")
+    lines += ["", "The combinations the base parameters leave out (e.g. the last links' masses apart from "
+              "their first moments) are the URDF's values, moved as little as the fit allows.", ""]
+    if figure:
+        lines += [f"![measured and predicted torques]({figure})", ""]
+    return "\n".join(lines)

@@ -157,3 +157,22 @@ def before_after_figure(before: SimResult, after: SimResult, title: str, t_settl
         a.legend(fontsize="small")
     fig.suptitle(title, fontsize=9)
     return fig
+
+
+def torque_figure(ident, log, seconds: float = 10.0):
+    """Measured against predicted torques, a panel per joint, over the first ``seconds`` of ``log``
+    past the filter's edge (``hic-sym identify``'s report)."""
+    from hic_sym.studies.identify import filtered
+
+    q, dq, ddq, _, keep = filtered(log, ident.cutoff)
+    rows = slice(keep.start, min(keep.stop, keep.start + int(seconds / log.dt)))
+    tau = ident.predict(q[rows], dq[rows], ddq[rows])
+    fig, axes = plt.subplots(log.n, 1, figsize=(8, 1.8 * log.n + 0.6), sharex=True, squeeze=False)
+    for j, ax in enumerate(axes[:, 0]):
+        ax.plot(log.t[rows], log.tau[rows, j], lw=0.6, color="0.6", label="measured")
+        ax.plot(log.t[rows], tau[:, j], lw=1.0, color="C0", label="predicted")
+        ax.set_ylabel(f"tau{j + 1} (N m)")
+    axes[0, 0].legend(loc="upper right", fontsize=8)
+    axes[-1, 0].set_xlabel("t (s)")
+    fig.tight_layout()
+    return fig
