@@ -8,7 +8,7 @@ from reference_pinocchio import PinArm
 
 from conftest import ARMS, random_states
 from hic_sym import ArmModel, ArmParams
-from hic_sym.arm.regressor import base_parameters, inertial_parameters, parameter_names, regressor, stacked
+from hic_sym.arm.regressor import base_parameters, friction_parameters, inertial_parameters, parameter_names, regressor, stacked
 from hic_sym.studies.excite import condition_number, exciting_trajectory, write_trajectory
 from hic_sym.studies.identify import FourierTrajectory, Identification, consistent, identify, read_log, synthetic_log
 
@@ -228,13 +228,14 @@ def test_consistent_parameters_fit_the_truths_base_parameters():
     arm = consistent(ident, cad)
     b_true = ident.base.of(inertial_parameters(truth, FV, FC))
     b_cad = ident.base.of(inertial_parameters(cad, (0,) * 3, (0,) * 3))
-    b_arm = ident.base.of(inertial_parameters(arm.params, arm.fv, arm.fc))
+    b_arm = ident.base.of(friction_parameters(arm))
     scale = np.abs(b_true).max()
     assert np.abs(b_cad - b_true).max() > 0.1 * scale  # the check can fail: the CAD's are 10 %+ off
     # the noise-free identification's own error (1e-3 of the largest, test above) bounds this one
     np.testing.assert_allclose(b_arm, b_true, atol=1e-3 * scale, rtol=0)
-    assert min(arm.params.masses) > 0 and min(arm.params.inertias) >= 0 and min(arm.fv + arm.fc) >= 0
-    assert arm.params.lengths == truth.lengths and arm.params.q_min == truth.q_min
+    assert min(arm.masses) > 0 and min(arm.inertias) >= 0
+    assert min(arm.viscous_friction + arm.coulomb_friction) >= 0
+    assert arm.lengths == truth.lengths and arm.q_min == truth.q_min
 
 
 def test_identify_command_writes_urdf_and_report(tmp_path, capsys):
@@ -255,8 +256,11 @@ def test_identify_command_writes_urdf_and_report(tmp_path, capsys):
     assert "| beta1 | Izz1 + 0.0625 m2 + 0.0625 m3 |" in page and "| b.csv (validation) |" in page
     text = (out / "identified.urdf").read_text()
     assert text.count("<dynamics damping=") == 3
-    back = ArmParams.from_urdf(text, gravity=0.0)
+    back = ArmParams.from_urdf(text, gravity=0.0, friction=True)
     assert back.lengths == truth.lengths and min(back.masses) > 0
+    # the friction read back is the identified one: within 3 sigma of the truth's (the report's table)
+    assert np.allclose(back.coulomb_friction, FC, rtol=0.05) and np.allclose(back.viscous_friction, FV, rtol=0.2)
+    assert ArmParams.from_urdf(text, gravity=0.0).has_friction is False  # off unless asked for
     # bad input: one line naming the problem, nothing written
     (tmp_path / "bad.csv").write_text("t,q1,q2,tau1,tau2\n0,0,0,0,0\n")
     assert main(["identify", str(tmp_path / "bad.csv"), "--out", str(tmp_path / "none"), "--quiet"]) == 2

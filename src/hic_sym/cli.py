@@ -314,7 +314,7 @@ def _cmd_identify(args) -> int:
     arm = consistent(ident, prior)
     with Staged() as staged:
         out = staged.folder(args.out)
-        (out / "identified.urdf").write_text(arm.params.to_urdf(damping=arm.fv, friction=arm.fc))
+        (out / "identified.urdf").write_text(arm.to_urdf())
         fig = torque_figure(ident, next(iter(checks.values()), log))
         fig.savefig(out / "torques.png", dpi=110)
         plt.close(fig)

@@ -4,7 +4,7 @@
 
 from __future__ import annotations
 
-from hic_sym.arm.params import ArmParams, floats
+from hic_sym.arm.params import ArmParams
 
 __all__ = ["write_urdf", "write_mjcf"]
 
@@ -13,17 +13,17 @@ def _f(v: float) -> str:
     return repr(float(v))  # shortest repr: a round trip is exact
 
 
-def write_urdf(p: ArmParams, name: str = "hic_arm", damping=None, friction=None) -> str:
+def write_urdf(p: ArmParams, name: str = "hic_arm") -> str:
     """The arm as URDF, in its plane's x-y: ``base_link``, ``link1`` .. ``linkn`` turned by revolute
     joints (``joint_names``, or ``joint1`` .. ``jointn``) about +z or -z (``axis_sign``), each at the end
     of the previous link (the first at ``base``) and turned by its ``q_offset``, and a ``hand`` link on
     a fixed joint at the end of the last link. Each link's inertia is izz about the centre of mass
     (ixx = iyy = izz keep the tensor physical; planar motion does not see them); ``effort`` and
     ``velocity`` are ``tau_max`` and ``dq_max`` (0, "none", where not set). ``read_urdf`` of the text,
-    with the arm's gravity, gives the arm back exactly (its ``plane`` and ``notes`` aside). ``damping``
-    and ``friction`` (n each, N m s/rad and N m; default none): the joints' viscous and Coulomb
-    friction as ``<dynamics damping friction>`` (the identification's)."""
-    dyn = [None if v is None else floats(what, v, p.n) for what, v in (("damping", damping), ("friction", friction))]
+    with the arm's gravity, gives the arm back exactly (its ``plane`` and ``notes`` aside). An arm with
+    friction has each joint's viscous and Coulomb friction as ``<dynamics damping friction>``
+    (``read_urdf(..., friction=True)`` reads them back)."""
+    fv, fc = (v or (0.0,) * p.n for v in (p.viscous_friction, p.coulomb_friction))
     names = p.names()
     out = ['<?xml version="1.0"?>', f'<robot name="{name}">', '  <link name="base_link"/>']
     for i in range(p.n):
@@ -45,8 +45,7 @@ def write_urdf(p: ArmParams, name: str = "hic_arm", damping=None, friction=None)
                 f'    <axis xyz="0 0 {p.axis_sign[i]}"/>',
                 f'    <limit lower="{_f(p.q_min[i])}" upper="{_f(p.q_max[i])}" effort="{_f(effort)}" '
                 f'velocity="{_f(velocity)}"/>',
-                *([] if dyn == [None, None] else [f'    <dynamics damping="{_f(0.0 if dyn[0] is None else dyn[0][i])}" '
-                                                  f'friction="{_f(0.0 if dyn[1] is None else dyn[1][i])}"/>']),
+                *([f'    <dynamics damping="{_f(fv[i])}" friction="{_f(fc[i])}"/>'] if p.has_friction else []),
                 '  </joint>']
     out += ['  <link name="hand"/>', '  <joint name="hand_joint" type="fixed">', f'    <parent link="link{p.n}"/>',
             '    <child link="hand"/>', f'    <origin xyz="{_f(p.lengths[-1])} 0 0" rpy="0 0 0"/>', '  </joint>',

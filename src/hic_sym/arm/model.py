@@ -3,8 +3,12 @@
 Conventions:
 
 - q_i is joint i's angle relative to link i-1; the absolute angle of link i is theta_i = q_1 + ... + q_i.
-- The plant is  M(q) ddq + C(q, dq) dq + G(q) = tau - J(q)^T F_e,  where F_e is the force the hand
-  exerts on the environment (Anderson & Spong's convention, used throughout the package).
+- The plant is  M(q) ddq + C(q, dq) dq + G(q) + tau_f(dq) = tau - J(q)^T F_e,  where F_e is the force
+  the hand exerts on the environment (Anderson & Spong's convention, used throughout the package) and
+  tau_f = f_v dq + f_c tanh(dq / FRICTION_EPS) the joints' friction, present only when the arm has
+  some (``ArmParams.viscous_friction``, ``coulomb_friction``; none by default, and then no term is
+  built: the graphs are those without friction). ID and bias include tau_f, so a controller whose
+  arm has friction compensates it in its inner loop.
 
 T is written in relative-angle form: the velocity of link k's centre of mass is
 v_k = sum_a r_ka dtheta_a e_perp(theta_a), so ``|v_k|^2 = sum_ab r_ka r_kb cos(theta_a - theta_b)
@@ -43,7 +47,7 @@ import functools
 import casadi as ca
 import numpy as np
 
-from hic_sym.arm.params import ArmParams
+from hic_sym.arm.params import FRICTION_EPS, ArmParams
 
 __all__ = ["ArmModel", "arm_model", "inertial_vector", "spd_solve"]
 
@@ -103,8 +107,8 @@ class ArmModel:
     - ``J(q) -> J``: dfk/dq.
     - ``Jdot(q, dq) -> Jdot``: dJ/dt.
     - ``Jdot_dq(q, dq) -> a``: dJ/dt dq (closed form).
-    - ``bias(q, dq) -> h``: C(q, dq) dq + G(q) (closed form, = ID(q, dq, 0)).
-    - ``ID(q, dq, ddq) -> tau``: inverse dynamics M ddq + C dq + G (closed form).
+    - ``bias(q, dq) -> h``: C(q, dq) dq + G(q) (+ tau_f(dq)) (closed form, = ID(q, dq, 0)).
+    - ``ID(q, dq, ddq) -> tau``: inverse dynamics M ddq + C dq + G (+ tau_f) (closed form).
     - ``fd(q, dq, tau, F_e) -> ddq``: forward dynamics of the plant above.
     - ``energy(q, dq) -> E``: T + V.
 
@@ -240,6 +244,11 @@ class ArmModel:
             rows_h.append(cor)
         tau_id = signed(ca.vertcat(*_suffix_sums(rows_id)))  # tau_q = sign * tau_psi (virtual work)
         h = signed(ca.vertcat(*_suffix_sums(rows_h)))
+        if params.has_friction:  # tau_f in ID and bias, so in fd too (module docstring)
+            zeros = (0.0,) * n
+            tau_f = (ca.DM(params.viscous_friction or zeros) * dq
+                     + ca.DM(params.coulomb_friction or zeros) * ca.tanh(dq / FRICTION_EPS))
+            tau_id, h = tau_id + tau_f, h + tau_f
         ddq = spd_solve(M, tau - h - ca.mtimes(J.T, F_e))
 
         def fn(name, ins, in_names, out, out_name):

@@ -11,7 +11,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-__all__ = ["as_vector", "check_finite", "finite_number", "floats", "plain", "ArmParams"]
+__all__ = ["as_vector", "check_finite", "finite_number", "floats", "plain", "ArmParams", "FRICTION_EPS"]
+
+FRICTION_EPS = 0.01  # rad/s: the Coulomb friction's smooth sign, tanh(dq / FRICTION_EPS) (within 1 % of sign(dq) beyond 2.65 eps)
 
 def plain(value) -> str:
     """A value as a user wrote it: numbers and sequences of them in plain text (0.1, (nan, -1.0)),
@@ -106,6 +108,11 @@ class ArmParams:
         joint_names: the joints' names (a URDF's); None: ``joint1`` .. ``jointn``.
         plane: the task plane in the frame the arm came from (a URDF's root link): its origin and its
             x and y unit vectors, 9 floats (m, -); None: that frame's x-y plane.
+        viscous_friction: each joint's viscous friction f_v (N m s/rad), >= 0; None (the default,
+            also for all zeros): none.
+        coulomb_friction: each joint's Coulomb friction f_c (N m), >= 0, as f_c tanh(dq / FRICTION_EPS);
+            None: none. With either, the model's ID and bias (so the plant, and the controller's
+            inner loop as compensation) add f_v dq + f_c tanh(dq / FRICTION_EPS) (``ArmModel``).
         notes: what a reader assumed or dropped, in words (not part of the arm's identity: ignored by
             ``==``, ``hash`` and the code generator's hash).
     """
@@ -125,6 +132,8 @@ class ArmParams:
     dq_max: tuple[float, ...] | None = None
     joint_names: tuple[str, ...] | None = None
     plane: tuple[float, ...] | None = None
+    viscous_friction: tuple[float, ...] | None = None
+    coulomb_friction: tuple[float, ...] | None = None
     notes: tuple[str, ...] = field(default=(), compare=False)
 
     def __post_init__(self) -> None:
@@ -181,6 +190,15 @@ class ArmParams:
         if self.plane is not None:
             plane = floats("plane", self.plane, 9)
             object.__setattr__(self, "plane", None if plane == _XY_PLANE else plane)
+        for name in ("viscous_friction", "coulomb_friction"):
+            v = getattr(self, name)
+            if v is not None:
+                vals = floats(name, v, n)
+                for i, x in enumerate(vals):
+                    if x < 0.0:
+                        raise ValueError(f"{name}[{i}] must be non-negative, got {x:g}")
+                # no friction is no friction: the paper's arm, its equality and its graphs stay as they were
+                object.__setattr__(self, name, vals if any(vals) else None)
         object.__setattr__(self, "notes", tuple(str(v) for v in self.notes))
 
     @property
@@ -251,9 +269,17 @@ class ArmParams:
     # ArmParams.from_urdf, .to_urdf and .to_mjcf (the README's spelling) are bound by hic_sym.arm.urdf to
     # its read_urdf, write_urdf and write_mjcf: this module is below urdf and never imports it.
 
+    @property
+    def has_friction(self) -> bool:
+        """True if a joint has viscous or Coulomb friction."""
+        return self.viscous_friction is not None or self.coulomb_friction is not None
+
     def as_dict(self) -> dict:
-        """The fields that make the arm (``notes`` aside), by name: ``ArmParams(**p.as_dict()) == p``."""
-        return {name: getattr(self, name) for name in self.__dataclass_fields__ if name != "notes"}
+        """The fields that make the arm (``notes`` aside, and the friction fields when None, so that
+        the dict of an arm without friction is what it was before they existed), by name:
+        ``ArmParams(**p.as_dict()) == p``."""
+        return {name: getattr(self, name) for name in self.__dataclass_fields__ if name != "notes"
+                and not (name in ("viscous_friction", "coulomb_friction") and getattr(self, name) is None)}
 
 
 @functools.cache

@@ -29,12 +29,11 @@ import casadi as ca
 import numpy as np
 import scipy.linalg
 
-from hic_sym.arm.params import ArmParams, finite_number
+from hic_sym.arm.params import FRICTION_EPS, ArmParams, finite_number
 
-__all__ = ["FRICTION_EPS", "LINK_PARAMETERS", "parameter_names", "inertial_parameters", "regressor",
+__all__ = ["LINK_PARAMETERS", "parameter_names", "inertial_parameters", "friction_parameters", "regressor",
            "BaseParameters", "base_parameters", "stacked"]
 
-FRICTION_EPS = 0.01  # rad/s: the Coulomb term's tanh width (module docstring)
 LINK_PARAMETERS = ("m", "mx", "my", "Izz")  # per link, in this order; then fv, fc per joint
 RANK_TOL = 1e-9  # a column is dependent when QR leaves less than this fraction of its norm
 
@@ -49,7 +48,7 @@ def parameter_names(n: int, friction: bool = True) -> tuple[str, ...]:
 
 def inertial_parameters(p: ArmParams, fv=None, fc=None) -> np.ndarray:
     """The arm's pi (4 n floats, in ``parameter_names`` order), with the friction (fv, fc: n each,
-    0 if None) appended when either is given."""
+    0 if None) appended when either is given (``friction_parameters(p)`` gives the arm's own)."""
     out = []
     for m, cx, cy, inertia in zip(p.masses, p.com, p.com_y, p.inertias):
         out += [m, m * cx, m * cy, inertia + m * (cx * cx + cy * cy)]
@@ -57,6 +56,12 @@ def inertial_parameters(p: ArmParams, fv=None, fc=None) -> np.ndarray:
         return np.asarray(out)
     fric = [np.zeros(p.n) if v is None else np.asarray(v, dtype=float).reshape(p.n) for v in (fv, fc)]
     return np.concatenate([out, *fric])
+
+
+def friction_parameters(p: ArmParams) -> np.ndarray:
+    """The arm's full pi with its own friction (zeros where it has none): 6 n floats."""
+    zeros = (0.0,) * p.n
+    return inertial_parameters(p, p.viscous_friction or zeros, p.coulomb_friction or zeros)
 
 
 def _lagrangian(p: ArmParams, q, dq, pi):

@@ -211,12 +211,13 @@ def _axis(j) -> np.ndarray:
 
 
 def read_urdf(source, base_link: str | None = None, tip_link: str | None = None, tip_offset=None,
-              joint_limits: dict | None = None, gravity: float | None = None) -> ArmParams:
+              joint_limits: dict | None = None, gravity: float | None = None, friction: bool = False) -> ArmParams:
     """An ``ArmParams`` from a URDF file path or string (the module's docstring says what is read,
     how, and what is refused). ``base_link``: the chain's start (default: the root); ``tip_link``: the
     hand's link (default: the chain's one leaf); ``tip_offset``: the hand in the tip link's frame (m,
     3 floats); ``joint_limits``: {joint name: (lo, hi)} (rad); ``gravity``: m/s^2 along the plane's -y,
-    or None for the URDF world's."""
+    or None for the URDF world's; ``friction``: read the joints' ``<dynamics damping friction>`` as
+    their viscous and Coulomb friction (default False: a URDF's are often guesses, and they would act)."""
     robot, name = _load(source)
     tree = _Tree(robot, name)
     base = tree.link("base_link", base_link) or tree.root
@@ -290,7 +291,8 @@ def read_urdf(source, base_link: str | None = None, tip_link: str | None = None,
         return ArmParams(lengths=tuple(lengths), masses=tuple(masses), com=tuple(com), inertias=tuple(inertias),
                          q_min=q_min, q_max=q_max, gravity=g_plane, com_y=_snap(com_y), q_offset=_snap(q_offset),
                          axis_sign=tuple(sign), base=_snap(P[0]), tau_max=effort, dq_max=velocity,
-                         joint_names=tuple(j.name for j in moving), plane=tuple(float(v) for v in plane), notes=tuple(notes))
+                         joint_names=tuple(j.name for j in moving), plane=tuple(float(v) for v in plane), notes=tuple(notes),
+                         **(_dynamics(moving) if friction else {}))
     except ValueError as exc:  # the arm's own checks (a negative inertia, say), named for the file
         raise ValueError(f"{name}: {exc}") from None
 
@@ -420,11 +422,18 @@ def _per_joint(moving, attr):
     return None
 
 
+def _dynamics(moving) -> dict:
+    """The joints' ``<dynamics damping friction>`` (0 where absent) as the arm's friction fields."""
+    dyn = [(0.0, 0.0) if j.dynamics is None else (float(j.dynamics.damping or 0.0), float(j.dynamics.friction or 0.0))
+           for j in moving]
+    return {"viscous_friction": tuple(d[0] for d in dyn), "coulomb_friction": tuple(d[1] for d in dyn)}
+
+
 def _from_urdf(cls, source, base_link: str | None = None, tip_link: str | None = None, tip_offset=None,
-               joint_limits: dict | None = None, gravity: float | None = None) -> ArmParams:
+               joint_limits: dict | None = None, gravity: float | None = None, friction: bool = False) -> ArmParams:
     """The planar chain of a URDF (a file path or the XML as a string): ``hic_sym.arm.urdf.read_urdf``."""
     return read_urdf(source, base_link=base_link, tip_link=tip_link, tip_offset=tip_offset, joint_limits=joint_limits,
-                     gravity=gravity)
+                     gravity=gravity, friction=friction)
 
 
 # The README's spelling, bound here and not defined in params: params stays below this module.

@@ -34,11 +34,11 @@ import scipy.linalg
 import scipy.signal
 
 from hic_sym.arm.model import arm_model
-from hic_sym.arm.params import ArmParams, as_vector, finite_number
-from hic_sym.arm.regressor import FRICTION_EPS, BaseParameters, base_parameters, regressor, stacked
+from hic_sym.arm.params import FRICTION_EPS, ArmParams, as_vector, finite_number
+from hic_sym.arm.regressor import BaseParameters, base_parameters, regressor, stacked
 
 __all__ = ["Log", "read_log", "FourierTrajectory", "synthetic_log", "filtered", "lowpass", "Identification", "identify",
-           "IdentifiedArm", "consistent", "report",
+           "consistent", "report",
            "RCOND"]
 
 RCOND = 1e-6  # a base parameter the data leave below this fraction of the best-excited one is lost
@@ -291,24 +291,13 @@ def identify(p: ArmParams, log: Log, cutoff: float = 10.0, friction: bool = True
     return Identification(**{**ident.__dict__, "fit_rms": rms_error(ident, log)})
 
 
-@dataclass(frozen=True)
-class IdentifiedArm:
-    """A physically consistent arm whose base parameters are (close to) the identified ones:
-    ``params`` (masses > 0, inertias about the centres of mass >= 0, the prior's kinematics and
-    limits) and the joints' friction ``fv`` (N m s/rad) and ``fc`` (N m), both >= 0."""
-
-    params: ArmParams
-    fv: tuple[float, ...]
-    fc: tuple[float, ...]
-
-
-def consistent(ident: Identification, prior: ArmParams | None = None) -> IdentifiedArm:
-    """The full parameters, physically consistent, nearest ``prior``'s inertials (the CAD's; default
-    the identification's arm) among those whose base parameters fit ``ident.beta``: IPOPT on
-    (m, c_x, c_y, I) per link with m > 0 and I >= 0 (so the inertia about the centre of mass stays
-    non-negative), minimising sum((E pi - beta) / std)^2 plus the squared relative distance from the
-    prior (the torques do not see the combinations the base parameters leave out; the prior picks
-    them)."""
+def consistent(ident: Identification, prior: ArmParams | None = None) -> ArmParams:
+    """The arm with its full parameters, physically consistent, and its friction (>= 0), nearest
+    ``prior``'s inertials (the CAD's; default the identification's arm) among those whose base
+    parameters fit ``ident.beta``: IPOPT on (m, c_x, c_y, I) per link with m > 0 and I >= 0 (so the
+    inertia about the centre of mass stays non-negative), minimising sum((E pi - beta) / std)^2 plus
+    the squared relative distance from the prior (the torques do not see the combinations the base
+    parameters leave out; the prior picks them)."""
     import casadi as ca
 
     prior = ident.params if prior is None else prior
@@ -333,16 +322,17 @@ def consistent(ident: Identification, prior: ArmParams | None = None) -> Identif
     f0 = np.maximum(ident.beta[-f.numel():], 0.0) if f.numel() else np.zeros(0)
     sol = np.asarray(solver(x0=np.concatenate([x0, f0]), lbx=lbx)["x"]).ravel()
     links = sol[: 4 * n].reshape(n, 4)
-    arm = ArmParams(**{**prior.as_dict(), **{k: getattr(p, k) for k in ("lengths", "q_offset", "axis_sign", "base",
-                                                                       "gravity")},
+    kinematics = {k: getattr(p, k) for k in ("lengths", "q_offset", "axis_sign", "base", "gravity")}
+    arm = ArmParams(**{**prior.as_dict(), "viscous_friction": None, "coulomb_friction": None, **kinematics,
                        "masses": links[:, 0], "com": links[:, 1], "com_y": links[:, 2],
                        "inertias": np.maximum(links[:, 3], 0.0)})
-    zeros = (0.0,) * n
-    fv, fc = (tuple(sol[4 * n:5 * n]), tuple(sol[5 * n:])) if ident.friction else (zeros, zeros)
-    return IdentifiedArm(arm, fv, fc)
+    if ident.friction:
+        arm = ArmParams(**{**arm.as_dict(), "viscous_friction": np.maximum(sol[4 * n:5 * n], 0.0),
+                           "coulomb_friction": np.maximum(sol[5 * n:], 0.0)})
+    return arm
 
 
-def report(ident: Identification, arm: IdentifiedArm, log_name: str, validation: dict | None = None,
+def report(ident: Identification, arm: ArmParams, log_name: str, validation: dict | None = None,
            figure: str | None = None) -> str:
     """``report.md``: the base parameters (definition, estimate, 3-sigma interval), the fit and
     validation RMS per joint, the consistent parameters written to the URDF, the figure."""
@@ -364,10 +354,10 @@ def report(ident: Identification, arm: IdentifiedArm, log_name: str, validation:
               "", "## Physically consistent parameters (identified.urdf)", "",
               "| link | mass (kg) | com (m) | com_y (m) | inertia about the com (kg m^2) | fv (N m s/rad) | fc (N m) |",
               "| --- | --- | --- | --- | --- | --- | --- |"]
-    q = arm.params
+    fv, fc = (v or (0.0,) * n for v in (arm.viscous_friction, arm.coulomb_friction))
     for k in range(n):
-        lines.append(f"| {k + 1} | {q.masses[k]:.5g} | {q.com[k]:.5g} | {q.com_y[k]:.3g} | {q.inertias[k]:.5g} | "
-                     f"{arm.fv[k]:.4g} | {arm.fc[k]:.4g} |")
+        lines.append(f"| {k + 1} | {arm.masses[k]:.5g} | {arm.com[k]:.5g} | {arm.com_y[k]:.3g} | {arm.inertias[k]:.5g} | "
+                     f"{fv[k]:.4g} | {fc[k]:.4g} |")
     lines += ["", "The combinations the base parameters leave out (e.g. the last links' masses apart from "
               "their first moments) are the URDF's values, moved as little as the fit allows.", ""]
     if figure:
