@@ -96,6 +96,13 @@ def test_base_parameter_count_is_the_numerical_rank(name):
 # --- the estimator on simulated logs --------------------------------------------------------------
 
 FV, FC = (0.05, 0.04, 0.02), (0.1, 0.08, 0.05)  # N m s/rad, N m: a small device's joints
+
+
+def _rough(p):
+    """The arm with the joints' friction FV, FC: the device the logs come from."""
+    return ArmParams(**{**p.as_dict(), "viscous_friction": FV, "coulomb_friction": FC})
+
+
 Q_STEP = 2 * np.pi / 2**16  # a 16-bit encoder
 NOISE = 0.05  # N m, the torque sensor's standard deviation
 
@@ -108,9 +115,9 @@ def _traj(p, seed=0):
 
 def test_noise_free_log_gives_the_truth():
     p = ArmParams.paper()
-    log = synthetic_log(p, _traj(p), 30.0, 1000.0, FV, FC)
+    log = synthetic_log(_rough(p), _traj(p), 30.0, 1000.0)
     ident = identify(p, log)
-    truth = ident.base.of(inertial_parameters(p, FV, FC))
+    truth = ident.base.of(friction_parameters(_rough(p)))
     # what is left is the filter's and the centred differences' error on a 10 Hz band of a trajectory
     # with harmonics up to 0.5 Hz (measured ~1e-4 relative); 1e-3 of the largest parameter bounds it
     np.testing.assert_allclose(ident.beta, truth, atol=1e-3 * np.abs(truth).max(), rtol=0)
@@ -122,17 +129,17 @@ def test_noise_free_log_gives_the_truth():
 def test_noisy_log_is_noise_limited_and_within_three_sigma():
     p = ArmParams.paper()
     traj = _traj(p)
-    log = synthetic_log(p, traj, 60.0, 1000.0, FV, FC, q_step=Q_STEP, tau_noise=NOISE, seed=1)
-    val = synthetic_log(p, traj, 20.0, 1000.0, FV, FC, q_step=Q_STEP, tau_noise=NOISE, seed=2)
+    log = synthetic_log(_rough(p), traj, 60.0, 1000.0, q_step=Q_STEP, tau_noise=NOISE, seed=1)
+    val = synthetic_log(_rough(p), traj, 20.0, 1000.0, q_step=Q_STEP, tau_noise=NOISE, seed=2)
     ident = identify(p, log)
-    clean = identify(p, synthetic_log(p, traj, 60.0, 1000.0, FV, FC))
-    clean_val = synthetic_log(p, traj, 20.0, 1000.0, FV, FC)
+    clean = identify(p, synthetic_log(_rough(p), traj, 60.0, 1000.0))
+    clean_val = synthetic_log(_rough(p), traj, 20.0, 1000.0)
     rms, clean_rms = ident.validate(val), clean.validate(clean_val)
     # the issue's bar: within 1.2 x the noise-free model's error plus the noise, this log's noise (its
     # sample RMS, 0.05 +- 0.4 %: NOISE itself would make the bar a coin toss)
     noise = np.sqrt(np.mean((val.tau - clean_val.tau) ** 2, axis=0))
     assert (rms < 1.2 * clean_rms + noise).all(), (rms, clean_rms, noise)
-    z = (ident.beta - ident.base.of(inertial_parameters(p, FV, FC))) / ident.std
+    z = (ident.beta - ident.base.of(friction_parameters(_rough(p)))) / ident.std
     # 13 z-scores, about standard normal if the standard deviations are honest (over 8 seeds the
     # RMS z was 1.11, the largest 3.4): this seed's are all within 3 (measured max 2.6)
     assert np.abs(z).max() < 3.0, np.round(z, 2)
@@ -143,9 +150,9 @@ def test_noisy_log_is_noise_limited_and_within_three_sigma():
 def test_a_wrong_model_fails_validation():
     """The check can fail: the paper's CAD values (no friction) predict the log's torques far worse."""
     p = ArmParams.paper()
-    log = synthetic_log(p, _traj(p), 20.0, 1000.0, FV, FC)
+    log = synthetic_log(_rough(p), _traj(p), 20.0, 1000.0)
     ident = identify(p, log)
-    cad = Identification(**{**ident.__dict__, "beta": ident.base.of(inertial_parameters(p, (0,) * 3, (0,) * 3)) * 1.3})
+    cad = Identification(**{**ident.__dict__, "beta": ident.base.of(friction_parameters(p)) * 1.3})
     assert (cad.validate(log) > 10 * ident.validate(log)).all()
 
 
@@ -155,12 +162,12 @@ def test_a_log_that_does_not_move_a_joint_is_not_exciting():
     still = FourierTrajectory(traj.period, traj.q0, traj.a * [[1], [1], [0]], traj.b * [[1], [1], [0]])
     # joint 3's friction is lost; link 3's inertials are not: joint 3's torque still measures them
     with pytest.raises(ValueError, match=r"^log: not exciting enough: these parameters cannot be identified: fv3; fc3$"):
-        identify(p, synthetic_log(p, still, 20.0, 1000.0, FV, FC))
+        identify(p, synthetic_log(_rough(p), still, 20.0, 1000.0))
 
 
 def test_log_csv_round_trip_and_bad_logs(tmp_path):
     p = ArmParams.paper()
-    log = synthetic_log(p, _traj(p), 2.0, 100.0, FV, FC)
+    log = synthetic_log(_rough(p), _traj(p), 2.0, 100.0)
     path = tmp_path / "log.csv"
     log.to_csv(path)
     back = read_log(path, 3)
@@ -199,8 +206,8 @@ def test_exciting_trajectory_is_better_conditioned_and_inside_the_limits(tmp_pat
     assert data.shape == (1000, 4)
     np.testing.assert_allclose(data[:, 1:], traj(data[:, 0])[0], rtol=0, atol=1e-15)  # %.17g: exact
     # and it identifies: a noisy log of it, 30 s, within 3 sigma of the truth (z-scores, as above)
-    ident = identify(p, synthetic_log(p, traj, 30.0, 1000.0, FV, FC, q_step=Q_STEP, tau_noise=NOISE, seed=3))
-    z = (ident.beta - ident.base.of(inertial_parameters(p, FV, FC))) / ident.std
+    ident = identify(p, synthetic_log(_rough(p), traj, 30.0, 1000.0, q_step=Q_STEP, tau_noise=NOISE, seed=3))
+    z = (ident.beta - ident.base.of(friction_parameters(_rough(p)))) / ident.std
     assert np.abs(z).max() < 3.0, np.round(z, 2)
 
 
@@ -224,10 +231,10 @@ def _cad(p):
 def test_consistent_parameters_fit_the_truths_base_parameters():
     truth = ArmParams.paper()
     cad = _cad(truth)
-    ident = identify(cad, synthetic_log(truth, _traj(truth), 30.0, 1000.0, FV, FC))
+    ident = identify(cad, synthetic_log(_rough(truth), _traj(truth), 30.0, 1000.0))
     arm = consistent(ident, cad)
-    b_true = ident.base.of(inertial_parameters(truth, FV, FC))
-    b_cad = ident.base.of(inertial_parameters(cad, (0,) * 3, (0,) * 3))
+    b_true = ident.base.of(friction_parameters(_rough(truth)))
+    b_cad = ident.base.of(friction_parameters(cad))
     b_arm = ident.base.of(friction_parameters(arm))
     scale = np.abs(b_true).max()
     assert np.abs(b_cad - b_true).max() > 0.1 * scale  # the check can fail: the CAD's are 10 %+ off
@@ -244,8 +251,8 @@ def test_identify_command_writes_urdf_and_report(tmp_path, capsys):
     truth = ArmParams.paper()
     (tmp_path / "cad.urdf").write_text(_cad(truth).to_urdf())
     traj = _traj(truth)
-    synthetic_log(truth, traj, 30.0, 1000.0, FV, FC, q_step=Q_STEP, tau_noise=NOISE, seed=1).to_csv(tmp_path / "a.csv")
-    synthetic_log(truth, traj, 10.0, 1000.0, FV, FC, q_step=Q_STEP, tau_noise=NOISE, seed=2).to_csv(tmp_path / "b.csv")
+    synthetic_log(_rough(truth), traj, 30.0, 1000.0, q_step=Q_STEP, tau_noise=NOISE, seed=1).to_csv(tmp_path / "a.csv")
+    synthetic_log(_rough(truth), traj, 10.0, 1000.0, q_step=Q_STEP, tau_noise=NOISE, seed=2).to_csv(tmp_path / "b.csv")
     out = tmp_path / "out"
     argv = ["identify", str(tmp_path / "a.csv"), "--urdf", str(tmp_path / "cad.urdf"), "--validate",
             str(tmp_path / "b.csv"), "--out", str(out), "--quiet"]

@@ -147,20 +147,15 @@ class FourierTrajectory:
 
 
 def synthetic_log(p: ArmParams, traj: FourierTrajectory, duration: float, rate: float = 1000.0,
-                  fv=None, fc=None, q_step: float = 0.0, tau_noise: float = 0.0, seed: int = 0,
-                  eps: float = FRICTION_EPS) -> Log:
-    """A simulated log: the arm playing ``traj`` exactly, tau = ID + fv dq + fc tanh(dq / eps) plus
-    seeded Gaussian noise of standard deviation ``tau_noise`` (N m), q rounded to ``q_step`` (rad,
-    an encoder's quantisation; 0: none)."""
+                  q_step: float = 0.0, tau_noise: float = 0.0, seed: int = 0) -> Log:
+    """A simulated log: the arm playing ``traj`` exactly, tau = the model's ID (with the arm's own
+    friction, if it has some) plus seeded Gaussian noise of standard deviation ``tau_noise`` (N m),
+    q rounded to ``q_step`` (rad, an encoder's quantisation; 0: none)."""
     t = np.arange(int(round(finite_number("duration", duration) * finite_number("rate", rate)))) / rate
     q, dq, ddq = traj(t)
-    ID = arm_model(p).ID.map(t.size)
-    tau = np.asarray(ID(q.T, dq.T, ddq.T)).T
-    for f, column in ((fv, dq), (fc, np.tanh(dq / eps))):
-        if f is not None:
-            tau = tau + as_vector("friction", f, p.n) * column
+    tau = np.asarray(arm_model(p).ID.map(t.size)(q.T, dq.T, ddq.T)).T
     rng = np.random.default_rng(seed)
-    tau = tau + tau_noise * rng.standard_normal(tau.shape)
+    tau = tau + finite_number("tau_noise", tau_noise) * rng.standard_normal(tau.shape)
     if q_step:
         q = np.round(q / q_step) * q_step
     return Log(t, q, tau)
