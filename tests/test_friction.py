@@ -77,3 +77,18 @@ def test_an_identified_arm_tracks_like_the_truth():
     e_cad, e_ident, e_truth = err(cad), err(ident), err(truth)
     assert e_cad > 1.5 * e_truth  # the CAD model is clearly worse (the check can fail)
     assert e_ident < 1.1 * e_truth  # the bar: within 10 % of the true model's
+
+
+def test_urdf_friction_is_read_only_when_asked(tmp_path):
+    from hic_sym.cli import parser
+    from hic_sym.codegen.float32 import to_float32
+    from hic_sym.options import arm_from_args
+
+    path = tmp_path / "arm.urdf"
+    path.write_text(FRICTION.to_urdf())
+    with_f = arm_from_args(parser().parse_args(["simulate", "--urdf", str(path), "--friction", "--out", "x.csv"]))
+    without = arm_from_args(parser().parse_args(["simulate", "--urdf", str(path), "--out", "x.csv"]))
+    assert with_f == FRICTION and without == PAPER  # the URDF round trip is exact (repr floats)
+    with pytest.raises(ValueError, match=r"^--friction needs --urdf"):
+        arm_from_args(parser().parse_args(["simulate", "--friction", "--out", "x.csv"]))
+    assert to_float32("y = tanh(x) + tan(x);") == "y = tanhf(x) + tanf(x);"  # the device build's Coulomb term

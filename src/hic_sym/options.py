@@ -31,6 +31,9 @@ def arm_options(gains: bool = True) -> argparse.ArgumentParser:
                    help="a joint's limits (rad), replacing the URDF's; repeatable")
     g.add_argument("--gravity", type=float, metavar="G",
                    help="gravity along -y of the arm's plane (m/s^2; default: the URDF world's -z projected into it)")
+    g.add_argument("--friction", action="store_true", default=None,
+                   help="the joints' friction from the URDF's <dynamics damping friction> (an identified.urdf's; "
+                        "default: none)")
     if not gains:
         return p
     g.add_argument("--gains", metavar="FILE", help="gains from a gains.json written by 'hic-sym tune'")
@@ -110,7 +113,7 @@ def arm_from_args(args):
     """The ``ArmParams`` the options name (None: the paper's arm), its reader's notes on stderr with
     one line saying which gravity it uses."""
     if not getattr(args, "urdf", None):
-        for opt in ("base_link", "tip_link", "tip_offset", "joint_limit", "gravity"):
+        for opt in ("base_link", "tip_link", "tip_offset", "joint_limit", "gravity", "friction"):
             if getattr(args, opt, None) is not None:
                 raise ValueError(f"--{opt.replace('_', '-')} needs --urdf (it describes the URDF arm)")
         return None
@@ -118,7 +121,8 @@ def arm_from_args(args):
 
     offset = None if args.tip_offset is None else parse_floats(args.tip_offset, "--tip-offset", 3)
     arm = ArmParams.from_urdf(args.urdf, base_link=args.base_link, tip_link=args.tip_link, tip_offset=offset,
-                              joint_limits=parse_joint_limits(args.joint_limit), gravity=args.gravity)
+                              joint_limits=parse_joint_limits(args.joint_limit), gravity=args.gravity,
+                              friction=bool(getattr(args, "friction", None)))
     # the reader's notes: the first says which gravity the arm uses and why (the URDF world's, or --gravity)
     note(f"hic-sym: {args.urdf}: {arm.n} joints ({', '.join(arm.names())}); {'; '.join(arm.notes)}")
     return arm

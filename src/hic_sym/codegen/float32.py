@@ -7,7 +7,8 @@ __all__ = ["to_float32"]
 def to_float32(src: str) -> str:
     """A generated double source rewritten for ``casadi_real`` = float with no hidden double:
     literals get the ``f`` suffix (those beyond float's range become FLT_MAX or FLT_MIN), and the
-    math functions their float versions (sinf, cosf, sqrtf, fabsf, fminf, fmaxf, floorf)."""
+    math functions their float versions (sinf, cosf, sqrtf, fabsf, fminf, fmaxf, floorf, tanhf: a
+    friction arm's Coulomb term)."""
     import re
 
     flt_max, flt_min = 3.4028234663852886e38, 1.1754943508222875e-38
@@ -22,7 +23,7 @@ def to_float32(src: str) -> str:
 
     src = src.replace("#define casadi_real double", "#define casadi_real float")
     src = re.sub(r"(?<![\w.])(\d+\.\d*(?:[eE][+-]?\d+)?|\d+[eE][+-]?\d+)(?![\w.])", lit, src)
-    for fn in ("sin", "cos", "sqrt", "fabs", "fmin", "fmax", "floor", "tan", "exp", "log", "pow", "atan2"):
+    for fn in ("sin", "cos", "sqrt", "fabs", "fmin", "fmax", "floor", "tan", "tanh", "exp", "log", "pow", "atan2"):
         src = re.sub(rf"(?<![\w]){fn}\(", f"{fn}f(", src)
     return src
 
