@@ -6,7 +6,7 @@ the joint, Izz_k = I_k + m_k (c_x^2 + c_y^2) (``ArmParams.inertias`` are about t
 Each joint adds viscous and Coulomb friction, tau_f = fv dq + fc tanh(dq / eps) (eps in rad/s,
 ``FRICTION_EPS`` unless given: the tanh is a smooth sign, within 1 % of it beyond 2.65 eps).
 
-T and V are linear in pi_k: link k's joint moves at v_k, the link turns at w_k = dtheta_k, and
+T and V are linear in pi_k: link k's joint moves at v_k, the link turns at w_k = dtheta_k, and::
 
     T_k = 1/2 m_k |v_k|^2 + w_k (mx_k (-v_x s_k + v_y c_k) - my_k (v_x c_k + v_y s_k)) + 1/2 Izz_k w_k^2
     V_k = g (m_k y_k + mx_k s_k + my_k c_k)      (c_k, s_k = cos, sin theta_k; y_k is joint k's height)

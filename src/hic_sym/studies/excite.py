@@ -68,8 +68,8 @@ def exciting_trajectory(p: ArmParams, period: float = 10.0, harmonics: int = 5, 
                         max_iter: int = 100, friction: bool = True) -> FourierTrajectory:
     """A Fourier trajectory (``FourierTrajectory``) that minimises the base regressor's condition
     number over one period (``samples`` times), inside the joint limits less ``margin`` of their
-    range at each end, |dq| <= dq_max (default the arm's ``dq_max``, else 2 rad/s), |ddq| <= ddq_max
-    (default 5 rad/s^2) and |ID| <= tau_max (default the arm's ``tau_max``, else no limit). Seeded:
+    range at each end, abs(dq) <= dq_max (default the arm's ``dq_max``, else 2 rad/s), abs(ddq) <= ddq_max
+    (default 5 rad/s^2) and abs(ID) <= tau_max (default the arm's ``tau_max``, else no limit). Seeded:
     the start is a small random trajectory about the middle of the limits."""
     n = p.n
     period, margin = finite_number("period", period), finite_number("margin", margin)
