@@ -68,12 +68,14 @@ def test_the_pinocchio_check_can_fail():
 def test_the_papers_base_parameters_in_words():
     b = base_parameters(ArmParams.paper())
     # the textbook grouping of a horizontal planar arm: each mass folds into the links before it,
-    # link 1 only turns about its joint (l1^2 = l2^2 = 0.0625, l2 = 0.25)
-    assert b.words[:7] == ("Izz1 + 0.0625 m2 + 0.0625 m3", "mx2 + 0.25 m3", "my2", "Izz2 + 0.0625 m3",
-                           "mx3", "my3", "Izz3")
+    # link 1 only turns about its joint; the coefficients are the lengths' values (checked to 1e-9)
+    assert b.words[:7] == ("Izz1 + l1^2 (m2 + m3)", "mx2 + l2 m3", "my2", "Izz2 + l2^2 m3", "mx3", "my3", "Izz3")
     assert b.words[7:] == tuple(f"f{k}{j}" for k in "vc" for j in (1, 2, 3))
     assert b.unused == ("m1", "mx1", "my1")
-    assert "beta1 = Izz1 + 0.0625 m2 + 0.0625 m3" in b.describe()
+    assert "beta1 = Izz1 + l1^2 (m2 + m3)" in b.describe() and "l1 = 0.25, l2 = 0.25, l3 = 0.1 m" in b.describe()
+    # under gravity the first link's first moments act too, and every mass beyond folds into them
+    g = base_parameters(ARMS["rand4_g"], friction=False)
+    assert g.words[:3] == ("mx1 + l1 (m2 + m3 + m4)", "my1", "Izz1 + l1^2 (m2 + m3 + m4)") and g.unused == ("m1",)
 
 
 @pytest.mark.parametrize("name", sorted(CASES))
@@ -144,7 +146,7 @@ def test_noisy_log_is_noise_limited_and_within_three_sigma():
     # RMS z was 1.11, the largest 3.4): this seed's are all within 3 (measured max 2.6)
     assert np.abs(z).max() < 3.0, np.round(z, 2)
     assert 0.5 < np.sqrt(np.mean(z**2)) < 2.0, np.round(z, 2)  # neither over- nor under-confident
-    assert "| beta1 | Izz1 + 0.0625 m2 + 0.0625 m3 |" in ident.table()
+    assert "| beta1 | Izz1 + l1^2 (m2 + m3) |" in ident.table()
 
 
 def test_a_wrong_model_fails_validation():
@@ -260,7 +262,7 @@ def test_identify_command_writes_urdf_and_report(tmp_path, capsys):
     assert "identified 13 base parameters" in capsys.readouterr().out
     assert sorted(f.name for f in out.iterdir()) == ["identified.urdf", "report.md", "torques.png"]
     page = (out / "report.md").read_text()
-    assert "| beta1 | Izz1 + 0.0625 m2 + 0.0625 m3 |" in page and "| b.csv (validation) |" in page
+    assert "| beta1 | Izz1 + l1^2 (m2 + m3) |" in page and "| b.csv (validation) |" in page
     text = (out / "identified.urdf").read_text()
     assert text.count("<dynamics damping=") == 3
     back = ArmParams.from_urdf(text, gravity=0.0, friction=True)

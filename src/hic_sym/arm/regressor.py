@@ -112,7 +112,8 @@ class BaseParameters:
         independent: the indices of pi whose columns of Y span it; tau = Y[:, independent] beta.
         E: r x len(pi): beta = E pi; E[:, independent] is the identity.
         unused: names of the parameters that never act on the torques (their columns of Y are 0).
-        words: each base parameter as a sum, e.g. ``Izz1 + 0.0625 m2 + 0.0625 m3``.
+        words: each base parameter as a sum, e.g. ``Izz1 + l1^2 (m2 + m3)`` (l_k: link k's length).
+        lengths: the link lengths the words name (m).
     """
 
     names: tuple[str, ...]
@@ -120,6 +121,7 @@ class BaseParameters:
     E: np.ndarray
     unused: tuple[str, ...]
     words: tuple[str, ...]
+    lengths: tuple[float, ...] = ()
 
     @property
     def count(self) -> int:
@@ -136,7 +138,8 @@ class BaseParameters:
         if self.unused:
             lines.append(f"  never acting on the torques: {', '.join(self.unused)}")
         lines.append("  (m_k: link k's mass; mx_k, my_k: its m c_x, m c_y in its frame; Izz_k: its inertia "
-                     "about joint k; fv_k, fc_k: joint k's viscous and Coulomb friction)")
+                     "about joint k; fv_k, fc_k: joint k's viscous and Coulomb friction; l_k: its length, "
+                     + ", ".join(f"l{k + 1} = {v:g}" for k, v in enumerate(self.lengths)) + " m)")
         return "\n".join(lines)
 
 
@@ -152,6 +155,22 @@ def _order(names: tuple[str, ...]) -> list[int]:
     """The QR's column order: the masses last, so that a mass is the one folded into the parameters
     of the links before it (the usual grouping: Izz_k + l_k^2 m_{k+1}, mx_k + l_k m_{k+1})."""
     return sorted(range(len(names)), key=lambda i: names[i].startswith("m") and names[i][1].isdigit())
+
+
+def _words(names, i: int, terms: list, lengths) -> str:
+    """A base parameter as a sum: its own parameter, then each folded-in one with its coefficient,
+    named l_k or l_k^2 (k the parameter's own link) where it is that length's value to 1e-9, and
+    those of one coefficient grouped: ``Izz1 + l1^2 (m2 + m3)``."""
+    own = names[i]
+    k = int("".join(ch for ch in own if ch.isdigit())) - 1
+    named = {f"l{k + 1}": lengths[k], f"l{k + 1}^2": lengths[k] ** 2} if k < len(lengths) else {}
+    groups: dict[str, list[str]] = {}
+    for c, name in terms:
+        label = next((f"{sign}{key}" for key, v in named.items() for sign, sv in (("", v), ("-", -v))
+                      if abs(c - sv) <= 1e-9 * abs(sv)), f"{c:.6g}")
+        groups.setdefault(label, []).append(name)
+    parts = [own] + [f"{c} {ms[0]}" if len(ms) == 1 else f"{c} ({' + '.join(ms)})" for c, ms in groups.items()]
+    return " + ".join(parts).replace("+ -", "- ")
 
 
 def base_parameters(p: ArmParams, friction: bool = True, samples: int = 200, seed: int = 0) -> BaseParameters:
@@ -182,7 +201,7 @@ def base_parameters(p: ArmParams, friction: bool = True, samples: int = 200, see
         K = np.linalg.lstsq(W[:, independent], W[:, dependent], rcond=None)[0]
         K[np.abs(K) < 1e-9] = 0.0
         E[:, dependent] = K
-    words = tuple(" + ".join([names[i]] + [f"{E[r, d]:.6g} {names[d]}" for d in dependent if E[r, d]])
-                  .replace("+ -", "- ") for r, i in enumerate(independent))
+    words = tuple(_words(names, i, [(E[r, d], names[d]) for d in dependent if E[r, d]], p.lengths)
+                  for r, i in enumerate(independent))
     return BaseParameters(names, tuple(independent), E, tuple(names[i] for i in range(len(names)) if not acting[i]),
-                          words)
+                          words, p.lengths)
