@@ -101,8 +101,8 @@ FV, FC = (0.05, 0.04, 0.02), (0.1, 0.08, 0.05)  # N m s/rad, N m: a small device
 
 
 def _rough(p):
-    """The arm with the joints' friction FV, FC: the device the logs come from."""
-    return ArmParams(**{**p.as_dict(), "viscous_friction": FV, "coulomb_friction": FC})
+    """The arm with the joints' friction FV, FC (their first n): the device the logs come from."""
+    return ArmParams(**{**p.as_dict(), "viscous_friction": FV[: p.n], "coulomb_friction": FC[: p.n]})
 
 
 Q_STEP = 2 * np.pi / 2**16  # a 16-bit encoder
@@ -276,3 +276,15 @@ def test_identify_command_writes_urdf_and_report(tmp_path, capsys):
     err = capsys.readouterr().err
     assert err.startswith("hic-sym: error: log: columns must be t,q1,q2,q3,tau1,tau2,tau3") and err.count("\n") == 1
     assert not (tmp_path / "none").exists()
+
+
+@pytest.mark.parametrize("name", ["rand2_g", "odd"])
+def test_gravity_and_odd_arms_are_identified(name):
+    """Under gravity the first link's first moments are identified too; the odd arm adds offsets, a
+    reversed axis, centres of mass off the lines and a base (noise-free logs: the truth to 1e-3)."""
+    p = CASES[name]
+    ident = identify(p, synthetic_log(_rough(p), _traj(p), 30.0, 1000.0))
+    truth = ident.base.of(friction_parameters(_rough(p)))
+    assert ident.base.words[0].startswith("mx1 + l1")  # gravity: mx1 acts, the masses beyond fold into it
+    # the same error budget as the paper's arm's noise-free test above (filter and differences)
+    np.testing.assert_allclose(ident.beta, truth, atol=1e-3 * np.abs(truth).max(), rtol=0)
