@@ -18,11 +18,11 @@ __all__ = ["arm_options", "run_options", "parse_floats", "parse_joint_limits", "
            "gains_from_args", "run_from_args", "Staged"]
 
 
-def arm_options() -> argparse.ArgumentParser:
+def arm_options(gains: bool = True) -> argparse.ArgumentParser:
     """The argparse parent of every command that takes an arm and gains (simulate, tune, animate,
-    sweep, export)."""
+    sweep, export); ``gains=False``: the arm alone (identify)."""
     p = argparse.ArgumentParser(add_help=False)
-    g = p.add_argument_group("the arm and its gains")
+    g = p.add_argument_group("the arm and its gains" if gains else "the arm")
     g.add_argument("--urdf", metavar="PATH", help="the arm from a URDF file (default: the paper's 3-link arm)")
     g.add_argument("--base-link", metavar="NAME", help="the URDF link the arm starts at (default: the root)")
     g.add_argument("--tip-link", metavar="NAME", help="the URDF link that carries the hand (default: the only leaf)")
@@ -31,6 +31,11 @@ def arm_options() -> argparse.ArgumentParser:
                    help="a joint's limits (rad), replacing the URDF's; repeatable")
     g.add_argument("--gravity", type=float, metavar="G",
                    help="gravity along -y of the arm's plane (m/s^2; default: the URDF world's -z projected into it)")
+    g.add_argument("--friction", action="store_true", default=None,
+                   help="the joints' friction from the URDF's <dynamics damping friction> (an identified.urdf's; "
+                        "default: none)")
+    if not gains:
+        return p
     g.add_argument("--gains", metavar="FILE", help="gains from a gains.json written by 'hic-sym tune'")
     g.add_argument("--gain", action="append", metavar="NAME=V[,V...]",
                    help="a gain, e.g. W_v=0.1 or M_d=5,5 (a vector as a comma list; one value fills it); "
@@ -108,7 +113,7 @@ def arm_from_args(args):
     """The ``ArmParams`` the options name (None: the paper's arm), its reader's notes on stderr with
     one line saying which gravity it uses."""
     if not getattr(args, "urdf", None):
-        for opt in ("base_link", "tip_link", "tip_offset", "joint_limit", "gravity"):
+        for opt in ("base_link", "tip_link", "tip_offset", "joint_limit", "gravity", "friction"):
             if getattr(args, opt, None) is not None:
                 raise ValueError(f"--{opt.replace('_', '-')} needs --urdf (it describes the URDF arm)")
         return None
@@ -116,7 +121,8 @@ def arm_from_args(args):
 
     offset = None if args.tip_offset is None else parse_floats(args.tip_offset, "--tip-offset", 3)
     arm = ArmParams.from_urdf(args.urdf, base_link=args.base_link, tip_link=args.tip_link, tip_offset=offset,
-                              joint_limits=parse_joint_limits(args.joint_limit), gravity=args.gravity)
+                              joint_limits=parse_joint_limits(args.joint_limit), gravity=args.gravity,
+                              friction=bool(getattr(args, "friction", None)))
     # the reader's notes: the first says which gravity the arm uses and why (the URDF world's, or --gravity)
     note(f"hic-sym: {args.urdf}: {arm.n} joints ({', '.join(arm.names())}); {'; '.join(arm.notes)}")
     return arm

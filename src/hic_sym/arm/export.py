@@ -20,7 +20,10 @@ def write_urdf(p: ArmParams, name: str = "hic_arm") -> str:
     a fixed joint at the end of the last link. Each link's inertia is izz about the centre of mass
     (ixx = iyy = izz keep the tensor physical; planar motion does not see them); ``effort`` and
     ``velocity`` are ``tau_max`` and ``dq_max`` (0, "none", where not set). ``read_urdf`` of the text,
-    with the arm's gravity, gives the arm back exactly (its ``plane`` and ``notes`` aside)."""
+    with the arm's gravity, gives the arm back exactly (its ``plane`` and ``notes`` aside). An arm with
+    friction has each joint's viscous and Coulomb friction as ``<dynamics damping friction>``
+    (``read_urdf(..., friction=True)`` reads them back)."""
+    fv, fc = (v or (0.0,) * p.n for v in (p.viscous_friction, p.coulomb_friction))
     names = p.names()
     out = ['<?xml version="1.0"?>', f'<robot name="{name}">', '  <link name="base_link"/>']
     for i in range(p.n):
@@ -42,6 +45,7 @@ def write_urdf(p: ArmParams, name: str = "hic_arm") -> str:
                 f'    <axis xyz="0 0 {p.axis_sign[i]}"/>',
                 f'    <limit lower="{_f(p.q_min[i])}" upper="{_f(p.q_max[i])}" effort="{_f(effort)}" '
                 f'velocity="{_f(velocity)}"/>',
+                *([f'    <dynamics damping="{_f(fv[i])}" friction="{_f(fc[i])}"/>'] if p.has_friction else []),
                 '  </joint>']
     out += ['  <link name="hand"/>', '  <joint name="hand_joint" type="fixed">', f'    <parent link="link{p.n}"/>',
             '    <child link="hand"/>', f'    <origin xyz="{_f(p.lengths[-1])} 0 0" rpy="0 0 0"/>', '  </joint>',
