@@ -275,12 +275,11 @@ def test_version_module_bare_command_and_help_everywhere(tmp_path):
 def test_quiet_silences_progress_and_nothing_goes_to_stdout(tmp_path, capsys):
     import hic_sym.progress as progress
 
-    try:
-        assert main(["--quiet", "export", "c", "--out", str(tmp_path / "c")]) == 0
-        captured = capsys.readouterr()
-        assert captured.err == "" and captured.out.startswith("exported the controller and the tick")
-    finally:
-        progress.set_quiet(False)
+    quiet_before = progress.quiet()
+    assert main(["--quiet", "export", "c", "--out", str(tmp_path / "c")]) == 0
+    captured = capsys.readouterr()
+    assert captured.err == "" and captured.out.startswith("exported the controller and the tick")
+    assert progress.quiet() == quiet_before  # --quiet lasts for its command only
 
 
 def test_sweep_spec_names_a_scenario_file(tmp_path):

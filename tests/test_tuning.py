@@ -282,8 +282,8 @@ def test_progress_lines_give_the_cost_and_both_metrics(capsys, monkeypatch):
     # iteration 0 is the start: the paper's run, its metrics from the compiled cost printed to 4 digits
     assert lines[0] == (f"tune: iteration   0  cost {r.cost_before:.6g}; max tracking error {m['tracking_mm']:.4g} mm; "
                         f"RMS force error {m['force_err_N']:.4g} N")
-    progress.set_quiet(True)
-    tune.tune("hic", True, free=("W_v",), tol=1e-4)
+    with progress.quieted(True):  # quiet for this call only (a leaked quiet silenced later tests' notes)
+        tune.tune("hic", True, free=("W_v",), tol=1e-4)
     assert "tune:" not in capsys.readouterr().err
 
 

@@ -423,7 +423,7 @@ def parser() -> argparse.ArgumentParser:
 
 def main(argv: list[str] | None = None) -> int:
     from hic_sym.codegen.build import BuildError, HicSymWarning
-    from hic_sym.progress import set_quiet
+    from hic_sym.progress import quieted
     from hic_sym.sim.runs import SimulationError
 
     p = parser()
@@ -431,9 +431,7 @@ def main(argv: list[str] | None = None) -> int:
     if args.cmd is None:  # a bare hic-sym: the commands
         p.print_help()
         return 0
-    if args.quiet:
-        set_quiet(True)
-    with warnings.catch_warnings():
+    with quieted(args.quiet), warnings.catch_warnings():
         warnings.simplefilter("always", HicSymWarning)
         warnings.formatwarning = lambda msg, cat, *a, **k: f"hic-sym: {cat.__name__}: {msg}\n"
         try:
