@@ -1,7 +1,8 @@
 """Progress for the long steps (code generation for a new arm, tuning, sweeps, the bench, the
 animation): tqdm bars and one-line notes on stderr, never on stdout (a command's stdout is its
 result). ``set_quiet(True)``, ``quieted(True)`` for a block (the CLI's ``--quiet``, one command
-long) or ``HIC_SYM_QUIET=1`` in the environment turns them all off. This module imports nothing of the package: every layer may use it."""
+long) or ``HIC_SYM_QUIET=1`` in the environment turns them all off. This module imports nothing of
+the package: every layer may use it."""
 
 from __future__ import annotations
 
