@@ -8,7 +8,7 @@ from dataclasses import dataclass
 from hic_sym.arm.params import floats
 from hic_sym.control.ranges import GAIN_RANGES, check_range
 
-__all__ = ["ControllerGains", "gain_sizes"]
+__all__ = ["ControllerGains", "gain_sizes", "scalar_default"]
 
 _PER_JOINT = "n"
 
@@ -104,3 +104,14 @@ class ControllerGains:
         gains = cls.paper(params.n)
         return gains if params.tau_max is None else dataclasses.replace(gains, tau_max=tuple(params.tau_max))
 
+
+def scalar_default(gains: ControllerGains, name: str) -> float:
+    """default_in holds one number per input: a non-uniform default is refused, but tau_max's (an
+    arm's efforts) is its smallest entry, which holds every joint within its own."""
+    v = getattr(gains, name)
+    vals = v if isinstance(v, tuple) else (v,)
+    if name == "tau_max":
+        return float(min(vals))
+    if any(x != vals[0] for x in vals):
+        raise ValueError(f"{name} = {v!r}: a compiled default must be uniform; pass it as an input instead")
+    return float(vals[0])

@@ -69,8 +69,9 @@ import casadi as ca
 
 from hic_sym.arm.model import ArmModel, spd_solve
 from hic_sym.arm.params import ArmParams
-from hic_sym.control.gains import ControllerGains, gain_sizes
+from hic_sym.control.gains import ControllerGains, gain_sizes, scalar_default
 from hic_sym.control.ranges import GAIN_RANGES, INPUT_RANGES, REAL_MAX, in_range
+from hic_sym.control.tank import TankLink, governed_power_expr
 
 __all__ = ["build_controller", "law_expr", "gain_symbols", "scalar_default", "additional_task_expr", "null_basis_expr",
            "null_vector_expr", "CONTROLLER_INPUTS", "CONTROLLER_OUTPUTS", "GAIN_NAMES", "FAULT_BITS", "decode_fault",
@@ -271,10 +272,12 @@ def scale_to_limit(tau, tau_max):
     return tau / s, s
 
 
-def law_expr(model: ArmModel, q, dq, x_d, dx_d, ddx_d, F_d, F_e, g: dict, W_v, beyond, adaptive_damping: bool = True):
+def law_expr(model: ArmModel, q, dq, x_d, dx_d, ddx_d, F_d, F_e, g: dict, W_v, beyond, adaptive_damping: bool = True,
+             tank: TankLink | None = None):
     """The paper's law (steps 1-4 above), with the optional joint-limit barrier on ``beyond`` (how
-    far each joint is past its limits, signed; None: no barrier) and the optional adaptive damping
-    (``adaptive_damping``): tau, ddq_cmd, x, dx, Phi, z, w."""
+    far each joint is past its limits, signed; None: no barrier), the optional adaptive damping
+    (``adaptive_damping``) and the energy tank's link (``control.tank``; None: no tank, the graph as
+    without one): tau, ddq_cmd, x, dx, Phi, z, w."""
     params = model.params
     S = g["S"]
     x = model.fk(q)
@@ -282,9 +285,10 @@ def law_expr(model: ArmModel, q, dq, x_d, dx_d, ddx_d, F_d, F_e, g: dict, W_v, b
     dx = ca.mtimes(J, dq)
     Jdot_dq = model.Jdot_dq(q, dq)
 
-    # 1. outer loop, eq. (7)
+    # 1. outer loop, eq. (7); the tank scales the force-tracking action F_act by its gamma
+    F_act = (1 - S) * F_d
     ddx_cmd = S * ddx_d - (
-        g["B_d"] * (dx - S * dx_d) + g["K_d"] * S * (x - x_d) - (1 - S) * F_d + F_e
+        g["B_d"] * (dx - S * dx_d) + g["K_d"] * S * (x - x_d) - (F_act if tank is None else tank.gamma * F_act) + F_e
     ) * (1 / g["M_d"])
 
     # 2. additional task: z = N^T grad Phi, N a basis of J's null space (n - 2 entries; for n = 3
@@ -309,8 +313,11 @@ def law_expr(model: ArmModel, q, dq, x_d, dx_d, ddx_d, F_d, F_e, g: dict, W_v, b
     W_e = g["W_e"]
     W_c = g["jla"] * g["W_c"]
     A = ca.mtimes(J.T, W_e * J) + W_c * ca.mtimes(J_c.T, J_c) + ca.diag(W_v + lam2)
-    b = ca.mtimes(J.T, W_e * (ddx_cmd - Jdot_dq)) + ca.mtimes(J_c.T, W_c * (ddz_cmd - Jcdot_dq))
-    ddq_cmd = spd_solve(A, b)
+    b_z = ca.mtimes(J_c.T, W_c * (ddz_cmd - Jcdot_dq))  # the null-space task's part, scaled by the tank's gamma
+    ddq_cmd = spd_solve(A, ca.mtimes(J.T, W_e * (ddx_cmd - Jdot_dq)) + (b_z if tank is None else tank.gamma * b_z))
+    if tank is not None:  # the governed actions' power (unscaled) and the target damper's dissipation
+        tank.power = governed_power_expr(model, q, dq, A, ca.mtimes(J.T, W_e * (F_act * (1 / g["M_d"]))) + b_z)
+        tank.dissipation = ca.dot(g["B_d"], (dx - S * dx_d) ** 2)
 
     # optional joint-limit barrier: beyond a limit, a joint is pulled back like a stiff spring-damper
     # (K_jl = B_jl = 0, the default, turns it off and leaves ddq_cmd bitwise unchanged)
@@ -359,8 +366,9 @@ def _valid_or_default(g: dict, ok: dict, fallback: ControllerGains, name: str):
 
 
 def safety_layer_expr(model: ArmModel, q, dq, x_d, dx_d, ddx_d, F_d, F_e, g: dict,
-                      fallback: ControllerGains | None = None) -> SafetyLayer:
-    """The law (steps 1-4) inside its safety layer (the module's docstring; docs/safety.md)."""
+                      fallback: ControllerGains | None = None, tank: TankLink | None = None) -> SafetyLayer:
+    """The law (steps 1-4) inside its safety layer (the module's docstring; docs/safety.md); with a
+    ``tank`` link, its ``applied`` is the law's torque's share that reaches the arm."""
     params = model.params
     fallback = ControllerGains.for_arm(params) if fallback is None else fallback
     in_table = ranges_ok_expr(GAIN_RANGES, g)
@@ -378,7 +386,8 @@ def safety_layer_expr(model: ArmModel, q, dq, x_d, dx_d, ddx_d, F_d, F_e, g: dic
 
     lo, hi = ca.DM(params.q_min), ca.DM(params.q_max)
     beyond = q - ca.fmin(ca.fmax(q, lo), hi)  # 0 within the limits
-    tau_law, ddq_law, x, dx, Phi, z, w = law_expr(model, q, dq, x_d, dx_d, ddx_d, F_d_eff, F_e, g, g["W_v"], beyond)
+    tau_law, ddq_law, x, dx, Phi, z, w = law_expr(model, q, dq, x_d, dx_d, ddx_d, F_d_eff, F_e, g, g["W_v"], beyond,
+                                                  tank=tank)
     # Every state and reference entry is in its range (within +-INPUT_MAX, which also refuses NaN and
     # infinities), and the law's result must be finite (ddq_law needs no check of its own:
     # tau_law = M ddq_law + ..., with M positive definite).
@@ -394,6 +403,8 @@ def safety_layer_expr(model: ArmModel, q, dq, x_d, dx_d, ddx_d, F_d, F_e, g: dic
     tau_law_s, over_law = scale_to_limit(tau_law, tau_max)
     tau_safe_s, over_safe = scale_to_limit(tau_safe, tau_max)
     tau = ca.if_else(ok, tau_law_s, tau_safe_s)
+    if tank is not None:
+        tank.applied = ca.if_else(ok, 1 / over_law, 0)
     saturated = ca.if_else(ok, over_law > 1, over_safe > 1)
 
     outside = (ca.sum1(beyond != 0) > 0) * q_ok  # (a NaN joint is invalid, not outside)
@@ -412,15 +423,15 @@ def safety_layer_expr(model: ArmModel, q, dq, x_d, dx_d, ddx_d, F_d, F_e, g: dic
 
 
 def controller_expr(model: ArmModel, q, dq, x_d, dx_d, ddx_d, F_d, F_e, g: dict,
-                    fallback: ControllerGains | None = None, safety: bool = True):
+                    fallback: ControllerGains | None = None, safety: bool = True, tank: TankLink | None = None):
     """The law with its safety layer, as expressions of its inputs (SX), in CONTROLLER_OUTPUTS order.
     ``safety=False``: the paper's law alone (no limits, no barrier, no adaptive damping, no checks;
     fault and the rest as the law computes them), the reference SR-10 is tested against."""
     if not safety:
         tau, ddq, x, dx, Phi, z, w = law_expr(model, q, dq, x_d, dx_d, ddx_d, F_d, F_e, g, g["W_v"], None,
-                                              adaptive_damping=False)
+                                              adaptive_damping=False, tank=tank)
         return tau, ddq, x, dx, Phi, z, ca.SX(0), w
-    return safety_layer_expr(model, q, dq, x_d, dx_d, ddx_d, F_d, F_e, g, fallback).outputs()
+    return safety_layer_expr(model, q, dq, x_d, dx_d, ddx_d, F_d, F_e, g, fallback, tank).outputs()
 
 
 def build_controller(
@@ -445,14 +456,3 @@ def build_controller(
     return ca.Function(name, [state[k] for k in STATE_NAMES] + [g[k] for k in GAIN_NAMES], list(outs),
                        list(CONTROLLER_INPUTS), list(CONTROLLER_OUTPUTS), {"default_in": defaults})
 
-
-def scalar_default(gains: ControllerGains, name: str) -> float:
-    """default_in holds one number per input: a non-uniform default is refused, but tau_max's (an
-    arm's efforts) is its smallest entry, which holds every joint within its own."""
-    v = getattr(gains, name)
-    vals = v if isinstance(v, tuple) else (v,)
-    if name == "tau_max":
-        return float(min(vals))
-    if any(x != vals[0] for x in vals):
-        raise ValueError(f"{name} = {v!r}: a compiled default must be uniform; pass it as an input instead")
-    return float(vals[0])

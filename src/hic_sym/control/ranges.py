@@ -23,7 +23,7 @@ from dataclasses import dataclass
 import numpy as np
 
 __all__ = ["Range", "GAIN_RANGES", "INPUT_RANGES", "INPUT_MAX", "TICK_RANGES", "TICK_INPUT_RANGES", "STATE_RANGES",
-           "STATE_FIELDS", "in_range", "check_range", "REAL_MAX", "SEQ_MODULUS", "K_STALE_MAX", "GAIN_MAX"]
+           "STATE_FIELDS", "TANK_RANGES", "in_range", "check_range", "REAL_MAX", "SEQ_MODULUS", "K_STALE_MAX", "GAIN_MAX"]
 
 REAL_MAX = 1.7976931348623157e308
 """The largest double: 'finite' means within +-REAL_MAX (the float32 source's literal becomes FLT_MAX)."""
@@ -124,6 +124,15 @@ GAIN_RANGES = {
     "B_jl": Range(**_NONNEG, unit="1/s", meaning="joint-limit barrier damping (0 off)"),
 }
 """Every gain input of the controller, each entry of a vector gain alike."""
+
+TANK_RANGES = {
+    "tank": Range(**_BINARY, meaning="1 the energy tank governs the non-passive actions, 0 off (control.tank)"),
+    "E_t0": Range(**_NONNEG, unit="J", meaning="the tank's energy at t = 0 (E_t_min <= E_t0 <= E_t_max)"),
+    "E_t_max": Range(**_POS, unit="J", meaning="the tank's upper bound: no refill at it"),
+    "E_t_min": Range(**_NONNEG, unit="J", meaning="the tank's lower bound (< E_t_max); the scaling is 0 above it"),
+    "tank_refill": Range(lo=0.0, hi=1.0, meaning="the fraction of the damping's dissipated power that refills the tank"),
+}
+"""The energy tank's parameters (``control.tank``): closed-loop inputs, packed in this order."""
 
 _INPUT = dict(lo=-INPUT_MAX, hi=INPUT_MAX)
 INPUT_RANGES = {

@@ -12,6 +12,13 @@ The force sensor reads F_meas = (1 - F_delay) F_e(stage) + F_delay F_prev + nois
 the wall's force at the previous step's start (a one-step delay when F_delay = 1; it starts at the
 force at s0) and noise_k is the k-th column of the ``noise`` input, held over step k. With
 F_delay = 0 and no noise the controller sees the true force, as in the paper.
+
+The energy tank (``control.tank``) is in the loop's state too: xt = (E_t, W_out, W_in), the tank's
+energy, the energy it delivered through the governed actions and what refilled it, integrated by
+the same RK4 step as (q, dq) ("stage"), or by the step's Euler increment under the held torque
+("zoh"); its parameters are the ``tank`` input (``TANK_NAMES``), E_t starts at E_t0. With the tank
+off (tank[0] = 0) the law's graph gets products by exactly 1 and the tank's flows are 0: every
+other output is bitwise as without the tank.
 """
 
 from __future__ import annotations
@@ -25,7 +32,8 @@ from hic_sym.arm.model import ArmModel
 from hic_sym.arm.params import ArmParams
 from hic_sym.control.gains import ControllerGains
 from hic_sym.control.law import GAIN_NAMES, controller_expr, gain_symbols, scalar_default
-from hic_sym.sim.environment import N_WALL, wall_force_expr
+from hic_sym.control.tank import N_TANK, N_TANK_STATE, TankLink, tank_flows_expr, tank_scaling_expr
+from hic_sym.sim.environment import N_WALL, N_WALL_FORCE, wall_force_expr
 from hic_sym.sim.references import N_REF, reference_expr
 
 __all__ = ["ClosedLoop", "build_closed_loop", "build_horizon", "rk4_step", "build_free_step", "build_plant_step",
@@ -51,14 +59,14 @@ def check_logs(logs) -> tuple[str, ...]:
 
 def param_names(uncertain_plant: bool = False) -> tuple[str, ...]:
     """The closed loop's parameter inputs, in order."""
-    return GAIN_NAMES + ("wall", "ref", "F_delay") + (("inertial",) if uncertain_plant else ())
+    return GAIN_NAMES + ("wall", "ref", "F_delay", "tank") + (("inertial",) if uncertain_plant else ())
 
 
 def _param_defaults(ctrl: ArmParams, uncertain_plant: bool) -> list[float]:
     """default_in for the parameters: the arm's default gains (``ControllerGains.for_arm``); no
     uniform default for the rest (0)."""
     gains = ControllerGains.for_arm(ctrl)
-    return [scalar_default(gains, k) for k in GAIN_NAMES] + [0.0] * (3 + uncertain_plant)
+    return [scalar_default(gains, k) for k in GAIN_NAMES] + [0.0] * (4 + uncertain_plant)
 
 
 def rk4_step(ode: ca.Function, s, t, h, p: dict):
@@ -74,13 +82,15 @@ def rk4_step(ode: ca.Function, s, t, h, p: dict):
 class ClosedLoop:
     """The closed loop's Functions (all SX); ``params`` stands for ``param_names(uncertain_plant)``.
 
-    - ``ode(s, t, params..., F_prev, noise) -> ds``: the closed-loop vector field
-    - ``log(s, t, params..., F_prev, noise) -> logs``: what is logged at a state, the names of
+    - ``ode(s, t, params..., F_prev, noise) -> ds``: the closed-loop vector field, on the state
+      with the tank's, s = (q, dq, xt) (2n + 3 entries)
+    - ``log(s, t, params..., F_prev, noise) -> logs``: what is logged at a state (s as the ode's), the names of
       ``logs`` (all of x, x_d, F_e, F_d, tau, Phi, z, fault, E by default; F_e is the true wall
       force; E is the plant's T + V, without the wall's). A log not asked for is not computed.
-    - ``step(s, t, h, params..., F_prev, noise) -> s_next, logs...``: one RK4 step (controller at
-      every stage, or held over the step: ``sampling``), with the log at the step's start.
-    - ``wall(s, wall) -> F_e``: the wall's force at a state (the next step's F_prev).
+    - ``step(s, t, h, params..., F_prev, noise, xt) -> s_next, logs..., xt_next``: one RK4 step
+      (controller at every stage, or held over the step: ``sampling``), with the log at the step's
+      start; s = (q, dq), xt the tank's state (default 0).
+    - ``wall(s, wall, t) -> F_e``: the wall's force at a state (q, dq) and time (the next step's F_prev).
     """
 
     ode: ca.Function
@@ -132,12 +142,12 @@ def build_closed_loop(ctrl: ArmParams | None = None, plant: ArmParams | None = N
         pmodel = cmodel if plant == ctrl else ArmModel(plant)
     names = param_names(uncertain_plant)
 
-    s = ca.SX.sym("s", 2 * n)
+    sa = ca.SX.sym("s", 2 * n + N_TANK_STATE)  # (q, dq, xt)
     t = ca.SX.sym("t")
     h = ca.SX.sym("h")
     g = gain_symbols(n)
     params = {**g, "wall": ca.SX.sym("wall", N_WALL), "ref": ca.SX.sym("ref", N_REF),
-              "F_delay": ca.SX.sym("F_delay")}
+              "F_delay": ca.SX.sym("F_delay"), "tank": ca.SX.sym("tank", N_TANK)}
     inertial = []
     if uncertain_plant:
         params["inertial"] = ca.SX.sym("inertial", 3 * n)
@@ -146,44 +156,60 @@ def build_closed_loop(ctrl: ArmParams | None = None, plant: ArmParams | None = N
     noise = ca.SX.sym("noise", 2)
     p_in = [params[k] for k in names]
 
-    q, dq = s[:n], s[n:]
+    q, dq, xt = sa[:n], sa[n:2 * n], sa[2 * n:]
     x_true = pmodel.fk(q)
-    F_e = wall_force_expr(x_true, ca.mtimes(pmodel.J(q), dq), params["wall"])
+    F_e = wall_force_expr(x_true, ca.mtimes(pmodel.J(q), dq), params["wall"], t)
     F_meas = (1 - params["F_delay"]) * F_e + params["F_delay"] * F_prev + noise
     x_d, dx_d, ddx_d, F_d = reference_expr(params["ref"], t)
+    link = TankLink(tank_scaling_expr(xt[0], params["tank"]))
     tau, _ddq, _x, _dx, Phi, z, fault, _w = controller_expr(cmodel, q, dq, x_d, dx_d, ddx_d, F_d, F_meas, g,
-                                                            safety=safety)
+                                                            safety=safety, tank=link)
     ddq = pmodel.fd(q, dq, tau, F_e, *inertial)
+    out_p, in_p = tank_flows_expr(link, xt[0], params["tank"])
+    dxt = ca.vertcat(in_p - out_p, out_p, in_p)
 
-    ins, in_names = [s, t] + p_in + [F_prev, noise], ["s", "t", *names, "F_prev", "noise"]
-    ode = ca.Function("ode", ins, [ca.vertcat(dq, ddq)], in_names, ["ds"])
+    ins, in_names = [sa, t] + p_in + [F_prev, noise], ["s", "t", *names, "F_prev", "noise"]
+    ode = ca.Function("ode", ins, [ca.vertcat(dq, ddq, dxt)], in_names, ["ds"])
     every = {"x": x_true, "x_d": x_d, "F_e": F_e, "F_d": F_d, "tau": tau, "Phi": Phi, "z": z, "fault": fault}
     if "E" in logs:
         every["E"] = pmodel.energy(q, dq, *inertial)
     log_out = [every[k] for k in logs]
     log = ca.Function("log", ins, log_out, in_names, list(logs))
-    all_p = {**params, "F_prev": F_prev, "noise": noise}
+
+    s, xt0 = ca.SX.sym("s", 2 * n), ca.SX.sym("xt", N_TANK_STATE)  # the step's state and the tank's
+    pk = {k: v for k, v in zip(in_names[2:], p_in + [F_prev, noise])}
+    s_a = ca.vertcat(s, xt0)
+    start = log.call([s_a, t] + p_in + [F_prev, noise])
     if sampling == "stage":
-        s_next = rk4_step(ode, s, t, h, {k: all_p[k] for k in in_names[2:]})
-    else:
-        plant_ode = _held_torque_ode(pmodel, s, t, F_e, params["wall"], inertial)
-        s_next = rk4_step(plant_ode, s, t, h, {"tau": tau, "wall": params["wall"],
+        sa_next = rk4_step(ode, s_a, t, h, pk)
+        s_next, xt_next = sa_next[:2 * n], sa_next[2 * n:]
+    else:  # the torque and the tank's flows at the step's start, held over the step
+        at = ca.Function("held", ins, [tau, dxt])
+        tau_k, dxt_k = at.call([s_a, t] + p_in + [F_prev, noise])
+        sp = ca.SX.sym("sp", 2 * n)
+        F_p = wall_force_expr(pmodel.fk(sp[:n]), ca.mtimes(pmodel.J(sp[:n]), sp[n:]), params["wall"], t)
+        plant_ode = _held_torque_ode(pmodel, sp, t, F_p, params["wall"], inertial)
+        s_next = rk4_step(plant_ode, s, t, h, {"tau": tau_k, "wall": params["wall"],
                                                 **({"inertial": params["inertial"]} if uncertain_plant else {})})
-    defaults = [0.0, 0.0, 0.0] + _param_defaults(ctrl, uncertain_plant) + [0.0, 0.0]
+        xt_next = xt0 + h * dxt_k
+    defaults = [0.0, 0.0, 0.0] + _param_defaults(ctrl, uncertain_plant) + [0.0, 0.0, 0.0]
     step = ca.Function(
-        "step", [s, t, h] + p_in + [F_prev, noise], [s_next] + log_out,
-        ["s", "t", "h", *names, "F_prev", "noise"], ["s_next", *logs],
+        "step", [s, t, h] + p_in + [F_prev, noise, xt0], [s_next] + start + [xt_next],
+        ["s", "t", "h", *names, "F_prev", "noise", "xt"], ["s_next", *logs, "xt_next"],
         {"cse": True, "default_in": defaults},
     )
-    wall = ca.Function("wall", [s, params["wall"]], [F_e], ["s", "wall"], ["F_e"])
+    sw = ca.SX.sym("s", 2 * n)
+    F_w = wall_force_expr(pmodel.fk(sw[:n]), ca.mtimes(pmodel.J(sw[:n]), sw[n:]), params["wall"], t)
+    wall = ca.Function("wall", [sw, params["wall"], t], [F_w], ["s", "wall", "t"], ["F_e"])
     return ClosedLoop(ode=ode, log=log, step=step, wall=wall, n=n, uncertain_plant=uncertain_plant,
                       sampling=sampling, logs=logs, ctrl=ctrl)
 
 
 def build_horizon(loop: ClosedLoop, N: int, name: str = "horizon") -> ca.Function:
-    """N steps as one Function: (s0, h, params..., noise (2 x N)) -> s (2n x N+1), and each log
-    (. x N+1). Column k is the state at t = k h and what is logged there; t = N h is the end (its
-    log is taken without noise).
+    """N steps as one Function: (s0, h, params..., noise (2 x N)) -> s (2n x N+1), each log
+    (. x N+1) and the tank's state ``tank_state`` (3 x N+1: E_t, W_out, W_in; E_t starts at the ``tank``
+    input's E_t0). Column k is the state at t = k h and what is logged there; t = N h is the end
+    (its log is taken without noise).
 
     Inside, the step is repacked with a four-input interface, accumulator (s, k, F_prev), one
     parameter vector p (h and the parameters), the parts of the step that depend on p alone
@@ -196,18 +222,19 @@ def build_horizon(loop: ClosedLoop, N: int, name: str = "horizon") -> ca.Functio
     n = loop.n
     names = loop.param_names
     sizes = [loop.step.size1_in(k) for k in names]
-    xk = ca.SX.sym("xk", 2 * n + 3)
+    xk = ca.SX.sym("xk", 2 * n + 3 + N_TANK_STATE)
     p = ca.SX.sym("p", 1 + sum(sizes))
     nk = ca.SX.sym("nk", 2)
     split = np.cumsum([1] + sizes).tolist()
     h = p[0]
     pv = [p[a:b] for a, b in zip(split[:-1], split[1:])]
-    sk, k, F_prev = xk[: 2 * n], xk[2 * n], xk[2 * n + 1:]
-    out = loop.step.call([sk, k * h, h, *pv, F_prev, nk])  # a list, even with no logs
-    F_now = loop.wall(sk, pv[names.index("wall")])  # the step's own F_e at its start (shared by cse)
+    sk, k, F_prev, xt = xk[: 2 * n], xk[2 * n], xk[2 * n + 1:2 * n + 3], xk[2 * n + 3:]
+    out = loop.step.call([sk, k * h, h, *pv, F_prev, nk, xt])  # s_next, the logs, xt_next
+    F_now = loop.wall(sk, pv[names.index("wall")], k * h)  # the step's own F_e at its start (shared by cse)
     # what depends on the parameters alone (the gains' checks and products, h / 6, ...) is computed
     # once per horizon, not once per step: CasADi's extract_parametric splits it off exactly
-    body, e_syms, e_exprs = ca.extract_parametric([ca.vertcat(out[0], k + 1, F_now), ca.vertcat(*out[1:])], p)
+    body, e_syms, e_exprs = ca.extract_parametric([ca.vertcat(out[0], k + 1, F_now, out[-1]), ca.vertcat(*out[1:-1])],
+                                                  p)
     e = ca.vertcat(*e_syms)
     invariants = ca.Function("invariants", [p], [ca.vertcat(*e_exprs)], ["p"], ["e"], {"cse": True})
     packed = ca.Function("tick", [xk, p, e, nk], body, ["xk", "p", "e", "noise"], ["xk_next", "log"], {"cse": True})
@@ -216,16 +243,21 @@ def build_horizon(loop: ClosedLoop, N: int, name: str = "horizon") -> ca.Functio
     hm = ca.MX.sym("h")
     p_in = [ca.MX.sym(k, loop.step.size_in(k)) for k in names]
     noise = ca.MX.sym("noise", 2, N)
-    F0 = loop.wall(s0, dict(zip(names, p_in))["wall"])
+    named = dict(zip(names, p_in))
+    F0 = loop.wall(s0, named["wall"], 0)
+    xt0 = ca.vertcat(named["tank"][1], 0, 0)  # E_t0; nothing delivered or refilled yet
     pm = ca.vertcat(hm, *p_in)
-    X, L = packed.mapaccum("steps", N)(ca.vertcat(s0, 0, F0), pm, invariants(pm), noise)
-    final = loop.log.call([X[: 2 * n, -1], N * hm, *p_in, X[2 * n + 1:, -1], ca.DM.zeros(2)])
+    X, L = packed.mapaccum("steps", N)(ca.vertcat(s0, 0, F0, xt0), pm, invariants(pm), noise)
+    final = loop.log.call([ca.vertcat(X[: 2 * n, -1], X[2 * n + 3:, -1]), N * hm, *p_in, X[2 * n + 1:2 * n + 3, -1],
+                           ca.DM.zeros(2)])
     L = ca.horzcat(L, ca.vertcat(*final)) if loop.logs else L
     rows = np.cumsum([0] + [loop.log.size1_out(i) for i in range(loop.log.n_out())]).tolist()
     logs = [L[a:b, :] for a, b in zip(rows[:-1], rows[1:])]
     s_all = ca.horzcat(s0, X[: 2 * n, :])
+    tank_all = ca.horzcat(xt0, X[2 * n + 3:, :])
     return ca.Function(
-        name, [s0, hm] + p_in + [noise], [s_all] + logs, ["s0", "h", *names, "noise"], ["s", *loop.logs],
+        name, [s0, hm] + p_in + [noise], [s_all] + logs + [tank_all], ["s0", "h", *names, "noise"],
+        ["s", *loop.logs, "tank_state"],
         {"default_in": [0.0, 0.0] + _param_defaults(loop.ctrl or ArmParams.paper(), loop.uncertain_plant) + [0.0]},
     )
 
@@ -247,7 +279,8 @@ def build_plant_step(plant: ArmParams) -> tuple[ca.Function, ca.Function]:
     wall, h) -> s_next`` (one RK4 step with the torque held, the wall acting at every stage)."""
     model = ArmModel(plant)
     n = plant.n
-    s, t, h, tau, wall = ca.SX.sym("s", 2 * n), ca.SX.sym("t"), ca.SX.sym("h"), ca.SX.sym("tau", n), ca.SX.sym("wall", N_WALL)
+    s, t, h, tau = ca.SX.sym("s", 2 * n), ca.SX.sym("t"), ca.SX.sym("h"), ca.SX.sym("tau", n)
+    wall = ca.SX.sym("wall", N_WALL_FORCE)
     q, dq = s[:n], s[n:]
     x = model.fk(q)
     F_e = wall_force_expr(x, ca.mtimes(model.J(q), dq), wall)

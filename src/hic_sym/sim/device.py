@@ -15,6 +15,7 @@ from hic_sym.codegen.build import BuildConfig, atomic_write, generated_dir, sha2
 from hic_sym.control.law import GAIN_NAMES
 from hic_sym.control.ranges import SEQ_MODULUS
 from hic_sym.control.tick import TICK_DEFAULTS, TICK_PARAMS, build_tick, check_tick_params, state_index, state_size
+from hic_sym.sim.environment import N_WALL_FORCE
 from hic_sym.sim.runs import finish, prepare
 
 __all__ = ["Device", "run", "REPLAY_FIELDS", "REPLAY_CONTACT_TICKS", "replay_sequence", "replay_header", "write_replay"]
@@ -97,7 +98,10 @@ def run(scenario="hic", jla: bool = True, dt: float | None = None, f_c: float = 
     dev = Device(dt=dt, f_c=f_c, dtau_max=dtau_max, k_stale=k_stale, config=run_.config)  # the run's arm
     dev.set(**{k: run_.args[k] for k in GAIN_NAMES})
     sense, plant = c_function("hic_plant_sense", run_.config), c_function("hic_plant_step", run_.config)
-    wall, ref = run_.args["wall"], run_.args["ref"]
+    if math.isfinite(run_.sc.wall.t_loss) or run_.args["tank"][0]:
+        raise ValueError("sampling='tick' runs hic_tick, which has neither the wall's t_loss nor the energy tank; "
+                         f"got t_loss = {run_.sc.wall.t_loss!r}, tank = {run_.args['tank'][0]!r}")
+    wall, ref = run_.args["wall"][:N_WALL_FORCE], run_.args["ref"]
     sense.set(wall=wall)
     plant.set(wall=wall, h=h)
     N, n = run_.N, run_.ctrl.n

@@ -3,17 +3,19 @@
 Convention: F_e is the force the hand exerts on the wall. The wall's surface is y = y_wall; with
 penetration p = y_wall - y > 0 the wall pushes the hand up with f = K_e p + B_e dp/dt, clipped at 0 so
 that it only pushes, never pulls, so F_e = (0, -f). Out of contact F_e = 0. There is no friction.
+From t_loss on (default never), the wall gives way: f = 0 (the contact-loss scenario of issue 22).
 """
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import casadi as ca
 
 from hic_sym.arm.params import floats
 
-__all__ = ["WallParams", "FREE_SPACE", "wall_force_expr", "N_WALL"]
+__all__ = ["WallParams", "FREE_SPACE", "wall_force_expr", "N_WALL", "N_WALL_FORCE"]
 
 
 @dataclass(frozen=True)
@@ -28,31 +30,49 @@ class WallParams:
         y_wall: height of the surface (m).
         K_e: stiffness (N/m), 0 for free space.
         B_e: damping (N s/m).
+        t_loss: the time (s) from which the wall gives way (no force: contact lost); inf (the
+            default) never. Not available to the device runtime (``sampling="tick"``).
     """
 
     y_wall: float = 0.1299
     K_e: float = 1.0e4
     B_e: float = 0.0
+    t_loss: float = math.inf
 
     def __post_init__(self) -> None:
+        try:
+            t_loss = float(self.t_loss)
+        except (TypeError, ValueError):
+            raise ValueError(f"t_loss must be a number (s) or inf (never), got {self.t_loss!r}") from None
+        if math.isnan(t_loss):
+            raise ValueError(f"t_loss must be a number (s) or inf (never), got {self.t_loss!r}")
+        object.__setattr__(self, "t_loss", t_loss)
         for name in ("y_wall", "K_e", "B_e"):
             v = floats(name, getattr(self, name), 1)[0]
             if name != "y_wall" and v < 0.0:
                 raise ValueError(f"{name} must be non-negative, got {v!r}")
             object.__setattr__(self, name, v)
 
+    def vector(self) -> list[float]:
+        """The closed loop's packed ``wall`` input: (y_wall, K_e, B_e, t_loss)."""
+        return [self.y_wall, self.K_e, self.B_e, self.t_loss]
+
 
 # A free-space "wall": zero stiffness and damping, so it never produces a force.
 FREE_SPACE = WallParams(y_wall=0.0, K_e=0.0, B_e=0.0)
 
-N_WALL = 3  # (y_wall, K_e, B_e), the generated code's ``wall`` input
+N_WALL = 4  # (y_wall, K_e, B_e, t_loss), the closed loop's ``wall`` input
+N_WALL_FORCE = 3  # (y_wall, K_e, B_e), the plant step's ``wall`` input (no time: no t_loss)
 
 
-def wall_force_expr(x, dx, wall):
-    """F_e (2-vector) for hand position x, velocity dx and packed wall = (y_wall, K_e, B_e)."""
+def wall_force_expr(x, dx, wall, t=None):
+    """F_e (2-vector) for hand position x, velocity dx and packed wall = (y_wall, K_e, B_e[, t_loss]);
+    with t and t_loss, no force from t_loss on (t < inf is 1: the force bitwise as without)."""
     y_wall, K_e, B_e = wall[0], wall[1], wall[2]
     p = y_wall - x[1]
     # out of contact (p <= 0) the force is 0: f times the comparison (0 or 1), not an if_else, which
     # CasADi would push into every product with f (one operation per use of f instead of one in all)
     f = ca.fmax(K_e * p - B_e * dx[1], 0) * (p > 0)
+    if t is not None and wall.numel() > N_WALL_FORCE:
+        f = f * (t < wall[3])
     return ca.vertcat(0, -f)

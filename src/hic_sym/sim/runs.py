@@ -26,6 +26,7 @@ from hic_sym.arm.params import ArmParams, as_vector, check_finite, finite_number
 from hic_sym.codegen import build as codegen
 from hic_sym.control.gains import ControllerGains
 from hic_sym.control.law import GAIN_NAMES
+from hic_sym.control.tank import TANK_NAMES, TankParams
 from hic_sym.sim.closed_loop import LOG_NAMES, SAMPLING, check_logs
 from hic_sym.sim.environment import WallParams
 from hic_sym.sim.library import compiled_c, interpreted_horizon
@@ -37,10 +38,10 @@ __all__ = ["OVERRIDES", "STEP_LIMIT", "SimulationError", "StepSizeWarning", "con
            "PreparedRun", "prepare", "finish"]
 
 _GAIN_FIELDS = tuple(f.name for f in dataclasses.fields(ControllerGains))
-_WALL_FIELDS = ("y_wall", "K_e", "B_e")
+_WALL_FIELDS = ("y_wall", "K_e", "B_e", "t_loss")
 OVERRIDES = ("q0", "dq0", "h", "T", "ctrl", "plant", "ref", "wall", "E_max", "p_max", "F_delay", "F_noise", "sampling",
              "logs",
-              *_GAIN_FIELDS, *_WALL_FIELDS)
+              *_GAIN_FIELDS, *_WALL_FIELDS, *TANK_NAMES)
 # RK4 resolves an oscillation of angular frequency w well while h w <= 2 pi / 10 (ten steps a period);
 # it goes unstable at h w = 2.83.
 STEP_LIMIT = 2 * math.pi / 10
@@ -90,6 +91,8 @@ class SimResult:
         E: the plant's energy T + V (J); scenario: what was run; backend: which code ran it;
         diverged: why the run diverged, for a batch run kept with on_divergence="keep" (else None);
         logs: the logs this run computed (``simulate(..., logs=...)``): a log not among them is None.
+        tank: the energy tank's state (N+1, 3): E_t, the energy delivered through the governed
+            actions W_out and the energy refilled W_in (J; ``control.tank``); None where not run.
     """
 
     t: np.ndarray
@@ -109,6 +112,7 @@ class SimResult:
     params: ArmParams
     diverged: str | None = None
     logs: tuple[str, ...] = LOG_NAMES
+    tank: np.ndarray | None = None
 
     def _need(self, *names: str) -> None:
         missing = [k for k in names if k not in self.logs]
@@ -322,8 +326,9 @@ def prepare(scenario, jla: bool, overrides: dict, uncertain_plant: bool = False)
             raise ValueError(f"F_noise must have shape (T/h, 2) = ({N}, 2), got "
                              f"{np.shape(overrides['F_noise'])}") from None
         check_finite("F_noise", noise)
-    args = {"s0": np.concatenate([q0, dq0]), "h": np.array([h]), "wall": np.array([wall.y_wall, wall.K_e, wall.B_e]),
-            "ref": ref.vector(), "F_delay": np.array([float(F_delay)]), "noise": noise}
+    tank = TankParams(**{k: overrides[k] for k in TANK_NAMES if k in overrides})
+    args = {"s0": np.concatenate([q0, dq0]), "h": np.array([h]), "wall": np.array(wall.vector()),
+            "ref": ref.vector(), "F_delay": np.array([float(F_delay)]), "tank": np.array(tank.vector()), "noise": noise}
     args.update(_gain_args(gains))
     if uncertain_plant:
         pl = plant or ctrl
@@ -358,6 +363,7 @@ def finish(p: PreparedRun, out: dict, used: str, raise_on_divergence: bool = Tru
         tau=logs["tau"], Phi=column(logs["Phi"]), z=z[:, 0] if z is not None and z.shape[1] == 1 else z,
         fault=None if logs["fault"] is None else logs["fault"].ravel().astype(int),
         E=column(logs["E"]), scenario=p.sc, backend=used, params=p.ctrl, diverged=diverged, logs=p.logs,
+        tank=out.get("tank_state"),
     )
 
 
