@@ -13,7 +13,12 @@ With the storage H = 1/2 dx^T M_d dx (force axes) + 1/2 e^T M_d e' + 1/2 e^T K_d
 axes in the error coordinates e = x - x_d (e' = de/dt), dH/dt = -sum_i B_d,i v_i^2 - v^T F_e
 + dx^T (1 - S) F_d, with v_i = dx_i - S_i dx_d,i. So:
 
-- the **damping** dissipates P_d = sum_i B_d,i v_i^2 >= 0 (the target damper, in W);
+- the **damping** dissipates sum_i B_d,i v_i^2 >= 0 in the target dynamics. The tank is refilled
+  from the **force axes'** damper only: at the port its torque M A^-1 J^T W_e (-(1 - S) B_d dx / M_d)
+  takes out P_d = dq^T M A^-1 J^T W_e ((1 - S) B_d dx / M_d) (clipped at 0: with the DLS's residual
+  it is not sign-definite at every instant). The position axes' damper dissipates what the moving
+  reference puts in (below); that energy is not the tank's to hand on (measured: refilled from every
+  axis, the X axis' tracking kept the tank full after a contact loss and the force action ran on);
 - the **spring and the feed-forward of the moving reference** on the position axes are passive in
   the error coordinates: the stored energy is the error's, and the reference's own motion
   (x_d, dx_d, ddx_d) is the frame the error is measured in. What the reference does on the
@@ -30,7 +35,9 @@ axes in the error coordinates e = x - x_d (e' = de/dt), dH/dt = -sum_i B_d,i v_i
 
 Both governed actions enter b linearly: b_np = J^T W_e (1 - S) F_d / M_d + J_c^T W_c (ddz_cmd -
 dJ_c dq), so their torque is tau_np = M A^-1 b_np and the power they deliver at the port is
-P_np = dq^T M A^-1 b_np (``governed_power_expr``: one extra solve with the DLS matrix). The tank
+P_np = dq^T M A^-1 b_np (``port_powers_expr``: one extra solve with the DLS matrix, shared with
+P_d). Draw and refill are measured at the same port, with the same map from task-space commands
+to torque, so that neither is in other units than the other. The tank
 scales both by gamma in [0, 1], and the power it meters is gamma P_np, divided by the torque limit's
 factor (SR-2 scales the whole torque) and zero when the safety layer commands the safe torque.
 
@@ -39,17 +46,22 @@ factor (SR-2 scales the whole torque) and zero when the safety layer commands th
     dE_t/dt = beta(E_t) (rho P_d + max(-gamma P_np, 0)) - max(gamma P_np, 0)
 
 the refill a fraction rho (``tank_refill``) of the damper's dissipation, plus what the governed
-actions give back when they brake, gated by beta. The **scaling** gamma = s((E_t - E_off) /
-(E_on - E_off)) and the gate beta = s((E_t_max - E_t) / (E_t_max - E_full)) use the smooth step
-s(u) = u^2 (3 - 2 u) on u clipped to [0, 1] (C^1, exactly 1 and 0 at its ends), with the band
-E_off = E_t_min + 0.1 (E_t_max - E_t_min), E_on = E_t_min + 0.3 (E_t_max - E_t_min) and
-E_full = E_t_max - 0.1 (E_t_max - E_t_min): gamma reaches 0 at E_off, before E_t_min, so in continuous time the
-draw stops with the tank above E_t_min (a step of RK4 may overshoot E_off by the draw of one step,
-far less than the band), and is exactly 1 above E_on: a tank kept above 30 % leaves the law bitwise
-unchanged. The energy delivered through the governed actions, W_out = int max(gamma P_np, 0) dt, is
-W_out = E_t0 + W_in - E_t <= E_t0 + W_in - E_t_min (W_in the refill): the bound the tests check
-step by step, with W_out and W_in integrated by the same RK4 as E_t (an identity only if the tank
-never falls below E_t_min, which is what gamma's band is for).
+actions give back when they brake, gated by beta. Why rho < 1 matters: after a contact loss the
+hand settles at dx = F_d / B_d, where the damper takes out exactly what the force action puts in;
+the tank then drains at (1 - rho) gamma P_np, and rho = 1 would never drain it. The net energy
+put into the arm and its environment, W_out - W_diss, is at most E_t0 - (1 - rho) W_diss.
+
+The **scaling** gamma = s((E_t - E_off) / (E_on - E_off)) and the gate beta = s((E_t_max - E_t) /
+(E_t_max - E_full)) use the smooth step s(u) = u^2 (3 - 2 u) on u clipped to [0, 1] (C^1, exactly
+1 and 0 at its ends), with the band E_off = E_t_min + 0.1 (E_t_max - E_t_min), E_on = E_t_min +
+0.3 (E_t_max - E_t_min) and E_full = E_t_max - 0.1 (E_t_max - E_t_min): gamma reaches 0 at E_off,
+before E_t_min, so in continuous time the draw stops with the tank above E_t_min (a step of RK4
+may overshoot E_off by the draw of one step, far less than the band), and gamma is exactly 1 above
+E_on: a tank kept above 30 % leaves the law bitwise unchanged. The energy delivered through the
+governed actions, W_out = int max(gamma P_np, 0) dt, is then W_out = E_t0 + W_in - E_t <= E_t0 +
+W_in - E_t_min (W_in the refill): the bound the tests check step by step, with W_out and W_in
+integrated by the same RK4 as E_t (the bound holds exactly when the tank never falls below
+E_t_min, which is what gamma's band is for).
 
 ``tank`` = 0 (the default) turns it off: gamma = 1 exactly (a product by 1 is exact, so every output
 is bitwise the law without the tank) and the tank's flows are 0.
@@ -65,7 +77,7 @@ from hic_sym.arm.model import spd_solve
 from hic_sym.control.ranges import TANK_RANGES, check_range
 
 __all__ = ["TankParams", "TANK_NAMES", "N_TANK", "N_TANK_STATE", "smooth_step", "tank_scaling_expr",
-           "tank_gate_expr", "governed_power_expr", "tank_flows_expr", "TankLink", "OFF_FRACTION", "ON_FRACTION",
+           "tank_gate_expr", "port_powers_expr", "tank_flows_expr", "TankLink", "OFF_FRACTION", "ON_FRACTION",
            "FULL_FRACTION"]
 
 TANK_NAMES = tuple(TANK_RANGES)  # tank, E_t0, E_t_max, E_t_min, tank_refill: the ``tank`` input, packed
@@ -79,13 +91,17 @@ FULL_FRACTION = 0.1  # no refill at E_t_max; full refill below E_t_max - 0.1 (E_
 @dataclass(frozen=True)
 class TankParams:
     """The tank's parameters (ranges: ``control.ranges.TANK_RANGES``), validated: a ValueError names
-    the field and the value; E_t_min < E_t_max and E_t_min <= E_t0 <= E_t_max."""
+    the field and the value; E_t_min < E_t_max and E_t_min <= E_t0 <= E_t_max.
+
+    The defaults are those that meet issue 22's contact-loss bar with the paper's gains (the tank
+    off unless ``tank`` = 1): 20 mJ, full at the start, no refill (docs/passivity.md: with
+    ``tank_refill`` = 0.5 the travel after the loss doubles)."""
 
     tank: float = 0.0
-    E_t0: float = 1.0
-    E_t_max: float = 2.0
+    E_t0: float = 0.02
+    E_t_max: float = 0.02
     E_t_min: float = 0.0
-    tank_refill: float = 0.5
+    tank_refill: float = 0.0
 
     def __post_init__(self) -> None:
         for name, r in TANK_RANGES.items():
@@ -119,10 +135,13 @@ def tank_gate_expr(E_t, tank):
     return smooth_step((tank[2] - E_t) / (FULL_FRACTION * (tank[2] - tank[3])))
 
 
-def governed_power_expr(model, q, dq, A, b_np):
-    """P_np = dq^T M(q) A^-1 b_np: the power the governed actions' torque M A^-1 b_np delivers at the
-    joints, unscaled (the law's DLS matrix A, and b_np its right-hand side's governed part)."""
-    return ca.dot(ca.mtimes(model.M(q), dq), spd_solve(A, b_np))
+def port_powers_expr(model, q, dq, A, b_np, b_d):
+    """(P_np, P_d): the power the governed actions' torque M A^-1 b_np delivers at the joints
+    (unscaled), and the power the damper's torque M A^-1 b_d takes out (clipped at 0), from the law's
+    DLS matrix A and the parts b_np, b_d of its right-hand side. A is symmetric, so both share one
+    solve: dq^T M A^-1 b = (A^-1 M dq)^T b."""
+    y = spd_solve(A, ca.mtimes(model.M(q), dq))
+    return ca.dot(y, b_np), ca.fmax(-ca.dot(y, b_d), 0)
 
 
 @dataclass

@@ -113,7 +113,7 @@ SAMPLING = ("stage", "zoh")
 
 def build_closed_loop(ctrl: ArmParams | None = None, plant: ArmParams | None = None,
                       uncertain_plant: bool = False, sampling: str = "stage",
-                      logs=LOG_NAMES, safety: bool = True) -> ClosedLoop:
+                      logs=LOG_NAMES, safety: bool = True, extensions: bool = True) -> ClosedLoop:
     """The closed loop's Functions, logging ``logs`` (names from LOG_NAMES; the others are not
     computed: the energy alone is 16 SX instructions a step, Phi 17, the fault bits 20).
     ``sampling`` says when the controller runs:
@@ -126,6 +126,8 @@ def build_closed_loop(ctrl: ArmParams | None = None, plant: ArmParams | None = N
 
     ``safety=False`` closes the loop with the paper's law alone (``controller_expr(..., safety=False)``:
     no limits, checks or barrier), the reference the safety layer is held to at the defaults (SR-10).
+    ``extensions=False`` builds the graph without the energy tank's link and the wall's t_loss (the
+    tank's state stays at E_t0): the loop as it was before them, which the defaults are held to bitwise.
     """
     if sampling not in SAMPLING:
         raise ValueError(f"sampling must be one of {SAMPLING}, got {sampling!r}")
@@ -158,14 +160,15 @@ def build_closed_loop(ctrl: ArmParams | None = None, plant: ArmParams | None = N
 
     q, dq, xt = sa[:n], sa[n:2 * n], sa[2 * n:]
     x_true = pmodel.fk(q)
-    F_e = wall_force_expr(x_true, ca.mtimes(pmodel.J(q), dq), params["wall"], t)
+    t_wall = t if extensions else None
+    F_e = wall_force_expr(x_true, ca.mtimes(pmodel.J(q), dq), params["wall"], t_wall)
     F_meas = (1 - params["F_delay"]) * F_e + params["F_delay"] * F_prev + noise
     x_d, dx_d, ddx_d, F_d = reference_expr(params["ref"], t)
-    link = TankLink(tank_scaling_expr(xt[0], params["tank"]))
+    link = TankLink(tank_scaling_expr(xt[0], params["tank"])) if extensions else None
     tau, _ddq, _x, _dx, Phi, z, fault, _w = controller_expr(cmodel, q, dq, x_d, dx_d, ddx_d, F_d, F_meas, g,
                                                             safety=safety, tank=link)
     ddq = pmodel.fd(q, dq, tau, F_e, *inertial)
-    out_p, in_p = tank_flows_expr(link, xt[0], params["tank"])
+    out_p, in_p = tank_flows_expr(link, xt[0], params["tank"]) if extensions else (0, 0)
     dxt = ca.vertcat(in_p - out_p, out_p, in_p)
 
     ins, in_names = [sa, t] + p_in + [F_prev, noise], ["s", "t", *names, "F_prev", "noise"]
@@ -187,7 +190,7 @@ def build_closed_loop(ctrl: ArmParams | None = None, plant: ArmParams | None = N
         at = ca.Function("held", ins, [tau, dxt])
         tau_k, dxt_k = at.call([s_a, t] + p_in + [F_prev, noise])
         sp = ca.SX.sym("sp", 2 * n)
-        F_p = wall_force_expr(pmodel.fk(sp[:n]), ca.mtimes(pmodel.J(sp[:n]), sp[n:]), params["wall"], t)
+        F_p = wall_force_expr(pmodel.fk(sp[:n]), ca.mtimes(pmodel.J(sp[:n]), sp[n:]), params["wall"], t_wall)
         plant_ode = _held_torque_ode(pmodel, sp, t, F_p, params["wall"], inertial)
         s_next = rk4_step(plant_ode, s, t, h, {"tau": tau_k, "wall": params["wall"],
                                                 **({"inertial": params["inertial"]} if uncertain_plant else {})})
@@ -199,7 +202,7 @@ def build_closed_loop(ctrl: ArmParams | None = None, plant: ArmParams | None = N
         {"cse": True, "default_in": defaults},
     )
     sw = ca.SX.sym("s", 2 * n)
-    F_w = wall_force_expr(pmodel.fk(sw[:n]), ca.mtimes(pmodel.J(sw[:n]), sw[n:]), params["wall"], t)
+    F_w = wall_force_expr(pmodel.fk(sw[:n]), ca.mtimes(pmodel.J(sw[:n]), sw[n:]), params["wall"], t_wall)
     wall = ca.Function("wall", [sw, params["wall"], t], [F_w], ["s", "wall", "t"], ["F_e"])
     return ClosedLoop(ode=ode, log=log, step=step, wall=wall, n=n, uncertain_plant=uncertain_plant,
                       sampling=sampling, logs=logs, ctrl=ctrl)

@@ -91,6 +91,9 @@ def run(scenario="hic", jla: bool = True, dt: float | None = None, f_c: float = 
     from hic_sym.sim.references import reference_expr
 
     run_ = prepare(scenario, jla, overrides)
+    if math.isfinite(run_.sc.wall.t_loss) or run_.args["tank"][0]:
+        raise ValueError("sampling='tick' runs hic_tick, which has neither the wall's t_loss nor the energy tank; "
+                         f"got t_loss = {run_.sc.wall.t_loss!r}, tank = {run_.args['tank'][0]!r}")
     h = float(run_.args["h"][0])
     dt = h if dt is None else dt
     if abs(dt - h) > 1e-12 * h:
@@ -98,9 +101,6 @@ def run(scenario="hic", jla: bool = True, dt: float | None = None, f_c: float = 
     dev = Device(dt=dt, f_c=f_c, dtau_max=dtau_max, k_stale=k_stale, config=run_.config)  # the run's arm
     dev.set(**{k: run_.args[k] for k in GAIN_NAMES})
     sense, plant = c_function("hic_plant_sense", run_.config), c_function("hic_plant_step", run_.config)
-    if math.isfinite(run_.sc.wall.t_loss) or run_.args["tank"][0]:
-        raise ValueError("sampling='tick' runs hic_tick, which has neither the wall's t_loss nor the energy tank; "
-                         f"got t_loss = {run_.sc.wall.t_loss!r}, tank = {run_.args['tank'][0]!r}")
     wall, ref = run_.args["wall"][:N_WALL_FORCE], run_.args["ref"]
     sense.set(wall=wall)
     plant.set(wall=wall, h=h)

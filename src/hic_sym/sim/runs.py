@@ -164,20 +164,21 @@ def run_horizon(p: PreparedRun, backend: str):
 
 def _check_divergence(t, s, logs, wall: WallParams, E_max: float | None, p_max: float | None) -> None:
     """Raise SimulationError at the first step where the state is non-finite, the plant's energy has
-    grown by more than E_max, or the hand is deeper than p_max in the wall (a bound of None: not
-    checked)."""
+    grown by more than E_max, or the hand is deeper than p_max in the wall before it gives way at
+    t_loss (a bound of None: not checked)."""
     E = None if E_max is None else logs["E"].ravel()
-    y = None if p_max is None or wall.K_e <= 0.0 else logs["x"][:, 1]
+    y = None if p_max is None or wall.K_e <= 0.0 else logs["x"][t < wall.t_loss, 1]  # (no wall after a loss)
     # the common case first, with whole-array reductions (a NaN or an infinity makes the sum
     # non-finite); the per-step masks below only when a check trips
     if (math.isfinite(s.sum()) and (E is None or not E.max() - E[0] > E_max)
-            and (y is None or not wall.y_wall - y.min() > p_max)):
+            and (y is None or y.size == 0 or not wall.y_wall - y.min() > p_max)):
         return
     checks = [(~np.all(np.isfinite(s), axis=1), "the state became non-finite")]
     if E is not None:
         checks.append((E - E[0] > E_max, f"the energy grew by more than E_max = {E_max:g} J"))
     if y is not None:
-        checks.append((wall.y_wall - y > p_max, f"the hand went deeper than p_max = {p_max:g} m into the wall"))
+        deep = np.pad(wall.y_wall - y > p_max, (0, len(t) - len(y)))  # (False from t_loss on)
+        checks.append((deep, f"the hand went deeper than p_max = {p_max:g} m into the wall"))
     first = None
     for mask, why in checks:
         if mask.any():
