@@ -145,17 +145,14 @@ def build_closed_loop(ctrl: ArmParams | None = None, plant: ArmParams | None = N
     names = param_names(uncertain_plant)
 
     sa = ca.SX.sym("s", 2 * n + N_TANK_STATE)  # (q, dq, xt)
-    t = ca.SX.sym("t")
-    h = ca.SX.sym("h")
+    t, h = ca.SX.sym("t"), ca.SX.sym("h")
     g = gain_symbols(n)
     params = {**g, "wall": ca.SX.sym("wall", N_WALL), "ref": ca.SX.sym("ref", N_REF),
               "F_delay": ca.SX.sym("F_delay"), "tank": ca.SX.sym("tank", N_TANK)}
-    inertial = []
     if uncertain_plant:
         params["inertial"] = ca.SX.sym("inertial", 3 * n)
-        inertial = [params["inertial"]]
-    F_prev = ca.SX.sym("F_prev", 2)
-    noise = ca.SX.sym("noise", 2)
+    inertial = [params["inertial"]] if uncertain_plant else []
+    F_prev, noise = ca.SX.sym("F_prev", 2), ca.SX.sym("noise", 2)
     p_in = [params[k] for k in names]
 
     q, dq, xt = sa[:n], sa[n:2 * n], sa[2 * n:]
@@ -180,20 +177,16 @@ def build_closed_loop(ctrl: ArmParams | None = None, plant: ArmParams | None = N
     log = ca.Function("log", ins, log_out, in_names, list(logs))
 
     s, xt0 = ca.SX.sym("s", 2 * n), ca.SX.sym("xt", N_TANK_STATE)  # the step's state and the tank's
-    pk = {k: v for k, v in zip(in_names[2:], p_in + [F_prev, noise])}
-    s_a = ca.vertcat(s, xt0)
-    start = log.call([s_a, t] + p_in + [F_prev, noise])
+    s_a, rest = ca.vertcat(s, xt0), p_in + [F_prev, noise]
+    start = log.call([s_a, t] + rest)
+    wall = _wall_function(pmodel, params["wall"], t, t_wall)
     if sampling == "stage":
-        sa_next = rk4_step(ode, s_a, t, h, pk)
+        sa_next = rk4_step(ode, s_a, t, h, dict(zip(in_names[2:], rest)))
         s_next, xt_next = sa_next[:2 * n], sa_next[2 * n:]
     else:  # the torque and the tank's flows at the step's start, held over the step
-        at = ca.Function("held", ins, [tau, dxt])
-        tau_k, dxt_k = at.call([s_a, t] + p_in + [F_prev, noise])
-        sp = ca.SX.sym("sp", 2 * n)
-        F_p = wall_force_expr(pmodel.fk(sp[:n]), ca.mtimes(pmodel.J(sp[:n]), sp[n:]), params["wall"], t_wall)
-        plant_ode = _held_torque_ode(pmodel, sp, t, F_p, params["wall"], inertial)
-        s_next = rk4_step(plant_ode, s, t, h, {"tau": tau_k, "wall": params["wall"],
-                                                **({"inertial": params["inertial"]} if uncertain_plant else {})})
+        tau_k, dxt_k = ca.Function("held", ins, [tau, dxt]).call([s_a, t] + rest)
+        s_next = rk4_step(_held_torque_ode(pmodel, wall, t, inertial), s, t, h,
+                          {"tau": tau_k, "wall": params["wall"], **dict(zip(["inertial"] * uncertain_plant, inertial))})
         xt_next = xt0 + h * dxt_k
     defaults = [0.0, 0.0, 0.0] + _param_defaults(ctrl, uncertain_plant) + [0.0, 0.0, 0.0]
     step = ca.Function(
@@ -201,9 +194,6 @@ def build_closed_loop(ctrl: ArmParams | None = None, plant: ArmParams | None = N
         ["s", "t", "h", *names, "F_prev", "noise", "xt"], ["s_next", *logs, "xt_next"],
         {"cse": True, "default_in": defaults},
     )
-    sw = ca.SX.sym("s", 2 * n)
-    F_w = wall_force_expr(pmodel.fk(sw[:n]), ca.mtimes(pmodel.J(sw[:n]), sw[n:]), params["wall"], t_wall)
-    wall = ca.Function("wall", [sw, params["wall"], t], [F_w], ["s", "wall", "t"], ["F_e"])
     return ClosedLoop(ode=ode, log=log, step=step, wall=wall, n=n, uncertain_plant=uncertain_plant,
                       sampling=sampling, logs=logs, ctrl=ctrl)
 
@@ -265,10 +255,23 @@ def build_horizon(loop: ClosedLoop, N: int, name: str = "horizon") -> ca.Functio
     )
 
 
-def _held_torque_ode(pmodel: ArmModel, s, t, F_e, wall, inertial: list) -> ca.Function:
-    """The plant's vector field under a torque held over the step (a zero-order hold), against the
-    wall's force F_e (an expression of s and wall): (s, t, tau, wall[, inertial]) -> ds."""
+def _wall_function(pmodel: ArmModel, wall, t, t_wall) -> ca.Function:
+    """``wall(s, wall, t) -> F_e``: the wall's force at the plant's state s = (q, dq) (at time t_wall:
+    t, or None for a wall without t_loss)."""
     n = pmodel.params.n
+    s = ca.SX.sym("s", 2 * n)
+    F_e = wall_force_expr(pmodel.fk(s[:n]), ca.mtimes(pmodel.J(s[:n]), s[n:]), wall, t_wall)
+    return ca.Function("wall", [s, wall, t], [F_e], ["s", "wall", "t"], ["F_e"])
+
+
+def _held_torque_ode(pmodel: ArmModel, wall_fn: ca.Function, t, inertial: list) -> ca.Function:
+    """The plant's vector field under a torque held over the step (a zero-order hold), against the
+    wall's force (``wall_fn``, ``_wall_function``'s, or a Function of (s, wall) alone):
+    (s, t, tau, wall[, inertial]) -> ds."""
+    n = pmodel.params.n
+    s = ca.SX.sym("s", 2 * n)
+    wall = ca.SX.sym("wall", wall_fn.size1_in(1))
+    F_e = wall_fn(s, wall, t) if wall_fn.n_in() == 3 else wall_fn(s, wall)
     q, dq = s[:n], s[n:]
     held = ca.SX.sym("tau", n)
     return ca.Function("plant_ode", [s, t, held, wall] + inertial,
@@ -288,7 +291,8 @@ def build_plant_step(plant: ArmParams) -> tuple[ca.Function, ca.Function]:
     x = model.fk(q)
     F_e = wall_force_expr(x, ca.mtimes(model.J(q), dq), wall)
     sense = ca.Function("plant_sense", [s, wall], [F_e, x, model.energy(q, dq)], ["s", "wall"], ["F_e", "x", "E"])
-    s_next = rk4_step(_held_torque_ode(model, s, t, F_e, wall, []), s, t, h, {"tau": tau, "wall": wall})
+    wall_fn = ca.Function("wall", [s, wall], [F_e])
+    s_next = rk4_step(_held_torque_ode(model, wall_fn, t, []), s, t, h, {"tau": tau, "wall": wall})
     step = ca.Function("plant_step", [s, tau, wall, h], [s_next], ["s", "tau", "wall", "h"], ["s_next"], {"cse": True})
     return sense, step
 

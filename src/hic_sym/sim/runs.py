@@ -254,6 +254,22 @@ def _gain_args(gains: ControllerGains) -> dict:
     return out
 
 
+def _sensor(overrides: dict, N: int) -> tuple[float, np.ndarray]:
+    """The force sensor's F_delay (0 or 1) and F_noise ((N, 2), zeros unless given), validated."""
+    F_delay = overrides.get("F_delay", 0)
+    if F_delay not in (0, 1, False, True):
+        raise ValueError(f"F_delay must be 0 (none) or 1 (one step), got {F_delay!r}")
+    noise = np.zeros((N, 2))
+    if overrides.get("F_noise") is not None:
+        try:
+            noise = np.array(overrides["F_noise"], dtype=float).reshape(N, 2)
+        except ValueError:
+            raise ValueError(f"F_noise must have shape (T/h, 2) = ({N}, 2), got "
+                             f"{np.shape(overrides['F_noise'])}") from None
+        check_finite("F_noise", noise)
+    return F_delay, noise
+
+
 def prepare(scenario, jla: bool, overrides: dict, uncertain_plant: bool = False) -> PreparedRun:
     """Validate a run's overrides (as ``simulate``'s) without running it; ValueError names a bad field."""
     for key in overrides:
@@ -316,17 +332,7 @@ def prepare(scenario, jla: bool, overrides: dict, uncertain_plant: bool = False)
             StepSizeWarning, stacklevel=3,
         )
 
-    F_delay = overrides.get("F_delay", 0)
-    if F_delay not in (0, 1, False, True):
-        raise ValueError(f"F_delay must be 0 (none) or 1 (one step), got {F_delay!r}")
-    noise = np.zeros((N, 2))
-    if overrides.get("F_noise") is not None:
-        try:
-            noise = np.array(overrides["F_noise"], dtype=float).reshape(N, 2)
-        except ValueError:
-            raise ValueError(f"F_noise must have shape (T/h, 2) = ({N}, 2), got "
-                             f"{np.shape(overrides['F_noise'])}") from None
-        check_finite("F_noise", noise)
+    F_delay, noise = _sensor(overrides, N)
     tank = TankParams(**{k: overrides[k] for k in TANK_NAMES if k in overrides})
     args = {"s0": np.concatenate([q0, dq0]), "h": np.array([h]), "wall": np.array(wall.vector()),
             "ref": ref.vector(), "F_delay": np.array([float(F_delay)]), "tank": np.array(tank.vector()), "noise": noise}
