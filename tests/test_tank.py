@@ -91,17 +91,21 @@ def contact_loss_figures(r, t_loss: float = T_LOSS, at_rest: float = 1e-3) -> di
             "rest": float((moving[-1] + 1) * h) if len(moving) else 0.0}
 
 
-def test_contact_loss_the_tank_cuts_the_travel_to_a_fifth():
+@pytest.mark.parametrize("sampling", ["stage", "zoh"])
+@pytest.mark.parametrize("T", [4.0, 6.0])
+def test_contact_loss_the_tank_cuts_the_travel_to_a_fifth(T, sampling):
     """The wall gives way at t = 2 s in the HIC study (paper's gains): with the tank (its defaults) the
-    hand's travel after the loss is at most 1/5 of the travel without it (issue 22's bar)."""
-    without = contact_loss_figures(simulate("hic", backend="interpreted", t_loss=T_LOSS, T=6.0))
-    r = simulate("hic", backend="interpreted", t_loss=T_LOSS, T=6.0, tank=1)
+    hand's travel after the loss is at most 1/5 of the travel without it (issue 22's bar), over the
+    study's 4 s and over 6 s."""
+    without = contact_loss_figures(simulate("hic", backend="interpreted", t_loss=T_LOSS, T=T, sampling=sampling))
+    r = simulate("hic", backend="interpreted", t_loss=T_LOSS, T=T, tank=1, sampling=sampling)
     tank = contact_loss_figures(r)
     _energy_bound_holds(r, TankParams(tank=1))
-    # measured (see docs/passivity.md): without 0.630 m, peak 0.248 m/s; with 0.108 m, peak 0.095 m/s
+    # measured (docs/passivity.md), stage: T = 4 s: 0.283 m without, 0.035 m with (peak 0.223 and
+    # 0.047 m/s); T = 6 s: 0.630 m and 0.079 m (peak 0.248 and 0.077 m/s)
     assert tank["travel"] <= without["travel"] / 5
     assert tank["peak"] < 0.5 * without["peak"]
-    assert without["travel"] > 0.3  # without the tank the hand does run off (the case is a real one)
+    assert without["travel"] > 0.25  # without the tank the hand does run off (the case is a real one)
 
 
 def test_t_loss_removes_the_wall_from_then_on():

@@ -71,7 +71,7 @@ from hic_sym.arm.model import ArmModel, spd_solve
 from hic_sym.arm.params import ArmParams
 from hic_sym.control.gains import ControllerGains, gain_sizes, scalar_default
 from hic_sym.control.ranges import GAIN_RANGES, INPUT_RANGES, REAL_MAX, in_range
-from hic_sym.control.tank import TankLink, port_powers_expr
+from hic_sym.control.tank import TankLink, null_space_power_expr
 
 __all__ = ["build_controller", "law_expr", "gain_symbols", "scalar_default", "additional_task_expr", "null_basis_expr",
            "null_vector_expr", "CONTROLLER_INPUTS", "CONTROLLER_OUTPUTS", "GAIN_NAMES", "FAULT_BITS", "decode_fault",
@@ -315,10 +315,9 @@ def law_expr(model: ArmModel, q, dq, x_d, dx_d, ddx_d, F_d, F_e, g: dict, W_v, b
     A = ca.mtimes(J.T, W_e * J) + W_c * ca.mtimes(J_c.T, J_c) + ca.diag(W_v + lam2)
     b_z = ca.mtimes(J_c.T, W_c * (ddz_cmd - Jcdot_dq))  # the null-space task's part, scaled by the tank's gamma
     ddq_cmd = spd_solve(A, ca.mtimes(J.T, W_e * (ddx_cmd - Jdot_dq)) + (b_z if tank is None else tank.gamma * b_z))
-    if tank is not None:  # the governed actions' power (unscaled) and the force axes' damper's, at the joints
-        inv_M_d = 1 / g["M_d"]
-        tank.power, tank.dissipation = port_powers_expr(model, q, dq, A, ca.mtimes(J.T, W_e * (F_act * inv_M_d)) + b_z,
-                                                        ca.mtimes(J.T, W_e * ((S - 1) * g["B_d"] * dx * inv_M_d)))
+    if tank is not None:  # the governed actions' power (unscaled) and the force axes' damper's (control.tank)
+        tank.power = ca.dot(dx, F_act) + null_space_power_expr(model, q, dq, A, b_z)
+        tank.dissipation = ca.dot((1 - S) * g["B_d"], dx * dx)
 
     # optional joint-limit barrier: beyond a limit, a joint is pulled back like a stiff spring-damper
     # (K_jl = B_jl = 0, the default, turns it off and leaves ddq_cmd bitwise unchanged)

@@ -2,44 +2,43 @@
 
 The derivation (docs/passivity.md has it at length, with the figures measured).
 
-**The port.** The controller meets the arm at the joints: it delivers the power P = dq^T tau. The
-law's torque (``control.law``, step 4) is tau = M ddq_cmd + C dq + G + J^T F_e with, from the DLS
-(step 3), ddq_cmd = A^-1 b, A = J^T W_e J + J_c^T W_c J_c + W_v and b linear in the commands. Under
-the inner loop the hand follows the target dynamics of eq. (7) on each axis i::
+**The ports.** Under the inner loop (``control.law``, step 4: tau = M ddq_cmd + C dq + G + J^T F_e)
+the hand follows, as far as the weighted DLS realises ddx_cmd, the target dynamics of eq. (7) on
+each task axis i::
 
     M_d,i ddx_i + B_d,i (dx_i - S_i dx_d,i) + K_d,i S_i (x_i - x_d,i) = S_i M_d,i ddx_d,i + (1 - S_i) F_d,i - F_e,i
 
-With the storage H = 1/2 dx^T M_d dx (force axes) + 1/2 e^T M_d e' + 1/2 e^T K_d e on the position
-axes in the error coordinates e = x - x_d (e' = de/dt), dH/dt = -sum_i B_d,i v_i^2 - v^T F_e
-+ dx^T (1 - S) F_d, with v_i = dx_i - S_i dx_d,i. So:
+Its port with the environment is (dx, F_e). Take the storage H = 1/2 dx^T (1 - S) M_d dx on the
+force axes and 1/2 e'^T S M_d e' + 1/2 e^T S K_d e on the position axes, in the error e = x - x_d
+(e' = de/dt). Along the target dynamics::
 
-- the **damping** dissipates sum_i B_d,i v_i^2 >= 0 in the target dynamics. The tank is refilled
-  from the **force axes'** damper only: at the port its torque M A^-1 J^T W_e (-(1 - S) B_d dx / M_d)
-  takes out P_d = dq^T M A^-1 J^T W_e ((1 - S) B_d dx / M_d) (clipped at 0: with the DLS's residual
-  it is not sign-definite at every instant). The position axes' damper dissipates what the moving
-  reference puts in (below); that energy is not the tank's to hand on (measured: refilled from every
-  axis, the X axis' tracking kept the tank full after a contact loss and the force action ran on);
-- the **spring and the feed-forward of the moving reference** on the position axes are passive in
-  the error coordinates: the stored energy is the error's, and the reference's own motion
-  (x_d, dx_d, ddx_d) is the frame the error is measured in. What the reference does on the
-  environment through that frame is dx_d^T F_e on the position axes, and it does work by design
-  (the task is to move the hand along it): it is not metered by the tank, so that the tank never
-  changes tracking. In the paper's studies it is zero: the position axis is X, and the wall
-  (``sim.environment``, frictionless) exerts no force along X. A wall with friction would need it
-  metered too; that is not done here.
-- the **force-tracking action** on the force axes, (1 - S) F_d, is a source: it does the work
-  dx^T (1 - S) F_d, unbounded if contact is lost (the hand accelerates towards F_d / B_d and keeps
-  going). It draws from the tank.
-- the **null-space (JLA) task** acts through the DLS on the self-motion; null-space projection is not
-  passive (Dietrich et al., RA-L 2017), so it draws from the tank too.
+    dH/dt = - sum_i B_d,i v_i^2 - dx^T (1 - S) F_e - e'^T S F_e + dx^T (1 - S) F_d,   v_i = dx_i - S_i dx_d,i
 
-Both governed actions enter b linearly: b_np = J^T W_e (1 - S) F_d / M_d + J_c^T W_c (ddz_cmd -
-dJ_c dq), so their torque is tau_np = M A^-1 b_np and the power they deliver at the port is
-P_np = dq^T M A^-1 b_np (``port_powers_expr``: one extra solve with the DLS matrix, shared with
-P_d). Draw and refill are measured at the same port, with the same map from task-space commands
-to torque, so that neither is in other units than the other. The tank
-scales both by gamma in [0, 1], and the power it meters is gamma P_np, divided by the torque limit's
-factor (SR-2 scales the whole torque) and zero when the safety layer commands the safe torque.
+So, action by action:
+
+- the **damping** dissipates sum_i B_d,i v_i^2 >= 0. The tank is refilled from the **force axes'**
+  part only, P_d = sum_i (1 - S_i) B_d,i dx_i^2: the position axes' damper dissipates what the moving
+  reference puts in (next item), which is not the tank's to hand on;
+- the **spring and the moving reference's feed-forward** (S ddx_d, and dx_d in the damper) on the
+  position axes are passive in the error coordinates: they store and dissipate the error's energy.
+  The reference itself moves the frame the error is measured in; through it, it does the work
+  dx_d^T S F_e on the environment, by design (the task is to move the hand along it). It is not
+  metered, so the tank never changes tracking. In the paper's studies it is zero: the position
+  axis is X and the wall (``sim.environment``, frictionless) exerts no force along X. A wall with
+  friction would need it metered too; that is not done here;
+- the **force-tracking action** (1 - S) F_d is a source with power P_F = dx^T (1 - S) F_d (dx = J dq,
+  F_d the desired force after the force limit). In steady contact dx ~ 0 along the force axes and
+  it does no work; if contact is lost, the hand runs towards dx = F_d / B_d and P_F stays at
+  F_d^2 / B_d (4.5 W in the HIC study) until a joint limit. It draws from the tank;
+- the **null-space (JLA) task** acts on the self-motion through the DLS, which the target dynamics
+  above do not see; null-space projection is not passive (Dietrich et al., RA-L 2017). It is metered
+  at the joints, where it acts: its part of the DLS's right-hand side, b_z = J_c^T W_c (ddz_cmd -
+  dJ_c dq), gives the torque tau_z = M A^-1 b_z (A the DLS matrix) and the power P_z = dq^T tau_z
+  (``null_space_power_expr``: one solve more with A). It draws from the tank too.
+
+The governed power is P_np = P_F + P_z. The tank scales both actions by gamma in [0, 1] (F_d on the
+force axes and b_z), so they deliver gamma P_np, times the share of the law's torque that reaches
+the arm (1 / the torque limit's factor, SR-2; 0 when the safety layer commands the safe torque).
 
 **The tank.** E_t, in the closed loop's state (``sim.closed_loop``), with::
 
@@ -48,7 +47,7 @@ factor (SR-2 scales the whole torque) and zero when the safety layer commands th
 the refill a fraction rho (``tank_refill``) of the damper's dissipation, plus what the governed
 actions give back when they brake, gated by beta. Why rho < 1 matters: after a contact loss the
 hand settles at dx = F_d / B_d, where the damper takes out exactly what the force action puts in;
-the tank then drains at (1 - rho) gamma P_np, and rho = 1 would never drain it. The net energy
+the tank then drains at (1 - rho) gamma P_F, and rho = 1 would never drain it. The net energy
 put into the arm and its environment, W_out - W_diss, is at most E_t0 - (1 - rho) W_diss.
 
 The **scaling** gamma = s((E_t - E_off) / (E_on - E_off)) and the gate beta = s((E_t_max - E_t) /
@@ -77,7 +76,7 @@ from hic_sym.arm.model import spd_solve
 from hic_sym.control.ranges import TANK_RANGES, check_range
 
 __all__ = ["TankParams", "TANK_NAMES", "N_TANK", "N_TANK_STATE", "smooth_step", "tank_scaling_expr",
-           "tank_gate_expr", "port_powers_expr", "tank_flows_expr", "TankLink", "OFF_FRACTION", "ON_FRACTION",
+           "tank_gate_expr", "null_space_power_expr", "tank_flows_expr", "TankLink", "OFF_FRACTION", "ON_FRACTION",
            "FULL_FRACTION"]
 
 TANK_NAMES = tuple(TANK_RANGES)  # tank, E_t0, E_t_max, E_t_min, tank_refill: the ``tank`` input, packed
@@ -93,13 +92,15 @@ class TankParams:
     """The tank's parameters (ranges: ``control.ranges.TANK_RANGES``), validated: a ValueError names
     the field and the value; E_t_min < E_t_max and E_t_min <= E_t0 <= E_t_max.
 
-    The defaults are those that meet issue 22's contact-loss bar with the paper's gains (the tank
-    off unless ``tank`` = 1): 20 mJ, full at the start, no refill (docs/passivity.md: with
-    ``tank_refill`` = 0.5 the travel after the loss doubles)."""
+    The defaults meet both of issue 22's bars with the paper's gains (the tank off unless ``tank``
+    = 1): 0.3 J, full at the start, no refill. In its 4 s the HIC study draws 0.31 J, gets 0.23 J
+    back where the governed actions brake, and never takes the tank below 56 % (gamma stays 1);
+    a contact loss empties it (docs/passivity.md has
+    the measured table: with ``tank_refill`` = 0.5 the travel after a contact loss doubles)."""
 
     tank: float = 0.0
-    E_t0: float = 0.02
-    E_t_max: float = 0.02
+    E_t0: float = 0.3
+    E_t_max: float = 0.3
     E_t_min: float = 0.0
     tank_refill: float = 0.0
 
@@ -135,13 +136,10 @@ def tank_gate_expr(E_t, tank):
     return smooth_step((tank[2] - E_t) / (FULL_FRACTION * (tank[2] - tank[3])))
 
 
-def port_powers_expr(model, q, dq, A, b_np, b_d):
-    """(P_np, P_d): the power the governed actions' torque M A^-1 b_np delivers at the joints
-    (unscaled), and the power the damper's torque M A^-1 b_d takes out (clipped at 0), from the law's
-    DLS matrix A and the parts b_np, b_d of its right-hand side. A is symmetric, so both share one
-    solve: dq^T M A^-1 b = (A^-1 M dq)^T b."""
-    y = spd_solve(A, ca.mtimes(model.M(q), dq))
-    return ca.dot(y, b_np), ca.fmax(-ca.dot(y, b_d), 0)
+def null_space_power_expr(model, q, dq, A, b_z):
+    """P_z = dq^T M(q) A^-1 b_z: the power the null-space task's torque M A^-1 b_z delivers at the
+    joints, unscaled, from the law's DLS matrix A and the task's part b_z of its right-hand side."""
+    return ca.dot(ca.mtimes(model.M(q), dq), spd_solve(A, b_z))
 
 
 @dataclass
