@@ -18,7 +18,15 @@ import hic_sym
 from hic_sym.codegen import build as codegen
 from hic_sym.codegen.runtime import CFunction
 from hic_sym.control import tick
-from hic_sym.control.ranges import GAIN_RANGES, INPUT_RANGES, STATE_FIELDS, STATE_RANGES, TICK_INPUT_RANGES, TICK_RANGES
+from hic_sym.control.ranges import (
+    GAIN_RANGES,
+    INPUT_RANGES,
+    STATE_FIELDS,
+    STATE_RANGES,
+    TANK_RANGES,
+    TICK_INPUT_RANGES,
+    TICK_RANGES,
+)
 from hic_sym.sim.closed_loop import build_closed_loop, build_horizon
 from hic_sym.sim.runs import prepare
 
@@ -579,7 +587,7 @@ def test_docs_table_is_the_code_table():
     from pathlib import Path
 
     text = (Path(__file__).resolve().parents[1] / "docs" / "safety.md").read_text()
-    for table in (GAIN_RANGES, INPUT_RANGES, TICK_RANGES, TICK_INPUT_RANGES, STATE_RANGES):
+    for table in (GAIN_RANGES, INPUT_RANGES, TICK_RANGES, TICK_INPUT_RANGES, STATE_RANGES, TANK_RANGES):
         for name, r in table.items():
             assert f"| `{name}` | {r.describe()} | {r.unit} |" in text, name
     for k in range(1, 11):

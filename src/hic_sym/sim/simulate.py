@@ -25,7 +25,10 @@ def simulate(scenario="hic", jla: bool = True, backend: str = "compiled", on_div
             (``Reference``), wall (``WallParams``), a field of ``ControllerGains`` (S, M_d, B_d, K_d, W_e,
             W_c, W_v, M_z, B_z, K_z, tau_max, F_max, D_safe, w_0, lambda_max, K_jl, B_jl; by default
             ``ControllerGains.for_arm(ctrl)``'s W_v and tau_max, the scenario's S and jla) or of ``WallParams``
-            (y_wall, K_e, B_e); E_max (J) and p_max (m), the divergence bounds on the energy growth
+            (y_wall, K_e, B_e, and t_loss: the time from which the wall gives way, default never);
+            the energy tank's tank (0/1), E_t0, E_t_max, E_t_min (J) and tank_refill (see
+            ``hic_sym.control.tank``; the result's ``tank`` holds E_t, W_out and W_in); E_max (J) and
+            p_max (m), the divergence bounds on the energy growth
             and on the penetration (defaults 100 J and 0.05 m; None: not checked); logs, the logs
             to compute (names from ``sim.closed_loop.LOG_NAMES``, default all; E and x are computed too
             when E_max and p_max need them; the others are None in the result); the force sensor's F_delay (0 or 1
