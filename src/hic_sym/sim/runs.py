@@ -90,9 +90,9 @@ class SimResult:
         fault: the controller's fault bits (see ``control.law.FAULT_BITS``);
         E: the plant's energy T + V (J); scenario: what was run; backend: which code ran it;
         diverged: why the run diverged, for a batch run kept with on_divergence="keep" (else None);
-        logs: the logs this run computed (``simulate(..., logs=...)``): a log not among them is None.
+        logs: the logs this run computed (``simulate(..., logs=...)``): a log not among them is None;
         tank: the energy tank's state (N+1, 3): E_t, the energy delivered through the governed
-            actions W_out and the energy refilled W_in (J; ``control.tank``); None where not run.
+        actions W_out and the energy refilled W_in (J; ``control.tank``); None where not run.
     """
 
     t: np.ndarray
