@@ -23,7 +23,7 @@ def loop_one_step(step: ca.Function, s0, N, h, params):
     p = [params[n] for n in param_names()]
     zero = np.zeros(2)  # no sensor delay: F_prev is unused; no noise
     for k in range(N):
-        s = np.asarray(step(s, k * h, h, *p, zero, zero)[0]).ravel()
+        s = np.asarray(step(s, k * h, h, *p, zero, zero, np.zeros(3))[0]).ravel()  # the tank's state: off
         out[k + 1] = s
     return out
 

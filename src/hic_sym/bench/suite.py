@@ -32,6 +32,7 @@ from hic_sym.bench.oracle import (
 )
 from hic_sym.control.gains import ControllerGains
 from hic_sym.control.law import GAIN_NAMES
+from hic_sym.control.tank import TankParams
 from hic_sym.sim.closed_loop import build_closed_loop, param_names
 from hic_sym.sim.library import c_function, compiled, controller, horizon_function
 from hic_sym.sim.scenarios import Scenario
@@ -78,7 +79,8 @@ def inputs(name: str, jla: bool) -> Inputs:
     n = 3
     gains = ControllerGains(S=sc.S, jla=1.0 if jla else 0.0, W_v=(20.0,) * n)
     params = {k: np.atleast_1d(np.asarray(getattr(gains, k), dtype=float)) for k in GAIN_NAMES}
-    params["wall"] = np.array([sc.wall.y_wall, sc.wall.K_e, sc.wall.B_e])
+    params["wall"] = np.array(sc.wall.vector())
+    params["tank"] = np.array(TankParams().vector())  # off
     params["ref"] = sc.ref.vector()
     params["F_delay"] = np.zeros(1)
     return Inputs(sc, gains, params, np.concatenate([sc.q0, sc.dq0]), round(sc.T / sc.h))
@@ -134,7 +136,7 @@ def step_cases(inp: Inputs) -> list[Case]:
                                  inp.params["wall"])
     step_np = rk4_loop(inp.s0, 1, inp.h, field)[1]
     loop = build_closed_loop()
-    step_args = [inp.s0, 0.0, inp.h, *(inp.params[k] for k in param_names()), np.zeros(2), np.zeros(2)]
+    step_args = [inp.s0, 0.0, inp.h, *(inp.params[k] for k in param_names()), np.zeros(2), np.zeros(2), np.zeros(3)]
     ext_step = compiled("hic_step")
     c_step = c_function("hic_step")
     c_step(s=inp.s0, t=0.0, h=inp.h, **inp.params)
