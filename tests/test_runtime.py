@@ -64,5 +64,5 @@ def test_horizon_layout_is_one_row_per_time_point():
     H = CFunction(codegen.library("hic_horizon"), "hic_horizon")
     assert H.outputs["s"].shape == (4001, 6) and H.outputs["tau"].shape == (4001, 3)
     r = hic_sym.simulate("ic")
-    H(s0=np.r_[r.q[0], r.dq[0]], h=1e-3, S=[1, 1], wall=[0, 0, 0], ref=r.scenario.ref.vector())
+    H(s0=np.r_[r.q[0], r.dq[0]], h=1e-3, S=[1, 1], wall=[0, 0, 0, np.inf], ref=r.scenario.ref.vector())  # t_loss: never
     np.testing.assert_array_equal(H.outputs["s"][:, :3], r.q)
