@@ -52,7 +52,7 @@ def overrides_of(theta, n: int, names=GAIN_NAMES) -> dict:
 
 
 def cost_functions(config: codegen.BuildConfig) -> list[ca.Function]:
-    """``hic_tune_cost(theta, s0, h, wall, ref, F_delay, [inertial,] noise, t_settle, weights, bounds)
+    """``hic_tune_cost(theta, s0, h, wall, ref, F_delay, tank, [inertial,] noise, t_settle, weights, bounds)
     -> J, terms, diverged, track`` and ``hic_tune_grad`` (the same, and ``grad``, dJ/dtheta), where theta
     is every gain input of the controller stacked in ``GAIN_NAMES`` order, bounds = (E_max, p_max) and
     track is the tracking metric ``analysis.max_tracking_error`` (m), for the progress lines."""
@@ -63,8 +63,9 @@ def cost_functions(config: codegen.BuildConfig) -> list[ca.Function]:
     theta = ca.MX.sym("theta", sum(sizes.values()))
     split = np.cumsum([0] + [sizes[k] for k in GAIN_NAMES]).tolist()
     gains = {k: theta[a:b] for k, a, b in zip(GAIN_NAMES, split[:-1], split[1:])}
-    ins = {"s0": ca.MX.sym("s0", 2 * n), "h": ca.MX.sym("h"), "wall": ca.MX.sym("wall", 3),
-           "ref": ca.MX.sym("ref", horizon.size1_in("ref")), "F_delay": ca.MX.sym("F_delay")}
+    ins = {"s0": ca.MX.sym("s0", 2 * n), "h": ca.MX.sym("h"), "wall": ca.MX.sym("wall", horizon.size1_in("wall")),
+           "ref": ca.MX.sym("ref", horizon.size1_in("ref")), "F_delay": ca.MX.sym("F_delay"),
+           "tank": ca.MX.sym("tank", horizon.size1_in("tank"))}
     if config.uncertain_plant:
         ins["inertial"] = ca.MX.sym("inertial", 3 * n)
     ins["noise"] = ca.MX.sym("noise", 2, N)
@@ -88,7 +89,8 @@ def cost_functions(config: codegen.BuildConfig) -> list[ca.Function]:
     track = ca.sqrt(ca.mmax(ca.sum1(e_pos**2)))  # the tracking metric (m): max over the whole run
     J = ca.dot(weights, terms)
     E = out["E"]
-    diverged = (ca.mmax(E - E[0]) > bounds[0]) + (ins["wall"][1] > 0) * (ca.mmax(ins["wall"][0] - out["x"][1, :]) > bounds[1])
+    deep = (ins["wall"][0] - out["x"][1, :]) * (t < ins["wall"][3])  # the penetration, until the wall gives way
+    diverged = (ca.mmax(E - E[0]) > bounds[0]) + (ins["wall"][1] > 0) * (ca.mmax(deep) > bounds[1])
     diverged = diverged > 0
     J_out = ca.if_else(diverged, np.inf, J)
     in_list = [theta, *ins.values(), settle, weights, bounds]
