@@ -139,7 +139,7 @@ def test_logs_on_demand():
     assert none.logs == () and none.x is None
     np.testing.assert_allclose(none.q, full.q, rtol=0, atol=1e-12)  # compiled against interpreted: rounding
     fn = hic_sym.horizon_function(500, logs=("z", "x"))
-    assert fn.name_out() == ["s", "x", "z"]
+    assert fn.name_out() == ["s", "x", "z", "tank_state"]  # the energy tank's state is always there
     with pytest.raises(ValueError, match="F_d"):
         some.table()
     with pytest.raises(ValueError, match="'energy'"):
