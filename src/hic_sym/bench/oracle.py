@@ -182,8 +182,9 @@ class InterpretedArm:
 
 
 def wall_force(x, dx, wall):
-    """F_e, the force the hand exerts on the wall (y_wall, K_e, B_e): it only pushes."""
-    y_wall, K_e, B_e = wall
+    """F_e, the force the hand exerts on the wall (y_wall, K_e, B_e[, t_loss]): it only pushes (the
+    oracle has no time: the benchmarks run without a contact loss)."""
+    y_wall, K_e, B_e = wall[:3]
     p = y_wall - x[1]
     f = max(K_e * p - B_e * dx[1], 0.0) if p > 0 else 0.0
     return np.array([0.0, -f])
