@@ -12,6 +12,13 @@ The force sensor reads F_meas = (1 - F_delay) F_e(stage) + F_delay F_prev + nois
 the wall's force at the previous step's start (a one-step delay when F_delay = 1; it starts at the
 force at s0) and noise_k is the k-th column of the ``noise`` input, held over step k. With
 F_delay = 0 and no noise the controller sees the true force, as in the paper.
+
+The energy tank (``control.tank``) is in the loop's state too: xt = (E_t, W_out, W_in), the tank's
+energy, the energy it delivered through the governed actions and what refilled it, integrated by
+the same RK4 step as (q, dq) ("stage"), or by the step's Euler increment under the held torque
+("zoh"); its parameters are the ``tank`` input (``TANK_NAMES``), E_t starts at E_t0. With the tank
+off (tank[0] = 0) the law's graph gets products by exactly 1 and the tank's flows are 0: every
+other output is bitwise as without the tank.
 """
 
 from __future__ import annotations
@@ -25,7 +32,8 @@ from hic_sym.arm.model import ArmModel
 from hic_sym.arm.params import ArmParams
 from hic_sym.control.gains import ControllerGains
 from hic_sym.control.law import GAIN_NAMES, controller_expr, gain_symbols, scalar_default
-from hic_sym.sim.environment import N_WALL, wall_force_expr
+from hic_sym.control.tank import N_TANK, N_TANK_STATE, TankLink, tank_flows_expr, tank_scaling_expr
+from hic_sym.sim.environment import N_WALL, N_WALL_FORCE, wall_force_expr
 from hic_sym.sim.references import N_REF, reference_expr
 
 __all__ = ["ClosedLoop", "build_closed_loop", "build_horizon", "rk4_step", "build_free_step", "build_plant_step",
@@ -51,14 +59,14 @@ def check_logs(logs) -> tuple[str, ...]:
 
 def param_names(uncertain_plant: bool = False) -> tuple[str, ...]:
     """The closed loop's parameter inputs, in order."""
-    return GAIN_NAMES + ("wall", "ref", "F_delay") + (("inertial",) if uncertain_plant else ())
+    return GAIN_NAMES + ("wall", "ref", "F_delay", "tank") + (("inertial",) if uncertain_plant else ())
 
 
 def _param_defaults(ctrl: ArmParams, uncertain_plant: bool) -> list[float]:
     """default_in for the parameters: the arm's default gains (``ControllerGains.for_arm``); no
     uniform default for the rest (0)."""
     gains = ControllerGains.for_arm(ctrl)
-    return [scalar_default(gains, k) for k in GAIN_NAMES] + [0.0] * (3 + uncertain_plant)
+    return [scalar_default(gains, k) for k in GAIN_NAMES] + [0.0] * (4 + uncertain_plant)
 
 
 def rk4_step(ode: ca.Function, s, t, h, p: dict):
@@ -74,13 +82,15 @@ def rk4_step(ode: ca.Function, s, t, h, p: dict):
 class ClosedLoop:
     """The closed loop's Functions (all SX); ``params`` stands for ``param_names(uncertain_plant)``.
 
-    - ``ode(s, t, params..., F_prev, noise) -> ds``: the closed-loop vector field
-    - ``log(s, t, params..., F_prev, noise) -> logs``: what is logged at a state, the names of
+    - ``ode(s, t, params..., F_prev, noise) -> ds``: the closed-loop vector field, on the state
+      with the tank's, s = (q, dq, xt) (2n + 3 entries)
+    - ``log(s, t, params..., F_prev, noise) -> logs``: what is logged at a state (s as the ode's), the names of
       ``logs`` (all of x, x_d, F_e, F_d, tau, Phi, z, fault, E by default; F_e is the true wall
       force; E is the plant's T + V, without the wall's). A log not asked for is not computed.
-    - ``step(s, t, h, params..., F_prev, noise) -> s_next, logs...``: one RK4 step (controller at
-      every stage, or held over the step: ``sampling``), with the log at the step's start.
-    - ``wall(s, wall) -> F_e``: the wall's force at a state (the next step's F_prev).
+    - ``step(s, t, h, params..., F_prev, noise, xt) -> s_next, logs..., xt_next``: one RK4 step
+      (controller at every stage, or held over the step: ``sampling``), with the log at the step's
+      start; s = (q, dq), xt the tank's state (default 0).
+    - ``wall(s, wall, t) -> F_e``: the wall's force at a state (q, dq) and time (the next step's F_prev).
     """
 
     ode: ca.Function
@@ -103,7 +113,7 @@ SAMPLING = ("stage", "zoh")
 
 def build_closed_loop(ctrl: ArmParams | None = None, plant: ArmParams | None = None,
                       uncertain_plant: bool = False, sampling: str = "stage",
-                      logs=LOG_NAMES, safety: bool = True) -> ClosedLoop:
+                      logs=LOG_NAMES, safety: bool = True, extensions: bool = True) -> ClosedLoop:
     """The closed loop's Functions, logging ``logs`` (names from LOG_NAMES; the others are not
     computed: the energy alone is 16 SX instructions a step, Phi 17, the fault bits 20).
     ``sampling`` says when the controller runs:
@@ -116,6 +126,8 @@ def build_closed_loop(ctrl: ArmParams | None = None, plant: ArmParams | None = N
 
     ``safety=False`` closes the loop with the paper's law alone (``controller_expr(..., safety=False)``:
     no limits, checks or barrier), the reference the safety layer is held to at the defaults (SR-10).
+    ``extensions=False`` builds the graph without the energy tank's link and the wall's t_loss (the
+    tank's state stays at E_t0): the loop as it was before them, which the defaults are held to bitwise.
     """
     if sampling not in SAMPLING:
         raise ValueError(f"sampling must be one of {SAMPLING}, got {sampling!r}")
@@ -132,58 +144,65 @@ def build_closed_loop(ctrl: ArmParams | None = None, plant: ArmParams | None = N
         pmodel = cmodel if plant == ctrl else ArmModel(plant)
     names = param_names(uncertain_plant)
 
-    s = ca.SX.sym("s", 2 * n)
-    t = ca.SX.sym("t")
-    h = ca.SX.sym("h")
+    sa = ca.SX.sym("s", 2 * n + N_TANK_STATE)  # (q, dq, xt)
+    t, h = ca.SX.sym("t"), ca.SX.sym("h")
     g = gain_symbols(n)
     params = {**g, "wall": ca.SX.sym("wall", N_WALL), "ref": ca.SX.sym("ref", N_REF),
-              "F_delay": ca.SX.sym("F_delay")}
-    inertial = []
+              "F_delay": ca.SX.sym("F_delay"), "tank": ca.SX.sym("tank", N_TANK)}
     if uncertain_plant:
         params["inertial"] = ca.SX.sym("inertial", 3 * n)
-        inertial = [params["inertial"]]
-    F_prev = ca.SX.sym("F_prev", 2)
-    noise = ca.SX.sym("noise", 2)
+    inertial = [params["inertial"]] if uncertain_plant else []
+    F_prev, noise = ca.SX.sym("F_prev", 2), ca.SX.sym("noise", 2)
     p_in = [params[k] for k in names]
 
-    q, dq = s[:n], s[n:]
+    q, dq, xt = sa[:n], sa[n:2 * n], sa[2 * n:]
     x_true = pmodel.fk(q)
-    F_e = wall_force_expr(x_true, ca.mtimes(pmodel.J(q), dq), params["wall"])
+    t_wall = t if extensions else None
+    F_e = wall_force_expr(x_true, ca.mtimes(pmodel.J(q), dq), params["wall"], t_wall)
     F_meas = (1 - params["F_delay"]) * F_e + params["F_delay"] * F_prev + noise
     x_d, dx_d, ddx_d, F_d = reference_expr(params["ref"], t)
+    link = TankLink(tank_scaling_expr(xt[0], params["tank"])) if extensions else None
     tau, _ddq, _x, _dx, Phi, z, fault, _w = controller_expr(cmodel, q, dq, x_d, dx_d, ddx_d, F_d, F_meas, g,
-                                                            safety=safety)
+                                                            safety=safety, tank=link)
     ddq = pmodel.fd(q, dq, tau, F_e, *inertial)
+    out_p, in_p = tank_flows_expr(link, xt[0], params["tank"]) if extensions else (0, 0)
+    dxt = ca.vertcat(in_p - out_p, out_p, in_p)
 
-    ins, in_names = [s, t] + p_in + [F_prev, noise], ["s", "t", *names, "F_prev", "noise"]
-    ode = ca.Function("ode", ins, [ca.vertcat(dq, ddq)], in_names, ["ds"])
+    ins, in_names = [sa, t] + p_in + [F_prev, noise], ["s", "t", *names, "F_prev", "noise"]
+    ode = ca.Function("ode", ins, [ca.vertcat(dq, ddq, dxt)], in_names, ["ds"])
     every = {"x": x_true, "x_d": x_d, "F_e": F_e, "F_d": F_d, "tau": tau, "Phi": Phi, "z": z, "fault": fault}
     if "E" in logs:
         every["E"] = pmodel.energy(q, dq, *inertial)
     log_out = [every[k] for k in logs]
     log = ca.Function("log", ins, log_out, in_names, list(logs))
-    all_p = {**params, "F_prev": F_prev, "noise": noise}
+
+    s, xt0 = ca.SX.sym("s", 2 * n), ca.SX.sym("xt", N_TANK_STATE)  # the step's state and the tank's
+    s_a, rest = ca.vertcat(s, xt0), p_in + [F_prev, noise]
+    start = log.call([s_a, t] + rest)
+    wall = _wall_function(pmodel, params["wall"], t, t_wall)
     if sampling == "stage":
-        s_next = rk4_step(ode, s, t, h, {k: all_p[k] for k in in_names[2:]})
-    else:
-        plant_ode = _held_torque_ode(pmodel, s, t, F_e, params["wall"], inertial)
-        s_next = rk4_step(plant_ode, s, t, h, {"tau": tau, "wall": params["wall"],
-                                                **({"inertial": params["inertial"]} if uncertain_plant else {})})
-    defaults = [0.0, 0.0, 0.0] + _param_defaults(ctrl, uncertain_plant) + [0.0, 0.0]
+        sa_next = rk4_step(ode, s_a, t, h, dict(zip(in_names[2:], rest)))
+        s_next, xt_next = sa_next[:2 * n], sa_next[2 * n:]
+    else:  # the torque and the tank's flows at the step's start, held over the step
+        tau_k, dxt_k = ca.Function("held", ins, [tau, dxt]).call([s_a, t] + rest)
+        s_next = rk4_step(_held_torque_ode(pmodel, wall, t, inertial), s, t, h,
+                          {"tau": tau_k, "wall": params["wall"], **dict(zip(["inertial"] * uncertain_plant, inertial))})
+        xt_next = xt0 + h * dxt_k
+    defaults = [0.0, 0.0, 0.0] + _param_defaults(ctrl, uncertain_plant) + [0.0, 0.0, 0.0]
     step = ca.Function(
-        "step", [s, t, h] + p_in + [F_prev, noise], [s_next] + log_out,
-        ["s", "t", "h", *names, "F_prev", "noise"], ["s_next", *logs],
+        "step", [s, t, h] + p_in + [F_prev, noise, xt0], [s_next] + start + [xt_next],
+        ["s", "t", "h", *names, "F_prev", "noise", "xt"], ["s_next", *logs, "xt_next"],
         {"cse": True, "default_in": defaults},
     )
-    wall = ca.Function("wall", [s, params["wall"]], [F_e], ["s", "wall"], ["F_e"])
     return ClosedLoop(ode=ode, log=log, step=step, wall=wall, n=n, uncertain_plant=uncertain_plant,
                       sampling=sampling, logs=logs, ctrl=ctrl)
 
 
 def build_horizon(loop: ClosedLoop, N: int, name: str = "horizon") -> ca.Function:
-    """N steps as one Function: (s0, h, params..., noise (2 x N)) -> s (2n x N+1), and each log
-    (. x N+1). Column k is the state at t = k h and what is logged there; t = N h is the end (its
-    log is taken without noise).
+    """N steps as one Function: (s0, h, params..., noise (2 x N)) -> s (2n x N+1), each log
+    (. x N+1) and the tank's state ``tank_state`` (3 x N+1: E_t, W_out, W_in; E_t starts at the ``tank``
+    input's E_t0). Column k is the state at t = k h and what is logged there; t = N h is the end
+    (its log is taken without noise).
 
     Inside, the step is repacked with a four-input interface, accumulator (s, k, F_prev), one
     parameter vector p (h and the parameters), the parts of the step that depend on p alone
@@ -196,18 +215,19 @@ def build_horizon(loop: ClosedLoop, N: int, name: str = "horizon") -> ca.Functio
     n = loop.n
     names = loop.param_names
     sizes = [loop.step.size1_in(k) for k in names]
-    xk = ca.SX.sym("xk", 2 * n + 3)
+    xk = ca.SX.sym("xk", 2 * n + 3 + N_TANK_STATE)
     p = ca.SX.sym("p", 1 + sum(sizes))
     nk = ca.SX.sym("nk", 2)
     split = np.cumsum([1] + sizes).tolist()
     h = p[0]
     pv = [p[a:b] for a, b in zip(split[:-1], split[1:])]
-    sk, k, F_prev = xk[: 2 * n], xk[2 * n], xk[2 * n + 1:]
-    out = loop.step.call([sk, k * h, h, *pv, F_prev, nk])  # a list, even with no logs
-    F_now = loop.wall(sk, pv[names.index("wall")])  # the step's own F_e at its start (shared by cse)
+    sk, k, F_prev, xt = xk[: 2 * n], xk[2 * n], xk[2 * n + 1:2 * n + 3], xk[2 * n + 3:]
+    out = loop.step.call([sk, k * h, h, *pv, F_prev, nk, xt])  # s_next, the logs, xt_next
+    F_now = loop.wall(sk, pv[names.index("wall")], k * h)  # the step's own F_e at its start (shared by cse)
     # what depends on the parameters alone (the gains' checks and products, h / 6, ...) is computed
     # once per horizon, not once per step: CasADi's extract_parametric splits it off exactly
-    body, e_syms, e_exprs = ca.extract_parametric([ca.vertcat(out[0], k + 1, F_now), ca.vertcat(*out[1:])], p)
+    body, e_syms, e_exprs = ca.extract_parametric([ca.vertcat(out[0], k + 1, F_now, out[-1]), ca.vertcat(*out[1:-1])],
+                                                  p)
     e = ca.vertcat(*e_syms)
     invariants = ca.Function("invariants", [p], [ca.vertcat(*e_exprs)], ["p"], ["e"], {"cse": True})
     packed = ca.Function("tick", [xk, p, e, nk], body, ["xk", "p", "e", "noise"], ["xk_next", "log"], {"cse": True})
@@ -216,24 +236,42 @@ def build_horizon(loop: ClosedLoop, N: int, name: str = "horizon") -> ca.Functio
     hm = ca.MX.sym("h")
     p_in = [ca.MX.sym(k, loop.step.size_in(k)) for k in names]
     noise = ca.MX.sym("noise", 2, N)
-    F0 = loop.wall(s0, dict(zip(names, p_in))["wall"])
+    named = dict(zip(names, p_in))
+    F0 = loop.wall(s0, named["wall"], 0)
+    xt0 = ca.vertcat(named["tank"][1], 0, 0)  # E_t0; nothing delivered or refilled yet
     pm = ca.vertcat(hm, *p_in)
-    X, L = packed.mapaccum("steps", N)(ca.vertcat(s0, 0, F0), pm, invariants(pm), noise)
-    final = loop.log.call([X[: 2 * n, -1], N * hm, *p_in, X[2 * n + 1:, -1], ca.DM.zeros(2)])
+    X, L = packed.mapaccum("steps", N)(ca.vertcat(s0, 0, F0, xt0), pm, invariants(pm), noise)
+    final = loop.log.call([ca.vertcat(X[: 2 * n, -1], X[2 * n + 3:, -1]), N * hm, *p_in, X[2 * n + 1:2 * n + 3, -1],
+                           ca.DM.zeros(2)])
     L = ca.horzcat(L, ca.vertcat(*final)) if loop.logs else L
     rows = np.cumsum([0] + [loop.log.size1_out(i) for i in range(loop.log.n_out())]).tolist()
     logs = [L[a:b, :] for a, b in zip(rows[:-1], rows[1:])]
     s_all = ca.horzcat(s0, X[: 2 * n, :])
+    tank_all = ca.horzcat(xt0, X[2 * n + 3:, :])
     return ca.Function(
-        name, [s0, hm] + p_in + [noise], [s_all] + logs, ["s0", "h", *names, "noise"], ["s", *loop.logs],
+        name, [s0, hm] + p_in + [noise], [s_all] + logs + [tank_all], ["s0", "h", *names, "noise"],
+        ["s", *loop.logs, "tank_state"],
         {"default_in": [0.0, 0.0] + _param_defaults(loop.ctrl or ArmParams.paper(), loop.uncertain_plant) + [0.0]},
     )
 
 
-def _held_torque_ode(pmodel: ArmModel, s, t, F_e, wall, inertial: list) -> ca.Function:
-    """The plant's vector field under a torque held over the step (a zero-order hold), against the
-    wall's force F_e (an expression of s and wall): (s, t, tau, wall[, inertial]) -> ds."""
+def _wall_function(pmodel: ArmModel, wall, t, t_wall) -> ca.Function:
+    """``wall(s, wall, t) -> F_e``: the wall's force at the plant's state s = (q, dq) (at time t_wall:
+    t, or None for a wall without t_loss)."""
     n = pmodel.params.n
+    s = ca.SX.sym("s", 2 * n)
+    F_e = wall_force_expr(pmodel.fk(s[:n]), ca.mtimes(pmodel.J(s[:n]), s[n:]), wall, t_wall)
+    return ca.Function("wall", [s, wall, t], [F_e], ["s", "wall", "t"], ["F_e"])
+
+
+def _held_torque_ode(pmodel: ArmModel, wall_fn: ca.Function, t, inertial: list) -> ca.Function:
+    """The plant's vector field under a torque held over the step (a zero-order hold), against the
+    wall's force (``wall_fn``, ``_wall_function``'s, or a Function of (s, wall) alone):
+    (s, t, tau, wall[, inertial]) -> ds."""
+    n = pmodel.params.n
+    s = ca.SX.sym("s", 2 * n)
+    wall = ca.SX.sym("wall", wall_fn.size1_in(1))
+    F_e = wall_fn(s, wall, t) if wall_fn.n_in() == 3 else wall_fn(s, wall)
     q, dq = s[:n], s[n:]
     held = ca.SX.sym("tau", n)
     return ca.Function("plant_ode", [s, t, held, wall] + inertial,
@@ -247,12 +285,14 @@ def build_plant_step(plant: ArmParams) -> tuple[ca.Function, ca.Function]:
     wall, h) -> s_next`` (one RK4 step with the torque held, the wall acting at every stage)."""
     model = ArmModel(plant)
     n = plant.n
-    s, t, h, tau, wall = ca.SX.sym("s", 2 * n), ca.SX.sym("t"), ca.SX.sym("h"), ca.SX.sym("tau", n), ca.SX.sym("wall", N_WALL)
+    s, t, h, tau = ca.SX.sym("s", 2 * n), ca.SX.sym("t"), ca.SX.sym("h"), ca.SX.sym("tau", n)
+    wall = ca.SX.sym("wall", N_WALL_FORCE)
     q, dq = s[:n], s[n:]
     x = model.fk(q)
     F_e = wall_force_expr(x, ca.mtimes(model.J(q), dq), wall)
     sense = ca.Function("plant_sense", [s, wall], [F_e, x, model.energy(q, dq)], ["s", "wall"], ["F_e", "x", "E"])
-    s_next = rk4_step(_held_torque_ode(model, s, t, F_e, wall, []), s, t, h, {"tau": tau, "wall": wall})
+    wall_fn = ca.Function("wall", [s, wall], [F_e])
+    s_next = rk4_step(_held_torque_ode(model, wall_fn, t, []), s, t, h, {"tau": tau, "wall": wall})
     step = ca.Function("plant_step", [s, tau, wall, h], [s_next], ["s", "tau", "wall", "h"], ["s_next"], {"cse": True})
     return sense, step
 

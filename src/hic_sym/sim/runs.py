@@ -26,6 +26,7 @@ from hic_sym.arm.params import ArmParams, as_vector, check_finite, finite_number
 from hic_sym.codegen import build as codegen
 from hic_sym.control.gains import ControllerGains
 from hic_sym.control.law import GAIN_NAMES
+from hic_sym.control.tank import TANK_NAMES, TankParams
 from hic_sym.sim.closed_loop import LOG_NAMES, SAMPLING, check_logs
 from hic_sym.sim.environment import WallParams
 from hic_sym.sim.library import compiled_c, interpreted_horizon
@@ -37,10 +38,10 @@ __all__ = ["OVERRIDES", "check_joint_gains", "STEP_LIMIT", "SimulationError", "S
            "SimResult", "PreparedRun", "prepare", "finish"]
 
 _GAIN_FIELDS = tuple(f.name for f in dataclasses.fields(ControllerGains))
-_WALL_FIELDS = ("y_wall", "K_e", "B_e")
+_WALL_FIELDS = ("y_wall", "K_e", "B_e", "t_loss")
 OVERRIDES = ("q0", "dq0", "h", "T", "ctrl", "plant", "ref", "wall", "E_max", "p_max", "F_delay", "F_noise", "sampling",
              "logs",
-              *_GAIN_FIELDS, *_WALL_FIELDS)
+              *_GAIN_FIELDS, *_WALL_FIELDS, *TANK_NAMES)
 # RK4 resolves an oscillation of angular frequency w well while h w <= 2 pi / 10 (ten steps a period);
 # it goes unstable at h w = 2.83.
 STEP_LIMIT = 2 * math.pi / 10
@@ -89,7 +90,9 @@ class SimResult:
         fault: the controller's fault bits (see ``control.law.FAULT_BITS``);
         E: the plant's energy T + V (J); scenario: what was run; backend: which code ran it;
         diverged: why the run diverged, for a batch run kept with on_divergence="keep" (else None);
-        logs: the logs this run computed (``simulate(..., logs=...)``): a log not among them is None.
+        logs: the logs this run computed (``simulate(..., logs=...)``): a log not among them is None;
+        tank: the energy tank's state (N+1, 3): E_t, the energy delivered through the governed
+        actions W_out and the energy refilled W_in (J; ``control.tank``); None where not run.
     """
 
     t: np.ndarray
@@ -109,6 +112,7 @@ class SimResult:
     params: ArmParams
     diverged: str | None = None
     logs: tuple[str, ...] = LOG_NAMES
+    tank: np.ndarray | None = None
 
     def _need(self, *names: str) -> None:
         missing = [k for k in names if k not in self.logs]
@@ -160,20 +164,21 @@ def run_horizon(p: PreparedRun, backend: str):
 
 def _check_divergence(t, s, logs, wall: WallParams, E_max: float | None, p_max: float | None) -> None:
     """Raise SimulationError at the first step where the state is non-finite, the plant's energy has
-    grown by more than E_max, or the hand is deeper than p_max in the wall (a bound of None: not
-    checked)."""
+    grown by more than E_max, or the hand is deeper than p_max in the wall before it gives way at
+    t_loss (a bound of None: not checked)."""
     E = None if E_max is None else logs["E"].ravel()
-    y = None if p_max is None or wall.K_e <= 0.0 else logs["x"][:, 1]
+    y = None if p_max is None or wall.K_e <= 0.0 else logs["x"][t < wall.t_loss, 1]  # (no wall after a loss)
     # the common case first, with whole-array reductions (a NaN or an infinity makes the sum
     # non-finite); the per-step masks below only when a check trips
     if (math.isfinite(s.sum()) and (E is None or not E.max() - E[0] > E_max)
-            and (y is None or not wall.y_wall - y.min() > p_max)):
+            and (y is None or y.size == 0 or not wall.y_wall - y.min() > p_max)):
         return
     checks = [(~np.all(np.isfinite(s), axis=1), "the state became non-finite")]
     if E is not None:
         checks.append((E - E[0] > E_max, f"the energy grew by more than E_max = {E_max:g} J"))
     if y is not None:
-        checks.append((wall.y_wall - y > p_max, f"the hand went deeper than p_max = {p_max:g} m into the wall"))
+        deep = np.pad(wall.y_wall - y > p_max, (0, len(t) - len(y)))  # (False from t_loss on)
+        checks.append((deep, f"the hand went deeper than p_max = {p_max:g} m into the wall"))
     first = None
     for mask, why in checks:
         if mask.any():
@@ -258,6 +263,22 @@ def check_joint_gains(gains: dict, n: int) -> None:
             raise ValueError(f"{name} has {len(v)} entries but the arm has {n} joints: {plain(v)}")
 
 
+def _sensor(overrides: dict, N: int) -> tuple[float, np.ndarray]:
+    """The force sensor's F_delay (0 or 1) and F_noise ((N, 2), zeros unless given), validated."""
+    F_delay = overrides.get("F_delay", 0)
+    if F_delay not in (0, 1, False, True):
+        raise ValueError(f"F_delay must be 0 (none) or 1 (one step), got {F_delay!r}")
+    noise = np.zeros((N, 2))
+    if overrides.get("F_noise") is not None:
+        try:
+            noise = np.array(overrides["F_noise"], dtype=float).reshape(N, 2)
+        except ValueError:
+            raise ValueError(f"F_noise must have shape (T/h, 2) = ({N}, 2), got "
+                             f"{np.shape(overrides['F_noise'])}") from None
+        check_finite("F_noise", noise)
+    return F_delay, noise
+
+
 def prepare(scenario, jla: bool, overrides: dict, uncertain_plant: bool = False) -> PreparedRun:
     """Validate a run's overrides (as ``simulate``'s) without running it; ValueError names a bad field."""
     for key in overrides:
@@ -317,19 +338,10 @@ def prepare(scenario, jla: bool, overrides: dict, uncertain_plant: bool = False)
             StepSizeWarning, stacklevel=3,
         )
 
-    F_delay = overrides.get("F_delay", 0)
-    if F_delay not in (0, 1, False, True):
-        raise ValueError(f"F_delay must be 0 (none) or 1 (one step), got {F_delay!r}")
-    noise = np.zeros((N, 2))
-    if overrides.get("F_noise") is not None:
-        try:
-            noise = np.array(overrides["F_noise"], dtype=float).reshape(N, 2)
-        except ValueError:
-            raise ValueError(f"F_noise must have shape (T/h, 2) = ({N}, 2), got "
-                             f"{np.shape(overrides['F_noise'])}") from None
-        check_finite("F_noise", noise)
-    args = {"s0": np.concatenate([q0, dq0]), "h": np.array([h]), "wall": np.array([wall.y_wall, wall.K_e, wall.B_e]),
-            "ref": ref.vector(), "F_delay": np.array([float(F_delay)]), "noise": noise}
+    F_delay, noise = _sensor(overrides, N)
+    tank = TankParams(**{k: overrides[k] for k in TANK_NAMES if k in overrides})
+    args = {"s0": np.concatenate([q0, dq0]), "h": np.array([h]), "wall": np.array(wall.vector()),
+            "ref": ref.vector(), "F_delay": np.array([float(F_delay)]), "tank": np.array(tank.vector()), "noise": noise}
     args.update(_gain_args(gains))
     if uncertain_plant:
         pl = plant or ctrl
@@ -364,6 +376,7 @@ def finish(p: PreparedRun, out: dict, used: str, raise_on_divergence: bool = Tru
         tau=logs["tau"], Phi=column(logs["Phi"]), z=z[:, 0] if z is not None and z.shape[1] == 1 else z,
         fault=None if logs["fault"] is None else logs["fault"].ravel().astype(int),
         E=column(logs["E"]), scenario=p.sc, backend=used, params=p.ctrl, diverged=diverged, logs=p.logs,
+        tank=out.get("tank_state"),
     )
 
 

@@ -1,0 +1,165 @@
+"""An energy tank for the HIC law: the non-passive actions draw from a bounded virtual reservoir.
+
+The derivation (docs/passivity.md has it at length, with the figures measured).
+
+**The ports.** Under the inner loop (``control.law``, step 4: tau = M ddq_cmd + C dq + G + J^T F_e)
+the hand follows, as far as the weighted DLS realises ddx_cmd, the target dynamics of eq. (7) on
+each task axis i::
+
+    M_d,i ddx_i + B_d,i (dx_i - S_i dx_d,i) + K_d,i S_i (x_i - x_d,i) = S_i M_d,i ddx_d,i + (1 - S_i) F_d,i - F_e,i
+
+Its port with the environment is (dx, F_e). Take the storage H = 1/2 dx^T (1 - S) M_d dx on the
+force axes and 1/2 e'^T S M_d e' + 1/2 e^T S K_d e on the position axes, in the error e = x - x_d
+(e' = de/dt). Along the target dynamics::
+
+    dH/dt = - sum_i B_d,i v_i^2 - dx^T (1 - S) F_e - e'^T S F_e + dx^T (1 - S) F_d,   v_i = dx_i - S_i dx_d,i
+
+So, action by action:
+
+- the **damping** dissipates sum_i B_d,i v_i^2 >= 0. The tank is refilled from the **force axes'**
+  part only, P_d = sum_i (1 - S_i) B_d,i dx_i^2: the position axes' damper dissipates what the moving
+  reference puts in (next item), which is not the tank's to hand on;
+- the **spring and the moving reference's feed-forward** (S ddx_d, and dx_d in the damper) on the
+  position axes are passive in the error coordinates: they store and dissipate the error's energy.
+  The reference itself moves the frame the error is measured in; through it, it does the work
+  dx_d^T S F_e on the environment, by design (the task is to move the hand along it). It is not
+  metered, so the tank never changes tracking. In the paper's studies it is zero: the position
+  axis is X and the wall (``sim.environment``, frictionless) exerts no force along X. A wall with
+  friction would need it metered too; that is not done here;
+- the **force-tracking action** (1 - S) F_d is a source with power P_F = dx^T (1 - S) F_d (dx = J dq,
+  F_d the desired force after the force limit). In steady contact dx ~ 0 along the force axes and
+  it does no work; if contact is lost, the hand runs towards dx = F_d / B_d and P_F stays at
+  F_d^2 / B_d (4.5 W in the HIC study) until a joint limit. It draws from the tank;
+- the **null-space (JLA) task** acts on the self-motion through the DLS, which the target dynamics
+  above do not see; null-space projection is not passive (Dietrich et al., RA-L 2017). It is metered
+  at the joints, where it acts: its part of the DLS's right-hand side, b_z = J_c^T W_c (ddz_cmd -
+  dJ_c dq), gives the torque tau_z = M A^-1 b_z (A the DLS matrix) and the power P_z = dq^T tau_z
+  (``null_space_power_expr``: one solve more with A). It draws from the tank too.
+
+The governed power is P_np = P_F + P_z. The tank scales both actions by gamma in [0, 1] (F_d on the
+force axes and b_z), so they deliver gamma P_np, times the share of the law's torque that reaches
+the arm (1 / the torque limit's factor, SR-2; 0 when the safety layer commands the safe torque).
+
+**The tank.** E_t, in the closed loop's state (``sim.closed_loop``), with::
+
+    dE_t/dt = beta(E_t) (rho P_d + max(-gamma P_np, 0)) - max(gamma P_np, 0)
+
+the refill a fraction rho (``tank_refill``) of the damper's dissipation, plus what the governed
+actions give back when they brake, gated by beta. Why rho < 1 matters: after a contact loss the
+hand settles at dx = F_d / B_d, where the damper takes out exactly what the force action puts in;
+the tank then drains at (1 - rho) gamma P_F, and rho = 1 would never drain it. The net energy
+put into the arm and its environment, W_out - W_diss, is at most E_t0 - (1 - rho) W_diss.
+
+The **scaling** gamma = s((E_t - E_off) / (E_on - E_off)) and the gate beta = s((E_t_max - E_t) /
+(E_t_max - E_full)) use the smooth step s(u) = u^2 (3 - 2 u) on u clipped to [0, 1] (C^1, exactly
+1 and 0 at its ends), with the band E_off = E_t_min + 0.1 (E_t_max - E_t_min), E_on = E_t_min +
+0.3 (E_t_max - E_t_min) and E_full = E_t_max - 0.1 (E_t_max - E_t_min): gamma reaches 0 at E_off,
+before E_t_min, so in continuous time the draw stops with the tank above E_t_min (a step of RK4
+may overshoot E_off by the draw of one step, far less than the band), and gamma is exactly 1 above
+E_on: a tank kept above 30 % leaves the law bitwise unchanged. The energy delivered through the
+governed actions, W_out = int max(gamma P_np, 0) dt, is then W_out = E_t0 + W_in - E_t <= E_t0 +
+W_in - E_t_min (W_in the refill): the bound the tests check step by step, with W_out and W_in
+integrated by the same RK4 as E_t (the bound holds exactly when the tank never falls below
+E_t_min, which is what gamma's band is for).
+
+``tank`` = 0 (the default) turns it off: gamma = 1 exactly (a product by 1 is exact, so every output
+is bitwise the law without the tank) and the tank's flows are 0.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import casadi as ca
+
+from hic_sym.arm.model import spd_solve
+from hic_sym.control.ranges import TANK_RANGES, check_range
+
+__all__ = ["TankParams", "TANK_NAMES", "N_TANK", "N_TANK_STATE", "smooth_step", "tank_scaling_expr",
+           "tank_gate_expr", "null_space_power_expr", "tank_flows_expr", "TankLink", "OFF_FRACTION", "ON_FRACTION",
+           "FULL_FRACTION"]
+
+TANK_NAMES = tuple(TANK_RANGES)  # tank, E_t0, E_t_max, E_t_min, tank_refill: the ``tank`` input, packed
+N_TANK = len(TANK_NAMES)
+N_TANK_STATE = 3  # (E_t, W_out, W_in): the tank's energy, the energy it delivered and what refilled it
+OFF_FRACTION = 0.1  # gamma = 0 at E_t_min + 0.1 (E_t_max - E_t_min)
+ON_FRACTION = 0.3  # gamma = 1 from E_t_min + 0.3 (E_t_max - E_t_min)
+FULL_FRACTION = 0.1  # no refill at E_t_max; full refill below E_t_max - 0.1 (E_t_max - E_t_min)
+
+
+@dataclass(frozen=True)
+class TankParams:
+    """The tank's parameters (ranges: ``control.ranges.TANK_RANGES``), validated: a ValueError names
+    the field and the value; E_t_min < E_t_max and E_t_min <= E_t0 <= E_t_max.
+
+    The defaults meet both of issue 22's bars with the paper's gains (the tank off unless ``tank``
+    = 1): 0.3 J, full at the start, no refill. In its 4 s the HIC study draws 0.31 J, gets 0.23 J
+    back where the governed actions brake, and never takes the tank below 56 % (gamma stays 1);
+    a contact loss empties it (docs/passivity.md has
+    the measured table: with ``tank_refill`` = 0.5 the travel after a contact loss doubles)."""
+
+    tank: float = 0.0
+    E_t0: float = 0.3
+    E_t_max: float = 0.3
+    E_t_min: float = 0.0
+    tank_refill: float = 0.0
+
+    def __post_init__(self) -> None:
+        for name, r in TANK_RANGES.items():
+            object.__setattr__(self, name, check_range(name, r, getattr(self, name)))
+        if not self.E_t_min < self.E_t_max:
+            raise ValueError(f"E_t_min = {self.E_t_min!r} must be below E_t_max = {self.E_t_max!r}")
+        if not self.E_t_min <= self.E_t0 <= self.E_t_max:
+            raise ValueError(f"E_t0 = {self.E_t0!r} must be within [E_t_min, E_t_max] = "
+                             f"[{self.E_t_min!r}, {self.E_t_max!r}]")
+
+    def vector(self) -> list[float]:
+        """The packed ``tank`` input, in TANK_NAMES order."""
+        return [getattr(self, k) for k in TANK_NAMES]
+
+
+def smooth_step(u):
+    """s(u) = u^2 (3 - 2 u) on u clipped to [0, 1]: 0 at 0, 1 at 1 (exactly), C^1 in between."""
+    u = ca.fmin(ca.fmax(u, 0), 1)
+    return u * u * (3 - 2 * u)
+
+
+def tank_scaling_expr(E_t, tank):
+    """gamma: 1 with the tank off (tank[0] = 0), else the smooth step from 0 at E_off to 1 at E_on."""
+    lo, span = tank[3], tank[2] - tank[3]
+    gamma = smooth_step((E_t - (lo + OFF_FRACTION * span)) / ((ON_FRACTION - OFF_FRACTION) * span))
+    return ca.if_else(tank[0], gamma, 1)
+
+
+def tank_gate_expr(E_t, tank):
+    """beta: the refill's gate, 1 below E_full, 0 at E_t_max and above."""
+    return smooth_step((tank[2] - E_t) / (FULL_FRACTION * (tank[2] - tank[3])))
+
+
+def null_space_power_expr(model, q, dq, A, b_z):
+    """P_z = dq^T M(q) A^-1 b_z: the power the null-space task's torque M A^-1 b_z delivers at the
+    joints, unscaled, from the law's DLS matrix A and the task's part b_z of its right-hand side."""
+    return ca.dot(ca.mtimes(model.M(q), dq), spd_solve(A, b_z))
+
+
+@dataclass
+class TankLink:
+    """What the law and the tank pass each other: the law reads ``gamma`` (it scales the governed
+    actions) and sets ``power`` (P_np, unscaled) and ``dissipation`` (P_d) as expressions; the safety
+    layer sets ``applied``, the share of the law's torque that reaches the arm (1 without it)."""
+
+    gamma: ca.SX
+    power: ca.SX | None = None
+    dissipation: ca.SX | None = None
+    applied: ca.SX | float = 1.0
+
+
+def tank_flows_expr(link: TankLink, E_t, tank):
+    """(out, in): the power the tank delivers (>= 0) and the power that refills it (>= 0), with the
+    tank on; 0 with it off. The link's ``applied`` is the share of the law's torque that reaches the
+    arm (1 / the torque limit's factor, 0 under the safe torque)."""
+    delivered = link.gamma * link.power * link.applied
+    on = tank[0]
+    out = on * ca.fmax(delivered, 0)
+    back = on * tank_gate_expr(E_t, tank) * (tank[4] * link.dissipation + ca.fmax(-delivered, 0))
+    return out, back
