@@ -1269,4 +1269,4 @@ CASADI_SYMBOL_EXPORT int hic_tick_work_bytes(casadi_int *sz_arg, casadi_int* sz_
 
 /* hic_sym: SHA-256 of the inputs these sources were generated from */
 CASADI_SYMBOL_EXPORT const char* hic_tick_source_hash(void);
-const char* hic_tick_source_hash(void) { return "700382584ffa3b5c3124218fdfeab83a834a7e31afad443330ed011128ba1f21"; }
+const char* hic_tick_source_hash(void) { return "a827309d626424d90bad41f7cc4a28b8742482c2f8f44af5d7c44e49ddc42cb8"; }
