@@ -10,7 +10,7 @@ from conftest import ARMS, random_states
 from hic_sym import ArmModel, ArmParams
 from hic_sym.arm.regressor import base_parameters, friction_parameters, inertial_parameters, parameter_names, regressor, stacked
 from hic_sym.studies.excite import condition_number, exciting_trajectory, write_trajectory
-from hic_sym.studies.identify import FourierTrajectory, Identification, consistent, identify, read_log, synthetic_log
+from hic_sym.studies.identify import FourierTrajectory, Identification, Log, consistent, identify, read_log, synthetic_log
 
 # Y pi and the model's ID (or Pinocchio's regressor) are double-precision evaluations of the same
 # rigid-body sums with O(1) magnitudes and a few hundred operations: rounding is ~1e-15, 1e-10 leaves margin.
@@ -183,8 +183,19 @@ def test_log_csv_round_trip_and_bad_logs(tmp_path):
         read_log("\n".join(lines) + "\n", 3)
     lines = text.splitlines()
     del lines[7]
-    with pytest.raises(ValueError, match=r"^log: t is not at a fixed rate: step 0.02 s after row 6, the median step is 0.01 s$"):
+    with pytest.raises(ValueError, match=r"^log: t is not at a fixed rate: row \d+ \(t = [0-9.]+ s\) is [0-9.e-]+ s off "
+                                         r"the grid of step [0-9.]+ s \(a dropped or repeated sample\?\)$"):
         read_log("\n".join(lines) + "\n", 3)
+    # a device's timestamps to microseconds (a 300 Hz log): on the grid to far less than 1 % of a step
+    rounded = Log(np.round(np.arange(600) / 300.0, 6), log.q[:1].repeat(600, 0), log.tau[:1].repeat(600, 0))
+    assert rounded.dt == pytest.approx(1 / 300.0, rel=1e-6)
+    with pytest.raises(ValueError, match=r"^log: t does not increase"):
+        read_log("\n".join([lines[0]] + lines[1:][::-1]) + "\n", 3)
+    with pytest.raises(ValueError, match=r"^log: no data rows after the header$"):
+        read_log(lines[0] + "\n", 3)
+    still = Log(log.t, log.q[:1].repeat(len(log.t), 0), log.tau)
+    with pytest.raises(ValueError, match=r"^log: not exciting enough: no joint moves"):
+        identify(p, still)
     with pytest.raises(ValueError, match=r"^log: 3 joints, the arm has 2"):
         identify(ARMS["rand2"], log)
     with pytest.raises(ValueError, match=r"^cutoff must be in \(0, 50\) Hz"):
@@ -274,7 +285,8 @@ def test_identify_command_writes_urdf_and_report(tmp_path, capsys):
     (tmp_path / "bad.csv").write_text("t,q1,q2,tau1,tau2\n0,0,0,0,0\n")
     assert main(["identify", str(tmp_path / "bad.csv"), "--out", str(tmp_path / "none"), "--quiet"]) == 2
     err = capsys.readouterr().err
-    assert err.startswith("hic-sym: error: log: columns must be t,q1,q2,q3,tau1,tau2,tau3") and err.count("\n") == 1
+    assert err.startswith(f"hic-sym: error: {tmp_path / 'bad.csv'}: log: columns must be t,q1,q2,q3,tau1,tau2,tau3")
+    assert err.count("\n") == 1  # one line, naming the file
     assert not (tmp_path / "none").exists()
 
 

@@ -316,8 +316,17 @@ def _cmd_identify(args) -> int:
     from hic_sym.viz.plots import torque_figure
 
     prior = arm_from_args(args) or ArmParams.paper()
-    log = read_log(Path(args.log), prior.n)
-    checks = {Path(v).name: read_log(Path(v), prior.n) for v in args.validate or ()}
+
+    def read(path):  # each log's errors name its file
+        try:
+            return read_log(Path(path), prior.n)
+        except OSError as exc:
+            raise ValueError(f"cannot read the log {str(path)!r}: {exc.strerror}") from None
+        except ValueError as exc:
+            raise ValueError(f"{path}: {exc}") from None
+
+    log = read(args.log)
+    checks = {Path(v).name: read(v) for v in args.validate or ()}
     ident = identify(prior, log, cutoff=args.cutoff, friction=not args.no_friction)
     validation = {name: ident.validate(v) for name, v in checks.items()}
     arm = consistent(ident, prior)

@@ -25,7 +25,6 @@ notebooks.
 
 from __future__ import annotations
 
-import io
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -42,7 +41,9 @@ __all__ = ["Log", "read_log", "FourierTrajectory", "synthetic_log", "filtered", 
            "RCOND"]
 
 RCOND = 1e-6  # a base parameter the data leave below this fraction of the best-excited one is lost
-UNIFORM = 1e-6  # relative spread of the time steps a fixed rate allows (CSV rounding is far below)
+UNIFORM = 0.01  # how far (a fraction of the step) a sample's time may sit off the fitted fixed-rate grid
+# t = t0 + k dt: a device's timestamps written to microseconds (or to 9 digits) are on the grid to
+# far less; a dropped or doubled sample is a whole step off
 
 
 @dataclass(frozen=True)
@@ -65,11 +66,16 @@ class Log:
             raise ValueError(f"log: row {int(np.argmax(bad)) + 1} holds a NaN or an infinity "
                              f"({int(bad.sum())} such rows)")
         dt = np.diff(t)
-        step = float(np.median(dt))
-        if step <= 0.0 or np.abs(dt - step).max() > UNIFORM * step:
-            k = int(np.argmax(np.abs(dt - step)))
-            raise ValueError(f"log: t is not at a fixed rate: step {dt[k]:.6g} s after row {k + 1}, "
-                             f"the median step is {step:.6g} s")
+        if (dt <= 0.0).any():
+            k = int(np.argmax(dt <= 0.0))
+            raise ValueError(f"log: t does not increase: {t[k + 1]:.9g} s at row {k + 2} after {t[k]:.9g} s at row {k + 1}")
+        k_ = np.arange(t.size)
+        step, t0 = np.polyfit(k_, t, 1)  # the fixed-rate grid that fits the timestamps
+        off = np.abs(t - (t0 + step * k_))
+        if off.max() > UNIFORM * step:
+            k = int(np.argmax(off))
+            raise ValueError(f"log: t is not at a fixed rate: row {k + 1} (t = {t[k]:.9g} s) is {off[k]:.3g} s off the "
+                             f"grid of step {step:.6g} s (a dropped or repeated sample?)")
         for name, v in (("t", t), ("q", q), ("tau", tau)):
             object.__setattr__(self, name, v)
 
@@ -79,7 +85,8 @@ class Log:
 
     @property
     def dt(self) -> float:
-        return float(self.t[1] - self.t[0])
+        """The sampling step (s): the fixed-rate grid's, fitted to every timestamp."""
+        return float((self.t[-1] - self.t[0]) / (self.t.size - 1))
 
     def to_csv(self, path) -> None:
         """Write the log as CSV with the header ``t,q1..qn,tau1..taun``."""
@@ -97,13 +104,19 @@ def read_log(source, n: int) -> Log:
     want = ["t"] + [f"q{i + 1}" for i in range(n)] + [f"tau{i + 1}" for i in range(n)]
     got = [c.strip() for c in lines[0].split(",")] if lines else []
     if got != want:
-        raise ValueError(f"log: columns must be {','.join(want)} (an {n}-joint arm), got {','.join(got) or 'nothing'}")
-    try:
-        data = np.loadtxt(io.StringIO("\n".join(lines[1:])), delimiter=",", ndmin=2)
-    except ValueError as e:
-        raise ValueError(f"log: a row is not {len(want)} numbers ({e})") from None
-    if data.shape[1] != len(want):
-        raise ValueError(f"log: rows have {data.shape[1]} values, the header {len(want)}")
+        raise ValueError(f"log: columns must be {','.join(want)} (a {n}-joint arm), got {','.join(got) or 'nothing'}")
+    if len(lines) < 2:
+        raise ValueError("log: no data rows after the header")
+    rows = []
+    for i, line in enumerate(lines[1:], start=2):  # file line numbers, the header being line 1
+        try:
+            vals = [float(v) for v in line.split(",")]
+        except ValueError:
+            raise ValueError(f"log: line {i} is not {len(want)} numbers: {line[:60]!r}") from None
+        if len(vals) != len(want):
+            raise ValueError(f"log: line {i} has {len(vals)} values, the header {len(want)}")
+        rows.append(vals)
+    data = np.array(rows)
     return Log(data[:, 0], data[:, 1: n + 1], data[:, n + 1:])
 
 
@@ -264,6 +277,10 @@ def identify(p: ArmParams, log: Log, cutoff: float = 10.0, friction: bool = True
         raise ValueError(f"log must be a Log, got {type(log).__name__}")
     if log.n != p.n:
         raise ValueError(f"log: {log.n} joints, the arm has {p.n}")
+    if all(np.ptp(log.q[:, i]) < 1e-6 for i in range(p.n)):  # rad: below an encoder's step
+        # (one still joint is the QR's to judge: its torque still measures the links it carries)
+        raise ValueError("log: not exciting enough: no joint moves (each range below 1e-6 rad): no dynamic "
+                         "parameter can be identified")
     base = base_parameters(p, friction)
     q, dq, ddq, tau, keep = filtered(log, cutoff)
     # the regressor through the torques' filter too (parallel filtering): the Coulomb term's steps
@@ -297,6 +314,9 @@ def consistent(ident: Identification, prior: ArmParams | None = None) -> ArmPara
 
     prior = ident.params if prior is None else prior
     p, n = ident.params, ident.params.n
+    if ident.friction and ident.eps != FRICTION_EPS:  # the arm's model evaluates its friction with FRICTION_EPS
+        raise ValueError(f"consistent: the friction was identified with eps = {ident.eps:g} rad/s, but an arm's "
+                         f"friction acts with FRICTION_EPS = {FRICTION_EPS:g} rad/s: identify with that eps")
     if prior.n != n:
         raise ValueError(f"prior: {prior.n} links, the identified arm has {n}")
     x = ca.SX.sym("x", 4 * n)  # per link m, cx, cy, I (about the centre of mass)
@@ -316,6 +336,9 @@ def consistent(ident: Identification, prior: ArmParams | None = None) -> ArmPara
     lbx = np.concatenate([np.ravel([[1e-6 * m, -np.inf, -np.inf, 0.0] for m in prior.masses]), np.zeros(f.numel())])
     f0 = np.maximum(ident.beta[-f.numel():], 0.0) if f.numel() else np.zeros(0)
     sol = np.asarray(solver(x0=np.concatenate([x0, f0]), lbx=lbx)["x"]).ravel()
+    if not solver.stats()["success"]:
+        raise ValueError(f"consistent: IPOPT found no physically consistent arm ({solver.stats()['return_status']}); "
+                         "the identified base parameters may be far from any arm of this kinematics")
     links = sol[: 4 * n].reshape(n, 4)
     kinematics = {k: getattr(p, k) for k in ("lengths", "q_offset", "axis_sign", "base", "gravity")}
     arm = ArmParams(**{**prior.as_dict(), "viscous_friction": None, "coulomb_friction": None, **kinematics,
