@@ -20,6 +20,7 @@ from hic_sym.codegen.runtime import CFunction
 from hic_sym.control.gains import ControllerGains
 from hic_sym.control.law import GAIN_NAMES
 from hic_sym.sim.library import c_function
+from hic_sym.sim.environment import N_WALL_FORCE
 from hic_sym.sim.references import reference_expr
 from hic_sym.sim.runs import prepare
 from hic_sym.sim.simulate import simulate
@@ -133,8 +134,9 @@ def _closed_loop(path, run_):
     ctrl.set(**{k: run_.args[k] for k in GAIN_NAMES})
     sense, plant = c_function("hic_plant_sense", run_.config), c_function("hic_plant_step", run_.config)
     h = float(run_.args["h"][0])
-    sense.set(wall=run_.args["wall"])
-    plant.set(wall=run_.args["wall"], h=h)
+    wall = run_.args["wall"][:N_WALL_FORCE]  # the plant functions' wall: (y_wall, K_e, B_e), as device.run takes it
+    sense.set(wall=wall)
+    plant.set(wall=wall, h=h)
     n, s = run_.ctrl.n, np.array(run_.args["s0"], dtype=float)
     q, faults = [s[:n].copy()], []
     for k in range(run_.N):
