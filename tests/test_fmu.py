@@ -19,8 +19,8 @@ from hic_sym.codegen.fmu import export_fmu, fmu_cflags
 from hic_sym.codegen.runtime import CFunction
 from hic_sym.control.gains import ControllerGains
 from hic_sym.control.law import GAIN_NAMES
-from hic_sym.sim.library import c_function
 from hic_sym.sim.environment import N_WALL_FORCE
+from hic_sym.sim.library import c_function
 from hic_sym.sim.references import reference_expr
 from hic_sym.sim.runs import prepare
 from hic_sym.sim.simulate import simulate
