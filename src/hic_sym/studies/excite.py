@@ -108,6 +108,11 @@ def exciting_trajectory(p: ArmParams, period: float = 10.0, harmonics: int = 5, 
     g, lbg, ubg = [ca.vec(qs), ca.vec(dqs), ca.vec(ddqs)], [np.repeat(lo, samples), np.repeat(-dq_max, samples),
                                                             np.repeat(-ddq_max, samples)], [
         np.repeat(hi, samples), np.repeat(dq_max, samples), np.repeat(ddq_max, samples)]
+    # at rest at t = 0 (a device holding q0 starts it without a step): dq(0) = sum_l a_l = 0 and
+    # ddq(0) = sum_l l w b_l = 0 per joint, linear in the coefficients
+    g += [ca.vec(dqs[0, :]), ca.vec(ddqs[0, :])]
+    lbg += [np.zeros(n), np.zeros(n)]
+    ubg += [np.zeros(n), np.zeros(n)]
     if tau_max is not None:
         tau_max = as_vector("tau_max", tau_max, n)
         tau = arm_model(p).ID.map(samples)(qs.T, dqs.T, ddqs.T)  # n x samples
@@ -125,24 +130,35 @@ def exciting_trajectory(p: ArmParams, period: float = 10.0, harmonics: int = 5, 
     c0 = rng.uniform(-1, 1, (n, L2)) * scale[:, None]
     x0 = np.concatenate([0.5 * (lo + hi), c0.ravel()])
     sol = solver(x0=x0, lbg=np.concatenate(lbg), ubg=np.concatenate(ubg))
+    status = solver.stats()["return_status"]
+    if status not in ("Solve_Succeeded", "Solved_To_Acceptable_Level", "Maximum_Iterations_Exceeded"):
+        raise ValueError(f"exciting trajectory: IPOPT ended with {status!r}: the limits may admit no trajectory "
+                         "(a tau_max below what gravity needs, or rate limits too tight for the period)")
     xs = np.asarray(sol["x"]).ravel()
     q0, c = unpack(xs)
     traj = FourierTrajectory(period, tuple(q0), c[:, :harmonics], c[:, harmonics:])
-    check_limits(p, traj)
+    # between the samples too, to 5 % (the optimiser holds the limits at its samples only)
+    check_limits(p, traj, dq_max=1.05 * dq_max, ddq_max=1.05 * ddq_max)
     return traj
 
 
-def check_limits(p: ArmParams, traj: FourierTrajectory, rate: float = 1000.0) -> None:
-    """``ValueError`` if the trajectory leaves the arm's joint limits anywhere in a period (sampled at
-    ``rate``), naming the joint, the angle and the time."""
+def check_limits(p: ArmParams, traj: FourierTrajectory, rate: float = 1000.0, dq_max=None, ddq_max=None) -> None:
+    """``ValueError`` if the trajectory leaves the arm's joint limits (or abs(dq) <= dq_max, abs(ddq) <=
+    ddq_max, when given) anywhere in a period (sampled at ``rate``), naming the joint, the value and
+    the time."""
     t = np.arange(int(np.ceil(traj.period * rate))) / rate
-    q = traj(t)[0]
+    q, dq, ddq = traj(t)
     for j in range(p.n):
         for bound, bad in ((p.q_min[j], q[:, j] < p.q_min[j]), (p.q_max[j], q[:, j] > p.q_max[j])):
             if bad.any():
                 k = int(np.argmax(bad))
                 raise ValueError(f"trajectory leaves the joint limits: q{j + 1} = {q[k, j]:.6g} rad at "
                                  f"t = {t[k]:.6g} s, the limit is {bound:.6g} rad")
+        for name, v, lim in (("dq", dq, dq_max), ("ddq", ddq, ddq_max)):
+            if lim is not None and (np.abs(v[:, j]) > lim[j]).any():
+                k = int(np.argmax(np.abs(v[:, j]) > lim[j]))
+                raise ValueError(f"trajectory exceeds a rate limit between its samples: {name}{j + 1} = "
+                                 f"{v[k, j]:.6g} at t = {t[k]:.6g} s, the limit is {lim[j]:.6g}")
 
 
 def write_trajectory(p: ArmParams, traj: FourierTrajectory, path, duration: float | None = None,
