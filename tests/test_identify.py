@@ -208,7 +208,7 @@ def test_exciting_trajectory_is_better_conditioned_and_inside_the_limits(tmp_pat
     p = ArmParams.paper()
     traj = exciting_trajectory(p, max_iter=20, samples=60, seed=0)  # 20 iterations: ~1.5 s
     # IPOPT's result against the hand-made random trajectory of the tests above (cond 31.4): the
-    # optimum measured 4.3 (100 iterations), 5.6 after 20; below 10 says the optimiser did its job
+    # optimum measured 4.8 (60 iterations, at rest at t = 0), 5.3 after 20; below 10 says the optimiser did its job
     assert condition_number(p, traj, samples=400) < 10.0 < condition_number(p, _traj(p), samples=400)
     q, dq, ddq = traj(np.linspace(0.0, traj.period, 4001))
     assert (q >= np.asarray(p.q_min)).all() and (q <= np.asarray(p.q_max)).all()
