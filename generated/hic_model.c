@@ -1537,4 +1537,4 @@ CASADI_SYMBOL_EXPORT int hic_energy_work_bytes(casadi_int *sz_arg, casadi_int* s
 
 /* hic_sym: SHA-256 of the inputs these sources were generated from */
 CASADI_SYMBOL_EXPORT const char* hic_model_source_hash(void);
-const char* hic_model_source_hash(void) { return "a827309d626424d90bad41f7cc4a28b8742482c2f8f44af5d7c44e49ddc42cb8"; }
+const char* hic_model_source_hash(void) { return "83ec64f0c337f8c8ad27eb0193bb49c404d476785213395dff74c4a3a2e126e9"; }

@@ -14,7 +14,15 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from hic_sym.control.ranges import GAIN_RANGES, INPUT_RANGES, SEQ_MODULUS, STATE_RANGES, TICK_INPUT_RANGES, TICK_RANGES
+from hic_sym.control.ranges import (
+    GAIN_RANGES,
+    INPUT_RANGES,
+    SEQ_MODULUS,
+    STATE_RANGES,
+    TANK_RANGES,
+    TICK_INPUT_RANGES,
+    TICK_RANGES,
+)
 
 N = 3
 DEFAULT_TAU_MAX = np.array([40.0] * N)  # the build's defaults: the fallbacks of SR-2 and SR-3
@@ -47,10 +55,19 @@ def tick_params_valid(tp: dict) -> bool:
             and _one(tp["f_c"]) < 0.5 / _one(tp["dt"]))
 
 
+def tank_params_valid(tp: dict) -> bool:
+    """The energy tank's parameters: the table, E_t_min < E_t_max and E_t_min <= E_t0 <= E_t_max."""
+    if not all(accepts(TANK_RANGES[k], tp[k]) for k in TANK_RANGES):
+        return False
+    lo, hi, e0 = _one(tp["E_t_min"]), _one(tp["E_t_max"]), _one(tp["E_t0"])
+    return lo < hi and lo <= e0 <= hi
+
+
 def split_state(xs) -> dict:
     xs = np.asarray(xs, dtype=float)
-    return {"F_f": xs[0:2], "tau_prev": xs[2:2 + N], "latch": float(xs[2 + N]), "seq_prev": float(xs[3 + N]),
-            "stale_count": float(xs[4 + N]), "started": float(xs[5 + N]), "reset_prev": float(xs[6 + N])}
+    return {"F_f": xs[0:2], "tau_prev": xs[2:2 + N], "E_t": float(xs[2 + N]), "latch": float(xs[3 + N]),
+            "seq_prev": float(xs[4 + N]), "stale_count": float(xs[5 + N]), "started": float(xs[6 + N]),
+            "reset_prev": float(xs[7 + N])}
 
 
 def state_valid(xs) -> bool:
@@ -96,7 +113,7 @@ class Expected:
 def tick(inputs: dict, xs) -> Expected:
     """The specification's reading of one tick, given every input and the prior state."""
     ok_state = state_valid(xs)
-    s = split_state(xs) if ok_state else {"F_f": np.zeros(2), "tau_prev": np.zeros(N), "latch": 1.0,
+    s = split_state(xs) if ok_state else {"F_f": np.zeros(2), "tau_prev": np.zeros(N), "E_t": 0.0, "latch": 1.0,
                                           "seq_prev": 0.0, "stale_count": 0.0, "started": 0.0, "reset_prev": 1.0}
     seq, reset = _one(inputs["F_seq"]), _one(inputs["reset"])
     seq_ok = accepts(TICK_INPUT_RANGES["F_seq"], seq)
@@ -106,8 +123,8 @@ def tick(inputs: dict, xs) -> Expected:
     advanced = seq_ok and seq != s["seq_prev"]
     count = 0.0 if (not s["started"] or advanced) else min(s["stale_count"] + 1, SEQ_MODULUS - 1)
     stale = accepts(TICK_RANGES["k_stale"], inputs["k_stale"]) and count >= _one(inputs["k_stale"])
-    invalid = (not (gains_valid(inputs) and tick_params_valid(inputs) and finite_state and ok_state
-                    and seq_ok and reset_ok)) or stale
+    invalid = (not (gains_valid(inputs) and tick_params_valid(inputs) and tank_params_valid(inputs) and finite_state
+                    and ok_state and seq_ok and reset_ok)) or stale
     rising = reset_ok and reset == 1 and s["reset_prev"] == 0
     latched = invalid or (s["latch"] == 1 and not rising)
     return Expected(

@@ -153,7 +153,7 @@ def test_export_c_compiles_and_agrees_with_the_controller(tmp_path, capsys):
     mine = ca.external("hic_controller", str(libs["hic_controller"]))
     ref = hic_sym.controller(params=P)
     tick = ca.external("hic_tick", str(libs["hic_tick"]))
-    assert tick.n_in() == 32 and ca.external("hic_tick", str(libs["hic_tick_f32"])).n_out() == tick.n_out()
+    assert tick.n_in() == 37 and ca.external("hic_tick", str(libs["hic_tick_f32"])).n_out() == tick.n_out()
     rng = np.random.default_rng(28)
     for _ in range(20):
         args = {mine.name_in(i): ref.default_in(i) * np.ones(mine.size1_in(i)) for i in range(mine.n_in())}

@@ -123,15 +123,19 @@ def test_invalid_tick_parameter_faults_in_c_and_raises_in_python(field, value):
         Device(**{field: value})
 
 
-def test_float32_matches_double_over_the_recorded_sequence(tmp_path):
-    """The replay program on the host, float32 build against double (printed as float). Bound 1e-4 N m:
-    float32's 6e-8 relative precision, times the DLS condition (<= 2 with w_v = 20), times ~100 for the
-    error's growth through a tick's few hundred operations and the filter and rate state carried over
-    240 ticks, times torques of 10 N m. The fault bits and the latch must be identical."""
-    tau32, f32, l32, _, _ = target.run_host_replay(tmp_path)
-    tau64, f64, l64, _, _ = target.run_host_replay(tmp_path, double=True)
+@pytest.mark.parametrize("tank", [False, True])
+def test_float32_matches_double_over_the_recorded_sequence(tmp_path, tank):
+    """The replay program on the host, float32 build against double (printed as float), with the
+    energy tank off and on (E_t0 = 0.06 J of 0.3: its scaling acts, from 0.5). Bound 1e-4 N m (issue
+    22's bar for the tank too): float32's 6e-8 relative precision, times the DLS condition (<= 2 with
+    w_v = 20), times ~100 for the error's growth through a tick's few hundred operations and the filter,
+    rate and tank state carried over 240 ticks, times torques of 10 N m. The fault bits and the latch
+    must be identical."""
+    tau32, f32, l32, _, _ = target.run_host_replay(tmp_path, tank=tank)
+    tau64, f64, l64, _, _ = target.run_host_replay(tmp_path, double=True, tank=tank)
     dev = np.abs(tau32 - tau64).max()
-    print(f"float32 against double over {len(tau64)} ticks: max |dtau| {dev:.3g} N m (max |tau| {np.abs(tau64).max():.3g})")
+    print(f"float32 against double over {len(tau64)} ticks (tank {tank}): max |dtau| {dev:.3g} N m "
+          f"(max |tau| {np.abs(tau64).max():.3g})")
     assert dev <= 1e-4
     np.testing.assert_array_equal(f32, f64)
     np.testing.assert_array_equal(l32, l64)
@@ -175,21 +179,29 @@ def test_float32_object_calls_no_double_routine(tmp_path):
     assert "__aeabi_d" in dis_d
 
 
+# the tick before the energy tank (commit 53ce87a, this toolchain): 3760 instructions a tick, median and max
+TICK_WITHOUT_TANK = 3760
+
+
 @needs_tools
-def test_firmware_on_emulated_cortex_m4f(tmp_path):
-    """The replay on QEMU's mps2-an386 against the host double build, and the target's figures."""
-    run = target.run_firmware(tmp_path)
-    tau64, f64, l64, _, _ = target.run_host_replay(tmp_path, double=True)
+@pytest.mark.parametrize("tank", [False, True])
+def test_firmware_on_emulated_cortex_m4f(tmp_path, tank):
+    """The replay on QEMU's mps2-an386 against the host double build, and the target's figures, with
+    the energy tank off and on (``target.build_firmware``'s ``tank``)."""
+    run = target.run_firmware(tmp_path, tank=tank)
+    tau64, f64, l64, _, _ = target.run_host_replay(tmp_path, double=True, tank=tank)
     dev = np.abs(run.tau - tau64).max()
-    print(f"Cortex-M4F (QEMU): max |dtau| against double {dev:.3g} N m; instructions a tick median "
+    print(f"Cortex-M4F (QEMU, tank {tank}): max |dtau| against double {dev:.3g} N m; instructions a tick median "
           f"{np.median(run.instructions):.0f}, max {run.instructions.max():.0f}; tick .text {run.tick_text} B, "
           f".data {run.tick_data} B, .bss {run.tick_bss} B, stack {run.tick_stack} B; heap symbols {run.heap_symbols}")
     assert dev <= 1e-4  # the float32 bound of the host comparison (newlib's sinf/cosf differ from glibc's)
     np.testing.assert_array_equal(run.fault, f64)
     np.testing.assert_array_equal(run.latched, l64)
-    # regression bounds 10-15 % above this build's measured figures (3760 instructions a tick, median and
-    # max; 11919 B of .text; 480 B of stack; issue 20's bar: within 10 % of the 3680 before the specification)
-    assert run.instructions.max() <= 4300 and run.tick_text <= 13300 and run.tick_stack <= 528
+    # issue 22's bar: with the tank, at most 15 % more instructions than the tick without it (measured:
+    # median 4240, max 4280, tank on and off alike: the graph has no branches; 1.138 x 3760). Regression
+    # bounds 10 % above this build's measured 13323 B of .text and 496 B of stack
+    assert run.instructions.max() <= 1.15 * TICK_WITHOUT_TANK
+    assert run.tick_text <= 14700 and run.tick_stack <= 548
     assert run.tick_data == 0 and run.tick_bss == 0 and run.heap_symbols == ()
 
 

@@ -27,6 +27,7 @@ from hic_sym.control.ranges import (
     TICK_INPUT_RANGES,
     TICK_RANGES,
 )
+from hic_sym.control.tank import TankParams
 from hic_sym.sim.closed_loop import build_closed_loop, build_horizon
 from hic_sym.sim.runs import prepare
 
@@ -268,6 +269,36 @@ def test_tick_table_decides_alike_in_python_and_c(build, name, bound, others):
         assert bool(int(out["fault"][0]) & 1) == (not accepted), (build, name, v, accepted)
 
 
+def _tank_cases():
+    # each tank parameter's bounds, with the others where the relations hold; then the relations' own
+    # boundaries (at values exact in float32, so that both builds compare the same numbers)
+    yield from (("tank", b, {}) for b in (0.0, 0.5, 1.0))
+    yield from (("E_t0", b, {"E_t_max": 1e9}) for b in (0.0, 1e9))
+    yield from (("E_t_max", b, {"E_t0": 0.0, "E_t_min": 0.0}) for b in (0.0, 1e9))
+    yield from (("E_t_min", b, {"E_t0": 0.125}) for b in (0.0, 0.125))  # E_t_min <= E_t0
+    yield from (("tank_refill", b, {}) for b in (0.0, 1.0))
+    yield ("E_t0", 0.25, {"E_t_max": 0.25})  # E_t0 <= E_t_max
+    yield ("E_t_max", 0.25, {"E_t0": 0.125, "E_t_min": 0.25})  # E_t_min < E_t_max
+
+
+@pytest.mark.parametrize("build", ["double", "float32"])
+@pytest.mark.parametrize("name, bound, others", list(_tank_cases()))
+def test_tank_table_decides_alike_in_python_and_c(build, name, bound, others):
+    """SR-5: the tank's parameters (``TankParams`` in Python) and their relations, on both sides of
+    each bound: an invalid one is bit 1 and the latch, in both builds."""
+    for v in neighbours(build, bound) + [math.nan, math.inf]:
+        tp = {**TankParams().__dict__, **others, name: v}
+        try:
+            TankParams(**tp)
+            accepted = True
+        except ValueError:
+            accepted = False
+        assert accepted == spec_model.tank_params_valid(tp), (name, v)
+        for tank in (0.0, 1.0):
+            out = call(build, **{**tp, "tank": v if name == "tank" else tank})
+            assert bool(int(out["fault"][0]) & 1) == (not accepted), (build, name, v, accepted, tank)
+
+
 @pytest.mark.parametrize("build", ["double", "float32"])
 def test_nyquist_relation_decides_alike_off_the_boundary(build):
     """f_c < 0.5 / dt: both sides divide, so the double build decides exactly as Python; a float32
@@ -347,7 +378,7 @@ def every_input(draw):
     parameter, a state entry of xs, F_seq, reset, or a state or reference entry (NaN, an infinity,
     or beyond +-1e9 by far: 1e10, 1e38, 1e300)."""
     P = hic_sym.ArmParams.paper()
-    bad = draw(st.sampled_from([None] * 6 + ["gain", "tick", "xs", "seq", "reset", "state"]))
+    bad = draw(st.sampled_from([None] * 6 + ["gain", "tick", "tank", "xs", "seq", "reset", "state"]))
     args = {}
     args["q"] = [draw(st.floats(a + 0.2, b - 0.05)) for a, b in zip(P.q_min, P.q_max)]
     args["q"][1] = draw(st.floats(-2.0, -0.3))  # the elbow bent: the law regular
@@ -367,7 +398,9 @@ def every_input(draw):
         name = draw(st.sampled_from(list(TICK_RANGES)))
         # beyond a bound, or f_c above Nyquist
         args[name] = _invalid(draw, TICK_RANGES[name]) if draw(st.booleans()) or name != "f_c" else 1.0 / dt
+    args.update(_tank_params(draw, bad == "tank"))
     xs = np.concatenate([[_entry(draw, -100, 100) for _ in range(2)], [_entry(draw, -40, 40) for _ in range(N)],
+                         [_entry(draw, 0, 20, big=1e8)],  # E_t: within the tank's bounds, beyond them, far beyond
                          [draw(st.sampled_from([0.0, 1.0])), float(draw(st.integers(0, 65535))),
                           float(draw(st.integers(0, 14))), draw(st.sampled_from([0.0, 1.0])),
                           draw(st.sampled_from([0.0, 1.0]))]])
@@ -387,6 +420,23 @@ def every_input(draw):
         args[key][draw(st.integers(0, len(args[key]) - 1))] = draw(
             st.sampled_from([math.nan, math.inf, -math.inf, 1e10, -1e38, 1e300]))
     return args
+
+
+def _tank_params(draw, invalid: bool) -> dict:
+    """The energy tank's parameters, valid (tank on or off, the bounds and E_t0 anywhere in the
+    table's relations), or one of them outside its range or the relations (E_t0 beyond the bounds,
+    E_t_min at E_t_max)."""
+    hi = draw(st.floats(1e-3, 10.0))
+    lo = draw(st.sampled_from([0.0, hi * draw(st.floats(0.0, 0.9))]))
+    tp = {"tank": float(draw(st.sampled_from([0.0, 1.0]))), "E_t_max": hi, "E_t_min": lo,
+          "E_t0": min(lo + draw(st.floats(0.0, 1.0)) * (hi - lo), hi), "tank_refill": draw(st.floats(0.0, 1.0))}
+    if invalid:
+        how = draw(st.sampled_from(list(TANK_RANGES) + ["above", "below", "equal"]))
+        if how in TANK_RANGES:
+            tp[how] = _invalid(draw, TANK_RANGES[how])
+        else:
+            tp.update({"above": {"E_t0": hi * 2}, "below": {"E_t0": lo / 2 - 1}, "equal": {"E_t_min": hi}}[how])
+    return tp
 
 
 def _as_build(build, args):
@@ -416,6 +466,8 @@ def test_property_every_input(build, args):
     tmax = spec_model.limit(a)
     rtol = RTOL[build]
     assert np.all(np.abs(out["tau"]) <= tmax), (build, out["tau"], tmax)  # SR-2, strictly
+    if spec_model.tank_params_valid(a):  # the tank's energy within its bounds, exactly (a clip)
+        assert a["E_t_min"][0] <= nxt[XS(N, "E_t")] <= a["E_t_max"][0], (build, nxt, a["E_t_min"], a["E_t_max"])
     q_valid = all(spec_model.accepts(INPUT_RANGES["q"], v) for v in a["q"])
     if not q_valid:
         assert not fault & 8  # SR-8: an invalid joint is not a joint outside its limits
@@ -472,7 +524,8 @@ def test_exhaustive_non_finite_entries_of_every_input(build):
 class TickMachine(RuleBasedStateMachine):
     """Random sequences of ticks: valid ticks, NaN inputs, resets pressed, held and released, a sensor
     stalling and its counter wrapping, parameter changes (dtau_max down to the smallest accepted, k_stale,
-    tau_max lowered), a corrupted state. After every tick the C is checked against ``spec_model``;
+    tau_max lowered, the energy tank on and off), a corrupted state (E_t included); E_t stays within
+    its bounds. After every tick the C is checked against ``spec_model``;
     the reaction time (ticks from an invalid input to the safe torque) is recorded."""
 
     build = "double"
@@ -498,6 +551,8 @@ class TickMachine(RuleBasedStateMachine):
         for v in out.values():
             assert np.all(np.isfinite(v))
         assert np.all(np.abs(out["tau"]) <= spec_model.limit(a))
+        E_t = out["xs_next"][XS(N, "E_t")]  # the tank's energy within its bounds, every tick
+        assert a["E_t_min"][0] <= E_t <= a["E_t_max"][0], (E_t, inputs)
         if exp.invalid:
             self.pending = 0 if self.pending is None else self.pending
         if exp.latched:
@@ -517,12 +572,12 @@ class TickMachine(RuleBasedStateMachine):
     def valid(self):
         self._tick()
 
-    @rule(key=st.sampled_from(["q", "dq", "F_e", "F_d", "x_d", "M_d", "dtau_max", "xs"]),
+    @rule(key=st.sampled_from(["q", "dq", "F_e", "F_d", "x_d", "M_d", "dtau_max", "xs", "E_t"]),
           bad=st.sampled_from([math.nan, math.inf, -math.inf]))
     def non_finite(self, key, bad):
-        if key == "xs":
+        if key in ("xs", "E_t"):  # a corrupted state entry (the tank's energy included): SR-7
             self.xs = self.xs.copy()
-            self.xs[XS(N, "stale_count")] = bad
+            self.xs[XS(N, "stale_count" if key == "xs" else "E_t")] = bad
             self._tick()
             return
         value = np.asarray({**STATE, **self.params}.get(key, DEFAULTS[key]), dtype=float).copy()
@@ -552,6 +607,13 @@ class TickMachine(RuleBasedStateMachine):
     @rule(dtau_max=st.sampled_from([1.4e-45, float(np.finfo(np.float32).tiny), 1e-9, 30.0, 1000.0, 1e9]))
     def rate(self, dtau_max):
         self.params["dtau_max"] = dtau_max
+        self._tick()
+
+    # the energy tank on or off, from full to below its band (gamma 0 at 0.03 J, 1 from 0.09 J of [0, 0.3])
+    @rule(on=st.sampled_from([0.0, 1.0]), E_t0=st.sampled_from([0.0, 0.02, 0.06, 0.3]),
+          refill=st.sampled_from([0.0, 0.5, 1.0]))
+    def tank(self, on, E_t0, refill):
+        self.params.update(tank=on, E_t0=E_t0, tank_refill=refill)
         self._tick()
 
     @rule(k=st.sampled_from([1.0, 3.0, 10.0, 1000.0]))

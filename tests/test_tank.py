@@ -6,6 +6,8 @@ import math
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from hic_sym.control.tank import TankParams, smooth_step, tank_scaling_expr
 from hic_sym.sim.closed_loop import build_closed_loop, build_horizon
@@ -153,5 +155,121 @@ def test_bad_t_loss_names_the_field():
 def test_the_device_tick_refuses_what_it_does_not_have():
     with pytest.raises(ValueError, match="t_loss"):
         simulate("hic", sampling="tick", t_loss=2.0)
-    with pytest.raises(ValueError, match="tank"):
-        simulate("hic", sampling="tick", tank=1)
+
+
+# ---- the tank in the device tick (hic_tick) -----------------------------------------------------------
+
+TICK_STATE = {"q": [1.0, -1.0, -1.0], "dq": [0.1, -0.2, 0.3], "x_d": [0.42, 0.13], "F_e": [0.0, -20.0],
+              "F_d": [0.0, -30.0], "S": [1.0, 0.0]}
+
+
+def _tick_run(fn, rows, **inputs):
+    """The tick (a casadi Function) over ``rows`` (dicts of inputs), the state carried: the outputs."""
+    xs = np.zeros(fn.size1_in("xs"))
+    outs = []
+    for k, row in enumerate(rows):
+        out = {key: np.asarray(v).ravel() for key, v in fn.call({**inputs, "F_seq": float(k + 1), **row, "xs": xs}).items()}
+        xs = out["xs_next"]
+        outs.append(out)
+    return outs
+
+
+def test_tick_with_the_tank_off_is_bitwise_the_tick_without_it():
+    """tank = 0: every output but the state's E_t is bitwise the tick built without the tank's link
+    (``build_tick(tank=False)``, the law's graph as before the tank), over the recorded replay (first
+    contact, the filter, the rate limit, faults and resets) and with the tank's other parameters
+    anywhere in their ranges."""
+    from hic_sym.control import tick
+    from hic_sym.sim.device import REPLAY_FIELDS, replay_sequence
+
+    rows = []
+    for r in replay_sequence():
+        pos, row = 0, {}
+        for name, size in REPLAY_FIELDS:
+            row[name] = r[pos:pos + size]
+            pos += size
+        rows.append(row)
+    fn, ref = tick.build_tick(), tick.build_tick(tank=False)
+    for params in ({}, {"E_t0": 0.01, "E_t_max": 0.5, "E_t_min": 0.0, "tank_refill": 1.0}):
+        outs, refs = _tick_run(fn, rows, S=[1.0, 0.0], tank=0.0, **params), _tick_run(ref, rows, S=[1.0, 0.0], **params)
+        for o, r in zip(outs, refs):
+            for key in o:
+                if key != "xs_next":
+                    assert np.array_equal(o[key], r[key]), key
+            assert np.array_equal(np.delete(o["xs_next"], tick.state_index(3, "E_t")),
+                                  np.delete(r["xs_next"], tick.state_index(3, "E_t")))
+
+
+def test_tick_tank_starts_at_E_t0_drains_and_stays_in_its_bounds():
+    """tank = 1 in contact: E_t starts at E_t0, moves by dt (in - out) a tick (the closed loop's
+    flows), stays within [E_t_min, E_t_max]; latched, it is held; the torque differs from the tank
+    off only through gamma (E_t0 in the band: gamma < 1)."""
+    from hic_sym.control import tick
+
+    fn = tick.build_tick()
+    rows = [TICK_STATE] * 300
+    on = _tick_run(fn, rows, tank=1.0, E_t0=0.06)  # gamma(0.06) = 0.5 in [0, 0.3]
+    off = _tick_run(fn, rows, tank=0.0, E_t0=0.06)
+    i = tick.state_index(3, "E_t")
+    E = np.array([o["xs_next"][i] for o in on])
+    assert np.all((E >= 0.0) & (E <= 0.3))
+    assert E[0] != 0.06 and abs(E[0] - 0.06) < 1e-3 and np.any(np.diff(E) != 0)  # it moves a tick's flow
+    assert np.all([o["xs_next"][i] == 0.06 for o in off])  # off: E_t held at E_t0
+    assert not np.array_equal(on[-1]["tau"], off[-1]["tau"])
+    bad = _tick_run(fn, [{**TICK_STATE, "F_e": [0.0, math.nan]}], tank=1.0, E_t0=0.06)
+    assert bad[0]["latched"][0] == 1 and bad[0]["xs_next"][i] == 0.06  # latched: held, no flow
+
+
+@pytest.mark.parametrize("build", ["double", "float32"])
+@pytest.mark.parametrize("bad", [math.nan, math.inf, -math.inf, -1e-3, 2e9])
+def test_tick_corrupted_E_t_is_the_reset_state_latched(build, bad):
+    """SR-7: a NaN (or an infinity, or a value outside [0, 1e9]) in the state's E_t is a corrupted
+    state: bit 1, the latch, the reset state (the reset seen as held high), finite outputs, the safe
+    torque; the tank restarts at E_t0 under the latch, which only a rising edge of reset clears."""
+    from hic_sym.codegen import build as codegen
+    from hic_sym.codegen.runtime import CFunction
+    from hic_sym.control import tick
+
+    fn = (CFunction(codegen.library("hic_tick"), "hic_tick") if build == "double"
+          else CFunction(codegen.library_f32(), "hic_tick", real=np.float32))
+    fn.set(**TICK_STATE, tank=1.0, E_t0=0.125, reset=0.0)
+    xs = np.zeros(fn.inputs["xs"].size)
+    for k in range(20):
+        xs = fn(copy=True, xs=xs, F_seq=float(k + 1))["xs_next"].astype(float)
+    i = tick.state_index(3, "E_t")
+    assert 0.0 <= xs[i] <= 0.3 and xs[tick.state_index(3, "latch")] == 0
+    xs[i] = bad
+    out = {k: v.astype(float) for k, v in fn(copy=True, xs=xs, F_seq=21.0).items()}
+    assert all(np.all(np.isfinite(v)) for v in out.values())
+    assert int(out["fault"][0]) & 1 and out["latched"][0] == 1
+    np.testing.assert_allclose(out["tau"], -1.0 * np.array(TICK_STATE["dq"]), rtol=1e-6)  # D_safe = 1 (float32: 6e-8)
+    nxt = out["xs_next"]
+    assert nxt[i] == 0.125  # restarted at E_t0, held under the latch
+    np.testing.assert_array_equal(nxt[tick.state_index(3, "latch"):], [1.0, 21.0, 0.0, 1.0, 0.0])
+
+
+def test_tick_device_run_with_the_tank():
+    """simulate(..., sampling="tick", tank=1): the device controller runs the tank; E_t (logged at
+    each step's start) stays within its bounds; an ample tank leaves the run as without it."""
+    r = simulate("hic", sampling="tick", T=0.5, tank=1)
+    E = r.tank[:, 0]
+    assert E[0] == 0.3 and np.all((E >= 0.0) & (E <= 0.3)) and np.any(E < 0.3)
+    ample = simulate("hic", sampling="tick", T=0.5, tank=1, E_t0=10.0, E_t_max=10.0)
+    base = simulate("hic", sampling="tick", T=0.5)
+    assert np.array_equal(ample.tau, base.tau)  # gamma = 1 exactly above 30 % of the tank
+
+
+@settings(max_examples=300, deadline=None, derandomize=True)
+@given(E=st.floats(allow_nan=True, allow_infinity=True), hi=st.floats(1e-6, 1e9), frac=st.floats(0.0, 0.999),
+       on=st.sampled_from([0.0, 1.0]))
+def test_tick_scaling_is_within_zero_and_one_for_every_energy(E, hi, frac, on):
+    """gamma (the law's scaling in the tick and the closed loop) in [0, 1] for every E_t, NaN and
+    infinities included, and every valid band; exactly 1 with the tank off."""
+    import casadi as ca
+
+    e = ca.SX.sym("E")
+    tank = ca.DM([on, hi, hi, hi * frac, 0.0])
+    g = float(ca.Function("g", [e], [tank_scaling_expr(e, tank)])(E))
+    assert 0.0 <= g <= 1.0
+    if on == 0.0:
+        assert g == 1.0

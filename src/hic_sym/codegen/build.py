@@ -52,8 +52,8 @@ __all__ = ["UNITS", "FLOAT32_UNITS", "DEFAULT_CFLAGS", "HicSymWarning", "StaleBu
 
 UNITS = ("hic_controller", "hic_model", "hic_closed_loop", "hic_tick")
 # the package modules (paths from the package's root) whose source shapes the generated graphs
-_GRAPH_MODULES = ("control/ranges", "arm/params", "control/gains", "arm/model", "control/law", "control/tick",
-                  "sim/environment", "sim/references", "sim/closed_loop", "codegen/build", "codegen/float32")
+_GRAPH_MODULES = ("control/ranges", "arm/params", "control/gains", "arm/model", "control/law", "control/tank",
+                  "control/tick", "sim/environment", "sim/references", "sim/closed_loop", "codegen/build", "codegen/float32")
 FLOAT32_UNITS = ("hic_tick",)  # also written as <unit>_f32.c / .h, casadi_real = float
 DEFAULT_CFLAGS = "-O3"
 _FIXED_CFLAGS = ("-std=c99", "-fPIC", "-shared", "-fvisibility=hidden", "-DGCC_HASCLASSVISIBILITY")

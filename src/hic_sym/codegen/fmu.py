@@ -31,7 +31,16 @@ from hic_sym.arm.params import ArmParams
 from hic_sym.codegen.build import BuildError, atomic_write, compiler
 from hic_sym.codegen.export import export_c, export_gains
 from hic_sym.control.law import GAIN_NAMES, STATE_NAMES
-from hic_sym.control.ranges import GAIN_RANGES, INPUT_RANGES, SEQ_MODULUS, TICK_INPUT_RANGES, TICK_RANGES, Range
+from hic_sym.control.ranges import (
+    GAIN_RANGES,
+    INPUT_RANGES,
+    SEQ_MODULUS,
+    TANK_RANGES,
+    TICK_INPUT_RANGES,
+    TICK_RANGES,
+    Range,
+)
+from hic_sym.control.tank import TankParams
 from hic_sym.control.tick import TICK_DEFAULTS, TICK_INPUTS, TICK_OUTPUTS, TICK_PARAMS, build_tick
 from hic_sym.progress import note
 
@@ -106,7 +115,7 @@ def fmu_variables(fn, defaults: dict) -> list[FmuVariable]:
     """The FMU's scalar variables for the tick Function ``fn``: every entry of its inputs but ``xs``
     (value reference = its position in the tick's flat input), then ``FMU_OUTPUTS``' entries.
     ``defaults``: the start value of each gain and tick parameter by name."""
-    tables = {**INPUT_RANGES, **GAIN_RANGES, **TICK_RANGES, **TICK_INPUT_RANGES}
+    tables = {**INPUT_RANGES, **GAIN_RANGES, **TICK_RANGES, **TANK_RANGES, **TICK_INPUT_RANGES}
     out, vr = [], 0
     for i, name in enumerate(TICK_INPUTS[:-1]):
         r = tables[name]
@@ -265,7 +274,8 @@ def export_fmu(path, params: ArmParams | None = None, gains: dict | None = None,
     g = export_gains(params, gains)  # the parameters' start values, entry by entry (any vector)
     model = "hic_tick_f32" if float32 else "hic_tick"
     fn = build_tick(params)  # its sizes and names; the values are the FMU's start values, not C defaults
-    defaults = {**{k: getattr(g, k) for k in GAIN_NAMES}, **{k: TICK_DEFAULTS[k] for k in TICK_PARAMS}}
+    defaults = {**{k: getattr(g, k) for k in GAIN_NAMES}, **{k: TICK_DEFAULTS[k] for k in TICK_PARAMS},
+                **TankParams().__dict__}  # the energy tank's parameters: off by default
     variables = fmu_variables(fn, defaults)
     with tempfile.TemporaryDirectory(prefix="hic_fmu.") as tmp:
         tmp = Path(tmp)

@@ -73,8 +73,9 @@ def check_replay(gen: Path) -> Path:
     return header
 
 
-def build_firmware(out_dir: Path) -> Path:
-    """The replay firmware (ELF) for QEMU's mps2-an386."""
+def build_firmware(out_dir: Path, tank: bool = False) -> Path:
+    """The replay firmware (ELF) for QEMU's mps2-an386; ``tank``: with the energy tank on (``-DHIC_TANK``,
+    replay.c: tank = 1, E_t0 = 0.06 J of 0.3, so that its scaling acts, 0.5 at the start)."""
     out_dir = Path(out_dir)
     tick = cross_compile(out_dir)
     gen = codegen.generated_dir()
@@ -82,8 +83,8 @@ def build_firmware(out_dir: Path) -> Path:
     objs = [tick]
     for src in ("replay.c", "startup.c"):
         obj = out_dir / src.replace(".c", ".o")
-        _run(["arm-none-eabi-gcc", *STRICT, *TARGET_FLAGS, "-fstack-usage", "-DHIC_TARGET", f"-I{gen}", "-c", FIRMWARE / src,
-              "-o", obj])
+        _run(["arm-none-eabi-gcc", *STRICT, *TARGET_FLAGS, "-fstack-usage", "-DHIC_TARGET", *(["-DHIC_TANK"] * tank),
+              f"-I{gen}", "-c", FIRMWARE / src, "-o", obj])
         objs.append(obj)
     elf = out_dir / "replay.elf"
     _run(["arm-none-eabi-gcc", *TARGET_FLAGS, "-nostartfiles", "-T", FIRMWARE / "mps2_an386.ld", "--specs=nosys.specs",
@@ -118,8 +119,9 @@ class FirmwareRun:
     heap_symbols: tuple[str, ...]
 
 
-def run_firmware(out_dir: Path, timeout: float = 120.0) -> FirmwareRun:
-    elf = build_firmware(out_dir)
+def run_firmware(out_dir: Path, timeout: float = 120.0, tank: bool = False) -> FirmwareRun:
+    """The replay on QEMU (``build_firmware``'s ``tank``): outputs, instructions a tick, sizes."""
+    elf = build_firmware(out_dir, tank)
     proc = _run(["qemu-system-arm", "-machine", "mps2-an386", "-cpu", "cortex-m4", "-nographic", "-monitor", "none",
                  "-serial", "none", "-semihosting-config", "enable=on,target=native", "-icount", "shift=0",
                  "-kernel", elf], timeout=timeout)
@@ -133,16 +135,18 @@ def run_firmware(out_dir: Path, timeout: float = 120.0) -> FirmwareRun:
     return FirmwareRun(tau, fault, latched, instructions, int(size[0]), int(size[1]), int(size[2]), stack, heap)
 
 
-def run_host_replay(out_dir: Path, double: bool = False) -> tuple:
-    """The same replay program built for the host (float32 build, or the double one): parse_replay's tuple."""
+def run_host_replay(out_dir: Path, double: bool = False, tank: bool = False) -> tuple:
+    """The same replay program built for the host (float32 build, or the double one; ``tank`` as
+    ``build_firmware``'s): parse_replay's tuple."""
     import os
 
     gen = codegen.generated_dir()
     codegen.library("hic_tick")
     check_replay(gen)
-    exe = Path(out_dir) / ("replay64" if double else "replay32")
+    exe = Path(out_dir) / (("replay64" if double else "replay32") + ("_tank" if tank else ""))
     src = gen / ("hic_tick.c" if double else "hic_tick_f32.c")
-    _run([os.environ.get("CC", "cc"), *STRICT, *(["-DHIC_DOUBLE"] if double else []), f"-I{gen}", FIRMWARE / "replay.c",
+    _run([os.environ.get("CC", "cc"), *STRICT, *(["-DHIC_DOUBLE"] if double else []), *(["-DHIC_TANK"] * tank),
+          f"-I{gen}", FIRMWARE / "replay.c",
           src, "-o", exe, "-lm"])
     return parse_replay(_run([exe]).stdout)
 

@@ -162,11 +162,12 @@ TICK_INPUT_RANGES = {
     "reset": Range(**_BINARY, meaning="the operator's reset: the latch clears on a rising edge 0 -> 1"),
 }
 
-STATE_FIELDS = ("F_f", "tau_prev", "latch", "seq_prev", "stale_count", "started", "reset_prev")
+STATE_FIELDS = ("F_f", "tau_prev", "E_t", "latch", "seq_prev", "stale_count", "started", "reset_prev")
 """The entries of the tick's state ``xs``, in order (F_f has 2 entries, tau_prev n, the rest 1)."""
 STATE_RANGES = {
     "F_f": Range(**_INPUT, unit="N", meaning="the filtered force"),
     "tau_prev": Range(lo=-GAIN_MAX, hi=GAIN_MAX, unit="N m", meaning="the last tick's torque"),
+    "E_t": Range(**_NONNEG, unit="J", meaning="the energy tank's energy (E_t0 at the first tick; control.tank)"),
     "latch": Range(**_BINARY, meaning="1 latched"),
     "seq_prev": Range(lo=0.0, hi=float(SEQ_MODULUS - 1), integer=True, meaning="the last F_seq"),
     "stale_count": Range(lo=0.0, hi=float(SEQ_MODULUS - 1), integer=True, unit="ticks",

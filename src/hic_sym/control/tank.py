@@ -118,17 +118,19 @@ class TankParams:
         return [getattr(self, k) for k in TANK_NAMES]
 
 
-def smooth_step(u):
-    """s(u) = u^2 (3 - 2 u) on u clipped to [0, 1]: 0 at 0, 1 at 1 (exactly), C^1 in between."""
-    u = ca.fmin(ca.fmax(u, 0), 1)
+def smooth_step(u, lo=0):
+    """s(u) = u^2 (3 - 2 u) on u clipped to [lo, 1] (lo 0 or 1): 0 at 0, 1 at 1 (exactly), C^1 in
+    between; 1 exactly for lo = 1 (a NaN u is dropped by the clip: fmax and fmin return the other)."""
+    u = ca.fmin(ca.fmax(u, lo), 1)
     return u * u * (3 - 2 * u)
 
 
 def tank_scaling_expr(E_t, tank):
-    """gamma: 1 with the tank off (tank[0] = 0), else the smooth step from 0 at E_off to 1 at E_on."""
+    """gamma: 1 with the tank off (tank[0] = 0: the clip's lower end 1 - tank[0] = 1, so s(1) = 1
+    exactly, whatever the band, one operation where a select costs four in the tick), else the
+    smooth step from 0 at E_off to 1 at E_on."""
     lo, span = tank[3], tank[2] - tank[3]
-    gamma = smooth_step((E_t - (lo + OFF_FRACTION * span)) / ((ON_FRACTION - OFF_FRACTION) * span))
-    return ca.if_else(tank[0], gamma, 1)
+    return smooth_step((E_t - (lo + OFF_FRACTION * span)) / ((ON_FRACTION - OFF_FRACTION) * span), 1 - tank[0])
 
 
 def tank_gate_expr(E_t, tank):
@@ -160,6 +162,9 @@ def tank_flows_expr(link: TankLink, E_t, tank):
     arm (1 / the torque limit's factor, 0 under the safe torque)."""
     delivered = link.gamma * link.power * link.applied
     on = tank[0]
-    out = on * ca.fmax(delivered, 0)
-    back = on * tank_gate_expr(E_t, tank) * (tank[4] * link.dissipation + ca.fmax(-delivered, 0))
+    positive = ca.fmax(delivered, 0)
+    # max(-delivered, 0) = max(delivered, 0) - delivered, exactly (one of the two is 0): one fmax,
+    # a library call on a Cortex-M4F, fewer
+    out = on * positive
+    back = on * tank_gate_expr(E_t, tank) * (tank[4] * link.dissipation + (positive - delivered))
     return out, back

@@ -18,7 +18,19 @@ hidden globals):
   are all valid;
 - a stale-sensor watchdog (SR-6): ``F_seq`` is the sensor's counter modulo 2^16 (0..65535); a reading
   whose counter has not changed for ``k_stale`` ticks is a fault (bit 32);
-- a corrupted state ``xs`` (an entry outside its range) is replaced by the reset state, latched (SR-7).
+- a corrupted state ``xs`` (an entry outside its range) is replaced by the reset state, latched (SR-7);
+- the energy tank (``control.tank``; inputs ``tank``, ``E_t0``, ``E_t_max``, ``E_t_min``,
+  ``tank_refill``, valid in ``ranges.TANK_RANGES`` with E_t_min < E_t_max and E_t_min <= E_t0 <=
+  E_t_max, else a fault that latches, SR-5): E_t in ``xs``, E_t0 at the first tick (as the filter
+  starts at the first reading; the reset state's too: a corrupted E_t, a NaN included, is SR-7's
+  reset state, latched, and the tank restarts at E_t0 under the latch an operator's reset must
+  clear), held in [E_t_min, E_t_max]; the law's governed actions scaled by gamma(E_t); once a tick,
+  explicit Euler over dt of the closed loop's flows, E_t += dt (in - out), as ``sim.closed_loop``
+  integrates them with the torque held over the step (``sampling="zoh"``). The flows are metered on
+  the law's torque (the rate limit's cut is not credited: it acts while the torque ramps); under
+  the safe torque (latched) E_t is held. The clip to [E_t_min, E_t_max] acts only when one tick's flow crosses a band
+  (gamma is 0 from E_t_min + 0.1 (E_t_max - E_t_min), the refill's gate at E_t_max). With ``tank``
+  = 0 the law's graph has products by exactly 1: the torque is bitwise the tick's without the tank.
 
 Tick parameters are valid in the ranges of ``ranges.TICK_RANGES`` with f_c < 1 / (2 dt) (Nyquist).
 
@@ -31,9 +43,9 @@ winds round by 340 deg. It cuts white sensor noise at 1 kHz by sqrt(100 / 500) =
 torque change of the paper's four scenarios (124 N m/s, at first contact); ``k_stale`` = 10 ticks
 (10 ms at 1 kHz); ``dt`` = 1 ms.
 
-State layout (``xs``, 2 + n + 5 entries, ``ranges.STATE_FIELDS``): F_f (2), tau_prev (n), latch,
-seq_prev, stale_count, started, reset_prev. The additional task keeps no state: for n = 2 (no
-additional task) the output ``z`` has 0 entries and the layout is the same, 9 entries.
+State layout (``xs``, 2 + n + 6 entries, ``ranges.STATE_FIELDS``): F_f (2), tau_prev (n), E_t,
+latch, seq_prev, stale_count, started, reset_prev. The additional task keeps no state: for n = 2 (no
+additional task) the output ``z`` has 0 entries and the layout is the same, 10 entries.
 """
 
 from __future__ import annotations
@@ -66,10 +78,12 @@ from hic_sym.control.ranges import (
     SEQ_MODULUS,
     STATE_FIELDS,
     STATE_RANGES,
+    TANK_RANGES,
     TICK_INPUT_RANGES,
     TICK_RANGES,
     check_range,
 )
+from hic_sym.control.tank import TANK_NAMES, TankLink, TankParams, tank_flows_expr, tank_scaling_expr
 
 __all__ = ["FAULT_STALE_SENSOR", "FAULT_RATE_LIMITED", "TICK_PARAMS", "TICK_DEFAULTS", "TICK_INPUTS", "TICK_OUTPUTS",
            "state_size", "state_layout", "state_index", "reset_state", "build_tick", "torque_output_expr",
@@ -79,7 +93,7 @@ FAULT_STALE_SENSOR = 32
 FAULT_RATE_LIMITED = 64
 TICK_PARAMS = ("dt", "f_c", "dtau_max", "k_stale")
 TICK_DEFAULTS = {"dt": 1e-3, "f_c": 100.0, "dtau_max": 1000.0, "k_stale": 10.0}
-TICK_INPUTS = CONTROLLER_INPUTS + TICK_PARAMS + ("F_seq", "reset", "xs")
+TICK_INPUTS = CONTROLLER_INPUTS + TICK_PARAMS + TANK_NAMES + ("F_seq", "reset", "xs")
 TICK_OUTPUTS = CONTROLLER_OUTPUTS + ("latched", "F_f", "xs_next")
 
 
@@ -105,9 +119,12 @@ def reset_state(n: int) -> list[float]:
     return [1.0 if k in ("latch", "reset_prev") else 0.0 for k, size in state_layout(n).items() for _ in range(size)]
 
 
-def build_tick(params: ArmParams | None = None, gains: ControllerGains | None = None, name: str = "hic_tick") -> ca.Function:
-    """``hic_tick(controller inputs..., dt, f_c, dtau_max, k_stale, F_seq, reset, xs) -> controller
-    outputs..., latched, F_f, xs_next`` (see the module's docstring and docs/safety.md)."""
+def build_tick(params: ArmParams | None = None, gains: ControllerGains | None = None, name: str = "hic_tick",
+               tank: bool = True) -> ca.Function:
+    """``hic_tick(controller inputs..., dt, f_c, dtau_max, k_stale, tank, E_t0, E_t_max, E_t_min,
+    tank_refill, F_seq, reset, xs) -> controller outputs..., latched, F_f, xs_next`` (see the module's
+    docstring and docs/safety.md). ``tank=False``: the law's graph without the tank's link (E_t held;
+    the same inputs and state), the tick as it was before it, which ``tank`` = 0 is held to bitwise."""
     params = ArmParams.paper() if params is None else params
     gains = ControllerGains.for_arm(params) if gains is None else gains
     n = params.n
@@ -115,6 +132,7 @@ def build_tick(params: ArmParams | None = None, gains: ControllerGains | None = 
     st = state_symbols(n)
     g = gain_symbols(n)
     tp = {k: ca.SX.sym(k) for k in TICK_PARAMS}
+    tk = {k: ca.SX.sym(k) for k in TANK_NAMES}
     F_seq, reset, xs = ca.SX.sym("F_seq"), ca.SX.sym("reset"), ca.SX.sym("xs", state_size(n))
     layout = state_layout(n)
     split = np.cumsum([0] + list(layout.values())).tolist()
@@ -124,13 +142,15 @@ def build_tick(params: ArmParams | None = None, gains: ControllerGains | None = 
     xs_s = ca.if_else(state_ok, xs, ca.DM(reset_state(n)))
     v = {k: xs_s[a:b] for k, a, b in zip(STATE_FIELDS, split[:-1], split[1:])}
     F_f_prev, tau_prev = v["F_f"], v["tau_prev"]
-    latch, seq_prev, stale_count, started, reset_prev = (v[k] for k in STATE_FIELDS[2:])
+    latch, seq_prev, stale_count, started, reset_prev = (v[k] for k in STATE_FIELDS[3:])
     dt, f_c, dtau_max, k_stale = tp["dt"], tp["f_c"], tp["dtau_max"], tp["k_stale"]
 
     # SR-5, SR-6: tick parameters, F_seq and reset in their ranges (the one table)
     tick_in = ranges_ok_expr(TICK_RANGES, tp)
     in_k = tick_in["k_stale"]
     tick_ok = all_ok(tick_in) * (f_c < 0.5 / dt)
+    tank_ok, tank_p, E_prev = _tank_inputs(tk, v["E_t"], started)
+    link = TankLink(tank_scaling_expr(E_prev, tank_p)) if tank else None
     in_ok = ranges_ok_expr(TICK_INPUT_RANGES, {"F_seq": F_seq, "reset": reset})
     seq_ok, reset_ok = in_ok["F_seq"], in_ok["reset"]
     # SR-6: the watchdog; an advance is a new value of the counter (a non-zero difference modulo
@@ -146,10 +166,10 @@ def build_tick(params: ArmParams | None = None, gains: ControllerGains | None = 
     # the law, on the filtered force (its safety layer screens the filter output too)
     F_in = ca.if_else(F_ok, F_f, st["F_e"])  # an invalid reading reaches the law, which flags it
     layer = safety_layer_expr(model, st["q"], st["dq"], st["x_d"], st["dx_d"], st["ddx_d"], st["F_d"], F_in, g,
-                              fallback=gains)
+                              fallback=gains, tank=link)
     # SR-3, SR-4: any invalid input latches at once; the latch clears only on a rising edge of
     # reset (0 -> 1) on a tick whose inputs are all valid; a reset held high clears nothing more
-    valid_now = layer.ok * tick_ok * state_ok * seq_ok * reset_ok * (1 - stale)
+    valid_now = layer.ok * tick_ok * tank_ok * state_ok * seq_ok * reset_ok * (1 - stale)
     rising = reset_ok * (reset == 1) * (reset_prev == 0)
     # rate limit on the law's torque, direction of the change kept (from 0 at the first tick: the
     # torque ramps up); the limit holds after it, direction kept (tau_prev may exceed a lowered tau_max)
@@ -166,13 +186,40 @@ def build_tick(params: ArmParams | None = None, gains: ControllerGains | None = 
                  + FAULT_RATE_LIMITED * (beta < 1) * (1 - latched) + FAULT_STALE_SENSOR * stale)
     seq_next = ca.if_else(seq_ok, F_seq, seq_prev)
     reset_next = ca.if_else(reset_ok, reset, 1)  # an invalid reset counts as held high
-    xs_next = ca.vertcat(F_f, tau, latched, seq_next, stale_next, 1, reset_next)
+    # the tank, once a tick (latched, the safe torque: the governed actions deliver nothing)
+    E_next = _tank_update(link, E_prev, tank_p, dt, latched, tank_ok) if tank else ca.if_else(tank_ok, E_prev, 0)
+    xs_next = ca.vertcat(F_f, tau, E_next, latched, seq_next, stale_next, 1, reset_next)
     xs_next = ca.if_else(finite_expr(xs_next), xs_next, ca.DM(reset_state(n)))
-    ins = [st[k] for k in STATE_NAMES] + [g[k] for k in GAIN_NAMES] + [tp[k] for k in TICK_PARAMS] + [F_seq, reset, xs]
+    ins = ([st[k] for k in STATE_NAMES] + [g[k] for k in GAIN_NAMES] + [tp[k] for k in TICK_PARAMS]
+           + [tk[k] for k in TANK_NAMES] + [F_seq, reset, xs])
     defaults = ([0.0] * len(STATE_NAMES) + [scalar_default(gains, k) for k in GAIN_NAMES]
-                + [TICK_DEFAULTS[k] for k in TICK_PARAMS] + [0.0, 0.0, 0.0])
+                + [TICK_DEFAULTS[k] for k in TICK_PARAMS] + TankParams().vector() + [0.0, 0.0, 0.0])
     outs = [tau, layer.ddq_cmd, layer.x, layer.dx, layer.Phi, layer.z, fault_out, layer.w, latched, F_f, xs_next]
     return ca.Function(name, ins, outs, list(TICK_INPUTS), list(TICK_OUTPUTS), {"default_in": defaults, "cse": True})
+
+
+def _tank_inputs(tk: dict, E_state, started):
+    """(ok, tank, E_t): the tank's inputs valid, packed, and the tank's energy this tick (E_t0 at the
+    first tick, else the state's; the smooth steps clip it, the update holds it in its bounds).
+    Valid: tank and tank_refill in their ranges, E_t_min >= 0, E_t_max <= 1e9, E_t_min < E_t_max and
+    E_t_min <= E_t0 <= E_t_max, which decide exactly as TANK_RANGES and TankParams' relations (the
+    other bounds of E_t0, E_t_max and E_t_min follow from these; a NaN fails a comparison), in five
+    comparisons where the table and the relations take nine."""
+    r = {k: TANK_RANGES[k] for k in ("tank", "tank_refill")}
+    lo, hi, e0 = tk["E_t_min"], tk["E_t_max"], tk["E_t0"]
+    ok = (all_ok(ranges_ok_expr(r, tk)) * (lo >= TANK_RANGES["E_t_min"].lo) * (hi <= TANK_RANGES["E_t_max"].hi)
+          * (lo < hi) * (lo <= e0) * (e0 <= hi))
+    return ok, ca.vertcat(*[tk[k] for k in TANK_NAMES]), ca.if_else(started, E_state, e0)
+
+
+def _tank_update(link: TankLink, E_t, tank, dt, hold, ok):
+    """E_t after one tick: explicit Euler over dt of the tank's flows (``tank_flows_expr``, the
+    closed loop's), none where ``hold`` (the safe torque: the governed actions deliver nothing), held
+    in [E_t_min, E_t_max] (E_t itself with the tank off: its flows are 0); 0 where the tank's
+    parameters are not valid (``ok`` 0: the tick latches; the state stays finite and in its range)."""
+    out, back = tank_flows_expr(link, E_t, tank)
+    E_next = ca.fmin(ca.fmax(E_t + ca.if_else(hold, 0, dt * (back - out)), tank[3]), tank[2])
+    return ca.if_else(ok, E_next, 0)
 
 
 def torque_output_expr(tau_candidate, tau_safe, tau_max, held):

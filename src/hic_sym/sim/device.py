@@ -14,6 +14,7 @@ import numpy as np
 from hic_sym.codegen.build import BuildConfig, atomic_write, generated_dir, sha256_hex
 from hic_sym.control.law import GAIN_NAMES
 from hic_sym.control.ranges import SEQ_MODULUS
+from hic_sym.control.tank import TANK_NAMES
 from hic_sym.control.tick import TICK_DEFAULTS, TICK_PARAMS, build_tick, check_tick_params, state_index, state_size
 from hic_sym.sim.environment import N_WALL_FORCE
 from hic_sym.sim.runs import finish, prepare
@@ -26,8 +27,9 @@ class Device:
     """A controller tick as a device runs it: owns the state, calls the compiled ``hic_tick`` through
     ``runtime.CFunction``. ``tick(q=..., dq=..., x_d=..., F_e=..., F_seq=...)`` returns the outputs
     (copies); gains and references not given keep their values (the arm's default gains at the start,
-    ``ControllerGains.for_arm``). ``config``: the generated code whose ``hic_tick`` it calls (its
-    ``ctrl`` is the arm; None: the paper's configuration)."""
+    ``ControllerGains.for_arm``; the energy tank off: ``set(tank=1, E_t0=...)`` turns it on, its energy
+    in ``state``). ``config``: the generated code whose ``hic_tick`` it calls (its ``ctrl`` is the
+    arm; None: the paper's configuration)."""
 
     dt: float = TICK_DEFAULTS["dt"]
     f_c: float = TICK_DEFAULTS["f_c"]
@@ -86,20 +88,21 @@ def run(scenario="hic", jla: bool = True, dt: float | None = None, f_c: float = 
     reading the wall's force at the step's start plus ``F_noise[k]`` (and a one-step delay with
     ``F_delay``), its counter advancing every tick. Returns a ``SimResult`` (backend "device"),
     raising ``SimulationError`` on divergence as ``simulate`` does; ``simulate(..., sampling="tick",
-    f_c=..., dtau_max=...)`` calls this."""
+    f_c=..., dtau_max=...)`` calls this. The energy tank's parameters go to the tick; the result's
+    ``tank`` holds E_t at each step's start (column 0; W_out and W_in, which the tick does not
+    integrate, are NaN)."""
     from hic_sym.sim.library import c_function
     from hic_sym.sim.references import reference_expr
 
     run_ = prepare(scenario, jla, overrides)
-    if math.isfinite(run_.sc.wall.t_loss) or run_.args["tank"][0]:
-        raise ValueError("sampling='tick' runs hic_tick, which has neither the wall's t_loss nor the energy tank; "
-                         f"got t_loss = {run_.sc.wall.t_loss!r}, tank = {run_.args['tank'][0]!r}")
+    if math.isfinite(run_.sc.wall.t_loss):
+        raise ValueError(f"sampling='tick' runs hic_tick, which has no wall's t_loss; got {run_.sc.wall.t_loss!r}")
     h = float(run_.args["h"][0])
     dt = h if dt is None else dt
     if abs(dt - h) > 1e-12 * h:
         raise ValueError(f"dt must equal the step h = {h:g} s (one tick a step), got {dt!r}")
     dev = Device(dt=dt, f_c=f_c, dtau_max=dtau_max, k_stale=k_stale, config=run_.config)  # the run's arm
-    dev.set(**{k: run_.args[k] for k in GAIN_NAMES})
+    dev.set(**{k: run_.args[k] for k in GAIN_NAMES}, **dict(zip(TANK_NAMES, map(float, run_.args["tank"]))))
     sense, plant = c_function("hic_plant_sense", run_.config), c_function("hic_plant_step", run_.config)
     wall, ref = run_.args["wall"][:N_WALL_FORCE], run_.args["ref"]
     sense.set(wall=wall)
@@ -110,6 +113,8 @@ def run(scenario="hic", jla: bool = True, dt: float | None = None, f_c: float = 
     S = np.zeros((N + 1, 2 * n))
     logs = {k: np.zeros((N + 1, d)) for k, d in (("x", 2), ("x_d", 2), ("F_e", 2), ("F_d", 2), ("tau", n))}
     Phi, fault, E = (np.zeros(N + 1) for _ in range(3))
+    # E_t at each step's start, as the closed loop logs it (W_out, W_in: the tick does not integrate them)
+    tank = np.full((N + 1, 3), np.nan)
     z = np.zeros((N + 1, dev.outputs_size("z")))  # n - 2 entries (one for n = 3, none for n = 2)
     F_prev = None
     r_sym, t_sym = ca.SX.sym("ref", len(ref)), ca.SX.sym("t")
@@ -121,6 +126,7 @@ def run(scenario="hic", jla: bool = True, dt: float | None = None, f_c: float = 
         F_e, x, E[k] = pl["F_e"].copy(), pl["x"].copy(), float(pl["E"][0])
         F_prev = F_e if F_prev is None else F_prev
         reading = (1 - delay) * F_e + delay * F_prev + (noise[k] if k < N else 0.0)
+        tank[k, 0] = dev.state[state_index(n, "E_t")] if k else run_.args["tank"][1]  # E_t0 at the first tick
         out = dev.tick(q=s[:n], dq=s[n:], x_d=x_d, dx_d=dx_d, ddx_d=ddx_d, F_d=F_d, F_e=reading, F_seq=k + 1)
         S[k] = s
         for key, v in (("x", x), ("x_d", x_d), ("F_e", F_e), ("F_d", F_d), ("tau", out["tau"])):
@@ -129,7 +135,7 @@ def run(scenario="hic", jla: bool = True, dt: float | None = None, f_c: float = 
         F_prev = F_e
         if k < N:
             s = plant(s=s, tau=out["tau"])["s_next"].copy()
-    out = {"s": S, **logs, "Phi": Phi[:, None], "z": z, "fault": fault[:, None], "E": E[:, None]}
+    out = {"s": S, **logs, "Phi": Phi[:, None], "z": z, "fault": fault[:, None], "E": E[:, None], "tank_state": tank}
     return finish(run_, out, "device", raise_on_divergence=raise_on_divergence)
 
 
@@ -226,7 +232,9 @@ def replay_header(n: int = 3, tick_sha256: str = "") -> str:
         f"#define HIC_REPLAY_N_IN_TOTAL {offs[-1]}",
         f"#define HIC_REPLAY_N_OUT_TOTAL {sum(fn.nnz_out(i) for i in range(fn.n_out()))}",
         f"#define HIC_REPLAY_NXS {state_size(n)}", f"#define HIC_REPLAY_NTAU {n}",
-        f"#define HIC_REPLAY_S_OFFSET {offs[names.index('S')]}", f"#define HIC_REPLAY_XS_INPUT {names.index('xs')}",
+        f"#define HIC_REPLAY_S_OFFSET {offs[names.index('S')]}",
+        f"#define HIC_REPLAY_TANK_OFFSET {offs[names.index('tank')]}",
+        f"#define HIC_REPLAY_E_T0_OFFSET {offs[names.index('E_t0')]}", f"#define HIC_REPLAY_XS_INPUT {names.index('xs')}",
         f"#define HIC_REPLAY_XS_OUTPUT {out_names.index('xs_next')}",
         f"#define HIC_REPLAY_FAULT_OUTPUT {out_names.index('fault')}",
         f"#define HIC_REPLAY_LATCHED_OUTPUT {out_names.index('latched')}",

@@ -1,7 +1,9 @@
 /* hic_sym: replay a recorded sequence of controller ticks through hic_tick and print each tick's
  * torque, fault bits and latch, as the bit patterns of the floats (exact, no printf of floats).
  * Built for the host (stdio) or, with -DHIC_TARGET, for a Cortex-M4F under QEMU (semihosting, and
- * the cycles of each tick from SysTick). With -DHIC_DOUBLE it runs the double build instead. */
+ * the cycles of each tick from SysTick). With -DHIC_DOUBLE it runs the double build instead; with
+ * -DHIC_TANK the energy tank is on (tank = 1, E_t0 = HIC_TANK_E_T0 of the default E_t_max = 0.3 J:
+ * its scaling is 0.5 at the start and acts over the replay). */
 #include <math.h>
 #include <stdint.h>
 #include <string.h>
@@ -12,6 +14,9 @@
 #endif
 #include "hic_tick_replay.h"
 #include "tick_io.h"
+#ifndef HIC_TANK_E_T0
+#define HIC_TANK_E_T0 0.06f
+#endif
 
 #ifndef HIC_TARGET
 #include <stdio.h>
@@ -96,6 +101,10 @@ int main(void) {
   out("\n");
   /* every input from its default (the paper's gains), then the replayed entries each tick */
   hic_tick_io(in, arg, res_buf, res, xs, xs_next);
+#ifdef HIC_TANK
+  in[HIC_REPLAY_TANK_OFFSET] = 1;
+  in[HIC_REPLAY_E_T0_OFFSET] = HIC_TANK_E_T0;
+#endif
   for (k = 0; k < HIC_REPLAY_TICKS; ++k) {
     unsigned long t0, t1;
     for (i = 0; i < HIC_REPLAY_FIELDS; ++i) in[hic_replay_offset[i]] = (casadi_real)hic_replay[k][i];
