@@ -12,7 +12,8 @@ The substitution rule (docs/cli.md, "The commands in these pages are tested"):
 - tune runs as shown: every tune command on the pages converges within its budget, and must exit 0
   like the rest; the two that a test of tests/test_tuning.py already runs, word for word, with more
   checks (``COVERED``) are not run twice (the robust one takes about a minute);
-- the pages' paths (examples/, tests/data/) are the repository's, linked into the folder.
+- the pages' paths (examples/, tests/data/) are the repository's, linked into the folder;
+- a command shown again with only another ``--out`` runs once.
 """
 
 import os
@@ -53,7 +54,14 @@ def _commands() -> list[tuple[str, str]]:
                 part = part.split("#")[0].strip()
                 if part.startswith("hic-sym "):
                     found.append((f"{page.name}: {part}", part))
-    return sorted(set(found))
+    # a command shown again with only another --out (the bench's, twice on one page) runs once
+    out, seen = [], set()
+    for label, cmd in sorted(set(found)):
+        key = re.sub(r"--out \S+", "--out _", cmd)
+        if key not in seen:
+            seen.add(key)
+            out.append((label, cmd))
+    return out
 
 
 COMMANDS = _commands()
