@@ -18,7 +18,7 @@ import numpy as np
 from hic_sym.arm.model import arm_model
 from hic_sym.arm.params import ArmParams, as_vector, finite_number
 from hic_sym.arm.regressor import base_parameters, regressor, stacked
-from hic_sym.studies.identify import FourierTrajectory
+from hic_sym.studies.identify import FourierTrajectory, fourier_basis
 
 __all__ = ["condition_number", "exciting_trajectory", "check_limits", "write_trajectory"]
 
@@ -55,14 +55,6 @@ class _Objective(ca.Callback):
         return [self.f(np.asarray(arg[0], dtype=float).ravel())]
 
 
-def _basis(period: float, harmonics: int, t: np.ndarray):
-    """(Phi_q, Phi_dq, Phi_ddq), each K x (2 harmonics): one joint's q - q0, dq, ddq at times t are
-    Phi @ (a_1..a_L, b_1..b_L)."""
-    lw = 2 * np.pi / period * np.arange(1, harmonics + 1)
-    s, c = np.sin(np.outer(t, lw)), np.cos(np.outer(t, lw))
-    return (np.hstack([s / lw, -c / lw]), np.hstack([c, s]), np.hstack([-s * lw, c * lw]))
-
-
 def exciting_trajectory(p: ArmParams, period: float = 10.0, harmonics: int = 5, dq_max=None, ddq_max=None,
                         tau_max=None, margin: float = 0.05, samples: int = 100, seed: int = 0,
                         max_iter: int = 100, friction: bool = True) -> FourierTrajectory:
@@ -83,7 +75,7 @@ def exciting_trajectory(p: ArmParams, period: float = 10.0, harmonics: int = 5, 
     lo, hi = np.asarray(p.q_min), np.asarray(p.q_max)
     lo, hi = lo + margin * (hi - lo), hi - margin * (hi - lo)
     t = np.arange(samples) * period / samples
-    Pq, Pd, Pdd = _basis(period, harmonics, t)
+    Pq, Pd, Pdd = fourier_basis(period, harmonics, t)
     L2 = 2 * harmonics
     size = n + n * L2  # q0, then joint by joint (a, b)
 

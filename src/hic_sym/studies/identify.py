@@ -36,7 +36,8 @@ from hic_sym.arm.model import arm_model
 from hic_sym.arm.params import FRICTION_EPS, ArmParams, as_vector, finite_number
 from hic_sym.arm.regressor import BaseParameters, base_parameters, regressor, stacked
 
-__all__ = ["Log", "read_log", "FourierTrajectory", "synthetic_log", "filtered", "lowpass", "Identification", "identify",
+__all__ = ["Log", "read_log", "FourierTrajectory", "fourier_basis",
+           "synthetic_log", "filtered", "lowpass", "Identification", "identify",
            "consistent", "report",
            "RCOND"]
 
@@ -149,14 +150,19 @@ class FourierTrajectory:
 
     def __call__(self, t):
         """(q, dq, ddq) at times t, each len(t) x n."""
-        t = np.asarray(t, dtype=float).reshape(-1, 1, 1)
-        w = 2 * np.pi / self.period
-        lw = w * np.arange(1, self.a.shape[1] + 1)  # (harmonics,)
-        s, c = np.sin(lw * t), np.cos(lw * t)  # K x 1 x harmonics
-        q = np.asarray(self.q0) + ((self.a * s - self.b * c) / lw).sum(-1)
-        dq = (self.a * c + self.b * s).sum(-1)
-        ddq = ((-self.a * s + self.b * c) * lw).sum(-1)
-        return q, dq, ddq
+        Pq, Pd, Pdd = fourier_basis(self.period, self.a.shape[1], t)
+        c = np.hstack([self.a, self.b]).T  # (2 harmonics) x n: each joint's (a, b)
+        return np.asarray(self.q0) + Pq @ c, Pd @ c, Pdd @ c
+
+
+def fourier_basis(period: float, harmonics: int, t):
+    """(Phi_q, Phi_dq, Phi_ddq), each K x (2 harmonics): a joint's q - q0, dq and ddq at times t are
+    Phi @ (a_1..a_L, b_1..b_L) (``FourierTrajectory``'s series, linear in its coefficients: the
+    exciting trajectory's optimiser uses the same matrices)."""
+    t = np.asarray(t, dtype=float).reshape(-1)
+    lw = 2 * np.pi / period * np.arange(1, harmonics + 1)
+    s, c = np.sin(np.outer(t, lw)), np.cos(np.outer(t, lw))
+    return np.hstack([s / lw, -c / lw]), np.hstack([c, s]), np.hstack([-s * lw, c * lw])
 
 
 def synthetic_log(p: ArmParams, traj: FourierTrajectory, duration: float, rate: float = 1000.0,
