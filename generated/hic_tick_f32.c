@@ -1422,4 +1422,4 @@ CASADI_SYMBOL_EXPORT int hic_tick_work_bytes(casadi_int *sz_arg, casadi_int* sz_
 
 /* hic_sym: SHA-256 of the inputs these sources were generated from */
 CASADI_SYMBOL_EXPORT const char* hic_tick_source_hash(void);
-const char* hic_tick_source_hash(void) { return "83ec64f0c337f8c8ad27eb0193bb49c404d476785213395dff74c4a3a2e126e9"; }
+const char* hic_tick_source_hash(void) { return "ee82dd028a38dc2100347d8839112dd58138230f022511f7da6557e149a68706"; }

@@ -87,7 +87,7 @@ def parse_joint_limits(items) -> dict | None:
 def gain_overrides(items, n: int = 3) -> dict:
     """``NAME=V`` or ``NAME=V1,V2,...`` items as simulate's gain overrides for an n-joint arm; one
     value for a vector gain is repeated over its entries. ValueError names an unknown gain or a bad value."""
-    from hic_sym.control.gains import ControllerGains
+    from hic_sym.control.gains import ControllerGains, filled
     from hic_sym.control.law import GAIN_NAMES
 
     paper = ControllerGains.paper(n)
@@ -99,14 +99,10 @@ def gain_overrides(items, n: int = 3) -> dict:
         if key not in GAIN_NAMES:
             raise ValueError(f"--gain: unknown gain {key!r} (one of {', '.join(GAIN_NAMES)})")
         vals = parse_floats(value, f"--gain {key}")
-        default = getattr(paper, key)
-        if isinstance(default, tuple):
-            out[key] = vals * len(default) if len(vals) == 1 else vals
-        elif len(vals) == 1:
-            out[key] = vals[0]
-        else:
+        if len(vals) > 1 and not isinstance(getattr(paper, key), tuple):
             raise ValueError(f"--gain {key} is a scalar, got {value!r}")
-    return out
+        out[key] = vals[0] if len(vals) == 1 else vals
+    return filled(out, n)
 
 
 def arm_from_args(args):

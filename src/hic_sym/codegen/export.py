@@ -15,7 +15,7 @@ import numpy as np
 
 from hic_sym.arm.params import ArmParams
 from hic_sym.codegen.build import BuildConfig, atomic_write, source_hash, unit_functions, write_units
-from hic_sym.control.gains import ControllerGains
+from hic_sym.control.gains import ControllerGains, filled
 from hic_sym.progress import note
 
 __all__ = ["EXPORT_UNITS", "export_gains", "export_c"]
@@ -32,11 +32,7 @@ def export_gains(params: ArmParams, overrides: dict | None = None) -> Controller
     for key in overrides:
         if key not in fields:
             raise ValueError(f"gains: {key!r} is not a gain of the controller (one of {', '.join(sorted(fields))})")
-    base = ControllerGains.for_arm(params)
-    for key, v in overrides.items():  # a number for a vector gain is every entry (as the CLI's --gain)
-        if isinstance(getattr(base, key), tuple) and isinstance(v, (int, float)) and not isinstance(v, bool):
-            overrides[key] = (float(v),) * len(getattr(base, key))
-    return dataclasses.replace(base, **overrides)
+    return dataclasses.replace(ControllerGains.for_arm(params), **filled(overrides, params.n))  # a number fills a vector
 
 
 def _fmt(v) -> str:

@@ -8,7 +8,7 @@ from dataclasses import dataclass
 from hic_sym.arm.params import floats
 from hic_sym.control.ranges import GAIN_RANGES, check_range
 
-__all__ = ["ControllerGains", "gain_sizes", "scalar_default"]
+__all__ = ["ControllerGains", "gain_sizes", "filled", "scalar_default"]
 
 _PER_JOINT = "n"
 
@@ -22,6 +22,15 @@ def gain_sizes(n: int) -> dict[str, int]:
 
 _VECTOR_GAINS = tuple(k for k, v in gain_sizes(0).items() if v != 1)
 _GAIN_LENGTH = {k: v for k, v in gain_sizes(0).items() if v == 2}  # W_v and tau_max: one per joint
+
+
+def filled(overrides: dict, n: int) -> dict:
+    """``overrides`` with a number given for a vector gain (``gain_sizes(n)``) repeated over its
+    entries, every other value unchanged: the one rule of the CLI's ``--gain``, the sweep's rows and
+    the export's gains."""
+    sizes = gain_sizes(n)
+    return {k: (float(v),) * sizes[k] if k in _VECTOR_GAINS and isinstance(v, (int, float)) and not isinstance(v, bool)
+            else v for k, v in overrides.items()}
 
 
 @dataclass(frozen=True)

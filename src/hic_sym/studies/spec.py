@@ -271,17 +271,12 @@ def _toml(text: str, where: str) -> dict:
 def overrides_of_row(spec: SweepSpec, row: dict) -> dict:
     """simulate's overrides for one row: the fixed ones, the row's values (a number fills a vector
     gain), the patient's plant and the run's seeded sensor noise."""
-    from hic_sym.control.gains import ControllerGains
+    from hic_sym.control.gains import filled
     from hic_sym.sim.scenarios import scenario as named
 
     P = spec.ctrl
-    paper = ControllerGains.paper(P.n)
     out = {} if spec.arm is None else {"ctrl": P}
-    for k, v in {**spec.fixed, **{k: v for k, v in row.items() if k != "run"}}.items():
-        if k in STUDY_INPUTS:
-            continue
-        default = getattr(paper, k, None)
-        out[k] = (float(v),) * len(default) if isinstance(default, tuple) and not isinstance(v, tuple) else v
+    out.update(filled({k: v for k, v in {**spec.fixed, **row}.items() if k != "run" and k not in STUDY_INPUTS}, P.n))
     values = {**spec.fixed, **row}
     if "mass_scale" in values:
         s = float(values["mass_scale"])
