@@ -49,10 +49,10 @@ const casadi_int* hic_horizon_sparsity_in(casadi_int i);
 const casadi_int* hic_horizon_sparsity_out(casadi_int i);
 int hic_horizon_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
 int hic_horizon_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
-#define hic_horizon_SZ_ARG 51
+#define hic_horizon_SZ_ARG 52
 #define hic_horizon_SZ_RES 21
 #define hic_horizon_SZ_IW 0
-#define hic_horizon_SZ_W 724417
+#define hic_horizon_SZ_W 760228
 int hic_plant_sense(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
 int hic_plant_sense_checkout(void);
 void hic_plant_sense_release(int mem);

@@ -200,6 +200,8 @@ def test_simulate_urdf_scenario_file_and_gains_file(tmp_path, capsys):
     ('wall = { normal = [1, 0] }\n[reference]\nkind = "circle"\ncentre = [0.3, 0.1]\nradius = 0.05\nperiod = 2\n',
      "wall.normal must be (0, 1)"),
     ('S = [1, 0.5]\n[reference]\nkind = "circle"\ncentre = [0.3, 0.1]\nradius = 0.05\nperiod = 2\n', "S must hold 0"),
+    ('wall = { gives_way_at = -1 }\n[reference]\nkind = "circle"\ncentre = [0.3, 0.1]\nradius = 0.05\nperiod = 2\n',
+     "wall.gives_way_at must be a time (s) >= 0, got -1.0"),
     ('T = 4\n', "needs a [reference] table"),
     ('T = [\n', "not valid TOML"),
 ])

@@ -2,20 +2,23 @@
 its bound holds at every step, an ample tank changes nothing, and after a contact loss it stops the
 force action. Runs on the interpreted horizon (the same graphs the generated C is made from)."""
 
+import dataclasses
 import math
+import warnings
 
 import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from hic_sym.control.tank import TankParams, smooth_step, tank_scaling_expr
+from hic_sym.arm.params import ArmParams
+from hic_sym.control.tank import TankParams, capped_scaling_expr, smooth_step, tank_scaling_expr
 from hic_sym.sim.closed_loop import build_closed_loop, build_horizon
 from hic_sym.sim.environment import WallParams
-from hic_sym.sim.runs import prepare
+from hic_sym.sim.runs import StepSizeWarning, prepare
 from hic_sym.sim.scenarios import PAPER_SCENARIOS
-from hic_sym.sim.simulate import simulate
-from hic_sym.studies.analysis import max_tracking_error, rms_force_error
+from hic_sym.sim.simulate import simulate, simulate_batch
+from hic_sym.studies.analysis import contact_loss_figures, max_tracking_error, rms_force_error
 
 T_LOSS = 2.0
 
@@ -81,18 +84,6 @@ def test_ample_tank_leaves_the_paper_scenarios_within_one_percent(sc):
         assert abs(rms_force_error(on) - rms_force_error(off)) <= 0.01 * rms_force_error(off)
 
 
-def contact_loss_figures(r, t_loss: float = T_LOSS, at_rest: float = 1e-3) -> dict:
-    """After the loss, along the force axis y: the peak speed (m/s), the travel (path length, m), how
-    far the hand went towards F_d (m), and the time from the loss to the last step moving faster
-    than ``at_rest`` (s; the horizon's end if it never comes to rest)."""
-    h = r.t[1] - r.t[0]
-    y = r.x[round(t_loss / h):, 1]
-    vy = np.abs(np.diff(y)) / h
-    moving = np.nonzero(vy > at_rest)[0]
-    return {"peak": float(vy.max()), "travel": float(np.abs(np.diff(y)).sum()), "down": float(y[0] - y.min()),
-            "rest": float((moving[-1] + 1) * h) if len(moving) else 0.0}
-
-
 @pytest.mark.parametrize("sampling", ["stage", "zoh"])
 @pytest.mark.parametrize("T", [4.0, 6.0])
 def test_contact_loss_the_tank_cuts_the_travel_to_a_fifth(T, sampling):
@@ -152,9 +143,100 @@ def test_bad_t_loss_names_the_field():
         prepare("hic", True, {"t_loss": "soon"})
 
 
-def test_the_device_tick_refuses_what_it_does_not_have():
-    with pytest.raises(ValueError, match="t_loss"):
-        simulate("hic", sampling="tick", t_loss=2.0)
+def test_scenario_file_wall_gives_way_is_t_loss(tmp_path):
+    """A scenario file's ``[wall] gives_way_at`` is the wall's t_loss: the run is bitwise that of the
+    same file without it given t_loss as an override, and the wall's force is 0 from then on."""
+    from hic_sym.sim.scenario_file import load_scenario_file
+
+    text = ('S = [1, 0]\nF_d = [0, -30]\n[reference]\nkind = "line"\nstart = [0.425, 0.1299]\n'
+            'end = [0.225, 0.1299]\nperiod = 4.0\n[wall]\nstiffness = 1e4\n')
+    (tmp_path / "loss.toml").write_text(text + "gives_way_at = 2.0\n")
+    (tmp_path / "wall.toml").write_text(text)
+    sc = load_scenario_file(tmp_path / "loss.toml")
+    assert sc.wall.t_loss == T_LOSS and math.isinf(load_scenario_file(tmp_path / "wall.toml").wall.t_loss)
+    r = simulate(sc, T=2.5, tank=1)
+    direct = simulate(load_scenario_file(tmp_path / "wall.toml"), T=2.5, tank=1, t_loss=T_LOSS)
+    assert np.array_equal(r.x, direct.x) and np.array_equal(r.tank, direct.tank)
+    k = round(T_LOSS / 1e-3)
+    assert np.all(r.F_e[k:] == 0) and r.F_e[k - 1, 1] < 0
+
+
+def test_device_tick_contact_loss_the_tank_cuts_the_travel_to_a_fifth():
+    """sampling="tick" with a wall's t_loss: no force from the first tick at t_loss on; the tick's own
+    tank cuts the travel after the loss to at most a fifth of the travel without it (issue 22's bar,
+    on the device controller; measured: 0.325 m without, 0.046 m with)."""
+    without = simulate("hic", sampling="tick", t_loss=T_LOSS)
+    k = round(T_LOSS / 1e-3)
+    assert np.all(without.F_e[k:] == 0) and without.F_e[k - 1, 1] < 0  # in contact up to the loss, none after
+    on = simulate("hic", sampling="tick", t_loss=T_LOSS, tank=1)
+    E = on.tank[:, 0]
+    assert np.all((E >= 0.0) & (E <= 0.3)) and E.min() < 0.05  # the tank drained, within its bounds
+    assert contact_loss_figures(on)["travel"] <= contact_loss_figures(without)["travel"] / 5
+    assert contact_loss_figures(without)["travel"] > 0.25  # without the tank the hand does run off
+
+
+@settings(max_examples=400, deadline=None, derandomize=True)
+@given(gamma=st.floats(0.0, 1.0), power=st.floats(allow_nan=True, allow_infinity=True),
+       budget=st.one_of(st.floats(0.0, 1e12), st.just(math.inf)), on=st.sampled_from([0.0, 1.0]))
+def test_capped_scaling_never_delivers_more_than_the_budget(gamma, power, budget, on):
+    """The per-step cap (control.tank.capped_scaling_expr), over every scaling, power (NaN and
+    infinities included) and budget: the capped gamma is in [0, gamma], delivers at most the budget
+    (to one rounding of the division), and is gamma itself with the tank off or within the budget."""
+    import casadi as ca
+
+    g = float(ca.evalf(capped_scaling_expr(ca.DM(gamma), ca.DM(power), ca.DM(budget), ca.DM(on))))
+    assert 0.0 <= g <= gamma
+    if on == 0.0 or not gamma * power > budget:
+        assert g == gamma  # bitwise: the cap acts only where the draw exceeds the budget
+    elif math.isfinite(power):
+        assert g * power <= budget * (1 + 4e-16)  # budget / power * power: one rounding each way
+
+
+def _random_batch(rng, n_runs: int, N: int, sampling: str) -> list[dict]:
+    """Runs that try to break the tank's bound: the wall from soft to stiff, the sensor's delay over
+    its whole range (0..3 steps, fractions included), noise up to 3 N, the patient's mass +-30 %, the
+    impedance gains over three decades, the tank's size, floor and refill drawn too (seeded)."""
+    P = ArmParams.paper()
+    out = []
+    for _ in range(n_runs):
+        m = rng.uniform(0.7, 1.3)
+        E_max = 10 ** rng.uniform(-2, 0)
+        E_min = rng.uniform(0, 0.3) * E_max
+        out.append({"K_e": 10 ** rng.uniform(3, 5), "F_delay": rng.uniform(0, 3),
+                    "F_noise": rng.normal(0, 1, (N, 2)) * rng.uniform(0, 3),
+                    "plant": dataclasses.replace(P, masses=tuple(np.array(P.masses) * m),
+                                                 inertias=tuple(np.array(P.inertias) * m)),
+                    # log-uniform per axis, from the paper's gains (M_d 5, B_d 200, K_d 3000) to beyond
+                    # notebook 08's tuned ones (M_d 0.1, B_d 20..240, K_d up to 1e5)
+                    "M_d": tuple(10 ** rng.uniform(-1.3, 1, 2)), "B_d": tuple(10 ** rng.uniform(1, 3, 2)),
+                    "K_d": tuple(10 ** rng.uniform(2, 5, 2)),
+                    "tank": 1, "E_t_max": E_max, "E_t_min": E_min, "E_t0": rng.uniform(E_min, E_max),
+                    "tank_refill": rng.uniform(0, 1), "t_loss": rng.choice([math.inf, rng.uniform(0.5, 3.5)]),
+                    "sampling": sampling})
+    return out
+
+
+@pytest.mark.parametrize("sampling", ["stage", "zoh"])
+def test_energy_bound_holds_in_every_run_at_every_step_under_random_inputs(sampling):
+    """Issue 22's bar, tried to break: 200 seeded runs (``_random_batch``) of the compiled horizon, in
+    each at every step W_out <= E_t0 + W_in to 1e-9 J, and E_t never below E_t_min, diverged runs
+    included up to their first non-finite step. Before the per-step cap, 54 of notebook 08's 1000
+    tuned-gain runs broke it (one step drew more than the tank held)."""
+    N = 4000
+    batch = _random_batch(np.random.default_rng(2222 + (sampling == "zoh")), 200, N, sampling)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", StepSizeWarning)  # the stiffest walls: kept, as notebook 05 keeps them
+        rs = simulate_batch("hic", batch, uncertain_plant=True, on_divergence="keep")
+    drew = 0
+    for b, r in zip(batch, rs):
+        fin = np.all(np.isfinite(r.tank), axis=1)
+        upto = len(fin) if fin.all() else int(np.argmin(fin))
+        E_t, W_out, W_in = r.tank[:upto].T
+        # 1e-9 J: the issue's tolerance; the cap leaves one rounding of (E_t - E_t_min) / h * h
+        assert np.all(W_out <= b["E_t0"] + W_in + 1e-9), b
+        assert np.all(E_t >= b["E_t_min"] - 1e-9), b
+        drew += E_t.min() < b["E_t_min"] + 0.35 * (b["E_t_max"] - b["E_t_min"])
+    assert drew >= 20  # many runs did take their tank down into gamma's band: the test can fail
 
 
 # ---- the tank in the device tick (hic_tick) -----------------------------------------------------------

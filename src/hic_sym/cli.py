@@ -11,7 +11,8 @@ import sys
 import warnings
 from pathlib import Path
 
-from hic_sym.options import Staged, arm_from_args, arm_options, gains_from_args, run_from_args, run_options
+from hic_sym.options import (Staged, arm_from_args, arm_options, gains_from_args, run_from_args, run_options,
+                             tank_overrides)
 
 __all__ = ["main", "parser"]
 
@@ -217,9 +218,10 @@ def _cmd_animate(args) -> int:
     scenario, jla, overrides = run_from_args(args)
     if args.T is not None:
         overrides["T"] = args.T
-    gains = {k: v for k, v in overrides.items() if k not in ("ctrl", "T")}
+    gains = {k: v for k, v in overrides.items() if k not in ("ctrl", "T") and k not in tank_overrides(args)}
     r = simulate(scenario, jla=jla, on_divergence="keep", **overrides)
-    caption = f"gains: {gains_caption(gains)}" if gains else "the paper's gains"
+    caption = ("; ".join([f"gains: {gains_caption(gains)}" if gains else "the paper's gains"]
+                         + [f"{k} = {v:g}" for k, v in tank_overrides(args).items()]))  # the tank, t_loss, F_delay
     S = r.scenario.S
     study = {(1.0, 1.0): "position in x and y", (1.0, 0.0): "position in x, force in y",
              (0.0, 1.0): "force in x, position in y", (0.0, 0.0): "force in x and y"}[tuple(S)]

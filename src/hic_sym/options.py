@@ -53,7 +53,40 @@ def run_options(required_out: bool = True) -> argparse.ArgumentParser:
     g.add_argument("--scenario-file", metavar="FILE",
                    help="a scenario in TOML: q0, reference (circle or line), wall, F_d, S, T, h (docs/cli.md)")
     g.add_argument("--no-jla", action="store_true", help="no additional (JLA) task")
+    g.add_argument("--wall-gives-way", type=float, metavar="T",
+                   help="the wall gives way at t = T s: a contact loss (the wall's t_loss; default never)")
+    g.add_argument("--sensor-delay", type=float, metavar="STEPS",
+                   help="the force sensor's delay in steps, 0 to 3 (a fraction interpolates; default 0)")
+    g.add_argument("--tank", action="store_true",
+                   help="the energy tank on, with its defaults (0.3 J, full, no refill; docs/passivity.md)")
+    g.add_argument("--tank-param", action="append", metavar="NAME=V",
+                   help="a tank parameter (E_t0, E_t_max, E_t_min in J, tank_refill); repeatable; implies --tank")
     return p
+
+
+def tank_overrides(args) -> dict:
+    """The contact loss, the sensor's delay and the energy tank's options as simulate's overrides
+    (each validated where simulate validates it: ``WallParams``, ``environment.check_delay``,
+    ``TankParams``)."""
+    from hic_sym.control.tank import TANK_NAMES
+
+    out = {}
+    if getattr(args, "wall_gives_way", None) is not None:
+        out["t_loss"] = args.wall_gives_way
+    if getattr(args, "sensor_delay", None) is not None:
+        out["F_delay"] = args.sensor_delay
+    items = getattr(args, "tank_param", None) or ()
+    if getattr(args, "tank", False) or items:
+        out["tank"] = 1
+    for item in items:
+        name, sep, value = item.partition("=")
+        if not sep or name not in TANK_NAMES[1:]:
+            raise ValueError(f"--tank-param must be NAME=V with NAME one of {', '.join(TANK_NAMES[1:])}, got {item!r}")
+        try:
+            out[name] = float(value)
+        except ValueError:
+            raise ValueError(f"--tank-param {name}: {value!r} is not a number") from None
+    return out
 
 
 def parse_floats(text: str, what: str, n: int | None = None) -> tuple[float, ...]:
@@ -159,6 +192,7 @@ def run_from_args(args):
                              f"path); for the arm of {args.urdf} give --scenario-file FILE (docs/cli.md)")
     overrides = {} if arm is None else {"ctrl": arm}
     overrides.update(gains_from_args(args, 3 if arm is None else arm.n))
+    overrides.update(tank_overrides(args))
     return scenario, jla, overrides
 
 

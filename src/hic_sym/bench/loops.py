@@ -10,6 +10,7 @@ import numpy as np
 from hic_sym.bench.oracle import reference_at, rk4_loop, wall_force
 from hic_sym.control.law import GAIN_NAMES
 from hic_sym.sim.closed_loop import param_names
+from hic_sym.sim.environment import N_DELAY
 from hic_sym.sim.library import c_function
 
 __all__ = ["loop_one_step", "loop_one_step_c", "loop_naive", "loop_naive_c", "tick_controller", "tick_torque"]
@@ -21,9 +22,9 @@ def loop_one_step(step: ca.Function, s0, N, h, params):
     out = np.empty((N + 1, s.size))
     out[0] = s
     p = [params[n] for n in param_names()]
-    zero = np.zeros(2)  # no sensor delay: F_prev is unused; no noise
+    past, zero = np.zeros(2 * N_DELAY), np.zeros(2)  # no sensor delay: F_prev is unused; no noise
     for k in range(N):
-        s = np.asarray(step(s, k * h, h, *p, zero, zero, np.zeros(3))[0]).ravel()  # the tank's state: off
+        s = np.asarray(step(s, k * h, h, *p, past, zero, np.zeros(3))[0]).ravel()  # the tank's state: off
         out[k + 1] = s
     return out
 

@@ -71,7 +71,7 @@ from hic_sym.arm.model import ArmModel, spd_solve
 from hic_sym.arm.params import ArmParams
 from hic_sym.control.gains import ControllerGains, gain_sizes, scalar_default
 from hic_sym.control.ranges import GAIN_RANGES, INPUT_RANGES, REAL_MAX, in_range
-from hic_sym.control.tank import TankLink, null_space_power_expr
+from hic_sym.control.tank import TankLink, capped_scaling_expr, null_space_power_expr
 
 __all__ = ["build_controller", "law_expr", "gain_symbols", "scalar_default", "additional_task_expr", "null_basis_expr",
            "null_vector_expr", "CONTROLLER_INPUTS", "CONTROLLER_OUTPUTS", "GAIN_NAMES", "FAULT_BITS", "decode_fault",
@@ -285,12 +285,7 @@ def law_expr(model: ArmModel, q, dq, x_d, dx_d, ddx_d, F_d, F_e, g: dict, W_v, b
     dx = ca.mtimes(J, dq)
     Jdot_dq = model.Jdot_dq(q, dq)
 
-    # 1. outer loop, eq. (7); the tank scales the force-tracking action F_act by its gamma
-    F_act = (1 - S) * F_d
-    ddx_cmd = S * ddx_d - (
-        g["B_d"] * (dx - S * dx_d) + g["K_d"] * S * (x - x_d) - (F_act if tank is None else tank.gamma * F_act) + F_e
-    ) * (1 / g["M_d"])
-
+    F_act = (1 - S) * F_d  # 1. outer loop, eq. (7), below: the force-tracking action
     # 2. additional task: z = N^T grad Phi, N a basis of J's null space (n - 2 entries; for n = 3
     # N = N_e = J[0,:] x J[1,:]; for n = 2 none: z, J_c and dJ_c dq are empty and add nothing below)
     Phi = jla_cost_expr(params, q)
@@ -314,10 +309,16 @@ def law_expr(model: ArmModel, q, dq, x_d, dx_d, ddx_d, F_d, F_e, g: dict, W_v, b
     W_c = g["jla"] * g["W_c"]
     A = ca.mtimes(J.T, W_e * J) + W_c * ca.mtimes(J_c.T, J_c) + ca.diag(W_v + lam2)
     b_z = ca.mtimes(J_c.T, W_c * (ddz_cmd - Jcdot_dq))  # the null-space task's part, scaled by the tank's gamma
-    ddq_cmd = spd_solve(A, ca.mtimes(J.T, W_e * (ddx_cmd - Jdot_dq)) + (b_z if tank is None else tank.gamma * b_z))
-    if tank is not None:  # the governed actions' power (unscaled) and the force axes' damper's (control.tank)
+    if tank is not None:  # the governed actions' power (unscaled), the force axes' damper's, gamma capped (control.tank)
         tank.power = ca.dot(dx, F_act) + null_space_power_expr(model, q, dq, A, b_z)
         tank.dissipation = ca.dot((1 - S) * g["B_d"], dx * dx)
+        if tank.budget is not None:
+            tank.gamma = capped_scaling_expr(tank.gamma, tank.power, tank.budget, tank.on)
+    # 1. the outer loop's command, the tank scaling F_act by its gamma
+    ddx_cmd = S * ddx_d - (
+        g["B_d"] * (dx - S * dx_d) + g["K_d"] * S * (x - x_d) - (F_act if tank is None else tank.gamma * F_act) + F_e
+    ) * (1 / g["M_d"])
+    ddq_cmd = spd_solve(A, ca.mtimes(J.T, W_e * (ddx_cmd - Jdot_dq)) + (b_z if tank is None else tank.gamma * b_z))
 
     # optional joint-limit barrier: beyond a limit, a joint is pulled back like a stiff spring-damper
     # (K_jl = B_jl = 0, the default, turns it off and leaves ddq_cmd bitwise unchanged)

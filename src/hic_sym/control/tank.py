@@ -54,13 +54,22 @@ The **scaling** gamma = s((E_t - E_off) / (E_on - E_off)) and the gate beta = s(
 (E_t_max - E_full)) use the smooth step s(u) = u^2 (3 - 2 u) on u clipped to [0, 1] (C^1, exactly
 1 and 0 at its ends), with the band E_off = E_t_min + 0.1 (E_t_max - E_t_min), E_on = E_t_min +
 0.3 (E_t_max - E_t_min) and E_full = E_t_max - 0.1 (E_t_max - E_t_min): gamma reaches 0 at E_off,
-before E_t_min, so in continuous time the draw stops with the tank above E_t_min (a step of RK4
-may overshoot E_off by the draw of one step, far less than the band), and gamma is exactly 1 above
-E_on: a tank kept above 30 % leaves the law bitwise unchanged. The energy delivered through the
-governed actions, W_out = int max(gamma P_np, 0) dt, is then W_out = E_t0 + W_in - E_t <= E_t0 +
-W_in - E_t_min (W_in the refill): the bound the tests check step by step, with W_out and W_in
-integrated by the same RK4 as E_t (the bound holds exactly when the tank never falls below
-E_t_min, which is what gamma's band is for).
+before E_t_min, and is exactly 1 above E_on: a tank kept above 30 % leaves the law bitwise unchanged.
+
+**The per-step cap.** In continuous time gamma's band stops the draw above E_t_min. Discretised, it
+need not: notebook 08 found one 1-ms step (a stiff wall, a delayed sensor, stiff tuned gains)
+drawing up to 0.8 J, more than the whole 0.3 J tank, in 54 of 1000 runs. So each step's draw is
+capped by construction: with E_k the tank at the step's start and h the step, the budget P_max =
+max(E_k - E_t_min, 0) / h (``tank_budget_expr``) caps the scaling, gamma' = min(gamma, P_max /
+P_np) where gamma P_np > P_max (``capped_scaling_expr``; it acts only there, so gamma' = gamma
+bitwise elsewhere). Every evaluation of the law within the step (RK4's four stages, or the held
+one) then delivers at most P_max; RK4's weights are positive and sum to 1, so the step delivers at
+most h P_max = E_k - E_t_min, and E_t never falls below E_t_min (the tick's Euler update the same
+way, over dt). The energy delivered through the governed actions, W_out = int max(gamma' P_np, 0)
+dt, is then W_out = E_t0 + W_in - E_t <= E_t0 + W_in - E_t_min (W_in the refill) at every step:
+the bound the tests check, with W_out and W_in integrated by the same RK4 as E_t, so it holds to
+rounding, not to the integrator's error. (Ferraguti et al.'s discrete tank does the same over a
+sample: it lets through only what the tank holds.)
 
 ``tank`` = 0 (the default) turns it off: gamma = 1 exactly (a product by 1 is exact, so every output
 is bitwise the law without the tank) and the tank's flows are 0.
@@ -76,8 +85,8 @@ from hic_sym.arm.model import spd_solve
 from hic_sym.control.ranges import TANK_RANGES, check_range
 
 __all__ = ["TankParams", "TANK_NAMES", "N_TANK", "N_TANK_STATE", "smooth_step", "tank_scaling_expr",
-           "tank_gate_expr", "null_space_power_expr", "tank_flows_expr", "TankLink", "OFF_FRACTION", "ON_FRACTION",
-           "FULL_FRACTION"]
+           "tank_gate_expr", "null_space_power_expr", "tank_flows_expr", "tank_budget_expr", "capped_scaling_expr",
+           "TankLink", "OFF_FRACTION", "ON_FRACTION", "FULL_FRACTION"]
 
 TANK_NAMES = tuple(TANK_RANGES)  # tank, E_t0, E_t_max, E_t_min, tank_refill: the ``tank`` input, packed
 N_TANK = len(TANK_NAMES)
@@ -144,13 +153,34 @@ def null_space_power_expr(model, q, dq, A, b_z):
     return ca.dot(ca.mtimes(model.M(q), dq), spd_solve(A, b_z))
 
 
+def tank_budget_expr(E_t, tank, dt):
+    """P_max = max(E_t - E_t_min, 0) / dt (W): the most the governed actions may deliver over a step
+    of dt (s) that starts with the tank at E_t (J), so that the step cannot take it below E_t_min."""
+    return ca.fmax(E_t - tank[3], 0) * (1 / dt)
+
+
+def capped_scaling_expr(gamma, power, budget, on):
+    """gamma, lowered where the governed actions would deliver more than the step's ``budget``
+    (``tank_budget_expr``): gamma P_np <= P_max with the tank on (gamma' = P_max / P_np there, P_np >
+    0 since gamma P_np > P_max >= 0); gamma itself (0 + gamma, exact) where the cap does not act and
+    with the tank off. The division is taken only where it is selected (if_else's branches are
+    selected, not blended: a 0/0 elsewhere does not leak)."""
+    return ca.if_else(on * (gamma * power > budget) > 0, budget / power, gamma)
+
+
 @dataclass
 class TankLink:
     """What the law and the tank pass each other: the law reads ``gamma`` (it scales the governed
     actions) and sets ``power`` (P_np, unscaled) and ``dissipation`` (P_d) as expressions; the safety
-    layer sets ``applied``, the share of the law's torque that reaches the arm (1 without it)."""
+    layer sets ``applied``, the share of the law's torque that reaches the arm (1 without it).
+
+    ``budget`` (W; None: no cap) is the step's P_max (``tank_budget_expr``) and ``on`` the ``tank``
+    input's first entry: the law then replaces ``gamma`` by the capped one (``capped_scaling_expr``),
+    which the flows read."""
 
     gamma: ca.SX
+    budget: ca.SX | None = None
+    on: ca.SX | float = 0.0
     power: ca.SX | None = None
     dissipation: ca.SX | None = None
     applied: ca.SX | float = 1.0

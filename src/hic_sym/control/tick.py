@@ -28,8 +28,9 @@ hidden globals):
   explicit Euler over dt of the closed loop's flows, E_t += dt (in - out), as ``sim.closed_loop``
   integrates them with the torque held over the step (``sampling="zoh"``). The flows are metered on
   the law's torque (the rate limit's cut is not credited: it acts while the torque ramps); under
-  the safe torque (latched) E_t is held. The clip to [E_t_min, E_t_max] acts only when one tick's flow crosses a band
-  (gamma is 0 from E_t_min + 0.1 (E_t_max - E_t_min), the refill's gate at E_t_max). With ``tank``
+  the safe torque (latched) E_t is held. Each tick's draw is capped at what the tank holds above
+  E_t_min (``tank.tank_budget_expr`` over dt), so E_t does not fall below E_t_min but by rounding; the
+  clip to [E_t_min, E_t_max] takes that rounding and a refill that crosses E_t_max. With ``tank``
   = 0 the law's graph has products by exactly 1: the torque is bitwise the tick's without the tank.
 
 Tick parameters are valid in the ranges of ``ranges.TICK_RANGES`` with f_c < 1 / (2 dt) (Nyquist).
@@ -83,7 +84,8 @@ from hic_sym.control.ranges import (
     TICK_RANGES,
     check_range,
 )
-from hic_sym.control.tank import TANK_NAMES, TankLink, TankParams, tank_flows_expr, tank_scaling_expr
+from hic_sym.control.tank import (TANK_NAMES, TankLink, TankParams, tank_budget_expr, tank_flows_expr,
+                                  tank_scaling_expr)
 
 __all__ = ["FAULT_STALE_SENSOR", "FAULT_RATE_LIMITED", "TICK_PARAMS", "TICK_DEFAULTS", "TICK_INPUTS", "TICK_OUTPUTS",
            "state_size", "state_layout", "state_index", "reset_state", "build_tick", "torque_output_expr",
@@ -150,7 +152,8 @@ def build_tick(params: ArmParams | None = None, gains: ControllerGains | None = 
     in_k = tick_in["k_stale"]
     tick_ok = all_ok(tick_in) * (f_c < 0.5 / dt)
     tank_ok, tank_p, E_prev = _tank_inputs(tk, v["E_t"], started)
-    link = TankLink(tank_scaling_expr(E_prev, tank_p)) if tank else None
+    # the tank's draw capped to what it holds above E_t_min over the tick (control.tank.tank_budget_expr)
+    link = TankLink(tank_scaling_expr(E_prev, tank_p), tank_budget_expr(E_prev, tank_p, dt), tank_p[0]) if tank else None
     in_ok = ranges_ok_expr(TICK_INPUT_RANGES, {"F_seq": F_seq, "reset": reset})
     seq_ok, reset_ok = in_ok["F_seq"], in_ok["reset"]
     # SR-6: the watchdog; an advance is a new value of the counter (a non-zero difference modulo

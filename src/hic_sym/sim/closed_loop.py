@@ -8,17 +8,21 @@ forward dynamics give ddq. The controller and the plant each have their own ``Ar
 can give the plant a mismatched model; with ``uncertain_plant`` the plant's masses, centres of mass
 and inertias are an input (``inertial``), so a Monte Carlo over them runs through one compiled map.
 
-The force sensor reads F_meas = (1 - F_delay) F_e(stage) + F_delay F_prev + noise_k, where F_prev is
-the wall's force at the previous step's start (a one-step delay when F_delay = 1; it starts at the
-force at s0) and noise_k is the k-th column of the ``noise`` input, held over step k. With
-F_delay = 0 and no noise the controller sees the true force, as in the paper.
+The force sensor reads the wall's force F_delay steps ago (``environment.sensor_expr``: 0 to 3
+steps, a fraction interpolating between two samples) plus noise_k: its samples are F_e at the stage
+and ``F_prev``, the wall's force at the starts of the last three steps (latest first; the buffer
+starts filled with the force at s0), and noise_k is the k-th column of the ``noise`` input, held over
+step k. With F_delay = 0 and no noise the controller sees the true force, as in the paper.
 
 The energy tank (``control.tank``) is in the loop's state too: xt = (E_t, W_out, W_in), the tank's
 energy, the energy it delivered through the governed actions and what refilled it, integrated by
 the same RK4 step as (q, dq) ("stage"), or by the step's Euler increment under the held torque
-("zoh"); its parameters are the ``tank`` input (``TANK_NAMES``), E_t starts at E_t0. With the tank
-off (tank[0] = 0) the law's graph gets products by exactly 1 and the tank's flows are 0: every
-other output is bitwise as without the tank.
+("zoh"); its parameters are the ``tank`` input (``TANK_NAMES``), E_t starts at E_t0. Each step's
+draw is capped (``tank.tank_budget_expr``: P_max = (E_t - E_t_min) / h from the step's start, the
+ode's and the log's ``P_max`` input): RK4's weights are positive and sum to 1, so a step whose stages
+each deliver at most P_max delivers at most E_t - E_t_min, and E_t never falls below E_t_min. With
+the tank off (tank[0] = 0) the law's graph gets products by exactly 1 and the tank's flows are 0:
+every other output is bitwise as without the tank.
 """
 
 from __future__ import annotations
@@ -32,8 +36,9 @@ from hic_sym.arm.model import ArmModel
 from hic_sym.arm.params import ArmParams
 from hic_sym.control.gains import ControllerGains
 from hic_sym.control.law import GAIN_NAMES, controller_expr, gain_symbols, scalar_default
-from hic_sym.control.tank import N_TANK, N_TANK_STATE, TankLink, tank_flows_expr, tank_scaling_expr
-from hic_sym.sim.environment import N_WALL, N_WALL_FORCE, wall_force_expr
+from hic_sym.control.tank import (N_TANK, N_TANK_STATE, TankLink, tank_budget_expr, tank_flows_expr,
+                                  tank_scaling_expr)
+from hic_sym.sim.environment import N_DELAY, N_WALL, N_WALL_FORCE, sensor_expr, wall_force_expr
 from hic_sym.sim.references import N_REF, reference_expr
 
 __all__ = ["ClosedLoop", "build_closed_loop", "build_horizon", "rk4_step", "build_free_step", "build_plant_step",
@@ -82,9 +87,10 @@ def rk4_step(ode: ca.Function, s, t, h, p: dict):
 class ClosedLoop:
     """The closed loop's Functions (all SX); ``params`` stands for ``param_names(uncertain_plant)``.
 
-    - ``ode(s, t, params..., F_prev, noise) -> ds``: the closed-loop vector field, on the state
-      with the tank's, s = (q, dq, xt) (2n + 3 entries)
-    - ``log(s, t, params..., F_prev, noise) -> logs``: what is logged at a state (s as the ode's), the names of
+    - ``ode(s, t, params..., F_prev, noise, P_max) -> ds``: the closed-loop vector field, on the
+      state with the tank's, s = (q, dq, xt) (2n + 3 entries); F_prev the sensor's buffer (6), P_max
+      the tank's budget over the step (W)
+    - ``log(s, t, params..., F_prev, noise, P_max) -> logs``: what is logged at a state (s as the ode's), the names of
       ``logs`` (all of x, x_d, F_e, F_d, tau, Phi, z, fault, E by default; F_e is the true wall
       force; E is the plant's T + V, without the wall's). A log not asked for is not computed.
     - ``step(s, t, h, params..., F_prev, noise, xt) -> s_next, logs..., xt_next``: one RK4 step
@@ -138,37 +144,33 @@ def build_closed_loop(ctrl: ArmParams | None = None, plant: ArmParams | None = N
         raise ValueError(f"plant has {plant.n} joints but the controller's model has {ctrl.n}")
     n = ctrl.n
     cmodel = ArmModel(ctrl)
-    if uncertain_plant:
-        pmodel = ArmModel(plant, symbolic_inertia=True)
-    else:
-        pmodel = cmodel if plant == ctrl else ArmModel(plant)
+    pmodel = (ArmModel(plant, symbolic_inertia=True) if uncertain_plant
+              else cmodel if plant == ctrl else ArmModel(plant))
     names = param_names(uncertain_plant)
 
     sa = ca.SX.sym("s", 2 * n + N_TANK_STATE)  # (q, dq, xt)
     t, h = ca.SX.sym("t"), ca.SX.sym("h")
-    g = gain_symbols(n)
-    params = {**g, "wall": ca.SX.sym("wall", N_WALL), "ref": ca.SX.sym("ref", N_REF),
-              "F_delay": ca.SX.sym("F_delay"), "tank": ca.SX.sym("tank", N_TANK)}
-    if uncertain_plant:
-        params["inertial"] = ca.SX.sym("inertial", 3 * n)
+    params = _parameter_symbols(n, uncertain_plant)
+    g = {k: params[k] for k in GAIN_NAMES}
     inertial = [params["inertial"]] if uncertain_plant else []
-    F_prev, noise = ca.SX.sym("F_prev", 2), ca.SX.sym("noise", 2)
+    F_prev, noise = ca.SX.sym("F_prev", 2 * N_DELAY), ca.SX.sym("noise", 2)
+    P_max = ca.SX.sym("P_max")  # the tank's budget over the step (W, control.tank.tank_budget_expr)
     p_in = [params[k] for k in names]
 
     q, dq, xt = sa[:n], sa[n:2 * n], sa[2 * n:]
     x_true = pmodel.fk(q)
     t_wall = t if extensions else None
     F_e = wall_force_expr(x_true, ca.mtimes(pmodel.J(q), dq), params["wall"], t_wall)
-    F_meas = (1 - params["F_delay"]) * F_e + params["F_delay"] * F_prev + noise
+    F_meas = sensor_expr(F_e, F_prev, params["F_delay"]) + noise
     x_d, dx_d, ddx_d, F_d = reference_expr(params["ref"], t)
-    link = TankLink(tank_scaling_expr(xt[0], params["tank"])) if extensions else None
+    link = TankLink(tank_scaling_expr(xt[0], params["tank"]), P_max, params["tank"][0]) if extensions else None
     tau, _ddq, _x, _dx, Phi, z, fault, _w = controller_expr(cmodel, q, dq, x_d, dx_d, ddx_d, F_d, F_meas, g,
                                                             safety=safety, tank=link)
     ddq = pmodel.fd(q, dq, tau, F_e, *inertial)
     out_p, in_p = tank_flows_expr(link, xt[0], params["tank"]) if extensions else (0, 0)
     dxt = ca.vertcat(in_p - out_p, out_p, in_p)
 
-    ins, in_names = [sa, t] + p_in + [F_prev, noise], ["s", "t", *names, "F_prev", "noise"]
+    ins, in_names = [sa, t] + p_in + [F_prev, noise, P_max], ["s", "t", *names, "F_prev", "noise", "P_max"]
     ode = ca.Function("ode", ins, [ca.vertcat(dq, ddq, dxt)], in_names, ["ds"])
     every = {"x": x_true, "x_d": x_d, "F_e": F_e, "F_d": F_d, "tau": tau, "Phi": Phi, "z": z, "fault": fault}
     if "E" in logs:
@@ -177,7 +179,7 @@ def build_closed_loop(ctrl: ArmParams | None = None, plant: ArmParams | None = N
     log = ca.Function("log", ins, log_out, in_names, list(logs))
 
     s, xt0 = ca.SX.sym("s", 2 * n), ca.SX.sym("xt", N_TANK_STATE)  # the step's state and the tank's
-    s_a, rest = ca.vertcat(s, xt0), p_in + [F_prev, noise]
+    s_a, rest = ca.vertcat(s, xt0), p_in + [F_prev, noise, tank_budget_expr(xt0[0], params["tank"], h)]
     start = log.call([s_a, t] + rest)
     wall = _wall_function(pmodel, params["wall"], t, t_wall)
     if sampling == "stage":
@@ -188,7 +190,7 @@ def build_closed_loop(ctrl: ArmParams | None = None, plant: ArmParams | None = N
         s_next = rk4_step(_held_torque_ode(pmodel, wall, t, inertial), s, t, h,
                           {"tau": tau_k, "wall": params["wall"], **dict(zip(["inertial"] * uncertain_plant, inertial))})
         xt_next = xt0 + h * dxt_k
-    defaults = [0.0, 0.0, 0.0] + _param_defaults(ctrl, uncertain_plant) + [0.0, 0.0, 0.0]
+    defaults = [0.0, 0.0, 0.0] + _param_defaults(ctrl, uncertain_plant) + [0.0, 0.0, 0.0]  # F_prev, noise, xt
     step = ca.Function(
         "step", [s, t, h] + p_in + [F_prev, noise, xt0], [s_next] + start + [xt_next],
         ["s", "t", "h", *names, "F_prev", "noise", "xt"], ["s_next", *logs, "xt_next"],
@@ -215,18 +217,20 @@ def build_horizon(loop: ClosedLoop, N: int, name: str = "horizon") -> ca.Functio
     n = loop.n
     names = loop.param_names
     sizes = [loop.step.size1_in(k) for k in names]
-    xk = ca.SX.sym("xk", 2 * n + 3 + N_TANK_STATE)
+    nf = 2 * N_DELAY  # the sensor's buffer
+    xk = ca.SX.sym("xk", 2 * n + 1 + nf + N_TANK_STATE)
     p = ca.SX.sym("p", 1 + sum(sizes))
     nk = ca.SX.sym("nk", 2)
     split = np.cumsum([1] + sizes).tolist()
     h = p[0]
     pv = [p[a:b] for a, b in zip(split[:-1], split[1:])]
-    sk, k, F_prev, xt = xk[: 2 * n], xk[2 * n], xk[2 * n + 1:2 * n + 3], xk[2 * n + 3:]
+    sk, k, F_prev, xt = xk[: 2 * n], xk[2 * n], xk[2 * n + 1:2 * n + 1 + nf], xk[2 * n + 1 + nf:]
     out = loop.step.call([sk, k * h, h, *pv, F_prev, nk, xt])  # s_next, the logs, xt_next
     F_now = loop.wall(sk, pv[names.index("wall")], k * h)  # the step's own F_e at its start (shared by cse)
+    F_next = ca.vertcat(F_now, F_prev[:nf - 2])  # the buffer, shifted: the latest first
     # what depends on the parameters alone (the gains' checks and products, h / 6, ...) is computed
     # once per horizon, not once per step: CasADi's extract_parametric splits it off exactly
-    body, e_syms, e_exprs = ca.extract_parametric([ca.vertcat(out[0], k + 1, F_now, out[-1]), ca.vertcat(*out[1:-1])],
+    body, e_syms, e_exprs = ca.extract_parametric([ca.vertcat(out[0], k + 1, F_next, out[-1]), ca.vertcat(*out[1:-1])],
                                                   p)
     e = ca.vertcat(*e_syms)
     invariants = ca.Function("invariants", [p], [ca.vertcat(*e_exprs)], ["p"], ["e"], {"cse": True})
@@ -240,19 +244,29 @@ def build_horizon(loop: ClosedLoop, N: int, name: str = "horizon") -> ca.Functio
     F0 = loop.wall(s0, named["wall"], 0)
     xt0 = ca.vertcat(named["tank"][1], 0, 0)  # E_t0; nothing delivered or refilled yet
     pm = ca.vertcat(hm, *p_in)
-    X, L = packed.mapaccum("steps", N)(ca.vertcat(s0, 0, F0, xt0), pm, invariants(pm), noise)
-    final = loop.log.call([ca.vertcat(X[: 2 * n, -1], X[2 * n + 3:, -1]), N * hm, *p_in, X[2 * n + 1:2 * n + 3, -1],
-                           ca.DM.zeros(2)])
+    X, L = packed.mapaccum("steps", N)(ca.vertcat(s0, 0, ca.repmat(F0, N_DELAY, 1), xt0), pm, invariants(pm), noise)
+    xt_end = X[2 * n + 1 + nf:, -1]
+    final = loop.log.call([ca.vertcat(X[: 2 * n, -1], xt_end), N * hm, *p_in, X[2 * n + 1:2 * n + 1 + nf, -1],
+                           ca.DM.zeros(2), tank_budget_expr(xt_end[0], named["tank"], hm)])
     L = ca.horzcat(L, ca.vertcat(*final)) if loop.logs else L
     rows = np.cumsum([0] + [loop.log.size1_out(i) for i in range(loop.log.n_out())]).tolist()
     logs = [L[a:b, :] for a, b in zip(rows[:-1], rows[1:])]
     s_all = ca.horzcat(s0, X[: 2 * n, :])
-    tank_all = ca.horzcat(xt0, X[2 * n + 3:, :])
+    tank_all = ca.horzcat(xt0, X[2 * n + 1 + nf:, :])
     return ca.Function(
         name, [s0, hm] + p_in + [noise], [s_all] + logs + [tank_all], ["s0", "h", *names, "noise"],
         ["s", *loop.logs, "tank_state"],
         {"default_in": [0.0, 0.0] + _param_defaults(loop.ctrl or ArmParams.paper(), loop.uncertain_plant) + [0.0]},
     )
+
+
+def _parameter_symbols(n: int, uncertain_plant: bool) -> dict:
+    """The closed loop's parameter symbols, by name (``param_names``)."""
+    params = {**gain_symbols(n), "wall": ca.SX.sym("wall", N_WALL), "ref": ca.SX.sym("ref", N_REF),
+              "F_delay": ca.SX.sym("F_delay"), "tank": ca.SX.sym("tank", N_TANK)}
+    if uncertain_plant:
+        params["inertial"] = ca.SX.sym("inertial", 3 * n)
+    return params
 
 
 def _wall_function(pmodel: ArmModel, wall, t, t_wall) -> ca.Function:

@@ -16,7 +16,7 @@ from hic_sym.control.law import GAIN_NAMES
 from hic_sym.control.ranges import SEQ_MODULUS
 from hic_sym.control.tank import TANK_NAMES
 from hic_sym.control.tick import TICK_DEFAULTS, TICK_PARAMS, build_tick, check_tick_params, state_index, state_size
-from hic_sym.sim.environment import N_WALL_FORCE
+from hic_sym.sim.environment import N_DELAY, N_WALL_FORCE, delay_weights
 from hic_sym.sim.runs import finish, prepare
 
 __all__ = ["Device", "run", "REPLAY_FIELDS", "REPLAY_CONTACT_TICKS", "replay_sequence", "replay_header", "write_replay"]
@@ -85,8 +85,10 @@ def run(scenario="hic", jla: bool = True, dt: float | None = None, f_c: float = 
     """The closed loop with the device controller: ``hic_tick`` once per step of h (= dt), its torque
     held over the step (zero-order hold) on the plant's RK4 step (``hic_plant_step``), the sensor
     (``hic_plant_sense``)
-    reading the wall's force at the step's start plus ``F_noise[k]`` (and a one-step delay with
-    ``F_delay``), its counter advancing every tick. Returns a ``SimResult`` (backend "device"),
+    reading the wall's force at the step's start plus ``F_noise[k]`` (delayed by ``F_delay`` ticks, 0 to 3,
+    as the closed loop's sensor: ``environment.sensor_expr``), its counter advancing every tick; a
+    wall's ``t_loss`` takes the wall away from the first tick at or after it (the plant's step has no
+    time: within the step that crosses t_loss, the wall still acts). Returns a ``SimResult`` (backend "device"),
     raising ``SimulationError`` on divergence as ``simulate`` does; ``simulate(..., sampling="tick",
     f_c=..., dtau_max=...)`` calls this. The energy tank's parameters go to the tick; the result's
     ``tank`` holds E_t at each step's start (column 0; W_out and W_in, which the tick does not
@@ -95,8 +97,6 @@ def run(scenario="hic", jla: bool = True, dt: float | None = None, f_c: float = 
     from hic_sym.sim.references import reference_expr
 
     run_ = prepare(scenario, jla, overrides)
-    if math.isfinite(run_.sc.wall.t_loss):
-        raise ValueError(f"sampling='tick' runs hic_tick, which has no wall's t_loss; got {run_.sc.wall.t_loss!r}")
     h = float(run_.args["h"][0])
     dt = h if dt is None else dt
     if abs(dt - h) > 1e-12 * h:
@@ -105,34 +105,40 @@ def run(scenario="hic", jla: bool = True, dt: float | None = None, f_c: float = 
     dev.set(**{k: run_.args[k] for k in GAIN_NAMES}, **dict(zip(TANK_NAMES, map(float, run_.args["tank"]))))
     sense, plant = c_function("hic_plant_sense", run_.config), c_function("hic_plant_step", run_.config)
     wall, ref = run_.args["wall"][:N_WALL_FORCE], run_.args["ref"]
+    gone = np.array([wall[0], 0.0, 0.0])  # the wall after its t_loss: no stiffness, no damping
     sense.set(wall=wall)
     plant.set(wall=wall, h=h)
     N, n = run_.N, run_.ctrl.n
     s = np.array(run_.args["s0"], dtype=float)
-    noise, delay = run_.args["noise"], float(run_.args["F_delay"][0])
+    noise, t_loss = run_.args["noise"], run_.sc.wall.t_loss
+    # the closed loop's sensor: its weights on the wall's force now and at the last N_DELAY ticks
+    weights = np.array([float(w) for w in delay_weights(ca.DM(run_.args["F_delay"][0]))])
     S = np.zeros((N + 1, 2 * n))
     logs = {k: np.zeros((N + 1, d)) for k, d in (("x", 2), ("x_d", 2), ("F_e", 2), ("F_d", 2), ("tau", n))}
     Phi, fault, E = (np.zeros(N + 1) for _ in range(3))
     # E_t at each step's start, as the closed loop logs it (W_out, W_in: the tick does not integrate them)
     tank = np.full((N + 1, 3), np.nan)
     z = np.zeros((N + 1, dev.outputs_size("z")))  # n - 2 entries (one for n = 3, none for n = 2)
-    F_prev = None
+    past = None  # the wall's force at the last N_DELAY ticks, the latest first (filled with the first)
     r_sym, t_sym = ca.SX.sym("ref", len(ref)), ca.SX.sym("t")
     ref_fn = ca.Function("ref", [r_sym, t_sym], list(reference_expr(r_sym, t_sym))).map(N + 1)
     refs = [np.asarray(v, dtype=float).T for v in ref_fn(ref, h * np.arange(N + 1)[None, :])]  # (N+1, 2) each
     for k in range(N + 1):
+        if k * h >= t_loss:  # the wall has given way: from the first tick at or after t_loss
+            sense.set(wall=gone)
+            plant.set(wall=gone)
         x_d, dx_d, ddx_d, F_d = (v[k] for v in refs)
         pl = sense(s=s)
         F_e, x, E[k] = pl["F_e"].copy(), pl["x"].copy(), float(pl["E"][0])
-        F_prev = F_e if F_prev is None else F_prev
-        reading = (1 - delay) * F_e + delay * F_prev + (noise[k] if k < N else 0.0)
+        past = [F_e] * N_DELAY if past is None else past
+        reading = weights[0] * F_e + sum(w * f for w, f in zip(weights[1:], past)) + (noise[k] if k < N else 0.0)
         tank[k, 0] = dev.state[state_index(n, "E_t")] if k else run_.args["tank"][1]  # E_t0 at the first tick
         out = dev.tick(q=s[:n], dq=s[n:], x_d=x_d, dx_d=dx_d, ddx_d=ddx_d, F_d=F_d, F_e=reading, F_seq=k + 1)
         S[k] = s
         for key, v in (("x", x), ("x_d", x_d), ("F_e", F_e), ("F_d", F_d), ("tau", out["tau"])):
             logs[key][k] = v
         Phi[k], z[k], fault[k] = out["Phi"][0], out["z"], out["fault"][0]
-        F_prev = F_e
+        past = [F_e] + past[:-1]
         if k < N:
             s = plant(s=s, tau=out["tau"])["s_next"].copy()
     out = {"s": S, **logs, "Phi": Phi[:, None], "z": z, "fault": fault[:, None], "E": E[:, None], "tank_state": tank}

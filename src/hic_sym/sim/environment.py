@@ -15,7 +15,8 @@ import casadi as ca
 
 from hic_sym.arm.params import floats
 
-__all__ = ["WallParams", "FREE_SPACE", "wall_force_expr", "N_WALL", "N_WALL_FORCE"]
+__all__ = ["WallParams", "FREE_SPACE", "wall_force_expr", "N_WALL", "N_WALL_FORCE", "N_DELAY", "F_DELAY_MAX",
+           "sensor_expr", "delay_weights", "check_delay"]
 
 
 @dataclass(frozen=True)
@@ -76,3 +77,40 @@ def wall_force_expr(x, dx, wall, t=None):
     if t is not None and wall.numel() > N_WALL_FORCE:
         f = f * (t < wall[3])
     return ca.vertcat(0, -f)
+
+
+N_DELAY = 3  # the force sensor's buffer: the wall's force at the starts of the last 3 steps
+F_DELAY_MAX = float(N_DELAY)  # the longest delay (steps): 3 ms at h = 1 ms
+
+
+def check_delay(F_delay) -> float:
+    """The force sensor's delay F_delay (steps, 0..F_DELAY_MAX; a fraction interpolates between two
+    samples), as a float; a ValueError names it and the value otherwise."""
+    try:
+        d = float(F_delay)
+    except (TypeError, ValueError):
+        d = math.nan
+    if not 0.0 <= d <= F_DELAY_MAX:  # (a NaN fails too)
+        raise ValueError(f"F_delay must be a number of steps in [0, {F_DELAY_MAX:g}] (a fraction interpolates), "
+                         f"got {F_delay!r}")
+    return d
+
+
+def delay_weights(F_delay) -> list:
+    """The sensor's weights on its samples F_0 (now), F_1, .., F_N_DELAY (the starts of the last
+    steps): the hats w_j = max(0, 1 - abs(F_delay - j)), linear interpolation between samples for a
+    fractional delay (steps). ``F_delay`` is a scalar (SX, MX or DM)."""
+    return [ca.fmax(0, 1 - ca.fabs(F_delay - j)) for j in range(N_DELAY + 1)]
+
+
+def sensor_expr(F_e, F_past, F_delay):
+    """The force sensor's reading without its noise: the wall's force F_delay steps ago, sum_j w_j F_j
+    (``delay_weights``) over F_0 = F_e (now) and F_j = ``F_past`` (2 N_DELAY: the force at the starts
+    of the last N_DELAY steps, the latest first). For F_delay in [0, 1] it is (1 - F_delay) F_e +
+    F_delay F_1 bit for bit (the other weights are exactly 0, and x + 0 F_j = x for a finite F_j),
+    the one-step sensor it extends."""
+    w = delay_weights(F_delay)
+    out = F_e * w[0]
+    for j in range(1, N_DELAY + 1):
+        out = out + F_past[2 * (j - 1):2 * j] * w[j]
+    return out

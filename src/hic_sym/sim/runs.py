@@ -28,7 +28,7 @@ from hic_sym.control.gains import ControllerGains
 from hic_sym.control.law import GAIN_NAMES
 from hic_sym.control.tank import TANK_NAMES, TankParams
 from hic_sym.sim.closed_loop import LOG_NAMES, SAMPLING, check_logs
-from hic_sym.sim.environment import WallParams
+from hic_sym.sim.environment import WallParams, check_delay
 from hic_sym.sim.library import compiled_c, interpreted_horizon
 from hic_sym.sim.references import Reference
 from hic_sym.sim.scenarios import Scenario, check_jla
@@ -264,10 +264,9 @@ def check_joint_gains(gains: dict, n: int) -> None:
 
 
 def _sensor(overrides: dict, N: int) -> tuple[float, np.ndarray]:
-    """The force sensor's F_delay (0 or 1) and F_noise ((N, 2), zeros unless given), validated."""
-    F_delay = overrides.get("F_delay", 0)
-    if F_delay not in (0, 1, False, True):
-        raise ValueError(f"F_delay must be 0 (none) or 1 (one step), got {F_delay!r}")
+    """The force sensor's F_delay (steps, 0..3, ``environment.check_delay``) and F_noise ((N, 2),
+    zeros unless given), validated."""
+    F_delay = check_delay(overrides.get("F_delay", 0))
     noise = np.zeros((N, 2))
     if overrides.get("F_noise") is not None:
         try:

@@ -23,6 +23,7 @@ A file (every field optional but ``reference``; the defaults are the paper's HIC
     normal = [0, 1]            # its outward normal: the package's wall is a floor, normal (0, 1)
     stiffness = 1e4            # N/m
     damping = 0                # N s/m
+    gives_way_at = 2.0         # the time (s) from which the wall gives way (contact lost); default never
 
 Every error is one line, a ValueError naming the field and its value; unknown keys are errors.
 """
@@ -47,7 +48,7 @@ __all__ = ["load_scenario_file", "scenario_from_dict", "SCENARIO_KEYS", "REFEREN
 
 SCENARIO_KEYS = ("name", "q0", "dq0", "S", "F_d", "h", "T", "jla", "reference", "wall")
 REFERENCE_KEYS = {"circle": ("kind", "centre", "radius", "period"), "line": ("kind", "start", "end", "period")}
-WALL_KEYS = ("position", "normal", "stiffness", "damping")
+WALL_KEYS = ("position", "normal", "stiffness", "damping", "gives_way_at")
 
 
 def _unknown(table: dict, allowed, where: str) -> None:
@@ -110,7 +111,10 @@ def _wall(table, where: str) -> WallParams:
         if v < 0:
             raise ValueError(f"{w}{key} must be non-negative, got {v!r}")
         values[key] = v
-    return WallParams(y_wall=position[1], K_e=values["stiffness"], B_e=values["damping"])
+    t_loss = _field(w, "gives_way_at", table["gives_way_at"]) if "gives_way_at" in table else math.inf
+    if t_loss < 0:
+        raise ValueError(f"{w}gives_way_at must be a time (s) >= 0, got {t_loss!r}")
+    return WallParams(y_wall=position[1], K_e=values["stiffness"], B_e=values["damping"], t_loss=t_loss)
 
 
 def scenario_from_dict(data: dict, name: str = "scenario", where: str = "") -> Scenario:

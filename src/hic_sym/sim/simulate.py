@@ -31,8 +31,8 @@ def simulate(scenario="hic", jla: bool = True, backend: str = "compiled", on_div
             p_max (m), the divergence bounds on the energy growth
             and on the penetration (defaults 100 J and 0.05 m; None: not checked); logs, the logs
             to compute (names from ``sim.closed_loop.LOG_NAMES``, default all; E and x are computed too
-            when E_max and p_max need them; the others are None in the result); the force sensor's F_delay (0 or 1
-            step) and F_noise, an array (T/h, 2) added to the reading at each step (N); sampling,
+            when E_max and p_max need them; the others are None in the result); the force sensor's F_delay (steps,
+            0 to 3, a fraction interpolating between samples) and F_noise, an array (T/h, 2) added to the reading at each step (N); sampling,
             "stage" (the controller at every RK4 stage, the default), "zoh" (once per step, its
             torque held: a controller ticking at 1/h) or "tick" (the device controller ``hic_tick``
             once per step, with its force filter, torque-rate limit, latch and watchdog; its

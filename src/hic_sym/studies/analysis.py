@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import dataclasses
 import functools
+import math
 from dataclasses import dataclass
 
 import casadi as ca
@@ -22,6 +23,7 @@ from hic_sym.sim.runs import SimResult
 __all__ = ["max_tracking_error", "rms_force_error", "check_t_settle", "T_SETTLE", "TRACKING_METRIC", "FORCE_METRIC",
            "force_metric_name",
            "tracking_stats", "force_stats", "limit_crossings", "worst_excursion", "WallCrossing", "wall_crossings",
+           "contact_loss_figures",
            "summary_row", "markdown_table",
            "path_distance_to_workspace", "reachable_points", "widened", "joint_needed", "projector",
            "ProjectionError", "Claim", "check_claims"]
@@ -160,7 +162,8 @@ def wall_crossings(r: SimResult) -> tuple[list[WallCrossing], np.ndarray]:
     of a wall with K_e > 0 (the links on both sides of an elbow below it are flagged). The base is
     left out, fixed where the user put it (the paper's base is 0.13 m below the surface: the first
     link always spans the line), and so is the hand, whose penetration is the contact itself (bounded
-    by p_max). Free space (K_e = 0) crosses nothing."""
+    by p_max). Free space (K_e = 0) crosses nothing, nor does anything after the wall gives way
+    (from its t_loss on)."""
     n = r.q.shape[1]
     mask = np.zeros((len(r.t), n), dtype=bool)
     wall = r.scenario.wall
@@ -168,7 +171,7 @@ def wall_crossings(r: SimResult) -> tuple[list[WallCrossing], np.ndarray]:
         return [], mask
     pts = np.stack([r.params.joint_points(q) for q in r.q])  # (N+1, n+1, 2)
     depth = wall.y_wall - pts[:, 1:n, 1]  # the joints between the base and the hand, > 0: below
-    below = depth > 0
+    below = (depth > 0) & (r.t < wall.t_loss)[:, None]
     mask[:, :n - 1] |= below  # the link ending at that joint
     mask[:, 1:] |= below  # and the link it drives
     dt = r.t[1] - r.t[0] if len(r.t) > 1 else 0.0
@@ -179,6 +182,24 @@ def wall_crossings(r: SimResult) -> tuple[list[WallCrossing], np.ndarray]:
             out.append(WallCrossing(j + 1, float(r.t[np.argmax(mask[:, j])]), float(mask[:, j].sum() * dt),
                                     float(max(depth[:, e - 1].max() for e in ends))))
     return out, mask
+
+
+def contact_loss_figures(r: SimResult, at_rest: float = 1e-3) -> dict:
+    """A contact loss's figures (the run's wall's ``t_loss``), along the force axis y from the loss on:
+    ``peak`` the hand's peak speed (m/s), ``travel`` its path length (m), ``down`` how far it went
+    below where it was at the loss (m, towards F_d), and ``rest`` the time from the loss to the last
+    step moving faster than ``at_rest`` (s; None if it is still moving at the horizon's end)."""
+    t_loss = r.scenario.wall.t_loss
+    h = r.t[1] - r.t[0] if len(r.t) > 1 else 0.0
+    if not math.isfinite(t_loss) or not 0 <= t_loss < r.t[-1]:
+        raise ValueError(f"contact_loss_figures needs a run whose wall gives way within it; its t_loss is {t_loss!r} "
+                         f"and it ends at {r.t[-1]!r} s")
+    y = r.x[round(t_loss / h):, 1]
+    vy = np.abs(np.diff(y)) / h
+    moving = np.nonzero(vy > at_rest)[0]
+    rest = None if len(moving) and moving[-1] == len(vy) - 1 else (float((moving[-1] + 1) * h) if len(moving) else 0.0)
+    return {"peak": float(vy.max()), "travel": float(np.abs(np.diff(y)).sum()), "down": float(y[0] - y.min()),
+            "rest": rest}
 
 
 def summary_row(r: SimResult, t_settle: float = T_SETTLE) -> dict:

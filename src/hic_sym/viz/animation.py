@@ -51,6 +51,22 @@ def _frames(t: np.ndarray, fps: float, speed: float) -> np.ndarray:
     return idx
 
 
+def _wall_artists(ax, wall) -> list:
+    """The wall's span and surface (none for free space), its t_loss in the legend."""
+    if wall.K_e <= 0:
+        return []
+    gives = f", gives way at t = {wall.t_loss:g} s" if np.isfinite(wall.t_loss) else ""
+    return [ax.axhspan(ax.get_ylim()[0], wall.y_wall, color="peru", alpha=0.15, lw=0),
+            ax.axhline(wall.y_wall, color="saddlebrown", lw=1.2, label=f"wall, K_e = {wall.K_e:g} N/m{gives}")]
+
+
+def _show_wall(arts: list, gone: bool) -> None:
+    """The wall as it is at a frame: faded and dotted from its t_loss on (a contact loss)."""
+    for art, alpha in zip(arts, (0.15, 1.0)):
+        art.set_alpha(0.25 * alpha if gone else alpha)
+        art.set_linestyle(":" if gone else "-")
+
+
 def animate(r: SimResult, fps: float = 25.0, speed: float = 1.0, force_scale: float | None = None,
             title: str | None = None, caption: str | None = None, dpi: float = 80.0, figsize=(6.4, 4.6)):
     """A ``FuncAnimation`` of the run ``r``.
@@ -82,11 +98,7 @@ def animate(r: SimResult, fps: float = 25.0, speed: float = 1.0, force_scale: fl
     lo, hi = every.min(axis=0) - 0.08 * reach, every.max(axis=0) + 0.08 * reach
 
     fig, ax = plt.subplots(figsize=figsize, dpi=dpi, constrained_layout=True)
-    ax.set_xlim(lo[0], hi[0])
-    ax.set_ylim(lo[1], hi[1])
-    ax.set_aspect("equal")
-    ax.set_xlabel("x (m)")
-    ax.set_ylabel("y (m)")
+    ax.set(xlim=(lo[0], hi[0]), ylim=(lo[1], hi[1]), aspect="equal", xlabel="x (m)", ylabel="y (m)")
     ax.grid(alpha=0.3)
     head = title if title is not None else r.scenario.label
     sub = caption if caption is not None else ""
@@ -94,9 +106,7 @@ def animate(r: SimResult, fps: float = 25.0, speed: float = 1.0, force_scale: fl
         sub = (sub + "; " if sub else "") + f"DIVERGED: {r.diverged}"
     ax.set_title(head + ("\n" + sub if sub else ""), fontsize=8)
     wall = r.scenario.wall
-    if wall.K_e > 0:
-        ax.axhspan(ax.get_ylim()[0], wall.y_wall, color="peru", alpha=0.15, lw=0)
-        ax.axhline(wall.y_wall, color="saddlebrown", lw=1.2, label=f"wall, K_e = {wall.K_e:g} N/m")
+    wall_art = _wall_artists(ax, wall)
     ax.plot(r.x_d[:, 0], r.x_d[:, 1], "k--", lw=0.8, label="desired path")
     trace, = ax.plot([], [], color="tab:green", lw=1.2, label="hand")
     n = len(lengths)
@@ -126,12 +136,15 @@ def animate(r: SimResult, fps: float = 25.0, speed: float = 1.0, force_scale: fl
         arrow.set_UVC([r.F_e[i, 0] * force_scale], [r.F_e[i, 1] * force_scale])
         f = float(np.hypot(*r.F_e[i]))
         q_deg = " ".join(f"{v:6.1f}" for v in np.degrees(r.q[i]))
-        clock.set_text(f"t = {r.t[i]:5.2f} s   |F_e| = {f:5.1f} N\nq = ({q_deg}) deg")
-        return [*links, joints, trace, arrow, clock]
+        gone = r.t[i] >= wall.t_loss
+        _show_wall(wall_art, gone)
+        clock.set_text(f"t = {r.t[i]:5.2f} s   |F_e| = {f:5.1f} N" + ("   wall gone" if gone and wall_art else "")
+                       + f"\nq = ({q_deg}) deg")
+        return [*links, joints, trace, arrow, clock, *wall_art]
 
     anim = FuncAnimation(fig, draw, frames=len(idx), interval=1000.0 / fps, blit=False)
     anim.frame_indices = idx  # the run's steps shown, for tests and captions
-    anim.draw_frame = draw  # draws frame k, returns its artists (links, joints, trace, arrow, text)
+    anim.draw_frame = draw  # draws frame k, returns its artists (links, joints, trace, arrow, text, the wall's)
     anim.fps = fps
     anim.force_scale = force_scale  # m/N, as the legend states it
     anim.wall_crossings = crossings  # the links through the wall (analysis.WallCrossing), drawn red
