@@ -29,13 +29,16 @@ class Device:
     (copies); gains and references not given keep their values (the arm's default gains at the start,
     ``ControllerGains.for_arm``; the energy tank off: ``set(tank=1, E_t0=...)`` turns it on, its energy
     in ``state``). ``config``: the generated code whose ``hic_tick`` it calls (its ``ctrl`` is the
-    arm; None: the paper's configuration)."""
+    arm; None: the paper's configuration). ``tick_fn``: a tick to call instead of the compiled library's
+    (None), with ``runtime.CFunction``'s interface (``set``, a call with ``copy=True``, ``inputs``,
+    ``outputs``): the target's, through ``codegen.pil.RemoteTick``."""
 
     dt: float = TICK_DEFAULTS["dt"]
     f_c: float = TICK_DEFAULTS["f_c"]
     dtau_max: float = TICK_DEFAULTS["dtau_max"]
     k_stale: float = TICK_DEFAULTS["k_stale"]
     config: BuildConfig | None = None
+    tick_fn: object = None
 
     def __post_init__(self) -> None:
         from hic_sym.sim.library import c_function
@@ -43,8 +46,8 @@ class Device:
         vals = check_tick_params(self.dt, self.f_c, self.dtau_max, self.k_stale)
         if self.config is not None and not isinstance(self.config, BuildConfig):
             raise ValueError(f"config must be a BuildConfig or None, got {type(self.config).__name__}")
-        self._fn = c_function("hic_tick", self.config)
-        self._fn(**vals)
+        self._fn = c_function("hic_tick", self.config) if self.tick_fn is None else self.tick_fn
+        self._fn.set(**vals)
         self.state = np.zeros(self._fn.inputs["xs"].size)
 
     def set(self, **inputs) -> None:
@@ -54,7 +57,7 @@ class Device:
             vals = check_tick_params(**{k: tp.get(k, getattr(self, k)) for k in TICK_PARAMS})
             for k, v in vals.items():
                 setattr(self, k, v)
-            self._fn(**vals)
+            self._fn.set(**vals)
         self._fn.set(**inputs)
 
     def tick(self, reset: bool = False, **inputs) -> dict:
@@ -81,7 +84,7 @@ class Device:
 
 def run(scenario="hic", jla: bool = True, dt: float | None = None, f_c: float = TICK_DEFAULTS["f_c"],
         dtau_max: float = TICK_DEFAULTS["dtau_max"], k_stale: float = TICK_DEFAULTS["k_stale"],
-        raise_on_divergence: bool = True, **overrides):
+        raise_on_divergence: bool = True, device=None, **overrides):
     """The closed loop with the device controller: ``hic_tick`` once per step of h (= dt), its torque
     held over the step (zero-order hold) on the plant's RK4 step (``hic_plant_step``), the sensor
     (``hic_plant_sense``)
@@ -90,7 +93,8 @@ def run(scenario="hic", jla: bool = True, dt: float | None = None, f_c: float = 
     raising ``SimulationError`` on divergence as ``simulate`` does; ``simulate(..., sampling="tick",
     f_c=..., dtau_max=...)`` calls this. The energy tank's parameters go to the tick; the result's
     ``tank`` holds E_t at each step's start (column 0; W_out and W_in, which the tick does not
-    integrate, are NaN)."""
+    integrate, are NaN). ``device``: what makes the controller, called as ``Device`` is (None:
+    ``Device``): e.g. one whose tick runs on the target (``hic_sym.target.pil``)."""
     from hic_sym.sim.library import c_function
     from hic_sym.sim.references import reference_expr
 
@@ -101,7 +105,8 @@ def run(scenario="hic", jla: bool = True, dt: float | None = None, f_c: float = 
     dt = h if dt is None else dt
     if abs(dt - h) > 1e-12 * h:
         raise ValueError(f"dt must equal the step h = {h:g} s (one tick a step), got {dt!r}")
-    dev = Device(dt=dt, f_c=f_c, dtau_max=dtau_max, k_stale=k_stale, config=run_.config)  # the run's arm
+    make = Device if device is None else device
+    dev = make(dt=dt, f_c=f_c, dtau_max=dtau_max, k_stale=k_stale, config=run_.config)  # the run's arm
     dev.set(**{k: run_.args[k] for k in GAIN_NAMES}, **dict(zip(TANK_NAMES, map(float, run_.args["tank"]))))
     sense, plant = c_function("hic_plant_sense", run_.config), c_function("hic_plant_step", run_.config)
     wall, ref = run_.args["wall"][:N_WALL_FORCE], run_.args["ref"]

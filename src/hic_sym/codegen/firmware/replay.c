@@ -24,24 +24,10 @@ static void out(const char *s) { fputs(s, stdout); }
 static unsigned long ticks_now(void) { return 0; }
 static void ticks_start(void) {}
 static void finish(int code) { (void)code; }
+static unsigned long calibrate(void) { return 0; }
 #else
-static int semihost(int op, void *arg) {
-  register int r0 __asm__("r0") = op;
-  register void *r1 __asm__("r1") = arg;
-  __asm__ volatile("bkpt 0xAB" : "+r"(r0) : "r"(r1) : "memory");
-  return r0;
-}
+#include "cortex_m.h"
 static void out(const char *s) { semihost(0x04, (void *)s); } /* SYS_WRITE0 */
-#define SYST_CSR (*(volatile unsigned long *)0xE000E010)
-#define SYST_RVR (*(volatile unsigned long *)0xE000E014)
-#define SYST_CVR (*(volatile unsigned long *)0xE000E018)
-static void ticks_start(void) { SYST_RVR = 0xFFFFFF; SYST_CVR = 0; SYST_CSR = 5; }
-static unsigned long ticks_now(void) { return SYST_CVR; }
-static void finish(int code) {
-  /* SYS_EXIT; on AArch32 its argument is the reason itself: ADP_Stopped_ApplicationExit, or
-   * ADP_Stopped_RunTimeErrorUnknown (0x20023) for a failure */
-  semihost(0x18, (void *)(code == 0 ? 0x20026UL : 0x20023UL));
-}
 #endif
 
 static void hex(char *dst, unsigned long v) {
@@ -70,20 +56,6 @@ static void out_uint(unsigned long v) {
   hex(buf, v);
   out(buf);
   out(" ");
-}
-
-/* a delay loop of a known number of instructions (subs + bne per iteration), for calibration */
-static unsigned long calibrate(void) {
-#ifdef HIC_TARGET
-  unsigned long t0, t1;
-  register unsigned long n __asm__("r0") = 100000;
-  t0 = ticks_now();
-  __asm__ volatile("1: subs %0, %0, #1\n bne 1b" : "+r"(n));
-  t1 = ticks_now();
-  return (t0 - t1) & 0xFFFFFF; /* SysTick counts down: counts for 200000 instructions */
-#else
-  return 0;
-#endif
 }
 
 int main(void) {

@@ -1,0 +1,207 @@
+"""The processor-in-the-loop link: ``firmware/pil.c`` built for the emulated Cortex-M4F (QEMU's
+mps2-an386, as ``codegen.target``'s replay) or for the host, and the host's end of its channel.
+
+The channel is semihosting on the QEMU process's stdin and stdout (``SYS_READ`` and ``SYS_WRITE`` on
+``:tt``), with the host driving through a subprocess pipe, in raw bytes (the protocol is in
+``pil.c``). Why semihosting, not a UART on a pty or a socket: under ``-icount shift=0`` the
+target's virtual clock advances only with its instructions, so the time the host takes to step
+its plant (or the pipe's latency) is invisible to the target and every run is the same to the
+instruction; a semihosting call is one trap, bit-exact both ways (no line discipline, no baud rate,
+no polling of a UART status register); and the same ``pil.c`` built for the host talks stdio, so
+the host's float32 reference closes the same loop through the same protocol. A real board would
+swap the channel for its UART or a debug probe: only ``read_all`` and ``write_all`` change.
+
+Instructions a tick: SysTick counts under ``-icount shift=0``, calibrated as in ``codegen.target``.
+The stack: painted before the first tick and read back after the last (``pil.c``).
+"""
+
+from __future__ import annotations
+
+import os
+import struct
+import subprocess
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from hic_sym.codegen import build as codegen
+from hic_sym.codegen.target import CALIBRATION_INSTRUCTIONS, FIRMWARE, STRICT, TARGET_FLAGS, cross_compile
+
+__all__ = ["PIL_MAGIC", "build_pil_target", "build_pil_host", "qemu_command", "LinkEnd", "TickLink", "RemoteTick"]
+
+PIL_MAGIC, PIL_DONE = 0x50434948, 0x454E4F44
+# 64 ns of virtual time an instruction: SysTick (25 MHz on mps2-an386, 40 ns a count) resolves 0.625
+# instruction, where shift=0 (the replay's) resolves 40
+ICOUNT_SHIFT = 6
+
+
+def qemu_command(elf: Path, shift: int = ICOUNT_SHIFT) -> list[str]:
+    """The QEMU command line of a target program: mps2-an386, semihosting on stdin and stdout,
+    one instruction per 2^shift ns of virtual time."""
+    return ["qemu-system-arm", "-machine", "mps2-an386", "-cpu", "cortex-m4", "-nographic", "-monitor", "none",
+            "-serial", "none", "-semihosting-config", "enable=on,target=native", "-icount", f"shift={int(shift)}",
+            "-kernel", str(elf)]
+
+
+def _run(cmd):
+    proc = subprocess.run([str(c) for c in cmd], capture_output=True, text=True)
+    if proc.returncode != 0:
+        raise codegen.BuildError(f"{' '.join(map(str, cmd))} failed:\n{proc.stderr.strip()}")
+    return proc
+
+
+def build_pil_target(out_dir: Path, double: bool = False) -> Path:
+    """``pil.elf``: the PIL server for QEMU's mps2-an386, with the float32 tick (or, ``double``, the
+    double one, in software floating point). Built with ``STRICT`` (-Werror -Wdouble-promotion)."""
+    out_dir = Path(out_dir)
+    tick = cross_compile(out_dir)  # the sources current, the replay header checked, hic_tick_f32.o
+    gen = codegen.generated_dir()
+    objs = []
+    if double:
+        tick = out_dir / "hic_tick.o"
+        _run(["arm-none-eabi-gcc", "-std=c99", "-O2", *TARGET_FLAGS, "-c", gen / "hic_tick.c", "-o", tick])
+    for src in ("pil.c", "startup.c"):
+        obj = out_dir / f"{'pil64' if double and src == 'pil.c' else src[:-2]}.o"
+        _run(["arm-none-eabi-gcc", *STRICT, *TARGET_FLAGS, "-fstack-usage", "-DHIC_TARGET",
+              *(["-DHIC_DOUBLE"] if double else []), f"-I{gen}", "-c", FIRMWARE / src, "-o", obj])
+        objs.append(obj)
+    elf = out_dir / ("pil64.elf" if double else "pil.elf")
+    _run(["arm-none-eabi-gcc", *TARGET_FLAGS, "-nostartfiles", "-T", FIRMWARE / "mps2_an386.ld", "--specs=nosys.specs",
+          tick, *objs, "-lm", "-o", elf])
+    return elf
+
+
+def build_pil_host(out_dir: Path, double: bool = False, coverage: bool = False) -> Path:
+    """The PIL server built for the host (stdio), ``$CC`` (default cc) with ``STRICT``: the float32
+    tick (or the double one). ``coverage``: with ``--coverage``, the tick compiled to
+    ``out_dir/cov/hic_tick_f32.o`` (its counts land in ``hic_tick_f32.gcda`` there, for gcov)."""
+    codegen.library("hic_tick")  # the sources are current
+    gen = codegen.generated_dir()
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    cc = os.environ.get("CC", "cc")
+    src = gen / ("hic_tick.c" if double else "hic_tick_f32.c")
+    flags = [*STRICT, *(["-DHIC_DOUBLE"] if double else []), f"-I{gen}"]
+    exe = out_dir / ("pil_host64" if double else "pil_host32")
+    if not coverage:
+        _run([cc, *flags, FIRMWARE / "pil.c", src, "-o", exe, "-lm"])
+        return exe
+    cov = out_dir / "cov"
+    cov.mkdir(exist_ok=True)
+    obj = cov / src.with_suffix(".o").name
+    _run([cc, *flags, "--coverage", "-c", src, "-o", obj])
+    exe = cov / exe.name
+    _run([cc, *flags, "--coverage", FIRMWARE / "pil.c", obj, "-o", exe, "-lm"])
+    return exe
+
+
+@dataclass(frozen=True)
+class LinkEnd:
+    """What the server reports at the end (bytes): the stack's high-water mark below the stack
+    pointer at the hic_tick call, the same from the top of the stack, and the bytes painted (all 0
+    on the host)."""
+
+    stack_from_call: int
+    stack_from_top: int
+    painted: int
+
+
+class TickLink:
+    """The host's end of the channel to a running PIL server (``cmd``: ``qemu_command(elf)`` or the
+    host build): ``tick(inputs)`` sends every input entry (hic_tick's order) and returns (outputs,
+    SysTick counts); ``close()`` ends the run and returns its ``LinkEnd``. A context manager (the
+    process is killed if the run did not end)."""
+
+    def __init__(self, cmd: list, timeout: float = 60.0):
+        self.proc = subprocess.Popen([str(c) for c in cmd], stdin=subprocess.PIPE, stdout=subprocess.PIPE,
+                                     stderr=subprocess.PIPE)
+        self.timeout = timeout
+        hello = struct.unpack("<9I", self._read(36))
+        if hello[0] != PIL_MAGIC or hello[1] != 1:
+            raise codegen.BuildError(f"{cmd[0]}: not a PIL server (hello {hello[:2]})")
+        size, self.n_in, self.n_out, self.xs_input, self.xs_output, self.calibration, self.clock_counts = hello[2:]
+        self.real = np.dtype({4: "<f4", 8: "<f8"}[size])
+
+    def _read(self, n: int) -> bytes:
+        data = self.proc.stdout.read(n)
+        if len(data) != n:
+            self.proc.kill()
+            err = self.proc.stderr.read().decode(errors="replace")
+            raise codegen.BuildError(f"the PIL server ended early (exit {self.proc.wait()}): {err[-500:]}")
+        return data
+
+    def tick(self, inputs: np.ndarray) -> tuple[np.ndarray, int]:
+        """One tick: every input entry (casadi_real; xs's entries are ignored: the state is the
+        server's), the outputs (a float64 copy of the server's casadi_real) and the SysTick counts."""
+        vec = np.asarray(inputs, dtype=self.real).ravel()
+        if vec.size != self.n_in:
+            raise ValueError(f"inputs must have {self.n_in} entries, got {vec.size}")
+        self.proc.stdin.write(struct.pack("<I", 1) + vec.tobytes())
+        self.proc.stdin.flush()
+        out = np.frombuffer(self._read(self.n_out * self.real.itemsize), dtype=self.real).astype(float)
+        (counts,) = struct.unpack("<I", self._read(4))
+        return out, counts
+
+    def instructions(self, counts) -> np.ndarray:
+        """Instructions from SysTick counts (``codegen.target``'s calibration), the clock's own cost
+        (an empty timed region) taken off; NaN on the host."""
+        c = np.asarray(counts, dtype=float) - self.clock_counts
+        return c * CALIBRATION_INSTRUCTIONS / self.calibration if self.calibration else np.full(c.shape, np.nan)
+
+    def close(self) -> LinkEnd:
+        self.proc.stdin.write(struct.pack("<I", 2))
+        self.proc.stdin.flush()
+        done = struct.unpack("<4I", self._read(16))
+        self.proc.stdin.close()
+        code = self.proc.wait(self.timeout)
+        if done[0] != PIL_DONE or code != 0:
+            raise codegen.BuildError(f"the PIL server did not end cleanly (exit {code}, {done[0]:#x})")
+        return LinkEnd(*done[1:])
+
+    def __enter__(self) -> TickLink:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        if self.proc.poll() is None:
+            self.proc.kill()
+            self.proc.wait()
+        for f in (self.proc.stdin, self.proc.stdout, self.proc.stderr):
+            if f and not f.closed:
+                f.close()
+
+
+class RemoteTick:
+    """hic_tick on the other end of a ``TickLink``, with ``runtime.CFunction``'s interface (``set``,
+    a call, ``inputs``, ``outputs``), for ``Device(tick_fn=...)``. ``layout``: a CFunction of the same
+    build (its input and output names, sizes and defaults; never called). Each call sends every input
+    and records them (``sent``, a float64 copy of what the server received), the outputs
+    (``received``) and the SysTick counts (``counts``)."""
+
+    def __init__(self, link: TickLink, layout):
+        self.link, self.layout = link, layout
+        self.inputs, self.outputs = layout.inputs, layout.outputs
+        if sum(b.size for b in self.inputs.values()) != link.n_in:
+            raise ValueError(f"layout has {sum(b.size for b in self.inputs.values())} input entries, "
+                             f"the server {link.n_in}")
+        self.sent: list[np.ndarray] = []
+        self.received: list[np.ndarray] = []
+        self.counts: list[int] = []
+
+    def set(self, **inputs) -> None:
+        self.layout.set(**inputs)
+
+    def __call__(self, copy: bool = True, **inputs) -> dict[str, np.ndarray]:
+        """Set the inputs, tick on the server, the outputs by name (arrays of their own)."""
+        self.layout.set(**inputs)
+        vec = np.concatenate([self.inputs[k] for k in self.layout.names_in])
+        out, counts = self.link.tick(vec)
+        self.sent.append(vec.astype(float))
+        self.received.append(out)
+        self.counts.append(counts)
+        res, at = {}, 0
+        for name, (r, c) in zip(self.layout.names_out, self.layout.shape_out):
+            block = out[at:at + r * c]
+            res[name] = block if c == 1 else block.reshape(c, r)
+            at += r * c
+        return res
