@@ -18,6 +18,7 @@ The stack: painted before the first tick and read back after the last (``pil.c``
 from __future__ import annotations
 
 import os
+import re
 import struct
 import subprocess
 from dataclasses import dataclass
@@ -28,7 +29,8 @@ import numpy as np
 from hic_sym.codegen import build as codegen
 from hic_sym.codegen.target import CALIBRATION_INSTRUCTIONS, FIRMWARE, STRICT, TARGET_FLAGS, cross_compile
 
-__all__ = ["PIL_MAGIC", "build_pil_target", "build_pil_host", "qemu_command", "LinkEnd", "TickLink", "RemoteTick"]
+__all__ = ["PIL_MAGIC", "build_pil_target", "build_pil_host", "qemu_command", "LinkEnd", "TickLink", "RemoteTick",
+           "Coverage", "tick_coverage"]
 
 PIL_MAGIC, PIL_DONE = 0x50434948, 0x454E4F44
 # 64 ns of virtual time an instruction: SysTick (25 MHz on mps2-an386, 40 ns a count) resolves 0.625
@@ -205,3 +207,46 @@ class RemoteTick:
             res[name] = block if c == 1 else block.reshape(c, r)
             at += r * c
         return res
+
+
+@dataclass(frozen=True)
+class Coverage:
+    """The line coverage of ``hic_tick_f32.c`` (gcov): lines executed, lines with code, and the
+    runs it was measured over."""
+
+    executed: int
+    lines: int
+    runs: tuple[str, ...]
+
+    @property
+    def percent(self) -> float:
+        return 100.0 * self.executed / self.lines if self.lines else float("nan")
+
+
+def tick_coverage(out_dir: Path, inputs: dict) -> Coverage:
+    """The line coverage of the float32 tick's source reached by the target's runs, measured on the
+    host build of the same source (``--coverage``, gcov): each run of ``inputs`` ({name: (ticks,
+    entries) inputs the target received, ``RemoteTick.sent``}) fed to the host's PIL server, and the
+    replay firmware's sequence (``replay.c`` on the host). Needs gcc's gcov."""
+    out_dir = Path(out_dir)
+    exe = build_pil_host(out_dir, coverage=True)
+    cov = exe.parent
+    for f in cov.glob("*.gcda"):
+        f.unlink()  # counts of this call only
+    for vecs in inputs.values():
+        with TickLink([exe]) as link:
+            for v in np.asarray(vecs):
+                link.tick(v)
+            link.close()
+    gen = codegen.generated_dir()
+    replay = cov / "replay32"
+    _run([os.environ.get("CC", "cc"), *STRICT, "--coverage", f"-I{gen}", FIRMWARE / "replay.c", cov / "hic_tick_f32.o",
+          "-o", replay, "-lm"])
+    _run([replay])
+    proc = subprocess.run(["gcov", "-n", "-o", str(cov), str(gen / "hic_tick_f32.c")], capture_output=True, text=True,
+                          cwd=cov)
+    m = re.search(r"File '[^']*hic_tick_f32\.c'\s*\nLines executed:([0-9.]+)% of (\d+)", proc.stdout)
+    if proc.returncode != 0 or m is None:
+        raise codegen.BuildError(f"gcov failed:\n{proc.stdout[-500:]}{proc.stderr[-500:]}")
+    lines = int(m.group(2))
+    return Coverage(round(float(m.group(1)) * lines / 100), lines, (*inputs, "replay"))

@@ -24,12 +24,17 @@ import numpy as np
 from hic_sym.codegen import build as codegen
 
 __all__ = ["TARGET_FLAGS", "missing_tools", "cross_compile", "build_firmware", "run_firmware", "FirmwareRun",
-           "parse_replay", "check_replay", "run_host_replay", "TickTiming", "host_tick_timing"]
+           "parse_replay", "check_replay", "run_host_replay", "TickTiming", "host_tick_timing", "SINGLE_LIBM",
+           "WARNINGS", "ObjectFacts", "object_facts"]
 
 TARGET_FLAGS = ["-mcpu=cortex-m4", "-mthumb", "-mfpu=fpv4-sp-d16", "-mfloat-abi=hard"]
 STRICT = ["-std=c99", "-O2", "-Wall", "-Wextra", "-Werror", "-Wdouble-promotion"]
 FIRMWARE = Path(__file__).parent / "firmware"
 CALIBRATION_INSTRUCTIONS = 200000  # the firmware's delay loop: 100000 x (subs, bne)
+# the single-precision libm routines the float32 tick may call, and the warnings it must compile clean of
+SINGLE_LIBM = frozenset({"sinf", "cosf", "sqrtf", "fminf", "fmaxf", "floorf", "fabsf", "tanf", "atan2f", "expf", "logf"})
+WARNINGS = ["-Wall", "-Wextra", "-Werror", "-Wdouble-promotion", "-Wconversion"]
+DOUBLE_ROUTINE = re.compile(r"__aeabi_d\w+|\bbl\s+[0-9a-f]+\s+<(sin|cos|tan|sqrt|fmin|fmax|floor|fabs|atan2|exp|log|pow)>")
 
 
 def missing_tools() -> str | None:
@@ -196,3 +201,42 @@ def host_tick_timing(out_dir: Path, double: bool = True, ticks: int = 1_000_000)
 
     return TickTiming("double" if double else "float32", int(ticks), stats("recorded"), stats("random"), stats("all"),
                       stats("clock"), int(rows["invalid"][0]), tuple(flags))
+
+
+@dataclass(frozen=True)
+class ObjectFacts:
+    """What ``hic_tick_f32.o`` for the target is: its sections (bytes), the deepest frame
+    ``-fstack-usage`` gives (bytes), the symbols it needs from outside (``undefined``), the
+    double-precision routines it calls (none expected), and the compile with ``WARNINGS``: its flags
+    and what the compiler said (empty: clean)."""
+
+    text: int
+    data: int
+    bss: int
+    stack: int
+    undefined: tuple[str, ...]
+    double_routines: tuple[str, ...]
+    warning_flags: tuple[str, ...]
+    warnings: str
+
+    @property
+    def single_precision_only(self) -> bool:
+        return set(self.undefined) <= SINGLE_LIBM and not self.double_routines
+
+
+def object_facts(out_dir: Path) -> ObjectFacts:
+    """``ObjectFacts`` of the float32 tick cross-compiled into ``out_dir`` (``cross_compile``'s
+    object, and a compile with ``WARNINGS`` that does not stop at the first)."""
+    obj = cross_compile(out_dir)
+    size = _run(["arm-none-eabi-size", obj]).stdout.splitlines()[1].split()
+    su = obj.with_suffix(".su").read_text()
+    stack = max(int(line.split("\t")[1]) for line in su.splitlines() if line.strip())
+    undefined = tuple(sorted(re.findall(r"^\s+U (\w+)$", _run(["arm-none-eabi-nm", obj]).stdout, re.M)))
+    dis = _run(["arm-none-eabi-objdump", "-d", obj]).stdout
+    doubles = tuple(sorted({m.group(0).split()[-1] for m in DOUBLE_ROUTINE.finditer(dis)}))
+    flags = ["-std=c99", "-O2", *WARNINGS, *TARGET_FLAGS]
+    proc = subprocess.run(["arm-none-eabi-gcc", *[f for f in flags if f != "-Werror"], "-c",
+                           str(codegen.generated_dir() / "hic_tick_f32.c"), "-o", str(Path(out_dir) / "warnings.o")],
+                          capture_output=True, text=True)
+    said = (proc.stderr.strip() or ("" if proc.returncode == 0 else f"exit {proc.returncode}"))
+    return ObjectFacts(int(size[0]), int(size[1]), int(size[2]), stack, undefined, doubles, tuple(flags), said)

@@ -1,0 +1,8 @@
+"""The controller on its target, verified: ``pil`` closes the loop with the generated tick on the
+emulated Cortex-M4F (processor in the loop), ``verify_target`` writes the verification report
+(docs/verification.md). Built on ``codegen.target`` and ``codegen.pil`` (the firmware, the channel)
+and ``sim.device`` (the plant's loop)."""
+
+from hic_sym.target.pil_run import NO_FAULTS, PRECISIONS, Equivalence, Faults, PilResult, SameInputs, equivalence, pil, same_inputs
+
+__all__ = ["pil", "PilResult", "Faults", "NO_FAULTS", "Equivalence", "SameInputs", "equivalence", "same_inputs", "PRECISIONS"]

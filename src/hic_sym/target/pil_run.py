@@ -1,0 +1,278 @@
+"""Processor in the loop (PIL): the generated tick on the emulated Cortex-M4F (QEMU's mps2-an386)
+closing the loop with the plant on the host, tick by tick, for a whole scenario; the same loop
+closed on the host by the same source (float32 or double, built by the host's compiler) and by
+``simulate(sampling="tick")``'s double run, with the same faults injected.
+
+The loop is ``sim.device.run``'s (the plant's RK4 step, ``hic_plant_step``, the sensor,
+``hic_plant_sense``), its controller a ``Device`` whose tick is the server's (``codegen.pil``):
+each tick the host sends the tick's inputs (the sensor's values, the references and the gains, in
+the server's precision) and reads the torque, the fault bits, the latch and the state back. The
+state is the target's own. The channel and why it was chosen: ``codegen.pil``.
+"""
+
+from __future__ import annotations
+
+import csv
+import tempfile
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from hic_sym.arm.params import ArmParams
+from hic_sym.codegen import build as codegen
+from hic_sym.codegen.pil import LinkEnd, RemoteTick, TickLink, build_pil_host, build_pil_target, qemu_command
+from hic_sym.codegen.runtime import CFunction
+from hic_sym.codegen.target import missing_tools
+from hic_sym.sim.device import Device
+from hic_sym.sim.device import run as run_device
+from hic_sym.sim.runs import SimResult
+
+__all__ = ["PRECISIONS", "Faults", "NO_FAULTS", "Equivalence", "SameInputs", "PilResult", "pil", "equivalence",
+           "same_inputs"]
+
+PRECISIONS = ("float32", "double")
+
+
+@dataclass(frozen=True)
+class Faults:
+    """Faults injected into the tick's inputs, by tick index k (t = k h): ``nan``, the ticks whose
+    force reading (its y entry) is NaN (a NaN sample); ``stall``, (first tick, ticks) over which the
+    sensor's counter F_seq stops (stale at the k_stale-th repeat); ``resets``, the ticks at which the
+    operator's reset line is 1 for one tick (a rising edge: it clears the latch on a valid tick).
+    The defaults, for the 4-s HIC run (first contact near t = 0.4 s): a NaN at 1.5 s, a reset at
+    1.6 s, the counter stopped for 15 ms from 2.5 s, a reset at 2.7 s."""
+
+    nan: tuple[int, ...] = (1500,)
+    stall: tuple[int, int] = (2500, 15)
+    resets: tuple[int, ...] = (1600, 2700)
+
+    def check(self, ticks: int) -> None:
+        """ValueError naming the field if a tick is outside 0..ticks - 1."""
+        for name, ks in (("nan", self.nan), ("resets", self.resets), ("stall", self.stall[:1] if self.stall[1] else ())):
+            bad = [k for k in ks if not (isinstance(k, (int, np.integer)) and 0 <= k < ticks)]
+            if bad:
+                raise ValueError(f"faults.{name}: tick {bad[0]!r} outside the run's 0..{ticks - 1}")
+        if self.stall[1] < 0:
+            raise ValueError(f"faults.stall: ticks must be >= 0, got {self.stall[1]!r}")
+
+    def mask(self, ticks: int) -> np.ndarray:
+        """(ticks,) int: 1 a NaN sample, 2 the counter stopped, 4 the reset line high."""
+        m = np.zeros(ticks, dtype=int)
+        m[list(self.nan)] |= 1
+        m[self.stall[0]:self.stall[0] + self.stall[1]] |= 2
+        m[list(self.resets)] |= 4
+        return m
+
+
+NO_FAULTS = Faults(nan=(), stall=(0, 0), resets=())
+
+
+class _Injected:
+    """A Device with the faults injected into its inputs; records each tick's latch."""
+
+    def __init__(self, dev: Device, faults: Faults):
+        self.dev, self.faults, self.k, self.latched = dev, faults, 0, []
+
+    @property
+    def state(self):
+        return self.dev.state
+
+    def set(self, **inputs) -> None:
+        self.dev.set(**inputs)
+
+    def outputs_size(self, name: str) -> int:
+        return self.dev.outputs_size(name)
+
+    def tick(self, reset: bool = False, **inputs) -> dict:
+        k, f = self.k, self.faults
+        if k in f.nan:
+            inputs["F_e"] = np.array([inputs["F_e"][0], np.nan])
+        if f.stall[0] <= k < f.stall[0] + f.stall[1]:
+            inputs["F_seq"] = f.stall[0]  # the counter's value before the stall, repeated
+        out = self.dev.tick(reset=reset or k in f.resets, **inputs)
+        self.latched.append(float(out["latched"][0]))
+        self.k += 1
+        return out
+
+
+@dataclass(frozen=True)
+class Equivalence:
+    """The largest differences of one run against another over every tick: joint angles (rad), hand
+    position (m), force the hand exerts (N), torque (N m); the ticks whose fault bits or latch differ;
+    ``bitwise``: the torques, fault bits and latches identical to the last bit."""
+
+    q: float
+    x: float
+    F_e: float
+    tau: float
+    fault_ticks: int
+    latch_ticks: int
+    bitwise: bool
+
+
+def equivalence(a: SimResult, la: np.ndarray, b: SimResult, lb: np.ndarray) -> Equivalence:
+    """``Equivalence`` of run ``a`` (latches ``la``) against ``b`` (``lb``)."""
+    def worst(u, v):
+        return float(np.max(np.abs(u - v)))
+
+    fa, fb = a.fault.ravel(), b.fault.ravel()
+    return Equivalence(worst(a.q, b.q), worst(a.x, b.x), worst(a.F_e, b.F_e), worst(a.tau, b.tau),
+                       int(np.sum(fa != fb)), int(np.sum(la != lb)),
+                       bool(np.array_equal(a.tau, b.tau) and np.array_equal(fa, fb) and np.array_equal(la, lb)))
+
+
+@dataclass(frozen=True)
+class SameInputs:
+    """The host's build of the same source fed the very inputs the target received, tick by tick (its
+    own state carried): the outputs' largest difference from the target's (each output by name, in
+    its unit), the torque's in units of the last place of the run's largest torque (the ulp of the
+    precision there), the ticks whose outputs differ at all and the first of them (-1: none)."""
+
+    outputs: dict
+    tau_ulps: float
+    ticks_differing: int
+    first_tick: int
+
+    @property
+    def bitwise(self) -> bool:
+        return self.ticks_differing == 0
+
+
+def same_inputs(layout, target_out: np.ndarray, host_out: np.ndarray) -> SameInputs:
+    """``SameInputs`` from the target's and the host's outputs ((ticks, entries) each) of ``layout``
+    (a CFunction of the build: the outputs' names and sizes, its precision)."""
+    d = np.abs(target_out - host_out)
+    d[np.isnan(target_out) & np.isnan(host_out)] = 0.0
+    worst, at = {}, 0
+    for name in layout.names_out:
+        size = layout.outputs[name].size
+        worst[name] = float(d[:, at:at + size].max()) if size else 0.0
+        if name == "tau":
+            ulp = float(np.spacing(layout.real.type(np.abs(target_out[:, at:at + size]).max())))
+            ulps = worst[name] / ulp
+        at += size
+    differ = np.nonzero(d.max(axis=1) > 0)[0]
+    return SameInputs(worst, ulps, int(differ.size), int(differ[0]) if differ.size else -1)
+
+
+@dataclass(frozen=True)
+class PilResult:
+    """One PIL run. ``target``: the loop closed with the tick on the target; ``host``: with the same
+    source in the same precision on the host; ``double``: ``simulate(sampling="tick")``'s run (the
+    faults injected alike); ``latched``: each run's latch per tick; ``instructions``: each tick's on
+    the target (the clock's own cost off); ``end``: the stack's high-water marks (bytes);
+    ``faults``, their ``mask`` per tick; ``inputs``: every input entry the target received each
+    tick (ticks, entries; the server's precision, as float64); ``same``: the host's build fed those
+    inputs (``SameInputs``); ``seconds``: the wall time of each run (s, not asserted)."""
+
+    precision: str
+    target: SimResult
+    host: SimResult
+    double: SimResult
+    latched: dict
+    instructions: np.ndarray
+    end: LinkEnd
+    faults: Faults
+    tank: bool
+    inputs: np.ndarray
+    same: SameInputs
+    seconds: dict = field(default_factory=dict)
+
+    @property
+    def against_host(self) -> Equivalence:
+        return equivalence(self.target, self.latched["target"], self.host, self.latched["host"])
+
+    @property
+    def against_double(self) -> Equivalence:
+        return equivalence(self.target, self.latched["target"], self.double, self.latched["double"])
+
+    def to_csv(self, path) -> Path:
+        """One row per tick: t (s), the injected faults' mask, the instructions on the target, then
+        for each of target, host and double: q (rad), x (m), F_e (N), tau (N m), fault bits, latch."""
+        path = Path(path)
+        runs = {"target": self.target, "host": self.host, "double": self.double}
+        n = self.target.q.shape[1]
+        head = ["t", "injected", "instructions"]
+        for name in runs:
+            head += [f"{name}_{v}" for v in (*(f"q{i + 1}" for i in range(n)), "x", "y", "F_x", "F_y",
+                                             *(f"tau{i + 1}" for i in range(n)), "fault", "latched")]
+        mask = self.faults.mask(len(self.target.t))
+        with path.open("w", newline="") as f:
+            w = csv.writer(f)
+            w.writerow(head)
+            for k, t in enumerate(self.target.t):
+                row = [f"{t:.6g}", str(mask[k]), f"{self.instructions[k]:.1f}"]
+                for name, r in runs.items():
+                    vals = [*r.q[k], *r.x[k], *r.F_e[k], *r.tau[k]]
+                    row += [f"{v + 0.0:.9g}" for v in vals] + [str(int(r.fault.ravel()[k])), str(int(self.latched[name][k]))]
+                w.writerow(row)
+        return path
+
+
+def _loop(scenario, jla, faults, tick_fn, overrides):
+    """sim.device.run with the faults injected (and the tick ``tick_fn``, None: the host's double)."""
+    made = []
+
+    def make(**kw):
+        if kw.get("config") is not None and kw["config"].ctrl != ArmParams.paper():
+            raise ValueError("pil runs the generated tick of the paper's arm; got another arm (ctrl)")
+        made.append(_Injected(Device(**kw, tick_fn=tick_fn), faults))
+        return made[0]
+
+    t0 = time.perf_counter()
+    r = run_device(scenario, jla, device=make, raise_on_divergence=False, **overrides)
+    return r, np.array(made[0].latched), time.perf_counter() - t0
+
+
+def pil(scenario="hic", jla: bool = True, precision: str = "float32", faults: Faults | None = Faults(),
+        tank: bool = False, work_dir: Path | None = None, timeout: float = 120.0, **overrides) -> PilResult:
+    """The loop closed with the tick on the emulated target, on the host in the same precision and by
+    ``simulate(sampling="tick")`` (double), each with ``faults`` injected (None: none); then the host's
+    build fed the target's inputs. ``tank``: the energy tank on (tank = 1, E_t0 = 0.06 J of 0.3, as
+    the replay's). ``overrides``: ``simulate``'s (gains, T, h, ...; the arm must be the paper's: the
+    generated tick is its). The builds go to ``work_dir`` (None: a temporary folder). Raises
+    ``BuildError`` without the ARM toolchain or QEMU."""
+    if precision not in PRECISIONS:
+        raise ValueError(f"precision must be one of {PRECISIONS}, got {precision!r}")
+    faults = NO_FAULTS if faults is None else faults
+    if not isinstance(faults, Faults):
+        raise ValueError(f"faults must be a Faults or None, got {type(faults).__name__}")
+    if missing_tools():
+        raise codegen.BuildError(missing_tools())
+    overrides = {"tank": 1.0, "E_t0": 0.06, **overrides} if tank else overrides
+    faults.check(_ticks(scenario, jla, overrides))
+    runs, latched, seconds = {}, {}, {}
+    with tempfile.TemporaryDirectory(prefix="hic_pil_") as tmp:
+        work = Path(work_dir) if work_dir is not None else Path(tmp)
+        work.mkdir(parents=True, exist_ok=True)
+        double = precision == "double"
+        elf, exe = build_pil_target(work, double), build_pil_host(work, double)
+        lib = codegen.library("hic_tick") if double else codegen.library_f32()
+        layout = CFunction(lib, "hic_tick", real=np.float64 if double else np.float32)
+        with TickLink(qemu_command(elf), timeout) as link:
+            remote = RemoteTick(link, layout)
+            runs["target"], latched["target"], seconds["target"] = _loop(scenario, jla, faults, remote, overrides)
+            end = link.close()
+            instructions = link.instructions(remote.counts)
+        with TickLink([exe], timeout) as link:
+            host = RemoteTick(link, layout.copy())
+            runs["host"], latched["host"], seconds["host"] = _loop(scenario, jla, faults, host, overrides)
+            link.close()
+        inputs = np.array(remote.sent)
+        with TickLink([exe], timeout) as link:
+            replayed = np.array([link.tick(v)[0] for v in inputs])
+            link.close()
+    same = same_inputs(layout, np.array(remote.received), replayed)
+    runs["double"], latched["double"], seconds["double"] = _loop(scenario, jla, faults, None, overrides)
+    return PilResult(precision, runs["target"], runs["host"], runs["double"], latched, instructions, end, faults,
+                     bool(tank), inputs, same, seconds)
+
+
+def _ticks(scenario, jla, overrides) -> int:
+    """The ticks of the run (N + 1), from its prepared form."""
+    from hic_sym.sim.runs import prepare
+
+    tick_only = ("dt", "f_c", "dtau_max", "k_stale")
+    return prepare(scenario, jla, {k: v for k, v in overrides.items() if k not in tick_only}).N + 1
