@@ -128,12 +128,14 @@ class SameInputs:
     """The host's build of the same source fed the very inputs the target received, tick by tick (its
     own state carried): the outputs' largest difference from the target's (each output by name, in
     its unit), the torque's in units of the last place of the run's largest torque (the ulp of the
-    precision there), the ticks whose outputs differ at all and the first of them (-1: none)."""
+    precision there), the ticks whose outputs differ at all, the first of them (-1: none) and the
+    outputs that differ on it."""
 
     outputs: dict
     tau_ulps: float
     ticks_differing: int
     first_tick: int
+    first_outputs: tuple[str, ...] = ()
 
     @property
     def bitwise(self) -> bool:
@@ -145,16 +147,18 @@ def same_inputs(layout, target_out: np.ndarray, host_out: np.ndarray) -> SameInp
     (a CFunction of the build: the outputs' names and sizes, its precision)."""
     d = np.abs(target_out - host_out)
     d[np.isnan(target_out) & np.isnan(host_out)] = 0.0
-    worst, at = {}, 0
+    differ = np.nonzero(d.max(axis=1) > 0)[0]
+    worst, first, at = {}, [], 0
     for name in layout.names_out:
         size = layout.outputs[name].size
         worst[name] = float(d[:, at:at + size].max()) if size else 0.0
+        if differ.size and size and d[differ[0], at:at + size].max() > 0:
+            first.append(name)
         if name == "tau":
             ulp = float(np.spacing(layout.real.type(np.abs(target_out[:, at:at + size]).max())))
             ulps = worst[name] / ulp
         at += size
-    differ = np.nonzero(d.max(axis=1) > 0)[0]
-    return SameInputs(worst, ulps, int(differ.size), int(differ[0]) if differ.size else -1)
+    return SameInputs(worst, ulps, int(differ.size), int(differ[0]) if differ.size else -1, tuple(first))
 
 
 @dataclass(frozen=True)

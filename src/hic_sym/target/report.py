@@ -1,0 +1,217 @@
+"""The target's verification report (``hic-sym verify-target --out DIR``): one Markdown page with the
+PIL equivalence (the tick on the emulated Cortex-M4F against the host, float32 and double), the
+instructions a tick over the whole run and the worst case at a stated clock, the sizes and the
+stack, the external symbols, the warnings, and the line coverage of ``hic_tick_f32.c``; with the
+figure of host against target and the per-tick CSVs beside it. The figures are measured, each
+checked against its bar in the page's last table (``BARS``); nothing is asserted here (the tests
+assert the bars)."""
+
+from __future__ import annotations
+
+import datetime
+import os
+import subprocess
+import tempfile
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from hic_sym.codegen import build as codegen
+from hic_sym.codegen.pil import Coverage, tick_coverage
+from hic_sym.codegen.target import ObjectFacts, object_facts
+from hic_sym.target.pil_run import PilResult, pil
+
+__all__ = ["CLOCK_HZ", "PERIOD_S", "BARS", "Verification", "verify_target", "pil_figure", "bars"]
+
+CLOCK_HZ = 168e6  # an STM32F4's Cortex-M4F at its top clock
+PERIOD_S = 1e-3  # the tick's period (1 kHz)
+# the bars of issue 23: the worst tick (instructions), the stack high-water mark (bytes), float32 on the target
+# against float32 on the host (N m), against double on the host: the hand (m) and the force (N)
+BARS = {"instructions": 4200, "stack": 1024, "tau_same_precision": 1e-6, "hand": 0.05e-3, "force": 0.05}
+
+
+@dataclass(frozen=True)
+class Verification:
+    """A verification report: where it is (``page``), the PIL runs it was made of (by name), the
+    object's facts and the coverage."""
+
+    page: Path
+    runs: dict
+    facts: ObjectFacts
+    coverage: Coverage
+
+
+def bars(runs: dict, facts: ObjectFacts) -> list[tuple[str, str, bool]]:
+    """(bar, what was measured, met) for each of ``BARS`` over the runs (the worst of them)."""
+    worst_ins = max(float(np.max(r.instructions)) for r in runs.values())
+    stack = max(r.end.stack_from_top for r in runs.values())
+    same = max(r.same.outputs["tau"] for r in runs.values())
+    closed = max(r.against_host.tau for r in runs.values())
+    hand = max(r.against_double.x for r in runs.values())
+    force = max(r.against_double.F_e for r in runs.values())
+    faults_equal = all(r.against_double.fault_ticks == 0 and r.against_host.fault_ticks == 0 for r in runs.values())
+    latch_equal = all(r.against_double.latch_ticks == 0 and r.against_host.latch_ticks == 0 for r in runs.values())
+    return [
+        (f"worst tick <= {BARS['instructions']} instructions", f"{worst_ins:.0f}", worst_ins <= BARS["instructions"]),
+        (f"stack high-water mark <= {BARS['stack']} B", f"{stack} B (whole program, painted)", stack <= BARS["stack"]),
+        (f"float32 target vs host, same inputs: max |dtau| <= {BARS['tau_same_precision']:g} N m, or identical",
+         f"{same:.3g} N m (closed loop: {closed:.3g} N m)", same <= BARS["tau_same_precision"]),
+        (f"target vs double: hand within {BARS['hand'] * 1e3:g} mm", f"{hand * 1e3:.3g} mm", hand <= BARS["hand"]),
+        (f"target vs double: force within {BARS['force']:g} N", f"{force:.3g} N", force <= BARS["force"]),
+        ("fault bits and latch identical on every tick", "identical" if faults_equal and latch_equal else "differ",
+         faults_equal and latch_equal),
+        ("only single-precision libm routines, no double-precision routine", ", ".join(facts.undefined),
+         facts.single_precision_only),
+        ("-Wall -Wextra -Werror -Wdouble-promotion -Wconversion clean", "clean" if not facts.warnings else "warnings",
+         not facts.warnings),
+    ]
+
+
+def pil_figure(r: PilResult):
+    """Host against target over the run: joint angles, hand, force, torque (target, host in the same
+    precision, double), the fault bits, and the histogram of the instructions a tick."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(3, 2, figsize=(11, 9), constrained_layout=True)
+    t = r.target.t
+    styles = (("target", r.target, "C0", "-"), (f"host {r.precision}", r.host, "C1", "--"),
+              ("host double", r.double, "k", ":"))
+    for name, run, color, ls in styles:
+        ax[0, 0].plot(t, np.degrees(run.q), color=color, ls=ls, lw=1, label=name)
+        ax[0, 1].plot(t, run.x[:, 1] * 1e3, color=color, ls=ls, lw=1, label=name)
+        ax[1, 0].plot(t, run.F_e[:, 1], color=color, ls=ls, lw=1, label=name)
+        ax[1, 1].plot(t, run.tau, color=color, ls=ls, lw=1, label=name)
+    ax[2, 0].step(t, r.target.fault.ravel(), where="post", color="C0", label="target")
+    ax[2, 0].step(t, r.double.fault.ravel(), where="post", color="k", ls=":", label="host double")
+    ax[2, 0].step(t, r.latched["target"] * 2, where="post", color="C3", lw=1, label="latched (x 2)")
+    ax[2, 1].hist(r.instructions, bins=60, color="C0")
+    ax[2, 1].axvline(BARS["instructions"], color="C3", ls="--", label=f"bar {BARS['instructions']}")
+    titles = ("joint angles (deg)", "hand y (mm)", "force F_e,y (N)", "torques (N m)", "fault bits", "")
+    for a, title in zip(ax.ravel(), titles):
+        a.set_title(title, fontsize=10)
+        a.set_xlabel("t (s)")
+    ax[2, 1].set_title("instructions a tick on the target", fontsize=10)
+    ax[2, 1].set_xlabel("instructions")
+    ax[2, 1].set_yscale("log")
+    for a in (ax[0, 1], ax[2, 0], ax[2, 1]):
+        a.legend(fontsize=8)
+    fig.suptitle(f"PIL, {r.target.scenario.label}, {r.precision}, tank {'on' if r.tank else 'off'}: "
+                 f"max |dtau| target-host {r.against_host.tau:.2g} N m, target-double {r.against_double.tau:.2g} N m")
+    return fig
+
+
+def _tool(cmd) -> str:
+    try:
+        return subprocess.run(cmd, capture_output=True, text=True).stdout.splitlines()[0].strip()
+    except (OSError, IndexError):
+        return "unknown"
+
+
+def _equivalence_rows(runs: dict) -> list[str]:
+    rows = ["| run | against | max \\|dq\\| (rad) | max \\|dx\\| (mm) | max \\|dF_e\\| (N) | max \\|dtau\\| (N m) "
+            "| ticks, fault bits differ | ticks, latch differs |", "| --- | --- | ---: | ---: | ---: | ---: | ---: | ---: |"]
+    for name, r in runs.items():
+        for against, e in ((f"host {r.precision}", r.against_host), ("host double", r.against_double)):
+            rows.append(f"| {name} | {against} | {e.q:.3g} | {e.x * 1e3:.3g} | {e.F_e:.3g} | {e.tau:.3g} | "
+                        f"{e.fault_ticks} | {e.latch_ticks} |")
+    return rows
+
+
+def _timing_rows(runs: dict) -> list[str]:
+    rows = ["| run | ticks | min | median | max | worst at 168 MHz | share of the 1 ms period |",
+            "| --- | ---: | ---: | ---: | ---: | ---: | ---: |"]
+    for name, r in runs.items():
+        ins = r.instructions
+        worst = float(ins.max()) / CLOCK_HZ
+        rows.append(f"| {name} | {ins.size} | {ins.min():.0f} | {np.median(ins):.0f} | {ins.max():.0f} | "
+                    f"{worst * 1e6:.1f} µs | {100 * worst / PERIOD_S:.1f} % |")
+    return rows
+
+
+def _page(runs: dict, facts: ObjectFacts, cov: Coverage) -> str:
+    first = next(iter(runs.values()))
+    gen = codegen.generated_dir()
+    sha = codegen.sha256_hex((gen / "hic_tick_f32.c").read_bytes())[:12]
+    f = first.faults
+    lines = [
+        "# Target verification report", "",
+        f"Written by `hic-sym verify-target` on {datetime.date.today().isoformat()} for `hic_tick_f32.c` "
+        f"(SHA-256 {sha}); {_tool(['arm-none-eabi-gcc', '--version'])}, {_tool(['qemu-system-arm', '--version'])}, "
+        f"host {_tool([os.environ.get('CC', 'cc'), '--version'])}.", "",
+        "## Processor in the loop", "",
+        f"The {first.target.scenario.label} scenario, {first.target.t[-1]:g} s, {len(first.target.t)} ticks, the "
+        f"tick ({first.precision}) on QEMU's mps2-an386 (Cortex-M4F) closing the loop with the plant on the host; "
+        f"faults injected: a NaN force sample at tick {', '.join(map(str, f.nan)) or 'none'}, the sensor's counter "
+        f"stopped for {f.stall[1]} ticks from tick {f.stall[0]}, the reset line at ticks "
+        f"{', '.join(map(str, f.resets)) or 'none'}. The same loop, the same faults, closed on the host by the same "
+        "source built by the host's compiler, and by `simulate(sampling=\"tick\")` in double:", "",
+        *_equivalence_rows(runs), "",
+        "The host's build fed the very inputs the target received (its own state carried):", "",
+        "| run | max \\|dtau\\| (N m) | in ulps of the largest torque | ticks with any output differing | first |",
+        "| --- | ---: | ---: | ---: | ---: |",
+        *(f"| {n} | {r.same.outputs['tau']:.3g} | {r.same.tau_ulps:.3g} | {r.same.ticks_differing} of "
+          f"{len(r.inputs)} | {r.same.first_tick} |" for n, r in runs.items()), "",
+        "Why not to the last bit: the tick calls `sinf` and `cosf`, and the two C libraries compute them "
+        "differently (the target's newlib 3.3: fdlibm's single-precision kernels, within about an ulp; the "
+        "host's glibc: correctly rounded in nearly every case); `sqrtf`, `fminf`, `fmaxf` and `floorf` are "
+        "exact in both, and both compilers evaluate the same operations in the same order (C99, no contraction "
+        "into fused multiply-adds). "
+        + "; ".join(f"{n}: the first tick that differs is {r.same.first_tick}, its outputs that differ "
+                    + ", ".join(f"`{o}`" for o in r.same.first_outputs) for n, r in runs.items() if r.same.first_tick >= 0)
+        + ". The closed loop carries the difference into "
+        "the trajectory.", "",
+        "![Host against target](pil.png)", "",
+        "## Execution time", "",
+        "Instructions a tick on the target, every tick of the run (SysTick under `-icount shift=6`, calibrated "
+        "by a loop of known length, the clock's own cost taken off); the worst case at 168 MHz assumes one "
+        "cycle an instruction, a lower bound on silicon (flash wait states, the FPU's 14-cycle divide and "
+        "square root): at two cycles an instruction the share doubles.", "",
+        *_timing_rows(runs), "",
+        "## Memory", "",
+        "| what | bytes |", "| --- | ---: |",
+        f"| `hic_tick_f32.o` .text | {facts.text} |", f"| .data | {facts.data} |", f"| .bss | {facts.bss} |",
+        f"| deepest frame (-fstack-usage, hic_tick) | {facts.stack} |",
+        *(f"| stack high-water mark, painted, {n}: below the call / whole program | {r.end.stack_from_call} / "
+          f"{r.end.stack_from_top} |" for n, r in runs.items()), "",
+        "## Symbols, precision, warnings", "",
+        f"External symbols the object needs: {', '.join(f'`{s}`' for s in facts.undefined)} (single-precision "
+        f"libm only: {'yes' if facts.single_precision_only else 'NO'}); double-precision routines called: "
+        f"{', '.join(facts.double_routines) or 'none'}.", "",
+        f"`arm-none-eabi-gcc {' '.join(facts.warning_flags)}`: "
+        + ("clean (no warning)." if not facts.warnings else f"\n\n```\n{facts.warnings[:3000]}\n```"), "",
+        "## Coverage", "",
+        f"Lines of `hic_tick_f32.c` executed by the target's runs ({', '.join(cov.runs)}), measured by gcov on "
+        f"the host build of the same source fed the same inputs: {cov.executed} of {cov.lines} "
+        f"({cov.percent:.1f} %).", "",
+        "## Bars", "",
+        "| bar | measured | met |", "| --- | --- | --- |",
+        *(f"| {b.replace('|', chr(92) + '|')} | {m} | {'yes' if ok else '**no**'} |" for b, m, ok in bars(runs, facts)), "",
+    ]
+    return "\n".join(lines)
+
+
+def verify_target(out_dir: Path, runs: dict | None = None) -> Verification:
+    """Write the report into ``out_dir``: ``report.md``, ``pil.png`` and a per-tick CSV of each PIL
+    run. ``runs``: {name: PilResult} (None: the HIC + JLA scenario with the default faults, float32,
+    with the energy tank off and on). Raises ``BuildError`` without the ARM toolchain or QEMU."""
+    import matplotlib.pyplot as plt
+
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    if runs is None:
+        runs = {"tank off": pil("hic"), "tank on": pil("hic", tank=True)}
+    with tempfile.TemporaryDirectory(prefix="hic_verify_") as work:
+        facts = object_facts(Path(work))
+        cov = tick_coverage(Path(work), {name: r.inputs for name, r in runs.items()})
+    for name, r in runs.items():
+        r.to_csv(out_dir / f"pil_{name.replace(' ', '_')}.csv")
+    fig = pil_figure(next(iter(runs.values())))
+    fig.savefig(out_dir / "pil.png", dpi=90)
+    plt.close(fig)
+    page = out_dir / "report.md"
+    page.write_text(_page(runs, facts, cov))
+    return Verification(page, runs, facts, cov)
