@@ -1,7 +1,7 @@
 """The house's rules, read from the source with ast (every import, at module level or inside a
 function), not from what happens to be imported: imports run one way, down a fixed order of layers
 (parameters, symbols, Functions, generated C, the loaded library, results, studies, pictures,
-bench, cli); no circle; no ``_private`` name imported across modules (tests included); no module
+the target's verification, bench, cli); no circle; no ``_private`` name imported across modules (tests included); no module
 over ~450 lines and no function over ~80 lines outside the listed exceptions. Run as a script
 (``python tests/test_imports.py``) it prints the import graph by layer (docs/architecture.md)."""
 
@@ -19,11 +19,12 @@ ORDER = (
     "progress", "control.ranges", "arm.params", "arm.export", "arm.urdf", "control.gains", "sim.environment",
     "sim.references", "sim.scenarios", "sim.scenario_file",
     "arm.model", "arm.regressor", "control.tank", "control.law", "control.tick", "sim.closed_loop",
-    "codegen.float32", "codegen.build", "codegen.export", "codegen.fmu", "codegen.target", "codegen.runtime",
+    "codegen.float32", "codegen.build", "codegen.export", "codegen.fmu", "codegen.target", "codegen.pil", "codegen.runtime",
     "sim.library", "sim.runs", "sim.device", "sim.simulate",
     "studies.paper", "studies.analysis", "studies.cost", "studies.tuning", "studies.spec", "studies.sweep",
     "studies.identify", "studies.excite",
     "viz.animation", "viz.plots", "viz.explorer",
+    "target.pil_run", "target.report", "target",
     "bench.timing", "bench.oracle", "bench.loops", "bench.peers", "bench.ops", "bench.suite", "bench.floor",
     "bench.throughput", "bench.report", "bench",
     "options", "cli", "", "__main__",
@@ -34,8 +35,10 @@ LAYER = {"progress": "parameters", "control.ranges": "parameters", "arm.params":
          "arm.urdf": "parameters", "control.tank": "symbols", "control.law": "symbols", "control.tick": "symbols",
          "sim.closed_loop": "symbols", "codegen.float32": "generated C", "codegen.build": "generated C",
          "codegen.export": "generated C", "codegen.fmu": "generated C",
-         "codegen.runtime": "loaded library", "codegen.target": "generated C", "sim.library": "loaded library",
-         "sim.runs": "results", "sim.device": "results", "sim.simulate": "results", "options": "cli"}
+         "codegen.runtime": "loaded library", "codegen.target": "generated C", "codegen.pil": "generated C", "sim.library": "loaded library",
+         "sim.runs": "results", "sim.device": "results", "sim.simulate": "results", "options": "cli",
+         "target.pil_run": "the target's verification", "target.report": "the target's verification",
+         "target": "the target's verification"}
 # functions longer than ~80 lines, each with its reason
 LONG_FUNCTIONS = {
     "arm.model.__init__": "the model written out once: M, C, G, fk, J, ID and the energy share their products "
@@ -44,7 +47,10 @@ LONG_FUNCTIONS = {
     "studies.tuning.tune": "the tuning run, start to report: its steps are the function's paragraphs",
 }
 # modules longer than ~450 lines, each with its reason
-LONG_MODULES = {}
+LONG_MODULES = {
+    "cli": "the table of commands, one short function each, and the one parser with every option's help, read top to "
+           "bottom; what the commands share is already in options, and what they do in the modules they call",
+}
 
 
 def modules() -> dict[str, Path]:

@@ -354,52 +354,44 @@ def _cmd_bench(args) -> int:
     return 0
 
 
-def _pil_line(name: str, r) -> str:
-    import numpy as np
-
-    h, d, ins = r.against_host, r.against_double, r.instructions
-    return (f"{name}: {len(r.target.t)} ticks; max |dtau| target-host {r.precision} {h.tau:.3g} N m (same inputs "
-            f"{r.same.outputs['tau']:.3g}), target-double {d.tau:.3g} N m, hand {d.x * 1e3:.3g} mm, force {d.F_e:.3g} N; "
-            f"fault bits differ on {d.fault_ticks} ticks; instructions min {ins.min():.0f} median {np.median(ins):.0f} "
-            f"max {ins.max():.0f}; stack {r.end.stack_from_top} B")
-
-
 def _cmd_pil(args) -> int:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
     from hic_sym.target import NO_FAULTS, Faults, pil
-    from hic_sym.target.report import pil_figure
+    from hic_sym.target.report import write_pil
 
     scenario, jla, overrides = run_from_args(args)
-    if args.T is not None:
-        overrides["T"] = args.T
+    overrides.update({"T": args.T} if args.T is not None else {})
     with Staged() as staged:
-        out = staged.folder(args.out)
         r = pil(scenario, jla, precision="double" if args.double else "float32",
                 faults=NO_FAULTS if args.no_faults else Faults(), tank=args.tank, **overrides)
-        r.to_csv(out / "pil.csv")
-        fig = pil_figure(r)
-        fig.savefig(out / "pil.png", dpi=90)
-        plt.close(fig)
-    print(_pil_line(r.target.scenario.label, r))
-    print(f"wrote {Path(args.out) / 'pil.csv'} and {Path(args.out) / 'pil.png'}")
+        written = write_pil(r, staged.folder(args.out))
+    print(r.summary(r.target.scenario.label))
+    print(f"wrote {', '.join(str(Path(args.out) / f) for f in written)}")
     return 0
 
 
 def _cmd_verify_target(args) -> int:
     from hic_sym.target import verify_target
-    from hic_sym.target.report import bars
 
     with Staged() as staged:
         v = verify_target(staged.folder(args.out))
-    for name, r in v.runs.items():
-        print(_pil_line(name, r))
-    unmet = [b for b, _, ok in bars(v.runs, v.facts) if not ok]
-    print(f"wrote {Path(args.out) / v.page.name}: {len(unmet)} bar(s) not met{': ' + '; '.join(unmet) if unmet else ''}")
+    print("\n".join([*(r.summary(name) for name, r in v.runs.items()), f"wrote {Path(args.out) / v.page.name}: {v.unmet()}"]))
     return 0
+
+
+def _target_commands(sub, run, quiet) -> None:
+    """The commands of the controller on its target (``hic_sym.target``): pil, verify-target."""
+    pl = sub.add_parser("pil", parents=[run, quiet],
+                        help="processor in the loop: the tick on the emulated Cortex-M4F, the plant on the host; CSV, figure")
+    pl.add_argument("--T", type=float, help="horizon (s; default 4, or the scenario file's)")
+    pl.add_argument("--double", action="store_true", help="the double build on the target (software floating point)")
+    pl.add_argument("--tank", action="store_true", help="the energy tank on (E_t0 = 0.06 J of 0.3)")
+    pl.add_argument("--no-faults", action="store_true", help="no injected faults (NaN sample, stalled counter, resets)")
+    pl.add_argument("--out", required=True, help="folder for pil.csv and pil.png")
+    pl.set_defaults(fn=_cmd_pil)
+    vt = sub.add_parser("verify-target", parents=[quiet],
+                        help="the target's verification report: PIL, instructions, sizes, symbols, warnings, coverage")
+    vt.add_argument("--out", required=True, help="folder for report.md, pil.png and the PIL runs' CSVs")
+    vt.set_defaults(fn=_cmd_verify_target)
 
 
 def parser() -> argparse.ArgumentParser:
@@ -476,18 +468,7 @@ def parser() -> argparse.ArgumentParser:
     be.add_argument("--quick", action="store_true", help="fewer repeats")
     be.add_argument("--only", help="only the cases whose name contains this text (and the reference case)")
     be.set_defaults(fn=_cmd_bench)
-    pl = sub.add_parser("pil", parents=[run, quiet],
-                        help="processor in the loop: the tick on the emulated Cortex-M4F, the plant on the host; CSV, figure")
-    pl.add_argument("--T", type=float, help="horizon (s; default 4, or the scenario file's)")
-    pl.add_argument("--double", action="store_true", help="the double build on the target (software floating point)")
-    pl.add_argument("--tank", action="store_true", help="the energy tank on (E_t0 = 0.06 J of 0.3)")
-    pl.add_argument("--no-faults", action="store_true", help="no injected faults (NaN sample, stalled counter, resets)")
-    pl.add_argument("--out", required=True, help="folder for pil.csv and pil.png")
-    pl.set_defaults(fn=_cmd_pil)
-    vt = sub.add_parser("verify-target", parents=[quiet],
-                        help="the target's verification report: PIL, instructions, sizes, symbols, warnings, coverage")
-    vt.add_argument("--out", required=True, help="folder for report.md, pil.png and the PIL runs' CSVs")
-    vt.set_defaults(fn=_cmd_verify_target)
+    _target_commands(sub, run, quiet)
     return p
 
 

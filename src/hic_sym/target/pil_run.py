@@ -53,7 +53,8 @@ class Faults:
         for name, ks in (("nan", self.nan), ("resets", self.resets), ("stall", self.stall[:1] if self.stall[1] else ())):
             bad = [k for k in ks if not (isinstance(k, (int, np.integer)) and 0 <= k < ticks)]
             if bad:
-                raise ValueError(f"faults.{name}: tick {bad[0]!r} outside the run's 0..{ticks - 1}")
+                raise ValueError(f"faults.{name}: tick {bad[0]!r} outside the run's 0..{ticks - 1} (the default faults "
+                                 f"are placed for the 4-s run)")
         if self.stall[1] < 0:
             raise ValueError(f"faults.stall: ticks must be >= 0, got {self.stall[1]!r}")
 
@@ -191,6 +192,14 @@ class PilResult:
     @property
     def against_double(self) -> Equivalence:
         return equivalence(self.target, self.latched["target"], self.double, self.latched["double"])
+
+    def summary(self, name: str) -> str:
+        """One line: the run's differences, instructions and stack."""
+        h, d, ins = self.against_host, self.against_double, self.instructions
+        return (f"{name}: {len(self.target.t)} ticks; max |dtau| target-host {self.precision} {h.tau:.3g} N m (same "
+                f"inputs {self.same.outputs['tau']:.3g}), target-double {d.tau:.3g} N m, hand {d.x * 1e3:.3g} mm, force "
+                f"{d.F_e:.3g} N; fault bits differ on {d.fault_ticks} ticks, the latch on {d.latch_ticks}; instructions "
+                f"min {ins.min():.0f} median {np.median(ins):.0f} max {ins.max():.0f}; stack {self.end.stack_from_top} B")
 
     def to_csv(self, path) -> Path:
         """One row per tick: t (s), the injected faults' mask, the instructions on the target, then

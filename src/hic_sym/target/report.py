@@ -22,7 +22,7 @@ from hic_sym.codegen.pil import Coverage, tick_coverage
 from hic_sym.codegen.target import ObjectFacts, object_facts
 from hic_sym.target.pil_run import PilResult, pil
 
-__all__ = ["CLOCK_HZ", "PERIOD_S", "BARS", "Verification", "verify_target", "pil_figure", "bars"]
+__all__ = ["CLOCK_HZ", "PERIOD_S", "BARS", "Verification", "verify_target", "pil_figure", "bars", "write_pil"]
 
 CLOCK_HZ = 168e6  # an STM32F4's Cortex-M4F at its top clock
 PERIOD_S = 1e-3  # the tick's period (1 kHz)
@@ -40,6 +40,11 @@ class Verification:
     runs: dict
     facts: ObjectFacts
     coverage: Coverage
+
+    def unmet(self) -> str:
+        """The bars not met, in a line."""
+        unmet = [b for b, _, ok in bars(self.runs, self.facts) if not ok]
+        return f"{len(unmet)} bar(s) not met" + (": " + "; ".join(unmet) if unmet else "")
 
 
 def bars(runs: dict, facts: ObjectFacts) -> list[tuple[str, str, bool]]:
@@ -102,6 +107,17 @@ def pil_figure(r: PilResult):
     fig.suptitle(f"PIL, {r.target.scenario.label}, {r.precision}, tank {'on' if r.tank else 'off'}: "
                  f"max |dtau| target-host {r.against_host.tau:.2g} N m, target-double {r.against_double.tau:.2g} N m")
     return fig
+
+
+def write_pil(r: PilResult, out_dir: Path, name: str = "pil") -> list[str]:
+    """``name``.csv (``PilResult.to_csv``) and ``name``.png (``pil_figure``) into ``out_dir``: their names."""
+    import matplotlib.pyplot as plt
+
+    r.to_csv(Path(out_dir) / f"{name}.csv")
+    fig = pil_figure(r)
+    fig.savefig(Path(out_dir) / f"{name}.png", dpi=90)
+    plt.close(fig)
+    return [f"{name}.csv", f"{name}.png"]
 
 
 def _tool(cmd) -> str:
@@ -195,11 +211,9 @@ def _page(runs: dict, facts: ObjectFacts, cov: Coverage) -> str:
 
 
 def verify_target(out_dir: Path, runs: dict | None = None) -> Verification:
-    """Write the report into ``out_dir``: ``report.md``, ``pil.png`` and a per-tick CSV of each PIL
-    run. ``runs``: {name: PilResult} (None: the HIC + JLA scenario with the default faults, float32,
+    """Write the report into ``out_dir``: ``report.md``, ``pil.png`` (the first run's figure) and a
+    per-tick CSV of each PIL run (``pil.csv``, the first; ``pil_<name>.csv``, the others). ``runs``: {name: PilResult} (None: the HIC + JLA scenario with the default faults, float32,
     with the energy tank off and on). Raises ``BuildError`` without the ARM toolchain or QEMU."""
-    import matplotlib.pyplot as plt
-
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     if runs is None:
@@ -207,11 +221,11 @@ def verify_target(out_dir: Path, runs: dict | None = None) -> Verification:
     with tempfile.TemporaryDirectory(prefix="hic_verify_") as work:
         facts = object_facts(Path(work))
         cov = tick_coverage(Path(work), {name: r.inputs for name, r in runs.items()})
-    for name, r in runs.items():
-        r.to_csv(out_dir / f"pil_{name.replace(' ', '_')}.csv")
-    fig = pil_figure(next(iter(runs.values())))
-    fig.savefig(out_dir / "pil.png", dpi=90)
-    plt.close(fig)
+    for i, (name, r) in enumerate(runs.items()):
+        if i == 0:
+            write_pil(r, out_dir)  # pil.csv and the page's figure, pil.png
+        else:
+            r.to_csv(out_dir / f"pil_{name.replace(' ', '_')}.csv")
     page = out_dir / "report.md"
     page.write_text(_page(runs, facts, cov))
     return Verification(page, runs, facts, cov)
