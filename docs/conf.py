@@ -28,8 +28,9 @@ myst_enable_extensions = ["dollarmath", "colon_fence"]
 myst_heading_anchors = 3
 html_theme = "furo"
 html_title = f"hic_sym {release}"
-exclude_patterns = ["_build", ".jupyter_cache", "jupyter_execute", "**/.ipynb_checkpoints"]  # (myst-nb writes
-# the executed notebooks to jupyter_execute/ beside the output folder, here inside docs/)
+exclude_patterns = ["_build", ".jupyter_cache", "jupyter_execute", "**/.ipynb_checkpoints",
+                    "verification/report.md"]  # (myst-nb writes the executed notebooks to jupyter_execute/ beside
+# the output folder, here inside docs/; the latest verification report is included by verification.md)
 suppress_warnings = ["myst.header"]  # the README's sections start at level 2 inside the pages
 
 autodoc_member_order = "bysource"
