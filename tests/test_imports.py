@@ -35,7 +35,8 @@ LAYER = {"progress": "parameters", "control.ranges": "parameters", "arm.params":
          "arm.urdf": "parameters", "control.tank": "symbols", "control.law": "symbols", "control.tick": "symbols",
          "sim.closed_loop": "symbols", "codegen.float32": "generated C", "codegen.build": "generated C",
          "codegen.export": "generated C", "codegen.fmu": "generated C",
-         "codegen.runtime": "loaded library", "codegen.target": "generated C", "codegen.pil": "generated C", "sim.library": "loaded library",
+         "codegen.runtime": "loaded library", "codegen.target": "generated C", "codegen.pil": "generated C",
+         "sim.library": "loaded library",
          "sim.runs": "results", "sim.device": "results", "sim.simulate": "results", "options": "cli",
          "target.pil_run": "the target's verification", "target.report": "the target's verification",
          "target": "the target's verification"}

@@ -108,8 +108,10 @@ def test_the_report_page(report):
     assert len(rows) == 4002 and rows[0][:3] == ["t", "injected", "instructions"]
     assert report.facts.single_precision_only and report.facts.data == report.facts.bss == 0
     assert report.facts.warnings == ""  # -Wall -Wextra -Wdouble-promotion -Wconversion: clean
-    # measured 96.8 %: what is left is the generated API's unused functions (checkout, release, ...)
+    # measured 96.8 %: what is left is the generated API's helpers a device need not call (checkout, work, ...)
     assert report.coverage.percent >= 90.0
+    executed, lines = report.coverage.functions["hic_tick__f0"]  # the tick's body: every line
+    assert executed == lines > 500
 
 
 @needs_tools

@@ -14,6 +14,7 @@ The package is in wings by concept, its imports running one way (``tests/test_im
 - ``sim`` (runs): the loaded library, runs and their results, ``simulate``, the device runtime;
 - ``studies``: the paper's numbers, analysis and the metrics, tuning, sweeps;
 - ``viz``: plots, the animation, the explorer;
+- ``target``: the controller on its target, verified (processor in the loop, the report);
 - ``bench``, then ``cli``.
 
 The names below are the public API at the top.

@@ -21,7 +21,7 @@ import os
 import re
 import struct
 import subprocess
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -211,12 +211,14 @@ class RemoteTick:
 
 @dataclass(frozen=True)
 class Coverage:
-    """The line coverage of ``hic_tick_f32.c`` (gcov): lines executed, lines with code, and the
-    runs it was measured over."""
+    """The line coverage of ``hic_tick_f32.c`` (gcov): lines executed, lines with code, the runs it
+    was measured over, and per function (name: (executed, lines)) the functions not wholly executed
+    (the generated API's helpers a device need not call) and the tick's body, ``hic_tick__f0`` (CasADi's casadi_f0)."""
 
     executed: int
     lines: int
     runs: tuple[str, ...]
+    functions: dict = field(default_factory=dict)
 
     @property
     def percent(self) -> float:
@@ -243,10 +245,15 @@ def tick_coverage(out_dir: Path, inputs: dict) -> Coverage:
     _run([os.environ.get("CC", "cc"), *STRICT, "--coverage", f"-I{gen}", FIRMWARE / "replay.c", cov / "hic_tick_f32.o",
           "-o", replay, "-lm"])
     _run([replay])
-    proc = subprocess.run(["gcov", "-n", "-o", str(cov), str(gen / "hic_tick_f32.c")], capture_output=True, text=True,
-                          cwd=cov)
+    proc = subprocess.run(["gcov", "-n", "-f", "-o", str(cov), str(gen / "hic_tick_f32.c")], capture_output=True,
+                          text=True, cwd=cov)
     m = re.search(r"File '[^']*hic_tick_f32\.c'\s*\nLines executed:([0-9.]+)% of (\d+)", proc.stdout)
     if proc.returncode != 0 or m is None:
         raise codegen.BuildError(f"gcov failed:\n{proc.stdout[-500:]}{proc.stderr[-500:]}")
-    lines = int(m.group(2))
-    return Coverage(round(float(m.group(1)) * lines / 100), lines, (*inputs, "replay"))
+    def count(pct, n):
+        return round(float(pct) * int(n) / 100), int(n)
+
+    funcs = {f: count(p, n) for f, p, n in re.findall(r"Function '(\w+)'\s*\nLines executed:([0-9.]+)% of (\d+)",
+                                                       proc.stdout)}
+    shown = {f: v for f, v in funcs.items() if v[0] < v[1] or f == "hic_tick__f0"}
+    return Coverage(*count(m.group(1), m.group(2)), (*inputs, "replay"), shown)

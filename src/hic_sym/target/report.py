@@ -148,6 +148,14 @@ def _timing_rows(runs: dict) -> list[str]:
     return rows
 
 
+def _body(cov: Coverage) -> str:
+    body = cov.functions.get("hic_tick__f0")
+    rest = ", ".join(f"`{f}` ({e} of {n})" for f, (e, n) in cov.functions.items() if f != "hic_tick__f0")
+    return (f"The tick's body, `hic_tick__f0`: {f'{body[0]} of {body[1]} lines' if body else 'not found'}; the "
+            f"functions not wholly executed (the generated API's helpers a device need not call): {rest or 'none'}. "
+            "Line coverage of straight-line code: the faults' ternaries sit on lines executed either way.")
+
+
 def _page(runs: dict, facts: ObjectFacts, cov: Coverage) -> str:
     first = next(iter(runs.values()))
     gen = codegen.generated_dir()
@@ -202,7 +210,7 @@ def _page(runs: dict, facts: ObjectFacts, cov: Coverage) -> str:
         "## Coverage", "",
         f"Lines of `hic_tick_f32.c` executed by the target's runs ({', '.join(cov.runs)}), measured by gcov on "
         f"the host build of the same source fed the same inputs: {cov.executed} of {cov.lines} "
-        f"({cov.percent:.1f} %).", "",
+        f"({cov.percent:.1f} %). {_body(cov)}", "",
         "## Bars", "",
         "| bar | measured | met |", "| --- | --- | --- |",
         *(f"| {b.replace('|', chr(92) + '|')} | {m} | {'yes' if ok else '**no**'} |" for b, m, ok in bars(runs, facts)), "",
@@ -212,8 +220,9 @@ def _page(runs: dict, facts: ObjectFacts, cov: Coverage) -> str:
 
 def verify_target(out_dir: Path, runs: dict | None = None) -> Verification:
     """Write the report into ``out_dir``: ``report.md``, ``pil.png`` (the first run's figure) and a
-    per-tick CSV of each PIL run (``pil.csv``, the first; ``pil_<name>.csv``, the others). ``runs``: {name: PilResult} (None: the HIC + JLA scenario with the default faults, float32,
-    with the energy tank off and on). Raises ``BuildError`` without the ARM toolchain or QEMU."""
+    per-tick CSV of each PIL run (``pil.csv``, the first; ``pil_<name>.csv``, the others). ``runs``:
+    {name: PilResult} (None: the HIC + JLA scenario with the default faults, float32, with the
+    energy tank off and on). Raises ``BuildError`` without the ARM toolchain or QEMU."""
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     if runs is None:
