@@ -32,7 +32,8 @@ TICK_WITHOUT_TANK = 3760
 def report(tmp_path_factory):
     if TOOLS is not None and not REQUIRE_TARGET:
         pytest.skip(f"no ARM toolchain or QEMU: {TOOLS}")
-    return verify_target(tmp_path_factory.mktemp("verify"))
+    # HIC_SYM_VERIFY_OUT: a folder to keep the report in (CI's artefact), else a temporary one
+    return verify_target(os.environ.get("HIC_SYM_VERIFY_OUT") or tmp_path_factory.mktemp("verify"))
 
 
 @needs_tools
@@ -66,6 +67,9 @@ def test_float32_target_against_float32_host(report):
         print(f"{name}: same inputs max |dtau| {r.same.outputs['tau']:.3g} N m ({r.same.tau_ulps:.3g} ulps), "
               f"{r.same.ticks_differing} ticks differ; closed loop {r.against_host}")
         assert r.same.tau_ulps <= 4.0
+        # the stated reason holds: the two C libraries' sinf and cosf differ on the run's angles, by 1 ulp
+        assert r.same.ticks_differing == 0 or r.libm.differing > 0
+        assert r.libm.evaluations == 10 * 4001 and r.libm.ulps <= 1.0
         assert r.same.outputs["fault"] == 0 and r.same.outputs["latched"] == 0
         e = r.against_host
         assert e.tau <= 1e-4 and e.fault_ticks == 0 and e.latch_ticks == 0

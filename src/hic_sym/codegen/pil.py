@@ -145,6 +145,18 @@ class TickLink:
         (counts,) = struct.unpack("<I", self._read(4))
         return out, counts
 
+    def sin_cos(self, angles) -> np.ndarray:
+        """(n, 2): the sine and cosine of each angle (rad) by the server's C library (sinf and cosf
+        for the float32 build), in its precision, as float64."""
+        a = np.asarray(angles, dtype=self.real).ravel()
+        out = []
+        for at in range(0, a.size, 256):
+            chunk = a[at:at + 256]
+            self.proc.stdin.write(struct.pack("<II", 3, chunk.size) + chunk.tobytes())
+            self.proc.stdin.flush()
+            out.append(np.frombuffer(self._read(2 * chunk.size * self.real.itemsize), dtype=self.real))
+        return np.concatenate(out).astype(float).reshape(-1, 2) if out else np.zeros((0, 2))
+
     def instructions(self, counts) -> np.ndarray:
         """Instructions from SysTick counts (``codegen.target``'s calibration), the clock's own cost
         (an empty timed region) taken off; NaN on the host."""

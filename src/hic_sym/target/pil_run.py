@@ -29,8 +29,8 @@ from hic_sym.sim.device import Device
 from hic_sym.sim.device import run as run_device
 from hic_sym.sim.runs import SimResult
 
-__all__ = ["PRECISIONS", "Faults", "NO_FAULTS", "Equivalence", "SameInputs", "PilResult", "pil", "equivalence",
-           "same_inputs"]
+__all__ = ["PRECISIONS", "Faults", "NO_FAULTS", "Equivalence", "SameInputs", "LibmProbe", "PilResult", "pil",
+           "equivalence", "same_inputs", "libm_probe"]
 
 PRECISIONS = ("float32", "double")
 
@@ -163,6 +163,29 @@ def same_inputs(layout, target_out: np.ndarray, host_out: np.ndarray) -> SameInp
 
 
 @dataclass(frozen=True)
+class LibmProbe:
+    """The target's C library against the host's on the angles the tick takes the sine and cosine
+    of (q1, q2, q3, q1 + q2, q1 + q2 + q3 of each tick, summed in the build's precision): how many
+    of the sines and cosines were evaluated, how many differ, and the largest difference in ulps
+    (of the value)."""
+
+    evaluations: int
+    differing: int
+    ulps: float
+
+
+def libm_probe(target: TickLink, host: TickLink, q: np.ndarray, real) -> LibmProbe:
+    """``LibmProbe`` of the joint angles ``q`` (ticks, 3; rad) through the two servers."""
+    real = np.dtype(real).type
+    q = np.asarray(q, dtype=real)
+    angles = np.concatenate([q[:, 0], q[:, 1], q[:, 2], q[:, 0] + q[:, 1], q[:, 0] + q[:, 1] + q[:, 2]])
+    a, b = target.sin_cos(angles), host.sin_cos(angles)
+    same = (a == b) | (np.isnan(a) & np.isnan(b))
+    ulps = np.where(same, 0.0, np.abs(a - b) / np.spacing(np.maximum(np.abs(a), np.abs(b)).astype(real)))
+    return LibmProbe(int(a.size), int(np.sum(~same)), float(np.nanmax(ulps)) if ulps.size else 0.0)
+
+
+@dataclass(frozen=True)
 class PilResult:
     """One PIL run. ``target``: the loop closed with the tick on the target; ``host``: with the same
     source in the same precision on the host; ``double``: ``simulate(sampling="tick")``'s run (the
@@ -170,7 +193,8 @@ class PilResult:
     the target (the clock's own cost off); ``end``: the stack's high-water marks (bytes);
     ``faults``, their ``mask`` per tick; ``inputs``: every input entry the target received each
     tick (ticks, entries; the server's precision, as float64); ``same``: the host's build fed those
-    inputs (``SameInputs``); ``seconds``: the wall time of each run (s, not asserted)."""
+    inputs (``SameInputs``); ``libm``: the two C libraries on the run's angles (``LibmProbe``);
+    ``seconds``: the wall time of each run (s, not asserted)."""
 
     precision: str
     target: SimResult
@@ -183,6 +207,7 @@ class PilResult:
     tank: bool
     inputs: np.ndarray
     same: SameInputs
+    libm: LibmProbe
     seconds: dict = field(default_factory=dict)
 
     @property
@@ -277,10 +302,16 @@ def pil(scenario="hic", jla: bool = True, precision: str = "float32", faults: Fa
         with TickLink([exe], timeout) as link:
             replayed = np.array([link.tick(v)[0] for v in inputs])
             link.close()
+        names = list(layout.names_in)  # the probe in sessions of their own: the PIL's stack is measured
+        at = sum(layout.inputs[k].size for k in names[:names.index("q")])
+        with TickLink(qemu_command(elf), timeout) as t_link, TickLink([exe], timeout) as h_link:
+            libm = libm_probe(t_link, h_link, inputs[:, at:at + 3], layout.real)
+            t_link.close()
+            h_link.close()
     same = same_inputs(layout, np.array(remote.received), replayed)
     runs["double"], latched["double"], seconds["double"] = _loop(scenario, jla, faults, None, overrides)
     return PilResult(precision, runs["target"], runs["host"], runs["double"], latched, instructions, end, faults,
-                     bool(tank), inputs, same, seconds)
+                     bool(tank), inputs, same, libm, seconds)
 
 
 def _ticks(scenario, jla, overrides) -> int:

@@ -183,7 +183,10 @@ def _page(runs: dict, facts: ObjectFacts, cov: Coverage) -> str:
         "differently (the target's newlib 3.3: fdlibm's single-precision kernels, within about an ulp; the "
         "host's glibc: correctly rounded in nearly every case); `sqrtf`, `fminf`, `fmaxf` and `floorf` are "
         "exact in both, and both compilers evaluate the same operations in the same order (C99, no contraction "
-        "into fused multiply-adds). "
+        "into fused multiply-adds). Asked through the same servers, on the angles the tick takes the sine and "
+        "cosine of (q1, q2, q3, q1 + q2, q1 + q2 + q3 of every tick): "
+        + "; ".join(f"{n}: {r.libm.differing} of {r.libm.evaluations} differ, by at most {r.libm.ulps:.3g} ulp"
+                    for n, r in runs.items()) + ". "
         + "; ".join(f"{n}: the first tick that differs is {r.same.first_tick}, its outputs that differ "
                     + ", ".join(f"`{o}`" for o in r.same.first_outputs) for n, r in runs.items() if r.same.first_tick >= 0)
         + ". The closed loop carries the difference into "

@@ -13,6 +13,9 @@
  *     layout; the entries of xs are ignored: the state is the target's own);
  *   target -> host, its answer: every output entry (casadi_real), then uint32 SysTick counts of
  *     the hic_tick call (0 on the host);
+ *   host -> target, a libm probe: uint32 3, uint32 n (at most 256), n casadi_real; target -> host:
+ *     the sine and the cosine of each (2 n casadi_real: sinf, cosf of the build's C library, or sin
+ *     and cos for the double build), to compare the two C libraries on the run's angles;
  *   host -> target, the end: uint32 2; target -> host: uint32 0x454E4F44 ("DONE"), the stack's
  *     high-water mark below the stack pointer at the hic_tick call (bytes), the same from the top of
  *     the stack (bytes), the bytes painted (0 on the host), then the program exits.
@@ -20,6 +23,7 @@
  * with a pattern before the first tick; at the end the lowest word no longer holding it is the
  * deepest the stack reached over the whole run (hic_tick is the deepest call main makes).
  * With -DHIC_DOUBLE the double build (hic_tick.c) runs instead. */
+#include <math.h>
 #include <stdint.h>
 #include <string.h>
 #ifdef HIC_DOUBLE
@@ -88,6 +92,25 @@ static void finish(int code) { (void)code; }
 
 static void write_u32(uint32_t v) { write_all(&v, (int)sizeof v); }
 
+static int libm_probe(casadi_real *buf) { /* in place: n angles in, 2 n values out (buf holds 512) */
+  uint32_t n;
+  int i;
+  if (read_all(&n, (int)sizeof n) != 0 || n > 256) return -1;
+  if (read_all(buf, (int)n * (int)sizeof(casadi_real)) != 0) return -1;
+  for (i = (int)n - 1; i >= 0; --i) {
+    casadi_real a = buf[i];
+#ifdef HIC_DOUBLE
+    buf[2 * i] = sin(a);
+    buf[2 * i + 1] = cos(a);
+#else
+    buf[2 * i] = sinf(a);
+    buf[2 * i + 1] = cosf(a);
+#endif
+  }
+  write_all(buf, 2 * (int)n * (int)sizeof(casadi_real));
+  return 0;
+}
+
 static int index_of(const char *name, int in) {
   int i, n = (int)(in ? hic_tick_n_in() : hic_tick_n_out());
   for (i = 0; i < n; ++i)
@@ -143,9 +166,13 @@ int main(void) {
   painted = paint_stack();
   sp_call = stack_pointer();
 #endif
-  while (read_all(&cmd, (int)sizeof cmd) == 0 && cmd == 1) {
+  while (read_all(&cmd, (int)sizeof cmd) == 0 && (cmd == 1 || cmd == 3)) {
     unsigned long t0, t1;
     uint32_t counts;
+    if (cmd == 3) {
+      if (libm_probe(res_buf) != 0) break;
+      continue;
+    }
     if (read_all(in, n_in * (int)sizeof(casadi_real)) != 0) break;
     t0 = ticks_now();
     hic_tick(arg, res, 0, 0, 0);
