@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import os
 import re
+import select
 import struct
 import subprocess
 from dataclasses import dataclass, field
@@ -112,12 +113,13 @@ class LinkEnd:
 class TickLink:
     """The host's end of the channel to a running PIL server (``cmd``: ``qemu_command(elf)`` or the
     host build): ``tick(inputs)`` sends every input entry (hic_tick's order) and returns (outputs,
-    SysTick counts); ``close()`` ends the run and returns its ``LinkEnd``. A context manager (the
-    process is killed if the run did not end)."""
+    SysTick counts); ``close()`` ends the run and returns its ``LinkEnd``; a server silent for
+    ``timeout`` s (wall time) is killed (BuildError). A context manager (the process is killed if the
+    run did not end)."""
 
     def __init__(self, cmd: list, timeout: float = 60.0):
         self.proc = subprocess.Popen([str(c) for c in cmd], stdin=subprocess.PIPE, stdout=subprocess.PIPE,
-                                     stderr=subprocess.PIPE)
+                                     stderr=subprocess.PIPE, bufsize=0)
         self.timeout = timeout
         hello = struct.unpack("<9I", self._read(36))
         if hello[0] != PIL_MAGIC or hello[1] != 1:
@@ -126,11 +128,18 @@ class TickLink:
         self.real = np.dtype({4: "<f4", 8: "<f8"}[size])
 
     def _read(self, n: int) -> bytes:
-        data = self.proc.stdout.read(n)
-        if len(data) != n:
-            self.proc.kill()
-            err = self.proc.stderr.read().decode(errors="replace")
-            raise codegen.BuildError(f"the PIL server ended early (exit {self.proc.wait()}): {err[-500:]}")
+        """n bytes from the server, or BuildError if it ends first or says nothing for ``timeout`` s."""
+        data, fd = b"", self.proc.stdout.fileno()
+        while len(data) < n:
+            if not select.select([fd], [], [], self.timeout)[0]:
+                self.proc.kill()
+                raise codegen.BuildError(f"the PIL server sent nothing for {self.timeout:g} s (killed)")
+            chunk = os.read(fd, n - len(data))
+            if not chunk:
+                self.proc.kill()
+                err = self.proc.stderr.read().decode(errors="replace")
+                raise codegen.BuildError(f"the PIL server ended early (exit {self.proc.wait()}): {err[-500:]}")
+            data += chunk
         return data
 
     def tick(self, inputs: np.ndarray) -> tuple[np.ndarray, int]:

@@ -156,6 +156,20 @@ def _body(cov: Coverage) -> str:
             "Line coverage of straight-line code: the faults' ternaries sit on lines executed either way.")
 
 
+def _histogram_rows(runs: dict, width: int = 50) -> list[str]:
+    """Ticks per bin of ``width`` instructions, a column a run."""
+    lo = int(min(r.instructions.min() for r in runs.values()) // width * width)
+    hi = int(max(r.instructions.max() for r in runs.values()) // width * width + width)
+    edges = np.arange(lo, hi + width, width)
+    counts = {n: np.histogram(r.instructions, edges)[0] for n, r in runs.items()}
+    rows = ["| instructions | " + " | ".join(f"ticks, {n}" for n in runs) + " |",
+            "| --- | " + " | ".join("---:" for _ in runs) + " |"]
+    for i in range(len(edges) - 1):
+        if any(c[i] for c in counts.values()):
+            rows.append(f"| {edges[i]}–{edges[i + 1]} | " + " | ".join(str(c[i]) for c in counts.values()) + " |")
+    return rows
+
+
 def _page(runs: dict, facts: ObjectFacts, cov: Coverage) -> str:
     first = next(iter(runs.values()))
     gen = codegen.generated_dir()
@@ -197,7 +211,7 @@ def _page(runs: dict, facts: ObjectFacts, cov: Coverage) -> str:
         "by a loop of known length, the clock's own cost taken off); the worst case at 168 MHz assumes one "
         "cycle an instruction, a lower bound on silicon (flash wait states, the FPU's 14-cycle divide and "
         "square root): at two cycles an instruction the share doubles.", "",
-        *_timing_rows(runs), "",
+        *_timing_rows(runs), "", *_histogram_rows(runs), "",
         "## Memory", "",
         "| what | bytes |", "| --- | ---: |",
         f"| `hic_tick_f32.o` .text | {facts.text} |", f"| .data | {facts.data} |", f"| .bss | {facts.bss} |",
