@@ -162,3 +162,11 @@ def test_the_link_refuses_a_wrong_input_size(tmp_path):
         out, counts = ch.tick(np.zeros(ch.n_in))
         assert out.size == ch.n_out and counts == 0
         assert ch.close() == link.LinkEnd(0, 0, 0)
+
+
+def test_a_server_that_ends_or_stays_silent_is_refused(tmp_path):
+    """The link's hello: a program that exits at once, or says nothing within the timeout, is a BuildError."""
+    with pytest.raises(codegen.BuildError, match="ended early"):
+        link.TickLink(["true"])
+    with pytest.raises(codegen.BuildError, match="sent nothing"):
+        link.TickLink(["sleep", "10"], timeout=0.3)

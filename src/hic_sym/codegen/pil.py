@@ -56,7 +56,8 @@ def _run(cmd):
 
 def build_pil_target(out_dir: Path, double: bool = False) -> Path:
     """``pil.elf``: the PIL server for QEMU's mps2-an386, with the float32 tick (or, ``double``, the
-    double one, in software floating point). Built with ``STRICT`` (-Werror -Wdouble-promotion)."""
+    double one, in software floating point). Built with ``STRICT`` (-Werror -Wdouble-promotion) and
+    -Wconversion."""
     out_dir = Path(out_dir)
     tick = cross_compile(out_dir)  # the sources current, the replay header checked, hic_tick_f32.o
     gen = codegen.generated_dir()
@@ -66,7 +67,7 @@ def build_pil_target(out_dir: Path, double: bool = False) -> Path:
         _run(["arm-none-eabi-gcc", "-std=c99", "-O2", *TARGET_FLAGS, "-c", gen / "hic_tick.c", "-o", tick])
     for src in ("pil.c", "startup.c"):
         obj = out_dir / f"{'pil64' if double and src == 'pil.c' else src[:-2]}.o"
-        _run(["arm-none-eabi-gcc", *STRICT, *TARGET_FLAGS, "-fstack-usage", "-DHIC_TARGET",
+        _run(["arm-none-eabi-gcc", *STRICT, "-Wconversion", *TARGET_FLAGS, "-fstack-usage", "-DHIC_TARGET",
               *(["-DHIC_DOUBLE"] if double else []), f"-I{gen}", "-c", FIRMWARE / src, "-o", obj])
         objs.append(obj)
     elf = out_dir / ("pil64.elf" if double else "pil.elf")
@@ -76,16 +77,17 @@ def build_pil_target(out_dir: Path, double: bool = False) -> Path:
 
 
 def build_pil_host(out_dir: Path, double: bool = False, coverage: bool = False) -> Path:
-    """The PIL server built for the host (stdio), ``$CC`` (default cc) with ``STRICT``: the float32
-    tick (or the double one). ``coverage``: with ``--coverage``, the tick compiled to
-    ``out_dir/cov/hic_tick_f32.o`` (its counts land in ``hic_tick_f32.gcda`` there, for gcov)."""
+    """The PIL server built for the host (stdio), ``$CC`` (default cc) with ``STRICT`` and
+    -Wconversion: the float32 tick (or the double one). ``coverage``: with ``--coverage``, the tick
+    compiled to ``out_dir/cov/hic_tick_f32.o`` (its counts land in ``hic_tick_f32.gcda`` there, for
+    gcov)."""
     codegen.library("hic_tick")  # the sources are current
     gen = codegen.generated_dir()
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     cc = os.environ.get("CC", "cc")
     src = gen / ("hic_tick.c" if double else "hic_tick_f32.c")
-    flags = [*STRICT, *(["-DHIC_DOUBLE"] if double else []), f"-I{gen}"]
+    flags = [*STRICT, "-Wconversion", *(["-DHIC_DOUBLE"] if double else []), f"-I{gen}"]
     exe = out_dir / ("pil_host64" if double else "pil_host32")
     if not coverage:
         _run([cc, *flags, FIRMWARE / "pil.c", src, "-o", exe, "-lm"])
@@ -121,7 +123,11 @@ class TickLink:
         self.proc = subprocess.Popen([str(c) for c in cmd], stdin=subprocess.PIPE, stdout=subprocess.PIPE,
                                      stderr=subprocess.PIPE, bufsize=0)
         self.timeout = timeout
-        hello = struct.unpack("<9I", self._read(36))
+        try:
+            hello = struct.unpack("<9I", self._read(36))
+        except codegen.BuildError:
+            self.__exit__()
+            raise
         if hello[0] != PIL_MAGIC or hello[1] != 1:
             raise codegen.BuildError(f"{cmd[0]}: not a PIL server (hello {hello[:2]})")
         size, self.n_in, self.n_out, self.xs_input, self.xs_output, self.calibration, self.clock_counts = hello[2:]
