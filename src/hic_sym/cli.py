@@ -1,4 +1,5 @@
-"""The ``hic-sym`` command line: build, simulate, reproduce, tune, animate, sweep, export, identify, bench.
+"""The ``hic-sym`` command line: build, simulate, reproduce, tune, animate, sweep, export, identify, bench, pil,
+verify-target.
 
 Each command is a function here; the options they share (the arm, its gains, the run) and the
 staging of outputs (written to temporary names, renamed when the command succeeds) are in
@@ -355,6 +356,46 @@ def _cmd_bench(args) -> int:
     return 0
 
 
+def _cmd_pil(args) -> int:
+    from hic_sym.target import NO_FAULTS, Faults, pil
+    from hic_sym.target.report import write_pil
+
+    scenario, jla, overrides = run_from_args(args)
+    overrides.update({"T": args.T} if args.T is not None else {})
+    with Staged() as staged:
+        r = pil(scenario, jla, precision="double" if args.double else "float32",
+                faults=NO_FAULTS if args.no_faults else Faults(), tank=args.tank, **overrides)
+        written = write_pil(r, staged.folder(args.out))
+    print(r.summary(r.target.scenario.label))
+    print(f"wrote {', '.join(str(Path(args.out) / f) for f in written)}")
+    return 0
+
+
+def _cmd_verify_target(args) -> int:
+    from hic_sym.target import verify_target
+
+    with Staged() as staged:
+        v = verify_target(staged.folder(args.out))
+    print("\n".join([*(r.summary(name) for name, r in v.runs.items()), f"wrote {Path(args.out) / v.page.name}: {v.unmet()}"]))
+    return 0
+
+
+def _target_commands(sub, run, quiet) -> None:
+    """The commands of the controller on its target (``hic_sym.target``): pil, verify-target."""
+    pl = sub.add_parser("pil", parents=[run, quiet],
+                        help="processor in the loop: the tick on the emulated Cortex-M4F, the plant on the host; CSV, figure")
+    pl.add_argument("--T", type=float, help="horizon (s; default 4, or the scenario file's)")
+    pl.add_argument("--double", action="store_true", help="the double build on the target (software floating point)")
+    pl.add_argument("--tank", action="store_true", help="the energy tank on (E_t0 = 0.06 J of 0.3)")
+    pl.add_argument("--no-faults", action="store_true", help="no injected faults (NaN sample, stalled counter, resets)")
+    pl.add_argument("--out", required=True, help="folder for pil.csv and pil.png")
+    pl.set_defaults(fn=_cmd_pil)
+    vt = sub.add_parser("verify-target", parents=[quiet],
+                        help="the target's verification report: PIL, instructions, sizes, symbols, warnings, coverage")
+    vt.add_argument("--out", required=True, help="folder for report.md, pil.png and the PIL runs' CSVs")
+    vt.set_defaults(fn=_cmd_verify_target)
+
+
 def parser() -> argparse.ArgumentParser:
     """The command line's argparse parser (every command, every option with its help)."""
     from importlib.metadata import PackageNotFoundError, version
@@ -429,6 +470,7 @@ def parser() -> argparse.ArgumentParser:
     be.add_argument("--quick", action="store_true", help="fewer repeats")
     be.add_argument("--only", help="only the cases whose name contains this text (and the reference case)")
     be.set_defaults(fn=_cmd_bench)
+    _target_commands(sub, run, quiet)
     return p
 
 
