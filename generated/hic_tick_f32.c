@@ -70,7 +70,7 @@ casadi_real casadi_fmax(casadi_real x, casadi_real y) { (void)x; (void)y;
 #if __STDC_VERSION__ < 199901L
   return x>y ? x : y;
 #else
-  return fmaxf(x, y);
+  return x != x ? y : (y != y ? x : (x > y ? x : y));
 #endif
 }
 
@@ -79,7 +79,7 @@ casadi_real casadi_fmin(casadi_real x, casadi_real y) { (void)x; (void)y;
 #if __STDC_VERSION__ < 199901L
   return x<y ? x : y;
 #else
-  return fminf(x, y);
+  return x != x ? y : (y != y ? x : (x < y ? x : y));
 #endif
 }
 
@@ -1435,4 +1435,4 @@ CASADI_SYMBOL_EXPORT int hic_tick_work_bytes(casadi_int *sz_arg, casadi_int* sz_
 
 /* hic_sym: SHA-256 of the inputs these sources were generated from */
 CASADI_SYMBOL_EXPORT const char* hic_tick_source_hash(void);
-const char* hic_tick_source_hash(void) { return "3f6921f455159b7d14133891b5b30a56360cd031680f76f25411701b12ed0444"; }
+const char* hic_tick_source_hash(void) { return "b4dfbc26cddfd0d5e38ac5ebabd6e41ffb1411b4c803191c500c1f1a84f38ef5"; }

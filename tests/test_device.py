@@ -179,29 +179,39 @@ def test_float32_object_calls_no_double_routine(tmp_path):
     assert "__aeabi_d" in dis_d
 
 
-# the tick before the energy tank (commit 53ce87a, this toolchain): 3760 instructions a tick, median and max
-TICK_WITHOUT_TANK = 3760
+@pytest.fixture(scope="module")
+def tick_without_tank(tmp_path_factory):
+    """The replay on the target of the tick generated without the tank's graph (``build_tick(tank=False)``):
+    the reference of issue 22's instruction bar, built by the same toolchain in the same run."""
+    tmp = tmp_path_factory.mktemp("no_tank")
+    return target.run_firmware(tmp, source=target.tick_source_without_tank(tmp / "src"))
 
 
 @needs_tools
 @pytest.mark.parametrize("tank", [False, True])
-def test_firmware_on_emulated_cortex_m4f(tmp_path, tank):
+def test_firmware_on_emulated_cortex_m4f(tmp_path, tank, tick_without_tank):
     """The replay on QEMU's mps2-an386 against the host double build, and the target's figures, with
-    the energy tank off and on (``target.build_firmware``'s ``tank``)."""
+    the energy tank off and on (``target.build_firmware``'s ``tank``), against the tick without the
+    tank's graph."""
     run = target.run_firmware(tmp_path, tank=tank)
     tau64, f64, l64, _, _ = target.run_host_replay(tmp_path, double=True, tank=tank)
     dev = np.abs(run.tau - tau64).max()
+    base = tick_without_tank.instructions.max()
     print(f"Cortex-M4F (QEMU, tank {tank}): max |dtau| against double {dev:.3g} N m; instructions a tick median "
-          f"{np.median(run.instructions):.0f}, max {run.instructions.max():.0f}; tick .text {run.tick_text} B, "
+          f"{np.median(run.instructions):.0f}, max {run.instructions.max():.0f} (without the tank's graph: median "
+          f"{np.median(tick_without_tank.instructions):.0f}, max {base:.0f}); tick .text {run.tick_text} B, "
           f".data {run.tick_data} B, .bss {run.tick_bss} B, stack {run.tick_stack} B; heap symbols {run.heap_symbols}")
     assert dev <= 1e-4  # the float32 bound of the host comparison (newlib's sinf/cosf differ from glibc's)
     np.testing.assert_array_equal(run.fault, f64)
     np.testing.assert_array_equal(run.latched, l64)
-    # issue 22's bar: with the tank, at most 15 % more instructions than the tick without it (measured:
-    # median 4240, max 4280, tank on and off alike: the graph has no branches; 1.138 x 3760). Regression
-    # bounds 10 % above this build's measured 13323 B of .text and 496 B of stack
-    assert run.instructions.max() <= 1.15 * TICK_WITHOUT_TANK
-    assert run.tick_text <= 14700 and run.tick_stack <= 548
+    # without the tank's graph the tick computes the same torque where the tank is off
+    if not tank:
+        np.testing.assert_array_equal(tick_without_tank.tau, run.tau)
+    # issue 22's bar: with the tank, at most 15 % more instructions than the tick without its graph,
+    # measured side by side (this build: see docs/passivity.md). Regression bounds 10 % above this
+    # build's measured 14523 B of .text (fminf/fmaxf inline) and 496 B of stack
+    assert run.instructions.max() <= 1.15 * base
+    assert run.tick_text <= 16000 and run.tick_stack <= 548
     assert run.tick_data == 0 and run.tick_bss == 0 and run.heap_symbols == ()
 
 

@@ -364,7 +364,7 @@ def _cmd_pil(args) -> int:
     overrides.update({"T": args.T} if args.T is not None else {})
     with Staged() as staged:
         r = pil(scenario, jla, precision="double" if args.double else "float32",
-                faults=NO_FAULTS if args.no_faults else Faults(), tank=args.tank, **overrides)
+                faults=NO_FAULTS if args.no_faults else Faults(), **overrides)  # --tank, --tank-param: the run's
         written = write_pil(r, staged.folder(args.out))
     print(r.summary(r.target.scenario.label))
     print(f"wrote {', '.join(str(Path(args.out) / f) for f in written)}")
@@ -386,7 +386,6 @@ def _target_commands(sub, run, quiet) -> None:
                         help="processor in the loop: the tick on the emulated Cortex-M4F, the plant on the host; CSV, figure")
     pl.add_argument("--T", type=float, help="horizon (s; default 4, or the scenario file's)")
     pl.add_argument("--double", action="store_true", help="the double build on the target (software floating point)")
-    pl.add_argument("--tank", action="store_true", help="the energy tank on (E_t0 = 0.06 J of 0.3)")
     pl.add_argument("--no-faults", action="store_true", help="no injected faults (NaN sample, stalled counter, resets)")
     pl.add_argument("--out", required=True, help="folder for pil.csv and pil.png")
     pl.set_defaults(fn=_cmd_pil)

@@ -23,7 +23,7 @@ import numpy as np
 
 from hic_sym.codegen import build as codegen
 
-__all__ = ["TARGET_FLAGS", "missing_tools", "cross_compile", "build_firmware", "run_firmware", "FirmwareRun",
+__all__ = ["TARGET_FLAGS", "missing_tools", "cross_compile", "tick_source_without_tank", "build_firmware", "run_firmware", "FirmwareRun",
            "parse_replay", "check_replay", "run_host_replay", "TickTiming", "host_tick_timing", "SINGLE_LIBM",
            "WARNINGS", "ObjectFacts", "object_facts"]
 
@@ -53,16 +53,32 @@ def _run(cmd, **kw):
     return proc
 
 
-def cross_compile(out_dir: Path) -> Path:
-    """``hic_tick_f32.c`` for the target, with -Wdouble-promotion -Werror and -fstack-usage."""
+def cross_compile(out_dir: Path, source: Path | None = None) -> Path:
+    """``hic_tick_f32.c`` for the target, with -Wdouble-promotion -Werror and -fstack-usage (``source``:
+    another float32 tick of the same interface, e.g. ``tick_source_without_tank``'s)."""
     codegen.library("hic_tick")  # the sources are current
     gen = codegen.generated_dir()
     check_replay(gen)
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     obj = out_dir / "hic_tick_f32.o"
-    _run(["arm-none-eabi-gcc", *STRICT, *TARGET_FLAGS, "-fstack-usage", "-c", gen / "hic_tick_f32.c", "-o", obj])
+    src = gen / "hic_tick_f32.c" if source is None else Path(source)
+    _run(["arm-none-eabi-gcc", *STRICT, *TARGET_FLAGS, "-fstack-usage", "-c", src, "-o", obj])
     return obj
+
+
+def tick_source_without_tank(out_dir: Path) -> Path:
+    """The paper's float32 tick generated from the graph without the energy tank's link
+    (``build_tick(tank=False)``: the tick as it was before the tank, same inputs and state) into
+    ``out_dir``, by the one code generator: the reference the tank's cost is measured against."""
+    from hic_sym.arm.params import ArmParams
+    from hic_sym.control.tick import build_tick
+
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    codegen.write_units({"hic_tick": [build_tick(ArmParams.paper(), name="hic_tick", tank=False)]}, out_dir,
+                        "without-the-tank", {"tick": "without the tank's graph"})
+    return out_dir / "hic_tick_f32.c"
 
 
 def check_replay(gen: Path) -> Path:
@@ -78,11 +94,12 @@ def check_replay(gen: Path) -> Path:
     return header
 
 
-def build_firmware(out_dir: Path, tank: bool = False) -> Path:
+def build_firmware(out_dir: Path, tank: bool = False, source: Path | None = None) -> Path:
     """The replay firmware (ELF) for QEMU's mps2-an386; ``tank``: with the energy tank on (``-DHIC_TANK``,
-    replay.c: tank = 1, E_t0 = 0.06 J of 0.3, so that its scaling acts, 0.5 at the start)."""
+    replay.c: tank = 1, E_t0 = 0.06 J of 0.3, so that its scaling acts, 0.5 at the start); ``source``:
+    ``cross_compile``'s."""
     out_dir = Path(out_dir)
-    tick = cross_compile(out_dir)
+    tick = cross_compile(out_dir, source)
     gen = codegen.generated_dir()
     check_replay(gen)
     objs = [tick]
@@ -124,9 +141,9 @@ class FirmwareRun:
     heap_symbols: tuple[str, ...]
 
 
-def run_firmware(out_dir: Path, timeout: float = 120.0, tank: bool = False) -> FirmwareRun:
-    """The replay on QEMU (``build_firmware``'s ``tank``): outputs, instructions a tick, sizes."""
-    elf = build_firmware(out_dir, tank)
+def run_firmware(out_dir: Path, timeout: float = 120.0, tank: bool = False, source: Path | None = None) -> FirmwareRun:
+    """The replay on QEMU (``build_firmware``'s ``tank`` and ``source``): outputs, instructions a tick, sizes."""
+    elf = build_firmware(out_dir, tank, source)
     proc = _run(["qemu-system-arm", "-machine", "mps2-an386", "-cpu", "cortex-m4", "-nographic", "-monitor", "none",
                  "-serial", "none", "-semihosting-config", "enable=on,target=native", "-icount", "shift=0",
                  "-kernel", elf], timeout=timeout)
