@@ -20,6 +20,37 @@ extern "C" {
 
 #include <math.h>
 
+/* hic_sym: sin and cos of the float32 tick, written here so that every target computes the same
+   bits (glibc's and newlib's sinf and cosf differ in the last bit). The reduction by pi/4 in three
+   parts (Cody and Waite) and the minimax polynomials on [-pi/4, pi/4] of Cephes' sinf and cosf
+   (S. L. Moshier's Cephes Math Library, as SciPy distributes it, BSD-3-Clause): within 1.5 ulp of
+   sin and cos for |x| <= 10 (the tick's angles, and sums of three), within 8e-8 of them for |x| <=
+   8192 (tests/test_codegen.py); for |x| > 8192, NaN and inf, the C library's. */
+static float hic_trig(float x, int cosine) {
+  float a = x < 0.0f ? -x : x, y, r, z, p;
+  int sign = (!cosine && x < 0.0f) ? -1 : 1, j;
+  if (!(a <= 8192.0f)) return cosine ? cosf(x) : sinf(x);
+  if (a == 0.0f) return cosine ? 1.0f : x;  /* sin(-0) = -0 */
+  j = (int)(1.27323954473516f * a);
+  y = (float)j;
+  if (j & 1) { j += 1; y += 1.0f; }
+  j &= 7;
+  if (j > 3) { sign = -sign; j -= 4; }
+  if (cosine && j > 1) sign = -sign;
+  r = ((a - y * 0.78515625f) - y * 2.4187564849853515625e-4f) - y * 3.77489497744594108e-8f;
+  z = r * r;
+  if ((j == 1 || j == 2) != (cosine != 0)) {
+    p = ((2.443315711809948e-5f * z - 1.388731625493765e-3f) * z + 4.166664568298827e-2f) * z * z;
+    p = (p - 0.5f * z) + 1.0f;
+  } else {
+    p = ((-1.9515295891e-4f * z + 8.3321608736e-3f) * z - 1.6666654611e-1f) * z * r;
+    p = p + r;
+  }
+  return sign < 0 ? -p : p;
+}
+static float hic_sinf(float x) { return hic_trig(x, 0); }
+static float hic_cosf(float x) { return hic_trig(x, 1); }
+
 #ifndef casadi_real
 #define casadi_real float
 #endif
@@ -444,14 +475,14 @@ static int casadi_f0(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a003=(a003*a043);
   a043=2.9687500000000000e-01f;
   a053=2.5000000000000000e-01f;
-  a079=cosf(a035);
+  a079=hic_cosf(a035);
   a079=(a053*a079);
   a056=(a035+a037);
-  a059=cosf(a056);
+  a059=hic_cosf(a056);
   a059=(a053*a059);
   a080=1.0000000000000001e-01f;
   a081=(a056+a038);
-  a082=cosf(a081);
+  a082=hic_cosf(a081);
   a082=(a080*a082);
   a083=(a059+a082);
   a084=(a079+a083);
@@ -465,11 +496,11 @@ static int casadi_f0(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a050=(a085-a050);
   a050=(a011*a050);
   a013=(a013*a004);
-  a086=sinf(a035);
+  a086=hic_sinf(a035);
   a086=(a053*a086);
-  a056=sinf(a056);
+  a056=hic_sinf(a056);
   a056=(a053*a056);
-  a081=sinf(a081);
+  a081=hic_sinf(a081);
   a081=(a080*a081);
   a087=(a056+a081);
   a088=(a086+a087);
@@ -533,16 +564,16 @@ static int casadi_f0(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a094=(a013?a094:0);
   a005=1.4125000000000001e-01f;
   a092=1.2500000000000000e-01f;
-  a097=cosf(a037);
+  a097=hic_cosf(a037);
   a098=(a092*a097);
   a099=(a005+a098);
   a100=1.2500000000000001e-02f;
   a101=(a037+a038);
-  a102=cosf(a101);
+  a102=hic_cosf(a101);
   a103=(a100*a102);
   a099=(a099+a103);
   a104=2.5000000000000001e-02f;
-  a105=cosf(a038);
+  a105=hic_cosf(a038);
   a106=(a104*a105);
   a099=(a099+a106);
   a107=(a099*a039);
@@ -575,9 +606,9 @@ static int casadi_f0(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a122=(a121*a097);
   a122=(a122*a115);
   a122=(a120+a122);
-  a123=sinf(a038);
+  a123=hic_sinf(a038);
   a124=(a104*a123);
-  a101=sinf(a101);
+  a101=hic_sinf(a101);
   a104=(a104*a101);
   a125=(a124+a104);
   a126=(a116*a125);
@@ -596,7 +627,7 @@ static int casadi_f0(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a128=casadi_sq(a124);
   a125=casadi_sq(a125);
   a128=(a128+a125);
-  a125=sinf(a037);
+  a125=hic_sinf(a037);
   a121=(a121*a125);
   a129=(a121+a104);
   a129=casadi_sq(a129);
@@ -1435,4 +1466,4 @@ CASADI_SYMBOL_EXPORT int hic_tick_work_bytes(casadi_int *sz_arg, casadi_int* sz_
 
 /* hic_sym: SHA-256 of the inputs these sources were generated from */
 CASADI_SYMBOL_EXPORT const char* hic_tick_source_hash(void);
-const char* hic_tick_source_hash(void) { return "b4dfbc26cddfd0d5e38ac5ebabd6e41ffb1411b4c803191c500c1f1a84f38ef5"; }
+const char* hic_tick_source_hash(void) { return "40e19bd74a2db12af90173ae2b0dc568c77fa9e4f2c50f1e85e603c3c618b3b8"; }

@@ -237,3 +237,56 @@ def test_libraries_export_only_the_hic_api_and_keep_ieee_semantics():
         assert all(n.startswith(("hic_", unit)) for n in names), (unit, [n for n in names if not n.startswith("hic_")])
         for helper in ("sq", "fmin", "fmax", "fabs"):
             assert f"{unit}_{helper}" not in names and f"{unit}__{helper}" not in names, (unit, helper)
+
+
+def _float32_tick_math(tmp_path):
+    """The float32 tick's own sin, cos, fmin and fmax (``codegen.float32``), built on the host from the
+    generated source, as a numpy function of float32 arrays."""
+    import ctypes
+
+    harness = tmp_path / "math.c"
+    harness.write_text('#include "hic_tick_f32.c"\n'
+                       "void math_eval(const float* x, const float* y, float* out, int n) { int i;\n"
+                       "  for (i = 0; i < n; ++i) { out[4 * i] = hic_sinf(x[i]); out[4 * i + 1] = hic_cosf(x[i]);\n"
+                       "    out[4 * i + 2] = hic_tick__fmin(x[i], y[i]); out[4 * i + 3] = hic_tick__fmax(x[i], y[i]); } }\n")
+    lib = tmp_path / "math.so"
+    subprocess.run(["cc", "-std=c99", "-O2", "-fPIC", "-shared", f"-I{codegen.generated_dir()}", str(harness), "-o",
+                    str(lib), "-lm"], check=True)
+    fn = ctypes.CDLL(str(lib)).math_eval
+    ptr = ctypes.POINTER(ctypes.c_float)
+
+    def run(x, y=None):
+        x = np.ascontiguousarray(x, dtype=np.float32)
+        y = np.ascontiguousarray(np.zeros_like(x) if y is None else y, dtype=np.float32)
+        out = np.empty((x.size, 4), dtype=np.float32)
+        fn(x.ctypes.data_as(ptr), y.ctypes.data_as(ptr), out.ctypes.data_as(ptr), ctypes.c_int(x.size))
+        return out.T
+
+    return run
+
+
+def test_float32_tick_sin_cos_fmin_fmax(tmp_path):
+    """The float32 tick's own sin and cos (``codegen.float32.TRIG``: the same bits on every target)
+    against double: within 1.5 ulp for |x| <= 10 (the tick's angles and sums of three of them; Cephes'
+    kernels measure 1.48), within 8e-8 absolute to |x| = 8192 (the reduction's error grows with |x|
+    in ulps near the zeros, not in absolute terms); the sign of a zero kept, NaN for NaN and inf. Its
+    fmin and fmax are C99's: a NaN argument gives the other, else the smaller (larger)."""
+    run = _float32_tick_math(tmp_path)
+    x = np.linspace(-10, 10, 400_001, dtype=np.float32)
+    s, c, _, _ = run(x)
+    for got, ref in ((s, np.sin(x.astype(float))), (c, np.cos(x.astype(float)))):
+        ulps = np.abs(got - ref) / np.spacing(np.abs(ref.astype(np.float32))).astype(float)
+        assert ulps.max() <= 1.5, ulps.max()
+    x = np.random.default_rng(23).uniform(-8192, 8192, 200_000).astype(np.float32)
+    s, c, _, _ = run(x)
+    assert np.abs(s - np.sin(x.astype(float))).max() <= 8e-8 and np.abs(c - np.cos(x.astype(float))).max() <= 8e-8
+    s, c, _, _ = run(np.array([0.0, -0.0, np.nan, np.inf, -np.inf, 1e30]))
+    assert s[0] == 0 and not np.signbit(s[0]) and s[1] == 0 and np.signbit(s[1]) and c[0] == c[1] == 1
+    assert np.all(np.isnan(s[2:5])) and np.all(np.isnan(c[2:5]))
+    assert abs(s[5] - np.sin(float(np.float32(1e30)))) < 1e-6  # beyond 8192: the C library's
+    a = np.array([1.0, np.nan, 2.0, np.nan, -0.0])
+    b = np.array([np.nan, 3.0, 1.0, np.nan, 0.0])
+    _, _, lo, hi = run(a, b)
+    np.testing.assert_array_equal(lo[:4], np.fmin(a, b)[:4])
+    np.testing.assert_array_equal(hi[:4], np.fmax(a, b)[:4])
+    assert lo[4] == 0 and hi[4] == 0  # -0 and 0: either is C99's (the tie gives y)

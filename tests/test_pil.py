@@ -24,8 +24,7 @@ TOOLS = target.missing_tools()
 # HIC_SYM_REQUIRE_TARGET=1 (CI, where it installed it): there a missing tool is a failure
 REQUIRE_TARGET = os.environ.get("HIC_SYM_REQUIRE_TARGET") == "1"
 needs_tools = pytest.mark.skipif(TOOLS is not None and not REQUIRE_TARGET, reason=f"no ARM toolchain or QEMU: {TOOLS}")
-# the tick before the energy tank (commit 53ce87a): 3760 instructions; issue 22's bound, 15 % above it
-TICK_WITHOUT_TANK = 3760
+ISSUE_23_INSTRUCTIONS = 4200  # issue 23's bar on the worst tick over the PIL run
 
 
 @pytest.fixture(scope="module")
@@ -56,23 +55,20 @@ def test_the_whole_run_completes_with_first_contact_and_the_faults(report):
 
 @needs_tools
 def test_float32_target_against_float32_host(report):
-    """Fed the very inputs the target received, the host's float32 build gives the torque within 4
-    ulps of the run's largest torque: the two C libraries' sinf and cosf differ in the last place
-    (newlib's fdlibm kernels against glibc's correctly rounded ones), and that passes through the
-    kinematics into the torque, a sum of terms up to the largest torque's size; the issue's 1e-6 N m
-    is one ulp at 8 to 16 N m, so not met (measured 1.9e-6 N m tank off, 2 ulps; 1.2e-6 on, 2.5 ulps
-    of its smaller torque). Closed loop, the difference grows through the plant: 1e-4 N m, the float32
-    bound of the replay (tests/test_device.py). Fault bits and latch identical on every tick."""
+    """Issue 23's bar, to the last bit: fed the very inputs the target received, the host's float32
+    build gives the same outputs on every tick, and closed loop the two runs are identical. The tick
+    carries its own sin and cos (``codegen.float32.TRIG``) because the two C libraries' differ in the
+    last place on the run's angles (newlib's fdlibm kernels against glibc's; ``r.libm`` asks both),
+    and -std=c99 keeps both compilers from contracting a * b + c into one rounding."""
     for name, r in report.runs.items():
         print(f"{name}: same inputs max |dtau| {r.same.outputs['tau']:.3g} N m ({r.same.tau_ulps:.3g} ulps), "
-              f"{r.same.ticks_differing} ticks differ; closed loop {r.against_host}")
-        assert r.same.tau_ulps <= 4.0
-        # the stated reason holds: the two C libraries' sinf and cosf differ on the run's angles, by 1 ulp
-        assert r.same.ticks_differing == 0 or r.libm.differing > 0
-        assert r.libm.evaluations == 10 * 4001 and r.libm.ulps <= 1.0
+              f"{r.same.ticks_differing} ticks differ; closed loop {r.against_host}; the libraries' sin and cos "
+              f"differ on {r.libm.differing} of {r.libm.evaluations}")
+        assert r.same.ticks_differing == 0 and r.same.outputs["tau"] == 0.0
         assert r.same.outputs["fault"] == 0 and r.same.outputs["latched"] == 0
         e = r.against_host
-        assert e.tau <= 1e-4 and e.fault_ticks == 0 and e.latch_ticks == 0
+        assert e.bitwise and e.tau == 0.0 and e.fault_ticks == 0 and e.latch_ticks == 0
+        assert r.libm.evaluations == 10 * 4001 and r.libm.differing > 0  # why the tick has its own
 
 
 @needs_tools
@@ -88,16 +84,17 @@ def test_float32_target_against_double_host(report):
 
 @needs_tools
 def test_instructions_and_stack_over_the_whole_run(report):
-    """Every tick's instructions (not a sample); the worst within issue 22's bound, 15 % above the tick
-    without the tank (issue 23's 4200 is not met: 4289 tank off, 4298 on, as the replay's 4280). The
-    stack's high-water mark, painted, within issue 23's 1 KiB, and at least the frame -fstack-usage
-    gives (the painting sees the tick's frame)."""
+    """Every tick's instructions (not a sample); the worst within issue 23's 4200 (measured 3329 tank
+    off, 3339 on: fminf, fmaxf, sinf and cosf of the float32 tick are its own, inline). The stack's
+    high-water mark, painted, within issue 23's 1 KiB, and within a few words of the frame
+    -fstack-usage gives (the painting sees the bytes written; the frame's size may include words the
+    tick never writes: measured 492 B painted against 496 B)."""
     for name, r in report.runs.items():
         ins = r.instructions
         print(f"{name}: instructions min {ins.min():.0f} median {np.median(ins):.0f} max {ins.max():.0f}; {r.end}")
         assert ins.size == 4001 and 0 < ins.min() <= np.median(ins) <= ins.max()
-        assert ins.max() <= 1.15 * TICK_WITHOUT_TANK
-        assert report.facts.stack <= r.end.stack_from_call < r.end.stack_from_top <= 1024
+        assert ins.max() <= ISSUE_23_INSTRUCTIONS
+        assert report.facts.stack - 16 <= r.end.stack_from_call < r.end.stack_from_top <= 1024
 
 
 @needs_tools

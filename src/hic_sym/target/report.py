@@ -193,18 +193,15 @@ def _page(runs: dict, facts: ObjectFacts, cov: Coverage) -> str:
         "| --- | ---: | ---: | ---: | ---: |",
         *(f"| {n} | {r.same.outputs['tau']:.3g} | {r.same.tau_ulps:.3g} | {r.same.ticks_differing} of "
           f"{len(r.inputs)} | {r.same.first_tick} |" for n, r in runs.items()), "",
-        "Why not to the last bit: the tick calls `sinf` and `cosf`, and the two C libraries compute them "
-        "differently (the target's newlib 3.3: fdlibm's single-precision kernels, within about an ulp; the "
-        "host's glibc: correctly rounded in nearly every case); `sqrtf`, `fminf`, `fmaxf` and `floorf` are "
-        "exact in both, and both compilers evaluate the same operations in the same order (C99, no contraction "
-        "into fused multiply-adds). Asked through the same servers, on the angles the tick takes the sine and "
-        "cosine of (q1, q2, q3, q1 + q2, q1 + q2 + q3 of every tick): "
+        "Why it holds to the last bit: the float32 tick computes its sines and cosines itself "
+        "(`codegen.float32.TRIG`: Cephes' reduction and polynomials, the same operations on every target) and "
+        "writes `fminf` and `fmaxf` inline; the rest (`sqrtf`, `floorf`, +, -, *, /) is exactly rounded in both "
+        "C libraries and on both FPUs, and both compilers evaluate the same operations in the same order (C99, "
+        "no contraction into fused multiply-adds). The C libraries' own `sinf` and `cosf` would not do: the "
+        "target's newlib 3.3 (fdlibm's kernels) and the host's glibc differ in the last place on the run's "
+        "angles (q1, q2, q3, q1 + q2, q1 + q2 + q3 of every tick, asked through the same servers): "
         + "; ".join(f"{n}: {r.libm.differing} of {r.libm.evaluations} differ, by at most {r.libm.ulps:.3g} ulp"
-                    for n, r in runs.items()) + ". "
-        + "; ".join(f"{n}: the first tick that differs is {r.same.first_tick}, its outputs that differ "
-                    + ", ".join(f"`{o}`" for o in r.same.first_outputs) for n, r in runs.items() if r.same.first_tick >= 0)
-        + ". The closed loop carries the difference into "
-        "the trajectory.", "",
+                    for n, r in runs.items()) + ".", "",
         "![Host against target](pil.png)", "",
         "## Execution time", "",
         "Instructions a tick on the target, every tick of the run (SysTick under `-icount shift=6`, calibrated "
