@@ -237,3 +237,20 @@ def test_simulate_keeps_a_diverged_run_when_asked():
         hic_sym.simulate("hic", K_e=1e3, K_d=(100.0, 100.0), B_d=(10.0, 10.0))
     with pytest.raises(ValueError, match="on_divergence"):
         hic_sym.simulate("hic", on_divergence="ignore")
+
+
+def test_the_wall_fades_once_it_gives_way():
+    """A run whose wall gives way (t_loss): the legend says when; from then on the wall is drawn faded
+    and dotted and the clock says so; before, as any wall."""
+    from hic_sym.sim.simulate import simulate
+
+    r = simulate("hic", T=3.0, t_loss=2.0, logs=("x", "x_d", "F_e"))
+    anim = animation.animate(r, fps=5)
+    times = r.t[anim.frame_indices]
+    before, after = int(np.nonzero(times < 2.0)[0][-1]), int(np.nonzero(times >= 2.0)[0][0])
+    *_, clock, span, line = anim.draw_frame(before)
+    assert line.get_alpha() == 1.0 and line.get_linestyle() == "-" and "wall gone" not in clock.get_text()
+    assert "gives way at t = 2 s" in line.get_label()
+    *_, clock, span, line = anim.draw_frame(after)
+    assert line.get_alpha() == 0.25 and line.get_linestyle() == ":" and "wall gone" in clock.get_text()
+    assert span.get_alpha() < 0.15

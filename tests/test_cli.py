@@ -201,7 +201,7 @@ def test_simulate_urdf_scenario_file_and_gains_file(tmp_path, capsys):
      "wall.normal must be (0, 1)"),
     ('S = [1, 0.5]\n[reference]\nkind = "circle"\ncentre = [0.3, 0.1]\nradius = 0.05\nperiod = 2\n', "S must hold 0"),
     ('wall = { gives_way_at = -1 }\n[reference]\nkind = "circle"\ncentre = [0.3, 0.1]\nradius = 0.05\nperiod = 2\n',
-     "wall.gives_way_at must be a time (s) >= 0, got -1.0"),
+     "wall.gives_way_at: t_loss must be a time (s) >= 0 or inf (never), got -1.0"),
     ('T = 4\n', "needs a [reference] table"),
     ('T = [\n', "not valid TOML"),
 ])
@@ -323,3 +323,30 @@ def test_simulate_ending_at_t_settle_says_no_force_metric_and_keeps_its_output(t
     out = tmp_path / "r.csv"
     assert main(["simulate", "--scenario", "hic", "--T", "0.5", "--out", str(out)]) == 0
     assert "no force metric (the run ends by t = 0.5 s)" in capsys.readouterr().out and out.is_file()
+
+
+def test_simulate_contact_loss_sensor_delay_and_tank_options(tmp_path, capsys):
+    """--wall-gives-way, --sensor-delay, --tank and --tank-param are simulate's t_loss, F_delay, tank
+    and the tank's parameters: the CSV is simulate's run with them (to the CSV's printed digits); a bad
+    value is one line naming the option and the value, and writes nothing."""
+    import numpy as np
+
+    import hic_sym
+
+    out = tmp_path / "loss.csv"
+    assert main(["simulate", "--scenario", "hic", "--wall-gives-way", "2", "--sensor-delay", "1.5", "--tank",
+                 "--tank-param", "E_t0=0.2", "--tank-param", "tank_refill=0.25", "--out", str(out)]) == 0
+    data = np.loadtxt(out, delimiter=",", skiprows=1)
+    r = hic_sym.simulate("hic", t_loss=2.0, F_delay=1.5, tank=1, E_t0=0.2, tank_refill=0.25)
+    off = hic_sym.simulate("hic", F_delay=1.5)
+    assert np.allclose(data, r.table(), rtol=1e-8, atol=1e-9) and not np.allclose(data, off.table(), rtol=1e-3)
+    for args, needle in ((["--sensor-delay", "4"], "--sensor-delay: F_delay must be a number of steps in [0, 3]"),
+                         (["--wall-gives-way", "-1"], "--wall-gives-way: t_loss must be a time (s) >= 0"),
+                         (["--tank-param", "E=1"], "--tank-param must be NAME=V"),
+                         (["--tank-param", "E_t0=x"], "--tank-param E_t0: 'x' is not a number"),
+                         (["--tank-param", "E_t0=5"], "E_t0 = 5.0 must be within")):
+        bad = tmp_path / "bad.csv"
+        assert main(["simulate", *args, "--out", str(bad)]) == 2
+        err = capsys.readouterr().err.strip().splitlines()
+        assert len(err) == 1 and needle in err[0], err
+        assert not bad.exists()

@@ -286,3 +286,23 @@ def test_the_shipped_example_spec_loads():
 
     spec = sweep.load_spec(Path(__file__).resolve().parents[1] / "examples" / "hic_monte_carlo.toml")
     assert spec.n_runs == 10_000 and spec.uncertain_plant and spec.chunk == 250
+
+
+def test_a_spec_sweeps_the_contact_loss_the_sensor_delay_and_the_tank(tmp_path):
+    """A spec fixing the wall's t_loss and the tank and drawing the sensor's delay over 0..3 steps: each
+    row is simulate's run with the same overrides (rel 1e-12: the same sums in another order)."""
+    from hic_sym.studies.analysis import max_tracking_error, rms_force_error
+
+    _extra("pyarrow")
+    path = tmp_path / "loss.toml"
+    path.write_text('scenario = "hic"\njla = true\nchunk = 2\nseed = 3\nruns = 5\nmetrics = ["tracking_mm", "force_err_N"]\n'
+                    '[fixed]\nt_loss = 2.0\ntank = 1\nE_t0 = 0.2\n[vary.F_delay]\ndist = "uniform"\nlow = 0.0\nhigh = 3.0\n')
+    spec = sweep.load_spec(path)
+    sweep.sweep(spec, tmp_path / "r.parquet")
+    t = _table(tmp_path / "r.parquet")
+    rows = spec.rows()
+    assert len(rows) == 5 and max(row["F_delay"] for row in rows) > 1.0  # delays beyond one step drawn
+    for i, row in enumerate(rows):
+        r = hic_sym.simulate("hic", t_loss=2.0, tank=1, E_t0=0.2, F_delay=row["F_delay"])
+        assert t["tracking_mm"][i] == pytest.approx(max_tracking_error(r) * 1e3, rel=1e-12)
+        assert t["force_err_N"][i] == pytest.approx(rms_force_error(r), rel=1e-12)

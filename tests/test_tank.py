@@ -12,6 +12,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from hic_sym.arm.params import ArmParams
+from hic_sym.control.gains import ControllerGains
 from hic_sym.control.tank import TankParams, capped_scaling_expr, smooth_step, tank_scaling_expr
 from hic_sym.sim.closed_loop import build_closed_loop, build_horizon
 from hic_sym.sim.environment import WallParams
@@ -97,7 +98,7 @@ def test_contact_loss_the_tank_cuts_the_travel_to_a_fifth(T, sampling):
     # measured (docs/passivity.md), stage: T = 4 s: 0.283 m without, 0.035 m with (peak 0.223 and
     # 0.047 m/s); T = 6 s: 0.630 m and 0.079 m (peak 0.248 and 0.077 m/s)
     assert tank["travel"] <= without["travel"] / 5
-    assert tank["peak"] < 0.5 * without["peak"]
+    assert tank["peak"] < 0.5 * without["peak"]  # the speed is cut too (measured 0.21 x), not only the path
     assert without["travel"] > 0.25  # without the tank the hand does run off (the case is a real one)
 
 
@@ -234,7 +235,7 @@ def test_energy_bound_holds_in_every_run_at_every_step_under_random_inputs(sampl
         E_t, W_out, W_in = r.tank[:upto].T
         # 1e-9 J: the issue's tolerance; the cap leaves one rounding of (E_t - E_t_min) / h * h
         assert np.all(W_out <= b["E_t0"] + W_in + 1e-9), b
-        assert np.all(E_t >= b["E_t_min"] - 1e-9), b
+        assert np.all(E_t >= b["E_t_min"] - 1e-9) and np.all(E_t <= b["E_t_max"] + 1e-9), b  # the refill's cap too
         drew += E_t.min() < b["E_t_min"] + 0.35 * (b["E_t_max"] - b["E_t_min"])
     assert drew >= 20  # many runs did take their tank down into gamma's band: the test can fail
 
@@ -355,3 +356,110 @@ def test_tick_scaling_is_within_zero_and_one_for_every_energy(E, hi, frac, on):
     assert 0.0 <= g <= 1.0
     if on == 0.0:
         assert g == 1.0
+
+
+@pytest.mark.parametrize("n", [2, 3, 4])
+def test_null_space_power_is_its_torques_power_at_the_joints(n):
+    """The tank's P_z (``governed_power_expr`` on b_z) against an independent reference: CasADi's
+    derivative of the law's torque with respect to gamma, dq^T dtau/dgamma (the torque is affine in
+    gamma), where the force-tracking action is 0 (S = (1, 1), or F_d = 0), so that the null-space task
+    is all gamma scales; at seeded random states and gains, for the paper's arm and 2- and 4-link arms (n = 2: no null space, both 0). Agreement to
+    1e-9 relative: the same linear algebra in another order (an LDL^T solve against AD through it).
+    The force action is metered at the model's port, dx^T F_act, by definition (control.tank)."""
+    import casadi as ca
+
+    from hic_sym.arm.model import ArmModel
+    from hic_sym.control.law import controller_expr, gain_symbols
+    from hic_sym.control.tank import TankLink
+
+    P = ArmParams.paper() if n == 3 else ArmParams(lengths=(0.3,) * n, masses=(1.0,) * n, com=(0.15,) * n,
+                                                    inertias=(0.01,) * n, q_min=(-2.5,) * n, q_max=(2.5,) * n)
+    model = ArmModel(P)
+    g = gain_symbols(n)
+    st_ = {k: ca.SX.sym(k, m) for k, m in (("q", n), ("dq", n), ("x_d", 2), ("dx_d", 2), ("ddx_d", 2), ("F_d", 2),
+                                           ("F_e", 2))}
+    gamma = ca.SX.sym("gamma")
+    link = TankLink(gamma)
+    # the law without its safety layer: there the torque limit's factor depends on gamma too, and the
+    # tank meters at the factor's value (its share ``applied``), not through its derivative
+    tau = controller_expr(model, *st_.values(), g, safety=False, tank=link)[0]
+    dtau = ca.jacobian(tau, gamma)
+    fn = ca.Function("p", [*st_.values(), gamma, *g.values()],
+                     [link.power * link.applied, ca.dot(st_["dq"], dtau)])
+    rng = np.random.default_rng(40 + n)
+    base = ControllerGains.for_arm(P)
+    checked = 0
+    for _ in range(40):
+        gains = {k: np.atleast_1d(np.asarray(getattr(base, k), dtype=float)) for k in g}
+        for k in ("M_d", "B_d", "K_d"):
+            gains[k] = gains[k] * 10 ** rng.uniform(-1.5, 1, gains[k].shape)
+        position = rng.uniform() < 0.5
+        gains["S"] = np.array([1.0, 1.0 if position else 0.0])
+        q = rng.uniform(np.array(P.q_min) * 0.8, np.array(P.q_max) * 0.8)
+        args = [q, rng.normal(0, 1, n), rng.uniform(0.2, 0.4, 2), rng.normal(0, 0.1, 2), rng.normal(0, 1, 2),
+                np.array([0.0, -30.0 if position else 0.0]), np.array([0.0, rng.uniform(-60, 0)]), rng.uniform(0, 1)]
+        metered, reference = (float(v) for v in fn(*args, *(gains[k] for k in g)))
+        assert metered == pytest.approx(reference, rel=1e-9, abs=1e-9)
+        checked += abs(reference) > 1e-3
+    assert checked >= (30 if n > 2 else 0)  # the null-space task did work in most draws: the check can fail
+
+
+def test_sensor_reads_the_force_the_delay_ago():
+    """``environment.sensor_expr``: F_delay = k steps reads the k-th sample exactly, a fraction the
+    linear interpolation of its two neighbours (to rounding); ``check_delay`` refuses what is not a
+    number of steps in [0, 3], naming F_delay and the value."""
+    import casadi as ca
+
+    from hic_sym.sim.environment import check_delay, sensor_expr
+
+    F = [np.array([1.0, -2.0]), np.array([3.0, 5.0]), np.array([-7.0, 11.0]), np.array([13.0, -17.0])]
+    past = ca.DM(np.concatenate(F[1:]))
+    for k in range(4):
+        assert np.array_equal(np.asarray(ca.evalf(sensor_expr(ca.DM(F[0]), past, ca.DM(k)))).ravel(), F[k])
+    half = np.asarray(ca.evalf(sensor_expr(ca.DM(F[0]), past, ca.DM(1.5)))).ravel()
+    np.testing.assert_allclose(half, 0.5 * (F[1] + F[2]), rtol=0, atol=1e-15)  # the weights 0.5 and 0.5, rounded
+    for bad in (-1, 3.5, "x", math.nan, math.inf, True, None):
+        with pytest.raises(ValueError, match="F_delay"):
+            check_delay(bad)
+    assert check_delay(2) == 2.0 and check_delay("1.5") == 1.5
+
+
+def test_contact_loss_figures_on_a_known_trajectory():
+    """``analysis.contact_loss_figures`` on a trajectory written by hand: in contact until t_loss = 2 s,
+    then down at 0.1 m/s for 0.5 s and still: peak 0.1 m/s, travel and depth 0.05 m, at rest 0.5 s
+    after the loss; still moving at the end: rest None; no loss in the run: a ValueError."""
+    r = simulate("hic", T=4.0, t_loss=T_LOSS, logs=("x",))
+    t = r.t
+    y = np.full_like(t, 0.12)
+    after = (t > T_LOSS) & (t <= T_LOSS + 0.5)
+    y[after] -= 0.1 * (t[after] - T_LOSS)
+    y[t > T_LOSS + 0.5] = 0.12 - 0.05
+    x = np.column_stack([np.full_like(t, 0.3), y])
+    f = contact_loss_figures(dataclasses.replace(r, x=x))
+    # rounding of t = k h and of the differences: 1e-9
+    assert f["peak"] == pytest.approx(0.1, abs=1e-9) and f["travel"] == pytest.approx(0.05, abs=1e-9)
+    assert f["down"] == pytest.approx(0.05, abs=1e-9) and f["rest"] == pytest.approx(0.5, abs=1e-9)
+    moving = np.column_stack([x[:, 0], 0.12 - 0.01 * np.maximum(t - T_LOSS, 0)])
+    assert contact_loss_figures(dataclasses.replace(r, x=moving))["rest"] is None
+    with pytest.raises(ValueError, match="t_loss"):
+        contact_loss_figures(simulate("hic", T=1.0, logs=("x",)))
+
+
+def test_tick_reads_an_out_of_band_E_t_clipped():
+    """An E_t in xs within its range but outside the tank's band (a corrupted state, or the band
+    lowered at run time) is used clipped into [E_t_min, E_t_max]: the tick's outputs are those of the
+    band's top, and the next E_t is within the band."""
+    from hic_sym.control.tick import build_tick, state_index
+
+    fn = build_tick(ArmParams.paper(), name="t")
+    n, i = 3, state_index(3, "E_t")
+    first = fn.call({**TICK_STATE, "F_seq": 1.0, "tank": 1.0, "E_t0": 0.3, "xs": np.zeros(fn.size1_in("xs"))})
+    xs = np.asarray(first["xs_next"]).ravel()
+    outs = {}
+    for E in (0.3, 1e6):
+        xs_e = xs.copy()
+        xs_e[i] = E
+        outs[E] = {k: np.asarray(v).ravel() for k, v in fn.call({**TICK_STATE, "F_seq": 2.0, "tank": 1.0, "E_t0": 0.3,
+                                                                  "xs": xs_e}).items()}
+    assert np.array_equal(outs[1e6]["tau"], outs[0.3]["tau"]) and outs[1e6]["latched"][0] == 0
+    assert 0.0 <= outs[1e6]["xs_next"][i] <= 0.3 and n == 3

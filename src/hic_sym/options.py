@@ -64,17 +64,29 @@ def run_options(required_out: bool = True) -> argparse.ArgumentParser:
     return p
 
 
+def key_of(flag: str) -> str:
+    """argparse's attribute for a long option: ``--wall-gives-way`` -> ``wall_gives_way``."""
+    return flag.lstrip("-").replace("-", "_")
+
+
 def tank_overrides(args) -> dict:
     """The contact loss, the sensor's delay and the energy tank's options as simulate's overrides
     (each validated where simulate validates it: ``WallParams``, ``environment.check_delay``,
     ``TankParams``)."""
     from hic_sym.control.tank import TANK_NAMES
 
+    from hic_sym.sim.environment import WallParams, check_delay
+
     out = {}
-    if getattr(args, "wall_gives_way", None) is not None:
-        out["t_loss"] = args.wall_gives_way
-    if getattr(args, "sensor_delay", None) is not None:
-        out["F_delay"] = args.sensor_delay
+    for flag, key, check in (("--wall-gives-way", "t_loss", lambda v: WallParams(t_loss=v)),
+                             ("--sensor-delay", "F_delay", check_delay)):
+        value = getattr(args, key_of(flag), None)
+        if value is not None:
+            try:
+                check(value)
+            except ValueError as exc:
+                raise ValueError(f"{flag}: {exc}") from None
+            out[key] = value
     items = getattr(args, "tank_param", None) or ()
     if getattr(args, "tank", False) or items:
         out["tank"] = 1

@@ -71,7 +71,7 @@ from hic_sym.arm.model import ArmModel, spd_solve
 from hic_sym.arm.params import ArmParams
 from hic_sym.control.gains import ControllerGains, gain_sizes, scalar_default
 from hic_sym.control.ranges import GAIN_RANGES, INPUT_RANGES, REAL_MAX, in_range
-from hic_sym.control.tank import TankLink, capped_scaling_expr, null_space_power_expr
+from hic_sym.control.tank import TankLink, capped_scaling_expr, governed_power_expr
 
 __all__ = ["build_controller", "law_expr", "gain_symbols", "scalar_default", "additional_task_expr", "null_basis_expr",
            "null_vector_expr", "CONTROLLER_INPUTS", "CONTROLLER_OUTPUTS", "GAIN_NAMES", "FAULT_BITS", "decode_fault",
@@ -310,10 +310,10 @@ def law_expr(model: ArmModel, q, dq, x_d, dx_d, ddx_d, F_d, F_e, g: dict, W_v, b
     A = ca.mtimes(J.T, W_e * J) + W_c * ca.mtimes(J_c.T, J_c) + ca.diag(W_v + lam2)
     b_z = ca.mtimes(J_c.T, W_c * (ddz_cmd - Jcdot_dq))  # the null-space task's part, scaled by the tank's gamma
     if tank is not None:  # the governed actions' power (unscaled), the force axes' damper's, gamma capped (control.tank)
-        tank.power = ca.dot(dx, F_act) + null_space_power_expr(model, q, dq, A, b_z)
+        tank.power = ca.dot(dx, F_act) + governed_power_expr(model, q, dq, A, b_z)
         tank.dissipation = ca.dot((1 - S) * g["B_d"], dx * dx)
         if tank.budget is not None:
-            tank.gamma = capped_scaling_expr(tank.gamma, tank.power, tank.budget, tank.on)
+            tank.gamma = capped_scaling_expr(tank.gamma, tank.power, tank.budget[0], tank.on)
     # 1. the outer loop's command, the tank scaling F_act by its gamma
     ddx_cmd = S * ddx_d - (
         g["B_d"] * (dx - S * dx_d) + g["K_d"] * S * (x - x_d) - (F_act if tank is None else tank.gamma * F_act) + F_e

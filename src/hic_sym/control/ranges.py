@@ -129,7 +129,7 @@ TANK_RANGES = {
     "tank": Range(**_BINARY, meaning="1 the energy tank governs the non-passive actions, 0 off (control.tank)"),
     "E_t0": Range(**_NONNEG, unit="J", meaning="the tank's energy at t = 0 (E_t_min <= E_t0 <= E_t_max)"),
     "E_t_max": Range(**_POS, unit="J", meaning="the tank's upper bound: no refill at it"),
-    "E_t_min": Range(**_NONNEG, unit="J", meaning="the tank's lower bound (< E_t_max); the scaling is 0 above it"),
+    "E_t_min": Range(**_NONNEG, unit="J", meaning="the tank's lower bound (< E_t_max); the scaling reaches 0 at E_t_min + 10 % of the band, above it"),
     "tank_refill": Range(lo=0.0, hi=1.0, meaning="the fraction of the damping's dissipated power that refills the tank"),
 }
 """The energy tank's parameters (``control.tank``): closed-loop inputs, packed in this order."""

@@ -26,29 +26,45 @@ So, action by action:
   metered, so the tank never changes tracking. In the paper's studies it is zero: the position
   axis is X and the wall (``sim.environment``, frictionless) exerts no force along X. A wall with
   friction would need it metered too; that is not done here;
-- the **force-tracking action** (1 - S) F_d is a source with power P_F = dx^T (1 - S) F_d (dx = J dq,
-  F_d the desired force after the force limit). In steady contact dx ~ 0 along the force axes and
-  it does no work; if contact is lost, the hand runs towards dx = F_d / B_d and P_F stays at
-  F_d^2 / B_d (4.5 W in the HIC study) until a joint limit. It draws from the tank;
+- the **force-tracking action** F_act = (1 - S) F_d (F_d the desired force after the force limit) is
+  a source: in the target dynamics its power is dx^T F_act. In steady contact dx ~ 0 along the force
+  axes and it does no work; if contact is lost, the hand runs towards dx = F_d / B_d and keeps
+  putting in F_d^2 / B_d (4.5 W in the HIC study) until a joint limit. It draws from the tank;
 - the **null-space (JLA) task** acts on the self-motion through the DLS, which the target dynamics
-  above do not see; null-space projection is not passive (Dietrich et al., RA-L 2017). It is metered
-  at the joints, where it acts: its part of the DLS's right-hand side, b_z = J_c^T W_c (ddz_cmd -
-  dJ_c dq), gives the torque tau_z = M A^-1 b_z (A the DLS matrix) and the power P_z = dq^T tau_z
-  (``null_space_power_expr``: one solve more with A). It draws from the tank too.
+  above do not see; null-space projection is not passive (Dietrich et al., RA-L 2017). It draws
+  from the tank too.
 
-The governed power is P_np = P_F + P_z. The tank scales both actions by gamma in [0, 1] (F_d on the
-force axes and b_z), so they deliver gamma P_np, times the share of the law's torque that reaches
-the arm (1 / the torque limit's factor, SR-2; 0 when the safety layer commands the safe torque).
+**Where each is metered.** The force-tracking action at the impedance model's port: P_F = dx^T F_act
+(dx = J dq), the power the target dynamics of eq. (7) say it delivers, as Schindlbeck and Haddadin's
+task-energy tank meters its force controller. The null-space task, which the target dynamics do not
+see, at the joints, where it acts: its part of the DLS's right-hand side, b_z = J_c^T W_c (ddz_cmd -
+dJ_c dq), enters ddq_cmd = A^-1 (... + gamma b_z) (A the DLS matrix) and the inner loop's torque as
+gamma M A^-1 b_z, so P_z = dq^T M A^-1 b_z (``governed_power_expr``, one solve with A) is that
+torque's mechanical power (``tests/test_tank.py`` checks it against CasADi's derivative of the law's
+torque). The governed power is P_np = P_F + P_z, scaled by gamma in [0, 1] (F_act on the force axes
+and b_z) and by the share of the law's torque that reaches the arm (1 / the torque limit's factor,
+SR-2; 0 when the safety layer commands the safe torque).
+
+What this does not bound: the force action's torque at the joints, gamma M A^-1 J^T W_e F_act / M_d.
+With M_d unlike the arm's task-space inertia (inertia shaping) and a DLS that does not decouple the
+task, its mechanical power is not P_F (a review measured 30.7 W at the joints against 10.4 W metered,
+M_d = 0.1 kg), and in contact it is cancelled by the force feedback's torque (-F_e / M_d in ddx_cmd),
+which is not governed. Metered at the joints instead (measured in this package's session of issue
+22), that one term of a cancelling pair drains the tank in nominal runs: 0.24 J in the paper's 4-s
+HIC study, 86.8 J with notebook 08's tuned gains, where the model's port meters 0.31 J (0.23 J of
+it given back) and 0.21 J; and after a contact loss the 0.3-J tank cut the travel only to 0.75 of that without it
+(0.213 against 0.283 m). The tank bounds the energy at the model's port; the inertia shaping is an
+active action it does not govern. The refill P_d is metered in the model too.
 
 **The tank.** E_t, in the closed loop's state (``sim.closed_loop``), with::
 
     dE_t/dt = beta(E_t) (rho P_d + max(-gamma P_np, 0)) - max(gamma P_np, 0)
 
-the refill a fraction rho (``tank_refill``) of the damper's dissipation, plus what the governed
-actions give back when they brake, gated by beta. Why rho < 1 matters: after a contact loss the
-hand settles at dx = F_d / B_d, where the damper takes out exactly what the force action puts in;
-the tank then drains at (1 - rho) gamma P_F, and rho = 1 would never drain it. The net energy
-put into the arm and its environment, W_out - W_diss, is at most E_t0 - (1 - rho) W_diss.
+the refill a fraction rho (``tank_refill``) of the damper's dissipation in the model, plus what the
+governed actions give back when they brake, gated by beta. Why rho < 1 matters: after a contact
+loss the hand settles at dx = F_d / B_d, where the damper takes out what the force action puts in;
+with rho = 1 the tank would hardly drain. With W_back the energy the governed actions gave back
+and W_diss the damper's, W_in = rho W_diss + W_back (gated) and W_out <= E_t0 + W_in - E_t_min.
 
 The **scaling** gamma = s((E_t - E_off) / (E_on - E_off)) and the gate beta = s((E_t_max - E_t) /
 (E_t_max - E_full)) use the smooth step s(u) = u^2 (3 - 2 u) on u clipped to [0, 1] (C^1, exactly
@@ -65,7 +81,10 @@ P_np) where gamma P_np > P_max (``capped_scaling_expr``; it acts only there, so 
 bitwise elsewhere). Every evaluation of the law within the step (RK4's four stages, or the held
 one) then delivers at most P_max; RK4's weights are positive and sum to 1, so the step delivers at
 most h P_max = E_k - E_t_min, and E_t never falls below E_t_min (the tick's Euler update the same
-way, over dt). The energy delivered through the governed actions, W_out = int max(gamma' P_np, 0)
+way, over dt). The refill is capped alike at P_in_max = (E_t_max - E_k) / h, so E_t never exceeds
+E_t_max either (beta closes the refill smoothly in continuous time, but a step may overshoot). The cap
+makes gamma' a minimum of two functions, continuous but not smooth where it acts (a kink for a
+gradient-based tuner; it acts only when a step would overdraw the tank). The energy delivered through the governed actions, W_out = int max(gamma' P_np, 0)
 dt, is then W_out = E_t0 + W_in - E_t <= E_t0 + W_in - E_t_min (W_in the refill) at every step:
 the bound the tests check, with W_out and W_in integrated by the same RK4 as E_t, so it holds to
 rounding, not to the integrator's error. (Ferraguti et al.'s discrete tank does the same over a
@@ -85,7 +104,7 @@ from hic_sym.arm.model import spd_solve
 from hic_sym.control.ranges import TANK_RANGES, check_range
 
 __all__ = ["TankParams", "TANK_NAMES", "N_TANK", "N_TANK_STATE", "smooth_step", "tank_scaling_expr",
-           "tank_gate_expr", "null_space_power_expr", "tank_flows_expr", "tank_budget_expr", "capped_scaling_expr",
+           "tank_gate_expr", "governed_power_expr", "tank_flows_expr", "tank_budget_expr", "capped_scaling_expr",
            "TankLink", "OFF_FRACTION", "ON_FRACTION", "FULL_FRACTION"]
 
 TANK_NAMES = tuple(TANK_RANGES)  # tank, E_t0, E_t_max, E_t_min, tank_refill: the ``tank`` input, packed
@@ -147,16 +166,18 @@ def tank_gate_expr(E_t, tank):
     return smooth_step((tank[2] - E_t) / (FULL_FRACTION * (tank[2] - tank[3])))
 
 
-def null_space_power_expr(model, q, dq, A, b_z):
-    """P_z = dq^T M(q) A^-1 b_z: the power the null-space task's torque M A^-1 b_z delivers at the
-    joints, unscaled, from the law's DLS matrix A and the task's part b_z of its right-hand side."""
-    return ca.dot(ca.mtimes(model.M(q), dq), spd_solve(A, b_z))
+def governed_power_expr(model, q, dq, A, b_g):
+    """P_np = dq^T M(q) A^-1 b_g: the power the governed actions' torque M A^-1 b_g delivers at the
+    joints, unscaled, from the law's DLS matrix A and their part b_g of its right-hand side."""
+    return ca.dot(ca.mtimes(model.M(q), dq), spd_solve(A, b_g))
 
 
 def tank_budget_expr(E_t, tank, dt):
-    """P_max = max(E_t - E_t_min, 0) / dt (W): the most the governed actions may deliver over a step
-    of dt (s) that starts with the tank at E_t (J), so that the step cannot take it below E_t_min."""
-    return ca.fmax(E_t - tank[3], 0) * (1 / dt)
+    """The step's budget (W), a 2-vector: P_max = max(E_t - E_t_min, 0) / dt, the most the governed
+    actions may deliver over a step of dt (s) that starts with the tank at E_t (J), so that the step
+    cannot take it below E_t_min; and P_in_max = max(E_t_max - E_t, 0) / dt, the most that may refill
+    it, so that the step cannot take it above E_t_max."""
+    return ca.vertcat(ca.fmax(E_t - tank[3], 0), ca.fmax(tank[2] - E_t, 0)) * (1 / dt)
 
 
 def capped_scaling_expr(gamma, power, budget, on):
@@ -174,9 +195,9 @@ class TankLink:
     actions) and sets ``power`` (P_np, unscaled) and ``dissipation`` (P_d) as expressions; the safety
     layer sets ``applied``, the share of the law's torque that reaches the arm (1 without it).
 
-    ``budget`` (W; None: no cap) is the step's P_max (``tank_budget_expr``) and ``on`` the ``tank``
-    input's first entry: the law then replaces ``gamma`` by the capped one (``capped_scaling_expr``),
-    which the flows read."""
+    ``budget`` (W; None: no cap) is the step's (P_max, P_in_max) (``tank_budget_expr``) and ``on`` the
+    ``tank`` input's first entry: the law then replaces ``gamma`` by the capped one
+    (``capped_scaling_expr``), which the flows read, and the flows cap the refill at P_in_max."""
 
     gamma: ca.SX
     budget: ca.SX | None = None
@@ -197,4 +218,6 @@ def tank_flows_expr(link: TankLink, E_t, tank):
     # a library call on a Cortex-M4F, fewer
     out = on * positive
     back = on * tank_gate_expr(E_t, tank) * (tank[4] * link.dissipation + (positive - delivered))
+    if link.budget is not None:  # no step refills the tank past E_t_max (0 with the tank off: min(0, >= 0))
+        back = ca.fmin(back, link.budget[1])
     return out, back

@@ -26,11 +26,14 @@ hidden globals):
   reset state, latched, and the tank restarts at E_t0 under the latch an operator's reset must
   clear), held in [E_t_min, E_t_max]; the law's governed actions scaled by gamma(E_t); once a tick,
   explicit Euler over dt of the closed loop's flows, E_t += dt (in - out), as ``sim.closed_loop``
-  integrates them with the torque held over the step (``sampling="zoh"``). The flows are metered on
-  the law's torque (the rate limit's cut is not credited: it acts while the torque ramps); under
-  the safe torque (latched) E_t is held. Each tick's draw is capped at what the tank holds above
-  E_t_min (``tank.tank_budget_expr`` over dt), so E_t does not fall below E_t_min but by rounding; the
-  clip to [E_t_min, E_t_max] takes that rounding and a refill that crosses E_t_max. With ``tank``
+  integrates them with the torque held over the step (``sampling="zoh"``). Under the safe torque
+  (latched) E_t is held. Each tick's draw is capped at what the tank holds above E_t_min and its
+  refill at what fits below E_t_max (``tank.tank_budget_expr`` over dt), so E_t stays in [E_t_min,
+  E_t_max] but for rounding, which the clip to it takes; an E_t read from ``xs`` outside the band (a
+  state in its range but not the tank's: corrupted, or a band changed at run time) is clipped into
+  it before use. The flows are metered on the law's torque: the rate limit, which delays a drop of
+  the torque (gamma falling), lets the applied torque do more work than metered while it acts (at
+  most dtau_max dt per tick of difference in each joint's torque). With ``tank``
   = 0 the law's graph has products by exactly 1: the torque is bitwise the tick's without the tank.
 
 Tick parameters are valid in the ranges of ``ranges.TICK_RANGES`` with f_c < 1 / (2 dt) (Nyquist).
@@ -203,7 +206,7 @@ def build_tick(params: ArmParams | None = None, gains: ControllerGains | None = 
 
 def _tank_inputs(tk: dict, E_state, started):
     """(ok, tank, E_t): the tank's inputs valid, packed, and the tank's energy this tick (E_t0 at the
-    first tick, else the state's; the smooth steps clip it, the update holds it in its bounds).
+    first tick, else the state's, clipped into [E_t_min, E_t_max]).
     Valid: tank and tank_refill in their ranges, E_t_min >= 0, E_t_max <= 1e9, E_t_min < E_t_max and
     E_t_min <= E_t0 <= E_t_max, which decide exactly as TANK_RANGES and TankParams' relations (the
     other bounds of E_t0, E_t_max and E_t_min follow from these; a NaN fails a comparison), in five
@@ -212,7 +215,7 @@ def _tank_inputs(tk: dict, E_state, started):
     lo, hi, e0 = tk["E_t_min"], tk["E_t_max"], tk["E_t0"]
     ok = (all_ok(ranges_ok_expr(r, tk)) * (lo >= TANK_RANGES["E_t_min"].lo) * (hi <= TANK_RANGES["E_t_max"].hi)
           * (lo < hi) * (lo <= e0) * (e0 <= hi))
-    return ok, ca.vertcat(*[tk[k] for k in TANK_NAMES]), ca.if_else(started, E_state, e0)
+    return ok, ca.vertcat(*[tk[k] for k in TANK_NAMES]), ca.fmin(ca.fmax(ca.if_else(started, E_state, e0), lo), hi)
 
 
 def _tank_update(link: TankLink, E_t, tank, dt, hold, ok):

@@ -19,8 +19,9 @@ energy, the energy it delivered through the governed actions and what refilled i
 the same RK4 step as (q, dq) ("stage"), or by the step's Euler increment under the held torque
 ("zoh"); its parameters are the ``tank`` input (``TANK_NAMES``), E_t starts at E_t0. Each step's
 draw is capped (``tank.tank_budget_expr``: P_max = (E_t - E_t_min) / h from the step's start, the
-ode's and the log's ``P_max`` input): RK4's weights are positive and sum to 1, so a step whose stages
-each deliver at most P_max delivers at most E_t - E_t_min, and E_t never falls below E_t_min. With
+ode's and the log's ``budget`` input, with the refill's P_in_max = (E_t_max - E_t) / h): RK4's weights
+are positive and sum to 1, so a step whose stages each deliver at most P_max delivers at most E_t -
+E_t_min, and E_t never leaves [E_t_min, E_t_max]. With
 the tank off (tank[0] = 0) the law's graph gets products by exactly 1 and the tank's flows are 0:
 every other output is bitwise as without the tank.
 """
@@ -87,10 +88,10 @@ def rk4_step(ode: ca.Function, s, t, h, p: dict):
 class ClosedLoop:
     """The closed loop's Functions (all SX); ``params`` stands for ``param_names(uncertain_plant)``.
 
-    - ``ode(s, t, params..., F_prev, noise, P_max) -> ds``: the closed-loop vector field, on the
-      state with the tank's, s = (q, dq, xt) (2n + 3 entries); F_prev the sensor's buffer (6), P_max
-      the tank's budget over the step (W)
-    - ``log(s, t, params..., F_prev, noise, P_max) -> logs``: what is logged at a state (s as the ode's), the names of
+    - ``ode(s, t, params..., F_prev, noise, budget) -> ds``: the closed-loop vector field, on the
+      state with the tank's, s = (q, dq, xt) (2n + 3 entries); F_prev the sensor's buffer (6), budget
+      the tank's over the step (W: P_max, P_in_max)
+    - ``log(s, t, params..., F_prev, noise, budget) -> logs``: what is logged at a state (s as the ode's), the names of
       ``logs`` (all of x, x_d, F_e, F_d, tau, Phi, z, fault, E by default; F_e is the true wall
       force; E is the plant's T + V, without the wall's). A log not asked for is not computed.
     - ``step(s, t, h, params..., F_prev, noise, xt) -> s_next, logs..., xt_next``: one RK4 step
@@ -154,7 +155,7 @@ def build_closed_loop(ctrl: ArmParams | None = None, plant: ArmParams | None = N
     g = {k: params[k] for k in GAIN_NAMES}
     inertial = [params["inertial"]] if uncertain_plant else []
     F_prev, noise = ca.SX.sym("F_prev", 2 * N_DELAY), ca.SX.sym("noise", 2)
-    P_max = ca.SX.sym("P_max")  # the tank's budget over the step (W, control.tank.tank_budget_expr)
+    budget = ca.SX.sym("budget", 2)  # the tank's over the step (W: P_max, P_in_max; control.tank.tank_budget_expr)
     p_in = [params[k] for k in names]
 
     q, dq, xt = sa[:n], sa[n:2 * n], sa[2 * n:]
@@ -163,14 +164,14 @@ def build_closed_loop(ctrl: ArmParams | None = None, plant: ArmParams | None = N
     F_e = wall_force_expr(x_true, ca.mtimes(pmodel.J(q), dq), params["wall"], t_wall)
     F_meas = sensor_expr(F_e, F_prev, params["F_delay"]) + noise
     x_d, dx_d, ddx_d, F_d = reference_expr(params["ref"], t)
-    link = TankLink(tank_scaling_expr(xt[0], params["tank"]), P_max, params["tank"][0]) if extensions else None
+    link = TankLink(tank_scaling_expr(xt[0], params["tank"]), budget, params["tank"][0]) if extensions else None
     tau, _ddq, _x, _dx, Phi, z, fault, _w = controller_expr(cmodel, q, dq, x_d, dx_d, ddx_d, F_d, F_meas, g,
                                                             safety=safety, tank=link)
     ddq = pmodel.fd(q, dq, tau, F_e, *inertial)
     out_p, in_p = tank_flows_expr(link, xt[0], params["tank"]) if extensions else (0, 0)
     dxt = ca.vertcat(in_p - out_p, out_p, in_p)
 
-    ins, in_names = [sa, t] + p_in + [F_prev, noise, P_max], ["s", "t", *names, "F_prev", "noise", "P_max"]
+    ins, in_names = [sa, t] + p_in + [F_prev, noise, budget], ["s", "t", *names, "F_prev", "noise", "budget"]
     ode = ca.Function("ode", ins, [ca.vertcat(dq, ddq, dxt)], in_names, ["ds"])
     every = {"x": x_true, "x_d": x_d, "F_e": F_e, "F_d": F_d, "tau": tau, "Phi": Phi, "z": z, "fault": fault}
     if "E" in logs:

@@ -31,8 +31,8 @@ class WallParams:
         y_wall: height of the surface (m).
         K_e: stiffness (N/m), 0 for free space.
         B_e: damping (N s/m).
-        t_loss: the time (s) from which the wall gives way (no force: contact lost); inf (the
-            default) never. Not available to the device runtime (``sampling="tick"``).
+        t_loss: the time (s) from which the wall gives way (no force: contact lost), >= 0; inf
+            (the default) never.
     """
 
     y_wall: float = 0.1299
@@ -45,8 +45,8 @@ class WallParams:
             t_loss = float(self.t_loss)
         except (TypeError, ValueError):
             raise ValueError(f"t_loss must be a number (s) or inf (never), got {self.t_loss!r}") from None
-        if math.isnan(t_loss):
-            raise ValueError(f"t_loss must be a number (s) or inf (never), got {self.t_loss!r}")
+        if not t_loss >= 0.0:  # (a NaN fails too)
+            raise ValueError(f"t_loss must be a time (s) >= 0 or inf (never), got {self.t_loss!r}")
         object.__setattr__(self, "t_loss", t_loss)
         for name in ("y_wall", "K_e", "B_e"):
             v = floats(name, getattr(self, name), 1)[0]
@@ -85,9 +85,9 @@ F_DELAY_MAX = float(N_DELAY)  # the longest delay (steps): 3 ms at h = 1 ms
 
 def check_delay(F_delay) -> float:
     """The force sensor's delay F_delay (steps, 0..F_DELAY_MAX; a fraction interpolates between two
-    samples), as a float; a ValueError names it and the value otherwise."""
+    samples), as a float; a ValueError names it and the value otherwise (a bool too)."""
     try:
-        d = float(F_delay)
+        d = math.nan if isinstance(F_delay, bool) else float(F_delay)
     except (TypeError, ValueError):
         d = math.nan
     if not 0.0 <= d <= F_DELAY_MAX:  # (a NaN fails too)
@@ -106,9 +106,10 @@ def delay_weights(F_delay) -> list:
 def sensor_expr(F_e, F_past, F_delay):
     """The force sensor's reading without its noise: the wall's force F_delay steps ago, sum_j w_j F_j
     (``delay_weights``) over F_0 = F_e (now) and F_j = ``F_past`` (2 N_DELAY: the force at the starts
-    of the last N_DELAY steps, the latest first). For F_delay in [0, 1] it is (1 - F_delay) F_e +
-    F_delay F_1 bit for bit (the other weights are exactly 0, and x + 0 F_j = x for a finite F_j),
-    the one-step sensor it extends."""
+    of the last N_DELAY steps, the latest first). For F_delay 0 and 1 it is the one-step sensor it
+    extends, (1 - F_delay) F_e + F_delay F_1, bit for bit (the other weights are exactly 0, and x +
+    0 F_j = x for a finite F_j); for a fraction in (0, 1) the weights are those values to rounding
+    (1 - abs(d - 1) is not always d to the last bit)."""
     w = delay_weights(F_delay)
     out = F_e * w[0]
     for j in range(1, N_DELAY + 1):

@@ -112,9 +112,10 @@ def _wall(table, where: str) -> WallParams:
             raise ValueError(f"{w}{key} must be non-negative, got {v!r}")
         values[key] = v
     t_loss = _field(w, "gives_way_at", table["gives_way_at"]) if "gives_way_at" in table else math.inf
-    if t_loss < 0:
-        raise ValueError(f"{w}gives_way_at must be a time (s) >= 0, got {t_loss!r}")
-    return WallParams(y_wall=position[1], K_e=values["stiffness"], B_e=values["damping"], t_loss=t_loss)
+    try:  # the one check of t_loss (WallParams'), under the file's name for it
+        return WallParams(y_wall=position[1], K_e=values["stiffness"], B_e=values["damping"], t_loss=t_loss)
+    except ValueError as exc:
+        raise ValueError(f"{w}gives_way_at: {exc}") from None
 
 
 def scenario_from_dict(data: dict, name: str = "scenario", where: str = "") -> Scenario:
