@@ -44,6 +44,7 @@ from hic_sym.control.law import build_controller
 from hic_sym.control.tick import build_tick
 from hic_sym.progress import note
 from hic_sym.sim.closed_loop import LOG_NAMES, build_closed_loop, build_horizon, build_plant_step, check_logs
+from hic_sym.sim.device_horizon import build_device_horizon
 
 __all__ = ["UNITS", "FLOAT32_UNITS", "DEFAULT_CFLAGS", "HicSymWarning", "StaleBuildWarning", "FallbackWarning",
            "BuildError", "BuildConfig", "user_cflags", "cflags", "compiler", "source_hash", "generated_dir",
@@ -53,7 +54,8 @@ __all__ = ["UNITS", "FLOAT32_UNITS", "DEFAULT_CFLAGS", "HicSymWarning", "StaleBu
 UNITS = ("hic_controller", "hic_model", "hic_closed_loop", "hic_tick")
 # the package modules (paths from the package's root) whose source shapes the generated graphs
 _GRAPH_MODULES = ("control/ranges", "arm/params", "control/gains", "arm/model", "control/law", "control/tank",
-                  "control/tick", "sim/environment", "sim/references", "sim/closed_loop", "codegen/build", "codegen/float32")
+                  "control/tick", "sim/environment", "sim/references", "sim/closed_loop", "sim/device_horizon",
+                  "codegen/build", "codegen/float32")
 FLOAT32_UNITS = ("hic_tick",)  # also written as <unit>_f32.c / .h, casadi_real = float
 DEFAULT_CFLAGS = "-O3"
 _FIXED_CFLAGS = ("-std=c99", "-fPIC", "-shared", "-fvisibility=hidden", "-DGCC_HASCLASSVISIBILITY")
@@ -177,7 +179,8 @@ def unit_functions(config: BuildConfig, units: tuple[str, ...] = UNITS) -> dict[
     def closed_loop():
         loop = build_closed_loop(config.ctrl, config.plant, config.uncertain_plant, config.sampling, config.logs)
         return [_renamed(loop.step, "hic_step"), build_horizon(loop, config.N, name="hic_horizon"),
-                *(_renamed(f, f"hic_{f.name()}") for f in build_plant_step(config.plant or config.ctrl))]
+                *(_renamed(f, f"hic_{f.name()}") for f in build_plant_step(config.plant or config.ctrl)),
+                build_device_horizon(config.ctrl, config.plant, config.N)]
     makers = {
         "hic_controller": lambda: [build_controller(config.ctrl, name="hic_controller")],
         "hic_model": lambda: [_renamed(f, f"hic_{k}") for k, f in ArmModel(config.ctrl).functions.items()],
@@ -454,7 +457,7 @@ def unit_function_names(unit: str) -> tuple[str, ...]:
     return {
         "hic_controller": ("hic_controller",),
         "hic_model": tuple(f"hic_{k}" for k in ArmModel.FUNCTION_NAMES),
-        "hic_closed_loop": ("hic_step", "hic_horizon", "hic_plant_sense", "hic_plant_step"),
+        "hic_closed_loop": ("hic_step", "hic_horizon", "hic_plant_sense", "hic_plant_step", "hic_device_horizon"),
         "hic_tick": ("hic_tick",),
     }[unit]
 

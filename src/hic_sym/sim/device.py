@@ -16,6 +16,8 @@ from hic_sym.control.law import GAIN_NAMES
 from hic_sym.control.ranges import SEQ_MODULUS
 from hic_sym.control.tank import TANK_NAMES
 from hic_sym.control.tick import TICK_DEFAULTS, TICK_PARAMS, build_tick, check_tick_params, state_index, state_size
+from hic_sym.sim.closed_loop import LOG_NAMES
+from hic_sym.sim.device_horizon import DEVICE_PARAMS
 from hic_sym.sim.environment import N_DELAY, N_WALL_FORCE, delay_weights
 from hic_sym.sim.runs import finish, prepare
 
@@ -84,7 +86,7 @@ class Device:
 
 def run(scenario="hic", jla: bool = True, dt: float | None = None, f_c: float = TICK_DEFAULTS["f_c"],
         dtau_max: float = TICK_DEFAULTS["dtau_max"], k_stale: float = TICK_DEFAULTS["k_stale"],
-        raise_on_divergence: bool = True, device=None, **overrides):
+        raise_on_divergence: bool = True, device=None, python_loop: bool = False, **overrides):
     """The closed loop with the device controller: ``hic_tick`` once per step of h (= dt), its torque
     held over the step (zero-order hold) on the plant's RK4 step (``hic_plant_step``), the sensor
     (``hic_plant_sense``)
@@ -95,8 +97,13 @@ def run(scenario="hic", jla: bool = True, dt: float | None = None, f_c: float = 
     raising ``SimulationError`` on divergence as ``simulate`` does; ``simulate(..., sampling="tick",
     f_c=..., dtau_max=...)`` calls this. The energy tank's parameters go to the tick; the result's
     ``tank`` holds E_t at each step's start (column 0; W_out and W_in, which the tick does not
-    integrate, are NaN). ``device``: what makes the controller, called as ``Device`` is (None:
-    ``Device``): e.g. one whose tick runs on the target (``hic_sym.target.pil``)."""
+    integrate, are NaN). By default the whole loop runs as one compiled Function,
+    ``hic_device_horizon`` (``sim.device_horizon``: the tick's state carried in the horizon, at the
+    horizon's speed; backend "device"); ``python_loop=True`` runs it here in Python, tick by tick
+    through ``Device`` (backend "device-loop"), the reference the compiled horizon is held to, bit for
+    bit (tests/test_device_horizon.py). ``device``: what makes the controller, called as ``Device`` is
+    (None: ``Device``), e.g. one whose tick runs on the target (``hic_sym.target.pil``); a ``device``
+    runs the Python loop."""
     from hic_sym.sim.library import c_function
     from hic_sym.sim.references import reference_expr
 
@@ -105,6 +112,8 @@ def run(scenario="hic", jla: bool = True, dt: float | None = None, f_c: float = 
     dt = h if dt is None else dt
     if abs(dt - h) > 1e-12 * h:
         raise ValueError(f"dt must equal the step h = {h:g} s (one tick a step), got {dt!r}")
+    if device is None and not python_loop:
+        return _run_horizon(run_, check_tick_params(dt, f_c, dtau_max, k_stale), raise_on_divergence)
     make = Device if device is None else device
     dev = make(dt=dt, f_c=f_c, dtau_max=dtau_max, k_stale=k_stale, config=run_.config)  # the run's arm
     dev.set(**{k: run_.args[k] for k in GAIN_NAMES}, **dict(zip(TANK_NAMES, map(float, run_.args["tank"]))))
@@ -147,7 +156,20 @@ def run(scenario="hic", jla: bool = True, dt: float | None = None, f_c: float = 
         if k < N:
             s = plant(s=s, tau=out["tau"])["s_next"].copy()
     out = {"s": S, **logs, "Phi": Phi[:, None], "z": z, "fault": fault[:, None], "E": E[:, None], "tank_state": tank}
-    return finish(run_, out, "device", raise_on_divergence=raise_on_divergence)
+    return finish(run_, out, "device-loop", raise_on_divergence=raise_on_divergence)
+
+
+def _run_horizon(run_, tick_params: dict, raise_on_divergence: bool):
+    """``run``'s loop as one call of the compiled ``hic_device_horizon``; the same ``SimResult``."""
+    from hic_sym.sim.library import compiled_c
+
+    fn = compiled_c("hic_device_horizon", run_.config)
+    out = fn(copy=True, **{k: run_.args[k] for k in ("s0", "h", *DEVICE_PARAMS[:-len(TICK_PARAMS)], "noise")},
+             **tick_params)
+    tank = np.full((run_.N + 1, 3), np.nan)  # E_t at each step's start (W_out, W_in: not integrated)
+    tank[:, 0] = out["E_t"].ravel()
+    logs = {k: out[k] if out[k].ndim == 2 else out[k].reshape(run_.N + 1, -1) for k in LOG_NAMES}
+    return finish(run_, {"s": out["s"], **logs, "tank_state": tank}, "device", raise_on_divergence=raise_on_divergence)
 
 
 REPLAY_FIELDS = (("q", 3), ("dq", 3), ("x_d", 2), ("dx_d", 2), ("ddx_d", 2), ("F_d", 2), ("F_e", 2), ("F_seq", 1),

@@ -10,7 +10,7 @@ from hic_sym.sim.runs import PreparedRun, SimResult, finish, prepare, run_horizo
 
 __all__ = ["simulate", "simulate_batch", "check_start_pose"]
 
-_TICK_ONLY = ("sampling", "dt", "f_c", "dtau_max", "k_stale")  # device.run's own arguments
+_TICK_ONLY = ("sampling", "dt", "f_c", "dtau_max", "k_stale", "python_loop")  # device.run's own arguments
 
 
 def simulate(scenario="hic", jla: bool = True, backend: str = "compiled", on_divergence: str = "raise",

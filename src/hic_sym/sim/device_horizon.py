@@ -1,0 +1,132 @@
+"""The device loop as one Function: ``hic_device_horizon``, the closed loop ``sim.device.run`` closes
+in Python (the plant's sense, the force sensor, the wall's loss, the device tick ``hic_tick``, the
+plant's RK4 step with the torque held) over the whole horizon, the tick's state ``xs`` carried in
+``mapaccum``'s accumulator as ``sampling="zoh"`` carries the held torque.
+
+Tick k (t = k h, k = 0..N) does what the Python loop does, from the same CasADi expressions:
+
+- the wall gives way from the first tick at or after its t_loss: its stiffness and damping times
+  (k h < t_loss), exactly the wall's or 0 (the step that crosses t_loss still feels the wall, as
+  the plant step has no time);
+- ``plant_sense`` (``closed_loop.build_plant_step``) at the tick's state: F_e, x, E;
+- the sensor's reading ``environment.sensor_expr`` over F_e and the last three ticks' F_e (the buffer
+  starts filled with F_e at s0) plus noise_k (none at k = N);
+- ``build_tick``'s tick with F_seq = (k + 1) mod 2^16, reset 0, the state of the last tick (zeros at
+  the first: the tick starts from its first reading);
+- ``plant_step`` under the tick's torque, for k < N.
+
+The result equals the Python loop's bit for bit where the C compiler evaluates the same operations
+in the same order (tests/test_device_horizon.py holds it to that): the generated code inlines
+the same SX graph as ``hic_plant_sense``, ``hic_tick`` and ``hic_plant_step``; CasADi's common
+subexpressions only merge identical nodes, the sensor's sum differs from the loop's only by the
+order of added exact zeros (at most two of its weights are non-zero), and no input is a constant
+the graph could fold (``reset`` is a parameter of the body, given 0). ``E_t`` is the tank's energy
+at each tick's start, as the loop logs it: the state's after the tick before, E_t0 at the first.
+"""
+
+from __future__ import annotations
+
+import casadi as ca
+import numpy as np
+
+from hic_sym.arm.params import ArmParams
+from hic_sym.control.gains import ControllerGains
+from hic_sym.control.law import GAIN_NAMES, gain_symbols, scalar_default
+from hic_sym.control.ranges import SEQ_MODULUS
+from hic_sym.control.tank import N_TANK, TANK_NAMES
+from hic_sym.control.tick import TICK_DEFAULTS, TICK_PARAMS, build_tick, state_index, state_size
+from hic_sym.sim.closed_loop import LOG_NAMES, build_plant_step
+from hic_sym.sim.environment import N_DELAY, N_WALL, sensor_expr
+from hic_sym.sim.references import N_REF, reference_expr
+
+__all__ = ["DEVICE_PARAMS", "build_device_horizon"]
+
+# the parameters of the device horizon, in order: the closed loop's (no ``inertial``) and the tick's
+DEVICE_PARAMS = GAIN_NAMES + ("wall", "ref", "F_delay", "tank") + TICK_PARAMS
+
+
+def _body(ctrl: ArmParams, plant: ArmParams, sizes: list[int]):
+    """One tick as SX: the symbols xk = (s, k, F_past, xs), p = (h, the ``DEVICE_PARAMS``, reset) and
+    noise, xk_next, the logs by name and ``plant_sense``."""
+    n = ctrl.n
+    nf, nx = 2 * N_DELAY, state_size(n)
+    xk = ca.SX.sym("xk", 2 * n + 1 + nf + nx)
+    p = ca.SX.sym("p", 1 + sum(sizes) + 1)
+    nk = ca.SX.sym("nk", 2)
+    split = np.cumsum([1] + sizes).tolist()
+    h, reset = p[0], p[-1]
+    pv = dict(zip(DEVICE_PARAMS, (p[a:b] for a, b in zip(split[:-1], split[1:]))))
+    s, k, F_past, xs = xk[:2 * n], xk[2 * n], xk[2 * n + 1:2 * n + 1 + nf], xk[2 * n + 1 + nf:]
+    sense, step = build_plant_step(plant)
+    tick = build_tick(ctrl, name="tick")
+    t = k * h
+    wall = pv["wall"]
+    alive = t < wall[3]  # the wall's stiffness and damping until its t_loss
+    wall_now = ca.vertcat(wall[0], wall[1] * alive, wall[2] * alive)
+    F_e, x, E = sense.call([s, wall_now])
+    x_d, dx_d, ddx_d, F_d = reference_expr(pv["ref"], t)
+    reading = sensor_expr(F_e, F_past, pv["F_delay"]) + nk
+    tank = pv["tank"]
+    tick_in = {"q": s[:n], "dq": s[n:], "x_d": x_d, "dx_d": dx_d, "ddx_d": ddx_d, "F_d": F_d, "F_e": reading,
+               **{g: pv[g] for g in GAIN_NAMES}, **{k_: pv[k_] for k_ in TICK_PARAMS},
+               **{name: tank[i] for i, name in enumerate(TANK_NAMES)},
+               "F_seq": ca.fmod(k + 1, SEQ_MODULUS), "reset": reset, "xs": xs}
+    out = tick.call(tick_in)
+    s_next = step.call([s, out["tau"], wall_now, h])[0]
+    xk_next = ca.vertcat(s_next, k + 1, F_e, F_past[:nf - 2], out["xs_next"])
+    every = {"x": x, "x_d": x_d, "F_e": F_e, "F_d": F_d, "tau": out["tau"], "Phi": out["Phi"], "z": out["z"],
+             "fault": out["fault"], "E": E}
+    return xk, p, nk, xk_next, every, sense
+
+
+def build_device_horizon(ctrl: ArmParams | None = None, plant: ArmParams | None = None, N: int = 4000,
+                         name: str = "hic_device_horizon") -> ca.Function:
+    """``hic_device_horizon(s0, h, gains..., wall, ref, F_delay, tank, dt, f_c, dtau_max, k_stale,
+    noise (2 x N)) -> s (2n x N+1), x, x_d, F_e, F_d, tau, Phi, z, fault, E (each . x N+1), E_t (1 x
+    N+1)``: N + 1 ticks of the device loop (see the module's docstring); column k is tick k, at t =
+    k h. ``ctrl``: the controller's arm (the tick's; None: the paper's); ``plant``: the simulated
+    arm (None: the controller's). The tick's parameters (dt = h, f_c, dtau_max, k_stale: checked by
+    the caller, ``tick.check_tick_params``) default to ``tick.TICK_DEFAULTS``."""
+    if int(N) != N or N < 1:
+        raise ValueError(f"N must be a positive whole number of steps, got {N!r}")
+    N = int(N)
+    ctrl = ArmParams.paper() if ctrl is None else ctrl
+    plant = ctrl if plant is None else plant
+    if plant.n != ctrl.n:
+        raise ValueError(f"plant has {plant.n} joints but the controller's model has {ctrl.n}")
+    n = ctrl.n
+    gains = ControllerGains.for_arm(ctrl)
+    g_sym = gain_symbols(n)
+    sizes = [g_sym[g].numel() for g in GAIN_NAMES] + [N_WALL, N_REF, 1, N_TANK] + [1] * len(TICK_PARAMS)
+    xk, p, nk, xk_next, every, sense = _body(ctrl, plant, sizes)
+    log = ca.vertcat(*(every[k] for k in LOG_NAMES))
+    # what depends on the parameters alone (the gains' checks, the sensor's weights, h / 6, ...),
+    # once per horizon: CasADi's extract_parametric splits it off exactly
+    body, e_syms, e_exprs = ca.extract_parametric([xk_next, log], p)
+    e = ca.vertcat(*e_syms)
+    invariants = ca.Function("device_invariants", [p], [ca.vertcat(*e_exprs)], ["p"], ["e"], {"cse": True})
+    packed = ca.Function("device_tick", [xk, p, e, nk], body, ["xk", "p", "e", "noise"], ["xk_next", "log"],
+                         {"cse": True})
+
+    s0, hm = ca.MX.sym("s0", 2 * n), ca.MX.sym("h")
+    p_in = [ca.MX.sym(k, size) for k, size in zip(DEVICE_PARAMS, sizes)]
+    noise = ca.MX.sym("noise", 2, N)
+    named = dict(zip(DEVICE_PARAMS, p_in))
+    wall0 = named["wall"]
+    alive0 = 0 < wall0[3]  # the wall at the first tick (t = 0)
+    F0 = sense.call([s0, ca.vertcat(wall0[0], wall0[1] * alive0, wall0[2] * alive0)])[0]
+    pm = ca.vertcat(hm, *p_in, 0)  # reset: 0 on every tick
+    em = invariants(pm)
+    x0 = ca.vertcat(s0, 0, ca.repmat(F0, N_DELAY, 1), ca.DM.zeros(state_size(n)))
+    X, L = packed.mapaccum("device_ticks", N)(x0, pm, em, noise)
+    last = packed.call([X[:, -1], pm, em, ca.DM.zeros(2)])[1]  # tick N: logged, no noise, no step
+    L = ca.horzcat(L, last)
+    rows = np.cumsum([0] + [every[k].numel() for k in LOG_NAMES]).tolist()
+    logs = [L[a:b, :] for a, b in zip(rows[:-1], rows[1:])]
+    e_t = 2 * n + 1 + 2 * N_DELAY + state_index(n, "E_t")
+    E_t = ca.horzcat(named["tank"][1], X[e_t, :])  # at each tick's start: E_t0, then the state's
+    defaults = ([0.0, 0.0] + [scalar_default(gains, g) for g in GAIN_NAMES] + [0.0] * 4
+                + [TICK_DEFAULTS[k] for k in TICK_PARAMS] + [0.0])
+    return ca.Function(name, [s0, hm, *p_in, noise], [ca.horzcat(s0, X[:2 * n, :]), *logs, E_t],
+                       ["s0", "h", *DEVICE_PARAMS, "noise"], ["s", *LOG_NAMES, "E_t"], {"default_in": defaults})
+
