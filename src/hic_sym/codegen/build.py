@@ -139,8 +139,7 @@ def _digest(payload: dict, modules: tuple[str, ...] = ()) -> str:
     """SHA-256 of ``payload``, the CasADi version and the package modules that build the graphs."""
     here = Path(__file__).parents[1]  # the package's root
     payload = {
-        **payload,
-        "casadi": ca.__version__,
+        **payload, "casadi": ca.__version__,
         "modules": {m: hashlib.sha256((here / f"{m}.py").read_bytes()).hexdigest() for m in (*_GRAPH_MODULES, *modules)},
     }
     return hashlib.sha256(json.dumps(payload, sort_keys=True).encode()).hexdigest()
@@ -405,9 +404,7 @@ def library(fn_name: str, config: BuildConfig | None = None) -> Path:
     so_path = out_dir / "lib" / f"{unit}.so"
     embedded = _library_hash(so_path, unit)
     if embedded != digest:
-        raise BuildError(
-            f"refusing {so_path}: it embeds hash {str(embedded)[:12]}, expected {digest[:12]}"
-        )
+        raise BuildError(f"refusing {so_path}: it embeds hash {str(embedded)[:12]}, expected {digest[:12]}")
     return so_path
 
 
