@@ -164,15 +164,28 @@ def horizon_cases(inp: Inputs, vs_numpy: Callable[[object], float], numpy_what: 
     # different arithmetic (numpy against generated code), rounding amplified over 4000 steps
     vs_zoh = trajectory_check(1e-9, zoh_s, zoh_what)
     label = sc.label
+    tick_loop, tick_horizon = (_device_traj(simulate(sc, sampling="tick", python_loop=pl)) for pl in (True, False))
     return [
         Case(f"{label} 4 s: compiled full horizon (simulate)", "horizon",
              lambda: np.column_stack([(r := simulate(sc)).q, r.dq]), vs_numpy, numpy_what),
         Case(f"{label} 4 s: compiled full horizon, controller held over each step (sampling='zoh')", "horizon",
              lambda: np.column_stack([(r := simulate(sc, sampling="zoh")).q, r.dq]), vs_zoh, zoh_what),
+        # the device loop, compiled and in Python: the same SX graph, bit for bit (tests/test_device_horizon.py)
+        Case(f"{label} 4 s: compiled device horizon, hic_tick once a step (sampling='tick')", "horizon",
+             lambda: _device_traj(simulate(sc, sampling="tick")),
+             trajectory_check(0.0, tick_loop, "the Python device loop"), "the Python device loop (python_loop=True)"),
+        Case(f"{label} 4 s: Python device loop over the compiled tick and plant step (sampling='tick', python_loop=True)",
+             "horizon", lambda: _device_traj(simulate(sc, sampling="tick", python_loop=True)),
+             trajectory_check(0.0, tick_horizon, "the compiled device horizon"), "the compiled device horizon"),
         Case(f"{label} 4 s: interpreted full horizon", "horizon",
              lambda: np.asarray(horizon_function(N, "interpreted").call({"s0": s0, "h": h, **inp.params})["s"]).T,
              vs_numpy, numpy_what),
     ]
+
+
+def _device_traj(r) -> np.ndarray:
+    """A device run's trajectory and what its tick decided: (q, dq, tau, fault bits) a row per step."""
+    return np.column_stack([r.q, r.dq, r.tau, r.fault])
 
 
 def python_loop_cases(inp: Inputs, vs_numpy: Callable[[object], float], numpy_what: str) -> list[Case]:
