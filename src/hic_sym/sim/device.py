@@ -1,5 +1,6 @@
 """The device runtime: ``Device`` owns the tick's state and calls the compiled ``hic_tick``;
-``run`` closes the loop through it (``simulate(..., sampling="tick")``); the recorded replay
+``run`` closes the loop with it (``simulate(..., sampling="tick")``: one compiled Function,
+``sim.device_horizon``, or tick by tick in Python, the reference); the recorded replay
 the firmware plays (``hic_tick_replay.h``, written by ``python build.py``, above the simulator)."""
 
 from __future__ import annotations

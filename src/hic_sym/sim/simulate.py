@@ -36,7 +36,9 @@ def simulate(scenario="hic", jla: bool = True, backend: str = "compiled", on_div
             "stage" (the controller at every RK4 stage, the default), "zoh" (once per step, its
             torque held: a controller ticking at 1/h) or "tick" (the device controller ``hic_tick``
             once per step, with its force filter, torque-rate limit, latch and watchdog; its
-            parameters f_c, dtau_max, k_stale as overrides: see ``hic_sym.control.tick``).
+            parameters f_c, dtau_max, k_stale as overrides: see ``hic_sym.control.tick``), one compiled
+            Function (``sim.device_horizon``); with python_loop=True, the Python loop over the compiled
+            tick that it equals bit for bit, the reference (``sim.device.run``).
 
         on_divergence: "raise" (the default) or "keep": return the run with ``diverged`` set to the
             reason (the step and the time) instead of raising.
