@@ -91,3 +91,13 @@ def test_bad_tick_parameter_is_refused_by_name(field, value):
     """The horizon checks the tick's parameters as ``Device`` does: a ValueError naming the field."""
     with pytest.raises(ValueError, match=field):
         run("hic", True, T=0.01, **{field: value})
+
+
+@pytest.mark.slow
+def test_sensor_counter_wraps_as_the_device_takes_it():
+    """65 600 ticks (h = 10 ms, f_c below its Nyquist 50 Hz): the sensor's counter passes 2^16 and
+    wraps to 0 as ``Device.tick`` takes it (a counter of 65536 is out of range and would latch); the
+    same bits as the loop's, never latched."""
+    a, b = (run("ic", True, h=0.01, T=656.0, f_c=40.0, python_loop=pl) for pl in (False, True))
+    _assert_same_bits(a, b)
+    assert not (a.fault & 1).any()
