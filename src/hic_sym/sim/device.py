@@ -17,8 +17,7 @@ from hic_sym.control.law import GAIN_NAMES
 from hic_sym.control.ranges import SEQ_MODULUS
 from hic_sym.control.tank import TANK_NAMES
 from hic_sym.control.tick import TICK_DEFAULTS, TICK_PARAMS, build_tick, check_tick_params, state_index, state_size
-from hic_sym.sim.closed_loop import LOG_NAMES
-from hic_sym.sim.device_horizon import DEVICE_PARAMS
+from hic_sym.sim.closed_loop import LOG_NAMES, param_names
 from hic_sym.sim.environment import N_DELAY, N_WALL_FORCE, delay_weights
 from hic_sym.sim.runs import finish, prepare
 
@@ -165,8 +164,7 @@ def _run_horizon(run_, tick_params: dict, raise_on_divergence: bool):
     from hic_sym.sim.library import compiled_c
 
     fn = compiled_c("hic_device_horizon", run_.config)
-    out = fn(copy=True, **{k: run_.args[k] for k in ("s0", "h", *DEVICE_PARAMS[:-len(TICK_PARAMS)], "noise")},
-             **tick_params)
+    out = fn(copy=True, **{k: run_.args[k] for k in ("s0", "h", *param_names(), "noise")}, **tick_params)
     tank = np.full((run_.N + 1, 3), np.nan)  # E_t at each step's start (W_out, W_in: not integrated)
     tank[:, 0] = out["E_t"].ravel()
     logs = {k: out[k] if out[k].ndim == 2 else out[k].reshape(run_.N + 1, -1) for k in LOG_NAMES}

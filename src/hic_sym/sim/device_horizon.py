@@ -35,14 +35,14 @@ from hic_sym.control.law import GAIN_NAMES, gain_symbols, scalar_default
 from hic_sym.control.ranges import SEQ_MODULUS
 from hic_sym.control.tank import N_TANK, TANK_NAMES
 from hic_sym.control.tick import TICK_DEFAULTS, TICK_PARAMS, build_tick, state_index, state_size
-from hic_sym.sim.closed_loop import LOG_NAMES, build_plant_step
+from hic_sym.sim.closed_loop import LOG_NAMES, build_plant_step, param_names
 from hic_sym.sim.environment import N_DELAY, N_WALL, sensor_expr
 from hic_sym.sim.references import N_REF, reference_expr
 
 __all__ = ["DEVICE_PARAMS", "build_device_horizon"]
 
 # the parameters of the device horizon, in order: the closed loop's (no ``inertial``) and the tick's
-DEVICE_PARAMS = GAIN_NAMES + ("wall", "ref", "F_delay", "tank") + TICK_PARAMS
+DEVICE_PARAMS = param_names() + TICK_PARAMS
 
 
 def _body(ctrl: ArmParams, plant: ArmParams, sizes: list[int]):
