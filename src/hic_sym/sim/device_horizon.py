@@ -45,6 +45,13 @@ __all__ = ["DEVICE_PARAMS", "build_device_horizon"]
 DEVICE_PARAMS = param_names() + TICK_PARAMS
 
 
+def _wall_at(wall, t):
+    """The plant's wall (y_wall, K_e, B_e) at tick time t from the loop's (y_wall, K_e, B_e, t_loss):
+    its stiffness and damping times (t < t_loss), exactly the wall's or 0 (SX or MX)."""
+    alive = t < wall[3]
+    return ca.vertcat(wall[0], wall[1] * alive, wall[2] * alive)
+
+
 def _body(ctrl: ArmParams, plant: ArmParams, sizes: list[int]):
     """One tick as SX: the symbols xk = (s, k, F_past, xs), p = (h, the ``DEVICE_PARAMS``, reset) and
     noise, xk_next, the logs by name and ``plant_sense``."""
@@ -60,9 +67,7 @@ def _body(ctrl: ArmParams, plant: ArmParams, sizes: list[int]):
     sense, step = build_plant_step(plant)
     tick = build_tick(ctrl, name="tick")
     t = k * h
-    wall = pv["wall"]
-    alive = t < wall[3]  # the wall's stiffness and damping until its t_loss
-    wall_now = ca.vertcat(wall[0], wall[1] * alive, wall[2] * alive)
+    wall_now = _wall_at(pv["wall"], t)
     F_e, x, E = sense.call([s, wall_now])
     x_d, dx_d, ddx_d, F_d = reference_expr(pv["ref"], t)
     reading = sensor_expr(F_e, F_past, pv["F_delay"]) + nk
@@ -112,9 +117,7 @@ def build_device_horizon(ctrl: ArmParams | None = None, plant: ArmParams | None 
     p_in = [ca.MX.sym(k, size) for k, size in zip(DEVICE_PARAMS, sizes)]
     noise = ca.MX.sym("noise", 2, N)
     named = dict(zip(DEVICE_PARAMS, p_in))
-    wall0 = named["wall"]
-    alive0 = 0 < wall0[3]  # the wall at the first tick (t = 0)
-    F0 = sense.call([s0, ca.vertcat(wall0[0], wall0[1] * alive0, wall0[2] * alive0)])[0]
+    F0 = sense.call([s0, _wall_at(named["wall"], 0)])[0]  # the sensor's buffer starts filled with it
     pm = ca.vertcat(hm, *p_in, 0)  # reset: 0 on every tick
     em = invariants(pm)
     x0 = ca.vertcat(s0, 0, ca.repmat(F0, N_DELAY, 1), ca.DM.zeros(state_size(n)))
