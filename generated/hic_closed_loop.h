@@ -89,6 +89,24 @@ int hic_plant_step_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int
 #define hic_plant_step_SZ_RES 1
 #define hic_plant_step_SZ_IW 0
 #define hic_plant_step_SZ_W 0
+int hic_device_horizon(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
+int hic_device_horizon_checkout(void);
+void hic_device_horizon_release(int mem);
+void hic_device_horizon_incref(void);
+void hic_device_horizon_decref(void);
+casadi_int hic_device_horizon_n_in(void);
+casadi_int hic_device_horizon_n_out(void);
+casadi_real hic_device_horizon_default_in(casadi_int i);
+const char* hic_device_horizon_name_in(casadi_int i);
+const char* hic_device_horizon_name_out(casadi_int i);
+const casadi_int* hic_device_horizon_sparsity_in(casadi_int i);
+const casadi_int* hic_device_horizon_sparsity_out(casadi_int i);
+int hic_device_horizon_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+int hic_device_horizon_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+#define hic_device_horizon_SZ_ARG 57
+#define hic_device_horizon_SZ_RES 21
+#define hic_device_horizon_SZ_IW 0
+#define hic_device_horizon_SZ_W 859496
 void hic_closed_loop__casadi_version(int* major, int* minor, int* patch);
 int hic_closed_loop__casadi_int_size(void);
 int hic_closed_loop__casadi_real_size(void);

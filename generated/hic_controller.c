@@ -1050,4 +1050,4 @@ CASADI_SYMBOL_EXPORT int hic_controller_work_bytes(casadi_int *sz_arg, casadi_in
 
 /* hic_sym: SHA-256 of the inputs these sources were generated from */
 CASADI_SYMBOL_EXPORT const char* hic_controller_source_hash(void);
-const char* hic_controller_source_hash(void) { return "133b428244689384ca28fea858aa2cd788ac140641e3a38e68ed56ff62fed9de"; }
+const char* hic_controller_source_hash(void) { return "8c5ee72ffe5fe4123e4fec98ecfe0f67c31cf0746495d9fa879707dddb15ad86"; }
