@@ -167,3 +167,17 @@ def test_a_server_that_ends_or_stays_silent_is_refused(tmp_path):
         link.TickLink(["true"])
     with pytest.raises(codegen.BuildError, match="sent nothing"):
         link.TickLink(["sleep", "10"], timeout=0.3)
+
+
+def test_the_committed_report_is_of_the_current_tick():
+    """docs/verification/report.md (the page the documentation site shows) was written for the
+    hic_tick_f32.c that python build.py generates now: its recorded SHA-256 is the source's. Refresh:
+    hic-sym verify-target --out docs/verification."""
+    import re
+    from pathlib import Path
+
+    page = (Path(__file__).resolve().parents[1] / "docs" / "verification" / "report.md").read_text()
+    m = re.search(r"for `hic_tick_f32.c` \(SHA-256 ([0-9a-f]+)\)", page)
+    current = codegen.sha256_hex((codegen.generated_dir() / "hic_tick_f32.c").read_bytes())
+    assert m is not None and current.startswith(m.group(1)), (
+        "docs/verification/report.md is stale: run hic-sym verify-target --out docs/verification")
