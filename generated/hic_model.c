@@ -1537,4 +1537,4 @@ CASADI_SYMBOL_EXPORT int hic_energy_work_bytes(casadi_int *sz_arg, casadi_int* s
 
 /* hic_sym: SHA-256 of the inputs these sources were generated from */
 CASADI_SYMBOL_EXPORT const char* hic_model_source_hash(void);
-const char* hic_model_source_hash(void) { return "8c5ee72ffe5fe4123e4fec98ecfe0f67c31cf0746495d9fa879707dddb15ad86"; }
+const char* hic_model_source_hash(void) { return "2c724dd501a665aa115abb459ad9f9c7fdf3653214c7c4e1559e2672f3b28ab7"; }

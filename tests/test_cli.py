@@ -339,7 +339,10 @@ def test_simulate_contact_loss_sensor_delay_and_tank_options(tmp_path, capsys):
     data = np.loadtxt(out, delimiter=",", skiprows=1)
     r = hic_sym.simulate("hic", t_loss=2.0, F_delay=1.5, tank=1, E_t0=0.2, tank_refill=0.25)
     off = hic_sym.simulate("hic", F_delay=1.5)
-    assert np.allclose(data, r.table(), rtol=1e-8, atol=1e-9) and not np.allclose(data, off.table(), rtol=1e-3)
+    assert out.read_text().splitlines()[0].endswith(",tau3,E_t,W_out,W_in")  # with --tank, the tank's columns
+    assert np.allclose(data, r.table(tank=True), rtol=1e-8, atol=1e-9)
+    assert not np.allclose(data[:, :-3], off.table(), rtol=1e-3)
+    assert "tank: lowest E_t" in capsys.readouterr().out
     for args, needle in ((["--sensor-delay", "4"], "--sensor-delay: F_delay must be a number of steps in [0, 3]"),
                          (["--wall-gives-way", "-1"], "--wall-gives-way: t_loss must be a time (s) >= 0"),
                          (["--tank-param", "E=1"], "--tank-param must be NAME=V"),

@@ -209,7 +209,7 @@ def test_firmware_on_emulated_cortex_m4f(tmp_path, tank, tick_without_tank):
         np.testing.assert_array_equal(tick_without_tank.tau, run.tau)
     # issue 22's bar: with the tank, at most 15 % more instructions than the tick without its graph,
     # measured side by side (this build: see docs/passivity.md). Regression bounds 10 % above this
-    # build's measured 14363 B of .text (fminf/fmaxf inline) and 496 B of stack
+    # build's measured 14539 B of .text (fminf/fmaxf inline) and 488 B of stack (the bound kept at 548 B)
     assert run.instructions.max() <= 1.15 * base
     assert run.tick_text <= 16000 and run.tick_stack <= 548
     assert run.tick_data == 0 and run.tick_bss == 0 and run.heap_symbols == ()

@@ -418,10 +418,10 @@ def test_sensor_reads_the_force_the_delay_ago():
         assert np.array_equal(np.asarray(ca.evalf(sensor_expr(ca.DM(F[0]), past, ca.DM(k)))).ravel(), F[k])
     half = np.asarray(ca.evalf(sensor_expr(ca.DM(F[0]), past, ca.DM(1.5)))).ravel()
     np.testing.assert_allclose(half, 0.5 * (F[1] + F[2]), rtol=0, atol=1e-15)  # the weights 0.5 and 0.5, rounded
-    for bad in (-1, 3.5, "x", math.nan, math.inf, True, None):
+    for bad in (-1, 3.5, "x", "1.5", math.nan, math.inf, True, None):
         with pytest.raises(ValueError, match="F_delay"):
             check_delay(bad)
-    assert check_delay(2) == 2.0 and check_delay("1.5") == 1.5
+    assert check_delay(2) == 2.0 and check_delay(np.float64(1.5)) == 1.5
 
 
 def test_contact_loss_figures_on_a_known_trajectory():

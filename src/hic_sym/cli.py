@@ -67,6 +67,8 @@ def _metrics_line(r) -> str:
 
 
 def _cmd_simulate(args) -> int:
+    import numpy as np
+
     from hic_sym.sim.simulate import simulate
 
     scenario, jla, overrides = run_from_args(args)  # the scenario file checked before any work
@@ -77,10 +79,11 @@ def _cmd_simulate(args) -> int:
             raise ValueError(f"--plot needs a file extension (.png, .pdf, .svg), got {args.plot!r}")
         plot = staged.file(args.plot) if args.plot else None
         r = simulate(scenario, jla=jla, backend="interpreted" if args.interpreted else "compiled", **overrides)
-        r.to_csv(out)
+        tank = bool(overrides.get("tank"))
+        r.to_csv(out, tank=tank)  # with --tank, the tank's E_t, W_out, W_in columns
         if plot:
             _save_figure(r, plot)
-        metrics = _metrics_line(r)  # inside: a failure here leaves no output either
+        metrics = _metrics_line(r) + (f"; tank: lowest E_t {np.nanmin(r.tank[:, 0]):.4g} J" if tank else "")
     print(f"{r.scenario.label} ({r.backend}): {len(r.t)} rows -> {args.out}; {metrics}")
     _warn_wall_crossings(r)
     return 0

@@ -34,6 +34,7 @@ from hic_sym.control.gains import ControllerGains
 from hic_sym.control.law import GAIN_NAMES
 from hic_sym.control.tank import TankParams
 from hic_sym.sim.closed_loop import build_closed_loop, param_names
+from hic_sym.sim.environment import N_DELAY
 from hic_sym.sim.library import c_function, compiled, controller, horizon_function
 from hic_sym.sim.scenarios import Scenario
 from hic_sym.sim.scenarios import scenario as named_scenario
@@ -136,7 +137,8 @@ def step_cases(inp: Inputs) -> list[Case]:
                                  inp.params["wall"])
     step_np = rk4_loop(inp.s0, 1, inp.h, field)[1]
     loop = build_closed_loop()
-    step_args = [inp.s0, 0.0, inp.h, *(inp.params[k] for k in param_names()), np.zeros(2), np.zeros(2), np.zeros(3)]
+    step_args = [inp.s0, 0.0, inp.h, *(inp.params[k] for k in param_names()), np.zeros(2 * N_DELAY), np.zeros(2),
+                 np.zeros(3)]  # the sensor's buffer, the noise, the tank's state
     ext_step = compiled("hic_step")
     c_step = c_function("hic_step")
     c_step(s=inp.s0, t=0.0, h=inp.h, **inp.params)

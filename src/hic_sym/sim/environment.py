@@ -41,10 +41,9 @@ class WallParams:
     t_loss: float = math.inf
 
     def __post_init__(self) -> None:
-        try:
-            t_loss = float(self.t_loss)
-        except (TypeError, ValueError):
-            raise ValueError(f"t_loss must be a number (s) or inf (never), got {self.t_loss!r}") from None
+        if isinstance(self.t_loss, (str, bytes, bool)) or not hasattr(self.t_loss, "__float__"):
+            raise ValueError(f"t_loss must be a time (s) >= 0 or inf (never), got {self.t_loss!r}")
+        t_loss = float(self.t_loss)
         if not t_loss >= 0.0:  # (a NaN fails too)
             raise ValueError(f"t_loss must be a time (s) >= 0 or inf (never), got {self.t_loss!r}")
         object.__setattr__(self, "t_loss", t_loss)
@@ -86,10 +85,8 @@ F_DELAY_MAX = float(N_DELAY)  # the longest delay (steps): 3 ms at h = 1 ms
 def check_delay(F_delay) -> float:
     """The force sensor's delay F_delay (steps, 0..F_DELAY_MAX; a fraction interpolates between two
     samples), as a float; a ValueError names it and the value otherwise (a bool too)."""
-    try:
-        d = math.nan if isinstance(F_delay, bool) else float(F_delay)
-    except (TypeError, ValueError):
-        d = math.nan
+    number = hasattr(F_delay, "__float__") and not isinstance(F_delay, (str, bytes, bool))
+    d = float(F_delay) if number else math.nan  # (a string, a bool, None: refused)
     if not 0.0 <= d <= F_DELAY_MAX:  # (a NaN fails too)
         raise ValueError(f"F_delay must be a number of steps in [0, {F_DELAY_MAX:g}] (a fraction interpolates), "
                          f"got {F_delay!r}")

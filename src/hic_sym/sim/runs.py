@@ -92,7 +92,9 @@ class SimResult:
         diverged: why the run diverged, for a batch run kept with on_divergence="keep" (else None);
         logs: the logs this run computed (``simulate(..., logs=...)``): a log not among them is None;
         tank: the energy tank's state (N+1, 3): E_t, the energy delivered through the governed
-        actions W_out and the energy refilled W_in (J; ``control.tank``); None where not run.
+        actions W_out and the energy refilled W_in (J; ``control.tank``); with the tank off E_t stays
+        at E_t0 and W_out = W_in = 0; with ``sampling="tick"`` W_out and W_in are NaN (the tick
+        integrates E_t alone); None where not run.
     """
 
     t: np.ndarray
@@ -126,16 +128,19 @@ class SimResult:
         return (["t"] + [f"q{i + 1}" for i in range(n)] + [f"dq{i + 1}" for i in range(n)]
                 + ["x", "y", "xd", "yd", "Fx", "Fy", "Fdx", "Fdy"] + [f"tau{i + 1}" for i in range(n)])
 
-    def table(self) -> np.ndarray:
+    def table(self, tank: bool = False) -> np.ndarray:
+        """The CSV's columns (``columns``), and with ``tank`` the tank's E_t, W_out, W_in last."""
         self._need("x", "x_d", "F_e", "F_d", "tau")
-        return np.column_stack([self.t, self.q, self.dq, self.x, self.x_d, self.F_e, self.F_d, self.tau])
+        cols = [self.t, self.q, self.dq, self.x, self.x_d, self.F_e, self.F_d, self.tau]
+        return np.column_stack(cols + ([self.tank] if tank and self.tank is not None else []))
 
-    def to_csv(self, path) -> None:
+    def to_csv(self, path, tank: bool = False) -> None:
+        """The run as CSV (``columns``; with ``tank``, the tank's E_t, W_out and W_in in J too)."""
         path = Path(path)
         with path.open("w", newline="") as f:
             w = csv.writer(f)
-            w.writerow(self.columns)
-            for row in self.table():
+            w.writerow(self.columns + (["E_t", "W_out", "W_in"] if tank and self.tank is not None else []))
+            for row in self.table(tank):
                 w.writerow([f"{v + 0.0:.10g}" for v in row])  # + 0.0: no "-0" in the file
 
     def tracking_error(self) -> np.ndarray:
@@ -190,12 +195,18 @@ def _check_divergence(t, s, logs, wall: WallParams, E_max: float | None, p_max: 
         raise SimulationError(f"simulation diverged: {why} at step {k} (t = {t[k]:.6g} s)")
 
 
+MAX_STEPS = 10_000_000  # steps a run may have (10^4 s at h = 1 ms; the logs are ~30 floats a step)
+
+
 def _steps(h: float, T: float) -> int:
     h, T = finite_number("h", h), finite_number("T", T)
     if h <= 0:
         raise ValueError(f"h must be positive, got {h!r}")
     if T <= 0:
         raise ValueError(f"T must be positive, got {T!r}")
+    if T / h > MAX_STEPS:
+        raise ValueError(f"T/h = {T / h:.3g} steps is more than the {MAX_STEPS:.0e} a run may have (T = {T!r} s, "
+                         f"h = {h!r} s): its logs alone would not fit in memory")
     N = round(T / h)
     if N < 1 or abs(N * h - T) > 1e-9 * T:
         raise ValueError(f"T must be a whole number of steps h: T = {T!r}, h = {h!r}, T/h = {T / h!r}")
@@ -346,6 +357,9 @@ def prepare(scenario, jla: bool, overrides: dict, uncertain_plant: bool = False)
         pl = plant or ctrl
         args["inertial"] = np.concatenate([pl.masses, pl.com, pl.inertias])
     sampling = overrides.get("sampling", "stage")
+    if sampling == "tick":  # simulate runs it (sim.device); a batch or a sweep does not yet
+        raise ValueError("sampling='tick' runs one run at a time: call simulate(..., sampling='tick'); "
+                         "simulate_batch and sweeps take 'stage' or 'zoh'")
     if sampling not in SAMPLING:
         raise ValueError(f"sampling must be one of {(*SAMPLING, 'tick')}, got {sampling!r}")
     logs = check_logs(overrides["logs"]) if "logs" in overrides else LOG_NAMES

@@ -1,7 +1,8 @@
 """Scenario files: a closed-loop case in TOML, read into a ``Scenario`` and checked whole before any
 code is generated (``hic-sym simulate --scenario-file``, a sweep spec's ``scenario_file``).
 
-A file (every field optional but ``reference``; the defaults are the paper's HIC case's)::
+A file (every field optional but ``reference``; q0, S, h, T and jla default to the paper's HIC case's,
+F_d to (0, 0) and the wall to none: a contact study gives both)::
 
     name = "press"             # the run's label (default: the file's stem)
     q0 = [1.0472, -1.0472, -1.0472]   # start pose (rad), one per joint
@@ -111,7 +112,9 @@ def _wall(table, where: str) -> WallParams:
         if v < 0:
             raise ValueError(f"{w}{key} must be non-negative, got {v!r}")
         values[key] = v
-    t_loss = _field(w, "gives_way_at", table["gives_way_at"]) if "gives_way_at" in table else math.inf
+    t_loss = table.get("gives_way_at", math.inf)
+    if not (isinstance(t_loss, float) and t_loss == math.inf):  # inf (TOML's inf): never
+        t_loss = _field(w, "gives_way_at", t_loss)
     try:  # the one check of t_loss (WallParams'), under the file's name for it
         return WallParams(y_wall=position[1], K_e=values["stiffness"], B_e=values["damping"], t_loss=t_loss)
     except ValueError as exc:

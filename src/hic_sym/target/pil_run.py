@@ -54,7 +54,7 @@ class Faults:
             bad = [k for k in ks if not (isinstance(k, (int, np.integer)) and 0 <= k < ticks)]
             if bad:
                 raise ValueError(f"faults.{name}: tick {bad[0]!r} outside the run's 0..{ticks - 1} (the default faults "
-                                 f"are placed for the 4-s run)")
+                                 f"are placed for the 4-s run: give --no-faults, or faults=None, for a shorter one)")
         if self.stall[1] < 0:
             raise ValueError(f"faults.stall: ticks must be >= 0, got {self.stall[1]!r}")
 
@@ -265,12 +265,11 @@ def _loop(scenario, jla, faults, tick_fn, overrides):
 
 
 def pil(scenario="hic", jla: bool = True, precision: str = "float32", faults: Faults | None = Faults(),
-        tank: bool = False, work_dir: Path | None = None, timeout: float = 120.0, **overrides) -> PilResult:
+        work_dir: Path | None = None, timeout: float = 120.0, **overrides) -> PilResult:
     """The loop closed with the tick on the emulated target, on the host in the same precision and by
     ``simulate(sampling="tick")`` (double), each with ``faults`` injected (None: none); then the host's
-    build fed the target's inputs. ``tank``: the energy tank on (tank = 1, E_t0 = 0.06 J of 0.3, as
-    the replay's). ``overrides``: ``simulate``'s (gains, T, h, ...; the arm must be the paper's: the
-    generated tick is its). The builds go to ``work_dir`` (None: a temporary folder). Raises
+    build fed the target's inputs. ``overrides``: ``simulate``'s (gains, the energy tank's tank, E_t0,
+    ..., T, h, ...; the arm must be the paper's: the generated tick is its). The builds go to ``work_dir`` (None: a temporary folder). Raises
     ``BuildError`` without the ARM toolchain or QEMU."""
     if precision not in PRECISIONS:
         raise ValueError(f"precision must be one of {PRECISIONS}, got {precision!r}")
@@ -279,7 +278,6 @@ def pil(scenario="hic", jla: bool = True, precision: str = "float32", faults: Fa
         raise ValueError(f"faults must be a Faults or None, got {type(faults).__name__}")
     if missing_tools():
         raise codegen.BuildError(missing_tools())
-    overrides = {"tank": 1.0, "E_t0": 0.06, **overrides} if tank else overrides
     faults.check(_ticks(scenario, jla, overrides))
     runs, latched, seconds = {}, {}, {}
     with tempfile.TemporaryDirectory(prefix="hic_pil_") as tmp:

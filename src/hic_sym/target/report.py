@@ -240,7 +240,8 @@ def verify_target(out_dir: Path, runs: dict | None = None) -> Verification:
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     if runs is None:
-        runs = {"tank off": pil("hic"), "tank on": pil("hic", tank=True)}
+        # the tank on at E_t0 = 0.06 J of 0.3 J, as the replay's: its scaling acts from the first tick (0.5)
+        runs = {"tank off": pil("hic"), "tank on (E_t0 = 0.06 J of 0.3)": pil("hic", tank=1, E_t0=0.06)}
     with tempfile.TemporaryDirectory(prefix="hic_verify_") as work:
         facts = object_facts(Path(work))
         cov = tick_coverage(Path(work), {name: r.inputs for name, r in runs.items()})
