@@ -1050,4 +1050,4 @@ CASADI_SYMBOL_EXPORT int hic_controller_work_bytes(casadi_int *sz_arg, casadi_in
 
 /* hic_sym: SHA-256 of the inputs these sources were generated from */
 CASADI_SYMBOL_EXPORT const char* hic_controller_source_hash(void);
-const char* hic_controller_source_hash(void) { return "2c724dd501a665aa115abb459ad9f9c7fdf3653214c7c4e1559e2672f3b28ab7"; }
+const char* hic_controller_source_hash(void) { return "aa7f02fcefcbcedb47817fbb7ee9eeccd8397dc236655312c616d5805be76503"; }

@@ -12,8 +12,8 @@ import sys
 import warnings
 from pathlib import Path
 
-from hic_sym.options import (Staged, arm_from_args, arm_options, gains_from_args, run_from_args, run_options,
-                             tank_overrides)
+from hic_sym.options import (Staged, arm_from_args, arm_options, gains_from_args, key_values, run_from_args,
+                             run_options, tank_overrides)
 
 __all__ = ["main", "parser"]
 
@@ -117,19 +117,6 @@ def _cmd_reproduce(args) -> int:
     return 0
 
 
-def _key_values(items, what: str) -> dict:
-    out = {}
-    for item in items or ():
-        key, sep, value = item.partition("=")
-        if not sep:
-            raise ValueError(f"{what} must be NAME=VALUE, got {item!r}")
-        try:
-            out[key] = float(value)
-        except ValueError:
-            raise ValueError(f"{what} {key}: {value!r} is not a number") from None
-    return out
-
-
 def _bounds(items) -> dict:
     out = {}
     for item in items or ():
@@ -166,7 +153,7 @@ def _cmd_tune(args) -> int:
     try:
         try:
             r = tune.tune(scenario, jla, free=args.free, bounds=_bounds(args.bound),
-                          weights=_key_values(args.weight, "--weight"), robust=args.robust, t_settle=args.t_settle,
+                          weights=key_values(args.weight, "--weight"), robust=args.robust, t_settle=args.t_settle,
                           max_iter=args.max_iter, **overrides)
         except tune.TuneError as exc:
             if exc.best:

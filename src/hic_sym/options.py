@@ -90,15 +90,27 @@ def tank_overrides(args) -> dict:
     items = getattr(args, "tank_param", None) or ()
     if getattr(args, "tank", False) or items:
         out["tank"] = 1
-    for item in items:
-        name, sep, value = item.partition("=")
-        if not sep or name not in TANK_NAMES[1:]:
-            raise ValueError(f"--tank-param must be NAME=V with NAME one of {', '.join(TANK_NAMES[1:])}, got {item!r}")
-        try:
-            out[name] = float(value)
-        except ValueError:
-            raise ValueError(f"--tank-param {name}: {value!r} is not a number") from None
+    for name, value in key_values(items, "--tank-param").items():
+        if name not in TANK_NAMES[1:]:
+            raise ValueError(f"--tank-param must be NAME=V with NAME one of {', '.join(TANK_NAMES[1:])}, got {name!r}")
+        out[name] = value
     return out
+
+
+def key_values(items, what: str) -> dict:
+    """``NAME=V`` items as {name: float}; ValueError names ``what``, the item and the value."""
+    out = {}
+    for item in items or ():
+        key, sep, value = item.partition("=")
+        if not sep:
+            raise ValueError(f"{what} must be NAME=VALUE, got {item!r}")
+        try:
+            out[key] = float(value)
+        except ValueError:
+            raise ValueError(f"{what} {key}: {value!r} is not a number") from None
+    return out
+
+
 
 
 def parse_floats(text: str, what: str, n: int | None = None) -> tuple[float, ...]:

@@ -43,7 +43,7 @@ from hic_sym.sim.environment import N_DELAY, N_WALL, N_WALL_FORCE, sensor_expr, 
 from hic_sym.sim.references import N_REF, reference_expr
 
 __all__ = ["ClosedLoop", "build_closed_loop", "build_horizon", "rk4_step", "build_free_step", "build_plant_step",
-           "param_names", "LOG_NAMES", "check_logs"]
+           "param_names", "LOG_NAMES", "check_logs", "loop_arms"]
 
 LOG_NAMES = ("x", "x_d", "F_e", "F_d", "tau", "Phi", "z", "fault", "E")
 
@@ -139,10 +139,7 @@ def build_closed_loop(ctrl: ArmParams | None = None, plant: ArmParams | None = N
     if sampling not in SAMPLING:
         raise ValueError(f"sampling must be one of {SAMPLING}, got {sampling!r}")
     logs = check_logs(logs)
-    ctrl = ArmParams.paper() if ctrl is None else ctrl
-    plant = ctrl if plant is None else plant
-    if plant.n != ctrl.n:
-        raise ValueError(f"plant has {plant.n} joints but the controller's model has {ctrl.n}")
+    ctrl, plant = loop_arms(ctrl, plant)
     n = ctrl.n
     cmodel = ArmModel(ctrl)
     pmodel = (ArmModel(plant, symbolic_inertia=True) if uncertain_plant
@@ -259,6 +256,16 @@ def build_horizon(loop: ClosedLoop, N: int, name: str = "horizon") -> ca.Functio
         ["s", *loop.logs, "tank_state"],
         {"default_in": [0.0, 0.0] + _param_defaults(loop.ctrl or ArmParams.paper(), loop.uncertain_plant) + [0.0]},
     )
+
+
+def loop_arms(ctrl: ArmParams | None, plant: ArmParams | None) -> tuple[ArmParams, ArmParams]:
+    """(ctrl, plant) of a closed loop: the paper's arm for None, the plant the controller's for None;
+    a ValueError if their joint counts differ."""
+    ctrl = ArmParams.paper() if ctrl is None else ctrl
+    plant = ctrl if plant is None else plant
+    if plant.n != ctrl.n:
+        raise ValueError(f"plant has {plant.n} joints but the controller's model has {ctrl.n}")
+    return ctrl, plant
 
 
 def _parameter_symbols(n: int, uncertain_plant: bool) -> dict:

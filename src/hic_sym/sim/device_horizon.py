@@ -35,7 +35,7 @@ from hic_sym.control.law import GAIN_NAMES, gain_symbols, scalar_default
 from hic_sym.control.ranges import SEQ_MODULUS
 from hic_sym.control.tank import N_TANK, TANK_NAMES
 from hic_sym.control.tick import TICK_DEFAULTS, TICK_PARAMS, build_tick, state_index, state_size
-from hic_sym.sim.closed_loop import LOG_NAMES, build_plant_step, param_names
+from hic_sym.sim.closed_loop import LOG_NAMES, build_plant_step, loop_arms, param_names
 from hic_sym.sim.environment import N_DELAY, N_WALL, sensor_expr
 from hic_sym.sim.references import N_REF, reference_expr
 
@@ -95,10 +95,7 @@ def build_device_horizon(ctrl: ArmParams | None = None, plant: ArmParams | None 
     if int(N) != N or N < 1:
         raise ValueError(f"N must be a positive whole number of steps, got {N!r}")
     N = int(N)
-    ctrl = ArmParams.paper() if ctrl is None else ctrl
-    plant = ctrl if plant is None else plant
-    if plant.n != ctrl.n:
-        raise ValueError(f"plant has {plant.n} joints but the controller's model has {ctrl.n}")
+    ctrl, plant = loop_arms(ctrl, plant)
     n = ctrl.n
     gains = ControllerGains.for_arm(ctrl)
     g_sym = gain_symbols(n)
