@@ -18,7 +18,7 @@ TESTS = Path(__file__).resolve().parent
 ORDER = (
     "progress", "control.ranges", "arm.params", "arm.export", "arm.urdf", "control.gains", "sim.environment",
     "sim.references", "sim.scenarios", "sim.scenario_file",
-    "arm.model", "arm.regressor", "control.tank", "control.law", "control.tick", "sim.closed_loop",
+    "arm.model", "arm.regressor", "control.tank", "control.law", "control.tick", "sim.metrics", "sim.closed_loop",
     "codegen.float32", "codegen.build", "codegen.export", "codegen.fmu", "codegen.target", "codegen.runtime",
     "sim.library", "sim.runs", "sim.device", "sim.simulate",
     "studies.paper", "studies.analysis", "studies.cost", "studies.tuning", "studies.spec", "studies.sweep",
@@ -32,7 +32,7 @@ LAYER = {"progress": "parameters", "control.ranges": "parameters", "arm.params":
          "sim.environment": "parameters, symbols", "sim.references": "parameters, symbols", "sim.scenarios": "parameters",
          "sim.scenario_file": "parameters", "arm.model": "symbols", "arm.regressor": "symbols", "arm.export": "parameters",
          "arm.urdf": "parameters", "control.tank": "symbols", "control.law": "symbols", "control.tick": "symbols",
-         "sim.closed_loop": "symbols", "codegen.float32": "generated C", "codegen.build": "generated C",
+         "sim.closed_loop": "symbols", "sim.metrics": "symbols", "codegen.float32": "generated C", "codegen.build": "generated C",
          "codegen.export": "generated C", "codegen.fmu": "generated C",
          "codegen.runtime": "loaded library", "codegen.target": "generated C", "sim.library": "loaded library",
          "sim.runs": "results", "sim.device": "results", "sim.simulate": "results", "options": "cli"}

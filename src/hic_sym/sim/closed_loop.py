@@ -23,6 +23,7 @@ other output is bitwise as without the tank.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import casadi as ca
@@ -33,7 +34,9 @@ from hic_sym.arm.params import ArmParams
 from hic_sym.control.gains import ControllerGains
 from hic_sym.control.law import GAIN_NAMES, controller_expr, gain_symbols, scalar_default
 from hic_sym.control.tank import N_TANK, N_TANK_STATE, TankLink, tank_flows_expr, tank_scaling_expr
+from hic_sym.sim import metrics as run_metrics  # (the module: its update, finalize, ...)
 from hic_sym.sim.environment import N_WALL, N_WALL_FORCE, wall_force_expr
+from hic_sym.sim.metrics import T_SETTLE
 from hic_sym.sim.references import N_REF, reference_expr
 
 __all__ = ["ClosedLoop", "build_closed_loop", "build_horizon", "rk4_step", "build_free_step", "build_plant_step",
@@ -198,11 +201,16 @@ def build_closed_loop(ctrl: ArmParams | None = None, plant: ArmParams | None = N
                       sampling=sampling, logs=logs, ctrl=ctrl)
 
 
-def build_horizon(loop: ClosedLoop, N: int, name: str = "horizon") -> ca.Function:
+def build_horizon(loop: ClosedLoop, N: int, name: str = "horizon", metrics: bool = False) -> ca.Function:
     """N steps as one Function: (s0, h, params..., noise (2 x N)) -> s (2n x N+1), each log
     (. x N+1) and the tank's state ``tank_state`` (3 x N+1: E_t, W_out, W_in; E_t starts at the ``tank``
     input's E_t0). Column k is the state at t = k h and what is logged there; t = N h is the end
     (its log is taken without noise).
+
+    With ``metrics`` the logs are not output but reduced as the run goes (``sim.metrics``: the
+    accumulators ride in the loop's state): (s0, h, params..., noise, t_settle, bounds) -> s_end (2n,
+    the state at t = N h) and ``metrics`` (``sim.metrics.METRIC_NAMES``), bounds = (E_max, p_max) (inf:
+    not checked). The loop must log ``sim.metrics.METRIC_LOGS``.
 
     Inside, the step is repacked with a four-input interface, accumulator (s, k, F_prev), one
     parameter vector p (h and the parameters), the parts of the step that depend on p alone
@@ -211,26 +219,35 @@ def build_horizon(loop: ClosedLoop, N: int, name: str = "horizon") -> ca.Functio
     """
     if int(N) != N or N < 1:
         raise ValueError(f"N must be a positive whole number of steps, got {N!r}")
+    if metrics and not set(run_metrics.METRIC_LOGS) <= set(loop.logs):
+        raise ValueError(f"metrics need the loop to log {run_metrics.METRIC_LOGS}, it logs {loop.logs}")
     N = int(N)
     n = loop.n
     names = loop.param_names
     sizes = [loop.step.size1_in(k) for k in names]
-    xk = ca.SX.sym("xk", 2 * n + 3 + N_TANK_STATE)
-    p = ca.SX.sym("p", 1 + sum(sizes))
+    n_acc = len(run_metrics.ACCUMULATORS) if metrics else 0
+    xk = ca.SX.sym("xk", 2 * n + 3 + N_TANK_STATE + n_acc)
+    p = ca.SX.sym("p", 1 + sum(sizes) + 3 * metrics)  # (h, the parameters[, t_settle, E_max, p_max])
     nk = ca.SX.sym("nk", 2)
     split = np.cumsum([1] + sizes).tolist()
     h = p[0]
     pv = [p[a:b] for a, b in zip(split[:-1], split[1:])]
-    sk, k, F_prev, xt = xk[: 2 * n], xk[2 * n], xk[2 * n + 1:2 * n + 3], xk[2 * n + 3:]
+    sk, k, F_prev, xt = xk[: 2 * n], xk[2 * n], xk[2 * n + 1:2 * n + 3], xk[2 * n + 3:2 * n + 3 + N_TANK_STATE]
     out = loop.step.call([sk, k * h, h, *pv, F_prev, nk, xt])  # s_next, the logs, xt_next
     F_now = loop.wall(sk, pv[names.index("wall")], k * h)  # the step's own F_e at its start (shared by cse)
+    if metrics:
+        acc_next = _accumulate(loop, xk[2 * n + 3 + N_TANK_STATE:], k, h, dict(zip(loop.logs, out[1:-1])), sk,
+                               dict(zip(names, pv)), p[split[-1]:])
+        exprs = [ca.vertcat(out[0], k + 1, F_now, out[-1], acc_next)]
+    else:
+        exprs = [ca.vertcat(out[0], k + 1, F_now, out[-1]), ca.vertcat(*out[1:-1])]
     # what depends on the parameters alone (the gains' checks and products, h / 6, ...) is computed
     # once per horizon, not once per step: CasADi's extract_parametric splits it off exactly
-    body, e_syms, e_exprs = ca.extract_parametric([ca.vertcat(out[0], k + 1, F_now, out[-1]), ca.vertcat(*out[1:-1])],
-                                                  p)
+    body, e_syms, e_exprs = ca.extract_parametric(exprs, p)
     e = ca.vertcat(*e_syms)
     invariants = ca.Function("invariants", [p], [ca.vertcat(*e_exprs)], ["p"], ["e"], {"cse": True})
-    packed = ca.Function("tick", [xk, p, e, nk], body, ["xk", "p", "e", "noise"], ["xk_next", "log"], {"cse": True})
+    packed = ca.Function("tick", [xk, p, e, nk], body, ["xk", "p", "e", "noise"],
+                         ["xk_next"] + ["log"] * (not metrics), {"cse": True})
 
     s0 = ca.MX.sym("s0", 2 * n)
     hm = ca.MX.sym("h")
@@ -239,6 +256,9 @@ def build_horizon(loop: ClosedLoop, N: int, name: str = "horizon") -> ca.Functio
     named = dict(zip(names, p_in))
     F0 = loop.wall(s0, named["wall"], 0)
     xt0 = ca.vertcat(named["tank"][1], 0, 0)  # E_t0; nothing delivered or refilled yet
+    defaults = [0.0, 0.0] + _param_defaults(loop.ctrl or ArmParams.paper(), loop.uncertain_plant) + [0.0]
+    if metrics:
+        return _metric_horizon(loop, N, name, packed, invariants, (s0, hm, p_in, noise, F0, xt0), defaults)
     pm = ca.vertcat(hm, *p_in)
     X, L = packed.mapaccum("steps", N)(ca.vertcat(s0, 0, F0, xt0), pm, invariants(pm), noise)
     final = loop.log.call([ca.vertcat(X[: 2 * n, -1], X[2 * n + 3:, -1]), N * hm, *p_in, X[2 * n + 1:2 * n + 3, -1],
@@ -250,9 +270,44 @@ def build_horizon(loop: ClosedLoop, N: int, name: str = "horizon") -> ca.Functio
     tank_all = ca.horzcat(xt0, X[2 * n + 3:, :])
     return ca.Function(
         name, [s0, hm] + p_in + [noise], [s_all] + logs + [tank_all], ["s0", "h", *names, "noise"],
-        ["s", *loop.logs, "tank_state"],
-        {"default_in": [0.0, 0.0] + _param_defaults(loop.ctrl or ArmParams.paper(), loop.uncertain_plant) + [0.0]},
+        ["s", *loop.logs, "tank_state"], {"default_in": defaults},
     )
+
+
+def _accumulate(loop: ClosedLoop, acc, k, h, logs: dict, s, params: dict, extra):
+    """The metric accumulators after sample k (``sim.metrics.update``) from the sample's logs, the
+    state s = (q, dq) and the parameters; extra = (t_settle, E_max, p_max)."""
+    ctrl = loop.ctrl or ArmParams.paper()
+    terms = run_metrics.sample_terms(logs["x"], logs["x_d"], logs["F_e"], logs["F_d"], logs["tau"], s[:loop.n],
+                                     logs["fault"], params["S"], ctrl.q_min, ctrl.q_max)
+    return run_metrics.update(acc, k, h, terms, s, logs["E"], params["wall"], extra[0], extra[1:3])
+
+
+def _metric_horizon(loop: ClosedLoop, N: int, name: str, packed: ca.Function, invariants: ca.Function, sym,
+                    defaults: list) -> ca.Function:
+    """``build_horizon``'s Function with ``metrics``: the packed tick mapped over N steps, the last
+    sample (t = N h, logged without noise) accumulated after the loop, then ``sim.metrics.finalize``."""
+    s0, hm, p_in, noise, F0, xt0 = sym
+    n, names = loop.n, loop.param_names
+    settle, bounds = ca.MX.sym("t_settle"), ca.MX.sym("bounds", 2)
+    pm = ca.vertcat(hm, *p_in, settle, bounds)
+    acc0 = ca.DM(run_metrics.initial())
+    X = packed.mapaccum("steps", N)(ca.vertcat(s0, 0, F0, xt0, acc0), pm, invariants(pm), noise)
+    x_end = X[:, -1]
+    s_end, xt_end = x_end[: 2 * n], x_end[2 * n + 3:2 * n + 3 + N_TANK_STATE]
+    final = loop.log.call([ca.vertcat(s_end, xt_end), N * hm, *p_in, x_end[2 * n + 1:2 * n + 3], ca.DM.zeros(2)])
+    # the last sample's update and the finalisation, as one SX Function of the end's logs
+    acc = ca.SX.sym("acc", len(run_metrics.ACCUMULATORS))
+    hs, ts, bs, ss = ca.SX.sym("h"), ca.SX.sym("t_settle"), ca.SX.sym("bounds", 2), ca.SX.sym("s", 2 * n)
+    ps = {k: ca.SX.sym(k, loop.step.size_in(k)) for k in names}
+    ls = {k: ca.SX.sym(k, loop.log.size_out(k)) for k in loop.logs}
+    acc_end = _accumulate(loop, acc, N, hs, ls, ss, ps, ca.vertcat(ts, bs))
+    close = ca.Function("close", [acc, hs, ts, bs, ss, *ps.values(), *ls.values()],
+                        [run_metrics.finalize(acc_end, hs, ps["S"])], {"cse": True})
+    m = close(x_end[2 * n + 3 + N_TANK_STATE:], hm, settle, bounds, s_end, *p_in, *final)
+    return ca.Function(name, [s0, hm] + p_in + [noise, settle, bounds], [s_end, m],
+                       ["s0", "h", *names, "noise", "t_settle", "bounds"], ["s_end", "metrics"],
+                       {"default_in": defaults + [T_SETTLE, math.inf]})
 
 
 def _wall_function(pmodel: ArmModel, wall, t, t_wall) -> ca.Function:

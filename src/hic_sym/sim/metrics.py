@@ -1,0 +1,178 @@
+"""The package's run metrics, defined once per sample: what ``studies.analysis`` reduces over a
+run's logs (numpy) and what the horizon accumulates in its ``mapaccum`` state (CasADi SX,
+``sim.closed_loop.build_horizon(..., metrics=True)``), the same expressions evaluated on either.
+
+Per sample k (t_k = k h, the logs at the step's start, the last at t = N h):
+
+- ``e_sq``: |S (x - x_d)|^2 on the position-controlled axes (S = 1), m^2;
+- ``f_sq``: |(I - S)(F_e - F_d)|^2 on the force-controlled axes (S = 0), N^2;
+- ``window``: t_k >= t_settle (the RMS metrics' samples);
+- ``excess``: the largest angle by which a joint is beyond one of its limits, 0 within them (rad);
+- ``tau_abs``: max_i |tau_i| (N m); ``bits``: the fault bits set (``control.law.FAULT_BITS``);
+- ``contact``: the wall pushes (F_e,y != 0).
+
+The reductions (``ACCUMULATORS``): the running max of e_sq (its root is the tracking metric,
+``TRACKING_METRIC``), the sums of e_sq and f_sq over the window and its sample count (their mean's
+root: the force metric, ``FORCE_METRIC``, and the position RMS), the max excess, the max |tau|, the
+OR of the bits, the time out of contact and the number of contact losses from t_settle, and the first
+sample of each divergence check (``DIVERGENCE_CHECKS``). ``finalize`` turns them into ``METRIC_NAMES``.
+
+A running max keeps a NaN (C's fmax would drop it), as numpy's max does.
+"""
+
+from __future__ import annotations
+
+import math
+
+import casadi as ca
+import numpy as np
+
+from hic_sym.arm.params import finite_number
+from hic_sym.control.law import FAULT_BITS
+
+__all__ = ["T_SETTLE", "check_t_settle", "METRIC_NAMES", "METRIC_UNITS", "ACCUMULATORS", "DIVERGENCE_CHECKS",
+           "METRIC_LOGS", "sample_terms", "initial", "update", "finalize", "reduce_logs"]
+
+T_SETTLE = 0.5
+"""s: where the force metric starts. Every run starts out of balance with its force reference: the
+hand reaches the wall at rest with F_e = 0 while F_d,y = -30 N, and with the paper's gains the force
+overshoots to -45.5 N at t = 0.20 s while the hand sinks in (notebook 02). 0.5 s is past that first
+peak and ten time constants 2 M_d / B_d = 50 ms of the force loop, so the metric measures how the
+desired force is followed once in contact, not the landing. The tuning cost starts at the same
+time (``tune(t_settle=0.5)``)."""
+
+METRIC_NAMES = ("tracking", "force_rms", "position_rms", "excursion", "peak_tau", "faults", "contact_lost_s",
+                "contact_losses", "diverged_step", "diverged_check")
+METRIC_UNITS = {"tracking": "m", "force_rms": "N", "position_rms": "m", "excursion": "deg", "peak_tau": "N m",
+                "faults": "bits", "contact_lost_s": "s", "contact_losses": "-", "diverged_step": "step",
+                "diverged_check": "index into DIVERGENCE_CHECKS, -1 none"}
+DIVERGENCE_CHECKS = ("nonfinite", "energy", "depth")
+_BITS = tuple(sorted(FAULT_BITS))
+ACCUMULATORS = ("e_max", "e_sum", "f_sum", "count", "excess", "tau", *(f"bit{b}" for b in _BITS), "lost", "losses",
+                "contact_prev", "E0", *(f"first_{c}" for c in DIVERGENCE_CHECKS))
+METRIC_LOGS = ("x", "x_d", "F_e", "F_d", "tau", "fault", "E")  # the logs the accumulators read
+_DEG = 180.0 / math.pi
+
+
+def check_t_settle(t_settle, T: float) -> float:
+    """t_settle (s) as a float, or a one-line ValueError: the metrics and the tuning cost average from
+    t_settle to the run's end T, so it must be finite and in [0, T) (at or past T there is no sample
+    to average). The one validator of t_settle (the metrics, ``tune``)."""
+    v = finite_number("t_settle", t_settle)
+    if not 0.0 <= v < T:
+        raise ValueError(f"t_settle must be in [0, T) = [0, {T:g}) s, the window the metrics average over, "
+                         f"got {t_settle!r}")
+    return v
+
+
+def _symbolic(*a) -> bool:
+    return any(isinstance(v, (ca.SX, ca.MX)) for v in a)
+
+
+def _where(c, a, b):
+    return ca.if_else(c, a, b) if _symbolic(c, a, b) else np.where(c, a, b)
+
+
+def _max(a, b):
+    """max(a, b), NaN if either is NaN (numpy's max over an array with a NaN is NaN)."""
+    if not _symbolic(a, b):
+        return np.maximum(a, b)
+    return ca.if_else((a != a) + (b != b) > 0, a + b, ca.fmax(a, b))
+
+
+def _entry(v, i):
+    """Entry i of a sample: v[i] of an SX column, column i of a (samples, dim) array."""
+    return v[i] if _symbolic(v) else np.asarray(v)[..., i]
+
+
+def sample_terms(x, x_d, F_e, F_d, tau, q, fault, S, q_min, q_max) -> dict:
+    """The per-sample terms (see the module's docstring) of one sample (SX columns) or of every
+    sample at once ((samples, dim) arrays, one entry per sample)."""
+    e_sq = f_sq = 0.0
+    for i in range(2):
+        pos = _entry(S, i) == 1.0
+        e_sq = e_sq + _where(pos, (_entry(x, i) - _entry(x_d, i)) ** 2, 0.0)
+        f_sq = f_sq + _where(_entry(S, i) == 0.0, (_entry(F_e, i) - _entry(F_d, i)) ** 2, 0.0)
+    excess = tau_abs = 0.0
+    for i in range(len(q_min)):
+        qi = _entry(q, i)
+        excess = _max(excess, _max(q_min[i] - qi, qi - q_max[i]))
+        tau_abs = _max(tau_abs, abs(_entry(tau, i)))
+    f = _entry(fault, 0)
+    floor = ca.floor if _symbolic(f) else np.floor
+    fmod = ca.fmod if _symbolic(f) else np.fmod
+    bits = [fmod(floor(f / b), 2.0) for b in _BITS]
+    return {"e_sq": e_sq, "f_sq": f_sq, "excess": excess, "tau_abs": tau_abs, "bits": bits,
+            "contact": _entry(F_e, 1) != 0.0, "y": _entry(x, 1)}
+
+
+def initial() -> list[float]:
+    """The accumulators before the first sample (``ACCUMULATORS`` order)."""
+    start = {"e_max": 0.0, "excess": 0.0, "tau": 0.0, "E0": 0.0, "contact_prev": 0.0}
+    return [start.get(k, math.inf if k.startswith("first_") else 0.0) for k in ACCUMULATORS]
+
+
+def update(acc, k, h, terms: dict, s, E, wall, t_settle, bounds):
+    """The accumulators (an SX column, ``ACCUMULATORS`` order) after sample k (t = k h) with its
+    ``sample_terms``, the state s = (q, dq), the plant's energy E, the ``wall`` input (y_wall, K_e,
+    B_e, t_loss), t_settle and bounds = (E_max, p_max) (inf: not checked); an SX column."""
+    a = dict(zip(ACCUMULATORS, ca.vertsplit(acc)))
+    t = k * h
+    w = t >= t_settle
+    c = terms["contact"]
+    prev = ca.if_else(k == 0, c, a["contact_prev"])
+    E0 = ca.if_else(k == 0, E, a["E0"])
+    nonfinite = 0
+    for i in range(s.numel()):
+        nonfinite = nonfinite + (s[i] - s[i] != 0)  # NaN or infinite
+    checks = {"nonfinite": nonfinite > 0, "energy": E - E0 > bounds[0],
+              "depth": (wall[1] > 0) * (t < wall[3]) * (wall[0] - terms["y"] > bounds[1])}
+    new = {"e_max": _max(a["e_max"], terms["e_sq"]), "e_sum": a["e_sum"] + ca.if_else(w, terms["e_sq"], 0.0),
+           "f_sum": a["f_sum"] + ca.if_else(w, terms["f_sq"], 0.0), "count": a["count"] + w,
+           "excess": _max(a["excess"], terms["excess"]), "tau": _max(a["tau"], terms["tau_abs"]),
+           **{f"bit{b}": ca.fmax(a[f"bit{b}"], v) for b, v in zip(_BITS, terms["bits"])},
+           "lost": a["lost"] + w * (1 - c), "losses": a["losses"] + w * prev * (1 - c), "contact_prev": c, "E0": E0,
+           **{f"first_{name}": ca.if_else(checks[name], ca.fmin(a[f"first_{name}"], k), a[f"first_{name}"])
+              for name in DIVERGENCE_CHECKS}}
+    return ca.vertcat(*[new[k_] for k_ in ACCUMULATORS])
+
+
+def finalize(acc, h, S):
+    """``METRIC_NAMES`` (an SX column) from the accumulators after the last sample (SX): the tracking
+    metric sqrt(max e_sq) (m; NaN without a position-controlled axis), the force metric and the
+    position RMS from t_settle (N, m; NaN without such an axis), the worst excursion (deg), the peak
+    |tau| (N m), the OR of the fault bits, the time out of contact and the losses of contact from
+    t_settle (s, count), the first diverging step and which check (-1, -1: none)."""
+    a = dict(zip(ACCUMULATORS, ca.vertsplit(acc)))
+    npos = (S[0] == 1.0) + (S[1] == 1.0)
+    nforce = (S[0] == 0.0) + (S[1] == 0.0)
+    first = math.inf
+    for name in DIVERGENCE_CHECKS:
+        first = ca.fmin(first, a[f"first_{name}"])
+    check = -1.0
+    for i in reversed(range(len(DIVERGENCE_CHECKS))):  # the earliest check wins a tie
+        check = ca.if_else(a[f"first_{DIVERGENCE_CHECKS[i]}"] == first, i, check)
+    out = {"tracking": ca.if_else(npos > 0, ca.sqrt(a["e_max"]), math.nan),
+           "force_rms": ca.if_else(nforce > 0, ca.sqrt(a["f_sum"] / a["count"]), math.nan),
+           "position_rms": ca.if_else(npos > 0, ca.sqrt(a["e_sum"] / a["count"]), math.nan),
+           "excursion": a["excess"] * _DEG, "peak_tau": a["tau"],
+           "faults": sum(b * a[f"bit{b}"] for b in _BITS), "contact_lost_s": h * a["lost"],
+           "contact_losses": a["losses"], "diverged_step": ca.if_else(first < math.inf, first, -1.0),
+           "diverged_check": ca.if_else(first < math.inf, check, -1.0)}
+    return ca.vertcat(*[out[k] for k in METRIC_NAMES])
+
+
+def reduce_logs(terms: dict, t: np.ndarray, t_settle: float) -> dict:
+    """The log-based reductions of ``sample_terms`` over a run's samples (arrays), as numpy: the
+    tracking metric (m), the force metric and the position RMS from t_settle (N, m), the worst
+    excursion (deg), the peak |tau| (N m), the OR of the fault bits, the time out of contact and the
+    number of contact losses from t_settle. What ``analysis`` reports; the accumulators are held to it."""
+    w = t >= t_settle
+    c = np.asarray(terms["contact"], dtype=float)
+    prev = np.concatenate([c[:1], c[:-1]])
+    dt = t[1] - t[0] if len(t) > 1 else 0.0
+    return {"tracking": float(np.sqrt(np.max(terms["e_sq"]))), "force_rms": float(np.sqrt(np.mean(terms["f_sq"][w]))),
+            "position_rms": float(np.sqrt(np.mean(terms["e_sq"][w]))),
+            "excursion": float(max(np.max(terms["excess"]), 0.0) * _DEG), "peak_tau": float(np.max(terms["tau_abs"])),
+            "faults": int(sum(b * int(np.max(v)) for b, v in zip(_BITS, terms["bits"]))),
+            "contact_lost_s": float(dt * np.sum(w * (1 - c))), "contact_losses": int(np.sum(w * prev * (1 - c)))}
