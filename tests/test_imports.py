@@ -20,7 +20,7 @@ ORDER = (
     "sim.references", "sim.scenarios", "sim.scenario_file",
     "arm.model", "arm.regressor", "control.tank", "control.law", "control.tick", "sim.metrics", "sim.closed_loop",
     "codegen.float32", "codegen.build", "codegen.export", "codegen.fmu", "codegen.target", "codegen.runtime",
-    "sim.library", "sim.runs", "sim.device", "sim.simulate",
+    "sim.library", "sim.runs", "sim.batch", "sim.device", "sim.simulate",
     "studies.paper", "studies.analysis", "studies.cost", "studies.tuning", "studies.spec", "studies.sweep",
     "studies.identify", "studies.excite",
     "viz.animation", "viz.plots", "viz.explorer",
@@ -35,7 +35,7 @@ LAYER = {"progress": "parameters", "control.ranges": "parameters", "arm.params":
          "sim.closed_loop": "symbols", "sim.metrics": "symbols", "codegen.float32": "generated C", "codegen.build": "generated C",
          "codegen.export": "generated C", "codegen.fmu": "generated C",
          "codegen.runtime": "loaded library", "codegen.target": "generated C", "sim.library": "loaded library",
-         "sim.runs": "results", "sim.device": "results", "sim.simulate": "results", "options": "cli"}
+         "sim.runs": "results", "sim.batch": "results", "sim.device": "results", "sim.simulate": "results", "options": "cli"}
 # functions longer than ~80 lines, each with its reason
 LONG_FUNCTIONS = {
     "arm.model.__init__": "the model written out once: M, C, G, fk, J, ID and the energy share their products "

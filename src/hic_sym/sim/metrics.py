@@ -22,13 +22,14 @@ A running max keeps a NaN (C's fmax would drop it), as numpy's max does.
 
 from __future__ import annotations
 
+import functools
 import math
 
 import casadi as ca
 import numpy as np
 
 from hic_sym.arm.params import finite_number
-from hic_sym.control.law import FAULT_BITS
+from hic_sym.control.law import FAULT_BITS, finite_expr
 
 __all__ = ["T_SETTLE", "check_t_settle", "METRIC_NAMES", "METRIC_UNITS", "ACCUMULATORS", "DIVERGENCE_CHECKS",
            "METRIC_LOGS", "sample_terms", "initial", "update", "finalize", "reduce_logs"]
@@ -73,11 +74,18 @@ def _where(c, a, b):
     return ca.if_else(c, a, b) if _symbolic(c, a, b) else np.where(c, a, b)
 
 
-def _max(a, b):
-    """max(a, b), NaN if either is NaN (numpy's max over an array with a NaN is NaN)."""
-    if not _symbolic(a, b):
-        return np.maximum(a, b)
-    return ca.if_else((a != a) + (b != b) > 0, a + b, ca.fmax(a, b))
+def _isnan(v):
+    """1 where v is NaN (``v != v`` would do, but CasADi simplifies it to 0)."""
+    return ca.logic_not(v <= math.inf)
+
+
+def _max(*values):
+    """The largest of ``values``, NaN if one is NaN (numpy's max over an array with a NaN is NaN;
+    C's fmax would drop it)."""
+    if not _symbolic(*values):
+        return functools.reduce(np.maximum, values)
+    nan = functools.reduce(lambda a, b: a + b, [_isnan(v) for v in values])
+    return ca.if_else(nan > 0, math.nan, functools.reduce(ca.fmax, values))
 
 
 def _entry(v, i):
@@ -93,11 +101,9 @@ def sample_terms(x, x_d, F_e, F_d, tau, q, fault, S, q_min, q_max) -> dict:
         pos = _entry(S, i) == 1.0
         e_sq = e_sq + _where(pos, (_entry(x, i) - _entry(x_d, i)) ** 2, 0.0)
         f_sq = f_sq + _where(_entry(S, i) == 0.0, (_entry(F_e, i) - _entry(F_d, i)) ** 2, 0.0)
-    excess = tau_abs = 0.0
-    for i in range(len(q_min)):
-        qi = _entry(q, i)
-        excess = _max(excess, _max(q_min[i] - qi, qi - q_max[i]))
-        tau_abs = _max(tau_abs, abs(_entry(tau, i)))
+    beyond = [v for i in range(len(q_min)) for v in (q_min[i] - _entry(q, i), _entry(q, i) - q_max[i])]
+    excess = _max(0.0, *beyond)
+    tau_abs = _max(0.0, *(abs(_entry(tau, i)) for i in range(len(q_min))))
     f = _entry(fault, 0)
     floor = ca.floor if _symbolic(f) else np.floor
     fmod = ca.fmod if _symbolic(f) else np.fmod
@@ -122,17 +128,14 @@ def update(acc, k, h, terms: dict, s, E, wall, t_settle, bounds):
     c = terms["contact"]
     prev = ca.if_else(k == 0, c, a["contact_prev"])
     E0 = ca.if_else(k == 0, E, a["E0"])
-    nonfinite = 0
-    for i in range(s.numel()):
-        nonfinite = nonfinite + (s[i] - s[i] != 0)  # NaN or infinite
-    checks = {"nonfinite": nonfinite > 0, "energy": E - E0 > bounds[0],
+    checks = {"nonfinite": ca.logic_not(finite_expr(s)), "energy": E - E0 > bounds[0],
               "depth": (wall[1] > 0) * (t < wall[3]) * (wall[0] - terms["y"] > bounds[1])}
     new = {"e_max": _max(a["e_max"], terms["e_sq"]), "e_sum": a["e_sum"] + ca.if_else(w, terms["e_sq"], 0.0),
            "f_sum": a["f_sum"] + ca.if_else(w, terms["f_sq"], 0.0), "count": a["count"] + w,
            "excess": _max(a["excess"], terms["excess"]), "tau": _max(a["tau"], terms["tau_abs"]),
            **{f"bit{b}": ca.fmax(a[f"bit{b}"], v) for b, v in zip(_BITS, terms["bits"])},
            "lost": a["lost"] + w * (1 - c), "losses": a["losses"] + w * prev * (1 - c), "contact_prev": c, "E0": E0,
-           **{f"first_{name}": ca.if_else(checks[name], ca.fmin(a[f"first_{name}"], k), a[f"first_{name}"])
+           **{f"first_{name}": ca.fmin(a[f"first_{name}"], ca.if_else(checks[name], k, math.inf))
               for name in DIVERGENCE_CHECKS}}
     return ca.vertcat(*[new[k_] for k_ in ACCUMULATORS])
 

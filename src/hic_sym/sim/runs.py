@@ -35,7 +35,7 @@ from hic_sym.sim.scenarios import Scenario, check_jla
 from hic_sym.sim.scenarios import scenario as named_scenario
 
 __all__ = ["OVERRIDES", "check_joint_gains", "STEP_LIMIT", "SimulationError", "StepSizeWarning", "contact_step_ratio",
-           "SimResult", "PreparedRun", "prepare", "finish"]
+           "SimResult", "PreparedRun", "prepare", "finish", "divergence_message"]
 
 _GAIN_FIELDS = tuple(f.name for f in dataclasses.fields(ControllerGains))
 _WALL_FIELDS = ("y_wall", "K_e", "B_e", "t_loss")
@@ -173,21 +173,30 @@ def _check_divergence(t, s, logs, wall: WallParams, E_max: float | None, p_max: 
     if (math.isfinite(s.sum()) and (E is None or not E.max() - E[0] > E_max)
             and (y is None or y.size == 0 or not wall.y_wall - y.min() > p_max)):
         return
-    checks = [(~np.all(np.isfinite(s), axis=1), "the state became non-finite")]
+    checks = [(~np.all(np.isfinite(s), axis=1), "nonfinite")]
     if E is not None:
-        checks.append((E - E[0] > E_max, f"the energy grew by more than E_max = {E_max:g} J"))
+        checks.append((E - E[0] > E_max, "energy"))
     if y is not None:
         deep = np.pad(wall.y_wall - y > p_max, (0, len(t) - len(y)))  # (False from t_loss on)
-        checks.append((deep, f"the hand went deeper than p_max = {p_max:g} m into the wall"))
+        checks.append((deep, "depth"))
     first = None
-    for mask, why in checks:
+    for mask, check in checks:
         if mask.any():
             k = int(np.argmax(mask))
             if first is None or k < first[0]:
-                first = (k, why)
+                first = (k, check)
     if first is not None:
-        k, why = first
-        raise SimulationError(f"simulation diverged: {why} at step {k} (t = {t[k]:.6g} s)")
+        k, check = first
+        raise SimulationError(divergence_message(check, k, t[k], E_max, p_max))
+
+
+def divergence_message(check: str, k: int, t: float, E_max: float | None, p_max: float | None) -> str:
+    """What a diverged run says: which check tripped ("nonfinite", "energy" or "depth", in the order
+    they win a tie), at step k, time t (s)."""
+    why = {"nonfinite": "the state became non-finite",
+           "energy": f"the energy grew by more than E_max = {E_max:g} J" if E_max is not None else "",
+           "depth": f"the hand went deeper than p_max = {p_max:g} m into the wall" if p_max is not None else ""}[check]
+    return f"simulation diverged: {why} at step {k} (t = {t:.6g} s)"
 
 
 def _steps(h: float, T: float) -> int:
@@ -243,6 +252,18 @@ def _gains_cached(key: tuple) -> ControllerGains:
     return ControllerGains(**dict(key))
 
 
+@functools.lru_cache(maxsize=64)
+def _named(name, jla: bool) -> Scenario:
+    """A named scenario (frozen: one instance serves every run)."""
+    return named_scenario(name, jla)
+
+
+@functools.lru_cache(maxsize=64)
+def _arm_gains(ctrl: ArmParams) -> ControllerGains:
+    """``ControllerGains.for_arm(ctrl)``, once per arm (gains are immutable values)."""
+    return ControllerGains.for_arm(ctrl)
+
+
 @functools.lru_cache(maxsize=256)
 def _gain_args(gains: ControllerGains) -> dict:
     """The gains as the horizon's inputs: read-only arrays, shared by the runs with these gains."""
@@ -284,7 +305,7 @@ def prepare(scenario, jla: bool, overrides: dict, uncertain_plant: bool = False)
     for key in overrides:
         if key not in OVERRIDES:
             raise ValueError(f"unknown override {key!r}; expected one of {OVERRIDES}")
-    sc = scenario if isinstance(scenario, Scenario) else named_scenario(scenario, check_jla(jla))
+    sc = scenario if isinstance(scenario, Scenario) else _named(scenario, check_jla(jla))
     ctrl = overrides.get("ctrl") or ArmParams.paper()
     plant = overrides.get("plant")
     for name in ("ctrl", "plant"):
@@ -305,7 +326,7 @@ def prepare(scenario, jla: bool, overrides: dict, uncertain_plant: bool = False)
     check_joint_gains(gain_kw, n)
     gain_kw.setdefault("S", sc.S)
     gain_kw.setdefault("jla", 1.0 if sc.jla else 0.0)
-    arm_gains = ControllerGains.for_arm(ctrl)  # the paper's gains for n joints, tau_max the arm's effort
+    arm_gains = _arm_gains(ctrl)  # the paper's gains for n joints, tau_max the arm's effort
     gain_kw.setdefault("W_v", arm_gains.W_v)
     gain_kw.setdefault("tau_max", arm_gains.tau_max)
     gains = _gains(gain_kw)

@@ -5,7 +5,9 @@ from __future__ import annotations
 import numpy as np
 
 from hic_sym.progress import progress
+from hic_sym.sim.batch import RunMetrics, run_metrics_batch
 from hic_sym.sim.library import check_backend, compiled_c, horizon_function
+from hic_sym.sim.metrics import T_SETTLE
 from hic_sym.sim.runs import PreparedRun, SimResult, finish, prepare, run_horizon
 
 __all__ = ["simulate", "simulate_batch", "check_start_pose"]
@@ -14,7 +16,7 @@ _TICK_ONLY = ("sampling", "dt", "f_c", "dtau_max", "k_stale")  # device.run's ow
 
 
 def simulate(scenario="hic", jla: bool = True, backend: str = "compiled", on_divergence: str = "raise",
-             **overrides) -> SimResult:
+             metrics: bool = False, t_settle: float = T_SETTLE, **overrides) -> SimResult | RunMetrics:
     """Run a closed-loop scenario over its whole horizon in one Function call.
 
     Args:
@@ -40,6 +42,10 @@ def simulate(scenario="hic", jla: bool = True, backend: str = "compiled", on_div
 
         on_divergence: "raise" (the default) or "keep": return the run with ``diverged`` set to the
             reason (the step and the time) instead of raising.
+        metrics: return the run's metrics (``sim.batch.RunMetrics``: the tracking and force metrics,
+            the force ones from ``t_settle`` (s), the worst excursion, the peak torque, the fault bits,
+            the contact losses), reduced in the generated loop, instead of its logs (``logs`` must then
+            be empty or not given; ``sampling`` "stage" or "zoh").
 
     Raises ValueError for bad arguments, SimulationError if the run diverges (naming the step and
     the time), and warns (StepSizeWarning) before running if h is too large for the wall.
@@ -47,6 +53,8 @@ def simulate(scenario="hic", jla: bool = True, backend: str = "compiled", on_div
     check_backend(backend)
     _check_on_divergence(on_divergence)
     keep = on_divergence == "keep"
+    if metrics:
+        overrides = _metric_overrides(overrides)
     if overrides.get("sampling") == "tick":
         check_start_pose(prepare(scenario, jla, {k: v for k, v in overrides.items() if k not in _TICK_ONLY}))
         if backend != "compiled":
@@ -57,8 +65,19 @@ def simulate(scenario="hic", jla: bool = True, backend: str = "compiled", on_div
                           **{k: v for k, v in overrides.items() if k != "sampling"})
     p = prepare(scenario, jla, overrides)
     check_start_pose(p)  # before any code is generated
+    if metrics:
+        return run_metrics_batch([p], t_settle, backend, raise_on_divergence=not keep)[0]
     out, used = run_horizon(p, backend)
     return finish(p, out, used, raise_on_divergence=not keep)
+
+
+def _metric_overrides(overrides: dict) -> dict:
+    """A metrics run's overrides without its (empty) logs: ValueError if logs are asked for."""
+    if tuple(overrides.get("logs", ())) != ():
+        raise ValueError(f"metrics=True returns no logs: logs must be () or not given, got {overrides['logs']!r}")
+    if overrides.get("sampling") == "tick":
+        raise ValueError("metrics=True runs the horizon: sampling must be 'stage' or 'zoh', got 'tick'")
+    return {k: v for k, v in overrides.items() if k != "logs"}
 
 
 def check_start_pose(p: PreparedRun) -> None:
@@ -84,7 +103,8 @@ def _check_on_divergence(on_divergence) -> None:
 
 def simulate_batch(scenario="hic", batch=(), jla: bool = True, backend: str = "compiled",
                    uncertain_plant: bool = False, on_divergence: str = "raise", chunk: int = 50,
-                   progress: bool = False, executor=None, threads: int = 2, **common) -> list[SimResult]:
+                   progress: bool = False, executor=None, threads: int = 2, metrics: bool = False,
+                   t_settle: float = T_SETTLE, **common) -> list[SimResult] | list[RunMetrics]:
     """Run many variants of one scenario through the full-horizon Function, ``chunk`` at a time: the
     compiled library called through ctypes on ``threads`` threads (the interpreted Function mapped
     over the chunk, serially).
@@ -103,6 +123,9 @@ def simulate_batch(scenario="hic", batch=(), jla: bool = True, backend: str = "c
             library once (the hash-addressed cache; concurrent builds are safe).
         threads: threads calling the compiled library in this process (1 = serial; ignored with an
             executor, whose workers each run one chunk on one thread).
+        metrics: return each run's ``RunMetrics`` (as ``simulate(..., metrics=True)``, t_settle in s)
+            instead of its logs: a chunk is one mapped call of the generated metric horizon
+            (``sim.batch``), split over ``threads``.
     """
     check_backend(backend)
     _check_on_divergence(on_divergence)
@@ -111,7 +134,8 @@ def simulate_batch(scenario="hic", batch=(), jla: bool = True, backend: str = "c
     for i, b in enumerate(batch):
         if not isinstance(b, dict):
             raise ValueError(f"batch[{i}] must be a dict of overrides, got {type(b).__name__}")
-    preps = [prepare(scenario, jla, {**common, **b}, uncertain_plant) for b in batch]
+    fix = _metric_overrides if metrics else dict
+    preps = [prepare(scenario, jla, fix({**common, **b}), uncertain_plant) for b in batch]
     if not preps:
         raise ValueError("batch must hold at least one run")
     config = preps[0].config
@@ -125,15 +149,19 @@ def simulate_batch(scenario="hic", batch=(), jla: bool = True, backend: str = "c
         if not callable(getattr(executor, "submit", None)):
             raise ValueError(f"executor must be a concurrent.futures.Executor, got {type(executor).__name__}")
         futures = [executor.submit(_batch_chunk, scenario, list(batch[a:a + chunk]), jla, backend, uncertain_plant,
-                                   on_divergence, common) for a in range(0, len(batch), chunk)]
+                                   on_divergence, common, metrics, t_settle) for a in range(0, len(batch), chunk)]
         results = []
         for f in _progress(futures, progress, f"{len(preps)} runs"):
             results.extend(f.result())
         return results
+    raise_ = on_divergence == "raise"
+    if metrics:
+        size = -(-chunk // int(threads))  # runs a mapped call: a chunk over the threads
+        return [m for a in _progress(range(0, len(preps), chunk), progress, f"{len(preps)} runs")
+                for m in run_metrics_batch(preps[a:a + chunk], t_settle, backend, int(threads), size, raise_)]
     fn = horizon_function(config.N, backend, config.ctrl, config.plant, config.uncertain_plant, config.sampling,
                           config.logs)
     used = "compiled" if fn.class_name() == "External" else "interpreted"
-    raise_ = on_divergence == "raise"
     results = []
     if used == "compiled":
         # the library straight through ctypes, one instance (own buffers) per thread: the GIL is
@@ -164,10 +192,12 @@ def simulate_batch(scenario="hic", batch=(), jla: bool = True, backend: str = "c
     return results
 
 
-def _batch_chunk(scenario, batch, jla, backend, uncertain_plant, on_divergence, common) -> list[SimResult]:
+def _batch_chunk(scenario, batch, jla, backend, uncertain_plant, on_divergence, common, metrics=False,
+                 t_settle=T_SETTLE) -> list:
     """One chunk of ``simulate_batch`` on an executor's worker: serial, one thread."""
     return simulate_batch(scenario, batch, jla=jla, backend=backend, uncertain_plant=uncertain_plant,
-                          on_divergence=on_divergence, chunk=max(1, len(batch)), threads=1, **common)
+                          on_divergence=on_divergence, chunk=max(1, len(batch)), threads=1, metrics=metrics,
+                          t_settle=t_settle, **common)
 
 
 def _progress(items, show: bool, desc: str):

@@ -1,0 +1,180 @@
+"""Runs that return their metrics, not their logs: the horizon with the metric accumulators
+(``sim.closed_loop.build_horizon(..., metrics=True)``) generated and compiled as the ``hic_metrics``
+unit (on demand, hash-addressed: ``codegen.extra_library``), one run (``hic_run_metrics``) or a batch
+of runs as one mapped call (``hic_run_metrics_map``, ``batch`` runs a call), and ``RunMetrics``, what
+``simulate(..., metrics=True)`` and ``simulate_batch(..., metrics=True)`` return.
+
+A batch's inputs are its runs' prepared arguments concatenated input by input (the generated map's
+inputs are the runs' side by side), so a chunk of runs costs one call and the per-run Python is the
+parameter vector alone.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+import math
+import warnings
+from dataclasses import dataclass
+
+import casadi as ca
+import numpy as np
+
+from hic_sym.codegen import build as codegen
+from hic_sym.codegen.runtime import CFunction
+from hic_sym.sim.closed_loop import build_closed_loop, build_horizon, check_logs
+from hic_sym.sim.metrics import DIVERGENCE_CHECKS, METRIC_LOGS, METRIC_NAMES, T_SETTLE, check_t_settle
+from hic_sym.sim.runs import PreparedRun, SimulationError, divergence_message
+from hic_sym.sim.scenarios import Scenario
+
+__all__ = ["RunMetrics", "metrics_config", "metrics_functions", "metrics_library", "metrics_c_function",
+           "metric_inputs", "run_metrics_batch", "metrics_of"]
+
+
+@dataclass(frozen=True)
+class RunMetrics:
+    """One run's metrics, reduced in the generated loop (``sim.metrics``), without its logs.
+
+    Attributes: tracking, the tracking metric max |S(x - x_d)| over the run (m; NaN without a
+    position-controlled axis); force_rms, the force metric, RMS |(I - S)(F_e - F_d)| from t_settle (N;
+    NaN without a force-controlled axis); position_rms, RMS |S(x - x_d)| from t_settle (m); excursion,
+    the worst angle beyond a joint limit (deg, 0: none); peak_tau, max |tau_i| (N m); faults, the OR
+    of the fault bits; contact_lost_s, the time out of contact from t_settle (s); contact_losses, how
+    often contact was lost from t_settle; t_settle (s); diverged, why the run diverged (the step and
+    the time; None: it did not); s_end, the state at t = T (rad, rad/s); scenario; backend."""
+
+    tracking: float
+    force_rms: float
+    position_rms: float
+    excursion: float
+    peak_tau: float
+    faults: int
+    contact_lost_s: float
+    contact_losses: int
+    t_settle: float
+    diverged: str | None
+    s_end: np.ndarray
+    scenario: Scenario
+    backend: str
+
+
+def metrics_config(config: codegen.BuildConfig) -> codegen.BuildConfig:
+    """The build config of a run's metric horizon: the run's, logging what the metrics read."""
+    return dataclasses.replace(config, logs=check_logs(METRIC_LOGS))
+
+
+def metrics_functions(config: codegen.BuildConfig, batch: int = 1) -> list[ca.Function]:
+    """``hic_run_metrics`` (one run: ``build_horizon(..., metrics=True)``) and, for ``batch`` > 1,
+    ``hic_run_metrics_map`` (``batch`` runs, their inputs side by side, one serial map)."""
+    c = metrics_config(config)
+    loop = build_closed_loop(c.ctrl, c.plant, c.uncertain_plant, c.sampling, c.logs)
+    one = build_horizon(loop, c.N, name="hic_run_metrics", metrics=True)
+    if batch == 1:
+        return [one]
+    mapped = one.map(int(batch), "serial")
+    return [one, ca.Function("hic_run_metrics_map", mapped.mx_in(), mapped.call(mapped.mx_in()), one.name_in(),
+                             one.name_out())]
+
+
+def metrics_library(config: codegen.BuildConfig, batch: int = 1):
+    """The compiled ``hic_metrics`` unit of this config and batch size (``codegen.extra_library``:
+    generated and compiled on first use, regenerated when stale)."""
+    if int(batch) != batch or batch < 1:
+        raise ValueError(f"batch must be a positive whole number of runs, got {batch!r}")
+    c = metrics_config(config)
+    return codegen.extra_library("hic_metrics", lambda: metrics_functions(c, int(batch)),
+                                 {"metrics": c.describe(), "batch": int(batch)}, ("sim/metrics", "sim/batch"))
+
+
+@functools.cache
+def metrics_c_function(config: codegen.BuildConfig, batch: int = 1) -> CFunction:
+    """The compiled metric horizon (``hic_run_metrics``, or its map of ``batch`` runs) through ctypes;
+    one instance a process and (config, batch): ``copy()`` it for another thread."""
+    name = "hic_run_metrics" if batch == 1 else "hic_run_metrics_map"
+    return CFunction(metrics_library(config, batch), name)
+
+
+@functools.cache
+def _interpreted(config: codegen.BuildConfig) -> ca.Function:
+    return metrics_functions(config)[0]
+
+
+def metric_inputs(p: PreparedRun, t_settle: float) -> dict:
+    """The metric horizon's inputs of a prepared run: its arguments, t_settle (s) and the divergence
+    bounds (E_max, p_max; inf where not checked)."""
+    bounds = [math.inf if b is None else b for b in (p.E_max, p.p_max)]
+    return {**p.args, "t_settle": float(t_settle), "bounds": np.array(bounds)}
+
+
+def metrics_of(p: PreparedRun, row: np.ndarray, s_end: np.ndarray, t_settle: float, backend: str,
+               raise_on_divergence: bool = True) -> RunMetrics:
+    """A ``RunMetrics`` from the metric horizon's ``metrics`` output (``METRIC_NAMES`` order); a
+    diverged run raises ``SimulationError`` (the message ``runs.finish``'s) unless kept."""
+    m = dict(zip(METRIC_NAMES, (float(v) for v in row)))
+    diverged = None
+    if m["diverged_step"] >= 0:
+        k = int(m["diverged_step"])
+        diverged = divergence_message(DIVERGENCE_CHECKS[int(m["diverged_check"])], k, k * float(p.args["h"][0]),
+                                      p.E_max, p.p_max)
+        if raise_on_divergence:
+            raise SimulationError(diverged)
+    return RunMetrics(tracking=m["tracking"], force_rms=m["force_rms"], position_rms=m["position_rms"],
+                      excursion=m["excursion"], peak_tau=m["peak_tau"], faults=int(m["faults"]),
+                      contact_lost_s=m["contact_lost_s"], contact_losses=int(m["contact_losses"]),
+                      t_settle=float(t_settle), diverged=diverged, s_end=s_end, scenario=p.sc, backend=backend)
+
+
+def _stacked(inputs: list[dict], names, pad: int) -> dict:
+    """The runs' inputs side by side (a map's inputs), padded to ``pad`` runs with the last one's."""
+    runs = inputs + [inputs[-1]] * (pad - len(inputs))
+    return {k: np.concatenate([np.ravel(r[k]) for r in runs]) for k in names}
+
+
+def run_metrics_batch(preps: list[PreparedRun], t_settle: float = T_SETTLE, backend: str = "compiled",
+                      threads: int = 1, batch: int | None = None, raise_on_divergence: bool = True,
+                      ) -> list[RunMetrics]:
+    """The metrics of prepared runs that share one build config: ``batch`` runs a mapped call (default:
+    all of them over ``threads``), the calls on ``threads`` threads (the library releases the GIL), a
+    short last call padded with its last run. The interpreted backend maps CasADi's Function instead."""
+    config = preps[0].config
+    T = preps[0].N * float(preps[0].args["h"][0])
+    t_settle = check_t_settle(t_settle, T)
+    inputs = [metric_inputs(p, t_settle) for p in preps]
+    if backend == "compiled":
+        batch = -(-len(preps) // int(threads)) if batch is None else int(batch)
+        try:
+            base = metrics_c_function(config, batch)
+        except codegen.BuildError as exc:
+            warnings.warn(f"compiled backend unavailable ({exc}); using the interpreted Function",
+                          codegen.FallbackWarning, stacklevel=2)
+        else:
+            parts = [inputs[a:a + batch] for a in range(0, len(inputs), batch)]
+
+            def call(part, fn):
+                out = fn(copy=True, **_stacked(part, base.names_in, batch))
+                return out["metrics"].reshape(batch, -1)[:len(part)], out["s_end"].reshape(batch, -1)[:len(part)]
+
+            if threads > 1 and len(parts) > 1:
+                import concurrent.futures as cf
+                import threading
+
+                local = threading.local()
+
+                def own(part):  # one instance (its own buffers) a thread
+                    if not hasattr(local, "fn"):
+                        local.fn = base.copy()
+                    return call(part, local.fn)
+
+                with cf.ThreadPoolExecutor(min(int(threads), len(parts))) as pool:
+                    got = list(pool.map(own, parts))
+            else:
+                got = [call(part, base) for part in parts]
+            rows = np.concatenate([m for m, _ in got])
+            ends = np.concatenate([s for _, s in got])
+            return [metrics_of(p, r, s, t_settle, "compiled", raise_on_divergence) for p, r, s in zip(preps, rows, ends)]
+    fn = _interpreted(config).map(len(preps), "serial")
+    args = {k: np.column_stack([np.reshape(i[k], (-1, 1)) if k != "noise" else i[k].T for i in inputs])
+            for k in fn.name_in()}
+    out = fn.call(args)
+    rows, ends = np.asarray(out["metrics"]).T, np.asarray(out["s_end"]).T
+    return [metrics_of(p, r, s, t_settle, "interpreted", raise_on_divergence) for p, r, s in zip(preps, rows, ends)]
