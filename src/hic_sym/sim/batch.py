@@ -72,8 +72,8 @@ def metrics_functions(config: codegen.BuildConfig, batch: int = 1) -> list[ca.Fu
     if batch == 1:
         return [one]
     mapped = one.map(int(batch), "serial")
-    return [one, ca.Function("hic_run_metrics_map", mapped.mx_in(), mapped.call(mapped.mx_in()), one.name_in(),
-                             one.name_out())]
+    ins = mapped.mx_in()
+    return [one, ca.Function("hic_run_metrics_map", ins, mapped.call(ins), one.name_in(), one.name_out())]
 
 
 def metrics_library(config: codegen.BuildConfig, batch: int = 1):

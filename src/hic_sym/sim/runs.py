@@ -35,7 +35,7 @@ from hic_sym.sim.scenarios import Scenario, check_jla
 from hic_sym.sim.scenarios import scenario as named_scenario
 
 __all__ = ["OVERRIDES", "check_joint_gains", "STEP_LIMIT", "SimulationError", "StepSizeWarning", "contact_step_ratio",
-           "SimResult", "PreparedRun", "prepare", "finish", "divergence_message"]
+           "SimResult", "PreparedRun", "prepare", "finish", "divergence_message", "VARYING", "vary"]
 
 _GAIN_FIELDS = tuple(f.name for f in dataclasses.fields(ControllerGains))
 _WALL_FIELDS = ("y_wall", "K_e", "B_e", "t_loss")
@@ -228,6 +228,7 @@ class PreparedRun:
     p_max: float | None
     sampling: str
     logs: tuple[str, ...] = LOG_NAMES
+    gains: ControllerGains | None = None  # the validated gains behind args' gain entries
 
     @property
     def config(self) -> codegen.BuildConfig:
@@ -374,7 +375,45 @@ def prepare(scenario, jla: bool, overrides: dict, uncertain_plant: bool = False)
     needed = ("E",) * (E_max is not None) + ("x",) * (p_max is not None and wall.K_e > 0.0)
     if not set(needed) <= set(logs):
         logs = check_logs(logs + needed)  # what the divergence checks read is computed too
-    return PreparedRun(sc, ctrl, plant, uncertain_plant, N, args, E_max, p_max, sampling, logs)
+    return PreparedRun(sc, ctrl, plant, uncertain_plant, N, args, E_max, p_max, sampling, logs, gains)
+
+
+VARYING = (*_GAIN_FIELDS, *_WALL_FIELDS, "F_noise", "plant")
+"""The overrides ``vary`` changes on a prepared run: the gains, the wall's fields, the sensor's noise
+and (with ``uncertain_plant``) the plant: inputs of the generated code, not its shape."""
+
+
+def vary(p: PreparedRun, changes: dict) -> PreparedRun:
+    """``p`` with ``changes`` (overrides among ``VARYING``), each validated as ``prepare`` validates
+    it, the rest of p kept: what varies between the runs of a batch, without preparing every run
+    again (nor repeating p's step-size check). ValueError names a bad field, or a change that is not
+    ``VARYING`` (``prepare`` the run instead)."""
+    bad = [k for k in changes if k not in VARYING or (k == "plant" and not p.uncertain_plant)]
+    if bad:
+        raise ValueError(f"vary changes only {VARYING} (plant with uncertain_plant), got {bad[0]!r}; prepare the run")
+    args, sc, plant = dict(p.args), p.sc, p.plant
+    gain_kw = {k: changes[k] for k in _GAIN_FIELDS if k in changes}
+    if gain_kw:
+        check_joint_gains(gain_kw, p.ctrl.n)
+        gains = _gains({f: getattr(p.gains, f) for f in _GAIN_FIELDS} | gain_kw)
+        args.update(_gain_args(gains))
+        if "S" in gain_kw or "jla" in gain_kw:
+            sc = dataclasses.replace(sc, S=gains.S, jla=gains.jla > 0)
+    else:
+        gains = p.gains
+    wall_kw = {k: changes[k] for k in _WALL_FIELDS if k in changes}
+    if wall_kw:
+        sc = dataclasses.replace(sc, wall=dataclasses.replace(sc.wall, **wall_kw))
+        args["wall"] = np.array(sc.wall.vector())
+    if "F_noise" in changes:
+        args["noise"] = _sensor({"F_noise": changes["F_noise"]}, p.N)[1]
+    if "plant" in changes:
+        plant = changes["plant"]
+        if not isinstance(plant, ArmParams) or plant.lengths != p.ctrl.lengths:
+            raise ValueError(f"plant must be an ArmParams with the controller's lengths {p.ctrl.lengths} "
+                             f"(uncertain_plant), got {plant!r}")
+        args["inertial"] = np.concatenate([plant.masses, plant.com, plant.inertias])
+    return dataclasses.replace(p, sc=sc, plant=plant, args=args, gains=gains)
 
 
 def finish(p: PreparedRun, out: dict, used: str, raise_on_divergence: bool = True) -> SimResult:

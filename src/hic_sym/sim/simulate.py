@@ -8,9 +8,9 @@ from hic_sym.progress import progress
 from hic_sym.sim.batch import RunMetrics, run_metrics_batch
 from hic_sym.sim.library import check_backend, compiled_c, horizon_function
 from hic_sym.sim.metrics import T_SETTLE
-from hic_sym.sim.runs import PreparedRun, SimResult, finish, prepare, run_horizon
+from hic_sym.sim.runs import VARYING, PreparedRun, SimResult, finish, prepare, run_horizon, vary
 
-__all__ = ["simulate", "simulate_batch", "check_start_pose"]
+__all__ = ["simulate", "simulate_batch", "prepare_batch", "map_size", "check_start_pose"]
 
 _TICK_ONLY = ("sampling", "dt", "f_c", "dtau_max", "k_stale")  # device.run's own arguments
 
@@ -134,10 +134,9 @@ def simulate_batch(scenario="hic", batch=(), jla: bool = True, backend: str = "c
     for i, b in enumerate(batch):
         if not isinstance(b, dict):
             raise ValueError(f"batch[{i}] must be a dict of overrides, got {type(b).__name__}")
-    fix = _metric_overrides if metrics else dict
-    preps = [prepare(scenario, jla, fix({**common, **b}), uncertain_plant) for b in batch]
-    if not preps:
+    if not batch:
         raise ValueError("batch must hold at least one run")
+    preps = prepare_batch(scenario, jla, common, batch, uncertain_plant, metrics)
     config = preps[0].config
     for i, p in enumerate(preps):
         if p.config != config:
@@ -156,9 +155,9 @@ def simulate_batch(scenario="hic", batch=(), jla: bool = True, backend: str = "c
         return results
     raise_ = on_divergence == "raise"
     if metrics:
-        size = -(-chunk // int(threads))  # runs a mapped call: a chunk over the threads
         return [m for a in _progress(range(0, len(preps), chunk), progress, f"{len(preps)} runs")
-                for m in run_metrics_batch(preps[a:a + chunk], t_settle, backend, int(threads), size, raise_)]
+                for m in run_metrics_batch(preps[a:a + chunk], t_settle, backend, int(threads),
+                                           map_size(len(preps[a:a + chunk]), chunk, int(threads)), raise_)]
     fn = horizon_function(config.N, backend, config.ctrl, config.plant, config.uncertain_plant, config.sampling,
                           config.logs)
     used = "compiled" if fn.class_name() == "External" else "interpreted"
@@ -190,6 +189,28 @@ def simulate_batch(scenario="hic", batch=(), jla: bool = True, backend: str = "c
             cols = {k: v[j] for k, v in out.items()}
             results.append(finish(p, cols, used, raise_on_divergence=raise_))
     return results
+
+
+def map_size(runs: int, chunk: int, threads: int) -> int:
+    """The runs a mapped call of ``runs`` runs on ``threads`` threads takes: a full chunk's share of
+    the threads, or for a shorter one the power of two that covers its share (a short call padded),
+    so that a batch needs few compiled sizes."""
+    per = -(-runs // threads)
+    full = -(-chunk // threads)
+    return full if runs == chunk else min(full, 1 << (per - 1).bit_length())
+
+
+def prepare_batch(scenario, jla, common: dict, batch, uncertain_plant: bool, metrics: bool = False) -> list:
+    """Each run of a batch prepared: the first one by ``prepare``, the others, when they override
+    the same ``runs.VARYING`` fields as the first, by ``runs.vary`` on it (what varies, validated);
+    any other run by ``prepare``."""
+    fix = _metric_overrides if metrics else dict
+    first = prepare(scenario, jla, fix({**common, **batch[0]}), uncertain_plant)
+    keys = set(batch[0])
+    fast = keys <= set(VARYING) and ("plant" not in keys or uncertain_plant)
+    return [first] + [vary(first, b) if fast and set(b) == keys else prepare(scenario, jla, fix({**common, **b}),
+                                                                              uncertain_plant)
+                      for b in batch[1:]]
 
 
 def _batch_chunk(scenario, batch, jla, backend, uncertain_plant, on_divergence, common, metrics=False,

@@ -15,12 +15,15 @@ import numpy as np
 
 from hic_sym.arm.params import finite_number
 
-__all__ = ["METRICS", "DISTRIBUTIONS", "STUDY_INPUTS", "SpecError", "Varied", "SweepSpec", "number", "load_spec",
-           "overrides_of_row", "dry_check"]
+__all__ = ["METRICS", "DISTRIBUTIONS", "STUDY_INPUTS", "GRAPH_INPUTS", "SpecError", "Varied", "SweepSpec", "number", "load_spec",
+           "overrides_of_row", "overrides_of_rows", "dry_check"]
 
 METRICS = ("tracking_mm", "force_err_N", "excursion_deg", "peak_tau_Nm", "faults", "diverged")
 DISTRIBUTIONS = ("uniform", "loguniform", "normal")
 STUDY_INPUTS = ("mass_scale", "noise_sigma")
+GRAPH_INPUTS = ("T", "h")
+"""The inputs a [grid] may cross that change the generated code (the horizon's T/h steps): the sweep
+runs each group of rows that shares them as one compiled batch."""
 _NOT_SWEPT = ("ctrl", "plant", "ref", "wall", "F_noise", "q0", "dq0", "sampling", "h", "T")  # not numbers, or fix N
 
 
@@ -215,7 +218,8 @@ def load_spec(spec, check: bool = True) -> SweepSpec:
                     else number(f"fixed.{k}", v))
     grid = {}
     for k, vals in dict(d.get("grid", {})).items():
-        _check_name("grid", k)
+        if k not in GRAPH_INPUTS or k in fixed:
+            _check_name("grid", k)
         if not isinstance(vals, (list, tuple)) or not vals:
             raise SpecError(f"grid.{k} must be a non-empty list of numbers, got {vals!r}")
         grid[k] = tuple(number(f"grid.{k}", x) for x in vals)
@@ -270,23 +274,34 @@ def _toml(text: str, where: str) -> dict:
 
 def overrides_of_row(spec: SweepSpec, row: dict) -> dict:
     """simulate's overrides for one row: the fixed ones, the row's values (a number fills a vector
-    gain), the patient's plant and the run's seeded sensor noise."""
+    gain), the patient's plant and the run's seeded sensor noise (``overrides_of_rows``)."""
+    return overrides_of_rows(spec, [row])[0]
+
+
+def overrides_of_rows(spec: SweepSpec, rows: list[dict]) -> list[dict]:
+    """``overrides_of_row`` of each row, what the rows share (the arm, the scenario) made once."""
     from hic_sym.control.gains import filled
     from hic_sym.sim.scenarios import scenario as named
 
     P = spec.ctrl
-    out = {} if spec.arm is None else {"ctrl": P}
-    out.update(filled({k: v for k, v in {**spec.fixed, **row}.items() if k != "run" and k not in STUDY_INPUTS}, P.n))
-    values = {**spec.fixed, **row}
-    if "mass_scale" in values:
-        s = float(values["mass_scale"])
-        out["plant"] = dataclasses.replace(P, masses=tuple(np.array(P.masses) * s),
-                                           inertias=tuple(np.array(P.inertias) * s))
-    if "noise_sigma" in values:
-        sc = spec.run_scenario if spec.scenario_file else named(spec.scenario, spec.jla)
-        N = int(round(float(spec.fixed.get("T", sc.T)) / float(spec.fixed.get("h", sc.h))))
-        rng = np.random.default_rng([spec.seed, 1, int(row["run"])])
-        out["F_noise"] = float(values["noise_sigma"]) * rng.normal(0.0, 1.0, (N, 2))
+    sc = None
+    out = []
+    for row in rows:
+        ovr = {} if spec.arm is None else {"ctrl": P}
+        ovr.update(filled({k: v for k, v in {**spec.fixed, **row}.items() if k != "run" and k not in STUDY_INPUTS},
+                          P.n))
+        values = {**spec.fixed, **row}
+        if "mass_scale" in values:
+            m = float(values["mass_scale"])
+            ovr["plant"] = dataclasses.replace(P, masses=tuple(np.array(P.masses) * m),
+                                               inertias=tuple(np.array(P.inertias) * m))
+        if "noise_sigma" in values:
+            if sc is None:
+                sc = spec.run_scenario if spec.scenario_file else named(spec.scenario, spec.jla)
+            N = int(round(float(values.get("T", sc.T)) / float(values.get("h", sc.h))))
+            rng = np.random.default_rng([spec.seed, 1, int(row["run"])])
+            ovr["F_noise"] = float(values["noise_sigma"]) * rng.standard_normal((N, 2))  # normal(0, 1)'s draws
+        out.append(ovr)
     return out
 
 

@@ -48,48 +48,58 @@ from pathlib import Path
 
 import numpy as np
 
-from hic_sym.studies.spec import SpecError, SweepSpec, load_spec, overrides_of_row  # noqa: F401 (part of sweep's API)
+from hic_sym.studies.spec import (GRAPH_INPUTS, SpecError, SweepSpec, load_spec, overrides_of_row,  # noqa: F401 (API)
+                                  overrides_of_rows)
 
 __all__ = ["run_chunk", "code_hash", "sweep", "read_results", "local_cluster", "connect", "SensitivityResult",
            "sensitivity"]
 
 
-def _metrics(r, names) -> dict:
-    """The requested metric columns of one run: ``tracking_mm`` is the tracking metric
-    (``analysis.max_tracking_error``, in mm) and ``force_err_N`` the force metric
+def _metrics(results, names) -> dict:
+    """The requested metric columns of a chunk's runs (``sim.batch.RunMetrics``, reduced in the
+    generated loop by the package's one definition of each, ``sim.metrics``): ``tracking_mm`` is the
+    tracking metric (``analysis.max_tracking_error``, in mm) and ``force_err_N`` the force metric
     (``analysis.rms_force_error`` from t = 0.5 s, in N; NaN without a force-controlled axis)."""
-    from hic_sym.studies.analysis import max_tracking_error, rms_force_error, worst_excursion
-
-    out = {}
-    if "tracking_mm" in names:
-        out["tracking_mm"] = max_tracking_error(r) * 1e3
-    if "force_err_N" in names:
-        out["force_err_N"] = rms_force_error(r)
-    if "excursion_deg" in names:
-        out["excursion_deg"] = float(worst_excursion(r))
-    if "peak_tau_Nm" in names:
-        out["peak_tau_Nm"] = float(np.max(np.abs(r.tau)))
+    col = {"tracking_mm": lambda m: m.tracking * 1e3, "force_err_N": lambda m: m.force_rms,
+           "excursion_deg": lambda m: m.excursion, "peak_tau_Nm": lambda m: m.peak_tau}
+    out = {k: np.array([f(m) for m in results], dtype=float) for k, f in col.items() if k in names}
     if "faults" in names:
-        out["faults"] = int(np.bitwise_or.reduce(r.fault.astype(np.int64)))
+        out["faults"] = np.array([m.faults for m in results], dtype=np.int64)
     if "diverged" in names:
-        out["diverged"] = r.diverged is not None
-        out["diverged_reason"] = r.diverged or ""
+        out["diverged"] = np.array([m.diverged is not None for m in results], dtype=bool)
+        out["diverged_reason"] = [m.diverged or "" for m in results]
     return out
 
 
-def run_chunk(spec_dict: dict, chunk: int, rows: list[dict]) -> dict:
-    """Run one chunk's rows (on a worker): columns {name: list}, with ``chunk`` and the metrics."""
+def _groups(rows: list[dict]) -> list[list[int]]:
+    """The rows grouped by the inputs that change the generated code (the horizon: ``GRAPH_INPUTS``),
+    so that each group is one compiled batch; in row order within a group."""
+    groups: dict = {}
+    for i, row in enumerate(rows):
+        groups.setdefault(tuple(row.get(k) for k in GRAPH_INPUTS), []).append(i)
+    return list(groups.values())
+
+
+def run_chunk(spec_dict: dict, chunk: int, rows: list[dict]):
+    """Run one chunk's rows (on a worker) and return its results as one Arrow record batch: ``run``,
+    the varied inputs, ``chunk`` and the metrics. Each group of rows that shares the generated code
+    (``_groups``) is one mapped call of the metric horizon (``simulate_batch(..., metrics=True)``:
+    ``spec.chunk`` runs a call), the per-run Python being the run's overrides alone."""
     from hic_sym.sim.simulate import simulate_batch
 
+    pa, _ = _pyarrow()
     spec = load_spec(spec_dict, check=False)  # checked where the sweep started
-    batch = [overrides_of_row(spec, row) for row in rows]
-    results = simulate_batch(spec.run_scenario, batch, jla=spec.jla, uncertain_plant=spec.uncertain_plant,
-                             on_divergence="keep", chunk=max(1, len(batch)), threads=1)
-    cols: dict[str, list] = {}
-    for row, r in zip(rows, results):
-        for k, v in {**row, "chunk": chunk, **_metrics(r, spec.metrics)}.items():
-            cols.setdefault(k, []).append(v)
-    return cols
+    results = [None] * len(rows)
+    for group in _groups(rows):
+        batch = overrides_of_rows(spec, [rows[i] for i in group])
+        done = simulate_batch(spec.run_scenario, batch, jla=spec.jla, uncertain_plant=spec.uncertain_plant,
+                              on_divergence="keep", chunk=spec.chunk, threads=1, metrics=True)
+        for i, m in zip(group, done):
+            results[i] = m
+    cols = {k: np.array([row[k] for row in rows]) for k in rows[0]}
+    cols["chunk"] = np.full(len(rows), chunk, dtype=np.int64)
+    cols.update(_metrics(results, spec.metrics))
+    return pa.record_batch({k: pa.array(v) for k, v in cols.items()})
 
 
 def _chunk_path(out: Path, i: int) -> Path:
@@ -105,12 +115,13 @@ def _pyarrow():
     return pa, pq
 
 
-def _write_chunk(out: Path, i: int, cols: dict) -> None:
+def _write_chunk(out: Path, i: int, batch) -> None:
+    """One chunk's record batch as its Parquet file, written once (a temporary name, then renamed)."""
     pa, pq = _pyarrow()
 
     path = _chunk_path(out, i)
     tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    pq.write_table(pa.table(cols), tmp)
+    pq.write_table(pa.Table.from_batches([batch]), tmp)
     os.replace(tmp, path)
 
 
@@ -122,7 +133,7 @@ def code_hash() -> str:
     here = Path(__file__).parents[1]  # the package's root
     parts = [codegen.source_hash(codegen.BuildConfig())] + [
         hashlib.sha256((here / f"{m}.py").read_bytes()).hexdigest()
-        for m in ("studies/sweep", "studies/analysis", "sim/runs", "sim/simulate")]
+        for m in ("studies/sweep", "studies/analysis", "sim/runs", "sim/simulate", "sim/metrics", "sim/batch")]
     return hashlib.sha256("".join(parts).encode()).hexdigest()
 
 

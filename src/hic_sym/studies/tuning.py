@@ -432,9 +432,9 @@ def tune(scenario="hic", jla: bool = True, free=("W_v", "B_d", "K_d", "M_d"), bo
         if held_out:
             test = sample_plants(base, int(held_out), seed + 1)
             common = {k: v for k, v in sim_kw.items() if k != "plant"}
-            runs = simulate_batch(scenario, [{"plant": p} for p in test], jla=jla, uncertain_plant=True,
-                                  on_divergence="keep", **{**common, **tuned})
-            ms = [run_metrics(r, t_settle) for r in runs if r.diverged is None]
+            runs = simulate_batch(scenario, [{"plant": p} for p in test], jla=jla, uncertain_plant=True,  # metrics
+                                  on_divergence="keep", metrics=True, t_settle=t_settle, **{**common, **tuned})
+            ms = [{"tracking_mm": r.tracking * 1e3, "force_err_N": r.force_rms} for r in runs if r.diverged is None]
             robust_info["held_out"] = {
                 "plants": int(held_out), "seed": seed + 1, "diverged": sum(r.diverged is not None for r in runs),
                 **{f"p95_{k}": float(np.percentile([m[k] for m in ms], 95)) for k in ("tracking_mm", "force_err_N")},
