@@ -8,6 +8,7 @@ or run. Only a missing C compiler makes a table say "skipped", with the reason.
 
 from __future__ import annotations
 
+import contextlib
 import shutil
 import statistics
 import subprocess
@@ -24,7 +25,7 @@ from hic_sym.sim.library import c_function
 from hic_sym.sim.runs import prepare
 from hic_sym.sim.simulate import simulate
 
-__all__ = ["missing_compiler", "c_floor", "c_floor_table", "tick_timing_table"]
+__all__ = ["missing_compiler", "floor_program", "c_floor", "c_floor_table", "tick_timing_table"]
 
 
 def missing_compiler() -> str | None:
@@ -33,54 +34,77 @@ def missing_compiler() -> str | None:
     return None if shutil.which(cc) else f"no C compiler: {cc!r} was not found (set $CC)"
 
 
-def c_floor(repeats: int = 200, flags: list[str] | None = None, rounds: int = 1) -> dict:
-    """The C floor of ``simulate("hic", jla=True)``: ``firmware/horizon_floor.c`` calls the generated
-    ``hic_horizon`` linked into the program (no shared library, no Python) on the inputs simulate
-    passes, ``repeats`` times a round; between rounds ``simulate("hic", jla=True)`` itself is timed
-    as many times, so that both see the same state of a shared machine. Returns the floor's median
-    and min (s), simulate's median over the same rounds, the flags, and the final state's sum
-    checked against simulate's (ValueError if they differ beyond rounding)."""
+@contextlib.contextmanager
+def floor_program(repeats: int, flags: list[str] | None = None):
+    """The C floor program (``firmware/horizon_floor.c`` linked with the generated ``hic_horizon``, the
+    inputs simulate passes in a file), built once: yields ``run() -> (median, min, check)`` of
+    ``repeats`` calls (s, s, the final state's sum) and the flags. A program that does not build or run is a
+    ``BuildError``."""
     p = prepare("hic", True, {})
     cf = c_function("hic_horizon", p.config)
     cf.set(**p.args)
     flags = [*codegen.user_cflags(), "-std=c99"] if flags is None else list(flags)
     gen = codegen.config_dir(p.config)
-    ref = simulate("hic", jla=True)
-    floor, sim = [], []
     with tempfile.TemporaryDirectory() as tmp:
         tmp = Path(tmp)
         with open(tmp / "inputs.bin", "wb") as f:
             for name in cf.names_in:
                 f.write(np.ascontiguousarray(cf.inputs[name], dtype=np.float64).tobytes())
         exe = tmp / "floor"
-        cmd = [codegen.compiler(), *flags, f"-DHIC_FLOOR_REPEATS={int(repeats)}", f"-I{gen}",
-               str(target.FIRMWARE / "horizon_floor.c"), str(gen / "hic_closed_loop.c"), "-o", str(exe), "-lm"]
-        build = subprocess.run(cmd, capture_output=True, text=True)
-        if build.returncode != 0:
-            raise codegen.BuildError(f"{' '.join(cmd)} failed:\n{build.stderr.strip()}")
+
+        def run() -> tuple[float, float, float]:
+            if not exe.exists():
+                cmd = [codegen.compiler(), *flags, f"-DHIC_FLOOR_REPEATS={int(repeats)}", f"-I{gen}",
+                       str(target.FIRMWARE / "horizon_floor.c"), str(gen / "hic_closed_loop.c"), "-o", str(exe), "-lm"]
+                build = subprocess.run(cmd, capture_output=True, text=True)
+                if build.returncode != 0:
+                    raise codegen.BuildError(f"{' '.join(cmd)} failed:\n{build.stderr.strip()}")
+            out = subprocess.run([str(exe), str(tmp / "inputs.bin")], capture_output=True, text=True, timeout=600)
+            if out.returncode != 0 or not out.stdout.strip().endswith("OK"):
+                raise codegen.BuildError(f"the C floor program failed: {out.stdout}{out.stderr}")
+            got = {line.split()[0]: line.split()[1] for line in out.stdout.splitlines() if " " in line}
+            return int(got["median"]) * 1e-9, int(got["min"]) * 1e-9, float(got["check"])
+
+        yield run, flags
+
+
+def c_floor(repeats: int = 200, flags: list[str] | None = None, rounds: int = 1) -> dict:
+    """The C floor of ``simulate("hic", jla=True)``: ``firmware/horizon_floor.c`` calls the generated
+    ``hic_horizon`` linked into the program (no shared library, no Python) on the inputs simulate
+    passes, ``repeats`` times a round; between rounds ``simulate("hic", jla=True)`` itself and
+    ``simulate("hic", jla=True, metrics=True)`` (the metrics reduced in the generated loop, no logs)
+    are timed as many times each, so that all see the same state of a shared machine. Returns the
+    floor's median and min (s), simulate's and the metrics run's medians over the same rounds, the
+    flags, and the final state's sum checked against simulate's (ValueError if they differ beyond
+    rounding)."""
+    ref = simulate("hic", jla=True)
+    simulate("hic", jla=True, metrics=True)  # built (once) before it is timed
+    floor, sim, met = [], [], []
+    with floor_program(repeats, flags) as (run, flags):
         for _ in range(int(rounds)):
-            run = subprocess.run([str(exe), str(tmp / "inputs.bin")], capture_output=True, text=True, timeout=600)
-            if run.returncode != 0 or not run.stdout.strip().endswith("OK"):
-                raise codegen.BuildError(f"the C floor program failed: {run.stdout}{run.stderr}")
-            out = {line.split()[0]: line.split()[1] for line in run.stdout.splitlines() if " " in line}
-            floor.append((int(out["median"]) * 1e-9, int(out["min"]) * 1e-9))
+            median, low, check = run()
+            floor.append((median, low))
             for _ in range(int(repeats)):
                 t0 = time.perf_counter()
                 simulate("hic", jla=True)
-                sim.append(time.perf_counter() - t0)
+                t1 = time.perf_counter()
+                simulate("hic", jla=True, metrics=True)
+                met.append(time.perf_counter() - t1)
+                sim.append(t1 - t0)
     expected = float(ref.q[-1].sum() + ref.dq[-1].sum())
-    check = float(out["check"])
     # the same generated code on the same inputs, compiled twice: equal but for rounding of an O(1) sum
     if abs(check - expected) > 1e-9 * max(1.0, abs(expected)):
         raise ValueError(f"the C floor's final state (check = {check!r}, the sum of q and dq) is not "
                          f"simulate's ({expected!r}): they differ by {abs(check - expected):.3g}")
     return {"median": statistics.median(m for m, _ in floor), "min": min(lo for _, lo in floor), "flags": flags,
-            "deviation": abs(check - expected), "simulate": statistics.median(sim), "rounds": int(rounds)}
+            "deviation": abs(check - expected), "simulate": statistics.median(sim), "metrics": statistics.median(met),
+            "rounds": int(rounds)}
 
 
 def c_floor_table(quick: bool = False) -> list[str]:
-    """simulate's time against the C floor (``c_floor``), interleaved in rounds in the same run;
-    Markdown lines. Skipped (with the reason) only if there is no C compiler."""
+    """simulate's time, with its logs and with its metrics alone, against the C floor (``c_floor``),
+    interleaved in rounds in the same run; Markdown lines. Skipped (with the reason) only if there is
+    no C compiler."""
     why = missing_compiler()
     if why:
         return [f"C floor: skipped: {why}"]
@@ -88,11 +112,14 @@ def c_floor_table(quick: bool = False) -> list[str]:
     return ["The C floor: the generated hic_horizon linked into a C program (no shared library, no Python), "
             f"the same inputs as simulate, {' '.join(f['flags'])}; its final state checked against simulate's "
             f"(deviation {f['deviation']:.1e}); {f['rounds']} rounds, each the floor program then as many "
-            "`simulate(\"hic\", jla=True)` calls:", "",
-            "| case | median | min | simulate / floor |", "| --- | ---: | ---: | ---: |",
+            "`simulate(\"hic\", jla=True)` and `simulate(\"hic\", jla=True, metrics=True)` calls (the metrics "
+            "reduced in the generated loop, no logs; bar: at most 1.05x the floor):", "",
+            "| case | median | min | / floor |", "| --- | ---: | ---: | ---: |",
             f"| hic_jla 4 s: C floor | {format_seconds(f['median'])} | {format_seconds(f['min'])} | |",
             f"| hic_jla 4 s: simulate(\"hic\", jla=True), between the floor's rounds | {format_seconds(f['simulate'])} "
-            f"| | {f['simulate'] / f['median']:.3f} |"]
+            f"| | {f['simulate'] / f['median']:.3f} |",
+            f"| hic_jla 4 s: simulate(\"hic\", jla=True, metrics=True), the same rounds | "
+            f"{format_seconds(f['metrics'])} | | {f['metrics'] / f['median']:.3f} |"]
 
 
 def tick_timing_table(quick: bool = False) -> list[str]:

@@ -1,6 +1,6 @@
 """``hic-sym bench``: check and time every case side by side in one run; one Markdown table
-(``bench.md``) with the operation counts, the C floor, the tick's worst case and the sweep
-throughput after it, and a bar chart (``bench.png``)."""
+(``bench.md``) with the operation counts, the C floor, the tick's worst case, the sweep throughput,
+the example Monte Carlo and the robust tuning's scaling after it, and a bar chart (``bench.png``)."""
 
 from __future__ import annotations
 
@@ -11,7 +11,7 @@ from pathlib import Path
 from hic_sym.bench.floor import c_floor_table, tick_timing_table
 from hic_sym.bench.ops import op_counts
 from hic_sym.bench.suite import Case, cases
-from hic_sym.bench.throughput import sweep_throughput_table
+from hic_sym.bench.throughput import monte_carlo_table, robust_scaling_table, sweep_throughput_table
 from hic_sym.bench.timing import format_seconds, measure
 from hic_sym.progress import progress
 
@@ -111,7 +111,8 @@ def run(out_dir: Path | None = None, peers: bool = True, quick: bool = False, on
     lines = case_table(rows, where)
     lines += ["", "| SX instructions after cse | count |", "| --- | ---: |"]
     lines += [f"| {k} | {v} |" for k, v in op_counts().items()]
-    lines += ["", *c_floor_table(quick), "", *tick_timing_table(quick), "", *sweep_throughput_table(quick)]
+    lines += ["", *c_floor_table(quick), "", *tick_timing_table(quick), "", *sweep_throughput_table(quick), "",
+              *monte_carlo_table(quick), "", *robust_scaling_table(quick)]
     text = "\n".join(lines)
     print(text)
     if out_dir is not None:

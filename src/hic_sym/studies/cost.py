@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import os
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -19,7 +20,7 @@ from hic_sym.sim.runs import SimResult
 from hic_sym.studies.analysis import check_t_settle
 
 __all__ = ["COST_TERMS", "TERM_UNITS", "DEFAULT_WEIGHTS", "DEFAULT_BOUNDS", "TUNABLE", "overrides_of",
-           "cost_functions", "tune_library", "theta_of", "Evaluator", "LogSpaceTuner", "cost_of", "run_metrics", "sample_plants",
+           "cost_functions", "tune_library", "available_threads", "theta_of", "Evaluator", "LogSpaceTuner", "cost_of", "run_metrics", "sample_plants",
            "BOUND_MARGIN", "SATURATED", "EXCURSION_TOL_DEG", "IMPEDANCE_HZ", "near_bounds", "tuned_run_warnings"]
 
 COST_TERMS = ("position", "force", "effort", "limits")
@@ -109,6 +110,14 @@ def tune_library(config: codegen.BuildConfig) -> Path:
     return codegen.extra_library("hic_tune", lambda: cost_functions(config), {"tune": config.describe()}, ("studies/cost",))
 
 
+def available_threads() -> int:
+    """The threads this process may run on (its CPU affinity; the core count where that is unknown)."""
+    try:
+        return max(1, len(os.sched_getaffinity(0)))
+    except AttributeError:  # not on Linux
+        return max(1, os.cpu_count() or 1)
+
+
 def theta_of(args: dict) -> np.ndarray:
     """The gain inputs of a prepared run's arguments, stacked in ``GAIN_NAMES`` order."""
     return np.concatenate([np.atleast_1d(args[k]).astype(float) for k in GAIN_NAMES])
@@ -122,7 +131,8 @@ class Evaluator:
     metric, from the compiled run) and ``force_err_N`` (the force metric: the square root of the
     force term, the same mean from t_settle; NaN without a force-controlled axis); with plants, their
     means over the plants. With ``plants`` (inertial vectors, one per row) the run must be prepared with ``uncertain_plant``
-    and J, terms and grad are means over the plants (the map runs on two threads)."""
+    and J, terms and grad are means over the plants (one mapped call on the available threads,
+    ``available_threads``)."""
 
     def __init__(self, run, t_settle: float, weights: dict, plants: np.ndarray | None = None):
         t_settle = check_t_settle(t_settle, run.sc.T)  # before the cost's code is generated
@@ -139,7 +149,8 @@ class Evaluator:
         self._grad = ca.external("hic_tune_grad", str(so))
         if plants is not None:
             m = len(plants)
-            self._cost, self._grad = self._cost.map(m, "thread", 2), self._grad.map(m, "thread", 2)
+            threads = available_threads()
+            self._cost, self._grad = self._cost.map(m, "thread", threads), self._grad.map(m, "thread", threads)
             self.fixed["inertial"] = np.asarray(plants, dtype=float).T
         self.evaluations = 0
         self.last_metrics: dict = {}
