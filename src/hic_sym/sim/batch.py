@@ -151,7 +151,7 @@ def run_metrics_batch(preps: list[PreparedRun], t_settle: float = T_SETTLE, back
             parts = [inputs[a:a + batch] for a in range(0, len(inputs), batch)]
 
             def call(part, fn):
-                out = fn(copy=True, **_stacked(part, base.names_in, batch))
+                out = fn(copy=True, **(part[0] if batch == 1 else _stacked(part, base.names_in, batch)))
                 return out["metrics"].reshape(batch, -1)[:len(part)], out["s_end"].reshape(batch, -1)[:len(part)]
 
             if threads > 1 and len(parts) > 1:

@@ -291,7 +291,8 @@ def _metric_horizon(loop: ClosedLoop, N: int, name: str, packed: ca.Function, in
     n, names = loop.n, loop.param_names
     settle, bounds = ca.MX.sym("t_settle"), ca.MX.sym("bounds", 2)
     pm = ca.vertcat(hm, *p_in, settle, bounds)
-    acc0 = ca.DM(run_metrics.initial())
+    start = loop.log.call([ca.vertcat(s0, xt0), 0, *p_in, F0, ca.DM.zeros(2)])  # the plant's energy at s0
+    acc0 = ca.vertcat(*run_metrics.initial(F0[1] != 0, start[loop.logs.index("E")]))
     X = packed.mapaccum("steps", N)(ca.vertcat(s0, 0, F0, xt0, acc0), pm, invariants(pm), noise)
     x_end = X[:, -1]
     s_end, xt_end = x_end[: 2 * n], x_end[2 * n + 3:2 * n + 3 + N_TANK_STATE]

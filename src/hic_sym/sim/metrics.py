@@ -17,7 +17,9 @@ root: the force metric, ``FORCE_METRIC``, and the position RMS), the max excess,
 OR of the bits, the time out of contact and the number of contact losses from t_settle, and the first
 sample of each divergence check (``DIVERGENCE_CHECKS``). ``finalize`` turns them into ``METRIC_NAMES``.
 
-A running max keeps a NaN (C's fmax would drop it), as numpy's max does.
+A max is NaN when a sample of it is, as numpy's max of the logs is: C's fmax drops a NaN, so the
+accumulators also sum the max's non-negative samples (e_sq, |q_i|, |tau_i|), a sum that is NaN
+exactly when one of them was. The fault bits are peeled off by comparisons, not floor and fmod.
 """
 
 from __future__ import annotations
@@ -49,8 +51,9 @@ METRIC_UNITS = {"tracking": "m", "force_rms": "N", "position_rms": "m", "excursi
                 "diverged_check": "index into DIVERGENCE_CHECKS, -1 none"}
 DIVERGENCE_CHECKS = ("nonfinite", "energy", "depth")
 _BITS = tuple(sorted(FAULT_BITS))
-ACCUMULATORS = ("e_max", "e_sum", "f_sum", "count", "excess", "tau", *(f"bit{b}" for b in _BITS), "lost", "losses",
-                "contact_prev", "E0", *(f"first_{c}" for c in DIVERGENCE_CHECKS))
+ACCUMULATORS = ("e_max", "e_sum", "f_sum", "count", "excess", "tau", "e_all", "q_all", "tau_all",
+                *(f"bit{b}" for b in _BITS), "lost", "losses", "contact_prev", "E0",
+                *(f"first_{c}" for c in DIVERGENCE_CHECKS))
 METRIC_LOGS = ("x", "x_d", "F_e", "F_d", "tau", "fault", "E")  # the logs the accumulators read
 _DEG = 180.0 / math.pi
 
@@ -80,12 +83,21 @@ def _isnan(v):
 
 
 def _max(*values):
-    """The largest of ``values``, NaN if one is NaN (numpy's max over an array with a NaN is NaN;
-    C's fmax would drop it)."""
-    if not _symbolic(*values):
-        return functools.reduce(np.maximum, values)
-    nan = functools.reduce(lambda a, b: a + b, [_isnan(v) for v in values])
-    return ca.if_else(nan > 0, math.nan, functools.reduce(ca.fmax, values))
+    """The largest of ``values``: numpy's (NaN if one is NaN), or C's fmax chain for SX, which drops
+    a NaN: the accumulators then carry a sum of the same non-negative values (``*_all``), NaN exactly
+    when one was, and ``finalize`` makes the max NaN from it."""
+    return functools.reduce(ca.fmax if _symbolic(*values) else np.maximum, values)
+
+
+def _bits(f) -> list:
+    """The fault bits set in f (an integer-valued double, ``control.law.FAULT_BITS``), highest first
+    peeled off by comparisons (no libm call a step), lowest bit first in the result."""
+    out = []
+    for b in reversed(_BITS):
+        on = f >= b
+        out.append(on * 1.0)
+        f = f - b * on
+    return out[::-1]
 
 
 def _entry(v, i):
@@ -101,20 +113,19 @@ def sample_terms(x, x_d, F_e, F_d, tau, q, fault, S, q_min, q_max) -> dict:
         pos = _entry(S, i) == 1.0
         e_sq = e_sq + _where(pos, (_entry(x, i) - _entry(x_d, i)) ** 2, 0.0)
         f_sq = f_sq + _where(_entry(S, i) == 0.0, (_entry(F_e, i) - _entry(F_d, i)) ** 2, 0.0)
-    beyond = [v for i in range(len(q_min)) for v in (q_min[i] - _entry(q, i), _entry(q, i) - q_max[i])]
+    n = len(q_min)
+    beyond = [v for i in range(n) for v in (q_min[i] - _entry(q, i), _entry(q, i) - q_max[i])]
     excess = _max(0.0, *beyond)
-    tau_abs = _max(0.0, *(abs(_entry(tau, i)) for i in range(len(q_min))))
-    f = _entry(fault, 0)
-    floor = ca.floor if _symbolic(f) else np.floor
-    fmod = ca.fmod if _symbolic(f) else np.fmod
-    bits = [fmod(floor(f / b), 2.0) for b in _BITS]
-    return {"e_sq": e_sq, "f_sq": f_sq, "excess": excess, "tau_abs": tau_abs, "bits": bits,
-            "contact": _entry(F_e, 1) != 0.0, "y": _entry(x, 1)}
+    tau_abs = [abs(_entry(tau, i)) for i in range(n)]
+    return {"e_sq": e_sq, "f_sq": f_sq, "excess": excess, "tau_abs": _max(0.0, *tau_abs),
+            "bits": _bits(_entry(fault, 0)), "contact": _entry(F_e, 1) != 0.0, "y": _entry(x, 1),
+            "q_all": sum(abs(_entry(q, i)) for i in range(n)), "tau_all": sum(tau_abs)}
 
 
-def initial() -> list[float]:
-    """The accumulators before the first sample (``ACCUMULATORS`` order)."""
-    start = {"e_max": 0.0, "excess": 0.0, "tau": 0.0, "E0": 0.0, "contact_prev": 0.0}
+def initial(contact0=0.0, E0=0.0) -> list:
+    """The accumulators before the first sample (``ACCUMULATORS`` order): the contact and the
+    plant's energy at the start given (sample 0 then counts no loss and no energy growth)."""
+    start = {"E0": E0, "contact_prev": contact0}
     return [start.get(k, math.inf if k.startswith("first_") else 0.0) for k in ACCUMULATORS]
 
 
@@ -125,14 +136,14 @@ def update(acc, k, h, terms: dict, s, E, wall, t_settle, bounds):
     a = dict(zip(ACCUMULATORS, ca.vertsplit(acc)))
     t = k * h
     w = t >= t_settle
-    c = terms["contact"]
-    prev = ca.if_else(k == 0, c, a["contact_prev"])
-    E0 = ca.if_else(k == 0, E, a["E0"])
+    c, prev, E0 = terms["contact"], a["contact_prev"], a["E0"]
     checks = {"nonfinite": ca.logic_not(finite_expr(s)), "energy": E - E0 > bounds[0],
               "depth": (wall[1] > 0) * (t < wall[3]) * (wall[0] - terms["y"] > bounds[1])}
     new = {"e_max": _max(a["e_max"], terms["e_sq"]), "e_sum": a["e_sum"] + ca.if_else(w, terms["e_sq"], 0.0),
            "f_sum": a["f_sum"] + ca.if_else(w, terms["f_sq"], 0.0), "count": a["count"] + w,
            "excess": _max(a["excess"], terms["excess"]), "tau": _max(a["tau"], terms["tau_abs"]),
+           "e_all": a["e_all"] + terms["e_sq"], "q_all": a["q_all"] + terms["q_all"],
+           "tau_all": a["tau_all"] + terms["tau_all"],
            **{f"bit{b}": ca.fmax(a[f"bit{b}"], v) for b, v in zip(_BITS, terms["bits"])},
            "lost": a["lost"] + w * (1 - c), "losses": a["losses"] + w * prev * (1 - c), "contact_prev": c, "E0": E0,
            **{f"first_{name}": ca.fmin(a[f"first_{name}"], ca.if_else(checks[name], k, math.inf))
@@ -155,10 +166,13 @@ def finalize(acc, h, S):
     check = -1.0
     for i in reversed(range(len(DIVERGENCE_CHECKS))):  # the earliest check wins a tie
         check = ca.if_else(a[f"first_{DIVERGENCE_CHECKS[i]}"] == first, i, check)
-    out = {"tracking": ca.if_else(npos > 0, ca.sqrt(a["e_max"]), math.nan),
+    def nan_if(poison, v):  # NaN where a sample of a max was (its sum of non-negative values is NaN)
+        return ca.if_else(_isnan(poison), math.nan, v)
+
+    out = {"tracking": ca.if_else(npos > 0, nan_if(a["e_all"], ca.sqrt(a["e_max"])), math.nan),
            "force_rms": ca.if_else(nforce > 0, ca.sqrt(a["f_sum"] / a["count"]), math.nan),
            "position_rms": ca.if_else(npos > 0, ca.sqrt(a["e_sum"] / a["count"]), math.nan),
-           "excursion": a["excess"] * _DEG, "peak_tau": a["tau"],
+           "excursion": nan_if(a["q_all"], a["excess"] * _DEG), "peak_tau": nan_if(a["tau_all"], a["tau"]),
            "faults": sum(b * a[f"bit{b}"] for b in _BITS), "contact_lost_s": h * a["lost"],
            "contact_losses": a["losses"], "diverged_step": ca.if_else(first < math.inf, first, -1.0),
            "diverged_check": ca.if_else(first < math.inf, check, -1.0)}

@@ -1,0 +1,180 @@
+"""Metrics computed in the generated loop (``sim.metrics``, ``build_horizon(..., metrics=True)``,
+``simulate(..., metrics=True)``): the accumulators against the log-based computation of the same
+per-sample terms (``analysis``), the divergence checks, batches as mapped calls, ``runs.vary``, and
+the sweep's chunk as one Arrow record batch, grouped by the generated code it needs.
+
+Tolerances: a max is the same comparison of the same doubles in another order, so it is exact; a sum
+of ~3500 squares (the RMS metrics) is accumulated one sample at a time in the loop and pairwise by
+numpy: the two orders differ by rounding, a few ulp of the sum (relative 1e-12 is ~5000 eps)."""
+
+import casadi as ca
+import numpy as np
+import pytest
+
+import hic_sym
+from hic_sym.arm.params import ArmParams
+from hic_sym.sim import metrics as sim_metrics
+from hic_sym.sim.runs import SimulationError, prepare, vary
+from hic_sym.sim.simulate import map_size, prepare_batch, simulate_batch
+from hic_sym.studies import analysis, sweep
+
+SUM_RTOL = 1e-12  # summation order (module docstring)
+
+
+def _log_based(r, t_settle=sim_metrics.T_SETTLE) -> dict:
+    """The package's metrics of a run with its logs: analysis's, and sim.metrics' reduction of the
+    same per-sample terms for the contact and the fault bits."""
+    terms = sim_metrics.sample_terms(r.x, r.x_d, r.F_e, r.F_d, r.tau, r.q, r.fault[:, None],
+                                     np.asarray(r.scenario.S), r.params.q_min, r.params.q_max)
+    red = sim_metrics.reduce_logs(terms, r.t, t_settle)
+    axes = np.asarray(r.scenario.S) == 0.0
+    return {"tracking": analysis.max_tracking_error(r),
+            "force_rms": analysis.rms_force_error(r, t_settle) if axes.any() else float("nan"),
+            "position_rms": red["position_rms"], "excursion": analysis.worst_excursion(r),
+            "peak_tau": float(np.abs(r.tau).max()), "faults": int(np.bitwise_or.reduce(r.fault)),
+            "contact_lost_s": red["contact_lost_s"], "contact_losses": red["contact_losses"]}
+
+
+def _same(m, ref: dict) -> None:
+    for k in ("tracking", "excursion", "peak_tau", "faults", "contact_losses", "contact_lost_s"):
+        got, want = getattr(m, k), ref[k]
+        assert got == want or (np.isnan(got) and np.isnan(want)), (k, got, want)  # maxima and counts: exact
+    for k in ("force_rms", "position_rms"):
+        np.testing.assert_allclose(getattr(m, k), ref[k], rtol=SUM_RTOL, err_msg=k)
+
+
+@pytest.mark.parametrize("case", [
+    {"scenario": "hic"},  # force axis, a joint past its limit, the joint-limit fault bit
+    {"scenario": "ic"},  # no force axis: the force metric is NaN
+    {"scenario": "hic", "t_loss": 2.0, "F_noise": 2.0, "t_settle": 1.0},  # contact lost, a noisy sensor
+])
+def test_accumulated_metrics_are_the_log_based_ones(case):
+    case = dict(case)
+    sc, t_settle = case.pop("scenario"), case.pop("t_settle", sim_metrics.T_SETTLE)
+    if "F_noise" in case:
+        case["F_noise"] = case["F_noise"] * np.random.default_rng(5).standard_normal((4000, 2))
+    m = hic_sym.simulate(sc, metrics=True, t_settle=t_settle, **case)
+    r = hic_sym.simulate(sc, **case)
+    ref = _log_based(r, t_settle)
+    _same(m, ref)
+    np.testing.assert_array_equal(m.s_end, np.r_[r.q[-1], r.dq[-1]])  # the same step: bitwise
+    assert m.diverged is None and m.excursion >= 0.0
+    if sc == "ic":
+        assert np.isnan(m.force_rms)
+    if "t_loss" in case:
+        assert m.contact_losses >= 1 and m.contact_lost_s > 0.0  # the wall gives way at 2 s
+    else:
+        assert m.contact_losses == 0 or sc == "ic"
+    assert m.faults & 8 if sc == "hic" else True  # the paper's HIC passes a joint limit (30 deg)
+
+
+def test_interpreted_metrics_match_the_compiled_ones():
+    a = hic_sym.simulate("hic", metrics=True)
+    b = hic_sym.simulate("hic", metrics=True, backend="interpreted")
+    # the same graph, generated C against CasADi's VM: rounding of the sums only
+    np.testing.assert_allclose([a.tracking, a.force_rms, a.peak_tau], [b.tracking, b.force_rms, b.peak_tau],
+                               rtol=SUM_RTOL)
+
+
+def test_a_diverging_run_says_why_as_the_log_based_check_does():
+    kw = {"p_max": 1e-3}  # the hand sinks ~2 mm into the wall at the landing
+    with pytest.raises(SimulationError) as logs:
+        hic_sym.simulate("hic", **kw)
+    with pytest.raises(SimulationError) as met:
+        hic_sym.simulate("hic", metrics=True, **kw)
+    assert str(met.value) == str(logs.value) and "deeper than p_max" in str(met.value)
+    kept = hic_sym.simulate("hic", metrics=True, on_divergence="keep", **kw)
+    assert kept.diverged == str(logs.value)
+
+
+def test_nan_samples_reach_the_maxima():
+    """A NaN sample makes its max NaN, as numpy's max of the logs would (C's fmax drops it): one
+    sample accumulated, then finalised, with a NaN in x, then in q."""
+    acc = ca.SX.sym("acc", len(sim_metrics.ACCUMULATORS))
+    x, x_d, F, S = ca.SX.sym("x", 2), ca.SX.sym("x_d", 2), ca.SX.sym("F", 2), ca.SX.sym("S", 2)
+    q, tau, s, wall = ca.SX.sym("q", 3), ca.SX.sym("tau", 3), ca.SX.sym("s", 6), ca.SX.sym("wall", 4)
+    k, E, fault, bounds = ca.SX.sym("k"), ca.SX.sym("E"), ca.SX.sym("fault"), ca.SX.sym("bounds", 2)
+    P = ArmParams.paper()
+    terms = sim_metrics.sample_terms(x, x_d, F, F, tau, q, fault, S, P.q_min, P.q_max)
+    nxt = sim_metrics.update(acc, k, 1e-3, terms, s, E, wall, 0.5, bounds)
+    u = ca.Function("u", [acc, x, q, tau, s, x_d, F, S, wall, k, E, fault, bounds],
+                    [sim_metrics.finalize(nxt, 1e-3, S)])
+
+    def metrics(x, q, s):
+        out = u(sim_metrics.initial(), x, q, [1, -2, 3], s, [0, 0], [0, 0], [1, 0], [0.1, 1e4, 0, np.inf], 0, 0, 13,
+                [np.inf, np.inf])
+        return dict(zip(sim_metrics.METRIC_NAMES, np.asarray(out).ravel()))
+
+    m = metrics([np.nan, 0], [0, 0, 0], np.zeros(6))
+    assert np.isnan(m["tracking"]) and m["peak_tau"] == 3.0 and m["excursion"] == 0.0
+    assert m["faults"] == 13 and m["diverged_step"] == -1  # 13 = 8 + 4 + 1, bit by bit
+    m = metrics([0, 0], [np.nan, 0, 0], [np.nan] + [0] * 5)
+    assert np.isnan(m["excursion"]) and m["tracking"] == 0.0 and m["diverged_step"] == 0
+    assert m["diverged_check"] == sim_metrics.DIVERGENCE_CHECKS.index("nonfinite")
+
+
+def test_a_batch_is_mapped_calls_equal_to_single_runs():
+    P = ArmParams.paper()
+    batch = [{"K_e": k, "plant": dataclasses_replace(P, s)} for k, s in ((2e3, 1.0), (1e4, 1.3), (5e4, 1.1))]
+    got = simulate_batch("hic", batch, uncertain_plant=True, metrics=True, threads=2, chunk=4)  # 2 calls of 2
+    for b, m in zip(batch, got):
+        one = hic_sym.simulate("hic", metrics=True, **b)
+        # the same generated step and accumulators, run by the map or alone: bitwise
+        assert (m.tracking, m.force_rms, m.peak_tau) == (one.tracking, one.force_rms, one.peak_tau)
+        np.testing.assert_array_equal(m.s_end, one.s_end)
+    assert [map_size(r, 50, 2) for r in (1, 3, 50)] == [1, 2, 25]
+
+
+def dataclasses_replace(P, scale):
+    import dataclasses
+
+    return dataclasses.replace(P, masses=tuple(scale * np.array(P.masses)), inertias=tuple(scale * np.array(P.inertias)))
+
+
+def test_vary_prepares_what_varies_as_prepare_does():
+    P = ArmParams.paper()
+    common = {"W_v": (0.5,) * 3}
+    batch = [{"K_e": 3e3, "W_v": (1.0, 2.0, 3.0), "plant": dataclasses_replace(P, 1.2),
+              "F_noise": np.ones((4000, 2))}, {"K_e": 7e4, "W_v": (4.0,) * 3, "plant": dataclasses_replace(P, 1.4),
+                                               "F_noise": np.zeros((4000, 2))}]
+    fast = prepare_batch("hic", True, common, batch, True)
+    for b, p in zip(batch, fast):
+        full = prepare("hic", True, {**common, **b}, True)
+        assert set(p.args) == set(full.args) and p.sc == full.sc and p.gains == full.gains
+        for k in full.args:
+            np.testing.assert_array_equal(p.args[k], full.args[k], err_msg=k)
+    with pytest.raises(ValueError, match="K_e must be non-negative"):
+        vary(fast[0], {"K_e": -1.0})
+    with pytest.raises(ValueError, match="vary changes only"):
+        vary(fast[0], {"q0": (0, 0, 0)})
+    with pytest.raises(ValueError, match="W_v"):
+        vary(fast[0], {"W_v": (1.0, 2.0)})
+
+
+def test_metrics_refuse_logs_and_a_bad_t_settle():
+    with pytest.raises(ValueError, match="metrics=True returns no logs"):
+        hic_sym.simulate("hic", metrics=True, logs=("x",))
+    with pytest.raises(ValueError, match="t_settle must be in"):
+        hic_sym.simulate("hic", metrics=True, t_settle=5.0)
+    with pytest.raises(ValueError, match="metrics need the loop to log"):
+        from hic_sym.sim.closed_loop import build_closed_loop, build_horizon
+
+        build_horizon(build_closed_loop(logs=("x",)), 10, metrics=True)
+
+
+def test_a_sweep_chunk_is_one_record_batch_grouped_by_horizon(tmp_path):
+    pytest.importorskip("pyarrow", reason="the dask extra is not installed")
+    spec = sweep.load_spec({"scenario": "hic", "chunk": 2, "seed": 3, "runs": 1, "fixed": {"W_v": 0.5},
+                            "grid": {"T": [0.6, 4.0]},
+                            "vary": {"K_e": {"dist": "loguniform", "low": 1e3, "high": 1e5}}})
+    rows = spec.rows()
+    batch = sweep.run_chunk(spec.as_dict(), 0, rows)  # two horizons: two groups, each its compiled code
+    assert batch.num_rows == 2 and batch.column_names[:4] == ["run", "T", "K_e", "chunk"]
+    cols = batch.to_pydict()
+    for i, row in enumerate(rows):
+        r = hic_sym.simulate("hic", backend="interpreted", **sweep.overrides_of_row(spec, row))
+        # generated C against CasADi's VM, the same graph: rounding, grown over the steps
+        np.testing.assert_allclose(cols["tracking_mm"][i], analysis.max_tracking_error(r) * 1e3, rtol=1e-9)
+        np.testing.assert_allclose(cols["force_err_N"][i], analysis.rms_force_error(r), rtol=1e-9)
+    out = sweep.sweep(spec, tmp_path / "out")
+    assert out["written"] == 1 and sweep.read_results(tmp_path / "out")["T"].tolist() == [0.6, 4.0]
