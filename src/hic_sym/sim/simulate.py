@@ -145,14 +145,8 @@ def simulate_batch(scenario="hic", batch=(), jla: bool = True, backend: str = "c
     if int(threads) != threads or threads < 1:
         raise ValueError(f"threads must be a positive whole number, got {threads!r}")
     if executor is not None:
-        if not callable(getattr(executor, "submit", None)):
-            raise ValueError(f"executor must be a concurrent.futures.Executor, got {type(executor).__name__}")
-        futures = [executor.submit(_batch_chunk, scenario, list(batch[a:a + chunk]), jla, backend, uncertain_plant,
-                                   on_divergence, common, metrics, t_settle) for a in range(0, len(batch), chunk)]
-        results = []
-        for f in _progress(futures, progress, f"{len(preps)} runs"):
-            results.extend(f.result())
-        return results
+        return _on_executor(executor, chunk, progress, scenario, list(batch), jla, backend, uncertain_plant,
+                            on_divergence, common, metrics, t_settle)
     raise_ = on_divergence == "raise"
     if metrics:
         return [m for a in _progress(range(0, len(preps), chunk), progress, f"{len(preps)} runs")
@@ -211,6 +205,17 @@ def prepare_batch(scenario, jla, common: dict, batch, uncertain_plant: bool, met
     return [first] + [vary(first, b) if fast and set(b) == keys else prepare(scenario, jla, fix({**common, **b}),
                                                                               uncertain_plant)
                       for b in batch[1:]]
+
+
+def _on_executor(executor, chunk: int, show: bool, scenario, batch: list, *args) -> list:
+    """``simulate_batch``'s chunks on an executor (``_batch_chunk``), the results in batch order."""
+    if not callable(getattr(executor, "submit", None)):
+        raise ValueError(f"executor must be a concurrent.futures.Executor, got {type(executor).__name__}")
+    futures = [executor.submit(_batch_chunk, scenario, batch[a:a + chunk], *args) for a in range(0, len(batch), chunk)]
+    results = []
+    for f in _progress(futures, show, f"{len(batch)} runs"):
+        results.extend(f.result())
+    return results
 
 
 def _batch_chunk(scenario, batch, jla, backend, uncertain_plant, on_divergence, common, metrics=False,
