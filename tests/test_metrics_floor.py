@@ -22,17 +22,14 @@ SUM_RTOL = 1e-12  # summation order (module docstring)
 
 
 def _log_based(r, t_settle=sim_metrics.T_SETTLE) -> dict:
-    """The package's metrics of a run with its logs: analysis's, and sim.metrics' reduction of the
-    same per-sample terms for the contact and the fault bits."""
-    terms = sim_metrics.sample_terms(r.x, r.x_d, r.F_e, r.F_d, r.tau, r.q, r.fault[:, None],
-                                     np.asarray(r.scenario.S), r.params.q_min, r.params.q_max)
-    red = sim_metrics.reduce_logs(terms, r.t, t_settle)
-    axes = np.asarray(r.scenario.S) == 0.0
-    return {"tracking": analysis.max_tracking_error(r),
-            "force_rms": analysis.rms_force_error(r, t_settle) if axes.any() else float("nan"),
-            "position_rms": red["position_rms"], "excursion": analysis.worst_excursion(r),
-            "peak_tau": float(np.abs(r.tau).max()), "faults": int(np.bitwise_or.reduce(r.fault)),
-            "contact_lost_s": red["contact_lost_s"], "contact_losses": red["contact_losses"]}
+    """The package's metrics of a run with its logs (``analysis.log_metrics``: the same per-sample
+    terms reduced by numpy), the fault bits' OR and the excursion also the older way (by integers,
+    by the limit crossings) as a check of the terms themselves."""
+    out = analysis.log_metrics(r, t_settle)
+    assert out["faults"] == int(np.bitwise_or.reduce(r.fault))
+    assert out["excursion"] == max((c.excess_deg for c in analysis.limit_crossings(r)), default=0.0)
+    assert out["tracking"] == analysis.max_tracking_error(r) and out["peak_tau"] == float(np.abs(r.tau).max())
+    return out
 
 
 def _same(m, ref: dict) -> None:

@@ -114,7 +114,8 @@ class SimResult:
     logs: tuple[str, ...] = LOG_NAMES
     tank: np.ndarray | None = None
 
-    def _need(self, *names: str) -> None:
+    def need(self, *names: str) -> None:
+        """ValueError naming the logs among ``names`` this run did not compute (``logs``)."""
         missing = [k for k in names if k not in self.logs]
         if missing:
             raise ValueError(f"this run did not compute {', '.join(missing)} (logs = {self.logs}); "
@@ -127,7 +128,7 @@ class SimResult:
                 + ["x", "y", "xd", "yd", "Fx", "Fy", "Fdx", "Fdy"] + [f"tau{i + 1}" for i in range(n)])
 
     def table(self) -> np.ndarray:
-        self._need("x", "x_d", "F_e", "F_d", "tau")
+        self.need("x", "x_d", "F_e", "F_d", "tau")
         return np.column_stack([self.t, self.q, self.dq, self.x, self.x_d, self.F_e, self.F_d, self.tau])
 
     def to_csv(self, path) -> None:
@@ -140,7 +141,7 @@ class SimResult:
 
     def tracking_error(self) -> np.ndarray:
         """x - x_d (m), (N+1, 2)."""
-        self._need("x", "x_d")
+        self.need("x", "x_d")
         return self.x - self.x_d
 
 

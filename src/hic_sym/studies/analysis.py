@@ -16,10 +16,11 @@ import casadi as ca
 import numpy as np
 
 from hic_sym.arm.model import arm_model
-from hic_sym.arm.params import ArmParams, finite_number
+from hic_sym.arm.params import ArmParams
+from hic_sym.sim.metrics import T_SETTLE, check_t_settle, reduce_logs, sample_terms
 from hic_sym.sim.runs import SimResult
 
-__all__ = ["max_tracking_error", "rms_force_error", "check_t_settle", "T_SETTLE", "TRACKING_METRIC", "FORCE_METRIC",
+__all__ = ["max_tracking_error", "rms_force_error", "log_metrics", "check_t_settle", "T_SETTLE", "TRACKING_METRIC", "FORCE_METRIC",
            "force_metric_name",
            "tracking_stats", "force_stats", "limit_crossings", "worst_excursion", "WallCrossing", "wall_crossings",
            "summary_row", "markdown_table",
@@ -27,14 +28,6 @@ __all__ = ["max_tracking_error", "rms_force_error", "check_t_settle", "T_SETTLE"
            "ProjectionError", "Claim", "check_claims"]
 
 _DEG = 180.0 / np.pi
-
-T_SETTLE = 0.5
-"""s: where the force metric starts. Every run starts out of balance with its force reference: the
-hand reaches the wall at rest with F_e = 0 while F_d,y = -30 N, and with the paper's gains the force
-overshoots to -45.5 N at t = 0.20 s while the hand sinks in (notebook 02). 0.5 s is past that first
-peak and ten time constants 2 M_d / B_d = 50 ms of the force loop, so the metric measures how the
-desired force is followed once in contact, not the landing. The tuning cost starts at the same
-time (``tune(t_settle=0.5)``)."""
 
 TRACKING_METRIC = "max |S(x - x_d)|"
 """The package's one tracking-error metric (``max_tracking_error``): the Euclidean norm of x - x_d
@@ -62,24 +55,40 @@ def _axes(r: SimResult, position: bool) -> np.ndarray:
     return S == 1.0 if position else S == 0.0
 
 
-def check_t_settle(t_settle, T: float) -> float:
-    """t_settle (s) as a float, or a one-line ValueError: the metrics and the tuning cost average from
-    t_settle to the run's end T, so it must be finite and in [0, T) (at or past T there is no sample
-    to average). The one validator of t_settle (``rms_force_error``, ``tune``)."""
-    v = finite_number("t_settle", t_settle)
-    if not 0.0 <= v < T:
-        raise ValueError(f"t_settle must be in [0, T) = [0, {T:g}) s, the window the metrics average over, "
-                         f"got {t_settle!r}")
-    return v
+def log_metrics(r: SimResult, t_settle: float = T_SETTLE) -> dict:
+    """The run metrics of a run's logs (``sim.metrics``: the per-sample terms the generated loop
+    accumulates, reduced here by numpy): tracking (m), force_rms and position_rms from t_settle
+    (N, m), excursion (deg), peak_tau (N m), faults, contact_lost_s (s), contact_losses. NaN for the
+    tracking (force) metrics of a run with no position- (force-) controlled axis."""
+    check_t_settle(t_settle, r.t[-1])
+    S = np.asarray(r.scenario.S, dtype=float)
+    terms = sample_terms(r.x, r.x_d, r.F_e, r.F_d, r.tau, r.q, r.fault[:, None], S, r.params.q_min, r.params.q_max)
+    out = reduce_logs(terms, r.t, t_settle)
+    for names, axes in ((("tracking", "position_rms"), S == 1.0), (("force_rms",), S == 0.0)):
+        if not axes.any():
+            out.update({k: float("nan") for k in names})
+    return out
 
 
 def max_tracking_error(r: SimResult) -> float:
     """The tracking metric, ``TRACKING_METRIC`` (m): max over the run (t = 0..T) of the Euclidean
-    norm of x - x_d on the position-controlled axes (S = 1). NaN for a run with no such axis."""
+    norm of x - x_d on the position-controlled axes (S = 1). NaN for a run with no such axis. The
+    per-sample norm is ``sim.metrics``' (the one the generated loop accumulates)."""
     axes = _axes(r, position=True)
     if not axes.any():
         return float("nan")
-    return float(np.linalg.norm(r.tracking_error()[:, axes], axis=1).max())
+    r.need("x", "x_d")
+    return float(np.sqrt(np.max(_terms(r)["e_sq"])))
+
+
+def _terms(r: SimResult) -> dict:
+    """``sim.metrics.sample_terms`` of a run's logs (those it computed; None for the others)."""
+    none = np.zeros((len(r.t), 2))
+    return sample_terms(r.x if r.x is not None else none, r.x_d if r.x_d is not None else none,
+                        r.F_e if r.F_e is not None else none, r.F_d if r.F_d is not None else none,
+                        r.tau if r.tau is not None else r.q * 0.0, r.q,
+                        (r.fault if r.fault is not None else np.zeros(len(r.t)))[:, None],
+                        np.asarray(r.scenario.S, dtype=float), r.params.q_min, r.params.q_max)
 
 
 def rms_force_error(r: SimResult, t_settle: float = T_SETTLE) -> float:
@@ -90,8 +99,8 @@ def rms_force_error(r: SimResult, t_settle: float = T_SETTLE) -> float:
     axes = _axes(r, position=False)
     if not axes.any():
         return float("nan")
-    e = (r.F_e - r.F_d)[r.t >= t_settle][:, axes]
-    return float(np.sqrt(np.mean(np.sum(e**2, axis=1))))
+    r.need("F_e", "F_d")
+    return float(np.sqrt(np.mean(_terms(r)["f_sq"][r.t >= t_settle])))
 
 
 def tracking_stats(r: SimResult) -> dict:
@@ -136,8 +145,9 @@ def limit_crossings(r: SimResult) -> list[Crossing]:
 
 
 def worst_excursion(r: SimResult) -> float:
-    """The largest angle (deg) by which any joint passes any of its limits over the run (0: none)."""
-    return max((c.excess_deg for c in limit_crossings(r)), default=0.0)
+    """The largest angle (deg) by which any joint passes any of its limits over the run (0: none):
+    ``sim.metrics``' per-sample excess, its max."""
+    return float(np.max(_terms(r)["excess"]) * _DEG)
 
 
 @dataclass(frozen=True)
