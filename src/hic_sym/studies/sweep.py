@@ -22,6 +22,11 @@ A spec::
     low = 1e3
     high = 1e5
 
+A ``[grid]`` may also cross ``T`` and ``h`` (``spec.GRAPH_INPUTS``, which change the generated code):
+a chunk's rows are grouped by them, each group one compiled call. A chunk runs as one mapped call of
+the generated metric horizon (``simulate_batch(..., metrics=True)``: the metrics reduced in the loop,
+no logs) and its results are one Arrow record batch, written once as the chunk's Parquet file.
+
 Besides simulate's overrides, two study inputs: ``mass_scale``, the patient's arm: every link's mass
 and inertia about its centre of mass scaled by it in the plant (the controller keeps the nominal
 model); and ``noise_sigma`` (N), white noise on the force sensor, seeded per run.

@@ -31,8 +31,9 @@ gradient, so it is the faster choice (see notebook 06 and ``hic-sym bench`` for 
 
 **Robust mode** (``robust=N``): the cost is averaged over N plants whose link masses and inertias are
 drawn uniformly within +-20 % (seeded), through the horizon with the plant's inertia as an input,
-mapped over the plants (two threads); the worst sample is reported, and the tuned gains are checked
-on ``held_out`` plants drawn with another seed.
+the cost and gradient over the plants one mapped call on the available threads; the worst sample
+is reported, and the tuned gains are checked on ``held_out`` plants (their metrics reduced in the
+generated loop, ``simulate_batch(..., metrics=True)``) drawn with another seed.
 """
 
 from __future__ import annotations
