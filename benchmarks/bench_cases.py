@@ -132,7 +132,7 @@ def test_c_floor_runs_the_same_horizon():
     raises otherwise) and times both in the same rounds; here only that it ran, not how fast."""
     f = bench.c_floor(repeats=3, rounds=2)
     assert f["deviation"] <= 1e-9 and f["rounds"] == 2
-    assert f["median"] > 0 and f["simulate"] > 0 and f["min"] <= f["median"]
+    assert f["median"] > 0 and f["simulate"] > 0 and f["metrics"] > 0 and f["min"] <= f["median"]
 
 
 def test_each_reference_says_whether_it_is_independent():

@@ -191,16 +191,17 @@ def robust_scaling(counts=(1, 2, 4, 8, 16, 32), repeats: int = 3) -> dict:
     run = prepare("hic", True, {}, uncertain_plant=True)
     plants = np.array([inertial_vector(p) for p in cost.sample_plants(ArmParams.paper(), max(counts), 1)])
     theta = cost.theta_of(run.args)
-    out = {"threads": cost.available_threads(), "times": {}}
+    out = {"threads": cost.available_threads(), "times": {}, "cpu": {}}
     for N in counts:
         ev = cost.Evaluator(run, 0.5, cost.DEFAULT_WEIGHTS, plants[:N])
         ev.grad(theta)  # loaded, its buffers touched
-        times = []
+        times, cpu = [], []
         for _ in range(int(repeats)):
-            t0 = time.perf_counter()
+            t0, c0 = time.perf_counter(), time.process_time()
             ev.grad(theta)
             times.append(time.perf_counter() - t0)
-        out["times"][N] = statistics.median(times)
+            cpu.append(time.process_time() - c0)
+        out["times"][N], out["cpu"][N] = statistics.median(times), statistics.median(cpu)
     return out
 
 
@@ -209,8 +210,11 @@ def robust_scaling_table(quick: bool = False) -> list[str]:
     r = robust_scaling((1, 8, 32) if quick else (1, 2, 4, 8, 16, 32))
     one = r["times"][1]
     lines = [f"Robust tuning: the cost and its AD gradient (hic_tune_grad) over N plants as one mapped call on "
-             f"{r['threads']} threads (bar: 32 plants at most 0.6x 32 times one plant's):", "",
-             "| plants N | cost + gradient | per plant | / (N x one plant's) |", "| ---: | ---: | ---: | ---: |"]
+             f"{r['threads']} threads (bar: 32 plants at most 0.6x 32 times one plant's); CPU / wall: the "
+             "process's CPU time over the wall time (the threads that ran at once, on a shared machine):", "",
+             "| plants N | cost + gradient | per plant | / (N x one plant's) | CPU / wall |",
+             "| ---: | ---: | ---: | ---: | ---: |"]
     for N, t in r["times"].items():
-        lines.append(f"| {N} | {format_seconds(t)} | {format_seconds(t / N)} | {t / (N * one):.2f} |")
+        lines.append(f"| {N} | {format_seconds(t)} | {format_seconds(t / N)} | {t / (N * one):.2f} | "
+                     f"{r['cpu'][N] / t:.2f} |")
     return lines
