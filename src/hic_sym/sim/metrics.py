@@ -83,10 +83,13 @@ def _isnan(v):
 
 
 def _max(*values):
-    """The largest of ``values``: numpy's (NaN if one is NaN), or C's fmax chain for SX, which drops
-    a NaN: the accumulators then carry a sum of the same non-negative values (``*_all``), NaN exactly
-    when one was, and ``finalize`` makes the max NaN from it."""
-    return functools.reduce(ca.fmax if _symbolic(*values) else np.maximum, values)
+    """The largest of ``values``: numpy's (NaN if one is NaN), or for SX a chain of comparisons
+    (inline in the generated C, where fmax is a call into libm a step), which drops a NaN: the
+    accumulators then carry a sum of the same non-negative values (``*_all``), NaN exactly when one
+    was, and ``finalize`` makes the max NaN from it."""
+    if not _symbolic(*values):
+        return functools.reduce(np.maximum, values)
+    return functools.reduce(lambda m, v: ca.if_else(v > m, v, m), values)
 
 
 def _bits(f) -> list:
@@ -144,10 +147,10 @@ def update(acc, k, h, terms: dict, s, E, wall, t_settle, bounds):
            "excess": _max(a["excess"], terms["excess"]), "tau": _max(a["tau"], terms["tau_abs"]),
            "e_all": a["e_all"] + terms["e_sq"], "q_all": a["q_all"] + terms["q_all"],
            "tau_all": a["tau_all"] + terms["tau_all"],
-           **{f"bit{b}": ca.fmax(a[f"bit{b}"], v) for b, v in zip(_BITS, terms["bits"])},
+           **{f"bit{b}": a[f"bit{b}"] + v > 0 for b, v in zip(_BITS, terms["bits"])},  # OR of 0/1 flags
            "lost": a["lost"] + w * (1 - c), "losses": a["losses"] + w * prev * (1 - c), "contact_prev": c, "E0": E0,
-           **{f"first_{name}": ca.fmin(a[f"first_{name}"], ca.if_else(checks[name], k, math.inf))
-              for name in DIVERGENCE_CHECKS}}
+           **{f"first_{name}": ca.if_else(checks[name] * (a[f"first_{name}"] > k), k, a[f"first_{name}"])
+              for name in DIVERGENCE_CHECKS}}  # the first k it trips (inf: not yet)
     return ca.vertcat(*[new[k_] for k_ in ACCUMULATORS])
 
 
