@@ -71,8 +71,8 @@ def floor_program(repeats: int, flags: list[str] | None = None):
 def c_floor(repeats: int = 200, flags: list[str] | None = None, rounds: int = 1) -> dict:
     """The C floor of ``simulate("hic", jla=True)``: ``firmware/horizon_floor.c`` calls the generated
     ``hic_horizon`` linked into the program (no shared library, no Python) on the inputs simulate
-    passes, ``repeats`` times a round; between rounds ``simulate("hic", jla=True)`` itself and
-    ``simulate("hic", jla=True, metrics=True)`` (the metrics reduced in the generated loop, no logs)
+    passes, ``repeats`` times a round; between rounds ``simulate("hic", jla=True)`` itself, then
+    ``simulate("hic", jla=True, metrics=True)`` (the metrics reduced in the generated loop, no logs),
     are timed as many times each, so that all see the same state of a shared machine. Returns the
     floor's median and min (s), simulate's and the metrics run's medians over the same rounds, the
     flags, and the final state's sum checked against simulate's (ValueError if they differ beyond
@@ -84,13 +84,11 @@ def c_floor(repeats: int = 200, flags: list[str] | None = None, rounds: int = 1)
         for _ in range(int(rounds)):
             median, low, check = run()
             floor.append((median, low))
-            for _ in range(int(repeats)):
-                t0 = time.perf_counter()
-                simulate("hic", jla=True)
-                t1 = time.perf_counter()
-                simulate("hic", jla=True, metrics=True)
-                met.append(time.perf_counter() - t1)
-                sim.append(t1 - t0)
+            for times, kw in ((sim, {}), (met, {"metrics": True})):  # each its own repeated calls
+                for _ in range(int(repeats)):
+                    t0 = time.perf_counter()
+                    simulate("hic", jla=True, **kw)
+                    times.append(time.perf_counter() - t0)
     expected = float(ref.q[-1].sum() + ref.dq[-1].sum())
     # the same generated code on the same inputs, compiled twice: equal but for rounding of an O(1) sum
     if abs(check - expected) > 1e-9 * max(1.0, abs(expected)):

@@ -260,6 +260,12 @@ def _named(name, jla: bool) -> Scenario:
     return named_scenario(name, jla)
 
 
+@functools.lru_cache(maxsize=1)
+def _default_tank() -> TankParams:
+    """The energy tank's defaults (off), once (parameters are immutable values)."""
+    return TankParams()
+
+
 @functools.lru_cache(maxsize=64)
 def _arm_gains(ctrl: ArmParams) -> ControllerGains:
     """``ControllerGains.for_arm(ctrl)``, once per arm (gains are immutable values)."""
@@ -267,10 +273,10 @@ def _arm_gains(ctrl: ArmParams) -> ControllerGains:
 
 
 @functools.lru_cache(maxsize=256)
-def _gain_args(gains: ControllerGains) -> dict:
-    """The gains as the horizon's inputs: read-only arrays, shared by the runs with these gains."""
+def _gain_args(gains: ControllerGains, names=GAIN_NAMES) -> dict:
+    """The gains ``names`` as the horizon's inputs: read-only arrays, shared by the runs with these gains."""
     out = {}
-    for name in GAIN_NAMES:
+    for name in names:
         a = np.array(getattr(gains, name), dtype=float, ndmin=1)
         a.flags.writeable = False
         out[name] = a
@@ -362,7 +368,8 @@ def prepare(scenario, jla: bool, overrides: dict, uncertain_plant: bool = False)
         )
 
     F_delay, noise = _sensor(overrides, N)
-    tank = TankParams(**{k: overrides[k] for k in TANK_NAMES if k in overrides})
+    tank_kw = {k: overrides[k] for k in TANK_NAMES if k in overrides}
+    tank = _default_tank() if not tank_kw else TankParams(**tank_kw)
     args = {"s0": np.concatenate([q0, dq0]), "h": np.array([h]), "wall": np.array(wall.vector()),
             "ref": ref.vector(), "F_delay": np.array([float(F_delay)]), "tank": np.array(tank.vector()), "noise": noise}
     args.update(_gain_args(gains))
@@ -397,7 +404,7 @@ def vary(p: PreparedRun, changes: dict) -> PreparedRun:
     if gain_kw:
         check_joint_gains(gain_kw, p.ctrl.n)
         gains = _gains({f: getattr(p.gains, f) for f in _GAIN_FIELDS} | gain_kw)
-        args.update(_gain_args(gains))
+        args.update(_gain_args(gains, tuple(gain_kw)))  # the others are p's
         if "S" in gain_kw or "jla" in gain_kw:
             sc = dataclasses.replace(sc, S=gains.S, jla=gains.jla > 0)
     else:

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import functools
+
 import numpy as np
 
 from hic_sym.progress import progress
@@ -90,10 +92,16 @@ def check_start_pose(p: PreparedRun) -> None:
             raise ValueError(f"q0[{i}] = {q:.6g} rad is outside {arm.names()[i]}'s limits [{lo:.6g}, {hi:.6g}] rad")
     wall = p.sc.wall
     if p.p_max is not None and wall.K_e > 0.0:
-        depth = wall.y_wall - float(arm.joint_points(p.sc.q0)[-1, 1])
+        depth = wall.y_wall - _hand_height(arm, tuple(float(v) for v in p.sc.q0))
         if depth > p.p_max:
             raise ValueError(f"q0 = {[round(float(v), 6) for v in p.sc.q0]} puts the hand {depth:.4g} m into the wall "
                              f"(y_wall = {wall.y_wall:g} m), deeper than p_max = {p.p_max:g} m")
+
+
+@functools.lru_cache(maxsize=1024)  # bounded: a study brings many start poses
+def _hand_height(arm, q0: tuple) -> float:
+    """The hand's height (m) with the arm at q0."""
+    return float(arm.joint_points(q0)[-1, 1])
 
 
 def _check_on_divergence(on_divergence) -> None:

@@ -293,8 +293,8 @@ def overrides_of_rows(spec: SweepSpec, rows: list[dict]) -> list[dict]:
         values = {**spec.fixed, **row}
         if "mass_scale" in values:
             m = float(values["mass_scale"])
-            ovr["plant"] = dataclasses.replace(P, masses=tuple(np.array(P.masses) * m),
-                                               inertias=tuple(np.array(P.inertias) * m))
+            ovr["plant"] = dataclasses.replace(P, masses=tuple(v * m for v in P.masses),
+                                               inertias=tuple(v * m for v in P.inertias))
         if "noise_sigma" in values:
             if sc is None:
                 sc = spec.run_scenario if spec.scenario_file else named(spec.scenario, spec.jla)
