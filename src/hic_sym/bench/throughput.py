@@ -35,6 +35,14 @@ MONTE_CARLO = Path(__file__).resolve().parents[3] / "examples" / "hic_monte_carl
 _FLOOR_REPEATS = 100
 
 
+def _load() -> float:
+    """The machine's 1-min load average (what else ran on a shared machine), NaN where unknown."""
+    try:
+        return os.getloadavg()[0]
+    except (AttributeError, OSError):
+        return float("nan")
+
+
 class _Floor:
     """The C floor's rate (runs/s a core), sampled between the measurements (None: no compiler)."""
 
@@ -65,7 +73,7 @@ def sweep_throughput(runs: int = 2000) -> dict:
     import contextlib
 
     spec = sweep.load_spec({**SWEEP_SPEC, "runs": runs})
-    out: dict = {"runs": runs}
+    out: dict = {"runs": runs, "load": [_load()]}
     with tempfile.TemporaryDirectory() as tmp, contextlib.ExitStack() as stack:
         tmp = Path(tmp)
         floor = _Floor(stack)
@@ -95,6 +103,7 @@ def sweep_throughput(runs: int = 2000) -> dict:
                 floor.sample()
                 shutil.rmtree(tmp / f"dask{n}", ignore_errors=True)
         out["floor"] = floor.rate
+    out["load"].append(_load())
     return out
 
 
@@ -109,7 +118,8 @@ def sweep_throughput_table(quick: bool = False) -> list[str]:
     lines = [f"Sweep throughput, the 4-s HIC Monte Carlo (bench.SWEEP_SPEC), {t['runs']} runs, chunks of 100 (one "
              "mapped call of the generated metric horizon each), each table checked equal to the serial one; the C "
              f"floor ({_FLOOR_REPEATS} calls of the generated horizon from C) timed between the runs (bars: one "
-             "worker at least 85 % of the floor, two at least 1.8x one):", "",
+             f"worker at least 85 % of the floor, two at least 1.8x one); the machine's load average {t['load'][0]:.1f} "
+             f"before, {t['load'][1]:.1f} after, on {os.cpu_count()} cores:", "",
              "| executor | runs/s | of the C floor (1 core) | ratio to 1 worker |", "| --- | ---: | ---: | ---: |",
              f"| the C floor, one core | {floor:.0f} | | |",
              f"| this process, no Dask (1 thread) | {t['serial']:.0f} | {share(t['serial'])} | |"]
@@ -140,7 +150,7 @@ def monte_carlo(runs: int | None = None, workers: int = 2) -> dict:
         return {"skip": f"{MONTE_CARLO} not found (the example lives in a checkout)"}
     base = sweep.load_spec(MONTE_CARLO).as_dict()
     spec = sweep.load_spec({**base, **({} if runs is None else {"runs": int(runs)})})
-    out = {"runs": spec.n_runs, "workers": workers, "chunk": spec.chunk}
+    out = {"runs": spec.n_runs, "workers": workers, "chunk": spec.chunk, "load": [_load()]}
     with tempfile.TemporaryDirectory() as tmp, contextlib.ExitStack() as stack:
         tmp = Path(tmp)
         floor = _Floor(stack)
@@ -158,6 +168,7 @@ def monte_carlo(runs: int | None = None, workers: int = 2) -> dict:
             cluster.close()
         floor.sample()
         out["floor"] = floor.rate
+    out["load"].append(_load())
     out["bound"] = 1.25 * out["runs"] / (workers * out["floor"])
     return out
 
@@ -170,7 +181,8 @@ def monte_carlo_table(quick: bool = False) -> list[str]:
         return [f"{head}: skipped: {m['skip']}"]
     ideal = m["runs"] / (m["workers"] * m["floor"])
     return [f"{head}, {m['runs']:,} runs in chunks of {m['chunk']} (bar: at most 1.25x runs / (2 x the C floor's "
-            "rate), plus the cluster's start):", "",
+            f"rate), plus the cluster's start); the machine's load average {m['load'][0]:.1f} before, "
+            f"{m['load'][1]:.1f} after, on {os.cpu_count()} cores:", "",
             "| step | time | / (runs / (2 x floor)) |", "| --- | ---: | ---: |",
             f"| the cluster's start (2 processes) | {format_seconds(m['start'])} | |",
             f"| warm-up: 2 chunks a worker (load, or build once, the compiled chunk) | {format_seconds(m['warm'])} | |",
