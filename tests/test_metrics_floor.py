@@ -7,6 +7,8 @@ Tolerances: a max is the same comparison of the same doubles in another order, s
 of ~3500 squares (the RMS metrics) is accumulated one sample at a time in the loop and pairwise by
 numpy: the two orders differ by rounding, a few ulp of the sum (relative 1e-12 is ~5000 eps)."""
 
+import dataclasses
+
 import casadi as ca
 import numpy as np
 import pytest
@@ -112,7 +114,7 @@ def test_nan_samples_reach_the_maxima():
 
 def test_a_batch_is_mapped_calls_equal_to_single_runs():
     P = ArmParams.paper()
-    batch = [{"K_e": k, "plant": dataclasses_replace(P, s)} for k, s in ((2e3, 1.0), (1e4, 1.3), (5e4, 1.1))]
+    batch = [{"K_e": k, "plant": scaled_plant(P, s)} for k, s in ((2e3, 1.0), (1e4, 1.3), (5e4, 1.1))]
     got = simulate_batch("hic", batch, uncertain_plant=True, metrics=True, threads=2, chunk=4)  # 2 calls of 2
     for b, m in zip(batch, got):
         one = hic_sym.simulate("hic", metrics=True, **b)
@@ -122,17 +124,15 @@ def test_a_batch_is_mapped_calls_equal_to_single_runs():
     assert [map_size(r, 50, 2) for r in (1, 3, 50)] == [1, 2, 25]
 
 
-def dataclasses_replace(P, scale):
-    import dataclasses
-
+def scaled_plant(P, scale):
     return dataclasses.replace(P, masses=tuple(scale * np.array(P.masses)), inertias=tuple(scale * np.array(P.inertias)))
 
 
 def test_vary_prepares_what_varies_as_prepare_does():
     P = ArmParams.paper()
     common = {"W_v": (0.5,) * 3}
-    batch = [{"K_e": 3e3, "W_v": (1.0, 2.0, 3.0), "plant": dataclasses_replace(P, 1.2),
-              "F_noise": np.ones((4000, 2))}, {"K_e": 7e4, "W_v": (4.0,) * 3, "plant": dataclasses_replace(P, 1.4),
+    batch = [{"K_e": 3e3, "W_v": (1.0, 2.0, 3.0), "plant": scaled_plant(P, 1.2),
+              "F_noise": np.ones((4000, 2))}, {"K_e": 7e4, "W_v": (4.0,) * 3, "plant": scaled_plant(P, 1.4),
                                                "F_noise": np.zeros((4000, 2))}]
     fast = prepare_batch("hic", True, common, batch, True)
     for b, p in zip(batch, fast):
@@ -175,3 +175,16 @@ def test_a_sweep_chunk_is_one_record_batch_grouped_by_horizon(tmp_path):
         np.testing.assert_allclose(cols["force_err_N"][i], analysis.rms_force_error(r), rtol=1e-9)
     out = sweep.sweep(spec, tmp_path / "out")
     assert out["written"] == 1 and sweep.read_results(tmp_path / "out")["T"].tolist() == [0.6, 4.0]
+
+
+def test_a_two_link_arm_accumulates_its_own_joints():
+    """Another arm (two joints, no additional task): the same accumulators, sized by the arm, in
+    CasADi's VM (no code to compile), against the log-based metrics of the same VM run."""
+    deg = np.pi / 180
+    rods = dataclasses.replace(ArmParams.uniform_rods((0.35, 0.3), (2.0, 1.5)), q_min=(-90 * deg, 5 * deg),
+                               q_max=(90 * deg, 30 * deg))  # the elbow passes 30 deg: an excursion
+    kw = {"ctrl": rods, "q0": (-10 * deg, 25 * deg), "W_v": (0.1, 0.1), "T": 1.0, "p_max": None, "E_max": None}
+    m = hic_sym.simulate("hic", metrics=True, backend="interpreted", **kw)
+    r = hic_sym.simulate("hic", backend="interpreted", **kw)
+    _same(m, _log_based(r))
+    assert m.excursion > 0.0 and m.faults & 8  # past the elbow's limit, and the joint-limit bit says so
