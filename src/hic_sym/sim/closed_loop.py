@@ -34,9 +34,8 @@ from hic_sym.arm.params import ArmParams
 from hic_sym.control.gains import ControllerGains
 from hic_sym.control.law import GAIN_NAMES, controller_expr, gain_symbols, scalar_default
 from hic_sym.control.tank import N_TANK, N_TANK_STATE, TankLink, tank_flows_expr, tank_scaling_expr
-from hic_sym.sim import metrics as run_metrics  # (the module: its update, finalize, ...)
+from hic_sym.sim import metrics as run_metrics
 from hic_sym.sim.environment import N_WALL, N_WALL_FORCE, wall_force_expr
-from hic_sym.sim.metrics import T_SETTLE
 from hic_sym.sim.references import N_REF, reference_expr
 
 __all__ = ["ClosedLoop", "build_closed_loop", "build_horizon", "rk4_step", "build_free_step", "build_plant_step",
@@ -308,7 +307,7 @@ def _metric_horizon(loop: ClosedLoop, N: int, name: str, packed: ca.Function, in
     m = close(x_end[2 * n + 3 + N_TANK_STATE:], hm, settle, bounds, s_end, *p_in, *final)
     return ca.Function(name, [s0, hm] + p_in + [noise, settle, bounds], [s_end, m],
                        ["s0", "h", *names, "noise", "t_settle", "bounds"], ["s_end", "metrics"],
-                       {"default_in": defaults + [T_SETTLE, math.inf]})
+                       {"default_in": defaults + [run_metrics.T_SETTLE, math.inf]})
 
 
 def _wall_function(pmodel: ArmModel, wall, t, t_wall) -> ca.Function:
