@@ -106,19 +106,18 @@ def rms_force_error(r: SimResult, t_settle: float = T_SETTLE) -> float:
 def tracking_stats(r: SimResult) -> dict:
     """The tracking metric and a second, different statistic: ``e_max`` is ``max_tracking_error``
     (m); ``e_rms`` is the RMS over the whole run of the same norm (m), not the package's metric."""
-    e = r.tracking_error()[:, _axes(r, position=True)]
-    norm = np.linalg.norm(e, axis=1)
-    return {"e_max": max_tracking_error(r), "e_rms": float(np.sqrt(np.mean(norm**2)))}
+    r.need("x", "x_d")
+    return {"e_max": max_tracking_error(r), "e_rms": float(np.sqrt(np.mean(_terms(r)["e_sq"])))}
 
 
 def force_stats(r: SimResult, t_start: float = T_SETTLE) -> dict:
     """The force metric and a second, different statistic, on the force-controlled axes from
     t_start on: ``F_err_rms`` is ``rms_force_error`` (N); ``F_err_max`` the peak of the same norm (N),
     not the package's metric."""
-    m = r.t >= t_start
-    e = np.linalg.norm((r.F_e - r.F_d)[m][:, _axes(r, position=False)], axis=1)
-    return {"F_err_max": float(e.max()) if e.size else float("nan"), "F_err_rms": rms_force_error(r, t_start),
-            "t_start": t_start}
+    r.need("F_e", "F_d")
+    f_sq = _terms(r)["f_sq"][r.t >= t_start]
+    F_max = float(np.sqrt(f_sq.max())) if f_sq.size and _axes(r, position=False).any() else float("nan")
+    return {"F_err_max": F_max, "F_err_rms": rms_force_error(r, t_start), "t_start": t_start}
 
 
 @dataclass(frozen=True)
