@@ -292,12 +292,20 @@ def check_joint_gains(gains: dict, n: int) -> None:
             raise ValueError(f"{name} has {len(v)} entries but the arm has {n} joints: {plain(v)}")
 
 
+@functools.lru_cache(maxsize=8)
+def _no_noise(N: int) -> np.ndarray:
+    """A read-only (N, 2) of zeros: the noise of every run without any, shared."""
+    z = np.zeros((N, 2))
+    z.flags.writeable = False
+    return z
+
+
 def _sensor(overrides: dict, N: int) -> tuple[float, np.ndarray]:
     """The force sensor's F_delay (0 or 1) and F_noise ((N, 2), zeros unless given), validated."""
     F_delay = overrides.get("F_delay", 0)
     if F_delay not in (0, 1, False, True):
         raise ValueError(f"F_delay must be 0 (none) or 1 (one step), got {F_delay!r}")
-    noise = np.zeros((N, 2))
+    noise = _no_noise(N)
     if overrides.get("F_noise") is not None:
         try:
             noise = np.array(overrides["F_noise"], dtype=float).reshape(N, 2)
