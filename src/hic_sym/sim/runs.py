@@ -42,6 +42,7 @@ _WALL_FIELDS = ("y_wall", "K_e", "B_e", "t_loss")
 OVERRIDES = ("q0", "dq0", "h", "T", "ctrl", "plant", "ref", "wall", "E_max", "p_max", "F_delay", "F_noise", "sampling",
              "logs",
               *_GAIN_FIELDS, *_WALL_FIELDS, *TANK_NAMES)
+_NO_TANK = TankParams()  # the energy tank's defaults (off): one immutable value for every run
 # RK4 resolves an oscillation of angular frequency w well while h w <= 2 pi / 10 (ten steps a period);
 # it goes unstable at h w = 2.83.
 STEP_LIMIT = 2 * math.pi / 10
@@ -260,12 +261,6 @@ def _named(name, jla: bool) -> Scenario:
     return named_scenario(name, jla)
 
 
-@functools.lru_cache(maxsize=1)
-def _default_tank() -> TankParams:
-    """The energy tank's defaults (off), once (parameters are immutable values)."""
-    return TankParams()
-
-
 @functools.lru_cache(maxsize=64)
 def _arm_gains(ctrl: ArmParams) -> ControllerGains:
     """``ControllerGains.for_arm(ctrl)``, once per arm (gains are immutable values)."""
@@ -377,7 +372,7 @@ def prepare(scenario, jla: bool, overrides: dict, uncertain_plant: bool = False)
 
     F_delay, noise = _sensor(overrides, N)
     tank_kw = {k: overrides[k] for k in TANK_NAMES if k in overrides}
-    tank = _default_tank() if not tank_kw else TankParams(**tank_kw)
+    tank = _NO_TANK if not tank_kw else TankParams(**tank_kw)
     args = {"s0": np.concatenate([q0, dq0]), "h": np.array([h]), "wall": np.array(wall.vector()),
             "ref": ref.vector(), "F_delay": np.array([float(F_delay)]), "tank": np.array(tank.vector()), "noise": noise}
     args.update(_gain_args(gains))
@@ -454,7 +449,6 @@ def finish(p: PreparedRun, out: dict, used: str, raise_on_divergence: bool = Tru
         E=column(logs["E"]), scenario=p.sc, backend=used, params=p.ctrl, diverged=diverged, logs=p.logs,
         tank=out.get("tank_state"),
     )
-
 
 
 def column(v):
