@@ -18,10 +18,10 @@ TESTS = Path(__file__).resolve().parent
 ORDER = (
     "progress", "control.ranges", "arm.params", "arm.export", "arm.urdf", "control.gains", "sim.environment",
     "sim.references", "sim.scenarios", "sim.scenario_file",
-    "arm.model", "arm.regressor", "control.tank", "control.law", "control.tick", "sim.closed_loop",
+    "arm.model", "arm.regressor", "control.tank", "control.law", "control.tick", "sim.metrics", "sim.closed_loop",
     "sim.device_horizon", "codegen.float32", "codegen.build", "codegen.export", "codegen.fmu", "codegen.target",
     "codegen.pil", "codegen.runtime",
-    "sim.library", "sim.runs", "sim.device", "sim.simulate",
+    "sim.library", "sim.runs", "sim.batch", "sim.device", "sim.simulate",
     "studies.paper", "studies.analysis", "studies.cost", "studies.tuning", "studies.spec", "studies.sweep",
     "studies.identify", "studies.excite",
     "viz.animation", "viz.plots", "viz.explorer",
@@ -34,11 +34,13 @@ LAYER = {"progress": "parameters", "control.ranges": "parameters", "arm.params":
          "sim.environment": "parameters, symbols", "sim.references": "parameters, symbols", "sim.scenarios": "parameters",
          "sim.scenario_file": "parameters", "arm.model": "symbols", "arm.regressor": "symbols", "arm.export": "parameters",
          "arm.urdf": "parameters", "control.tank": "symbols", "control.law": "symbols", "control.tick": "symbols",
-         "sim.closed_loop": "symbols", "sim.device_horizon": "symbols", "codegen.float32": "generated C",
+         "sim.closed_loop": "symbols", "sim.metrics": "symbols", "sim.device_horizon": "symbols",
+         "codegen.float32": "generated C",
          "codegen.build": "generated C", "codegen.export": "generated C", "codegen.fmu": "generated C",
          "codegen.runtime": "loaded library", "codegen.target": "generated C", "codegen.pil": "generated C",
          "sim.library": "loaded library",
-         "sim.runs": "results", "sim.device": "results", "sim.simulate": "results", "options": "cli",
+         "sim.runs": "results", "sim.batch": "results", "sim.device": "results", "sim.simulate": "results",
+         "options": "cli",
          "target.pil_run": "the target's verification", "target.report": "the target's verification",
          "target": "the target's verification"}
 # functions longer than ~80 lines, each with its reason

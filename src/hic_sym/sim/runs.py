@@ -35,13 +35,14 @@ from hic_sym.sim.scenarios import Scenario, check_jla
 from hic_sym.sim.scenarios import scenario as named_scenario
 
 __all__ = ["OVERRIDES", "check_joint_gains", "STEP_LIMIT", "SimulationError", "StepSizeWarning", "contact_step_ratio",
-           "SimResult", "PreparedRun", "prepare", "finish"]
+           "SimResult", "PreparedRun", "prepare", "finish", "divergence_message", "VARYING", "vary"]
 
 _GAIN_FIELDS = tuple(f.name for f in dataclasses.fields(ControllerGains))
 _WALL_FIELDS = ("y_wall", "K_e", "B_e", "t_loss")
 OVERRIDES = ("q0", "dq0", "h", "T", "ctrl", "plant", "ref", "wall", "E_max", "p_max", "F_delay", "F_noise", "sampling",
              "logs",
               *_GAIN_FIELDS, *_WALL_FIELDS, *TANK_NAMES)
+_NO_TANK = TankParams()  # the energy tank's defaults (off): one immutable value for every run
 # RK4 resolves an oscillation of angular frequency w well while h w <= 2 pi / 10 (ten steps a period);
 # it goes unstable at h w = 2.83.
 STEP_LIMIT = 2 * math.pi / 10
@@ -92,9 +93,8 @@ class SimResult:
         diverged: why the run diverged, for a batch run kept with on_divergence="keep" (else None);
         logs: the logs this run computed (``simulate(..., logs=...)``): a log not among them is None;
         tank: the energy tank's state (N+1, 3): E_t, the energy delivered through the governed
-        actions W_out and the energy refilled W_in (J; ``control.tank``); with the tank off E_t stays
-        at E_t0 and W_out = W_in = 0; with ``sampling="tick"`` W_out and W_in are NaN (the tick
-        integrates E_t alone); None where not run.
+        actions W_out and the energy refilled W_in (J; ``control.tank``); the tank off: (E_t0, 0, 0);
+        ``sampling="tick"``: W_out and W_in NaN (the tick integrates E_t alone); None where not run.
     """
 
     t: np.ndarray
@@ -116,7 +116,8 @@ class SimResult:
     logs: tuple[str, ...] = LOG_NAMES
     tank: np.ndarray | None = None
 
-    def _need(self, *names: str) -> None:
+    def need(self, *names: str) -> None:
+        """ValueError naming the logs among ``names`` this run did not compute (``logs``)."""
         missing = [k for k in names if k not in self.logs]
         if missing:
             raise ValueError(f"this run did not compute {', '.join(missing)} (logs = {self.logs}); "
@@ -130,12 +131,11 @@ class SimResult:
 
     def table(self, tank: bool = False) -> np.ndarray:
         """The CSV's columns (``columns``), and with ``tank`` the tank's E_t, W_out, W_in last."""
-        self._need("x", "x_d", "F_e", "F_d", "tau")
+        self.need("x", "x_d", "F_e", "F_d", "tau")
         cols = [self.t, self.q, self.dq, self.x, self.x_d, self.F_e, self.F_d, self.tau]
         return np.column_stack(cols + ([self.tank] if tank and self.tank is not None else []))
 
     def to_csv(self, path, tank: bool = False) -> None:
-        """The run as CSV (``columns``; with ``tank``, the tank's E_t, W_out and W_in in J too)."""
         path = Path(path)
         with path.open("w", newline="") as f:
             w = csv.writer(f)
@@ -145,7 +145,7 @@ class SimResult:
 
     def tracking_error(self) -> np.ndarray:
         """x - x_d (m), (N+1, 2)."""
-        self._need("x", "x_d")
+        self.need("x", "x_d")
         return self.x - self.x_d
 
 
@@ -178,24 +178,30 @@ def _check_divergence(t, s, logs, wall: WallParams, E_max: float | None, p_max: 
     if (math.isfinite(s.sum()) and (E is None or not E.max() - E[0] > E_max)
             and (y is None or y.size == 0 or not wall.y_wall - y.min() > p_max)):
         return
-    checks = [(~np.all(np.isfinite(s), axis=1), "the state became non-finite")]
+    checks = [(~np.all(np.isfinite(s), axis=1), "nonfinite")]
     if E is not None:
-        checks.append((E - E[0] > E_max, f"the energy grew by more than E_max = {E_max:g} J"))
+        checks.append((E - E[0] > E_max, "energy"))
     if y is not None:
         deep = np.pad(wall.y_wall - y > p_max, (0, len(t) - len(y)))  # (False from t_loss on)
-        checks.append((deep, f"the hand went deeper than p_max = {p_max:g} m into the wall"))
+        checks.append((deep, "depth"))
     first = None
-    for mask, why in checks:
+    for mask, check in checks:
         if mask.any():
             k = int(np.argmax(mask))
             if first is None or k < first[0]:
-                first = (k, why)
+                first = (k, check)
     if first is not None:
-        k, why = first
-        raise SimulationError(f"simulation diverged: {why} at step {k} (t = {t[k]:.6g} s)")
+        k, check = first
+        raise SimulationError(divergence_message(check, k, t[k], E_max, p_max))
 
 
-MAX_STEPS = 10_000_000  # steps a run may have (10^4 s at h = 1 ms; the logs are ~30 floats a step)
+def divergence_message(check: str, k: int, t: float, E_max: float | None, p_max: float | None) -> str:
+    """What a diverged run says: which check tripped ("nonfinite", "energy" or "depth", in the order
+    they win a tie), at step k, time t (s)."""
+    why = {"nonfinite": "the state became non-finite",
+           "energy": f"the energy grew by more than E_max = {E_max:g} J" if E_max is not None else "",
+           "depth": f"the hand went deeper than p_max = {p_max:g} m into the wall" if p_max is not None else ""}[check]
+    return f"simulation diverged: {why} at step {k} (t = {t:.6g} s)"
 
 
 def _steps(h: float, T: float) -> int:
@@ -204,9 +210,8 @@ def _steps(h: float, T: float) -> int:
         raise ValueError(f"h must be positive, got {h!r}")
     if T <= 0:
         raise ValueError(f"T must be positive, got {T!r}")
-    if T / h > MAX_STEPS:
-        raise ValueError(f"T/h = {T / h:.3g} steps is more than the {MAX_STEPS:.0e} a run may have (T = {T!r} s, "
-                         f"h = {h!r} s): its logs alone would not fit in memory")
+    if T / h > 1e7:  # 10^4 s at h = 1 ms; the logs are ~30 floats a step
+        raise ValueError(f"T/h = {T / h:.3g} steps is more than the 1e7 a run may have (T = {T!r} s, h = {h!r} s)")
     N = round(T / h)
     if N < 1 or abs(N * h - T) > 1e-9 * T:
         raise ValueError(f"T must be a whole number of steps h: T = {T!r}, h = {h!r}, T/h = {T / h!r}")
@@ -230,6 +235,7 @@ class PreparedRun:
     p_max: float | None
     sampling: str
     logs: tuple[str, ...] = LOG_NAMES
+    gains: ControllerGains | None = None  # the validated gains behind args' gain entries
 
     @property
     def config(self) -> codegen.BuildConfig:
@@ -254,11 +260,23 @@ def _gains_cached(key: tuple) -> ControllerGains:
     return ControllerGains(**dict(key))
 
 
+@functools.lru_cache(maxsize=64)
+def _named(name, jla: bool) -> Scenario:
+    """A named scenario (frozen: one instance serves every run)."""
+    return named_scenario(name, jla)
+
+
+@functools.lru_cache(maxsize=64)
+def _arm_gains(ctrl: ArmParams) -> ControllerGains:
+    """``ControllerGains.for_arm(ctrl)``, once per arm (gains are immutable values)."""
+    return ControllerGains.for_arm(ctrl)
+
+
 @functools.lru_cache(maxsize=256)
-def _gain_args(gains: ControllerGains) -> dict:
-    """The gains as the horizon's inputs: read-only arrays, shared by the runs with these gains."""
+def _gain_args(gains: ControllerGains, names=GAIN_NAMES) -> dict:
+    """The gains ``names`` as the horizon's inputs: read-only arrays, shared by the runs with these gains."""
     out = {}
-    for name in GAIN_NAMES:
+    for name in names:
         a = np.array(getattr(gains, name), dtype=float, ndmin=1)
         a.flags.writeable = False
         out[name] = a
@@ -274,11 +292,18 @@ def check_joint_gains(gains: dict, n: int) -> None:
             raise ValueError(f"{name} has {len(v)} entries but the arm has {n} joints: {plain(v)}")
 
 
+@functools.lru_cache(maxsize=8)
+def _no_noise(N: int) -> np.ndarray:
+    """A read-only (N, 2) of zeros: the noise of every run without any, shared."""
+    z = np.zeros((N, 2))
+    z.flags.writeable = False
+    return z
+
+
 def _sensor(overrides: dict, N: int) -> tuple[float, np.ndarray]:
-    """The force sensor's F_delay (steps, 0..3, ``environment.check_delay``) and F_noise ((N, 2),
-    zeros unless given), validated."""
+    """The sensor's F_delay (steps, 0..3: ``environment.check_delay``) and F_noise ((N, 2), or zeros)."""
     F_delay = check_delay(overrides.get("F_delay", 0))
-    noise = np.zeros((N, 2))
+    noise = _no_noise(N)
     if overrides.get("F_noise") is not None:
         try:
             noise = np.array(overrides["F_noise"], dtype=float).reshape(N, 2)
@@ -294,7 +319,7 @@ def prepare(scenario, jla: bool, overrides: dict, uncertain_plant: bool = False)
     for key in overrides:
         if key not in OVERRIDES:
             raise ValueError(f"unknown override {key!r}; expected one of {OVERRIDES}")
-    sc = scenario if isinstance(scenario, Scenario) else named_scenario(scenario, check_jla(jla))
+    sc = scenario if isinstance(scenario, Scenario) else _named(scenario, check_jla(jla))
     ctrl = overrides.get("ctrl") or ArmParams.paper()
     plant = overrides.get("plant")
     for name in ("ctrl", "plant"):
@@ -315,7 +340,7 @@ def prepare(scenario, jla: bool, overrides: dict, uncertain_plant: bool = False)
     check_joint_gains(gain_kw, n)
     gain_kw.setdefault("S", sc.S)
     gain_kw.setdefault("jla", 1.0 if sc.jla else 0.0)
-    arm_gains = ControllerGains.for_arm(ctrl)  # the paper's gains for n joints, tau_max the arm's effort
+    arm_gains = _arm_gains(ctrl)  # the paper's gains for n joints, tau_max the arm's effort
     gain_kw.setdefault("W_v", arm_gains.W_v)
     gain_kw.setdefault("tau_max", arm_gains.tau_max)
     gains = _gains(gain_kw)
@@ -349,7 +374,8 @@ def prepare(scenario, jla: bool, overrides: dict, uncertain_plant: bool = False)
         )
 
     F_delay, noise = _sensor(overrides, N)
-    tank = TankParams(**{k: overrides[k] for k in TANK_NAMES if k in overrides})
+    tank_kw = {k: overrides[k] for k in TANK_NAMES if k in overrides}
+    tank = _NO_TANK if not tank_kw else TankParams(**tank_kw)
     args = {"s0": np.concatenate([q0, dq0]), "h": np.array([h]), "wall": np.array(wall.vector()),
             "ref": ref.vector(), "F_delay": np.array([float(F_delay)]), "tank": np.array(tank.vector()), "noise": noise}
     args.update(_gain_args(gains))
@@ -357,16 +383,52 @@ def prepare(scenario, jla: bool, overrides: dict, uncertain_plant: bool = False)
         pl = plant or ctrl
         args["inertial"] = np.concatenate([pl.masses, pl.com, pl.inertias])
     sampling = overrides.get("sampling", "stage")
-    if sampling == "tick":  # simulate runs it (sim.device); a batch or a sweep does not yet
-        raise ValueError("sampling='tick' runs one run at a time: call simulate(..., sampling='tick'); "
-                         "simulate_batch and sweeps take 'stage' or 'zoh'")
-    if sampling not in SAMPLING:
-        raise ValueError(f"sampling must be one of {(*SAMPLING, 'tick')}, got {sampling!r}")
+    if sampling not in SAMPLING:  # 'tick' is simulate's (sim.device), one run at a time
+        raise ValueError(f"sampling must be one of {SAMPLING} here, got {sampling!r}" + (
+            "; call simulate(..., sampling='tick') run by run" if sampling == "tick" else ""))
     logs = check_logs(overrides["logs"]) if "logs" in overrides else LOG_NAMES
     needed = ("E",) * (E_max is not None) + ("x",) * (p_max is not None and wall.K_e > 0.0)
     if not set(needed) <= set(logs):
         logs = check_logs(logs + needed)  # what the divergence checks read is computed too
-    return PreparedRun(sc, ctrl, plant, uncertain_plant, N, args, E_max, p_max, sampling, logs)
+    return PreparedRun(sc, ctrl, plant, uncertain_plant, N, args, E_max, p_max, sampling, logs, gains)
+
+
+VARYING = (*_GAIN_FIELDS, *_WALL_FIELDS, "F_noise", "plant")
+"""The overrides ``vary`` changes on a prepared run: the gains, the wall's fields, the sensor's noise
+and (with ``uncertain_plant``) the plant: inputs of the generated code, not its shape."""
+
+
+def vary(p: PreparedRun, changes: dict) -> PreparedRun:
+    """``p`` with ``changes`` (overrides among ``VARYING``), each validated as ``prepare`` validates
+    it, the rest of p kept: what varies between the runs of a batch, without preparing every run
+    again (nor repeating p's step-size check). ValueError names a bad field, or a change that is not
+    ``VARYING`` (``prepare`` the run instead)."""
+    bad = [k for k in changes if k not in VARYING or (k == "plant" and not p.uncertain_plant)]
+    if bad:
+        raise ValueError(f"vary changes only {VARYING} (plant with uncertain_plant), got {bad[0]!r}; prepare the run")
+    args, sc, plant = dict(p.args), p.sc, p.plant
+    gain_kw = {k: changes[k] for k in _GAIN_FIELDS if k in changes}
+    if gain_kw:
+        check_joint_gains(gain_kw, p.ctrl.n)
+        gains = _gains({f: getattr(p.gains, f) for f in _GAIN_FIELDS} | gain_kw)
+        args.update(_gain_args(gains, tuple(gain_kw)))  # the others are p's
+        if "S" in gain_kw or "jla" in gain_kw:
+            sc = dataclasses.replace(sc, S=gains.S, jla=gains.jla > 0)
+    else:
+        gains = p.gains
+    wall_kw = {k: changes[k] for k in _WALL_FIELDS if k in changes}
+    if wall_kw:
+        sc = dataclasses.replace(sc, wall=dataclasses.replace(sc.wall, **wall_kw))
+        args["wall"] = np.array(sc.wall.vector())
+    if "F_noise" in changes:
+        args["noise"] = _sensor({"F_noise": changes["F_noise"]}, p.N)[1]
+    if "plant" in changes:
+        plant = changes["plant"]
+        if not isinstance(plant, ArmParams) or plant.lengths != p.ctrl.lengths:
+            raise ValueError(f"plant must be an ArmParams with the controller's lengths {p.ctrl.lengths} "
+                             f"(uncertain_plant), got {plant!r}")
+        args["inertial"] = np.concatenate([plant.masses, plant.com, plant.inertias])
+    return dataclasses.replace(p, sc=sc, plant=plant, args=args, gains=gains)
 
 
 def finish(p: PreparedRun, out: dict, used: str, raise_on_divergence: bool = True) -> SimResult:
@@ -391,7 +453,6 @@ def finish(p: PreparedRun, out: dict, used: str, raise_on_divergence: bool = Tru
         E=column(logs["E"]), scenario=p.sc, backend=used, params=p.ctrl, diverged=diverged, logs=p.logs,
         tank=out.get("tank_state"),
     )
-
 
 
 def column(v):
