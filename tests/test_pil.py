@@ -84,11 +84,11 @@ def test_float32_target_against_double_host(report):
 
 @needs_tools
 def test_instructions_and_stack_over_the_whole_run(report):
-    """Every tick's instructions (not a sample); the worst within issue 23's 4200 (measured 3329 tank
-    off, 3339 on: fminf, fmaxf, sinf and cosf of the float32 tick are its own, inline). The stack's
+    """Every tick's instructions (not a sample); the worst within issue 23's 4200 (measured 3382 tank
+    off, 3389 on: fminf, fmaxf, sinf and cosf of the float32 tick are its own, inline). The stack's
     high-water mark, painted, within issue 23's 1 KiB, and within a few words of the frame
     -fstack-usage gives (the painting sees the bytes written; the frame's size may include words the
-    tick never writes: measured 492 B painted against 496 B)."""
+    tick never writes)."""
     for name, r in report.runs.items():
         ins = r.instructions
         print(f"{name}: instructions min {ins.min():.0f} median {np.median(ins):.0f} max {ins.max():.0f}; {r.end}")

@@ -309,7 +309,7 @@ def pil(scenario="hic", jla: bool = True, precision: str = "float32", faults: Fa
     same = same_inputs(layout, np.array(remote.received), replayed)
     runs["double"], latched["double"], seconds["double"] = _loop(scenario, jla, faults, None, overrides)
     return PilResult(precision, runs["target"], runs["host"], runs["double"], latched, instructions, end, faults,
-                     bool(tank), inputs, same, libm, seconds)
+                     bool(overrides.get("tank", 0)), inputs, same, libm, seconds)
 
 
 def _ticks(scenario, jla, overrides) -> int:
