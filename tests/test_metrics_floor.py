@@ -60,8 +60,17 @@ def test_accumulated_metrics_are_the_log_based_ones(case):
     assert m.diverged is None and m.excursion >= 0.0
     if sc == "ic":
         assert np.isnan(m.force_rms)
+    if sc == "hic":  # the force metric against its direct formula on the logs (HIC's force axis is y)
+        late = r.t >= t_settle
+        np.testing.assert_allclose(m.force_rms, np.sqrt(np.mean((r.F_e[late, 1] - r.F_d[late, 1]) ** 2)), rtol=SUM_RTOL)
     if "t_loss" in case:
-        assert m.contact_losses >= 1 and m.contact_lost_s > 0.0  # the wall gives way at 2 s
+        # the contact from the logs directly (the wall's force is 0 out of contact): the samples out of
+        # contact from t_settle times h, and the falls from contact to none among them; all out from
+        # the loss on, so at least the 2 s to the end
+        out, late = r.F_e[:, 1] == 0, r.t >= t_settle
+        falls = late[1:] & ~out[:-1] & out[1:]
+        assert out[r.t >= 2.0].all() and m.contact_losses == int(falls.sum()) >= 1
+        assert m.contact_lost_s == pytest.approx(1e-3 * np.sum(late & out), rel=1e-12) and m.contact_lost_s >= 2.0
     else:
         assert m.contact_losses == 0 or sc == "ic"
     assert m.faults & 8 if sc == "hic" else True  # the paper's HIC passes a joint limit (30 deg)

@@ -367,7 +367,7 @@ def _cmd_verify_target(args) -> int:
     with Staged() as staged:
         v = verify_target(staged.folder(args.out))
     print("\n".join([*(r.summary(name) for name, r in v.runs.items()), f"wrote {Path(args.out) / v.page.name}: {v.unmet()}"]))
-    return 0
+    return 1 if v.unmet().split()[0] != "0" else 0  # a bar not met fails the command (the report is written)
 
 
 def _target_commands(sub, run, quiet) -> None:

@@ -3,7 +3,7 @@ mps2-an386, as ``codegen.target``'s replay) or for the host, and the host's end 
 
 The channel is semihosting on the QEMU process's stdin and stdout (``SYS_READ`` and ``SYS_WRITE`` on
 ``:tt``), with the host driving through a subprocess pipe, in raw bytes (the protocol is in
-``pil.c``). Why semihosting, not a UART on a pty or a socket: under ``-icount shift=0`` the
+``pil.c``). Why semihosting, not a UART on a pty or a socket: under ``-icount`` the
 target's virtual clock advances only with its instructions, so the time the host takes to step
 its plant (or the pipe's latency) is invisible to the target and every run is the same to the
 instruction; a semihosting call is one trap, bit-exact both ways (no line discipline, no baud rate,
@@ -11,7 +11,8 @@ no polling of a UART status register); and the same ``pil.c`` built for the host
 the host's float32 reference closes the same loop through the same protocol. A real board would
 swap the channel for its UART or a debug probe: only ``read_all`` and ``write_all`` change.
 
-Instructions a tick: SysTick counts under ``-icount shift=0``, calibrated as in ``codegen.target``.
+Instructions a tick: SysTick counts under ``-icount shift=6`` (``ICOUNT_SHIFT``), calibrated as in
+``codegen.target``.
 The stack: painted before the first tick and read back after the last (``pil.c``).
 """
 

@@ -3,10 +3,9 @@ horizon's arguments), ``run_horizon`` (one call of the full-horizon Function, on
 ``finish`` (the divergence checks and the ``SimResult``). ``simulate`` (``sim.simulate``) and the
 device runtime (``sim.device``) build on them.
 
-``backend="compiled"`` calls the generated C (``sim.library``: built first if it is missing or stale,
-with a message); if it cannot be built it falls back to the interpreted Function with a
-``FallbackWarning``. ``backend="interpreted"`` evaluates the same CasADi graphs in CasADi's SX/MX
-virtual machines.
+``backend="compiled"`` calls the generated C (``sim.library``: built first if missing or stale, with a
+message; the interpreted Function with a ``FallbackWarning`` if it cannot be built); ``"interpreted"``
+evaluates the same CasADi graphs in CasADi's SX/MX virtual machines.
 """
 
 from __future__ import annotations
@@ -68,6 +67,14 @@ def _effective_mass_y(plant: ArmParams, q0: tuple) -> float:
     inertial = inertial_vector(plant)
     J = np.array(model.J(q0))
     return 1.0 / (J @ np.linalg.solve(np.array(model.M(q0, inertial)), J.T))[1, 1]
+
+
+def warn_step_size(h: float, wall: WallParams, plant: ArmParams, q0, M_d: float) -> None:
+    ratio = contact_step_ratio(h, wall, plant, q0, M_d)  # a StepSizeWarning if h is too large for the wall
+    if ratio > STEP_LIMIT:
+        warnings.warn(f"h = {h:g} s is too large for the wall (K_e = {wall.K_e:g} N/m, B_e = {wall.B_e:g} N s/m): "
+                      f"h w = {ratio:.2f} for its stiffest mode, above {STEP_LIMIT:.2f} (ten steps a period); RK4 "
+                      f"is unstable beyond 2.83. Use h <= {h * STEP_LIMIT / ratio:.2g} s.", StepSizeWarning, stacklevel=4)
 
 
 def contact_step_ratio(h: float, wall: WallParams, plant: ArmParams, q0, M_d: float) -> float:
@@ -364,14 +371,7 @@ def prepare(scenario, jla: bool, overrides: dict, uncertain_plant: bool = False)
                 raise ValueError(f"{name} must be positive (or None: not checked), got {v!r}")
         bounds[name] = v
     E_max, p_max = bounds["E_max"], bounds["p_max"]
-    ratio = contact_step_ratio(h, wall, plant or ctrl, q0, gains.M_d[1])
-    if ratio > STEP_LIMIT:
-        warnings.warn(
-            f"h = {h:g} s is too large for the wall (K_e = {wall.K_e:g} N/m, B_e = {wall.B_e:g} N s/m): "
-            f"h w = {ratio:.2f} for its stiffest mode, above {STEP_LIMIT:.2f} (ten steps a period); RK4 "
-            f"is unstable beyond 2.83. Use h <= {h * STEP_LIMIT / ratio:.2g} s.",
-            StepSizeWarning, stacklevel=3,
-        )
+    warn_step_size(h, wall, plant or ctrl, q0, gains.M_d[1])
 
     F_delay, noise = _sensor(overrides, N)
     tank_kw = {k: overrides[k] for k in TANK_NAMES if k in overrides}
@@ -399,10 +399,8 @@ and (with ``uncertain_plant``) the plant: inputs of the generated code, not its 
 
 
 def vary(p: PreparedRun, changes: dict) -> PreparedRun:
-    """``p`` with ``changes`` (overrides among ``VARYING``), each validated as ``prepare`` validates
-    it, the rest of p kept: what varies between the runs of a batch, without preparing every run
-    again (nor repeating p's step-size check). ValueError names a bad field, or a change that is not
-    ``VARYING`` (``prepare`` the run instead)."""
+    """``p`` with ``changes`` (overrides among ``VARYING``) validated as ``prepare`` does (the step-size
+    guard again if the wall, the plant or M_d changed), the rest of p kept; ValueError names a bad field."""
     bad = [k for k in changes if k not in VARYING or (k == "plant" and not p.uncertain_plant)]
     if bad:
         raise ValueError(f"vary changes only {VARYING} (plant with uncertain_plant), got {bad[0]!r}; prepare the run")
@@ -428,6 +426,8 @@ def vary(p: PreparedRun, changes: dict) -> PreparedRun:
             raise ValueError(f"plant must be an ArmParams with the controller's lengths {p.ctrl.lengths} "
                              f"(uncertain_plant), got {plant!r}")
         args["inertial"] = np.concatenate([plant.masses, plant.com, plant.inertias])
+    if wall_kw or "plant" in changes or "M_d" in gain_kw:  # what the step-size guard reads changed
+        warn_step_size(float(p.args["h"][0]), sc.wall, plant or p.ctrl, p.args["s0"][:p.ctrl.n], gains.M_d[1])
     return dataclasses.replace(p, sc=sc, plant=plant, args=args, gains=gains)
 
 
