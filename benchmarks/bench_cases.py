@@ -80,7 +80,7 @@ def test_missing_peer_is_a_skipped_case_with_its_reason(monkeypatch, tmp_path):
     from hic_sym.bench import peers
 
     monkeypatch.setattr(peers, "missing", lambda m: f"{m} not installed (pip install -e '.[bench]')" if m == "mujoco" else None)
-    rows = bench.run(tmp_path, peers=True, quick=True, only="MuJoCo")
+    rows = bench.run(tmp_path, peers=True, quick=True, only="MuJoCo", tables=False)  # (the tables: test_cli's)
     skipped = [r for r in rows if r["skip"]]
     assert [r["case"] for r in skipped] == ["hic_jla 4 s: MuJoCo RK4, our compiled controller (ctypes)",
                                             "hic_jla 4 s: MuJoCo RK4, numpy controller"]

@@ -31,7 +31,8 @@ PAGES = [ROOT / "README.md", *sorted((ROOT / "docs").glob("*.md"))]
 BUDGETS = {
     "simulate": ["--T", "0.4"],                    # a 0.4-s run instead of 4 s
     "animate": ["--T", "0.4", "--fps", "5"],       # 2 frames instead of 100 (89 s for 61 frames)
-    "bench": ["--quick", "--no-peers", "--only", "controller: compiled"],   # 6 min in full
+    "bench": ["--quick", "--no-peers", "--only", "controller: compiled", "--no-tables"],   # 6 min in full; its
+    # tables are run once, by test_cli.py::test_bench_command_writes_table_and_chart
 }
 # commands another test runs with these very arguments (and checks more than the exit code)
 COVERED = {

@@ -428,7 +428,7 @@ def test_contact_loss_figures_on_a_known_trajectory():
     """``analysis.contact_loss_figures`` on a trajectory written by hand: in contact until t_loss = 2 s,
     then down at 0.1 m/s for 0.5 s and still: peak 0.1 m/s, travel and depth 0.05 m, at rest 0.5 s
     after the loss; still moving at the end: rest None; no loss in the run: a ValueError."""
-    r = simulate("hic", T=4.0, t_loss=T_LOSS, logs=("x",))
+    r = simulate("hic", T=4.0, t_loss=T_LOSS)  # (the default logs: the library the other tests load)
     t = r.t
     y = np.full_like(t, 0.12)
     after = (t > T_LOSS) & (t <= T_LOSS + 0.5)
@@ -442,7 +442,7 @@ def test_contact_loss_figures_on_a_known_trajectory():
     moving = np.column_stack([x[:, 0], 0.12 - 0.01 * np.maximum(t - T_LOSS, 0)])
     assert contact_loss_figures(dataclasses.replace(r, x=moving))["rest"] is None
     with pytest.raises(ValueError, match="t_loss"):
-        contact_loss_figures(simulate("hic", T=1.0, logs=("x",)))
+        contact_loss_figures(simulate("hic"))
 
 
 def test_tick_reads_an_out_of_band_E_t_clipped():

@@ -341,7 +341,8 @@ def _cmd_bench(args) -> int:
     from hic_sym import bench
 
     with Staged() as staged:
-        bench.run(staged.folder(args.out), peers=not args.no_peers, quick=args.quick, only=args.only)
+        bench.run(staged.folder(args.out), peers=not args.no_peers, quick=args.quick, only=args.only,
+                  tables=not args.no_tables)
     print(f"wrote {Path(args.out) / 'bench.md'} and {Path(args.out) / 'bench.png'}")
     return 0
 
@@ -458,6 +459,8 @@ def parser() -> argparse.ArgumentParser:
     be.add_argument("--no-peers", action="store_true", help="skip Pinocchio and MuJoCo")
     be.add_argument("--quick", action="store_true", help="fewer repeats")
     be.add_argument("--only", help="only the cases whose name contains this text (and the reference case)")
+    be.add_argument("--no-tables", action="store_true",
+                    help="the cases' table only (no C floor, tick timing, sweep, Monte Carlo or robust tables)")
     be.set_defaults(fn=_cmd_bench)
     _target_commands(sub, run, quiet)
     return p

@@ -98,10 +98,13 @@ def write_chart(rows: list[dict], where: str, path: Path) -> None:
     plt.close(fig)
 
 
-def run(out_dir: Path | None = None, peers: bool = True, quick: bool = False, only: str | None = None) -> list[dict]:
+def run(out_dir: Path | None = None, peers: bool = True, quick: bool = False, only: str | None = None,
+        tables: bool = True) -> list[dict]:
     """Check and time every case (or those whose name contains ``only``, and the compiled full
     horizon the ratios refer to), side by side; print one table; write bench.md and bench.png.
-    A case whose result is wrong raises; only a missing peer or C compiler is shown as skipped."""
+    ``tables``: the tables after it too (the C floor, the tick's worst case, the sweep's throughput,
+    the Monte Carlo, the robust tuning; a minute with ``quick``). A case whose result is wrong
+    raises; only a missing peer or C compiler is shown as skipped."""
     all_cases = cases("hic", True, peers=peers) + [c for c in cases("ic", True, peers=False, python_loops=False,
                                                                     tuning=False) if c.group == "horizon"]
     if only is not None:
@@ -111,8 +114,9 @@ def run(out_dir: Path | None = None, peers: bool = True, quick: bool = False, on
     lines = case_table(rows, where)
     lines += ["", "| SX instructions after cse | count |", "| --- | ---: |"]
     lines += [f"| {k} | {v} |" for k, v in op_counts().items()]
-    lines += ["", *c_floor_table(quick), "", *tick_timing_table(quick), "", *sweep_throughput_table(quick), "",
-              *monte_carlo_table(quick), "", *robust_scaling_table(quick)]
+    if tables:
+        lines += ["", *c_floor_table(quick), "", *tick_timing_table(quick), "", *sweep_throughput_table(quick), "",
+                  *monte_carlo_table(quick), "", *robust_scaling_table(quick)]
     text = "\n".join(lines)
     print(text)
     if out_dir is not None:
