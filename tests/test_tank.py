@@ -446,20 +446,20 @@ def test_contact_loss_figures_on_a_known_trajectory():
 
 
 def test_tick_reads_an_out_of_band_E_t_clipped():
-    """An E_t in xs within its range but outside the tank's band (a corrupted state, or the band
-    lowered at run time) is used clipped into [E_t_min, E_t_max]: the tick's outputs are those of the
-    band's top, and the next E_t is within the band."""
+    """An E_t in xs within its range but above the tank's band (a corrupted state, or the band lowered
+    at run time) is used clipped to E_t_max: the tick's outputs are those of a full tank, and the
+    next E_t is within the band. A tiny tank (1e-6 J) makes the per-step cap act at E_t_max, so an
+    unclipped E_t (whose budget would be 1e9 W) would give another torque."""
     from hic_sym.control.tick import build_tick, state_index
 
     fn = build_tick(ArmParams.paper(), name="t")
-    n, i = 3, state_index(3, "E_t")
-    first = fn.call({**TICK_STATE, "F_seq": 1.0, "tank": 1.0, "E_t0": 0.3, "xs": np.zeros(fn.size1_in("xs"))})
+    i, tank = state_index(3, "E_t"), {"tank": 1.0, "E_t0": 1e-6, "E_t_max": 1e-6}
+    first = fn.call({**TICK_STATE, "F_seq": 1.0, **tank, "xs": np.zeros(fn.size1_in("xs"))})
     xs = np.asarray(first["xs_next"]).ravel()
     outs = {}
-    for E in (0.3, 1e6):
+    for E in (1e-6, 1e6):
         xs_e = xs.copy()
         xs_e[i] = E
-        outs[E] = {k: np.asarray(v).ravel() for k, v in fn.call({**TICK_STATE, "F_seq": 2.0, "tank": 1.0, "E_t0": 0.3,
-                                                                  "xs": xs_e}).items()}
-    assert np.array_equal(outs[1e6]["tau"], outs[0.3]["tau"]) and outs[1e6]["latched"][0] == 0
-    assert 0.0 <= outs[1e6]["xs_next"][i] <= 0.3 and n == 3
+        outs[E] = {k: np.asarray(v).ravel() for k, v in fn.call({**TICK_STATE, "F_seq": 2.0, **tank, "xs": xs_e}).items()}
+    assert np.array_equal(outs[1e6]["tau"], outs[1e-6]["tau"]) and outs[1e6]["latched"][0] == 0
+    assert 0.0 <= outs[1e6]["xs_next"][i] <= 1e-6

@@ -199,10 +199,10 @@ def contact_loss_figures(r: SimResult, at_rest: float = 1e-3) -> dict:
     below where it was at the loss (m, towards F_d), and ``rest`` the time from the loss to the last
     step moving faster than ``at_rest`` (s; None if it is still moving at the horizon's end)."""
     t_loss = r.scenario.wall.t_loss
-    h = r.t[1] - r.t[0] if len(r.t) > 1 else 0.0
     if not math.isfinite(t_loss) or not 0 <= t_loss < r.t[-1]:
         raise ValueError(f"contact_loss_figures needs a run whose wall gives way within it; its t_loss is "
                          f"{float(t_loss)!r} s and it ends at {float(r.t[-1])!r} s")
+    h = r.t[1] - r.t[0]  # (two samples at least: t_loss < the end)
     y = r.x[round(t_loss / h):, 1]
     vy = np.abs(np.diff(y)) / h
     moving = np.nonzero(vy > at_rest)[0]
