@@ -1050,4 +1050,4 @@ CASADI_SYMBOL_EXPORT int hic_controller_work_bytes(casadi_int *sz_arg, casadi_in
 
 /* hic_sym: SHA-256 of the inputs these sources were generated from */
 CASADI_SYMBOL_EXPORT const char* hic_controller_source_hash(void);
-const char* hic_controller_source_hash(void) { return "ff057157a493012d4aa50186099572d20a4d7cb8a0821ad71860d77b30251614"; }
+const char* hic_controller_source_hash(void) { return "b8c95057f8872b3afbbc4ebe7859064a87a8b9cdfa7bf78436f493093ef9f123"; }

@@ -297,12 +297,11 @@ def _parameter_symbols(n: int, uncertain_plant: bool) -> dict:
 
 
 def _accumulate(loop: ClosedLoop, acc, k, h, logs: dict, s, params: dict, extra):
-    """The metric accumulators after sample k (``sim.metrics.update``) from the sample's logs, the
+    """The metric accumulators after sample k (``sim.metrics.accumulate``) from the sample's logs, the
     state s = (q, dq) and the parameters; extra = (t_settle, E_max, p_max)."""
     ctrl = loop.ctrl or ArmParams.paper()
-    terms = run_metrics.sample_terms(logs["x"], logs["x_d"], logs["F_e"], logs["F_d"], logs["tau"], s[:loop.n],
-                                     logs["fault"], params["S"], ctrl.q_min, ctrl.q_max)
-    return run_metrics.update(acc, k, h, terms, s, logs["E"], params["wall"], extra[0], extra[1:3])
+    return run_metrics.accumulate(acc, k, h, logs, s, params["S"], params["wall"], ctrl.q_min, ctrl.q_max, extra[0],
+                                  extra[1:3])
 
 
 def _metric_horizon(loop: ClosedLoop, N: int, name: str, packed: ca.Function, invariants: ca.Function, sym,

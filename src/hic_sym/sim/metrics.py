@@ -34,7 +34,7 @@ from hic_sym.arm.params import finite_number
 from hic_sym.control.law import FAULT_BITS, finite_expr
 
 __all__ = ["T_SETTLE", "check_t_settle", "METRIC_NAMES", "METRIC_UNITS", "ACCUMULATORS", "DIVERGENCE_CHECKS",
-           "METRIC_LOGS", "sample_terms", "initial", "update", "finalize", "reduce_logs"]
+           "METRIC_LOGS", "sample_terms", "initial", "update", "accumulate", "finalize", "reduce_logs"]
 
 T_SETTLE = 0.5
 """s: where the force metric starts. Every run starts out of balance with its force reference: the
@@ -152,6 +152,15 @@ def update(acc, k, h, terms: dict, s, E, wall, t_settle, bounds):
            **{f"first_{name}": ca.if_else(checks[name] * (a[f"first_{name}"] > k), k, a[f"first_{name}"])
               for name in DIVERGENCE_CHECKS}}  # the first k it trips (inf: not yet)
     return ca.vertcat(*[new[k_] for k_ in ACCUMULATORS])
+
+
+def accumulate(acc, k, h, logs: dict, s, S, wall, q_min, q_max, t_settle, bounds):
+    """``update`` after sample k (t = k h) from the sample's logs by name (``METRIC_LOGS``), the state
+    s = (q, dq), the selection S, the ``wall`` input, the joint limits (rad), t_settle and bounds: what
+    a horizon (``closed_loop.build_horizon``, ``device_horizon.build_device_horizon``) calls a sample."""
+    terms = sample_terms(logs["x"], logs["x_d"], logs["F_e"], logs["F_d"], logs["tau"], s[:len(q_min)], logs["fault"],
+                         S, q_min, q_max)
+    return update(acc, k, h, terms, s, logs["E"], wall, t_settle, bounds)
 
 
 def finalize(acc, h, S):
