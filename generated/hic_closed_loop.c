@@ -12284,4 +12284,4 @@ CASADI_SYMBOL_EXPORT int hic_device_horizon_work_bytes(casadi_int *sz_arg, casad
 
 /* hic_sym: SHA-256 of the inputs these sources were generated from */
 CASADI_SYMBOL_EXPORT const char* hic_closed_loop_source_hash(void);
-const char* hic_closed_loop_source_hash(void) { return "b8c95057f8872b3afbbc4ebe7859064a87a8b9cdfa7bf78436f493093ef9f123"; }
+const char* hic_closed_loop_source_hash(void) { return "67cd6cc9cfc8518a4ce8183893abf79f09c3772d0b216b9a120d13a264c0f901"; }

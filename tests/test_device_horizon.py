@@ -11,7 +11,7 @@ import pytest
 import hic_sym
 from hic_sym.arm.params import ArmParams
 from hic_sym.sim.device import run
-from hic_sym.sim.runs import StepSizeWarning
+from hic_sym.sim.step_size import StepSizeWarning
 
 FIELDS = ("t", "q", "dq", "x", "x_d", "F_e", "F_d", "tau", "Phi", "z", "fault", "E", "tank")
 

@@ -21,7 +21,7 @@ ORDER = (
     "arm.model", "arm.regressor", "control.tank", "control.law", "control.tick", "sim.metrics", "sim.closed_loop",
     "sim.device_horizon", "codegen.float32", "codegen.build", "codegen.export", "codegen.fmu", "codegen.target",
     "codegen.pil", "codegen.runtime",
-    "sim.library", "sim.runs", "sim.batch", "sim.device", "sim.simulate",
+    "sim.library", "sim.step_size", "sim.runs", "sim.batch", "sim.device", "sim.simulate",
     "studies.paper", "studies.analysis", "studies.cost", "studies.tuning", "studies.spec", "studies.sweep",
     "studies.identify", "studies.excite",
     "viz.animation", "viz.plots", "viz.explorer",
@@ -39,7 +39,7 @@ LAYER = {"progress": "parameters", "control.ranges": "parameters", "arm.params":
          "codegen.build": "generated C", "codegen.export": "generated C", "codegen.fmu": "generated C",
          "codegen.runtime": "loaded library", "codegen.target": "generated C", "codegen.pil": "generated C",
          "sim.library": "loaded library",
-         "sim.runs": "results", "sim.batch": "results", "sim.device": "results", "sim.simulate": "results",
+         "sim.step_size": "results", "sim.runs": "results", "sim.batch": "results", "sim.device": "results", "sim.simulate": "results",
          "options": "cli",
          "target.pil_run": "the target's verification", "target.report": "the target's verification",
          "target": "the target's verification"}

@@ -124,13 +124,14 @@ def test_nan_samples_reach_the_maxima():
 def test_a_batch_is_mapped_calls_equal_to_single_runs():
     P = ArmParams.paper()
     batch = [{"K_e": k, "plant": scaled_plant(P, s)} for k, s in ((2e3, 1.0), (1e4, 1.3), (5e4, 1.1))]
-    got = simulate_batch("hic", batch, uncertain_plant=True, metrics=True, threads=2, chunk=4)  # 2 calls of 2
+    # chunk 4 on 2 threads: a map of 2 runs and, for the third, one call of the same library's one run
+    got = simulate_batch("hic", batch, uncertain_plant=True, metrics=True, threads=2, chunk=4)
     for b, m in zip(batch, got):
         one = hic_sym.simulate("hic", metrics=True, **b)
         # the same generated step and accumulators, run by the map or alone: bitwise
         assert (m.tracking, m.force_rms, m.peak_tau) == (one.tracking, one.force_rms, one.peak_tau)
         np.testing.assert_array_equal(m.s_end, one.s_end)
-    assert [map_size(r, 50, 2) for r in (1, 3, 50)] == [1, 2, 25]
+    assert [map_size(c, 2) for c in (1, 4, 50)] == [1, 2, 25]  # a chunk's share of the threads
 
 
 def scaled_plant(P, scale):

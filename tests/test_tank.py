@@ -16,9 +16,10 @@ from hic_sym.control.gains import ControllerGains
 from hic_sym.control.tank import TankParams, capped_scaling_expr, smooth_step, tank_scaling_expr
 from hic_sym.sim.closed_loop import build_closed_loop, build_horizon
 from hic_sym.sim.environment import WallParams
-from hic_sym.sim.runs import StepSizeWarning, prepare
+from hic_sym.sim.runs import prepare
 from hic_sym.sim.scenarios import PAPER_SCENARIOS
 from hic_sym.sim.simulate import simulate, simulate_batch
+from hic_sym.sim.step_size import StepSizeWarning
 from hic_sym.studies.analysis import contact_loss_figures, max_tracking_error, rms_force_error
 
 T_LOSS = 2.0

@@ -29,9 +29,10 @@ from hic_sym.sim.device import Device
 from hic_sym.sim.environment import WallParams
 from hic_sym.sim.library import controller, horizon_function
 from hic_sym.sim.references import Reference
-from hic_sym.sim.runs import SimResult, SimulationError, StepSizeWarning
+from hic_sym.sim.runs import SimResult, SimulationError
 from hic_sym.sim.scenarios import PAPER_SCENARIOS, Scenario, scenario
 from hic_sym.sim.simulate import simulate, simulate_batch
+from hic_sym.sim.step_size import StepSizeWarning
 from hic_sym.studies import paper, tuning
 from hic_sym.studies.tuning import TuneError, TuneResult, tune
 

@@ -12,8 +12,16 @@ import sys
 import warnings
 from pathlib import Path
 
-from hic_sym.options import (Staged, arm_from_args, arm_options, gains_from_args, key_values, run_from_args,
-                             run_options, tank_overrides)
+from hic_sym.options import (
+    Staged,
+    arm_from_args,
+    arm_options,
+    gains_from_args,
+    key_values,
+    run_from_args,
+    run_options,
+    tank_overrides,
+)
 
 __all__ = ["main", "parser"]
 

@@ -74,7 +74,6 @@ def tank_overrides(args) -> dict:
     (each validated where simulate validates it: ``WallParams``, ``environment.check_delay``,
     ``TankParams``)."""
     from hic_sym.control.tank import TANK_NAMES
-
     from hic_sym.sim.environment import WallParams, check_delay
 
     out = {}

@@ -27,8 +27,15 @@ from hic_sym.bench.oracle import NumpyController, pinocchio_model, reference_run
 from hic_sym.bench.peers import loop_mujoco, loop_pinocchio
 from hic_sym.bench.report import BASE_CASE, USER_BASELINE, run
 from hic_sym.bench.suite import Case, cases
-from hic_sym.bench.throughput import (SWEEP_SPEC, monte_carlo, monte_carlo_table, robust_scaling, robust_scaling_table,
-                                     sweep_throughput, sweep_throughput_table)
+from hic_sym.bench.throughput import (
+                                     SWEEP_SPEC,
+                                     monte_carlo,
+                                     monte_carlo_table,
+                                     robust_scaling,
+                                     robust_scaling_table,
+                                     sweep_throughput,
+                                     sweep_throughput_table,
+)
 from hic_sym.bench.timing import measure
 
 __all__ = ["Case", "cases", "measure", "run", "NumpyController", "pinocchio_model", "reference_run", "op_counts",

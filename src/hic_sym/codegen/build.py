@@ -179,7 +179,7 @@ def unit_functions(config: BuildConfig, units: tuple[str, ...] = UNITS) -> dict[
         loop = build_closed_loop(config.ctrl, config.plant, config.uncertain_plant, config.sampling, config.logs)
         return [_renamed(loop.step, "hic_step"), build_horizon(loop, config.N, name="hic_horizon"),
                 *(_renamed(f, f"hic_{f.name()}") for f in build_plant_step(config.plant or config.ctrl)),
-                build_device_horizon(config.ctrl, config.plant, config.N)]
+                build_device_horizon(config.ctrl, config.plant, config.N, uncertain_plant=config.uncertain_plant)]
     makers = {
         "hic_controller": lambda: [build_controller(config.ctrl, name="hic_controller")],
         "hic_model": lambda: [_renamed(f, f"hic_{k}") for k, f in ArmModel(config.ctrl).functions.items()],

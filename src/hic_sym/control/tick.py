@@ -87,8 +87,7 @@ from hic_sym.control.ranges import (
     TICK_RANGES,
     check_range,
 )
-from hic_sym.control.tank import (TANK_NAMES, TankLink, TankParams, tank_budget_expr, tank_flows_expr,
-                                  tank_scaling_expr)
+from hic_sym.control.tank import TANK_NAMES, TankLink, TankParams, tank_budget_expr, tank_flows_expr, tank_scaling_expr
 
 __all__ = ["FAULT_STALE_SENSOR", "FAULT_RATE_LIMITED", "TICK_PARAMS", "TICK_DEFAULTS", "TICK_INPUTS", "TICK_OUTPUTS",
            "state_size", "state_layout", "state_index", "reset_state", "build_tick", "torque_output_expr",

@@ -1,12 +1,15 @@
 """Runs that return their metrics, not their logs: the horizon with the metric accumulators
-(``sim.closed_loop.build_horizon(..., metrics=True)``) generated and compiled as the ``hic_metrics``
-unit (on demand, hash-addressed: ``codegen.extra_library``), one run (``hic_run_metrics``) or a batch
-of runs as one mapped call (``hic_run_metrics_map``, ``batch`` runs a call), and ``RunMetrics``, what
-``simulate(..., metrics=True)`` and ``simulate_batch(..., metrics=True)`` return.
+(``sim.closed_loop.build_horizon(..., metrics=True)``, or for ``sampling="tick"`` the device loop's,
+``sim.device_horizon.build_device_horizon(..., metrics=True)``) generated and compiled as the
+``hic_metrics`` unit (``hic_device_metrics``; on demand, hash-addressed: ``codegen.extra_library``),
+one run (``hic_run_metrics``) and a batch of runs as one mapped call (``hic_run_metrics_map``,
+``batch`` runs a call) in one library, and ``RunMetrics``, what ``simulate(..., metrics=True)`` and
+``simulate_batch(..., metrics=True)`` return.
 
 A batch's inputs are its runs' prepared arguments concatenated input by input (the generated map's
 inputs are the runs' side by side), so a chunk of runs costs one call and the per-run Python is the
-parameter vector alone.
+parameter vector alone. A chunk shorter than the map (a batch's last) runs one call a run of the same
+library: a group of runs compiles once, whatever its length.
 """
 
 from __future__ import annotations
@@ -23,6 +26,7 @@ import numpy as np
 from hic_sym.codegen import build as codegen
 from hic_sym.codegen.runtime import CFunction
 from hic_sym.sim.closed_loop import build_closed_loop, build_horizon, check_logs
+from hic_sym.sim.device_horizon import build_device_horizon
 from hic_sym.sim.metrics import DIVERGENCE_CHECKS, METRIC_LOGS, METRIC_NAMES, T_SETTLE, check_t_settle
 from hic_sym.sim.runs import PreparedRun, SimulationError, divergence_message
 from hic_sym.sim.scenarios import Scenario
@@ -63,12 +67,16 @@ def metrics_config(config: codegen.BuildConfig) -> codegen.BuildConfig:
     return dataclasses.replace(config, logs=check_logs(METRIC_LOGS))
 
 
-def metrics_functions(config: codegen.BuildConfig, batch: int = 1) -> list[ca.Function]:
-    """``hic_run_metrics`` (one run: ``build_horizon(..., metrics=True)``) and, for ``batch`` > 1,
-    ``hic_run_metrics_map`` (``batch`` runs, their inputs side by side, one serial map)."""
+def metrics_functions(config: codegen.BuildConfig, batch: int = 1, device: bool = False) -> list[ca.Function]:
+    """``hic_run_metrics`` (one run: ``build_horizon(..., metrics=True)``; with ``device``, the device
+    loop's, ``build_device_horizon(..., metrics=True)``) and, for ``batch`` > 1, ``hic_run_metrics_map``
+    (``batch`` runs, their inputs side by side, one serial map)."""
     c = metrics_config(config)
-    loop = build_closed_loop(c.ctrl, c.plant, c.uncertain_plant, c.sampling, c.logs)
-    one = build_horizon(loop, c.N, name="hic_run_metrics", metrics=True)
+    if device:
+        one = build_device_horizon(c.ctrl, c.plant, c.N, "hic_run_metrics", c.uncertain_plant, metrics=True)
+    else:
+        loop = build_closed_loop(c.ctrl, c.plant, c.uncertain_plant, c.sampling, c.logs)
+        one = build_horizon(loop, c.N, name="hic_run_metrics", metrics=True)
     if batch == 1:
         return [one]
     mapped = one.map(int(batch), "serial")
@@ -76,27 +84,31 @@ def metrics_functions(config: codegen.BuildConfig, batch: int = 1) -> list[ca.Fu
     return [one, ca.Function("hic_run_metrics_map", ins, mapped.call(ins), one.name_in(), one.name_out())]
 
 
-def metrics_library(config: codegen.BuildConfig, batch: int = 1):
-    """The compiled ``hic_metrics`` unit of this config and batch size (``codegen.extra_library``:
-    generated and compiled on first use, regenerated when stale)."""
+def metrics_library(config: codegen.BuildConfig, batch: int = 1, device: bool = False):
+    """The compiled ``hic_metrics`` unit (``device``: ``hic_device_metrics``) of this config and batch
+    size (``codegen.extra_library``: generated and compiled on first use, regenerated when stale)."""
     if int(batch) != batch or batch < 1:
         raise ValueError(f"batch must be a positive whole number of runs, got {batch!r}")
     c = metrics_config(config)
-    return codegen.extra_library("hic_metrics", lambda: metrics_functions(c, int(batch)),
-                                 {"metrics": c.describe(), "batch": int(batch)}, ("sim/metrics", "sim/batch"))
+    modules = ("sim/metrics", "sim/batch") + ("sim/device_horizon", "control/tick") * bool(device)
+    return codegen.extra_library("hic_device_metrics" if device else "hic_metrics",
+                                 lambda: metrics_functions(c, int(batch), bool(device)),
+                                 {"metrics": c.describe(), "batch": int(batch), "device": bool(device)}, modules)
 
 
 @functools.cache
-def metrics_c_function(config: codegen.BuildConfig, batch: int = 1) -> CFunction:
-    """The compiled metric horizon (``hic_run_metrics``, or its map of ``batch`` runs) through ctypes;
-    one instance a process and (config, batch): ``copy()`` it for another thread."""
-    name = "hic_run_metrics" if batch == 1 else "hic_run_metrics_map"
-    return CFunction(metrics_library(config, batch), name)
+def metrics_c_function(config: codegen.BuildConfig, batch: int = 1, device: bool = False,
+                       single: bool = False) -> CFunction:
+    """The compiled metric horizon of ``metrics_library(config, batch, device)`` through ctypes: its
+    map of ``batch`` runs, or (batch 1 or ``single``) its one run; one instance a process and
+    arguments: ``copy()`` it for another thread."""
+    name = "hic_run_metrics" if batch == 1 or single else "hic_run_metrics_map"
+    return CFunction(metrics_library(config, batch, device), name)
 
 
 @functools.cache
-def _interpreted(config: codegen.BuildConfig) -> ca.Function:
-    return metrics_functions(config)[0]
+def _interpreted(config: codegen.BuildConfig, device: bool) -> ca.Function:
+    return metrics_functions(config, device=device)[0]
 
 
 def metric_inputs(p: PreparedRun, t_settle: float) -> dict:
@@ -124,35 +136,39 @@ def metrics_of(p: PreparedRun, row: np.ndarray, s_end: np.ndarray, t_settle: flo
                       t_settle=float(t_settle), diverged=diverged, s_end=s_end, scenario=p.sc, backend=backend)
 
 
-def _stacked(inputs: list[dict], names, pad: int) -> dict:
-    """The runs' inputs side by side (a map's inputs), padded to ``pad`` runs with the last one's."""
-    runs = inputs + [inputs[-1]] * (pad - len(inputs))
-    return {k: np.concatenate([np.ravel(r[k]) for r in runs]) for k in names}
+def _stacked(inputs: list[dict], names) -> dict:
+    """The runs' inputs side by side (a map's inputs)."""
+    return {k: np.concatenate([np.ravel(r[k]) for r in inputs]) for k in names}
 
 
 def run_metrics_batch(preps: list[PreparedRun], t_settle: float = T_SETTLE, backend: str = "compiled",
                       threads: int = 1, batch: int | None = None, raise_on_divergence: bool = True,
                       ) -> list[RunMetrics]:
-    """The metrics of prepared runs that share one build config: ``batch`` runs a mapped call (default:
-    all of them over ``threads``), the calls on ``threads`` threads (the library releases the GIL), a
-    short last call padded with its last run. The interpreted backend maps CasADi's Function instead."""
-    config = preps[0].config
+    """The metrics of prepared runs that share one build config and sampling (``sampling="tick"``: the
+    device loop's): ``batch`` runs a mapped call (default: all of them over ``threads``), the calls on
+    ``threads`` threads (the library releases the GIL), the runs beyond the last whole map one call
+    each of the same library. The interpreted backend maps CasADi's Function instead."""
+    config, device = preps[0].config, preps[0].sampling == "tick"
     T = preps[0].N * float(preps[0].args["h"][0])
     t_settle = check_t_settle(t_settle, T)
     inputs = [metric_inputs(p, t_settle) for p in preps]
     if backend == "compiled":
         batch = -(-len(preps) // int(threads)) if batch is None else int(batch)
         try:
-            base = metrics_c_function(config, batch)
+            many = metrics_c_function(config, batch, device)
+            one = metrics_c_function(config, batch, device, single=True)
         except codegen.BuildError as exc:
             warnings.warn(f"compiled backend unavailable ({exc}); using the interpreted Function",
                           codegen.FallbackWarning, stacklevel=2)
         else:
-            parts = [inputs[a:a + batch] for a in range(0, len(inputs), batch)]
+            whole = len(inputs) // batch * batch if batch > 1 else 0
+            parts = ([inputs[a:a + batch] for a in range(0, whole, batch)]
+                     + [inputs[a:a + 1] for a in range(whole, len(inputs))])
 
-            def call(part, fn):
-                out = fn(copy=True, **(part[0] if batch == 1 else _stacked(part, base.names_in, batch)))
-                return out["metrics"].reshape(batch, -1)[:len(part)], out["s_end"].reshape(batch, -1)[:len(part)]
+            def call(part, fns):
+                fn = fns[len(part) > 1]
+                out = fn(copy=True, **(part[0] if len(part) == 1 else _stacked(part, fn.names_in)))
+                return out["metrics"].reshape(len(part), -1), out["s_end"].reshape(len(part), -1)
 
             if threads > 1 and len(parts) > 1:
                 import concurrent.futures as cf
@@ -161,18 +177,18 @@ def run_metrics_batch(preps: list[PreparedRun], t_settle: float = T_SETTLE, back
                 local = threading.local()
 
                 def own(part):  # one instance (its own buffers) a thread
-                    if not hasattr(local, "fn"):
-                        local.fn = base.copy()
-                    return call(part, local.fn)
+                    if not hasattr(local, "fns"):
+                        local.fns = (one.copy(), many.copy())
+                    return call(part, local.fns)
 
                 with cf.ThreadPoolExecutor(min(int(threads), len(parts))) as pool:
                     got = list(pool.map(own, parts))
             else:
-                got = [call(part, base) for part in parts]
+                got = [call(part, (one, many)) for part in parts]
             rows = np.concatenate([m for m, _ in got])
             ends = np.concatenate([s for _, s in got])
             return [metrics_of(p, r, s, t_settle, "compiled", raise_on_divergence) for p, r, s in zip(preps, rows, ends)]
-    fn = _interpreted(config).map(len(preps), "serial")
+    fn = _interpreted(config, device).map(len(preps), "serial")
     args = {k: np.column_stack([np.reshape(i[k], (-1, 1)) if k != "noise" else i[k].T for i in inputs])
             for k in fn.name_in()}
     out = fn.call(args)

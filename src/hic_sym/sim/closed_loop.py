@@ -38,8 +38,7 @@ from hic_sym.arm.model import ArmModel
 from hic_sym.arm.params import ArmParams
 from hic_sym.control.gains import ControllerGains
 from hic_sym.control.law import GAIN_NAMES, controller_expr, gain_symbols, scalar_default
-from hic_sym.control.tank import (N_TANK, N_TANK_STATE, TankLink, tank_budget_expr, tank_flows_expr,
-                                  tank_scaling_expr)
+from hic_sym.control.tank import N_TANK, N_TANK_STATE, TankLink, tank_budget_expr, tank_flows_expr, tank_scaling_expr
 from hic_sym.sim import metrics as run_metrics
 from hic_sym.sim.environment import N_DELAY, N_WALL, N_WALL_FORCE, sensor_expr, wall_force_expr
 from hic_sym.sim.references import N_REF, reference_expr
@@ -360,21 +359,28 @@ def _held_torque_ode(pmodel: ArmModel, wall_fn: ca.Function, t, inertial: list) 
                        ["s", "t", "tau", "wall"] + ["inertial"] * len(inertial), ["ds"])
 
 
-def build_plant_step(plant: ArmParams) -> tuple[ca.Function, ca.Function]:
+def build_plant_step(plant: ArmParams, uncertain_plant: bool = False) -> tuple[ca.Function, ca.Function]:
     """The plant alone, as a device sees it: ``plant_sense(s, wall) -> F_e, x, E`` (the wall's force,
     the hand and the plant's energy at s: the sensor reading and the log) and ``plant_step(s, tau,
-    wall, h) -> s_next`` (one RK4 step with the torque held, the wall acting at every stage)."""
-    model = ArmModel(plant)
+    wall, h) -> s_next`` (one RK4 step with the torque held, the wall acting at every stage). With
+    ``uncertain_plant`` the plant's masses, centres of mass and inertias are a last input of both,
+    ``inertial`` (``plant``'s lengths)."""
+    model = ArmModel(plant, symbolic_inertia=True) if uncertain_plant else ArmModel(plant)
     n = plant.n
     s, t, h, tau = ca.SX.sym("s", 2 * n), ca.SX.sym("t"), ca.SX.sym("h"), ca.SX.sym("tau", n)
     wall = ca.SX.sym("wall", N_WALL_FORCE)
+    inertial = [ca.SX.sym("inertial", 3 * n)] if uncertain_plant else []
+    extra = ["inertial"] * uncertain_plant
     q, dq = s[:n], s[n:]
     x = model.fk(q)
     F_e = wall_force_expr(x, ca.mtimes(model.J(q), dq), wall)
-    sense = ca.Function("plant_sense", [s, wall], [F_e, x, model.energy(q, dq)], ["s", "wall"], ["F_e", "x", "E"])
+    sense = ca.Function("plant_sense", [s, wall, *inertial], [F_e, x, model.energy(q, dq, *inertial)],
+                        ["s", "wall", *extra], ["F_e", "x", "E"])
     wall_fn = ca.Function("wall", [s, wall], [F_e])
-    s_next = rk4_step(_held_torque_ode(model, wall_fn, t, []), s, t, h, {"tau": tau, "wall": wall})
-    step = ca.Function("plant_step", [s, tau, wall, h], [s_next], ["s", "tau", "wall", "h"], ["s_next"], {"cse": True})
+    s_next = rk4_step(_held_torque_ode(model, wall_fn, t, inertial), s, t, h,
+                      {"tau": tau, "wall": wall, **dict(zip(extra, inertial))})
+    step = ca.Function("plant_step", [s, tau, wall, h, *inertial], [s_next], ["s", "tau", "wall", "h", *extra],
+                       ["s_next"], {"cse": True})
     return sense, step
 
 

@@ -17,11 +17,12 @@ from hic_sym.control.law import GAIN_NAMES
 from hic_sym.control.ranges import SEQ_MODULUS
 from hic_sym.control.tank import TANK_NAMES
 from hic_sym.control.tick import TICK_DEFAULTS, TICK_PARAMS, build_tick, check_tick_params, state_index, state_size
-from hic_sym.sim.closed_loop import LOG_NAMES, param_names
+from hic_sym.sim.closed_loop import LOG_NAMES
 from hic_sym.sim.environment import N_DELAY, N_WALL_FORCE, delay_weights
 from hic_sym.sim.runs import finish, prepare
 
-__all__ = ["Device", "run", "REPLAY_FIELDS", "REPLAY_CONTACT_TICKS", "replay_sequence", "replay_header", "write_replay"]
+__all__ = ["Device", "run", "device_result",
+           "REPLAY_FIELDS", "REPLAY_CONTACT_TICKS", "replay_sequence", "replay_header", "write_replay"]
 
 
 @dataclass
@@ -84,38 +85,35 @@ class Device:
         return bool(self.state[state_index(self._fn.inputs["q"].size, "latch")])
 
 
-def run(scenario="hic", jla: bool = True, dt: float | None = None, f_c: float = TICK_DEFAULTS["f_c"],
-        dtau_max: float = TICK_DEFAULTS["dtau_max"], k_stale: float = TICK_DEFAULTS["k_stale"],
-        raise_on_divergence: bool = True, device=None, python_loop: bool = False, **overrides):
+def run(scenario="hic", jla: bool = True, raise_on_divergence: bool = True, device=None, python_loop: bool = False,
+        **overrides):
     """The closed loop with the device controller: ``hic_tick`` once per step of h (= dt), its torque
     held over the step (zero-order hold) on the plant's RK4 step (``hic_plant_step``), the sensor
-    (``hic_plant_sense``)
-    reading the wall's force at the step's start plus ``F_noise[k]`` (delayed by ``F_delay`` ticks, 0 to 3,
-    as the closed loop's sensor: ``environment.sensor_expr``), its counter advancing every tick; a
-    wall's ``t_loss`` takes the wall away from the first tick at or after it (the plant's step has no
-    time: within the step that crosses t_loss, the wall still acts). Returns a ``SimResult`` (backend "device"),
-    raising ``SimulationError`` on divergence as ``simulate`` does; ``simulate(..., sampling="tick",
-    f_c=..., dtau_max=...)`` calls this. The energy tank's parameters go to the tick; the result's
-    ``tank`` holds E_t at each step's start (column 0; W_out and W_in, which the tick does not
-    integrate, are NaN). By default the whole loop runs as one compiled Function,
-    ``hic_device_horizon`` (``sim.device_horizon``: the tick's state carried in the horizon, at the
-    horizon's speed; backend "device"); ``python_loop=True`` runs it here in Python, tick by tick
-    through ``Device`` (backend "device-loop"), the reference the compiled horizon is held to, bit for
-    bit (tests/test_device_horizon.py). ``device``: what makes the controller, called as ``Device`` is
+    (``hic_plant_sense``) reading the wall's force at the step's start plus ``F_noise[k]`` (delayed by
+    ``F_delay`` ticks, 0 to 3, as the closed loop's sensor: ``environment.sensor_expr``), its counter
+    advancing every tick; a wall's ``t_loss`` takes the wall away from the first tick at or after it
+    (the plant's step has no time: within the step that crosses t_loss, the wall still acts). The
+    tick's parameters dt (= h), f_c, dtau_max and k_stale are overrides (``runs.prepare`` checks them),
+    as every other of ``simulate``'s. Returns a ``SimResult`` (backend "device"), raising
+    ``SimulationError`` on divergence as ``simulate`` does; ``simulate(..., sampling="tick", f_c=...,
+    dtau_max=...)`` calls this. The energy tank's parameters go to the tick; the result's ``tank``
+    holds E_t at each step's start (column 0; W_out and W_in, which the tick does not integrate, are
+    NaN). By default the whole loop runs as one compiled Function, ``hic_device_horizon``
+    (``sim.device_horizon``: the tick's state carried in the horizon, at the horizon's speed; backend
+    "device"); ``python_loop=True`` runs it here in Python, tick by tick through ``Device`` (backend
+    "device-loop"), the reference the compiled horizon is held to, bit for bit
+    (tests/test_device_horizon.py). ``device``: what makes the controller, called as ``Device`` is
     (None: ``Device``), e.g. one whose tick runs on the target (``hic_sym.target.pil``); a ``device``
     runs the Python loop."""
-    from hic_sym.sim.library import c_function
+    from hic_sym.sim.library import c_function, compiled_c
     from hic_sym.sim.references import reference_expr
 
-    run_ = prepare(scenario, jla, overrides)
-    h = float(run_.args["h"][0])
-    dt = h if dt is None else dt
-    if abs(dt - h) > 1e-12 * h:
-        raise ValueError(f"dt must equal the step h = {h:g} s (one tick a step), got {dt!r}")
+    run_ = prepare(scenario, jla, {**overrides, "sampling": "tick"})
     if device is None and not python_loop:
-        return _run_horizon(run_, check_tick_params(dt, f_c, dtau_max, k_stale), raise_on_divergence)
+        return device_result(run_, compiled_c("hic_device_horizon", run_.config), raise_on_divergence)
     make = Device if device is None else device
-    dev = make(dt=dt, f_c=f_c, dtau_max=dtau_max, k_stale=k_stale, config=run_.config)  # the run's arm
+    dev = make(**{k: float(run_.args[k][0]) for k in TICK_PARAMS}, config=run_.config)  # the run's arm
+    h = float(run_.args["h"][0])
     dev.set(**{k: run_.args[k] for k in GAIN_NAMES}, **dict(zip(TANK_NAMES, map(float, run_.args["tank"]))))
     sense, plant = c_function("hic_plant_sense", run_.config), c_function("hic_plant_step", run_.config)
     wall, ref = run_.args["wall"][:N_WALL_FORCE], run_.args["ref"]
@@ -159,12 +157,11 @@ def run(scenario="hic", jla: bool = True, dt: float | None = None, f_c: float = 
     return finish(run_, out, "device-loop", raise_on_divergence=raise_on_divergence)
 
 
-def _run_horizon(run_, tick_params: dict, raise_on_divergence: bool):
-    """``run``'s loop as one call of the compiled ``hic_device_horizon``; the same ``SimResult``."""
-    from hic_sym.sim.library import compiled_c
-
-    fn = compiled_c("hic_device_horizon", run_.config)
-    out = fn(copy=True, **{k: run_.args[k] for k in ("s0", "h", *param_names(), "noise")}, **tick_params)
+def device_result(run_, fn, raise_on_divergence: bool = True):
+    """A prepared "tick" run (``runs.prepare``) as one call of ``fn``, the compiled
+    ``hic_device_horizon`` of its config (``runtime.CFunction``: ``copy()`` it for another thread); the
+    ``SimResult`` ``run`` returns."""
+    out = fn(copy=True, **{k: run_.args[k] for k in fn.names_in})
     tank = np.full((run_.N + 1, 3), np.nan)  # E_t at each step's start (W_out, W_in: not integrated)
     tank[:, 0] = out["E_t"].ravel()
     logs = {k: out[k] if out[k].ndim == 2 else out[k].reshape(run_.N + 1, -1) for k in LOG_NAMES}

@@ -22,9 +22,17 @@ subexpressions only merge identical nodes, the sensor's sum differs from the loo
 order of added exact zeros (at most two of its weights are non-zero), and no input is a constant
 the graph could fold (``reset`` is a parameter of the body, given 0). ``E_t`` is the tank's energy
 at each tick's start, as the loop logs it: the state's after the tick before, E_t0 at the first.
+
+With ``uncertain_plant`` the plant's masses, centres of mass and inertias are an input (``inertial``,
+as the closed loop's: a Monte Carlo over patients is one compiled map); with ``metrics`` the logs are
+reduced as the run goes (``sim.metrics.accumulate``, the accumulators carried beside the tick's
+state), the interface of ``closed_loop.build_horizon(..., metrics=True)``: the device study of a
+sweep, a batch or the tuner at the horizon's speed without its logs.
 """
 
 from __future__ import annotations
+
+import math
 
 import casadi as ca
 import numpy as np
@@ -35,14 +43,21 @@ from hic_sym.control.law import GAIN_NAMES, gain_symbols, scalar_default
 from hic_sym.control.ranges import SEQ_MODULUS
 from hic_sym.control.tank import N_TANK, TANK_NAMES
 from hic_sym.control.tick import TICK_DEFAULTS, TICK_PARAMS, build_tick, state_index, state_size
+from hic_sym.sim import metrics as run_metrics
 from hic_sym.sim.closed_loop import LOG_NAMES, build_plant_step, loop_arms, param_names
 from hic_sym.sim.environment import N_DELAY, N_WALL, sensor_expr
 from hic_sym.sim.references import N_REF, reference_expr
 
-__all__ = ["DEVICE_PARAMS", "build_device_horizon"]
+__all__ = ["DEVICE_PARAMS", "device_params", "build_device_horizon"]
 
-# the parameters of the device horizon, in order: the closed loop's (no ``inertial``) and the tick's
-DEVICE_PARAMS = param_names() + TICK_PARAMS
+
+def device_params(uncertain_plant: bool = False) -> tuple[str, ...]:
+    """The parameters of the device horizon, in order: the closed loop's (``param_names``) and the
+    tick's (``TICK_PARAMS``)."""
+    return param_names(uncertain_plant) + TICK_PARAMS
+
+
+DEVICE_PARAMS = device_params()
 
 
 def _wall_at(wall, t):
@@ -52,23 +67,27 @@ def _wall_at(wall, t):
     return ca.vertcat(wall[0], wall[1] * alive, wall[2] * alive)
 
 
-def _body(ctrl: ArmParams, plant: ArmParams, sizes: list[int]):
-    """One tick as SX: the symbols xk = (s, k, F_past, xs), p = (h, the ``DEVICE_PARAMS``, reset) and
-    noise, xk_next, the logs by name and ``plant_sense``."""
+def _body(ctrl: ArmParams, plant: ArmParams, sizes: list[int], uncertain_plant: bool, metrics: bool):
+    """One tick as SX: the symbols xk = (s, k, F_past, xs[, the metric accumulators]), p = (h, the
+    ``device_params``, reset[, t_settle, E_max, p_max]) and noise, xk_next, the logs by name and
+    ``plant_sense``."""
     n = ctrl.n
     nf, nx = 2 * N_DELAY, state_size(n)
-    xk = ca.SX.sym("xk", 2 * n + 1 + nf + nx)
-    p = ca.SX.sym("p", 1 + sum(sizes) + 1)
+    n_acc = len(run_metrics.ACCUMULATORS) if metrics else 0
+    xk = ca.SX.sym("xk", 2 * n + 1 + nf + nx + n_acc)
+    p = ca.SX.sym("p", 1 + sum(sizes) + 1 + 3 * metrics)
     nk = ca.SX.sym("nk", 2)
     split = np.cumsum([1] + sizes).tolist()
-    h, reset = p[0], p[-1]
-    pv = dict(zip(DEVICE_PARAMS, (p[a:b] for a, b in zip(split[:-1], split[1:]))))
-    s, k, F_past, xs = xk[:2 * n], xk[2 * n], xk[2 * n + 1:2 * n + 1 + nf], xk[2 * n + 1 + nf:]
-    sense, step = build_plant_step(plant)
+    h, reset = p[0], p[split[-1]]
+    pv = dict(zip(device_params(uncertain_plant), (p[a:b] for a, b in zip(split[:-1], split[1:]))))
+    s, k, F_past = xk[:2 * n], xk[2 * n], xk[2 * n + 1:2 * n + 1 + nf]
+    xs = xk[2 * n + 1 + nf:2 * n + 1 + nf + nx]
+    sense, step = build_plant_step(plant, uncertain_plant)
+    inertial = [pv["inertial"]] if uncertain_plant else []
     tick = build_tick(ctrl, name="tick")
     t = k * h
     wall_now = _wall_at(pv["wall"], t)
-    F_e, x, E = sense.call([s, wall_now])
+    F_e, x, E = sense.call([s, wall_now, *inertial])
     x_d, dx_d, ddx_d, F_d = reference_expr(pv["ref"], t)
     reading = sensor_expr(F_e, F_past, pv["F_delay"]) + nk
     tank = pv["tank"]
@@ -77,56 +96,83 @@ def _body(ctrl: ArmParams, plant: ArmParams, sizes: list[int]):
                **{name: tank[i] for i, name in enumerate(TANK_NAMES)},
                "F_seq": ca.fmod(k + 1, SEQ_MODULUS), "reset": reset, "xs": xs}
     out = tick.call(tick_in)
-    s_next = step.call([s, out["tau"], wall_now, h])[0]
-    xk_next = ca.vertcat(s_next, k + 1, F_e, F_past[:nf - 2], out["xs_next"])
+    s_next = step.call([s, out["tau"], wall_now, h, *inertial])[0]
     every = {"x": x, "x_d": x_d, "F_e": F_e, "F_d": F_d, "tau": out["tau"], "Phi": out["Phi"], "z": out["z"],
              "fault": out["fault"], "E": E}
+    acc = []
+    if metrics:
+        extra = p[split[-1] + 1:]
+        acc = [run_metrics.accumulate(xk[2 * n + 1 + nf + nx:], k, h, every, s, pv["S"], pv["wall"], ctrl.q_min,
+                                      ctrl.q_max, extra[0], extra[1:3])]
+    xk_next = ca.vertcat(s_next, k + 1, F_e, F_past[:nf - 2], out["xs_next"], *acc)
     return xk, p, nk, xk_next, every, sense
 
 
 def build_device_horizon(ctrl: ArmParams | None = None, plant: ArmParams | None = None, N: int = 4000,
-                         name: str = "hic_device_horizon") -> ca.Function:
-    """``hic_device_horizon(s0, h, gains..., wall, ref, F_delay, tank, dt, f_c, dtau_max, k_stale,
-    noise (2 x N)) -> s (2n x N+1), x, x_d, F_e, F_d, tau, Phi, z, fault, E (each . x N+1), E_t (1 x
-    N+1)``: N + 1 ticks of the device loop (see the module's docstring); column k is tick k, at t =
+                         name: str = "hic_device_horizon", uncertain_plant: bool = False,
+                         metrics: bool = False) -> ca.Function:
+    """``hic_device_horizon(s0, h, gains..., wall, ref, F_delay, tank[, inertial], dt, f_c, dtau_max,
+    k_stale, noise (2 x N)) -> s (2n x N+1), x, x_d, F_e, F_d, tau, Phi, z, fault, E (each . x N+1), E_t
+    (1 x N+1)``: N + 1 ticks of the device loop (see the module's docstring); column k is tick k, at t =
     k h. ``ctrl``: the controller's arm (the tick's; None: the paper's); ``plant``: the simulated
-    arm (None: the controller's). The tick's parameters (dt = h, f_c, dtau_max, k_stale: checked by
-    the caller, ``tick.check_tick_params``) default to ``tick.TICK_DEFAULTS``."""
+    arm (None: the controller's; with ``uncertain_plant`` its lengths, the rest the ``inertial``
+    input). The tick's parameters (dt = h, f_c, dtau_max, k_stale: checked by the caller,
+    ``tick.check_tick_params``) default to ``tick.TICK_DEFAULTS``.
+
+    With ``metrics``: (the same inputs, t_settle, bounds) -> s_end (the state at t = N h) and
+    ``metrics`` (``sim.metrics.METRIC_NAMES``), bounds = (E_max, p_max) (inf: not checked), as
+    ``closed_loop.build_horizon(..., metrics=True)``."""
     if int(N) != N or N < 1:
         raise ValueError(f"N must be a positive whole number of steps, got {N!r}")
     N = int(N)
     ctrl, plant = loop_arms(ctrl, plant)
     n = ctrl.n
+    names = device_params(uncertain_plant)
     gains = ControllerGains.for_arm(ctrl)
     g_sym = gain_symbols(n)
-    sizes = [g_sym[g].numel() for g in GAIN_NAMES] + [N_WALL, N_REF, 1, N_TANK] + [1] * len(TICK_PARAMS)
-    xk, p, nk, xk_next, every, sense = _body(ctrl, plant, sizes)
+    sizes = ([g_sym[g].numel() for g in GAIN_NAMES] + [N_WALL, N_REF, 1, N_TANK] + [3 * n] * uncertain_plant
+             + [1] * len(TICK_PARAMS))
+    xk, p, nk, xk_next, every, sense = _body(ctrl, plant, sizes, uncertain_plant, metrics)
     log = ca.vertcat(*(every[k] for k in LOG_NAMES))
     # what depends on the parameters alone (the gains' checks, the sensor's weights, h / 6, ...),
     # once per horizon: CasADi's extract_parametric splits it off exactly
-    body, e_syms, e_exprs = ca.extract_parametric([xk_next, log], p)
+    body, e_syms, e_exprs = ca.extract_parametric([xk_next, log] if not metrics else [xk_next], p)
     e = ca.vertcat(*e_syms)
     invariants = ca.Function("device_invariants", [p], [ca.vertcat(*e_exprs)], ["p"], ["e"], {"cse": True})
-    packed = ca.Function("device_tick", [xk, p, e, nk], body, ["xk", "p", "e", "noise"], ["xk_next", "log"],
-                         {"cse": True})
+    packed = ca.Function("device_tick", [xk, p, e, nk], body, ["xk", "p", "e", "noise"],
+                         ["xk_next"] + ["log"] * (not metrics), {"cse": True})
 
     s0, hm = ca.MX.sym("s0", 2 * n), ca.MX.sym("h")
-    p_in = [ca.MX.sym(k, size) for k, size in zip(DEVICE_PARAMS, sizes)]
+    p_in = [ca.MX.sym(k, size) for k, size in zip(names, sizes)]
     noise = ca.MX.sym("noise", 2, N)
-    named = dict(zip(DEVICE_PARAMS, p_in))
-    F0 = sense.call([s0, _wall_at(named["wall"], 0)])[0]  # the sensor's buffer starts filled with it
+    named = dict(zip(names, p_in))
+    inertial = [named["inertial"]] if uncertain_plant else []
+    F0, _, E0 = sense.call([s0, _wall_at(named["wall"], 0), *inertial])  # the sensor's buffer starts filled with F0
+    defaults = ([0.0, 0.0] + [scalar_default(gains, g) for g in GAIN_NAMES] + [0.0] * (4 + uncertain_plant)
+                + [TICK_DEFAULTS[k] for k in TICK_PARAMS] + [0.0])
+    x0 = [s0, 0, ca.repmat(F0, N_DELAY, 1), ca.DM.zeros(state_size(n))]
+    if metrics:
+        settle, bounds = ca.MX.sym("t_settle"), ca.MX.sym("bounds", 2)
+        pm = ca.vertcat(hm, *p_in, 0, settle, bounds)  # reset: 0 on every tick
+        em = invariants(pm)
+        acc0 = ca.vertcat(*run_metrics.initial(F0[1] != 0, E0))
+        X = packed.mapaccum("device_ticks", N)(ca.vertcat(*x0, acc0), pm, em, noise)
+        # tick N: its sample accumulated (its plant step is not used)
+        x_end = packed.call([X[:, -1], pm, em, ca.DM.zeros(2)])[0]
+        acc, S, hs = ca.SX.sym("acc", acc0.numel()), ca.SX.sym("S", 2), ca.SX.sym("h")
+        close = ca.Function("close", [acc, hs, S], [run_metrics.finalize(acc, hs, S)], {"cse": True})
+        m = close(x_end[-acc0.numel():], hm, named["S"])
+        return ca.Function(name, [s0, hm, *p_in, noise, settle, bounds], [X[:2 * n, -1], m],
+                           ["s0", "h", *names, "noise", "t_settle", "bounds"], ["s_end", "metrics"],
+                           {"default_in": defaults + [run_metrics.T_SETTLE, math.inf]})
     pm = ca.vertcat(hm, *p_in, 0)  # reset: 0 on every tick
     em = invariants(pm)
-    x0 = ca.vertcat(s0, 0, ca.repmat(F0, N_DELAY, 1), ca.DM.zeros(state_size(n)))
-    X, L = packed.mapaccum("device_ticks", N)(x0, pm, em, noise)
+    X, L = packed.mapaccum("device_ticks", N)(ca.vertcat(*x0), pm, em, noise)
     last = packed.call([X[:, -1], pm, em, ca.DM.zeros(2)])[1]  # tick N: logged, no noise, no step
     L = ca.horzcat(L, last)
     rows = np.cumsum([0] + [every[k].numel() for k in LOG_NAMES]).tolist()
     logs = [L[a:b, :] for a, b in zip(rows[:-1], rows[1:])]
     e_t = 2 * n + 1 + 2 * N_DELAY + state_index(n, "E_t")
     E_t = ca.horzcat(named["tank"][1], X[e_t, :])  # at each tick's start: E_t0, then the state's
-    defaults = ([0.0, 0.0] + [scalar_default(gains, g) for g in GAIN_NAMES] + [0.0] * 4
-                + [TICK_DEFAULTS[k] for k in TICK_PARAMS] + [0.0])
     return ca.Function(name, [s0, hm, *p_in, noise], [ca.horzcat(s0, X[:2 * n, :]), *logs, E_t],
-                       ["s0", "h", *DEVICE_PARAMS, "noise"], ["s", *LOG_NAMES, "E_t"], {"default_in": defaults})
-
+                       ["s0", "h", *names, "noise"], ["s", *LOG_NAMES, "E_t"], {"default_in": defaults})

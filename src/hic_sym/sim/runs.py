@@ -20,71 +20,33 @@ from pathlib import Path
 
 import numpy as np
 
-from hic_sym.arm.model import arm_model, inertial_vector
 from hic_sym.arm.params import ArmParams, as_vector, check_finite, finite_number, plain
 from hic_sym.codegen import build as codegen
 from hic_sym.control.gains import ControllerGains
 from hic_sym.control.law import GAIN_NAMES
 from hic_sym.control.tank import TANK_NAMES, TankParams
+from hic_sym.control.tick import TICK_DEFAULTS, TICK_PARAMS, check_tick_params
 from hic_sym.sim.closed_loop import LOG_NAMES, SAMPLING, check_logs
 from hic_sym.sim.environment import WallParams, check_delay
 from hic_sym.sim.library import compiled_c, interpreted_horizon
 from hic_sym.sim.references import Reference
 from hic_sym.sim.scenarios import Scenario, check_jla
 from hic_sym.sim.scenarios import scenario as named_scenario
+from hic_sym.sim.step_size import warn_step_size
 
-__all__ = ["OVERRIDES", "check_joint_gains", "STEP_LIMIT", "SimulationError", "StepSizeWarning", "contact_step_ratio",
+__all__ = ["OVERRIDES", "check_joint_gains", "SimulationError",
            "SimResult", "PreparedRun", "prepare", "finish", "divergence_message", "VARYING", "vary"]
 
 _GAIN_FIELDS = tuple(f.name for f in dataclasses.fields(ControllerGains))
 _WALL_FIELDS = ("y_wall", "K_e", "B_e", "t_loss")
 OVERRIDES = ("q0", "dq0", "h", "T", "ctrl", "plant", "ref", "wall", "E_max", "p_max", "F_delay", "F_noise", "sampling",
-             "logs",
-              *_GAIN_FIELDS, *_WALL_FIELDS, *TANK_NAMES)
+             "logs", *_GAIN_FIELDS, *_WALL_FIELDS, *TANK_NAMES, *TICK_PARAMS)
+SAMPLINGS = (*SAMPLING, "tick")
+"""What ``sampling`` may be: the closed loop's (``closed_loop.SAMPLING``) and "tick", the device loop
+(``sim.device_horizon``), whose tick parameters (``control.tick.TICK_PARAMS``) are overrides too."""
 _NO_TANK = TankParams()  # the energy tank's defaults (off): one immutable value for every run
-# RK4 resolves an oscillation of angular frequency w well while h w <= 2 pi / 10 (ten steps a period);
-# it goes unstable at h w = 2.83.
-STEP_LIMIT = 2 * math.pi / 10
-
-
 class SimulationError(RuntimeError):
     """The simulation diverged; the message names the step and the time."""
-
-
-class StepSizeWarning(codegen.HicSymWarning):
-    """The step is too large for the stiffest mode of the contact."""
-
-
-@functools.lru_cache(maxsize=1024)  # bounded: a Monte Carlo brings a new plant every run
-def _effective_mass_y(plant: ArmParams, q0: tuple) -> float:
-    """The plant's effective mass at the hand along y at q0 (kg): 1 / (J M^-1 J^T)_yy."""
-    n = plant.n
-    geometry = dataclasses.replace(plant, masses=(1.0,) * n, com=tuple(0.5 * v for v in plant.lengths),
-                                   inertias=(1.0,) * n)
-    # one model for every plant of these lengths (its inertial parameters an input), so a Monte Carlo
-    # over the masses does not build a symbolic model per sample
-    model = arm_model(geometry, symbolic_inertia=True)
-    inertial = inertial_vector(plant)
-    J = np.array(model.J(q0))
-    return 1.0 / (J @ np.linalg.solve(np.array(model.M(q0, inertial)), J.T))[1, 1]
-
-
-def warn_step_size(h: float, wall: WallParams, plant: ArmParams, q0, M_d: float) -> None:
-    ratio = contact_step_ratio(h, wall, plant, q0, M_d)  # a StepSizeWarning if h is too large for the wall
-    if ratio > STEP_LIMIT:
-        warnings.warn(f"h = {h:g} s is too large for the wall (K_e = {wall.K_e:g} N/m, B_e = {wall.B_e:g} N s/m): "
-                      f"h w = {ratio:.2f} for its stiffest mode, above {STEP_LIMIT:.2f} (ten steps a period); RK4 "
-                      f"is unstable beyond 2.83. Use h <= {h * STEP_LIMIT / ratio:.2g} s.", StepSizeWarning, stacklevel=4)
-
-
-def contact_step_ratio(h: float, wall: WallParams, plant: ArmParams, q0, M_d: float) -> float:
-    """h w for the stiffest contact mode, w = sqrt(K_e / m) + B_e / m, with m the smaller of the
-    plant's effective mass along the wall's normal at q0 and the target inertia M_d (the controller
-    makes the hand behave like M_d; a mismatch or a saturation exposes the plant's own mass)."""
-    if wall.K_e == 0.0 and wall.B_e == 0.0:
-        return 0.0
-    m = min(_effective_mass_y(plant, tuple(float(v) for v in q0)), M_d)
-    return h * (math.sqrt(wall.K_e / m) + wall.B_e / m)
 
 
 @dataclass(frozen=True)
@@ -229,8 +191,9 @@ def _steps(h: float, T: float) -> int:
 class PreparedRun:
     """A validated run (``prepare``): the scenario as run, the generated code it needs (``config``),
     the horizon Function's arguments (``args``: s0, h, each gain, wall, ref, F_delay, noise (N, 2),
-    and inertial with ``uncertain_plant``), the divergence bounds (None: not checked) and the logs
-    the run computes (those asked for, and E and x when the bounds need them)."""
+    inertial with ``uncertain_plant``, dt, f_c, dtau_max and k_stale with ``sampling="tick"``), the
+    divergence bounds (None: not checked) and the logs the run computes (those asked for, and E and
+    x when the bounds need them)."""
 
     sc: Scenario
     ctrl: ArmParams
@@ -246,9 +209,12 @@ class PreparedRun:
 
     @property
     def config(self) -> codegen.BuildConfig:
+        """The generated code the run needs (a "tick" run: the device horizon, which every
+        configuration's closed-loop unit holds with all its logs: that of "stage" and every log)."""
         plant = None if self.uncertain_plant else self.plant
+        tick = self.sampling == "tick"
         return codegen.BuildConfig(ctrl=self.ctrl, plant=plant, N=self.N, uncertain_plant=self.uncertain_plant,
-                                   sampling=self.sampling, logs=self.logs)
+                                   sampling="stage" if tick else self.sampling, logs=LOG_NAMES if tick else self.logs)
 
 
 def _gains(gain_kw: dict) -> ControllerGains:
@@ -383,9 +349,9 @@ def prepare(scenario, jla: bool, overrides: dict, uncertain_plant: bool = False)
         pl = plant or ctrl
         args["inertial"] = np.concatenate([pl.masses, pl.com, pl.inertias])
     sampling = overrides.get("sampling", "stage")
-    if sampling not in SAMPLING:  # 'tick' is simulate's (sim.device), one run at a time
-        raise ValueError(f"sampling must be one of {SAMPLING} here, got {sampling!r}" + (
-            "; call simulate(..., sampling='tick') run by run" if sampling == "tick" else ""))
+    if sampling not in SAMPLINGS:
+        raise ValueError(f"sampling must be one of {SAMPLINGS}, got {sampling!r}")
+    args.update(_tick_args(sampling, h, {k: overrides[k] for k in TICK_PARAMS if k in overrides}))
     logs = check_logs(overrides["logs"]) if "logs" in overrides else LOG_NAMES
     needed = ("E",) * (E_max is not None) + ("x",) * (p_max is not None and wall.K_e > 0.0)
     if not set(needed) <= set(logs):
@@ -393,9 +359,26 @@ def prepare(scenario, jla: bool, overrides: dict, uncertain_plant: bool = False)
     return PreparedRun(sc, ctrl, plant, uncertain_plant, N, args, E_max, p_max, sampling, logs, gains)
 
 
-VARYING = (*_GAIN_FIELDS, *_WALL_FIELDS, "F_noise", "plant")
-"""The overrides ``vary`` changes on a prepared run: the gains, the wall's fields, the sensor's noise
-and (with ``uncertain_plant``) the plant: inputs of the generated code, not its shape."""
+def _tick_args(sampling: str, h: float, given: dict, base: dict | None = None) -> dict:
+    """The device tick's parameters as the device horizon's inputs (``sampling="tick"``: ``given`` on
+    ``base``'s or the defaults, dt = h, checked by ``tick.check_tick_params``); none for another sampling,
+    which may not be given them (a ValueError names the first)."""
+    if sampling != "tick":
+        if given:
+            raise ValueError(f"{next(iter(given))} is a parameter of the device tick: it needs sampling='tick', "
+                             f"got sampling={sampling!r}")
+        return {}
+    dt = given.get("dt", h)
+    if abs(finite_number("dt", dt) - h) > 1e-12 * h:
+        raise ValueError(f"dt must equal the step h = {h:g} s (one tick a step), got {dt!r}")
+    vals = {k: given.get(k, TICK_DEFAULTS[k] if base is None else float(base[k][0])) for k in TICK_PARAMS[1:]}
+    return {k: np.array([v]) for k, v in check_tick_params(h, **vals).items()}
+
+
+VARYING = (*_GAIN_FIELDS, *_WALL_FIELDS, "F_noise", "plant", *TICK_PARAMS[1:])
+"""The overrides ``vary`` changes on a prepared run: the gains, the wall's fields, the sensor's noise,
+(with ``uncertain_plant``) the plant and (with ``sampling="tick"``) the tick's f_c, dtau_max and
+k_stale: inputs of the generated code, not its shape."""
 
 
 def vary(p: PreparedRun, changes: dict) -> PreparedRun:
@@ -426,6 +409,9 @@ def vary(p: PreparedRun, changes: dict) -> PreparedRun:
             raise ValueError(f"plant must be an ArmParams with the controller's lengths {p.ctrl.lengths} "
                              f"(uncertain_plant), got {plant!r}")
         args["inertial"] = np.concatenate([plant.masses, plant.com, plant.inertias])
+    tick_kw = {k: changes[k] for k in TICK_PARAMS if k in changes}
+    if tick_kw:
+        args.update(_tick_args(p.sampling, float(p.args["h"][0]), tick_kw, p.args))
     if wall_kw or "plant" in changes or "M_d" in gain_kw:  # what the step-size guard reads changed
         warn_step_size(float(p.args["h"][0]), sc.wall, plant or p.ctrl, p.args["s0"][:p.ctrl.n], gains.M_d[1])
     return dataclasses.replace(p, sc=sc, plant=plant, args=args, gains=gains)

@@ -14,11 +14,9 @@ from hic_sym.sim.runs import VARYING, PreparedRun, SimResult, finish, prepare, r
 
 __all__ = ["simulate", "simulate_batch", "prepare_batch", "map_size", "check_start_pose"]
 
-_TICK_ONLY = ("sampling", "dt", "f_c", "dtau_max", "k_stale", "python_loop")  # device.run's own arguments
-
-
 def simulate(scenario="hic", jla: bool = True, backend: str = "compiled", on_divergence: str = "raise",
-             metrics: bool = False, t_settle: float = T_SETTLE, **overrides) -> SimResult | RunMetrics:
+             metrics: bool = False, t_settle: float = T_SETTLE, python_loop: bool = False,
+             **overrides) -> SimResult | RunMetrics:
     """Run a closed-loop scenario over its whole horizon in one Function call.
 
     Args:
@@ -41,15 +39,16 @@ def simulate(scenario="hic", jla: bool = True, backend: str = "compiled", on_div
             torque held: a controller ticking at 1/h) or "tick" (the device controller ``hic_tick``
             once per step, with its force filter, torque-rate limit, latch and watchdog; its
             parameters f_c, dtau_max, k_stale as overrides: see ``hic_sym.control.tick``), one compiled
-            Function (``sim.device_horizon``); with python_loop=True, the Python loop over the compiled
-            tick that it equals bit for bit, the reference (``sim.device.run``).
+            Function (``sim.device_horizon``).
+        python_loop: with sampling="tick", run the Python loop over the compiled tick that the
+            device horizon equals bit for bit, the reference (``sim.device.run``).
 
         on_divergence: "raise" (the default) or "keep": return the run with ``diverged`` set to the
             reason (the step and the time) instead of raising.
         metrics: return the run's metrics (``sim.batch.RunMetrics``: the tracking and force metrics,
             the force ones from ``t_settle`` (s), the worst excursion, the peak torque, the fault bits,
             the contact losses), reduced in the generated loop, instead of its logs (``logs`` must then
-            be empty or not given; ``sampling`` "stage" or "zoh").
+            be empty or not given; with ``sampling="tick"`` the device loop's).
 
     Raises ValueError for bad arguments, SimulationError if the run diverges (naming the step and
     the time), and warns (StepSizeWarning) before running if h is too large for the wall.
@@ -59,18 +58,15 @@ def simulate(scenario="hic", jla: bool = True, backend: str = "compiled", on_div
     keep = on_divergence == "keep"
     if metrics:
         overrides = _metric_overrides(overrides)
-    if overrides.get("sampling") == "tick":
-        check_start_pose(prepare(scenario, jla, {k: v for k, v in overrides.items() if k not in _TICK_ONLY}))
-        if backend != "compiled":
-            raise ValueError(f"sampling='tick' runs the compiled hic_tick; backend must be 'compiled', got {backend!r}")
-        from hic_sym.sim.device import run as run_device
-
-        return run_device(scenario, jla, raise_on_divergence=not keep,
-                          **{k: v for k, v in overrides.items() if k != "sampling"})
     p = prepare(scenario, jla, overrides)
     check_start_pose(p)  # before any code is generated
+    _check_tick_backend(p, backend, python_loop, metrics)
     if metrics:
         return run_metrics_batch([p], t_settle, backend, raise_on_divergence=not keep)[0]
+    if p.sampling == "tick":
+        from hic_sym.sim.device import run as run_device
+
+        return run_device(scenario, jla, raise_on_divergence=not keep, python_loop=python_loop, **overrides)
     out, used = run_horizon(p, backend)
     return finish(p, out, used, raise_on_divergence=not keep)
 
@@ -79,9 +75,17 @@ def _metric_overrides(overrides: dict) -> dict:
     """A metrics run's overrides without its (empty) logs: ValueError if logs are asked for."""
     if tuple(overrides.get("logs", ())) != ():
         raise ValueError(f"metrics=True returns no logs: logs must be () or not given, got {overrides['logs']!r}")
-    if overrides.get("sampling") == "tick":
-        raise ValueError("metrics=True runs the horizon: sampling must be 'stage' or 'zoh', got 'tick'")
     return {k: v for k, v in overrides.items() if k != "logs"}
+
+
+def _check_tick_backend(p: PreparedRun, backend: str, python_loop: bool = False, metrics: bool = False) -> None:
+    """A "tick" run's logs come from the compiled device loop only; python_loop is a "tick" run's and
+    returns logs (ValueErrors say so)."""
+    if python_loop and (p.sampling != "tick" or metrics):
+        raise ValueError("python_loop=True is the device loop's Python reference: it needs sampling='tick' and "
+                         f"logs (metrics=False), got sampling={p.sampling!r}, metrics={metrics!r}")
+    if p.sampling == "tick" and backend != "compiled" and not metrics:
+        raise ValueError(f"sampling='tick' runs the compiled hic_tick; backend must be 'compiled', got {backend!r}")
 
 
 def check_start_pose(p: PreparedRun) -> None:
@@ -136,6 +140,11 @@ def simulate_batch(scenario="hic", batch=(), jla: bool = True, backend: str = "c
         metrics: return each run's ``RunMetrics`` (as ``simulate(..., metrics=True)``, t_settle in s)
             instead of its logs: a chunk is one mapped call of the generated metric horizon
             (``sim.batch``), split over ``threads``.
+
+    With ``sampling="tick"`` (in ``common``, for every run) the runs close the loop with the device
+    controller (``simulate``'s), its f_c, dtau_max and k_stale overrides like any other: each run one
+    call of the compiled ``hic_device_horizon``, or with ``metrics`` a chunk one mapped call of the
+    device loop's metric horizon; with ``uncertain_plant`` the plant's inertia is its input too.
     """
     check_backend(backend)
     _check_on_divergence(on_divergence)
@@ -149,9 +158,11 @@ def simulate_batch(scenario="hic", batch=(), jla: bool = True, backend: str = "c
     preps = prepare_batch(scenario, jla, common, batch, uncertain_plant, metrics)
     config = preps[0].config
     for i, p in enumerate(preps):
-        if p.config != config:
-            raise ValueError(f"batch[{i}] needs other generated code ({p.config}) than batch[0] ({config}): "
-                             "runs must share T/h, the controller's model and the plant")
+        if p.config != config or p.sampling != preps[0].sampling:
+            raise ValueError(f"batch[{i}] needs other generated code ({p.config}, sampling {p.sampling!r}) than "
+                             f"batch[0] ({config}, sampling {preps[0].sampling!r}): runs must share T/h, the "
+                             "controller's model, the plant and the sampling")
+    _check_tick_backend(preps[0], backend, metrics=metrics)
     if int(threads) != threads or threads < 1:
         raise ValueError(f"threads must be a positive whole number, got {threads!r}")
     if executor is not None:
@@ -161,28 +172,13 @@ def simulate_batch(scenario="hic", batch=(), jla: bool = True, backend: str = "c
     if metrics:
         return [m for a in _progress(range(0, len(preps), chunk), progress, f"{len(preps)} runs")
                 for m in run_metrics_batch(preps[a:a + chunk], t_settle, backend, int(threads),
-                                           map_size(len(preps[a:a + chunk]), chunk, int(threads)), raise_)]
-    fn = horizon_function(config.N, backend, config.ctrl, config.plant, config.uncertain_plant, config.sampling,
-                          config.logs)
-    used = "compiled" if fn.class_name() == "External" else "interpreted"
+                                           map_size(chunk, int(threads)), raise_)]
+    tick = preps[0].sampling == "tick"
+    fn = None if tick else horizon_function(config.N, backend, config.ctrl, config.plant, config.uncertain_plant,
+                                            config.sampling, config.logs)
+    if tick or fn.class_name() == "External":
+        return _compiled_logs(preps, tick, chunk, progress, int(threads), raise_)
     results = []
-    if used == "compiled":
-        # the library straight through ctypes, one instance (own buffers) per thread: the GIL is
-        # released during each call, so the threads run in parallel, and nothing is converted
-        import concurrent.futures as cf
-        import threading
-
-        base, local = compiled_c("hic_horizon", config), threading.local()
-
-        def one(p):
-            if not hasattr(local, "fn"):
-                local.fn = base.copy()
-            return finish(p, local.fn(copy=True, **p.args), used, raise_on_divergence=raise_)
-
-        with cf.ThreadPoolExecutor(int(threads)) as pool:
-            for a in _progress(range(0, len(preps), chunk), progress, f"{len(preps)} runs"):
-                results.extend(pool.map(one, preps[a:a + chunk]) if threads > 1 else map(one, preps[a:a + chunk]))
-        return results
     for a in _progress(range(0, len(preps), chunk), progress, f"{len(preps)} runs"):
         part = preps[a:a + chunk]
         mapped = fn.map(len(part), "serial")
@@ -191,17 +187,41 @@ def simulate_batch(scenario="hic", batch=(), jla: bool = True, backend: str = "c
         out = {k: np.asarray(v).T.reshape(len(part), -1, v.size1()) for k, v in mapped.call(args).items()}
         for j, p in enumerate(part):
             cols = {k: v[j] for k, v in out.items()}
-            results.append(finish(p, cols, used, raise_on_divergence=raise_))
+            results.append(finish(p, cols, "interpreted", raise_on_divergence=raise_))
     return results
 
 
-def map_size(runs: int, chunk: int, threads: int) -> int:
-    """The runs a mapped call of ``runs`` runs on ``threads`` threads takes: a full chunk's share of
-    the threads, or for a shorter one the power of two that covers its share (a short call padded),
-    so that a batch needs few compiled sizes."""
-    per = -(-runs // threads)
-    full = -(-chunk // threads)
-    return full if runs == chunk else min(full, 1 << (per - 1).bit_length())
+def _compiled_logs(preps: list, tick: bool, chunk: int, show: bool, threads: int, raise_: bool) -> list:
+    """``simulate_batch``'s runs with their logs through the compiled library straight through ctypes
+    (``hic_horizon``, or ``hic_device_horizon`` for ``sampling="tick"``), one instance (own buffers)
+    per thread: the GIL is released during each call, so the threads run in parallel, and nothing is
+    converted."""
+    import concurrent.futures as cf
+    import threading
+
+    from hic_sym.sim.device import device_result
+
+    base, local = compiled_c("hic_device_horizon" if tick else "hic_horizon", preps[0].config), threading.local()
+
+    def one(p):
+        if not hasattr(local, "fn"):
+            local.fn = base.copy()
+        if tick:
+            return device_result(p, local.fn, raise_on_divergence=raise_)
+        return finish(p, local.fn(copy=True, **p.args), "compiled", raise_on_divergence=raise_)
+
+    results = []
+    with cf.ThreadPoolExecutor(threads) as pool:
+        for a in _progress(range(0, len(preps), chunk), show, f"{len(preps)} runs"):
+            results.extend(pool.map(one, preps[a:a + chunk]) if threads > 1 else map(one, preps[a:a + chunk]))
+    return results
+
+
+def map_size(chunk: int, threads: int) -> int:
+    """The runs a mapped call takes when chunks of ``chunk`` runs are split over ``threads`` threads: a
+    chunk's share of the threads, one size (one library) for a whole batch; a shorter chunk's runs
+    beyond its whole maps run one call each (``sim.batch.run_metrics_batch``)."""
+    return -(-chunk // threads)
 
 
 def prepare_batch(scenario, jla, common: dict, batch, uncertain_plant: bool, metrics: bool = False) -> list:

@@ -24,7 +24,7 @@ STUDY_INPUTS = ("mass_scale", "noise_sigma")
 GRAPH_INPUTS = ("T", "h")
 """The inputs a [grid] may cross that change the generated code (the horizon's T/h steps): the sweep
 runs each group of rows that shares them as one compiled batch."""
-_NOT_SWEPT = ("ctrl", "plant", "ref", "wall", "F_noise", "q0", "dq0", "sampling", "h", "T")  # not numbers, or fix N
+_NOT_SWEPT = ("ctrl", "plant", "ref", "wall", "F_noise", "q0", "dq0", "sampling", "h", "T", "dt")  # not numbers, or fix N (dt = h)
 
 
 class SpecError(ValueError):

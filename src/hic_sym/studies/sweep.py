@@ -53,8 +53,7 @@ from pathlib import Path
 
 import numpy as np
 
-from hic_sym.studies.spec import (GRAPH_INPUTS, SpecError, SweepSpec, load_spec, overrides_of_row,  # noqa: F401 (API)
-                                  overrides_of_rows)
+from hic_sym.studies.spec import GRAPH_INPUTS, SpecError, SweepSpec, load_spec, overrides_of_row, overrides_of_rows  # noqa: F401 (API)
 
 __all__ = ["run_chunk", "code_hash", "sweep", "read_results", "local_cluster", "connect", "SensitivityResult",
            "sensitivity"]

@@ -1,0 +1,173 @@
+"""The device loop beyond one run (``sampling="tick"`` in ``simulate(..., metrics=True)``,
+``simulate_batch``, ``runs.vary`` and a sweep): the device horizon's metric accumulators against the
+log-based metrics of the same device run, batches (logs and metrics, a map and single calls) against
+single runs, the plant's inertia as an input against the plant built in, the tick's parameters as a
+batch's varied inputs, and the errors.
+
+Tolerances: maxima, counts and the state are the same operations on the same doubles (bitwise); a
+sum of ~3500 squares is accumulated one sample at a time in the loop and pairwise by numpy over the
+logs, so the RMS metrics agree to the rounding of the sum (relative 1e-12, ~5000 eps)."""
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+import hic_sym
+from hic_sym.arm.params import ArmParams
+from hic_sym.sim.runs import SimulationError, prepare
+from hic_sym.sim.simulate import prepare_batch, simulate_batch
+from hic_sym.studies import analysis, sweep
+
+SUM_RTOL = 1e-12  # summation order (module docstring)
+EXACT = ("tracking", "excursion", "peak_tau", "faults", "contact_losses", "contact_lost_s")
+
+
+def same_metrics(m, ref: dict) -> None:
+    """A ``RunMetrics`` against ``analysis.log_metrics`` of the same run: maxima and counts exactly,
+    the RMS metrics to the summation order."""
+    for k in EXACT:
+        got, want = getattr(m, k), ref[k]
+        assert got == want or (np.isnan(got) and np.isnan(want)), (k, got, want)
+    for k in ("force_rms", "position_rms"):
+        np.testing.assert_allclose(getattr(m, k), ref[k], rtol=SUM_RTOL, err_msg=k)
+
+
+def scaled(P: ArmParams, s: float) -> ArmParams:
+    return dataclasses.replace(P, masses=tuple(s * np.array(P.masses)), inertias=tuple(s * np.array(P.inertias)))
+
+
+@pytest.mark.parametrize("case", [
+    {"scenario": "hic"},  # defaults: the JLA fault bit (a joint past its limit), first contact
+    {"scenario": "ic"},  # no force axis: the force metric is NaN
+    # the sensor 2.5 ticks late and noisy, the wall giving way, the tank on and low, a slow rate limit
+    {"scenario": "hic", "F_delay": 2.5, "F_noise": 2.0, "t_loss": 2.0, "tank": 1, "E_t0": 0.06, "dtau_max": 250.0,
+     "f_c": 60.0, "t_settle": 1.0},
+])
+def test_device_metrics_are_the_log_based_metrics_of_the_device_run(case):
+    case = dict(case)
+    sc, t_settle = case.pop("scenario"), case.pop("t_settle", 0.5)
+    if "F_noise" in case:
+        case["F_noise"] = case["F_noise"] * np.random.default_rng(11).standard_normal((4000, 2))
+    m = hic_sym.simulate(sc, metrics=True, t_settle=t_settle, sampling="tick", **case)
+    r = hic_sym.simulate(sc, sampling="tick", **case)
+    assert r.backend == "device" and m.backend == "compiled"
+    same_metrics(m, analysis.log_metrics(r, t_settle))
+    np.testing.assert_array_equal(m.s_end, np.r_[r.q[-1], r.dq[-1]])  # the same tick and plant step: bitwise
+    assert m.diverged is None
+    if "t_loss" in case:
+        assert m.contact_lost_s >= 2.0 and m.contact_losses >= 1  # out of contact from the loss to the end
+    if sc == "ic":
+        assert np.isnan(m.force_rms)
+
+
+def test_the_device_metrics_are_the_device_loops_not_the_zoh_loops():
+    """The device tick filters the force at f_c and limits the torque's rate: its metrics differ from
+    those of the unfiltered law ticking at the same rate (a test that would pass on the wrong horizon
+    cannot pass here), and f_c reaches them."""
+    tick = hic_sym.simulate("hic", metrics=True, sampling="tick")
+    zoh = hic_sym.simulate("hic", metrics=True, sampling="zoh")
+    slow = hic_sym.simulate("hic", metrics=True, sampling="tick", f_c=20.0)
+    assert tick.force_rms != zoh.force_rms and slow.force_rms != tick.force_rms
+
+
+def test_a_diverging_device_run_says_why_as_its_logs_do():
+    kw = {"p_max": 1e-3, "sampling": "tick"}  # the hand sinks ~2 mm into the wall at the landing
+    with pytest.raises(SimulationError) as logs:
+        hic_sym.simulate("hic", **kw)
+    with pytest.raises(SimulationError) as met:
+        hic_sym.simulate("hic", metrics=True, **kw)
+    assert str(met.value) == str(logs.value) and "deeper than p_max" in str(met.value)
+    kept = hic_sym.simulate("hic", metrics=True, on_divergence="keep", **kw)
+    assert kept.diverged == str(logs.value)
+
+
+BATCH = [{"f_c": 50.0}, {"f_c": 150.0, "K_e": 2e4}, {"dtau_max": 300.0, "W_v": (2.0, 1.0, 0.5)}]
+
+
+def test_a_tick_batch_is_its_single_runs():
+    got = simulate_batch("hic", BATCH, sampling="tick", threads=2)
+    for b, r in zip(BATCH, got):
+        one = hic_sym.simulate("hic", sampling="tick", **b)
+        assert r.backend == "device"
+        for k in ("q", "dq", "tau", "F_e", "fault", "tank"):  # the same compiled device horizon: bitwise
+            np.testing.assert_array_equal(getattr(r, k), getattr(one, k), err_msg=k)
+    assert not np.array_equal(got[0].tau, got[1].tau)  # the runs differ
+
+
+def test_a_tick_batch_of_metrics_is_a_map_and_single_calls_equal_to_single_runs():
+    # chunk 4 on 2 threads: a map of 2 runs and, for the third, one call of the same library's one run
+    got = simulate_batch("hic", BATCH, sampling="tick", metrics=True, threads=2, chunk=4)
+    for b, m in zip(BATCH, got):
+        one = hic_sym.simulate("hic", sampling="tick", metrics=True, **b)
+        assert (m.tracking, m.force_rms, m.peak_tau, m.faults) == (one.tracking, one.force_rms, one.peak_tau, one.faults)
+        np.testing.assert_array_equal(m.s_end, one.s_end)
+    assert len({m.force_rms for m in got}) == 3
+
+
+def test_the_plants_inertia_as_an_input_is_the_plant_built_in():
+    """A Monte Carlo over patients at tick sampling: the device horizon with the plant's masses,
+    centres of mass and inertias an input (``uncertain_plant``) against the horizon generated for
+    that plant. The same products of the same doubles (the model's constants are not folded into
+    other operations here): bitwise, measured; the metrics likewise."""
+    P = ArmParams.paper()
+    plants = [scaled(P, 1.3), scaled(P, 0.8)]
+    logs = simulate_batch("hic", [{"plant": p} for p in plants], uncertain_plant=True, sampling="tick")
+    mets = simulate_batch("hic", [{"plant": p} for p in plants], uncertain_plant=True, sampling="tick", metrics=True)
+    for p, r, m in zip(plants, logs, mets):
+        one = hic_sym.simulate("hic", sampling="tick", plant=p)
+        np.testing.assert_array_equal(r.q, one.q)
+        np.testing.assert_array_equal(r.tau, one.tau)
+        same_metrics(m, analysis.log_metrics(one, 0.5))
+    assert not np.array_equal(logs[0].q, logs[1].q)
+
+
+def test_vary_prepares_the_tick_parameters_as_prepare_does():
+    batch = [{"f_c": 80.0, "K_e": 3e4}, {"f_c": 120.0, "K_e": 6e4}, {"f_c": 99.0, "K_e": 1e4}]
+    fast = prepare_batch("hic", True, {"sampling": "tick", "dtau_max": 400.0}, batch, False)
+    for b, p in zip(batch, fast):
+        full = prepare("hic", True, {"sampling": "tick", "dtau_max": 400.0, **b})
+        assert set(p.args) == set(full.args) and p.sampling == full.sampling == "tick"
+        for k in full.args:
+            np.testing.assert_array_equal(p.args[k], full.args[k], err_msg=k)
+    assert fast[1].args["f_c"][0] == 120.0 and fast[1].args["dtau_max"][0] == 400.0
+
+
+@pytest.mark.parametrize("call, match", [
+    (lambda: hic_sym.simulate("hic", f_c=50.0), "f_c is a parameter of the device tick.*sampling='stage'"),
+    (lambda: hic_sym.simulate("hic", sampling="zoh", k_stale=5.0), "k_stale is a parameter of the device tick"),
+    (lambda: hic_sym.simulate("hic", sampling="tick", f_c=600.0), "f_c must be below 1 / \\(2 dt\\) = 500 Hz"),
+    (lambda: hic_sym.simulate("hic", sampling="tick", f_c=float("nan")), "f_c"),
+    (lambda: hic_sym.simulate("hic", sampling="tick", dt=2e-3), "dt must equal the step h = 0.001 s"),
+    (lambda: hic_sym.simulate("hic", python_loop=True), "python_loop=True .* needs sampling='tick'"),
+    (lambda: hic_sym.simulate("hic", sampling="tick", python_loop=True, metrics=True), "python_loop=True"),
+    (lambda: hic_sym.simulate("hic", sampling="tick", backend="interpreted"), "backend must be 'compiled'"),
+    (lambda: hic_sym.simulate("hic", sampling="device"), "sampling must be one of \\('stage', 'zoh', 'tick'\\)"),
+    (lambda: simulate_batch("hic", [{}, {"f_c": 50.0}]), "f_c is a parameter of the device tick"),
+    (lambda: simulate_batch("hic", [{"sampling": "tick"}, {"sampling": "zoh"}]), "sampling 'zoh'.*sampling 'tick'"),
+    (lambda: simulate_batch("hic", [{"f_c": 1e3}], sampling="tick", metrics=True), "f_c must be below"),
+])
+def test_bad_tick_input_is_a_value_error_naming_it(call, match):
+    with pytest.raises(ValueError, match=match):
+        call()
+
+
+def test_interpreted_device_metrics_match_the_compiled_ones():
+    a = hic_sym.simulate("hic", metrics=True, sampling="tick", T=1.0)
+    b = hic_sym.simulate("hic", metrics=True, sampling="tick", T=1.0, backend="interpreted")
+    # the same graph, generated C against CasADi's VM: rounding of the sums only
+    np.testing.assert_allclose([a.tracking, a.force_rms, a.peak_tau], [b.tracking, b.force_rms, b.peak_tau],
+                               rtol=SUM_RTOL)
+    assert b.backend == "interpreted"
+
+
+def test_a_sweep_of_the_tick_parameters_runs_the_device_loop(tmp_path):
+    spec = {"scenario": "hic", "chunk": 3, "fixed": {"sampling": "tick", "T": 1.0},
+            "grid": {"f_c": [40.0, 100.0], "dtau_max": [200.0, 1000.0]}}
+    assert sweep.sweep(spec, tmp_path / "tick.parquet")["runs"] == 4
+    cols = sweep.read_results(tmp_path / "tick.parquet")
+    for f_c, dtau_max, tracking, force in zip(cols["f_c"], cols["dtau_max"], cols["tracking_mm"], cols["force_err_N"]):
+        one = hic_sym.simulate("hic", sampling="tick", T=1.0, metrics=True, f_c=f_c, dtau_max=dtau_max)
+        assert tracking == pytest.approx(1e3 * one.tracking, rel=1e-15)  # the same run, in mm
+        assert force == one.force_rms
+    assert len(set(cols["force_err_N"])) == 4
