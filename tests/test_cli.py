@@ -325,6 +325,35 @@ def test_simulate_ending_at_t_settle_says_no_force_metric_and_keeps_its_output(t
     assert "no force metric (the run ends by t = 0.5 s)" in capsys.readouterr().out and out.is_file()
 
 
+def test_simulate_sampling_and_tick_options(tmp_path, capsys):
+    """--sampling tick and --tick-param are simulate's sampling and the tick's f_c, dtau_max, k_stale:
+    the CSV is the device run's (to the CSV's printed digits, and not the default run's); a bad value
+    is one line naming it, and writes nothing."""
+    import numpy as np
+
+    import hic_sym
+
+    out = tmp_path / "tick.csv"
+    assert main(["simulate", "--sampling", "tick", "--tick-param", "f_c=50", "--tick-param", "dtau_max=400",
+                 "--out", str(out)]) == 0
+    data = np.loadtxt(out, delimiter=",", skiprows=1)
+    r = hic_sym.simulate("hic", sampling="tick", f_c=50.0, dtau_max=400.0)
+    assert "(device)" in capsys.readouterr().out
+    assert np.allclose(data, r.table(), rtol=1e-8, atol=1e-9)
+    assert not np.allclose(data, hic_sym.simulate("hic").table(), rtol=1e-3)
+    for args, needle in ((["--tick-param", "f_c=50"], "--tick-param f_c is a parameter of the device tick: it needs "
+                                                      "--sampling tick"),
+                         (["--sampling", "tick", "--tick-param", "dt=0.002"], "--tick-param must be NAME=V with NAME "
+                                                                              "one of f_c, dtau_max, k_stale, got 'dt'"),
+                         (["--sampling", "tick", "--tick-param", "f_c=900"], "f_c must be below 1 / (2 dt) = 500 Hz"),
+                         (["--sampling", "tick", "--tick-param", "k_stale=x"], "--tick-param k_stale: 'x' is not a number")):
+        bad = tmp_path / "bad.csv"
+        assert main(["simulate", *args, "--out", str(bad)]) == 2
+        err = capsys.readouterr().err.strip().splitlines()
+        assert len(err) == 1 and needle in err[0], err
+        assert not bad.exists()
+
+
 def test_simulate_contact_loss_sensor_delay_and_tank_options(tmp_path, capsys):
     """--wall-gives-way, --sensor-delay, --tank and --tank-param are simulate's t_loss, F_delay, tank
     and the tank's parameters: the CSV is simulate's run with them (to the CSV's printed digits); a bad

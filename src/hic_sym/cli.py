@@ -20,7 +20,7 @@ from hic_sym.options import (
     key_values,
     run_from_args,
     run_options,
-    tank_overrides,
+    run_overrides,
 )
 
 __all__ = ["main", "parser"]
@@ -217,11 +217,11 @@ def _cmd_animate(args) -> int:
     scenario, jla, overrides = run_from_args(args)
     if args.T is not None:
         overrides["T"] = args.T
-    run_kw = tank_overrides(args)  # the tank, t_loss, F_delay: captioned apart from the gains
+    run_kw = run_overrides(args)  # the tank, t_loss, F_delay, the sampling: captioned apart from the gains
     gains = {k: v for k, v in overrides.items() if k not in ("ctrl", "T") and k not in run_kw}
     r = simulate(scenario, jla=jla, on_divergence="keep", **overrides)
     caption = ("; ".join([f"gains: {gains_caption(gains)}" if gains else "the paper's gains"]
-                         + [f"{k} = {v:g}" for k, v in run_kw.items()]))
+                         + [f"{k} = {v:g}" if not isinstance(v, str) else f"{k} = {v}" for k, v in run_kw.items()]))
     S = r.scenario.S
     study = {(1.0, 1.0): "position in x and y", (1.0, 0.0): "position in x, force in y",
              (0.0, 1.0): "force in x, position in y", (0.0, 0.0): "force in x and y"}[tuple(S)]

@@ -61,6 +61,13 @@ def run_options(required_out: bool = True) -> argparse.ArgumentParser:
                    help="the energy tank on, with its defaults (0.3 J, full, no refill; docs/passivity.md)")
     g.add_argument("--tank-param", action="append", metavar="NAME=V",
                    help="a tank parameter (E_t0, E_t_max, E_t_min in J, tank_refill); repeatable; implies --tank")
+    g.add_argument("--sampling", choices=("stage", "zoh", "tick"),
+                   help="when the controller runs: stage (at every RK4 stage, the paper's; default), zoh (once a "
+                        "step, its torque held) or tick (the device controller hic_tick once a step: force filter, "
+                        "torque-rate limit, latch, watchdog; docs/device.md)")
+    g.add_argument("--tick-param", action="append", metavar="NAME=V",
+                   help="a device tick parameter (f_c in Hz, dtau_max in N m/s, k_stale in ticks); repeatable; "
+                        "needs --sampling tick")
     return p
 
 
@@ -69,11 +76,12 @@ def key_of(flag: str) -> str:
     return flag.lstrip("-").replace("-", "_")
 
 
-def tank_overrides(args) -> dict:
-    """The contact loss, the sensor's delay and the energy tank's options as simulate's overrides
-    (each validated where simulate validates it: ``WallParams``, ``environment.check_delay``,
-    ``TankParams``)."""
+def run_overrides(args) -> dict:
+    """The contact loss, the sensor's delay, the energy tank's and the sampling's options as
+    simulate's overrides (each validated where simulate validates it: ``WallParams``,
+    ``environment.check_delay``, ``TankParams``, ``tick.check_tick_params``)."""
     from hic_sym.control.tank import TANK_NAMES
+    from hic_sym.control.tick import TICK_PARAMS
     from hic_sym.sim.environment import WallParams, check_delay
 
     out = {}
@@ -93,6 +101,15 @@ def tank_overrides(args) -> dict:
         if name not in TANK_NAMES[1:]:
             raise ValueError(f"--tank-param must be NAME=V with NAME one of {', '.join(TANK_NAMES[1:])}, got {name!r}")
         out[name] = value
+    if getattr(args, "sampling", None):
+        out["sampling"] = args.sampling
+    ticks = key_values(getattr(args, "tick_param", None), "--tick-param")
+    for name, value in ticks.items():
+        if name not in TICK_PARAMS[1:]:
+            raise ValueError(f"--tick-param must be NAME=V with NAME one of {', '.join(TICK_PARAMS[1:])}, got {name!r}")
+        out[name] = value
+    if ticks and out.get("sampling") != "tick":
+        raise ValueError(f"--tick-param {next(iter(ticks))} is a parameter of the device tick: it needs --sampling tick")
     return out
 
 
@@ -215,7 +232,7 @@ def run_from_args(args):
                              f"path); for the arm of {args.urdf} give --scenario-file FILE (docs/cli.md)")
     overrides = {} if arm is None else {"ctrl": arm}
     overrides.update(gains_from_args(args, 3 if arm is None else arm.n))
-    overrides.update(tank_overrides(args))
+    overrides.update(run_overrides(args))
     return scenario, jla, overrides
 
 

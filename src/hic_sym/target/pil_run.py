@@ -273,6 +273,8 @@ def pil(scenario="hic", jla: bool = True, precision: str = "float32", faults: Fa
     ``BuildError`` without the ARM toolchain or QEMU."""
     if precision not in PRECISIONS:
         raise ValueError(f"precision must be one of {PRECISIONS}, got {precision!r}")
+    if overrides.get("sampling", "tick") != "tick":
+        raise ValueError(f"pil runs the device tick: sampling must be 'tick' or not given, got {overrides['sampling']!r}")
     faults = NO_FAULTS if faults is None else faults
     if not isinstance(faults, Faults):
         raise ValueError(f"faults must be a Faults or None, got {type(faults).__name__}")
