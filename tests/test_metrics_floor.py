@@ -38,7 +38,7 @@ def _same(m, ref: dict) -> None:
     for k in ("tracking", "excursion", "peak_tau", "faults", "contact_losses", "contact_lost_s"):
         got, want = getattr(m, k), ref[k]
         assert got == want or (np.isnan(got) and np.isnan(want)), (k, got, want)  # maxima and counts: exact
-    for k in ("force_rms", "position_rms"):
+    for k in ("force_rms", "position_rms", "effort_rms", "limits_rms"):
         np.testing.assert_allclose(getattr(m, k), ref[k], rtol=SUM_RTOL, err_msg=k)
 
 
@@ -74,6 +74,26 @@ def test_accumulated_metrics_are_the_log_based_ones(case):
     else:
         assert m.contact_losses == 0 or sc == "ic"
     assert m.faults & 8 if sc == "hic" else True  # the paper's HIC passes a joint limit (30 deg)
+
+
+def test_effort_and_limit_rms_are_the_log_based_ones():
+    """The RMS |tau| and RMS joint-limit excess from t_settle (the tuning cost's effort and limits
+    terms): accumulated in the loop against ``reduce_logs`` over the logs and against the direct
+    numpy formulas (``cost_of``'s), on a run past a joint limit in the window (HIC without JLA)."""
+    m = hic_sym.simulate("hic", jla=False, metrics=True)
+    r = hic_sym.simulate("hic", jla=False)
+    ref = _log_based(r)
+    late = r.t >= sim_metrics.T_SETTLE
+    beyond = r.q - np.clip(r.q, r.params.q_min, r.params.q_max)
+    direct = {"effort_rms": np.sqrt(np.mean(np.sum(r.tau[late] ** 2, axis=1))),
+              "limits_rms": np.degrees(np.sqrt(np.mean(np.sum(beyond[late] ** 2, axis=1))))}
+    for k in ("effort_rms", "limits_rms"):
+        # summation order only (module docstring)
+        np.testing.assert_allclose(getattr(m, k), ref[k], rtol=SUM_RTOL, err_msg=k)
+        np.testing.assert_allclose(getattr(m, k), direct[k], rtol=SUM_RTOL, err_msg=k)
+    assert m.limits_rms > 1.0 and m.effort_rms > 1.0  # a joint past its limit (deg), a torque (N m)
+    within = hic_sym.simulate("hic", metrics=True, t_settle=3.9)  # JLA's run is within its limits by then
+    assert within.limits_rms == 0.0 and within.effort_rms > 0.0
 
 
 def test_interpreted_metrics_match_the_compiled_ones():

@@ -59,6 +59,26 @@ def test_gradient_matches_central_differences_of_simulate(evaluator, hic_run, na
     assert grad[offset] == pytest.approx(fd, rel=1e-6)
 
 
+def test_gradient_is_finite_where_no_joint_is_past_a_limit():
+    """With no joint past a limit in the window the limits term is 0 and so its metric's root, whose
+    derivative is inf there: the cost's reverse sweep through the metric horizon must not multiply
+    the unread metric's zero seed by it (a NaN gradient, which the tuner rejects). HIC's run from
+    t_settle = 3.9 s, against a central difference of the compiled cost (d = 1e-4 g: truncation
+    ~1e-8 relative, rounding ~1e-11; 1e-6 covers both)."""
+    run = runs.prepare("hic", True, {"jla": True})
+    ev = tune.Evaluator(run, 3.9, {**tune.DEFAULT_WEIGHTS, "limits": 1.0})
+    th = tune.theta_of(run.args)
+    _, terms, grad = ev.grad(th)
+    assert terms["limits"] == 0.0 and np.all(np.isfinite(grad))
+    i = sum(gain_sizes(3)[g] for g in GAIN_NAMES[:GAIN_NAMES.index("W_v")])  # W_v[0]
+    d = 1e-4 * th[i]
+    plus, minus = th.copy(), th.copy()
+    plus[i] += d
+    minus[i] -= d
+    fd = (ev.cost(plus)[0] - ev.cost(minus)[0]) / (2 * d)
+    assert abs(grad[i]) > 1e-6 and grad[i] == pytest.approx(fd, rel=1e-6)
+
+
 README_FREE = ("W_v", "B_d", "K_d", "M_d")  # the README's hic_sym.tune("hic", jla=True, free=...)
 
 

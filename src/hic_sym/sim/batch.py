@@ -38,16 +38,20 @@ class RunMetrics:
     Attributes: tracking, the tracking metric max |S(x - x_d)| over the run (m; NaN without a
     position-controlled axis); force_rms, the force metric, RMS |(I - S)(F_e - F_d)| from t_settle (N;
     NaN without a force-controlled axis); position_rms, RMS |S(x - x_d)| from t_settle (m); excursion,
-    the worst angle beyond a joint limit (deg, 0: none); peak_tau, max |tau_i| (N m); faults, the OR
-    of the fault bits; contact_lost_s, the time out of contact from t_settle (s); contact_losses, how
-    often contact was lost from t_settle; t_settle (s); diverged, why the run diverged (the step and
-    the time; None: it did not); s_end, the state at t = T (rad, rad/s); scenario; backend."""
+    the worst angle beyond a joint limit (deg, 0: none); peak_tau, max |tau_i| (N m); effort_rms, RMS
+    |tau| from t_settle (N m); limits_rms, RMS from t_settle of the norm of the joints' excess beyond
+    their limits (deg, 0: within them); faults, the OR of the fault bits; contact_lost_s, the time out
+    of contact from t_settle (s); contact_losses, how often contact was lost from t_settle; t_settle
+    (s); diverged, why the run diverged (the step and the time; None: it did not); s_end, the state
+    at t = T (rad, rad/s); scenario; backend."""
 
     tracking: float
     force_rms: float
     position_rms: float
     excursion: float
     peak_tau: float
+    effort_rms: float
+    limits_rms: float
     faults: int
     contact_lost_s: float
     contact_losses: int
@@ -121,7 +125,8 @@ def metrics_of(p: PreparedRun, row: np.ndarray, s_end: np.ndarray, t_settle: flo
     return RunMetrics(tracking=m["tracking"], force_rms=m["force_rms"], position_rms=m["position_rms"],
                       excursion=m["excursion"], peak_tau=m["peak_tau"], faults=int(m["faults"]),
                       contact_lost_s=m["contact_lost_s"], contact_losses=int(m["contact_losses"]),
-                      t_settle=float(t_settle), diverged=diverged, s_end=s_end, scenario=p.sc, backend=backend)
+                      t_settle=float(t_settle), diverged=diverged, s_end=s_end, scenario=p.sc, backend=backend,
+                      effort_rms=m["effort_rms"], limits_rms=m["limits_rms"])
 
 
 def _stacked(inputs: list[dict], names, pad: int) -> dict:

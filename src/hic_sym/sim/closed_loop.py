@@ -208,8 +208,9 @@ def build_horizon(loop: ClosedLoop, N: int, name: str = "horizon", metrics: bool
 
     With ``metrics`` the logs are not output but reduced as the run goes (``sim.metrics``: the
     accumulators ride in the loop's state): (s0, h, params..., noise, t_settle, bounds) -> s_end (2n,
-    the state at t = N h) and ``metrics`` (``sim.metrics.METRIC_NAMES``), bounds = (E_max, p_max) (inf:
-    not checked). The loop must log ``sim.metrics.METRIC_LOGS``.
+    the state at t = N h), ``metrics`` (``sim.metrics.METRIC_NAMES``) and ``window`` (the means from
+    t_settle of ``sim.metrics.WINDOW_TERMS``, ``window_means``: the tuning cost's terms), bounds =
+    (E_max, p_max) (inf: not checked). The loop must log ``sim.metrics.METRIC_LOGS``.
 
     Inside, the step is repacked with a four-input interface, accumulator (s, k, F_prev), one
     parameter vector p (h and the parameters), the parts of the step that depend on p alone
@@ -307,7 +308,8 @@ def _accumulate(loop: ClosedLoop, acc, k, h, logs: dict, s, params: dict, extra)
 def _metric_horizon(loop: ClosedLoop, N: int, name: str, packed: ca.Function, invariants: ca.Function, sym,
                     defaults: list) -> ca.Function:
     """``build_horizon``'s Function with ``metrics``: the packed tick mapped over N steps, the last
-    sample (t = N h, logged without noise) accumulated after the loop, then ``sim.metrics.finalize``."""
+    sample (t = N h, logged without noise) accumulated after the loop, then ``sim.metrics.finalize``
+    and ``window_means``."""
     s0, hm, p_in, noise, F0, xt0 = sym
     n, names = loop.n, loop.param_names
     settle, bounds = ca.MX.sym("t_settle"), ca.MX.sym("bounds", 2)
@@ -328,11 +330,13 @@ def _metric_horizon(loop: ClosedLoop, N: int, name: str, packed: ca.Function, in
     ps = {k: ca.SX.sym(k, loop.step.size_in(k)) for k in names}
     ls = {k: ca.SX.sym(k, loop.log.size_out(k)) for k in loop.logs}
     acc_end = _accumulate(loop, acc, N, hs, ls, ss, ps, ca.vertcat(ts, bs))
+    means = run_metrics.window_means(acc_end)
     close = ca.Function("close", [acc, hs, ts, bs, ss, *ps.values(), *ls.values()],
-                        [run_metrics.finalize(acc_end, hs, ps["S"])], {"cse": True})
-    m = close(x_end[2 * n + 1 + nf + N_TANK_STATE:], hm, settle, bounds, s_end, *p_in, *final)
-    return ca.Function(name, [s0, hm] + p_in + [noise, settle, bounds], [s_end, m],
-                       ["s0", "h", *names, "noise", "t_settle", "bounds"], ["s_end", "metrics"],
+                        [run_metrics.finalize(acc_end, hs, ps["S"]), ca.vertcat(*[means[k] for k in run_metrics.WINDOW_TERMS])],
+                        {"cse": True})
+    m, window = close(x_end[2 * n + 1 + nf + N_TANK_STATE:], hm, settle, bounds, s_end, *p_in, *final)
+    return ca.Function(name, [s0, hm] + p_in + [noise, settle, bounds], [s_end, m, window],
+                       ["s0", "h", *names, "noise", "t_settle", "bounds"], ["s_end", "metrics", "window"],
                        {"default_in": defaults + [run_metrics.T_SETTLE, math.inf]})
 
 

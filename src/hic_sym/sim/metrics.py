@@ -8,13 +8,17 @@ Per sample k (t_k = k h, the logs at the step's start, the last at t = N h):
 - ``f_sq``: |(I - S)(F_e - F_d)|^2 on the force-controlled axes (S = 0), N^2;
 - ``window``: t_k >= t_settle (the RMS metrics' samples);
 - ``excess``: the largest angle by which a joint is beyond one of its limits, 0 within them (rad);
-- ``tau_abs``: max_i |tau_i| (N m); ``bits``: the fault bits set (``control.law.FAULT_BITS``);
+- ``tau_abs``: max_i |tau_i| (N m); ``tau_sq``: |tau|^2 (sum over the joints, (N m)^2);
+- ``limits_sq``: the squared excess beyond the joint limits summed over the joints, per joint
+  max(0, q_min - q, q - q_max) = q - clip(q, q_min, q_max) (rad^2);
+- ``bits``: the fault bits set (``control.law.FAULT_BITS``);
 - ``contact``: the wall pushes (F_e,y != 0).
 
 The reductions (``ACCUMULATORS``): the running max of e_sq (its root is the tracking metric,
-``TRACKING_METRIC``), the sums of e_sq and f_sq over the window and its sample count (their mean's
-root: the force metric, ``FORCE_METRIC``, and the position RMS), the max excess, the max |tau|, the
-OR of the bits, the time out of contact and the number of contact losses from t_settle, and the first
+``TRACKING_METRIC``), the sums of e_sq, f_sq, tau_sq and limits_sq over the window and its sample
+count (their means, ``window_means``, are the tuning cost's terms; their roots the force metric,
+``FORCE_METRIC``, the position RMS, the effort RMS and the joint-limit RMS), the max excess, the max
+|tau|, the OR of the bits, the time out of contact and the number of contact losses from t_settle, and the first
 sample of each divergence check (``DIVERGENCE_CHECKS``). ``finalize`` turns them into ``METRIC_NAMES``.
 
 A max is NaN when a sample of it is, as numpy's max of the logs is: C's fmax drops a NaN, so the
@@ -33,8 +37,9 @@ import numpy as np
 from hic_sym.arm.params import finite_number
 from hic_sym.control.law import FAULT_BITS, finite_expr
 
-__all__ = ["T_SETTLE", "check_t_settle", "METRIC_NAMES", "METRIC_UNITS", "ACCUMULATORS", "DIVERGENCE_CHECKS",
-           "METRIC_LOGS", "sample_terms", "initial", "update", "accumulate", "finalize", "reduce_logs"]
+__all__ = ["T_SETTLE", "check_t_settle", "METRIC_NAMES", "METRIC_UNITS", "WINDOW_TERMS", "ACCUMULATORS",
+           "DIVERGENCE_CHECKS", "METRIC_LOGS", "sample_terms", "initial", "update", "accumulate", "window_means",
+           "finalize", "reduce_logs"]
 
 T_SETTLE = 0.5
 """s: where the force metric starts. Every run starts out of balance with its force reference: the
@@ -45,13 +50,15 @@ desired force is followed once in contact, not the landing. The tuning cost star
 time (``tune(t_settle=0.5)``)."""
 
 METRIC_NAMES = ("tracking", "force_rms", "position_rms", "excursion", "peak_tau", "faults", "contact_lost_s",
-                "contact_losses", "diverged_step", "diverged_check")
+                "contact_losses", "diverged_step", "diverged_check", "effort_rms", "limits_rms")
 METRIC_UNITS = {"tracking": "m", "force_rms": "N", "position_rms": "m", "excursion": "deg", "peak_tau": "N m",
                 "faults": "bits", "contact_lost_s": "s", "contact_losses": "-", "diverged_step": "step",
-                "diverged_check": "index into DIVERGENCE_CHECKS, -1 none"}
+                "diverged_check": "index into DIVERGENCE_CHECKS, -1 none", "effort_rms": "N m", "limits_rms": "deg"}
+WINDOW_TERMS = ("e_sq", "f_sq", "tau_sq", "limits_sq")
+"""The per-sample terms averaged over the window t >= t_settle (``window_means``, in this order)."""
 DIVERGENCE_CHECKS = ("nonfinite", "energy", "depth")
 _BITS = tuple(sorted(FAULT_BITS))
-ACCUMULATORS = ("e_max", "e_sum", "f_sum", "count", "excess", "tau", "e_all", "q_all", "tau_all",
+ACCUMULATORS = ("e_max", "e_sum", "f_sum", "tau_sum", "limits_sum", "count", "excess", "tau", "e_all", "q_all", "tau_all",
                 *(f"bit{b}" for b in _BITS), "lost", "losses", "contact_prev", "E0",
                 *(f"first_{c}" for c in DIVERGENCE_CHECKS))
 METRIC_LOGS = ("x", "x_d", "F_e", "F_d", "tau", "fault", "E")  # the logs the accumulators read
@@ -92,6 +99,14 @@ def _max(*values):
     return functools.reduce(lambda m, v: ca.if_else(v > m, v, m), values)
 
 
+def _root(v):
+    """sqrt(v), the same value bit for bit (NaN stays NaN), with a finite derivative at v = 0 (sqrt's
+    is inf there): a horizon's reverse sweep multiplies the zero seed of a metric the cost does not
+    read by it (``studies.cost``), and 0 * inf would be a NaN gradient, e.g. with no joint past a limit."""
+    zero = v == 0.0
+    return ca.if_else(zero, 0.0, ca.sqrt(ca.if_else(zero, 1.0, v)))
+
+
 def _bits(f) -> list:
     """The fault bits set in f (an integer-valued double, ``control.law.FAULT_BITS``), highest first
     peeled off by comparisons (no libm call a step), lowest bit first in the result."""
@@ -120,7 +135,11 @@ def sample_terms(x, x_d, F_e, F_d, tau, q, fault, S, q_min, q_max) -> dict:
     beyond = [v for i in range(n) for v in (q_min[i] - _entry(q, i), _entry(q, i) - q_max[i])]
     excess = _max(0.0, *beyond)
     tau_abs = [abs(_entry(tau, i)) for i in range(n)]
+    qs = [_entry(q, i) for i in range(n)]
+    # q - clip(q): 0 within the limits (q - q), the excess beyond them, NaN for a NaN q on either path
+    out = [v - _where(v < lo, lo, _where(v > hi, hi, v)) for v, lo, hi in zip(qs, q_min, q_max)]
     return {"e_sq": e_sq, "f_sq": f_sq, "excess": excess, "tau_abs": _max(0.0, *tau_abs),
+            "tau_sq": sum(_entry(tau, i) ** 2 for i in range(n)), "limits_sq": sum(v ** 2 for v in out),
             "bits": _bits(_entry(fault, 0)), "contact": _entry(F_e, 1) != 0.0, "y": _entry(x, 1),
             "q_all": sum(abs(_entry(q, i)) for i in range(n)), "tau_all": sum(tau_abs)}
 
@@ -144,6 +163,8 @@ def update(acc, k, h, terms: dict, s, E, wall, t_settle, bounds):
               "depth": (wall[1] > 0) * (t < wall[3]) * (wall[0] - terms["y"] > bounds[1])}
     new = {"e_max": _max(a["e_max"], terms["e_sq"]), "e_sum": a["e_sum"] + ca.if_else(w, terms["e_sq"], 0.0),
            "f_sum": a["f_sum"] + ca.if_else(w, terms["f_sq"], 0.0), "count": a["count"] + w,
+           "tau_sum": a["tau_sum"] + ca.if_else(w, terms["tau_sq"], 0.0),
+           "limits_sum": a["limits_sum"] + ca.if_else(w, terms["limits_sq"], 0.0),
            "excess": _max(a["excess"], terms["excess"]), "tau": _max(a["tau"], terms["tau_abs"]),
            "e_all": a["e_all"] + terms["e_sq"], "q_all": a["q_all"] + terms["q_all"],
            "tau_all": a["tau_all"] + terms["tau_all"],
@@ -163,12 +184,22 @@ def accumulate(acc, k, h, logs: dict, s, S, wall, q_min, q_max, t_settle, bounds
     return update(acc, k, h, terms, s, logs["E"], wall, t_settle, bounds)
 
 
+def window_means(acc) -> dict:
+    """The means over the window t >= t_settle of ``WINDOW_TERMS`` from the accumulators after the
+    last sample (SX; by name): e_sq (m^2), f_sq (N^2), tau_sq ((N m)^2), limits_sq (rad^2); 0, not
+    NaN, for an axis set that is empty (nothing summed). The RMS metrics are their roots; the tuning
+    cost's terms are they (``studies.cost``)."""
+    a = dict(zip(ACCUMULATORS, ca.vertsplit(acc)))
+    return {k: a[s] / a["count"] for k, s in zip(WINDOW_TERMS, ("e_sum", "f_sum", "tau_sum", "limits_sum"))}
+
+
 def finalize(acc, h, S):
     """``METRIC_NAMES`` (an SX column) from the accumulators after the last sample (SX): the tracking
     metric sqrt(max e_sq) (m; NaN without a position-controlled axis), the force metric and the
     position RMS from t_settle (N, m; NaN without such an axis), the worst excursion (deg), the peak
     |tau| (N m), the OR of the fault bits, the time out of contact and the losses of contact from
-    t_settle (s, count), the first diverging step and which check (-1, -1: none)."""
+    t_settle (s, count), the first diverging step and which check (-1, -1: none), the RMS of |tau|
+    and of the joint-limit excess from t_settle (N m, deg)."""
     a = dict(zip(ACCUMULATORS, ca.vertsplit(acc)))
     npos = (S[0] == 1.0) + (S[1] == 1.0)
     nforce = (S[0] == 0.0) + (S[1] == 0.0)
@@ -181,13 +212,15 @@ def finalize(acc, h, S):
     def nan_if(poison, v):  # NaN where a sample of a max was (its sum of non-negative values is NaN)
         return ca.if_else(_isnan(poison), math.nan, v)
 
-    out = {"tracking": ca.if_else(npos > 0, nan_if(a["e_all"], ca.sqrt(a["e_max"])), math.nan),
-           "force_rms": ca.if_else(nforce > 0, ca.sqrt(a["f_sum"] / a["count"]), math.nan),
-           "position_rms": ca.if_else(npos > 0, ca.sqrt(a["e_sum"] / a["count"]), math.nan),
+    mean = window_means(acc)
+    out = {"tracking": ca.if_else(npos > 0, nan_if(a["e_all"], _root(a["e_max"])), math.nan),
+           "force_rms": ca.if_else(nforce > 0, _root(mean["f_sq"]), math.nan),
+           "position_rms": ca.if_else(npos > 0, _root(mean["e_sq"]), math.nan),
            "excursion": nan_if(a["q_all"], a["excess"] * _DEG), "peak_tau": nan_if(a["tau_all"], a["tau"]),
            "faults": sum(b * a[f"bit{b}"] for b in _BITS), "contact_lost_s": h * a["lost"],
            "contact_losses": a["losses"], "diverged_step": ca.if_else(first < math.inf, first, -1.0),
-           "diverged_check": ca.if_else(first < math.inf, check, -1.0)}
+           "diverged_check": ca.if_else(first < math.inf, check, -1.0),
+           "effort_rms": _root(mean["tau_sq"]), "limits_rms": _DEG * _root(mean["limits_sq"])}
     return ca.vertcat(*[out[k] for k in METRIC_NAMES])
 
 
@@ -195,7 +228,8 @@ def reduce_logs(terms: dict, t: np.ndarray, t_settle: float) -> dict:
     """The log-based reductions of ``sample_terms`` over a run's samples (arrays), as numpy: the
     tracking metric (m), the force metric and the position RMS from t_settle (N, m), the worst
     excursion (deg), the peak |tau| (N m), the OR of the fault bits, the time out of contact and the
-    number of contact losses from t_settle. What ``analysis`` reports; the accumulators are held to it."""
+    number of contact losses from t_settle, the RMS of |tau| and of the joint-limit excess from
+    t_settle (N m, deg). What ``analysis`` reports; the accumulators are held to it."""
     w = t >= t_settle
     c = np.asarray(terms["contact"], dtype=float)
     prev = np.concatenate([c[:1], c[:-1]])
@@ -204,4 +238,6 @@ def reduce_logs(terms: dict, t: np.ndarray, t_settle: float) -> dict:
             "position_rms": float(np.sqrt(np.mean(terms["e_sq"][w]))),
             "excursion": float(max(np.max(terms["excess"]), 0.0) * _DEG), "peak_tau": float(np.max(terms["tau_abs"])),
             "faults": int(sum(b * int(np.max(v)) for b, v in zip(_BITS, terms["bits"]))),
-            "contact_lost_s": float(dt * np.sum(w * (1 - c))), "contact_losses": int(np.sum(w * prev * (1 - c)))}
+            "contact_lost_s": float(dt * np.sum(w * (1 - c))), "contact_losses": int(np.sum(w * prev * (1 - c))),
+            "effort_rms": float(np.sqrt(np.mean(terms["tau_sq"][w]))),
+            "limits_rms": float(_DEG * np.sqrt(np.mean(terms["limits_sq"][w])))}

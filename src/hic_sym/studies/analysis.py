@@ -60,7 +60,8 @@ def _axes(r: SimResult, position: bool) -> np.ndarray:
 def log_metrics(r: SimResult, t_settle: float = T_SETTLE) -> dict:
     """The run metrics of a run's logs (``sim.metrics``: the per-sample terms the generated loop
     accumulates, reduced here by numpy): tracking (m), force_rms and position_rms from t_settle
-    (N, m), excursion (deg), peak_tau (N m), faults, contact_lost_s (s), contact_losses. NaN for the
+    (N, m), excursion (deg), peak_tau (N m), faults, contact_lost_s (s), contact_losses, effort_rms
+    and limits_rms from t_settle (N m, deg). NaN for the
     tracking (force) metrics of a run with no position- (force-) controlled axis."""
     check_t_settle(t_settle, r.t[-1])
     S = np.asarray(r.scenario.S, dtype=float)

@@ -1,5 +1,11 @@
 """The tuning cost: its terms and weights, the gains' search bounds, the compiled cost and AD gradient
-(``hic_tune``, generated on demand), its evaluator and the metrics a tuned run reports."""
+(``hic_tune``, generated on demand), its evaluator and the metrics a tuned run reports.
+
+The compiled cost is the metric horizon's (``sim.closed_loop.build_horizon(..., metrics=True)``): its
+terms are the run metrics' windowed means from t_settle (``sim.metrics.window_means``), its divergence
+the metrics' (``sim.metrics.DIVERGENCE_CHECKS``), its progress-line tracking the tracking metric, so
+no metric is written here a second time but in ``cost_of``, the numpy cost over a finished run's logs
+that checks it."""
 
 from __future__ import annotations
 
@@ -15,7 +21,9 @@ import numpy as np
 from hic_sym.arm.params import ArmParams
 from hic_sym.codegen import build as codegen
 from hic_sym.control.law import GAIN_NAMES, gain_sizes
+from hic_sym.sim.batch import metrics_config
 from hic_sym.sim.closed_loop import build_closed_loop, build_horizon
+from hic_sym.sim.metrics import METRIC_NAMES, WINDOW_TERMS
 from hic_sym.sim.runs import SimResult
 from hic_sym.studies.analysis import check_t_settle
 
@@ -38,6 +46,7 @@ DEFAULT_BOUNDS = {
 }
 TUNABLE = tuple(DEFAULT_BOUNDS)  # every gain input but the selectors S and jla
 _DEG = 180.0 / math.pi
+_TERM_SCALE = {"position": 1e6, "force": 1.0, "effort": 1.0, "limits": _DEG**2}  # m^2 -> mm^2, rad^2 -> deg^2
 
 
 def overrides_of(theta, n: int, names=GAIN_NAMES) -> dict:
@@ -55,45 +64,36 @@ def overrides_of(theta, n: int, names=GAIN_NAMES) -> dict:
 def cost_functions(config: codegen.BuildConfig) -> list[ca.Function]:
     """``hic_tune_cost(theta, s0, h, wall, ref, F_delay, tank, [inertial,] noise, t_settle, weights, bounds)
     -> J, terms, diverged, track`` and ``hic_tune_grad`` (the same, and ``grad``, dJ/dtheta), where theta
-    is every gain input of the controller stacked in ``GAIN_NAMES`` order, bounds = (E_max, p_max) and
-    track is the tracking metric ``analysis.max_tracking_error`` (m), for the progress lines."""
-    loop = build_closed_loop(config.ctrl, config.plant, config.uncertain_plant, config.sampling, config.logs)
-    horizon = build_horizon(loop, config.N, name="horizon")
-    n, N = config.ctrl.n, config.N
+    is every gain input of the controller stacked in ``GAIN_NAMES`` order and bounds = (E_max, p_max).
+
+    One run of the metric horizon (``build_horizon(..., metrics=True)`` of the loop logging
+    ``sim.metrics.METRIC_LOGS``, ``sim.batch.metrics_config``): the terms are its ``window`` means from
+    t_settle (``sim.metrics.window_means``: the squares of the position RMS in mm, of the force metric,
+    of the effort RMS and of the joint-limit RMS in deg; a term over an empty axis set is 0), track is
+    the tracking metric (``TRACKING_METRIC``, m; NaN without a position-controlled axis), for the
+    progress lines, and diverged is the metric horizon's divergence (``sim.metrics.DIVERGENCE_CHECKS``:
+    a non-finite state, the energy past E_max, the hand deeper than p_max), where J is +inf."""
+    c = metrics_config(config)
+    loop = build_closed_loop(c.ctrl, c.plant, c.uncertain_plant, c.sampling, c.logs)
+    horizon = build_horizon(loop, c.N, name="horizon", metrics=True)
+    n = c.ctrl.n
     sizes = gain_sizes(n)
     theta = ca.MX.sym("theta", sum(sizes.values()))
     split = np.cumsum([0] + [sizes[k] for k in GAIN_NAMES]).tolist()
     gains = {k: theta[a:b] for k, a, b in zip(GAIN_NAMES, split[:-1], split[1:])}
-    ins = {"s0": ca.MX.sym("s0", 2 * n), "h": ca.MX.sym("h"), "wall": ca.MX.sym("wall", horizon.size1_in("wall")),
-           "ref": ca.MX.sym("ref", horizon.size1_in("ref")), "F_delay": ca.MX.sym("F_delay"),
-           "tank": ca.MX.sym("tank", horizon.size1_in("tank"))}
-    if config.uncertain_plant:
-        ins["inertial"] = ca.MX.sym("inertial", 3 * n)
-    ins["noise"] = ca.MX.sym("noise", 2, N)
+    ins = {k: ca.MX.sym(k, horizon.sparsity_in(k)) for k in ("s0", "h", "wall", "ref", "F_delay", "tank")}
+    if c.uncertain_plant:
+        ins["inertial"] = ca.MX.sym("inertial", horizon.sparsity_in("inertial"))
+    ins["noise"] = ca.MX.sym("noise", horizon.sparsity_in("noise"))
     settle, weights, bounds = ca.MX.sym("t_settle"), ca.MX.sym("weights", len(COST_TERMS)), ca.MX.sym("bounds", 2)
-    out = horizon(**ins, **gains)
-
-    t = ins["h"] * ca.DM(np.arange(N + 1)).T
-    mask = t >= settle
-    count = ca.fmax(ca.sum2(mask), 1)
-    S = ca.repmat(gains["S"], 1, N + 1)
-    e_pos = S * (out["x"] - out["x_d"])
-    e_F = (1 - S) * (out["F_e"] - out["F_d"])
-    q = out["s"][:n, :]
-    lo, hi = ca.repmat(ca.DM(config.ctrl.q_min), 1, N + 1), ca.repmat(ca.DM(config.ctrl.q_max), 1, N + 1)
-    beyond = q - ca.fmin(ca.fmax(q, lo), hi)
-
-    def mean(sq):
-        return ca.sum2(mask * ca.sum1(sq)) / count
-
-    terms = ca.vertcat(mean(1e6 * e_pos**2), mean(e_F**2), mean(out["tau"] ** 2), mean((_DEG * beyond) ** 2))
-    track = ca.sqrt(ca.mmax(ca.sum1(e_pos**2)))  # the tracking metric (m): max over the whole run
+    out = horizon(**ins, **gains, t_settle=settle, bounds=bounds)
+    metrics = dict(zip(METRIC_NAMES, ca.vertsplit(out["metrics"])))
+    means = dict(zip(WINDOW_TERMS, ca.vertsplit(out["window"])))
+    terms = ca.vertcat(*[_TERM_SCALE[k] * means[m] for k, m in zip(COST_TERMS, WINDOW_TERMS)])
     J = ca.dot(weights, terms)
-    E = out["E"]
-    deep = (ins["wall"][0] - out["x"][1, :]) * (t < ins["wall"][3])  # the penetration, until the wall gives way
-    diverged = (ca.mmax(E - E[0]) > bounds[0]) + (ins["wall"][1] > 0) * (ca.mmax(deep) > bounds[1])
-    diverged = diverged > 0
+    diverged = metrics["diverged_step"] >= 0
     J_out = ca.if_else(diverged, np.inf, J)
+    track = metrics["tracking"]
     in_list = [theta, *ins.values(), settle, weights, bounds]
     in_names = ["theta", *ins.keys(), "t_settle", "weights", "bounds"]
     cost = ca.Function("hic_tune_cost", in_list, [J_out, terms, diverged, track], in_names,
@@ -107,7 +107,8 @@ def tune_library(config: codegen.BuildConfig) -> Path:
     """The shared library of the ``hic_tune`` unit (``hic_tune_cost``, ``hic_tune_grad``) for this
     build config, generated and compiled on first use, regenerated when stale
     (``codegen.extra_library``)."""
-    return codegen.extra_library("hic_tune", lambda: cost_functions(config), {"tune": config.describe()}, ("studies/cost",))
+    return codegen.extra_library("hic_tune", lambda: cost_functions(config), {"tune": config.describe()},
+                                 ("studies/cost", "sim/metrics", "sim/batch"))
 
 
 def available_threads() -> int:
