@@ -1471,4 +1471,4 @@ CASADI_SYMBOL_EXPORT int hic_tick_work_bytes(casadi_int *sz_arg, casadi_int* sz_
 
 /* hic_sym: SHA-256 of the inputs these sources were generated from */
 CASADI_SYMBOL_EXPORT const char* hic_tick_source_hash(void);
-const char* hic_tick_source_hash(void) { return "67cd6cc9cfc8518a4ce8183893abf79f09c3772d0b216b9a120d13a264c0f901"; }
+const char* hic_tick_source_hash(void) { return "36f1cf8d4575d4b80bec09848c1715bb1e26428b841eb621e82aaa7bd326f33f"; }

@@ -171,3 +171,58 @@ def test_a_sweep_of_the_tick_parameters_runs_the_device_loop(tmp_path):
         assert tracking == pytest.approx(1e3 * one.tracking, rel=1e-15)  # the same run, in mm
         assert force == one.force_rms
     assert len(set(cols["force_err_N"])) == 4
+
+
+@pytest.fixture(scope="module")
+def tick_evaluator():
+    from hic_sym.studies import tuning as tune
+
+    run = prepare("hic", True, {"sampling": "tick"})
+    return run, tune.Evaluator(run, 0.5, tune.DEFAULT_WEIGHTS)
+
+
+def test_the_tuning_cost_at_tick_sampling_is_the_device_runs(tick_evaluator):
+    from hic_sym.studies import tuning as tune
+
+    run, ev = tick_evaluator
+    J, terms = ev.cost(tune.theta_of(run.args))
+    J_np, terms_np = tune.cost_of(hic_sym.simulate("hic", sampling="tick"), 0.5)
+    # the same device run and the same sums in another order: rounding of O(1e3) sums over 3500 samples
+    for k in tune.COST_TERMS:
+        assert terms[k] == pytest.approx(terms_np[k], rel=1e-10, abs=1e-12), k
+    assert J == pytest.approx(J_np, rel=1e-10)
+    J_stage, _ = tune.cost_of(hic_sym.simulate("hic"), 0.5)
+    assert abs(J - J_stage) > 1.0  # the device loop's cost, not the continuous law's
+
+
+@pytest.mark.parametrize("name, i", [("W_v", 0), ("K_d", 0), ("M_d", 1)])
+def test_the_tick_gradient_matches_central_differences_of_the_device_run(tick_evaluator, name, i):
+    """dJ/dgain through the device loop (the force filter, the rate limit, the latch: none acts as a
+    kink at these gains) against (J(g + d) - J(g - d)) / 2d of ``simulate(sampling="tick")``'s numpy
+    cost, d = 1e-4 g: truncation ~(d/g)^2 = 1e-8 of the curvature, rounding ~1e-11 J; 1e-6 covers both."""
+    from hic_sym.control.law import GAIN_NAMES, gain_sizes
+    from hic_sym.studies import tuning as tune
+
+    run, ev = tick_evaluator
+    th = tune.theta_of(run.args)
+    grad = ev.grad(th)[2]
+    offset = sum(gain_sizes(3)[g] for g in GAIN_NAMES[:GAIN_NAMES.index(name)]) + i
+    d = 1e-4 * th[offset]
+    plus, minus = th.copy(), th.copy()
+    plus[offset] += d
+    minus[offset] -= d
+    fd = (tune.cost_of(hic_sym.simulate("hic", sampling="tick", **tune.overrides_of(plus, 3)), 0.5)[0]
+          - tune.cost_of(hic_sym.simulate("hic", sampling="tick", **tune.overrides_of(minus, 3)), 0.5)[0]) / (2 * d)
+    assert abs(grad[offset]) > 1e-3  # a gain that matters
+    assert grad[offset] == pytest.approx(fd, rel=1e-6)
+
+
+def test_tuning_at_tick_sampling_tunes_the_device_loop():
+    from hic_sym.studies import tuning as tune
+
+    r = tune.tune("hic", True, free=("W_v",), max_iter=60, sampling="tick")
+    assert r.success and r.cost_after < 1e-3 * r.cost_before  # measured: 747 -> 0.0091 in 18 iterations
+    after = hic_sym.simulate("hic", sampling="tick", **r.overrides)
+    J_after, _ = tune.cost_of(after, 0.5)
+    assert J_after == pytest.approx(r.cost_after, rel=1e-10)  # the tuned cost is the device run's
+    assert r.metrics_after["force_err_N"] == pytest.approx(analysis.rms_force_error(after, 0.5), rel=1e-12)

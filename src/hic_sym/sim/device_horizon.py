@@ -119,9 +119,10 @@ def build_device_horizon(ctrl: ArmParams | None = None, plant: ArmParams | None 
     input). The tick's parameters (dt = h, f_c, dtau_max, k_stale: checked by the caller,
     ``tick.check_tick_params``) default to ``tick.TICK_DEFAULTS``.
 
-    With ``metrics``: (the same inputs, t_settle, bounds) -> s_end (the state at t = N h) and
-    ``metrics`` (``sim.metrics.METRIC_NAMES``), bounds = (E_max, p_max) (inf: not checked), as
-    ``closed_loop.build_horizon(..., metrics=True)``."""
+    With ``metrics``: (the same inputs, t_settle, bounds) -> s_end (the state at t = N h), ``metrics``
+    (``sim.metrics.METRIC_NAMES``) and ``window`` (``sim.metrics.window_means``: the tuning cost's
+    terms), bounds = (E_max, p_max) (inf: not checked), as ``closed_loop.build_horizon(...,
+    metrics=True)``."""
     if int(N) != N or N < 1:
         raise ValueError(f"N must be a positive whole number of steps, got {N!r}")
     N = int(N)
@@ -160,10 +161,13 @@ def build_device_horizon(ctrl: ArmParams | None = None, plant: ArmParams | None 
         # tick N: its sample accumulated (its plant step is not used)
         x_end = packed.call([X[:, -1], pm, em, ca.DM.zeros(2)])[0]
         acc, S, hs = ca.SX.sym("acc", acc0.numel()), ca.SX.sym("S", 2), ca.SX.sym("h")
-        close = ca.Function("close", [acc, hs, S], [run_metrics.finalize(acc, hs, S)], {"cse": True})
-        m = close(x_end[-acc0.numel():], hm, named["S"])
-        return ca.Function(name, [s0, hm, *p_in, noise, settle, bounds], [X[:2 * n, -1], m],
-                           ["s0", "h", *names, "noise", "t_settle", "bounds"], ["s_end", "metrics"],
+        means = run_metrics.window_means(acc)
+        close = ca.Function("close", [acc, hs, S], [run_metrics.finalize(acc, hs, S),
+                                                    ca.vertcat(*[means[k] for k in run_metrics.WINDOW_TERMS])],
+                            {"cse": True})
+        m, window = close(x_end[-acc0.numel():], hm, named["S"])
+        return ca.Function(name, [s0, hm, *p_in, noise, settle, bounds], [X[:2 * n, -1], m, window],
+                           ["s0", "h", *names, "noise", "t_settle", "bounds"], ["s_end", "metrics", "window"],
                            {"default_in": defaults + [run_metrics.T_SETTLE, math.inf]})
     pm = ca.vertcat(hm, *p_in, 0)  # reset: 0 on every tick
     em = invariants(pm)

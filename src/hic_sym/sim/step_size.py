@@ -8,6 +8,7 @@ import functools
 import math
 import warnings
 
+import casadi as ca
 import numpy as np
 
 from hic_sym.arm.model import arm_model, inertial_vector
@@ -26,18 +27,28 @@ class StepSizeWarning(codegen.HicSymWarning):
     """The step is too large for the stiffest mode of the contact."""
 
 
-@functools.lru_cache(maxsize=1024)  # bounded: a Monte Carlo brings a new plant every run
-def _effective_mass_y(plant: ArmParams, q0: tuple) -> float:
-    """The plant's effective mass at the hand along y at q0 (kg): 1 / (J M^-1 J^T)_yy."""
-    n = plant.n
-    geometry = dataclasses.replace(plant, masses=(1.0,) * n, com=tuple(0.5 * v for v in plant.lengths),
-                                   inertias=(1.0,) * n)
-    # one model for every plant of these lengths (its inertial parameters an input), so a Monte Carlo
-    # over the masses does not build a symbolic model per sample
+_INERTIAL = ("masses", "com", "inertias")
+
+
+@functools.lru_cache(maxsize=64)
+def _mass_function(key: tuple) -> ca.Function:
+    """``m_eff_y(q, inertial)``: the effective mass at the hand along y, 1 / (J M^-1 J^T)_yy (kg), of
+    the arm whose other fields are ``key`` (its inertial parameters an input): one Function for
+    every plant of that geometry, so a Monte Carlo over the masses builds no model per sample."""
+    fields = dict(key)
+    n = len(fields["lengths"])
+    geometry = ArmParams(**fields, masses=(1.0,) * n, com=tuple(0.5 * v for v in fields["lengths"]),
+                         inertias=(1.0,) * n)
     model = arm_model(geometry, symbolic_inertia=True)
-    inertial = inertial_vector(plant)
-    J = np.array(model.J(q0))
-    return 1.0 / (J @ np.linalg.solve(np.array(model.M(q0, inertial)), J.T))[1, 1]
+    q, inertial = ca.SX.sym("q", n), ca.SX.sym("inertial", 3 * n)
+    Jy = model.J(q)[1, :]
+    return ca.Function("m_eff_y", [q, inertial], [1.0 / ca.mtimes(Jy, ca.solve(model.M(q, inertial), Jy.T))])
+
+
+def _effective_mass_y(plant: ArmParams, q0) -> float:
+    """The plant's effective mass at the hand along y at q0 (kg): 1 / (J M^-1 J^T)_yy."""
+    key = tuple((f.name, getattr(plant, f.name)) for f in dataclasses.fields(plant) if f.name not in _INERTIAL)
+    return float(_mass_function(key)(q0, inertial_vector(plant)))
 
 
 def warn_step_size(h: float, wall: WallParams, plant: ArmParams, q0, M_d: float) -> None:
@@ -54,5 +65,5 @@ def contact_step_ratio(h: float, wall: WallParams, plant: ArmParams, q0, M_d: fl
     makes the hand behave like M_d; a mismatch or a saturation exposes the plant's own mass)."""
     if wall.K_e == 0.0 and wall.B_e == 0.0:
         return 0.0
-    m = min(_effective_mass_y(plant, tuple(float(v) for v in q0)), M_d)
+    m = min(_effective_mass_y(plant, np.asarray(q0, dtype=float)), M_d)
     return h * (math.sqrt(wall.K_e / m) + wall.B_e / m)

@@ -22,7 +22,9 @@ from hic_sym.arm.params import ArmParams
 from hic_sym.codegen import build as codegen
 from hic_sym.control.law import GAIN_NAMES, gain_sizes
 from hic_sym.sim.batch import metrics_config
+from hic_sym.control.tick import TICK_PARAMS
 from hic_sym.sim.closed_loop import build_closed_loop, build_horizon
+from hic_sym.sim.device_horizon import build_device_horizon
 from hic_sym.sim.metrics import METRIC_NAMES, WINDOW_TERMS
 from hic_sym.sim.runs import SimResult
 from hic_sym.studies.analysis import check_t_settle
@@ -61,7 +63,7 @@ def overrides_of(theta, n: int, names=GAIN_NAMES) -> dict:
     return out
 
 
-def cost_functions(config: codegen.BuildConfig) -> list[ca.Function]:
+def cost_functions(config: codegen.BuildConfig, device: bool = False) -> list[ca.Function]:
     """``hic_tune_cost(theta, s0, h, wall, ref, F_delay, tank, [inertial,] noise, t_settle, weights, bounds)
     -> J, terms, diverged, track`` and ``hic_tune_grad`` (the same, and ``grad``, dJ/dtheta), where theta
     is every gain input of the controller stacked in ``GAIN_NAMES`` order and bounds = (E_max, p_max).
@@ -72,10 +74,16 @@ def cost_functions(config: codegen.BuildConfig) -> list[ca.Function]:
     of the effort RMS and of the joint-limit RMS in deg; a term over an empty axis set is 0), track is
     the tracking metric (``TRACKING_METRIC``, m; NaN without a position-controlled axis), for the
     progress lines, and diverged is the metric horizon's divergence (``sim.metrics.DIVERGENCE_CHECKS``:
-    a non-finite state, the energy past E_max, the hand deeper than p_max), where J is +inf."""
+    a non-finite state, the energy past E_max, the hand deeper than p_max), where J is +inf. With
+    ``device`` (a run with ``sampling="tick"``) the run is the device loop's metric horizon
+    (``build_device_horizon(..., metrics=True)``) and the tick's dt, f_c, dtau_max and k_stale are inputs
+    after tank (and inertial)."""
     c = metrics_config(config)
-    loop = build_closed_loop(c.ctrl, c.plant, c.uncertain_plant, c.sampling, c.logs)
-    horizon = build_horizon(loop, c.N, name="horizon", metrics=True)
+    if device:  # the device loop's (sampling="tick"): the tick's parameters are inputs too
+        horizon = build_device_horizon(c.ctrl, c.plant, c.N, "horizon", c.uncertain_plant, metrics=True)
+    else:
+        loop = build_closed_loop(c.ctrl, c.plant, c.uncertain_plant, c.sampling, c.logs)
+        horizon = build_horizon(loop, c.N, name="horizon", metrics=True)
     n = c.ctrl.n
     sizes = gain_sizes(n)
     theta = ca.MX.sym("theta", sum(sizes.values()))
@@ -84,6 +92,7 @@ def cost_functions(config: codegen.BuildConfig) -> list[ca.Function]:
     ins = {k: ca.MX.sym(k, horizon.sparsity_in(k)) for k in ("s0", "h", "wall", "ref", "F_delay", "tank")}
     if c.uncertain_plant:
         ins["inertial"] = ca.MX.sym("inertial", horizon.sparsity_in("inertial"))
+    ins.update({k: ca.MX.sym(k, horizon.sparsity_in(k)) for k in TICK_PARAMS if device})
     ins["noise"] = ca.MX.sym("noise", horizon.sparsity_in("noise"))
     settle, weights, bounds = ca.MX.sym("t_settle"), ca.MX.sym("weights", len(COST_TERMS)), ca.MX.sym("bounds", 2)
     out = horizon(**ins, **gains, t_settle=settle, bounds=bounds)
@@ -103,12 +112,13 @@ def cost_functions(config: codegen.BuildConfig) -> list[ca.Function]:
     return [cost, grad]
 
 
-def tune_library(config: codegen.BuildConfig) -> Path:
-    """The shared library of the ``hic_tune`` unit (``hic_tune_cost``, ``hic_tune_grad``) for this
-    build config, generated and compiled on first use, regenerated when stale
-    (``codegen.extra_library``)."""
-    return codegen.extra_library("hic_tune", lambda: cost_functions(config), {"tune": config.describe()},
-                                 ("studies/cost", "sim/metrics", "sim/batch"))
+def tune_library(config: codegen.BuildConfig, device: bool = False) -> Path:
+    """The shared library of the ``hic_tune`` unit (``hic_tune_cost``, ``hic_tune_grad``; ``device``:
+    on the device loop, ``hic_tune_device``) for this build config, generated and compiled on first
+    use, regenerated when stale (``codegen.extra_library``)."""
+    modules = ("studies/cost", "sim/metrics", "sim/batch") + ("sim/device_horizon", "control/tick") * bool(device)
+    return codegen.extra_library("hic_tune_device" if device else "hic_tune", lambda: cost_functions(config, device),
+                                 {"tune": config.describe(), "device": bool(device)}, modules)
 
 
 def available_threads() -> int:
@@ -133,13 +143,14 @@ class Evaluator:
     force term, the same mean from t_settle; NaN without a force-controlled axis); with plants, their
     means over the plants. With ``plants`` (inertial vectors, one per row) the run must be prepared with ``uncertain_plant``
     and J, terms and grad are means over the plants (one mapped call on the available threads,
-    ``available_threads``)."""
+    ``available_threads``). A run prepared with ``sampling="tick"`` is costed on the device loop
+    (``cost_functions(..., device=True)``)."""
 
     def __init__(self, run, t_settle: float, weights: dict, plants: np.ndarray | None = None):
         t_settle = check_t_settle(t_settle, run.sc.T)  # before the cost's code is generated
         self.run = run
         self.config = run.config
-        so = tune_library(self.config)
+        so = tune_library(self.config, run.sampling == "tick")
         self.fixed = {k: np.asarray(v, dtype=float) for k, v in run.args.items() if k not in GAIN_NAMES}
         self.fixed["noise"] = self.fixed["noise"].T
         self.fixed["t_settle"] = float(t_settle)
