@@ -12284,4 +12284,4 @@ CASADI_SYMBOL_EXPORT int hic_device_horizon_work_bytes(casadi_int *sz_arg, casad
 
 /* hic_sym: SHA-256 of the inputs these sources were generated from */
 CASADI_SYMBOL_EXPORT const char* hic_closed_loop_source_hash(void);
-const char* hic_closed_loop_source_hash(void) { return "36f1cf8d4575d4b80bec09848c1715bb1e26428b841eb621e82aaa7bd326f33f"; }
+const char* hic_closed_loop_source_hash(void) { return "21f17121147a13e7bb03425808a40238e38f1a6a3f1e1552bae52900895b2b31"; }

@@ -71,17 +71,6 @@ def test_the_device_metrics_are_the_device_loops_not_the_zoh_loops():
     assert tick.force_rms != zoh.force_rms and slow.force_rms != tick.force_rms
 
 
-def test_a_diverging_device_run_says_why_as_its_logs_do():
-    kw = {"p_max": 1e-3, "sampling": "tick"}  # the hand sinks ~2 mm into the wall at the landing
-    with pytest.raises(SimulationError) as logs:
-        hic_sym.simulate("hic", **kw)
-    with pytest.raises(SimulationError) as met:
-        hic_sym.simulate("hic", metrics=True, **kw)
-    assert str(met.value) == str(logs.value) and "deeper than p_max" in str(met.value)
-    kept = hic_sym.simulate("hic", metrics=True, on_divergence="keep", **kw)
-    assert kept.diverged == str(logs.value)
-
-
 BATCH = [{"f_c": 50.0}, {"f_c": 150.0, "K_e": 2e4}, {"dtau_max": 300.0, "W_v": (2.0, 1.0, 0.5)}]
 
 
@@ -96,8 +85,8 @@ def test_a_tick_batch_is_its_single_runs():
 
 
 def test_a_tick_batch_of_metrics_is_a_map_and_single_calls_equal_to_single_runs():
-    # chunk 4 on 2 threads: a map of 2 runs and, for the third, one call of the same library's one run
-    got = simulate_batch("hic", BATCH, sampling="tick", metrics=True, threads=2, chunk=4)
+    # chunk 2 on 1 thread: a map of 2 runs and, for the third, one call of the same library's one run
+    got = simulate_batch("hic", BATCH, sampling="tick", metrics=True, threads=1, chunk=2)
     for b, m in zip(BATCH, got):
         one = hic_sym.simulate("hic", sampling="tick", metrics=True, **b)
         assert (m.tracking, m.force_rms, m.peak_tau, m.faults) == (one.tracking, one.force_rms, one.peak_tau, one.faults)
@@ -137,7 +126,7 @@ def test_vary_prepares_the_tick_parameters_as_prepare_does():
     (lambda: hic_sym.simulate("hic", f_c=50.0), "f_c is a parameter of the device tick.*sampling='stage'"),
     (lambda: hic_sym.simulate("hic", sampling="zoh", k_stale=5.0), "k_stale is a parameter of the device tick"),
     (lambda: hic_sym.simulate("hic", sampling="tick", f_c=600.0), "f_c must be below 1 / \\(2 dt\\) = 500 Hz"),
-    (lambda: hic_sym.simulate("hic", sampling="tick", f_c=float("nan")), "f_c"),
+    (lambda: hic_sym.simulate("hic", sampling="tick", f_c=float("nan")), "f_c must be in \\(0, 1e\\+09\\] Hz, got nan"),
     (lambda: hic_sym.simulate("hic", sampling="tick", dt=2e-3), "dt must equal the step h = 0.001 s"),
     (lambda: hic_sym.simulate("hic", python_loop=True), "python_loop=True .* needs sampling='tick'"),
     (lambda: hic_sym.simulate("hic", sampling="tick", python_loop=True, metrics=True), "python_loop=True"),
@@ -168,7 +157,7 @@ def test_a_sweep_of_the_tick_parameters_runs_the_device_loop(tmp_path):
     cols = sweep.read_results(tmp_path / "tick.parquet")
     for f_c, dtau_max, tracking, force in zip(cols["f_c"], cols["dtau_max"], cols["tracking_mm"], cols["force_err_N"]):
         one = hic_sym.simulate("hic", sampling="tick", T=1.0, metrics=True, f_c=f_c, dtau_max=dtau_max)
-        assert tracking == pytest.approx(1e3 * one.tracking, rel=1e-15)  # the same run, in mm
+        assert tracking == 1e3 * one.tracking  # the same run and the same product (m to mm): exact
         assert force == one.force_rms
     assert len(set(cols["force_err_N"])) == 4
 
@@ -224,5 +213,58 @@ def test_tuning_at_tick_sampling_tunes_the_device_loop():
     assert r.success and r.cost_after < 1e-3 * r.cost_before  # measured: 747 -> 0.0091 in 18 iterations
     after = hic_sym.simulate("hic", sampling="tick", **r.overrides)
     J_after, _ = tune.cost_of(after, 0.5)
-    assert J_after == pytest.approx(r.cost_after, rel=1e-10)  # the tuned cost is the device run's
-    assert r.metrics_after["force_err_N"] == pytest.approx(analysis.rms_force_error(after, 0.5), rel=1e-12)
+    # the tuned cost is the device run's: the same sums in another order (rounding of ~3500 terms)
+    assert J_after == pytest.approx(r.cost_after, rel=1e-10)
+    # the same run, the same numpy reduction (analysis.rms_force_error of the same logs): exact
+    assert r.metrics_after["force_err_N"] == analysis.rms_force_error(after, 0.5)
+
+
+def test_robust_tuning_at_tick_sampling_costs_each_plant_on_the_device_loop():
+    """The robust mode's mapped cost at tick sampling (``hic_tune_device`` with the plant's inertia an
+    input, mapped over the plants on the threads): each plant's J against the numpy cost of its own
+    device run (the same sums in another order: 1e-10)."""
+    from hic_sym.arm.model import inertial_vector
+    from hic_sym.studies import tuning as tune
+
+    P = ArmParams.paper()
+    plants = [scaled(P, 1.25), scaled(P, 0.85)]
+    run = prepare("hic", True, {"sampling": "tick"}, uncertain_plant=True)
+    ev = tune.Evaluator(run, 0.5, tune.DEFAULT_WEIGHTS, np.array([inertial_vector(p) for p in plants]))
+    per = ev.per_plant(tune.theta_of(run.args))
+    for p, J in zip(plants, per):
+        assert J == pytest.approx(tune.cost_of(hic_sym.simulate("hic", sampling="tick", plant=p), 0.5)[0], rel=1e-10)
+    assert abs(per[0] - per[1]) > 1.0  # the plants differ
+
+
+@pytest.mark.parametrize("kw, why", [
+    ({"K_e": 1e8, "E_max": None, "p_max": None}, "non-finite at step 1125"),  # a wall too stiff for the step
+    ({"E_max": 0.05}, "energy grew by more than E_max = 0.05 J"),  # the arm's energy passes 0.05 J
+])
+def test_the_device_metrics_diverge_as_the_device_logs_do(kw, why):
+    import warnings
+
+    from hic_sym.sim.step_size import StepSizeWarning
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", StepSizeWarning)  # the first case's point
+        r = hic_sym.simulate("hic", sampling="tick", on_divergence="keep", **kw)
+        m = hic_sym.simulate("hic", sampling="tick", metrics=True, on_divergence="keep", **kw)
+    assert r.diverged is not None and why in r.diverged
+    assert m.diverged == r.diverged  # the same check, the same step, the same message
+
+
+def test_a_plant_with_other_physics_than_inertia_is_refused_where_only_inertia_is_an_input():
+    P = ArmParams.paper()
+    with pytest.raises(ValueError, match="plant.viscous_friction = \\(0.5, 0.5, 0.5\\) must equal the controller's None"):
+        prepare("hic", True, {"plant": dataclasses.replace(P, viscous_friction=(0.5,) * 3)}, uncertain_plant=True)
+    with pytest.raises(ValueError, match="plant.lengths = .* must equal the controller's"):
+        simulate_batch("hic", [{"plant": scaled(P, 1.1)}, {"plant": dataclasses.replace(P, lengths=(0.3, 0.3, 0.2))}],
+                       uncertain_plant=True, sampling="tick", metrics=True)
+
+
+def test_a_sweep_whose_tick_filter_passes_nyquist_at_its_longest_step_is_refused_before_it_runs(tmp_path):
+    spec = {"scenario": "hic", "fixed": {"sampling": "tick", "T": 1.0},
+            "grid": {"f_c": [40.0, 400.0], "h": [1e-3, 2e-3]}}  # 400 Hz is below 500 Hz, not below 250 Hz
+    with pytest.raises(sweep.SpecError, match="f_c must be below 1 / \\(2 dt\\) = 250 Hz"):
+        sweep.sweep(spec, tmp_path / "bad.parquet")
+    assert not (tmp_path / "bad.parquet").exists()

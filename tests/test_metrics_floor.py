@@ -16,6 +16,7 @@ import pytest
 import hic_sym
 from hic_sym.arm.params import ArmParams
 from hic_sym.sim import metrics as sim_metrics
+from hic_sym.sim.batch import call_plan
 from hic_sym.sim.runs import SimulationError, prepare, vary
 from hic_sym.sim.simulate import map_size, prepare_batch, simulate_batch
 from hic_sym.studies import analysis, sweep
@@ -104,8 +105,9 @@ def test_interpreted_metrics_match_the_compiled_ones():
                                rtol=SUM_RTOL)
 
 
-def test_a_diverging_run_says_why_as_the_log_based_check_does():
-    kw = {"p_max": 1e-3}  # the hand sinks ~2 mm into the wall at the landing
+@pytest.mark.parametrize("sampling", ["stage", "tick"])  # the closed loop's horizon and the device loop's
+def test_a_diverging_run_says_why_as_the_log_based_check_does(sampling):
+    kw = {"p_max": 1e-3, "sampling": sampling}  # the hand sinks ~2 mm into the wall at the landing
     with pytest.raises(SimulationError) as logs:
         hic_sym.simulate("hic", **kw)
     with pytest.raises(SimulationError) as met:
@@ -144,14 +146,27 @@ def test_nan_samples_reach_the_maxima():
 def test_a_batch_is_mapped_calls_equal_to_single_runs():
     P = ArmParams.paper()
     batch = [{"K_e": k, "plant": scaled_plant(P, s)} for k, s in ((2e3, 1.0), (1e4, 1.3), (5e4, 1.1))]
-    # chunk 4 on 2 threads: a map of 2 runs and, for the third, one call of the same library's one run
-    got = simulate_batch("hic", batch, uncertain_plant=True, metrics=True, threads=2, chunk=4)
+    # chunk 2 on 1 thread: a map of 2 runs and, for the third, one call of the same library's one run
+    got = simulate_batch("hic", batch, uncertain_plant=True, metrics=True, threads=1, chunk=2)
     for b, m in zip(batch, got):
         one = hic_sym.simulate("hic", metrics=True, **b)
         # the same generated step and accumulators, run by the map or alone: bitwise
         assert (m.tracking, m.force_rms, m.peak_tau) == (one.tracking, one.force_rms, one.peak_tau)
         np.testing.assert_array_equal(m.s_end, one.s_end)
     assert [map_size(c, 2) for c in (1, 4, 50)] == [1, 2, 25]  # a chunk's share of the threads
+
+
+def test_the_call_plan_runs_whole_maps_and_spreads_the_rest_over_the_threads():
+    def plan(runs, batch, threads):
+        return [(kind, len(part)) for kind, part in call_plan(list(range(runs)), batch, threads)]
+
+    assert plan(50, 25, 2) == [("map", 25), ("map", 25)]  # a full chunk: a map a thread
+    assert plan(52, 25, 2) == [("map", 25), ("map", 25), ("one", 1), ("one", 1)]
+    assert plan(30, 25, 2) == [("one", 15), ("one", 15)]  # one map for two threads: spread instead
+    assert plan(3, 2, 1) == [("map", 2), ("one", 1)]
+    assert plan(1, 1, 2) == [("one", 1)]
+    runs = [r for _, part in call_plan(list(range(77)), 10, 3) for r in part]
+    assert runs == list(range(77))  # every run once, in order
 
 
 def scaled_plant(P, scale):

@@ -63,8 +63,8 @@ def test_gradient_is_finite_where_no_joint_is_past_a_limit():
     """With no joint past a limit in the window the limits term is 0 and so its metric's root, whose
     derivative is inf there: the cost's reverse sweep through the metric horizon must not multiply
     the unread metric's zero seed by it (a NaN gradient, which the tuner rejects). HIC's run from
-    t_settle = 3.9 s, against a central difference of the compiled cost (d = 1e-4 g: truncation
-    ~1e-8 relative, rounding ~1e-11; 1e-6 covers both)."""
+    t_settle = 3.9 s, against a central difference of ``simulate``'s numpy cost (d = 1e-4 g:
+    truncation ~1e-8 relative, rounding ~1e-11; 1e-6 covers both)."""
     run = runs.prepare("hic", True, {"jla": True})
     ev = tune.Evaluator(run, 3.9, {**tune.DEFAULT_WEIGHTS, "limits": 1.0})
     th = tune.theta_of(run.args)
@@ -75,7 +75,9 @@ def test_gradient_is_finite_where_no_joint_is_past_a_limit():
     plus, minus = th.copy(), th.copy()
     plus[i] += d
     minus[i] -= d
-    fd = (ev.cost(plus)[0] - ev.cost(minus)[0]) / (2 * d)
+    w = {**tune.DEFAULT_WEIGHTS, "limits": 1.0}
+    fd = (tune.cost_of(hic_sym.simulate("hic", **tune.overrides_of(plus, 3)), 3.9, w)[0]
+          - tune.cost_of(hic_sym.simulate("hic", **tune.overrides_of(minus, 3)), 3.9, w)[0]) / (2 * d)
     assert abs(grad[i]) > 1e-6 and grad[i] == pytest.approx(fd, rel=1e-6)
 
 

@@ -360,6 +360,8 @@ def _cmd_pil(args) -> int:
     from hic_sym.target import NO_FAULTS, Faults, pil
     from hic_sym.target.report import write_pil
 
+    if args.sampling is None:
+        args.sampling = "tick"  # pil runs the device tick: its --tick-param needs no --sampling
     scenario, jla, overrides = run_from_args(args)
     overrides.update({"T": args.T} if args.T is not None else {})
     with Staged() as staged:

@@ -31,8 +31,8 @@ from hic_sym.sim.metrics import DIVERGENCE_CHECKS, METRIC_LOGS, METRIC_NAMES, T_
 from hic_sym.sim.runs import PreparedRun, SimulationError, divergence_message
 from hic_sym.sim.scenarios import Scenario
 
-__all__ = ["RunMetrics", "metrics_config", "metrics_functions", "metrics_library", "metrics_c_function",
-           "metric_inputs", "run_metrics_batch", "metrics_of"]
+__all__ = ["RunMetrics", "metrics_config", "metric_horizon", "metrics_functions", "metrics_library", "metrics_c_function",
+           "metric_inputs", "call_plan", "run_metrics_batch", "metrics_of"]
 
 
 @dataclass(frozen=True)
@@ -71,16 +71,21 @@ def metrics_config(config: codegen.BuildConfig) -> codegen.BuildConfig:
     return dataclasses.replace(config, logs=check_logs(METRIC_LOGS))
 
 
-def metrics_functions(config: codegen.BuildConfig, batch: int = 1, device: bool = False) -> list[ca.Function]:
-    """``hic_run_metrics`` (one run: ``build_horizon(..., metrics=True)``; with ``device``, the device
-    loop's, ``build_device_horizon(..., metrics=True)``) and, for ``batch`` > 1, ``hic_run_metrics_map``
-    (``batch`` runs, their inputs side by side, one serial map)."""
+def metric_horizon(config: codegen.BuildConfig, device: bool = False, name: str = "hic_run_metrics") -> ca.Function:
+    """One run's metric horizon for ``config``: ``build_horizon(..., metrics=True)`` of the closed
+    loop logging what the metrics read (``metrics_config``) or, with ``device`` (a run with
+    ``sampling="tick"``), the device loop's, ``build_device_horizon(..., metrics=True)``."""
     c = metrics_config(config)
     if device:
-        one = build_device_horizon(c.ctrl, c.plant, c.N, "hic_run_metrics", c.uncertain_plant, metrics=True)
-    else:
-        loop = build_closed_loop(c.ctrl, c.plant, c.uncertain_plant, c.sampling, c.logs)
-        one = build_horizon(loop, c.N, name="hic_run_metrics", metrics=True)
+        return build_device_horizon(c.ctrl, c.plant, c.N, name, c.uncertain_plant, metrics=True)
+    return build_horizon(build_closed_loop(c.ctrl, c.plant, c.uncertain_plant, c.sampling, c.logs), c.N, name=name,
+                         metrics=True)
+
+
+def metrics_functions(config: codegen.BuildConfig, batch: int = 1, device: bool = False) -> list[ca.Function]:
+    """``hic_run_metrics`` (one run: ``metric_horizon``) and, for ``batch`` > 1, ``hic_run_metrics_map``
+    (``batch`` runs, their inputs side by side, one serial map)."""
+    one = metric_horizon(config, device)
     if batch == 1:
         return [one]
     mapped = one.map(int(batch), "serial")
@@ -141,6 +146,21 @@ def metrics_of(p: PreparedRun, row: np.ndarray, s_end: np.ndarray, t_settle: flo
                       effort_rms=m["effort_rms"], limits_rms=m["limits_rms"])
 
 
+def call_plan(inputs: list, batch: int, threads: int) -> list[tuple[str, list]]:
+    """The calls of a batch's runs, in order: ("map", ``batch`` runs) for each whole map, and ("one",
+    runs) for the rest, one call a run, split evenly over the threads; all of them one call a run,
+    split so, when there are fewer whole maps than threads (a short chunk: its runs spread over the
+    threads, not one thread running a map while the others idle)."""
+    whole = len(inputs) // batch if batch > 1 else 0
+    if whole < threads and threads > 1:
+        whole = 0
+    maps = [("map", inputs[i * batch:(i + 1) * batch]) for i in range(whole)]
+    rest = inputs[whole * batch:]
+    k = max(1, min(threads, len(rest)))
+    cuts = np.linspace(0, len(rest), k + 1).round().astype(int)
+    return maps + [("one", rest[a:b]) for a, b in zip(cuts[:-1], cuts[1:]) if b > a]
+
+
 def _stacked(inputs: list[dict], names) -> dict:
     """The runs' inputs side by side (a map's inputs)."""
     return {k: np.concatenate([np.ravel(r[k]) for r in inputs]) for k in names}
@@ -151,8 +171,9 @@ def run_metrics_batch(preps: list[PreparedRun], t_settle: float = T_SETTLE, back
                       ) -> list[RunMetrics]:
     """The metrics of prepared runs that share one build config and sampling (``sampling="tick"``: the
     device loop's): ``batch`` runs a mapped call (default: all of them over ``threads``), the calls on
-    ``threads`` threads (the library releases the GIL), the runs beyond the last whole map one call
-    each of the same library. The interpreted backend maps CasADi's Function instead."""
+    ``threads`` threads (the library releases the GIL), the runs beyond the last whole map (and all of
+    them when there are fewer whole maps than threads) one call each of the same library, spread over
+    the threads (``call_plan``). The interpreted backend maps CasADi's Function instead."""
     config, device = preps[0].config, preps[0].sampling == "tick"
     T = preps[0].N * float(preps[0].args["h"][0])
     t_settle = check_t_settle(t_settle, T)
@@ -166,14 +187,14 @@ def run_metrics_batch(preps: list[PreparedRun], t_settle: float = T_SETTLE, back
             warnings.warn(f"compiled backend unavailable ({exc}); using the interpreted Function",
                           codegen.FallbackWarning, stacklevel=2)
         else:
-            whole = len(inputs) // batch * batch if batch > 1 else 0
-            parts = ([inputs[a:a + batch] for a in range(0, whole, batch)]
-                     + [inputs[a:a + 1] for a in range(whole, len(inputs))])
+            parts = call_plan(inputs, batch, int(threads))
 
             def call(part, fns):
-                fn = fns[len(part) > 1]
-                out = fn(copy=True, **(part[0] if len(part) == 1 else _stacked(part, fn.names_in)))
-                return out["metrics"].reshape(len(part), -1), out["s_end"].reshape(len(part), -1)
+                if part[0] == "map":  # one call of the map
+                    out = fns[1](copy=True, **_stacked(part[1], fns[1].names_in))
+                    return out["metrics"].reshape(batch, -1), out["s_end"].reshape(batch, -1)
+                outs = [fns[0](copy=True, **i) for i in part[1]]  # one call a run
+                return np.array([o["metrics"] for o in outs]), np.array([o["s_end"] for o in outs])
 
             if threads > 1 and len(parts) > 1:
                 import concurrent.futures as cf

@@ -329,10 +329,8 @@ def _metric_horizon(loop: ClosedLoop, N: int, name: str, packed: ca.Function, in
     ps = {k: ca.SX.sym(k, loop.step.size_in(k)) for k in names}
     ls = {k: ca.SX.sym(k, loop.log.size_out(k)) for k in loop.logs}
     acc_end = _accumulate(loop, acc, N, hs, ls, ss, ps, ca.vertcat(ts, bs))
-    means = run_metrics.window_means(acc_end)
     close = ca.Function("close", [acc, hs, ts, bs, ss, *ps.values(), *ls.values()],
-                        [run_metrics.finalize(acc_end, hs, ps["S"]), ca.vertcat(*[means[k] for k in run_metrics.WINDOW_TERMS])],
-                        {"cse": True})
+                        list(run_metrics.outputs(acc_end, hs, ps["S"])), {"cse": True})
     m, window = close(x_end[2 * n + 1 + nf + N_TANK_STATE:], hm, settle, bounds, s_end, *p_in, *final)
     return ca.Function(name, [s0, hm] + p_in + [noise, settle, bounds], [s_end, m, window],
                        ["s0", "h", *names, "noise", "t_settle", "bounds"], ["s_end", "metrics", "window"],

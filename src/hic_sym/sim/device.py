@@ -21,7 +21,7 @@ from hic_sym.sim.closed_loop import LOG_NAMES
 from hic_sym.sim.environment import N_DELAY, N_WALL_FORCE, delay_weights
 from hic_sym.sim.runs import finish, prepare
 
-__all__ = ["Device", "run", "device_result",
+__all__ = ["Device", "run", "run_prepared", "device_result",
            "REPLAY_FIELDS", "REPLAY_CONTACT_TICKS", "replay_sequence", "replay_header", "write_replay"]
 
 
@@ -105,10 +105,20 @@ def run(scenario="hic", jla: bool = True, raise_on_divergence: bool = True, devi
     (tests/test_device_horizon.py). ``device``: what makes the controller, called as ``Device`` is
     (None: ``Device``), e.g. one whose tick runs on the target (``hic_sym.target.pil``); a ``device``
     runs the Python loop."""
+    return run_prepared(prepare(scenario, jla, {**overrides, "sampling": "tick"}), raise_on_divergence, device,
+                        python_loop)
+
+
+def run_prepared(run_, raise_on_divergence: bool = True, device=None, python_loop: bool = False):
+    """``run`` of a run prepared with ``sampling="tick"`` (``runs.prepare``): the same result."""
     from hic_sym.sim.library import c_function, compiled_c
     from hic_sym.sim.references import reference_expr
 
-    run_ = prepare(scenario, jla, {**overrides, "sampling": "tick"})
+    if run_.sampling != "tick":
+        raise ValueError(f"the device loop runs a run prepared with sampling='tick', got {run_.sampling!r}")
+    if run_.uncertain_plant and (device is not None or python_loop):
+        raise ValueError("the Python device loop steps the plant generated for the run's arm: it cannot take the "
+                         "plant's inertia as an input (uncertain_plant); run it through the device horizon")
     if device is None and not python_loop:
         return device_result(run_, compiled_c("hic_device_horizon", run_.config), raise_on_divergence)
     make = Device if device is None else device

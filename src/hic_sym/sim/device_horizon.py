@@ -161,10 +161,7 @@ def build_device_horizon(ctrl: ArmParams | None = None, plant: ArmParams | None 
         # tick N: its sample accumulated (its plant step is not used)
         x_end = packed.call([X[:, -1], pm, em, ca.DM.zeros(2)])[0]
         acc, S, hs = ca.SX.sym("acc", acc0.numel()), ca.SX.sym("S", 2), ca.SX.sym("h")
-        means = run_metrics.window_means(acc)
-        close = ca.Function("close", [acc, hs, S], [run_metrics.finalize(acc, hs, S),
-                                                    ca.vertcat(*[means[k] for k in run_metrics.WINDOW_TERMS])],
-                            {"cse": True})
+        close = ca.Function("close", [acc, hs, S], list(run_metrics.outputs(acc, hs, S)), {"cse": True})
         m, window = close(x_end[-acc0.numel():], hm, named["S"])
         return ca.Function(name, [s0, hm, *p_in, noise, settle, bounds], [X[:2 * n, -1], m, window],
                            ["s0", "h", *names, "noise", "t_settle", "bounds"], ["s_end", "metrics", "window"],

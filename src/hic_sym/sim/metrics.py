@@ -38,7 +38,7 @@ from hic_sym.arm.params import finite_number
 from hic_sym.control.law import FAULT_BITS, finite_expr
 
 __all__ = ["T_SETTLE", "check_t_settle", "METRIC_NAMES", "METRIC_UNITS", "WINDOW_TERMS", "ACCUMULATORS",
-           "DIVERGENCE_CHECKS", "METRIC_LOGS", "sample_terms", "initial", "update", "accumulate", "window_means",
+           "DIVERGENCE_CHECKS", "METRIC_LOGS", "sample_terms", "initial", "update", "accumulate", "window_means", "outputs",
            "finalize", "reduce_logs"]
 
 T_SETTLE = 0.5
@@ -222,6 +222,13 @@ def finalize(acc, h, S):
            "diverged_check": ca.if_else(first < math.inf, check, -1.0),
            "effort_rms": _root(mean["tau_sq"]), "limits_rms": _DEG * _root(mean["limits_sq"])}
     return ca.vertcat(*[out[k] for k in METRIC_NAMES])
+
+
+def outputs(acc, h, S) -> tuple:
+    """A metric horizon's ``metrics`` (``finalize``) and ``window`` (``window_means`` in
+    ``WINDOW_TERMS`` order) columns from the accumulators after the last sample (SX)."""
+    means = window_means(acc)
+    return finalize(acc, h, S), ca.vertcat(*[means[k] for k in WINDOW_TERMS])
 
 
 def reduce_logs(terms: dict, t: np.ndarray, t_settle: float) -> dict:

@@ -299,9 +299,8 @@ def prepare(scenario, jla: bool, overrides: dict, uncertain_plant: bool = False)
         v = overrides.get(name)
         if v is not None and not isinstance(v, ArmParams):
             raise ValueError(f"{name} must be an ArmParams, got {type(v).__name__}")
-    if uncertain_plant and plant is not None and plant.lengths != ctrl.lengths:
-        raise ValueError(f"plant.lengths = {plant.lengths} must equal the controller's {ctrl.lengths} "
-                         "when only the plant's inertia is an input (uncertain_plant)")
+    if uncertain_plant and plant is not None:
+        _check_inertia_only(plant, ctrl)
     n = ctrl.n
     q0 = as_vector("q0", overrides.get("q0", sc.q0), n)
     dq0 = as_vector("dq0", overrides.get("dq0", sc.dq0 if len(sc.dq0) == n else (0.0,) * n), n)
@@ -405,9 +404,9 @@ def vary(p: PreparedRun, changes: dict) -> PreparedRun:
         args["noise"] = _sensor({"F_noise": changes["F_noise"]}, p.N)[1]
     if "plant" in changes:
         plant = changes["plant"]
-        if not isinstance(plant, ArmParams) or plant.lengths != p.ctrl.lengths:
-            raise ValueError(f"plant must be an ArmParams with the controller's lengths {p.ctrl.lengths} "
-                             f"(uncertain_plant), got {plant!r}")
+        if not isinstance(plant, ArmParams):
+            raise ValueError(f"plant must be an ArmParams (uncertain_plant), got {type(plant).__name__}")
+        _check_inertia_only(plant, p.ctrl)
         args["inertial"] = np.concatenate([plant.masses, plant.com, plant.inertias])
     tick_kw = {k: changes[k] for k in TICK_PARAMS if k in changes}
     if tick_kw:
@@ -415,6 +414,19 @@ def vary(p: PreparedRun, changes: dict) -> PreparedRun:
     if wall_kw or "plant" in changes or "M_d" in gain_kw:  # what the step-size guard reads changed
         warn_step_size(float(p.args["h"][0]), sc.wall, plant or p.ctrl, p.args["s0"][:p.ctrl.n], gains.M_d[1])
     return dataclasses.replace(p, sc=sc, plant=plant, args=args, gains=gains)
+
+
+_PLANT_PHYSICS = ("lengths", "gravity", "com_y", "q_offset", "axis_sign", "base", "viscous_friction", "coulomb_friction")
+
+
+def _check_inertia_only(plant: ArmParams, ctrl: ArmParams) -> None:
+    """With ``uncertain_plant`` only the plant's masses, centres of mass and inertias are an input: the
+    generated code has the controller's geometry, gravity and friction, so a plant that differs in
+    any of them would be run as the controller's (a ValueError names the first such field)."""
+    for name in _PLANT_PHYSICS:
+        if getattr(plant, name) != getattr(ctrl, name):
+            raise ValueError(f"plant.{name} = {getattr(plant, name)!r} must equal the controller's "
+                             f"{getattr(ctrl, name)!r} when only the plant's inertia is an input (uncertain_plant)")
 
 
 def finish(p: PreparedRun, out: dict, used: str, raise_on_divergence: bool = True) -> SimResult:

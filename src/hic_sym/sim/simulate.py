@@ -64,9 +64,9 @@ def simulate(scenario="hic", jla: bool = True, backend: str = "compiled", on_div
     if metrics:
         return run_metrics_batch([p], t_settle, backend, raise_on_divergence=not keep)[0]
     if p.sampling == "tick":
-        from hic_sym.sim.device import run as run_device
+        from hic_sym.sim.device import run_prepared
 
-        return run_device(scenario, jla, raise_on_divergence=not keep, python_loop=python_loop, **overrides)
+        return run_prepared(p, raise_on_divergence=not keep, python_loop=python_loop)
     out, used = run_horizon(p, backend)
     return finish(p, out, used, raise_on_divergence=not keep)
 
@@ -138,12 +138,13 @@ def simulate_batch(scenario="hic", batch=(), jla: bool = True, backend: str = "c
         threads: threads calling the compiled library in this process (1 = serial; ignored with an
             executor, whose workers each run one chunk on one thread).
         metrics: return each run's ``RunMetrics`` (as ``simulate(..., metrics=True)``, t_settle in s)
-            instead of its logs: a chunk is one mapped call of the generated metric horizon
-            (``sim.batch``), split over ``threads``.
+            instead of its logs: a chunk's share of each thread is one mapped call of the generated
+            metric horizon (``sim.batch``; a shorter chunk's runs one call each of the same library,
+            spread over the threads: one library a batch).
 
     With ``sampling="tick"`` (in ``common``, for every run) the runs close the loop with the device
     controller (``simulate``'s), its f_c, dtau_max and k_stale overrides like any other: each run one
-    call of the compiled ``hic_device_horizon``, or with ``metrics`` a chunk one mapped call of the
+    call of the compiled ``hic_device_horizon``, or with ``metrics`` the same mapped calls of the
     device loop's metric horizon; with ``uncertain_plant`` the plant's inertia is its input too.
     """
     check_backend(backend)
@@ -241,7 +242,8 @@ def _on_executor(executor, chunk: int, show: bool, scenario, batch: list, *args)
     """``simulate_batch``'s chunks on an executor (``_batch_chunk``), the results in batch order."""
     if not callable(getattr(executor, "submit", None)):
         raise ValueError(f"executor must be a concurrent.futures.Executor, got {type(executor).__name__}")
-    futures = [executor.submit(_batch_chunk, scenario, batch[a:a + chunk], *args) for a in range(0, len(batch), chunk)]
+    futures = [executor.submit(_batch_chunk, scenario, batch[a:a + chunk], *args, chunk)
+               for a in range(0, len(batch), chunk)]
     results = []
     for f in _progress(futures, show, f"{len(batch)} runs"):
         results.extend(f.result())
@@ -249,11 +251,12 @@ def _on_executor(executor, chunk: int, show: bool, scenario, batch: list, *args)
 
 
 def _batch_chunk(scenario, batch, jla, backend, uncertain_plant, on_divergence, common, metrics=False,
-                 t_settle=T_SETTLE) -> list:
-    """One chunk of ``simulate_batch`` on an executor's worker: serial, one thread."""
+                 t_settle=T_SETTLE, chunk=None) -> list:
+    """One chunk of ``simulate_batch`` on an executor's worker: serial, one thread; ``chunk``, the
+    batch's (a shorter last chunk runs on the same compiled metric map: one library a batch)."""
     return simulate_batch(scenario, batch, jla=jla, backend=backend, uncertain_plant=uncertain_plant,
-                          on_divergence=on_divergence, chunk=max(1, len(batch)), threads=1, metrics=metrics,
-                          t_settle=t_settle, **common)
+                          on_divergence=on_divergence, chunk=max(1, len(batch)) if chunk is None else chunk, threads=1,
+                          metrics=metrics, t_settle=t_settle, **common)
 
 
 def _progress(items, show: bool, desc: str):

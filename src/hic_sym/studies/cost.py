@@ -21,16 +21,15 @@ import numpy as np
 from hic_sym.arm.params import ArmParams
 from hic_sym.codegen import build as codegen
 from hic_sym.control.law import GAIN_NAMES, gain_sizes
-from hic_sym.sim.batch import metrics_config
 from hic_sym.control.tick import TICK_PARAMS
-from hic_sym.sim.closed_loop import build_closed_loop, build_horizon
-from hic_sym.sim.device_horizon import build_device_horizon
+from hic_sym.sim.batch import metric_horizon, metric_inputs
 from hic_sym.sim.metrics import METRIC_NAMES, WINDOW_TERMS
 from hic_sym.sim.runs import SimResult
 from hic_sym.studies.analysis import check_t_settle
 
 __all__ = ["COST_TERMS", "TERM_UNITS", "DEFAULT_WEIGHTS", "DEFAULT_BOUNDS", "TUNABLE", "overrides_of",
-           "cost_functions", "tune_library", "available_threads", "theta_of", "Evaluator", "LogSpaceTuner", "cost_of", "run_metrics", "sample_plants",
+           "cost_functions", "tune_library", "available_threads", "theta_of", "Evaluator", "LogSpaceTuner", "cost_of",
+           "run_metrics", "sample_plants",
            "BOUND_MARGIN", "SATURATED", "EXCURSION_TOL_DEG", "IMPEDANCE_HZ", "near_bounds", "tuned_run_warnings"]
 
 COST_TERMS = ("position", "force", "effort", "limits")
@@ -78,19 +77,14 @@ def cost_functions(config: codegen.BuildConfig, device: bool = False) -> list[ca
     ``device`` (a run with ``sampling="tick"``) the run is the device loop's metric horizon
     (``build_device_horizon(..., metrics=True)``) and the tick's dt, f_c, dtau_max and k_stale are inputs
     after tank (and inertial)."""
-    c = metrics_config(config)
-    if device:  # the device loop's (sampling="tick"): the tick's parameters are inputs too
-        horizon = build_device_horizon(c.ctrl, c.plant, c.N, "horizon", c.uncertain_plant, metrics=True)
-    else:
-        loop = build_closed_loop(c.ctrl, c.plant, c.uncertain_plant, c.sampling, c.logs)
-        horizon = build_horizon(loop, c.N, name="horizon", metrics=True)
-    n = c.ctrl.n
+    horizon = metric_horizon(config, device, "horizon")  # with device, the tick's parameters are inputs too
+    n = config.ctrl.n
     sizes = gain_sizes(n)
     theta = ca.MX.sym("theta", sum(sizes.values()))
     split = np.cumsum([0] + [sizes[k] for k in GAIN_NAMES]).tolist()
     gains = {k: theta[a:b] for k, a, b in zip(GAIN_NAMES, split[:-1], split[1:])}
     ins = {k: ca.MX.sym(k, horizon.sparsity_in(k)) for k in ("s0", "h", "wall", "ref", "F_delay", "tank")}
-    if c.uncertain_plant:
+    if config.uncertain_plant:
         ins["inertial"] = ca.MX.sym("inertial", horizon.sparsity_in("inertial"))
     ins.update({k: ca.MX.sym(k, horizon.sparsity_in(k)) for k in TICK_PARAMS if device})
     ins["noise"] = ca.MX.sym("noise", horizon.sparsity_in("noise"))
@@ -151,11 +145,11 @@ class Evaluator:
         self.run = run
         self.config = run.config
         so = tune_library(self.config, run.sampling == "tick")
-        self.fixed = {k: np.asarray(v, dtype=float) for k, v in run.args.items() if k not in GAIN_NAMES}
+        # the metric horizon's inputs (t_settle, the bounds with inf for a check not made) but the gains
+        self.fixed = {k: np.asarray(v, dtype=float) for k, v in metric_inputs(run, t_settle).items()
+                      if k not in GAIN_NAMES}
         self.fixed["noise"] = self.fixed["noise"].T
-        self.fixed["t_settle"] = float(t_settle)
         self.fixed["weights"] = np.array([weights[k] for k in COST_TERMS], dtype=float)
-        self.fixed["bounds"] = np.array([run.E_max, run.p_max])
         self.plants = plants
         self._cost = ca.external("hic_tune_cost", str(so))
         self._grad = ca.external("hic_tune_grad", str(so))

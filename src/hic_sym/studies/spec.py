@@ -23,8 +23,9 @@ DISTRIBUTIONS = ("uniform", "loguniform", "normal")
 STUDY_INPUTS = ("mass_scale", "noise_sigma")
 GRAPH_INPUTS = ("T", "h")
 """The inputs a [grid] may cross that change the generated code (the horizon's T/h steps): the sweep
-runs each group of rows that shares them as one compiled batch."""
-_NOT_SWEPT = ("ctrl", "plant", "ref", "wall", "F_noise", "q0", "dq0", "sampling", "h", "T", "dt")  # not numbers, or fix N (dt = h)
+runs each group of rows that shares them on one compiled library."""
+# not numbers, or fixing N (dt: the tick's, h)
+_NOT_SWEPT = ("ctrl", "plant", "ref", "wall", "F_noise", "q0", "dq0", "sampling", "h", "T", "dt")
 
 
 class SpecError(ValueError):
@@ -311,12 +312,15 @@ def dry_check(spec: SweepSpec) -> None:
     from hic_sym.sim.runs import prepare
 
     probes = [{"run": 0}]
-    for k, vals in spec.grid.items():
-        probes += [{"run": 0, k: min(vals)}, {"run": 0, k: max(vals)}]
+    ends = {k: (min(vals), max(vals)) for k, vals in spec.grid.items()}
     for v in spec.vary:
-        lo = v.low if v.low is not None else v.mean - 4 * v.sd
-        hi = v.high if v.high is not None else v.mean + 4 * v.sd
-        probes += [{"run": 0, v.name: lo}, {"run": 0, v.name: hi}]
+        ends[v.name] = (v.low if v.low is not None else v.mean - 4 * v.sd,
+                        v.high if v.high is not None else v.mean + 4 * v.sd)
+    for k, (lo, hi) in ends.items():
+        probes += [{"run": 0, k: lo}, {"run": 0, k: hi}]
+    # and every input at its low end, then at its high end: the checks that join two inputs (the
+    # device tick's f_c below 1 / (2 h), say) see the combinations a grid crosses or a draw may give
+    probes += [{"run": 0, **{k: e[i] for k, e in ends.items()}} for i in (0, 1)] if len(ends) > 1 else []
     for row in probes:
         try:
             if row.get("mass_scale", 1.0) <= 0:

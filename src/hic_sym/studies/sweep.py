@@ -23,9 +23,10 @@ A spec::
     high = 1e5
 
 A ``[grid]`` may also cross ``T`` and ``h`` (``spec.GRAPH_INPUTS``, which change the generated code):
-a chunk's rows are grouped by them, each group one compiled call. A chunk runs as one mapped call of
-the generated metric horizon (``simulate_batch(..., metrics=True)``: the metrics reduced in the loop,
-no logs) and its results are one Arrow record batch, written once as the chunk's Parquet file.
+a chunk's rows are grouped by them, each group one compiled library. A chunk runs as one mapped call
+of the generated metric horizon (``simulate_batch(..., metrics=True)``: the metrics reduced in the
+loop, no logs; a shorter chunk or group, one call a run of the same library) and its results are one
+Arrow record batch, written once as the chunk's Parquet file.
 
 Besides simulate's overrides, two study inputs: ``mass_scale``, the patient's arm: every link's mass
 and inertia about its centre of mass scaled by it in the plant (the controller keeps the nominal
@@ -87,8 +88,9 @@ def _groups(rows: list[dict]) -> list[list[int]]:
 def run_chunk(spec_dict: dict, chunk: int, rows: list[dict]):
     """Run one chunk's rows (on a worker) and return its results as one Arrow record batch: ``run``,
     the varied inputs, ``chunk`` and the metrics. Each group of rows that shares the generated code
-    (``_groups``) is one mapped call of the metric horizon (``simulate_batch(..., metrics=True)``:
-    ``spec.chunk`` runs a call), the per-run Python being the run's overrides alone."""
+    (``_groups``) runs on one library of the metric horizon (``simulate_batch(..., metrics=True)``:
+    a whole chunk one mapped call, a shorter group one call a run), the per-run Python being the
+    run's overrides alone."""
     from hic_sym.sim.simulate import simulate_batch
 
     pa, _ = _pyarrow()
