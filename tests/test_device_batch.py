@@ -15,7 +15,7 @@ import pytest
 
 import hic_sym
 from hic_sym.arm.params import ArmParams
-from hic_sym.sim.runs import SimulationError, prepare
+from hic_sym.sim.runs import prepare
 from hic_sym.sim.simulate import prepare_batch, simulate_batch
 from hic_sym.studies import analysis, sweep
 

@@ -346,3 +346,11 @@ def test_cli_docs_robust_example_converges(tmp_path, capsys):
     # the documented metrics, to their printed digits (1.73 mm, 20.2 deg)
     assert data["metrics_after"]["tracking_mm"] == pytest.approx(1.73, abs=0.01)
     assert data["metrics_after"]["excursion_deg"] == pytest.approx(20.2, abs=0.1)
+
+
+def test_a_run_without_divergence_bounds_is_costed(evaluator, hic_run):
+    """E_max and p_max None (not checked): the metric horizon's bounds are inf, the cost is that of
+    the run with the default bounds, which it does not reach (the same run: exact)."""
+    free = runs.prepare("hic", True, {"E_max": None, "p_max": None})
+    th = tune.theta_of(hic_run.args)
+    assert tune.Evaluator(free, T_SETTLE, tune.DEFAULT_WEIGHTS).cost(th)[0] == evaluator.cost(th)[0]
