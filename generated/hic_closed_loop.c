@@ -12284,4 +12284,4 @@ CASADI_SYMBOL_EXPORT int hic_device_horizon_work_bytes(casadi_int *sz_arg, casad
 
 /* hic_sym: SHA-256 of the inputs these sources were generated from */
 CASADI_SYMBOL_EXPORT const char* hic_closed_loop_source_hash(void);
-const char* hic_closed_loop_source_hash(void) { return "21f17121147a13e7bb03425808a40238e38f1a6a3f1e1552bae52900895b2b31"; }
+const char* hic_closed_loop_source_hash(void) { return "be5eea02ada9fad88781e7a9f06327c8a79bceb90dc047137ca7a67f8340384d"; }

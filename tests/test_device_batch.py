@@ -53,8 +53,12 @@ def test_device_metrics_are_the_log_based_metrics_of_the_device_run(case):
     r = hic_sym.simulate(sc, sampling="tick", **case)
     assert r.backend == "device" and m.backend == "compiled"
     same_metrics(m, analysis.log_metrics(r, t_settle))
+    # the fault bits against the logged bits' OR as integers (the tick's 32 and 64 among them)
+    assert m.faults == int(np.bitwise_or.reduce(r.fault))
     np.testing.assert_array_equal(m.s_end, np.r_[r.q[-1], r.dq[-1]])  # the same tick and plant step: bitwise
     assert m.diverged is None
+    if "dtau_max" in case:
+        assert m.faults & 64  # the slow rate limit cut the torque's change (the tick's own bit)
     if "t_loss" in case:
         assert m.contact_lost_s >= 2.0 and m.contact_losses >= 1  # out of contact from the loss to the end
     if sc == "ic":
@@ -132,8 +136,9 @@ def test_vary_prepares_the_tick_parameters_as_prepare_does():
     (lambda: hic_sym.simulate("hic", sampling="tick", python_loop=True, metrics=True), "python_loop=True"),
     (lambda: hic_sym.simulate("hic", sampling="tick", backend="interpreted"), "backend must be 'compiled'"),
     (lambda: hic_sym.simulate("hic", sampling="device"), "sampling must be one of \\('stage', 'zoh', 'tick'\\)"),
-    (lambda: simulate_batch("hic", [{}, {"f_c": 50.0}]), "f_c is a parameter of the device tick"),
-    (lambda: simulate_batch("hic", [{"sampling": "tick"}, {"sampling": "zoh"}]), "sampling 'zoh'.*sampling 'tick'"),
+    (lambda: simulate_batch("hic", [{}, {"f_c": 50.0}]), "batch\\[1\\]: f_c is a parameter of the device tick"),
+    (lambda: simulate_batch("hic", [{"sampling": "tick"}, {"sampling": "zoh"}]),
+     "batch\\[1\\] needs other generated code than batch\\[0\\] \\(sampling 'zoh' against 'tick'\\)"),
     (lambda: simulate_batch("hic", [{"f_c": 1e3}], sampling="tick", metrics=True), "f_c must be below"),
 ])
 def test_bad_tick_input_is_a_value_error_naming_it(call, match):

@@ -108,8 +108,6 @@ def run_overrides(args) -> dict:
         if name not in TICK_PARAMS[1:]:
             raise ValueError(f"--tick-param must be NAME=V with NAME one of {', '.join(TICK_PARAMS[1:])}, got {name!r}")
         out[name] = value
-    if ticks and out.get("sampling") != "tick":
-        raise ValueError(f"--tick-param {next(iter(ticks))} is a parameter of the device tick: it needs --sampling tick")
     return out
 
 
@@ -233,6 +231,9 @@ def run_from_args(args):
     overrides = {} if arm is None else {"ctrl": arm}
     overrides.update(gains_from_args(args, 3 if arm is None else arm.n))
     overrides.update(run_overrides(args))
+    ticks = [k for k, _ in key_values(getattr(args, "tick_param", None), "--tick-param").items()]
+    if ticks and overrides.get("sampling") != "tick":  # --sampling tick, or a --gains file that sets it
+        raise ValueError(f"--tick-param {ticks[0]} is a parameter of the device tick: it needs --sampling tick")
     return scenario, jla, overrides
 
 

@@ -65,6 +65,7 @@ from hic_sym.control.gains import ControllerGains
 from hic_sym.control.law import (
     CONTROLLER_INPUTS,
     CONTROLLER_OUTPUTS,
+    FAULT_BITS,
     FAULT_TORQUE_SATURATED,
     GAIN_NAMES,
     STATE_NAMES,
@@ -89,12 +90,15 @@ from hic_sym.control.ranges import (
 )
 from hic_sym.control.tank import TANK_NAMES, TankLink, TankParams, tank_budget_expr, tank_flows_expr, tank_scaling_expr
 
-__all__ = ["FAULT_STALE_SENSOR", "FAULT_RATE_LIMITED", "TICK_PARAMS", "TICK_DEFAULTS", "TICK_INPUTS", "TICK_OUTPUTS",
+__all__ = ["FAULT_STALE_SENSOR", "FAULT_RATE_LIMITED", "TICK_FAULT_BITS", "TICK_PARAMS", "TICK_DEFAULTS", "TICK_INPUTS", "TICK_OUTPUTS",
            "state_size", "state_layout", "state_index", "reset_state", "build_tick", "torque_output_expr",
            "check_tick_params"]
 
 FAULT_STALE_SENSOR = 32
 FAULT_RATE_LIMITED = 64
+TICK_FAULT_BITS = {**FAULT_BITS, FAULT_STALE_SENSOR: "the force sensor's counter stalled for k_stale ticks (latched)",
+                   FAULT_RATE_LIMITED: "the torque's change cut by the rate limit dtau_max"}
+"""The device tick's fault bits: the law's (``control.law.FAULT_BITS``) and the tick's own two."""
 TICK_PARAMS = ("dt", "f_c", "dtau_max", "k_stale")
 TICK_DEFAULTS = {"dt": 1e-3, "f_c": 100.0, "dtau_max": 1000.0, "k_stale": 10.0}
 TICK_INPUTS = CONTROLLER_INPUTS + TICK_PARAMS + TANK_NAMES + ("F_seq", "reset", "xs")

@@ -11,7 +11,7 @@ Per sample k (t_k = k h, the logs at the step's start, the last at t = N h):
 - ``tau_abs``: max_i |tau_i| (N m); ``tau_sq``: |tau|^2 (sum over the joints, (N m)^2);
 - ``limits_sq``: the squared excess beyond the joint limits summed over the joints, per joint
   max(0, q_min - q, q - q_max) = q - clip(q, q_min, q_max) (rad^2);
-- ``bits``: the fault bits set (``control.law.FAULT_BITS``);
+- ``bits``: the fault bits set (``control.tick.TICK_FAULT_BITS``: the law's and the device tick's);
 - ``contact``: the wall pushes (F_e,y != 0).
 
 The reductions (``ACCUMULATORS``): the running max of e_sq (its root is the tracking metric,
@@ -35,7 +35,8 @@ import casadi as ca
 import numpy as np
 
 from hic_sym.arm.params import finite_number
-from hic_sym.control.law import FAULT_BITS, finite_expr
+from hic_sym.control.law import finite_expr
+from hic_sym.control.tick import TICK_FAULT_BITS
 
 __all__ = ["T_SETTLE", "check_t_settle", "METRIC_NAMES", "METRIC_UNITS", "WINDOW_TERMS", "ACCUMULATORS",
            "DIVERGENCE_CHECKS", "METRIC_LOGS", "sample_terms", "initial", "update", "accumulate", "window_means", "outputs",
@@ -57,7 +58,7 @@ METRIC_UNITS = {"tracking": "m", "force_rms": "N", "position_rms": "m", "excursi
 WINDOW_TERMS = ("e_sq", "f_sq", "tau_sq", "limits_sq")
 """The per-sample terms averaged over the window t >= t_settle (``window_means``, in this order)."""
 DIVERGENCE_CHECKS = ("nonfinite", "energy", "depth")
-_BITS = tuple(sorted(FAULT_BITS))
+_BITS = tuple(sorted(TICK_FAULT_BITS))  # the law's and the device tick's (its rate limit, its watchdog)
 ACCUMULATORS = ("e_max", "e_sum", "f_sum", "tau_sum", "limits_sum", "count", "excess", "tau", "e_all", "q_all", "tau_all",
                 *(f"bit{b}" for b in _BITS), "lost", "losses", "contact_prev", "E0",
                 *(f"first_{c}" for c in DIVERGENCE_CHECKS))
@@ -108,7 +109,7 @@ def _root(v):
 
 
 def _bits(f) -> list:
-    """The fault bits set in f (an integer-valued double, ``control.law.FAULT_BITS``), highest first
+    """The fault bits set in f (an integer-valued double, ``control.tick.TICK_FAULT_BITS``), highest first
     peeled off by comparisons (no libm call a step), lowest bit first in the result."""
     out = []
     for b in reversed(_BITS):

@@ -160,9 +160,8 @@ def simulate_batch(scenario="hic", batch=(), jla: bool = True, backend: str = "c
     config = preps[0].config
     for i, p in enumerate(preps):
         if p.config != config or p.sampling != preps[0].sampling:
-            raise ValueError(f"batch[{i}] needs other generated code ({p.config}, sampling {p.sampling!r}) than "
-                             f"batch[0] ({config}, sampling {preps[0].sampling!r}): runs must share T/h, the "
-                             "controller's model, the plant and the sampling")
+            raise ValueError(f"batch[{i}] needs other generated code than batch[0] ({_difference(p, preps[0])}): "
+                             "runs must share T/h, the controller's model, the plant and the sampling")
     _check_tick_backend(preps[0], backend, metrics=metrics)
     if int(threads) != threads or threads < 1:
         raise ValueError(f"threads must be a positive whole number, got {threads!r}")
@@ -218,6 +217,16 @@ def _compiled_logs(preps: list, tick: bool, chunk: int, show: bool, threads: int
     return results
 
 
+def _difference(p: PreparedRun, q: PreparedRun) -> str:
+    """What makes two prepared runs need other generated code, in words."""
+    out = [f"sampling {p.sampling!r} against {q.sampling!r}"] if p.sampling != q.sampling else []
+    out += [f"T/h = {p.N} steps against {q.N}"] if p.N != q.N else []
+    out += ["another controller arm (ctrl)"] if p.ctrl != q.ctrl else []
+    out += ["another plant (give uncertain_plant=True to vary its inertia)"] if p.config.plant != q.config.plant else []
+    out += [f"logs {p.logs} against {q.logs}"] if p.logs != q.logs and p.sampling != "tick" else []
+    return "; ".join(out) or "another build configuration"
+
+
 def map_size(chunk: int, threads: int) -> int:
     """The runs a mapped call takes when chunks of ``chunk`` runs are split over ``threads`` threads: a
     chunk's share of the threads, one size (one library) for a whole batch; a shorter chunk's runs
@@ -230,12 +239,16 @@ def prepare_batch(scenario, jla, common: dict, batch, uncertain_plant: bool, met
     the same ``runs.VARYING`` fields as the first, by ``runs.vary`` on it (what varies, validated);
     any other run by ``prepare``."""
     fix = _metric_overrides if metrics else dict
-    first = prepare(scenario, jla, fix({**common, **batch[0]}), uncertain_plant)
     keys = set(batch[0])
     fast = keys <= set(VARYING) and ("plant" not in keys or uncertain_plant)
-    return [first] + [vary(first, b) if fast and set(b) == keys else prepare(scenario, jla, fix({**common, **b}),
-                                                                              uncertain_plant)
-                      for b in batch[1:]]
+    out = []
+    for i, b in enumerate(batch):
+        try:
+            out.append(vary(out[0], b) if i and fast and set(b) == keys
+                       else prepare(scenario, jla, fix({**common, **b}), uncertain_plant))
+        except ValueError as exc:
+            raise ValueError(f"batch[{i}]: {exc}") if len(batch) > 1 else exc from None
+    return out
 
 
 def _on_executor(executor, chunk: int, show: bool, scenario, batch: list, *args) -> list:
