@@ -230,8 +230,11 @@ def run_from_args(args):
                              f"path); for the arm of {args.urdf} give --scenario-file FILE (docs/cli.md)")
     overrides = {} if arm is None else {"ctrl": arm}
     overrides.update(gains_from_args(args, 3 if arm is None else arm.n))
-    overrides.update(run_overrides(args))
-    ticks = [k for k, _ in key_values(getattr(args, "tick_param", None), "--tick-param").items()]
+    from hic_sym.control.tick import TICK_PARAMS
+
+    run_kw = run_overrides(args)
+    overrides.update(run_kw)
+    ticks = [k for k in TICK_PARAMS[1:] if k in run_kw]  # from --tick-param
     if ticks and overrides.get("sampling") != "tick":  # --sampling tick, or a --gains file that sets it
         raise ValueError(f"--tick-param {ticks[0]} is a parameter of the device tick: it needs --sampling tick")
     return scenario, jla, overrides

@@ -23,7 +23,7 @@ from pathlib import Path
 
 import numpy as np
 
-__all__ = ["CFunction"]
+__all__ = ["CFunction", "on_threads"]
 
 
 class CFunction:
@@ -159,3 +159,26 @@ class CFunction:
                 if v.size != buf.size:
                     raise ValueError(f"{key} must have {buf.size} entries (or 1), got {v.size}") from None
                 buf[:] = v
+
+
+def on_threads(work, items, threads: int, *bases: CFunction) -> list:
+    """``work(item, *instances)`` for each of ``items``, results in order, on ``threads`` threads (one
+    when there is one item), each thread calling its own copies of the ``bases`` (``CFunction.copy``:
+    their own buffers, the shared instances left untouched). The library releases the GIL during a
+    call, so the threads run at once."""
+    items = list(items)
+    if threads <= 1 or len(items) <= 1:
+        fns = tuple(b.copy() for b in bases)
+        return [work(item, *fns) for item in items]
+    import concurrent.futures as cf
+    import threading
+
+    local = threading.local()
+
+    def own(item):
+        if not hasattr(local, "fns"):
+            local.fns = tuple(b.copy() for b in bases)
+        return work(item, *local.fns)
+
+    with cf.ThreadPoolExecutor(min(int(threads), len(items))) as pool:
+        return list(pool.map(own, items))

@@ -24,7 +24,7 @@ import casadi as ca
 import numpy as np
 
 from hic_sym.codegen import build as codegen
-from hic_sym.codegen.runtime import CFunction
+from hic_sym.codegen.runtime import CFunction, on_threads
 from hic_sym.sim.closed_loop import build_closed_loop, build_horizon, check_logs
 from hic_sym.sim.device_horizon import build_device_horizon
 from hic_sym.sim.metrics import DIVERGENCE_CHECKS, METRIC_LOGS, METRIC_NAMES, T_SETTLE, check_t_settle
@@ -181,36 +181,22 @@ def run_metrics_batch(preps: list[PreparedRun], t_settle: float = T_SETTLE, back
     if backend == "compiled":
         batch = -(-len(preps) // int(threads)) if batch is None else int(batch)
         try:
-            many = metrics_c_function(config, batch, device)
             one = metrics_c_function(config, batch, device, single=True)
+            many = one if batch == 1 else metrics_c_function(config, batch, device)
         except codegen.BuildError as exc:
             warnings.warn(f"compiled backend unavailable ({exc}); using the interpreted Function",
                           codegen.FallbackWarning, stacklevel=2)
         else:
             parts = call_plan(inputs, batch, int(threads))
 
-            def call(part, fns):
+            def call(part, one_fn, map_fn):
                 if part[0] == "map":  # one call of the map
-                    out = fns[1](copy=True, **_stacked(part[1], fns[1].names_in))
+                    out = map_fn(copy=True, **_stacked(part[1], map_fn.names_in))
                     return out["metrics"].reshape(batch, -1), out["s_end"].reshape(batch, -1)
-                outs = [fns[0](copy=True, **i) for i in part[1]]  # one call a run
+                outs = [one_fn(copy=True, **i) for i in part[1]]  # one call a run
                 return np.array([o["metrics"] for o in outs]), np.array([o["s_end"] for o in outs])
 
-            if threads > 1 and len(parts) > 1:
-                import concurrent.futures as cf
-                import threading
-
-                local = threading.local()
-
-                def own(part):  # one instance (its own buffers) a thread
-                    if not hasattr(local, "fns"):
-                        local.fns = (one.copy(), many.copy())
-                    return call(part, local.fns)
-
-                with cf.ThreadPoolExecutor(min(int(threads), len(parts))) as pool:
-                    got = list(pool.map(own, parts))
-            else:
-                got = [call(part, (one, many)) for part in parts]
+            got = on_threads(call, parts, int(threads), one, many)
             rows = np.concatenate([m for m, _ in got])
             ends = np.concatenate([s for _, s in got])
             return [metrics_of(p, r, s, t_settle, "compiled", raise_on_divergence) for p, r, s in zip(preps, rows, ends)]

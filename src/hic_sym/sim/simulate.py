@@ -6,6 +6,7 @@ import functools
 
 import numpy as np
 
+from hic_sym.codegen.runtime import on_threads
 from hic_sym.progress import progress
 from hic_sym.sim.batch import RunMetrics, run_metrics_batch
 from hic_sym.sim.library import check_backend, compiled_c, horizon_function
@@ -193,28 +194,19 @@ def simulate_batch(scenario="hic", batch=(), jla: bool = True, backend: str = "c
 
 def _compiled_logs(preps: list, tick: bool, chunk: int, show: bool, threads: int, raise_: bool) -> list:
     """``simulate_batch``'s runs with their logs through the compiled library straight through ctypes
-    (``hic_horizon``, or ``hic_device_horizon`` for ``sampling="tick"``), one instance (own buffers)
-    per thread: the GIL is released during each call, so the threads run in parallel, and nothing is
-    converted."""
-    import concurrent.futures as cf
-    import threading
-
+    (``hic_horizon``, or ``hic_device_horizon`` for ``sampling="tick"``), on ``threads`` threads
+    (``runtime.on_threads``: an instance with its own buffers a thread), nothing converted."""
     from hic_sym.sim.device import device_result
 
-    base, local = compiled_c("hic_device_horizon" if tick else "hic_horizon", preps[0].config), threading.local()
+    base = compiled_c("hic_device_horizon" if tick else "hic_horizon", preps[0].config)
 
-    def one(p):
-        if not hasattr(local, "fn"):
-            local.fn = base.copy()
+    def one(p, fn):
         if tick:
-            return device_result(p, local.fn, raise_on_divergence=raise_)
-        return finish(p, local.fn(copy=True, **p.args), "compiled", raise_on_divergence=raise_)
+            return device_result(p, fn, raise_on_divergence=raise_)
+        return finish(p, fn(copy=True, **p.args), "compiled", raise_on_divergence=raise_)
 
-    results = []
-    with cf.ThreadPoolExecutor(threads) as pool:
-        for a in _progress(range(0, len(preps), chunk), show, f"{len(preps)} runs"):
-            results.extend(pool.map(one, preps[a:a + chunk]) if threads > 1 else map(one, preps[a:a + chunk]))
-    return results
+    return [r for a in _progress(range(0, len(preps), chunk), show, f"{len(preps)} runs")
+            for r in on_threads(one, preps[a:a + chunk], threads, base)]
 
 
 def _difference(p: PreparedRun, q: PreparedRun) -> str:
