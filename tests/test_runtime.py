@@ -66,3 +66,26 @@ def test_horizon_layout_is_one_row_per_time_point():
     r = hic_sym.simulate("ic")
     H(s0=np.r_[r.q[0], r.dq[0]], h=1e-3, S=[1, 1], wall=[0, 0, 0, np.inf], ref=r.scenario.ref.vector())  # t_loss: never
     np.testing.assert_array_equal(H.outputs["s"][:, :3], r.q)
+
+
+def test_on_threads_gives_each_thread_its_own_kept_copy(tick):
+    """on_threads calls work with copies of the base, one a thread, kept from one call to the next
+    (a run-by-run loop must not load the library again each run): the base itself is never handed
+    out, the results are in order and equal to the base's own."""
+    from hic_sym.codegen.runtime import on_threads
+
+    qs = np.random.default_rng(43).uniform(-1, 1, (8, 3))
+
+    def work(q, fn):
+        return id(fn), threading.get_ident(), fn(copy=True, q=q, dq=np.zeros(3), x_d=[0.4, 0.13])["tau"]
+
+    for threads in (1, 2):
+        first = on_threads(work, qs, threads, tick)
+        again = on_threads(work, qs, threads, tick)
+        owners = {}
+        for fn_id, ident, _ in first + again:
+            assert fn_id != id(tick)
+            assert owners.setdefault(ident, fn_id) == fn_id  # one copy a thread, the same next time
+        fresh = tick.copy()  # the copies' other inputs are the defaults (the base's may have been set)
+        for q, (_, _, tau) in zip(qs, again):
+            np.testing.assert_array_equal(tau, fresh(copy=True, q=q, dq=np.zeros(3), x_d=[0.4, 0.13])["tau"])

@@ -17,7 +17,10 @@ nothing there) is an empty array.
 
 from __future__ import annotations
 
+import concurrent.futures
 import ctypes
+import functools
+import os
 import threading
 from pathlib import Path
 
@@ -87,6 +90,7 @@ class CFunction:
         self._ptrs = (ctypes.addressof(self._arg), ctypes.addressof(self._res),
                       self._iw.ctypes.data, self._w.ctypes.data)
         self._lock = threading.Lock()
+        self._threads = threading.local()
 
     @staticmethod
     def _sym(lib, name: str, required: bool = True):
@@ -109,6 +113,15 @@ class CFunction:
     def copy(self) -> CFunction:
         """A new instance with its own memory (inputs reset to the defaults)."""
         return CFunction(self.so_path, self.name, self.real)
+
+    def thread_copy(self) -> CFunction:
+        """The calling thread's own copy of this instance (``copy``), made on the thread's first call
+        and kept: a loop that calls it run after run loads the library once, not once a run. Its
+        inputs keep the last run's values: set every input a run reads."""
+        fn = getattr(self._threads, "copy", None)
+        if fn is None:
+            fn = self._threads.copy = self.copy()
+        return fn
 
     def eval(self) -> None:
         """Evaluate on the current input buffers; results land in ``outputs``."""
@@ -161,24 +174,24 @@ class CFunction:
                 buf[:] = v
 
 
-def on_threads(work, items, threads: int, *bases: CFunction) -> list:
-    """``work(item, *instances)`` for each of ``items``, results in order, on ``threads`` threads (one
-    when there is one item), each thread calling its own copies of the ``bases`` (``CFunction.copy``:
-    their own buffers, the shared instances left untouched). The library releases the GIL during a
-    call, so the threads run at once."""
-    items = list(items)
-    if threads <= 1 or len(items) <= 1:
-        fns = tuple(b.copy() for b in bases)
-        return [work(item, *fns) for item in items]
-    import concurrent.futures as cf
-    import threading
+@functools.cache
+def _pool(threads: int, pid: int) -> concurrent.futures.ThreadPoolExecutor:
+    """A pool of ``threads`` threads kept for the process (``pid``: a forked child makes its own), so
+    that its threads' copies (``CFunction.thread_copy``) outlive one batch."""
+    return concurrent.futures.ThreadPoolExecutor(threads, thread_name_prefix=f"hic_sym{threads}")
 
-    local = threading.local()
+
+def on_threads(work, items, threads: int, *bases: CFunction) -> list:
+    """``work(item, *instances)`` for each of ``items``, results in order, on ``threads`` threads (the
+    calling thread when there is one, or one item), each thread calling its own copies of the
+    ``bases`` (``CFunction.thread_copy``: their own buffers, made once a thread, the shared instances
+    left untouched). The library releases the GIL during a call, so the threads run at once; the
+    pool's threads are kept for the next call."""
+    items = list(items)
 
     def own(item):
-        if not hasattr(local, "fns"):
-            local.fns = tuple(b.copy() for b in bases)
-        return work(item, *local.fns)
+        return work(item, *(b.thread_copy() for b in bases))
 
-    with cf.ThreadPoolExecutor(min(int(threads), len(items))) as pool:
-        return list(pool.map(own, items))
+    if threads <= 1 or len(items) <= 1:
+        return [own(item) for item in items]
+    return list(_pool(min(int(threads), len(items)), os.getpid()).map(own, items))
