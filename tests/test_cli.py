@@ -75,6 +75,7 @@ def test_bench_command_writes_table_and_chart(tmp_path, capsys):
     table = (tmp_path / "bench.md").read_text()
     assert "ctypes tick" in table and "compiled full horizon (simulate) |" in table
     assert "| one step |" in table  # the operation counts
+    assert "| hic_jla 4 s: the metric horizon from C (hic_run_metrics) |" in table  # its own floor program ran
     assert (tmp_path / "bench.png").stat().st_size > 5_000
 
 

@@ -35,16 +35,26 @@ def missing_compiler() -> str | None:
 
 
 @contextlib.contextmanager
-def floor_program(repeats: int, flags: list[str] | None = None):
+def floor_program(repeats: int, flags: list[str] | None = None, metrics: bool = False):
     """The C floor program (``firmware/horizon_floor.c`` linked with the generated ``hic_horizon``, the
-    inputs simulate passes in a file), built once: yields ``run() -> (median, min, check)`` of
-    ``repeats`` calls (s, s, the final state's sum) and the flags. A program that does not build or run is a
-    ``BuildError``."""
-    p = prepare("hic", True, {})
-    cf = c_function("hic_horizon", p.config)
-    cf.set(**p.args)
+    inputs simulate passes in a file; with ``metrics`` the metric horizon ``hic_run_metrics`` of
+    ``simulate(..., metrics=True)`` instead), built once: yields ``run() -> (median, min, check)`` of
+    ``repeats`` calls (s, s, the final state's sum) and the flags. A program that does not build or
+    run is a ``BuildError``."""
+    from hic_sym.sim.batch import metric_inputs, metrics_c_function, metrics_library
+    from hic_sym.sim.metrics import T_SETTLE
+
+    if metrics:
+        p = prepare("hic", True, {"logs": ()})
+        cf, args = metrics_c_function(p.config, 1, False, single=True).copy(), metric_inputs(p, T_SETTLE)
+        gen = Path(metrics_library(p.config, 1, False)).parent.parent
+        source, fn = gen / "hic_metrics.c", ["-DHIC_FLOOR_FN=hic_run_metrics", '-DHIC_FLOOR_HEADER="hic_metrics.h"']
+    else:
+        p = prepare("hic", True, {})
+        cf, args, gen = c_function("hic_horizon", p.config), p.args, codegen.config_dir(p.config)
+        source, fn = gen / "hic_closed_loop.c", []
+    cf.set(**args)
     flags = [*codegen.user_cflags(), "-std=c99"] if flags is None else list(flags)
-    gen = codegen.config_dir(p.config)
     with tempfile.TemporaryDirectory() as tmp:
         tmp = Path(tmp)
         with open(tmp / "inputs.bin", "wb") as f:
@@ -54,8 +64,8 @@ def floor_program(repeats: int, flags: list[str] | None = None):
 
         def run() -> tuple[float, float, float]:
             if not exe.exists():
-                cmd = [codegen.compiler(), *flags, f"-DHIC_FLOOR_REPEATS={int(repeats)}", f"-I{gen}",
-                       str(target.FIRMWARE / "horizon_floor.c"), str(gen / "hic_closed_loop.c"), "-o", str(exe), "-lm"]
+                cmd = [codegen.compiler(), *flags, f"-DHIC_FLOOR_REPEATS={int(repeats)}", *fn, f"-I{gen}",
+                       str(target.FIRMWARE / "horizon_floor.c"), str(source), "-o", str(exe), "-lm"]
                 build = subprocess.run(cmd, capture_output=True, text=True)
                 if build.returncode != 0:
                     raise codegen.BuildError(f"{' '.join(cmd)} failed:\n{build.stderr.strip()}")
@@ -68,35 +78,47 @@ def floor_program(repeats: int, flags: list[str] | None = None):
         yield run, flags
 
 
-def c_floor(repeats: int = 200, flags: list[str] | None = None, rounds: int = 1) -> dict:
+def c_floor(repeats: int = 50, flags: list[str] | None = None, rounds: int = 1) -> dict:
     """The C floor of ``simulate("hic", jla=True)``: ``firmware/horizon_floor.c`` calls the generated
     ``hic_horizon`` linked into the program (no shared library, no Python) on the inputs simulate
-    passes, ``repeats`` times a round; between rounds ``simulate("hic", jla=True)`` itself, then
-    ``simulate("hic", jla=True, metrics=True)`` (the metrics reduced in the generated loop, no logs),
-    are timed as many times each, so that all see the same state of a shared machine. Returns the
-    floor's median and min (s), simulate's and the metrics run's medians over the same rounds, the
-    flags, and the final state's sum checked against simulate's (ValueError if they differ beyond
-    rounding)."""
+    passes, ``repeats`` times a round; in each round too the metric horizon of ``simulate(...,
+    metrics=True)`` called from C the same way (``floor_program(metrics=True)``: what Python adds to
+    it is the rest of that run's time), then ``simulate("hic", jla=True)`` and ``simulate("hic",
+    jla=True, metrics=True)`` (the metrics reduced in the generated loop, no logs), each ``repeats``
+    times, so that all see the same state of a shared machine. Returns the medians over all rounds
+    (s; the floor's min too), each round's ratio of the metrics run to the floor, the flags, and the
+    final states' sums checked against simulate's (ValueError if they differ beyond rounding)."""
     ref = simulate("hic", jla=True)
     simulate("hic", jla=True, metrics=True)  # built (once) before it is timed
-    floor, sim, met = [], [], []
-    with floor_program(repeats, flags) as (run, flags):
+    times: dict[str, list] = {"floor": [], "metric_floor": [], "simulate": [], "metrics": [], "ratio": []}
+    checks = []
+    with floor_program(repeats, flags) as (run, flags), floor_program(repeats, flags, metrics=True) as (run_m, _):
         for _ in range(int(rounds)):
-            median, low, check = run()
-            floor.append((median, low))
-            for times, kw in ((sim, {}), (met, {"metrics": True})):  # each its own repeated calls
+            round_ = {}
+            for key, program in (("floor", run), ("metric_floor", run_m)):
+                median, low, check = program()
+                times[key].append(median)
+                times.setdefault(f"{key}_min", []).append(low)
+                checks.append(check)
+                round_[key] = median
+            for key, kw in (("simulate", {}), ("metrics", {"metrics": True})):  # each its own repeated calls
+                own = []
                 for _ in range(int(repeats)):
                     t0 = time.perf_counter()
                     simulate("hic", jla=True, **kw)
-                    times.append(time.perf_counter() - t0)
+                    own.append(time.perf_counter() - t0)
+                times[key].extend(own)
+                round_[key] = statistics.median(own)
+            times["ratio"].append(round_["metrics"] / round_["floor"])
     expected = float(ref.q[-1].sum() + ref.dq[-1].sum())
-    # the same generated code on the same inputs, compiled twice: equal but for rounding of an O(1) sum
-    if abs(check - expected) > 1e-9 * max(1.0, abs(expected)):
-        raise ValueError(f"the C floor's final state (check = {check!r}, the sum of q and dq) is not "
-                         f"simulate's ({expected!r}): they differ by {abs(check - expected):.3g}")
-    return {"median": statistics.median(m for m, _ in floor), "min": min(lo for _, lo in floor), "flags": flags,
-            "deviation": abs(check - expected), "simulate": statistics.median(sim), "metrics": statistics.median(met),
-            "rounds": int(rounds)}
+    # the same generated step on the same inputs, compiled twice: equal but for rounding of an O(1) sum
+    worst = max(abs(c - expected) for c in checks)
+    if worst > 1e-9 * max(1.0, abs(expected)):
+        raise ValueError(f"a C floor program's final state (the sum of q and dq) is not simulate's ({expected!r}): "
+                         f"they differ by up to {worst:.3g} ({checks!r})")
+    out = {k: statistics.median(v) for k, v in times.items() if not k.endswith("_min")}
+    return {**out, "min": min(times["floor_min"]), "metric_floor_min": min(times["metric_floor_min"]),
+            "ratios": times["ratio"], "flags": flags, "deviation": worst, "rounds": int(rounds)}
 
 
 def c_floor_table(quick: bool = False) -> list[str]:
@@ -106,18 +128,24 @@ def c_floor_table(quick: bool = False) -> list[str]:
     why = missing_compiler()
     if why:
         return [f"C floor: skipped: {why}"]
-    f = c_floor(40 if quick else 100, rounds=2 if quick else 5)
+    f = c_floor(30 if quick else 50, rounds=3 if quick else 10)
+    floor = f["floor"]
+    ratios = ", ".join(f"{r:.3f}" for r in f["ratios"])
     return ["The C floor: the generated hic_horizon linked into a C program (no shared library, no Python), "
             f"the same inputs as simulate, {' '.join(f['flags'])}; its final state checked against simulate's "
-            f"(deviation {f['deviation']:.1e}); {f['rounds']} rounds, each the floor program then as many "
+            f"(deviation {f['deviation']:.1e}); {f['rounds']} rounds, each the floor program, the metric horizon "
+            "of `simulate(..., metrics=True)` called from C the same way, then as many "
             "`simulate(\"hic\", jla=True)` and `simulate(\"hic\", jla=True, metrics=True)` calls (the metrics "
-            "reduced in the generated loop, no logs; bar: at most 1.05x the floor):", "",
-            "| case | median | min | / floor |", "| --- | ---: | ---: | ---: |",
-            f"| hic_jla 4 s: C floor | {format_seconds(f['median'])} | {format_seconds(f['min'])} | |",
+            "reduced in the generated loop, no logs; bar: at most 1.05x the floor); medians over all rounds:", "",
+            "| case | median | min | / floor | / metric horizon from C |", "| --- | ---: | ---: | ---: | ---: |",
+            f"| hic_jla 4 s: C floor (hic_horizon from C) | {format_seconds(floor)} | {format_seconds(f['min'])} | | |",
+            f"| hic_jla 4 s: the metric horizon from C (hic_run_metrics) | {format_seconds(f['metric_floor'])} | "
+            f"{format_seconds(f['metric_floor_min'])} | {f['metric_floor'] / floor:.3f} | |",
             f"| hic_jla 4 s: simulate(\"hic\", jla=True), between the floor's rounds | {format_seconds(f['simulate'])} "
-            f"| | {f['simulate'] / f['median']:.3f} |",
+            f"| | {f['simulate'] / floor:.3f} | |",
             f"| hic_jla 4 s: simulate(\"hic\", jla=True, metrics=True), the same rounds | "
-            f"{format_seconds(f['metrics'])} | | {f['metrics'] / f['median']:.3f} |"]
+            f"{format_seconds(f['metrics'])} | | {f['metrics'] / floor:.3f} | {f['metrics'] / f['metric_floor']:.3f} |",
+            "", f"simulate(metrics=True) / floor, round by round: {ratios} (median {statistics.median(f['ratios']):.3f})."]
 
 
 def tick_timing_table(quick: bool = False) -> list[str]:

@@ -151,6 +151,8 @@ def call_plan(inputs: list, batch: int, threads: int) -> list[tuple[str, list]]:
     runs) for the rest, one call a run, split evenly over the threads; all of them one call a run,
     split so, when there are fewer whole maps than threads (a short chunk: its runs spread over the
     threads, not one thread running a map while the others idle)."""
+    if len(inputs) == 1:
+        return [("one", list(inputs))]
     whole = len(inputs) // batch if batch > 1 else 0
     if whole < threads and threads > 1:
         whole = 0

@@ -37,7 +37,7 @@ import numpy as np
 from hic_sym.arm.model import ArmModel
 from hic_sym.arm.params import ArmParams
 from hic_sym.control.gains import ControllerGains
-from hic_sym.control.law import GAIN_NAMES, controller_expr, gain_symbols, scalar_default
+from hic_sym.control.law import FAULT_BITS, GAIN_NAMES, controller_expr, gain_symbols, scalar_default
 from hic_sym.control.tank import N_TANK, N_TANK_STATE, TankLink, tank_budget_expr, tank_flows_expr, tank_scaling_expr
 from hic_sym.sim import metrics as run_metrics
 from hic_sym.sim.environment import N_DELAY, N_WALL, N_WALL_FORCE, sensor_expr, wall_force_expr
@@ -301,7 +301,7 @@ def _accumulate(loop: ClosedLoop, acc, k, h, logs: dict, s, params: dict, extra)
     state s = (q, dq) and the parameters; extra = (t_settle, E_max, p_max)."""
     ctrl = loop.ctrl or ArmParams.paper()
     return run_metrics.accumulate(acc, k, h, logs, s, params["S"], params["wall"], ctrl.q_min, ctrl.q_max, extra[0],
-                                  extra[1:3])
+                                  extra[1:3], tuple(FAULT_BITS))  # the law's bits: no device tick here
 
 
 def _metric_horizon(loop: ClosedLoop, N: int, name: str, packed: ca.Function, invariants: ca.Function, sym,

@@ -108,15 +108,16 @@ def _root(v):
     return ca.if_else(zero, 0.0, ca.sqrt(ca.if_else(zero, 1.0, v)))
 
 
-def _bits(f) -> list:
-    """The fault bits set in f (an integer-valued double, ``control.tick.TICK_FAULT_BITS``), highest first
-    peeled off by comparisons (no libm call a step), lowest bit first in the result."""
-    out = []
-    for b in reversed(_BITS):
+def _bits(f, bits) -> dict:
+    """Which of ``bits`` (fault bits, ``control.tick.TICK_FAULT_BITS``) are set in f, an integer-valued
+    double of those bits alone, by bit (1.0 or 0.0): the highest first peeled off by comparisons (no
+    libm call a step)."""
+    out = {}
+    for b in sorted(bits, reverse=True):
         on = f >= b
-        out.append(on * 1.0)
+        out[b] = on * 1.0
         f = f - b * on
-    return out[::-1]
+    return out
 
 
 def _entry(v, i):
@@ -124,25 +125,28 @@ def _entry(v, i):
     return v[i] if _symbolic(v) else np.asarray(v)[..., i]
 
 
-def sample_terms(x, x_d, F_e, F_d, tau, q, fault, S, q_min, q_max) -> dict:
+def sample_terms(x, x_d, F_e, F_d, tau, q, fault, S, q_min, q_max, bits=_BITS) -> dict:
     """The per-sample terms (see the module's docstring) of one sample (SX columns) or of every
-    sample at once ((samples, dim) arrays, one entry per sample)."""
+    sample at once ((samples, dim) arrays, one entry per sample); ``bits``: the fault bits the loop can
+    set (all of ``control.tick.TICK_FAULT_BITS`` unless told: a horizon without the device tick sets
+    the law's alone, and the others are then not peeled off a step)."""
     e_sq = f_sq = 0.0
     for i in range(2):
         pos = _entry(S, i) == 1.0
         e_sq = e_sq + _where(pos, (_entry(x, i) - _entry(x_d, i)) ** 2, 0.0)
         f_sq = f_sq + _where(_entry(S, i) == 0.0, (_entry(F_e, i) - _entry(F_d, i)) ** 2, 0.0)
     n = len(q_min)
-    beyond = [v for i in range(n) for v in (q_min[i] - _entry(q, i), _entry(q, i) - q_max[i])]
-    excess = _max(0.0, *beyond)
-    tau_abs = [abs(_entry(tau, i)) for i in range(n)]
     qs = [_entry(q, i) for i in range(n)]
-    # q - clip(q): 0 within the limits (q - q), the excess beyond them, NaN for a NaN q on either path
-    out = [v - _where(v < lo, lo, _where(v > hi, hi, v)) for v, lo, hi in zip(qs, q_min, q_max)]
-    return {"e_sq": e_sq, "f_sq": f_sq, "excess": excess, "tau_abs": _max(0.0, *tau_abs),
+    # per joint, the larger of q_min - q and q - q_max (q_min < q_max: at most one is positive; NaN for
+    # a NaN q), then 0 within the limits: the angle beyond one (a comparison, no libm call a sample)
+    beyond = [_where(lo - v > v - hi, lo - v, v - hi) for v, lo, hi in zip(qs, q_min, q_max)]
+    out = [_where(b < 0.0, 0.0, b) for b in beyond]
+    tau_abs = [abs(_entry(tau, i)) for i in range(n)]
+    return {"e_sq": e_sq, "f_sq": f_sq, "excess": _max(0.0, *out), "excess_parts": out,
+            "tau_abs": _max(0.0, *tau_abs), "tau_parts": tau_abs,
             "tau_sq": sum(_entry(tau, i) ** 2 for i in range(n)), "limits_sq": sum(v ** 2 for v in out),
-            "bits": _bits(_entry(fault, 0)), "contact": _entry(F_e, 1) != 0.0, "y": _entry(x, 1),
-            "q_all": sum(abs(_entry(q, i)) for i in range(n)), "tau_all": sum(tau_abs)}
+            "bits": _bits(_entry(fault, 0), bits), "contact": _entry(F_e, 1) != 0.0, "y": _entry(x, 1),
+            "q_all": sum(abs(v) for v in qs), "tau_all": sum(tau_abs)}
 
 
 def initial(contact0=0.0, E0=0.0) -> list:
@@ -166,22 +170,25 @@ def update(acc, k, h, terms: dict, s, E, wall, t_settle, bounds):
            "f_sum": a["f_sum"] + ca.if_else(w, terms["f_sq"], 0.0), "count": a["count"] + w,
            "tau_sum": a["tau_sum"] + ca.if_else(w, terms["tau_sq"], 0.0),
            "limits_sum": a["limits_sum"] + ca.if_else(w, terms["limits_sq"], 0.0),
-           "excess": _max(a["excess"], terms["excess"]), "tau": _max(a["tau"], terms["tau_abs"]),
+           # the running maxima over the sample's parts (all >= 0, as the maxima are from the start)
+           "excess": _max(a["excess"], *terms["excess_parts"]), "tau": _max(a["tau"], *terms["tau_parts"]),
            "e_all": a["e_all"] + terms["e_sq"], "q_all": a["q_all"] + terms["q_all"],
            "tau_all": a["tau_all"] + terms["tau_all"],
-           **{f"bit{b}": a[f"bit{b}"] + v > 0 for b, v in zip(_BITS, terms["bits"])},  # OR of 0/1 flags
+           # the OR of 0/1 flags; a bit the loop cannot set stays as it was (0)
+           **{f"bit{b}": (a[f"bit{b}"] + terms["bits"][b] > 0) if b in terms["bits"] else a[f"bit{b}"] for b in _BITS},
            "lost": a["lost"] + w * (1 - c), "losses": a["losses"] + w * prev * (1 - c), "contact_prev": c, "E0": E0,
            **{f"first_{name}": ca.if_else(checks[name] * (a[f"first_{name}"] > k), k, a[f"first_{name}"])
               for name in DIVERGENCE_CHECKS}}  # the first k it trips (inf: not yet)
     return ca.vertcat(*[new[k_] for k_ in ACCUMULATORS])
 
 
-def accumulate(acc, k, h, logs: dict, s, S, wall, q_min, q_max, t_settle, bounds):
+def accumulate(acc, k, h, logs: dict, s, S, wall, q_min, q_max, t_settle, bounds, bits=_BITS):
     """``update`` after sample k (t = k h) from the sample's logs by name (``METRIC_LOGS``), the state
-    s = (q, dq), the selection S, the ``wall`` input, the joint limits (rad), t_settle and bounds: what
-    a horizon (``closed_loop.build_horizon``, ``device_horizon.build_device_horizon``) calls a sample."""
+    s = (q, dq), the selection S, the ``wall`` input, the joint limits (rad), t_settle, bounds and the
+    fault bits the loop can set (``sample_terms``): what a horizon (``closed_loop.build_horizon``,
+    ``device_horizon.build_device_horizon``) calls a sample."""
     terms = sample_terms(logs["x"], logs["x_d"], logs["F_e"], logs["F_d"], logs["tau"], s[:len(q_min)], logs["fault"],
-                         S, q_min, q_max)
+                         S, q_min, q_max, bits)
     return update(acc, k, h, terms, s, logs["E"], wall, t_settle, bounds)
 
 
@@ -245,7 +252,7 @@ def reduce_logs(terms: dict, t: np.ndarray, t_settle: float) -> dict:
     return {"tracking": float(np.sqrt(np.max(terms["e_sq"]))), "force_rms": float(np.sqrt(np.mean(terms["f_sq"][w]))),
             "position_rms": float(np.sqrt(np.mean(terms["e_sq"][w]))),
             "excursion": float(max(np.max(terms["excess"]), 0.0) * _DEG), "peak_tau": float(np.max(terms["tau_abs"])),
-            "faults": int(sum(b * int(np.max(v)) for b, v in zip(_BITS, terms["bits"]))),
+            "faults": int(sum(b * int(np.max(v)) for b, v in terms["bits"].items())),
             "contact_lost_s": float(dt * np.sum(w * (1 - c))), "contact_losses": int(np.sum(w * prev * (1 - c))),
             "effort_rms": float(np.sqrt(np.mean(terms["tau_sq"][w]))),
             "limits_rms": float(_DEG * np.sqrt(np.mean(terms["limits_sq"][w])))}

@@ -45,8 +45,10 @@ def _mass_function(key: tuple) -> ca.Function:
     return ca.Function("m_eff_y", [q, inertial], [1.0 / ca.mtimes(Jy, ca.solve(model.M(q, inertial), Jy.T))])
 
 
-def _effective_mass_y(plant: ArmParams, q0) -> float:
-    """The plant's effective mass at the hand along y at q0 (kg): 1 / (J M^-1 J^T)_yy."""
+@functools.lru_cache(maxsize=256)
+def _effective_mass_y(plant: ArmParams, q0: tuple) -> float:
+    """The plant's effective mass at the hand along y at q0 (kg): 1 / (J M^-1 J^T)_yy; kept for the
+    last 256 (plant, q0) (a run repeated, or a sweep over the gains or the wall, evaluates it once)."""
     key = tuple((f.name, getattr(plant, f.name)) for f in dataclasses.fields(plant) if f.name not in _INERTIAL)
     return float(_mass_function(key)(q0, inertial_vector(plant)))
 
@@ -65,5 +67,5 @@ def contact_step_ratio(h: float, wall: WallParams, plant: ArmParams, q0, M_d: fl
     makes the hand behave like M_d; a mismatch or a saturation exposes the plant's own mass)."""
     if wall.K_e == 0.0 and wall.B_e == 0.0:
         return 0.0
-    m = min(_effective_mass_y(plant, np.asarray(q0, dtype=float)), M_d)
+    m = min(_effective_mass_y(plant, tuple(float(v) for v in np.ravel(q0))), M_d)
     return h * (math.sqrt(wall.K_e / m) + wall.B_e / m)

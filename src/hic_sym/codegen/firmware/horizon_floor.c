@@ -3,6 +3,9 @@
  * the inputs simulate() passes (read from a file of raw doubles, input by input, in the Function's
  * order and memory layout), and times HIC_FLOOR_REPEATS calls one by one (clock_gettime). Prints the
  * median and min in ns and a checksum of the final state (to compare with simulate's).
+ * Another generated horizon whose first output ends with the final state (the metric horizon
+ * hic_run_metrics: its s_end) is timed the same way with -DHIC_FLOOR_FN=hic_run_metrics
+ * -DHIC_FLOOR_HEADER='"hic_metrics.h"'.
  * Build: cc -std=c99 -O3 -I generated horizon_floor.c generated/hic_closed_loop.c -lm */
 #define _POSIX_C_SOURCE 199309L
 #include <stdint.h>
@@ -11,7 +14,14 @@
 #include <time.h>
 
 #include "host_clock.h"
-#include "hic_closed_loop.h"
+#ifndef HIC_FLOOR_FN
+#define HIC_FLOOR_FN hic_horizon
+#define HIC_FLOOR_HEADER "hic_closed_loop.h"
+#endif
+#include HIC_FLOOR_HEADER
+#define HIC_CAT2(a, b) a##b
+#define HIC_CAT(a, b) HIC_CAT2(a, b)
+#define FLOOR(suffix) HIC_CAT(HIC_FLOOR_FN, suffix)
 
 #ifndef HIC_FLOOR_REPEATS
 #define HIC_FLOOR_REPEATS 200
@@ -26,7 +36,7 @@ static int cmp_u64(const void *a, const void *b) {
 static casadi_int nnz(const casadi_int *sp) { return sp[0] * sp[1]; } /* dense, as the tests check */
 
 int main(int argc, char **argv) {
-  casadi_int sz_arg, sz_res, sz_iw, sz_w, i, n_in = hic_horizon_n_in(), n_out = hic_horizon_n_out();
+  casadi_int sz_arg, sz_res, sz_iw, sz_w, i, n_in = FLOOR(_n_in)(), n_out = FLOOR(_n_out)();
   const casadi_real **arg;
   casadi_real **res, *w;
   casadi_int *iw;
@@ -38,7 +48,7 @@ int main(int argc, char **argv) {
     fprintf(stderr, "usage: %s INPUTS.bin\n", argv[0]);
     return 2;
   }
-  if (hic_horizon_work(&sz_arg, &sz_res, &sz_iw, &sz_w)) return 3;
+  if (FLOOR(_work)(&sz_arg, &sz_res, &sz_iw, &sz_w)) return 3;
   arg = malloc(sizeof(*arg) * (size_t)sz_arg);
   res = malloc(sizeof(*res) * (size_t)sz_res);
   iw = malloc(sizeof(*iw) * (size_t)(sz_iw + 1));
@@ -46,20 +56,20 @@ int main(int argc, char **argv) {
   f = fopen(argv[1], "rb");
   if (!f) return 4;
   for (i = 0; i < n_in; ++i) {
-    casadi_int m = nnz(hic_horizon_sparsity_in(i));
+    casadi_int m = nnz(FLOOR(_sparsity_in)(i));
     casadi_real *buf = malloc(sizeof(*buf) * (size_t)(m + 1));
     if (fread(buf, sizeof(*buf), (size_t)m, f) != (size_t)m) return 5;
     arg[i] = buf;
   }
   fclose(f);
-  for (i = 0; i < n_out; ++i) res[i] = malloc(sizeof(casadi_real) * (size_t)(nnz(hic_horizon_sparsity_out(i)) + 1));
+  for (i = 0; i < n_out; ++i) res[i] = malloc(sizeof(casadi_real) * (size_t)(nnz(FLOOR(_sparsity_out)(i)) + 1));
   for (k = 0; k < HIC_FLOOR_REPEATS; ++k) {
     uint64_t t0 = now_ns();
-    if (hic_horizon(arg, res, iw, w, 0)) return 6;
+    if (HIC_FLOOR_FN(arg, res, iw, w, 0)) return 6;
     t[k] = now_ns() - t0;
   }
   {
-    casadi_int m = nnz(hic_horizon_sparsity_out(0));
+    casadi_int m = nnz(FLOOR(_sparsity_out)(0));
     for (i = m - 6; i < m; ++i) check += res[0][i]; /* the final state, summed */
   }
   qsort(t, HIC_FLOOR_REPEATS, sizeof *t, cmp_u64);
