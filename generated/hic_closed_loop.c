@@ -12284,4 +12284,4 @@ CASADI_SYMBOL_EXPORT int hic_device_horizon_work_bytes(casadi_int *sz_arg, casad
 
 /* hic_sym: SHA-256 of the inputs these sources were generated from */
 CASADI_SYMBOL_EXPORT const char* hic_closed_loop_source_hash(void);
-const char* hic_closed_loop_source_hash(void) { return "556ddd23dc0a2f0444a252468560c75f5fc11e2fa21eebbd617f7a79a9ccfaee"; }
+const char* hic_closed_loop_source_hash(void) { return "6aba436f6b18b2724af3eca5957425d1d1415e03cfd0361ede5411dcb9cb386a"; }

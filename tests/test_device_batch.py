@@ -273,3 +273,29 @@ def test_a_sweep_whose_tick_filter_passes_nyquist_at_its_longest_step_is_refused
     with pytest.raises(sweep.SpecError, match="f_c must be below 1 / \\(2 dt\\) = 250 Hz"):
         sweep.sweep(spec, tmp_path / "bad.parquet")
     assert not (tmp_path / "bad.parquet").exists()
+
+
+def test_a_batch_of_patients_primes_the_step_size_guard_with_their_own_masses():
+    """step_size.prime evaluates a batch's plants in one mapped call: each run's contact ratio then
+    equals the one from the plant's own model (its M(q0) and J(q0), no symbolic inertia, no map),
+    h (sqrt(K_e / m) + B_e / m) with m = 1 / (J M^-1 J^T)_yy, for primed plants and for others."""
+    import math
+
+    from hic_sym.arm.model import arm_model
+    from hic_sym.sim.environment import WallParams
+    from hic_sym.sim.step_size import contact_step_ratio, prime
+
+    P = ArmParams.paper()
+    rng = np.random.default_rng(7)
+    plants = [dataclasses.replace(P, masses=tuple(v * s for v in P.masses), inertias=tuple(v * s for v in P.inertias),
+                                  com=tuple(c * f for c, f in zip(P.com, rng.uniform(0.8, 1.2, 3))))
+              for s in rng.uniform(0.7, 1.5, 6)]
+    q0, wall = (0.3, -1.2, 0.4), WallParams(K_e=3e4, B_e=10.0)
+    prime(plants[:4], q0)
+    for pl in plants:  # four primed, two not
+        model = arm_model(pl)
+        M, J = np.array(model.M(q0)), np.array(model.J(q0))
+        m = 1.0 / (J @ np.linalg.solve(M, J.T))[1, 1]
+        want = 1e-3 * (math.sqrt(wall.K_e / m) + wall.B_e / m)
+        # the same expressions, evaluated by a map or alone: equal to rounding
+        assert contact_step_ratio(1e-3, wall, pl, q0, 1e9) == pytest.approx(want, rel=1e-12)

@@ -4,6 +4,7 @@ the code before it), the one table of ranges decided alike on both sides of ever
 properties drawing every input, and a stateful machine checked against ``spec_model`` (a Python
 model written from the table, not from the C)."""
 
+import dataclasses
 import math
 
 import casadi as ca
@@ -654,3 +655,26 @@ def test_docs_table_is_the_code_table():
             assert f"| `{name}` | {r.describe()} | {r.unit} |" in text, name
     for k in range(1, 11):
         assert f"| SR-{k} |" in text
+
+
+def test_with_changes_decides_every_gain_as_the_constructor():
+    """SR-5 for the sweep's path: ControllerGains.with_changes (a varied run's gains, only what changed
+    checked) accepts exactly what the constructor accepts, with the same message, and makes the same
+    gains: every gain at and beside each bound of its range, NaN and -inf, on the paper's gains."""
+    base = hic_sym.ControllerGains.paper()
+    for name, b in _gain_cases():
+        for value in (b, b * (1 + 1e-12) + 1e-300, b * (1 - 1e-12) - 1e-300):
+            size = DEFAULTS[name].size
+            v = (value,) * size if size > 1 else value
+            try:
+                want = dataclasses.replace(base, **{name: v})
+            except ValueError as exc:
+                with pytest.raises(ValueError) as got:
+                    base.with_changes(**{name: v})
+                assert str(got.value) == str(exc), (name, value)
+            else:
+                assert base.with_changes(**{name: v}) == want, (name, value)
+    with pytest.raises(ValueError, match="tau_max has 2 entries but W_v has 3"):
+        base.with_changes(tau_max=(40.0, 40.0))
+    with pytest.raises(ValueError, match="unknown gain 'M_q'"):
+        base.with_changes(M_q=1.0)

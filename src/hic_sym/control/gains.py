@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import copy
 import dataclasses
 from dataclasses import dataclass
 
@@ -88,17 +89,25 @@ class ControllerGains:
     B_jl: float = 0.0
 
     def __post_init__(self) -> None:
-        # one table decides, here and in the generated C (hic_sym.control.ranges; docs/safety.md, SR-5)
-        for name, r in GAIN_RANGES.items():
-            vals = floats(name, getattr(self, name), _GAIN_LENGTH.get(name))
-            for i, v in enumerate(vals):
-                check_range(name, r, v, i if len(vals) > 1 or name in _VECTOR_GAINS else None)
-            scalar = name not in _VECTOR_GAINS
-            if scalar and len(vals) != 1:
-                raise ValueError(f"{name} must be one number, got {getattr(self, name)!r}")
-            object.__setattr__(self, name, vals[0] if scalar else vals)
+        for name in GAIN_RANGES:
+            object.__setattr__(self, name, _checked(name, getattr(self, name)))
+        self._check_joints()
+
+    def _check_joints(self) -> None:
         if len(self.tau_max) != len(self.W_v):
             raise ValueError(f"tau_max has {len(self.tau_max)} entries but W_v has {len(self.W_v)}")
+
+    def with_changes(self, **changes) -> ControllerGains:
+        """These gains with ``changes`` (gains by name), each checked as the constructor checks it (a
+        ValueError naming the field and the value); the others, checked when these were made, are
+        not checked again: ``dataclasses.replace`` at the cost of what changed (a sweep's runs)."""
+        new = copy.copy(self)
+        for name, value in changes.items():
+            if name not in GAIN_RANGES:
+                raise ValueError(f"unknown gain {name!r}; expected one of {tuple(GAIN_RANGES)}")
+            object.__setattr__(new, name, _checked(name, value))
+        new._check_joints()
+        return new
 
     @classmethod
     def paper(cls, n: int = 3) -> ControllerGains:
@@ -112,6 +121,20 @@ class ControllerGains:
         when it has them; ValueError naming tau_max if one is outside the range the law accepts."""
         gains = cls.paper(params.n)
         return gains if params.tau_max is None else dataclasses.replace(gains, tau_max=tuple(params.tau_max))
+
+
+def _checked(name: str, value):
+    """A gain's value checked against its range and normalised (a float, or a tuple of them for a
+    vector gain), or a ValueError naming it: one table decides, here and in the generated C
+    (``hic_sym.control.ranges``; docs/safety.md, SR-5)."""
+    vals = floats(name, value, _GAIN_LENGTH.get(name))
+    r = GAIN_RANGES[name]
+    for i, v in enumerate(vals):
+        check_range(name, r, v, i if len(vals) > 1 or name in _VECTOR_GAINS else None)
+    scalar = name not in _VECTOR_GAINS
+    if scalar and len(vals) != 1:
+        raise ValueError(f"{name} must be one number, got {value!r}")
+    return vals[0] if scalar else vals
 
 
 def scalar_default(gains: ControllerGains, name: str) -> float:

@@ -390,7 +390,7 @@ def vary(p: PreparedRun, changes: dict) -> PreparedRun:
     gain_kw = {k: changes[k] for k in _GAIN_FIELDS if k in changes}
     if gain_kw:
         check_joint_gains(gain_kw, p.ctrl.n)
-        gains = _gains({f: getattr(p.gains, f) for f in _GAIN_FIELDS} | gain_kw)
+        gains = p.gains.with_changes(**gain_kw)  # what changed checked, the rest as validated
         args.update(_gain_args(gains, tuple(gain_kw)))  # the others are p's
         if "S" in gain_kw or "jla" in gain_kw:
             sc = dataclasses.replace(sc, S=gains.S, jla=gains.jla > 0)

@@ -12,6 +12,7 @@ from hic_sym.sim.batch import RunMetrics, run_metrics_batch
 from hic_sym.sim.library import check_backend, compiled_c, horizon_function
 from hic_sym.sim.metrics import T_SETTLE
 from hic_sym.sim.runs import VARYING, PreparedRun, SimResult, finish, prepare, run_horizon, vary
+from hic_sym.sim.step_size import prime
 
 __all__ = ["simulate", "simulate_batch", "prepare_batch", "map_size", "check_start_pose"]
 
@@ -159,10 +160,6 @@ def simulate_batch(scenario="hic", batch=(), jla: bool = True, backend: str = "c
         raise ValueError("batch must hold at least one run")
     preps = prepare_batch(scenario, jla, common, batch, uncertain_plant, metrics)
     config = preps[0].config
-    for i, p in enumerate(preps):
-        if p.config != config or p.sampling != preps[0].sampling:
-            raise ValueError(f"batch[{i}] needs other generated code than batch[0] ({_difference(p, preps[0])}): "
-                             "runs must share T/h, the controller's model, the plant and the sampling")
     _check_tick_backend(preps[0], backend, metrics=metrics)
     if int(threads) != threads or threads < 1:
         raise ValueError(f"threads must be a positive whole number, got {threads!r}")
@@ -228,18 +225,27 @@ def map_size(chunk: int, threads: int) -> int:
 
 def prepare_batch(scenario, jla, common: dict, batch, uncertain_plant: bool, metrics: bool = False) -> list:
     """Each run of a batch prepared: the first one by ``prepare``, the others, when they override
-    the same ``runs.VARYING`` fields as the first, by ``runs.vary`` on it (what varies, validated);
-    any other run by ``prepare``."""
+    the same ``runs.VARYING`` fields as the first, by ``runs.vary`` on it (what varies, validated;
+    the generated code kept), any other run by ``prepare``, and then a ValueError if it needs other
+    generated code than the first (``batch[i]``: what differs, in words). The patients' effective
+    masses (the step-size guard's) are evaluated in one call (``step_size.prime``)."""
     fix = _metric_overrides if metrics else dict
     keys = set(batch[0])
     fast = keys <= set(VARYING) and ("plant" not in keys or uncertain_plant)
     out = []
     for i, b in enumerate(batch):
         try:
-            out.append(vary(out[0], b) if i and fast and set(b) == keys
-                       else prepare(scenario, jla, fix({**common, **b}), uncertain_plant))
+            if i and fast and set(b) == keys:
+                out.append(vary(out[0], b))
+                continue
+            out.append(prepare(scenario, jla, fix({**common, **b}), uncertain_plant))
         except ValueError as exc:
             raise ValueError(f"batch[{i}]: {exc}") if len(batch) > 1 else exc from None
+        if i == 0 and fast and "plant" in keys and len(batch) > 1:
+            prime([r.get("plant") for r in batch[1:]], out[0].args["s0"][:out[0].ctrl.n])
+        elif i and (out[i].config != out[0].config or out[i].sampling != out[0].sampling):
+            raise ValueError(f"batch[{i}] needs other generated code than batch[0] ({_difference(out[i], out[0])}): "
+                             "runs must share T/h, the controller's model, the plant and the sampling")
     return out
 
 

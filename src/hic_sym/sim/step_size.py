@@ -16,7 +16,7 @@ from hic_sym.arm.params import ArmParams
 from hic_sym.codegen import build as codegen
 from hic_sym.sim.environment import WallParams
 
-__all__ = ["STEP_LIMIT", "StepSizeWarning", "contact_step_ratio", "warn_step_size"]
+__all__ = ["STEP_LIMIT", "StepSizeWarning", "contact_step_ratio", "warn_step_size", "prime"]
 
 # RK4 resolves an oscillation of angular frequency w well while h w <= 2 pi / 10 (ten steps a period);
 # it goes unstable at h w = 2.83.
@@ -45,12 +45,50 @@ def _mass_function(key: tuple) -> ca.Function:
     return ca.Function("m_eff_y", [q, inertial], [1.0 / ca.mtimes(Jy, ca.solve(model.M(q, inertial), Jy.T))])
 
 
-@functools.lru_cache(maxsize=256)
+_MASSES: dict = {}  # (plant, q0) -> its effective mass (kg): the last few thousand kept
+_MASSES_KEPT = 4096
+
+
+def _geometry(plant: ArmParams) -> tuple:
+    return tuple((f.name, getattr(plant, f.name)) for f in dataclasses.fields(plant) if f.name not in _INERTIAL)
+
+
 def _effective_mass_y(plant: ArmParams, q0: tuple) -> float:
-    """The plant's effective mass at the hand along y at q0 (kg): 1 / (J M^-1 J^T)_yy; kept for the
-    last 256 (plant, q0) (a run repeated, or a sweep over the gains or the wall, evaluates it once)."""
-    key = tuple((f.name, getattr(plant, f.name)) for f in dataclasses.fields(plant) if f.name not in _INERTIAL)
-    return float(_mass_function(key)(q0, inertial_vector(plant)))
+    """The plant's effective mass at the hand along y at q0 (kg): 1 / (J M^-1 J^T)_yy; kept (a run
+    repeated, or a sweep over the gains or the wall, evaluates it once; ``prime`` evaluates a batch's
+    plants in one call)."""
+    m = _MASSES.get((plant, q0))
+    if m is None:
+        m = _keep(plant, q0, float(_mass_function(_geometry(plant))(q0, inertial_vector(plant))))
+    return m
+
+
+def _keep(plant: ArmParams, q0: tuple, m: float) -> float:
+    if len(_MASSES) >= _MASSES_KEPT:
+        _MASSES.clear()
+    _MASSES[(plant, q0)] = m
+    return m
+
+
+@functools.lru_cache(maxsize=16)
+def _mapped_mass(key: tuple, n: int) -> ca.Function:
+    return _mass_function(key).map(n)
+
+
+def prime(plants, q0) -> None:
+    """The effective masses of many plants at q0 (a batch's patients) in one mapped call per geometry,
+    kept for the step-size guard of each run that follows; what is not an ``ArmParams`` is left to
+    the run's own validation."""
+    q0 = tuple(float(v) for v in np.ravel(q0))
+    groups: dict = {}
+    for pl in plants:
+        if isinstance(pl, ArmParams) and (pl, q0) not in _MASSES:
+            groups.setdefault(_geometry(pl), {})[pl] = None
+    for key, group in groups.items():
+        todo = list(group)
+        out = _mapped_mass(key, len(todo))(q0, np.column_stack([inertial_vector(pl) for pl in todo]))
+        for pl, m in zip(todo, np.asarray(out).ravel()):
+            _keep(pl, q0, float(m))
 
 
 def warn_step_size(h: float, wall: WallParams, plant: ArmParams, q0, M_d: float) -> None:
