@@ -233,3 +233,21 @@ def test_a_two_link_arm_accumulates_its_own_joints():
     r = hic_sym.simulate("hic", backend="interpreted", **kw)
     _same(m, _log_based(r))
     assert m.excursion > 0.0 and m.faults & 8  # past the elbow's limit, and the joint-limit bit says so
+
+
+def test_last_state_is_mapaccums_last_column_bitwise():
+    """closed_loop.last_state (the metric horizons' loop: only the final state kept at every level of
+    the tower) against CasADi's own mapaccum, whose last column it must be bit for bit, for step
+    counts that are and are not multiples of the tower's base, with a step that uses every input."""
+    from hic_sym.sim.closed_loop import last_state
+
+    x, p, e, nk = ca.SX.sym("x", 3), ca.SX.sym("p", 2), ca.SX.sym("e"), ca.SX.sym("noise", 2)
+    f = ca.Function("f", [x, p, e, nk], [ca.vertcat(x[0] * p[0] + nk[0], x[1] + e * ca.cos(x[0]), ca.sin(x[2]) + p[1] * nk[1])])
+    rng = np.random.default_rng(11)
+    for N in (1, 7, 10, 13, 100, 999, 4000, 4003):
+        noise = rng.standard_normal((2, N))
+        args = ([1.0, 2.0, 0.3], [0.999, 0.5], 0.01, noise)
+        want = np.asarray(f.mapaccum(N)(*args))[:, -1]
+        np.testing.assert_array_equal(np.asarray(last_state(f, N, "t")(*args)).ravel(), want, err_msg=str(N))
+    with pytest.raises(ValueError, match="N must be a positive whole number of steps, got 0"):
+        last_state(f, 0, "t")

@@ -44,7 +44,7 @@ from hic_sym.sim.environment import N_DELAY, N_WALL, N_WALL_FORCE, sensor_expr, 
 from hic_sym.sim.references import N_REF, reference_expr
 
 __all__ = ["ClosedLoop", "build_closed_loop", "build_horizon", "rk4_step", "build_free_step", "build_plant_step",
-           "param_names", "LOG_NAMES", "check_logs", "loop_arms"]
+           "param_names", "LOG_NAMES", "check_logs", "loop_arms", "last_state"]
 
 LOG_NAMES = ("x", "x_d", "F_e", "F_d", "tau", "Phi", "z", "fault", "E")
 
@@ -304,6 +304,27 @@ def _accumulate(loop: ClosedLoop, acc, k, h, logs: dict, s, params: dict, extra)
                                   extra[1:3], tuple(FAULT_BITS))  # the law's bits: no device tick here
 
 
+def last_state(f: ca.Function, N: int, name: str, base: int = 10) -> ca.Function:
+    """``f(x, p, e, noise_k) -> x_next`` applied N times, as ``f.mapaccum(N)``, the final state alone
+    kept: (x0, p, e, noise (2 x N)) -> x_N. A tower of nested loops of at most ``base`` calls each,
+    every level returning its last state only: mapaccum's levels each store and copy the whole
+    history (a run's 4000 states, once a level), which a metric horizon never reads."""
+    if int(N) != N or N < 1:
+        raise ValueError(f"N must be a positive whole number of steps, got {N!r}")
+    N = int(N)
+    x, p, e = (ca.MX.sym(k, f.sparsity_in(i)) for i, k in enumerate(("x", "p", "e")))
+    noise = ca.MX.sym("noise", f.size1_in(3), N)
+    if N <= base:
+        last = f.mapaccum(f"{name}_{N}", N)(x, p, e, noise)[:, -1]
+    else:
+        each, rest = divmod(N, base)
+        inner = last_state(f, each, name, base).mapaccum(f"{name}_{each * base}", base)
+        last = inner(x, p, e, noise if not rest else noise[:, :each * base])[:, -1]
+        if rest:
+            last = last_state(f, rest, name, base)(last, p, e, noise[:, each * base:])
+    return ca.Function(f"{name}_last{N}", [x, p, e, noise], [last], ["x0", "p", "e", "noise"], ["x_end"])
+
+
 def _metric_horizon(loop: ClosedLoop, N: int, name: str, packed: ca.Function, invariants: ca.Function, sym,
                     defaults: list) -> ca.Function:
     """``build_horizon``'s Function with ``metrics``: the packed tick mapped over N steps, the last
@@ -318,8 +339,7 @@ def _metric_horizon(loop: ClosedLoop, N: int, name: str, packed: ca.Function, in
     start = loop.log.call([ca.vertcat(s0, xt0), 0, *p_in, F_buf, ca.DM.zeros(2),
                            tank_budget_expr(xt0[0], tank, hm)])  # the plant's energy at s0
     acc0 = ca.vertcat(*run_metrics.initial(F0[1] != 0, start[loop.logs.index("E")]))
-    X = packed.mapaccum("steps", N)(ca.vertcat(s0, 0, F_buf, xt0, acc0), pm, invariants(pm), noise)
-    x_end = X[:, -1]
+    x_end = last_state(packed, N, "steps")(ca.vertcat(s0, 0, F_buf, xt0, acc0), pm, invariants(pm), noise)
     s_end, xt_end = x_end[: 2 * n], x_end[2 * n + 1 + nf:2 * n + 1 + nf + N_TANK_STATE]
     final = loop.log.call([ca.vertcat(s_end, xt_end), N * hm, *p_in, x_end[2 * n + 1:2 * n + 1 + nf], ca.DM.zeros(2),
                            tank_budget_expr(xt_end[0], tank, hm)])

@@ -44,7 +44,7 @@ from hic_sym.control.ranges import SEQ_MODULUS
 from hic_sym.control.tank import N_TANK, TANK_NAMES
 from hic_sym.control.tick import TICK_DEFAULTS, TICK_PARAMS, build_tick, state_index, state_size
 from hic_sym.sim import metrics as run_metrics
-from hic_sym.sim.closed_loop import LOG_NAMES, build_plant_step, loop_arms, param_names
+from hic_sym.sim.closed_loop import LOG_NAMES, build_plant_step, last_state, loop_arms, param_names
 from hic_sym.sim.environment import N_DELAY, N_WALL, sensor_expr
 from hic_sym.sim.references import N_REF, reference_expr
 
@@ -157,13 +157,13 @@ def build_device_horizon(ctrl: ArmParams | None = None, plant: ArmParams | None 
         pm = ca.vertcat(hm, *p_in, 0, settle, bounds)  # reset: 0 on every tick
         em = invariants(pm)
         acc0 = ca.vertcat(*run_metrics.initial(F0[1] != 0, E0))
-        X = packed.mapaccum("device_ticks", N)(ca.vertcat(*x0, acc0), pm, em, noise)
+        x_N = last_state(packed, N, "device_ticks")(ca.vertcat(*x0, acc0), pm, em, noise)
         # tick N: its sample accumulated (its plant step is not used)
-        x_end = packed.call([X[:, -1], pm, em, ca.DM.zeros(2)])[0]
+        x_end = packed.call([x_N, pm, em, ca.DM.zeros(2)])[0]
         acc, S, hs = ca.SX.sym("acc", acc0.numel()), ca.SX.sym("S", 2), ca.SX.sym("h")
         close = ca.Function("close", [acc, hs, S], list(run_metrics.outputs(acc, hs, S)), {"cse": True})
         m, window = close(x_end[-acc0.numel():], hm, named["S"])
-        return ca.Function(name, [s0, hm, *p_in, noise, settle, bounds], [X[:2 * n, -1], m, window],
+        return ca.Function(name, [s0, hm, *p_in, noise, settle, bounds], [x_N[:2 * n], m, window],
                            ["s0", "h", *names, "noise", "t_settle", "bounds"], ["s_end", "metrics", "window"],
                            {"default_in": defaults + [run_metrics.T_SETTLE, math.inf]})
     pm = ca.vertcat(hm, *p_in, 0)  # reset: 0 on every tick
