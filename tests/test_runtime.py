@@ -68,24 +68,32 @@ def test_horizon_layout_is_one_row_per_time_point():
     np.testing.assert_array_equal(H.outputs["s"][:, :3], r.q)
 
 
-def test_on_threads_gives_each_thread_its_own_kept_copy(tick):
-    """on_threads calls work with copies of the base, one a thread, kept from one call to the next
-    (a run-by-run loop must not load the library again each run): the base itself is never handed
-    out, the results are in order and equal to the base's own."""
+def test_on_threads_gives_each_thread_its_own_copy(tick):
+    """on_threads calls work with copies of the base, one a thread: the calling thread's kept from one
+    call to the next (a run-by-run loop must not load the library again each run), the pool's one
+    a thread within a call; the base itself is never handed out, the results are in order and
+    equal to a fresh copy's, and a nested call completes (no shared pool to deadlock on)."""
     from hic_sym.codegen.runtime import on_threads
 
     qs = np.random.default_rng(43).uniform(-1, 1, (8, 3))
 
     def work(q, fn):
-        return id(fn), threading.get_ident(), fn(copy=True, q=q, dq=np.zeros(3), x_d=[0.4, 0.13])["tau"]
+        return fn, threading.get_ident(), fn(copy=True, q=q, dq=np.zeros(3), x_d=[0.4, 0.13])["tau"]
 
+    serial = on_threads(work, qs, 1, tick) + on_threads(work, qs, 1, tick)
+    assert len({id(fn) for fn, _, _ in serial}) == 1 and serial[0][0] is not tick  # one kept copy
+    fresh = tick.copy()  # the copies' other inputs are the defaults (the base's may have been set)
     for threads in (1, 2):
-        first = on_threads(work, qs, threads, tick)
-        again = on_threads(work, qs, threads, tick)
+        got = on_threads(work, qs, threads, tick)
         owners = {}
-        for fn_id, ident, _ in first + again:
-            assert fn_id != id(tick)
-            assert owners.setdefault(ident, fn_id) == fn_id  # one copy a thread, the same next time
-        fresh = tick.copy()  # the copies' other inputs are the defaults (the base's may have been set)
-        for q, (_, _, tau) in zip(qs, again):
+        for fn, ident, _ in got:
+            assert fn is not tick
+            assert owners.setdefault(ident, fn) is fn  # one copy a thread within the call
+        for q, (_, _, tau) in zip(qs, got):
             np.testing.assert_array_equal(tau, fresh(copy=True, q=q, dq=np.zeros(3), x_d=[0.4, 0.13])["tau"])
+    done = []
+    t = threading.Thread(target=lambda: done.append(on_threads(lambda i: sum(on_threads(lambda j: j, range(3), 2)),
+                                                               range(4), 2)))
+    t.start()
+    t.join(60)  # a deadlock would leave it running
+    assert done == [[3, 3, 3, 3]]

@@ -113,7 +113,7 @@ def sweep_throughput_table(quick: bool = False) -> list[str]:
     floor = t["floor"]
 
     def share(rate):
-        return f"{100 * rate / floor:.0f} %" if np.isfinite(floor) else "no compiler"
+        return f"{100 * rate / floor:.1f} %" if np.isfinite(floor) else "no compiler"  # the bar is 85 %: not rounded to it
 
     lines = [f"Sweep throughput, the 4-s HIC Monte Carlo (bench.SWEEP_SPEC), {t['runs']} runs, chunks of 100 (one "
              "mapped call of the generated metric horizon each), each table checked equal to the serial one; the C "
@@ -131,7 +131,7 @@ def sweep_throughput_table(quick: bool = False) -> list[str]:
     per_core_hour = t[1] * 3600
     lines += ["", f"At {t[1]:.0f} runs/s a worker: {per_core_hour:,.0f} runs an hour a core; a 10^6-run study takes "
               f"{1e6 / t[1] / 60:.0f} min on 1 worker, {1e6 / t[1] / 60 / 8:.1f} min on 8, {1e6 / t[1] / 60 / 64:.1f} min "
-              "on 64 (if the scaling measured on 2 holds)."]
+              f"on 64 (assuming the workers scale linearly; measured on 2: {t[2] / t[1]:.2f}x one)."]
     return lines
 
 
@@ -186,7 +186,7 @@ def monte_carlo_table(quick: bool = False) -> list[str]:
             "| step | time | / (runs / (2 x floor)) |", "| --- | ---: | ---: |",
             f"| the cluster's start (2 processes) | {format_seconds(m['start'])} | |",
             f"| warm-up: 2 chunks a worker (load, or build once, the compiled chunk) | {format_seconds(m['warm'])} | |",
-            f"| the sweep, {m['runs']:,} runs | {format_seconds(m['sweep'])} | {m['sweep'] / ideal:.2f} |",
+            f"| the sweep, {m['runs']:,} runs | {format_seconds(m['sweep'])} | {m['sweep'] / ideal:.3f} |",
             f"| runs / (2 x floor), the floor at {m['floor']:.0f} runs/s | {format_seconds(ideal)} | 1.00 |",
             f"| the bar, 1.25x that | {format_seconds(m['bound'])} | 1.25 |"]
 
@@ -227,6 +227,6 @@ def robust_scaling_table(quick: bool = False) -> list[str]:
              "| plants N | cost + gradient | per plant | / (N x one plant's) | CPU / wall |",
              "| ---: | ---: | ---: | ---: | ---: |"]
     for N, t in r["times"].items():
-        lines.append(f"| {N} | {format_seconds(t)} | {format_seconds(t / N)} | {t / (N * one):.2f} | "
+        lines.append(f"| {N} | {format_seconds(t)} | {format_seconds(t / N)} | {t / (N * one):.3f} | "
                      f"{r['cpu'][N] / t:.2f} |")
     return lines

@@ -19,8 +19,6 @@ from __future__ import annotations
 
 import concurrent.futures
 import ctypes
-import functools
-import os
 import threading
 from pathlib import Path
 
@@ -116,8 +114,9 @@ class CFunction:
 
     def thread_copy(self) -> CFunction:
         """The calling thread's own copy of this instance (``copy``), made on the thread's first call
-        and kept: a loop that calls it run after run loads the library once, not once a run. Its
-        inputs keep the last run's values: set every input a run reads."""
+        and kept while both live: a loop that calls it run after run loads the library once, not once
+        a run. Its inputs keep the last run's values and its outputs are overwritten by the next call:
+        set every input a run reads, and call with ``copy=True`` (or copy the outputs) to keep them."""
         fn = getattr(self._threads, "copy", None)
         if fn is None:
             fn = self._threads.copy = self.copy()
@@ -174,19 +173,13 @@ class CFunction:
                 buf[:] = v
 
 
-@functools.cache
-def _pool(threads: int, pid: int) -> concurrent.futures.ThreadPoolExecutor:
-    """A pool of ``threads`` threads kept for the process (``pid``: a forked child makes its own), so
-    that its threads' copies (``CFunction.thread_copy``) outlive one batch."""
-    return concurrent.futures.ThreadPoolExecutor(threads, thread_name_prefix=f"hic_sym{threads}")
-
-
 def on_threads(work, items, threads: int, *bases: CFunction) -> list:
     """``work(item, *instances)`` for each of ``items``, results in order, on ``threads`` threads (the
     calling thread when there is one, or one item), each thread calling its own copies of the
-    ``bases`` (``CFunction.thread_copy``: their own buffers, made once a thread, the shared instances
-    left untouched). The library releases the GIL during a call, so the threads run at once; the
-    pool's threads are kept for the next call."""
+    ``bases`` (``CFunction.thread_copy``: their own buffers, the shared instances left untouched).
+    The calling thread's copies are kept for its next call (a run-by-run loop loads the library once);
+    the other threads are this call's own, and their copies go with them. The library releases the
+    GIL during a call, so the threads run at once."""
     items = list(items)
 
     def own(item):
@@ -194,4 +187,5 @@ def on_threads(work, items, threads: int, *bases: CFunction) -> list:
 
     if threads <= 1 or len(items) <= 1:
         return [own(item) for item in items]
-    return list(_pool(min(int(threads), len(items)), os.getpid()).map(own, items))
+    with concurrent.futures.ThreadPoolExecutor(min(int(threads), len(items))) as pool:
+        return list(pool.map(own, items))

@@ -18,6 +18,9 @@
 #define HIC_FLOOR_FN hic_horizon
 #define HIC_FLOOR_HEADER "hic_closed_loop.h"
 #endif
+#ifndef HIC_FLOOR_HEADER
+#error "HIC_FLOOR_FN needs HIC_FLOOR_HEADER, the generated header that declares it"
+#endif
 #include HIC_FLOOR_HEADER
 #define HIC_CAT2(a, b) a##b
 #define HIC_CAT(a, b) HIC_CAT2(a, b)
