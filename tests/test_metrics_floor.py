@@ -198,6 +198,16 @@ def test_metrics_refuse_logs_and_a_bad_t_settle():
         hic_sym.simulate("hic", metrics=True, logs=("x",))
     with pytest.raises(ValueError, match="t_settle must be in"):
         hic_sym.simulate("hic", metrics=True, t_settle=5.0)
+    for metrics in (False, True):  # checked whether or not the metrics read it, before any run
+        with pytest.raises(ValueError, match=r"t_settle must be in \[0, T\) = \[0, 4\) s.*got -1.0"):
+            hic_sym.simulate("hic", metrics=metrics, t_settle=-1.0)
+        with pytest.raises(ValueError, match=r"t_settle must be in \[0, T\) = \[0, 0.2\) s.*got 0.3"):
+            simulate_batch("hic", [{"K_e": 1e4}], metrics=metrics, t_settle=0.3, T=0.2)
+    for bad in ("yes", 1, None):
+        with pytest.raises(ValueError, match=f"metrics must be True or False, got {bad!r}"):
+            hic_sym.simulate("hic", metrics=bad)
+        with pytest.raises(ValueError, match=f"metrics must be True or False, got {bad!r}"):
+            simulate_batch("hic", [{"K_e": 1e4}], metrics=bad)
     with pytest.raises(ValueError, match="metrics need the loop to log"):
         from hic_sym.sim.closed_loop import build_closed_loop, build_horizon
 

@@ -179,9 +179,15 @@ def test_noise_and_divergence_columns(tmp_path):
     ({"metrics": ["speed"]}, "unknown metric 'speed'"),
     ({"colour": "red"}, "unknown spec field 'colour'"),
     ({"vary": {"K_e": {"dist": "uniform", "low": -5.0, "high": 2.0}}}, "K_e"),  # simulate refuses K_e < 0
+    ({"vary": {"K_e": {"dsit": "uniform", "low": 1.0, "high": 2.0}}}, "unknown field 'dsit'"),  # named, not "None"
+    ({"vary": {"K_e": {"dist": "uniform", "low": 1.0, "high": 2.0, "sd": 3.0}}}, "takes low and high, not sd"),
+    ({"vary": {"T": {"dist": "uniform", "low": 1.0, "high": 2.0}}}, "vary.T: T changes the generated code"),
+    ({"fixed": {"logs": 1.0}}, "unknown override 'logs'"),
+    ({"fixed": {"T": 2.0}, "grid": {"T": [1.0, 2.0]}}, "grid.T is also in fixed"),
+    ({"vary": {}, "grid": {"K_e": [1e3, 1e4]}}, "runs = 10 repeats the [vary] draws"),  # 10 identical runs a point
 ])
 def test_bad_spec_is_refused_before_any_run(tmp_path, capsys, patch, message):
-    with pytest.raises(sweep.SpecError, match=message.replace("(", r"\(")):
+    with pytest.raises(sweep.SpecError, match=message.replace("(", r"\(").replace("[", r"\[")):
         sweep.load_spec({**SPEC, **patch})
     path = tmp_path / "bad.toml"
     import json
@@ -306,3 +312,13 @@ def test_a_spec_sweeps_the_contact_loss_the_sensor_delay_and_the_tank(tmp_path):
         r = hic_sym.simulate("hic", t_loss=2.0, tank=1, E_t0=0.2, F_delay=row["F_delay"])
         assert t["tracking_mm"][i] == pytest.approx(max_tracking_error(r) * 1e3, rel=1e-12)
         assert t["force_err_N"][i] == pytest.approx(rms_force_error(r), rel=1e-12)
+
+
+def test_runs_without_draws_repeat_the_sensor_noise():
+    """With noise_sigma fixed and no [vary], runs = 3 is three noise realisations (each run's noise
+    seeded by its index), not one run: three rows, and their force errors differ."""
+    _extra("pyarrow")
+    spec = sweep.load_spec({"scenario": "hic", "chunk": 3, "seed": 5, "runs": 3, "fixed": {"noise_sigma": 2.0}})
+    assert spec.n_runs == 3 and [r["run"] for r in spec.rows()] == [0, 1, 2]
+    res = sweep.run_chunk(spec.as_dict(), 0, spec.rows()).to_pydict()
+    assert len(set(res["force_err_N"])) == 3  # three different noise draws

@@ -277,7 +277,7 @@ def _cmd_sweep(args) -> int:
         seconds = time.perf_counter() - t0
         rate = done["written"] and (done["runs"] * done["written"] / done["chunks"]) / seconds
         print(f"{done['runs']} runs in {done['chunks']} chunks: {done['written']} written, {done['skipped']} already on "
-              f"disk; {seconds:.1f} s ({rate:.0f} runs/s) -> {done['out']}")
+              f"disk; {seconds:.1f} s ({rate:.3g} runs/s) -> {done['out']}")
         return 0
     finally:
         if client is not None:

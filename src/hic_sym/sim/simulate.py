@@ -10,7 +10,7 @@ from hic_sym.codegen.runtime import on_threads
 from hic_sym.progress import progress
 from hic_sym.sim.batch import RunMetrics, run_metrics_batch
 from hic_sym.sim.library import check_backend, compiled_c, horizon_function
-from hic_sym.sim.metrics import T_SETTLE
+from hic_sym.sim.metrics import T_SETTLE, check_t_settle
 from hic_sym.sim.runs import VARYING, PreparedRun, SimResult, finish, prepare, run_horizon, vary
 from hic_sym.sim.step_size import prime
 
@@ -57,10 +57,12 @@ def simulate(scenario="hic", jla: bool = True, backend: str = "compiled", on_div
     """
     check_backend(backend)
     _check_on_divergence(on_divergence)
+    _check_metrics(metrics)
     keep = on_divergence == "keep"
     if metrics:
         overrides = _metric_overrides(overrides)
     p = prepare(scenario, jla, overrides)
+    t_settle = check_t_settle(t_settle, p.N * float(p.args["h"][0]))  # checked with or without metrics
     check_start_pose(p)  # before any code is generated
     _check_tick_backend(p, backend, python_loop, metrics)
     if metrics:
@@ -112,6 +114,11 @@ def _hand_height(arm, q0: tuple) -> float:
     return float(arm.joint_points(q0)[-1, 1])
 
 
+def _check_metrics(metrics) -> None:
+    if not isinstance(metrics, (bool, np.bool_)):
+        raise ValueError(f"metrics must be True or False, got {metrics!r}")
+
+
 def _check_on_divergence(on_divergence) -> None:
     if on_divergence not in ("raise", "keep"):
         raise ValueError(f"on_divergence must be 'raise' or 'keep', got {on_divergence!r}")
@@ -158,8 +165,10 @@ def simulate_batch(scenario="hic", batch=(), jla: bool = True, backend: str = "c
             raise ValueError(f"batch[{i}] must be a dict of overrides, got {type(b).__name__}")
     if not batch:
         raise ValueError("batch must hold at least one run")
+    _check_metrics(metrics)
     preps = prepare_batch(scenario, jla, common, batch, uncertain_plant, metrics)
     config = preps[0].config
+    t_settle = check_t_settle(t_settle, preps[0].N * float(preps[0].args["h"][0]))  # with or without metrics
     _check_tick_backend(preps[0], backend, metrics=metrics)
     if int(threads) != threads or threads < 1:
         raise ValueError(f"threads must be a positive whole number, got {threads!r}")

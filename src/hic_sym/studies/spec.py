@@ -25,7 +25,7 @@ GRAPH_INPUTS = ("T", "h")
 """The inputs a [grid] may cross that change the generated code (the horizon's T/h steps): the sweep
 runs each group of rows that shares them on one compiled library."""
 # not numbers, or fixing N (dt: the tick's, h)
-_NOT_SWEPT = ("ctrl", "plant", "ref", "wall", "F_noise", "q0", "dq0", "sampling", "h", "T", "dt")
+_NOT_SWEPT = ("ctrl", "plant", "ref", "wall", "F_noise", "q0", "dq0", "sampling", "h", "T", "dt", "logs")
 
 
 class SpecError(ValueError):
@@ -98,8 +98,14 @@ class SweepSpec:
         return tuple(self.grid) + tuple(v.name for v in self.vary)
 
     @property
+    def repeats(self) -> bool:
+        """Whether a grid point's ``runs`` differ: by their [vary] draws, or by their sensor noise
+        (seeded per run) when the spec sets noise_sigma."""
+        return bool(self.vary) or "noise_sigma" in self.fixed or "noise_sigma" in self.grid
+
+    @property
     def n_runs(self) -> int:
-        return math.prod(len(v) for v in self.grid.values()) * (self.runs if self.vary else 1)
+        return math.prod(len(v) for v in self.grid.values()) * (self.runs if self.repeats else 1)
 
     def as_dict(self) -> dict:
         d = dataclasses.asdict(self)
@@ -117,7 +123,7 @@ class SweepSpec:
         from its own stream, so a row does not depend on the others), or from ``unit`` (runs x
         len(vary) points in [0, 1), e.g. a Sobol' sample) when given."""
         grid_points = list(itertools.product(*self.grid.values())) or [()]
-        n_draw = (len(unit) if unit is not None else self.runs) if self.vary else 1
+        n_draw = (len(unit) if unit is not None and self.vary else self.runs) if self.repeats else 1
         out = []
         for g, point in enumerate(grid_points):
             for d in range(n_draw):
@@ -144,6 +150,9 @@ def _check_name(where: str, name: str) -> None:
 
     if name in STUDY_INPUTS:
         return
+    if name in GRAPH_INPUTS or name == "sampling":
+        raise SpecError(f"{where}.{name}: {name} changes the generated code: give it in [fixed] or cross it in [grid]"
+                        if name in GRAPH_INPUTS else f"{where}.sampling: give the sampling in [fixed]")
     if name not in OVERRIDES or name in _NOT_SWEPT:
         allowed = sorted(set(OVERRIDES) - set(_NOT_SWEPT)) + list(STUDY_INPUTS)
         raise SpecError(f"{where}: unknown override {name!r} (one of {', '.join(allowed)})")
@@ -219,7 +228,9 @@ def load_spec(spec, check: bool = True) -> SweepSpec:
                     else number(f"fixed.{k}", v))
     grid = {}
     for k, vals in dict(d.get("grid", {})).items():
-        if k not in GRAPH_INPUTS or k in fixed:
+        if k in fixed:
+            raise SpecError(f"grid.{k} is also in fixed")
+        if k not in GRAPH_INPUTS:
             _check_name("grid", k)
         if not isinstance(vals, (list, tuple)) or not vals:
             raise SpecError(f"grid.{k} must be a non-empty list of numbers, got {vals!r}")
@@ -231,12 +242,15 @@ def load_spec(spec, check: bool = True) -> SweepSpec:
             raise SpecError(f"vary.{k} is also in {'grid' if k in grid else 'fixed'}")
         if not isinstance(p, dict):
             raise SpecError(f"vary.{k} must be a table with dist = ..., got {p!r}")
+        extra = set(p) - {"dist", "low", "high", "mean", "sd"}
+        if extra:
+            raise SpecError(f"vary.{k}: unknown field {sorted(extra)[0]!r} (a draw has dist, low, high, mean, sd)")
         dist = p.get("dist")
         if dist not in DISTRIBUTIONS:
             raise SpecError(f"vary.{k}: unknown distribution {dist!r} (one of {', '.join(DISTRIBUTIONS)})")
-        extra = set(p) - {"dist", "low", "high", "mean", "sd"}
-        if extra:
-            raise SpecError(f"vary.{k}: unknown field {sorted(extra)[0]!r}")
+        foreign = sorted({"mean", "sd"} & set(p)) if dist != "normal" else []
+        if foreign:
+            raise SpecError(f"vary.{k}: a {dist} distribution takes low and high, not {foreign[0]}")
         num = {f: number(f"vary.{k}.{f}", p[f]) for f in ("low", "high", "mean", "sd") if f in p}
         if dist in ("uniform", "loguniform"):
             for f in ("low", "high"):
@@ -257,6 +271,9 @@ def load_spec(spec, check: bool = True) -> SweepSpec:
         vary.append(Varied(k, dist, num.get("low"), num.get("high"), num.get("mean"), num.get("sd")))
     spec = SweepSpec(scenario, jla, ints["chunk"], ints["seed"], ints["runs"], tuple(metrics), fixed, grid, tuple(vary),
                      scenario_file, arm)
+    if spec.runs > 1 and not spec.repeats:
+        raise SpecError(f"runs = {spec.runs} repeats the [vary] draws and each run's sensor noise, and this spec has "
+                        "neither ([vary], noise_sigma): its runs would all be the same run; leave runs out, or add them")
     if check:
         dry_check(spec)
     return spec
