@@ -110,7 +110,7 @@ def test_a_wrong_c_floor_fails_the_table_instead_of_skipping(monkeypatch):
         return dataclasses.replace(p, args={**p.args, "s0": p.args["s0"] + 1e-3})
 
     monkeypatch.setattr(floor, "prepare", moved)
-    with pytest.raises(ValueError, match=r"the C floor's final state \(check = .*\) is not simulate's"):
+    with pytest.raises(ValueError, match=r"a C floor program's final state \(the sum of q and dq\) is not simulate's"):
         bench.c_floor_table(quick=True)
 
 
@@ -128,11 +128,13 @@ def test_a_non_finite_tick_fails_the_table_instead_of_skipping(monkeypatch):
 
 
 def test_c_floor_runs_the_same_horizon():
-    """The C floor program computes simulate's run (its final state checked inside c_floor, which
-    raises otherwise) and times both in the same rounds; here only that it ran, not how fast."""
+    """The C floor programs (the logs' horizon and the metric horizon) compute simulate's run (their
+    final states checked inside c_floor, which raises otherwise) and are timed in the same rounds as
+    simulate; here only that they ran, not how fast."""
     f = bench.c_floor(repeats=3, rounds=2)
-    assert f["deviation"] <= 1e-9 and f["rounds"] == 2
-    assert f["median"] > 0 and f["simulate"] > 0 and f["metrics"] > 0 and f["min"] <= f["median"]
+    assert f["deviation"] <= 1e-9 and f["rounds"] == 2 and len(f["ratios"]) == 2
+    assert f["floor"] > 0 and f["metric_floor"] > 0 and f["simulate"] > 0 and f["metrics"] > 0
+    assert f["min"] <= f["floor"] and f["metric_floor_min"] <= f["metric_floor"]
 
 
 def test_each_reference_says_whether_it_is_independent():

@@ -1,4 +1,5 @@
 import csv
+import re
 import subprocess
 import sys
 from pathlib import Path
@@ -76,6 +77,8 @@ def test_bench_command_writes_table_and_chart(tmp_path, capsys):
     assert "ctypes tick" in table and "compiled full horizon (simulate) |" in table
     assert "| one step |" in table  # the operation counts
     assert "| hic_jla 4 s: the metric horizon from C (hic_run_metrics) |" in table  # its own floor program ran
+    # every bar of issue 25 gets a verdict line (met or not met: either may happen on a shared machine)
+    assert len(re.findall(r"Bars?, decided on the unrounded (?:values?|medians): (?:.*?: )?(?:met|not met)", table)) == 4
     assert (tmp_path / "bench.png").stat().st_size > 5_000
 
 
@@ -383,3 +386,11 @@ def test_simulate_contact_loss_sensor_delay_and_tank_options(tmp_path, capsys):
         err = capsys.readouterr().err.strip().splitlines()
         assert len(err) == 1 and needle in err[0], err
         assert not bad.exists()
+
+
+def test_a_bar_is_decided_on_the_value_not_its_rounding():
+    from hic_sym.bench.timing import verdict
+
+    # 84.96 % prints as "85.0 %" and 1.2504 as "1.250": neither meets its bar
+    assert verdict(0.8496, 0.85, at_most=False) == "not met" and verdict(0.85, 0.85, at_most=False) == "met"
+    assert verdict(1.2504, 1.25, at_most=True) == "not met" and verdict(1.25, 1.25, at_most=True) == "met"

@@ -261,3 +261,5 @@ def test_last_state_is_mapaccums_last_column_bitwise():
         np.testing.assert_array_equal(np.asarray(last_state(f, N, "t")(*args)).ravel(), want, err_msg=str(N))
     with pytest.raises(ValueError, match="N must be a positive whole number of steps, got 0"):
         last_state(f, 0, "t")
+    with pytest.raises(ValueError, match="base must be a whole number >= 2 .*, got 1"):
+        last_state(f, 30, "t", base=1)

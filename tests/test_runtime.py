@@ -68,23 +68,24 @@ def test_horizon_layout_is_one_row_per_time_point():
     np.testing.assert_array_equal(H.outputs["s"][:, :3], r.q)
 
 
-def test_on_threads_gives_each_thread_its_own_copy(tick):
-    """on_threads calls work with copies of the base, one a thread: the calling thread's kept from one
-    call to the next (a run-by-run loop must not load the library again each run), the pool's one
-    a thread within a call; the base itself is never handed out, the results are in order and
-    equal to a fresh copy's, and a nested call completes (no shared pool to deadlock on)."""
+def test_on_threads_and_thread_copy_give_each_thread_its_own_copy(tick):
+    """on_threads runs work on threads; a work that calls tick.thread_copy() gets copies of the base,
+    one a thread: the calling thread's kept from one call to the next (a run-by-run loop must not load
+    the library again each run), a pool thread's one for the call; the base itself is never handed
+    out, the results are in order and equal to a fresh copy's, and a nested call completes."""
     from hic_sym.codegen.runtime import on_threads
 
     qs = np.random.default_rng(43).uniform(-1, 1, (8, 3))
 
-    def work(q, fn):
+    def work(q):
+        fn = tick.thread_copy()
         return fn, threading.get_ident(), fn(copy=True, q=q, dq=np.zeros(3), x_d=[0.4, 0.13])["tau"]
 
-    serial = on_threads(work, qs, 1, tick) + on_threads(work, qs, 1, tick)
+    serial = on_threads(work, qs, 1) + on_threads(work, qs, 1)
     assert len({id(fn) for fn, _, _ in serial}) == 1 and serial[0][0] is not tick  # one kept copy
     fresh = tick.copy()  # the copies' other inputs are the defaults (the base's may have been set)
     for threads in (1, 2):
-        got = on_threads(work, qs, threads, tick)
+        got = on_threads(work, qs, threads)
         owners = {}
         for fn, ident, _ in got:
             assert fn is not tick

@@ -18,7 +18,7 @@ from pathlib import Path
 
 import numpy as np
 
-from hic_sym.bench.timing import format_seconds
+from hic_sym.bench.timing import format_seconds, verdict
 from hic_sym.codegen import build as codegen
 from hic_sym.codegen import target
 from hic_sym.sim.library import c_function
@@ -145,7 +145,8 @@ def c_floor_table(quick: bool = False) -> list[str]:
             f"| | {f['simulate'] / floor:.3f} | |",
             f"| hic_jla 4 s: simulate(\"hic\", jla=True, metrics=True), the same rounds | "
             f"{format_seconds(f['metrics'])} | | {f['metrics'] / floor:.3f} | {f['metrics'] / f['metric_floor']:.3f} |",
-            "", f"simulate(metrics=True) / floor, round by round: {ratios} (median {statistics.median(f['ratios']):.3f})."]
+            "", f"simulate(metrics=True) / floor, round by round: {ratios} (median {statistics.median(f['ratios']):.3f}).",
+            "", f"Bar, decided on the unrounded medians: {verdict(f['metrics'] / floor, 1.05, at_most=True)}."]
 
 
 def tick_timing_table(quick: bool = False) -> list[str]:

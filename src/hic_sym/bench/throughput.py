@@ -17,7 +17,7 @@ from pathlib import Path
 import numpy as np
 
 from hic_sym.bench.floor import floor_program, missing_compiler
-from hic_sym.bench.timing import format_seconds
+from hic_sym.bench.timing import format_seconds, verdict
 from hic_sym.studies import sweep
 
 __all__ = ["SWEEP_SPEC", "MONTE_CARLO", "sweep_throughput", "sweep_throughput_table", "monte_carlo",
@@ -127,7 +127,11 @@ def sweep_throughput_table(quick: bool = False) -> list[str]:
         return lines + [f"| Dask | skipped: {t['skip']} | | |"]
     for n in (1, 2):
         lines.append(f"| Dask LocalCluster, {n} worker{'s' if n > 1 else ''} | {t[n]:.0f} | {share(t[n] / n)}"
-                     f"{' a worker' if n > 1 else ''} | {t[n] / t[1]:.2f} |")
+                     f"{' a worker' if n > 1 else ''} | {t[n] / t[1]:.3f} |")
+    if np.isfinite(floor):
+        lines += ["", f"Bars, decided on the unrounded values: one worker at least 85 % of the floor: "
+                  f"{verdict(t[1] / floor, 0.85, at_most=False)}; two workers at least 1.8x one: "
+                  f"{verdict(t[2] / t[1], 1.8, at_most=False)}."]
     per_core_hour = t[1] * 3600
     lines += ["", f"At {t[1]:.0f} runs/s a worker: {per_core_hour:,.0f} runs an hour a core; a 10^6-run study takes "
               f"{1e6 / t[1] / 60:.0f} min on 1 worker, {1e6 / t[1] / 60 / 8:.1f} min on 8, {1e6 / t[1] / 60 / 64:.1f} min "
@@ -188,7 +192,8 @@ def monte_carlo_table(quick: bool = False) -> list[str]:
             f"| warm-up: 2 chunks a worker (load, or build once, the compiled chunk) | {format_seconds(m['warm'])} | |",
             f"| the sweep, {m['runs']:,} runs | {format_seconds(m['sweep'])} | {m['sweep'] / ideal:.3f} |",
             f"| runs / (2 x floor), the floor at {m['floor']:.0f} runs/s | {format_seconds(ideal)} | 1.00 |",
-            f"| the bar, 1.25x that | {format_seconds(m['bound'])} | 1.25 |"]
+            f"| the bar, 1.25x that | {format_seconds(m['bound'])} | 1.25 |",
+            "", f"Bar, decided on the unrounded value: {verdict(m['sweep'], m['bound'], at_most=True)}."]
 
 
 def robust_scaling(counts=(1, 2, 4, 8, 16, 32), repeats: int = 3) -> dict:
@@ -229,4 +234,6 @@ def robust_scaling_table(quick: bool = False) -> list[str]:
     for N, t in r["times"].items():
         lines.append(f"| {N} | {format_seconds(t)} | {format_seconds(t / N)} | {t / (N * one):.3f} | "
                      f"{r['cpu'][N] / t:.2f} |")
+    if 32 in r["times"]:
+        lines += ["", f"Bar, decided on the unrounded value: {verdict(r['times'][32] / (32 * one), 0.6, at_most=True)}."]
     return lines

@@ -6,7 +6,7 @@ import statistics
 import time
 from collections.abc import Callable
 
-__all__ = ["measure", "format_seconds"]
+__all__ = ["measure", "format_seconds", "verdict"]
 
 
 def measure(fn: Callable[[], object], min_time: float = 0.5, min_repeats: int = 5, max_repeats: int = 2000):
@@ -27,3 +27,10 @@ def format_seconds(seconds: float) -> str:
     if seconds < 1:
         return f"{seconds * 1e3:.3f} ms"
     return f"{seconds:.3f} s"
+
+
+def verdict(value: float, bound: float, at_most: bool) -> str:
+    """"met" or "not met" for a bar (``value`` at most, or at least, ``bound``), decided on the value
+    itself, not on its printed rounding."""
+    ok = value <= bound if at_most else value >= bound
+    return "met" if ok else "not met"

@@ -173,19 +173,15 @@ class CFunction:
                 buf[:] = v
 
 
-def on_threads(work, items, threads: int, *bases: CFunction) -> list:
-    """``work(item, *instances)`` for each of ``items``, results in order, on ``threads`` threads (the
-    calling thread when there is one, or one item), each thread calling its own copies of the
-    ``bases`` (``CFunction.thread_copy``: their own buffers, the shared instances left untouched).
-    The calling thread's copies are kept for its next call (a run-by-run loop loads the library once);
-    the other threads are this call's own, and their copies go with them. The library releases the
-    GIL during a call, so the threads run at once."""
+def on_threads(work, items, threads: int) -> list:
+    """``work(item)`` for each of ``items``, results in order, on ``threads`` threads (the calling
+    thread when there is one, or one item). A ``work`` that calls a shared ``CFunction`` calls its
+    ``thread_copy()``: its own buffers a thread, made when the thread first needs it (only the
+    libraries a thread uses are copied). The calling thread's copies are kept for its next call (a
+    run-by-run loop loads the library once); the other threads are this call's own, and their copies
+    go with them. The library releases the GIL during a call, so the threads run at once."""
     items = list(items)
-
-    def own(item):
-        return work(item, *(b.thread_copy() for b in bases))
-
     if threads <= 1 or len(items) <= 1:
-        return [own(item) for item in items]
+        return [work(item) for item in items]
     with concurrent.futures.ThreadPoolExecutor(min(int(threads), len(items))) as pool:
-        return list(pool.map(own, items))
+        return list(pool.map(work, items))

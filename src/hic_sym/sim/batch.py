@@ -191,14 +191,16 @@ def run_metrics_batch(preps: list[PreparedRun], t_settle: float = T_SETTLE, back
         else:
             parts = call_plan(inputs, batch, int(threads))
 
-            def call(part, one_fn, map_fn):
+            def call(part):  # each thread its own copy of the library it calls (CFunction.thread_copy)
                 if part[0] == "map":  # one call of the map
+                    map_fn = many.thread_copy()
                     out = map_fn(copy=True, **_stacked(part[1], map_fn.names_in))
                     return out["metrics"].reshape(batch, -1), out["s_end"].reshape(batch, -1)
+                one_fn = one.thread_copy()
                 outs = [one_fn(copy=True, **i) for i in part[1]]  # one call a run
                 return np.array([o["metrics"] for o in outs]), np.array([o["s_end"] for o in outs])
 
-            got = on_threads(call, parts, int(threads), one, many)
+            got = on_threads(call, parts, int(threads))
             rows = np.concatenate([m for m, _ in got])
             ends = np.concatenate([s for _, s in got])
             return [metrics_of(p, r, s, t_settle, "compiled", raise_on_divergence) for p, r, s in zip(preps, rows, ends)]

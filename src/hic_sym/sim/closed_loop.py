@@ -308,9 +308,13 @@ def last_state(f: ca.Function, N: int, name: str, base: int = 10) -> ca.Function
     """``f(x, p, e, noise_k) -> x_next`` applied N times, as ``f.mapaccum(N)``, the final state alone
     kept: (x0, p, e, noise (2 x N)) -> x_N. A tower of nested loops of at most ``base`` calls each,
     every level returning its last state only: mapaccum's levels each store and copy the whole
-    history (a run's 4000 states, once a level), which a metric horizon never reads."""
+    history (a run's 4000 states, once a level), which a metric horizon never reads. A level whose
+    step count is not a multiple of ``base`` takes its noise in two slices, each a copy (up to 2 N
+    numbers); N = 4000 has none."""
     if int(N) != N or N < 1:
         raise ValueError(f"N must be a positive whole number of steps, got {N!r}")
+    if int(base) != base or base < 2:
+        raise ValueError(f"base must be a whole number >= 2 (the steps a level's loop makes), got {base!r}")
     N = int(N)
     x, p, e = (ca.MX.sym(k, f.sparsity_in(i)) for i, k in enumerate(("x", "p", "e")))
     noise = ca.MX.sym("noise", f.size1_in(3), N)

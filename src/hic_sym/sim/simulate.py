@@ -201,18 +201,20 @@ def simulate_batch(scenario="hic", batch=(), jla: bool = True, backend: str = "c
 def _compiled_logs(preps: list, tick: bool, chunk: int, show: bool, threads: int, raise_: bool) -> list:
     """``simulate_batch``'s runs with their logs through the compiled library straight through ctypes
     (``hic_horizon``, or ``hic_device_horizon`` for ``sampling="tick"``), on ``threads`` threads
-    (``runtime.on_threads``: an instance with its own buffers a thread), nothing converted."""
+    (``runtime.on_threads``, ``CFunction.thread_copy``: an instance with its own buffers a thread), nothing
+    converted."""
     from hic_sym.sim.device import device_result
 
     base = compiled_c("hic_device_horizon" if tick else "hic_horizon", preps[0].config)
 
-    def one(p, fn):
+    def one(p):
+        fn = base.thread_copy()  # this thread's own buffers
         if tick:
             return device_result(p, fn, raise_on_divergence=raise_)
         return finish(p, fn(copy=True, **p.args), "compiled", raise_on_divergence=raise_)
 
     return [r for a in _progress(range(0, len(preps), chunk), show, f"{len(preps)} runs")
-            for r in on_threads(one, preps[a:a + chunk], threads, base)]
+            for r in on_threads(one, preps[a:a + chunk], threads)]
 
 
 def _difference(p: PreparedRun, q: PreparedRun) -> str:
