@@ -78,7 +78,7 @@ def test_bench_command_writes_table_and_chart(tmp_path, capsys):
     assert "| one step |" in table  # the operation counts
     assert "| hic_jla 4 s: the metric horizon from C (hic_run_metrics) |" in table  # its own floor program ran
     # every bar of issue 25 gets a verdict line (met or not met: either may happen on a shared machine)
-    assert len(re.findall(r"Bars?, decided on the unrounded (?:values?|medians): (?:.*?: )?(?:met|not met)", table)) == 4
+    assert len(re.findall(r"Bars?, decided on the unrounded [a-z ]+?: (?:.*?: )?(?:met|not met)", table)) == 4
     assert (tmp_path / "bench.png").stat().st_size > 5_000
 
 
@@ -394,3 +394,18 @@ def test_a_bar_is_decided_on_the_value_not_its_rounding():
     # 84.96 % prints as "85.0 %" and 1.2504 as "1.250": neither meets its bar
     assert verdict(0.8496, 0.85, at_most=False) == "not met" and verdict(0.85, 0.85, at_most=False) == "met"
     assert verdict(1.2504, 1.25, at_most=True) == "not met" and verdict(1.25, 1.25, at_most=True) == "met"
+
+
+def test_a_verdict_says_when_the_machine_moved_under_it():
+    from hic_sym.bench.timing import STEADY, verdict
+
+    # floor samples within STEADY of each other: the verdict stands alone, met or not
+    assert verdict(0.9, 0.85, at_most=False, floor_samples=[180.0, 190.0, 200.0]) == "met"
+    assert verdict(1.3, 1.25, at_most=True, floor_samples=[5e-3, 5.5e-3]) == "not met"
+    # a floor that moved by more (one seen here: 90 to 190 runs/s within seconds) flags either verdict, with the spread
+    for ok, value in (("met", 0.9), ("not met", 0.8)):
+        word = verdict(value, 0.85, at_most=False, floor_samples=[92.0, 190.0, float("nan")])
+        assert word.startswith(f"{ok} (not reliable") and "2 samples of the C floor" in word and "2.07x" in word, word
+    # just past the threshold is flagged, at it is not
+    assert "not reliable" in verdict(1.0, 1.05, True, floor_samples=[1.0, STEADY * 1.001])
+    assert verdict(1.0, 1.05, True, floor_samples=[1.0, STEADY]) == "met"

@@ -203,6 +203,16 @@ def test_metrics_refuse_logs_and_a_bad_t_settle():
             hic_sym.simulate("hic", metrics=metrics, t_settle=-1.0)
         with pytest.raises(ValueError, match=r"t_settle must be in \[0, T\) = \[0, 0.2\) s.*got 0.3"):
             simulate_batch("hic", [{"K_e": 1e4}], metrics=metrics, t_settle=0.3, T=0.2)
+    # t_settle not given: a run shorter than its default 0.5 s runs without metrics (nothing reads it)
+    # and is refused with them, naming the default; a given t_settle inside the run serves the metrics
+    short = hic_sym.simulate("hic", T=0.2)
+    assert short.t[-1] == pytest.approx(0.2)  # the horizon ran to its end (to the float sum of the steps)
+    with pytest.raises(ValueError, match=r"t_settle must be in \[0, T\) = \[0, 0.2\) s.*got 0.5"):
+        hic_sym.simulate("hic", metrics=True, T=0.2)
+    assert len(simulate_batch("hic", [{"K_e": 1e4}], T=0.2)) == 1
+    m = hic_sym.simulate("hic", metrics=True, T=0.2, t_settle=0.1)
+    assert m.t_settle == 0.1
+    _same(m, _log_based(short, 0.1))  # the short run's own logs, from the given t_settle
     for bad in ("yes", 1, None):
         with pytest.raises(ValueError, match=f"metrics must be True or False, got {bad!r}"):
             hic_sym.simulate("hic", metrics=bad)

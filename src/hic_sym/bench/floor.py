@@ -118,7 +118,7 @@ def c_floor(repeats: int = 50, flags: list[str] | None = None, rounds: int = 1) 
                          f"they differ by up to {worst:.3g} ({checks!r})")
     out = {k: statistics.median(v) for k, v in times.items() if not k.endswith("_min")}
     return {**out, "min": min(times["floor_min"]), "metric_floor_min": min(times["metric_floor_min"]),
-            "ratios": times["ratio"], "flags": flags, "deviation": worst, "rounds": int(rounds)}
+            "ratios": times["ratio"], "floor_rounds": times["floor"], "flags": flags, "deviation": worst, "rounds": int(rounds)}
 
 
 def c_floor_table(quick: bool = False) -> list[str]:
@@ -145,8 +145,10 @@ def c_floor_table(quick: bool = False) -> list[str]:
             f"| | {f['simulate'] / floor:.3f} | |",
             f"| hic_jla 4 s: simulate(\"hic\", jla=True, metrics=True), the same rounds | "
             f"{format_seconds(f['metrics'])} | | {f['metrics'] / floor:.3f} | {f['metrics'] / f['metric_floor']:.3f} |",
-            "", f"simulate(metrics=True) / floor, round by round: {ratios} (median {statistics.median(f['ratios']):.3f}).",
-            "", f"Bar, decided on the unrounded medians: {verdict(f['metrics'] / floor, 1.05, at_most=True)}."]
+            "", f"simulate(metrics=True) / floor, round by round: {ratios} (median {statistics.median(f['ratios']):.3f}); "
+            f"the floor's rounds' medians {format_seconds(min(f['floor_rounds']))} to {format_seconds(max(f['floor_rounds']))}.",
+            "", "Bar, decided on the unrounded medians: "
+            f"{verdict(f['metrics'] / floor, 1.05, at_most=True, floor_samples=f['floor_rounds'])}."]
 
 
 def tick_timing_table(quick: bool = False) -> list[str]:

@@ -8,7 +8,6 @@ runs between the measurements, so that each is compared with the floor under the
 from __future__ import annotations
 
 import os
-import shutil
 import statistics
 import tempfile
 import time
@@ -59,79 +58,107 @@ class _Floor:
         return statistics.median(self.rates) if self.rates else float("nan")
 
 
+def _samples(rates) -> str:
+    """The C floor's samples, as a table cell's note: how many, and their range (runs/s)."""
+    rates = [r for r in rates if np.isfinite(r)]
+    return f" (the median of {len(rates)} samples, {min(rates):.0f} to {max(rates):.0f})" if len(rates) > 1 else ""
+
+
 def _timed_sweep(spec, out: Path, executor=None) -> float:
     t0 = time.perf_counter()
     sweep.sweep(spec, out, executor=executor)
     return time.perf_counter() - t0
 
 
-def sweep_throughput(runs: int = 2000) -> dict:
+def sweep_throughput(runs: int = 2000, rounds: int = 5) -> dict:
     """Runs a second of the 4-s HIC Monte Carlo (patient mass, wall, sensor noise, W_v): in this
-    process without Dask, and on local Dask clusters of 1 and 2 worker processes (one thread each),
-    each after a warm-up sweep that loads the library on every worker; the tables are checked equal.
-    The C floor's rate (``floor``, runs/s a core) is sampled before and after each."""
+    process without Dask, and on local Dask clusters of 1 and 2 worker processes (one thread each).
+    They run side by side in ``rounds`` rounds of ``runs / rounds`` runs (the round's seed): each round
+    this process, then a 1-worker cluster, then a 2-worker one, each cluster started and warmed up
+    (the library loaded on every worker; not timed) for its round and closed after it, the C floor's
+    rate sampled before the first round and after each; each round's tables are checked equal to
+    this process's. Returns the rates over all rounds (runs/s: ``serial``,
+    ``1``, ``2``, ``floor`` the median of the samples, ``floor_samples``) and each round's (``per_round``:
+    its floor the mean of the samples around it), on which the bars are decided: a slower phase of a
+    shared machine then weighs on one round's ratios, not on the whole measurement."""
     import contextlib
 
-    spec = sweep.load_spec({**SWEEP_SPEC, "runs": runs})
-    out: dict = {"runs": runs, "load": [_load()]}
+    per = max(1, int(runs) // int(rounds))
+    out: dict = {"runs": per * int(rounds), "rounds": int(rounds), "load": [_load()], "per_round": []}
     with tempfile.TemporaryDirectory() as tmp, contextlib.ExitStack() as stack:
         tmp = Path(tmp)
         floor = _Floor(stack)
-        sweep.sweep(sweep.load_spec({**SWEEP_SPEC, "runs": 200, "seed": 2}), tmp / "warm")  # built, loaded
-        floor.sample()
-        out["serial"] = runs / _timed_sweep(spec, tmp / "serial")
-        floor.sample()
-        reference = sweep.read_results(tmp / "serial")
+        sweep.sweep(sweep.load_spec({**SWEEP_SPEC, "runs": 200, "seed": 0}), tmp / "warm")  # built, loaded
         try:
             import distributed  # noqa: F401
         except ImportError:
             out["skip"] = 'Dask is not installed (pip install -e ".[dask]")'
-        else:
-            for n in (1, 2):
+        workers = () if "skip" in out else (1, 2)
+        total = dict.fromkeys(("serial", *workers), 0.0)
+        floor.sample()
+        for i in range(int(rounds)):
+            spec = sweep.load_spec({**SWEEP_SPEC, "runs": per, "seed": i + 1})
+            times = {"serial": _timed_sweep(spec, tmp / f"serial{i}")}
+            reference = sweep.read_results(tmp / f"serial{i}")
+            for n in workers:  # one cluster at a time, started and warmed up (not timed) for its round
                 cluster, client = sweep.local_cluster(n)
                 try:
-                    warm = sweep.load_spec({**SWEEP_SPEC, "runs": 200 * n, "seed": 2})
-                    sweep.sweep(warm, tmp / f"warm{n}", executor=client)
-                    out[n] = runs / _timed_sweep(spec, tmp / f"dask{n}", client)
-                    got = sweep.read_results(tmp / f"dask{n}")
-                    for k in reference:
-                        if not np.array_equal(reference[k], got[k]):
-                            raise AssertionError(f"the {n}-worker sweep differs from the serial one in {k}")
+                    client.wait_for_workers(n)
+                    warm = sweep.load_spec({**SWEEP_SPEC, "runs": 200 * n, "seed": 0})
+                    sweep.sweep(warm, tmp / f"warm{n}_{i}", executor=client)
+                    times[n] = _timed_sweep(spec, tmp / f"dask{n}_{i}", client)
                 finally:
                     client.close()
                     cluster.close()
-                floor.sample()
-                shutil.rmtree(tmp / f"dask{n}", ignore_errors=True)
-        out["floor"] = floor.rate
+                got = sweep.read_results(tmp / f"dask{n}_{i}")
+                for k in reference:
+                    if not np.array_equal(reference[k], got[k]):
+                        raise AssertionError(f"the {n}-worker sweep differs from the serial one in {k} (round {i})")
+            floor.sample()
+            out["per_round"].append({k: per / t for k, t in times.items()} | {"floor": statistics.mean(floor.rates[-2:])})
+            for k, t in times.items():
+                total[k] += t
+        out.update({k: out["runs"] / t for k, t in total.items()})
+        out["floor"], out["floor_samples"] = floor.rate, floor.rates
     out["load"].append(_load())
     return out
 
 
+def _round_ratios(t: dict, top, bottom) -> list[float]:
+    """Each round's ratio of the rate ``top`` to ``bottom`` (keys of ``sweep_throughput``'s rounds)."""
+    return [r[top] / r[bottom] for r in t["per_round"]]
+
+
 def sweep_throughput_table(quick: bool = False) -> list[str]:
-    """``sweep_throughput`` (600 runs with ``quick``, else 2000) as Markdown lines."""
-    t = sweep_throughput(600 if quick else 2000)
+    """``sweep_throughput`` (600 runs in 3 rounds with ``quick``, else 2400 in 3: 8 chunks a round) as Markdown lines."""
+    t = sweep_throughput(600, 3) if quick else sweep_throughput(2400, 3)
     floor = t["floor"]
 
     def share(rate):
         return f"{100 * rate / floor:.1f} %" if np.isfinite(floor) else "no compiler"  # the bar is 85 %: not rounded to it
 
-    lines = [f"Sweep throughput, the 4-s HIC Monte Carlo (bench.SWEEP_SPEC), {t['runs']} runs, chunks of 100 (one "
-             "mapped call of the generated metric horizon each), each table checked equal to the serial one; the C "
-             f"floor ({_FLOOR_REPEATS} calls of the generated horizon from C) timed between the runs (bars: one "
-             f"worker at least 85 % of the floor, two at least 1.8x one); the machine's load average {t['load'][0]:.1f} "
-             f"before, {t['load'][1]:.1f} after, on {os.cpu_count()} cores:", "",
+    lines = [f"Sweep throughput, the 4-s HIC Monte Carlo (bench.SWEEP_SPEC), {t['runs']} runs in {t['rounds']} rounds "
+             "(each round this process, 1 Dask worker, 2 workers), chunks of 100 (one mapped call of the generated "
+             f"metric horizon each), each table checked equal to the serial one; the C floor ({_FLOOR_REPEATS} calls "
+             "of the generated horizon from C) timed between the rounds (bars: one worker at least 85 % of the floor, "
+             f"two at least 1.8x one); the machine's load average {t['load'][0]:.1f} before, {t['load'][1]:.1f} after, "
+             f"on {os.cpu_count()} cores:", "",
              "| executor | runs/s | of the C floor (1 core) | ratio to 1 worker |", "| --- | ---: | ---: | ---: |",
-             f"| the C floor, one core | {floor:.0f} | | |",
+             f"| the C floor, one core{_samples(t['floor_samples'])} | {floor:.0f} | | |",
              f"| this process, no Dask (1 thread) | {t['serial']:.0f} | {share(t['serial'])} | |"]
     if "skip" in t:
         return lines + [f"| Dask | skipped: {t['skip']} | | |"]
     for n in (1, 2):
         lines.append(f"| Dask LocalCluster, {n} worker{'s' if n > 1 else ''} | {t[n]:.0f} | {share(t[n] / n)}"
                      f"{' a worker' if n > 1 else ''} | {t[n] / t[1]:.3f} |")
+    one, two = _round_ratios(t, 1, "floor"), _round_ratios(t, 2, 1)
     if np.isfinite(floor):
-        lines += ["", f"Bars, decided on the unrounded values: one worker at least 85 % of the floor: "
-                  f"{verdict(t[1] / floor, 0.85, at_most=False)}; two workers at least 1.8x one: "
-                  f"{verdict(t[2] / t[1], 1.8, at_most=False)}."]
+        lines += ["", "Round by round: one worker / the floor "
+                  f"{', '.join(f'{x:.3f}' for x in one)} (median {statistics.median(one):.3f}); two workers / one "
+                  f"{', '.join(f'{x:.3f}' for x in two)} (median {statistics.median(two):.3f}).",
+                  "", "Bars, decided on the unrounded medians of the rounds: one worker at least 85 % of the floor: "
+                  f"{verdict(statistics.median(one), 0.85, False, floor_samples=t['floor_samples'])}; two workers at "
+                  f"least 1.8x one: {verdict(statistics.median(two), 1.8, False, floor_samples=t['floor_samples'])}."]
     per_core_hour = t[1] * 3600
     lines += ["", f"At {t[1]:.0f} runs/s a worker: {per_core_hour:,.0f} runs an hour a core; a 10^6-run study takes "
               f"{1e6 / t[1] / 60:.0f} min on 1 worker, {1e6 / t[1] / 60 / 8:.1f} min on 8, {1e6 / t[1] / 60 / 64:.1f} min "
@@ -158,7 +185,8 @@ def monte_carlo(runs: int | None = None, workers: int = 2) -> dict:
     with tempfile.TemporaryDirectory() as tmp, contextlib.ExitStack() as stack:
         tmp = Path(tmp)
         floor = _Floor(stack)
-        floor.sample()
+        for _ in range(3):
+            floor.sample()
         t0 = time.perf_counter()
         cluster, client = sweep.local_cluster(workers)
         client.wait_for_workers(workers)
@@ -170,8 +198,9 @@ def monte_carlo(runs: int | None = None, workers: int = 2) -> dict:
         finally:
             client.close()
             cluster.close()
-        floor.sample()
-        out["floor"] = floor.rate
+        for _ in range(3):
+            floor.sample()
+        out["floor"], out["floor_samples"] = floor.rate, floor.rates
     out["load"].append(_load())
     out["bound"] = 1.25 * out["runs"] / (workers * out["floor"])
     return out
@@ -191,15 +220,20 @@ def monte_carlo_table(quick: bool = False) -> list[str]:
             f"| the cluster's start (2 processes) | {format_seconds(m['start'])} | |",
             f"| warm-up: 2 chunks a worker (load, or build once, the compiled chunk) | {format_seconds(m['warm'])} | |",
             f"| the sweep, {m['runs']:,} runs | {format_seconds(m['sweep'])} | {m['sweep'] / ideal:.3f} |",
-            f"| runs / (2 x floor), the floor at {m['floor']:.0f} runs/s | {format_seconds(ideal)} | 1.00 |",
+            f"| runs / (2 x floor), the floor at {m['floor']:.0f} runs/s{_samples(m['floor_samples'])} | "
+            f"{format_seconds(ideal)} | 1.00 |",
             f"| the bar, 1.25x that | {format_seconds(m['bound'])} | 1.25 |",
-            "", f"Bar, decided on the unrounded value: {verdict(m['sweep'], m['bound'], at_most=True)}."]
+            "", "Bar, decided on the unrounded value: "
+            f"{verdict(m['sweep'], m['bound'], at_most=True, floor_samples=m['floor_samples'])}."]
 
 
-def robust_scaling(counts=(1, 2, 4, 8, 16, 32), repeats: int = 3) -> dict:
+def robust_scaling(counts=(1, 2, 4, 8, 16, 32), repeats: int = 3, rounds: int = 7) -> dict:
     """The robust tuning's cost and gradient (``studies.cost.Evaluator.grad``) over N plants of
     ``sample_plants`` (seed 1) as one mapped call on the available threads, for each N in
-    ``counts``: the median of ``repeats`` calls (s), against N times one plant's."""
+    ``counts``: the median of ``repeats`` calls (s), against N times one plant's. Then ``rounds``
+    rounds of one call with one plant and one with the most plants, side by side (``"pairs"``: each
+    round's ratio of the most plants' time to that many times one plant's; ``"pair_one"``: the
+    one-plant times), so that the bar is decided on ratios whose two times were taken seconds apart."""
     from hic_sym.arm.model import inertial_vector
     from hic_sym.arm.params import ArmParams
     from hic_sym.sim.runs import prepare
@@ -209,8 +243,9 @@ def robust_scaling(counts=(1, 2, 4, 8, 16, 32), repeats: int = 3) -> dict:
     plants = np.array([inertial_vector(p) for p in cost.sample_plants(ArmParams.paper(), max(counts), 1)])
     theta = cost.theta_of(run.args)
     out = {"threads": cost.available_threads(), "times": {}, "cpu": {}}
+    evaluators = {}
     for N in counts:
-        ev = cost.Evaluator(run, 0.5, cost.DEFAULT_WEIGHTS, plants[:N])
+        ev = evaluators[N] = cost.Evaluator(run, 0.5, cost.DEFAULT_WEIGHTS, plants[:N])
         ev.grad(theta)  # loaded, its buffers touched
         times, cpu = [], []
         for _ in range(int(repeats)):
@@ -219,6 +254,17 @@ def robust_scaling(counts=(1, 2, 4, 8, 16, 32), repeats: int = 3) -> dict:
             times.append(time.perf_counter() - t0)
             cpu.append(time.process_time() - c0)
         out["times"][N], out["cpu"][N] = statistics.median(times), statistics.median(cpu)
+    most = max(counts)
+    out["most"], out["pairs"], out["pair_one"] = most, [], []
+    if 1 in evaluators and most > 1:
+        for _ in range(int(rounds)):
+            pair = {}
+            for N in (1, most):
+                t0 = time.perf_counter()
+                evaluators[N].grad(theta)
+                pair[N] = time.perf_counter() - t0
+            out["pairs"].append(pair[most] / (most * pair[1]))
+            out["pair_one"].append(pair[1])
     return out
 
 
@@ -234,6 +280,13 @@ def robust_scaling_table(quick: bool = False) -> list[str]:
     for N, t in r["times"].items():
         lines.append(f"| {N} | {format_seconds(t)} | {format_seconds(t / N)} | {t / (N * one):.3f} | "
                      f"{r['cpu'][N] / t:.2f} |")
-    if 32 in r["times"]:
-        lines += ["", f"Bar, decided on the unrounded value: {verdict(r['times'][32] / (32 * one), 0.6, at_most=True)}."]
+    if r["pairs"]:
+        ratios = ", ".join(f"{x:.3f}" for x in r["pairs"])
+        lines += ["", f"Side by side, {len(r['pairs'])} rounds of one call with 1 plant then one with {r['most']}: "
+                  f"/ ({r['most']} x one plant's) {ratios} (median {statistics.median(r['pairs']):.3f}); one plant's "
+                  f"{format_seconds(min(r['pair_one']))} to {format_seconds(max(r['pair_one']))}."]
+    if r["most"] == 32 and r["pairs"]:
+        word = verdict(statistics.median(r["pairs"]), 0.6, at_most=True, floor_samples=r["pair_one"],
+                       samples_of="one plant's call")
+        lines += ["", f"Bar, decided on the unrounded median of the rounds: {word}."]
     return lines

@@ -6,7 +6,12 @@ import statistics
 import time
 from collections.abc import Callable
 
-__all__ = ["measure", "format_seconds", "verdict"]
+__all__ = ["measure", "format_seconds", "verdict", "STEADY"]
+
+#: A bar's verdict is flagged as not reliable where the C floor's samples around its measurement
+#: differ by more than this ratio (slowest over fastest): the machine's speed changed under it (a
+#: shared VM's neighbours; one seen here moved between about 90 and 190 floor runs/s within seconds).
+STEADY = 1.25
 
 
 def measure(fn: Callable[[], object], min_time: float = 0.5, min_repeats: int = 5, max_repeats: int = 2000):
@@ -29,8 +34,15 @@ def format_seconds(seconds: float) -> str:
     return f"{seconds:.3f} s"
 
 
-def verdict(value: float, bound: float, at_most: bool) -> str:
+def verdict(value: float, bound: float, at_most: bool, floor_samples=None, samples_of: str = "the C floor") -> str:
     """"met" or "not met" for a bar (``value`` at most, or at least, ``bound``), decided on the value
-    itself, not on its printed rounding."""
+    itself, not on its printed rounding. ``floor_samples``: the C floor's times (or rates) sampled
+    around the measurement (or, named by ``samples_of``, another reference's); where they spread by
+    more than ``STEADY`` the verdict says it is not reliable, and by how much they moved."""
     ok = value <= bound if at_most else value >= bound
-    return "met" if ok else "not met"
+    word = "met" if ok else "not met"
+    samples = [float(x) for x in (floor_samples or ()) if float(x) > 0]
+    if len(samples) >= 2 and max(samples) / min(samples) > STEADY:
+        word += (f" (not reliable: the {len(samples)} samples of {samples_of} around it differ by up to "
+                 f"{max(samples) / min(samples):.2f}x, more than {STEADY}x: the machine's speed changed under it)")
+    return word

@@ -38,7 +38,7 @@ from hic_sym.arm.params import finite_number
 from hic_sym.control.law import finite_expr
 from hic_sym.control.tick import TICK_FAULT_BITS
 
-__all__ = ["T_SETTLE", "check_t_settle", "METRIC_NAMES", "METRIC_UNITS", "WINDOW_TERMS", "ACCUMULATORS",
+__all__ = ["T_SETTLE", "check_t_settle", "settle_time", "METRIC_NAMES", "METRIC_UNITS", "WINDOW_TERMS", "ACCUMULATORS",
            "DIVERGENCE_CHECKS", "METRIC_LOGS", "sample_terms", "initial", "update", "accumulate", "window_means", "outputs",
            "finalize", "reduce_logs"]
 
@@ -75,6 +75,15 @@ def check_t_settle(t_settle, T: float) -> float:
         raise ValueError(f"t_settle must be in [0, T) = [0, {T:g}) s, the window the metrics average over, "
                          f"got {t_settle!r}")
     return v
+
+
+def settle_time(t_settle, T: float, metrics: bool) -> float:
+    """``simulate``'s t_settle (s): None is ``T_SETTLE``, checked (``check_t_settle``) only where the
+    metrics read it, so that a run shorter than ``T_SETTLE`` without metrics runs; a given value is
+    checked either way."""
+    if t_settle is None:
+        return check_t_settle(T_SETTLE, T) if metrics else T_SETTLE
+    return check_t_settle(t_settle, T)
 
 
 def _symbolic(*a) -> bool:

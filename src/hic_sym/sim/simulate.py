@@ -10,14 +10,14 @@ from hic_sym.codegen.runtime import on_threads
 from hic_sym.progress import progress
 from hic_sym.sim.batch import RunMetrics, run_metrics_batch
 from hic_sym.sim.library import check_backend, compiled_c, horizon_function
-from hic_sym.sim.metrics import T_SETTLE, check_t_settle
+from hic_sym.sim.metrics import settle_time
 from hic_sym.sim.runs import VARYING, PreparedRun, SimResult, finish, prepare, run_horizon, vary
 from hic_sym.sim.step_size import prime
 
 __all__ = ["simulate", "simulate_batch", "prepare_batch", "map_size", "check_start_pose"]
 
 def simulate(scenario="hic", jla: bool = True, backend: str = "compiled", on_divergence: str = "raise",
-             metrics: bool = False, t_settle: float = T_SETTLE, python_loop: bool = False,
+             metrics: bool = False, t_settle: float | None = None, python_loop: bool = False,
              **overrides) -> SimResult | RunMetrics:
     """Run a closed-loop scenario over its whole horizon in one Function call.
 
@@ -48,7 +48,7 @@ def simulate(scenario="hic", jla: bool = True, backend: str = "compiled", on_div
         on_divergence: "raise" (the default) or "keep": return the run with ``diverged`` set to the
             reason (the step and the time) instead of raising.
         metrics: return the run's metrics (``sim.batch.RunMetrics``: the tracking and force metrics,
-            the force ones from ``t_settle`` (s), the worst excursion, the peak torque, the fault bits,
+            the force ones from ``t_settle`` (s; None: 0.5 s), the worst excursion, the peak torque, the fault bits,
             the contact losses), reduced in the generated loop, instead of its logs (``logs`` must then
             be empty or not given; with ``sampling="tick"`` the device loop's).
 
@@ -62,7 +62,7 @@ def simulate(scenario="hic", jla: bool = True, backend: str = "compiled", on_div
     if metrics:
         overrides = _metric_overrides(overrides)
     p = prepare(scenario, jla, overrides)
-    t_settle = check_t_settle(t_settle, p.N * float(p.args["h"][0]))  # checked with or without metrics
+    t_settle = settle_time(t_settle, p.N * float(p.args["h"][0]), metrics)  # given: checked with or without metrics
     check_start_pose(p)  # before any code is generated
     _check_tick_backend(p, backend, python_loop, metrics)
     if metrics:
@@ -127,7 +127,7 @@ def _check_on_divergence(on_divergence) -> None:
 def simulate_batch(scenario="hic", batch=(), jla: bool = True, backend: str = "compiled",
                    uncertain_plant: bool = False, on_divergence: str = "raise", chunk: int = 50,
                    progress: bool = False, executor=None, threads: int = 2, metrics: bool = False,
-                   t_settle: float = T_SETTLE, **common) -> list[SimResult] | list[RunMetrics]:
+                   t_settle: float | None = None, **common) -> list[SimResult] | list[RunMetrics]:
     """Run many variants of one scenario through the full-horizon Function, ``chunk`` at a time: the
     compiled library called through ctypes on ``threads`` threads (the interpreted Function mapped
     over the chunk, serially).
@@ -168,7 +168,7 @@ def simulate_batch(scenario="hic", batch=(), jla: bool = True, backend: str = "c
     _check_metrics(metrics)
     preps = prepare_batch(scenario, jla, common, batch, uncertain_plant, metrics)
     config = preps[0].config
-    t_settle = check_t_settle(t_settle, preps[0].N * float(preps[0].args["h"][0]))  # with or without metrics
+    t_settle = settle_time(t_settle, preps[0].N * float(preps[0].args["h"][0]), metrics)  # given: always checked
     _check_tick_backend(preps[0], backend, metrics=metrics)
     if int(threads) != threads or threads < 1:
         raise ValueError(f"threads must be a positive whole number, got {threads!r}")
@@ -273,7 +273,7 @@ def _on_executor(executor, chunk: int, show: bool, scenario, batch: list, *args)
 
 
 def _batch_chunk(scenario, batch, jla, backend, uncertain_plant, on_divergence, common, metrics=False,
-                 t_settle=T_SETTLE, chunk=None) -> list:
+                 t_settle=None, chunk=None) -> list:
     """One chunk of ``simulate_batch`` on an executor's worker: serial, one thread; ``chunk``, the
     batch's (a shorter last chunk runs on the same compiled metric map: one library a batch)."""
     return simulate_batch(scenario, batch, jla=jla, backend=backend, uncertain_plant=uncertain_plant,
