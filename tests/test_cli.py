@@ -78,7 +78,10 @@ def test_bench_command_writes_table_and_chart(tmp_path, capsys):
     assert "| one step |" in table  # the operation counts
     assert "| hic_jla 4 s: the metric horizon from C (hic_run_metrics) |" in table  # its own floor program ran
     # every bar of issue 25 gets a verdict line (met or not met: either may happen on a shared machine)
-    assert len(re.findall(r"Bars?, decided on the unrounded [a-z ]+?: (?:.*?: )?(?:met|not met)", table)) == 4
+    # five verdicts (the sweep's line holds two), each "met" or "not met", on the lines that say how they were decided
+    bars = [line for line in table.splitlines() if line.startswith(("Bar, decided", "Bars, decided"))]
+    assert len(bars) == 4 and sum(len(re.findall(r": (?:met|not met)\b", line)) for line in bars) == 5, bars
+    assert "Round by round: one worker / the floor" in table and "Side by side, 7 rounds" in table
     assert (tmp_path / "bench.png").stat().st_size > 5_000
 
 
@@ -402,10 +405,20 @@ def test_a_verdict_says_when_the_machine_moved_under_it():
     # floor samples within STEADY of each other: the verdict stands alone, met or not
     assert verdict(0.9, 0.85, at_most=False, floor_samples=[180.0, 190.0, 200.0]) == "met"
     assert verdict(1.3, 1.25, at_most=True, floor_samples=[5e-3, 5.5e-3]) == "not met"
-    # a floor that moved by more (one seen here: 90 to 190 runs/s within seconds) flags either verdict, with the spread
+    # a floor that moved by more (one seen here: about 90 to 190 runs/s within seconds) flags either verdict,
+    # with the spread: 190 / 92 = 2.0652 by hand
     for ok, value in (("met", 0.9), ("not met", 0.8)):
-        word = verdict(value, 0.85, at_most=False, floor_samples=[92.0, 190.0, float("nan")])
-        assert word.startswith(f"{ok} (not reliable") and "2 samples of the C floor" in word and "2.07x" in word, word
+        word = verdict(value, 0.85, at_most=False, floor_samples=[92.0, 190.0])
+        assert word.startswith(f"{ok} (not reliable") and "2 samples of the C floor" in word and "2.065x" in word, word
     # just past the threshold is flagged, at it is not
     assert "not reliable" in verdict(1.0, 1.05, True, floor_samples=[1.0, STEADY * 1.001])
     assert verdict(1.0, 1.05, True, floor_samples=[1.0, STEADY]) == "met"
+    # a broken reference (a NaN, a zero, an infinity) is said, not dropped; a scalar is one sample
+    for bad in (float("nan"), 0.0, float("inf")):
+        word = verdict(1.0, 1.05, True, floor_samples=[5e-3, bad])
+        assert word.startswith("met (not reliable: 1 of the 2 samples of the C floor") and "not positive finite" in word
+    assert verdict(1.0, 1.05, True, floor_samples=5e-3) == "met"
+    # no value, no verdict; at_most must be a bool
+    assert verdict(float("nan"), 1.05, True) == "not decided (the value is nan)"
+    with pytest.raises(ValueError, match="at_most must be True or False, got 'yes'"):
+        verdict(1.0, 1.05, "yes")

@@ -7,6 +7,7 @@ Tolerances: a max is the same comparison of the same doubles in another order, s
 of ~3500 squares (the RMS metrics) is accumulated one sample at a time in the loop and pairwise by
 numpy: the two orders differ by rounding, a few ulp of the sum (relative 1e-12 is ~5000 eps)."""
 
+import concurrent.futures
 import dataclasses
 
 import casadi as ca
@@ -203,13 +204,17 @@ def test_metrics_refuse_logs_and_a_bad_t_settle():
             hic_sym.simulate("hic", metrics=metrics, t_settle=-1.0)
         with pytest.raises(ValueError, match=r"t_settle must be in \[0, T\) = \[0, 0.2\) s.*got 0.3"):
             simulate_batch("hic", [{"K_e": 1e4}], metrics=metrics, t_settle=0.3, T=0.2)
-    # t_settle not given: a run shorter than its default 0.5 s runs without metrics (nothing reads it)
-    # and is refused with them, naming the default; a given t_settle inside the run serves the metrics
+    # t_settle not given: a run shorter than its default 0.5 s runs without metrics (nothing reads it),
+    # here, on an executor's workers too, and is refused with them, naming the default; a given
+    # t_settle inside the run serves the metrics
     short = hic_sym.simulate("hic", T=0.2)
     assert short.t[-1] == pytest.approx(0.2)  # the horizon ran to its end (to the float sum of the steps)
-    with pytest.raises(ValueError, match=r"t_settle must be in \[0, T\) = \[0, 0.2\) s.*got 0.5"):
+    with pytest.raises(ValueError, match=r"t_settle \(not given: the default 0.5 s\) must be in \[0, T\) = \[0, 0.2\) s"):
         hic_sym.simulate("hic", metrics=True, T=0.2)
-    assert len(simulate_batch("hic", [{"K_e": 1e4}], T=0.2)) == 1
+    with concurrent.futures.ThreadPoolExecutor(1) as pool:
+        for executor in (None, pool):
+            (r,) = simulate_batch("hic", [{"K_e": 1e4}], T=0.2, executor=executor)
+            np.testing.assert_array_equal(r.q, hic_sym.simulate("hic", T=0.2, K_e=1e4).q)  # the same run: bitwise
     m = hic_sym.simulate("hic", metrics=True, T=0.2, t_settle=0.1)
     assert m.t_settle == 0.1
     _same(m, _log_based(short, 0.1))  # the short run's own logs, from the given t_settle

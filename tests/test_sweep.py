@@ -185,6 +185,9 @@ def test_noise_and_divergence_columns(tmp_path):
     ({"fixed": {"logs": 1.0}}, "unknown override 'logs'"),
     ({"fixed": {"T": 2.0}, "grid": {"T": [1.0, 2.0]}}, "grid.T is also in fixed"),
     ({"vary": {}, "grid": {"K_e": [1e3, 1e4]}}, "runs = 10 repeats the [vary] draws"),  # 10 identical runs a point
+    # a run ending by the metrics' t_settle (0.5 s) has no window to average: refused before _spec.json is written
+    ({"fixed": {"T": 0.4}}, "T must be more than the metrics' t_settle = 0.5 s"),
+    ({"grid": {"T": [0.3, 1.0]}}, "got T = 0.3 s"),  # a grid that crosses it: its short end
 ])
 def test_bad_spec_is_refused_before_any_run(tmp_path, capsys, patch, message):
     with pytest.raises(sweep.SpecError, match=message.replace("(", r"\(").replace("[", r"\[")):

@@ -276,7 +276,8 @@ def _cmd_sweep(args) -> int:
         done = sweep.sweep(spec, args.out, executor=client, progress=not args.no_progress)
         seconds = time.perf_counter() - t0
         rate = done["written"] and (done["runs"] * done["written"] / done["chunks"]) / seconds
-        print(f"{done['runs']} runs in {done['chunks']} chunks: {done['written']} written, {done['skipped']} already on "
+        print(f"{done['runs']} run{'s' * (done['runs'] != 1)} in {done['chunks']} chunk{'s' * (done['chunks'] != 1)}: "
+              f"{done['written']} written, {done['skipped']} already on "
               f"disk; {seconds:.1f} s ({rate:.3g} runs/s) -> {done['out']}")
         return 0
     finally:

@@ -70,11 +70,11 @@ def _timed_sweep(spec, out: Path, executor=None) -> float:
     return time.perf_counter() - t0
 
 
-def sweep_throughput(runs: int = 2000, rounds: int = 5) -> dict:
+def sweep_throughput(runs: int = 2400, rounds: int = 3) -> dict:
     """Runs a second of the 4-s HIC Monte Carlo (patient mass, wall, sensor noise, W_v): in this
     process without Dask, and on local Dask clusters of 1 and 2 worker processes (one thread each).
     They run side by side in ``rounds`` rounds of ``runs / rounds`` runs (the round's seed): each round
-    this process, then a 1-worker cluster, then a 2-worker one, each cluster started and warmed up
+    this process, then a 1-worker cluster and a 2-worker one (in turn the other way round), each started and warmed up
     (the library loaded on every worker; not timed) for its round and closed after it, the C floor's
     rate sampled before the first round and after each; each round's tables are checked equal to
     this process's. Returns the rates over all rounds (runs/s: ``serial``,
@@ -100,7 +100,9 @@ def sweep_throughput(runs: int = 2000, rounds: int = 5) -> dict:
             spec = sweep.load_spec({**SWEEP_SPEC, "runs": per, "seed": i + 1})
             times = {"serial": _timed_sweep(spec, tmp / f"serial{i}")}
             reference = sweep.read_results(tmp / f"serial{i}")
-            for n in workers:  # one cluster at a time, started and warmed up (not timed) for its round
+            for n in (workers if i % 2 == 0 else workers[::-1]):  # one cluster at a time, started and warmed
+                # up (not timed) for its round; 1 then 2 workers, the next round 2 then 1, so that a drift
+                # of the machine's speed within rounds does not always favour the same one
                 cluster, client = sweep.local_cluster(n)
                 try:
                     client.wait_for_workers(n)
@@ -115,7 +117,9 @@ def sweep_throughput(runs: int = 2000, rounds: int = 5) -> dict:
                     if not np.array_equal(reference[k], got[k]):
                         raise AssertionError(f"the {n}-worker sweep differs from the serial one in {k} (round {i})")
             floor.sample()
-            out["per_round"].append({k: per / t for k, t in times.items()} | {"floor": statistics.mean(floor.rates[-2:])})
+            around = floor.rates[-2:]  # the samples before and after this round (none without a compiler)
+            out["per_round"].append({k: per / t for k, t in times.items()}
+                                    | {"floor": statistics.mean(around) if around else float("nan")})
             for k, t in times.items():
                 total[k] += t
         out.update({k: out["runs"] / t for k, t in total.items()})
@@ -131,7 +135,7 @@ def _round_ratios(t: dict, top, bottom) -> list[float]:
 
 def sweep_throughput_table(quick: bool = False) -> list[str]:
     """``sweep_throughput`` (600 runs in 3 rounds with ``quick``, else 2400 in 3: 8 chunks a round) as Markdown lines."""
-    t = sweep_throughput(600, 3) if quick else sweep_throughput(2400, 3)
+    t = sweep_throughput(600) if quick else sweep_throughput()
     floor = t["floor"]
 
     def share(rate):
@@ -143,8 +147,8 @@ def sweep_throughput_table(quick: bool = False) -> list[str]:
              "of the generated horizon from C) timed between the rounds (bars: one worker at least 85 % of the floor, "
              f"two at least 1.8x one); the machine's load average {t['load'][0]:.1f} before, {t['load'][1]:.1f} after, "
              f"on {os.cpu_count()} cores:", "",
-             "| executor | runs/s | of the C floor (1 core) | ratio to 1 worker |", "| --- | ---: | ---: | ---: |",
-             f"| the C floor, one core{_samples(t['floor_samples'])} | {floor:.0f} | | |",
+             "| executor (over all rounds) | runs/s | of the C floor (1 core) | ratio to 1 worker |",
+             "| --- | ---: | ---: | ---: |", f"| the C floor, one core{_samples(t['floor_samples'])} | {floor:.0f} | | |",
              f"| this process, no Dask (1 thread) | {t['serial']:.0f} | {share(t['serial'])} | |"]
     if "skip" in t:
         return lines + [f"| Dask | skipped: {t['skip']} | | |"]
@@ -156,9 +160,11 @@ def sweep_throughput_table(quick: bool = False) -> list[str]:
         lines += ["", "Round by round: one worker / the floor "
                   f"{', '.join(f'{x:.3f}' for x in one)} (median {statistics.median(one):.3f}); two workers / one "
                   f"{', '.join(f'{x:.3f}' for x in two)} (median {statistics.median(two):.3f}).",
-                  "", "Bars, decided on the unrounded medians of the rounds: one worker at least 85 % of the floor: "
-                  f"{verdict(statistics.median(one), 0.85, False, floor_samples=t['floor_samples'])}; two workers at "
-                  f"least 1.8x one: {verdict(statistics.median(two), 1.8, False, floor_samples=t['floor_samples'])}."]
+                  "", "Bars, decided on the unrounded medians of the rounds (the table's columns are over all rounds; "
+                  f"both flagged on the C floor's samples): one worker {100 * statistics.median(one):.1f} %, at least 85 % "
+                  f"of the floor: {verdict(statistics.median(one), 0.85, False, floor_samples=t['floor_samples'])}; two "
+                  f"workers {statistics.median(two):.3f}x one, at least 1.8x: "
+                  f"{verdict(statistics.median(two), 1.8, False, floor_samples=t['floor_samples'])}."]
     per_core_hour = t[1] * 3600
     lines += ["", f"At {t[1]:.0f} runs/s a worker: {per_core_hour:,.0f} runs an hour a core; a 10^6-run study takes "
               f"{1e6 / t[1] / 60:.0f} min on 1 worker, {1e6 / t[1] / 60 / 8:.1f} min on 8, {1e6 / t[1] / 60 / 64:.1f} min "
@@ -189,9 +195,9 @@ def monte_carlo(runs: int | None = None, workers: int = 2) -> dict:
             floor.sample()
         t0 = time.perf_counter()
         cluster, client = sweep.local_cluster(workers)
-        client.wait_for_workers(workers)
-        out["start"] = time.perf_counter() - t0
         try:
+            client.wait_for_workers(workers)
+            out["start"] = time.perf_counter() - t0
             warm = sweep.load_spec({**base, "runs": 2 * workers * spec.chunk, "seed": base["seed"] + 1})
             out["warm"] = _timed_sweep(warm, tmp / "warm", client)
             out["sweep"] = _timed_sweep(spec, tmp / "mc", client)
@@ -242,7 +248,7 @@ def robust_scaling(counts=(1, 2, 4, 8, 16, 32), repeats: int = 3, rounds: int = 
     run = prepare("hic", True, {}, uncertain_plant=True)
     plants = np.array([inertial_vector(p) for p in cost.sample_plants(ArmParams.paper(), max(counts), 1)])
     theta = cost.theta_of(run.args)
-    out = {"threads": cost.available_threads(), "times": {}, "cpu": {}}
+    out = {"threads": cost.available_threads(), "times": {}, "cpu": {}, "load": [_load()]}
     evaluators = {}
     for N in counts:
         ev = evaluators[N] = cost.Evaluator(run, 0.5, cost.DEFAULT_WEIGHTS, plants[:N])
@@ -265,6 +271,7 @@ def robust_scaling(counts=(1, 2, 4, 8, 16, 32), repeats: int = 3, rounds: int = 
                 pair[N] = time.perf_counter() - t0
             out["pairs"].append(pair[most] / (most * pair[1]))
             out["pair_one"].append(pair[1])
+    out["load"].append(_load())
     return out
 
 
@@ -282,11 +289,14 @@ def robust_scaling_table(quick: bool = False) -> list[str]:
                      f"{r['cpu'][N] / t:.2f} |")
     if r["pairs"]:
         ratios = ", ".join(f"{x:.3f}" for x in r["pairs"])
-        lines += ["", f"Side by side, {len(r['pairs'])} rounds of one call with 1 plant then one with {r['most']}: "
-                  f"/ ({r['most']} x one plant's) {ratios} (median {statistics.median(r['pairs']):.3f}); one plant's "
-                  f"{format_seconds(min(r['pair_one']))} to {format_seconds(max(r['pair_one']))}."]
+        lines += ["", f"Side by side, {len(r['pairs'])} rounds of one call with 1 plant then one with {r['most']}, each "
+                  f"round's {r['most']}-plant time over {r['most']} times its 1-plant time: {ratios} (median "
+                  f"{statistics.median(r['pairs']):.3f}); the 1-plant call took {format_seconds(min(r['pair_one']))} to "
+                  f"{format_seconds(max(r['pair_one']))}; the machine's load average {r['load'][0]:.1f} before, "
+                  f"{r['load'][1]:.1f} after, on {os.cpu_count()} cores."]
     if r["most"] == 32 and r["pairs"]:
-        word = verdict(statistics.median(r["pairs"]), 0.6, at_most=True, floor_samples=r["pair_one"],
+        word = verdict(statistics.median(r["pairs"]), 0.6, at_most=True, floor_samples=[one, *r["pair_one"]],
                        samples_of="one plant's call")
-        lines += ["", f"Bar, decided on the unrounded median of the rounds: {word}."]
+        lines += ["", f"Bar, decided on the unrounded median of the rounds (not the table's column, whose two times "
+                  f"were taken seconds apart): {statistics.median(r['pairs']):.3f}, at most 0.6: {word}."]
     return lines

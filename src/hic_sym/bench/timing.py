@@ -2,15 +2,21 @@
 
 from __future__ import annotations
 
+import math
 import statistics
 import time
 from collections.abc import Callable
 
+import numpy as np
+
 __all__ = ["measure", "format_seconds", "verdict", "STEADY"]
 
 #: A bar's verdict is flagged as not reliable where the C floor's samples around its measurement
-#: differ by more than this ratio (slowest over fastest): the machine's speed changed under it (a
-#: shared VM's neighbours; one seen here moved between about 90 and 190 floor runs/s within seconds).
+#: differ by more than this ratio (slowest over fastest): the machine's speed changed under it. A
+#: judgment between two measured cases: on the quiet machine of 2026-12-18 the floor's fastest call
+#: was 2.7 % below its median (4.814 and 4.945 ms); on the machine of 2026-12-23, whose speed moved
+#: within seconds, a run's floor samples spread 1.4 to 2.5x. A spread below it can still swing a bar
+#: with a 5 % margin: the tables print the spread beside the verdict.
 STEADY = 1.25
 
 
@@ -34,15 +40,24 @@ def format_seconds(seconds: float) -> str:
     return f"{seconds:.3f} s"
 
 
-def verdict(value: float, bound: float, at_most: bool, floor_samples=None, samples_of: str = "the C floor") -> str:
+def verdict(value: float, bound: float, at_most: bool, floor_samples=(), samples_of: str = "the C floor") -> str:
     """"met" or "not met" for a bar (``value`` at most, or at least, ``bound``), decided on the value
-    itself, not on its printed rounding. ``floor_samples``: the C floor's times (or rates) sampled
-    around the measurement (or, named by ``samples_of``, another reference's); where they spread by
-    more than ``STEADY`` the verdict says it is not reliable, and by how much they moved."""
-    ok = value <= bound if at_most else value >= bound
-    word = "met" if ok else "not met"
-    samples = [float(x) for x in (floor_samples or ()) if float(x) > 0]
+    itself, not on its printed rounding ("not decided" for a value that is not finite).
+    ``floor_samples``: the C floor's times (or rates) sampled around the measurement (or, named by
+    ``samples_of``, another reference's); where they spread by more than ``STEADY``, or one of them is
+    not a positive finite number, the verdict says it is not reliable, and why."""
+    if not isinstance(at_most, bool):
+        raise ValueError(f"at_most must be True or False, got {at_most!r}")
+    value = float(value)
+    if not math.isfinite(value):
+        return f"not decided (the value is {value})"
+    word = "met" if (value <= bound if at_most else value >= bound) else "not met"
+    samples = [float(x) for x in np.atleast_1d(np.asarray(floor_samples, dtype=float))]
+    bad = [x for x in samples if not (math.isfinite(x) and x > 0)]
+    if bad:
+        return word + (f" (not reliable: {len(bad)} of the {len(samples)} samples of {samples_of} around it are not "
+                       f"positive finite numbers: {bad[0]!r})")
     if len(samples) >= 2 and max(samples) / min(samples) > STEADY:
         word += (f" (not reliable: the {len(samples)} samples of {samples_of} around it differ by up to "
-                 f"{max(samples) / min(samples):.2f}x, more than {STEADY}x: the machine's speed changed under it)")
+                 f"{max(samples) / min(samples):.3f}x, more than {STEADY}x: the machine's speed changed under it)")
     return word

@@ -82,7 +82,10 @@ def settle_time(t_settle, T: float, metrics: bool) -> float:
     metrics read it, so that a run shorter than ``T_SETTLE`` without metrics runs; a given value is
     checked either way."""
     if t_settle is None:
-        return check_t_settle(T_SETTLE, T) if metrics else T_SETTLE
+        if metrics and not T_SETTLE < T:
+            raise ValueError(f"t_settle (not given: the default {T_SETTLE:g} s) must be in [0, T) = [0, {T:g}) s, the "
+                             "window the metrics average over: pass a t_settle below T, or a longer T")
+        return T_SETTLE
     return check_t_settle(t_settle, T)
 
 

@@ -168,13 +168,14 @@ def simulate_batch(scenario="hic", batch=(), jla: bool = True, backend: str = "c
     _check_metrics(metrics)
     preps = prepare_batch(scenario, jla, common, batch, uncertain_plant, metrics)
     config = preps[0].config
+    given = t_settle  # None (not given) goes to the workers as such: each resolves it the same way
     t_settle = settle_time(t_settle, preps[0].N * float(preps[0].args["h"][0]), metrics)  # given: always checked
     _check_tick_backend(preps[0], backend, metrics=metrics)
     if int(threads) != threads or threads < 1:
         raise ValueError(f"threads must be a positive whole number, got {threads!r}")
     if executor is not None:
         return _on_executor(executor, chunk, progress, scenario, list(batch), jla, backend, uncertain_plant,
-                            on_divergence, common, metrics, t_settle)
+                            on_divergence, common, metrics, given)
     raise_ = on_divergence == "raise"
     if metrics:
         return [m for a in _progress(range(0, len(preps), chunk), progress, f"{len(preps)} runs")

@@ -326,6 +326,7 @@ def overrides_of_rows(spec: SweepSpec, rows: list[dict]) -> list[dict]:
 def dry_check(spec: SweepSpec) -> None:
     """Prepare (do not run) the first run and the extremes of every input: a value simulate refuses
     is a SpecError before any run starts."""
+    from hic_sym.sim.metrics import T_SETTLE
     from hic_sym.sim.runs import prepare
 
     probes = [{"run": 0}]
@@ -344,6 +345,10 @@ def dry_check(spec: SweepSpec) -> None:
                 raise ValueError(f"mass_scale must be positive, got {row['mass_scale']!r}")
             if row.get("noise_sigma", 0.0) < 0:
                 raise ValueError(f"noise_sigma must be >= 0, got {row['noise_sigma']!r}")
-            prepare(spec.run_scenario, spec.jla, overrides_of_row(spec, row), spec.uncertain_plant)
+            run = prepare(spec.run_scenario, spec.jla, overrides_of_row(spec, row), spec.uncertain_plant)
+            T = run.N * float(np.ravel(run.args["h"])[0])
+            if not T_SETTLE < T:  # a sweep's runs return their metrics, which average from T_SETTLE to T
+                raise ValueError(f"T must be more than the metrics' t_settle = {T_SETTLE:g} s (a sweep's metrics "
+                                 f"average from it to T), got T = {T:g} s")
         except ValueError as exc:
             raise SpecError(f"the spec's runs would be refused: {exc}") from None

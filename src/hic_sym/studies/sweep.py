@@ -253,7 +253,11 @@ def local_cluster(n_workers: int):
         raise ValueError(f"--local-cluster must be a positive whole number of workers, got {n_workers!r}")
     cluster = distributed.LocalCluster(n_workers=int(n_workers), threads_per_worker=1, processes=True,
                                        dashboard_address=":0")
-    return cluster, distributed.Client(cluster)
+    try:
+        return cluster, distributed.Client(cluster)
+    except BaseException:
+        cluster.close()  # not left running behind the error
+        raise
 
 
 def connect(address: str, timeout: float = 10.0):
