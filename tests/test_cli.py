@@ -296,12 +296,12 @@ def test_sweep_spec_names_a_scenario_file(tmp_path):
 
     (tmp_path / "sc").mkdir()
     (tmp_path / "sc" / "circle.toml").write_text(
-        'T = 0.5\nwall = "none"\nS = [1, 1]\n[reference]\nkind = "circle"\ncentre = [0.375, 0.1799]\nradius = 0.05\nperiod = 2\n')
+        'T = 1.0\nwall = "none"\nS = [1, 1]\n[reference]\nkind = "circle"\ncentre = [0.375, 0.1799]\nradius = 0.05\nperiod = 2\n')
     spec_path = tmp_path / "spec.toml"
     spec_path.write_text('scenario_file = "sc/circle.toml"\nruns = 2\n[vary.W_v]\ndist = "uniform"\nlow = 5\nhigh = 20\n')
     spec = sweep.load_spec(spec_path)
     sc = spec.run_scenario
-    assert sc.name == "circle" and sc.T == 0.5 and sc.wall.K_e == 0.0
+    assert sc.name == "circle" and sc.T == 1.0 and sc.wall.K_e == 0.0  # T above the metrics' t_settle (0.5 s)
     assert sweep.load_spec(spec.as_dict()) == spec  # what a worker reads back
     (tmp_path / "sc" / "circle.toml").write_text('[reference]\nkind = "circle"\n')
     with pytest.raises(sweep.SpecError, match="scenario_file: circle.toml: reference \\(circle\\) needs 'centre'"):
