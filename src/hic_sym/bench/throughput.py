@@ -74,13 +74,13 @@ def sweep_throughput(runs: int = 2400, rounds: int = 3) -> dict:
     """Runs a second of the 4-s HIC Monte Carlo (patient mass, wall, sensor noise, W_v): in this
     process without Dask, and on local Dask clusters of 1 and 2 worker processes (one thread each).
     They run side by side in ``rounds`` rounds of ``runs / rounds`` runs (the round's seed): each round
-    this process, then a 1-worker cluster and a 2-worker one (in turn the other way round), each started and warmed up
-    (the library loaded on every worker; not timed) for its round and closed after it, the C floor's
-    rate sampled before the first round and after each; each round's tables are checked equal to
-    this process's. Returns the rates over all rounds (runs/s: ``serial``,
-    ``1``, ``2``, ``floor`` the median of the samples, ``floor_samples``) and each round's (``per_round``:
-    its floor the mean of the samples around it), on which the bars are decided: a slower phase of a
-    shared machine then weighs on one round's ratios, not on the whole measurement."""
+    this process, then a 1-worker cluster and a 2-worker one (the next round the other way round),
+    each started and warmed up (the library loaded on every worker; not timed) for its round and
+    closed after it, the C floor's rate sampled before the first round and after each; each round's
+    tables are checked equal to this process's. Returns the rates over all rounds (runs/s:
+    ``serial``, ``1``, ``2``, ``floor`` the median of the samples, ``floor_samples``) and each round's
+    (``per_round``: its floor the mean of the samples around it), on which the bars are decided: a
+    slower phase of a shared machine then weighs on one round's ratios, not on the whole measurement."""
     import contextlib
 
     per = max(1, int(runs) // int(rounds))
@@ -134,7 +134,8 @@ def _round_ratios(t: dict, top, bottom) -> list[float]:
 
 
 def sweep_throughput_table(quick: bool = False) -> list[str]:
-    """``sweep_throughput`` (600 runs in 3 rounds with ``quick``, else 2400 in 3: 8 chunks a round) as Markdown lines."""
+    """``sweep_throughput`` (600 runs in 3 rounds with ``quick``, else 2400 in 3: 8 chunks a round) as
+    Markdown lines."""
     t = sweep_throughput(600) if quick else sweep_throughput()
     floor = t["floor"]
 
@@ -142,11 +143,11 @@ def sweep_throughput_table(quick: bool = False) -> list[str]:
         return f"{100 * rate / floor:.1f} %" if np.isfinite(floor) else "no compiler"  # the bar is 85 %: not rounded to it
 
     lines = [f"Sweep throughput, the 4-s HIC Monte Carlo (bench.SWEEP_SPEC), {t['runs']} runs in {t['rounds']} rounds "
-             "(each round this process, 1 Dask worker, 2 workers), chunks of 100 (one mapped call of the generated "
-             f"metric horizon each), each table checked equal to the serial one; the C floor ({_FLOOR_REPEATS} calls "
-             "of the generated horizon from C) timed between the rounds (bars: one worker at least 85 % of the floor, "
-             f"two at least 1.8x one); the machine's load average {t['load'][0]:.1f} before, {t['load'][1]:.1f} after, "
-             f"on {os.cpu_count()} cores:", "",
+             "(each round this process, then 1 and 2 Dask workers, their order alternating), chunks of 100 (one "
+             "mapped call of the generated metric horizon each), each table checked equal to the serial one; the C "
+             f"floor ({_FLOOR_REPEATS} calls of the generated horizon from C) timed between the rounds (bars: one "
+             "worker at least 85 % of the floor, two at least 1.8x one); the machine's load average "
+             f"{t['load'][0]:.1f} before, {t['load'][1]:.1f} after, on {os.cpu_count()} cores:", "",
              "| executor (over all rounds) | runs/s | of the C floor (1 core) | ratio to 1 worker |",
              "| --- | ---: | ---: | ---: |", f"| the C floor, one core{_samples(t['floor_samples'])} | {floor:.0f} | | |",
              f"| this process, no Dask (1 thread) | {t['serial']:.0f} | {share(t['serial'])} | |"]
