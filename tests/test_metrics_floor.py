@@ -211,10 +211,11 @@ def test_metrics_refuse_logs_and_a_bad_t_settle():
     assert short.t[-1] == pytest.approx(0.2)  # the horizon ran to its end (to the float sum of the steps)
     with pytest.raises(ValueError, match=r"t_settle \(not given: the default 0.5 s\) must be in \[0, T\) = \[0, 0.2\) s"):
         hic_sym.simulate("hic", metrics=True, T=0.2)
+    alone = hic_sym.simulate("hic", T=0.2, K_e=1e4)
     with concurrent.futures.ThreadPoolExecutor(1) as pool:
         for executor in (None, pool):
             (r,) = simulate_batch("hic", [{"K_e": 1e4}], T=0.2, executor=executor)
-            np.testing.assert_array_equal(r.q, hic_sym.simulate("hic", T=0.2, K_e=1e4).q)  # the same run: bitwise
+            np.testing.assert_array_equal(r.q, alone.q)  # the same run: bitwise
     m = hic_sym.simulate("hic", metrics=True, T=0.2, t_settle=0.1)
     assert m.t_settle == 0.1
     _same(m, _log_based(short, 0.1))  # the short run's own logs, from the given t_settle

@@ -82,9 +82,12 @@ def settle_time(t_settle, T: float, metrics: bool) -> float:
     metrics read it, so that a run shorter than ``T_SETTLE`` without metrics runs; a given value is
     checked either way."""
     if t_settle is None:
-        if metrics and not T_SETTLE < T:
-            raise ValueError(f"t_settle (not given: the default {T_SETTLE:g} s) must be in [0, T) = [0, {T:g}) s, the "
-                             "window the metrics average over: pass a t_settle below T, or a longer T")
+        if metrics:
+            try:
+                check_t_settle(T_SETTLE, T)
+            except ValueError:
+                raise ValueError(f"t_settle (not given: the default {T_SETTLE:g} s) must be in [0, T) = [0, {T:g}) s, "
+                                 "the window the metrics average over: pass a t_settle below T, or a longer T") from None
         return T_SETTLE
     return check_t_settle(t_settle, T)
 

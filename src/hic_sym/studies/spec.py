@@ -326,7 +326,7 @@ def overrides_of_rows(spec: SweepSpec, rows: list[dict]) -> list[dict]:
 def dry_check(spec: SweepSpec) -> None:
     """Prepare (do not run) the first run and the extremes of every input: a value simulate refuses
     is a SpecError before any run starts."""
-    from hic_sym.sim.metrics import T_SETTLE
+    from hic_sym.sim.metrics import T_SETTLE, settle_time
     from hic_sym.sim.runs import prepare
 
     probes = [{"run": 0}]
@@ -347,8 +347,10 @@ def dry_check(spec: SweepSpec) -> None:
                 raise ValueError(f"noise_sigma must be >= 0, got {row['noise_sigma']!r}")
             run = prepare(spec.run_scenario, spec.jla, overrides_of_row(spec, row), spec.uncertain_plant)
             T = run.N * float(np.ravel(run.args["h"])[0])
-            if not T_SETTLE < T:  # a sweep's runs return their metrics, which average from T_SETTLE to T
+            try:  # a sweep's runs return their metrics, from the default t_settle (a spec cannot set it)
+                settle_time(None, T, metrics=True)
+            except ValueError:
                 raise ValueError(f"T must be more than the metrics' t_settle = {T_SETTLE:g} s (a sweep's metrics "
-                                 f"average from it to T), got T = {T:g} s")
+                                 f"average from it to T), got T = {T:g} s") from None
         except ValueError as exc:
             raise SpecError(f"the spec's runs would be refused: {exc}") from None
