@@ -17,12 +17,13 @@ TESTS = Path(__file__).resolve().parent
 # the order: a module may import only modules before it (wing __init__ files hold docstrings only)
 ORDER = (
     "progress", "control.ranges", "arm.params", "arm.export", "arm.urdf", "control.gains", "sim.environment",
-    "sim.references", "sim.scenarios", "sim.scenario_file",
+    "sim.env_range", "sim.references", "sim.scenarios", "sim.scenario_file",
     "arm.model", "arm.regressor", "control.tank", "control.law", "control.tick", "sim.metrics", "sim.closed_loop",
     "sim.device_horizon", "codegen.float32", "codegen.build", "codegen.export", "codegen.fmu", "codegen.target",
     "codegen.pil", "codegen.runtime",
     "sim.library", "sim.step_size", "sim.runs", "sim.batch", "sim.device", "sim.simulate",
-    "studies.paper", "studies.analysis", "studies.cost", "studies.tuning", "studies.spec", "studies.sweep",
+    "studies.paper", "studies.analysis", "studies.cost", "studies.callbacks", "studies.closed_forms",
+    "studies.linearize", "studies.stability", "studies.margin", "studies.tuning", "studies.spec", "studies.sweep",
     "studies.identify", "studies.excite",
     "viz.animation", "viz.plots", "viz.explorer",
     "target.pil_run", "target.report", "target",
@@ -31,7 +32,7 @@ ORDER = (
     "options", "cli", "", "__main__",
 )
 LAYER = {"progress": "parameters", "control.ranges": "parameters", "arm.params": "parameters", "control.gains": "parameters",
-         "sim.environment": "parameters, symbols", "sim.references": "parameters, symbols", "sim.scenarios": "parameters",
+         "sim.environment": "parameters, symbols", "sim.env_range": "parameters", "sim.references": "parameters, symbols", "sim.scenarios": "parameters",
          "sim.scenario_file": "parameters", "arm.model": "symbols", "arm.regressor": "symbols", "arm.export": "parameters",
          "arm.urdf": "parameters", "control.tank": "symbols", "control.law": "symbols", "control.tick": "symbols",
          "sim.closed_loop": "symbols", "sim.metrics": "symbols", "sim.device_horizon": "symbols",

@@ -28,15 +28,21 @@ from hic_sym.sim.runs import SimResult
 from hic_sym.studies.analysis import check_t_settle
 
 __all__ = ["COST_TERMS", "TERM_UNITS", "DEFAULT_WEIGHTS", "DEFAULT_BOUNDS", "TUNABLE", "overrides_of",
-           "cost_functions", "tune_library", "available_threads", "theta_of", "Evaluator", "LogSpaceTuner", "cost_of",
-           "run_metrics", "sample_plants",
+           "RANGE_WEIGHTS", "cost_functions", "tune_library", "available_threads", "theta_of", "Evaluator", "LogSpaceTuner", "cost_of",
+           "run_metrics", "sample_plants", "SAMPLED",
            "BOUND_MARGIN", "SATURATED", "EXCURSION_TOL_DEG", "IMPEDANCE_HZ", "near_bounds", "tuned_run_warnings"]
 
-COST_TERMS = ("position", "force", "effort", "limits")
-TERM_UNITS = {"position": "mm^2", "force": "N^2", "effort": "(N m)^2", "limits": "deg^2"}
-DEFAULT_WEIGHTS = {"position": 1.0, "force": 1.0, "effort": 1e-6, "limits": 0.0}
+COST_TERMS = ("position", "force", "effort", "limits", "peak")
+TERM_UNITS = {"position": "mm^2", "force": "N^2", "effort": "(N m)^2", "limits": "deg^2", "peak": "mm^2"}
+DEFAULT_WEIGHTS = {"position": 1.0, "force": 1.0, "effort": 1e-6, "limits": 0.0, "peak": 0.0}
 """mm^2 and N^2 count alike; the effort's 1e-4 makes 10 N m of RMS torque cost as much as 0.1 mm of
-RMS error; the joint-limit penalty is off unless asked for (the paper's paths leave the workspace)."""
+RMS error; the joint-limit penalty is off unless asked for (the paper's paths leave the workspace);
+the peak (the tracking metric squared, over the whole run: the landing included) is off in a nominal
+tuning and on in a range tuning (``RANGE_WEIGHTS``)."""
+RANGE_WEIGHTS = {**DEFAULT_WEIGHTS, "peak": 1.0}
+"""A range tuning's weights: the tracking metric's square over the whole run counts like the
+windowed means, so a landing that flips the elbow or overshoots before t_settle costs what it
+costs the patient (the means from t_settle alone saw none of it)."""
 
 # Physical bounds (the gain's units) applied to every entry of a free gain; log space needs them > 0.
 DEFAULT_BOUNDS = {
@@ -92,11 +98,12 @@ def cost_functions(config: codegen.BuildConfig, device: bool = False) -> list[ca
     out = horizon(**ins, **gains, t_settle=settle, bounds=bounds)
     metrics = dict(zip(METRIC_NAMES, ca.vertsplit(out["metrics"])))
     means = dict(zip(WINDOW_TERMS, ca.vertsplit(out["window"])))
-    terms = ca.vertcat(*[_TERM_SCALE[k] * means[m] for k, m in zip(COST_TERMS, WINDOW_TERMS)])
+    track = metrics["tracking"]
+    peak = ca.if_else(track == track, 1e6 * track ** 2, 0)  # (NaN without a position-controlled axis: none)
+    terms = ca.vertcat(*[_TERM_SCALE[k] * means[m] for k, m in zip(COST_TERMS, WINDOW_TERMS)], peak)
     J = ca.dot(weights, terms)
     diverged = metrics["diverged_step"] >= 0
     J_out = ca.if_else(diverged, np.inf, J)
-    track = metrics["tracking"]
     in_list = [theta, *ins.values(), settle, weights, bounds]
     in_names = ["theta", *ins.keys(), "t_settle", "weights", "bounds"]
     cost = ca.Function("hic_tune_cost", in_list, [J_out, terms, diverged, track], in_names,
@@ -123,6 +130,10 @@ def available_threads() -> int:
         return max(1, os.cpu_count() or 1)
 
 
+SAMPLED = ("wall", "F_delay", "noise", "inertial")
+"""The inputs a robust cost may vary per sample (``Evaluator``'s ``samples``)."""
+
+
 def theta_of(args: dict) -> np.ndarray:
     """The gain inputs of a prepared run's arguments, stacked in ``GAIN_NAMES`` order."""
     return np.concatenate([np.atleast_1d(args[k]).astype(float) for k in GAIN_NAMES])
@@ -136,11 +147,14 @@ class Evaluator:
     metric, from the compiled run) and ``force_err_N`` (the force metric: the square root of the
     force term, the same mean from t_settle; NaN without a force-controlled axis); with plants, their
     means over the plants. With ``plants`` (inertial vectors, one per row) the run must be prepared with ``uncertain_plant``
-    and J, terms and grad are means over the plants (one mapped call on the available threads,
+    and J, terms and grad are means over the plants; ``samples`` varies more of each sample's inputs
+    (``SAMPLED``: the wall, the sensor's delay, the noise (N x 2 a sample), the plant's inertia: one row
+    per sample each), the environments of a declared range (``sim.env_range``) (one mapped call on the available threads,
     ``available_threads``). A run prepared with ``sampling="tick"`` is costed on the device loop
     (``cost_functions(..., device=True)``)."""
 
-    def __init__(self, run, t_settle: float, weights: dict, plants: np.ndarray | None = None):
+    def __init__(self, run, t_settle: float, weights: dict, plants: np.ndarray | None = None,
+                 samples: dict | None = None):
         t_settle = check_t_settle(t_settle, run.sc.T)  # before the cost's code is generated
         self.run = run
         self.config = run.config
@@ -153,11 +167,17 @@ class Evaluator:
         self.plants = plants
         self._cost = ca.external("hic_tune_cost", str(so))
         self._grad = ca.external("hic_tune_grad", str(so))
+        per = {} if samples is None else {k: np.asarray(v, dtype=float) for k, v in samples.items()}
         if plants is not None:
-            m = len(plants)
+            per["inertial"] = np.asarray(plants, dtype=float)
+        if per:
+            m = len(next(iter(per.values())))
             threads = available_threads()
             self._cost, self._grad = self._cost.map(m, "thread", threads), self._grad.map(m, "thread", threads)
-            self.fixed["inertial"] = np.asarray(plants, dtype=float).T
+            for k, v in per.items():  # one column (a block of columns for the noise) per sample
+                if k not in SAMPLED or len(v) != m:
+                    raise ValueError(f"samples[{k!r}]: one row per sample of {', '.join(SAMPLED)}, {m} samples")
+                self.fixed[k] = np.hstack([np.reshape(row, (-1, 2)).T for row in v]) if k == "noise" else v.reshape(m, -1).T
         self.evaluations = 0
         self.last_metrics: dict = {}
         self._force_axis = bool(np.any(np.asarray(run.args["S"]) == 0.0))
@@ -254,6 +274,7 @@ def cost_of(r: SimResult, t_settle: float, weights: dict | None = None) -> tuple
         "force": float(np.mean(np.sum(((1 - S) * (r.F_e - r.F_d))[m] ** 2, axis=1))),
         "effort": float(np.mean(np.sum(r.tau[m] ** 2, axis=1))),
         "limits": float(np.mean(np.sum((_DEG * beyond[m]) ** 2, axis=1))),
+        "peak": float(np.max(np.linalg.norm(1e3 * S * (r.x - r.x_d), axis=1)) ** 2) if S.any() else 0.0,
     }
     J = sum(w[k] * terms[k] for k in COST_TERMS)
     return (math.inf if r.diverged else J), terms

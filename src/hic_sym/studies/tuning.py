@@ -52,14 +52,17 @@ from hic_sym.arm.params import ArmParams
 from hic_sym.control.gains import ControllerGains
 from hic_sym.control.law import GAIN_NAMES, gain_sizes
 from hic_sym.progress import note
+from hic_sym.sim.env_range import EnvironmentRange
 from hic_sym.sim.runs import SimulationError, prepare
 from hic_sym.sim.simulate import check_start_pose, simulate, simulate_batch
 from hic_sym.studies.analysis import check_t_settle
+from hic_sym.studies.callbacks import Iterations, Objective
 from hic_sym.studies.cost import (  # noqa: F401 (part of tuning's API)
     COST_TERMS,
     DEFAULT_BOUNDS,
     DEFAULT_WEIGHTS,
     IMPEDANCE_HZ,
+    RANGE_WEIGHTS,
     TERM_UNITS,
     TUNABLE,
     Evaluator,
@@ -73,6 +76,8 @@ from hic_sym.studies.cost import (  # noqa: F401 (part of tuning's API)
     tune_library,
     tuned_run_warnings,
 )
+from hic_sym.studies.margin import MarginPenalty, PenalizedEvaluator, range_samples, screen
+from hic_sym.studies.stability import DEFAULT_MARGIN, check_margin, stability_map
 
 __all__ = ["TuneError", "LogSpaceTuner", "TuneResult", "load_overrides", "tune"]
 
@@ -98,96 +103,6 @@ class TuneError(RuntimeError):
         Path(path).write_text(json.dumps(data, indent=2, default=float) + "\n")
 
 
-class _Objective(ca.Callback):
-    """IPOPT's objective: x (log of the free gain entries) -> J, with its gradient from the compiled
-    reverse sweep (the last gradient is reused when IPOPT asks for it at the point it just costed)."""
-
-    def __init__(self, tuner: LogSpaceTuner):
-        ca.Callback.__init__(self)
-        self.tuner = tuner
-        self.construct("hic_tune_objective", {"enable_fd": False})
-
-    def get_n_in(self):
-        return 1
-
-    def get_n_out(self):
-        return 1
-
-    def get_sparsity_in(self, i):
-        return ca.Sparsity.dense(self.tuner.n_free, 1)
-
-    def get_sparsity_out(self, i):
-        return ca.Sparsity.dense(1, 1)
-
-    def eval(self, arg):
-        return [self.tuner.f(np.asarray(arg[0]).ravel())]
-
-    def has_jacobian(self):
-        return True
-
-    def get_jacobian(self, name, inames, onames, opts):
-        self._jac = _Gradient(name, self.tuner, opts)
-        return self._jac
-
-
-class _Iterations(ca.Callback):
-    """IPOPT's iteration callback: one progress line per iteration (``progress.note``: off when
-    quiet) with the iterate's cost and its two metrics, as the compiled cost computed them."""
-
-    def __init__(self, tuner: LogSpaceTuner, force_axis: bool):
-        ca.Callback.__init__(self)
-        self.tuner, self.force_axis, self.count = tuner, force_axis, 0
-        self.construct("hic_tune_iterations", {})
-
-    def get_n_in(self):
-        return ca.nlpsol_n_out()
-
-    def get_n_out(self):
-        return 1
-
-    def get_name_in(self, i):
-        return ca.nlpsol_out(i)
-
-    def get_sparsity_in(self, i):
-        name = ca.nlpsol_out(i)
-        if name == "f":
-            return ca.Sparsity.dense(1, 1)
-        if name in ("x", "lam_x"):
-            return ca.Sparsity.dense(self.tuner.n_free, 1)
-        return ca.Sparsity(0, 0)
-
-    def eval(self, arg):
-        x = np.asarray(arg[0]).ravel()
-        m = self.tuner.metrics.get(x.tobytes(), {})
-        force = (f"; RMS force error {m.get('force_err_N', math.nan):.4g} N" if self.force_axis else "")
-        note(f"tune: iteration {self.count:3d}  cost {float(arg[1]):.6g}; max tracking error "
-             f"{m.get('tracking_mm', math.nan):.4g} mm{force}")
-        self.count += 1
-        return [0]
-
-
-class _Gradient(ca.Callback):
-    def __init__(self, name, tuner: LogSpaceTuner, opts):
-        ca.Callback.__init__(self)
-        self.tuner = tuner
-        self.construct(name, {**opts, "enable_fd": False})
-
-    def get_n_in(self):
-        return 2
-
-    def get_n_out(self):
-        return 1
-
-    def get_sparsity_in(self, i):
-        return ca.Sparsity.dense(self.tuner.n_free, 1) if i == 0 else ca.Sparsity.dense(1, 1)
-
-    def get_sparsity_out(self, i):
-        return ca.Sparsity.dense(1, self.tuner.n_free)
-
-    def eval(self, arg):
-        return [self.tuner.g(np.asarray(arg[0]).ravel()).reshape(1, -1)]
-
-
 @dataclass(frozen=True)
 class TuneResult:
     """The outcome of ``tune``.
@@ -206,6 +121,9 @@ class TuneResult:
             seconds: wall time of the search (building the code excluded, in build_seconds).
         robust: for robust mode, the plants' count, the worst sample's cost and index, and the
             held-out check's metrics (None otherwise).
+        environment, margin, certificate: for a range tuning (``env``), the range
+            (``EnvironmentRange.as_dict``), the margin the gains hold over it, and the certificate's
+            summary (``StabilityMap.summary``); None otherwise.
         warnings: what the tuned run hides, one dict each with its ``kind`` ("bound", "saturation",
             "excursion", "regime", "wall"), a one-line ``message`` and its numbers
             (``cost.tuned_run_warnings``; the CLI prints them on stderr). Not Python warnings: a
@@ -233,6 +151,9 @@ class TuneResult:
     build_seconds: float
     robust: dict | None = None
     warnings: tuple = ()
+    environment: dict | None = None
+    margin: float | None = None
+    certificate: dict | None = None
 
     def to_json(self, path, scenario: str, jla: bool, fixed: dict | None = None) -> None:
         """Write the tuned gains as JSON (its folder made if missing), loadable back with ``load_overrides``:
@@ -245,7 +166,8 @@ class TuneResult:
                 "terms_before": self.terms_before, "terms_after": self.terms_after, "weights": self.weights,
                 "t_settle": self.t_settle, "metrics_before": self.metrics_before, "metrics_after": self.metrics_after,
                 "status": self.status, "iterations": len(self.iterations.get("obj", [])), "seconds": self.seconds,
-                "robust": self.robust, "warnings": list(self.warnings)}
+                "robust": self.robust, "warnings": list(self.warnings), "environment": self.environment,
+                "margin": self.margin, "certificate": self.certificate}
         Path(path).parent.mkdir(parents=True, exist_ok=True)
         Path(path).write_text(json.dumps(data, indent=2, default=float) + "\n")
 
@@ -265,7 +187,7 @@ def load_overrides(path) -> dict:
     return {k: tuple(v) if isinstance(v, list) else v for k, v in ov.items()}
 
 
-def _check_args(free, bounds, weights, robust, t_settle, held_out):
+def _check_args(free, bounds, weights, robust, t_settle, held_out, defaults):
     if isinstance(free, str):
         free = tuple(f for f in free.split(",") if f)
     free = tuple(free)
@@ -289,7 +211,7 @@ def _check_args(free, bounds, weights, robust, t_settle, held_out):
         if not 0 < lo < hi:
             raise ValueError(f"bounds[{k!r}] must satisfy 0 < lower < upper (log space), got {v!r}")
         b[k] = (lo, hi)
-    w = dict(DEFAULT_WEIGHTS)
+    w = dict(defaults)
     for k, v in (weights or {}).items():
         if k not in COST_TERMS:
             raise ValueError(f"weights: unknown term {k!r}; terms are {COST_TERMS}")
@@ -340,9 +262,9 @@ def _failure(status, iterations, max_iter, tuner, free, at_bound, best, rerun) -
 
 
 def tune(scenario="hic", jla: bool = True, free=("W_v", "B_d", "K_d", "M_d"), bounds: dict | None = None,
-         weights: dict | None = None, robust: int | None = None, t_settle: float = 0.5, max_iter: int = 100,
+         weights: dict | None = None, robust: int | None = None, t_settle: float | None = None, max_iter: int = 100,
          tol: float = 1e-6, held_out: int = 200, seed: int = 0, impedance_hz: float = IMPEDANCE_HZ,
-         **overrides) -> TuneResult:
+         env: EnvironmentRange | None = None, margin: float = DEFAULT_MARGIN, **overrides) -> TuneResult:
     """Tune the free gains of a scenario by IPOPT on the compiled closed loop's cost and gradient.
 
     Args:
@@ -350,13 +272,22 @@ def tune(scenario="hic", jla: bool = True, free=("W_v", "B_d", "K_d", "M_d"), bo
         free: gain names (``TUNABLE``), or a comma-separated string; every entry of each is free
             (W_v has one per joint).
         bounds: {gain: (lower, upper)} in the gain's units, replacing ``DEFAULT_BOUNDS``; 0 < lower < upper.
-        weights: {term: weight >= 0} over ``COST_TERMS``, replacing ``DEFAULT_WEIGHTS``'s.
+        weights: {term: weight >= 0} over ``COST_TERMS``, replacing ``DEFAULT_WEIGHTS``'s (with ``env``,
+            ``RANGE_WEIGHTS``': the tracking metric's square over the whole run, the landing included).
         robust: N plants (+-20 % masses and inertias, seeded by ``seed``) to average the cost over;
             the result is then checked on ``held_out`` plants drawn with seed + 1.
-        t_settle: the cost starts here (s), in [0, T). max_iter, tol: IPOPT's.
+        t_settle: the windowed means start here (s), in [0, T); None: 0.5 s. max_iter, tol: IPOPT's.
         impedance_hz: the impedance regime asked for: a tuned target whose natural frequency
             sqrt(K_d / M_d) / 2 pi exceeds it on a position-controlled axis is flagged in
             ``warnings`` (default ``IMPEDANCE_HZ``, 10 Hz).
+        env: tune for a declared range of environments (``sim.env_range.EnvironmentRange``): the run
+            on the device loop (``sampling="tick"`` unless given), the cost averaged over ``robust``
+            (default 16) environments drawn from the range (walls, delays, plants, noise; seeded),
+            plus the penalty on the stability margin at the range's corners (``studies.margin``);
+            the tuned gains are then certified over the whole range (``studies.stability``), and a
+            TuneError says where they fail when they do; ``held_out`` environments drawn with seed
+            + 1 check them.
+        margin: the margin 1 - rho the gains must hold over ``env``, in (0, 1) (``DEFAULT_MARGIN``).
 
     Progress: one line per IPOPT iteration on stderr (``hic_sym.progress``; off when quiet): the
     cost and the two metrics (with ``robust``, their means over the plants).
@@ -364,12 +295,20 @@ def tune(scenario="hic", jla: bool = True, free=("W_v", "B_d", "K_d", "M_d"), bo
     Raises ValueError for bad arguments (naming them), TuneError when IPOPT fails (with its status, the
     best iterate, its metrics and what to try).
     """
-    free, b, w, t_settle = _check_args(free, bounds, weights, robust, t_settle, held_out)
+    if env is not None:
+        if not isinstance(env, EnvironmentRange):
+            raise ValueError(f"env must be an EnvironmentRange, got {type(env).__name__}")
+        margin = check_margin(margin, "margin")
+        overrides = {"sampling": "tick", **overrides}  # the device loop, unless asked otherwise
+        robust = 16 if robust is None else robust
+    t_settle = 0.5 if t_settle is None else t_settle
+    free, b, w, t_settle = _check_args(free, bounds, weights, robust, t_settle, held_out,
+                                       DEFAULT_WEIGHTS if env is None else RANGE_WEIGHTS)
     impedance_hz = float(impedance_hz)
     if not (math.isfinite(impedance_hz) and impedance_hz > 0):
         raise ValueError(f"impedance_hz must be a positive number (Hz), got {impedance_hz!r}")
     base = next((overrides[k] for k in ("plant", "ctrl") if overrides.get(k) is not None), ArmParams.paper())
-    plants = sample_plants(base, int(robust), seed) if robust else None
+    plants = sample_plants(base, int(robust), seed) if robust and env is None else None
     run = prepare(scenario, jla, {k: v for k, v in overrides.items() if not (robust and k == "plant")},
                   uncertain_plant=bool(robust))
     t_settle = check_t_settle(t_settle, run.N * float(np.ravel(run.args["h"])[0]))
@@ -384,7 +323,20 @@ def tune(scenario="hic", jla: bool = True, free=("W_v", "B_d", "K_d", "M_d"), bo
     x0 = np.clip(np.log(np.maximum(theta0[idx], 1e-300)), lbx, ubx)
 
     t_build = time.perf_counter()
-    ev = Evaluator(run, t_settle, w, None if plants is None else np.array([inertial_vector(p) for p in plants]))
+    ev = Evaluator(run, t_settle, w, None if plants is None else np.array([inertial_vector(p) for p in plants]),
+                   samples=range_samples(env, run, int(robust), seed) if env is not None else None)
+    if env is not None:  # start from the best screened candidate that holds the margin, penalise leaving it
+        penalty = MarginPenalty(run, env, margin)
+        found = screen(ev, penalty, theta0, idx, lbx, ubx, seed=seed)
+        note(f"tune: {found['held']} of {found['count']} screened gain sets hold margin {margin:g} over the range's "
+             f"corners (lowest rho {found['best_rho']:.5f})")
+        if found["x"] is None:
+            raise TuneError(f"no gains within the bounds hold margin {margin:g} over {env.describe()}: of "
+                            f"{found['count']} screened gain sets none did, the lowest worst rho {found['best_rho']:.5f} "
+                            f"(widen the bounds, free more gains, or narrow the range)", "Infeasible_Range", {},
+                            math.inf)
+        x0 = found["x"]
+        ev = PenalizedEvaluator(ev, penalty)
     build_seconds = time.perf_counter() - t_build
     tuner = LogSpaceTuner(ev, theta0, idx)
     J0, terms0 = ev.cost(tuner.theta(x0))
@@ -392,13 +344,13 @@ def tune(scenario="hic", jla: bool = True, free=("W_v", "B_d", "K_d", "M_d"), bo
         raise ValueError("the starting gains diverge: give finite-cost starting gains as overrides")
 
     t0 = time.perf_counter()
-    obj = _Objective(tuner)
+    obj = Objective(tuner)
     x = ca.MX.sym("x", len(idx))
     opts = {"ipopt.hessian_approximation": "limited-memory", "ipopt.max_iter": int(max_iter), "ipopt.tol": float(tol),
             "ipopt.print_level": 0, "ipopt.sb": "yes", "print_time": False, "show_eval_warnings": False,
             # the cost is scaled so that J is O(1..1e3); IPOPT's gradient-based scaling would undo that
             "ipopt.nlp_scaling_method": "none",
-            "iteration_callback": _Iterations(tuner, bool(np.any(np.asarray(run.args["S"]) == 0.0)))}
+            "iteration_callback": Iterations(tuner, bool(np.any(np.asarray(run.args["S"]) == 0.0)))}
     note(f"tune: IPOPT on {len(idx)} free entries ({', '.join(free)}), at most {int(max_iter)} iterations")
     solver = ca.nlpsol("hic_tune", "ipopt", {"x": x, "f": obj(x)}, opts)
     sol = solver(x0=x0, lbx=lbx, ubx=ubx)
@@ -416,25 +368,38 @@ def tune(scenario="hic", jla: bool = True, free=("W_v", "B_d", "K_d", "M_d"), bo
     tuned = overrides_of(theta, n, free)
     sim_kw = dict(overrides)
     lo, hi = np.exp(lbx), np.exp(ubx)
-    if not success:
+    # for a range, the best iterate at max_iter is a result when it holds the range (certified below)
+    if not success and not (env is not None and status == "Maximum_Iterations_Exceeded"):
         best_x = tuner.best_x
         raise _failure(status, int(stats.get("iter_count", 0)), max_iter, tuner, free,
                        near_bounds(x_names, np.exp(best_x), lo, hi) if best_x is not None else [],
                        overrides_of(tuner.theta(best_x), n, free) if best_x is not None else {},
                        lambda best: run_metrics(simulate(scenario, jla, **{**sim_kw, **best}), t_settle))
+    certificate = None
+    if env is not None:
+        cert = stability_map(scenario, jla, env=env, margin=margin, **{**sim_kw, **tuned})
+        certificate = cert.summary()
+        if not cert.holds:
+            raise TuneError(f"the tuned gains do not hold over the range, so no gains are given: {cert.verdict()}. "
+                            f"Why: {cert.why()}", "Unstable_Over_Range", tuned, float(J_opt),
+                            advice=("narrow the range (--walls, --delays, --mass-spread)", "free more gains",
+                                    "widen the bounds"), iterations=int(stats.get("iter_count", 0)))
     _, terms1 = ev.cost(theta)
     before = simulate(scenario, jla, **sim_kw)
     after = simulate(scenario, jla, **{**sim_kw, **tuned})
     robust_info = None
-    if plants is not None:
+    if plants is not None or env is not None:
         per = ev.per_plant(theta)
-        robust_info = {"plants": len(plants), "worst_cost": float(per.max()), "worst_index": int(per.argmax()),
+        robust_info = {"plants": len(per), "worst_cost": float(per.max()), "worst_index": int(per.argmax()),
                        "mean_cost": float(per.mean())}
         if held_out:
-            test = sample_plants(base, int(held_out), seed + 1)
+            h = float(run.args["h"][0])
+            test = ([{"plant": p} for p in sample_plants(base, int(held_out), seed + 1)] if env is None
+                    else env.draws(int(held_out), seed + 1, base, h, run.N))
             common = {k: v for k, v in sim_kw.items() if k != "plant"}
-            runs = simulate_batch(scenario, [{"plant": p} for p in test], jla=jla, uncertain_plant=True,  # metrics
-                                  on_divergence="keep", metrics=True, t_settle=t_settle, **{**common, **tuned})
+            runs = simulate_batch(scenario, test, jla=jla, uncertain_plant=True, on_divergence="keep",  # metrics
+                                  metrics=True, t_settle=t_settle,
+                                  **{**common, **tuned})
             ms = [{"tracking_mm": r.tracking * 1e3, "force_err_N": r.force_rms} for r in runs if r.diverged is None]
             robust_info["held_out"] = {
                 "plants": int(held_out), "seed": seed + 1, "diverged": sum(r.diverged is not None for r in runs),
@@ -450,6 +415,7 @@ def tune(scenario="hic", jla: bool = True, free=("W_v", "B_d", "K_d", "M_d"), bo
         iterations={k: list(map(float, v)) for k, v in stats.get("iterations", {}).items()
                     if k in ("obj", "inf_pr", "inf_du", "alpha_pr")},
         evaluations=ev.evaluations, rejected=tuner.rejected, seconds=seconds, build_seconds=build_seconds, robust=robust_info,
-        warnings=tuple(found),
+        warnings=tuple(found), environment=None if env is None else env.as_dict(),
+        margin=None if env is None else margin, certificate=certificate,
     )
 

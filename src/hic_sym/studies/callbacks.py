@@ -1,0 +1,105 @@
+"""IPOPT's callbacks for the tuner (``studies.tuning``): the objective and its gradient from a
+``cost.LogSpaceTuner``, and the iteration callback's progress lines."""
+
+from __future__ import annotations
+
+import math
+
+import casadi as ca
+import numpy as np
+
+from hic_sym.progress import note
+from hic_sym.studies.cost import LogSpaceTuner
+
+__all__ = ["Objective", "Gradient", "Iterations"]
+
+
+class Objective(ca.Callback):
+    """IPOPT's objective: x (log of the free gain entries) -> J, with its gradient from the compiled
+    reverse sweep (the last gradient is reused when IPOPT asks for it at the point it just costed)."""
+
+    def __init__(self, tuner: LogSpaceTuner):
+        ca.Callback.__init__(self)
+        self.tuner = tuner
+        self.construct("hic_tune_objective", {"enable_fd": False})
+
+    def get_n_in(self):
+        return 1
+
+    def get_n_out(self):
+        return 1
+
+    def get_sparsity_in(self, i):
+        return ca.Sparsity.dense(self.tuner.n_free, 1)
+
+    def get_sparsity_out(self, i):
+        return ca.Sparsity.dense(1, 1)
+
+    def eval(self, arg):
+        return [self.tuner.f(np.asarray(arg[0]).ravel())]
+
+    def has_jacobian(self):
+        return True
+
+    def get_jacobian(self, name, inames, onames, opts):
+        self._jac = Gradient(name, self.tuner, opts)
+        return self._jac
+
+
+class Iterations(ca.Callback):
+    """IPOPT's iteration callback: one progress line per iteration (``progress.note``: off when
+    quiet) with the iterate's cost and its two metrics, as the compiled cost computed them."""
+
+    def __init__(self, tuner: LogSpaceTuner, force_axis: bool):
+        ca.Callback.__init__(self)
+        self.tuner, self.force_axis, self.count = tuner, force_axis, 0
+        self.construct("hic_tune_iterations", {})
+
+    def get_n_in(self):
+        return ca.nlpsol_n_out()
+
+    def get_n_out(self):
+        return 1
+
+    def get_name_in(self, i):
+        return ca.nlpsol_out(i)
+
+    def get_sparsity_in(self, i):
+        name = ca.nlpsol_out(i)
+        if name == "f":
+            return ca.Sparsity.dense(1, 1)
+        if name in ("x", "lam_x"):
+            return ca.Sparsity.dense(self.tuner.n_free, 1)
+        return ca.Sparsity(0, 0)
+
+    def eval(self, arg):
+        x = np.asarray(arg[0]).ravel()
+        m = self.tuner.metrics.get(x.tobytes(), {})
+        force = (f"; RMS force error {m.get('force_err_N', math.nan):.4g} N" if self.force_axis else "")
+        rho = f"; worst rho {m['rho']:.5f}" if "rho" in m else ""
+        note(f"tune: iteration {self.count:3d}  cost {float(arg[1]):.6g}; max tracking error "
+             f"{m.get('tracking_mm', math.nan):.4g} mm{force}{rho}")
+        self.count += 1
+        return [0]
+
+
+class Gradient(ca.Callback):
+    def __init__(self, name, tuner: LogSpaceTuner, opts):
+        ca.Callback.__init__(self)
+        self.tuner = tuner
+        self.construct(name, {**opts, "enable_fd": False})
+
+    def get_n_in(self):
+        return 2
+
+    def get_n_out(self):
+        return 1
+
+    def get_sparsity_in(self, i):
+        return ca.Sparsity.dense(self.tuner.n_free, 1) if i == 0 else ca.Sparsity.dense(1, 1)
+
+    def get_sparsity_out(self, i):
+        return ca.Sparsity.dense(1, self.tuner.n_free)
+
+    def eval(self, arg):
+        return [self.tuner.g(np.asarray(arg[0]).ravel()).reshape(1, -1)]
