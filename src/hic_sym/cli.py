@@ -1,5 +1,5 @@
-"""The ``hic-sym`` command line: build, simulate, reproduce, tune, animate, sweep, export, identify, bench, pil,
-verify-target.
+"""The ``hic-sym`` command line: build, simulate, reproduce, tune, animate, sweep, stability, export, identify,
+bench, pil, verify-target.
 
 Each command is a function here; the options they share (the arm, its gains, the run) and the
 staging of outputs (written to temporary names, renamed when the command succeeds) are in
@@ -16,8 +16,11 @@ from hic_sym.options import (
     Staged,
     arm_from_args,
     arm_options,
+    env_from_args,
     gains_from_args,
+    gains_record,
     key_values,
+    range_options,
     run_from_args,
     run_options,
     run_overrides,
@@ -160,15 +163,17 @@ def _cmd_tune(args) -> int:
     tmp = staged.folder(out)  # fails before the search if the folder cannot be made
     try:
         try:
+            ranged = {} if args.nominal else dict(zip(("env", "margin"), env_from_args(args, scenario)[:2]))
             r = tune.tune(scenario, jla, free=args.free, bounds=_bounds(args.bound),
                           weights=key_values(args.weight, "--weight"), robust=args.robust, t_settle=args.t_settle,
-                          max_iter=args.max_iter, **overrides)
+                          max_iter=args.max_iter, **ranged, **overrides)
         except tune.TuneError as exc:
-            if exc.best:
+            if exc.best and exc.status not in tune.RANGE_FAILURES:  # gains that fail the range: none written
                 exc.to_json(tmp / "best_iterate.json")  # the gains, their metrics and the advice
                 staged.commit()  # the best iterate is the failed command's output
             raise ValueError(f"{exc} (written to {out / 'best_iterate.json'})") from None
-        r.to_json(tmp / "gains.json", name, jla, fixed=start)
+        r.to_json(tmp / "gains.json", name, jla, fixed=start,
+                  scenario_file=str(Path(args.scenario_file).resolve()) if args.scenario_file else None)
         before, after = simulate(scenario, jla, **arm, **start), simulate(scenario, jla, **arm, **r.overrides)
         after.to_csv(tmp / "tuned.csv")
         label = before.scenario.label
@@ -190,10 +195,18 @@ def _cmd_tune(args) -> int:
           f"worst joint excursion {mb['excursion_deg']:.1f} -> {ma['excursion_deg']:.1f} deg")
     if r.robust:
         ho = r.robust.get("held_out", {})
-        print(f"  robust over {r.robust['plants']} plants (worst sample {r.robust['worst_index']}, cost "
-              f"{r.robust['worst_cost']:.4g}); held-out {ho.get('plants', 0)} plants: 95th percentiles "
+        print(f"  robust over {r.robust['plants']} {'environments' if r.certificate else 'plants'} (worst sample {r.robust['worst_index']}, cost "
+              f"{r.robust['worst_cost']:.4g}); held-out {ho.get('plants', 0)}: 95th percentiles "
               f"{TRACKING_METRIC} {ho.get('p95_tracking_mm', float('nan')):.4g} mm, "
               f"force {ho.get('p95_force_err_N', float('nan')):.4g} N")
+    if r.certificate:
+        ho = (r.robust or {}).get("held_out", {})
+        print(f"  certificate: {r.certificate['verdict']}")
+        if ho:
+            print(f"  held-out: {ho['diverged']} of {ho['plants']} device runs over the range diverged")
+    else:
+        print("  tuned on the nominal model only (--nominal): no range, no certificate; 'hic-sym stability' "
+              "and 'export' check these gains against the scenario's range")
     print(f"  {gains_caption(r.overrides)}")
     print(f"wrote {out / 'gains.json'}, {out / 'before_after.png'} and {out / 'tuned.csv'}")
     for w in r.warnings:  # also in gains.json
@@ -294,6 +307,8 @@ def _cmd_export(args) -> int:
         raise ValueError("--float32 is for 'export fmu' (export c writes both precisions)")
     arm = arm_from_args(args)
     gains = gains_from_args(args, 3 if arm is None else arm.n)
+    if args.gains and not _stable_for_export(args, arm):
+        return 1
     if args.what == "fmu":
         from hic_sym.codegen.fmu import export_fmu
 
@@ -306,6 +321,76 @@ def _cmd_export(args) -> int:
     files = sorted(p.name for p in Path(args.out).iterdir() if p.is_file())
     print(f"exported the controller and the tick (hash {manifest['source_hash'][:12]}) -> {args.out}: {', '.join(files)}")
     return 0
+
+
+def _stable_for_export(args, arm) -> bool:
+    """Whether the gains file's gains hold its recorded range (or, without one, the scenario's; said
+    so) on the device loop: the stability map of ``hic-sym stability``, printed when they do not.
+    ``--allow-unstable`` exports them anyway, saying so."""
+    from hic_sym.studies.stability import stability_map
+
+    record = gains_record(args.gains)
+    scenario = record.get("scenario_file") or record.get("scenario") or "hic"
+    if args.scenario_file:
+        scenario = args.scenario_file
+    if isinstance(scenario, str) and scenario not in ("ic", "hic"):
+        from hic_sym.sim.scenario_file import load_scenario_file
+
+        scenario = load_scenario_file(scenario)
+    env, margin, source = env_from_args(args, scenario, record)
+    if not record.get("environment"):
+        print(f"hic-sym: note: {args.gains} records no environment range: checked against {source} range", file=sys.stderr)
+    ov = {**({"ctrl": arm} if arm is not None else {}), **gains_from_args(args, 3 if arm is None else arm.n)}
+    m = stability_map(scenario, bool(record.get("jla", True)), env=env, margin=margin, **ov)
+    if m.holds:
+        print(f"checked: {m.verdict()}")
+        return True
+    msg = f"{args.gains}: {m.verdict()}; {m.why()}"
+    if args.allow_unstable:
+        print(f"hic-sym: warning: exported although {msg} (--allow-unstable)", file=sys.stderr)
+        return True
+    print(f"hic-sym: error: refusing to export gains that are not stable over the range: {msg} "
+          "(--allow-unstable to export them anyway)", file=sys.stderr)
+    return False
+
+
+def _cmd_stability(args) -> int:
+    import csv
+
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from hic_sym.studies.stability import stability_map
+    from hic_sym.viz.plots import stability_figure
+
+    scenario, jla, overrides = run_from_args(args)
+    env, margin, source = env_from_args(args, scenario, gains_record(args.gains))
+    m = stability_map(scenario, jla, env=env, margin=margin, n_walls=args.n_walls, n_delays=args.n_delays,
+                      n_path=args.n_path, **overrides)
+    out = Path(args.out)
+    with Staged() as staged:
+        folder = staged.folder(out)
+        rows = m.rows()
+        with open(folder / "stability.csv", "w", newline="") as f:
+            w = csv.DictWriter(f, fieldnames=list(rows[0]))
+            w.writeheader()
+            w.writerows(rows)
+        fig = stability_figure(m)
+        fig.savefig(folder / "stability.png", dpi=110)
+        plt.close(fig)
+    ag = m.agreement()
+    print(f"{m.label}: {len(m.points)} points over {source} range with the flags over it, in {m.seconds:.1f} s")
+    print(f"  {m.verdict()}")
+    if not m.holds:
+        print(f"  why: {m.why()}")
+    print(f"  prediction against simulation: {ag['agreed']} agree, {ag['disagreed']} disagree, {ag['excluded']} within "
+          f"0.02 of rho = 1 and {ag['not_simulated']} not simulated")
+    for text in m.notes:
+        print(f"  note: {text}")
+    print(f"wrote {out / 'stability.csv'} and {out / 'stability.png'}")
+    return 0 if m.holds else 1
 
 
 def _cmd_identify(args) -> int:
@@ -410,7 +495,7 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--version", action="version", version=f"hic-sym {__version__}", help="print the version and exit")
     p.add_argument("--quiet", action="store_true", help="no progress bars or notes on stderr (also HIC_SYM_QUIET=1)")
     sub = p.add_subparsers(dest="cmd", parser_class=_Parser, metavar="COMMAND")
-    arm, run = arm_options(), run_options()
+    arm, run, ranges = arm_options(), run_options(), range_options()
     quiet = argparse.ArgumentParser(add_help=False)  # --quiet after the command too
     quiet.add_argument("--quiet", action="store_true", default=argparse.SUPPRESS, help="no progress bars or notes on stderr")
     b = sub.add_parser("build", parents=[quiet], help="generate and compile the C code into generated/")
@@ -426,7 +511,7 @@ def parser() -> argparse.ArgumentParser:
     r = sub.add_parser("reproduce", parents=[quiet], help="the paper's four scenarios: CSV and PNG each")
     r.add_argument("--out", required=True, help="output folder")
     r.set_defaults(fn=_cmd_reproduce)
-    t = sub.add_parser("tune", parents=[run, arm, quiet],
+    t = sub.add_parser("tune", parents=[run, arm, ranges, quiet],
                        help="tune gains by IPOPT on the compiled closed loop; JSON, figure and CSV")
     t.add_argument("--free", default="W_v,B_d,K_d,M_d", help="comma-separated gains to tune (default W_v,B_d,K_d,M_d)")
     t.add_argument("--robust", type=int, metavar="N", help="average the cost over N plants with +-20 %% masses and inertias")
@@ -434,6 +519,8 @@ def parser() -> argparse.ArgumentParser:
     t.add_argument("--bound", action="append", metavar="GAIN=LO:HI", help="bounds of a free gain")
     t.add_argument("--t-settle", type=float, default=0.5, help="the cost starts here (s; below the horizon T)")
     t.add_argument("--max-iter", type=int, default=100, help="IPOPT iterations")
+    t.add_argument("--nominal", action="store_true",
+                   help="tune on the nominal model alone (no range, no certificate: not gains for a device)")
     t.add_argument("--out", required=True, help="folder for gains.json, before_after.png, tuned.csv")
     t.set_defaults(fn=_cmd_tune)
     a = sub.add_parser("animate", parents=[run, arm, quiet], help="the arm moving: links, wall, paths, contact force; GIF or MP4")
@@ -451,12 +538,23 @@ def parser() -> argparse.ArgumentParser:
     sw.add_argument("--sobol", type=int, metavar="N", help="Sobol' indices (SALib) from N (D + 2) runs, N a power of 2")
     sw.add_argument("--no-progress", action="store_true", help="no progress bar")
     sw.set_defaults(fn=_cmd_sweep)
-    ex = sub.add_parser("export", parents=[arm, quiet],
+    st = sub.add_parser("stability", parents=[run, arm, ranges, quiet],
+                        help="the device loop's stability over an environment range: CSV, map, verdict (exit 1: not stable)")
+    st.add_argument("--n-walls", type=int, default=5, help="wall stiffnesses on the grid (log-spaced; default 5)")
+    st.add_argument("--n-delays", type=int, default=4, help="delays on the grid (default 4)")
+    st.add_argument("--n-path", type=int, default=4, help="frozen operating points along the reference (default 4)")
+    st.add_argument("--out", required=True, help="folder for stability.csv and stability.png")
+    st.set_defaults(fn=_cmd_stability)
+    ex = sub.add_parser("export", parents=[arm, ranges, quiet],
                         help="the controller and the tick for an arm as C sources, or the tick as an FMU")
     ex.add_argument("what", choices=("c", "fmu"), help="what to export: c (sources, headers, manifest, README.md) "
                                                        "or fmu (an FMI 2.0 co-simulation FMU of the tick, docs/fmu.md)")
     ex.add_argument("--out", required=True, help="the folder to write into (c) or the .fmu file (fmu)")
     ex.add_argument("--float32", action="store_true", help="fmu: the tick in single precision (hic_tick_f32)")
+    ex.add_argument("--scenario-file", metavar="FILE",
+                    help="with --gains: the scenario the gains are checked on (default: the gains file's)")
+    ex.add_argument("--allow-unstable", action="store_true",
+                    help="with --gains: export gains that are not stable over their range (says so)")
     ex.set_defaults(fn=_cmd_export)
     idf = sub.add_parser("identify", parents=[arm_options(gains=False), quiet],
                          help="the arm's base inertial parameters and friction from a log; URDF and report")

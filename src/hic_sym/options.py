@@ -14,8 +14,8 @@ from pathlib import Path
 
 from hic_sym.progress import note
 
-__all__ = ["arm_options", "run_options", "parse_floats", "parse_joint_limits", "gain_overrides", "arm_from_args",
-           "gains_from_args", "run_from_args", "Staged"]
+__all__ = ["arm_options", "run_options", "range_options", "parse_floats", "parse_joint_limits", "gain_overrides",
+           "arm_from_args", "gains_from_args", "run_from_args", "gains_record", "env_from_args", "Staged"]
 
 
 def arm_options(gains: bool = True) -> argparse.ArgumentParser:
@@ -41,6 +41,60 @@ def arm_options(gains: bool = True) -> argparse.ArgumentParser:
                    help="a gain, e.g. W_v=0.1 or M_d=5,5 (a vector as a comma list; one value fills it); "
                         "repeatable, on top of --gains")
     return p
+
+
+def range_options() -> argparse.ArgumentParser:
+    """The argparse parent of the commands that take an environment range (tune, stability, export):
+    each flag over the scenario's range (``Scenario.env``, a scenario file's ``[environment]``) or,
+    given a gains file that records one, over that file's."""
+    p = argparse.ArgumentParser(add_help=False)
+    g = p.add_argument_group("the environment range (docs/stability.md; default the scenario's: walls 1e3:1e5 N/m, "
+                             "delays 0:3 ms, masses +-30 %, noise sigma <= 1 N)")
+    g.add_argument("--walls", metavar="LO:HI", help="the wall's stiffness K_e (N/m)")
+    g.add_argument("--wall-damping", metavar="LO:HI", help="the wall's damping B_e (N s/m)")
+    g.add_argument("--delays", metavar="LO:HI", help="the force sensor's delay (ms, at most 3 steps of h)")
+    g.add_argument("--mass-spread", metavar="F", help="every link's mass and inertia within 1 -+ F (0 to 0.9)")
+    g.add_argument("--noise", metavar="SIGMA", help="the largest force-noise sigma (N)")
+    g.add_argument("--margin", metavar="M", help="the stability margin 1 - rho to hold at every point, in (0, 1) "
+                                               "(default 0.001, or the gains file's)")
+    return p
+
+
+def gains_record(path) -> dict:
+    """The whole record of a gains.json (``hic-sym tune``'s), for its range, margin and scenario; {}
+    without a file. Its gains are read by ``gains_from_args``."""
+    if not path:
+        return {}
+    import json
+
+    gains_from_args(argparse.Namespace(gains=path, gain=None))  # the one reader's checks and messages
+    data = json.loads(Path(path).read_text())
+    return data if isinstance(data, dict) else {}
+
+
+def env_from_args(args, scenario, record: dict | None = None) -> tuple:
+    """(EnvironmentRange, margin, source): the range of the flags (``range_options``) over the gains
+    file's recorded range (``record``, ``gains_record``) or, without one, the scenario's (a name or a
+    ``Scenario``); the margin of ``--margin``, the file's, or ``stability.DEFAULT_MARGIN``; source says
+    which range the flags were laid over, in words."""
+    from hic_sym.sim.env_range import EnvironmentRange
+    from hic_sym.sim.scenarios import Scenario, scenario as named_scenario
+    from hic_sym.studies.stability import DEFAULT_MARGIN, check_margin
+
+    record = record or {}
+    if record.get("environment"):
+        base, source = EnvironmentRange.from_dict(record["environment"], "the gains file's environment"), "the gains file's"
+    else:
+        sc = scenario if isinstance(scenario, Scenario) else named_scenario(scenario)
+        base, source = sc.env, f"the scenario {sc.name!r}'s default"
+    env = base.with_flags(walls=args.walls, delays=args.delays, mass_spread=args.mass_spread, noise=args.noise,
+                          wall_damping=args.wall_damping)
+    margin = args.margin if args.margin is not None else record.get("margin") or DEFAULT_MARGIN
+    try:
+        margin = float(margin)
+    except (TypeError, ValueError):
+        raise ValueError(f"--margin must be a number in (0, 1), got {args.margin!r}") from None
+    return env, check_margin(margin, "--margin"), source
 
 
 def run_options(required_out: bool = True) -> argparse.ArgumentParser:

@@ -28,8 +28,9 @@ ENVIRONMENT_KEYS = ("walls", "wall_damping", "delays", "mass_spread", "noise")
 walls = [LO, HI] (N/m), wall_damping = [LO, HI] (N s/m), delays = [LO, HI] (ms), mass_spread = F (the
 masses and inertias within 1 -+ F), noise = SIGMA (N, the largest force-noise sigma)."""
 
-_FLAGS = {"walls": "--walls", "wall_damping": "--wall-damping", "delays": "--delays",
-          "mass_spread": "--mass-spread", "noise": "--noise"}
+_FLAGS = {"walls": "walls (--walls)", "wall_damping": "wall_damping (--wall-damping)", "delays": "delays (--delays)",
+          "mass_spread": "mass_spread (--mass-spread)", "noise": "noise (--noise)"}
+"""Each field's label in errors: its key in a TOML table and its CLI flag."""
 
 
 def _number(where: str, value) -> float:
@@ -109,10 +110,10 @@ class EnvironmentRange:
             object.__setattr__(self, name, (lo, hi))
         spread = _number(_FLAGS["mass_spread"], self.mass_spread)
         if not 0 <= spread <= 0.9:
-            raise ValueError(f"--mass-spread must be in [0, 0.9] (masses within 1 -+ F), got {self.mass_spread!r}")
+            raise ValueError(f"{_FLAGS['mass_spread']} must be in [0, 0.9] (masses within 1 -+ F), got {self.mass_spread!r}")
         noise = _number(_FLAGS["noise"], self.noise)
         if noise < 0:
-            raise ValueError(f"--noise must be a force-noise sigma >= 0 (N), got {self.noise!r}")
+            raise ValueError(f"{_FLAGS['noise']} must be a force-noise sigma >= 0 (N), got {self.noise!r}")
         object.__setattr__(self, "mass_spread", spread)
         object.__setattr__(self, "noise", noise)
 
@@ -149,11 +150,11 @@ class EnvironmentRange:
         return dataclasses.replace(self, **changes)
 
     def check_steps(self, h: float) -> tuple[float, float]:
-        """The delays in steps of h (s): ValueError naming --delays when the longest exceeds the delay
+        """The delays in steps of h (s): ValueError naming the delays when the longest exceeds the delay
         line's ``F_DELAY_MAX`` steps."""
         lo, hi = (d * 1e-3 / h for d in self.delays)
         if hi > F_DELAY_MAX * (1 + 1e-12):  # (1e-12: 3 ms / 1 ms is 3 to rounding)
-            raise ValueError(f"--delays: {self.delays[1]:g} ms is {hi:g} steps of h = {h:g} s; the sensor's "
+            raise ValueError(f"{_FLAGS['delays']}: {self.delays[1]:g} ms is {hi:g} steps of h = {h:g} s; the sensor's "
                              f"delay line holds at most {F_DELAY_MAX:g} steps ({F_DELAY_MAX * h * 1e3:g} ms)")
         return lo, min(hi, F_DELAY_MAX)
 

@@ -26,6 +26,13 @@ F_d to (0, 0) and the wall to none: a contact study gives both)::
     damping = 0                # N s/m
     gives_way_at = 2.0         # the time (s) from which the wall gives way (contact lost); default never
 
+    [environment]              # the range the controller must hold in (tuning, hic-sym stability);
+    walls = [1e3, 1e5]         # each key optional, the default the paper's range (sim.env_range):
+    wall_damping = [0, 0]      # N s/m
+    delays = [0, 3]            # the force sensor's delay (ms)
+    mass_spread = 0.3          # link masses and inertias within 1 -+ 0.3
+    noise = 1.0                # the largest force-noise sigma (N)
+
 Every error is one line, a ValueError naming the field and its value; unknown keys are errors.
 """
 
@@ -36,6 +43,7 @@ import sys
 from pathlib import Path
 
 from hic_sym.arm.params import as_vector, finite_number
+from hic_sym.sim.env_range import EnvironmentRange
 from hic_sym.sim.environment import FREE_SPACE, WallParams
 from hic_sym.sim.references import Reference
 from hic_sym.sim.scenarios import Q0, Scenario, check_jla
@@ -47,7 +55,7 @@ else:  # pragma: no cover
 
 __all__ = ["load_scenario_file", "scenario_from_dict", "SCENARIO_KEYS", "REFERENCE_KEYS", "WALL_KEYS"]
 
-SCENARIO_KEYS = ("name", "q0", "dq0", "S", "F_d", "h", "T", "jla", "reference", "wall")
+SCENARIO_KEYS = ("name", "q0", "dq0", "S", "F_d", "h", "T", "jla", "reference", "wall", "environment")
 REFERENCE_KEYS = {"circle": ("kind", "centre", "radius", "period"), "line": ("kind", "start", "end", "period")}
 WALL_KEYS = ("position", "normal", "stiffness", "damping", "gives_way_at")
 
@@ -153,7 +161,12 @@ def scenario_from_dict(data: dict, name: str = "scenario", where: str = "") -> S
         raise ValueError(f"{where}jla must be true or false, got {jla!r}")
     wall = _wall(data.get("wall", "none"), where)
     ref = _reference(data["reference"], F_d, where)
-    return Scenario(label, S, wall, ref, jla=check_jla(jla), q0=q0, dq0=dq0, h=h, T=T)
+    env = EnvironmentRange.from_dict(data.get("environment", {}), f"{where}[environment]")
+    try:
+        env.check_steps(h)  # the delays within the sensor's line at this h
+    except ValueError as exc:
+        raise ValueError(f"{where}[environment]: {exc}") from None
+    return Scenario(label, S, wall, ref, jla=check_jla(jla), q0=q0, dq0=dq0, h=h, T=T, env=env)
 
 
 def load_scenario_file(path) -> Scenario:

@@ -16,6 +16,7 @@ import functools
 import math
 from dataclasses import dataclass
 
+from hic_sym.sim.env_range import EnvironmentRange
 from hic_sym.sim.environment import FREE_SPACE, WallParams
 from hic_sym.sim.references import Reference
 
@@ -37,6 +38,10 @@ class Scenario:
         jla: whether the additional (JLA) task is on.
         q0: initial joint angles (rad); dq0: initial joint rates (rad/s).
         h: step (s); T: horizon (s).
+        env: the environments the scenario's controller must hold in (``sim.env_range``): the range
+            the tuner tunes for and the stability certificate checks; the default for the paper's
+            scenarios is ``EnvironmentRange()`` (walls 1e3..1e5 N/m, delays 0..3 ms, +-30 % masses,
+            force noise sigma up to 1 N).
     """
 
     name: str
@@ -48,6 +53,7 @@ class Scenario:
     dq0: tuple[float, ...] = (0.0, 0.0, 0.0)
     h: float = 1e-3
     T: float = 4.0
+    env: EnvironmentRange = EnvironmentRange()
 
     @property
     def label(self) -> str:

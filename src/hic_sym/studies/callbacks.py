@@ -11,7 +11,7 @@ import numpy as np
 from hic_sym.progress import note
 from hic_sym.studies.cost import LogSpaceTuner
 
-__all__ = ["Objective", "Gradient", "Iterations"]
+__all__ = ["Objective", "Gradient", "Iterations", "Margins", "MarginJacobian"]
 
 
 class Objective(ca.Callback):
@@ -103,3 +103,65 @@ class Gradient(ca.Callback):
 
     def eval(self, arg):
         return [self.tuner.g(np.asarray(arg[0]).ravel()).reshape(1, -1)]
+
+
+class Margins(ca.Callback):
+    """IPOPT's constraints of a range tuning: x (log of the free entries) -> the top |lambda| at each
+    of ``margins``' points (``margin.MarginConstraints``), with their Jacobian in x (the eigenvalue
+    sensitivities times exp(x)); each point's worst rho goes to the progress line."""
+
+    def __init__(self, tuner: LogSpaceTuner, margins):
+        ca.Callback.__init__(self)
+        self.tuner, self.margins = tuner, margins
+        self.m = len(margins.points)
+        self.construct("hic_tune_margins", {"enable_fd": False})
+
+    def get_n_in(self):
+        return 1
+
+    def get_n_out(self):
+        return 1
+
+    def get_sparsity_in(self, i):
+        return ca.Sparsity.dense(self.tuner.n_free, 1)
+
+    def get_sparsity_out(self, i):
+        return ca.Sparsity.dense(self.m, 1)
+
+    def eval(self, arg):
+        x = np.asarray(arg[0]).ravel()
+        rho = self.margins.radii(self.tuner.theta(x))
+        self.tuner.metrics.setdefault(x.tobytes(), {})["rho"] = float(rho.max())
+        return [rho]
+
+    def has_jacobian(self):
+        return True
+
+    def get_jacobian(self, name, inames, onames, opts):
+        self._jac = MarginJacobian(name, self, opts)
+        return self._jac
+
+
+class MarginJacobian(ca.Callback):
+    def __init__(self, name, margins: Margins, opts):
+        ca.Callback.__init__(self)
+        self.parent = margins
+        self.construct(name, {**opts, "enable_fd": False})
+
+    def get_n_in(self):
+        return 2
+
+    def get_n_out(self):
+        return 1
+
+    def get_sparsity_in(self, i):
+        return ca.Sparsity.dense(self.parent.tuner.n_free, 1) if i == 0 else ca.Sparsity.dense(self.parent.m, 1)
+
+    def get_sparsity_out(self, i):
+        return ca.Sparsity.dense(self.parent.m, self.parent.tuner.n_free)
+
+    def eval(self, arg):
+        x = np.asarray(arg[0]).ravel()
+        tuner = self.parent.tuner
+        _, jac = self.parent.margins.jacobian(tuner.theta(x))
+        return [jac[:, tuner.idx] * np.exp(x)]  # chain rule through theta = exp(x)

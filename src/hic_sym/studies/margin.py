@@ -1,17 +1,16 @@
-"""The stability margin as a term of the tuning cost: ``MarginPenalty``, the exterior penalty on the
-device loop's eigenvalues at a declared range's corners, with its exact gradient, and
-``PenalizedEvaluator``, the tuning cost with it added (what ``studies.tuning.tune`` hands IPOPT
-when it tunes for a range).
+"""The stability margin as constraints of the tuning: ``MarginConstraints``, the device loop's
+spectral radius at a declared range's corners with its exact gradient, which ``studies.tuning.tune``
+hands IPOPT as rho_i(theta) <= 1 - margin when it tunes for a range; ``screen``, the search's start;
+``range_samples``, the range's draws as the robust cost's samples.
 
-P(theta) = sum over the points and over each point's eigenvalues of max(0, |lambda| - (1 - margin))^2
-/ margin^2: zero where every point holds the margin, continuously differentiable in each eigenvalue's
-modulus, whose gradient is the first-order eigenvalue sensitivity d|lambda| = Re(conj(lambda) / |lambda|
-w^H dA v / (w^H v)) (w, v its left and right eigenvectors), with dA/dtheta from CasADi's forward AD
-through the one-step map (``studies.stability.device_step``). The rest points are found once, at the
-starting gains: at a rest point the law's acceleration is zero and its torque G(q) + J^T F_e, so they
-do not move with the gains where the plant's gravity is the controller's (the paper's horizontal arm);
-elsewhere the gradient holds them fixed, an approximation the final certificate
-(``stability_map`` on the tuned gains) does not make.
+The gradient of a point's rho = |lambda| (its top eigenvalue) is the first-order eigenvalue
+sensitivity d|lambda| = Re(conj(lambda) / |lambda| w^H dA v / (w^H v)) (w, v its left and right
+eigenvectors), with dA/dtheta from CasADi's forward AD through the one-step map
+(``studies.linearize.device_step``); where two eigenvalues of equal modulus lead (a complex pair) both
+give the same. The rest points are found once, at the starting gains: at a rest point the law's
+acceleration is zero and its torque G(q) + J^T F_e, so they do not move with the gains where the
+plant's gravity is the controller's (the paper's horizontal arm); elsewhere the constraints hold them
+fixed, an approximation the final certificate (``stability_map`` on the tuned gains) does not make.
 """
 
 from __future__ import annotations
@@ -27,21 +26,19 @@ from hic_sym.control.tick import TICK_PARAMS
 from hic_sym.sim.env_range import EnvironmentRange, GridPoint
 from hic_sym.studies.linearize import STEP_INPUTS, device_step, fixed_point, path_points, rest_poses
 
-__all__ = ["MarginPenalty", "PenalizedEvaluator", "PENALTY_WEIGHT", "range_samples", "screen", "SCREEN"]
+__all__ = ["MarginConstraints", "range_samples", "screen", "SCREEN"]
 
-PENALTY_WEIGHT = 1e3
-"""The penalty's first weight: a point short of the margin by the margin costs as much as 1e3 mm^2 of
-tracking error; raised tenfold, from the result, while the tuned gains miss the margin."""
 _SIGNATURE = STEP_INPUTS[1 + len(GAIN_NAMES):]  # the map's inputs after z and the gains
 
 
-class MarginPenalty:
-    """``penalty(theta) -> (P, dP/dtheta, rho)``: the module's P at theta (every gain input stacked in
-    ``GAIN_NAMES`` order, ``cost.theta_of``), its gradient and the worst rho over the points.
+class MarginConstraints:
+    """The margin's constraints: ``radii(theta)``, the top |lambda| at each point (theta: every gain
+    input stacked in ``GAIN_NAMES`` order, ``cost.theta_of``), and ``jacobian(theta)``, the same with
+    d rho_i / d theta (the module's eigenvalue sensitivity).
 
     The points: the range's corners (``EnvironmentRange.grid(3, 2)``: three walls, both delay bounds,
     the mass scales) and the scenario's own wall without delay, each at ``n_path`` frozen points of the
-    reference (``stability.path_points``), the rest points found at the run's gains."""
+    reference (``linearize.path_points``), the rest points found at the run's gains."""
 
     def __init__(self, run, env: EnvironmentRange, margin: float, n_path: int = 4):
         self.margin = float(margin)
@@ -74,68 +71,29 @@ class MarginPenalty:
                 self.points.append((g, op))
                 self.args.append([eq.z, *(args[k] for k in _SIGNATURE)])
 
-    def radius(self, theta) -> float:
-        """The worst rho over the points at theta (no gradient: one map call a point)."""
+    def radii(self, theta) -> np.ndarray:
+        """The top |lambda| at each point (no gradient: one mapped call of the map's Jacobian)."""
         m, n = len(self.args), self.n
         cols = [np.column_stack([np.ravel(a[j]) for a in self.args]) for j in range(len(self.args[0]))]
         A = np.asarray(self._A.map(m)(cols[0], np.asarray(theta, dtype=float), *cols[1:]))  # n x (n m)
-        return max(float(np.max(np.abs(np.linalg.eigvals(A[:, i * n:(i + 1) * n])))) for i in range(m))
+        return np.array([float(np.max(np.abs(np.linalg.eigvals(A[:, i * n:(i + 1) * n])))) for i in range(m)])
 
-    def __call__(self, theta) -> tuple[float, np.ndarray, float]:
+    def jacobian(self, theta) -> tuple[np.ndarray, np.ndarray]:
+        """(rho, d rho / d theta): each point's top |lambda| and its gradient, one row a point."""
         theta = np.asarray(theta, dtype=float)
-        rho_max, P, grad = 1.0 - self.margin, 0.0, np.zeros(len(theta))
-        worst = 0.0
-        for z, *rest in self.args:
+        rho, jac = np.zeros(len(self.args)), np.zeros((len(self.args), len(theta)))
+        for i, (z, *rest) in enumerate(self.args):
             A, dA = (np.asarray(v) for v in self._dA(z, theta, *rest))
             lam, V = np.linalg.eig(A)
-            mod = np.abs(lam)
-            worst = max(worst, float(mod.max()))
-            over = np.flatnonzero(mod > rho_max)
-            if not len(over):
-                continue
+            k = int(np.argmax(np.abs(lam)))
+            rho[i] = abs(lam[k])
             T = dA.reshape(self.n, self.n, len(theta), order="F")  # CasADi's vec stacks columns
-            for k in over:
-                # the left eigenvector w^H: the null row of A - lambda I (its smallest singular vector);
-                # an inverse of V would fail on the defective zero eigenvalues of an unused delay line
-                wH = np.linalg.svd((A - lam[k] * np.eye(self.n)).conj().T)[2][-1]
-                v = V[:, k]
-                d = np.real(np.conj(lam[k]) / mod[k] * np.einsum("i,ijt,j->t", wH, T, v) / (wH @ v))
-                e = (mod[k] - rho_max) / self.margin
-                P += e * e
-                grad += 2 * e * d / self.margin
-        return P, grad, worst
-
-
-class PenalizedEvaluator:
-    """An ``Evaluator``'s interface (``cost``, ``grad``, ``per_plant``, ``evaluations``, ``last_metrics``)
-    over J + weight P(theta) (``MarginPenalty``); ``last_metrics`` adds the worst rho (``rho``)."""
-
-    def __init__(self, ev, penalty: MarginPenalty, weight: float = PENALTY_WEIGHT):
-        if not (math.isfinite(weight) and weight > 0):
-            raise ValueError(f"weight must be a positive number, got {weight!r}")
-        self.ev, self.penalty, self.weight = ev, penalty, float(weight)
-        self.last_metrics: dict = {}
-
-    @property
-    def evaluations(self) -> int:
-        return self.ev.evaluations
-
-    def _add(self, J: float, theta) -> tuple[float, np.ndarray]:
-        P, g, rho = self.penalty(theta)
-        self.last_metrics = {**self.ev.last_metrics, "rho": rho}
-        return J + self.weight * P, self.weight * g
-
-    def cost(self, theta):
-        J, terms = self.ev.cost(theta)
-        return self._add(J, theta)[0], terms
-
-    def grad(self, theta):
-        J, terms, g = self.ev.grad(theta)
-        Jp, gp = self._add(J, theta)
-        return Jp, terms, g + gp
-
-    def per_plant(self, theta) -> np.ndarray:
-        return self.ev.per_plant(theta)
+            # the left eigenvector w^H: the null row of A - lambda I (its smallest singular vector);
+            # an inverse of V would fail on the defective zero eigenvalues of an unused delay line
+            wH = np.linalg.svd((A - lam[k] * np.eye(self.n)).conj().T)[2][-1]
+            v = V[:, k]
+            jac[i] = np.real(np.conj(lam[k]) / rho[i] * np.einsum("i,ijt,j->t", wH, T, v) / (wH @ v))
+        return rho, jac
 
 
 def range_samples(env: EnvironmentRange, run, count: int, seed: int) -> dict:
@@ -158,10 +116,10 @@ small, curved part of their bounds (the nominal optimum lies outside it), so the
 the best of the starting gains and 63 log-uniform draws (seeded) that hold the margin."""
 
 
-def screen(ev, penalty: MarginPenalty, theta0, idx, lbx, ubx, count: int = SCREEN, seed: int = 0) -> dict:
+def screen(ev, margins: MarginConstraints, theta0, idx, lbx, ubx, count: int = SCREEN, seed: int = 0) -> dict:
     """The best start for IPOPT among theta0 and ``count`` - 1 draws of the free entries ``idx``
     log-uniform within (lbx, ubx) (log bounds; seeded): the lowest finite cost (``ev.cost``) of those
-    whose worst rho holds the penalty's margin. {"x": its log free entries (None when no candidate
+    whose worst rho holds the constraints' margin. {"x": its log free entries (None when no candidate
     holds), "rho", "J", "held": how many held, "count", "best_rho": the lowest rho seen}."""
     rng = np.random.default_rng(seed)
     theta0 = np.asarray(theta0, dtype=float)
@@ -171,9 +129,9 @@ def screen(ev, penalty: MarginPenalty, theta0, idx, lbx, ubx, count: int = SCREE
     for x in xs:
         theta = theta0.copy()
         theta[idx] = np.exp(x)
-        rho = penalty.radius(theta)
+        rho = float(np.max(margins.radii(theta)))
         best["best_rho"] = min(best["best_rho"], rho)
-        if not rho <= 1.0 - penalty.margin:
+        if not rho < 1.0 - margins.margin:
             continue
         best["held"] += 1
         J = ev.cost(theta)[0]

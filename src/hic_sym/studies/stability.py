@@ -17,6 +17,7 @@ from __future__ import annotations
 import functools
 import math
 import time
+import warnings
 from dataclasses import dataclass
 
 import casadi as ca
@@ -30,6 +31,7 @@ from hic_sym.sim.env_range import EnvironmentRange
 from hic_sym.sim.references import Reference
 from hic_sym.sim.runs import prepare
 from hic_sym.sim.simulate import simulate_batch
+from hic_sym.sim.step_size import StepSizeWarning
 from hic_sym.studies.linearize import STEP_INPUTS, device_step, fixed_point, path_points, rest_poses
 
 __all__ = ["PointResult", "StabilityMap", "stability_map", "settles", "check_margin", "DEFAULT_MARGIN", "SETTLE_FLOOR", "EXCLUDE_BAND",
@@ -41,6 +43,16 @@ DEFAULT_MARGIN = 0.001
 slowest mode decays at least as 0.999^k, by e^-1 in 1000 ticks (1 s at 1 kHz). The contact modes of
 the gains that hold the default range sit far inside it; what sets it is the redundant arm's slow
 self-motion (notebook 10)."""
+NUDGE = 1e-5
+"""The simulations' start: each joint 1e-5 rad off its rest angle (alternating in sign), which moves the
+hand by ~5 um: 0.5 N on a 1e5 N/m wall, small against the 30 N pressed, so the wall stays in contact
+and the run stays in the linearization's regime while it decays; a growing mode rises from it by 1e5
+before it is ~1 rad."""
+START_RATE = 1e6
+"""The simulations' torque-rate limit (N m/s): 1000 N m a tick, so that the first tick's torque is the
+law's at the rest point (the device's 1000 N m/s would ramp it up from zero over ~15 ticks, a large
+push off the rest point); next to the rest point the device's limit never acts (the torque's change a
+tick is ~1e-3 N m), so the loop simulated is the device's there."""
 SETTLE_FLOOR = 1e-9
 """A simulated point whose deviation from the rest point stays below this (rad, and rad/s times
 ``SETTLE_VELOCITY_S``) over the last quarter has settled whatever the earlier quarter did: the rest
@@ -93,7 +105,8 @@ class PointResult:
 class StabilityMap:
     """The certificate of a controller over an environment range: ``points`` (``PointResult``, one per
     grid point), the range, the scenario's label, the required margin (a point holds when its margin
-    1 - rho exceeds it), and the seconds the map took."""
+    1 - rho exceeds it), the seconds the map took, the step h (s) and notes (the step-size guard's
+    words on the simulations' stiffest walls)."""
 
     points: tuple[PointResult, ...]
     env: EnvironmentRange
@@ -101,6 +114,7 @@ class StabilityMap:
     margin: float
     seconds: float
     h: float = 1e-3
+    notes: tuple[str, ...] = ()
 
     @property
     def worst(self) -> PointResult:
@@ -229,12 +243,14 @@ def stability_map(scenario="hic", jla: bool = True, env: EnvironmentRange | None
         inside = [v for v in per if v[3]]
         results.append((g, worst, max(inside, key=lambda v: v[0]) if inside else None))
     to_sim = [(k, g, ops[v[1]], v[2]) for k, (g, _, v) in enumerate(results) if v is not None and simulate]
-    sims = dict(zip((k for k, *_ in to_sim), settles(scenario, jla, [t[1:] for t in to_sim], base, env, h, threads, ov)))
+    notes: list[str] = []
+    sims = dict(zip((k for k, *_ in to_sim), settles(scenario, jla, [t[1:] for t in to_sim], base, env, h, threads, ov,
+                                                     notes)))
     none = (None, "not simulated" if not simulate else "every rest pose outside the joint limits", math.nan, math.nan)
     points = tuple(PointResult(g.K_e, g.B_e, g.delay_ms, g.mass_scale, w[0], ops[w[1]].t, w[4],
                                v[0] if v else math.nan, ops[v[1]].t if v else math.nan, *sims.get(k, none))
                    for k, (g, w, v) in enumerate(results))
-    return StabilityMap(points, env, run.sc.label, m, time.perf_counter() - t0, h)
+    return StabilityMap(points, env, run.sc.label, m, time.perf_counter() - t0, h, tuple(notes))
 
 
 def check_margin(value, name: str = "margin") -> float:
@@ -247,23 +263,41 @@ def check_margin(value, name: str = "margin") -> float:
 
 
 def settles(scenario, jla: bool, points: list, base: ArmParams, env: EnvironmentRange, h: float, threads: int,
-            overrides: dict) -> list[tuple]:
+            overrides: dict, notes: list | None = None) -> list[tuple]:
     """Each point's device-loop simulation (``simulate_batch``, ``sampling="tick"``, the scenario's T and
-    h) from its rest pose at rest, under its frozen reference, with its wall, delay and plant: the tick
-    starts from its first reading with the torque ramping from zero (its rate limit), the perturbation.
-    ``points``: (GridPoint, OperatingPoint, Equilibrium) each. Per point (settled, why, early, late):
-    the deviation |q - q*| + ``SETTLE_VELOCITY_S`` |dq| (max over joints, its largest over the run's
-    second and last quarters); settled when it decayed (late < early / 2) or stays below
-    ``SETTLE_FLOOR``, not when it grew, held (a limit cycle) or the run diverged."""
+    h) from its rest pose q* moved by ``NUDGE`` on each joint, at rest, under its frozen reference, with
+    its wall, delay and plant. The tick starts from its first reading (the filter and the sensor's line
+    at the rest point's force) with its rate limit at ``START_RATE`` so that its first torque is the
+    law's at once: the run starts next to the rest point, and what it shows is that point's small-signal
+    behaviour, the prediction's (the landing from free space and the torque's ramp at the device's
+    rate limit are large signals: the tuner's cost and the Monte Carlo see them). ``points``:
+    (GridPoint, OperatingPoint, Equilibrium) each. Per point (settled, why, early, late): the
+    deviation |q - q*| + ``SETTLE_VELOCITY_S`` |dq| (max over joints, its largest over the run's second
+    and last quarters); settled when it decayed back towards the rest point (late < early / 2 and late
+    below the start's ``NUDGE``) or stays below ``SETTLE_FLOOR``; not when it grew, ended further off
+    than it started (a mode that grew, then wound the arm elsewhere), held (a limit cycle) or the run
+    diverged."""
+    notes = [] if notes is None else notes  # the step-size guard's words, appended
     n = base.n
-    batch = [{"q0": tuple(float(v) for v in eq.z[:n]), "dq0": (0.0,) * n, "K_e": g.K_e, "B_e": g.B_e,
+    nudge = NUDGE * (-1.0) ** np.arange(n)
+    batch = [{"q0": tuple(float(v) for v in eq.z[:n] + nudge), "dq0": (0.0,) * n, "K_e": g.K_e, "B_e": g.B_e,
               "F_delay": g.delay_steps(h), "plant": env.plant(base, g.mass_scale),
               "ref": Reference(c=op.x_d, c_F=op.F_d, w=0.0)} for g, op, eq in points]
     runs = []
     if batch:
-        common = {k: v for k, v in overrides.items() if k not in ("q0", "dq0", "K_e", "B_e", "F_delay", "plant", "ref")}
-        runs = simulate_batch(scenario, batch, jla=jla, uncertain_plant=True, on_divergence="keep", threads=threads,
-                              sampling="tick", logs=(), **common)
+        common = {k: v for k, v in overrides.items()
+                  if k not in ("q0", "dq0", "K_e", "B_e", "F_delay", "plant", "ref", "dtau_max")}
+        # the step-size guard warns for the range's stiff walls (RK4 at h with ~6 steps a contact period):
+        # the map linearized is that same RK4 step, so prediction and simulation model one plant; the
+        # map's notes say so once instead of a warning a run
+        with warnings.catch_warnings(record=True) as seen:
+            warnings.simplefilter("always", StepSizeWarning)
+            runs = simulate_batch(scenario, batch, jla=jla, uncertain_plant=True, on_divergence="keep",
+                                  threads=threads, sampling="tick", logs=(), dtau_max=START_RATE, **common)
+        for w in seen:
+            if not issubclass(w.category, StepSizeWarning):
+                warnings.warn_explicit(w.message, w.category, w.filename, w.lineno)
+        notes.extend(dict.fromkeys(str(w.message) for w in seen if issubclass(w.category, StepSizeWarning)))
     out = []
     for (_, _, eq), r in zip(points, runs):
         if r.diverged is not None:
@@ -274,10 +308,12 @@ def settles(scenario, jla: bool, points: list, base: ArmParams, env: Environment
         early, late = float(np.max(dev[N // 4:N // 2])), float(np.max(dev[3 * N // 4:]))
         if not (math.isfinite(early) and math.isfinite(late)):
             out.append((False, "not finite", early, late))
-        elif late < SETTLE_FLOOR or late < 0.5 * early:
+        elif late < SETTLE_FLOOR or (late < 0.5 * early and late < NUDGE):
             out.append((True, "decayed", early, late))
         elif late > early:
             out.append((False, "grew", early, late))
+        elif late >= NUDGE:
+            out.append((False, "left the rest point (it ends further off than it started)", early, late))
         else:
             out.append((False, "held: a limit cycle or too slow a decay", early, late))
     return out

@@ -56,7 +56,7 @@ from hic_sym.sim.env_range import EnvironmentRange
 from hic_sym.sim.runs import SimulationError, prepare
 from hic_sym.sim.simulate import check_start_pose, simulate, simulate_batch
 from hic_sym.studies.analysis import check_t_settle
-from hic_sym.studies.callbacks import Iterations, Objective
+from hic_sym.studies.callbacks import Iterations, Margins, Objective
 from hic_sym.studies.cost import (  # noqa: F401 (part of tuning's API)
     COST_TERMS,
     DEFAULT_BOUNDS,
@@ -76,10 +76,13 @@ from hic_sym.studies.cost import (  # noqa: F401 (part of tuning's API)
     tune_library,
     tuned_run_warnings,
 )
-from hic_sym.studies.margin import MarginPenalty, PenalizedEvaluator, range_samples, screen
+from hic_sym.studies.margin import MarginConstraints, range_samples, screen
 from hic_sym.studies.stability import DEFAULT_MARGIN, check_margin, stability_map
 
-__all__ = ["TuneError", "LogSpaceTuner", "TuneResult", "load_overrides", "tune"]
+__all__ = ["TuneError", "LogSpaceTuner", "TuneResult", "load_overrides", "tune", "RANGE_FAILURES"]
+
+RANGE_FAILURES = ("Infeasible_Range", "Unstable_Over_Range")
+"""The statuses of a range tuning whose gains do not hold the range: no gains are handed over."""
 
 
 class TuneError(RuntimeError):
@@ -155,12 +158,13 @@ class TuneResult:
     margin: float | None = None
     certificate: dict | None = None
 
-    def to_json(self, path, scenario: str, jla: bool, fixed: dict | None = None) -> None:
+    def to_json(self, path, scenario: str, jla: bool, fixed: dict | None = None, scenario_file: str | None = None) -> None:
         """Write the tuned gains as JSON (its folder made if missing), loadable back with ``load_overrides``:
         ``fixed`` (the run's other gain overrides, held during the search) and the tuned ones over them,
-        so that the file alone replays the tuned run."""
+        so that the file alone replays the tuned run; ``scenario_file``, the TOML the run came from
+        (``hic-sym export`` checks the gains on it)."""
         gains = {**(fixed or {}), **self.overrides}
-        data = {"scenario": scenario, "jla": jla, "overrides": {k: list(v) if isinstance(v, tuple) else v
+        data = {"scenario": scenario, "scenario_file": scenario_file, "jla": jla, "overrides": {k: list(v) if isinstance(v, tuple) else v
                                                                 for k, v in gains.items()},
                 "cost_before": self.cost_before, "cost_after": self.cost_after,
                 "terms_before": self.terms_before, "terms_after": self.terms_after, "weights": self.weights,
@@ -325,9 +329,10 @@ def tune(scenario="hic", jla: bool = True, free=("W_v", "B_d", "K_d", "M_d"), bo
     t_build = time.perf_counter()
     ev = Evaluator(run, t_settle, w, None if plants is None else np.array([inertial_vector(p) for p in plants]),
                    samples=range_samples(env, run, int(robust), seed) if env is not None else None)
-    if env is not None:  # start from the best screened candidate that holds the margin, penalise leaving it
-        penalty = MarginPenalty(run, env, margin)
-        found = screen(ev, penalty, theta0, idx, lbx, ubx, seed=seed)
+    margins = None
+    if env is not None:  # start from the best screened candidate that holds the margin
+        margins = MarginConstraints(run, env, margin)
+        found = screen(ev, margins, theta0, idx, lbx, ubx, seed=seed)
         note(f"tune: {found['held']} of {found['count']} screened gain sets hold margin {margin:g} over the range's "
              f"corners (lowest rho {found['best_rho']:.5f})")
         if found["x"] is None:
@@ -336,7 +341,6 @@ def tune(scenario="hic", jla: bool = True, free=("W_v", "B_d", "K_d", "M_d"), bo
                             f"(widen the bounds, free more gains, or narrow the range)", "Infeasible_Range", {},
                             math.inf)
         x0 = found["x"]
-        ev = PenalizedEvaluator(ev, penalty)
     build_seconds = time.perf_counter() - t_build
     tuner = LogSpaceTuner(ev, theta0, idx)
     J0, terms0 = ev.cost(tuner.theta(x0))
@@ -352,15 +356,24 @@ def tune(scenario="hic", jla: bool = True, free=("W_v", "B_d", "K_d", "M_d"), bo
             "ipopt.nlp_scaling_method": "none",
             "iteration_callback": Iterations(tuner, bool(np.any(np.asarray(run.args["S"]) == 0.0)))}
     note(f"tune: IPOPT on {len(idx)} free entries ({', '.join(free)}), at most {int(max_iter)} iterations")
-    solver = ca.nlpsol("hic_tune", "ipopt", {"x": x, "f": obj(x)}, opts)
-    sol = solver(x0=x0, lbx=lbx, ubx=ubx)
+    nlp, bounds_g = {"x": x, "f": obj(x)}, {}
+    if margins is not None:  # rho_i <= 1 - margin at each point, 10 % inside it: the certificate's grid is finer
+        cons = Margins(tuner, margins)
+        nlp["g"] = cons(x)
+        bounds_g = {"lbg": -np.inf, "ubg": 1.0 - 1.1 * margin}
+        opts["ipopt.constr_viol_tol"] = 1e-6 * margin
+    solver = ca.nlpsol("hic_tune", "ipopt", nlp, opts)
+    sol = solver(x0=x0, lbx=lbx, ubx=ubx, **bounds_g)
     seconds = time.perf_counter() - t0
     stats = solver.stats()
     status = stats["return_status"]
     success = bool(stats["success"])
     x_opt = np.asarray(sol["x"]).ravel()
     J_opt = tuner.f(x_opt)
-    if not math.isfinite(J_opt) or tuner.best_J < J_opt:
+    if margins is not None:  # the best point seen may break the margin: IPOPT's, if it holds, else the start
+        if not (math.isfinite(J_opt) and np.max(margins.radii(tuner.theta(x_opt))) < 1.0 - margin):
+            x_opt, J_opt = x0, tuner.f(x0)
+    elif not math.isfinite(J_opt) or tuner.best_J < J_opt:
         x_opt, J_opt = tuner.best_x, tuner.best_J
     theta = tuner.theta(x_opt)
 

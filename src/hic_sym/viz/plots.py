@@ -13,7 +13,7 @@ from hic_sym.studies.analysis import T_SETTLE, TRACKING_METRIC, force_metric_nam
 from hic_sym.viz.animation import animate, arm_points
 
 __all__ = ["animate", "arm_points", "plot_tracking_error", "plot_joints", "plot_paths", "plot_force", "plot_force_error",
-           "figure", "before_after_figure", "gains_caption"]
+           "figure", "before_after_figure", "gains_caption", "stability_figure"]
 
 _DEG = 180.0 / np.pi
 
@@ -175,4 +175,37 @@ def torque_figure(ident, log, seconds: float = 10.0):
     axes[0, 0].legend(loc="upper right", fontsize=8)
     axes[-1, 0].set_xlabel("t (s)")
     fig.tight_layout()
+    return fig
+
+
+def stability_figure(smap, title: str | None = None):
+    """The stability map (``studies.stability.StabilityMap``): one panel per mass scale, the wall's
+    stiffness (log) against the sensor's delay, each point coloured by its margin 1 - rho (green
+    holds the required margin, red does not), marked by its device simulation (o settled, x did not,
+    . not simulated), the stable region's edge (rho = 1) drawn where the grid crosses it."""
+    pts = smap.points
+    scales = sorted({p.mass_scale for p in pts})
+    fig, axes = plt.subplots(1, len(scales), figsize=(4.2 * len(scales), 3.8), squeeze=False, sharey=True)
+    lim = max(1e-6, max(abs(p.margin) for p in pts))
+    for ax, m in zip(axes[0], scales):
+        sel = [p for p in pts if p.mass_scale == m]
+        K, d = np.array([p.K_e for p in sel]), np.array([p.delay_ms for p in sel])
+        margin = np.array([p.margin for p in sel])
+        sc = ax.scatter(K, d, c=margin, cmap="RdYlGn", vmin=-lim, vmax=lim, s=160, edgecolors="k", linewidths=0.5)
+        for p in sel:
+            mark = {True: "o", False: "x", None: "."}[p.settled]
+            ax.plot(p.K_e, p.delay_ms, mark, color="k", ms=5, mfc="none")
+        Ks, ds = sorted(set(K)), sorted(set(d))
+        if len(Ks) > 1 and len(ds) > 1 and smap.env.wall_damping[0] == smap.env.wall_damping[1]:
+            grid = np.array([[next(p.rho for p in sel if p.K_e == k and p.delay_ms == t) for k in Ks] for t in ds])
+            if grid.min() < 1 < grid.max():
+                ax.contour(Ks, ds, grid, levels=[1.0], colors="k", linewidths=1.2)
+        ax.set_xscale("log" if min(K) > 0 else "linear")
+        ax.set_title(f"masses x{m:g}", fontsize=9)
+        ax.set_xlabel("wall stiffness K_e (N/m)")
+        ax.grid(True, alpha=0.3)
+    axes[0][0].set_ylabel("force-sensor delay (ms)")
+    fig.colorbar(sc, ax=axes[0].tolist(), label=f"margin 1 - rho (required > {smap.margin:g})")
+    fig.suptitle(title or f"{smap.label}: {'holds' if smap.holds else 'does NOT hold'} the range "
+                 f"(worst rho {smap.worst.rho:.4f}); o settled, x did not, . not simulated", fontsize=9)
     return fig
