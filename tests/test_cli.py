@@ -91,7 +91,7 @@ def test_tune_writes_gains_figure_and_csv(tmp_path, capsys):
     import hic_sym
     from hic_sym.studies import tuning as tune
 
-    assert main(["tune", "--scenario", "hic", "--free", "W_v", "--out", str(tmp_path)]) == 0
+    assert main(["tune", "--scenario", "hic", "--free", "W_v", "--nominal", "--out", str(tmp_path)]) == 0
     printed = capsys.readouterr().out
     assert "Solve_Succeeded" in printed and "max |S(x - x_d)|" in printed and "RMS |(I - S)(F_e - F_d)|" in printed
     ov = tune.load_overrides(tmp_path / "gains.json")

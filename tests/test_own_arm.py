@@ -120,7 +120,7 @@ def test_cli_simulate_with_the_gains_tune_wrote_reproduces_its_metrics(tmp_path,
     file.write_text(f"q0 = {[float(v) for v in sc.q0]}\nS = [1, 1]\nT = 4.0\njla = true\n[reference]\nkind = \"circle\"\n"
                     f"centre = {c}\nradius = 0.1\nperiod = 4.0\n")
     urdf = ["--urdf", str(DATA / "three_dof_robot.urdf"), "--tip-offset", "0,0,0.6", "--scenario-file", str(file)]
-    assert main(["--quiet", "tune", *urdf, "--free", "W_v,K_d", "--gain", "W_v=0.1", "--gain", "B_d=150",
+    assert main(["--quiet", "tune", *urdf, "--free", "W_v,K_d", "--nominal", "--gain", "W_v=0.1", "--gain", "B_d=150",
                  "--out", str(tmp_path / "tuned")]) == 0
     saved = json.loads((tmp_path / "tuned" / "gains.json").read_text())
     assert saved["overrides"]["B_d"] == [150.0, 150.0]  # the held gain is in the file: it alone replays the run

@@ -34,11 +34,15 @@ BUDGETS = {
     "bench": ["--quick", "--no-peers", "--only", "controller: compiled", "--no-tables"],   # 6 min in full; its
     # tables are run once, by test_cli.py::test_bench_command_writes_table_and_chart
 }
+# the README's tuning command (a range tuning, about 2 min): tests/test_stability_cli.py runs it word for word
+README_TUNE = "tune --scenario hic --free W_v,B_d,K_d,M_d --walls 1e3:1e5 --delays 0:3 --mass-spread 0.3 --out DIR"
 # commands another test runs with these very arguments (and checks more than the exit code)
 COVERED = {
-    "tune --scenario hic --free W_v,B_d,K_d,M_d --out DIR": "test_tuning.py::test_cli_tune_readme_example_prints_the_warnings",
-    "tune --scenario hic --free W_v --robust 32 --weight limits=1 --bound W_v=1e-3:10 --out DIR":
+    "tune --scenario hic --free W_v,B_d,K_d,M_d --nominal --out DIR":
+        "test_tuning.py::test_cli_tune_readme_example_prints_the_warnings",
+    "tune --scenario hic --free W_v --nominal --robust 32 --weight limits=1 --bound W_v=1e-3:10 --out DIR":
         "test_tuning.py::test_cli_docs_robust_example_converges",
+    README_TUNE: "test_stability_cli.py::test_the_readme_range_tuning_holds_its_range",
 }
 PLACEHOLDER = re.compile(r"[\[{|]|\b[A-Z][A-Z0-9_]*(\.[a-z]+)?\b(?<!\bT)(?<!\bIC)(?<!\bHIC)")
 

@@ -310,11 +310,11 @@ def test_progress_lines_give_the_cost_and_both_metrics(capsys, monkeypatch):
 
 
 def test_cli_tune_readme_example_prints_the_warnings(tmp_path, capsys):
-    """The README's ``hic-sym tune --scenario hic --free W_v,B_d,K_d,M_d --out DIR``: exit 0, the
+    """docs/tuning.md's nominal ``hic-sym tune --scenario hic --free W_v,B_d,K_d,M_d --nominal --out DIR``: exit 0, the
     warnings on stderr and in gains.json."""
     from hic_sym.cli import main
 
-    assert main(["tune", "--scenario", "hic", "--free", "W_v,B_d,K_d,M_d", "--out", str(tmp_path)]) == 0
+    assert main(["tune", "--scenario", "hic", "--free", "W_v,B_d,K_d,M_d", "--nominal", "--out", str(tmp_path)]) == 0
     err = capsys.readouterr().err
     assert "hic-sym: warning: the tuned run's torque is saturated" in err
     assert "stiff position control, not impedance" in err
@@ -336,7 +336,7 @@ def test_cli_docs_robust_example_converges(tmp_path, capsys):
     warns that W_v[0] and W_v[1] sit on the 1e-3 bound."""
     from hic_sym.cli import main
 
-    argv = ["tune", "--scenario", "hic", "--free", "W_v", "--robust", "32", "--weight", "limits=1",
+    argv = ["tune", "--scenario", "hic", "--free", "W_v", "--nominal", "--robust", "32", "--weight", "limits=1",
             "--bound", "W_v=1e-3:10", "--out", str(tmp_path)]
     assert main(argv) == 0
     data = json.loads((tmp_path / "gains.json").read_text())

@@ -12,7 +12,7 @@ The package is in wings by concept, its imports running one way (``tests/test_im
 - ``sim`` (graphs): the wall, the references, the scenarios, the closed-loop graphs;
 - ``codegen``: the generated C, its hash and manifest, the compiler, the loader, the target;
 - ``sim`` (runs): the loaded library, runs and their results, ``simulate``, the device runtime;
-- ``studies``: the paper's numbers, analysis and the metrics, tuning, sweeps;
+- ``studies``: the paper's numbers, analysis and the metrics, the stability certificate, tuning, sweeps;
 - ``viz``: plots, the animation, the explorer;
 - ``target``: the controller on its target, verified (processor in the loop, the report);
 - ``bench``, then ``cli``.
@@ -26,6 +26,7 @@ from hic_sym.arm.params import ArmParams
 from hic_sym.codegen.build import BuildError, FallbackWarning, HicSymWarning, StaleBuildWarning
 from hic_sym.control.gains import ControllerGains
 from hic_sym.sim.device import Device
+from hic_sym.sim.env_range import EnvironmentRange
 from hic_sym.sim.environment import WallParams
 from hic_sym.sim.library import controller, horizon_function
 from hic_sym.sim.references import Reference
@@ -34,6 +35,7 @@ from hic_sym.sim.scenarios import PAPER_SCENARIOS, Scenario, scenario
 from hic_sym.sim.simulate import simulate, simulate_batch
 from hic_sym.sim.step_size import StepSizeWarning
 from hic_sym.studies import paper, tuning
+from hic_sym.studies.stability import stability_map
 from hic_sym.studies.tuning import TuneError, TuneResult, tune
 
 __version__ = "0.1.0"
@@ -42,5 +44,5 @@ __all__ = [
     "ArmParams", "ArmModel", "ControllerGains", "WallParams", "Reference", "Scenario", "scenario",
     "PAPER_SCENARIOS", "controller", "simulate", "simulate_batch", "horizon_function", "SimResult", "SimulationError",
     "StepSizeWarning", "paper", "BuildError", "HicSymWarning", "StaleBuildWarning", "FallbackWarning", "__version__",
-    "tune", "TuneResult", "TuneError", "tuning", "Device", "urdf",
+    "tune", "TuneResult", "TuneError", "tuning", "Device", "urdf", "EnvironmentRange", "stability_map",
 ]

@@ -213,7 +213,8 @@ class LogSpaceTuner:
     the others fixed at ``theta0``) to theta, gives J at x (``f``) and its gradient in x (``g``), a
     point whose run diverges or whose gradient is not finite costed +inf with a NaN gradient (counted
     in ``rejected``), and records the best point seen (``best_x``, ``best_J``) and each point's two
-    metrics (``metrics``, keyed by ``x.tobytes()``, for the progress lines)."""
+    metrics and cost (``metrics``, keyed by ``x.tobytes()``, for the progress lines and a range tuning's
+    best feasible point)."""
 
     ev: Evaluator
     theta0: np.ndarray
@@ -248,7 +249,8 @@ class LogSpaceTuner:
                 J, gx = math.inf, np.full(self.n_free, np.nan)
                 self.rejected += 1
             self._last = (np.array(x), J, gx)
-            self.metrics[np.asarray(x, dtype=float).tobytes()] = self.ev.last_metrics
+            key = np.asarray(x, dtype=float).tobytes()
+            self.metrics[key] = {**self.metrics.get(key, {}), **self.ev.last_metrics, "J": J}
             self._record(x, J)
         return self._last
 

@@ -27,7 +27,7 @@ from dataclasses import dataclass
 import casadi as ca
 import numpy as np
 
-from hic_sym.arm.model import ArmModel
+from hic_sym.arm.model import ArmModel, inertial_vector
 from hic_sym.arm.params import ArmParams
 from hic_sym.control.law import GAIN_NAMES, additional_task_expr, build_controller, gain_sizes
 from hic_sym.control.tank import TANK_NAMES
@@ -36,7 +36,8 @@ from hic_sym.sim.closed_loop import build_plant_step
 from hic_sym.sim.environment import N_DELAY, sensor_expr, wall_force_expr
 
 __all__ = ["radius_of", "device_step", "STEP_INPUTS", "state_size", "Equilibrium", "OperatingPoint", "rest_pose",
-           "rest_poses", "fixed_point", "contact_equilibrium", "reference_at", "path_points", "PATH_SUBSTEPS"]
+           "rest_poses", "fixed_point", "contact_equilibrium", "reference_at", "path_points", "PATH_SUBSTEPS",
+           "FIXED_POINT_TOL"]
 
 STEP_INPUTS = ("z", *GAIN_NAMES, "wall", "x_d", "F_d", "F_delay", *TICK_PARAMS, "tank", "inertial")
 """The inputs of ``device_step``, in order: the state, the gains, the wall (y_wall, K_e, B_e), the
@@ -172,6 +173,19 @@ def fixed_point(step: ca.Function, ctrl: ArmParams, args: dict, q) -> Equilibriu
     rest = [args[k] for k in STEP_INPUTS[1:]]
     z = _polish(step, z, rest)
     z_next = np.asarray(step(z, *rest)[0]).ravel()
+    if not np.max(np.abs(z_next - z)) < FIXED_POINT_TOL:  # continuation from the controller's own plant
+        z, i = np.concatenate([q, np.zeros(n), np.tile(F_e, N_DELAY), F_e, tau]), STEP_INPUTS.index("inertial") - 1
+        for s in np.linspace(0.0, 1.0, CONTINUATION + 1):
+            part = list(rest)
+            part[i] = (1 - s) * inertial_vector(ctrl) + s * np.asarray(rest[i], dtype=float)
+            z = _polish(step, z, part)
+        z_next = np.asarray(step(z, *rest)[0]).ravel()
+    if not np.max(np.abs(z_next - z)) < FIXED_POINT_TOL:
+        raise ValueError(f"no rest point of the device loop on the wall near q = {tuple(round(float(v), 4) for v in q)} "
+                         f"rad for x_d = {tuple(round(float(v), 4) for v in args['x_d'])} m: Newton on the map, and a "
+                         f"continuation from the controller's own plant, left a residual of "
+                         f"{np.max(np.abs(z_next - z)):.3g}; the hand does not rest pressing F_d there (a plant off "
+                         "the controller's model under gravity can lift it off the wall)")
     return Equilibrium(z=z, x=np.asarray(check(z[:n], args["S"], args["K_d"], args["wall"], args["x_d"],
                                                args["F_d"])[1]).ravel(),
                        F_e=np.asarray(z_next[2 * n:2 * n + 2]), residual=float(np.max(np.abs(z_next - z))))
@@ -188,26 +202,28 @@ def contact_equilibrium(step: ca.Function, ctrl: ArmParams, args: dict, q_guess)
     return fixed_point(step, ctrl, args, rest_pose(ctrl, args, q_guess, "the operating point"))
 
 
-def _polish(step: ca.Function, z, rest, iterations: int = 8):
-    """Newton on z - f(z) = 0 from z, while it improves (a singular I - A, the self-motion of a
-    redundant arm without its additional task, keeps z)."""
-    best = np.asarray(z, dtype=float)
-    out = step(best, *rest)
-    r_best = np.asarray(out[0]).ravel() - best
+def _polish(step: ca.Function, z, rest, iterations: int = 12):
+    """Newton on z - f(z) = 0 from z: full steps (its first may raise the residual before it falls:
+    a plant heavier than the controller's model sags off the analytic rest point, and the wall's
+    stiffness makes I - A ill-conditioned), the iterate of least residual kept; a singular I - A
+    (the self-motion of a redundant arm without its additional task) keeps z."""
+    best = z = np.asarray(z, dtype=float)
+    out = step(z, *rest)
+    r = np.asarray(out[0]).ravel() - z
+    r_best = np.max(np.abs(r))
     for _ in range(iterations):
-        if np.max(np.abs(r_best)) < 1e-13:
+        if r_best < 1e-13:
             break
-        A = np.asarray(out[1])
         try:
-            dz = np.linalg.solve(np.eye(len(best)) - A, r_best)
+            z = z + np.linalg.solve(np.eye(len(z)) - np.asarray(out[1]), r)
         except np.linalg.LinAlgError:
             break
-        trial = best + dz
-        out_t = step(trial, *rest)
-        r = np.asarray(out_t[0]).ravel() - trial
-        if not np.max(np.abs(r)) < np.max(np.abs(r_best)):
+        out = step(z, *rest)
+        r = np.asarray(out[0]).ravel() - z
+        if not np.all(np.isfinite(r)):
             break
-        best, out, r_best = trial, out_t, r
+        if np.max(np.abs(r)) < r_best:
+            best, r_best = z, np.max(np.abs(r))
     return best
 
 
@@ -230,6 +246,11 @@ def path_points(ref, T: float, count: int) -> list[OperatingPoint]:
     return [reference_at(ref, period * i / int(count)) for i in range(int(count))]
 
 
+CONTINUATION = 8
+"""Where Newton from the analytic rest point fails (a plant far off the controller's model under
+gravity), the plant's inertia is moved to its own in 8 steps from the controller's, Newton at each."""
+FIXED_POINT_TOL = 1e-9
+"""A fixed point's largest residual |f(z) - z| (rad, rad/s, N, N m a tick): Newton reaches ~1e-13."""
 PATH_SUBSTEPS = 16
 """Rest poses along the path are followed by continuation: Newton from the pose at the last of 16
 intermediate reference points between two operating points (a 10 cm jump of x_d in one Newton solve

@@ -34,7 +34,7 @@ from hic_sym.sim.simulate import simulate_batch
 from hic_sym.sim.step_size import StepSizeWarning
 from hic_sym.studies.linearize import STEP_INPUTS, device_step, fixed_point, path_points, rest_poses
 
-__all__ = ["PointResult", "StabilityMap", "stability_map", "settles", "check_margin", "DEFAULT_MARGIN", "SETTLE_FLOOR", "EXCLUDE_BAND",
+__all__ = ["PointResult", "StabilityMap", "stability_map", "settles", "monte_carlo", "check_margin", "DEFAULT_MARGIN", "SETTLE_FLOOR", "EXCLUDE_BAND",
            "SETTLE_VELOCITY_S"]
 
 
@@ -79,7 +79,7 @@ class PointResult:
     B_e: float
     delay_ms: float
     mass_scale: float
-    rho: float
+    rho: float  # inf where the loop has no rest point on the wall there (``why`` says why)
     t_worst: float
     f_mode: float = math.nan
     rho_simulated: float = math.nan
@@ -160,6 +160,8 @@ class StabilityMap:
         """Where and how the worst point fails, in words: its mode's frequency against the loop's rate
         and the sensor's delay."""
         w = self.worst
+        if not math.isfinite(w.rho):
+            return f"at K_e {w.K_e:g} N/m, delay {w.delay_ms:g} ms, masses x{w.mass_scale:g}: {w.why}"
         f, rate = w.f_mode, 1.0 / self.h
         frac = f"; the {w.delay_ms:g} ms delay is {w.delay_ms * 1e-3 * f * 360:.0f} deg of its period" if w.delay_ms and f else ""
         kind = "a slow mode" if f < 2 else "the contact mode" if f > 20 else "a mode"
@@ -226,14 +228,19 @@ def stability_map(scenario="hic", jla: bool = True, env: EnvironmentRange | None
         poses = rest_poses(ctrl, {**fixed, "wall": np.array([y_wall, K, B])}, a["ref"], ops, run.sc.q0)
         rest_q.update({(K, B, i): q for i, q in enumerate(poses)})
     lo, hi = np.asarray(base.q_min), np.asarray(base.q_max)
-    results = []
+    results, lost = [], {}
     for g in grid:
         inertial = inertial_vector(env.plant(base, g.mass_scale))
         per = []
         for i, op in enumerate(ops):
             args = {**fixed, "wall": np.array([y_wall, g.K_e, g.B_e]), "x_d": np.array(op.x_d),
                     "F_d": np.array(op.F_d), "F_delay": g.delay_steps(h), "inertial": inertial}
-            eq = fixed_point(step, ctrl, args, rest_q[(g.K_e, g.B_e, i)])
+            try:
+                eq = fixed_point(step, ctrl, args, rest_q[(g.K_e, g.B_e, i)])
+            except ValueError as exc:  # no rest point on the wall (the plant lifts the hand off): not stable there
+                per.append((math.inf, i, None, False, math.nan))
+                lost.setdefault(len(results), f"path t = {op.t:g} s: {exc}")
+                continue
             rest = [args[k] for k in STEP_INPUTS[1:]]
             lam = np.linalg.eigvals(np.asarray(step(eq.z, *rest)[1]))
             top = lam[np.argmax(np.abs(lam))]
@@ -241,6 +248,8 @@ def stability_map(scenario="hic", jla: bool = True, env: EnvironmentRange | None
                         abs(float(np.angle(top))) / (2 * math.pi * h)))
         worst = max(per, key=lambda v: v[0])
         inside = [v for v in per if v[3]]
+        if len(results) in lost:  # a point with no rest point somewhere on its path: not simulated
+            inside = []
         results.append((g, worst, max(inside, key=lambda v: v[0]) if inside else None))
     to_sim = [(k, g, ops[v[1]], v[2]) for k, (g, _, v) in enumerate(results) if v is not None and simulate]
     notes: list[str] = []
@@ -248,7 +257,8 @@ def stability_map(scenario="hic", jla: bool = True, env: EnvironmentRange | None
                                                      notes)))
     none = (None, "not simulated" if not simulate else "every rest pose outside the joint limits", math.nan, math.nan)
     points = tuple(PointResult(g.K_e, g.B_e, g.delay_ms, g.mass_scale, w[0], ops[w[1]].t, w[4],
-                               v[0] if v else math.nan, ops[v[1]].t if v else math.nan, *sims.get(k, none))
+                               v[0] if v else math.nan, ops[v[1]].t if v else math.nan,
+                               *sims.get(k, (None, lost[k], math.nan, math.nan) if k in lost else none))
                    for k, (g, w, v) in enumerate(results))
     return StabilityMap(points, env, run.sc.label, m, time.perf_counter() - t0, h, tuple(notes))
 
@@ -316,4 +326,32 @@ def settles(scenario, jla: bool, points: list, base: ArmParams, env: Environment
             out.append((False, "left the rest point (it ends further off than it started)", early, late))
         else:
             out.append((False, "held: a limit cycle or too slow a decay", early, late))
+    return out
+
+
+def monte_carlo(scenario="hic", jla: bool = True, env: EnvironmentRange | None = None, count: int = 1000,
+                seed: int = 12345, threads: int = 2, **overrides) -> dict:
+    """The scenario on the device loop (``sampling="tick"``) over ``count`` environments drawn from
+    ``env`` (``EnvironmentRange.draws``: walls, wall damping, delays, each link's mass and inertia,
+    force noise; seeded), each run's metrics reduced in the generated loop: {"runs", "seed",
+    "diverged" (how many), "tracking_mm" and "force_err_N" (each run's tracking metric and force
+    metric from t = 0.5 s, NaN where it diverged), "p50_..." and "p95_..." over the runs that did
+    not diverge}. The step-size guard's warnings for the stiff walls are kept out (``settles``)."""
+    env = EnvironmentRange() if env is None else env
+    ov = {k: v for k, v in overrides.items() if k != "sampling"}
+    run = prepare(scenario, jla, {**ov, "sampling": "tick"})
+    draws = env.draws(count, seed, run.plant or run.ctrl, float(run.args["h"][0]), run.N)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", StepSizeWarning)
+        runs = simulate_batch(scenario, draws, jla=jla, uncertain_plant=True, on_divergence="keep", metrics=True,
+                              threads=threads, sampling="tick", **{k: v for k, v in ov.items() if k != "plant"})
+    ok = [r.diverged is None for r in runs]
+    track = np.array([r.tracking * 1e3 if k else math.nan for r, k in zip(runs, ok)])
+    force = np.array([r.force_rms if k else math.nan for r, k in zip(runs, ok)])
+    out = {"runs": int(count), "seed": int(seed), "diverged": int(len(runs) - sum(ok)), "tracking_mm": track,
+           "force_err_N": force, "K_e": np.array([d["K_e"] for d in draws]),
+           "delay_ms": np.array([d["F_delay"] * float(run.args["h"][0]) * 1e3 for d in draws])}
+    for name, v in (("tracking_mm", track), ("force_err_N", force)):
+        for q in (50, 95):
+            out[f"p{q}_{name}"] = float(np.nanpercentile(v, q)) if any(ok) else math.nan
     return out

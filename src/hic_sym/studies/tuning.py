@@ -41,6 +41,7 @@ from __future__ import annotations
 import json
 import math
 import time
+import warnings
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -55,6 +56,7 @@ from hic_sym.progress import note
 from hic_sym.sim.env_range import EnvironmentRange
 from hic_sym.sim.runs import SimulationError, prepare
 from hic_sym.sim.simulate import check_start_pose, simulate, simulate_batch
+from hic_sym.sim.step_size import StepSizeWarning
 from hic_sym.studies.analysis import check_t_settle
 from hic_sym.studies.callbacks import Iterations, Margins, Objective
 from hic_sym.studies.cost import (  # noqa: F401 (part of tuning's API)
@@ -79,7 +81,8 @@ from hic_sym.studies.cost import (  # noqa: F401 (part of tuning's API)
 from hic_sym.studies.margin import MarginConstraints, range_samples, screen
 from hic_sym.studies.stability import DEFAULT_MARGIN, check_margin, stability_map
 
-__all__ = ["TuneError", "LogSpaceTuner", "TuneResult", "load_overrides", "tune", "RANGE_FAILURES"]
+__all__ = ["TuneError", "LogSpaceTuner", "TuneResult", "load_overrides", "tune", "RANGE_FAILURES", "RANGE_CANDIDATES",
+           "held_out_check"]
 
 RANGE_FAILURES = ("Infeasible_Range", "Unstable_Over_Range")
 """The statuses of a range tuning whose gains do not hold the range: no gains are handed over."""
@@ -265,9 +268,59 @@ def _failure(status, iterations, max_iter, tuner, free, at_bound, best, rerun) -
     return TuneError(msg, status, best, tuner.best_J, metrics, tuple(advice), iterations)
 
 
+RANGE_CANDIDATES = 8
+"""A range tuning's candidates: the cheapest 8 points IPOPT saw that hold the margin at the corners,
+cheapest first, each certified over the whole range and run on the held-out draws; the first that
+holds both is the result (the corners and 16 draws are what IPOPT sees: a point can overfit them)."""
+
+
+def held_out_check(scenario, jla: bool, tests: list, sim_kw: dict, tuned: dict, t_settle: float, seed: int) -> dict:
+    """The tuned gains on held-out runs (``tests``: one dict of overrides each), their metrics reduced in
+    the generated loop: {"plants" (how many runs), "seed", "diverged", "p95_tracking_mm",
+    "p95_force_err_N"}; the step-size guard's warnings for stiff walls are kept out (the cost's runs,
+    on the same plant step, gave none either)."""
+    common = {k: v for k, v in sim_kw.items() if k != "plant"}
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", StepSizeWarning)
+        runs = simulate_batch(scenario, tests, jla=jla, uncertain_plant=True, on_divergence="keep",  # metrics
+                              metrics=True, t_settle=t_settle, **{**common, **tuned})
+    ms = [{"tracking_mm": r.tracking * 1e3, "force_err_N": r.force_rms} for r in runs if r.diverged is None]
+    return {"plants": len(tests), "seed": seed, "diverged": sum(r.diverged is not None for r in runs),
+            **{f"p95_{k}": float(np.percentile([m[k] for m in ms], 95)) if ms else math.nan
+               for k in ("tracking_mm", "force_err_N")}}
+
+
+def _range_pick(tuner, margin: float, x0, tuned_of, certify, check, iterations: int):
+    """(x, J, certificate summary, held-out check) of the first of the ``RANGE_CANDIDATES`` cheapest
+    points seen that hold the margin at the corners (the screened start among them) whose gains hold
+    the whole range (``certify``) and diverge in none of the held-out runs (``check``); a TuneError
+    saying what each candidate failed when none does (no gains are handed over)."""
+    held = sorted((m["J"], key) for key, m in tuner.metrics.items()
+                  if math.isfinite(m.get("J", math.inf)) and m.get("rho", math.inf) < 1.0 - margin)
+    held = held or [(tuner.f(x0), x0.tobytes())]
+    failed = []
+    for J, key in held[:RANGE_CANDIDATES]:
+        x = np.frombuffer(key, dtype=float).copy()
+        tuned = tuned_of(x)
+        cert = certify(tuned)
+        if not cert.holds:
+            failed.append(f"J = {J:.4g}: {cert.why()}")
+            continue
+        result = check(tuned) if check is not None else None
+        if result and result["diverged"]:
+            failed.append(f"J = {J:.4g}: {result['diverged']} of {result['plants']} held-out device runs diverged")
+            continue
+        return x, float(J), cert.summary(), result
+    raise TuneError(f"no tuned gains hold the range, so none are given: of the {len(failed)} cheapest points that "
+                    f"hold margin {margin:g} at its corners, {'; '.join(failed)}", "Unstable_Over_Range",
+                    tuned_of(np.frombuffer(held[0][1], dtype=float).copy()), float(held[0][0]),
+                    advice=("narrow the range (--walls, --delays, --mass-spread)", "free more gains", "widen the bounds"),
+                    iterations=iterations)
+
+
 def tune(scenario="hic", jla: bool = True, free=("W_v", "B_d", "K_d", "M_d"), bounds: dict | None = None,
          weights: dict | None = None, robust: int | None = None, t_settle: float | None = None, max_iter: int = 100,
-         tol: float = 1e-6, held_out: int = 200, seed: int = 0, impedance_hz: float = IMPEDANCE_HZ,
+         tol: float = 1e-6, held_out: int | None = None, seed: int = 0, impedance_hz: float = IMPEDANCE_HZ,
          env: EnvironmentRange | None = None, margin: float = DEFAULT_MARGIN, **overrides) -> TuneResult:
     """Tune the free gains of a scenario by IPOPT on the compiled closed loop's cost and gradient.
 
@@ -279,7 +332,8 @@ def tune(scenario="hic", jla: bool = True, free=("W_v", "B_d", "K_d", "M_d"), bo
         weights: {term: weight >= 0} over ``COST_TERMS``, replacing ``DEFAULT_WEIGHTS``'s (with ``env``,
             ``RANGE_WEIGHTS``': the tracking metric's square over the whole run, the landing included).
         robust: N plants (+-20 % masses and inertias, seeded by ``seed``) to average the cost over;
-            the result is then checked on ``held_out`` plants drawn with seed + 1.
+            the result is then checked on ``held_out`` plants drawn with seed + 1 (None: 200; with
+            ``env``, 1000 environments of the range, and gains that diverge in any are not a result).
         t_settle: the windowed means start here (s), in [0, T); None: 0.5 s. max_iter, tol: IPOPT's.
         impedance_hz: the impedance regime asked for: a tuned target whose natural frequency
             sqrt(K_d / M_d) / 2 pi exceeds it on a position-controlled axis is flagged in
@@ -305,7 +359,9 @@ def tune(scenario="hic", jla: bool = True, free=("W_v", "B_d", "K_d", "M_d"), bo
         margin = check_margin(margin, "margin")
         overrides = {"sampling": "tick", **overrides}  # the device loop, unless asked otherwise
         robust = 16 if robust is None else robust
+        held_out = 1000 if held_out is None else held_out
     t_settle = 0.5 if t_settle is None else t_settle
+    held_out = 200 if held_out is None else held_out
     free, b, w, t_settle = _check_args(free, bounds, weights, robust, t_settle, held_out,
                                        DEFAULT_WEIGHTS if env is None else RANGE_WEIGHTS)
     impedance_hz = float(impedance_hz)
@@ -362,6 +418,9 @@ def tune(scenario="hic", jla: bool = True, free=("W_v", "B_d", "K_d", "M_d"), bo
         nlp["g"] = cons(x)
         bounds_g = {"lbg": -np.inf, "ubg": 1.0 - 1.1 * margin}
         opts["ipopt.constr_viol_tol"] = 1e-6 * margin
+        # the barrier's first weight against the cost's scale (J ~ 0.01..10): IPOPT's 0.1 over the points'
+        # slacks of ~1e-3 (-0.1 log 1e-3 each, ~50 in all) would push the gains inward, whatever they cost
+        opts["ipopt.mu_init"] = 1e-5
     solver = ca.nlpsol("hic_tune", "ipopt", nlp, opts)
     sol = solver(x0=x0, lbx=lbx, ubx=ubx, **bounds_g)
     seconds = time.perf_counter() - t0
@@ -370,10 +429,7 @@ def tune(scenario="hic", jla: bool = True, free=("W_v", "B_d", "K_d", "M_d"), bo
     success = bool(stats["success"])
     x_opt = np.asarray(sol["x"]).ravel()
     J_opt = tuner.f(x_opt)
-    if margins is not None:  # the best point seen may break the margin: IPOPT's, if it holds, else the start
-        if not (math.isfinite(J_opt) and np.max(margins.radii(tuner.theta(x_opt))) < 1.0 - margin):
-            x_opt, J_opt = x0, tuner.f(x0)
-    elif not math.isfinite(J_opt) or tuner.best_J < J_opt:
+    if margins is None and (not math.isfinite(J_opt) or tuner.best_J < J_opt):
         x_opt, J_opt = tuner.best_x, tuner.best_J
     theta = tuner.theta(x_opt)
 
@@ -388,15 +444,17 @@ def tune(scenario="hic", jla: bool = True, free=("W_v", "B_d", "K_d", "M_d"), bo
                        near_bounds(x_names, np.exp(best_x), lo, hi) if best_x is not None else [],
                        overrides_of(tuner.theta(best_x), n, free) if best_x is not None else {},
                        lambda best: run_metrics(simulate(scenario, jla, **{**sim_kw, **best}), t_settle))
-    certificate = None
-    if env is not None:
-        cert = stability_map(scenario, jla, env=env, margin=margin, **{**sim_kw, **tuned})
-        certificate = cert.summary()
-        if not cert.holds:
-            raise TuneError(f"the tuned gains do not hold over the range, so no gains are given: {cert.verdict()}. "
-                            f"Why: {cert.why()}", "Unstable_Over_Range", tuned, float(J_opt),
-                            advice=("narrow the range (--walls, --delays, --mass-spread)", "free more gains",
-                                    "widen the bounds"), iterations=int(stats.get("iter_count", 0)))
+    certificate = checked = None
+    if env is not None:  # the cheapest point seen that holds the whole range, certified and on held-out runs
+        h = float(run.args["h"][0])
+        tests = env.draws(int(held_out), seed + 1, base, h, run.N) if held_out else []
+        x_opt, J_opt, certificate, checked = _range_pick(
+            tuner, margin, x0, lambda x: overrides_of(tuner.theta(x), n, free),
+            lambda tuned: stability_map(scenario, jla, env=env, margin=margin, **{**sim_kw, **tuned}),
+            (lambda tuned: held_out_check(scenario, jla, tests, sim_kw, tuned, t_settle, seed + 1)) if tests else None,
+            int(stats.get("iter_count", 0)))
+        theta = tuner.theta(x_opt)
+        tuned = overrides_of(theta, n, free)
     _, terms1 = ev.cost(theta)
     before = simulate(scenario, jla, **sim_kw)
     after = simulate(scenario, jla, **{**sim_kw, **tuned})
@@ -405,19 +463,11 @@ def tune(scenario="hic", jla: bool = True, free=("W_v", "B_d", "K_d", "M_d"), bo
         per = ev.per_plant(theta)
         robust_info = {"plants": len(per), "worst_cost": float(per.max()), "worst_index": int(per.argmax()),
                        "mean_cost": float(per.mean())}
-        if held_out:
-            h = float(run.args["h"][0])
-            test = ([{"plant": p} for p in sample_plants(base, int(held_out), seed + 1)] if env is None
-                    else env.draws(int(held_out), seed + 1, base, h, run.N))
-            common = {k: v for k, v in sim_kw.items() if k != "plant"}
-            runs = simulate_batch(scenario, test, jla=jla, uncertain_plant=True, on_divergence="keep",  # metrics
-                                  metrics=True, t_settle=t_settle,
-                                  **{**common, **tuned})
-            ms = [{"tracking_mm": r.tracking * 1e3, "force_err_N": r.force_rms} for r in runs if r.diverged is None]
-            robust_info["held_out"] = {
-                "plants": int(held_out), "seed": seed + 1, "diverged": sum(r.diverged is not None for r in runs),
-                **{f"p95_{k}": float(np.percentile([m[k] for m in ms], 95)) for k in ("tracking_mm", "force_err_N")},
-            }
+        if checked is not None:
+            robust_info["held_out"] = checked
+        elif held_out:
+            tests = [{"plant": p} for p in sample_plants(base, int(held_out), seed + 1)]
+            robust_info["held_out"] = held_out_check(scenario, jla, tests, sim_kw, tuned, t_settle, seed + 1)
     gains = ControllerGains(**overrides_of(theta, n))
     found = tuned_run_warnings(before, after, gains, near_bounds(x_names, theta[idx], lo, hi), impedance_hz)
     return TuneResult(

@@ -186,11 +186,11 @@ def stability_figure(smap, title: str | None = None):
     pts = smap.points
     scales = sorted({p.mass_scale for p in pts})
     fig, axes = plt.subplots(1, len(scales), figsize=(4.2 * len(scales), 3.8), squeeze=False, sharey=True)
-    lim = max(1e-6, max(abs(p.margin) for p in pts))
+    lim = max([1e-6] + [abs(p.margin) for p in pts if np.isfinite(p.margin)])
     for ax, m in zip(axes[0], scales):
         sel = [p for p in pts if p.mass_scale == m]
         K, d = np.array([p.K_e for p in sel]), np.array([p.delay_ms for p in sel])
-        margin = np.array([p.margin for p in sel])
+        margin = np.array([p.margin if np.isfinite(p.margin) else -lim for p in sel])  # no rest point: the worst colour
         sc = ax.scatter(K, d, c=margin, cmap="RdYlGn", vmin=-lim, vmax=lim, s=160, edgecolors="k", linewidths=0.5)
         for p in sel:
             mark = {True: "o", False: "x", None: "."}[p.settled]
@@ -198,7 +198,7 @@ def stability_figure(smap, title: str | None = None):
         Ks, ds = sorted(set(K)), sorted(set(d))
         if len(Ks) > 1 and len(ds) > 1 and smap.env.wall_damping[0] == smap.env.wall_damping[1]:
             grid = np.array([[next(p.rho for p in sel if p.K_e == k and p.delay_ms == t) for k in Ks] for t in ds])
-            if grid.min() < 1 < grid.max():
+            if np.all(np.isfinite(grid)) and grid.min() < 1 < grid.max():
                 ax.contour(Ks, ds, grid, levels=[1.0], colors="k", linewidths=1.2)
         ax.set_xscale("log" if min(K) > 0 else "linear")
         ax.set_title(f"masses x{m:g}", fontsize=9)

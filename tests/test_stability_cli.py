@@ -1,0 +1,89 @@
+"""``hic-sym stability``, the range tuning of the README and the export's check, as a user runs them:
+the README's tuning command word for word (a range tuning, about 2 minutes), its gains certified and
+checked on held-out device runs; the stage-tuned gains refused by ``stability`` (exit 1) and by
+``export`` (exit 1, naming the worst point) unless ``--allow-unstable``; every bad flag one line."""
+
+import csv
+import json
+import shlex
+from pathlib import Path
+
+import pytest
+
+from hic_sym.cli import main
+from hic_sym.studies.tuning import load_overrides
+
+DATA = Path(__file__).parent / "data"
+STAGE = DATA / "stage_tuned_gains.json"
+README_TUNE = "tune --scenario hic --free W_v,B_d,K_d,M_d --walls 1e3:1e5 --delays 0:3 --mass-spread 0.3 --out DIR"
+
+
+@pytest.fixture(scope="module")
+def range_tuned(tmp_path_factory):
+    out = tmp_path_factory.mktemp("range_tuned")
+    argv = [a if a != "DIR" else str(out) for a in shlex.split(README_TUNE)]
+    code = main(["--quiet", *argv])
+    return code, out
+
+
+def test_the_readme_range_tuning_holds_its_range(range_tuned):
+    code, out = range_tuned
+    assert code == 0
+    data = json.loads((out / "gains.json").read_text())
+    assert data["environment"] == {"walls": [1e3, 1e5], "wall_damping": [0.0, 0.0], "delays": [0.0, 3.0],
+                                   "mass_spread": 0.3, "noise": 1.0}
+    assert data["margin"] == 1e-3
+    cert = data["certificate"]
+    assert cert["holds"] and cert["points"] == 60 and cert["worst_rho"] < 1 - 1e-3
+    assert cert["agreement"]["disagreed"] == 0
+    held = data["robust"]["held_out"]
+    assert held["plants"] == 200 and held["diverged"] == 0  # held-out device runs over the range, another seed
+    assert data["metrics_after"]["tracking_mm"] < 1.0 and data["metrics_after"]["force_err_N"] < 0.1  # nominal tick
+
+
+def test_stability_passes_the_range_tuned_gains_and_refuses_the_stage_tuned(range_tuned, tmp_path, capsys):
+    _, out = range_tuned
+    assert main(["stability", "--gains", str(out / "gains.json"), "--out", str(tmp_path / "ok")]) == 0
+    printed = capsys.readouterr().out
+    assert "stable over walls 1000..100000 N/m" in printed and "the gains file's range" in printed
+    assert main(["stability", "--gains", str(STAGE), "--out", str(tmp_path / "bad")]) == 1
+    printed = capsys.readouterr().out
+    assert "NOT stable" in printed and "why: at K_e" in printed
+    rows = list(csv.DictReader((tmp_path / "bad" / "stability.csv").open()))
+    assert len(rows) == 60 and {r["settled"] for r in rows} <= {"0", "1", ""}
+    agree = [r["agrees"] for r in rows if r["agrees"] != ""]
+    assert agree.count("1") >= 0.97 * len(agree)  # the bar: prediction and simulation agree on >= 97 %
+    assert (tmp_path / "bad" / "stability.png").stat().st_size > 20_000
+
+
+def test_export_refuses_gains_that_are_not_stable_over_their_range(tmp_path, capsys):
+    assert main(["export", "c", "--gains", str(STAGE), "--out", str(tmp_path / "c")]) == 1
+    err = capsys.readouterr().err
+    assert "records no environment range: checked against the scenario 'hic''s default range" in err
+    assert "refusing to export" in err and "worst rho" in err and "K_e 100000 N/m" in err
+    assert not (tmp_path / "c").exists()  # nothing written
+    assert main(["export", "c", "--gains", str(STAGE), "--allow-unstable", "--out", str(tmp_path / "c")]) == 0
+    assert "exported although" in capsys.readouterr().err and (tmp_path / "c" / "hic_tick.c").is_file()
+
+
+def test_export_accepts_the_range_tuned_gains(range_tuned, tmp_path, capsys):
+    _, out = range_tuned
+    assert main(["export", "c", "--gains", str(out / "gains.json"), "--out", str(tmp_path / "c")]) == 0
+    assert "checked: stable over walls 1000..100000 N/m" in capsys.readouterr().out
+    assert load_overrides(out / "gains.json")["K_d"]  # the tuned gains, read back
+
+
+@pytest.mark.parametrize("flags, text", [
+    (["--walls", "1e5:1e3"], "walls (--walls): LO must not exceed HI, got 100000:1000"),
+    (["--walls", "-1:1e3"], "walls (--walls) must not be negative"),
+    (["--delays", "0:5"], "delays (--delays): 5 ms is 5 steps of h = 0.001 s"),
+    (["--margin", "1.5"], "--margin must be a stability margin 1 - rho in (0, 1), got 1.5"),
+    (["--margin", "x"], "--margin must be a number in (0, 1), got 'x'"),
+    (["--mass-spread", "2"], "mass_spread (--mass-spread) must be in [0, 0.9]"),
+])
+def test_bad_range_flags_are_one_line(flags, text, tmp_path, capsys):
+    for cmd in (["stability", "--gains", str(STAGE)], ["tune", "--free", "W_v"]):
+        assert main([*cmd, *flags, "--out", str(tmp_path / "x")]) == 2
+        err = capsys.readouterr().err.strip()
+        assert len(err.splitlines()) == 1 and text in err, err
+        assert not (tmp_path / "x").exists()
