@@ -20,7 +20,7 @@ pytest.importorskip("myst_nb", reason="the docs extra is not installed")
 pytest.importorskip("furo", reason="the docs extra is not installed")
 
 REPO = Path(__file__).resolve().parents[1]
-PAGES = ("index", "getting_started", "conventions", "simulate", "tuning", "device", "verification", "fmu", "safety",
+PAGES = ("index", "getting_started", "conventions", "simulate", "tuning", "stability", "device", "verification", "fmu", "safety",
          "architecture", "own_arm",
          "sweeps", "look",
          "audit", "benchmarks", "api")

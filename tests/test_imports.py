@@ -32,7 +32,8 @@ ORDER = (
     "options", "cli", "", "__main__",
 )
 LAYER = {"progress": "parameters", "control.ranges": "parameters", "arm.params": "parameters", "control.gains": "parameters",
-         "sim.environment": "parameters, symbols", "sim.env_range": "parameters", "sim.references": "parameters, symbols", "sim.scenarios": "parameters",
+         "sim.environment": "parameters, symbols", "sim.env_range": "parameters", "sim.references": "parameters, symbols",
+         "sim.scenarios": "parameters",
          "sim.scenario_file": "parameters", "arm.model": "symbols", "arm.regressor": "symbols", "arm.export": "parameters",
          "arm.urdf": "parameters", "control.tank": "symbols", "control.law": "symbols", "control.tick": "symbols",
          "sim.closed_loop": "symbols", "sim.metrics": "symbols", "sim.device_horizon": "symbols",

@@ -142,7 +142,7 @@ def test_the_map_is_the_device_loop(paper_step):
     F0 = r.F_e[0]
     z = np.concatenate([q0, np.zeros(3), np.tile(F0, 3), F0, np.zeros(3)])
     rest = [args[k] for k in lin.STEP_INPUTS[1:]]
-    for k in range(50):
+    for _ in range(50):
         z = np.asarray(step(z, *rest)[0]).ravel()
     # the same tick and RK4 step, evaluated by CasADi's VM here and by the compiled C there: rounding
     assert np.max(np.abs(z[:3] - r.q[50])) < 1e-12 and np.max(np.abs(z[3:6] - r.dq[50])) < 1e-9

@@ -171,7 +171,8 @@ def _cmd_tune(args) -> int:
             if exc.best and exc.status not in tune.RANGE_FAILURES:  # gains that fail the range: none written
                 exc.to_json(tmp / "best_iterate.json")  # the gains, their metrics and the advice
                 staged.commit()  # the best iterate is the failed command's output
-            raise ValueError(f"{exc} (written to {out / 'best_iterate.json'})") from None
+                raise ValueError(f"{exc} (written to {out / 'best_iterate.json'})") from None
+            raise ValueError(str(exc)) from None
         r.to_json(tmp / "gains.json", name, jla, fixed=start,
                   scenario_file=str(Path(args.scenario_file).resolve()) if args.scenario_file else None)
         before, after = simulate(scenario, jla, **arm, **start), simulate(scenario, jla, **arm, **r.overrides)
@@ -195,7 +196,8 @@ def _cmd_tune(args) -> int:
           f"worst joint excursion {mb['excursion_deg']:.1f} -> {ma['excursion_deg']:.1f} deg")
     if r.robust:
         ho = r.robust.get("held_out", {})
-        print(f"  robust over {r.robust['plants']} {'environments' if r.certificate else 'plants'} (worst sample {r.robust['worst_index']}, cost "
+        what = "environments" if r.certificate else "plants"
+        print(f"  robust over {r.robust['plants']} {what} (worst sample {r.robust['worst_index']}, cost "
               f"{r.robust['worst_cost']:.4g}); held-out {ho.get('plants', 0)}: 95th percentiles "
               f"{TRACKING_METRIC} {ho.get('p95_tracking_mm', float('nan')):.4g} mm, "
               f"force {ho.get('p95_force_err_N', float('nan')):.4g} N")
@@ -393,6 +395,16 @@ def _cmd_stability(args) -> int:
     return 0 if m.holds else 1
 
 
+def _stability_command(sub, parents) -> None:
+    st = sub.add_parser("stability", parents=parents,
+                        help="the device loop's stability over an environment range: CSV, map, verdict (exit 1: not stable)")
+    st.add_argument("--n-walls", type=int, default=5, help="wall stiffnesses on the grid (log-spaced; default 5)")
+    st.add_argument("--n-delays", type=int, default=4, help="delays on the grid (default 4)")
+    st.add_argument("--n-path", type=int, default=4, help="frozen operating points along the reference (default 4)")
+    st.add_argument("--out", required=True, help="folder for stability.csv and stability.png")
+    st.set_defaults(fn=_cmd_stability)
+
+
 def _cmd_identify(args) -> int:
     import matplotlib
 
@@ -538,13 +550,7 @@ def parser() -> argparse.ArgumentParser:
     sw.add_argument("--sobol", type=int, metavar="N", help="Sobol' indices (SALib) from N (D + 2) runs, N a power of 2")
     sw.add_argument("--no-progress", action="store_true", help="no progress bar")
     sw.set_defaults(fn=_cmd_sweep)
-    st = sub.add_parser("stability", parents=[run, arm, ranges, quiet],
-                        help="the device loop's stability over an environment range: CSV, map, verdict (exit 1: not stable)")
-    st.add_argument("--n-walls", type=int, default=5, help="wall stiffnesses on the grid (log-spaced; default 5)")
-    st.add_argument("--n-delays", type=int, default=4, help="delays on the grid (default 4)")
-    st.add_argument("--n-path", type=int, default=4, help="frozen operating points along the reference (default 4)")
-    st.add_argument("--out", required=True, help="folder for stability.csv and stability.png")
-    st.set_defaults(fn=_cmd_stability)
+    _stability_command(sub, [run, arm, ranges, quiet])
     ex = sub.add_parser("export", parents=[arm, ranges, quiet],
                         help="the controller and the tick for an arm as C sources, or the tick as an FMU")
     ex.add_argument("what", choices=("c", "fmu"), help="what to export: c (sources, headers, manifest, README.md) "

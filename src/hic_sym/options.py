@@ -78,7 +78,8 @@ def env_from_args(args, scenario, record: dict | None = None) -> tuple:
     ``Scenario``); the margin of ``--margin``, the file's, or ``stability.DEFAULT_MARGIN``; source says
     which range the flags were laid over, in words."""
     from hic_sym.sim.env_range import EnvironmentRange
-    from hic_sym.sim.scenarios import Scenario, scenario as named_scenario
+    from hic_sym.sim.scenarios import Scenario
+    from hic_sym.sim.scenarios import scenario as named_scenario
     from hic_sym.studies.stability import DEFAULT_MARGIN, check_margin
 
     record = record or {}

@@ -28,7 +28,8 @@ from hic_sym.sim.runs import SimResult
 from hic_sym.studies.analysis import check_t_settle
 
 __all__ = ["COST_TERMS", "TERM_UNITS", "DEFAULT_WEIGHTS", "DEFAULT_BOUNDS", "TUNABLE", "overrides_of",
-           "RANGE_WEIGHTS", "cost_functions", "tune_library", "available_threads", "theta_of", "Evaluator", "LogSpaceTuner", "cost_of",
+           "RANGE_WEIGHTS", "cost_functions", "tune_library", "available_threads", "theta_of", "Evaluator", "LogSpaceTuner",
+           "cost_of",
            "run_metrics", "sample_plants", "SAMPLED",
            "BOUND_MARGIN", "SATURATED", "EXCURSION_TOL_DEG", "IMPEDANCE_HZ", "near_bounds", "tuned_run_warnings"]
 

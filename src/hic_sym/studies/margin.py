@@ -1,7 +1,8 @@
 """The stability margin as constraints of the tuning: ``MarginConstraints``, the device loop's
 spectral radius at a declared range's corners with its exact gradient, which ``studies.tuning.tune``
 hands IPOPT as rho_i(theta) <= 1 - margin when it tunes for a range; ``screen``, the search's start;
-``range_samples``, the range's draws as the robust cost's samples.
+``range_samples``, the range's draws as the robust cost's samples; ``range_pick`` and
+``held_out_check``, the choice of the result among the points IPOPT saw.
 
 The gradient of a point's rho = |lambda| (its top eigenvalue) is the first-order eigenvalue
 sensitivity d|lambda| = Re(conj(lambda) / |lambda| w^H dA v / (w^H v)) (w, v its left and right
@@ -16,6 +17,7 @@ fixed, an approximation the final certificate (``stability_map`` on the tuned ga
 from __future__ import annotations
 
 import math
+import warnings
 
 import casadi as ca
 import numpy as np
@@ -24,9 +26,11 @@ from hic_sym.arm.model import inertial_vector
 from hic_sym.control.law import GAIN_NAMES
 from hic_sym.control.tick import TICK_PARAMS
 from hic_sym.sim.env_range import EnvironmentRange, GridPoint
+from hic_sym.sim.simulate import simulate_batch
+from hic_sym.sim.step_size import StepSizeWarning
 from hic_sym.studies.linearize import STEP_INPUTS, device_step, fixed_point, path_points, rest_poses
 
-__all__ = ["MarginConstraints", "range_samples", "screen", "SCREEN"]
+__all__ = ["MarginConstraints", "range_samples", "screen", "SCREEN", "range_pick", "held_out_check", "RANGE_CANDIDATES"]
 
 _SIGNATURE = STEP_INPUTS[1 + len(GAIN_NAMES):]  # the map's inputs after z and the gains
 
@@ -97,17 +101,29 @@ class MarginConstraints:
 
 
 def range_samples(env: EnvironmentRange, run, count: int, seed: int) -> dict:
-    """``count`` environments of ``env`` (``EnvironmentRange.draws``, seeded) as an ``Evaluator``'s
-    ``samples`` for the prepared run: the wall (the run's surface and t_loss, the draw's K_e and B_e),
-    the sensor's delay (steps), the noise and the plant's inertia, one row per draw."""
+    """The robust cost's samples of ``env`` for the prepared run (an ``Evaluator``'s ``samples``): the
+    range's corners (both wall stiffnesses, both delay bounds, the masses and inertias all at 1 - F
+    and all at 1 + F, the largest wall damping and noise sigma) and ``count`` environments drawn from
+    it (``EnvironmentRange.draws``, seeded); each the wall (the run's surface and t_loss, its K_e and
+    B_e), the sensor's delay (steps), the noise and the plant's inertia, one row a sample. The corners
+    are where a gain set that suits the middle of the range diverges first (a stiff wall and a long
+    delay on a light arm): without them the cost can prefer gains that fail a few per cent of draws."""
     a = run.args
     h = float(a["h"][0])
-    draws = env.draws(count, seed, run.plant or run.ctrl, h, run.N)
+    base = run.plant or run.ctrl
+    draws = env.draws(count, seed, base, h, run.N)
+    rng = np.random.default_rng([seed, 1])  # the corners' noise: its own stream, the draws' unchanged
+    lo_d, hi_d = env.check_steps(h)
+    scales = sorted({1.0 - env.mass_spread, 1.0 + env.mass_spread})
+    corners = [{"K_e": K, "B_e": env.wall_damping[1], "F_delay": d, "plant": env.plant(base, m),
+                "F_noise": rng.normal(0.0, env.noise, (run.N, 2))}
+               for K in sorted(set(env.walls)) for d in sorted({lo_d, hi_d}) for m in scales]
     wall = np.asarray(a["wall"], dtype=float).ravel()
-    return {"wall": np.array([[wall[0], d["K_e"], d["B_e"], wall[3]] for d in draws]),
-            "F_delay": np.array([[d["F_delay"]] for d in draws]),
-            "noise": np.array([d["F_noise"] for d in draws]),
-            "inertial": np.array([inertial_vector(d["plant"]) for d in draws])}
+    every = corners + draws
+    return {"wall": np.array([[wall[0], d["K_e"], d["B_e"], wall[3]] for d in every]),
+            "F_delay": np.array([[d["F_delay"]] for d in every]),
+            "noise": np.array([d["F_noise"] for d in every]),
+            "inertial": np.array([inertial_vector(d["plant"]) for d in every])}
 
 
 SCREEN = 64
@@ -138,3 +154,50 @@ def screen(ev, margins: MarginConstraints, theta0, idx, lbx, ubx, count: int = S
         if J < best["J"]:
             best.update(x=x, rho=rho, J=J)
     return best
+
+
+RANGE_CANDIDATES = 8
+"""A range tuning's candidates: the cheapest 8 points IPOPT saw that hold the margin at the corners,
+cheapest first, each certified over the whole range and run on the held-out draws; the first that
+holds both is the result (the corners and 16 draws are what IPOPT sees: a point can overfit them)."""
+
+
+def held_out_check(scenario, jla: bool, tests: list, sim_kw: dict, tuned: dict, t_settle: float, seed: int) -> dict:
+    """The tuned gains on held-out runs (``tests``: one dict of overrides each), their metrics reduced in
+    the generated loop: {"plants" (how many runs), "seed", "diverged", "p95_tracking_mm",
+    "p95_force_err_N"}; the step-size guard's warnings for stiff walls are kept out (the cost's runs,
+    on the same plant step, gave none either)."""
+    common = {k: v for k, v in sim_kw.items() if k != "plant"}
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", StepSizeWarning)
+        runs = simulate_batch(scenario, tests, jla=jla, uncertain_plant=True, on_divergence="keep",  # metrics
+                              metrics=True, t_settle=t_settle, **{**common, **tuned})
+    ms = [{"tracking_mm": r.tracking * 1e3, "force_err_N": r.force_rms} for r in runs if r.diverged is None]
+    return {"plants": len(tests), "seed": seed, "diverged": sum(r.diverged is not None for r in runs),
+            **{f"p95_{k}": float(np.percentile([m[k] for m in ms], 95)) if ms else math.nan
+               for k in ("tracking_mm", "force_err_N")}}
+
+
+def range_pick(tuner, margin: float, x0, tuned_of, certify, check):
+    """(x, J, certificate summary, held-out check) of the first of the ``RANGE_CANDIDATES`` cheapest
+    points the tuner saw (``cost.LogSpaceTuner.metrics``) that hold the margin at the corners (the
+    screened start among them) whose gains (``tuned_of(x)``) hold the whole range (``certify``: a
+    ``StabilityMap``) and diverge in none of the held-out runs (``check``, or None); where none does,
+    the list of what each candidate failed, in words."""
+    held = sorted((m["J"], key) for key, m in tuner.metrics.items()
+                  if math.isfinite(m.get("J", math.inf)) and m.get("rho", math.inf) < 1.0 - margin)
+    held = held or [(tuner.f(x0), x0.tobytes())]
+    failed = []
+    for J, key in held[:RANGE_CANDIDATES]:
+        x = np.frombuffer(key, dtype=float).copy()
+        tuned = tuned_of(x)
+        cert = certify(tuned)
+        if not cert.holds:
+            failed.append(f"J = {J:.4g}: {cert.why()}")
+            continue
+        result = check(tuned) if check is not None else None
+        if result and result["diverged"]:
+            failed.append(f"J = {J:.4g}: {result['diverged']} of {result['plants']} held-out device runs diverged")
+            continue
+        return x, float(J), cert.summary(), result
+    return failed

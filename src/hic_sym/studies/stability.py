@@ -34,7 +34,8 @@ from hic_sym.sim.simulate import simulate_batch
 from hic_sym.sim.step_size import StepSizeWarning
 from hic_sym.studies.linearize import STEP_INPUTS, device_step, fixed_point, path_points, rest_poses
 
-__all__ = ["PointResult", "StabilityMap", "stability_map", "settles", "monte_carlo", "check_margin", "DEFAULT_MARGIN", "SETTLE_FLOOR", "EXCLUDE_BAND",
+__all__ = ["PointResult", "StabilityMap", "stability_map", "settles", "monte_carlo", "check_margin", "DEFAULT_MARGIN",
+           "SETTLE_FLOOR", "EXCLUDE_BAND",
            "SETTLE_VELOCITY_S"]
 
 

@@ -41,7 +41,6 @@ from __future__ import annotations
 import json
 import math
 import time
-import warnings
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -55,8 +54,7 @@ from hic_sym.control.law import GAIN_NAMES, gain_sizes
 from hic_sym.progress import note
 from hic_sym.sim.env_range import EnvironmentRange
 from hic_sym.sim.runs import SimulationError, prepare
-from hic_sym.sim.simulate import check_start_pose, simulate, simulate_batch
-from hic_sym.sim.step_size import StepSizeWarning
+from hic_sym.sim.simulate import check_start_pose, simulate
 from hic_sym.studies.analysis import check_t_settle
 from hic_sym.studies.callbacks import Iterations, Margins, Objective
 from hic_sym.studies.cost import (  # noqa: F401 (part of tuning's API)
@@ -78,11 +76,10 @@ from hic_sym.studies.cost import (  # noqa: F401 (part of tuning's API)
     tune_library,
     tuned_run_warnings,
 )
-from hic_sym.studies.margin import MarginConstraints, range_samples, screen
+from hic_sym.studies.margin import MarginConstraints, held_out_check, range_pick, range_samples, screen
 from hic_sym.studies.stability import DEFAULT_MARGIN, check_margin, stability_map
 
-__all__ = ["TuneError", "LogSpaceTuner", "TuneResult", "load_overrides", "tune", "RANGE_FAILURES", "RANGE_CANDIDATES",
-           "held_out_check"]
+__all__ = ["TuneError", "LogSpaceTuner", "TuneResult", "load_overrides", "tune", "RANGE_FAILURES"]
 
 RANGE_FAILURES = ("Infeasible_Range", "Unstable_Over_Range")
 """The statuses of a range tuning whose gains do not hold the range: no gains are handed over."""
@@ -167,7 +164,8 @@ class TuneResult:
         so that the file alone replays the tuned run; ``scenario_file``, the TOML the run came from
         (``hic-sym export`` checks the gains on it)."""
         gains = {**(fixed or {}), **self.overrides}
-        data = {"scenario": scenario, "scenario_file": scenario_file, "jla": jla, "overrides": {k: list(v) if isinstance(v, tuple) else v
+        data = {"scenario": scenario, "scenario_file": scenario_file, "jla": jla,
+                "overrides": {k: list(v) if isinstance(v, tuple) else v
                                                                 for k, v in gains.items()},
                 "cost_before": self.cost_before, "cost_after": self.cost_after,
                 "terms_before": self.terms_before, "terms_after": self.terms_after, "weights": self.weights,
@@ -266,56 +264,6 @@ def _failure(status, iterations, max_iter, tuner, free, at_bound, best, rerun) -
            f"J = {tuner.best_J:.6g}{m} (kept: TuneError.best; the CLI writes it to best_iterate.json). "
            f"Try: {'; '.join(advice) or 'other starting gains'}")
     return TuneError(msg, status, best, tuner.best_J, metrics, tuple(advice), iterations)
-
-
-RANGE_CANDIDATES = 8
-"""A range tuning's candidates: the cheapest 8 points IPOPT saw that hold the margin at the corners,
-cheapest first, each certified over the whole range and run on the held-out draws; the first that
-holds both is the result (the corners and 16 draws are what IPOPT sees: a point can overfit them)."""
-
-
-def held_out_check(scenario, jla: bool, tests: list, sim_kw: dict, tuned: dict, t_settle: float, seed: int) -> dict:
-    """The tuned gains on held-out runs (``tests``: one dict of overrides each), their metrics reduced in
-    the generated loop: {"plants" (how many runs), "seed", "diverged", "p95_tracking_mm",
-    "p95_force_err_N"}; the step-size guard's warnings for stiff walls are kept out (the cost's runs,
-    on the same plant step, gave none either)."""
-    common = {k: v for k, v in sim_kw.items() if k != "plant"}
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore", StepSizeWarning)
-        runs = simulate_batch(scenario, tests, jla=jla, uncertain_plant=True, on_divergence="keep",  # metrics
-                              metrics=True, t_settle=t_settle, **{**common, **tuned})
-    ms = [{"tracking_mm": r.tracking * 1e3, "force_err_N": r.force_rms} for r in runs if r.diverged is None]
-    return {"plants": len(tests), "seed": seed, "diverged": sum(r.diverged is not None for r in runs),
-            **{f"p95_{k}": float(np.percentile([m[k] for m in ms], 95)) if ms else math.nan
-               for k in ("tracking_mm", "force_err_N")}}
-
-
-def _range_pick(tuner, margin: float, x0, tuned_of, certify, check, iterations: int):
-    """(x, J, certificate summary, held-out check) of the first of the ``RANGE_CANDIDATES`` cheapest
-    points seen that hold the margin at the corners (the screened start among them) whose gains hold
-    the whole range (``certify``) and diverge in none of the held-out runs (``check``); a TuneError
-    saying what each candidate failed when none does (no gains are handed over)."""
-    held = sorted((m["J"], key) for key, m in tuner.metrics.items()
-                  if math.isfinite(m.get("J", math.inf)) and m.get("rho", math.inf) < 1.0 - margin)
-    held = held or [(tuner.f(x0), x0.tobytes())]
-    failed = []
-    for J, key in held[:RANGE_CANDIDATES]:
-        x = np.frombuffer(key, dtype=float).copy()
-        tuned = tuned_of(x)
-        cert = certify(tuned)
-        if not cert.holds:
-            failed.append(f"J = {J:.4g}: {cert.why()}")
-            continue
-        result = check(tuned) if check is not None else None
-        if result and result["diverged"]:
-            failed.append(f"J = {J:.4g}: {result['diverged']} of {result['plants']} held-out device runs diverged")
-            continue
-        return x, float(J), cert.summary(), result
-    raise TuneError(f"no tuned gains hold the range, so none are given: of the {len(failed)} cheapest points that "
-                    f"hold margin {margin:g} at its corners, {'; '.join(failed)}", "Unstable_Over_Range",
-                    tuned_of(np.frombuffer(held[0][1], dtype=float).copy()), float(held[0][0]),
-                    advice=("narrow the range (--walls, --delays, --mass-spread)", "free more gains", "widen the bounds"),
-                    iterations=iterations)
 
 
 def tune(scenario="hic", jla: bool = True, free=("W_v", "B_d", "K_d", "M_d"), bounds: dict | None = None,
@@ -448,11 +396,17 @@ def tune(scenario="hic", jla: bool = True, free=("W_v", "B_d", "K_d", "M_d"), bo
     if env is not None:  # the cheapest point seen that holds the whole range, certified and on held-out runs
         h = float(run.args["h"][0])
         tests = env.draws(int(held_out), seed + 1, base, h, run.N) if held_out else []
-        x_opt, J_opt, certificate, checked = _range_pick(
+        picked = range_pick(
             tuner, margin, x0, lambda x: overrides_of(tuner.theta(x), n, free),
             lambda tuned: stability_map(scenario, jla, env=env, margin=margin, **{**sim_kw, **tuned}),
-            (lambda tuned: held_out_check(scenario, jla, tests, sim_kw, tuned, t_settle, seed + 1)) if tests else None,
-            int(stats.get("iter_count", 0)))
+            (lambda tuned: held_out_check(scenario, jla, tests, sim_kw, tuned, t_settle, seed + 1)) if tests else None)
+        if isinstance(picked, list):  # what each candidate failed: no gains are handed over
+            raise TuneError(f"no tuned gains hold the range, so none are given: of the {len(picked)} cheapest points "
+                            f"that hold margin {margin:g} at its corners, {'; '.join(picked)}", "Unstable_Over_Range",
+                            {}, math.inf, advice=("narrow the range (--walls, --delays, --mass-spread)",
+                                                  "free more gains", "widen the bounds"),
+                            iterations=int(stats.get("iter_count", 0)))
+        x_opt, J_opt, certificate, checked = picked
         theta = tuner.theta(x_opt)
         tuned = overrides_of(theta, n, free)
     _, terms1 = ev.cost(theta)
