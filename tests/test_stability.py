@@ -227,3 +227,19 @@ def test_the_csv_rows_carry_every_point(stage_map):
     assert all(r["margin"] == pytest.approx(1 - r["rho"], abs=1e-15) for r in rows)
     summary = stage_map.summary()
     assert json.loads(json.dumps(summary, default=float))["holds"] is False
+
+
+def test_a_sweep_spec_takes_the_range():
+    """A sweep's ``[environment]`` table is the same range, drawn: the bounds the range declares, the
+    delay in steps of the spec's h; an input the range draws may not be set elsewhere in the spec."""
+    from hic_sym.studies.spec import SpecError, load_spec
+
+    spec = load_spec('scenario = "hic"\nruns = 8\n[fixed]\nh = 5e-4\nsampling = "tick"\n'
+                     '[environment]\nwalls = [2e3, 5e4]\ndelays = [0, 1]\nmass_spread = 0.2\nnoise = 0.5\n')
+    got = {v.name: (v.dist, v.low, v.high) for v in spec.vary}
+    assert got == {"K_e": ("loguniform", 2e3, 5e4), "B_e": ("uniform", 0.0, 0.0), "F_delay": ("uniform", 0.0, 2.0),
+                   "mass_scale": ("uniform", 0.8, 1.2), "noise_sigma": ("uniform", 0.0, 0.5)}  # 1 ms at 2 kHz: 2 steps
+    with pytest.raises(SpecError, match=r"\[environment\] draws K_e, which is also in \[vary\]"):
+        load_spec('scenario = "hic"\n[vary.K_e]\ndist = "uniform"\nlow = 1\nhigh = 2\n[environment]\nnoise = 0.1\n')
+    with pytest.raises(SpecError, match=r"\[environment\]: unknown key 'delay'"):
+        load_spec('scenario = "hic"\n[environment]\ndelay = [0, 1]\n')

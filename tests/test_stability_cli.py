@@ -37,8 +37,13 @@ def test_the_readme_range_tuning_holds_its_range(range_tuned):
     assert cert["holds"] and cert["points"] == 60 and cert["worst_rho"] < 1 - 1e-3
     assert cert["agreement"]["disagreed"] == 0
     held = data["robust"]["held_out"]
-    assert held["plants"] == 200 and held["diverged"] == 0  # held-out device runs over the range, another seed
-    assert data["metrics_after"]["tracking_mm"] < 1.0 and data["metrics_after"]["force_err_N"] < 0.1  # nominal tick
+    assert held["plants"] == 1000 and held["diverged"] == 0  # held-out device runs over the range, another seed
+    assert data["metrics_after"]["tracking_mm"] < 0.1 and data["metrics_after"]["force_err_N"] < 0.1  # nominal tick
+    # the gains notebook 10 and the docs report (examples/hic_range_tuned_gains.json) are this command's: the
+    # search is seeded and deterministic; 1e-6 leaves room for another libm's last bits over 100 iterations
+    committed = json.loads((Path(__file__).parents[1] / "examples" / "hic_range_tuned_gains.json").read_text())
+    for k, v in committed["overrides"].items():
+        assert data["overrides"][k] == pytest.approx(v, rel=1e-6), k
 
 
 def test_stability_passes_the_range_tuned_gains_and_refuses_the_stage_tuned(range_tuned, tmp_path, capsys):
@@ -59,7 +64,7 @@ def test_stability_passes_the_range_tuned_gains_and_refuses_the_stage_tuned(rang
 def test_export_refuses_gains_that_are_not_stable_over_their_range(tmp_path, capsys):
     assert main(["export", "c", "--gains", str(STAGE), "--out", str(tmp_path / "c")]) == 1
     err = capsys.readouterr().err
-    assert "records no environment range: checked against the scenario 'hic''s default range" in err
+    assert "records no environment range: checked against the hic scenario's default range" in err
     assert "refusing to export" in err and "worst rho" in err and "K_e 100000 N/m" in err
     assert not (tmp_path / "c").exists()  # nothing written
     assert main(["export", "c", "--gains", str(STAGE), "--allow-unstable", "--out", str(tmp_path / "c")]) == 0
@@ -75,7 +80,7 @@ def test_export_accepts_the_range_tuned_gains(range_tuned, tmp_path, capsys):
 
 @pytest.mark.parametrize("flags, text", [
     (["--walls", "1e5:1e3"], "walls (--walls): LO must not exceed HI, got 100000:1000"),
-    (["--walls", "-1:1e3"], "walls (--walls) must not be negative"),
+    (["--walls=-1:1e3"], "walls (--walls) must not be negative"),
     (["--delays", "0:5"], "delays (--delays): 5 ms is 5 steps of h = 0.001 s"),
     (["--margin", "1.5"], "--margin must be a stability margin 1 - rho in (0, 1), got 1.5"),
     (["--margin", "x"], "--margin must be a number in (0, 1), got 'x'"),

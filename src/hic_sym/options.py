@@ -87,7 +87,7 @@ def env_from_args(args, scenario, record: dict | None = None) -> tuple:
         base, source = EnvironmentRange.from_dict(record["environment"], "the gains file's environment"), "the gains file's"
     else:
         sc = scenario if isinstance(scenario, Scenario) else named_scenario(scenario)
-        base, source = sc.env, f"the scenario {sc.name!r}'s default"
+        base, source = sc.env, f"the {sc.name} scenario's default"
     env = base.with_flags(walls=args.walls, delays=args.delays, mass_spread=args.mass_spread, noise=args.noise,
                           wall_damping=args.wall_damping)
     margin = args.margin if args.margin is not None else record.get("margin") or DEFAULT_MARGIN

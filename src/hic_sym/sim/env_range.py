@@ -217,6 +217,16 @@ class EnvironmentRange:
                         "plant": plant, "F_noise": noise})
         return out
 
+    def distributions(self, h: float) -> dict:
+        """The range as a sweep's draws (a spec's ``[environment]`` table): {input: (distribution, low,
+        high)} for K_e (log-uniform from a positive bound, else uniform), B_e, F_delay (steps of h: s),
+        mass_scale (every link alike, 1 -+ F) and noise_sigma (N), each uniform."""
+        lo, hi = self.walls
+        d_lo, d_hi = self.check_steps(h)
+        return {"K_e": ("loguniform" if lo > 0 else "uniform", lo, hi), "B_e": ("uniform", *self.wall_damping),
+                "F_delay": ("uniform", d_lo, d_hi), "mass_scale": ("uniform", 1 - self.mass_spread, 1 + self.mass_spread),
+                "noise_sigma": ("uniform", 0.0, self.noise)}
+
     def describe(self) -> str:
         """One line: the range in words and units."""
         return (f"walls {self.walls[0]:g}..{self.walls[1]:g} N/m, wall damping {self.wall_damping[0]:g}.."

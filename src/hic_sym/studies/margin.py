@@ -9,9 +9,13 @@ sensitivity d|lambda| = Re(conj(lambda) / |lambda| w^H dA v / (w^H v)) (w, v its
 eigenvectors), with dA/dtheta from CasADi's forward AD through the one-step map
 (``studies.linearize.device_step``); where two eigenvalues of equal modulus lead (a complex pair) both
 give the same. The rest points are found once, at the starting gains: at a rest point the law's
-acceleration is zero and its torque G(q) + J^T F_e, so they do not move with the gains where the
-plant's gravity is the controller's (the paper's horizontal arm); elsewhere the constraints hold them
-fixed, an approximation the final certificate (``stability_map`` on the tuned gains) does not make.
+acceleration is zero and its torque G(q) + J^T F_e when the plant is the controller's model (or has no
+gravity: the paper's horizontal arm), so they do not move with the gains; a plant off the model under
+gravity moves them with the gains (the model's gravity error, through M_d, is a force at the hand),
+which the constraints hold fixed, an approximation the final certificate (``stability_map`` on the
+tuned gains) does not make. A range with a point where the loop holds no rest point at the starting
+gains (a light arm under gravity whose hand the model's error lifts off the wall) is refused, naming
+the point.
 """
 
 from __future__ import annotations
@@ -29,6 +33,7 @@ from hic_sym.sim.env_range import EnvironmentRange, GridPoint
 from hic_sym.sim.simulate import simulate_batch
 from hic_sym.sim.step_size import StepSizeWarning
 from hic_sym.studies.linearize import STEP_INPUTS, device_step, fixed_point, path_points, rest_poses
+from hic_sym.studies.stability import mode_words
 
 __all__ = ["MarginConstraints", "range_samples", "screen", "SCREEN", "range_pick", "held_out_check", "RANGE_CANDIDATES"]
 
@@ -71,9 +76,25 @@ class MarginConstraints:
             for op, q in zip(ops, poses[(g.K_e, g.B_e)]):
                 args = {**fixed, "wall": wall, "x_d": np.array(op.x_d), "F_d": np.array(op.F_d),
                         "F_delay": g.delay_steps(h), "inertial": inertial_vector(env.plant(base, g.mass_scale))}
-                eq = fixed_point(step, ctrl, args, q)
+                try:
+                    eq = fixed_point(step, ctrl, args, q)
+                except ValueError as exc:  # the range holds a point where the loop cannot rest: say which
+                    raise ValueError(f"the range's corner K_e = {g.K_e:g} N/m, delay {g.delay_ms:g} ms, masses "
+                                     f"x{g.mass_scale:g}, path t = {op.t:g} s: {exc}; the range cannot be held "
+                                     "at the starting gains (start from others, e.g. a lighter M_d with --gain, "
+                                     "or narrow the range: --mass-spread, --walls)") from None
                 self.points.append((g, op))
                 self.args.append([eq.z, *(args[k] for k in _SIGNATURE)])
+
+    def worst_words(self, theta, h: float) -> str:
+        """The worst point at theta in words (``stability.mode_words``): where, which mode, its rho."""
+        rho = self.radii(theta)
+        i = int(np.argmax(rho))
+        A = np.asarray(self._A(self.args[i][0], np.asarray(theta, dtype=float), *self.args[i][1:]))
+        lam = np.linalg.eigvals(A)
+        top = lam[np.argmax(np.abs(lam))]
+        g = self.points[i][0]
+        return mode_words(g.K_e, g.delay_ms, g.mass_scale, abs(float(np.angle(top))) / (2 * math.pi * h), rho[i], h)
 
     def radii(self, theta) -> np.ndarray:
         """The top |lambda| at each point (no gradient: one mapped call of the map's Jacobian)."""
@@ -136,17 +157,20 @@ def screen(ev, margins: MarginConstraints, theta0, idx, lbx, ubx, count: int = S
     """The best start for IPOPT among theta0 and ``count`` - 1 draws of the free entries ``idx``
     log-uniform within (lbx, ubx) (log bounds; seeded): the lowest finite cost (``ev.cost``) of those
     whose worst rho holds the constraints' margin. {"x": its log free entries (None when no candidate
-    holds), "rho", "J", "held": how many held, "count", "best_rho": the lowest rho seen}."""
+    holds), "rho", "J", "held": how many held, "count", "best_rho": the lowest rho seen, "best_theta":
+    the candidate that had it}."""
     rng = np.random.default_rng(seed)
     theta0 = np.asarray(theta0, dtype=float)
     xs = [np.clip(np.log(np.maximum(theta0[idx], 1e-300)), lbx, ubx)]
     xs += [rng.uniform(lbx, ubx) for _ in range(int(count) - 1)]
-    best = {"x": None, "rho": math.nan, "J": math.inf, "held": 0, "count": len(xs), "best_rho": math.inf}
+    best = {"x": None, "rho": math.nan, "J": math.inf, "held": 0, "count": len(xs), "best_rho": math.inf,
+            "best_theta": None}
     for x in xs:
         theta = theta0.copy()
         theta[idx] = np.exp(x)
         rho = float(np.max(margins.radii(theta)))
-        best["best_rho"] = min(best["best_rho"], rho)
+        if rho < best["best_rho"]:
+            best["best_rho"], best["best_theta"] = rho, theta
         if not rho < 1.0 - margins.margin:
             continue
         best["held"] += 1

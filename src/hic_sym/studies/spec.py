@@ -158,6 +158,28 @@ def _check_name(where: str, name: str) -> None:
         raise SpecError(f"{where}: unknown override {name!r} (one of {', '.join(allowed)})")
 
 
+def _environment(table, fixed: dict, grid: dict, varied: list) -> list[Varied]:
+    """A spec's ``[environment]`` table (``sim.env_range.EnvironmentRange``'s keys) as its draws
+    (``EnvironmentRange.distributions`` at the spec's h): the range a tuning or ``hic-sym stability``
+    declares, swept as a Monte Carlo; none of its inputs may be set elsewhere in the spec."""
+    if table is None:
+        return []
+    from hic_sym.sim.env_range import EnvironmentRange
+
+    if "h" in grid:
+        raise SpecError("[environment] draws the delay in steps of h: h cannot be in [grid] with it")
+    try:
+        env = EnvironmentRange.from_dict(table, "[environment]")
+        dists = env.distributions(float(fixed.get("h", 1e-3)))
+    except ValueError as exc:
+        raise SpecError(str(exc)) from None
+    for name in dists:
+        if name in fixed or name in grid or name in varied:
+            where = "fixed" if name in fixed else "grid" if name in grid else "vary"
+            raise SpecError(f"[environment] draws {name}, which is also in [{where}]")
+    return [Varied(name, dist, lo, hi) for name, (dist, lo, hi) in dists.items()]
+
+
 def load_spec(spec, check: bool = True) -> SweepSpec:
     """A ``SweepSpec`` from a TOML file path, a TOML string or a dict; ``SpecError`` names the first
     bad field (unknown override, distribution or metric, low > high, a non-positive chunk, ...)."""
@@ -176,7 +198,8 @@ def load_spec(spec, check: bool = True) -> SweepSpec:
     if not isinstance(spec, dict):
         raise SpecError(f"a spec must be a TOML file, a TOML string or a dict, got {type(spec).__name__}")
     d = dict(spec)
-    known = {"scenario", "jla", "chunk", "seed", "runs", "metrics", "fixed", "grid", "vary", "scenario_file", "arm"}
+    known = {"scenario", "jla", "chunk", "seed", "runs", "metrics", "fixed", "grid", "vary", "scenario_file", "arm",
+             "environment"}
     for k in d:
         if k not in known:
             raise SpecError(f"unknown spec field {k!r} (one of {', '.join(sorted(known))})")
@@ -269,6 +292,7 @@ def load_spec(spec, check: bool = True) -> SweepSpec:
         if dist == "loguniform" and num["low"] <= 0:
             raise SpecError(f"vary.{k}: a loguniform distribution needs low > 0, got {num['low']:g}")
         vary.append(Varied(k, dist, num.get("low"), num.get("high"), num.get("mean"), num.get("sd")))
+    vary += _environment(d.get("environment"), fixed, grid, [v.name for v in vary])
     spec = SweepSpec(scenario, jla, ints["chunk"], ints["seed"], ints["runs"], tuple(metrics), fixed, grid, tuple(vary),
                      scenario_file, arm)
     if spec.runs > 1 and not spec.repeats:

@@ -34,7 +34,8 @@ from hic_sym.sim.simulate import simulate_batch
 from hic_sym.sim.step_size import StepSizeWarning
 from hic_sym.studies.linearize import STEP_INPUTS, device_step, fixed_point, path_points, rest_poses
 
-__all__ = ["PointResult", "StabilityMap", "stability_map", "settles", "monte_carlo", "check_margin", "DEFAULT_MARGIN",
+__all__ = ["PointResult", "StabilityMap", "stability_map", "settles", "monte_carlo", "check_margin", "mode_words",
+           "DEFAULT_MARGIN",
            "SETTLE_FLOOR", "EXCLUDE_BAND",
            "SETTLE_VELOCITY_S"]
 
@@ -163,11 +164,7 @@ class StabilityMap:
         w = self.worst
         if not math.isfinite(w.rho):
             return f"at K_e {w.K_e:g} N/m, delay {w.delay_ms:g} ms, masses x{w.mass_scale:g}: {w.why}"
-        f, rate = w.f_mode, 1.0 / self.h
-        frac = f"; the {w.delay_ms:g} ms delay is {w.delay_ms * 1e-3 * f * 360:.0f} deg of its period" if w.delay_ms and f else ""
-        kind = "a slow mode" if f < 2 else "the contact mode" if f > 20 else "a mode"
-        return (f"at K_e {w.K_e:g} N/m, delay {w.delay_ms:g} ms, masses x{w.mass_scale:g}, {kind} at {f:.3g} Hz "
-                f"(the loop at {rate:g} Hz, {rate / max(f, 1e-9):.3g} ticks a period{frac}) has rho {w.rho:.5f}")
+        return mode_words(w.K_e, w.delay_ms, w.mass_scale, w.f_mode, w.rho, self.h)
 
     def summary(self) -> dict:
         """The certificate as plain data (gains.json's ``certificate``)."""
@@ -262,6 +259,17 @@ def stability_map(scenario="hic", jla: bool = True, env: EnvironmentRange | None
                                *sims.get(k, (None, lost[k], math.nan, math.nan) if k in lost else none))
                    for k, (g, w, v) in enumerate(results))
     return StabilityMap(points, env, run.sc.label, m, time.perf_counter() - t0, h, tuple(notes))
+
+
+def mode_words(K_e: float, delay_ms: float, mass_scale: float, f: float, rho: float, h: float) -> str:
+    """A point's worst mode in words: where (the wall, N/m; the delay, ms; the mass scale), what (its
+    frequency f, Hz, against the loop's rate 1/h and, with a delay, the delay as a phase of its period)
+    and its rho."""
+    rate = 1.0 / h
+    frac = f"; the {delay_ms:g} ms delay is {delay_ms * 1e-3 * f * 360:.0f} deg of its period" if delay_ms and f else ""
+    kind = "a slow mode" if f < 2 else "the contact mode" if f > 20 else "a mode"
+    return (f"at K_e {K_e:g} N/m, delay {delay_ms:g} ms, masses x{mass_scale:g}, {kind} at {f:.3g} Hz "
+            f"(the loop at {rate:g} Hz, {rate / max(f, 1e-9):.3g} ticks a period{frac}) has rho {rho:.5f}")
 
 
 def check_margin(value, name: str = "margin") -> float:

@@ -340,9 +340,10 @@ def tune(scenario="hic", jla: bool = True, free=("W_v", "B_d", "K_d", "M_d"), bo
         note(f"tune: {found['held']} of {found['count']} screened gain sets hold margin {margin:g} over the range's "
              f"corners (lowest rho {found['best_rho']:.5f})")
         if found["x"] is None:
+            why = margins.worst_words(found["best_theta"], float(run.args["h"][0]))
             raise TuneError(f"no gains within the bounds hold margin {margin:g} over {env.describe()}: of "
-                            f"{found['count']} screened gain sets none did, the lowest worst rho {found['best_rho']:.5f} "
-                            f"(widen the bounds, free more gains, or narrow the range)", "Infeasible_Range", {},
+                            f"{found['count']} screened gain sets none did; the most stable one fails {why} "
+                            "(widen the bounds, free more gains, or narrow the range)", "Infeasible_Range", {},
                             math.inf)
         x0 = found["x"]
     build_seconds = time.perf_counter() - t_build
