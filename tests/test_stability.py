@@ -243,3 +243,60 @@ def test_a_sweep_spec_takes_the_range():
         load_spec('scenario = "hic"\n[vary.K_e]\ndist = "uniform"\nlow = 1\nhigh = 2\n[environment]\nnoise = 0.1\n')
     with pytest.raises(SpecError, match=r"\[environment\]: unknown key 'delay'"):
         load_spec('scenario = "hic"\n[environment]\ndelay = [0, 1]\n')
+
+
+def test_a_finer_step_keeps_the_default_range_within_the_sensor_line():
+    """A scenario file at h = 0.5 ms without an [environment] table loads: the default's delays end at
+    the line's 3 steps (1.5 ms); one that asks for 3 ms at that h is refused, naming the table."""
+    ref = {"kind": "line", "start": [0.425, 0.1299], "end": [0.225, 0.1299], "period": 4.0}
+    assert scenario_from_dict({"reference": ref, "h": 5e-4}).env.delays == (0.0, 1.5)
+    with pytest.raises(ValueError, match=r"\[environment\]: delays \(--delays\): 3 ms is 6 steps"):
+        scenario_from_dict({"reference": ref, "h": 5e-4, "environment": {"delays": [0, 3]}})
+
+
+def test_free_space_rest_points_say_the_walls_are_never_touched():
+    """The IC study (position on both axes, free space): its rest points do not touch a wall, which the
+    map says; every wall then gives the same rho (the walls are not in the loop)."""
+    m = stability_map("ic", True, env=EnvironmentRange(delays=(0, 0), mass_spread=0.0), n_walls=3, W_v=(0.1,) * 3)
+    assert any("never touched" in note for note in m.notes)
+    assert len({round(p.rho, 12) for p in m.points}) == 1
+
+
+LIGHT_ARM = ["--urdf", str(DATA / "double_pendulum.urdf"), "--tip-offset", "0,0,0.2", "--joint-limit", "joint1=-3:3",
+             "--joint-limit", "joint2=-3:3"]
+
+
+def test_a_light_two_link_arm_from_a_urdf():
+    """The double pendulum (0.27 and 0.33 kg links, gravity in its plane) pressing 10 N: with the
+    package's default M_d = 5 kg a 30 % lighter plant's gravity error, through M_d, lifts the hand off
+    the wall (no rest point: rho inf, said); with M_d = 0.5 kg every point has a rest point, and
+    prediction and simulation agree wherever they are compared."""
+    import argparse
+
+    from hic_sym.options import arm_from_args
+    from hic_sym.sim.scenario_file import load_scenario_file
+
+    ns = argparse.Namespace(urdf=LIGHT_ARM[1], base_link=None, tip_link=None, tip_offset="0,0,0.2",
+                            joint_limit=["joint1=-3:3", "joint2=-3:3"], gravity=None, friction=None)
+    arm = arm_from_args(ns)
+    sc = load_scenario_file(Path(__file__).parents[1] / "examples" / "double_pendulum_press.toml")
+    heavy = stability_map(sc, False, ctrl=arm, W_v=(0.1, 0.1))
+    assert not heavy.holds and heavy.worst.rho == math.inf and heavy.worst.mass_scale == 0.7
+    assert "no rest point of the device loop on the wall" in heavy.why()
+    # the gains a range tuning of this arm found from M_d = 0.5 kg (hic-sym tune ... --gain M_d=0.5, 20
+    # iterations): inputs here, rounded
+    light = stability_map(sc, False, ctrl=arm, W_v=(0.0661, 0.0424), M_d=(0.420, 0.113), B_d=(191.5, 195.3),
+                          K_d=(3671.0, 3000.0))
+    assert light.holds and all(math.isfinite(p.rho) for p in light.points) and len(light.points) == 60
+    ag = light.agreement()
+    assert ag["disagreed"] == 0 and ag["compared"] >= 10 and ag["not_simulated"] == 0
+    # and a stiffer x target on it: unstable somewhere, said, and still no disagreement
+    stiff = stability_map(sc, False, ctrl=arm, W_v=(0.1, 0.1), M_d=(0.5, 0.5), K_d=(3e4, 3000.0))
+    assert stiff.agreement()["disagreed"] == 0
+
+
+def test_a_real_mode_is_worded_without_a_period():
+    from hic_sym.studies.stability import mode_words
+
+    assert "a real mode (a drift, no oscillation" in mode_words(1e3, 0.0, 1.0, 0.0, 1.0001, 1e-3)
+    assert "the contact mode at 85.6 Hz" in mode_words(1e5, 2.0, 0.7, 85.6, 1.27, 1e-3)

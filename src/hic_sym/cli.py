@@ -31,6 +31,8 @@ __all__ = ["main", "parser"]
 
 class _Parser(argparse.ArgumentParser):
     def error(self, message: str):  # one line, no usage dump
+        if "expected one argument" in message:  # e.g. --walls -1:1e3: argparse reads -1:1e3 as an option
+            message += " (a value that starts with '-' is given with '=', e.g. --walls=-1:1e3)"
         self.exit(2, f"{self.prog}: error: {message}\n")
 
 
@@ -168,7 +170,7 @@ def _cmd_tune(args) -> int:
                           weights=key_values(args.weight, "--weight"), robust=args.robust, t_settle=args.t_settle,
                           max_iter=args.max_iter, **ranged, **overrides)
         except tune.TuneError as exc:
-            if exc.best and exc.status not in tune.RANGE_FAILURES:  # gains that fail the range: none written
+            if exc.best and args.nominal:  # a range tuning hands over no uncertified gains, not even as a best iterate
                 exc.to_json(tmp / "best_iterate.json")  # the gains, their metrics and the advice
                 staged.commit()  # the best iterate is the failed command's output
                 raise ValueError(f"{exc} (written to {out / 'best_iterate.json'})") from None
@@ -332,9 +334,10 @@ def _stable_for_export(args, arm) -> bool:
     from hic_sym.studies.stability import stability_map
 
     record = gains_record(args.gains)
-    scenario = record.get("scenario_file") or record.get("scenario") or "hic"
-    if args.scenario_file:
-        scenario = args.scenario_file
+    scenario = args.scenario_file or record.get("scenario_file") or record.get("scenario") or "hic"
+    if scenario not in ("ic", "hic") and not (args.scenario_file or record.get("scenario_file")):
+        raise ValueError(f"{args.gains}: its scenario {scenario!r} is not one of the paper's and the file records no "
+                         "scenario_file: give the scenario the gains are for with --scenario-file")
     if isinstance(scenario, str) and scenario not in ("ic", "hic"):
         from hic_sym.sim.scenario_file import load_scenario_file
 

@@ -18,7 +18,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from hic_sym.arm.params import ArmParams
+from hic_sym.arm.params import ArmParams, finite_number
 from hic_sym.sim.environment import F_DELAY_MAX
 
 __all__ = ["EnvironmentRange", "parse_range", "ENVIRONMENT_KEYS", "GridPoint"]
@@ -33,15 +33,6 @@ _FLAGS = {"walls": "walls (--walls)", "wall_damping": "wall_damping (--wall-damp
 """Each field's label in errors: its key in a TOML table and its CLI flag."""
 
 
-def _number(where: str, value) -> float:
-    if isinstance(value, (str, bytes, bool)) or not hasattr(value, "__float__"):
-        raise ValueError(f"{where} must be a number, got {value!r}")
-    v = float(value)
-    if not math.isfinite(v):
-        raise ValueError(f"{where} must be finite, got {value!r}")
-    return v
-
-
 def _pair(where: str, value) -> tuple[float, float]:
     if isinstance(value, (int, float)) and not isinstance(value, bool):
         value = (value, value)  # one value: a range of one point
@@ -49,7 +40,7 @@ def _pair(where: str, value) -> tuple[float, float]:
         lo, hi = value
     except (TypeError, ValueError):
         raise ValueError(f"{where} must be a range LO:HI (two numbers), got {value!r}") from None
-    lo, hi = _number(where, lo), _number(where, hi)
+    lo, hi = finite_number(where, lo), finite_number(where, hi)
     if lo > hi:
         raise ValueError(f"{where}: LO must not exceed HI, got {lo:g}:{hi:g}")
     return lo, hi
@@ -93,6 +84,9 @@ class EnvironmentRange:
         delays: the force sensor's delay, (lo, hi) in ms, >= 0 (at most the delay line's
             ``environment.F_DELAY_MAX`` steps of the run's h: ``check_steps``).
         mass_spread: F in [0, 0.9]: every link's mass and inertia within a factor 1 -+ F of the model's.
+            The certificate's grid and the tuner's corners scale every link alike (1 - F, 1, 1 + F);
+            the draws (the tuner's cost, its held-out check, ``stability.monte_carlo``) scale each link's
+            mass and inertia by its own factor; a sweep's ``[environment]`` every link alike.
         noise: the largest force-noise sigma (N), >= 0; draws take sigma uniform in [0, noise].
     """
 
@@ -108,10 +102,10 @@ class EnvironmentRange:
             if lo < 0:
                 raise ValueError(f"{_FLAGS[name]} must not be negative, got {lo:g}:{hi:g}")
             object.__setattr__(self, name, (lo, hi))
-        spread = _number(_FLAGS["mass_spread"], self.mass_spread)
+        spread = finite_number(_FLAGS["mass_spread"], self.mass_spread)
         if not 0 <= spread <= 0.9:
             raise ValueError(f"{_FLAGS['mass_spread']} must be in [0, 0.9] (masses within 1 -+ F), got {self.mass_spread!r}")
-        noise = _number(_FLAGS["noise"], self.noise)
+        noise = finite_number(_FLAGS["noise"], self.noise)
         if noise < 0:
             raise ValueError(f"{_FLAGS['noise']} must be a force-noise sigma >= 0 (N), got {self.noise!r}")
         object.__setattr__(self, "mass_spread", spread)
@@ -167,8 +161,8 @@ class EnvironmentRange:
         """The grid over the range: ``n_walls`` stiffnesses log-spaced (linear from 0), ``n_delays``
         delays evenly spaced, both wall dampings (one without a spread), the mass scales; the
         default's 5 x 4 x 3 = 60 points."""
-        for name, count in (("n_walls", n_walls), ("n_delays", n_delays)):
-            if int(count) != count or count < 1:
+        for name, count in (("n_walls (--n-walls)", n_walls), ("n_delays (--n-delays)", n_delays)):
+            if isinstance(count, bool) or not isinstance(count, (int, float)) or int(count) != count or count < 1:
                 raise ValueError(f"{name} must be a positive whole number, got {count!r}")
         lo, hi = self.walls
         if lo == hi or n_walls == 1:
@@ -182,10 +176,6 @@ class EnvironmentRange:
         dampings = sorted(set(self.wall_damping))
         return [GridPoint(float(K), float(B), float(d), float(m))
                 for m in self.mass_scales() for d in delays for B in dampings for K in walls]
-
-    def corners(self) -> list[GridPoint]:
-        """The range's corners (every bound of every axis) and its nominal middle."""
-        return self.grid(n_walls=1, n_delays=2)
 
     def plant(self, base: ArmParams, scale: float) -> ArmParams:
         """``base`` with every mass and inertia times ``scale``."""

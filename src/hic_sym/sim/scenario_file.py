@@ -27,7 +27,8 @@ F_d to (0, 0) and the wall to none: a contact study gives both)::
     gives_way_at = 2.0         # the time (s) from which the wall gives way (contact lost); default never
 
     [environment]              # the range the controller must hold in (tuning, hic-sym stability);
-    walls = [1e3, 1e5]         # each key optional, the default the paper's range (sim.env_range):
+    walls = [1e3, 1e5]         # each key optional, the default the paper's range (sim.env_range;
+                               # its delays at most the sensor line's 3 steps of the file's h):
     wall_damping = [0, 0]      # N s/m
     delays = [0, 3]            # the force sensor's delay (ms)
     mass_spread = 0.3          # link masses and inertias within 1 -+ 0.3
@@ -38,13 +39,14 @@ Every error is one line, a ValueError naming the field and its value; unknown ke
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import sys
 from pathlib import Path
 
 from hic_sym.arm.params import as_vector, finite_number
 from hic_sym.sim.env_range import EnvironmentRange
-from hic_sym.sim.environment import FREE_SPACE, WallParams
+from hic_sym.sim.environment import F_DELAY_MAX, FREE_SPACE, WallParams
 from hic_sym.sim.references import Reference
 from hic_sym.sim.scenarios import Q0, Scenario, check_jla
 
@@ -161,7 +163,10 @@ def scenario_from_dict(data: dict, name: str = "scenario", where: str = "") -> S
         raise ValueError(f"{where}jla must be true or false, got {jla!r}")
     wall = _wall(data.get("wall", "none"), where)
     ref = _reference(data["reference"], F_d, where)
-    env = EnvironmentRange.from_dict(data.get("environment", {}), f"{where}[environment]")
+    table = data.get("environment")
+    env = EnvironmentRange.from_dict({} if table is None else table, f"{where}[environment]")
+    if table is None or "delays" not in table:  # the default's delays, within the sensor's line at this h
+        env = dataclasses.replace(env, delays=(env.delays[0], min(env.delays[1], F_DELAY_MAX * h * 1e3)))
     try:
         env.check_steps(h)  # the delays within the sensor's line at this h
     except ValueError as exc:

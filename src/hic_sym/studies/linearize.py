@@ -36,7 +36,7 @@ from hic_sym.sim.closed_loop import build_plant_step
 from hic_sym.sim.environment import N_DELAY, sensor_expr, wall_force_expr
 
 __all__ = ["radius_of", "device_step", "STEP_INPUTS", "state_size", "Equilibrium", "OperatingPoint", "rest_pose",
-           "rest_poses", "fixed_point", "contact_equilibrium", "reference_at", "path_points", "PATH_SUBSTEPS",
+           "rest_poses", "fixed_point", "contact_equilibrium", "reference_at", "path_points", "point_args", "PATH_SUBSTEPS",
            "FIXED_POINT_TOL"]
 
 STEP_INPUTS = ("z", *GAIN_NAMES, "wall", "x_d", "F_d", "F_delay", *TICK_PARAMS, "tank", "inertial")
@@ -153,8 +153,10 @@ def rest_pose(ctrl: ArmParams, args: dict, q_guess, where: str) -> np.ndarray:
         q = np.asarray(ik(guess, target)).ravel()
         q = np.asarray(statics(q, S, args["K_d"], wall, x_d, F_d)).ravel()
         r = np.asarray(check(q, S, args["K_d"], wall, x_d, F_d)[0]).ravel()
-        # 1e-9 (N; m on a position axis): Newton's converged residual is ~1e-13
-        if np.all(np.isfinite(q)) and np.max(np.abs(r)) < 1e-9:
+        # the rows are forces (N): a position converged to 1e-13 m times the stiffest spring (K_d or the
+        # wall's K_e, up to 1e5 N/m) is ~1e-8 N; 1e-12 m of it, and 1e-9 N, is converged
+        tol = 1e-9 + 1e-12 * max(float(np.max(np.abs(args["K_d"]))), float(wall[1]))
+        if np.all(np.isfinite(q)) and np.max(np.abs(r)) < tol:
             return q
     raise ValueError(f"{where}: no rest point of the loop for x_d = {tuple(float(v) for v in np.round(x_d, 4))} m, "
                      f"F_d = {tuple(float(v) for v in np.round(F_d, 3))} N (the reference out of the arm's reach?)")
@@ -269,3 +271,11 @@ def rest_poses(ctrl: ArmParams, args: dict, ref, ops: list[OperatingPoint], q0) 
         out.append(q)
         t_prev = op.t
     return out
+
+
+def point_args(fixed: dict, y_wall: float, point, op: OperatingPoint, h: float, plant: ArmParams) -> dict:
+    """``device_step``'s inputs but z, by name, at one environment of a range (``point``: a
+    ``sim.env_range.GridPoint``, its wall, delay and the plant of its mass scale: ``plant``) and one
+    frozen reference point ``op``; ``fixed``: the gains, the tick's parameters and the tank, by name."""
+    return {**fixed, "wall": np.array([y_wall, point.K_e, point.B_e]), "x_d": np.array(op.x_d),
+            "F_d": np.array(op.F_d), "F_delay": point.delay_steps(h), "inertial": inertial_vector(plant)}

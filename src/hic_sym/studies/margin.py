@@ -21,7 +21,6 @@ the point.
 from __future__ import annotations
 
 import math
-import warnings
 
 import casadi as ca
 import numpy as np
@@ -30,10 +29,8 @@ from hic_sym.arm.model import inertial_vector
 from hic_sym.control.law import GAIN_NAMES
 from hic_sym.control.tick import TICK_PARAMS
 from hic_sym.sim.env_range import EnvironmentRange, GridPoint
-from hic_sym.sim.simulate import simulate_batch
-from hic_sym.sim.step_size import StepSizeWarning
-from hic_sym.studies.linearize import STEP_INPUTS, device_step, fixed_point, path_points, rest_poses
-from hic_sym.studies.stability import mode_words
+from hic_sym.studies.linearize import STEP_INPUTS, device_step, fixed_point, path_points, point_args, rest_poses
+from hic_sym.studies.stability import draws_metrics, mode_words
 
 __all__ = ["MarginConstraints", "range_samples", "screen", "SCREEN", "range_pick", "held_out_check", "RANGE_CANDIDATES"]
 
@@ -74,8 +71,7 @@ class MarginConstraints:
             if (g.K_e, g.B_e) not in poses:
                 poses[(g.K_e, g.B_e)] = rest_poses(ctrl, {**fixed, "wall": wall}, a["ref"], ops, run.sc.q0)
             for op, q in zip(ops, poses[(g.K_e, g.B_e)]):
-                args = {**fixed, "wall": wall, "x_d": np.array(op.x_d), "F_d": np.array(op.F_d),
-                        "F_delay": g.delay_steps(h), "inertial": inertial_vector(env.plant(base, g.mass_scale))}
+                args = point_args(fixed, y_wall, g, op, h, env.plant(base, g.mass_scale))
                 try:
                     eq = fixed_point(step, ctrl, args, q)
                 except ValueError as exc:  # the range holds a point where the loop cannot rest: say which
@@ -187,19 +183,11 @@ holds both is the result (the corners and 16 draws are what IPOPT sees: a point 
 
 
 def held_out_check(scenario, jla: bool, tests: list, sim_kw: dict, tuned: dict, t_settle: float, seed: int) -> dict:
-    """The tuned gains on held-out runs (``tests``: one dict of overrides each), their metrics reduced in
-    the generated loop: {"plants" (how many runs), "seed", "diverged", "p95_tracking_mm",
-    "p95_force_err_N"}; the step-size guard's warnings for stiff walls are kept out (the cost's runs,
-    on the same plant step, gave none either)."""
-    common = {k: v for k, v in sim_kw.items() if k != "plant"}
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore", StepSizeWarning)
-        runs = simulate_batch(scenario, tests, jla=jla, uncertain_plant=True, on_divergence="keep",  # metrics
-                              metrics=True, t_settle=t_settle, **{**common, **tuned})
-    ms = [{"tracking_mm": r.tracking * 1e3, "force_err_N": r.force_rms} for r in runs if r.diverged is None]
-    return {"plants": len(tests), "seed": seed, "diverged": sum(r.diverged is not None for r in runs),
-            **{f"p95_{k}": float(np.percentile([m[k] for m in ms], 95)) if ms else math.nan
-               for k in ("tracking_mm", "force_err_N")}}
+    """The tuned gains on held-out runs (``tests``: one dict of overrides each; ``stability.draws_metrics``):
+    {"plants" (how many runs), "seed", "diverged", "p95_tracking_mm", "p95_force_err_N"}."""
+    m = draws_metrics(scenario, jla, tests, t_settle=t_settle, **{**sim_kw, **tuned})
+    return {"plants": m["runs"], "seed": seed, "diverged": m["diverged"], "p95_tracking_mm": m["p95_tracking_mm"],
+            "p95_force_err_N": m["p95_force_err_N"]}
 
 
 def range_pick(tuner, margin: float, x0, tuned_of, certify, check):

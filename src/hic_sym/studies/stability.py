@@ -23,7 +23,6 @@ from dataclasses import dataclass
 import casadi as ca
 import numpy as np
 
-from hic_sym.arm.model import inertial_vector
 from hic_sym.arm.params import ArmParams
 from hic_sym.control.law import GAIN_NAMES
 from hic_sym.control.tick import TICK_PARAMS
@@ -32,12 +31,10 @@ from hic_sym.sim.references import Reference
 from hic_sym.sim.runs import prepare
 from hic_sym.sim.simulate import simulate_batch
 from hic_sym.sim.step_size import StepSizeWarning
-from hic_sym.studies.linearize import STEP_INPUTS, device_step, fixed_point, path_points, rest_poses
+from hic_sym.studies.linearize import STEP_INPUTS, device_step, fixed_point, path_points, point_args, rest_poses
 
-__all__ = ["PointResult", "StabilityMap", "stability_map", "settles", "monte_carlo", "check_margin", "mode_words",
-           "DEFAULT_MARGIN",
-           "SETTLE_FLOOR", "EXCLUDE_BAND",
-           "SETTLE_VELOCITY_S"]
+__all__ = ["PointResult", "StabilityMap", "stability_map", "settles", "monte_carlo", "draws_metrics", "check_margin",
+           "mode_words", "DEFAULT_MARGIN", "SETTLE_FLOOR", "EXCLUDE_BAND", "SETTLE_VELOCITY_S"]
 
 
 DEFAULT_MARGIN = 0.001
@@ -200,7 +197,7 @@ def stability_map(scenario="hic", jla: bool = True, env: EnvironmentRange | None
         n_walls, n_delays: the grid (``EnvironmentRange.grid``; with the mass scales, 60 points).
         n_path: frozen operating points along one period of the reference (``path_points``); a
             point's rho is the worst over them.
-        margin: the margin 1 - rho a point must exceed to hold, in [0, 1).
+        margin: the margin 1 - rho a point must exceed to hold, in (0, 1).
         simulate: also run each point's device loop from its worst rest point (``settles``).
         threads: threads for the simulations.
     """
@@ -228,11 +225,10 @@ def stability_map(scenario="hic", jla: bool = True, env: EnvironmentRange | None
     lo, hi = np.asarray(base.q_min), np.asarray(base.q_max)
     results, lost = [], {}
     for g in grid:
-        inertial = inertial_vector(env.plant(base, g.mass_scale))
+        plant = env.plant(base, g.mass_scale)
         per = []
         for i, op in enumerate(ops):
-            args = {**fixed, "wall": np.array([y_wall, g.K_e, g.B_e]), "x_d": np.array(op.x_d),
-                    "F_d": np.array(op.F_d), "F_delay": g.delay_steps(h), "inertial": inertial}
+            args = point_args(fixed, y_wall, g, op, h, plant)
             try:
                 eq = fixed_point(step, ctrl, args, rest_q[(g.K_e, g.B_e, i)])
             except ValueError as exc:  # no rest point on the wall (the plant lifts the hand off): not stable there
@@ -251,6 +247,9 @@ def stability_map(scenario="hic", jla: bool = True, env: EnvironmentRange | None
         results.append((g, worst, max(inside, key=lambda v: v[0]) if inside else None))
     to_sim = [(k, g, ops[v[1]], v[2]) for k, (g, _, v) in enumerate(results) if v is not None and simulate]
     notes: list[str] = []
+    if not any(v[2] is not None and np.any(v[2].F_e != 0) for _, v, _ in results) and not lost:
+        notes.append("the rest points are in free space (the hand off the wall at every point): the range's walls "
+                     "are never touched, so the map does not depend on them")
     sims = dict(zip((k for k, *_ in to_sim), settles(scenario, jla, [t[1:] for t in to_sim], base, env, h, threads, ov,
                                                      notes)))
     none = (None, "not simulated" if not simulate else "every rest pose outside the joint limits", math.nan, math.nan)
@@ -266,10 +265,13 @@ def mode_words(K_e: float, delay_ms: float, mass_scale: float, f: float, rho: fl
     frequency f, Hz, against the loop's rate 1/h and, with a delay, the delay as a phase of its period)
     and its rho."""
     rate = 1.0 / h
-    frac = f"; the {delay_ms:g} ms delay is {delay_ms * 1e-3 * f * 360:.0f} deg of its period" if delay_ms and f else ""
+    where = f"at K_e {K_e:g} N/m, delay {delay_ms:g} ms, masses x{mass_scale:g}"
+    if not f > 0:  # a real eigenvalue: no period
+        return f"{where}, a real mode (a drift, no oscillation; the loop at {rate:g} Hz) has rho {rho:.5f}"
+    frac = f"; the {delay_ms:g} ms delay is {delay_ms * 1e-3 * f * 360:.0f} deg of its period" if delay_ms else ""
     kind = "a slow mode" if f < 2 else "the contact mode" if f > 20 else "a mode"
-    return (f"at K_e {K_e:g} N/m, delay {delay_ms:g} ms, masses x{mass_scale:g}, {kind} at {f:.3g} Hz "
-            f"(the loop at {rate:g} Hz, {rate / max(f, 1e-9):.3g} ticks a period{frac}) has rho {rho:.5f}")
+    return (f"{where}, {kind} at {f:.3g} Hz (the loop at {rate:g} Hz, {rate / f:.3g} ticks a period{frac}) "
+            f"has rho {rho:.5f}")
 
 
 def check_margin(value, name: str = "margin") -> float:
@@ -292,8 +294,9 @@ def settles(scenario, jla: bool, points: list, base: ArmParams, env: Environment
     rate limit are large signals: the tuner's cost and the Monte Carlo see them). ``points``:
     (GridPoint, OperatingPoint, Equilibrium) each. Per point (settled, why, early, late): the
     deviation |q - q*| + ``SETTLE_VELOCITY_S`` |dq| (max over joints, its largest over the run's second
-    and last quarters); settled when it decayed back towards the rest point (late < early / 2 and late
-    below the start's ``NUDGE``) or stays below ``SETTLE_FLOOR``; not when it grew, ended further off
+    and last quarters); settled when it decayed back towards the rest point (late < early and late
+    below the start's ``NUDGE``: a decay however slow, so that a short T decides as a long one) or stays
+    below ``SETTLE_FLOOR``; not when it grew, ended further off
     than it started (a mode that grew, then wound the arm elsewhere), held (a limit cycle) or the run
     diverged."""
     notes = [] if notes is None else notes  # the step-size guard's words, appended
@@ -316,7 +319,11 @@ def settles(scenario, jla: bool, points: list, base: ArmParams, env: Environment
         for w in seen:
             if not issubclass(w.category, StepSizeWarning):
                 warnings.warn_explicit(w.message, w.category, w.filename, w.lineno)
-        notes.extend(dict.fromkeys(str(w.message) for w in seen if issubclass(w.category, StepSizeWarning)))
+        coarse = list(dict.fromkeys(str(w.message) for w in seen if issubclass(w.category, StepSizeWarning)))
+        if coarse:
+            notes.append("where h is coarse for the wall (below), the plant's RK4 step itself damps or amplifies the "
+                         "contact mode: rho there is that of the RK4 model, as are the simulations")
+        notes.extend(coarse)
     out = []
     for (_, _, eq), r in zip(points, runs):
         if r.diverged is not None:
@@ -327,7 +334,7 @@ def settles(scenario, jla: bool, points: list, base: ArmParams, env: Environment
         early, late = float(np.max(dev[N // 4:N // 2])), float(np.max(dev[3 * N // 4:]))
         if not (math.isfinite(early) and math.isfinite(late)):
             out.append((False, "not finite", early, late))
-        elif late < SETTLE_FLOOR or (late < 0.5 * early and late < NUDGE):
+        elif late < SETTLE_FLOOR or (late < early and late < NUDGE):
             out.append((True, "decayed", early, late))
         elif late > early:
             out.append((False, "grew", early, late))
@@ -338,29 +345,38 @@ def settles(scenario, jla: bool, points: list, base: ArmParams, env: Environment
     return out
 
 
+def draws_metrics(scenario, jla: bool, draws: list, threads: int = 2, t_settle: float | None = None,
+                  **overrides) -> dict:
+    """The scenario's runs over ``draws`` (one dict of overrides each, on top of ``overrides``), their
+    metrics reduced in the generated loop (``simulate_batch(..., metrics=True)``, uncertain plant):
+    {"runs", "diverged" (how many), "tracking_mm" and "force_err_N" (each run's tracking metric and
+    force metric from t_settle, NaN where it diverged), "p50_..." and "p95_..." over the runs that did
+    not diverge}. The step-size guard's warnings for the stiff walls are kept out (``settles``)."""
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", StepSizeWarning)
+        runs = simulate_batch(scenario, draws, jla=jla, uncertain_plant=True, on_divergence="keep", metrics=True,
+                              threads=threads, t_settle=t_settle, **{k: v for k, v in overrides.items() if k != "plant"})
+    ok = [r.diverged is None for r in runs]
+    out = {"runs": len(runs), "diverged": int(len(runs) - sum(ok)),
+           "tracking_mm": np.array([r.tracking * 1e3 if k else math.nan for r, k in zip(runs, ok)]),
+           "force_err_N": np.array([r.force_rms if k else math.nan for r, k in zip(runs, ok)])}
+    for name in ("tracking_mm", "force_err_N"):
+        for q in (50, 95):
+            out[f"p{q}_{name}"] = float(np.nanpercentile(out[name], q)) if any(ok) else math.nan
+    return out
+
+
 def monte_carlo(scenario="hic", jla: bool = True, env: EnvironmentRange | None = None, count: int = 1000,
                 seed: int = 12345, threads: int = 2, **overrides) -> dict:
     """The scenario on the device loop (``sampling="tick"``) over ``count`` environments drawn from
     ``env`` (``EnvironmentRange.draws``: walls, wall damping, delays, each link's mass and inertia,
-    force noise; seeded), each run's metrics reduced in the generated loop: {"runs", "seed",
-    "diverged" (how many), "tracking_mm" and "force_err_N" (each run's tracking metric and force
-    metric from t = 0.5 s, NaN where it diverged), "p50_..." and "p95_..." over the runs that did
-    not diverge}. The step-size guard's warnings for the stiff walls are kept out (``settles``)."""
+    force noise; seeded): ``draws_metrics``' record (the force metric from 0.5 s) with the "seed" and
+    each draw's "K_e" (N/m) and "delay_ms"."""
     env = EnvironmentRange() if env is None else env
     ov = {k: v for k, v in overrides.items() if k != "sampling"}
     run = prepare(scenario, jla, {**ov, "sampling": "tick"})
-    draws = env.draws(count, seed, run.plant or run.ctrl, float(run.args["h"][0]), run.N)
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore", StepSizeWarning)
-        runs = simulate_batch(scenario, draws, jla=jla, uncertain_plant=True, on_divergence="keep", metrics=True,
-                              threads=threads, sampling="tick", **{k: v for k, v in ov.items() if k != "plant"})
-    ok = [r.diverged is None for r in runs]
-    track = np.array([r.tracking * 1e3 if k else math.nan for r, k in zip(runs, ok)])
-    force = np.array([r.force_rms if k else math.nan for r, k in zip(runs, ok)])
-    out = {"runs": int(count), "seed": int(seed), "diverged": int(len(runs) - sum(ok)), "tracking_mm": track,
-           "force_err_N": force, "K_e": np.array([d["K_e"] for d in draws]),
-           "delay_ms": np.array([d["F_delay"] * float(run.args["h"][0]) * 1e3 for d in draws])}
-    for name, v in (("tracking_mm", track), ("force_err_N", force)):
-        for q in (50, 95):
-            out[f"p{q}_{name}"] = float(np.nanpercentile(v, q)) if any(ok) else math.nan
-    return out
+    h = float(run.args["h"][0])
+    draws = env.draws(count, seed, run.plant or run.ctrl, h, run.N)
+    out = draws_metrics(scenario, jla, draws, threads, sampling="tick", **ov)
+    return {**out, "seed": int(seed), "K_e": np.array([d["K_e"] for d in draws]),
+            "delay_ms": np.array([d["F_delay"] * h * 1e3 for d in draws])}
