@@ -189,7 +189,8 @@ def _cmd_tune(args) -> int:
         raise
     staged.commit()
     mb, ma = r.metrics_before, r.metrics_after
-    print(f"{label}: IPOPT {r.status} in {r.seconds:.1f} s ({len(r.iterations.get('obj', []))} iterations, "
+    picked = " (the result: the cheapest point seen that holds the range)" if r.certificate and not r.success else ""
+    print(f"{label}: IPOPT {r.status}{picked} in {r.seconds:.1f} s ({len(r.iterations.get('obj', []))} iterations, "
           f"{r.evaluations} evaluations; code built in {r.build_seconds:.1f} s)")
     force = (f"{force_metric_name(r.t_settle)} {mb['force_err_N']:.4g} -> {ma['force_err_N']:.4g} N, "
              if 0.0 in before.scenario.S else "")
@@ -383,10 +384,12 @@ def _cmd_stability(args) -> int:
             w.writeheader()
             w.writerows(rows)
         fig = stability_figure(m)
-        fig.savefig(folder / "stability.png", dpi=110)
+        fig.savefig(folder / "stability.png", dpi=110, bbox_inches="tight")
         plt.close(fig)
     ag = m.agreement()
-    print(f"{m.label}: {len(m.points)} points over {source} range with the flags over it, in {m.seconds:.1f} s")
+    flags = any(getattr(args, k) is not None for k in ("walls", "wall_damping", "delays", "mass_spread", "noise"))
+    print(f"{m.label}: {len(m.points)} points over {source} range{' with the flags over it' if flags else ''}, "
+          f"in {m.seconds:.1f} s")
     print(f"  {m.verdict()}")
     if not m.holds:
         print(f"  why: {m.why()}")

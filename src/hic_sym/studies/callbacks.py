@@ -106,7 +106,7 @@ class Gradient(ca.Callback):
 
 
 class Margins(ca.Callback):
-    """IPOPT's constraints of a range tuning: x (log of the free entries) -> the top |lambda| at each
+    """IPOPT's constraints of a range tuning: x (log of the free entries) -> the top ``|lambda|`` at each
     of ``margins``' points (``margin.MarginConstraints``), with their Jacobian in x (the eigenvalue
     sensitivities times exp(x)); each point's worst rho goes to the progress line."""
 

@@ -65,8 +65,8 @@ def jury_stable(coeffs) -> bool:
     Notes
     -----
     The Jury table's rows, as the Schur-Cohn recursion: with p(z) = a_0 z^n + ... + a_n and its reverse
-    p*(z) = z^n p(1/z), the product of the roots is |a_n / a_0|, so |a_n| >= |a_0| means a root on or
-    outside the circle. Otherwise |a_n p*| < |a_0 p| on |z| = 1, and by Rouche a_0 p - a_n p* has as many roots
+    p*(z) = z^n p(1/z), the product of the roots is ``|a_n / a_0|``, so ``|a_n|`` >= ``|a_0|`` means a root on or
+    outside the circle. Otherwise ``|a_n p*|`` < ``|a_0 p|`` on ``|z|`` = 1, and by Rouche a_0 p - a_n p* has as many roots
     inside as p; its constant term is zero, so (a_0 p - a_n p*) / z, of degree n - 1, is stable iff p is.
     Each row is rescaled to its largest coefficient (the test is scale-free) so that no row under/overflows.
     """
@@ -188,7 +188,7 @@ def _parametric_map(k: int, substeps: int) -> ca.Function:
 
 
 def colgate_passive(b, K, B, T) -> bool:
-    """The Colgate-Schenkel sufficient condition for the sampled virtual wall to be passive: b > K T / 2 + |B|.
+    """The Colgate-Schenkel sufficient condition for the sampled virtual wall to be passive: b > K T / 2 + ``|B|``.
 
     J. E. Colgate and G. Schenkel, "Passivity of a class of sampled-data systems: application to haptic
     interfaces", J. Robotic Systems 14(1), 1997. b: physical damping (N s/m, >= 0); K: the wall's stiffness

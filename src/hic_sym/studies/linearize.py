@@ -96,7 +96,7 @@ def device_step(ctrl: ArmParams, plant: ArmParams | None = None) -> ca.Function:
 @dataclass(frozen=True)
 class Equilibrium:
     """A fixed point of the device loop's map: the state ``z`` (``device_step``'s), the hand's position
-    ``x`` (m) and force on the wall ``F_e`` (N), the residual |z_next - z| of the map there."""
+    ``x`` (m) and force on the wall ``F_e`` (N), the residual ``|z_next - z|`` of the map there."""
 
     z: np.ndarray
     x: np.ndarray
@@ -252,7 +252,7 @@ CONTINUATION = 8
 """Where Newton from the analytic rest point fails (a plant far off the controller's model under
 gravity), the plant's inertia is moved to its own in 8 steps from the controller's, Newton at each."""
 FIXED_POINT_TOL = 1e-9
-"""A fixed point's largest residual |f(z) - z| (rad, rad/s, N, N m a tick): Newton reaches ~1e-13."""
+"""A fixed point's largest residual ``|f(z) - z|`` (rad, rad/s, N, N m a tick): Newton reaches ~1e-13."""
 PATH_SUBSTEPS = 16
 """Rest poses along the path are followed by continuation: Newton from the pose at the last of 16
 intermediate reference points between two operating points (a 10 cm jump of x_d in one Newton solve

@@ -4,8 +4,8 @@ hands IPOPT as rho_i(theta) <= 1 - margin when it tunes for a range; ``screen``,
 ``range_samples``, the range's draws as the robust cost's samples; ``range_pick`` and
 ``held_out_check``, the choice of the result among the points IPOPT saw.
 
-The gradient of a point's rho = |lambda| (its top eigenvalue) is the first-order eigenvalue
-sensitivity d|lambda| = Re(conj(lambda) / |lambda| w^H dA v / (w^H v)) (w, v its left and right
+The gradient of a point's rho = ``|lambda|`` (its top eigenvalue) is the first-order eigenvalue
+sensitivity, ``d|lambda| = Re(conj(lambda) / |lambda| w^H dA v / (w^H v))`` (w, v its left and right
 eigenvectors), with dA/dtheta from CasADi's forward AD through the one-step map
 (``studies.linearize.device_step``); where two eigenvalues of equal modulus lead (a complex pair) both
 give the same. The rest points are found once, at the starting gains: at a rest point the law's
@@ -38,12 +38,12 @@ _SIGNATURE = STEP_INPUTS[1 + len(GAIN_NAMES):]  # the map's inputs after z and t
 
 
 class MarginConstraints:
-    """The margin's constraints: ``radii(theta)``, the top |lambda| at each point (theta: every gain
+    """The margin's constraints: ``radii(theta)``, the top ``|lambda|`` at each point (theta: every gain
     input stacked in ``GAIN_NAMES`` order, ``cost.theta_of``), and ``jacobian(theta)``, the same with
     d rho_i / d theta (the module's eigenvalue sensitivity).
 
     The points: the range's corners (``EnvironmentRange.grid(3, 2)``: three walls, both delay bounds,
-    the mass scales) and the scenario's own wall without delay, each at ``n_path`` frozen points of the
+    the mass scales) and the scenario's own wall without delay (where the range holds it), each at ``n_path`` frozen points of the
     reference (``linearize.path_points``), the rest points found at the run's gains."""
 
     def __init__(self, run, env: EnvironmentRange, margin: float, n_path: int = 4):
@@ -62,7 +62,8 @@ class MarginConstraints:
         self.n = step.sparsity_in(0).numel()
         fixed = {k: np.asarray(a[k], dtype=float).ravel() for k in (*GAIN_NAMES, *TICK_PARAMS, "tank")}
         y_wall, K_own, B_own = (float(v) for v in a["wall"][:3])
-        points = env.grid(3, 2) + [GridPoint(K_own, B_own, 0.0, 1.0)] * (K_own > 0)
+        own = K_own > 0 and env.walls[0] <= K_own <= env.walls[1]  # the scenario's contact, where the range has it
+        points = env.grid(3, 2) + [GridPoint(K_own, B_own, 0.0, 1.0)] * own
         self.points, self.args = [], []
         ops = path_points(a["ref"], run.N * h, n_path)
         poses = {}
@@ -93,14 +94,14 @@ class MarginConstraints:
         return mode_words(g.K_e, g.delay_ms, g.mass_scale, abs(float(np.angle(top))) / (2 * math.pi * h), rho[i], h)
 
     def radii(self, theta) -> np.ndarray:
-        """The top |lambda| at each point (no gradient: one mapped call of the map's Jacobian)."""
+        """The top ``|lambda|`` at each point (no gradient: one mapped call of the map's Jacobian)."""
         m, n = len(self.args), self.n
         cols = [np.column_stack([np.ravel(a[j]) for a in self.args]) for j in range(len(self.args[0]))]
         A = np.asarray(self._A.map(m)(cols[0], np.asarray(theta, dtype=float), *cols[1:]))  # n x (n m)
         return np.array([float(np.max(np.abs(np.linalg.eigvals(A[:, i * n:(i + 1) * n])))) for i in range(m)])
 
     def jacobian(self, theta) -> tuple[np.ndarray, np.ndarray]:
-        """(rho, d rho / d theta): each point's top |lambda| and its gradient, one row a point."""
+        """(rho, d rho / d theta): each point's top ``|lambda|`` and its gradient, one row a point."""
         theta = np.asarray(theta, dtype=float)
         rho, jac = np.zeros(len(self.args)), np.zeros((len(self.args), len(theta)))
         for i, (z, *rest) in enumerate(self.args):

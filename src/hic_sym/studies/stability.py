@@ -58,9 +58,9 @@ SETTLE_FLOOR = 1e-9
 point is found to ~1e-13 and the plant's rounding over 4000 RK4 steps is ~1e-14, so 1e-9 is settled
 to rounding, far below any oscillation a sensor could see."""
 SETTLE_VELOCITY_S = 0.01
-"""The joint rates' weight (s) in the deviation |q - q*| + 0.01 s |dq|: a 1 rad/s rate counts as 10 mrad."""
+"""The joint rates' weight (s) in the deviation ``|q - q*|`` + 0.01 s ``|dq|``: a 1 rad/s rate counts as 10 mrad."""
 EXCLUDE_BAND = 0.02
-"""Points with |rho - 1| <= 0.02 are not counted in the prediction's agreement with simulation: so near
+"""Points with ``|rho - 1|`` <= 0.02 are not counted in the prediction's agreement with simulation: so near
 the boundary the decay or growth over the simulated seconds is too slow, or too nonlinear, to decide."""
 
 
@@ -293,7 +293,7 @@ def settles(scenario, jla: bool, points: list, base: ArmParams, env: Environment
     behaviour, the prediction's (the landing from free space and the torque's ramp at the device's
     rate limit are large signals: the tuner's cost and the Monte Carlo see them). ``points``:
     (GridPoint, OperatingPoint, Equilibrium) each. Per point (settled, why, early, late): the
-    deviation |q - q*| + ``SETTLE_VELOCITY_S`` |dq| (max over joints, its largest over the run's second
+    deviation ``|q - q*|`` + ``SETTLE_VELOCITY_S`` ``|dq|`` (max over joints, its largest over the run's second
     and last quarters); settled when it decayed back towards the rest point (late < early and late
     below the start's ``NUDGE``: a decay however slow, so that a short T decides as a long one) or stays
     below ``SETTLE_FLOOR``; not when it grew, ended further off
@@ -350,7 +350,7 @@ def draws_metrics(scenario, jla: bool, draws: list, threads: int = 2, t_settle: 
     """The scenario's runs over ``draws`` (one dict of overrides each, on top of ``overrides``), their
     metrics reduced in the generated loop (``simulate_batch(..., metrics=True)``, uncertain plant):
     {"runs", "diverged" (how many), "tracking_mm" and "force_err_N" (each run's tracking metric and
-    force metric from t_settle, NaN where it diverged), "p50_..." and "p95_..." over the runs that did
+    force metric from t_settle, NaN where it diverged), ``p50_<metric>`` and ``p95_<metric>`` over the runs that did
     not diverge}. The step-size guard's warnings for the stiff walls are kept out (``settles``)."""
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", StepSizeWarning)

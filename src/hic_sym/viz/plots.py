@@ -206,6 +206,8 @@ def stability_figure(smap, title: str | None = None):
         ax.grid(True, alpha=0.3)
     axes[0][0].set_ylabel("force-sensor delay (ms)")
     fig.colorbar(sc, ax=axes[0].tolist(), label=f"margin 1 - rho (required > {smap.margin:g})")
-    fig.suptitle(title or f"{smap.label}: {'holds' if smap.holds else 'does NOT hold'} the range "
-                 f"(worst rho {smap.worst.rho:.4f}); o settled, x did not, . not simulated", fontsize=9)
+    band = smap.agreement()["excluded"]
+    fig.suptitle((title or f"{smap.label}: {'holds' if smap.holds else 'does NOT hold'} the range "
+                  f"(worst rho {smap.worst.rho:.4f})") + f"; o settled, x did not, . not simulated; {band} of "
+                 f"{len(pts)} points within 0.02 of rho = 1 (prediction and simulation not compared there)", fontsize=9)
     return fig
