@@ -11,7 +11,7 @@ import numpy as np
 from hic_sym.progress import note
 from hic_sym.studies.cost import LogSpaceTuner
 
-__all__ = ["Objective", "Gradient", "Iterations", "Margins", "MarginJacobian"]
+__all__ = ["Objective", "Jacobian", "Iterations", "Margins"]
 
 
 class Objective(ca.Callback):
@@ -42,7 +42,7 @@ class Objective(ca.Callback):
         return True
 
     def get_jacobian(self, name, inames, onames, opts):
-        self._jac = Gradient(name, self.tuner, opts)
+        self._jac = Jacobian(name, self.tuner.n_free, 1, self.tuner.g, opts)
         return self._jac
 
 
@@ -83,10 +83,13 @@ class Iterations(ca.Callback):
         return [0]
 
 
-class Gradient(ca.Callback):
-    def __init__(self, name, tuner: LogSpaceTuner, opts):
+class Jacobian(ca.Callback):
+    """The Jacobian IPOPT asks a callback for: (x, the callback's output) -> d output / dx, ``rows`` x
+    ``n_free``, from ``fn(x)`` (the objective's gradient row, the margins' sensitivities)."""
+
+    def __init__(self, name, n_free: int, rows: int, fn, opts):
         ca.Callback.__init__(self)
-        self.tuner = tuner
+        self.n_free, self.rows, self.fn = n_free, rows, fn
         self.construct(name, {**opts, "enable_fd": False})
 
     def get_n_in(self):
@@ -96,13 +99,13 @@ class Gradient(ca.Callback):
         return 1
 
     def get_sparsity_in(self, i):
-        return ca.Sparsity.dense(self.tuner.n_free, 1) if i == 0 else ca.Sparsity.dense(1, 1)
+        return ca.Sparsity.dense(self.n_free, 1) if i == 0 else ca.Sparsity.dense(self.rows, 1)
 
     def get_sparsity_out(self, i):
-        return ca.Sparsity.dense(1, self.tuner.n_free)
+        return ca.Sparsity.dense(self.rows, self.n_free)
 
     def eval(self, arg):
-        return [self.tuner.g(np.asarray(arg[0]).ravel()).reshape(1, -1)]
+        return [np.reshape(self.fn(np.asarray(arg[0]).ravel()), (self.rows, self.n_free))]
 
 
 class Margins(ca.Callback):
@@ -138,30 +141,9 @@ class Margins(ca.Callback):
         return True
 
     def get_jacobian(self, name, inames, onames, opts):
-        self._jac = MarginJacobian(name, self, opts)
+        self._jac = Jacobian(name, self.tuner.n_free, self.m, self._jacobian, opts)
         return self._jac
 
-
-class MarginJacobian(ca.Callback):
-    def __init__(self, name, margins: Margins, opts):
-        ca.Callback.__init__(self)
-        self.parent = margins
-        self.construct(name, {**opts, "enable_fd": False})
-
-    def get_n_in(self):
-        return 2
-
-    def get_n_out(self):
-        return 1
-
-    def get_sparsity_in(self, i):
-        return ca.Sparsity.dense(self.parent.tuner.n_free, 1) if i == 0 else ca.Sparsity.dense(self.parent.m, 1)
-
-    def get_sparsity_out(self, i):
-        return ca.Sparsity.dense(self.parent.m, self.parent.tuner.n_free)
-
-    def eval(self, arg):
-        x = np.asarray(arg[0]).ravel()
-        tuner = self.parent.tuner
-        _, jac = self.parent.margins.jacobian(tuner.theta(x))
-        return [jac[:, tuner.idx] * np.exp(x)]  # chain rule through theta = exp(x)
+    def _jacobian(self, x):
+        _, jac = self.margins.jacobian(self.tuner.theta(x))
+        return jac[:, self.tuner.idx] * np.exp(x)  # chain rule through theta = exp(x)

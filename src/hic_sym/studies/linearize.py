@@ -60,11 +60,13 @@ def state_size(n: int) -> int:
     return 2 * n + 2 * N_DELAY + 2 + n
 
 
+@functools.lru_cache(maxsize=8)
 def device_step(ctrl: ArmParams, plant: ArmParams | None = None) -> ca.Function:
     """``device_step(z, gains..., wall, x_d, F_d, F_delay, dt, f_c, dtau_max, k_stale, tank, inertial)
     -> z_next, A``: one period of the device loop (the module's docstring) for the controller's arm
     ``ctrl`` and a plant with ``plant``'s lengths (None: the controller's) whose masses, centres of
-    mass and inertias are the input ``inertial`` (``arm.model.inertial_vector``); A = dz_next/dz."""
+    mass and inertias are the input ``inertial`` (``arm.model.inertial_vector``); A = dz_next/dz. Kept
+    per arm pair (the certificate, the tuner's constraints and its final certificate share one)."""
     plant = ctrl if plant is None else plant
     n = ctrl.n
     z = ca.SX.sym("z", state_size(n))

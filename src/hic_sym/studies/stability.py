@@ -14,13 +14,11 @@ landing from free space onto the wall is what the simulations (and the tuner's c
 
 from __future__ import annotations
 
-import functools
 import math
 import time
 import warnings
 from dataclasses import dataclass
 
-import casadi as ca
 import numpy as np
 
 from hic_sym.arm.params import ArmParams
@@ -182,11 +180,6 @@ class StabilityMap:
                  "agrees": "" if p.agrees is None else int(p.agrees)} for p in self.points]
 
 
-@functools.lru_cache(maxsize=8)
-def _step_for(ctrl: ArmParams, plant: ArmParams) -> ca.Function:
-    return device_step(ctrl, plant)
-
-
 def stability_map(scenario="hic", jla: bool = True, env: EnvironmentRange | None = None, n_walls: int = 5,
                   n_delays: int = 4, n_path: int = 4, margin: float = DEFAULT_MARGIN, simulate: bool = True,
                   threads: int = 2, **overrides) -> StabilityMap:
@@ -210,7 +203,7 @@ def stability_map(scenario="hic", jla: bool = True, env: EnvironmentRange | None
     h = float(a["h"][0])
     env.check_steps(h)
     ctrl, base = run.ctrl, run.plant or run.ctrl
-    step = _step_for(ctrl, base)
+    step = device_step(ctrl, base)
     n = ctrl.n
     fixed = {k: np.asarray(a[k], dtype=float).ravel() for k in (*GAIN_NAMES, *TICK_PARAMS, "tank")}
     y_wall = float(a["wall"][0])

@@ -343,7 +343,7 @@ def tune(scenario="hic", jla: bool = True, free=("W_v", "B_d", "K_d", "M_d"), bo
             why = margins.worst_words(found["best_theta"], float(run.args["h"][0]))
             raise TuneError(f"no gains within the bounds hold margin {margin:g} over {env.describe()}: of "
                             f"{found['count']} screened gain sets none did; the most stable one fails {why} "
-                            "(widen the bounds, free more gains, or narrow the range)", "Infeasible_Range", {},
+                            "(widen the bounds, free more gains, or narrow the range)", RANGE_FAILURES[0], {},
                             math.inf)
         x0 = found["x"]
     build_seconds = time.perf_counter() - t_build
@@ -403,7 +403,7 @@ def tune(scenario="hic", jla: bool = True, free=("W_v", "B_d", "K_d", "M_d"), bo
             (lambda tuned: held_out_check(scenario, jla, tests, sim_kw, tuned, t_settle, seed + 1)) if tests else None)
         if isinstance(picked, list):  # what each candidate failed: no gains are handed over
             raise TuneError(f"no tuned gains hold the range, so none are given: of the {len(picked)} cheapest points "
-                            f"that hold margin {margin:g} at its corners, {'; '.join(picked)}", "Unstable_Over_Range",
+                            f"that hold margin {margin:g} at its corners, {'; '.join(picked)}", RANGE_FAILURES[1],
                             {}, math.inf, advice=("narrow the range (--walls, --delays, --mass-spread)",
                                                   "free more gains", "widen the bounds"),
                             iterations=int(stats.get("iter_count", 0)))
