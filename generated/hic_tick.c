@@ -1440,4 +1440,4 @@ CASADI_SYMBOL_EXPORT int hic_tick_work_bytes(casadi_int *sz_arg, casadi_int* sz_
 
 /* hic_sym: SHA-256 of the inputs these sources were generated from */
 CASADI_SYMBOL_EXPORT const char* hic_tick_source_hash(void);
-const char* hic_tick_source_hash(void) { return "8bf55772ddac46a4daa2012b8a59160391cd536c5902eb4a932131f65d14d44d"; }
+const char* hic_tick_source_hash(void) { return "0a0e785cb4421bbae21e1b9f71f1e4deb8141c2a7672dbf2f725618e3a6d7df0"; }

@@ -146,9 +146,9 @@ def test_export_c_compiles_and_agrees_with_the_controller(tmp_path, capsys):
     assert {"hic_controller.c", "hic_controller.h", "hic_tick.c", "hic_tick.h", "hic_tick_f32.c", "hic_tick_f32.h",
             "manifest.json", "README.md"} <= names
     manifest = json.loads((out / "manifest.json").read_text())
-    assert manifest["export"]["gains_default"]["W_v"] == [5.0, 5.0, 5.0]
+    assert manifest["export"]["defaults"]["W_v"] == [5.0, 5.0, 5.0]
     readme = (out / "README.md").read_text()
-    assert "| 13 | `W_v` | 3 | 5, 5, 5 |" in readme and "-mfpu=fpv4-sp-d16 -mfloat-abi=hard" in readme
+    assert "| 13 | `W_v` | 3 | 5.0, 5.0, 5.0 | --gain |" in readme and "-mfpu=fpv4-sp-d16 -mfloat-abi=hard" in readme
     libs = {}
     for unit, extra in (("hic_controller", []), ("hic_tick", []), ("hic_tick_f32", ["-Wdouble-promotion"])):
         so = tmp_path / f"{unit}.so"

@@ -273,7 +273,7 @@ def test_the_fmu_builds_from_its_own_sources(fmus, tmp_path, float32):
 def test_export_fmu_refuses_bad_input(tmp_path):
     with pytest.raises(ValueError, match="path must name a .fmu file"):
         export_fmu(tmp_path / "x.zip")
-    with pytest.raises(ValueError, match="'nope' is not a gain"):
+    with pytest.raises(ValueError, match="'nope' is no gain, tick parameter or tank parameter"):
         export_fmu(tmp_path / "x.fmu", gains={"nope": 1.0})
     with pytest.raises(ValueError, match="float32 must be True or False"):
         export_fmu(tmp_path / "x.fmu", float32="yes")

@@ -17,6 +17,8 @@ from hic_sym.options import (
     arm_from_args,
     arm_options,
     env_from_args,
+    export_overrides,
+    export_scenario,
     gains_from_args,
     gains_record,
     key_values,
@@ -311,43 +313,37 @@ def _cmd_export(args) -> int:
     if args.float32 and args.what != "fmu":
         raise ValueError("--float32 is for 'export fmu' (export c writes both precisions)")
     arm = arm_from_args(args)
-    gains = gains_from_args(args, 3 if arm is None else arm.n)
-    if args.gains and not _stable_for_export(args, arm):
+    record = gains_record(args.gains) if args.gains else {}
+    scenario = export_scenario(args, record)
+    overrides, origin = export_overrides(args, 3 if arm is None else arm.n)
+    if args.gains and not _stable_for_export(args, arm, record, scenario):
         return 1
     if args.what == "fmu":
         from hic_sym.codegen.fmu import export_fmu
 
-        out = export_fmu(args.out, arm, gains, float32=args.float32)
+        out = export_fmu(args.out, arm, overrides, float32=args.float32, scenario=scenario, origin=origin)
         print(f"exported the tick as an FMI 2.0 co-simulation FMU ({out['model_identifier']}, "
               f"{len(out['variables'])} variables, hash {out['source_hash'][:12]}) -> {args.out}")
         return 0
     with Staged() as staged:
-        manifest = export_c(staged.folder(args.out), arm, gains)
+        manifest = export_c(staged.folder(args.out), arm, overrides, scenario, origin)
     files = sorted(p.name for p in Path(args.out).iterdir() if p.is_file())
-    print(f"exported the controller and the tick (hash {manifest['source_hash'][:12]}) -> {args.out}: {', '.join(files)}")
+    print(f"exported the controller and the tick (hash {manifest['source_hash'][:12]}) -> {args.out}: {', '.join(files)}; "
+          f"defaults: {manifest['export']['source']}")
     return 0
 
 
-def _stable_for_export(args, arm) -> bool:
+def _stable_for_export(args, arm, record, scenario) -> bool:
     """Whether the gains file's gains hold its recorded range (or, without one, the scenario's; said
     so) on the device loop: the stability map of ``hic-sym stability``, printed when they do not.
     ``--allow-unstable`` exports them anyway, saying so."""
     from hic_sym.studies.stability import stability_map
 
-    record = gains_record(args.gains)
-    scenario = args.scenario_file or record.get("scenario_file") or record.get("scenario") or "hic"
-    if scenario not in ("ic", "hic") and not (args.scenario_file or record.get("scenario_file")):
-        raise ValueError(f"{args.gains}: its scenario {scenario!r} is not one of the paper's and the file records no "
-                         "scenario_file: give the scenario the gains are for with --scenario-file")
-    if isinstance(scenario, str) and scenario not in ("ic", "hic"):
-        from hic_sym.sim.scenario_file import load_scenario_file
-
-        scenario = load_scenario_file(scenario)
     env, margin, source = env_from_args(args, scenario, record)
     if not record.get("environment"):
         print(f"hic-sym: note: {args.gains} records no environment range: checked against {source} range", file=sys.stderr)
     ov = {**({"ctrl": arm} if arm is not None else {}), **gains_from_args(args, 3 if arm is None else arm.n)}
-    m = stability_map(scenario, bool(record.get("jla", True)), env=env, margin=margin, **ov)
+    m = stability_map(scenario, scenario.jla, env=env, margin=margin, **ov)
     if m.holds:
         print(f"checked: {m.verdict()}")
         return True
@@ -399,6 +395,24 @@ def _cmd_stability(args) -> int:
         print(f"  note: {text}")
     print(f"wrote {out / 'stability.csv'} and {out / 'stability.png'}")
     return 0 if m.holds else 1
+
+
+def _export_command(sub, parents) -> None:
+    """The ``export`` subcommand's parser (``export c`` or ``export fmu``)."""
+    ex = sub.add_parser("export", parents=parents,
+                        help="the controller and the tick for an arm as C sources, or the tick as an FMU")
+    ex.add_argument("what", choices=("c", "fmu"), help="what to export: c (sources, headers, manifest, README.md) "
+                                                       "or fmu (an FMI 2.0 co-simulation FMU of the tick, docs/fmu.md)")
+    ex.add_argument("--out", required=True, help="the folder to write into (c) or the .fmu file (fmu)")
+    ex.add_argument("--float32", action="store_true", help="fmu: the tick in single precision (hic_tick_f32)")
+    ex.add_argument("--scenario-file", metavar="FILE",
+                    help="the scenario whose S, jla and step h the defaults carry, and the gains are checked on "
+                         "(default: the gains file's)")
+    ex.add_argument("--tick-param", action="append", metavar="NAME=V",
+                    help="a tick parameter's default (f_c, dtau_max, k_stale; dt is the scenario's step h); repeatable")
+    ex.add_argument("--allow-unstable", action="store_true",
+                    help="with --gains: export gains that are not stable over their range (says so)")
+    ex.set_defaults(fn=_cmd_export)
 
 
 def _stability_command(sub, parents) -> None:
@@ -557,17 +571,7 @@ def parser() -> argparse.ArgumentParser:
     sw.add_argument("--no-progress", action="store_true", help="no progress bar")
     sw.set_defaults(fn=_cmd_sweep)
     _stability_command(sub, [run, arm, ranges, quiet])
-    ex = sub.add_parser("export", parents=[arm, ranges, quiet],
-                        help="the controller and the tick for an arm as C sources, or the tick as an FMU")
-    ex.add_argument("what", choices=("c", "fmu"), help="what to export: c (sources, headers, manifest, README.md) "
-                                                       "or fmu (an FMI 2.0 co-simulation FMU of the tick, docs/fmu.md)")
-    ex.add_argument("--out", required=True, help="the folder to write into (c) or the .fmu file (fmu)")
-    ex.add_argument("--float32", action="store_true", help="fmu: the tick in single precision (hic_tick_f32)")
-    ex.add_argument("--scenario-file", metavar="FILE",
-                    help="with --gains: the scenario the gains are checked on (default: the gains file's)")
-    ex.add_argument("--allow-unstable", action="store_true",
-                    help="with --gains: export gains that are not stable over their range (says so)")
-    ex.set_defaults(fn=_cmd_export)
+    _export_command(sub, [arm, ranges, quiet])
     idf = sub.add_parser("identify", parents=[arm_options(gains=False), quiet],
                          help="the arm's base inertial parameters and friction from a log; URDF and report")
     idf.add_argument("log", help="CSV with columns t,q1..qn,tau1..taun at a fixed rate (rad, N m)")

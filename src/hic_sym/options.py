@@ -15,7 +15,8 @@ from pathlib import Path
 from hic_sym.progress import note
 
 __all__ = ["arm_options", "run_options", "range_options", "parse_floats", "parse_joint_limits", "gain_overrides",
-           "arm_from_args", "gains_from_args", "run_from_args", "gains_record", "env_from_args", "Staged"]
+           "arm_from_args", "gains_from_args", "run_from_args", "gains_record", "env_from_args", "export_scenario",
+           "export_overrides", "Staged"]
 
 
 def arm_options(gains: bool = True) -> argparse.ArgumentParser:
@@ -71,6 +72,49 @@ def gains_record(path) -> dict:
     data = json.loads(Path(path).read_text())
     return data if isinstance(data, dict) else {}
 
+
+
+def export_scenario(args, record: dict):
+    """The scenario an export's defaults and stability check are for: ``--scenario-file``, else the
+    gains file's (``record``: its scenario_file, or its scenario's name, with its jla); None with
+    neither (the paper's gains alone). ValueError for a record naming a scenario the package has not."""
+    import dataclasses
+
+    from hic_sym.sim.scenario_file import load_scenario_file
+    from hic_sym.sim.scenarios import scenario as named_scenario
+
+    path = getattr(args, "scenario_file", None) or record.get("scenario_file")
+    if not path and not record:
+        return None
+    name = record.get("scenario") or "hic"
+    if not path and name not in ("ic", "hic"):
+        raise ValueError(f"{args.gains}: its scenario {name!r} is not one of the paper's and the file records no "
+                         "scenario_file: give the scenario the gains are for with --scenario-file")
+    sc = load_scenario_file(path) if path else named_scenario(name)
+    return dataclasses.replace(sc, jla=bool(record["jla"])) if "jla" in record else sc
+
+
+def export_overrides(args, n: int = 3) -> tuple[dict, dict]:
+    """(overrides, origin) for an export: ``--gains FILE``'s (labelled with the file and its hash),
+    ``--gain`` items and ``--tick-param`` items on top, each key with where it came from."""
+    from hic_sym.codegen.export import file_label
+    from hic_sym.control.tick import TICK_PARAMS
+
+    out, origin = {}, {}
+    if getattr(args, "gains", None):
+        from hic_sym.studies.tuning import load_overrides
+
+        file = load_overrides(args.gains)
+        out.update(file)
+        origin.update(dict.fromkeys(file, f"gains file {file_label(args.gains)}"))
+    flags = gain_overrides(getattr(args, "gain", None), n)
+    ticks = key_values(getattr(args, "tick_param", None), "--tick-param")
+    for name in ticks:
+        if name not in TICK_PARAMS[1:]:
+            raise ValueError(f"--tick-param must be NAME=V with NAME one of {', '.join(TICK_PARAMS[1:])}, got {name!r}")
+    out.update({**flags, **ticks})
+    origin.update({**dict.fromkeys(flags, "--gain"), **dict.fromkeys(ticks, "--tick-param")})
+    return out, origin
 
 def env_from_args(args, scenario, record: dict | None = None) -> tuple:
     """(EnvironmentRange, margin, source): the range of the flags (``range_options``) over the gains

@@ -173,18 +173,19 @@ def _renamed(fn: ca.Function, name: str) -> ca.Function:
     return ca.Function(name, sx_in, fn.call(sx_in), fn.name_in(), fn.name_out())
 
 
-def unit_functions(config: BuildConfig, units: tuple[str, ...] = UNITS) -> dict[str, list[ca.Function]]:
-    """The Functions of each generated unit of ``units`` (only those are built)."""
+def unit_functions(config: BuildConfig, units: tuple[str, ...] = UNITS, gains=None) -> dict[str, list[ca.Function]]:
+    """The Functions of each generated unit of ``units`` (only those are built); ``gains``: the law's
+    and the tick's fallback and defaults (``ControllerGains``; default the paper's for the arm)."""
     def closed_loop():
         loop = build_closed_loop(config.ctrl, config.plant, config.uncertain_plant, config.sampling, config.logs)
         return [_renamed(loop.step, "hic_step"), build_horizon(loop, config.N, name="hic_horizon"),
                 *(_renamed(f, f"hic_{f.name()}") for f in build_plant_step(config.plant or config.ctrl)),
                 build_device_horizon(config.ctrl, config.plant, config.N, uncertain_plant=config.uncertain_plant)]
     makers = {
-        "hic_controller": lambda: [build_controller(config.ctrl, name="hic_controller")],
+        "hic_controller": lambda: [build_controller(config.ctrl, gains, name="hic_controller")],
         "hic_model": lambda: [_renamed(f, f"hic_{k}") for k, f in ArmModel(config.ctrl).functions.items()],
         "hic_closed_loop": closed_loop,
-        "hic_tick": lambda: [build_tick(config.ctrl, name="hic_tick")],
+        "hic_tick": lambda: [build_tick(config.ctrl, gains, name="hic_tick")],
     }
     return {u: makers[u]() for u in units}
 
@@ -235,9 +236,10 @@ def generate(config: BuildConfig | None = None, out_dir: Path | None = None, uni
     return write_units(unit_functions(config, units), out_dir, source_hash(config), config.describe())
 
 
-def write_units(units: dict[str, list[ca.Function]], out_dir: Path, digest: str, describe: dict) -> dict:
+def write_units(units: dict[str, list[ca.Function]], out_dir: Path, digest: str, describe: dict, edit=None) -> dict:
     """Generate each unit's C source and header (prefix ``<unit>_``, the hash embedded) and the
-    manifest into ``out_dir``, every file written atomically; returns the manifest."""
+    manifest into ``out_dir``, every file written atomically; returns the manifest. ``edit(unit, src, hdr)
+    -> (src, hdr)`` rewrites a double source before its float32 one (the export's defaults)."""
     files = {}
     with tempfile.TemporaryDirectory() as tmp:
         for unit, fns in units.items():
@@ -252,16 +254,14 @@ def write_units(units: dict[str, list[ca.Function]], out_dir: Path, digest: str,
                 f'const char* {unit}_source_hash(void) {{ return "{digest}"; }}\n'
             ).encode()
             hdr = (Path(tmp) / f"{unit}.h").read_bytes()
+            if edit is not None:
+                src, hdr = (t.encode() for t in edit(unit, src.decode(), hdr.decode()))
             hdr += (f'\n#ifdef __cplusplus\nextern "C" {{\n#endif\n'  # C++ callers link it as C, as the rest
                     f"const char* {unit}_source_hash(void);\n"
                     f'#ifdef __cplusplus\n}} /* extern "C" */\n#endif\n').encode()
             atomic_write(out_dir / f"{unit}.c", src)
             atomic_write(out_dir / f"{unit}.h", hdr)
-            files[unit] = {
-                "sha256": sha256_hex(src),
-                "functions": [fn.name() for fn in fns],
-                "lines": src.count(b"\n"),
-            }
+            files[unit] = {"sha256": sha256_hex(src), "functions": [fn.name() for fn in fns], "lines": src.count(b"\n")}
             if unit in FLOAT32_UNITS:
                 src32 = to_float32(src.decode()).encode()
                 if digest.encode() not in src32:

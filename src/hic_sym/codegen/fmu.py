@@ -29,8 +29,8 @@ import numpy as np
 
 from hic_sym.arm.params import ArmParams
 from hic_sym.codegen.build import BuildError, atomic_write, compiler
-from hic_sym.codegen.export import export_c, export_gains
-from hic_sym.control.law import GAIN_NAMES, STATE_NAMES
+from hic_sym.codegen.export import export_c, export_defaults
+from hic_sym.control.law import STATE_NAMES
 from hic_sym.control.ranges import (
     GAIN_RANGES,
     INPUT_RANGES,
@@ -40,8 +40,7 @@ from hic_sym.control.ranges import (
     TICK_RANGES,
     Range,
 )
-from hic_sym.control.tank import TankParams
-from hic_sym.control.tick import TICK_DEFAULTS, TICK_INPUTS, TICK_OUTPUTS, TICK_PARAMS, build_tick
+from hic_sym.control.tick import TICK_INPUTS, TICK_OUTPUTS, build_tick
 from hic_sym.progress import note
 
 __all__ = ["FMU_OUTPUTS", "FMU_HEADERS", "FmuVariable", "fmu_variables", "fmu_cflags", "export_fmu"]
@@ -255,10 +254,12 @@ def _fmu_readme(variables: list[FmuVariable], model: str, text: str) -> str:
         *rows, ""])
 
 
-def export_fmu(path, params: ArmParams | None = None, gains: dict | None = None, float32: bool = False) -> dict:
+def export_fmu(path, params: ArmParams | None = None, gains: dict | None = None, float32: bool = False,
+               scenario=None, origin="given") -> dict:
     """Write the FMI 2.0 co-simulation FMU of ``params``' tick (default: the paper's arm) to ``path``
-    (a ``.fmu`` file), its parameters' defaults the paper's gains with ``gains`` (overrides by name) on
-    top and the tick's defaults; ``float32``: the tick in single precision (``hic_tick_f32.c``).
+    (a ``.fmu`` file), its parameters' start values ``codegen.export.export_defaults(params, gains,
+    scenario, origin)``, the ones the sources compile in; ``float32``: the tick in single
+    precision (``hic_tick_f32.c``).
     Returns what it wrote: the path, the GUID, the model identifier, the source hash, the variables."""
     params = ArmParams.paper() if params is None else params
     if not isinstance(params, ArmParams):
@@ -271,15 +272,14 @@ def export_fmu(path, params: ArmParams | None = None, gains: dict | None = None,
     if platform.system() != "Linux" or platform.machine() not in ("x86_64", "AMD64"):
         raise ValueError(f"the FMU carries a linux64 binary, built here: this is {platform.system()} "
                          f"{platform.machine()}, not Linux x86_64")
-    g = export_gains(params, gains)  # the parameters' start values, entry by entry (any vector)
+    d = export_defaults(params, gains, scenario, origin)  # the start values, entry by entry (any vector)
     model = "hic_tick_f32" if float32 else "hic_tick"
-    fn = build_tick(params)  # its sizes and names; the values are the FMU's start values, not C defaults
-    defaults = {**{k: getattr(g, k) for k in GAIN_NAMES}, **{k: TICK_DEFAULTS[k] for k in TICK_PARAMS},
-                **TankParams().__dict__}  # the energy tank's parameters: off by default
+    fn = build_tick(params)  # its sizes and names; the values are the FMU's start values
+    defaults = d.values
     variables = fmu_variables(fn, defaults)
     with tempfile.TemporaryDirectory(prefix="hic_fmu.") as tmp:
         tmp = Path(tmp)
-        manifest = export_c(tmp / "c", params)  # the one generator; the FMU sets every input itself
+        manifest = export_c(tmp / "c", params, gains, scenario, origin)  # the one generator
         digest = manifest["source_hash"]
         guid = "{" + str(uuid.uuid5(uuid.NAMESPACE_URL, json.dumps(
             [digest, model, defaults], sort_keys=True, default=list))) + "}"
@@ -296,7 +296,7 @@ def export_fmu(path, params: ArmParams | None = None, gains: dict | None = None,
         text = (f"hic_sym's device tick hic_tick ({'float32' if float32 else 'double'}) for a {params.n}-joint arm "
                 f"({', '.join(params.names())}), source hash {digest[:12]}: each doStep of dt is one tick")
         (tmp / "modelDescription.xml").write_text(
-            _model_description(variables, guid, model, sources, TICK_DEFAULTS["dt"], text))
+            _model_description(variables, guid, model, sources, d.values["dt"][0], text))
         (tmp / "README.md").write_text(_fmu_readme(variables, model, text))
         buf = io.BytesIO()
         with zipfile.ZipFile(buf, "w", zipfile.ZIP_DEFLATED) as z:

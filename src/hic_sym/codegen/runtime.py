@@ -6,8 +6,9 @@ Each ``CFunction`` owns its input, output and work memory, so two instances neve
 instance is guarded by a lock, so calling it from several threads is safe (they take turns). For
 parallel threads, give each its own instance (``copy()``).
 
-Inputs not given keep their previous value; at construction they hold the Function's ``default_in``
-(the arm's default gains, ``ControllerGains.for_arm``). An input or output of CasADi shape
+Inputs not given keep their previous value; at construction they hold the Function's defaults: an
+export's ``<name>_default_vec`` (every entry, ``codegen.export``), else ``default_in`` (the arm's
+default gains, ``ControllerGains.for_arm``). An input or output of CasADi shape
 (nrow, ncol) with ncol > 1 is a numpy array of shape (ncol, nrow), one row per column (per time
 step for the horizon): the same memory, so no copy or transpose. Outputs are views on the
 instance's buffers, overwritten by the next call: copy them to keep them (or call with
@@ -73,8 +74,13 @@ class CFunction:
         # column-major (nrow, ncol) is C-order (ncol, nrow): a row per column, as the results use
         self._in = [np.zeros(r * c, dtype=self.real) for r, c in self.shape_in]
         self._out = [np.zeros(r * c, dtype=self.real) for r, c in self.shape_out]
-        if default_in is not None:
-            for i, buf in enumerate(self._in):
+        default_vec = self._sym(lib, f"{name}_default_vec", required=False)  # an export's (codegen.export)
+        for i, buf in enumerate(self._in):
+            if default_vec is not None:
+                default_vec.restype, default_vec.argtypes = ctypes.c_int, [int_t, ctypes.c_void_p]
+                if default_vec(i, buf.ctypes.data) != 0:
+                    raise RuntimeError(f"{name}_default_vec({i}) failed")
+            elif default_in is not None:
                 buf[:] = default_in(i)
         self.inputs = {k: b for k, b in zip(self.names_in, self._in)}
         self.outputs = {
