@@ -37,7 +37,8 @@ with tempfile.TemporaryDirectory() as tmp:
     out = Path(tmp)
     export_c(out, gains=gains, scenario=scenario("hic"), origin="hic_range_tuned_gains.json")
     (out / "main.c").write_text(MAIN)
-    subprocess.run(["gcc", "-std=c99", "-O2", "-Wall", "-Werror", "main.c", "hic_tick.c", "-o", "main", "-lm"], cwd=out, check=True)
+    cmd = ["gcc", "-std=c99", "-O2", "-Wall", "-Werror", "main.c", "hic_tick.c", "-o", "main", "-lm"]
+    subprocess.run(cmd, cwd=out, check=True)
     tau_c = np.array(subprocess.run([str(out / "main")], capture_output=True, text=True, check=True).stdout.split(), float)
 
 tick = build_tick()  # the same tick in CasADi, the same inputs by name

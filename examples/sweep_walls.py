@@ -16,5 +16,6 @@ batch = [{"wall": hic_sym.WallParams(y_wall=wall.y_wall, K_e=float(k))} for k in
 for gains_label, gains in (("paper", {}), ("stiffer impedance", {"K_d": (6000.0, 6000.0), "B_d": (300.0, 300.0)})):
     runs = hic_sym.simulate_batch("hic", batch, metrics=True, on_divergence="keep", sampling="tick", **gains)
     for k, m in zip(walls, runs):
-        state = f"diverged ({m.diverged})" if m.diverged else f"force error {m.force_rms:.3g} N, tracking {1e3 * m.tracking:.3g} mm"
+        state = (f"diverged ({m.diverged})" if m.diverged
+                 else f"force error {m.force_rms:.3g} N, tracking {1e3 * m.tracking:.3g} mm")
         print(f"{gains_label:18s} K_e {k:8.3g} N/m: {state}")
