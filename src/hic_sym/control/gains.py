@@ -6,10 +6,12 @@ import copy
 import dataclasses
 from dataclasses import dataclass
 
-from hic_sym.arm.params import floats
-from hic_sym.control.ranges import GAIN_RANGES, check_range
+import casadi as ca
 
-__all__ = ["ControllerGains", "gain_sizes", "filled", "scalar_default"]
+from hic_sym.arm.params import floats
+from hic_sym.control.ranges import GAIN_RANGES, check_range, in_range
+
+__all__ = ["ControllerGains", "gain_sizes", "filled", "scalar_default", "valid_or_default", "most_restrictive_limit"]
 
 _PER_JOINT = "n"
 
@@ -147,3 +149,22 @@ def scalar_default(gains: ControllerGains, name: str) -> float:
     if any(x != vals[0] for x in vals):
         raise ValueError(f"{name} = {v!r}: a compiled default must be uniform; pass it as an input instead")
     return float(vals[0])
+
+
+# the law's fallbacks for invalid gains (the safety layer, control.law)
+
+def valid_or_default(g: dict, ok: dict, fallback: ControllerGains, name: str):
+    """The gain where every entry is in its range, else the build's default (SR-3)."""
+    v = getattr(fallback, name)
+    return ca.if_else(ok[name], g[name], ca.DM(list(v) if isinstance(v, tuple) else [v]))
+
+
+def most_restrictive_limit(g: dict, fallback: ControllerGains, name: str = "tau_max"):
+    """A per-joint limit with each invalid entry replaced by the smallest of the valid entries and the
+    build's default for that joint (SR-2): one bad entry never raises a joint's limit above what was
+    configured (with every entry invalid, the build's defaults)."""
+    r, v = GAIN_RANGES[name], g[name]
+    default = getattr(fallback, name)
+    valid = [in_range(r, v[i], ca.floor) for i in range(v.numel())]
+    smallest = ca.mmin(ca.vertcat(*[ca.if_else(k, v[i], ca.inf) for i, k in enumerate(valid)]))
+    return ca.vertcat(*[ca.if_else(k, v[i], ca.fmin(smallest, default[i])) for i, k in enumerate(valid)])

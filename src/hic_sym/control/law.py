@@ -69,7 +69,7 @@ import casadi as ca
 
 from hic_sym.arm.model import ArmModel, spd_solve
 from hic_sym.arm.params import ArmParams
-from hic_sym.control.gains import ControllerGains, gain_sizes, scalar_default
+from hic_sym.control.gains import ControllerGains, gain_sizes, most_restrictive_limit, scalar_default, valid_or_default
 from hic_sym.control.ranges import GAIN_RANGES, INPUT_RANGES, REAL_MAX, in_range
 from hic_sym.control.tank import TankLink, capped_scaling_expr, governed_power_expr
 
@@ -360,12 +360,6 @@ class SafetyLayer:
         return self.tau, self.ddq_cmd, self.x, self.dx, self.Phi, self.z, self.fault, self.w
 
 
-def _valid_or_default(g: dict, ok: dict, fallback: ControllerGains, name: str):
-    """The gain where every entry is in its range, else the build's default (SR-3)."""
-    v = getattr(fallback, name)
-    return ca.if_else(ok[name], g[name], ca.DM(list(v) if isinstance(v, tuple) else [v]))
-
-
 def safety_layer_expr(model: ArmModel, q, dq, x_d, dx_d, ddx_d, F_d, F_e, g: dict,
                       fallback: ControllerGains | None = None, tank: TankLink | None = None) -> SafetyLayer:
     """The law (steps 1-4) inside its safety layer (the module's docstring; docs/safety.md); with a
@@ -377,10 +371,10 @@ def safety_layer_expr(model: ArmModel, q, dq, x_d, dx_d, ddx_d, F_d, F_e, g: dic
     state_ok = ranges_ok_expr(INPUT_RANGES, {"q": q, "dq": dq, "x_d": x_d, "dx_d": dx_d, "ddx_d": ddx_d,
                                              "F_d": F_d, "F_e": F_e})
     inputs_ok = all_ok(state_ok)
-    tau_max = _valid_or_default(g, in_table, fallback, "tau_max")
-    D_safe = _valid_or_default(g, in_table, fallback, "D_safe")
-    F_max = _valid_or_default(g, in_table, fallback, "F_max")
-    w_0 = _valid_or_default(g, in_table, fallback, "w_0")
+    tau_max = most_restrictive_limit(g, fallback)
+    D_safe = valid_or_default(g, in_table, fallback, "D_safe")
+    F_max = valid_or_default(g, in_table, fallback, "F_max")
+    w_0 = valid_or_default(g, in_table, fallback, "w_0")
     # force limit: beyond F_max the force-controlled directions get no desired force
     over = ca.sumsqr(F_e) > F_max * F_max
     F_d_eff = ca.if_else(over, ca.DM.zeros(2), ca.fmin(ca.fmax(F_d, -F_max), F_max))

@@ -191,8 +191,11 @@ def build_tick(params: ArmParams | None = None, gains: ControllerGains | None = 
     tau, latched, clipped = torque_output_expr(tau_rl, layer.tau_safe, tau_max, held)
     # SR-3: latched, the safe torque is commanded on this tick: no rate limit delays it
     saturated = ca.if_else(latched, layer.over_safe > 1, (layer.over_law > 1) + clipped > 0)
+    # SR-8: bit 64 only where the limit changed the torque (beta < 1 alone would report a change
+    # below the torque's resolution, or none at all: dtau = 0 against the 1e-30 floor)
+    rate_limited = (beta < 1) * (ca.mmax(ca.fabs(tau_rl - layer.tau_law)) > 0)
     fault_out = (latched + FAULT_TORQUE_SATURATED * saturated + layer.observed
-                 + FAULT_RATE_LIMITED * (beta < 1) * (1 - latched) + FAULT_STALE_SENSOR * stale)
+                 + FAULT_RATE_LIMITED * rate_limited * (1 - latched) + FAULT_STALE_SENSOR * stale)
     seq_next = ca.if_else(seq_ok, F_seq, seq_prev)
     reset_next = ca.if_else(reset_ok, reset, 1)  # an invalid reset counts as held high
     # the tank, once a tick (latched, the safe torque: the governed actions deliver nothing)

@@ -1,0 +1,87 @@
+"""Issue 38's findings against the tick, both builds (double and float32, the generated C through
+``CFunction``) and the controller: each test fails on the code before its fix.
+
+- SR-2: an invalid entry of the per-joint limit tau_max is replaced by the most restrictive value
+  (the smallest valid entry or the build's default, whichever is smaller), never the build's default
+  for every joint (tau_max = (0.5, NaN, 0.5) with dq1 = 10 gave tau1 = -10 N m, 20 times its limit).
+- SR-8: bit 64 only where the rate limit changed the torque (dtau_max = 1e-30 set it with no change).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from test_safety_spec import BUILDS, DEFAULTS, STATE, call, running_state
+
+import hic_sym
+from hic_sym.control.ranges import GAIN_RANGES
+
+TAU_MAX = GAIN_RANGES["tau_max"]
+DEFAULT_LIMIT = 40.0  # the paper arm's build default per joint (ControllerGains.paper)
+# the scaling keeps the torque at tau_max (1 - 2^-20) (SR-2); float32 rounds the limit itself by
+# 6e-8 relative: 1e-6 relative covers both
+SLACK = 1e-6
+INVALID = [math.nan, math.inf, -math.inf, 0.0, -1.0, float(np.nextafter(TAU_MAX.hi, math.inf)) * 2]
+
+
+def _limits_hold(tau, tau_max) -> bool:
+    """Each joint within what the caller configured: a valid entry its own limit, an invalid one the
+    smallest valid entry (or the default, if smaller)."""
+    valid = [TAU_MAX.lo <= v <= TAU_MAX.hi for v in tau_max]
+    smallest = min([v for v, k in zip(tau_max, valid) if k] + [DEFAULT_LIMIT])
+    bound = [v if k else smallest for v, k in zip(tau_max, valid)]
+    return all(abs(t) <= b * (1 + SLACK) for t, b in zip(tau, bound))
+
+
+@pytest.mark.parametrize("build", list(BUILDS))
+@pytest.mark.parametrize("joint", [0, 1, 2])
+@pytest.mark.parametrize("bad", INVALID)
+def test_sr2_an_invalid_limit_entry_takes_the_most_restrictive_value(build, joint, bad):
+    tau_max = [0.5, 0.5, 0.5]
+    tau_max[joint] = bad
+    dq = [10.0, -10.0, 10.0]  # the safe torque -D_safe dq = 10 N m a joint, 20 times the limits
+    out = call(build, tau_max=tau_max, dq=dq)
+    assert out["latched"][0] == 1  # an invalid gain latches (SR-3)
+    assert np.all(np.abs(out["tau"]) <= 0.5 * (1 + SLACK)), out["tau"]
+    assert np.abs(out["tau"]).max() >= 0.5 * (1 - 1e-5)  # scaled to the limit, not to zero
+
+
+@pytest.mark.parametrize("build", list(BUILDS))
+def test_sr2_seeded_limits_over_every_joint_and_kind_of_invalid_entry(build):
+    """Random valid limits (log-uniform 1e-3..1e3 N m), one or two entries invalid, any joint rates:
+    every joint holds its configured limit, the invalid ones the smallest valid limit."""
+    rng = np.random.default_rng(38)
+    for _ in range(300):
+        tau_max = list(np.exp(rng.uniform(np.log(1e-3), np.log(1e3), 3)))
+        for j in rng.choice(3, size=rng.integers(1, 3), replace=False):
+            tau_max[j] = float(rng.choice(INVALID))
+        dq = list(rng.uniform(-50, 50, 3))
+        out = call(build, tau_max=tau_max, dq=dq)
+        assert _limits_hold(out["tau"], tau_max), (tau_max, dq, out["tau"])
+
+
+def test_sr2_the_controller_takes_the_most_restrictive_value_too():
+    ctrl = hic_sym.controller("compiled")
+    out = ctrl.call({**STATE, "tau_max": [0.5, math.nan, 0.5], "dq": [10.0, -10.0, 10.0]})
+    tau = np.asarray(out["tau"], dtype=float).ravel()
+    assert int(np.asarray(out["fault"]).ravel()[0]) & 1 and np.all(np.abs(tau) <= 0.5 * (1 + SLACK)), tau
+
+
+@pytest.mark.parametrize("build", list(BUILDS))
+def test_sr8_bit_64_only_when_the_rate_limit_changed_the_torque(build):
+    """Settled (the law's torque equal to the last), the smallest dtau_max sets no bit 64: the limit
+    changed nothing; a real step in the demand with the same dtau_max sets it."""
+    tiny = 1.4e-45 if build == "float32" else 1e-30
+    xs = running_state(build, 400)
+    first = call(build, xs, F_seq=401.0)
+    settled = call(build, first["xs_next"], F_seq=402.0, dtau_max=tiny)
+    np.testing.assert_array_equal(settled["tau"], first["tau"])  # nothing to limit
+    assert int(settled["fault"][0]) & 64 == 0, int(settled["fault"][0])
+    step = call(build, first["xs_next"], F_seq=402.0, dtau_max=tiny, x_d=[0.40, 0.13])  # a 2-cm step in x_d
+    assert int(step["fault"][0]) & 64 == 64 and np.array_equal(step["tau"], first["tau"])  # held: limited
+
+
+def test_defaults_are_the_builds():
+    assert list(DEFAULTS["tau_max"]) == [DEFAULT_LIMIT] * 3  # the constant above is the build's
