@@ -1083,4 +1083,4 @@ CASADI_SYMBOL_EXPORT int hic_controller_work_bytes(casadi_int *sz_arg, casadi_in
 
 /* hic_sym: SHA-256 of the inputs these sources were generated from */
 CASADI_SYMBOL_EXPORT const char* hic_controller_source_hash(void);
-const char* hic_controller_source_hash(void) { return "0a7a2b387441a71f066d736fe8a9a9b53c915b47877af13c3ef0a6efa1481f82"; }
+const char* hic_controller_source_hash(void) { return "727f99fd469963af8bf633c6fc64fcab07997c0d260b2dc04c2898e07c6cb65a"; }

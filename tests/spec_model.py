@@ -119,8 +119,9 @@ def tick(inputs: dict, xs) -> Expected:
     seq_ok = accepts(TICK_INPUT_RANGES["F_seq"], seq)
     reset_ok = accepts(TICK_INPUT_RANGES["reset"], reset)
     finite_state = all(accepts(INPUT_RANGES[k], v) for k in INPUT_RANGES for v in _entries(inputs[k]))
-    # SR-6: an advance is a new counter value; no advance for k_stale ticks is stale
-    advanced = seq_ok and seq != s["seq_prev"]
+    # SR-6: an advance is a step forward modulo 2^16 (1 .. 2^15 - 1); only an advance (or the first
+    # reading) moves seq_prev; no advance for k_stale ticks is stale
+    advanced = seq_ok and 1 <= (seq - s["seq_prev"]) % SEQ_MODULUS < SEQ_MODULUS // 2
     count = 0.0 if (not s["started"] or advanced) else min(s["stale_count"] + 1, SEQ_MODULUS - 1)
     stale = accepts(TICK_RANGES["k_stale"], inputs["k_stale"]) and count >= _one(inputs["k_stale"])
     invalid = (not (gains_valid(inputs) and tick_params_valid(inputs) and tank_params_valid(inputs) and finite_state
@@ -129,5 +130,5 @@ def tick(inputs: dict, xs) -> Expected:
     latched = invalid or (s["latch"] == 1 and not rising)
     return Expected(
         latched=latched, invalid=invalid, stale=stale, latch=float(latched),
-        seq_prev=seq if seq_ok else s["seq_prev"], stale_count=count, reset_prev=reset if reset_ok else 1.0,
+        seq_prev=seq if (advanced or (seq_ok and not s["started"])) else s["seq_prev"], stale_count=count, reset_prev=reset if reset_ok else 1.0,
         safe_tau=safe_torque(inputs["dq"], inputs) if latched else None, tau_prev=np.asarray(s["tau_prev"]))

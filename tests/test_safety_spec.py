@@ -592,7 +592,9 @@ class TickMachine(RuleBasedStateMachine):
 
     @rule()
     def wrap(self):
-        self.seq = 65534.0
+        while self.seq < 65533.0:  # forward to the wrap in steps a live counter may take (< 2^15)
+            self.seq = min(self.seq + 30000.0, 65533.0)
+            self._tick(advance=False)
         self._tick()
         self._tick()
 

@@ -5,6 +5,7 @@
   (the smallest valid entry or the build's default, whichever is smaller), never the build's default
   for every joint (tau_max = (0.5, NaN, 0.5) with dq1 = 10 gave tau1 = -10 N m, 20 times its limit).
 - SR-8: bit 64 only where the rate limit changed the torque (dtau_max = 1e-30 set it with no change).
+- SR-6: a counter toggling between two values (a stuck double buffer: 7, 8, 7, 8) is stale.
 """
 
 from __future__ import annotations
@@ -85,3 +86,32 @@ def test_sr8_bit_64_only_when_the_rate_limit_changed_the_torque(build):
 
 def test_defaults_are_the_builds():
     assert list(DEFAULTS["tau_max"]) == [DEFAULT_LIMIT] * 3  # the constant above is the build's
+
+
+@pytest.mark.parametrize("build", list(BUILDS))
+@pytest.mark.parametrize("pattern", [(21.0, 22.0), (65535.0, 0.0), (20.0, 19.0, 18.0)])
+def test_sr6_a_toggling_or_backward_counter_is_stale(build, pattern):
+    """After a live start, a counter that toggles (a stuck double buffer) or runs back never steps
+    forward: stale after k_stale = 10 ticks (bit 32, latched), as a frozen one."""
+    xs = running_state(build, 20)  # counter 1..20, live
+    faults = []
+    for k in range(30):
+        out = call(build, xs, F_seq=pattern[k % len(pattern)] if k else 21.0)
+        xs = out["xs_next"]
+        faults.append(int(out["fault"][0]))
+    first = next(k for k, f in enumerate(faults) if f & 32)
+    assert faults[first] & 1 and first <= 12, faults  # k_stale = 10 ticks after the last advance (21 or 22)
+
+
+@pytest.mark.parametrize("build", list(BUILDS))
+@pytest.mark.parametrize("stride", [1, 3, 32767])
+def test_sr6_a_live_counter_that_skips_forward_is_never_stale(build, stride):
+    """A sensor faster than the tick skips values: any forward step (up to 2^15 - 1) is an advance,
+    across the wrap."""
+    xs = running_state(build, 3)
+    seq = 3
+    for _ in range(200):
+        seq = (seq + stride) % 65536
+        out = call(build, xs, F_seq=float(seq))
+        xs = out["xs_next"]
+        assert int(out["fault"][0]) & 33 == 0, (seq, int(out["fault"][0]))

@@ -17,7 +17,7 @@ hidden globals):
   latch clears only on a rising edge of ``reset`` (0 on the last tick, 1 now) on a tick whose inputs
   are all valid;
 - a stale-sensor watchdog (SR-6): ``F_seq`` is the sensor's counter modulo 2^16 (0..65535); a reading
-  whose counter has not changed for ``k_stale`` ticks is a fault (bit 32);
+  whose counter has not stepped forward for ``k_stale`` ticks is a fault (bit 32);
 - a corrupted state ``xs`` (an entry outside its range) is replaced by the reset state, latched (SR-7);
 - the energy tank (``control.tank``; inputs ``tank``, ``E_t0``, ``E_t_max``, ``E_t_min``,
   ``tank_refill``, valid in ``ranges.TANK_RANGES`` with E_t_min < E_t_max and E_t_min <= E_t0 <=
@@ -162,9 +162,11 @@ def build_tick(params: ArmParams | None = None, gains: ControllerGains | None = 
     link = TankLink(tank_scaling_expr(E_prev, tank_p), tank_budget_expr(E_prev, tank_p, dt), tank_p[0]) if tank else None
     in_ok = ranges_ok_expr(TICK_INPUT_RANGES, {"F_seq": F_seq, "reset": reset})
     seq_ok, reset_ok = in_ok["F_seq"], in_ok["reset"]
-    # SR-6: the watchdog; an advance is a new value of the counter (a non-zero difference modulo
-    # 2^16: both are whole numbers in 0..65535); an invalid F_seq is no new reading
-    advanced = seq_ok * (F_seq != seq_prev)
+    # SR-6: the watchdog; an advance is a step forward of the counter modulo 2^16 (1 .. 2^15 - 1: both
+    # are whole numbers in 0..65535), and only an advance moves seq_prev, so that a counter toggling
+    # between two values (a stuck double buffer) or running back is no new reading; nor is an invalid F_seq
+    step = F_seq - seq_prev + SEQ_MODULUS * (F_seq < seq_prev)
+    advanced = seq_ok * (step >= 1) * (step < SEQ_MODULUS // 2)
     stale_next = ca.if_else(started * (1 - advanced), ca.fmin(stale_count + 1, SEQ_MODULUS - 1), 0)
     stale = (stale_next >= k_stale) * in_k  # (an invalid k_stale is a fault of its own, not a stale sensor)
     # low-pass filter; a non-finite reading (or state) leaves the filter where it was
@@ -196,7 +198,7 @@ def build_tick(params: ArmParams | None = None, gains: ControllerGains | None = 
     rate_limited = (beta < 1) * (ca.mmax(ca.fabs(tau_rl - layer.tau_law)) > 0)
     fault_out = (latched + FAULT_TORQUE_SATURATED * saturated + layer.observed
                  + FAULT_RATE_LIMITED * rate_limited * (1 - latched) + FAULT_STALE_SENSOR * stale)
-    seq_next = ca.if_else(seq_ok, F_seq, seq_prev)
+    seq_next = ca.if_else(advanced + seq_ok * (1 - started) > 0, F_seq, seq_prev)  # the first reading starts it
     reset_next = ca.if_else(reset_ok, reset, 1)  # an invalid reset counts as held high
     # the tank, once a tick (latched, the safe torque: the governed actions deliver nothing)
     E_next = _tank_update(link, E_prev, tank_p, dt, latched, tank_ok) if tank else ca.if_else(tank_ok, E_prev, 0)
