@@ -1537,4 +1537,4 @@ CASADI_SYMBOL_EXPORT int hic_energy_work_bytes(casadi_int *sz_arg, casadi_int* s
 
 /* hic_sym: SHA-256 of the inputs these sources were generated from */
 CASADI_SYMBOL_EXPORT const char* hic_model_source_hash(void);
-const char* hic_model_source_hash(void) { return "727f99fd469963af8bf633c6fc64fcab07997c0d260b2dc04c2898e07c6cb65a"; }
+const char* hic_model_source_hash(void) { return "1b7f58f03972c3b3946b2352cb8a3fa4fe948a9e99b4c63cbbf58c3d29911c94"; }

@@ -3,6 +3,7 @@ the Python loop it replaces (``sim.device.run(..., python_loop=True)``), the ref
 every log, the tank's E_t and the fault bits on every tick, with the sensor's delay and noise, the
 wall's loss and the tank, on a diverging run and on a mismatched plant."""
 
+import re
 import warnings
 
 import numpy as np
@@ -62,7 +63,8 @@ def test_a_diverging_run_diverges_the_same_way():
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", StepSizeWarning)  # the point of the run
         a, b = _pair(K_e=1e8, E_max=None, p_max=None, raise_on_divergence=False)
-        with pytest.raises(hic_sym.SimulationError, match="non-finite at step 1125"):
+        step = re.search(r"non-finite at step (\d+)", a.diverged).group(1)  # the kept run's, raised alike
+        with pytest.raises(hic_sym.SimulationError, match=f"non-finite at step {step} "):
             run("hic", True, K_e=1e8, E_max=None, p_max=None)
     _assert_same_bits(a, b)
     assert "non-finite" in a.diverged and (a.fault & 1).sum() > 1000 and np.isnan(a.q).any()

@@ -115,3 +115,15 @@ def test_sr6_a_live_counter_that_skips_forward_is_never_stale(build, stride):
         out = call(build, xs, F_seq=float(seq))
         xs = out["xs_next"]
         assert int(out["fault"][0]) & 33 == 0, (seq, int(out["fault"][0]))
+
+
+@pytest.mark.parametrize("build", list(BUILDS))
+def test_bit_4_judges_the_raw_reading_on_the_step_tick(build):
+    """The fault table's bit 4 is |F_e| > F_max: a 10 -> 100 N step against F_max = 80 sets it (and
+    backs the desired force off) on the tick of the step, not after the filter's lag (the 4th tick)."""
+    xs = running_state(build, 300, F_e=[0.0, -10.0])
+    out = call(build, xs, F_seq=301.0, F_e=[0.0, -100.0])
+    assert int(out["fault"][0]) & 4 == 4, int(out["fault"][0])
+    assert abs(out["F_f"][1]) < 80.0  # the filter alone would not have seen it yet
+    calm = call(build, xs, F_seq=301.0, F_e=[0.0, -79.0])
+    assert int(calm["fault"][0]) & 4 == 0

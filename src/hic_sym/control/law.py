@@ -361,9 +361,12 @@ class SafetyLayer:
 
 
 def safety_layer_expr(model: ArmModel, q, dq, x_d, dx_d, ddx_d, F_d, F_e, g: dict,
-                      fallback: ControllerGains | None = None, tank: TankLink | None = None) -> SafetyLayer:
+                      fallback: ControllerGains | None = None, tank: TankLink | None = None,
+                      F_raw=None) -> SafetyLayer:
     """The law (steps 1-4) inside its safety layer (the module's docstring; docs/safety.md); with a
-    ``tank`` link, its ``applied`` is the law's torque's share that reaches the arm."""
+    ``tank`` link, its ``applied`` is the law's torque's share that reaches the arm. ``F_raw``: the
+    reading the force limit judges (the tick's unfiltered one, so that a force step is seen on its
+    own tick, not after the filter's lag; default ``F_e``)."""
     params = model.params
     fallback = ControllerGains.for_arm(params) if fallback is None else fallback
     in_table = ranges_ok_expr(GAIN_RANGES, g)
@@ -376,7 +379,7 @@ def safety_layer_expr(model: ArmModel, q, dq, x_d, dx_d, ddx_d, F_d, F_e, g: dic
     F_max = valid_or_default(g, in_table, fallback, "F_max")
     w_0 = valid_or_default(g, in_table, fallback, "w_0")
     # force limit: beyond F_max the force-controlled directions get no desired force
-    over = ca.sumsqr(F_e) > F_max * F_max
+    over = ca.sumsqr(F_e if F_raw is None else F_raw) > F_max * F_max
     F_d_eff = ca.if_else(over, ca.DM.zeros(2), ca.fmin(ca.fmax(F_d, -F_max), F_max))
 
     lo, hi = ca.DM(params.q_min), ca.DM(params.q_max)

@@ -176,8 +176,9 @@ def build_tick(params: ArmParams | None = None, gains: ControllerGains | None = 
     F_f = ca.if_else(F_ok, F_f, F_f_prev)
     # the law, on the filtered force (its safety layer screens the filter output too)
     F_in = ca.if_else(F_ok, F_f, st["F_e"])  # an invalid reading reaches the law, which flags it
+    # the force limit (bit 4) judges the raw reading where it is valid: a step is seen on its own tick
     layer = safety_layer_expr(model, st["q"], st["dq"], st["x_d"], st["dx_d"], st["ddx_d"], st["F_d"], F_in, g,
-                              fallback=gains, tank=link)
+                              fallback=gains, tank=link, F_raw=ca.if_else(F_ok, st["F_e"], F_f))
     # SR-3, SR-4: any invalid input latches at once; the latch clears only on a rising edge of
     # reset (0 -> 1) on a tick whose inputs are all valid; a reset held high clears nothing more
     valid_now = layer.ok * tick_ok * tank_ok * state_ok * seq_ok * reset_ok * (1 - stale)
