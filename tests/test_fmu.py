@@ -260,7 +260,7 @@ def test_the_fmu_builds_from_its_own_sources(fmus, tmp_path, float32):
     with zipfile.ZipFile(fmus[float32]) as z:
         z.extractall(tmp_path)
     src = sorted((tmp_path / "sources").glob("*.c"))
-    assert {p.name for p in src} == {"hic_fmu.c", "hic_tick_f32.c" if float32 else "hic_tick.c"}
+    assert {p.name for p in src} == {"hic_fmu.c", "hic_fmu_tick.c", "hic_tick_f32.c" if float32 else "hic_tick.c"}
     flags = fmu_cflags(float32)
     assert {"-std=c99", "-Wall", "-Wextra", "-Werror"} <= set(flags) and ("-Wdouble-promotion" in flags) == float32
     so = tmp_path / "rebuilt.so"

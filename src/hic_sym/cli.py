@@ -310,6 +310,8 @@ def _cmd_sweep(args) -> int:
 def _cmd_export(args) -> int:
     from hic_sym.codegen.export import export_c
 
+    if args.plant:
+        return _export_plant(args)
     if args.float32 and args.what != "fmu":
         raise ValueError("--float32 is for 'export fmu' (export c writes both precisions)")
     arm = arm_from_args(args)
@@ -330,6 +332,29 @@ def _cmd_export(args) -> int:
     files = sorted(p.name for p in Path(args.out).iterdir() if p.is_file())
     print(f"exported the controller and the tick (hash {manifest['source_hash'][:12]}) -> {args.out}: {', '.join(files)}; "
           f"defaults: {manifest['export']['source']}")
+    return 0
+
+
+_TICK_ONLY = ("float32", "gains", "gain", "tick_param", "allow_unstable", "walls", "wall_damping", "delays",
+              "mass_spread", "noise", "margin")
+
+
+def _export_plant(args) -> int:
+    """``export fmu --plant``: the arm's plant and the scenario's wall as an FMU (``codegen.fmu_plant``)."""
+    from hic_sym.codegen.fmu_plant import export_plant_fmu
+    from hic_sym.sim.scenario_file import load_scenario_file
+
+    if args.what != "fmu":
+        raise ValueError("--plant is for 'export fmu' (the plant as an FMU; export c writes the controller and the tick)")
+    for name in _TICK_ONLY:
+        if getattr(args, name, None) not in (None, False, []):
+            raise ValueError(f"--{name.replace('_', '-')} is for the tick's FMU: the plant FMU takes the arm and "
+                             "--scenario-file only")
+    arm = arm_from_args(args)
+    scenario = load_scenario_file(args.scenario_file) if args.scenario_file else None
+    out = export_plant_fmu(args.out, arm, scenario)
+    print(f"exported the plant as an FMI 2.0 co-simulation FMU ({out['model_identifier']}, {len(out['variables'])} "
+          f"variables, hash {out['source_hash'][:12]}) -> {args.out}")
     return 0
 
 
@@ -400,14 +425,18 @@ def _cmd_stability(args) -> int:
 def _export_command(sub, parents) -> None:
     """The ``export`` subcommand's parser (``export c`` or ``export fmu``)."""
     ex = sub.add_parser("export", parents=parents,
-                        help="the controller and the tick for an arm as C sources, or the tick as an FMU")
+                        help="the controller and the tick for an arm as C sources, or the tick (or the arm's plant) as an FMU")
     ex.add_argument("what", choices=("c", "fmu"), help="what to export: c (sources, headers, manifest, README.md) "
-                                                       "or fmu (an FMI 2.0 co-simulation FMU of the tick, docs/fmu.md)")
+                                                       "or fmu (an FMI 2.0 co-simulation FMU of the tick, or with --plant "
+                                                       "of the arm's plant; docs/fmu.md)")
     ex.add_argument("--out", required=True, help="the folder to write into (c) or the .fmu file (fmu)")
     ex.add_argument("--float32", action="store_true", help="fmu: the tick in single precision (hic_tick_f32)")
+    ex.add_argument("--plant", action="store_true",
+                    help="fmu: the arm's plant (its dynamics, friction and the scenario's wall; inputs tau, outputs q, "
+                         "dq, F_e, x) instead of the tick, to close the loop with the tick's FMU (docs/fmu.md)")
     ex.add_argument("--scenario-file", metavar="FILE",
                     help="the scenario whose S, jla and step h the defaults carry, and the gains are checked on "
-                         "(default: the gains file's)")
+                         "(default: the gains file's); with --plant, its wall, step h and start state")
     ex.add_argument("--tick-param", action="append", metavar="NAME=V",
                     help="a tick parameter's default (f_c, dtau_max, k_stale; dt is the scenario's step h); repeatable")
     ex.add_argument("--allow-unstable", action="store_true",

@@ -1,12 +1,16 @@
 """``hic-sym export fmu``: the device tick ``hic_tick`` of one arm as an FMI 2.0 co-simulation FMU
-(docs/fmu.md), for Simulink, OpenModelica, Dymola, dSPACE VEOS or fmpy.
+(docs/fmu.md), for Simulink, OpenModelica, Dymola, dSPACE VEOS or fmpy; and the FMU machinery the
+plant's FMU (``codegen.fmu_plant``) shares: the variables, the model description, the wrapper's
+configuration header, the build and the zip (``pack_fmu``).
 
-The FMU is a zip of ``modelDescription.xml``, ``sources/`` (the tick as ``codegen.export.export_c``
-generates it, double or float32, the hand-written wrapper ``firmware/hic_fmu.c``, the
-``hic_fmu_config.h`` written here and the FMI 2.0 headers), ``binaries/linux64/<model>.so`` built here
-from those sources, and ``documentation/README.md`` (the export's). Every entry of the tick's inputs
-but the state ``xs`` is one scalar variable (``q[1]``, ``W_c``, ...): the state and the references
-are inputs, the gains and the tick parameters parameters (defaults, the ranges of
+An FMU is a zip of ``modelDescription.xml``, ``sources/`` (the model's generated C, the hand-written
+wrapper ``firmware/hic_fmu.c`` with ``hic_fmu.h`` and the model's side of it, ``hic_fmu_tick.c`` or
+``hic_fmu_plant.c``, the ``hic_fmu_config.h`` written here and the FMI 2.0 headers),
+``binaries/linux64/<model>.so`` built here from those sources, and ``documentation/README.md``.
+
+The tick's FMU: the tick as ``codegen.export.export_c`` generates it, double or float32. Every entry
+of the tick's inputs but the state ``xs`` is one scalar variable (``q[1]``, ``W_c``, ...): the state
+and the references are inputs, the gains and the tick parameters parameters (defaults, the ranges of
 ``control.ranges`` as min/max, units); tau, fault, latched and F_f are outputs. Each ``doStep`` whose
 step equals ``dt`` is one tick; any other step is refused (fmi2Error, logged).
 """
@@ -15,6 +19,7 @@ from __future__ import annotations
 
 import io
 import json
+import math
 import platform
 import shutil
 import subprocess
@@ -43,7 +48,8 @@ from hic_sym.control.ranges import (
 from hic_sym.control.tick import TICK_INPUTS, TICK_OUTPUTS, build_tick
 from hic_sym.progress import note
 
-__all__ = ["FMU_OUTPUTS", "FMU_HEADERS", "FmuVariable", "fmu_variables", "fmu_cflags", "export_fmu"]
+__all__ = ["FMU_OUTPUTS", "FMU_HEADERS", "FmuVariable", "fmu_variables", "fmu_cflags", "check_fmu_path", "fmu_guid",
+           "config_header", "variables_table", "FmuSpec", "pack_fmu", "export_fmu"]
 
 FMU_OUTPUTS = ("tau", "F_f", "fault", "latched")
 """The tick's outputs the FMU shows, in value-reference order (tau and F_f Real, fault an Integer,
@@ -62,7 +68,8 @@ _OUT_MEANING = {"tau": "the joint torque to command", "F_f": "the filtered conta
 class FmuVariable:
     """One scalar variable of the FMU: its name (``q[1]``: entry 1 of q, 1-based as FMI's structured
     names), value reference, causality ("input", "parameter", "output"), variability, FMI type,
-    start (None for an output), range (None: no min/max) and description."""
+    start (None for an output), range (None: no min/max; an infinite bound is not written),
+    description and unit (the range's, else ``unit``: "" for none)."""
 
     name: str
     vr: int
@@ -72,20 +79,25 @@ class FmuVariable:
     start: float | None
     range: Range | None
     description: str
+    unit: str = ""
+
+    @property
+    def units(self) -> str:
+        """The variable's unit: its range's, else its own ("" for none)."""
+        return self.range.unit if self.range is not None and self.range.unit else self.unit
 
     def xml(self) -> str:
         attrs = {}
         if self.start is not None:
             attrs["start"] = _num(self.start)
         r = self.range
-        if r is not None and self.type == "Real":
-            attrs["min"] = _num(r.lo)
-            if self.name != "F_seq":  # the wrapper takes a whole counter modulo 2^16: it may keep counting
+        if self.type == "Real":
+            if r is not None and math.isfinite(r.lo):
+                attrs["min"] = _num(r.lo)
+            if r is not None and math.isfinite(r.hi) and self.name != "F_seq":  # a whole counter modulo 2^16
                 attrs["max"] = _num(r.hi)
-            if r.unit:
-                attrs["unit"] = r.unit
-        elif self.causality == "output" and self.type == "Real":
-            attrs["unit"] = _OUT_UNITS[self.name.split("[")[0]]
+            if self.units:
+                attrs["unit"] = self.units
         inner = " ".join(f"{k}={quoteattr(v)}" for k, v in attrs.items())
         return (f'    <ScalarVariable name={quoteattr(self.name)} valueReference="{self.vr}" '
                 f'causality="{self.causality}" variability="{self.variability}" '
@@ -131,14 +143,16 @@ def fmu_variables(fn, defaults: dict) -> list[FmuVariable]:
         size = fn.size1_out(TICK_OUTPUTS.index(name))
         typ = {"fault": "Integer", "latched": "Boolean"}.get(name, "Real")
         for label in _entries(name, size):
-            out.append(FmuVariable(label, vr, "output", "discrete", typ, None, None, _OUT_MEANING[name]))
+            out.append(FmuVariable(label, vr, "output", "discrete", typ, None, None, _OUT_MEANING[name],
+                                   _OUT_UNITS.get(name, "")))
             vr += 1
     return out
 
 
-def _model_description(variables: list[FmuVariable], guid: str, model: str, sources: list[str], dt: float,
-                       description: str) -> str:
-    units = sorted({v.range.unit for v in variables if v.range is not None and v.range.unit} | set(_OUT_UNITS.values()))
+def _model_description(variables: list[FmuVariable], guid: str, model: str, sources: list[str], step: float,
+                       description: str, refused: str) -> str:
+    """The FMI 2.0 co-simulation model description; ``refused``: what a refused call is, for the log category."""
+    units = sorted({v.units for v in variables if v.units})
     index = {v.vr: k + 1 for k, v in enumerate(variables)}
     outputs = [v for v in variables if v.causality == "output"]
     unknowns = "\n".join(f'      <Unknown index="{index[v.vr]}"/>' for v in outputs)
@@ -158,9 +172,9 @@ def _model_description(variables: list[FmuVariable], guid: str, model: str, sour
 {chr(10).join(f"    <Unit name={quoteattr(u)}/>" for u in units)}
   </UnitDefinitions>
   <LogCategories>
-    <Category name="logStatusError" description="a refused call: the step size, a value reference, dt after initialization"/>
+    <Category name="logStatusError" description={quoteattr(refused)}/>
   </LogCategories>
-  <DefaultExperiment startTime="0" stepSize="{_num(dt)}"/>
+  <DefaultExperiment startTime="0" stepSize="{_num(step)}"/>
   <ModelVariables>
 {chr(10).join(v.xml() for v in variables)}
   </ModelVariables>
@@ -176,45 +190,63 @@ def _model_description(variables: list[FmuVariable], guid: str, model: str, sour
 """
 
 
-def _c_array(ctype: str, name: str, values) -> str:
-    return f"static const {ctype} {name}[{len(values)}] = {{{', '.join(values)}}};"
+def _c_array(ctype: str, name: str, values) -> tuple[str, str]:
+    """A table's declaration (every file of the wrapper) and its definition (hic_fmu.c's, HIC_FMU_TABLES)."""
+    return (f"extern const {ctype} {name}[{len(values)}];",
+            f"const {ctype} {name}[{len(values)}] = {{{', '.join(values)}}};")
 
 
-def _config_header(fn, variables: list[FmuVariable], guid: str, header: str) -> str:
-    """``hic_fmu_config.h``: where each variable lives in the tick's inputs and outputs, for the wrapper."""
+def config_header(guid: str, model: str, header: str, variables: list[FmuVariable], fns, n_xs: int, n_out: int,
+                  out_var: list[int], n_scratch: int, macros: list[str], tables: list[tuple] = ()) -> str:
+    """``hic_fmu_config.h``, the wrapper's view of one model (``firmware/hic_fmu.h``): the GUID, the sizes
+    of in[] (every input and parameter, vr = position), xs (``n_xs``), out[] (``n_out``) and the model's
+    scratch, the work sizes of the generated Functions ``fns`` (the largest), the start values, names and
+    fixed flags of in[], where output variable k lives in out[] (``out_var``), then the model's own
+    ``macros`` (lines) and ``tables`` ((C type, name, values as text), declared and defined as the others)."""
+    inputs = [v for v in variables if v.causality != "output"]
+    n_real_out = sum(v.causality == "output" and v.type == "Real" for v in variables)
+    sz = {k: max(int(getattr(f, f"sz_{k}")()) for f in fns) for k in ("arg", "res", "iw", "w")}
+    arrays = [_c_array("double", "hic_fmu_start", [f"{v.start:.17g}" for v in inputs]),
+              _c_array("char* const", "hic_fmu_in_name", [json.dumps(v.name) for v in inputs]),
+              _c_array("int", "hic_fmu_fixed", [str(int(v.variability == "fixed")) for v in inputs]),
+              _c_array("int", "hic_fmu_out_var", [str(k) for k in out_var]),
+              *(_c_array(*t) for t in tables)]
+    return "\n".join([
+        f"/* hic_sym: the FMU {model}'s variables for the wrapper (written by hic_sym.codegen.fmu). */",
+        "#ifndef HIC_FMU_CONFIG_H", "#define HIC_FMU_CONFIG_H", f'#include "{header}"',
+        "typedef casadi_real hic_real;", f'#define HIC_FMU_GUID "{guid}"', f'#define HIC_FMU_MODEL "{model}"',
+        f"#define HIC_FMU_N_IN {len(inputs)} /* the inputs and parameters: in[], vr = position */",
+        f"#define HIC_FMU_NXS {n_xs}", f"#define HIC_FMU_N_OUT {n_out}", f"#define HIC_FMU_N_SCRATCH {n_scratch}",
+        f"#define HIC_FMU_VR_OUT {len(inputs)} /* output variable k has vr HIC_FMU_VR_OUT + k */",
+        f"#define HIC_FMU_N_REAL_OUT {n_real_out}",
+        *(f"#define HIC_FMU_SZ_{k.upper()} {v}" for k, v in sz.items()), *macros,
+        *(a[0] for a in arrays), "#ifdef HIC_FMU_TABLES", *(a[1] for a in arrays), "#endif", "#endif", ""])
+
+
+def _tick_config(fn, variables: list[FmuVariable], guid: str, model: str) -> str:
+    """The tick's ``hic_fmu_config.h``: where each variable lives in the tick's inputs and outputs."""
     n_args = len(TICK_INPUTS) - 1
     in_sizes = [fn.size1_in(i) for i in range(n_args)]
     out_sizes = [fn.size1_out(i) for i in range(fn.n_out())]
     in_off, out_off = np.cumsum([0] + in_sizes).tolist(), np.cumsum([0] + out_sizes).tolist()
-    n_in = in_off[-1]
     out_pos = []
     for name in FMU_OUTPUTS:
         k = TICK_OUTPUTS.index(name)
         out_pos += [out_off[k] + j for j in range(out_sizes[k])]
     vr = {v.name: v.vr for v in variables}
-    n_real_out = sum(v.causality == "output" and v.type == "Real" for v in variables)
-    start = [v.start for v in variables if v.causality != "output"]
-    return "\n".join([
-        "/* hic_sym: where the FMU's variables live in hic_tick's arguments (written by hic_sym.codegen.fmu). */",
-        "#ifndef HIC_FMU_CONFIG_H", "#define HIC_FMU_CONFIG_H", f'#include "{header}"',
-        "typedef casadi_real hic_real;", f'#define HIC_FMU_GUID "{guid}"',
-        f"#define HIC_FMU_N_IN_ARGS {n_args} /* the tick's inputs before xs; their entries are in[], vr = position */",
-        f"#define HIC_FMU_N_IN {n_in}", f"#define HIC_FMU_NXS {fn.size1_in(n_args)}",
+    macros = [
+        f"#define HIC_FMU_N_IN_ARGS {n_args} /* the tick's inputs before xs; their entries are in[] */",
         f"#define HIC_FMU_XS_ARG {n_args}", f"#define HIC_FMU_SEQ_ARG {TICK_INPUTS.index('F_seq')}",
-        f"#define HIC_FMU_N_OUT_ARGS {fn.n_out()}", f"#define HIC_FMU_N_OUT {out_off[-1]}",
-        f"#define HIC_FMU_XS_RES {TICK_OUTPUTS.index('xs_next')}",
-        f"#define HIC_FMU_VR_OUT {n_in} /* output variable k has vr HIC_FMU_VR_OUT + k */",
-        f"#define HIC_FMU_N_REAL_OUT {n_real_out}",
+        f"#define HIC_FMU_N_OUT_ARGS {fn.n_out()}", f"#define HIC_FMU_XS_RES {TICK_OUTPUTS.index('xs_next')}",
         f"#define HIC_FMU_VR_DT {vr['dt']}", f"#define HIC_FMU_VR_SEQ {vr['F_seq']}",
         f"#define HIC_FMU_SEQ_MODULUS {float(SEQ_MODULUS)!r} /* control.ranges.SEQ_MODULUS */",
         f"#define HIC_FMU_DT_LO {float(TICK_RANGES['dt'].lo)!r} /* control.ranges.TICK_RANGES['dt'] */",
         f"#define HIC_FMU_DT_HI {float(TICK_RANGES['dt'].hi)!r}",
-        f"#define HIC_FMU_VR_FAULT {vr['fault']}", f"#define HIC_FMU_VR_LATCHED {vr['latched']}",
-        _c_array("int", "hic_fmu_in_offset", [str(v) for v in in_off[:-1]]),
-        _c_array("int", "hic_fmu_out_offset", [str(v) for v in out_off[:-1]]),
-        _c_array("int", "hic_fmu_out_var", [str(v) for v in out_pos]),
-        _c_array("double", "hic_fmu_start", [f"{s:.17g}" for s in start]),
-        "#endif", ""])
+        f"#define HIC_FMU_VR_FAULT {vr['fault']}", f"#define HIC_FMU_VR_LATCHED {vr['latched']}"]
+    tables = [("int", "hic_fmu_in_offset", [str(v) for v in in_off[:-1]]),
+              ("int", "hic_fmu_out_offset", [str(v) for v in out_off[:-1]])]
+    return config_header(guid, model, f"{model}.h", variables, [fn], fn.size1_in(n_args), out_off[-1], out_pos, 1,
+                         macros, tables)
 
 
 def fmu_cflags(float32: bool = False) -> list[str]:
@@ -235,10 +267,16 @@ def _compile(src: Path, sources: list[str], so_path: Path, float32: bool) -> Non
         raise BuildError(f"compiling the FMU failed ({' '.join(cmd)}):\n{proc.stderr.strip()}")
 
 
-def _fmu_readme(variables: list[FmuVariable], model: str, text: str) -> str:
-    """The FMU's own documentation: the step rule, the safety reaction, every variable."""
+def variables_table(variables: list[FmuVariable]) -> list[str]:
+    """The FMU's variables as a Markdown table (its documentation's)."""
     rows = [f"| `{v.name}` | {v.vr} | {v.causality} | {v.type} | {'' if v.start is None else _num(v.start)} | "
             f"{v.description} |" for v in variables]
+    return ["| name | value reference | causality | type | start | description |",
+            "| --- | --- | --- | --- | --- | --- |", *rows]
+
+
+def _fmu_readme(variables: list[FmuVariable], model: str, text: str) -> str:
+    """The tick FMU's own documentation: the step rule, the safety reaction, every variable."""
     return "\n".join([
         f"# {model}: an FMI 2.0 co-simulation FMU of hic_sym's device tick", "", text + ".", "",
         "- Each `fmi2DoStep` whose communication step is the parameter `dt` (default 1 ms) is one tick; any other "
@@ -250,8 +288,84 @@ def _fmu_readme(variables: list[FmuVariable], model: str, text: str) -> str:
         "4 |F_e| > F_max, 8 a joint outside its limits, 16 near a singularity, 32 stale force sensor, "
         "64 torque rate limited.",
         "- `F_seq`, the force sensor's counter, is taken modulo 2^16 (it may keep counting).", "",
-        "| name | value reference | causality | type | start | description |", "| --- | --- | --- | --- | --- | --- |",
-        *rows, ""])
+        *variables_table(variables), ""])
+
+
+def check_fmu_path(path) -> Path:
+    """``path`` as a Path if it names a ``.fmu`` file and this machine builds the FMU's linux64 binary;
+    ValueError otherwise."""
+    path = Path(path)
+    if path.suffix != ".fmu":
+        raise ValueError(f"path must name a .fmu file, got {str(path)!r}")
+    if platform.system() != "Linux" or platform.machine() not in ("x86_64", "AMD64"):
+        raise ValueError(f"the FMU carries a linux64 binary, built here: this is {platform.system()} "
+                         f"{platform.machine()}, not Linux x86_64")
+    return path
+
+
+def fmu_guid(digest: str, model: str, start) -> str:
+    """The FMU's GUID: a UUID 5 of the sources' hash, the model and the start values (the same FMU, the same GUID)."""
+    return "{" + str(uuid.uuid5(uuid.NAMESPACE_URL, json.dumps([digest, model, start], sort_keys=True, default=list))) + "}"
+
+
+@dataclass(frozen=True)
+class FmuSpec:
+    """What one FMU is made of (``pack_fmu``).
+
+    Attributes:
+        model: the model identifier (the binary's name).
+        guid: its GUID (``fmu_guid``).
+        variables: its scalar variables, in value-reference order.
+        generated: the model's generated sources, file name -> bytes (its ``.c`` files are compiled).
+        model_file: the wrapper's model side in ``firmware/`` (``hic_fmu_tick.c``, ``hic_fmu_plant.c``).
+        config: the wrapper's ``hic_fmu_config.h`` (``config_header``).
+        description: the model description's one line.
+        readme: ``documentation/README.md``.
+        step: the default experiment's step (s).
+        refused: what a refused call is, in words (the log category's description).
+        float32: the binary built with ``fmu_cflags(True)``.
+    """
+
+    model: str
+    guid: str
+    variables: list
+    generated: dict
+    model_file: str
+    config: str
+    description: str
+    readme: str
+    step: float
+    refused: str
+    float32: bool = False
+
+
+def pack_fmu(path: Path, spec: FmuSpec) -> None:
+    """Build and write the FMU ``spec`` to ``path``: ``sources/`` (the generated files, the wrapper
+    ``hic_fmu.c`` and ``hic_fmu.h``, the model's side of it, the configuration header and the FMI
+    headers), the linux64 binary built from them with ``fmu_cflags(spec.float32)``, the model
+    description and the documentation; written atomically."""
+    with tempfile.TemporaryDirectory(prefix="hic_fmu.") as tmp:
+        tmp = Path(tmp)
+        src = tmp / "sources"
+        src.mkdir()
+        for name, data in spec.generated.items():
+            (src / name).write_bytes(data)
+        for name in ("hic_fmu.c", "hic_fmu.h", spec.model_file, *FMU_HEADERS):
+            shutil.copy(_FIRMWARE / name, src / name)
+        (src / "hic_fmu_config.h").write_text(spec.config)
+        sources = ["hic_fmu.c", spec.model_file, *sorted(n for n in spec.generated if n.endswith(".c"))]
+        so = tmp / "binaries" / "linux64" / f"{spec.model}.so"
+        _compile(src, sources, so, spec.float32)
+        buf = io.BytesIO()
+        with zipfile.ZipFile(buf, "w", zipfile.ZIP_DEFLATED) as z:
+            z.writestr("modelDescription.xml", _model_description(spec.variables, spec.guid, spec.model, sources,
+                                                                  spec.step, spec.description, spec.refused))
+            for f in sorted(src.iterdir()):
+                z.write(f, f"sources/{f.name}")
+            z.write(so, f"binaries/linux64/{spec.model}.so")
+            z.writestr("documentation/README.md", spec.readme)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    atomic_write(path, buf.getvalue())
 
 
 def export_fmu(path, params: ArmParams | None = None, gains: dict | None = None, float32: bool = False,
@@ -266,46 +380,21 @@ def export_fmu(path, params: ArmParams | None = None, gains: dict | None = None,
         raise ValueError(f"params must be an ArmParams, got {type(params).__name__}")
     if float32 not in (True, False):
         raise ValueError(f"float32 must be True or False, got {float32!r}")
-    path = Path(path)
-    if path.suffix != ".fmu":
-        raise ValueError(f"path must name a .fmu file, got {str(path)!r}")
-    if platform.system() != "Linux" or platform.machine() not in ("x86_64", "AMD64"):
-        raise ValueError(f"the FMU carries a linux64 binary, built here: this is {platform.system()} "
-                         f"{platform.machine()}, not Linux x86_64")
+    path = check_fmu_path(path)
     d = export_defaults(params, gains, scenario, origin)  # the start values, entry by entry (any vector)
     model = "hic_tick_f32" if float32 else "hic_tick"
     fn = build_tick(params)  # its sizes and names; the values are the FMU's start values
-    defaults = d.values
-    variables = fmu_variables(fn, defaults)
+    variables = fmu_variables(fn, d.values)
     with tempfile.TemporaryDirectory(prefix="hic_fmu.") as tmp:
-        tmp = Path(tmp)
-        manifest = export_c(tmp / "c", params, gains, scenario, origin)  # the one generator
-        digest = manifest["source_hash"]
-        guid = "{" + str(uuid.uuid5(uuid.NAMESPACE_URL, json.dumps(
-            [digest, model, defaults], sort_keys=True, default=list))) + "}"
-        src = tmp / "sources"
-        src.mkdir()
-        for name in (f"{model}.c", f"{model}.h"):
-            shutil.copy(tmp / "c" / name, src / name)
-        for name in ("hic_fmu.c", *FMU_HEADERS):
-            shutil.copy(_FIRMWARE / name, src / name)
-        (src / "hic_fmu_config.h").write_text(_config_header(fn, variables, guid, f"{model}.h"))
-        sources = ["hic_fmu.c", f"{model}.c"]
-        note(f"hic-sym: building the FMU {model} ({'float32' if float32 else 'double'}) for arm {digest[:12]}...")
-        _compile(src, sources, tmp / "binaries" / "linux64" / f"{model}.so", float32)
-        text = (f"hic_sym's device tick hic_tick ({'float32' if float32 else 'double'}) for a {params.n}-joint arm "
-                f"({', '.join(params.names())}), source hash {digest[:12]}: each doStep of dt is one tick")
-        (tmp / "modelDescription.xml").write_text(
-            _model_description(variables, guid, model, sources, d.values["dt"][0], text))
-        (tmp / "README.md").write_text(_fmu_readme(variables, model, text))
-        buf = io.BytesIO()
-        with zipfile.ZipFile(buf, "w", zipfile.ZIP_DEFLATED) as z:
-            z.write(tmp / "modelDescription.xml", "modelDescription.xml")
-            for f in sorted(src.iterdir()):
-                z.write(f, f"sources/{f.name}")
-            z.write(tmp / "binaries" / "linux64" / f"{model}.so", f"binaries/linux64/{model}.so")
-            z.write(tmp / "README.md", "documentation/README.md")
-    path.parent.mkdir(parents=True, exist_ok=True)
-    atomic_write(path, buf.getvalue())
+        manifest = export_c(Path(tmp), params, gains, scenario, origin)  # the one generator
+        generated = {name: (Path(tmp) / name).read_bytes() for name in (f"{model}.c", f"{model}.h")}
+    digest = manifest["source_hash"]
+    guid = fmu_guid(digest, model, d.values)
+    note(f"hic-sym: building the FMU {model} ({'float32' if float32 else 'double'}) for arm {digest[:12]}...")
+    text = (f"hic_sym's device tick hic_tick ({'float32' if float32 else 'double'}) for a {params.n}-joint arm "
+            f"({', '.join(params.names())}), source hash {digest[:12]}: each doStep of dt is one tick")
+    pack_fmu(path, FmuSpec(model, guid, variables, generated, "hic_fmu_tick.c", _tick_config(fn, variables, guid, model),
+                           text, _fmu_readme(variables, model, text), d.values["dt"][0],
+                           "a refused call: the step size, a value reference, dt after initialization", float32))
     return {"path": str(path), "guid": guid, "model_identifier": model, "source_hash": digest,
             "float32": float32, "variables": [v.name for v in variables]}

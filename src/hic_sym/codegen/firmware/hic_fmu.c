@@ -1,47 +1,27 @@
-/* hic_sym: the FMI 2.0 co-simulation wrapper around the generated device tick hic_tick (C99).
+/* hic_sym: the FMI 2.0 co-simulation wrapper around a generated model (C99): the device tick
+ * (hic_fmu_tick.c) or the arm's plant (hic_fmu_plant.c), whichever is compiled with it.
  *
- * One instance owns the tick's state xs (internal), the flat array of the tick's inputs (every input
- * and parameter of modelDescription.xml is one entry of it: its value reference is its position) and
- * the tick's outputs. Each fmi2DoStep whose communication step equals the parameter dt is one call of
- * hic_tick; any other step is refused (fmi2Error, logged): the tick's filter and rate limit are
- * designed for dt. Nothing is allocated after fmi2Instantiate except by fmi2GetFMUstate (a copy of the
- * state, freed by fmi2FreeFMUstate); fmi2DoStep allocates nothing.
+ * One instance owns the model's internal state xs, the flat array of its inputs and parameters
+ * (hic_fmu.h) and its outputs. The wrapper does what FMI asks of every model: instantiation (the GUID
+ * checked, the importer's memory callbacks), the call sequence, the value references, the fixed
+ * parameters, saving and restoring the state, reset; the model file does the step (fmi2DoStep is
+ * hic_model_step) and the outputs. Nothing is allocated after fmi2Instantiate except by
+ * fmi2GetFMUstate (a copy of the state, freed by fmi2FreeFMUstate); fmi2DoStep allocates nothing.
  *
  * The sizes, value references, start values and the GUID come from hic_fmu_config.h, written by
- * hic_sym.codegen.fmu with the tick's sources. The FMI headers are the Modelica Association's FMI 2.0
+ * hic_sym.codegen.fmu with the model's sources. The FMI headers are the Modelica Association's FMI 2.0
  * headers (2-clause BSD licence) as fmpy ships them. */
-#include <math.h>
 #include <stdarg.h>
 #include <stdio.h>
 #include <string.h>
 
-#include "fmi2Functions.h"
-#include "hic_fmu_config.h"
+#define HIC_FMU_TABLES /* hic_fmu_config.h's tables are defined here, declared for the model file */
+#include "hic_fmu.h"
 
-#define HIC_NAME_LEN 128
-
-typedef struct {
-  double time;
-  hic_real in[HIC_FMU_N_IN];
-  hic_real xs[HIC_FMU_NXS];
-  hic_real out[HIC_FMU_N_OUT];
-} HicState;
-
-typedef struct {
-  fmi2CallbackFunctions cb;
-  char name[HIC_NAME_LEN];
-  int logging;
-  int initialized; /* fmi2ExitInitializationMode called: doStep allowed, dt fixed */
-  int terminated;  /* fmi2Terminate called: doStep refused until fmi2Reset */
-  HicState s;
-  hic_real seq; /* F_seq as the tick reads it (modulo 2^16, as sim.device.Device.tick takes it) */
-  const hic_real* arg[hic_tick_SZ_ARG];
-  hic_real* res[hic_tick_SZ_RES];
-  casadi_int iw[hic_tick_SZ_IW + 1];
-  hic_real w[hic_tick_SZ_W + 1];
-} HicInstance;
-
-static void hic_log(const HicInstance* h, fmi2Status status, const char* category, const char* fmt, ...) {
+/* a message to the importer's logger: the logger formats its message (fmpy's does), so every % of
+ * ours (a caller's GUID or name may hold one) is written %%: it is printed as it is and nothing is
+ * read from the stack */
+void hic_log(const HicInstance* h, fmi2Status status, const char* category, const char* fmt, ...) {
   char msg[512];
   va_list ap;
   if (h == NULL || h->cb.logger == NULL || (status == fmi2OK && !h->logging)) return;
@@ -50,8 +30,6 @@ static void hic_log(const HicInstance* h, fmi2Status status, const char* categor
   va_start(ap, fmt);
   vsnprintf(msg, sizeof msg, fmt, ap);
   va_end(ap);
-  /* the logger formats its message (fmpy's does): every % of ours (a caller's GUID or name may hold
-   * one) is written %%, so the message is printed as it is and nothing is read from the stack */
   for (i = 0; msg[i] != '\0' && k + 2 < sizeof safe; ++i) {
     if (msg[i] == '%') safe[k++] = '%';
     safe[k++] = msg[i];
@@ -64,8 +42,8 @@ static void hic_start(HicInstance* h) {
   int i;
   h->s.time = 0.0;
   for (i = 0; i < HIC_FMU_N_IN; ++i) h->s.in[i] = (hic_real)hic_fmu_start[i];
-  for (i = 0; i < HIC_FMU_NXS; ++i) h->s.xs[i] = 0;
   for (i = 0; i < HIC_FMU_N_OUT; ++i) h->s.out[i] = 0;
+  hic_model_start(h);
   h->initialized = 0;
   h->terminated = 0;
 }
@@ -75,17 +53,6 @@ static void hic_start(HicInstance* h) {
   do {              \
     if ((p) == NULL) return fmi2Error; \
   } while (0)
-
-/* where each argument and result of hic_tick points: into in[], xs, out[] (fixed at instantiation) */
-static void hic_wire(HicInstance* h) {
-  int i;
-  for (i = 0; i < hic_tick_SZ_ARG; ++i) h->arg[i] = NULL;
-  for (i = 0; i < hic_tick_SZ_RES; ++i) h->res[i] = NULL;
-  for (i = 0; i < HIC_FMU_N_IN_ARGS; ++i) h->arg[i] = h->s.in + hic_fmu_in_offset[i];
-  h->arg[HIC_FMU_SEQ_ARG] = &h->seq;
-  h->arg[HIC_FMU_XS_ARG] = h->s.xs;
-  for (i = 0; i < HIC_FMU_N_OUT_ARGS; ++i) h->res[i] = h->s.out + hic_fmu_out_offset[i]; /* xs_next too */
-}
 
 FMI2_Export const char* fmi2GetTypesPlatform(void) { return fmi2TypesPlatform; }
 FMI2_Export const char* fmi2GetVersion(void) { return fmi2Version; }
@@ -103,25 +70,23 @@ FMI2_Export fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuT
                                           fmi2String fmuResourceLocation, const fmi2CallbackFunctions* functions,
                                           fmi2Boolean visible, fmi2Boolean loggingOn) {
   HicInstance* h;
-  casadi_int sz_arg, sz_res, sz_iw, sz_w;
+  const char* why;
   (void)fmuResourceLocation;
   (void)visible;
   if (functions == NULL || functions->allocateMemory == NULL || functions->freeMemory == NULL) return NULL;
   h = (HicInstance*)functions->allocateMemory(1, sizeof(HicInstance));
   if (h == NULL) return NULL;
   h->cb = *functions;
-  snprintf(h->name, HIC_NAME_LEN, "%s", instanceName ? instanceName : "hic_tick");
+  snprintf(h->name, HIC_NAME_LEN, "%s", instanceName ? instanceName : HIC_FMU_MODEL);
   h->logging = loggingOn ? 1 : 0;
   if (fmuType != fmi2CoSimulation) {
     hic_log(h, fmi2Error, "logStatusError", "this FMU is for co-simulation only (fmuType %d)", (int)fmuType);
   } else if (fmuGUID == NULL || strcmp(fmuGUID, HIC_FMU_GUID) != 0) {
     hic_log(h, fmi2Error, "logStatusError", "GUID %s is not this FMU's %s", fmuGUID ? fmuGUID : "(null)", HIC_FMU_GUID);
-  } else if (hic_tick_work(&sz_arg, &sz_res, &sz_iw, &sz_w) != 0 || sz_arg > hic_tick_SZ_ARG ||
-             sz_res > hic_tick_SZ_RES || sz_iw > hic_tick_SZ_IW || sz_w > hic_tick_SZ_W) {
-    hic_log(h, fmi2Error, "logStatusError", "hic_tick's work sizes differ from its header");
+  } else if ((why = hic_model_check()) != NULL) {
+    hic_log(h, fmi2Error, "logStatusError", "%s", why);
   } else {
     hic_start(h);
-    hic_wire(h);
     return h;
   }
   functions->freeMemory(h);
@@ -163,7 +128,7 @@ FMI2_Export fmi2Status fmi2Terminate(fmi2Component c) {
 
 FMI2_Export fmi2Status fmi2Reset(fmi2Component c) {
   HIC_NEED(c);
-  hic_start((HicInstance*)c); /* the start values, xs at zeros (unlatched), the outputs at zeros */
+  hic_start((HicInstance*)c); /* the start values, the model's start state, the outputs at zeros */
   return fmi2OK;
 }
 
@@ -177,26 +142,34 @@ FMI2_Export fmi2Status fmi2GetReal(fmi2Component c, const fmi2ValueReference vr[
   size_t i;
   HIC_NEED(c);
   if (nvr > 0 && (vr == NULL || value == NULL)) return fmi2Error;
+  for (i = 0; i < nvr; ++i) { /* every reference first: a refused call reads nothing */
+    if (vr[i] >= HIC_FMU_VR_OUT + HIC_FMU_N_REAL_OUT) return hic_bad_vr(h, "fmi2GetReal", vr[i]);
+  }
+  hic_model_outputs(h);
   for (i = 0; i < nvr; ++i) {
     if (vr[i] < HIC_FMU_N_IN) {
       value[i] = (fmi2Real)h->s.in[vr[i]];
-    } else if (vr[i] < HIC_FMU_VR_OUT + HIC_FMU_N_REAL_OUT) {
-      value[i] = (fmi2Real)h->s.out[hic_fmu_out_var[vr[i] - HIC_FMU_VR_OUT]];
     } else {
-      return hic_bad_vr(h, "fmi2GetReal", vr[i]);
+      value[i] = (fmi2Real)h->s.out[hic_fmu_out_var[vr[i] - HIC_FMU_VR_OUT]];
     }
   }
   return fmi2OK;
 }
 
+/* the Integer and Boolean outputs: the tick's fault bits and latch (HIC_FMU_VR_FAULT, HIC_FMU_VR_LATCHED);
+ * a model without them (the plant) refuses every reference */
 FMI2_Export fmi2Status fmi2GetInteger(fmi2Component c, const fmi2ValueReference vr[], size_t nvr, fmi2Integer value[]) {
   HicInstance* h = (HicInstance*)c;
   size_t i;
   HIC_NEED(c);
   if (nvr > 0 && (vr == NULL || value == NULL)) return fmi2Error;
   for (i = 0; i < nvr; ++i) {
+#ifdef HIC_FMU_VR_FAULT
     if (vr[i] != HIC_FMU_VR_FAULT) return hic_bad_vr(h, "fmi2GetInteger", vr[i]);
     value[i] = (fmi2Integer)h->s.out[hic_fmu_out_var[HIC_FMU_VR_FAULT - HIC_FMU_VR_OUT]];
+#else
+    return hic_bad_vr(h, "fmi2GetInteger", vr[i]);
+#endif
   }
   return fmi2OK;
 }
@@ -207,8 +180,12 @@ FMI2_Export fmi2Status fmi2GetBoolean(fmi2Component c, const fmi2ValueReference 
   HIC_NEED(c);
   if (nvr > 0 && (vr == NULL || value == NULL)) return fmi2Error;
   for (i = 0; i < nvr; ++i) {
+#ifdef HIC_FMU_VR_LATCHED
     if (vr[i] != HIC_FMU_VR_LATCHED) return hic_bad_vr(h, "fmi2GetBoolean", vr[i]);
     value[i] = h->s.out[hic_fmu_out_var[HIC_FMU_VR_LATCHED - HIC_FMU_VR_OUT]] != 0 ? fmi2True : fmi2False;
+#else
+    return hic_bad_vr(h, "fmi2GetBoolean", vr[i]);
+#endif
   }
   return fmi2OK;
 }
@@ -218,7 +195,9 @@ FMI2_Export fmi2Status fmi2GetString(fmi2Component c, const fmi2ValueReference v
   return nvr ? hic_bad_vr((HicInstance*)c, "fmi2GetString", vr[0]) : fmi2OK;
 }
 
-/* any value is taken, in its range or not: the tick decides (an invalid one latches, SR-5) */
+/* any value is taken, in its range or not: the model decides (the tick latches on an invalid one, SR-5;
+ * the plant refuses its step); a fixed parameter only before initialization. Before initialization the
+ * model's state follows the start values (the plant's q0, dq0). */
 FMI2_Export fmi2Status fmi2SetReal(fmi2Component c, const fmi2ValueReference vr[], size_t nvr, const fmi2Real value[]) {
   HicInstance* h = (HicInstance*)c;
   size_t i;
@@ -226,12 +205,14 @@ FMI2_Export fmi2Status fmi2SetReal(fmi2Component c, const fmi2ValueReference vr[
   if (nvr > 0 && (vr == NULL || value == NULL)) return fmi2Error;
   for (i = 0; i < nvr; ++i) { /* every reference first: a refused call writes nothing */
     if (vr[i] >= HIC_FMU_N_IN) return hic_bad_vr(h, "fmi2SetReal (an input or a parameter)", vr[i]);
-    if (vr[i] == HIC_FMU_VR_DT && h->initialized) {
-      hic_log(h, fmi2Error, "logStatusError", "dt is a fixed parameter: set it before initialization");
+    if (hic_fmu_fixed[vr[i]] && h->initialized) {
+      hic_log(h, fmi2Error, "logStatusError", "%s is a fixed parameter: set it before initialization",
+              hic_fmu_in_name[vr[i]]);
       return fmi2Error;
     }
   }
   for (i = 0; i < nvr; ++i) h->s.in[vr[i]] = (hic_real)value[i];
+  if (!h->initialized) hic_model_start(h);
   return fmi2OK;
 }
 
@@ -344,13 +325,12 @@ FMI2_Export fmi2Status fmi2GetRealOutputDerivatives(fmi2Component c, const fmi2V
   return hic_unsupported(c, "fmi2GetRealOutputDerivatives");
 }
 
-/* one tick: dt must be the communication step, rounded as dt is (float32: to a float), within a
- * relative 1e-6 (a time grid's rounding: steps taken as differences of times near 1e4 s are off by
- * 2e-9 relative; 1e-6 of 1 ms is 1 ns) */
+/* one step of the model (hic_model_step: the tick refuses a step other than dt, the plant one that is
+ * not a whole number of its steps h) */
 FMI2_Export fmi2Status fmi2DoStep(fmi2Component c, fmi2Real currentCommunicationPoint, fmi2Real communicationStepSize,
                                   fmi2Boolean noSetFMUStatePriorToCurrentCommunicationPoint) {
   HicInstance* h = (HicInstance*)c;
-  double dt, seq;
+  fmi2Status status;
   (void)noSetFMUStatePriorToCurrentCommunicationPoint;
   HIC_NEED(c);
   if (!h->initialized || h->terminated) {
@@ -358,27 +338,9 @@ FMI2_Export fmi2Status fmi2DoStep(fmi2Component c, fmi2Real currentCommunication
                                                                            : "before fmi2ExitInitializationMode");
     return fmi2Error;
   }
-  dt = (double)h->s.in[HIC_FMU_VR_DT];
-  seq = (double)h->s.in[HIC_FMU_VR_SEQ];
-  /* a valid dt (in TICK_RANGES['dt']) must be the step; an invalid one reaches the tick, which latches (SR-5) */
-  if (dt > HIC_FMU_DT_LO && dt <= HIC_FMU_DT_HI && !(fabs((double)(hic_real)communicationStepSize - dt) <= 1e-6 * dt)) {
-    hic_log(h, fmi2Error, "logStatusError",
-            "communicationStepSize %.17g s is not the tick's dt = %.17g s: each doStep is one tick", communicationStepSize, dt);
-    return fmi2Error;
-  }
-  /* the sensor's counter modulo 2^16, a whole number only (anything else reaches the tick as it is) */
-  if (isfinite(seq) && floor(seq) == seq) {
-    seq = fmod(seq, HIC_FMU_SEQ_MODULUS);
-    if (seq < 0.0) seq += HIC_FMU_SEQ_MODULUS;
-  }
-  h->seq = (hic_real)seq;
-  if (hic_tick(h->arg, h->res, h->iw, h->w, 0) != 0) {
-    hic_log(h, fmi2Error, "logStatusError", "hic_tick returned an error");
-    return fmi2Error;
-  }
-  memcpy(h->s.xs, h->s.out + hic_fmu_out_offset[HIC_FMU_XS_RES], sizeof h->s.xs); /* the next tick's state */
-  h->s.time = currentCommunicationPoint + communicationStepSize;
-  return fmi2OK;
+  status = hic_model_step(h, communicationStepSize);
+  if (status == fmi2OK) h->s.time = currentCommunicationPoint + communicationStepSize;
+  return status;
 }
 
 FMI2_Export fmi2Status fmi2CancelStep(fmi2Component c) { return hic_unsupported(c, "fmi2CancelStep"); }
