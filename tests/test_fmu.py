@@ -6,6 +6,7 @@ reset, the refused step size, and the build of its own sources."""
 import shutil
 import subprocess
 import zipfile
+from pathlib import Path
 
 import casadi as ca
 import numpy as np
@@ -384,3 +385,12 @@ def test_vector_gains_of_any_entries_are_start_values(tmp_path):
     ctrl = Slave(path)
     assert np.all(np.isfinite(ctrl.step(**_POSE, F_seq=1)["tau"]))
     ctrl.close()
+
+
+def test_docs_fmu_table_is_the_code_table():
+    """docs/fmu.md's variable table equals the one drawn from the variables the FMU is built with
+    (value references, starts, ranges, units): regenerate it with codegen.fmu.docs_table()."""
+    from hic_sym.codegen.fmu import docs_table
+
+    page = (Path(__file__).resolve().parents[1] / "docs" / "fmu.md").read_text()
+    assert docs_table() in page, "docs/fmu.md's variable table is stale: paste codegen.fmu.docs_table() there"

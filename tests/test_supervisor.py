@@ -127,3 +127,19 @@ def test_bit_4_judges_the_raw_reading_on_the_step_tick(build):
     assert abs(out["F_f"][1]) < 80.0  # the filter alone would not have seen it yet
     calm = call(build, xs, F_seq=301.0, F_e=[0.0, -79.0])
     assert int(calm["fault"][0]) & 4 == 0
+
+
+@pytest.mark.parametrize("float32", [False, True])
+def test_the_fmus_counter_is_taken_modulo_2_16_before_the_builds_rounding(float32, tmp_path):
+    """A live counter past 2^24 through fmi2SetReal: the float32 FMU rounded it to float first, so
+    2^24 + 1 read as 2^24 and, with k_stale = 1, as frozen; taken modulo 2^16 in double first, it never is."""
+    from test_fmu import _POSE, Slave
+
+    from hic_sym.codegen.fmu import export_fmu
+
+    fmu = Slave(export_fmu(tmp_path / "t.fmu", float32=float32)["path"])
+    fmu.set(k_stale=1.0)
+    for k in range(2 ** 24 - 3, 2 ** 24 + 12):
+        out = fmu.step(**_POSE, F_seq=float(k), reset=0.0)
+        assert out["fault"] & 33 == 0, (k, out["fault"])  # neither stale (32) nor latched (1)
+    fmu.close()

@@ -49,7 +49,7 @@ from hic_sym.control.tick import TICK_INPUTS, TICK_OUTPUTS, build_tick
 from hic_sym.progress import note
 
 __all__ = ["FMU_OUTPUTS", "FMU_HEADERS", "FmuVariable", "fmu_variables", "fmu_cflags", "check_fmu_path", "fmu_guid",
-           "config_header", "variables_table", "FmuSpec", "pack_fmu", "export_fmu"]
+           "config_header", "variables_table", "docs_table", "FmuSpec", "pack_fmu", "export_fmu"]
 
 FMU_OUTPUTS = ("tau", "F_f", "fault", "latched")
 """The tick's outputs the FMU shows, in value-reference order (tau and F_f Real, fault an Integer,
@@ -274,6 +274,30 @@ def variables_table(variables: list[FmuVariable]) -> list[str]:
     return ["| name | value reference | causality | type | start | description |",
             "| --- | --- | --- | --- | --- | --- |", *rows]
 
+
+
+def docs_table(params: ArmParams | None = None) -> str:
+    """docs/fmu.md's table of the tick FMU's variables for ``params`` (default: the paper's arm), one
+    row per input, parameter or output with its entries' value references, drawn from the variables
+    the FMU is built with (``fmu_variables`` over ``export_defaults``), so the page cannot drift."""
+    params = ArmParams.paper() if params is None else params
+    variables = fmu_variables(build_tick(params), export_defaults(params).values)
+    groups: dict[str, list[FmuVariable]] = {}
+    for v in variables:
+        groups.setdefault(v.name.split("[")[0], []).append(v)
+    rows = ["| variable | entries | value refs | causality | type | start (paper's arm) | valid | unit |",
+            "| --- | --- | --- | --- | --- | --- | --- | --- |"]
+    for name, vs in groups.items():
+        refs = f"{vs[0].vr}" if len(vs) == 1 else f"{vs[0].vr}–{vs[-1].vr}"
+        kind = vs[0].causality + (" (fixed)" if vs[0].variability == "fixed" else "")
+        starts = [v.start for v in vs if v.start is not None]
+        start = "—" if not starts else ", ".join(_num(x) for x in (starts[:1] if kind == "input" else starts))
+        r = vs[0].range
+        valid = ("whole numbers (taken modulo 2^16)" if name == "F_seq" else "the fault bits ([safety](safety.md))"
+                 if name == "fault" else "—" if r is None else r.describe() + (", f_c < 1 / (2 dt)" if name in ("dt", "f_c")
+                                                                             else ""))
+        rows.append(f"| `{name}` | {len(vs)} | {refs} | {kind} | {vs[0].type} | {start} | {valid} | {vs[0].units or '—'} |")
+    return "\n".join(rows) + "\n"
 
 def _fmu_readme(variables: list[FmuVariable], model: str, text: str) -> str:
     """The tick FMU's own documentation: the step rule, the safety reaction, every variable."""

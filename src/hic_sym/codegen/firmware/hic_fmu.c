@@ -11,6 +11,7 @@
  * The sizes, value references, start values and the GUID come from hic_fmu_config.h, written by
  * hic_sym.codegen.fmu with the model's sources. The FMI headers are the Modelica Association's FMI 2.0
  * headers (2-clause BSD licence) as fmpy ships them. */
+#include <math.h>
 #include <stdarg.h>
 #include <stdio.h>
 #include <string.h>
@@ -211,7 +212,19 @@ FMI2_Export fmi2Status fmi2SetReal(fmi2Component c, const fmi2ValueReference vr[
       return fmi2Error;
     }
   }
-  for (i = 0; i < nvr; ++i) h->s.in[vr[i]] = (hic_real)value[i];
+  for (i = 0; i < nvr; ++i) {
+    double v = value[i];
+#ifdef HIC_FMU_VR_SEQ
+    /* the sensor's counter modulo 2^16 in double, before the build's type rounds it (a float32
+       build would otherwise read a live counter beyond 2^24 as frozen); a whole number only
+       (anything else reaches the tick as it is, which refuses it) */
+    if (vr[i] == HIC_FMU_VR_SEQ && isfinite(v) && floor(v) == v) {
+      v = fmod(v, HIC_FMU_SEQ_MODULUS);
+      if (v < 0.0) v += HIC_FMU_SEQ_MODULUS;
+    }
+#endif
+    h->s.in[vr[i]] = (hic_real)v;
+  }
   if (!h->initialized) hic_model_start(h);
   return fmi2OK;
 }
