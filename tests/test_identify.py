@@ -1,6 +1,9 @@
 """The regressor (tau = Y pi) against the model and Pinocchio, the base parameters, and the
 estimator on simulated logs."""
 
+import re
+from pathlib import Path
+
 import numpy as np
 import pinocchio as pin
 import pytest
@@ -10,7 +13,8 @@ from conftest import ARMS, random_states
 from hic_sym import ArmModel, ArmParams
 from hic_sym.arm.regressor import base_parameters, friction_parameters, inertial_parameters, parameter_names, regressor, stacked
 from hic_sym.studies.excite import condition_number, exciting_trajectory, write_trajectory
-from hic_sym.studies.identify import FourierTrajectory, Identification, Log, consistent, identify, read_log, synthetic_log
+from hic_sym.studies.identify import FourierTrajectory, Identification, consistent, identify, synthetic_log
+from hic_sym.studies.logs import Log, read_log
 
 # Y pi and the model's ID (or Pinocchio's regressor) are double-precision evaluations of the same
 # rigid-body sums with O(1) magnitudes and a few hundred operations: rounding is ~1e-15, 1e-10 leaves margin.
@@ -100,7 +104,7 @@ def test_base_parameter_count_is_the_numerical_rank(name):
 FV, FC = (0.05, 0.04, 0.02), (0.1, 0.08, 0.05)  # N m s/rad, N m: a small device's joints
 
 
-def _rough(p):
+def rough(p):
     """The arm with the joints' friction FV, FC (their first n): the device the logs come from."""
     return ArmParams(**{**p.as_dict(), "viscous_friction": FV[: p.n], "coulomb_friction": FC[: p.n]})
 
@@ -109,7 +113,7 @@ Q_STEP = 2 * np.pi / 2**16  # a 16-bit encoder
 NOISE = 0.05  # N m, the torque sensor's standard deviation
 
 
-def _traj(p, seed=0):
+def trajectory(p, seed=0):
     rng = np.random.default_rng(seed)
     mid = 0.5 * (np.asarray(p.q_min) + np.asarray(p.q_max))
     return FourierTrajectory(10.0, tuple(mid), rng.uniform(-0.3, 0.3, (p.n, 5)), rng.uniform(-0.3, 0.3, (p.n, 5)))
@@ -117,9 +121,9 @@ def _traj(p, seed=0):
 
 def test_noise_free_log_gives_the_truth():
     p = ArmParams.paper()
-    log = synthetic_log(_rough(p), _traj(p), 30.0, 1000.0)
+    log = synthetic_log(rough(p), trajectory(p), 30.0, 1000.0)
     ident = identify(p, log)
-    truth = ident.base.of(friction_parameters(_rough(p)))
+    truth = ident.base.of(friction_parameters(rough(p)))
     # what is left is the filter's and the centred differences' error on a 10 Hz band of a trajectory
     # with harmonics up to 0.5 Hz (measured ~1e-4 relative); 1e-3 of the largest parameter bounds it
     np.testing.assert_allclose(ident.beta, truth, atol=1e-3 * np.abs(truth).max(), rtol=0)
@@ -130,18 +134,18 @@ def test_noise_free_log_gives_the_truth():
 
 def test_noisy_log_is_noise_limited_and_within_three_sigma():
     p = ArmParams.paper()
-    traj = _traj(p)
-    log = synthetic_log(_rough(p), traj, 60.0, 1000.0, q_step=Q_STEP, tau_noise=NOISE, seed=1)
-    val = synthetic_log(_rough(p), traj, 20.0, 1000.0, q_step=Q_STEP, tau_noise=NOISE, seed=2)
+    traj = trajectory(p)
+    log = synthetic_log(rough(p), traj, 60.0, 1000.0, q_step=Q_STEP, tau_noise=NOISE, seed=1)
+    val = synthetic_log(rough(p), traj, 20.0, 1000.0, q_step=Q_STEP, tau_noise=NOISE, seed=2)
     ident = identify(p, log)
-    clean = identify(p, synthetic_log(_rough(p), traj, 60.0, 1000.0))
-    clean_val = synthetic_log(_rough(p), traj, 20.0, 1000.0)
+    clean = identify(p, synthetic_log(rough(p), traj, 60.0, 1000.0))
+    clean_val = synthetic_log(rough(p), traj, 20.0, 1000.0)
     rms, clean_rms = ident.validate(val), clean.validate(clean_val)
     # the issue's bar: within 1.2 x the noise-free model's error plus the noise, this log's noise (its
     # sample RMS, 0.05 +- 0.4 %: NOISE itself would make the bar a coin toss)
     noise = np.sqrt(np.mean((val.tau - clean_val.tau) ** 2, axis=0))
     assert (rms < 1.2 * clean_rms + noise).all(), (rms, clean_rms, noise)
-    z = (ident.beta - ident.base.of(friction_parameters(_rough(p)))) / ident.std
+    z = (ident.beta - ident.base.of(friction_parameters(rough(p)))) / ident.std
     # 13 z-scores, about standard normal if the standard deviations are honest (over 8 seeds the
     # RMS z was 1.11, the largest 3.4): this seed's are all within 3 (measured max 2.6)
     assert np.abs(z).max() < 3.0, np.round(z, 2)
@@ -152,7 +156,7 @@ def test_noisy_log_is_noise_limited_and_within_three_sigma():
 def test_a_wrong_model_fails_validation():
     """The check can fail: the paper's CAD values (no friction) predict the log's torques far worse."""
     p = ArmParams.paper()
-    log = synthetic_log(_rough(p), _traj(p), 20.0, 1000.0)
+    log = synthetic_log(rough(p), trajectory(p), 20.0, 1000.0)
     ident = identify(p, log)
     cad = Identification(**{**ident.__dict__, "beta": ident.base.of(friction_parameters(p)) * 1.3})
     assert (cad.validate(log) > 10 * ident.validate(log)).all()
@@ -160,22 +164,23 @@ def test_a_wrong_model_fails_validation():
 
 def test_a_log_that_does_not_move_a_joint_is_not_exciting():
     p = ArmParams.paper()
-    traj = _traj(p)
+    traj = trajectory(p)
     still = FourierTrajectory(traj.period, traj.q0, traj.a * [[1], [1], [0]], traj.b * [[1], [1], [0]])
     # joint 3's friction is lost; link 3's inertials are not: joint 3's torque still measures them
     with pytest.raises(ValueError, match=r"^log: not exciting enough: these parameters cannot be identified: fv3; fc3$"):
-        identify(p, synthetic_log(_rough(p), still, 20.0, 1000.0))
+        identify(p, synthetic_log(rough(p), still, 20.0, 1000.0))
 
 
 def test_log_csv_round_trip_and_bad_logs(tmp_path):
     p = ArmParams.paper()
-    log = synthetic_log(_rough(p), _traj(p), 2.0, 100.0)
+    log = synthetic_log(rough(p), trajectory(p), 2.0, 100.0)
     path = tmp_path / "log.csv"
     log.to_csv(path)
     back = read_log(path, 3)
     np.testing.assert_array_equal(back.q, log.q)  # %.17g round-trips doubles exactly
     text = path.read_text()
-    with pytest.raises(ValueError, match=r"^log: columns must be t,q1,q2,q3,tau1,tau2,tau3 .*got t,q1,q2,tau1,tau2"):
+    with pytest.raises(ValueError, match=r"^log: the columns must include t,q1,q2,q3,tau1,tau2,tau3 \(a 3-joint arm\); "
+                                         r"missing q3, tau3 in t,q1,q2,tau1,tau2$"):
         read_log("t,q1,q2,tau1,tau2\n0,1,2,3,4\n", 3)
     lines = text.splitlines()
     lines[5] = ",".join(["nan"] + lines[5].split(",")[1:])
@@ -209,7 +214,7 @@ def test_exciting_trajectory_is_better_conditioned_and_inside_the_limits(tmp_pat
     traj = exciting_trajectory(p, max_iter=20, samples=60, seed=0)  # 20 iterations: ~1.5 s
     # IPOPT's result against the hand-made random trajectory of the tests above (cond 31.4): the
     # optimum measured 4.8 (60 iterations, at rest at t = 0), 5.3 after 20; below 10 says the optimiser did its job
-    assert condition_number(p, traj, samples=400) < 10.0 < condition_number(p, _traj(p), samples=400)
+    assert condition_number(p, traj, samples=400) < 10.0 < condition_number(p, trajectory(p), samples=400)
     q, dq, ddq = traj(np.linspace(0.0, traj.period, 4001))
     assert (q >= np.asarray(p.q_min)).all() and (q <= np.asarray(p.q_max)).all()
     # IPOPT holds the rate limits at its 60 samples (tol 1e-4); between them a few % more is possible
@@ -219,14 +224,14 @@ def test_exciting_trajectory_is_better_conditioned_and_inside_the_limits(tmp_pat
     assert data.shape == (1000, 4)
     np.testing.assert_allclose(data[:, 1:], traj(data[:, 0])[0], rtol=0, atol=1e-15)  # %.17g: exact
     # and it identifies: a noisy log of it, 30 s, within 3 sigma of the truth (z-scores, as above)
-    ident = identify(p, synthetic_log(_rough(p), traj, 30.0, 1000.0, q_step=Q_STEP, tau_noise=NOISE, seed=3))
-    z = (ident.beta - ident.base.of(friction_parameters(_rough(p)))) / ident.std
+    ident = identify(p, synthetic_log(rough(p), traj, 30.0, 1000.0, q_step=Q_STEP, tau_noise=NOISE, seed=3))
+    z = (ident.beta - ident.base.of(friction_parameters(rough(p)))) / ident.std
     assert np.abs(z).max() < 3.0, np.round(z, 2)
 
 
 def test_a_trajectory_outside_the_limits_is_refused(tmp_path):
     p = ArmParams.paper()
-    traj = _traj(p)
+    traj = trajectory(p)
     wide = FourierTrajectory(traj.period, traj.q0, 3 * traj.a, 3 * traj.b)
     with pytest.raises(ValueError, match=r"^trajectory leaves the joint limits: q\d = -?[\d.]+ rad at t = [\d.]+ s"):
         write_trajectory(p, wide, tmp_path / "qd.csv")
@@ -235,7 +240,7 @@ def test_a_trajectory_outside_the_limits_is_refused(tmp_path):
 
 # --- physically consistent parameters, the command line --------------------------------------------
 
-def _cad(p):
+def cad_arm(p):
     """The paper's arm as a CAD model that is wrong: masses and inertias 25-35 % off."""
     return ArmParams(**{**p.as_dict(), "masses": tuple(np.multiply(p.masses, (1.3, 0.7, 1.25))),
                         "inertias": tuple(np.multiply(p.inertias, (0.75, 1.35, 0.7)))})
@@ -243,10 +248,10 @@ def _cad(p):
 
 def test_consistent_parameters_fit_the_truths_base_parameters():
     truth = ArmParams.paper()
-    cad = _cad(truth)
-    ident = identify(cad, synthetic_log(_rough(truth), _traj(truth), 30.0, 1000.0))
+    cad = cad_arm(truth)
+    ident = identify(cad, synthetic_log(rough(truth), trajectory(truth), 30.0, 1000.0))
     arm = consistent(ident, cad)
-    b_true = ident.base.of(friction_parameters(_rough(truth)))
+    b_true = ident.base.of(friction_parameters(rough(truth)))
     b_cad = ident.base.of(friction_parameters(cad))
     b_arm = ident.base.of(friction_parameters(arm))
     scale = np.abs(b_true).max()
@@ -262,10 +267,10 @@ def test_identify_command_writes_urdf_and_report(tmp_path, capsys):
     from hic_sym.cli import main
 
     truth = ArmParams.paper()
-    (tmp_path / "cad.urdf").write_text(_cad(truth).to_urdf())
-    traj = _traj(truth)
-    synthetic_log(_rough(truth), traj, 30.0, 1000.0, q_step=Q_STEP, tau_noise=NOISE, seed=1).to_csv(tmp_path / "a.csv")
-    synthetic_log(_rough(truth), traj, 10.0, 1000.0, q_step=Q_STEP, tau_noise=NOISE, seed=2).to_csv(tmp_path / "b.csv")
+    (tmp_path / "cad.urdf").write_text(cad_arm(truth).to_urdf())
+    traj = trajectory(truth)
+    synthetic_log(rough(truth), traj, 30.0, 1000.0, q_step=Q_STEP, tau_noise=NOISE, seed=1).to_csv(tmp_path / "a.csv")
+    synthetic_log(rough(truth), traj, 10.0, 1000.0, q_step=Q_STEP, tau_noise=NOISE, seed=2).to_csv(tmp_path / "b.csv")
     out = tmp_path / "out"
     argv = ["identify", str(tmp_path / "a.csv"), "--urdf", str(tmp_path / "cad.urdf"), "--validate",
             str(tmp_path / "b.csv"), "--out", str(out), "--quiet"]
@@ -274,6 +279,9 @@ def test_identify_command_writes_urdf_and_report(tmp_path, capsys):
     assert sorted(f.name for f in out.iterdir()) == ["identified.urdf", "report.md", "torques.png"]
     page = (out / "report.md").read_text()
     assert "| beta1 | Izz1 + l1^2 (m2 + m3) |" in page and "| b.csv (validation) |" in page
+    # the figure's caption says what it shows: which log, which window of it
+    assert ("Measured and predicted torques of b.csv (validation), t = 0.2 to 9.8 s of the log's 0 to 10 s "
+            "(less the filter's edges).") in page
     text = (out / "identified.urdf").read_text()
     assert text.count("<dynamics damping=") == 3
     back = ArmParams.from_urdf(text, gravity=0.0, friction=True)
@@ -285,7 +293,7 @@ def test_identify_command_writes_urdf_and_report(tmp_path, capsys):
     (tmp_path / "bad.csv").write_text("t,q1,q2,tau1,tau2\n0,0,0,0,0\n")
     assert main(["identify", str(tmp_path / "bad.csv"), "--out", str(tmp_path / "none"), "--quiet"]) == 2
     err = capsys.readouterr().err
-    assert err.startswith(f"hic-sym: error: {tmp_path / 'bad.csv'}: log: columns must be t,q1,q2,q3,tau1,tau2,tau3")
+    assert err.startswith(f"hic-sym: error: {tmp_path / 'bad.csv'}: log: the columns must include t,q1,q2,q3,tau1,tau2,tau3")
     assert err.count("\n") == 1  # one line, naming the file
     assert not (tmp_path / "none").exists()
 
@@ -295,8 +303,83 @@ def test_gravity_and_odd_arms_are_identified(name):
     """Under gravity the first link's first moments are identified too; the odd arm adds offsets, a
     reversed axis, centres of mass off the lines and a base (noise-free logs: the truth to 1e-3)."""
     p = CASES[name]
-    ident = identify(p, synthetic_log(_rough(p), _traj(p), 30.0, 1000.0))
-    truth = ident.base.of(friction_parameters(_rough(p)))
+    ident = identify(p, synthetic_log(rough(p), trajectory(p), 30.0, 1000.0))
+    truth = ident.base.of(friction_parameters(rough(p)))
     assert ident.base.words[0].startswith("mx1 + l1")  # gravity: mx1 acts, the masses beyond fold into it
     # the same error budget as the paper's arm's noise-free test above (filter and differences)
     np.testing.assert_allclose(ident.beta, truth, atol=1e-3 * np.abs(truth).max(), rtol=0)
+
+
+# --- the base parameters' labels, a chain without a hand frame, the figure's window ------------------
+
+UNIT = ArmParams(**{**ArmParams.paper().as_dict(), "lengths": (1.0, 1.0, 0.1)})  # l = 1 m: l and l^2 one value
+
+
+def label_value(words: str, names, pi, lengths) -> float:
+    """A label (``Izz1 + l1^2 (m2 + m3)``, ``mx1 - 0.25 m2``) evaluated: each name its pi entry, l_k
+    link k's length, a coefficient before a name or a parenthesis multiplying it."""
+    env = {**dict(zip(names, pi)), **{f"l{k + 1}": v for k, v in enumerate(lengths)}}
+    expr = re.sub(r"(?<![\w.])(l\d+(?:\*\*2)?|\d[\d.]*(?:e[+-]?\d+)?)\s+(?=[(A-Za-z])", r"\1*", words.replace("^", "**"))
+    return float(eval(expr, {"__builtins__": {}}, env))
+
+
+@pytest.mark.parametrize("name", ["paper", "unit", "unit_g", "rand2_g", "rand4", "odd"])
+def test_every_base_parameter_label_is_its_combination(name):
+    """Each label of the report, read as a formula on random parameters, is the base parameter's value
+    E pi: the words say what the regressor combines (a 1 m link once read Izz1 + l1 m2)."""
+    p = {**CASES, "unit": UNIT, "unit_g": ArmParams(**{**UNIT.as_dict(), "gravity": 9.81})}[name]
+    b = base_parameters(p)
+    pi = np.random.default_rng(4).uniform(0.5, 2.0, len(b.names))
+    for words, value in zip(b.words, b.of(pi)):
+        # a length named in the words is exact; a coefficient printed as a number has 6 figures
+        tol = 1e-12 if not re.search(r"\d\.\d|\de", words.split(" ", 1)[-1]) else 1e-5
+        assert label_value(words, b.names, pi, b.lengths) == pytest.approx(value, rel=tol, abs=tol), words
+    assert base_parameters(UNIT).words[0] == "Izz1 + l1^2 (m2 + m3)"
+
+
+def test_identify_reads_a_chain_without_a_hand_frame(tmp_path, capsys):
+    """Drake's 3-link arm has no hand frame: simulate needs --tip-offset, identify does not (the
+    torques do not depend on the hand point); a log with the hand's force does need it."""
+    from hic_sym.arm.urdf import NO_HAND
+    from hic_sym.cli import main
+
+    urdf = Path(__file__).parent / "data" / "three_dof_robot.urdf"
+    truth = rough(ArmParams.from_urdf(urdf, tip_offset=(0.0, 0.0, 0.6)))
+    with pytest.raises(ValueError, match="there is no hand frame; give tip_offset"):
+        ArmParams.from_urdf(urdf)
+    placeholder = ArmParams.from_urdf(urdf, hand=False)
+    assert any(n.startswith(NO_HAND) for n in placeholder.notes)
+    traj = trajectory(truth)
+    log = synthetic_log(truth, traj, 30.0, 1000.0)
+    val = synthetic_log(truth, traj, 10.0, 1000.0)
+    synthetic_log(truth, traj, 30.0, 1000.0, q_step=Q_STEP, tau_noise=NOISE, seed=1).to_csv(tmp_path / "a.csv")
+    # the placeholder turns link 3's frame (its x along the placeholder, not the true hand): mx3 and
+    # my3 are rotated, the torques the fit predicts are the same, to rounding (1e-12 of ~10 N m)
+    rms = identify(placeholder, log).validate(val)
+    np.testing.assert_allclose(rms, identify(truth, log).validate(val), rtol=1e-6, atol=1e-12)
+    assert (rms < 1e-3 * np.sqrt(np.mean(val.tau**2, axis=0))).all()  # and small: the noise-free filter's error
+    argv = ["identify", str(tmp_path / "a.csv"), "--urdf", str(urdf), "--out", str(tmp_path / "out"), "--quiet"]
+    assert main(argv) == 0
+    assert "identified 15 base parameters" in capsys.readouterr().out  # 5 n - 2, and under gravity mx1, my1
+    assert f"The arm's reader noted: gravity 9.81 m/s^2 along the plane's -y: the arm's plane is vertical; {NO_HAND}" in \
+        (tmp_path / "out" / "report.md").read_text()
+    Log(log.t, log.q, log.tau, F_e=np.zeros((log.t.size, 2))).to_csv(tmp_path / "f.csv")
+    argv[1] = str(tmp_path / "f.csv")
+    assert main(argv[:-2] + [str(tmp_path / "none"), "--quiet"]) == 2
+    assert "the log has the hand's force, whose torques need the hand point" in capsys.readouterr().err
+
+
+def test_the_torque_figure_says_its_window():
+    """A 30-s log's figure shows its first 10 s past the filter's edge, and says so."""
+    from hic_sym.viz.plots import torque_figure, torque_window
+
+    p = ArmParams.paper()
+    log = synthetic_log(rough(p), trajectory(p), 30.0, 1000.0)
+    ident = identify(p, log)
+    fig = torque_figure(ident, log, name="a.csv")
+    title = fig.axes[0].get_title()
+    assert title == "a.csv: t = 0.2 to 10.2 s of the log's 0 to 30 s (its first 10 s past the filter's edge)", title
+    x = fig.axes[0].lines[0].get_xdata()
+    assert x[0] == pytest.approx(0.2) and x[-1] == pytest.approx(10.2, abs=2e-3)  # what it says is what it shows
+    short = synthetic_log(rough(p), trajectory(p), 4.0, 1000.0)
+    assert torque_window(ident, short)[1] == "t = 0.2 to 3.8 s of the log's 0 to 4 s (less the filter's edges)"

@@ -24,7 +24,7 @@ ORDER = (
     "sim.library", "sim.step_size", "sim.runs", "sim.batch", "sim.device", "sim.simulate",
     "studies.paper", "studies.analysis", "studies.cost", "studies.callbacks", "studies.closed_forms",
     "studies.linearize", "studies.stability", "studies.margin", "studies.tuning", "studies.spec", "studies.sweep",
-    "studies.identify", "studies.excite",
+    "studies.logs", "studies.identify", "studies.excite",
     "viz.animation", "viz.plots", "viz.explorer",
     "target.pil_run", "target.report", "target",
     "bench.timing", "bench.oracle", "bench.loops", "bench.peers", "bench.ops", "bench.suite", "bench.floor",

@@ -95,7 +95,12 @@ def _cmd_simulate(args) -> int:
         plot = staged.file(args.plot) if args.plot else None
         r = simulate(scenario, jla=jla, backend="interpreted" if args.interpreted else "compiled", **overrides)
         tank = bool(overrides.get("tank"))
-        r.to_csv(out, tank=tank)  # with --tank, the tank's E_t, W_out, W_in columns
+        if out.suffix.lower() == ".mcap":  # a ROS 2 bag: JointState and WrenchStamped (docs/cli.md)
+            from hic_sym.studies.logs import Log, write_bag
+
+            write_bag(out, Log.of_run(r), r.params.names())
+        else:
+            r.to_csv(out, tank=tank)  # with --tank, the tank's E_t, W_out, W_in columns
         if plot:
             _save_figure(r, plot)
         metrics = _metrics_line(r) + (f"; tank: lowest E_t {np.nanmin(r.tank[:, 0]):.4g} J" if tank else "")
@@ -432,31 +437,43 @@ def _cmd_identify(args) -> int:
     import matplotlib.pyplot as plt
 
     from hic_sym.arm.params import ArmParams
-    from hic_sym.studies.identify import consistent, identify, read_log, report
-    from hic_sym.viz.plots import torque_figure
+    from hic_sym.arm.urdf import NO_HAND
+    from hic_sym.progress import note
+    from hic_sym.studies.identify import consistent, identify, report
+    from hic_sym.studies.logs import read_log
+    from hic_sym.viz.plots import torque_figure, torque_window
 
-    prior = arm_from_args(args) or ArmParams.paper()
+    prior = arm_from_args(args, hand=False) or ArmParams.paper()  # a torque fit needs no hand point
 
     def read(path):  # each log's errors name its file
         try:
-            return read_log(Path(path), prior.n)
+            log = read_log(Path(path), prior.n, prior.names(), args.topic, args.wrench)
         except OSError as exc:
             raise ValueError(f"cannot read the log {str(path)!r}: {exc.strerror}") from None
         except ValueError as exc:
             raise ValueError(f"{path}: {exc}") from None
+        if log.F_e is not None and any(n.startswith(NO_HAND) for n in prior.notes):
+            raise ValueError(f"{path}: the log has the hand's force, whose torques need the hand point, but {args.urdf} has "
+                             "no hand frame: give --tip-offset (or --wrench none for a bag)")
+        if log.F_e is not None:
+            note(f"hic-sym: {path}: the hand's force read (Fx, Fy, or the bag's wrench): its torques J^T F_e are taken out of tau")
+        return log
 
     log = read(args.log)
     checks = {Path(v).name: read(v) for v in args.validate or ()}
     ident = identify(prior, log, cutoff=args.cutoff, friction=not args.no_friction)
     validation = {name: ident.validate(v) for name, v in checks.items()}
     arm = consistent(ident, prior)
+    shown, shown_log = next(iter(checks.items()), (Path(args.log).name, log))
+    window = torque_window(ident, shown_log)[1]
     with Staged() as staged:
         out = staged.folder(args.out)
         (out / "identified.urdf").write_text(arm.to_urdf())
-        fig = torque_figure(ident, next(iter(checks.values()), log))
+        fig = torque_figure(ident, shown_log, name=shown)
         fig.savefig(out / "torques.png", dpi=110)
         plt.close(fig)
-        (out / "report.md").write_text(report(ident, arm, Path(args.log).name, validation, "torques.png"))
+        caption = f"Measured and predicted torques of {shown} ({'validation' if checks else 'the fit'}), {window}."
+        (out / "report.md").write_text(report(ident, arm, Path(args.log).name, validation, "torques.png", caption))
     worst = max(validation.values(), key=lambda v: v.max()) if validation else ident.fit_rms
     print(f"identified {ident.base.count} base parameters from {args.log}; torque RMS "
           f"{', '.join(f'{v:.3g}' for v in worst)} N m ({'validation' if validation else 'fit'}) -> "
@@ -537,7 +554,8 @@ def parser() -> argparse.ArgumentParser:
     s.add_argument("--interpreted", action="store_true", help="use the interpreted Functions")
     s.add_argument("--h", type=float, help="step (s; default 1e-3, or the scenario file's)")
     s.add_argument("--T", type=float, help="horizon (s; default 4, or the scenario file's)")
-    s.add_argument("--out", required=True, help="CSV file")
+    s.add_argument("--out", required=True, help="CSV file, or a ROS 2 bag if it ends in .mcap (sensor_msgs/JointState "
+                                                "on /joint_states: q, dq, tau as effort; the hand's force on /wrench)")
     s.add_argument("--plot", help="PNG file")
     s.set_defaults(fn=_cmd_simulate)
     r = sub.add_parser("reproduce", parents=[quiet], help="the paper's four scenarios: CSV and PNG each")
@@ -574,8 +592,13 @@ def parser() -> argparse.ArgumentParser:
     _export_command(sub, [arm, ranges, quiet])
     idf = sub.add_parser("identify", parents=[arm_options(gains=False), quiet],
                          help="the arm's base inertial parameters and friction from a log; URDF and report")
-    idf.add_argument("log", help="CSV with columns t,q1..qn,tau1..taun at a fixed rate (rad, N m)")
+    idf.add_argument("log", help="the log at a fixed rate: a CSV with columns t,q1..qn,tau1..taun (rad, N m; dq1..dqn "
+                                 "and Fx,Fy read too: simulate's CSV is one), or a ROS 2 bag (a folder with metadata.yaml, "
+                                 "a .mcap or .db3 file) of sensor_msgs/JointState, joints matched by the URDF's names")
     idf.add_argument("--validate", action="append", metavar="LOG", help="another log to check the torques on; repeatable")
+    idf.add_argument("--topic", help="a bag's JointState topic (default: its only one)")
+    idf.add_argument("--wrench", metavar="TOPIC", help="a bag's WrenchStamped topic of the hand's force in the arm's plane "
+                                                      "(default: its only one, if any; none: not read)")
     idf.add_argument("--cutoff", type=float, default=10.0, help="the low-pass filter's cutoff (Hz; default 10)")
     idf.add_argument("--no-friction", action="store_true", help="no joint friction in the model")
     idf.add_argument("--out", required=True, help="folder for identified.urdf, report.md, torques.png")

@@ -275,9 +275,10 @@ def gain_overrides(items, n: int = 3) -> dict:
     return filled(out, n)
 
 
-def arm_from_args(args):
+def arm_from_args(args, hand: bool = True):
     """The ``ArmParams`` the options name (None: the paper's arm), its reader's notes on stderr with
-    one line saying which gravity it uses."""
+    one line saying which gravity it uses; ``hand=False``: a chain without a hand frame is read with a
+    placeholder hand (``arm.urdf.read_urdf``'s), for commands that need no hand point (identify)."""
     if not getattr(args, "urdf", None):
         for opt in ("base_link", "tip_link", "tip_offset", "joint_limit", "gravity", "friction"):
             if getattr(args, opt, None) is not None:
@@ -288,7 +289,7 @@ def arm_from_args(args):
     offset = None if args.tip_offset is None else parse_floats(args.tip_offset, "--tip-offset", 3)
     arm = ArmParams.from_urdf(args.urdf, base_link=args.base_link, tip_link=args.tip_link, tip_offset=offset,
                               joint_limits=parse_joint_limits(args.joint_limit), gravity=args.gravity,
-                              friction=bool(getattr(args, "friction", None)))
+                              friction=bool(getattr(args, "friction", None)), hand=hand)
     # the reader's notes: the first says which gravity the arm uses and why (the URDF world's, or --gravity)
     note(f"hic-sym: {args.urdf}: {arm.n} joints ({', '.join(arm.names())}); {'; '.join(arm.notes)}")
     return arm

@@ -157,17 +157,31 @@ def _order(names: tuple[str, ...]) -> list[int]:
     return sorted(range(len(names)), key=lambda i: names[i].startswith("m") and names[i][1].isdigit())
 
 
+LENGTH_POWER = {"m": 0, "mx": 1, "my": 1, "Izz": 2}  # the metres in each link parameter's unit (kg m^power)
+
+
 def _words(names, i: int, terms: list, lengths) -> str:
     """A base parameter as a sum: its own parameter, then each folded-in one with its coefficient,
-    named l_k or l_k^2 (k the parameter's own link) where it is that length's value to 1e-9, and
-    those of one coefficient grouped: ``Izz1 + l1^2 (m2 + m3)``."""
+    named l_k^e (k the parameter's own link) where it is that value to 1e-9, e the metres the
+    coefficient's unit must have (``LENGTH_POWER``: Izz_k + l_k^2 m_j, mx_k + l_k m_j; not guessed
+    from the value, which a 1 m link would leave ambiguous), and those of one coefficient grouped:
+    ``Izz1 + l1^2 (m2 + m3)``; any other coefficient as its number."""
     own = names[i]
-    k = int("".join(ch for ch in own if ch.isdigit())) - 1
-    named = {f"l{k + 1}": lengths[k], f"l{k + 1}^2": lengths[k] ** 2} if k < len(lengths) else {}
+
+    def split(name):  # "Izz12" -> ("Izz", 11): the parameter's kind and its link (0-based)
+        kind = name.rstrip("0123456789")
+        return kind, int(name[len(kind):]) - 1
+
+    kind, k = split(own)
     groups: dict[str, list[str]] = {}
     for c, name in terms:
-        label = next((f"{sign}{key}" for key, v in named.items() for sign, sv in (("", v), ("-", -v))
-                      if abs(c - sv) <= 1e-9 * abs(sv)), f"{c:.6g}")
+        other = split(name)[0]
+        e = LENGTH_POWER.get(kind, -1) - LENGTH_POWER.get(other, -9)
+        label = f"{c:.6g}"
+        if e in (1, 2) and k < len(lengths):
+            v = lengths[k] ** e
+            key = f"l{k + 1}" + ("^2" if e == 2 else "")
+            label = next((f"{sign}{key}" for sign, sv in (("", v), ("-", -v)) if abs(c - sv) <= 1e-9 * abs(sv)), label)
         groups.setdefault(label, []).append(name)
     parts = [own] + [f"{c} {ms[0]}" if len(ms) == 1 else f"{c} ({' + '.join(ms)})" for c, ms in groups.items()]
     return " + ".join(parts).replace("+ -", "- ")

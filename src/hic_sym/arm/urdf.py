@@ -32,7 +32,8 @@ naming the file and the joint or link):
   ``q_offset`` and the base offset ``base``. Offsets along the axis are out of the plane: dropped,
   and said in ``notes``.
 - **The hand**: the origin of ``tip_link`` (default: the one leaf of the chain), plus ``tip_offset``
-  (m, in the tip link's frame) for chains with no hand frame.
+  (m, in the tip link's frame) for chains with no hand frame; or, where no hand point is needed
+  (identification), ``hand=False``: a placeholder hand, said in ``notes`` (``NO_HAND``).
 - **Inertials**: a link's centre of mass anywhere in the plane (``com`` along the link, ``com_y``
   off it), its mass, and the inertia about the axis through the centre of mass from the full tensor
   (rotated, merged). A moving link with no mass is refused.
@@ -58,11 +59,12 @@ import numpy as np
 from hic_sym.arm.export import write_mjcf, write_urdf
 from hic_sym.arm.params import ArmParams, floats
 
-__all__ = ["read_urdf", "write_urdf", "write_mjcf", "TOLERANCE", "AXIS_TOLERANCE", "G_WORLD"]
+__all__ = ["read_urdf", "write_urdf", "write_mjcf", "TOLERANCE", "AXIS_TOLERANCE", "G_WORLD", "NO_HAND"]
 
 TOLERANCE = 1e-9  # m: a length below this is zero (a joint on the previous one's axis)
 AXIS_TOLERANCE = 1e-9  # rad: how far from parallel two joint axes may be (exporters write exact unit axes)
 G_WORLD = 9.81  # m/s^2 along the URDF world's -z (REP 103; Gazebo's and Pinocchio's default)
+NO_HAND = "no hand frame"  # how the note of a placeholder hand (read_urdf's hand=False) starts
 
 
 def _num(v: float) -> str:
@@ -211,13 +213,15 @@ def _axis(j) -> np.ndarray:
 
 
 def read_urdf(source, base_link: str | None = None, tip_link: str | None = None, tip_offset=None,
-              joint_limits: dict | None = None, gravity: float | None = None, friction: bool = False) -> ArmParams:
-    """An ``ArmParams`` from a URDF file path or string (the module's docstring says what is read,
-    how, and what is refused). ``base_link``: the chain's start (default: the root); ``tip_link``: the
-    hand's link (default: the chain's one leaf); ``tip_offset``: the hand in the tip link's frame (m,
-    3 floats); ``joint_limits``: {joint name: (lo, hi)} (rad); ``gravity``: m/s^2 along the plane's -y,
-    or None for the URDF world's; ``friction``: read the joints' ``<dynamics damping friction>`` as
-    their viscous and Coulomb friction (default False: a URDF's are often guesses, and they would act)."""
+              joint_limits: dict | None = None, gravity: float | None = None, friction: bool = False,
+              hand: bool = True) -> ArmParams:
+    """An ``ArmParams`` from a URDF file path or string (the module's docstring says what is read, how,
+    and what is refused). ``base_link``: the chain's start (default: the root); ``tip_link``: the hand's
+    link (default: the chain's one leaf); ``tip_offset``: the hand in the tip link's frame (m, 3 floats);
+    ``joint_limits``: {joint name: (lo, hi)} (rad); ``gravity``: m/s^2 along the plane's -y, or None for the
+    URDF world's; ``friction``: read the joints' ``<dynamics damping friction>`` as their viscous and Coulomb
+    friction (default False: a URDF's are often guesses, and they would act); ``hand`` False: a chain
+    without a hand frame gets a placeholder hand (``NO_HAND``), not a refusal."""
     robot, name = _load(source)
     tree = _Tree(robot, name)
     base = tree.link("base_link", base_link) or tree.root
@@ -247,16 +251,16 @@ def read_urdf(source, base_link: str | None = None, tip_link: str | None = None,
             raise ValueError(f"{name}: joint {j.name!r} is {j.type}; hic_sym models revolute joints only")
     if len(moving) < 2:
         raise ValueError(f"{name}: the chain from {base!r} to {tip!r} has {len(moving)} moving joints; hic_sym needs at least 2")
-    if chain[-1].type != "fixed" and tip_offset is None:
+    if (no_hand := chain[-1].type != "fixed" and tip_offset is None) and hand:
         raise ValueError(f"{name}: the chain ends at link {tip!r}, moved by joint {chain[-1].name!r}: there is no hand "
                          f"frame; give tip_offset (the hand in the frame of {tip!r}, m; CLI: --tip-offset X,Y,Z)")
-    notes = []
     E, normal, g_plane, g_note = _plane(axes[0], T_base, gravity)
-    notes.append(g_note)
+    notes = [g_note]
+    offset = _placeholder_hand(frames, moving, E, tip, notes) if no_hand else offset  # said in the notes
     sign = [1 if float(a @ normal) > 0 else -1 for a in axes]
     # points in the plane: the joints, then the hand
-    hand = T_base @ tree.world(tip) @ np.append(offset, 1.0)
-    points3 = [F[:3, 3] for F in frames] + [hand[:3]]
+    hand_point = T_base @ tree.world(tip) @ np.append(offset, 1.0)
+    points3 = [F[:3, 3] for F in frames] + [hand_point[:3]]
     P = [E.T @ p for p in points3]
     height = [float(normal @ p) for p in points3]
     # each link's vector to the next joint (the hand, for the last) in its own frame, composed of the
@@ -278,13 +282,10 @@ def read_urdf(source, base_link: str | None = None, tip_link: str | None = None,
     if max(height) - min(height) > TOLERANCE:
         notes.append(f"offsets along the joint axes (out of the plane) dropped: up to {_num(max(height) - min(height))} m")
     masses, com, com_y, inertias, held = _bodies(tree, chain, moving, frames, E, normal, angles)
-    notes += held
     q_min, q_max = _limits(name, moving, joint_limits)
-    effort = _per_joint(moving, "effort")
-    velocity = _per_joint(moving, "velocity")
-    if effort is None:
-        notes.append("no effort limit on every joint: tau_max is the controller's default")
-    origin = normal * float(normal @ hand[:3])  # the plane through the hand
+    effort, velocity = _per_joint(moving, "effort"), _per_joint(moving, "velocity")
+    notes += held + (["no effort limit on every joint: tau_max is the controller's default"] if effort is None else [])
+    origin = normal * float(normal @ hand_point[:3])  # the plane through the hand
     T_root = tree.world(base)
     plane = np.concatenate([T_root[:3, :3] @ origin + T_root[:3, 3], T_root[:3, :3] @ E[:, 0], T_root[:3, :3] @ E[:, 1]])
     try:
@@ -307,6 +308,17 @@ def _wrap(a: float) -> float:
     """An angle in (-pi, pi]."""
     w = math.remainder(a, 2 * math.pi)
     return math.pi if w == -math.pi else w
+
+
+def _placeholder_hand(frames, moving, E, tip: str, notes: list) -> np.ndarray:
+    """A hand for a chain without one (``hand=False``), its note appended: in the tip link's frame along its
+    x axis (y, if x is the joint's axis), as far from the last joint as that is from the one before."""
+    a = _axis(moving[-1])  # the last joint's axis in its child's (the tip link's) frame
+    u = next(v - (v @ a) * a for v in np.eye(3) if np.linalg.norm(v - (v @ a) * a) > 0.5)  # x, else y
+    d = float(np.linalg.norm(E.T @ (frames[-1][:3, 3] - frames[-2][:3, 3])))
+    notes.append(f"{NO_HAND}: the chain ends at link {tip!r}, moved by joint {moving[-1].name!r}; the hand is a placeholder "
+                 f"{_num(d)} m from that joint (identification needs no hand point; give tip_offset to place it)")
+    return d * u / np.linalg.norm(u)
 
 
 def _plane(axis, T_base, gravity):
@@ -430,10 +442,11 @@ def _dynamics(moving) -> dict:
 
 
 def _from_urdf(cls, source, base_link: str | None = None, tip_link: str | None = None, tip_offset=None,
-               joint_limits: dict | None = None, gravity: float | None = None, friction: bool = False) -> ArmParams:
+               joint_limits: dict | None = None, gravity: float | None = None, friction: bool = False,
+               hand: bool = True) -> ArmParams:
     """The planar chain of a URDF (a file path or the XML as a string): ``hic_sym.arm.urdf.read_urdf``."""
     return read_urdf(source, base_link=base_link, tip_link=tip_link, tip_offset=tip_offset, joint_limits=joint_limits,
-                     gravity=gravity, friction=friction)
+                     gravity=gravity, friction=friction, hand=hand)
 
 
 # The README's spelling, bound here and not defined in params: params stays below this module.

@@ -1,7 +1,9 @@
 """Identify the arm's base parameters and friction from a log of q and tau (Gautier and Khalil).
 
-A log is ``t, q1..qn, tau1..taun`` sampled at a fixed rate (``read_log``, ``Log``). The estimator
-(``identify``):
+A log is ``t, q1..qn, tau1..taun`` sampled at a fixed rate, and where recorded the hand's force F_e
+(``studies.logs``: ``Log``, read from CSV or a ROS 2 bag by ``read_log``). The torques the arm's
+dynamics see are tau - J(q)^T F_e (``net_torques``: the hand pushing on a wall, J the hand's
+Jacobian). The estimator (``identify``):
 
 1. dq and ddq from q by zero-phase filtering: a 4th-order Butterworth low-pass run forwards and
    backwards (``scipy.signal.filtfilt``, no delay), then centred differences of the filtered q. The
@@ -26,7 +28,6 @@ notebooks.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from pathlib import Path
 
 import numpy as np
 import scipy.linalg
@@ -35,90 +36,14 @@ import scipy.signal
 from hic_sym.arm.model import arm_model
 from hic_sym.arm.params import FRICTION_EPS, ArmParams, as_vector, finite_number
 from hic_sym.arm.regressor import BaseParameters, base_parameters, regressor, stacked
+from hic_sym.studies.logs import Log
 
-__all__ = ["Log", "read_log", "FourierTrajectory", "fourier_basis",
+__all__ = ["FourierTrajectory", "fourier_basis", "net_torques",
            "synthetic_log", "filtered", "lowpass", "Identification", "identify",
            "consistent", "report",
            "RCOND"]
 
 RCOND = 1e-6  # a base parameter the data leave below this fraction of the best-excited one is lost
-UNIFORM = 0.01  # how far (a fraction of the step) a sample's time may sit off the fitted fixed-rate grid
-# t = t0 + k dt: a device's timestamps written to microseconds (or to 9 digits) are on the grid to
-# far less; a dropped or doubled sample is a whole step off
-
-
-@dataclass(frozen=True)
-class Log:
-    """A log: times t (K), joint angles q (K x n, rad) and joint torques tau (K x n, N m)."""
-
-    t: np.ndarray
-    q: np.ndarray
-    tau: np.ndarray
-
-    def __post_init__(self) -> None:
-        t = np.asarray(self.t, dtype=float).reshape(-1)
-        q, tau = (np.atleast_2d(np.asarray(getattr(self, k), dtype=float)) for k in ("q", "tau"))
-        if q.shape != tau.shape or q.shape[0] != t.size:
-            raise ValueError(f"log: q {q.shape}, tau {tau.shape} and t ({t.size},) do not match")
-        if t.size < 3:
-            raise ValueError(f"log: {t.size} samples, need at least 3")
-        bad = ~np.isfinite(np.column_stack([t, q, tau])).all(axis=1)
-        if bad.any():
-            raise ValueError(f"log: row {int(np.argmax(bad)) + 1} holds a NaN or an infinity "
-                             f"({int(bad.sum())} such rows)")
-        dt = np.diff(t)
-        if (dt <= 0.0).any():
-            k = int(np.argmax(dt <= 0.0))
-            raise ValueError(f"log: t does not increase: {t[k + 1]:.9g} s at row {k + 2} after {t[k]:.9g} s at row {k + 1}")
-        k_ = np.arange(t.size)
-        step, t0 = np.polyfit(k_, t, 1)  # the fixed-rate grid that fits the timestamps
-        off = np.abs(t - (t0 + step * k_))
-        if off.max() > UNIFORM * step:
-            k = int(np.argmax(off))
-            raise ValueError(f"log: t is not at a fixed rate: row {k + 1} (t = {t[k]:.9g} s) is {off[k]:.3g} s off the "
-                             f"grid of step {step:.6g} s (a dropped or repeated sample?)")
-        for name, v in (("t", t), ("q", q), ("tau", tau)):
-            object.__setattr__(self, name, v)
-
-    @property
-    def n(self) -> int:
-        return self.q.shape[1]
-
-    @property
-    def dt(self) -> float:
-        """The sampling step (s): the fixed-rate grid's, fitted to every timestamp."""
-        return float((self.t[-1] - self.t[0]) / (self.t.size - 1))
-
-    def to_csv(self, path) -> None:
-        """Write the log as CSV with the header ``t,q1..qn,tau1..taun``."""
-        header = ",".join(["t"] + [f"q{i + 1}" for i in range(self.n)] + [f"tau{i + 1}" for i in range(self.n)])
-        np.savetxt(path, np.column_stack([self.t, self.q, self.tau]), delimiter=",", header=header,
-                   comments="", fmt="%.17g")
-
-
-def read_log(source, n: int) -> Log:
-    """A log from a CSV file (a path) or its text: header ``t,q1..qn,tau1..taun`` exactly, then
-    one row per sample. ``ValueError`` on any other columns, unparsable or NaN rows, or a time
-    that is not at a fixed rate."""
-    text = Path(source).read_text() if isinstance(source, Path) or "\n" not in str(source) else str(source)
-    lines = text.strip().splitlines()
-    want = ["t"] + [f"q{i + 1}" for i in range(n)] + [f"tau{i + 1}" for i in range(n)]
-    got = [c.strip() for c in lines[0].split(",")] if lines else []
-    if got != want:
-        raise ValueError(f"log: columns must be {','.join(want)} (a {n}-joint arm), got {','.join(got) or 'nothing'}")
-    if len(lines) < 2:
-        raise ValueError("log: no data rows after the header")
-    rows = []
-    for i, line in enumerate(lines[1:], start=2):  # file line numbers, the header being line 1
-        try:
-            vals = [float(v) for v in line.split(",")]
-        except ValueError:
-            raise ValueError(f"log: line {i} is not {len(want)} numbers: {line[:60]!r}") from None
-        if len(vals) != len(want):
-            raise ValueError(f"log: line {i} has {len(vals)} values, the header {len(want)}")
-        rows.append(vals)
-    data = np.array(rows)
-    return Log(data[:, 0], data[:, 1: n + 1], data[:, n + 1:])
 
 
 @dataclass(frozen=True)
@@ -186,10 +111,10 @@ def lowpass(x: np.ndarray, fs: float, cutoff: float) -> np.ndarray:
     return scipy.signal.filtfilt(b, a, x, axis=0)
 
 
-def filtered(log: Log, cutoff: float):
-    """(q, dq, ddq, tau, rows) of a log at its full rate: q and tau zero-phase low-passed at
-    ``cutoff`` Hz, dq and ddq centred differences of the filtered q (module docstring); ``rows`` is
-    the slice of rows to use: the edges dropped, decimated."""
+def filtered(log: Log, cutoff: float, tau=None):
+    """(q, dq, ddq, tau, rows) of a log at its full rate: q and tau (the log's, or the ``tau`` given:
+    K x n) zero-phase low-passed at ``cutoff`` Hz, dq and ddq centred differences of the filtered q
+    (module docstring); ``rows`` is the slice of rows to use: the edges dropped, decimated."""
     cutoff = finite_number("cutoff", cutoff)
     fs = 1.0 / log.dt
     if not 0.0 < cutoff < 0.5 * fs:
@@ -201,7 +126,8 @@ def filtered(log: Log, cutoff: float):
     qf = lowpass(log.q, fs, cutoff)
     dq = np.gradient(qf, log.dt, axis=0)
     ddq = np.gradient(dq, log.dt, axis=0)
-    return qf, dq, ddq, lowpass(log.tau, fs, cutoff), slice(edge, log.t.size - edge, max(1, int(fs / (2 * cutoff))))
+    tau = lowpass(log.tau if tau is None else tau, fs, cutoff)
+    return qf, dq, ddq, tau, slice(edge, log.t.size - edge, max(1, int(fs / (2 * cutoff))))
 
 
 @dataclass(frozen=True)
@@ -247,13 +173,26 @@ class Identification:
         return "\n".join(rows)
 
 
+def net_torques(p: ArmParams, log: Log) -> np.ndarray:
+    """The torques (K x n, N m) the arm's rigid-body dynamics and friction see: the log's tau less
+    J(q)^T F_e, the torques of the force the hand exerts (M ddq + h = tau - J^T F_e); tau itself for
+    a log without F_e."""
+    if log.F_e is None:
+        return log.tau
+    K, n = log.t.size, p.n
+    J = np.asarray(arm_model(p).J.map(K)(log.q.T)).reshape(2, K, n).transpose(1, 0, 2)  # K x 2 x n
+    return log.tau - np.einsum("kij,ki->kj", J, log.F_e)
+
+
 def rms_error(ident: Identification, log: Log) -> np.ndarray:
-    """``Identification.validate``: the filtered q gives dq and ddq, the raw tau is compared."""
+    """``Identification.validate``: the filtered q gives dq and ddq, the raw net torques
+    (``net_torques``) are compared."""
     if log.n != ident.params.n:
         raise ValueError(f"log: {log.n} joints, the identified arm has {ident.params.n}")
     q, dq, ddq, _, keep = filtered(log, ident.cutoff)
     keep = slice(keep.start, keep.stop)  # every row between the edges: the RMS of many samples
-    return np.sqrt(np.mean((ident.predict(q[keep], dq[keep], ddq[keep]) - log.tau[keep]) ** 2, axis=0))
+    tau = net_torques(ident.params, log)
+    return np.sqrt(np.mean((ident.predict(q[keep], dq[keep], ddq[keep]) - tau[keep]) ** 2, axis=0))
 
 
 def _check_excitation(Wb: np.ndarray, base: BaseParameters) -> None:
@@ -274,9 +213,9 @@ def _check_excitation(Wb: np.ndarray, base: BaseParameters) -> None:
 
 def identify(p: ArmParams, log: Log, cutoff: float = 10.0, friction: bool = True,
              eps: float = FRICTION_EPS) -> Identification:
-    """The base parameters (and friction) of arm ``p``'s kinematics from ``log`` by weighted least
-    squares (module docstring); ``ValueError`` if the log does not fit the arm or does not excite
-    every base parameter."""
+    """The base parameters (and friction) of arm ``p``'s kinematics from ``log`` (its net torques,
+    ``net_torques``) by weighted least squares (module docstring); ``ValueError`` if the log does not
+    fit the arm or does not excite every base parameter."""
     if not isinstance(p, ArmParams):
         raise ValueError(f"p must be an ArmParams, got {type(p).__name__}")
     if not isinstance(log, Log):
@@ -288,7 +227,7 @@ def identify(p: ArmParams, log: Log, cutoff: float = 10.0, friction: bool = True
         raise ValueError("log: not exciting enough: no joint moves (each range below 1e-6 rad): no dynamic "
                          "parameter can be identified")
     base = base_parameters(p, friction)
-    q, dq, ddq, tau, keep = filtered(log, cutoff)
+    q, dq, ddq, tau, keep = filtered(log, cutoff, net_torques(p, log))
     # the regressor through the torques' filter too (parallel filtering): the Coulomb term's steps
     # at the velocity's zero crossings are smoothed on both sides alike
     K, n, r = q.shape[0], p.n, base.count
@@ -357,9 +296,10 @@ def consistent(ident: Identification, prior: ArmParams | None = None) -> ArmPara
 
 
 def report(ident: Identification, arm: ArmParams, log_name: str, validation: dict | None = None,
-           figure: str | None = None) -> str:
+           figure: str | None = None, caption: str = "") -> str:
     """``report.md``: the base parameters (definition, estimate, 3-sigma interval), the fit and
-    validation RMS per joint, the consistent parameters written to the URDF, the figure."""
+    validation RMS per joint, the consistent parameters written to the URDF, the arm reader's notes,
+    the figure with its ``caption`` (what it shows: which log, which window)."""
     n, names = ident.params.n, ident.params.names()
     lines = [f"# Identified arm, from {log_name}", "",
              f"{ident.base.count} base parameters (of {len(ident.base.names)}), weighted least squares on "
@@ -384,6 +324,8 @@ def report(ident: Identification, arm: ArmParams, log_name: str, validation: dic
                      f"{fv[k]:.4g} | {fc[k]:.4g} |")
     lines += ["", "The combinations the base parameters leave out (e.g. the last links' masses apart from "
               "their first moments) are the URDF's values, moved as little as the fit allows.", ""]
+    if ident.params.notes:
+        lines += ["The arm's reader noted: " + "; ".join(ident.params.notes) + ".", ""]
     if figure:
-        lines += [f"![measured and predicted torques]({figure})", ""]
+        lines += [f"![measured and predicted torques]({figure})", ""] + ([caption, ""] if caption else [])
     return "\n".join(lines)

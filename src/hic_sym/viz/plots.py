@@ -13,7 +13,7 @@ from hic_sym.studies.analysis import T_SETTLE, TRACKING_METRIC, force_metric_nam
 from hic_sym.viz.animation import animate, arm_points
 
 __all__ = ["animate", "arm_points", "plot_tracking_error", "plot_joints", "plot_paths", "plot_force", "plot_force_error",
-           "figure", "before_after_figure", "gains_caption", "stability_figure"]
+           "figure", "before_after_figure", "gains_caption", "stability_figure", "torque_window", "torque_figure"]
 
 _DEG = 180.0 / np.pi
 
@@ -159,20 +159,36 @@ def before_after_figure(before: SimResult, after: SimResult, title: str, t_settl
     return fig
 
 
-def torque_figure(ident, log, seconds: float = 10.0):
-    """Measured against predicted torques, a panel per joint, over the first ``seconds`` of ``log``
-    past the filter's edge (``hic-sym identify``'s report)."""
+def torque_window(ident, log, seconds: float = 10.0) -> tuple[slice, str]:
+    """The rows of ``log`` that ``torque_figure`` shows (the first ``seconds`` past the filter's
+    edge) and the window in words, for its title and the report's caption."""
     from hic_sym.studies.identify import filtered
 
-    q, dq, ddq, _, keep = filtered(log, ident.cutoff)
-    rows = slice(keep.start, min(keep.stop, keep.start + int(seconds / log.dt)))
+    keep = filtered(log, ident.cutoff)[4]
+    rows = slice(keep.start, min(keep.stop, keep.start + int(round(seconds / log.dt))))
+    t, span = log.t[rows], f"the log's {log.t[0]:.3g} to {log.t[-1]:.3g} s"
+    cut = f"its first {t[-1] - t[0]:.3g} s past the filter's edge" if rows.stop < keep.stop else "less the filter's edges"
+    return rows, f"t = {t[0]:.3g} to {t[-1]:.3g} s of {span} ({cut})"
+
+
+def torque_figure(ident, log, seconds: float = 10.0, name: str | None = None):
+    """Measured against predicted torques, a panel per joint, over the first ``seconds`` of ``log``
+    past the filter's edge (``torque_window``, said in the title; ``hic-sym identify``'s report); a
+    log with the hand's force shows its net torques (``studies.identify.net_torques``)."""
+    from hic_sym.studies.identify import filtered, net_torques
+
+    q, dq, ddq, _, _ = filtered(log, ident.cutoff)
+    rows, window = torque_window(ident, log, seconds)
     tau = ident.predict(q[rows], dq[rows], ddq[rows])
-    fig, axes = plt.subplots(log.n, 1, figsize=(8, 1.8 * log.n + 0.6), sharex=True, squeeze=False)
+    measured = net_torques(ident.params, log)
+    fig, axes = plt.subplots(log.n, 1, figsize=(8, 1.8 * log.n + 0.9), sharex=True, squeeze=False)
     for j, ax in enumerate(axes[:, 0]):
-        ax.plot(log.t[rows], log.tau[rows, j], lw=0.6, color="0.6", label="measured")
+        ax.plot(log.t[rows], measured[rows, j], lw=0.6, color="0.6",
+                label="measured" + (" - J^T F_e" if log.F_e is not None else ""))
         ax.plot(log.t[rows], tau[:, j], lw=1.0, color="C0", label="predicted")
         ax.set_ylabel(f"tau{j + 1} (N m)")
     axes[0, 0].legend(loc="upper right", fontsize=8)
+    axes[0, 0].set_title(f"{name + ': ' if name else ''}{window}", fontsize=9)
     axes[-1, 0].set_xlabel("t (s)")
     fig.tight_layout()
     return fig

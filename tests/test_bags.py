@@ -1,0 +1,251 @@
+"""ROS 2 bags in and out (``hic_sym.studies.logs``): a hidden arm's log written as a bag with
+``rosbags`` directly (not the package's writer) identifies as the same log in CSV does; a simulated
+run written as a bag reads back equal (and opens with the ``mcap`` library); bad bags are one line
+naming the topic, the joint or the stamp. Run as a script, it writes tests/data/hidden_arm.mcap."""
+
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+from mcap.reader import make_reader
+from rosbags.rosbag2 import CompressionFormat, CompressionMode, StoragePlugin, Writer
+from rosbags.typesys import Stores, get_typestore
+from test_identify import NOISE, Q_STEP, cad_arm, rough, trajectory
+
+from hic_sym import ArmParams, simulate
+from hic_sym.arm.regressor import friction_parameters
+from hic_sym.cli import main
+from hic_sym.studies.identify import identify, synthetic_log
+from hic_sym.studies.logs import Log, read_bag, read_log, write_bag
+
+STORE = get_typestore(Stores.ROS2_HUMBLE)
+T = STORE.types
+DATA = Path(__file__).resolve().parent / "data"
+JS, WR = "sensor_msgs/msg/JointState", "geometry_msgs/msg/WrenchStamped"
+
+
+def bag_with_rosbags(path, log: Log, names, storage=StoragePlugin.MCAP, topic="/joint_states", order=None,
+                     extra=("gripper_joint",), stamps=None, effort=True, wrench=None, zstd=False):
+    """``log`` as a ROS 2 bag directory, written with rosbags alone: a JointState a sample, its joints
+    listed in ``order`` (indices into ``names``, default reversed) with ``extra`` joints (zeros)
+    among them, recorded at the log's t, their headers stamped ``stamps`` (ns; default the same);
+    ``wrench``: a topic for the log's F_e; ``zstd``: the storage's chunks compressed."""
+    order = list(range(len(names)))[::-1] if order is None else order
+    listed = [names[i] for i in order] + list(extra)
+    received = np.round(log.t * 1e9).astype(np.int64)  # the records' times, in order
+    stamps = received if stamps is None else stamps
+    Time, Header = T["builtin_interfaces/msg/Time"], T["std_msgs/msg/Header"]
+    V3 = T["geometry_msgs/msg/Vector3"]
+    w = Writer(path, version=9, storage_plugin=storage)
+    if zstd:
+        w.set_compression(CompressionMode.STORAGE, CompressionFormat.ZSTD)
+    with w:
+        c = w.add_connection(topic, JS, typestore=STORE)
+        cw = w.add_connection(wrench, WR, typestore=STORE) if wrench else None
+        for k, ns in enumerate(stamps):
+            head = Header(stamp=Time(sec=int(ns) // 10**9, nanosec=int(ns) % 10**9), frame_id="")
+            pad = np.zeros(len(extra))
+            msg = T[JS](header=head, name=listed, position=np.concatenate([log.q[k, order], pad]),
+                        velocity=np.zeros(0),
+                        effort=np.concatenate([log.tau[k, order], pad]) if effort else np.zeros(0))
+            w.write(c, int(received[k]), STORE.serialize_cdr(msg, JS))
+            if cw:
+                f = T["geometry_msgs/msg/Wrench"](force=V3(x=log.F_e[k, 0], y=log.F_e[k, 1], z=0.0),
+                                                  torque=V3(x=0.0, y=0.0, z=0.0))
+                w.write(cw, int(received[k]), STORE.serialize_cdr(T[WR](header=head, wrench=f), WR))
+    return Path(path)
+
+
+def test_a_hidden_arms_bag_identifies_as_its_csv(tmp_path, capsys):
+    """The bar: the log of a hidden arm (the paper's with friction, the URDF a CAD 25-35 % off) as a
+    bag of mcap storage, joints in another order than the URDF's and an extra one, identifies as its
+    CSV: the same parameters, and within 3 % RMS of the true torques on every joint."""
+    truth = ArmParams.paper()
+    cad = cad_arm(truth)
+    (tmp_path / "cad.urdf").write_text(cad.to_urdf())
+    traj = trajectory(truth)
+    a = synthetic_log(rough(truth), traj, 30.0, 1000.0, q_step=Q_STEP, tau_noise=NOISE, seed=1)
+    b = synthetic_log(rough(truth), traj, 10.0, 1000.0, q_step=Q_STEP, tau_noise=NOISE, seed=2)
+    a.to_csv(tmp_path / "a.csv")
+    b.to_csv(tmp_path / "b.csv")
+    bag_a = bag_with_rosbags(tmp_path / "a_bag", a, cad.names())  # a bag directory (metadata.yaml)
+    bag_b = bag_with_rosbags(tmp_path / "b_bag", b, cad.names()) / "b_bag.mcap"  # its one storage file
+    back = read_log(bag_a, 3, cad.names())
+    np.testing.assert_array_equal(back.q, a.q)  # CDR float64: the doubles themselves
+    np.testing.assert_array_equal(back.tau, a.tau)
+    np.testing.assert_allclose(back.t, a.t, rtol=0, atol=1e-12)  # stamps in whole nanoseconds
+    from_csv = identify(cad, read_log(tmp_path / "a.csv", 3))
+    from_bag = identify(cad, back)
+    # the same samples, times within 1 ns of each other: the fitted rate (so the filter) differs by
+    # ~1e-16 relative, which the least squares (condition ~30) leaves far below 1e-9
+    np.testing.assert_allclose(from_bag.beta, from_csv.beta, rtol=1e-9, atol=0)
+    np.testing.assert_allclose(from_bag.validate(read_log(bag_b, 3, cad.names())), from_csv.validate(b), rtol=1e-9)
+    clean = synthetic_log(rough(truth), traj, 10.0, 1000.0, q_step=Q_STEP, seed=2)  # b without the sensor's noise
+    rel = from_bag.validate(clean) / np.sqrt(np.mean(clean.tau**2, axis=0))
+    assert (rel < 0.03).all(), rel  # the bar (measured 0.8 % on each joint)
+    printed = []
+    for log, val, out in ((bag_a, bag_b, "from_bag"), (tmp_path / "a.csv", tmp_path / "b.csv", "from_csv")):
+        argv = ["identify", str(log), "--urdf", str(tmp_path / "cad.urdf"), "--validate", str(val),
+                "--out", str(tmp_path / out), "--quiet"]
+        assert main(argv) == 0
+        printed.append(capsys.readouterr().out.split("; ")[1].split(" -> ")[0])  # the validation RMS, 3 figures
+    assert printed[0] == printed[1]
+    arms = [ArmParams.from_urdf(tmp_path / o / "identified.urdf", gravity=0.0, friction=True) for o in ("from_bag", "from_csv")]
+    # IPOPT (tol 1e-10) from one start on base parameters equal to 1e-9: the same arm to far below 1e-6
+    for field in ("masses", "com", "inertias", "viscous_friction", "coulomb_friction"):
+        np.testing.assert_allclose(getattr(arms[0], field), getattr(arms[1], field), rtol=1e-6, atol=1e-9)
+
+
+def test_a_simulated_run_round_trips_through_a_bag(tmp_path):
+    assert main(["simulate", "--T", "0.5", "--out", str(tmp_path / "run.mcap"), "--quiet"]) == 0
+    r = simulate("hic", T=0.5)  # the command's run: the same scenario, backend and step
+    back = read_bag(tmp_path / "run.mcap", r.params.names())
+    for name, want in (("q", r.q), ("dq", r.dq), ("tau", r.tau), ("F_e", r.F_e)):
+        np.testing.assert_array_equal(getattr(back, name), want, err_msg=name)  # CDR float64: exact
+    np.testing.assert_allclose(back.t, r.t, rtol=0, atol=1e-12)  # stamps in whole nanoseconds
+    assert np.abs(r.F_e).max() > 1.0  # the check can fail: the run presses on its wall
+    # an independent reader (the mcap library, Foxglove's): the topics, their types and encodings, the counts
+    with open(tmp_path / "run.mcap", "rb") as f:
+        summary = make_reader(f).get_summary()
+    got = {c.topic: (summary.schemas[c.schema_id].name, summary.schemas[c.schema_id].encoding, c.message_encoding,
+                     summary.statistics.channel_message_counts[c.id]) for c in summary.channels.values()}
+    assert got == {"/joint_states": (JS, "ros2msg", "cdr", r.t.size), "/wrench": (WR, "ros2msg", "cdr", r.t.size)}
+    with pytest.raises(ValueError, match=r"^a bag is written as an \.mcap file, got '.*run\.bag'$"):
+        write_bag(tmp_path / "run.bag", Log.of_run(r), r.params.names())
+
+
+def test_simulates_csv_is_a_log_identify_reads(tmp_path, capsys):
+    """simulate's CSV (q, dq, the hand's force Fx, Fy, tau among other columns) is a log: identify
+    reads it and, with the force's torques J^T F_e taken out, finds the simulated arm."""
+    assert main(["simulate", "--out", str(tmp_path / "r.csv"), "--quiet"]) == 0
+    assert main(["identify", str(tmp_path / "r.csv"), "--out", str(tmp_path / "ident"), "--quiet"]) == 0
+    assert "identified 13 base parameters from" in capsys.readouterr().out
+    log = read_log(tmp_path / "r.csv", 3)
+    assert log.F_e is not None and log.dq is not None
+    p = ArmParams.paper()  # the simulated plant: the paper's arm, no friction
+    ident = identify(p, log)
+    truth = ident.base.of(friction_parameters(p))
+    # the log is 10 significant digits of an RK4 run whose torque is held over each step, and the
+    # filter's band: measured 1.0e-3 of the largest parameter; a few times that
+    np.testing.assert_allclose(ident.beta, truth, atol=3e-3 * np.abs(truth).max(), rtol=0)
+    blind = identify(p, Log(log.t, log.q, log.tau))  # the check can fail: the wall's torques left in
+    assert np.abs(blind.beta - truth).max() > 100 * np.abs(ident.beta - truth).max()
+
+
+def _bad(tmp_path, capsys, bag, *flags) -> str:
+    assert main(["identify", str(bag), "--out", str(tmp_path / "none"), "--quiet", *flags]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and not (tmp_path / "none").exists(), err  # one line, nothing written
+    return err.removeprefix(f"hic-sym: error: {bag}: ").strip()
+
+
+def test_bad_bags_are_one_line_naming_the_topic_joint_or_stamp(tmp_path, capsys):
+    p = ArmParams.paper()
+    log = synthetic_log(rough(p), trajectory(p), 2.0, 100.0)
+    names = p.names()
+    good = bag_with_rosbags(tmp_path / "good", log, names)
+    assert _bad(tmp_path, capsys, good, "--topic", "/nope") == (
+        f"bag: no topic '/nope' (--topic); its topics: /joint_states ({JS})")
+    only_wrench = tmp_path / "only_wrench"
+    with Writer(only_wrench, version=9, storage_plugin=StoragePlugin.MCAP) as w:
+        w.add_connection("/ft", WR, typestore=STORE)
+    assert _bad(tmp_path, capsys, only_wrench) == f"bag: no {JS} topic; its topics: /ft ({WR})"
+    missing = bag_with_rosbags(tmp_path / "missing", Log(log.t, log.q[:, [0, 2]], log.tau[:, [0, 2]]), ["joint1", "joint3"])
+    assert _bad(tmp_path, capsys, missing) == ("bag: topic /joint_states: joint 'joint2' of the arm is not in the message "
+                                               "at 0.000000000 s (its joints: joint3, joint1, gripper_joint)")
+    no_effort = bag_with_rosbags(tmp_path / "no_effort", log, names, effort=False)
+    assert _bad(tmp_path, capsys, no_effort) == ("bag: topic /joint_states: effort is empty at 0.000000000 s "
+                                                 "(identification needs every joint's position and effort)")
+    stamps = np.round(log.t * 1e9).astype(np.int64)
+    stamps[[5, 6]] = stamps[[6, 5]]  # two messages' header stamps swapped (received in order)
+    swapped = bag_with_rosbags(tmp_path / "swapped", log, names, stamps=stamps)
+    assert _bad(tmp_path, capsys, swapped) == ("bag: topic /joint_states: the header stamps do not increase: "
+                                               "0.050000000 s (message 7) after 0.060000000 s")
+    assert _bad(tmp_path, capsys, tmp_path / "absent.mcap").startswith("bag: cannot read it: ")
+    # a second JointState topic: which one is asked for
+    two = tmp_path / "two"
+    with Writer(two, version=9, storage_plugin=StoragePlugin.MCAP) as w:
+        w.add_connection("/a", JS, typestore=STORE)
+        w.add_connection("/b", JS, typestore=STORE)
+    assert _bad(tmp_path, capsys, two).startswith(f"bag: 2 {JS} topics: choose one with --topic; its topics: /a")
+
+
+def test_sqlite_bags_a_wrench_and_its_own_stamps(tmp_path):
+    """A db3 (sqlite3) bag reads as an mcap one; a wrench topic is the log's F_e, interpolated onto
+    the joint states' stamps where its own differ, refused where it does not cover them."""
+    p = ArmParams.paper()
+    log = synthetic_log(rough(p), trajectory(p), 2.0, 100.0)
+    F = np.column_stack([np.sin(log.t), np.cos(log.t)])  # N: smooth, so linear interpolation is close
+    log = Log(log.t, log.q, log.tau, F_e=F)
+    db = bag_with_rosbags(tmp_path / "db", log, p.names(), storage=StoragePlugin.SQLITE3, wrench="/ft")
+    back = read_bag(db, p.names())
+    np.testing.assert_array_equal(back.q, log.q)
+    np.testing.assert_array_equal(back.F_e, F)  # the same stamps: taken as they are
+    assert read_bag(db, p.names(), wrench="none").F_e is None
+    # the wrench at 50 Hz (every other stamp, and the last): interpolated at the 100 Hz stamps
+    every = np.r_[0:log.t.size:2, log.t.size - 1]
+    assert read_bag(bag_with_rosbags(tmp_path / "none", log, p.names()), p.names()).F_e is None  # no wrench topic
+    got = read_bag(_with_wrench(tmp_path / "cover", log, log.t[every], F[every], p.names()), p.names()).F_e
+    # sin, cos between samples 0.02 s apart: linear interpolation within (0.02)^2 / 8 of the curve
+    np.testing.assert_allclose(got, F, atol=0.02**2 / 8, rtol=0)
+    assert np.abs(got - F).max() > 1e-6  # the check can fail: interpolated, not the samples themselves
+    with pytest.raises(ValueError, match=r"^bag: topic /ft: its stamps \(0\.000000000 s to 0\.990000000 s\) do not cover "
+                                         r"the joint states' \(0\.000000000 s to 1\.990000000 s\)$"):
+        read_bag(_with_wrench(tmp_path / "short", log, log.t[:100], F[:100], p.names()), p.names())
+
+
+def _with_wrench(path, log, wt, wF, names):
+    """A bag of ``log``'s joint states and the force ``wF`` on /ft at the times ``wt`` (s)."""
+    Time, Header, V3 = T["builtin_interfaces/msg/Time"], T["std_msgs/msg/Header"], T["geometry_msgs/msg/Vector3"]
+    with Writer(path, version=9, storage_plugin=StoragePlugin.MCAP) as w:
+        c = w.add_connection("/joint_states", JS, typestore=STORE)
+        cw = w.add_connection("/ft", WR, typestore=STORE)
+        for times, conn in ((log.t, c), (wt, cw)):
+            for k, t in enumerate(times):
+                ns = int(round(t * 1e9))
+                head = Header(stamp=Time(sec=ns // 10**9, nanosec=ns % 10**9), frame_id="")
+                if conn is c:
+                    msg = T[JS](header=head, name=list(names), position=log.q[k].copy(), velocity=np.zeros(0),
+                                effort=log.tau[k].copy())
+                else:
+                    f = T["geometry_msgs/msg/Wrench"](force=V3(x=wF[k, 0], y=wF[k, 1], z=0.0), torque=V3(x=0.0, y=0.0, z=0.0))
+                    msg = T[WR](header=head, wrench=f)
+                w.write(conn, ns, STORE.serialize_cdr(msg, conn.msgtype))
+    return path
+
+
+# --- the committed example bag (docs/cli.md's identify command) --------------------------------------
+
+def hidden_arm_log() -> Log:
+    """tests/data/hidden_arm.mcap's log: the paper's arm with its masses and inertias 25-35 % off
+    (``cad_arm``) and the joints' friction (``rough``), on ``trajectory``'s Fourier trajectory, 20 s
+    at 100 Hz, the torques with 0.05 N m of seeded noise and q from a 16-bit encoder."""
+    p = ArmParams.paper()
+    return synthetic_log(rough(cad_arm(p)), trajectory(p), 20.0, 100.0, q_step=Q_STEP, tau_noise=NOISE, seed=7)
+
+
+def test_the_committed_bag_is_its_recipe():
+    """tests/data/hidden_arm.mcap is what tests/data/SOURCES.md says (``hidden_arm_log``), and the
+    paper's arm as the CAD identifies it: the masses and inertias the hidden arm has."""
+    log = hidden_arm_log()
+    back = read_bag(DATA / "hidden_arm.mcap", ArmParams.paper().names())
+    np.testing.assert_array_equal(back.q, log.q)
+    np.testing.assert_array_equal(back.tau, log.tau)
+    ident = identify(ArmParams.paper(), back)
+    truth = ident.base.of(friction_parameters(rough(cad_arm(ArmParams.paper()))))
+    # 20 s of noisy torques: each estimate within 3 standard deviations of the truth (the z-scores
+    # of test_identify.py's noisy test)
+    assert np.abs((ident.beta - truth) / ident.std).max() < 3.0
+
+
+if __name__ == "__main__":  # write tests/data/hidden_arm.mcap (its SOURCES.md entry)
+    out = DATA / "hidden_arm.mcap"
+    out.unlink(missing_ok=True)
+    tmp = DATA / "hidden_arm_bag"
+    bag_with_rosbags(tmp, hidden_arm_log(), ArmParams.paper().names(), order=[0, 1, 2], extra=(), zstd=True)
+    (tmp / "hidden_arm_bag.mcap").rename(out)
+    for f in tmp.iterdir():
+        f.unlink()
+    tmp.rmdir()
+    print(f"wrote {out} ({out.stat().st_size} bytes)", file=sys.stderr)
