@@ -304,7 +304,7 @@ def test_sweep_spec_names_a_scenario_file(tmp_path):
     assert sc.name == "circle" and sc.T == 1.0 and sc.wall.K_e == 0.0  # T above the metrics' t_settle (0.5 s)
     assert sweep.load_spec(spec.as_dict()) == spec  # what a worker reads back
     (tmp_path / "sc" / "circle.toml").write_text('[reference]\nkind = "circle"\n')
-    with pytest.raises(sweep.SpecError, match="scenario_file: circle.toml: reference \\(circle\\) needs 'centre'"):
+    with pytest.raises(sweep.SpecError, match="scenario_file: .*sc/circle.toml: reference \\(circle\\) needs 'centre'"):
         sweep.load_spec(spec_path)
 
 
@@ -422,3 +422,101 @@ def test_a_verdict_says_when_the_machine_moved_under_it():
     assert verdict(float("nan"), 1.05, True) == "not decided (the value is nan)"
     with pytest.raises(ValueError, match="at_most must be True or False, got 'yes'"):
         verdict(1.0, 1.05, "yes")
+
+
+_CIRCLE = '[reference]\nkind = "circle"\ncentre = [0.3, 0.1]\nradius = 0.05\nperiod = 2\n'
+
+
+@pytest.mark.parametrize("text, field", [
+    ('q0 = [0.1, 0.2]\n' + _CIRCLE, "q0"),                       # a 2-joint start pose run on the 3-link arm
+    ('[reference]\nkind = ["circle"]\n', "reference.kind"),     # a list where a word goes
+    ('environment = 5\n' + _CIRCLE, "[environment]"),
+    ('[environment]\nwalls = { lo = 1 }\n' + _CIRCLE, "walls"),
+    ('dq0 = [0, 0]\n' + _CIRCLE, "dq0"),
+    ('T = [\n', "TOML"),
+    ('name = 7\n' + _CIRCLE, "name"),
+    ('[wall]\nstiffness = "stiff"\n' + _CIRCLE, "wall.stiffness"),
+])
+def test_every_scenario_file_error_names_the_file_and_the_field(tmp_path, text, field):
+    """load_scenario_file's errors (and the CLI's line) name the file by its path, as given, and the
+    field; a start pose of another arm's joints is one of them, naming the arm it was run on."""
+    from hic_sym import load_scenario_file
+
+    path = tmp_path / "scenarios" / "bad.toml"
+    path.parent.mkdir()
+    path.write_text(text)
+    with pytest.raises(ValueError) as err:
+        load_scenario_file(path, 3, "the paper's 3-link arm")
+    assert str(path) in str(err.value) and field in str(err.value), err.value
+    proc = subprocess.run([sys.executable, "-m", "hic_sym", "simulate", "--scenario-file", str(path), "--out", "x.csv"],
+                          capture_output=True, text=True, cwd=tmp_path)
+    lines = proc.stderr.strip().splitlines()
+    assert proc.returncode == 2 and len(lines) == 1 and str(path) in lines[0] and field in lines[0], proc.stderr
+
+
+def test_a_start_pose_for_another_arm_names_the_file_and_the_arm(tmp_path, capsys):
+    """A 2-joint scenario file on the paper's 3-link arm (no --urdf): the file, q0 and the arm's joints."""
+    pendulum = Path(__file__).parents[1] / "examples" / "double_pendulum_press.toml"
+    assert main(["simulate", "--scenario-file", str(pendulum), "--out", str(tmp_path / "x.csv")]) == 2
+    err = capsys.readouterr().err.strip()
+    assert str(pendulum) in err and "q0 has 2 entries" in err and "the paper's 3-link arm" in err and "3 joints" in err
+
+
+def test_load_scenario_file_is_public_and_documented():
+    import hic_sym
+    from hic_sym.sim import scenario_file
+
+    assert hic_sym.load_scenario_file is scenario_file.load_scenario_file and "load_scenario_file" in hic_sym.__all__
+    docs = Path(__file__).parents[1] / "docs"
+    assert "hic_sym.sim.scenario_file.load_scenario_file" in (docs / "api.md").read_text()
+    assert ".. automodule:: hic_sym.sim.scenario_file" in (docs / "api.md").read_text()
+    assert "hic_sym.load_scenario_file(path)" in (docs / "cli.md").read_text()
+
+
+def test_a_two_joint_run_is_labelled_without_jla():
+    """JLA acts in the null space of the 2-D task: on a 2-joint arm there is none, and the label says
+    nothing of it; on the 3-link arm the label keeps _jla or _nojla."""
+    import dataclasses
+
+    from hic_sym import ArmParams, load_scenario_file, scenario
+    from hic_sym.sim.runs import prepare
+
+    sc = load_scenario_file(Path(__file__).parents[1] / "examples" / "double_pendulum_press.toml")
+    on = dataclasses.replace(sc, jla=True)
+    assert not on.redundant and on.label == "pendulum_press" and sc.label == "pendulum_press"
+    two = ArmParams.uniform_rods([0.3, 0.25], [1.0, 0.5])
+    assert prepare(on, True, {"ctrl": two}).sc.label == "pendulum_press"
+    assert scenario("hic").label == "hic_jla" and scenario("hic", False).label == "hic_nojla"
+
+
+def test_the_summary_line_gives_three_significant_figures(tmp_path, capsys):
+    """A tuned run's metrics (tests/data/stage_tuned_gains.json: 0.2 mm and 0.003 N) printed with three
+    significant figures (not 0.2 mm and 0.00 N), equal to the metrics of the same run in Python."""
+    from hic_sym import simulate
+    from hic_sym.studies.analysis import max_tracking_error, rms_force_error
+    from hic_sym.studies.tuning import load_overrides
+
+    gains = Path(__file__).parents[1] / "tests" / "data" / "stage_tuned_gains.json"
+    assert main(["simulate", "--gains", str(gains), "--out", str(tmp_path / "r.csv")]) == 0
+    line = capsys.readouterr().out
+    m = re.search(r"max \|S\(x - x_d\)\| ([0-9.]+) mm; RMS \|\(I - S\)\(F_e - F_d\)\| from t = 0.5 s ([0-9.]+) N", line)
+    r = simulate("hic", **load_overrides(gains))
+    for text, value in ((m.group(1), max_tracking_error(r) * 1e3), (m.group(2), rms_force_error(r))):
+        assert len(text.replace(".", "").lstrip("0")) == 3, text  # three significant figures
+        assert float(text) == pytest.approx(value, rel=5e-3), (text, value)  # to its last printed figure
+
+
+def test_command_synopses_name_only_the_commands_options():
+    """Every --flag in docs/cli.md's synopsis block is an option of its command (its --help), so the
+    page cannot show a flag a command no longer takes (pil's --urdf was refused as unrecognized)."""
+    from hic_sym.cli import command_parser
+
+    page = (Path(__file__).parents[1] / "docs" / "cli.md").read_text()
+    block = re.search(r"```sh\n(.*?)```", page, re.S).group(1)
+    for line in block.splitlines():
+        words = line.split("#")[0].split()
+        if len(words) < 2 or words[0] != "hic-sym":
+            continue
+        helptext = command_parser(words[1]).format_help()
+        for flag in re.findall(r"(--[a-z][a-z0-9-]*)", " ".join(words[2:])):
+            assert re.search(rf"(^|[\s\[,]){re.escape(flag)}\b", helptext), (words[1], flag)

@@ -39,7 +39,7 @@ def test_tuning_converges_on_the_public_three_link_arm():
     sc = drake_circle(P)
     t = hic_sym.tune(sc, True, free="W_v,B_d,K_d", ctrl=P, W_v=(0.1,) * P.n)
     assert t.success and t.status == "Solve_Succeeded", t.status
-    assert len(t.iterations["obj"]) < 50  # 13 iterations on this session's machine; deterministic up to BLAS
+    assert t.iterations < 50  # 13 iterations on this session's machine; deterministic up to BLAS
     assert t.cost_after < 0.2 * t.cost_before  # measured 2.8e-5 from 3.5e-4
     assert t.metrics_after["peak_torque_Nm"] < 30.0  # 11.0 N m measured
     r = hic_sym.simulate(sc, ctrl=P, **t.overrides)

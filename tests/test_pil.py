@@ -181,3 +181,132 @@ def test_the_committed_report_is_of_the_current_tick():
     current = codegen.sha256_hex((codegen.generated_dir() / "hic_tick_f32.c").read_bytes())
     assert m is not None and current.startswith(m.group(1)), (
         "docs/verification/report.md is stale: run hic-sym verify-target --out docs/verification")
+
+
+ROOT = __import__("pathlib").Path(__file__).resolve().parents[1]
+FOUR_LINK = ROOT / "examples" / "four_link.urdf"
+CIRCLE = ROOT / "examples" / "four_link_circle.toml"
+# a gains file for the four-link arm, gains of its own (not the paper's): the inputs PIL sends must be these
+FOUR_LINK_GAINS = {"W_v": [0.05, 0.08, 0.1, 0.12], "B_d": [180.0, 220.0], "K_d": [2500.0, 3500.0], "M_d": [4.0, 6.0]}
+
+
+def _gains_file(tmp_path):
+    import json
+
+    path = tmp_path / "gains.json"
+    path.write_text(json.dumps({"scenario": "four_link_circle", "scenario_file": str(CIRCLE), "jla": True,
+                                "overrides": FOUR_LINK_GAINS}))
+    return path
+
+
+@needs_tools
+def test_pil_of_another_arm_is_identical_to_its_host_build_on_every_tick(tmp_path):
+    """The bar of PIL for any arm: the four-link arm's own tick (generated for it, 4 joints) on the
+    target, with a gains file of its own and the default faults placed in a 1-s run, against the same
+    source built for the host: every output identical on every tick, fed the same inputs and closed
+    loop. The inputs sent are the gains file's, the scenario's S and its step h as dt, each in float32
+    (what export c compiles in); the libm probe asks the 4 angles and 3 partial sums of each tick."""
+    from hic_sym import ArmParams, load_scenario_file
+    from hic_sym.codegen.runtime import CFunction
+    from hic_sym.studies.tuning import load_overrides
+
+    arm = ArmParams.from_urdf(str(FOUR_LINK))
+    sc = load_scenario_file(CIRCLE, arm.n)
+    gains = load_overrides(_gains_file(tmp_path))
+    ticks = 1001
+    r = pil(sc, faults=Faults.placed(ticks), ctrl=arm, T=1.0, **gains)
+    print(r.summary("four_link"))
+    assert len(r.target.t) == ticks and r.target.q.shape[1] == 4 and r.target.diverged is None
+    assert r.same.ticks_differing == 0 and r.same.outputs["tau"] == 0.0
+    e = r.against_host
+    assert e.bitwise and e.tau == 0.0 and e.q == 0.0 and e.fault_ticks == 0 and e.latch_ticks == 0
+    # the faults acted: the NaN sample latched on its tick, the first reset cleared it
+    assert r.latched["target"][r.faults.nan[0]] == 1 and r.latched["target"][r.faults.resets[0]] == 0
+    assert r.libm.evaluations == 2 * 7 * ticks
+    # the inputs sent: the gains file's values, S = (1, 1) of the scenario, dt = its h, rounded to float32
+    layout = CFunction(codegen.library_f32("hic_tick", codegen.BuildConfig(ctrl=arm)), "hic_tick", real=np.float32)
+    at = 0
+    for name in layout.names_in:
+        size = layout.inputs[name].size
+        want = {**FOUR_LINK_GAINS, "S": [1.0, 1.0], "dt": [sc.h]}.get(name)
+        if want is not None:
+            sent = r.inputs[:, at:at + size]
+            assert np.array_equal(sent, np.tile(np.float32(want).astype(float), (ticks, 1))), name
+        at += size
+    assert r.defaults.origins["W_v"] == "given" and r.defaults.origins["S"] == "the scenario four_link_circle"
+
+
+@needs_tools
+def test_cli_pil_runs_the_four_link_arm(tmp_path, capsys):
+    """`hic-sym pil --urdf examples/four_link.urdf --scenario-file examples/four_link_circle.toml`: the
+    command runs (0.5 s, no faults) and says the target and the host are identical; the CSV's target
+    and host columns are the same digits, and its double run is simulate(sampling="tick")'s for the arm."""
+    from hic_sym import ArmParams, load_scenario_file
+
+    assert main(["--quiet", "pil", "--urdf", str(FOUR_LINK), "--scenario-file", str(CIRCLE), "--T", "0.5",
+                 "--no-faults", "--out", str(tmp_path)]) == 0
+    printed = capsys.readouterr().out
+    assert "four_link_circle_jla: 501 ticks; max |dtau| target-host float32 0 N m (same inputs 0)" in printed
+    with (tmp_path / "pil.csv").open() as f:
+        rows = list(csv.DictReader(f))
+    cols = [k[len("target_"):] for k in rows[0] if k.startswith("target_")]
+    assert len(rows) == 501 and "q4" in cols and "tau4" in cols
+    assert all(row[f"target_{c}"] == row[f"host_{c}"] for row in rows for c in cols)
+    arm = ArmParams.from_urdf(str(FOUR_LINK))
+    ref = simulate(load_scenario_file(CIRCLE), sampling="tick", T=0.5, ctrl=arm)
+    q = np.array([[float(row[f"double_q{i}"]) for i in range(1, 5)] for row in rows])
+    np.testing.assert_allclose(q, ref.q, rtol=1e-8, atol=1e-12)  # the CSV's 9 significant digits
+
+
+@needs_tools
+def test_pil_of_a_two_joint_arm(tmp_path):
+    """A 2-joint arm (no null space: z has no entries) on the target: identical to its host build."""
+    from hic_sym import ArmParams, load_scenario_file
+
+    arm = ArmParams.from_urdf(str(ROOT / "tests" / "data" / "double_pendulum.urdf"), tip_offset=(0, 0, 0.2),
+                              joint_limits={"joint1": (-3, 3), "joint2": (-3, 3)})
+    sc = load_scenario_file(ROOT / "examples" / "double_pendulum_press.toml", arm.n)
+    r = pil(sc, faults=None, ctrl=arm, T=0.5, M_d=(0.5, 0.5))
+    assert r.target.q.shape == (501, 2) and r.target.z.shape == (501, 0)
+    assert r.same.ticks_differing == 0 and r.against_host.bitwise and r.libm.evaluations == 2 * 3 * 501
+
+
+@needs_tools
+def test_verify_target_for_another_arm(tmp_path):
+    """The report for the four-link arm (0.5-s runs): its own tick's source, the arm named, the
+    inputs' source, coverage from the PIL runs alone (the replay is the paper arm's), every section."""
+    from hic_sym import ArmParams, load_scenario_file
+
+    arm = ArmParams.from_urdf(str(FOUR_LINK))
+    v = verify_target(tmp_path, None, load_scenario_file(CIRCLE, arm.n), True, ctrl=arm, T=0.5)
+    page = v.page.read_text()
+    assert "an arm of 4 joints (joint1, joint2, joint3, joint4)" in page and "generated/cache/" in page
+    assert "## Coverage" in page and "## Bars" in page and v.coverage.runs == tuple(v.runs)
+    for r in v.runs.values():
+        assert r.same.ticks_differing == 0 and r.against_host.bitwise and r.target.q.shape == (501, 4)
+    assert v.coverage.functions["hic_tick__f0"][0] == v.coverage.functions["hic_tick__f0"][1]
+
+
+def test_faults_placed_in_a_run_of_any_length():
+    """The 4-s run's defaults themselves for 4001 ticks; the same fractions of a 1-s run; refused, by
+    name, for a run too short to hold them apart."""
+    assert Faults.placed(4001) == Faults()
+    f = Faults.placed(1001)
+    assert f == Faults(nan=(375,), stall=(625, 15), resets=(400, 675))
+    f.check(1001)
+    with pytest.raises(ValueError, match="at least 301 ticks"):
+        Faults.placed(300)
+
+
+def test_pil_options_and_the_docs_agree():
+    """docs/cli.md carries pil's and verify-target's options as their --help gives them
+    (``cli.options_table``): a changed help or a changed page fails here. pil has no --sampling (it
+    always runs the tick), and its --tick-param says it needs none."""
+    from hic_sym.cli import command_parser, options_table
+
+    page = (ROOT / "docs" / "cli.md").read_text()
+    for command in ("pil", "verify-target"):
+        assert options_table(command) in page, f"docs/cli.md's table of {command}'s options is not its --help's"
+    pil_help = command_parser("pil").format_help()
+    assert "[--sampling" not in pil_help and "needs --sampling tick" not in " ".join(pil_help.split())
+    assert "--urdf" in pil_help and "--gains" in pil_help and "--urdf" in command_parser("verify-target").format_help()

@@ -291,3 +291,69 @@ def test_joint_limit_barrier_trades_the_path_for_the_limits():
     assert bound.max() > 0.05  # 4.5 deg of slack still leaves the path far outside
     assert np.all(e >= bound - 1e-6)  # IPOPT's tolerance on the projection, 1e-12 on the squared distance
     assert np.abs(held.tau).max() < 40.0  # within tau_max: the barrier is not the saturation
+
+
+def _advice(message: str) -> tuple[float, float]:
+    """(the bound, the step suggested) from a StepSizeWarning's words."""
+    import re
+
+    bound = float(re.search(r"Use h <= ([0-9.e-]+) s", message).group(1))
+    step = float(re.search(r"e\.g\. h = ([0-9.e-]+) s", message).group(1))
+    return bound, step
+
+
+def test_step_size_advice_followed_silences_the_warning():
+    """The warning's bound is its criterion: M_d = 0.02 kg on the 1e4 N/m wall at h = 1 ms (h w = 0.707 >
+    0.628); at the h the message advises, and at the whole-step h it suggests, h w <= 0.628 and no
+    warning (the old advice, 0.00089 s rounded to the nearest, was still above the criterion: 0.629)."""
+    import warnings
+
+    from hic_sym.sim import step_size
+
+    M_d = (0.02, 0.02)
+    with pytest.warns(hic_sym.StepSizeWarning) as seen:
+        hic_sym.simulate("hic", M_d=M_d, T=0.1)
+    bound, step = _advice(str(seen[0].message))
+    paper, wall = hic_sym.ArmParams.paper(), hic_sym.scenario("hic").wall
+    q0 = hic_sym.scenario("hic").q0
+    assert step_size.contact_step_ratio(bound, wall, paper, q0, 0.02) <= step_size.STEP_LIMIT
+    assert step_size.step_finding(bound, wall, paper, q0, 0.02) is None
+    # w = sqrt(K_e / M_d) = 707.1 rad/s: the exact bound 2 pi / 10 / w = 0.000889 s, to two figures rounded down
+    assert bound == 0.00088 and step == 0.0005
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", hic_sym.StepSizeWarning)
+        hic_sym.simulate("hic", M_d=M_d, h=step, T=0.1)  # the suggested step: silent
+        step_size.warn_step_size(bound, wall, paper, q0, 0.02)  # the bound itself: silent
+
+
+def test_step_size_warning_once_for_many_runs_its_bound_holds_them_all():
+    """Within one_warning (a command, a tuning, a PIL run), the runs' findings give one warning: the
+    stiffest's, saying how many; its advice silences every one of the runs (walls 1e4 and 1e5 N/m)."""
+    from hic_sym.sim import step_size
+
+    with pytest.warns(hic_sym.StepSizeWarning) as seen:
+        with step_size.one_warning():
+            for K_e in (1e4, 1e5, 1e5):
+                hic_sym.simulate("hic", M_d=(0.02, 0.02), K_e=K_e, T=0.1)
+    assert len(seen) == 1 and "K_e = 100000 N/m" in str(seen[0].message) and "stiffest of 2" in str(seen[0].message)
+    bound, step = _advice(str(seen[0].message))
+    paper, q0 = hic_sym.ArmParams.paper(), hic_sym.scenario("hic").q0
+    for K_e in (1e4, 1e5):
+        wall = hic_sym.WallParams(y_wall=0.1299, K_e=K_e)
+        for h in (bound, step):
+            assert step_size.step_finding(h, wall, paper, q0, 0.02) is None, (K_e, h)
+    with step_size.held() as found:  # held: collected, no warning
+        hic_sym.simulate("hic", M_d=(0.02, 0.02), T=0.1)
+    assert len(found) == 1 and found[0].M_d == 0.02
+
+
+def test_cli_tune_says_the_step_size_warning_once(tmp_path):
+    """One `hic-sym tune` (robust over 4 plants: the nominal run, each plant's, before and after) prints
+    one StepSizeWarning on its stderr (it printed one a run)."""
+    import sys
+
+    proc = subprocess.run([sys.executable, "-m", "hic_sym", "tune", "--gain", "M_d=0.02", "--free", "W_v", "--max-iter",
+                           "1", "--nominal", "--robust", "4", "--out", str(tmp_path / "t")],
+                          capture_output=True, text=True, cwd=tmp_path)
+    assert proc.stderr.count("StepSizeWarning") == 1, proc.stderr
+    assert "Use h <= 0.00088 s" in proc.stderr

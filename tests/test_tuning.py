@@ -104,7 +104,7 @@ def test_nominal_tuning_meets_the_bars(readme_tuned):
     assert r.success and r.status == "Solve_Succeeded"
     rerun = hic_sym.simulate("hic", True, **r.overrides)
     m = tune.run_metrics(rerun, T_SETTLE)
-    print(f"tuned in {r.seconds:.1f} s, {len(r.iterations['obj'])} iterations: {r.overrides}; {m}")
+    print(f"tuned in {r.seconds:.1f} s, {len(r.iteration_history['obj'])} iterations: {r.overrides}; {m}")
     # 0.196 mm, reached at t = 0.01 s: the cost starts at t_settle = 0.5 s, so the first steps' transient
     # is not tuned (0.0008 mm after 0.5 s); 0.25 mm is that with margin. The force: 0.0033 N.
     assert m["tracking_mm"] <= 0.25 and m["force_err_N"] <= 0.01
@@ -113,8 +113,8 @@ def test_nominal_tuning_meets_the_bars(readme_tuned):
     assert r.cost_after < 1e-3 * r.cost_before
     assert r.cost_after == pytest.approx(tune.cost_of(rerun, T_SETTLE)[0], rel=1e-9)
     # the history: the objective falls from the start to the end
-    assert r.iterations["obj"][0] == pytest.approx(r.cost_before, rel=1e-12)
-    assert r.iterations["obj"][-1] == pytest.approx(r.cost_after, rel=1e-9)
+    assert r.iteration_history["obj"][0] == pytest.approx(r.cost_before, rel=1e-12)
+    assert r.iteration_history["obj"][-1] == pytest.approx(r.cost_after, rel=1e-9)
     g = r.gains
     assert g.W_v == r.overrides["W_v"] and g.M_d == r.overrides["M_d"] and g.S == (1.0, 0.0)
 
@@ -293,13 +293,19 @@ def test_on_a_bound_is_one_percent_of_the_log_span(value, flagged):
     assert [d["side"] for d in got] == ([flagged] if flagged else [])
 
 
-def test_progress_lines_give_the_cost_and_both_metrics(capsys, monkeypatch):
+def test_progress_lines_give_the_cost_and_both_metrics(capsys, monkeypatch, tmp_path):
+    import json
+
     from hic_sym import progress
 
     monkeypatch.setattr(progress, "_state", {"quiet": False})
     r = tune.tune("hic", True, free=("W_v",), tol=1e-4)
     lines = [x for x in capsys.readouterr().err.splitlines() if x.startswith("tune: iteration")]
-    assert len(lines) == len(r.iterations["obj"])  # one a line per IPOPT iteration, iteration 0 the start
+    assert len(lines) == len(r.iteration_history["obj"])  # one a line per IPOPT iteration, iteration 0 the start
+    # iterations: one type, IPOPT's count (iteration 0 is the start), the same number gains.json records
+    assert isinstance(r.iterations, int) and r.iterations == len(lines) - 1 > 0
+    r.to_json(tmp_path / "gains.json", "hic", True)
+    assert json.loads((tmp_path / "gains.json").read_text())["iterations"] == r.iterations
     m = r.metrics_before
     # iteration 0 is the start: the paper's run, its metrics from the compiled cost printed to 4 digits
     assert lines[0] == (f"tune: iteration   0  cost {r.cost_before:.6g}; max tracking error {m['tracking_mm']:.4g} mm; "

@@ -256,3 +256,28 @@ def test_the_joint_limit_task_does_not_bound_the_worst_joint():
     margin = np.minimum(np.degrees(P.q_max) - q, q - np.degrees(P.q_min)).min()
     assert analysis.worst_excursion(with_jla) == pytest.approx(4.1, abs=0.05)
     assert analysis.worst_excursion(without) == 0.0 and margin == pytest.approx(10.3, abs=0.05)
+
+
+def test_an_implausibly_small_link_inertia_is_noted(tmp_path):
+    """A link whose centre of mass is on its joint's axis and whose inertia is tiny (the SCARA of issue
+    36: the hand's effective mass three orders below its own) loads with a note stating the criterion,
+    J = I + m |c|^2 below 1e-3 m l^2 about its joint; just above the floor, and the paper's and the
+    four-link arms (J / (m l^2) = 0.58 and 1/3), none."""
+    import dataclasses
+    from pathlib import Path
+
+    from hic_sym.arm.urdf import INERTIA_FLOOR
+
+    paper = ArmParams.paper()
+    m, l = paper.masses[2], paper.lengths[2]  # 1 kg, 0.1 m: the floor is 1e-5 kg m^2
+    for J, noted in ((0.99 * INERTIA_FLOOR * m * l * l, True), (1.01 * INERTIA_FLOOR * m * l * l, False)):
+        arm = dataclasses.replace(paper, com=(*paper.com[:2], 0.0), inertias=(*paper.inertias[:2], J))
+        path = tmp_path / "scara.urdf"
+        path.write_text(arm.to_urdf())
+        notes = [n for n in ArmParams.from_urdf(str(path)).notes if "implausibly small" in n]
+        assert bool(notes) == noted, (J, notes)
+        if noted:
+            assert notes[0].startswith("link 'link3'") and "below 0.001 m l^2 = 1e-05 kg m^2" in notes[0]
+    (tmp_path / "paper.urdf").write_text(paper.to_urdf())
+    for urdf in (tmp_path / "paper.urdf", Path(__file__).parents[1] / "examples" / "four_link.urdf"):
+        assert not any("implausibly small" in n for n in ArmParams.from_urdf(str(urdf)).notes), urdf

@@ -31,6 +31,7 @@ from hic_sym.sim.environment import WallParams
 from hic_sym.sim.library import controller, horizon_function
 from hic_sym.sim.references import Reference
 from hic_sym.sim.runs import SimResult, SimulationError
+from hic_sym.sim.scenario_file import load_scenario_file
 from hic_sym.sim.scenarios import PAPER_SCENARIOS, Scenario, scenario
 from hic_sym.sim.simulate import simulate, simulate_batch
 from hic_sym.sim.step_size import StepSizeWarning
@@ -42,7 +43,8 @@ __version__ = "0.1.0"
 
 __all__ = [
     "ArmParams", "ArmModel", "ControllerGains", "WallParams", "Reference", "Scenario", "scenario",
-    "PAPER_SCENARIOS", "controller", "simulate", "simulate_batch", "horizon_function", "SimResult", "SimulationError",
+    "PAPER_SCENARIOS", "load_scenario_file", "controller", "simulate", "simulate_batch", "horizon_function", "SimResult",
+    "SimulationError",
     "StepSizeWarning", "paper", "BuildError", "HicSymWarning", "StaleBuildWarning", "FallbackWarning", "__version__",
     "tune", "TuneResult", "TuneError", "tuning", "Device", "urdf", "EnvironmentRange", "stability_map",
 ]

@@ -26,9 +26,10 @@ from hic_sym.options import (
     run_from_args,
     run_options,
     run_overrides,
+    scenario_options,
 )
 
-__all__ = ["main", "parser"]
+__all__ = ["main", "parser", "command_parser", "options_table"]
 
 
 class _Parser(argparse.ArgumentParser):
@@ -72,11 +73,11 @@ def _save_figure(r, path: Path) -> None:
 def _metrics_line(r) -> str:
     """The run's two metrics, each named: the tracking metric and (with a force-controlled axis) the
     force metric."""
-    from hic_sym.studies.analysis import FORCE_METRIC, T_SETTLE, TRACKING_METRIC, max_tracking_error, rms_force_error
+    from hic_sym.studies.analysis import FORCE_METRIC, T_SETTLE, TRACKING_METRIC, figures, max_tracking_error, rms_force_error
 
-    line = f"{TRACKING_METRIC} {max_tracking_error(r) * 1e3:.1f} mm"
+    line = f"{TRACKING_METRIC} {figures(max_tracking_error(r) * 1e3)} mm"  # three significant figures
     if 0.0 in r.scenario.S:
-        line += (f"; {FORCE_METRIC} {rms_force_error(r):.2f} N" if r.t[-1] > T_SETTLE
+        line += (f"; {FORCE_METRIC} {figures(rms_force_error(r))} N" if r.t[-1] > T_SETTLE
                  else f"; no force metric (the run ends by t = {T_SETTLE:g} s)")
     return line
 
@@ -155,7 +156,7 @@ def _cmd_tune(args) -> int:
 
     from hic_sym.sim.simulate import simulate
     from hic_sym.studies import tuning as tune
-    from hic_sym.studies.analysis import TRACKING_METRIC, force_metric_name
+    from hic_sym.studies.analysis import TRACKING_METRIC, figures, force_metric_name
     from hic_sym.viz.plots import before_after_figure, gains_caption
 
     out = Path(args.out)
@@ -192,13 +193,13 @@ def _cmd_tune(args) -> int:
     staged.commit()
     mb, ma = r.metrics_before, r.metrics_after
     picked = " (the result: the cheapest point seen that holds the range)" if r.certificate and not r.success else ""
-    print(f"{label}: IPOPT {r.status}{picked} in {r.seconds:.1f} s ({len(r.iterations.get('obj', []))} iterations, "
+    print(f"{label}: IPOPT {r.status}{picked} in {r.seconds:.1f} s ({r.iterations} iterations, "
           f"{r.evaluations} evaluations; code built in {r.build_seconds:.1f} s)")
-    force = (f"{force_metric_name(r.t_settle)} {mb['force_err_N']:.4g} -> {ma['force_err_N']:.4g} N, "
+    force = (f"{force_metric_name(r.t_settle)} {figures(mb['force_err_N'])} -> {figures(ma['force_err_N'])} N, "
              if 0.0 in before.scenario.S else "")
     print(f"  cost (a sum of time-averaged squares, from t = {r.t_settle:g} s) {r.cost_before:.4g} -> {r.cost_after:.4g}; "
-          f"{TRACKING_METRIC} {mb['tracking_mm']:.4g} -> {ma['tracking_mm']:.4g} mm, {force}"
-          f"worst joint excursion {mb['excursion_deg']:.1f} -> {ma['excursion_deg']:.1f} deg")
+          f"{TRACKING_METRIC} {figures(mb['tracking_mm'])} -> {figures(ma['tracking_mm'])} mm, {force}"
+          f"worst joint excursion {figures(mb['excursion_deg'])} -> {figures(ma['excursion_deg'])} deg")
     if r.robust:
         ho = r.robust.get("held_out", {})
         what = "environments" if r.certificate else "plants"
@@ -246,8 +247,8 @@ def _cmd_animate(args) -> int:
     study = {(1.0, 1.0): "position in x and y", (1.0, 0.0): "position in x, force in y",
              (0.0, 1.0): "force in x, position in y", (0.0, 0.0): "force in x and y"}[tuple(S)]
     kind = {(1.0, 1.0): "IC"}.get(tuple(S), "HIC")
-    anim = animation.animate(r, fps=args.fps, speed=args.speed, title=f"{kind}: {study}, JLA {'on' if r.scenario.jla else 'off'}",
-                             caption=caption)
+    jla_words = f"JLA {'on' if r.scenario.jla else 'off'}" if r.scenario.redundant else "2 joints, no JLA"
+    anim = animation.animate(r, fps=args.fps, speed=args.speed, title=f"{kind}: {study}, {jla_words}", caption=caption)
     with Staged() as staged:
         animation.save(anim, staged.file(path))
     _warn_wall_crossings(r)  # the links drawn red
@@ -314,7 +315,7 @@ def _cmd_export(args) -> int:
         raise ValueError("--float32 is for 'export fmu' (export c writes both precisions)")
     arm = arm_from_args(args)
     record = gains_record(args.gains) if args.gains else {}
-    scenario = export_scenario(args, record)
+    scenario = export_scenario(args, record, arm)
     overrides, origin = export_overrides(args, 3 if arm is None else arm.n)
     if args.gains and not _stable_for_export(args, arm, record, scenario):
         return 1
@@ -474,17 +475,31 @@ def _cmd_bench(args) -> int:
     return 0
 
 
-def _cmd_pil(args) -> int:
-    from hic_sym.target import NO_FAULTS, Faults, pil
-    from hic_sym.target.report import write_pil
+def _pil_run(args) -> tuple:
+    """(scenario, jla, overrides, origin, faults) of pil and verify-target: the run's options, the arm
+    and its gains (``--gains``, ``--gain``, ``--tick-param``, ``--tank``: each input's origin as
+    ``export c`` labels it), the faults (none with ``--no-faults``, else the defaults placed in the run)."""
+    from hic_sym.control.tank import TANK_NAMES
+    from hic_sym.target import NO_FAULTS, Faults, run_ticks
 
-    if args.sampling is None:
-        args.sampling = "tick"  # pil runs the device tick: its --tick-param needs no --sampling
+    args.sampling = "tick"  # the commands run the device tick: --tick-param needs no --sampling
     scenario, jla, overrides = run_from_args(args)
     overrides.update({"T": args.T} if args.T is not None else {})
+    arm = overrides.get("ctrl")
+    origin = {**dict.fromkeys([k for k in TANK_NAMES if k in overrides], "--tank, --tank-param"),
+              **export_overrides(args, 3 if arm is None else arm.n)[1]}
+    faults = NO_FAULTS if getattr(args, "no_faults", False) else Faults.placed(run_ticks(scenario, jla, **overrides))
+    return scenario, jla, overrides, origin, faults
+
+
+def _cmd_pil(args) -> int:
+    from hic_sym.target import pil
+    from hic_sym.target.report import write_pil
+
+    scenario, jla, overrides, origin, faults = _pil_run(args)
     with Staged() as staged:
-        r = pil(scenario, jla, precision="double" if args.double else "float32",
-                faults=NO_FAULTS if args.no_faults else Faults(), **overrides)  # --tank, --tank-param: the run's
+        r = pil(scenario, jla, precision="double" if args.double else "float32", faults=faults, origin=origin,
+                **overrides)  # --tank, --tank-param: the run's
         written = write_pil(r, staged.folder(args.out))
     print(r.summary(r.target.scenario.label))
     print(f"wrote {', '.join(str(Path(args.out) / f) for f in written)}")
@@ -494,23 +509,26 @@ def _cmd_pil(args) -> int:
 def _cmd_verify_target(args) -> int:
     from hic_sym.target import verify_target
 
+    scenario, jla, overrides, origin, _ = _pil_run(args)
     with Staged() as staged:
-        v = verify_target(staged.folder(args.out))
+        v = verify_target(staged.folder(args.out), None, scenario, jla, origin, **overrides)
     print("\n".join([*(r.summary(name) for name, r in v.runs.items()), f"wrote {Path(args.out) / v.page.name}: {v.unmet()}"]))
     return 1 if v.unmet().split()[0] != "0" else 0  # a bar not met fails the command (the report is written)
 
 
-def _target_commands(sub, run, quiet) -> None:
+def _target_commands(sub, arm, quiet) -> None:
     """The commands of the controller on its target (``hic_sym.target``): pil, verify-target."""
-    pl = sub.add_parser("pil", parents=[run, quiet],
+    pl = sub.add_parser("pil", parents=[run_options(device=True), arm, quiet],
                         help="processor in the loop: the tick on the emulated Cortex-M4F, the plant on the host; CSV, figure")
     pl.add_argument("--T", type=float, help="horizon (s; default 4, or the scenario file's)")
     pl.add_argument("--double", action="store_true", help="the double build on the target (software floating point)")
-    pl.add_argument("--no-faults", action="store_true", help="no injected faults (NaN sample, stalled counter, resets)")
+    pl.add_argument("--no-faults", action="store_true",
+                    help="no injected faults (default: a NaN sample, a stalled counter and resets, placed in the run)")
     pl.add_argument("--out", required=True, help="folder for pil.csv and pil.png")
     pl.set_defaults(fn=_cmd_pil)
-    vt = sub.add_parser("verify-target", parents=[quiet],
+    vt = sub.add_parser("verify-target", parents=[scenario_options(), arm, quiet],
                         help="the target's verification report: PIL, instructions, sizes, symbols, warnings, coverage")
+    vt.add_argument("--T", type=float, help="horizon (s; default 4, or the scenario file's)")
     vt.add_argument("--out", required=True, help="folder for report.md, pil.png and the PIL runs' CSVs")
     vt.set_defaults(fn=_cmd_verify_target)
 
@@ -588,14 +606,40 @@ def parser() -> argparse.ArgumentParser:
     be.add_argument("--no-tables", action="store_true",
                     help="the cases' table only (no C floor, tick timing, sweep, Monte Carlo or robust tables)")
     be.set_defaults(fn=_cmd_bench)
-    _target_commands(sub, run, quiet)
+    _target_commands(sub, arm, quiet)
     return p
+
+
+def command_parser(name: str) -> argparse.ArgumentParser:
+    """The parser of one command, ``hic-sym NAME`` (its options and their help, as ``--help`` shows
+    them); ValueError for no such command."""
+    sub = next(a for a in parser()._actions if isinstance(getattr(a, "choices", None), dict))
+    if name not in sub.choices:
+        raise ValueError(f"no command {name!r} (one of {', '.join(sub.choices)})")
+    return sub.choices[name]
+
+
+def options_table(name: str) -> str:
+    """Every option of ``hic-sym NAME`` but ``--help`` as a Markdown table (option, its help), in
+    ``--help``'s order: docs/cli.md carries the target commands' tables as this writes them (a test
+    compares them, so the page and the help cannot drift apart)."""
+    rows = ["| option | meaning |", "| --- | --- |"]
+    for a in command_parser(name)._actions:
+        if not a.option_strings or "-h" in a.option_strings:
+            continue
+        takes = a.nargs != 0
+        shown = a.metavar or ("{" + ",".join(a.choices) + "}" if a.choices else a.dest.upper())
+        flag = ", ".join(f"{o} {shown}" if takes else o for o in a.option_strings)
+        text = (a.help or "") % {"default": a.default, "prog": f"hic-sym {name}"}
+        rows.append(f"| `{flag}` | {text.replace('|', chr(92) + '|').replace('<', '&lt;')} |")  # no raw HTML in MyST
+    return "\n".join(rows)
 
 
 def main(argv: list[str] | None = None) -> int:
     from hic_sym.codegen.build import BuildError, HicSymWarning
     from hic_sym.progress import quieted
     from hic_sym.sim.runs import SimulationError
+    from hic_sym.sim.step_size import one_warning
 
     p = parser()
     args = p.parse_args(argv)
@@ -606,7 +650,8 @@ def main(argv: list[str] | None = None) -> int:
         warnings.simplefilter("always", HicSymWarning)
         warnings.formatwarning = lambda msg, cat, *a, **k: f"hic-sym: {cat.__name__}: {msg}\n"
         try:
-            return args.fn(args)
+            with one_warning():  # the step-size guard: one warning a command, for the stiffest of its runs
+                return args.fn(args)
         except (ValueError, OSError, BuildError, SimulationError, ImportError) as exc:
             print(f"hic-sym: error: {exc}".splitlines()[0], file=sys.stderr)
             return 2

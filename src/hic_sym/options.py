@@ -14,9 +14,9 @@ from pathlib import Path
 
 from hic_sym.progress import note
 
-__all__ = ["arm_options", "run_options", "range_options", "parse_floats", "parse_joint_limits", "gain_overrides",
-           "arm_from_args", "gains_from_args", "run_from_args", "gains_record", "env_from_args", "export_scenario",
-           "export_overrides", "Staged"]
+__all__ = ["arm_options", "run_options", "scenario_options", "range_options", "parse_floats", "parse_joint_limits",
+           "gain_overrides", "arm_from_args", "arm_joints", "gains_from_args", "run_from_args", "gains_record",
+           "env_from_args", "export_scenario", "export_overrides", "Staged"]
 
 
 def arm_options(gains: bool = True) -> argparse.ArgumentParser:
@@ -74,10 +74,11 @@ def gains_record(path) -> dict:
 
 
 
-def export_scenario(args, record: dict):
+def export_scenario(args, record: dict, arm=None):
     """The scenario an export's defaults and stability check are for: ``--scenario-file``, else the
-    gains file's (``record``: its scenario_file, or its scenario's name, with its jla); None with
-    neither (the paper's gains alone). ValueError for a record naming a scenario the package has not."""
+    gains file's (``record``: its scenario_file, or its scenario's name, with its jla), its start
+    pose checked against ``arm`` (``arm_from_args``' result); None with neither (the paper's gains
+    alone). ValueError for a record naming a scenario the package has not."""
     import dataclasses
 
     from hic_sym.sim.scenario_file import load_scenario_file
@@ -90,7 +91,7 @@ def export_scenario(args, record: dict):
     if not path and name not in ("ic", "hic"):
         raise ValueError(f"{args.gains}: its scenario {name!r} is not one of the paper's and the file records no "
                          "scenario_file: give the scenario the gains are for with --scenario-file")
-    sc = load_scenario_file(path) if path else named_scenario(name)
+    sc = load_scenario_file(path, *arm_joints(args, arm)) if path else named_scenario(name)
     return dataclasses.replace(sc, jla=bool(record["jla"])) if "jla" in record else sc
 
 
@@ -142,16 +143,29 @@ def env_from_args(args, scenario, record: dict | None = None) -> tuple:
     return env, check_margin(margin, "--margin"), source
 
 
-def run_options(required_out: bool = True) -> argparse.ArgumentParser:
-    """The argparse parent of the commands that run one scenario (simulate, tune, animate)."""
-    p = argparse.ArgumentParser(add_help=False)
-    g = p.add_argument_group("the run")
+def _scenario_arguments(g) -> None:
     g.add_argument("--scenario", choices=("ic", "hic"),
                    help="the paper's case: ic (position in x and y, free space) or hic (position in x, force in y "
                         "on a wall); default hic unless --scenario-file")
     g.add_argument("--scenario-file", metavar="FILE",
                    help="a scenario in TOML: q0, reference (circle or line), wall, F_d, S, T, h (docs/cli.md)")
     g.add_argument("--no-jla", action="store_true", help="no additional (JLA) task")
+
+
+def scenario_options() -> argparse.ArgumentParser:
+    """The argparse parent of a command that takes a scenario and nothing else of the run (verify-target)."""
+    p = argparse.ArgumentParser(add_help=False)
+    _scenario_arguments(p.add_argument_group("the run"))
+    return p
+
+
+def run_options(required_out: bool = True, device: bool = False) -> argparse.ArgumentParser:
+    """The argparse parent of the commands that run one scenario (simulate, tune, animate, pil);
+    ``device``: the command always runs the device tick (pil): no ``--sampling``, and its
+    ``--tick-param`` needs none."""
+    p = argparse.ArgumentParser(add_help=False)
+    g = p.add_argument_group("the run")
+    _scenario_arguments(g)
     g.add_argument("--wall-gives-way", type=float, metavar="T",
                    help="the wall gives way at t = T s: a contact loss (the wall's t_loss; default never)")
     g.add_argument("--sensor-delay", type=float, metavar="STEPS",
@@ -160,13 +174,16 @@ def run_options(required_out: bool = True) -> argparse.ArgumentParser:
                    help="the energy tank on, with its defaults (0.3 J, full, no refill; docs/passivity.md)")
     g.add_argument("--tank-param", action="append", metavar="NAME=V",
                    help="a tank parameter (E_t0, E_t_max, E_t_min in J, tank_refill); repeatable; implies --tank")
+    tick = "a device tick parameter (f_c in Hz, dtau_max in N m/s, k_stale in ticks); repeatable; "
+    if device:
+        g.add_argument("--tick-param", action="append", metavar="NAME=V",
+                       help=tick + "the command always runs the device tick (no --sampling): it needs none")
+        return p
     g.add_argument("--sampling", choices=("stage", "zoh", "tick"),
                    help="when the controller runs: stage (at every RK4 stage, the paper's; default), zoh (once a "
                         "step, its torque held) or tick (the device controller hic_tick once a step: force filter, "
                         "torque-rate limit, latch, watchdog; docs/device.md)")
-    g.add_argument("--tick-param", action="append", metavar="NAME=V",
-                   help="a device tick parameter (f_c in Hz, dtau_max in N m/s, k_stale in ticks); repeatable; "
-                        "needs --sampling tick")
+    g.add_argument("--tick-param", action="append", metavar="NAME=V", help=tick + "needs --sampling tick")
     return p
 
 
@@ -294,6 +311,14 @@ def arm_from_args(args):
     return arm
 
 
+def arm_joints(args, arm) -> tuple[int, str]:
+    """(joints, the arm in words) of the arm the options name (``arm``: ``arm_from_args``' result),
+    for a scenario file's check of its start pose against it."""
+    if arm is None:
+        return 3, "the paper's 3-link arm (give --urdf ARM for yours)"
+    return arm.n, f"the arm of {args.urdf}"
+
+
 def gains_from_args(args, n: int = 3) -> dict:
     """The gain overrides of ``--gains FILE`` (the one reader, ``studies.tuning.load_overrides``) with
     ``--gain`` items on top."""
@@ -314,13 +339,13 @@ def run_from_args(args):
         raise ValueError("give --scenario or --scenario-file, not both")
     jla = not args.no_jla
     scenario = args.scenario or "hic"
+    arm = arm_from_args(args)
     if args.scenario_file:
         from hic_sym.sim.scenario_file import load_scenario_file
 
-        scenario = load_scenario_file(args.scenario_file)
+        scenario = load_scenario_file(args.scenario_file, *arm_joints(args, arm))
         if args.no_jla:
             scenario = dataclasses.replace(scenario, jla=False)
-    arm = arm_from_args(args)
     if arm is not None and not args.scenario_file:
         from hic_sym.arm.params import ArmParams
 

@@ -58,11 +58,15 @@ import numpy as np
 from hic_sym.arm.export import write_mjcf, write_urdf
 from hic_sym.arm.params import ArmParams, floats
 
-__all__ = ["read_urdf", "write_urdf", "write_mjcf", "TOLERANCE", "AXIS_TOLERANCE", "G_WORLD"]
+__all__ = ["read_urdf", "write_urdf", "write_mjcf", "TOLERANCE", "AXIS_TOLERANCE", "G_WORLD", "INERTIA_FLOOR",
+           "small_inertia_notes"]
 
 TOLERANCE = 1e-9  # m: a length below this is zero (a joint on the previous one's axis)
 AXIS_TOLERANCE = 1e-9  # rad: how far from parallel two joint axes may be (exporters write exact unit axes)
 G_WORLD = 9.81  # m/s^2 along the URDF world's -z (REP 103; Gazebo's and Pinocchio's default)
+# a link's inertia about its joint below this fraction of m l^2 (a uniform rod: 1/3) is implausible: its mass
+# nearly all on the joint's axis, the hand's effective mass along the link three orders below the link's own
+INERTIA_FLOOR = 1e-3
 
 
 def _num(v: float) -> str:
@@ -278,7 +282,7 @@ def read_urdf(source, base_link: str | None = None, tip_link: str | None = None,
     if max(height) - min(height) > TOLERANCE:
         notes.append(f"offsets along the joint axes (out of the plane) dropped: up to {_num(max(height) - min(height))} m")
     masses, com, com_y, inertias, held = _bodies(tree, chain, moving, frames, E, normal, angles)
-    notes += held
+    notes += held + small_inertia_notes([j.child for j in moving], lengths, masses, com, com_y, inertias)
     q_min, q_max = _limits(name, moving, joint_limits)
     effort = _per_joint(moving, "effort")
     velocity = _per_joint(moving, "velocity")
@@ -295,6 +299,18 @@ def read_urdf(source, base_link: str | None = None, tip_link: str | None = None,
                          **(_dynamics(moving) if friction else {}))
     except ValueError as exc:  # the arm's own checks (a negative inertia, say), named for the file
         raise ValueError(f"{name}: {exc}") from None
+
+
+def small_inertia_notes(links, lengths, masses, com, com_y, inertias) -> list[str]:
+    """A note for each link whose inertia about its joint, J = I + m (com^2 + com_y^2) (kg m^2), is
+    below ``INERTIA_FLOOR`` m l^2 (a uniform rod: m l^2 / 3), the criterion stated in the note: an
+    implausible inertial (a placeholder) that makes the hand nearly massless along the link."""
+    return [f"link {name!r}: its inertia about its joint, {_num(J)} kg m^2 (I {_num(i)} + m |c|^2, c = "
+            f"{_num(math.hypot(c, cy))} m), is below {INERTIA_FLOOR:g} m l^2 = {_num(INERTIA_FLOOR * m * l * l)} kg m^2 "
+            f"(m {_num(m)} kg, l {_num(l)} m; a uniform rod has m l^2 / 3): implausibly small, check the URDF's "
+            "inertial (the hand is nearly massless along the link)"
+            for name, l, m, c, cy, i in zip(links, lengths, masses, com, com_y, inertias)
+            if (J := i + m * (c * c + cy * cy)) < INERTIA_FLOOR * m * l * l]
 
 
 def _snap(values) -> tuple[float, ...]:

@@ -29,9 +29,9 @@ from pathlib import Path
 import numpy as np
 
 from hic_sym.codegen import build as codegen
-from hic_sym.codegen.target import CALIBRATION_INSTRUCTIONS, FIRMWARE, STRICT, TARGET_FLAGS, cross_compile
+from hic_sym.codegen.target import CALIBRATION_INSTRUCTIONS, FIRMWARE, STRICT, TARGET_FLAGS, cross_compile, tick_dir
 
-__all__ = ["PIL_MAGIC", "build_pil_target", "build_pil_host", "qemu_command", "LinkEnd", "TickLink", "RemoteTick",
+__all__ = ["PIL_MAGIC", "tick_sizes", "build_pil_target", "build_pil_host", "qemu_command", "LinkEnd", "TickLink", "RemoteTick",
            "Coverage", "tick_coverage"]
 
 PIL_MAGIC, PIL_DONE = 0x50434948, 0x454E4F44
@@ -55,13 +55,26 @@ def _run(cmd):
     return proc
 
 
-def build_pil_target(out_dir: Path, double: bool = False) -> Path:
-    """``pil.elf``: the PIL server for QEMU's mps2-an386, with the float32 tick (or, ``double``, the
-    double one, in software floating point). Built with ``STRICT`` (-Werror -Wdouble-promotion) and
-    -Wconversion."""
+def tick_sizes(config: codegen.BuildConfig | None = None) -> tuple[int, int]:
+    """(every input's entries together, every output's) of ``config``'s hic_tick (None: the paper's):
+    the arm's sizes the server's buffers are compiled with (``-DHIC_PIL_N_IN``, ``-DHIC_PIL_N_OUT``)."""
+    fn = codegen.load("hic_tick", config)
+    return (sum(fn.nnz_in(i) for i in range(fn.n_in())), sum(fn.nnz_out(i) for i in range(fn.n_out())))
+
+
+def _sized(config) -> list[str]:
+    n_in, n_out = tick_sizes(config)
+    return [f"-DHIC_PIL_N_IN={n_in}", f"-DHIC_PIL_N_OUT={n_out}"]
+
+
+def build_pil_target(out_dir: Path, double: bool = False, config: codegen.BuildConfig | None = None) -> Path:
+    """``pil.elf``: the PIL server for QEMU's mps2-an386, with the float32 tick of ``config`` (None:
+    the paper's arm; another arm's, generated for it: ``codegen.target.tick_dir``) or, ``double``,
+    the double one, in software floating point; its buffers sized for that tick (``tick_sizes``).
+    Built with ``STRICT`` (-Werror -Wdouble-promotion) and -Wconversion."""
     out_dir = Path(out_dir)
-    tick = cross_compile(out_dir)  # the sources current, the replay header checked, hic_tick_f32.o
-    gen = codegen.generated_dir()
+    tick = cross_compile(out_dir, config=config)  # the sources current (the paper's: its replay header checked)
+    gen = tick_dir(config)
     objs = []
     if double:
         tick = out_dir / "hic_tick.o"
@@ -69,7 +82,7 @@ def build_pil_target(out_dir: Path, double: bool = False) -> Path:
     for src in ("pil.c", "startup.c"):
         obj = out_dir / f"{'pil64' if double and src == 'pil.c' else src[:-2]}.o"
         _run(["arm-none-eabi-gcc", *STRICT, "-Wconversion", *TARGET_FLAGS, "-fstack-usage", "-DHIC_TARGET",
-              *(["-DHIC_DOUBLE"] if double else []), f"-I{gen}", "-c", FIRMWARE / src, "-o", obj])
+              *(["-DHIC_DOUBLE"] if double else []), *_sized(config), f"-I{gen}", "-c", FIRMWARE / src, "-o", obj])
         objs.append(obj)
     elf = out_dir / ("pil64.elf" if double else "pil.elf")
     _run(["arm-none-eabi-gcc", *TARGET_FLAGS, "-nostartfiles", "-T", FIRMWARE / "mps2_an386.ld", "--specs=nosys.specs",
@@ -77,18 +90,18 @@ def build_pil_target(out_dir: Path, double: bool = False) -> Path:
     return elf
 
 
-def build_pil_host(out_dir: Path, double: bool = False, coverage: bool = False) -> Path:
+def build_pil_host(out_dir: Path, double: bool = False, coverage: bool = False,
+                   config: codegen.BuildConfig | None = None) -> Path:
     """The PIL server built for the host (stdio), ``$CC`` (default cc) with ``STRICT`` and
-    -Wconversion: the float32 tick (or the double one). ``coverage``: with ``--coverage``, the tick
-    compiled to ``out_dir/cov/hic_tick_f32.o`` (its counts land in ``hic_tick_f32.gcda`` there, for
-    gcov)."""
-    codegen.library("hic_tick")  # the sources are current
-    gen = codegen.generated_dir()
+    -Wconversion: the float32 tick of ``config`` (None: the paper's arm; as ``build_pil_target``) or
+    the double one. ``coverage``: with ``--coverage``, the tick compiled to
+    ``out_dir/cov/hic_tick_f32.o`` (its counts land in ``hic_tick_f32.gcda`` there, for gcov)."""
+    gen = tick_dir(config)  # the sources are current
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     cc = os.environ.get("CC", "cc")
     src = gen / ("hic_tick.c" if double else "hic_tick_f32.c")
-    flags = [*STRICT, "-Wconversion", *(["-DHIC_DOUBLE"] if double else []), f"-I{gen}"]
+    flags = [*STRICT, "-Wconversion", *(["-DHIC_DOUBLE"] if double else []), *_sized(config), f"-I{gen}"]
     exe = out_dir / ("pil_host64" if double else "pil_host32")
     if not coverage:
         _run([cc, *flags, FIRMWARE / "pil.c", src, "-o", exe, "-lm"])
@@ -253,13 +266,14 @@ class Coverage:
         return 100.0 * self.executed / self.lines if self.lines else float("nan")
 
 
-def tick_coverage(out_dir: Path, inputs: dict) -> Coverage:
-    """The line coverage of the float32 tick's source reached by the target's runs, measured on the
-    host build of the same source (``--coverage``, gcov): each run of ``inputs`` ({name: (ticks,
-    entries) inputs the target received, ``RemoteTick.sent``}) fed to the host's PIL server, and the
-    replay firmware's sequence (``replay.c`` on the host). Needs gcc's gcov."""
+def tick_coverage(out_dir: Path, inputs: dict, config: codegen.BuildConfig | None = None) -> Coverage:
+    """The line coverage of the float32 tick's source (``config``'s; None: the paper's) reached by the
+    target's runs, measured on the host build of the same source (``--coverage``, gcov): each run of
+    ``inputs`` ({name: (ticks, entries) inputs the target received, ``RemoteTick.sent``}) fed to the
+    host's PIL server, and, for the paper's tick, the replay firmware's sequence (``replay.c`` on the
+    host; it is recorded for the paper's arm). Needs gcc's gcov."""
     out_dir = Path(out_dir)
-    exe = build_pil_host(out_dir, coverage=True)
+    exe = build_pil_host(out_dir, coverage=True, config=config)
     cov = exe.parent
     for f in cov.glob("*.gcda"):
         f.unlink()  # counts of this call only
@@ -268,11 +282,13 @@ def tick_coverage(out_dir: Path, inputs: dict) -> Coverage:
             for v in np.asarray(vecs):
                 link.tick(v)
             link.close()
-    gen = codegen.generated_dir()
-    replay = cov / "replay32"
-    _run([os.environ.get("CC", "cc"), *STRICT, "--coverage", f"-I{gen}", FIRMWARE / "replay.c", cov / "hic_tick_f32.o",
-          "-o", replay, "-lm"])
-    _run([replay])
+    gen = tick_dir(config)
+    paper = config is None or config.is_default
+    if paper:
+        replay = cov / "replay32"
+        _run([os.environ.get("CC", "cc"), *STRICT, "--coverage", f"-I{gen}", FIRMWARE / "replay.c", cov / "hic_tick_f32.o",
+              "-o", replay, "-lm"])
+        _run([replay])
     proc = subprocess.run(["gcov", "-n", "-f", "-o", str(cov), str(gen / "hic_tick_f32.c")], capture_output=True,
                           text=True, cwd=cov)
     m = re.search(r"File '[^']*hic_tick_f32\.c'\s*\nLines executed:([0-9.]+)% of (\d+)", proc.stdout)
@@ -284,4 +300,4 @@ def tick_coverage(out_dir: Path, inputs: dict) -> Coverage:
     funcs = {f: count(p, n) for f, p, n in re.findall(r"Function '(\w+)'\s*\nLines executed:([0-9.]+)% of (\d+)",
                                                        proc.stdout)}
     shown = {f: v for f, v in funcs.items() if v[0] < v[1] or f == "hic_tick__f0"}
-    return Coverage(*count(m.group(1), m.group(2)), (*inputs, "replay"), shown)
+    return Coverage(*count(m.group(1), m.group(2)), (*inputs, *(("replay",) if paper else ())), shown)

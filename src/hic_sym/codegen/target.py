@@ -23,9 +23,9 @@ import numpy as np
 
 from hic_sym.codegen import build as codegen
 
-__all__ = ["TARGET_FLAGS", "missing_tools", "cross_compile", "tick_source_without_tank", "build_firmware", "run_firmware", "FirmwareRun",
-           "parse_replay", "check_replay", "run_host_replay", "TickTiming", "host_tick_timing", "SINGLE_LIBM",
-           "WARNINGS", "ObjectFacts", "object_facts"]
+__all__ = ["TARGET_FLAGS", "missing_tools", "tick_dir", "cross_compile", "tick_source_without_tank", "build_firmware",
+           "run_firmware", "FirmwareRun", "parse_replay", "check_replay", "run_host_replay", "TickTiming",
+           "host_tick_timing", "SINGLE_LIBM", "WARNINGS", "ObjectFacts", "object_facts"]
 
 TARGET_FLAGS = ["-mcpu=cortex-m4", "-mthumb", "-mfpu=fpv4-sp-d16", "-mfloat-abi=hard"]
 STRICT = ["-std=c99", "-O2", "-Wall", "-Wextra", "-Werror", "-Wdouble-promotion"]
@@ -53,12 +53,24 @@ def _run(cmd, **kw):
     return proc
 
 
-def cross_compile(out_dir: Path, source: Path | None = None) -> Path:
-    """``hic_tick_f32.c`` for the target, with -Wdouble-promotion -Werror and -fstack-usage (``source``:
-    another float32 tick of the same interface, e.g. ``tick_source_without_tank``'s)."""
-    codegen.library("hic_tick")  # the sources are current
-    gen = codegen.generated_dir()
-    check_replay(gen)
+def tick_dir(config: codegen.BuildConfig | None = None) -> Path:
+    """The folder of ``config``'s generated tick (``hic_tick.c``, ``hic_tick_f32.c`` and their headers),
+    its sources current: ``generated/`` for the paper's configuration (None), whose replay header is
+    checked too (``check_replay``), else the configuration's cache folder (an arm of its own: the tick
+    generated for that arm)."""
+    config = codegen.BuildConfig() if config is None else config
+    codegen.library("hic_tick", config)  # the sources are current
+    gen = codegen.config_dir(config)
+    if config.is_default:
+        check_replay(gen)
+    return gen
+
+
+def cross_compile(out_dir: Path, source: Path | None = None, config: codegen.BuildConfig | None = None) -> Path:
+    """``hic_tick_f32.c`` of ``config`` (``tick_dir``; None: the paper's) for the target, with
+    -Wdouble-promotion -Werror and -fstack-usage (``source``: another float32 tick of the same
+    interface, e.g. ``tick_source_without_tank``'s)."""
+    gen = tick_dir(config)
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     obj = out_dir / "hic_tick_f32.o"
@@ -101,7 +113,6 @@ def build_firmware(out_dir: Path, tank: bool = False, source: Path | None = None
     out_dir = Path(out_dir)
     tick = cross_compile(out_dir, source)
     gen = codegen.generated_dir()
-    check_replay(gen)
     objs = [tick]
     for src in ("replay.c", "startup.c"):
         obj = out_dir / src.replace(".c", ".o")
@@ -241,10 +252,11 @@ class ObjectFacts:
         return set(self.undefined) <= SINGLE_LIBM and not self.double_routines
 
 
-def object_facts(out_dir: Path) -> ObjectFacts:
-    """``ObjectFacts`` of the float32 tick cross-compiled into ``out_dir`` (``cross_compile``'s
-    object, and a compile with ``WARNINGS`` that does not stop at the first)."""
-    obj = cross_compile(out_dir)
+def object_facts(out_dir: Path, config: codegen.BuildConfig | None = None) -> ObjectFacts:
+    """``ObjectFacts`` of the float32 tick of ``config`` (None: the paper's) cross-compiled into
+    ``out_dir`` (``cross_compile``'s object, and a compile with ``WARNINGS`` that does not stop at the
+    first)."""
+    obj = cross_compile(out_dir, config=config)
     size = _run(["arm-none-eabi-size", obj]).stdout.splitlines()[1].split()
     su = obj.with_suffix(".su").read_text()
     stack = max(int(line.split("\t")[1]) for line in su.splitlines() if line.strip())
@@ -253,7 +265,7 @@ def object_facts(out_dir: Path) -> ObjectFacts:
     doubles = tuple(sorted({m.group(0).split()[-1] for m in DOUBLE_ROUTINE.finditer(dis)}))
     flags = ["-std=c99", "-O2", *WARNINGS, *TARGET_FLAGS]
     proc = subprocess.run(["arm-none-eabi-gcc", *[f for f in flags if f != "-Werror"], "-c",
-                           str(codegen.generated_dir() / "hic_tick_f32.c"), "-o", str(Path(out_dir) / "warnings.o")],
+                           str(tick_dir(config) / "hic_tick_f32.c"), "-o", str(Path(out_dir) / "warnings.o")],
                           capture_output=True, text=True)
     said = (proc.stderr.strip() or ("" if proc.returncode == 0 else f"exit {proc.returncode}"))
     return ObjectFacts(int(size[0]), int(size[1]), int(size[2]), stack, undefined, doubles, tuple(flags), said)

@@ -84,7 +84,7 @@ def _reference(table, F_d, where: str) -> Reference:
     if not isinstance(table, dict):
         raise ValueError(f"{where}reference must be a table (kind = \"circle\" or \"line\"), got {table!r}")
     kind = table.get("kind")
-    if kind not in REFERENCE_KEYS:
+    if not isinstance(kind, str) or kind not in REFERENCE_KEYS:
         raise ValueError(f"{where}reference.kind must be one of {', '.join(REFERENCE_KEYS)}, got {kind!r}")
     keys = REFERENCE_KEYS[kind]
     _unknown(table, keys, f"{where}reference ({kind})")
@@ -131,9 +131,11 @@ def _wall(table, where: str) -> WallParams:
         raise ValueError(f"{w}gives_way_at: {exc}") from None
 
 
-def scenario_from_dict(data: dict, name: str = "scenario", where: str = "") -> Scenario:
+def scenario_from_dict(data: dict, name: str = "scenario", where: str = "", n: int | None = None,
+                       arm: str = "the arm") -> Scenario:
     """A ``Scenario`` from a scenario file's table (see the module's docstring); ``where`` prefixes
-    the field names in errors (e.g. "scenario.toml: ")."""
+    the field names in errors (e.g. "scenario.toml: "); ``n``: the joints of the arm it is for (q0 must
+    have n entries; ``arm`` names that arm in the error), None: any."""
     if not isinstance(data, dict):
         raise ValueError(f"{where}a scenario must be a table, got {data!r}")
     _unknown(data, SCENARIO_KEYS, f"{where}scenario")
@@ -146,6 +148,9 @@ def scenario_from_dict(data: dict, name: str = "scenario", where: str = "") -> S
     if not isinstance(q0, (list, tuple)) or len(q0) < 2:
         raise ValueError(f"{where}q0 must be a list of at least 2 joint angles (rad), got {q0!r}")
     q0 = _field(where, "q0", q0, len(q0))
+    if n is not None and len(q0) != n:
+        raise ValueError(f"{where}q0 has {len(q0)} entries (a {len(q0)}-joint arm's start pose), but {arm} has {n} "
+                         f"joints: {list(q0)}")
     dq0 = _field(where, "dq0", data.get("dq0", (0.0,) * len(q0)), len(q0))
     S = _field(where, "S", data.get("S", (1.0, 0.0)), 2)
     if any(v not in (0.0, 1.0) for v in S):
@@ -174,14 +179,16 @@ def scenario_from_dict(data: dict, name: str = "scenario", where: str = "") -> S
     return Scenario(label, S, wall, ref, jla=check_jla(jla), q0=q0, dq0=dq0, h=h, T=T, env=env)
 
 
-def load_scenario_file(path) -> Scenario:
-    """The ``Scenario`` a TOML scenario file describes, checked whole (ValueError, one line, naming
-    the file, the field and its value)."""
+def load_scenario_file(path, n: int | None = None, arm: str = "the arm") -> Scenario:
+    """The ``Scenario`` a TOML scenario file describes (the module's docstring), checked whole: any
+    error is one ValueError line naming the file (its path, as given), the field and its value.
+    ``n``: the joints of the arm the file is run on (its q0 must have n entries; ``arm`` names that
+    arm in the error, e.g. "the paper's 3-link arm"), None: any arm."""
     path = Path(path)
     try:
         data = tomllib.loads(path.read_text())
     except OSError as exc:
         raise ValueError(f"cannot read scenario file {str(path)!r}: {exc.strerror}") from None
-    except tomllib.TOMLDecodeError as exc:
+    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
         raise ValueError(f"{path}: not valid TOML: {exc}") from None
-    return scenario_from_dict(data, path.stem, f"{path.name}: ")
+    return scenario_from_dict(data, path.stem, f"{path}: ", n, arm)

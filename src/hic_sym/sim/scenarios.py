@@ -56,7 +56,17 @@ class Scenario:
     env: EnvironmentRange = EnvironmentRange()
 
     @property
+    def redundant(self) -> bool:
+        """Whether the arm it starts (``q0``: one angle a joint) has joints beyond the 2-D task's, the
+        null space the additional (JLA) task acts in: on an arm of two joints, jla changes nothing."""
+        return len(self.q0) > 2
+
+    @property
     def label(self) -> str:
+        """The run's name: ``<name>_jla`` or ``<name>_nojla``; the name alone for an arm of two
+        joints (not ``redundant``: no additional task to turn on or off)."""
+        if not self.redundant:
+            return self.name
         return f"{self.name}_{'jla' if self.jla else 'nojla'}"
 
 

@@ -1,12 +1,22 @@
 """The step-size guard: h against the stiffest contact mode of the wall (``contact_step_ratio``),
-a ``StepSizeWarning`` before a run whose RK4 step would resolve it badly (``warn_step_size``)."""
+a ``StepSizeWarning`` before a run whose RK4 step would resolve it badly (``warn_step_size``).
+
+The warning's advice is its criterion: it fires when h w > ``STEP_LIMIT`` and advises the largest
+h (two significant figures, rounded down) with h w <= ``STEP_LIMIT``, and a step that keeps T a whole
+number of steps (h / k), so that the advice followed silences it. A command that prepares many runs
+(a tuning, its robust plants, a PIL run's three loops) says it once: within ``one_warning`` the
+guard's findings are held and one warning names the stiffest, whose bound holds every run's;
+``held`` collects them without a warning (the stability map words them as notes)."""
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import functools
 import math
+import threading
 import warnings
+from dataclasses import dataclass
 
 import casadi as ca
 import numpy as np
@@ -16,7 +26,8 @@ from hic_sym.arm.params import ArmParams
 from hic_sym.codegen import build as codegen
 from hic_sym.sim.environment import WallParams
 
-__all__ = ["STEP_LIMIT", "StepSizeWarning", "contact_step_ratio", "warn_step_size", "prime"]
+__all__ = ["STEP_LIMIT", "StepSizeWarning", "StepFinding", "contact_step_ratio", "step_finding", "warn_step_size",
+           "one_warning", "held", "prime"]
 
 # RK4 resolves an oscillation of angular frequency w well while h w <= 2 pi / 10 (ten steps a period);
 # it goes unstable at h w = 2.83.
@@ -91,12 +102,113 @@ def prime(plants, q0) -> None:
             _keep(pl, q0, float(m))
 
 
+@dataclass(frozen=True)
+class StepFinding:
+    """A run whose step is too large for its wall: h (s), the wall's K_e (N/m) and B_e (N s/m), the
+    mass of its contact mode m (kg), which of the hand's effective mass along y at q0 (``m_eff``)
+    and the target inertia ``M_d`` (kg) it is, and h w."""
+
+    h: float
+    K_e: float
+    B_e: float
+    m_eff: float
+    M_d: float
+    ratio: float
+
+    @property
+    def bound(self) -> float:
+        """The largest h (s) at which h w <= ``STEP_LIMIT`` holds, to two significant figures rounded
+        down: the criterion itself, so that a step at or below it does not warn."""
+        w = self.ratio / self.h
+        exact = STEP_LIMIT / w
+        digits = 1 - math.floor(math.log10(exact))
+        b = math.floor(exact * 10 ** digits) / 10 ** digits
+        while b * w > STEP_LIMIT:  # the rounding's last bit
+            b -= 10.0 ** -digits
+        return b
+
+    @property
+    def step(self) -> float:
+        """h / k for the smallest whole k that brings h within ``bound``: a step that keeps a horizon
+        of whole steps of h whole (s)."""
+        return self.h / math.ceil(self.h / self.bound - 1e-12)
+
+    def message(self, runs: int = 1) -> str:
+        m, which = (self.M_d, "the target inertia M_d") if self.M_d <= self.m_eff else (
+            self.m_eff, "the hand's effective mass along y at q0")
+        other = (f"the hand's effective mass {self.m_eff:.3g} kg" if self.M_d <= self.m_eff
+                 else f"M_d = {self.M_d:.3g} kg")
+        of = f"; the stiffest of {runs} contacts too stiff for this h" if runs > 1 else ""
+        return (f"h = {self.h:g} s is too large for the wall (K_e = {self.K_e:g} N/m, B_e = {self.B_e:g} N s/m{of}): "
+                f"its contact mode, w = sqrt(K_e / m) + B_e / m with m = {m:.3g} kg ({which}, below {other}), has "
+                f"h w = {self.ratio:.3g}, above {STEP_LIMIT:.2f} (ten steps a period; RK4 is unstable beyond 2.83). "
+                f"Use h <= {self.bound:g} s (h w <= {STEP_LIMIT:.2f}), e.g. h = {self.step:g} s (h / "
+                f"{round(self.h / self.step)}: T stays a whole number of steps).")
+
+
+_COLLECTORS: list[list] = []  # the open ``held`` lists, innermost last: the guard's findings go there
+_LOCK = threading.Lock()
+
+
+@contextlib.contextmanager
+def held():
+    """Within: the step-size guard's findings appended to the yielded list (``StepFinding``, one per
+    run found too coarse), no warning issued; the innermost of nested ``held`` collects."""
+    found: list = []
+    with _LOCK:
+        _COLLECTORS.append(found)
+    try:
+        yield found
+    finally:
+        with _LOCK:
+            _COLLECTORS.remove(found)
+
+
+@contextlib.contextmanager
+def one_warning():
+    """Within: the step-size guard's findings held, and at the end one ``StepSizeWarning`` for the
+    stiffest of them (its bound holds every run's), saying how many runs it covers. Within an open
+    ``held`` or ``one_warning``, the findings go to that one (its end speaks for them)."""
+    if _COLLECTORS:
+        yield
+        return
+    with held() as found:
+        try:
+            yield
+        except BaseException:
+            with contextlib.suppress(Warning):  # said, but never in place of the body's own exception
+                _warn_stiffest(found)
+            raise
+        _warn_stiffest(found)
+
+
+def _warn_stiffest(found: list) -> None:
+    if found:
+        worst = max(found, key=lambda f: f.ratio / f.h)  # the largest w: the smallest bound
+        warnings.warn(worst.message(len(dict.fromkeys(found))), StepSizeWarning, stacklevel=4)
+
+
+def step_finding(h: float, wall: WallParams, plant: ArmParams, q0, M_d: float) -> StepFinding | None:
+    """The ``StepFinding`` of a run whose h w exceeds ``STEP_LIMIT`` (``contact_step_ratio``), else None."""
+    ratio = contact_step_ratio(h, wall, plant, q0, M_d)
+    if ratio <= STEP_LIMIT:
+        return None
+    return StepFinding(float(h), float(wall.K_e), float(wall.B_e),
+                       _effective_mass_y(plant, tuple(float(v) for v in np.ravel(q0))), float(M_d), ratio)
+
+
 def warn_step_size(h: float, wall: WallParams, plant: ArmParams, q0, M_d: float) -> None:
-    ratio = contact_step_ratio(h, wall, plant, q0, M_d)  # a StepSizeWarning if h is too large for the wall
-    if ratio > STEP_LIMIT:
-        warnings.warn(f"h = {h:g} s is too large for the wall (K_e = {wall.K_e:g} N/m, B_e = {wall.B_e:g} N s/m): "
-                      f"h w = {ratio:.2f} for its stiffest mode, above {STEP_LIMIT:.2f} (ten steps a period); RK4 "
-                      f"is unstable beyond 2.83. Use h <= {h * STEP_LIMIT / ratio:.2g} s.", StepSizeWarning, stacklevel=4)
+    """A ``StepSizeWarning`` if h is too large for the wall (``step_finding``), or, within ``held``
+    or ``one_warning``, the finding held."""
+    found = step_finding(h, wall, plant, q0, M_d)
+    if found is None:
+        return
+    with _LOCK:
+        target = _COLLECTORS[-1] if _COLLECTORS else None
+        if target is not None:
+            target.append(found)
+    if target is None:
+        warnings.warn(found.message(), StepSizeWarning, stacklevel=4)
 
 
 def contact_step_ratio(h: float, wall: WallParams, plant: ArmParams, q0, M_d: float) -> float:

@@ -22,7 +22,7 @@ from hic_sym.sim.metrics import T_SETTLE, check_t_settle, reduce_logs, sample_te
 from hic_sym.sim.runs import SimResult
 
 __all__ = ["max_tracking_error", "rms_force_error", "log_metrics", "check_t_settle", "T_SETTLE", "TRACKING_METRIC", "FORCE_METRIC",
-           "force_metric_name",
+           "force_metric_name", "figures",
            "tracking_stats", "force_stats", "limit_crossings", "worst_excursion", "WallCrossing", "wall_crossings",
            "contact_loss_figures",
            "summary_row", "markdown_table",
@@ -46,6 +46,21 @@ def force_metric_name(t_settle: float = T_SETTLE) -> str:
 FORCE_METRIC = force_metric_name()
 """The package's one force-error metric (``rms_force_error``): the Euclidean norm of F_e - F_d on the
 force-controlled axes, its root mean square over the samples from t_settle (``T_SETTLE``) on."""
+
+
+def figures(value: float, n: int = 3) -> str:
+    """``value`` to ``n`` significant figures, without an exponent, trailing zeros kept (26.2, 0.0123,
+    0.100, 1230): how the summary lines print a metric, so that a small one (a tuned run's) keeps its
+    digits."""
+    value = float(value)
+    if value == 0.0 or not math.isfinite(value):
+        return f"{value:g}"
+    digits = n - 1 - math.floor(math.log10(abs(value)))
+    rounded = round(value, digits)
+    if rounded and math.floor(math.log10(abs(rounded))) != math.floor(math.log10(abs(value))):  # 9.996 -> 10.0
+        digits -= 1
+        rounded = round(value, digits)
+    return f"{rounded:.{max(digits, 0)}f}"
 
 
 class ProjectionError(RuntimeError):

@@ -16,7 +16,6 @@ from __future__ import annotations
 
 import math
 import time
-import warnings
 from dataclasses import dataclass
 
 import numpy as np
@@ -28,7 +27,7 @@ from hic_sym.sim.env_range import EnvironmentRange
 from hic_sym.sim.references import Reference
 from hic_sym.sim.runs import prepare
 from hic_sym.sim.simulate import simulate_batch
-from hic_sym.sim.step_size import StepSizeWarning
+from hic_sym.sim.step_size import held
 from hic_sym.studies.linearize import STEP_INPUTS, device_step, fixed_point, path_points, point_args, rest_poses
 
 __all__ = ["PointResult", "StabilityMap", "stability_map", "settles", "monte_carlo", "draws_metrics", "check_margin",
@@ -305,14 +304,10 @@ def settles(scenario, jla: bool, points: list, base: ArmParams, env: Environment
         # the step-size guard warns for the range's stiff walls (RK4 at h with ~6 steps a contact period):
         # the map linearized is that same RK4 step, so prediction and simulation model one plant; the
         # map's notes say so once instead of a warning a run
-        with warnings.catch_warnings(record=True) as seen:
-            warnings.simplefilter("always", StepSizeWarning)
+        with held() as found:
             runs = simulate_batch(scenario, batch, jla=jla, uncertain_plant=True, on_divergence="keep",
                                   threads=threads, sampling="tick", logs=(), dtau_max=START_RATE, **common)
-        for w in seen:
-            if not issubclass(w.category, StepSizeWarning):
-                warnings.warn_explicit(w.message, w.category, w.filename, w.lineno)
-        coarse = list(dict.fromkeys(str(w.message) for w in seen if issubclass(w.category, StepSizeWarning)))
+        coarse = list(dict.fromkeys(f.message() for f in found))
         if coarse:
             notes.append("where h is coarse for the wall (below), the plant's RK4 step itself damps or amplifies the "
                          "contact mode: rho there is that of the RK4 model, as are the simulations")
@@ -345,8 +340,7 @@ def draws_metrics(scenario, jla: bool, draws: list, threads: int = 2, t_settle: 
     {"runs", "diverged" (how many), "tracking_mm" and "force_err_N" (each run's tracking metric and
     force metric from t_settle, NaN where it diverged), ``p50_<metric>`` and ``p95_<metric>`` over the runs that did
     not diverge}. The step-size guard's warnings for the stiff walls are kept out (``settles``)."""
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore", StepSizeWarning)
+    with held():
         runs = simulate_batch(scenario, draws, jla=jla, uncertain_plant=True, on_divergence="keep", metrics=True,
                               threads=threads, t_settle=t_settle, **{k: v for k, v in overrides.items() if k != "plant"})
     ok = [r.diverged is None for r in runs]

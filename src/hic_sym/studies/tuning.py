@@ -55,6 +55,7 @@ from hic_sym.progress import note
 from hic_sym.sim.env_range import EnvironmentRange
 from hic_sym.sim.runs import SimulationError, prepare
 from hic_sym.sim.simulate import check_start_pose, simulate
+from hic_sym.sim.step_size import one_warning
 from hic_sym.studies.analysis import check_t_settle
 from hic_sym.studies.callbacks import Iterations, Margins, Objective
 from hic_sym.studies.cost import (  # noqa: F401 (part of tuning's API)
@@ -118,9 +119,11 @@ class TuneResult:
             term (units in ``TERM_UNITS``), weighted by nothing; weights, t_settle (s): the cost.
         metrics_before, metrics_after: ``run_metrics`` of the nominal run: the package's tracking and
             force metrics (mm, N), the worst excursion (deg), the peak torque (N m).
-        status: IPOPT's return status; success: whether it converged; iterations: IPOPT's history
-            (objective, primal and dual infeasibility per iteration); evaluations: cost and gradient
-            calls; rejected: trial points costed +inf (diverged, or a non-finite gradient);
+        status: IPOPT's return status; success: whether it converged; iterations: IPOPT's count of
+            iterations (the number ``max_iter`` bounds, and gains.json's ``iterations``);
+            iteration_history: IPOPT's history, one entry per iteration from the start (iteration 0):
+            obj, inf_pr, inf_du and alpha_pr; evaluations: cost and gradient calls; rejected: trial
+            points costed +inf (diverged, or a non-finite gradient);
             seconds: wall time of the search (building the code excluded, in build_seconds).
         robust: for robust mode, the plants' count, the worst sample's cost and index, and the
             held-out check's metrics (None otherwise).
@@ -147,7 +150,8 @@ class TuneResult:
     metrics_after: dict
     status: str
     success: bool
-    iterations: dict
+    iterations: int
+    iteration_history: dict
     evaluations: int
     rejected: int
     seconds: float
@@ -170,7 +174,7 @@ class TuneResult:
                 "cost_before": self.cost_before, "cost_after": self.cost_after,
                 "terms_before": self.terms_before, "terms_after": self.terms_after, "weights": self.weights,
                 "t_settle": self.t_settle, "metrics_before": self.metrics_before, "metrics_after": self.metrics_after,
-                "status": self.status, "iterations": len(self.iterations.get("obj", [])), "seconds": self.seconds,
+                "status": self.status, "iterations": self.iterations, "seconds": self.seconds,
                 "robust": self.robust, "warnings": list(self.warnings), "environment": self.environment,
                 "margin": self.margin, "certificate": self.certificate}
         Path(path).parent.mkdir(parents=True, exist_ok=True)
@@ -266,6 +270,7 @@ def _failure(status, iterations, max_iter, tuner, free, at_bound, best, rerun) -
     return TuneError(msg, status, best, tuner.best_J, metrics, tuple(advice), iterations)
 
 
+@one_warning()  # one StepSizeWarning a tuning, for the stiffest of its runs
 def tune(scenario="hic", jla: bool = True, free=("W_v", "B_d", "K_d", "M_d"), bounds: dict | None = None,
          weights: dict | None = None, robust: int | None = None, t_settle: float | None = None, max_iter: int = 100,
          tol: float = 1e-6, held_out: int | None = None, seed: int = 0, impedance_hz: float = IMPEDANCE_HZ,
@@ -430,8 +435,9 @@ def tune(scenario="hic", jla: bool = True, free=("W_v", "B_d", "K_d", "M_d"), bo
         terms_before={k: float(v) for k, v in terms0.items()}, terms_after={k: float(v) for k, v in terms1.items()},
         weights=w, t_settle=t_settle, metrics_before=run_metrics(before, t_settle),
         metrics_after=run_metrics(after, t_settle), status=status, success=success,
-        iterations={k: list(map(float, v)) for k, v in stats.get("iterations", {}).items()
-                    if k in ("obj", "inf_pr", "inf_du", "alpha_pr")},
+        iterations=int(stats.get("iter_count", 0)),
+        iteration_history={k: list(map(float, v)) for k, v in stats.get("iterations", {}).items()
+                           if k in ("obj", "inf_pr", "inf_du", "alpha_pr")},
         evaluations=ev.evaluations, rejected=tuner.rejected, seconds=seconds, build_seconds=build_seconds, robust=robust_info,
         warnings=tuple(found), environment=None if env is None else env.as_dict(),
         margin=None if env is None else margin, certificate=certificate,

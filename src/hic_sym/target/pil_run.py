@@ -20,19 +20,25 @@ from pathlib import Path
 
 import numpy as np
 
-from hic_sym.arm.params import ArmParams
 from hic_sym.codegen import build as codegen
+from hic_sym.codegen.export import ExportDefaults, export_defaults
 from hic_sym.codegen.pil import LinkEnd, RemoteTick, TickLink, build_pil_host, build_pil_target, qemu_command
 from hic_sym.codegen.runtime import CFunction
 from hic_sym.codegen.target import missing_tools
+from hic_sym.control.law import GAIN_NAMES
+from hic_sym.control.tank import TANK_NAMES
+from hic_sym.control.tick import TICK_PARAMS
 from hic_sym.sim.device import Device
 from hic_sym.sim.device import run as run_device
-from hic_sym.sim.runs import SimResult
+from hic_sym.sim.runs import SimResult, prepare
+from hic_sym.sim.step_size import one_warning
 
-__all__ = ["PRECISIONS", "Faults", "NO_FAULTS", "Equivalence", "SameInputs", "LibmProbe", "PilResult", "pil",
-           "equivalence", "same_inputs", "libm_probe"]
+__all__ = ["PRECISIONS", "EXPORTED_INPUTS", "Faults", "NO_FAULTS", "Equivalence", "SameInputs", "LibmProbe", "PilResult",
+           "pil", "run_ticks", "device_inputs", "equivalence", "same_inputs", "libm_probe"]
 
 PRECISIONS = ("float32", "double")
+# the tick's inputs whose values a PIL run takes from the export's defaults (``device_inputs``)
+EXPORTED_INPUTS = (*GAIN_NAMES, *TICK_PARAMS, *TANK_NAMES)
 
 
 @dataclass(frozen=True)
@@ -57,6 +63,22 @@ class Faults:
                                  f"are placed for the 4-s run: give --no-faults, or faults=None, for a shorter one)")
         if self.stall[1] < 0:
             raise ValueError(f"faults.stall: ticks must be >= 0, got {self.stall[1]!r}")
+
+    @classmethod
+    def placed(cls, ticks: int) -> Faults:
+        """The default faults at the same fractions of a run of ``ticks`` ticks (for the 4-s run, 4001
+        ticks, the defaults themselves), the counter stopped as long (15 ticks, past k_stale);
+        ValueError for a run too short to hold them apart (below 0.3 s at 1 kHz: 301 ticks)."""
+        d, span = cls(), int(ticks) - 1
+        if span < 300:
+            raise ValueError(f"the default faults need a run of at least 301 ticks, got {ticks!r} (give --no-faults, "
+                             "or faults=None)")
+
+        def at(k: int) -> int:
+            return int(round(k * span / 4000))
+
+        return cls(nan=tuple(at(k) for k in d.nan), stall=(at(d.stall[0]), d.stall[1]),
+                   resets=tuple(at(k) for k in d.resets))
 
     def mask(self, ticks: int) -> np.ndarray:
         """(ticks,) int: 1 a NaN sample, 2 the counter stopped, 4 the reset line high."""
@@ -165,9 +187,9 @@ def same_inputs(layout, target_out: np.ndarray, host_out: np.ndarray) -> SameInp
 @dataclass(frozen=True)
 class LibmProbe:
     """The target's C library against the host's on the angles the tick takes the sine and cosine
-    of (q1, q2, q3, q1 + q2, q1 + q2 + q3 of each tick, summed in the build's precision): how many
-    of the sines and cosines were evaluated, how many differ, and the largest difference in ulps
-    (of the value)."""
+    of (each joint angle and the partial sums q1 + q2, ..., q1 + ... + qn of each tick, the links'
+    angles of a planar chain, summed in the build's precision): how many of the sines and cosines
+    were evaluated, how many differ, and the largest difference in ulps (of the value)."""
 
     evaluations: int
     differing: int
@@ -175,10 +197,13 @@ class LibmProbe:
 
 
 def libm_probe(target: TickLink, host: TickLink, q: np.ndarray, real) -> LibmProbe:
-    """``LibmProbe`` of the joint angles ``q`` (ticks, 3; rad) through the two servers."""
+    """``LibmProbe`` of the joint angles ``q`` (ticks, n; rad) through the two servers."""
     real = np.dtype(real).type
     q = np.asarray(q, dtype=real)
-    angles = np.concatenate([q[:, 0], q[:, 1], q[:, 2], q[:, 0] + q[:, 1], q[:, 0] + q[:, 1] + q[:, 2]])
+    sums = [q[:, 0]]
+    for i in range(1, q.shape[1]):
+        sums.append(sums[-1] + q[:, i])  # in the build's precision, as the tick sums them
+    angles = np.concatenate([*q.T, *sums[1:]])
     a, b = target.sin_cos(angles), host.sin_cos(angles)
     same = (a == b) | (np.isnan(a) & np.isnan(b))
     ulps = np.where(same, 0.0, np.abs(a - b) / np.spacing(np.maximum(np.abs(a), np.abs(b)).astype(real)))
@@ -194,7 +219,9 @@ class PilResult:
     ``faults``, their ``mask`` per tick; ``inputs``: every input entry the target received each
     tick (ticks, entries; the server's precision, as float64); ``same``: the host's build fed those
     inputs (``SameInputs``); ``libm``: the two C libraries on the run's angles (``LibmProbe``);
-    ``seconds``: the wall time of each run (s, not asserted)."""
+    ``defaults``: the gains, tick and tank parameters sent every tick and where each came from
+    (``device_inputs``: the defaults ``hic-sym export c`` compiles in for them); ``seconds``: the
+    wall time of each run (s, not asserted)."""
 
     precision: str
     target: SimResult
@@ -208,7 +235,13 @@ class PilResult:
     inputs: np.ndarray
     same: SameInputs
     libm: LibmProbe
+    defaults: ExportDefaults
     seconds: dict = field(default_factory=dict)
+
+    @property
+    def config(self) -> codegen.BuildConfig:
+        """The generated code whose tick ran (the run's arm: ``codegen.target.tick_dir``)."""
+        return codegen.BuildConfig(ctrl=self.target.params)
 
     @property
     def against_host(self) -> Equivalence:
@@ -254,8 +287,6 @@ def _loop(scenario, jla, faults, tick_fn, overrides):
     made = []
 
     def make(**kw):
-        if kw.get("config") is not None and kw["config"].ctrl != ArmParams.paper():
-            raise ValueError("pil runs the generated tick of the paper's arm; got another arm (ctrl)")
         made.append(_Injected(Device(**kw, tick_fn=tick_fn), faults))
         return made[0]
 
@@ -264,13 +295,31 @@ def _loop(scenario, jla, faults, tick_fn, overrides):
     return r, np.array(made[0].latched), time.perf_counter() - t0
 
 
+def device_inputs(scenario="hic", jla: bool = True, origin="given", **overrides) -> tuple[dict, ExportDefaults]:
+    """(overrides, defaults): ``overrides`` with every gain, tick parameter and tank parameter
+    (``EXPORTED_INPUTS``) replaced by ``codegen.export.export_defaults``' value for the run's arm
+    and scenario (the paper's gains for the arm, the scenario's S, jla and dt = its step h, then the
+    given ones, labelled ``origin``): what a PIL run sends each tick is what ``hic-sym export c``
+    compiles into the arm's sources as their defaults for the same gains and scenario."""
+    run_ = prepare(scenario, jla, {**overrides, "sampling": "tick"})  # every field checked first
+    given = {k: v for k, v in overrides.items() if k in EXPORTED_INPUTS}
+    d = export_defaults(run_.ctrl, given, run_.sc, origin)
+    # jla as the run's own argument (the scenario's: export_defaults took it from there)
+    values = {k: v[0] if len(v) == 1 else tuple(v) for k, v in d.values.items() if k != "jla"}
+    return {**{k: v for k, v in overrides.items() if k not in EXPORTED_INPUTS}, **values}, d
+
+
+@one_warning()  # the four preparations of one run: one StepSizeWarning
 def pil(scenario="hic", jla: bool = True, precision: str = "float32", faults: Faults | None = Faults(),
-        work_dir: Path | None = None, timeout: float = 120.0, **overrides) -> PilResult:
+        work_dir: Path | None = None, timeout: float = 120.0, origin="given", **overrides) -> PilResult:
     """The loop closed with the tick on the emulated target, on the host in the same precision and by
-    ``simulate(sampling="tick")`` (double), each with ``faults`` injected (None: none); then the host's
-    build fed the target's inputs. ``overrides``: ``simulate``'s (gains, the energy tank's tank, E_t0,
-    ..., T, h, ...; the arm must be the paper's: the generated tick is its). The builds go to ``work_dir`` (None: a temporary folder). Raises
-    ``BuildError`` without the ARM toolchain or QEMU."""
+    ``simulate(sampling="tick")`` (double), each with ``faults`` injected (None: none; the default
+    is placed for the 4-s run: ``Faults.placed`` places it in a run of another length); then the
+    host's build fed the target's inputs. ``overrides``: ``simulate``'s (the arm as ``ctrl``: its
+    own tick, generated for it, runs on the target; gains, the energy tank's tank, E_t0, ..., T, h,
+    ...); the gains, tick and tank parameters sent are ``device_inputs``' (``origin``: where the
+    given ones came from, as ``export_defaults`` takes it). The builds go to ``work_dir`` (None: a
+    temporary folder). Raises ``BuildError`` without the ARM toolchain or QEMU."""
     if precision not in PRECISIONS:
         raise ValueError(f"precision must be one of {PRECISIONS}, got {precision!r}")
     if overrides.get("sampling", "tick") != "tick":
@@ -280,43 +329,49 @@ def pil(scenario="hic", jla: bool = True, precision: str = "float32", faults: Fa
         raise ValueError(f"faults must be a Faults or None, got {type(faults).__name__}")
     if missing_tools():
         raise codegen.BuildError(missing_tools())
-    faults.check(_ticks(scenario, jla, overrides))
-    runs, latched, seconds = {}, {}, {}
+    overrides, defaults = device_inputs(scenario, jla, origin, **overrides)
+    faults.check(run_ticks(scenario, jla, **overrides))
+    config = codegen.BuildConfig(ctrl=overrides.get("ctrl") or codegen.BuildConfig().ctrl)  # the arm's own tick
     with tempfile.TemporaryDirectory(prefix="hic_pil_") as tmp:
         work = Path(work_dir) if work_dir is not None else Path(tmp)
         work.mkdir(parents=True, exist_ok=True)
-        double = precision == "double"
-        elf, exe = build_pil_target(work, double), build_pil_host(work, double)
-        lib = codegen.library("hic_tick") if double else codegen.library_f32()
-        layout = CFunction(lib, "hic_tick", real=np.float64 if double else np.float32)
-        with TickLink(qemu_command(elf), timeout) as link:
-            remote = RemoteTick(link, layout)
-            runs["target"], latched["target"], seconds["target"] = _loop(scenario, jla, faults, remote, overrides)
-            end = link.close()
-            instructions = link.instructions(remote.counts)
-        with TickLink([exe], timeout) as link:
-            host = RemoteTick(link, layout.copy())
-            runs["host"], latched["host"], seconds["host"] = _loop(scenario, jla, faults, host, overrides)
-            link.close()
-        inputs = np.array(remote.sent)
-        with TickLink([exe], timeout) as link:
-            replayed = np.array([link.tick(v)[0] for v in inputs])
-            link.close()
-        names = list(layout.names_in)  # the probe in sessions of their own: the PIL's stack is measured
-        at = sum(layout.inputs[k].size for k in names[:names.index("q")])
-        with TickLink(qemu_command(elf), timeout) as t_link, TickLink([exe], timeout) as h_link:
-            libm = libm_probe(t_link, h_link, inputs[:, at:at + 3], layout.real)
-            t_link.close()
-            h_link.close()
-    same = same_inputs(layout, np.array(remote.received), replayed)
+        runs, latched, seconds, remote, end, instructions, libm, replayed = _closed_loops(
+            scenario, jla, precision == "double", faults, work, config, timeout, overrides)
+    same = same_inputs(remote.layout, np.array(remote.received), replayed)
     runs["double"], latched["double"], seconds["double"] = _loop(scenario, jla, faults, None, overrides)
     return PilResult(precision, runs["target"], runs["host"], runs["double"], latched, instructions, end, faults,
-                     bool(overrides.get("tank", 0)), inputs, same, libm, seconds)
+                     bool(overrides.get("tank", 0)), np.array(remote.sent), same, libm, defaults, seconds)
 
 
-def _ticks(scenario, jla, overrides) -> int:
-    """The ticks of the run (N + 1), from its prepared form."""
-    from hic_sym.sim.runs import prepare
+def _closed_loops(scenario, jla, double, faults, work, config, timeout, overrides):
+    """The loop closed through the target's server and the host's (their builds of ``config``'s
+    tick into ``work``), the host's fed the target's inputs, and the two C libraries probed."""
+    runs, latched, seconds = {}, {}, {}
+    elf, exe = build_pil_target(work, double, config), build_pil_host(work, double, config=config)
+    lib = codegen.library("hic_tick", config) if double else codegen.library_f32("hic_tick", config)
+    layout = CFunction(lib, "hic_tick", real=np.float64 if double else np.float32)
+    with TickLink(qemu_command(elf), timeout) as link:
+        remote = RemoteTick(link, layout)
+        runs["target"], latched["target"], seconds["target"] = _loop(scenario, jla, faults, remote, overrides)
+        end = link.close()
+        instructions = link.instructions(remote.counts)
+    with TickLink([exe], timeout) as link:
+        host = RemoteTick(link, layout.copy())
+        runs["host"], latched["host"], seconds["host"] = _loop(scenario, jla, faults, host, overrides)
+        link.close()
+    inputs = np.array(remote.sent)
+    with TickLink([exe], timeout) as link:
+        replayed = np.array([link.tick(v)[0] for v in inputs])
+        link.close()
+    names = list(layout.names_in)  # the probe in sessions of their own: the PIL's stack is measured
+    at, n = sum(layout.inputs[k].size for k in names[:names.index("q")]), layout.inputs["q"].size
+    with TickLink(qemu_command(elf), timeout) as t_link, TickLink([exe], timeout) as h_link:
+        libm = libm_probe(t_link, h_link, inputs[:, at:at + n], layout.real)
+        t_link.close()
+        h_link.close()
+    return runs, latched, seconds, remote, end, instructions, libm, replayed
 
-    tick_only = ("dt", "f_c", "dtau_max", "k_stale")
-    return prepare(scenario, jla, {k: v for k, v in overrides.items() if k not in tick_only}).N + 1
+
+def run_ticks(scenario="hic", jla: bool = True, **overrides) -> int:
+    """The ticks of the device run of ``scenario`` with ``overrides`` (``simulate``'s): N + 1."""
+    return prepare(scenario, jla, {**overrides, "sampling": "tick"}).N + 1

@@ -19,8 +19,8 @@ import numpy as np
 
 from hic_sym.codegen import build as codegen
 from hic_sym.codegen.pil import Coverage, tick_coverage
-from hic_sym.codegen.target import ObjectFacts, object_facts
-from hic_sym.target.pil_run import PilResult, pil
+from hic_sym.codegen.target import ObjectFacts, object_facts, tick_dir
+from hic_sym.target.pil_run import Faults, PilResult, pil, run_ticks
 
 __all__ = ["CLOCK_HZ", "PERIOD_S", "BARS", "Verification", "verify_target", "pil_figure", "bars", "write_pil"]
 
@@ -170,16 +170,24 @@ def _histogram_rows(runs: dict, width: int = 50) -> list[str]:
     return rows
 
 
+def _arm_line(r: PilResult) -> str:
+    """The arm and where the inputs came from, in a sentence."""
+    arm = r.target.params
+    which = "the paper's 3-link arm" if r.config.is_default else f"an arm of {arm.n} joints ({', '.join(arm.names())})"
+    return (f"The tick of {which}, generated for it (`{tick_dir(r.config) / 'hic_tick_f32.c'}`); its inputs each "
+            f"tick, the defaults `hic-sym export c` compiles in: {r.defaults.source}.")
+
+
 def _page(runs: dict, facts: ObjectFacts, cov: Coverage) -> str:
     first = next(iter(runs.values()))
-    gen = codegen.generated_dir()
+    gen = tick_dir(first.config)
     sha = codegen.sha256_hex((gen / "hic_tick_f32.c").read_bytes())[:12]
     f = first.faults
     lines = [
         "# Target verification report", "",
         f"Written by `hic-sym verify-target` on {datetime.date.today().isoformat()} for `hic_tick_f32.c` "
         f"(SHA-256 {sha}); {_tool(['arm-none-eabi-gcc', '--version'])}, {_tool(['qemu-system-arm', '--version'])}, "
-        f"host {_tool([os.environ.get('CC', 'cc'), '--version'])}.", "",
+        f"host {_tool([os.environ.get('CC', 'cc'), '--version'])}.", "", _arm_line(first), "",
         "## Processor in the loop", "",
         f"The {first.target.scenario.label} scenario, {first.target.t[-1]:g} s, {len(first.target.t)} ticks, the "
         f"tick ({first.precision}) on QEMU's mps2-an386 (Cortex-M4F) closing the loop with the plant on the host; "
@@ -199,7 +207,7 @@ def _page(runs: dict, facts: ObjectFacts, cov: Coverage) -> str:
         "C libraries and on both FPUs, and both compilers evaluate the same operations in the same order (C99, "
         "no contraction into fused multiply-adds). The C libraries' own `sinf` and `cosf` would not do: the "
         "target's newlib 3.3 (fdlibm's kernels) and the host's glibc differ in the last place on the run's "
-        "angles (q1, q2, q3, q1 + q2, q1 + q2 + q3 of every tick, asked through the same servers): "
+        "angles (each joint angle and their partial sums q1 + q2, ..., of every tick, asked through the same servers): "
         + "; ".join(f"{n}: {r.libm.differing} of {r.libm.evaluations} differ, by at most {r.libm.ulps:.3g} ulp"
                     for n, r in runs.items()) + ".", "",
         "![Host against target](pil.png)", "",
@@ -232,19 +240,28 @@ def _page(runs: dict, facts: ObjectFacts, cov: Coverage) -> str:
     return "\n".join(lines)
 
 
-def verify_target(out_dir: Path, runs: dict | None = None) -> Verification:
+def verify_target(out_dir: Path, runs: dict | None = None, scenario="hic", jla: bool = True, origin="given",
+                  **overrides) -> Verification:
     """Write the report into ``out_dir``: ``report.md``, ``pil.png`` (the first run's figure) and a
     per-tick CSV of each PIL run (``pil.csv``, the first; ``pil_<name>.csv``, the others). ``runs``:
-    {name: PilResult} (None: the HIC + JLA scenario with the default faults, float32, with the
-    energy tank off and on). Raises ``BuildError`` without the ARM toolchain or QEMU."""
+    {name: PilResult}, all of one arm (None: ``scenario`` with ``overrides``, ``pil``'s: the arm as
+    ``ctrl``, its gains, T, ..., the default faults placed in the run (``Faults.placed``), float32,
+    with the energy tank off and on). Raises ``BuildError`` without the ARM toolchain or QEMU."""
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     if runs is None:
+        faults = Faults.placed(run_ticks(scenario, jla, **overrides))
         # the tank on at E_t0 = 0.06 J of 0.3 J, as the replay's: its scaling acts from the first tick (0.5)
-        runs = {"tank off": pil("hic"), "tank on (E_t0 = 0.06 J of 0.3)": pil("hic", tank=1, E_t0=0.06)}
+        runs = {"tank off": pil(scenario, jla, faults=faults, origin=origin, **{**overrides, "tank": 0}),
+                "tank on (E_t0 = 0.06 J of 0.3)": pil(scenario, jla, faults=faults, origin=origin,
+                                                      **{**overrides, "tank": 1, "E_t0": 0.06})}
+    configs = {r.config for r in runs.values()}
+    if len(configs) != 1:
+        raise ValueError(f"the runs of one report are of one arm, got {len(configs)}")
+    config = configs.pop()
     with tempfile.TemporaryDirectory(prefix="hic_verify_") as work:
-        facts = object_facts(Path(work))
-        cov = tick_coverage(Path(work), {name: r.inputs for name, r in runs.items()})
+        facts = object_facts(Path(work), config)
+        cov = tick_coverage(Path(work), {name: r.inputs for name, r in runs.items()}, config)
     for i, (name, r) in enumerate(runs.items()):
         if i == 0:
             write_pil(r, out_dir)  # pil.csv and the page's figure, pil.png

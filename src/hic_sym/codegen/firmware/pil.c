@@ -34,8 +34,15 @@
 
 #define HIC_PIL_MAGIC 0x50434948UL
 #define HIC_PIL_DONE 0x454E4F44UL
-#define HIC_PIL_MAX 512 /* entries of the inputs (or outputs) together, at most */
 #define HIC_PAINT 0xA5C3A5C3UL
+/* The arm's sizes, generated from its tick (codegen.pil.tick_sizes: -DHIC_PIL_N_IN=... -DHIC_PIL_N_OUT=...):
+ * the entries of every input together and of every output together; the server refuses to start
+ * (exit 1) on a tick of other sizes. The outputs' buffer also holds a libm probe's 2 x 256 values. */
+#if !defined(HIC_PIL_N_IN) || !defined(HIC_PIL_N_OUT)
+#error "build with -DHIC_PIL_N_IN and -DHIC_PIL_N_OUT, the tick's sizes (codegen.pil.tick_sizes)"
+#endif
+#define HIC_PIL_PROBE 256
+#define HIC_PIL_RES (HIC_PIL_N_OUT > 2 * HIC_PIL_PROBE ? HIC_PIL_N_OUT : 2 * HIC_PIL_PROBE)
 
 #ifdef HIC_TARGET
 #include "cortex_m.h"
@@ -92,10 +99,10 @@ static void finish(int code) { (void)code; }
 
 static void write_u32(uint32_t v) { write_all(&v, (int)sizeof v); }
 
-static int libm_probe(casadi_real *buf) { /* in place: n angles in, 2 n values out (buf holds 512) */
+static int libm_probe(casadi_real *buf) { /* in place: n angles in, 2 n values out (buf holds HIC_PIL_RES) */
   uint32_t n;
   int i;
-  if (read_all(&n, (int)sizeof n) != 0 || n > 256) return -1;
+  if (read_all(&n, (int)sizeof n) != 0 || n > HIC_PIL_PROBE) return -1;
   if (read_all(buf, (int)n * (int)sizeof(casadi_real)) != 0) return -1;
   for (i = (int)n - 1; i >= 0; --i) {
     casadi_real a = buf[i];
@@ -124,7 +131,7 @@ static int entries(int i, int in) {
 }
 
 int main(void) {
-  static casadi_real in[HIC_PIL_MAX], res_buf[HIC_PIL_MAX], xs[HIC_PIL_MAX];
+  static casadi_real in[HIC_PIL_N_IN], res_buf[HIC_PIL_RES], xs[HIC_PIL_N_IN];
   const casadi_real *arg[hic_tick_SZ_ARG];
   casadi_real *res[hic_tick_SZ_RES];
   int i, n_in = 0, n_out = 0, i_xs = index_of("xs", 1), o_xs = index_of("xs_next", 0), nxs;
@@ -132,17 +139,19 @@ int main(void) {
   uint32_t cmd;
   channel_open();
   ticks_start();
-  for (i = 0; i < (int)hic_tick_n_in(); ++i) {
+  for (i = 0; i < (int)hic_tick_n_in(); ++i) n_in += entries(i, 1);
+  for (i = 0; i < (int)hic_tick_n_out(); ++i) n_out += entries(i, 0);
+  if (i_xs < 0 || o_xs < 0 || n_in != HIC_PIL_N_IN || n_out != HIC_PIL_N_OUT) {
+    finish(1);
+    return 1;
+  }
+  for (i = 0, n_in = 0; i < (int)hic_tick_n_in(); ++i) {
     arg[i] = in + n_in;
     n_in += entries(i, 1);
   }
-  for (i = 0; i < (int)hic_tick_n_out(); ++i) {
+  for (i = 0, n_out = 0; i < (int)hic_tick_n_out(); ++i) {
     res[i] = res_buf + n_out;
     n_out += entries(i, 0);
-  }
-  if (i_xs < 0 || o_xs < 0 || n_in > HIC_PIL_MAX || n_out > HIC_PIL_MAX) {
-    finish(1);
-    return 1;
   }
   nxs = entries(i_xs, 1);
   arg[i_xs] = xs; /* the state is the target's: zero at the start (the tick starts from it) */
