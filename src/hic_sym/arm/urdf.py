@@ -57,7 +57,7 @@ from pathlib import Path
 import numpy as np
 
 from hic_sym.arm.export import write_mjcf, write_urdf
-from hic_sym.arm.params import ArmParams, floats
+from hic_sym.arm.params import ArmParams, floats, small_inertia_notes
 
 __all__ = ["read_urdf", "write_urdf", "write_mjcf", "TOLERANCE", "AXIS_TOLERANCE", "G_WORLD", "NO_HAND"]
 
@@ -282,6 +282,7 @@ def read_urdf(source, base_link: str | None = None, tip_link: str | None = None,
     if max(height) - min(height) > TOLERANCE:
         notes.append(f"offsets along the joint axes (out of the plane) dropped: up to {_num(max(height) - min(height))} m")
     masses, com, com_y, inertias, held = _bodies(tree, chain, moving, frames, E, normal, angles)
+    notes += small_inertia_notes([j.child for j in moving], lengths, masses, com, com_y, inertias)
     q_min, q_max = _limits(name, moving, joint_limits)
     effort, velocity = _per_joint(moving, "effort"), _per_joint(moving, "velocity")
     notes += held + (["no effort limit on every joint: tau_max is the controller's default"] if effort is None else [])
