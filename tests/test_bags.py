@@ -110,7 +110,50 @@ def test_a_simulated_run_round_trips_through_a_bag(tmp_path):
         summary = make_reader(f).get_summary()
     got = {c.topic: (summary.schemas[c.schema_id].name, summary.schemas[c.schema_id].encoding, c.message_encoding,
                      summary.statistics.channel_message_counts[c.id]) for c in summary.channels.values()}
-    assert got == {"/joint_states": (JS, "ros2msg", "cdr", r.t.size), "/wrench": (WR, "ros2msg", "cdr", r.t.size)}
+    pt = "geometry_msgs/msg/PointStamped"
+    assert got == {"/joint_states": (JS, "ros2msg", "cdr", r.t.size), "/wrench": (WR, "ros2msg", "cdr", r.t.size),
+                   "/reference": (pt, "ros2msg", "cdr", r.t.size), "/hand": (pt, "ros2msg", "cdr", r.t.size),
+                   "/fault": ("std_msgs/msg/UInt32", "ros2msg", "cdr", r.t.size)}
+    _assert_series(tmp_path / "run.mcap", r)
+
+
+def _assert_series(path, r) -> None:
+    """The reference, the hand and the fault bits of a run's bag, read back with rosbags' own reader
+    and typestore (not the package's): equal to the run's, sample by sample, with its time."""
+    from rosbags.highlevel import AnyReader
+    from rosbags.typesys import Stores, get_typestore
+
+    store = get_typestore(Stores.ROS2_HUMBLE)
+    got = {"/reference": [], "/hand": [], "/fault": [], "t": []}
+    with AnyReader([Path(path)], default_typestore=store) as reader:
+        for conn, t_ns, raw in reader.messages([c for c in reader.connections if c.topic in got]):
+            msg = reader.deserialize(raw, conn.msgtype)
+            got[conn.topic].append(msg.data if conn.topic == "/fault" else (msg.point.x, msg.point.y))
+            if conn.topic == "/fault":
+                got["t"].append(t_ns * 1e-9)
+    np.testing.assert_array_equal(np.array(got["/reference"]), r.x_d)  # float64 in CDR: exact
+    np.testing.assert_array_equal(np.array(got["/hand"]), r.x)
+    np.testing.assert_array_equal(np.array(got["/fault"]), np.asarray(r.fault).astype(int))
+    np.testing.assert_allclose(np.array(got["t"]) - got["t"][0], r.t - r.t[0], rtol=0, atol=1e-9)  # whole ns
+
+
+def test_pil_writes_the_targets_run_as_a_bag(tmp_path, capsys):
+    """pil --out run.mcap: the target's run (the tick on the emulated Cortex-M4F) as a bag, with the
+    injected faults' bits on /fault."""
+    import shutil
+
+    from hic_sym.target import Faults, pil, run_ticks
+
+    if shutil.which("qemu-system-arm") is None or shutil.which("arm-none-eabi-gcc") is None:
+        pytest.skip("no ARM toolchain or QEMU")
+    assert main(["pil", "--T", "0.3", "--out", str(tmp_path / "pil.mcap"), "--quiet"]) == 0
+    assert f"wrote {tmp_path / 'pil.mcap'}" in capsys.readouterr().out
+    faults = Faults.placed(run_ticks("hic", True, T=0.3))  # the command's: the default faults in the run
+    r = pil("hic", True, faults=faults, T=0.3).target  # the same run: the tick is deterministic on the target
+    assert (np.asarray(r.fault).astype(int) & 1).any()  # the check can fail: the injected faults latch
+    back = read_bag(tmp_path / "pil.mcap", r.params.names())
+    np.testing.assert_array_equal(back.tau, r.tau)
+    _assert_series(tmp_path / "pil.mcap", r)
     with pytest.raises(ValueError, match=r"^a bag is written as an \.mcap file, got '.*run\.bag'$"):
         write_bag(tmp_path / "run.bag", Log.of_run(r), r.params.names())
 
@@ -145,8 +188,8 @@ def test_bad_bags_are_one_line_naming_the_topic_joint_or_stamp(tmp_path, capsys)
     log = synthetic_log(rough(p), trajectory(p), 2.0, 100.0)
     names = p.names()
     good = bag_with_rosbags(tmp_path / "good", log, names)
-    assert _bad(tmp_path, capsys, good, "--topic", "/nope") == (
-        f"bag: no topic '/nope' (--topic); its topics: /joint_states ({JS})")
+    assert _bad(tmp_path, capsys, good, "--joint-states", "/nope") == (
+        f"bag: no topic '/nope' (--joint-states); its topics: /joint_states ({JS})")
     only_wrench = tmp_path / "only_wrench"
     with Writer(only_wrench, version=9, storage_plugin=StoragePlugin.MCAP) as w:
         w.add_connection("/ft", WR, typestore=STORE)
@@ -168,7 +211,7 @@ def test_bad_bags_are_one_line_naming_the_topic_joint_or_stamp(tmp_path, capsys)
     with Writer(two, version=9, storage_plugin=StoragePlugin.MCAP) as w:
         w.add_connection("/a", JS, typestore=STORE)
         w.add_connection("/b", JS, typestore=STORE)
-    assert _bad(tmp_path, capsys, two).startswith(f"bag: 2 {JS} topics: choose one with --topic; its topics: /a")
+    assert _bad(tmp_path, capsys, two).startswith(f"bag: 2 {JS} topics: choose one with --joint-states; its topics: /a")
 
 
 def test_sqlite_bags_a_wrench_and_its_own_stamps(tmp_path):

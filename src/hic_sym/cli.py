@@ -96,10 +96,10 @@ def _cmd_simulate(args) -> int:
         plot = staged.file(args.plot) if args.plot else None
         r = simulate(scenario, jla=jla, backend="interpreted" if args.interpreted else "compiled", **overrides)
         tank = bool(overrides.get("tank"))
-        if out.suffix.lower() == ".mcap":  # a ROS 2 bag: JointState and WrenchStamped (docs/cli.md)
-            from hic_sym.studies.logs import Log, write_bag
+        if out.suffix.lower() == ".mcap":  # a ROS 2 bag: joint states, wrench, reference, hand, faults (docs/cli.md)
+            from hic_sym.studies.logs import write_run_bag
 
-            write_bag(out, Log.of_run(r), r.params.names())
+            write_run_bag(out, r)
         else:
             r.to_csv(out, tank=tank)  # with --tank, the tank's E_t, W_out, W_in columns
         if plot:
@@ -486,7 +486,8 @@ def _cmd_identify(args) -> int:
             raise ValueError(f"{path}: the log has the hand's force, whose torques need the hand point, but {args.urdf} has "
                              "no hand frame: give --tip-offset (or --wrench none for a bag)")
         if log.F_e is not None:
-            note(f"hic-sym: {path}: the hand's force read (Fx, Fy, or the bag's wrench): its torques J^T F_e are taken out of tau")
+            note(f"hic-sym: {path}: the hand's force read (Fx, Fy, or the bag's wrench): "
+                 "its torques J^T F_e are taken out of tau")
         return log
 
     log = read(args.log)
@@ -543,12 +544,19 @@ def _cmd_pil(args) -> int:
     from hic_sym.target.report import write_pil
 
     scenario, jla, overrides, origin, faults = _pil_run(args)
+    bag = Path(args.out).suffix.lower() == ".mcap"  # the target's run as a ROS 2 bag, no report
     with Staged() as staged:
         r = pil(scenario, jla, precision="double" if args.double else "float32", faults=faults, origin=origin,
                 **overrides)  # --tank, --tank-param: the run's
-        written = write_pil(r, staged.folder(args.out))
+        if bag:
+            from hic_sym.studies.logs import write_run_bag
+
+            write_run_bag(staged.file(args.out), r.target)
+            written = [args.out]
+        else:
+            written = [str(Path(args.out) / f) for f in write_pil(r, staged.folder(args.out))]
     print(r.summary(r.target.scenario.label))
-    print(f"wrote {', '.join(str(Path(args.out) / f) for f in written)}")
+    print(f"wrote {', '.join(written)}")
     return 0
 
 
@@ -570,7 +578,8 @@ def _target_commands(sub, arm, quiet) -> None:
     pl.add_argument("--double", action="store_true", help="the double build on the target (software floating point)")
     pl.add_argument("--no-faults", action="store_true",
                     help="no injected faults (default: a NaN sample, a stalled counter and resets, placed in the run)")
-    pl.add_argument("--out", required=True, help="folder for pil.csv and pil.png")
+    pl.add_argument("--out", required=True, help="folder for pil.csv and pil.png, or run.mcap: the target's run as a ROS 2 bag "
+                                                   "(joint states, wrench, reference, hand, fault bits)")
     pl.set_defaults(fn=_cmd_pil)
     vt = sub.add_parser("verify-target", parents=[scenario_options(), arm, quiet],
                         help="the target's verification report: PIL, instructions, sizes, symbols, warnings, coverage")
@@ -643,7 +652,8 @@ def parser() -> argparse.ArgumentParser:
                                  "and Fx,Fy read too: simulate's CSV is one), or a ROS 2 bag (a folder with metadata.yaml, "
                                  "a .mcap or .db3 file) of sensor_msgs/JointState, joints matched by the URDF's names")
     idf.add_argument("--validate", action="append", metavar="LOG", help="another log to check the torques on; repeatable")
-    idf.add_argument("--topic", help="a bag's JointState topic (default: its only one)")
+    idf.add_argument("--joint-states", "--topic", dest="topic", metavar="TOPIC",
+                     help="a bag's JointState topic (default: its only one)")
     idf.add_argument("--wrench", metavar="TOPIC", help="a bag's WrenchStamped topic of the hand's force in the arm's plane "
                                                       "(default: its only one, if any; none: not read)")
     idf.add_argument("--cutoff", type=float, default=10.0, help="the low-pass filter's cutoff (Hz; default 10)")

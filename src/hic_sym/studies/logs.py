@@ -22,13 +22,18 @@ from pathlib import Path
 
 import numpy as np
 
-__all__ = ["Log", "read_log", "is_bag", "read_bag", "write_bag", "JOINT_STATE", "WRENCH", "PLANE_FRAME"]
+__all__ = ["Log", "read_log", "is_bag", "read_bag", "write_bag", "write_run_bag", "JOINT_STATE", "WRENCH", "POINT",
+           "FAULT", "PLANE_FRAME", "RUN_TOPICS"]
 
 UNIFORM = 0.01  # how far (a fraction of the step) a sample's time may sit off the fitted fixed-rate grid
 # t = t0 + k dt: a device's timestamps written to microseconds (or to 9 digits) are on the grid to
 # far less; a dropped or doubled sample is a whole step off
 JOINT_STATE = "sensor_msgs/msg/JointState"
 WRENCH = "geometry_msgs/msg/WrenchStamped"
+POINT = "geometry_msgs/msg/PointStamped"  # the reference and the hand (x, y in the arm's plane; z = 0)
+FAULT = "std_msgs/msg/UInt32"  # the fault bits (docs/safety.md), stamped by the record's time
+RUN_TOPICS = {"joint_states": "/joint_states", "wrench": "/wrench", "reference": "/reference", "hand": "/hand",
+              "fault": "/fault"}  # the topics a run's bag holds (write_run_bag)
 PLANE_FRAME = "hic_plane"  # the frame_id of the wrenches ``write_bag`` writes: the arm's plane's axes
 BAG_SUFFIXES = (".mcap", ".db3")
 
@@ -245,7 +250,7 @@ def read_bag(path, names, topic: str | None = None, wrench: str | None = None) -
     try:
         with AnyReader([Path(path)], default_typestore=store) as reader:
             topics = {c.topic: c.msgtype for c in reader.connections}
-            js = _choose(topics, topic, JOINT_STATE, "--topic")
+            js = _choose(topics, topic, JOINT_STATE, "--joint-states")
             wr = None if wrench == "none" else _choose(topics, wrench, WRENCH, "--wrench")
 
             def msgs(name):
@@ -279,12 +284,15 @@ def read_bag(path, names, topic: str | None = None, wrench: str | None = None) -
         raise ValueError(f"{exc} (topic {js}; t from its first stamp, {_stamp(int(ns[0]))})") from None
 
 
-def write_bag(path, log: Log, names, joint_states: str = "/joint_states", wrench: str = "/wrench") -> None:
+def write_bag(path, log: Log, names, joint_states: str = "/joint_states", wrench: str = "/wrench",
+              series: dict | None = None) -> None:
     """Write ``log`` as a ROS 2 bag in one MCAP file ``path`` (rosbags' rosbag2 writer, MCAP storage;
     Foxglove, PlotJuggler and ``read_bag`` open it): a ``JOINT_STATE`` message per sample on
     ``joint_states`` (the joints' ``names``, position q, velocity dq where the log has it, effort
     tau), and where the log has F_e a ``WRENCH`` on ``wrench`` (force x, y; frame ``PLANE_FRAME``),
-    both stamped (header and record) with the log's times to the nanosecond."""
+    both stamped (header and record) with the log's times to the nanosecond. ``series``: more topics,
+    {topic: (msgtype, values per sample)}: ``POINT`` (x, y per sample, frame ``PLANE_FRAME``) or
+    ``FAULT`` (a whole number per sample, the record's time its stamp)."""
     _, Writer, StoragePlugin, store = _rosbags()
     path, names = Path(path), [str(v) for v in names]
     if path.suffix.lower() != ".mcap":
@@ -302,6 +310,8 @@ def write_bag(path, log: Log, names, joint_states: str = "/joint_states", wrench
         with Writer(bag, version=9, storage_plugin=StoragePlugin.MCAP) as writer:
             js = writer.add_connection(joint_states, JOINT_STATE, typestore=store)
             wr = writer.add_connection(wrench, WRENCH, typestore=store) if log.F_e is not None else None
+            more = {topic: (writer.add_connection(topic, kind, typestore=store), kind, np.asarray(v))
+                    for topic, (kind, v) in (series or {}).items()}
             for k, ns in enumerate(stamps):
                 header = Header(stamp=Time(sec=int(ns // 10**9), nanosec=int(ns % 10**9)), frame_id="")
                 msg = JointState(header=header, name=names, position=log.q[k].copy(),
@@ -312,4 +322,21 @@ def write_bag(path, log: Log, names, joint_states: str = "/joint_states", wrench
                     w = WrenchStamped(header=Header(stamp=header.stamp, frame_id=PLANE_FRAME),
                                       wrench=Wrench(force=force, torque=Vector3(x=0.0, y=0.0, z=0.0)))
                     writer.write(wr, int(ns), store.serialize_cdr(w, WRENCH))
+                for conn, kind, v in more.values():
+                    if kind == POINT:
+                        msg = T[POINT](header=Header(stamp=header.stamp, frame_id=PLANE_FRAME),
+                                       point=T["geometry_msgs/msg/Point"](x=float(v[k, 0]), y=float(v[k, 1]), z=0.0))
+                    else:
+                        msg = T[FAULT](data=int(v[k]))
+                    writer.write(conn, int(ns), store.serialize_cdr(msg, kind))
         os.replace(bag / "bag.mcap", path)
+
+
+def write_run_bag(path, r) -> None:
+    """A simulated or PIL run (a ``SimResult``) as a ROS 2 bag ``path`` (``write_bag``): its joint
+    states and the hand's force, the reference x_d and the hand x (``POINT``) and the fault bits
+    (``FAULT``) on the ``RUN_TOPICS``, stamped with the run's simulated time."""
+    r.need("x", "x_d", "fault")
+    series = {RUN_TOPICS["reference"]: (POINT, r.x_d), RUN_TOPICS["hand"]: (POINT, r.x),
+              RUN_TOPICS["fault"]: (FAULT, np.asarray(r.fault).astype(np.int64))}
+    write_bag(path, Log.of_run(r), r.params.names(), RUN_TOPICS["joint_states"], RUN_TOPICS["wrench"], series)
