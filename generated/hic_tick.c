@@ -1487,4 +1487,4 @@ CASADI_SYMBOL_EXPORT int hic_tick_work_bytes(casadi_int *sz_arg, casadi_int* sz_
 
 /* hic_sym: SHA-256 of the inputs these sources were generated from */
 CASADI_SYMBOL_EXPORT const char* hic_tick_source_hash(void);
-const char* hic_tick_source_hash(void) { return "4f567cc695d15b9a91caff325e53b6c6620b53f3759f62184877ba4be87b6aad"; }
+const char* hic_tick_source_hash(void) { return "64be4750c8153d3eef7da739661a1dae28795ffb3a4887cd0806da3548191649"; }

@@ -130,5 +130,6 @@ def tick(inputs: dict, xs) -> Expected:
     latched = invalid or (s["latch"] == 1 and not rising)
     return Expected(
         latched=latched, invalid=invalid, stale=stale, latch=float(latched),
-        seq_prev=seq if (advanced or (seq_ok and not s["started"])) else s["seq_prev"], stale_count=count, reset_prev=reset if reset_ok else 1.0,
+        seq_prev=seq if (advanced or (seq_ok and not s["started"])) else s["seq_prev"], stale_count=count,
+        reset_prev=reset if reset_ok else 1.0,
         safe_tau=safe_torque(inputs["dq"], inputs) if latched else None, tau_prev=np.asarray(s["tau_prev"]))

@@ -83,7 +83,11 @@ def test_a_hidden_arms_bag_identifies_as_its_csv(tmp_path, capsys):
     np.testing.assert_allclose(from_bag.validate(read_log(bag_b, 3, cad.names())), from_csv.validate(b), rtol=1e-9)
     clean = synthetic_log(rough(truth), traj, 10.0, 1000.0, q_step=Q_STEP, seed=2)  # b without the sensor's noise
     rel = from_bag.validate(clean) / np.sqrt(np.mean(clean.tau**2, axis=0))
-    assert (rel < 0.03).all(), rel  # the bar (measured 0.8 % on each joint)
+    # the bar's 3 %: the identified model's torques against the TRUE (noise-free) torques of the
+    # validation trajectory, relative to their RMS (measured 0.8 % on each joint); identify's printed
+    # validation RMS is against the noisy log and sits at the sensor's noise (0.05 N m), 9-58 % of
+    # these small torques, equal for the bag and the CSV (below)
+    assert (rel < 0.03).all(), rel
     printed = []
     for log, val, out in ((bag_a, bag_b, "from_bag"), (tmp_path / "a.csv", tmp_path / "b.csv", "from_csv")):
         argv = ["identify", str(log), "--urdf", str(tmp_path / "cad.urdf"), "--validate", str(val),
@@ -115,6 +119,8 @@ def test_a_simulated_run_round_trips_through_a_bag(tmp_path):
                    "/reference": (pt, "ros2msg", "cdr", r.t.size), "/hand": (pt, "ros2msg", "cdr", r.t.size),
                    "/fault": ("std_msgs/msg/UInt32", "ros2msg", "cdr", r.t.size)}
     _assert_series(tmp_path / "run.mcap", r)
+    with pytest.raises(ValueError, match=r"^a bag is written as an \.mcap file, got '.*run\.bag'$"):
+        write_bag(tmp_path / "run.bag", Log.of_run(r), r.params.names())
 
 
 def _assert_series(path, r) -> None:
@@ -154,8 +160,6 @@ def test_pil_writes_the_targets_run_as_a_bag(tmp_path, capsys):
     back = read_bag(tmp_path / "pil.mcap", r.params.names())
     np.testing.assert_array_equal(back.tau, r.tau)
     _assert_series(tmp_path / "pil.mcap", r)
-    with pytest.raises(ValueError, match=r"^a bag is written as an \.mcap file, got '.*run\.bag'$"):
-        write_bag(tmp_path / "run.bag", Log.of_run(r), r.params.names())
 
 
 def test_simulates_csv_is_a_log_identify_reads(tmp_path, capsys):

@@ -123,7 +123,7 @@ def test_the_readme_and_manifest_name_each_value_and_its_source(exported):
     assert f"| `K_d` | 2 | {k_d[0]!r}, {k_d[1]!r} | {label} |" in readme
     assert "| `S` | 2 | 1.0, 0.0 | the scenario hic |" in readme
     assert "| `tau_max` | 3 | 30.0, 35.0, 38.0 | --gain |" in readme
-    assert "| `f_c` | 1 | 80.0 | --tick-param |" in readme and "| `dt` | 1 | 0.001 | the scenario's step h |" in readme
+    assert "| `f_c` | 1 | 80.0 | --tick-param |" in readme and "| `dt` | 1 | 0.001 | the scenario hic's step h |" in readme
     assert manifest["export"]["defaults"]["M_d"] == list(load_overrides(TUNED)["M_d"])
 
 

@@ -676,7 +676,7 @@ def test_with_changes_decides_every_gain_as_the_constructor():
                 assert str(got.value) == str(exc), (name, value)
             else:
                 assert base.with_changes(**{name: v}) == want, (name, value)
-    with pytest.raises(ValueError, match="tau_max has 2 entries but W_v has 3"):
+    with pytest.raises(ValueError, match="W_v has 3 entries and tau_max 2: both need one per joint"):
         base.with_changes(tau_max=(40.0, 40.0))
     with pytest.raises(ValueError, match="unknown gain 'M_q'"):
         base.with_changes(M_q=1.0)

@@ -314,7 +314,8 @@ def _cmd_sweep(args) -> int:
 
 
 def _cmd_export(args) -> int:
-    from hic_sym.codegen.export import export_c
+    from hic_sym.arm.params import ArmParams
+    from hic_sym.codegen.export import export_c, export_defaults
 
     if args.plant:
         return _export_plant(args)
@@ -324,6 +325,10 @@ def _cmd_export(args) -> int:
     record = gains_record(args.gains) if args.gains else {}
     scenario = export_scenario(args, record, arm)
     overrides, origin = export_overrides(args, 3 if arm is None else arm.n)
+    try:  # the defaults checked before any work (a gains file of another arm, a value out of range)
+        export_defaults(arm or ArmParams.paper(), overrides, scenario, origin)
+    except ValueError as exc:
+        raise ValueError(f"{args.gains}: {exc}" if args.gains else str(exc)) from None
     if args.gains and not _stable_for_export(args, arm, record, scenario):
         return 1
     if args.what == "fmu":

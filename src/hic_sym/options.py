@@ -92,30 +92,53 @@ def export_scenario(args, record: dict, arm=None):
         raise ValueError(f"{args.gains}: its scenario {name!r} is not one of the paper's and the file records no "
                          "scenario_file: give the scenario the gains are for with --scenario-file")
     sc = load_scenario_file(path, *arm_joints(args, arm)) if path else named_scenario(name)
+    n = arm_joints(args, arm)[0]
+    if len(sc.q0) != n:  # the paper's scenario on another arm: its start pose is meaningless there
+        raise ValueError(f"{args.gains}: its scenario {name!r} is the paper arm's ({len(sc.q0)} joints) but "
+                         f"{arm_joints(args, arm)[1]} has {n}: give the scenario the gains are for with --scenario-file")
     return dataclasses.replace(sc, jla=bool(record["jla"])) if "jla" in record else sc
 
 
 def export_overrides(args, n: int = 3) -> tuple[dict, dict]:
-    """(overrides, origin) for an export: ``--gains FILE``'s (labelled with the file and its hash),
-    ``--gain`` items and ``--tick-param`` items on top, each key with where it came from."""
-    from hic_sym.codegen.export import file_label
-    from hic_sym.control.tick import TICK_PARAMS
+    """(overrides, origin) for an export: ``--gains FILE``'s gains, tick and tank parameters (labelled
+    with the file and its hash; the run's own options a tuning recorded, such as its sampling or
+    sensor delay, are no controller default and are left out, said on stderr), ``--gain`` and
+    ``--tick-param`` items on top, each key with where it came from."""
+    from hic_sym.codegen.export import DEFAULT_KEYS, file_label
 
     out, origin = {}, {}
     if getattr(args, "gains", None):
         from hic_sym.studies.tuning import load_overrides
 
         file = load_overrides(args.gains)
+        left = {k: v for k, v in file.items() if k not in DEFAULT_KEYS}
+        if left:
+            note(f"hic-sym: note: {args.gains}: the tuning's run options are not compiled into the export: "
+                 + ", ".join(f"{k} = {v}" for k, v in left.items()))
+        file = {k: v for k, v in file.items() if k in DEFAULT_KEYS}
         out.update(file)
         origin.update(dict.fromkeys(file, f"gains file {file_label(args.gains)}"))
     flags = gain_overrides(getattr(args, "gain", None), n)
+    ticks = tick_param_items(args)
+    out.update({**flags, **ticks})
+    origin.update({**dict.fromkeys(flags, "--gain"), **dict.fromkeys(ticks, "--tick-param")})
+    path = getattr(args, "scenario_file", None) or (gains_record(args.gains).get("scenario_file") if args.gains else None)
+    if path:
+        origin["scenario"] = f"file {file_label(path)}"
+    return out, origin
+
+
+def tick_param_items(args) -> dict:
+    """``--tick-param NAME=V`` items as {name: value}; ValueError for a name that is not a tick
+    parameter the caller sets (dt is the scenario's step h)."""
+    from hic_sym.control.tick import TICK_PARAMS
+
     ticks = key_values(getattr(args, "tick_param", None), "--tick-param")
     for name in ticks:
         if name not in TICK_PARAMS[1:]:
             raise ValueError(f"--tick-param must be NAME=V with NAME one of {', '.join(TICK_PARAMS[1:])}, got {name!r}")
-    out.update({**flags, **ticks})
-    origin.update({**dict.fromkeys(flags, "--gain"), **dict.fromkeys(ticks, "--tick-param")})
-    return out, origin
+    return ticks
+
 
 def env_from_args(args, scenario, record: dict | None = None) -> tuple:
     """(EnvironmentRange, margin, source): the range of the flags (``range_options``) over the gains
@@ -197,7 +220,6 @@ def run_overrides(args) -> dict:
     simulate's overrides (each validated where simulate validates it: ``WallParams``,
     ``environment.check_delay``, ``TankParams``, ``tick.check_tick_params``)."""
     from hic_sym.control.tank import TANK_NAMES
-    from hic_sym.control.tick import TICK_PARAMS
     from hic_sym.sim.environment import WallParams, check_delay
 
     out = {}
@@ -219,11 +241,7 @@ def run_overrides(args) -> dict:
         out[name] = value
     if getattr(args, "sampling", None):
         out["sampling"] = args.sampling
-    ticks = key_values(getattr(args, "tick_param", None), "--tick-param")
-    for name, value in ticks.items():
-        if name not in TICK_PARAMS[1:]:
-            raise ValueError(f"--tick-param must be NAME=V with NAME one of {', '.join(TICK_PARAMS[1:])}, got {name!r}")
-        out[name] = value
+    out.update(tick_param_items(args))
     return out
 
 

@@ -12,7 +12,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 __all__ = ["as_vector", "check_finite", "finite_number", "floats", "plain", "ArmParams", "FRICTION_EPS", "INERTIA_FLOOR",
-           "small_inertia_notes"]
+           "small_inertia_notes", "short_number"]
 
 FRICTION_EPS = 0.01  # rad/s: the Coulomb friction's smooth sign, tanh(dq / FRICTION_EPS) (within 1 % of sign(dq) beyond 2.65 eps)
 
@@ -293,7 +293,8 @@ def _paper_arm() -> ArmParams:
 INERTIA_FLOOR = 1e-3
 
 
-def _num6(v: float) -> str:
+def short_number(v: float) -> str:
+    """A number in plain text, six significant digits: 0.1, not np.float64(0.1); 0 below 1e-12."""
     v = float(v)
     return "0" if abs(v) < 1e-12 else f"{v:.6g}"
 
@@ -302,9 +303,10 @@ def small_inertia_notes(links, lengths, masses, com, com_y, inertias) -> list[st
     """A note for each link whose inertia about its joint, J = I + m (com^2 + com_y^2) (kg m^2), is
     below ``INERTIA_FLOOR`` m l^2 (a uniform rod: m l^2 / 3), the criterion stated in the note: an
     implausible inertial (a placeholder) that makes the hand nearly massless along the link."""
-    return [f"link {name!r}: its inertia about its joint, {_num6(J)} kg m^2 (I {_num6(i)} + m |c|^2, c = "
-            f"{_num6(math.hypot(c, cy))} m), is below {INERTIA_FLOOR:g} m l^2 = {_num6(INERTIA_FLOOR * m * l * l)} kg m^2 "
-            f"(m {_num6(m)} kg, l {_num6(l)} m; a uniform rod has m l^2 / 3): implausibly small, check the URDF's "
+    return [f"link {name!r}: its inertia about its joint, {short_number(J)} kg m^2 (I {short_number(i)} + m |c|^2, c = "
+            f"{short_number(math.hypot(c, cy))} m), is below {INERTIA_FLOOR:g} m l^2 = "
+            f"{short_number(INERTIA_FLOOR * m * l * l)} kg m^2 "
+            f"(m {short_number(m)} kg, l {short_number(l)} m; a uniform rod has m l^2 / 3): implausibly small, check the URDF's "
             "inertial (the hand is nearly massless along the link)"
             for name, l, m, c, cy, i in zip(links, lengths, masses, com, com_y, inertias)
             if (J := i + m * (c * c + cy * cy)) < INERTIA_FLOOR * m * l * l]

@@ -57,7 +57,7 @@ from pathlib import Path
 import numpy as np
 
 from hic_sym.arm.export import write_mjcf, write_urdf
-from hic_sym.arm.params import ArmParams, floats, small_inertia_notes
+from hic_sym.arm.params import ArmParams, floats, short_number, small_inertia_notes
 
 __all__ = ["read_urdf", "write_urdf", "write_mjcf", "TOLERANCE", "AXIS_TOLERANCE", "G_WORLD", "NO_HAND"]
 
@@ -67,10 +67,7 @@ G_WORLD = 9.81  # m/s^2 along the URDF world's -z (REP 103; Gazebo's and Pinocch
 NO_HAND = "no hand frame"  # how the note of a placeholder hand (read_urdf's hand=False) starts
 
 
-def _num(v: float) -> str:
-    """A number in plain text: 0.1, not np.float64(0.1)."""
-    v = float(v)
-    return "0" if abs(v) < 1e-12 else f"{v:.6g}"
+_num = short_number  # a number in plain text: 0.1, not np.float64(0.1)
 
 
 def _vec(v) -> str:

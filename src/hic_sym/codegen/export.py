@@ -31,9 +31,11 @@ from hic_sym.control.tank import TankParams
 from hic_sym.control.tick import TICK_DEFAULTS, TICK_PARAMS, check_tick_params
 from hic_sym.progress import note
 
-__all__ = ["EXPORT_UNITS", "ExportDefaults", "export_defaults", "export_gains", "export_c", "defaults_c"]
+__all__ = ["EXPORT_UNITS", "DEFAULT_KEYS", "ExportDefaults", "export_defaults", "export_gains", "export_c", "defaults_c",
+           "file_label"]
 
 EXPORT_UNITS = ("hic_controller", "hic_tick")
+DEFAULT_KEYS = (*GAIN_NAMES, *TICK_PARAMS, *TankParams().__dict__)  # what an export's defaults may set
 _CORTEX_M4F = "arm-none-eabi-gcc -std=c99 -O2 -mcpu=cortex-m4 -mthumb -mfpu=fpv4-sp-d16 -mfloat-abi=hard"
 
 
@@ -70,11 +72,12 @@ class ExportDefaults:
 
 
 def file_label(path) -> str:
-    """``path (sha256 <first 12 hex digits>)``: a gains file named with the hash of its bytes."""
+    """``path (sha256 <first 12 hex digits>)``: a file (a gains file, a scenario file) named with the
+    hash of its bytes."""
     try:
         data = Path(path).read_bytes()
     except OSError as exc:
-        raise ValueError(f"cannot read the gains file {str(path)!r}: {exc.strerror}") from None
+        raise ValueError(f"cannot read {str(path)!r}: {exc.strerror}") from None
     return f"{path} (sha256 {hashlib.sha256(data).hexdigest()[:12]})"
 
 
@@ -82,12 +85,14 @@ def export_defaults(params: ArmParams, overrides: dict | None = None, scenario=N
     """The exported sources' defaults for ``params``: the paper's gains (tau_max the arm's own efforts
     when it has them), the tick's defaults and the tank off; then ``scenario``'s S and jla and dt = its
     step h (a ``sim.scenarios.Scenario``; None: none); then ``overrides`` (gains, tick parameters and
-    tank parameters by name), each labelled ``origin`` (one string, or a dict name -> string). A key
-    that is none of those, or a value out of its range: ValueError naming it."""
+    tank parameters by name), each labelled ``origin`` (one string, or a dict name -> string whose
+    "scenario" entry says where the scenario came from). A key that is none of those, or a value out
+    of its range: ValueError naming it."""
     overrides = dict(overrides or {})
     labels = {k: origin.get(k, "given") if isinstance(origin, dict) else origin for k in overrides}
+    where = origin.get("scenario") if isinstance(origin, dict) else None  # the scenario's file, if it has one
     tank = TankParams().__dict__
-    unknown = [k for k in overrides if k not in GAIN_NAMES and k not in TICK_PARAMS and k not in tank]
+    unknown = [k for k in overrides if k not in DEFAULT_KEYS]
     if unknown:
         raise ValueError(f"defaults: {unknown[0]!r} is no gain, tick parameter or tank parameter (gains: "
                          f"{', '.join(GAIN_NAMES)}; tick: {', '.join(TICK_PARAMS)}; tank: {', '.join(tank)})")
@@ -100,8 +105,9 @@ def export_defaults(params: ArmParams, overrides: dict | None = None, scenario=N
     scen = {}
     if scenario is not None:
         scen = {"S": tuple(float(v) for v in scenario.S), "jla": float(bool(scenario.jla))}
-        origins.update({k: f"the scenario {scenario.name}" for k in scen})
-        base["dt"], origins["dt"] = float(scenario.h), "the scenario's step h"
+        label = f"the scenario {scenario.name}" + (f" ({where})" if where else "")
+        origins.update({k: label for k in scen})
+        base["dt"], origins["dt"] = float(scenario.h), f"{label}'s step h"
     g = export_gains(params, {**scen, **{k: v for k, v in overrides.items() if k in GAIN_NAMES}})
     tp = check_tick_params(**{**base, **{k: v for k, v in overrides.items() if k in TICK_PARAMS}})
     tk = TankParams(**{**tank, **{k: v for k, v in overrides.items() if k in tank}}).__dict__

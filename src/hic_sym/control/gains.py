@@ -97,7 +97,8 @@ class ControllerGains:
 
     def _check_joints(self) -> None:
         if len(self.tau_max) != len(self.W_v):
-            raise ValueError(f"tau_max has {len(self.tau_max)} entries but W_v has {len(self.W_v)}")
+            raise ValueError(f"W_v has {len(self.W_v)} entries and tau_max {len(self.tau_max)}: both need one per joint "
+                             f"(W_v = {self.W_v}, tau_max = {self.tau_max})")
 
     def with_changes(self, **changes) -> ControllerGains:
         """These gains with ``changes`` (gains by name), each checked as the constructor checks it (a
