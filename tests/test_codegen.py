@@ -290,3 +290,22 @@ def test_float32_tick_sin_cos_fmin_fmax(tmp_path):
     np.testing.assert_array_equal(lo[:4], np.fmin(a, b)[:4])
     np.testing.assert_array_equal(hi[:4], np.fmax(a, b)[:4])
     assert lo[4] == 0 and hi[4] == 0  # -0 and 0: either is C99's (the tie gives y)
+
+
+def test_the_device_tick_snippet_in_the_docs_has_the_ticks_sizes():
+    """docs/simulate.md's C snippet of the device tick: its buffer sizes and argument positions are
+    the tick's (65 input entries, 28 output entries, an 11-entry state at input 36, xs_next output 10,
+    latched 8 for the paper's arm), so a caller sizing buffers from the page does not overflow them."""
+    import re
+
+    from hic_sym.control.tick import build_tick, state_size
+
+    page = (Path(__file__).resolve().parents[1] / "docs" / "simulate.md").read_text()
+    f = build_tick()
+    m = re.search(r"static float in\[(\d+)\], out\[(\d+)\], xs\[(\d+)\], xs_next\[(\d+)\];", page)
+    assert m, "the snippet's buffers"
+    assert [int(v) for v in m.groups()] == [sum(f.nnz_in(i) for i in range(f.n_in())),
+                                            sum(f.nnz_out(i) for i in range(f.n_out())), state_size(3), state_size(3)]
+    assert f"arg[{f.index_in('xs')}] = xs; res[{f.index_out('xs_next')}] = xs_next" in page
+    assert f"if (*res[{f.index_out('latched')}])" in page
+    assert f"({state_size(3)} doubles or floats for the paper's arm" in page

@@ -165,3 +165,59 @@ def test_export_c_with_a_gain_file_of_another_scenario_names_it(tmp_path, capsys
     assert main(["export", "c", "--gains", str(gains), "--out", str(tmp_path / "c")]) == 2
     err = capsys.readouterr().err
     assert "its scenario 'press' is not one of the paper's" in err and "--scenario-file" in err
+
+
+def _tuned_copy(tmp_path, **changes) -> Path:
+    """The range-tuned gains file with ``changes`` to its record (``overrides`` merged)."""
+    data = json.loads(TUNED.read_text())
+    data["overrides"].update(changes.pop("overrides", {}))
+    data.update(changes)
+    path = tmp_path / "gains.json"
+    path.write_text(json.dumps(data))
+    return path
+
+
+def test_a_gains_files_run_options_are_left_out_of_the_export_and_said(tmp_path, capsys):
+    """A tuning with --sampling tick, --sensor-delay or --wall-gives-way records them beside the gains:
+    the export leaves them out (they are the run's, not the controller's), says so, and exports."""
+    gains = _tuned_copy(tmp_path, overrides={"sampling": "tick", "F_delay": 1.0, "t_loss": 2.0, "k_stale": 12.0})
+    assert main(["export", "c", "--gains", str(gains), "--out", str(tmp_path / "c")]) == 0
+    err = capsys.readouterr().err
+    assert "the tuning's run options are not compiled into the export: sampling = tick, F_delay = 1.0, t_loss = 2.0" in err
+    defaults = json.loads((tmp_path / "c" / "manifest.json").read_text())["export"]["defaults"]
+    assert defaults["k_stale"] == [12.0] and "sampling" not in defaults  # a tick parameter is carried
+
+
+def test_a_gains_file_for_the_papers_scenario_on_another_arm_is_refused_naming_both(tmp_path, capsys):
+    urdf = ROOT / "examples" / "four_link.urdf"
+    assert main(["export", "c", "--urdf", str(urdf), "--gains", str(TUNED), "--out", str(tmp_path / "c")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()[-1]  # the line before it is the arm's note
+    assert err.startswith("hic-sym: error:") and str(TUNED) in err and "its scenario 'hic' is the paper arm's (3 joints)" in err
+    assert f"the arm of {urdf} has 4" in err and not (tmp_path / "c").exists()
+
+
+def test_a_moved_scenario_file_is_named_with_its_gains_file(tmp_path, capsys):
+    gains = _tuned_copy(tmp_path, scenario_file=str(tmp_path / "gone" / "press.toml"))
+    for argv in (["export", "c", "--gains", str(gains), "--out", str(tmp_path / "c")],
+                 ["simulate", "--gains", str(gains), "--out", str(tmp_path / "r.csv")]):
+        assert main(argv) == 2
+        err = capsys.readouterr().err
+        assert f"{gains}: its scenario_file" in err and "is not there (moved?)" in err and "--scenario-file" in err
+
+
+def test_a_scenario_file_is_labelled_with_its_hash_and_simulate_runs_the_gains_files_scenario(tmp_path, capsys):
+    """export names the scenario file (path and SHA-256) as S's source; simulate with the gains file
+    alone runs the scenario it records, as export does."""
+    scen = ROOT / "examples" / "double_pendulum_press.toml"
+    urdf = ROOT / "tests" / "data" / "double_pendulum.urdf"
+    gains = tmp_path / "g.json"
+    gains.write_text(json.dumps({"scenario": "double_pendulum_press", "scenario_file": str(scen), "jla": True,
+                                 "overrides": {"W_v": [1.0, 1.0]}}))
+    arm = ["--urdf", str(urdf), "--tip-offset", "0,0,0.2", "--joint-limit", "joint1=-3:3", "--joint-limit", "joint2=-3:3"]
+    assert main(["export", "c", *arm, "--gains", str(gains), "--allow-unstable", "--out", str(tmp_path / "c")]) == 0
+    origin = json.loads((tmp_path / "c" / "manifest.json").read_text())["export"]["origins"]["S"]
+    assert origin.startswith("the scenario pendulum_press (file ") and str(scen) in origin and "sha256" in origin
+    capsys.readouterr()
+    assert main(["simulate", *arm, "--gains", str(gains), "--T", "0.2", "--out", str(tmp_path / "r.csv")]) == 0
+    out = capsys.readouterr()
+    assert "pendulum_press" in out.out and f"the scenario of {gains}: {scen}" in out.err

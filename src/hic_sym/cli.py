@@ -15,18 +15,20 @@ from pathlib import Path
 from hic_sym.options import (
     Staged,
     arm_from_args,
+    arm_joints,
     arm_options,
     env_from_args,
-    export_overrides,
-    export_scenario,
+    gain_overrides,
     gains_from_args,
     gains_record,
     key_values,
     range_options,
+    recorded_scenario_file,
     run_from_args,
     run_options,
     run_overrides,
     scenario_options,
+    tick_param_items,
 )
 
 __all__ = ["main", "parser", "command_parser", "options_table"]
@@ -313,6 +315,61 @@ def _cmd_sweep(args) -> int:
             cluster.close()
 
 
+def _export_scenario(args, record: dict, arm=None):
+    """The scenario an export's defaults and stability check are for: ``--scenario-file``, else the
+    gains file's (``record``: its scenario_file, or its scenario's name, with its jla), its start
+    pose checked against ``arm`` (``arm_from_args``' result); None with neither (the paper's gains
+    alone). ValueError for a record naming a scenario the package has not."""
+    import dataclasses
+
+    from hic_sym.sim.scenario_file import load_scenario_file
+    from hic_sym.sim.scenarios import scenario as named_scenario
+
+    path = getattr(args, "scenario_file", None) or recorded_scenario_file(args, record)
+    if not path and not record:
+        return None
+    name = record.get("scenario") or "hic"
+    if not path and name not in ("ic", "hic"):
+        raise ValueError(f"{args.gains}: its scenario {name!r} is not one of the paper's and the file records no "
+                         "scenario_file: give the scenario the gains are for with --scenario-file")
+    sc = load_scenario_file(path, *arm_joints(args, arm)) if path else named_scenario(name)
+    n = arm_joints(args, arm)[0]
+    if len(sc.q0) != n:  # the paper's scenario on another arm: its start pose is meaningless there
+        raise ValueError(f"{args.gains}: its scenario {name!r} is the paper arm's ({len(sc.q0)} joints) but "
+                         f"{arm_joints(args, arm)[1]} has {n}: give the scenario the gains are for with --scenario-file")
+    return dataclasses.replace(sc, jla=bool(record["jla"])) if "jla" in record else sc
+
+
+def _export_overrides(args, n: int = 3) -> tuple[dict, dict]:
+    """(overrides, origin) for an export: ``--gains FILE``'s gains, tick and tank parameters (labelled
+    with the file and its hash; the run's own options a tuning recorded, such as its sampling or
+    sensor delay, are no controller default and are left out, said on stderr), ``--gain`` and
+    ``--tick-param`` items on top, each key with where it came from."""
+    from hic_sym.codegen.export import DEFAULT_KEYS, file_label
+    from hic_sym.progress import note
+
+    out, origin = {}, {}
+    if getattr(args, "gains", None):
+        from hic_sym.studies.tuning import load_overrides
+
+        file = load_overrides(args.gains)
+        left = {k: v for k, v in file.items() if k not in DEFAULT_KEYS}
+        if left:
+            note(f"hic-sym: note: {args.gains}: the tuning's run options are not compiled into the export: "
+                 + ", ".join(f"{k} = {v}" for k, v in left.items()))
+        file = {k: v for k, v in file.items() if k in DEFAULT_KEYS}
+        out.update(file)
+        origin.update(dict.fromkeys(file, f"gains file {file_label(args.gains)}"))
+    flags = gain_overrides(getattr(args, "gain", None), n)
+    ticks = tick_param_items(args)
+    out.update({**flags, **ticks})
+    origin.update({**dict.fromkeys(flags, "--gain"), **dict.fromkeys(ticks, "--tick-param")})
+    path = getattr(args, "scenario_file", None) or recorded_scenario_file(args, gains_record(getattr(args, "gains", None)))
+    if path:
+        origin["scenario"] = f"file {file_label(path)}"
+    return out, origin
+
+
 def _cmd_export(args) -> int:
     from hic_sym.arm.params import ArmParams
     from hic_sym.codegen.export import export_c, export_defaults
@@ -323,13 +380,13 @@ def _cmd_export(args) -> int:
         raise ValueError("--float32 is for 'export fmu' (export c writes both precisions)")
     arm = arm_from_args(args)
     record = gains_record(args.gains) if args.gains else {}
-    scenario = export_scenario(args, record, arm)
-    overrides, origin = export_overrides(args, 3 if arm is None else arm.n)
+    scenario = _export_scenario(args, record, arm)
+    overrides, origin = _export_overrides(args, 3 if arm is None else arm.n)
     try:  # the defaults checked before any work (a gains file of another arm, a value out of range)
         export_defaults(arm or ArmParams.paper(), overrides, scenario, origin)
     except ValueError as exc:
         raise ValueError(f"{args.gains}: {exc}" if args.gains else str(exc)) from None
-    if args.gains and not _stable_for_export(args, arm, record, scenario):
+    if args.gains and not _stable_for_export(args, arm, record, scenario, overrides):
         return 1
     if args.what == "fmu":
         from hic_sym.codegen.fmu import export_fmu
@@ -369,7 +426,7 @@ def _export_plant(args) -> int:
     return 0
 
 
-def _stable_for_export(args, arm, record, scenario) -> bool:
+def _stable_for_export(args, arm, record, scenario, overrides: dict) -> bool:
     """Whether the gains file's gains hold its recorded range (or, without one, the scenario's; said
     so) on the device loop: the stability map of ``hic-sym stability``, printed when they do not.
     ``--allow-unstable`` exports them anyway, saying so."""
@@ -378,7 +435,7 @@ def _stable_for_export(args, arm, record, scenario) -> bool:
     env, margin, source = env_from_args(args, scenario, record)
     if not record.get("environment"):
         print(f"hic-sym: note: {args.gains} records no environment range: checked against {source} range", file=sys.stderr)
-    ov = {**({"ctrl": arm} if arm is not None else {}), **gains_from_args(args, 3 if arm is None else arm.n)}
+    ov = {**({"ctrl": arm} if arm is not None else {}), **overrides}  # what the export compiles in
     m = stability_map(scenario, scenario.jla, env=env, margin=margin, **ov)
     if m.holds:
         print(f"checked: {m.verdict()}")
@@ -539,7 +596,7 @@ def _pil_run(args) -> tuple:
     overrides.update({"T": args.T} if args.T is not None else {})
     arm = overrides.get("ctrl")
     origin = {**dict.fromkeys([k for k in TANK_NAMES if k in overrides], "--tank, --tank-param"),
-              **export_overrides(args, 3 if arm is None else arm.n)[1]}
+              **_export_overrides(args, 3 if arm is None else arm.n)[1]}
     faults = NO_FAULTS if getattr(args, "no_faults", False) else Faults.placed(run_ticks(scenario, jla, **overrides))
     return scenario, jla, overrides, origin, faults
 

@@ -16,7 +16,7 @@ from hic_sym.progress import note
 
 __all__ = ["arm_options", "run_options", "scenario_options", "range_options", "parse_floats", "parse_joint_limits",
            "gain_overrides", "arm_from_args", "arm_joints", "gains_from_args", "run_from_args", "gains_record",
-           "env_from_args", "export_scenario", "export_overrides", "Staged"]
+           "env_from_args", "tick_param_items", "recorded_scenario_file", "Staged"]
 
 
 def arm_options(gains: bool = True) -> argparse.ArgumentParser:
@@ -74,59 +74,15 @@ def gains_record(path) -> dict:
 
 
 
-def export_scenario(args, record: dict, arm=None):
-    """The scenario an export's defaults and stability check are for: ``--scenario-file``, else the
-    gains file's (``record``: its scenario_file, or its scenario's name, with its jla), its start
-    pose checked against ``arm`` (``arm_from_args``' result); None with neither (the paper's gains
-    alone). ValueError for a record naming a scenario the package has not."""
-    import dataclasses
 
-    from hic_sym.sim.scenario_file import load_scenario_file
-    from hic_sym.sim.scenarios import scenario as named_scenario
-
-    path = getattr(args, "scenario_file", None) or record.get("scenario_file")
-    if not path and not record:
-        return None
-    name = record.get("scenario") or "hic"
-    if not path and name not in ("ic", "hic"):
-        raise ValueError(f"{args.gains}: its scenario {name!r} is not one of the paper's and the file records no "
-                         "scenario_file: give the scenario the gains are for with --scenario-file")
-    sc = load_scenario_file(path, *arm_joints(args, arm)) if path else named_scenario(name)
-    n = arm_joints(args, arm)[0]
-    if len(sc.q0) != n:  # the paper's scenario on another arm: its start pose is meaningless there
-        raise ValueError(f"{args.gains}: its scenario {name!r} is the paper arm's ({len(sc.q0)} joints) but "
-                         f"{arm_joints(args, arm)[1]} has {n}: give the scenario the gains are for with --scenario-file")
-    return dataclasses.replace(sc, jla=bool(record["jla"])) if "jla" in record else sc
-
-
-def export_overrides(args, n: int = 3) -> tuple[dict, dict]:
-    """(overrides, origin) for an export: ``--gains FILE``'s gains, tick and tank parameters (labelled
-    with the file and its hash; the run's own options a tuning recorded, such as its sampling or
-    sensor delay, are no controller default and are left out, said on stderr), ``--gain`` and
-    ``--tick-param`` items on top, each key with where it came from."""
-    from hic_sym.codegen.export import DEFAULT_KEYS, file_label
-
-    out, origin = {}, {}
-    if getattr(args, "gains", None):
-        from hic_sym.studies.tuning import load_overrides
-
-        file = load_overrides(args.gains)
-        left = {k: v for k, v in file.items() if k not in DEFAULT_KEYS}
-        if left:
-            note(f"hic-sym: note: {args.gains}: the tuning's run options are not compiled into the export: "
-                 + ", ".join(f"{k} = {v}" for k, v in left.items()))
-        file = {k: v for k, v in file.items() if k in DEFAULT_KEYS}
-        out.update(file)
-        origin.update(dict.fromkeys(file, f"gains file {file_label(args.gains)}"))
-    flags = gain_overrides(getattr(args, "gain", None), n)
-    ticks = tick_param_items(args)
-    out.update({**flags, **ticks})
-    origin.update({**dict.fromkeys(flags, "--gain"), **dict.fromkeys(ticks, "--tick-param")})
-    path = getattr(args, "scenario_file", None) or (gains_record(args.gains).get("scenario_file") if args.gains else None)
-    if path:
-        origin["scenario"] = f"file {file_label(path)}"
-    return out, origin
-
+def recorded_scenario_file(args, record: dict):
+    """The scenario file a gains file records (``record``, ``gains_record``), or None; ValueError naming
+    the gains file when it cannot be read there (moved with the gains file: give ``--scenario-file``)."""
+    path = record.get("scenario_file")
+    if path and not Path(path).is_file():
+        raise ValueError(f"{args.gains}: its scenario_file {path!r} is not there (moved?): give the scenario the "
+                         "gains are for with --scenario-file")
+    return path or None
 
 def tick_param_items(args) -> dict:
     """``--tick-param NAME=V`` items as {name: value}; ValueError for a name that is not a tick
@@ -357,7 +313,12 @@ def run_from_args(args):
     if args.scenario and args.scenario_file:
         raise ValueError("give --scenario or --scenario-file, not both")
     jla = not args.no_jla
-    scenario = args.scenario or "hic"
+    record = gains_record(getattr(args, "gains", None))
+    if not args.scenario and not args.scenario_file and record.get("scenario_file"):
+        # the scenario the gains were tuned on, as export takes it
+        args = argparse.Namespace(**{**vars(args), "scenario_file": recorded_scenario_file(args, record)})
+        note(f"hic-sym: note: the scenario of {args.gains}: {args.scenario_file} (--scenario-file to run another)")
+    scenario = args.scenario or (record.get("scenario") if record.get("scenario") in ("ic", "hic") else "hic")
     arm = arm_from_args(args)
     if args.scenario_file:
         from hic_sym.sim.scenario_file import load_scenario_file
