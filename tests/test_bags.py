@@ -296,3 +296,27 @@ if __name__ == "__main__":  # write tests/data/hidden_arm.mcap (its SOURCES.md e
         f.unlink()
     tmp.rmdir()
     print(f"wrote {out} ({out.stat().st_size} bytes)", file=sys.stderr)
+
+
+def test_a_recorders_jittered_stamps_are_taken_onto_their_grid_and_a_gap_is_refused(tmp_path, capsys):
+    """A lab's bag: header stamps jitter by up to 0.3 ms on a 5-ms step (60 % of a step's 1 % that
+    Log takes as is, 30 times over): read onto the grid the stamps fit, it identifies the arm as the
+    unjittered log does; 20 messages dropped are a gap, one line naming the topic and the stamp."""
+    truth = ArmParams.paper()
+    cad = cad_arm(truth)
+    log = synthetic_log(rough(truth), trajectory(truth), 20.0, 200.0, q_step=Q_STEP, tau_noise=NOISE, seed=3)
+    rng = np.random.default_rng(36)
+    ns = np.round(log.t * 1e9).astype(np.int64)
+    jittered = ns + rng.integers(-300_000, 300_001, ns.size)  # +-0.3 ms
+    jittered[0], jittered[-1] = ns[0], ns[-1]
+    bag = bag_with_rosbags(tmp_path / "jitter", log, cad.names(), stamps=jittered)
+    back = read_bag(bag, cad.names())
+    np.testing.assert_allclose(back.t, log.t, rtol=0, atol=1e-9)  # the fitted grid is the log's
+    ref, got = identify(cad, log), identify(cad, back)
+    # interpolating 0.3 ms of jitter shifts each sample by up to 6 % of a step: the filtered signals
+    # (10 Hz against the 200 Hz rate) move by ~1e-3 of their size, the parameters by as much
+    np.testing.assert_allclose(got.beta, ref.beta, rtol=0, atol=2e-2 * np.abs(ref.beta).max())
+    gap = ns + np.where(np.arange(ns.size) >= 500, 100_000_000, 0)  # 20 messages' time missing after 2.495 s
+    bag = bag_with_rosbags(tmp_path / "gap", log, cad.names(), stamps=gap)
+    assert _bad(tmp_path, capsys, bag) == ("bag: topic /joint_states: a gap of 0.105 s after 2.495000000 s (its stamps' "
+                                           "step is 0.005 s): messages dropped; cut the log there or record it again")

@@ -326,6 +326,21 @@ def test_step_size_advice_followed_silences_the_warning():
         step_size.warn_step_size(bound, wall, paper, q0, 0.02)  # the bound itself: silent
 
 
+
+def test_step_size_advice_is_a_step_that_divides_the_horizon_as_printed():
+    """M_d = 0.05 kg on a 1e5 N/m wall: the bound, 0.00044 s, needs h / 3, which prints as 0.000333333 s
+    and does not divide T = 0.6 s when typed back; the advice is h / 4 = 0.00025 s, exact in decimal,
+    and followed as printed it runs, silent."""
+    import warnings
+
+    with pytest.warns(hic_sym.StepSizeWarning) as seen:
+        hic_sym.simulate("hic", M_d=(0.05, 0.05), K_e=1e5, T=0.6, on_divergence="keep")
+    bound, step = _advice(str(seen[0].message))
+    assert 0.001 / 3 < bound < 0.0005 and step == 0.00025, (bound, step)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", hic_sym.StepSizeWarning)
+        hic_sym.simulate("hic", M_d=(0.05, 0.05), K_e=1e5, T=0.6, h=step, on_divergence="keep")
+
 def test_step_size_warning_once_for_many_runs_its_bound_holds_them_all():
     """Within one_warning (a command, a tuning, a PIL run), the runs' findings give one warning: the
     stiffest's, saying how many; its advice silences every one of the runs (walls 1e4 and 1e5 N/m)."""

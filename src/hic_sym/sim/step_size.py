@@ -129,9 +129,12 @@ class StepFinding:
 
     @property
     def step(self) -> float:
-        """h / k for the smallest whole k that brings h within ``bound``: a step that keeps a horizon
-        of whole steps of h whole (s)."""
-        return self.h / math.ceil(self.h / self.bound - 1e-12)
+        """h / k for the smallest k = 2^a 5^b that brings h within ``bound``: a step that keeps a horizon
+        of whole steps of h whole, and whose decimal digits, as printed, are the step itself (h / 3
+        printed as 0.000333333 s would not divide T) (s)."""
+        least = math.ceil(self.h / self.bound - 1e-12)
+        k = min(2 ** a * 5 ** b for a in range(40) for b in range(20) if 2 ** a * 5 ** b >= least)
+        return self.h / k
 
     def message(self, runs: int = 1) -> str:
         m, which = (self.M_d, "the target inertia M_d") if self.M_d <= self.m_eff else (

@@ -36,6 +36,7 @@ RUN_TOPICS = {"joint_states": "/joint_states", "wrench": "/wrench", "reference":
               "fault": "/fault"}  # the topics a run's bag holds (write_run_bag)
 PLANE_FRAME = "hic_plane"  # the frame_id of the wrenches ``write_bag`` writes: the arm's plane's axes
 BAG_SUFFIXES = (".mcap", ".db3")
+GAP = 1.5  # a bag's stamps more than this many of their fitted steps apart are a gap (messages dropped)
 
 
 @dataclass(frozen=True)
@@ -242,7 +243,8 @@ def read_bag(path, names, topic: str | None = None, wrench: str | None = None) -
     ``WRENCH`` topic, none if it has none; "none": not read), on the joint states' stamps (linearly
     interpolated where its own differ). ``ValueError``, one line, on a bag without the topic (naming
     its topics), a joint of ``names`` missing from a message (naming it), an empty position or
-    effort, stamps that do not increase (naming the topic and the stamp), or what ``Log`` refuses."""
+    effort, stamps that do not increase or a gap in them (naming the topic and the stamp), or what
+    ``Log`` refuses. Jittered stamps are taken onto the grid they fit (``_on_grid``)."""
     AnyReader, _, _, store = _rosbags()
     names = [str(v) for v in names]
     if not Path(path).exists():
@@ -278,10 +280,34 @@ def read_bag(path, names, topic: str | None = None, wrench: str | None = None) -
                                  f"cover the joint states' ({_stamp(int(ns[0]))} to {_stamp(int(ns[-1]))})")
             F = np.column_stack([np.interp((ns - ns[0]) * 1e-9, (wns - ns[0]) * 1e-9, F[:, j]) for j in range(2)])
         F_e = F
+    t, (q, tau, dq, F_e) = _on_grid(js, ns, (q, tau, dq, F_e))
     try:
-        return Log((ns - ns[0]) * 1e-9, q, tau, dq, F_e)
+        return Log(t, q, tau, dq, F_e)
     except ValueError as exc:
         raise ValueError(f"{exc} (topic {js}; t from its first stamp, {_stamp(int(ns[0]))})") from None
+
+
+def _on_grid(topic: str, ns: np.ndarray, series) -> tuple:
+    """A bag's samples on the fixed-rate grid its stamps fit: a recorder's stamps jitter (a fraction of
+    a step; ``Log`` takes them as they are within ``UNIFORM`` of a step), so each series is
+    interpolated linearly onto t0 + k dt, dt their mean step; stamps more than ``GAP`` steps apart
+    are messages dropped: ValueError naming the topic and the stamp."""
+    t = (ns - ns[0]) * 1e-9
+    if t.size < 2:
+        return t, series
+    steps = np.diff(t)
+    dt = float(np.median(steps))
+    k = int(np.argmax(steps))
+    if steps[k] > GAP * dt:
+        raise ValueError(f"bag: topic {topic}: a gap of {steps[k]:.6g} s after {_stamp(int(ns[k]))} (its stamps' step "
+                         f"is {dt:.6g} s): messages dropped; cut the log there or record it again")
+    dt = float(t[-1] / (t.size - 1))
+    grid = dt * np.arange(t.size)
+    if np.abs(t - grid).max() <= UNIFORM * dt:
+        return t, series
+    grid[-1] = min(grid[-1], t[-1])  # rounding: the last point within the stamps
+    return grid, tuple(None if v is None else np.column_stack([np.interp(grid, t, v[:, j]) for j in range(v.shape[1])])
+                       for v in series)
 
 
 def write_bag(path, log: Log, names, joint_states: str = "/joint_states", wrench: str = "/wrench",
