@@ -320,3 +320,14 @@ def test_a_recorders_jittered_stamps_are_taken_onto_their_grid_and_a_gap_is_refu
     bag = bag_with_rosbags(tmp_path / "gap", log, cad.names(), stamps=gap)
     assert _bad(tmp_path, capsys, bag) == ("bag: topic /joint_states: a gap of 0.105 s after 2.495000000 s (its stamps' "
                                            "step is 0.005 s): messages dropped; cut the log there or record it again")
+
+
+def test_identify_warns_of_a_log_that_hardly_excites_the_arm(tmp_path, capsys):
+    """A 1-s simulated run (a slow slide along a wall) has full rank but hardly excites the arm: the
+    command says which parameters are poorly determined; the hidden arm's exciting log says nothing."""
+    assert main(["simulate", "--T", "1", "--out", str(tmp_path / "run.mcap"), "--quiet"]) == 0
+    assert main(["identify", str(tmp_path / "run.mcap"), "--out", str(tmp_path / "a"), "--quiet"]) == 0
+    err = capsys.readouterr().err
+    assert "base parameters are poorly determined by" in err and "record an exciting trajectory" in err
+    assert main(["identify", str(DATA / "hidden_arm.mcap"), "--out", str(tmp_path / "b"), "--quiet"]) == 0
+    assert "poorly determined" not in capsys.readouterr().err

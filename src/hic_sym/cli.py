@@ -555,6 +555,11 @@ def _cmd_identify(args) -> int:
     log = read(args.log)
     checks = {Path(v).name: read(v) for v in args.validate or ()}
     ident = identify(prior, log, cutoff=args.cutoff, friction=not args.no_friction)
+    poor = ident.poorly_determined()
+    if poor:
+        print(f"hic-sym: warning: {len(poor)} of {ident.base.count} base parameters are poorly determined by "
+              f"{args.log} (3 std above their size): {'; '.join(poor)}: the log hardly excites them; record an "
+              "exciting trajectory (hic_sym.studies.excite.exciting_trajectory)", file=sys.stderr)
     validation = {name: ident.validate(v) for name, v in checks.items()}
     arm = consistent(ident, prior)
     shown, shown_log = next(iter(checks.items()), (Path(args.log).name, log))

@@ -164,6 +164,13 @@ class Identification:
         of the log but the filter's edges (the logged torques as they are, unfiltered)."""
         return rms_error(self, log)
 
+    def poorly_determined(self) -> list[str]:
+        """The base parameters whose 3-sigma interval is wider than their own size (for one near zero,
+        a centre of mass on a link's axis, than a tenth of the largest's): the log hardly excites them,
+        whatever the rank says."""
+        scale = np.maximum(np.abs(self.beta), 0.1 * np.abs(self.beta).max())
+        return [w for w, s, m in zip(self.base.words, self.std, scale) if 3 * s > m]
+
     def table(self) -> str:
         """The base parameters as a markdown table: definition, estimate, standard deviation, 3-sigma %."""
         rows = ["| base parameter | definition | estimate | std | 3 std, % of estimate |", "| --- | --- | --- | --- | --- |"]
