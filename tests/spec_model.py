@@ -77,7 +77,7 @@ def state_valid(xs) -> bool:
 
 def safe_torque(dq, gains: dict, scaled: bool = True) -> np.ndarray:
     """SR-3: -D_safe dq (the default D_safe if the input is invalid), each entry where dq's entry is
-    valid (else 0), scaled into tau_max (the default limit if the input is invalid), direction kept."""
+    valid (else 0), scaled into tau_max (``limit``: an invalid entry the most restrictive), direction kept."""
     D = _one(gains["D_safe"]) if accepts(GAIN_RANGES["D_safe"], gains["D_safe"]) else DEFAULT_D_SAFE
     dq = np.asarray(dq, dtype=float)
     valid = np.array([accepts(INPUT_RANGES["dq"], v) for v in dq])  # each entry where its input is valid
@@ -91,8 +91,12 @@ def safe_torque(dq, gains: dict, scaled: bool = True) -> np.ndarray:
 
 
 def limit(gains: dict) -> np.ndarray:
+    """SR-2: each valid entry of tau_max, an invalid one the most restrictive value (the smallest valid
+    entry or the build's default for that joint, whichever is smaller)."""
     tm = _entries(gains["tau_max"])
-    return np.array(tm) if all(accepts(GAIN_RANGES["tau_max"], v) for v in tm) else DEFAULT_TAU_MAX
+    ok = [accepts(GAIN_RANGES["tau_max"], v) for v in tm]
+    smallest = min([v for v, k in zip(tm, ok) if k], default=np.inf)
+    return np.array([v if k else min(smallest, d) for v, k, d in zip(tm, ok, DEFAULT_TAU_MAX)])
 
 
 @dataclass
