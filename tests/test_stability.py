@@ -300,3 +300,12 @@ def test_a_real_mode_is_worded_without_a_period():
 
     assert "a real mode (a drift, no oscillation" in mode_words(1e3, 0.0, 1.0, 0.0, 1.0001, 1e-3)
     assert "the contact mode at 85.6 Hz" in mode_words(1e5, 2.0, 0.7, 85.6, 1.27, 1e-3)
+
+
+def test_a_map_whose_simulations_all_sit_in_the_band_says_none_cross_checks():
+    """The paper's gains: every point's rho within 0.02 of 1 (1.00006-1.00013), so no simulation is
+    counted for the agreement; the verdict says so instead of "agree on 0 of 0 points"."""
+    m = hic_sym.stability_map("hic", n_walls=2, n_delays=2)
+    ag = m.agreement()
+    assert ag["compared"] == 0 and ag["excluded"] == len(m.points) > 0, ag
+    assert "agree on 0 of 0" not in m.verdict() and "none cross-checks the prediction" in m.verdict()

@@ -149,7 +149,9 @@ class StabilityMap:
         uns = f"; {len(self.unsettled)} simulated points did not settle" if self.unsettled else ""
         agree = (f"; prediction and simulation agree on {ag['agreed']} of {ag['compared']} points "
                  f"({ag['disagreed']} disagree, {ag['excluded']} within {EXCLUDE_BAND:g} of rho = 1 not counted)"
-                 if ag["compared"] or ag["excluded"] else "")
+                 if ag["compared"] else f"; every simulated point within {EXCLUDE_BAND:g} of rho = 1: the simulations "
+                 "cannot tell a slow decay from a slow growth there, so none cross-checks the prediction"
+                 if ag["excluded"] else "")
         return f"{head}: worst rho {w.rho:.5f} (margin {w.margin:.5f}) at {where}{bad}{uns}{agree}"
 
     def why(self) -> str:
