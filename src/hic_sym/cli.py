@@ -332,19 +332,20 @@ def _export_scenario(args, record: dict, arm=None):
     if not path and name not in ("ic", "hic"):
         raise ValueError(f"{args.gains}: its scenario {name!r} is not one of the paper's and the file records no "
                          "scenario_file: give the scenario the gains are for with --scenario-file")
-    sc = load_scenario_file(path, *arm_joints(args, arm)) if path else named_scenario(name)
-    n = arm_joints(args, arm)[0]
+    n, which = arm_joints(args, arm)
+    sc = load_scenario_file(path, n, which) if path else named_scenario(name)
     if len(sc.q0) != n:  # the paper's scenario on another arm: its start pose is meaningless there
         raise ValueError(f"{args.gains}: its scenario {name!r} is the paper arm's ({len(sc.q0)} joints) but "
-                         f"{arm_joints(args, arm)[1]} has {n}: give the scenario the gains are for with --scenario-file")
+                         f"{which} has {n}: give the scenario the gains are for with --scenario-file")
     return dataclasses.replace(sc, jla=bool(record["jla"])) if "jla" in record else sc
 
 
-def _export_overrides(args, n: int = 3) -> tuple[dict, dict]:
+def _export_overrides(args, n: int = 3, record: dict | None = None) -> tuple[dict, dict]:
     """(overrides, origin) for an export: ``--gains FILE``'s gains, tick and tank parameters (labelled
     with the file and its hash; the run's own options a tuning recorded, such as its sampling or
     sensor delay, are no controller default and are left out, said on stderr), ``--gain`` and
-    ``--tick-param`` items on top, each key with where it came from."""
+    ``--tick-param`` items on top, each key with where it came from, and the scenario file's
+    (``record``: the gains file's, ``gains_record``; read here if not given)."""
     from hic_sym.codegen.export import DEFAULT_KEYS, file_label
     from hic_sym.progress import note
 
@@ -364,7 +365,8 @@ def _export_overrides(args, n: int = 3) -> tuple[dict, dict]:
     ticks = tick_param_items(args)
     out.update({**flags, **ticks})
     origin.update({**dict.fromkeys(flags, "--gain"), **dict.fromkeys(ticks, "--tick-param")})
-    path = getattr(args, "scenario_file", None) or recorded_scenario_file(args, gains_record(getattr(args, "gains", None)))
+    record = gains_record(getattr(args, "gains", None)) if record is None else record
+    path = getattr(args, "scenario_file", None) or recorded_scenario_file(args, record)
     if path:
         origin["scenario"] = f"file {file_label(path)}"
     return out, origin
@@ -381,7 +383,7 @@ def _cmd_export(args) -> int:
     arm = arm_from_args(args)
     record = gains_record(args.gains) if args.gains else {}
     scenario = _export_scenario(args, record, arm)
-    overrides, origin = _export_overrides(args, 3 if arm is None else arm.n)
+    overrides, origin = _export_overrides(args, 3 if arm is None else arm.n, record)
     try:  # the defaults checked before any work (a gains file of another arm, a value out of range)
         export_defaults(arm or ArmParams.paper(), overrides, scenario, origin)
     except ValueError as exc:
