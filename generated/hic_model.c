@@ -1537,4 +1537,4 @@ CASADI_SYMBOL_EXPORT int hic_energy_work_bytes(casadi_int *sz_arg, casadi_int* s
 
 /* hic_sym: SHA-256 of the inputs these sources were generated from */
 CASADI_SYMBOL_EXPORT const char* hic_model_source_hash(void);
-const char* hic_model_source_hash(void) { return "64be4750c8153d3eef7da739661a1dae28795ffb3a4887cd0806da3548191649"; }
+const char* hic_model_source_hash(void) { return "13e30fc8533d9075a3291256eba10b45e4006989674dc168769610a1486e210c"; }

@@ -67,7 +67,19 @@ def split_state(xs) -> dict:
     xs = np.asarray(xs, dtype=float)
     return {"F_f": xs[0:2], "tau_prev": xs[2:2 + N], "E_t": float(xs[2 + N]), "latch": float(xs[3 + N]),
             "seq_prev": float(xs[4 + N]), "stale_count": float(xs[5 + N]), "started": float(xs[6 + N]),
-            "reset_prev": float(xs[7 + N])}
+            "reset_prev": float(xs[7 + N]), "x_g": xs[8 + N:10 + N]}
+
+
+LENGTHS = (0.25, 0.25, 0.1)  # the paper's arm (Table I)
+
+
+def hand_speed(q, dq) -> float:
+    """|J(q) dq| of the planar 3R arm, written out (m/s): SR-11's speed."""
+    th = np.cumsum(np.asarray(q, dtype=float))
+    dth = np.cumsum(np.asarray(dq, dtype=float))
+    vx = -sum(l * math.sin(t) * w for l, t, w in zip(LENGTHS, th, dth))
+    vy = sum(l * math.cos(t) * w for l, t, w in zip(LENGTHS, th, dth))
+    return math.hypot(vx, vy)
 
 
 def state_valid(xs) -> bool:
@@ -112,6 +124,8 @@ class Expected:
     reset_prev: float
     safe_tau: np.ndarray | None  # the torque required on a latched tick
     tau_prev: np.ndarray  # the torque the rate limit starts from
+    over_speed: bool = False  # SR-11
+    speed_margin: float = math.inf  # |hand speed - v_max| / v_max: how far from the boundary
 
 
 def tick(inputs: dict, xs) -> Expected:
@@ -128,12 +142,20 @@ def tick(inputs: dict, xs) -> Expected:
     advanced = seq_ok and 1 <= (seq - s["seq_prev"]) % SEQ_MODULUS < SEQ_MODULUS // 2
     count = 0.0 if (not s["started"] or advanced) else min(s["stale_count"] + 1, SEQ_MODULUS - 1)
     stale = accepts(TICK_RANGES["k_stale"], inputs["k_stale"]) and count >= _one(inputs["k_stale"])
+    # SR-11: the hand faster than a valid v_max (judged where q and dq are valid)
+    v_ok = accepts(TICK_RANGES["v_max"], inputs["v_max"])
+    joints_ok = all(accepts(INPUT_RANGES[k], v) for k in ("q", "dq") for v in _entries(inputs[k]))
+    speed = hand_speed(inputs["q"], inputs["dq"]) if joints_ok else 0.0
+    over_speed = v_ok and joints_ok and speed > _one(inputs["v_max"])
+    margin = abs(speed - _one(inputs["v_max"])) / _one(inputs["v_max"]) if v_ok and joints_ok else math.inf
     invalid = (not (gains_valid(inputs) and tick_params_valid(inputs) and tank_params_valid(inputs) and finite_state
-                    and ok_state and seq_ok and reset_ok)) or stale
+                    and ok_state and seq_ok and reset_ok)) or stale or over_speed
     rising = reset_ok and reset == 1 and s["reset_prev"] == 0
     latched = invalid or (s["latch"] == 1 and not rising)
     return Expected(
         latched=latched, invalid=invalid, stale=stale, latch=float(latched),
         seq_prev=seq if (advanced or (seq_ok and not s["started"])) else s["seq_prev"], stale_count=count,
         reset_prev=reset if reset_ok else 1.0,
-        safe_tau=safe_torque(inputs["dq"], inputs) if latched else None, tau_prev=np.asarray(s["tau_prev"]))
+        safe_tau=safe_torque(inputs["dq"], inputs) if latched else None, tau_prev=np.asarray(s["tau_prev"]),
+        over_speed=over_speed, speed_margin=margin)
+

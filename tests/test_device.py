@@ -208,10 +208,11 @@ def test_firmware_on_emulated_cortex_m4f(tmp_path, tank, tick_without_tank):
     if not tank:
         np.testing.assert_array_equal(tick_without_tank.tau, run.tau)
     # issue 22's bar: with the tank, at most 15 % more instructions than the tick without its graph,
-    # measured side by side (this build: see docs/passivity.md). Regression bounds 10 % above this
-    # build's measured 14539 B of .text (fminf/fmaxf inline) and 488 B of stack (the bound kept at 548 B)
+    # measured side by side (this build: see docs/passivity.md). Regression bounds about 10 % above
+    # this build's measured 16911 B of .text (fminf/fmaxf inline; the reference governor and the speed
+    # limit, SR-11 and SR-12, added 1.7 kB) and 536 B of stack
     assert run.instructions.max() <= 1.15 * base
-    assert run.tick_text <= 16000 and run.tick_stack <= 548
+    assert run.tick_text <= 18600 and run.tick_stack <= 590
     assert run.tick_data == 0 and run.tick_bss == 0 and run.heap_symbols == ()
 
 

@@ -242,7 +242,8 @@ def test_robust_tuning_at_tick_sampling_costs_each_plant_on_the_device_loop():
 
 
 @pytest.mark.parametrize("kw, why", [
-    ({"K_e": 1e8, "E_max": None, "p_max": None}, "non-finite at step "),  # a wall too stiff for the step (the step: the logs', below)
+    # a wall too stiff for the step (the step: the logs', below); v_max opened, or the speed limit latches first
+    ({"K_e": 1e8, "E_max": None, "p_max": None, "v_max": 1e9}, "non-finite at step "),
     ({"E_max": 0.05}, "energy grew by more than E_max = 0.05 J"),  # the arm's energy passes 0.05 J
 ])
 def test_the_device_metrics_diverge_as_the_device_logs_do(kw, why):

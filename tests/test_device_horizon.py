@@ -34,7 +34,9 @@ def _assert_same_bits(a, b):
 @pytest.mark.parametrize("case", [
     {},
     {"F_delay": 1.5, "noise": 0.5},  # two samples interpolated, noisy
-    {"F_delay": 3.0, "noise": 0.2},
+    # (3 ticks of delay make the paper's gains chatter on the wall faster than v_max: latched, SR-11;
+    # the limit opened, the comparison sees the fault-free run)
+    {"F_delay": 3.0, "noise": 0.2, "v_max": 1e3},
     {"t_loss": 2.0, "tank": 1, "E_t0": 2.0, "E_t_max": 5.0},  # the wall gives way; the tank on
     {"F_delay": 0.7, "noise": 1.0, "t_loss": 1.2345, "tank": 1, "E_t0": 1.0, "E_t_max": 4.0, "f_c": 50.0,
      "dtau_max": 500.0},
@@ -62,10 +64,11 @@ def test_a_diverging_run_diverges_the_same_way():
     ticks, and both runs report the same divergence (raised by default, kept on request)."""
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", StepSizeWarning)  # the point of the run
-        a, b = _pair(K_e=1e8, E_max=None, p_max=None, raise_on_divergence=False)
+        # (v_max opened: the speed limit would latch the run before its state goes non-finite)
+        a, b = _pair(K_e=1e8, E_max=None, p_max=None, v_max=1e9, raise_on_divergence=False)
         step = re.search(r"non-finite at step (\d+)", a.diverged).group(1)  # the kept run's, raised alike
         with pytest.raises(hic_sym.SimulationError, match=f"non-finite at step {step} "):
-            run("hic", True, K_e=1e8, E_max=None, p_max=None)
+            run("hic", True, K_e=1e8, E_max=None, p_max=None, v_max=1e9)
     _assert_same_bits(a, b)
     assert "non-finite" in a.diverged and (a.fault & 1).sum() > 1000 and np.isnan(a.q).any()
 

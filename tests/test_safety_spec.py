@@ -11,7 +11,7 @@ import casadi as ca
 import numpy as np
 import pytest
 import spec_model
-from hypothesis import HealthCheck, given, settings
+from hypothesis import HealthCheck, assume, given, settings
 from hypothesis import strategies as st
 from hypothesis.stateful import RuleBasedStateMachine, initialize, invariant, rule
 
@@ -136,7 +136,7 @@ def test_finding_3_latch_clears_only_on_a_rising_edge(build):
     out = call(build, corrupt, F_seq=6.0, q=[math.nan, -1.0, -1.0])
     assert out["latched"][0] == 1 and int(out["fault"][0]) & 1
     # the tick ran from the reset state: latched, this tick's counter, started, the reset released
-    np.testing.assert_array_equal(out["xs_next"][XS(N, "latch"):], [1.0, 6.0, 0.0, 1.0, 0.0])
+    np.testing.assert_array_equal(out["xs_next"][XS(N, "latch"):XS(N, "x_g")], [1.0, 6.0, 0.0, 1.0, 0.0])
 
 
 @pytest.mark.parametrize("build", ["double", "float32"])
@@ -330,7 +330,7 @@ def test_state_table_decides_alike_in_python_and_c(build, field):
         out = call(build, xs, F_seq=6.0)
         if not accepted:
             assert out["latched"][0] == 1 and int(out["fault"][0]) & 1, (build, field, v)
-            np.testing.assert_array_equal(out["xs_next"][XS(N, "latch"):], [1.0, 6.0, 0.0, 1.0, 0.0])
+            np.testing.assert_array_equal(out["xs_next"][XS(N, "latch"):XS(N, "x_g")], [1.0, 6.0, 0.0, 1.0, 0.0])
         else:
             # a valid state: only its own latch can hold the tick (latch = 1 with no edge)
             assert out["latched"][0] == (xs[XS(N, "latch")] == 1), (build, field, v)
@@ -394,7 +394,9 @@ def every_input(draw):
         args[name][draw(st.integers(0, DEFAULTS[name].size - 1))] = _invalid(draw, GAIN_RANGES[name])
     dt = draw(st.floats(2e-4, 5e-3))
     args.update(dt=dt, f_c=draw(st.floats(0.02, 0.95)) * 0.5 / dt, dtau_max=draw(st.floats(1e-3, 1e4)),
-                k_stale=float(draw(st.integers(1, 12))))
+                k_stale=float(draw(st.integers(1, 12))),
+                # the hand's speed (up to about 1.5 m/s from these rates) on both sides of v_max
+                v_max=draw(st.floats(0.01, 5.0)), v_ref_max=draw(st.floats(0.01, 5.0)))
     if bad == "tick":
         name = draw(st.sampled_from(list(TICK_RANGES)))
         # beyond a bound, or f_c above Nyquist
@@ -404,7 +406,8 @@ def every_input(draw):
                          [_entry(draw, 0, 20, big=1e8)],  # E_t: within the tank's bounds, beyond them, far beyond
                          [draw(st.sampled_from([0.0, 1.0])), float(draw(st.integers(0, 65535))),
                           float(draw(st.integers(0, 14))), draw(st.sampled_from([0.0, 1.0])),
-                          draw(st.sampled_from([0.0, 1.0]))]])
+                          draw(st.sampled_from([0.0, 1.0]))],
+                         [_entry(draw, -0.7, 0.7) for _ in range(2)]])  # x_g: the governor's last point
     if bad == "xs":
         field = draw(st.sampled_from(STATE_FIELDS))
         xs[XS(N, field)] = _invalid(draw, STATE_RANGES[field])
@@ -455,6 +458,10 @@ def test_property_every_input(build, args):
     xs = a.pop("xs")
     out = call(build, xs, **a)
     exp = spec_model.tick(a, xs)
+    # the hand's speed within 1e-4 of v_max: the builds' rounding (a few ulp of a sum of products in
+    # float32, 1e-6 relative) and the model's decide the comparison apart
+    assume(exp.speed_margin > 1e-4)
+    assert bool(int(out["fault"][0]) & tick.FAULT_OVER_SPEED) == exp.over_speed, (build, exp)  # SR-11
     for k, v in out.items():
         assert np.all(np.isfinite(v)), (build, k)  # SR-1
     fault = int(out["fault"][0])
@@ -655,7 +662,7 @@ def test_docs_table_is_the_code_table():
     for table in (GAIN_RANGES, INPUT_RANGES, TICK_RANGES, TICK_INPUT_RANGES, STATE_RANGES, TANK_RANGES):
         for name, r in table.items():
             assert f"| `{name}` | {r.describe()} | {r.unit} |" in text, name
-    for k in range(1, 11):
+    for k in range(1, 13):
         assert f"| SR-{k} |" in text
 
 

@@ -329,7 +329,7 @@ def test_tick_corrupted_E_t_is_the_reset_state_latched(build, bad):
     np.testing.assert_allclose(out["tau"], -1.0 * np.array(TICK_STATE["dq"]), rtol=1e-6)  # D_safe = 1 (float32: 6e-8)
     nxt = out["xs_next"]
     assert nxt[i] == 0.125  # restarted at E_t0, held under the latch
-    np.testing.assert_array_equal(nxt[tick.state_index(3, "latch"):], [1.0, 21.0, 0.0, 1.0, 0.0])
+    np.testing.assert_array_equal(nxt[tick.state_index(3, "latch"):tick.state_index(3, "x_g")], [1.0, 21.0, 0.0, 1.0, 0.0])
 
 
 def test_tick_device_run_with_the_tank():

@@ -153,6 +153,10 @@ TICK_RANGES = {
     "dtau_max": Range(lo=0.0, hi=GAIN_MAX, lo_open=True, unit="N m/s", meaning="torque-rate limit"),
     "k_stale": Range(lo=1.0, hi=float(K_STALE_MAX), integer=True, unit="ticks",
                      meaning="watchdog: ticks without a new force reading before a fault"),
+    "v_max": Range(lo=0.0, hi=GAIN_MAX, lo_open=True, unit="m/s",
+                   meaning="the hand's speed limit: a hand faster than it latches (bit 128)"),
+    "v_ref_max": Range(lo=0.0, hi=GAIN_MAX, lo_open=True, unit="m/s",
+                       meaning="the reference governor's speed: x_d moves at most v_ref_max dt a tick"),
 }
 """The tick's parameters (besides the relation f_c < 0.5 / dt, checked by both sides as a division)."""
 
@@ -162,8 +166,8 @@ TICK_INPUT_RANGES = {
     "reset": Range(**_BINARY, meaning="the operator's reset: the latch clears on a rising edge 0 -> 1"),
 }
 
-STATE_FIELDS = ("F_f", "tau_prev", "E_t", "latch", "seq_prev", "stale_count", "started", "reset_prev")
-"""The entries of the tick's state ``xs``, in order (F_f has 2 entries, tau_prev n, the rest 1)."""
+STATE_FIELDS = ("F_f", "tau_prev", "E_t", "latch", "seq_prev", "stale_count", "started", "reset_prev", "x_g")
+"""The entries of the tick's state ``xs``, in order (F_f and x_g have 2 entries, tau_prev n, the rest 1)."""
 STATE_RANGES = {
     "F_f": Range(**_INPUT, unit="N", meaning="the filtered force"),
     "tau_prev": Range(lo=-GAIN_MAX, hi=GAIN_MAX, unit="N m", meaning="the last tick's torque"),
@@ -174,4 +178,5 @@ STATE_RANGES = {
                          meaning="ticks without a new reading (saturates at 65535)"),
     "started": Range(**_BINARY, meaning="1 after the first tick"),
     "reset_prev": Range(**_BINARY, meaning="the last tick's reset (for the rising edge)"),
+    "x_g": Range(**_INPUT, unit="m", meaning="the governed reference the law saw last tick"),
 }

@@ -19,6 +19,10 @@ hidden globals):
 - a stale-sensor watchdog (SR-6): ``F_seq`` is the sensor's counter modulo 2^16 (0..65535); a reading
   whose counter has not stepped forward for ``k_stale`` ticks is a fault (bit 32);
 - a corrupted state ``xs`` (an entry outside its range) is replaced by the reset state, latched (SR-7);
+- a speed limit (SR-11): the hand's speed |J(q) dq| above ``v_max`` latches (bit 128);
+- a reference governor (SR-12, ``reference_governor_expr``): x_d projected into the arm's reach and
+  moved at most ``v_ref_max`` dt a tick from the last tick's governed point (``x_g`` in ``xs``), bit
+  256 where it acts; elsewhere the law sees x_d, dx_d and ddx_d exactly;
 - the energy tank (``control.tank``; inputs ``tank``, ``E_t0``, ``E_t_max``, ``E_t_min``,
   ``tank_refill``, valid in ``ranges.TANK_RANGES`` with E_t_min < E_t_max and E_t_min <= E_t0 <=
   E_t_max, else a fault that latches, SR-5): E_t in ``xs``, E_t0 at the first tick (as the filter
@@ -45,11 +49,13 @@ cancellation of the wall's force (tau contains J^T F_f) and destabilises the con
 winds round by 340 deg. It cuts white sensor noise at 1 kHz by sqrt(100 / 500) = 0.45 in RMS.
 ``dtau_max`` = 1000 N m/s (libfranka's limit, 1 N m a tick at 1 kHz), eight times the fastest
 torque change of the paper's four scenarios (124 N m/s, at first contact); ``k_stale`` = 10 ticks
-(10 ms at 1 kHz); ``dt`` = 1 ms.
+(10 ms at 1 kHz); ``dt`` = 1 ms; ``v_max`` = 0.5 m/s, twice the 0.25 m/s reduced speed of ISO 10218-1
+and above the hand's 0.27 m/s peak over the paper's four scenarios; ``v_ref_max`` = 0.25 m/s, that
+reduced speed, above the paper's references' 0.18 m/s.
 
-State layout (``xs``, 2 + n + 6 entries, ``ranges.STATE_FIELDS``): F_f (2), tau_prev (n), E_t,
-latch, seq_prev, stale_count, started, reset_prev. The additional task keeps no state: for n = 2 (no
-additional task) the output ``z`` has 0 entries and the layout is the same, 10 entries.
+State layout (``xs``, 2 + n + 8 entries, ``ranges.STATE_FIELDS``): F_f (2), tau_prev (n), E_t,
+latch, seq_prev, stale_count, started, reset_prev, x_g (2). The additional task keeps no state: for
+n = 2 (no additional task) the output ``z`` has 0 entries and the layout is the same, 12 entries.
 """
 
 from __future__ import annotations
@@ -90,17 +96,25 @@ from hic_sym.control.ranges import (
 )
 from hic_sym.control.tank import TANK_NAMES, TankLink, TankParams, tank_budget_expr, tank_flows_expr, tank_scaling_expr
 
-__all__ = ["FAULT_STALE_SENSOR", "FAULT_RATE_LIMITED", "TICK_FAULT_BITS", "TICK_PARAMS", "TICK_DEFAULTS", "TICK_INPUTS", "TICK_OUTPUTS",
+__all__ = ["FAULT_STALE_SENSOR", "FAULT_RATE_LIMITED", "FAULT_OVER_SPEED", "FAULT_REFERENCE_GOVERNED", "TICK_FAULT_BITS",
+           "REACH_MARGIN", "reference_governor_expr", "TICK_PARAMS", "TICK_DEFAULTS", "TICK_INPUTS", "TICK_OUTPUTS",
            "state_size", "state_layout", "state_index", "reset_state", "build_tick", "torque_output_expr",
            "check_tick_params"]
 
 FAULT_STALE_SENSOR = 32
 FAULT_RATE_LIMITED = 64
+FAULT_OVER_SPEED = 128
+FAULT_REFERENCE_GOVERNED = 256
 TICK_FAULT_BITS = {**FAULT_BITS, FAULT_STALE_SENSOR: "the force sensor's counter stalled for k_stale ticks (latched)",
-                   FAULT_RATE_LIMITED: "the torque's change cut by the rate limit dtau_max"}
-"""The device tick's fault bits: the law's (``control.law.FAULT_BITS``) and the tick's own two."""
-TICK_PARAMS = ("dt", "f_c", "dtau_max", "k_stale")
-TICK_DEFAULTS = {"dt": 1e-3, "f_c": 100.0, "dtau_max": 1000.0, "k_stale": 10.0}
+                   FAULT_RATE_LIMITED: "the torque's change cut by the rate limit dtau_max",
+                   FAULT_OVER_SPEED: "the hand faster than v_max (latched)",
+                   FAULT_REFERENCE_GOVERNED: "the reference projected into the reach or slowed to v_ref_max"}
+"""The device tick's fault bits: the law's (``control.law.FAULT_BITS``) and the tick's own."""
+TICK_PARAMS = ("dt", "f_c", "dtau_max", "k_stale", "v_max", "v_ref_max")
+TICK_DEFAULTS = {"dt": 1e-3, "f_c": 100.0, "dtau_max": 1000.0, "k_stale": 10.0, "v_max": 0.5, "v_ref_max": 0.25}
+REACH_MARGIN = 0.02
+"""The reference governor keeps x_d within (1 - REACH_MARGIN) of the arm's reach from its base: the
+stretched arm is singular."""
 TICK_INPUTS = CONTROLLER_INPUTS + TICK_PARAMS + TANK_NAMES + ("F_seq", "reset", "xs")
 TICK_OUTPUTS = CONTROLLER_OUTPUTS + ("latched", "F_f", "xs_next")
 
@@ -112,7 +126,7 @@ def state_size(n: int) -> int:
 
 def state_layout(n: int) -> dict[str, int]:
     """The entries of each field of ``xs``, in order."""
-    return {name: {"F_f": 2, "tau_prev": n}.get(name, 1) for name in STATE_FIELDS}
+    return {name: {"F_f": 2, "tau_prev": n, "x_g": 2}.get(name, 1) for name in STATE_FIELDS}
 
 
 def state_index(n: int, name: str) -> int:
@@ -129,7 +143,7 @@ def reset_state(n: int) -> list[float]:
 
 def build_tick(params: ArmParams | None = None, gains: ControllerGains | None = None, name: str = "hic_tick",
                tank: bool = True) -> ca.Function:
-    """``hic_tick(controller inputs..., dt, f_c, dtau_max, k_stale, tank, E_t0, E_t_max, E_t_min,
+    """``hic_tick(controller inputs..., dt, f_c, dtau_max, k_stale, v_max, v_ref_max, tank, E_t0, E_t_max, E_t_min,
     tank_refill, F_seq, reset, xs) -> controller outputs..., latched, F_f, xs_next`` (see the module's
     docstring and docs/safety.md). ``tank=False``: the law's graph without the tank's link (E_t held;
     the same inputs and state), the tick as it was before it, which ``tank`` = 0 is held to bitwise."""
@@ -150,7 +164,7 @@ def build_tick(params: ArmParams | None = None, gains: ControllerGains | None = 
     xs_s = ca.if_else(state_ok, xs, ca.DM(reset_state(n)))
     v = {k: xs_s[a:b] for k, a, b in zip(STATE_FIELDS, split[:-1], split[1:])}
     F_f_prev, tau_prev = v["F_f"], v["tau_prev"]
-    latch, seq_prev, stale_count, started, reset_prev = (v[k] for k in STATE_FIELDS[3:])
+    latch, seq_prev, stale_count, started, reset_prev = (v[k] for k in STATE_FIELDS[3:8])
     dt, f_c, dtau_max, k_stale = tp["dt"], tp["f_c"], tp["dtau_max"], tp["k_stale"]
 
     # SR-5, SR-6: tick parameters, F_seq and reset in their ranges (the one table)
@@ -162,26 +176,21 @@ def build_tick(params: ArmParams | None = None, gains: ControllerGains | None = 
     link = TankLink(tank_scaling_expr(E_prev, tank_p), tank_budget_expr(E_prev, tank_p, dt), tank_p[0]) if tank else None
     in_ok = ranges_ok_expr(TICK_INPUT_RANGES, {"F_seq": F_seq, "reset": reset})
     seq_ok, reset_ok = in_ok["F_seq"], in_ok["reset"]
-    # SR-6: the watchdog; an advance is a step forward of the counter modulo 2^16 (1 .. 2^15 - 1: both
-    # are whole numbers in 0..65535), and only an advance moves seq_prev, so that a counter toggling
-    # between two values (a stuck double buffer) or running back is no new reading; nor is an invalid F_seq
-    step = F_seq - seq_prev + SEQ_MODULUS * (F_seq < seq_prev)
-    advanced = seq_ok * (step >= 1) * (step < SEQ_MODULUS // 2)
-    stale_next = ca.if_else(started * (1 - advanced), ca.fmin(stale_count + 1, SEQ_MODULUS - 1), 0)
-    stale = (stale_next >= k_stale) * in_k  # (an invalid k_stale is a fault of its own, not a stale sensor)
-    # low-pass filter; a non-finite reading (or state) leaves the filter where it was
-    a = ca.if_else(tick_ok, dt / (dt + 1 / (2 * math.pi * ca.if_else(f_c > 0, f_c, 1))), 1)
-    F_ok = ranges_ok_expr({"F_e": INPUT_RANGES["F_e"]}, st)["F_e"]
-    F_f = ca.if_else(started, F_f_prev + a * (st["F_e"] - F_f_prev), st["F_e"])
-    F_f = ca.if_else(F_ok, F_f, F_f_prev)
-    # the law, on the filtered force (its safety layer screens the filter output too)
-    F_in = ca.if_else(F_ok, F_f, st["F_e"])  # an invalid reading reaches the law, which flags it
-    # the force limit (bit 4) judges the raw reading where it is valid: a step is seen on its own tick
-    layer = safety_layer_expr(model, st["q"], st["dq"], st["x_d"], st["dx_d"], st["ddx_d"], st["F_d"], F_in, g,
-                              fallback=gains, tank=link, F_raw=ca.if_else(F_ok, st["F_e"], F_f))
+    advanced, stale_next, stale = _watchdog(F_seq, seq_prev, stale_count, started, seq_ok, k_stale, in_k)
+    F_f, F_in, F_raw = _force_filter(st["F_e"], F_f_prev, started, tick_ok, dt, f_c)
+    # SR-12: the reference governor (x_d into the reach, at most v_ref_max), from the last tick's x_g
+    ref_ok = all_ok(ranges_ok_expr({k: INPUT_RANGES[k] for k in ("x_d", "dx_d", "ddx_d")}, st))
+    x_g, dx_g, ddx_g, governed = reference_governor_expr(params, st["x_d"], st["dx_d"], st["ddx_d"], v["x_g"],
+                                                         started * ref_ok, tp["v_ref_max"], dt, tick_ok)
+    layer = safety_layer_expr(model, st["q"], st["dq"], x_g, dx_g, ddx_g, st["F_d"], F_in, g,
+                              fallback=gains, tank=link, F_raw=F_raw)
+    # SR-11: the hand faster than v_max latches (its speed from the valid state, J(q) dq)
+    joints_ok = all_ok(ranges_ok_expr({k: INPUT_RANGES[k] for k in ("q", "dq")}, st))
+    over_speed = tick_in["v_max"] * joints_ok * (ca.sumsqr(layer.dx) > tp["v_max"] * tp["v_max"])
     # SR-3, SR-4: any invalid input latches at once; the latch clears only on a rising edge of
     # reset (0 -> 1) on a tick whose inputs are all valid; a reset held high clears nothing more
-    valid_now = layer.ok * tick_ok * tank_ok * state_ok * seq_ok * reset_ok * (1 - stale)
+    # (ref_ok: the raw reference valid; the law sees the governor's, which an invalid one never reaches)
+    valid_now = layer.ok * tick_ok * tank_ok * state_ok * seq_ok * reset_ok * ref_ok * (1 - stale) * (1 - over_speed)
     rising = reset_ok * (reset == 1) * (reset_prev == 0)
     # rate limit on the law's torque, direction of the change kept (from 0 at the first tick: the
     # torque ramps up); the limit holds after it, direction kept (tau_prev may exceed a lowered tau_max)
@@ -198,12 +207,14 @@ def build_tick(params: ArmParams | None = None, gains: ControllerGains | None = 
     # below the torque's resolution, or none at all: dtau = 0 against the 1e-30 floor)
     rate_limited = (beta < 1) * (ca.mmax(ca.fabs(tau_rl - layer.tau_law)) > 0)
     fault_out = (latched + FAULT_TORQUE_SATURATED * saturated + layer.observed
-                 + FAULT_RATE_LIMITED * rate_limited * (1 - latched) + FAULT_STALE_SENSOR * stale)
+                 + FAULT_RATE_LIMITED * rate_limited * (1 - latched) + FAULT_STALE_SENSOR * stale
+                 + FAULT_OVER_SPEED * over_speed + FAULT_REFERENCE_GOVERNED * governed)
     seq_next = ca.if_else(advanced + seq_ok * (1 - started) > 0, F_seq, seq_prev)  # the first reading starts it
     reset_next = ca.if_else(reset_ok, reset, 1)  # an invalid reset counts as held high
     # the tank, once a tick (latched, the safe torque: the governed actions deliver nothing)
     E_next = _tank_update(link, E_prev, tank_p, dt, latched, tank_ok) if tank else ca.if_else(tank_ok, E_prev, 0)
-    xs_next = ca.vertcat(F_f, tau, E_next, latched, seq_next, stale_next, 1, reset_next)
+    x_g_next = ca.if_else(ref_ok, x_g, v["x_g"])  # an invalid reference leaves the governor where it was
+    xs_next = ca.vertcat(F_f, tau, E_next, latched, seq_next, stale_next, 1, reset_next, x_g_next)
     xs_next = ca.if_else(finite_expr(xs_next), xs_next, ca.DM(reset_state(n)))
     ins = ([st[k] for k in STATE_NAMES] + [g[k] for k in GAIN_NAMES] + [tp[k] for k in TICK_PARAMS]
            + [tk[k] for k in TANK_NAMES] + [F_seq, reset, xs])
@@ -211,6 +222,67 @@ def build_tick(params: ArmParams | None = None, gains: ControllerGains | None = 
                 + [TICK_DEFAULTS[k] for k in TICK_PARAMS] + TankParams().vector() + [0.0, 0.0, 0.0])
     outs = [tau, layer.ddq_cmd, layer.x, layer.dx, layer.Phi, layer.z, fault_out, layer.w, latched, F_f, xs_next]
     return ca.Function(name, ins, outs, list(TICK_INPUTS), list(TICK_OUTPUTS), {"default_in": defaults, "cse": True})
+
+
+def _watchdog(F_seq, seq_prev, stale_count, started, seq_ok, k_stale, in_k):
+    """SR-6, the watchdog: (advanced, stale_count next, stale). An advance is a step forward of the
+    counter modulo 2^16 (1 .. 2^15 - 1: both are whole numbers in 0..65535), and only an advance moves
+    seq_prev, so that a counter toggling between two values (a stuck double buffer) or running back is
+    no new reading; nor is an invalid F_seq. An invalid k_stale (``in_k`` 0) is a fault of its own,
+    not a stale sensor."""
+    step = F_seq - seq_prev + SEQ_MODULUS * (F_seq < seq_prev)
+    advanced = seq_ok * (step >= 1) * (step < SEQ_MODULUS // 2)
+    stale_next = ca.if_else(started * (1 - advanced), ca.fmin(stale_count + 1, SEQ_MODULUS - 1), 0)
+    return advanced, stale_next, (stale_next >= k_stale) * in_k
+
+
+def _force_filter(F_e, F_f_prev, started, tick_ok, dt, f_c):
+    """The force's low-pass filter: (F_f, the force the law sees, the force the limit judges). A
+    non-finite or out-of-range reading leaves the filter where it was and reaches the law, which flags
+    it; the force limit (bit 4) judges the raw reading where it is valid, so that a step is seen on its
+    own tick, not after the filter's lag."""
+    a = ca.if_else(tick_ok, dt / (dt + 1 / (2 * math.pi * ca.if_else(f_c > 0, f_c, 1))), 1)
+    F_ok = ranges_ok_expr({"F_e": INPUT_RANGES["F_e"]}, {"F_e": F_e})["F_e"]
+    F_f = ca.if_else(started, F_f_prev + a * (F_e - F_f_prev), F_e)
+    F_f = ca.if_else(F_ok, F_f, F_f_prev)
+    return F_f, ca.if_else(F_ok, F_f, F_e), ca.if_else(F_ok, F_e, F_f)
+
+
+def reference_governor_expr(params: ArmParams, x_d, dx_d, ddx_d, x_prev, started, v_ref_max, dt, tick_ok):
+    """SR-12, the reference governor: (x_g, dx_g, ddx_g, governed). x_d projected radially onto the
+    annulus the arm reaches from its base (its outer radius (1 - REACH_MARGIN) times the links' sum;
+    its inner, where one link is longer than the others together, as much above), then moved from the
+    last tick's ``x_prev`` at most v_ref_max dt (``started`` 0: no last tick, x_d as it is). Where it
+    acts (``governed`` 1: projected, slowed, or dx_d faster than v_ref_max), no feed-forward velocity or
+    acceleration (dx_g = ddx_g = 0: the impedance pulls the hand to x_g); else x_d, dx_d and ddx_d
+    exactly. Joint limits
+    are not part of the reach: the limit barrier and bit 8 see them. ``tick_ok`` 0 (dt or v_ref_max
+    invalid: the tick latches): the defaults' v_ref_max dt."""
+    lengths = list(params.lengths)
+    r_out = (1 - REACH_MARGIN) * sum(lengths)
+    r_in = max(0.0, 2 * max(lengths) - sum(lengths))
+    r_in = r_in + REACH_MARGIN * sum(lengths) if r_in > 0 else 0.0
+    base = ca.DM(params.base)
+    d = x_d - base
+    rr = ca.sumsqr(d)
+    r = ca.sqrt(rr)
+    outside = rr > r_out * r_out
+    x_p = ca.if_else(outside, base + d * (r_out / r), x_d)  # (r > r_out > 0 where it is taken)
+    if r_in > 0:  # the hole around the base: onto its rim (x_d on the base: along x)
+        inside = rr < r_in * r_in
+        rim = ca.if_else(r > 0, d * (r_in / ca.fmax(r, 1e-30)), ca.DM([r_in, 0.0]))
+        x_p = ca.if_else(inside, base + rim, x_p)
+        outside = outside + inside
+    lim = ca.if_else(tick_ok, v_ref_max * dt, TICK_DEFAULTS["v_ref_max"] * TICK_DEFAULTS["dt"])
+    move = x_p - x_prev
+    dist2 = ca.sumsqr(move)
+    slowed = started * (dist2 > lim * lim)
+    x_g = ca.if_else(slowed, x_prev + move * (lim / ca.sqrt(dist2)), x_p)
+    # (an invalid v_ref_max latches the tick: what it makes of dx_d never reaches the arm)
+    governed = (outside + slowed + (ca.sumsqr(dx_d) > v_ref_max * v_ref_max)) > 0
+    zero = ca.DM.zeros(2)
+    dx_g, ddx_g = ca.if_else(governed, zero, dx_d), ca.if_else(governed, zero, ddx_d)
+    return x_g, dx_g, ddx_g, governed
 
 
 def _tank_inputs(tk: dict, E_state, started):
@@ -247,11 +319,27 @@ def torque_output_expr(tau_candidate, tau_safe, tau_max, held):
     return ca.if_else(latched, tau_safe, scaled), latched, over > 1
 
 
-def check_tick_params(dt: float, f_c: float, dtau_max: float, k_stale: float) -> dict:
+def check_tick_params(dt: float, f_c: float, dtau_max: float, k_stale: float,
+                      v_max: float = TICK_DEFAULTS["v_max"], v_ref_max: float = TICK_DEFAULTS["v_ref_max"]) -> dict:
     """The tick parameters as floats, or ValueError naming the first invalid one: the table
-    ``ranges.TICK_RANGES`` and f_c < 0.5 / dt, the decision the generated C makes (SR-5)."""
-    vals = {k: check_range(k, TICK_RANGES[k], v) for k, v in (("dt", dt), ("f_c", f_c), ("dtau_max", dtau_max),
-                                                              ("k_stale", k_stale))}
+    ``ranges.TICK_RANGES`` and f_c < 0.5 / dt, the decision the generated C makes (SR-5).
+
+    Parameters
+    ----------
+    dt : float
+        Tick period (s).
+    f_c : float
+        Force filter cutoff (Hz), below 1 / (2 dt).
+    dtau_max : float
+        Torque-rate limit (N m/s).
+    k_stale : float
+        Watchdog window (ticks, a whole number).
+    v_max : float
+        The hand's speed limit (m/s, SR-11).
+    v_ref_max : float
+        The reference governor's speed (m/s, SR-12)."""
+    given = {"dt": dt, "f_c": f_c, "dtau_max": dtau_max, "k_stale": k_stale, "v_max": v_max, "v_ref_max": v_ref_max}
+    vals = {k: check_range(k, TICK_RANGES[k], given[k]) for k in TICK_PARAMS}
     if not vals["f_c"] < 0.5 / vals["dt"]:
         raise ValueError(f"f_c must be below 1 / (2 dt) = {0.5 / vals['dt']:g} Hz (Nyquist), got {f_c!r}")
     return vals

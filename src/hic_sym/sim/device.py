@@ -40,13 +40,15 @@ class Device:
     f_c: float = TICK_DEFAULTS["f_c"]
     dtau_max: float = TICK_DEFAULTS["dtau_max"]
     k_stale: float = TICK_DEFAULTS["k_stale"]
+    v_max: float = TICK_DEFAULTS["v_max"]
+    v_ref_max: float = TICK_DEFAULTS["v_ref_max"]
     config: BuildConfig | None = None
     tick_fn: object = None
 
     def __post_init__(self) -> None:
         from hic_sym.sim.library import c_function
 
-        vals = check_tick_params(self.dt, self.f_c, self.dtau_max, self.k_stale)
+        vals = check_tick_params(**{k: getattr(self, k) for k in TICK_PARAMS})
         if self.config is not None and not isinstance(self.config, BuildConfig):
             raise ValueError(f"config must be a BuildConfig or None, got {type(self.config).__name__}")
         self._fn = c_function("hic_tick", self.config) if self.tick_fn is None else self.tick_fn

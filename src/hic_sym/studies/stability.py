@@ -339,14 +339,17 @@ def draws_metrics(scenario, jla: bool, draws: list, threads: int = 2, t_settle: 
                   **overrides) -> dict:
     """The scenario's runs over ``draws`` (one dict of overrides each, on top of ``overrides``), their
     metrics reduced in the generated loop (``simulate_batch(..., metrics=True)``, uncertain plant):
-    {"runs", "diverged" (how many), "tracking_mm" and "force_err_N" (each run's tracking metric and
+    {"runs", "diverged" (how many), "latched" (how many of the others latched), "tracking_mm" and
+    "force_err_N" (each run's tracking metric and
     force metric from t_settle, NaN where it diverged), ``p50_<metric>`` and ``p95_<metric>`` over the runs that did
     not diverge}. The step-size guard's warnings for the stiff walls are kept out (``settles``)."""
     with held():
         runs = simulate_batch(scenario, draws, jla=jla, uncertain_plant=True, on_divergence="keep", metrics=True,
                               threads=threads, t_settle=t_settle, **{k: v for k, v in overrides.items() if k != "plant"})
     ok = [r.diverged is None for r in runs]
-    out = {"runs": len(runs), "diverged": int(len(runs) - sum(ok)),
+    # a run whose tick latched (bit 1: its safe torque took over, e.g. the hand above v_max) did not do its task
+    latched = [k and int(r.faults) & 1 == 1 for r, k in zip(runs, ok)]
+    out = {"runs": len(runs), "diverged": int(len(runs) - sum(ok)), "latched": int(sum(latched)),
            "tracking_mm": np.array([r.tracking * 1e3 if k else math.nan for r, k in zip(runs, ok)]),
            "force_err_N": np.array([r.force_rms if k else math.nan for r, k in zip(runs, ok)])}
     for name in ("tracking_mm", "force_err_N"):

@@ -1,0 +1,136 @@
+"""Issue 38's hazards closed on the package's plant (the paper's arm, free space), tick by tick
+through ``hic_sym.Device``, both builds (the double library and the float32 one): the hand's speed
+limit (SR-11), the reference governor (SR-12), each against a hazard that the tick before them let through.
+
+The hand's true speed is J(q) dq of the plant's state (not what the sensor says); v_max and the
+joint limits are the ones the tick was given.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from test_safety_spec import BUILDS
+
+import hic_sym
+from hic_sym.arm.model import ArmModel
+from hic_sym.codegen import build as codegen
+from hic_sym.codegen.runtime import CFunction
+from hic_sym.control import tick
+from hic_sym.sim.device import Device
+from hic_sym.sim.library import c_function
+from hic_sym.sim.runs import prepare
+
+P = hic_sym.ArmParams.paper()
+MODEL = ArmModel(P)
+V_MAX = tick.TICK_DEFAULTS["v_max"]
+LIMIT_SLACK = 0.05  # rad: the issue's bar for a joint past its limit
+FREE = [0.0, 0.0, 0.0]  # a wall of no stiffness and no damping: free space
+TICK_FNS = {"double": lambda: None,
+            "float32": lambda: CFunction(codegen.library_f32(), "hic_tick", real=np.float32)}
+
+
+def closed_loop(build: str, T: float, x_d_at, F_offset_at=None, noise: float = 0.0, **gains):
+    """The device loop on the paper's arm in free space for T s from the paper's start at rest:
+    ``x_d_at(t, x0)`` the reference (x0 the hand's start), ``F_offset_at(t)`` a bias added to the
+    force reading (N), ``noise`` the force reading's white noise sigma (N, seeded). Returns the time,
+    the plant's states, the true hand speeds, the hand's positions and the fault words."""
+    h = tick.TICK_DEFAULTS["dt"]
+    s = np.array(prepare("ic", True, {}).args["s0"], dtype=float).ravel()
+    n = P.n
+    s[n:] = 0.0
+    dev = Device(tick_fn=TICK_FNS[build]())
+    dev.set(**gains)
+    sense, plant = c_function("hic_plant_sense"), c_function("hic_plant_step")
+    sense.set(wall=FREE)
+    plant.set(wall=FREE, h=h)
+    rng = np.random.default_rng(38)
+    x0 = np.array(sense(s=s)["x"], dtype=float).ravel()  # a copy: the call reuses its buffer
+    N = int(round(T / h))
+    S, X, fault, speed = np.zeros((N, 2 * n)), np.zeros((N, 2)), np.zeros(N, dtype=int), np.zeros(N)
+    for k in range(N):
+        t = k * h
+        x = np.array(sense(s=s)["x"], dtype=float).ravel()
+        F = rng.normal(0.0, noise, 2) if noise else np.zeros(2)
+        if F_offset_at is not None:
+            F = F + F_offset_at(t)
+        out = dev.tick(q=s[:n], dq=s[n:], x_d=x_d_at(t, x0), dx_d=[0.0, 0.0], ddx_d=[0.0, 0.0], F_e=F, F_seq=k + 1)
+        S[k], X[k], fault[k] = s, x, int(out["fault"][0])
+        speed[k] = float(np.linalg.norm(np.asarray(MODEL.J(s[:n]), dtype=float) @ s[n:]))
+        s = np.asarray(plant(s=s, tau=out["tau"])["s_next"], dtype=float).ravel().copy()
+    return np.arange(N) * h, S, speed, X, fault
+
+
+def beyond_limits(S) -> float:
+    """The largest excursion of a joint past its limit over the run (rad)."""
+    q = S[:, :P.n]
+    return float(np.max(np.maximum(q - np.asarray(P.q_max), np.asarray(P.q_min) - q).clip(min=0.0)))
+
+
+@pytest.mark.parametrize("build", list(BUILDS))
+def test_an_unreachable_reference_is_projected_and_slowed(build):
+    """x_d = (2, 0) m from t = 0.2 s (the arm reaches 0.6 m): before SR-12, 40 N m, the hand at 4 m/s,
+    a joint 0.66 rad past its limit. Now the law sees a point within the reach that moves at v_ref_max:
+    the hand never faster than v_max + 10 %, no joint more than 0.05 rad past its limit (the limit
+    barrier on, K_jl = 1000, B_jl = 50, as the issue's trial), bit 256 while it acts."""
+    t, S, speed, X, fault = closed_loop(build, 2.0, lambda t, x0: x0 if t < 0.2 else np.array([2.0, 0.0]),
+                                        K_jl=1000.0, B_jl=50.0)
+    assert speed.max() <= 1.1 * V_MAX, speed.max()
+    assert beyond_limits(S) <= LIMIT_SLACK, beyond_limits(S)
+    assert np.all(fault[t >= 0.2] & tick.FAULT_REFERENCE_GOVERNED), "the governor acts while x_d is out of reach"
+    reach = sum(P.lengths)
+    # the hand went out towards it, to within the governor's margin of the reach (the stretched arm)
+    assert np.linalg.norm(X[-1]) >= 0.9 * reach and X[-1][0] > 0.5, X[-1]
+
+
+@pytest.mark.parametrize("build", list(BUILDS))
+def test_a_reference_step_is_slowed_to_v_ref_max(build):
+    """A 0.1 m step of x_d at t = 0.2 s (reachable), the paper's gains: raw (the governor's speed
+    opened to 1e6 m/s) the hand passes v_max and the tick latches (SR-11); governed, the law's reference
+    moves at v_ref_max, the hand never passes v_max (measured 0.35 m/s), nothing latches, and the hand
+    ends within 5 mm of the target (measured 1.8 mm: the paper's W_v leaves a small error)."""
+    step = np.array([0.0, -0.1])
+
+    def ref(t, x0):
+        return x0 if t < 0.2 else x0 + step
+
+    *_, raw = closed_loop(build, 1.0, ref, v_ref_max=1e6)
+    assert np.any(raw & tick.FAULT_OVER_SPEED) and np.any(raw & 1)
+    t, S, speed, X, fault = closed_loop(build, 2.0, ref)
+    assert not np.any(fault & 1), "a governed reachable step must not latch"
+    assert speed.max() <= V_MAX, speed.max()
+    assert np.linalg.norm(X[-1] - (X[0] + step)) <= 5e-3, X[-1] - X[0]
+    # 0.1 m at v_ref_max = 0.25 m/s takes 0.4 s: governed while it moves, then not
+    governed = fault & tick.FAULT_REFERENCE_GOVERNED
+    assert np.all(governed[(t > 0.2) & (t < 0.59)]) and not np.any(governed[t > 0.61])
+
+
+@pytest.mark.parametrize("build", list(BUILDS))
+def test_a_force_offset_in_free_space_cannot_run_the_hand_away(build):
+    """S = (1, 0), F_d = 0, no contact, a 20 N bias on the force axis from t = 0.3 s: before SR-11 the
+    hand reached 1.89 m/s in 113 ms. Now it latches when the hand passes v_max (bit 128, 31 ms after
+    the onset) and the safe torque brakes it: never faster than v_max + 10 %. The issue's other bar,
+    the hand within 5 cm of where it was, holds with D_safe = 5 N m s/rad (measured 3.2 cm), not at the
+    default 1 (the braking arm coasts 13 cm; docs/safety.md, what is not covered)."""
+    t, S, speed, X, fault = closed_loop(build, 2.0, lambda t, x0: x0, F_offset_at=lambda t: np.array(
+        [0.0, 20.0 if t >= 0.3 else 0.0]), S=[1.0, 0.0], F_d=[0.0, 0.0], D_safe=5.0)
+    assert speed.max() <= 1.1 * V_MAX, speed.max()
+    latched = np.flatnonzero(fault & 1)
+    assert latched.size and fault[latched[0]] & tick.FAULT_OVER_SPEED, "the speed limit latched it"
+    assert np.all(fault[latched[0]:] & 1), "latched until an operator's reset"
+    assert speed[-1] < 0.05 * V_MAX, speed[-1]  # braked
+    assert np.linalg.norm(X - X[int(0.3 / 1e-3)], axis=1).max() <= 0.05
+
+
+@pytest.mark.parametrize("build", list(BUILDS))
+def test_force_noise_of_3_n_in_free_space_never_latches(build):
+    """The issue's false-alarm case: sigma = 3 N of white noise on the force reading, position
+    control on a 0.1 m reach and back: the speed limit and the governor never latch."""
+    def reach(t, x0):
+        return x0 + np.array([0.05 * (1 - math.cos(math.pi * t)), 0.0])
+
+    t, S, speed, X, fault = closed_loop(build, 2.0, reach, noise=3.0)
+    assert not np.any(fault & 1), np.flatnonzero(fault & 1)[:5]
+    assert speed.max() < V_MAX
