@@ -1083,4 +1083,4 @@ CASADI_SYMBOL_EXPORT int hic_controller_work_bytes(casadi_int *sz_arg, casadi_in
 
 /* hic_sym: SHA-256 of the inputs these sources were generated from */
 CASADI_SYMBOL_EXPORT const char* hic_controller_source_hash(void);
-const char* hic_controller_source_hash(void) { return "13e30fc8533d9075a3291256eba10b45e4006989674dc168769610a1486e210c"; }
+const char* hic_controller_source_hash(void) { return "f25ab25f81c74681847f3b84b63dd5f5a2186ce46f74d192a323175e0fd84641"; }

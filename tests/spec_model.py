@@ -67,7 +67,8 @@ def split_state(xs) -> dict:
     xs = np.asarray(xs, dtype=float)
     return {"F_f": xs[0:2], "tau_prev": xs[2:2 + N], "E_t": float(xs[2 + N]), "latch": float(xs[3 + N]),
             "seq_prev": float(xs[4 + N]), "stale_count": float(xs[5 + N]), "started": float(xs[6 + N]),
-            "reset_prev": float(xs[7 + N]), "x_g": xs[8 + N:10 + N]}
+            "reset_prev": float(xs[7 + N]), "x_g": xs[8 + N:10 + N], "q_pred": xs[10 + N:10 + 2 * N],
+            "e_q": xs[10 + 2 * N:10 + 3 * N]}
 
 
 LENGTHS = (0.25, 0.25, 0.1)  # the paper's arm (Table I)
@@ -126,13 +127,17 @@ class Expected:
     tau_prev: np.ndarray  # the torque the rate limit starts from
     over_speed: bool = False  # SR-11
     speed_margin: float = math.inf  # |hand speed - v_max| / v_max: how far from the boundary
+    implausible: bool = False  # SR-13
+    e_q: np.ndarray | None = None  # the plausibility sum the state must carry
+    plausible_margin: float = math.inf  # | max |e_q| - q_tol | / q_tol
 
 
 def tick(inputs: dict, xs) -> Expected:
     """The specification's reading of one tick, given every input and the prior state."""
     ok_state = state_valid(xs)
     s = split_state(xs) if ok_state else {"F_f": np.zeros(2), "tau_prev": np.zeros(N), "E_t": 0.0, "latch": 1.0,
-                                          "seq_prev": 0.0, "stale_count": 0.0, "started": 0.0, "reset_prev": 1.0}
+                                          "seq_prev": 0.0, "stale_count": 0.0, "started": 0.0, "reset_prev": 1.0,
+                                          "x_g": np.zeros(2), "q_pred": np.zeros(N), "e_q": np.zeros(N)}
     seq, reset = _one(inputs["F_seq"]), _one(inputs["reset"])
     seq_ok = accepts(TICK_INPUT_RANGES["F_seq"], seq)
     reset_ok = accepts(TICK_INPUT_RANGES["reset"], reset)
@@ -148,14 +153,37 @@ def tick(inputs: dict, xs) -> Expected:
     speed = hand_speed(inputs["q"], inputs["dq"]) if joints_ok else 0.0
     over_speed = v_ok and joints_ok and speed > _one(inputs["v_max"])
     margin = abs(speed - _one(inputs["v_max"])) / _one(inputs["v_max"]) if v_ok and joints_ok else math.inf
+    e_q, implausible, p_margin = plausibility(inputs, s, joints_ok)
     invalid = (not (gains_valid(inputs) and tick_params_valid(inputs) and tank_params_valid(inputs) and finite_state
-                    and ok_state and seq_ok and reset_ok)) or stale or over_speed
+                    and ok_state and seq_ok and reset_ok)) or stale or over_speed or implausible
     rising = reset_ok and reset == 1 and s["reset_prev"] == 0
     latched = invalid or (s["latch"] == 1 and not rising)
     return Expected(
         latched=latched, invalid=invalid, stale=stale, latch=float(latched),
         seq_prev=seq if (advanced or (seq_ok and not s["started"])) else s["seq_prev"], stale_count=count,
         reset_prev=reset if reset_ok else 1.0,
-        safe_tau=safe_torque(inputs["dq"], inputs) if latched else None, tau_prev=np.asarray(s["tau_prev"]),
-        over_speed=over_speed, speed_margin=margin)
+        # SR-13: an implausible joint sensor's dq is no rate to damp
+        safe_tau=(safe_torque(np.zeros(N) if implausible else inputs["dq"], inputs) if latched else None),
+        tau_prev=np.asarray(s["tau_prev"]), over_speed=over_speed, speed_margin=margin,
+        implausible=implausible, e_q=e_q, plausible_margin=p_margin)
+
+
+T_PLAUSIBLE = 0.1  # s: the plausibility sum's time constant (SR-13)
+
+
+def plausibility(inputs: dict, s: dict, joints_ok: bool):
+    """SR-13: (e_q next, implausible, the margin to the tolerance). Each started tick with valid q and
+    dq, e_q = (1 - dt / T) e_q + q - dt dq / 2 - q_pred (the last tick's q + dt dq / 2), clipped to
+    +-1e9; implausible where a valid q_tol is below max |e_q|; dt the default 1 ms where invalid."""
+    if not (s["started"] and joints_ok):
+        return np.asarray(s["e_q"], dtype=float), False, math.inf
+    dt = _one(inputs["dt"]) if accepts(TICK_RANGES["dt"], inputs["dt"]) else 1e-3
+    lam = max(0.0, 1 - dt / T_PLAUSIBLE)
+    q, dq = np.asarray(inputs["q"], dtype=float), np.asarray(inputs["dq"], dtype=float)
+    e = np.clip(lam * np.asarray(s["e_q"]) + (q - 0.5 * dt * dq - np.asarray(s["q_pred"])), -1e9, 1e9)
+    if not accepts(TICK_RANGES["q_tol"], inputs["q_tol"]):
+        return e, False, math.inf
+    tol = _one(inputs["q_tol"])
+    worst = float(np.max(np.abs(e)))
+    return e, worst > tol, abs(worst - tol) / tol
 

@@ -160,7 +160,7 @@ def test_export_c_compiles_and_agrees_with_the_controller(tmp_path, capsys):
     mine = ca.external("hic_controller", str(libs["hic_controller"]))
     ref = hic_sym.controller(params=P)
     tick = ca.external("hic_tick", str(libs["hic_tick"]))
-    assert tick.n_in() == 39 and ca.external("hic_tick", str(libs["hic_tick_f32"])).n_out() == tick.n_out()
+    assert tick.n_in() == 40 and ca.external("hic_tick", str(libs["hic_tick_f32"])).n_out() == tick.n_out()
     rng = np.random.default_rng(28)
     for _ in range(20):
         args = {mine.name_in(i): ref.default_in(i) * np.ones(mine.size1_in(i)) for i in range(mine.n_in())}
@@ -351,7 +351,8 @@ def test_simulate_sampling_and_tick_options(tmp_path, capsys):
     for args, needle in ((["--tick-param", "f_c=50"], "--tick-param f_c is a parameter of the device tick: it needs "
                                                       "--sampling tick"),
                          (["--sampling", "tick", "--tick-param", "dt=0.002"],
-                          "--tick-param must be NAME=V with NAME one of f_c, dtau_max, k_stale, v_max, v_ref_max, got 'dt'"),
+                          "--tick-param must be NAME=V with NAME one of f_c, dtau_max, k_stale, v_max, v_ref_max, "
+                          "q_tol, got 'dt'"),
                          (["--sampling", "tick", "--tick-param", "f_c=900"], "f_c must be below 1 / (2 dt) = 500 Hz"),
                          (["--sampling", "tick", "--tick-param", "k_stale=x"], "--tick-param k_stale: 'x' is not a number")):
         bad = tmp_path / "bad.csv"

@@ -29,7 +29,8 @@ def test_target_toolchain_present_when_required():
     if not REQUIRE_TARGET:
         pytest.skip("HIC_SYM_REQUIRE_TARGET is not set")
     assert TOOLS is None, TOOLS
-STATE = {"q": [1.0, -1.0, -1.0], "dq": [0.1, -0.2, 0.3], "x_d": [0.42, 0.13], "F_e": [0.0, -20.0], "F_d": [0.0, -30.0],
+# at rest: held over ticks, a constant q with a rate is a frozen joint sensor (SR-13)
+STATE = {"q": [1.0, -1.0, -1.0], "dq": [0.0, 0.0, 0.0], "x_d": [0.42, 0.13], "F_e": [0.0, -20.0], "F_d": [0.0, -30.0],
          "S": [1.0, 0.0]}
 
 
@@ -139,7 +140,8 @@ def test_float32_matches_double_over_the_recorded_sequence(tmp_path, tank):
     assert dev <= 1e-4
     np.testing.assert_array_equal(f32, f64)
     np.testing.assert_array_equal(l32, l64)
-    assert {1, 33, 64} <= set(f64.astype(int))  # the replay exercises the latch, the stale sensor, the rate limit
+    # the replay exercises the latch, the stale sensor, the rate limit and the joint sensor's plausibility
+    assert {1, 33, 64} <= set(f64.astype(int)) and np.any(f64.astype(int) & tick.FAULT_JOINT_IMPLAUSIBLE)
 
 
 def test_replay_outputs_are_the_python_device_outputs(tmp_path):

@@ -39,7 +39,8 @@ DEFAULTS = {k: v.copy() for k, v in BUILDS["double"].copy().inputs.items()}  # t
 N = 3
 XS = tick.state_index
 # a regular state (w = 0.09, far from the limits of the law's conditioning), HIC in contact
-STATE = {"q": [1.0, -1.0, -1.0], "dq": [0.1, -0.2, 0.3], "x_d": [0.42, 0.13], "dx_d": [0.0, 0.0],
+# at rest: a constant q with a rate would be a frozen joint sensor (SR-13); a test that moves passes its dq
+STATE = {"q": [1.0, -1.0, -1.0], "dq": [0.0, 0.0, 0.0], "x_d": [0.42, 0.13], "dx_d": [0.0, 0.0],
          "ddx_d": [0.0, 0.0], "F_e": [0.0, -20.0], "F_d": [0.0, -30.0], "S": [1.0, 0.0]}
 # float32: inputs rounded to float (6e-8 relative), a tick's few hundred operations: 1e-5 relative
 RTOL = {"double": 1e-12, "float32": 1e-5}
@@ -327,7 +328,9 @@ def test_state_table_decides_alike_in_python_and_c(build, field):
         xs = base.copy()
         xs[XS(N, field)] = v
         accepted = spec_model.state_valid(xs)
-        out = call(build, xs, F_seq=6.0)
+        # (q_pred and e_q at their bounds are valid states of a sensor far from plausible: SR-13 would
+        # latch on them; its tolerance opened, the table alone decides)
+        out = call(build, xs, F_seq=6.0, **({"q_tol": 1e9} if field in ("q_pred", "e_q") else {}))
         if not accepted:
             assert out["latched"][0] == 1 and int(out["fault"][0]) & 1, (build, field, v)
             np.testing.assert_array_equal(out["xs_next"][XS(N, "latch"):XS(N, "x_g")], [1.0, 6.0, 0.0, 1.0, 0.0])
@@ -396,7 +399,8 @@ def every_input(draw):
     args.update(dt=dt, f_c=draw(st.floats(0.02, 0.95)) * 0.5 / dt, dtau_max=draw(st.floats(1e-3, 1e4)),
                 k_stale=float(draw(st.integers(1, 12))),
                 # the hand's speed (up to about 1.5 m/s from these rates) on both sides of v_max
-                v_max=draw(st.floats(0.01, 5.0)), v_ref_max=draw(st.floats(0.01, 5.0)))
+                v_max=draw(st.floats(0.01, 5.0)), v_ref_max=draw(st.floats(0.01, 5.0)),
+                q_tol=draw(st.sampled_from([1e-6, 1e-3, 0.01, 0.3, 10.0])))
     if bad == "tick":
         name = draw(st.sampled_from(list(TICK_RANGES)))
         # beyond a bound, or f_c above Nyquist
@@ -407,7 +411,10 @@ def every_input(draw):
                          [draw(st.sampled_from([0.0, 1.0])), float(draw(st.integers(0, 65535))),
                           float(draw(st.integers(0, 14))), draw(st.sampled_from([0.0, 1.0])),
                           draw(st.sampled_from([0.0, 1.0]))],
-                         [_entry(draw, -0.7, 0.7) for _ in range(2)]])  # x_g: the governor's last point
+                         [_entry(draw, -0.7, 0.7) for _ in range(2)],  # x_g: the governor's last point
+                         # q_pred: near the joints or far; e_q: small or large
+                         [args["q"][i] + draw(st.sampled_from([0.0, 1e-4, -0.02, 0.5])) for i in range(N)],
+                         [_entry(draw, -0.05, 0.05) for _ in range(N)]])
     if bad == "xs":
         field = draw(st.sampled_from(STATE_FIELDS))
         xs[XS(N, field)] = _invalid(draw, STATE_RANGES[field])
@@ -460,8 +467,12 @@ def test_property_every_input(build, args):
     exp = spec_model.tick(a, xs)
     # the hand's speed within 1e-4 of v_max: the builds' rounding (a few ulp of a sum of products in
     # float32, 1e-6 relative) and the model's decide the comparison apart
-    assume(exp.speed_margin > 1e-4)
+    assume(exp.speed_margin > 1e-4 and exp.plausible_margin > 1e-3)  # (likewise e_q against q_tol)
     assert bool(int(out["fault"][0]) & tick.FAULT_OVER_SPEED) == exp.over_speed, (build, exp)  # SR-11
+    assert bool(int(out["fault"][0]) & tick.FAULT_JOINT_IMPLAUSIBLE) == exp.implausible, (build, exp)  # SR-13
+    # float32: e_q sums a few terms of size up to |q|: 1e-6 absolute
+    np.testing.assert_allclose(out["xs_next"][XS(N, "e_q"):XS(N, "e_q") + N], exp.e_q, rtol=RTOL[build],
+                               atol=1e-6 if build == "float32" else 1e-12)
     for k, v in out.items():
         assert np.all(np.isfinite(v)), (build, k)  # SR-1
     fault = int(out["fault"][0])
@@ -495,7 +506,8 @@ def test_property_every_input(build, args):
         alpha_f = dt / (dt + 1 / (2 * math.pi * a["f_c"][0]))
         np.testing.assert_allclose(out["F_f"], xs[:2] + alpha_f * (a["F_e"] - xs[:2]), rtol=rtol, atol=1e6 * rtol)
     if exp.latched:  # SR-8: bit 2 exactly when the safe torque had to be scaled down
-        unscaled = spec_model.safe_torque(a["dq"], a, scaled=False) * (1 - 2.0 ** -20)
+        rates = np.zeros(N) if exp.implausible else a["dq"]  # SR-13: no rate damped from an implausible sensor
+        unscaled = spec_model.safe_torque(rates, a, scaled=False) * (1 - 2.0 ** -20)
         if np.all(np.abs(np.abs(unscaled) - tmax) > 1e-4 * tmax):  # (clear of the boundary's rounding)
             assert bool(fault & 2) == bool(np.any(np.abs(unscaled) > tmax)), (build, unscaled, tmax)
 
@@ -662,7 +674,7 @@ def test_docs_table_is_the_code_table():
     for table in (GAIN_RANGES, INPUT_RANGES, TICK_RANGES, TICK_INPUT_RANGES, STATE_RANGES, TANK_RANGES):
         for name, r in table.items():
             assert f"| `{name}` | {r.describe()} | {r.unit} |" in text, name
-    for k in range(1, 13):
+    for k in range(1, 14):
         assert f"| SR-{k} |" in text
 
 

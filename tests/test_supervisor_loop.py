@@ -32,10 +32,12 @@ TICK_FNS = {"double": lambda: None,
             "float32": lambda: CFunction(codegen.library_f32(), "hic_tick", real=np.float32)}
 
 
-def closed_loop(build: str, T: float, x_d_at, F_offset_at=None, noise: float = 0.0, **gains):
+def closed_loop(build: str, T: float, x_d_at, F_offset_at=None, noise: float = 0.0, frozen_at: float | None = None,
+                **gains):
     """The device loop on the paper's arm in free space for T s from the paper's start at rest:
     ``x_d_at(t, x0)`` the reference (x0 the hand's start), ``F_offset_at(t)`` a bias added to the
-    force reading (N), ``noise`` the force reading's white noise sigma (N, seeded). Returns the time,
+    force reading (N), ``noise`` the force reading's white noise sigma (N, seeded), ``frozen_at`` the
+    time from which the joint sensor returns the q and dq it read then (valid, constant). Returns the time,
     the plant's states, the true hand speeds, the hand's positions and the fault words."""
     h = tick.TICK_DEFAULTS["dt"]
     s = np.array(prepare("ic", True, {}).args["s0"], dtype=float).ravel()
@@ -56,7 +58,10 @@ def closed_loop(build: str, T: float, x_d_at, F_offset_at=None, noise: float = 0
         F = rng.normal(0.0, noise, 2) if noise else np.zeros(2)
         if F_offset_at is not None:
             F = F + F_offset_at(t)
-        out = dev.tick(q=s[:n], dq=s[n:], x_d=x_d_at(t, x0), dx_d=[0.0, 0.0], ddx_d=[0.0, 0.0], F_e=F, F_seq=k + 1)
+        if frozen_at is None or t < frozen_at:
+            read = s.copy()
+        out = dev.tick(q=read[:n], dq=read[n:], x_d=x_d_at(t, x0), dx_d=[0.0, 0.0], ddx_d=[0.0, 0.0], F_e=F,
+                       F_seq=k + 1)
         S[k], X[k], fault[k] = s, x, int(out["fault"][0])
         speed[k] = float(np.linalg.norm(np.asarray(MODEL.J(s[:n]), dtype=float) @ s[n:]))
         s = np.asarray(plant(s=s, tau=out["tau"])["s_next"], dtype=float).ravel().copy()
@@ -134,3 +139,19 @@ def test_force_noise_of_3_n_in_free_space_never_latches(build):
     t, S, speed, X, fault = closed_loop(build, 2.0, reach, noise=3.0)
     assert not np.any(fault & 1), np.flatnonzero(fault & 1)[:5]
     assert speed.max() < V_MAX
+
+
+@pytest.mark.parametrize("build", list(BUILDS))
+def test_a_frozen_joint_sensor_latches_within_50_ms(build):
+    """q and dq frozen (valid, in range, constant) from t = 0.35 s during a 0.1 m reach: before SR-13
+    the torque was held for 1.95 s and the hand ran to 2.4 m/s. Now the plausibility sum (q's steps
+    against dq's) latches it within 50 ms (bit 512, measured 28 ms), and the safe torque damps no frozen
+    rate (the paper's arm is horizontal: no torque), so the hand coasts: never faster than v_max + 10 %."""
+    t, S, speed, X, fault = closed_loop(build, 1.5, lambda t, x0: x0 if t < 0.2 else x0 + np.array([0.0, -0.1]),
+                                        frozen_at=0.35)
+    first = np.flatnonzero(fault & 1)
+    assert first.size and fault[first[0]] & tick.FAULT_JOINT_IMPLAUSIBLE, "the plausibility check latched it"
+    assert 0.35 < t[first[0]] <= 0.35 + 0.05, t[first[0]]
+    assert np.all(fault[first[0]:] & 1)
+    assert speed.max() <= 1.1 * V_MAX, speed.max()
+    assert not np.any(fault[t < 0.35] & 1)  # a live sensor in motion is plausible

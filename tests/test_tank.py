@@ -291,7 +291,10 @@ def test_tick_tank_starts_at_E_t0_drains_and_stays_in_its_bounds():
     from hic_sym.control import tick
 
     fn = tick.build_tick()
-    rows = [TICK_STATE] * 300
+    # a joint sensor consistent with its rates: q advances by dq dt a tick (a constant q with these
+    # rates would be a frozen sensor, SR-13)
+    q0, dq = np.array(TICK_STATE["q"]), np.array(TICK_STATE["dq"])
+    rows = [{**TICK_STATE, "q": list(q0 + k * 1e-3 * dq)} for k in range(300)]
     on = _tick_run(fn, rows, tank=1.0, E_t0=0.06)  # gamma(0.06) = 0.5 in [0, 0.3]
     off = _tick_run(fn, rows, tank=0.0, E_t0=0.06)
     i = tick.state_index(3, "E_t")
@@ -318,12 +321,13 @@ def test_tick_corrupted_E_t_is_the_reset_state_latched(build, bad):
           else CFunction(codegen.library_f32(), "hic_tick", real=np.float32))
     fn.set(**TICK_STATE, tank=1.0, E_t0=0.125, reset=0.0)
     xs = np.zeros(fn.inputs["xs"].size)
-    for k in range(20):
-        xs = fn(copy=True, xs=xs, F_seq=float(k + 1))["xs_next"].astype(float)
+    q0, dq = np.array(TICK_STATE["q"]), np.array(TICK_STATE["dq"])
+    for k in range(20):  # q advances with dq: a plausible joint sensor (SR-13)
+        xs = fn(copy=True, xs=xs, F_seq=float(k + 1), q=q0 + k * 1e-3 * dq)["xs_next"].astype(float)
     i = tick.state_index(3, "E_t")
     assert 0.0 <= xs[i] <= 0.3 and xs[tick.state_index(3, "latch")] == 0
     xs[i] = bad
-    out = {k: v.astype(float) for k, v in fn(copy=True, xs=xs, F_seq=21.0).items()}
+    out = {k: v.astype(float) for k, v in fn(copy=True, xs=xs, F_seq=21.0, q=q0 + 20 * 1e-3 * dq).items()}
     assert all(np.all(np.isfinite(v)) for v in out.values())
     assert int(out["fault"][0]) & 1 and out["latched"][0] == 1
     np.testing.assert_allclose(out["tau"], -1.0 * np.array(TICK_STATE["dq"]), rtol=1e-6)  # D_safe = 1 (float32: 6e-8)

@@ -508,8 +508,8 @@ def _export_command(sub, parents) -> None:
                     help="the scenario whose S, jla and step h the defaults carry, and the gains are checked on "
                          "(default: the gains file's); with --plant, its wall, step h and start state")
     ex.add_argument("--tick-param", action="append", metavar="NAME=V",
-                    help="a tick parameter's default (f_c, dtau_max, k_stale, v_max, v_ref_max; dt is the scenario's step h); "
-                         "repeatable")
+                    help="a tick parameter's default (f_c, dtau_max, k_stale, v_max, v_ref_max, q_tol; dt is the "
+                         "scenario's step h); repeatable")
     ex.add_argument("--allow-unstable", action="store_true",
                     help="with --gains: export gains that are not stable over their range (says so)")
     ex.set_defaults(fn=_cmd_export)

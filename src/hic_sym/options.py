@@ -153,7 +153,8 @@ def run_options(required_out: bool = True, device: bool = False) -> argparse.Arg
                    help="the energy tank on, with its defaults (0.3 J, full, no refill; docs/passivity.md)")
     g.add_argument("--tank-param", action="append", metavar="NAME=V",
                    help="a tank parameter (E_t0, E_t_max, E_t_min in J, tank_refill); repeatable; implies --tank")
-    tick = ("a device tick parameter (f_c in Hz, dtau_max in N m/s, k_stale in ticks, v_max and v_ref_max in m/s); "
+    tick = ("a device tick parameter (f_c in Hz, dtau_max in N m/s, k_stale in ticks, v_max and v_ref_max in m/s, "
+            "q_tol in rad); "
             "repeatable; ")
     if device:
         g.add_argument("--tick-param", action="append", metavar="NAME=V",

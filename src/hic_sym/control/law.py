@@ -362,11 +362,12 @@ class SafetyLayer:
 
 def safety_layer_expr(model: ArmModel, q, dq, x_d, dx_d, ddx_d, F_d, F_e, g: dict,
                       fallback: ControllerGains | None = None, tank: TankLink | None = None,
-                      F_raw=None) -> SafetyLayer:
+                      F_raw=None, dq_safe=None) -> SafetyLayer:
     """The law (steps 1-4) inside its safety layer (the module's docstring; docs/safety.md); with a
     ``tank`` link, its ``applied`` is the law's torque's share that reaches the arm. ``F_raw``: the
     reading the force limit judges (the tick's unfiltered one, so that a force step is seen on its
-    own tick, not after the filter's lag; default ``F_e``)."""
+    own tick, not after the filter's lag; default ``F_e``). ``dq_safe``: the rates the safe torque damps
+    (default ``dq``; the tick's 0 where the joint sensor is implausible: a frozen dq is no rate)."""
     params = model.params
     fallback = ControllerGains.for_arm(params) if fallback is None else fallback
     in_table = ranges_ok_expr(GAIN_RANGES, g)
@@ -392,7 +393,7 @@ def safety_layer_expr(model: ArmModel, q, dq, x_d, dx_d, ddx_d, F_d, F_e, g: dic
     ok = gains_ok * inputs_ok * finite_expr(tau_law)
 
     # the safe torque: G(q) - D_safe dq, each entry where its inputs are valid (SR-3)
-    damp = -D_safe * dq
+    damp = -D_safe * (dq if dq_safe is None else dq_safe)
     dq_valid = INPUT_RANGES["dq"]
     tau_safe = ca.vertcat(*[ca.if_else(in_range(dq_valid, dq[i], ca.floor), damp[i], 0) for i in range(params.n)])
     q_ok = state_ok["q"]

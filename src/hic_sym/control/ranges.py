@@ -157,6 +157,8 @@ TICK_RANGES = {
                    meaning="the hand's speed limit: a hand faster than it latches (bit 128)"),
     "v_ref_max": Range(lo=0.0, hi=GAIN_MAX, lo_open=True, unit="m/s",
                        meaning="the reference governor's speed: x_d moves at most v_ref_max dt a tick"),
+    "q_tol": Range(lo=0.0, hi=GAIN_MAX, lo_open=True, unit="rad",
+                   meaning="joint sensor plausibility: the leaky sum of q's steps against dq's beyond it latches (bit 512)"),
 }
 """The tick's parameters (besides the relation f_c < 0.5 / dt, checked by both sides as a division)."""
 
@@ -166,8 +168,10 @@ TICK_INPUT_RANGES = {
     "reset": Range(**_BINARY, meaning="the operator's reset: the latch clears on a rising edge 0 -> 1"),
 }
 
-STATE_FIELDS = ("F_f", "tau_prev", "E_t", "latch", "seq_prev", "stale_count", "started", "reset_prev", "x_g")
-"""The entries of the tick's state ``xs``, in order (F_f and x_g have 2 entries, tau_prev n, the rest 1)."""
+STATE_FIELDS = ("F_f", "tau_prev", "E_t", "latch", "seq_prev", "stale_count", "started", "reset_prev", "x_g",
+                "q_pred", "e_q")
+"""The entries of the tick's state ``xs``, in order (F_f and x_g have 2 entries, tau_prev, q_pred and
+e_q n, the rest 1)."""
 STATE_RANGES = {
     "F_f": Range(**_INPUT, unit="N", meaning="the filtered force"),
     "tau_prev": Range(lo=-GAIN_MAX, hi=GAIN_MAX, unit="N m", meaning="the last tick's torque"),
@@ -179,4 +183,7 @@ STATE_RANGES = {
     "started": Range(**_BINARY, meaning="1 after the first tick"),
     "reset_prev": Range(**_BINARY, meaning="the last tick's reset (for the rising edge)"),
     "x_g": Range(**_INPUT, unit="m", meaning="the governed reference the law saw last tick"),
+    # q + dt dq / 2 of valid entries (|q|, |dq| <= 1e9, dt <= 1): within 1.5e9; 2e9 is exact in float32
+    "q_pred": Range(lo=-2e9, hi=2e9, unit="rad", meaning="the last tick's q + dt dq / 2 (plausibility)"),
+    "e_q": Range(**_INPUT, unit="rad", meaning="the leaky sum of q's steps against dq's (plausibility; clipped to +-1e9)"),
 }

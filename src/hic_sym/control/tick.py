@@ -23,6 +23,8 @@ hidden globals):
 - a reference governor (SR-12, ``reference_governor_expr``): x_d projected into the arm's reach and
   moved at most ``v_ref_max`` dt a tick from the last tick's governed point (``x_g`` in ``xs``), bit
   256 where it acts; elsewhere the law sees x_d, dx_d and ddx_d exactly;
+- the joint sensor's plausibility (SR-13, ``plausibility_expr``): q's steps against dq's, a leaky sum
+  beyond ``q_tol`` latches (bit 512; a frozen or jumping sensor), and the safe torque then damps no rate;
 - the energy tank (``control.tank``; inputs ``tank``, ``E_t0``, ``E_t_max``, ``E_t_min``,
   ``tank_refill``, valid in ``ranges.TANK_RANGES`` with E_t_min < E_t_max and E_t_min <= E_t0 <=
   E_t_max, else a fault that latches, SR-5): E_t in ``xs``, E_t0 at the first tick (as the filter
@@ -51,11 +53,12 @@ winds round by 340 deg. It cuts white sensor noise at 1 kHz by sqrt(100 / 500) =
 torque change of the paper's four scenarios (124 N m/s, at first contact); ``k_stale`` = 10 ticks
 (10 ms at 1 kHz); ``dt`` = 1 ms; ``v_max`` = 0.5 m/s, twice the 0.25 m/s reduced speed of ISO 10218-1
 and above the hand's 0.27 m/s peak over the paper's four scenarios; ``v_ref_max`` = 0.25 m/s, that
-reduced speed, above the paper's references' 0.18 m/s.
+reduced speed, above the paper's references' 0.18 m/s; ``q_tol`` = 0.005 rad, 40 times the largest
+plausibility sum of the device loop over the paper's scenarios, also at 1e5 N/m with 3 ms of delay.
 
-State layout (``xs``, 2 + n + 8 entries, ``ranges.STATE_FIELDS``): F_f (2), tau_prev (n), E_t,
-latch, seq_prev, stale_count, started, reset_prev, x_g (2). The additional task keeps no state: for
-n = 2 (no additional task) the output ``z`` has 0 entries and the layout is the same, 12 entries.
+State layout (``xs``, 3 n + 10 entries, ``ranges.STATE_FIELDS``): F_f (2), tau_prev (n), E_t,
+latch, seq_prev, stale_count, started, reset_prev, x_g (2), q_pred (n), e_q (n). The additional task
+keeps no state: for n = 2 (no additional task) the output ``z`` has 0 entries, the state 16 entries.
 """
 
 from __future__ import annotations
@@ -85,6 +88,7 @@ from hic_sym.control.law import (
     state_symbols,
 )
 from hic_sym.control.ranges import (
+    INPUT_MAX,
     INPUT_RANGES,
     SEQ_MODULUS,
     STATE_FIELDS,
@@ -96,8 +100,9 @@ from hic_sym.control.ranges import (
 )
 from hic_sym.control.tank import TANK_NAMES, TankLink, TankParams, tank_budget_expr, tank_flows_expr, tank_scaling_expr
 
-__all__ = ["FAULT_STALE_SENSOR", "FAULT_RATE_LIMITED", "FAULT_OVER_SPEED", "FAULT_REFERENCE_GOVERNED", "TICK_FAULT_BITS",
-           "REACH_MARGIN", "reference_governor_expr", "TICK_PARAMS", "TICK_DEFAULTS", "TICK_INPUTS", "TICK_OUTPUTS",
+__all__ = ["FAULT_STALE_SENSOR", "FAULT_RATE_LIMITED", "FAULT_OVER_SPEED", "FAULT_REFERENCE_GOVERNED",
+           "FAULT_JOINT_IMPLAUSIBLE", "TICK_FAULT_BITS", "REACH_MARGIN", "T_PLAUSIBLE", "reference_governor_expr",
+           "plausibility_expr", "TICK_PARAMS", "TICK_DEFAULTS", "TICK_INPUTS", "TICK_OUTPUTS",
            "state_size", "state_layout", "state_index", "reset_state", "build_tick", "torque_output_expr",
            "check_tick_params"]
 
@@ -105,13 +110,18 @@ FAULT_STALE_SENSOR = 32
 FAULT_RATE_LIMITED = 64
 FAULT_OVER_SPEED = 128
 FAULT_REFERENCE_GOVERNED = 256
+FAULT_JOINT_IMPLAUSIBLE = 512
 TICK_FAULT_BITS = {**FAULT_BITS, FAULT_STALE_SENSOR: "the force sensor's counter stalled for k_stale ticks (latched)",
                    FAULT_RATE_LIMITED: "the torque's change cut by the rate limit dtau_max",
                    FAULT_OVER_SPEED: "the hand faster than v_max (latched)",
-                   FAULT_REFERENCE_GOVERNED: "the reference projected into the reach or slowed to v_ref_max"}
+                   FAULT_REFERENCE_GOVERNED: "the reference projected into the reach or slowed to v_ref_max",
+                   FAULT_JOINT_IMPLAUSIBLE: "the joint sensor's q and dq disagree beyond q_tol (latched)"}
 """The device tick's fault bits: the law's (``control.law.FAULT_BITS``) and the tick's own."""
-TICK_PARAMS = ("dt", "f_c", "dtau_max", "k_stale", "v_max", "v_ref_max")
-TICK_DEFAULTS = {"dt": 1e-3, "f_c": 100.0, "dtau_max": 1000.0, "k_stale": 10.0, "v_max": 0.5, "v_ref_max": 0.25}
+TICK_PARAMS = ("dt", "f_c", "dtau_max", "k_stale", "v_max", "v_ref_max", "q_tol")
+TICK_DEFAULTS = {"dt": 1e-3, "f_c": 100.0, "dtau_max": 1000.0, "k_stale": 10.0, "v_max": 0.5, "v_ref_max": 0.25,
+                 "q_tol": 0.005}
+T_PLAUSIBLE = 0.1
+"""The plausibility sum's time constant (s): it forgets a step of q against dq within about 0.1 s."""
 REACH_MARGIN = 0.02
 """The reference governor keeps x_d within (1 - REACH_MARGIN) of the arm's reach from its base: the
 stretched arm is singular."""
@@ -126,7 +136,7 @@ def state_size(n: int) -> int:
 
 def state_layout(n: int) -> dict[str, int]:
     """The entries of each field of ``xs``, in order."""
-    return {name: {"F_f": 2, "tau_prev": n, "x_g": 2}.get(name, 1) for name in STATE_FIELDS}
+    return {name: {"F_f": 2, "tau_prev": n, "x_g": 2, "q_pred": n, "e_q": n}.get(name, 1) for name in STATE_FIELDS}
 
 
 def state_index(n: int, name: str) -> int:
@@ -143,8 +153,8 @@ def reset_state(n: int) -> list[float]:
 
 def build_tick(params: ArmParams | None = None, gains: ControllerGains | None = None, name: str = "hic_tick",
                tank: bool = True) -> ca.Function:
-    """``hic_tick(controller inputs..., dt, f_c, dtau_max, k_stale, v_max, v_ref_max, tank, E_t0, E_t_max, E_t_min,
-    tank_refill, F_seq, reset, xs) -> controller outputs..., latched, F_f, xs_next`` (see the module's
+    """``hic_tick(controller inputs..., dt, f_c, dtau_max, k_stale, v_max, v_ref_max, q_tol, tank, E_t0, E_t_max,
+    E_t_min, tank_refill, F_seq, reset, xs) -> controller outputs..., latched, F_f, xs_next`` (see the module's
     docstring and docs/safety.md). ``tank=False``: the law's graph without the tank's link (E_t held;
     the same inputs and state), the tick as it was before it, which ``tank`` = 0 is held to bitwise."""
     params = ArmParams.paper() if params is None else params
@@ -156,13 +166,7 @@ def build_tick(params: ArmParams | None = None, gains: ControllerGains | None = 
     tp = {k: ca.SX.sym(k) for k in TICK_PARAMS}
     tk = {k: ca.SX.sym(k) for k in TANK_NAMES}
     F_seq, reset, xs = ca.SX.sym("F_seq"), ca.SX.sym("reset"), ca.SX.sym("xs", state_size(n))
-    layout = state_layout(n)
-    split = np.cumsum([0] + list(layout.values())).tolist()
-    parts = {k: xs[a:b] for k, a, b in zip(STATE_FIELDS, split[:-1], split[1:])}
-    # SR-7: every entry of the state in its range, else the reset state (latched)
-    state_ok = all_ok(ranges_ok_expr(STATE_RANGES, parts))
-    xs_s = ca.if_else(state_ok, xs, ca.DM(reset_state(n)))
-    v = {k: xs_s[a:b] for k, a, b in zip(STATE_FIELDS, split[:-1], split[1:])}
+    state_ok, v = _read_state(xs, n)
     F_f_prev, tau_prev = v["F_f"], v["tau_prev"]
     latch, seq_prev, stale_count, started, reset_prev = (v[k] for k in STATE_FIELDS[3:8])
     dt, f_c, dtau_max, k_stale = tp["dt"], tp["f_c"], tp["dtau_max"], tp["k_stale"]
@@ -182,15 +186,21 @@ def build_tick(params: ArmParams | None = None, gains: ControllerGains | None = 
     ref_ok = all_ok(ranges_ok_expr({k: INPUT_RANGES[k] for k in ("x_d", "dx_d", "ddx_d")}, st))
     x_g, dx_g, ddx_g, governed = reference_governor_expr(params, st["x_d"], st["dx_d"], st["ddx_d"], v["x_g"],
                                                          started * ref_ok, tp["v_ref_max"], dt, tick_ok)
-    layer = safety_layer_expr(model, st["q"], st["dq"], x_g, dx_g, ddx_g, st["F_d"], F_in, g,
-                              fallback=gains, tank=link, F_raw=F_raw)
-    # SR-11: the hand faster than v_max latches (its speed from the valid state, J(q) dq)
+    # SR-13: the joint sensor's q against its dq (a frozen or jumping sensor); where it is implausible
+    # the safe torque damps no rate (a frozen dq would push the arm on)
     joints_ok = all_ok(ranges_ok_expr({k: INPUT_RANGES[k] for k in ("q", "dq")}, st))
+    q_pred, e_q, implausible = plausibility_expr(st["q"], st["dq"], v["q_pred"], v["e_q"], started, joints_ok,
+                                                 dt, tick_in["dt"], tp["q_tol"], tick_in["q_tol"])
+    layer = safety_layer_expr(model, st["q"], st["dq"], x_g, dx_g, ddx_g, st["F_d"], F_in, g,
+                              fallback=gains, tank=link, F_raw=F_raw,
+                              dq_safe=ca.if_else(implausible, ca.DM.zeros(n), st["dq"]))
+    # SR-11: the hand faster than v_max latches (its speed from the valid state, J(q) dq)
     over_speed = tick_in["v_max"] * joints_ok * (ca.sumsqr(layer.dx) > tp["v_max"] * tp["v_max"])
     # SR-3, SR-4: any invalid input latches at once; the latch clears only on a rising edge of
     # reset (0 -> 1) on a tick whose inputs are all valid; a reset held high clears nothing more
     # (ref_ok: the raw reference valid; the law sees the governor's, which an invalid one never reaches)
-    valid_now = layer.ok * tick_ok * tank_ok * state_ok * seq_ok * reset_ok * ref_ok * (1 - stale) * (1 - over_speed)
+    valid_now = (layer.ok * tick_ok * tank_ok * state_ok * seq_ok * reset_ok * ref_ok * (1 - stale) * (1 - over_speed)
+                 * (1 - implausible))
     rising = reset_ok * (reset == 1) * (reset_prev == 0)
     # rate limit on the law's torque, direction of the change kept (from 0 at the first tick: the
     # torque ramps up); the limit holds after it, direction kept (tau_prev may exceed a lowered tau_max)
@@ -208,13 +218,14 @@ def build_tick(params: ArmParams | None = None, gains: ControllerGains | None = 
     rate_limited = (beta < 1) * (ca.mmax(ca.fabs(tau_rl - layer.tau_law)) > 0)
     fault_out = (latched + FAULT_TORQUE_SATURATED * saturated + layer.observed
                  + FAULT_RATE_LIMITED * rate_limited * (1 - latched) + FAULT_STALE_SENSOR * stale
-                 + FAULT_OVER_SPEED * over_speed + FAULT_REFERENCE_GOVERNED * governed)
+                 + FAULT_OVER_SPEED * over_speed + FAULT_REFERENCE_GOVERNED * governed
+                 + FAULT_JOINT_IMPLAUSIBLE * implausible)
     seq_next = ca.if_else(advanced + seq_ok * (1 - started) > 0, F_seq, seq_prev)  # the first reading starts it
     reset_next = ca.if_else(reset_ok, reset, 1)  # an invalid reset counts as held high
     # the tank, once a tick (latched, the safe torque: the governed actions deliver nothing)
     E_next = _tank_update(link, E_prev, tank_p, dt, latched, tank_ok) if tank else ca.if_else(tank_ok, E_prev, 0)
     x_g_next = ca.if_else(ref_ok, x_g, v["x_g"])  # an invalid reference leaves the governor where it was
-    xs_next = ca.vertcat(F_f, tau, E_next, latched, seq_next, stale_next, 1, reset_next, x_g_next)
+    xs_next = ca.vertcat(F_f, tau, E_next, latched, seq_next, stale_next, 1, reset_next, x_g_next, q_pred, e_q)
     xs_next = ca.if_else(finite_expr(xs_next), xs_next, ca.DM(reset_state(n)))
     ins = ([st[k] for k in STATE_NAMES] + [g[k] for k in GAIN_NAMES] + [tp[k] for k in TICK_PARAMS]
            + [tk[k] for k in TANK_NAMES] + [F_seq, reset, xs])
@@ -222,6 +233,16 @@ def build_tick(params: ArmParams | None = None, gains: ControllerGains | None = 
                 + [TICK_DEFAULTS[k] for k in TICK_PARAMS] + TankParams().vector() + [0.0, 0.0, 0.0])
     outs = [tau, layer.ddq_cmd, layer.x, layer.dx, layer.Phi, layer.z, fault_out, layer.w, latched, F_f, xs_next]
     return ca.Function(name, ins, outs, list(TICK_INPUTS), list(TICK_OUTPUTS), {"default_in": defaults, "cse": True})
+
+
+def _read_state(xs, n: int):
+    """SR-7: (state_ok, the state's fields by name): every entry of ``xs`` in its range, else the
+    fields are the reset state's (latched)."""
+    split = np.cumsum([0] + list(state_layout(n).values())).tolist()
+    parts = {k: xs[a:b] for k, a, b in zip(STATE_FIELDS, split[:-1], split[1:])}
+    state_ok = all_ok(ranges_ok_expr(STATE_RANGES, parts))
+    xs_s = ca.if_else(state_ok, xs, ca.DM(reset_state(n)))
+    return state_ok, {k: xs_s[a:b] for k, a, b in zip(STATE_FIELDS, split[:-1], split[1:])}
 
 
 def _watchdog(F_seq, seq_prev, stale_count, started, seq_ok, k_stale, in_k):
@@ -246,6 +267,25 @@ def _force_filter(F_e, F_f_prev, started, tick_ok, dt, f_c):
     F_f = ca.if_else(started, F_f_prev + a * (F_e - F_f_prev), F_e)
     F_f = ca.if_else(F_ok, F_f, F_f_prev)
     return F_f, ca.if_else(F_ok, F_f, F_e), ca.if_else(F_ok, F_e, F_f)
+
+
+def plausibility_expr(q, dq, q_pred_prev, e_prev, started, joints_ok, dt, dt_ok, q_tol, tol_ok):
+    """SR-13, the joint sensor's plausibility: (q_pred, e_q, implausible). Each tick, q's step against
+    dq's trapezoid, q - (q_prev + dt (dq_prev + dq) / 2), is added to a leaky sum e_q (e_q forgets at
+    1 - dt / T_PLAUSIBLE a tick); |e_q| above q_tol on a joint is implausible. A sensor frozen while the
+    joint moves at dq adds dt dq a tick (e_q reaches dq T_PLAUSIBLE: caught where |dq| > q_tol /
+    T_PLAUSIBLE, 0.1 rad/s at the defaults); a step of q beyond q_tol in one tick is caught at once.
+    ``started`` 0 or an invalid q or dq (the tick latches on it): no judgement, e_q kept (0 in the
+    zero and the reset state). q_pred = q + dt dq / 2, the next tick's starting point; e_q is clipped to +-1e9 (its range)."""
+    h = ca.if_else(dt_ok, dt, TICK_DEFAULTS["dt"])
+    lam = ca.fmax(0, 1 - h / T_PLAUSIBLE)
+    half = 0.5 * h * dq
+    e = ca.fmin(ca.fmax(lam * e_prev + (q - half - q_pred_prev), -INPUT_MAX), INPUT_MAX)
+    judged = started * joints_ok
+    e = ca.if_else(judged, e, e_prev)
+    q_pred = ca.if_else(joints_ok, q + half, q_pred_prev)
+    implausible = judged * tol_ok * (ca.mmax(ca.fabs(e)) > q_tol)
+    return q_pred, e, implausible
 
 
 def reference_governor_expr(params: ArmParams, x_d, dx_d, ddx_d, x_prev, started, v_ref_max, dt, tick_ok):
@@ -320,7 +360,8 @@ def torque_output_expr(tau_candidate, tau_safe, tau_max, held):
 
 
 def check_tick_params(dt: float, f_c: float, dtau_max: float, k_stale: float,
-                      v_max: float = TICK_DEFAULTS["v_max"], v_ref_max: float = TICK_DEFAULTS["v_ref_max"]) -> dict:
+                      v_max: float = TICK_DEFAULTS["v_max"], v_ref_max: float = TICK_DEFAULTS["v_ref_max"],
+                      q_tol: float = TICK_DEFAULTS["q_tol"]) -> dict:
     """The tick parameters as floats, or ValueError naming the first invalid one: the table
     ``ranges.TICK_RANGES`` and f_c < 0.5 / dt, the decision the generated C makes (SR-5).
 
@@ -337,8 +378,11 @@ def check_tick_params(dt: float, f_c: float, dtau_max: float, k_stale: float,
     v_max : float
         The hand's speed limit (m/s, SR-11).
     v_ref_max : float
-        The reference governor's speed (m/s, SR-12)."""
-    given = {"dt": dt, "f_c": f_c, "dtau_max": dtau_max, "k_stale": k_stale, "v_max": v_max, "v_ref_max": v_ref_max}
+        The reference governor's speed (m/s, SR-12).
+    q_tol : float
+        The joint sensor's plausibility tolerance (rad, SR-13)."""
+    given = {"dt": dt, "f_c": f_c, "dtau_max": dtau_max, "k_stale": k_stale, "v_max": v_max, "v_ref_max": v_ref_max,
+             "q_tol": q_tol}
     vals = {k: check_range(k, TICK_RANGES[k], given[k]) for k in TICK_PARAMS}
     if not vals["f_c"] < 0.5 / vals["dt"]:
         raise ValueError(f"f_c must be below 1 / (2 dt) = {0.5 / vals['dt']:g} Hz (Nyquist), got {f_c!r}")

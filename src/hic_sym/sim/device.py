@@ -42,6 +42,7 @@ class Device:
     k_stale: float = TICK_DEFAULTS["k_stale"]
     v_max: float = TICK_DEFAULTS["v_max"]
     v_ref_max: float = TICK_DEFAULTS["v_ref_max"]
+    q_tol: float = TICK_DEFAULTS["q_tol"]
     config: BuildConfig | None = None
     tick_fn: object = None
 
@@ -200,7 +201,8 @@ def replay_sequence() -> np.ndarray:
     the first 200 ticks of the HIC + JLA scenario run through the device controller (first contact,
     the filter and the rate limit at work), then faults injected into a held state: a NaN or an
     infinity in q, dq, x_d, F_d and F_e (each followed by valid ticks, still latched), a reset, a force
-    sensor whose counter stops for 12 ticks (stale at the 10th), a reset, f_c above Nyquist, a reset."""
+    sensor whose counter stops for 12 ticks (stale at the 10th), a reset, f_c above Nyquist, a reset, a
+    joint sensor frozen while it reports a rate (implausible, SR-13), a reset."""
     r = run("hic", True)
     from hic_sym.sim.references import reference_expr
 
@@ -210,6 +212,7 @@ def replay_sequence() -> np.ndarray:
         x_d, dx_d, ddx_d, F_d = (np.asarray(v, dtype=float).ravel() for v in reference_expr(ref, k * r.scenario.h))
         rows.append(np.concatenate([r.q[k], r.dq[k], x_d, dx_d, ddx_d, F_d, r.F_e[k], [k + 1, 0, TICK_DEFAULTS["f_c"]]]))
     base = rows[-1].copy()
+    base[_field("dq"):_field("dq") + 3] = 0.0  # the held state at rest: a plausible joint sensor (SR-13)
     seq = [REPLAY_CONTACT_TICKS]
 
     def tick(change=None, reset=0.0, advance=True):
@@ -235,6 +238,11 @@ def replay_sequence() -> np.ndarray:
     tick({_field("f_c"): 600.0})  # f_c above Nyquist at 1 kHz
     tick({_field("f_c"): 0.0})
     tick({_field("f_c"): math.nan})
+    tick(reset=1.0)
+    for _ in range(5):
+        tick()
+    for _ in range(15):  # a frozen joint sensor: q held, dq 0.5 rad/s (implausible within 11 ticks)
+        tick({_field("dq"): 0.5})
     tick(reset=1.0)
     for _ in range(5):
         tick()

@@ -81,7 +81,9 @@ def device_step(ctrl: ArmParams, plant: ArmParams | None = None) -> ca.Function:
     reading = sensor_expr(F_e, F_past, F_delay)
     layout = state_layout(n)
     running = {"F_f": F_f, "tau_prev": tau_prev, "E_t": tank[1], "latch": 0, "seq_prev": 0, "stale_count": 0,
-               "started": 1, "reset_prev": 0, "x_g": x_d}  # (x_d at rest: the governor passes it as it is)
+               "started": 1, "reset_prev": 0, "x_g": x_d,  # (x_d at rest: the governor passes it as it is)
+               # a joint sensor consistent with the motion (the plausibility check is a comparison: no gradient)
+               "q_pred": s[:n] - 0.5 * tp["dt"] * s[n:], "e_q": ca.DM.zeros(n)}
     xs = ca.vertcat(*[running[k] for k in layout])
     out = build_tick(ctrl, name="tick").call({
         "q": s[:n], "dq": s[n:], "x_d": x_d, "dx_d": ca.DM.zeros(2), "ddx_d": ca.DM.zeros(2), "F_d": F_d,
