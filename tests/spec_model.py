@@ -74,6 +74,47 @@ def split_state(xs) -> dict:
 LENGTHS = (0.25, 0.25, 0.1)  # the paper's arm (Table I)
 
 
+def hand(q) -> np.ndarray:
+    """The hand's position of the planar 3R arm, written out (m), its base at the origin."""
+    th = np.cumsum(np.asarray(q, dtype=float))
+    return np.array([sum(l * math.cos(t) for l, t in zip(LENGTHS, th)), sum(l * math.sin(t) for l, t in zip(LENGTHS, th))])
+
+
+REACH = 0.98 * sum(LENGTHS)  # SR-12: the governor's outer radius (the paper's arm has no inner hole)
+
+
+def governor(inputs: dict, s: dict, tick_ok: bool):
+    """SR-12: (x_g next, governed, the margin to the governor's thresholds). A valid reference is
+    projected onto |x| <= REACH, then moved from the start point (the last x_g on a running unlatched
+    tick, else the hand; unspecified, None, where q is invalid there) by at most v_ref_max dt (the
+    defaults' where a tick parameter is invalid); governed where projected, slowed, or |dx_d| >
+    v_ref_max. An invalid reference: x_g kept, not governed."""
+    ref = [np.asarray(inputs[k], dtype=float) for k in ("x_d", "dx_d", "ddx_d")]
+    if not all(accepts(INPUT_RANGES[k], v) for k, r in zip(("x_d", "dx_d", "ddx_d"), ref) for v in r):
+        return np.asarray(s["x_g"], dtype=float), False, math.inf
+    x_d, dx_d = ref[0], ref[1]
+    r = float(np.linalg.norm(x_d))
+    x_p = x_d * (REACH / r) if r > REACH else x_d
+    q_ok = all(accepts(INPUT_RANGES["q"], v) for v in _entries(inputs["q"]))
+    if s["started"] and s["latch"] == 0:
+        start = np.asarray(s["x_g"], dtype=float)
+    elif q_ok:
+        start = hand(inputs["q"])
+    else:  # no hand to start from: the tick latches on the q; this tick's x_g is unspecified
+        return None, None, math.inf
+    lim = _one(inputs["v_ref_max"]) * _one(inputs["dt"]) if tick_ok else 0.25e-3
+    dist = float(np.linalg.norm(x_p - start))
+    slowed = dist > lim
+    x_g = start + (x_p - start) * (lim / dist) if slowed else x_p
+    v_ref = _one(inputs["v_ref_max"])
+    speed = float(np.linalg.norm(dx_d))
+    fast = speed * speed > v_ref * v_ref
+    margins = [abs(r - REACH) / REACH, abs(dist - lim) / max(abs(lim), 1e-300)]
+    if math.isfinite(v_ref) and v_ref != 0:
+        margins.append(abs(speed - abs(v_ref)) / abs(v_ref))
+    return x_g, bool(r > REACH or slowed or fast), min(margins)
+
+
 def hand_speed(q, dq) -> float:
     """|J(q) dq| of the planar 3R arm, written out (m/s): SR-11's speed."""
     th = np.cumsum(np.asarray(q, dtype=float))
@@ -130,6 +171,9 @@ class Expected:
     implausible: bool = False  # SR-13
     e_q: np.ndarray | None = None  # the plausibility sum the state must carry
     plausible_margin: float = math.inf  # | max |e_q| - q_tol | / q_tol
+    x_g: np.ndarray | None = None  # SR-12: the governed point the state must carry
+    governed: bool = False
+    governor_margin: float = math.inf  # the relative distance to the governor's nearest threshold
 
 
 def tick(inputs: dict, xs) -> Expected:
@@ -154,6 +198,7 @@ def tick(inputs: dict, xs) -> Expected:
     over_speed = v_ok and joints_ok and speed > _one(inputs["v_max"])
     margin = abs(speed - _one(inputs["v_max"])) / _one(inputs["v_max"]) if v_ok and joints_ok else math.inf
     e_q, implausible, p_margin = plausibility(inputs, s, joints_ok)
+    x_g, governed, g_margin = governor(inputs, s, tick_params_valid(inputs))
     invalid = (not (gains_valid(inputs) and tick_params_valid(inputs) and tank_params_valid(inputs) and finite_state
                     and ok_state and seq_ok and reset_ok)) or stale or over_speed or implausible
     rising = reset_ok and reset == 1 and s["reset_prev"] == 0
@@ -165,7 +210,8 @@ def tick(inputs: dict, xs) -> Expected:
         # SR-13: an implausible joint sensor's dq is no rate to damp
         safe_tau=(safe_torque(np.zeros(N) if implausible else inputs["dq"], inputs) if latched else None),
         tau_prev=np.asarray(s["tau_prev"]), over_speed=over_speed, speed_margin=margin,
-        implausible=implausible, e_q=e_q, plausible_margin=p_margin)
+        implausible=implausible, e_q=e_q, plausible_margin=p_margin, x_g=x_g, governed=governed,
+        governor_margin=g_margin)
 
 
 T_PLAUSIBLE = 0.1  # s: the plausibility sum's time constant (SR-13)

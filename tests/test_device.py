@@ -141,7 +141,10 @@ def test_float32_matches_double_over_the_recorded_sequence(tmp_path, tank):
     np.testing.assert_array_equal(f32, f64)
     np.testing.assert_array_equal(l32, l64)
     # the replay exercises the latch, the stale sensor, the rate limit and the joint sensor's plausibility
-    assert {1, 33, 64} <= set(f64.astype(int)) and np.any(f64.astype(int) & tick.FAULT_JOINT_IMPLAUSIBLE)
+    bits = f64.astype(int)
+    for bit in (1, tick.FAULT_STALE_SENSOR, tick.FAULT_RATE_LIMITED, tick.FAULT_REFERENCE_GOVERNED,
+                tick.FAULT_JOINT_IMPLAUSIBLE):
+        assert np.any(bits & bit), bit
 
 
 def test_replay_outputs_are_the_python_device_outputs(tmp_path):
@@ -211,10 +214,10 @@ def test_firmware_on_emulated_cortex_m4f(tmp_path, tank, tick_without_tank):
         np.testing.assert_array_equal(tick_without_tank.tau, run.tau)
     # issue 22's bar: with the tank, at most 15 % more instructions than the tick without its graph,
     # measured side by side (this build: see docs/passivity.md). Regression bounds about 10 % above
-    # this build's measured 16911 B of .text (fminf/fmaxf inline; the reference governor and the speed
-    # limit, SR-11 and SR-12, added 1.7 kB) and 536 B of stack
+    # this build's measured 18827 B of .text (fminf/fmaxf inline; the supervisor's SR-11 to SR-13
+    # added 3.7 kB) and 584 B of stack
     assert run.instructions.max() <= 1.15 * base
-    assert run.tick_text <= 18600 and run.tick_stack <= 590
+    assert run.tick_text <= 20700 and run.tick_stack <= 640
     assert run.tick_data == 0 and run.tick_bss == 0 and run.heap_symbols == ()
 
 

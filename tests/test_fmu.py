@@ -176,7 +176,9 @@ def _safe_torque(arm, q, dq, D_safe):
     return np.array(ca.DM(model.G(q))).ravel() - D_safe * np.asarray(dq)
 
 
-_POSE = {"q": [0.3, 1.2, 0.6], "dq": [0.1, -0.2, 0.05], "x_d": [0.5, 0.3], "F_e": [0.0, 5.0]}
+# within the paper arm's joint limits (the law regular); a
+# constant q with these rates is a frozen sensor after some 25 ticks (SR-13): the tests run fewer
+_POSE = {"q": [0.3, -1.2, 0.3], "dq": [0.1, -0.2, 0.05], "x_d": [0.5, 0.3], "F_e": [0.0, 5.0]}
 
 
 class Tick:
@@ -199,7 +201,7 @@ _VALID = {"M_d": 5.0, "W_v": 20.0, "tau_max": 40.0, "f_c": 100.0, "k_stale": 10.
 
 
 @pytest.mark.parametrize("float32", [False, True])
-@pytest.mark.parametrize("bad", [{"q": [np.nan, 1.2, 0.6]}, {"F_e": [0.0, np.inf]}, {"M_d": [0.0, 5.0]},
+@pytest.mark.parametrize("bad", [{"q": [np.nan, -1.2, 0.3]}, {"F_e": [0.0, np.inf]}, {"M_d": [0.0, 5.0]},
                                  {"W_v": [20.0, -1.0, 20.0]}, {"tau_max": [40.0, np.nan, 40.0]},
                                  {"f_c": 600.0}, {"k_stale": 0.5}, {"F_seq": 2.5}, {"reset": 0.5}])
 def test_bad_value_through_fmi_gives_the_safe_torque_and_the_latch(fmus, float32, bad):

@@ -398,9 +398,10 @@ def every_input(draw):
     dt = draw(st.floats(2e-4, 5e-3))
     args.update(dt=dt, f_c=draw(st.floats(0.02, 0.95)) * 0.5 / dt, dtau_max=draw(st.floats(1e-3, 1e4)),
                 k_stale=float(draw(st.integers(1, 12))),
-                # the hand's speed (up to about 1.5 m/s from these rates) on both sides of v_max
-                v_max=draw(st.floats(0.01, 5.0)), v_ref_max=draw(st.floats(0.01, 5.0)),
-                q_tol=draw(st.sampled_from([1e-6, 1e-3, 0.01, 0.3, 10.0])))
+                # the hand's speed (up to about 1.5 m/s from these rates) on both sides of v_max, or
+                # the limits opened (so that half the draws exercise the unlatched rules, SR-2, SR-8, SR-9)
+                v_max=draw(st.one_of(st.just(1e3), st.floats(0.01, 5.0))), v_ref_max=draw(st.floats(0.01, 5.0)),
+                q_tol=draw(st.sampled_from([1e-6, 1e-3, 0.01, 0.3, 10.0, 1e3, 1e3, 1e3, 1e3])))
     if bad == "tick":
         name = draw(st.sampled_from(list(TICK_RANGES)))
         # beyond a bound, or f_c above Nyquist
@@ -467,7 +468,13 @@ def test_property_every_input(build, args):
     exp = spec_model.tick(a, xs)
     # the hand's speed within 1e-4 of v_max: the builds' rounding (a few ulp of a sum of products in
     # float32, 1e-6 relative) and the model's decide the comparison apart
-    assume(exp.speed_margin > 1e-4 and exp.plausible_margin > 1e-3)  # (likewise e_q against q_tol)
+    # (likewise e_q against q_tol, and the governor's distances against its thresholds)
+    assume(exp.speed_margin > 1e-4 and exp.plausible_margin > 1e-3 and exp.governor_margin > 1e-4)
+    # SR-12: the governed point carried, and bit 256 where the governor changed a valid reference
+    if exp.governed is not None:  # (None: an invalid q where the governor starts from the hand)
+        assert bool(int(out["fault"][0]) & tick.FAULT_REFERENCE_GOVERNED) == exp.governed, (build, exp)
+        np.testing.assert_allclose(out["xs_next"][XS(N, "x_g"):XS(N, "x_g") + 2], exp.x_g, rtol=RTOL[build],
+                                   atol=1e-6 if build == "float32" else 1e-12)
     assert bool(int(out["fault"][0]) & tick.FAULT_OVER_SPEED) == exp.over_speed, (build, exp)  # SR-11
     assert bool(int(out["fault"][0]) & tick.FAULT_JOINT_IMPLAUSIBLE) == exp.implausible, (build, exp)  # SR-13
     # float32: e_q sums a few terms of size up to |q|: 1e-6 absolute
@@ -568,6 +575,10 @@ class TickMachine(RuleBasedStateMachine):
         out = call(self.build, self.xs, **a)
         assert bool(out["latched"][0]) == exp.latched, (exp, inputs)
         assert bool(int(out["fault"][0]) & tick.FAULT_STALE_SENSOR) == exp.stale
+        if min(exp.speed_margin, exp.plausible_margin, exp.governor_margin) > 1e-4:  # (clear of rounding)
+            f = int(out["fault"][0])
+            assert (bool(f & tick.FAULT_OVER_SPEED), bool(f & tick.FAULT_JOINT_IMPLAUSIBLE),
+                    bool(f & tick.FAULT_REFERENCE_GOVERNED)) == (exp.over_speed, exp.implausible, bool(exp.governed)), exp
         for v in out.values():
             assert np.all(np.isfinite(v))
         assert np.all(np.abs(out["tau"]) <= spec_model.limit(a))
@@ -647,6 +658,24 @@ class TickMachine(RuleBasedStateMachine):
     def limit(self, tm):
         self.params["tau_max"] = [tm] * 3
         self._tick()
+
+    # the supervisor's parameters (SR-11 to SR-13): limits tight enough to act, the defaults, opened
+    @rule(v_max=st.sampled_from([1e-3, 0.5, 1e3]), v_ref_max=st.sampled_from([1e-3, 0.25, 1e3]),
+          q_tol=st.sampled_from([1e-4, 0.005, 1e3]))
+    def supervisor(self, v_max, v_ref_max, q_tol):
+        self.params.update(v_max=v_max, v_ref_max=v_ref_max, q_tol=q_tol)
+        self._tick()
+
+    # a joint sensor frozen while it reports a rate (SR-13; the hand's speed 0.1 m/s, SR-11), then at
+    # rest again; and a reference that jumps (SR-12)
+    @rule(ticks=st.integers(1, 30))
+    def frozen(self, ticks):
+        for _ in range(ticks):
+            self._tick(dq=[0.5, 0.0, 0.0])
+
+    @rule(dx=st.sampled_from([0.01, 0.3, 2.0]))
+    def jump(self, dx):
+        self._tick(x_d=[STATE["x_d"][0] - dx, STATE["x_d"][1]])
 
     @invariant()
     def reaction_is_immediate(self):

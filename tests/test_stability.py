@@ -137,7 +137,9 @@ def test_the_map_is_the_device_loop(paper_step):
     args = _args(run, 1e4)
     eq = lin.contact_equilibrium(step, run.ctrl, args, run.sc.q0)
     q0 = tuple(eq.z[:3] + np.array([0.002, -0.001, 0.003]))
-    r = hic_sym.simulate("hic", sampling="tick", python_loop=True, T=0.05, q0=q0,
+    # (the governor opened: the map's tick runs on, its reference at x_d, where the loop's first tick
+    # would start the reference from the hand, 1 mm off here)
+    r = hic_sym.simulate("hic", sampling="tick", python_loop=True, T=0.05, q0=q0, v_ref_max=1e9,
                          ref=Reference(c=tuple(args["x_d"]), c_F=tuple(args["F_d"]), w=0.0))
     F0 = r.F_e[0]
     z = np.concatenate([q0, np.zeros(3), np.tile(F0, 3), F0, np.zeros(3)])

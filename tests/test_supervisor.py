@@ -143,3 +143,36 @@ def test_the_fmus_counter_is_taken_modulo_2_16_before_the_builds_rounding(float3
         out = fmu.step(**_POSE, F_seq=float(k), reset=0.0)
         assert out["fault"] & 33 == 0, (k, out["fault"])  # neither stale (32) nor latched (1)
     fmu.close()
+
+
+def test_the_governed_path_keeps_out_of_the_hole_around_the_base():
+    """SR-12 on an arm whose first link is longer than the others together (0.5, 0.2, 0.1 m: it
+    cannot reach within 0.2 m of its base; the governor's rim 0.216 m): x_d jumps to the point
+    opposite the hand; the governed point moves towards it at most v_ref_max dt a tick and stops on
+    the rim, never entering the hole (the governor does not plan round it: a path through the hole
+    ends at its rim). The tick as a CasADi Function: the graph the C is generated from."""
+    from hic_sym.arm.model import ArmModel
+    from hic_sym.control import tick
+
+    arm = hic_sym.ArmParams.uniform_rods((0.5, 0.2, 0.1), (1.0, 1.0, 1.0))
+    fn = tick.build_tick(arm)
+    q = [0.3, 0.5, 0.5]
+    x_hand = np.array(ArmModel(arm).fk(q), dtype=float).ravel()
+    target = -x_hand * (0.3 / np.linalg.norm(x_hand))  # opposite, outside the hole
+    args = {k: fn.default_in(i) for i, k in enumerate(tick.TICK_INPUTS)}
+    i_g = tick.state_index(3, "x_g")
+    xs, points = np.zeros(tick.state_size(3)), []
+    for k in range(4000):
+        args.update(q=q, dq=[0.0] * 3, x_d=x_hand if k < 5 else target, F_seq=float(k + 1), xs=xs)
+        out = fn.call(args)
+        xs = np.array(out["xs_next"], dtype=float).ravel()
+        points.append(xs[i_g:i_g + 2].copy())
+    points = np.array(points)
+    rim = 2 * 0.5 - 0.8 + tick.REACH_MARGIN * 0.8
+    assert np.min(np.linalg.norm(points, axis=1)) >= rim * (1 - 1e-9), np.min(np.linalg.norm(points, axis=1))
+    steps = np.linalg.norm(np.diff(points, axis=0), axis=1)
+    assert steps.max() <= tick.TICK_DEFAULTS["v_ref_max"] * 1e-3 * (1 + 1e-9)
+    # it went straight towards the target, then stopped on the rim, on the line to the base
+    np.testing.assert_allclose(np.linalg.norm(points[-1]), rim, rtol=1e-9)
+    p, h = points[-1], x_hand
+    assert p[0] * h[1] - p[1] * h[0] == pytest.approx(0.0, abs=1e-9) and p @ h > 0

@@ -35,7 +35,8 @@ TICK_FNS = {"double": lambda: None,
 def closed_loop(build: str, T: float, x_d_at, F_offset_at=None, noise: float = 0.0, frozen_at: float | None = None,
                 **gains):
     """The device loop on the paper's arm in free space for T s from the paper's start at rest:
-    ``x_d_at(t, x0)`` the reference (x0 the hand's start), ``F_offset_at(t)`` a bias added to the
+    ``x_d_at(t, x0)`` the reference (x0 the hand's start; x_d, or (x_d, dx_d, ddx_d) with its
+    feed-forward, else none), ``F_offset_at(t)`` a bias added to the
     force reading (N), ``noise`` the force reading's white noise sigma (N, seeded), ``frozen_at`` the
     time from which the joint sensor returns the q and dq it read then (valid, constant). Returns the time,
     the plant's states, the true hand speeds, the hand's positions and the fault words."""
@@ -60,8 +61,9 @@ def closed_loop(build: str, T: float, x_d_at, F_offset_at=None, noise: float = 0
             F = F + F_offset_at(t)
         if frozen_at is None or t < frozen_at:
             read = s.copy()
-        out = dev.tick(q=read[:n], dq=read[n:], x_d=x_d_at(t, x0), dx_d=[0.0, 0.0], ddx_d=[0.0, 0.0], F_e=F,
-                       F_seq=k + 1)
+        ref = x_d_at(t, x0)
+        x_d, dx_d, ddx_d = ref if isinstance(ref, tuple) else (ref, np.zeros(2), np.zeros(2))
+        out = dev.tick(q=read[:n], dq=read[n:], x_d=x_d, dx_d=dx_d, ddx_d=ddx_d, F_e=F, F_seq=k + 1)
         S[k], X[k], fault[k] = s, x, int(out["fault"][0])
         speed[k] = float(np.linalg.norm(np.asarray(MODEL.J(s[:n]), dtype=float) @ s[n:]))
         s = np.asarray(plant(s=s, tau=out["tau"])["s_next"], dtype=float).ravel().copy()
@@ -155,3 +157,71 @@ def test_a_frozen_joint_sensor_latches_within_50_ms(build):
     assert np.all(fault[first[0]:] & 1)
     assert speed.max() <= 1.1 * V_MAX, speed.max()
     assert not np.any(fault[t < 0.35] & 1)  # a live sensor in motion is plausible
+
+
+
+@pytest.mark.parametrize("build", list(BUILDS))
+def test_the_governor_starts_from_the_hand_at_the_first_tick_and_after_a_latch(build):
+    """A reference 0.1 m from the hand at power-on, and again after a latch and an operator's reset:
+    the law's reference starts at the hand and moves at v_ref_max (bit 256 at once), so neither the
+    first tick nor the reset hands the law a raw 0.1 m step (the hand never reaches v_max)."""
+    step = np.array([0.0, -0.1])
+    t, S, speed, X, fault = closed_loop(build, 1.0, lambda t, x0: x0 + step)
+    assert fault[0] & tick.FAULT_REFERENCE_GOVERNED and not np.any(fault & 1), np.unique(fault)
+    assert speed.max() < V_MAX, speed.max()
+    # latched for a while (a NaN force), the reference jumping meanwhile; then a reset
+    dev = Device(tick_fn=TICK_FNS[build]())
+    q, dq = [1.0, -1.0, -1.0], [0.0, 0.0, 0.0]
+    x_hand = np.array(MODEL.fk(q), dtype=float).ravel()
+    seq = 0
+
+    def tick_(reset=False, **kw):
+        nonlocal seq
+        seq += 1
+        return dev.tick(reset=reset, **{"q": q, "dq": dq, "x_d": x_hand, "F_e": [0.0, 0.0], "F_seq": seq, **kw})
+
+    for _ in range(5):
+        tick_()
+    assert tick_(F_e=[0.0, math.nan])["latched"][0] == 1
+    for _ in range(50):  # latched; the reference moves 0.1 m away
+        tick_(x_d=x_hand + step)
+    out = tick_(reset=True, x_d=x_hand + step)
+    assert out["latched"][0] == 0 and int(out["fault"][0]) & tick.FAULT_REFERENCE_GOVERNED
+    x_g = dev.state[tick.state_index(3, "x_g"):tick.state_index(3, "x_g") + 2]
+    v_step = tick.TICK_DEFAULTS["v_ref_max"] * tick.TICK_DEFAULTS["dt"]
+    np.testing.assert_allclose(np.linalg.norm(x_g - x_hand), v_step, rtol=1e-5)  # one step from the hand
+
+
+@pytest.mark.parametrize("build", list(BUILDS))
+def test_a_reference_faster_than_v_ref_max_is_followed_at_v_ref_max(build):
+    """A circle (with its feed-forward) whose speed, 0.31 m/s, is above v_ref_max: the governed point
+    follows it at v_ref_max with its own velocity as the law's feed-forward, so nothing latches and the
+    hand moves at about v_ref_max (measured 0.27 m/s; 0.32 m/s raw). W_v = 0.1: a law that tracks (the
+    paper's W_v = 20 lags the circle and then overshoots v_max raw as well)."""
+    w, r = 2 * math.pi, 0.05
+
+    def circle(t, x0):  # from the hand, at rest, speeding up to w r = 0.31 m/s over the first 0.5 s
+        ramp = min(t / 0.5, 1.0)
+        phase = w * (t * t / 1.0 if t < 0.5 else t - 0.25)
+        dphase = w * ramp
+        c = x0 - np.array([r, 0.0])
+        u, du = np.array([math.cos(phase), math.sin(phase)]), np.array([-math.sin(phase), math.cos(phase)])
+        ddphase = w / 0.5 if t < 0.5 else 0.0
+        return c + r * u, r * du * dphase, r * (ddphase * du - dphase ** 2 * u)
+
+    t, S, speed, X, fault = closed_loop(build, 2.0, circle, W_v=[0.1] * 3)
+    assert np.mean(fault & tick.FAULT_REFERENCE_GOVERNED > 0) > 0.5  # governed most of the time
+    assert not np.any(fault & 1), np.unique(fault)
+    assert speed.max() < 1.2 * tick.TICK_DEFAULTS["v_ref_max"], speed.max()
+
+
+@pytest.mark.parametrize("build", list(BUILDS))
+def test_bit_256_only_where_the_governor_changed_a_valid_reference(build):
+    """SR-8: an invalid reference (x_d infinite, dx_d beyond its range) latches with bit 1 alone: the
+    governor changed no reference."""
+    from test_safety_spec import call
+
+    for bad in ({"x_d": [math.inf, 0.0]}, {"dx_d": [1e10, 0.0]}, {"x_d": [math.nan, 0.0]}):
+        out = call(build, **bad)
+        f = int(out["fault"][0])
+        assert f & 1 and not f & tick.FAULT_REFERENCE_GOVERNED, (bad, f)

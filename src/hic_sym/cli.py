@@ -81,7 +81,24 @@ def _metrics_line(r) -> str:
     if 0.0 in r.scenario.S:
         line += (f"; {FORCE_METRIC} {figures(rms_force_error(r))} N" if r.t[-1] > T_SETTLE
                  else f"; no force metric (the run ends by t = {T_SETTLE:g} s)")
-    return line
+    return line + _latched_words(r)
+
+
+def _latched_words(r) -> str:
+    """'; LATCHED at t = ... s (the reasons)' where the device tick latched during the run, else ''."""
+    import numpy as np
+
+    from hic_sym.control.tick import TICK_FAULT_BITS
+
+    fault = np.asarray(r.fault, dtype=float).ravel() if getattr(r, "fault", None) is not None else np.zeros(0)
+    hit = np.flatnonzero(np.isfinite(fault) & (fault.astype(np.int64) & 1 == 1)) if fault.size else []
+    if not len(hit):
+        return ""
+    k = int(hit[0])
+    # the tick's own reasons (each text says "latched"); bit 1 alone: an invalid input or result
+    why = [text for bit, text in TICK_FAULT_BITS.items() if int(fault[k]) & bit and "latched" in text]
+    why = why or [TICK_FAULT_BITS[1]]
+    return f"; LATCHED at t = {r.t[k]:.3f} s ({'; '.join(why)}): the safe torque from then on"
 
 
 def _cmd_simulate(args) -> int:
@@ -218,7 +235,8 @@ def _cmd_tune(args) -> int:
         ho = (r.robust or {}).get("held_out", {})
         print(f"  certificate: {r.certificate['verdict']}")
         if ho:
-            print(f"  held-out: {ho['diverged']} of {ho['plants']} device runs over the range diverged")
+            print(f"  held-out: {ho['diverged']} of {ho['plants']} device runs over the range diverged, "
+                  f"{ho.get('latched', 0)} latched")
     else:
         print("  tuned on the nominal model only (--nominal): no range, no certificate; 'hic-sym stability' "
               "and 'export' check these gains against the scenario's range")

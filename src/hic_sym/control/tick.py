@@ -21,8 +21,9 @@ hidden globals):
 - a corrupted state ``xs`` (an entry outside its range) is replaced by the reset state, latched (SR-7);
 - a speed limit (SR-11): the hand's speed |J(q) dq| above ``v_max`` latches (bit 128);
 - a reference governor (SR-12, ``reference_governor_expr``): x_d projected into the arm's reach and
-  moved at most ``v_ref_max`` dt a tick from the last tick's governed point (``x_g`` in ``xs``), bit
-  256 where it acts; elsewhere the law sees x_d, dx_d and ddx_d exactly;
+  moved at most ``v_ref_max`` dt a tick from the last tick's governed point (``x_g`` in ``xs``; from
+  the hand on the first tick and on the first after a latch), bit 256 where it acts; elsewhere the
+  law sees x_d, dx_d and ddx_d exactly;
 - the joint sensor's plausibility (SR-13, ``plausibility_expr``): q's steps against dq's, a leaky sum
   beyond ``q_tol`` latches (bit 512; a frozen or jumping sensor), and the safe torque then damps no rate;
 - the energy tank (``control.tank``; inputs ``tank``, ``E_t0``, ``E_t_max``, ``E_t_min``,
@@ -184,8 +185,10 @@ def build_tick(params: ArmParams | None = None, gains: ControllerGains | None = 
     F_f, F_in, F_raw = _force_filter(st["F_e"], F_f_prev, started, tick_ok, dt, f_c)
     # SR-12: the reference governor (x_d into the reach, at most v_ref_max), from the last tick's x_g
     ref_ok = all_ok(ranges_ok_expr({k: INPUT_RANGES[k] for k in ("x_d", "dx_d", "ddx_d")}, st))
+    # (an invalid q latches the tick, and the next starts from the hand again: x_g is then unspecified, finite)
     x_g, dx_g, ddx_g, governed = reference_governor_expr(params, st["x_d"], st["dx_d"], st["ddx_d"], v["x_g"],
-                                                         started * ref_ok, tp["v_ref_max"], dt, tick_ok)
+                                                         model.fk(st["q"]), started * (1 - latch), tp["v_ref_max"],
+                                                         dt, tick_ok)
     # SR-13: the joint sensor's q against its dq (a frozen or jumping sensor); where it is implausible
     # the safe torque damps no rate (a frozen dq would push the arm on)
     joints_ok = all_ok(ranges_ok_expr({k: INPUT_RANGES[k] for k in ("q", "dq")}, st))
@@ -218,20 +221,29 @@ def build_tick(params: ArmParams | None = None, gains: ControllerGains | None = 
     rate_limited = (beta < 1) * (ca.mmax(ca.fabs(tau_rl - layer.tau_law)) > 0)
     fault_out = (latched + FAULT_TORQUE_SATURATED * saturated + layer.observed
                  + FAULT_RATE_LIMITED * rate_limited * (1 - latched) + FAULT_STALE_SENSOR * stale
-                 + FAULT_OVER_SPEED * over_speed + FAULT_REFERENCE_GOVERNED * governed
+                 + FAULT_OVER_SPEED * over_speed + FAULT_REFERENCE_GOVERNED * governed * ref_ok
                  + FAULT_JOINT_IMPLAUSIBLE * implausible)
     seq_next = ca.if_else(advanced + seq_ok * (1 - started) > 0, F_seq, seq_prev)  # the first reading starts it
     reset_next = ca.if_else(reset_ok, reset, 1)  # an invalid reset counts as held high
     # the tank, once a tick (latched, the safe torque: the governed actions deliver nothing)
     E_next = _tank_update(link, E_prev, tank_p, dt, latched, tank_ok) if tank else ca.if_else(tank_ok, E_prev, 0)
     x_g_next = ca.if_else(ref_ok, x_g, v["x_g"])  # an invalid reference leaves the governor where it was
+    # every entry finite by construction, for every input (SR-1; the property and exhaustive tests check
+    # it): F_f a convex step between valid readings, or kept; tau the limited candidate or the safe
+    # torque (torque_output_expr); E_t clipped (fmin and fmax drop a NaN); the counters and flags whole
+    # numbers; x_g projected or kept; q_pred from a valid q and dq with a finite step, or kept; e_q
+    # clipped. (A state that is not: SR-7's reset state on the next tick.)
     xs_next = ca.vertcat(F_f, tau, E_next, latched, seq_next, stale_next, 1, reset_next, x_g_next, q_pred, e_q)
-    xs_next = ca.if_else(finite_expr(xs_next), xs_next, ca.DM(reset_state(n)))
-    ins = ([st[k] for k in STATE_NAMES] + [g[k] for k in GAIN_NAMES] + [tp[k] for k in TICK_PARAMS]
-           + [tk[k] for k in TANK_NAMES] + [F_seq, reset, xs])
+    outs = [tau, layer.ddq_cmd, layer.x, layer.dx, layer.Phi, layer.z, fault_out, layer.w, latched, F_f, xs_next]
+    return _tick_function(name, [st[k] for k in STATE_NAMES] + [g[k] for k in GAIN_NAMES] + [tp[k] for k in TICK_PARAMS]
+                          + [tk[k] for k in TANK_NAMES] + [F_seq, reset, xs], outs, gains)
+
+
+def _tick_function(name: str, ins: list, outs: list, gains: ControllerGains) -> ca.Function:
+    """The tick's Function: its named inputs (``TICK_INPUTS``) and outputs, the defaults of its inputs
+    (zeros for the state and the references, the arm's gains, the tick's and the tank's defaults)."""
     defaults = ([0.0] * len(STATE_NAMES) + [scalar_default(gains, k) for k in GAIN_NAMES]
                 + [TICK_DEFAULTS[k] for k in TICK_PARAMS] + TankParams().vector() + [0.0, 0.0, 0.0])
-    outs = [tau, layer.ddq_cmd, layer.x, layer.dx, layer.Phi, layer.z, fault_out, layer.w, latched, F_f, xs_next]
     return ca.Function(name, ins, outs, list(TICK_INPUTS), list(TICK_OUTPUTS), {"default_in": defaults, "cse": True})
 
 
@@ -274,7 +286,7 @@ def plausibility_expr(q, dq, q_pred_prev, e_prev, started, joints_ok, dt, dt_ok,
     dq's trapezoid, q - (q_prev + dt (dq_prev + dq) / 2), is added to a leaky sum e_q (e_q forgets at
     1 - dt / T_PLAUSIBLE a tick); |e_q| above q_tol on a joint is implausible. A sensor frozen while the
     joint moves at dq adds dt dq a tick (e_q reaches dq T_PLAUSIBLE: caught where |dq| > q_tol /
-    T_PLAUSIBLE, 0.1 rad/s at the defaults); a step of q beyond q_tol in one tick is caught at once.
+    T_PLAUSIBLE, 0.05 rad/s at the defaults); a step of q beyond q_tol in one tick is caught at once.
     ``started`` 0 or an invalid q or dq (the tick latches on it): no judgement, e_q kept (0 in the
     zero and the reset state). q_pred = q + dt dq / 2, the next tick's starting point; e_q is clipped to +-1e9 (its range)."""
     h = ca.if_else(dt_ok, dt, TICK_DEFAULTS["dt"])
@@ -288,41 +300,70 @@ def plausibility_expr(q, dq, q_pred_prev, e_prev, started, joints_ok, dt, dt_ok,
     return q_pred, e, implausible
 
 
-def reference_governor_expr(params: ArmParams, x_d, dx_d, ddx_d, x_prev, started, v_ref_max, dt, tick_ok):
-    """SR-12, the reference governor: (x_g, dx_g, ddx_g, governed). x_d projected radially onto the
-    annulus the arm reaches from its base (its outer radius (1 - REACH_MARGIN) times the links' sum;
-    its inner, where one link is longer than the others together, as much above), then moved from the
-    last tick's ``x_prev`` at most v_ref_max dt (``started`` 0: no last tick, x_d as it is). Where it
-    acts (``governed`` 1: projected, slowed, or dx_d faster than v_ref_max), no feed-forward velocity or
-    acceleration (dx_g = ddx_g = 0: the impedance pulls the hand to x_g); else x_d, dx_d and ddx_d
-    exactly. Joint limits
-    are not part of the reach: the limit barrier and bit 8 see them. ``tick_ok`` 0 (dt or v_ref_max
-    invalid: the tick latches): the defaults' v_ref_max dt."""
+def reference_governor_expr(params: ArmParams, x_d, dx_d, ddx_d, x_prev, x_hand, resume, v_ref_max, dt, tick_ok):
+    """SR-12, the reference governor: (x_g, dx_g, ddx_g, governed).
+
+    x_d is projected radially onto the annulus the arm reaches from its base (its outer radius (1 -
+    REACH_MARGIN) times the links' sum; its inner, where one link is longer than the others together,
+    as much above), then moved at most v_ref_max dt from the tick's start point: the last tick's
+    governed point ``x_prev`` where ``resume`` is 1 (a running, unlatched tick), else the hand
+    ``x_hand`` (the first tick, and the first after a latch: the law never starts from a jump). Where
+    it acts (``governed`` 1: projected, slowed, or dx_d faster than v_ref_max) the law's feed-forward
+    velocity is the governed point's own where it moves (its step over dt), else 0, and its
+    feed-forward acceleration 0; elsewhere x_d, dx_d and ddx_d exactly. Joint limits are not part of
+    the reach: the limit barrier and bit 8 see them.
+
+    Parameters
+    ----------
+    params : ArmParams
+        The arm (its lengths and base, m).
+    x_d, dx_d, ddx_d : casadi.SX
+        The reference (m, m/s, m/s^2).
+    x_prev, x_hand : casadi.SX
+        The last governed point and the hand's position now (m).
+    resume : casadi.SX
+        1 to move on from ``x_prev``, 0 to start from ``x_hand``.
+    v_ref_max : casadi.SX
+        The governor's speed (m/s).
+    dt : casadi.SX
+        The tick period (s).
+    tick_ok : casadi.SX
+        0 where a tick parameter is invalid (the tick latches): the defaults' v_ref_max dt then."""
     lengths = list(params.lengths)
     r_out = (1 - REACH_MARGIN) * sum(lengths)
     r_in = max(0.0, 2 * max(lengths) - sum(lengths))
     r_in = r_in + REACH_MARGIN * sum(lengths) if r_in > 0 else 0.0
     base = ca.DM(params.base)
-    d = x_d - base
+    x_p, outside = _into_reach(x_d, base, r_out, r_in)
+    lim = ca.if_else(tick_ok, v_ref_max * dt, TICK_DEFAULTS["v_ref_max"] * TICK_DEFAULTS["dt"])
+    x_start = ca.if_else(resume, x_prev, x_hand)
+    move = x_p - x_start
+    dist2 = ca.sumsqr(move)
+    slowed = dist2 > lim * lim
+    k = lim / ca.sqrt(dist2)  # (dist2 > lim^2 > 0 where it is used)
+    x_g = ca.if_else(slowed, x_start + move * k, x_p)
+    if r_in > 0:  # a straight step may cut across the hole around the base: back onto its rim
+        x_g = _into_reach(x_g, base, r_out, r_in)[0]
+    # (an invalid v_ref_max latches the tick: what it makes of dx_d never reaches the arm)
+    fast = ca.sumsqr(dx_d) > v_ref_max * v_ref_max
+    governed = (outside + slowed + fast) > 0
+    dx_g = ca.if_else(slowed, move * (k / dt), ca.if_else(governed, ca.DM.zeros(2), dx_d))
+    return x_g, dx_g, ca.if_else(governed, ca.DM.zeros(2), ddx_d), governed
+
+
+def _into_reach(x, base, r_out: float, r_in: float):
+    """(x projected radially into the annulus r_in <= |x - base| <= r_out, 1 where it moved)."""
+    d = x - base
     rr = ca.sumsqr(d)
     r = ca.sqrt(rr)
     outside = rr > r_out * r_out
-    x_p = ca.if_else(outside, base + d * (r_out / r), x_d)  # (r > r_out > 0 where it is taken)
-    if r_in > 0:  # the hole around the base: onto its rim (x_d on the base: along x)
+    x_p = ca.if_else(outside, base + d * (r_out / r), x)  # (r > r_out > 0 where it is taken)
+    if r_in > 0:  # the hole around the base: onto its rim (x on the base: along x)
         inside = rr < r_in * r_in
         rim = ca.if_else(r > 0, d * (r_in / ca.fmax(r, 1e-30)), ca.DM([r_in, 0.0]))
         x_p = ca.if_else(inside, base + rim, x_p)
         outside = outside + inside
-    lim = ca.if_else(tick_ok, v_ref_max * dt, TICK_DEFAULTS["v_ref_max"] * TICK_DEFAULTS["dt"])
-    move = x_p - x_prev
-    dist2 = ca.sumsqr(move)
-    slowed = started * (dist2 > lim * lim)
-    x_g = ca.if_else(slowed, x_prev + move * (lim / ca.sqrt(dist2)), x_p)
-    # (an invalid v_ref_max latches the tick: what it makes of dx_d never reaches the arm)
-    governed = (outside + slowed + (ca.sumsqr(dx_d) > v_ref_max * v_ref_max)) > 0
-    zero = ca.DM.zeros(2)
-    dx_g, ddx_g = ca.if_else(governed, zero, dx_d), ca.if_else(governed, zero, ddx_d)
-    return x_g, dx_g, ddx_g, governed
+    return x_p, outside
 
 
 def _tank_inputs(tk: dict, E_state, started):

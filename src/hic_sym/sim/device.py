@@ -50,6 +50,8 @@ class Device:
         from hic_sym.sim.library import c_function
 
         vals = check_tick_params(**{k: getattr(self, k) for k in TICK_PARAMS})
+        for k, v in vals.items():  # kept as the floats the tick gets (a "0.3" given is 0.3)
+            setattr(self, k, v)
         if self.config is not None and not isinstance(self.config, BuildConfig):
             raise ValueError(f"config must be a BuildConfig or None, got {type(self.config).__name__}")
         self._fn = c_function("hic_tick", self.config) if self.tick_fn is None else self.tick_fn

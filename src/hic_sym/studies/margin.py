@@ -185,9 +185,11 @@ holds both is the result (the corners and 16 draws are what IPOPT sees: a point 
 
 def held_out_check(scenario, jla: bool, tests: list, sim_kw: dict, tuned: dict, t_settle: float, seed: int) -> dict:
     """The tuned gains on held-out runs (``tests``: one dict of overrides each; ``stability.draws_metrics``):
-    {"plants" (how many runs), "seed", "diverged", "p95_tracking_mm", "p95_force_err_N"}."""
+    {"plants" (how many runs), "seed", "diverged", "latched" (the tick's supervisor stopped the run: the
+    hand above v_max, a joint past its margin...), "p95_tracking_mm", "p95_force_err_N"}."""
     m = draws_metrics(scenario, jla, tests, t_settle=t_settle, **{**sim_kw, **tuned})
-    return {"plants": m["runs"], "seed": seed, "diverged": m["diverged"], "p95_tracking_mm": m["p95_tracking_mm"],
+    return {"plants": m["runs"], "seed": seed, "diverged": m["diverged"], "latched": m["latched"],
+            "p95_tracking_mm": m["p95_tracking_mm"],
             "p95_force_err_N": m["p95_force_err_N"]}
 
 
@@ -195,7 +197,7 @@ def range_pick(tuner, margin: float, x0, tuned_of, certify, check):
     """(x, J, certificate summary, held-out check) of the first of the ``RANGE_CANDIDATES`` cheapest
     points the tuner saw (``cost.LogSpaceTuner.metrics``) that hold the margin at the corners (the
     screened start among them) whose gains (``tuned_of(x)``) hold the whole range (``certify``: a
-    ``StabilityMap``) and diverge in none of the held-out runs (``check``, or None); where none does,
+    ``StabilityMap``) and diverge or latch in none of the held-out runs (``check``, or None); where none does,
     the list of what each candidate failed, in words."""
     held = sorted((m["J"], key) for key, m in tuner.metrics.items()
                   if math.isfinite(m.get("J", math.inf)) and m.get("rho", math.inf) < 1.0 - margin)
@@ -209,8 +211,9 @@ def range_pick(tuner, margin: float, x0, tuned_of, certify, check):
             failed.append(f"J = {J:.4g}: {cert.why()}")
             continue
         result = check(tuned) if check is not None else None
-        if result and result["diverged"]:
-            failed.append(f"J = {J:.4g}: {result['diverged']} of {result['plants']} held-out device runs diverged")
+        if result and (result["diverged"] or result.get("latched")):
+            failed.append(f"J = {J:.4g}: of {result['plants']} held-out device runs {result['diverged']} diverged and "
+                          f"{result.get('latched', 0)} latched")
             continue
         return x, float(J), cert.summary(), result
     return failed

@@ -31,7 +31,7 @@ from hic_sym.sim.step_size import held
 from hic_sym.studies.linearize import STEP_INPUTS, device_step, fixed_point, path_points, point_args, rest_poses
 
 __all__ = ["PointResult", "StabilityMap", "stability_map", "settles", "monte_carlo", "draws_metrics", "check_margin",
-           "mode_words", "DEFAULT_MARGIN", "SETTLE_FLOOR", "EXCLUDE_BAND", "SETTLE_VELOCITY_S"]
+           "mode_words", "DEFAULT_MARGIN", "SETTLE_FLOOR", "EXCLUDE_BAND", "SETTLE_VELOCITY_S", "SUPERVISOR_OPEN"]
 
 
 DEFAULT_MARGIN = 0.001
@@ -303,6 +303,9 @@ def settles(scenario, jla: bool, points: list, base: ArmParams, env: Environment
     if batch:
         common = {k: v for k, v in overrides.items()
                   if k not in ("q0", "dq0", "K_e", "B_e", "F_delay", "plant", "ref", "dtau_max")}
+        # the check is of the prediction, the law's loop: the tick's supervisor limits (SR-11, SR-13)
+        # opened, so that a run that grows is seen growing rather than stopped by a latch
+        common.update({k: 1e9 for k in SUPERVISOR_OPEN})
         # the step-size guard warns for the range's stiff walls (RK4 at h with ~6 steps a contact period):
         # the map linearized is that same RK4 step, so prediction and simulation model one plant; the
         # map's notes say so once instead of a warning a run
@@ -335,21 +338,26 @@ def settles(scenario, jla: bool, points: list, base: ArmParams, env: Environment
     return out
 
 
+SUPERVISOR_OPEN = ("v_max", "q_tol")
+"""The tick's supervisor parameters the map's check by simulation opens (to 1e9, their ranges' top)."""
+
+
 def draws_metrics(scenario, jla: bool, draws: list, threads: int = 2, t_settle: float | None = None,
                   **overrides) -> dict:
     """The scenario's runs over ``draws`` (one dict of overrides each, on top of ``overrides``), their
     metrics reduced in the generated loop (``simulate_batch(..., metrics=True)``, uncertain plant):
-    {"runs", "diverged" (how many), "latched" (how many of the others latched), "tracking_mm" and
-    "force_err_N" (each run's tracking metric and
-    force metric from t_settle, NaN where it diverged), ``p50_<metric>`` and ``p95_<metric>`` over the runs that did
-    not diverge}. The step-size guard's warnings for the stiff walls are kept out (``settles``)."""
+    {"runs", "diverged" (how many), "latched" (how many of the others latched: the tick's supervisor
+    stopped them), "tracking_mm" and "force_err_N" (each run's tracking metric and force metric from
+    t_settle, NaN where it diverged or latched), ``p50_<metric>`` and ``p95_<metric>`` over the runs
+    that did neither}. The step-size guard's warnings for the stiff walls are kept out (``settles``)."""
     with held():
         runs = simulate_batch(scenario, draws, jla=jla, uncertain_plant=True, on_divergence="keep", metrics=True,
                               threads=threads, t_settle=t_settle, **{k: v for k, v in overrides.items() if k != "plant"})
-    ok = [r.diverged is None for r in runs]
+    finished = [r.diverged is None for r in runs]
     # a run whose tick latched (bit 1: its safe torque took over, e.g. the hand above v_max) did not do its task
-    latched = [k and int(r.faults) & 1 == 1 for r, k in zip(runs, ok)]
-    out = {"runs": len(runs), "diverged": int(len(runs) - sum(ok)), "latched": int(sum(latched)),
+    latched = [k and int(r.faults) & 1 == 1 for r, k in zip(runs, finished)]
+    ok = [k and not lt for k, lt in zip(finished, latched)]
+    out = {"runs": len(runs), "diverged": int(len(runs) - sum(finished)), "latched": int(sum(latched)),
            "tracking_mm": np.array([r.tracking * 1e3 if k else math.nan for r, k in zip(runs, ok)]),
            "force_err_N": np.array([r.force_rms if k else math.nan for r, k in zip(runs, ok)])}
     for name in ("tracking_mm", "force_err_N"):

@@ -78,7 +78,7 @@ from hic_sym.studies.cost import (  # noqa: F401 (part of tuning's API)
     tuned_run_warnings,
 )
 from hic_sym.studies.margin import MarginConstraints, held_out_check, range_pick, range_samples, screen
-from hic_sym.studies.stability import DEFAULT_MARGIN, check_margin, stability_map
+from hic_sym.studies.stability import DEFAULT_MARGIN, SUPERVISOR_OPEN, check_margin, stability_map
 
 __all__ = ["TuneError", "LogSpaceTuner", "TuneResult", "load_overrides", "tune", "RANGE_FAILURES"]
 
@@ -322,7 +322,11 @@ def tune(scenario="hic", jla: bool = True, free=("W_v", "B_d", "K_d", "M_d"), bo
         raise ValueError(f"impedance_hz must be a positive number (Hz), got {impedance_hz!r}")
     base = next((overrides[k] for k in ("plant", "ctrl") if overrides.get(k) is not None), ArmParams.paper())
     plants = sample_plants(base, int(robust), seed) if robust and env is None else None
-    run = prepare(scenario, jla, {k: v for k, v in overrides.items() if not (robust and k == "plant")},
+    # the cost's runs: the device loop with its supervisor's limits opened (SUPERVISOR_OPEN, unless
+    # given), so that IPOPT sees the law's cost rather than a latch's step; the held-out check, the
+    # certificate and the metrics reported run the device as it is, the supervisor on
+    costed = {**({k: 1e9 for k in SUPERVISOR_OPEN} if overrides.get("sampling") == "tick" else {}), **overrides}
+    run = prepare(scenario, jla, {k: v for k, v in costed.items() if not (robust and k == "plant")},
                   uncertain_plant=bool(robust))
     t_settle = check_t_settle(t_settle, run.N * float(np.ravel(run.args["h"])[0]))
     check_start_pose(run)  # before the cost's code is generated
