@@ -19,7 +19,7 @@ hidden globals):
 - a stale-sensor watchdog (SR-6): ``F_seq`` is the sensor's counter modulo 2^16 (0..65535); a reading
   whose counter has not stepped forward for ``k_stale`` ticks is a fault (bit 32);
 - a corrupted state ``xs`` (an entry outside its range) is replaced by the reset state, latched (SR-7);
-- a speed limit (SR-11): the hand's speed |J(q) dq| above ``v_max`` latches (bit 128);
+- a speed limit (SR-11): the hand's speed ``|J(q) dq|`` above ``v_max`` latches (bit 128);
 - a reference governor (SR-12, ``reference_governor_expr``): x_d projected into the arm's reach and
   moved at most ``v_ref_max`` dt a tick from the last tick's governed point (``x_g`` in ``xs``; from
   the hand on the first tick and on the first after a latch), bit 256 where it acts; elsewhere the
@@ -284,8 +284,8 @@ def _force_filter(F_e, F_f_prev, started, tick_ok, dt, f_c):
 def plausibility_expr(q, dq, q_pred_prev, e_prev, started, joints_ok, dt, dt_ok, q_tol, tol_ok):
     """SR-13, the joint sensor's plausibility: (q_pred, e_q, implausible). Each tick, q's step against
     dq's trapezoid, q - (q_prev + dt (dq_prev + dq) / 2), is added to a leaky sum e_q (e_q forgets at
-    1 - dt / T_PLAUSIBLE a tick); |e_q| above q_tol on a joint is implausible. A sensor frozen while the
-    joint moves at dq adds dt dq a tick (e_q reaches dq T_PLAUSIBLE: caught where |dq| > q_tol /
+    1 - dt / T_PLAUSIBLE a tick); ``|e_q|`` above q_tol on a joint is implausible. A sensor frozen while the
+    joint moves at dq adds dt dq a tick (e_q reaches dq T_PLAUSIBLE: caught where ``|dq|`` > q_tol /
     T_PLAUSIBLE, 0.05 rad/s at the defaults); a step of q beyond q_tol in one tick is caught at once.
     ``started`` 0 or an invalid q or dq (the tick latches on it): no judgement, e_q kept (0 in the
     zero and the reset state). q_pred = q + dt dq / 2, the next tick's starting point; e_q is clipped to +-1e9 (its range)."""
@@ -352,7 +352,7 @@ def reference_governor_expr(params: ArmParams, x_d, dx_d, ddx_d, x_prev, x_hand,
 
 
 def _into_reach(x, base, r_out: float, r_in: float):
-    """(x projected radially into the annulus r_in <= |x - base| <= r_out, 1 where it moved)."""
+    """(x projected radially into the annulus r_in <= ``|x - base|`` <= r_out, 1 where it moved)."""
     d = x - base
     rr = ca.sumsqr(d)
     r = ca.sqrt(rr)
