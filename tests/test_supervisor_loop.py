@@ -96,8 +96,8 @@ def test_an_unreachable_reference_is_projected_and_slowed(build):
 def test_a_reference_step_is_slowed_to_v_ref_max(build):
     """A 0.1 m step of x_d at t = 0.2 s (reachable), the paper's gains: raw (the governor's speed
     opened to 1e6 m/s) the hand passes v_max and the tick latches (SR-11); governed, the law's reference
-    moves at v_ref_max, the hand never passes v_max (measured 0.35 m/s), nothing latches, and the hand
-    ends within 5 mm of the target (measured 1.8 mm: the paper's W_v leaves a small error)."""
+    moves at v_ref_max, the hand never passes v_max (measured 0.37 m/s), nothing latches, and the hand
+    ends within 5 mm of the target (measured 1.7 mm: the paper's W_v leaves a small error)."""
     step = np.array([0.0, -0.1])
 
     def ref(t, x0):
@@ -147,7 +147,7 @@ def test_force_noise_of_3_n_in_free_space_never_latches(build):
 def test_a_frozen_joint_sensor_latches_within_50_ms(build):
     """q and dq frozen (valid, in range, constant) from t = 0.35 s during a 0.1 m reach: before SR-13
     the torque was held for 1.95 s and the hand ran to 2.4 m/s. Now the plausibility sum (q's steps
-    against dq's) latches it within 50 ms (bit 512, measured 28 ms), and the safe torque damps no frozen
+    against dq's) latches it within 50 ms (bit 512, measured 15 ms, the hand at 0.24 m/s), and the safe torque damps no frozen
     rate (the paper's arm is horizontal: no torque), so the hand coasts: never faster than v_max + 10 %."""
     t, S, speed, X, fault = closed_loop(build, 1.5, lambda t, x0: x0 if t < 0.2 else x0 + np.array([0.0, -0.1]),
                                         frozen_at=0.35)
