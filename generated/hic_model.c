@@ -1537,4 +1537,4 @@ CASADI_SYMBOL_EXPORT int hic_energy_work_bytes(casadi_int *sz_arg, casadi_int* s
 
 /* hic_sym: SHA-256 of the inputs these sources were generated from */
 CASADI_SYMBOL_EXPORT const char* hic_model_source_hash(void);
-const char* hic_model_source_hash(void) { return "c6524428f21415b80f06d6dba416723e84914bc75fb0bf310707a0c6a0f70873"; }
+const char* hic_model_source_hash(void) { return "de994794a58ed4b37c507839cab0925e9211d69ddcfebef110510abce07eb01b"; }

@@ -473,6 +473,7 @@ def test_property_every_input(build, args):
     # SR-12: the governed point carried, and bit 256 where the governor changed a valid reference
     if exp.governed is not None:  # (None: an invalid q where the governor starts from the hand)
         assert bool(int(out["fault"][0]) & tick.FAULT_REFERENCE_GOVERNED) == exp.governed, (build, exp)
+        # float32: a point of O(0.5 m) after a square root and a division, 6e-8 relative each: 1e-6 m
         np.testing.assert_allclose(out["xs_next"][XS(N, "x_g"):XS(N, "x_g") + 2], exp.x_g, rtol=RTOL[build],
                                    atol=1e-6 if build == "float32" else 1e-12)
     assert bool(int(out["fault"][0]) & tick.FAULT_OVER_SPEED) == exp.over_speed, (build, exp)  # SR-11

@@ -169,6 +169,7 @@ def test_the_governed_path_keeps_out_of_the_hole_around_the_base():
         points.append(xs[i_g:i_g + 2].copy())
     points = np.array(points)
     rim = 2 * 0.5 - 0.8 + tick.REACH_MARGIN * 0.8
+    # (1e-9 relative: the double graph's rounding of a projection, a few ulp)
     assert np.min(np.linalg.norm(points, axis=1)) >= rim * (1 - 1e-9), np.min(np.linalg.norm(points, axis=1))
     steps = np.linalg.norm(np.diff(points, axis=0), axis=1)
     assert steps.max() <= tick.TICK_DEFAULTS["v_ref_max"] * 1e-3 * (1 + 1e-9)

@@ -88,6 +88,7 @@ def _latched_words(r) -> str:
     """'; LATCHED at t = ... s (the reasons)' where the device tick latched during the run, else ''."""
     import numpy as np
 
+    from hic_sym.control.law import decode_fault
     from hic_sym.control.tick import TICK_FAULT_BITS
 
     fault = np.asarray(r.fault, dtype=float).ravel() if getattr(r, "fault", None) is not None else np.zeros(0)
@@ -96,7 +97,7 @@ def _latched_words(r) -> str:
         return ""
     k = int(hit[0])
     # the tick's own reasons (each text says "latched"); bit 1 alone: an invalid input or result
-    why = [text for bit, text in TICK_FAULT_BITS.items() if int(fault[k]) & bit and "latched" in text]
+    why = [text for text in decode_fault(int(fault[k]), TICK_FAULT_BITS) if "latched" in text]
     why = why or [TICK_FAULT_BITS[1]]
     return f"; LATCHED at t = {r.t[k]:.3f} s ({'; '.join(why)}): the safe torque from then on"
 

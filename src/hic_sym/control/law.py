@@ -98,10 +98,11 @@ FAULT_BITS = {
 }
 
 
-def decode_fault(fault) -> list[str]:
-    """The descriptions of the bits set in a fault value."""
+def decode_fault(fault, bits: dict | None = None) -> list[str]:
+    """The descriptions of the bits set in a fault value, from ``bits`` (bit to text; None: the law's
+    ``FAULT_BITS``; the device tick's are ``control.tick.TICK_FAULT_BITS``)."""
     f = int(fault)
-    return [text for bit, text in FAULT_BITS.items() if f & bit]
+    return [text for bit, text in (FAULT_BITS if bits is None else bits).items() if f & bit]
 
 
 def gain_symbols(n: int) -> dict[str, ca.SX]:

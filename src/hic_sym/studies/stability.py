@@ -17,11 +17,13 @@ from __future__ import annotations
 import math
 import time
 from dataclasses import dataclass
+from types import MappingProxyType
 
 import numpy as np
 
 from hic_sym.arm.params import ArmParams
 from hic_sym.control.law import GAIN_NAMES
+from hic_sym.control.ranges import GAIN_MAX
 from hic_sym.control.tick import TICK_PARAMS
 from hic_sym.sim.env_range import EnvironmentRange
 from hic_sym.sim.references import Reference
@@ -305,7 +307,7 @@ def settles(scenario, jla: bool, points: list, base: ArmParams, env: Environment
                   if k not in ("q0", "dq0", "K_e", "B_e", "F_delay", "plant", "ref", "dtau_max")}
         # the check is of the prediction, the law's loop: the tick's supervisor limits (SR-11, SR-13)
         # opened, so that a run that grows is seen growing rather than stopped by a latch
-        common.update({k: 1e9 for k in SUPERVISOR_OPEN})
+        common.update(SUPERVISOR_OPEN)
         # the step-size guard warns for the range's stiff walls (RK4 at h with ~6 steps a contact period):
         # the map linearized is that same RK4 step, so prediction and simulation model one plant; the
         # map's notes say so once instead of a warning a run
@@ -338,8 +340,10 @@ def settles(scenario, jla: bool, points: list, base: ArmParams, env: Environment
     return out
 
 
-SUPERVISOR_OPEN = ("v_max", "q_tol")
-"""The tick's supervisor parameters the map's check by simulation opens (to 1e9, their ranges' top)."""
+SUPERVISOR_OPEN = MappingProxyType({"v_max": GAIN_MAX, "q_tol": GAIN_MAX})
+"""The tick's supervisor limits opened (to their ranges' top): the overrides with which a study of the
+law on the device loop (the map's check by simulation, the tuner's cost, a notebook's study of the
+filter) keeps the speed limit (SR-11) and the joint sensor's plausibility (SR-13) from latching."""
 
 
 def draws_metrics(scenario, jla: bool, draws: list, threads: int = 2, t_settle: float | None = None,

@@ -325,7 +325,7 @@ def tune(scenario="hic", jla: bool = True, free=("W_v", "B_d", "K_d", "M_d"), bo
     # the cost's runs: the device loop with its supervisor's limits opened (SUPERVISOR_OPEN, unless
     # given), so that IPOPT sees the law's cost rather than a latch's step; the held-out check, the
     # certificate and the metrics reported run the device as it is, the supervisor on
-    costed = {**({k: 1e9 for k in SUPERVISOR_OPEN} if overrides.get("sampling") == "tick" else {}), **overrides}
+    costed = {**(SUPERVISOR_OPEN if overrides.get("sampling") == "tick" else {}), **overrides}
     run = prepare(scenario, jla, {k: v for k, v in costed.items() if not (robust and k == "plant")},
                   uncertain_plant=bool(robust))
     t_settle = check_t_settle(t_settle, run.N * float(np.ravel(run.args["h"])[0]))
