@@ -1730,4 +1730,4 @@ CASADI_SYMBOL_EXPORT int hic_tick_work_bytes(casadi_int *sz_arg, casadi_int* sz_
 
 /* hic_sym: SHA-256 of the inputs these sources were generated from */
 CASADI_SYMBOL_EXPORT const char* hic_tick_source_hash(void);
-const char* hic_tick_source_hash(void) { return "de994794a58ed4b37c507839cab0925e9211d69ddcfebef110510abce07eb01b"; }
+const char* hic_tick_source_hash(void) { return "6efb71e1e51c78f8f56680add92ae756109b69f9fe868dd41c52f9af709c9ad3"; }

@@ -14,8 +14,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from hic_sym.control.gain_spec import GAIN_RANGES
 from hic_sym.control.ranges import (
-    GAIN_RANGES,
     INPUT_RANGES,
     SEQ_MODULUS,
     STATE_RANGES,

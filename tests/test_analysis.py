@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 import hic_sym
-from hic_sym.studies import analysis
+from hic_sym.studies import analysis, workspace
 
 P = hic_sym.ArmParams.paper()
 
@@ -66,7 +66,7 @@ def test_projection_failure_is_an_error(monkeypatch):
         def stats(self):
             return {"success": False, "return_status": "Maximum_Iterations_Exceeded"}
 
-    monkeypatch.setattr(analysis, "projector", lambda params: Failing())
+    monkeypatch.setattr(workspace, "projector", lambda params: Failing())
     with pytest.raises(analysis.ProjectionError, match=r"points\[0\].*Maximum_Iterations_Exceeded"):
         analysis.path_distance_to_workspace(P, np.array([[0.4, 0.2]]))
 

@@ -309,3 +309,17 @@ def test_the_device_tick_snippet_in_the_docs_has_the_ticks_sizes():
     assert f"arg[{f.index_in('xs')}] = xs; res[{f.index_out('xs_next')}] = xs_next" in page
     assert f"if (*res[{f.index_out('latched')}])" in page
     assert f"({state_size(3)} doubles or floats for the paper's arm" in page
+
+
+def test_docs_c_interfaces_are_the_generated_ones():
+    """docs/simulate.md prints each generated unit's C interface (inputs and outputs in order, with
+    their sizes) as ``codegen.export.c_interface`` draws it from the Function: the page cannot drift."""
+    from hic_sym.codegen.export import c_interface
+    from hic_sym.control.law import build_controller
+    from hic_sym.control.tick import build_tick
+
+    page = (Path(__file__).resolve().parents[1] / "docs" / "simulate.md").read_text()
+    for fn in (build_controller(), build_tick()):
+        ins, outs = c_interface(fn)
+        assert f"`{ins}`" in page and f"`{outs}`" in page, f"docs/simulate.md's {fn.name()} interface is stale"
+

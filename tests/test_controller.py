@@ -7,7 +7,7 @@ import pytest
 import hic_sym
 from conftest import random_states
 from hic_sym import ArmModel, ArmParams
-from hic_sym.control.law import jla_cost_expr, null_vector_expr
+from hic_sym.control.tasks import jla_cost_expr, null_vector_expr
 
 P = ArmParams.paper()
 MODEL = ArmModel(P)
@@ -35,7 +35,7 @@ def test_jla_cost_values():
 def test_additional_task_closed_form_is_the_ad_one(params):
     """z, J_c and dJ_c/dt dq written out for n = 3 equal CasADi's AD of z = N^T grad Phi (the general
     null basis, and J from the model), and J_c equals central differences of z."""
-    from hic_sym.control.law import additional_task_expr
+    from hic_sym.control.tasks import additional_task_expr
 
     model = ArmModel(params)
     q, dq = ca.SX.sym("q", 3), ca.SX.sym("dq", 3)

@@ -21,6 +21,9 @@ EXPECT = {
     "certify_gains.py": ["the paper's gains: does NOT hold", "range-tuned gains: holds"],
     "export_and_call_from_c.py": ["C tick torque"],
     "sweep_walls.py": ["K_e    1e+05 N/m", "stiffer impedance"],
+    "tune_for_the_device.py": ["cost J 747 ->", "paper's gains: certificate does NOT hold", "tuned gains: certificate holds",
+                               "0 of 200 diverged, 0 latched"],
+    "identify_from_a_log.py": ["joint_log.csv: 30000 samples over 30.0 s: 13 base parameters", "every error within 3 std"],
 }
 
 

@@ -391,8 +391,8 @@ def test_vector_gains_of_any_entries_are_start_values(tmp_path):
 
 def test_docs_fmu_table_is_the_code_table():
     """docs/fmu.md's variable table equals the one drawn from the variables the FMU is built with
-    (value references, starts, ranges, units): regenerate it with codegen.fmu.docs_table()."""
-    from hic_sym.codegen.fmu import docs_table
+    (value references, starts, ranges, units): regenerate it with codegen.fmu_variables.docs_table()."""
+    from hic_sym.codegen.fmu_variables import docs_table
 
     page = (Path(__file__).resolve().parents[1] / "docs" / "fmu.md").read_text()
-    assert docs_table() in page, "docs/fmu.md's variable table is stale: paste codegen.fmu.docs_table() there"
+    assert docs_table() in page, "docs/fmu.md's variable table is stale: paste codegen.fmu_variables.docs_table() there"

@@ -2,7 +2,7 @@
 function), not from what happens to be imported: imports run one way, down a fixed order of layers
 (parameters, symbols, Functions, generated C, the loaded library, results, studies, pictures,
 the target's verification, bench, cli); no circle; no ``_private`` name imported across modules (tests included); no module
-over ~450 lines and no function over ~80 lines outside the listed exceptions. Run as a script
+over 400 lines and no function over ~80 lines outside the listed exceptions. Run as a script
 (``python tests/test_imports.py``) it prints the import graph by layer (docs/architecture.md)."""
 
 import ast
@@ -16,49 +16,148 @@ TESTS = Path(__file__).resolve().parent
 
 # the order: a module may import only modules before it (wing __init__ files hold docstrings only)
 ORDER = (
-    "progress", "control.ranges", "arm.params", "arm.export", "arm.urdf", "control.gains", "sim.environment",
-    "sim.env_range", "sim.references", "sim.scenarios", "sim.scenario_file",
-    "arm.model", "arm.regressor", "control.tank", "control.law", "control.tick", "sim.metrics", "sim.closed_loop",
-    "sim.device_horizon", "codegen.float32", "codegen.build", "codegen.export", "codegen.fmu", "codegen.fmu_plant",
+    "errors",
+    "layout",
+    "progress",
+    "control.ranges",
+    "control.gain_spec",
+    "arm.params",
+    "arm.export",
+    "arm.urdf_tree",
+    "arm.urdf",
+    "control.gains",
+    "sim.environment",
+    "sim.env_range",
+    "sim.references",
+    "sim.scenarios",
+    "sim.scenario_file",
+    "arm.model",
+    "arm.regressor",
+    "control.tank",
+    "control.tasks",
+    "control.law",
+    "control.supervisor",
+    "control.tick",
+    "sim.metrics",
+    "sim.plant",
+    "sim.closed_loop",
+    "sim.device_horizon",
+    "codegen.compiler",
+    "codegen.float32",
+    "codegen.build",
+    "codegen.export",
+    "codegen.fmu_variables",
+    "codegen.fmu",
+    "codegen.fmu_plant",
     "codegen.target",
-    "codegen.pil", "codegen.runtime",
-    "sim.library", "sim.step_size", "sim.runs", "sim.batch", "sim.device", "sim.simulate",
-    "studies.paper", "studies.analysis", "studies.cost", "studies.callbacks", "studies.closed_forms",
-    "studies.linearize", "studies.stability", "studies.margin", "studies.tuning", "studies.spec", "studies.sweep",
-    "studies.logs", "studies.identify", "studies.excite",
-    "viz.animation", "viz.plots", "viz.explorer",
-    "target.pil_run", "target.report", "target",
-    "bench.timing", "bench.oracle", "bench.loops", "bench.peers", "bench.ops", "bench.suite", "bench.floor",
-    "bench.throughput", "bench.report", "bench",
-    "options", "cli", "", "__main__",
+    "codegen.pil",
+    "codegen.runtime",
+    "sim.library",
+    "sim.step_size",
+    "sim.results",
+    "sim.overrides",
+    "sim.runs",
+    "sim.batch",
+    "sim.device",
+    "sim.simulate",
+    "studies.paper",
+    "studies.workspace",
+    "studies.analysis",
+    "studies.cost",
+    "studies.callbacks",
+    "studies.closed_forms",
+    "studies.linearize",
+    "studies.stability",
+    "studies.margin",
+    "studies.tune_result",
+    "studies.tuning",
+    "studies.spec",
+    "studies.sweep",
+    "studies.logs",
+    "studies.identify",
+    "studies.excite",
+    "viz.animation",
+    "viz.plots",
+    "viz.explorer",
+    "target.pil_run",
+    "target.report",
+    "target",
+    "bench.timing",
+    "bench.oracle",
+    "bench.loops",
+    "bench.peers",
+    "bench.ops",
+    "bench.suite",
+    "bench.floor",
+    "bench.throughput",
+    "bench.report",
+    "bench",
+    "staging",
+    "options",
+    "commands_run", "commands_device", "cli",
+    "",
+    "__main__",
 )
-LAYER = {"progress": "parameters", "control.ranges": "parameters", "arm.params": "parameters", "control.gains": "parameters",
-         "sim.environment": "parameters, symbols", "sim.env_range": "parameters", "sim.references": "parameters, symbols",
-         "sim.scenarios": "parameters",
-         "sim.scenario_file": "parameters", "arm.model": "symbols", "arm.regressor": "symbols", "arm.export": "parameters",
-         "arm.urdf": "parameters", "control.tank": "symbols", "control.law": "symbols", "control.tick": "symbols",
-         "sim.closed_loop": "symbols", "sim.metrics": "symbols", "sim.device_horizon": "symbols",
-         "codegen.float32": "generated C",
-         "codegen.build": "generated C", "codegen.export": "generated C", "codegen.fmu": "generated C",
-         "codegen.fmu_plant": "generated C",
-         "codegen.runtime": "loaded library", "codegen.target": "generated C", "codegen.pil": "generated C",
-         "sim.library": "loaded library",
-         "sim.step_size": "results", "sim.runs": "results", "sim.batch": "results", "sim.device": "results", "sim.simulate": "results",
-         "options": "cli",
-         "target.pil_run": "the target's verification", "target.report": "the target's verification",
-         "target": "the target's verification"}
+LAYER = {
+    "errors": "parameters",
+    "layout": "parameters",
+    "progress": "parameters",
+    "control.ranges": "parameters",
+    "control.gain_spec": "parameters",
+    "arm.params": "parameters",
+    "control.gains": "parameters",
+    "sim.environment": "parameters, symbols",
+    "sim.env_range": "parameters",
+    "sim.references": "parameters, symbols",
+    "sim.scenarios": "parameters",
+    "sim.scenario_file": "parameters",
+    "arm.model": "symbols",
+    "arm.regressor": "symbols",
+    "arm.export": "parameters",
+    "arm.urdf_tree": "parameters",
+    "arm.urdf": "parameters",
+    "control.tank": "symbols",
+    "control.tasks": "symbols",
+    "control.law": "symbols",
+    "control.supervisor": "symbols",
+    "control.tick": "symbols",
+    "sim.plant": "symbols",
+    "sim.closed_loop": "symbols",
+    "sim.metrics": "symbols",
+    "sim.device_horizon": "symbols",
+    "codegen.compiler": "generated C",
+    "codegen.float32": "generated C",
+    "codegen.build": "generated C",
+    "codegen.export": "generated C",
+    "codegen.fmu_variables": "generated C",
+    "codegen.fmu": "generated C",
+    "codegen.fmu_plant": "generated C",
+    "codegen.runtime": "loaded library",
+    "codegen.target": "generated C",
+    "codegen.pil": "generated C",
+    "sim.library": "loaded library",
+    "sim.step_size": "results",
+    "sim.results": "results",
+    "sim.overrides": "parameters",
+    "sim.runs": "results",
+    "sim.batch": "results",
+    "sim.device": "results",
+    "sim.simulate": "results",
+    "staging": "cli", "commands_run": "cli", "commands_device": "cli",
+    "options": "cli",
+    "target.pil_run": "the target's verification",
+    "target.report": "the target's verification",
+    "target": "the target's verification",
+}
 # functions longer than ~80 lines, each with its reason
 LONG_FUNCTIONS = {
     "arm.model.__init__": "the model written out once: M, C, G, fk, J, ID and the energy share their products "
-                          "(cosines, D, Pc, Ps); split, they would be passed between pieces as a dozen arguments",
+    "(cosines, D, Pc, Ps); split, they would be passed between pieces as a dozen arguments",
     "studies.spec.load_spec": "one validation pass over a spec's fields, in the order the file gives them",
     "studies.tuning.tune": "the tuning run, start to report: its steps are the function's paragraphs",
 }
-# modules longer than ~450 lines, each with its reason
-LONG_MODULES = {
-    "cli": "the table of commands, one short function each, and the one parser with every option's help, read top to "
-           "bottom; what the commands share is already in options, and what they do in the modules they call",
-}
+# modules longer than 400 lines, each with its reason
+LONG_MODULES: dict = {}
 
 
 def modules() -> dict[str, Path]:
@@ -129,7 +228,11 @@ def _private_imports(path: Path) -> list[str]:
     out = []
     for node in ast.walk(ast.parse(path.read_text())):
         if isinstance(node, ast.ImportFrom) and (node.level or (node.module or "").startswith("hic_sym")):
-            out += [f"{path.name}:{node.lineno} {a.name}" for a in node.names if a.name.startswith("_") and a.name != "__all__"]
+            out += [
+                f"{path.name}:{node.lineno} {a.name}"
+                for a in node.names
+                if a.name.startswith("_") and a.name != "__all__"
+            ]
     return out
 
 
@@ -143,18 +246,28 @@ def test_no_private_attribute_of_the_package_in_tests():
     found = []
     for f in TESTS.rglob("*.py"):
         tree = ast.parse(f.read_text())
-        aliases = {a.asname or a.name for n in ast.walk(tree) if isinstance(n, ast.ImportFrom)
-                   and (n.module or "").startswith("hic_sym") for a in n.names} | {"hic_sym"}
-        found += [f"{f.name}:{n.lineno} {n.value.id}.{n.attr}" for n in ast.walk(tree)
-                  if isinstance(n, ast.Attribute) and isinstance(n.value, ast.Name) and n.value.id in aliases
-                  and n.attr.startswith("_") and not n.attr.startswith("__")]
+        aliases = {
+            a.asname or a.name
+            for n in ast.walk(tree)
+            if isinstance(n, ast.ImportFrom) and (n.module or "").startswith("hic_sym")
+            for a in n.names
+        } | {"hic_sym"}
+        found += [
+            f"{f.name}:{n.lineno} {n.value.id}.{n.attr}"
+            for n in ast.walk(tree)
+            if isinstance(n, ast.Attribute)
+            and isinstance(n.value, ast.Name)
+            and n.value.id in aliases
+            and n.attr.startswith("_")
+            and not n.attr.startswith("__")
+        ]
     assert not found, found
 
 
 def test_module_and_function_sizes():
     long_modules = {n: len(p.read_text().splitlines()) for n, p in modules().items()}
-    over = {n: k for n, k in long_modules.items() if k > 460 and n not in LONG_MODULES}
-    assert not over, f"modules over ~450 lines: {over}"
+    over = {n: k for n, k in long_modules.items() if k > 400 and n not in LONG_MODULES}
+    assert not over, f"modules over 400 lines: {over}"
     long_functions = []
     for n, p in modules().items():
         for node in ast.walk(ast.parse(p.read_text())):
@@ -178,8 +291,12 @@ def architecture() -> str:
     g = graph()
     rows = ["| module | layer | imports (from the package) |", "| --- | --- | --- |"]
     for m in ORDER:
-        layer = LAYER.get(m, {"studies": "studies", "viz": "pictures", "bench": "bench", "cli": "cli"}.get(
-            m.split(".")[0], "the package's top"))
+        layer = LAYER.get(
+            m,
+            {"studies": "studies", "viz": "pictures", "bench": "bench", "cli": "cli"}.get(
+                m.split(".")[0], "the package's top"
+            ),
+        )
         rows.append(f"| `hic_sym{'.' + m if m else ''}` | {layer} | {', '.join(sorted(g[m])) or '—'} |")
     return "\n".join(rows)
 

@@ -18,7 +18,8 @@ import hic_sym
 from hic_sym.arm.params import ArmParams
 from hic_sym.sim import metrics as sim_metrics
 from hic_sym.sim.batch import call_plan
-from hic_sym.sim.runs import SimulationError, prepare, vary
+from hic_sym.sim.results import SimulationError
+from hic_sym.sim.runs import prepare, vary
 from hic_sym.sim.simulate import map_size, prepare_batch, simulate_batch
 from hic_sym.studies import analysis, sweep
 

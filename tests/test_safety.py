@@ -41,7 +41,7 @@ def _out(f, args):
 def _manipulability(q):
     import casadi as ca
 
-    from hic_sym.control.law import null_vector_expr
+    from hic_sym.control.tasks import null_vector_expr
     return float(ca.norm_2(null_vector_expr(PAPER, ca.DM(q))))
 
 

@@ -19,8 +19,8 @@ import hic_sym
 from hic_sym.codegen import build as codegen
 from hic_sym.codegen.runtime import CFunction
 from hic_sym.control import tick
+from hic_sym.control.gain_spec import GAIN_RANGES
 from hic_sym.control.ranges import (
-    GAIN_RANGES,
     INPUT_RANGES,
     STATE_FIELDS,
     STATE_RANGES,
@@ -697,13 +697,16 @@ TestTickMachineFloat32.settings = TestTickMachine.settings
 
 
 def test_docs_table_is_the_code_table():
-    """docs/safety.md prints the one table; every row there is the code's range, and every field is there."""
+    """docs/safety.md prints each table of ranges as the code draws it (``ranges.ranges_table``: every
+    field, its valid values, unit and meaning, in order), and every requirement."""
     from pathlib import Path
+
+    from hic_sym.control.ranges import ranges_table
 
     text = (Path(__file__).resolve().parents[1] / "docs" / "safety.md").read_text()
     for table in (GAIN_RANGES, INPUT_RANGES, TICK_RANGES, TICK_INPUT_RANGES, STATE_RANGES, TANK_RANGES):
-        for name, r in table.items():
-            assert f"| `{name}` | {r.describe()} | {r.unit} |" in text, name
+        first = next(iter(table))
+        assert ranges_table(table) in text, f"docs/safety.md's table of {first}.. is stale: paste ranges.ranges_table(it)"
     for k in range(1, 14):
         assert f"| SR-{k} |" in text
 

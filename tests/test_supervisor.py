@@ -17,7 +17,8 @@ import pytest
 from test_safety_spec import BUILDS, DEFAULTS, STATE, call, running_state
 
 import hic_sym
-from hic_sym.control.ranges import GAIN_RANGES
+from hic_sym.control.gain_spec import GAIN_RANGES
+from hic_sym.control.supervisor import REACH_MARGIN
 
 TAU_MAX = GAIN_RANGES["tau_max"]
 DEFAULT_LIMIT = 40.0  # the paper arm's build default per joint (ControllerGains.paper)
@@ -168,7 +169,7 @@ def test_the_governed_path_keeps_out_of_the_hole_around_the_base():
         xs = np.array(out["xs_next"], dtype=float).ravel()
         points.append(xs[i_g:i_g + 2].copy())
     points = np.array(points)
-    rim = 2 * 0.5 - 0.8 + tick.REACH_MARGIN * 0.8
+    rim = 2 * 0.5 - 0.8 + REACH_MARGIN * 0.8
     # (1e-9 relative: the double graph's rounding of a projection, a few ulp)
     assert np.min(np.linalg.norm(points, axis=1)) >= rim * (1 - 1e-9), np.min(np.linalg.norm(points, axis=1))
     steps = np.linalg.norm(np.diff(points, axis=0), axis=1)

@@ -368,13 +368,14 @@ def test_null_space_power_is_its_torques_power_at_the_joints(n):
     """The tank's P_z (``governed_power_expr`` on b_z) against an independent reference: CasADi's
     derivative of the law's torque with respect to gamma, dq^T dtau/dgamma (the torque is affine in
     gamma), where the force-tracking action is 0 (S = (1, 1), or F_d = 0), so that the null-space task
-    is all gamma scales; at seeded random states and gains, for the paper's arm and 2- and 4-link arms (n = 2: no null space, both 0). Agreement to
+    is all gamma scales; at seeded random states and gains, for the paper's arm and 2- and 4-link arms (n = 2: no
+    null space, both 0). Agreement to
     1e-9 relative: the same linear algebra in another order (an LDL^T solve against AD through it).
     The force action is metered at the model's port, dx^T F_act, by definition (control.tank)."""
     import casadi as ca
 
     from hic_sym.arm.model import ArmModel
-    from hic_sym.control.law import controller_expr, gain_symbols
+    from hic_sym.control.law import LawInputs, controller_expr, gain_symbols
     from hic_sym.control.tank import TankLink
 
     P = ArmParams.paper() if n == 3 else ArmParams(lengths=(0.3,) * n, masses=(1.0,) * n, com=(0.15,) * n,
@@ -387,10 +388,11 @@ def test_null_space_power_is_its_torques_power_at_the_joints(n):
     link = TankLink(gamma)
     # the law without its safety layer: there the torque limit's factor depends on gamma too, and the
     # tank meters at the factor's value (its share ``applied``), not through its derivative
-    tau = controller_expr(model, *st_.values(), g, safety=False, tank=link)[0]
+    ctl = controller_expr(model, LawInputs(**st_, g=g), safety=False, tank=link)
+    tau = ctl.outputs[0]
     dtau = ca.jacobian(tau, gamma)
     fn = ca.Function("p", [*st_.values(), gamma, *g.values()],
-                     [link.power * link.applied, ca.dot(st_["dq"], dtau)])
+                     [ctl.law.power * ctl.applied, ca.dot(st_["dq"], dtau)])
     rng = np.random.default_rng(40 + n)
     base = ControllerGains.for_arm(P)
     checked = 0

@@ -25,6 +25,7 @@ from hic_sym.control.law import (
     CONTROLLER_OUTPUTS,
     GAIN_NAMES,
     STATE_NAMES,
+    LawInputs,
     build_controller,
     controller_expr,
     gain_symbols,
@@ -61,7 +62,7 @@ def _numpy_reference(p: ArmParams, gains: ControllerGains, q, dq, x_d, dx_d, ddx
 def _law_alone(p: ArmParams) -> ca.Function:
     """The law without its safety layer (``controller_expr(..., safety=False)``) as a Function."""
     st, g = state_symbols(p.n), gain_symbols(p.n)
-    outs = controller_expr(ArmModel(p), *(st[k] for k in STATE_NAMES), g, safety=False)
+    outs = controller_expr(ArmModel(p), LawInputs(**{k: st[k] for k in STATE_NAMES}, g=g), safety=False).outputs
     return ca.Function("law", [st[k] for k in STATE_NAMES] + [g[k] for k in GAIN_NAMES], list(outs),
                        list(CONTROLLER_INPUTS), list(CONTROLLER_OUTPUTS))
 

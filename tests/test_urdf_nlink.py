@@ -14,7 +14,7 @@ import hic_sym
 from conftest import ARMS, random_arm, random_states
 from hic_sym import ArmParams, Reference, Scenario
 from hic_sym.control.gains import ControllerGains
-from hic_sym.control.law import null_basis_expr, null_vector_expr
+from hic_sym.control.tasks import null_basis_expr, null_vector_expr
 from hic_sym.sim.environment import FREE_SPACE
 from hic_sym.studies import analysis
 

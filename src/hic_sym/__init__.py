@@ -23,14 +23,14 @@ The names below are the public API at the top.
 from hic_sym.arm import urdf
 from hic_sym.arm.model import ArmModel
 from hic_sym.arm.params import ArmParams
-from hic_sym.codegen.build import BuildError, FallbackWarning, HicSymWarning, StaleBuildWarning
 from hic_sym.control.gains import ControllerGains
+from hic_sym.errors import BuildError, FallbackWarning, HicSymWarning, StaleBuildWarning
 from hic_sym.sim.device import Device
 from hic_sym.sim.env_range import EnvironmentRange
 from hic_sym.sim.environment import WallParams
 from hic_sym.sim.library import controller, horizon_function
 from hic_sym.sim.references import Reference
-from hic_sym.sim.runs import SimResult, SimulationError
+from hic_sym.sim.results import SimResult, SimulationError
 from hic_sym.sim.scenario_file import load_scenario_file
 from hic_sym.sim.scenarios import PAPER_SCENARIOS, Scenario, scenario
 from hic_sym.sim.simulate import simulate, simulate_batch

@@ -1,22 +1,18 @@
 """The command line's shared options and its outputs, kept out of ``cli`` so that it stays a table
 of commands: the arm (``--urdf`` and its companions), the gains (``--gains FILE``, ``--gain NAME=V``),
-the run (``--scenario`` or ``--scenario-file``), and ``Staged``, which writes every output to a
-temporary name beside its target and renames it there only when the whole command succeeded."""
+and the run (``--scenario`` or ``--scenario-file``); the command's staged outputs are ``staging``'s."""
 
 from __future__ import annotations
 
 import argparse
 import dataclasses
-import os
-import shutil
-import tempfile
 from pathlib import Path
 
 from hic_sym.progress import note
 
 __all__ = ["arm_options", "run_options", "scenario_options", "range_options", "parse_floats", "parse_joint_limits",
            "gain_overrides", "arm_from_args", "arm_joints", "gains_from_args", "run_from_args", "gains_record",
-           "env_from_args", "tick_param_items", "recorded_scenario_file", "Staged"]
+           "env_from_args", "tick_param_items", "recorded_scenario_file"]
 
 
 def arm_options(gains: bool = True) -> argparse.ArgumentParser:
@@ -344,78 +340,3 @@ def run_from_args(args):
     if ticks and overrides.get("sampling") != "tick":  # --sampling tick, or a --gains file that sets it
         raise ValueError(f"--tick-param {ticks[0]} is a parameter of the device tick: it needs --sampling tick")
     return scenario, jla, overrides
-
-
-class Staged:
-    """Outputs written to temporary names beside their targets, renamed onto them by ``commit`` (the
-    command succeeded) or removed by ``discard``. As a context manager: commit on success, discard
-    on an exception."""
-
-    def __init__(self):
-        self._files: list[tuple[Path, Path]] = []
-        self._folders: list[tuple[Path, Path]] = []
-
-    def file(self, target) -> Path:
-        """A temporary path for ``target`` (same folder and suffix), created now so that an
-        unwritable target fails before any work (ValueError naming it)."""
-        target = Path(target)
-        if target.is_dir():
-            raise ValueError(f"cannot write {str(target)!r}: it is a folder (name a file)")
-        try:
-            fd, tmp = tempfile.mkstemp(dir=target.parent, prefix=f".{target.stem}.", suffix=f".partial{target.suffix}")
-        except OSError as exc:
-            raise ValueError(f"cannot write {str(target)!r}: {exc.strerror}") from None
-        os.close(fd)
-        self._files.append((Path(tmp), target))
-        return Path(tmp)
-
-    def folder(self, target) -> Path:
-        """A temporary folder whose files ``commit`` moves into ``target`` (made then)."""
-        target = Path(target)
-        if target.exists() and not target.is_dir():
-            raise ValueError(f"cannot create the folder {str(target)!r}: a file of that name is in the way")
-        parent = target.resolve().parent
-        try:
-            parent.mkdir(parents=True, exist_ok=True)
-            tmp = Path(tempfile.mkdtemp(dir=parent, prefix=f".{target.name}.", suffix=".partial"))
-        except OSError as exc:
-            raise ValueError(f"cannot create {str(target)!r}: {exc.strerror}") from None
-        self._folders.append((tmp, target))
-        return tmp
-
-    def commit(self) -> None:
-        try:
-            self._move()
-        except OSError as exc:  # a target that appeared meanwhile, or a full disk: nothing left behind
-            self.discard()
-            raise ValueError(f"cannot write {exc.filename!r}: {exc.strerror}") from None
-
-    def _move(self) -> None:
-        for tmp, target in self._files:
-            os.chmod(tmp, 0o644)
-            os.replace(tmp, target)
-        for tmp, target in self._folders:
-            target.mkdir(parents=True, exist_ok=True)
-            for f in sorted(tmp.rglob("*")):
-                if f.is_file():
-                    dest = target / f.relative_to(tmp)
-                    dest.parent.mkdir(parents=True, exist_ok=True)
-                    os.replace(f, dest)
-            shutil.rmtree(tmp, ignore_errors=True)
-        self._files, self._folders = [], []
-
-    def discard(self) -> None:
-        for tmp, _ in self._files:
-            tmp.unlink(missing_ok=True)
-        for tmp, _ in self._folders:
-            shutil.rmtree(tmp, ignore_errors=True)
-        self._files, self._folders = [], []
-
-    def __enter__(self) -> Staged:
-        return self
-
-    def __exit__(self, exc_type, exc, tb) -> None:
-        if exc_type is None:
-            self.commit()
-        else:
-            self.discard()

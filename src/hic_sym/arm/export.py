@@ -22,7 +22,12 @@ def write_urdf(p: ArmParams, name: str = "hic_arm") -> str:
     ``velocity`` are ``tau_max`` and ``dq_max`` (0, "none", where not set). ``read_urdf`` of the text,
     with the arm's gravity, gives the arm back exactly (its ``plane`` and ``notes`` aside). An arm with
     friction has each joint's viscous and Coulomb friction as ``<dynamics damping friction>``
-    (``read_urdf(..., friction=True)`` reads them back)."""
+    (``read_urdf(..., friction=True)`` reads them back).
+
+    Args:
+        p: the arm (``ArmParams``).
+        name: the ``<robot>``'s name.
+    """
     fv, fc = (v or (0.0,) * p.n for v in (p.viscous_friction, p.coulomb_friction))
     names = p.names()
     out = ['<?xml version="1.0"?>', f'<robot name="{name}">', '  <link name="base_link"/>']
@@ -58,7 +63,12 @@ def write_mjcf(p: ArmParams, h: float = 1e-3) -> str:
     the end of the previous link, the first at ``base``, turned by its ``q_offset``), each with its
     mass, centre of mass and inertia about z (the two others I + 1e-3, which planar motion does not
     see), no armature, damping or contact, a torque motor on each joint, gravity along -y, RK4 with
-    step ``h`` (s), and a ``hand`` site at the end of the last link."""
+    step ``h`` (s), and a ``hand`` site at the end of the last link.
+
+    Args:
+        p: the arm (``ArmParams``).
+        h: the simulator's time step (s), which the MJCF's ``<option timestep>`` holds.
+    """
     body = ""
     for i in reversed(range(p.n)):
         x, y = p.base if i == 0 else (p.lengths[i - 1], 0.0)

@@ -112,7 +112,7 @@ class ArmModel:
     - ``fd(q, dq, tau, F_e) -> ddq``: forward dynamics of the plant above.
     - ``energy(q, dq) -> E``: T + V.
 
-    With ``symbolic_inertia=True`` the masses, centres of mass and inertias are not the numbers of
+    With ``symbolic_inertia`` (True) the masses, centres of mass and inertias are not the numbers of
     ``params`` but an extra last input ``inertial`` = (masses, com, inertias) of every Function, so a
     study can vary the plant without regenerating code (the lengths and limits stay those of params);
     ``inertial_vector(plant)`` is that input for a plant.

@@ -43,9 +43,17 @@ def as_vector(name: str, value, n: int | None = None) -> np.ndarray:
 
 
 def check_finite(name: str, value) -> None:
-    """Raise ``ValueError`` naming ``name`` if ``value`` holds a NaN or an infinity."""
-    if not np.isfinite(np.asarray(value, dtype=float)).all():
-        raise ValueError(f"{name} must be finite, got {plain(value)}")
+    """Raise ``ValueError`` naming ``name`` if ``value`` holds a NaN or an infinity: the value itself
+    when it is short, else the first entry that is not finite and its index (an array of a run's
+    noise would make a message of megabytes)."""
+    arr = np.asarray(value, dtype=float)
+    bad = ~np.isfinite(arr)
+    if bad.any():
+        if arr.size <= 16:
+            raise ValueError(f"{name} must be finite, got {plain(value)}")
+        at = tuple(int(i) for i in np.argwhere(bad)[0])
+        raise ValueError(f"{name} must be finite, got {float(arr[at])!r} at {name}[{', '.join(map(str, at))}] "
+                         f"({int(bad.sum())} of {arr.size} entries not finite)")
 
 
 def finite_number(name: str, value) -> float:
@@ -219,12 +227,12 @@ class ArmParams:
         return self.joint_names or tuple(f"joint{i + 1}" for i in range(self.n))
 
     def link_angles(self, q) -> np.ndarray:
-        """Each link's absolute angle in the plane (rad) at joint angles q: the cumulative sums of
+        """Each link's absolute angle in the plane (rad) at joint angles ``q`` (rad): the cumulative sums of
         axis_sign q + q_offset."""
         return np.cumsum(np.asarray(self.axis_sign) * np.asarray(q, dtype=float) + np.asarray(self.q_offset))
 
     def joint_points(self, q) -> np.ndarray:
-        """The joints and the hand in the plane at joint angles q, (n + 1) x 2 (m): the first joint
+        """The joints and the hand in the plane at joint angles ``q`` (rad), (n + 1) x 2 (m): the first joint
         at ``base``, the hand last (numpy; the symbolic model's ``fk`` is the hand)."""
         th = self.link_angles(q)
         steps = np.column_stack([np.asarray(self.lengths) * np.cos(th), np.asarray(self.lengths) * np.sin(th)])
@@ -254,7 +262,8 @@ class ArmParams:
     def uniform_rods(
         cls, lengths: Sequence[float], masses: Sequence[float], gravity: float = 0.0
     ) -> ArmParams:
-        """Slender uniform rods (com at mid-link, I = m l^2 / 12), limits at +-170 deg."""
+        """Slender uniform rods of ``lengths`` (m) and ``masses`` (kg) (com at mid-link, I = m l^2 / 12),
+        limits at +-170 deg, under ``gravity`` (m/s^2, along -y; 0: a horizontal arm)."""
         lim = 170 * math.pi / 180.0
         n = len(lengths)
         return cls(

@@ -48,16 +48,13 @@ naming the file and the joint or link):
 
 from __future__ import annotations
 
-import contextlib
-import io
-import logging
 import math
-from pathlib import Path
 
 import numpy as np
 
 from hic_sym.arm.export import write_mjcf, write_urdf
 from hic_sym.arm.params import ArmParams, floats, short_number, small_inertia_notes
+from hic_sym.arm.urdf_tree import UrdfTree, joint_axis, link_inertial, load_urdf
 
 __all__ = ["read_urdf", "write_urdf", "write_mjcf", "TOLERANCE", "AXIS_TOLERANCE", "G_WORLD", "NO_HAND"]
 
@@ -74,153 +71,18 @@ def _vec(v) -> str:
     return "(" + ", ".join(_num(x) for x in v) + ")"
 
 
-def _load(source):
-    """(robot, name): the URDF parsed by yourdfpy, or ValueError naming the file."""
-    try:
-        import yourdfpy
-        from lxml import etree
-    except ImportError:
-        raise ImportError('reading a URDF needs yourdfpy: pip install -e ".[urdf]"') from None
-    if isinstance(source, Path) or (isinstance(source, str) and "<" not in source):
-        name = str(source)
-        try:
-            data = Path(source).read_bytes()
-        except OSError as exc:
-            raise ValueError(f"cannot read the URDF {name!r}: {exc.strerror}") from None
-    elif isinstance(source, (str, bytes)):
-        data, name = (source.encode() if isinstance(source, str) else source), "the URDF string"
-    else:
-        raise ValueError(f"a URDF is a file path or the XML text, got {type(source).__name__}")
-    if b"${" in data or b"<xacro:" in data:  # xacro's expressions and macros (an expanded file keeps only xmlns:xacro)
-        shown = name if name != "the URDF string" else "file.xacro"
-        out = Path(shown).stem + ".urdf" if shown.endswith(".xacro") else "file.urdf"
-        raise ValueError(f"{name} is xacro: expand it first (`xacro {shown} > {out}`)")
-    try:
-        root = etree.fromstring(data, etree.XMLParser(remove_blank_text=True, resolve_entities=False))
-    except etree.XMLSyntaxError as exc:
-        where = "" if "line" in str(exc.msg) else f" (line {exc.lineno})"  # lxml's message may say it already
-        raise ValueError(f"{name} is not well-formed XML: {exc.msg}{where}") from None
-    if root.tag != "robot":
-        raise ValueError(f"{name} is not a URDF: its root element is <{root.tag}>, not <robot>")
-    log = logging.getLogger("yourdfpy")
-    level, log.level = log.level, logging.CRITICAL
-    try:
-        with contextlib.redirect_stdout(io.StringIO()):
-            robot = yourdfpy.URDF.load(io.BytesIO(data), build_scene_graph=False, load_meshes=False,
-                                       build_collision_scene_graph=False, load_collision_meshes=False)
-    except Exception as exc:  # noqa: BLE001 - yourdfpy raises several types; all mean "not a URDF it can read"
-        raise ValueError(f"{name} does not parse as URDF: {str(exc).splitlines()[0]}") from None
-    finally:
-        log.level = level
-    return robot, name
-
-
-def _origin(element) -> np.ndarray:
-    return np.eye(4) if element is None or element.origin is None else np.asarray(element.origin, dtype=float)
-
-
-def _inertial(link):
-    """(mass, com, inertia about the com in the link's frame) of a link, zeros without an inertial."""
-    inertial = link.inertial
-    if inertial is None or inertial.mass is None:
-        return 0.0, np.zeros(3), np.zeros((3, 3))
-    T = _origin(inertial)
-    I = np.zeros((3, 3)) if inertial.inertia is None else np.asarray(inertial.inertia, dtype=float)
-    return float(inertial.mass), T[:3, 3], T[:3, :3] @ I @ T[:3, :3].T
-
-
-class _Tree:
-    """The URDF's links and joints with their parents and children."""
-
-    def __init__(self, robot, name):
-        self.name = name
-        self.joints = {j.name: j for j in robot.robot.joints}
-        self.links = {link.name: link for link in robot.robot.links}
-        self.children: dict[str, list] = {}
-        self.parent_joint = {}
-        for j in self.joints.values():
-            self.children.setdefault(j.parent, []).append(j)
-            self.parent_joint[j.child] = j
-        roots = [n for n in self.links if n not in self.parent_joint]
-        if len(roots) != 1:
-            raise ValueError(f"{name}: the URDF has {len(roots)} root links ({', '.join(roots)}); it must have one")
-        self.root = roots[0]
-
-    def link(self, what: str, link: str | None) -> str | None:
-        if link is not None and link not in self.links:
-            raise ValueError(f"{self.name}: no link named {link!r} for {what} (links: {', '.join(self.links)})")
-        return link
-
-    def leads_to(self, link: str, tip: str) -> bool:
-        return link == tip or any(self.leads_to(j.child, tip) for j in self.children.get(link, []))
-
-    def moving_below(self, link: str) -> bool:
-        return any(j.type != "fixed" or self.moving_below(j.child) for j in self.children.get(link, []))
-
-    def relative(self, top: str, link: str) -> np.ndarray:
-        """The frame of ``link`` in that of ``top`` (a link above it) at q = 0: the origins between."""
-        T = np.eye(4)
-        while link != top:
-            j = self.parent_joint[link]
-            T = _origin(j) @ T
-            link = j.parent
-        return T
-
-    def world(self, link: str) -> np.ndarray:
-        """The link's frame in the root's at q = 0."""
-        T = np.eye(4)
-        while link in self.parent_joint:
-            j = self.parent_joint[link]
-            T = _origin(j) @ T
-            link = j.parent
-        return T
-
-    def chain(self, base: str, tip: str | None) -> tuple[list, str, str | None]:
-        """The joints from base to the tip (tip_link, or else the end of the moving joints, then down a
-        single line of fixed joints, a hand frame, if there is one), the tip, and why the walk stopped
-        short (None if it did not): the caller checks the joints found so far (a non-planar arm is
-        said first) before it refuses."""
-        chain, link = [], base
-        while link != tip:
-            below = self.children.get(link, [])
-            if tip is not None:
-                below = [j for j in below if self.leads_to(j.child, tip)]
-                if not below:
-                    return chain, link, f"link {tip!r} is not below {base!r}"
-            else:
-                moving = [j for j in below if j.type != "fixed" or self.moving_below(j.child)]
-                if len(moving) > 1:
-                    return chain, link, (f"the chain branches at link {link!r} (joints "
-                                         f"{', '.join(j.name for j in moving)}); name tip_link to choose a branch")
-                if not moving and len(below) > 1:
-                    return chain, link, (f"after link {link!r} the hand could be any of "
-                                         f"{', '.join(j.child for j in below)}; name tip_link")
-                below = moving or below
-                if not below:
-                    return chain, link, None
-            chain.append(below[0])
-            link = below[0].child
-        return chain, link, None
-
-
-def _axis(j) -> np.ndarray:
-    a = np.asarray(j.axis if j.axis is not None else (1.0, 0.0, 0.0), dtype=float)
-    norm = np.linalg.norm(a)
-    return a / norm if norm > 0 else a
-
-
 def read_urdf(source, base_link: str | None = None, tip_link: str | None = None, tip_offset=None,
               joint_limits: dict | None = None, gravity: float | None = None, friction: bool = False,
               hand: bool = True) -> ArmParams:
-    """An ``ArmParams`` from a URDF file path or string (the module's docstring says what is read, how,
+    """An ``ArmParams`` from ``source``, a URDF file path or string (the module's docstring says what is read, how,
     and what is refused). ``base_link``: the chain's start (default: the root); ``tip_link``: the hand's
     link (default: the chain's one leaf); ``tip_offset``: the hand in the tip link's frame (m, 3 floats);
     ``joint_limits``: {joint name: (lo, hi)} (rad); ``gravity``: m/s^2 along the plane's -y, or None for the
     URDF world's; ``friction``: read the joints' ``<dynamics damping friction>`` as their viscous and Coulomb
     friction (default False: a URDF's are often guesses, and they would act); ``hand`` False: a chain
     without a hand frame gets a placeholder hand (``NO_HAND``), not a refusal."""
-    robot, name = _load(source)
-    tree = _Tree(robot, name)
+    robot, name = load_urdf(source)
+    tree = UrdfTree(robot, name)
     base = tree.link("base_link", base_link) or tree.root
     tip = tree.link("tip_link", tip_link)
     offset = np.zeros(3) if tip_offset is None else np.asarray(floats("tip_offset", tip_offset, 3))
@@ -236,7 +98,7 @@ def read_urdf(source, base_link: str | None = None, tip_link: str | None = None,
     # for hic_sym (said before anything else, since nothing else would help)
     T_base = np.linalg.inv(tree.world(base))
     frames = [T_base @ tree.world(j.child) for j in moving]
-    axes = [F[:3, :3] @ _axis(j) for F, j in zip(frames, moving)]
+    axes = [F[:3, :3] @ joint_axis(j) for F, j in zip(frames, moving)]
     for j, a in zip(moving[1:], axes[1:]):
         if np.linalg.norm(np.cross(a, axes[0])) > AXIS_TOLERANCE:
             raise ValueError(f"{name}: not a planar arm: the axis of joint {j.name!r} {_vec(a)} is not parallel to "
@@ -311,7 +173,7 @@ def _wrap(a: float) -> float:
 def _placeholder_hand(frames, moving, E, tip: str, notes: list) -> np.ndarray:
     """A hand for a chain without one (``hand=False``), its note appended: in the tip link's frame along its
     x axis (y, if x is the joint's axis), as far from the last joint as that is from the one before."""
-    a = _axis(moving[-1])  # the last joint's axis in its child's (the tip link's) frame
+    a = joint_axis(moving[-1])  # the last joint's axis in its child's (the tip link's) frame
     u = next(v - (v @ a) * a for v in np.eye(3) if np.linalg.norm(v - (v @ a) * a) > 0.5)  # x, else y
     d = float(np.linalg.norm(E.T @ (frames[-1][:3, 3] - frames[-2][:3, 3])))
     notes.append(f"{NO_HAND}: the chain ends at link {tip!r}, moved by joint {moving[-1].name!r}; the hand is a placeholder "
@@ -372,7 +234,7 @@ def _bodies(tree, chain, moving, frames, E, normal, angles):
                 stack.append(k.child)
         bodies = []
         for link in parts:
-            m, c, I = _inertial(tree.links[link])
+            m, c, I = link_inertial(tree.links[link])
             F = tree.relative(j.child, link)
             bodies.append((m, F[:3, :3] @ c + F[:3, 3], F[:3, :3] @ I @ F[:3, :3].T))
         m_total = sum(b[0] for b in bodies)
@@ -442,7 +304,9 @@ def _dynamics(moving) -> dict:
 def _from_urdf(cls, source, base_link: str | None = None, tip_link: str | None = None, tip_offset=None,
                joint_limits: dict | None = None, gravity: float | None = None, friction: bool = False,
                hand: bool = True) -> ArmParams:
-    """The planar chain of a URDF (a file path or the XML as a string): ``hic_sym.arm.urdf.read_urdf``."""
+    """The planar chain of a URDF, ``source`` (a file path or the XML as a string): ``hic_sym.arm.urdf.read_urdf``,
+    whose docstring says what ``base_link``, ``tip_link``, ``tip_offset``, ``joint_limits``, ``gravity``,
+    ``friction`` and ``hand`` do."""
     return read_urdf(source, base_link=base_link, tip_link=tip_link, tip_offset=tip_offset, joint_limits=joint_limits,
                      gravity=gravity, friction=friction, hand=hand)
 

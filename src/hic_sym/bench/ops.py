@@ -7,7 +7,15 @@ import casadi as ca
 
 from hic_sym.arm.model import ArmModel
 from hic_sym.arm.params import ArmParams
-from hic_sym.control.law import STATE_NAMES, additional_task_expr, build_controller, controller_expr, gain_symbols, law_expr
+from hic_sym.control.law import (
+    STATE_NAMES,
+    LawInputs,
+    build_controller,
+    controller_expr,
+    gain_symbols,
+    law_expr,
+)
+from hic_sym.control.tasks import additional_task_expr
 from hic_sym.sim.closed_loop import build_closed_loop, build_horizon
 from hic_sym.sim.environment import wall_force_expr
 
@@ -68,14 +76,14 @@ def op_counts_by_part() -> dict[str, int]:
     ins = [st[k] for k in STATE_NAMES] + list(g.values())
     q, dq = st["q"], st["dq"]
     tau = ca.SX.sym("tau", 3)
-    law = law_expr(m, q, dq, st["x_d"], st["dx_d"], st["ddx_d"], st["F_d"], st["F_e"], g, g["W_v"], ca.SX.zeros(3))
-    full = controller_expr(m, *(st[k] for k in STATE_NAMES), g)
+    law = law_expr(m, LawInputs(**st, g=g, beyond=ca.SX.zeros(3)))
+    full = controller_expr(m, LawInputs(**st, g=g)).outputs
     wall = ca.SX.sym("wall", 3)
     parts = {
         "part: plant model (forward dynamics)": count([q, dq, tau, st["F_e"]], [m.fd(q, dq, tau, st["F_e"])]),
-        "part: the paper's law (tau, no safety layer)": count(ins, [law[0]]),
+        "part: the paper's law (tau, no safety layer)": count(ins, [law.tau]),
         "part: its additional task (z, J_c, dJ_c dq)": count([q, dq], list(additional_task_expr(P, q, dq, m.J(q)))),
-        "part: safety layer (controller's tau less the law's)": count(ins, [full[0]]) - count(ins, [law[0]]),
+        "part: safety layer (controller's tau less the law's)": count(ins, [full[0]]) - count(ins, [law.tau]),
         "part: wall and sensor": count([q, dq, wall], [wall_force_expr(m.fk(q), ca.mtimes(m.J(q), dq), wall)]),
     }
     bare = build_closed_loop(logs=()).step

@@ -250,7 +250,7 @@ def cases(name: str = "hic", jla: bool = True, peers: bool = True, python_loops:
 
 
 def explorer_cases() -> list[Case]:
-    """The live explorer's update (notebook 00): the compiled run, the blitted redraw, and the PNG
+    """The live explorer's update (``viz.explorer.Explorer``): the compiled run, the blitted redraw, and the PNG
     the widget shows; checked against simulate called directly with the same gains, which is the
     same code: the check is of the explorer's plumbing, not an independent reference."""
     import matplotlib

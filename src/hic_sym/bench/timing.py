@@ -12,11 +12,10 @@ import numpy as np
 __all__ = ["measure", "format_seconds", "verdict", "STEADY"]
 
 #: A bar's verdict is flagged as not reliable where the C floor's samples around its measurement
-#: differ by more than this ratio (slowest over fastest): the machine's speed changed under it. A
-#: judgment between two measured cases: on the quiet machine of 2026-12-18 the floor's fastest call
-#: was 2.7 % below its median (4.814 and 4.945 ms); on the machine of 2026-12-23, whose speed moved
-#: within seconds, a run's floor samples spread 1.4 to 2.5x. A spread below it can still swing a bar
-#: with a 5 % margin: the tables print the spread beside the verdict.
+#: differ by more than this ratio (slowest over fastest): the machine's speed changed under it. Set
+#: between the spread of a quiet machine's samples and that of a machine whose speed moves within
+#: seconds (docs/benchmarks.md has both). A spread below it can still swing a bar with a 5 % margin:
+#: the tables print the spread beside the verdict.
 STEADY = 1.25
 
 

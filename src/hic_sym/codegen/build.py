@@ -26,9 +26,6 @@ import hashlib
 import json
 import os
 import re
-import shlex
-import shutil
-import subprocess
 import tempfile
 import warnings
 from dataclasses import dataclass, field
@@ -38,13 +35,26 @@ import casadi as ca
 
 from hic_sym.arm.model import ArmModel
 from hic_sym.arm.params import ArmParams
+from hic_sym.codegen.compiler import (
+    DEFAULT_CFLAGS,
+    FIXED_CFLAGS,
+    atomic_write,
+    cflags,
+    compile_unit,
+    compiler,
+    sha256_hex,
+    user_cflags,
+)
 from hic_sym.codegen.float32 import to_float32
+from hic_sym.control.gain_spec import GAIN_NAMES, INTERFACE_VERSION
 from hic_sym.control.gains import ControllerGains
 from hic_sym.control.law import build_controller
 from hic_sym.control.tick import build_tick
+from hic_sym.errors import BuildError, FallbackWarning, HicSymWarning, StaleBuildWarning
 from hic_sym.progress import note
-from hic_sym.sim.closed_loop import LOG_NAMES, build_closed_loop, build_horizon, build_plant_step, check_logs
+from hic_sym.sim.closed_loop import LOG_NAMES, build_closed_loop, build_horizon, check_logs
 from hic_sym.sim.device_horizon import build_device_horizon
+from hic_sym.sim.plant import build_plant_step
 
 __all__ = ["UNITS", "FLOAT32_UNITS", "DEFAULT_CFLAGS", "HicSymWarning", "StaleBuildWarning", "FallbackWarning",
            "BuildError", "BuildConfig", "user_cflags", "cflags", "compiler", "source_hash", "generated_dir",
@@ -53,28 +63,11 @@ __all__ = ["UNITS", "FLOAT32_UNITS", "DEFAULT_CFLAGS", "HicSymWarning", "StaleBu
 
 UNITS = ("hic_controller", "hic_model", "hic_closed_loop", "hic_tick")
 # the package modules (paths from the package's root) whose source shapes the generated graphs
-_GRAPH_MODULES = ("control/ranges", "arm/params", "control/gains", "arm/model", "control/law", "control/tank",
-                  "control/tick", "sim/environment", "sim/references", "sim/closed_loop", "sim/device_horizon",
+_GRAPH_MODULES = ("layout", "control/ranges", "control/gain_spec", "arm/params", "control/gains", "arm/model", "control/law",
+                  "control/tank", "control/tasks", "control/supervisor", "control/tick", "sim/environment",
+                  "sim/references", "sim/plant", "sim/closed_loop", "sim/device_horizon",
                   "codegen/build", "codegen/float32")
 FLOAT32_UNITS = ("hic_tick",)  # also written as <unit>_f32.c / .h, casadi_real = float
-DEFAULT_CFLAGS = "-O3"
-_FIXED_CFLAGS = ("-std=c99", "-fPIC", "-shared", "-fvisibility=hidden", "-DGCC_HASCLASSVISIBILITY")
-
-
-class HicSymWarning(UserWarning):
-    """Base class of the package's warnings."""
-
-
-class StaleBuildWarning(HicSymWarning):
-    """Generated sources or a compiled library did not match their inputs and were rebuilt."""
-
-
-class FallbackWarning(HicSymWarning):
-    """The compiled backend could not be built; the interpreted Function is used instead."""
-
-
-class BuildError(RuntimeError):
-    """Generating or compiling failed (for example, no C compiler)."""
 
 
 @dataclass(frozen=True)
@@ -118,21 +111,6 @@ class BuildConfig:
             **({} if self.logs == LOG_NAMES else {"logs": list(self.logs)}),
             "gains_default": ControllerGains.for_arm(self.ctrl).__dict__,
         }
-
-
-def user_cflags() -> list[str]:
-    """The optimisation flags the user chose: $HIC_SYM_CFLAGS (default -O3)."""
-    return shlex.split(os.environ.get("HIC_SYM_CFLAGS", DEFAULT_CFLAGS))
-
-
-def cflags() -> list[str]:
-    """The compiler flags for a library: $HIC_SYM_CFLAGS (default -O3), then the fixed ones (C99, a
-    shared library, only the ``hic_*`` API exported: see the module's docstring)."""
-    return user_cflags() + list(_FIXED_CFLAGS)
-
-
-def compiler() -> str:
-    return os.environ.get("CC", "cc")
 
 
 def _digest(payload: dict, modules: tuple[str, ...] = ()) -> str:
@@ -210,24 +188,6 @@ def _mark_parameters_used(src: str) -> str:
     return _FUNC_DEF.sub(fix, src)
 
 
-def atomic_write(path: Path, data: bytes) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "wb") as f:
-            f.write(data)
-        os.chmod(tmp, 0o644)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
-
-
-def sha256_hex(data: bytes) -> str:
-    """The SHA-256 of ``data`` as hex: how the manifest and the build stamps name a file's content."""
-    return hashlib.sha256(data).hexdigest()
-
-
 def generate(config: BuildConfig | None = None, out_dir: Path | None = None, units: tuple[str, ...] = UNITS) -> dict:
     """Generate the C source of each unit of ``units`` (default all) and the manifest into ``out_dir``;
     returns the manifest (the one code generator: ``build`` and ``codegen.export`` call it)."""
@@ -261,7 +221,8 @@ def write_units(units: dict[str, list[ca.Function]], out_dir: Path, digest: str,
                     f'#ifdef __cplusplus\n}} /* extern "C" */\n#endif\n').encode()
             atomic_write(out_dir / f"{unit}.c", src)
             atomic_write(out_dir / f"{unit}.h", hdr)
-            files[unit] = {"sha256": sha256_hex(src), "functions": [fn.name() for fn in fns], "lines": src.count(b"\n")}
+            files[unit] = {"sha256": sha256_hex(src), "functions": [fn.name() for fn in fns], "lines": src.count(b"\n"),
+                           "inputs": {fn.name(): fn.name_in() for fn in fns}}
             if unit in FLOAT32_UNITS:
                 src32 = to_float32(src.decode()).encode()
                 if digest.encode() not in src32:
@@ -274,34 +235,13 @@ def write_units(units: dict[str, list[ca.Function]], out_dir: Path, digest: str,
         "source_hash": digest,
         "casadi": ca.__version__,
         "default_cflags": DEFAULT_CFLAGS,
-        "fixed_cflags": list(_FIXED_CFLAGS),
+        "fixed_cflags": list(FIXED_CFLAGS),
         "config": describe,
+        "gain_interface": {"version": INTERFACE_VERSION, "gains": list(GAIN_NAMES)},
         "units": files,
     }
     atomic_write(out_dir / "manifest.json", (json.dumps(manifest, indent=2, sort_keys=True) + "\n").encode())
     return manifest
-
-
-def compile_unit(c_path: Path, so_path: Path, flags: list[str] | None = None) -> None:
-    """Compile one source into a shared library (temporary name, then an atomic rename)."""
-    flags = cflags() if flags is None else flags
-    cc = compiler()
-    if shutil.which(cc) is None:
-        raise BuildError(f"no C compiler: {cc!r} was not found (set $CC)")
-    so_path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=so_path.parent, prefix=f".{so_path.name}.", suffix=".tmp")
-    os.close(fd)
-    try:
-        cmd = [cc, *flags, str(c_path), "-o", tmp, "-lm"]
-        proc = subprocess.run(cmd, capture_output=True, text=True)
-        if proc.returncode != 0:
-            raise BuildError(f"compiling {c_path.name} failed ({' '.join(cmd)}):\n{proc.stderr.strip()}")
-        os.chmod(tmp, 0o755)
-        os.replace(tmp, so_path)
-    finally:
-        Path(tmp).unlink(missing_ok=True)
-    stamp = {"source_sha256": sha256_hex(c_path.read_bytes()), "cflags": flags, "cc": cc}
-    atomic_write(so_path.with_suffix(".json"), json.dumps(stamp, indent=2).encode())
 
 
 def _library_hash(so_path: Path, unit: str) -> str | None:

@@ -31,7 +31,8 @@ from hic_sym.control.tank import TankParams
 from hic_sym.control.tick import TICK_DEFAULTS, TICK_PARAMS, check_tick_params
 from hic_sym.progress import note
 
-__all__ = ["EXPORT_UNITS", "DEFAULT_KEYS", "ExportDefaults", "export_defaults", "export_gains", "export_c", "defaults_c",
+__all__ = ["c_interface", "EXPORT_UNITS", "DEFAULT_KEYS", "ExportDefaults", "export_defaults", "export_gains", "export_c",
+           "defaults_c",
            "file_label"]
 
 EXPORT_UNITS = ("hic_controller", "hic_tick")
@@ -271,3 +272,13 @@ def export_c(out_dir, params: ArmParams | None = None, gains: dict | None = None
     atomic_write(out_dir / "manifest.json", (json.dumps(manifest, indent=2, sort_keys=True, default=list) + "\n").encode())
     atomic_write(out_dir / "README.md", _readme(params, digest, by_unit, d).encode())
     return manifest
+
+
+def c_interface(fn) -> tuple[str, str]:
+    """A generated Function's C interface as the docs print it: its inputs and its outputs in order,
+    each as ``name[entries]`` (a scalar bare), e.g. ``q[3] dq[3] ... W_c W_v[3] ...``."""
+    def side(names, sizes):
+        return " ".join(f"{k}[{s}]" if s != 1 else k for k, s in zip(names, sizes))
+
+    return (side(fn.name_in(), [fn.numel_in(i) for i in range(fn.n_in())]),
+            side(fn.name_out(), [fn.numel_out(i) for i in range(fn.n_out())]))

@@ -5,7 +5,7 @@ The plant is what the package's device loop steps between ticks (``sim.device.ru
 rigid-body dynamics (``ArmModel.fd``, with the joints' friction when the arm has some) against the
 compliant wall (``sim.environment``), one classical RK4 step of h with the torque held and the wall
 acting at every stage. Its C is the package's own ``hic_plant_step`` and ``hic_plant_sense``
-(``sim.closed_loop.build_plant_step``, as ``codegen.build.unit_functions`` makes them for the arm,
+(``sim.plant.build_plant_step``, as ``codegen.build.unit_functions`` makes them for the arm,
 written by ``write_units``; double), wrapped by the tick's wrapper (``firmware/hic_fmu.c``) with
 ``firmware/hic_fmu_plant.c``, packed by ``codegen.fmu.pack_fmu``.
 
@@ -24,7 +24,8 @@ from pathlib import Path
 
 from hic_sym.arm.params import ArmParams
 from hic_sym.codegen.build import BuildConfig, source_hash, unit_functions, write_units
-from hic_sym.codegen.fmu import FmuSpec, FmuVariable, check_fmu_path, config_header, fmu_guid, pack_fmu, variables_table
+from hic_sym.codegen.fmu import FmuSpec, check_fmu_path, config_header, fmu_guid, pack_fmu
+from hic_sym.codegen.fmu_variables import FmuVariable, variables_table
 from hic_sym.control.ranges import TICK_RANGES, Range
 from hic_sym.progress import note
 from hic_sym.sim.scenarios import Scenario

@@ -34,7 +34,7 @@ The law, per evaluation:
 Safety layer (inside the Function, so the deployed C has it). The requirements are numbered in
 docs/safety.md (SR-1 .. SR-10), with the tests that try to break them:
 
-- **Invalid input** (SR-3). A gain outside its range in the one table ``hic_sym.control.ranges.GAIN_RANGES``
+- **Invalid input** (SR-3). A gain outside its range in the one table ``hic_sym.control.gain_spec.GAIN_RANGES``
   (NaN and infinities included), a state or reference entry outside ``INPUT_RANGES`` (+-1e9, which
   refuses NaN and infinities), or a law result that is not finite: the law is bypassed and the
   torque is the **safe torque** tau_safe = G(q) - D_safe dq (pure joint damping on a horizontal arm
@@ -63,23 +63,25 @@ docs/safety.md (SR-1 .. SR-10), with the tests that try to break them:
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 
 import casadi as ca
 
 from hic_sym.arm.model import ArmModel, spd_solve
 from hic_sym.arm.params import ArmParams
+from hic_sym.control.gain_spec import GAIN_NAMES, GAIN_RANGES
 from hic_sym.control.gains import ControllerGains, gain_sizes, most_restrictive_limit, scalar_default, valid_or_default
-from hic_sym.control.ranges import GAIN_RANGES, INPUT_RANGES, REAL_MAX, in_range
+from hic_sym.control.ranges import INPUT_RANGES, REAL_MAX, in_range
 from hic_sym.control.tank import TankLink, capped_scaling_expr, governed_power_expr
+from hic_sym.control.tasks import additional_task_expr, jla_cost_expr, null_terms
 
-__all__ = ["build_controller", "law_expr", "gain_symbols", "scalar_default", "additional_task_expr", "null_basis_expr",
-           "null_vector_expr", "CONTROLLER_INPUTS", "CONTROLLER_OUTPUTS", "GAIN_NAMES", "FAULT_BITS", "decode_fault",
+__all__ = ["build_controller", "law_expr", "gain_symbols", "scalar_default", "CONTROLLER_INPUTS", "CONTROLLER_OUTPUTS",
+           "GAIN_NAMES", "FAULT_BITS", "decode_fault",
            "gain_sizes", "finite_expr", "ranges_ok_expr", "all_ok", "safety_layer_expr", "SafetyLayer", "scale_to_limit",
-           "state_symbols", "STATE_NAMES"]
+           "state_symbols", "STATE_NAMES", "LawInputs", "LawTerms", "ControllerTerms", "controller_expr"]
 
 # Parameter inputs, in order, that a study changes without regenerating code.
-GAIN_NAMES = tuple(GAIN_RANGES)  # every gain input, in the one table's order
 STATE_NAMES = ("q", "dq", "x_d", "dx_d", "ddx_d", "F_d", "F_e")
 CONTROLLER_INPUTS = STATE_NAMES + GAIN_NAMES
 CONTROLLER_OUTPUTS = ("tau", "ddq_cmd", "x", "dx", "Phi", "z", "fault", "w")
@@ -114,118 +116,6 @@ def state_symbols(n: int) -> dict[str, ca.SX]:
     """One SX symbol per state and reference input (``STATE_NAMES``), sized for an n-joint arm."""
     sizes = {"q": n, "dq": n, "x_d": 2, "dx_d": 2, "ddx_d": 2, "F_d": 2, "F_e": 2}
     return {name: ca.SX.sym(name, sizes[name]) for name in STATE_NAMES}
-
-
-def _mid_range(params: ArmParams) -> tuple[list[float], list[float]]:
-    """Each joint's mid-range and range (rad), as Phi of eq. (15) measures them."""
-    return ([0.5 * (lo + hi) for lo, hi in zip(params.q_min, params.q_max)],
-            [hi - lo for lo, hi in zip(params.q_min, params.q_max)])
-
-
-def jla_cost_expr(params: ArmParams, q):
-    """Phi(q) of eq. (15): the mean squared distance from mid-range, in units of the range."""
-    mid, rng = _mid_range(params)
-    return sum(((q[i] - mid[i]) / rng[i]) ** 2 for i in range(params.n)) / params.n
-
-
-def null_vector_expr(params: ArmParams, q):
-    """N_e = J_e[0,:] x J_e[1,:] for a planar 3-joint arm, in relative-angle form.
-
-    Column i of J_e is r_i rotated by +90 deg, with r_i the vector from joint i to the hand, so
-    N_e = (r_2 x r_3, r_3 x r_1, r_1 x r_2) (planar cross products). With r_i = sum_{a >= i} l_a e(theta_a)
-    and e(a) x e(b) = sin(b - a)::
-
-        N_1 = l2 l3 sin q3,  N_2 = -l1 l3 sin(q2 + q3) - l2 l3 sin q3,  N_3 = l1 l2 sin q2 + l1 l3 sin(q2 + q3)
-
-    It spans J_e's null space wherever J_e has full rank, and costs a few operations instead of the
-    cross product of two AD-built rows (tests check both agree).
-    """
-    As3, Bs23, Cs2 = _null_terms(params, q)
-    return ca.vertcat(As3, -(As3 + Bs23), Cs2 + Bs23)
-
-
-def _null_terms(params: ArmParams, q):
-    """A s3, B s23, C s2 with A = l2 l3, B = l1 l3, C = l1 l2: the products N_e, z, J_c and w share."""
-    l1, l2, l3 = params.lengths
-    return l2 * l3 * ca.sin(q[2]), l1 * l3 * ca.sin(q[1] + q[2]), l1 * l2 * ca.sin(q[1])
-
-
-def null_basis_expr(params: ArmParams, q, J, closed_form: bool = True):
-    """A basis N (n x (n - 2)) of the null space of the 2 x n task Jacobian J = J_e(q).
-
-    For n = 3 it is ``null_vector_expr`` (the closed form of J[0,:] x J[1,:]). For n >= 4, column
-    k - 2 (k = 3 .. n) is the null vector of the 2 x 3 block of J's columns 1, 2 and k, put back in
-    place: with c_i the columns and a x b = a_x b_y - a_y b_x::
-
-        N[1, k-2] = c_2 x c_k,  N[2, k-2] = c_k x c_1,  N[k, k-2] = c_1 x c_2   (zero elsewhere)
-
-    and J N[:, k-2] = c_1 (c_2 x c_k) + c_2 (c_k x c_1) + c_k (c_1 x c_2) = 0 (an identity of plane
-    vectors). The columns are independent wherever c_1 x c_2 != 0, i.e. unless the hand lies on the
-    line of the first link (c_1 x c_2 = l_1 times the hand's distance from that line); there the basis
-    degenerates (and for n = 3 too: that is where N_e vanishes). It is smooth in q, and for n = 3 its
-    one column is N_e itself, so both formulations agree (tests; ``closed_form=False`` builds the
-    general one for n = 3 too)."""
-    n = params.n
-    if n == 3 and closed_form and params.is_standard:
-        return null_vector_expr(params, q)
-
-    def cross(a, b):
-        return a[0] * b[1] - a[1] * b[0]
-
-    c = [J[:, i] for i in range(n)]
-    d12 = cross(c[0], c[1])
-    N = ca.SX.zeros(n, n - 2)
-    for k in range(2, n):
-        N[0, k - 2] = cross(c[1], c[k])
-        N[1, k - 2] = cross(c[k], c[0])
-        N[k, k - 2] = d12
-    return N
-
-
-def additional_task_expr(params: ArmParams, q, dq, J, closed_form: bool = True):
-    """The additional task of step 2: z = N^T grad Phi (n - 2 entries), J_c = dz/dq and dJ_c/dt dq
-    (for n = 2 none: z 0 x 1, J_c 0 x 2, dJ_c/dt dq 0 x 1, empty: they add nothing to the DLS).
-
-    For n >= 4 (and with ``closed_form=False``) J_c and dJ_c/dt dq come from CasADi's AD (jacobian,
-    then jtimes of J_c dq): 108 instructions after cse for n = 3 on the closed-form N_e (239 on the
-    general basis). For n = 3 they are written out (84, inputs, outputs and constants included):
-    with g = grad Phi, g_i = k_i (q_i - mid_i), k_i = 2 / (n range_i^2), and
-    N_e = (A s3, -B s23 - A s3, C s2 + B s23) (``null_vector_expr``; A = l2 l3, B = l1 l3, C = l1 l2,
-    s23 = sin(q2 + q3))::
-
-        z = A s3 u + B s23 v + C s2 g3,             u = g1 - g2, v = g3 - g2
-        J_c = (A k1 s3,
-               -(A s3 + B s23) k2 + B c23 v + C c2 g3,
-               A c3 u + (B s23 + C s2) k3 + B c23 v)
-        dJ_c/dt dq = -A s3 dq3^2 u + 2 A c3 dq3 du - B s23 w23^2 v + 2 B c23 w23 dv
-                     - C s2 dq2^2 g3 + 2 C c2 dq2 k3 dq3
-
-    with du = k1 dq1 - k2 dq2, dv = k3 dq3 - k2 dq2, w23 = dq2 + dq3 (g is linear in q, so its second
-    derivative is 0). Tests hold the two to each other to rounding."""
-    n = params.n
-    if n == 2:  # non-redundant: no self-motion, no additional task
-        return ca.SX(0, 1), ca.SX(0, n), ca.SX(0, 1)
-    if n != 3 or not closed_form or not params.is_standard:  # closed forms: links along x, axes +z
-        z = ca.mtimes(null_basis_expr(params, q, J, closed_form=closed_form).T, ca.gradient(jla_cost_expr(params, q), q))
-        J_c = ca.jacobian(z, q)
-        return z, J_c, ca.jtimes(ca.mtimes(J_c, dq), q, dq)  # d/dt(J_c) dq = d(J_c dq)/dq dq
-    l1, l2, l3 = params.lengths
-    A, B, C = l2 * l3, l1 * l3, l1 * l2
-    As3, Bs23, Cs2 = _null_terms(params, q)
-    mid, rng = _mid_range(params)
-    k = [2.0 / (n * r ** 2) for r in rng]  # grad Phi = k (q - mid)
-    g1, g2, g3 = (k[i] * (q[i] - mid[i]) for i in range(3))
-    u, v = g1 - g2, g3 - g2
-    Ac3, Bc23, Cc2 = A * ca.cos(q[2]), B * ca.cos(q[1] + q[2]), C * ca.cos(q[1])
-    z = As3 * u + Bs23 * v + Cs2 * g3
-    Bc23v = Bc23 * v
-    J_c = ca.horzcat(k[0] * As3, Bc23v + Cc2 * g3 - k[1] * (As3 + Bs23), Ac3 * u + Bc23v + k[2] * (Bs23 + Cs2))
-    dq1, dq2, dq3 = dq[0], dq[1], dq[2]
-    w23 = dq2 + dq3
-    du, dv, dg3 = k[0] * dq1 - k[1] * dq2, k[2] * dq3 - k[1] * dq2, k[2] * dq3
-    Jcdot_dq = (dq3 * (2 * Ac3 * du - As3 * dq3 * u) + w23 * (2 * Bc23 * dv - Bs23 * w23 * v)
-                + dq2 * (2 * Cc2 * dg3 - Cs2 * dq2 * g3))
-    return z, J_c, Jcdot_dq
 
 
 def finite_expr(*values):
@@ -273,13 +163,55 @@ def scale_to_limit(tau, tau_max):
     return tau / s, s
 
 
-def law_expr(model: ArmModel, q, dq, x_d, dx_d, ddx_d, F_d, F_e, g: dict, W_v, beyond, adaptive_damping: bool = True,
-             tank: TankLink | None = None):
-    """The paper's law (steps 1-4 above), with the optional joint-limit barrier on ``beyond`` (how
-    far each joint is past its limits, signed; None: no barrier), the optional adaptive damping
-    (``adaptive_damping``) and the energy tank's link (``control.tank``; None: no tank, the graph as
-    without one): tau, ddq_cmd, x, dx, Phi, z, w."""
+@dataclass(frozen=True)
+class LawInputs:
+    """The law's inputs, as expressions (SX): the state q, dq (rad, rad/s), the references x_d, dx_d,
+    ddx_d (m, m/s, m/s^2) and F_d (N), the force reading F_e (N), the gains ``g`` by name
+    (``GAIN_NAMES``); ``beyond``, how far each joint is past its limits, signed (rad; None: no
+    joint-limit barrier); ``adaptive_damping``, the singularity's adaptive damping on or off."""
+
+    q: ca.SX
+    dq: ca.SX
+    x_d: ca.SX
+    dx_d: ca.SX
+    ddx_d: ca.SX
+    F_d: ca.SX
+    F_e: ca.SX
+    g: dict
+    beyond: ca.SX | None = None
+    adaptive_damping: bool = True
+
+
+@dataclass(frozen=True)
+class LawTerms:
+    """What the law computes: the torque ``tau`` (N m) and ``ddq_cmd`` (rad/s^2), the hand's ``x``, ``dx``
+    (m, m/s), the JLA cost ``Phi``, the additional task ``z``, the manipulability ``w`` (m^2); with an
+    energy tank, the governed actions' power ``power`` (P_np, unscaled, W), the force axes' damping
+    power ``dissipation`` (P_d, W) and the scaling ``gamma`` the law applied (capped to the step's
+    budget; ``control.tank``); None without a tank."""
+
+    tau: ca.SX
+    ddq_cmd: ca.SX
+    x: ca.SX
+    dx: ca.SX
+    Phi: ca.SX
+    z: ca.SX
+    w: ca.SX
+    power: ca.SX | None = None
+    dissipation: ca.SX | None = None
+    gamma: ca.SX | None = None
+
+    def outputs(self, fault=0) -> tuple:
+        """The controller's outputs in CONTROLLER_OUTPUTS order, with ``fault`` (the law alone has none)."""
+        return self.tau, self.ddq_cmd, self.x, self.dx, self.Phi, self.z, ca.SX(fault), self.w
+
+
+def law_expr(model: ArmModel, inp: LawInputs, tank: TankLink | None = None) -> LawTerms:
+    """The paper's law (steps 1-4 above) on ``inp``, with its optional joint-limit barrier and adaptive
+    damping, and the energy tank's link (``control.tank``; None: no tank, the graph as without one)."""
     params = model.params
+    g, q, dq, W_v, beyond = inp.g, inp.q, inp.dq, inp.g["W_v"], inp.beyond
+    x_d, dx_d, ddx_d, F_d, F_e = inp.x_d, inp.dx_d, inp.ddx_d, inp.F_d, inp.F_e
     S = g["S"]
     x = model.fk(q)
     J = model.J(q)
@@ -296,30 +228,30 @@ def law_expr(model: ArmModel, q, dq, x_d, dx_d, ddx_d, F_d, F_e, g: dict, W_v, b
 
     # singularity: w = sqrt(det(J J^T)), = |J[0,:] x J[1,:]| for n = 3 (Lagrange's identity), |det J| for n = 2
     if params.n == 3 and params.is_standard:
-        As3, Bs23, Cs2 = _null_terms(params, q)
+        As3, Bs23, Cs2 = null_terms(params, q)
         w = ca.sqrt(As3 ** 2 + (As3 + Bs23) ** 2 + (Cs2 + Bs23) ** 2)  # |N_e|
     elif params.n == 2:
         w = ca.fabs(J[0, 0] * J[1, 1] - J[0, 1] * J[1, 0])
     else:
         JJt = ca.mtimes(J, J.T)
         w = ca.sqrt(ca.fmax(JJt[0, 0] * JJt[1, 1] - JJt[0, 1] * JJt[1, 0], 0))
-    lam2 = ca.if_else(w < g["w_0"], (g["lambda_max"] * (1 - w / g["w_0"])) ** 2, 0) if adaptive_damping else 0
+    lam2 = ca.if_else(w < g["w_0"], (g["lambda_max"] * (1 - w / g["w_0"])) ** 2, 0) if inp.adaptive_damping else 0
 
     # 3. weighted DLS, eq. (11)
     W_e = g["W_e"]
     W_c = g["jla"] * g["W_c"]
     A = ca.mtimes(J.T, W_e * J) + W_c * ca.mtimes(J_c.T, J_c) + ca.diag(W_v + lam2)
     b_z = ca.mtimes(J_c.T, W_c * (ddz_cmd - Jcdot_dq))  # the null-space task's part, scaled by the tank's gamma
+    power = dissipation = gamma = None
     if tank is not None:  # the governed actions' power (unscaled), the force axes' damper's, gamma capped (control.tank)
-        tank.power = ca.dot(dx, F_act) + governed_power_expr(model, q, dq, A, b_z)
-        tank.dissipation = ca.dot((1 - S) * g["B_d"], dx * dx)
-        if tank.budget is not None:
-            tank.gamma = capped_scaling_expr(tank.gamma, tank.power, tank.budget[0], tank.on)
+        power = ca.dot(dx, F_act) + governed_power_expr(model, q, dq, A, b_z)
+        dissipation = ca.dot((1 - S) * g["B_d"], dx * dx)
+        gamma = tank.gamma if tank.budget is None else capped_scaling_expr(tank.gamma, power, tank.budget[0], tank.on)
     # 1. the outer loop's command, the tank scaling F_act by its gamma
     ddx_cmd = S * ddx_d - (
-        g["B_d"] * (dx - S * dx_d) + g["K_d"] * S * (x - x_d) - (F_act if tank is None else tank.gamma * F_act) + F_e
+        g["B_d"] * (dx - S * dx_d) + g["K_d"] * S * (x - x_d) - (F_act if tank is None else gamma * F_act) + F_e
     ) * (1 / g["M_d"])
-    ddq_cmd = spd_solve(A, ca.mtimes(J.T, W_e * (ddx_cmd - Jdot_dq)) + (b_z if tank is None else tank.gamma * b_z))
+    ddq_cmd = spd_solve(A, ca.mtimes(J.T, W_e * (ddx_cmd - Jdot_dq)) + (b_z if tank is None else gamma * b_z))
 
     # optional joint-limit barrier: beyond a limit, a joint is pulled back like a stiff spring-damper
     # (K_jl = B_jl = 0, the default, turns it off and leaves ddq_cmd bitwise unchanged)
@@ -328,26 +260,23 @@ def law_expr(model: ArmModel, q, dq, x_d, dx_d, ddx_d, F_d, F_e, g: dict, W_v, b
 
     # 4. inner loop, eq. (14) in the force-on-environment convention
     tau = model.ID(q, dq, ddq_cmd) + ca.mtimes(J.T, F_e)
-    return tau, ddq_cmd, x, dx, Phi, z, w
+    return LawTerms(tau, ddq_cmd, x, dx, Phi, z, w, power, dissipation, gamma)
 
 
 @dataclass(frozen=True)
 class SafetyLayer:
-    """The law with its safety layer, as expressions (SX). ``tau`` is the controller's torque; the
-    parts the device tick reuses: ``ok`` (1 when the law's torque is used: every gain in range, the
+    """The law with its safety layer, as expressions (SX). ``shown`` are the controller's outputs but
+    the fault (its ``tau`` the controller's torque, each other output where finite, else 0) and
+    ``fault`` its fault bits; the parts the device tick reuses: ``ok`` (1 when the law's torque is used: every gain in range, the
     state finite, the result finite), the safe torque scaled into the limit ``tau_safe`` with its
     ``over_safe`` (the factor it was divided by, 1 within the limit), the law's torque scaled
     ``tau_law`` with ``over_law``, the limit in force ``tau_max`` (the build's default where the
-    input is invalid) and the fault bits without bit 1 and 2 (``observed``: 4, 8 and 16)."""
+    input is invalid) and the fault bits without bit 1 and 2 (``observed``: 4, 8 and 16); ``law``, the
+    law's own terms (the tank reads its power terms and gamma), and ``applied``, the share of the law's
+    torque that reaches the arm (1 / over_law, 0 under the safe torque)."""
 
-    tau: ca.SX
-    ddq_cmd: ca.SX
-    x: ca.SX
-    dx: ca.SX
-    Phi: ca.SX
-    z: ca.SX
+    shown: LawTerms
     fault: ca.SX
-    w: ca.SX
     ok: ca.SX
     tau_law: ca.SX
     over_law: ca.SX
@@ -355,26 +284,28 @@ class SafetyLayer:
     over_safe: ca.SX
     tau_max: ca.SX
     observed: ca.SX
+    law: LawTerms
+    applied: ca.SX
 
     def outputs(self) -> tuple:
         """The controller's outputs, in CONTROLLER_OUTPUTS order."""
-        return self.tau, self.ddq_cmd, self.x, self.dx, self.Phi, self.z, self.fault, self.w
+        return self.shown.outputs(self.fault)
 
 
-def safety_layer_expr(model: ArmModel, q, dq, x_d, dx_d, ddx_d, F_d, F_e, g: dict,
-                      fallback: ControllerGains | None = None, tank: TankLink | None = None,
-                      F_raw=None, dq_safe=None) -> SafetyLayer:
-    """The law (steps 1-4) inside its safety layer (the module's docstring; docs/safety.md); with a
-    ``tank`` link, its ``applied`` is the law's torque's share that reaches the arm. ``F_raw``: the
+def safety_layer_expr(model: ArmModel, inp: LawInputs, fallback: ControllerGains | None = None,
+                      tank: TankLink | None = None, F_raw=None, dq_safe=None) -> SafetyLayer:
+    """The law (steps 1-4) on ``inp`` inside its safety layer (the module's docstring; docs/safety.md)
+    (``inp``'s ``beyond`` and ``adaptive_damping`` are the layer's: the barrier on the arm's limits and
+    the adaptive damping on). ``tank``: the energy tank's link (None: none). ``F_raw``: the
     reading the force limit judges (the tick's unfiltered one, so that a force step is seen on its
     own tick, not after the filter's lag; default ``F_e``). ``dq_safe``: the rates the safe torque damps
     (default ``dq``; the tick's 0 where the joint sensor is implausible: a frozen dq is no rate)."""
     params = model.params
+    q, dq, g, F_e = inp.q, inp.dq, inp.g, inp.F_e
     fallback = ControllerGains.for_arm(params) if fallback is None else fallback
     in_table = ranges_ok_expr(GAIN_RANGES, g)
     gains_ok = all_ok(in_table)
-    state_ok = ranges_ok_expr(INPUT_RANGES, {"q": q, "dq": dq, "x_d": x_d, "dx_d": dx_d, "ddx_d": ddx_d,
-                                             "F_d": F_d, "F_e": F_e})
+    state_ok = ranges_ok_expr(INPUT_RANGES, {k: getattr(inp, k) for k in INPUT_RANGES})
     inputs_ok = all_ok(state_ok)
     tau_max = most_restrictive_limit(g, fallback)
     D_safe = valid_or_default(g, in_table, fallback, "D_safe")
@@ -382,12 +313,12 @@ def safety_layer_expr(model: ArmModel, q, dq, x_d, dx_d, ddx_d, F_d, F_e, g: dic
     w_0 = valid_or_default(g, in_table, fallback, "w_0")
     # force limit: beyond F_max the force-controlled directions get no desired force
     over = ca.sumsqr(F_e if F_raw is None else F_raw) > F_max * F_max
-    F_d_eff = ca.if_else(over, ca.DM.zeros(2), ca.fmin(ca.fmax(F_d, -F_max), F_max))
+    F_d_eff = ca.if_else(over, ca.DM.zeros(2), ca.fmin(ca.fmax(inp.F_d, -F_max), F_max))
 
     lo, hi = ca.DM(params.q_min), ca.DM(params.q_max)
     beyond = q - ca.fmin(ca.fmax(q, lo), hi)  # 0 within the limits
-    tau_law, ddq_law, x, dx, Phi, z, w = law_expr(model, q, dq, x_d, dx_d, ddx_d, F_d_eff, F_e, g, g["W_v"], beyond,
-                                                  tank=tank)
+    law = law_expr(model, dataclasses.replace(inp, F_d=F_d_eff, beyond=beyond, adaptive_damping=True), tank)
+    tau_law, ddq_law, x, dx, Phi, z, w = law.tau, law.ddq_cmd, law.x, law.dx, law.Phi, law.z, law.w
     # Every state and reference entry is in its range (within +-INPUT_MAX, which also refuses NaN and
     # infinities), and the law's result must be finite (ddq_law needs no check of its own:
     # tau_law = M ddq_law + ..., with M positive definite).
@@ -403,8 +334,7 @@ def safety_layer_expr(model: ArmModel, q, dq, x_d, dx_d, ddx_d, F_d, F_e, g: dic
     tau_law_s, over_law = scale_to_limit(tau_law, tau_max)
     tau_safe_s, over_safe = scale_to_limit(tau_safe, tau_max)
     tau = ca.if_else(ok, tau_law_s, tau_safe_s)
-    if tank is not None:
-        tank.applied = ca.if_else(ok, 1 / over_law, 0)
+    applied = ca.if_else(ok, 1 / over_law, 0) if tank is not None else 1.0
     saturated = ca.if_else(ok, over_law > 1, over_safe > 1)
 
     outside = (ca.sum1(beyond != 0) > 0) * q_ok  # (a NaN joint is invalid, not outside)
@@ -416,22 +346,33 @@ def safety_layer_expr(model: ArmModel, q, dq, x_d, dx_d, ddx_d, F_d, F_e, g: dic
         return ca.if_else(finite_expr(v), v, ca.DM.zeros(v.shape))
 
     return SafetyLayer(
-        tau=tau, ddq_cmd=ca.if_else(ok, ddq_law, ca.DM.zeros(params.n)),
-        x=shown(x), dx=shown(dx), Phi=shown(Phi), z=shown(z), fault=fault, w=shown(w),
+        shown=LawTerms(tau=tau, ddq_cmd=ca.if_else(ok, ddq_law, ca.DM.zeros(params.n)), x=shown(x), dx=shown(dx),
+                       Phi=shown(Phi), z=shown(z), w=shown(w)), fault=fault,
         ok=ok, tau_law=tau_law_s, over_law=over_law, tau_safe=tau_safe_s, over_safe=over_safe, tau_max=tau_max,
-        observed=observed)
+        observed=observed, law=law, applied=applied)
 
 
-def controller_expr(model: ArmModel, q, dq, x_d, dx_d, ddx_d, F_d, F_e, g: dict,
-                    fallback: ControllerGains | None = None, safety: bool = True, tank: TankLink | None = None):
-    """The law with its safety layer, as expressions of its inputs (SX), in CONTROLLER_OUTPUTS order.
-    ``safety=False``: the paper's law alone (no limits, no barrier, no adaptive damping, no checks;
-    fault and the rest as the law computes them), the reference SR-10 is tested against."""
+@dataclass(frozen=True)
+class ControllerTerms:
+    """The controller's ``outputs`` (CONTROLLER_OUTPUTS order), the ``law``'s terms and ``applied``, the
+    share of the law's torque that reaches the arm (1 without the safety layer): what the tank's flows
+    read (``control.tank.tank_flows_expr``)."""
+
+    outputs: tuple
+    law: LawTerms
+    applied: ca.SX | float
+
+
+def controller_expr(model: ArmModel, inp: LawInputs, fallback: ControllerGains | None = None, safety: bool = True,
+                    tank: TankLink | None = None) -> ControllerTerms:
+    """The law with its safety layer, as expressions of ``inp`` (SX). ``safety=False``: the paper's law
+    alone (no limits, no barrier, no adaptive damping, no checks; fault 0 and the rest as the law
+    computes them), the reference SR-10 is tested against. ``tank``: the energy tank's link (None: none)."""
     if not safety:
-        tau, ddq, x, dx, Phi, z, w = law_expr(model, q, dq, x_d, dx_d, ddx_d, F_d, F_e, g, g["W_v"], None,
-                                              adaptive_damping=False, tank=tank)
-        return tau, ddq, x, dx, Phi, z, ca.SX(0), w
-    return safety_layer_expr(model, q, dq, x_d, dx_d, ddx_d, F_d, F_e, g, fallback, tank).outputs()
+        law = law_expr(model, dataclasses.replace(inp, beyond=None, adaptive_damping=False), tank)
+        return ControllerTerms(law.outputs(), law, 1.0)
+    layer = safety_layer_expr(model, inp, fallback, tank)
+    return ControllerTerms(layer.outputs(), layer.law, layer.applied)
 
 
 def build_controller(
@@ -451,7 +392,7 @@ def build_controller(
     n = params.n
     state = state_symbols(n)
     g = gain_symbols(n)
-    outs = controller_expr(model, *(state[k] for k in STATE_NAMES), g, fallback=gains)
+    outs = controller_expr(model, LawInputs(**{k: state[k] for k in STATE_NAMES}, g=g), fallback=gains).outputs
     defaults = [0.0] * len(STATE_NAMES) + [scalar_default(gains, k) for k in GAIN_NAMES]
     return ca.Function(name, [state[k] for k in STATE_NAMES] + [g[k] for k in GAIN_NAMES], list(outs),
                        list(CONTROLLER_INPUTS), list(CONTROLLER_OUTPUTS), {"default_in": defaults})

@@ -1,5 +1,5 @@
-"""The one table of valid ranges: every gain, every tick parameter, the tick's own inputs and the
-entries of its state ``xs``.
+"""The one table of valid ranges: every tick parameter, the tick's own inputs and the entries of its
+state ``xs`` (the gains' ranges are in their records, ``control.gain_spec``).
 
 Both sides decide from this table and nothing else: ``ControllerGains`` and
 ``control.tick.check_tick_params`` (a ``ValueError`` naming the field and the value) and the generated C
@@ -7,7 +7,7 @@ Both sides decide from this table and nothing else: ``ControllerGains`` and
 The predicate ``in_range`` is written once, for Python numbers and for CasADi symbols alike (a
 product of comparisons: a NaN fails every comparison, an infinity the finite bound).
 
-Every bound is a number that float32 represents exactly (``_f32_below``: 1e-3 is stored as the
+Every bound is a number that float32 represents exactly (``f32_below``: 1e-3 is stored as the
 largest float32 not above it, 0.00099999993108212948), so the float32 build, whose inputs are floats, decides exactly as the
 double one for every float: a rounded bound would let a float within half an ulp of it fall on
 different sides in the two builds. Values beyond float's range are outside every range here.
@@ -22,7 +22,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["Range", "GAIN_RANGES", "INPUT_RANGES", "INPUT_MAX", "TICK_RANGES", "TICK_INPUT_RANGES", "STATE_RANGES",
+__all__ = ["Range", "f32_below", "POSITIVE", "NON_NEGATIVE", "BINARY", "ranges_table",
+           "INPUT_RANGES", "INPUT_MAX", "TICK_RANGES", "TICK_INPUT_RANGES", "STATE_RANGES",
            "STATE_FIELDS", "TANK_RANGES", "in_range", "check_range", "REAL_MAX", "SEQ_MODULUS", "K_STALE_MAX", "GAIN_MAX"]
 
 REAL_MAX = 1.7976931348623157e308
@@ -38,7 +39,7 @@ K_STALE_MAX = 1000
 """The longest watchdog window, in ticks (1 s at 1 kHz)."""
 
 
-def _f32_below(v: float) -> float:
+def f32_below(v: float) -> float:
     """The largest float32 at or below v (an exact double): a bound typed as v is then accepted by
     both builds (float32's nearest value to 1e-3 is above 1e-3)."""
     f = np.float32(v)
@@ -96,40 +97,18 @@ def check_range(name: str, r: Range, value, index: int | None = None) -> float:
     return v
 
 
-_POS = dict(lo=0.0, hi=GAIN_MAX, lo_open=True)
-_NONNEG = dict(lo=0.0, hi=GAIN_MAX)
-_BINARY = dict(lo=0.0, hi=1.0, integer=True)
+# the common kinds of range, as keyword sets of Range
+POSITIVE = dict(lo=0.0, hi=GAIN_MAX, lo_open=True)
+NON_NEGATIVE = dict(lo=0.0, hi=GAIN_MAX)
+BINARY = dict(lo=0.0, hi=1.0, integer=True)
 _FINITE = dict(lo=-REAL_MAX, hi=REAL_MAX)
-_MASS = dict(lo=_f32_below(1e-3), hi=GAIN_MAX)  # the law divides by it: 1/M <= 1000 keeps the law finite
-
-GAIN_RANGES = {
-    "S": Range(**_BINARY, meaning="selection diagonal: 1 position-controlled, 0 force-controlled"),
-    "M_d": Range(**_MASS, unit="kg", meaning="target inertia of the main task"),
-    "B_d": Range(**_POS, unit="N s/m", meaning="target damping of the main task"),
-    "K_d": Range(**_POS, unit="N/m", meaning="target stiffness of the main task"),
-    "W_e": Range(**_POS, meaning="weight of the main task in the DLS"),
-    "W_c": Range(**_NONNEG, meaning="weight of the additional (JLA) task in the DLS"),
-    "W_v": Range(**_POS, meaning="damping weight on the joint accelerations, per joint"),
-    "M_z": Range(**_MASS, meaning="target inertia of the additional task (in the units of z)"),
-    "B_z": Range(**_POS, meaning="target damping of the additional task"),
-    "K_z": Range(**_POS, meaning="target stiffness of the additional task"),
-    "jla": Range(**_BINARY, meaning="1 the additional task on, 0 off"),
-    # a normal float32 far above the denormals: the scaled torque keeps its precision (SR-2)
-    "tau_max": Range(lo=_f32_below(1e-3), hi=GAIN_MAX, unit="N m", meaning="per-joint torque limit"),
-    "F_max": Range(**_POS, unit="N", meaning="contact-force limit"),
-    "D_safe": Range(**_POS, unit="N m s/rad", meaning="joint damping of the safe torque (it must dissipate)"),
-    "w_0": Range(**_POS, unit="m^2", meaning="manipulability under which the arm is near-singular"),
-    "lambda_max": Range(**_NONNEG, meaning="adaptive singularity damping (0 off)"),
-    "K_jl": Range(**_NONNEG, unit="1/s^2", meaning="joint-limit barrier stiffness (0 off)"),
-    "B_jl": Range(**_NONNEG, unit="1/s", meaning="joint-limit barrier damping (0 off)"),
-}
-"""Every gain input of the controller, each entry of a vector gain alike."""
 
 TANK_RANGES = {
-    "tank": Range(**_BINARY, meaning="1 the energy tank governs the non-passive actions, 0 off (control.tank)"),
-    "E_t0": Range(**_NONNEG, unit="J", meaning="the tank's energy at t = 0 (E_t_min <= E_t0 <= E_t_max)"),
-    "E_t_max": Range(**_POS, unit="J", meaning="the tank's upper bound: no refill at it"),
-    "E_t_min": Range(**_NONNEG, unit="J", meaning="the tank's lower bound (< E_t_max); the scaling reaches 0 at E_t_min + 10 % of the band, above it"),
+    "tank": Range(**BINARY, meaning="1 the energy tank governs the non-passive actions, 0 off (control.tank)"),
+    "E_t0": Range(**NON_NEGATIVE, unit="J", meaning="the tank's energy at t = 0 (E_t_min <= E_t0 <= E_t_max)"),
+    "E_t_max": Range(**POSITIVE, unit="J", meaning="the tank's upper bound: no refill at it"),
+    "E_t_min": Range(**NON_NEGATIVE, unit="J", meaning="the tank's lower bound (< E_t_max); the scaling reaches 0 at "
+                                                      "E_t_min + 10 % of the band, above it"),
     "tank_refill": Range(lo=0.0, hi=1.0, meaning="the fraction of the damping's dissipated power that refills the tank"),
 }
 """The energy tank's parameters (``control.tank``): closed-loop inputs, packed in this order."""
@@ -165,7 +144,7 @@ TICK_RANGES = {
 TICK_INPUT_RANGES = {
     "F_seq": Range(lo=0.0, hi=float(SEQ_MODULUS - 1), integer=True,
                    meaning="the force reading's sequence counter, modulo 2^16"),
-    "reset": Range(**_BINARY, meaning="the operator's reset: the latch clears on a rising edge 0 -> 1"),
+    "reset": Range(**BINARY, meaning="the operator's reset: the latch clears on a rising edge 0 -> 1"),
 }
 
 STATE_FIELDS = ("F_f", "tau_prev", "E_t", "latch", "seq_prev", "stale_count", "started", "reset_prev", "x_g",
@@ -175,15 +154,23 @@ e_q n, the rest 1)."""
 STATE_RANGES = {
     "F_f": Range(**_INPUT, unit="N", meaning="the filtered force"),
     "tau_prev": Range(lo=-GAIN_MAX, hi=GAIN_MAX, unit="N m", meaning="the last tick's torque"),
-    "E_t": Range(**_NONNEG, unit="J", meaning="the energy tank's energy (E_t0 at the first tick; control.tank)"),
-    "latch": Range(**_BINARY, meaning="1 latched"),
+    "E_t": Range(**NON_NEGATIVE, unit="J", meaning="the energy tank's energy (E_t0 at the first tick; control.tank)"),
+    "latch": Range(**BINARY, meaning="1 latched"),
     "seq_prev": Range(lo=0.0, hi=float(SEQ_MODULUS - 1), integer=True, meaning="the last F_seq"),
     "stale_count": Range(lo=0.0, hi=float(SEQ_MODULUS - 1), integer=True, unit="ticks",
                          meaning="ticks without a new reading (saturates at 65535)"),
-    "started": Range(**_BINARY, meaning="1 after the first tick"),
-    "reset_prev": Range(**_BINARY, meaning="the last tick's reset (for the rising edge)"),
+    "started": Range(**BINARY, meaning="1 after the first tick"),
+    "reset_prev": Range(**BINARY, meaning="the last tick's reset (for the rising edge)"),
     "x_g": Range(**_INPUT, unit="m", meaning="the governed reference the law saw last tick"),
     # q + dt dq / 2 of valid entries (|q|, |dq| <= 1e9, dt <= 1): within 1.5e9; 2e9 is exact in float32
     "q_pred": Range(lo=-2e9, hi=2e9, unit="rad", meaning="the last tick's q + dt dq / 2 (plausibility)"),
     "e_q": Range(**_INPUT, unit="rad", meaning="the leaky sum of q's steps against dq's (plausibility; clipped to +-1e9)"),
 }
+
+
+def ranges_table(table: dict) -> str:
+    """A table of ranges as docs/safety.md prints it: a row a field (its valid values, unit and what it
+    is), in the table's order; the page holds each table's generated form (tests/test_safety_spec.py)."""
+    rows = ["| field | valid values | unit | what it is |", "| --- | --- | --- | --- |"]
+    rows += [f"| `{k}` | {r.describe()} | {r.unit} | {r.meaning} |" for k, r in table.items()]
+    return "\n".join(rows)

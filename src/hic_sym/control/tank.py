@@ -47,14 +47,10 @@ SR-2; 0 when the safety layer commands the safe torque).
 
 What this does not bound: the force action's torque at the joints, gamma M A^-1 J^T W_e F_act / M_d.
 With M_d unlike the arm's task-space inertia (inertia shaping) and a DLS that does not decouple the
-task, its mechanical power is not P_F (a review measured 30.7 W at the joints against 10.4 W metered,
-M_d = 0.1 kg), and in contact it is cancelled by the force feedback's torque (-F_e / M_d in ddx_cmd),
-which is not governed. Metered at the joints instead (measured in this package's session of issue
-22), that one term of a cancelling pair drains the tank in nominal runs: 0.24 J in the paper's 4-s
-HIC study, 86.8 J with notebook 08's tuned gains, where the model's port meters 0.31 J (0.23 J of
-it given back) and 0.21 J; and after a contact loss the 0.3-J tank cut the travel only to 0.75 of that without it
-(0.213 against 0.283 m). The tank bounds the energy at the model's port; the inertia shaping is an
-active action it does not govern. The refill P_d is metered in the model too.
+task, its mechanical power is not P_F, and in contact it is cancelled by the force feedback's torque
+(-F_e / M_d in ddx_cmd), which is not governed; metered at the joints, that one term of a cancelling
+pair drains the tank in nominal runs (docs/passivity.md has the figures). The tank bounds the energy
+at the model's port; the inertia shaping is an active action it does not govern. The refill P_d is metered in the model too.
 
 **The tank.** E_t, in the closed loop's state (``sim.closed_loop``), with::
 
@@ -73,8 +69,8 @@ The **scaling** gamma = s((E_t - E_off) / (E_on - E_off)) and the gate beta = s(
 before E_t_min, and is exactly 1 above E_on: a tank kept above 30 % leaves the law bitwise unchanged.
 
 **The per-step cap.** In continuous time gamma's band stops the draw above E_t_min. Discretised, it
-need not: notebook 08 found one 1-ms step (a stiff wall, a delayed sensor, stiff tuned gains)
-drawing up to 0.8 J, more than the whole 0.3 J tank, in 54 of 1000 runs. So each step's draw is
+need not: one step of a stiff wall, a delayed sensor and stiff gains can draw more than the whole
+tank (docs/passivity.md). So each step's draw is
 capped by construction: with E_k the tank at the step's start and h the step, the budget P_max =
 max(E_k - E_t_min, 0) / h (``tank_budget_expr``) caps the scaling, gamma' = min(gamma, P_max /
 P_np) where gamma P_np > P_max (``capped_scaling_expr``; it acts only there, so gamma' = gamma
@@ -84,7 +80,8 @@ most h P_max = E_k - E_t_min, and E_t never falls below E_t_min (the tick's Eule
 way, over dt). The refill is capped alike at P_in_max = (E_t_max - E_k) / h, so E_t never exceeds
 E_t_max either (beta closes the refill smoothly in continuous time, but a step may overshoot). The cap
 makes gamma' a minimum of two functions, continuous but not smooth where it acts (a kink for a
-gradient-based tuner; it acts only when a step would overdraw the tank). The energy delivered through the governed actions, W_out = int max(gamma' P_np, 0)
+gradient-based tuner; it acts only when a step would overdraw the tank). The energy delivered through the
+governed actions, W_out = int max(gamma' P_np, 0)
 dt, is then W_out = E_t0 + W_in - E_t <= E_t0 + W_in - E_t_min (W_in the refill) at every step:
 the bound the tests check, with W_out and W_in integrated by the same RK4 as E_t, so it holds to
 rounding, not to the integrator's error. (Ferraguti et al.'s discrete tank does the same over a
@@ -120,11 +117,9 @@ class TankParams:
     """The tank's parameters (ranges: ``control.ranges.TANK_RANGES``), validated: a ValueError names
     the field and the value; E_t_min < E_t_max and E_t_min <= E_t0 <= E_t_max.
 
-    The defaults meet both of issue 22's bars with the paper's gains (the tank off unless ``tank``
-    = 1): 0.3 J, full at the start, no refill. In its 4 s the HIC study draws 0.31 J, gets 0.23 J
-    back where the governed actions brake, and never takes the tank below 56 % (gamma stays 1);
-    a contact loss empties it (docs/passivity.md has
-    the measured table: with ``tank_refill`` = 0.5 the travel after a contact loss doubles)."""
+    The defaults (the tank off unless ``tank`` = 1): 0.3 J, full at the start, no refill; with the
+    paper's gains the HIC study's draw leaves gamma at 1 and a contact loss empties the tank
+    (docs/passivity.md has the measured table, and why a refill lengthens the travel after a loss)."""
 
     tank: float = 0.0
     E_t0: float = 0.3
@@ -189,35 +184,31 @@ def capped_scaling_expr(gamma, power, budget, on):
     return ca.if_else(on * (gamma * power > budget) > 0, budget / power, gamma)
 
 
-@dataclass
+@dataclass(frozen=True)
 class TankLink:
-    """What the law and the tank pass each other: the law reads ``gamma`` (it scales the governed
-    actions) and sets ``power`` (P_np, unscaled) and ``dissipation`` (P_d) as expressions; the safety
-    layer sets ``applied``, the share of the law's torque that reaches the arm (1 without it).
-
-    ``budget`` (W; None: no cap) is the step's (P_max, P_in_max) (``tank_budget_expr``) and ``on`` the
-    ``tank`` input's first entry: the law then replaces ``gamma`` by the capped one
-    (``capped_scaling_expr``), which the flows read, and the flows cap the refill at P_in_max."""
+    """What the tank hands the law: ``gamma``, the scaling of the governed actions; ``budget`` (W; None:
+    no cap), the step's (P_max, P_in_max) (``tank_budget_expr``), and ``on``, the ``tank`` input's
+    first entry: the law then caps ``gamma`` (``capped_scaling_expr``). The law hands back its power
+    terms and the gamma it applied (``control.law.LawTerms``), which the flows read."""
 
     gamma: ca.SX
     budget: ca.SX | None = None
     on: ca.SX | float = 0.0
-    power: ca.SX | None = None
-    dissipation: ca.SX | None = None
-    applied: ca.SX | float = 1.0
 
 
-def tank_flows_expr(link: TankLink, E_t, tank):
+def tank_flows_expr(terms, applied, budget, E_t, tank):
     """(out, in): the power the tank delivers (>= 0) and the power that refills it (>= 0), with the
-    tank on; 0 with it off. The link's ``applied`` is the share of the law's torque that reaches the
-    arm (1 / the torque limit's factor, 0 under the safe torque)."""
-    delivered = link.gamma * link.power * link.applied
+    tank on; 0 with it off. ``terms``: the law's ``gamma`` (as applied), ``power`` (P_np) and
+    ``dissipation`` (P_d) (a ``control.law.LawTerms``); ``applied``: the share of the law's torque that
+    reaches the arm (1 / the torque limit's factor, 0 under the safe torque); ``budget``: the link's
+    (P_max, P_in_max), or None."""
+    delivered = terms.gamma * terms.power * applied
     on = tank[0]
     positive = ca.fmax(delivered, 0)
     # max(-delivered, 0) = max(delivered, 0) - delivered, exactly (one of the two is 0): one fmax,
     # a library call on a Cortex-M4F, fewer
     out = on * positive
-    back = on * tank_gate_expr(E_t, tank) * (tank[4] * link.dissipation + (positive - delivered))
-    if link.budget is not None:  # no step refills the tank past E_t_max (0 with the tank off: min(0, >= 0))
-        back = ca.fmin(back, link.budget[1])
+    back = on * tank_gate_expr(E_t, tank) * (tank[4] * terms.dissipation + (positive - delivered))
+    if budget is not None:  # no step refills the tank past E_t_max (0 with the tank off: min(0, >= 0))
+        back = ca.fmin(back, budget[1])
     return out, back

@@ -11,7 +11,7 @@ hidden globals):
   (direction kept) to at most ``dtau_max`` dt per joint (from 0 at the first tick: the torque ramps
   up), fault bit 64 when it acts; the per-joint torque limit holds after it;
 - fault latching (docs/safety.md, SR-3 and SR-4): an invalid input (a state or reference not finite,
-  a gain, tick parameter, ``F_seq``, ``reset`` or state entry outside its range in ``hic_sym.ranges``),
+  a gain, tick parameter, ``F_seq``, ``reset`` or state entry outside its range in ``control.ranges``),
   a non-finite law result or a stale force sensor latches, and the torque is the safe torque
   G(q) - D_safe dq **on that very tick** (the rate limit never delays it), scaled into tau_max; the
   latch clears only on a rising edge of ``reset`` (0 on the last tick, 1 now) on a tick whose inputs
@@ -45,17 +45,9 @@ hidden globals):
 
 Tick parameters are valid in the ranges of ``ranges.TICK_RANGES`` with f_c < 1 / (2 dt) (Nyquist).
 
-Defaults, from notebook 05 and the paper's runs: ``f_c`` = 100 Hz, the lowest cutoff of those tried
-(30, 50, 100, 150, 200 Hz) whose noise-free HIC run stays within 3 mm RMS of the unfiltered one
-(26.5 mm against 23.6 mm with the paper's gains); a lower cutoff delays the inner loop's
-cancellation of the wall's force (tau contains J^T F_f) and destabilises the contact: at 30 Hz the arm
-winds round by 340 deg. It cuts white sensor noise at 1 kHz by sqrt(100 / 500) = 0.45 in RMS.
-``dtau_max`` = 1000 N m/s (libfranka's limit, 1 N m a tick at 1 kHz), eight times the fastest
-torque change of the paper's four scenarios (124 N m/s, at first contact); ``k_stale`` = 10 ticks
-(10 ms at 1 kHz); ``dt`` = 1 ms; ``v_max`` = 0.5 m/s, twice the 0.25 m/s reduced speed of ISO 10218-1
-and above the hand's 0.27 m/s peak over the paper's four scenarios; ``v_ref_max`` = 0.25 m/s, that
-reduced speed, above the paper's references' 0.18 m/s; ``q_tol`` = 0.005 rad, 40 times the largest
-plausibility sum of the device loop over the paper's scenarios, also at 1e5 N/m with 3 ms of delay.
+Defaults (``TICK_DEFAULTS``): ``f_c`` = 100 Hz, ``dtau_max`` = 1000 N m/s, ``k_stale`` = 10 ticks,
+``dt`` = 1 ms, ``v_max`` = 0.5 m/s, ``v_ref_max`` = 0.25 m/s, ``q_tol`` = 0.005 rad; docs/safety.md says
+what each is chosen against (the paper's runs, ISO 10218-1's reduced speed, the device loop's margins).
 
 State layout (``xs``, 3 n + 10 entries, ``ranges.STATE_FIELDS``): F_f (2), tau_prev (n), E_t,
 latch, seq_prev, stale_count, started, reset_prev, x_g (2), q_pred (n), e_q (n). The additional task
@@ -67,7 +59,6 @@ from __future__ import annotations
 import math
 
 import casadi as ca
-import numpy as np
 
 from hic_sym.arm.model import ArmModel
 from hic_sym.arm.params import ArmParams
@@ -79,6 +70,7 @@ from hic_sym.control.law import (
     FAULT_TORQUE_SATURATED,
     GAIN_NAMES,
     STATE_NAMES,
+    LawInputs,
     all_ok,
     finite_expr,
     gain_symbols,
@@ -89,7 +81,6 @@ from hic_sym.control.law import (
     state_symbols,
 )
 from hic_sym.control.ranges import (
-    INPUT_MAX,
     INPUT_RANGES,
     SEQ_MODULUS,
     STATE_FIELDS,
@@ -99,11 +90,12 @@ from hic_sym.control.ranges import (
     TICK_RANGES,
     check_range,
 )
+from hic_sym.control.supervisor import plausibility_expr, reference_governor_expr
 from hic_sym.control.tank import TANK_NAMES, TankLink, TankParams, tank_budget_expr, tank_flows_expr, tank_scaling_expr
+from hic_sym.layout import Layout
 
 __all__ = ["FAULT_STALE_SENSOR", "FAULT_RATE_LIMITED", "FAULT_OVER_SPEED", "FAULT_REFERENCE_GOVERNED",
-           "FAULT_JOINT_IMPLAUSIBLE", "TICK_FAULT_BITS", "REACH_MARGIN", "T_PLAUSIBLE", "reference_governor_expr",
-           "plausibility_expr", "TICK_PARAMS", "TICK_DEFAULTS", "TICK_INPUTS", "TICK_OUTPUTS",
+           "FAULT_JOINT_IMPLAUSIBLE", "TICK_FAULT_BITS", "TICK_PARAMS", "TICK_DEFAULTS", "TICK_INPUTS", "TICK_OUTPUTS",
            "state_size", "state_layout", "state_index", "reset_state", "build_tick", "torque_output_expr",
            "check_tick_params"]
 
@@ -121,35 +113,32 @@ TICK_FAULT_BITS = {**FAULT_BITS, FAULT_STALE_SENSOR: "the force sensor's counter
 TICK_PARAMS = ("dt", "f_c", "dtau_max", "k_stale", "v_max", "v_ref_max", "q_tol")
 TICK_DEFAULTS = {"dt": 1e-3, "f_c": 100.0, "dtau_max": 1000.0, "k_stale": 10.0, "v_max": 0.5, "v_ref_max": 0.25,
                  "q_tol": 0.005}
-T_PLAUSIBLE = 0.1
-"""The plausibility sum's time constant (s): it forgets a step of q against dq within about 0.1 s."""
-REACH_MARGIN = 0.02
-"""The reference governor keeps x_d within (1 - REACH_MARGIN) of the arm's reach from its base: the
-stretched arm is singular."""
+DEFAULT_STEP = TICK_DEFAULTS["v_ref_max"] * TICK_DEFAULTS["dt"]
+"""The governor's step (m) where a tick parameter is invalid (the tick latches): the defaults'."""
 TICK_INPUTS = CONTROLLER_INPUTS + TICK_PARAMS + TANK_NAMES + ("F_seq", "reset", "xs")
 TICK_OUTPUTS = CONTROLLER_OUTPUTS + ("latched", "F_f", "xs_next")
 
 
 def state_size(n: int) -> int:
     """Entries of the tick's state ``xs`` for an n-joint arm (``ranges.STATE_FIELDS``)."""
-    return sum(state_layout(n).values())
+    return state_layout(n).size
 
 
-def state_layout(n: int) -> dict[str, int]:
-    """The entries of each field of ``xs``, in order."""
-    return {name: {"F_f": 2, "tau_prev": n, "x_g": 2, "q_pred": n, "e_q": n}.get(name, 1) for name in STATE_FIELDS}
+def state_layout(n: int) -> Layout:
+    """The fields of ``xs``, in order (``ranges.STATE_FIELDS``)."""
+    return Layout.of(**{name: {"F_f": 2, "tau_prev": n, "x_g": 2, "q_pred": n, "e_q": n}.get(name, 1)
+                        for name in STATE_FIELDS})
 
 
 def state_index(n: int, name: str) -> int:
     """The position of field ``name`` (its first entry) in ``xs``."""
-    layout = state_layout(n)
-    return sum(layout[k] for k in STATE_FIELDS[:STATE_FIELDS.index(name)])
+    return state_layout(n).index(name)
 
 
 def reset_state(n: int) -> list[float]:
     """The state a corrupted ``xs`` is replaced by (SR-7): zeros, latched, and the reset seen as held
     high, so that only a new rising edge clears it."""
-    return [1.0 if k in ("latch", "reset_prev") else 0.0 for k, size in state_layout(n).items() for _ in range(size)]
+    return [1.0 if k in ("latch", "reset_prev") else 0.0 for k, size in state_layout(n).fields for _ in range(size)]
 
 
 def build_tick(params: ArmParams | None = None, gains: ControllerGains | None = None, name: str = "hic_tick",
@@ -188,17 +177,16 @@ def build_tick(params: ArmParams | None = None, gains: ControllerGains | None = 
     # (an invalid q latches the tick, and the next starts from the hand again: x_g is then unspecified, finite)
     x_g, dx_g, ddx_g, governed = reference_governor_expr(params, st["x_d"], st["dx_d"], st["ddx_d"], v["x_g"],
                                                          model.fk(st["q"]), started * (1 - latch), tp["v_ref_max"],
-                                                         dt, tick_ok)
-    # SR-13: the joint sensor's q against its dq (a frozen or jumping sensor); where it is implausible
-    # the safe torque damps no rate (a frozen dq would push the arm on)
+                                                         dt, tick_ok, DEFAULT_STEP)
+    # SR-13: q against dq (a frozen or jumping sensor); implausible, the safe torque damps no (frozen) rate
     joints_ok = all_ok(ranges_ok_expr({k: INPUT_RANGES[k] for k in ("q", "dq")}, st))
     q_pred, e_q, implausible = plausibility_expr(st["q"], st["dq"], v["q_pred"], v["e_q"], started, joints_ok,
-                                                 dt, tick_in["dt"], tp["q_tol"], tick_in["q_tol"])
-    layer = safety_layer_expr(model, st["q"], st["dq"], x_g, dx_g, ddx_g, st["F_d"], F_in, g,
+                                                 dt, tick_in["dt"], tp["q_tol"], tick_in["q_tol"], TICK_DEFAULTS["dt"])
+    layer = safety_layer_expr(model, LawInputs(st["q"], st["dq"], x_g, dx_g, ddx_g, st["F_d"], F_in, g),
                               fallback=gains, tank=link, F_raw=F_raw,
                               dq_safe=ca.if_else(implausible, ca.DM.zeros(n), st["dq"]))
     # SR-11: the hand faster than v_max latches (its speed from the valid state, J(q) dq)
-    over_speed = tick_in["v_max"] * joints_ok * (ca.sumsqr(layer.dx) > tp["v_max"] * tp["v_max"])
+    over_speed = tick_in["v_max"] * joints_ok * (ca.sumsqr(layer.shown.dx) > tp["v_max"] * tp["v_max"])
     # SR-3, SR-4: any invalid input latches at once; the latch clears only on a rising edge of
     # reset (0 -> 1) on a tick whose inputs are all valid; a reset held high clears nothing more
     # (ref_ok: the raw reference valid; the law sees the governor's, which an invalid one never reaches)
@@ -226,7 +214,7 @@ def build_tick(params: ArmParams | None = None, gains: ControllerGains | None = 
     seq_next = ca.if_else(advanced + seq_ok * (1 - started) > 0, F_seq, seq_prev)  # the first reading starts it
     reset_next = ca.if_else(reset_ok, reset, 1)  # an invalid reset counts as held high
     # the tank, once a tick (latched, the safe torque: the governed actions deliver nothing)
-    E_next = _tank_update(link, E_prev, tank_p, dt, latched, tank_ok) if tank else ca.if_else(tank_ok, E_prev, 0)
+    E_next = _tank_update(layer, link, E_prev, tank_p, dt, latched, tank_ok) if tank else ca.if_else(tank_ok, E_prev, 0)
     x_g_next = ca.if_else(ref_ok, x_g, v["x_g"])  # an invalid reference leaves the governor where it was
     # every entry finite by construction, for every input (SR-1; the property and exhaustive tests check
     # it): F_f a convex step between valid readings, or kept; tau the limited candidate or the safe
@@ -234,7 +222,7 @@ def build_tick(params: ArmParams | None = None, gains: ControllerGains | None = 
     # numbers; x_g projected or kept; q_pred from a valid q and dq with a finite step, or kept; e_q
     # clipped. (A state that is not: SR-7's reset state on the next tick.)
     xs_next = ca.vertcat(F_f, tau, E_next, latched, seq_next, stale_next, 1, reset_next, x_g_next, q_pred, e_q)
-    outs = [tau, layer.ddq_cmd, layer.x, layer.dx, layer.Phi, layer.z, fault_out, layer.w, latched, F_f, xs_next]
+    outs = [tau, *layer.shown.outputs(fault_out)[1:], latched, F_f, xs_next]  # the law's outputs but the torque
     return _tick_function(name, [st[k] for k in STATE_NAMES] + [g[k] for k in GAIN_NAMES] + [tp[k] for k in TICK_PARAMS]
                           + [tk[k] for k in TANK_NAMES] + [F_seq, reset, xs], outs, gains)
 
@@ -250,11 +238,10 @@ def _tick_function(name: str, ins: list, outs: list, gains: ControllerGains) -> 
 def _read_state(xs, n: int):
     """SR-7: (state_ok, the state's fields by name): every entry of ``xs`` in its range, else the
     fields are the reset state's (latched)."""
-    split = np.cumsum([0] + list(state_layout(n).values())).tolist()
-    parts = {k: xs[a:b] for k, a, b in zip(STATE_FIELDS, split[:-1], split[1:])}
-    state_ok = all_ok(ranges_ok_expr(STATE_RANGES, parts))
+    layout = state_layout(n)
+    state_ok = all_ok(ranges_ok_expr(STATE_RANGES, layout.split(xs)))
     xs_s = ca.if_else(state_ok, xs, ca.DM(reset_state(n)))
-    return state_ok, {k: xs_s[a:b] for k, a, b in zip(STATE_FIELDS, split[:-1], split[1:])}
+    return state_ok, layout.split(xs_s)
 
 
 def _watchdog(F_seq, seq_prev, stale_count, started, seq_ok, k_stale, in_k):
@@ -281,91 +268,6 @@ def _force_filter(F_e, F_f_prev, started, tick_ok, dt, f_c):
     return F_f, ca.if_else(F_ok, F_f, F_e), ca.if_else(F_ok, F_e, F_f)
 
 
-def plausibility_expr(q, dq, q_pred_prev, e_prev, started, joints_ok, dt, dt_ok, q_tol, tol_ok):
-    """SR-13, the joint sensor's plausibility: (q_pred, e_q, implausible). Each tick, q's step against
-    dq's trapezoid, q - (q_prev + dt (dq_prev + dq) / 2), is added to a leaky sum e_q (e_q forgets at
-    1 - dt / T_PLAUSIBLE a tick); ``|e_q|`` above q_tol on a joint is implausible. A sensor frozen while the
-    joint moves at dq adds dt dq a tick (e_q reaches dq T_PLAUSIBLE: caught where ``|dq|`` > q_tol /
-    T_PLAUSIBLE, 0.05 rad/s at the defaults); a step of q beyond q_tol in one tick is caught at once.
-    ``started`` 0 or an invalid q or dq (the tick latches on it): no judgement, e_q kept (0 in the
-    zero and the reset state). q_pred = q + dt dq / 2, the next tick's starting point; e_q is clipped to +-1e9 (its range)."""
-    h = ca.if_else(dt_ok, dt, TICK_DEFAULTS["dt"])
-    lam = ca.fmax(0, 1 - h / T_PLAUSIBLE)
-    half = 0.5 * h * dq
-    e = ca.fmin(ca.fmax(lam * e_prev + (q - half - q_pred_prev), -INPUT_MAX), INPUT_MAX)
-    judged = started * joints_ok
-    e = ca.if_else(judged, e, e_prev)
-    q_pred = ca.if_else(joints_ok, q + half, q_pred_prev)
-    implausible = judged * tol_ok * (ca.mmax(ca.fabs(e)) > q_tol)
-    return q_pred, e, implausible
-
-
-def reference_governor_expr(params: ArmParams, x_d, dx_d, ddx_d, x_prev, x_hand, resume, v_ref_max, dt, tick_ok):
-    """SR-12, the reference governor: (x_g, dx_g, ddx_g, governed).
-
-    x_d is projected radially onto the annulus the arm reaches from its base (its outer radius (1 -
-    REACH_MARGIN) times the links' sum; its inner, where one link is longer than the others together,
-    as much above), then moved at most v_ref_max dt from the tick's start point: the last tick's
-    governed point ``x_prev`` where ``resume`` is 1 (a running, unlatched tick), else the hand
-    ``x_hand`` (the first tick, and the first after a latch: the law never starts from a jump). Where
-    it acts (``governed`` 1: projected, slowed, or dx_d faster than v_ref_max) the law's feed-forward
-    velocity is the governed point's own where it moves (its step over dt), else 0, and its
-    feed-forward acceleration 0; elsewhere x_d, dx_d and ddx_d exactly. Joint limits are not part of
-    the reach: the limit barrier and bit 8 see them.
-
-    Parameters
-    ----------
-    params : ArmParams
-        The arm (its lengths and base, m).
-    x_d, dx_d, ddx_d : casadi.SX
-        The reference (m, m/s, m/s^2).
-    x_prev, x_hand : casadi.SX
-        The last governed point and the hand's position now (m).
-    resume : casadi.SX
-        1 to move on from ``x_prev``, 0 to start from ``x_hand``.
-    v_ref_max : casadi.SX
-        The governor's speed (m/s).
-    dt : casadi.SX
-        The tick period (s).
-    tick_ok : casadi.SX
-        0 where a tick parameter is invalid (the tick latches): the defaults' v_ref_max dt then."""
-    lengths = list(params.lengths)
-    r_out = (1 - REACH_MARGIN) * sum(lengths)
-    r_in = max(0.0, 2 * max(lengths) - sum(lengths))
-    r_in = r_in + REACH_MARGIN * sum(lengths) if r_in > 0 else 0.0
-    base = ca.DM(params.base)
-    x_p, outside = _into_reach(x_d, base, r_out, r_in)
-    lim = ca.if_else(tick_ok, v_ref_max * dt, TICK_DEFAULTS["v_ref_max"] * TICK_DEFAULTS["dt"])
-    x_start = ca.if_else(resume, x_prev, x_hand)
-    move = x_p - x_start
-    dist2 = ca.sumsqr(move)
-    slowed = dist2 > lim * lim
-    k = lim / ca.sqrt(dist2)  # (dist2 > lim^2 > 0 where it is used)
-    x_g = ca.if_else(slowed, x_start + move * k, x_p)
-    if r_in > 0:  # a straight step may cut across the hole around the base: back onto its rim
-        x_g = _into_reach(x_g, base, r_out, r_in)[0]
-    # (an invalid v_ref_max latches the tick: what it makes of dx_d never reaches the arm)
-    fast = ca.sumsqr(dx_d) > v_ref_max * v_ref_max
-    governed = (outside + slowed + fast) > 0
-    dx_g = ca.if_else(slowed, move * (k / dt), ca.if_else(governed, ca.DM.zeros(2), dx_d))
-    return x_g, dx_g, ca.if_else(governed, ca.DM.zeros(2), ddx_d), governed
-
-
-def _into_reach(x, base, r_out: float, r_in: float):
-    """(x projected radially into the annulus r_in <= ``|x - base|`` <= r_out, 1 where it moved)."""
-    d = x - base
-    rr = ca.sumsqr(d)
-    r = ca.sqrt(rr)
-    outside = rr > r_out * r_out
-    x_p = ca.if_else(outside, base + d * (r_out / r), x)  # (r > r_out > 0 where it is taken)
-    if r_in > 0:  # the hole around the base: onto its rim (x on the base: along x)
-        inside = rr < r_in * r_in
-        rim = ca.if_else(r > 0, d * (r_in / ca.fmax(r, 1e-30)), ca.DM([r_in, 0.0]))
-        x_p = ca.if_else(inside, base + rim, x_p)
-        outside = outside + inside
-    return x_p, outside
-
-
 def _tank_inputs(tk: dict, E_state, started):
     """(ok, tank, E_t): the tank's inputs valid, packed, and the tank's energy this tick (E_t0 at the
     first tick, else the state's, clipped into [E_t_min, E_t_max]).
@@ -380,12 +282,12 @@ def _tank_inputs(tk: dict, E_state, started):
     return ok, ca.vertcat(*[tk[k] for k in TANK_NAMES]), ca.fmin(ca.fmax(ca.if_else(started, E_state, e0), lo), hi)
 
 
-def _tank_update(link: TankLink, E_t, tank, dt, hold, ok):
+def _tank_update(layer, link: TankLink, E_t, tank, dt, hold, ok):
     """E_t after one tick: explicit Euler over dt of the tank's flows (``tank_flows_expr``, the
     closed loop's), none where ``hold`` (the safe torque: the governed actions deliver nothing), held
     in [E_t_min, E_t_max] (E_t itself with the tank off: its flows are 0); 0 where the tank's
     parameters are not valid (``ok`` 0: the tick latches; the state stays finite and in its range)."""
-    out, back = tank_flows_expr(link, E_t, tank)
+    out, back = tank_flows_expr(layer.law, layer.applied, link.budget, E_t, tank)
     E_next = ca.fmin(ca.fmax(E_t + ca.if_else(hold, 0, dt * (back - out)), tank[3]), tank[2])
     return ca.if_else(ok, E_next, 0)
 

@@ -28,7 +28,8 @@ from hic_sym.codegen.runtime import CFunction, on_threads
 from hic_sym.sim.closed_loop import build_closed_loop, build_horizon, check_logs
 from hic_sym.sim.device_horizon import build_device_horizon
 from hic_sym.sim.metrics import DIVERGENCE_CHECKS, METRIC_LOGS, METRIC_NAMES, T_SETTLE, check_t_settle
-from hic_sym.sim.runs import PreparedRun, SimulationError, divergence_message
+from hic_sym.sim.results import SimulationError, divergence_message
+from hic_sym.sim.runs import PreparedRun
 from hic_sym.sim.scenarios import Scenario
 
 __all__ = ["RunMetrics", "metrics_config", "metric_horizon", "metrics_functions", "metrics_library", "metrics_c_function",

@@ -37,13 +37,15 @@ import numpy as np
 from hic_sym.arm.model import ArmModel
 from hic_sym.arm.params import ArmParams
 from hic_sym.control.gains import ControllerGains
-from hic_sym.control.law import FAULT_BITS, GAIN_NAMES, controller_expr, gain_symbols, scalar_default
+from hic_sym.control.law import FAULT_BITS, GAIN_NAMES, LawInputs, controller_expr, gain_symbols, scalar_default
 from hic_sym.control.tank import N_TANK, N_TANK_STATE, TankLink, tank_budget_expr, tank_flows_expr, tank_scaling_expr
+from hic_sym.layout import Layout
 from hic_sym.sim import metrics as run_metrics
-from hic_sym.sim.environment import N_DELAY, N_WALL, N_WALL_FORCE, sensor_expr, wall_force_expr
+from hic_sym.sim.environment import N_DELAY, N_WALL, sensor_expr, sensor_shift, wall_force_expr
+from hic_sym.sim.plant import held_torque_ode, rk4_step, wall_function
 from hic_sym.sim.references import N_REF, reference_expr
 
-__all__ = ["ClosedLoop", "build_closed_loop", "build_horizon", "rk4_step", "build_free_step", "build_plant_step",
+__all__ = ["ClosedLoop", "build_closed_loop", "build_horizon", "step_layout", "build_free_step",
            "param_names", "LOG_NAMES", "check_logs", "loop_arms", "last_state"]
 
 LOG_NAMES = ("x", "x_d", "F_e", "F_d", "tau", "Phi", "z", "fault", "E")
@@ -74,15 +76,6 @@ def _param_defaults(ctrl: ArmParams, uncertain_plant: bool) -> list[float]:
     uniform default for the rest (0)."""
     gains = ControllerGains.for_arm(ctrl)
     return [scalar_default(gains, k) for k in GAIN_NAMES] + [0.0] * (4 + uncertain_plant)
-
-
-def rk4_step(ode: ca.Function, s, t, h, p: dict):
-    """One classical RK4 step of ``ode(s, t, **p) -> ds``, called with named arguments."""
-    k1 = ode(s=s, t=t, **p)["ds"]
-    k2 = ode(s=s + 0.5 * h * k1, t=t + 0.5 * h, **p)["ds"]
-    k3 = ode(s=s + 0.5 * h * k2, t=t + 0.5 * h, **p)["ds"]
-    k4 = ode(s=s + h * k3, t=t + h, **p)["ds"]
-    return s + (h / 6.0) * (k1 + 2 * k2 + 2 * k3 + k4)
 
 
 @dataclass(frozen=True)
@@ -156,17 +149,17 @@ def build_closed_loop(ctrl: ArmParams | None = None, plant: ArmParams | None = N
     budget = ca.SX.sym("budget", 2)  # the tank's over the step (W: P_max, P_in_max; control.tank.tank_budget_expr)
     p_in = [params[k] for k in names]
 
-    q, dq, xt = sa[:n], sa[n:2 * n], sa[2 * n:]
+    q, dq, xt = Layout.of(q=n, dq=n, xt=N_TANK_STATE).split(sa).values()
     x_true = pmodel.fk(q)
     t_wall = t if extensions else None
     F_e = wall_force_expr(x_true, ca.mtimes(pmodel.J(q), dq), params["wall"], t_wall)
     F_meas = sensor_expr(F_e, F_prev, params["F_delay"]) + noise
     x_d, dx_d, ddx_d, F_d = reference_expr(params["ref"], t)
     link = TankLink(tank_scaling_expr(xt[0], params["tank"]), budget, params["tank"][0]) if extensions else None
-    tau, _ddq, _x, _dx, Phi, z, fault, _w = controller_expr(cmodel, q, dq, x_d, dx_d, ddx_d, F_d, F_meas, g,
-                                                            safety=safety, tank=link)
+    ctl = controller_expr(cmodel, LawInputs(q, dq, x_d, dx_d, ddx_d, F_d, F_meas, g), safety=safety, tank=link)
+    tau, _ddq, _x, _dx, Phi, z, fault, _w = ctl.outputs
     ddq = pmodel.fd(q, dq, tau, F_e, *inertial)
-    out_p, in_p = tank_flows_expr(link, xt[0], params["tank"]) if extensions else (0, 0)
+    out_p, in_p = tank_flows_expr(ctl.law, ctl.applied, budget, xt[0], params["tank"]) if extensions else (0, 0)
     dxt = ca.vertcat(in_p - out_p, out_p, in_p)
 
     ins, in_names = [sa, t] + p_in + [F_prev, noise, budget], ["s", "t", *names, "F_prev", "noise", "budget"]
@@ -180,13 +173,13 @@ def build_closed_loop(ctrl: ArmParams | None = None, plant: ArmParams | None = N
     s, xt0 = ca.SX.sym("s", 2 * n), ca.SX.sym("xt", N_TANK_STATE)  # the step's state and the tank's
     s_a, rest = ca.vertcat(s, xt0), p_in + [F_prev, noise, tank_budget_expr(xt0[0], params["tank"], h)]
     start = log.call([s_a, t] + rest)
-    wall = _wall_function(pmodel, params["wall"], t, t_wall)
+    wall = wall_function(pmodel, params["wall"], t, t_wall)
     if sampling == "stage":
         sa_next = rk4_step(ode, s_a, t, h, dict(zip(in_names[2:], rest)))
-        s_next, xt_next = sa_next[:2 * n], sa_next[2 * n:]
+        s_next, xt_next = Layout.of(s=2 * n, xt=N_TANK_STATE).split(sa_next).values()
     else:  # the torque and the tank's flows at the step's start, held over the step
         tau_k, dxt_k = ca.Function("held", ins, [tau, dxt]).call([s_a, t] + rest)
-        s_next = rk4_step(_held_torque_ode(pmodel, wall, t, inertial), s, t, h,
+        s_next = rk4_step(held_torque_ode(pmodel, wall, t, inertial), s, t, h,
                           {"tau": tau_k, "wall": params["wall"], **dict(zip(["inertial"] * uncertain_plant, inertial))})
         xt_next = xt0 + h * dxt_k
     defaults = [0.0, 0.0, 0.0] + _param_defaults(ctrl, uncertain_plant) + [0.0, 0.0, 0.0]  # F_prev, noise, xt
@@ -197,6 +190,14 @@ def build_closed_loop(ctrl: ArmParams | None = None, plant: ArmParams | None = N
     )
     return ClosedLoop(ode=ode, log=log, step=step, wall=wall, n=n, uncertain_plant=uncertain_plant,
                       sampling=sampling, logs=logs, ctrl=ctrl)
+
+
+def step_layout(n: int, state: str, n_state: int, n_acc: int) -> Layout:
+    """The packed state of a horizon's step, for an n-joint arm: the plant's s = (q, dq), the step
+    count k, the force sensor's buffer F_past (the latest reading first, ``N_DELAY`` of them), the
+    controller's own state ``state`` (n_state entries: the tank's xt, or the device tick's xs) and the
+    metric accumulators acc (n_acc entries, 0 without metrics)."""
+    return Layout.of(**{"s": 2 * n, "k": 1, "F_past": 2 * N_DELAY, state: n_state, "acc": n_acc})
 
 
 def build_horizon(loop: ClosedLoop, N: int, name: str = "horizon", metrics: bool = False) -> ca.Function:
@@ -224,21 +225,20 @@ def build_horizon(loop: ClosedLoop, N: int, name: str = "horizon", metrics: bool
     n = loop.n
     names = loop.param_names
     sizes = [loop.step.size1_in(k) for k in names]
-    nf = 2 * N_DELAY  # the sensor's buffer
     n_acc = len(run_metrics.ACCUMULATORS) if metrics else 0
-    xk = ca.SX.sym("xk", 2 * n + 1 + nf + N_TANK_STATE + n_acc)
+    lay = step_layout(n, "xt", N_TANK_STATE, n_acc)
+    xk = ca.SX.sym("xk", lay.size)
     p = ca.SX.sym("p", 1 + sum(sizes) + 3 * metrics)  # (h, the parameters[, t_settle, E_max, p_max])
     nk = ca.SX.sym("nk", 2)
     split = np.cumsum([1] + sizes).tolist()
     h = p[0]
     pv = [p[a:b] for a, b in zip(split[:-1], split[1:])]
-    sk, k, F_prev = xk[: 2 * n], xk[2 * n], xk[2 * n + 1:2 * n + 1 + nf]
-    xt = xk[2 * n + 1 + nf:2 * n + 1 + nf + N_TANK_STATE]
+    sk, k, F_prev, xt, acc = (xk[lay[f]] for f in lay.names)
     out = loop.step.call([sk, k * h, h, *pv, F_prev, nk, xt])  # s_next, the logs, xt_next
     F_now = loop.wall(sk, pv[names.index("wall")], k * h)  # the step's own F_e at its start (shared by cse)
-    F_next = ca.vertcat(F_now, F_prev[:nf - 2])  # the buffer, shifted: the latest first
+    F_next = sensor_shift(F_prev, F_now)  # the buffer, shifted: the latest first
     if metrics:
-        acc_next = _accumulate(loop, xk[2 * n + 1 + nf + N_TANK_STATE:], k, h, dict(zip(loop.logs, out[1:-1])), sk,
+        acc_next = _accumulate(loop, acc, k, h, dict(zip(loop.logs, out[1:-1])), sk,
                                dict(zip(names, pv)), p[split[-1]:])
         exprs = [ca.vertcat(out[0], k + 1, F_next, out[-1], acc_next)]
     else:
@@ -263,14 +263,14 @@ def build_horizon(loop: ClosedLoop, N: int, name: str = "horizon", metrics: bool
         return _metric_horizon(loop, N, name, packed, invariants, (s0, hm, p_in, noise, F0, xt0), defaults)
     pm = ca.vertcat(hm, *p_in)
     X, L = packed.mapaccum("steps", N)(ca.vertcat(s0, 0, ca.repmat(F0, N_DELAY, 1), xt0), pm, invariants(pm), noise)
-    xt_end = X[2 * n + 1 + nf:, -1]
-    final = loop.log.call([ca.vertcat(X[: 2 * n, -1], xt_end), N * hm, *p_in, X[2 * n + 1:2 * n + 1 + nf, -1],
+    xt_end = X[lay["xt"], -1]
+    final = loop.log.call([ca.vertcat(X[lay["s"], -1], xt_end), N * hm, *p_in, X[lay["F_past"], -1],
                            ca.DM.zeros(2), tank_budget_expr(xt_end[0], named["tank"], hm)])
     L = ca.horzcat(L, ca.vertcat(*final)) if loop.logs else L
     rows = np.cumsum([0] + [loop.log.size1_out(i) for i in range(loop.log.n_out())]).tolist()
     logs = [L[a:b, :] for a, b in zip(rows[:-1], rows[1:])]
-    s_all = ca.horzcat(s0, X[: 2 * n, :])
-    tank_all = ca.horzcat(xt0, X[2 * n + 1 + nf:, :])
+    s_all = ca.horzcat(s0, X[lay["s"], :])
+    tank_all = ca.horzcat(xt0, X[lay["xt"], :])
     return ca.Function(
         name, [s0, hm] + p_in + [noise], [s_all] + logs + [tank_all], ["s0", "h", *names, "noise"],
         ["s", *loop.logs, "tank_state"], {"default_in": defaults},
@@ -338,14 +338,15 @@ def _metric_horizon(loop: ClosedLoop, N: int, name: str, packed: ca.Function, in
     n, names = loop.n, loop.param_names
     settle, bounds = ca.MX.sym("t_settle"), ca.MX.sym("bounds", 2)
     pm = ca.vertcat(hm, *p_in, settle, bounds)
-    tank, nf = dict(zip(names, p_in))["tank"], 2 * N_DELAY
+    tank = dict(zip(names, p_in))["tank"]
     F_buf = ca.repmat(F0, N_DELAY, 1)  # the sensor's buffer, filled with the force at s0
     start = loop.log.call([ca.vertcat(s0, xt0), 0, *p_in, F_buf, ca.DM.zeros(2),
                            tank_budget_expr(xt0[0], tank, hm)])  # the plant's energy at s0
     acc0 = ca.vertcat(*run_metrics.initial(F0[1] != 0, start[loop.logs.index("E")]))
     x_end = last_state(packed, N, "steps")(ca.vertcat(s0, 0, F_buf, xt0, acc0), pm, invariants(pm), noise)
-    s_end, xt_end = x_end[: 2 * n], x_end[2 * n + 1 + nf:2 * n + 1 + nf + N_TANK_STATE]
-    final = loop.log.call([ca.vertcat(s_end, xt_end), N * hm, *p_in, x_end[2 * n + 1:2 * n + 1 + nf], ca.DM.zeros(2),
+    lay = step_layout(n, "xt", N_TANK_STATE, len(run_metrics.ACCUMULATORS))
+    s_end, xt_end = x_end[lay["s"]], x_end[lay["xt"]]
+    final = loop.log.call([ca.vertcat(s_end, xt_end), N * hm, *p_in, x_end[lay["F_past"]], ca.DM.zeros(2),
                            tank_budget_expr(xt_end[0], tank, hm)])
     # the last sample's update and the finalisation, as one SX Function of the end's logs
     acc = ca.SX.sym("acc", len(run_metrics.ACCUMULATORS))
@@ -355,59 +356,10 @@ def _metric_horizon(loop: ClosedLoop, N: int, name: str, packed: ca.Function, in
     acc_end = _accumulate(loop, acc, N, hs, ls, ss, ps, ca.vertcat(ts, bs))
     close = ca.Function("close", [acc, hs, ts, bs, ss, *ps.values(), *ls.values()],
                         list(run_metrics.outputs(acc_end, hs, ps["S"])), {"cse": True})
-    m, window = close(x_end[2 * n + 1 + nf + N_TANK_STATE:], hm, settle, bounds, s_end, *p_in, *final)
+    m, window = close(x_end[lay["acc"]], hm, settle, bounds, s_end, *p_in, *final)
     return ca.Function(name, [s0, hm] + p_in + [noise, settle, bounds], [s_end, m, window],
                        ["s0", "h", *names, "noise", "t_settle", "bounds"], ["s_end", "metrics", "window"],
                        {"default_in": defaults + [run_metrics.T_SETTLE, math.inf]})
-
-
-def _wall_function(pmodel: ArmModel, wall, t, t_wall) -> ca.Function:
-    """``wall(s, wall, t) -> F_e``: the wall's force at the plant's state s = (q, dq) (at time t_wall:
-    t, or None for a wall without t_loss)."""
-    n = pmodel.params.n
-    s = ca.SX.sym("s", 2 * n)
-    F_e = wall_force_expr(pmodel.fk(s[:n]), ca.mtimes(pmodel.J(s[:n]), s[n:]), wall, t_wall)
-    return ca.Function("wall", [s, wall, t], [F_e], ["s", "wall", "t"], ["F_e"])
-
-
-def _held_torque_ode(pmodel: ArmModel, wall_fn: ca.Function, t, inertial: list) -> ca.Function:
-    """The plant's vector field under a torque held over the step (a zero-order hold), against the
-    wall's force (``wall_fn``, ``_wall_function``'s, or a Function of (s, wall) alone):
-    (s, t, tau, wall[, inertial]) -> ds."""
-    n = pmodel.params.n
-    s = ca.SX.sym("s", 2 * n)
-    wall = ca.SX.sym("wall", wall_fn.size1_in(1))
-    F_e = wall_fn(s, wall, t) if wall_fn.n_in() == 3 else wall_fn(s, wall)
-    q, dq = s[:n], s[n:]
-    held = ca.SX.sym("tau", n)
-    return ca.Function("plant_ode", [s, t, held, wall] + inertial,
-                       [ca.vertcat(dq, pmodel.fd(q, dq, held, F_e, *inertial))],
-                       ["s", "t", "tau", "wall"] + ["inertial"] * len(inertial), ["ds"])
-
-
-def build_plant_step(plant: ArmParams, uncertain_plant: bool = False) -> tuple[ca.Function, ca.Function]:
-    """The plant alone, as a device sees it: ``plant_sense(s, wall) -> F_e, x, E`` (the wall's force,
-    the hand and the plant's energy at s: the sensor reading and the log) and ``plant_step(s, tau,
-    wall, h) -> s_next`` (one RK4 step with the torque held, the wall acting at every stage). With
-    ``uncertain_plant`` the plant's masses, centres of mass and inertias are a last input of both,
-    ``inertial`` (``plant``'s lengths)."""
-    model = ArmModel(plant, symbolic_inertia=True) if uncertain_plant else ArmModel(plant)
-    n = plant.n
-    s, t, h, tau = ca.SX.sym("s", 2 * n), ca.SX.sym("t"), ca.SX.sym("h"), ca.SX.sym("tau", n)
-    wall = ca.SX.sym("wall", N_WALL_FORCE)
-    inertial = [ca.SX.sym("inertial", 3 * n)] if uncertain_plant else []
-    extra = ["inertial"] * uncertain_plant
-    q, dq = s[:n], s[n:]
-    x = model.fk(q)
-    F_e = wall_force_expr(x, ca.mtimes(model.J(q), dq), wall)
-    sense = ca.Function("plant_sense", [s, wall, *inertial], [F_e, x, model.energy(q, dq, *inertial)],
-                        ["s", "wall", *extra], ["F_e", "x", "E"])
-    wall_fn = ca.Function("wall", [s, wall], [F_e])
-    s_next = rk4_step(_held_torque_ode(model, wall_fn, t, inertial), s, t, h,
-                      {"tau": tau, "wall": wall, **dict(zip(extra, inertial))})
-    step = ca.Function("plant_step", [s, tau, wall, h, *inertial], [s_next], ["s", "tau", "wall", "h", *extra],
-                       ["s_next"], {"cse": True})
-    return sense, step
 
 
 def build_free_step(params: ArmParams) -> ca.Function:

@@ -8,7 +8,7 @@ Tick k (t = k h, k = 0..N) does what the Python loop does, from the same CasADi 
 - the wall gives way from the first tick at or after its t_loss: its stiffness and damping times
   (k h < t_loss), exactly the wall's or 0 (the step that crosses t_loss still feels the wall, as
   the plant step has no time);
-- ``plant_sense`` (``closed_loop.build_plant_step``) at the tick's state: F_e, x, E;
+- ``plant_sense`` (``sim.plant.build_plant_step``) at the tick's state: F_e, x, E;
 - the sensor's reading ``environment.sensor_expr`` over F_e and the last three ticks' F_e (the buffer
   starts filled with F_e at s0) plus noise_k (none at k = N);
 - ``build_tick``'s tick with F_seq = (k + 1) mod 2^16, reset 0, the state of the last tick (zeros at
@@ -43,9 +43,11 @@ from hic_sym.control.law import GAIN_NAMES, gain_symbols, scalar_default
 from hic_sym.control.ranges import SEQ_MODULUS
 from hic_sym.control.tank import N_TANK, TANK_NAMES
 from hic_sym.control.tick import TICK_DEFAULTS, TICK_PARAMS, build_tick, state_index, state_size
+from hic_sym.layout import Layout
 from hic_sym.sim import metrics as run_metrics
-from hic_sym.sim.closed_loop import LOG_NAMES, build_plant_step, last_state, loop_arms, param_names
-from hic_sym.sim.environment import N_DELAY, N_WALL, sensor_expr
+from hic_sym.sim.closed_loop import LOG_NAMES, last_state, loop_arms, param_names, step_layout
+from hic_sym.sim.environment import N_DELAY, N_WALL, sensor_expr, sensor_shift
+from hic_sym.sim.plant import build_plant_step
 from hic_sym.sim.references import N_REF, reference_expr
 
 __all__ = ["DEVICE_PARAMS", "device_params", "build_device_horizon"]
@@ -72,16 +74,14 @@ def _body(ctrl: ArmParams, plant: ArmParams, sizes: list[int], uncertain_plant: 
     ``device_params``, reset[, t_settle, E_max, p_max]) and noise, xk_next, the logs by name and
     ``plant_sense``."""
     n = ctrl.n
-    nf, nx = 2 * N_DELAY, state_size(n)
-    n_acc = len(run_metrics.ACCUMULATORS) if metrics else 0
-    xk = ca.SX.sym("xk", 2 * n + 1 + nf + nx + n_acc)
-    p = ca.SX.sym("p", 1 + sum(sizes) + 1 + 3 * metrics)
+    lay = step_layout(n, "xs", state_size(n), len(run_metrics.ACCUMULATORS) if metrics else 0)
+    xk = ca.SX.sym("xk", lay.size)
+    p_lay = Layout.of(h=1, **dict(zip(device_params(uncertain_plant), sizes)), reset=1, extra=3 * metrics)
+    p = ca.SX.sym("p", p_lay.size)
     nk = ca.SX.sym("nk", 2)
-    split = np.cumsum([1] + sizes).tolist()
-    h, reset = p[0], p[split[-1]]
-    pv = dict(zip(device_params(uncertain_plant), (p[a:b] for a, b in zip(split[:-1], split[1:]))))
-    s, k, F_past = xk[:2 * n], xk[2 * n], xk[2 * n + 1:2 * n + 1 + nf]
-    xs = xk[2 * n + 1 + nf:2 * n + 1 + nf + nx]
+    pv = p_lay.split(p)
+    h, reset = pv["h"], pv["reset"]
+    s, k, F_past, xs, acc_k = (xk[lay[f]] for f in lay.names)
     sense, step = build_plant_step(plant, uncertain_plant)
     inertial = [pv["inertial"]] if uncertain_plant else []
     tick = build_tick(ctrl, name="tick")
@@ -101,10 +101,10 @@ def _body(ctrl: ArmParams, plant: ArmParams, sizes: list[int], uncertain_plant: 
              "fault": out["fault"], "E": E}
     acc = []
     if metrics:
-        extra = p[split[-1] + 1:]
-        acc = [run_metrics.accumulate(xk[2 * n + 1 + nf + nx:], k, h, every, s, pv["S"], pv["wall"], ctrl.q_min,
+        extra = pv["extra"]
+        acc = [run_metrics.accumulate(acc_k, k, h, every, s, pv["S"], pv["wall"], ctrl.q_min,
                                       ctrl.q_max, extra[0], extra[1:3])]
-    xk_next = ca.vertcat(s_next, k + 1, F_e, F_past[:nf - 2], out["xs_next"], *acc)
+    xk_next = ca.vertcat(s_next, k + 1, sensor_shift(F_past, F_e), out["xs_next"], *acc)
     return xk, p, nk, xk_next, every, sense
 
 
@@ -162,8 +162,9 @@ def build_device_horizon(ctrl: ArmParams | None = None, plant: ArmParams | None 
         x_end = packed.call([x_N, pm, em, ca.DM.zeros(2)])[0]
         acc, S, hs = ca.SX.sym("acc", acc0.numel()), ca.SX.sym("S", 2), ca.SX.sym("h")
         close = ca.Function("close", [acc, hs, S], list(run_metrics.outputs(acc, hs, S)), {"cse": True})
-        m, window = close(x_end[-acc0.numel():], hm, named["S"])
-        return ca.Function(name, [s0, hm, *p_in, noise, settle, bounds], [x_N[:2 * n], m, window],
+        lay = step_layout(n, "xs", state_size(n), acc0.numel())
+        m, window = close(x_end[lay["acc"]], hm, named["S"])
+        return ca.Function(name, [s0, hm, *p_in, noise, settle, bounds], [x_N[lay["s"]], m, window],
                            ["s0", "h", *names, "noise", "t_settle", "bounds"], ["s_end", "metrics", "window"],
                            {"default_in": defaults + [run_metrics.T_SETTLE, math.inf]})
     pm = ca.vertcat(hm, *p_in, 0)  # reset: 0 on every tick
@@ -173,7 +174,8 @@ def build_device_horizon(ctrl: ArmParams | None = None, plant: ArmParams | None 
     L = ca.horzcat(L, last)
     rows = np.cumsum([0] + [every[k].numel() for k in LOG_NAMES]).tolist()
     logs = [L[a:b, :] for a, b in zip(rows[:-1], rows[1:])]
-    e_t = 2 * n + 1 + 2 * N_DELAY + state_index(n, "E_t")
+    lay = step_layout(n, "xs", state_size(n), 0)
+    e_t = lay.index("xs") + state_index(n, "E_t")
     E_t = ca.horzcat(named["tank"][1], X[e_t, :])  # at each tick's start: E_t0, then the state's
-    return ca.Function(name, [s0, hm, *p_in, noise], [ca.horzcat(s0, X[:2 * n, :]), *logs, E_t],
+    return ca.Function(name, [s0, hm, *p_in, noise], [ca.horzcat(s0, X[lay["s"], :]), *logs, E_t],
                        ["s0", "h", *names, "noise"], ["s", *LOG_NAMES, "E_t"], {"default_in": defaults})

@@ -113,7 +113,7 @@ class EnvironmentRange:
 
     @classmethod
     def from_dict(cls, table: dict, where: str = "[environment]") -> EnvironmentRange:
-        """A range from a TOML ``[environment]`` table or a gains.json record (``ENVIRONMENT_KEYS``; a
+        """A range from ``table``, a TOML ``[environment]`` table or a gains.json record (``ENVIRONMENT_KEYS``; a
         key left out keeps the default); unknown keys are refused, naming ``where``."""
         if not isinstance(table, dict):
             raise ValueError(f"{where} must be a table of {', '.join(ENVIRONMENT_KEYS)}, got {table!r}")
@@ -130,7 +130,15 @@ class EnvironmentRange:
         return {k: list(v) if isinstance(v, tuple) else v for k, v in dataclasses.asdict(self).items()}
 
     def with_flags(self, walls=None, delays=None, mass_spread=None, noise=None, wall_damping=None) -> EnvironmentRange:
-        """This range with the CLI's flags over it (each a 'LO:HI' text or a number; None keeps it)."""
+        """This range with the CLI's flags over it (each a 'LO:HI' text or a number; None keeps it).
+
+        Args:
+            walls: ``--walls``, the wall's stiffness K_e (N/m).
+            delays: ``--delays``, the force sensor's delay (ms).
+            mass_spread: ``--mass-spread``, F: the masses and inertias within 1 -+ F (a number in [0, 0.9]).
+            noise: ``--noise``, the largest force-noise sigma (N, a number).
+            wall_damping: ``--wall-damping``, the wall's damping B_e (N s/m).
+        """
         changes = {}
         for name, text in (("walls", walls), ("delays", delays), ("wall_damping", wall_damping)):
             if text is not None:
@@ -144,8 +152,8 @@ class EnvironmentRange:
         return dataclasses.replace(self, **changes)
 
     def check_steps(self, h: float) -> tuple[float, float]:
-        """The delays in steps of h (s): ValueError naming the delays when the longest exceeds the delay
-        line's ``F_DELAY_MAX`` steps."""
+        """The delays in steps of ``h``, the loop's time step (s): ValueError naming the delays when the
+        longest exceeds the delay line's ``F_DELAY_MAX`` steps."""
         lo, hi = (d * 1e-3 / h for d in self.delays)
         if hi > F_DELAY_MAX * (1 + 1e-12):  # (1e-12: 3 ms / 1 ms is 3 to rounding)
             raise ValueError(f"{_FLAGS['delays']}: {self.delays[1]:g} ms is {hi:g} steps of h = {h:g} s; the sensor's "
@@ -186,7 +194,15 @@ class EnvironmentRange:
         """``count`` environments drawn from the range (seeded): walls log-uniform (uniform from 0),
         wall damping and delay uniform, each link's mass and inertia scaled by its own factor uniform
         in 1 -+ F, the force noise's sigma uniform in [0, noise] and its ``steps`` x 2 samples (N): one
-        dict of ``simulate`` overrides each (K_e, B_e, F_delay, plant, F_noise)."""
+        dict of ``simulate`` overrides each (K_e, B_e, F_delay, plant, F_noise).
+
+        Args:
+            count: the number of environments (a positive whole number).
+            seed: the random generator's seed: the same seed, the same draws.
+            base: the plant (``ArmParams``) whose masses and inertias are scaled.
+            h: the run's time step (s), in which the delays are counted (``check_steps``).
+            steps: the run's steps, T / h: the force noise's samples per draw.
+        """
         if int(count) != count or count < 1:
             raise ValueError(f"count must be a positive whole number, got {count!r}")
         self.check_steps(h)
@@ -209,8 +225,8 @@ class EnvironmentRange:
 
     def distributions(self, h: float) -> dict:
         """The range as a sweep's draws (a spec's ``[environment]`` table): {input: (distribution, low,
-        high)} for K_e (log-uniform from a positive bound, else uniform), B_e, F_delay (steps of h: s),
-        mass_scale (every link alike, 1 -+ F) and noise_sigma (N), each uniform."""
+        high)} for K_e (log-uniform from a positive bound, else uniform), B_e, F_delay (in steps of ``h``, the
+        run's time step in s), mass_scale (every link alike, 1 -+ F) and noise_sigma (N), each uniform."""
         lo, hi = self.walls
         d_lo, d_hi = self.check_steps(h)
         return {"K_e": ("loguniform" if lo > 0 else "uniform", lo, hi), "B_e": ("uniform", *self.wall_damping),

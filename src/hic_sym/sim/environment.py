@@ -3,7 +3,7 @@
 Convention: F_e is the force the hand exerts on the wall. The wall's surface is y = y_wall; with
 penetration p = y_wall - y > 0 the wall pushes the hand up with f = K_e p + B_e dp/dt, clipped at 0 so
 that it only pushes, never pulls, so F_e = (0, -f). Out of contact F_e = 0. There is no friction.
-From t_loss on (default never), the wall gives way: f = 0 (the contact-loss scenario of issue 22).
+From t_loss on (default never), the wall gives way: f = 0 (a contact loss).
 """
 
 from __future__ import annotations
@@ -16,7 +16,7 @@ import casadi as ca
 from hic_sym.arm.params import floats
 
 __all__ = ["WallParams", "FREE_SPACE", "wall_force_expr", "N_WALL", "N_WALL_FORCE", "N_DELAY", "F_DELAY_MAX",
-           "sensor_expr", "delay_weights", "check_delay"]
+           "sensor_expr", "sensor_shift", "delay_weights", "check_delay"]
 
 
 @dataclass(frozen=True)
@@ -112,3 +112,9 @@ def sensor_expr(F_e, F_past, F_delay):
     for j in range(1, N_DELAY + 1):
         out = out + F_past[2 * (j - 1):2 * j] * w[j]
     return out
+
+
+def sensor_shift(F_past, F_new):
+    """The sensor's buffer one step on: ``F_new`` (the force at this step's start) first, the oldest
+    reading dropped (``sensor_expr``'s F_past, 2 N_DELAY entries)."""
+    return ca.vertcat(F_new, F_past[:F_past.numel() - 2])

@@ -45,7 +45,7 @@ __all__ = ["T_SETTLE", "check_t_settle", "settle_time", "METRIC_NAMES", "METRIC_
 T_SETTLE = 0.5
 """s: where the force metric starts. Every run starts out of balance with its force reference: the
 hand reaches the wall at rest with F_e = 0 while F_d,y = -30 N, and with the paper's gains the force
-overshoots to -45.5 N at t = 0.20 s while the hand sinks in (notebook 02). 0.5 s is past that first
+overshoots while the hand sinks in (docs/conventions.md gives the peak). 0.5 s is past that first
 peak and ten time constants 2 M_d / B_d = 50 ms of the force loop, so the metric measures how the
 desired force is followed once in contact, not the landing. The tuning cost starts at the same
 time (``tune(t_settle=0.5)``)."""

@@ -55,7 +55,7 @@ class Reference:
     @classmethod
     def circle(cls, centre, radius: float, period: float, F_d=(0.0, 0.0)) -> Reference:
         """A circle of ``radius`` (m) about ``centre`` (m), once every ``period`` (s), anticlockwise,
-        from centre + (radius, 0); a constant desired force F_d (N)."""
+        from centre + (radius, 0); a constant desired force ``F_d`` (N)."""
         (r,), (P,) = as_vector("radius", radius, 1), as_vector("period", period, 1)
         if r <= 0.0 or P <= 0.0:
             raise ValueError(f"radius and period must be positive, got radius = {r!r}, period = {P!r}")
@@ -64,7 +64,7 @@ class Reference:
     @classmethod
     def line(cls, start, end, period: float, F_d=(0.0, 0.0)) -> Reference:
         """Back and forth along the segment from ``start`` to ``end`` (m), smoothly (a cosine in time):
-        at ``start`` at t = 0, at ``end`` at period / 2, back at ``period`` (s); a constant F_d (N)."""
+        at ``start`` at t = 0, at ``end`` at period / 2, back at ``period`` (s); a constant ``F_d`` (N)."""
         s, e, (P,) = as_vector("start", start, 2), as_vector("end", end, 2), as_vector("period", period, 1)
         if P <= 0.0:
             raise ValueError(f"period must be positive, got {P!r}")
@@ -79,7 +79,8 @@ class Reference:
     def paper_hic(cls, y_wall: float) -> Reference:
         """Section VI-C: X_d = 0.3250 + 0.1 cos(pi t/2), F_d,y = -30 + 5 sin(pi t/2).
 
-        y is force-controlled, so its desired position only labels the plots: the wall's surface.
+        y is force-controlled, so its desired position only labels the plots: the wall's surface
+        ``y_wall`` (m).
         """
         return cls(c=(0.3250, y_wall), a=(0.1, 0.0), c_F=(0.0, -30.0), b_F=(0.0, 5.0))
 

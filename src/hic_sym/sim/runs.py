@@ -10,112 +10,35 @@ evaluates the same CasADi graphs in CasADi's SX/MX virtual machines.
 
 from __future__ import annotations
 
-import csv
 import dataclasses
 import functools
-import math
 import warnings
 from dataclasses import dataclass
-from pathlib import Path
 
 import numpy as np
 
 from hic_sym.arm.params import ArmParams, as_vector, check_finite, finite_number, plain
 from hic_sym.codegen import build as codegen
-from hic_sym.control.gains import ControllerGains
+from hic_sym.control.gains import ControllerGains, filled
 from hic_sym.control.law import GAIN_NAMES
-from hic_sym.control.tank import TANK_NAMES, TankParams
+from hic_sym.control.tank import TankParams
 from hic_sym.control.tick import TICK_DEFAULTS, TICK_PARAMS, check_tick_params
 from hic_sym.sim.closed_loop import LOG_NAMES, SAMPLING, check_logs
-from hic_sym.sim.environment import WallParams, check_delay
+from hic_sym.sim.environment import check_delay
 from hic_sym.sim.library import compiled_c, interpreted_horizon
+from hic_sym.sim.overrides import OVERRIDES, WALL_FIELDS, group
 from hic_sym.sim.references import Reference
+from hic_sym.sim.results import SimResult, SimulationError, check_divergence, column
 from hic_sym.sim.scenarios import Scenario, check_jla
 from hic_sym.sim.scenarios import scenario as named_scenario
 from hic_sym.sim.step_size import warn_step_size
 
-__all__ = ["OVERRIDES", "check_joint_gains", "SimulationError",
-           "SimResult", "PreparedRun", "prepare", "finish", "divergence_message", "VARYING", "vary"]
+__all__ = ["OVERRIDES", "check_joint_gains", "PreparedRun", "prepare", "finish", "VARYING", "vary"]
 
-_GAIN_FIELDS = tuple(f.name for f in dataclasses.fields(ControllerGains))
-_WALL_FIELDS = ("y_wall", "K_e", "B_e", "t_loss")
-OVERRIDES = ("q0", "dq0", "h", "T", "ctrl", "plant", "ref", "wall", "E_max", "p_max", "F_delay", "F_noise", "sampling",
-             "logs", *_GAIN_FIELDS, *_WALL_FIELDS, *TANK_NAMES, *TICK_PARAMS)
 SAMPLINGS = (*SAMPLING, "tick")
 """What ``sampling`` may be: the closed loop's (``closed_loop.SAMPLING``) and "tick", the device loop
 (``sim.device_horizon``), whose tick parameters (``control.tick.TICK_PARAMS``) are overrides too."""
 _NO_TANK = TankParams()  # the energy tank's defaults (off): one immutable value for every run
-class SimulationError(RuntimeError):
-    """The simulation diverged; the message names the step and the time."""
-
-
-@dataclass(frozen=True)
-class SimResult:
-    """Time series of a closed-loop run; column k of each array is at t[k] (k = 0..N).
-
-    Attributes (SI units; arrays are (N+1,) or (N+1, dim)):
-        t (s); q (rad); dq (rad/s); x, x_d: hand and desired hand (m); F_e: force the hand exerts on
-        the wall (N); F_d: desired force (N); tau: joint torques (N m); Phi: JLA cost (-);
-        z: additional-task value (one column for n = 3, n - 2 for n >= 4, none (N+1, 0) for n = 2);
-        fault: the controller's fault bits (see ``control.law.FAULT_BITS``);
-        E: the plant's energy T + V (J); scenario: what was run; backend: which code ran it;
-        diverged: why the run diverged, for a batch run kept with on_divergence="keep" (else None);
-        logs: the logs this run computed (``simulate(..., logs=...)``): a log not among them is None;
-        tank: the energy tank's state (N+1, 3): E_t, the energy delivered through the governed
-        actions W_out and the energy refilled W_in (J; ``control.tank``); the tank off: (E_t0, 0, 0);
-        ``sampling="tick"``: W_out and W_in NaN (the tick integrates E_t alone); None where not run.
-    """
-
-    t: np.ndarray
-    q: np.ndarray
-    dq: np.ndarray
-    x: np.ndarray | None
-    x_d: np.ndarray | None
-    F_e: np.ndarray | None
-    F_d: np.ndarray | None
-    tau: np.ndarray | None
-    Phi: np.ndarray | None
-    z: np.ndarray | None
-    fault: np.ndarray | None
-    E: np.ndarray | None
-    scenario: Scenario
-    backend: str
-    params: ArmParams
-    diverged: str | None = None
-    logs: tuple[str, ...] = LOG_NAMES
-    tank: np.ndarray | None = None
-
-    def need(self, *names: str) -> None:
-        """ValueError naming the logs among ``names`` this run did not compute (``logs``)."""
-        missing = [k for k in names if k not in self.logs]
-        if missing:
-            raise ValueError(f"this run did not compute {', '.join(missing)} (logs = {self.logs}); "
-                             f"run it with logs including {missing}")
-
-    @property
-    def columns(self) -> list[str]:
-        n = self.q.shape[1]
-        return (["t"] + [f"q{i + 1}" for i in range(n)] + [f"dq{i + 1}" for i in range(n)]
-                + ["x", "y", "xd", "yd", "Fx", "Fy", "Fdx", "Fdy"] + [f"tau{i + 1}" for i in range(n)])
-
-    def table(self, tank: bool = False) -> np.ndarray:
-        """The CSV's columns (``columns``), and with ``tank`` the tank's E_t, W_out, W_in last."""
-        self.need("x", "x_d", "F_e", "F_d", "tau")
-        cols = [self.t, self.q, self.dq, self.x, self.x_d, self.F_e, self.F_d, self.tau]
-        return np.column_stack(cols + ([self.tank] if tank and self.tank is not None else []))
-
-    def to_csv(self, path, tank: bool = False) -> None:
-        path = Path(path)
-        with path.open("w", newline="") as f:
-            w = csv.writer(f)
-            w.writerow(self.columns + (["E_t", "W_out", "W_in"] if tank and self.tank is not None else []))
-            for row in self.table(tank):
-                w.writerow([f"{v + 0.0:.10g}" for v in row])  # + 0.0: no "-0" in the file
-
-    def tracking_error(self) -> np.ndarray:
-        """x - x_d (m), (N+1, 2)."""
-        self.need("x", "x_d")
-        return self.x - self.x_d
 
 
 def run_horizon(p: PreparedRun, backend: str):
@@ -134,43 +57,6 @@ def run_horizon(p: PreparedRun, backend: str):
                               config.logs)
     out = fn.call({**args, "noise": args["noise"].T})
     return {k: np.asarray(v).T for k, v in out.items()}, "interpreted"
-
-
-def _check_divergence(t, s, logs, wall: WallParams, E_max: float | None, p_max: float | None) -> None:
-    """Raise SimulationError at the first step where the state is non-finite, the plant's energy has
-    grown by more than E_max, or the hand is deeper than p_max in the wall before it gives way at
-    t_loss (a bound of None: not checked)."""
-    E = None if E_max is None else logs["E"].ravel()
-    y = None if p_max is None or wall.K_e <= 0.0 else logs["x"][t < wall.t_loss, 1]  # (no wall after a loss)
-    # the common case first, with whole-array reductions (a NaN or an infinity makes the sum
-    # non-finite); the per-step masks below only when a check trips
-    if (math.isfinite(s.sum()) and (E is None or not E.max() - E[0] > E_max)
-            and (y is None or y.size == 0 or not wall.y_wall - y.min() > p_max)):
-        return
-    checks = [(~np.all(np.isfinite(s), axis=1), "nonfinite")]
-    if E is not None:
-        checks.append((E - E[0] > E_max, "energy"))
-    if y is not None:
-        deep = np.pad(wall.y_wall - y > p_max, (0, len(t) - len(y)))  # (False from t_loss on)
-        checks.append((deep, "depth"))
-    first = None
-    for mask, check in checks:
-        if mask.any():
-            k = int(np.argmax(mask))
-            if first is None or k < first[0]:
-                first = (k, check)
-    if first is not None:
-        k, check = first
-        raise SimulationError(divergence_message(check, k, t[k], E_max, p_max))
-
-
-def divergence_message(check: str, k: int, t: float, E_max: float | None, p_max: float | None) -> str:
-    """What a diverged run says: which check tripped ("nonfinite", "energy" or "depth", in the order
-    they win a tie), at step k, time t (s)."""
-    why = {"nonfinite": "the state became non-finite",
-           "energy": f"the energy grew by more than E_max = {E_max:g} J" if E_max is not None else "",
-           "depth": f"the hand went deeper than p_max = {p_max:g} m into the wall" if p_max is not None else ""}[check]
-    return f"simulation diverged: {why} at step {k} (t = {t:.6g} s)"
 
 
 def _steps(h: float, T: float) -> int:
@@ -288,27 +174,27 @@ def _sensor(overrides: dict, N: int) -> tuple[float, np.ndarray]:
 
 
 def prepare(scenario, jla: bool, overrides: dict, uncertain_plant: bool = False) -> PreparedRun:
-    """Validate a run's overrides (as ``simulate``'s) without running it; ValueError names a bad field."""
-    for key in overrides:
-        if key not in OVERRIDES:
-            raise ValueError(f"unknown override {key!r}; expected one of {OVERRIDES}")
+    """Validate a run's overrides (as ``simulate``'s, flat or in bundles: ``sim.overrides``) without
+    running it; ValueError names a bad field."""
+    ov = group(overrides)
+    run = ov.run
     sc = scenario if isinstance(scenario, Scenario) else _named(scenario, check_jla(jla))
-    ctrl = overrides.get("ctrl") or ArmParams.paper()
-    plant = overrides.get("plant")
+    ctrl = ov.arm.get("ctrl") or ArmParams.paper()
+    plant = ov.arm.get("plant")
     for name in ("ctrl", "plant"):
-        v = overrides.get(name)
+        v = ov.arm.get(name)
         if v is not None and not isinstance(v, ArmParams):
             raise ValueError(f"{name} must be an ArmParams, got {type(v).__name__}")
     if uncertain_plant and plant is not None:
         _check_inertia_only(plant, ctrl)
     n = ctrl.n
-    q0 = as_vector("q0", overrides.get("q0", sc.q0), n)
-    dq0 = as_vector("dq0", overrides.get("dq0", sc.dq0 if len(sc.dq0) == n else (0.0,) * n), n)
-    h = finite_number("h", overrides.get("h", sc.h))
-    T = finite_number("T", overrides.get("T", sc.T))
+    q0 = as_vector("q0", run.get("q0", sc.q0), n)
+    dq0 = as_vector("dq0", run.get("dq0", sc.dq0 if len(sc.dq0) == n else (0.0,) * n), n)
+    h = finite_number("h", run.get("h", sc.h))
+    T = finite_number("T", run.get("T", sc.T))
     N = _steps(h, T)
 
-    gain_kw = {k: overrides[k] for k in _GAIN_FIELDS if k in overrides}
+    gain_kw = filled(ov.gains, n)  # one number for a vector gain fills it (the CLI's --gain rule)
     check_joint_gains(gain_kw, n)
     gain_kw.setdefault("S", sc.S)
     gain_kw.setdefault("jla", 1.0 if sc.jla else 0.0)
@@ -316,20 +202,17 @@ def prepare(scenario, jla: bool, overrides: dict, uncertain_plant: bool = False)
     gain_kw.setdefault("W_v", arm_gains.W_v)
     gain_kw.setdefault("tau_max", arm_gains.tau_max)
     gains = _gains(gain_kw)
-    wall = overrides.get("wall", sc.wall)
-    if not isinstance(wall, WallParams):
-        raise ValueError(f"wall must be a WallParams, got {type(wall).__name__}")
-    wall_kw = {k: overrides[k] for k in _WALL_FIELDS if k in overrides}
-    if wall_kw:
-        wall = dataclasses.replace(wall, **wall_kw)
-    ref = overrides.get("ref", sc.ref)
+    wall = sc.wall if ov.wall is None else ov.wall
+    if ov.wall_fields:
+        wall = dataclasses.replace(wall, **ov.wall_fields)
+    ref = run.get("ref", sc.ref)
     if not isinstance(ref, Reference):
         raise ValueError(f"ref must be a Reference, got {type(ref).__name__}")
     sc = dataclasses.replace(sc, S=gains.S, wall=wall, ref=ref, jla=gains.jla > 0,
                              q0=tuple(q0), dq0=tuple(dq0), h=h, T=T)
     bounds = {}
     for name, default in (("E_max", 100.0), ("p_max", 0.05)):
-        v = overrides.get(name, default)
+        v = run.get(name, default)
         if v is not None:
             v = finite_number(name, v)
             if v <= 0:
@@ -338,20 +221,19 @@ def prepare(scenario, jla: bool, overrides: dict, uncertain_plant: bool = False)
     E_max, p_max = bounds["E_max"], bounds["p_max"]
     warn_step_size(h, wall, plant or ctrl, q0, gains.M_d[1])
 
-    F_delay, noise = _sensor(overrides, N)
-    tank_kw = {k: overrides[k] for k in TANK_NAMES if k in overrides}
-    tank = _NO_TANK if not tank_kw else TankParams(**tank_kw)
+    F_delay, noise = _sensor(ov.sensor, N)
+    tank = _NO_TANK if not ov.tank else TankParams(**ov.tank)
     args = {"s0": np.concatenate([q0, dq0]), "h": np.array([h]), "wall": np.array(wall.vector()),
             "ref": ref.vector(), "F_delay": np.array([float(F_delay)]), "tank": np.array(tank.vector()), "noise": noise}
     args.update(_gain_args(gains))
     if uncertain_plant:
         pl = plant or ctrl
         args["inertial"] = np.concatenate([pl.masses, pl.com, pl.inertias])
-    sampling = overrides.get("sampling", "stage")
+    sampling = run.get("sampling", "stage")
     if sampling not in SAMPLINGS:
         raise ValueError(f"sampling must be one of {SAMPLINGS}, got {sampling!r}")
-    args.update(_tick_args(sampling, h, {k: overrides[k] for k in TICK_PARAMS if k in overrides}))
-    logs = check_logs(overrides["logs"]) if "logs" in overrides else LOG_NAMES
+    args.update(_tick_args(sampling, h, ov.tick))
+    logs = check_logs(run["logs"]) if "logs" in run else LOG_NAMES
     needed = ("E",) * (E_max is not None) + ("x",) * (p_max is not None and wall.K_e > 0.0)
     if not set(needed) <= set(logs):
         logs = check_logs(logs + needed)  # what the divergence checks read is computed too
@@ -374,7 +256,7 @@ def _tick_args(sampling: str, h: float, given: dict, base: dict | None = None) -
     return {k: np.array([v]) for k, v in check_tick_params(h, **vals).items()}
 
 
-VARYING = (*_GAIN_FIELDS, *_WALL_FIELDS, "F_noise", "plant", *TICK_PARAMS[1:])
+VARYING = (*GAIN_NAMES, *WALL_FIELDS, "F_noise", "plant", *TICK_PARAMS[1:])
 """The overrides ``vary`` changes on a prepared run: the gains, the wall's fields, the sensor's noise,
 (with ``uncertain_plant``) the plant and (with ``sampling="tick"``) the tick's f_c, dtau_max and
 k_stale: inputs of the generated code, not its shape."""
@@ -387,7 +269,7 @@ def vary(p: PreparedRun, changes: dict) -> PreparedRun:
     if bad:
         raise ValueError(f"vary changes only {VARYING} (plant with uncertain_plant), got {bad[0]!r}; prepare the run")
     args, sc, plant = dict(p.args), p.sc, p.plant
-    gain_kw = {k: changes[k] for k in _GAIN_FIELDS if k in changes}
+    gain_kw = filled({k: changes[k] for k in GAIN_NAMES if k in changes}, p.ctrl.n)
     if gain_kw:
         check_joint_gains(gain_kw, p.ctrl.n)
         gains = p.gains.with_changes(**gain_kw)  # what changed checked, the rest as validated
@@ -396,7 +278,7 @@ def vary(p: PreparedRun, changes: dict) -> PreparedRun:
             sc = dataclasses.replace(sc, S=gains.S, jla=gains.jla > 0)
     else:
         gains = p.gains
-    wall_kw = {k: changes[k] for k in _WALL_FIELDS if k in changes}
+    wall_kw = {k: changes[k] for k in WALL_FIELDS if k in changes}
     if wall_kw:
         sc = dataclasses.replace(sc, wall=dataclasses.replace(sc.wall, **wall_kw))
         args["wall"] = np.array(sc.wall.vector())
@@ -438,7 +320,7 @@ def finish(p: PreparedRun, out: dict, used: str, raise_on_divergence: bool = Tru
     logs = {name: out[name] if name in p.logs else None for name in LOG_NAMES}
     diverged = None
     try:
-        _check_divergence(t, s, logs, p.sc.wall, p.E_max, p.p_max)
+        check_divergence(t, s, logs, p.sc.wall, p.E_max, p.p_max)
     except SimulationError as exc:
         if raise_on_divergence:
             raise
@@ -451,8 +333,3 @@ def finish(p: PreparedRun, out: dict, used: str, raise_on_divergence: bool = Tru
         E=column(logs["E"]), scenario=p.sc, backend=used, params=p.ctrl, diverged=diverged, logs=p.logs,
         tank=out.get("tank_state"),
     )
-
-
-def column(v):
-    """A log or state as a 2-D (N+1, dim) array."""
-    return None if v is None else v.ravel()

@@ -180,8 +180,8 @@ def scenario_from_dict(data: dict, name: str = "scenario", where: str = "", n: i
 
 
 def load_scenario_file(path, n: int | None = None, arm: str = "the arm") -> Scenario:
-    """The ``Scenario`` a TOML scenario file describes (the module's docstring), checked whole: any
-    error is one ValueError line naming the file (its path, as given), the field and its value.
+    """The ``Scenario`` the TOML scenario file at ``path`` describes (the module's docstring), checked whole:
+    any error is one ValueError line naming the file (its path, as given), the field and its value.
     ``n``: the joints of the arm the file is run on (its q0 must have n entries; ``arm`` names that
     arm in the error, e.g. "the paper's 3-link arm"), None: any arm."""
     path = Path(path)

@@ -36,8 +36,10 @@ class Scenario:
         wall: the environment (free space has K_e = 0).
         ref: the desired position and force.
         jla: whether the additional (JLA) task is on.
-        q0: initial joint angles (rad); dq0: initial joint rates (rad/s).
-        h: step (s); T: horizon (s).
+        q0: initial joint angles (rad).
+        dq0: initial joint rates (rad/s).
+        h: step (s).
+        T: horizon (s), a whole number of steps.
         env: the environments the scenario's controller must hold in (``sim.env_range``): the range
             the tuner tunes for and the stability certificate checks; the default for the paper's
             scenarios is ``EnvironmentRange()`` (walls 1e3..1e5 N/m, delays 0..3 ms, +-30 % masses,
@@ -82,7 +84,8 @@ def check_jla(jla) -> bool:
 
 
 def scenario(name: str, jla: bool = True) -> Scenario:
-    """One of the paper's scenarios by name ("ic" or "hic"); frozen, so one instance serves every call."""
+    """One of the paper's scenarios by ``name`` ("ic" or "hic"), with the additional (JLA) task on or off
+    (``jla``: True, False, 1 or 0); frozen, so one instance serves every call."""
     if name == "ic":
         return Scenario("ic", (1.0, 1.0), FREE_SPACE, Reference.paper_ic(), jla=check_jla(jla))
     if name == "hic":

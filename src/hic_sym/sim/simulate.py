@@ -11,7 +11,8 @@ from hic_sym.progress import progress
 from hic_sym.sim.batch import RunMetrics, run_metrics_batch
 from hic_sym.sim.library import check_backend, compiled_c, horizon_function
 from hic_sym.sim.metrics import settle_time
-from hic_sym.sim.runs import VARYING, PreparedRun, SimResult, finish, prepare, run_horizon, vary
+from hic_sym.sim.results import SimResult
+from hic_sym.sim.runs import VARYING, PreparedRun, finish, prepare, run_horizon, vary
 from hic_sym.sim.step_size import prime
 
 __all__ = ["simulate", "simulate_batch", "prepare_batch", "map_size", "check_start_pose"]
@@ -26,8 +27,8 @@ def simulate(scenario="hic", jla: bool = True, backend: str = "compiled", on_div
         jla: additional (JLA) task on or off (ignored if ``scenario`` is a ``Scenario``).
         backend: "compiled" or "interpreted".
         overrides: any of q0, dq0 (rad, rad/s), h, T (s), ctrl and plant (``ArmParams``), ref
-            (``Reference``), wall (``WallParams``), a field of ``ControllerGains`` (S, M_d, B_d, K_d, W_e,
-            W_c, W_v, M_z, B_z, K_z, tau_max, F_max, D_safe, w_0, lambda_max, K_jl, B_jl; by default
+            (``Reference``), wall (``WallParams``), a gain, a field of ``ControllerGains`` (its table:
+            ``hic_sym.control.gain_spec.GAIN_SPECS``, docs/gains.md; by default
             ``ControllerGains.for_arm(ctrl)``'s W_v and tau_max, the scenario's S and jla) or of ``WallParams``
             (y_wall, K_e, B_e, and t_loss: the time from which the wall gives way, default never);
             the energy tank's tank (0/1), E_t0, E_t_max, E_t_min (J) and tank_refill (see
@@ -35,8 +36,9 @@ def simulate(scenario="hic", jla: bool = True, backend: str = "compiled", on_div
             p_max (m), the divergence bounds on the energy growth
             and on the penetration (defaults 100 J and 0.05 m; None: not checked); logs, the logs
             to compute (names from ``sim.closed_loop.LOG_NAMES``, default all; E and x are computed too
-            when E_max and p_max need them; the others are None in the result); the force sensor's F_delay (steps,
-            0 to 3, a fraction interpolating between samples) and F_noise, an array (T/h, 2) added to the reading at each step (N); sampling,
+            when E_max and p_max need them; the others are None in the result); the force sensor's F_delay
+            (steps, 0 to 3, a fraction interpolating between samples) and F_noise, an array (T/h, 2) added to
+            the reading at each step (N); sampling,
             "stage" (the controller at every RK4 stage, the default), "zoh" (once per step, its
             torque held: a controller ticking at 1/h) or "tick" (the device controller ``hic_tick``
             once per step, with its force filter, torque-rate limit, latch and watchdog; its
@@ -133,6 +135,7 @@ def simulate_batch(scenario="hic", batch=(), jla: bool = True, backend: str = "c
     over the chunk, serially).
 
     Args:
+        scenario, jla, backend: the scenario every run varies and the code that runs it, as for ``simulate``.
         batch: one dict of overrides per run (as ``simulate``'s), on top of ``common``. All runs share
             the horizon length T/h, the controller's model and, unless ``uncertain_plant``, the plant.
         uncertain_plant: the plant's masses, centres of mass and inertias are an input, so each run
@@ -150,6 +153,7 @@ def simulate_batch(scenario="hic", batch=(), jla: bool = True, backend: str = "c
             instead of its logs: a chunk's share of each thread is one mapped call of the generated
             metric horizon (``sim.batch``; a shorter chunk's runs one call each of the same library,
             spread over the threads: one library a batch).
+        t_settle: with ``metrics``, where the windowed (force) metrics start (s, in [0, T); None: 0.5 s).
 
     With ``sampling="tick"`` (in ``common``, for every run) the runs close the loop with the device
     controller (``simulate``'s), its f_c, dtau_max and k_stale overrides like any other: each run one

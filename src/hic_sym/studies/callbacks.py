@@ -14,14 +14,14 @@ from hic_sym.studies.cost import LogSpaceTuner
 __all__ = ["Objective", "Jacobian", "Iterations", "Margins"]
 
 
-class Objective(ca.Callback):
-    """IPOPT's objective: x (log of the free gain entries) -> J, with its gradient from the compiled
-    reverse sweep (the last gradient is reused when IPOPT asks for it at the point it just costed)."""
+class _OfFreeGains(ca.Callback):
+    """A Callback of x, the log of the tuner's free gain entries, to ``rows`` values, with a Jacobian
+    from ``gradient(x)`` (rows x n_free): what the objective and the constraints share."""
 
-    def __init__(self, tuner: LogSpaceTuner):
+    def __init__(self, tuner: LogSpaceTuner, rows: int, name: str, gradient):
         ca.Callback.__init__(self)
-        self.tuner = tuner
-        self.construct("hic_tune_objective", {"enable_fd": False})
+        self.tuner, self.rows, self._gradient = tuner, rows, gradient
+        self.construct(name, {"enable_fd": False})
 
     def get_n_in(self):
         return 1
@@ -33,17 +33,25 @@ class Objective(ca.Callback):
         return ca.Sparsity.dense(self.tuner.n_free, 1)
 
     def get_sparsity_out(self, i):
-        return ca.Sparsity.dense(1, 1)
-
-    def eval(self, arg):
-        return [self.tuner.f(np.asarray(arg[0]).ravel())]
+        return ca.Sparsity.dense(self.rows, 1)
 
     def has_jacobian(self):
         return True
 
     def get_jacobian(self, name, inames, onames, opts):
-        self._jac = Jacobian(name, self.tuner.n_free, 1, self.tuner.g, opts)
+        self._jac = Jacobian(name, self.tuner.n_free, self.rows, self._gradient, opts)
         return self._jac
+
+
+class Objective(_OfFreeGains):
+    """IPOPT's objective: x (log of the free gain entries) -> J, with its gradient from the compiled
+    reverse sweep (the last gradient is reused when IPOPT asks for it at the point it just costed)."""
+
+    def __init__(self, tuner: LogSpaceTuner):
+        _OfFreeGains.__init__(self, tuner, 1, "hic_tune_objective", tuner.g)
+
+    def eval(self, arg):
+        return [self.tuner.f(np.asarray(arg[0]).ravel())]
 
 
 class Iterations(ca.Callback):
@@ -108,41 +116,20 @@ class Jacobian(ca.Callback):
         return [np.reshape(self.fn(np.asarray(arg[0]).ravel()), (self.rows, self.n_free))]
 
 
-class Margins(ca.Callback):
+class Margins(_OfFreeGains):
     """IPOPT's constraints of a range tuning: x (log of the free entries) -> the top ``|lambda|`` at each
     of ``margins``' points (``margin.MarginConstraints``), with their Jacobian in x (the eigenvalue
     sensitivities times exp(x)); each point's worst rho goes to the progress line."""
 
     def __init__(self, tuner: LogSpaceTuner, margins):
-        ca.Callback.__init__(self)
-        self.tuner, self.margins = tuner, margins
-        self.m = len(margins.points)
-        self.construct("hic_tune_margins", {"enable_fd": False})
-
-    def get_n_in(self):
-        return 1
-
-    def get_n_out(self):
-        return 1
-
-    def get_sparsity_in(self, i):
-        return ca.Sparsity.dense(self.tuner.n_free, 1)
-
-    def get_sparsity_out(self, i):
-        return ca.Sparsity.dense(self.m, 1)
+        self.margins = margins
+        _OfFreeGains.__init__(self, tuner, len(margins.points), "hic_tune_margins", self._jacobian)
 
     def eval(self, arg):
         x = np.asarray(arg[0]).ravel()
         rho = self.margins.radii(self.tuner.theta(x))
         self.tuner.metrics.setdefault(x.tobytes(), {})["rho"] = float(rho.max())
         return [rho]
-
-    def has_jacobian(self):
-        return True
-
-    def get_jacobian(self, name, inames, onames, opts):
-        self._jac = Jacobian(name, self.tuner.n_free, self.m, self._jacobian, opts)
-        return self._jac
 
     def _jacobian(self, x):
         _, jac = self.margins.jacobian(self.tuner.theta(x))

@@ -20,11 +20,12 @@ import numpy as np
 
 from hic_sym.arm.params import ArmParams
 from hic_sym.codegen import build as codegen
-from hic_sym.control.law import GAIN_NAMES, gain_sizes
+from hic_sym.control.gain_spec import TUNING_BOUNDS, gain_layout
+from hic_sym.control.law import GAIN_NAMES
 from hic_sym.control.tick import TICK_PARAMS
 from hic_sym.sim.batch import metric_horizon, metric_inputs
 from hic_sym.sim.metrics import METRIC_NAMES, WINDOW_TERMS
-from hic_sym.sim.runs import SimResult
+from hic_sym.sim.results import SimResult
 from hic_sym.studies.analysis import check_t_settle
 
 __all__ = ["COST_TERMS", "TERM_UNITS", "DEFAULT_WEIGHTS", "DEFAULT_BOUNDS", "TUNABLE", "overrides_of",
@@ -46,12 +47,7 @@ windowed means, so a landing that flips the elbow or overshoots before t_settle 
 costs the patient (the means from t_settle alone saw none of it)."""
 
 # Physical bounds (the gain's units) applied to every entry of a free gain; log space needs them > 0.
-DEFAULT_BOUNDS = {
-    "M_d": (0.1, 100.0), "B_d": (1.0, 1e4), "K_d": (10.0, 1e5), "W_e": (1e-2, 1e3), "W_c": (1e-3, 1e4),
-    "W_v": (1e-4, 1e2), "M_z": (0.1, 100.0), "B_z": (1.0, 1e4), "K_z": (10.0, 1e5),
-    "tau_max": (1.0, 1e3), "F_max": (1.0, 1e3), "D_safe": (1e-3, 100.0), "w_0": (1e-4, 0.1),
-    "lambda_max": (1e-3, 100.0), "K_jl": (1.0, 1e5), "B_jl": (0.1, 1e3),
-}
+DEFAULT_BOUNDS = TUNING_BOUNDS  # the tuner's bounds, from the gains' table (control.gain_spec)
 TUNABLE = tuple(DEFAULT_BOUNDS)  # every gain input but the selectors S and jla
 _DEG = 180.0 / math.pi
 _TERM_SCALE = {"position": 1e6, "force": 1.0, "effort": 1.0, "limits": _DEG**2}  # m^2 -> mm^2, rad^2 -> deg^2
@@ -60,13 +56,8 @@ _TERM_SCALE = {"position": 1e6, "force": 1.0, "effort": 1.0, "limits": _DEG**2} 
 def overrides_of(theta, n: int, names=GAIN_NAMES) -> dict:
     """The gains ``names`` of a stacked theta (``GAIN_NAMES`` order, ``theta_of``'s inverse) as
     ``simulate`` overrides: a tuple per vector gain, a float per scalar one."""
-    sizes = gain_sizes(n)
-    offsets = dict(zip(GAIN_NAMES, np.cumsum([0] + [sizes[k] for k in GAIN_NAMES]).tolist()))
-    out = {}
-    for k in names:
-        v = np.asarray(theta, dtype=float)[offsets[k]:offsets[k] + sizes[k]]
-        out[k] = tuple(float(u) for u in v) if sizes[k] > 1 else float(v[0])
-    return out
+    parts = gain_layout(n).split(np.asarray(theta, dtype=float))
+    return {k: tuple(float(u) for u in parts[k]) if parts[k].size > 1 else float(parts[k][0]) for k in names}
 
 
 def cost_functions(config: codegen.BuildConfig, device: bool = False) -> list[ca.Function]:
@@ -86,10 +77,9 @@ def cost_functions(config: codegen.BuildConfig, device: bool = False) -> list[ca
     after tank (and inertial)."""
     horizon = metric_horizon(config, device, "horizon")  # with device, the tick's parameters are inputs too
     n = config.ctrl.n
-    sizes = gain_sizes(n)
-    theta = ca.MX.sym("theta", sum(sizes.values()))
-    split = np.cumsum([0] + [sizes[k] for k in GAIN_NAMES]).tolist()
-    gains = {k: theta[a:b] for k, a, b in zip(GAIN_NAMES, split[:-1], split[1:])}
+    lay = gain_layout(n)
+    theta = ca.MX.sym("theta", lay.size)
+    gains = lay.split(theta)
     ins = {k: ca.MX.sym(k, horizon.sparsity_in(k)) for k in ("s0", "h", "wall", "ref", "F_delay", "tank")}
     if config.uncertain_plant:
         ins["inertial"] = ca.MX.sym("inertial", horizon.sparsity_in("inertial"))
@@ -210,7 +200,7 @@ class Evaluator:
 
 @dataclass
 class LogSpaceTuner:
-    """What IPOPT sees of an ``Evaluator``: maps x (the log of the free entries ``idx`` of theta,
+    """What IPOPT sees of ``ev``, an ``Evaluator``: maps x (the log of the free entries ``idx`` of theta,
     the others fixed at ``theta0``) to theta, gives J at x (``f``) and its gradient in x (``g``), a
     point whose run diverges or whose gradient is not finite costed +inf with a NaN gradient (counted
     in ``rejected``), and records the best point seen (``best_x``, ``best_J``) and each point's two
@@ -231,6 +221,7 @@ class LogSpaceTuner:
         return len(self.idx)
 
     def theta(self, x) -> np.ndarray:
+        """The gains' theta at ``x``: ``theta0`` with the free entries ``idx`` set to exp(x)."""
         th = self.theta0.copy()
         th[self.idx] = np.exp(x)
         return th
@@ -256,11 +247,13 @@ class LogSpaceTuner:
         return self._last
 
     def f(self, x) -> float:
-        """J at x; each point is costed with its gradient (one reverse sweep), so that a point whose
+        """J at ``x`` (the log of the free entries); each point is costed with its gradient (one reverse sweep),
+        so that a point whose
         gradient is not finite is never accepted."""
         return self._eval(x)[1]
 
     def g(self, x) -> np.ndarray:
+        """dJ/dx at ``x``, from the same evaluation as ``f`` (NaN where the point was rejected)."""
         return self._eval(x)[2]
 
 
@@ -298,7 +291,7 @@ def run_metrics(r: SimResult, t_settle: float) -> dict:
 
 def sample_plants(params: ArmParams, count: int, seed: int, spread: float = 0.2) -> list[ArmParams]:
     """``count`` plants with each link's mass and inertia scaled by factors uniform in [1 - spread,
-    1 + spread], seeded (the Monte Carlo of notebook 05)."""
+    1 + spread], seeded (a Monte Carlo over plants)."""
     rng = np.random.default_rng(seed)
     a = rng.uniform(1 - spread, 1 + spread, (count, params.n))
     b = rng.uniform(1 - spread, 1 + spread, (count, params.n))

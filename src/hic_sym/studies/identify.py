@@ -36,6 +36,7 @@ import scipy.signal
 from hic_sym.arm.model import arm_model
 from hic_sym.arm.params import FRICTION_EPS, ArmParams, as_vector, finite_number
 from hic_sym.arm.regressor import BaseParameters, base_parameters, regressor, stacked
+from hic_sym.layout import Layout
 from hic_sym.studies.logs import Log
 
 __all__ = ["FourierTrajectory", "fourier_basis", "net_torques",
@@ -277,7 +278,7 @@ def consistent(ident: Identification, prior: ArmParams | None = None) -> ArmPara
         m, cx, cy, inertia = (x[4 * k + j] for j in range(4))
         pi += [m, m * cx, m * cy, inertia + m * (cx * cx + cy * cy)]
     f = ca.SX.sym("f", 2 * n if ident.friction else 0)
-    E = ca.DM(ident.base.E[:, : 4 * n + f.numel()])
+    E = ca.DM(ident.base.E[:, : x.numel() + f.numel()])  # the links' and the friction's columns
     resid = (ca.mtimes(E, ca.vertcat(*pi, f)) - ident.beta) / ident.std
     x0 = np.ravel([[m, cx, cy, inertia] for m, cx, cy, inertia in
                    zip(prior.masses, prior.com, prior.com_y, prior.inertias)])
@@ -291,14 +292,15 @@ def consistent(ident: Identification, prior: ArmParams | None = None) -> ArmPara
     if not solver.stats()["success"]:
         raise ValueError(f"consistent: IPOPT found no physically consistent arm ({solver.stats()['return_status']}); "
                          "the identified base parameters may be far from any arm of this kinematics")
-    links = sol[: 4 * n].reshape(n, 4)
+    unknowns = Layout.of(links=4 * n, viscous=n if ident.friction else 0, coulomb=n if ident.friction else 0).split(sol)
+    links = unknowns["links"].reshape(n, 4)
     kinematics = {k: getattr(p, k) for k in ("lengths", "q_offset", "axis_sign", "base", "gravity")}
     arm = ArmParams(**{**prior.as_dict(), "viscous_friction": None, "coulomb_friction": None, **kinematics,
                        "masses": links[:, 0], "com": links[:, 1], "com_y": links[:, 2],
                        "inertias": np.maximum(links[:, 3], 0.0)})
     if ident.friction:
-        arm = ArmParams(**{**arm.as_dict(), "viscous_friction": np.maximum(sol[4 * n:5 * n], 0.0),
-                           "coulomb_friction": np.maximum(sol[5 * n:], 0.0)})
+        arm = ArmParams(**{**arm.as_dict(), "viscous_friction": np.maximum(unknowns["viscous"], 0.0),
+                           "coulomb_friction": np.maximum(unknowns["coulomb"], 0.0)})
     return arm
 
 

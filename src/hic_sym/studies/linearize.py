@@ -29,13 +29,15 @@ import numpy as np
 
 from hic_sym.arm.model import ArmModel, inertial_vector
 from hic_sym.arm.params import ArmParams
-from hic_sym.control.law import GAIN_NAMES, additional_task_expr, build_controller, gain_sizes
+from hic_sym.control.law import GAIN_NAMES, build_controller, gain_sizes
 from hic_sym.control.tank import TANK_NAMES
-from hic_sym.control.tick import TICK_PARAMS, build_tick, state_index, state_layout
-from hic_sym.sim.closed_loop import build_plant_step
-from hic_sym.sim.environment import N_DELAY, sensor_expr, wall_force_expr
+from hic_sym.control.tasks import additional_task_expr
+from hic_sym.control.tick import TICK_PARAMS, build_tick, state_layout
+from hic_sym.layout import Layout
+from hic_sym.sim.environment import N_DELAY, sensor_expr, sensor_shift, wall_force_expr
+from hic_sym.sim.plant import build_plant_step
 
-__all__ = ["radius_of", "device_step", "STEP_INPUTS", "state_size", "Equilibrium", "OperatingPoint", "rest_pose",
+__all__ = ["radius_of", "device_step", "STEP_INPUTS", "state_size", "map_layout", "Equilibrium", "OperatingPoint", "rest_pose",
            "rest_poses", "fixed_point", "contact_equilibrium", "reference_at", "path_points", "point_args", "PATH_SUBSTEPS",
            "FIXED_POINT_TOL"]
 
@@ -55,9 +57,16 @@ def radius_of(step: ca.Function, z, *args) -> tuple[float, np.ndarray]:
     return float(np.max(np.abs(eig))), eig
 
 
+def map_layout(n: int) -> Layout:
+    """The map's state z = (s = (q, dq), F_past, F_f, tau_prev) for an n-joint arm: the plant's state,
+    the force sensor's buffer (``sim.environment.sensor_expr``) and the tick's filtered force and last
+    torque (the rest of the tick's state is constant at a rest point)."""
+    return Layout.of(s=2 * n, F_past=2 * N_DELAY, F_f=2, tau_prev=n)
+
+
 def state_size(n: int) -> int:
-    """Entries of the map's state z = (q, dq, F_past, F_f, tau_prev) for an n-joint arm."""
-    return 2 * n + 2 * N_DELAY + 2 + n
+    """Entries of the map's state z for an n-joint arm (``map_layout``)."""
+    return map_layout(n).size
 
 
 @functools.lru_cache(maxsize=8)
@@ -74,24 +83,23 @@ def device_step(ctrl: ArmParams, plant: ArmParams | None = None) -> ca.Function:
     wall, x_d, F_d, F_delay = ca.SX.sym("wall", 3), ca.SX.sym("x_d", 2), ca.SX.sym("F_d", 2), ca.SX.sym("F_delay")
     tp = {k: ca.SX.sym(k) for k in TICK_PARAMS}
     tank, inertial = ca.SX.sym("tank", len(TANK_NAMES)), ca.SX.sym("inertial", 3 * n)
-    s, F_past = z[:2 * n], z[2 * n:2 * n + 2 * N_DELAY]
-    F_f, tau_prev = z[2 * n + 2 * N_DELAY:2 * n + 2 * N_DELAY + 2], z[2 * n + 2 * N_DELAY + 2:]
+    s, F_past, F_f, tau_prev = map_layout(n).split(z).values()
     sense, step = build_plant_step(plant, uncertain_plant=True)
     F_e = sense(s, wall, inertial)[0]
     reading = sensor_expr(F_e, F_past, F_delay)
-    layout = state_layout(n)
+    layout = state_layout(n)  # the tick's xs at a rest point, field by field
     running = {"F_f": F_f, "tau_prev": tau_prev, "E_t": tank[1], "latch": 0, "seq_prev": 0, "stale_count": 0,
                "started": 1, "reset_prev": 0, "x_g": x_d,  # (x_d at rest: the governor passes it as it is)
                # a joint sensor consistent with the motion (the plausibility check is a comparison: no gradient)
                "q_pred": s[:n] - 0.5 * tp["dt"] * s[n:], "e_q": ca.DM.zeros(n)}
-    xs = ca.vertcat(*[running[k] for k in layout])
+    xs = ca.vertcat(*[running[k] for k in layout.names])
     out = build_tick(ctrl, name="tick").call({
         "q": s[:n], "dq": s[n:], "x_d": x_d, "dx_d": ca.DM.zeros(2), "ddx_d": ca.DM.zeros(2), "F_d": F_d,
         "F_e": reading, **g, **tp, **{k: tank[i] for i, k in enumerate(TANK_NAMES)}, "F_seq": 1, "reset": 0, "xs": xs})
     xs_next = out["xs_next"]
-    i_f, i_t = state_index(n, "F_f"), state_index(n, "tau_prev")
+    tick_next = state_layout(n).split(xs_next)
     s_next = step(s, out["tau"], wall, tp["dt"], inertial)
-    z_next = ca.vertcat(s_next, F_e, F_past[:2 * N_DELAY - 2], xs_next[i_f:i_f + 2], xs_next[i_t:i_t + n])
+    z_next = ca.vertcat(s_next, sensor_shift(F_past, F_e), tick_next["F_f"], tick_next["tau_prev"])
     ins = [z, *(g[k] for k in GAIN_NAMES), wall, x_d, F_d, F_delay, *(tp[k] for k in TICK_PARAMS), tank, inertial]
     return ca.Function("device_step", ins, [z_next, ca.jacobian(z_next, z)], list(STEP_INPUTS), ["z_next", "A"],
                        {"cse": True})
@@ -175,12 +183,15 @@ def fixed_point(step: ca.Function, ctrl: ArmParams, args: dict, q) -> Equilibriu
     F_e = np.asarray(check(q, args["S"], args["K_d"], args["wall"], args["x_d"], args["F_d"])[2]).ravel()
     tau = np.asarray(_law(ctrl)(q=q, dq=np.zeros(n), x_d=args["x_d"], F_d=args["F_d"], F_e=F_e,
                                 **{k: args[k] for k in GAIN_NAMES})["tau"]).ravel()
-    z = np.concatenate([q, np.zeros(n), np.tile(F_e, N_DELAY), F_e, tau])
+    lay = map_layout(n)
+    z0 = lay.pack({"s": np.concatenate([q, np.zeros(n)]), "F_past": np.tile(F_e, N_DELAY), "F_f": F_e,
+                   "tau_prev": tau}, np.concatenate)
     rest = [args[k] for k in STEP_INPUTS[1:]]
+    z = z0
     z = _polish(step, z, rest)
     z_next = np.asarray(step(z, *rest)[0]).ravel()
     if not np.max(np.abs(z_next - z)) < FIXED_POINT_TOL:  # continuation from the controller's own plant
-        z, i = np.concatenate([q, np.zeros(n), np.tile(F_e, N_DELAY), F_e, tau]), STEP_INPUTS.index("inertial") - 1
+        z, i = z0, STEP_INPUTS.index("inertial") - 1
         for s in np.linspace(0.0, 1.0, CONTINUATION + 1):
             part = list(rest)
             part[i] = (1 - s) * inertial_vector(ctrl) + s * np.asarray(rest[i], dtype=float)
@@ -192,9 +203,9 @@ def fixed_point(step: ca.Function, ctrl: ArmParams, args: dict, q) -> Equilibriu
                          f"continuation from the controller's own plant, left a residual of "
                          f"{np.max(np.abs(z_next - z)):.3g}; the hand does not rest pressing F_d there (a plant off "
                          "the controller's model under gravity can lift it off the wall)")
-    return Equilibrium(z=z, x=np.asarray(check(z[:n], args["S"], args["K_d"], args["wall"], args["x_d"],
+    return Equilibrium(z=z, x=np.asarray(check(lay.split(z)["s"][:n], args["S"], args["K_d"], args["wall"], args["x_d"],
                                                args["F_d"])[1]).ravel(),
-                       F_e=np.asarray(z_next[2 * n:2 * n + 2]), residual=float(np.max(np.abs(z_next - z))))
+                       F_e=np.asarray(lay.split(z_next)["F_past"][:2]), residual=float(np.max(np.abs(z_next - z))))
 
 
 @functools.lru_cache(maxsize=8)

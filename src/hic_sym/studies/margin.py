@@ -95,10 +95,10 @@ class MarginConstraints:
 
     def radii(self, theta) -> np.ndarray:
         """The top ``|lambda|`` at each point (no gradient: one mapped call of the map's Jacobian)."""
-        m, n = len(self.args), self.n
+        m = len(self.args)
         cols = [np.column_stack([np.ravel(a[j]) for a in self.args]) for j in range(len(self.args[0]))]
         A = np.asarray(self._A.map(m)(cols[0], np.asarray(theta, dtype=float), *cols[1:]))  # n x (n m)
-        return np.array([float(np.max(np.abs(np.linalg.eigvals(A[:, i * n:(i + 1) * n])))) for i in range(m)])
+        return np.array([float(np.max(np.abs(np.linalg.eigvals(block)))) for block in np.hsplit(A, m)])
 
     def jacobian(self, theta) -> tuple[np.ndarray, np.ndarray]:
         """(rho, d rho / d theta): each point's top ``|lambda|`` and its gradient, one row a point."""

@@ -13,7 +13,7 @@ import casadi as ca
 
 from hic_sym.arm.model import ArmModel, spd_solve
 from hic_sym.arm.params import ArmParams
-from hic_sym.sim.closed_loop import rk4_step
+from hic_sym.sim.plant import rk4_step
 
 __all__ = ["printed_M", "printed_C", "printed_free_step", "PRINTED_INITIAL_HAND"]
 

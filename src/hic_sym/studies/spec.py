@@ -25,7 +25,8 @@ GRAPH_INPUTS = ("T", "h")
 """The inputs a [grid] may cross that change the generated code (the horizon's T/h steps): the sweep
 runs each group of rows that shares them on one compiled library."""
 # not numbers, or fixing N (dt: the tick's, h)
-_NOT_SWEPT = ("ctrl", "plant", "ref", "wall", "F_noise", "q0", "dq0", "sampling", "h", "T", "dt", "logs")
+_NOT_SWEPT = ("ctrl", "plant", "ref", "wall", "gains", "tick", "sensor", "F_noise", "q0", "dq0", "sampling", "h", "T", "dt",
+              "logs")
 
 
 class SpecError(ValueError):

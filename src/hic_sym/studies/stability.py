@@ -40,7 +40,7 @@ DEFAULT_MARGIN = 0.001
 """The margin 1 - rho a tuned controller must hold at every point of its range: a perturbation of the
 slowest mode decays at least as 0.999^k, by e^-1 in 1000 ticks (1 s at 1 kHz). The contact modes of
 the gains that hold the default range sit far inside it; what sets it is the redundant arm's slow
-self-motion (notebook 10)."""
+self-motion (docs/stability.md, "Measured")."""
 NUDGE = 1e-5
 """The simulations' start: each joint 1e-5 rad off its rest angle (alternating in sign), which moves the
 hand by ~5 um: 0.5 N on a 1e5 N/m wall, small against the 30 N pressed, so the wall stays in contact
@@ -190,6 +190,7 @@ def stability_map(scenario="hic", jla: bool = True, env: EnvironmentRange | None
     overrides (gains, arm, tick parameters, as for ``simulate``; ``sampling`` is always "tick").
 
     Args:
+        scenario, jla: the scenario and its additional (JLA) task on or off, as for ``simulate``.
         n_walls, n_delays: the grid (``EnvironmentRange.grid``; with the mass scales, 60 points).
         n_path: frozen operating points along one period of the reference (``path_points``); a
             point's rho is the worst over them.

@@ -27,7 +27,7 @@ saturation, its sensitivities growing exponentially over the steps), so its grad
 **Why limited-memory.** The gradient costs one reverse sweep whatever the number of free gains; an
 exact Hessian would cost one forward-over-reverse sweep per free gain (and second-order code for the
 whole horizon). IPOPT with L-BFGS converges on the problems here in tens of iterations, each one
-gradient, so it is the faster choice (see notebook 06 and ``hic-sym bench`` for the figures).
+gradient, so it is the faster choice (docs/tuning.md; ``hic-sym bench`` times a gradient and a whole tuning).
 
 **Robust mode** (``robust=N``): the cost is averaged over N plants whose link masses and inertias are
 drawn uniformly within +-20 % (seeded), through the horizon with the plant's inertia as an input,
@@ -38,19 +38,17 @@ generated loop, ``simulate_batch(..., metrics=True)``) drawn with another seed.
 
 from __future__ import annotations
 
-import json
 import math
 import time
-from dataclasses import dataclass
-from pathlib import Path
 
 import casadi as ca
 import numpy as np
 
 from hic_sym.arm.model import inertial_vector
 from hic_sym.arm.params import ArmParams
+from hic_sym.control.gain_spec import gain_layout
 from hic_sym.control.gains import ControllerGains
-from hic_sym.control.law import GAIN_NAMES, gain_sizes
+from hic_sym.control.law import gain_sizes
 from hic_sym.progress import note
 from hic_sym.sim.env_range import EnvironmentRange
 from hic_sym.sim.runs import SimulationError, prepare
@@ -79,122 +77,9 @@ from hic_sym.studies.cost import (  # noqa: F401 (part of tuning's API)
 )
 from hic_sym.studies.margin import MarginConstraints, held_out_check, range_pick, range_samples, screen
 from hic_sym.studies.stability import DEFAULT_MARGIN, SUPERVISOR_OPEN, check_margin, stability_map
+from hic_sym.studies.tune_result import RANGE_FAILURES, TuneError, TuneResult, load_overrides
 
 __all__ = ["TuneError", "LogSpaceTuner", "TuneResult", "load_overrides", "tune", "RANGE_FAILURES"]
-
-RANGE_FAILURES = ("Infeasible_Range", "Unstable_Over_Range")
-"""The statuses of a range tuning whose gains do not hold the range: no gains are handed over."""
-
-
-class TuneError(RuntimeError):
-    """IPOPT did not converge. ``status`` is its return status; ``best`` the best iterate's overrides
-    (the lowest finite cost seen), ``best_cost`` its cost; ``metrics`` the best iterate's
-    ``run_metrics`` (its nominal run re-simulated; {} if that run fails); ``advice`` what to try, in
-    plain words (also in the one-line message); ``iterations`` IPOPT's count."""
-
-    def __init__(self, message: str, status: str, best: dict, best_cost: float, metrics: dict | None = None,
-                 advice: tuple[str, ...] = (), iterations: int = 0):
-        super().__init__(message)
-        self.status, self.best, self.best_cost = status, best, best_cost
-        self.metrics, self.advice, self.iterations = dict(metrics or {}), tuple(advice), iterations
-
-    def to_json(self, path) -> None:
-        """Write the best iterate (overrides, cost, metrics, status, advice) as JSON; ``load_overrides``
-        reads its overrides."""
-        data = {"overrides": {k: list(v) if isinstance(v, tuple) else v for k, v in self.best.items()},
-                "cost": self.best_cost, "metrics": self.metrics, "status": self.status,
-                "iterations": self.iterations, "advice": list(self.advice)}
-        Path(path).write_text(json.dumps(data, indent=2, default=float) + "\n")
-
-
-@dataclass(frozen=True)
-class TuneResult:
-    """The outcome of ``tune``.
-
-    Attributes:
-        gains: the tuned gains (``ControllerGains``); overrides: the tuned free gains as ``simulate``
-            overrides (``simulate(scenario, jla, **overrides)`` reruns the tuned run, with the other
-            overrides given to ``tune``); free: the free gains; x_names: one name per free entry.
-        cost_before, cost_after: J at the start and at the result; terms_before, terms_after: each
-            term (units in ``TERM_UNITS``), weighted by nothing; weights, t_settle (s): the cost.
-        metrics_before, metrics_after: ``run_metrics`` of the nominal run: the package's tracking and
-            force metrics (mm, N), the worst excursion (deg), the peak torque (N m).
-        status: IPOPT's return status; success: whether it converged; iterations: IPOPT's count of
-            iterations (the number ``max_iter`` bounds, and gains.json's ``iterations``);
-            iteration_history: IPOPT's history, one entry per iteration from the start (iteration 0):
-            obj, inf_pr, inf_du and alpha_pr; evaluations: cost and gradient calls; rejected: trial
-            points costed +inf (diverged, or a non-finite gradient);
-            seconds: wall time of the search (building the code excluded, in build_seconds).
-        robust: for robust mode, the plants' count, the worst sample's cost and index, and the
-            held-out check's metrics (None otherwise).
-        environment, margin, certificate: for a range tuning (``env``), the range
-            (``EnvironmentRange.as_dict``), the margin the gains hold over it, and the certificate's
-            summary (``StabilityMap.summary``); None otherwise.
-        warnings: what the tuned run hides, one dict each with its ``kind`` ("bound", "saturation",
-            "excursion", "regime", "wall"), a one-line ``message`` and its numbers
-            (``cost.tuned_run_warnings``; the CLI prints them on stderr). Not Python warnings: a
-            tuned result with warnings is still a result.
-    """
-
-    gains: ControllerGains
-    overrides: dict
-    free: tuple[str, ...]
-    x_names: tuple[str, ...]
-    cost_before: float
-    cost_after: float
-    terms_before: dict
-    terms_after: dict
-    weights: dict
-    t_settle: float
-    metrics_before: dict
-    metrics_after: dict
-    status: str
-    success: bool
-    iterations: int
-    iteration_history: dict
-    evaluations: int
-    rejected: int
-    seconds: float
-    build_seconds: float
-    robust: dict | None = None
-    warnings: tuple = ()
-    environment: dict | None = None
-    margin: float | None = None
-    certificate: dict | None = None
-
-    def to_json(self, path, scenario: str, jla: bool, fixed: dict | None = None, scenario_file: str | None = None) -> None:
-        """Write the tuned gains as JSON (its folder made if missing), loadable back with ``load_overrides``:
-        ``fixed`` (the run's other gain overrides, held during the search) and the tuned ones over them,
-        so that the file alone replays the tuned run; ``scenario_file``, the TOML the run came from
-        (``hic-sym export`` checks the gains on it)."""
-        gains = {**(fixed or {}), **self.overrides}
-        data = {"scenario": scenario, "scenario_file": scenario_file, "jla": jla,
-                "overrides": {k: list(v) if isinstance(v, tuple) else v
-                                                                for k, v in gains.items()},
-                "cost_before": self.cost_before, "cost_after": self.cost_after,
-                "terms_before": self.terms_before, "terms_after": self.terms_after, "weights": self.weights,
-                "t_settle": self.t_settle, "metrics_before": self.metrics_before, "metrics_after": self.metrics_after,
-                "status": self.status, "iterations": self.iterations, "seconds": self.seconds,
-                "robust": self.robust, "warnings": list(self.warnings), "environment": self.environment,
-                "margin": self.margin, "certificate": self.certificate}
-        Path(path).parent.mkdir(parents=True, exist_ok=True)
-        Path(path).write_text(json.dumps(data, indent=2, default=float) + "\n")
-
-
-def load_overrides(path) -> dict:
-    """The ``simulate`` overrides saved by ``TuneResult.to_json`` (or ``hic-sym tune``)."""
-    try:
-        data = json.loads(Path(path).read_text())
-    except OSError as exc:
-        raise ValueError(f"cannot read the gains file {str(path)!r}: {exc.strerror}") from None
-    except json.JSONDecodeError as exc:
-        raise ValueError(f"{str(path)!r} is not a tuned-gains file: not JSON ({exc.msg}, line {exc.lineno})") from None
-    ov = data.get("overrides") if isinstance(data, dict) else None
-    if not isinstance(ov, dict):
-        raise ValueError(f"{str(path)!r} is not a tuned-gains file: it has no \"overrides\" table of gains "
-                         "(what hic-sym tune writes)")
-    return {k: tuple(v) if isinstance(v, list) else v for k, v in ov.items()}
-
 
 def _check_args(free, bounds, weights, robust, t_settle, held_out, defaults):
     if isinstance(free, str):
@@ -287,7 +172,8 @@ def tune(scenario="hic", jla: bool = True, free=("W_v", "B_d", "K_d", "M_d"), bo
         robust: N plants (+-20 % masses and inertias, seeded by ``seed``) to average the cost over;
             the result is then checked on ``held_out`` plants drawn with seed + 1 (None: 200; with
             ``env``, 1000 environments of the range, and gains that diverge in any are not a result).
-        t_settle: the windowed means start here (s), in [0, T); None: 0.5 s. max_iter, tol: IPOPT's.
+        t_settle: the windowed means start here (s), in [0, T); None: 0.5 s.
+        max_iter, tol: IPOPT's ``max_iter`` and ``tol``: its iterations' limit and its convergence tolerance.
         impedance_hz: the impedance regime asked for: a tuned target whose natural frequency
             sqrt(K_d / M_d) / 2 pi exceeds it on a position-controlled axis is flagged in
             ``warnings`` (default ``IMPEDANCE_HZ``, 10 Hz).
@@ -332,8 +218,8 @@ def tune(scenario="hic", jla: bool = True, free=("W_v", "B_d", "K_d", "M_d"), bo
     check_start_pose(run)  # before the cost's code is generated
     theta0 = theta_of(run.args)
     sizes = gain_sizes(run.ctrl.n)
-    offsets = dict(zip(GAIN_NAMES, np.cumsum([0] + [sizes[k] for k in GAIN_NAMES]).tolist()))
-    idx = np.concatenate([np.arange(offsets[k], offsets[k] + sizes[k]) for k in free])
+    lay = gain_layout(run.ctrl.n)
+    idx = np.concatenate([np.arange(lay.size)[lay[k]] for k in free])
     x_names = tuple(f"{k}[{i}]" for k in free for i in range(sizes[k]))
     lbx = np.concatenate([[math.log(b[k][0])] * sizes[k] for k in free])
     ubx = np.concatenate([[math.log(b[k][1])] * sizes[k] for k in free])

@@ -30,7 +30,8 @@ from hic_sym.control.tank import TANK_NAMES
 from hic_sym.control.tick import TICK_PARAMS
 from hic_sym.sim.device import Device
 from hic_sym.sim.device import run as run_device
-from hic_sym.sim.runs import SimResult, prepare
+from hic_sym.sim.results import SimResult
+from hic_sym.sim.runs import prepare
 from hic_sym.sim.step_size import one_warning
 
 __all__ = ["PRECISIONS", "EXPORTED_INPUTS", "Faults", "NO_FAULTS", "Equivalence", "SameInputs", "LibmProbe", "PilResult",

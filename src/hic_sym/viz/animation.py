@@ -19,7 +19,7 @@ import numpy as np
 
 from hic_sym.arm.params import ArmParams
 from hic_sym.progress import progress
-from hic_sym.sim.runs import SimResult
+from hic_sym.sim.results import SimResult
 from hic_sym.studies.analysis import wall_crossings
 
 __all__ = ["animate", "arm_points", "save", "FORMATS", "check_output", "FORCE_REACH_N"]

@@ -1,6 +1,6 @@
 """A live gain explorer: ``Explorer(scenario).update(W_v=..., B_d=..., ...)`` reruns the compiled
 closed loop and redraws the hand's path, the contact force and the joint angles in place;
-``Explorer.widgets()`` binds it to ipywidgets sliders (notebook 00_explore).
+``Explorer.widgets()`` binds it to ipywidgets sliders.
 
 The callback is plain Python, so tests and benchmarks drive it without a browser. A run that diverges
 is drawn up to where it stopped, with the reason in the figure's title; a value the simulator refuses
@@ -16,7 +16,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["Slider", "SLIDERS", "Explorer"]
+from hic_sym.control.gain_spec import GAIN_SPECS
+
+__all__ = ["Slider", "SLIDERS", "sliders_of", "Explorer"]
 
 _DEG = 180.0 / np.pi
 
@@ -33,14 +35,15 @@ class Slider:
     vector: bool  # a per-axis or per-joint gain, set to the same value on every entry
 
 
-SLIDERS = {
-    "W_v": Slider(0.01, 100.0, 20.0, True, "N m s^2/rad per joint (DLS damping)", True),
-    "B_d": Slider(10.0, 2000.0, 200.0, True, "N s/m", True),
-    "K_d": Slider(100.0, 30000.0, 3000.0, True, "N/m", True),
-    "M_d": Slider(0.5, 50.0, 5.0, True, "kg", True),
-    "K_e": Slider(1e3, 1e5, 1e4, True, "N/m (the wall)", False),
-    "K_jl": Slider(0.0, 5000.0, 0.0, False, "1/s^2 (joint-limit barrier; 0 = off)", False),
-}
+def sliders_of(specs) -> dict[str, Slider]:
+    """The explorer's controls: a slider per gain of ``specs`` (``control.gain_spec.GAIN_SPECS``) that
+    has one, at the gain's default and in its unit, then the wall's stiffness K_e."""
+    out = {s.name: Slider(s.slider[0], s.slider[1], s.default, s.slider[2], s.unit, s.size != "1")
+           for s in specs if s.slider is not None}
+    return out | {"K_e": Slider(1e3, 1e5, 1e4, True, "N/m (the wall)", False)}
+
+
+SLIDERS = sliders_of(GAIN_SPECS)
 
 
 class Explorer:
@@ -120,7 +123,7 @@ class Explorer:
 
     def update(self, **values) -> dict:
         """Rerun with these slider values (the others keep theirs) and redraw; returns the figures."""
-        from hic_sym.sim.runs import SimulationError
+        from hic_sym.sim.results import SimulationError
         from hic_sym.sim.simulate import simulate
         from hic_sym.studies.analysis import max_tracking_error, rms_force_error, worst_excursion
 

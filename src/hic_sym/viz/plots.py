@@ -8,7 +8,7 @@ from __future__ import annotations
 import matplotlib.pyplot as plt
 import numpy as np
 
-from hic_sym.sim.runs import SimResult
+from hic_sym.sim.results import SimResult
 from hic_sym.studies.analysis import T_SETTLE, TRACKING_METRIC, force_metric_name, max_tracking_error, rms_force_error
 from hic_sym.viz.animation import animate, arm_points
 

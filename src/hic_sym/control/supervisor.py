@@ -1,0 +1,106 @@
+"""The tick's supervisor of the reference and the joint sensor (docs/safety.md): the reference governor
+(SR-12: x_d into the arm's reach, at most v_ref_max a second) and the joint sensor's plausibility
+(SR-13: q's steps against dq's), as expressions (SX) the tick (``control.tick``) composes."""
+
+from __future__ import annotations
+
+import casadi as ca
+
+from hic_sym.arm.params import ArmParams
+from hic_sym.control.ranges import INPUT_MAX
+
+__all__ = ["T_PLAUSIBLE", "REACH_MARGIN", "plausibility_expr", "reference_governor_expr"]
+
+T_PLAUSIBLE = 0.1
+"""The plausibility sum's time constant (s): it forgets a step of q against dq within about 0.1 s."""
+REACH_MARGIN = 0.02
+"""The reference governor keeps x_d within (1 - REACH_MARGIN) of the arm's reach from its base: the
+stretched arm is singular."""
+
+def plausibility_expr(q, dq, q_pred_prev, e_prev, started, joints_ok, dt, dt_ok, q_tol, tol_ok, dt_fallback):
+    """SR-13, the joint sensor's plausibility: (q_pred, e_q, implausible). Each tick, q's step against
+    dq's trapezoid, q - (q_prev + dt (dq_prev + dq) / 2), is added to a leaky sum e_q (e_q forgets at
+    1 - dt / T_PLAUSIBLE a tick); ``|e_q|`` above q_tol on a joint is implausible. A sensor frozen while the
+    joint moves at dq adds dt dq a tick (e_q reaches dq T_PLAUSIBLE: caught where ``|dq|`` > q_tol /
+    T_PLAUSIBLE, 0.05 rad/s at the defaults); a step of q beyond q_tol in one tick is caught at once.
+    ``started`` 0 or an invalid q or dq (the tick latches on it): no judgement, e_q kept (0 in the
+    zero and the reset state). q_pred = q + dt dq / 2, the next tick's starting point; e_q is clipped to +-1e9 (its range).
+    ``dt_fallback``: the period judged with where dt is invalid (``dt_ok`` 0: the tick latches)."""
+    h = ca.if_else(dt_ok, dt, dt_fallback)
+    lam = ca.fmax(0, 1 - h / T_PLAUSIBLE)
+    half = 0.5 * h * dq
+    e = ca.fmin(ca.fmax(lam * e_prev + (q - half - q_pred_prev), -INPUT_MAX), INPUT_MAX)
+    judged = started * joints_ok
+    e = ca.if_else(judged, e, e_prev)
+    q_pred = ca.if_else(joints_ok, q + half, q_pred_prev)
+    implausible = judged * tol_ok * (ca.mmax(ca.fabs(e)) > q_tol)
+    return q_pred, e, implausible
+
+
+def reference_governor_expr(params: ArmParams, x_d, dx_d, ddx_d, x_prev, x_hand, resume, v_ref_max, dt, tick_ok,
+                            step_fallback):
+    """SR-12, the reference governor: (x_g, dx_g, ddx_g, governed).
+
+    x_d is projected radially onto the annulus the arm reaches from its base (its outer radius (1 -
+    REACH_MARGIN) times the links' sum; its inner, where one link is longer than the others together,
+    as much above), then moved at most v_ref_max dt from the tick's start point: the last tick's
+    governed point ``x_prev`` where ``resume`` is 1 (a running, unlatched tick), else the hand
+    ``x_hand`` (the first tick, and the first after a latch: the law never starts from a jump). Where
+    it acts (``governed`` 1: projected, slowed, or dx_d faster than v_ref_max) the law's feed-forward
+    velocity is the governed point's own where it moves (its step over dt), else 0, and its
+    feed-forward acceleration 0; elsewhere x_d, dx_d and ddx_d exactly. Joint limits are not part of
+    the reach: the limit barrier and bit 8 see them.
+
+    Parameters
+    ----------
+    params : ArmParams
+        The arm (its lengths and base, m).
+    x_d, dx_d, ddx_d : casadi.SX
+        The reference (m, m/s, m/s^2).
+    x_prev, x_hand : casadi.SX
+        The last governed point and the hand's position now (m).
+    resume : casadi.SX
+        1 to move on from ``x_prev``, 0 to start from ``x_hand``.
+    v_ref_max : casadi.SX
+        The governor's speed (m/s).
+    dt : casadi.SX
+        The tick period (s).
+    tick_ok : casadi.SX
+        0 where a tick parameter is invalid (the tick latches): ``step_fallback`` then.
+    step_fallback : float
+        The step (m) a tick with invalid parameters moves at most: the defaults' v_ref_max dt."""
+    lengths = list(params.lengths)
+    r_out = (1 - REACH_MARGIN) * sum(lengths)
+    r_in = max(0.0, 2 * max(lengths) - sum(lengths))
+    r_in = r_in + REACH_MARGIN * sum(lengths) if r_in > 0 else 0.0
+    base = ca.DM(params.base)
+    x_p, outside = _into_reach(x_d, base, r_out, r_in)
+    lim = ca.if_else(tick_ok, v_ref_max * dt, step_fallback)
+    x_start = ca.if_else(resume, x_prev, x_hand)
+    move = x_p - x_start
+    dist2 = ca.sumsqr(move)
+    slowed = dist2 > lim * lim
+    k = lim / ca.sqrt(dist2)  # (dist2 > lim^2 > 0 where it is used)
+    x_g = ca.if_else(slowed, x_start + move * k, x_p)
+    if r_in > 0:  # a straight step may cut across the hole around the base: back onto its rim
+        x_g = _into_reach(x_g, base, r_out, r_in)[0]
+    # (an invalid v_ref_max latches the tick: what it makes of dx_d never reaches the arm)
+    fast = ca.sumsqr(dx_d) > v_ref_max * v_ref_max
+    governed = (outside + slowed + fast) > 0
+    dx_g = ca.if_else(slowed, move * (k / dt), ca.if_else(governed, ca.DM.zeros(2), dx_d))
+    return x_g, dx_g, ca.if_else(governed, ca.DM.zeros(2), ddx_d), governed
+
+
+def _into_reach(x, base, r_out: float, r_in: float):
+    """(x projected radially into the annulus r_in <= ``|x - base|`` <= r_out, 1 where it moved)."""
+    d = x - base
+    rr = ca.sumsqr(d)
+    r = ca.sqrt(rr)
+    outside = rr > r_out * r_out
+    x_p = ca.if_else(outside, base + d * (r_out / r), x)  # (r > r_out > 0 where it is taken)
+    if r_in > 0:  # the hole around the base: onto its rim (x on the base: along x)
+        inside = rr < r_in * r_in
+        rim = ca.if_else(r > 0, d * (r_in / ca.fmax(r, 1e-30)), ca.DM([r_in, 0.0]))
+        x_p = ca.if_else(inside, base + rim, x_p)
+        outside = outside + inside
+    return x_p, outside
