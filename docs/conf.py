@@ -36,8 +36,8 @@ suppress_warnings = ["myst.header"]  # the README's sections start at level 2 in
 autodoc_member_order = "bysource"
 autodoc_typehints = "description"
 autodoc_default_options = {"members": True, "show-inheritance": True}
-napoleon_google_docstring = True
-napoleon_numpy_docstring = False
+napoleon_google_docstring = False
+napoleon_numpy_docstring = True
 
 
 _spec = importlib.util.spec_from_file_location("hic_sym_docs_nbcache", HERE / "nbcache.py")

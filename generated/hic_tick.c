@@ -1730,4 +1730,4 @@ CASADI_SYMBOL_EXPORT int hic_tick_work_bytes(casadi_int *sz_arg, casadi_int* sz_
 
 /* hic_sym: SHA-256 of the inputs these sources were generated from */
 CASADI_SYMBOL_EXPORT const char* hic_tick_source_hash(void);
-const char* hic_tick_source_hash(void) { return "6efb71e1e51c78f8f56680add92ae756109b69f9fe868dd41c52f9af709c9ad3"; }
+const char* hic_tick_source_hash(void) { return "518d6d4a8d60c4454ea0f49cda9c1cd0b6f7e5954d313ee7be5592420aec1155"; }

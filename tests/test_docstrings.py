@@ -13,6 +13,9 @@ package defines, inherited ones included. For each:
     ``a, b : type``), or failing that it is written as ``name`` (in double backticks) anywhere in the
     docstring. A name merely in the prose, or in the middle of another entry, is not documented.
 
+The convention is numpydoc's (``test_one_docstring_convention``: no Google section title anywhere in the
+package's docstrings); the rule (b) still reads both, so that it judges a docstring by its entries alone.
+
 And (c) the callables taking ``**kwargs`` (and the studies' dicts of overrides) refuse an unknown keyword
 before any computation, with a TypeError or ValueError naming it.
 """
@@ -253,3 +256,34 @@ def test_unknown_keyword_is_refused(label):
         pytest.fail(f"{label} accepted the unknown keyword {BOGUS!r}")
     took = time.perf_counter() - t0
     assert took < REFUSED_WITHIN_S, f"{label}: the unknown keyword {BOGUS!r} was refused only after {took:.1f} s"
+
+
+GOOGLE_TITLE = re.compile(r"\s*(Args|Arguments|Keyword Args|Attributes|Returns|Raises|Yields|Example|Examples|Note|Notes):\s*")
+
+
+def package_docstrings():
+    """(where, docstring) for every module, class and function docstring in ``src/hic_sym``, read from
+    the sources (ast), private ones included: the convention holds for the next reader of any of them."""
+    import ast
+    from pathlib import Path
+
+    root = Path(hic_sym.__file__).resolve().parent
+    for path in sorted(root.rglob("*.py")):
+        tree = ast.parse(path.read_text(), filename=str(path))
+        for node in [tree, *ast.walk(tree)]:
+            if isinstance(node, (ast.Module, ast.ClassDef, ast.FunctionDef, ast.AsyncFunctionDef)):
+                doc = ast.get_docstring(node, clean=True)
+                if doc:
+                    yield f"{path.relative_to(root)}:{getattr(node, 'lineno', 1)}", doc
+
+
+def test_one_docstring_convention():
+    # numpydoc's titled, underlined sections; a Google "Args:" title anywhere in the package fails
+    google = [f"{where}: {line.strip()}" for where, doc in package_docstrings()
+              for line in doc.splitlines() if GOOGLE_TITLE.fullmatch(line)]
+    assert not google, "Google-style sections (write them as numpydoc's, underlined):\n" + "\n".join(google)
+
+
+def test_convention_check_catches_a_google_section():
+    assert GOOGLE_TITLE.fullmatch("    Args:") and GOOGLE_TITLE.fullmatch("Returns:")
+    assert not GOOGLE_TITLE.fullmatch("Parameters") and not GOOGLE_TITLE.fullmatch("    args: the inputs")

@@ -18,8 +18,10 @@ __all__ = ["Layout"]
 class Layout:
     """The fields of a packed column, in order: ``Layout.of(s=6, k=1, F_past=8)``.
 
-    Attributes:
-        fields: ((name, size), ...) in the packing order; every size a whole number >= 0.
+    Attributes
+    ----------
+    fields
+        ((name, size), ...) in the packing order; every size a whole number >= 0.
     """
 
     fields: tuple[tuple[str, int], ...]

@@ -24,9 +24,12 @@ def write_urdf(p: ArmParams, name: str = "hic_arm") -> str:
     friction has each joint's viscous and Coulomb friction as ``<dynamics damping friction>``
     (``read_urdf(..., friction=True)`` reads them back).
 
-    Args:
-        p: the arm (``ArmParams``).
-        name: the ``<robot>``'s name.
+    Parameters
+    ----------
+    p
+        the arm (``ArmParams``).
+    name
+        the ``<robot>``'s name.
     """
     fv, fc = (v or (0.0,) * p.n for v in (p.viscous_friction, p.coulomb_friction))
     names = p.names()
@@ -65,9 +68,12 @@ def write_mjcf(p: ArmParams, h: float = 1e-3) -> str:
     see), no armature, damping or contact, a torque motor on each joint, gravity along -y, RK4 with
     step ``h`` (s), and a ``hand`` site at the end of the last link.
 
-    Args:
-        p: the arm (``ArmParams``).
-        h: the simulator's time step (s), which the MJCF's ``<option timestep>`` holds.
+    Parameters
+    ----------
+    p
+        the arm (``ArmParams``).
+    h
+        the simulator's time step (s), which the MJCF's ``<option timestep>`` holds.
     """
     body = ""
     for i in reversed(range(p.n)):

@@ -97,33 +97,52 @@ class ArmParams:
     defaults are the paper's kind of arm (links along x, joints at the origin and on the links' ends,
     centres of mass on the links' lines).
 
-    Attributes:
-        lengths: link lengths l_i, joint i to joint i + 1 (the hand, for the last) (m).
-        masses: link masses m_i (kg).
-        com: each link's centre of mass from its joint, along the link (m; negative is behind the joint).
-        inertias: each link's inertia about its centre of mass, about the plane's normal (kg m^2).
-        q_min: lower joint limits (rad), of q as the device (the URDF) counts it.
-        q_max: upper joint limits (rad).
-        gravity: acceleration along -y of the arm's plane (m/s^2); 0 means a horizontal plane.
-        com_y: each link's centre of mass off the link's line, to its left (+90 deg) (m); default 0.
-        q_offset: constant angles (rad): link i's angle from link i - 1 is
-            axis_sign_i q_i + q_offset_i (link 0 is the plane's x axis); default 0.
-        axis_sign: +1 or -1 per joint: the joint turns about the plane's normal (+1) or against it;
-            q keeps the device's sign either way; default +1.
-        base: the first joint's position in the plane (m); default (0, 0).
-        tau_max: joint torque limits (N m), the default of the controller's tau_max gain (a URDF's
-            ``effort``); None: the package's default (``ControllerGains.paper``).
-        dq_max: joint velocity limits (rad/s, a URDF's ``velocity``), kept for the user; None: unknown.
-        joint_names: the joints' names (a URDF's); None: ``joint1`` .. ``jointn``.
-        plane: the task plane in the frame the arm came from (a URDF's root link): its origin and its
-            x and y unit vectors, 9 floats (m, -); None: that frame's x-y plane.
-        viscous_friction: each joint's viscous friction f_v (N m s/rad), >= 0; None (the default,
-            also for all zeros): none.
-        coulomb_friction: each joint's Coulomb friction f_c (N m), >= 0, as f_c tanh(dq / FRICTION_EPS);
-            None: none. With either, the model's ID and bias (so the plant, and the controller's
-            inner loop as compensation) add f_v dq + f_c tanh(dq / FRICTION_EPS) (``ArmModel``).
-        notes: what a reader assumed or dropped, in words (not part of the arm's identity: ignored by
-            ``==``, ``hash`` and the code generator's hash).
+    Attributes
+    ----------
+    lengths
+        link lengths l_i, joint i to joint i + 1 (the hand, for the last) (m).
+    masses
+        link masses m_i (kg).
+    com
+        each link's centre of mass from its joint, along the link (m; negative is behind the joint).
+    inertias
+        each link's inertia about its centre of mass, about the plane's normal (kg m^2).
+    q_min
+        lower joint limits (rad), of q as the device (the URDF) counts it.
+    q_max
+        upper joint limits (rad).
+    gravity
+        acceleration along -y of the arm's plane (m/s^2); 0 means a horizontal plane.
+    com_y
+        each link's centre of mass off the link's line, to its left (+90 deg) (m); default 0.
+    q_offset
+        constant angles (rad): link i's angle from link i - 1 is
+        axis_sign_i q_i + q_offset_i (link 0 is the plane's x axis); default 0.
+    axis_sign
+        +1 or -1 per joint: the joint turns about the plane's normal (+1) or against it;
+        q keeps the device's sign either way; default +1.
+    base
+        the first joint's position in the plane (m); default (0, 0).
+    tau_max
+        joint torque limits (N m), the default of the controller's tau_max gain (a URDF's
+        ``effort``); None: the package's default (``ControllerGains.paper``).
+    dq_max
+        joint velocity limits (rad/s, a URDF's ``velocity``), kept for the user; None: unknown.
+    joint_names
+        the joints' names (a URDF's); None: ``joint1`` .. ``jointn``.
+    plane
+        the task plane in the frame the arm came from (a URDF's root link): its origin and its
+        x and y unit vectors, 9 floats (m, -); None: that frame's x-y plane.
+    viscous_friction
+        each joint's viscous friction f_v (N m s/rad), >= 0; None (the default,
+        also for all zeros): none.
+    coulomb_friction
+        each joint's Coulomb friction f_c (N m), >= 0, as f_c tanh(dq / FRICTION_EPS);
+        None: none. With either, the model's ID and bias (so the plant, and the controller's
+        inner loop as compensation) add f_v dq + f_c tanh(dq / FRICTION_EPS) (``ArmModel``).
+    notes
+        what a reader assumed or dropped, in words (not part of the arm's identity: ignored by
+        ``==``, ``hash`` and the code generator's hash).
     """
 
     lengths: tuple[float, ...]

@@ -107,13 +107,20 @@ def regressor(p: ArmParams, friction: bool = True, eps: float = FRICTION_EPS) ->
 class BaseParameters:
     """The base parameters beta = E pi: the combinations of pi the joint torques determine.
 
-    Attributes:
-        names: pi's names (``parameter_names``).
-        independent: the indices of pi whose columns of Y span it; tau = Y[:, independent] beta.
-        E: r x len(pi): beta = E pi; E[:, independent] is the identity.
-        unused: names of the parameters that never act on the torques (their columns of Y are 0).
-        words: each base parameter as a sum, e.g. ``Izz1 + l1^2 (m2 + m3)`` (l_k: link k's length).
-        lengths: the link lengths the words name (m).
+    Attributes
+    ----------
+    names
+        pi's names (``parameter_names``).
+    independent
+        the indices of pi whose columns of Y span it; tau = Y[:, independent] beta.
+    E
+        r x len(pi): beta = E pi; E[:, independent] is the identity.
+    unused
+        names of the parameters that never act on the torques (their columns of Y are 0).
+    words
+        each base parameter as a sum, e.g. ``Izz1 + l1^2 (m2 + m3)`` (l_k: link k's length).
+    lengths
+        the link lengths the words name (m).
     """
 
     names: tuple[str, ...]

@@ -74,13 +74,20 @@ FLOAT32_UNITS = ("hic_tick",)  # also written as <unit>_f32.c / .h, casadi_real 
 class BuildConfig:
     """What the generated code is specialised to.
 
-    Attributes:
-        ctrl: the controller's arm model.
-        plant: the simulated plant's arm (None: the controller's).
-        N: number of steps of the full-horizon Function (T = N h; h is a run-time input).
-        uncertain_plant: the plant's masses, centres of mass and inertias are an input.
-        sampling: "stage" (the controller at every RK4 stage) or "zoh" (once per step, held).
-        logs: the logs the closed loop computes (``sim.closed_loop.LOG_NAMES`` order; default all).
+    Attributes
+    ----------
+    ctrl
+        the controller's arm model.
+    plant
+        the simulated plant's arm (None: the controller's).
+    N
+        number of steps of the full-horizon Function (T = N h; h is a run-time input).
+    uncertain_plant
+        the plant's masses, centres of mass and inertias are an input.
+    sampling
+        "stage" (the controller at every RK4 stage) or "zoh" (once per step, held).
+    logs
+        the logs the closed loop computes (``sim.closed_loop.LOG_NAMES`` order; default all).
     """
 
     ctrl: ArmParams = field(default_factory=ArmParams.paper)

@@ -56,11 +56,15 @@ def export_gains(params: ArmParams, overrides: dict | None = None) -> Controller
 class ExportDefaults:
     """Every parameter input's default in the exported sources and where it came from.
 
-    Attributes:
-        values: input name -> its entries (the gains, the tick's parameters, the tank's), in SI units.
-        origins: input name -> where its value came from, in words ("the paper's", "the scenario
-            hic", "gains file g.json (sha256 ...)", "--gain", "--tick-param", ...).
-        source: one line for the whole: what the defaults are.
+    Attributes
+    ----------
+    values
+        input name -> its entries (the gains, the tick's parameters, the tank's), in SI units.
+    origins
+        input name -> where its value came from, in words ("the paper's", "the scenario
+        hic", "gains file g.json (sha256 ...)", "--gain", "--tick-param", ...).
+    source
+        one line for the whole: what the defaults are.
     """
 
     values: dict

@@ -212,18 +212,30 @@ def fmu_guid(digest: str, model: str, start) -> str:
 class FmuSpec:
     """What one FMU is made of (``pack_fmu``).
 
-    Attributes:
-        model: the model identifier (the binary's name).
-        guid: its GUID (``fmu_guid``).
-        variables: its scalar variables, in value-reference order.
-        generated: the model's generated sources, file name -> bytes (its ``.c`` files are compiled).
-        model_file: the wrapper's model side in ``firmware/`` (``hic_fmu_tick.c``, ``hic_fmu_plant.c``).
-        config: the wrapper's ``hic_fmu_config.h`` (``config_header``).
-        description: the model description's one line.
-        readme: ``documentation/README.md``.
-        step: the default experiment's step (s).
-        refused: what a refused call is, in words (the log category's description).
-        float32: the binary built with ``fmu_cflags(True)``.
+    Attributes
+    ----------
+    model
+        the model identifier (the binary's name).
+    guid
+        its GUID (``fmu_guid``).
+    variables
+        its scalar variables, in value-reference order.
+    generated
+        the model's generated sources, file name -> bytes (its ``.c`` files are compiled).
+    model_file
+        the wrapper's model side in ``firmware/`` (``hic_fmu_tick.c``, ``hic_fmu_plant.c``).
+    config
+        the wrapper's ``hic_fmu_config.h`` (``config_header``).
+    description
+        the model description's one line.
+    readme
+        ``documentation/README.md``.
+    step
+        the default experiment's step (s).
+    refused
+        what a refused call is, in words (the log category's description).
+    float32
+        the binary built with ``fmu_cflags(True)``.
     """
 
     model: str

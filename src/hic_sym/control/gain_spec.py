@@ -37,15 +37,24 @@ SIZE_RULES = {"1": "one number", "axis": "one per task axis (2)", "joint": "one 
 class GainSpec:
     """The facts of one gain.
 
-    Attributes:
-        name: the gain's name, as ``ControllerGains`` field, Function input, CLI ``--gain`` and FMU variable.
-        size: ``"1"``, ``"axis"`` (2 entries) or ``"joint"`` (n entries): ``SIZE_RULES``.
-        range: the valid values of each entry, with the unit and the short meaning (``Range``).
-        default: the default of every entry (a default is uniform over its entries).
-        doc: the long description (what and why), for ``ControllerGains``' docstring and the docs.
-        bound: the tuner's (lower, upper) bound in the gain's unit, 0 < lower < upper; None: not tunable.
-        slider: the explorer's (lo, hi, log-scaled) control; None: no slider.
-        since: the interface version that appended the gain (``INTERFACE_VERSION``).
+    Attributes
+    ----------
+    name
+        the gain's name, as ``ControllerGains`` field, Function input, CLI ``--gain`` and FMU variable.
+    size
+        ``"1"``, ``"axis"`` (2 entries) or ``"joint"`` (n entries): ``SIZE_RULES``.
+    range
+        the valid values of each entry, with the unit and the short meaning (``Range``).
+    default
+        the default of every entry (a default is uniform over its entries).
+    doc
+        the long description (what and why), for ``ControllerGains``' docstring and the docs.
+    bound
+        the tuner's (lower, upper) bound in the gain's unit, 0 < lower < upper; None: not tunable.
+    slider
+        the explorer's (lo, hi, log-scaled) control; None: no slider.
+    since
+        the interface version that appended the gain (``INTERFACE_VERSION``).
     """
 
     name: str

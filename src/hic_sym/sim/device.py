@@ -36,15 +36,23 @@ class Device:
     (None), with ``runtime.CFunction``'s interface (``set``, a call with ``copy=True``, ``inputs``,
     ``outputs``): the target's, through ``codegen.pil.RemoteTick``.
 
-    Attributes:
-        dt: the tick's period (s), the step the filter, the rate limit and the governor integrate over.
-        f_c: the force filter's cutoff (Hz), below 1 / (2 dt).
-        dtau_max: the torque-rate limit (N m/s).
-        k_stale: the watchdog's window (ticks, a whole number): a force sensor whose counter has not stepped
-            forward for this many ticks is a fault (bit 32, latched).
-        v_max: the hand's speed limit (m/s, SR-11).
-        v_ref_max: the reference governor's speed (m/s, SR-12).
-        q_tol: the joint sensor's plausibility tolerance (rad, SR-13).
+    Attributes
+    ----------
+    dt
+        the tick's period (s), the step the filter, the rate limit and the governor integrate over.
+    f_c
+        the force filter's cutoff (Hz), below 1 / (2 dt).
+    dtau_max
+        the torque-rate limit (N m/s).
+    k_stale
+        the watchdog's window (ticks, a whole number): a force sensor whose counter has not stepped
+        forward for this many ticks is a fault (bit 32, latched).
+    v_max
+        the hand's speed limit (m/s, SR-11).
+    v_ref_max
+        the reference governor's speed (m/s, SR-12).
+    q_tol
+        the joint sensor's plausibility tolerance (rad, SR-13).
 
     The tick parameters (dt to q_tol) are checked as ``control.tick.check_tick_params`` checks them.
     """

@@ -78,16 +78,22 @@ class GridPoint:
 class EnvironmentRange:
     """The environments a controller must hold in (see the module's docstring for the default's reasons).
 
-    Attributes:
-        walls: the wall's stiffness K_e, (lo, hi) in N/m, lo >= 0.
-        wall_damping: the wall's damping B_e, (lo, hi) in N s/m, lo >= 0.
-        delays: the force sensor's delay, (lo, hi) in ms, >= 0 (at most the delay line's
-            ``environment.F_DELAY_MAX`` steps of the run's h: ``check_steps``).
-        mass_spread: F in [0, 0.9]: every link's mass and inertia within a factor 1 -+ F of the model's.
-            The certificate's grid and the tuner's corners scale every link alike (1 - F, 1, 1 + F);
-            the draws (the tuner's cost, its held-out check, ``stability.monte_carlo``) scale each link's
-            mass and inertia by its own factor; a sweep's ``[environment]`` every link alike.
-        noise: the largest force-noise sigma (N), >= 0; draws take sigma uniform in [0, noise].
+    Attributes
+    ----------
+    walls
+        the wall's stiffness K_e, (lo, hi) in N/m, lo >= 0.
+    wall_damping
+        the wall's damping B_e, (lo, hi) in N s/m, lo >= 0.
+    delays
+        the force sensor's delay, (lo, hi) in ms, >= 0 (at most the delay line's
+        ``environment.F_DELAY_MAX`` steps of the run's h: ``check_steps``).
+    mass_spread
+        F in [0, 0.9]: every link's mass and inertia within a factor 1 -+ F of the model's.
+        The certificate's grid and the tuner's corners scale every link alike (1 - F, 1, 1 + F);
+        the draws (the tuner's cost, its held-out check, ``stability.monte_carlo``) scale each link's
+        mass and inertia by its own factor; a sweep's ``[environment]`` every link alike.
+    noise
+        the largest force-noise sigma (N), >= 0; draws take sigma uniform in [0, noise].
     """
 
     walls: tuple[float, float] = (1e3, 1e5)
@@ -132,12 +138,18 @@ class EnvironmentRange:
     def with_flags(self, walls=None, delays=None, mass_spread=None, noise=None, wall_damping=None) -> EnvironmentRange:
         """This range with the CLI's flags over it (each a 'LO:HI' text or a number; None keeps it).
 
-        Args:
-            walls: ``--walls``, the wall's stiffness K_e (N/m).
-            delays: ``--delays``, the force sensor's delay (ms).
-            mass_spread: ``--mass-spread``, F: the masses and inertias within 1 -+ F (a number in [0, 0.9]).
-            noise: ``--noise``, the largest force-noise sigma (N, a number).
-            wall_damping: ``--wall-damping``, the wall's damping B_e (N s/m).
+        Parameters
+        ----------
+        walls
+            ``--walls``, the wall's stiffness K_e (N/m).
+        delays
+            ``--delays``, the force sensor's delay (ms).
+        mass_spread
+            ``--mass-spread``, F: the masses and inertias within 1 -+ F (a number in [0, 0.9]).
+        noise
+            ``--noise``, the largest force-noise sigma (N, a number).
+        wall_damping
+            ``--wall-damping``, the wall's damping B_e (N s/m).
         """
         changes = {}
         for name, text in (("walls", walls), ("delays", delays), ("wall_damping", wall_damping)):
@@ -196,12 +208,18 @@ class EnvironmentRange:
         in 1 -+ F, the force noise's sigma uniform in [0, noise] and its ``steps`` x 2 samples (N): one
         dict of ``simulate`` overrides each (K_e, B_e, F_delay, plant, F_noise).
 
-        Args:
-            count: the number of environments (a positive whole number).
-            seed: the random generator's seed: the same seed, the same draws.
-            base: the plant (``ArmParams``) whose masses and inertias are scaled.
-            h: the run's time step (s), in which the delays are counted (``check_steps``).
-            steps: the run's steps, T / h: the force noise's samples per draw.
+        Parameters
+        ----------
+        count
+            the number of environments (a positive whole number).
+        seed
+            the random generator's seed: the same seed, the same draws.
+        base
+            the plant (``ArmParams``) whose masses and inertias are scaled.
+        h
+            the run's time step (s), in which the delays are counted (``check_steps``).
+        steps
+            the run's steps, T / h: the force noise's samples per draw.
         """
         if int(count) != count or count < 1:
             raise ValueError(f"count must be a positive whole number, got {count!r}")

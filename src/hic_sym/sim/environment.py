@@ -27,12 +27,17 @@ class WallParams:
     at zero so that it never pulls. By this package's convention F_e is the force the hand exerts on
     the wall, so F_e = (0, -that).
 
-    Attributes:
-        y_wall: height of the surface (m).
-        K_e: stiffness (N/m), 0 for free space.
-        B_e: damping (N s/m).
-        t_loss: the time (s) from which the wall gives way (no force: contact lost), >= 0; inf
-            (the default) never.
+    Attributes
+    ----------
+    y_wall
+        height of the surface (m).
+    K_e
+        stiffness (N/m), 0 for free space.
+    B_e
+        damping (N s/m).
+    t_loss
+        the time (s) from which the wall gives way (no force: contact lost), >= 0; inf
+        (the default) never.
     """
 
     y_wall: float = 0.1299

@@ -83,11 +83,14 @@ def controller(backend: str = "compiled", params: ArmParams | None = None) -> ca
     the paper's arm; a 2-joint arm's is the non-redundant HIC, its ``z`` with 0 entries). Its parameter
     inputs default to the arm's gains, ``ControllerGains.for_arm(params)``.
 
-    Args:
-        backend: "compiled": the generated C, loaded as a ``casadi.external`` (built if missing or stale;
-            the interpreted Function, with a ``FallbackWarning``, if it cannot be built); "interpreted":
-            the CasADi graph itself.
-        params: the arm (``ArmParams``) the law is built for.
+    Parameters
+    ----------
+    backend
+        "compiled": the generated C, loaded as a ``casadi.external`` (built if missing or stale;
+        the interpreted Function, with a ``FallbackWarning``, if it cannot be built); "interpreted":
+        the CasADi graph itself.
+    params
+        the arm (``ArmParams``) the law is built for.
     """
     check_backend(backend)
     params = ArmParams.paper() if params is None else params
@@ -106,16 +109,24 @@ def horizon_function(N: int, backend: str = "compiled", ctrl: ArmParams | None =
     """The full-horizon Function for N steps: (s0, h, gains..., wall, ref, F_delay[, inertial], noise)
     -> s, logs (see ``sim.closed_loop.build_horizon``). ``Function.map`` batches it (e.g. a Monte Carlo).
 
-    Args:
-        N: the horizon's number of steps, T / h (the step h is an input).
-        backend: "compiled" (the generated C, built on demand; the interpreted Function with a
-            ``FallbackWarning`` if it cannot be built) or "interpreted" (the CasADi graph).
-        ctrl: the arm the controller models (``ArmParams``; default: the paper's).
-        plant: the arm simulated, if not ``ctrl`` (its lengths the controller's).
-        uncertain_plant: the plant's masses, centres of mass and inertias are the input ``inertial``,
-            so each call (or each column of a map) may have its own plant.
-        sampling: the controller at every RK4 stage ("stage") or once per step, its torque held ("zoh").
-        logs: the logs it computes, names from ``sim.closed_loop.LOG_NAMES`` (default all).
+    Parameters
+    ----------
+    N
+        the horizon's number of steps, T / h (the step h is an input).
+    backend
+        "compiled" (the generated C, built on demand; the interpreted Function with a
+        ``FallbackWarning`` if it cannot be built) or "interpreted" (the CasADi graph).
+    ctrl
+        the arm the controller models (``ArmParams``; default: the paper's).
+    plant
+        the arm simulated, if not ``ctrl`` (its lengths the controller's).
+    uncertain_plant
+        the plant's masses, centres of mass and inertias are the input ``inertial``,
+        so each call (or each column of a map) may have its own plant.
+    sampling
+        the controller at every RK4 stage ("stage") or once per step, its torque held ("zoh").
+    logs
+        the logs it computes, names from ``sim.closed_loop.LOG_NAMES`` (default all).
     """
     check_backend(backend)
     ctrl = ArmParams.paper() if ctrl is None else ctrl

@@ -29,10 +29,14 @@ N_REF = 13  # length of Reference.vector()
 class Reference:
     """Coefficients of the reference family above.
 
-    Attributes:
-        c, a, b: constant, cosine and sine parts of the desired hand position (m), one per axis.
-        c_F, a_F, b_F: the same for the desired force F_d exerted on the environment (N).
-        w: angular frequency (rad/s).
+    Attributes
+    ----------
+    c, a, b
+        constant, cosine and sine parts of the desired hand position (m), one per axis.
+    c_F, a_F, b_F
+        the same for the desired force F_d exerted on the environment (N).
+    w
+        angular frequency (rad/s).
     """
 
     c: tuple[float, float]

@@ -26,27 +26,46 @@ class SimulationError(RuntimeError):
 class SimResult:
     """Time series of a closed-loop run; column k of each array is at t[k] (k = 0..N).
 
-    Attributes:
-        t: the times (s), (N+1,).
-        q: the joint angles (rad), (N+1, n).
-        dq: the joint rates (rad/s), (N+1, n).
-        x: the hand (m), (N+1, 2).
-        x_d: the desired hand (m), (N+1, 2).
-        F_e: the force the hand exerts on the wall (N), (N+1, 2).
-        F_d: the desired force (N), (N+1, 2).
-        tau: the joint torques (N m), (N+1, n).
-        Phi: the JLA cost (dimensionless), (N+1,).
-        z: the additional task's value: one column for n = 3, n - 2 for n >= 4, none (N+1, 0) for n = 2.
-        fault: the controller's fault bits a step (``control.law.FAULT_BITS``), (N+1,) integers.
-        E: the plant's energy T + V (J), (N+1,).
-        scenario: the ``Scenario`` that was run, its overrides applied.
-        backend: which code ran it ("compiled" or "interpreted").
-        params: the controller's arm (``ArmParams``).
-        diverged: why the run diverged, for a batch run kept with on_divergence="keep" (else None).
-        logs: the logs this run computed (``simulate(..., logs=...)``): a log not among them is None.
-        tank: the energy tank's state (N+1, 3): E_t, the energy delivered through the governed actions
-            W_out and the energy refilled W_in (J; ``control.tank``); the tank off: (E_t0, 0, 0);
-            ``sampling="tick"``: W_out and W_in NaN (the tick integrates E_t alone); None where not run.
+    Attributes
+    ----------
+    t
+        the times (s), (N+1,).
+    q
+        the joint angles (rad), (N+1, n).
+    dq
+        the joint rates (rad/s), (N+1, n).
+    x
+        the hand (m), (N+1, 2).
+    x_d
+        the desired hand (m), (N+1, 2).
+    F_e
+        the force the hand exerts on the wall (N), (N+1, 2).
+    F_d
+        the desired force (N), (N+1, 2).
+    tau
+        the joint torques (N m), (N+1, n).
+    Phi
+        the JLA cost (dimensionless), (N+1,).
+    z
+        the additional task's value: one column for n = 3, n - 2 for n >= 4, none (N+1, 0) for n = 2.
+    fault
+        the controller's fault bits a step (``control.law.FAULT_BITS``), (N+1,) integers.
+    E
+        the plant's energy T + V (J), (N+1,).
+    scenario
+        the ``Scenario`` that was run, its overrides applied.
+    backend
+        which code ran it ("compiled" or "interpreted").
+    params
+        the controller's arm (``ArmParams``).
+    diverged
+        why the run diverged, for a batch run kept with on_divergence="keep" (else None).
+    logs
+        the logs this run computed (``simulate(..., logs=...)``): a log not among them is None.
+    tank
+        the energy tank's state (N+1, 3): E_t, the energy delivered through the governed actions
+        W_out and the energy refilled W_in (J; ``control.tank``); the tank off: (E_t0, 0, 0);
+        ``sampling="tick"``: W_out and W_in NaN (the tick integrates E_t alone); None where not run.
     """
 
     t: np.ndarray

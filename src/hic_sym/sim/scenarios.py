@@ -30,20 +30,31 @@ SCENARIO_NAMES = ("ic", "hic")
 class Scenario:
     """A closed-loop case.
 
-    Attributes:
-        name: "ic" or "hic".
-        S: selection diagonal (1 = position, 0 = force).
-        wall: the environment (free space has K_e = 0).
-        ref: the desired position and force.
-        jla: whether the additional (JLA) task is on.
-        q0: initial joint angles (rad).
-        dq0: initial joint rates (rad/s).
-        h: step (s).
-        T: horizon (s), a whole number of steps.
-        env: the environments the scenario's controller must hold in (``sim.env_range``): the range
-            the tuner tunes for and the stability certificate checks; the default for the paper's
-            scenarios is ``EnvironmentRange()`` (walls 1e3..1e5 N/m, delays 0..3 ms, +-30 % masses,
-            force noise sigma up to 1 N).
+    Attributes
+    ----------
+    name
+        "ic" or "hic".
+    S
+        selection diagonal (1 = position, 0 = force).
+    wall
+        the environment (free space has K_e = 0).
+    ref
+        the desired position and force.
+    jla
+        whether the additional (JLA) task is on.
+    q0
+        initial joint angles (rad).
+    dq0
+        initial joint rates (rad/s).
+    h
+        step (s).
+    T
+        horizon (s), a whole number of steps.
+    env
+        the environments the scenario's controller must hold in (``sim.env_range``): the range
+        the tuner tunes for and the stability certificate checks; the default for the paper's
+        scenarios is ``EnvironmentRange()`` (walls 1e3..1e5 N/m, delays 0..3 ms, +-30 % masses,
+        force noise sigma up to 1 N).
     """
 
     name: str

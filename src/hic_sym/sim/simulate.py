@@ -22,37 +22,45 @@ def simulate(scenario="hic", jla: bool = True, backend: str = "compiled", on_div
              **overrides) -> SimResult | RunMetrics:
     """Run a closed-loop scenario over its whole horizon in one Function call.
 
-    Args:
-        scenario: "ic", "hic" or a ``Scenario``.
-        jla: additional (JLA) task on or off (ignored if ``scenario`` is a ``Scenario``).
-        backend: "compiled" or "interpreted".
-        overrides: any of q0, dq0 (rad, rad/s), h, T (s), ctrl and plant (``ArmParams``), ref
-            (``Reference``), wall (``WallParams``), a gain, a field of ``ControllerGains`` (its table:
-            ``hic_sym.control.gain_spec.GAIN_SPECS``, docs/gains.md; by default
-            ``ControllerGains.for_arm(ctrl)``'s W_v and tau_max, the scenario's S and jla) or of ``WallParams``
-            (y_wall, K_e, B_e, and t_loss: the time from which the wall gives way, default never);
-            the energy tank's tank (0/1), E_t0, E_t_max, E_t_min (J) and tank_refill (see
-            ``hic_sym.control.tank``; the result's ``tank`` holds E_t, W_out and W_in); E_max (J) and
-            p_max (m), the divergence bounds on the energy growth
-            and on the penetration (defaults 100 J and 0.05 m; None: not checked); logs, the logs
-            to compute (names from ``sim.closed_loop.LOG_NAMES``, default all; E and x are computed too
-            when E_max and p_max need them; the others are None in the result); the force sensor's F_delay
-            (steps, 0 to 3, a fraction interpolating between samples) and F_noise, an array (T/h, 2) added to
-            the reading at each step (N); sampling,
-            "stage" (the controller at every RK4 stage, the default), "zoh" (once per step, its
-            torque held: a controller ticking at 1/h) or "tick" (the device controller ``hic_tick``
-            once per step, with its force filter, torque-rate limit, latch and watchdog; its
-            parameters f_c, dtau_max, k_stale as overrides: see ``hic_sym.control.tick``), one compiled
-            Function (``sim.device_horizon``).
-        python_loop: with sampling="tick", run the Python loop over the compiled tick that the
-            device horizon equals bit for bit, the reference (``sim.device.run``).
+    Parameters
+    ----------
+    scenario
+        "ic", "hic" or a ``Scenario``.
+    jla
+        additional (JLA) task on or off (ignored if ``scenario`` is a ``Scenario``).
+    backend
+        "compiled" or "interpreted".
+    overrides
+        any of q0, dq0 (rad, rad/s), h, T (s), ctrl and plant (``ArmParams``), ref
+        (``Reference``), wall (``WallParams``), a gain, a field of ``ControllerGains`` (its table:
+        ``hic_sym.control.gain_spec.GAIN_SPECS``, docs/gains.md; by default
+        ``ControllerGains.for_arm(ctrl)``'s W_v and tau_max, the scenario's S and jla) or of ``WallParams``
+        (y_wall, K_e, B_e, and t_loss: the time from which the wall gives way, default never);
+        the energy tank's tank (0/1), E_t0, E_t_max, E_t_min (J) and tank_refill (see
+        ``hic_sym.control.tank``; the result's ``tank`` holds E_t, W_out and W_in); E_max (J) and
+        p_max (m), the divergence bounds on the energy growth
+        and on the penetration (defaults 100 J and 0.05 m; None: not checked); logs, the logs
+        to compute (names from ``sim.closed_loop.LOG_NAMES``, default all; E and x are computed too
+        when E_max and p_max need them; the others are None in the result); the force sensor's F_delay
+        (steps, 0 to 3, a fraction interpolating between samples) and F_noise, an array (T/h, 2) added to
+        the reading at each step (N); sampling,
+        "stage" (the controller at every RK4 stage, the default), "zoh" (once per step, its
+        torque held: a controller ticking at 1/h) or "tick" (the device controller ``hic_tick``
+        once per step, with its force filter, torque-rate limit, latch and watchdog; its
+        parameters f_c, dtau_max, k_stale as overrides: see ``hic_sym.control.tick``), one compiled
+        Function (``sim.device_horizon``).
+    python_loop
+        with sampling="tick", run the Python loop over the compiled tick that the
+        device horizon equals bit for bit, the reference (``sim.device.run``).
 
-        on_divergence: "raise" (the default) or "keep": return the run with ``diverged`` set to the
-            reason (the step and the time) instead of raising.
-        metrics: return the run's metrics (``sim.batch.RunMetrics``: the tracking and force metrics,
-            the force ones from ``t_settle`` (s; None: 0.5 s), the worst excursion, the peak torque, the fault bits,
-            the contact losses), reduced in the generated loop, instead of its logs (``logs`` must then
-            be empty or not given; with ``sampling="tick"`` the device loop's).
+    on_divergence
+        "raise" (the default) or "keep": return the run with ``diverged`` set to the
+        reason (the step and the time) instead of raising.
+    metrics
+        return the run's metrics (``sim.batch.RunMetrics``: the tracking and force metrics,
+        the force ones from ``t_settle`` (s; None: 0.5 s), the worst excursion, the peak torque, the fault bits,
+        the contact losses), reduced in the generated loop, instead of its logs (``logs`` must then
+        be empty or not given; with ``sampling="tick"`` the device loop's).
 
     Raises ValueError for bad arguments, SimulationError if the run diverges (naming the step and
     the time), and warns (StepSizeWarning) before running if h is too large for the wall.
@@ -134,26 +142,36 @@ def simulate_batch(scenario="hic", batch=(), jla: bool = True, backend: str = "c
     compiled library called through ctypes on ``threads`` threads (the interpreted Function mapped
     over the chunk, serially).
 
-    Args:
-        scenario, jla, backend: the scenario every run varies and the code that runs it, as for ``simulate``.
-        batch: one dict of overrides per run (as ``simulate``'s), on top of ``common``. All runs share
-            the horizon length T/h, the controller's model and, unless ``uncertain_plant``, the plant.
-        uncertain_plant: the plant's masses, centres of mass and inertias are an input, so each run
-            may give its own ``plant`` (with the controller's lengths).
-        on_divergence: "raise", or "keep": return the run with ``diverged`` set to the reason.
-        progress: show a tqdm progress bar over the chunks (if tqdm is installed).
-        executor: a ``concurrent.futures.Executor`` (``ProcessPoolExecutor``, a Dask
-            ``Client.get_executor()``, ...) that runs the chunks, each on one thread of its worker; the
-            results come back in batch order whatever order the chunks finish in. Every run is
-            checked here before any chunk is sent. Each worker process builds or loads the compiled
-            library once (the hash-addressed cache; concurrent builds are safe).
-        threads: threads calling the compiled library in this process (1 = serial; ignored with an
-            executor, whose workers each run one chunk on one thread).
-        metrics: return each run's ``RunMetrics`` (as ``simulate(..., metrics=True)``, t_settle in s)
-            instead of its logs: a chunk's share of each thread is one mapped call of the generated
-            metric horizon (``sim.batch``; a shorter chunk's runs one call each of the same library,
-            spread over the threads: one library a batch).
-        t_settle: with ``metrics``, where the windowed (force) metrics start (s, in [0, T); None: 0.5 s).
+    Parameters
+    ----------
+    scenario, jla, backend
+        the scenario every run varies and the code that runs it, as for ``simulate``.
+    batch
+        one dict of overrides per run (as ``simulate``'s), on top of ``common``. All runs share
+        the horizon length T/h, the controller's model and, unless ``uncertain_plant``, the plant.
+    uncertain_plant
+        the plant's masses, centres of mass and inertias are an input, so each run
+        may give its own ``plant`` (with the controller's lengths).
+    on_divergence
+        "raise", or "keep": return the run with ``diverged`` set to the reason.
+    progress
+        show a tqdm progress bar over the chunks (if tqdm is installed).
+    executor
+        a ``concurrent.futures.Executor`` (``ProcessPoolExecutor``, a Dask
+        ``Client.get_executor()``, ...) that runs the chunks, each on one thread of its worker; the
+        results come back in batch order whatever order the chunks finish in. Every run is
+        checked here before any chunk is sent. Each worker process builds or loads the compiled
+        library once (the hash-addressed cache; concurrent builds are safe).
+    threads
+        threads calling the compiled library in this process (1 = serial; ignored with an
+        executor, whose workers each run one chunk on one thread).
+    metrics
+        return each run's ``RunMetrics`` (as ``simulate(..., metrics=True)``, t_settle in s)
+        instead of its logs: a chunk's share of each thread is one mapped call of the generated
+        metric horizon (``sim.batch``; a shorter chunk's runs one call each of the same library,
+        spread over the threads: one library a batch).
+    t_settle
+        with ``metrics``, where the windowed (force) metrics start (s, in [0, T); None: 0.5 s).
 
     With ``sampling="tick"`` (in ``common``, for every run) the runs close the loop with the device
     controller (``simulate``'s), its f_c, dtau_max and k_stale overrides like any other: each run one

@@ -135,14 +135,22 @@ def filtered(log: Log, cutoff: float, tau=None):
 class Identification:
     """What ``identify`` found.
 
-    Attributes:
-        params: the arm whose kinematics were used (its inertials are not).
-        base: the base parameters' definition (names, beta = E pi, in words).
-        beta: the identified base parameters, base.count floats.
-        std: their standard deviations.
-        sigma: each joint's residual standard deviation of the filtered torques (N m).
-        fit_rms: each joint's RMS torque error on the identification log itself (N m, raw torques).
-        cutoff: the filter's cutoff (Hz); friction, eps: the friction model used.
+    Attributes
+    ----------
+    params
+        the arm whose kinematics were used (its inertials are not).
+    base
+        the base parameters' definition (names, beta = E pi, in words).
+    beta
+        the identified base parameters, base.count floats.
+    std
+        their standard deviations.
+    sigma
+        each joint's residual standard deviation of the filtered torques (N m).
+    fit_rms
+        each joint's RMS torque error on the identification log itself (N m, raw torques).
+    cutoff
+        the filter's cutoff (Hz); friction, eps: the friction model used.
     """
 
     params: ArmParams

@@ -189,14 +189,21 @@ def stability_map(scenario="hic", jla: bool = True, env: EnvironmentRange | None
     """The device loop's stability over ``env`` (default ``EnvironmentRange()``) for a scenario and its
     overrides (gains, arm, tick parameters, as for ``simulate``; ``sampling`` is always "tick").
 
-    Args:
-        scenario, jla: the scenario and its additional (JLA) task on or off, as for ``simulate``.
-        n_walls, n_delays: the grid (``EnvironmentRange.grid``; with the mass scales, 60 points).
-        n_path: frozen operating points along one period of the reference (``path_points``); a
-            point's rho is the worst over them.
-        margin: the margin 1 - rho a point must exceed to hold, in (0, 1).
-        simulate: also run each point's device loop from its worst rest point (``settles``).
-        threads: threads for the simulations.
+    Parameters
+    ----------
+    scenario, jla
+        the scenario and its additional (JLA) task on or off, as for ``simulate``.
+    n_walls, n_delays
+        the grid (``EnvironmentRange.grid``; with the mass scales, 60 points).
+    n_path
+        frozen operating points along one period of the reference (``path_points``); a
+        point's rho is the worst over them.
+    margin
+        the margin 1 - rho a point must exceed to hold, in (0, 1).
+    simulate
+        also run each point's device loop from its worst rest point (``settles``).
+    threads
+        threads for the simulations.
     """
     t0 = time.perf_counter()
     env = EnvironmentRange() if env is None else env

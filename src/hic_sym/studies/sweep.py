@@ -279,12 +279,12 @@ class SensitivityResult:
 
     inputs: tuple[str, ...]
     metrics: tuple[str, ...]
-    S1: dict
-    S1_conf: dict
-    ST: dict
-    ST_conf: dict
+    S1: dict[str, dict[str, float]]  # {metric: {input: index}}
+    S1_conf: dict[str, dict[str, float]]
+    ST: dict[str, dict[str, float]]
+    ST_conf: dict[str, dict[str, float]]
     runs: int
-    replaced: dict
+    replaced: dict[str, int]  # {metric: runs replaced}
 
 
 def sensitivity(spec, out, n: int = 256, executor=None, progress: bool = False, log10: bool = False) -> SensitivityResult:

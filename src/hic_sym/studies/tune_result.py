@@ -41,32 +41,48 @@ class TuneError(RuntimeError):
 class TuneResult:
     """The outcome of ``tune``.
 
-    Attributes:
-        gains: the tuned gains (``ControllerGains``).
-        overrides: the tuned free gains as ``simulate`` overrides (``simulate(scenario, jla, **overrides)``
-            reruns the tuned run, with the other overrides given to ``tune``).
-        free, x_names: the free gains, and one name per free entry.
-        cost_before, cost_after: J at the start and at the result.
-        terms_before, terms_after: each term (units in ``TERM_UNITS``), weighted by nothing.
-        weights, t_settle: the cost's weights and where its windowed means start (s).
-        metrics_before, metrics_after: ``run_metrics`` of the nominal run: the package's tracking and
-            force metrics (mm, N), the worst excursion (deg), the peak torque (N m).
-        status, success: IPOPT's return status, and whether it converged.
-        iterations: IPOPT's count of iterations (the number ``max_iter`` bounds, and gains.json's ``iterations``).
-        iteration_history: IPOPT's history, one entry per iteration from the start (iteration 0):
-            obj, inf_pr, inf_du and alpha_pr.
-        evaluations, rejected: cost and gradient calls, and the trial points costed +inf among them
-            (diverged, or a non-finite gradient).
-        seconds, build_seconds: wall time of the search, and of building its code before it (s).
-        robust: for robust mode, the plants' count, the worst sample's cost and index, and the
-            held-out check's metrics (None otherwise).
-        environment, margin, certificate: for a range tuning (``env``), the range
-            (``EnvironmentRange.as_dict``), the margin the gains hold over it, and the certificate's
-            summary (``StabilityMap.summary``); None otherwise.
-        warnings: what the tuned run hides, one dict each with its ``kind`` ("bound", "saturation",
-            "excursion", "regime", "wall"), a one-line ``message`` and its numbers
-            (``cost.tuned_run_warnings``; the CLI prints them on stderr). Not Python warnings: a
-            tuned result with warnings is still a result.
+    Attributes
+    ----------
+    gains
+        the tuned gains (``ControllerGains``).
+    overrides
+        the tuned free gains as ``simulate`` overrides (``simulate(scenario, jla, **overrides)``
+        reruns the tuned run, with the other overrides given to ``tune``).
+    free, x_names
+        the free gains, and one name per free entry.
+    cost_before, cost_after
+        J at the start and at the result.
+    terms_before, terms_after
+        each term (units in ``TERM_UNITS``), weighted by nothing.
+    weights, t_settle
+        the cost's weights and where its windowed means start (s).
+    metrics_before, metrics_after
+        ``run_metrics`` of the nominal run: the package's tracking and
+        force metrics (mm, N), the worst excursion (deg), the peak torque (N m).
+    status, success
+        IPOPT's return status, and whether it converged.
+    iterations
+        IPOPT's count of iterations (the number ``max_iter`` bounds, and gains.json's ``iterations``).
+    iteration_history
+        IPOPT's history, one entry per iteration from the start (iteration 0):
+        obj, inf_pr, inf_du and alpha_pr.
+    evaluations, rejected
+        cost and gradient calls, and the trial points costed +inf among them
+        (diverged, or a non-finite gradient).
+    seconds, build_seconds
+        wall time of the search, and of building its code before it (s).
+    robust
+        for robust mode, the plants' count, the worst sample's cost and index, and the
+        held-out check's metrics (None otherwise).
+    environment, margin, certificate
+        for a range tuning (``env``), the range
+        (``EnvironmentRange.as_dict``), the margin the gains hold over it, and the certificate's
+        summary (``StabilityMap.summary``); None otherwise.
+    warnings
+        what the tuned run hides, one dict each with its ``kind`` ("bound", "saturation",
+        "excursion", "regime", "wall"), a one-line ``message`` and its numbers
+        (``cost.tuned_run_warnings``; the CLI prints them on stderr). Not Python warnings: a
+        tuned result with warnings is still a result.
     """
 
     gains: ControllerGains

@@ -162,29 +162,40 @@ def tune(scenario="hic", jla: bool = True, free=("W_v", "B_d", "K_d", "M_d"), bo
          env: EnvironmentRange | None = None, margin: float = DEFAULT_MARGIN, **overrides) -> TuneResult:
     """Tune the free gains of a scenario by IPOPT on the compiled closed loop's cost and gradient.
 
-    Args:
-        scenario, jla, overrides: the run, as for ``simulate``; the overrides' gains are the start.
-        free: gain names (``TUNABLE``), or a comma-separated string; every entry of each is free
-            (W_v has one per joint).
-        bounds: {gain: (lower, upper)} in the gain's units, replacing ``DEFAULT_BOUNDS``; 0 < lower < upper.
-        weights: {term: weight >= 0} over ``COST_TERMS``, replacing ``DEFAULT_WEIGHTS``'s (with ``env``,
-            ``RANGE_WEIGHTS``': the tracking metric's square over the whole run, the landing included).
-        robust: N plants (+-20 % masses and inertias, seeded by ``seed``) to average the cost over;
-            the result is then checked on ``held_out`` plants drawn with seed + 1 (None: 200; with
-            ``env``, 1000 environments of the range, and gains that diverge in any are not a result).
-        t_settle: the windowed means start here (s), in [0, T); None: 0.5 s.
-        max_iter, tol: IPOPT's ``max_iter`` and ``tol``: its iterations' limit and its convergence tolerance.
-        impedance_hz: the impedance regime asked for: a tuned target whose natural frequency
-            sqrt(K_d / M_d) / 2 pi exceeds it on a position-controlled axis is flagged in
-            ``warnings`` (default ``IMPEDANCE_HZ``, 10 Hz).
-        env: tune for a declared range of environments (``sim.env_range.EnvironmentRange``): the run
-            on the device loop (``sampling="tick"`` unless given), the cost averaged over ``robust``
-            (default 16) environments drawn from the range (walls, delays, plants, noise; seeded),
-            plus the penalty on the stability margin at the range's corners (``studies.margin``);
-            the tuned gains are then certified over the whole range (``studies.stability``), and a
-            TuneError says where they fail when they do; ``held_out`` environments drawn with seed
-            + 1 check them.
-        margin: the margin 1 - rho the gains must hold over ``env``, in (0, 1) (``DEFAULT_MARGIN``).
+    Parameters
+    ----------
+    scenario, jla, overrides
+        the run, as for ``simulate``; the overrides' gains are the start.
+    free
+        gain names (``TUNABLE``), or a comma-separated string; every entry of each is free
+        (W_v has one per joint).
+    bounds
+        {gain: (lower, upper)} in the gain's units, replacing ``DEFAULT_BOUNDS``; 0 < lower < upper.
+    weights
+        {term: weight >= 0} over ``COST_TERMS``, replacing ``DEFAULT_WEIGHTS``'s (with ``env``,
+        ``RANGE_WEIGHTS``': the tracking metric's square over the whole run, the landing included).
+    robust
+        N plants (+-20 % masses and inertias, seeded by ``seed``) to average the cost over;
+        the result is then checked on ``held_out`` plants drawn with seed + 1 (None: 200; with
+        ``env``, 1000 environments of the range, and gains that diverge in any are not a result).
+    t_settle
+        the windowed means start here (s), in [0, T); None: 0.5 s.
+    max_iter, tol
+        IPOPT's ``max_iter`` and ``tol``: its iterations' limit and its convergence tolerance.
+    impedance_hz
+        the impedance regime asked for: a tuned target whose natural frequency
+        sqrt(K_d / M_d) / 2 pi exceeds it on a position-controlled axis is flagged in
+        ``warnings`` (default ``IMPEDANCE_HZ``, 10 Hz).
+    env
+        tune for a declared range of environments (``sim.env_range.EnvironmentRange``): the run
+        on the device loop (``sampling="tick"`` unless given), the cost averaged over ``robust``
+        (default 16) environments drawn from the range (walls, delays, plants, noise; seeded),
+        plus the penalty on the stability margin at the range's corners (``studies.margin``);
+        the tuned gains are then certified over the whole range (``studies.stability``), and a
+        TuneError says where they fail when they do; ``held_out`` environments drawn with seed
+        + 1 check them.
+    margin
+        the margin 1 - rho the gains must hold over ``env``, in (0, 1) (``DEFAULT_MARGIN``).
 
     Progress: one line per IPOPT iteration on stderr (``hic_sym.progress``; off when quiet): the
     cost and the two metrics (with ``robust``, their means over the plants).

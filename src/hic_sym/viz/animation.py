@@ -71,13 +71,18 @@ def animate(r: SimResult, fps: float = 25.0, speed: float = 1.0, force_scale: fl
             title: str | None = None, caption: str | None = None, dpi: float = 80.0, figsize=(6.4, 4.6)):
     """A ``FuncAnimation`` of the run ``r``.
 
-    Args:
-        fps: frames a second of animation (> 0).
-        speed: seconds of the run a second of animation (1 = real time).
-        force_scale: arrow length per newton (m/N); None (default): the reach / ``FORCE_REACH_N``
-            (0.002 m/N on the paper's arm, 30 N as 6 cm).
-        title: the figure's title (default: the scenario's label); caption: a second line (for
-            example the gains, ``plots.gains_caption``); a diverged run's reason is appended to it.
+    Parameters
+    ----------
+    fps
+        frames a second of animation (> 0).
+    speed
+        seconds of the run a second of animation (1 = real time).
+    force_scale
+        arrow length per newton (m/N); None (default): the reach / ``FORCE_REACH_N``
+        (0.002 m/N on the paper's arm, 30 N as 6 cm).
+    title
+        the figure's title (default: the scenario's label); caption: a second line (for
+        example the gains, ``plots.gains_caption``); a diverged run's reason is appended to it.
     """
     import matplotlib.pyplot as plt
     from matplotlib.animation import FuncAnimation

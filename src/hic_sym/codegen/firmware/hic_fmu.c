@@ -158,37 +158,45 @@ FMI2_Export fmi2Status fmi2GetReal(fmi2Component c, const fmi2ValueReference vr[
 }
 
 /* the Integer and Boolean outputs: the tick's fault bits and latch (HIC_FMU_VR_FAULT, HIC_FMU_VR_LATCHED);
- * a model without them (the plant) refuses every reference */
-FMI2_Export fmi2Status fmi2GetInteger(fmi2Component c, const fmi2ValueReference vr[], size_t nvr, fmi2Integer value[]) {
+ * a model without them (the plant) refuses every reference. hic_get_flag checks the references
+ * against the one it serves (want; -1 for none) and reads that output into *flag. */
+#ifdef HIC_FMU_VR_FAULT
+#define HIC_WANT_FAULT ((long)HIC_FMU_VR_FAULT)
+#else
+#define HIC_WANT_FAULT (-1L)
+#endif
+#ifdef HIC_FMU_VR_LATCHED
+#define HIC_WANT_LATCHED ((long)HIC_FMU_VR_LATCHED)
+#else
+#define HIC_WANT_LATCHED (-1L)
+#endif
+static fmi2Status hic_get_flag(fmi2Component c, const char* what, long want, const fmi2ValueReference vr[],
+                               size_t nvr, const void* value, double* flag) {
   HicInstance* h = (HicInstance*)c;
   size_t i;
   HIC_NEED(c);
   if (nvr > 0 && (vr == NULL || value == NULL)) return fmi2Error;
   for (i = 0; i < nvr; ++i) {
-#ifdef HIC_FMU_VR_FAULT
-    if (vr[i] != HIC_FMU_VR_FAULT) return hic_bad_vr(h, "fmi2GetInteger", vr[i]);
-    value[i] = (fmi2Integer)h->s.out[hic_fmu_out_var[HIC_FMU_VR_FAULT - HIC_FMU_VR_OUT]];
-#else
-    return hic_bad_vr(h, "fmi2GetInteger", vr[i]);
-#endif
+    if (want < 0 || vr[i] != (fmi2ValueReference)want) return hic_bad_vr(h, what, vr[i]);
   }
+  *flag = want < 0 ? 0.0 : (double)h->s.out[hic_fmu_out_var[want - (long)HIC_FMU_VR_OUT]];
   return fmi2OK;
 }
 
-FMI2_Export fmi2Status fmi2GetBoolean(fmi2Component c, const fmi2ValueReference vr[], size_t nvr, fmi2Boolean value[]) {
-  HicInstance* h = (HicInstance*)c;
+FMI2_Export fmi2Status fmi2GetInteger(fmi2Component c, const fmi2ValueReference vr[], size_t nvr, fmi2Integer value[]) {
+  double flag = 0.0;
   size_t i;
-  HIC_NEED(c);
-  if (nvr > 0 && (vr == NULL || value == NULL)) return fmi2Error;
-  for (i = 0; i < nvr; ++i) {
-#ifdef HIC_FMU_VR_LATCHED
-    if (vr[i] != HIC_FMU_VR_LATCHED) return hic_bad_vr(h, "fmi2GetBoolean", vr[i]);
-    value[i] = h->s.out[hic_fmu_out_var[HIC_FMU_VR_LATCHED - HIC_FMU_VR_OUT]] != 0 ? fmi2True : fmi2False;
-#else
-    return hic_bad_vr(h, "fmi2GetBoolean", vr[i]);
-#endif
-  }
-  return fmi2OK;
+  fmi2Status st = hic_get_flag(c, "fmi2GetInteger", HIC_WANT_FAULT, vr, nvr, value, &flag);
+  for (i = 0; st == fmi2OK && i < nvr; ++i) value[i] = (fmi2Integer)flag;
+  return st;
+}
+
+FMI2_Export fmi2Status fmi2GetBoolean(fmi2Component c, const fmi2ValueReference vr[], size_t nvr, fmi2Boolean value[]) {
+  double flag = 0.0;
+  size_t i;
+  fmi2Status st = hic_get_flag(c, "fmi2GetBoolean", HIC_WANT_LATCHED, vr, nvr, value, &flag);
+  for (i = 0; st == fmi2OK && i < nvr; ++i) value[i] = flag != 0 ? fmi2True : fmi2False;
+  return st;
 }
 
 FMI2_Export fmi2Status fmi2GetString(fmi2Component c, const fmi2ValueReference vr[], size_t nvr, fmi2String value[]) {
@@ -311,30 +319,19 @@ FMI2_Export fmi2Status fmi2DeSerializeFMUstate(fmi2Component c, const fmi2Byte s
 FMI2_Export fmi2Status fmi2GetDirectionalDerivative(fmi2Component c, const fmi2ValueReference vUnknown_ref[],
                                                     size_t nUnknown, const fmi2ValueReference vKnown_ref[], size_t nKnown,
                                                     const fmi2Real dvKnown[], fmi2Real dvUnknown[]) {
-  (void)vUnknown_ref;
-  (void)nUnknown;
-  (void)vKnown_ref;
-  (void)nKnown;
-  (void)dvKnown;
-  (void)dvUnknown;
+  (void)vUnknown_ref, (void)nUnknown, (void)vKnown_ref, (void)nKnown, (void)dvKnown, (void)dvUnknown;
   return hic_unsupported(c, "fmi2GetDirectionalDerivative");
 }
 
 FMI2_Export fmi2Status fmi2SetRealInputDerivatives(fmi2Component c, const fmi2ValueReference vr[], size_t nvr,
                                                    const fmi2Integer order[], const fmi2Real value[]) {
-  (void)vr;
-  (void)nvr;
-  (void)order;
-  (void)value;
+  (void)vr, (void)nvr, (void)order, (void)value; /* unsupported: the arguments unused */
   return hic_unsupported(c, "fmi2SetRealInputDerivatives");
 }
 
 FMI2_Export fmi2Status fmi2GetRealOutputDerivatives(fmi2Component c, const fmi2ValueReference vr[], size_t nvr,
                                                     const fmi2Integer order[], fmi2Real value[]) {
-  (void)vr;
-  (void)nvr;
-  (void)order;
-  (void)value;
+  (void)vr, (void)nvr, (void)order, (void)value; /* unsupported: the arguments unused */
   return hic_unsupported(c, "fmi2GetRealOutputDerivatives");
 }
 
