@@ -195,3 +195,39 @@ def test_against_mujoco(arm):
         np.testing.assert_allclose(_np(model.bias(q, dq)).ravel(), d.qfrc_bias, atol=TOL_PIN, rtol=0)
         np.testing.assert_allclose(_np(model.fk(q)).ravel(), d.site_xpos[site][:2], atol=TOL_PIN, rtol=0)
         np.testing.assert_allclose(_np(model.J(q)), jacp[:2], atol=TOL_PIN, rtol=0)
+
+
+def test_angle_trig_is_the_cos_and_sin_of_the_sums():
+    # the addition formulas chained against numpy's cos and sin of the sum itself, at seeded angles up
+    # to 3 turns: 1e-14 absolute leaves a few ulps for each of the chain's up to 4 products
+    from hic_sym.arm.model import AngleTrig
+
+    rng = np.random.default_rng(39)
+    psi = ca.SX.sym("psi", 5)
+    t = AngleTrig(psi)
+    pairs = [(i, j) for i in range(5) for j in range(i, 5)]
+    f = ca.Function("f", [psi], [ca.vertcat(*[ca.vertcat(*t.of(i, j)) for i, j in pairs])])
+    for _ in range(20):
+        v = rng.uniform(-6 * np.pi, 6 * np.pi, 5)
+        got = np.array(f(v)).ravel()
+        want = np.concatenate([[np.cos(v[i:j + 1].sum()), np.sin(v[i:j + 1].sum())] for i, j in pairs])
+        np.testing.assert_allclose(got, want, rtol=0, atol=1e-14)
+    with pytest.raises(ValueError, match="i <= j"):
+        t.of(3, 2)
+    with pytest.raises(ValueError, match="i <= j"):
+        t.of(0, 5)
+
+
+def test_the_tick_calls_sin_and_cos_once_per_joint():
+    # issue 39: the sines and cosines of the links' absolute angles and of their differences come from
+    # the joint angles' by the addition formulas, shared by the model and the tasks (cse): the generated
+    # tick, double and float32, calls each n = 3 times a tick (6 of each before)
+    import re
+    from pathlib import Path
+
+    gen = Path(__file__).parents[1] / "generated"
+    body = (gen / "hic_tick.c").read_text()
+    assert len(re.findall(r"\bsin\(", body)) == 3 and len(re.findall(r"\bcos\(", body)) == 3
+    f32 = (gen / "hic_tick_f32.c").read_text()
+    calls = [line for line in f32.splitlines() if re.search(r"=hic_(sin|cos)f\(", line)]
+    assert len(calls) == 6 and sum("hic_sinf" in c for c in calls) == 3

@@ -24,7 +24,7 @@ TOOLS = target.missing_tools()
 # HIC_SYM_REQUIRE_TARGET=1 (CI, where it installed it): there a missing tool is a failure
 REQUIRE_TARGET = os.environ.get("HIC_SYM_REQUIRE_TARGET") == "1"
 needs_tools = pytest.mark.skipif(TOOLS is not None and not REQUIRE_TARGET, reason=f"no ARM toolchain or QEMU: {TOOLS}")
-ISSUE_23_INSTRUCTIONS = 4200  # issue 23's bar on the worst tick over the PIL run
+ISSUE_38_INSTRUCTIONS = 3900  # issue 38's bar on the worst tick over the PIL run (issue 23's was 4200)
 
 
 @pytest.fixture(scope="module")
@@ -84,8 +84,10 @@ def test_float32_target_against_double_host(report):
 
 @needs_tools
 def test_instructions_and_stack_over_the_whole_run(report):
-    """Every tick's instructions (not a sample); the worst within issue 23's 4200 (measured 3382 tank
-    off, 3389 on: fminf, fmaxf, sinf and cosf of the float32 tick are its own, inline). The stack's
+    """Every tick's instructions (not a sample); the worst within issue 38's 3900 with the supervisor on
+    (measured 3767 tank off, 3774 on: fminf, fmaxf, sinf and cosf of the float32 tick are its own,
+    inline, and the sines and cosines are the joint angles' alone, the rest by the addition formulas,
+    ``arm.model.AngleTrig``; 4170 before those). The stack's
     high-water mark, painted, within issue 23's 1 KiB, and within a few words of the frame
     -fstack-usage gives (the painting sees the bytes written; the frame's size may include words the
     tick never writes)."""
@@ -93,7 +95,7 @@ def test_instructions_and_stack_over_the_whole_run(report):
         ins = r.instructions
         print(f"{name}: instructions min {ins.min():.0f} median {np.median(ins):.0f} max {ins.max():.0f}; {r.end}")
         assert ins.size == 4001 and 0 < ins.min() <= np.median(ins) <= ins.max()
-        assert ins.max() <= ISSUE_23_INSTRUCTIONS
+        assert ins.max() <= ISSUE_38_INSTRUCTIONS
         assert report.facts.stack - 16 <= r.end.stack_from_call < r.end.stack_from_top <= 1024
 
 

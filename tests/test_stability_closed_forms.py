@@ -194,3 +194,36 @@ def test_bad_inputs_name_the_field(fn, args, field):
 def test_bad_substeps():
     with pytest.raises(ValueError, match="^substeps must"):
         impedance_1dof_map(1.0, 0.0, 1.0, 0.0, T, 0, substeps=0)
+
+
+@pytest.mark.parametrize("B_y, f_c, K_e", [(70.0, 100.0, 1e4), (40.0, 100.0, 1e4), (120.0, 100.0, 1e4),
+                                           (70.0, 50.0, 1e4), (70.0, 100.0, 3e4), (40.0, 100.0, 3e3)])
+def test_force_lag_is_the_nominal_force_metric(B_y, f_c, K_e):
+    # the README's range-tuned gains on the device tick, the force axis' damping, the force filter and the
+    # wall varied: the force metric (from 0.5 s, no noise) against the lag's closed form. 8 %: the closed
+    # form drops the contact mode's inertia and the tick's half-period hold; measured 0.94-1.06 of it
+    from pathlib import Path
+
+    import hic_sym
+    from hic_sym.studies.analysis import rms_force_error
+    from hic_sym.studies.closed_forms import force_lag_rms
+    from hic_sym.studies.tuning import load_overrides
+
+    g = load_overrides(Path(__file__).parents[1] / "examples" / "hic_range_tuned_gains.json")
+    g["B_d"] = [g["B_d"][0], B_y]
+    r = hic_sym.simulate("hic", True, sampling="tick", f_c=f_c, K_e=K_e, **g)
+    assert r.diverged is None and not (r.fault.astype(int) & 1).any()
+    assert rms_force_error(r) == pytest.approx(force_lag_rms(B_y, K_e, f_c, 5.0, math.pi / 2), rel=0.08)
+
+
+def test_max_force_damping_inverts_the_lag_and_names_bad_input():
+    from hic_sym.studies.closed_forms import force_lag_rms, max_force_damping
+
+    B = max_force_damping(0.03, 1e4, 100.0, 5.0, math.pi / 2)
+    assert B == pytest.approx(38.1, abs=0.05)  # the nominal bar of 0.03 N on the paper's wall: B_d,y <= 38 N s/m
+    assert force_lag_rms(B, 1e4, 100.0, 5.0, math.pi / 2) == pytest.approx(0.03, rel=1e-12)
+    assert max_force_damping(0.03, 1e4, 20.0, 5.0, math.pi / 2) < 0  # a 20 Hz filter's lag alone is 0.044 N
+    with pytest.raises(ValueError, match="K_e"):
+        force_lag_rms(70.0, -1e4, 100.0, 5.0, 1.0)
+    with pytest.raises(ValueError, match="f_c"):
+        max_force_damping(0.03, 1e4, float("nan"), 5.0, 1.0)

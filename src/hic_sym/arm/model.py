@@ -49,7 +49,7 @@ import numpy as np
 
 from hic_sym.arm.params import FRICTION_EPS, ArmParams
 
-__all__ = ["ArmModel", "arm_model", "inertial_vector", "spd_solve"]
+__all__ = ["ArmModel", "AngleTrig", "arm_model", "inertial_vector", "spd_solve"]
 
 
 def _suffix_sums(terms: list) -> list:
@@ -95,6 +95,51 @@ def spd_solve(A: ca.SX, b: ca.SX) -> ca.SX:
             xi = xi - L[k][i] * x[k]
         x[i] = xi
     return ca.vertcat(*x)
+
+
+class AngleTrig:
+    """cos and sin of sums of consecutive joint angles, psi_i + ... + psi_j, from the 2 n cos and
+    sin of the angles alone by the addition formulas: cos(a + b) = cos a cos b - sin a sin b,
+    sin(a + b) = sin a cos b + cos a sin b, chained left to right.
+
+    Why: every trigonometric term of a planar chain is of such a sum (the links' absolute angles
+    theta_a = psi_0 + ... + psi_a, their differences theta_a - theta_b = psi_(b+1) + ... + psi_a), so
+    the generated code calls libm's sin and cos n times each instead of once per distinct sum (a
+    3-joint arm: 6 calls instead of 12 in the tick). The same chain built twice from the same angles
+    is the same graph, so CasADi's ``cse`` shares it between the model and the tasks.
+
+    Parameters
+    ----------
+    psi
+        the joint angles (rad): a CasADi SX column or a sequence of SX scalars.
+    """
+
+    def __init__(self, psi):
+        n = psi.numel() if hasattr(psi, "numel") else len(psi)
+        self._c = [ca.cos(psi[i]) for i in range(n)]
+        self._s = [ca.sin(psi[i]) for i in range(n)]
+        self._sums = {}
+
+    def of(self, i: int, j: int):
+        """(cos, sin) of psi_i + ... + psi_j, i <= j (0-based, inclusive)."""
+        if not 0 <= i <= j < len(self._c):
+            raise ValueError(f"AngleTrig.of: need 0 <= i <= j < {len(self._c)}, got i={i!r}, j={j!r}")
+        if (i, j) not in self._sums:
+            if i == j:
+                self._sums[i, j] = (self._c[i], self._s[i])
+            else:
+                c, s = self.of(i, j - 1)
+                cj, sj = self._c[j], self._s[j]
+                self._sums[i, j] = (c * cj - s * sj, s * cj + c * sj)
+        return self._sums[i, j]
+
+    def cos(self, i: int, j: int):
+        """cos(psi_i + ... + psi_j)."""
+        return self.of(i, j)[0]
+
+    def sin(self, i: int, j: int):
+        """sin(psi_i + ... + psi_j)."""
+        return self.of(i, j)[1]
 
 
 class ArmModel:
@@ -145,7 +190,9 @@ class ArmModel:
 
         psi = signed(q) + ca.DM(off) if any(off) else signed(q)
         dpsi = signed(dq)
-        theta = [ca.sum1(psi[: i + 1]) for i in range(n)]
+        trig = AngleTrig(psi)  # cos, sin of theta_a = psi_0 + ... + psi_a: trig.of(0, a)
+        ct = [trig.cos(0, a) for a in range(n)]
+        st = [trig.sin(0, a) for a in range(n)]
         dtheta = [ca.sum1(dpsi[: i + 1]) for i in range(n)]
         cy = params.com_y  # the centres of mass off the links' lines (numbers, not symbols)
 
@@ -166,13 +213,13 @@ class ArmModel:
         Pc, Ps = {}, {}
         for a in range(n):
             for b in range(a):
-                rel = ca.sum1(psi[b + 1 : a + 1])
-                Pc[a, b] = Pc[b, a] = D[a][b] * ca.cos(rel)
-                Ps[a, b] = D[a][b] * ca.sin(rel)
+                c_rel, s_rel = trig.of(b + 1, a)  # theta_a - theta_b = psi_(b+1) + ... + psi_a
+                Pc[a, b] = Pc[b, a] = D[a][b] * c_rel
+                Ps[a, b] = D[a][b] * s_rel
                 if cy[a]:
                     Di = m[a] * cy[a] * l[b]
-                    Pc[a, b] = Pc[b, a] = Pc[a, b] - Di * ca.sin(rel)
-                    Ps[a, b] = Ps[a, b] + Di * ca.cos(rel)
+                    Pc[a, b] = Pc[b, a] = Pc[a, b] - Di * s_rel
+                    Ps[a, b] = Ps[a, b] + Di * c_rel
                 Ps[b, a] = -Ps[a, b]
         w2 = [dtheta[a] ** 2 for a in range(n)]
         T = 0.5 * sum((D[a][a] + inertia[a]) * w2[a] for a in range(n))
@@ -184,9 +231,9 @@ class ArmModel:
         V = 0
         if params.gravity != 0.0:
             for k in range(n):
-                y_k = sum(l[a] * ca.sin(theta[a]) for a in range(k)) + c[k] * ca.sin(theta[k])
+                y_k = sum(l[a] * st[a] for a in range(k)) + c[k] * st[k]
                 if cy[k]:
-                    y_k = y_k + cy[k] * ca.cos(theta[k])
+                    y_k = y_k + cy[k] * ct[k]
                 V += m[k] * params.gravity * y_k
 
         # M, the Hessian of T in dq, written out: M = L^T M_theta L, M_ij = sum_{a >= i, b >= j}
@@ -212,8 +259,8 @@ class ArmModel:
         G = ca.gradient(V, q) if params.gravity != 0.0 else ca.SX.zeros(n, 1)
 
         # closed forms (module docstring): the hand, J, dJ/dt dq from u_a, v_a = l_a (cos, sin) theta_a
-        u = [l[a] * ca.cos(theta[a]) for a in range(n)]
-        v = [l[a] * ca.sin(theta[a]) for a in range(n)]
+        u = [l[a] * ct[a] for a in range(n)]
+        v = [l[a] * st[a] for a in range(n)]
         su, sv = _suffix_sums(u), _suffix_sums(v)  # column i of J is the sum over links a >= i
         x = ca.vertcat(su[0], sv[0]) + ca.DM(params.base) if any(params.base) else ca.vertcat(su[0], sv[0])
         J = ca.vertcat(ca.horzcat(*[-sv[i] if sgn[i] == 1 else sv[i] for i in range(n)]),
@@ -227,9 +274,9 @@ class ArmModel:
         ddtheta = [ca.sum1(ddpsi[: i + 1]) for i in range(n)]
         if params.gravity != 0.0:
             # dV/dtheta_a = g cos(theta_a) (m_a c_a + l_a sum_{k > a} m_k) - g m_a com_y_a sin(theta_a)
-            G_theta = [params.gravity * (m[a] * c[a] + l[a] * sum(m[k] for k in range(a + 1, n))) * ca.cos(theta[a])
+            G_theta = [params.gravity * (m[a] * c[a] + l[a] * sum(m[k] for k in range(a + 1, n))) * ct[a]
                        for a in range(n)]
-            G_theta = [G_theta[a] - params.gravity * m[a] * cy[a] * ca.sin(theta[a]) if cy[a] else G_theta[a]
+            G_theta = [G_theta[a] - params.gravity * m[a] * cy[a] * st[a] if cy[a] else G_theta[a]
                        for a in range(n)]
         else:
             G_theta = [0.0] * n

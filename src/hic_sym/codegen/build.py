@@ -28,13 +28,11 @@ import os
 import re
 import tempfile
 import warnings
-from dataclasses import dataclass, field
 from pathlib import Path
 
 import casadi as ca
 
 from hic_sym.arm.model import ArmModel
-from hic_sym.arm.params import ArmParams
 from hic_sym.codegen.compiler import (
     DEFAULT_CFLAGS,
     FIXED_CFLAGS,
@@ -45,14 +43,14 @@ from hic_sym.codegen.compiler import (
     sha256_hex,
     user_cflags,
 )
+from hic_sym.codegen.config import BuildConfig
 from hic_sym.codegen.float32 import to_float32
 from hic_sym.control.gain_spec import GAIN_NAMES, INTERFACE_VERSION
-from hic_sym.control.gains import ControllerGains
 from hic_sym.control.law import build_controller
 from hic_sym.control.tick import build_tick
 from hic_sym.errors import BuildError, FallbackWarning, HicSymWarning, StaleBuildWarning
 from hic_sym.progress import note
-from hic_sym.sim.closed_loop import LOG_NAMES, build_closed_loop, build_horizon, check_logs
+from hic_sym.sim.closed_loop import build_closed_loop, build_horizon
 from hic_sym.sim.device_horizon import build_device_horizon
 from hic_sym.sim.plant import build_plant_step
 
@@ -68,56 +66,6 @@ _GRAPH_MODULES = ("layout", "control/ranges", "control/gain_spec", "arm/params",
                   "sim/references", "sim/plant", "sim/closed_loop", "sim/device_horizon",
                   "codegen/build", "codegen/float32")
 FLOAT32_UNITS = ("hic_tick",)  # also written as <unit>_f32.c / .h, casadi_real = float
-
-
-@dataclass(frozen=True)
-class BuildConfig:
-    """What the generated code is specialised to.
-
-    Attributes
-    ----------
-    ctrl
-        the controller's arm model.
-    plant
-        the simulated plant's arm (None: the controller's).
-    N
-        number of steps of the full-horizon Function (T = N h; h is a run-time input).
-    uncertain_plant
-        the plant's masses, centres of mass and inertias are an input.
-    sampling
-        "stage" (the controller at every RK4 stage) or "zoh" (once per step, held).
-    logs
-        the logs the closed loop computes (``sim.closed_loop.LOG_NAMES`` order; default all).
-    """
-
-    ctrl: ArmParams = field(default_factory=ArmParams.paper)
-    plant: ArmParams | None = None
-    N: int = 4000
-    uncertain_plant: bool = False
-    sampling: str = "stage"
-    logs: tuple[str, ...] = LOG_NAMES
-
-    def __post_init__(self) -> None:
-        if not isinstance(self.N, int) or self.N < 1:
-            raise ValueError(f"N must be a positive whole number of steps, got {self.N!r}")
-        object.__setattr__(self, "logs", check_logs(self.logs))
-        if self.plant == self.ctrl:
-            object.__setattr__(self, "plant", None)
-
-    @property
-    def is_default(self) -> bool:
-        return self == BuildConfig()
-
-    def describe(self) -> dict:
-        return {
-            "ctrl": self.ctrl.as_dict(),
-            "plant": None if self.plant is None else self.plant.as_dict(),
-            "N": self.N,
-            "uncertain_plant": self.uncertain_plant,
-            "sampling": self.sampling,
-            **({} if self.logs == LOG_NAMES else {"logs": list(self.logs)}),
-            "gains_default": ControllerGains.for_arm(self.ctrl).__dict__,
-        }
 
 
 def _digest(payload: dict, modules: tuple[str, ...] = ()) -> str:

@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import casadi as ca
 
+from hic_sym.arm.model import AngleTrig
 from hic_sym.arm.params import ArmParams
 
 __all__ = ["jla_cost_expr", "null_vector_expr", "null_terms", "null_basis_expr", "additional_task_expr"]
@@ -42,7 +43,8 @@ def null_vector_expr(params: ArmParams, q):
 def null_terms(params: ArmParams, q):
     """A s3, B s23, C s2 with A = l2 l3, B = l1 l3, C = l1 l2: the products N_e, z, J_c and w share."""
     l1, l2, l3 = params.lengths
-    return l2 * l3 * ca.sin(q[2]), l1 * l3 * ca.sin(q[1] + q[2]), l1 * l2 * ca.sin(q[1])
+    t = AngleTrig(q)  # the model's chains of the same angles: cse shares their sin and cos
+    return l2 * l3 * t.sin(2, 2), l1 * l3 * t.sin(1, 2), l1 * l2 * t.sin(1, 1)
 
 
 def null_basis_expr(params: ArmParams, q, J, closed_form: bool = True):
@@ -111,7 +113,8 @@ def additional_task_expr(params: ArmParams, q, dq, J, closed_form: bool = True):
     k = [2.0 / (n * r ** 2) for r in rng]  # grad Phi = k (q - mid)
     g1, g2, g3 = (k[i] * (q[i] - mid[i]) for i in range(3))
     u, v = g1 - g2, g3 - g2
-    Ac3, Bc23, Cc2 = A * ca.cos(q[2]), B * ca.cos(q[1] + q[2]), C * ca.cos(q[1])
+    t = AngleTrig(q)
+    Ac3, Bc23, Cc2 = A * t.cos(2, 2), B * t.cos(1, 2), C * t.cos(1, 1)
     z = As3 * u + Bs23 * v + Cs2 * g3
     Bc23v = Bc23 * v
     J_c = ca.horzcat(k[0] * As3, Bc23v + Cc2 * g3 - k[1] * (As3 + Bs23), Ac3 * u + Bc23v + k[2] * (Bs23 + Cs2))

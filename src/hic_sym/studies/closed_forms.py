@@ -12,7 +12,9 @@ by hand: a mass m (kg) with physical damping b (N s/m), ``m x'' + b x' = u``, u 
 - ``jury_stable``: the Jury (Schur-Cohn) test of a polynomial, without computing its roots;
 - ``impedance_1dof_map``: the same loop as a CasADi one-step map built the way the device loop is (RK4
   substeps with the input held, a delay buffer in the state), the input ``radius_of`` takes;
-- ``colgate_passive``: the Colgate-Schenkel sufficient condition for the sampled wall's passivity.
+- ``colgate_passive``: the Colgate-Schenkel sufficient condition for the sampled wall's passivity;
+- ``force_lag_rms``: the force-controlled axis' lag behind a slow sinusoidal force reference on a wall,
+  the floor of the force metric on a noiseless nominal run.
 
 Two derivations that share nothing but the physics (the polynomial's roots and the map's eigenvalues, the
 Jury recursion and the eigenvalues' moduli) must agree; ``tests/test_stability_closed_forms.py`` checks it.
@@ -29,7 +31,8 @@ import numpy as np
 
 from hic_sym.arm.params import finite_number
 
-__all__ = ["jury_stable", "zoh_mass_matrices", "characteristic_polynomial", "impedance_1dof_map", "colgate_passive"]
+__all__ = ["jury_stable", "zoh_mass_matrices", "characteristic_polynomial", "impedance_1dof_map", "colgate_passive",
+           "force_lag_rms", "max_force_damping"]
 
 MAX_DELAY = 3  # whole steps of measurement delay the loop's closed forms are written for
 
@@ -198,3 +201,50 @@ def colgate_passive(b, K, B, T) -> bool:
     """
     b, K, B, T = _bounded("b", b, False), _bounded("K", K, False), finite_number("B", B), _bounded("T", T, True)
     return b > K * T / 2 + abs(B)
+
+
+def force_lag_rms(B_d, K_e, f_c, amplitude, omega) -> float:
+    """The RMS force error (N) of the force-controlled axis following F_d = F_0 + A sin(omega t) on a
+    wall of stiffness K_e, once the landing has settled and without noise: (B_d / K_e + tau_f) omega A
+    / sqrt(2), tau_f = 1 / (2 pi f_c) the tick's force filter's time constant.
+
+    Why: on that axis the law is M_d y'' + B_d y' = F_d - F_f. Slow against the contact mode, the
+    inertia drops out and the wall's force follows F_e = F_d - B_d y' with y' = -F_e' / K_e, a lag of
+    B_d / K_e; the first-order filter's F_f lags F_e by tau_f on top. Both are delays of a sinusoid,
+    small against its period, so the error's amplitude is their sum times omega A. On the paper's
+    scenario (A = 5 N, omega = pi / 2 rad/s) it is within 6 % of the simulated metric on the device
+    tick (tests/test_stability_closed_forms.py).
+
+    Parameters
+    ----------
+    B_d
+        the target damping on the force-controlled axis (N s/m, >= 0).
+    K_e
+        the wall's stiffness (N/m, > 0).
+    f_c
+        the force filter's cutoff (Hz, > 0).
+    amplitude
+        A, the force reference's sinusoidal amplitude (N, >= 0).
+    omega
+        its angular frequency (rad/s, >= 0).
+    """
+    B_d, K_e, f_c = _bounded("B_d", B_d, False), _bounded("K_e", K_e, True), _bounded("f_c", f_c, True)
+    A, w = _bounded("amplitude", amplitude, False), _bounded("omega", omega, False)
+    return (B_d / K_e + 1.0 / (2.0 * math.pi * f_c)) * w * A / math.sqrt(2.0)
+
+
+def max_force_damping(rms, K_e, f_c, amplitude, omega) -> float:
+    """The largest target damping B_d (N s/m) on the force-controlled axis whose lag ``force_lag_rms``
+    stays within ``rms`` (N) on a wall of stiffness K_e: K_e (rms sqrt(2) / (omega A) - tau_f), negative
+    where the force filter's lag alone exceeds it (no damping does).
+
+    Parameters
+    ----------
+    rms
+        the force metric asked for (N, > 0).
+    K_e, f_c, amplitude, omega
+        as for ``force_lag_rms`` (N/m, Hz, N, rad/s; amplitude and omega > 0 here).
+    """
+    rms, K_e, f_c = _bounded("rms", rms, True), _bounded("K_e", K_e, True), _bounded("f_c", f_c, True)
+    A, w = _bounded("amplitude", amplitude, True), _bounded("omega", omega, True)
+    return K_e * (rms * math.sqrt(2.0) / (w * A) - 1.0 / (2.0 * math.pi * f_c))

@@ -28,7 +28,7 @@ CLOCK_HZ = 168e6  # an STM32F4's Cortex-M4F at its top clock
 PERIOD_S = 1e-3  # the tick's period (1 kHz)
 # the target's bars (docs/verification.md): the worst tick (instructions), the stack high-water mark (bytes), float32 on
 # the target against float32 on the host (N m), against double on the host: the hand (m) and the force (N)
-BARS = {"instructions": 4200, "stack": 1024, "tau_same_precision": 1e-6, "hand": 0.05e-3, "force": 0.05}
+BARS = {"instructions": 3900, "stack": 1024, "tau_same_precision": 1e-6, "hand": 0.05e-3, "force": 0.05}
 
 
 @dataclass(frozen=True)

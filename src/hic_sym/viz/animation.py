@@ -67,22 +67,44 @@ def _show_wall(arts: list, gone: bool) -> None:
         art.set_linestyle(":" if gone else "-")
 
 
+def _title(r: SimResult, title: str | None, caption: str | None) -> str:
+    """The figure's title: ``title`` (default the scenario's label), then ``caption`` and a diverged
+    run's reason on a second line."""
+    head = title if title is not None else r.scenario.label
+    sub = caption if caption is not None else ""
+    if r.diverged:
+        sub = (sub + "; " if sub else "") + f"DIVERGED: {r.diverged}"
+    return head + ("\n" + sub if sub else "")
+
+
+def _view(r: SimResult, idx, reach: float):
+    """The axes' lower and upper corners (m): every frame's joints and the desired path, 8 % of the
+    reach around them (non-finite points dropped)."""
+    every = np.vstack([r.params.joint_points(r.q[i]) for i in idx] + [r.x_d])
+    every = every[np.all(np.isfinite(every), axis=1)]
+    return every.min(axis=0) - 0.08 * reach, every.max(axis=0) + 0.08 * reach
+
+
 def animate(r: SimResult, fps: float = 25.0, speed: float = 1.0, force_scale: float | None = None,
             title: str | None = None, caption: str | None = None, dpi: float = 80.0, figsize=(6.4, 4.6)):
     """A ``FuncAnimation`` of the run ``r``.
 
     Parameters
     ----------
+    r
+        the run (``SimResult``).
     fps
         frames a second of animation (> 0).
     speed
         seconds of the run a second of animation (1 = real time).
     force_scale
-        arrow length per newton (m/N); None (default): the reach / ``FORCE_REACH_N``
-        (0.002 m/N on the paper's arm, 30 N as 6 cm).
+        arrow length per newton (m/N); None: the reach / ``FORCE_REACH_N`` (30 N as 6 cm here).
     title
-        the figure's title (default: the scenario's label); caption: a second line (for
-        example the gains, ``plots.gains_caption``); a diverged run's reason is appended to it.
+        the figure's title (default: the scenario's label).
+    caption
+        a second line (e.g. ``plots.gains_caption``); a diverged run's reason is appended to it.
+    dpi, figsize
+        the figure's resolution (dots per inch, > 0) and size (inches), as matplotlib's.
     """
     import matplotlib.pyplot as plt
     from matplotlib.animation import FuncAnimation
@@ -98,18 +120,11 @@ def animate(r: SimResult, fps: float = 25.0, speed: float = 1.0, force_scale: fl
     q_lo, q_hi = np.asarray(p.q_min), np.asarray(p.q_max)
     idx = _frames(r.t, fps, speed)
     crossings, through = wall_crossings(r)
-    every = np.vstack([p.joint_points(r.q[i]) for i in idx] + [r.x_d])
-    every = every[np.all(np.isfinite(every), axis=1)]
-    lo, hi = every.min(axis=0) - 0.08 * reach, every.max(axis=0) + 0.08 * reach
-
+    lo, hi = _view(r, idx, reach)
     fig, ax = plt.subplots(figsize=figsize, dpi=dpi, constrained_layout=True)
     ax.set(xlim=(lo[0], hi[0]), ylim=(lo[1], hi[1]), aspect="equal", xlabel="x (m)", ylabel="y (m)")
     ax.grid(alpha=0.3)
-    head = title if title is not None else r.scenario.label
-    sub = caption if caption is not None else ""
-    if r.diverged:
-        sub = (sub + "; " if sub else "") + f"DIVERGED: {r.diverged}"
-    ax.set_title(head + ("\n" + sub if sub else ""), fontsize=8)
+    ax.set_title(_title(r, title, caption), fontsize=8)
     wall = r.scenario.wall
     wall_art = _wall_artists(ax, wall)
     ax.plot(r.x_d[:, 0], r.x_d[:, 1], "k--", lw=0.8, label="desired path")
