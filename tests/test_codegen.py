@@ -199,7 +199,8 @@ def test_no_compiler_falls_back_to_interpreted(scratch_generated, monkeypatch):
 
 def test_cflags_override(monkeypatch):
     monkeypatch.setenv("HIC_SYM_CFLAGS", "-O1 -g")
-    assert codegen.cflags() == ["-O1", "-g", "-std=c99", "-fPIC", "-shared", "-fvisibility=hidden", "-DGCC_HASCLASSVISIBILITY"]
+    assert codegen.cflags() == ["-O1", "-g", "-std=c99", "-ffp-contract=off", "-fPIC", "-shared", "-fvisibility=hidden",
+                                "-DGCC_HASCLASSVISIBILITY"]
 
 
 def test_interpreted_horizon_is_one_function():
@@ -323,3 +324,39 @@ def test_docs_c_interfaces_are_the_generated_ones():
         ins, outs = c_interface(fn)
         assert f"`{ins}`" in page and f"`{outs}`" in page, f"docs/simulate.md's {fn.name()} interface is stale"
 
+
+
+def test_native_flags_keep_every_bit(tmp_path):
+    """The libraries compiled here take -march=native (``codegen.compiler.native_flags``): other
+    instructions, the same arithmetic. The closed loop's 4000 steps of the HIC scenario compiled with
+    the fixed flags and -O3 alone, and with -march=native added, agree to the last bit in every output
+    (C99 and -ffp-contract=off: no fused multiply-adds; nothing allows reassociation)."""
+    from hic_sym.codegen.compiler import FIXED_CFLAGS, compile_unit, native_flags
+    from hic_sym.sim.runs import prepare
+
+    if not native_flags():
+        pytest.skip(f"{codegen.compiler()!r} does not take -march=native here")
+    src = codegen.generated_dir() / "hic_closed_loop.c"
+    portable, native = tmp_path / "portable.so", tmp_path / "native.so"
+    compile_unit(src, portable, ["-O3", *FIXED_CFLAGS])
+    compile_unit(src, native, ["-O3", "-march=native", *FIXED_CFLAGS])
+    assert json.loads(native.with_suffix(".json").read_text())["march"]  # the stamp names the instruction set
+    fa, fb = ca.external("hic_horizon", str(portable)), ca.external("hic_horizon", str(native))
+    args = {}  # the run's inputs, the noise (steps x 2 in the runtime's layout) as the Function's 2 x steps
+    for k, v in prepare("hic", True, {}).args.items():
+        v = np.asarray(v, dtype=float)
+        args[k] = v.T if v.ndim == 2 and v.shape == fa.size_in(k)[::-1] else v
+    a, b = fa.call(args), fb.call(args)
+    for k in a:
+        assert np.array_equal(np.asarray(a[k]), np.asarray(b[k])), k
+    assert np.isfinite(np.asarray(a["s"])).all()
+
+
+def test_native_flags_are_the_default_and_hic_sym_cflags_overrides_them(monkeypatch):
+    from hic_sym.codegen.compiler import native_flags
+
+    monkeypatch.delenv("HIC_SYM_CFLAGS", raising=False)
+    flags = codegen.cflags()
+    assert flags[0] == "-O3" and flags[1:1 + len(native_flags())] == native_flags()
+    monkeypatch.setenv("HIC_SYM_CFLAGS", "-O3")
+    assert native_flags() == [] and "-march=native" not in codegen.cflags()  # portable libraries
