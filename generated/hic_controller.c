@@ -1123,4 +1123,4 @@ CASADI_SYMBOL_EXPORT int hic_controller_work_bytes(casadi_int *sz_arg, casadi_in
 
 /* hic_sym: SHA-256 of the inputs these sources were generated from */
 CASADI_SYMBOL_EXPORT const char* hic_controller_source_hash(void);
-const char* hic_controller_source_hash(void) { return "5fc0a4df73d45d4417fdc607ba26ed84a5f0f94bb587066bd92f6dd4a0762b4d"; }
+const char* hic_controller_source_hash(void) { return "8982cfe72263207e6152556984a9db6bfe81c32cdd99cfbbb2449576d3f2f1b0"; }

@@ -2,6 +2,7 @@
 and the loader's handling of stale, tampered or uncompilable code."""
 
 import json
+import re
 import shutil
 import subprocess
 from pathlib import Path
@@ -326,21 +327,22 @@ def test_docs_c_interfaces_are_the_generated_ones():
 
 
 
-def test_native_flags_keep_every_bit(tmp_path):
-    """The libraries compiled here take -march=native (``codegen.compiler.native_flags``): other
+
+def test_march_native_keeps_every_bit(tmp_path):
+    """A user may build the libraries for the machine (HIC_SYM_CFLAGS="-O3 -march=native"): other
     instructions, the same arithmetic. The closed loop's 4000 steps of the HIC scenario compiled with
     the fixed flags and -O3 alone, and with -march=native added, agree to the last bit in every output
-    (C99 and -ffp-contract=off: no fused multiply-adds; nothing allows reassociation)."""
-    from hic_sym.codegen.compiler import FIXED_CFLAGS, compile_unit, native_flags
+    (-ffp-contract=off: no fused multiply-adds; nothing allows reassociation)."""
+    from hic_sym.codegen.compiler import FIXED_CFLAGS, compile_unit
     from hic_sym.sim.runs import prepare
 
-    if not native_flags():
-        pytest.skip(f"{codegen.compiler()!r} does not take -march=native here")
     src = codegen.generated_dir() / "hic_closed_loop.c"
     portable, native = tmp_path / "portable.so", tmp_path / "native.so"
     compile_unit(src, portable, ["-O3", *FIXED_CFLAGS])
-    compile_unit(src, native, ["-O3", "-march=native", *FIXED_CFLAGS])
-    assert json.loads(native.with_suffix(".json").read_text())["march"]  # the stamp names the instruction set
+    try:
+        compile_unit(src, native, ["-O3", "-march=native", *FIXED_CFLAGS])
+    except codegen.BuildError as e:
+        pytest.skip(f"{codegen.compiler()!r} does not take -march=native here: {e}")
     fa, fb = ca.external("hic_horizon", str(portable)), ca.external("hic_horizon", str(native))
     args = {}  # the run's inputs, the noise (steps x 2 in the runtime's layout) as the Function's 2 x steps
     for k, v in prepare("hic", True, {}).args.items():
@@ -352,11 +354,8 @@ def test_native_flags_keep_every_bit(tmp_path):
     assert np.isfinite(np.asarray(a["s"])).all()
 
 
-def test_native_flags_are_the_default_and_hic_sym_cflags_overrides_them(monkeypatch):
-    from hic_sym.codegen.compiler import native_flags
-
-    monkeypatch.delenv("HIC_SYM_CFLAGS", raising=False)
-    flags = codegen.cflags()
-    assert flags[0] == "-O3" and flags[1:1 + len(native_flags())] == native_flags()
-    monkeypatch.setenv("HIC_SYM_CFLAGS", "-O3")
-    assert native_flags() == [] and "-march=native" not in codegen.cflags()  # portable libraries
+@pytest.mark.parametrize("field, value", [("ctrl", "paper"), ("plant", 3), ("N", True), ("N", 0), ("N", 2.5),
+                                          ("uncertain_plant", "yes"), ("sampling", "bogus")])
+def test_build_config_names_a_bad_field(field, value):
+    with pytest.raises(ValueError, match=rf"^{field} must .*got {re.escape(repr(value))}"):
+        codegen.BuildConfig(**{field: value})

@@ -242,8 +242,10 @@ def test_robust_tuning_at_tick_sampling_costs_each_plant_on_the_device_loop():
 
 
 @pytest.mark.parametrize("kw, why", [
-    # a wall too stiff for the step (the step: the logs', below); v_max opened, or the speed limit latches first
-    ({"K_e": 1e8, "E_max": None, "p_max": None, "v_max": 1e9}, "non-finite at step "),
+    # a wall too stiff for the step (the step: the logs', below); v_max opened, or the speed limit latches first.
+    # 1e11 N/m: the state goes non-finite at step 54; at 1e8 and 1e9 the run is chaotic, finite or not by the
+    # last bits (the model's addition formulas took 1e8 from non-finite to finite)
+    ({"K_e": 1e11, "E_max": None, "p_max": None, "v_max": 1e9}, "non-finite at step "),
     ({"E_max": 0.05}, "energy grew by more than E_max = 0.05 J"),  # the arm's energy passes 0.05 J
 ])
 def test_the_device_metrics_diverge_as_the_device_logs_do(kw, why):

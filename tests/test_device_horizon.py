@@ -65,10 +65,11 @@ def test_a_diverging_run_diverges_the_same_way():
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", StepSizeWarning)  # the point of the run
         # (v_max opened: the speed limit would latch the run before its state goes non-finite)
-        a, b = _pair(K_e=1e8, E_max=None, p_max=None, v_max=1e9, raise_on_divergence=False)
+        # (1e11 N/m: non-finite at step 54; 1e8 is chaotic, finite or not by the last bits)
+        a, b = _pair(K_e=1e11, E_max=None, p_max=None, v_max=1e9, raise_on_divergence=False)
         step = re.search(r"non-finite at step (\d+)", a.diverged).group(1)  # the kept run's, raised alike
         with pytest.raises(hic_sym.SimulationError, match=f"non-finite at step {step} "):
-            run("hic", True, K_e=1e8, E_max=None, p_max=None, v_max=1e9)
+            run("hic", True, K_e=1e11, E_max=None, p_max=None, v_max=1e9)
     _assert_same_bits(a, b)
     assert "non-finite" in a.diverged and (a.fault & 1).sum() > 1000 and np.isnan(a.q).any()
 

@@ -258,7 +258,8 @@ def test_unknown_keyword_is_refused(label):
     assert took < REFUSED_WITHIN_S, f"{label}: the unknown keyword {BOGUS!r} was refused only after {took:.1f} s"
 
 
-GOOGLE_TITLE = re.compile(r"\s*(Args|Arguments|Keyword Args|Attributes|Returns|Raises|Yields|Example|Examples|Note|Notes):\s*")
+GOOGLE_TITLE = re.compile(r"\s*(Args|Arguments|Keyword Args|Attributes|Returns|Raises|Yields|Example|Examples|Note|Notes):"
+                          r"(\s*|\s+\S.*)")  # a title alone on its line, or inline before its entries
 
 
 def package_docstrings():
@@ -287,3 +288,37 @@ def test_one_docstring_convention():
 def test_convention_check_catches_a_google_section():
     assert GOOGLE_TITLE.fullmatch("    Args:") and GOOGLE_TITLE.fullmatch("Returns:")
     assert not GOOGLE_TITLE.fullmatch("Parameters") and not GOOGLE_TITLE.fullmatch("    args: the inputs")
+
+
+ENTRY_HEAD = re.compile(r"\*{0,2}[A-Za-z_]\w*(\s*,\s*\*{0,2}[A-Za-z_]\w*)*(\s*\([^)]*\))?(\s+:\s+.*)?")
+ENTRY_TITLES = {"Parameters", "Other Parameters", "Attributes"}
+
+
+def stray_lines(doc: str) -> list[str]:
+    """The lines of a numpydoc Parameters or Attributes section, at the section's indent, that are not an
+    entry's head (``name``, ``a, b``, ``name (unit)``, ``name : type``): prose there reads as entries
+    (numpydoc's sections run to the next title; Sphinx's napoleon makes such a line a parameter)."""
+    lines = doc.splitlines()
+    rule = [i + 1 < len(lines) and re.fullmatch(r"\s*-{3,}\s*", lines[i + 1]) is not None for i in range(len(lines))]
+    bad = []
+    for i, line in enumerate(lines):
+        if rule[i] and line.strip() in ENTRY_TITLES:
+            j = i + 2
+            while j < len(lines) and not rule[j]:
+                entry = lines[j]
+                if entry.strip() and _indent(entry) == _indent(line) and not ENTRY_HEAD.fullmatch(entry.strip()):
+                    bad.append(entry.strip())
+                j += 1
+    return bad
+
+
+def test_numpydoc_sections_hold_only_entries():
+    found = [f"{where}: {line[:70]}" for where, doc in package_docstrings() for line in stray_lines(doc)]
+    assert not found, "prose inside a Parameters/Attributes section (move it above, or under Notes):\n" + "\n".join(found)
+
+
+def test_stray_line_check_catches_prose():
+    doc = "What.\n\nParameters\n----------\nx : float\n    The x.\na, b (m)\n    Two.\n\nRaises ValueError on bad x.\n"
+    assert stray_lines(doc) == ["Raises ValueError on bad x."]
+    assert stray_lines(doc.replace("\nRaises", "\nNotes\n-----\nRaises")) == []
+    assert GOOGLE_TITLE.fullmatch("Attributes: period (s); q0 (rad).")

@@ -39,7 +39,8 @@ def test_the_readme_range_tuning_holds_its_range(range_tuned):
     held = data["robust"]["held_out"]
     assert held["plants"] == 1000 and held["diverged"] == 0  # held-out device runs over the range, another seed
     # nominal on the tick: issue 35's 0.1 mm holds (0.092 measured); its 0.03 N does not (0.047 N measured,
-    # notebook 10: the force bars exclude each other): the bound below is the measured value's, so a worse tuning fails
+    # notebook 10: the force axes that meet it latch over the range): the bound below is the measured
+    # value's, so a worse tuning fails
     assert data["metrics_after"]["tracking_mm"] < 0.1 and data["metrics_after"]["force_err_N"] < 0.05
     # the gains notebook 10 and the docs report (examples/hic_range_tuned_gains.json) are this command's: the
     # search is seeded and deterministic; 1e-6 leaves room for another libm's last bits over 100 iterations

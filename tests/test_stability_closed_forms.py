@@ -196,12 +196,31 @@ def test_bad_substeps():
         impedance_1dof_map(1.0, 0.0, 1.0, 0.0, T, 0, substeps=0)
 
 
-@pytest.mark.parametrize("B_y, f_c, K_e", [(70.0, 100.0, 1e4), (40.0, 100.0, 1e4), (120.0, 100.0, 1e4),
-                                           (70.0, 50.0, 1e4), (70.0, 100.0, 3e4), (40.0, 100.0, 3e3)])
-def test_force_lag_is_the_nominal_force_metric(B_y, f_c, K_e):
-    # the README's range-tuned gains on the device tick, the force axis' damping, the force filter and the
-    # wall varied: the force metric (from 0.5 s, no noise) against the lag's closed form. 8 %: the closed
-    # form drops the contact mode's inertia and the tick's half-period hold; measured 0.94-1.06 of it
+
+def apparent_mass_ratio(r, M_y: float) -> float:
+    """r = M_d,y (J M^-1 J^T)_yy averaged over the run's force window (from 0.5 s, every 10th sample)."""
+    from hic_sym.arm.model import arm_model
+
+    m = arm_model(r.params)
+    qs = r.q[(r.t >= 0.5)][::10]
+    vals = []
+    for q in qs:
+        J, M = np.array(m.J(q)), np.array(m.M(q))
+        vals.append((J @ np.linalg.solve(M, J.T))[1, 1])
+    return M_y * float(np.mean(vals))
+
+
+@pytest.mark.parametrize("M_y, B_y, f_c, K_e", [(2.13, 70.0, 100.0, 1e4), (2.13, 40.0, 100.0, 1e4),
+                                                (2.13, 120.0, 100.0, 1e4), (2.13, 70.0, 50.0, 1e4),
+                                                (2.13, 70.0, 100.0, 3e4), (2.13, 40.0, 100.0, 3e3),
+                                                (8.0, 70.0, 50.0, 1e4), (1.0, 56.0, 100.0, 1e4),
+                                                (1.0, 60.0, 20.0, 1e4), (2.13, 10.0, 20.0, 1e4)])
+def test_force_lag_is_the_nominal_force_metric(M_y, B_y, f_c, K_e):
+    # the README's range-tuned gains on the device tick, the force axis' mass and damping, the force
+    # filter and the wall varied: the force metric (from 0.5 s, no noise) against the lag's closed form
+    # with r averaged along the run. 20 %: the closed form drops the contact mode's inertia, the tick's
+    # sample and hold and r's variation along the path (1.4 to 2.3 at M_d,y = 2.13 kg); the tick measured
+    # 1.00 to 1.19 times it, the most on the stiffest wall, where the lag is shortest
     from pathlib import Path
 
     import hic_sym
@@ -210,20 +229,24 @@ def test_force_lag_is_the_nominal_force_metric(B_y, f_c, K_e):
     from hic_sym.studies.tuning import load_overrides
 
     g = load_overrides(Path(__file__).parents[1] / "examples" / "hic_range_tuned_gains.json")
-    g["B_d"] = [g["B_d"][0], B_y]
+    g["M_d"], g["B_d"] = [g["M_d"][0], M_y], [g["B_d"][0], B_y]
     r = hic_sym.simulate("hic", True, sampling="tick", f_c=f_c, K_e=K_e, **g)
     assert r.diverged is None and not (r.fault.astype(int) & 1).any()
-    assert rms_force_error(r) == pytest.approx(force_lag_rms(B_y, K_e, f_c, 5.0, math.pi / 2), rel=0.08)
+    ratio = apparent_mass_ratio(r, M_y)
+    assert rms_force_error(r) == pytest.approx(force_lag_rms(B_y, K_e, f_c, 5.0, math.pi / 2, ratio), rel=0.20)
 
 
 def test_max_force_damping_inverts_the_lag_and_names_bad_input():
     from hic_sym.studies.closed_forms import force_lag_rms, max_force_damping
 
-    B = max_force_damping(0.03, 1e4, 100.0, 5.0, math.pi / 2)
-    assert B == pytest.approx(38.1, abs=0.05)  # the nominal bar of 0.03 N on the paper's wall: B_d,y <= 38 N s/m
-    assert force_lag_rms(B, 1e4, 100.0, 5.0, math.pi / 2) == pytest.approx(0.03, rel=1e-12)
-    assert max_force_damping(0.03, 1e4, 20.0, 5.0, math.pi / 2) < 0  # a 20 Hz filter's lag alone is 0.044 N
+    B = max_force_damping(0.03, 1e4, 100.0, 5.0, math.pi / 2, 1.8)
+    assert B == pytest.approx(41.3, abs=0.05)  # 0.03 N on the paper's wall at r = 1.8: B_d,y <= 41 N s/m
+    assert force_lag_rms(B, 1e4, 100.0, 5.0, math.pi / 2, 1.8) == pytest.approx(0.03, rel=1e-12)
+    assert max_force_damping(0.03, 1e4, 20.0, 5.0, math.pi / 2, 1.8) < 0  # a 20 Hz filter's lag alone is 0.035 N
+    assert max_force_damping(0.03, 1e4, 20.0, 5.0, math.pi / 2, 1.0) == pytest.approx(54.0, abs=0.05)  # r = 1: none
     with pytest.raises(ValueError, match="K_e"):
-        force_lag_rms(70.0, -1e4, 100.0, 5.0, 1.0)
+        force_lag_rms(70.0, -1e4, 100.0, 5.0, 1.0, 1.0)
+    with pytest.raises(ValueError, match="mass_ratio"):
+        force_lag_rms(70.0, 1e4, 100.0, 5.0, 1.0, -1.0)
     with pytest.raises(ValueError, match="f_c"):
-        max_force_damping(0.03, 1e4, float("nan"), 5.0, 1.0)
+        max_force_damping(0.03, 1e4, float("nan"), 5.0, 1.0, 1.0)

@@ -27,8 +27,8 @@ counts the whole step):
       tau_theta,a = sum_b M_theta,ab ddtheta_b + sum_{b != a} D_ab sin(theta_a - theta_b) w_b^2 + G_theta,a
 
   with M_theta,ab = D_ab cos(theta_a - theta_b), M_theta,aa = I'_a, and tau = L^T tau_theta
-  (virtual work). M ddq + bias by AD (Hessian, and dM/dt dq - dT/dq): 105; this form 65. The bias
-  alone: 60 by AD, 33 here.
+  (virtual work). M ddq + bias by AD (Hessian, and dM/dt dq - dT/dq): 105; this form 68. The bias
+  alone: 60 by AD, 36 here.
 - ``M = L^T M_theta L``, T's Hessian with its constants summed once and its cosines shared with ID:
   35 (36 by AD).
 - T itself is built from those products (the energy: 16 instructions a step as the closed loop's

@@ -6,11 +6,9 @@
 - A SHA-256 of everything that shaped the sources (the arm parameters, the horizon length, the default
   gains, the CasADi version and the package modules that build the graphs) decides whether to
   regenerate. It is written to ``manifest.json`` beside the sources, and into each compiled library.
-- Libraries are compiled with ``$CC`` (default ``cc``) and ``$HIC_SYM_CFLAGS`` (default ``-O3
-  -march=native``, the machine's instruction set, same bits: ``codegen.compiler``), always with
-  ``-std=c99 -ffp-contract=off -fPIC -shared -fvisibility=hidden -DGCC_HASCLASSVISIBILITY``, into ``lib/``
-  beside the sources; a stamp beside each library records the source's SHA-256, the flags and the
-  instruction set. Hidden visibility
+- Libraries are compiled with ``$CC`` (default ``cc``) and ``$HIC_SYM_CFLAGS`` (default ``-O3``), always
+  with ``-std=c99 -ffp-contract=off -fPIC -shared -fvisibility=hidden -DGCC_HASCLASSVISIBILITY``, into
+  ``lib/`` beside the sources; a stamp beside each library records the source's SHA-256 and the flags. Hidden visibility
   keeps CasADi's global helpers off the PLT (13 % of the closed loop; docs/benchmarks.md, "The
   compiler's flags") and ``GCC_HASCLASSVISIBILITY`` exports the ``hic_*`` API only. Nothing changes
   IEEE semantics (no ``-ffast-math``): the safety layer's NaN and infinity checks hold (tests). Every
@@ -43,7 +41,6 @@ from hic_sym.codegen.compiler import (
     compile_unit,
     compiler,
     host_cflags,
-    native_arch,
     sha256_hex,
     user_cflags,
 )
@@ -254,8 +251,6 @@ def _library_reason(unit: str, out_dir: Path) -> str | None:
         return f"stale: {so_path.name} was compiled from another version of {unit}.c"
     if stamp.get("cflags") != cflags():
         return f"stale: {so_path.name} was compiled with flags {stamp.get('cflags')}, now {cflags()}"
-    if "-march=native" in stamp["cflags"] and stamp.get("march") != native_arch():
-        return f"stale: {so_path.name} was compiled for -march={stamp.get('march')}, this machine is {native_arch()}"
     return None
 
 

@@ -5,9 +5,11 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
+import numpy as np
+
 from hic_sym.arm.params import ArmParams
 from hic_sym.control.gains import ControllerGains
-from hic_sym.sim.closed_loop import LOG_NAMES, check_logs
+from hic_sym.sim.closed_loop import LOG_NAMES, SAMPLING, check_logs
 
 __all__ = ["BuildConfig"]
 
@@ -40,8 +42,17 @@ class BuildConfig:
     logs: tuple[str, ...] = LOG_NAMES
 
     def __post_init__(self) -> None:
-        if not isinstance(self.N, int) or self.N < 1:
+        if not isinstance(self.ctrl, ArmParams):
+            raise ValueError(f"ctrl must be an ArmParams, got {self.ctrl!r}")
+        if self.plant is not None and not isinstance(self.plant, ArmParams):
+            raise ValueError(f"plant must be an ArmParams or None, got {self.plant!r}")
+        if isinstance(self.N, bool) or not isinstance(self.N, int) or self.N < 1:
             raise ValueError(f"N must be a positive whole number of steps, got {self.N!r}")
+        if not isinstance(self.uncertain_plant, (bool, int, np.bool_)) or self.uncertain_plant not in (True, False):
+            raise ValueError(f"uncertain_plant must be True or False, got {self.uncertain_plant!r}")
+        object.__setattr__(self, "uncertain_plant", bool(self.uncertain_plant))
+        if self.sampling not in SAMPLING:
+            raise ValueError(f"sampling must be one of {SAMPLING}, got {self.sampling!r}")
         object.__setattr__(self, "logs", check_logs(self.logs))
         if self.plant == self.ctrl:
             object.__setattr__(self, "plant", None)

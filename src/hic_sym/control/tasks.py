@@ -85,7 +85,7 @@ def additional_task_expr(params: ArmParams, q, dq, J, closed_form: bool = True):
 
     For n >= 4 (and with ``closed_form=False``) J_c and dJ_c/dt dq come from CasADi's AD (jacobian,
     then jtimes of J_c dq): 108 instructions after cse for n = 3 on the closed-form N_e (239 on the
-    general basis). For n = 3 they are written out (84, inputs, outputs and constants included):
+    general basis). For n = 3 they are written out (87, inputs, outputs and constants included):
     with g = grad Phi, g_i = k_i (q_i - mid_i), k_i = 2 / (n range_i^2), and
     N_e = (A s3, -B s23 - A s3, C s2 + B s23) (``null_vector_expr``; A = l2 l3, B = l1 l3, C = l1 l2,
     s23 = sin(q2 + q3))::

@@ -40,15 +40,37 @@ __all__ = ["RunMetrics", "metrics_config", "metric_horizon", "metrics_functions"
 class RunMetrics:
     """One run's metrics, reduced in the generated loop (``sim.metrics``), without its logs.
 
-    Attributes: tracking, the tracking metric max |S(x - x_d)| over the run (m; NaN without a
-    position-controlled axis); force_rms, the force metric, RMS |(I - S)(F_e - F_d)| from t_settle (N;
-    NaN without a force-controlled axis); position_rms, RMS |S(x - x_d)| from t_settle (m); excursion,
-    the worst angle beyond a joint limit (deg, 0: none); peak_tau, max |tau_i| (N m); effort_rms, RMS
-    |tau| from t_settle (N m); limits_rms, RMS from t_settle of the norm of the joints' excess beyond
-    their limits (deg, 0: within them); faults, the OR of the fault bits; contact_lost_s, the time out
-    of contact from t_settle (s); contact_losses, how often contact was lost from t_settle; t_settle
-    (s); diverged, why the run diverged (the step and the time; None: it did not); s_end, the state
-    at t = T (rad, rad/s); scenario; backend."""
+    Attributes
+    ----------
+    tracking
+        the tracking metric, max ``|S(x - x_d)|`` over the run (m; NaN without a position-controlled axis).
+    force_rms
+        the force metric, RMS ``|(I - S)(F_e - F_d)|`` from t_settle (N; NaN without a force-controlled axis).
+    position_rms
+        RMS ``|S(x - x_d)|`` from t_settle (m).
+    excursion
+        the worst angle beyond a joint limit (deg, 0: none).
+    peak_tau
+        max ``|tau_i|`` (N m).
+    effort_rms
+        RMS ``|tau|`` from t_settle (N m).
+    limits_rms
+        RMS from t_settle of the norm of the joints' excess beyond their limits (deg, 0: within them).
+    faults
+        the OR of the fault bits.
+    contact_lost_s
+        the time out of contact from t_settle (s).
+    contact_losses
+        how often contact was lost from t_settle.
+    t_settle
+        where the windowed metrics start (s).
+    diverged
+        why the run diverged (the step and the time; None: it did not).
+    s_end
+        the state at t = T (rad, rad/s).
+    scenario, backend
+        the run's scenario and backend.
+    """
 
     tracking: float
     force_rms: float

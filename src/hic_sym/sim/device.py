@@ -54,6 +54,8 @@ class Device:
     q_tol
         the joint sensor's plausibility tolerance (rad, SR-13).
 
+    Notes
+    -----
     The tick parameters (dt to q_tol) are checked as ``control.tick.check_tick_params`` checks them.
     """
 

@@ -62,6 +62,8 @@ def simulate(scenario="hic", jla: bool = True, backend: str = "compiled", on_div
         the contact losses), reduced in the generated loop, instead of its logs (``logs`` must then
         be empty or not given; with ``sampling="tick"`` the device loop's).
 
+    Notes
+    -----
     Raises ValueError for bad arguments, SimulationError if the run diverges (naming the step and
     the time), and warns (StepSizeWarning) before running if h is too large for the wall.
     """
@@ -173,6 +175,8 @@ def simulate_batch(scenario="hic", batch=(), jla: bool = True, backend: str = "c
     t_settle
         with ``metrics``, where the windowed (force) metrics start (s, in [0, T); None: 0.5 s).
 
+    Notes
+    -----
     With ``sampling="tick"`` (in ``common``, for every run) the runs close the loop with the device
     controller (``simulate``'s), its f_c, dtau_max and k_stale overrides like any other: each run one
     call of the compiled ``hic_device_horizon``, or with ``metrics`` the same mapped calls of the
@@ -208,8 +212,14 @@ def simulate_batch(scenario="hic", batch=(), jla: bool = True, backend: str = "c
                                             config.sampling, config.logs)
     if tick or fn.class_name() == "External":
         return _compiled_logs(preps, tick, chunk, progress, int(threads), raise_)
+    return _interpreted_logs(preps, fn, chunk, progress, raise_)
+
+
+def _interpreted_logs(preps: list, fn, chunk: int, show: bool, raise_: bool) -> list:
+    """``simulate_batch``'s runs with their logs through the interpreted horizon ``fn``, mapped over
+    each chunk, serially."""
     results = []
-    for a in _progress(range(0, len(preps), chunk), progress, f"{len(preps)} runs"):
+    for a in _progress(range(0, len(preps), chunk), show, f"{len(preps)} runs"):
         part = preps[a:a + chunk]
         mapped = fn.map(len(part), "serial")
         args = {k: np.hstack([np.reshape(p.args[k], (-1, 1)) if k != "noise" else p.args[k].T for p in part])

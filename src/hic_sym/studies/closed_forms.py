@@ -203,17 +203,22 @@ def colgate_passive(b, K, B, T) -> bool:
     return b > K * T / 2 + abs(B)
 
 
-def force_lag_rms(B_d, K_e, f_c, amplitude, omega) -> float:
+def force_lag_rms(B_d, K_e, f_c, amplitude, omega, mass_ratio) -> float:
     """The RMS force error (N) of the force-controlled axis following F_d = F_0 + A sin(omega t) on a
-    wall of stiffness K_e, once the landing has settled and without noise: (B_d / K_e + tau_f) omega A
-    / sqrt(2), tau_f = 1 / (2 pi f_c) the tick's force filter's time constant.
+    wall of stiffness K_e, once the landing has settled and without noise:
+    |B_d / K_e + (r - 1) tau_f| omega A / sqrt(2), tau_f = 1 / (2 pi f_c) the tick's force filter's time
+    constant and r the ``mass_ratio``.
 
-    Why: on that axis the law is M_d y'' + B_d y' = F_d - F_f. Slow against the contact mode, the
-    inertia drops out and the wall's force follows F_e = F_d - B_d y' with y' = -F_e' / K_e, a lag of
-    B_d / K_e; the first-order filter's F_f lags F_e by tau_f on top. Both are delays of a sinusoid,
-    small against its period, so the error's amplitude is their sum times omega A. On the paper's
-    scenario (A = 5 N, omega = pi / 2 rad/s) it is within 6 % of the simulated metric on the device
-    tick (tests/test_stability_closed_forms.py).
+    Why: on that axis the law commands M_d y'' = F_d - F_f - B_d y' and feeds the filtered force F_f
+    forward through J^T, while the wall pushes with F_e; the arm's task acceleration then carries
+    (J M^-1 J^T)_yy (F_f - F_e) on top, so M_d y'' = F_d - F_f - B_d y' + r (F_f - F_e) with r = M_d
+    (J M^-1 J^T)_yy, the target's mass over the arm's apparent mass along the axis. Slow against the
+    contact mode the inertia drops out; the wall's force moves at |F_e'| = K_e |y'|, and the filter's
+    F_f lags F_e by tau_f, so F_d - F_e = B_d y' + (r - 1) tau_f F_e': the damping's lag B_d / K_e and the
+    filter's (r - 1) tau_f, small against the reference's period, add up to a delay of the sinusoid.
+    With r = 1 the feed-forward cancels the filter's lag; below 1 it offsets the damping's. An
+    approximation: the device tick measured 1.00 to 1.19 times it at ten masses, dampings, filters and
+    walls, r averaged along the run (``tests/test_stability_closed_forms.py``).
 
     Parameters
     ----------
@@ -227,24 +232,28 @@ def force_lag_rms(B_d, K_e, f_c, amplitude, omega) -> float:
         A, the force reference's sinusoidal amplitude (N, >= 0).
     omega
         its angular frequency (rad/s, >= 0).
+    mass_ratio
+        r = M_d (J M^-1 J^T)_yy along the path (>= 0; the paper's arm at M_d,y = 2.13 kg: 1.72 along the HIC path).
     """
     B_d, K_e, f_c = _bounded("B_d", B_d, False), _bounded("K_e", K_e, True), _bounded("f_c", f_c, True)
     A, w = _bounded("amplitude", amplitude, False), _bounded("omega", omega, False)
-    return (B_d / K_e + 1.0 / (2.0 * math.pi * f_c)) * w * A / math.sqrt(2.0)
+    r = _bounded("mass_ratio", mass_ratio, False)
+    return abs(B_d / K_e + (r - 1.0) / (2.0 * math.pi * f_c)) * w * A / math.sqrt(2.0)
 
 
-def max_force_damping(rms, K_e, f_c, amplitude, omega) -> float:
+def max_force_damping(rms, K_e, f_c, amplitude, omega, mass_ratio) -> float:
     """The largest target damping B_d (N s/m) on the force-controlled axis whose lag ``force_lag_rms``
-    stays within ``rms`` (N) on a wall of stiffness K_e: K_e (rms sqrt(2) / (omega A) - tau_f), negative
-    where the force filter's lag alone exceeds it (no damping does).
+    stays within ``rms`` (N) on a wall of stiffness K_e: K_e (rms sqrt(2) / (omega A) - (r - 1) tau_f),
+    negative where the filter's lag alone exceeds it (no damping does).
 
     Parameters
     ----------
     rms
         the force metric asked for (N, > 0).
-    K_e, f_c, amplitude, omega
-        as for ``force_lag_rms`` (N/m, Hz, N, rad/s; amplitude and omega > 0 here).
+    K_e, f_c, amplitude, omega, mass_ratio
+        as for ``force_lag_rms`` (N/m, Hz, N, rad/s, 1; amplitude and omega > 0 here).
     """
     rms, K_e, f_c = _bounded("rms", rms, True), _bounded("K_e", K_e, True), _bounded("f_c", f_c, True)
     A, w = _bounded("amplitude", amplitude, True), _bounded("omega", omega, True)
-    return K_e * (rms * math.sqrt(2.0) / (w * A) - 1.0 / (2.0 * math.pi * f_c))
+    r = _bounded("mass_ratio", mass_ratio, False)
+    return K_e * (rms * math.sqrt(2.0) / (w * A) - (r - 1.0) / (2.0 * math.pi * f_c))

@@ -52,7 +52,15 @@ class FourierTrajectory:
     """q_j(t) = q0_j + sum_l (a_jl sin(l w t) - b_jl cos(l w t)) / (l w), w = 2 pi / period: a
     finite Fourier series per joint, periodic, its velocity sum_l a_jl cos + b_jl sin.
 
-    Attributes: period (s); q0 (n, rad); a, b (n x harmonics, rad/s)."""
+    Attributes
+    ----------
+    period
+        the series' period (s).
+    q0
+        the joints' offsets (n, rad).
+    a, b
+        the sine and cosine coefficients (n x harmonics, rad/s).
+    """
 
     period: float
     q0: tuple[float, ...]
@@ -150,7 +158,9 @@ class Identification:
     fit_rms
         each joint's RMS torque error on the identification log itself (N m, raw torques).
     cutoff
-        the filter's cutoff (Hz); friction, eps: the friction model used.
+        the filter's cutoff (Hz).
+    friction, eps
+        the friction model used.
     """
 
     params: ArmParams

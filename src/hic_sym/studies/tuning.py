@@ -197,6 +197,8 @@ def tune(scenario="hic", jla: bool = True, free=("W_v", "B_d", "K_d", "M_d"), bo
     margin
         the margin 1 - rho the gains must hold over ``env``, in (0, 1) (``DEFAULT_MARGIN``).
 
+    Notes
+    -----
     Progress: one line per IPOPT iteration on stderr (``hic_sym.progress``; off when quiet): the
     cost and the two metrics (with ``robust``, their means over the plants).
 

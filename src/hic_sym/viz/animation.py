@@ -98,11 +98,11 @@ def animate(r: SimResult, fps: float = 25.0, speed: float = 1.0, force_scale: fl
     speed
         seconds of the run a second of animation (1 = real time).
     force_scale
-        arrow length per newton (m/N); None: the reach / ``FORCE_REACH_N`` (30 N as 6 cm here).
+        arrow length per newton (m/N); None: the reach / ``FORCE_REACH_N`` (0.002 m/N on the paper's arm).
     title
         the figure's title (default: the scenario's label).
     caption
-        a second line (e.g. ``plots.gains_caption``); a diverged run's reason is appended to it.
+        a second line (for example the gains, ``plots.gains_caption``); a diverged run's reason is appended.
     dpi, figsize
         the figure's resolution (dots per inch, > 0) and size (inches), as matplotlib's.
     """
