@@ -336,6 +336,7 @@ def test_march_native_keeps_every_bit(tmp_path):
     from hic_sym.codegen.compiler import FIXED_CFLAGS, compile_unit
     from hic_sym.sim.runs import prepare
 
+    assert "-ffp-contract=off" in FIXED_CFLAGS  # gcc's C99 default, not clang's: the bits must not depend on it
     src = codegen.generated_dir() / "hic_closed_loop.c"
     portable, native = tmp_path / "portable.so", tmp_path / "native.so"
     compile_unit(src, portable, ["-O3", *FIXED_CFLAGS])
@@ -359,3 +360,9 @@ def test_march_native_keeps_every_bit(tmp_path):
 def test_build_config_names_a_bad_field(field, value):
     with pytest.raises(ValueError, match=rf"^{field} must .*got {re.escape(repr(value))}"):
         codegen.BuildConfig(**{field: value})
+
+
+def test_build_config_takes_numpy_whole_numbers():
+    # a horizon length computed with numpy (T / h rounded) is a whole number: taken, stored as an int
+    c = codegen.BuildConfig(N=np.int64(10), uncertain_plant=np.bool_(True))
+    assert c.N == 10 and type(c.N) is int and c.uncertain_plant is True

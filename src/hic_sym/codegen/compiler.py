@@ -2,9 +2,10 @@
 optimisation, the fixed ones make a C99 shared library exporting only the ``hic_*`` API), the compiler
 ($CC), one unit compiled with its stamp, and the atomic writes every generated file goes through.
 
-``-ffp-contract=off`` is among the fixed flags: GCC's default in C99 mode, not clang's, it forbids
-fusing a multiply and an add into one rounding, so that every compiler computes the same bits the
-tests and the float32 build's PIL comparison expect."""
+``-ffp-contract=off`` is among the fixed flags of the libraries compiled here: GCC's default in C99
+mode, not clang's, it forbids fusing a multiply and an add into one rounding, so that the libraries
+compute the same bits whichever compiler builds them and whatever ``-march`` a user adds (the FMU's
+binary and the target's builds take their own flags, ``codegen.fmu``, ``codegen.target``)."""
 
 from __future__ import annotations
 

@@ -14,7 +14,7 @@ by hand: a mass m (kg) with physical damping b (N s/m), ``m x'' + b x' = u``, u 
   substeps with the input held, a delay buffer in the state), the input ``radius_of`` takes;
 - ``colgate_passive``: the Colgate-Schenkel sufficient condition for the sampled wall's passivity;
 - ``force_lag_rms``: the force-controlled axis' lag behind a slow sinusoidal force reference on a wall,
-  the floor of the force metric on a noiseless nominal run.
+  an approximation of the force metric on a noiseless nominal run.
 
 Two derivations that share nothing but the physics (the polynomial's roots and the map's eigenvalues, the
 Jury recursion and the eigenvalues' moduli) must agree; ``tests/test_stability_closed_forms.py`` checks it.
@@ -213,8 +213,9 @@ def force_lag_rms(B_d, K_e, f_c, amplitude, omega, mass_ratio) -> float:
     forward through J^T, while the wall pushes with F_e; the arm's task acceleration then carries
     (J M^-1 J^T)_yy (F_f - F_e) on top, so M_d y'' = F_d - F_f - B_d y' + r (F_f - F_e) with r = M_d
     (J M^-1 J^T)_yy, the target's mass over the arm's apparent mass along the axis. Slow against the
-    contact mode the inertia drops out; the wall's force moves at |F_e'| = K_e |y'|, and the filter's
-    F_f lags F_e by tau_f, so F_d - F_e = B_d y' + (r - 1) tau_f F_e': the damping's lag B_d / K_e and the
+    contact mode the inertia drops out; in the law's signs the wall's force is F_e,y = K_e (y - y_wall)
+    (``sim.environment``), so y' = F_e' / K_e, and the filter's F_f lags F_e by tau_f (F_f = F_e - tau_f
+    F_e'), so F_d - F_e = (B_d / K_e + (r - 1) tau_f) F_e': the damping's lag B_d / K_e and the
     filter's (r - 1) tau_f, small against the reference's period, add up to a delay of the sinusoid.
     With r = 1 the feed-forward cancels the filter's lag; below 1 it offsets the damping's. An
     approximation: the device tick measured 1.00 to 1.19 times it at ten masses, dampings, filters and
@@ -244,7 +245,9 @@ def force_lag_rms(B_d, K_e, f_c, amplitude, omega, mass_ratio) -> float:
 def max_force_damping(rms, K_e, f_c, amplitude, omega, mass_ratio) -> float:
     """The largest target damping B_d (N s/m) on the force-controlled axis whose lag ``force_lag_rms``
     stays within ``rms`` (N) on a wall of stiffness K_e: K_e (rms sqrt(2) / (omega A) - (r - 1) tau_f),
-    negative where the filter's lag alone exceeds it (no damping does).
+    negative where the filter's lag alone exceeds it (no damping does). With r < 1 the dampings that
+    meet it are an interval, from K_e (-rms sqrt(2) / (omega A) - (r - 1) tau_f) (or 0) to this upper
+    end, which is what is returned.
 
     Parameters
     ----------
