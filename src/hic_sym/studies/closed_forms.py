@@ -206,7 +206,7 @@ def colgate_passive(b, K, B, T) -> bool:
 def force_lag_rms(B_d, K_e, f_c, amplitude, omega, mass_ratio) -> float:
     """The RMS force error (N) of the force-controlled axis following F_d = F_0 + A sin(omega t) on a
     wall of stiffness K_e, once the landing has settled and without noise:
-    |B_d / K_e + (r - 1) tau_f| omega A / sqrt(2), tau_f = 1 / (2 pi f_c) the tick's force filter's time
+    ``|B_d / K_e + (r - 1) tau_f|`` omega A / sqrt(2), tau_f = 1 / (2 pi f_c) the tick's force filter's time
     constant and r the ``mass_ratio``.
 
     Why: on that axis the law commands M_d y'' = F_d - F_f - B_d y' and feeds the filtered force F_f
