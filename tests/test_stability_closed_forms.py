@@ -197,19 +197,6 @@ def test_bad_substeps():
 
 
 
-def apparent_mass_ratio(r, M_y: float) -> float:
-    """r = M_d,y (J M^-1 J^T)_yy averaged over the run's force window (from 0.5 s, every 10th sample)."""
-    from hic_sym.arm.model import arm_model
-
-    m = arm_model(r.params)
-    qs = r.q[(r.t >= 0.5)][::10]
-    vals = []
-    for q in qs:
-        J, M = np.array(m.J(q)), np.array(m.M(q))
-        vals.append((J @ np.linalg.solve(M, J.T))[1, 1])
-    return M_y * float(np.mean(vals))
-
-
 @pytest.mark.parametrize("M_y, B_y, f_c, K_e", [(2.13, 70.0, 100.0, 1e4), (2.13, 40.0, 100.0, 1e4),
                                                 (2.13, 120.0, 100.0, 1e4), (2.13, 70.0, 50.0, 1e4),
                                                 (2.13, 70.0, 100.0, 3e4), (2.13, 40.0, 100.0, 3e3),
@@ -224,7 +211,7 @@ def test_force_lag_is_the_nominal_force_metric(M_y, B_y, f_c, K_e):
     from pathlib import Path
 
     import hic_sym
-    from hic_sym.studies.analysis import rms_force_error
+    from hic_sym.studies.analysis import apparent_mass_ratio, rms_force_error
     from hic_sym.studies.closed_forms import force_lag_rms
     from hic_sym.studies.tuning import load_overrides
 

@@ -54,7 +54,7 @@ def floor_program(repeats: int, flags: list[str] | None = None, metrics: bool = 
         cf, args, gen = c_function("hic_horizon", p.config), p.args, codegen.config_dir(p.config)
         source, fn = gen / "hic_closed_loop.c", []
     cf.set(**args)
-    flags = [*codegen.host_cflags(), "-std=c99", "-ffp-contract=off"] if flags is None else list(flags)
+    flags = [*codegen.user_cflags(), "-std=c99", "-ffp-contract=off"] if flags is None else list(flags)
     with tempfile.TemporaryDirectory() as tmp:
         tmp = Path(tmp)
         with open(tmp / "inputs.bin", "wb") as f:

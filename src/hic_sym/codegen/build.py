@@ -40,7 +40,6 @@ from hic_sym.codegen.compiler import (
     cflags,
     compile_unit,
     compiler,
-    host_cflags,
     sha256_hex,
     user_cflags,
 )
@@ -56,7 +55,7 @@ from hic_sym.sim.device_horizon import build_device_horizon
 from hic_sym.sim.plant import build_plant_step
 
 __all__ = ["UNITS", "FLOAT32_UNITS", "DEFAULT_CFLAGS", "HicSymWarning", "StaleBuildWarning", "FallbackWarning",
-           "BuildError", "BuildConfig", "user_cflags", "host_cflags", "cflags", "compiler", "source_hash", "generated_dir",
+           "BuildError", "BuildConfig", "user_cflags", "cflags", "compiler", "source_hash", "generated_dir",
            "config_dir", "unit_functions", "sha256_hex", "generate", "write_units", "compile_unit", "build", "library",
            "extra_library", "library_f32", "load", "unit_function_names"]
 

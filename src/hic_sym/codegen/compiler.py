@@ -20,7 +20,7 @@ from pathlib import Path
 
 from hic_sym.errors import BuildError
 
-__all__ = ["DEFAULT_CFLAGS", "FIXED_CFLAGS", "user_cflags", "host_cflags", "cflags", "compiler", "compile_unit",
+__all__ = ["DEFAULT_CFLAGS", "FIXED_CFLAGS", "user_cflags", "cflags", "compiler", "compile_unit",
            "atomic_write", "sha256_hex"]
 
 DEFAULT_CFLAGS = "-O3"
@@ -32,15 +32,10 @@ def user_cflags() -> list[str]:
     return shlex.split(os.environ.get("HIC_SYM_CFLAGS", DEFAULT_CFLAGS))
 
 
-def host_cflags() -> list[str]:
-    """The optimisation flags of a library compiled here: $HIC_SYM_CFLAGS (default -O3)."""
-    return user_cflags()
-
-
 def cflags() -> list[str]:
-    """The compiler flags for a library: ``host_cflags``, then the fixed ones (C99 without fused
+    """The compiler flags for a library: ``user_cflags``, then the fixed ones (C99 without fused
     multiply-adds, a shared library, only the ``hic_*`` API exported: see the module's docstring)."""
-    return host_cflags() + list(FIXED_CFLAGS)
+    return user_cflags() + list(FIXED_CFLAGS)
 
 
 def compiler() -> str:

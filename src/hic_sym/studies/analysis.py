@@ -23,7 +23,8 @@ from hic_sym.studies.workspace import (
     widened,
 )
 
-__all__ = ["max_tracking_error", "rms_force_error", "log_metrics", "check_t_settle", "T_SETTLE", "TRACKING_METRIC",
+__all__ = ["max_tracking_error", "rms_force_error", "apparent_mass_ratio",
+           "log_metrics", "check_t_settle", "T_SETTLE", "TRACKING_METRIC",
            "FORCE_METRIC",
            "force_metric_name", "figures",
            "tracking_stats", "force_stats", "limit_crossings", "worst_excursion", "WallCrossing", "wall_crossings",
@@ -85,6 +86,36 @@ def log_metrics(r: SimResult, t_settle: float = T_SETTLE) -> dict:
         if not axes.any():
             out.update({k: float("nan") for k in names})
     return out
+
+
+def apparent_mass_ratio(r: SimResult, M_y: float, t_settle: float = T_SETTLE, every: int = 10) -> float:
+    """r = M_y (J M^-1 J^T)_yy, the force axis' target mass over the arm's apparent mass along y,
+    averaged over the run's samples from ``t_settle`` (s), every ``every``-th one: the ``mass_ratio`` of
+    ``studies.closed_forms.force_lag_rms``.
+
+    Parameters
+    ----------
+    r
+        the run (``SimResult``; its q and its arm, ``r.params``).
+    M_y
+        the target mass on the force-controlled axis (kg, > 0).
+    t_settle
+        where the average starts (s).
+    every
+        the stride over the samples (a positive whole number).
+    """
+    from hic_sym.arm.model import arm_model
+
+    if not (isinstance(M_y, (int, float)) and math.isfinite(M_y) and M_y > 0):
+        raise ValueError(f"M_y must be a positive number (kg), got {M_y!r}")
+    if int(every) != every or every < 1:
+        raise ValueError(f"every must be a positive whole number, got {every!r}")
+    m = arm_model(r.params)
+    qs = r.q[r.t >= t_settle][::int(every)]
+    if not len(qs):
+        raise ValueError(f"t_settle = {t_settle!r} s leaves no sample of the run")
+    inv = [(np.array(m.J(q)) @ np.linalg.solve(np.array(m.M(q)), np.array(m.J(q)).T))[1, 1] for q in qs]
+    return float(M_y * np.mean(inv))
 
 
 def max_tracking_error(r: SimResult) -> float:
