@@ -27,14 +27,16 @@ def pytest_collection_modifyitems(config, items):
 
 
 def _nbcache():
-    spec = importlib.util.spec_from_file_location("hic_sym_docs_nbcache", ROOT / "docs" / "nbcache.py")
+    spec = importlib.util.spec_from_file_location("hic_sym_docs_nbcache",
+                                                  ROOT / "docs" / "nbcache.py")
     module = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(module)
     return module
 
 
 def pytest_configure(config):
-    """With nbmake and the docs extra installed, wrap nbmake's notebook runner to store its result."""
+    """With nbmake and the docs extra installed, wrap
+    nbmake's notebook runner to store its result."""
     if not getattr(config.option, "nbmake", False):
         return
     try:

@@ -5,9 +5,11 @@ import pytest
 
 from hic_sym import bench
 
-# the peers come with the 'dev' and 'bench' extras; without them their cases are skipped, with the reason
+# the peers come with the 'dev' and 'bench' extras; without them their cases are skipped, with the
+# reason
 CASES = bench.cases("hic", True, peers=True) + [
-    c for c in bench.cases("ic", True, peers=False, python_loops=False, tuning=False) if c.group == "horizon"]
+    c for c in bench.cases("ic", True, peers=False, python_loops=False, tuning=False) if c.group
+    == "horizon"]
 
 
 @pytest.mark.parametrize("case", CASES, ids=[c.name for c in CASES])
@@ -38,7 +40,8 @@ def test_numpy_controller_matches_ours():
             q, dq = r.q[k], r.dq[k]
             x_d, F_d, F_e = r.x_d[k], r.F_d[k], r.F_e[k]
             args = dict(q=q, dq=dq, x_d=x_d, dx_d=[0.1, 0.0], ddx_d=[0.0, 0.2], F_d=F_d, F_e=F_e)
-            tau, _ = npc(q, dq, np.asarray(x_d), np.array([0.1, 0.0]), np.array([0.0, 0.2]), np.asarray(F_d),
+            tau, _ = npc(q, dq, np.asarray(x_d), np.array([0.1, 0.0]), np.array([0.0, 0.2]),
+                         np.asarray(F_d),
                          np.asarray(F_e), np.array(model.M(q)), np.array(model.bias(q, dq)).ravel())
             ref = np.array(ours.call({**args, "S": [1, 0], "jla": jla})["tau"]).ravel()
             # same law, different operation order: rounding only (torques up to ~20 N m)
@@ -47,7 +50,8 @@ def test_numpy_controller_matches_ours():
 
 def test_op_counts(benchmark):
     """Operation counts (n_instructions after cse): the packed horizon body is the one-step Function
-    less the parameter-only parts (hoisted, computed once) plus its bookkeeping; no logs is fewer."""
+    less the parameter-only parts (hoisted, computed
+    once) plus its bookkeeping; no logs is fewer."""
     ops = benchmark(bench.op_counts)
     print(ops)
     assert 0 < ops["controller"] < ops["one step"]
@@ -64,10 +68,12 @@ def test_op_counts(benchmark):
 
 
 @pytest.mark.parametrize("case", [c for c in CASES if c.skip is None and (
-    c.group in ("controller", "step") or c.group == "horizon" and "Python" not in c.name)], ids=lambda c: c.name)
+    c.group in ("controller", "step") or c.group == "horizon" and "Python" not in c.name)],
+    ids=lambda c: c.name)
 def test_bench_check_fails_on_a_perturbed_result(case):
     """The deviation column means something: each check rejects its own result moved by more than
-    its tolerance (1e-7 relative, well above the 1e-9 to 1e-12 tolerances and below any real error)."""
+    its tolerance (1e-7 relative, well above the 1e-9 to
+    1e-12 tolerances and below any real error)."""
     import numpy as np
 
     result = np.asarray(case.fn(), dtype=float)
@@ -79,20 +85,27 @@ def test_bench_check_fails_on_a_perturbed_result(case):
 def test_missing_peer_is_a_skipped_case_with_its_reason(monkeypatch, tmp_path):
     from hic_sym.bench import peers
 
-    monkeypatch.setattr(peers, "missing", lambda m: f"{m} not installed (pip install -e '.[bench]')" if m == "mujoco" else None)
-    rows = bench.run(tmp_path, peers=True, quick=True, only="MuJoCo", tables=False)  # (the tables: test_cli's)
+    monkeypatch.setattr(peers, "missing",
+                        lambda m: f"{m} not installed (pip install -e '.[bench]')" if m == "mujoco"
+                        else None)
+    # (the tables: test_cli's)
+    rows = bench.run(tmp_path, peers=True, quick=True, only="MuJoCo", tables=False)
     skipped = [r for r in rows if r["skip"]]
-    assert [r["case"] for r in skipped] == ["hic_jla 4 s: MuJoCo RK4, our compiled controller (ctypes)",
+    assert [r["case"] for r in skipped] == [
+        "hic_jla 4 s: MuJoCo RK4, our compiled controller (ctypes)",
                                             "hic_jla 4 s: MuJoCo RK4, numpy controller"]
     assert "| hic_jla 4 s: MuJoCo RK4, numpy controller | skipped: mujoco not installed" in (tmp_path / "bench.md").read_text()
 
 
 def test_a_missing_compiler_skips_the_c_tables_with_its_reason(monkeypatch):
     monkeypatch.setenv("CC", "no-such-cc-for-hic-sym")
-    assert bench.c_floor_table(quick=True) == ["C floor: skipped: no C compiler: 'no-such-cc-for-hic-sym' was not found "
+    assert bench.c_floor_table(quick=True) == [
+        "C floor: skipped: no C compiler: 'no-such-cc-for-hic-sym' was not found "
                                                "(set $CC)"]
     rows = bench.tick_timing_table(quick=True)[-2:]
-    assert rows == [f"| {b} | skipped: no C compiler: 'no-such-cc-for-hic-sym' was not found (set $CC) | | | | |"
+    assert rows == [
+        f"| {b} | skipped: no C compiler: 'no-such-cc-for-hic-sym' was not found (set $CC) | | | | "
+        f"|"
                     for b in ("double", "float32")]
 
 
@@ -110,7 +123,9 @@ def test_a_wrong_c_floor_fails_the_table_instead_of_skipping(monkeypatch):
         return dataclasses.replace(p, args={**p.args, "s0": p.args["s0"] + 1e-3})
 
     monkeypatch.setattr(floor, "prepare", moved)
-    with pytest.raises(ValueError, match=r"a C floor program's final state \(the sum of q and dq\) is not simulate's"):
+    with pytest.raises(ValueError,
+                       match=r"a C floor program's final state \(the sum of q and dq\) is not "
+                             r"simulate's"):
         bench.c_floor_table(quick=True)
 
 
@@ -120,7 +135,8 @@ def test_a_non_finite_tick_fails_the_table_instead_of_skipping(monkeypatch):
     from hic_sym.codegen import target
 
     def non_finite(*args, **kw):
-        raise codegen.BuildError("host_timing64 failed (a non-finite torque or state?): tau[0] = nan")
+        raise codegen.BuildError(
+            "host_timing64 failed (a non-finite torque or state?): tau[0] = nan")
 
     monkeypatch.setattr(target, "host_tick_timing", non_finite)
     with pytest.raises(codegen.BuildError, match="non-finite torque"):
@@ -141,9 +157,11 @@ def test_each_reference_says_whether_it_is_independent():
     """No horizon is checked against another run of our own graph; the explorer, which is checked
     against simulate (the same code), says so in its "against" column."""
     horizons = {c.name: c.reference for c in CASES if c.group == "horizon"}
-    assert horizons["hic_jla 4 s: compiled full horizon, controller held over each step (sampling='zoh')"].endswith(
+    assert horizons[
+        "hic_jla 4 s: compiled full horizon, controller held over each step (sampling='zoh')"].endswith(
         "numpy law, torque held over each step")
-    assert not any("compiled run" in r or "interpreted" in r.split("+")[0] for r in horizons.values()), horizons
+    assert not any("compiled run" in r or "interpreted" in r.split("+")[0]
+                   for r in horizons.values()), horizons
     for c in CASES:
         if c.group == "explorer":
             assert "same code, not independent" in c.reference, c.reference

@@ -1,8 +1,9 @@
-"""Where the notebooks' executions are cached: ``docs/.jupyter_cache/<hash>``, one folder per version
-of the code (the generated code's source hash and the package's modules), so a cache never serves
-figures of other code. Read by the docs build (``docs/conf.py``, myst-nb's ``cache`` mode) and written
-by the test command too (the root ``conftest.py`` stores nbmake's execution of each notebook there, so
-the docs build in ``tests/test_docs.py`` does not execute the notebooks a second time)."""
+"""Where the notebooks' executions are cached: ``docs/.jupyter_cache/<hash>``, one folder per
+version of the code (the generated code's source hash and the package's modules), so a cache never
+serves figures of other code. Read by the docs build (``docs/conf.py``, myst-nb's ``cache`` mode)
+and written by the test command too (the root ``conftest.py`` stores nbmake's execution of each
+notebook there, so the docs build in ``tests/test_docs.py`` does
+not execute the notebooks a second time)."""
 
 import hashlib
 from pathlib import Path
@@ -26,8 +27,8 @@ def cache_path() -> Path:
 
 
 def store(nb, source: Path, seconds: float) -> None:
-    """Store ``nb``, the executed notebook ``source`` (an ``nbformat`` node with its outputs), as the
-    execution of ``docs/notebooks/<its name>``. myst-nb matches it by its code cells and their
+    """Store ``nb``, the executed notebook ``source`` (an ``nbformat`` node with its outputs), as
+    the execution of ``docs/notebooks/<its name>``. myst-nb matches it by its code cells and their
     metadata, so a notebook edited since is executed again by the docs build; the cells' metadata
     are the source's (the executor adds its timings to them, which would never match)."""
     import copy
@@ -44,5 +45,6 @@ def store(nb, source: Path, seconds: float) -> None:
         cell.metadata = copy.deepcopy(original.metadata)
     name = Path(source).name
     cache = get_cache(str(cache_path()))
-    cache.cache_notebook_bundle(CacheBundleIn(nb, str(HERE / "notebooks" / name), data={"execution_seconds": seconds}),
+    cache.cache_notebook_bundle(CacheBundleIn(nb, str(HERE / "notebooks" / name),
+                                              data={"execution_seconds": seconds}),
                                 check_validity=False, overwrite=True)

@@ -37,9 +37,11 @@ with tempfile.TemporaryDirectory() as tmp:
     out = Path(tmp)
     export_c(out, gains=gains, scenario=scenario("hic"), origin="hic_range_tuned_gains.json")
     (out / "main.c").write_text(MAIN)
-    cmd = ["gcc", "-std=c99", "-O2", "-Wall", "-Werror", "main.c", "hic_tick.c", "-o", "main", "-lm"]
+    cmd = ["gcc", "-std=c99", "-O2", "-Wall", "-Werror", "main.c", "hic_tick.c", "-o", "main",
+           "-lm"]
     subprocess.run(cmd, cwd=out, check=True)
-    tau_c = np.array(subprocess.run([str(out / "main")], capture_output=True, text=True, check=True).stdout.split(), float)
+    tau_c = np.array(subprocess.run([str(out / "main")], capture_output=True, text=True,
+                                    check=True).stdout.split(), float)
 
 tick = build_tick()  # the same tick in CasADi, the same inputs by name
 tau_py = np.array(tick(q=[1.0, -1.0, -1.0], F_e=[0.0, -25.0], S=[1.0, 0.0], **gains)["tau"]).ravel()

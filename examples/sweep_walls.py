@@ -13,8 +13,10 @@ import hic_sym
 walls = np.logspace(3, 5, 5)  # N/m: a soft cushion to a stiff table
 wall = hic_sym.scenario("hic").wall
 batch = [{"wall": hic_sym.WallParams(y_wall=wall.y_wall, K_e=float(k))} for k in walls]
-for gains_label, gains in (("paper", {}), ("stiffer impedance", {"K_d": (6000.0, 6000.0), "B_d": (300.0, 300.0)})):
-    runs = hic_sym.simulate_batch("hic", batch, metrics=True, on_divergence="keep", sampling="tick", **gains)
+for gains_label, gains in (("paper", {}), ("stiffer impedance",
+                                           {"K_d": (6000.0, 6000.0), "B_d": (300.0, 300.0)})):
+    runs = hic_sym.simulate_batch("hic", batch, metrics=True, on_divergence="keep",
+                                  sampling="tick", **gains)
     for k, m in zip(walls, runs):
         state = (f"diverged ({m.diverged})" if m.diverged
                  else f"force error {m.force_rms:.3g} N, tracking {1e3 * m.tracking:.3g} mm")

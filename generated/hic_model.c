@@ -1648,4 +1648,4 @@ CASADI_SYMBOL_EXPORT int hic_energy_work_bytes(casadi_int *sz_arg, casadi_int* s
 
 /* hic_sym: SHA-256 of the inputs these sources were generated from */
 CASADI_SYMBOL_EXPORT const char* hic_model_source_hash(void);
-const char* hic_model_source_hash(void) { return "9412c969e0e0c5cce5d0d881fccf6b8c1a3e78ce1533abc09a14ca9c12cd90b1"; }
+const char* hic_model_source_hash(void) { return "859d7ba33cb177f909a2802b9bd7e8bcd4c7797b11ac11ffa9b58efa0bf971e0"; }

@@ -39,7 +39,8 @@ class PinArm:
     def J(self, q):
         pin.computeJointJacobians(self.model, self.data, q)
         pin.framesForwardKinematics(self.model, self.data, q)
-        J = pin.getFrameJacobian(self.model, self.data, self.hand, pin.ReferenceFrame.LOCAL_WORLD_ALIGNED)
+        J = pin.getFrameJacobian(self.model, self.data, self.hand,
+                                 pin.ReferenceFrame.LOCAL_WORLD_ALIGNED)
         return J[:2].copy()
 
     def Jdot_dq(self, q, dq):

@@ -1,7 +1,7 @@
 """A small Python model of the safety specification (docs/safety.md), written from the requirement
-table and the ranges in ``hic_sym.control.ranges``, not from the generated C: which ticks must latch, which
-fault bits must be set, what the state must carry, and the torque where the specification fixes it
-(the safe torque while latched; the rate and torque limits otherwise).
+table and the ranges in ``hic_sym.control.ranges``, not from the generated C: which ticks must
+latch, which fault bits must be set, what the state must carry, and the torque where the
+specification fixes it (the safe torque while latched; the rate and torque limits otherwise).
 
 It models the paper's arm (no gravity: the safe torque is -D_safe dq) with the law's own result
 finite, which the tests ensure by drawing states and valid gains where the law is well conditioned.
@@ -38,12 +38,14 @@ def _entries(value) -> list[float]:
 
 
 def accepts(r, value) -> bool:
-    """The requirement's own reading of a range: lo <= v <= hi (lo < v if open), whole if integer."""
+    """The requirement's own reading of a range: lo <= v
+    <= hi (lo < v if open), whole if integer."""
     v = _one(value)
     if math.isnan(v):
         return False
     low_ok = v > r.lo if r.lo_open else v >= r.lo
-    return bool(low_ok and v <= r.hi and (not r.integer or (math.isfinite(v) and v == math.floor(v))))
+    return bool(low_ok and v <= r.hi and (not r.integer
+                                          or (math.isfinite(v) and v == math.floor(v))))
 
 
 def gains_valid(gains: dict) -> bool:
@@ -65,9 +67,12 @@ def tank_params_valid(tp: dict) -> bool:
 
 def split_state(xs) -> dict:
     xs = np.asarray(xs, dtype=float)
-    return {"F_f": xs[0:2], "tau_prev": xs[2:2 + N], "E_t": float(xs[2 + N]), "latch": float(xs[3 + N]),
-            "seq_prev": float(xs[4 + N]), "stale_count": float(xs[5 + N]), "started": float(xs[6 + N]),
-            "reset_prev": float(xs[7 + N]), "x_g": xs[8 + N:10 + N], "q_pred": xs[10 + N:10 + 2 * N],
+    return {"F_f": xs[0:2], "tau_prev": xs[2:2 + N], "E_t": float(xs[2 + N]),
+            "latch": float(xs[3 + N]),
+            "seq_prev": float(xs[4 + N]), "stale_count": float(xs[5 + N]),
+            "started": float(xs[6 + N]),
+            "reset_prev": float(xs[7 + N]), "x_g": xs[8 + N:10 + N],
+            "q_pred": xs[10 + N:10 + 2 * N],
             "e_q": xs[10 + 2 * N:10 + 3 * N]}
 
 
@@ -77,20 +82,23 @@ LENGTHS = (0.25, 0.25, 0.1)  # the paper's arm (Table I)
 def hand(q) -> np.ndarray:
     """The hand's position of the planar 3R arm, written out (m), its base at the origin."""
     th = np.cumsum(np.asarray(q, dtype=float))
-    return np.array([sum(l * math.cos(t) for l, t in zip(LENGTHS, th)), sum(l * math.sin(t) for l, t in zip(LENGTHS, th))])
+    return np.array([sum(l * math.cos(t) for l, t in zip(LENGTHS, th)),
+                     sum(l * math.sin(t) for l, t in zip(LENGTHS, th))])
 
 
-REACH = 0.98 * sum(LENGTHS)  # SR-12: the governor's outer radius (the paper's arm has no inner hole)
+# SR-12: the governor's outer radius (the paper's arm has no inner hole)
+REACH = 0.98 * sum(LENGTHS)
 
 
 def governor(inputs: dict, s: dict, tick_ok: bool):
     """SR-12: (x_g next, governed, the margin to the governor's thresholds). A valid reference is
-    projected onto |x| <= REACH, then moved from the start point (the last x_g on a running unlatched
-    tick, else the hand; unspecified, None, where q is invalid there) by at most v_ref_max dt (the
-    defaults' where a tick parameter is invalid); governed where projected, slowed, or |dx_d| >
-    v_ref_max. An invalid reference: x_g kept, not governed."""
+    projected onto |x| <= REACH, then moved from the start point (the last x_g on a running
+    unlatched tick, else the hand; unspecified, None, where q is invalid there) by at most v_ref_max
+    dt (the defaults' where a tick parameter is invalid); governed where projected, slowed, or
+    |dx_d| > v_ref_max. An invalid reference: x_g kept, not governed."""
     ref = [np.asarray(inputs[k], dtype=float) for k in ("x_d", "dx_d", "ddx_d")]
-    if not all(accepts(INPUT_RANGES[k], v) for k, r in zip(("x_d", "dx_d", "ddx_d"), ref) for v in r):
+    if not all(accepts(INPUT_RANGES[k], v) for k, r in zip(("x_d", "dx_d", "ddx_d"), ref)
+               for v in r):
         return np.asarray(s["x_g"], dtype=float), False, math.inf
     x_d, dx_d = ref[0], ref[1]
     r = float(np.linalg.norm(x_d))
@@ -131,22 +139,25 @@ def state_valid(xs) -> bool:
 
 def safe_torque(dq, gains: dict, scaled: bool = True) -> np.ndarray:
     """SR-3: -D_safe dq (the default D_safe if the input is invalid), each entry where dq's entry is
-    valid (else 0), scaled into tau_max (``limit``: an invalid entry the most restrictive), direction kept."""
+    valid (else 0), scaled into tau_max (``limit``: an invalid
+    entry the most restrictive), direction kept."""
     D = _one(gains["D_safe"]) if accepts(GAIN_RANGES["D_safe"], gains["D_safe"]) else DEFAULT_D_SAFE
     dq = np.asarray(dq, dtype=float)
-    valid = np.array([accepts(INPUT_RANGES["dq"], v) for v in dq])  # each entry where its input is valid
+    # each entry where its input is valid
+    valid = np.array([accepts(INPUT_RANGES["dq"], v) for v in dq])
     tau = np.where(valid, -D * np.where(valid, dq, 0.0), 0.0)
     if not scaled:
         return tau
     tmax = limit(gains)
-    with np.errstate(over="ignore"):  # an overshoot beyond the range: an infinite divisor, zero torque
+    # an overshoot beyond the range: an infinite divisor, zero torque
+    with np.errstate(over="ignore"):
         over = max(1.0, float(np.max(np.abs(tau) / tmax)) * (1 / (1 - 2.0 ** -20)))
     return tau / over  # SR-2: the limit acts at tau_max (1 - 2^-20)
 
 
 def limit(gains: dict) -> np.ndarray:
-    """SR-2: each valid entry of tau_max, an invalid one the most restrictive value (the smallest valid
-    entry or the build's default for that joint, whichever is smaller)."""
+    """SR-2: each valid entry of tau_max, an invalid one the most restrictive value (the smallest
+    valid entry or the build's default for that joint, whichever is smaller)."""
     tm = _entries(gains["tau_max"])
     ok = [accepts(GAIN_RANGES["tau_max"], v) for v in tm]
     smallest = min([v for v, k in zip(tm, ok) if k], default=np.inf)
@@ -179,13 +190,17 @@ class Expected:
 def tick(inputs: dict, xs) -> Expected:
     """The specification's reading of one tick, given every input and the prior state."""
     ok_state = state_valid(xs)
-    s = split_state(xs) if ok_state else {"F_f": np.zeros(2), "tau_prev": np.zeros(N), "E_t": 0.0, "latch": 1.0,
-                                          "seq_prev": 0.0, "stale_count": 0.0, "started": 0.0, "reset_prev": 1.0,
-                                          "x_g": np.zeros(2), "q_pred": np.zeros(N), "e_q": np.zeros(N)}
+    s = split_state(xs) if ok_state else {"F_f": np.zeros(2), "tau_prev": np.zeros(N), "E_t": 0.0,
+                                          "latch": 1.0,
+                                          "seq_prev": 0.0, "stale_count": 0.0, "started": 0.0,
+                                          "reset_prev": 1.0,
+                                          "x_g": np.zeros(2), "q_pred": np.zeros(N),
+                                          "e_q": np.zeros(N)}
     seq, reset = _one(inputs["F_seq"]), _one(inputs["reset"])
     seq_ok = accepts(TICK_INPUT_RANGES["F_seq"], seq)
     reset_ok = accepts(TICK_INPUT_RANGES["reset"], reset)
-    finite_state = all(accepts(INPUT_RANGES[k], v) for k in INPUT_RANGES for v in _entries(inputs[k]))
+    finite_state = all(accepts(INPUT_RANGES[k], v) for k in INPUT_RANGES
+                       for v in _entries(inputs[k]))
     # SR-6: an advance is a step forward modulo 2^16 (1 .. 2^15 - 1); only an advance (or the first
     # reading) moves seq_prev; no advance for k_stale ticks is stale
     advanced = seq_ok and 1 <= (seq - s["seq_prev"]) % SEQ_MODULUS < SEQ_MODULUS // 2
@@ -196,19 +211,23 @@ def tick(inputs: dict, xs) -> Expected:
     joints_ok = all(accepts(INPUT_RANGES[k], v) for k in ("q", "dq") for v in _entries(inputs[k]))
     speed = hand_speed(inputs["q"], inputs["dq"]) if joints_ok else 0.0
     over_speed = v_ok and joints_ok and speed > _one(inputs["v_max"])
-    margin = abs(speed - _one(inputs["v_max"])) / _one(inputs["v_max"]) if v_ok and joints_ok else math.inf
+    margin = abs(
+        speed - _one(inputs["v_max"])) / _one(inputs["v_max"]) if v_ok and joints_ok else math.inf
     e_q, implausible, p_margin = plausibility(inputs, s, joints_ok)
     x_g, governed, g_margin = governor(inputs, s, tick_params_valid(inputs))
-    invalid = (not (gains_valid(inputs) and tick_params_valid(inputs) and tank_params_valid(inputs) and finite_state
+    invalid = (not (gains_valid(inputs) and tick_params_valid(inputs) and tank_params_valid(inputs)
+                    and finite_state
                     and ok_state and seq_ok and reset_ok)) or stale or over_speed or implausible
     rising = reset_ok and reset == 1 and s["reset_prev"] == 0
     latched = invalid or (s["latch"] == 1 and not rising)
     return Expected(
         latched=latched, invalid=invalid, stale=stale, latch=float(latched),
-        seq_prev=seq if (advanced or (seq_ok and not s["started"])) else s["seq_prev"], stale_count=count,
+        seq_prev=seq if (advanced or (seq_ok and not s["started"])) else s["seq_prev"],
+        stale_count=count,
         reset_prev=reset if reset_ok else 1.0,
         # SR-13: an implausible joint sensor's dq is no rate to damp
-        safe_tau=(safe_torque(np.zeros(N) if implausible else inputs["dq"], inputs) if latched else None),
+        safe_tau=(safe_torque(np.zeros(N) if implausible else inputs["dq"], inputs) if latched
+                  else None),
         tau_prev=np.asarray(s["tau_prev"]), over_speed=over_speed, speed_margin=margin,
         implausible=implausible, e_q=e_q, plausible_margin=p_margin, x_g=x_g, governed=governed,
         governor_margin=g_margin)
@@ -218,15 +237,17 @@ T_PLAUSIBLE = 0.1  # s: the plausibility sum's time constant (SR-13)
 
 
 def plausibility(inputs: dict, s: dict, joints_ok: bool):
-    """SR-13: (e_q next, implausible, the margin to the tolerance). Each started tick with valid q and
-    dq, e_q = (1 - dt / T) e_q + q - dt dq / 2 - q_pred (the last tick's q + dt dq / 2), clipped to
-    +-1e9; implausible where a valid q_tol is below max |e_q|; dt the default 1 ms where invalid."""
+    """SR-13: (e_q next, implausible, the margin to the tolerance). Each started tick with valid q
+    and dq, e_q = (1 - dt / T) e_q + q - dt dq / 2 - q_pred (the last tick's q + dt dq / 2), clipped
+    to +-1e9; implausible where a valid q_tol is below max
+    |e_q|; dt the default 1 ms where invalid."""
     if not (s["started"] and joints_ok):
         return np.asarray(s["e_q"], dtype=float), False, math.inf
     dt = _one(inputs["dt"]) if accepts(TICK_RANGES["dt"], inputs["dt"]) else 1e-3
     lam = max(0.0, 1 - dt / T_PLAUSIBLE)
     q, dq = np.asarray(inputs["q"], dtype=float), np.asarray(inputs["dq"], dtype=float)
-    e = np.clip(lam * np.asarray(s["e_q"]) + (q - 0.5 * dt * dq - np.asarray(s["q_pred"])), -1e9, 1e9)
+    e = np.clip(lam * np.asarray(s["e_q"]) + (q - 0.5 * dt * dq - np.asarray(s["q_pred"])), -1e9,
+                1e9)
     if not accepts(TICK_RANGES["q_tol"], inputs["q_tol"]):
         return e, False, math.inf
     tol = _one(inputs["q_tol"])

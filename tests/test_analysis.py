@@ -33,7 +33,8 @@ def _grid_q1_needed(points, per_joint=500):
 def test_joint_needed_matches_a_brute_force_grid():
     ref = hic_sym.scenario("ic").ref
     t = np.linspace(0.0, 4.0, 21)
-    pts = np.column_stack([ref.c[0] + ref.a[0] * np.cos(ref.w * t), ref.c[1] + ref.a[1] * np.cos(ref.w * t)])
+    pts = np.column_stack([ref.c[0] + ref.a[0] * np.cos(ref.w * t),
+                           ref.c[1] + ref.a[1] * np.cos(ref.w * t)])
     ipopt = analysis.joint_needed(P, pts, 0)
     grid = _grid_q1_needed(pts)
     # the grid's q2, q3 steps (0.24 deg and 0.22 deg) and its 0.5 mm radius band (0.1 deg of q1 at
@@ -55,8 +56,8 @@ def test_projection_refuses_a_non_finite_point():
 
 
 def test_projection_failure_is_an_error(monkeypatch):
-    """A solver that fails on every start raises ProjectionError naming the point and IPOPT's status,
-    instead of returning its last iterate as a distance."""
+    """A solver that fails on every start raises ProjectionError naming the point and IPOPT's
+    status, instead of returning its last iterate as a distance."""
     real = analysis.projector(P)
 
     class Failing:
@@ -92,15 +93,21 @@ def test_the_two_metrics_against_the_arrays_written_out():
     ic, hic = hic_sym.simulate("ic"), hic_sym.simulate("hic")
     dx, dy = ic.x[:, 0] - ic.x_d[:, 0], ic.x[:, 1] - ic.x_d[:, 1]
     # rel 1e-12: the same floating-point sums in another order
-    assert analysis.max_tracking_error(ic) == pytest.approx(max(math.hypot(a, b) for a, b in zip(dx, dy)), rel=1e-12)
-    assert analysis.max_tracking_error(hic) == pytest.approx(np.abs(hic.x[:, 0] - hic.x_d[:, 0]).max(), rel=1e-12)
+    assert analysis.max_tracking_error(ic) == pytest.approx(
+        max(math.hypot(a, b) for a, b in zip(dx, dy)), rel=1e-12)
+    assert analysis.max_tracking_error(hic) == pytest.approx(
+        np.abs(hic.x[:, 0] - hic.x_d[:, 0]).max(), rel=1e-12)
     late = [f - fd for t, f, fd in zip(hic.t, hic.F_e[:, 1], hic.F_d[:, 1]) if t >= 0.5]
-    assert analysis.rms_force_error(hic) == pytest.approx(math.sqrt(sum(v * v for v in late) / len(late)), rel=1e-12)
+    assert analysis.rms_force_error(hic) == pytest.approx(
+        math.sqrt(sum(v * v for v in late) / len(late)), rel=1e-12)
     assert math.isnan(analysis.rms_force_error(ic))  # IC has no force-controlled axis
-    # the same run read with the other selection matrix gives other numbers: S is what picks the axes
+    # the same run read with the other selection matrix gives other numbers: S is what picks the
+    # axes
     swapped = dataclasses.replace(hic, scenario=dataclasses.replace(hic.scenario, S=(0.0, 1.0)))
-    assert analysis.max_tracking_error(swapped) == pytest.approx(np.abs(hic.x[:, 1] - hic.x_d[:, 1]).max(), rel=1e-12)
-    assert analysis.max_tracking_error(swapped) != pytest.approx(analysis.max_tracking_error(hic), rel=1e-3)
+    assert analysis.max_tracking_error(swapped) == pytest.approx(
+        np.abs(hic.x[:, 1] - hic.x_d[:, 1]).max(), rel=1e-12)
+    assert analysis.max_tracking_error(swapped) != pytest.approx(analysis.max_tracking_error(hic),
+            rel=1e-3)
     # the summary row and the tables carry the same two numbers, headed by their metric
     row = analysis.summary_row(hic)
     assert (row["max_tracking_error"], row["rms_force_error"]) == (analysis.max_tracking_error(hic),

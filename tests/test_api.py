@@ -54,12 +54,14 @@ def test_other_horizon_compiles_on_demand():
     r = hic_sym.simulate("ic", T=0.5)
     assert r.backend == "compiled" and r.t.shape == (501,)
     ref = hic_sym.simulate("ic", T=0.5, backend="interpreted")
-    np.testing.assert_allclose(r.q, ref.q, rtol=1e-12, atol=1e-12)  # same arithmetic, see test_codegen
+    # same arithmetic, see test_codegen
+    np.testing.assert_allclose(r.q, ref.q, rtol=1e-12, atol=1e-12)
 
 
 def test_batch_equals_single_runs():
     """simulate_batch maps the same compiled horizon: each run equals its own simulate() bitwise."""
-    batch = [{"W_v": (w,) * 3} for w in (20.0, 1.0, 0.01)] + [{"K_e": 3e3}, {"q0": (1.0, -1.0, -1.1)}]
+    batch = [{"W_v": (w,) * 3} for w in (20.0, 1.0, 0.01)] + [{"K_e": 3e3},
+            {"q0": (1.0, -1.0, -1.1)}]
     runs = hic_sym.simulate_batch("hic", batch, chunk=2)
     for b, r in zip(batch, runs):
         single = hic_sym.simulate("hic", **b)
@@ -82,10 +84,13 @@ def test_batch_rejects_mixed_horizons_and_keeps_divergence():
 def test_uncertain_plant_batch_matches_specialised_plant():
     import dataclasses
     p = hic_sym.ArmParams.paper()
-    heavy = dataclasses.replace(p, masses=tuple(1.2 * m for m in p.masses), inertias=tuple(0.9 * i for i in p.inertias))
-    a, b = hic_sym.simulate_batch("hic", [{"plant": heavy}, {"plant": p}], uncertain_plant=True, T=1.0)
+    heavy = dataclasses.replace(p, masses=tuple(1.2 * m for m in p.masses),
+                                inertias=tuple(0.9 * i for i in p.inertias))
+    a, b = hic_sym.simulate_batch("hic", [{"plant": heavy}, {"plant": p}], uncertain_plant=True,
+                                  T=1.0)
     # the plant's inertia as an input or as constants: the same arithmetic up to constant folding
-    np.testing.assert_allclose(a.q, hic_sym.simulate("hic", plant=heavy, T=1.0).q, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(a.q, hic_sym.simulate("hic", plant=heavy, T=1.0).q, rtol=0,
+                               atol=1e-12)
     np.testing.assert_allclose(b.q, hic_sym.simulate("hic", T=1.0).q, rtol=0, atol=1e-12)
     assert np.abs(a.q - b.q).max() > 1e-4  # and the plant change is visible
 
@@ -102,7 +107,8 @@ def test_zoh_sampling_converges_to_stage_sampling():
     # first order: ratios near 2 (1.8..2.2 allows the O(h^2) remainder)
     assert all(1.8 < gaps[i] / gaps[i + 1] < 2.2 for i in range(2))
     c = hic_sym.simulate("ic", T=1.0, sampling="zoh")
-    np.testing.assert_allclose(c.q, hic_sym.simulate("ic", T=1.0, sampling="zoh", backend="interpreted").q,
+    np.testing.assert_allclose(c.q, hic_sym.simulate("ic", T=1.0, sampling="zoh",
+                                                     backend="interpreted").q,
                                rtol=1e-12, atol=1e-12)  # compiled = interpreted, as everywhere
     with pytest.raises(ValueError, match="sampling"):
         hic_sym.simulate("ic", sampling="foh")
@@ -117,11 +123,13 @@ def test_entry_points_name_bad_arguments():
         hic_sym.horizon_function(10, plant="heavy")
     with pytest.raises(ValueError, match=r"batch\[0\]"):
         hic_sym.simulate_batch("ic", [1])
-    # a 2-joint arm is valid (the non-redundant HIC, tests/test_two_dof.py); gains sized for another arm are not
+    # a 2-joint arm is valid (the non-redundant HIC, tests/test_two_dof.py); gains sized for another
+    # arm are not
     from hic_sym.control.law import build_controller
 
     with pytest.raises(ValueError, match="W_v has 3 entries but the arm has 2 joints"):
-        build_controller(hic_sym.ArmParams.uniform_rods([1.0, 1.0], [1.0, 1.0]), hic_sym.ControllerGains.paper(3))
+        build_controller(hic_sym.ArmParams.uniform_rods([1.0, 1.0], [1.0, 1.0]),
+                         hic_sym.ControllerGains.paper(3))
 
 
 def test_logs_on_demand():
@@ -137,7 +145,8 @@ def test_logs_on_demand():
     np.testing.assert_array_equal(some.x, full.x)
     none = hic_sym.simulate("hic", T=0.5, logs=(), E_max=None, p_max=None, backend="interpreted")
     assert none.logs == () and none.x is None
-    np.testing.assert_allclose(none.q, full.q, rtol=0, atol=1e-12)  # compiled against interpreted: rounding
+    # compiled against interpreted: rounding
+    np.testing.assert_allclose(none.q, full.q, rtol=0, atol=1e-12)
     fn = hic_sym.horizon_function(500, logs=("z", "x"))
     assert fn.name_out() == ["s", "x", "z", "tank_state"]  # the energy tank's state is always there
     with pytest.raises(ValueError, match="F_d"):
@@ -156,7 +165,8 @@ def test_divergence_bounds_can_be_switched_off():
     with pytest.raises(hic_sym.SimulationError, match="energy"):
         hic_sym.simulate("ic", **kw)
     with pytest.raises(hic_sym.SimulationError, match="energy"):
-        hic_sym.simulate("ic", **kw, logs=("x",))  # the check computes E though the logs leave it out
+        # the check computes E though the logs leave it out
+        hic_sym.simulate("ic", **kw, logs=("x",))
     r = hic_sym.simulate("ic", **{**kw, "E_max": None})
     assert r.diverged is None and r.E is not None  # every log by default
     r = hic_sym.simulate("ic", **{**kw, "E_max": None}, logs=("x",))

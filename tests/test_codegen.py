@@ -21,7 +21,8 @@ REPO = Path(__file__).resolve().parents[1]
 def _controller_args(rng):
     return {
         "q": rng.uniform(-1.5, 1.5, 3), "dq": rng.uniform(-2, 2, 3),
-        "x_d": rng.uniform(0.1, 0.5, 2), "dx_d": rng.uniform(-1, 1, 2), "ddx_d": rng.uniform(-1, 1, 2),
+        "x_d": rng.uniform(0.1, 0.5, 2), "dx_d": rng.uniform(-1, 1, 2),
+        "ddx_d": rng.uniform(-1, 1, 2),
         "F_d": rng.uniform(-40, 40, 2), "F_e": rng.uniform(-40, 40, 2),
         "S": rng.integers(0, 2, 2).astype(float), "W_v": rng.uniform(1e-3, 20, 3),
         "jla": float(rng.integers(0, 2)),
@@ -40,7 +41,8 @@ def test_compiled_controller_matches_interpreted():
         for k in interpreted.name_out():
             # same operations in the same order, compiled without fast-math: they agree to rounding.
             # Outputs reach ~1e3 (tau at large errors), so 1e-12 is relative, with a 1e-12 floor.
-            np.testing.assert_allclose(np.array(a[k]), np.array(b[k]), rtol=1e-12, atol=1e-12, err_msg=k)
+            np.testing.assert_allclose(np.array(a[k]), np.array(b[k]), rtol=1e-12, atol=1e-12,
+                                       err_msg=k)
 
 
 def test_compiled_defaults_are_the_papers():
@@ -74,7 +76,8 @@ def test_generated_c_compiles_strictly(tmp_path):
         pytest.fail("no C compiler on this machine; the generated code cannot be checked")
     for unit in codegen.UNITS:
         src = REPO / "generated" / f"{unit}.c"
-        cmd = [cc, "-std=c99", "-Wall", "-Wextra", "-Werror", "-pedantic", "-fPIC", "-shared", str(src),
+        cmd = [cc, "-std=c99", "-Wall", "-Wextra", "-Werror", "-pedantic", "-fPIC", "-shared",
+               str(src),
                "-o", str(tmp_path / f"{unit}.so"), "-lm"]
         proc = subprocess.run(cmd, capture_output=True, text=True)
         assert proc.returncode == 0, proc.stderr
@@ -89,14 +92,17 @@ def test_a_cpp_program_links_the_c_sources(tmp_path):
         pytest.skip("no C++ compiler on this machine")
     gen = REPO / "generated"
     obj = tmp_path / "hic_controller.o"
-    proc = subprocess.run([cc, "-std=c99", "-c", str(gen / "hic_controller.c"), "-o", str(obj)], capture_output=True,
+    proc = subprocess.run([cc, "-std=c99", "-c", str(gen / "hic_controller.c"), "-o", str(obj)],
+                          capture_output=True,
                           text=True)
     assert proc.returncode == 0, proc.stderr
     main = tmp_path / "main.cpp"
-    main.write_text('#include "hic_controller.h"\n#include <cstdio>\nint main() { std::printf("%s %d\\n", '
+    main.write_text(
+        '#include "hic_controller.h"\n#include <cstdio>\nint main() { std::printf("%s %d\\n", '
                     "hic_controller_source_hash(), (int) hic_controller_n_in()); return 0; }\n")
     exe = tmp_path / "main"
-    proc = subprocess.run([cxx, f"-I{gen}", str(main), str(obj), "-o", str(exe), "-lm"], capture_output=True, text=True)
+    proc = subprocess.run([cxx, f"-I{gen}", str(main), str(obj), "-o", str(exe), "-lm"],
+                          capture_output=True, text=True)
     assert proc.returncode == 0, proc.stderr
     out = subprocess.run([str(exe)], capture_output=True, text=True).stdout.split()
     manifest = json.loads((gen / "manifest.json").read_text())
@@ -111,7 +117,8 @@ def test_committed_sources_are_current(tmp_path):
     for unit in codegen.UNITS:
         for ext in (".c", ".h"):
             fresh = (tmp_path / f"{unit}{ext}").read_bytes()
-            assert fresh == (REPO / "generated" / f"{unit}{ext}").read_bytes(), f"{unit}{ext} is stale"
+            assert fresh == (
+                REPO / "generated" / f"{unit}{ext}").read_bytes(), f"{unit}{ext} is stale"
 
 
 def test_symbols_carry_prefix():
@@ -147,7 +154,8 @@ def test_stale_manifest_is_regenerated_with_a_warning(scratch_generated):
         f = codegen.load("hic_controller")
     ref = build_controller()
     args = {"q": [1.0, -1.0, -1.0], "dq": [0.0, 0.1, 0.0], "x_d": [0.42, 0.13]}
-    np.testing.assert_allclose(np.array(f.call(args)["tau"]), np.array(ref.call(args)["tau"]), rtol=1e-12)
+    np.testing.assert_allclose(np.array(f.call(args)["tau"]), np.array(ref.call(args)["tau"]),
+                               rtol=1e-12)
     assert json.loads((scratch_generated / "manifest.json").read_text())["source_hash"] != "0" * 64
 
 
@@ -171,8 +179,10 @@ def test_library_with_wrong_embedded_hash_is_refused(scratch_generated):
     forged = scratch_generated / "forged.c"
     forged.write_text(src.replace(digest, other))
     codegen.compile_unit(forged, lib / "forged.so")
-    shutil.copy(lib / "forged.so", lib / "hic_controller.so")  # the stamp still names the real source
-    with pytest.raises(codegen.BuildError, match=f"embeds hash {other[:12]}, expected {digest[:12]}"):
+    # the stamp still names the real source
+    shutil.copy(lib / "forged.so", lib / "hic_controller.so")
+    with pytest.raises(codegen.BuildError,
+                       match=f"embeds hash {other[:12]}, expected {digest[:12]}"):
         codegen.load("hic_controller")
 
 
@@ -200,7 +210,8 @@ def test_no_compiler_falls_back_to_interpreted(scratch_generated, monkeypatch):
 
 def test_cflags_override(monkeypatch):
     monkeypatch.setenv("HIC_SYM_CFLAGS", "-O1 -g")
-    assert codegen.cflags() == ["-O1", "-g", "-std=c99", "-ffp-contract=off", "-fPIC", "-shared", "-fvisibility=hidden",
+    assert codegen.cflags() == ["-O1", "-g", "-std=c99", "-ffp-contract=off", "-fPIC", "-shared",
+                                "-fvisibility=hidden",
                                 "-DGCC_HASCLASSVISIBILITY"]
 
 
@@ -233,26 +244,33 @@ def test_libraries_export_only_the_hic_api_and_keep_ieee_semantics():
         pytest.skip("no nm on this machine")
     for unit in codegen.UNITS:
         so = codegen.library(codegen.unit_function_names(unit)[0])
-        names = subprocess.run(["nm", "-D", "--defined-only", str(so)], capture_output=True, text=True,
+        names = subprocess.run(["nm", "-D", "--defined-only", str(so)], capture_output=True,
+                               text=True,
                                check=True).stdout.split()[2::3]
         assert names, unit
-        assert all(n.startswith(("hic_", unit)) for n in names), (unit, [n for n in names if not n.startswith("hic_")])
+        assert all(n.startswith(("hic_", unit)) for n in names), (unit,
+                [n for n in names if not n.startswith("hic_")])
         for helper in ("sq", "fmin", "fmax", "fabs"):
-            assert f"{unit}_{helper}" not in names and f"{unit}__{helper}" not in names, (unit, helper)
+            assert f"{unit}_{helper}" not in names and f"{unit}__{helper}" not in names, (unit,
+                    helper)
 
 
 def _float32_tick_math(tmp_path):
-    """The float32 tick's own sin, cos, fmin and fmax (``codegen.float32``), built on the host from the
-    generated source, as a numpy function of float32 arrays."""
+    """The float32 tick's own sin, cos, fmin and fmax (``codegen.float32``), built on the host from
+    the generated source, as a numpy function of float32 arrays."""
     import ctypes
 
     harness = tmp_path / "math.c"
     harness.write_text('#include "hic_tick_f32.c"\n'
-                       "void math_eval(const float* x, const float* y, float* out, int n) { int i;\n"
-                       "  for (i = 0; i < n; ++i) { out[4 * i] = hic_sinf(x[i]); out[4 * i + 1] = hic_cosf(x[i]);\n"
-                       "    out[4 * i + 2] = hic_tick__fmin(x[i], y[i]); out[4 * i + 3] = hic_tick__fmax(x[i], y[i]); } }\n")
+                       "void math_eval(const float* x, const float* y, float* out, int n) { int "
+                       "i;\n"
+                       "  for (i = 0; i < n; ++i) { out[4 * i] = hic_sinf(x[i]); out[4 * i + 1] = "
+                       "hic_cosf(x[i]);\n"
+                       "    out[4 * i + 2] = hic_tick__fmin(x[i], y[i]); out[4 * i + 3] = "
+                       "hic_tick__fmax(x[i], y[i]); } }\n")
     lib = tmp_path / "math.so"
-    subprocess.run(["cc", "-std=c99", "-O2", "-fPIC", "-shared", f"-I{codegen.generated_dir()}", str(harness), "-o",
+    subprocess.run(["cc", "-std=c99", "-O2", "-fPIC", "-shared", f"-I{codegen.generated_dir()}",
+                    str(harness), "-o",
                     str(lib), "-lm"], check=True)
     fn = ctypes.CDLL(str(lib)).math_eval
     ptr = ctypes.POINTER(ctypes.c_float)
@@ -261,7 +279,8 @@ def _float32_tick_math(tmp_path):
         x = np.ascontiguousarray(x, dtype=np.float32)
         y = np.ascontiguousarray(np.zeros_like(x) if y is None else y, dtype=np.float32)
         out = np.empty((x.size, 4), dtype=np.float32)
-        fn(x.ctypes.data_as(ptr), y.ctypes.data_as(ptr), out.ctypes.data_as(ptr), ctypes.c_int(x.size))
+        fn(x.ctypes.data_as(ptr), y.ctypes.data_as(ptr), out.ctypes.data_as(ptr),
+           ctypes.c_int(x.size))
         return out.T
 
     return run
@@ -269,10 +288,11 @@ def _float32_tick_math(tmp_path):
 
 def test_float32_tick_sin_cos_fmin_fmax(tmp_path):
     """The float32 tick's own sin and cos (``codegen.float32.TRIG``: the same bits on every target)
-    against double: within 1.5 ulp for |x| <= 10 (the tick's angles and sums of three of them; Cephes'
-    kernels measure 1.48), within 8e-8 absolute to |x| = 8192 (the reduction's error grows with |x|
-    in ulps near the zeros, not in absolute terms); the sign of a zero kept, NaN for NaN and inf. Its
-    fmin and fmax are C99's: a NaN argument gives the other, else the smaller (larger)."""
+    against double: within 1.5 ulp for |x| <= 10 (the tick's angles and sums of three of them;
+    Cephes' kernels measure 1.48), within 8e-8 absolute to |x| = 8192 (the reduction's error grows
+    with |x| in ulps near the zeros, not in absolute terms); the sign of a zero kept, NaN for NaN
+    and inf. Its fmin and fmax are C99's: a NaN argument
+    gives the other, else the smaller (larger)."""
     run = _float32_tick_math(tmp_path)
     x = np.linspace(-10, 10, 400_001, dtype=np.float32)
     s, c, _, _ = run(x)
@@ -281,7 +301,8 @@ def test_float32_tick_sin_cos_fmin_fmax(tmp_path):
         assert ulps.max() <= 1.5, ulps.max()
     x = np.random.default_rng(23).uniform(-8192, 8192, 200_000).astype(np.float32)
     s, c, _, _ = run(x)
-    assert np.abs(s - np.sin(x.astype(float))).max() <= 8e-8 and np.abs(c - np.cos(x.astype(float))).max() <= 8e-8
+    assert np.abs(s - np.sin(x.astype(float))).max() <= 8e-8 and np.abs(
+        c - np.cos(x.astype(float))).max() <= 8e-8
     s, c, _, _ = run(np.array([0.0, -0.0, np.nan, np.inf, -np.inf, 1e30]))
     assert s[0] == 0 and not np.signbit(s[0]) and s[1] == 0 and np.signbit(s[1]) and c[0] == c[1] == 1
     assert np.all(np.isnan(s[2:5])) and np.all(np.isnan(c[2:5]))
@@ -296,8 +317,9 @@ def test_float32_tick_sin_cos_fmin_fmax(tmp_path):
 
 def test_the_device_tick_snippet_in_the_docs_has_the_ticks_sizes():
     """docs/simulate.md's C snippet of the device tick: its buffer sizes and argument positions are
-    the tick's (76 input entries, 36 output entries, a 19-entry state at input 39, xs_next output 10,
-    latched 8 for the paper's arm), so a caller sizing buffers from the page does not overflow them."""
+    the tick's (76 input entries, 36 output entries, a 19-entry state at input 39, xs_next output
+    10, latched 8 for the paper's arm), so a caller sizing
+    buffers from the page does not overflow them."""
     import re
 
     from hic_sym.control.tick import build_tick, state_size
@@ -307,7 +329,8 @@ def test_the_device_tick_snippet_in_the_docs_has_the_ticks_sizes():
     m = re.search(r"static float in\[(\d+)\], out\[(\d+)\], xs\[(\d+)\], xs_next\[(\d+)\];", page)
     assert m, "the snippet's buffers"
     assert [int(v) for v in m.groups()] == [sum(f.nnz_in(i) for i in range(f.n_in())),
-                                            sum(f.nnz_out(i) for i in range(f.n_out())), state_size(3), state_size(3)]
+                                            sum(f.nnz_out(i) for i in range(f.n_out())),
+                                            state_size(3), state_size(3)]
     assert f"arg[{f.index_in('xs')}] = xs; res[{f.index_out('xs_next')}] = xs_next" in page
     assert f"if (*res[{f.index_out('latched')}])" in page
     assert f"({state_size(3)} doubles or floats for the paper's arm" in page
@@ -315,7 +338,8 @@ def test_the_device_tick_snippet_in_the_docs_has_the_ticks_sizes():
 
 def test_docs_c_interfaces_are_the_generated_ones():
     """docs/simulate.md prints each generated unit's C interface (inputs and outputs in order, with
-    their sizes) as ``codegen.export.c_interface`` draws it from the Function: the page cannot drift."""
+    their sizes) as ``codegen.export.c_interface`` draws it
+    from the Function: the page cannot drift."""
     from hic_sym.codegen.export import c_interface
     from hic_sym.control.law import build_controller
     from hic_sym.control.tick import build_tick
@@ -330,13 +354,14 @@ def test_docs_c_interfaces_are_the_generated_ones():
 
 def test_march_native_keeps_every_bit(tmp_path):
     """A user may build the libraries for the machine (HIC_SYM_CFLAGS="-O3 -march=native"): other
-    instructions, the same arithmetic. The closed loop's 4000 steps of the HIC scenario compiled with
-    the fixed flags and -O3 alone, and with -march=native added, agree to the last bit in every output
-    (-ffp-contract=off: no fused multiply-adds; nothing allows reassociation)."""
+    instructions, the same arithmetic. The closed loop's 4000 steps of the HIC scenario compiled
+    with the fixed flags and -O3 alone, and with -march=native added, agree to the last bit in every
+    output (-ffp-contract=off: no fused multiply-adds; nothing allows reassociation)."""
     from hic_sym.codegen.compiler import FIXED_CFLAGS, compile_unit
     from hic_sym.sim.runs import prepare
 
-    assert "-ffp-contract=off" in FIXED_CFLAGS  # gcc's C99 default, not clang's: the bits must not depend on it
+    # gcc's C99 default, not clang's: the bits must not depend on it
+    assert "-ffp-contract=off" in FIXED_CFLAGS
     src = codegen.generated_dir() / "hic_closed_loop.c"
     portable, native = tmp_path / "portable.so", tmp_path / "native.so"
     compile_unit(src, portable, ["-O3", *FIXED_CFLAGS])
@@ -345,7 +370,8 @@ def test_march_native_keeps_every_bit(tmp_path):
     except codegen.BuildError as e:
         pytest.skip(f"{codegen.compiler()!r} does not take -march=native here: {e}")
     fa, fb = ca.external("hic_horizon", str(portable)), ca.external("hic_horizon", str(native))
-    args = {}  # the run's inputs, the noise (steps x 2 in the runtime's layout) as the Function's 2 x steps
+    # the run's inputs, the noise (steps x 2 in the runtime's layout) as the Function's 2 x steps
+    args = {}
     for k, v in prepare("hic", True, {}).args.items():
         v = np.asarray(v, dtype=float)
         args[k] = v.T if v.ndim == 2 and v.shape == fa.size_in(k)[::-1] else v
@@ -355,7 +381,8 @@ def test_march_native_keeps_every_bit(tmp_path):
     assert np.isfinite(np.asarray(a["s"])).all()
 
 
-@pytest.mark.parametrize("field, value", [("ctrl", "paper"), ("plant", 3), ("N", True), ("N", 0), ("N", 2.5),
+@pytest.mark.parametrize("field, value", [("ctrl", "paper"), ("plant", 3), ("N", True), ("N", 0),
+                                          ("N", 2.5),
                                           ("uncertain_plant", "yes"), ("sampling", "bogus")])
 def test_build_config_names_a_bad_field(field, value):
     with pytest.raises(ValueError, match=rf"^{field} must .*got {re.escape(repr(value))}"):
@@ -363,6 +390,7 @@ def test_build_config_names_a_bad_field(field, value):
 
 
 def test_build_config_takes_numpy_whole_numbers():
-    # a horizon length computed with numpy (T / h rounded) is a whole number: taken, stored as an int
+    # a horizon length computed with numpy (T / h rounded) is a whole number: taken, stored as an
+    # int
     c = codegen.BuildConfig(N=np.int64(10), uncertain_plant=np.bool_(True))
     assert c.N == 10 and type(c.N) is int and c.uncertain_plant is True

@@ -18,19 +18,23 @@ from hic_sym.control import tick
 from hic_sym.sim.device import REPLAY_FIELDS, Device, replay_sequence
 
 TOOLS = target.missing_tools()
-# Without the toolchain the target tests skip, saying why; .ci/run sets HIC_SYM_REQUIRE_TARGET=1 when it
+# Without the toolchain the target tests skip, saying why; .ci/run sets HIC_SYM_REQUIRE_TARGET=1
+# when it
 # installed it, so that there a missing tool is a failure, not a skip.
 REQUIRE_TARGET = os.environ.get("HIC_SYM_REQUIRE_TARGET") == "1"
-needs_tools = pytest.mark.skipif(TOOLS is not None and not REQUIRE_TARGET, reason=f"no ARM toolchain or QEMU: {TOOLS}")
+needs_tools = pytest.mark.skipif(TOOLS is not None and not REQUIRE_TARGET,
+                                 reason=f"no ARM toolchain or QEMU: {TOOLS}")
 
 
 def test_target_toolchain_present_when_required():
-    """In CI (HIC_SYM_REQUIRE_TARGET=1) the ARM toolchain and QEMU must be there: the target tests run."""
+    """In CI (HIC_SYM_REQUIRE_TARGET=1) the ARM toolchain and
+    QEMU must be there: the target tests run."""
     if not REQUIRE_TARGET:
         pytest.skip("HIC_SYM_REQUIRE_TARGET is not set")
     assert TOOLS is None, TOOLS
 # at rest: held over ticks, a constant q with a rate is a frozen joint sensor (SR-13)
-STATE = {"q": [1.0, -1.0, -1.0], "dq": [0.0, 0.0, 0.0], "x_d": [0.42, 0.13], "F_e": [0.0, -20.0], "F_d": [0.0, -30.0],
+STATE = {"q": [1.0, -1.0, -1.0], "dq": [0.0, 0.0, 0.0], "x_d": [0.42, 0.13], "F_e": [0.0, -20.0],
+         "F_d": [0.0, -30.0],
          "S": [1.0, 0.0]}
 
 
@@ -52,7 +56,8 @@ def _ticks(fn, n, xs=None, **inputs):
 
 
 def test_filter_is_the_first_order_closed_form():
-    """F_f starts at the first reading and then follows F_f,k = F (1 - (1 - a)^k), a = dt / (dt + 1/(2 pi f_c))."""
+    """F_f starts at the first reading and then follows F_f,k = F (1 -
+    (1 - a)^k), a = dt / (dt + 1/(2 pi f_c))."""
     fn = builds()["double"]
     xs = np.zeros(fn.inputs["xs"].size)
     out, xs = _ticks(fn, 1, xs, **{**STATE, "F_e": [0.0, 0.0]})
@@ -60,12 +65,13 @@ def test_filter_is_the_first_order_closed_form():
     outs, _ = _ticks(fn, 50, xs, **{**STATE, "F_e": F, "_seq0": 1})
     a = 1e-3 / (1e-3 + 1 / (2 * math.pi * 100.0))
     for k, o in enumerate(outs, start=1):
-        np.testing.assert_allclose(o["F_f"], F * (1 - (1 - a) ** k), rtol=1e-12, atol=1e-12)  # rounding only
+        # rounding only
+        np.testing.assert_allclose(o["F_f"], F * (1 - (1 - a) ** k), rtol=1e-12, atol=1e-12)
 
 
 def test_rate_limit_and_convergence_to_the_law():
-    """From the zero state the torque ramps at dtau_max dt a tick (bit 64), then equals hic_controller's
-    torque for the same (filtered, converged) inputs."""
+    """From the zero state the torque ramps at dtau_max dt a tick (bit 64), then equals
+    hic_controller's torque for the same (filtered, converged) inputs."""
     fn = builds()["double"]
     outs, _ = _ticks(fn, 400, **STATE)
     tau = np.array([o["tau"] for o in outs])
@@ -74,18 +80,20 @@ def test_rate_limit_and_convergence_to_the_law():
     assert int(outs[0]["fault"][0]) & tick.FAULT_RATE_LIMITED
     ref = np.array(hic_sym.controller("interpreted").call(STATE)["tau"]).ravel()
     assert np.abs(ref).max() > 3.0  # a torque that needs several ticks of ramp
-    np.testing.assert_allclose(tau[-1], ref, rtol=1e-9, atol=1e-9)  # the filter has converged to 1e-17
+    # the filter has converged to 1e-17
+    np.testing.assert_allclose(tau[-1], ref, rtol=1e-9, atol=1e-9)
     assert not int(outs[-1]["fault"][0]) & tick.FAULT_RATE_LIMITED
 
 
 def test_latch_holds_the_safe_torque_until_reset():
-    """SR-3, SR-4: latched at once on the safe torque (no ramp), held on valid ticks, not cleared by a
-    reset on an invalid tick nor by a reset held high, cleared by the next rising edge."""
+    """SR-3, SR-4: latched at once on the safe torque (no ramp), held on valid ticks, not cleared by
+    a reset on an invalid tick nor by a reset held high, cleared by the next rising edge."""
     fn = builds()["double"]
     _, xs = _ticks(fn, 300, **STATE)
     bad, xs = _ticks(fn, 1, xs, **{**STATE, "F_e": [0.0, math.nan], "_seq0": 300})
     assert int(bad[0]["fault"][0]) & 1 and bad[0]["latched"][0] == 1
-    np.testing.assert_allclose(bad[0]["tau"], -1.0 * np.array(STATE["dq"]), rtol=1e-12)  # D_safe = 1, at once
+    # D_safe = 1, at once
+    np.testing.assert_allclose(bad[0]["tau"], -1.0 * np.array(STATE["dq"]), rtol=1e-12)
     held, xs = _ticks(fn, 100, xs, **{**STATE, "_seq0": 301})  # valid again, but latched
     assert all(o["latched"][0] == 1 for o in held)
     np.testing.assert_allclose(held[-1]["tau"], -1.0 * np.array(STATE["dq"]), rtol=1e-12)
@@ -108,12 +116,14 @@ def test_stale_sensor_watchdog():
         xs = out["xs_next"].copy()
         outs.append(out)
     stale = [bool(int(o["fault"][0]) & tick.FAULT_STALE_SENSOR) for o in outs]
-    # the reading of tick 5 repeated: 1 tick not advanced after the first repeat ... 10 at the 10th repeat
+    # the reading of tick 5 repeated: 1 tick not advanced after the first repeat ... 10 at the 10th
+    # repeat
     assert stale == [False] * 9 + [True] * 3
     assert outs[9]["latched"][0] == 1
 
 
-@pytest.mark.parametrize("field, value", [("f_c", 500.0), ("f_c", 0.0), ("dt", 0.0), ("dt", -1e-3), ("dtau_max", 0.0),
+@pytest.mark.parametrize("field, value", [("f_c", 500.0), ("f_c", 0.0), ("dt", 0.0), ("dt", -1e-3),
+                                          ("dtau_max", 0.0),
                                           ("k_stale", 0.5), ("f_c", math.nan), ("dt", math.inf)])
 def test_invalid_tick_parameter_faults_in_c_and_raises_in_python(field, value):
     for name, fn in builds().items():
@@ -128,10 +138,10 @@ def test_invalid_tick_parameter_faults_in_c_and_raises_in_python(field, value):
 def test_float32_matches_double_over_the_recorded_sequence(tmp_path, tank):
     """The replay program on the host, float32 build against double (printed as float), with the
     energy tank off and on (E_t0 = 0.06 J of 0.3: its scaling acts, from 0.5). Bound 1e-4 N m (issue
-    22's bar for the tank too): float32's 6e-8 relative precision, times the DLS condition (<= 2 with
-    w_v = 20), times ~100 for the error's growth through a tick's few hundred operations and the filter,
-    rate and tank state carried over 240 ticks, times torques of 10 N m. The fault bits and the latch
-    must be identical."""
+    22's bar for the tank too): float32's 6e-8 relative precision, times the DLS condition (<= 2
+    with w_v = 20), times ~100 for the error's growth through a tick's few hundred operations and
+    the filter, rate and tank state carried over 240 ticks, times torques of 10 N m. The fault bits
+    and the latch must be identical."""
     tau32, f32, l32, _, _ = target.run_host_replay(tmp_path, tank=tank)
     tau64, f64, l64, _, _ = target.run_host_replay(tmp_path, double=True, tank=tank)
     dev = np.abs(tau32 - tau64).max()
@@ -140,7 +150,8 @@ def test_float32_matches_double_over_the_recorded_sequence(tmp_path, tank):
     assert dev <= 1e-4
     np.testing.assert_array_equal(f32, f64)
     np.testing.assert_array_equal(l32, l64)
-    # the replay exercises the latch, the stale sensor, the rate limit and the joint sensor's plausibility
+    # the replay exercises the latch, the stale sensor, the rate limit and the joint sensor's
+    # plausibility
     bits = f64.astype(int)
     for bit in (1, tick.FAULT_STALE_SENSOR, tick.FAULT_RATE_LIMITED, tick.FAULT_REFERENCE_GOVERNED,
                 tick.FAULT_JOINT_IMPLAUSIBLE):
@@ -148,7 +159,8 @@ def test_float32_matches_double_over_the_recorded_sequence(tmp_path, tank):
 
 
 def test_replay_outputs_are_the_python_device_outputs(tmp_path):
-    """The C replay (double) against the same sequence through the Python Device (float-rounded inputs)."""
+    """The C replay (double) against the same sequence through
+    the Python Device (float-rounded inputs)."""
     seq = replay_sequence().astype(np.float32).astype(float)
     fn = builds()["double"]
     fn.set(S=[1.0, 0.0])
@@ -171,23 +183,28 @@ def test_replay_outputs_are_the_python_device_outputs(tmp_path):
 @needs_tools
 def test_float32_object_calls_no_double_routine(tmp_path):
     obj = target.cross_compile(tmp_path)
-    dis = subprocess.run(["arm-none-eabi-objdump", "-d", str(obj)], capture_output=True, text=True).stdout
-    undefined = set(re.findall(r"^\s+U (\w+)$", subprocess.run(["arm-none-eabi-nm", str(obj)], capture_output=True,
+    dis = subprocess.run(["arm-none-eabi-objdump", "-d", str(obj)], capture_output=True,
+                         text=True).stdout
+    undefined = set(re.findall(r"^\s+U (\w+)$", subprocess.run(["arm-none-eabi-nm", str(obj)],
+            capture_output=True,
                                                                   text=True).stdout, re.M))
-    assert "__aeabi_d" not in dis and not re.search(r"\bbl\s+[0-9a-f]*\s*<(sin|cos|sqrt|fmin|fmax|floor|fabs)>", dis)
+    assert "__aeabi_d" not in dis and not re.search(
+        r"\bbl\s+[0-9a-f]*\s*<(sin|cos|sqrt|fmin|fmax|floor|fabs)>", dis)
     assert undefined <= {"sinf", "cosf", "sqrtf", "fminf", "fmaxf", "floorf"}, undefined
     # the check can fail: the double build for the same target calls the double routines
     dbl = tmp_path / "double.o"
     subprocess.run(["arm-none-eabi-gcc", *target.TARGET_FLAGS, "-std=c99", "-O2", "-c",
                     str(codegen.generated_dir() / "hic_tick.c"), "-o", str(dbl)], check=True)
-    dis_d = subprocess.run(["arm-none-eabi-objdump", "-d", str(dbl)], capture_output=True, text=True).stdout
+    dis_d = subprocess.run(["arm-none-eabi-objdump", "-d", str(dbl)], capture_output=True,
+                           text=True).stdout
     assert "__aeabi_d" in dis_d
 
 
 @pytest.fixture(scope="module")
 def tick_without_tank(tmp_path_factory):
-    """The replay on the target of the tick generated without the tank's graph (``build_tick(tank=False)``):
-    the reference of issue 22's instruction bar, built by the same toolchain in the same run."""
+    """The replay on the target of the tick generated without the tank's graph
+    (``build_tick(tank=False)``): the reference of issue 22's instruction bar,
+    built by the same toolchain in the same run."""
     tmp = tmp_path_factory.mktemp("no_tank")
     return target.run_firmware(tmp, source=target.tick_source_without_tank(tmp / "src"))
 
@@ -202,11 +219,17 @@ def test_firmware_on_emulated_cortex_m4f(tmp_path, tank, tick_without_tank):
     tau64, f64, l64, _, _ = target.run_host_replay(tmp_path, double=True, tank=tank)
     dev = np.abs(run.tau - tau64).max()
     base = tick_without_tank.instructions.max()
-    print(f"Cortex-M4F (QEMU, tank {tank}): max |dtau| against double {dev:.3g} N m; instructions a tick median "
-          f"{np.median(run.instructions):.0f}, max {run.instructions.max():.0f} (without the tank's graph: median "
-          f"{np.median(tick_without_tank.instructions):.0f}, max {base:.0f}); tick .text {run.tick_text} B, "
-          f".data {run.tick_data} B, .bss {run.tick_bss} B, stack {run.tick_stack} B; heap symbols {run.heap_symbols}")
-    assert dev <= 1e-4  # the float32 bound of the host comparison (newlib's sinf/cosf differ from glibc's)
+    print(
+        f"Cortex-M4F (QEMU, tank {tank}): max |dtau| against double {dev:.3g} N m; instructions a "
+        f"tick median "
+          f"{np.median(run.instructions):.0f}, max {run.instructions.max():.0f} (without the "
+          f"tank's graph: median "
+          f"{np.median(tick_without_tank.instructions):.0f}, max {base:.0f}); tick .text "
+          f"{run.tick_text} B, "
+          f".data {run.tick_data} B, .bss {run.tick_bss} B, stack {run.tick_stack} B; heap symbols "
+          f"{run.heap_symbols}")
+    # the float32 bound of the host comparison (newlib's sinf/cosf differ from glibc's)
+    assert dev <= 1e-4
     np.testing.assert_array_equal(run.fault, f64)
     np.testing.assert_array_equal(run.latched, l64)
     # without the tank's graph the tick computes the same torque where the tank is off
@@ -236,7 +259,8 @@ def test_host_timing_harness_keeps_every_tick_finite(tmp_path, double):
 
 
 def test_a_stale_replay_header_is_refused(tmp_path):
-    """The replay header records the hic_tick.c it was made for; another source is refused by name."""
+    """The replay header records the hic_tick.c it was
+    made for; another source is refused by name."""
     gen = codegen.generated_dir()
     assert target.check_replay(gen).name == "hic_tick_replay.h"
     (tmp_path / "hic_tick.c").write_bytes((gen / "hic_tick.c").read_bytes() + b"/* edited */\n")

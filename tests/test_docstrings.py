@@ -1,23 +1,26 @@
-"""The public API's docstrings, checked as python-control checks its own (``control/tests/docstrings_test.py``).
+"""The public API's docstrings, checked as python-control checks
+its own (``control/tests/docstrings_test.py``).
 
-The public API: the functions and classes of ``hic_sym.__all__`` and of the ``__all__`` of the modules it
-re-exports (``paper``, ``tuning``, ``urdf``), with their classes' public methods (and class and static methods) that the
-package defines, inherited ones included. For each:
+The public API: the functions and classes of ``hic_sym.__all__`` and of the ``__all__`` of the
+modules it re-exports (``paper``, ``tuning``, ``urdf``), with their classes' public methods (and
+class and static methods) that the package defines, inherited ones included. For each:
 
 (a) it has a docstring (a dataclass's generated ``Name(field, ...)`` is none);
-(b) every parameter of its signature (but self or cls, ``*args``, ``**kwargs`` and ``_private`` ones) is
-    documented. The rule: the parameter is the head of an entry of an argument section of the docstring
-    (Google ``Args:`` / ``Arguments:`` / ``Keyword Args:``, numpydoc ``Parameters`` or ``Other Parameters``
-    underlined with dashes; for a class also ``Attributes:``, its fields being its constructor's
-    parameters), an entry's head being the names before its colon (``a, b: ...``, ``a (unit): ...``,
-    ``a, b : type``), or failing that it is written as ``name`` (in double backticks) anywhere in the
-    docstring. A name merely in the prose, or in the middle of another entry, is not documented.
+(b) every parameter of its signature (but self or cls, ``*args``, ``**kwargs`` and ``_private``
+    ones) is documented. The rule: the parameter is the head of an entry of an argument section of
+    the docstring (Google ``Args:`` / ``Arguments:`` / ``Keyword Args:``, numpydoc ``Parameters`` or
+    ``Other Parameters`` underlined with dashes; for a class also ``Attributes:``, its fields being
+    its constructor's parameters), an entry's head being the names before its colon (``a, b: ...``,
+    ``a (unit): ...``, ``a, b : type``), or failing that it is written as ``name`` (in double
+    backticks) anywhere in the docstring. A name merely in the prose, or in
+    the middle of another entry, is not documented.
 
-The convention is numpydoc's (``test_one_docstring_convention``: no Google section title anywhere in the
-package's docstrings); the rule (b) still reads both, so that it judges a docstring by its entries alone.
+The convention is numpydoc's (``test_one_docstring_convention``: no Google section title anywhere in
+the package's docstrings); the rule (b) still reads both, so
+that it judges a docstring by its entries alone.
 
-And (c) the callables taking ``**kwargs`` (and the studies' dicts of overrides) refuse an unknown keyword
-before any computation, with a TypeError or ValueError naming it.
+And (c) the callables taking ``**kwargs`` (and the studies' dicts of overrides) refuse an unknown
+keyword before any computation, with a TypeError or ValueError naming it.
 """
 
 import dataclasses
@@ -33,9 +36,12 @@ import hic_sym
 
 PUBLIC_MODULES = ("hic_sym", "hic_sym.studies.paper", "hic_sym.studies.tuning", "hic_sym.arm.urdf")
 
-# Allowlists, empty now: a docstring another change is rewriting (PARALLEL) or one in a module whose bytes
-# are in the generated sources' hash (REGENERATING: fixed with the next change that regenerates) may wait
-# here as (callable, parameter), the parameter None for a missing docstring; an entry that passes the rule
+# Allowlists, empty now: a docstring another change is rewriting (PARALLEL) or one in a module whose
+# bytes
+# are in the generated sources' hash (REGENERATING: fixed with the next change that regenerates) may
+# wait
+# here as (callable, parameter), the parameter None for a missing docstring; an entry that passes
+# the rule
 # fails test_allowlist_is_current, so that it is removed with the fix. No xfail.
 PARALLEL: dict = {}
 REGENERATING: dict = {}
@@ -52,7 +58,8 @@ def _ours(obj) -> bool:
 
 def public_callables() -> dict:
     """{label: (object, bound)}: the public functions and classes, and their classes' public methods
-    (``bound``: the first parameter is the instance or the class), labelled where they are defined."""
+    (``bound``: the first parameter is the instance or
+    the class), labelled where they are defined."""
     out = {}
     for modname in PUBLIC_MODULES:
         module = importlib.import_module(modname)
@@ -68,8 +75,9 @@ def public_callables() -> dict:
 
 
 def public_methods(cls, label: str) -> dict:
-    """The public methods of ``cls`` the package defines, its own and those it inherits from the package's
-    classes (a private base's included: ``ControllerGains`` has its methods from one), by MRO."""
+    """The public methods of ``cls`` the package defines, its own and those it inherits from the
+    package's classes (a private base's included:
+    ``ControllerGains`` has its methods from one), by MRO."""
     out, seen = {}, set()
     for klass in cls.__mro__:
         if not _ours(klass):
@@ -106,8 +114,8 @@ def docstring(obj) -> str:
 
 
 def signature_parameters(obj) -> list[inspect.Parameter]:
-    """The signature's parameters; none for an exception class without its own ``__init__`` (BaseException's
-    ``*args``, which has no signature inspect can read)."""
+    """The signature's parameters; none for an exception class without its own ``__init__``
+    (BaseException's ``*args``, which has no signature inspect can read)."""
     try:
         return list(inspect.signature(obj).parameters.values())
     except ValueError:
@@ -115,9 +123,11 @@ def signature_parameters(obj) -> list[inspect.Parameter]:
 
 
 def parameters(obj, bound: bool) -> list[str]:
-    """The parameters to document: the signature's, but self or cls, ``*args``, ``**kwargs`` and ``_private``."""
+    """The parameters to document: the signature's, but self or cls,
+    ``*args``, ``**kwargs`` and ``_private``."""
     params = signature_parameters(obj)[1 if bound else 0:]
-    return [p.name for p in params if p.kind not in (p.VAR_POSITIONAL, p.VAR_KEYWORD) and not p.name.startswith("_")]
+    return [p.name for p in params if p.kind not in (p.VAR_POSITIONAL, p.VAR_KEYWORD)
+            and not p.name.startswith("_")]
 
 
 def _indent(line: str) -> int:
@@ -130,20 +140,24 @@ def _heads(head: str) -> set[str]:
 
 
 def section_names(doc: str, is_class: bool = False) -> set[str]:
-    """The names heading the entries of the docstring's argument sections (see the module's docstring)."""
+    """The names heading the entries of the docstring's
+    argument sections (see the module's docstring)."""
     sections = SECTIONS | ({"Attributes"} if is_class else set())
     lines = doc.splitlines()
-    rule = [i + 1 < len(lines) and re.fullmatch(r"\s*-{3,}\s*", lines[i + 1]) is not None for i in range(len(lines))]
+    rule = [i + 1 < len(lines) and re.fullmatch(r"\s*-{3,}\s*", lines[i + 1]) is not None
+            for i in range(len(lines))]
     names: set[str] = set()
     for i, line in enumerate(lines):
         title = line.strip()
-        if rule[i] and title in sections:  # numpydoc: entries at the title's indent, up to the next title
+        # numpydoc: entries at the title's indent, up to the next title
+        if rule[i] and title in sections:
             j = i + 2
             while j < len(lines) and not rule[j]:
                 if lines[j].strip() and _indent(lines[j]) == _indent(line):
                     names |= _heads(lines[j].split(" : ")[0].split(":")[0])
                 j += 1
-        elif title.endswith(":") and title[:-1] in sections:  # Google: entries indented below the title
+        # Google: entries indented below the title
+        elif title.endswith(":") and title[:-1] in sections:
             entry_indent = None
             for entry in lines[i + 1:]:
                 if not entry.strip():
@@ -157,7 +171,8 @@ def section_names(doc: str, is_class: bool = False) -> set[str]:
 
 
 def failures(label: str) -> list[tuple[str, str | None]]:
-    """(label, parameter) for each parameter of ``label`` the rule finds undocumented; (label, None) for no docstring."""
+    """(label, parameter) for each parameter of ``label`` the rule finds
+    undocumented; (label, None) for no docstring."""
     obj, bound = CALLABLES[label]
     doc = docstring(obj)
     if not doc.strip():
@@ -172,7 +187,8 @@ def test_docstring_documents_every_parameter(label):
     assert (label, None) not in found, f"{label} has no docstring"
     missing = [p for _, p in found]
     assert not missing, "; ".join(
-        f"{label}: parameter {p!r} is not documented (an entry of its Args:/Parameters section, or ``{p}`` in the text)"
+        f"{label}: parameter {p!r} is not documented (an entry of its Args:/Parameters section, or "
+        f"``{p}`` in the text)"
         for p in missing)
 
 
@@ -181,15 +197,18 @@ def test_allowlist_is_current():
         assert label in CALLABLES, f"allowlist entry {label}: no such public callable"
         if param is not None:
             obj, bound = CALLABLES[label]
-            assert param in parameters(obj, bound), f"allowlist entry {label}: no parameter {param!r}"
+            assert param in parameters(obj,
+                                       bound), f"allowlist entry {label}: no parameter {param!r}"
         assert (label, param) in failures(label), (
-            f"{label}: {'its docstring' if param is None else f'parameter {param!r}'} is documented now: "
+            f"{label}: {'its docstring' if param is None else f'parameter {param!r}'} is "
+            f"documented now: "
             "remove its allowlist entry")
 
 
 def test_rule_reads_the_house_conventions():
     google = "What.\n\nArgs:\n    a, b: two.\n    c (m): three; d: not a head.\n        e: a continuation.\n"
-    numpy = ("What.\n\nParameters\n----------\nx_d, dx_d : casadi.SX\n    The reference.\ny : float\n\n"
+    numpy = (
+        "What.\n\nParameters\n----------\nx_d, dx_d : casadi.SX\n    The reference.\ny : float\n\n"
              "Returns\n-------\nz : float\n")
     assert section_names(google) == {"a", "b", "c"}
     assert section_names(numpy) == {"x_d", "dx_d", "y"}
@@ -211,10 +230,12 @@ def _sweep(spec):
         return sweep(spec, out)
 
 
-# label: a call with the unknown keyword's dict ``kw`` as keywords (or as the overrides the callable takes)
+# label: a call with the unknown keyword's dict ``kw`` as keywords (or as the overrides the callable
+# takes)
 REFUSALS = {
     "hic_sym.sim.simulate.simulate": lambda kw: hic_sym.simulate("hic", **kw),
-    "hic_sym.sim.simulate.simulate_batch": lambda kw: hic_sym.simulate_batch("hic", batch=[{}], **kw),
+    "hic_sym.sim.simulate.simulate_batch": lambda kw: hic_sym.simulate_batch("hic", batch=[{}],
+        **kw),
     "hic_sym.studies.tuning.tune": lambda kw: hic_sym.tune("hic", **kw),
     "hic_sym.studies.stability.stability_map": lambda kw: hic_sym.stability_map("hic", **kw),
     "hic_sym.control.gains.ControllerGains.with_changes": lambda kw: hic_sym.ControllerGains.paper().with_changes(**kw),
@@ -258,13 +279,17 @@ def test_unknown_keyword_is_refused(label):
     assert took < REFUSED_WITHIN_S, f"{label}: the unknown keyword {BOGUS!r} was refused only after {took:.1f} s"
 
 
-GOOGLE_TITLE = re.compile(r"\s*(Args|Arguments|Keyword Args|Attributes|Returns|Raises|Yields|Example|Examples|Note|Notes):"
-                          r"(\s*|\s+\S.*)")  # a title alone on its line, or inline before its entries
+GOOGLE_TITLE = re.compile(
+    r"\s*(Args|Arguments|Keyword "
+    r"Args|Attributes|Returns|Raises|Yields|Example|Examples|Note|Notes):"
+                          # a title alone on its line, or inline before its entries
+                          r"(\s*|\s+\S.*)")
 
 
 def package_docstrings():
-    """(where, docstring) for every module, class and function docstring in ``src/hic_sym``, read from
-    the sources (ast), private ones included: the convention holds for the next reader of any of them."""
+    """(where, docstring) for every module, class and function docstring in ``src/hic_sym``, read
+    from the sources (ast), private ones included: the convention
+    holds for the next reader of any of them."""
     import ast
     from pathlib import Path
 
@@ -287,19 +312,23 @@ def test_one_docstring_convention():
 
 def test_convention_check_catches_a_google_section():
     assert GOOGLE_TITLE.fullmatch("    Args:") and GOOGLE_TITLE.fullmatch("Returns:")
-    assert not GOOGLE_TITLE.fullmatch("Parameters") and not GOOGLE_TITLE.fullmatch("    args: the inputs")
+    assert not GOOGLE_TITLE.fullmatch("Parameters") and not GOOGLE_TITLE.fullmatch("    args: the "
+                                                                                   "inputs")
 
 
-ENTRY_HEAD = re.compile(r"\*{0,2}[A-Za-z_]\w*(\s*,\s*\*{0,2}[A-Za-z_]\w*)*(\s*\([^)]*\))?(\s+:\s+.*)?")
+ENTRY_HEAD = re.compile(
+    r"\*{0,2}[A-Za-z_]\w*(\s*,\s*\*{0,2}[A-Za-z_]\w*)*(\s*\([^)]*\))?(\s+:\s+.*)?")
 ENTRY_TITLES = {"Parameters", "Other Parameters", "Attributes"}
 
 
 def stray_lines(doc: str) -> list[str]:
-    """The lines of a numpydoc Parameters or Attributes section, at the section's indent, that are not an
-    entry's head (``name``, ``a, b``, ``name (unit)``, ``name : type``): prose there reads as entries
-    (numpydoc's sections run to the next title; Sphinx's napoleon makes such a line a parameter)."""
+    """The lines of a numpydoc Parameters or Attributes section, at the section's indent, that are
+    not an entry's head (``name``, ``a, b``, ``name (unit)``, ``name : type``): prose there reads as
+    entries (numpydoc's sections run to the next title;
+    Sphinx's napoleon makes such a line a parameter)."""
     lines = doc.splitlines()
-    rule = [i + 1 < len(lines) and re.fullmatch(r"\s*-{3,}\s*", lines[i + 1]) is not None for i in range(len(lines))]
+    rule = [i + 1 < len(lines) and re.fullmatch(r"\s*-{3,}\s*", lines[i + 1]) is not None
+            for i in range(len(lines))]
     bad = []
     for i, line in enumerate(lines):
         if rule[i] and line.strip() in ENTRY_TITLES:
@@ -313,7 +342,8 @@ def stray_lines(doc: str) -> list[str]:
 
 
 def test_numpydoc_sections_hold_only_entries():
-    found = [f"{where}: {line[:70]}" for where, doc in package_docstrings() for line in stray_lines(doc)]
+    found = [f"{where}: {line[:70]}" for where, doc in package_docstrings()
+             for line in stray_lines(doc)]
     assert not found, "prose inside a Parameters/Attributes section (move it above, or under Notes):\n" + "\n".join(found)
 
 

@@ -28,7 +28,8 @@ def test_energy_drift_free_arm(name, bound):
     print(f"{name}: relative energy drift over 4 s = {drift:.2e}")
     # RK4's local error is O(h^5); over 4000 steps at h = 1 ms the paper's arm and the 2-link arm in
     # the horizontal plane drift by ~1e-14 (2.4e-14 and 7.7e-15 measured), the faster-moving 5-link
-    # arm by ~2e-10. The bounds are the README's "below 1e-13" for the paper's arm (and docs/audit.md's),
+    # arm by ~2e-10. The bounds are the README's "below 1e-13" for the paper's arm (and
+    # docs/audit.md's),
     # with the 5-link arm's own; a non-conservative bias (see below) gives 5e-2.
     assert drift < bound
     assert moved > 0.1  # the run actually moved: a frozen state would pass trivially
@@ -36,9 +37,9 @@ def test_energy_drift_free_arm(name, bound):
 
 @pytest.mark.parametrize("name", ["paper_gravity", "rand2_g", "rand4_g"])
 def test_energy_drift_under_gravity_is_integration_error_only(name):
-    """Falling under gravity the arms whip (the 4-link one's end link reaches ~200 rad/s), so at 1 ms
-    RK4 drifts by 1e-8..3e-5. The model is still conservative: the drift falls at RK4's order as h
-    is halved."""
+    """Falling under gravity the arms whip (the 4-link one's end link reaches ~200 rad/s), so at 1
+    ms RK4 drifts by 1e-8..3e-5. The model is still conservative: the drift falls at RK4's order as
+    h is halved."""
     params = ARMS[name]
     d1, _ = _drift(params, 1e-3)
     d2, _ = _drift(params, 5e-4)
@@ -57,6 +58,7 @@ def test_energy_drift_detects_a_wrong_coriolis_term():
     qv, dqv = rng.uniform(-1, 1, 3), rng.uniform(-1, 1, 3)
     traj = np.array(step.mapaccum("run", 4000)(np.concatenate([qv, dqv]), 1e-3))
     E0 = float(model.energy(qv, dqv))
-    drift = max(abs(float(model.energy(traj[:3, k], traj[3:, k])) - E0) for k in range(0, 4000, 50)) / E0
+    drift = max(abs(float(model.energy(traj[:3, k], traj[3:, k])) - E0)
+                for k in range(0, 4000, 50)) / E0
     print(f"printed C as the plant: relative energy drift over 4 s = {drift:.2e}")
     assert drift > 1e-3

@@ -21,9 +21,11 @@ EXPECT = {
     "certify_gains.py": ["the paper's gains: does NOT hold", "range-tuned gains: holds"],
     "export_and_call_from_c.py": ["C tick torque"],
     "sweep_walls.py": ["K_e    1e+05 N/m", "stiffer impedance"],
-    "tune_for_the_device.py": ["cost J 747 ->", "paper's gains: certificate does NOT hold", "tuned gains: certificate holds",
+    "tune_for_the_device.py": ["cost J 747 ->", "paper's gains: certificate does NOT hold",
+                               "tuned gains: certificate holds",
                                "0 of 200 diverged, 0 latched"],
-    "identify_from_a_log.py": ["joint_log.csv: 30000 samples over 30.0 s: 13 base parameters", "every error within 3 std"],
+    "identify_from_a_log.py": ["joint_log.csv: 30000 samples over 30.0 s: 13 base parameters",
+                               "every error within 3 std"],
 }
 
 
@@ -40,8 +42,10 @@ def test_example_runs_and_says_its_one_idea(path, tmp_path):
     doc = ast.get_docstring(ast.parse(path.read_text()))
     assert doc and "One idea" in doc and f"python examples/{path.name}" in doc, path.name
     env = {**os.environ, "MPLBACKEND": "Agg"}
-    proc = subprocess.run([sys.executable, str(path)], cwd=tmp_path, capture_output=True, text=True, env=env, timeout=600)
+    proc = subprocess.run([sys.executable, str(path)], cwd=tmp_path, capture_output=True,
+                          text=True, env=env, timeout=600)
     assert proc.returncode == 0, proc.stderr[-2000:]
     for text in EXPECT[path.name]:
         assert text in proc.stdout, (path.name, text, proc.stdout)
-    assert "nan" not in proc.stdout.lower(), proc.stdout  # a figure an example prints is never a silent NaN
+    # a figure an example prints is never a silent NaN
+    assert "nan" not in proc.stdout.lower(), proc.stdout

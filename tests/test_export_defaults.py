@@ -1,7 +1,8 @@
-"""Issue 36: ``export c --gains`` compiles the gains into the sources' defaults. A C main built against
-an export of a URDF arm with a tuned gains file reads every input's default through
-``<name>_default_vec`` (and ``<name>_default_in``) and each equals the file's value, the scenario's S
-and step, the flags' tick parameters; in double bit for bit, in float32 to float's rounding of it."""
+"""Issue 36: ``export c --gains`` compiles the gains into the sources' defaults. A C main built
+against an export of a URDF arm with a tuned gains file reads every input's default through
+``<name>_default_vec`` (and ``<name>_default_in``) and each equals the file's value, the scenario's
+S and step, the flags' tick parameters; in double bit for
+bit, in float32 to float's rounding of it."""
 
 from __future__ import annotations
 
@@ -45,12 +46,14 @@ int main(void) {
 
 
 def _defaults_from_c(folder: Path, unit: str, tmp: Path) -> dict:
-    """{input name: (default_in, default_vec entries)} printed by a C main linked with ``unit``.c."""
+    """{input name: (default_in, default_vec entries)}
+    printed by a C main linked with ``unit``.c."""
     main_c = tmp / f"main_{unit}.c"
     base = unit.replace("_f32", "")
     main_c.write_text(MAIN_C.replace("UNIT.h", f"{unit}.h").replace("UNIT_", f"{base}_"))
     exe = tmp / f"main_{unit}"
-    cmd = ["gcc", "-std=c99", "-Wall", "-Wextra", "-Werror", f"-I{folder}", str(main_c), str(folder / f"{unit}.c"),
+    cmd = ["gcc", "-std=c99", "-Wall", "-Wextra", "-Werror", f"-I{folder}", str(main_c),
+           str(folder / f"{unit}.c"),
            "-o", str(exe), "-lm"]
     proc = subprocess.run(cmd, capture_output=True, text=True)
     assert proc.returncode == 0, proc.stderr
@@ -82,10 +85,13 @@ def exported(tmp_path_factory):
 def _expected() -> dict:
     """What the defaults must be: the file's gains, the scenario's S, jla and h, the flags'."""
     paper = hic_sym.ControllerGains.paper(3)
-    want = {k: list(np.atleast_1d(np.asarray(getattr(paper, k), dtype=float))) for k in ("W_e", "W_c", "F_max", "D_safe")}
-    want.update({k: list(np.atleast_1d(v)) for k, v in json.loads(TUNED.read_text())["overrides"].items()})
+    want = {k: list(np.atleast_1d(np.asarray(getattr(paper, k), dtype=float)))
+            for k in ("W_e", "W_c", "F_max", "D_safe")}
+    want.update(
+        {k: list(np.atleast_1d(v)) for k, v in json.loads(TUNED.read_text())["overrides"].items()})
     sc = scenario("hic")
-    want.update(S=list(sc.S), jla=[1.0], tau_max=[30.0, 35.0, 38.0], dt=[sc.h], f_c=[80.0], dtau_max=[1000.0],
+    want.update(S=list(sc.S), jla=[1.0], tau_max=[30.0, 35.0, 38.0], dt=[sc.h], f_c=[80.0],
+                dtau_max=[1000.0],
                 k_stale=[10.0], tank=[0.0])
     return want
 
@@ -99,7 +105,8 @@ def test_a_c_main_reads_every_gain_of_the_file_from_the_defaults(exported, unit)
     real = np.float32 if unit.endswith("_f32") else np.float64
     for name, values in want.items():
         if name not in got:
-            assert unit == "hic_controller" and name in ("dt", "f_c", "dtau_max", "k_stale", "tank"), name
+            assert unit == "hic_controller" and name in ("dt", "f_c", "dtau_max", "k_stale",
+                                                         "tank"), name
             continue
         one, vec = got[name]
         # double: every digit (the sources carry the shortest repr, read back exactly); float32: the
@@ -128,10 +135,12 @@ def test_the_readme_and_manifest_name_each_value_and_its_source(exported):
 
 
 def test_the_runtime_fills_an_exports_inputs_from_default_vec(exported, tmp_path):
-    """CFunction on the exported tick starts from the compiled-in defaults, vectors entry by entry."""
+    """CFunction on the exported tick starts from the
+    compiled-in defaults, vectors entry by entry."""
     out, _ = exported
     so = tmp_path / "hic_tick.so"
-    proc = subprocess.run(["gcc", "-std=c99", "-O1", "-fPIC", "-shared", str(out / "hic_tick.c"), "-o", str(so), "-lm"],
+    proc = subprocess.run(["gcc", "-std=c99", "-O1", "-fPIC", "-shared", str(out / "hic_tick.c"),
+                           "-o", str(so), "-lm"],
                           capture_output=True, text=True)
     assert proc.returncode == 0, proc.stderr
     f = CFunction(so, "hic_tick")
@@ -141,7 +150,8 @@ def test_the_runtime_fills_an_exports_inputs_from_default_vec(exported, tmp_path
 
 
 def test_export_without_gains_keeps_the_papers_defaults(tmp_path):
-    """No gains and no scenario: the paper's gains (uniform, so default_in gives each one number)."""
+    """No gains and no scenario: the paper's gains
+    (uniform, so default_in gives each one number)."""
     m = export_c(tmp_path / "c")
     paper = hic_sym.ControllerGains.paper(3)
     assert m["export"]["source"] == "the paper's gains"
@@ -161,7 +171,8 @@ def test_bad_defaults_name_the_field(overrides, text):
 
 def test_export_c_with_a_gain_file_of_another_scenario_names_it(tmp_path, capsys):
     gains = tmp_path / "g.json"
-    gains.write_text(json.dumps({"scenario": "press", "jla": True, "overrides": {"W_v": [1, 1, 1]}}))
+    gains.write_text(json.dumps({"scenario": "press", "jla": True,
+                                 "overrides": {"W_v": [1, 1, 1]}}))
     assert main(["export", "c", "--gains", str(gains), "--out", str(tmp_path / "c")]) == 2
     err = capsys.readouterr().err
     assert "its scenario 'press' is not one of the paper's" in err and "--scenario-file" in err
@@ -178,19 +189,24 @@ def _tuned_copy(tmp_path, **changes) -> Path:
 
 
 def test_a_gains_files_run_options_are_left_out_of_the_export_and_said(tmp_path, capsys):
-    """A tuning with --sampling tick, --sensor-delay or --wall-gives-way records them beside the gains:
-    the export leaves them out (they are the run's, not the controller's), says so, and exports."""
-    gains = _tuned_copy(tmp_path, overrides={"sampling": "tick", "F_delay": 1.0, "t_loss": 2.0, "k_stale": 12.0})
+    """A tuning with --sampling tick, --sensor-delay or --wall-gives-way records them beside the
+    gains: the export leaves them out (they are the run's,
+    not the controller's), says so, and exports."""
+    gains = _tuned_copy(tmp_path, overrides={"sampling": "tick", "F_delay": 1.0, "t_loss": 2.0,
+                                             "k_stale": 12.0})
     assert main(["export", "c", "--gains", str(gains), "--out", str(tmp_path / "c")]) == 0
     err = capsys.readouterr().err
     assert "the tuning's run options are not compiled into the export: sampling = tick, F_delay = 1.0, t_loss = 2.0" in err
     defaults = json.loads((tmp_path / "c" / "manifest.json").read_text())["export"]["defaults"]
-    assert defaults["k_stale"] == [12.0] and "sampling" not in defaults  # a tick parameter is carried
+    # a tick parameter is carried
+    assert defaults["k_stale"] == [12.0] and "sampling" not in defaults
 
 
-def test_a_gains_file_for_the_papers_scenario_on_another_arm_is_refused_naming_both(tmp_path, capsys):
+def test_a_gains_file_for_the_papers_scenario_on_another_arm_is_refused_naming_both(tmp_path,
+        capsys):
     urdf = ROOT / "examples" / "four_link.urdf"
-    assert main(["export", "c", "--urdf", str(urdf), "--gains", str(TUNED), "--out", str(tmp_path / "c")]) == 2
+    assert main(["export", "c", "--urdf", str(urdf), "--gains", str(TUNED), "--out",
+                 str(tmp_path / "c")]) == 2
     err = capsys.readouterr().err.strip().splitlines()[-1]  # the line before it is the arm's note
     assert err.startswith("hic-sym: error:") and str(TUNED) in err and "its scenario 'hic' is the paper arm's (3 joints)" in err
     assert f"the arm of {urdf} has 4" in err and not (tmp_path / "c").exists()
@@ -211,13 +227,18 @@ def test_a_scenario_file_is_labelled_with_its_hash_and_simulate_runs_the_gains_f
     scen = ROOT / "examples" / "double_pendulum_press.toml"
     urdf = ROOT / "tests" / "data" / "double_pendulum.urdf"
     gains = tmp_path / "g.json"
-    gains.write_text(json.dumps({"scenario": "double_pendulum_press", "scenario_file": str(scen), "jla": True,
+    gains.write_text(json.dumps({"scenario": "double_pendulum_press", "scenario_file": str(scen),
+                                 "jla": True,
                                  "overrides": {"W_v": [1.0, 1.0]}}))
-    arm = ["--urdf", str(urdf), "--tip-offset", "0,0,0.2", "--joint-limit", "joint1=-3:3", "--joint-limit", "joint2=-3:3"]
-    assert main(["export", "c", *arm, "--gains", str(gains), "--allow-unstable", "--out", str(tmp_path / "c")]) == 0
+    arm = ["--urdf", str(urdf), "--tip-offset", "0,0,0.2", "--joint-limit", "joint1=-3:3",
+           "--joint-limit", "joint2=-3:3"]
+    assert main(["export", "c", *arm, "--gains", str(gains), "--allow-unstable", "--out",
+                 str(tmp_path / "c")]) == 0
     origin = json.loads((tmp_path / "c" / "manifest.json").read_text())["export"]["origins"]["S"]
-    assert origin.startswith("the scenario pendulum_press (file ") and str(scen) in origin and "sha256" in origin
+    assert origin.startswith(
+        "the scenario pendulum_press (file ") and str(scen) in origin and "sha256" in origin
     capsys.readouterr()
-    assert main(["simulate", *arm, "--gains", str(gains), "--T", "0.2", "--out", str(tmp_path / "r.csv")]) == 0
+    assert main(["simulate", *arm, "--gains", str(gains), "--T", "0.2", "--out",
+                 str(tmp_path / "r.csv")]) == 0
     out = capsys.readouterr()
     assert "pendulum_press" in out.out and f"the scenario of {gains}: {scen}" in out.err

@@ -26,7 +26,8 @@ from hic_sym.sim.references import reference_expr
 from hic_sym.sim.runs import prepare
 from hic_sym.sim.simulate import simulate
 
-fmpy = pytest.importorskip("fmpy", reason="fmpy is not installed (pip install fmpy, in the dev extra)")
+fmpy = pytest.importorskip("fmpy",
+                           reason="fmpy is not installed (pip install fmpy, in the dev extra)")
 from fmpy import calloc, extract, free, read_model_description  # noqa: E402
 from fmpy.fmi1 import FMICallException  # noqa: E402
 from fmpy.fmi2 import (  # noqa: E402
@@ -38,7 +39,8 @@ from fmpy.fmi2 import (  # noqa: E402
 )
 from fmpy.validation import validate_fmu  # noqa: E402
 
-pytestmark = pytest.mark.skipif(shutil.which(compiler()) is None, reason=f"no C compiler ({compiler()!r}) to build the FMU")
+pytestmark = pytest.mark.skipif(shutil.which(compiler()) is None,
+                                reason=f"no C compiler ({compiler()!r}) to build the FMU")
 
 T = 0.5  # s: first contact with the wall (about 0.1 s) and the force-controlled slide after it
 
@@ -46,7 +48,8 @@ T = 0.5  # s: first contact with the wall (about 0.1 s) and the force-controlled
 @pytest.fixture(scope="module")
 def fmus(tmp_path_factory):
     out = tmp_path_factory.mktemp("fmu")
-    return {f32: export_fmu(out / f"tick_{int(f32)}.fmu", float32=f32)["path"] for f32 in (False, True)}
+    return {f32: export_fmu(out / f"tick_{int(f32)}.fmu", float32=f32)["path"]
+            for f32 in (False, True)}
 
 
 class Slave:
@@ -56,11 +59,14 @@ class Slave:
         self.md = read_model_description(path)
         self.vr = {v.name: v.valueReference for v in self.md.modelVariables}
         self.fmu = FMU2Slave(guid=self.md.guid, unzipDirectory=extract(path),
-                             modelIdentifier=self.md.coSimulation.modelIdentifier, instanceName=name)
+                             modelIdentifier=self.md.coSimulation.modelIdentifier,
+                             instanceName=name)
         callbacks = None
-        if logger is not None:  # fmpy's default callbacks with the messages kept (the format string is the message)
+        # fmpy's default callbacks with the messages kept (the format string is the message)
+        if logger is not None:
             callbacks = fmi2CallbackFunctions()
-            callbacks.logger = fmi2CallbackLoggerTYPE(lambda env, inst, status, cat, msg: logger(msg))
+            callbacks.logger = fmi2CallbackLoggerTYPE(lambda env, inst, status, cat,
+                                                      msg: logger(msg))
             callbacks.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
             callbacks.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
             self._callbacks = callbacks  # kept alive as long as the instance
@@ -77,7 +83,8 @@ class Slave:
     def set(self, **values):
         for base, v in values.items():
             names = self.names(base)
-            self.fmu.setReal([self.vr[k] for k in names], list(np.broadcast_to(np.asarray(v, float), (len(names),))))
+            self.fmu.setReal([self.vr[k] for k in names],
+                             list(np.broadcast_to(np.asarray(v, float), (len(names),))))
 
     def step(self, **values):
         self.set(**values)
@@ -115,7 +122,8 @@ def test_the_variables_and_their_ranges(fmus):
     v = {x.name: x for x in md.modelVariables}
     assert md.coSimulation.canHandleVariableCommunicationStepSize is False
     assert float(md.defaultExperiment.stepSize) == 1e-3
-    for name in ("q[1]", "q[3]", "dq[2]", "x_d[1]", "ddx_d[2]", "F_d[2]", "F_e[1]", "F_seq", "reset"):
+    for name in ("q[1]", "q[3]", "dq[2]", "x_d[1]", "ddx_d[2]", "F_d[2]", "F_e[1]", "F_seq",
+                 "reset"):
         assert v[name].causality == "input", name
     for name in ("tau[1]", "tau[3]", "F_f[2]", "fault", "latched"):
         assert v[name].causality == "output", name
@@ -129,21 +137,25 @@ def test_the_variables_and_their_ranges(fmus):
 
 
 def _closed_loop(path, run_):
-    """``sim.device.run``'s loop with the FMU as the controller: the same plant (the package's compiled
-    ``hic_plant_sense`` and ``hic_plant_step``), references and sensor counter."""
+    """``sim.device.run``'s loop with the FMU as the controller: the same plant (the package's
+    compiled ``hic_plant_sense`` and ``hic_plant_step``), references and sensor counter."""
     ctrl = Slave(path)
     ctrl.set(**{k: run_.args[k] for k in GAIN_NAMES})
-    sense, plant = c_function("hic_plant_sense", run_.config), c_function("hic_plant_step", run_.config)
+    sense, plant = c_function("hic_plant_sense", run_.config), c_function("hic_plant_step",
+            run_.config)
     h = float(run_.args["h"][0])
-    wall = run_.args["wall"][:N_WALL_FORCE]  # the plant functions' wall: (y_wall, K_e, B_e), as device.run takes it
+    # the plant functions' wall: (y_wall, K_e, B_e), as device.run takes it
+    wall = run_.args["wall"][:N_WALL_FORCE]
     sense.set(wall=wall)
     plant.set(wall=wall, h=h)
     n, s = run_.ctrl.n, np.array(run_.args["s0"], dtype=float)
     q, faults = [s[:n].copy()], []
     for k in range(run_.N):
-        x_d, dx_d, ddx_d, F_d = (np.asarray(v, dtype=float).ravel() for v in reference_expr(run_.args["ref"], k * h))
+        x_d, dx_d, ddx_d, F_d = (np.asarray(v, dtype=float).ravel()
+                                 for v in reference_expr(run_.args["ref"], k * h))
         F_e = sense(s=s)["F_e"].copy()
-        out = ctrl.step(q=s[:n], dq=s[n:], x_d=x_d, dx_d=dx_d, ddx_d=ddx_d, F_d=F_d, F_e=F_e, F_seq=k + 1)
+        out = ctrl.step(q=s[:n], dq=s[n:], x_d=x_d, dx_d=dx_d, ddx_d=ddx_d, F_d=F_d, F_e=F_e,
+                        F_seq=k + 1)
         faults.append(out["fault"])
         s = plant(s=s, tau=out["tau"])["s_next"].copy()
         q.append(s[:n].copy())
@@ -152,10 +164,12 @@ def _closed_loop(path, run_):
 
 
 @pytest.mark.parametrize("float32, tol", [
-    # the same generated tick in double, compiled apart (-O2 here, the package's -O3): the bar of the
+    # the same generated tick in double, compiled apart (-O2 here, the package's -O3): the bar of
+    # the
     # issue, 1e-9 rad; measured 0 rad (the same operations in the same order)
     (False, 1e-9),
-    # the float32 tick: its torque rounded to float each tick moves the arm apart from the double run
+    # the float32 tick: its torque rounded to float each tick moves the arm apart from the double
+    # run
     # (measured 2.8e-7 rad over 0.5 s); the issue's bar for float32, 1e-4 rad
     (True, 1e-4),
 ])
@@ -166,7 +180,8 @@ def test_closed_loop_through_fmpy_matches_simulate_tick(fmus, float32, tol):
     err = float(np.max(np.abs(q - ref.q)))
     print(f"float32={float32}: max |q_fmu - q_simulate| = {err:.3g} rad over {run_.N} ticks")
     assert err <= tol
-    assert np.max(np.abs(ref.q[-1] - ref.q[0])) > 0.05  # the arm moved: the loop is no trivial agreement
+    # the arm moved: the loop is no trivial agreement
+    assert np.max(np.abs(ref.q[-1] - ref.q[0])) > 0.05
     assert not np.any(faults & 1)  # no latch on the way
 
 
@@ -201,13 +216,15 @@ _VALID = {"M_d": 5.0, "W_v": 20.0, "tau_max": 40.0, "f_c": 100.0, "k_stale": 10.
 
 
 @pytest.mark.parametrize("float32", [False, True])
-@pytest.mark.parametrize("bad", [{"q": [np.nan, -1.2, 0.3]}, {"F_e": [0.0, np.inf]}, {"M_d": [0.0, 5.0]},
+@pytest.mark.parametrize("bad", [{"q": [np.nan, -1.2, 0.3]}, {"F_e": [0.0, np.inf]},
+                                 {"M_d": [0.0, 5.0]},
                                  {"W_v": [20.0, -1.0, 20.0]}, {"tau_max": [40.0, np.nan, 40.0]},
                                  {"f_c": 600.0}, {"k_stale": 0.5}, {"F_seq": 2.5}, {"reset": 0.5}])
 def test_bad_value_through_fmi_gives_the_safe_torque_and_the_latch(fmus, float32, bad):
     ctrl, ref = Slave(fmus[float32]), Tick(float32)
     for k in range(3):  # valid ticks first: the torque ramps, nothing latched
-        out, want = ctrl.step(**_POSE, F_seq=k + 1, reset=0), ref.step(**_POSE, F_seq=k + 1, reset=0)
+        out, want = ctrl.step(**_POSE, F_seq=k + 1, reset=0), ref.step(**_POSE, F_seq=k + 1,
+                reset=0)
         assert not out["latched"] and not out["fault"] & 1
         np.testing.assert_array_equal(out["tau"], want["tau"])
     inputs = {**_POSE, "F_seq": 4, "reset": 0, **bad}
@@ -217,10 +234,12 @@ def test_bad_value_through_fmi_gives_the_safe_torque_and_the_latch(fmus, float32
     assert out["fault"] == int(want["fault"][0])
     if np.all(np.isfinite(inputs["q"])) and "tau_max" not in bad:
         # the paper's arm is horizontal (G = 0): the safe torque is -D_safe dq (O(0.2) N m); float32
-        # rounds it to ~1e-8 N m, double evaluates the same expression apart (1e-12). The gravity arm
+        # rounds it to ~1e-8 N m, double evaluates the same expression apart (1e-12). The gravity
+        # arm
         # below checks G(q) too.
         D_safe = ControllerGains.paper(3).D_safe
-        assert np.allclose(out["tau"], _safe_torque(ArmParams.paper(), inputs["q"], inputs["dq"], D_safe), rtol=0,
+        assert np.allclose(out["tau"], _safe_torque(ArmParams.paper(), inputs["q"], inputs["dq"],
+                                                    D_safe), rtol=0,
                            atol=1e-6 if float32 else 1e-12)
     # still latched on a valid tick; a rising edge of reset clears it
     ctrl.set(**_VALID)
@@ -234,7 +253,8 @@ def test_a_step_other_than_dt_is_refused(fmus):
     ctrl = Slave(fmus[False], logger=logged.append)
     with pytest.raises(FMICallException, match="fmi2DoStep failed with status 3"):
         ctrl.fmu.doStep(currentCommunicationPoint=0.0, communicationStepSize=2e-3)
-    assert logged == [b"communicationStepSize 0.002 s is not the tick's dt = 0.001 s: each doStep is one tick"]
+    assert logged == [
+        b"communicationStepSize 0.002 s is not the tick's dt = 0.001 s: each doStep is one tick"]
     ctrl.step(**_POSE, F_seq=1)  # dt itself is one tick
     ctrl.close()
 
@@ -254,7 +274,8 @@ def test_state_get_set_and_reset(fmus):
     ctrl.fmu.enterInitializationMode()
     ctrl.fmu.exitInitializationMode()
     ctrl.t = 0.0
-    np.testing.assert_array_equal(ctrl.step(**_POSE, F_seq=1)["tau"], first["tau"])  # back at the start
+    # back at the start
+    np.testing.assert_array_equal(ctrl.step(**_POSE, F_seq=1)["tau"], first["tau"])
     ctrl.close()
 
 
@@ -263,14 +284,19 @@ def test_the_fmu_builds_from_its_own_sources(fmus, tmp_path, float32):
     with zipfile.ZipFile(fmus[float32]) as z:
         z.extractall(tmp_path)
     src = sorted((tmp_path / "sources").glob("*.c"))
-    assert {p.name for p in src} == {"hic_fmu.c", "hic_fmu_tick.c", "hic_tick_f32.c" if float32 else "hic_tick.c"}
+    assert {p.name for p in src} == {"hic_fmu.c", "hic_fmu_tick.c",
+                                     "hic_tick_f32.c" if float32 else "hic_tick.c"}
     flags = fmu_cflags(float32)
-    assert {"-std=c99", "-Wall", "-Wextra", "-Werror"} <= set(flags) and ("-Wdouble-promotion" in flags) == float32
+    assert {"-std=c99", "-Wall", "-Wextra", "-Werror"} <= set(flags) and (
+        "-Wdouble-promotion" in flags) == float32
     so = tmp_path / "rebuilt.so"
-    proc = subprocess.run([compiler(), *flags, *map(str, src), "-o", str(so), "-lm"], capture_output=True, text=True)
+    proc = subprocess.run([compiler(), *flags, *map(str, src), "-o", str(so), "-lm"],
+                          capture_output=True, text=True)
     assert proc.returncode == 0, proc.stderr
-    symbols = subprocess.run(["nm", "-D", "--defined-only", str(so)], capture_output=True, text=True).stdout
-    assert "fmi2DoStep" in symbols and "hic_tick_work" not in symbols  # only the FMI API is exported
+    symbols = subprocess.run(["nm", "-D", "--defined-only", str(so)], capture_output=True,
+                             text=True).stdout
+    # only the FMI API is exported
+    assert "fmi2DoStep" in symbols and "hic_tick_work" not in symbols
 
 
 def test_export_fmu_refuses_bad_input(tmp_path):
@@ -297,7 +323,8 @@ def test_cli_export_fmu(tmp_path, capsys):
 
 def test_another_fmus_guid_is_refused(fmus):
     md = read_model_description(fmus[False])
-    fmu = FMU2Slave(guid="{00000000-0000-0000-0000-000000000000}", unzipDirectory=extract(fmus[False]),
+    fmu = FMU2Slave(guid="{00000000-0000-0000-0000-000000000000}",
+                    unzipDirectory=extract(fmus[False]),
                     modelIdentifier=md.coSimulation.modelIdentifier, instanceName="wrong")
     with pytest.raises(Exception, match="Failed to instantiate"):
         fmu.instantiate()
@@ -321,10 +348,12 @@ def test_the_call_sequence_and_a_refused_set_are_enforced(fmus):
     value reference writes none of its values."""
     logged = []
     md = read_model_description(fmus[False])
-    fmu = FMU2Slave(guid=md.guid, unzipDirectory=extract(fmus[False]), modelIdentifier=md.coSimulation.modelIdentifier,
+    fmu = FMU2Slave(guid=md.guid, unzipDirectory=extract(fmus[False]),
+                    modelIdentifier=md.coSimulation.modelIdentifier,
                     instanceName="seq")
     callbacks = fmi2CallbackFunctions()
-    callbacks.logger = fmi2CallbackLoggerTYPE(lambda env, inst, status, cat, msg: logged.append(msg))
+    callbacks.logger = fmi2CallbackLoggerTYPE(lambda env, inst, status, cat,
+                                              msg: logged.append(msg))
     callbacks.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
     callbacks.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
     fmu.instantiate(callbacks=callbacks)
@@ -354,7 +383,8 @@ def test_a_guid_with_percent_signs_is_refused_not_crashed(fmus):
     fmu = FMU2Slave(guid="%s%s%s%n%x", unzipDirectory=extract(fmus[False]),
                     modelIdentifier=md.coSimulation.modelIdentifier, instanceName="pct")
     callbacks = fmi2CallbackFunctions()
-    callbacks.logger = fmi2CallbackLoggerTYPE(lambda env, inst, status, cat, msg: logged.append(msg))
+    callbacks.logger = fmi2CallbackLoggerTYPE(lambda env, inst, status, cat,
+                                              msg: logged.append(msg))
     callbacks.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
     callbacks.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
     with pytest.raises(Exception, match="Failed to instantiate"):
@@ -368,18 +398,20 @@ def test_the_sensor_counter_wraps_as_the_device_takes_it(fmus):
     counter (bit for bit)."""
     ctrl, ref = Slave(fmus[False]), Tick(False)
     for seq in (65533, 65534, 65535, 65536, 65537, 131071, 131072):
-        out, want = ctrl.step(**_POSE, F_seq=seq, reset=0), ref.step(**_POSE, F_seq=seq % 65536, reset=0)
+        out, want = ctrl.step(**_POSE, F_seq=seq, reset=0), ref.step(**_POSE, F_seq=seq % 65536,
+                reset=0)
         assert not out["fault"] & (1 | 32) and not out["latched"]
         np.testing.assert_array_equal(out["tau"], want["tau"])
     ctrl.close()
 
 
 def test_vector_gains_of_any_entries_are_start_values(tmp_path):
-    """S = (1, 0), the HIC study's own selection, and a number for W_v (every joint) become the FMU's
-    per-entry start values (the C's compiled defaults play no part: the FMU sets every input), and the
-    FMU's own documentation lists them."""
+    """S = (1, 0), the HIC study's own selection, and a number for W_v (every joint) become the
+    FMU's per-entry start values (the C's compiled defaults play no part: the FMU sets every input),
+    and the FMU's own documentation lists them."""
     path = export_fmu(tmp_path / "s.fmu", gains={"S": (1.0, 0.0), "W_v": 0.1})["path"]
-    start = {v.name: float(v.start) for v in read_model_description(path).modelVariables if v.start is not None}
+    start = {v.name: float(v.start) for v in read_model_description(path).modelVariables
+             if v.start is not None}
     assert (start["S[1]"], start["S[2]"]) == (1.0, 0.0) and start["W_v[3]"] == 0.1
     with zipfile.ZipFile(path) as z:
         doc = z.read("documentation/README.md").decode()
@@ -391,7 +423,8 @@ def test_vector_gains_of_any_entries_are_start_values(tmp_path):
 
 def test_docs_fmu_table_is_the_code_table():
     """docs/fmu.md's variable table equals the one drawn from the variables the FMU is built with
-    (value references, starts, ranges, units): regenerate it with codegen.fmu_variables.docs_table()."""
+    (value references, starts, ranges, units): regenerate
+    it with codegen.fmu_variables.docs_table()."""
     from hic_sym.codegen.fmu_variables import docs_table
 
     page = (Path(__file__).resolve().parents[1] / "docs" / "fmu.md").read_text()

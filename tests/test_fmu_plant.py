@@ -22,7 +22,8 @@ from hic_sym.sim.scenario_file import load_scenario_file
 from hic_sym.sim.scenarios import scenario as named_scenario
 from hic_sym.sim.simulate import simulate
 
-fmpy = pytest.importorskip("fmpy", reason="fmpy is not installed (pip install fmpy, in the dev extra)")
+fmpy = pytest.importorskip("fmpy",
+                           reason="fmpy is not installed (pip install fmpy, in the dev extra)")
 from fmpy import calloc, extract, free, read_model_description  # noqa: E402
 from fmpy.fmi1 import FMICallException  # noqa: E402
 from fmpy.fmi2 import (  # noqa: E402
@@ -34,16 +35,21 @@ from fmpy.fmi2 import (  # noqa: E402
 )
 from fmpy.validation import validate_fmu  # noqa: E402
 
-pytestmark = pytest.mark.skipif(shutil.which(compiler()) is None, reason=f"no C compiler ({compiler()!r}) to build the FMU")
+pytestmark = pytest.mark.skipif(shutil.which(compiler()) is None,
+                                reason=f"no C compiler ({compiler()!r}) to build the FMU")
 
 ROOT = Path(__file__).resolve().parents[1]
 DATA = ROOT / "tests" / "data"
-T = 0.5  # s: the HIC study's first contact (about 0.1 s) and the slide after it; the pendulum presses from t = 0
-PENDULUM = dict(tip_offset=(0.0, 0.0, 0.2), joint_limits={"joint1": (-3.0, 3.0), "joint2": (-3.0, 3.0)}, friction=True)
+# s: the HIC study's first contact (about 0.1 s) and the slide after it; the pendulum presses from t
+# = 0
+T = 0.5
+PENDULUM = dict(tip_offset=(0.0, 0.0, 0.2), joint_limits={"joint1": (-3.0, 3.0),
+                                                          "joint2": (-3.0, 3.0)}, friction=True)
 
 
 def _pendulum() -> ArmParams:
-    """example-robot-data's double pendulum with its joints' damping as viscous friction (0.05 N m s/rad)."""
+    """example-robot-data's double pendulum with its joints'
+    damping as viscous friction (0.05 N m s/rad)."""
     return ArmParams.from_urdf(DATA / "double_pendulum.urdf", **PENDULUM)
 
 
@@ -54,11 +60,13 @@ class Slave:
         self.md = read_model_description(path)
         self.vr = {v.name: v.valueReference for v in self.md.modelVariables}
         self.fmu = FMU2Slave(guid=self.md.guid, unzipDirectory=extract(path),
-                             modelIdentifier=self.md.coSimulation.modelIdentifier, instanceName=name)
+                             modelIdentifier=self.md.coSimulation.modelIdentifier,
+                             instanceName=name)
         callbacks = None
         if logger is not None:  # fmpy's default callbacks with the messages kept
             callbacks = fmi2CallbackFunctions()
-            callbacks.logger = fmi2CallbackLoggerTYPE(lambda env, inst, status, cat, msg: logger(msg))
+            callbacks.logger = fmi2CallbackLoggerTYPE(lambda env, inst, status, cat,
+                                                      msg: logger(msg))
             callbacks.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
             callbacks.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
             self._callbacks = callbacks  # kept alive as long as the instance
@@ -76,7 +84,8 @@ class Slave:
     def set(self, **values):
         for base, v in values.items():
             names = self.names(base)
-            self.fmu.setReal([self.vr[k] for k in names], list(np.broadcast_to(np.asarray(v, float), (len(names),))))
+            self.fmu.setReal([self.vr[k] for k in names],
+                             list(np.broadcast_to(np.asarray(v, float), (len(names),))))
 
     def get(self, base):
         return np.array(self.fmu.getReal([self.vr[k] for k in self.names(base)]))
@@ -92,10 +101,11 @@ class Slave:
 
 
 def _closed_loop(tick_path, plant_path, run_):
-    """The device loop (``sim.device.run``) as a plain FMI master: each tick k, the plant's q, dq and F_e
-    (the sensor without delay or noise, as the run has) into the tick with the references at k h and
-    the counter k + 1, the tick's tau into the plant, one step of h each; from the first tick at or
-    after the wall's t_loss, the plant's K_e and B_e at 0 (the device loop's wall that gave way)."""
+    """The device loop (``sim.device.run``) as a plain FMI master: each tick k, the plant's q, dq
+    and F_e (the sensor without delay or noise, as the run has) into the tick with the references at
+    k h and the counter k + 1, the tick's tau into the plant, one step of h each; from the first
+    tick at or after the wall's t_loss, the plant's K_e and B_e at
+    0 (the device loop's wall that gave way)."""
     tick, plant = Slave(tick_path, "tick"), Slave(plant_path, "plant")
     h, N, t_loss = float(run_.args["h"][0]), run_.N, run_.sc.wall.t_loss
     assert tick.dt == plant.dt == h
@@ -108,7 +118,8 @@ def _closed_loop(tick_path, plant_path, run_):
             logs[key].append(v)
         if k == N:
             break
-        x_d, dx_d, ddx_d, F_d = (np.asarray(v, dtype=float).ravel() for v in reference_expr(run_.args["ref"], k * h))
+        x_d, dx_d, ddx_d, F_d = (np.asarray(v, dtype=float).ravel()
+                                 for v in reference_expr(run_.args["ref"], k * h))
         tick.step(q=q, dq=dq, x_d=x_d, dx_d=dx_d, ddx_d=ddx_d, F_d=F_d, F_e=F_e, F_seq=k + 1)
         tau = tick.get("tau")
         logs["tau"].append(tau)
@@ -119,12 +130,16 @@ def _closed_loop(tick_path, plant_path, run_):
 
 
 CASES = {
-    # the paper's arm in the HIC study: free motion, the wall met at about 0.1 s, force control along y
+    # the paper's arm in the HIC study: free motion, the wall met at about 0.1 s, force control
+    # along y
     "paper-hic": lambda: (named_scenario("hic"), None, {}),
-    # the same with the wall giving way at 0.25 s (the master takes K_e, B_e away, as the device loop does)
+    # the same with the wall giving way at 0.25 s (the master takes K_e, B_e away, as the device
+    # loop does)
     "paper-hic-wall-lost": lambda: (named_scenario("hic"), None, {"t_loss": 0.25}),
-    # a URDF arm with friction and gravity pressing 10 N on its wall (examples/double_pendulum_press.toml)
-    "pendulum-press": lambda: (load_scenario_file(ROOT / "examples" / "double_pendulum_press.toml"), _pendulum(),
+    # a URDF arm with friction and gravity pressing 10 N on its wall
+    # (examples/double_pendulum_press.toml)
+    "pendulum-press": lambda: (load_scenario_file(ROOT / "examples"
+                                                  / "double_pendulum_press.toml"), _pendulum(),
                                {"W_v": (0.1, 0.1)}),
 }
 
@@ -140,43 +155,55 @@ def test_the_tick_and_plant_fmus_closed_in_fmpy_match_simulate_tick(case, tmp_pa
     run_ = prepare(sc, sc.jla, {"T": T, "sampling": "tick", **ctrl, **extra})
     tick = export_fmu(tmp_path / "tick.fmu", arm, gains, scenario=sc)["path"]
     plant = export_plant_fmu(tmp_path / "plant.fmu", arm, sc)["path"]
-    start = {v.name: float(v.start) for v in read_model_description(tick).modelVariables if v.start is not None}
-    for k in GAIN_NAMES:  # the tick's starts are the device loop's gains (the scenario's S and jla among them)
+    start = {v.name: float(v.start) for v in read_model_description(tick).modelVariables
+             if v.start is not None}
+    # the tick's starts are the device loop's gains (the scenario's S and jla among them)
+    for k in GAIN_NAMES:
         want = np.atleast_1d(run_.args[k]).ravel()
-        got = [start[name] for name in ([k] if len(want) == 1 and k in start else [f"{k}[{j + 1}]" for j in range(len(want))])]
+        got = [start[name] for name in ([k] if len(want) == 1 and k in start
+                                        else [f"{k}[{j + 1}]" for j in range(len(want))])]
         np.testing.assert_array_equal(got, want, err_msg=k)
     out = _closed_loop(tick, plant, run_)
     err = {k: float(np.max(np.abs(out[k] - getattr(ref, k)))) for k in ("q", "F_e", "x")}
     err["tau"] = float(np.max(np.abs(out["tau"] - ref.tau[:-1])))
     print(f"{case}: max |FMUs - simulate(sampling='tick')| over {run_.N} ticks: "
           + ", ".join(f"{k} {v:.3g}" for k, v in err.items()))
-    # the same generated C (the tick, hic_plant_sense, hic_plant_step), compiled apart (-O2 here, the
-    # package's -O3, no fast-math) on the same inputs in the same order: the bar of the issue is 1e-9 rad
+    # the same generated C (the tick, hic_plant_sense, hic_plant_step), compiled apart (-O2 here,
+    # the
+    # package's -O3, no fast-math) on the same inputs in the same order: the bar of the issue is
+    # 1e-9 rad
     # (measured 0 rad); F_e and x, of the same state, within 1e-9 N and m
     assert err["q"] <= 1e-9 and err["F_e"] <= 1e-9 and err["x"] <= 1e-9
     assert np.max(np.abs(ref.q[-1] - ref.q[0])) > 0.01  # the arm moved: no trivial agreement
-    assert np.max(np.abs(ref.F_e[:, 1])) > 1.0  # in contact with the wall: the wall's force in the loop
+    # in contact with the wall: the wall's force in the loop
+    assert np.max(np.abs(ref.F_e[:, 1])) > 1.0
     if wall:
-        assert np.all(out["F_e"][round(wall["t_loss"] / sc.h):] == 0.0)  # gone from the first tick at t_loss
+        # gone from the first tick at t_loss
+        assert np.all(out["F_e"][round(wall["t_loss"] / sc.h):] == 0.0)
 
 
 def test_the_plant_fmu_validates_and_starts_at_the_scenario(tmp_path):
-    """fmpy validates it; its variables' starts are the scenario's wall, step and pose; before the first
-    step its outputs are the start state's (q0, and the hand at the forward kinematics)."""
+    """fmpy validates it; its variables' starts are the scenario's wall, step and pose; before the
+    first step its outputs are the start state's (q0, and the hand at the forward kinematics)."""
     sc = load_scenario_file(ROOT / "examples" / "double_pendulum_press.toml")
     path = export_plant_fmu(tmp_path / "p.fmu", _pendulum(), sc)["path"]
     assert validate_fmu(path) == []
     md = read_model_description(path)
     v = {x.name: x for x in md.modelVariables}
-    assert md.coSimulation.modelIdentifier == "hic_plant" and float(md.defaultExperiment.stepSize) == sc.h
-    assert [v[k].causality for k in ("tau[1]", "tau[2]", "K_e", "h", "q0[2]", "q[1]", "dq[2]", "F_e[2]", "x[1]")] == \
+    assert md.coSimulation.modelIdentifier == "hic_plant" and float(
+        md.defaultExperiment.stepSize) == sc.h
+    assert [v[k].causality for k in ("tau[1]", "tau[2]", "K_e", "h", "q0[2]", "q[1]", "dq[2]",
+                                     "F_e[2]", "x[1]")] == \
         ["input"] * 2 + ["parameter"] * 3 + ["output"] * 4
-    assert (float(v["y_wall"].start), float(v["K_e"].start), float(v["B_e"].start)) == (sc.wall.y_wall, 1e4, 0.0)
-    assert (v["h"].variability, v["K_e"].variability, float(v["q0[2]"].start)) == ("fixed", "tunable", 1.6)
+    assert (float(v["y_wall"].start), float(v["K_e"].start),
+            float(v["B_e"].start)) == (sc.wall.y_wall, 1e4, 0.0)
+    assert (v["h"].variability, v["K_e"].variability, float(v["q0[2]"].start)) == ("fixed",
+            "tunable", 1.6)
     assert v["K_e"].unit == "N/m" and v["tau[1]"].unit == "N m" and v["x[2]"].unit == "m" and float(v["K_e"].min) == 0
     plant = Slave(path, "plant")
     np.testing.assert_array_equal(plant.get("q"), [-0.8, 1.6])
-    # the hand at q0 is on the wall (the file's wall is at the hand's height): 1e-7 m, the file's 8 digits
+    # the hand at q0 is on the wall (the file's wall is at the hand's height): 1e-7 m, the file's 8
+    # digits
     assert abs(plant.get("x")[1] - sc.wall.y_wall) < 1e-7 and np.all(plant.get("F_e") == 0.0)
     plant.close()
 
@@ -200,7 +227,8 @@ def test_a_step_of_m_h_is_m_steps_of_h_and_another_step_is_refused(paper_plant):
     c = Slave(paper_plant, "c", logger=logged.append)
     with pytest.raises(FMICallException, match="fmi2DoStep failed with status 3"):
         c.fmu.doStep(currentCommunicationPoint=0.0, communicationStepSize=1.5e-3)
-    assert logged == [b"communicationStepSize 0.0015 s is not a whole number of the plant's steps h = 0.001 s"]
+    assert logged == [
+        b"communicationStepSize 0.0015 s is not a whole number of the plant's steps h = 0.001 s"]
     for s in (a, b, c):
         s.close()
 
@@ -210,7 +238,8 @@ def test_a_step_of_m_h_is_m_steps_of_h_and_another_step_is_refused(paper_plant):
     ({"K_e": -1.0}, "fmi2DoStep refused: K_e = -1 must be a number >= 0"),
     ({"B_e": math.inf}, "fmi2DoStep refused: B_e = inf must be a finite number"),
     # a finite torque whose step overflows: the state would not be finite
-    ({"tau": [1e308, 1e308, 1e308]}, "the plant diverged: its state is not finite at t = 0.002 s (h too coarse for the "
+    ({"tau": [1e308, 1e308, 1e308]},
+     "the plant diverged: its state is not finite at t = 0.002 s (h too coarse for the "
                                      "wall, or the torque too large)"),
 ])
 def test_a_bad_input_or_parameter_refuses_the_step_and_keeps_the_state(paper_plant, bad, message):
@@ -245,10 +274,13 @@ def test_the_plant_fmu_builds_from_its_own_sources(paper_plant, tmp_path):
     src = sorted((tmp_path / "sources").glob("*.c"))
     assert {p.name for p in src} == {"hic_fmu.c", "hic_fmu_plant.c", "hic_plant.c"}
     so = tmp_path / "rebuilt.so"
-    proc = subprocess.run([compiler(), *fmu_cflags(), *map(str, src), "-o", str(so), "-lm"], capture_output=True, text=True)
+    proc = subprocess.run([compiler(), *fmu_cflags(), *map(str, src), "-o", str(so), "-lm"],
+                          capture_output=True, text=True)
     assert proc.returncode == 0, proc.stderr
-    symbols = subprocess.run(["nm", "-D", "--defined-only", str(so)], capture_output=True, text=True).stdout
-    assert "fmi2DoStep" in symbols and "hic_plant_step" not in symbols  # only the FMI API is exported
+    symbols = subprocess.run(["nm", "-D", "--defined-only", str(so)], capture_output=True,
+                             text=True).stdout
+    # only the FMI API is exported
+    assert "fmi2DoStep" in symbols and "hic_plant_step" not in symbols
 
 
 def test_export_plant_fmu_refuses_bad_input(tmp_path):
@@ -256,7 +288,9 @@ def test_export_plant_fmu_refuses_bad_input(tmp_path):
         export_plant_fmu(tmp_path / "x.zip")
     with pytest.raises(ValueError, match="give the arm's scenario"):
         export_plant_fmu(tmp_path / "x.fmu", _pendulum())
-    with pytest.raises(ValueError, match=r"scenario hic: q0 has 3 angles, the arm has 2 joints \(joint1, joint2\)"):
+    with pytest.raises(ValueError,
+                       match=r"scenario hic: q0 has 3 angles, the arm has 2 joints \(joint1, "
+                             r"joint2\)"):
         export_plant_fmu(tmp_path / "x.fmu", _pendulum(), named_scenario("hic"))
     assert not (tmp_path / "x.fmu").exists()
 
@@ -265,25 +299,31 @@ def test_cli_export_plant_fmu(tmp_path, capsys):
     from hic_sym.cli import main
 
     out = tmp_path / "plant.fmu"
-    arm = ["--urdf", str(DATA / "double_pendulum.urdf"), "--tip-offset", "0,0,0.2", "--joint-limit", "joint1=-3:3",
+    arm = ["--urdf", str(DATA / "double_pendulum.urdf"), "--tip-offset", "0,0,0.2",
+           "--joint-limit", "joint1=-3:3",
            "--joint-limit", "joint2=-3:3", "--friction"]
     press = ["--scenario-file", str(ROOT / "examples" / "double_pendulum_press.toml")]
     assert main(["export", "fmu", "--plant", *arm, *press, "--out", str(out)]) == 0
     assert "plant" in capsys.readouterr().out
-    assert float({v.name: v for v in read_model_description(str(out)).modelVariables}["q0[1]"].start) == -0.8
+    assert float(
+        {v.name: v for v in read_model_description(str(out)).modelVariables}["q0[1]"].start) == -0.8
     out.unlink()
-    for extra, flag in ((["--float32"], "--float32"), (["--gain", "W_v=0.1"], "--gain"), (["--walls", "1e3:1e4"], "--walls")):
+    for extra, flag in ((["--float32"], "--float32"), (["--gain", "W_v=0.1"], "--gain"),
+                        (["--walls", "1e3:1e4"], "--walls")):
         assert main(["export", "fmu", "--plant", *extra, "--out", str(out)]) == 2
-        assert capsys.readouterr().err.strip() == (f"hic-sym: error: {flag} is for the tick's FMU: the plant FMU takes "
+        assert capsys.readouterr().err.strip() == (
+            f"hic-sym: error: {flag} is for the tick's FMU: the plant FMU takes "
                                                    "the arm and --scenario-file only")
     assert main(["export", "c", "--plant", "--out", str(tmp_path / "c")]) == 2
     assert "--plant is for 'export fmu'" in capsys.readouterr().err
-    assert main(["export", "fmu", "--plant", *arm, "--out", str(out)]) == 2  # a 2-joint arm needs its scenario
+    # a 2-joint arm needs its scenario
+    assert main(["export", "fmu", "--plant", *arm, "--out", str(out)]) == 2
     assert "--scenario-file FILE" in capsys.readouterr().err
     # an arm the URDF reader refuses: the reader's own line
     with pytest.raises(ValueError) as exc:
         ArmParams.from_urdf(DATA / "ur5_robot.urdf")
-    assert main(["export", "fmu", "--plant", "--urdf", str(DATA / "ur5_robot.urdf"), "--out", str(out)]) == 2
+    assert main(["export", "fmu", "--plant", "--urdf", str(DATA / "ur5_robot.urdf"), "--out",
+                 str(out)]) == 2
     err = capsys.readouterr().err
     assert err == f"hic-sym: error: {exc.value}".splitlines()[0] + "\n"
     assert not out.exists()

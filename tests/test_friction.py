@@ -21,7 +21,8 @@ TOL = 1e-10
 
 def test_friction_fields_are_checked_and_off_by_default():
     assert not PAPER.has_friction and "viscous_friction" not in PAPER.as_dict()
-    assert ArmParams(**PAPER.as_dict(), viscous_friction=(0, 0, 0)) == PAPER  # zeros are no friction
+    # zeros are no friction
+    assert ArmParams(**PAPER.as_dict(), viscous_friction=(0, 0, 0)) == PAPER
     assert ArmParams(**FRICTION.as_dict()) == FRICTION and FRICTION.has_friction
     with pytest.raises(ValueError, match=r"^coulomb_friction\[1\] must be non-negative, got -0.1$"):
         ArmParams(**PAPER.as_dict(), coulomb_friction=(0.1, -0.1, 0))
@@ -42,18 +43,22 @@ def test_friction_in_id_bias_and_fd():
     for qi, dqi, ddq in zip(q, dq, np.random.default_rng(8).uniform(-3, 3, q.shape)):
         tau_f = np.asarray(FV) * dqi + np.asarray(FC) * np.tanh(dqi / FRICTION_EPS)
         tau = np.asarray(fric.ID(qi, dqi, ddq)).ravel()
-        np.testing.assert_allclose(tau, np.asarray(plain.ID(qi, dqi, ddq)).ravel() + tau_f, atol=TOL, rtol=0)
+        np.testing.assert_allclose(tau, np.asarray(plain.ID(qi, dqi, ddq)).ravel() + tau_f,
+                                   atol=TOL, rtol=0)
         np.testing.assert_allclose(np.asarray(fric.bias(qi, dqi)).ravel(),
                                    np.asarray(fric.ID(qi, dqi, 0 * ddq)).ravel(), atol=TOL, rtol=0)
-        np.testing.assert_allclose(np.asarray(fric.fd(qi, dqi, tau, np.zeros(2))).ravel(), ddq, atol=TOL, rtol=0)
-        np.testing.assert_allclose(np.asarray(Y(qi, dqi, ddq)) @ friction_parameters(FRICTION), tau, atol=TOL, rtol=0)
+        np.testing.assert_allclose(np.asarray(fric.fd(qi, dqi, tau, np.zeros(2))).ravel(), ddq,
+                                   atol=TOL, rtol=0)
+        np.testing.assert_allclose(np.asarray(Y(qi, dqi, ddq)) @ friction_parameters(FRICTION),
+                                   tau, atol=TOL, rtol=0)
 
 
 def test_the_inner_loop_compensates_the_plants_friction():
     # the IC scenario, 1 s, interpreted (0.1 s a run)
     free = max_tracking_error(simulate("ic", backend="interpreted", T=1.0))
     uncompensated = max_tracking_error(simulate("ic", backend="interpreted", T=1.0, plant=FRICTION))
-    compensated = max_tracking_error(simulate("ic", backend="interpreted", T=1.0, plant=FRICTION, ctrl=FRICTION))
+    compensated = max_tracking_error(simulate("ic", backend="interpreted", T=1.0, plant=FRICTION,
+                                              ctrl=FRICTION))
     assert uncompensated > 2 * free  # measured 0.079 m against 0.031 m: the check can fail
     # the same model on both sides cancels the friction exactly (ddq = ddq_cmd): rounding only
     assert compensated == pytest.approx(free, rel=1e-9)
@@ -61,18 +66,22 @@ def test_the_inner_loop_compensates_the_plants_friction():
 
 def test_an_identified_arm_tracks_like_the_truth():
     """The device of notebook 09 in small: a CAD model 25-35 % off and no friction, the true plant
-    with friction; identified from a noisy log, the arm in the inner loop tracks as the truth does."""
+    with friction; identified from a noisy log, the arm
+    in the inner loop tracks as the truth does."""
     truth = FRICTION
-    cad = ArmParams(**{**PAPER.as_dict(), "masses": tuple(np.multiply(PAPER.masses, (1.3, 0.7, 1.25))),
+    cad = ArmParams(**{**PAPER.as_dict(), "masses": tuple(
+        np.multiply(PAPER.masses, (1.3, 0.7, 1.25))),
                        "inertias": tuple(np.multiply(PAPER.inertias, (0.75, 1.35, 0.7)))})
     rng = np.random.default_rng(0)
     mid = 0.5 * (np.asarray(PAPER.q_min) + np.asarray(PAPER.q_max))
-    traj = FourierTrajectory(10.0, tuple(mid), rng.uniform(-0.3, 0.3, (3, 5)), rng.uniform(-0.3, 0.3, (3, 5)))
+    traj = FourierTrajectory(10.0, tuple(mid), rng.uniform(-0.3, 0.3, (3, 5)),
+                             rng.uniform(-0.3, 0.3, (3, 5)))
     log = synthetic_log(truth, traj, 30.0, 1000.0, q_step=2 * np.pi / 2**16, tau_noise=0.05, seed=1)
     ident = consistent(identify(cad, log), cad)
 
     def err(ctrl):
-        return max_tracking_error(simulate("ic", backend="interpreted", T=1.0, plant=truth, ctrl=ctrl))
+        return max_tracking_error(simulate("ic", backend="interpreted", T=1.0, plant=truth,
+                                           ctrl=ctrl))
 
     e_cad, e_ident, e_truth = err(cad), err(ident), err(truth)
     assert e_cad > 1.5 * e_truth  # the CAD model is clearly worse (the check can fail)
@@ -86,9 +95,12 @@ def test_urdf_friction_is_read_only_when_asked(tmp_path):
 
     path = tmp_path / "arm.urdf"
     path.write_text(FRICTION.to_urdf())
-    with_f = arm_from_args(parser().parse_args(["simulate", "--urdf", str(path), "--friction", "--out", "x.csv"]))
-    without = arm_from_args(parser().parse_args(["simulate", "--urdf", str(path), "--out", "x.csv"]))
+    with_f = arm_from_args(parser().parse_args(["simulate", "--urdf", str(path), "--friction",
+                                                "--out", "x.csv"]))
+    without = arm_from_args(parser().parse_args(["simulate", "--urdf", str(path), "--out",
+                                                 "x.csv"]))
     assert with_f == FRICTION and without == PAPER  # the URDF round trip is exact (repr floats)
     with pytest.raises(ValueError, match=r"^--friction needs --urdf"):
         arm_from_args(parser().parse_args(["simulate", "--friction", "--out", "x.csv"]))
-    assert to_float32("y = tanh(x) + tan(x);") == "y = tanhf(x) + tanf(x);"  # the device build's Coulomb term
+    # the device build's Coulomb term
+    assert to_float32("y = tanh(x) + tan(x);") == "y = tanhf(x) + tanf(x);"

@@ -1,6 +1,6 @@
 """The gains' one table (``control.gain_spec``): its records are consistent, every surface is drawn
-from it, and a gain appended to a copy of the package reaches every surface (the law's inputs, the C,
-the FMU, the CLI, the tuner, the explorer, the docs) with nothing else edited."""
+from it, and a gain appended to a copy of the package reaches every surface (the law's inputs, the
+C, the FMU, the CLI, the tuner, the explorer, the docs) with nothing else edited."""
 
 from __future__ import annotations
 
@@ -33,14 +33,17 @@ from hic_sym.viz.explorer import SLIDERS
 ROOT = Path(__file__).resolve().parents[1]
 
 
-# interface version 1's gains, in order: the C's and the FMU's arguments (a change here is a new version)
-V1_GAINS = ("S", "M_d", "B_d", "K_d", "W_e", "W_c", "W_v", "M_z", "B_z", "K_z", "jla", "tau_max", "F_max", "D_safe",
+# interface version 1's gains, in order: the C's and the FMU's arguments (a change here is a new
+# version)
+V1_GAINS = ("S", "M_d", "B_d", "K_d", "W_e", "W_c", "W_v", "M_z", "B_z", "K_z", "jla", "tau_max",
+            "F_max", "D_safe",
             "w_0", "lambda_max", "K_jl", "B_jl")
 
 
 def test_the_interface_is_versioned():
-    """Version 1's gains stay first and in order; every gain after them says a later version, and the
-    interface version is the latest; the manifest lists each unit's inputs as the Functions have them."""
+    """Version 1's gains stay first and in order; every gain after them says a later version, and
+    the interface version is the latest; the manifest lists each
+    unit's inputs as the Functions have them."""
     assert GAIN_NAMES[:len(V1_GAINS)] == V1_GAINS, "a gain of version 1 was inserted, removed or moved"
     assert all(s.since > 1 for s in GAIN_SPECS[len(V1_GAINS):]), "an appended gain needs since > 1"
     assert INTERFACE_VERSION == max(s.since for s in GAIN_SPECS) and (INTERFACE_VERSION == 1) == (
@@ -76,12 +79,15 @@ def test_every_surface_is_the_table():
         assert (v if isinstance(v, tuple) else (v,)) == (s.default,) * s.entries(3), s.name
         assert s.name in ControllerGains.__doc__ and s.doc in ControllerGains.__doc__, s.name
     assert GAIN_RANGES == {s.name: s.range for s in GAIN_SPECS}
-    assert DEFAULT_BOUNDS is TUNING_BOUNDS and set(TUNABLE) == {s.name for s in GAIN_SPECS if s.bound}
+    assert DEFAULT_BOUNDS is TUNING_BOUNDS and set(TUNABLE) == {
+        s.name for s in GAIN_SPECS if s.bound}
     assert {k for k in SLIDERS if k != "K_e"} == {s.name for s in GAIN_SPECS if s.slider}
     for k, sl in SLIDERS.items():
         if k != "K_e":
-            assert (sl.lo, sl.hi, sl.log, sl.default, sl.unit) == (*spec_of(k).slider[:2], spec_of(k).slider[2],
-                                                                    spec_of(k).default, spec_of(k).unit), k
+            assert (sl.lo, sl.hi, sl.log, sl.default, sl.unit) == (*spec_of(k).slider[:2],
+                    spec_of(k).slider[2],
+                                                                    spec_of(k).default,
+                                                                    spec_of(k).unit), k
     page = (ROOT / "docs" / "gains.md").read_text()
     assert docs_table() in page, "docs/gains.md's table is stale: paste control.gain_spec.docs_table() there"
     manifest = json.loads((generated_dir() / "manifest.json").read_text())
@@ -91,14 +97,17 @@ def test_every_surface_is_the_table():
 def test_a_bad_record_is_refused():
     with pytest.raises(ValueError, match="GainSpec K_x: size must be one of"):
         GainSpec("K_x", "row", Range(**POSITIVE), 1.0)
-    with pytest.raises(ValueError, match=r"GainSpec K_x: bound must be 0 < lower < upper, got \(2.0, 1.0\)"):
+    with pytest.raises(ValueError,
+                       match=r"GainSpec K_x: bound must be 0 < lower < upper, got \(2.0, 1.0\)"):
         GainSpec("K_x", "1", Range(**POSITIVE), 1.0, bound=(2.0, 1.0))
     with pytest.raises(ValueError, match="unknown gain 'K_x'"):
         spec_of("K_x")
 
 
 # a scalar gain appended to a copy of the table; the script checks each surface in the copy
-DUMMY = ('    GainSpec("K_dummy", "1", Range(lo=0.0, hi=10.0, unit="N", meaning="a dummy gain"), 2.5, "a dummy gain.",\n'
+DUMMY = (
+    '    GainSpec("K_dummy", "1", Range(lo=0.0, hi=10.0, unit="N", meaning="a dummy gain"), 2.5, '
+    '"a dummy gain.",\n'
          '             bound=(0.5, 5.0), slider=(0.5, 5.0, True), since=2),\n')
 ANCHOR = ")  # end of GAIN_SPECS"
 CHECKS = textwrap.dedent("""
@@ -147,13 +156,16 @@ CHECKS = textwrap.dedent("""
 
 def test_an_appended_gain_reaches_every_surface(tmp_path):
     copy = tmp_path / "src"
-    shutil.copytree(ROOT / "src" / "hic_sym", copy / "hic_sym", ignore=shutil.ignore_patterns("__pycache__"))
+    shutil.copytree(ROOT / "src" / "hic_sym", copy / "hic_sym",
+                    ignore=shutil.ignore_patterns("__pycache__"))
     spec_file = copy / "hic_sym" / "control" / "gain_spec.py"
     text = spec_file.read_text()
     assert text.count(ANCHOR) == 1, "the table's end marker is the seam this test appends at"
     spec_file.write_text(text.replace(ANCHOR, DUMMY + ANCHOR))
-    env = {"PYTHONPATH": str(copy), "HIC_SYM_GENERATED": str(tmp_path / "generated"), "PATH": "/usr/bin:/bin"}
-    proc = subprocess.run([sys.executable, "-c", CHECKS], cwd=tmp_path, capture_output=True, text=True, env=env,
+    env = {"PYTHONPATH": str(copy), "HIC_SYM_GENERATED": str(tmp_path / "generated"),
+           "PATH": "/usr/bin:/bin"}
+    proc = subprocess.run([sys.executable, "-c", CHECKS], cwd=tmp_path, capture_output=True,
+                          text=True, env=env,
                           timeout=600)
     assert proc.returncode == 0, proc.stderr[-3000:]
     assert "every surface has K_dummy" in proc.stdout

@@ -1,9 +1,10 @@
 """The house's rules, read from the source with ast (every import, at module level or inside a
 function), not from what happens to be imported: imports run one way, down a fixed order of layers
 (parameters, symbols, Functions, generated C, the loaded library, results, studies, pictures,
-the target's verification, bench, cli); no circle; no ``_private`` name imported across modules (tests included); no module
-over 400 lines and no function over ~80 lines outside the listed exceptions. Run as a script
-(``python tests/test_imports.py``) it prints the import graph by layer (docs/architecture.md)."""
+the target's verification, bench, cli); no circle; no ``_private`` name imported across modules
+(tests included); no module over 400 lines and no function over ~80 lines outside the listed
+exceptions. Run as a script (``python tests/test_imports.py``) it prints the
+import graph by layer (docs/architecture.md)."""
 
 import ast
 import sys
@@ -153,10 +154,13 @@ LAYER = {
 }
 # functions longer than ~80 lines, each with its reason
 LONG_FUNCTIONS = {
-    "arm.model.__init__": "the model written out once: M, C, G, fk, J, ID and the energy share their products "
+    "arm.model.__init__": "the model written out once: M, C, G, fk, J, ID and the energy share "
+                          "their products "
     "(cosines, D, Pc, Ps); split, they would be passed between pieces as a dozen arguments",
-    "studies.spec.load_spec": "one validation pass over a spec's fields, in the order the file gives them",
-    "studies.tuning.tune": "the tuning run, start to report: its steps are the function's paragraphs",
+    "studies.spec.load_spec": "one validation pass over a spec's fields, in the order the file "
+                              "gives them",
+    "studies.tuning.tune": "the tuning run, start to report: its steps are the function's "
+                           "paragraphs",
 }
 # modules longer than 400 lines, each with its reason
 LONG_MODULES: dict = {}
@@ -189,7 +193,8 @@ def imports_of(path: Path, name: str, known: set[str]) -> set[str]:
                 sub = f"{target}.{a.name}".strip(".")
                 out.add(sub if sub in known else target)
         elif isinstance(node, ast.Import):
-            out.update(".".join(a.name.split(".")[1:]) for a in node.names if a.name.split(".")[0] == "hic_sym")
+            out.update(".".join(a.name.split(".")[1:]) for a in node.names if a.name.split(".")[0]
+                       == "hic_sym")
     return out - {name}
 
 
@@ -213,15 +218,18 @@ def test_imports_run_one_way():
     g = graph()
     rank = {m: i for i, m in enumerate(ORDER)}
     wings = {"arm", "control", "sim", "codegen", "studies", "viz"}
-    bad = [(m, d) for m, deps in g.items() if m in rank for d in deps if d not in wings and rank[d] >= rank[m]]
+    bad = [(m, d) for m, deps in g.items() if m in rank for d in deps if d not in wings and rank[d]
+           >= rank[m]]
     assert not bad, f"imports against the order (module -> what it imports): {bad}"
 
 
 def test_the_check_can_fail(tmp_path, monkeypatch):
     """A lower module importing a higher one, even lazily inside a function, is seen."""
     (tmp_path / "arm").mkdir()
-    (tmp_path / "arm" / "model.py").write_text("def f():\n    from hic_sym.sim.simulate import simulate\n")
-    assert imports_of(tmp_path / "arm" / "model.py", "arm.model", {"sim.simulate"}) == {"sim.simulate"}
+    (tmp_path / "arm" / "model.py").write_text(
+        "def f():\n    from hic_sym.sim.simulate import simulate\n")
+    assert imports_of(tmp_path / "arm" / "model.py", "arm.model",
+                      {"sim.simulate"}) == {"sim.simulate"}
     (tmp_path / "arm" / "model.py").write_text("from ..sim import runs\n")
     assert imports_of(tmp_path / "arm" / "model.py", "arm.model", {"sim.runs"}) == {"sim.runs"}
 
@@ -229,7 +237,8 @@ def test_the_check_can_fail(tmp_path, monkeypatch):
 def _private_imports(path: Path) -> list[str]:
     out = []
     for node in ast.walk(ast.parse(path.read_text())):
-        if isinstance(node, ast.ImportFrom) and (node.level or (node.module or "").startswith("hic_sym")):
+        if isinstance(node, ast.ImportFrom) and (node.level
+                                                 or (node.module or "").startswith("hic_sym")):
             out += [
                 f"{path.name}:{node.lineno} {a.name}"
                 for a in node.names
@@ -275,7 +284,8 @@ def test_module_and_function_sizes():
         for node in ast.walk(ast.parse(p.read_text())):
             if isinstance(node, (ast.FunctionDef, ast.AsyncFunctionDef)):
                 length = node.end_lineno - node.lineno + 1
-                if length > 85 and f"{n}.{node.name}" not in LONG_FUNCTIONS:  # ~80, a few lines of grace
+                # ~80, a few lines of grace
+                if length > 85 and f"{n}.{node.name}" not in LONG_FUNCTIONS:
                     long_functions.append((f"{n}.{node.name}", length))
     assert not long_functions, f"functions over ~80 lines: {long_functions}"
 
@@ -299,7 +309,8 @@ def architecture() -> str:
                 m.split(".")[0], "the package's top"
             ),
         )
-        rows.append(f"| `hic_sym{'.' + m if m else ''}` | {layer} | {', '.join(sorted(g[m])) or '—'} |")
+        rows.append(
+            f"| `hic_sym{'.' + m if m else ''}` | {layer} | {', '.join(sorted(g[m])) or '—'} |")
     return "\n".join(rows)
 
 

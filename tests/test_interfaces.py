@@ -1,5 +1,5 @@
-"""The interfaces between the pieces: the law takes a record and returns one (no out-parameters), and
-no packed state is sliced by a hand-computed offset outside its ``Layout``."""
+"""The interfaces between the pieces: the law takes a record and returns one (no out-parameters),
+and no packed state is sliced by a hand-computed offset outside its ``Layout``."""
 
 from __future__ import annotations
 
@@ -18,22 +18,26 @@ from hic_sym.layout import Layout
 SRC = Path(__file__).resolve().parents[1] / "src" / "hic_sym"
 # the modules that pack states (the closed loop's and the device loop's step, the tick's xs, the
 # linearized map's z, the certificate and the tuner's margin, the identification's unknowns)
-PACKING = ("sim/closed_loop.py", "sim/device_horizon.py", "sim/device.py", "control/tick.py", "studies/linearize.py",
+PACKING = ("sim/closed_loop.py", "sim/device_horizon.py", "sim/device.py", "control/tick.py",
+           "studies/linearize.py",
            "studies/stability.py", "studies/margin.py", "studies/identify.py")
 # the names of sizes a hand-computed offset is made of
 SIZES = {"n", "nf", "nx", "n_acc", "N_DELAY", "N_TANK_STATE", "N_TANK", "N_WALL", "N_REF"}
 
 
 def hand_offsets(source: str) -> list[tuple[int, str]]:
-    """Subscripts whose index or slice bound is arithmetic on a size (``xk[2 * n + 1:2 * n + 1 + nf]``).
-    A bare size (``s[:n]``, ``s[n:]``: a plant state's (q, dq), the package's one convention) is no
-    offset; a constant one is the field's own (``F_past[:2]``, the latest reading)."""
+    """Subscripts whose index or slice bound is arithmetic on a size
+    (``xk[2 * n + 1:2 * n + 1 + nf]``). A bare size (``s[:n]``, ``s[n:]``: a plant state's (q, dq),
+    the package's one convention) is no offset; a constant one is the field's
+    own (``F_past[:2]``, the latest reading)."""
     out = []
     for node in ast.walk(ast.parse(source)):
         if isinstance(node, ast.Subscript):
             parts = node.slice.elts if isinstance(node.slice, ast.Tuple) else [node.slice]
-            bounds = [b for p in parts for b in ((p.lower, p.upper, p.step) if isinstance(p, ast.Slice) else (p,))]
-            if any(isinstance(b, ast.BinOp) and {x.id for x in ast.walk(b) if isinstance(x, ast.Name)} & SIZES
+            bounds = [b for p in parts for b in ((p.lower, p.upper, p.step)
+                                                 if isinstance(p, ast.Slice) else (p,))]
+            if any(isinstance(b, ast.BinOp) and {x.id for x in ast.walk(b)
+                                                 if isinstance(x, ast.Name)} & SIZES
                    for b in bounds):
                 out.append((node.lineno, ast.unparse(node)))
     return out
@@ -54,7 +58,8 @@ def test_the_offset_check_can_fail():
 def test_the_law_takes_records_and_mutates_none():
     params = inspect.signature(law.law_expr).parameters
     assert len(params) <= 4, f"law_expr takes {len(params)} arguments: {list(params)}"
-    for cls in (law.LawInputs, law.LawTerms, law.SafetyLayer, law.ControllerTerms, tank.TankLink, Layout):
+    for cls in (law.LawInputs, law.LawTerms, law.SafetyLayer, law.ControllerTerms, tank.TankLink,
+                Layout):
         assert dataclasses.is_dataclass(cls) and cls.__dataclass_params__.frozen, cls.__name__
     # the law on a TankLink leaves it as it was and returns the tank's terms
     from hic_sym.arm.model import ArmModel
@@ -63,7 +68,8 @@ def test_the_law_takes_records_and_mutates_none():
     st = law.state_symbols(3)
     link = tank.TankLink(ca.SX.sym("gamma"), ca.SX.sym("budget", 2), 1.0)
     before = dataclasses.astuple(link)
-    terms = law.law_expr(ArmModel(ArmParams.paper()), law.LawInputs(**st, g=law.gain_symbols(3)), link)
+    terms = law.law_expr(ArmModel(ArmParams.paper()), law.LawInputs(**st, g=law.gain_symbols(3)),
+                         link)
     assert [str(v) for v in dataclasses.astuple(link)] == [str(v) for v in before]
     assert terms.power is not None and terms.dissipation is not None and terms.gamma is not None
 
@@ -72,13 +78,15 @@ def test_a_layout_splits_packs_and_refuses():
     lay = Layout.of(s=4, k=1, F_past=2)
     v = np.arange(7.0)
     parts = lay.split(v)
-    assert lay.size == 7 and lay.index("F_past") == 5 and list(parts["s"]) == [0, 1, 2, 3] and parts["k"][0] == 4
+    assert lay.size == 7 and lay.index("F_past") == 5 and list(parts["s"]) == [0, 1, 2,
+            3] and parts["k"][0] == 4
     assert np.array_equal(lay.pack(parts, np.concatenate), v)
     with pytest.raises(KeyError, match="no field 'x' in the layout"):
         lay["x"]
     with pytest.raises(ValueError, match="field 'k' is missing or unknown"):
         lay.pack({"s": v[:4], "F_past": v[5:]}, np.concatenate)
-    with pytest.raises(ValueError, match="Layout field k: the size must be a whole number >= 0, got -1"):
+    with pytest.raises(ValueError,
+                       match="Layout field k: the size must be a whole number >= 0, got -1"):
         Layout.of(k=-1)
     with pytest.raises(ValueError, match="a field name appears twice"):
         Layout((("k", 1), ("k", 2)))

@@ -40,7 +40,8 @@ def _log_based(r, t_settle=sim_metrics.T_SETTLE) -> dict:
 def _same(m, ref: dict) -> None:
     for k in ("tracking", "excursion", "peak_tau", "faults", "contact_losses", "contact_lost_s"):
         got, want = getattr(m, k), ref[k]
-        assert got == want or (np.isnan(got) and np.isnan(want)), (k, got, want)  # maxima and counts: exact
+        # maxima and counts: exact
+        assert got == want or (np.isnan(got) and np.isnan(want)), (k, got, want)
     for k in ("force_rms", "position_rms", "effort_rms", "limits_rms"):
         np.testing.assert_allclose(getattr(m, k), ref[k], rtol=SUM_RTOL, err_msg=k)
 
@@ -48,7 +49,8 @@ def _same(m, ref: dict) -> None:
 @pytest.mark.parametrize("case", [
     {"scenario": "hic"},  # force axis, a joint past its limit, the joint-limit fault bit
     {"scenario": "ic"},  # no force axis: the force metric is NaN
-    {"scenario": "hic", "t_loss": 2.0, "F_noise": 2.0, "t_settle": 1.0},  # contact lost, a noisy sensor
+    # contact lost, a noisy sensor
+    {"scenario": "hic", "t_loss": 2.0, "F_noise": 2.0, "t_settle": 1.0},
 ])
 def test_accumulated_metrics_are_the_log_based_ones(case):
     case = dict(case)
@@ -63,17 +65,21 @@ def test_accumulated_metrics_are_the_log_based_ones(case):
     assert m.diverged is None and m.excursion >= 0.0
     if sc == "ic":
         assert np.isnan(m.force_rms)
-    if sc == "hic":  # the force metric against its direct formula on the logs (HIC's force axis is y)
+    # the force metric against its direct formula on the logs (HIC's force axis is y)
+    if sc == "hic":
         late = r.t >= t_settle
-        np.testing.assert_allclose(m.force_rms, np.sqrt(np.mean((r.F_e[late, 1] - r.F_d[late, 1]) ** 2)), rtol=SUM_RTOL)
+        np.testing.assert_allclose(m.force_rms, np.sqrt(
+            np.mean((r.F_e[late, 1] - r.F_d[late, 1]) ** 2)), rtol=SUM_RTOL)
     if "t_loss" in case:
-        # the contact from the logs directly (the wall's force is 0 out of contact): the samples out of
+        # the contact from the logs directly (the wall's force is 0 out of contact): the samples out
+        # of
         # contact from t_settle times h, and the falls from contact to none among them; all out from
         # the loss on, so at least the 2 s to the end
         out, late = r.F_e[:, 1] == 0, r.t >= t_settle
         falls = late[1:] & ~out[:-1] & out[1:]
         assert out[r.t >= 2.0].all() and m.contact_losses == int(falls.sum()) >= 1
-        assert m.contact_lost_s == pytest.approx(1e-3 * np.sum(late & out), rel=1e-12) and m.contact_lost_s >= 2.0
+        assert m.contact_lost_s == pytest.approx(1e-3 * np.sum(late & out),
+                                                 rel=1e-12) and m.contact_lost_s >= 2.0
     else:
         assert m.contact_losses == 0 or sc == "ic"
     assert m.faults & 8 if sc == "hic" else True  # the paper's HIC passes a joint limit (30 deg)
@@ -95,7 +101,8 @@ def test_effort_and_limit_rms_are_the_log_based_ones():
         np.testing.assert_allclose(getattr(m, k), ref[k], rtol=SUM_RTOL, err_msg=k)
         np.testing.assert_allclose(getattr(m, k), direct[k], rtol=SUM_RTOL, err_msg=k)
     assert m.limits_rms > 1.0 and m.effort_rms > 1.0  # a joint past its limit (deg), a torque (N m)
-    within = hic_sym.simulate("hic", metrics=True, t_settle=3.9)  # JLA's run is within its limits by then
+    # JLA's run is within its limits by then
+    within = hic_sym.simulate("hic", metrics=True, t_settle=3.9)
     assert within.limits_rms == 0.0 and within.effort_rms > 0.0
 
 
@@ -103,11 +110,13 @@ def test_interpreted_metrics_match_the_compiled_ones():
     a = hic_sym.simulate("hic", metrics=True)
     b = hic_sym.simulate("hic", metrics=True, backend="interpreted")
     # the same graph, generated C against CasADi's VM: rounding of the sums only
-    np.testing.assert_allclose([a.tracking, a.force_rms, a.peak_tau], [b.tracking, b.force_rms, b.peak_tau],
+    np.testing.assert_allclose([a.tracking, a.force_rms, a.peak_tau],
+                               [b.tracking, b.force_rms, b.peak_tau],
                                rtol=SUM_RTOL)
 
 
-@pytest.mark.parametrize("sampling", ["stage", "tick"])  # the closed loop's horizon and the device loop's
+# the closed loop's horizon and the device loop's
+@pytest.mark.parametrize("sampling", ["stage", "tick"])
 def test_a_diverging_run_says_why_as_the_log_based_check_does(sampling):
     kw = {"p_max": 1e-3, "sampling": sampling}  # the hand sinks ~2 mm into the wall at the landing
     with pytest.raises(SimulationError) as logs:
@@ -124,7 +133,8 @@ def test_nan_samples_reach_the_maxima():
     sample accumulated, then finalised, with a NaN in x, then in q."""
     acc = ca.SX.sym("acc", len(sim_metrics.ACCUMULATORS))
     x, x_d, F, S = ca.SX.sym("x", 2), ca.SX.sym("x_d", 2), ca.SX.sym("F", 2), ca.SX.sym("S", 2)
-    q, tau, s, wall = ca.SX.sym("q", 3), ca.SX.sym("tau", 3), ca.SX.sym("s", 6), ca.SX.sym("wall", 4)
+    q, tau, s, wall = ca.SX.sym("q", 3), ca.SX.sym("tau", 3), ca.SX.sym("s", 6), ca.SX.sym("wall",
+            4)
     k, E, fault, bounds = ca.SX.sym("k"), ca.SX.sym("E"), ca.SX.sym("fault"), ca.SX.sym("bounds", 2)
     P = ArmParams.paper()
     terms = sim_metrics.sample_terms(x, x_d, F, F, tau, q, fault, S, P.q_min, P.q_max)
@@ -133,7 +143,8 @@ def test_nan_samples_reach_the_maxima():
                     [sim_metrics.finalize(nxt, 1e-3, S)])
 
     def metrics(x, q, s):
-        out = u(sim_metrics.initial(), x, q, [1, -2, 3], s, [0, 0], [0, 0], [1, 0], [0.1, 1e4, 0, np.inf], 0, 0, 13,
+        out = u(sim_metrics.initial(), x, q, [1, -2, 3], s, [0, 0], [0, 0], [1, 0],
+                [0.1, 1e4, 0, np.inf], 0, 0, 13,
                 [np.inf, np.inf])
         return dict(zip(sim_metrics.METRIC_NAMES, np.asarray(out).ravel()))
 
@@ -147,8 +158,10 @@ def test_nan_samples_reach_the_maxima():
 
 def test_a_batch_is_mapped_calls_equal_to_single_runs():
     P = ArmParams.paper()
-    batch = [{"K_e": k, "plant": scaled_plant(P, s)} for k, s in ((2e3, 1.0), (1e4, 1.3), (5e4, 1.1))]
-    # chunk 2 on 1 thread: a map of 2 runs and, for the third, one call of the same library's one run
+    batch = [{"K_e": k, "plant": scaled_plant(P, s)} for k,
+             s in ((2e3, 1.0), (1e4, 1.3), (5e4, 1.1))]
+    # chunk 2 on 1 thread: a map of 2 runs and, for the third, one call of the same library's one
+    # run
     got = simulate_batch("hic", batch, uncertain_plant=True, metrics=True, threads=1, chunk=2)
     for b, m in zip(batch, got):
         one = hic_sym.simulate("hic", metrics=True, **b)
@@ -172,14 +185,16 @@ def test_the_call_plan_runs_whole_maps_and_spreads_the_rest_over_the_threads():
 
 
 def scaled_plant(P, scale):
-    return dataclasses.replace(P, masses=tuple(scale * np.array(P.masses)), inertias=tuple(scale * np.array(P.inertias)))
+    return dataclasses.replace(P, masses=tuple(scale * np.array(P.masses)),
+                               inertias=tuple(scale * np.array(P.inertias)))
 
 
 def test_vary_prepares_what_varies_as_prepare_does():
     P = ArmParams.paper()
     common = {"W_v": (0.5,) * 3}
     batch = [{"K_e": 3e3, "W_v": (1.0, 2.0, 3.0), "plant": scaled_plant(P, 1.2),
-              "F_noise": np.ones((4000, 2))}, {"K_e": 7e4, "W_v": (4.0,) * 3, "plant": scaled_plant(P, 1.4),
+              "F_noise": np.ones((4000, 2))}, {"K_e": 7e4, "W_v": (4.0,) * 3,
+                                               "plant": scaled_plant(P, 1.4),
                                                "F_noise": np.zeros((4000, 2))}]
     fast = prepare_batch("hic", True, common, batch, True)
     for b, p in zip(batch, fast):
@@ -201,16 +216,22 @@ def test_metrics_refuse_logs_and_a_bad_t_settle():
     with pytest.raises(ValueError, match="t_settle must be in"):
         hic_sym.simulate("hic", metrics=True, t_settle=5.0)
     for metrics in (False, True):  # checked whether or not the metrics read it, before any run
-        with pytest.raises(ValueError, match=r"t_settle must be in \[0, T\) = \[0, 4\) s.*got -1.0"):
+        with pytest.raises(ValueError,
+                           match=r"t_settle must be in \[0, T\) = \[0, 4\) s.*got -1.0"):
             hic_sym.simulate("hic", metrics=metrics, t_settle=-1.0)
-        with pytest.raises(ValueError, match=r"t_settle must be in \[0, T\) = \[0, 0.2\) s.*got 0.3"):
+        with pytest.raises(ValueError,
+                           match=r"t_settle must be in \[0, T\) = \[0, 0.2\) s.*got 0.3"):
             simulate_batch("hic", [{"K_e": 1e4}], metrics=metrics, t_settle=0.3, T=0.2)
-    # t_settle not given: a run shorter than its default 0.5 s runs without metrics (nothing reads it),
+    # t_settle not given: a run shorter than its default 0.5 s runs without metrics (nothing reads
+    # it),
     # here, on an executor's workers too, and is refused with them, naming the default; a given
     # t_settle inside the run serves the metrics
     short = hic_sym.simulate("hic", T=0.2)
-    assert short.t[-1] == pytest.approx(0.2)  # the horizon ran to its end (to the float sum of the steps)
-    with pytest.raises(ValueError, match=r"t_settle \(not given: the default 0.5 s\) must be in \[0, T\) = \[0, 0.2\) s"):
+    # the horizon ran to its end (to the float sum of the steps)
+    assert short.t[-1] == pytest.approx(0.2)
+    with pytest.raises(ValueError,
+                       match=r"t_settle \(not given: the default 0.5 s\) must be in \[0, T\) = "
+                             r"\[0, 0.2\) s"):
         hic_sym.simulate("hic", metrics=True, T=0.2)
     alone = hic_sym.simulate("hic", T=0.2, K_e=1e4)
     with concurrent.futures.ThreadPoolExecutor(1) as pool:
@@ -233,17 +254,20 @@ def test_metrics_refuse_logs_and_a_bad_t_settle():
 
 def test_a_sweep_chunk_is_one_record_batch_grouped_by_horizon(tmp_path):
     pytest.importorskip("pyarrow", reason="the dask extra is not installed")
-    spec = sweep.load_spec({"scenario": "hic", "chunk": 2, "seed": 3, "runs": 1, "fixed": {"W_v": 0.5},
+    spec = sweep.load_spec({"scenario": "hic", "chunk": 2, "seed": 3, "runs": 1,
+                            "fixed": {"W_v": 0.5},
                             "grid": {"T": [0.6, 4.0]},
                             "vary": {"K_e": {"dist": "loguniform", "low": 1e3, "high": 1e5}}})
     rows = spec.rows()
-    batch = sweep.run_chunk(spec.as_dict(), 0, rows)  # two horizons: two groups, each its compiled code
+    # two horizons: two groups, each its compiled code
+    batch = sweep.run_chunk(spec.as_dict(), 0, rows)
     assert batch.num_rows == 2 and batch.column_names[:4] == ["run", "T", "K_e", "chunk"]
     cols = batch.to_pydict()
     for i, row in enumerate(rows):
         r = hic_sym.simulate("hic", backend="interpreted", **sweep.overrides_of_row(spec, row))
         # generated C against CasADi's VM, the same graph: rounding, grown over the steps
-        np.testing.assert_allclose(cols["tracking_mm"][i], analysis.max_tracking_error(r) * 1e3, rtol=1e-9)
+        np.testing.assert_allclose(cols["tracking_mm"][i], analysis.max_tracking_error(r) * 1e3,
+                                   rtol=1e-9)
         np.testing.assert_allclose(cols["force_err_N"][i], analysis.rms_force_error(r), rtol=1e-9)
     out = sweep.sweep(spec, tmp_path / "out")
     assert out["written"] == 1 and sweep.read_results(tmp_path / "out")["T"].tolist() == [0.6, 4.0]
@@ -253,29 +277,34 @@ def test_a_two_link_arm_accumulates_its_own_joints():
     """Another arm (two joints, no additional task): the same accumulators, sized by the arm, in
     CasADi's VM (no code to compile), against the log-based metrics of the same VM run."""
     deg = np.pi / 180
-    rods = dataclasses.replace(ArmParams.uniform_rods((0.35, 0.3), (2.0, 1.5)), q_min=(-90 * deg, 5 * deg),
+    rods = dataclasses.replace(ArmParams.uniform_rods((0.35, 0.3), (2.0, 1.5)),
+                               q_min=(-90 * deg, 5 * deg),
                                q_max=(90 * deg, 30 * deg))  # the elbow passes 30 deg: an excursion
-    kw = {"ctrl": rods, "q0": (-10 * deg, 25 * deg), "W_v": (0.1, 0.1), "T": 1.0, "p_max": None, "E_max": None}
+    kw = {"ctrl": rods, "q0": (-10 * deg, 25 * deg), "W_v": (0.1, 0.1), "T": 1.0, "p_max": None,
+          "E_max": None}
     m = hic_sym.simulate("hic", metrics=True, backend="interpreted", **kw)
     r = hic_sym.simulate("hic", backend="interpreted", **kw)
     _same(m, _log_based(r))
-    assert m.excursion > 0.0 and m.faults & 8  # past the elbow's limit, and the joint-limit bit says so
+    # past the elbow's limit, and the joint-limit bit says so
+    assert m.excursion > 0.0 and m.faults & 8
 
 
 def test_last_state_is_mapaccums_last_column_bitwise():
-    """closed_loop.last_state (the metric horizons' loop: only the final state kept at every level of
-    the tower) against CasADi's own mapaccum, whose last column it must be bit for bit, for step
+    """closed_loop.last_state (the metric horizons' loop: only the final state kept at every level
+    of the tower) against CasADi's own mapaccum, whose last column it must be bit for bit, for step
     counts that are and are not multiples of the tower's base, with a step that uses every input."""
     from hic_sym.sim.closed_loop import last_state
 
     x, p, e, nk = ca.SX.sym("x", 3), ca.SX.sym("p", 2), ca.SX.sym("e"), ca.SX.sym("noise", 2)
-    f = ca.Function("f", [x, p, e, nk], [ca.vertcat(x[0] * p[0] + nk[0], x[1] + e * ca.cos(x[0]), ca.sin(x[2]) + p[1] * nk[1])])
+    f = ca.Function("f", [x, p, e, nk], [ca.vertcat(x[0] * p[0] + nk[0], x[1] + e * ca.cos(x[0]),
+                                                    ca.sin(x[2]) + p[1] * nk[1])])
     rng = np.random.default_rng(11)
     for N in (1, 7, 10, 13, 100, 999, 4000, 4003):
         noise = rng.standard_normal((2, N))
         args = ([1.0, 2.0, 0.3], [0.999, 0.5], 0.01, noise)
         want = np.asarray(f.mapaccum(N)(*args))[:, -1]
-        np.testing.assert_array_equal(np.asarray(last_state(f, N, "t")(*args)).ravel(), want, err_msg=str(N))
+        np.testing.assert_array_equal(np.asarray(last_state(f, N, "t")(*args)).ravel(), want,
+                                      err_msg=str(N))
     with pytest.raises(ValueError, match="N must be a positive whole number of steps, got 0"):
         last_state(f, 0, "t")
     with pytest.raises(ValueError, match="base must be a whole number >= 2 .*, got 1"):

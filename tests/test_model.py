@@ -29,7 +29,8 @@ def test_against_pinocchio(arm):
         np.testing.assert_allclose(_np(model.G(q)).ravel(), ref.G(q), atol=TOL_PIN, rtol=0)
         np.testing.assert_allclose(_np(model.fk(q)).ravel(), ref.fk(q), atol=TOL_PIN, rtol=0)
         np.testing.assert_allclose(_np(model.J(q)), ref.J(q), atol=TOL_PIN, rtol=0)
-        np.testing.assert_allclose(_np(model.Jdot(q, dq)) @ dq, ref.Jdot_dq(q, dq), atol=TOL_PIN, rtol=0)
+        np.testing.assert_allclose(_np(model.Jdot(q, dq)) @ dq, ref.Jdot_dq(q, dq), atol=TOL_PIN,
+                                   rtol=0)
 
 
 def test_closed_forms_against_pinocchio_and_ad(arm):
@@ -48,12 +49,16 @@ def test_closed_forms_against_pinocchio_and_ad(arm):
         np.testing.assert_allclose(tau, ref.rnea(q, dq, ddq), atol=TOL_PIN, rtol=0)
         tau_ad = _np(model.M(q)) @ ddq + _np(model.C(q, dq)) @ dq + _np(model.G(q)).ravel()
         np.testing.assert_allclose(tau, tau_ad, atol=TOL_PIN, rtol=0)
-        np.testing.assert_allclose(_np(model.bias(q, dq)).ravel(), _np(model.ID(q, dq, 0 * ddq)).ravel(),
+        np.testing.assert_allclose(_np(model.bias(q, dq)).ravel(),
+                                   _np(model.ID(q, dq, 0 * ddq)).ravel(),
                                    atol=TOL_PIN, rtol=0)
         np.testing.assert_allclose(_np(model.M(q)), _np(M_ad(q)), atol=TOL_PIN, rtol=0)
-        np.testing.assert_allclose(_np(model.Jdot_dq(q, dq)).ravel(), _np(model.Jdot(q, dq)) @ dq, atol=TOL_PIN, rtol=0)
-        np.testing.assert_allclose(_np(model.Jdot_dq(q, dq)).ravel(), ref.Jdot_dq(q, dq), atol=TOL_PIN, rtol=0)
-        np.testing.assert_allclose(float(model.energy(q, dq)), ref.energy(q, dq), atol=TOL_PIN, rtol=0)
+        np.testing.assert_allclose(_np(model.Jdot_dq(q, dq)).ravel(), _np(model.Jdot(q, dq)) @ dq,
+                                   atol=TOL_PIN, rtol=0)
+        np.testing.assert_allclose(_np(model.Jdot_dq(q, dq)).ravel(), ref.Jdot_dq(q, dq),
+                                   atol=TOL_PIN, rtol=0)
+        np.testing.assert_allclose(float(model.energy(q, dq)), ref.energy(q, dq), atol=TOL_PIN,
+                                   rtol=0)
 
 
 def test_forward_dynamics_against_aba(arm):
@@ -62,7 +67,8 @@ def test_forward_dynamics_against_aba(arm):
     rng = np.random.default_rng(3)
     for q, dq in zip(*random_states(params, 10, seed=12)):
         tau = rng.uniform(-5, 5, params.n)
-        # F_e = 0 here; ddq is M^-1 (...), and M's condition number (< 1e4 for these arms) scales the
+        # F_e = 0 here; ddq is M^-1 (...), and M's condition number (< 1e4 for these arms) scales
+        # the
         # rounding of the 1e-10 check above, so 1e-8 is the matching bound
         np.testing.assert_allclose(_np(model.fd(q, dq, tau, [0, 0])).ravel(), ref.aba(q, dq, tau),
                                    atol=1e-8, rtol=0)
@@ -74,8 +80,10 @@ def test_forward_dynamics_contact_force_sign(arm):
     q, dq = random_states(params, 1, seed=13)
     q, dq = q[0], dq[0]
     F = np.array([3.0, -7.0])
-    lhs = _np(model.M(q)) @ _np(model.fd(q, dq, np.zeros(params.n), F)).ravel() + _np(model.bias(q, dq)).ravel()
-    np.testing.assert_allclose(lhs, -_np(model.J(q)).T @ F, atol=1e-10)  # rounding of M ddq, as above
+    lhs = _np(model.M(q)) @ _np(model.fd(q, dq, np.zeros(params.n), F)).ravel() + _np(model.bias(q,
+            dq)).ravel()
+    # rounding of M ddq, as above
+    np.testing.assert_allclose(lhs, -_np(model.J(q)).T @ F, atol=1e-10)
 
 
 def test_mass_matrix_spd(arm):
@@ -111,7 +119,8 @@ def test_jacobians_against_finite_differences(arm):
         np.testing.assert_allclose(_np(model.Jdot(q, dq)), Jdot_fd, atol=1e-8)
 
 
-# --- the paper's printed model (section VI-A) -------------------------------------------------------
+# --- the paper's printed model (section VI-A)
+# -------------------------------------------------------
 
 def printed_M(q):
     return np.array(paper.printed_M(q))
@@ -152,7 +161,8 @@ def test_printed_M_matches_to_its_rounding_except_M22(paper_model):
         # the exception: a constant offset of 0.1415 - 0.14125 = 2.5e-4, five half-units
         assert diff[1, 1] == pytest.approx(0.14125 - 0.1415, abs=1e-12)
     # the printed constants are the derivation's, rounded; e.g. M11's constant is 0.438125
-    np.testing.assert_allclose(_np(paper_model.M([0, np.pi / 2, np.pi / 2]))[0, 0], 0.438125 + 0.025 * -1,
+    np.testing.assert_allclose(_np(paper_model.M([0, np.pi / 2, np.pi / 2]))[0, 0],
+                               0.438125 + 0.025 * -1,
                                atol=1e-12)
 
 
@@ -161,7 +171,8 @@ def test_printed_C_breaks_skew_symmetry(paper_model):
     It equals the transpose of the derived C except for its (1,3) entry."""
     params = ArmParams.paper()
     q_s, dq_s = ca.SX.sym("q", 3), ca.SX.sym("dq", 3)
-    Mdot = ca.Function("Mdot", [q_s, dq_s], [ca.reshape(ca.jtimes(ca.vec(paper_model.M(q_s)), q_s, dq_s), 3, 3)])
+    Mdot = ca.Function("Mdot", [q_s, dq_s], [ca.reshape(
+        ca.jtimes(ca.vec(paper_model.M(q_s)), q_s, dq_s), 3, 3)])
     worst = 0.0
     for q, dq in zip(*random_states(params, 20, seed=18)):
         N = _np(Mdot(q, dq)) - 2 * printed_C(q, dq)
@@ -176,8 +187,8 @@ def test_printed_C_breaks_skew_symmetry(paper_model):
 
 
 def test_against_mujoco(arm):
-    """A second independent engine: MuJoCo's mass matrix, bias force and site kinematics for the MJCF
-    the MuJoCo peer benchmark uses."""
+    """A second independent engine: MuJoCo's mass matrix, bias force and site kinematics for the
+    MJCF the MuJoCo peer benchmark uses."""
     import mujoco
 
     params, model = arm
@@ -192,13 +203,16 @@ def test_against_mujoco(arm):
         mujoco.mj_jacSite(m, d, jacp, None, site)
         # MuJoCo computes in double precision from the same inertials: rounding only (as Pinocchio)
         np.testing.assert_allclose(_np(model.M(q)), Mfull, atol=TOL_PIN, rtol=0)
-        np.testing.assert_allclose(_np(model.bias(q, dq)).ravel(), d.qfrc_bias, atol=TOL_PIN, rtol=0)
-        np.testing.assert_allclose(_np(model.fk(q)).ravel(), d.site_xpos[site][:2], atol=TOL_PIN, rtol=0)
+        np.testing.assert_allclose(_np(model.bias(q, dq)).ravel(), d.qfrc_bias, atol=TOL_PIN,
+                                   rtol=0)
+        np.testing.assert_allclose(_np(model.fk(q)).ravel(), d.site_xpos[site][:2], atol=TOL_PIN,
+                                   rtol=0)
         np.testing.assert_allclose(_np(model.J(q)), jacp[:2], atol=TOL_PIN, rtol=0)
 
 
 def test_angle_trig_is_the_cos_and_sin_of_the_sums():
-    # the addition formulas chained against numpy's cos and sin of the sum itself, at seeded angles up
+    # the addition formulas chained against numpy's cos and sin of the sum itself, at seeded angles
+    # up
     # to 3 turns: 1e-14 absolute leaves a few ulps for each of the chain's up to 4 products
     from hic_sym.arm.model import AngleTrig
 
@@ -210,7 +224,8 @@ def test_angle_trig_is_the_cos_and_sin_of_the_sums():
     for _ in range(20):
         v = rng.uniform(-6 * np.pi, 6 * np.pi, 5)
         got = np.array(f(v)).ravel()
-        want = np.concatenate([[np.cos(v[i:j + 1].sum()), np.sin(v[i:j + 1].sum())] for i, j in pairs])
+        want = np.concatenate([[np.cos(v[i:j + 1].sum()), np.sin(v[i:j + 1].sum())] for i,
+                               j in pairs])
         np.testing.assert_allclose(got, want, rtol=0, atol=1e-14)
     with pytest.raises(ValueError, match="i <= j"):
         t.of(3, 2)
@@ -219,8 +234,10 @@ def test_angle_trig_is_the_cos_and_sin_of_the_sums():
 
 
 def test_the_tick_calls_sin_and_cos_once_per_joint():
-    # issue 39: the sines and cosines of the links' absolute angles and of their differences come from
-    # the joint angles' by the addition formulas, shared by the model and the tasks (cse): the generated
+    # issue 39: the sines and cosines of the links' absolute angles and of their differences come
+    # from
+    # the joint angles' by the addition formulas, shared by the model and the tasks (cse): the
+    # generated
     # tick, double and float32, calls each n = 3 times a tick (6 of each before)
     import re
     from pathlib import Path

@@ -1,6 +1,6 @@
-"""A run's overrides in bundles (``sim.overrides``): a bundle and the flat keywords it stands for make
-the same run, bit for bit; a flat keyword beside its bundle is applied on top; a bundle of the wrong
-kind, or with an unknown key, is refused naming it."""
+"""A run's overrides in bundles (``sim.overrides``): a bundle and the flat keywords it stands for
+make the same run, bit for bit; a flat keyword beside its bundle is applied on top; a bundle of the
+wrong kind, or with an unknown key, is refused naming it."""
 
 from __future__ import annotations
 
@@ -19,19 +19,25 @@ from hic_sym.sim.runs import prepare
 def _same(a, b):
     assert a.args.keys() == b.args.keys()
     for k in a.args:
-        np.testing.assert_array_equal(a.args[k], b.args[k], err_msg=k)  # the horizon's inputs, bit for bit
+        # the horizon's inputs, bit for bit
+        np.testing.assert_array_equal(a.args[k], b.args[k], err_msg=k)
     assert a.gains == b.gains and a.sc == b.sc and a.sampling == b.sampling
 
 
 def test_bundles_make_the_run_their_keywords_make():
     g = ControllerGains.paper(3).with_changes(W_v=(0.5, 1.0, 2.0), K_d=(4000.0, 3000.0))
-    flat = {f: getattr(g, f) for f in GAIN_NAMES if f not in ("S", "jla")}  # the selectors stay the scenario's
+    # the selectors stay the scenario's
+    flat = {f: getattr(g, f) for f in GAIN_NAMES if f not in ("S", "jla")}
     noise = np.random.default_rng(3).normal(0.0, 0.5, (4000, 2))
-    bundled = prepare("hic", True, {"gains": g, "tank": TankParams(tank=1.0, E_t0=0.2), "sampling": "tick",
-                                    "tick": {"f_c": 50.0, "k_stale": 5}, "sensor": {"F_delay": 1.5, "F_noise": noise},
+    bundled = prepare("hic", True, {"gains": g, "tank": TankParams(tank=1.0, E_t0=0.2),
+                                    "sampling": "tick",
+                                    "tick": {"f_c": 50.0, "k_stale": 5},
+                                    "sensor": {"F_delay": 1.5, "F_noise": noise},
                                     "wall": WallParams(y_wall=0.25, K_e=2e4, B_e=5.0)})
-    keywords = prepare("hic", True, {**flat, "tank": 1.0, "E_t0": 0.2, "sampling": "tick", "f_c": 50.0, "k_stale": 5,
-                                     "F_delay": 1.5, "F_noise": noise, "y_wall": 0.25, "K_e": 2e4, "B_e": 5.0})
+    keywords = prepare("hic", True, {**flat, "tank": 1.0, "E_t0": 0.2, "sampling": "tick",
+                                     "f_c": 50.0, "k_stale": 5,
+                                     "F_delay": 1.5, "F_noise": noise, "y_wall": 0.25, "K_e": 2e4,
+                                     "B_e": 5.0})
     _same(bundled, keywords)
 
 
@@ -47,14 +53,16 @@ def test_a_gains_bundle_keeps_the_scenarios_selectors():
 
 def test_a_keyword_beside_its_bundle_goes_on_top():
     g = ControllerGains.paper(3)
-    on_top = prepare("hic", True, {"gains": g, "W_v": (0.1,) * 3, "tick": {"f_c": 50.0}, "f_c": 30.0,
+    on_top = prepare("hic", True, {"gains": g, "W_v": (0.1,) * 3, "tick": {"f_c": 50.0},
+                                   "f_c": 30.0,
                                    "sampling": "tick", "sensor": {"F_delay": 1.0}, "F_delay": 2.0})
     np.testing.assert_array_equal(on_top.args["W_v"], [0.1] * 3)
     assert float(on_top.args["f_c"][0]) == 30.0 and float(on_top.args["F_delay"][0]) == 2.0
 
 
 def test_bundles_run_as_keywords_do():
-    a = hic_sym.simulate("hic", True, T=0.2, gains=ControllerGains.paper(3).with_changes(W_v=(0.5,) * 3),
+    a = hic_sym.simulate("hic", True, T=0.2, gains=ControllerGains.paper(3).with_changes(W_v=(0.5,)
+            * 3),
                          sensor={"F_delay": 1.0})
     b = hic_sym.simulate("hic", True, T=0.2, W_v=(0.5,) * 3, F_delay=1.0)
     np.testing.assert_array_equal(a.q, b.q)  # the same compiled call on the same inputs: identical
@@ -83,17 +91,21 @@ def test_every_override_is_in_one_group():
 
 
 def test_one_number_fills_a_vector_gain_as_the_cli_does():
-    """K_d = 4000 is (4000, 4000) in simulate as in ``--gain K_d=4000`` (control.gains.filled, one rule)."""
-    a, b = prepare("hic", True, {"K_d": 4000.0, "W_v": 0.5}), prepare("hic", True, {"K_d": (4000.0,) * 2, "W_v": (0.5,) * 3})
+    """K_d = 4000 is (4000, 4000) in simulate as in
+    ``--gain K_d=4000`` (control.gains.filled, one rule)."""
+    a, b = prepare("hic", True, {"K_d": 4000.0, "W_v": 0.5}), prepare("hic", True,
+            {"K_d": (4000.0,) * 2, "W_v": (0.5,) * 3})
     _same(a, b)
     with pytest.raises(ValueError, match=r"K_d must be finite, got \(nan, nan\)"):
         prepare("hic", True, {"K_d": float("nan")})
 
 
 def test_a_long_input_names_its_first_bad_entry_not_every_entry():
-    """A run's noise with a NaN: the message names the first bad entry and its index, in one short line."""
+    """A run's noise with a NaN: the message names the first
+    bad entry and its index, in one short line."""
     noise = np.zeros((4000, 2))
     noise[17, 1] = np.nan
-    with pytest.raises(ValueError, match=r"F_noise must be finite, got nan at F_noise\[17, 1\] \(1 of 8000") as exc:
+    with pytest.raises(ValueError,
+                       match=r"F_noise must be finite, got nan at F_noise\[17, 1\] \(1 of 8000") as exc:
         prepare("hic", True, {"F_noise": noise})
     assert len(str(exc.value)) < 200

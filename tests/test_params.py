@@ -42,7 +42,8 @@ def test_invalid_arm_names_field(field, value):
 
 def test_single_link_rejected():
     with pytest.raises(ValueError, match="lengths"):
-        ArmParams(lengths=(1.0,), masses=(1.0,), com=(0.5,), inertias=(0.1,), q_min=(-1,), q_max=(1,))
+        ArmParams(lengths=(1.0,), masses=(1.0,), com=(0.5,), inertias=(0.1,), q_min=(-1,),
+                  q_max=(1,))
 
 
 def test_frozen():

@@ -1,5 +1,5 @@
-"""Processor in the loop (issue 23): the float32 tick on the emulated Cortex-M4F closing the loop with
-the plant on the host for the whole 4-s HIC + JLA run with faults injected, against the host's
+"""Processor in the loop (issue 23): the float32 tick on the emulated Cortex-M4F closing the loop
+with the plant on the host for the whole 4-s HIC + JLA run with faults injected, against the host's
 float32 build and simulate(sampling="tick")'s double run; the instructions and the stack over the
 run; the verification report. One report (two PIL runs: the energy tank off and on) is shared by
 the module's tests."""
@@ -23,8 +23,10 @@ TOOLS = target.missing_tools()
 # as tests/test_device.py: without the toolchain these tests skip, saying why, unless
 # HIC_SYM_REQUIRE_TARGET=1 (CI, where it installed it): there a missing tool is a failure
 REQUIRE_TARGET = os.environ.get("HIC_SYM_REQUIRE_TARGET") == "1"
-needs_tools = pytest.mark.skipif(TOOLS is not None and not REQUIRE_TARGET, reason=f"no ARM toolchain or QEMU: {TOOLS}")
-ISSUE_38_INSTRUCTIONS = 3900  # issue 38's bar on the worst tick over the PIL run (issue 23's was 4200)
+needs_tools = pytest.mark.skipif(TOOLS is not None and not REQUIRE_TARGET,
+                                 reason=f"no ARM toolchain or QEMU: {TOOLS}")
+# issue 38's bar on the worst tick over the PIL run (issue 23's was 4200)
+ISSUE_38_INSTRUCTIONS = 3900
 
 
 @pytest.fixture(scope="module")
@@ -47,8 +49,10 @@ def test_the_whole_run_completes_with_first_contact_and_the_faults(report):
         assert np.abs(r.target.F_e[:f.nan[0], 1]).max() > 10.0  # in contact before the first fault
         assert fault[f.nan[0]] & 1 and latched[f.nan[0]] == 1 and latched[f.nan[0] - 1] == 0
         assert latched[f.resets[0]] == 0 and latched[f.resets[0] - 1] == 1
-        stale = f.stall[0] + int(tick.TICK_DEFAULTS["k_stale"]) - 1  # the counter's value repeats from stall[0]
-        assert fault[stale] & tick.FAULT_STALE_SENSOR and not fault[stale - 1] & tick.FAULT_STALE_SENSOR
+        # the counter's value repeats from stall[0]
+        stale = f.stall[0] + int(tick.TICK_DEFAULTS["k_stale"]) - 1
+        assert fault[stale] & tick.FAULT_STALE_SENSOR and not fault[stale
+                - 1] & tick.FAULT_STALE_SENSOR
         assert latched[f.resets[1]] == 0 and latched[f.resets[1] - 1] == 1
         assert latched[-1] == 0
 
@@ -57,12 +61,15 @@ def test_the_whole_run_completes_with_first_contact_and_the_faults(report):
 def test_float32_target_against_float32_host(report):
     """Issue 23's bar, to the last bit: fed the very inputs the target received, the host's float32
     build gives the same outputs on every tick, and closed loop the two runs are identical. The tick
-    carries its own sin and cos (``codegen.float32.TRIG``) because the two C libraries' differ in the
-    last place on the run's angles (newlib's fdlibm kernels against glibc's; ``r.libm`` asks both),
-    and -std=c99 keeps both compilers from contracting a * b + c into one rounding."""
+    carries its own sin and cos (``codegen.float32.TRIG``) because the two C libraries' differ in
+    the last place on the run's angles (newlib's fdlibm kernels against glibc's; ``r.libm`` asks
+    both), and -std=c99 keeps both compilers from contracting a * b + c into one rounding."""
     for name, r in report.runs.items():
-        print(f"{name}: same inputs max |dtau| {r.same.outputs['tau']:.3g} N m ({r.same.tau_ulps:.3g} ulps), "
-              f"{r.same.ticks_differing} ticks differ; closed loop {r.against_host}; the libraries' sin and cos "
+        print(
+            f"{name}: same inputs max |dtau| {r.same.outputs['tau']:.3g} N m "
+            f"({r.same.tau_ulps:.3g} ulps), "
+              f"{r.same.ticks_differing} ticks differ; closed loop {r.against_host}; the "
+              f"libraries' sin and cos "
               f"differ on {r.libm.differing} of {r.libm.evaluations}")
         assert r.same.ticks_differing == 0 and r.same.outputs["tau"] == 0.0
         assert r.same.outputs["fault"] == 0 and r.same.outputs["latched"] == 0
@@ -73,8 +80,8 @@ def test_float32_target_against_float32_host(report):
 
 @needs_tools
 def test_float32_target_against_double_host(report):
-    """Issue 23's bars: the hand within 0.05 mm and the force within 0.05 N over the run, the fault bits
-    and the latch identical on every tick (measured: 1e-4 mm and 1e-3 N)."""
+    """Issue 23's bars: the hand within 0.05 mm and the force within 0.05 N over the run, the fault
+    bits and the latch identical on every tick (measured: 1e-4 mm and 1e-3 N)."""
     for name, r in report.runs.items():
         e = r.against_double
         assert e.x <= 0.05e-3 and e.F_e <= 0.05, (name, e)
@@ -84,16 +91,18 @@ def test_float32_target_against_double_host(report):
 
 @needs_tools
 def test_instructions_and_stack_over_the_whole_run(report):
-    """Every tick's instructions (not a sample); the worst within issue 38's 3900 with the supervisor on
-    (measured 3767 tank off, 3774 on: fminf, fmaxf, sinf and cosf of the float32 tick are its own,
-    inline, and the sines and cosines are the joint angles' alone, the rest by the addition formulas,
-    ``arm.model.AngleTrig``; 4170 before those). The stack's
+    """Every tick's instructions (not a sample); the worst within issue 38's 3900 with the
+    supervisor on (measured 3767 tank off, 3774 on: fminf, fmaxf, sinf and cosf of the float32 tick
+    are its own, inline, and the sines and cosines are the joint angles' alone, the rest by the
+    addition formulas, ``arm.model.AngleTrig``; 4170 before those). The stack's
     high-water mark, painted, within issue 23's 1 KiB, and within a few words of the frame
     -fstack-usage gives (the painting sees the bytes written; the frame's size may include words the
     tick never writes)."""
     for name, r in report.runs.items():
         ins = r.instructions
-        print(f"{name}: instructions min {ins.min():.0f} median {np.median(ins):.0f} max {ins.max():.0f}; {r.end}")
+        print(
+            f"{name}: instructions min {ins.min():.0f} median {np.median(ins):.0f} max "
+            f"{ins.max():.0f}; {r.end}")
         assert ins.size == 4001 and 0 < ins.min() <= np.median(ins) <= ins.max()
         assert ins.max() <= ISSUE_38_INSTRUCTIONS
         assert report.facts.stack - 16 <= r.end.stack_from_call < r.end.stack_from_top <= 1024
@@ -102,7 +111,8 @@ def test_instructions_and_stack_over_the_whole_run(report):
 @needs_tools
 def test_the_report_page(report):
     page = report.page.read_text()
-    for head in ("## Processor in the loop", "## Execution time", "## Memory", "## Symbols, precision, warnings",
+    for head in ("## Processor in the loop", "## Execution time", "## Memory",
+                 "## Symbols, precision, warnings",
                  "## Coverage", "## Bars"):
         assert head in page
     assert (report.page.parent / "pil.png").stat().st_size > 20000
@@ -111,7 +121,8 @@ def test_the_report_page(report):
     assert len(rows) == 4002 and rows[0][:3] == ["t", "injected", "instructions"]
     assert report.facts.single_precision_only and report.facts.data == report.facts.bss == 0
     assert report.facts.warnings == ""  # -Wall -Wextra -Wdouble-promotion -Wconversion: clean
-    # measured 96.8 %: what is left is the generated API's helpers a device need not call (checkout, work, ...)
+    # measured 96.8 %: what is left is the generated API's helpers a device need not call (checkout,
+    # work, ...)
     assert report.coverage.percent >= 90.0
     executed, lines = report.coverage.functions["hic_tick__f0"]  # the tick's body: every line
     assert executed == lines > 500
@@ -119,23 +130,27 @@ def test_the_report_page(report):
 
 @needs_tools
 def test_the_double_routine_check_can_fail(tmp_path):
-    """The double build for the same target calls the double routines: the report's check sees them."""
+    """The double build for the same target calls the
+    double routines: the report's check sees them."""
     obj = tmp_path / "double.o"
     subprocess.run(["arm-none-eabi-gcc", *target.TARGET_FLAGS, "-std=c99", "-O2", "-c",
                     str(codegen.generated_dir() / "hic_tick.c"), "-o", str(obj)], check=True)
-    dis = subprocess.run(["arm-none-eabi-objdump", "-d", str(obj)], capture_output=True, text=True).stdout
+    dis = subprocess.run(["arm-none-eabi-objdump", "-d", str(obj)], capture_output=True,
+                         text=True).stdout
     assert target.DOUBLE_ROUTINE.search(dis)
 
 
 @needs_tools
 def test_cli_pil_without_faults_is_simulate_tick(tmp_path):
-    """`hic-sym pil` writes its CSV and figure; without faults its double run is simulate(sampling="tick")'s."""
+    """`hic-sym pil` writes its CSV and figure; without faults its
+    double run is simulate(sampling="tick")'s."""
     assert main(["--quiet", "pil", "--T", "0.5", "--no-faults", "--out", str(tmp_path)]) == 0
     with (tmp_path / "pil.csv").open() as f:
         rows = list(csv.DictReader(f))
     r = simulate("hic", sampling="tick", T=0.5)
     q = np.array([[float(row[f"double_q{i}"]) for i in (1, 2, 3)] for row in rows])
-    np.testing.assert_allclose(q, r.q, rtol=1e-8, atol=1e-12)  # the CSV's 9 significant digits: <= 5e-9 relative
+    # the CSV's 9 significant digits: <= 5e-9 relative
+    np.testing.assert_allclose(q, r.q, rtol=1e-8, atol=1e-12)
     assert (tmp_path / "pil.png").is_file()
 
 
@@ -164,7 +179,8 @@ def test_the_link_refuses_a_wrong_input_size(tmp_path):
 
 
 def test_a_server_that_ends_or_stays_silent_is_refused(tmp_path):
-    """The link's hello: a program that exits at once, or says nothing within the timeout, is a BuildError."""
+    """The link's hello: a program that exits at once, or says
+    nothing within the timeout, is a BuildError."""
     with pytest.raises(codegen.BuildError, match="ended early"):
         link.TickLink(["true"])
     with pytest.raises(codegen.BuildError, match="sent nothing"):
@@ -173,8 +189,8 @@ def test_a_server_that_ends_or_stays_silent_is_refused(tmp_path):
 
 def test_the_committed_report_is_of_the_current_tick():
     """docs/verification/report.md (the page the documentation site shows) was written for the
-    hic_tick_f32.c that python build.py generates now: its recorded SHA-256 is the source's. Refresh:
-    hic-sym verify-target --out docs/verification."""
+    hic_tick_f32.c that python build.py generates now: its recorded SHA-256 is the source's.
+    Refresh: hic-sym verify-target --out docs/verification."""
     import re
     from pathlib import Path
 
@@ -188,15 +204,18 @@ def test_the_committed_report_is_of_the_current_tick():
 ROOT = __import__("pathlib").Path(__file__).resolve().parents[1]
 FOUR_LINK = ROOT / "examples" / "four_link.urdf"
 CIRCLE = ROOT / "examples" / "four_link_circle.toml"
-# a gains file for the four-link arm, gains of its own (not the paper's): the inputs PIL sends must be these
-FOUR_LINK_GAINS = {"W_v": [0.05, 0.08, 0.1, 0.12], "B_d": [180.0, 220.0], "K_d": [2500.0, 3500.0], "M_d": [4.0, 6.0]}
+# a gains file for the four-link arm, gains of its own (not the paper's): the inputs PIL sends must
+# be these
+FOUR_LINK_GAINS = {"W_v": [0.05, 0.08, 0.1, 0.12], "B_d": [180.0, 220.0], "K_d": [2500.0, 3500.0],
+                   "M_d": [4.0, 6.0]}
 
 
 def _gains_file(tmp_path):
     import json
 
     path = tmp_path / "gains.json"
-    path.write_text(json.dumps({"scenario": "four_link_circle", "scenario_file": str(CIRCLE), "jla": True,
+    path.write_text(json.dumps({"scenario": "four_link_circle", "scenario_file": str(CIRCLE),
+                                "jla": True,
                                 "overrides": FOUR_LINK_GAINS}))
     return path
 
@@ -204,10 +223,11 @@ def _gains_file(tmp_path):
 @needs_tools
 def test_pil_of_another_arm_is_identical_to_its_host_build_on_every_tick(tmp_path):
     """The bar of PIL for any arm: the four-link arm's own tick (generated for it, 4 joints) on the
-    target, with a gains file of its own and the default faults placed in a 1-s run, against the same
-    source built for the host: every output identical on every tick, fed the same inputs and closed
-    loop. The inputs sent are the gains file's, the scenario's S and its step h as dt, each in float32
-    (what export c compiles in); the libm probe asks the 4 angles and 3 partial sums of each tick."""
+    target, with a gains file of its own and the default faults placed in a 1-s run, against the
+    same source built for the host: every output identical on every tick, fed the same inputs and
+    closed loop. The inputs sent are the gains file's, the scenario's S and its step h as dt, each
+    in float32 (what export c compiles in); the libm probe asks the
+    4 angles and 3 partial sums of each tick."""
     from hic_sym import ArmParams, load_scenario_file
     from hic_sym.codegen.runtime import CFunction
     from hic_sym.studies.tuning import load_overrides
@@ -225,8 +245,10 @@ def test_pil_of_another_arm_is_identical_to_its_host_build_on_every_tick(tmp_pat
     # the faults acted: the NaN sample latched on its tick, the first reset cleared it
     assert r.latched["target"][r.faults.nan[0]] == 1 and r.latched["target"][r.faults.resets[0]] == 0
     assert r.libm.evaluations == 2 * 7 * ticks
-    # the inputs sent: the gains file's values, S = (1, 1) of the scenario, dt = its h, rounded to float32
-    layout = CFunction(codegen.library_f32("hic_tick", codegen.BuildConfig(ctrl=arm)), "hic_tick", real=np.float32)
+    # the inputs sent: the gains file's values, S = (1, 1) of the scenario, dt = its h, rounded to
+    # float32
+    layout = CFunction(codegen.library_f32("hic_tick", codegen.BuildConfig(ctrl=arm)), "hic_tick",
+                       real=np.float32)
     at = 0
     for name in layout.names_in:
         size = layout.inputs[name].size
@@ -240,12 +262,14 @@ def test_pil_of_another_arm_is_identical_to_its_host_build_on_every_tick(tmp_pat
 
 @needs_tools
 def test_cli_pil_runs_the_four_link_arm(tmp_path, capsys):
-    """`hic-sym pil --urdf examples/four_link.urdf --scenario-file examples/four_link_circle.toml`: the
-    command runs (0.5 s, no faults) and says the target and the host are identical; the CSV's target
-    and host columns are the same digits, and its double run is simulate(sampling="tick")'s for the arm."""
+    """`hic-sym pil --urdf examples/four_link.urdf --scenario-file examples/four_link_circle.toml`:
+    the command runs (0.5 s, no faults) and says the target and the host are identical; the CSV's
+    target and host columns are the same digits, and its double run
+    is simulate(sampling="tick")'s for the arm."""
     from hic_sym import ArmParams, load_scenario_file
 
-    assert main(["--quiet", "pil", "--urdf", str(FOUR_LINK), "--scenario-file", str(CIRCLE), "--T", "0.5",
+    assert main(["--quiet", "pil", "--urdf", str(FOUR_LINK), "--scenario-file", str(CIRCLE), "--T",
+                 "0.5",
                  "--no-faults", "--out", str(tmp_path)]) == 0
     printed = capsys.readouterr().out
     assert "four_link_circle_jla: 501 ticks; max |dtau| target-host float32 0 N m (same inputs 0)" in printed
@@ -262,10 +286,12 @@ def test_cli_pil_runs_the_four_link_arm(tmp_path, capsys):
 
 @needs_tools
 def test_pil_of_a_two_joint_arm(tmp_path):
-    """A 2-joint arm (no null space: z has no entries) on the target: identical to its host build."""
+    """A 2-joint arm (no null space: z has no entries)
+    on the target: identical to its host build."""
     from hic_sym import ArmParams, load_scenario_file
 
-    arm = ArmParams.from_urdf(str(ROOT / "tests" / "data" / "double_pendulum.urdf"), tip_offset=(0, 0, 0.2),
+    arm = ArmParams.from_urdf(str(ROOT / "tests" / "data" / "double_pendulum.urdf"),
+                              tip_offset=(0, 0, 0.2),
                               joint_limits={"joint1": (-3, 3), "joint2": (-3, 3)})
     sc = load_scenario_file(ROOT / "examples" / "double_pendulum_press.toml", arm.n)
     r = pil(sc, faults=None, ctrl=arm, T=0.5, M_d=(0.5, 0.5))
@@ -276,7 +302,8 @@ def test_pil_of_a_two_joint_arm(tmp_path):
 @needs_tools
 def test_verify_target_for_another_arm(tmp_path):
     """The report for the four-link arm (0.5-s runs): its own tick's source, the arm named, the
-    inputs' source, coverage from the PIL runs alone (the replay is the paper arm's), every section."""
+    inputs' source, coverage from the PIL runs alone (the
+    replay is the paper arm's), every section."""
     from hic_sym import ArmParams, load_scenario_file
 
     arm = ArmParams.from_urdf(str(FOUR_LINK))
@@ -285,13 +312,14 @@ def test_verify_target_for_another_arm(tmp_path):
     assert "an arm of 4 joints (joint1, joint2, joint3, joint4)" in page and "generated/cache/" in page
     assert "## Coverage" in page and "## Bars" in page and v.coverage.runs == tuple(v.runs)
     for r in v.runs.values():
-        assert r.same.ticks_differing == 0 and r.against_host.bitwise and r.target.q.shape == (501, 4)
+        assert r.same.ticks_differing == 0 and r.against_host.bitwise and r.target.q.shape == (501,
+                4)
     assert v.coverage.functions["hic_tick__f0"][0] == v.coverage.functions["hic_tick__f0"][1]
 
 
 def test_faults_placed_in_a_run_of_any_length():
-    """The 4-s run's defaults themselves for 4001 ticks; the same fractions of a 1-s run; refused, by
-    name, for a run too short to hold them apart."""
+    """The 4-s run's defaults themselves for 4001 ticks; the same fractions of a 1-s run; refused,
+    by name, for a run too short to hold them apart."""
     assert Faults.placed(4001) == Faults()
     f = Faults.placed(1001)
     assert f == Faults(nan=(375,), stall=(625, 15), resets=(400, 675))

@@ -1,4 +1,5 @@
-"""The safety layer inside the controller Function, and the simulator's divergence and step checks."""
+"""The safety layer inside the controller Function, and
+the simulator's divergence and step checks."""
 
 import json
 import math
@@ -74,7 +75,8 @@ def controller_inputs(draw):
     return args, injected
 
 
-@settings(max_examples=300, deadline=None, derandomize=True, suppress_health_check=[HealthCheck.too_slow])
+@settings(max_examples=300, deadline=None, derandomize=True,
+          suppress_health_check=[HealthCheck.too_slow])
 @given(controller_inputs())
 def test_property_finite_bounded_and_flagged(case):
     args, injected = case
@@ -86,7 +88,8 @@ def test_property_finite_bounded_and_flagged(case):
     tau, fault = a["tau"], int(a["fault"][0])
     assert np.all(np.abs(tau) <= TAU_MAX)  # SR-2, strictly: the limit acts at tau_max (1 - 2^-20)
     assert bool(fault & FAULT_INVALID_INPUT) == injected
-    assert bool(fault & FAULT_TORQUE_SATURATED) == bool(np.isclose(np.max(np.abs(tau) / TAU_MAX), 1 - 2.0 ** -20, rtol=1e-12))
+    assert bool(fault & FAULT_TORQUE_SATURATED) == bool(
+        np.isclose(np.max(np.abs(tau) / TAU_MAX), 1 - 2.0 ** -20, rtol=1e-12))
     if np.all(np.isfinite(args["F_e"])):
         assert bool(fault & FAULT_FORCE_LIMIT) == (np.linalg.norm(args["F_e"]) > F_MAX)
     if np.all(np.isfinite(args["q"])):
@@ -96,18 +99,21 @@ def test_property_finite_bounded_and_flagged(case):
         assert bool(fault & FAULT_NEAR_SINGULARITY) == (_manipulability(q) < W_0)
     if injected:
         dq = args["dq"]
-        expected = np.where(np.abs(dq) <= 1e9, -1.0 * np.where(np.isfinite(dq), dq, 0.0), 0.0)  # D_safe = 1, per entry (SR-3)
+        # D_safe = 1, per entry (SR-3)
+        expected = np.where(np.abs(dq) <= 1e9, -1.0 * np.where(np.isfinite(dq), dq, 0.0), 0.0)
         over = max(1.0, np.max(np.abs(expected) / TAU_MAX) / (1 - 2.0 ** -20))  # SR-2's margin
         np.testing.assert_allclose(tau, expected / over, rtol=1e-12, atol=0)
 
 
 def test_saturation_keeps_direction():
-    args = {"q": [1.0, -1.0, -1.0], "dq": [2.0, -1.0, 3.0], "x_d": [0.2, 0.3]}  # far from x: big torque
+    # far from x: big torque
+    args = {"q": [1.0, -1.0, -1.0], "dq": [2.0, -1.0, 3.0], "x_d": [0.2, 0.3]}
     free = _out(COMPILED, {**args, "tau_max": 1e9})
     capped = _out(COMPILED, {**args, "tau_max": [5.0, 5.0, 5.0]})
     assert np.abs(free["tau"]).max() > 5.0
     assert capped["fault"][0] == FAULT_TORQUE_SATURATED
-    alpha = 5.0 / np.abs(free["tau"]).max() * (1 - 2.0 ** -20)  # SR-2: the limit acts at 5 (1 - 2^-20)
+    # SR-2: the limit acts at 5 (1 - 2^-20)
+    alpha = 5.0 / np.abs(free["tau"]).max() * (1 - 2.0 ** -20)
     np.testing.assert_allclose(capped["tau"], alpha * free["tau"], rtol=1e-12)  # parallel, scaled
     assert np.abs(capped["tau"]).max() == pytest.approx(5.0 * (1 - 2.0 ** -20), rel=1e-12)
     assert np.abs(capped["tau"]).max() <= 5.0
@@ -142,7 +148,8 @@ def test_decode_fault():
     assert len(decode_fault(31)) == 5  # the five documented bits
 
 
-_THROUGH_SINGULARITY = dict(ref=hic_sym.Reference(c=(0.45, 0.0), a=(0.25, 0.0), w=math.pi / 2),  # x_d from 0.7 to 0.2
+# x_d from 0.7 to 0.2
+_THROUGH_SINGULARITY = dict(ref=hic_sym.Reference(c=(0.45, 0.0), a=(0.25, 0.0), w=math.pi / 2),
                             q0=(0.2, -0.5, -0.3), w_0=0.02)
 
 
@@ -159,14 +166,15 @@ def _near_singular_steps_are_the_laws_own(r) -> np.ndarray:
 
 @pytest.mark.parametrize("lambda_max", [0.0, 5.0])
 def test_path_through_the_singularity(lambda_max):
-    """The reference leaves the workspace (reach 0.6 m) along the x axis, so the arm must stretch out.
-    With W_v = 1 the DLS alone keeps the law bounded there: no fault but the flag, and the torque is
-    never scaled down at the near-singular steps (it saturates only in the first 7 ms, on the
-    jump from q0 to the path)."""
+    """The reference leaves the workspace (reach 0.6 m) along the x axis, so the arm must stretch
+    out. With W_v = 1 the DLS alone keeps the law bounded there: no fault but the flag, and the
+    torque is never scaled down at the near-singular steps (it saturates only in the first 7 ms, on
+    the jump from q0 to the path)."""
     r = hic_sym.simulate("ic", W_v=(1.0,) * 3, lambda_max=lambda_max, **_THROUGH_SINGULARITY)
     singular = _near_singular_steps_are_the_laws_own(r)
     print(f"lambda_max={lambda_max}: near-singular for {singular.mean() * 100:.1f} % of the run, "
-          f"max |dq| {np.abs(r.dq).max():.2f} rad/s, max |tau| there {np.abs(r.tau[singular]).max():.2f} N m")
+          f"max |dq| {np.abs(r.dq).max():.2f} rad/s, max |tau| there "
+          f"{np.abs(r.tau[singular]).max():.2f} N m")
     assert np.abs(r.dq).max() < 20.0
 
 
@@ -182,22 +190,28 @@ def test_adaptive_damping_slows_the_arm_at_the_singularity():
     common = dict(W_v=(1e-3,) * 3, **_THROUGH_SINGULARITY)
     plain = hic_sym.simulate("ic", **common)
     damped = hic_sym.simulate("ic", lambda_max=5.0, **common)
-    print(f"max |dq|: {np.abs(plain.dq).max():.2f} rad/s undamped DLS, {np.abs(damped.dq).max():.2f} adaptive")
+    print(
+        f"max |dq|: {np.abs(plain.dq).max():.2f} rad/s undamped DLS, {np.abs(damped.dq).max():.2f} "
+        f"adaptive")
     assert np.abs(damped.dq).max() < np.abs(plain.dq).max()
 
 
 def test_step_size_warning():
     with pytest.warns(hic_sym.StepSizeWarning, match="K_e = 1e\\+06"):
         hic_sym.simulate("hic", K_e=1e6, T=0.2)
-    hic_sym.simulate("hic", T=0.2)  # the paper's 1e4 N/m at 1 ms: no warning (warnings are errors here)
+    # the paper's 1e4 N/m at 1 ms: no warning (warnings are errors here)
+    hic_sym.simulate("hic", T=0.2)
 
 
 def test_divergence_unstable_step_names_step_and_time():
-    """With an exact inner loop (W_v -> 0) and no torque limit, IC is the impedance alone, with poles
-    of modulus sqrt(K_d / M_d) = 24.5 rad/s: h = 0.1 s puts h |lambda| = 2.4 outside RK4's region on
-    their angle, so the run blows up. (A stiff unilateral wall does not do this: the hand bounces off.)"""
-    with pytest.raises(hic_sym.SimulationError, match=r"diverged: .* at step \d+ \(t = [0-9.]+ s\)"):
-        hic_sym.simulate("ic", W_v=(1e-6,) * 3, h=0.1, T=20.0, tau_max=(1e6,) * 3, backend="interpreted")
+    """With an exact inner loop (W_v -> 0) and no torque limit, IC is the impedance alone, with
+    poles of modulus sqrt(K_d / M_d) = 24.5 rad/s: h = 0.1 s puts h |lambda| = 2.4 outside RK4's
+    region on their angle, so the run blows up. (A stiff unilateral
+    wall does not do this: the hand bounces off.)"""
+    with pytest.raises(hic_sym.SimulationError,
+                       match=r"diverged: .* at step \d+ \(t = [0-9.]+ s\)"):
+        hic_sym.simulate("ic", W_v=(1e-6,) * 3, h=0.1, T=20.0, tau_max=(1e6,) * 3,
+                         backend="interpreted")
 
 
 def test_divergence_non_finite_state():
@@ -207,17 +221,21 @@ def test_divergence_non_finite_state():
 
 
 def test_divergence_energy():
-    with pytest.raises(hic_sym.SimulationError, match="energy grew by more than E_max = 0.001 J at step"):
+    with pytest.raises(hic_sym.SimulationError,
+                       match="energy grew by more than E_max = 0.001 J at step"):
         hic_sym.simulate("ic", E_max=1e-3)
 
 
 def test_divergence_penetration():
-    with pytest.raises(hic_sym.SimulationError, match="deeper than p_max = 0.001 m into the wall at step"):
+    with pytest.raises(hic_sym.SimulationError,
+                       match="deeper than p_max = 0.001 m into the wall at step"):
         hic_sym.simulate("hic", p_max=1e-3)
 
 
-@pytest.mark.parametrize("field, value", [("tau_max", (40.0, 0.0, 40.0)), ("F_max", -1.0), ("w_0", 0.0),
-                                          ("D_safe", -1.0), ("lambda_max", math.nan), ("E_max", 0.0),
+@pytest.mark.parametrize("field, value", [("tau_max", (40.0, 0.0, 40.0)), ("F_max", -1.0),
+                                          ("w_0", 0.0),
+                                          ("D_safe", -1.0), ("lambda_max", math.nan),
+                                          ("E_max", 0.0),
                                           ("p_max", -1.0)])
 def test_safety_parameters_validated(field, value):
     with pytest.raises(ValueError, match=field):
@@ -229,7 +247,8 @@ def test_c_program_with_nan_inputs(tmp_path):
     assert cc is not None, "no C compiler"
     exe = tmp_path / "nan_inputs"
     gen = REPO / "generated"
-    cmd = [cc, "-std=c99", "-Wall", "-Wextra", "-Werror", f"-I{gen}", str(REPO / "tests" / "c" / "nan_inputs.c"),
+    cmd = [cc, "-std=c99", "-Wall", "-Wextra", "-Werror", f"-I{gen}",
+           str(REPO / "tests" / "c" / "nan_inputs.c"),
            str(gen / "hic_controller.c"), "-o", str(exe), "-lm"]
     build = subprocess.run(cmd, capture_output=True, text=True)
     assert build.returncode == 0, build.stderr
@@ -257,7 +276,8 @@ def test_concurrent_builds_do_not_corrupt(tmp_path):
     manifest = json.loads((dst / "manifest.json").read_text())
     for unit in codegen.UNITS:
         assert (REPO / "generated" / f"{unit}.c").read_bytes() == (dst / f"{unit}.c").read_bytes()
-        assert manifest["units"][unit]["sha256"] == codegen.sha256_hex((dst / f"{unit}.c").read_bytes())
+        assert manifest["units"][unit]["sha256"] == codegen.sha256_hex(
+            (dst / f"{unit}.c").read_bytes())
     assert not list(dst.glob(".*.tmp")) and not list((dst / "lib").glob(".*.tmp"))
     os.environ["HIC_SYM_GENERATED"] = str(dst)
     try:
@@ -268,9 +288,9 @@ def test_concurrent_builds_do_not_corrupt(tmp_path):
 
 
 def test_joint_limit_barrier_trades_the_path_for_the_limits():
-    """The IC path is unreachable within the limits by up to 102.6 mm (notebook 03). With the barrier
-    the joints stay near their limits and the hand leaves the path; without it the hand tracks and
-    q1 passes its limit by more than 30 deg.
+    """The IC path is unreachable within the limits by up to 102.6 mm (notebook 03). With the
+    barrier the joints stay near their limits and the hand leaves the path; without it the hand
+    tracks and q1 passes its limit by more than 30 deg.
 
     The bound: a run whose joints never pass their limits by more than d degrees keeps the hand in
     the workspace of the limits widened by d, so at every t its error is at least the distance of
@@ -282,14 +302,18 @@ def test_joint_limit_barrier_trades_the_path_for_the_limits():
     worst = {name: worst_excursion(r) for name, r in (("free", free), ("held", held))}
     err = {name: tracking_stats(r)["e_max"] for name, r in (("free", free), ("held", held))}
     print(f"worst excursion {worst} deg; max tracking error {err} m")
-    assert worst["free"] > 30 and worst["held"] < 5  # a 50 rad/s barrier: overshoot of a few degrees
+    # a 50 rad/s barrier: overshoot of a few degrees
+    assert worst["free"] > 30 and worst["held"] < 5
     assert err["free"] < 1e-3
     k = np.arange(0, len(held.t), 50)
     bound, _ = path_distance_to_workspace(widened(PAPER, worst["held"]), held.x_d[k])
     e = np.linalg.norm(held.tracking_error()[k], axis=1)
-    print(f"bound from the widened workspace: max {bound.max() * 1e3:.1f} mm (within the limits: 102.6 mm)")
+    print(
+        f"bound from the widened workspace: max {bound.max() * 1e3:.1f} mm (within the limits: "
+        f"102.6 mm)")
     assert bound.max() > 0.05  # 4.5 deg of slack still leaves the path far outside
-    assert np.all(e >= bound - 1e-6)  # IPOPT's tolerance on the projection, 1e-12 on the squared distance
+    # IPOPT's tolerance on the projection, 1e-12 on the squared distance
+    assert np.all(e >= bound - 1e-6)
     assert np.abs(held.tau).max() < 40.0  # within tau_max: the barrier is not the saturation
 
 
@@ -303,9 +327,10 @@ def _advice(message: str) -> tuple[float, float]:
 
 
 def test_step_size_advice_followed_silences_the_warning():
-    """The warning's bound is its criterion: M_d = 0.02 kg on the 1e4 N/m wall at h = 1 ms (h w = 0.707 >
-    0.628); at the h the message advises, and at the whole-step h it suggests, h w <= 0.628 and no
-    warning (the old advice, 0.00089 s rounded to the nearest, was still above the criterion: 0.629)."""
+    """The warning's bound is its criterion: M_d = 0.02 kg on the 1e4 N/m wall at h = 1 ms (h w =
+    0.707 > 0.628); at the h the message advises, and at the whole-step h it suggests, h w <= 0.628
+    and no warning (the old advice, 0.00089 s rounded to the
+    nearest, was still above the criterion: 0.629)."""
     import warnings
 
     from hic_sym.sim import step_size
@@ -318,7 +343,8 @@ def test_step_size_advice_followed_silences_the_warning():
     q0 = hic_sym.scenario("hic").q0
     assert step_size.contact_step_ratio(bound, wall, paper, q0, 0.02) <= step_size.STEP_LIMIT
     assert step_size.step_finding(bound, wall, paper, q0, 0.02) is None
-    # w = sqrt(K_e / M_d) = 707.1 rad/s: the exact bound 2 pi / 10 / w = 0.000889 s, to two figures rounded down
+    # w = sqrt(K_e / M_d) = 707.1 rad/s: the exact bound 2 pi / 10 / w = 0.000889 s, to two figures
+    # rounded down
     assert bound == 0.00088 and step == 0.0005
     with warnings.catch_warnings():
         warnings.simplefilter("error", hic_sym.StepSizeWarning)
@@ -328,9 +354,9 @@ def test_step_size_advice_followed_silences_the_warning():
 
 
 def test_step_size_advice_is_a_step_that_divides_the_horizon_as_printed():
-    """M_d = 0.05 kg on a 1e5 N/m wall: the bound, 0.00044 s, needs h / 3, which prints as 0.000333333 s
-    and does not divide T = 0.6 s when typed back; the advice is h / 4 = 0.00025 s, exact in decimal,
-    and followed as printed it runs, silent."""
+    """M_d = 0.05 kg on a 1e5 N/m wall: the bound, 0.00044 s, needs h / 3, which prints as
+    0.000333333 s and does not divide T = 0.6 s when typed back; the advice is h / 4 = 0.00025 s,
+    exact in decimal, and followed as printed it runs, silent."""
     import warnings
 
     with pytest.warns(hic_sym.StepSizeWarning) as seen:
@@ -343,7 +369,8 @@ def test_step_size_advice_is_a_step_that_divides_the_horizon_as_printed():
 
 def test_step_size_warning_once_for_many_runs_its_bound_holds_them_all():
     """Within one_warning (a command, a tuning, a PIL run), the runs' findings give one warning: the
-    stiffest's, saying how many; its advice silences every one of the runs (walls 1e4 and 1e5 N/m)."""
+    stiffest's, saying how many; its advice silences
+    every one of the runs (walls 1e4 and 1e5 N/m)."""
     from hic_sym.sim import step_size
 
     with pytest.warns(hic_sym.StepSizeWarning) as seen:
@@ -363,11 +390,12 @@ def test_step_size_warning_once_for_many_runs_its_bound_holds_them_all():
 
 
 def test_cli_tune_says_the_step_size_warning_once(tmp_path):
-    """One `hic-sym tune` (robust over 4 plants: the nominal run, each plant's, before and after) prints
-    one StepSizeWarning on its stderr (it printed one a run)."""
+    """One `hic-sym tune` (robust over 4 plants: the nominal run, each plant's, before and after)
+    prints one StepSizeWarning on its stderr (it printed one a run)."""
     import sys
 
-    proc = subprocess.run([sys.executable, "-m", "hic_sym", "tune", "--gain", "M_d=0.02", "--free", "W_v", "--max-iter",
+    proc = subprocess.run([sys.executable, "-m", "hic_sym", "tune", "--gain", "M_d=0.02", "--free",
+                           "W_v", "--max-iter",
                            "1", "--nominal", "--robust", "4", "--out", str(tmp_path / "t")],
                           capture_output=True, text=True, cwd=tmp_path)
     assert proc.stderr.count("StepSizeWarning") == 1, proc.stderr

@@ -35,11 +35,13 @@ from hic_sym.sim.runs import prepare
 BUILDS = {"double": CFunction(codegen.library("hic_tick"), "hic_tick"),
           "float32": CFunction(codegen.library_f32(), "hic_tick", real=np.float32)}
 REAL = {"double": np.float64, "float32": np.float32}
-DEFAULTS = {k: v.copy() for k, v in BUILDS["double"].copy().inputs.items()}  # the Function's default_in
+# the Function's default_in
+DEFAULTS = {k: v.copy() for k, v in BUILDS["double"].copy().inputs.items()}
 N = 3
 XS = tick.state_index
 # a regular state (w = 0.09, far from the limits of the law's conditioning), HIC in contact
-# at rest: a constant q with a rate would be a frozen joint sensor (SR-13); a test that moves passes its dq
+# at rest: a constant q with a rate would be a frozen joint sensor (SR-13); a test that moves passes
+# its dq
 STATE = {"q": [1.0, -1.0, -1.0], "dq": [0.0, 0.0, 0.0], "x_d": [0.42, 0.13], "dx_d": [0.0, 0.0],
          "ddx_d": [0.0, 0.0], "F_e": [0.0, -20.0], "F_d": [0.0, -30.0], "S": [1.0, 0.0]}
 # float32: inputs rounded to float (6e-8 relative), a tick's few hundred operations: 1e-5 relative
@@ -58,7 +60,8 @@ def call(build: str, xs=None, **inputs) -> dict:
 
 
 def running_state(build: str, ticks: int = 300, **inputs) -> np.ndarray:
-    """The state after ``ticks`` valid ticks (filter and rate limit settled), counter at ``ticks``."""
+    """The state after ``ticks`` valid ticks (filter and
+    rate limit settled), counter at ``ticks``."""
     xs = None
     for k in range(ticks):
         xs = call(build, xs, F_seq=float(k + 1), **inputs)["xs_next"]
@@ -76,13 +79,16 @@ def neighbours(build: str, b: float) -> list[float]:
     return [float(np.nextafter(b, t(-np.inf))), float(b), float(np.nextafter(b, t(np.inf)))]
 
 
-# ---- the seven findings of issue 20 ------------------------------------------------------------------
+# ---- the seven findings of issue 20
+# ------------------------------------------------------------------
 
 @pytest.mark.parametrize("build", ["double", "float32"])
-@pytest.mark.parametrize("gain, value", [("M_d", 0.0), ("W_v", -1.0), ("tau_max", math.nan), ("D_safe", math.nan)])
+@pytest.mark.parametrize("gain, value", [("M_d", 0.0), ("W_v", -1.0), ("tau_max", math.nan),
+                                         ("D_safe", math.nan)])
 def test_finding_1_invalid_gain_gives_the_safe_torque_not_zero(build, gain, value):
     """SR-3, SR-8: an invalid gain commands -D_safe dq (D_safe's default where it is the invalid
-    one), with bit 1 only (bit 2 was set though nothing saturated); in the tick and in the controller."""
+    one), with bit 1 only (bit 2 was set though nothing
+    saturated); in the tick and in the controller."""
     out = call(build, **{gain: value})
     np.testing.assert_allclose(out["tau"], -1.0 * np.array(STATE["dq"]), rtol=RTOL[build])
     assert int(out["fault"][0]) & 3 == 1 and out["latched"][0] == 1
@@ -104,7 +110,8 @@ def test_finding_1_all_gains_zero_as_a_null_pointer_reads_them(build):
 @pytest.mark.parametrize("build", ["double", "float32"])
 @pytest.mark.parametrize("dtau_max", [1e-9, 1000.0])
 def test_finding_2_latching_is_not_rate_limited(build, dtau_max):
-    """SR-3: from 39 N m, a NaN input commands the safe torque on the same tick, for any dtau_max."""
+    """SR-3: from 39 N m, a NaN input commands the safe
+    torque on the same tick, for any dtau_max."""
     xs = running_state(build, 5, dtau_max=dtau_max)
     xs[XS(N, "tau_prev"):XS(N, "tau_prev") + N] = [39.0, -39.0, 39.0]
     out = call(build, xs, F_seq=6.0, dtau_max=dtau_max, F_e=[0.0, math.nan])
@@ -114,8 +121,8 @@ def test_finding_2_latching_is_not_rate_limited(build, dtau_max):
 
 @pytest.mark.parametrize("build", ["double", "float32"])
 def test_finding_3_latch_clears_only_on_a_rising_edge(build):
-    """SR-4, SR-7: reset = 0.001 is an invalid input, not a reset; a reset held high does not clear a
-    new latch; a latch entry of -1 in xs is a corrupted state: latched, bit 1."""
+    """SR-4, SR-7: reset = 0.001 is an invalid input, not a reset; a reset held high does not clear
+    a new latch; a latch entry of -1 in xs is a corrupted state: latched, bit 1."""
     xs = running_state(build, 5)
     bad = call(build, xs, F_seq=6.0, F_e=[0.0, math.nan])
     assert bad["latched"][0] == 1
@@ -137,16 +144,18 @@ def test_finding_3_latch_clears_only_on_a_rising_edge(build):
     out = call(build, corrupt, F_seq=6.0, q=[math.nan, -1.0, -1.0])
     assert out["latched"][0] == 1 and int(out["fault"][0]) & 1
     # the tick ran from the reset state: latched, this tick's counter, started, the reset released
-    np.testing.assert_array_equal(out["xs_next"][XS(N, "latch"):XS(N, "x_g")], [1.0, 6.0, 0.0, 1.0, 0.0])
+    np.testing.assert_array_equal(out["xs_next"][XS(N, "latch"):XS(N, "x_g")],
+                                  [1.0, 6.0, 0.0, 1.0, 0.0])
 
 
 @pytest.mark.parametrize("build", ["double", "float32"])
 def test_finding_4_watchdog_works_across_the_counter_wrap(build):
-    """SR-6: the counter is modulo 2^16, so it never reaches float32's 2^24 (the old float counter read
-    a live sensor as stale from 2^27 on); 140000 ticks (two wraps) at 1 kHz: never stale. A counter
-    of 2^27 is now an invalid input."""
+    """SR-6: the counter is modulo 2^16, so it never reaches float32's 2^24 (the old float counter
+    read a live sensor as stale from 2^27 on); 140000 ticks (two wraps) at 1 kHz: never stale. A
+    counter of 2^27 is now an invalid input."""
     fn = BUILDS[build]
-    fn(copy=True, **{**{k: v.copy() for k, v in DEFAULTS.items()}, **{k: np.asarray(v, float) for k, v in STATE.items()}})
+    fn(copy=True, **{**{k: v.copy() for k, v in DEFAULTS.items()},
+                     **{k: np.asarray(v, float) for k, v in STATE.items()}})
     xs = np.zeros(tick.state_size(N))
     faults = 0
     for k in range(140_000):
@@ -161,15 +170,18 @@ def test_finding_4_watchdog_works_across_the_counter_wrap(build):
 
 
 @pytest.mark.parametrize("build", ["double", "float32"])
-@pytest.mark.parametrize("field, value", [("K_d", -1.0), ("B_d", -1.0), ("W_e", -1.0), ("W_c", -1.0), ("K_jl", -1e6),
-                                          ("S", 0.5), ("S", 2.0), ("jla", 0.5), ("w_0", -1.0), ("k_stale", 2e9)])
+@pytest.mark.parametrize("field, value", [("K_d", -1.0), ("B_d", -1.0), ("W_e", -1.0),
+                                          ("W_c", -1.0), ("K_jl", -1e6),
+                                          ("S", 0.5), ("S", 2.0), ("jla", 0.5), ("w_0", -1.0),
+                                          ("k_stale", 2e9)])
 def test_finding_5_the_c_refuses_what_python_refuses(build, field, value):
     """SR-5: each value the review fed the C (it ran with no fault) is refused on both sides."""
     with pytest.raises(ValueError, match=field):
         if field == "k_stale":
             tick.check_tick_params(1e-3, 100.0, 1000.0, value)
         else:
-            hic_sym.ControllerGains(**{field: value if field in ("W_c", "K_jl", "jla", "w_0") else (value, value)})
+            hic_sym.ControllerGains(**{field: value if field in ("W_c", "K_jl", "jla", "w_0")
+                                       else (value, value)})
     out = call(build, **{field: value})
     assert int(out["fault"][0]) & 1 and out["latched"][0] == 1
 
@@ -184,7 +196,8 @@ def test_finding_6_the_last_guard_stands_before_the_clip():
     np.testing.assert_array_equal(np.array(t).ravel(), [0.1, 0.2, 0.3])
     assert float(lat) == 1
     old = ca.Function("old", [cand, tmax], [ca.fmin(ca.fmax(cand, -tmax), tmax)])
-    assert float(np.array(old([math.nan, 1.0, 2.0], [40.0] * 3))[0, 0]) == -40.0  # what the old order gave
+    # what the old order gave
+    assert float(np.array(old([math.nan, 1.0, 2.0], [40.0] * 3))[0, 0]) == -40.0
 
 
 @pytest.mark.parametrize("jla", [True, False])
@@ -194,7 +207,8 @@ def test_finding_7_paper_scenarios_are_bitwise_the_law_alone(scenario, jla):
     built from the law alone (no limits, no checks, no barrier, no adaptive damping)."""
     p = prepare(scenario, jla, {})
     c = p.config
-    law = build_horizon(build_closed_loop(c.ctrl, c.plant, c.uncertain_plant, c.sampling, c.logs, safety=False), c.N)
+    law = build_horizon(build_closed_loop(c.ctrl, c.plant, c.uncertain_plant, c.sampling, c.logs,
+                                          safety=False), c.N)
     ref = {k: np.asarray(v).T for k, v in law.call({**p.args, "noise": p.args["noise"].T}).items()}
     r = hic_sym.simulate(scenario, jla)
     np.testing.assert_array_equal(r.q, ref["s"][:, :N])
@@ -205,7 +219,8 @@ def test_finding_7_paper_scenarios_are_bitwise_the_law_alone(scenario, jla):
     assert np.abs(r.tau).max() < 40.0 / 2.1 and np.abs(r.F_e).max() < 80.0 / 1.75
 
 
-# ---- SR-5: one table, the same decision on both sides of every bound ---------------------------------
+# ---- SR-5: one table, the same decision on both sides of every bound
+# ---------------------------------
 
 def _gain_cases():
     for name, r in GAIN_RANGES.items():
@@ -238,7 +253,8 @@ def test_gain_table_decides_alike_in_python_and_c(build, name, bound):
         assert bool(int(out["fault"][0]) & 1) == (not accepted), (build, name, v, accepted)
         assert np.all(np.isfinite(out["tau"]))
         if build == "double":  # the stateless controller decides alike
-            ctrl = hic_sym.controller("compiled").call({**STATE, name: np.full(DEFAULTS[name].size, v)})
+            ctrl = hic_sym.controller("compiled").call(
+                {**STATE, name: np.full(DEFAULTS[name].size, v)})
             assert bool(int(float(ctrl["fault"])) & 1) == (not accepted), ("controller", name, v)
 
 
@@ -272,7 +288,8 @@ def test_tick_table_decides_alike_in_python_and_c(build, name, bound, others):
 
 
 def _tank_cases():
-    # each tank parameter's bounds, with the others where the relations hold; then the relations' own
+    # each tank parameter's bounds, with the others where the relations hold; then the relations'
+    # own
     # boundaries (at values exact in float32, so that both builds compare the same numbers)
     yield from (("tank", b, {}) for b in (0.0, 0.5, 1.0))
     yield from (("E_t0", b, {"E_t_max": 1e9}) for b in (0.0, 1e9))
@@ -298,7 +315,8 @@ def test_tank_table_decides_alike_in_python_and_c(build, name, bound, others):
         assert accepted == spec_model.tank_params_valid(tp), (name, v)
         for tank in (0.0, 1.0):
             out = call(build, **{**tp, "tank": v if name == "tank" else tank})
-            assert bool(int(out["fault"][0]) & 1) == (not accepted), (build, name, v, accepted, tank)
+            assert bool(int(out["fault"][0]) & 1) == (not accepted), (build, name, v, accepted,
+                    tank)
 
 
 @pytest.mark.parametrize("build", ["double", "float32"])
@@ -328,25 +346,29 @@ def test_state_table_decides_alike_in_python_and_c(build, field):
         xs = base.copy()
         xs[XS(N, field)] = v
         accepted = spec_model.state_valid(xs)
-        # (q_pred and e_q at their bounds are valid states of a sensor far from plausible: SR-13 would
+        # (q_pred and e_q at their bounds are valid states of a sensor far from plausible: SR-13
+        # would
         # latch on them; its tolerance opened, the table alone decides)
         out = call(build, xs, F_seq=6.0, **({"q_tol": 1e9} if field in ("q_pred", "e_q") else {}))
         if not accepted:
             assert out["latched"][0] == 1 and int(out["fault"][0]) & 1, (build, field, v)
-            np.testing.assert_array_equal(out["xs_next"][XS(N, "latch"):XS(N, "x_g")], [1.0, 6.0, 0.0, 1.0, 0.0])
+            np.testing.assert_array_equal(out["xs_next"][XS(N, "latch"):XS(N, "x_g")],
+                                          [1.0, 6.0, 0.0, 1.0, 0.0])
         else:
             # a valid state: only its own latch can hold the tick (latch = 1 with no edge)
             assert out["latched"][0] == (xs[XS(N, "latch")] == 1), (build, field, v)
 
 
-# ---- Hypothesis: every input drawn, inside and outside the table -------------------------------------
+# ---- Hypothesis: every input drawn, inside and outside the table
+# -------------------------------------
 
 def _valid_gain(draw, name, size):
     r = GAIN_RANGES[name]
     if r.integer:
         return [float(draw(st.sampled_from([0.0, 1.0]))) for _ in range(size)]
     lo = max(r.lo, 1e-3)  # where the law stays well conditioned (the model assumes a finite result)
-    hi = {"tau_max": 200.0, "F_max": 500.0, "K_d": 1e5, "K_z": 1e5, "K_jl": 1e5, "D_safe": 100.0}.get(name, 1e4)
+    hi = {"tau_max": 200.0, "F_max": 500.0, "K_d": 1e5, "K_z": 1e5, "K_jl": 1e5,
+          "D_safe": 100.0}.get(name, 1e4)
     if r.lo == 0 and not r.lo_open and draw(st.booleans()):
         return [0.0] * size
     return [draw(st.floats(lo, hi)) for _ in range(size)]
@@ -362,7 +384,8 @@ def _invalid(draw, r):
     return draw(st.sampled_from(outside))
 
 
-TINY = st.sampled_from([0.0, -0.0, 5e-324, 1e-40, -1e-45])  # signed zeros and denormals (double, float32)
+# signed zeros and denormals (double, float32)
+TINY = st.sampled_from([0.0, -0.0, 5e-324, 1e-40, -1e-45])
 
 
 def _entry(draw, lo, hi, big=None):
@@ -382,7 +405,8 @@ def every_input(draw):
     parameter, a state entry of xs, F_seq, reset, or a state or reference entry (NaN, an infinity,
     or beyond +-1e9 by far: 1e10, 1e38, 1e300)."""
     P = hic_sym.ArmParams.paper()
-    bad = draw(st.sampled_from([None] * 6 + ["gain", "tick", "tank", "xs", "seq", "reset", "state"]))
+    bad = draw(st.sampled_from([None] * 6 + ["gain", "tick", "tank", "xs", "seq", "reset",
+                                             "state"]))
     args = {}
     args["q"] = [draw(st.floats(a + 0.2, b - 0.05)) for a, b in zip(P.q_min, P.q_max)]
     args["q"][1] = draw(st.floats(-2.0, -0.3))  # the elbow bent: the law regular
@@ -394,34 +418,44 @@ def every_input(draw):
         args[name] = _valid_gain(draw, name, DEFAULTS[name].size)
     if bad == "gain":
         name = draw(st.sampled_from(list(GAIN_RANGES)))
-        args[name][draw(st.integers(0, DEFAULTS[name].size - 1))] = _invalid(draw, GAIN_RANGES[name])
+        args[name][draw(st.integers(0, DEFAULTS[name].size - 1))] = _invalid(draw,
+                GAIN_RANGES[name])
     dt = draw(st.floats(2e-4, 5e-3))
-    args.update(dt=dt, f_c=draw(st.floats(0.02, 0.95)) * 0.5 / dt, dtau_max=draw(st.floats(1e-3, 1e4)),
+    args.update(dt=dt, f_c=draw(st.floats(0.02, 0.95)) * 0.5 / dt,
+                dtau_max=draw(st.floats(1e-3, 1e4)),
                 k_stale=float(draw(st.integers(1, 12))),
                 # the hand's speed (up to about 1.5 m/s from these rates) on both sides of v_max, or
-                # the limits opened (so that half the draws exercise the unlatched rules, SR-2, SR-8, SR-9)
-                v_max=draw(st.one_of(st.just(1e3), st.floats(0.01, 5.0))), v_ref_max=draw(st.floats(0.01, 5.0)),
+                # the limits opened (so that half the draws exercise the unlatched rules, SR-2,
+                # SR-8, SR-9)
+                v_max=draw(st.one_of(st.just(1e3), st.floats(0.01, 5.0))),
+                v_ref_max=draw(st.floats(0.01, 5.0)),
                 q_tol=draw(st.sampled_from([1e-6, 1e-3, 0.01, 0.3, 10.0, 1e3, 1e3, 1e3, 1e3])))
     if bad == "tick":
         name = draw(st.sampled_from(list(TICK_RANGES)))
         # beyond a bound, or f_c above Nyquist
-        args[name] = _invalid(draw, TICK_RANGES[name]) if draw(st.booleans()) or name != "f_c" else 1.0 / dt
+        args[name] = _invalid(draw,
+                              TICK_RANGES[name]) if draw(st.booleans()) or name != "f_c" else 1.0 / dt
     args.update(_tank_params(draw, bad == "tank"))
-    xs = np.concatenate([[_entry(draw, -100, 100) for _ in range(2)], [_entry(draw, -40, 40) for _ in range(N)],
-                         [_entry(draw, 0, 20, big=1e8)],  # E_t: within the tank's bounds, beyond them, far beyond
+    xs = np.concatenate([[_entry(draw, -100, 100) for _ in range(2)],
+                         [_entry(draw, -40, 40) for _ in range(N)],
+                         # E_t: within the tank's bounds, beyond them, far beyond
+                         [_entry(draw, 0, 20, big=1e8)],
                          [draw(st.sampled_from([0.0, 1.0])), float(draw(st.integers(0, 65535))),
                           float(draw(st.integers(0, 14))), draw(st.sampled_from([0.0, 1.0])),
                           draw(st.sampled_from([0.0, 1.0]))],
-                         [_entry(draw, -0.7, 0.7) for _ in range(2)],  # x_g: the governor's last point
+                         # x_g: the governor's last point
+                         [_entry(draw, -0.7, 0.7) for _ in range(2)],
                          # q_pred: near the joints or far; e_q: small or large
-                         [args["q"][i] + draw(st.sampled_from([0.0, 1e-4, -0.02, 0.5])) for i in range(N)],
+                         [args["q"][i] + draw(st.sampled_from([0.0, 1e-4, -0.02, 0.5]))
+                          for i in range(N)],
                          [_entry(draw, -0.05, 0.05) for _ in range(N)]])
     if bad == "xs":
         field = draw(st.sampled_from(STATE_FIELDS))
         xs[XS(N, field)] = _invalid(draw, STATE_RANGES[field])
     args["xs"] = xs
     prev = xs[XS(N, "seq_prev")]
-    args["F_seq"] = draw(st.sampled_from([prev, (prev + 1) % 65536, (prev + 7) % 65536])) if np.isfinite(prev) else 1.0
+    args["F_seq"] = draw(st.sampled_from([prev, (prev + 1) % 65536,
+                                          (prev + 7) % 65536])) if np.isfinite(prev) else 1.0
     if bad == "seq":
         args["F_seq"] = draw(st.sampled_from([65536.0, -1.0, 3.5, 2.0 ** 27, math.nan, math.inf]))
     args["reset"] = draw(st.sampled_from([0.0, 1.0]))
@@ -441,24 +475,29 @@ def _tank_params(draw, invalid: bool) -> dict:
     hi = draw(st.floats(1e-3, 10.0))
     lo = draw(st.sampled_from([0.0, hi * draw(st.floats(0.0, 0.9))]))
     tp = {"tank": float(draw(st.sampled_from([0.0, 1.0]))), "E_t_max": hi, "E_t_min": lo,
-          "E_t0": min(lo + draw(st.floats(0.0, 1.0)) * (hi - lo), hi), "tank_refill": draw(st.floats(0.0, 1.0))}
+          "E_t0": min(lo + draw(st.floats(0.0, 1.0)) * (hi - lo), hi),
+          "tank_refill": draw(st.floats(0.0, 1.0))}
     if invalid:
         how = draw(st.sampled_from(list(TANK_RANGES) + ["above", "below", "equal"]))
         if how in TANK_RANGES:
             tp[how] = _invalid(draw, TANK_RANGES[how])
         else:
-            tp.update({"above": {"E_t0": hi * 2}, "below": {"E_t0": lo / 2 - 1}, "equal": {"E_t_min": hi}}[how])
+            tp.update({"above": {"E_t0": hi * 2}, "below": {"E_t0": lo / 2 - 1},
+                       "equal": {"E_t_min": hi}}[how])
     return tp
 
 
 def _as_build(build, args):
     """The inputs as the build sees them (float32 rounds them)."""
-    with np.errstate(over="ignore"):  # beyond FLT_MAX a float32 input is an infinity, as on the device
-        return {k: np.atleast_1d(np.asarray(v, dtype=float)).astype(REAL[build]).astype(float) for k, v in args.items()}
+    # beyond FLT_MAX a float32 input is an infinity, as on the device
+    with np.errstate(over="ignore"):
+        return {k: np.atleast_1d(np.asarray(v, dtype=float)).astype(REAL[build]).astype(float)
+                for k, v in args.items()}
 
 
 @pytest.mark.parametrize("build", ["double", "float32"])
-@settings(max_examples=400, deadline=None, derandomize=True, suppress_health_check=[HealthCheck.too_slow])
+@settings(max_examples=400, deadline=None, derandomize=True,
+          suppress_health_check=[HealthCheck.too_slow])
 @given(args=every_input())
 def test_property_every_input(build, args):
     """SR-1 .. SR-9 on one tick with every input drawn, against the specification's model."""
@@ -472,14 +511,20 @@ def test_property_every_input(build, args):
     assume(exp.speed_margin > 1e-4 and exp.plausible_margin > 1e-3 and exp.governor_margin > 1e-4)
     # SR-12: the governed point carried, and bit 256 where the governor changed a valid reference
     if exp.governed is not None:  # (None: an invalid q where the governor starts from the hand)
-        assert bool(int(out["fault"][0]) & tick.FAULT_REFERENCE_GOVERNED) == exp.governed, (build, exp)
-        # float32: a point of O(0.5 m) after a square root and a division, 6e-8 relative each: 1e-6 m
-        np.testing.assert_allclose(out["xs_next"][XS(N, "x_g"):XS(N, "x_g") + 2], exp.x_g, rtol=RTOL[build],
+        assert bool(int(out["fault"][0]) & tick.FAULT_REFERENCE_GOVERNED) == exp.governed, (build,
+                exp)
+        # float32: a point of O(0.5 m) after a square root and a division, 6e-8 relative each: 1e-6
+        # m
+        np.testing.assert_allclose(out["xs_next"][XS(N, "x_g"):XS(N, "x_g") + 2], exp.x_g,
+                                   rtol=RTOL[build],
                                    atol=1e-6 if build == "float32" else 1e-12)
-    assert bool(int(out["fault"][0]) & tick.FAULT_OVER_SPEED) == exp.over_speed, (build, exp)  # SR-11
-    assert bool(int(out["fault"][0]) & tick.FAULT_JOINT_IMPLAUSIBLE) == exp.implausible, (build, exp)  # SR-13
+    # SR-11
+    assert bool(int(out["fault"][0]) & tick.FAULT_OVER_SPEED) == exp.over_speed, (build, exp)
+    assert bool(int(out["fault"][0]) & tick.FAULT_JOINT_IMPLAUSIBLE) == exp.implausible, (build,
+            exp)  # SR-13
     # float32: e_q sums a few terms of size up to |q|: 1e-6 absolute
-    np.testing.assert_allclose(out["xs_next"][XS(N, "e_q"):XS(N, "e_q") + N], exp.e_q, rtol=RTOL[build],
+    np.testing.assert_allclose(out["xs_next"][XS(N, "e_q"):XS(N, "e_q") + N], exp.e_q,
+                               rtol=RTOL[build],
                                atol=1e-6 if build == "float32" else 1e-12)
     for k, v in out.items():
         assert np.all(np.isfinite(v)), (build, k)  # SR-1
@@ -488,13 +533,15 @@ def test_property_every_input(build, args):
     assert bool(fault & 1) == exp.latched
     assert bool(fault & tick.FAULT_STALE_SENSOR) == exp.stale  # SR-6, SR-8
     nxt = out["xs_next"]
-    assert (nxt[XS(N, "latch")], nxt[XS(N, "seq_prev")], nxt[XS(N, "stale_count")], nxt[XS(N, "reset_prev")]) == \
+    assert (nxt[XS(N, "latch")], nxt[XS(N, "seq_prev")], nxt[XS(N, "stale_count")],
+            nxt[XS(N, "reset_prev")]) == \
         (exp.latch, exp.seq_prev, exp.stale_count, exp.reset_prev)
     tmax = spec_model.limit(a)
     rtol = RTOL[build]
     assert np.all(np.abs(out["tau"]) <= tmax), (build, out["tau"], tmax)  # SR-2, strictly
     if spec_model.tank_params_valid(a):  # the tank's energy within its bounds, exactly (a clip)
-        assert a["E_t_min"][0] <= nxt[XS(N, "E_t")] <= a["E_t_max"][0], (build, nxt, a["E_t_min"], a["E_t_max"])
+        assert a["E_t_min"][0] <= nxt[XS(N, "E_t")] <= a["E_t_max"][0], (build, nxt, a["E_t_min"],
+                a["E_t_max"])
     q_valid = all(spec_model.accepts(INPUT_RANGES["q"], v) for v in a["q"])
     if not q_valid:
         assert not fault & 8  # SR-8: an invalid joint is not a joint outside its limits
@@ -512,11 +559,14 @@ def test_property_every_input(build, args):
         # the filter's closed form, from the prior state (valid: the tick did not latch)
         dt = a["dt"][0]
         alpha_f = dt / (dt + 1 / (2 * math.pi * a["f_c"][0]))
-        np.testing.assert_allclose(out["F_f"], xs[:2] + alpha_f * (a["F_e"] - xs[:2]), rtol=rtol, atol=1e6 * rtol)
+        np.testing.assert_allclose(out["F_f"], xs[:2] + alpha_f * (a["F_e"] - xs[:2]), rtol=rtol,
+                                   atol=1e6 * rtol)
     if exp.latched:  # SR-8: bit 2 exactly when the safe torque had to be scaled down
-        rates = np.zeros(N) if exp.implausible else a["dq"]  # SR-13: no rate damped from an implausible sensor
+        # SR-13: no rate damped from an implausible sensor
+        rates = np.zeros(N) if exp.implausible else a["dq"]
         unscaled = spec_model.safe_torque(rates, a, scaled=False) * (1 - 2.0 ** -20)
-        if np.all(np.abs(np.abs(unscaled) - tmax) > 1e-4 * tmax):  # (clear of the boundary's rounding)
+        # (clear of the boundary's rounding)
+        if np.all(np.abs(np.abs(unscaled) - tmax) > 1e-4 * tmax):
             assert bool(fault & 2) == bool(np.any(np.abs(unscaled) > tmax)), (build, unscaled, tmax)
 
 
@@ -531,13 +581,15 @@ def test_exhaustive_non_finite_entries_of_every_input(build):
         size = DEFAULTS[name].size
         for j in range(size):
             for bad in (math.nan, math.inf, -math.inf):
-                base = np.asarray({**DEFAULTS, **STATE}.get(name, DEFAULTS[name]), dtype=float).copy()
+                base = np.asarray({**DEFAULTS, **STATE}.get(name, DEFAULTS[name]),
+                                  dtype=float).copy()
                 if name == "xs":
                     base = xs0.copy()
                 elif name == "F_seq":
                     base = np.array([51.0])
                 base[j] = bad
-                out = call(build, base if name == "xs" else xs0, **({} if name == "xs" else {name: base}),
+                out = call(build, base if name == "xs" else xs0,
+                           **({} if name == "xs" else {name: base}),
                            **({"F_seq": 51.0} if name != "F_seq" else {}))
                 for key, v in out.items():
                     assert np.all(np.isfinite(v)), (build, name, j, bad, key)
@@ -547,14 +599,16 @@ def test_exhaustive_non_finite_entries_of_every_input(build):
     assert count == 3 * sum(v.size for v in DEFAULTS.values())
 
 
-# ---- a stateful machine: sequences of ticks against the model ---------------------------------------
+# ---- a stateful machine: sequences of ticks against the model
+# ---------------------------------------
 
 class TickMachine(RuleBasedStateMachine):
-    """Random sequences of ticks: valid ticks, NaN inputs, resets pressed, held and released, a sensor
-    stalling and its counter wrapping, parameter changes (dtau_max down to the smallest accepted, k_stale,
-    tau_max lowered, the energy tank on and off), a corrupted state (E_t included); E_t stays within
-    its bounds. After every tick the C is checked against ``spec_model``;
-    the reaction time (ticks from an invalid input to the safe torque) is recorded."""
+    """Random sequences of ticks: valid ticks, NaN inputs, resets pressed, held and released, a
+    sensor stalling and its counter wrapping, parameter changes (dtau_max down to the smallest
+    accepted, k_stale, tau_max lowered, the energy tank on and off), a corrupted state (E_t
+    included); E_t stays within its bounds. After every tick the C is checked against
+    ``spec_model``; the reaction time (ticks from an
+    invalid input to the safe torque) is recorded."""
 
     build = "double"
 
@@ -570,16 +624,19 @@ class TickMachine(RuleBasedStateMachine):
         if advance:
             self.seq = (self.seq + 1) % 65536
         gains = {k: v for k, v in DEFAULTS.items() if k != "xs"}
-        a = _as_build(self.build, {**gains, **STATE, **tick.TICK_DEFAULTS, **self.params, "F_seq": self.seq,
+        a = _as_build(self.build, {**gains, **STATE, **tick.TICK_DEFAULTS, **self.params,
+                                   "F_seq": self.seq,
                                    "reset": self.reset, **inputs})
         exp = spec_model.tick(a, self.xs)
         out = call(self.build, self.xs, **a)
         assert bool(out["latched"][0]) == exp.latched, (exp, inputs)
         assert bool(int(out["fault"][0]) & tick.FAULT_STALE_SENSOR) == exp.stale
-        if min(exp.speed_margin, exp.plausible_margin, exp.governor_margin) > 1e-4:  # (clear of rounding)
+        # (clear of rounding)
+        if min(exp.speed_margin, exp.plausible_margin, exp.governor_margin) > 1e-4:
             f = int(out["fault"][0])
             assert (bool(f & tick.FAULT_OVER_SPEED), bool(f & tick.FAULT_JOINT_IMPLAUSIBLE),
-                    bool(f & tick.FAULT_REFERENCE_GOVERNED)) == (exp.over_speed, exp.implausible, bool(exp.governed)), exp
+                    bool(f & tick.FAULT_REFERENCE_GOVERNED)) == (exp.over_speed, exp.implausible,
+                    bool(exp.governed)), exp
         for v in out.values():
             assert np.all(np.isfinite(v))
         assert np.all(np.abs(out["tau"]) <= spec_model.limit(a))
@@ -589,7 +646,8 @@ class TickMachine(RuleBasedStateMachine):
             self.pending = 0 if self.pending is None else self.pending
         if exp.latched:
             if self.pending is not None:
-                # the reaction time: ticks from an invalid input to the safe torque (SR-3 requires 0)
+                # the reaction time: ticks from an invalid input to the safe torque (SR-3 requires
+                # 0)
                 if np.allclose(out["tau"], exp.safe_tau, rtol=RTOL[self.build], atol=1e-30):
                     self.reactions.append(self.pending)
                     self.pending = None
@@ -636,14 +694,17 @@ class TickMachine(RuleBasedStateMachine):
         if level == 0.5:
             self.reset = 0.0
 
-    # down to the smallest accepted: the smallest positive float32 (a denormal, 1.4e-45; in the double
+    # down to the smallest accepted: the smallest positive float32 (a denormal, 1.4e-45; in the
+    # double
     # build too), FLT_MIN, then up to the largest
-    @rule(dtau_max=st.sampled_from([1.4e-45, float(np.finfo(np.float32).tiny), 1e-9, 30.0, 1000.0, 1e9]))
+    @rule(dtau_max=st.sampled_from([1.4e-45, float(np.finfo(np.float32).tiny), 1e-9, 30.0, 1000.0,
+                                    1e9]))
     def rate(self, dtau_max):
         self.params["dtau_max"] = dtau_max
         self._tick()
 
-    # the energy tank on or off, from full to below its band (gamma 0 at 0.03 J, 1 from 0.09 J of [0, 0.3])
+    # the energy tank on or off, from full to below its band (gamma 0 at 0.03 J, 1 from 0.09 J of
+    # [0, 0.3])
     @rule(on=st.sampled_from([0.0, 1.0]), E_t0=st.sampled_from([0.0, 0.02, 0.06, 0.3]),
           refill=st.sampled_from([0.0, 0.5, 1.0]))
     def tank(self, on, E_t0, refill):
@@ -667,7 +728,8 @@ class TickMachine(RuleBasedStateMachine):
         self.params.update(v_max=v_max, v_ref_max=v_ref_max, q_tol=q_tol)
         self._tick()
 
-    # a joint sensor frozen while it reports a rate (SR-13; the hand's speed 0.1 m/s, SR-11), then at
+    # a joint sensor frozen while it reports a rate (SR-13; the hand's speed 0.1 m/s, SR-11), then
+    # at
     # rest again; and a reference that jumps (SR-12)
     @rule(ticks=st.integers(1, 30))
     def frozen(self, ticks):
@@ -682,7 +744,8 @@ class TickMachine(RuleBasedStateMachine):
     def reaction_is_immediate(self):
         # every reaction measured is 0 ticks, and none is still pending (a latched tick that did not
         # command the safe torque)
-        assert all(r == 0 for r in getattr(self, "reactions", [])) and getattr(self, "pending", None) is None
+        assert all(r == 0 for r in getattr(self, "reactions", [])) and getattr(self, "pending",
+                None) is None
 
 
 class TickMachineFloat32(TickMachine):
@@ -690,21 +753,23 @@ class TickMachineFloat32(TickMachine):
 
 
 TestTickMachine = TickMachine.TestCase
-TestTickMachine.settings = settings(max_examples=60, stateful_step_count=40, deadline=None, derandomize=True,
+TestTickMachine.settings = settings(max_examples=60, stateful_step_count=40, deadline=None,
+                                    derandomize=True,
                                     suppress_health_check=[HealthCheck.too_slow])
 TestTickMachineFloat32 = TickMachineFloat32.TestCase
 TestTickMachineFloat32.settings = TestTickMachine.settings
 
 
 def test_docs_table_is_the_code_table():
-    """docs/safety.md prints each table of ranges as the code draws it (``ranges.ranges_table``: every
-    field, its valid values, unit and meaning, in order), and every requirement."""
+    """docs/safety.md prints each table of ranges as the code draws it (``ranges.ranges_table``:
+    every field, its valid values, unit and meaning, in order), and every requirement."""
     from pathlib import Path
 
     from hic_sym.control.ranges import ranges_table
 
     text = (Path(__file__).resolve().parents[1] / "docs" / "safety.md").read_text()
-    for table in (GAIN_RANGES, INPUT_RANGES, TICK_RANGES, TICK_INPUT_RANGES, STATE_RANGES, TANK_RANGES):
+    for table in (GAIN_RANGES, INPUT_RANGES, TICK_RANGES, TICK_INPUT_RANGES, STATE_RANGES,
+                  TANK_RANGES):
         first = next(iter(table))
         assert ranges_table(table) in text, f"docs/safety.md's table of {first}.. is stale: paste ranges.ranges_table(it)"
     for k in range(1, 14):
@@ -712,9 +777,10 @@ def test_docs_table_is_the_code_table():
 
 
 def test_with_changes_decides_every_gain_as_the_constructor():
-    """SR-5 for the sweep's path: ControllerGains.with_changes (a varied run's gains, only what changed
-    checked) accepts exactly what the constructor accepts, with the same message, and makes the same
-    gains: every gain at and beside each bound of its range, NaN and -inf, on the paper's gains."""
+    """SR-5 for the sweep's path: ControllerGains.with_changes (a varied run's gains, only what
+    changed checked) accepts exactly what the constructor accepts, with the same message, and makes
+    the same gains: every gain at and beside each bound of its
+    range, NaN and -inf, on the paper's gains."""
     base = hic_sym.ControllerGains.paper()
     for name, b in _gain_cases():
         for value in (b, b * (1 + 1e-12) + 1e-300, b * (1 - 1e-12) - 1e-300):
@@ -728,7 +794,8 @@ def test_with_changes_decides_every_gain_as_the_constructor():
                 assert str(got.value) == str(exc), (name, value)
             else:
                 assert base.with_changes(**{name: v}) == want, (name, value)
-    with pytest.raises(ValueError, match="W_v has 3 entries and tau_max 2: both need one per joint"):
+    with pytest.raises(ValueError,
+                       match="W_v has 3 entries and tau_max 2: both need one per joint"):
         base.with_changes(tau_max=(40.0, 40.0))
     with pytest.raises(ValueError, match="unknown gain 'M_q'"):
         base.with_changes(M_q=1.0)

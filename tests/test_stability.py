@@ -24,7 +24,8 @@ from hic_sym.studies.stability import EXCLUDE_BAND, check_margin, stability_map
 from hic_sym.studies.tuning import load_overrides
 
 DATA = Path(__file__).parent / "data"
-STAGE = load_overrides(DATA / "stage_tuned_gains.json")  # precise on the nominal model, unstable on the device
+# precise on the nominal model, unstable on the device
+STAGE = load_overrides(DATA / "stage_tuned_gains.json")
 
 
 def test_the_default_range_covers_the_issue_range():
@@ -51,44 +52,54 @@ def test_a_bad_range_names_the_field_and_the_value(kw, text):
 
 
 def test_a_delay_beyond_the_sensor_line_is_refused():
-    with pytest.raises(ValueError, match=r"delays \(--delays\): 5 ms is 5 steps of h = 0.001 s; .* at most 3 steps"):
+    with pytest.raises(ValueError,
+                       match=r"delays \(--delays\): 5 ms is 5 steps of h = 0.001 s; .* at most 3 "
+                             r"steps"):
         EnvironmentRange(delays=(0, 5)).check_steps(1e-3)
     assert EnvironmentRange(delays=(0, 3)).check_steps(1e-3) == (0.0, 3.0)
-    assert EnvironmentRange(delays=(0, 1)).check_steps(0.5e-3) == (0.0, 2.0)  # 1 ms is 2 steps at 2 kHz
+    # 1 ms is 2 steps at 2 kHz
+    assert EnvironmentRange(delays=(0, 1)).check_steps(0.5e-3) == (0.0, 2.0)
 
 
 @pytest.mark.parametrize("text, flag, msg", [("1e5:1e3", "--walls", "LO must not exceed HI"),
-                                             ("a:b", "--walls", "--walls must be LO:HI"), ("1:2:3", "--delays", "LO:HI")])
+                                             ("a:b", "--walls", "--walls must be LO:HI"),
+                                             ("1:2:3", "--delays", "LO:HI")])
 def test_parse_range_names_the_flag(text, flag, msg):
     with pytest.raises(ValueError, match=msg) as e:
         parse_range(text, flag)
     assert flag in str(e.value)
-    assert parse_range("1e3:1e5", "--walls") == (1e3, 1e5) and parse_range("2", "--delays") == (2.0, 2.0)
+    assert parse_range("1e3:1e5", "--walls") == (1e3, 1e5) and parse_range("2",
+            "--delays") == (2.0, 2.0)
 
 
 @pytest.mark.parametrize("bad", [0.0, 1.0, -0.1, math.nan, "0.1", True])
 def test_a_margin_outside_the_open_interval_is_refused(bad):
-    with pytest.raises(ValueError, match=r"--margin must be a stability margin 1 - rho in \(0, 1\)"):
+    with pytest.raises(ValueError,
+                       match=r"--margin must be a stability margin 1 - rho in \(0, 1\)"):
         check_margin(bad, "--margin")
 
 
 def test_the_environment_table_of_a_scenario_file():
     ref = {"kind": "line", "start": [0.425, 0.1299], "end": [0.225, 0.1299], "period": 4.0}
-    sc = scenario_from_dict({"reference": ref, "environment": {"walls": [2e3, 5e4], "delays": [0, 2]}})
+    sc = scenario_from_dict({"reference": ref, "environment": {"walls": [2e3, 5e4],
+            "delays": [0, 2]}})
     assert sc.env == EnvironmentRange(walls=(2e3, 5e4), delays=(0.0, 2.0))
     assert EnvironmentRange.from_dict(sc.env.as_dict()) == sc.env  # gains.json's record reads back
     with pytest.raises(ValueError, match=r"x.toml: \[environment\]: unknown key 'wals'"):
         scenario_from_dict({"reference": ref, "environment": {"wals": [1, 2]}}, where="x.toml: ")
-    with pytest.raises(ValueError, match=r"x.toml: \[environment\]: delays \(--delays\): 4 ms is 4 steps"):
+    with pytest.raises(ValueError,
+                       match=r"x.toml: \[environment\]: delays \(--delays\): 4 ms is 4 steps"):
         scenario_from_dict({"reference": ref, "environment": {"delays": [0, 4]}}, where="x.toml: ")
 
 
 def test_draws_are_seeded_and_inside_the_range():
     env, arm = EnvironmentRange(), hic_sym.ArmParams.paper()
     a, b = env.draws(50, 7, arm, 1e-3, 10), env.draws(50, 7, arm, 1e-3, 10)
-    assert all(x["K_e"] == y["K_e"] and np.array_equal(x["F_noise"], y["F_noise"]) for x, y in zip(a, b))
+    assert all(x["K_e"] == y["K_e"] and np.array_equal(x["F_noise"], y["F_noise"]) for x,
+               y in zip(a, b))
     K = np.array([d["K_e"] for d in a])
-    assert K.min() >= 1e3 and K.max() <= 1e5 and K.min() < 3e3 and K.max() > 3e4  # log-uniform spreads over decades
+    # log-uniform spreads over decades
+    assert K.min() >= 1e3 and K.max() <= 1e5 and K.min() < 3e3 and K.max() > 3e4
     for d in a:
         assert 0 <= d["F_delay"] <= 3
         ratio = np.array(d["plant"].masses) / np.array(arm.masses)
@@ -107,7 +118,8 @@ def _args(run, K_e=1e4, delay=0.0, t=0.0, scale=1.0, gains=None):
     a.update({k: np.atleast_1d(np.asarray(v, dtype=float)) for k, v in (gains or {}).items()})
     op = lin.reference_at(run.args["ref"], t)
     plant = EnvironmentRange().plant(run.ctrl, scale)
-    return {**{k: a[k] for k in lin.STEP_INPUTS if k in a}, "wall": np.array([a["wall"][0], K_e, 0.0]),
+    return {**{k: a[k] for k in lin.STEP_INPUTS if k in a},
+            "wall": np.array([a["wall"][0], K_e, 0.0]),
             "x_d": np.array(op.x_d), "F_d": np.array(op.F_d), "F_delay": float(delay),
             "inertial": inertial_vector(plant)}
 
@@ -119,8 +131,10 @@ def test_the_rest_point_holds_its_conditions(paper_step):
         eq = lin.contact_equilibrium(step, run.ctrl, args, run.sc.q0)
         assert eq.residual < 1e-12  # a fixed point of the map: Newton's residual at rounding
         assert eq.x[0] == pytest.approx(args["x_d"][0], abs=1e-12)  # the position axis at x_d
-        assert eq.F_e[1] == pytest.approx(args["F_d"][1], abs=1e-9)  # the wall presses F_d (N, to rounding)
-        assert eq.x[1] == pytest.approx(run.args["wall"][0] + args["F_d"][1] / K_e, abs=1e-12)  # the depth F_d / K_e
+        # the wall presses F_d (N, to rounding)
+        assert eq.F_e[1] == pytest.approx(args["F_d"][1], abs=1e-9)
+        # the depth F_d / K_e
+        assert eq.x[1] == pytest.approx(run.args["wall"][0] + args["F_d"][1] / K_e, abs=1e-12)
 
 
 def test_no_rest_point_on_a_force_axis_without_a_wall(paper_step):
@@ -131,13 +145,15 @@ def test_no_rest_point_on_a_force_axis_without_a_wall(paper_step):
 
 def test_the_map_is_the_device_loop(paper_step):
     """50 steps of the map from the device loop's own start (the sensor's line and the filter at the
-    first reading, no torque yet) against ``simulate(sampling="tick", python_loop=True)``, the Python
-    loop over the compiled tick, with the reference frozen: the same operations in another graph."""
+    first reading, no torque yet) against ``simulate(sampling="tick", python_loop=True)``, the
+    Python loop over the compiled tick, with the reference
+    frozen: the same operations in another graph."""
     run, step = paper_step
     args = _args(run, 1e4)
     eq = lin.contact_equilibrium(step, run.ctrl, args, run.sc.q0)
     q0 = tuple(eq.z[:3] + np.array([0.002, -0.001, 0.003]))
-    # (the governor opened: the map's tick runs on, its reference at x_d, where the loop's first tick
+    # (the governor opened: the map's tick runs on, its reference at x_d, where the loop's first
+    # tick
     # would start the reference from the hand, 1 mm off here)
     r = hic_sym.simulate("hic", sampling="tick", python_loop=True, T=0.05, q0=q0, v_ref_max=1e9,
                          ref=Reference(c=tuple(args["x_d"]), c_F=tuple(args["F_d"]), w=0.0))
@@ -146,7 +162,8 @@ def test_the_map_is_the_device_loop(paper_step):
     rest = [args[k] for k in lin.STEP_INPUTS[1:]]
     for _ in range(50):
         z = np.asarray(step(z, *rest)[0]).ravel()
-    # the same tick and RK4 step, evaluated by CasADi's VM here and by the compiled C there: rounding
+    # the same tick and RK4 step, evaluated by CasADi's VM here and by the compiled C there:
+    # rounding
     assert np.max(np.abs(z[:3] - r.q[50])) < 1e-12 and np.max(np.abs(z[3:6] - r.dq[50])) < 1e-9
 
 
@@ -160,19 +177,25 @@ def test_the_jacobian_is_the_derivative_of_the_map(paper_step):
     for _ in range(3):
         v = rng.normal(size=len(eq.z)) * np.r_[np.full(6, 1e-3), np.full(8, 1.0), np.full(3, 0.1)]
         d = 1e-3  # v is already small (1e-3 rad, 1 N, 0.1 N m): a step of 1e-6 rad in q
-        fd = (np.asarray(step(eq.z + d * v, *rest)[0]) - np.asarray(step(eq.z - d * v, *rest)[0])).ravel() / (2 * d)
-        # central differences: truncation ~d^2 times the third derivative (1e-9 of |fd| measured here) and
-        # rounding ~1e-16 |z| / d (the wall's 3e4 N/m amplifies it in the rates): 1e-7 of the largest entry
+        fd = (np.asarray(step(eq.z + d * v, *rest)[0]) - np.asarray(
+            step(eq.z - d * v, *rest)[0])).ravel() / (2 * d)
+        # central differences: truncation ~d^2 times the third derivative (1e-9 of |fd| measured
+        # here) and
+        # rounding ~1e-16 |z| / d (the wall's 3e4 N/m amplifies it in the rates): 1e-7 of the
+        # largest entry
         assert np.allclose(A @ v, fd, rtol=0, atol=1e-7 * np.max(np.abs(fd)))
-    assert lin.radius_of(step, eq.z, *rest)[0] == pytest.approx(np.max(np.abs(np.linalg.eigvals(A))), rel=1e-12)
+    assert lin.radius_of(step, eq.z, *rest)[0] == pytest.approx(
+        np.max(np.abs(np.linalg.eigvals(A))), rel=1e-12)
 
 
 def test_the_margins_gradient_matches_central_differences():
     run = prepare("hic", True, {"sampling": "tick", "W_v": (0.1,) * 3}, uncertain_plant=True)
-    cons = MarginConstraints(run, EnvironmentRange(walls=(1e3, 1e5), delays=(0, 3), mass_spread=0.0), 1e-3, n_path=1)
+    cons = MarginConstraints(run, EnvironmentRange(walls=(1e3, 1e5), delays=(0, 3),
+                                                   mass_spread=0.0), 1e-3, n_path=1)
     th = theta_of(run.args)
     rho, jac = cons.jacobian(th)
-    assert np.allclose(rho, cons.radii(th), rtol=0, atol=1e-14)  # the two paths to the same eigenvalues
+    # the two paths to the same eigenvalues
+    assert np.allclose(rho, cons.radii(th), rtol=0, atol=1e-14)
     names = ["W_v"] * 3 + ["B_d"] * 2 + ["K_d"] * 2 + ["M_d"] * 2
     from hic_sym.control.law import GAIN_NAMES, gain_sizes
     sizes = gain_sizes(3)
@@ -186,12 +209,16 @@ def test_the_margins_gradient_matches_central_differences():
         tp[j] += d
         tm[j] -= d
         fd = (cons.radii(tp) - cons.radii(tm)) / (2 * d)
-        # the first-order eigenvalue sensitivity against central differences of the moduli: truncation
-        # (d/g)^2 times the modulus' curvature, measured at ~2e-5 of the largest entry here; rounding of the
+        # the first-order eigenvalue sensitivity against central differences of the moduli:
+        # truncation
+        # (d/g)^2 times the modulus' curvature, measured at ~2e-5 of the largest entry here;
+        # rounding of the
         # eigenvalues (~1e-14 for these 17 x 17 Jacobians) over 2 d (~1e-4): 1e-9 absolute
-        assert np.allclose(jac[:, j], fd, rtol=0, atol=1e-4 * np.abs(fd).max() + 1e-9), (name, fd, jac[:, j])
+        assert np.allclose(jac[:, j], fd, rtol=0, atol=1e-4 * np.abs(fd).max() + 1e-9), (name, fd,
+                jac[:, j])
         moved.append(th[j] * np.abs(fd).max())
-    assert max(moved) > 1e-3  # the radius moves with the gains (per unit of their log): the check is not of zeros
+    # the radius moves with the gains (per unit of their log): the check is not of zeros
+    assert max(moved) > 1e-3
 
 
 @pytest.fixture(scope="module")
@@ -203,7 +230,8 @@ def test_stage_tuned_gains_are_not_stable_over_the_range(stage_map):
     m = stage_map
     assert not m.holds and len(m.points) == 60
     worst = m.worst
-    assert worst.rho > 1.1 and worst.K_e == 1e5  # the stiff wall: the contact mode at ~1.2-1.27 per tick
+    # the stiff wall: the contact mode at ~1.2-1.27 per tick
+    assert worst.rho > 1.1 and worst.K_e == 1e5
     assert "NOT stable" in m.verdict() and "K_e 100000 N/m" in m.verdict()
     # the nominal wall without delay (issue 35: 'diverge even with stage' from 1 ms on 1e4 N/m)
     nominal = next(p for p in m.points if p.K_e == 1e4 and p.delay_ms == 0 and p.mass_scale == 1.0)
@@ -212,12 +240,14 @@ def test_stage_tuned_gains_are_not_stable_over_the_range(stage_map):
 
 
 def test_the_prediction_agrees_with_simulation(stage_map):
-    """rho < 1 iff the device simulation settles, outside +-EXCLUDE_BAND of rho = 1 (the bar: >= 97 %);
-    every point is simulated (the worst rest pose inside the joint limits exists at every point)."""
+    """rho < 1 iff the device simulation settles, outside +-EXCLUDE_BAND of rho = 1 (the bar: >= 97
+    %); every point is simulated (the worst rest pose
+    inside the joint limits exists at every point)."""
     ag = stage_map.agreement()
     assert ag["not_simulated"] == 0
     assert ag["compared"] >= 25  # the stiff walls' points are far outside the band
-    assert ag["agreed"] >= 0.97 * ag["compared"], (ag, [p for p in stage_map.points if p.agrees is False])
+    assert ag["agreed"] >= 0.97 * ag["compared"], (ag, [
+        p for p in stage_map.points if p.agrees is False])
     for p in stage_map.points:
         if p.agrees is None:
             assert p.settled is None or abs(p.rho_simulated - 1) <= EXCLUDE_BAND
@@ -225,31 +255,39 @@ def test_the_prediction_agrees_with_simulation(stage_map):
 
 def test_the_csv_rows_carry_every_point(stage_map):
     rows = stage_map.rows()
-    assert len(rows) == 60 and {"K_e", "delay_ms", "mass_scale", "rho", "margin", "settled", "agrees"} <= set(rows[0])
+    assert len(rows) == 60 and {"K_e", "delay_ms", "mass_scale", "rho", "margin", "settled",
+                                "agrees"} <= set(rows[0])
     assert all(r["margin"] == pytest.approx(1 - r["rho"], abs=1e-15) for r in rows)
     summary = stage_map.summary()
     assert json.loads(json.dumps(summary, default=float))["holds"] is False
 
 
 def test_a_sweep_spec_takes_the_range():
-    """A sweep's ``[environment]`` table is the same range, drawn: the bounds the range declares, the
-    delay in steps of the spec's h; an input the range draws may not be set elsewhere in the spec."""
+    """A sweep's ``[environment]`` table is the same range, drawn: the bounds the range declares,
+    the delay in steps of the spec's h; an input the range
+    draws may not be set elsewhere in the spec."""
     from hic_sym.studies.spec import SpecError, load_spec
 
     spec = load_spec('scenario = "hic"\nruns = 8\n[fixed]\nh = 5e-4\nsampling = "tick"\n'
-                     '[environment]\nwalls = [2e3, 5e4]\ndelays = [0, 1]\nmass_spread = 0.2\nnoise = 0.5\n')
+                     '[environment]\nwalls = [2e3, 5e4]\ndelays = [0, 1]\nmass_spread = 0.2\nnoise '
+                     '= 0.5\n')
     got = {v.name: (v.dist, v.low, v.high) for v in spec.vary}
-    assert got == {"K_e": ("loguniform", 2e3, 5e4), "B_e": ("uniform", 0.0, 0.0), "F_delay": ("uniform", 0.0, 2.0),
-                   "mass_scale": ("uniform", 0.8, 1.2), "noise_sigma": ("uniform", 0.0, 0.5)}  # 1 ms at 2 kHz: 2 steps
+    assert got == {"K_e": ("loguniform", 2e3, 5e4), "B_e": ("uniform", 0.0, 0.0),
+                   "F_delay": ("uniform", 0.0, 2.0),
+                   # 1 ms at 2 kHz: 2 steps
+                   "mass_scale": ("uniform", 0.8, 1.2), "noise_sigma": ("uniform", 0.0, 0.5)}
     with pytest.raises(SpecError, match=r"\[environment\] draws K_e, which is also in \[vary\]"):
-        load_spec('scenario = "hic"\n[vary.K_e]\ndist = "uniform"\nlow = 1\nhigh = 2\n[environment]\nnoise = 0.1\n')
+        load_spec(
+            'scenario = "hic"\n[vary.K_e]\ndist = "uniform"\nlow = 1\nhigh = '
+            '2\n[environment]\nnoise = 0.1\n')
     with pytest.raises(SpecError, match=r"\[environment\]: unknown key 'delay'"):
         load_spec('scenario = "hic"\n[environment]\ndelay = [0, 1]\n')
 
 
 def test_a_finer_step_keeps_the_default_range_within_the_sensor_line():
-    """A scenario file at h = 0.5 ms without an [environment] table loads: the default's delays end at
-    the line's 3 steps (1.5 ms); one that asks for 3 ms at that h is refused, naming the table."""
+    """A scenario file at h = 0.5 ms without an [environment] table loads: the default's delays end
+    at the line's 3 steps (1.5 ms); one that asks for 3
+    ms at that h is refused, naming the table."""
     ref = {"kind": "line", "start": [0.425, 0.1299], "end": [0.225, 0.1299], "period": 4.0}
     assert scenario_from_dict({"reference": ref, "h": 5e-4}).env.delays == (0.0, 1.5)
     with pytest.raises(ValueError, match=r"\[environment\]: delays \(--delays\): 3 ms is 6 steps"):
@@ -257,21 +295,23 @@ def test_a_finer_step_keeps_the_default_range_within_the_sensor_line():
 
 
 def test_free_space_rest_points_say_the_walls_are_never_touched():
-    """The IC study (position on both axes, free space): its rest points do not touch a wall, which the
-    map says; every wall then gives the same rho (the walls are not in the loop)."""
-    m = stability_map("ic", True, env=EnvironmentRange(delays=(0, 0), mass_spread=0.0), n_walls=3, W_v=(0.1,) * 3)
+    """The IC study (position on both axes, free space): its rest points do not touch a wall, which
+    the map says; every wall then gives the same rho (the walls are not in the loop)."""
+    m = stability_map("ic", True, env=EnvironmentRange(delays=(0, 0), mass_spread=0.0), n_walls=3,
+                      W_v=(0.1,) * 3)
     assert any("never touched" in note for note in m.notes)
     assert len({round(p.rho, 12) for p in m.points}) == 1
 
 
-LIGHT_ARM = ["--urdf", str(DATA / "double_pendulum.urdf"), "--tip-offset", "0,0,0.2", "--joint-limit", "joint1=-3:3",
+LIGHT_ARM = ["--urdf", str(DATA / "double_pendulum.urdf"), "--tip-offset", "0,0,0.2",
+             "--joint-limit", "joint1=-3:3",
              "--joint-limit", "joint2=-3:3"]
 
 
 def test_a_light_two_link_arm_from_a_urdf():
     """The double pendulum (0.27 and 0.33 kg links, gravity in its plane) pressing 10 N: with the
-    package's default M_d = 5 kg a 30 % lighter plant's gravity error, through M_d, lifts the hand off
-    the wall (no rest point: rho inf, said); with M_d = 0.5 kg every point has a rest point, and
+    package's default M_d = 5 kg a 30 % lighter plant's gravity error, through M_d, lifts the hand
+    off the wall (no rest point: rho inf, said); with M_d = 0.5 kg every point has a rest point, and
     prediction and simulation agree wherever they are compared."""
     import argparse
 
@@ -285,11 +325,14 @@ def test_a_light_two_link_arm_from_a_urdf():
     heavy = stability_map(sc, False, ctrl=arm, W_v=(0.1, 0.1))
     assert not heavy.holds and heavy.worst.rho == math.inf and heavy.worst.mass_scale == 0.7
     assert "no rest point of the device loop on the wall" in heavy.why()
-    # the gains a range tuning of this arm found from M_d = 0.5 kg (hic-sym tune ... --gain M_d=0.5, 20
+    # the gains a range tuning of this arm found from M_d = 0.5 kg (hic-sym tune ... --gain M_d=0.5,
+    # 20
     # iterations): inputs here, rounded
-    light = stability_map(sc, False, ctrl=arm, W_v=(0.0661, 0.0424), M_d=(0.420, 0.113), B_d=(191.5, 195.3),
+    light = stability_map(sc, False, ctrl=arm, W_v=(0.0661, 0.0424), M_d=(0.420, 0.113),
+                          B_d=(191.5, 195.3),
                           K_d=(3671.0, 3000.0))
-    assert light.holds and all(math.isfinite(p.rho) for p in light.points) and len(light.points) == 60
+    assert light.holds and all(
+        math.isfinite(p.rho) for p in light.points) and len(light.points) == 60
     ag = light.agreement()
     assert ag["disagreed"] == 0 and ag["compared"] >= 10 and ag["not_simulated"] == 0
     # and a stiffer x target on it: unstable somewhere, said, and still no disagreement

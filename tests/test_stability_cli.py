@@ -1,7 +1,8 @@
-"""``hic-sym stability``, the range tuning of the README and the export's check, as a user runs them:
-the README's tuning command word for word (a range tuning, about 2 minutes), its gains certified and
-checked on held-out device runs; the stage-tuned gains refused by ``stability`` (exit 1) and by
-``export`` (exit 1, naming the worst point) unless ``--allow-unstable``; every bad flag one line."""
+"""``hic-sym stability``, the range tuning of the README and the export's check, as a user runs
+them: the README's tuning command word for word (a range tuning, about 2 minutes), its gains
+certified and checked on held-out device runs; the stage-tuned gains refused by ``stability`` (exit
+1) and by ``export`` (exit 1, naming the worst point) unless
+``--allow-unstable``; every bad flag one line."""
 
 import csv
 import json
@@ -30,28 +31,37 @@ def test_the_readme_range_tuning_holds_its_range(range_tuned):
     code, out = range_tuned
     assert code == 0
     data = json.loads((out / "gains.json").read_text())
-    assert data["environment"] == {"walls": [1e3, 1e5], "wall_damping": [0.0, 0.0], "delays": [0.0, 3.0],
+    assert data["environment"] == {"walls": [1e3, 1e5], "wall_damping": [0.0, 0.0],
+                                   "delays": [0.0, 3.0],
                                    "mass_spread": 0.3, "noise": 1.0}
     assert data["margin"] == 1e-3
     cert = data["certificate"]
     assert cert["holds"] and cert["points"] == 60 and cert["worst_rho"] < 1 - 1e-3
     assert cert["agreement"]["disagreed"] == 0
     held = data["robust"]["held_out"]
-    assert held["plants"] == 1000 and held["diverged"] == 0  # held-out device runs over the range, another seed
-    # nominal on the tick: issue 35's 0.1 mm holds (0.092 measured); its 0.03 N does not (0.047 N measured,
-    # notebook 10: the force axes that meet it latch over the range): the bound below is the measured
+    # held-out device runs over the range, another seed
+    assert held["plants"] == 1000 and held["diverged"] == 0
+    # nominal on the tick: issue 35's 0.1 mm holds (0.092 measured); its 0.03 N does not (0.047 N
+    # measured,
+    # notebook 10: the force axes that meet it latch over the range): the bound below is the
+    # measured
     # value's, so a worse tuning fails
     assert data["metrics_after"]["tracking_mm"] < 0.1 and data["metrics_after"]["force_err_N"] < 0.05
-    # the gains notebook 10 and the docs report (examples/hic_range_tuned_gains.json) are this command's: the
-    # search is seeded and deterministic; 1e-6 leaves room for another libm's last bits over 100 iterations
-    committed = json.loads((Path(__file__).parents[1] / "examples" / "hic_range_tuned_gains.json").read_text())
+    # the gains notebook 10 and the docs report (examples/hic_range_tuned_gains.json) are this
+    # command's: the
+    # search is seeded and deterministic; 1e-6 leaves room for another libm's last bits over 100
+    # iterations
+    committed = json.loads((Path(__file__).parents[1] / "examples"
+                            / "hic_range_tuned_gains.json").read_text())
     for k, v in committed["overrides"].items():
         assert data["overrides"][k] == pytest.approx(v, rel=1e-6), k
 
 
-def test_stability_passes_the_range_tuned_gains_and_refuses_the_stage_tuned(range_tuned, tmp_path, capsys):
+def test_stability_passes_the_range_tuned_gains_and_refuses_the_stage_tuned(range_tuned, tmp_path,
+        capsys):
     _, out = range_tuned
-    assert main(["stability", "--gains", str(out / "gains.json"), "--out", str(tmp_path / "ok")]) == 0
+    assert main(["stability", "--gains", str(out / "gains.json"), "--out",
+                 str(tmp_path / "ok")]) == 0
     printed = capsys.readouterr().out
     assert "stable over walls 1000..100000 N/m" in printed and "the gains file's range" in printed
     assert main(["stability", "--gains", str(STAGE), "--out", str(tmp_path / "bad")]) == 1
@@ -60,7 +70,8 @@ def test_stability_passes_the_range_tuned_gains_and_refuses_the_stage_tuned(rang
     rows = list(csv.DictReader((tmp_path / "bad" / "stability.csv").open()))
     assert len(rows) == 60 and {r["settled"] for r in rows} <= {"0", "1", ""}
     agree = [r["agrees"] for r in rows if r["agrees"] != ""]
-    assert agree.count("1") >= 0.97 * len(agree)  # the bar: prediction and simulation agree on >= 97 %
+    # the bar: prediction and simulation agree on >= 97 %
+    assert agree.count("1") >= 0.97 * len(agree)
     assert (tmp_path / "bad" / "stability.png").stat().st_size > 20_000
 
 
@@ -70,13 +81,16 @@ def test_export_refuses_gains_that_are_not_stable_over_their_range(tmp_path, cap
     assert "records no environment range: checked against the hic scenario's default range" in err
     assert "refusing to export" in err and "worst rho" in err and "K_e 100000 N/m" in err
     assert not (tmp_path / "c").exists()  # nothing written
-    assert main(["export", "c", "--gains", str(STAGE), "--allow-unstable", "--out", str(tmp_path / "c")]) == 0
-    assert "exported although" in capsys.readouterr().err and (tmp_path / "c" / "hic_tick.c").is_file()
+    assert main(["export", "c", "--gains", str(STAGE), "--allow-unstable", "--out",
+                 str(tmp_path / "c")]) == 0
+    assert "exported although" in capsys.readouterr().err and (
+        tmp_path / "c" / "hic_tick.c").is_file()
 
 
 def test_export_accepts_the_range_tuned_gains(range_tuned, tmp_path, capsys):
     _, out = range_tuned
-    assert main(["export", "c", "--gains", str(out / "gains.json"), "--out", str(tmp_path / "c")]) == 0
+    assert main(["export", "c", "--gains", str(out / "gains.json"), "--out",
+                 str(tmp_path / "c")]) == 0
     assert "checked: stable over walls 1000..100000 N/m" in capsys.readouterr().out
     assert load_overrides(out / "gains.json")["K_d"]  # the tuned gains, read back
 

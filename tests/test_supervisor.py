@@ -4,7 +4,8 @@
 - SR-2: an invalid entry of the per-joint limit tau_max is replaced by the most restrictive value
   (the smallest valid entry or the build's default, whichever is smaller), never the build's default
   for every joint (tau_max = (0.5, NaN, 0.5) with dq1 = 10 gave tau1 = -10 N m, 20 times its limit).
-- SR-8: bit 64 only where the rate limit changed the torque (dtau_max = 1e-30 set it with no change).
+- SR-8: bit 64 only where the rate limit changed the
+  torque (dtau_max = 1e-30 set it with no change).
 - SR-6: a counter toggling between two values (a stuck double buffer: 7, 8, 7, 8) is stale.
 """
 
@@ -68,7 +69,8 @@ def test_sr2_the_controller_takes_the_most_restrictive_value_too():
     ctrl = hic_sym.controller("compiled")
     out = ctrl.call({**STATE, "tau_max": [0.5, math.nan, 0.5], "dq": [10.0, -10.0, 10.0]})
     tau = np.asarray(out["tau"], dtype=float).ravel()
-    assert int(np.asarray(out["fault"]).ravel()[0]) & 1 and np.all(np.abs(tau) <= 0.5 * (1 + SLACK)), tau
+    assert int(np.asarray(out["fault"]).ravel()[0]) & 1 and np.all(
+        np.abs(tau) <= 0.5 * (1 + SLACK)), tau
 
 
 @pytest.mark.parametrize("build", list(BUILDS))
@@ -81,8 +83,10 @@ def test_sr8_bit_64_only_when_the_rate_limit_changed_the_torque(build):
     settled = call(build, first["xs_next"], F_seq=402.0, dtau_max=tiny)
     np.testing.assert_array_equal(settled["tau"], first["tau"])  # nothing to limit
     assert int(settled["fault"][0]) & 64 == 0, int(settled["fault"][0])
-    step = call(build, first["xs_next"], F_seq=402.0, dtau_max=tiny, x_d=[0.40, 0.13])  # a 2-cm step in x_d
-    assert int(step["fault"][0]) & 64 == 64 and np.array_equal(step["tau"], first["tau"])  # held: limited
+    # a 2-cm step in x_d
+    step = call(build, first["xs_next"], F_seq=402.0, dtau_max=tiny, x_d=[0.40, 0.13])
+    # held: limited
+    assert int(step["fault"][0]) & 64 == 64 and np.array_equal(step["tau"], first["tau"])
 
 
 def test_defaults_are_the_builds():
@@ -101,7 +105,8 @@ def test_sr6_a_toggling_or_backward_counter_is_stale(build, pattern):
         xs = out["xs_next"]
         faults.append(int(out["fault"][0]))
     first = next(k for k, f in enumerate(faults) if f & 32)
-    assert faults[first] & 1 and first <= 12, faults  # k_stale = 10 ticks after the last advance (21 or 22)
+    # k_stale = 10 ticks after the last advance (21 or 22)
+    assert faults[first] & 1 and first <= 12, faults
 
 
 @pytest.mark.parametrize("build", list(BUILDS))
@@ -121,7 +126,8 @@ def test_sr6_a_live_counter_that_skips_forward_is_never_stale(build, stride):
 @pytest.mark.parametrize("build", list(BUILDS))
 def test_bit_4_judges_the_raw_reading_on_the_step_tick(build):
     """The fault table's bit 4 is |F_e| > F_max: a 10 -> 100 N step against F_max = 80 sets it (and
-    backs the desired force off) on the tick of the step, not after the filter's lag (the 4th tick)."""
+    backs the desired force off) on the tick of the step,
+    not after the filter's lag (the 4th tick)."""
     xs = running_state(build, 300, F_e=[0.0, -10.0])
     out = call(build, xs, F_seq=301.0, F_e=[0.0, -100.0])
     assert int(out["fault"][0]) & 4 == 4, int(out["fault"][0])
@@ -133,7 +139,8 @@ def test_bit_4_judges_the_raw_reading_on_the_step_tick(build):
 @pytest.mark.parametrize("float32", [False, True])
 def test_the_fmus_counter_is_taken_modulo_2_16_before_the_builds_rounding(float32, tmp_path):
     """A live counter past 2^24 through fmi2SetReal: the float32 FMU rounded it to float first, so
-    2^24 + 1 read as 2^24 and, with k_stale = 1, as frozen; taken modulo 2^16 in double first, it never is."""
+    2^24 + 1 read as 2^24 and, with k_stale = 1, as frozen; taken
+    modulo 2^16 in double first, it never is."""
     from test_fmu import _POSE, Slave
 
     from hic_sym.codegen.fmu import export_fmu
@@ -171,7 +178,8 @@ def test_the_governed_path_keeps_out_of_the_hole_around_the_base():
     points = np.array(points)
     rim = 2 * 0.5 - 0.8 + REACH_MARGIN * 0.8
     # (1e-9 relative: the double graph's rounding of a projection, a few ulp)
-    assert np.min(np.linalg.norm(points, axis=1)) >= rim * (1 - 1e-9), np.min(np.linalg.norm(points, axis=1))
+    assert np.min(np.linalg.norm(points, axis=1)) >= rim * (1 - 1e-9), np.min(
+        np.linalg.norm(points, axis=1))
     steps = np.linalg.norm(np.diff(points, axis=0), axis=1)
     assert steps.max() <= tick.TICK_DEFAULTS["v_ref_max"] * 1e-3 * (1 + 1e-9)
     # it went straight towards the target, then stopped on the rim, on the line to the base

@@ -1,6 +1,7 @@
 """Issue 38's hazards closed on the package's plant (the paper's arm, free space), tick by tick
 through ``hic_sym.Device``, both builds (the double library and the float32 one): the hand's speed
-limit (SR-11), the reference governor (SR-12), each against a hazard that the tick before them let through.
+limit (SR-11), the reference governor (SR-12), each against a
+hazard that the tick before them let through.
 
 The hand's true speed is J(q) dq of the plant's state (not what the sensor says); v_max and the
 joint limits are the ones the tick was given.
@@ -32,14 +33,16 @@ TICK_FNS = {"double": lambda: None,
             "float32": lambda: CFunction(codegen.library_f32(), "hic_tick", real=np.float32)}
 
 
-def closed_loop(build: str, T: float, x_d_at, F_offset_at=None, noise: float = 0.0, frozen_at: float | None = None,
+def closed_loop(build: str, T: float, x_d_at, F_offset_at=None, noise: float = 0.0,
+                frozen_at: float | None = None,
                 **gains):
     """The device loop on the paper's arm in free space for T s from the paper's start at rest:
     ``x_d_at(t, x0)`` the reference (x0 the hand's start; x_d, or (x_d, dx_d, ddx_d) with its
     feed-forward, else none), ``F_offset_at(t)`` a bias added to the
-    force reading (N), ``noise`` the force reading's white noise sigma (N, seeded), ``frozen_at`` the
-    time from which the joint sensor returns the q and dq it read then (valid, constant). Returns the time,
-    the plant's states, the true hand speeds, the hand's positions and the fault words."""
+    force reading (N), ``noise`` the force reading's white noise sigma (N, seeded), ``frozen_at``
+    the time from which the joint sensor returns the q and dq it read then (valid, constant).
+    Returns the time, the plant's states, the true hand speeds,
+    the hand's positions and the fault words."""
     h = tick.TICK_DEFAULTS["dt"]
     s = np.array(prepare("ic", True, {}).args["s0"], dtype=float).ravel()
     n = P.n
@@ -78,15 +81,18 @@ def beyond_limits(S) -> float:
 
 @pytest.mark.parametrize("build", list(BUILDS))
 def test_an_unreachable_reference_is_projected_and_slowed(build):
-    """x_d = (2, 0) m from t = 0.2 s (the arm reaches 0.6 m): before SR-12, 40 N m, the hand at 4 m/s,
-    a joint 0.66 rad past its limit. Now the law sees a point within the reach that moves at v_ref_max:
-    the hand never faster than v_max + 10 %, no joint more than 0.05 rad past its limit (the limit
-    barrier on, K_jl = 1000, B_jl = 50, as the issue's trial), bit 256 while it acts."""
-    t, S, speed, X, fault = closed_loop(build, 2.0, lambda t, x0: x0 if t < 0.2 else np.array([2.0, 0.0]),
+    """x_d = (2, 0) m from t = 0.2 s (the arm reaches 0.6 m): before SR-12, 40 N m, the hand at 4
+    m/s, a joint 0.66 rad past its limit. Now the law sees a point within the reach that moves at
+    v_ref_max: the hand never faster than v_max + 10 %, no joint more than 0.05 rad past its limit
+    (the limit barrier on, K_jl = 1000, B_jl = 50, as the issue's trial), bit 256 while it acts."""
+    t, S, speed, X, fault = closed_loop(build, 2.0, lambda t,
+                                        x0: x0 if t < 0.2 else np.array([2.0, 0.0]),
                                         K_jl=1000.0, B_jl=50.0)
     assert speed.max() <= 1.1 * V_MAX, speed.max()
     assert beyond_limits(S) <= LIMIT_SLACK, beyond_limits(S)
-    assert np.all(fault[t >= 0.2] & tick.FAULT_REFERENCE_GOVERNED), "the governor acts while x_d is out of reach"
+    assert np.all(
+        fault[t >= 0.2]
+        & tick.FAULT_REFERENCE_GOVERNED), "the governor acts while x_d is out of reach"
     reach = sum(P.lengths)
     # the hand went out towards it, to within the governor's margin of the reach (the stretched arm)
     assert np.linalg.norm(X[-1]) >= 0.9 * reach and X[-1][0] > 0.5, X[-1]
@@ -95,9 +101,10 @@ def test_an_unreachable_reference_is_projected_and_slowed(build):
 @pytest.mark.parametrize("build", list(BUILDS))
 def test_a_reference_step_is_slowed_to_v_ref_max(build):
     """A 0.1 m step of x_d at t = 0.2 s (reachable), the paper's gains: raw (the governor's speed
-    opened to 1e6 m/s) the hand passes v_max and the tick latches (SR-11); governed, the law's reference
-    moves at v_ref_max, the hand never passes v_max (measured 0.37 m/s), nothing latches, and the hand
-    ends within 5 mm of the target (measured 1.7 mm: the paper's W_v leaves a small error)."""
+    opened to 1e6 m/s) the hand passes v_max and the tick latches (SR-11); governed, the law's
+    reference moves at v_ref_max, the hand never passes v_max (measured 0.37 m/s), nothing latches,
+    and the hand ends within 5 mm of the target (measured 1.7
+    mm: the paper's W_v leaves a small error)."""
     step = np.array([0.0, -0.1])
 
     def ref(t, x0):
@@ -116,12 +123,14 @@ def test_a_reference_step_is_slowed_to_v_ref_max(build):
 
 @pytest.mark.parametrize("build", list(BUILDS))
 def test_a_force_offset_in_free_space_cannot_run_the_hand_away(build):
-    """S = (1, 0), F_d = 0, no contact, a 20 N bias on the force axis from t = 0.3 s: before SR-11 the
-    hand reached 1.89 m/s in 113 ms. Now it latches when the hand passes v_max (bit 128, 31 ms after
-    the onset) and the safe torque brakes it: never faster than v_max + 10 %. The issue's other bar,
-    the hand within 5 cm of where it was, holds with D_safe = 5 N m s/rad (measured 3.2 cm), not at the
-    default 1 (the braking arm coasts 13 cm; docs/safety.md, what is not covered)."""
-    t, S, speed, X, fault = closed_loop(build, 2.0, lambda t, x0: x0, F_offset_at=lambda t: np.array(
+    """S = (1, 0), F_d = 0, no contact, a 20 N bias on the force axis from t = 0.3 s: before SR-11
+    the hand reached 1.89 m/s in 113 ms. Now it latches when the hand passes v_max (bit 128, 31 ms
+    after the onset) and the safe torque brakes it: never faster than v_max + 10 %. The issue's
+    other bar, the hand within 5 cm of where it was, holds with D_safe = 5 N m s/rad (measured 3.2
+    cm), not at the default 1 (the braking arm coasts 13
+    cm; docs/safety.md, what is not covered)."""
+    t, S, speed, X, fault = closed_loop(build, 2.0, lambda t, x0: x0,
+                                        F_offset_at=lambda t: np.array(
         [0.0, 20.0 if t >= 0.3 else 0.0]), S=[1.0, 0.0], F_d=[0.0, 0.0], D_safe=5.0)
     assert speed.max() <= 1.1 * V_MAX, speed.max()
     latched = np.flatnonzero(fault & 1)
@@ -145,11 +154,13 @@ def test_force_noise_of_3_n_in_free_space_never_latches(build):
 
 @pytest.mark.parametrize("build", list(BUILDS))
 def test_a_frozen_joint_sensor_latches_within_50_ms(build):
-    """q and dq frozen (valid, in range, constant) from t = 0.35 s during a 0.1 m reach: before SR-13
-    the torque was held for 1.95 s and the hand ran to 2.4 m/s. Now the plausibility sum (q's steps
-    against dq's) latches it within 50 ms (bit 512, measured 15 ms, the hand at 0.24 m/s), and the safe torque damps no frozen
-    rate (the paper's arm is horizontal: no torque), so the hand coasts: never faster than v_max + 10 %."""
-    t, S, speed, X, fault = closed_loop(build, 1.5, lambda t, x0: x0 if t < 0.2 else x0 + np.array([0.0, -0.1]),
+    """q and dq frozen (valid, in range, constant) from t = 0.35 s during a 0.1 m reach: before
+    SR-13 the torque was held for 1.95 s and the hand ran to 2.4 m/s. Now the plausibility sum (q's
+    steps against dq's) latches it within 50 ms (bit 512, measured 15 ms, the hand at 0.24 m/s), and
+    the safe torque damps no frozen rate (the paper's arm is horizontal: no torque), so the hand
+    coasts: never faster than v_max + 10 %."""
+    t, S, speed, X, fault = closed_loop(build, 1.5, lambda t,
+                                        x0: x0 if t < 0.2 else x0 + np.array([0.0, -0.1]),
                                         frozen_at=0.35)
     first = np.flatnonzero(fault & 1)
     assert first.size and fault[first[0]] & tick.FAULT_JOINT_IMPLAUSIBLE, "the plausibility check latched it"
@@ -178,7 +189,8 @@ def test_the_governor_starts_from_the_hand_at_the_first_tick_and_after_a_latch(b
     def tick_(reset=False, **kw):
         nonlocal seq
         seq += 1
-        return dev.tick(reset=reset, **{"q": q, "dq": dq, "x_d": x_hand, "F_e": [0.0, 0.0], "F_seq": seq, **kw})
+        return dev.tick(reset=reset, **{"q": q, "dq": dq, "x_d": x_hand, "F_e": [0.0, 0.0],
+                                        "F_seq": seq, **kw})
 
     for _ in range(5):
         tick_()
@@ -189,15 +201,16 @@ def test_the_governor_starts_from_the_hand_at_the_first_tick_and_after_a_latch(b
     assert out["latched"][0] == 0 and int(out["fault"][0]) & tick.FAULT_REFERENCE_GOVERNED
     x_g = dev.state[tick.state_index(3, "x_g"):tick.state_index(3, "x_g") + 2]
     v_step = tick.TICK_DEFAULTS["v_ref_max"] * tick.TICK_DEFAULTS["dt"]
-    np.testing.assert_allclose(np.linalg.norm(x_g - x_hand), v_step, rtol=1e-5)  # one step from the hand
+    # one step from the hand
+    np.testing.assert_allclose(np.linalg.norm(x_g - x_hand), v_step, rtol=1e-5)
 
 
 @pytest.mark.parametrize("build", list(BUILDS))
 def test_a_reference_faster_than_v_ref_max_is_followed_at_v_ref_max(build):
-    """A circle (with its feed-forward) whose speed, 0.31 m/s, is above v_ref_max: the governed point
-    follows it at v_ref_max with its own velocity as the law's feed-forward, so nothing latches and the
-    hand moves at about v_ref_max (measured 0.27 m/s; 0.32 m/s raw). W_v = 0.1: a law that tracks (the
-    paper's W_v = 20 lags the circle and then overshoots v_max raw as well)."""
+    """A circle (with its feed-forward) whose speed, 0.31 m/s, is above v_ref_max: the governed
+    point follows it at v_ref_max with its own velocity as the law's feed-forward, so nothing
+    latches and the hand moves at about v_ref_max (measured 0.27 m/s; 0.32 m/s raw). W_v = 0.1: a
+    law that tracks (the paper's W_v = 20 lags the circle and then overshoots v_max raw as well)."""
     w, r = 2 * math.pi, 0.05
 
     def circle(t, x0):  # from the hand, at rest, speeding up to w r = 0.31 m/s over the first 0.5 s
@@ -205,7 +218,8 @@ def test_a_reference_faster_than_v_ref_max_is_followed_at_v_ref_max(build):
         phase = w * (t * t / 1.0 if t < 0.5 else t - 0.25)
         dphase = w * ramp
         c = x0 - np.array([r, 0.0])
-        u, du = np.array([math.cos(phase), math.sin(phase)]), np.array([-math.sin(phase), math.cos(phase)])
+        u, du = np.array([math.cos(phase), math.sin(phase)]), np.array(
+            [-math.sin(phase), math.cos(phase)])
         ddphase = w / 0.5 if t < 0.5 else 0.0
         return c + r * u, r * du * dphase, r * (ddphase * du - dphase ** 2 * u)
 
@@ -217,8 +231,8 @@ def test_a_reference_faster_than_v_ref_max_is_followed_at_v_ref_max(build):
 
 @pytest.mark.parametrize("build", list(BUILDS))
 def test_bit_256_only_where_the_governor_changed_a_valid_reference(build):
-    """SR-8: an invalid reference (x_d infinite, dx_d beyond its range) latches with bit 1 alone: the
-    governor changed no reference."""
+    """SR-8: an invalid reference (x_d infinite, dx_d beyond its range) latches with bit 1 alone:
+    the governor changed no reference."""
     from test_safety_spec import call
 
     for bad in ({"x_d": [math.inf, 0.0]}, {"dx_d": [1e10, 0.0]}, {"x_d": [math.nan, 0.0]}):

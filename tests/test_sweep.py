@@ -118,14 +118,19 @@ def test_sweep_rows_are_the_runs_of_simulate(tmp_path):
     for i in (0, 13):
         row = spec.rows()[i]
         s = row["mass_scale"]
-        plant = dataclasses.replace(P, masses=tuple(m * s for m in P.masses), inertias=tuple(v * s for v in P.inertias))
-        r = hic_sym.simulate("hic", W_v=(0.5,) * 3, K_d=(row["K_d"],) * 2, K_e=row["K_e"], plant=plant)
+        plant = dataclasses.replace(P, masses=tuple(m * s for m in P.masses),
+                                    inertias=tuple(v * s for v in P.inertias))
+        r = hic_sym.simulate("hic", W_v=(0.5,) * 3, K_d=(row["K_d"],) * 2, K_e=row["K_e"],
+                             plant=plant)
         # the metrics written out from the logged columns, not with the functions that compute them:
-        # HIC's position axis is X, its force axis Y, the force metric from t = 0.5 s; rel 1e-12: the
+        # HIC's position axis is X, its force axis Y, the force metric from t = 0.5 s; rel 1e-12:
+        # the
         # same sums in another order
         late = r.t >= 0.5
-        assert t["tracking_mm"][i] == pytest.approx(np.abs(r.x[:, 0] - r.x_d[:, 0]).max() * 1e3, rel=1e-12)
-        assert t["force_err_N"][i] == pytest.approx(np.sqrt(np.mean((r.F_e[late, 1] - r.F_d[late, 1]) ** 2)), rel=1e-12)
+        assert t["tracking_mm"][i] == pytest.approx(np.abs(r.x[:, 0] - r.x_d[:, 0]).max() * 1e3,
+                                                    rel=1e-12)
+        assert t["force_err_N"][i] == pytest.approx(np.sqrt(
+            np.mean((r.F_e[late, 1] - r.F_d[late, 1]) ** 2)), rel=1e-12)
         beyond = np.maximum(np.asarray(P.q_min) - r.q, r.q - np.asarray(P.q_max)).max()
         assert t["excursion_deg"][i] == pytest.approx(max(np.degrees(beyond), 0.0), rel=1e-12)
         assert t["peak_tau_Nm"][i] == pytest.approx(np.abs(r.tau).max(), rel=1e-12)
@@ -151,7 +156,8 @@ def test_results_of_other_code_are_not_resumed(tmp_path, monkeypatch):
     _extra("pyarrow")
     out = tmp_path / "r.parquet"
     sweep.sweep({**SPEC, "runs": 2}, out)
-    monkeypatch.setattr(sweep, "code_hash", lambda: "0" * 64)  # as if the generated code had changed
+    # as if the generated code had changed
+    monkeypatch.setattr(sweep, "code_hash", lambda: "0" * 64)
     with pytest.raises(sweep.SpecError, match="another version of hic_sym's code"):
         sweep.sweep({**SPEC, "runs": 2}, out)
 
@@ -161,7 +167,8 @@ def test_noise_and_divergence_columns(tmp_path):
     spec = {"scenario": "hic", "chunk": 4, "runs": 4, "seed": 2,
             "fixed": {"K_d": 100.0, "B_d": 10.0},
             "vary": {"K_e": {"dist": "uniform", "low": 1000.0, "high": 1000.0},
-                     "noise_sigma": {"dist": "normal", "mean": 0.5, "sd": 0.2, "low": 0.0, "high": 1.0}}}
+                     "noise_sigma": {"dist": "normal", "mean": 0.5, "sd": 0.2, "low": 0.0,
+                                     "high": 1.0}}}
     sweep.sweep(spec, tmp_path / "d.parquet")
     t = _table(tmp_path / "d.parquet")
     # the soft wall with the soft impedance sinks the hand 5 cm in (notebook 00's example)
@@ -175,17 +182,24 @@ def test_noise_and_divergence_columns(tmp_path):
     ({"vary": {"K_e": {"dist": "loguniform", "low": 0.0, "high": 2.0}}}, "low > 0"),
     ({"vary": {"K_e": {"dist": "normal", "mean": 1.0, "sd": -1.0}}}, "sd must be positive"),
     ({"chunk": 0}, "chunk must be a whole number >= 1"),
-    ({"vary": {"K_e": {"dist": "normal", "mean": 1e4, "sd": 1.0, "low": 5.0, "high": 5.0}}}, "low < high"),
+    ({"vary": {"K_e": {"dist": "normal", "mean": 1e4, "sd": 1.0, "low": 5.0, "high": 5.0}}},
+     "low < high"),
     ({"metrics": ["speed"]}, "unknown metric 'speed'"),
     ({"colour": "red"}, "unknown spec field 'colour'"),
-    ({"vary": {"K_e": {"dist": "uniform", "low": -5.0, "high": 2.0}}}, "K_e"),  # simulate refuses K_e < 0
-    ({"vary": {"K_e": {"dsit": "uniform", "low": 1.0, "high": 2.0}}}, "unknown field 'dsit'"),  # named, not "None"
-    ({"vary": {"K_e": {"dist": "uniform", "low": 1.0, "high": 2.0, "sd": 3.0}}}, "takes low and high, not sd"),
-    ({"vary": {"T": {"dist": "uniform", "low": 1.0, "high": 2.0}}}, "vary.T: T changes the generated code"),
+    # simulate refuses K_e < 0
+    ({"vary": {"K_e": {"dist": "uniform", "low": -5.0, "high": 2.0}}}, "K_e"),
+    # named, not "None"
+    ({"vary": {"K_e": {"dsit": "uniform", "low": 1.0, "high": 2.0}}}, "unknown field 'dsit'"),
+    ({"vary": {"K_e": {"dist": "uniform", "low": 1.0, "high": 2.0, "sd": 3.0}}},
+     "takes low and high, not sd"),
+    ({"vary": {"T": {"dist": "uniform", "low": 1.0, "high": 2.0}}},
+     "vary.T: T changes the generated code"),
     ({"fixed": {"logs": 1.0}}, "unknown override 'logs'"),
     ({"fixed": {"T": 2.0}, "grid": {"T": [1.0, 2.0]}}, "grid.T is also in fixed"),
-    ({"vary": {}, "grid": {"K_e": [1e3, 1e4]}}, "runs = 10 repeats the [vary] draws"),  # 10 identical runs a point
-    # a run ending by the metrics' t_settle (0.5 s) has no window to average: refused before _spec.json is written
+    # 10 identical runs a point
+    ({"vary": {}, "grid": {"K_e": [1e3, 1e4]}}, "runs = 10 repeats the [vary] draws"),
+    # a run ending by the metrics' t_settle (0.5 s) has no window to average: refused before
+    # _spec.json is written
     ({"fixed": {"T": 0.4}}, "T must be more than the metrics' t_settle = 0.5 s"),
     ({"grid": {"T": [0.3, 1.0]}}, "got T = 0.3 s"),  # a grid that crosses it: its short end
 ])
@@ -216,21 +230,25 @@ def test_bad_spec_is_refused_before_any_run(tmp_path, capsys, patch, message):
 def test_unreachable_scheduler_is_one_line(tmp_path, capsys):
     _extra("distributed")
     path = tmp_path / "s.toml"
-    path.write_text('scenario = "hic"\nruns = 2\n[vary.K_e]\ndist = "uniform"\nlow = 1e3\nhigh = 2e3\n')
-    assert main(["sweep", str(path), "--out", str(tmp_path / "o.parquet"), "--scheduler", "tcp://127.0.0.1:9",
+    path.write_text(
+        'scenario = "hic"\nruns = 2\n[vary.K_e]\ndist = "uniform"\nlow = 1e3\nhigh = 2e3\n')
+    assert main(["sweep", str(path), "--out", str(tmp_path / "o.parquet"), "--scheduler",
+                 "tcp://127.0.0.1:9",
                  "--no-progress"]) == 2
     err = capsys.readouterr().err.strip()
     assert "cannot reach the Dask scheduler at 'tcp://127.0.0.1:9'" in err and len(err.splitlines()) == 1
     assert not (tmp_path / "o.parquet").exists()
 
 
-# --- a real cluster ---------------------------------------------------------------------------------
+# --- a real cluster
+# ---------------------------------------------------------------------------------
 
 @pytest.fixture(scope="module")
 def cluster():
     distributed = _extra("distributed")
     _extra("pyarrow")
-    c = distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=":0")
+    c = distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
+                                 dashboard_address=":0")
     client = distributed.Client(c)
     yield c, client
     client.close()
@@ -242,7 +260,8 @@ def test_cluster_sweep_equals_the_serial_one_bit_for_bit(tmp_path, cluster):
     sweep.sweep(SPEC, tmp_path / "serial.parquet")
     sweep.sweep(SPEC, tmp_path / "cluster.parquet", executor=client)
     _equal_tables(_table(tmp_path / "serial.parquet"), _table(tmp_path / "cluster.parquet"))
-    out = hic_sym.simulate_batch("hic", [{"K_e": 2e3}, {"K_e": 4e4}], chunk=1, executor=client.get_executor())
+    out = hic_sym.simulate_batch("hic", [{"K_e": 2e3}, {"K_e": 4e4}], chunk=1,
+                                 executor=client.get_executor())
     np.testing.assert_array_equal(out[1].q, hic_sym.simulate("hic", K_e=4e4).q)
 
 
@@ -261,7 +280,8 @@ def test_a_worker_killed_mid_sweep_loses_and_duplicates_no_run(tmp_path, cluster
     on_disk_at_kill = len(list(out.glob("chunk-*.parquet")))
     victim = sorted(held)[0] if held else None
     assert victim is not None, "no worker held a chunk when the kill was due: the test would kill an idle one"
-    os.kill(pids[victim], signal.SIGKILL)  # the worker process dies mid-task; its nanny starts another
+    # the worker process dies mid-task; its nanny starts another
+    os.kill(pids[victim], signal.SIGKILL)
     t.join(timeout=300)
     assert not t.is_alive() and result["written"] + result["skipped"] == 30
     assert on_disk_at_kill < 30  # killed mid-sweep
@@ -272,7 +292,8 @@ def test_a_worker_killed_mid_sweep_loses_and_duplicates_no_run(tmp_path, cluster
     _equal_tables(killed, _table(tmp_path / "serial.parquet"))
 
 
-# --- sensitivity -----------------------------------------------------------------------------------
+# --- sensitivity
+# -----------------------------------------------------------------------------------
 
 def test_sobol_indices_find_the_input_that_matters_and_the_one_that_does_not(tmp_path):
     """IC, no wall: the force limit F_max never acts (no contact), so its indices are exactly 0;
@@ -293,24 +314,30 @@ def test_sobol_indices_find_the_input_that_matters_and_the_one_that_does_not(tmp
 def test_the_shipped_example_spec_loads():
     from pathlib import Path
 
-    spec = sweep.load_spec(Path(__file__).resolve().parents[1] / "examples" / "hic_monte_carlo.toml")
+    spec = sweep.load_spec(Path(__file__).resolve().parents[1] / "examples"
+                           / "hic_monte_carlo.toml")
     assert spec.n_runs == 10_000 and spec.uncertain_plant and spec.chunk == 250
 
 
 def test_a_spec_sweeps_the_contact_loss_the_sensor_delay_and_the_tank(tmp_path):
-    """A spec fixing the wall's t_loss and the tank and drawing the sensor's delay over 0..3 steps: each
-    row is simulate's run with the same overrides (rel 1e-12: the same sums in another order)."""
+    """A spec fixing the wall's t_loss and the tank and drawing the sensor's delay over 0..3 steps:
+    each row is simulate's run with the same overrides
+    (rel 1e-12: the same sums in another order)."""
     from hic_sym.studies.analysis import max_tracking_error, rms_force_error
 
     _extra("pyarrow")
     path = tmp_path / "loss.toml"
-    path.write_text('scenario = "hic"\njla = true\nchunk = 2\nseed = 3\nruns = 5\nmetrics = ["tracking_mm", "force_err_N"]\n'
-                    '[fixed]\nt_loss = 2.0\ntank = 1\nE_t0 = 0.2\n[vary.F_delay]\ndist = "uniform"\nlow = 0.0\nhigh = 3.0\n')
+    path.write_text(
+        'scenario = "hic"\njla = true\nchunk = 2\nseed = 3\nruns = 5\nmetrics = ["tracking_mm", '
+        '"force_err_N"]\n'
+                    '[fixed]\nt_loss = 2.0\ntank = 1\nE_t0 = 0.2\n[vary.F_delay]\ndist = '
+                    '"uniform"\nlow = 0.0\nhigh = 3.0\n')
     spec = sweep.load_spec(path)
     sweep.sweep(spec, tmp_path / "r.parquet")
     t = _table(tmp_path / "r.parquet")
     rows = spec.rows()
-    assert len(rows) == 5 and max(row["F_delay"] for row in rows) > 1.0  # delays beyond one step drawn
+    # delays beyond one step drawn
+    assert len(rows) == 5 and max(row["F_delay"] for row in rows) > 1.0
     for i, row in enumerate(rows):
         r = hic_sym.simulate("hic", t_loss=2.0, tank=1, E_t0=0.2, F_delay=row["F_delay"])
         assert t["tracking_mm"][i] == pytest.approx(max_tracking_error(r) * 1e3, rel=1e-12)
@@ -321,7 +348,8 @@ def test_runs_without_draws_repeat_the_sensor_noise():
     """With noise_sigma fixed and no [vary], runs = 3 is three noise realisations (each run's noise
     seeded by its index), not one run: three rows, and their force errors differ."""
     _extra("pyarrow")
-    spec = sweep.load_spec({"scenario": "hic", "chunk": 3, "seed": 5, "runs": 3, "fixed": {"noise_sigma": 2.0}})
+    spec = sweep.load_spec({"scenario": "hic", "chunk": 3, "seed": 5, "runs": 3,
+                            "fixed": {"noise_sigma": 2.0}})
     assert spec.n_runs == 3 and [r["run"] for r in spec.rows()] == [0, 1, 2]
     res = sweep.run_chunk(spec.as_dict(), 0, spec.rows()).to_pydict()
     assert len(set(res["force_err_N"])) == 3  # three different noise draws

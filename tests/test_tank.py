@@ -1,6 +1,6 @@
-"""The energy tank (control.tank, issue 22) in the closed loop: off it is bitwise the loop without it,
-its bound holds at every step, an ample tank changes nothing, and after a contact loss it stops the
-force action. Runs on the interpreted horizon (the same graphs the generated C is made from)."""
+"""The energy tank (control.tank, issue 22) in the closed loop: off it is bitwise the loop without
+it, its bound holds at every step, an ample tank changes nothing, and after a contact loss it stops
+the force action. Runs on the interpreted horizon (the same graphs the generated C is made from)."""
 
 import dataclasses
 import math
@@ -33,15 +33,17 @@ def _horizon_outputs(fn, args):
 @pytest.mark.parametrize("sampling", ["stage", "zoh"])
 @pytest.mark.parametrize("sc", PAPER_SCENARIOS, ids=lambda s: s.label)
 def test_tank_off_is_bitwise_the_loop_without_it(sc, sampling):
-    """With the tank off and no t_loss, every output of the horizon is bitwise that of the loop built
-    without the tank's link and the wall's time (``extensions=False``: the graph as it was before)."""
+    """With the tank off and no t_loss, every output of the horizon is bitwise that of the loop
+    built without the tank's link and the wall's time
+    (``extensions=False``: the graph as it was before)."""
     p = prepare(sc, sc.jla, {"sampling": sampling, "T": 1.0})
     new = build_horizon(build_closed_loop(sampling=sampling), p.N)
     old = build_horizon(build_closed_loop(sampling=sampling, extensions=False), p.N)
     a, b = _horizon_outputs(new, p.args), _horizon_outputs(old, p.args)
     assert set(a) == set(b)
     for k in a:
-        assert np.array_equal(a[k], b[k]), k  # bitwise: a product by exactly 1, a comparison with inf
+        # bitwise: a product by exactly 1, a comparison with inf
+        assert np.array_equal(a[k], b[k]), k
     assert np.all(a["tank_state"][0] == p.args["tank"][1])  # off: E_t stays at E_t0
 
 
@@ -51,7 +53,8 @@ def _energy_bound_holds(r, tank: TankParams) -> None:
     # sums of ~1e-2 J is ~1e-17 J)
     assert np.all(W_out <= tank.E_t0 + W_in + 1e-9)
     assert np.all(E_t >= tank.E_t_min - 1e-9) and np.all(E_t <= tank.E_t_max + 1e-9)
-    # the bookkeeping: E_t = E_t0 + W_in - W_out (one RK4 on all three; rounding of a few ulps of 1e-2 J)
+    # the bookkeeping: E_t = E_t0 + W_in - W_out (one RK4 on all three; rounding of a few ulps of
+    # 1e-2 J)
     np.testing.assert_allclose(E_t, tank.E_t0 + W_in - W_out, rtol=0, atol=1e-12)
     assert np.all(np.diff(W_out) >= 0) and np.all(np.diff(W_in) >= 0)
 
@@ -69,9 +72,11 @@ def test_delivered_energy_is_bounded_at_every_step(overrides):
     N = round(kw["T"] / kw.get("h", 1e-3))
     noise = np.random.default_rng(22).normal(0.0, 2.0, (N, 2))
     r = simulate("hic", backend="interpreted", on_divergence="keep", F_noise=noise, **kw)
-    tank = TankParams(**{k: v for k, v in kw.items() if k in ("tank", "E_t0", "E_t_max", "E_t_min", "tank_refill")})
+    tank = TankParams(**{k: v for k, v in kw.items() if k in ("tank", "E_t0", "E_t_max", "E_t_min",
+            "tank_refill")})
     _energy_bound_holds(r, tank)
-    assert r.tank[-1, 1] > 0.5 * (tank.E_t0 - tank.E_t_min)  # the run did draw on the tank: the test can fail
+    # the run did draw on the tank: the test can fail
+    assert r.tank[-1, 1] > 0.5 * (tank.E_t0 - tank.E_t_min)
 
 
 @pytest.mark.parametrize("sc", PAPER_SCENARIOS, ids=lambda s: s.label)
@@ -89,18 +94,21 @@ def test_ample_tank_leaves_the_paper_scenarios_within_one_percent(sc):
 @pytest.mark.parametrize("sampling", ["stage", "zoh"])
 @pytest.mark.parametrize("T", [4.0, 6.0])
 def test_contact_loss_the_tank_cuts_the_travel_to_a_fifth(T, sampling):
-    """The wall gives way at t = 2 s in the HIC study (paper's gains): with the tank (its defaults) the
-    hand's travel after the loss is at most 1/5 of the travel without it (issue 22's bar), over the
-    study's 4 s and over 6 s."""
-    without = contact_loss_figures(simulate("hic", backend="interpreted", t_loss=T_LOSS, T=T, sampling=sampling))
+    """The wall gives way at t = 2 s in the HIC study (paper's gains): with the tank (its defaults)
+    the hand's travel after the loss is at most 1/5 of the travel without it (issue 22's bar), over
+    the study's 4 s and over 6 s."""
+    without = contact_loss_figures(simulate("hic", backend="interpreted", t_loss=T_LOSS, T=T,
+                                            sampling=sampling))
     r = simulate("hic", backend="interpreted", t_loss=T_LOSS, T=T, tank=1, sampling=sampling)
     tank = contact_loss_figures(r)
     _energy_bound_holds(r, TankParams(tank=1))
     # measured (docs/passivity.md), stage: T = 4 s: 0.283 m without, 0.035 m with (peak 0.223 and
     # 0.047 m/s); T = 6 s: 0.630 m and 0.079 m (peak 0.248 and 0.077 m/s)
     assert tank["travel"] <= without["travel"] / 5
-    assert tank["peak"] < 0.5 * without["peak"]  # the speed is cut too (measured 0.21 x), not only the path
-    assert without["travel"] > 0.25  # without the tank the hand does run off (the case is a real one)
+    # the speed is cut too (measured 0.21 x), not only the path
+    assert tank["peak"] < 0.5 * without["peak"]
+    # without the tank the hand does run off (the case is a real one)
+    assert without["travel"] > 0.25
 
 
 def test_t_loss_removes_the_wall_from_then_on():
@@ -120,16 +128,20 @@ def test_smooth_scaling_is_within_bounds_and_zero_before_the_minimum():
     Es = np.linspace(0.5, 2.5, 2001)
     g = np.array([float(f(e)) for e in Es])
     assert np.all((g >= 0) & (g <= 1))
-    assert np.all(g[Es <= 1.1] == 0) and np.all(g[Es >= 1.3] == 1)  # 0 at E_off = 1.1 > E_t_min, 1 from E_on = 1.3
+    # 0 at E_off = 1.1 > E_t_min, 1 from E_on = 1.3
+    assert np.all(g[Es <= 1.1] == 0) and np.all(g[Es >= 1.3] == 1)
     assert np.all(np.diff(g) >= 0)
     assert float(smooth_step(1.0)) == 1.0 and float(smooth_step(0.0)) == 0.0
-    off = ca.Function("g", [E], [tank_scaling_expr(E, ca.DM([0, 0, 0, 0, 0]))])  # off: 1 even where the band is 0/0
+    # off: 1 even where the band is 0/0
+    off = ca.Function("g", [E], [tank_scaling_expr(E, ca.DM([0, 0, 0, 0, 0]))])
     assert float(off(0.3)) == 1.0
 
 
 @pytest.mark.parametrize("kw, field", [
-    ({"tank": 2}, "tank"), ({"E_t0": -1.0}, "E_t0"), ({"E_t_max": 0.0}, "E_t_max"), ({"tank_refill": 1.5}, "tank_refill"),
-    ({"E_t_min": 3.0, "E_t_max": 2.0}, "E_t_min"), ({"E_t0": 3.0, "E_t_max": 2.0}, "E_t0"), ({"E_t0": math.nan}, "E_t0"),
+    ({"tank": 2}, "tank"), ({"E_t0": -1.0}, "E_t0"), ({"E_t_max": 0.0}, "E_t_max"),
+    ({"tank_refill": 1.5}, "tank_refill"),
+    ({"E_t_min": 3.0, "E_t_max": 2.0}, "E_t_min"), ({"E_t0": 3.0, "E_t_max": 2.0}, "E_t0"),
+    ({"E_t0": math.nan}, "E_t0"),
 ])
 def test_bad_tank_parameters_name_the_field(kw, field):
     with pytest.raises(ValueError, match=field):
@@ -146,8 +158,8 @@ def test_bad_t_loss_names_the_field():
 
 
 def test_scenario_file_wall_gives_way_is_t_loss(tmp_path):
-    """A scenario file's ``[wall] gives_way_at`` is the wall's t_loss: the run is bitwise that of the
-    same file without it given t_loss as an override, and the wall's force is 0 from then on."""
+    """A scenario file's ``[wall] gives_way_at`` is the wall's t_loss: the run is bitwise that of
+    the same file without it given t_loss as an override, and the wall's force is 0 from then on."""
     from hic_sym.sim.scenario_file import load_scenario_file
 
     text = ('S = [1, 0]\nF_d = [0, -30]\n[reference]\nkind = "line"\nstart = [0.425, 0.1299]\n'
@@ -155,7 +167,8 @@ def test_scenario_file_wall_gives_way_is_t_loss(tmp_path):
     (tmp_path / "loss.toml").write_text(text + "gives_way_at = 2.0\n")
     (tmp_path / "wall.toml").write_text(text)
     sc = load_scenario_file(tmp_path / "loss.toml")
-    assert sc.wall.t_loss == T_LOSS and math.isinf(load_scenario_file(tmp_path / "wall.toml").wall.t_loss)
+    assert sc.wall.t_loss == T_LOSS and math.isinf(load_scenario_file(tmp_path
+            / "wall.toml").wall.t_loss)
     r = simulate(sc, T=2.5, tank=1)
     direct = simulate(load_scenario_file(tmp_path / "wall.toml"), T=2.5, tank=1, t_loss=T_LOSS)
     assert np.array_equal(r.x, direct.x) and np.array_equal(r.tank, direct.tank)
@@ -164,12 +177,13 @@ def test_scenario_file_wall_gives_way_is_t_loss(tmp_path):
 
 
 def test_device_tick_contact_loss_the_tank_cuts_the_travel_to_a_fifth():
-    """sampling="tick" with a wall's t_loss: no force from the first tick at t_loss on; the tick's own
-    tank cuts the travel after the loss to at most a fifth of the travel without it (issue 22's bar,
-    on the device controller; measured: 0.325 m without, 0.046 m with)."""
+    """sampling="tick" with a wall's t_loss: no force from the first tick at t_loss on; the tick's
+    own tank cuts the travel after the loss to at most a fifth of the travel without it (issue 22's
+    bar, on the device controller; measured: 0.325 m without, 0.046 m with)."""
     without = simulate("hic", sampling="tick", t_loss=T_LOSS)
     k = round(T_LOSS / 1e-3)
-    assert np.all(without.F_e[k:] == 0) and without.F_e[k - 1, 1] < 0  # in contact up to the loss, none after
+    # in contact up to the loss, none after
+    assert np.all(without.F_e[k:] == 0) and without.F_e[k - 1, 1] < 0
     on = simulate("hic", sampling="tick", t_loss=T_LOSS, tank=1)
     E = on.tank[:, 0]
     assert np.all((E >= 0.0) & (E <= 0.3)) and E.min() < 0.05  # the tank drained, within its bounds
@@ -183,7 +197,8 @@ def test_device_tick_contact_loss_the_tank_cuts_the_travel_to_a_fifth():
 def test_capped_scaling_never_delivers_more_than_the_budget(gamma, power, budget, on):
     """The per-step cap (control.tank.capped_scaling_expr), over every scaling, power (NaN and
     infinities included) and budget: the capped gamma is in [0, gamma], delivers at most the budget
-    (to one rounding of the division), and is gamma itself with the tank off or within the budget."""
+    (to one rounding of the division), and is gamma
+    itself with the tank off or within the budget."""
     import casadi as ca
 
     g = float(ca.evalf(capped_scaling_expr(ca.DM(gamma), ca.DM(power), ca.DM(budget), ca.DM(on))))
@@ -196,8 +211,8 @@ def test_capped_scaling_never_delivers_more_than_the_budget(gamma, power, budget
 
 def _random_batch(rng, n_runs: int, N: int, sampling: str) -> list[dict]:
     """Runs that try to break the tank's bound: the wall from soft to stiff, the sensor's delay over
-    its whole range (0..3 steps, fractions included), noise up to 3 N, the patient's mass +-30 %, the
-    impedance gains over three decades, the tank's size, floor and refill drawn too (seeded)."""
+    its whole range (0..3 steps, fractions included), noise up to 3 N, the patient's mass +-30 %,
+    the impedance gains over three decades, the tank's size, floor and refill drawn too (seeded)."""
     P = ArmParams.paper()
     out = []
     for _ in range(n_runs):
@@ -208,26 +223,31 @@ def _random_batch(rng, n_runs: int, N: int, sampling: str) -> list[dict]:
                     "F_noise": rng.normal(0, 1, (N, 2)) * rng.uniform(0, 3),
                     "plant": dataclasses.replace(P, masses=tuple(np.array(P.masses) * m),
                                                  inertias=tuple(np.array(P.inertias) * m)),
-                    # log-uniform per axis, from the paper's gains (M_d 5, B_d 200, K_d 3000) to beyond
+                    # log-uniform per axis, from the paper's gains (M_d 5, B_d 200, K_d 3000) to
+                    # beyond
                     # notebook 08's tuned ones (M_d 0.1, B_d 20..240, K_d up to 1e5)
-                    "M_d": tuple(10 ** rng.uniform(-1.3, 1, 2)), "B_d": tuple(10 ** rng.uniform(1, 3, 2)),
+                    "M_d": tuple(10 ** rng.uniform(-1.3, 1, 2)),
+                    "B_d": tuple(10 ** rng.uniform(1, 3, 2)),
                     "K_d": tuple(10 ** rng.uniform(2, 5, 2)),
-                    "tank": 1, "E_t_max": E_max, "E_t_min": E_min, "E_t0": rng.uniform(E_min, E_max),
-                    "tank_refill": rng.uniform(0, 1), "t_loss": rng.choice([math.inf, rng.uniform(0.5, 3.5)]),
+                    "tank": 1, "E_t_max": E_max, "E_t_min": E_min,
+                    "E_t0": rng.uniform(E_min, E_max),
+                    "tank_refill": rng.uniform(0, 1), "t_loss": rng.choice(
+            [math.inf, rng.uniform(0.5, 3.5)]),
                     "sampling": sampling})
     return out
 
 
 @pytest.mark.parametrize("sampling", ["stage", "zoh"])
 def test_energy_bound_holds_in_every_run_at_every_step_under_random_inputs(sampling):
-    """Issue 22's bar, tried to break: 200 seeded runs (``_random_batch``) of the compiled horizon, in
-    each at every step W_out <= E_t0 + W_in to 1e-9 J, and E_t never below E_t_min, diverged runs
+    """Issue 22's bar, tried to break: 200 seeded runs (``_random_batch``) of the compiled horizon,
+    in each at every step W_out <= E_t0 + W_in to 1e-9 J, and E_t never below E_t_min, diverged runs
     included up to their first non-finite step. Before the per-step cap, 54 of notebook 08's 1000
     tuned-gain runs broke it (one step drew more than the tank held)."""
     N = 4000
     batch = _random_batch(np.random.default_rng(2222 + (sampling == "zoh")), 200, N, sampling)
     with warnings.catch_warnings():
-        warnings.simplefilter("ignore", StepSizeWarning)  # the stiffest walls: kept, as notebook 05 keeps them
+        # the stiffest walls: kept, as notebook 05 keeps them
+        warnings.simplefilter("ignore", StepSizeWarning)
         rs = simulate_batch("hic", batch, uncertain_plant=True, on_divergence="keep")
     drew = 0
     for b, r in zip(batch, rs):
@@ -236,23 +256,28 @@ def test_energy_bound_holds_in_every_run_at_every_step_under_random_inputs(sampl
         E_t, W_out, W_in = r.tank[:upto].T
         # 1e-9 J: the issue's tolerance; the cap leaves one rounding of (E_t - E_t_min) / h * h
         assert np.all(W_out <= b["E_t0"] + W_in + 1e-9), b
-        assert np.all(E_t >= b["E_t_min"] - 1e-9) and np.all(E_t <= b["E_t_max"] + 1e-9), b  # the refill's cap too
+        # the refill's cap too
+        assert np.all(E_t >= b["E_t_min"] - 1e-9) and np.all(E_t <= b["E_t_max"] + 1e-9), b
         drew += E_t.min() < b["E_t_min"] + 0.35 * (b["E_t_max"] - b["E_t_min"])
     assert drew >= 20  # many runs did take their tank down into gamma's band: the test can fail
 
 
-# ---- the tank in the device tick (hic_tick) -----------------------------------------------------------
+# ---- the tank in the device tick (hic_tick)
+# -----------------------------------------------------------
 
-TICK_STATE = {"q": [1.0, -1.0, -1.0], "dq": [0.1, -0.2, 0.3], "x_d": [0.42, 0.13], "F_e": [0.0, -20.0],
+TICK_STATE = {"q": [1.0, -1.0, -1.0], "dq": [0.1, -0.2, 0.3], "x_d": [0.42, 0.13],
+              "F_e": [0.0, -20.0],
               "F_d": [0.0, -30.0], "S": [1.0, 0.0]}
 
 
 def _tick_run(fn, rows, **inputs):
-    """The tick (a casadi Function) over ``rows`` (dicts of inputs), the state carried: the outputs."""
+    """The tick (a casadi Function) over ``rows`` (dicts
+    of inputs), the state carried: the outputs."""
     xs = np.zeros(fn.size1_in("xs"))
     outs = []
     for k, row in enumerate(rows):
-        out = {key: np.asarray(v).ravel() for key, v in fn.call({**inputs, "F_seq": float(k + 1), **row, "xs": xs}).items()}
+        out = {key: np.asarray(v).ravel() for key, v in fn.call(
+            {**inputs, "F_seq": float(k + 1), **row, "xs": xs}).items()}
         xs = out["xs_next"]
         outs.append(out)
     return outs
@@ -260,9 +285,9 @@ def _tick_run(fn, rows, **inputs):
 
 def test_tick_with_the_tank_off_is_bitwise_the_tick_without_it():
     """tank = 0: every output but the state's E_t is bitwise the tick built without the tank's link
-    (``build_tick(tank=False)``, the law's graph as before the tank), over the recorded replay (first
-    contact, the filter, the rate limit, faults and resets) and with the tank's other parameters
-    anywhere in their ranges."""
+    (``build_tick(tank=False)``, the law's graph as before the tank), over the recorded replay
+    (first contact, the filter, the rate limit, faults and resets) and with the tank's other
+    parameters anywhere in their ranges."""
     from hic_sym.control import tick
     from hic_sym.sim.device import REPLAY_FIELDS, replay_sequence
 
@@ -275,7 +300,8 @@ def test_tick_with_the_tank_off_is_bitwise_the_tick_without_it():
         rows.append(row)
     fn, ref = tick.build_tick(), tick.build_tick(tank=False)
     for params in ({}, {"E_t0": 0.01, "E_t_max": 0.5, "E_t_min": 0.0, "tank_refill": 1.0}):
-        outs, refs = _tick_run(fn, rows, S=[1.0, 0.0], tank=0.0, **params), _tick_run(ref, rows, S=[1.0, 0.0], **params)
+        outs, refs = _tick_run(fn, rows, S=[1.0, 0.0], tank=0.0, **params), _tick_run(ref, rows,
+                S=[1.0, 0.0], **params)
         for o, r in zip(outs, refs):
             for key in o:
                 if key != "xs_next":
@@ -300,7 +326,8 @@ def test_tick_tank_starts_at_E_t0_drains_and_stays_in_its_bounds():
     i = tick.state_index(3, "E_t")
     E = np.array([o["xs_next"][i] for o in on])
     assert np.all((E >= 0.0) & (E <= 0.3))
-    assert E[0] != 0.06 and abs(E[0] - 0.06) < 1e-3 and np.any(np.diff(E) != 0)  # it moves a tick's flow
+    # it moves a tick's flow
+    assert E[0] != 0.06 and abs(E[0] - 0.06) < 1e-3 and np.any(np.diff(E) != 0)
     assert np.all([o["xs_next"][i] == 0.06 for o in off])  # off: E_t held at E_t0
     assert not np.array_equal(on[-1]["tau"], off[-1]["tau"])
     bad = _tick_run(fn, [{**TICK_STATE, "F_e": [0.0, math.nan]}], tank=1.0, E_t0=0.06)
@@ -327,13 +354,16 @@ def test_tick_corrupted_E_t_is_the_reset_state_latched(build, bad):
     i = tick.state_index(3, "E_t")
     assert 0.0 <= xs[i] <= 0.3 and xs[tick.state_index(3, "latch")] == 0
     xs[i] = bad
-    out = {k: v.astype(float) for k, v in fn(copy=True, xs=xs, F_seq=21.0, q=q0 + 20 * 1e-3 * dq).items()}
+    out = {k: v.astype(float) for k, v in fn(copy=True, xs=xs, F_seq=21.0,
+                                             q=q0 + 20 * 1e-3 * dq).items()}
     assert all(np.all(np.isfinite(v)) for v in out.values())
     assert int(out["fault"][0]) & 1 and out["latched"][0] == 1
-    np.testing.assert_allclose(out["tau"], -1.0 * np.array(TICK_STATE["dq"]), rtol=1e-6)  # D_safe = 1 (float32: 6e-8)
+    # D_safe = 1 (float32: 6e-8)
+    np.testing.assert_allclose(out["tau"], -1.0 * np.array(TICK_STATE["dq"]), rtol=1e-6)
     nxt = out["xs_next"]
     assert nxt[i] == 0.125  # restarted at E_t0, held under the latch
-    np.testing.assert_array_equal(nxt[tick.state_index(3, "latch"):tick.state_index(3, "x_g")], [1.0, 21.0, 0.0, 1.0, 0.0])
+    np.testing.assert_array_equal(nxt[tick.state_index(3, "latch"):tick.state_index(3, "x_g")],
+                                  [1.0, 21.0, 0.0, 1.0, 0.0])
 
 
 def test_tick_device_run_with_the_tank():
@@ -348,7 +378,8 @@ def test_tick_device_run_with_the_tank():
 
 
 @settings(max_examples=300, deadline=None, derandomize=True)
-@given(E=st.floats(allow_nan=True, allow_infinity=True), hi=st.floats(1e-6, 1e9), frac=st.floats(0.0, 0.999),
+@given(E=st.floats(allow_nan=True, allow_infinity=True), hi=st.floats(1e-6, 1e9),
+       frac=st.floats(0.0, 0.999),
        on=st.sampled_from([0.0, 1.0]))
 def test_tick_scaling_is_within_zero_and_one_for_every_energy(E, hi, frac, on):
     """gamma (the law's scaling in the tick and the closed loop) in [0, 1] for every E_t, NaN and
@@ -367,9 +398,9 @@ def test_tick_scaling_is_within_zero_and_one_for_every_energy(E, hi, frac, on):
 def test_null_space_power_is_its_torques_power_at_the_joints(n):
     """The tank's P_z (``governed_power_expr`` on b_z) against an independent reference: CasADi's
     derivative of the law's torque with respect to gamma, dq^T dtau/dgamma (the torque is affine in
-    gamma), where the force-tracking action is 0 (S = (1, 1), or F_d = 0), so that the null-space task
-    is all gamma scales; at seeded random states and gains, for the paper's arm and 2- and 4-link arms (n = 2: no
-    null space, both 0). Agreement to
+    gamma), where the force-tracking action is 0 (S = (1, 1), or F_d = 0), so that the null-space
+    task is all gamma scales; at seeded random states and gains, for the paper's arm and 2- and
+    4-link arms (n = 2: no null space, both 0). Agreement to
     1e-9 relative: the same linear algebra in another order (an LDL^T solve against AD through it).
     The force action is metered at the model's port, dx^T F_act, by definition (control.tank)."""
     import casadi as ca
@@ -378,15 +409,19 @@ def test_null_space_power_is_its_torques_power_at_the_joints(n):
     from hic_sym.control.law import LawInputs, controller_expr, gain_symbols
     from hic_sym.control.tank import TankLink
 
-    P = ArmParams.paper() if n == 3 else ArmParams(lengths=(0.3,) * n, masses=(1.0,) * n, com=(0.15,) * n,
-                                                    inertias=(0.01,) * n, q_min=(-2.5,) * n, q_max=(2.5,) * n)
+    P = ArmParams.paper() if n == 3 else ArmParams(lengths=(0.3,) * n, masses=(1.0,) * n,
+                                                   com=(0.15,) * n,
+                                                    inertias=(0.01,) * n, q_min=(-2.5,) * n,
+                                                    q_max=(2.5,) * n)
     model = ArmModel(P)
     g = gain_symbols(n)
-    st_ = {k: ca.SX.sym(k, m) for k, m in (("q", n), ("dq", n), ("x_d", 2), ("dx_d", 2), ("ddx_d", 2), ("F_d", 2),
+    st_ = {k: ca.SX.sym(k, m) for k, m in (("q", n), ("dq", n), ("x_d", 2), ("dx_d", 2),
+                                           ("ddx_d", 2), ("F_d", 2),
                                            ("F_e", 2))}
     gamma = ca.SX.sym("gamma")
     link = TankLink(gamma)
-    # the law without its safety layer: there the torque limit's factor depends on gamma too, and the
+    # the law without its safety layer: there the torque limit's factor depends on gamma too, and
+    # the
     # tank meters at the factor's value (its share ``applied``), not through its derivative
     ctl = controller_expr(model, LawInputs(**st_, g=g), safety=False, tank=link)
     tau = ctl.outputs[0]
@@ -403,12 +438,15 @@ def test_null_space_power_is_its_torques_power_at_the_joints(n):
         position = rng.uniform() < 0.5
         gains["S"] = np.array([1.0, 1.0 if position else 0.0])
         q = rng.uniform(np.array(P.q_min) * 0.8, np.array(P.q_max) * 0.8)
-        args = [q, rng.normal(0, 1, n), rng.uniform(0.2, 0.4, 2), rng.normal(0, 0.1, 2), rng.normal(0, 1, 2),
-                np.array([0.0, -30.0 if position else 0.0]), np.array([0.0, rng.uniform(-60, 0)]), rng.uniform(0, 1)]
+        args = [q, rng.normal(0, 1, n), rng.uniform(0.2, 0.4, 2), rng.normal(0, 0.1, 2),
+                rng.normal(0, 1, 2),
+                np.array([0.0, -30.0 if position else 0.0]), np.array([0.0, rng.uniform(-60, 0)]),
+                rng.uniform(0, 1)]
         metered, reference = (float(v) for v in fn(*args, *(gains[k] for k in g)))
         assert metered == pytest.approx(reference, rel=1e-9, abs=1e-9)
         checked += abs(reference) > 1e-3
-    assert checked >= (30 if n > 2 else 0)  # the null-space task did work in most draws: the check can fail
+    # the null-space task did work in most draws: the check can fail
+    assert checked >= (30 if n > 2 else 0)
 
 
 def test_sensor_reads_the_force_the_delay_ago():
@@ -419,12 +457,15 @@ def test_sensor_reads_the_force_the_delay_ago():
 
     from hic_sym.sim.environment import check_delay, sensor_expr
 
-    F = [np.array([1.0, -2.0]), np.array([3.0, 5.0]), np.array([-7.0, 11.0]), np.array([13.0, -17.0])]
+    F = [np.array([1.0, -2.0]), np.array([3.0, 5.0]), np.array([-7.0, 11.0]),
+         np.array([13.0, -17.0])]
     past = ca.DM(np.concatenate(F[1:]))
     for k in range(4):
-        assert np.array_equal(np.asarray(ca.evalf(sensor_expr(ca.DM(F[0]), past, ca.DM(k)))).ravel(), F[k])
+        assert np.array_equal(np.asarray(ca.evalf(sensor_expr(ca.DM(F[0]), past,
+                ca.DM(k)))).ravel(), F[k])
     half = np.asarray(ca.evalf(sensor_expr(ca.DM(F[0]), past, ca.DM(1.5)))).ravel()
-    np.testing.assert_allclose(half, 0.5 * (F[1] + F[2]), rtol=0, atol=1e-15)  # the weights 0.5 and 0.5, rounded
+    # the weights 0.5 and 0.5, rounded
+    np.testing.assert_allclose(half, 0.5 * (F[1] + F[2]), rtol=0, atol=1e-15)
     for bad in (-1, 3.5, "x", "1.5", math.nan, math.inf, True, None):
         with pytest.raises(ValueError, match="F_delay"):
             check_delay(bad)
@@ -432,10 +473,11 @@ def test_sensor_reads_the_force_the_delay_ago():
 
 
 def test_contact_loss_figures_on_a_known_trajectory():
-    """``analysis.contact_loss_figures`` on a trajectory written by hand: in contact until t_loss = 2 s,
-    then down at 0.1 m/s for 0.5 s and still: peak 0.1 m/s, travel and depth 0.05 m, at rest 0.5 s
-    after the loss; still moving at the end: rest None; no loss in the run: a ValueError."""
-    r = simulate("hic", T=4.0, t_loss=T_LOSS)  # (the default logs: the library the other tests load)
+    """``analysis.contact_loss_figures`` on a trajectory written by hand: in contact until t_loss =
+    2 s, then down at 0.1 m/s for 0.5 s and still: peak 0.1 m/s, travel and depth 0.05 m, at rest
+    0.5 s after the loss; still moving at the end: rest None; no loss in the run: a ValueError."""
+    # (the default logs: the library the other tests load)
+    r = simulate("hic", T=4.0, t_loss=T_LOSS)
     t = r.t
     y = np.full_like(t, 0.12)
     after = (t > T_LOSS) & (t <= T_LOSS + 0.5)
@@ -444,7 +486,8 @@ def test_contact_loss_figures_on_a_known_trajectory():
     x = np.column_stack([np.full_like(t, 0.3), y])
     f = contact_loss_figures(dataclasses.replace(r, x=x))
     # rounding of t = k h and of the differences: 1e-9
-    assert f["peak"] == pytest.approx(0.1, abs=1e-9) and f["travel"] == pytest.approx(0.05, abs=1e-9)
+    assert f["peak"] == pytest.approx(0.1, abs=1e-9) and f["travel"] == pytest.approx(0.05,
+            abs=1e-9)
     assert f["down"] == pytest.approx(0.05, abs=1e-9) and f["rest"] == pytest.approx(0.5, abs=1e-9)
     moving = np.column_stack([x[:, 0], 0.12 - 0.01 * np.maximum(t - T_LOSS, 0)])
     assert contact_loss_figures(dataclasses.replace(r, x=moving))["rest"] is None
@@ -453,10 +496,10 @@ def test_contact_loss_figures_on_a_known_trajectory():
 
 
 def test_tick_reads_an_out_of_band_E_t_clipped():
-    """An E_t in xs within its range but above the tank's band (a corrupted state, or the band lowered
-    at run time) is used clipped to E_t_max: the tick's outputs are those of a full tank, and the
-    next E_t is within the band. A tiny tank (1e-6 J) makes the per-step cap act at E_t_max, so an
-    unclipped E_t (whose budget would be 1e9 W) would give another torque."""
+    """An E_t in xs within its range but above the tank's band (a corrupted state, or the band
+    lowered at run time) is used clipped to E_t_max: the tick's outputs are those of a full tank,
+    and the next E_t is within the band. A tiny tank (1e-6 J) makes the per-step cap act at E_t_max,
+    so an unclipped E_t (whose budget would be 1e9 W) would give another torque."""
     from hic_sym.control.tick import build_tick, state_index
 
     fn = build_tick(ArmParams.paper(), name="t")
@@ -467,6 +510,7 @@ def test_tick_reads_an_out_of_band_E_t_clipped():
     for E in (1e-6, 1e6):
         xs_e = xs.copy()
         xs_e[i] = E
-        outs[E] = {k: np.asarray(v).ravel() for k, v in fn.call({**TICK_STATE, "F_seq": 2.0, **tank, "xs": xs_e}).items()}
+        outs[E] = {k: np.asarray(v).ravel() for k, v in fn.call(
+            {**TICK_STATE, "F_seq": 2.0, **tank, "xs": xs_e}).items()}
     assert np.array_equal(outs[1e6]["tau"], outs[1e-6]["tau"]) and outs[1e6]["latched"][0] == 0
     assert 0.0 <= outs[1e6]["xs_next"][i] <= 1e-6

@@ -38,7 +38,8 @@ def test_compiled_cost_equals_the_numpy_cost_of_simulate(evaluator, hic_run):
     assert terms["force"] > 1 and terms["position"] > 100  # the paper's gains: ~6 N and ~20 mm RMS
 
 
-@pytest.mark.parametrize("name, i", [("W_v", 0), ("W_v", 2), ("B_d", 0), ("B_d", 1), ("K_d", 0), ("M_d", 1),
+@pytest.mark.parametrize("name, i", [("W_v", 0), ("W_v", 2), ("B_d", 0), ("B_d", 1), ("K_d", 0),
+                                     ("M_d", 1),
                                      ("W_c", 0), ("K_z", 0)])
 def test_gradient_matches_central_differences_of_simulate(evaluator, hic_run, name, i):
     """dJ/dgain from the compiled reverse sweep against (J(g + d) - J(g - d)) / 2d, each J from
@@ -53,7 +54,8 @@ def test_gradient_matches_central_differences_of_simulate(evaluator, hic_run, na
     plus[offset] += d
     minus[offset] -= d
     fd = (tune.cost_of(hic_sym.simulate("hic", **tune.overrides_of(plus, 3)), T_SETTLE)[0]
-          - tune.cost_of(hic_sym.simulate("hic", **tune.overrides_of(minus, 3)), T_SETTLE)[0]) / (2 * d)
+          - tune.cost_of(hic_sym.simulate("hic", **tune.overrides_of(minus, 3)), T_SETTLE)[0]) / (2
+            * d)
     print(f"dJ/d{name}[{i}]: AD {grad[offset]:.9g}, central difference {fd:.9g}")
     assert abs(grad[offset]) > 1e-6  # a gain that matters
     assert grad[offset] == pytest.approx(fd, rel=1e-6)
@@ -77,7 +79,8 @@ def test_gradient_is_finite_where_no_joint_is_past_a_limit():
     minus[i] -= d
     w = {**tune.DEFAULT_WEIGHTS, "limits": 1.0}
     fd = (tune.cost_of(hic_sym.simulate("hic", **tune.overrides_of(plus, 3)), 3.9, w)[0]
-          - tune.cost_of(hic_sym.simulate("hic", **tune.overrides_of(minus, 3)), 3.9, w)[0]) / (2 * d)
+          - tune.cost_of(hic_sym.simulate("hic", **tune.overrides_of(minus, 3)), 3.9, w)[0]) / (2
+            * d)
     assert abs(grad[i]) > 1e-6 and grad[i] == pytest.approx(fd, rel=1e-6)
 
 
@@ -104,12 +107,17 @@ def test_nominal_tuning_meets_the_bars(readme_tuned):
     assert r.success and r.status == "Solve_Succeeded"
     rerun = hic_sym.simulate("hic", True, **r.overrides)
     m = tune.run_metrics(rerun, T_SETTLE)
-    print(f"tuned in {r.seconds:.1f} s, {len(r.iteration_history['obj'])} iterations: {r.overrides}; {m}")
-    # 0.196 mm, reached at t = 0.01 s: the cost starts at t_settle = 0.5 s, so the first steps' transient
+    print(
+        f"tuned in {r.seconds:.1f} s, {len(r.iteration_history['obj'])} iterations: {r.overrides}; "
+        f"{m}")
+    # 0.196 mm, reached at t = 0.01 s: the cost starts at t_settle = 0.5 s, so the first steps'
+    # transient
     # is not tuned (0.0008 mm after 0.5 s); 0.25 mm is that with margin. The force: 0.0033 N.
     assert m["tracking_mm"] <= 0.25 and m["force_err_N"] <= 0.01
-    assert r.metrics_before["tracking_mm"] > 40 and r.metrics_before["force_err_N"] > 6  # the paper's: 42.4 mm, 6.44 N
-    assert m == pytest.approx(r.metrics_after, rel=1e-12)  # what the result reports is what simulate gives
+    # the paper's: 42.4 mm, 6.44 N
+    assert r.metrics_before["tracking_mm"] > 40 and r.metrics_before["force_err_N"] > 6
+    # what the result reports is what simulate gives
+    assert m == pytest.approx(r.metrics_after, rel=1e-12)
     assert r.cost_after < 1e-3 * r.cost_before
     assert r.cost_after == pytest.approx(tune.cost_of(rerun, T_SETTLE)[0], rel=1e-9)
     # the history: the objective falls from the start to the end
@@ -135,7 +143,8 @@ def test_tuned_gains_round_trip_through_json(tmp_path, quiet_tuned):
 def test_robust_mode_averages_over_plants():
     plants = tune.sample_plants(hic_sym.ArmParams.paper(), 4, seed=0)
     run = runs.prepare("hic", True, {}, uncertain_plant=True)
-    ev = tune.Evaluator(run, T_SETTLE, tune.DEFAULT_WEIGHTS, np.array([inertial_vector(p) for p in plants]))
+    ev = tune.Evaluator(run, T_SETTLE, tune.DEFAULT_WEIGHTS,
+                        np.array([inertial_vector(p) for p in plants]))
     th = tune.theta_of(run.args)
     per = ev.per_plant(th)
     # each plant's cost, from simulate and the numpy cost
@@ -145,9 +154,11 @@ def test_robust_mode_averages_over_plants():
     assert len(set(np.round(per, 6))) == 4  # the plants differ
     r = tune.tune("hic", True, free=("W_v",), robust=4, held_out=6, tol=1e-4)
     assert r.robust["plants"] == 4
-    # the worst and the mean reported, against each plant's cost at the tuned gains from simulate and
+    # the worst and the mean reported, against each plant's cost at the tuned gains from simulate
+    # and
     # the numpy cost (the same 4 plants: seed 0); rtol 1e-9 as above (compiled against numpy sums)
-    tuned = [tune.cost_of(hic_sym.simulate("hic", plant=p, **r.overrides), T_SETTLE)[0] for p in plants]
+    tuned = [tune.cost_of(hic_sym.simulate("hic", plant=p, **r.overrides), T_SETTLE)[0]
+             for p in plants]
     assert r.robust["worst_index"] == int(np.argmax(tuned))
     assert r.robust["worst_cost"] == pytest.approx(max(tuned), rel=1e-9)
     assert r.robust["mean_cost"] == pytest.approx(np.mean(tuned), rel=1e-9)
@@ -166,8 +177,10 @@ def test_robust_mode_averages_over_plants():
     ({"weights": {"speed": 1.0}}, "weights: unknown term 'speed'"),
     ({"robust": 0}, "robust must be a positive whole number"),
     ({"t_settle": math.nan}, "t_settle must be finite"),
-    ({"t_settle": 10.0}, r"t_settle must be in \[0, T\) = \[0, 4\) s, the window the metrics average over, got 10.0"),
-    ({"t_settle": 4.0}, r"t_settle must be in \[0, T\) = \[0, 4\) s"),  # T itself: no sample to average
+    ({"t_settle": 10.0},
+     r"t_settle must be in \[0, T\) = \[0, 4\) s, the window the metrics average over, got 10.0"),
+    # T itself: no sample to average
+    ({"t_settle": 4.0}, r"t_settle must be in \[0, T\) = \[0, 4\) s"),
     ({"t_settle": 0.5, "T": 0.5}, r"t_settle must be in \[0, T\) = \[0, 0.5\) s"),
     ({"impedance_hz": 0.0}, "impedance_hz must be a positive number"),
     ({"K_e": -1.0}, "K_e must be non-negative"),
@@ -197,7 +210,8 @@ def test_solver_failure_raises_tune_error_with_the_best_iterate(tmp_path):
     assert "free fewer gains (4 free: W_v, B_d, K_d, M_d)" in err.advice
     err.to_json(tmp_path / "best_iterate.json")
     data = json.loads((tmp_path / "best_iterate.json").read_text())
-    assert data["metrics"] == pytest.approx(err.metrics, rel=1e-15) and data["advice"] == list(err.advice)
+    assert data["metrics"] == pytest.approx(err.metrics,
+                                            rel=1e-15) and data["advice"] == list(err.advice)
     assert tune.load_overrides(tmp_path / "best_iterate.json") == err.best
 
 
@@ -207,7 +221,8 @@ def test_failure_advice_names_the_bound_to_widen():
         tune.tune("hic", True, free=("W_v",), bounds={"W_v": (1.0, 20.0)}, max_iter=3)
     err = info.value
     # W_v = 20 (the paper's) starts on the upper bound, and the descent takes W_v toward its optimum
-    # (~0.1, below the bounds): the best iterate has an entry on one of them, and the advice names W_v once
+    # (~0.1, below the bounds): the best iterate has an entry on one of them, and the advice names
+    # W_v once
     on = [a for a in err.advice if a.startswith("widen the bound on W_v (W_v[")]
     assert len(on) == 1, err.advice
     assert "free fewer gains" not in str(err)  # one gain free: nothing to free less
@@ -238,12 +253,14 @@ def test_tune_unit_is_regenerated_when_edited(tmp_path, monkeypatch):
     assert "/* edited */" not in c.read_text()
 
 
-# --- tuning that tells the truth (issue 28) ---------------------------------------------------------------
+# --- tuning that tells the truth (issue 28)
+# ---------------------------------------------------------------
 
 
 def test_the_readme_example_warns_of_what_its_success_hides(readme_tuned):
-    """The README's tuning converges, but its run saturates the torque, two gains sit on their bounds,
-    the worst excursion grows and the x target is stiff position control: each is in ``warnings``."""
+    """The README's tuning converges, but its run saturates the torque, two gains sit on their
+    bounds, the worst excursion grows and the x target is stiff
+    position control: each is in ``warnings``."""
     r = readme_tuned
     by = {}
     for w in r.warnings:
@@ -251,20 +268,25 @@ def test_the_readme_example_warns_of_what_its_success_hides(readme_tuned):
         assert len(w["message"].splitlines()) == 1
     assert set(by) == {"bound", "saturation", "excursion", "regime"}
     sat = by["saturation"][0]
-    # the law scales the torque vector to the limit, met to ~1e-6 relative (float rounding of the scale)
-    assert sat["joint"] == 1 and sat["peak_Nm"] == pytest.approx(40.0, rel=1e-5) and sat["tau_max_Nm"] == 40.0
+    # the law scales the torque vector to the limit, met to ~1e-6 relative (float rounding of the
+    # scale)
+    assert sat["joint"] == 1 and sat["peak_Nm"] == pytest.approx(40.0,
+            rel=1e-5) and sat["tau_max_Nm"] == 40.0
     assert 0 < sat["fraction"] < 0.01  # 11 of 4001 steps, all in the landing (0.27 %)
     assert sat["peak_Nm"] == pytest.approx(r.metrics_after["peak_torque_Nm"], rel=1e-12)
     exc = by["excursion"][0]
     # notebook 02's 30.2 deg before, 33.8 after: 0.05 deg covers their rounding
-    assert exc["before_deg"] == pytest.approx(30.2, abs=0.05) and exc["after_deg"] == pytest.approx(33.8, abs=0.05)
+    assert exc["before_deg"] == pytest.approx(30.2,
+                                              abs=0.05) and exc["after_deg"] == pytest.approx(33.8,
+            abs=0.05)
     assert "30.2 deg before tuning to 33.8 deg" in exc["message"]
     bounds = {(w["gain"], w["side"]) for w in by["bound"]}
     assert bounds == {("K_d[0]", "upper"), ("M_d[1]", "lower")}
     reg = by["regime"]
     assert [w["axis"] for w in reg] == ["x"]  # y is force-controlled: K_d does not act there
     g = r.overrides
-    assert reg[0]["natural_hz"] == pytest.approx(math.sqrt(g["K_d"][0] / g["M_d"][0]) / (2 * math.pi), rel=1e-12)
+    assert reg[0]["natural_hz"] == pytest.approx(math.sqrt(g["K_d"][0] / g["M_d"][0])
+                                                 / (2 * math.pi), rel=1e-12)
     assert reg[0]["natural_hz"] > 100  # 144 Hz, against the paper's 3.9 Hz and the 10 Hz bound
     assert "stiff position control, not impedance" in reg[0]["message"]
 
@@ -273,12 +295,13 @@ def test_a_tuning_that_saturates_nothing_warns_of_nothing(quiet_tuned):
     r = quiet_tuned
     assert r.success and r.warnings == ()
     assert r.metrics_after["peak_torque_Nm"] < 20  # 13.6 N m: far from tau_max = 40
-    assert r.metrics_after["excursion_deg"] < r.metrics_before["excursion_deg"]  # 25.3 from 30.2 deg
+    # 25.3 from 30.2 deg
+    assert r.metrics_after["excursion_deg"] < r.metrics_before["excursion_deg"]
 
 
 def test_the_regime_is_a_parameter(quiet_tuned):
-    """The paper's M_d = 5, K_d = 3000 (left fixed by the W_v-only tuning): sqrt(600) / 2 pi = 3.90 Hz,
-    inside the default 10 Hz and outside 3 Hz."""
+    """The paper's M_d = 5, K_d = 3000 (left fixed by the W_v-only tuning): sqrt(600) / 2 pi = 3.90
+    Hz, inside the default 10 Hz and outside 3 Hz."""
     before, after = hic_sym.simulate("hic"), hic_sym.simulate("hic", **quiet_tuned.overrides)
     w = tune.tuned_run_warnings(before, after, quiet_tuned.gains, [], impedance_hz=3.0)
     assert [x["kind"] for x in w] == ["regime"]
@@ -286,9 +309,11 @@ def test_the_regime_is_a_parameter(quiet_tuned):
     assert tune.tuned_run_warnings(before, after, quiet_tuned.gains, []) == []
 
 
-@pytest.mark.parametrize("value, flagged", [(0.1069, "lower"), (0.108, None), (93.4, "upper"), (93.0, None)])
+@pytest.mark.parametrize("value, flagged", [(0.1069, "lower"), (0.108, None), (93.4, "upper"),
+                                            (93.0, None)])
 def test_on_a_bound_is_one_percent_of_the_log_span(value, flagged):
-    """M_d in (0.1, 100): the log span is ln 1000; 1 % of it is a factor 1000^0.01 = 1.0715 from a bound."""
+    """M_d in (0.1, 100): the log span is ln 1000; 1 % of it is
+    a factor 1000^0.01 = 1.0715 from a bound."""
     got = tune.near_bounds(["M_d[0]"], [value], [0.1], [100.0])
     assert [d["side"] for d in got] == ([flagged] if flagged else [])
 
@@ -301,26 +326,34 @@ def test_progress_lines_give_the_cost_and_both_metrics(capsys, monkeypatch, tmp_
     monkeypatch.setattr(progress, "_state", {"quiet": False})
     r = tune.tune("hic", True, free=("W_v",), tol=1e-4)
     lines = [x for x in capsys.readouterr().err.splitlines() if x.startswith("tune: iteration")]
-    assert len(lines) == len(r.iteration_history["obj"])  # one a line per IPOPT iteration, iteration 0 the start
-    # iterations: one type, IPOPT's count (iteration 0 is the start), the same number gains.json records
+    # one a line per IPOPT iteration, iteration 0 the start
+    assert len(lines) == len(r.iteration_history["obj"])
+    # iterations: one type, IPOPT's count (iteration 0 is the start), the same number gains.json
+    # records
     assert isinstance(r.iterations, int) and r.iterations == len(lines) - 1 > 0
     r.to_json(tmp_path / "gains.json", "hic", True)
     assert json.loads((tmp_path / "gains.json").read_text())["iterations"] == r.iterations
     m = r.metrics_before
-    # iteration 0 is the start: the paper's run, its metrics from the compiled cost printed to 4 digits
-    assert lines[0] == (f"tune: iteration   0  cost {r.cost_before:.6g}; max tracking error {m['tracking_mm']:.4g} mm; "
+    # iteration 0 is the start: the paper's run, its metrics from the compiled cost printed to 4
+    # digits
+    assert lines[0] == (
+        f"tune: iteration   0  cost {r.cost_before:.6g}; max tracking error {m['tracking_mm']:.4g} "
+        f"mm; "
                         f"RMS force error {m['force_err_N']:.4g} N")
-    with progress.quieted(True):  # quiet for this call only (a leaked quiet silenced later tests' notes)
+    # quiet for this call only (a leaked quiet silenced later tests' notes)
+    with progress.quieted(True):
         tune.tune("hic", True, free=("W_v",), tol=1e-4)
     assert "tune:" not in capsys.readouterr().err
 
 
 def test_cli_tune_readme_example_prints_the_warnings(tmp_path, capsys):
-    """docs/tuning.md's nominal ``hic-sym tune --scenario hic --free W_v,B_d,K_d,M_d --nominal --out DIR``: exit 0, the
-    warnings on stderr and in gains.json."""
+    """docs/tuning.md's nominal
+    ``hic-sym tune --scenario hic --free W_v,B_d,K_d,M_d --nominal --out DIR``: exit 0,
+    the warnings on stderr and in gains.json."""
     from hic_sym.cli import main
 
-    assert main(["tune", "--scenario", "hic", "--free", "W_v,B_d,K_d,M_d", "--nominal", "--out", str(tmp_path)]) == 0
+    assert main(["tune", "--scenario", "hic", "--free", "W_v,B_d,K_d,M_d", "--nominal", "--out",
+                 str(tmp_path)]) == 0
     err = capsys.readouterr().err
     assert "hic-sym: warning: the tuned run's torque is saturated" in err
     assert "stiff position control, not impedance" in err
@@ -342,12 +375,14 @@ def test_cli_docs_robust_example_converges(tmp_path, capsys):
     warns that W_v[0] and W_v[1] sit on the 1e-3 bound."""
     from hic_sym.cli import main
 
-    argv = ["tune", "--scenario", "hic", "--free", "W_v", "--nominal", "--robust", "32", "--weight", "limits=1",
+    argv = ["tune", "--scenario", "hic", "--free", "W_v", "--nominal", "--robust", "32",
+            "--weight", "limits=1",
             "--bound", "W_v=1e-3:10", "--out", str(tmp_path)]
     assert main(argv) == 0
     data = json.loads((tmp_path / "gains.json").read_text())
     assert data["status"] == "Solve_Succeeded"
-    assert {(w["gain"], w["side"]) for w in data["warnings"] if w["kind"] == "bound"} == {("W_v[0]", "lower"),
+    assert {(w["gain"], w["side"]) for w in data["warnings"] if w["kind"] == "bound"} == {
+        ("W_v[0]", "lower"),
                                                                                           ("W_v[1]", "lower")}
     # the documented metrics, to their printed digits (1.73 mm, 20.2 deg)
     assert data["metrics_after"]["tracking_mm"] == pytest.approx(1.73, abs=0.01)

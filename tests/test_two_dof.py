@@ -1,6 +1,7 @@
-"""2-DOF arms end to end (issue 27): the non-redundant HIC (no additional task, z with 0 entries, the DLS
-on J alone) against a numpy re-derivation, a circle-and-wall study on a 2-link arm, the tick (double
-and float32 builds), the device runtime, the defaults an arm's effort gives, and a tiny tuning run.
+"""2-DOF arms end to end (issue 27): the non-redundant HIC (no additional task, z with 0 entries,
+the DLS on J alone) against a numpy re-derivation, a circle-and-wall study on a 2-link arm, the tick
+(double and float32 builds), the device runtime, the defaults
+an arm's effort gives, and a tiny tuning run.
 
 The arms: uniform rods (0.35, 0.3) m, (2.0, 1.5) kg, shoulder within +-90 deg and the elbow within
 5..150 deg (bent one way, away from the stretched-out singularity); and the same arm with the
@@ -40,9 +41,12 @@ from hic_sym.studies import analysis
 DEG = math.pi / 180
 RODS = dataclasses.replace(ArmParams.uniform_rods((0.35, 0.3), (2.0, 1.5)),
                            q_min=(-90 * DEG, 5 * DEG), q_max=(90 * DEG, 150 * DEG))
-# the general path: the elbow's axis turned (-1) and offset so that q = -100 deg bends it as RODS's +100 deg
-GENERAL = dataclasses.replace(RODS, q_offset=(0.1, -0.2), axis_sign=(1, -1), com_y=(0.01, -0.02), base=(0.05, -0.03),
-                              gravity=9.81, q_min=(-90 * DEG, -150 * DEG), q_max=(90 * DEG, -5 * DEG),
+# the general path: the elbow's axis turned (-1) and offset so that q = -100 deg bends it as RODS's
+# +100 deg
+GENERAL = dataclasses.replace(RODS, q_offset=(0.1, -0.2), axis_sign=(1, -1), com_y=(0.01, -0.02),
+                              base=(0.05, -0.03),
+                              gravity=9.81, q_min=(-90 * DEG, -150 * DEG),
+                              q_max=(90 * DEG, -5 * DEG),
                               tau_max=(12.0, 8.0))
 ARMS = {"rods": RODS, "general": GENERAL}
 Q0 = {"rods": (-10 * DEG, 100 * DEG), "general": (-10 * DEG, -100 * DEG)}
@@ -62,7 +66,8 @@ def _numpy_reference(p: ArmParams, gains: ControllerGains, q, dq, x_d, dx_d, ddx
 def _law_alone(p: ArmParams) -> ca.Function:
     """The law without its safety layer (``controller_expr(..., safety=False)``) as a Function."""
     st, g = state_symbols(p.n), gain_symbols(p.n)
-    outs = controller_expr(ArmModel(p), LawInputs(**{k: st[k] for k in STATE_NAMES}, g=g), safety=False).outputs
+    outs = controller_expr(ArmModel(p), LawInputs(**{k: st[k] for k in STATE_NAMES}, g=g),
+                           safety=False).outputs
     return ca.Function("law", [st[k] for k in STATE_NAMES] + [g[k] for k in GAIN_NAMES], list(outs),
                        list(CONTROLLER_INPUTS), list(CONTROLLER_OUTPUTS))
 
@@ -72,8 +77,10 @@ def _random_inputs(p: ArmParams, count: int, seed: int):
     layer's force limit does not act."""
     rng = np.random.default_rng(seed)
     for _ in range(count):
-        yield dict(q=rng.uniform(p.q_min, p.q_max), dq=rng.uniform(-2, 2, p.n), x_d=rng.uniform(-0.3, 0.5, 2),
-                   dx_d=rng.uniform(-0.5, 0.5, 2), ddx_d=rng.uniform(-1, 1, 2), F_d=rng.uniform(-30, 30, 2),
+        yield dict(q=rng.uniform(p.q_min, p.q_max), dq=rng.uniform(-2, 2, p.n),
+                   x_d=rng.uniform(-0.3, 0.5, 2),
+                   dx_d=rng.uniform(-0.5, 0.5, 2), ddx_d=rng.uniform(-1, 1, 2),
+                   F_d=rng.uniform(-30, 30, 2),
                    F_e=rng.uniform(-30, 30, 2))
 
 
@@ -83,44 +90,50 @@ def test_two_joint_law_is_the_non_redundant_hic(arm, safety):
     """tau, ddq_cmd, x, w and Phi of the n = 2 controller equal the numpy re-derivation at 30 seeded
     states, with S mixed and W_v small (0.5: the DLS then carries J's conditioning). Tolerance 1e-10
     relative to the entry's scale (tau O(10) N m, ddq O(100) rad/s^2): rounding in two independent
-    computations (Pinocchio's RNEA against our model's closed form, LDL against numpy's LU on a 2 x 2
-    system), amplified by the DLS's condition number (up to ~1e3 near the elbow's 5 deg limit);
+    computations (Pinocchio's RNEA against our model's closed form, LDL against numpy's LU on a 2 x
+    2 system), amplified by the DLS's condition number (up to ~1e3 near the elbow's 5 deg limit);
     measured 9e-15 (tau) and 2e-15 (ddq_cmd) relative at worst. z has 0 entries; the safety layer
     (tau_max = 1e6, within the limits, |F| < F_max) leaves the law's torque and raises no fault but
     the near-singularity bit where w < w_0."""
     p = ARMS[arm]
-    gains = ControllerGains(**{**ControllerGains.for_arm(p).__dict__, "S": (1.0, 0.0), "W_v": (0.5, 0.5),
+    gains = ControllerGains(**{**ControllerGains.for_arm(p).__dict__, "S": (1.0, 0.0),
+                               "W_v": (0.5, 0.5),
                                "tau_max": (1e6, 1e6)})
     fn = build_controller(p) if safety else _law_alone(p)  # the gains are passed as inputs below
     lo, hi = np.array(p.q_min), np.array(p.q_max)
     for inputs in _random_inputs(p, 30, seed=7 if arm == "rods" else 8):
-        out = {k: np.array(v).ravel() for k, v in fn.call({**inputs, **{k: getattr(gains, k) for k in GAIN_NAMES}}).items()}
+        out = {k: np.array(v).ravel() for k, v in fn.call(
+            {**inputs, **{k: getattr(gains, k) for k in GAIN_NAMES}}).items()}
         tau, ddq, x, w = _numpy_reference(p, gains, *inputs.values())
         np.testing.assert_allclose(out["tau"], tau, rtol=1e-10, atol=1e-10 * np.abs(tau).max())
         np.testing.assert_allclose(out["ddq_cmd"], ddq, rtol=1e-10, atol=1e-10 * np.abs(ddq).max())
         np.testing.assert_allclose(out["x"], x, rtol=0, atol=1e-15)  # O(0.5) m, a few roundings
-        assert out["w"][0] == pytest.approx(w, rel=1e-13)  # |det J|: a 2 x 2 determinant, rounding only
+        # |det J|: a 2 x 2 determinant, rounding only
+        assert out["w"][0] == pytest.approx(w, rel=1e-13)
         Phi = np.mean(((inputs["q"] - 0.5 * (lo + hi)) / (hi - lo)) ** 2)  # eq. (15)
         assert out["Phi"][0] == pytest.approx(Phi, rel=1e-14)
-        # z empty; no fault but bit 16 (near a singularity, w < w_0 = 0.01: reported, the torque unchanged)
+        # z empty; no fault but bit 16 (near a singularity, w < w_0 = 0.01: reported, the torque
+        # unchanged)
         assert out["z"].size == 0 and out["fault"][0] == (16 if safety and w < gains.w_0 else 0)
 
 
 def test_the_unused_gains_change_nothing_for_two_joints():
     """W_c, M_z, B_z, K_z and jla are inputs for n = 2 (validated), but the law does not read them:
-    the torque is bitwise the same for other valid values; an invalid one is still a fault (bit 1)."""
+    the torque is bitwise the same for other valid
+    values; an invalid one is still a fault (bit 1)."""
     fn = hic_sym.controller("interpreted", params=RODS)
     state = next(_random_inputs(RODS, 1, seed=3))
     base = np.array(fn.call(state)["tau"])
-    other = np.array(fn.call({**state, "W_c": 3.0, "M_z": 0.2, "B_z": 7.0, "K_z": 11.0, "jla": 0.0})["tau"])
+    other = np.array(fn.call({**state, "W_c": 3.0, "M_z": 0.2, "B_z": 7.0, "K_z": 11.0,
+                              "jla": 0.0})["tau"])
     assert np.array_equal(base, other)
     assert int(fn.call({**state, "M_z": -1.0})["fault"]) & 1
 
 
 def _circle_and_wall(p: ArmParams, q0) -> Scenario:
-    """The paper's HIC study (section VI-C) sized for the arm: position in X on a 6 cm cosine from the
-    start, force in Y, F_d = -20 + 5 sin(pi t / 2) N, against a wall (K_e = 1e4 N/m) at the start's
-    height; 4 s at h = 1 ms."""
+    """The paper's HIC study (section VI-C) sized for the arm: position in X on a 6 cm cosine from
+    the start, force in Y, F_d = -20 + 5 sin(pi t / 2) N, against a wall (K_e = 1e4 N/m) at the
+    start's height; 4 s at h = 1 ms."""
     x0 = np.array(ArmModel(p).fk(q0)).ravel()
     wall = WallParams(y_wall=float(x0[1]), K_e=1.0e4, B_e=0.0)
     ref = Reference(c=(x0[0] - 0.06, x0[1]), a=(0.06, 0.0), c_F=(0.0, -20.0), b_F=(0.0, 5.0))
@@ -181,15 +194,16 @@ def ticks():
     (the one the circle-and-wall study builds)."""
     config = codegen.BuildConfig(ctrl=RODS)
     return {"double": c_function("hic_tick", config),
-            "float32": CFunction(codegen.library_f32("hic_tick", config), "hic_tick", real=np.float32)}
+            "float32": CFunction(codegen.library_f32("hic_tick", config), "hic_tick",
+                                 real=np.float32)}
 
 
 @pytest.mark.parametrize("build", ["double", "float32"])
 def test_two_joint_tick_agrees_with_the_controller(ticks, build):
     """The first tick (the filter starts at the reading; a rate limit of 1e9 N m/s lets the torque
-    through) equals the controller at 20 seeded states: to 1e-12 relative in double (the tick's graph
-    is cse'd, the same operations possibly grouped otherwise; measured 0, bitwise) and 1e-5 relative
-    to the largest entry in float32 (float's 6e-8 amplified by the DLS; measured 4e-7);
+    through) equals the controller at 20 seeded states: to 1e-12 relative in double (the tick's
+    graph is cse'd, the same operations possibly grouped otherwise; measured 0, bitwise) and 1e-5
+    relative to the largest entry in float32 (float's 6e-8 amplified by the DLS; measured 4e-7);
     x and Phi alike; z and the tick's state layout: 0 and 3 n + 10 = 16 entries (E_t, the governor's
     x_g and the plausibility's q_pred and e_q included)."""
     tick = ticks[build]
@@ -198,7 +212,8 @@ def test_two_joint_tick_agrees_with_the_controller(ticks, build):
     assert tick.outputs["z"].size == 0 and tick.inputs["xs"].size == 16
     for inputs in _random_inputs(RODS, 20, seed=11):
         # (the supervisor opened: the governor would start the reference from the hand, SR-12)
-        out = tick(copy=True, **inputs, dtau_max=1e9, v_max=1e9, v_ref_max=1e9, xs=np.zeros(16), F_seq=1.0, reset=0.0)
+        out = tick(copy=True, **inputs, dtau_max=1e9, v_max=1e9, v_ref_max=1e9, xs=np.zeros(16),
+                   F_seq=1.0, reset=0.0)
         ref = {k: np.array(v).ravel() for k, v in ctrl.call(inputs).items()}
         for k in ("tau", "ddq_cmd", "x", "Phi", "w"):
             np.testing.assert_allclose(out[k], ref[k], rtol=tol, atol=tol * np.abs(ref[k]).max())
@@ -208,9 +223,11 @@ def test_two_joint_tick_agrees_with_the_controller(ticks, build):
 
 def test_device_runs_the_two_link_study():
     """``simulate(..., sampling="tick")``: the device runtime calls the n = 2 tick (its arm's build)
-    each step of 1 ms, the torque held; the study stays within 1 mm and 1 N RMS of the force (the filter
-    and the rate limit at their defaults; measured 0.061 mm and 0.11 N; the rate limit acts, bit 64)."""
-    r = hic_sym.simulate(_circle_and_wall(RODS, Q0["rods"]), ctrl=RODS, W_v=(0.1, 0.1), sampling="tick")
+    each step of 1 ms, the torque held; the study stays within 1 mm and 1 N RMS of the force (the
+    filter and the rate limit at their defaults; measured 0.061 mm
+    and 0.11 N; the rate limit acts, bit 64)."""
+    r = hic_sym.simulate(_circle_and_wall(RODS, Q0["rods"]), ctrl=RODS, W_v=(0.1, 0.1),
+                         sampling="tick")
     assert r.backend == "device" and r.z.shape == (len(r.t), 0)
     e, f = analysis.max_tracking_error(r), analysis.rms_force_error(r)
     assert e < 1e-3, f"{e * 1e3:.3f} mm"
@@ -218,15 +235,18 @@ def test_device_runs_the_two_link_study():
 
 
 def test_tiny_tune_on_two_links():
-    """Three IPOPT iterations on the n = 2 study's W_v (one per joint) and B_d do not crash and return
-    finite costs and gains within their bounds (a smoke test: 0.5 s of the study, not a tuning result)."""
+    """Three IPOPT iterations on the n = 2 study's W_v (one per joint) and B_d do not crash and
+    return finite costs and gains within their bounds (a smoke test:
+    0.5 s of the study, not a tuning result)."""
     from hic_sym.studies.tuning import TuneError, tune
 
     sc = dataclasses.replace(_circle_and_wall(RODS, Q0["rods"]), T=0.5)
     try:
-        res = tune(sc, jla=False, free=("W_v", "B_d"), max_iter=3, t_settle=0.1, ctrl=RODS, W_v=(1.0, 1.0))
+        res = tune(sc, jla=False, free=("W_v", "B_d"), max_iter=3, t_settle=0.1, ctrl=RODS,
+                   W_v=(1.0, 1.0))
         best, cost = res.overrides, res.cost_after
-    except TuneError as exc:  # three iterations do not converge: IPOPT's status, with its best iterate
+    # three iterations do not converge: IPOPT's status, with its best iterate
+    except TuneError as exc:
         assert exc.status == "Maximum_Iterations_Exceeded"
         best, cost = exc.best, exc.best_cost
     assert math.isfinite(cost) and len(best["W_v"]) == 2 and all(v > 0 for v in best["W_v"])

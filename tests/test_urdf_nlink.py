@@ -1,6 +1,6 @@
 """Your arm, not only the paper's: URDF in and out (checked against Pinocchio's own URDF parser and
-MuJoCo's MJCF compiler, in test_model), and the controller for planar arms of n >= 3 joints (the law against a
-numpy re-derivation on Pinocchio's model, the closed loop, the joint-limit task)."""
+MuJoCo's MJCF compiler, in test_model), and the controller for planar arms of n >= 3 joints (the law
+against a numpy re-derivation on Pinocchio's model, the closed loop, the joint-limit task)."""
 
 import importlib.util
 import math
@@ -23,7 +23,8 @@ needs_yourdfpy = pytest.mark.skipif(importlib.util.find_spec("yourdfpy") is None
                                     reason="the urdf extra is not installed")
 
 DEG = math.pi / 180
-URDF_ARMS = {name: ARMS[name] for name in ("paper", "paper_gravity", "rand4", "rand4_g", "rand5", "rand5_g")}
+URDF_ARMS = {name: ARMS[name] for name in ("paper", "paper_gravity", "rand4", "rand4_g", "rand5",
+                                           "rand5_g")}
 
 
 @needs_yourdfpy
@@ -53,7 +54,8 @@ def test_model_from_urdf_agrees_with_pinocchio_reading_the_same_urdf(name):
         np.testing.assert_allclose(np.array(model.J(q)), pin.J(q), atol=1e-12)
 
 
-# --- refusals -----------------------------------------------------------------------------------------
+# --- refusals
+# -----------------------------------------------------------------------------------------
 
 def _edit(text: str, old: str, new: str) -> str:
     assert old in text, old
@@ -67,15 +69,24 @@ BASE = ARMS["rand4"].to_urdf()
 @pytest.mark.parametrize("urdf, message", [
     (_edit(BASE, '<joint name="joint2" type="revolute">', '<joint name="joint2" type="prismatic">'),
      "joint 'joint2' is prismatic"),
-    (_edit(BASE, '<joint name="joint3" type="revolute">', '<joint name="joint3" type="continuous">'),
+    (_edit(BASE, '<joint name="joint3" type="revolute">',
+           '<joint name="joint3" type="continuous">'),
      "joint 'joint3' is continuous; the joint-limit task needs them"),
-    (_edit(BASE.replace('<axis xyz="0 0 1"/>', '<axis xyz="0 1 0"/>', 2), '<axis xyz="0 1 0"/>', '<axis xyz="0 0 1"/>'),
-     "not a planar arm: the axis of joint 'joint2' (0, 1, 0) is not parallel to that of joint 'joint1' (0, 0, 1)"),
-    (_edit(BASE, '<link name="hand"/>', '<link name="hand"/><link name="spur"/><joint name="spur_joint" type="revolute">'
-           '<parent link="link2"/><child link="spur"/><axis xyz="0 0 1"/><limit lower="-1" upper="1"/>'
-           '</joint><link name="spur2"/><joint name="spur2_joint" type="revolute"><parent link="spur"/><child link="spur2"/>'
-           '<axis xyz="0 0 1"/><limit lower="-1" upper="1"/></joint>'), "the chain branches at link 'link2'"),
-    (BASE.replace(BASE[BASE.index('<link name="link4">'):BASE.index('</link>', BASE.index('<link name="link4">')) + 7],
+    (_edit(BASE.replace('<axis xyz="0 0 1"/>', '<axis xyz="0 1 0"/>', 2), '<axis xyz="0 1 0"/>',
+           '<axis xyz="0 0 1"/>'),
+     "not a planar arm: the axis of joint 'joint2' (0, 1, 0) is not parallel to that of joint "
+     "'joint1' (0, 0, 1)"),
+    (
+    _edit(BASE, '<link name="hand"/>',
+          '<link name="hand"/><link name="spur"/><joint name="spur_joint" type="revolute">'
+           '<parent link="link2"/><child link="spur"/><axis xyz="0 0 1"/><limit lower="-1" '
+           'upper="1"/>'
+           '</joint><link name="spur2"/><joint name="spur2_joint" type="revolute"><parent '
+           'link="spur"/><child link="spur2"/>'
+           '<axis xyz="0 0 1"/><limit lower="-1" upper="1"/></joint>'),
+           "the chain branches at link 'link2'"),
+    (BASE.replace(BASE[BASE.index('<link name="link4">'):BASE.index('</link>',
+        BASE.index('<link name="link4">')) + 7],
                   '<link name="link4"/>'), "link 'link4' (moved by joint 'joint4') has no mass"),
 ])
 def test_refusals_name_the_joint_or_link(urdf, message):
@@ -88,10 +99,12 @@ def test_out_of_plane_centres_of_mass_and_fixed_sensors_are_accepted():
     """A centre of mass 1 cm off the plane is dropped (planar motion does not see it; said in the
     notes), and a massless sensor fixed to link2 is merged into it (no change): the same arm."""
     com = repr(ARMS["rand4"].com[2])
-    off = _edit(BASE, f'<origin xyz="{com} 0.0 0" rpy="0 0 0"/>', f'<origin xyz="{com} 0.0 0.01" rpy="0 0 0"/>')
+    off = _edit(BASE, f'<origin xyz="{com} 0.0 0" rpy="0 0 0"/>',
+                f'<origin xyz="{com} 0.0 0.01" rpy="0 0 0"/>')
     p = ArmParams.from_urdf(off, gravity=0.0)
     assert p == ARMS["rand4"]
-    sensor = _edit(BASE, '<link name="hand"/>', '<link name="hand"/><link name="spur"/><joint name="spur_joint" type="fixed">'
+    sensor = _edit(BASE, '<link name="hand"/>',
+                   '<link name="hand"/><link name="spur"/><joint name="spur_joint" type="fixed">'
                    '<parent link="link2"/><child link="spur"/></joint>')
     assert ArmParams.from_urdf(sensor, gravity=0.0) == ARMS["rand4"]
 
@@ -109,7 +122,8 @@ def test_a_file_that_does_not_parse_names_the_file(tmp_path):
 @needs_yourdfpy
 def test_base_and_tip_links_choose_the_chain():
     # a fixed tool after the last joint is the hand; naming the tip picks it
-    tool = _edit(BASE, "</robot>", '<link name="tool"/><joint name="tool_joint" type="fixed"><parent link="hand"/>'
+    tool = _edit(BASE, "</robot>",
+                 '<link name="tool"/><joint name="tool_joint" type="fixed"><parent link="hand"/>'
                  '<child link="tool"/><origin xyz="0.05 0 0"/></joint></robot>')
     p = ArmParams.from_urdf(tool, tip_link="tool")
     assert p.lengths[-1] == pytest.approx(ARMS["rand4"].lengths[-1] + 0.05, abs=1e-15)
@@ -118,13 +132,15 @@ def test_base_and_tip_links_choose_the_chain():
         ArmParams.from_urdf(BASE, base_link="nowhere")
 
 
-# --- the controller for n >= 3 -----------------------------------------------------------------------
+# --- the controller for n >= 3
+# -----------------------------------------------------------------------
 
 def test_general_null_basis_is_the_closed_form_for_three_joints():
     p = ArmParams.paper()
     model = hic_sym.ArmModel(p)
     q = ca.SX.sym("q", 3)
-    f = ca.Function("N", [q], [null_vector_expr(p, q), null_basis_expr(p, q, model.J(q), closed_form=False)])
+    f = ca.Function("N", [q], [null_vector_expr(p, q), null_basis_expr(p, q, model.J(q),
+            closed_form=False)])
     for qv in random_states(p, 20, seed=2)[0]:
         a, b = (np.array(v).ravel() for v in f(qv))
         np.testing.assert_allclose(a, b, rtol=1e-12, atol=1e-15)
@@ -155,7 +171,8 @@ def _numpy_law(p, gains, q, dq, x_d, dx_d, ddx_d, F_d, F_e):
         cross = lambda a, b: a[0] * b[1] - a[1] * b[0]  # noqa: E731
         N = np.zeros((n, n - 2))
         for k in range(2, n):
-            N[0, k - 2], N[1, k - 2], N[k, k - 2] = cross(c[1], c[k]), cross(c[k], c[0]), cross(c[0], c[1])
+            N[0, k - 2], N[1, k - 2], N[k, k - 2] = cross(c[1], c[k]), cross(c[k],
+                    c[0]), cross(c[0], c[1])
         return N
 
     def z_of(qv):
@@ -165,7 +182,8 @@ def _numpy_law(p, gains, q, dq, x_d, dx_d, ddx_d, F_d, F_e):
     eps = 1e-6
 
     def Jc_of(qv):
-        return np.column_stack([(z_of(qv + eps * e) - z_of(qv - eps * e)) / (2 * eps) for e in np.eye(n)])
+        return np.column_stack([(z_of(qv + eps * e) - z_of(qv - eps * e)) / (2 * eps)
+                                for e in np.eye(n)])
 
     J_c = Jc_of(q)
     dt = 1e-5
@@ -197,12 +215,15 @@ def test_law_for_n_joints_against_numpy_on_pinocchio(n):
     rng = np.random.default_rng(n)
     qs, dqs = random_states(p, 5, seed=70 + n)
     for q, dq in zip(qs, dqs):
-        x_d, dx_d, ddx_d = rng.uniform(-0.3, 0.3, 2), rng.uniform(-0.5, 0.5, 2), rng.uniform(-1, 1, 2)
+        x_d, dx_d, ddx_d = rng.uniform(-0.3, 0.3, 2), rng.uniform(-0.5, 0.5, 2), rng.uniform(-1, 1,
+                2)
         F_d, F_e = rng.uniform(-20, 20, 2), rng.uniform(-20, 20, 2)
-        out = ctrl(q=q, dq=dq, x_d=x_d, dx_d=dx_d, ddx_d=ddx_d, F_d=F_d, F_e=F_e, W_v=gains.W_v, tau_max=gains.tau_max)
+        out = ctrl(q=q, dq=dq, x_d=x_d, dx_d=dx_d, ddx_d=ddx_d, F_d=F_d, F_e=F_e, W_v=gains.W_v,
+                   tau_max=gains.tau_max)
         assert int(out["fault"]) & 1 == 0
         tau = np.array(out["tau"]).ravel()
-        np.testing.assert_allclose(tau, _numpy_law(p, gains, q, dq, x_d, dx_d, ddx_d, F_d, F_e), atol=1e-5)
+        np.testing.assert_allclose(tau, _numpy_law(p, gains, q, dq, x_d, dx_d, ddx_d, F_d, F_e),
+                                   atol=1e-5)
         assert np.array(out["z"]).size == n - 2
 
 
@@ -223,13 +244,14 @@ def _redundant_run(n, jla, q0_deg):
 @needs_yourdfpy
 @pytest.mark.parametrize("n, jla_error, free_error, jla_excursion, free_excursion",
                          [(4, 2.89, 1.67, 4.4, 20.2), (5, 4.18, 1.69, 0.0, 15.3)])
-def test_redundant_arm_tracks_and_the_joint_limit_task_helps(n, jla_error, free_error, jla_excursion, free_excursion):
+def test_redundant_arm_tracks_and_the_joint_limit_task_helps(n, jla_error, free_error,
+        jla_excursion, free_excursion):
     """Starting with the elbow at its -60 deg limit, the circle is reachable: both runs track it
     within 5 mm (1.7 mm without JLA; with it up to 4.2 mm for n = 5, where the DLS weighs the
     additional task against the path, W_c = 100 against W_e = 10); without JLA the elbow stays
     pinned and another joint leaves its range by ~15-20 deg, with JLA the arm uses its redundancy to
-    stay within (n = 5) or nearly (n = 4, 4.4 deg). The figures of the README and docs/own_arm.md, at
-    their printed rounding: max |x - x_d| to 0.005 mm, excursions to 0.05 deg."""
+    stay within (n = 5) or nearly (n = 4, 4.4 deg). The figures of the README and docs/own_arm.md,
+    at their printed rounding: max |x - x_d| to 0.005 mm, excursions to 0.05 deg."""
     q0 = [40, -60] + [-10] * (n - 2)
     _, with_jla = _redundant_run(n, True, q0)
     _, without = _redundant_run(n, False, q0)
@@ -259,10 +281,10 @@ def test_the_joint_limit_task_does_not_bound_the_worst_joint():
 
 
 def test_an_implausibly_small_link_inertia_is_noted(tmp_path):
-    """A link whose centre of mass is on its joint's axis and whose inertia is tiny (the SCARA of issue
-    36: the hand's effective mass three orders below its own) loads with a note stating the criterion,
-    J = I + m |c|^2 below 1e-3 m l^2 about its joint; just above the floor, and the paper's and the
-    four-link arms (J / (m l^2) = 0.58 and 1/3), none."""
+    """A link whose centre of mass is on its joint's axis and whose inertia is tiny (the SCARA of
+    issue 36: the hand's effective mass three orders below its own) loads with a note stating the
+    criterion, J = I + m |c|^2 below 1e-3 m l^2 about its joint; just above the floor, and the
+    paper's and the four-link arms (J / (m l^2) = 0.58 and 1/3), none."""
     import dataclasses
     from pathlib import Path
 
@@ -270,8 +292,10 @@ def test_an_implausibly_small_link_inertia_is_noted(tmp_path):
 
     paper = ArmParams.paper()
     m, l = paper.masses[2], paper.lengths[2]  # 1 kg, 0.1 m: the floor is 1e-5 kg m^2
-    for J, noted in ((0.99 * INERTIA_FLOOR * m * l * l, True), (1.01 * INERTIA_FLOOR * m * l * l, False)):
-        arm = dataclasses.replace(paper, com=(*paper.com[:2], 0.0), inertias=(*paper.inertias[:2], J))
+    for J, noted in ((0.99 * INERTIA_FLOOR * m * l * l, True),
+                     (1.01 * INERTIA_FLOOR * m * l * l, False)):
+        arm = dataclasses.replace(paper, com=(*paper.com[:2], 0.0),
+                                  inertias=(*paper.inertias[:2], J))
         path = tmp_path / "scara.urdf"
         path.write_text(arm.to_urdf())
         notes = [n for n in ArmParams.from_urdf(str(path)).notes if "implausibly small" in n]
@@ -279,5 +303,6 @@ def test_an_implausibly_small_link_inertia_is_noted(tmp_path):
         if noted:
             assert notes[0].startswith("link 'link3'") and "below 0.001 m l^2 = 1e-05 kg m^2" in notes[0]
     (tmp_path / "paper.urdf").write_text(paper.to_urdf())
-    for urdf in (tmp_path / "paper.urdf", Path(__file__).parents[1] / "examples" / "four_link.urdf"):
+    for urdf in (tmp_path / "paper.urdf", Path(__file__).parents[1] / "examples"
+                 / "four_link.urdf"):
         assert not any("implausibly small" in n for n in ArmParams.from_urdf(str(urdf)).notes), urdf

@@ -1,7 +1,8 @@
-"""Real arms' URDFs as they are published (tests/data, sources and licences in tests/data/SOURCES.md):
-each loads given only what the file lacks (the hand point, limits for continuous or 0/0 joints), and
-our model of it agrees with Pinocchio's own parser of the same file, with the URDF world's gravity.
-Arms that are not planar, xacro and malformed XML are refused in one line naming the cause."""
+"""Real arms' URDFs as they are published (tests/data, sources and licences in
+tests/data/SOURCES.md): each loads given only what the file lacks (the hand point, limits for
+continuous or 0/0 joints), and our model of it agrees with Pinocchio's own parser of the same file,
+with the URDF world's gravity. Arms that are not planar, xacro and malformed XML
+are refused in one line naming the cause."""
 
 import importlib.util
 import math
@@ -14,18 +15,21 @@ import hic_sym
 from hic_sym import ArmParams
 
 pin = pytest.importorskip("pinocchio")
-pytestmark = pytest.mark.skipif(importlib.util.find_spec("yourdfpy") is None, reason="the urdf extra is not installed")
+pytestmark = pytest.mark.skipif(importlib.util.find_spec("yourdfpy") is None,
+                                reason="the urdf extra is not installed")
 
 DATA = Path(__file__).resolve().parent / "data"
 # what each file lacks, and nothing more: RRBot's joints are continuous and its link3 carries two
 # sensor frames (no hand); the double pendulum's limits are 0/0 and it has no hand frame; Drake's
-# 3-link arm has no hand frame (its links are 0.6 m cylinders along z, so the hand is 0.6 m up link4).
+# 3-link arm has no hand frame (its links are 0.6 m cylinders along z, so the hand is 0.6 m up
+# link4).
 # The second entry is the link whose frame (moved by tip_offset) is the hand, for Pinocchio.
 REAL = {
     "rrbot": ("rrbot.urdf", "link3", dict(tip_link="link3", tip_offset=(0.0, 0.0, 0.95),
                                  joint_limits={"joint1": (-2.5, 2.5), "joint2": (-2.5, 2.5)})),
     "double_pendulum": ("double_pendulum.urdf", "link2", dict(tip_offset=(0.0, 0.0, 0.2),
-                                                     joint_limits={"joint1": (-3.0, 3.0), "joint2": (-3.0, 3.0)})),
+                                                     joint_limits={"joint1": (-3.0, 3.0),
+        "joint2": (-3.0, 3.0)})),
     "three_dof": ("three_dof_robot.urdf", "link4", dict(tip_offset=(0.0, 0.0, 0.6))),
 }
 
@@ -82,10 +86,13 @@ def test_real_urdf_agrees_with_pinocchio_reading_the_same_file(key):
     for q, dq, ddq in zip(*states(p, 10, seed=27)):
         zero = np.zeros(p.n)
         np.testing.assert_allclose(np.array(model.M(q)), ref.M(q), atol=1e-10)
-        np.testing.assert_allclose(np.array(model.G(q)).ravel(), ref.rnea(q, zero, zero), atol=1e-10)
-        np.testing.assert_allclose(np.array(model.C(q, dq)) @ dq, ref.rnea(q, dq, zero) - ref.rnea(q, zero, zero),
+        np.testing.assert_allclose(np.array(model.G(q)).ravel(), ref.rnea(q, zero, zero),
                                    atol=1e-10)
-        np.testing.assert_allclose(np.array(model.ID(q, dq, ddq)).ravel(), ref.rnea(q, dq, ddq), atol=1e-10)
+        np.testing.assert_allclose(np.array(model.C(q, dq)) @ dq,
+                                   ref.rnea(q, dq, zero) - ref.rnea(q, zero, zero),
+                                   atol=1e-10)
+        np.testing.assert_allclose(np.array(model.ID(q, dq, ddq)).ravel(), ref.rnea(q, dq, ddq),
+                                   atol=1e-10)
         x = np.array(model.fk(q)).ravel()
         np.testing.assert_allclose(o + x[0] * ex + x[1] * ey, ref.hand(q), atol=1e-12)
 
@@ -99,7 +106,8 @@ def test_what_each_file_becomes(key, gravity, joints, notes):
     """The plane, gravity and the kept limits, read off the files by hand."""
     path, p, _, _ = load(key)
     assert p.n == joints
-    assert p.gravity == pytest.approx(gravity, abs=1e-12)  # the files' vertical planes: the world's g, exact
+    # the files' vertical planes: the world's g, exact
+    assert p.gravity == pytest.approx(gravity, abs=1e-12)
     assert any(notes in note for note in p.notes), p.notes
     assert notes in repr(p)  # the repr says which gravity
 
@@ -107,12 +115,14 @@ def test_what_each_file_becomes(key, gravity, joints, notes):
 def test_rrbot_keeps_the_device_sign_and_merges_its_sensors():
     # RRBot turns about +y of a world whose plane is x-z: seen with the plane's y up and x along the
     # world's x, +y points into the page, so both joints count against the plane's normal; the
-    # sensors (1e-5 kg each) are merged into link3; the column link1 is fixed to the world, not moved
+    # sensors (1e-5 kg each) are merged into link3; the column link1 is fixed to the world, not
+    # moved
     _, p, _, _ = load("rrbot")
     assert p.axis_sign == (-1, -1)
     assert p.masses == pytest.approx((1.0, 1.0 + 2e-5), abs=1e-15)
     assert p.base == pytest.approx((0.0, 1.95), abs=1e-15)  # joint1 is 1.95 m up the column
-    assert p.tau_max is None and any("offsets along the joint axes" in n for n in p.notes)  # 0.1 m along y dropped
+    # 0.1 m along y dropped
+    assert p.tau_max is None and any("offsets along the joint axes" in n for n in p.notes)
 
 
 def test_drake_arm_keeps_effort_and_velocity():
@@ -123,18 +133,24 @@ def test_drake_arm_keeps_effort_and_velocity():
 
 
 @pytest.mark.parametrize("file, kwargs, message", [
-    ("ur5_robot.urdf", {}, "not a planar arm: the axis of joint 'shoulder_lift_joint' (0, 1, 0) is not parallel to that "
+    ("ur5_robot.urdf", {},
+     "not a planar arm: the axis of joint 'shoulder_lift_joint' (0, 1, 0) is not parallel to that "
                            "of joint 'shoulder_pan_joint' (0, 0, 1)"),
     ("panda.urdf", {}, "not a planar arm: the axis of joint 'panda_joint2'"),
-    ("panda.urdf", {"tip_link": "panda_hand"}, "not a planar arm: the axis of joint 'panda_joint2'"),
+    ("panda.urdf", {"tip_link": "panda_hand"},
+     "not a planar arm: the axis of joint 'panda_joint2'"),
     ("rrbot.xacro", {}, "is xacro: expand it first (`xacro "),
     ("rrbot.urdf", {"tip_link": "link3", "tip_offset": (0, 0, 0.95)},
-     "joint 'joint1' is continuous; the joint-limit task needs them: pass joint_limits={'joint1': (lo, hi)}"),
-    ("double_pendulum.urdf", {"tip_offset": (0, 0, 0.2)}, "joint 'joint1' has lower = upper = 0 (no limit)"),
-    ("double_pendulum.urdf", {"joint_limits": {"joint1": (-1, 1), "joint2": (-1, 1)}}, "there is no hand frame; give tip_offset"),
+     "joint 'joint1' is continuous; the joint-limit task needs them: pass joint_limits={'joint1': "
+     "(lo, hi)}"),
+    ("double_pendulum.urdf", {"tip_offset": (0, 0, 0.2)},
+     "joint 'joint1' has lower = upper = 0 (no limit)"),
+    ("double_pendulum.urdf", {"joint_limits": {"joint1": (-1, 1), "joint2": (-1, 1)}},
+     "there is no hand frame; give tip_offset"),
     ("rrbot.urdf", {"joint_limits": {"joint1": (-1, 1), "joint2": (-1, 1)}},
      "after link 'link3' the hand could be any of hokuyo_link, camera_link; name tip_link"),
-    ("double_pendulum.urdf", {"tip_offset": (0, 0, 0.2), "joint_limits": {"elbow": (-1, 1)}}, "joint_limits names 'elbow'"),
+    ("double_pendulum.urdf", {"tip_offset": (0, 0, 0.2), "joint_limits": {"elbow": (-1, 1)}},
+     "joint_limits names 'elbow'"),
 ])
 def test_refusals_are_one_line_naming_file_and_cause(file, kwargs, message, capsys):
     with pytest.raises(ValueError) as info:
@@ -146,8 +162,10 @@ def test_refusals_are_one_line_naming_file_and_cause(file, kwargs, message, caps
 
 
 @pytest.mark.parametrize("text, message", [
-    ("<robot name='x'><link name='a'></robot>", "is not well-formed XML: Opening and ending tag mismatch"),
-    ("<?xml version='1.0' encoding='utf-8'?>\n<robot name='x'>\n<link name='a'>\n</robot>", "robot, line 4, column 9"),
+    ("<robot name='x'><link name='a'></robot>",
+     "is not well-formed XML: Opening and ending tag mismatch"),
+    ("<?xml version='1.0' encoding='utf-8'?>\n<robot name='x'>\n<link name='a'>\n</robot>",
+     "robot, line 4, column 9"),
     ("<sdf version='1.6'/>", "is not a URDF: its root element is <sdf>"),
 ])
 def test_malformed_xml_gives_the_parsers_message_and_line(tmp_path, text, message, capsys):
@@ -157,7 +175,8 @@ def test_malformed_xml_gives_the_parsers_message_and_line(tmp_path, text, messag
         ArmParams.from_urdf(bad)
     assert message in str(info.value) and "\n" not in str(info.value)
     captured = capsys.readouterr()
-    assert captured.out == "" and captured.err == ""  # lxml's and yourdfpy's messages are not printed
+    # lxml's and yourdfpy's messages are not printed
+    assert captured.out == "" and captured.err == ""
 
 
 def test_an_encoding_declaration_reads_from_a_string_too():
@@ -178,12 +197,17 @@ def general_arm(n, seed):
     """A random arm with every field a real URDF gives: angle offsets, both axis signs, centres of
     mass off the links' lines (and behind the joint), a base offset, effort and velocity limits."""
     rng = np.random.default_rng(seed)
-    return ArmParams(lengths=tuple(rng.uniform(0.1, 0.8, n)), masses=tuple(rng.uniform(0.5, 3.0, n)),
-                     com=tuple(rng.uniform(-0.1, 0.5, n)), inertias=tuple(rng.uniform(0.01, 0.1, n)),
-                     q_min=(-2.0,) * n, q_max=(2.0,) * n, gravity=9.81, com_y=tuple(rng.uniform(-0.2, 0.2, n)),
-                     q_offset=tuple(rng.uniform(-3.0, 3.0, n)), axis_sign=tuple(int(v) for v in rng.choice([-1, 1], n)),
+    return ArmParams(lengths=tuple(rng.uniform(0.1, 0.8, n)),
+                     masses=tuple(rng.uniform(0.5, 3.0, n)),
+                     com=tuple(rng.uniform(-0.1, 0.5, n)),
+                     inertias=tuple(rng.uniform(0.01, 0.1, n)),
+                     q_min=(-2.0,) * n, q_max=(2.0,) * n, gravity=9.81,
+                     com_y=tuple(rng.uniform(-0.2, 0.2, n)),
+                     q_offset=tuple(rng.uniform(-3.0, 3.0, n)),
+                     axis_sign=tuple(int(v) for v in rng.choice([-1, 1], n)),
                      base=tuple(rng.uniform(-0.5, 0.5, 2)), tau_max=tuple(rng.uniform(5, 50, n)),
-                     dq_max=tuple(rng.uniform(1, 5, n)), joint_names=tuple(f"j_{i}" for i in range(n)))
+                     dq_max=tuple(rng.uniform(1, 5, n)),
+                     joint_names=tuple(f"j_{i}" for i in range(n)))
 
 
 @pytest.mark.parametrize("n, seed", [(2, 1), (3, 2), (4, 3)])
@@ -196,23 +220,30 @@ def test_general_arm_round_trips_and_agrees_with_pinocchio_and_mujoco(n, seed):
     p = general_arm(n, seed)
     text = p.to_urdf()
     back = ArmParams.from_urdf(text, gravity=p.gravity)
-    for field in ("lengths", "masses", "com", "inertias", "q_min", "q_max", "com_y", "q_offset", "base", "tau_max",
+    for field in ("lengths", "masses", "com", "inertias", "q_min", "q_max", "com_y", "q_offset",
+                  "base", "tau_max",
                   "dq_max"):
-        np.testing.assert_allclose(getattr(back, field), getattr(p, field), atol=1e-12, err_msg=field)
+        np.testing.assert_allclose(getattr(back, field), getattr(p, field), atol=1e-12,
+                                   err_msg=field)
     assert back.axis_sign == p.axis_sign and back.joint_names == p.joint_names
     model = hic_sym.ArmModel(p)
     ref = pin.buildModelFromXML(text)
-    ref.gravity.linear = np.array([0.0, -p.gravity, 0.0])  # write_urdf's plane is x-y, gravity along its -y
+    # write_urdf's plane is x-y, gravity along its -y
+    ref.gravity.linear = np.array([0.0, -p.gravity, 0.0])
     data = ref.createData()
     m = mujoco.MjModel.from_xml_string(p.to_mjcf(1e-3))
     d = mujoco.MjData(m)
     site = m.site("hand").id
     Mfull = np.zeros((n, n))
     for q, dq, ddq in zip(*states(p, 8, seed=seed)):
-        np.testing.assert_allclose(np.array(model.ID(q, dq, ddq)).ravel(), pin.rnea(ref, data, q, dq, ddq), atol=1e-10)
-        np.testing.assert_allclose(np.array(model.M(q)), np.triu(pin.crba(ref, data, q)) + np.triu(data.M, 1).T, atol=1e-10)
+        np.testing.assert_allclose(np.array(model.ID(q, dq, ddq)).ravel(),
+                                   pin.rnea(ref, data, q, dq, ddq), atol=1e-10)
+        np.testing.assert_allclose(np.array(model.M(q)),
+                                   np.triu(pin.crba(ref, data, q)) + np.triu(data.M, 1).T,
+                                   atol=1e-10)
         pin.framesForwardKinematics(ref, data, q)
-        np.testing.assert_allclose(np.array(model.fk(q)).ravel(), data.oMf[ref.getFrameId("hand")].translation[:2],
+        np.testing.assert_allclose(np.array(model.fk(q)).ravel(),
+                                   data.oMf[ref.getFrameId("hand")].translation[:2],
                                    atol=1e-12)
         d.qpos[:], d.qvel[:] = q, dq
         mujoco.mj_forward(m, d)
@@ -224,24 +255,30 @@ def test_general_arm_round_trips_and_agrees_with_pinocchio_and_mujoco(n, seed):
 
 @pytest.mark.parametrize("pitch, gravity", [(0.5, 9.81 * math.cos(0.5)), (-math.pi / 2, 0.0)])
 def test_tilted_and_horizontal_planes_take_the_worlds_gravity(tmp_path, pitch, gravity):
-    """The double pendulum on a world joint pitched about y: its axes (x) tilt out of the horizontal,
-    so the world's -z lies partly in the plane (9.81 cos 0.5 there, the rest along the axes, which no
-    joint feels), or, pitched by -90 deg, the axes are vertical and the plane horizontal (gravity 0).
-    M, G and the hand against Pinocchio's parser with its default gravity (1e-10: rounding)."""
+    """The double pendulum on a world joint pitched about y: its axes (x) tilt out of the
+    horizontal, so the world's -z lies partly in the plane (9.81 cos 0.5 there, the rest along the
+    axes, which no joint feels), or, pitched by -90 deg, the axes are vertical and the plane
+    horizontal (gravity 0). M, G and the hand against Pinocchio's parser
+    with its default gravity (1e-10: rounding)."""
     text = (DATA / "double_pendulum.urdf").read_text()
-    world = (f'<link name="world"/><joint name="mount" type="fixed"><parent link="world"/><child link="base_link"/>'
+    world = (
+        f'<link name="world"/><joint name="mount" type="fixed"><parent link="world"/><child '
+        f'link="base_link"/>'
              f'<origin xyz="0.1 0.2 0.3" rpy="0 {pitch!r} 0"/></joint>')
     path = tmp_path / "tilted.urdf"
-    path.write_text(text.replace("<link", world + "<link", 1))  # the first link element, inside <robot>
+    # the first link element, inside <robot>
+    path.write_text(text.replace("<link", world + "<link", 1))
     _, _, kwargs, tip = load("double_pendulum")
     p = ArmParams.from_urdf(path, **kwargs)
     assert p.gravity == pytest.approx(gravity, abs=1e-12)
-    assert any(("horizontal" if gravity == 0 else "deg from horizontal") in n for n in p.notes), p.notes
+    assert any(("horizontal" if gravity == 0 else "deg from horizontal") in n
+               for n in p.notes), p.notes
     model, ref = hic_sym.ArmModel(p), PinFile(path, tip, kwargs["tip_offset"])
     o, ex, ey = np.reshape(p.plane, (3, 3))
     for q, _, _ in zip(*states(p, 6, seed=31)):
         zero = np.zeros(p.n)
         np.testing.assert_allclose(np.array(model.M(q)), ref.M(q), atol=1e-10)
-        np.testing.assert_allclose(np.array(model.G(q)).ravel(), ref.rnea(q, zero, zero), atol=1e-10)
+        np.testing.assert_allclose(np.array(model.G(q)).ravel(), ref.rnea(q, zero, zero),
+                                   atol=1e-10)
         x = np.array(model.fk(q)).ravel()
         np.testing.assert_allclose(o + x[0] * ex + x[1] * ey, ref.hand(q), atol=1e-12)

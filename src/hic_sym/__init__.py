@@ -8,11 +8,13 @@ M(q) ddq + C(q, dq) dq + G(q) = tau - J(q)^T F_e.
 The package is in wings by concept, its imports running one way (``tests/test_imports.py``):
 
 - ``arm``: the arm's parameters, its symbolic model, URDF and MJCF;
-- ``control``: the one table of valid ranges, the gains, the law with its safety layer, the tick's graph;
+- ``control``: the one table of valid ranges, the gains, the
+  law with its safety layer, the tick's graph;
 - ``sim`` (graphs): the wall, the references, the scenarios, the closed-loop graphs;
 - ``codegen``: the generated C, its hash and manifest, the compiler, the loader, the target;
 - ``sim`` (runs): the loaded library, runs and their results, ``simulate``, the device runtime;
-- ``studies``: the paper's numbers, analysis and the metrics, the stability certificate, tuning, sweeps;
+- ``studies``: the paper's numbers, analysis and the
+  metrics, the stability certificate, tuning, sweeps;
 - ``viz``: plots, the animation, the explorer;
 - ``target``: the controller on its target, verified (processor in the loop, the report);
 - ``bench``, then ``cli``.
@@ -43,8 +45,11 @@ __version__ = "0.1.0"
 
 __all__ = [
     "ArmParams", "ArmModel", "ControllerGains", "WallParams", "Reference", "Scenario", "scenario",
-    "PAPER_SCENARIOS", "load_scenario_file", "controller", "simulate", "simulate_batch", "horizon_function", "SimResult",
+    "PAPER_SCENARIOS", "load_scenario_file", "controller", "simulate", "simulate_batch",
+    "horizon_function", "SimResult",
     "SimulationError",
-    "StepSizeWarning", "paper", "BuildError", "HicSymWarning", "StaleBuildWarning", "FallbackWarning", "__version__",
-    "tune", "TuneResult", "TuneError", "tuning", "Device", "urdf", "EnvironmentRange", "stability_map",
+    "StepSizeWarning", "paper", "BuildError", "HicSymWarning", "StaleBuildWarning",
+    "FallbackWarning", "__version__",
+    "tune", "TuneResult", "TuneError", "tuning", "Device", "urdf", "EnvironmentRange",
+    "stability_map",
 ]

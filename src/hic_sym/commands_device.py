@@ -1,5 +1,6 @@
-"""The ``hic-sym`` commands for a device: export, stability, identify, bench, pil, verify-target (each a
-function of the parsed arguments returning the exit code; the parser is ``hic_sym.cli``'s)."""
+"""The ``hic-sym`` commands for a device: export, stability, identify, bench, pil, verify-target
+(each a function of the parsed arguments returning the
+exit code; the parser is ``hic_sym.cli``'s)."""
 
 from __future__ import annotations
 
@@ -18,7 +19,8 @@ from hic_sym.options import (
 )
 from hic_sym.staging import Staged
 
-__all__ = ["cmd_export", "cmd_stability", "cmd_identify", "cmd_bench", "cmd_pil", "cmd_verify_target"]
+__all__ = ["cmd_export", "cmd_stability", "cmd_identify", "cmd_bench", "cmd_pil",
+           "cmd_verify_target"]
 
 
 def _export_scenario(args, record: dict, arm=None):
@@ -36,22 +38,26 @@ def _export_scenario(args, record: dict, arm=None):
         return None
     name = record.get("scenario") or "hic"
     if not path and name not in ("ic", "hic"):
-        raise ValueError(f"{args.gains}: its scenario {name!r} is not one of the paper's and the file records no "
+        raise ValueError(
+            f"{args.gains}: its scenario {name!r} is not one of the paper's and the file records "
+            f"no "
                          "scenario_file: give the scenario the gains are for with --scenario-file")
     n, which = arm_joints(args, arm)
     sc = load_scenario_file(path, n, which) if path else named_scenario(name)
     if len(sc.q0) != n:  # the paper's scenario on another arm: its start pose is meaningless there
-        raise ValueError(f"{args.gains}: its scenario {name!r} is the paper arm's ({len(sc.q0)} joints) but "
-                         f"{which} has {n}: give the scenario the gains are for with --scenario-file")
+        raise ValueError(
+            f"{args.gains}: its scenario {name!r} is the paper arm's ({len(sc.q0)} joints) but "
+                         f"{which} has {n}: give the scenario the gains are for with "
+                         f"--scenario-file")
     return dataclasses.replace(sc, jla=bool(record["jla"])) if "jla" in record else sc
 
 
 def _export_overrides(args, n: int = 3, record: dict | None = None) -> tuple[dict, dict]:
-    """(overrides, origin) for an export: ``--gains FILE``'s gains, tick and tank parameters (labelled
-    with the file and its hash; the run's own options a tuning recorded, such as its sampling or
-    sensor delay, are no controller default and are left out, said on stderr), ``--gain`` and
-    ``--tick-param`` items on top, each key with where it came from, and the scenario file's
-    (``record``: the gains file's, ``gains_record``; read here if not given)."""
+    """(overrides, origin) for an export: ``--gains FILE``'s gains, tick and tank parameters
+    (labelled with the file and its hash; the run's own options a tuning recorded, such as its
+    sampling or sensor delay, are no controller default and are left out, said on stderr),
+    ``--gain`` and ``--tick-param`` items on top, each key with where it came from, and the scenario
+    file's (``record``: the gains file's, ``gains_record``; read here if not given)."""
     from hic_sym.codegen.export import DEFAULT_KEYS, file_label
     from hic_sym.progress import note
 
@@ -62,7 +68,9 @@ def _export_overrides(args, n: int = 3, record: dict | None = None) -> tuple[dic
         file = load_overrides(args.gains)
         left = {k: v for k, v in file.items() if k not in DEFAULT_KEYS}
         if left:
-            note(f"hic-sym: note: {args.gains}: the tuning's run options are not compiled into the export: "
+            note(
+                f"hic-sym: note: {args.gains}: the tuning's run options are not compiled into the "
+                f"export: "
                  + ", ".join(f"{k} = {v}" for k, v in left.items()))
         file = {k: v for k, v in file.items() if k in DEFAULT_KEYS}
         out.update(file)
@@ -99,37 +107,48 @@ def cmd_export(args) -> int:
     if args.what == "fmu":
         from hic_sym.codegen.fmu import export_fmu
 
-        out = export_fmu(args.out, arm, overrides, float32=args.float32, scenario=scenario, origin=origin)
+        out = export_fmu(args.out, arm, overrides, float32=args.float32, scenario=scenario,
+                         origin=origin)
         print(f"exported the tick as an FMI 2.0 co-simulation FMU ({out['model_identifier']}, "
               f"{len(out['variables'])} variables, hash {out['source_hash'][:12]}) -> {args.out}")
         return 0
     with Staged() as staged:
         manifest = export_c(staged.folder(args.out), arm, overrides, scenario, origin)
     files = sorted(p.name for p in Path(args.out).iterdir() if p.is_file())
-    print(f"exported the controller and the tick (hash {manifest['source_hash'][:12]}) -> {args.out}: {', '.join(files)}; "
+    print(
+        f"exported the controller and the tick (hash {manifest['source_hash'][:12]}) -> "
+        f"{args.out}: {', '.join(files)}; "
           f"defaults: {manifest['export']['source']}")
     return 0
 
 
-_TICK_ONLY = ("float32", "gains", "gain", "tick_param", "allow_unstable", "walls", "wall_damping", "delays",
+_TICK_ONLY = ("float32", "gains", "gain", "tick_param", "allow_unstable", "walls", "wall_damping",
+              "delays",
               "mass_spread", "noise", "margin")
 
 
 def _export_plant(args) -> int:
-    """``export fmu --plant``: the arm's plant and the scenario's wall as an FMU (``codegen.fmu_plant``)."""
+    """``export fmu --plant``: the arm's plant and the
+    scenario's wall as an FMU (``codegen.fmu_plant``)."""
     from hic_sym.codegen.fmu_plant import export_plant_fmu
     from hic_sym.sim.scenario_file import load_scenario_file
 
     if args.what != "fmu":
-        raise ValueError("--plant is for 'export fmu' (the plant as an FMU; export c writes the controller and the tick)")
+        raise ValueError(
+            "--plant is for 'export fmu' (the plant as an FMU; export c writes the controller and "
+            "the tick)")
     for name in _TICK_ONLY:
         if getattr(args, name, None) not in (None, False, []):
-            raise ValueError(f"--{name.replace('_', '-')} is for the tick's FMU: the plant FMU takes the arm and "
+            raise ValueError(
+                f"--{name.replace('_', '-')} is for the tick's FMU: the plant FMU takes the arm "
+                f"and "
                              "--scenario-file only")
     arm = arm_from_args(args)
     scenario = load_scenario_file(args.scenario_file) if args.scenario_file else None
     out = export_plant_fmu(args.out, arm, scenario)
-    print(f"exported the plant as an FMI 2.0 co-simulation FMU ({out['model_identifier']}, {len(out['variables'])} "
+    print(
+        f"exported the plant as an FMI 2.0 co-simulation FMU ({out['model_identifier']}, "
+        f"{len(out['variables'])} "
           f"variables, hash {out['source_hash'][:12]}) -> {args.out}")
     return 0
 
@@ -142,7 +161,9 @@ def _stable_for_export(args, arm, record, scenario, overrides: dict) -> bool:
 
     env, margin, source = env_from_args(args, scenario, record)
     if not record.get("environment"):
-        print(f"hic-sym: note: {args.gains} records no environment range: checked against {source} range", file=sys.stderr)
+        print(
+            f"hic-sym: note: {args.gains} records no environment range: checked against {source} "
+            f"range", file=sys.stderr)
     ov = {**({"ctrl": arm} if arm is not None else {}), **overrides}  # what the export compiles in
     m = stability_map(scenario, scenario.jla, env=env, margin=margin, **ov)
     if m.holds:
@@ -170,7 +191,8 @@ def cmd_stability(args) -> int:
 
     scenario, jla, overrides = run_from_args(args)
     env, margin, source = env_from_args(args, scenario, gains_record(args.gains))
-    m = stability_map(scenario, jla, env=env, margin=margin, n_walls=args.n_walls, n_delays=args.n_delays,
+    m = stability_map(scenario, jla, env=env, margin=margin, n_walls=args.n_walls,
+                      n_delays=args.n_delays,
                       n_path=args.n_path, **overrides)
     out = Path(args.out)
     with Staged() as staged:
@@ -184,13 +206,18 @@ def cmd_stability(args) -> int:
         fig.savefig(folder / "stability.png", dpi=110, bbox_inches="tight")
         plt.close(fig)
     ag = m.agreement()
-    flags = any(getattr(args, k) is not None for k in ("walls", "wall_damping", "delays", "mass_spread", "noise"))
-    print(f"{m.label}: {len(m.points)} points over {source} range{' with the flags over it' if flags else ''}, "
+    flags = any(getattr(args, k) is not None for k in ("walls", "wall_damping", "delays",
+                                                       "mass_spread", "noise"))
+    print(
+        f"{m.label}: {len(m.points)} points over {source} "
+        f"range{' with the flags over it' if flags else ''}, "
           f"in {m.seconds:.1f} s")
     print(f"  {m.verdict()}")
     if not m.holds:
         print(f"  why: {m.why()}")
-    print(f"  prediction against simulation: {ag['agreed']} agree, {ag['disagreed']} disagree, {ag['excluded']} within "
+    print(
+        f"  prediction against simulation: {ag['agreed']} agree, {ag['disagreed']} disagree, "
+        f"{ag['excluded']} within "
           f"0.02 of rho = 1 and {ag['not_simulated']} not simulated")
     for text in m.notes:
         print(f"  note: {text}")
@@ -223,7 +250,9 @@ def cmd_identify(args) -> int:
         except ValueError as exc:
             raise ValueError(f"{path}: {exc}") from None
         if log.F_e is not None and any(n.startswith(NO_HAND) for n in prior.notes):
-            raise ValueError(f"{path}: the log has the hand's force, whose torques need the hand point, but {args.urdf} has "
+            raise ValueError(
+                f"{path}: the log has the hand's force, whose torques need the hand point, but "
+                f"{args.urdf} has "
                              "no hand frame: give --tip-offset (or --wrench none for a bag)")
         if log.F_e is not None:
             note(f"hic-sym: {path}: the hand's force read (Fx, Fy, or the bag's wrench): "
@@ -235,8 +264,11 @@ def cmd_identify(args) -> int:
     ident = identify(prior, log, cutoff=args.cutoff, friction=not args.no_friction)
     poor = ident.poorly_determined()
     if poor:
-        print(f"hic-sym: warning: {len(poor)} of {ident.base.count} base parameters are poorly determined by "
-              f"{args.log} (3 std above their size): {'; '.join(poor)}: the log hardly excites them; record an "
+        print(
+            f"hic-sym: warning: {len(poor)} of {ident.base.count} base parameters are poorly "
+            f"determined by "
+              f"{args.log} (3 std above their size): {'; '.join(poor)}: the log hardly excites "
+              f"them; record an "
               "exciting trajectory (hic_sym.studies.excite.exciting_trajectory)", file=sys.stderr)
     validation = {name: ident.validate(v) for name, v in checks.items()}
     arm = consistent(ident, prior)
@@ -249,10 +281,12 @@ def cmd_identify(args) -> int:
         fig.savefig(out / "torques.png", dpi=110)
         plt.close(fig)
         caption = f"Measured and predicted torques of {shown} ({'validation' if checks else 'the fit'}), {window}."
-        (out / "report.md").write_text(report(ident, arm, Path(args.log).name, validation, "torques.png", caption))
+        (out / "report.md").write_text(report(ident, arm, Path(args.log).name, validation,
+                                              "torques.png", caption))
     worst = max(validation.values(), key=lambda v: v.max()) if validation else ident.fit_rms
     print(f"identified {ident.base.count} base parameters from {args.log}; torque RMS "
-          f"{', '.join(f'{v:.3g}' for v in worst)} N m ({'validation' if validation else 'fit'}) -> "
+          f"{', '.join(f'{v:.3g}' for v in worst)} N m ({'validation' if validation else 'fit'}) "
+          f"-> "
           f"{Path(args.out) / 'identified.urdf'}, report.md, torques.png")
     return 0
 
@@ -261,16 +295,18 @@ def cmd_bench(args) -> int:
     from hic_sym import bench
 
     with Staged() as staged:
-        bench.run(staged.folder(args.out), peers=not args.no_peers, quick=args.quick, only=args.only,
+        bench.run(staged.folder(args.out), peers=not args.no_peers, quick=args.quick,
+                  only=args.only,
                   tables=not args.no_tables)
     print(f"wrote {Path(args.out) / 'bench.md'} and {Path(args.out) / 'bench.png'}")
     return 0
 
 
 def _pil_run(args) -> tuple:
-    """(scenario, jla, overrides, origin, faults) of pil and verify-target: the run's options, the arm
-    and its gains (``--gains``, ``--gain``, ``--tick-param``, ``--tank``: each input's origin as
-    ``export c`` labels it), the faults (none with ``--no-faults``, else the defaults placed in the run)."""
+    """(scenario, jla, overrides, origin, faults) of pil and verify-target: the run's options, the
+    arm and its gains (``--gains``, ``--gain``, ``--tick-param``, ``--tank``: each input's origin as
+    ``export c`` labels it), the faults (none with
+    ``--no-faults``, else the defaults placed in the run)."""
     from hic_sym.control.tank import TANK_NAMES
     from hic_sym.target import NO_FAULTS, Faults, run_ticks
 
@@ -280,7 +316,8 @@ def _pil_run(args) -> tuple:
     arm = overrides.get("ctrl")
     origin = {**dict.fromkeys([k for k in TANK_NAMES if k in overrides], "--tank, --tank-param"),
               **_export_overrides(args, 3 if arm is None else arm.n)[1]}
-    faults = NO_FAULTS if getattr(args, "no_faults", False) else Faults.placed(run_ticks(scenario, jla, **overrides))
+    faults = NO_FAULTS if getattr(args, "no_faults", False) else Faults.placed(
+        run_ticks(scenario, jla, **overrides))
     return scenario, jla, overrides, origin, faults
 
 
@@ -291,7 +328,8 @@ def cmd_pil(args) -> int:
     scenario, jla, overrides, origin, faults = _pil_run(args)
     bag = Path(args.out).suffix.lower() == ".mcap"  # the target's run as a ROS 2 bag, no report
     with Staged() as staged:
-        r = pil(scenario, jla, precision="double" if args.double else "float32", faults=faults, origin=origin,
+        r = pil(scenario, jla, precision="double" if args.double else "float32", faults=faults,
+                origin=origin,
                 **overrides)  # --tank, --tank-param: the run's
         if bag:
             from hic_sym.studies.logs import write_run_bag
@@ -311,5 +349,7 @@ def cmd_verify_target(args) -> int:
     scenario, jla, overrides, origin, _ = _pil_run(args)
     with Staged() as staged:
         v = verify_target(staged.folder(args.out), None, scenario, jla, origin, **overrides)
-    print("\n".join([*(r.summary(name) for name, r in v.runs.items()), f"wrote {Path(args.out) / v.page.name}: {v.unmet()}"]))
-    return 1 if v.unmet().split()[0] != "0" else 0  # a bar not met fails the command (the report is written)
+    print("\n".join([*(r.summary(name) for name, r in v.runs.items()),
+                     f"wrote {Path(args.out) / v.page.name}: {v.unmet()}"]))
+    # a bar not met fails the command (the report is written)
+    return 1 if v.unmet().split()[0] != "0" else 0

@@ -1,5 +1,6 @@
-"""The ``hic-sym`` commands that run the model: build, simulate, reproduce, tune, animate, sweep (each a
-function of the parsed arguments returning the exit code; the parser is ``hic_sym.cli``'s)."""
+"""The ``hic-sym`` commands that run the model: build, simulate, reproduce, tune, animate, sweep
+(each a function of the parsed arguments returning the
+exit code; the parser is ``hic_sym.cli``'s)."""
 
 from __future__ import annotations
 
@@ -55,7 +56,8 @@ def _metrics_line(r) -> str:
     force metric."""
     from hic_sym.studies.analysis import FORCE_METRIC, T_SETTLE, TRACKING_METRIC, figures, max_tracking_error, rms_force_error
 
-    line = f"{TRACKING_METRIC} {figures(max_tracking_error(r) * 1e3)} mm"  # three significant figures
+    # three significant figures
+    line = f"{TRACKING_METRIC} {figures(max_tracking_error(r) * 1e3)} mm"
     if 0.0 in r.scenario.S:
         line += (f"; {FORCE_METRIC} {figures(rms_force_error(r))} N" if r.t[-1] > T_SETTLE
                  else f"; no force metric (the run ends by t = {T_SETTLE:g} s)")
@@ -63,14 +65,17 @@ def _metrics_line(r) -> str:
 
 
 def _latched_words(r) -> str:
-    """'; LATCHED at t = ... s (the reasons)' where the device tick latched during the run, else ''."""
+    """'; LATCHED at t = ... s (the reasons)' where the
+    device tick latched during the run, else ''."""
     import numpy as np
 
     from hic_sym.control.law import decode_fault
     from hic_sym.control.tick import TICK_FAULT_BITS
 
-    fault = np.asarray(r.fault, dtype=float).ravel() if getattr(r, "fault", None) is not None else np.zeros(0)
-    hit = np.flatnonzero(np.isfinite(fault) & (fault.astype(np.int64) & 1 == 1)) if fault.size else []
+    fault = np.asarray(r.fault, dtype=float).ravel() if getattr(r, "fault",
+            None) is not None else np.zeros(0)
+    hit = np.flatnonzero(np.isfinite(fault) & (fault.astype(np.int64) & 1
+                                               == 1)) if fault.size else []
     if not len(hit):
         return ""
     k = int(hit[0])
@@ -92,9 +97,11 @@ def cmd_simulate(args) -> int:
         if args.plot and not Path(args.plot).suffix:
             raise ValueError(f"--plot needs a file extension (.png, .pdf, .svg), got {args.plot!r}")
         plot = staged.file(args.plot) if args.plot else None
-        r = simulate(scenario, jla=jla, backend="interpreted" if args.interpreted else "compiled", **overrides)
+        r = simulate(scenario, jla=jla, backend="interpreted" if args.interpreted else "compiled",
+                     **overrides)
         tank = bool(overrides.get("tank"))
-        if out.suffix.lower() == ".mcap":  # a ROS 2 bag: joint states, wrench, reference, hand, faults (docs/cli.md)
+        # a ROS 2 bag: joint states, wrench, reference, hand, faults (docs/cli.md)
+        if out.suffix.lower() == ".mcap":
             from hic_sym.studies.logs import write_run_bag
 
             write_run_bag(out, r)
@@ -102,7 +109,8 @@ def cmd_simulate(args) -> int:
             r.to_csv(out, tank=tank)  # with --tank, the tank's E_t, W_out, W_in columns
         if plot:
             _save_figure(r, plot)
-        metrics = _metrics_line(r) + (f"; tank: lowest E_t {np.nanmin(r.tank[:, 0]):.4g} J" if tank else "")
+        metrics = _metrics_line(r) + (f"; tank: lowest E_t {np.nanmin(r.tank[:, 0]):.4g} J" if tank
+                                      else "")
     print(f"{r.scenario.label} ({r.backend}): {len(r.t)} rows -> {args.out}; {metrics}")
     _warn_wall_crossings(r)
     return 0
@@ -129,7 +137,8 @@ def cmd_reproduce(args) -> int:
             r = simulate(sc)
             r.to_csv(tmp / f"{sc.label}.csv")
             _save_figure(r, tmp / f"{sc.label}.png")
-            qr = " ".join(f"q{i + 1}[{np.degrees(r.q[:, i].min()):.1f},{np.degrees(r.q[:, i].max()):.1f}]"
+            qr = " ".join(
+                f"q{i + 1}[{np.degrees(r.q[:, i].min()):.1f},{np.degrees(r.q[:, i].max()):.1f}]"
                           for i in range(r.q.shape[1]))
             print(f"{sc.label}: {_metrics_line(r)}; joint ranges (deg) {qr}")
     print(f"wrote {len(PAPER_SCENARIOS)} CSV and PNG pairs to {args.out}")
@@ -171,19 +180,24 @@ def cmd_tune(args) -> int:
     tmp = staged.folder(out)  # fails before the search if the folder cannot be made
     try:
         try:
-            ranged = {} if args.nominal else dict(zip(("env", "margin"), env_from_args(args, scenario)[:2]))
+            ranged = {} if args.nominal else dict(zip(("env", "margin"),
+                                                      env_from_args(args, scenario)[:2]))
             r = tune.tune(scenario, jla, free=args.free, bounds=_bounds(args.bound),
-                          weights=key_values(args.weight, "--weight"), robust=args.robust, t_settle=args.t_settle,
+                          weights=key_values(args.weight, "--weight"), robust=args.robust,
+                          t_settle=args.t_settle,
                           max_iter=args.max_iter, **ranged, **overrides)
         except tune.TuneError as exc:
-            if exc.best and args.nominal:  # a range tuning hands over no uncertified gains, not even as a best iterate
+            # a range tuning hands over no uncertified gains, not even as a best iterate
+            if exc.best and args.nominal:
                 exc.to_json(tmp / "best_iterate.json")  # the gains, their metrics and the advice
                 staged.commit()  # the best iterate is the failed command's output
                 raise ValueError(f"{exc} (written to {out / 'best_iterate.json'})") from None
             raise ValueError(str(exc)) from None
         r.to_json(tmp / "gains.json", name, jla, fixed=start,
-                  scenario_file=str(Path(args.scenario_file).resolve()) if args.scenario_file else None)
-        before, after = simulate(scenario, jla, **arm, **start), simulate(scenario, jla, **arm, **r.overrides)
+                  scenario_file=str(Path(args.scenario_file).resolve()) if args.scenario_file
+                  else None)
+        before, after = simulate(scenario, jla, **arm, **start), simulate(scenario, jla, **arm,
+                **r.overrides)
         after.to_csv(tmp / "tuned.csv")
         label = before.scenario.label
         fig = before_after_figure(before, after, f"{label}: starting gains (before) and tuned: "
@@ -198,15 +212,23 @@ def cmd_tune(args) -> int:
     picked = " (the result: the cheapest point seen that holds the range)" if r.certificate and not r.success else ""
     print(f"{label}: IPOPT {r.status}{picked} in {r.seconds:.1f} s ({r.iterations} iterations, "
           f"{r.evaluations} evaluations; code built in {r.build_seconds:.1f} s)")
-    force = (f"{force_metric_name(r.t_settle)} {figures(mb['force_err_N'])} -> {figures(ma['force_err_N'])} N, "
+    force = (
+        f"{force_metric_name(r.t_settle)} {figures(mb['force_err_N'])} -> "
+        f"{figures(ma['force_err_N'])} N, "
              if 0.0 in before.scenario.S else "")
-    print(f"  cost (a sum of time-averaged squares, from t = {r.t_settle:g} s) {r.cost_before:.4g} -> {r.cost_after:.4g}; "
-          f"{TRACKING_METRIC} {figures(mb['tracking_mm'])} -> {figures(ma['tracking_mm'])} mm, {force}"
-          f"worst joint excursion {figures(mb['excursion_deg'])} -> {figures(ma['excursion_deg'])} deg")
+    print(
+        f"  cost (a sum of time-averaged squares, from t = {r.t_settle:g} s) {r.cost_before:.4g} "
+        f"-> {r.cost_after:.4g}; "
+          f"{TRACKING_METRIC} {figures(mb['tracking_mm'])} -> {figures(ma['tracking_mm'])} mm, "
+          f"{force}"
+          f"worst joint excursion {figures(mb['excursion_deg'])} -> {figures(ma['excursion_deg'])} "
+          f"deg")
     if r.robust:
         ho = r.robust.get("held_out", {})
         what = "environments" if r.certificate else "plants"
-        print(f"  robust over {r.robust['plants']} {what} (worst sample {r.robust['worst_index']}, cost "
+        print(
+            f"  robust over {r.robust['plants']} {what} (worst sample {r.robust['worst_index']}, "
+            f"cost "
               f"{r.robust['worst_cost']:.4g}); held-out {ho.get('plants', 0)}: 95th percentiles "
               f"{TRACKING_METRIC} {ho.get('p95_tracking_mm', float('nan')):.4g} mm, "
               f"force {ho.get('p95_force_err_N', float('nan')):.4g} N")
@@ -214,10 +236,14 @@ def cmd_tune(args) -> int:
         ho = (r.robust or {}).get("held_out", {})
         print(f"  certificate: {r.certificate['verdict']}")
         if ho:
-            print(f"  held-out: {ho['diverged']} of {ho['plants']} device runs over the range diverged, "
+            print(
+                f"  held-out: {ho['diverged']} of {ho['plants']} device runs over the range "
+                f"diverged, "
                   f"{ho.get('latched', 0)} latched")
     else:
-        print("  tuned on the nominal model only (--nominal): no range, no certificate; 'hic-sym stability' "
+        print(
+            "  tuned on the nominal model only (--nominal): no range, no certificate; 'hic-sym "
+            "stability' "
               "and 'export' check these gains against the scenario's range")
     print(f"  {gains_caption(r.overrides)}")
     print(f"wrote {out / 'gains.json'}, {out / 'before_after.png'} and {out / 'tuned.csv'}")
@@ -242,22 +268,28 @@ def cmd_animate(args) -> int:
     scenario, jla, overrides = run_from_args(args)
     if args.T is not None:
         overrides["T"] = args.T
-    run_kw = run_overrides(args)  # the tank, t_loss, F_delay, the sampling: captioned apart from the gains
+    # the tank, t_loss, F_delay, the sampling: captioned apart from the gains
+    run_kw = run_overrides(args)
     gains = {k: v for k, v in overrides.items() if k not in ("ctrl", "T") and k not in run_kw}
     r = simulate(scenario, jla=jla, on_divergence="keep", **overrides)
     caption = ("; ".join([f"gains: {gains_caption(gains)}" if gains else "the paper's gains"]
-                         + [f"{k} = {v:g}" if not isinstance(v, str) else f"{k} = {v}" for k, v in run_kw.items()]))
+                         + [f"{k} = {v:g}" if not isinstance(v, str) else f"{k} = {v}" for k,
+                            v in run_kw.items()]))
     S = r.scenario.S
     study = {(1.0, 1.0): "position in x and y", (1.0, 0.0): "position in x, force in y",
              (0.0, 1.0): "force in x, position in y", (0.0, 0.0): "force in x and y"}[tuple(S)]
     kind = {(1.0, 1.0): "IC"}.get(tuple(S), "HIC")
     jla_words = f"JLA {'on' if r.scenario.jla else 'off'}" if r.scenario.redundant else "2 joints, no JLA"
-    anim = animation.animate(r, fps=args.fps, speed=args.speed, title=f"{kind}: {study}, {jla_words}", caption=caption)
+    anim = animation.animate(r, fps=args.fps, speed=args.speed,
+                             title=f"{kind}: {study}, {jla_words}", caption=caption)
     with Staged() as staged:
         animation.save(anim, staged.file(path))
     _warn_wall_crossings(r)  # the links drawn red
-    print(f"{r.scenario.label}: {len(anim.frame_indices)} frames at {args.fps:g} fps ({args.speed:g}x real time)"
-          f"{'; diverged: ' + r.diverged if r.diverged else ''} -> {path} in {time.perf_counter() - t0:.1f} s")
+    print(
+        f"{r.scenario.label}: {len(anim.frame_indices)} frames at {args.fps:g} fps "
+        f"({args.speed:g}x real time)"
+          f"{'; diverged: ' + r.diverged if r.diverged else ''} -> {path} in "
+          f"{time.perf_counter() - t0:.1f} s")
     return 0
 
 
@@ -283,25 +315,34 @@ def cmd_sweep(args) -> int:
     try:
         if args.local_cluster:
             cluster, client = sweep.local_cluster(args.local_cluster)
-            print(f"local Dask cluster of {args.local_cluster} workers; dashboard: {client.dashboard_link}")
+            print(
+                f"local Dask cluster of {args.local_cluster} workers; dashboard: "
+                f"{client.dashboard_link}")
         elif args.scheduler:
             client = sweep.connect(args.scheduler)
             print(f"Dask scheduler {args.scheduler}; dashboard: {client.dashboard_link}")
         t0 = time.perf_counter()
         if args.sobol:
-            res = sweep.sensitivity(spec, args.out, n=args.sobol, executor=client, progress=not args.no_progress)
+            res = sweep.sensitivity(spec, args.out, n=args.sobol, executor=client,
+                                    progress=not args.no_progress)
             seconds = time.perf_counter() - t0
-            print(f"Sobol' indices over {res.runs} runs ({seconds:.1f} s); S1 and ST with 95 % half-widths:")
+            print(
+                f"Sobol' indices over {res.runs} runs ({seconds:.1f} s); S1 and ST with 95 % "
+                f"half-widths:")
             for m in res.metrics:
-                print(f"  {m}" + (f" ({res.replaced[m]} non-finite values replaced)" if res.replaced[m] else ""))
+                print(f"  {m}" + (f" ({res.replaced[m]} non-finite values replaced)"
+                                  if res.replaced[m] else ""))
                 for name in res.inputs:
-                    print(f"    {name:12s} S1 {res.S1[m][name]:6.3f} +- {res.S1_conf[m][name]:.3f}   "
+                    print(
+                        f"    {name:12s} S1 {res.S1[m][name]:6.3f} +- {res.S1_conf[m][name]:.3f}   "
                           f"ST {res.ST[m][name]:6.3f} +- {res.ST_conf[m][name]:.3f}")
             return 0
         done = sweep.sweep(spec, args.out, executor=client, progress=not args.no_progress)
         seconds = time.perf_counter() - t0
         rate = done["written"] and (done["runs"] * done["written"] / done["chunks"]) / seconds
-        print(f"{done['runs']} run{'s' * (done['runs'] != 1)} in {done['chunks']} chunk{'s' * (done['chunks'] != 1)}: "
+        print(
+            f"{done['runs']} run{'s' * (done['runs'] != 1)} in {done['chunks']} "
+            f"chunk{'s' * (done['chunks'] != 1)}: "
               f"{done['written']} written, {done['skipped']} already on "
               f"disk; {seconds:.1f} s ({rate:.3g} runs/s) -> {done['out']}")
         return 0

@@ -1,8 +1,8 @@
 """Named layouts of packed vectors: a ``Layout`` maps field names to slices of a column.
 
 The packed states (the closed loop's and the device loop's step state, the tick's ``xs``, the
-linearized map's z) are built by ``Layout`` objects and read by name, never by hand-computed offsets. A
-layout's sizes come from n and the options; its order is the packing order.
+linearized map's z) are built by ``Layout`` objects and read by name, never by hand-computed
+offsets. A layout's sizes come from n and the options; its order is the packing order.
 
 This module imports nothing of the package: it is parameters, below the symbols.
 """
@@ -32,7 +32,8 @@ class Layout:
             raise ValueError(f"Layout: a field name appears twice in {names}")
         for k, size in self.fields:
             if not isinstance(size, int) or isinstance(size, bool) or size < 0:
-                raise ValueError(f"Layout field {k}: the size must be a whole number >= 0, got {size!r}")
+                raise ValueError(
+                    f"Layout field {k}: the size must be a whole number >= 0, got {size!r}")
 
     @classmethod
     def of(cls, **sizes: int) -> Layout:
@@ -72,15 +73,16 @@ class Layout:
         raise KeyError(f"no field {name!r} in the layout {self.names}")
 
     def split(self, v) -> dict:
-        """The fields of the packed column ``v`` (a CasADi or NumPy vector, or a matrix whose rows are
-        packed: its rows' slices) by name."""
+        """The fields of the packed column ``v`` (a CasADi or NumPy vector, or a matrix whose rows
+        are packed: its rows' slices) by name."""
         return {k: v[self[k]] for k in self.names}
 
     def pack(self, parts: dict, join) -> object:
-        """The packed column of ``parts`` (one entry per field, by name) joined by ``join``, a function of
-        their list in order (``numpy.concatenate``, ``casadi.vcat``); ValueError naming a field that is
-        missing or unknown."""
+        """The packed column of ``parts`` (one entry per field, by name) joined by ``join``, a
+        function of their list in order (``numpy.concatenate``, ``casadi.vcat``); ValueError naming
+        a field that is missing or unknown."""
         if set(parts) != set(self.names):
             odd = sorted(set(parts) ^ set(self.names))
-            raise ValueError(f"Layout.pack: field {odd[0]!r} is missing or unknown (fields {self.names})")
+            raise ValueError(
+                f"Layout.pack: field {odd[0]!r} is missing or unknown (fields {self.names})")
         return join([parts[k] for k in self.names])

@@ -35,16 +35,18 @@ def quieted(flag: bool):
 
 
 def quiet() -> bool:
-    """True when progress is off: ``set_quiet(True)``, else ``HIC_SYM_QUIET`` set to a non-empty value
-    other than 0."""
+    """True when progress is off: ``set_quiet(True)``, else ``HIC_SYM_QUIET`` set to a non-empty
+    value other than 0."""
     if _state["quiet"] is not None:
         return _state["quiet"]
     return os.environ.get("HIC_SYM_QUIET", "") not in ("", "0")
 
 
 def progress(iterable=None, *, total: int | None = None, desc: str = "", unit: str = "it"):
-    """A tqdm bar on stderr over ``iterable`` (or updated by hand, with ``total``), off when quiet."""
-    return tqdm(iterable, total=total, desc=desc, unit=unit, file=sys.stderr, disable=quiet(), leave=False,
+    """A tqdm bar on stderr over ``iterable`` (or updated
+    by hand, with ``total``), off when quiet."""
+    return tqdm(iterable, total=total, desc=desc, unit=unit, file=sys.stderr, disable=quiet(),
+                leave=False,
                 dynamic_ncols=True)
 
 

@@ -1,5 +1,6 @@
 """A command's outputs, staged: ``Staged`` writes every output to a temporary name beside its target
-and renames it there only when the whole command succeeded, so a failed command leaves no partial file."""
+and renames it there only when the whole command succeeded,
+so a failed command leaves no partial file."""
 
 from __future__ import annotations
 
@@ -27,7 +28,8 @@ class Staged:
         if target.is_dir():
             raise ValueError(f"cannot write {str(target)!r}: it is a folder (name a file)")
         try:
-            fd, tmp = tempfile.mkstemp(dir=target.parent, prefix=f".{target.stem}.", suffix=f".partial{target.suffix}")
+            fd, tmp = tempfile.mkstemp(dir=target.parent, prefix=f".{target.stem}.",
+                                       suffix=f".partial{target.suffix}")
         except OSError as exc:
             raise ValueError(f"cannot write {str(target)!r}: {exc.strerror}") from None
         os.close(fd)
@@ -38,7 +40,8 @@ class Staged:
         """A temporary folder whose files ``commit`` moves into ``target`` (made then)."""
         target = Path(target)
         if target.exists() and not target.is_dir():
-            raise ValueError(f"cannot create the folder {str(target)!r}: a file of that name is in the way")
+            raise ValueError(
+                f"cannot create the folder {str(target)!r}: a file of that name is in the way")
         parent = target.resolve().parent
         try:
             parent.mkdir(parents=True, exist_ok=True)
@@ -51,7 +54,8 @@ class Staged:
     def commit(self) -> None:
         try:
             self._move()
-        except OSError as exc:  # a target that appeared meanwhile, or a full disk: nothing left behind
+        # a target that appeared meanwhile, or a full disk: nothing left behind
+        except OSError as exc:
             self.discard()
             raise ValueError(f"cannot write {exc.filename!r}: {exc.strerror}") from None
 

@@ -15,14 +15,14 @@ def _f(v: float) -> str:
 
 def write_urdf(p: ArmParams, name: str = "hic_arm") -> str:
     """The arm as URDF, in its plane's x-y: ``base_link``, ``link1`` .. ``linkn`` turned by revolute
-    joints (``joint_names``, or ``joint1`` .. ``jointn``) about +z or -z (``axis_sign``), each at the end
-    of the previous link (the first at ``base``) and turned by its ``q_offset``, and a ``hand`` link on
-    a fixed joint at the end of the last link. Each link's inertia is izz about the centre of mass
-    (ixx = iyy = izz keep the tensor physical; planar motion does not see them); ``effort`` and
-    ``velocity`` are ``tau_max`` and ``dq_max`` (0, "none", where not set). ``read_urdf`` of the text,
-    with the arm's gravity, gives the arm back exactly (its ``plane`` and ``notes`` aside). An arm with
-    friction has each joint's viscous and Coulomb friction as ``<dynamics damping friction>``
-    (``read_urdf(..., friction=True)`` reads them back).
+    joints (``joint_names``, or ``joint1`` .. ``jointn``) about +z or -z (``axis_sign``), each at
+    the end of the previous link (the first at ``base``) and turned by its ``q_offset``, and a
+    ``hand`` link on a fixed joint at the end of the last link. Each link's inertia is izz about the
+    centre of mass (ixx = iyy = izz keep the tensor physical; planar motion does not see them);
+    ``effort`` and ``velocity`` are ``tau_max`` and ``dq_max`` (0, "none", where not set).
+    ``read_urdf`` of the text, with the arm's gravity, gives the arm back exactly (its ``plane`` and
+    ``notes`` aside). An arm with friction has each joint's viscous and Coulomb friction as
+    ``<dynamics damping friction>`` (``read_urdf(..., friction=True)`` reads them back).
 
     Parameters
     ----------
@@ -51,22 +51,26 @@ def write_urdf(p: ArmParams, name: str = "hic_arm") -> str:
                 f'    <parent link="{parent}"/>', f'    <child link="link{i + 1}"/>',
                 f'    <origin xyz="{_f(x)} {_f(y)} 0" rpy="0 0 {_f(p.q_offset[i])}"/>',
                 f'    <axis xyz="0 0 {p.axis_sign[i]}"/>',
-                f'    <limit lower="{_f(p.q_min[i])}" upper="{_f(p.q_max[i])}" effort="{_f(effort)}" '
+                f'    <limit lower="{_f(p.q_min[i])}" upper="{_f(p.q_max[i])}" '
+                f'effort="{_f(effort)}" '
                 f'velocity="{_f(velocity)}"/>',
-                *([f'    <dynamics damping="{_f(fv[i])}" friction="{_f(fc[i])}"/>'] if p.has_friction else []),
+                *([f'    <dynamics damping="{_f(fv[i])}" friction="{_f(fc[i])}"/>']
+                  if p.has_friction else []),
                 '  </joint>']
-    out += ['  <link name="hand"/>', '  <joint name="hand_joint" type="fixed">', f'    <parent link="link{p.n}"/>',
-            '    <child link="hand"/>', f'    <origin xyz="{_f(p.lengths[-1])} 0 0" rpy="0 0 0"/>', '  </joint>',
+    out += ['  <link name="hand"/>', '  <joint name="hand_joint" type="fixed">',
+            f'    <parent link="link{p.n}"/>',
+            '    <child link="hand"/>', f'    <origin xyz="{_f(p.lengths[-1])} 0 0" rpy="0 0 0"/>',
+            '  </joint>',
             '</robot>']
     return "\n".join(out) + "\n"
 
 
 def write_mjcf(p: ArmParams, h: float = 1e-3) -> str:
-    """The arm as MuJoCo MJCF: hinges ``j1`` .. ``jn`` about +z or -z in bodies ``l1`` .. ``ln`` (each at
-    the end of the previous link, the first at ``base``, turned by its ``q_offset``), each with its
-    mass, centre of mass and inertia about z (the two others I + 1e-3, which planar motion does not
-    see), no armature, damping or contact, a torque motor on each joint, gravity along -y, RK4 with
-    step ``h`` (s), and a ``hand`` site at the end of the last link.
+    """The arm as MuJoCo MJCF: hinges ``j1`` .. ``jn`` about +z or -z in bodies ``l1`` .. ``ln``
+    (each at the end of the previous link, the first at ``base``, turned by its ``q_offset``), each
+    with its mass, centre of mass and inertia about z (the two others I + 1e-3, which planar motion
+    does not see), no armature, damping or contact, a torque motor on each joint, gravity along -y,
+    RK4 with step ``h`` (s), and a ``hand`` site at the end of the last link.
 
     Parameters
     ----------
@@ -81,10 +85,15 @@ def write_mjcf(p: ArmParams, h: float = 1e-3) -> str:
         site = f'<site name="hand" pos="{p.lengths[i]} 0 0"/>' if i == p.n - 1 else ""
         Ixy = p.inertias[i] + 1e-3
         turn = f' axisangle="0 0 1 {p.q_offset[i]!r}"' if p.q_offset[i] else ""
-        body = (f'<body name="l{i + 1}" pos="{x!r} {y!r} 0"{turn}><joint name="j{i + 1}" type="hinge" '
-                f'axis="0 0 {p.axis_sign[i]}" armature="0" damping="0"/><inertial pos="{p.com[i]!r} {p.com_y[i]!r} 0" '
-                f'mass="{p.masses[i]!r}" diaginertia="{Ixy!r} {Ixy!r} {p.inertias[i]!r}"/>{site}{body}</body>')
+        body = (
+            f'<body name="l{i + 1}" pos="{x!r} {y!r} 0"{turn}><joint name="j{i + 1}" type="hinge" '
+                f'axis="0 0 {p.axis_sign[i]}" armature="0" damping="0"/><inertial '
+                f'pos="{p.com[i]!r} {p.com_y[i]!r} 0" '
+                f'mass="{p.masses[i]!r}" diaginertia="{Ixy!r} {Ixy!r} '
+                f'{p.inertias[i]!r}"/>{site}{body}</body>')
     motors = "".join(f'<motor joint="j{i + 1}" gear="1"/>' for i in range(p.n))
-    return (f'<mujoco><compiler angle="radian"/><option timestep="{h}" integrator="RK4" gravity="0 {-p.gravity} 0">'
+    return (
+        f'<mujoco><compiler angle="radian"/><option timestep="{h}" integrator="RK4" gravity="0 '
+        f'{-p.gravity} 0">'
             f'<flag contact="disable"/></option><worldbody>{body}</worldbody>'
             f'<actuator>{motors}</actuator></mujoco>')

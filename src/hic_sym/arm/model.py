@@ -2,17 +2,19 @@
 
 Conventions:
 
-- q_i is joint i's angle relative to link i-1; the absolute angle of link i is theta_i = q_1 + ... + q_i.
-- The plant is  M(q) ddq + C(q, dq) dq + G(q) + tau_f(dq) = tau - J(q)^T F_e,  where F_e is the force
-  the hand exerts on the environment (Anderson & Spong's convention, used throughout the package) and
-  tau_f = f_v dq + f_c tanh(dq / FRICTION_EPS) the joints' friction, present only when the arm has
-  some (``ArmParams.viscous_friction``, ``coulomb_friction``; none by default, and then no term is
-  built: the graphs are those without friction). ID and bias include tau_f, so a controller whose
-  arm has friction compensates it in its inner loop.
+- q_i is joint i's angle relative to link i-1; the absolute
+  angle of link i is theta_i = q_1 + ... + q_i.
+- The plant is  M(q) ddq + C(q, dq) dq + G(q) + tau_f(dq) = tau - J(q)^T F_e,  where F_e is the
+  force the hand exerts on the environment (Anderson & Spong's convention, used throughout the
+  package) and tau_f = f_v dq + f_c tanh(dq / FRICTION_EPS) the joints' friction, present only when
+  the arm has some (``ArmParams.viscous_friction``, ``coulomb_friction``; none by default, and then
+  no term is built: the graphs are those without friction). ID and bias include tau_f, so a
+  controller whose arm has friction compensates it in its inner loop.
 
 T is written in relative-angle form: the velocity of link k's centre of mass is
 v_k = sum_a r_ka dtheta_a e_perp(theta_a), so ``|v_k|^2 = sum_ab r_ka r_kb cos(theta_a - theta_b)
-dtheta_a dtheta_b``, with r_ka = l_a for a < k and r_kk = com_k. This is the same T as the one built from
+dtheta_a
+dtheta_b``, with r_ka = l_a for a < k and r_kk = com_k. This is the same T as the one built from
 Cartesian positions, with fewer operations, and it leaves M depending on relative angles only.
 
 C comes from M by CasADi's AD (the Christoffel symbols). M itself, and the functions the closed
@@ -103,8 +105,8 @@ class AngleTrig:
     sin(a + b) = sin a cos b + cos a sin b, chained left to right.
 
     Why: every trigonometric term of a planar chain is of such a sum (the links' absolute angles
-    theta_a = psi_0 + ... + psi_a, their differences theta_a - theta_b = psi_(b+1) + ... + psi_a), so
-    the generated code calls libm's sin and cos n times each instead of once per distinct sum (a
+    theta_a = psi_0 + ... + psi_a, their differences theta_a - theta_b = psi_(b+1) + ... + psi_a),
+    so the generated code calls libm's sin and cos n times each instead of once per distinct sum (a
     3-joint arm: 6 calls instead of 12 in the tick). The same chain built twice from the same angles
     is the same graph, so CasADi's ``cse`` shares it between the model and the tasks.
 
@@ -123,7 +125,8 @@ class AngleTrig:
     def of(self, i: int, j: int):
         """(cos, sin) of psi_i + ... + psi_j, i <= j (0-based, inclusive)."""
         if not 0 <= i <= j < len(self._c):
-            raise ValueError(f"AngleTrig.of: need 0 <= i <= j < {len(self._c)}, got i={i!r}, j={j!r}")
+            raise ValueError(
+                f"AngleTrig.of: need 0 <= i <= j < {len(self._c)}, got i={i!r}, j={j!r}")
         if (i, j) not in self._sums:
             if i == j:
                 self._sums[i, j] = (self._c[i], self._s[i])
@@ -143,7 +146,8 @@ class AngleTrig:
 
 
 class ArmModel:
-    """Symbolic model of a planar arm. Every attribute named like the maths is a ``casadi.Function``:
+    """Symbolic model of a planar arm. Every attribute
+    named like the maths is a ``casadi.Function``:
 
     - ``M(q) -> M``: inertia matrix, the Hessian of T in dq.
     - ``C(q, dq) -> C``: Coriolis matrix from the Christoffel symbols of M (dM/dt - 2C is skew).
@@ -158,9 +162,9 @@ class ArmModel:
     - ``energy(q, dq) -> E``: T + V.
 
     With ``symbolic_inertia`` (True) the masses, centres of mass and inertias are not the numbers of
-    ``params`` but an extra last input ``inertial`` = (masses, com, inertias) of every Function, so a
-    study can vary the plant without regenerating code (the lengths and limits stay those of params);
-    ``inertial_vector(plant)`` is that input for a plant.
+    ``params`` but an extra last input ``inertial`` = (masses, com, inertias) of every Function, so
+    a study can vary the plant without regenerating code (the lengths and limits stay those of
+    params); ``inertial_vector(plant)`` is that input for a plant.
     """
 
     def __init__(self, params: ArmParams, symbolic_inertia: bool = False):
@@ -182,11 +186,13 @@ class ArmModel:
             m, c, inertia = params.masses, params.com, params.inertias
             extra, extra_name = [], []
 
-        # the links' relative angles psi = axis_sign q + q_offset (psi = q on the paper's kind of arm,
+        # the links' relative angles psi = axis_sign q + q_offset (psi = q on the paper's kind of
+        # arm,
         # whose graphs stay as they were); derivatives in q are sign times those in psi
         sgn, off = params.axis_sign, params.q_offset
         def signed(v):
-            return v if all(s_ == 1 for s_ in sgn) else ca.vertcat(*[v[i] if sgn[i] == 1 else -v[i] for i in range(n)])
+            return v if all(s_ == 1 for s_ in sgn) else ca.vertcat(
+                *[v[i] if sgn[i] == 1 else -v[i] for i in range(n)])
 
         psi = signed(q) + ca.DM(off) if any(off) else signed(q)
         dpsi = signed(dq)
@@ -208,7 +214,8 @@ class ArmModel:
             if cy[k]:
                 D[k][k] = D[k][k] + m[k] * cy[k] ** 2  # |r_kk|^2 = com_k^2 + com_y_k^2
         # A centre of mass off its line adds Di_ab = m_a com_y_a l_b (a > b) to D's imaginary part
-        # (D_ab = sum_k m_k r_ka conj(r_kb) with r_kk = com_k + i com_y_k): Pc gains -Di sin(rel) and
+        # (D_ab = sum_k m_k r_ka conj(r_kb) with r_kk = com_k + i com_y_k): Pc gains -Di sin(rel)
+        # and
         # Ps (Pc's -d/d rel) gains Di cos(rel).
         Pc, Ps = {}, {}
         for a in range(n):
@@ -248,7 +255,8 @@ class ArmModel:
                         if times:
                             entry = entry + (Pc[a, b] if times == 1 else 2 * Pc[a, b])
                 M[i, j] = M[j, i] = entry if sgn[i] == sgn[j] else -entry
-        # Christoffel symbols of the first kind: C_kj = sum_i 1/2 (dM_kj/dq_i + dM_ki/dq_j - dM_ij/dq_k) dq_i
+        # Christoffel symbols of the first kind: C_kj = sum_i 1/2 (dM_kj/dq_i + dM_ki/dq_j -
+        # dM_ij/dq_k) dq_i
         dM = [ca.jacobian(M[:, j], q) for j in range(n)]  # dM[j][k, i] = dM_kj / dq_i
         C = ca.SX(n, n)
         for k in range(n):
@@ -258,23 +266,28 @@ class ArmModel:
                 )
         G = ca.gradient(V, q) if params.gravity != 0.0 else ca.SX.zeros(n, 1)
 
-        # closed forms (module docstring): the hand, J, dJ/dt dq from u_a, v_a = l_a (cos, sin) theta_a
+        # closed forms (module docstring): the hand, J, dJ/dt dq from u_a, v_a = l_a (cos, sin)
+        # theta_a
         u = [l[a] * ct[a] for a in range(n)]
         v = [l[a] * st[a] for a in range(n)]
         su, sv = _suffix_sums(u), _suffix_sums(v)  # column i of J is the sum over links a >= i
-        x = ca.vertcat(su[0], sv[0]) + ca.DM(params.base) if any(params.base) else ca.vertcat(su[0], sv[0])
+        x = ca.vertcat(su[0],
+                       sv[0]) + ca.DM(params.base) if any(params.base) else ca.vertcat(su[0], sv[0])
         J = ca.vertcat(ca.horzcat(*[-sv[i] if sgn[i] == 1 else sv[i] for i in range(n)]),
                       ca.horzcat(*[su[i] if sgn[i] == 1 else -su[i] for i in range(n)]))
         Jdot = ca.reshape(ca.jtimes(ca.vec(J), q, dq), 2, n)
-        Jdot_dq = -ca.vertcat(sum(u[a] * w2[a] for a in range(n)), sum(v[a] * w2[a] for a in range(n)))
+        Jdot_dq = -ca.vertcat(sum(u[a] * w2[a] for a in range(n)),
+                              sum(v[a] * w2[a] for a in range(n)))
 
         # inverse dynamics in absolute angles, tau = L^T (M_theta ddtheta + h_theta + G_theta)
         ddq_in = ca.SX.sym("ddq", n)
         ddpsi = signed(ddq_in)
         ddtheta = [ca.sum1(ddpsi[: i + 1]) for i in range(n)]
         if params.gravity != 0.0:
-            # dV/dtheta_a = g cos(theta_a) (m_a c_a + l_a sum_{k > a} m_k) - g m_a com_y_a sin(theta_a)
-            G_theta = [params.gravity * (m[a] * c[a] + l[a] * sum(m[k] for k in range(a + 1, n))) * ct[a]
+            # dV/dtheta_a = g cos(theta_a) (m_a c_a + l_a sum_{k > a} m_k) - g m_a com_y_a
+            # sin(theta_a)
+            G_theta = [params.gravity * (m[a] * c[a] + l[a] * sum(m[k] for k in range(a + 1, n)))
+                       * ct[a]
                        for a in range(n)]
             G_theta = [G_theta[a] - params.gravity * m[a] * cy[a] * st[a] if cy[a] else G_theta[a]
                        for a in range(n)]

@@ -11,10 +11,13 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-__all__ = ["as_vector", "check_finite", "finite_number", "floats", "plain", "ArmParams", "FRICTION_EPS", "INERTIA_FLOOR",
+__all__ = ["as_vector", "check_finite", "finite_number", "floats", "plain", "ArmParams",
+           "FRICTION_EPS", "INERTIA_FLOOR",
            "small_inertia_notes", "short_number"]
 
-FRICTION_EPS = 0.01  # rad/s: the Coulomb friction's smooth sign, tanh(dq / FRICTION_EPS) (within 1 % of sign(dq) beyond 2.65 eps)
+# rad/s: the Coulomb friction's smooth sign, tanh(dq / FRICTION_EPS) (within 1 % of sign(dq) beyond
+# 2.65 eps)
+FRICTION_EPS = 0.01
 
 def plain(value) -> str:
     """A value as a user wrote it: numbers and sequences of them in plain text (0.1, (nan, -1.0)),
@@ -31,7 +34,8 @@ def plain(value) -> str:
 
 
 def as_vector(name: str, value, n: int | None = None) -> np.ndarray:
-    """``value`` as a finite 1-D float array (of length ``n`` if given), or ``ValueError`` naming ``name``."""
+    """``value`` as a finite 1-D float array (of length ``n`` if
+    given), or ``ValueError`` naming ``name``."""
     try:
         arr = np.asarray(value, dtype=float).reshape(-1)
     except (TypeError, ValueError):
@@ -43,23 +47,24 @@ def as_vector(name: str, value, n: int | None = None) -> np.ndarray:
 
 
 def check_finite(name: str, value) -> None:
-    """Raise ``ValueError`` naming ``name`` if ``value`` holds a NaN or an infinity: the value itself
-    when it is short, else the first entry that is not finite and its index (an array of a run's
-    noise would make a message of megabytes)."""
+    """Raise ``ValueError`` naming ``name`` if ``value`` holds a NaN or an infinity: the value
+    itself when it is short, else the first entry that is not finite and its index (an array of a
+    run's noise would make a message of megabytes)."""
     arr = np.asarray(value, dtype=float)
     bad = ~np.isfinite(arr)
     if bad.any():
         if arr.size <= 16:
             raise ValueError(f"{name} must be finite, got {plain(value)}")
         at = tuple(int(i) for i in np.argwhere(bad)[0])
-        raise ValueError(f"{name} must be finite, got {float(arr[at])!r} at {name}[{', '.join(map(str, at))}] "
+        raise ValueError(
+            f"{name} must be finite, got {float(arr[at])!r} at {name}[{', '.join(map(str, at))}] "
                          f"({int(bad.sum())} of {arr.size} entries not finite)")
 
 
 def finite_number(name: str, value) -> float:
-    """``value`` as a float, or ``ValueError`` naming ``name`` and the value: a real number (Python's
-    or numpy's; not a bool, not a string), finite. The one scalar validator of the package's inputs
-    (``simulate``'s overrides, the sweep's spec, the metrics' t_settle)."""
+    """``value`` as a float, or ``ValueError`` naming ``name`` and the value: a real number
+    (Python's or numpy's; not a bool, not a string), finite. The one scalar validator of the
+    package's inputs (``simulate``'s overrides, the sweep's spec, the metrics' t_settle)."""
     if isinstance(value, (bool, np.bool_)) or not isinstance(value, numbers.Real):
         raise ValueError(f"{name} must be a number, got {value!r}")
     v = float(value)
@@ -69,9 +74,9 @@ def finite_number(name: str, value) -> float:
 
 
 def floats(name: str, value, n: int | None = None) -> tuple[float, ...]:
-    """``value`` as a tuple of finite floats (of length ``n`` if given), or ValueError naming ``name``:
-    ``as_vector`` as a tuple; Python numbers and short tuples or lists of them are checked without
-    numpy (a run's gains are two dozen of these, validated on every simulate call)."""
+    """``value`` as a tuple of finite floats (of length ``n`` if given), or ValueError naming
+    ``name``: ``as_vector`` as a tuple; Python numbers and short tuples or lists of them are checked
+    without numpy (a run's gains are two dozen of these, validated on every simulate call)."""
     if isinstance(value, (int, float)) and not isinstance(value, bool):
         vals = (float(value),)
     elif isinstance(value, (tuple, list)) and all(type(v) in (float, int) for v in value):
@@ -85,7 +90,8 @@ def floats(name: str, value, n: int | None = None) -> tuple[float, ...]:
     return vals
 
 
-_XY_PLANE = (0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0, 0.0)  # plane=None: the origin, x and y of the arm's frame
+# plane=None: the origin, x and y of the arm's frame
+_XY_PLANE = (0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0, 0.0)
 
 
 @dataclass(frozen=True)
@@ -94,8 +100,8 @@ class ArmParams:
 
     Each link has its own planar frame, with its x axis from its joint to the next joint (or to the
     hand, for the last link). The fields after ``gravity`` describe arms read from real URDFs; their
-    defaults are the paper's kind of arm (links along x, joints at the origin and on the links' ends,
-    centres of mass on the links' lines).
+    defaults are the paper's kind of arm (links along x, joints at the origin and on the links'
+    ends, centres of mass on the links' lines).
 
     Attributes
     ----------
@@ -212,9 +218,11 @@ class ArmParams:
         if self.joint_names is not None:
             names = tuple(str(v) for v in self.joint_names)
             if len(names) != n or len(set(names)) != n:
-                raise ValueError(f"joint_names must be {n} distinct names, got {self.joint_names!r}")
+                raise ValueError(
+                    f"joint_names must be {n} distinct names, got {self.joint_names!r}")
             # the default names are no names: an arm written to URDF and read back is the same arm
-            object.__setattr__(self, "joint_names", None if names == tuple(f"joint{i + 1}" for i in range(n)) else names)
+            object.__setattr__(self, "joint_names", None if names
+                               == tuple(f"joint{i + 1}" for i in range(n)) else names)
         if self.plane is not None:
             plane = floats("plane", self.plane, 9)
             object.__setattr__(self, "plane", None if plane == _XY_PLANE else plane)
@@ -225,7 +233,8 @@ class ArmParams:
                 for i, x in enumerate(vals):
                     if x < 0.0:
                         raise ValueError(f"{name}[{i}] must be non-negative, got {x:g}")
-                # no friction is no friction: the paper's arm, its equality and its graphs stay as they were
+                # no friction is no friction: the paper's arm, its equality and its graphs stay as
+                # they were
                 object.__setattr__(self, name, vals if any(vals) else None)
         object.__setattr__(self, "notes", tuple(str(v) for v in self.notes))
 
@@ -238,7 +247,8 @@ class ArmParams:
     def is_standard(self) -> bool:
         """True for the paper's kind of arm: no angle offsets, every axis +1, centres of mass on the
         links' lines and the first joint at the origin (the model's closed forms assume it)."""
-        return (not any(self.q_offset) and all(s == 1 for s in self.axis_sign) and not any(self.com_y)
+        return (not any(self.q_offset) and all(s == 1 for s in self.axis_sign)
+                and not any(self.com_y)
                 and self.base == (0.0, 0.0))
 
     def names(self) -> tuple[str, ...]:
@@ -246,15 +256,17 @@ class ArmParams:
         return self.joint_names or tuple(f"joint{i + 1}" for i in range(self.n))
 
     def link_angles(self, q) -> np.ndarray:
-        """Each link's absolute angle in the plane (rad) at joint angles ``q`` (rad): the cumulative sums of
-        axis_sign q + q_offset."""
-        return np.cumsum(np.asarray(self.axis_sign) * np.asarray(q, dtype=float) + np.asarray(self.q_offset))
+        """Each link's absolute angle in the plane (rad) at joint angles ``q`` (rad): the cumulative
+        sums of axis_sign q + q_offset."""
+        return np.cumsum(np.asarray(self.axis_sign) * np.asarray(q, dtype=float)
+                         + np.asarray(self.q_offset))
 
     def joint_points(self, q) -> np.ndarray:
-        """The joints and the hand in the plane at joint angles ``q`` (rad), (n + 1) x 2 (m): the first joint
-        at ``base``, the hand last (numpy; the symbolic model's ``fk`` is the hand)."""
+        """The joints and the hand in the plane at joint angles ``q`` (rad), (n + 1) x 2 (m): the
+        first joint at ``base``, the hand last (numpy; the symbolic model's ``fk`` is the hand)."""
         th = self.link_angles(q)
-        steps = np.column_stack([np.asarray(self.lengths) * np.cos(th), np.asarray(self.lengths) * np.sin(th)])
+        steps = np.column_stack([np.asarray(self.lengths) * np.cos(th),
+                                 np.asarray(self.lengths) * np.sin(th)])
         return np.vstack([np.zeros(2), np.cumsum(steps, axis=0)]) + np.asarray(self.base)
 
     @classmethod
@@ -281,8 +293,8 @@ class ArmParams:
     def uniform_rods(
         cls, lengths: Sequence[float], masses: Sequence[float], gravity: float = 0.0
     ) -> ArmParams:
-        """Slender uniform rods of ``lengths`` (m) and ``masses`` (kg) (com at mid-link, I = m l^2 / 12),
-        limits at +-170 deg, under ``gravity`` (m/s^2, along -y; 0: a horizontal arm)."""
+        """Slender uniform rods of ``lengths`` (m) and ``masses`` (kg) (com at mid-link, I = m l^2 /
+        12), limits at +-170 deg, under ``gravity`` (m/s^2, along -y; 0: a horizontal arm)."""
         lim = 170 * math.pi / 180.0
         n = len(lengths)
         return cls(
@@ -295,7 +307,8 @@ class ArmParams:
             gravity=gravity,
         )
 
-    # ArmParams.from_urdf, .to_urdf and .to_mjcf (the README's spelling) are bound by hic_sym.arm.urdf to
+    # ArmParams.from_urdf, .to_urdf and .to_mjcf (the README's spelling) are bound by
+    # hic_sym.arm.urdf to
     # its read_urdf, write_urdf and write_mjcf: this module is below urdf and never imports it.
 
     @property
@@ -308,7 +321,8 @@ class ArmParams:
         the dict of an arm without friction is what it was before they existed), by name:
         ``ArmParams(**p.as_dict()) == p``."""
         return {name: getattr(self, name) for name in self.__dataclass_fields__ if name != "notes"
-                and not (name in ("viscous_friction", "coulomb_friction") and getattr(self, name) is None)}
+                and not (name in ("viscous_friction", "coulomb_friction")
+                         and getattr(self, name) is None)}
 
 
 @functools.cache
@@ -316,8 +330,10 @@ def _paper_arm() -> ArmParams:
     return ArmParams._paper()
 
 
-# a link's inertia about its joint below this fraction of m l^2 (a uniform rod: 1/3) is implausible: its mass
-# nearly all on the joint's axis, the hand's effective mass along the link three orders below the link's own
+# a link's inertia about its joint below this fraction of m l^2 (a uniform rod: 1/3) is implausible:
+# its mass
+# nearly all on the joint's axis, the hand's effective mass along the link three orders below the
+# link's own
 INERTIA_FLOOR = 1e-3
 
 
@@ -331,10 +347,13 @@ def small_inertia_notes(links, lengths, masses, com, com_y, inertias) -> list[st
     """A note for each link whose inertia about its joint, J = I + m (com^2 + com_y^2) (kg m^2), is
     below ``INERTIA_FLOOR`` m l^2 (a uniform rod: m l^2 / 3), the criterion stated in the note: an
     implausible inertial (a placeholder) that makes the hand nearly massless along the link."""
-    return [f"link {name!r}: its inertia about its joint, {short_number(J)} kg m^2 (I {short_number(i)} + m |c|^2, c = "
+    return [
+        f"link {name!r}: its inertia about its joint, {short_number(J)} kg m^2 (I "
+        f"{short_number(i)} + m |c|^2, c = "
             f"{short_number(math.hypot(c, cy))} m), is below {INERTIA_FLOOR:g} m l^2 = "
             f"{short_number(INERTIA_FLOOR * m * l * l)} kg m^2 "
-            f"(m {short_number(m)} kg, l {short_number(l)} m; a uniform rod has m l^2 / 3): implausibly small, check the URDF's "
+            f"(m {short_number(m)} kg, l {short_number(l)} m; a uniform rod has m l^2 / 3): "
+            f"implausibly small, check the URDF's "
             "inertial (the hand is nearly massless along the link)"
             for name, l, m, c, cy, i in zip(links, lengths, masses, com, com_y, inertias)
             if (J := i + m * (c * c + cy * cy)) < INERTIA_FLOOR * m * l * l]

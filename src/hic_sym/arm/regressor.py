@@ -16,9 +16,9 @@ CasADi Jacobian in a symbolic pi (exact, not a fit). The kinematics are the mode
 axis_sign q + q_offset, the base, the lengths); tests hold Y pi to ``ArmModel.ID`` and Y to
 Pinocchio's ``computeJointTorqueRegressor``.
 
-Not every column of Y acts, and some act only together: ``base_parameters`` finds, by QR of Y stacked
-at random states, the combinations beta = E pi that the torques determine (Gautier and Khalil's base
-parameters), so that tau = Y[:, independent] beta.
+Not every column of Y acts, and some act only together: ``base_parameters`` finds, by QR of Y
+stacked at random states, the combinations beta = E pi that the torques determine (Gautier and
+Khalil's base parameters), so that tau = Y[:, independent] beta.
 """
 
 from __future__ import annotations
@@ -31,7 +31,8 @@ import scipy.linalg
 
 from hic_sym.arm.params import FRICTION_EPS, ArmParams, finite_number
 
-__all__ = ["LINK_PARAMETERS", "parameter_names", "inertial_parameters", "friction_parameters", "regressor",
+__all__ = ["LINK_PARAMETERS", "parameter_names", "inertial_parameters", "friction_parameters",
+           "regressor",
            "BaseParameters", "base_parameters", "stacked"]
 
 LINK_PARAMETERS = ("m", "mx", "my", "Izz")  # per link, in this order; then fv, fc per joint
@@ -54,7 +55,8 @@ def inertial_parameters(p: ArmParams, fv=None, fc=None) -> np.ndarray:
         out += [m, m * cx, m * cy, inertia + m * (cx * cx + cy * cy)]
     if fv is None and fc is None:
         return np.asarray(out)
-    fric = [np.zeros(p.n) if v is None else np.asarray(v, dtype=float).reshape(p.n) for v in (fv, fc)]
+    fric = [np.zeros(p.n) if v is None else np.asarray(v, dtype=float).reshape(p.n)
+            for v in (fv, fc)]
     return np.concatenate([out, *fric])
 
 
@@ -93,14 +95,16 @@ def regressor(p: ArmParams, friction: bool = True, eps: float = FRICTION_EPS) ->
     if eps <= 0.0:
         raise ValueError(f"eps must be positive, got {eps!r}")
     n = p.n
-    q, dq, ddq, pi = ca.SX.sym("q", n), ca.SX.sym("dq", n), ca.SX.sym("ddq", n), ca.SX.sym("pi", 4 * n)
+    q, dq, ddq, pi = ca.SX.sym("q", n), ca.SX.sym("dq", n), ca.SX.sym("ddq", n), ca.SX.sym("pi",
+            4 * n)
     L = _lagrangian(p, q, dq, pi)
     dL_ddq = ca.gradient(L, dq)
     tau = ca.jtimes(dL_ddq, dq, ddq) + ca.jtimes(dL_ddq, q, dq) - ca.gradient(L, q)
     Y = ca.jacobian(tau, pi)
     if friction:
         Y = ca.horzcat(Y, ca.diag(dq), ca.diag(ca.tanh(dq / eps)))
-    return ca.Function("Y", [q, dq, ddq], [ca.simplify(Y) if n <= 3 else Y], ["q", "dq", "ddq"], ["Y"])
+    return ca.Function("Y", [q, dq, ddq], [ca.simplify(Y) if n <= 3 else Y], ["q", "dq", "ddq"],
+                       ["Y"])
 
 
 @dataclass(frozen=True)
@@ -140,12 +144,16 @@ class BaseParameters:
 
     def describe(self) -> str:
         """The base parameters in words, a line each, with what the names mean."""
-        lines = [f"{len(self.names)} parameters, {self.count} identifiable combinations (base parameters):"]
+        lines = [
+            f"{len(self.names)} parameters, {self.count} identifiable combinations (base "
+            f"parameters):"]
         lines += [f"  beta{i + 1} = {w}" for i, w in enumerate(self.words)]
         if self.unused:
             lines.append(f"  never acting on the torques: {', '.join(self.unused)}")
-        lines.append("  (m_k: link k's mass; mx_k, my_k: its m c_x, m c_y in its frame; Izz_k: its inertia "
-                     "about joint k; fv_k, fc_k: joint k's viscous and Coulomb friction; l_k: its length, "
+        lines.append(
+            "  (m_k: link k's mass; mx_k, my_k: its m c_x, m c_y in its frame; Izz_k: its inertia "
+                     "about joint k; fv_k, fc_k: joint k's viscous and Coulomb friction; l_k: its "
+                     "length, "
                      + ", ".join(f"l{k + 1} = {v:g}" for k, v in enumerate(self.lengths)) + " m)")
         return "\n".join(lines)
 
@@ -153,7 +161,8 @@ class BaseParameters:
 def stacked(Y: ca.Function, q, dq, ddq) -> np.ndarray:
     """Y at each row of (q, dq, ddq) (K x n each), stacked to K n x len(pi), sample by sample."""
     K = np.asarray(q).shape[0]
-    out = np.asarray(Y.map(K)(np.asarray(q).T, np.asarray(dq).T, np.asarray(ddq).T))  # n x K len(pi)
+    # n x K len(pi)
+    out = np.asarray(Y.map(K)(np.asarray(q).T, np.asarray(dq).T, np.asarray(ddq).T))
     n = out.shape[0]
     return out.reshape(n, K, -1).transpose(1, 0, 2).reshape(K * n, -1)
 
@@ -161,10 +170,12 @@ def stacked(Y: ca.Function, q, dq, ddq) -> np.ndarray:
 def _order(names: tuple[str, ...]) -> list[int]:
     """The QR's column order: the masses last, so that a mass is the one folded into the parameters
     of the links before it (the usual grouping: Izz_k + l_k^2 m_{k+1}, mx_k + l_k m_{k+1})."""
-    return sorted(range(len(names)), key=lambda i: names[i].startswith("m") and names[i][1].isdigit())
+    return sorted(range(len(names)), key=lambda i: names[i].startswith("m")
+                  and names[i][1].isdigit())
 
 
-LENGTH_POWER = {"m": 0, "mx": 1, "my": 1, "Izz": 2}  # the metres in each link parameter's unit (kg m^power)
+# the metres in each link parameter's unit (kg m^power)
+LENGTH_POWER = {"m": 0, "mx": 1, "my": 1, "Izz": 2}
 
 
 def _words(names, i: int, terms: list, lengths) -> str:
@@ -188,16 +199,19 @@ def _words(names, i: int, terms: list, lengths) -> str:
         if e in (1, 2) and k < len(lengths):
             v = lengths[k] ** e
             key = f"l{k + 1}" + ("^2" if e == 2 else "")
-            label = next((f"{sign}{key}" for sign, sv in (("", v), ("-", -v)) if abs(c - sv) <= 1e-9 * abs(sv)), label)
+            label = next((f"{sign}{key}" for sign, sv in (("", v), ("-", -v)) if abs(c - sv)
+                          <= 1e-9 * abs(sv)), label)
         groups.setdefault(label, []).append(name)
-    parts = [own] + [f"{c} {ms[0]}" if len(ms) == 1 else f"{c} ({' + '.join(ms)})" for c, ms in groups.items()]
+    parts = [own] + [f"{c} {ms[0]}" if len(ms) == 1 else f"{c} ({' + '.join(ms)})" for c,
+                     ms in groups.items()]
     return " + ".join(parts).replace("+ -", "- ")
 
 
-def base_parameters(p: ArmParams, friction: bool = True, samples: int = 200, seed: int = 0) -> BaseParameters:
-    """The base parameters of the arm (``BaseParameters``), from Y at ``samples`` seeded random states
-    (q in (-pi, pi), dq and ddq in (-2, 2)). The rank is a pivoted QR's; the columns kept are those an
-    unpivoted QR in ``_order`` finds independent, and their count must be that rank."""
+def base_parameters(p: ArmParams, friction: bool = True, samples: int = 200,
+                    seed: int = 0) -> BaseParameters:
+    """The base parameters of the arm (``BaseParameters``), from Y at ``samples`` seeded random
+    states (q in (-pi, pi), dq and ddq in (-2, 2)). The rank is a pivoted QR's; the columns kept are
+    those an unpivoted QR in ``_order`` finds independent, and their count must be that rank."""
     Y = regressor(p, friction)
     rng = np.random.default_rng(seed)
     n = p.n
@@ -224,5 +238,6 @@ def base_parameters(p: ArmParams, friction: bool = True, samples: int = 200, see
         E[:, dependent] = K
     words = tuple(_words(names, i, [(E[r, d], names[d]) for d in dependent if E[r, d]], p.lengths)
                   for r, i in enumerate(independent))
-    return BaseParameters(names, tuple(independent), E, tuple(names[i] for i in range(len(names)) if not acting[i]),
+    return BaseParameters(names, tuple(independent), E,
+                          tuple(names[i] for i in range(len(names)) if not acting[i]),
                           words, p.lengths)

@@ -1,8 +1,8 @@
 """Arms in the ecosystem's formats: ``read_urdf`` (a planar serial chain from a URDF file or string,
 as real arms publish it) and ``write_urdf`` / ``write_mjcf`` (the same arm for Pinocchio, MuJoCo,
 RViz, ros2_control). ``ArmParams.from_urdf``, ``ArmParams.to_urdf`` and ``ArmParams.to_mjcf`` are
-these, bound to ``ArmParams`` at the end of this module (``hic_sym`` imports it), so that ``params``,
-the lower module, never imports this one.
+these, bound to ``ArmParams`` at the end of this module (``hic_sym`` imports it), so that
+``params``, the lower module, never imports this one.
 
 The XML is parsed with lxml, strictly (a syntax error is refused with the parser's message and
 line), and the URDF elements with **yourdfpy** (maintained, pure Python on lxml, a strict reader of
@@ -12,11 +12,11 @@ nothing is printed.
 What a URDF must describe, and how it becomes an ``ArmParams`` (each refusal is one ValueError
 naming the file and the joint or link):
 
-- **A serial chain of revolute joints** (``revolute`` or ``continuous``) from ``base_link`` (default:
-  the URDF's root) to ``tip_link``. Fixed joints before the first moving one (``world -> link1``)
-  are folded into the base; links fixed to a moving link (a sensor, a camera, a handle) have their
-  inertials merged into it, as Pinocchio does; a moving joint off the chain to the tip is held at 0
-  and merged likewise (said in ``notes``).
+- **A serial chain of revolute joints** (``revolute`` or ``continuous``) from ``base_link``
+  (default: the URDF's root) to ``tip_link``. Fixed joints before the first moving one
+  (``world -> link1``) are folded into the base; links fixed to a moving link (a sensor, a camera, a
+  handle) have their inertials merged into it, as Pinocchio does; a moving joint off the chain to
+  the tip is held at 0 and merged likewise (said in ``notes``).
 - **Parallel axes**, in any direction: the arm's plane is normal to them. The first check of a
   non-planar arm is "not a planar arm: the axis of joint X is not parallel to joint Y's"
   (``AXIS_TOLERANCE``). A joint whose axis is the opposite of the first's has ``axis_sign`` -1:
@@ -25,8 +25,9 @@ naming the file and the joint or link):
   the URDF world's -z projected into the plane) when gravity has a component in the plane, and its
   x axis is the base link's x (or y) axis projected into the plane otherwise; x, y and the first
   joint's axis (or its opposite) are right-handed, the origin is the base link's origin (seen along
-  the axis). ``plane`` records the embedding in the URDF root's frame: its origin there is that point
-  moved along the axis to the hand's height (the plane through the hand), and its x and y axes.
+  the axis). ``plane`` records the embedding in the URDF root's frame: its origin there is that
+  point moved along the axis to the hand's height (the
+  plane through the hand), and its x and y axes.
 - **Geometry at q = 0.** Each joint's in-plane offset (any direction) and the rotations about the
   axis become the links' lengths (joint to joint, the last to the hand), the constant angle offsets
   ``q_offset`` and the base offset ``base``. Offsets along the axis are out of the plane: dropped,
@@ -37,10 +38,10 @@ naming the file and the joint or link):
 - **Inertials**: a link's centre of mass anywhere in the plane (``com`` along the link, ``com_y``
   off it), its mass, and the inertia about the axis through the centre of mass from the full tensor
   (rotated, merged). A moving link with no mass is refused.
-- **Joint limits**: ``lower`` and ``upper``; a continuous joint, or an exporter's ``lower = upper = 0``
-  ("no limit"), needs ``joint_limits={name: (lo, hi)}`` (rad), which may also override a file's.
-  ``effort`` becomes ``tau_max`` (the controller's default torque limit) and ``velocity`` ``dq_max``,
-  where every joint of the chain gives a positive one.
+- **Joint limits**: ``lower`` and ``upper``; a continuous joint, or an exporter's
+  ``lower = upper = 0`` ("no limit"), needs ``joint_limits={name: (lo, hi)}`` (rad), which may also
+  override a file's. ``effort`` becomes ``tau_max`` (the controller's default torque limit) and
+  ``velocity`` ``dq_max``, where every joint of the chain gives a positive one.
 - **Gravity**: ``gravity=None`` is the URDF world's -z at 9.81 m/s^2 projected into the plane (a
   vertical arm gets all of it, a horizontal one none), said in ``notes``; a number is used as given,
   along the plane's -y.
@@ -56,10 +57,12 @@ from hic_sym.arm.export import write_mjcf, write_urdf
 from hic_sym.arm.params import ArmParams, floats, short_number, small_inertia_notes
 from hic_sym.arm.urdf_tree import UrdfTree, joint_axis, link_inertial, load_urdf
 
-__all__ = ["read_urdf", "write_urdf", "write_mjcf", "TOLERANCE", "AXIS_TOLERANCE", "G_WORLD", "NO_HAND"]
+__all__ = ["read_urdf", "write_urdf", "write_mjcf", "TOLERANCE", "AXIS_TOLERANCE", "G_WORLD",
+           "NO_HAND"]
 
 TOLERANCE = 1e-9  # m: a length below this is zero (a joint on the previous one's axis)
-AXIS_TOLERANCE = 1e-9  # rad: how far from parallel two joint axes may be (exporters write exact unit axes)
+# rad: how far from parallel two joint axes may be (exporters write exact unit axes)
+AXIS_TOLERANCE = 1e-9
 G_WORLD = 9.81  # m/s^2 along the URDF world's -z (REP 103; Gazebo's and Pinocchio's default)
 NO_HAND = "no hand frame"  # how the note of a placeholder hand (read_urdf's hand=False) starts
 
@@ -72,15 +75,17 @@ def _vec(v) -> str:
 
 
 def read_urdf(source, base_link: str | None = None, tip_link: str | None = None, tip_offset=None,
-              joint_limits: dict | None = None, gravity: float | None = None, friction: bool = False,
+              joint_limits: dict | None = None, gravity: float | None = None,
+              friction: bool = False,
               hand: bool = True) -> ArmParams:
-    """An ``ArmParams`` from ``source``, a URDF file path or string (the module's docstring says what is read, how,
-    and what is refused). ``base_link``: the chain's start (default: the root); ``tip_link``: the hand's
-    link (default: the chain's one leaf); ``tip_offset``: the hand in the tip link's frame (m, 3 floats);
-    ``joint_limits``: {joint name: (lo, hi)} (rad); ``gravity``: m/s^2 along the plane's -y, or None for the
-    URDF world's; ``friction``: read the joints' ``<dynamics damping friction>`` as their viscous and Coulomb
-    friction (default False: a URDF's are often guesses, and they would act); ``hand`` False: a chain
-    without a hand frame gets a placeholder hand (``NO_HAND``), not a refusal."""
+    """An ``ArmParams`` from ``source``, a URDF file path or string (the module's docstring says
+    what is read, how, and what is refused). ``base_link``: the chain's start (default: the root);
+    ``tip_link``: the hand's link (default: the chain's one leaf); ``tip_offset``: the hand in the
+    tip link's frame (m, 3 floats); ``joint_limits``: {joint name: (lo, hi)} (rad); ``gravity``:
+    m/s^2 along the plane's -y, or None for the URDF world's; ``friction``: read the joints'
+    ``<dynamics damping friction>`` as their viscous and Coulomb friction (default False: a URDF's
+    are often guesses, and they would act); ``hand`` False: a chain without a hand frame gets a
+    placeholder hand (``NO_HAND``), not a refusal."""
     robot, name = load_urdf(source)
     tree = UrdfTree(robot, name)
     base = tree.link("base_link", base_link) or tree.root
@@ -90,7 +95,9 @@ def read_urdf(source, base_link: str | None = None, tip_link: str | None = None,
     while link in tree.parent_joint:  # the base must not move
         j = tree.parent_joint[link]
         if j.type != "fixed":
-            raise ValueError(f"{name}: base_link {base!r} is below moving joint {j.name!r}; choose a link above it")
+            raise ValueError(
+                f"{name}: base_link {base!r} is below moving joint {j.name!r}; choose a link above "
+                f"it")
         link = j.parent
     chain, tip, short = tree.chain(base, tip)
     moving = [j for j in chain if j.type != "fixed"]
@@ -101,29 +108,41 @@ def read_urdf(source, base_link: str | None = None, tip_link: str | None = None,
     axes = [F[:3, :3] @ joint_axis(j) for F, j in zip(frames, moving)]
     for j, a in zip(moving[1:], axes[1:]):
         if np.linalg.norm(np.cross(a, axes[0])) > AXIS_TOLERANCE:
-            raise ValueError(f"{name}: not a planar arm: the axis of joint {j.name!r} {_vec(a)} is not parallel to "
-                             f"that of joint {moving[0].name!r} {_vec(axes[0])} (in the frame of link {base!r})")
+            raise ValueError(
+                f"{name}: not a planar arm: the axis of joint {j.name!r} {_vec(a)} is not parallel "
+                f"to "
+                             f"that of joint {moving[0].name!r} {_vec(axes[0])} (in the frame of "
+                             f"link {base!r})")
     if short is not None:
         raise ValueError(f"{name}: {short}")
     for j in moving:
         if j.type not in ("revolute", "continuous"):
-            raise ValueError(f"{name}: joint {j.name!r} is {j.type}; hic_sym models revolute joints only")
+            raise ValueError(
+                f"{name}: joint {j.name!r} is {j.type}; hic_sym models revolute joints only")
     if len(moving) < 2:
-        raise ValueError(f"{name}: the chain from {base!r} to {tip!r} has {len(moving)} moving joints; hic_sym needs at least 2")
+        raise ValueError(
+            f"{name}: the chain from {base!r} to {tip!r} has {len(moving)} moving joints; hic_sym "
+            f"needs at least 2")
     if (no_hand := chain[-1].type != "fixed" and tip_offset is None) and hand:
-        raise ValueError(f"{name}: the chain ends at link {tip!r}, moved by joint {chain[-1].name!r}: there is no hand "
-                         f"frame; give tip_offset (the hand in the frame of {tip!r}, m; CLI: --tip-offset X,Y,Z)")
+        raise ValueError(
+            f"{name}: the chain ends at link {tip!r}, moved by joint {chain[-1].name!r}: there is "
+            f"no hand "
+                         f"frame; give tip_offset (the hand in the frame of {tip!r}, m; CLI: "
+                         f"--tip-offset X,Y,Z)")
     E, normal, g_plane, g_note = _plane(axes[0], T_base, gravity)
     notes = [g_note]
-    offset = _placeholder_hand(frames, moving, E, tip, notes) if no_hand else offset  # said in the notes
+    # said in the notes
+    offset = _placeholder_hand(frames, moving, E, tip, notes) if no_hand else offset
     sign = [1 if float(a @ normal) > 0 else -1 for a in axes]
     # points in the plane: the joints, then the hand
     hand_point = T_base @ tree.world(tip) @ np.append(offset, 1.0)
     points3 = [F[:3, 3] for F in frames] + [hand_point[:3]]
     P = [E.T @ p for p in points3]
     height = [float(normal @ p) for p in points3]
-    # each link's vector to the next joint (the hand, for the last) in its own frame, composed of the
-    # file's origins alone, then turned into the plane: exact for links the file writes along an axis
+    # each link's vector to the next joint (the hand, for the last) in its own frame, composed of
+    # the
+    # file's origins alone, then turned into the plane: exact for links the file writes along an
+    # axis
     ends = [moving[i + 1].child for i in range(len(moving) - 1)]
     rel = [tree.relative(moving[i].child, ends[i])[:3, 3] for i in range(len(ends))]
     rel.append((tree.relative(moving[-1].child, tip) @ np.append(offset, 1.0))[:3])
@@ -133,26 +152,36 @@ def read_urdf(source, base_link: str | None = None, tip_link: str | None = None,
         length = float(np.hypot(*d))
         if length < TOLERANCE:
             what = f"joint {moving[i + 1].name!r}" if i + 1 < len(moving) else f"the hand ({tip!r})"
-            raise ValueError(f"{name}: link {moving[i].child!r} has no length in the plane: {what} is on the axis of "
-                             f"joint {moving[i].name!r}" + ("; give tip_offset" if i + 1 == len(moving) else ""))
+            raise ValueError(
+                f"{name}: link {moving[i].child!r} has no length in the plane: {what} is on the "
+                f"axis of "
+                             f"joint {moving[i].name!r}"
+                             + ("; give tip_offset" if i + 1 == len(moving) else ""))
         lengths.append(length)
         angles.append(math.atan2(d[1], d[0]))
     q_offset = [angles[0]] + [_wrap(angles[i] - angles[i - 1]) for i in range(1, len(angles))]
     if max(height) - min(height) > TOLERANCE:
-        notes.append(f"offsets along the joint axes (out of the plane) dropped: up to {_num(max(height) - min(height))} m")
+        notes.append(
+            f"offsets along the joint axes (out of the plane) dropped: up to "
+            f"{_num(max(height) - min(height))} m")
     masses, com, com_y, inertias, held = _bodies(tree, chain, moving, frames, E, normal, angles)
     notes += small_inertia_notes([j.child for j in moving], lengths, masses, com, com_y, inertias)
     q_min, q_max = _limits(name, moving, joint_limits)
     effort, velocity = _per_joint(moving, "effort"), _per_joint(moving, "velocity")
-    notes += held + (["no effort limit on every joint: tau_max is the controller's default"] if effort is None else [])
+    notes += held + (["no effort limit on every joint: tau_max is the controller's default"]
+                     if effort is None else [])
     origin = normal * float(normal @ hand_point[:3])  # the plane through the hand
     T_root = tree.world(base)
-    plane = np.concatenate([T_root[:3, :3] @ origin + T_root[:3, 3], T_root[:3, :3] @ E[:, 0], T_root[:3, :3] @ E[:, 1]])
+    plane = np.concatenate([T_root[:3, :3] @ origin + T_root[:3, 3], T_root[:3, :3] @ E[:, 0],
+                            T_root[:3, :3] @ E[:, 1]])
     try:
-        return ArmParams(lengths=tuple(lengths), masses=tuple(masses), com=tuple(com), inertias=tuple(inertias),
-                         q_min=q_min, q_max=q_max, gravity=g_plane, com_y=_snap(com_y), q_offset=_snap(q_offset),
+        return ArmParams(lengths=tuple(lengths), masses=tuple(masses), com=tuple(com),
+                         inertias=tuple(inertias),
+                         q_min=q_min, q_max=q_max, gravity=g_plane, com_y=_snap(com_y),
+                         q_offset=_snap(q_offset),
                          axis_sign=tuple(sign), base=_snap(P[0]), tau_max=effort, dq_max=velocity,
-                         joint_names=tuple(j.name for j in moving), plane=tuple(float(v) for v in plane), notes=tuple(notes),
+                         joint_names=tuple(j.name for j in moving),
+                         plane=tuple(float(v) for v in plane), notes=tuple(notes),
                          **(_dynamics(moving) if friction else {}))
     except ValueError as exc:  # the arm's own checks (a negative inertia, say), named for the file
         raise ValueError(f"{name}: {exc}") from None
@@ -160,7 +189,8 @@ def read_urdf(source, base_link: str | None = None, tip_link: str | None = None,
 
 def _snap(values) -> tuple[float, ...]:
     """Rotations' rounding (1e-17 where the file says 0) set to 0, so a file's straight links stay
-    straight (the model's closed forms apply): below 1e-12 (m or rad), far under any file's digits."""
+    straight (the model's closed forms apply): below
+    1e-12 (m or rad), far under any file's digits."""
     return tuple(0.0 if abs(float(v)) < 1e-12 else float(v) for v in values)
 
 
@@ -171,18 +201,24 @@ def _wrap(a: float) -> float:
 
 
 def _placeholder_hand(frames, moving, E, tip: str, notes: list) -> np.ndarray:
-    """A hand for a chain without one (``hand=False``), its note appended: in the tip link's frame along its
-    x axis (y, if x is the joint's axis), as far from the last joint as that is from the one before."""
+    """A hand for a chain without one (``hand=False``), its note appended: in the tip link's frame
+    along its x axis (y, if x is the joint's axis), as far from the
+    last joint as that is from the one before."""
     a = joint_axis(moving[-1])  # the last joint's axis in its child's (the tip link's) frame
-    u = next(v - (v @ a) * a for v in np.eye(3) if np.linalg.norm(v - (v @ a) * a) > 0.5)  # x, else y
+    # x, else y
+    u = next(v - (v @ a) * a for v in np.eye(3) if np.linalg.norm(v - (v @ a) * a) > 0.5)
     d = float(np.linalg.norm(E.T @ (frames[-1][:3, 3] - frames[-2][:3, 3])))
-    notes.append(f"{NO_HAND}: the chain ends at link {tip!r}, moved by joint {moving[-1].name!r}; the hand is a placeholder "
-                 f"{_num(d)} m from that joint (identification needs no hand point; give tip_offset to place it)")
+    notes.append(
+        f"{NO_HAND}: the chain ends at link {tip!r}, moved by joint {moving[-1].name!r}; the hand "
+        f"is a placeholder "
+                 f"{_num(d)} m from that joint (identification needs no hand point; give "
+                 f"tip_offset to place it)")
     return d * u / np.linalg.norm(u)
 
 
 def _plane(axis, T_base, gravity):
-    """(E, normal, gravity in the plane, the note): E's columns the plane's x and y in the base's frame."""
+    """(E, normal, gravity in the plane, the note): E's
+    columns the plane's x and y in the base's frame."""
     g_world = T_base[:3, :3] @ np.array([0.0, 0.0, -G_WORLD])  # the root's -z, in the base's frame
     g_in = g_world - (g_world @ axis) * axis
     g_mag = float(np.linalg.norm(g_in))
@@ -190,7 +226,8 @@ def _plane(axis, T_base, gravity):
         ey = -g_in / g_mag
         normal = axis
         ex = np.cross(ey, normal)
-        ref = next(v for v in np.eye(3) if abs(v @ ex) > 1e-9)  # the base's x (or y, z) seen along ex
+        # the base's x (or y, z) seen along ex
+        ref = next(v for v in np.eye(3) if abs(v @ ex) > 1e-9)
         if ex @ ref < 0:
             normal, ex = -normal, -ex
     else:
@@ -215,13 +252,15 @@ def _plane(axis, T_base, gravity):
 
 
 def _bodies(tree, chain, moving, frames, E, normal, angles):
-    """Each moving link's mass, com, com_y and inertia about the axis, with what is fixed to it merged,
-    computed in the link's own frame (exact for a link alone whose inertial the file writes on an axis)."""
+    """Each moving link's mass, com, com_y and inertia about the axis, with what is fixed to it
+    merged, computed in the link's own frame (exact for a link alone
+    whose inertial the file writes on an axis)."""
     masses, com, com_y, inertias, held = [], [], [], [], []
     on_chain = {j.name for j in chain}
     for i, j in enumerate(moving):
         parts = [j.child]
-        # the links fixed to this one up to the next moving joint of the chain, and their subtrees off it
+        # the links fixed to this one up to the next moving joint of the chain, and their subtrees
+        # off it
         stack = [j.child]
         while stack:
             link = stack.pop()
@@ -229,7 +268,9 @@ def _bodies(tree, chain, moving, frames, E, normal, angles):
                 if k.name in on_chain and k.type != "fixed":
                     continue  # the next moving link
                 if k.type != "fixed":
-                    held.append(f"joint {k.name!r} is off the chain: held at 0, its links merged into {j.child!r}")
+                    held.append(
+                        f"joint {k.name!r} is off the chain: held at 0, its links merged into "
+                        f"{j.child!r}")
                 parts.append(k.child)
                 stack.append(k.child)
         bodies = []
@@ -239,13 +280,16 @@ def _bodies(tree, chain, moving, frames, E, normal, angles):
             bodies.append((m, F[:3, :3] @ c + F[:3, 3], F[:3, :3] @ I @ F[:3, :3].T))
         m_total = sum(b[0] for b in bodies)
         if m_total <= 0.0:
-            raise ValueError(f"{tree.name}: link {j.child!r} (moved by joint {j.name!r}) has no mass"
-                             + (f" (nor the links fixed to it: {', '.join(parts[1:])})" if len(parts) > 1 else ""))
+            raise ValueError(
+                f"{tree.name}: link {j.child!r} (moved by joint {j.name!r}) has no mass"
+                             + (f" (nor the links fixed to it: {', '.join(parts[1:])})"
+                                if len(parts) > 1 else ""))
         if len(bodies) == 1:
             c, I_c = bodies[0][1], bodies[0][2]
         else:  # the merged body: its centre of mass, and the parallel-axis theorem
             c = sum(m * ck for m, ck, _ in bodies) / m_total
-            I_c = sum(Ik + m * ((ck - c) @ (ck - c) * np.eye(3) - np.outer(ck - c, ck - c)) for m, ck, Ik in bodies)
+            I_c = sum(Ik + m * ((ck - c) @ (ck - c) * np.eye(3) - np.outer(ck - c, ck - c)) for m,
+                      ck, Ik in bodies)
         R = frames[i][:3, :3]
         r = E.T @ (R @ c)  # from the joint, in the plane
         ca_, sa = math.cos(angles[i]), math.sin(angles[i])
@@ -254,8 +298,11 @@ def _bodies(tree, chain, moving, frames, E, normal, angles):
         com.append(float(ca_ * r[0] + sa * r[1]))
         com_y.append(float(-sa * r[0] + ca_ * r[1]))
         inertia = float(n_local @ I_c @ n_local)
-        if inertia < -1e-12:  # rounding of a zero inertia is allowed, a negative one is an error in the file
-            raise ValueError(f"{tree.name}: link {j.child!r} has a negative inertia about joint {j.name!r}'s axis "
+        # rounding of a zero inertia is allowed, a negative one is an error in the file
+        if inertia < -1e-12:
+            raise ValueError(
+                f"{tree.name}: link {j.child!r} has a negative inertia about joint {j.name!r}'s "
+                f"axis "
                              f"({_num(inertia)} kg m^2)")
         inertias.append(max(0.0, inertia))
     return masses, com, com_y, inertias, held
@@ -266,7 +313,9 @@ def _limits(name, moving, joint_limits):
     names = {j.name for j in moving}
     for k in given:
         if k not in names:
-            raise ValueError(f"{name}: joint_limits names {k!r}, not a moving joint of the chain ({', '.join(sorted(names))})")
+            raise ValueError(
+                f"{name}: joint_limits names {k!r}, not a moving joint of the chain "
+                f"({', '.join(sorted(names))})")
     q_min, q_max = [], []
     for j in moving:
         if j.name in given:
@@ -277,11 +326,16 @@ def _limits(name, moving, joint_limits):
             hi = None if lim is None or lim.upper is None else float(lim.upper)
             if j.type == "continuous" or lo is None or hi is None or lo == hi:
                 why = "is continuous" if j.type == "continuous" else (
-                    "has lower = upper = " + _num(lo) + " (no limit)" if lo is not None and lo == hi else "has no limits")
-                raise ValueError(f"{name}: joint {j.name!r} {why}; the joint-limit task needs them: pass "
-                                 f"joint_limits={{{j.name!r}: (lo, hi)}} in rad (CLI: --joint-limit {j.name}=LO:HI)")
+                    "has lower = upper = " + _num(lo) + " (no limit)" if lo is not None and lo
+                    == hi else "has no limits")
+                raise ValueError(
+                    f"{name}: joint {j.name!r} {why}; the joint-limit task needs them: pass "
+                                 f"joint_limits={{{j.name!r}: (lo, hi)}} in rad (CLI: "
+                                 f"--joint-limit {j.name}=LO:HI)")
         if not lo < hi:
-            raise ValueError(f"{name}: the limits of joint {j.name!r} must have lower < upper, got {_num(lo)} and {_num(hi)}")
+            raise ValueError(
+                f"{name}: the limits of joint {j.name!r} must have lower < upper, got {_num(lo)} "
+                f"and {_num(hi)}")
         q_min.append(lo)
         q_max.append(hi)
     return tuple(q_min), tuple(q_max)
@@ -296,18 +350,23 @@ def _per_joint(moving, attr):
 
 def _dynamics(moving) -> dict:
     """The joints' ``<dynamics damping friction>`` (0 where absent) as the arm's friction fields."""
-    dyn = [(0.0, 0.0) if j.dynamics is None else (float(j.dynamics.damping or 0.0), float(j.dynamics.friction or 0.0))
+    dyn = [(0.0, 0.0) if j.dynamics is None else (float(j.dynamics.damping or 0.0),
+                                                  float(j.dynamics.friction or 0.0))
            for j in moving]
-    return {"viscous_friction": tuple(d[0] for d in dyn), "coulomb_friction": tuple(d[1] for d in dyn)}
+    return {"viscous_friction": tuple(d[0] for d in dyn),
+            "coulomb_friction": tuple(d[1] for d in dyn)}
 
 
-def _from_urdf(cls, source, base_link: str | None = None, tip_link: str | None = None, tip_offset=None,
-               joint_limits: dict | None = None, gravity: float | None = None, friction: bool = False,
+def _from_urdf(cls, source, base_link: str | None = None, tip_link: str | None = None,
+               tip_offset=None,
+               joint_limits: dict | None = None, gravity: float | None = None,
+               friction: bool = False,
                hand: bool = True) -> ArmParams:
-    """The planar chain of a URDF, ``source`` (a file path or the XML as a string): ``hic_sym.arm.urdf.read_urdf``,
-    whose docstring says what ``base_link``, ``tip_link``, ``tip_offset``, ``joint_limits``, ``gravity``,
-    ``friction`` and ``hand`` do."""
-    return read_urdf(source, base_link=base_link, tip_link=tip_link, tip_offset=tip_offset, joint_limits=joint_limits,
+    """The planar chain of a URDF, ``source`` (a file path or the XML as a string):
+    ``hic_sym.arm.urdf.read_urdf``, whose docstring says what ``base_link``, ``tip_link``,
+    ``tip_offset``, ``joint_limits``, ``gravity``, ``friction`` and ``hand`` do."""
+    return read_urdf(source, base_link=base_link, tip_link=tip_link, tip_offset=tip_offset,
+                     joint_limits=joint_limits,
                      gravity=gravity, friction=friction, hand=hand)
 
 

@@ -31,14 +31,17 @@ def load_urdf(source):
         data, name = (source.encode() if isinstance(source, str) else source), "the URDF string"
     else:
         raise ValueError(f"a URDF is a file path or the XML text, got {type(source).__name__}")
-    if b"${" in data or b"<xacro:" in data:  # xacro's expressions and macros (an expanded file keeps only xmlns:xacro)
+    # xacro's expressions and macros (an expanded file keeps only xmlns:xacro)
+    if b"${" in data or b"<xacro:" in data:
         shown = name if name != "the URDF string" else "file.xacro"
         out = Path(shown).stem + ".urdf" if shown.endswith(".xacro") else "file.urdf"
         raise ValueError(f"{name} is xacro: expand it first (`xacro {shown} > {out}`)")
     try:
-        root = etree.fromstring(data, etree.XMLParser(remove_blank_text=True, resolve_entities=False))
+        root = etree.fromstring(data, etree.XMLParser(remove_blank_text=True,
+                                                      resolve_entities=False))
     except etree.XMLSyntaxError as exc:
-        where = "" if "line" in str(exc.msg) else f" (line {exc.lineno})"  # lxml's message may say it already
+        # lxml's message may say it already
+        where = "" if "line" in str(exc.msg) else f" (line {exc.lineno})"
         raise ValueError(f"{name} is not well-formed XML: {exc.msg}{where}") from None
     if root.tag != "robot":
         raise ValueError(f"{name} is not a URDF: its root element is <{root.tag}>, not <robot>")
@@ -47,7 +50,8 @@ def load_urdf(source):
     try:
         with contextlib.redirect_stdout(io.StringIO()):
             robot = yourdfpy.URDF.load(io.BytesIO(data), build_scene_graph=False, load_meshes=False,
-                                       build_collision_scene_graph=False, load_collision_meshes=False)
+                                       build_collision_scene_graph=False,
+                                       load_collision_meshes=False)
     except Exception as exc:  # noqa: BLE001 - yourdfpy raises several types; all mean "not a URDF it can read"
         raise ValueError(f"{name} does not parse as URDF: {str(exc).splitlines()[0]}") from None
     finally:
@@ -56,11 +60,13 @@ def load_urdf(source):
 
 
 def origin_matrix(element) -> np.ndarray:
-    return np.eye(4) if element is None or element.origin is None else np.asarray(element.origin, dtype=float)
+    return np.eye(4) if element is None or element.origin is None else np.asarray(element.origin,
+            dtype=float)
 
 
 def link_inertial(link):
-    """(mass, com, inertia about the com in the link's frame) of a link, zeros without an inertial."""
+    """(mass, com, inertia about the com in the link's
+    frame) of a link, zeros without an inertial."""
     inertial = link.inertial
     if inertial is None or inertial.mass is None:
         return 0.0, np.zeros(3), np.zeros((3, 3))
@@ -83,22 +89,27 @@ class UrdfTree:
             self.parent_joint[j.child] = j
         roots = [n for n in self.links if n not in self.parent_joint]
         if len(roots) != 1:
-            raise ValueError(f"{name}: the URDF has {len(roots)} root links ({', '.join(roots)}); it must have one")
+            raise ValueError(
+                f"{name}: the URDF has {len(roots)} root links ({', '.join(roots)}); it must have "
+                f"one")
         self.root = roots[0]
 
     def link(self, what: str, link: str | None) -> str | None:
         if link is not None and link not in self.links:
-            raise ValueError(f"{self.name}: no link named {link!r} for {what} (links: {', '.join(self.links)})")
+            raise ValueError(
+                f"{self.name}: no link named {link!r} for {what} (links: {', '.join(self.links)})")
         return link
 
     def leads_to(self, link: str, tip: str) -> bool:
         return link == tip or any(self.leads_to(j.child, tip) for j in self.children.get(link, []))
 
     def moving_below(self, link: str) -> bool:
-        return any(j.type != "fixed" or self.moving_below(j.child) for j in self.children.get(link, []))
+        return any(j.type != "fixed" or self.moving_below(j.child)
+                   for j in self.children.get(link, []))
 
     def relative(self, top: str, link: str) -> np.ndarray:
-        """The frame of ``link`` in that of ``top`` (a link above it) at q = 0: the origins between."""
+        """The frame of ``link`` in that of ``top`` (a
+        link above it) at q = 0: the origins between."""
         T = np.eye(4)
         while link != top:
             j = self.parent_joint[link]
@@ -116,10 +127,10 @@ class UrdfTree:
         return T
 
     def chain(self, base: str, tip: str | None) -> tuple[list, str, str | None]:
-        """The joints from base to the tip (tip_link, or else the end of the moving joints, then down a
-        single line of fixed joints, a hand frame, if there is one), the tip, and why the walk stopped
-        short (None if it did not): the caller checks the joints found so far (a non-planar arm is
-        said first) before it refuses."""
+        """The joints from base to the tip (tip_link, or else the end of the moving joints, then
+        down a single line of fixed joints, a hand frame, if there is one), the tip, and why the
+        walk stopped short (None if it did not): the caller checks the joints found so far (a
+        non-planar arm is said first) before it refuses."""
         chain, link = [], base
         while link != tip:
             below = self.children.get(link, [])
@@ -131,7 +142,8 @@ class UrdfTree:
                 moving = [j for j in below if j.type != "fixed" or self.moving_below(j.child)]
                 if len(moving) > 1:
                     return chain, link, (f"the chain branches at link {link!r} (joints "
-                                         f"{', '.join(j.name for j in moving)}); name tip_link to choose a branch")
+                                         f"{', '.join(j.name for j in moving)}); name tip_link to "
+                                         f"choose a branch")
                 if not moving and len(below) > 1:
                     return chain, link, (f"after link {link!r} the hand could be any of "
                                          f"{', '.join(j.child for j in below)}; name tip_link")

@@ -13,7 +13,8 @@ from hic_sym.sim.closed_loop import param_names
 from hic_sym.sim.environment import N_DELAY
 from hic_sym.sim.library import c_function
 
-__all__ = ["loop_one_step", "loop_one_step_c", "loop_naive", "loop_naive_c", "tick_controller", "tick_torque"]
+__all__ = ["loop_one_step", "loop_one_step_c", "loop_naive", "loop_naive_c", "tick_controller",
+           "tick_torque"]
 
 
 def loop_one_step(step: ca.Function, s0, N, h, params):
@@ -24,7 +25,8 @@ def loop_one_step(step: ca.Function, s0, N, h, params):
     p = [params[n] for n in param_names()]
     past, zero = np.zeros(2 * N_DELAY), np.zeros(2)  # no sensor delay: F_prev is unused; no noise
     for k in range(N):
-        s = np.asarray(step(s, k * h, h, *p, past, zero, np.zeros(3))[0]).ravel()  # the tank's state: off
+        # the tank's state: off
+        s = np.asarray(step(s, k * h, h, *p, past, zero, np.zeros(3))[0]).ravel()
         out[k + 1] = s
     return out
 
@@ -43,7 +45,8 @@ def loop_one_step_c(s0, N, h, params):
     return out
 
 
-def loop_naive(ctrl: ca.Function, fk: ca.Function, J: ca.Function, fd: ca.Function, s0, N, h, params):
+def loop_naive(ctrl: ca.Function, fk: ca.Function, J: ca.Function, fd: ca.Function, s0, N, h,
+               params):
     """The naive way: a Python RK4 loop calling the compiled controller and model once per stage."""
     gains = {k: params[k] for k in GAIN_NAMES}
 
@@ -60,8 +63,9 @@ def loop_naive(ctrl: ca.Function, fk: ca.Function, J: ca.Function, fd: ca.Functi
 
 
 def loop_naive_c(s0, N, h, params):
-    """The naive loop of ``loop_naive``, with the controller and the model through ``runtime.CFunction``
-    (the ~2 us ctypes path the README shows) instead of ``casadi.external``."""
+    """The naive loop of ``loop_naive``, with the controller and the model through
+    ``runtime.CFunction`` (the ~2 us ctypes path the
+    README shows) instead of ``casadi.external``."""
     torque = tick_torque(params)
     fk, J, fd = (c_function(f"hic_{k}") for k in ("fk", "J", "fd"))
 

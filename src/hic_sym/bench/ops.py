@@ -80,11 +80,15 @@ def op_counts_by_part() -> dict[str, int]:
     full = controller_expr(m, LawInputs(**st, g=g)).outputs
     wall = ca.SX.sym("wall", 3)
     parts = {
-        "part: plant model (forward dynamics)": count([q, dq, tau, st["F_e"]], [m.fd(q, dq, tau, st["F_e"])]),
+        "part: plant model (forward dynamics)": count([q, dq, tau, st["F_e"]],
+                                                      [m.fd(q, dq, tau, st["F_e"])]),
         "part: the paper's law (tau, no safety layer)": count(ins, [law.tau]),
-        "part: its additional task (z, J_c, dJ_c dq)": count([q, dq], list(additional_task_expr(P, q, dq, m.J(q)))),
-        "part: safety layer (controller's tau less the law's)": count(ins, [full[0]]) - count(ins, [law.tau]),
-        "part: wall and sensor": count([q, dq, wall], [wall_force_expr(m.fk(q), ca.mtimes(m.J(q), dq), wall)]),
+        "part: its additional task (z, J_c, dJ_c dq)": count([q, dq],
+            list(additional_task_expr(P, q, dq, m.J(q)))),
+        "part: safety layer (controller's tau less the law's)": count(ins, [full[0]])
+        - count(ins, [law.tau]),
+        "part: wall and sensor": count([q, dq, wall], [
+        wall_force_expr(m.fk(q), ca.mtimes(m.J(q), dq), wall)]),
     }
     bare = build_closed_loop(logs=()).step
     sx = bare.sx_in()

@@ -1,4 +1,5 @@
-"""The reference the bench and the tests check against: code that shares nothing with the CasADi graph.
+"""The reference the bench and the tests check against:
+code that shares nothing with the CasADi graph.
 
 ``NumpyController`` is an independent numpy implementation of the HIC + DLS + JLA law, written from
 the paper's equations (the impedance target, the weighted damped least squares, the additional
@@ -23,7 +24,8 @@ from hic_sym.arm.params import ArmParams
 from hic_sym.control.gains import ControllerGains
 from hic_sym.sim.references import reference_expr
 
-__all__ = ["NumpyController", "pinocchio_model", "PinocchioArm", "InterpretedArm", "wall_force", "reference_at",
+__all__ = ["NumpyController", "pinocchio_model", "PinocchioArm", "InterpretedArm", "wall_force",
+           "reference_at",
            "model_function", "rk4_loop", "closed_loop_field", "law_torque", "reference_run"]
 
 
@@ -37,7 +39,9 @@ class NumpyController:
 
     def __init__(self, params: ArmParams, gains: ControllerGains):
         if not (params.n == 2 or (params.n == 3 and params.is_standard)):
-            raise ValueError(f"params: NumpyController writes out n = 2 and the standard n = 3 arm, got n = {params.n}"
+            raise ValueError(
+                f"params: NumpyController writes out n = 2 and the standard n = 3 arm, got n = "
+                f"{params.n}"
                              f"{'' if params.is_standard else ' with offsets, signs or a base'}")
         self.sign, self.offset, self.base = (np.asarray(v, dtype=float) for v in
                                              (params.axis_sign, params.q_offset, params.base))
@@ -53,14 +57,16 @@ class NumpyController:
         th, dth = np.cumsum(self.sign * q + self.offset), np.cumsum(self.sign * dq)
         c, s = np.cos(th), np.sin(th)
         x = self.base + np.array([self.l @ c, self.l @ s])
-        # column i of J is the vector from joint i to the hand, turned by +90 deg (and by the axis sign)
+        # column i of J is the vector from joint i to the hand, turned by +90 deg (and by the axis
+        # sign)
         rx, ry = np.cumsum((self.l * c)[::-1])[::-1], np.cumsum((self.l * s)[::-1])[::-1]
         J = np.vstack([-ry, rx]) * self.sign
         Jdot_dq = -np.array([np.sum(self.l * dth**2 * c), np.sum(self.l * dth**2 * s)])
         return x, J, Jdot_dq
 
     def task(self, q, dq):
-        """z = N_e . grad Phi, its gradient J_c and dJ_c/dt dq, in closed form (see control/law.py)."""
+        """z = N_e . grad Phi, its gradient J_c and
+        dJ_c/dt dq, in closed form (see control/law.py)."""
         l1, l2, l3 = self.l
         k = 2.0 / (self.n * self.range**2)
         g = k * (q - self.mid)
@@ -78,7 +84,8 @@ class NumpyController:
         return z, J_c, Jcdot_dq
 
     def __call__(self, q, dq, x_d, dx_d, ddx_d, F_d, F_e, M, h):
-        """(tau, ddq_cmd) for the state, references and measured force, given M(q) and h = C dq + G."""
+        """(tau, ddq_cmd) for the state, references and
+        measured force, given M(q) and h = C dq + G."""
         g = self.g
         S = np.asarray(g.S)
         x, J, Jdot_dq = self.kinematics(q, dq)
@@ -109,12 +116,15 @@ def pinocchio_model(p: ArmParams):
     model = pin.Model()
     parent, origin = 0, np.array([p.base[0], p.base[1], 0.0])
     for i in range(p.n):
-        # joint i sits at the end of link i - 1 (the base for the first), turned by its angle offset,
+        # joint i sits at the end of link i - 1 (the base for the first), turned by its angle
+        # offset,
         # and turns about +z or -z: link i's frame has its x axis along the link
-        joint = pin.JointModelRZ() if p.axis_sign[i] == 1 else pin.JointModelRevoluteUnaligned(np.array([0.0, 0.0, -1.0]))
+        joint = pin.JointModelRZ() if p.axis_sign[i] == 1 else pin.JointModelRevoluteUnaligned(
+            np.array([0.0, 0.0, -1.0]))
         jid = model.addJoint(parent, joint, pin.SE3(rz(p.q_offset[i]), origin), f"j{i + 1}")
         I_c = np.diag([p.inertias[i] + 1e-3, p.inertias[i] + 1e-3, p.inertias[i]])
-        model.appendBodyToJoint(jid, pin.Inertia(p.masses[i], np.array([p.com[i], p.com_y[i], 0]), I_c),
+        model.appendBodyToJoint(jid, pin.Inertia(p.masses[i], np.array([p.com[i], p.com_y[i], 0]),
+                                                 I_c),
                                 pin.SE3.Identity())
         parent, origin = jid, np.array([p.lengths[i], 0.0, 0.0])
     placement = pin.SE3(np.eye(3), origin)
@@ -144,7 +154,8 @@ class PinocchioArm:
 
     def dynamics(self, q, dq):
         M = self.pin.crba(self.model, self.data, q)
-        return np.triu(M) + np.triu(M, 1).T, self.pin.rnea(self.model, self.data, q, dq, np.zeros(self.n))
+        return np.triu(M) + np.triu(M, 1).T, self.pin.rnea(self.model, self.data, q, dq,
+                                                           np.zeros(self.n))
 
     def forward(self, q, dq, tau):
         return self.pin.aba(self.model, self.data, q, dq, tau)
@@ -152,7 +163,8 @@ class PinocchioArm:
 
 @functools.cache
 def model_function(name: str) -> ca.Function:
-    """The paper's arm's interpreted ``ArmModel`` Function ``name`` (the package's one model cache)."""
+    """The paper's arm's interpreted ``ArmModel`` Function
+    ``name`` (the package's one model cache)."""
     from hic_sym.arm.model import arm_model
 
     return arm_model(ArmParams.paper()).functions[name]
@@ -260,7 +272,8 @@ def reference_run(s0, N, h, params, gains: ControllerGains, sampling: str = "sta
         arm, what = PinocchioArm(p), "Pinocchio ABA + numpy law"
     except ImportError:
         arm, what = InterpretedArm(p), "numpy law + interpreted model"
-    field, sample = closed_loop_field(arm, law_torque(arm, NumpyController(p, gains), params["ref"]), params["wall"])
+    field, sample = closed_loop_field(arm, law_torque(arm, NumpyController(p, gains),
+                                                      params["ref"]), params["wall"])
     if sampling == "zoh":
         return rk4_loop(s0, N, h, field, held=sample), f"{what}, torque held over each step"
     return rk4_loop(s0, N, h, field), what

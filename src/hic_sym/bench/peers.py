@@ -27,7 +27,8 @@ def loop_pinocchio(s0, N, h, params, gains: ControllerGains, numpy_controller: b
     """Pinocchio's ABA in a Python RK4 loop, the controller evaluated at each stage from Python."""
     p = ArmParams.paper()
     arm = PinocchioArm(p)
-    torque = law_torque(arm, NumpyController(p, gains), params["ref"]) if numpy_controller else tick_torque(params)
+    torque = law_torque(arm, NumpyController(p, gains),
+                        params["ref"]) if numpy_controller else tick_torque(params)
     field, _ = closed_loop_field(arm, torque, params["wall"])
     return rk4_loop(s0, N, h, field)
 
@@ -54,7 +55,8 @@ def loop_mujoco(s0, N, h, params, gains: ControllerGains, numpy_controller: bool
         F_e = wall_force(x, J @ dq, params["wall"])
         if tick is None:
             mujoco.mj_fullM(m, d, Mfull)
-            tau, _ = npc(q, dq, *reference_at(d.time, params["ref"]), F_e, Mfull, d.qfrc_bias.copy())
+            tau, _ = npc(q, dq, *reference_at(d.time, params["ref"]), F_e, Mfull,
+                         d.qfrc_bias.copy())
         else:
             tau = tick(q, dq, d.time, F_e)
         d.ctrl[:] = tau - J.T @ F_e

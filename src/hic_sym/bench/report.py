@@ -1,6 +1,7 @@
 """``hic-sym bench``: check and time every case side by side in one run; one Markdown table
 (``bench.md``) with the operation counts, the C floor, the tick's worst case, the sweep throughput,
-the example Monte Carlo and the robust tuning's scaling after it, and a bar chart (``bench.png``)."""
+the example Monte Carlo and the robust tuning's scaling
+after it, and a bar chart (``bench.png``)."""
 
 from __future__ import annotations
 
@@ -15,11 +16,13 @@ from hic_sym.bench.throughput import monte_carlo_table, robust_scaling_table, sw
 from hic_sym.bench.timing import format_seconds, measure
 from hic_sym.progress import progress
 
-__all__ = ["BASE_CASE", "USER_BASELINE", "run", "time_cases", "machine", "case_table", "write_chart"]
+__all__ = ["BASE_CASE", "USER_BASELINE", "run", "time_cases", "machine", "case_table",
+           "write_chart"]
 
 #: The case every ratio is a ratio to.
 BASE_CASE = "hic_jla 4 s: compiled full horizon (simulate)"
-#: The loop a user would write after reading the README: a speed-up of simulate is judged against it.
+#: The loop a user would write after reading the README: a speed-up of simulate is judged against
+# it.
 USER_BASELINE = "hic_jla 4 s: naive Python RK4, compiled controller + model per stage, ctypes"
 
 
@@ -37,7 +40,8 @@ def time_cases(all_cases: list[Case], quick: bool = False) -> list[dict]:
         slow = case.group in ("peer",) or "Python" in case.name or "tuning run" in case.name
         med, lo, hi, n = measure(case.fn, min_time=0.0 if (slow or quick) else 0.5,
                                  min_repeats=3 if slow else 20)
-        rows.append({"case": case.name, "group": case.group, "median": med, "min": lo, "max": hi, "n": n,
+        rows.append({"case": case.name, "group": case.group, "median": med, "min": lo, "max": hi,
+                     "n": n,
                      "deviation": deviation[case.name], "reference": case.reference, "skip": None})
     base = next(r["median"] for r in rows if r["case"] == BASE_CASE)
     for r in rows:
@@ -61,8 +65,10 @@ def case_table(rows: list[dict], where: str) -> list[str]:
     """The timed cases as Markdown lines: the machine, what the columns mean, one line a case, and
     simulate's speed-up on the loop a user would write (``USER_BASELINE``) if it was timed."""
     lines = [f"Machine: {where}. Median, min and max of n runs, measured side by side in one run; "
-             "ratio = median / median of the compiled full HIC+JLA horizon; deviation = largest difference "
-             "(tau in N m, or the state trajectory) from the reference named, computed by another path and "
+             "ratio = median / median of the compiled full HIC+JLA horizon; deviation = largest "
+             "difference "
+             "(tau in N m, or the state trajectory) from the reference named, computed by another "
+             "path and "
              "checked before timing.", "",
              "| case | median | min | max | n | ratio | deviation | against |",
              "| --- | ---: | ---: | ---: | ---: | ---: | ---: | --- |"]
@@ -70,13 +76,17 @@ def case_table(rows: list[dict], where: str) -> list[str]:
         if r["skip"] is not None:
             lines.append(f"| {r['case']} | skipped: {r['skip']} | | | | | | |")
             continue
-        lines.append(f"| {r['case']} | {format_seconds(r['median'])} | {format_seconds(r['min'])} | "
-                     f"{format_seconds(r['max'])} | {r['n']} | {r['ratio']:.3g} | {r['deviation']:.1e} | "
+        lines.append(
+            f"| {r['case']} | {format_seconds(r['median'])} | {format_seconds(r['min'])} | "
+                     f"{format_seconds(r['max'])} | {r['n']} | {r['ratio']:.3g} | "
+                     f"{r['deviation']:.1e} | "
                      f"{r['reference']} |")
     user = next((r for r in rows if r["case"] == USER_BASELINE and r["skip"] is None), None)
     if user is not None:
-        lines += ["", f"Against the loop a user would write (the naive Python RK4 through the ctypes "
-                  f"`runtime.CFunction` path), `simulate` is {user['ratio']:.0f}x faster; a speed-up target is "
+        lines += ["",
+                  f"Against the loop a user would write (the naive Python RK4 through the ctypes "
+                  f"`runtime.CFunction` path), `simulate` is {user['ratio']:.0f}x faster; a "
+                  f"speed-up target is "
                   "judged against that loop, not against the slower `casadi.external` ones."]
     return lines
 
@@ -98,15 +108,18 @@ def write_chart(rows: list[dict], where: str, path: Path) -> None:
     plt.close(fig)
 
 
-def run(out_dir: Path | None = None, peers: bool = True, quick: bool = False, only: str | None = None,
+def run(out_dir: Path | None = None, peers: bool = True, quick: bool = False,
+        only: str | None = None,
         tables: bool = True) -> list[dict]:
     """Check and time every case (or those whose name contains ``only``, and the compiled full
     horizon the ratios refer to), side by side; print one table; write bench.md and bench.png.
     ``tables``: the tables after it too (the C floor, the tick's worst case, the sweep's throughput,
     the Monte Carlo, the robust tuning; a minute with ``quick``). A case whose result is wrong
     raises; only a missing peer or C compiler is shown as skipped."""
-    all_cases = cases("hic", True, peers=peers) + [c for c in cases("ic", True, peers=False, python_loops=False,
-                                                                    tuning=False) if c.group == "horizon"]
+    all_cases = cases("hic", True, peers=peers) + [c for c in cases("ic", True, peers=False,
+            python_loops=False,
+                                                                    tuning=False) if c.group
+                                                                    == "horizon"]
     if only is not None:
         all_cases = [c for c in all_cases if only in c.name or c.name == BASE_CASE]
     rows = time_cases(all_cases, quick)
@@ -115,7 +128,8 @@ def run(out_dir: Path | None = None, peers: bool = True, quick: bool = False, on
     lines += ["", "| SX instructions after cse | count |", "| --- | ---: |"]
     lines += [f"| {k} | {v} |" for k, v in op_counts().items()]
     if tables:
-        lines += ["", *c_floor_table(quick), "", *tick_timing_table(quick), "", *sweep_throughput_table(quick), "",
+        lines += ["", *c_floor_table(quick), "", *tick_timing_table(quick), "",
+                  *sweep_throughput_table(quick), "",
                   *monte_carlo_table(quick), "", *robust_scaling_table(quick)]
     text = "\n".join(lines)
     print(text)

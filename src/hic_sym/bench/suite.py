@@ -40,7 +40,8 @@ from hic_sym.sim.scenarios import Scenario
 from hic_sym.sim.scenarios import scenario as named_scenario
 from hic_sym.sim.simulate import simulate
 
-__all__ = ["Case", "Inputs", "inputs", "trajectory_check", "cases", "controller_cases", "step_cases",
+__all__ = ["Case", "Inputs", "inputs", "trajectory_check", "cases", "controller_cases",
+           "step_cases",
            "horizon_cases", "python_loop_cases", "peer_cases", "tuning_cases", "explorer_cases"]
 
 
@@ -61,7 +62,8 @@ class Case:
 @dataclass(frozen=True)
 class Inputs:
     """One scenario's closed-loop inputs as the horizon Function takes them: the scenario, its
-    gains, the parameter arrays by name (``sim.closed_loop.param_names``), the initial state, N steps."""
+    gains, the parameter arrays by name
+    (``sim.closed_loop.param_names``), the initial state, N steps."""
 
     sc: Scenario
     gains: ControllerGains
@@ -105,14 +107,16 @@ def controller_cases(inp: Inputs, ref) -> list[Case]:
     state.update(x_d=x_d, dx_d=dx_d, ddx_d=ddx_d, F_d=F_d)
     model_M = np.array(model_function("M")(state["q"]))
     model_h = np.array(model_function("bias")(state["q"], state["dq"])).ravel()
-    tau_np, _ = NumpyController(P, inp.gains)(state["q"], state["dq"], x_d, dx_d, ddx_d, F_d, state["F_e"],
+    tau_np, _ = NumpyController(P, inp.gains)(state["q"], state["dq"], x_d, dx_d, ddx_d, F_d,
+                                              state["F_e"],
                                               model_M, model_h)
     np_args = {**state, **{k: inp.params[k] for k in GAIN_NAMES}}
     dm_args = {k: ca.DM(v) for k, v in np_args.items()}
 
     def same_tau(out):
         out = np.asarray(out, dtype=float).ravel()
-        # two implementations of the law: rounding of O(10) N m torques through a well-conditioned solve
+        # two implementations of the law: rounding of O(10) N m torques through a well-conditioned
+        # solve
         np.testing.assert_allclose(out, tau_np, rtol=1e-10, atol=1e-10)
         return float(np.abs(out - tau_np).max())
 
@@ -121,9 +125,12 @@ def controller_cases(inp: Inputs, ref) -> list[Case]:
     tick = c_function("hic_controller")
     law = "the numpy law"
     return [
-        Case("controller: interpreted SX, numpy args", "controller", lambda: interp_ctrl.call(np_args)["tau"], same_tau, law),
-        Case("controller: compiled external, numpy args", "controller", lambda: ext_ctrl.call(np_args)["tau"], same_tau, law),
-        Case("controller: compiled external, DM args", "controller", lambda: ext_ctrl.call(dm_args)["tau"], same_tau, law),
+        Case("controller: interpreted SX, numpy args", "controller",
+             lambda: interp_ctrl.call(np_args)["tau"], same_tau, law),
+        Case("controller: compiled external, numpy args", "controller",
+             lambda: ext_ctrl.call(np_args)["tau"], same_tau, law),
+        Case("controller: compiled external, DM args", "controller",
+             lambda: ext_ctrl.call(dm_args)["tau"], same_tau, law),
         Case("controller: compiled, ctypes tick (runtime.CFunction)", "controller",
              lambda: tick(**np_args)["tau"].copy(), same_tau, law),
     ]
@@ -133,11 +140,13 @@ def step_cases(inp: Inputs) -> list[Case]:
     """One RK4 step from s0, three ways; against the numpy law's step on the interpreted model."""
     P = ArmParams.paper()
     arm = InterpretedArm(P)
-    field, _ = closed_loop_field(arm, law_torque(arm, NumpyController(P, inp.gains), inp.params["ref"]),
+    field, _ = closed_loop_field(arm, law_torque(arm, NumpyController(P, inp.gains),
+                                                 inp.params["ref"]),
                                  inp.params["wall"])
     step_np = rk4_loop(inp.s0, 1, inp.h, field)[1]
     loop = build_closed_loop()
-    step_args = [inp.s0, 0.0, inp.h, *(inp.params[k] for k in param_names()), np.zeros(2 * N_DELAY), np.zeros(2),
+    step_args = [inp.s0, 0.0, inp.h, *(inp.params[k] for k in param_names()),
+                 np.zeros(2 * N_DELAY), np.zeros(2),
                  np.zeros(3)]  # the sensor's buffer, the noise, the tank's state
     ext_step = compiled("hic_step")
     c_step = c_function("hic_step")
@@ -151,9 +160,12 @@ def step_cases(inp: Inputs) -> list[Case]:
 
     law = "the numpy law"
     return [
-        Case("one RK4 step: interpreted SX", "step", lambda: loop.step(*step_args)[0], same_step, law),
-        Case("one RK4 step: compiled external", "step", lambda: ext_step(*step_args)[0], same_step, law),
-        Case("one RK4 step: compiled, ctypes", "step", lambda: (c_step.eval(), c_step.outputs["s_next"].copy())[1],
+        Case("one RK4 step: interpreted SX", "step", lambda: loop.step(*step_args)[0], same_step,
+             law),
+        Case("one RK4 step: compiled external", "step", lambda: ext_step(*step_args)[0], same_step,
+             law),
+        Case("one RK4 step: compiled, ctypes", "step", lambda: (c_step.eval(),
+            c_step.outputs["s_next"].copy())[1],
              same_step, law),
     ]
 
@@ -166,31 +178,44 @@ def horizon_cases(inp: Inputs, vs_numpy: Callable[[object], float], numpy_what: 
     # different arithmetic (numpy against generated code), rounding amplified over 4000 steps
     vs_zoh = trajectory_check(1e-9, zoh_s, zoh_what)
     label = sc.label
-    tick_loop, tick_horizon = (_device_traj(simulate(sc, sampling="tick", python_loop=pl)) for pl in (True, False))
+    tick_loop, tick_horizon = (_device_traj(simulate(sc, sampling="tick", python_loop=pl))
+                               for pl in (True, False))
     return [
         Case(f"{label} 4 s: compiled full horizon (simulate)", "horizon",
              lambda: np.column_stack([(r := simulate(sc)).q, r.dq]), vs_numpy, numpy_what),
-        Case(f"{label} 4 s: compiled full horizon, controller held over each step (sampling='zoh')", "horizon",
-             lambda: np.column_stack([(r := simulate(sc, sampling="zoh")).q, r.dq]), vs_zoh, zoh_what),
-        # the device loop, compiled and in Python: the same SX graph, bit for bit (tests/test_device_horizon.py)
-        Case(f"{label} 4 s: compiled device horizon, hic_tick once a step (sampling='tick')", "horizon",
+        Case(
+        f"{label} 4 s: compiled full horizon, controller held over each step (sampling='zoh')",
+        "horizon",
+             lambda: np.column_stack([(r := simulate(sc, sampling="zoh")).q, r.dq]), vs_zoh,
+             zoh_what),
+        # the device loop, compiled and in Python: the same SX graph, bit for bit
+        # (tests/test_device_horizon.py)
+        Case(f"{label} 4 s: compiled device horizon, hic_tick once a step (sampling='tick')",
+             "horizon",
              lambda: _device_traj(simulate(sc, sampling="tick")),
-             trajectory_check(0.0, tick_loop, "the Python device loop"), "the Python device loop (python_loop=True)"),
-        Case(f"{label} 4 s: Python device loop over the compiled tick and plant step (sampling='tick', python_loop=True)",
+             trajectory_check(0.0, tick_loop, "the Python device loop"),
+             "the Python device loop (python_loop=True)"),
+        Case(
+        f"{label} 4 s: Python device loop over the compiled tick and plant step (sampling='tick', "
+        f"python_loop=True)",
              "horizon", lambda: _device_traj(simulate(sc, sampling="tick", python_loop=True)),
-             trajectory_check(0.0, tick_horizon, "the compiled device horizon"), "the compiled device horizon"),
+             trajectory_check(0.0, tick_horizon, "the compiled device horizon"),
+             "the compiled device horizon"),
         Case(f"{label} 4 s: interpreted full horizon", "horizon",
-             lambda: np.asarray(horizon_function(N, "interpreted").call({"s0": s0, "h": h, **inp.params})["s"]).T,
+             lambda: np.asarray(horizon_function(N, "interpreted").call(
+        {"s0": s0, "h": h, **inp.params})["s"]).T,
              vs_numpy, numpy_what),
     ]
 
 
 def _device_traj(r) -> np.ndarray:
-    """A device run's trajectory and what its tick decided: (q, dq, tau, fault bits) a row per step."""
+    """A device run's trajectory and what its tick
+    decided: (q, dq, tau, fault bits) a row per step."""
     return np.column_stack([r.q, r.dq, r.tau, r.fault])
 
 
-def python_loop_cases(inp: Inputs, vs_numpy: Callable[[object], float], numpy_what: str) -> list[Case]:
+def python_loop_cases(inp: Inputs, vs_numpy: Callable[[object], float],
+                      numpy_what: str) -> list[Case]:
     """The loops a user would write instead (``loops``), each against the numpy reference run."""
     s0, N, h, params = inp.s0, inp.N, inp.h, inp.params
     ext_ctrl, ext_step = compiled("hic_controller"), compiled("hic_step")
@@ -199,11 +224,15 @@ def python_loop_cases(inp: Inputs, vs_numpy: Callable[[object], float], numpy_wh
     return [
         Case(f"{label} 4 s: Python loop over compiled one-step, casadi.external", "horizon",
              lambda: loop_one_step(ext_step, s0, N, h, params), vs_numpy, numpy_what),
-        Case(f"{label} 4 s: Python loop over compiled one-step, ctypes (runtime.CFunction)", "horizon",
+        Case(f"{label} 4 s: Python loop over compiled one-step, ctypes (runtime.CFunction)",
+             "horizon",
              lambda: loop_one_step_c(s0, N, h, params), vs_numpy, numpy_what),
-        Case(f"{label} 4 s: naive Python RK4, compiled controller + model per stage, casadi.external", "horizon",
+        Case(
+        f"{label} 4 s: naive Python RK4, compiled controller + model per stage, casadi.external",
+        "horizon",
              lambda: loop_naive(ext_ctrl, fk, J, fd, s0, N, h, params), vs_numpy, numpy_what),
-        Case(f"{label} 4 s: naive Python RK4, compiled controller + model per stage, ctypes", "horizon",
+        Case(f"{label} 4 s: naive Python RK4, compiled controller + model per stage, ctypes",
+             "horizon",
              lambda: loop_naive_c(s0, N, h, params), vs_numpy, numpy_what),
     ]
 
@@ -222,7 +251,8 @@ def peer_cases(inp: Inputs, ref_s) -> list[Case]:
             if why:
                 out.append(Case(case_name, "peer", None, None, skip=why))
             else:
-                out.append(Case(case_name, "peer", lambda fn=fn, nc=numpy_ctrl: fn(inp.s0, inp.N, inp.h, inp.params,
+                out.append(Case(case_name, "peer", lambda fn=fn,
+                                nc=numpy_ctrl: fn(inp.s0, inp.N, inp.h, inp.params,
                                                                                    inp.gains, nc),
                                 vs_ours, "the compiled run"))
     return out
@@ -250,9 +280,10 @@ def cases(name: str = "hic", jla: bool = True, peers: bool = True, python_loops:
 
 
 def explorer_cases() -> list[Case]:
-    """The live explorer's update (``viz.explorer.Explorer``): the compiled run, the blitted redraw, and the PNG
-    the widget shows; checked against simulate called directly with the same gains, which is the
-    same code: the check is of the explorer's plumbing, not an independent reference."""
+    """The live explorer's update (``viz.explorer.Explorer``): the compiled run, the blitted redraw,
+    and the PNG the widget shows; checked against simulate called directly with the same gains,
+    which is the same code: the check is of the
+    explorer's plumbing, not an independent reference."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -280,8 +311,10 @@ def explorer_cases() -> list[Case]:
         return err
 
     ref = "simulate called directly, relative (same code, not independent)"
-    return [Case("explorer update (notebook 00): run + blitted redraw", "explorer", update, same, ref),
-            Case("explorer update (notebook 00): run + blitted redraw + PNG for the widget", "explorer", update_png,
+    return [Case("explorer update (notebook 00): run + blitted redraw", "explorer", update, same,
+                 ref),
+            Case("explorer update (notebook 00): run + blitted redraw + PNG for the widget",
+                 "explorer", update_png,
                  same, ref)]
 
 
@@ -317,7 +350,8 @@ def tuning_cases(sc: Scenario) -> list[Case]:
         dev = same_cost(J)
         for i, name in probe.items():
             # central differences with d = 1e-4 g: truncation and rounding ~1e-8 relative
-            assert abs(g[i] - fd[i]) <= 1e-6 * abs(fd[i]), f"dJ/d{name} = {g[i]!r}, central difference {fd[i]!r}"
+            assert abs(g[i]
+                       - fd[i]) <= 1e-6 * abs(fd[i]), f"dJ/d{name} = {g[i]!r}, central difference {fd[i]!r}"
             dev = max(dev, abs(g[i] - fd[i]))
         return float(dev)
 
@@ -329,18 +363,25 @@ def tuning_cases(sc: Scenario) -> list[Case]:
         r, rerun = out
         m = tune.run_metrics(rerun, r.t_settle)
         assert r.success, r.status
-        # the bars a tuned run must meet (named in the case's reference), on the package's two metrics:
-        # the tracking metric within 0.25 mm (its landing at t = 0.01 s, 0.196 mm, is before t_settle),
+        # the bars a tuned run must meet (named in the case's reference), on the package's two
+        # metrics:
+        # the tracking metric within 0.25 mm (its landing at t = 0.01 s, 0.196 mm, is before
+        # t_settle),
         # the force metric within 0.01 N
         assert m["tracking_mm"] <= 0.25 and m["force_err_N"] <= 0.01, m
         return float(tune.cost_of(rerun, r.t_settle)[0] - r.cost_after)
 
     label = sc.label
     return [
-        Case(f"{label} 4 s: tuning cost, compiled (hic_tune_cost)", "tune", lambda: ev.cost(theta), same_cost,
+        Case(f"{label} 4 s: tuning cost, compiled (hic_tune_cost)", "tune", lambda: ev.cost(theta),
+             same_cost,
              "numpy cost of simulate"),
-        Case(f"{label} 4 s: tuning cost + AD gradient, compiled (hic_tune_grad)", "tune", lambda: ev.grad(theta),
+        Case(f"{label} 4 s: tuning cost + AD gradient, compiled (hic_tune_grad)", "tune",
+             lambda: ev.grad(theta),
              same_grad, "numpy cost; central differences of simulate"),
-        Case(f"{label}: nominal tuning run to IPOPT's convergence (hic_sym.tune, W_v, B_d, K_d, M_d)", "tune", tuned,
-             tuned_ok, "re-simulated tuned gains (bars: tracking metric <= 0.25 mm, force metric <= 0.01 N)"),
+        Case(
+        f"{label}: nominal tuning run to IPOPT's convergence (hic_sym.tune, W_v, B_d, K_d, M_d)",
+        "tune", tuned,
+             tuned_ok,
+             "re-simulated tuned gains (bars: tracking metric <= 0.25 mm, force metric <= 0.01 N)"),
     ]

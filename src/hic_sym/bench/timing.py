@@ -19,11 +19,13 @@ __all__ = ["measure", "format_seconds", "verdict", "STEADY"]
 STEADY = 1.25
 
 
-def measure(fn: Callable[[], object], min_time: float = 0.5, min_repeats: int = 5, max_repeats: int = 2000):
+def measure(fn: Callable[[], object], min_time: float = 0.5, min_repeats: int = 5,
+            max_repeats: int = 2000):
     """Time fn() repeatedly: (median, min, max) in seconds and the number of repeats."""
     times = []
     start = time.perf_counter()
-    while len(times) < max_repeats and (len(times) < min_repeats or time.perf_counter() - start < min_time):
+    while len(times) < max_repeats and (len(times) < min_repeats or time.perf_counter() - start
+                                        < min_time):
         t0 = time.perf_counter()
         fn()
         times.append(time.perf_counter() - t0)
@@ -39,12 +41,13 @@ def format_seconds(seconds: float) -> str:
     return f"{seconds:.3f} s"
 
 
-def verdict(value: float, bound: float, at_most: bool, floor_samples=(), samples_of: str = "the C floor") -> str:
-    """"met" or "not met" for a bar (``value`` at most, or at least, ``bound``), decided on the value
-    itself, not on its printed rounding ("not decided" for a value that is not finite).
+def verdict(value: float, bound: float, at_most: bool, floor_samples=(),
+            samples_of: str = "the C floor") -> str:
+    """"met" or "not met" for a bar (``value`` at most, or at least, ``bound``), decided on the
+    value itself, not on its printed rounding ("not decided" for a value that is not finite).
     ``floor_samples``: the C floor's times (or rates) sampled around the measurement (or, named by
-    ``samples_of``, another reference's); where they spread by more than ``STEADY``, or one of them is
-    not a positive finite number, the verdict says it is not reliable, and why."""
+    ``samples_of``, another reference's); where they spread by more than ``STEADY``, or one of them
+    is not a positive finite number, the verdict says it is not reliable, and why."""
     if not isinstance(at_most, bool):
         raise ValueError(f"at_most must be True or False, got {at_most!r}")
     value = float(value)
@@ -54,9 +57,13 @@ def verdict(value: float, bound: float, at_most: bool, floor_samples=(), samples
     samples = [float(x) for x in np.atleast_1d(np.asarray(floor_samples, dtype=float))]
     bad = [x for x in samples if not (math.isfinite(x) and x > 0)]
     if bad:
-        return word + (f" (not reliable: {len(bad)} of the {len(samples)} samples of {samples_of} around it are not "
+        return word + (
+            f" (not reliable: {len(bad)} of the {len(samples)} samples of {samples_of} around it "
+            f"are not "
                        f"positive finite numbers: {bad[0]!r})")
     if len(samples) >= 2 and max(samples) / min(samples) > STEADY:
-        word += (f" (not reliable: the {len(samples)} samples of {samples_of} around it differ by up to "
-                 f"{max(samples) / min(samples):.3f}x, more than {STEADY}x: the machine's speed changed under it)")
+        word += (
+            f" (not reliable: the {len(samples)} samples of {samples_of} around it differ by up to "
+                 f"{max(samples) / min(samples):.3f}x, more than {STEADY}x: the machine's speed "
+                 f"changed under it)")
     return word

@@ -1,6 +1,7 @@
 """The C compiler's side of the code generation: the flags ($HIC_SYM_CFLAGS overrides the
-optimisation, the fixed ones make a C99 shared library exporting only the ``hic_*`` API), the compiler
-($CC), one unit compiled with its stamp, and the atomic writes every generated file goes through.
+optimisation, the fixed ones make a C99 shared library exporting only the ``hic_*`` API), the
+compiler ($CC), one unit compiled with its stamp, and the
+atomic writes every generated file goes through.
 
 ``-ffp-contract=off`` is among the fixed flags of the libraries compiled here: GCC's default in C99
 mode, not clang's, it forbids fusing a multiply and an add into one rounding, so that the libraries
@@ -24,7 +25,8 @@ __all__ = ["DEFAULT_CFLAGS", "FIXED_CFLAGS", "user_cflags", "cflags", "compiler"
            "atomic_write", "sha256_hex"]
 
 DEFAULT_CFLAGS = "-O3"
-FIXED_CFLAGS = ("-std=c99", "-ffp-contract=off", "-fPIC", "-shared", "-fvisibility=hidden", "-DGCC_HASCLASSVISIBILITY")
+FIXED_CFLAGS = ("-std=c99", "-ffp-contract=off", "-fPIC", "-shared", "-fvisibility=hidden",
+                "-DGCC_HASCLASSVISIBILITY")
 
 
 def user_cflags() -> list[str]:
@@ -34,7 +36,8 @@ def user_cflags() -> list[str]:
 
 def cflags() -> list[str]:
     """The compiler flags for a library: ``user_cflags``, then the fixed ones (C99 without fused
-    multiply-adds, a shared library, only the ``hic_*`` API exported: see the module's docstring)."""
+    multiply-adds, a shared library, only the ``hic_*``
+    API exported: see the module's docstring)."""
     return user_cflags() + list(FIXED_CFLAGS)
 
 
@@ -56,7 +59,8 @@ def atomic_write(path: Path, data: bytes) -> None:
 
 
 def sha256_hex(data: bytes) -> str:
-    """The SHA-256 of ``data`` as hex: how the manifest and the build stamps name a file's content."""
+    """The SHA-256 of ``data`` as hex: how the manifest
+    and the build stamps name a file's content."""
     return hashlib.sha256(data).hexdigest()
 
 
@@ -73,7 +77,8 @@ def compile_unit(c_path: Path, so_path: Path, flags: list[str] | None = None) ->
         cmd = [cc, *flags, str(c_path), "-o", tmp, "-lm"]
         proc = subprocess.run(cmd, capture_output=True, text=True)
         if proc.returncode != 0:
-            raise BuildError(f"compiling {c_path.name} failed ({' '.join(cmd)}):\n{proc.stderr.strip()}")
+            raise BuildError(
+                f"compiling {c_path.name} failed ({' '.join(cmd)}):\n{proc.stderr.strip()}")
         os.chmod(tmp, 0o755)
         os.replace(tmp, so_path)
     finally:

@@ -1,5 +1,5 @@
-"""What the generated code is specialised to: ``BuildConfig``, the one record of a build's facts (the
-arms, the horizon, the sampling, the logs) that ``codegen.build`` hashes and generates from."""
+"""What the generated code is specialised to: ``BuildConfig``, the one record of a build's facts
+(the arms, the horizon, the sampling, the logs) that ``codegen.build`` hashes and generates from."""
 
 from __future__ import annotations
 
@@ -47,10 +47,13 @@ class BuildConfig:
             raise ValueError(f"ctrl must be an ArmParams, got {self.ctrl!r}")
         if self.plant is not None and not isinstance(self.plant, ArmParams):
             raise ValueError(f"plant must be an ArmParams or None, got {self.plant!r}")
-        if isinstance(self.N, (bool, np.bool_)) or not isinstance(self.N, numbers.Integral) or self.N < 1:
+        if isinstance(self.N, (bool, np.bool_)) or not isinstance(self.N,
+                numbers.Integral) or self.N < 1:
             raise ValueError(f"N must be a positive whole number of steps, got {self.N!r}")
         object.__setattr__(self, "N", int(self.N))
-        if not isinstance(self.uncertain_plant, (bool, int, np.bool_)) or self.uncertain_plant not in (True, False):
+        if not isinstance(self.uncertain_plant, (bool, int,
+                                                 np.bool_)) or self.uncertain_plant not in (True,
+                False):
             raise ValueError(f"uncertain_plant must be True or False, got {self.uncertain_plant!r}")
         object.__setattr__(self, "uncertain_plant", bool(self.uncertain_plant))
         if self.sampling not in SAMPLING:

@@ -2,15 +2,15 @@
 the package's one code generator (``codegen.build.unit_functions`` and ``write_units``, as
 ``generated/`` is): ``hic_controller.c/.h`` (double), ``hic_tick.c/.h`` (double) and
 ``hic_tick_f32.c/.h`` (float32, the device build), ``manifest.json`` with the sources' hash, and a
-``README.md`` listing every input and output in order with its size, the defaults and where each came
-from, and how to compile for a Cortex-M4F.
+``README.md`` listing every input and output in order with its size, the defaults and where each
+came from, and how to compile for a Cortex-M4F.
 
-The defaults are compiled into the sources (``ExportDefaults``): every parameter input's value, entry
-by entry, behind ``<name>_default_vec(i, v)``, and CasADi's ``<name>_default_in(i)`` returns the one
-number of an input whose entries agree (NaN for one whose entries differ, which the law refuses and
-latches on, so that a caller filling from ``default_in`` alone never runs other gains silently). They
-are the paper's gains for the arm, then the scenario's (S, jla, dt = its step h), then the gains given
-(a tuned gains file, ``--gain``), then the tick's parameters given."""
+The defaults are compiled into the sources (``ExportDefaults``): every parameter input's value,
+entry by entry, behind ``<name>_default_vec(i, v)``, and CasADi's ``<name>_default_in(i)`` returns
+the one number of an input whose entries agree (NaN for one whose entries differ, which the law
+refuses and latches on, so that a caller filling from ``default_in`` alone never runs other gains
+silently). They are the paper's gains for the arm, then the scenario's (S, jla, dt = its step h),
+then the gains given (a tuned gains file, ``--gain``), then the tick's parameters given."""
 
 from __future__ import annotations
 
@@ -31,12 +31,14 @@ from hic_sym.control.tank import TankParams
 from hic_sym.control.tick import TICK_DEFAULTS, TICK_PARAMS, check_tick_params
 from hic_sym.progress import note
 
-__all__ = ["c_interface", "EXPORT_UNITS", "DEFAULT_KEYS", "ExportDefaults", "export_defaults", "export_gains", "export_c",
+__all__ = ["c_interface", "EXPORT_UNITS", "DEFAULT_KEYS", "ExportDefaults", "export_defaults",
+           "export_gains", "export_c",
            "defaults_c",
            "file_label"]
 
 EXPORT_UNITS = ("hic_controller", "hic_tick")
-DEFAULT_KEYS = (*GAIN_NAMES, *TICK_PARAMS, *TankParams().__dict__)  # what an export's defaults may set
+# what an export's defaults may set
+DEFAULT_KEYS = (*GAIN_NAMES, *TICK_PARAMS, *TankParams().__dict__)
 _CORTEX_M4F = "arm-none-eabi-gcc -std=c99 -O2 -mcpu=cortex-m4 -mthumb -mfpu=fpv4-sp-d16 -mfloat-abi=hard"
 
 
@@ -47,8 +49,11 @@ def export_gains(params: ArmParams, overrides: dict | None = None) -> Controller
     overrides = dict(overrides or {})
     for key in overrides:
         if key not in fields:
-            raise ValueError(f"gains: {key!r} is not a gain of the controller (one of {', '.join(sorted(fields))})")
-    return dataclasses.replace(ControllerGains.for_arm(params), **filled(overrides, params.n))  # a number fills a vector
+            raise ValueError(
+                f"gains: {key!r} is not a gain of the controller (one of "
+                f"{', '.join(sorted(fields))})")
+    # a number fills a vector
+    return dataclasses.replace(ControllerGains.for_arm(params), **filled(overrides, params.n))
 
 
 
@@ -77,8 +82,8 @@ class ExportDefaults:
 
 
 def file_label(path) -> str:
-    """``path (sha256 <first 12 hex digits>)``: a file (a gains file, a scenario file) named with the
-    hash of its bytes."""
+    """``path (sha256 <first 12 hex digits>)``: a file (a gains file, a scenario file) named with
+    the hash of its bytes."""
     try:
         data = Path(path).read_bytes()
     except OSError as exc:
@@ -86,21 +91,25 @@ def file_label(path) -> str:
     return f"{path} (sha256 {hashlib.sha256(data).hexdigest()[:12]})"
 
 
-def export_defaults(params: ArmParams, overrides: dict | None = None, scenario=None, origin="given") -> ExportDefaults:
-    """The exported sources' defaults for ``params``: the paper's gains (tau_max the arm's own efforts
-    when it has them), the tick's defaults and the tank off; then ``scenario``'s S and jla and dt = its
-    step h (a ``sim.scenarios.Scenario``; None: none); then ``overrides`` (gains, tick parameters and
-    tank parameters by name), each labelled ``origin`` (one string, or a dict name -> string whose
-    "scenario" entry says where the scenario came from). A key that is none of those, or a value out
-    of its range: ValueError naming it."""
+def export_defaults(params: ArmParams, overrides: dict | None = None, scenario=None,
+                    origin="given") -> ExportDefaults:
+    """The exported sources' defaults for ``params``: the paper's gains (tau_max the arm's own
+    efforts when it has them), the tick's defaults and the tank off; then ``scenario``'s S and jla
+    and dt = its step h (a ``sim.scenarios.Scenario``; None: none); then ``overrides`` (gains, tick
+    parameters and tank parameters by name), each labelled ``origin`` (one string, or a dict name ->
+    string whose "scenario" entry says where the scenario came from). A key that is none of those,
+    or a value out of its range: ValueError naming it."""
     overrides = dict(overrides or {})
     labels = {k: origin.get(k, "given") if isinstance(origin, dict) else origin for k in overrides}
-    where = origin.get("scenario") if isinstance(origin, dict) else None  # the scenario's file, if it has one
+    # the scenario's file, if it has one
+    where = origin.get("scenario") if isinstance(origin, dict) else None
     tank = TankParams().__dict__
     unknown = [k for k in overrides if k not in DEFAULT_KEYS]
     if unknown:
-        raise ValueError(f"defaults: {unknown[0]!r} is no gain, tick parameter or tank parameter (gains: "
-                         f"{', '.join(GAIN_NAMES)}; tick: {', '.join(TICK_PARAMS)}; tank: {', '.join(tank)})")
+        raise ValueError(
+            f"defaults: {unknown[0]!r} is no gain, tick parameter or tank parameter (gains: "
+                         f"{', '.join(GAIN_NAMES)}; tick: {', '.join(TICK_PARAMS)}; tank: "
+                         f"{', '.join(tank)})")
     origins = {k: "the paper's" for k in GAIN_NAMES}
     if params.tau_max is not None:
         origins["tau_max"] = "the arm's efforts"
@@ -119,14 +128,15 @@ def export_defaults(params: ArmParams, overrides: dict | None = None, scenario=N
     origins.update(labels)
     values = {k: [float(v) for v in np.atleast_1d(getattr(g, k))] for k in GAIN_NAMES}
     values.update({k: [float(v)] for k, v in {**tp, **tk}.items()})
-    given = [o for o in dict.fromkeys(origins.values()) if o not in ("the paper's", "the tick's default",
+    given = [o for o in dict.fromkeys(origins.values())
+             if o not in ("the paper's", "the tick's default",
                                                                        "the tank's default (off)")]
     return ExportDefaults(values, origins, "the paper's gains" + "".join(f", {o}" for o in given))
 
 
 def defaults_c(fn, defaults: ExportDefaults) -> str:
-    """C for ``fn``'s defaults (``<name>_default_in`` and ``<name>_default_vec``), from ``defaults``;
-    an input it does not name (the state, the references) defaults to zeros."""
+    """C for ``fn``'s defaults (``<name>_default_in`` and ``<name>_default_vec``), from
+    ``defaults``; an input it does not name (the state, the references) defaults to zeros."""
     name, vals, start, scalars = fn.name(), [], [0], []
     for i in range(fn.n_in()):
         size = fn.size1_in(i) * fn.size2_in(i)
@@ -166,8 +176,10 @@ CASADI_SYMBOL_EXPORT int {name}_default_vec(casadi_int i, casadi_real* v) {{
 
 
 def with_defaults(src: str, fn, defaults: ExportDefaults) -> str:
-    """``src`` (a unit's generated C) with CasADi's ``<name>_default_in`` replaced by ``defaults_c``."""
-    pattern = re.compile(rf"\nCASADI_SYMBOL_EXPORT casadi_real {fn.name()}_default_in\(casadi_int i\) {{.*?\n}}\n",
+    """``src`` (a unit's generated C) with CasADi's
+    ``<name>_default_in`` replaced by ``defaults_c``."""
+    pattern = re.compile(
+        rf"\nCASADI_SYMBOL_EXPORT casadi_real {fn.name()}_default_in\(casadi_int i\) {{.*?\n}}\n",
                          re.DOTALL)
     out, count = pattern.subn(lambda _m: defaults_c(fn, defaults), src, count=1)
     if count != 1:
@@ -187,27 +199,37 @@ def _io_table(fn, defaults: ExportDefaults) -> str:
         if name in defaults.values:
             d, origin = _fmt(defaults.values[name]), defaults.origins[name]
         else:
-            d, origin = ("—", "the caller's (no default)") if name != "xs" else ("zeros", "the tick's start")
+            d, origin = ("—", "the caller's (no default)") if name != "xs" else ("zeros",
+                    "the tick's start")
         rows.append(f"| {i} | `{name}` | {fn.size1_in(i)} | {d} | {origin} |")
-    rows += ["", f"`{fn.name()}` outputs, in order:", "", "| # | name | size |", "| --- | --- | --- |"]
+    rows += ["", f"`{fn.name()}` outputs, in order:", "", "| # | name | size |",
+             "| --- | --- | --- |"]
     rows += [f"| {i} | `{fn.name_out(i)}` | {fn.size1_out(i)} |" for i in range(fn.n_out())]
     return "\n".join(rows)
 
 
 def _frames(params: ArmParams) -> str:
-    """What q, tau, x_d and F_e are for this arm, in words: the joints in order, their sign, the plane."""
-    signs = ", ".join(f"`{name}`" for name in params.names()) + " (each angle and torque as the URDF counts them)"
+    """What q, tau, x_d and F_e are for this arm, in words:
+    the joints in order, their sign, the plane."""
+    signs = ", ".join(
+        f"`{name}`" for name in params.names()) + " (each angle and torque as the URDF counts them)"
     plane = ("the arm's x-y plane" if params.plane is None else
-             "the plane through origin ({}) with x along ({}) and y along ({}) in the URDF's root frame".format(
+             "the plane through origin ({}) with x along ({}) and y along ({}) in the URDF's root "
+             "frame".format(
                  *(_fmt(params.plane[3 * k:3 * k + 3]) for k in range(3))))
-    return (f"\nJoints, in the order of every per-joint vector (q, dq, tau, W_v, tau_max): {signs}. "
-            f"The task space (x, x_d, F_d, F_e: the force the hand exerts, N) is {plane}, in m; the wall "
-            "is a floor y = y_wall below the hand. The tick's state `xs` (out of one tick, into the next) "
-            "starts at zeros: the force filter starts at its first reading, the torque ramps from 0.\n")
+    return (
+        f"\nJoints, in the order of every per-joint vector (q, dq, tau, W_v, tau_max): {signs}. "
+            f"The task space (x, x_d, F_d, F_e: the force the hand exerts, N) is {plane}, in m; "
+            f"the wall "
+            "is a floor y = y_wall below the hand. The tick's state `xs` (out of one tick, into "
+            "the next) "
+            "starts at zeros: the force filter starts at its first reading, the torque ramps from "
+            "0.\n")
 
 
 def _readme(params: ArmParams, digest: str, fns: dict, defaults: ExportDefaults) -> str:
-    arm = ", ".join(f"{k} {_fmt(getattr(params, k))}" for k in ("lengths", "masses", "q_min", "q_max", "gravity"))
+    arm = ", ".join(f"{k} {_fmt(getattr(params, k))}" for k in ("lengths", "masses", "q_min",
+            "q_max", "gravity"))
     return f"""# hic_sym export: the controller and the tick for one arm
 
 Source hash `{digest}` (in `manifest.json`, and returned by each unit's `<unit>_source_hash()`).
@@ -271,9 +293,12 @@ def export_c(out_dir, params: ArmParams | None = None, gains: dict | None = None
         return with_defaults(src, by_unit[unit], d), hdr.replace(old, old + decl, 1)
 
     out_dir = Path(out_dir)
-    manifest = write_units(fns, out_dir, digest, {**config.describe(), "gains_default": d.values}, edit=edit)
-    manifest["export"] = {"units": list(EXPORT_UNITS), "defaults": d.values, "origins": d.origins, "source": d.source}
-    atomic_write(out_dir / "manifest.json", (json.dumps(manifest, indent=2, sort_keys=True, default=list) + "\n").encode())
+    manifest = write_units(fns, out_dir, digest, {**config.describe(), "gains_default": d.values},
+                           edit=edit)
+    manifest["export"] = {"units": list(EXPORT_UNITS), "defaults": d.values, "origins": d.origins,
+                          "source": d.source}
+    atomic_write(out_dir / "manifest.json", (json.dumps(manifest, indent=2, sort_keys=True,
+                                                        default=list) + "\n").encode())
     atomic_write(out_dir / "README.md", _readme(params, digest, by_unit, d).encode())
     return manifest
 

@@ -7,9 +7,9 @@ __all__ = ["to_float32", "TRIG"]
 def to_float32(src: str) -> str:
     """A generated double source rewritten for ``casadi_real`` = float with no hidden double:
     literals get the ``f`` suffix (those beyond float's range become FLT_MAX or FLT_MIN), and the
-    math functions their float versions (sqrtf, fabsf, floorf, tanhf: a friction arm's Coulomb term),
-    but for fmin and fmax, written inline with C99's values, and sin and cos, the package's own
-    (``TRIG``: the same bits on every target, where the libraries' differ in the last bit)."""
+    math functions their float versions (sqrtf, fabsf, floorf, tanhf: a friction arm's Coulomb
+    term), but for fmin and fmax, written inline with C99's values, and sin and cos, the package's
+    own (``TRIG``: the same bits on every target, where the libraries' differ in the last bit)."""
     import re
 
     flt_max, flt_min = 3.4028234663852886e38, 1.1754943508222875e-38
@@ -25,11 +25,15 @@ def to_float32(src: str) -> str:
     src = src.replace("#define casadi_real double", "#define casadi_real float")
     src = re.sub(r"(?<![\w.])(\d+\.\d*(?:[eE][+-]?\d+)?|\d+[eE][+-]?\d+)(?![\w.])", lit, src)
     # casadi_fmax / casadi_fmin: C99's fmaxf / fminf written inline (the library's, newlib's, tests
-    # NaN through __fpclassifyf: a call and two classifications for each of the tick's ~34 uses); the
-    # same values: a NaN argument gives the other, two NaN a NaN, else the larger (smaller), y on a tie
+    # NaN through __fpclassifyf: a call and two classifications for each of the tick's ~34 uses);
+    # the
+    # same values: a NaN argument gives the other, two NaN a NaN, else the larger (smaller), y on a
+    # tie
     for fn, op in (("fmax", ">"), ("fmin", "<")):
-        src = src.replace(f"  return {fn}(x, y);", f"  return x != x ? y : (y != y ? x : (x {op} y ? x : y));")
-    for fn in ("sin", "cos", "sqrt", "fabs", "fmin", "fmax", "floor", "tan", "tanh", "exp", "log", "pow", "atan2"):
+        src = src.replace(f"  return {fn}(x, y);",
+                          f"  return x != x ? y : (y != y ? x : (x {op} y ? x : y));")
+    for fn in ("sin", "cos", "sqrt", "fabs", "fmin", "fmax", "floor", "tan", "tanh", "exp", "log",
+               "pow", "atan2"):
         src = re.sub(rf"(?<![\w]){fn}\(", f"{fn}f(", src)
     # sinf and cosf: the package's own (TRIG), so that every target computes the same bits
     for fn in ("sin", "cos"):
@@ -37,7 +41,8 @@ def to_float32(src: str) -> str:
     return src.replace("#include <math.h>\n", "#include <math.h>\n" + TRIG, 1)
 
 
-# Inserted after <math.h>. Float only (-Wdouble-promotion, -Wconversion clean); the library's sinf and
+# Inserted after <math.h>. Float only (-Wdouble-promotion, -Wconversion clean); the library's sinf
+# and
 # cosf beyond |x| = 8192, where the three-part reduction loses its exactness, and for NaN and inf.
 TRIG = """
 /* hic_sym: sin and cos of the float32 tick, written here so that every target computes the same

@@ -11,8 +11,8 @@ wrapper ``firmware/hic_fmu.c`` with ``hic_fmu.h`` and the model's side of it, ``
 The tick's FMU: the tick as ``codegen.export.export_c`` generates it, double or float32. Every entry
 of the tick's inputs but the state ``xs`` is one scalar variable (``q[1]``, ``W_c``, ...): the state
 and the references are inputs, the gains and the tick parameters parameters (defaults, the ranges of
-``control.ranges`` as min/max, units); tau, fault, latched and F_f are outputs. Each ``doStep`` whose
-step equals ``dt`` is one tick; any other step is refused (fmi2Error, logged).
+``control.ranges`` as min/max, units); tau, fault, latched and F_f are outputs. Each ``doStep``
+whose step equals ``dt`` is one tick; any other step is refused (fmi2Error, logged).
 """
 
 from __future__ import annotations
@@ -57,9 +57,11 @@ whose fmi2Functions.h always exports the functions and adds no prefix), in ``fir
 _FIRMWARE = Path(__file__).resolve().parent / "firmware"
 
 
-def _model_description(variables: list[FmuVariable], guid: str, model: str, sources: list[str], step: float,
+def _model_description(variables: list[FmuVariable], guid: str, model: str, sources: list[str],
+                       step: float,
                        description: str, refused: str) -> str:
-    """The FMI 2.0 co-simulation model description; ``refused``: what a refused call is, for the log category."""
+    """The FMI 2.0 co-simulation model description; ``refused``:
+    what a refused call is, for the log category."""
     units = sorted({v.units for v in variables if v.units})
     index = {v.vr: k + 1 for k, v in enumerate(variables)}
     outputs = [v for v in variables if v.causality == "output"]
@@ -99,40 +101,50 @@ def _model_description(variables: list[FmuVariable], guid: str, model: str, sour
 
 
 def _c_array(ctype: str, name: str, values) -> tuple[str, str]:
-    """A table's declaration (every file of the wrapper) and its definition (hic_fmu.c's, HIC_FMU_TABLES)."""
+    """A table's declaration (every file of the wrapper) and its
+    definition (hic_fmu.c's, HIC_FMU_TABLES)."""
     return (f"extern const {ctype} {name}[{len(values)}];",
             f"const {ctype} {name}[{len(values)}] = {{{', '.join(values)}}};")
 
 
-def config_header(guid: str, model: str, header: str, variables: list[FmuVariable], fns, n_xs: int, n_out: int,
-                  out_var: list[int], n_scratch: int, macros: list[str], tables: list[tuple] = ()) -> str:
-    """``hic_fmu_config.h``, the wrapper's view of one model (``firmware/hic_fmu.h``): the GUID, the sizes
-    of in[] (every input and parameter, vr = position), xs (``n_xs``), out[] (``n_out``) and the model's
-    scratch, the work sizes of the generated Functions ``fns`` (the largest), the start values, names and
-    fixed flags of in[], where output variable k lives in out[] (``out_var``), then the model's own
-    ``macros`` (lines) and ``tables`` ((C type, name, values as text), declared and defined as the others)."""
+def config_header(guid: str, model: str, header: str, variables: list[FmuVariable], fns, n_xs: int,
+                  n_out: int,
+                  out_var: list[int], n_scratch: int, macros: list[str],
+                  tables: list[tuple] = ()) -> str:
+    """``hic_fmu_config.h``, the wrapper's view of one model (``firmware/hic_fmu.h``): the GUID, the
+    sizes of in[] (every input and parameter, vr = position), xs (``n_xs``), out[] (``n_out``) and
+    the model's scratch, the work sizes of the generated Functions ``fns`` (the largest), the start
+    values, names and fixed flags of in[], where output variable k lives in out[] (``out_var``),
+    then the model's own ``macros`` (lines) and ``tables`` ((C type, name, values as
+    text), declared and defined as the others)."""
     inputs = [v for v in variables if v.causality != "output"]
     n_real_out = sum(v.causality == "output" and v.type == "Real" for v in variables)
     sz = {k: max(int(getattr(f, f"sz_{k}")()) for f in fns) for k in ("arg", "res", "iw", "w")}
     arrays = [_c_array("double", "hic_fmu_start", [f"{v.start:.17g}" for v in inputs]),
               _c_array("char* const", "hic_fmu_in_name", [json.dumps(v.name) for v in inputs]),
-              _c_array("int", "hic_fmu_fixed", [str(int(v.variability == "fixed")) for v in inputs]),
+              _c_array("int", "hic_fmu_fixed", [str(int(v.variability == "fixed"))
+                                                for v in inputs]),
               _c_array("int", "hic_fmu_out_var", [str(k) for k in out_var]),
               *(_c_array(*t) for t in tables)]
     return "\n".join([
-        f"/* hic_sym: the FMU {model}'s variables for the wrapper (written by hic_sym.codegen.fmu). */",
+        f"/* hic_sym: the FMU {model}'s variables for the wrapper (written by "
+        f"hic_sym.codegen.fmu). */",
         "#ifndef HIC_FMU_CONFIG_H", "#define HIC_FMU_CONFIG_H", f'#include "{header}"',
-        "typedef casadi_real hic_real;", f'#define HIC_FMU_GUID "{guid}"', f'#define HIC_FMU_MODEL "{model}"',
+        "typedef casadi_real hic_real;", f'#define HIC_FMU_GUID "{guid}"',
+        f'#define HIC_FMU_MODEL "{model}"',
         f"#define HIC_FMU_N_IN {len(inputs)} /* the inputs and parameters: in[], vr = position */",
-        f"#define HIC_FMU_NXS {n_xs}", f"#define HIC_FMU_N_OUT {n_out}", f"#define HIC_FMU_N_SCRATCH {n_scratch}",
+        f"#define HIC_FMU_NXS {n_xs}", f"#define HIC_FMU_N_OUT {n_out}",
+        f"#define HIC_FMU_N_SCRATCH {n_scratch}",
         f"#define HIC_FMU_VR_OUT {len(inputs)} /* output variable k has vr HIC_FMU_VR_OUT + k */",
         f"#define HIC_FMU_N_REAL_OUT {n_real_out}",
         *(f"#define HIC_FMU_SZ_{k.upper()} {v}" for k, v in sz.items()), *macros,
-        *(a[0] for a in arrays), "#ifdef HIC_FMU_TABLES", *(a[1] for a in arrays), "#endif", "#endif", ""])
+        *(a[0] for a in arrays), "#ifdef HIC_FMU_TABLES", *(a[1] for a in arrays), "#endif",
+        "#endif", ""])
 
 
 def _tick_config(fn, variables: list[FmuVariable], guid: str, model: str) -> str:
-    """The tick's ``hic_fmu_config.h``: where each variable lives in the tick's inputs and outputs."""
+    """The tick's ``hic_fmu_config.h``: where each
+    variable lives in the tick's inputs and outputs."""
     n_args = len(TICK_INPUTS) - 1
     in_sizes = [fn.size1_in(i) for i in range(n_args)]
     out_sizes = [fn.size1_out(i) for i in range(fn.n_out())]
@@ -143,23 +155,28 @@ def _tick_config(fn, variables: list[FmuVariable], guid: str, model: str) -> str
         out_pos += [out_off[k] + j for j in range(out_sizes[k])]
     vr = {v.name: v.vr for v in variables}
     macros = [
-        f"#define HIC_FMU_N_IN_ARGS {n_args} /* the tick's inputs before xs; their entries are in[] */",
+        f"#define HIC_FMU_N_IN_ARGS {n_args} /* the tick's inputs before xs; their entries are "
+        f"in[] */",
         f"#define HIC_FMU_XS_ARG {n_args}", f"#define HIC_FMU_SEQ_ARG {TICK_INPUTS.index('F_seq')}",
-        f"#define HIC_FMU_N_OUT_ARGS {fn.n_out()}", f"#define HIC_FMU_XS_RES {TICK_OUTPUTS.index('xs_next')}",
+        f"#define HIC_FMU_N_OUT_ARGS {fn.n_out()}",
+        f"#define HIC_FMU_XS_RES {TICK_OUTPUTS.index('xs_next')}",
         f"#define HIC_FMU_VR_DT {vr['dt']}", f"#define HIC_FMU_VR_SEQ {vr['F_seq']}",
         f"#define HIC_FMU_SEQ_MODULUS {float(SEQ_MODULUS)!r} /* control.ranges.SEQ_MODULUS */",
-        f"#define HIC_FMU_DT_LO {float(TICK_RANGES['dt'].lo)!r} /* control.ranges.TICK_RANGES['dt'] */",
+        f"#define HIC_FMU_DT_LO {float(TICK_RANGES['dt'].lo)!r} /* "
+        f"control.ranges.TICK_RANGES['dt'] */",
         f"#define HIC_FMU_DT_HI {float(TICK_RANGES['dt'].hi)!r}",
         f"#define HIC_FMU_VR_FAULT {vr['fault']}", f"#define HIC_FMU_VR_LATCHED {vr['latched']}"]
     tables = [("int", "hic_fmu_in_offset", [str(v) for v in in_off[:-1]]),
               ("int", "hic_fmu_out_offset", [str(v) for v in out_off[:-1]])]
-    return config_header(guid, model, f"{model}.h", variables, [fn], fn.size1_in(n_args), out_off[-1], out_pos, 1,
+    return config_header(guid, model, f"{model}.h", variables, [fn], fn.size1_in(n_args),
+                         out_off[-1], out_pos, 1,
                          macros, tables)
 
 
 def fmu_cflags(float32: bool = False) -> list[str]:
-    """The flags the FMU's binary is built with (and its sources are checked with): C99, every warning
-    an error (and no hidden double in the float32 build), only the fmi2 functions exported."""
+    """The flags the FMU's binary is built with (and its sources are checked with): C99, every
+    warning an error (and no hidden double in the float32
+    build), only the fmi2 functions exported."""
     return (["-std=c99", "-O2", "-Wall", "-Wextra", "-Werror"] + ["-Wdouble-promotion"] * float32
             + ["-fPIC", "-shared", "-fvisibility=hidden"])
 
@@ -179,33 +196,42 @@ def _fmu_readme(variables: list[FmuVariable], model: str, text: str) -> str:
     """The tick FMU's own documentation: the step rule, the safety reaction, every variable."""
     return "\n".join([
         f"# {model}: an FMI 2.0 co-simulation FMU of hic_sym's device tick", "", text + ".", "",
-        "- Each `fmi2DoStep` whose communication step is the parameter `dt` (default 1 ms) is one tick; any other "
-        "step is refused (fmi2Error, logged). With fmpy's `simulate_fmu`, pass `output_interval=dt`.",
-        "- A NaN or out-of-range input or parameter gives, on that tick, the safe torque G(q) - D_safe dq "
-        "(scaled into tau_max), `latched` true and fault bit 1; the latch clears on a rising edge of `reset` "
+        "- Each `fmi2DoStep` whose communication step is the parameter `dt` (default 1 ms) is one "
+        "tick; any other "
+        "step is refused (fmi2Error, logged). With fmpy's `simulate_fmu`, pass "
+        "`output_interval=dt`.",
+        "- A NaN or out-of-range input or parameter gives, on that tick, the safe torque G(q) - "
+        "D_safe dq "
+        "(scaled into tau_max), `latched` true and fault bit 1; the latch clears on a rising edge "
+        "of `reset` "
         "on a tick whose inputs are all valid.",
-        "- Fault bits (`fault`): 1 latched (invalid input, result or stale sensor), 2 torque scaled to tau_max, "
-        "4 |F_e| > F_max, 8 a joint outside its limits, 16 near a singularity, 32 stale force sensor, "
+        "- Fault bits (`fault`): 1 latched (invalid input, result or stale sensor), 2 torque "
+        "scaled to tau_max, "
+        "4 |F_e| > F_max, 8 a joint outside its limits, 16 near a singularity, 32 stale force "
+        "sensor, "
         "64 torque rate limited.",
         "- `F_seq`, the force sensor's counter, is taken modulo 2^16 (it may keep counting).", "",
         *variables_table(variables), ""])
 
 
 def check_fmu_path(path) -> Path:
-    """``path`` as a Path if it names a ``.fmu`` file and this machine builds the FMU's linux64 binary;
-    ValueError otherwise."""
+    """``path`` as a Path if it names a ``.fmu`` file and this machine builds the FMU's linux64
+    binary; ValueError otherwise."""
     path = Path(path)
     if path.suffix != ".fmu":
         raise ValueError(f"path must name a .fmu file, got {str(path)!r}")
     if platform.system() != "Linux" or platform.machine() not in ("x86_64", "AMD64"):
-        raise ValueError(f"the FMU carries a linux64 binary, built here: this is {platform.system()} "
+        raise ValueError(
+            f"the FMU carries a linux64 binary, built here: this is {platform.system()} "
                          f"{platform.machine()}, not Linux x86_64")
     return path
 
 
 def fmu_guid(digest: str, model: str, start) -> str:
-    """The FMU's GUID: a UUID 5 of the sources' hash, the model and the start values (the same FMU, the same GUID)."""
-    return "{" + str(uuid.uuid5(uuid.NAMESPACE_URL, json.dumps([digest, model, start], sort_keys=True, default=list))) + "}"
+    """The FMU's GUID: a UUID 5 of the sources' hash, the model and the
+    start values (the same FMU, the same GUID)."""
+    return "{" + str(uuid.uuid5(uuid.NAMESPACE_URL, json.dumps([digest, model, start],
+            sort_keys=True, default=list))) + "}"
 
 
 @dataclass(frozen=True)
@@ -265,13 +291,16 @@ def pack_fmu(path: Path, spec: FmuSpec) -> None:
         for name in ("hic_fmu.c", "hic_fmu.h", spec.model_file, *FMU_HEADERS):
             shutil.copy(_FIRMWARE / name, src / name)
         (src / "hic_fmu_config.h").write_text(spec.config)
-        sources = ["hic_fmu.c", spec.model_file, *sorted(n for n in spec.generated if n.endswith(".c"))]
+        sources = ["hic_fmu.c", spec.model_file, *sorted(
+            n for n in spec.generated if n.endswith(".c"))]
         so = tmp / "binaries" / "linux64" / f"{spec.model}.so"
         _compile(src, sources, so, spec.float32)
         buf = io.BytesIO()
         with zipfile.ZipFile(buf, "w", zipfile.ZIP_DEFLATED) as z:
-            z.writestr("modelDescription.xml", _model_description(spec.variables, spec.guid, spec.model, sources,
-                                                                  spec.step, spec.description, spec.refused))
+            z.writestr("modelDescription.xml", _model_description(spec.variables, spec.guid,
+                    spec.model, sources,
+                                                                  spec.step, spec.description,
+                                                                  spec.refused))
             for f in sorted(src.iterdir()):
                 z.write(f, f"sources/{f.name}")
             z.write(so, f"binaries/linux64/{spec.model}.so")
@@ -280,20 +309,23 @@ def pack_fmu(path: Path, spec: FmuSpec) -> None:
     atomic_write(path, buf.getvalue())
 
 
-def export_fmu(path, params: ArmParams | None = None, gains: dict | None = None, float32: bool = False,
+def export_fmu(path, params: ArmParams | None = None, gains: dict | None = None,
+               float32: bool = False,
                scenario=None, origin="given") -> dict:
-    """Write the FMI 2.0 co-simulation FMU of ``params``' tick (default: the paper's arm) to ``path``
-    (a ``.fmu`` file), its parameters' start values ``codegen.export.export_defaults(params, gains,
-    scenario, origin)``, the ones the sources compile in; ``float32``: the tick in single
-    precision (``hic_tick_f32.c``).
-    Returns what it wrote: the path, the GUID, the model identifier, the source hash, the variables."""
+    """Write the FMI 2.0 co-simulation FMU of ``params``' tick (default: the paper's arm) to
+    ``path`` (a ``.fmu`` file), its parameters' start values
+    ``codegen.export.export_defaults(params, gains, scenario, origin)``, the ones the sources
+    compile in; ``float32``: the tick in single precision (``hic_tick_f32.c``).
+    Returns what it wrote: the path, the GUID, the model
+    identifier, the source hash, the variables."""
     params = ArmParams.paper() if params is None else params
     if not isinstance(params, ArmParams):
         raise ValueError(f"params must be an ArmParams, got {type(params).__name__}")
     if float32 not in (True, False):
         raise ValueError(f"float32 must be True or False, got {float32!r}")
     path = check_fmu_path(path)
-    d = export_defaults(params, gains, scenario, origin)  # the start values, entry by entry (any vector)
+    # the start values, entry by entry (any vector)
+    d = export_defaults(params, gains, scenario, origin)
     model = "hic_tick_f32" if float32 else "hic_tick"
     fn = build_tick(params)  # its sizes and names; the values are the FMU's start values
     variables = fmu_variables(fn, d.values)
@@ -302,11 +334,18 @@ def export_fmu(path, params: ArmParams | None = None, gains: dict | None = None,
         generated = {name: (Path(tmp) / name).read_bytes() for name in (f"{model}.c", f"{model}.h")}
     digest = manifest["source_hash"]
     guid = fmu_guid(digest, model, d.values)
-    note(f"hic-sym: building the FMU {model} ({'float32' if float32 else 'double'}) for arm {digest[:12]}...")
-    text = (f"hic_sym's device tick hic_tick ({'float32' if float32 else 'double'}) for a {params.n}-joint arm "
-            f"({', '.join(params.names())}), source hash {digest[:12]}: each doStep of dt is one tick")
-    pack_fmu(path, FmuSpec(model, guid, variables, generated, "hic_fmu_tick.c", _tick_config(fn, variables, guid, model),
+    note(
+        f"hic-sym: building the FMU {model} ({'float32' if float32 else 'double'}) for arm "
+        f"{digest[:12]}...")
+    text = (
+        f"hic_sym's device tick hic_tick ({'float32' if float32 else 'double'}) for a "
+        f"{params.n}-joint arm "
+            f"({', '.join(params.names())}), source hash {digest[:12]}: each doStep of dt is one "
+            f"tick")
+    pack_fmu(path, FmuSpec(model, guid, variables, generated, "hic_fmu_tick.c",
+                           _tick_config(fn, variables, guid, model),
                            text, _fmu_readme(variables, model, text), d.values["dt"][0],
-                           "a refused call: the step size, a value reference, dt after initialization", float32))
+                           "a refused call: the step size, a value reference, dt after "
+                           "initialization", float32))
     return {"path": str(path), "guid": guid, "model_identifier": model, "source_hash": digest,
             "float32": float32, "variables": [v.name for v in variables]}

@@ -1,6 +1,7 @@
-"""The tick FMU's variables: one ``FmuVariable`` per entry of the tick's inputs (value reference = its
-position in the tick's flat input) and of its shown outputs, with their start values, ranges, units
-and descriptions drawn from the tables of ranges and gains, and docs/fmu.md's table drawn from them."""
+"""The tick FMU's variables: one ``FmuVariable`` per entry of the tick's inputs (value reference =
+its position in the tick's flat input) and of its shown outputs, with their start values, ranges,
+units and descriptions drawn from the tables of ranges and
+gains, and docs/fmu.md's table drawn from them."""
 
 from __future__ import annotations
 
@@ -17,7 +18,8 @@ from hic_sym.control.law import STATE_NAMES
 from hic_sym.control.ranges import INPUT_RANGES, TANK_RANGES, TICK_INPUT_RANGES, TICK_RANGES, Range
 from hic_sym.control.tick import TICK_INPUTS, TICK_OUTPUTS, build_tick
 
-__all__ = ["FMU_OUTPUTS", "OUT_UNITS", "OUT_MEANING", "PER_JOINT", "FmuVariable", "xml_number", "entry_names", "describe_range",
+__all__ = ["FMU_OUTPUTS", "OUT_UNITS", "OUT_MEANING", "PER_JOINT", "FmuVariable", "xml_number",
+           "entry_names", "describe_range",
            "fmu_variables", "variables_table", "docs_table"]
 
 FMU_OUTPUTS = ("tau", "F_f", "fault", "latched")
@@ -63,14 +65,16 @@ class FmuVariable:
         if self.type == "Real":
             if r is not None and math.isfinite(r.lo):
                 attrs["min"] = xml_number(r.lo)
-            if r is not None and math.isfinite(r.hi) and self.name != "F_seq":  # a whole counter modulo 2^16
+            # a whole counter modulo 2^16
+            if r is not None and math.isfinite(r.hi) and self.name != "F_seq":
                 attrs["max"] = xml_number(r.hi)
             if self.units:
                 attrs["unit"] = self.units
         inner = " ".join(f"{k}={quoteattr(v)}" for k, v in attrs.items())
         return (f'    <ScalarVariable name={quoteattr(self.name)} valueReference="{self.vr}" '
                 f'causality="{self.causality}" variability="{self.variability}" '
-                f'description={quoteattr(self.description)}>\n      <{self.type} {inner}/>\n    </ScalarVariable>')
+                f'description={quoteattr(self.description)}>\n      <{self.type} {inner}/>\n    '
+                f'</ScalarVariable>')
 
 
 def xml_number(v: float) -> str:
@@ -80,7 +84,8 @@ def xml_number(v: float) -> str:
 
 
 def entry_names(name: str, size: int) -> list[str]:
-    """The FMU's names of a variable's entries: ``name`` for a scalar, ``name[1]`` .. for a vector."""
+    """The FMU's names of a variable's entries: ``name``
+    for a scalar, ``name[1]`` .. for a vector."""
     return [name] if size == 1 and name not in PER_JOINT else [
         f"{name}[{j + 1}]" for j in range(size)]
 
@@ -108,13 +113,15 @@ def fmu_variables(fn, defaults: dict) -> list[FmuVariable]:
             variability = "fixed" if name == "dt" else "tunable"
         desc = describe_range(r) + (", f_c < 1 / (2 dt)" if name in ("dt", "f_c") else "")
         for j, label in enumerate(entry_names(name, fn.size1_in(i))):
-            out.append(FmuVariable(label, vr, causality, variability, "Real", float(start[j]), r, desc))
+            out.append(FmuVariable(label, vr, causality, variability, "Real", float(start[j]), r,
+                                   desc))
             vr += 1
     for name in FMU_OUTPUTS:
         size = fn.size1_out(TICK_OUTPUTS.index(name))
         typ = {"fault": "Integer", "latched": "Boolean"}.get(name, "Real")
         for label in entry_names(name, size):
-            out.append(FmuVariable(label, vr, "output", "discrete", typ, None, None, OUT_MEANING[name],
+            out.append(FmuVariable(label, vr, "output", "discrete", typ, None, None,
+                                   OUT_MEANING[name],
                                    OUT_UNITS.get(name, "")))
             vr += 1
     return out
@@ -122,7 +129,9 @@ def fmu_variables(fn, defaults: dict) -> list[FmuVariable]:
 
 def variables_table(variables: list[FmuVariable]) -> list[str]:
     """The FMU's variables as a Markdown table (its documentation's)."""
-    rows = [f"| `{v.name}` | {v.vr} | {v.causality} | {v.type} | {'' if v.start is None else xml_number(v.start)} | "
+    rows = [
+        f"| `{v.name}` | {v.vr} | {v.causality} | {v.type} | "
+        f"{'' if v.start is None else xml_number(v.start)} | "
             f"{v.description} |" for v in variables]
     return ["| name | value reference | causality | type | start | description |",
             "| --- | --- | --- | --- | --- | --- |", *rows]
@@ -130,24 +139,33 @@ def variables_table(variables: list[FmuVariable]) -> list[str]:
 
 
 def docs_table(params: ArmParams | None = None) -> str:
-    """docs/fmu.md's table of the tick FMU's variables for ``params`` (default: the paper's arm), one
-    row per input, parameter or output with its entries' value references, drawn from the variables
-    the FMU is built with (``fmu_variables`` over ``export_defaults``), so the page cannot drift."""
+    """docs/fmu.md's table of the tick FMU's variables for ``params`` (default: the paper's arm),
+    one row per input, parameter or output with its entries' value references, drawn from the
+    variables the FMU is built with (``fmu_variables`` over
+    ``export_defaults``), so the page cannot drift."""
     params = ArmParams.paper() if params is None else params
     variables = fmu_variables(build_tick(params), export_defaults(params).values)
     groups: dict[str, list[FmuVariable]] = {}
     for v in variables:
         groups.setdefault(v.name.split("[")[0], []).append(v)
-    rows = ["| variable | entries | value refs | causality | type | start (paper's arm) | valid | unit |",
+    rows = [
+        "| variable | entries | value refs | causality | type | start (paper's arm) | valid | unit "
+        "|",
             "| --- | --- | --- | --- | --- | --- | --- | --- |"]
     for name, vs in groups.items():
         refs = f"{vs[0].vr}" if len(vs) == 1 else f"{vs[0].vr}–{vs[-1].vr}"
         kind = vs[0].causality + (" (fixed)" if vs[0].variability == "fixed" else "")
         starts = [v.start for v in vs if v.start is not None]
-        start = "—" if not starts else ", ".join(xml_number(x) for x in (starts[:1] if kind == "input" else starts))
+        start = "—" if not starts else ", ".join(xml_number(x)
+                                                 for x in (
+            starts[:1] if kind == "input" else starts))
         r = vs[0].range
-        valid = ("whole numbers (taken modulo 2^16)" if name == "F_seq" else "the fault bits ([safety](safety.md))"
-                 if name == "fault" else "—" if r is None else r.describe() + (", f_c < 1 / (2 dt)" if name in ("dt", "f_c")
+        valid = ("whole numbers (taken modulo 2^16)" if name == "F_seq"
+                 else "the fault bits ([safety](safety.md))"
+                 if name == "fault" else "—" if r is None else r.describe()
+                 + (", f_c < 1 / (2 dt)" if name in ("dt", "f_c")
                                                                              else ""))
-        rows.append(f"| `{name}` | {len(vs)} | {refs} | {kind} | {vs[0].type} | {start} | {valid} | {vs[0].units or '—'} |")
+        rows.append(
+            f"| `{name}` | {len(vs)} | {refs} | {kind} | {vs[0].type} | {start} | {valid} | "
+            f"{vs[0].units or '—'} |")
     return "\n".join(rows) + "\n"

@@ -31,7 +31,8 @@ import numpy as np
 from hic_sym.codegen import build as codegen
 from hic_sym.codegen.target import CALIBRATION_INSTRUCTIONS, FIRMWARE, STRICT, TARGET_FLAGS, cross_compile, tick_dir
 
-__all__ = ["PIL_MAGIC", "tick_sizes", "build_pil_target", "build_pil_host", "qemu_command", "LinkEnd", "TickLink", "RemoteTick",
+__all__ = ["PIL_MAGIC", "tick_sizes", "build_pil_target", "build_pil_host", "qemu_command",
+           "LinkEnd", "TickLink", "RemoteTick",
            "Coverage", "tick_coverage"]
 
 PIL_MAGIC, PIL_DONE = 0x50434948, 0x454E4F44
@@ -43,8 +44,10 @@ ICOUNT_SHIFT = 6
 def qemu_command(elf: Path, shift: int = ICOUNT_SHIFT) -> list[str]:
     """The QEMU command line of a target program: mps2-an386, semihosting on stdin and stdout,
     one instruction per 2^shift ns of virtual time."""
-    return ["qemu-system-arm", "-machine", "mps2-an386", "-cpu", "cortex-m4", "-nographic", "-monitor", "none",
-            "-serial", "none", "-semihosting-config", "enable=on,target=native", "-icount", f"shift={int(shift)}",
+    return ["qemu-system-arm", "-machine", "mps2-an386", "-cpu", "cortex-m4", "-nographic",
+            "-monitor", "none",
+            "-serial", "none", "-semihosting-config", "enable=on,target=native", "-icount",
+            f"shift={int(shift)}",
             "-kernel", str(elf)]
 
 
@@ -56,10 +59,12 @@ def _run(cmd):
 
 
 def tick_sizes(config: codegen.BuildConfig | None = None) -> tuple[int, int]:
-    """(every input's entries together, every output's) of ``config``'s hic_tick (None: the paper's):
-    the arm's sizes the server's buffers are compiled with (``-DHIC_PIL_N_IN``, ``-DHIC_PIL_N_OUT``)."""
+    """(every input's entries together, every output's) of ``config``'s hic_tick (None: the
+    paper's): the arm's sizes the server's buffers are compiled with
+    (``-DHIC_PIL_N_IN``, ``-DHIC_PIL_N_OUT``)."""
     fn = codegen.load("hic_tick", config)
-    return (sum(fn.nnz_in(i) for i in range(fn.n_in())), sum(fn.nnz_out(i) for i in range(fn.n_out())))
+    return (sum(fn.nnz_in(i) for i in range(fn.n_in())),
+            sum(fn.nnz_out(i) for i in range(fn.n_out())))
 
 
 def _sized(config) -> list[str]:
@@ -67,25 +72,31 @@ def _sized(config) -> list[str]:
     return [f"-DHIC_PIL_N_IN={n_in}", f"-DHIC_PIL_N_OUT={n_out}"]
 
 
-def build_pil_target(out_dir: Path, double: bool = False, config: codegen.BuildConfig | None = None) -> Path:
+def build_pil_target(out_dir: Path, double: bool = False,
+                     config: codegen.BuildConfig | None = None) -> Path:
     """``pil.elf``: the PIL server for QEMU's mps2-an386, with the float32 tick of ``config`` (None:
     the paper's arm; another arm's, generated for it: ``codegen.target.tick_dir``) or, ``double``,
     the double one, in software floating point; its buffers sized for that tick (``tick_sizes``).
     Built with ``STRICT`` (-Werror -Wdouble-promotion) and -Wconversion."""
     out_dir = Path(out_dir)
-    tick = cross_compile(out_dir, config=config)  # the sources current (the paper's: its replay header checked)
+    # the sources current (the paper's: its replay header checked)
+    tick = cross_compile(out_dir, config=config)
     gen = tick_dir(config)
     objs = []
     if double:
         tick = out_dir / "hic_tick.o"
-        _run(["arm-none-eabi-gcc", "-std=c99", "-O2", *TARGET_FLAGS, "-c", gen / "hic_tick.c", "-o", tick])
+        _run(["arm-none-eabi-gcc", "-std=c99", "-O2", *TARGET_FLAGS, "-c", gen / "hic_tick.c",
+              "-o", tick])
     for src in ("pil.c", "startup.c"):
         obj = out_dir / f"{'pil64' if double and src == 'pil.c' else src[:-2]}.o"
-        _run(["arm-none-eabi-gcc", *STRICT, "-Wconversion", *TARGET_FLAGS, "-fstack-usage", "-DHIC_TARGET",
-              *(["-DHIC_DOUBLE"] if double else []), *_sized(config), f"-I{gen}", "-c", FIRMWARE / src, "-o", obj])
+        _run(["arm-none-eabi-gcc", *STRICT, "-Wconversion", *TARGET_FLAGS, "-fstack-usage",
+              "-DHIC_TARGET",
+              *(["-DHIC_DOUBLE"] if double else []), *_sized(config), f"-I{gen}", "-c",
+              FIRMWARE / src, "-o", obj])
         objs.append(obj)
     elf = out_dir / ("pil64.elf" if double else "pil.elf")
-    _run(["arm-none-eabi-gcc", *TARGET_FLAGS, "-nostartfiles", "-T", FIRMWARE / "mps2_an386.ld", "--specs=nosys.specs",
+    _run(["arm-none-eabi-gcc", *TARGET_FLAGS, "-nostartfiles", "-T", FIRMWARE / "mps2_an386.ld",
+          "--specs=nosys.specs",
           tick, *objs, "-lm", "-o", elf])
     return elf
 
@@ -101,7 +112,8 @@ def build_pil_host(out_dir: Path, double: bool = False, coverage: bool = False,
     out_dir.mkdir(parents=True, exist_ok=True)
     cc = os.environ.get("CC", "cc")
     src = gen / ("hic_tick.c" if double else "hic_tick_f32.c")
-    flags = [*STRICT, "-Wconversion", *(["-DHIC_DOUBLE"] if double else []), *_sized(config), f"-I{gen}"]
+    flags = [*STRICT, "-Wconversion", *(["-DHIC_DOUBLE"] if double else []), *_sized(config),
+             f"-I{gen}"]
     exe = out_dir / ("pil_host64" if double else "pil_host32")
     if not coverage:
         _run([cc, *flags, FIRMWARE / "pil.c", src, "-o", exe, "-lm"])
@@ -130,11 +142,12 @@ class TickLink:
     """The host's end of the channel to a running PIL server (``cmd``: ``qemu_command(elf)`` or the
     host build): ``tick(inputs)`` sends every input entry (hic_tick's order) and returns (outputs,
     SysTick counts); ``close()`` ends the run and returns its ``LinkEnd``; a server silent for
-    ``timeout`` s (wall time) is killed (BuildError). A context manager (the process is killed if the
-    run did not end)."""
+    ``timeout`` s (wall time) is killed (BuildError). A context manager (the process is killed if
+    the run did not end)."""
 
     def __init__(self, cmd: list, timeout: float = 60.0):
-        self.proc = subprocess.Popen([str(c) for c in cmd], stdin=subprocess.PIPE, stdout=subprocess.PIPE,
+        self.proc = subprocess.Popen([str(c) for c in cmd], stdin=subprocess.PIPE,
+                                     stdout=subprocess.PIPE,
                                      stderr=subprocess.PIPE, bufsize=0)
         self.timeout = timeout
         try:
@@ -148,29 +161,34 @@ class TickLink:
         self.real = np.dtype({4: "<f4", 8: "<f8"}[size])
 
     def _read(self, n: int) -> bytes:
-        """n bytes from the server, or BuildError if it ends first or says nothing for ``timeout`` s."""
+        """n bytes from the server, or BuildError if it
+        ends first or says nothing for ``timeout`` s."""
         data, fd = b"", self.proc.stdout.fileno()
         while len(data) < n:
             if not select.select([fd], [], [], self.timeout)[0]:
                 self.proc.kill()
-                raise codegen.BuildError(f"the PIL server sent nothing for {self.timeout:g} s (killed)")
+                raise codegen.BuildError(
+                    f"the PIL server sent nothing for {self.timeout:g} s (killed)")
             chunk = os.read(fd, n - len(data))
             if not chunk:
                 self.proc.kill()
                 err = self.proc.stderr.read().decode(errors="replace")
-                raise codegen.BuildError(f"the PIL server ended early (exit {self.proc.wait()}): {err[-500:]}")
+                raise codegen.BuildError(
+                    f"the PIL server ended early (exit {self.proc.wait()}): {err[-500:]}")
             data += chunk
         return data
 
     def tick(self, inputs: np.ndarray) -> tuple[np.ndarray, int]:
         """One tick: every input entry (casadi_real; xs's entries are ignored: the state is the
-        server's), the outputs (a float64 copy of the server's casadi_real) and the SysTick counts."""
+        server's), the outputs (a float64 copy of the
+        server's casadi_real) and the SysTick counts."""
         vec = np.asarray(inputs, dtype=self.real).ravel()
         if vec.size != self.n_in:
             raise ValueError(f"inputs must have {self.n_in} entries, got {vec.size}")
         self.proc.stdin.write(struct.pack("<I", 1) + vec.tobytes())
         self.proc.stdin.flush()
-        out = np.frombuffer(self._read(self.n_out * self.real.itemsize), dtype=self.real).astype(float)
+        out = np.frombuffer(self._read(self.n_out * self.real.itemsize),
+                            dtype=self.real).astype(float)
         (counts,) = struct.unpack("<I", self._read(4))
         return out, counts
 
@@ -183,7 +201,8 @@ class TickLink:
             chunk = a[at:at + 256]
             self.proc.stdin.write(struct.pack("<II", 3, chunk.size) + chunk.tobytes())
             self.proc.stdin.flush()
-            out.append(np.frombuffer(self._read(2 * chunk.size * self.real.itemsize), dtype=self.real))
+            out.append(np.frombuffer(self._read(2 * chunk.size * self.real.itemsize),
+                                     dtype=self.real))
         return np.concatenate(out).astype(float).reshape(-1, 2) if out else np.zeros((0, 2))
 
     def instructions(self, counts) -> np.ndarray:
@@ -199,7 +218,8 @@ class TickLink:
         self.proc.stdin.close()
         code = self.proc.wait(self.timeout)
         if done[0] != PIL_DONE or code != 0:
-            raise codegen.BuildError(f"the PIL server did not end cleanly (exit {code}, {done[0]:#x})")
+            raise codegen.BuildError(
+                f"the PIL server did not end cleanly (exit {code}, {done[0]:#x})")
         return LinkEnd(*done[1:])
 
     def __enter__(self) -> TickLink:
@@ -216,16 +236,17 @@ class TickLink:
 
 class RemoteTick:
     """hic_tick on the other end of a ``TickLink``, with ``runtime.CFunction``'s interface (``set``,
-    a call, ``inputs``, ``outputs``), for ``Device(tick_fn=...)``. ``layout``: a CFunction of the same
-    build (its input and output names, sizes and defaults; never called). Each call sends every input
-    and records them (``sent``, a float64 copy of what the server received), the outputs
+    a call, ``inputs``, ``outputs``), for ``Device(tick_fn=...)``. ``layout``: a CFunction of the
+    same build (its input and output names, sizes and defaults; never called). Each call sends every
+    input and records them (``sent``, a float64 copy of what the server received), the outputs
     (``received``) and the SysTick counts (``counts``)."""
 
     def __init__(self, link: TickLink, layout):
         self.link, self.layout = link, layout
         self.inputs, self.outputs = layout.inputs, layout.outputs
         if sum(b.size for b in self.inputs.values()) != link.n_in:
-            raise ValueError(f"layout has {sum(b.size for b in self.inputs.values())} input entries, "
+            raise ValueError(
+                f"layout has {sum(b.size for b in self.inputs.values())} input entries, "
                              f"the server {link.n_in}")
         self.sent: list[np.ndarray] = []
         self.received: list[np.ndarray] = []
@@ -254,7 +275,8 @@ class RemoteTick:
 class Coverage:
     """The line coverage of ``hic_tick_f32.c`` (gcov): lines executed, lines with code, the runs it
     was measured over, and per function (name: (executed, lines)) the functions not wholly executed
-    (the generated API's helpers a device need not call) and the tick's body, ``hic_tick__f0`` (CasADi's casadi_f0)."""
+    (the generated API's helpers a device need not call) and the tick's
+    body, ``hic_tick__f0`` (CasADi's casadi_f0)."""
 
     executed: int
     lines: int
@@ -266,12 +288,13 @@ class Coverage:
         return 100.0 * self.executed / self.lines if self.lines else float("nan")
 
 
-def tick_coverage(out_dir: Path, inputs: dict, config: codegen.BuildConfig | None = None) -> Coverage:
-    """The line coverage of the float32 tick's source (``config``'s; None: the paper's) reached by the
-    target's runs, measured on the host build of the same source (``--coverage``, gcov): each run of
-    ``inputs`` ({name: (ticks, entries) inputs the target received, ``RemoteTick.sent``}) fed to the
-    host's PIL server, and, for the paper's tick, the replay firmware's sequence (``replay.c`` on the
-    host; it is recorded for the paper's arm). Needs gcc's gcov."""
+def tick_coverage(out_dir: Path, inputs: dict, config: codegen.BuildConfig
+                  | None = None) -> Coverage:
+    """The line coverage of the float32 tick's source (``config``'s; None: the paper's) reached by
+    the target's runs, measured on the host build of the same source (``--coverage``, gcov): each
+    run of ``inputs`` ({name: (ticks, entries) inputs the target received, ``RemoteTick.sent``}) fed
+    to the host's PIL server, and, for the paper's tick, the replay firmware's sequence
+    (``replay.c`` on the host; it is recorded for the paper's arm). Needs gcc's gcov."""
     out_dir = Path(out_dir)
     exe = build_pil_host(out_dir, coverage=True, config=config)
     cov = exe.parent
@@ -286,18 +309,23 @@ def tick_coverage(out_dir: Path, inputs: dict, config: codegen.BuildConfig | Non
     paper = config is None or config.is_default
     if paper:
         replay = cov / "replay32"
-        _run([os.environ.get("CC", "cc"), *STRICT, "--coverage", f"-I{gen}", FIRMWARE / "replay.c", cov / "hic_tick_f32.o",
+        _run([os.environ.get("CC", "cc"), *STRICT, "--coverage", f"-I{gen}", FIRMWARE / "replay.c",
+              cov / "hic_tick_f32.o",
               "-o", replay, "-lm"])
         _run([replay])
-    proc = subprocess.run(["gcov", "-n", "-f", "-o", str(cov), str(gen / "hic_tick_f32.c")], capture_output=True,
+    proc = subprocess.run(["gcov", "-n", "-f", "-o", str(cov), str(gen / "hic_tick_f32.c")],
+                          capture_output=True,
                           text=True, cwd=cov)
-    m = re.search(r"File '[^']*hic_tick_f32\.c'\s*\nLines executed:([0-9.]+)% of (\d+)", proc.stdout)
+    m = re.search(r"File '[^']*hic_tick_f32\.c'\s*\nLines executed:([0-9.]+)% of (\d+)",
+                  proc.stdout)
     if proc.returncode != 0 or m is None:
         raise codegen.BuildError(f"gcov failed:\n{proc.stdout[-500:]}{proc.stderr[-500:]}")
     def count(pct, n):
         return round(float(pct) * int(n) / 100), int(n)
 
-    funcs = {f: count(p, n) for f, p, n in re.findall(r"Function '(\w+)'\s*\nLines executed:([0-9.]+)% of (\d+)",
+    funcs = {f: count(p, n) for f, p,
+             n in re.findall(r"Function '(\w+)'\s*\nLines executed:([0-9.]+)% of (\d+)",
                                                        proc.stdout)}
     shown = {f: v for f, v in funcs.items() if v[0] < v[1] or f == "hic_tick__f0"}
-    return Coverage(*count(m.group(1), m.group(2)), (*inputs, *(("replay",) if paper else ())), shown)
+    return Coverage(*count(m.group(1), m.group(2)), (*inputs, *(("replay",) if paper else ())),
+                    shown)

@@ -23,23 +23,29 @@ import numpy as np
 
 from hic_sym.codegen import build as codegen
 
-__all__ = ["TARGET_FLAGS", "missing_tools", "tick_dir", "cross_compile", "tick_source_without_tank", "build_firmware",
-           "run_firmware", "FirmwareRun", "parse_replay", "check_replay", "run_host_replay", "TickTiming",
+__all__ = ["TARGET_FLAGS", "missing_tools", "tick_dir", "cross_compile",
+           "tick_source_without_tank", "build_firmware",
+           "run_firmware", "FirmwareRun", "parse_replay", "check_replay", "run_host_replay",
+           "TickTiming",
            "host_tick_timing", "SINGLE_LIBM", "WARNINGS", "ObjectFacts", "object_facts"]
 
 TARGET_FLAGS = ["-mcpu=cortex-m4", "-mthumb", "-mfpu=fpv4-sp-d16", "-mfloat-abi=hard"]
 STRICT = ["-std=c99", "-O2", "-Wall", "-Wextra", "-Werror", "-Wdouble-promotion"]
 FIRMWARE = Path(__file__).parent / "firmware"
 CALIBRATION_INSTRUCTIONS = 200000  # the firmware's delay loop: 100000 x (subs, bne)
-# the single-precision libm routines the float32 tick may call, and the warnings it must compile clean of
-SINGLE_LIBM = frozenset({"sinf", "cosf", "sqrtf", "fminf", "fmaxf", "floorf", "fabsf", "tanf", "atan2f", "expf", "logf"})
+# the single-precision libm routines the float32 tick may call, and the warnings it must compile
+# clean of
+SINGLE_LIBM = frozenset({"sinf", "cosf", "sqrtf", "fminf", "fmaxf", "floorf", "fabsf", "tanf",
+                         "atan2f", "expf", "logf"})
 WARNINGS = ["-Wall", "-Wextra", "-Werror", "-Wdouble-promotion", "-Wconversion"]
-DOUBLE_ROUTINE = re.compile(r"__aeabi_d\w+|\bbl\s+[0-9a-f]+\s+<(sin|cos|tan|sqrt|fmin|fmax|floor|fabs|atan2|exp|log|pow)>")
+DOUBLE_ROUTINE = re.compile(
+    r"__aeabi_d\w+|\bbl\s+[0-9a-f]+\s+<(sin|cos|tan|sqrt|fmin|fmax|floor|fabs|atan2|exp|log|pow)>")
 
 
 def missing_tools() -> str | None:
     """None if the cross-compiler and QEMU are on the PATH, else what to install."""
-    gone = [t for t in ("arm-none-eabi-gcc", "arm-none-eabi-objdump", "arm-none-eabi-size", "qemu-system-arm")
+    gone = [t for t in ("arm-none-eabi-gcc", "arm-none-eabi-objdump", "arm-none-eabi-size",
+                        "qemu-system-arm")
             if shutil.which(t) is None]
     if gone:
         return f"{', '.join(gone)} not found (apt install gcc-arm-none-eabi libnewlib-arm-none-eabi qemu-system-arm)"
@@ -54,10 +60,10 @@ def _run(cmd, **kw):
 
 
 def tick_dir(config: codegen.BuildConfig | None = None) -> Path:
-    """The folder of ``config``'s generated tick (``hic_tick.c``, ``hic_tick_f32.c`` and their headers),
-    its sources current: ``generated/`` for the paper's configuration (None), whose replay header is
-    checked too (``check_replay``), else the configuration's cache folder (an arm of its own: the tick
-    generated for that arm)."""
+    """The folder of ``config``'s generated tick (``hic_tick.c``, ``hic_tick_f32.c`` and their
+    headers), its sources current: ``generated/`` for the paper's configuration (None), whose replay
+    header is checked too (``check_replay``), else the configuration's cache folder (an arm of its
+    own: the tick generated for that arm)."""
     config = codegen.BuildConfig() if config is None else config
     codegen.library("hic_tick", config)  # the sources are current
     gen = codegen.config_dir(config)
@@ -66,7 +72,8 @@ def tick_dir(config: codegen.BuildConfig | None = None) -> Path:
     return gen
 
 
-def cross_compile(out_dir: Path, source: Path | None = None, config: codegen.BuildConfig | None = None) -> Path:
+def cross_compile(out_dir: Path, source: Path | None = None,
+                  config: codegen.BuildConfig | None = None) -> Path:
     """``hic_tick_f32.c`` of ``config`` (``tick_dir``; None: the paper's) for the target, with
     -Wdouble-promotion -Werror and -fstack-usage (``source``: another float32 tick of the same
     interface, e.g. ``tick_source_without_tank``'s)."""
@@ -88,7 +95,8 @@ def tick_source_without_tank(out_dir: Path) -> Path:
 
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
-    codegen.write_units({"hic_tick": [build_tick(ArmParams.paper(), name="hic_tick", tank=False)]}, out_dir,
+    codegen.write_units({"hic_tick": [build_tick(ArmParams.paper(), name="hic_tick", tank=False)]},
+                        out_dir,
                         "without-the-tank", {"tick": "without the tank's graph"})
     return out_dir / "hic_tick_f32.c"
 
@@ -102,25 +110,28 @@ def check_replay(gen: Path) -> Path:
     m = re.search(r'#define HIC_REPLAY_TICK_SHA256 "([0-9a-f]*)"', header.read_text())
     current = codegen.sha256_hex((Path(gen) / "hic_tick.c").read_bytes())
     if m is None or m.group(1) != current:
-        raise codegen.BuildError(f"{header} was recorded for another hic_tick.c (stale): run python build.py")
+        raise codegen.BuildError(
+            f"{header} was recorded for another hic_tick.c (stale): run python build.py")
     return header
 
 
 def build_firmware(out_dir: Path, tank: bool = False, source: Path | None = None) -> Path:
-    """The replay firmware (ELF) for QEMU's mps2-an386; ``tank``: with the energy tank on (``-DHIC_TANK``,
-    replay.c: tank = 1, E_t0 = 0.06 J of 0.3, so that its scaling acts, 0.5 at the start); ``source``:
-    ``cross_compile``'s."""
+    """The replay firmware (ELF) for QEMU's mps2-an386; ``tank``: with the energy tank on
+    (``-DHIC_TANK``, replay.c: tank = 1, E_t0 = 0.06 J of 0.3, so that its scaling acts, 0.5 at the
+    start); ``source``: ``cross_compile``'s."""
     out_dir = Path(out_dir)
     tick = cross_compile(out_dir, source)
     gen = codegen.generated_dir()
     objs = [tick]
     for src in ("replay.c", "startup.c"):
         obj = out_dir / src.replace(".c", ".o")
-        _run(["arm-none-eabi-gcc", *STRICT, *TARGET_FLAGS, "-fstack-usage", "-DHIC_TARGET", *(["-DHIC_TANK"] * tank),
+        _run(["arm-none-eabi-gcc", *STRICT, *TARGET_FLAGS, "-fstack-usage", "-DHIC_TARGET",
+              *(["-DHIC_TANK"] * tank),
               f"-I{gen}", "-c", FIRMWARE / src, "-o", obj])
         objs.append(obj)
     elf = out_dir / "replay.elf"
-    _run(["arm-none-eabi-gcc", *TARGET_FLAGS, "-nostartfiles", "-T", FIRMWARE / "mps2_an386.ld", "--specs=nosys.specs",
+    _run(["arm-none-eabi-gcc", *TARGET_FLAGS, "-nostartfiles", "-T", FIRMWARE / "mps2_an386.ld",
+          "--specs=nosys.specs",
           *objs, "-lm", "-o", elf])
     return elf
 
@@ -152,20 +163,28 @@ class FirmwareRun:
     heap_symbols: tuple[str, ...]
 
 
-def run_firmware(out_dir: Path, timeout: float = 120.0, tank: bool = False, source: Path | None = None) -> FirmwareRun:
-    """The replay on QEMU (``build_firmware``'s ``tank`` and ``source``): outputs, instructions a tick, sizes."""
+def run_firmware(out_dir: Path, timeout: float = 120.0, tank: bool = False,
+                 source: Path | None = None) -> FirmwareRun:
+    """The replay on QEMU (``build_firmware``'s ``tank`` and
+    ``source``): outputs, instructions a tick, sizes."""
     elf = build_firmware(out_dir, tank, source)
-    proc = _run(["qemu-system-arm", "-machine", "mps2-an386", "-cpu", "cortex-m4", "-nographic", "-monitor", "none",
-                 "-serial", "none", "-semihosting-config", "enable=on,target=native", "-icount", "shift=0",
+    proc = _run(["qemu-system-arm", "-machine", "mps2-an386", "-cpu", "cortex-m4", "-nographic",
+                 "-monitor", "none",
+                 "-serial", "none", "-semihosting-config", "enable=on,target=native", "-icount",
+                 "shift=0",
                  "-kernel", elf], timeout=timeout)
-    tau, fault, latched, counts, calib = parse_replay(proc.stdout + proc.stderr)  # semihosting prints to stderr
+    # semihosting prints to stderr
+    tau, fault, latched, counts, calib = parse_replay(proc.stdout + proc.stderr)
     instructions = counts * CALIBRATION_INSTRUCTIONS / calib
-    size = _run(["arm-none-eabi-size", Path(out_dir) / "hic_tick_f32.o"]).stdout.splitlines()[1].split()
+    size = _run(
+        ["arm-none-eabi-size", Path(out_dir) / "hic_tick_f32.o"]).stdout.splitlines()[1].split()
     su = (Path(out_dir) / "hic_tick_f32.su").read_text()
     stack = max(int(line.split("\t")[1]) for line in su.splitlines() if line.strip())
     nm = _run(["arm-none-eabi-nm", elf]).stdout
-    heap = tuple(sorted({m for m in re.findall(r"\b(malloc|_malloc_r|_sbrk|free|calloc|realloc)\b", nm)}))
-    return FirmwareRun(tau, fault, latched, instructions, int(size[0]), int(size[1]), int(size[2]), stack, heap)
+    heap = tuple(sorted({m for m in re.findall(r"\b(malloc|_malloc_r|_sbrk|free|calloc|realloc)\b",
+                                               nm)}))
+    return FirmwareRun(tau, fault, latched, instructions, int(size[0]), int(size[1]), int(size[2]),
+                       stack, heap)
 
 
 def run_host_replay(out_dir: Path, double: bool = False, tank: bool = False) -> tuple:
@@ -178,7 +197,8 @@ def run_host_replay(out_dir: Path, double: bool = False, tank: bool = False) -> 
     check_replay(gen)
     exe = Path(out_dir) / (("replay64" if double else "replay32") + ("_tank" if tank else ""))
     src = gen / ("hic_tick.c" if double else "hic_tick_f32.c")
-    _run([os.environ.get("CC", "cc"), *STRICT, *(["-DHIC_DOUBLE"] if double else []), *(["-DHIC_TANK"] * tank),
+    _run([os.environ.get("CC", "cc"), *STRICT, *(["-DHIC_DOUBLE"] if double else []),
+          *(["-DHIC_TANK"] * tank),
           f"-I{gen}", FIRMWARE / "replay.c",
           src, "-o", exe, "-lm"])
     return parse_replay(_run([exe]).stdout)
@@ -202,9 +222,9 @@ class TickTiming:
 
 
 def host_tick_timing(out_dir: Path, double: bool = True, ticks: int = 1_000_000) -> TickTiming:
-    """Build ``firmware/host_timing.c`` against the double (or float32) tick, not position-independent,
-    with ``$HIC_SYM_CFLAGS`` (default -O3), run it and parse its report. Raises ``BuildError`` if a
-    tick's torque or state was not finite."""
+    """Build ``firmware/host_timing.c`` against the double (or float32) tick, not
+    position-independent, with ``$HIC_SYM_CFLAGS`` (default -O3), run it and parse its report.
+    Raises ``BuildError`` if a tick's torque or state was not finite."""
     import os
 
     if ticks < 10 or ticks > 50_000_000:
@@ -215,19 +235,22 @@ def host_tick_timing(out_dir: Path, double: bool = True, ticks: int = 1_000_000)
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     exe = out_dir / ("host_timing64" if double else "host_timing32")
-    flags = [*codegen.user_cflags(), "-std=c99", "-Wall", "-Wextra", "-Werror", f"-DHIC_TIMING_TICKS={int(ticks)}",
+    flags = [*codegen.user_cflags(), "-std=c99", "-Wall", "-Wextra", "-Werror",
+             f"-DHIC_TIMING_TICKS={int(ticks)}",
              *(["-DHIC_DOUBLE"] if double else [])]
     _run([os.environ.get("CC", "cc"), *flags, f"-I{gen}", FIRMWARE / "host_timing.c",
           gen / ("hic_tick.c" if double else "hic_tick_f32.c"), "-o", exe, "-lm"])
     proc = subprocess.run([str(exe)], capture_output=True, text=True, timeout=600)
     if proc.returncode != 0 or not proc.stdout.strip().endswith("OK"):
-        raise codegen.BuildError(f"{exe} failed (a non-finite torque or state?):\n{proc.stdout[-500:]}{proc.stderr}")
+        raise codegen.BuildError(
+            f"{exe} failed (a non-finite torque or state?):\n{proc.stdout[-500:]}{proc.stderr}")
     rows = {line.split()[0]: line.split()[1:] for line in proc.stdout.splitlines() if line.strip()}
 
     def stats(key):
         return tuple(int(v) for v in rows[key][1:4])
 
-    return TickTiming("double" if double else "float32", int(ticks), stats("recorded"), stats("random"), stats("all"),
+    return TickTiming("double" if double else "float32", int(ticks), stats("recorded"),
+                      stats("random"), stats("all"),
                       stats("clock"), int(rows["invalid"][0]), tuple(flags))
 
 
@@ -254,18 +277,21 @@ class ObjectFacts:
 
 def object_facts(out_dir: Path, config: codegen.BuildConfig | None = None) -> ObjectFacts:
     """``ObjectFacts`` of the float32 tick of ``config`` (None: the paper's) cross-compiled into
-    ``out_dir`` (``cross_compile``'s object, and a compile with ``WARNINGS`` that does not stop at the
-    first)."""
+    ``out_dir`` (``cross_compile``'s object, and a compile with ``WARNINGS`` that does not stop at
+    the first)."""
     obj = cross_compile(out_dir, config=config)
     size = _run(["arm-none-eabi-size", obj]).stdout.splitlines()[1].split()
     su = obj.with_suffix(".su").read_text()
     stack = max(int(line.split("\t")[1]) for line in su.splitlines() if line.strip())
-    undefined = tuple(sorted(re.findall(r"^\s+U (\w+)$", _run(["arm-none-eabi-nm", obj]).stdout, re.M)))
+    undefined = tuple(sorted(re.findall(r"^\s+U (\w+)$", _run(["arm-none-eabi-nm", obj]).stdout,
+                                        re.M)))
     dis = _run(["arm-none-eabi-objdump", "-d", obj]).stdout
     doubles = tuple(sorted({m.group(0).split()[-1] for m in DOUBLE_ROUTINE.finditer(dis)}))
     flags = ["-std=c99", "-O2", *WARNINGS, *TARGET_FLAGS]
     proc = subprocess.run(["arm-none-eabi-gcc", *[f for f in flags if f != "-Werror"], "-c",
-                           str(tick_dir(config) / "hic_tick_f32.c"), "-o", str(Path(out_dir) / "warnings.o")],
+                           str(tick_dir(config) / "hic_tick_f32.c"), "-o",
+                           str(Path(out_dir) / "warnings.o")],
                           capture_output=True, text=True)
     said = (proc.stderr.strip() or ("" if proc.returncode == 0 else f"exit {proc.returncode}"))
-    return ObjectFacts(int(size[0]), int(size[1]), int(size[2]), stack, undefined, doubles, tuple(flags), said)
+    return ObjectFacts(int(size[0]), int(size[1]), int(size[2]), stack, undefined, doubles,
+                       tuple(flags), said)

@@ -12,19 +12,22 @@ from hic_sym.arm.params import floats
 from hic_sym.control.gain_spec import GAIN_NAMES, GAIN_RANGES, GAIN_SPECS, SIZE_RULES, gain_sizes
 from hic_sym.control.ranges import check_range, in_range
 
-__all__ = ["ControllerGains", "gain_sizes", "filled", "scalar_default", "valid_or_default", "most_restrictive_limit"]
+__all__ = ["ControllerGains", "gain_sizes", "filled", "scalar_default", "valid_or_default",
+           "most_restrictive_limit"]
 
 _SPEC = {s.name: s for s in GAIN_SPECS}
 _VECTOR_GAINS = tuple(s.name for s in GAIN_SPECS if s.size != "1")
-_GAIN_LENGTH = {s.name: 2 for s in GAIN_SPECS if s.size == "axis"}  # a per-joint gain's length is the arm's
+# a per-joint gain's length is the arm's
+_GAIN_LENGTH = {s.name: 2 for s in GAIN_SPECS if s.size == "axis"}
 
 
 def filled(overrides: dict, n: int) -> dict:
     """``overrides`` with a number given for a vector gain (``gain_sizes(n)``) repeated over its
-    entries, every other value unchanged: the one rule of ``simulate``'s gains, the CLI's ``--gain``,
-    the sweep's rows and the export's gains."""
+    entries, every other value unchanged: the one rule of ``simulate``'s gains, the CLI's
+    ``--gain``, the sweep's rows and the export's gains."""
     sizes = gain_sizes(n)
-    return {k: (float(v),) * sizes[k] if k in _VECTOR_GAINS and isinstance(v, (int, float)) and not isinstance(v, bool)
+    return {k: (float(v),) * sizes[k] if k in _VECTOR_GAINS and isinstance(v, (int, float))
+            and not isinstance(v, bool)
             else v for k, v in overrides.items()}
 
 
@@ -40,13 +43,14 @@ class _GainMethods:
         joint = [s.name for s in GAIN_SPECS if s.size == "joint"]
         lengths = {k: len(getattr(self, k)) for k in joint}
         if len(set(lengths.values())) > 1:
-            said = " and ".join(f"{k} has {v} entries" if i == 0 else f"{k} {v}" for i, (k, v) in enumerate(lengths.items()))
+            said = " and ".join(f"{k} has {v} entries" if i == 0 else f"{k} {v}" for i,
+                                (k, v) in enumerate(lengths.items()))
             raise ValueError(f"{said}: {'both' if len(joint) == 2 else 'all'} need one per joint "
                              f"({', '.join(f'{k} = {getattr(self, k)}' for k in joint)})")
 
     def with_changes(self, **changes) -> ControllerGains:
-        """These gains with ``changes`` (gains by name), each checked as the constructor checks it (a
-        ValueError naming the field and the value); the others, checked when these were made, are
+        """These gains with ``changes`` (gains by name), each checked as the constructor checks it
+        (a ValueError naming the field and the value); the others, checked when these were made, are
         not checked again: ``dataclasses.replace`` at the cost of what changed (a sweep's runs)."""
         new = copy.copy(self)
         for name, value in changes.items():
@@ -64,18 +68,24 @@ class _GainMethods:
 
     @classmethod
     def for_arm(cls, params) -> ControllerGains:
-        """The default gains of an arm ``params`` (an ``ArmParams``): the paper's, sized for ``params.n`` (W_v and
-        tau_max per joint), with tau_max the arm's own limits (``params.tau_max``, a URDF's effort)
-        when it has them; ValueError naming tau_max if one is outside the range the law accepts."""
+        """The default gains of an arm ``params`` (an ``ArmParams``): the paper's, sized for
+        ``params.n`` (W_v and tau_max per joint), with tau_max the arm's own limits
+        (``params.tau_max``, a URDF's effort) when it has them; ValueError naming tau_max if
+        one is outside the range the law accepts."""
         gains = cls.paper(params.n)
-        return gains if params.tau_max is None else dataclasses.replace(gains, tau_max=tuple(params.tau_max))
+        return gains if params.tau_max is None else dataclasses.replace(gains,
+                tau_max=tuple(params.tau_max))
 
 
 def _docstring() -> str:
-    lines = ["Gains and weights of the HIC + DLS + JLA law; these are inputs of the generated controller,",
-             "so changing them never needs new code. Every matrix is diagonal and given by its diagonal.",
+    lines = [
+        "Gains and weights of the HIC + DLS + JLA law; these are inputs of the generated "
+        "controller,",
+             "so changing them never needs new code. Every matrix is diagonal and given by its "
+             "diagonal.",
              "The fields, their defaults and their valid values are the gains' table,",
-             "``hic_sym.control.gain_spec.GAIN_SPECS`` (the generated C checks the same ranges: fault bit 1",
+             "``hic_sym.control.gain_spec.GAIN_SPECS`` (the generated C checks the same ranges: "
+             "fault bit 1",
              "there, a ValueError naming the field and the value here).", "", "Attributes:"]
     for s in GAIN_SPECS:
         unit = f" ({s.unit})" if s.unit else ""
@@ -84,7 +94,8 @@ def _docstring() -> str:
 
 
 def _gains_class() -> type:
-    """The frozen dataclass of the table's gains: a tuple field per vector gain (3 joints by default)."""
+    """The frozen dataclass of the table's gains: a tuple
+    field per vector gain (3 joints by default)."""
     fields = []
     for s in GAIN_SPECS:
         if s.size == "1":
@@ -122,7 +133,8 @@ def scalar_default(gains: ControllerGains, name: str) -> float:
     if name == "tau_max":
         return float(min(vals))
     if any(x != vals[0] for x in vals):
-        raise ValueError(f"{name} = {v!r}: a compiled default must be uniform; pass it as an input instead")
+        raise ValueError(
+            f"{name} = {v!r}: a compiled default must be uniform; pass it as an input instead")
     return float(vals[0])
 
 
@@ -135,11 +147,12 @@ def valid_or_default(g: dict, ok: dict, fallback: ControllerGains, name: str):
 
 
 def most_restrictive_limit(g: dict, fallback: ControllerGains, name: str = "tau_max"):
-    """A per-joint limit with each invalid entry replaced by the smallest of the valid entries and the
-    build's default for that joint (SR-2): one bad entry never raises a joint's limit above what was
-    configured (with every entry invalid, the build's defaults)."""
+    """A per-joint limit with each invalid entry replaced by the smallest of the valid entries and
+    the build's default for that joint (SR-2): one bad entry never raises a joint's limit above what
+    was configured (with every entry invalid, the build's defaults)."""
     r, v = GAIN_RANGES[name], g[name]
     default = getattr(fallback, name)
     valid = [in_range(r, v[i], ca.floor) for i in range(v.numel())]
     smallest = ca.mmin(ca.vertcat(*[ca.if_else(k, v[i], ca.inf) for i, k in enumerate(valid)]))
-    return ca.vertcat(*[ca.if_else(k, v[i], ca.fmin(smallest, default[i])) for i, k in enumerate(valid)])
+    return ca.vertcat(*[ca.if_else(k, v[i], ca.fmin(smallest, default[i])) for i,
+                        k in enumerate(valid)])

@@ -16,14 +16,15 @@ The law, per evaluation:
 1. Outer loop, eq. (7), on the hand x = fk(q):
    ddx_cmd = S ddx_d - M_d^-1 [B_d (dx - S dx_d) + K_d S (x - x_d) - (I - S) F_d + F_e].
 2. Additional task, eq. (8). The paper leaves it implicit. We take the optimality condition of the
-   JLA cost Phi(q) of eq. (15) under the main task: z = N_e(q)^T grad Phi(q), where N_e spans the null
-   space of J_e; for a 3-joint arm with a 2-D task N_e = J_e[0,:] x J_e[1,:] (cross product, written
-   in closed form by ``null_vector_expr``), for n >= 4 joints the n - 2 columns of
+   JLA cost Phi(q) of eq. (15) under the main task: z = N_e(q)^T grad Phi(q), where N_e spans the
+   null space of J_e; for a 3-joint arm with a 2-D task N_e = J_e[0,:] x J_e[1,:] (cross product,
+   written in closed form by ``null_vector_expr``), for n >= 4 joints the n - 2 columns of
    ``null_basis_expr`` (z has n - 2 entries, with the same scalar M_z, B_z, K_z on each). Phi is
    stationary along the self-motion exactly where z = 0, so z_d = dz_d = ddz_d = 0, S_z = 1, no
    force, and ddz_cmd = -M_z^-1 (B_z dz + K_z z), with J_c = dz/dq and dJ_c/dt from CasADi's AD.
-   n = 2 (no redundancy): no additional task, z is a 0 x 1 output, J_c 0 x 2, so step 3 is the DLS on J
-   alone; W_c, M_z, B_z, K_z and jla stay inputs (range-checked, unused); Phi is still reported.
+   n = 2 (no redundancy): no additional task, z is a 0 x 1 output, J_c 0 x 2, so step 3 is the DLS
+   on J alone; W_c, M_z, B_z, K_z and jla stay inputs
+   (range-checked, unused); Phi is still reported.
 3. Weighted DLS, eq. (11), with W_c scaled by the on/off weight ``jla``::
 
      ddq_cmd = [J_e^T W_e J_e + J_c^T W_c J_c + W_v]^-1 [J_e^T W_e (ddx_cmd - dJ_e dq)
@@ -34,29 +35,33 @@ The law, per evaluation:
 Safety layer (inside the Function, so the deployed C has it). The requirements are numbered in
 docs/safety.md (SR-1 .. SR-10), with the tests that try to break them:
 
-- **Invalid input** (SR-3). A gain outside its range in the one table ``hic_sym.control.gain_spec.GAIN_RANGES``
-  (NaN and infinities included), a state or reference entry outside ``INPUT_RANGES`` (+-1e9, which
-  refuses NaN and infinities), or a law result that is not finite: the law is bypassed and the
-  torque is the **safe torque** tau_safe = G(q) - D_safe dq (pure joint damping on a horizontal arm
-  such as the paper's; gravity held on a vertical one), each entry only where its inputs are valid,
-  scaled into tau_max. Fault bit 1. An invalid tau_max, D_safe, F_max or w_0 is replaced by the
-  build's own default (``fallback``, ``ControllerGains.for_arm`` unless given) for the safe reaction
-  and the bits: a NULL input pointer reads 0, which is invalid, and must not give zero torque. Every
-  output is finite: ddq_cmd = 0 then, and x, dx, Phi, z, w are 0 where they are not finite.
-- **Torque limit** (SR-2). The torque is divided by s = max(1, max_i ``|tau_i|`` / tau_max_i / (1 - 2^-20)): the
-  whole vector shrinks, keeping its direction, so the hand is never pushed in a direction the law did
-  not ask for (clipping joints one by one would turn the hand's force). Bit 2 only when s > 1.
-- **Force limit.** If ``|F_e| > F_max``, the desired force in the force-controlled directions goes to 0,
-  so those directions follow M_d ddx + B_d dx = -F_e: they back off, compliant. Below the limit F_d
-  is clipped to [-F_max, F_max].
-- **Singularity.** w = sqrt(det(J_e J_e^T)) = ``|N_e|`` (the manipulability; ``|det J|`` for n = 2). W_v > 0 keeps the DLS
-  finite everywhere, the stretched-out arm included. Optional Nakamura-Hanafusa damping adds
-  lambda^2 = lambda_max^2 (1 - w / w_0)^2 to W_v when w < w_0 (lambda_max = 0, the default, is off).
+- **Invalid input** (SR-3). A gain outside its range in the one table
+  ``hic_sym.control.gain_spec.GAIN_RANGES`` (NaN and infinities included), a state or reference
+  entry outside ``INPUT_RANGES`` (+-1e9, which refuses NaN and infinities), or a law result that is
+  not finite: the law is bypassed and the torque is the **safe torque** tau_safe = G(q) - D_safe dq
+  (pure joint damping on a horizontal arm such as the paper's; gravity held on a vertical one), each
+  entry only where its inputs are valid, scaled into tau_max. Fault bit 1. An invalid tau_max,
+  D_safe, F_max or w_0 is replaced by the build's own default (``fallback``,
+  ``ControllerGains.for_arm`` unless given) for the safe reaction and the bits: a NULL input pointer
+  reads 0, which is invalid, and must not give zero torque. Every output is finite: ddq_cmd = 0
+  then, and x, dx, Phi, z, w are 0 where they are not finite.
+- **Torque limit** (SR-2). The torque is divided by s = max(1, max_i ``|tau_i|`` / tau_max_i / (1 -
+  2^-20)): the whole vector shrinks, keeping its direction, so the hand is never pushed in a
+  direction the law did not ask for (clipping joints one by one would
+  turn the hand's force). Bit 2 only when s > 1.
+- **Force limit.** If ``|F_e| > F_max``, the desired force in the force-controlled directions goes
+  to 0, so those directions follow M_d ddx + B_d dx = -F_e: they back off, compliant. Below the
+  limit F_d is clipped to [-F_max, F_max].
+- **Singularity.** w = sqrt(det(J_e J_e^T)) = ``|N_e|`` (the manipulability; ``|det J|`` for n = 2).
+  W_v > 0 keeps the DLS finite everywhere, the stretched-out arm included. Optional
+  Nakamura-Hanafusa damping adds lambda^2 = lambda_max^2 (1 - w / w_0)^2 to W_v when w
+  < w_0 (lambda_max = 0, the default, is off).
 - **Joint-limit barrier** (optional): beyond a limit, ddq_cmd gets -K_jl (q - limit) - B_jl dq for
   that joint: the joint is held near its limit and the hand gives way instead (K_jl = 0, the
   default, is off: the paper's law).
 - **Fault bits** (output ``fault``, an integer-valued double): 1 invalid input or result, 2 torque
-  scaled down, 4 force limit exceeded, 8 a joint outside its limits, 16 near a singularity (w < w_0).
+  scaled down, 4 force limit exceeded, 8 a joint outside
+  its limits, 16 near a singularity (w < w_0).
 - At the defaults the layer leaves the paper's four scenarios bitwise the law alone (SR-10; the law
   alone is ``controller_expr(..., safety=False)``, tested against a horizon built from it).
 """
@@ -76,10 +81,13 @@ from hic_sym.control.ranges import INPUT_RANGES, REAL_MAX, in_range
 from hic_sym.control.tank import TankLink, capped_scaling_expr, governed_power_expr
 from hic_sym.control.tasks import additional_task_expr, jla_cost_expr, null_terms
 
-__all__ = ["build_controller", "law_expr", "gain_symbols", "scalar_default", "CONTROLLER_INPUTS", "CONTROLLER_OUTPUTS",
+__all__ = ["build_controller", "law_expr", "gain_symbols", "scalar_default", "CONTROLLER_INPUTS",
+           "CONTROLLER_OUTPUTS",
            "GAIN_NAMES", "FAULT_BITS", "decode_fault",
-           "gain_sizes", "finite_expr", "ranges_ok_expr", "all_ok", "safety_layer_expr", "SafetyLayer", "scale_to_limit",
-           "state_symbols", "STATE_NAMES", "LawInputs", "LawTerms", "ControllerTerms", "controller_expr"]
+           "gain_sizes", "finite_expr", "ranges_ok_expr", "all_ok", "safety_layer_expr",
+           "SafetyLayer", "scale_to_limit",
+           "state_symbols", "STATE_NAMES", "LawInputs", "LawTerms", "ControllerTerms",
+           "controller_expr"]
 
 # Parameter inputs, in order, that a study changes without regenerating code.
 STATE_NAMES = ("q", "dq", "x_d", "dx_d", "ddx_d", "F_d", "F_e")
@@ -92,7 +100,8 @@ FAULT_FORCE_LIMIT = 4
 FAULT_JOINT_LIMIT = 8
 FAULT_NEAR_SINGULARITY = 16
 FAULT_BITS = {
-    FAULT_INVALID_INPUT: "invalid input or result (NaN, Inf, or a gain outside its range); safe torque applied",
+    FAULT_INVALID_INPUT: "invalid input or result (NaN, Inf, or a gain outside its range); safe "
+                         "torque applied",
     FAULT_TORQUE_SATURATED: "torque scaled down to tau_max",
     FAULT_FORCE_LIMIT: "|F_e| > F_max; desired force set to 0",
     FAULT_JOINT_LIMIT: "a joint outside [q_min, q_max]",
@@ -101,8 +110,8 @@ FAULT_BITS = {
 
 
 def decode_fault(fault, bits: dict | None = None) -> list[str]:
-    """The descriptions of the bits set in a fault value, from ``bits`` (bit to text; None: the law's
-    ``FAULT_BITS``; the device tick's are ``control.tick.TICK_FAULT_BITS``)."""
+    """The descriptions of the bits set in a fault value, from ``bits`` (bit to text; None: the
+    law's ``FAULT_BITS``; the device tick's are ``control.tick.TICK_FAULT_BITS``)."""
     f = int(fault)
     return [text for bit, text in (FAULT_BITS if bits is None else bits).items() if f & bit]
 
@@ -119,16 +128,17 @@ def state_symbols(n: int) -> dict[str, ca.SX]:
 
 
 def finite_expr(*values):
-    """1 if every entry is finite. One sum and one comparison: a NaN or an infinity in any entry makes
-    the sum non-finite (Inf - Inf is NaN); a sum that overflows only errs on the safe side. REAL_MAX
-    is DBL_MAX, and FLT_MAX in the float32 source (its literals are rewritten)."""
+    """1 if every entry is finite. One sum and one comparison: a NaN or an infinity in any entry
+    makes the sum non-finite (Inf - Inf is NaN); a sum that overflows only errs on the safe side.
+    REAL_MAX is DBL_MAX, and FLT_MAX in the float32 source (its literals are rewritten)."""
     total = sum(ca.sum1(ca.vec(v)) for v in values)
     return ca.fabs(total) <= REAL_MAX
 
 
 def ranges_ok_expr(table: dict, values: dict) -> dict:
-    """For each field of ``table`` (a ``hic_sym.control.ranges`` table), 1 if every entry of ``values[name]``
-    is in its range: the same predicate ``ControllerGains`` and ``check_tick_params`` apply."""
+    """For each field of ``table`` (a ``hic_sym.control.ranges`` table), 1 if every entry of
+    ``values[name]`` is in its range: the same predicate
+    ``ControllerGains`` and ``check_tick_params`` apply."""
     out = {}
     for name, r in table.items():
         v = values[name]
@@ -153,20 +163,21 @@ def all_ok(checks: dict):
 
 
 def scale_to_limit(tau, tau_max):
-    """The torque scaled into the limit, direction kept: (tau / s, s), s = max(1, max_i ``|tau_i|`` /
-    tau_max_i / (1 - 2^-20)) (SR-2). A division by the overshoot, not a product with its reciprocal:
-    for a torque far beyond the limit the reciprocal would be a denormal in float32 and lose the
-    precision that keeps the result within the limit (a division's result stays normal; an overshoot
-    beyond float's range gives an infinite s and zero torque). tau_max > 0 always (the build's default
-    replaces an invalid one); within the limit s is 1 and tau unchanged, bit for bit."""
+    """The torque scaled into the limit, direction kept: (tau / s, s), s = max(1, max_i ``|tau_i|``
+    / tau_max_i / (1 - 2^-20)) (SR-2). A division by the overshoot, not a product with its
+    reciprocal: for a torque far beyond the limit the reciprocal would be a denormal in float32 and
+    lose the precision that keeps the result within the limit (a division's result stays normal; an
+    overshoot beyond float's range gives an infinite s and zero torque). tau_max > 0 always (the
+    build's default replaces an invalid one); within the
+    limit s is 1 and tau unchanged, bit for bit."""
     s = ca.fmax(1, ca.mmax(ca.fabs(tau) / tau_max) * (1 / LIMIT_MARGIN))
     return tau / s, s
 
 
 @dataclass(frozen=True)
 class LawInputs:
-    """The law's inputs, as expressions (SX): the state q, dq (rad, rad/s), the references x_d, dx_d,
-    ddx_d (m, m/s, m/s^2) and F_d (N), the force reading F_e (N), the gains ``g`` by name
+    """The law's inputs, as expressions (SX): the state q, dq (rad, rad/s), the references x_d,
+    dx_d, ddx_d (m, m/s, m/s^2) and F_d (N), the force reading F_e (N), the gains ``g`` by name
     (``GAIN_NAMES``); ``beyond``, how far each joint is past its limits, signed (rad; None: no
     joint-limit barrier); ``adaptive_damping``, the singularity's adaptive damping on or off."""
 
@@ -184,11 +195,11 @@ class LawInputs:
 
 @dataclass(frozen=True)
 class LawTerms:
-    """What the law computes: the torque ``tau`` (N m) and ``ddq_cmd`` (rad/s^2), the hand's ``x``, ``dx``
-    (m, m/s), the JLA cost ``Phi``, the additional task ``z``, the manipulability ``w`` (m^2); with an
-    energy tank, the governed actions' power ``power`` (P_np, unscaled, W), the force axes' damping
-    power ``dissipation`` (P_d, W) and the scaling ``gamma`` the law applied (capped to the step's
-    budget; ``control.tank``); None without a tank."""
+    """What the law computes: the torque ``tau`` (N m) and ``ddq_cmd`` (rad/s^2), the hand's ``x``,
+    ``dx`` (m, m/s), the JLA cost ``Phi``, the additional task ``z``, the manipulability ``w``
+    (m^2); with an energy tank, the governed actions' power ``power`` (P_np, unscaled, W), the force
+    axes' damping power ``dissipation`` (P_d, W) and the scaling ``gamma`` the law applied (capped
+    to the step's budget; ``control.tank``); None without a tank."""
 
     tau: ca.SX
     ddq_cmd: ca.SX
@@ -202,13 +213,15 @@ class LawTerms:
     gamma: ca.SX | None = None
 
     def outputs(self, fault=0) -> tuple:
-        """The controller's outputs in CONTROLLER_OUTPUTS order, with ``fault`` (the law alone has none)."""
+        """The controller's outputs in CONTROLLER_OUTPUTS
+        order, with ``fault`` (the law alone has none)."""
         return self.tau, self.ddq_cmd, self.x, self.dx, self.Phi, self.z, ca.SX(fault), self.w
 
 
 def law_expr(model: ArmModel, inp: LawInputs, tank: TankLink | None = None) -> LawTerms:
-    """The paper's law (steps 1-4 above) on ``inp``, with its optional joint-limit barrier and adaptive
-    damping, and the energy tank's link (``control.tank``; None: no tank, the graph as without one)."""
+    """The paper's law (steps 1-4 above) on ``inp``, with its optional joint-limit barrier and
+    adaptive damping, and the energy tank's link (``control.tank``;
+    None: no tank, the graph as without one)."""
     params = model.params
     g, q, dq, W_v, beyond = inp.g, inp.q, inp.dq, inp.g["W_v"], inp.beyond
     x_d, dx_d, ddx_d, F_d, F_e = inp.x_d, inp.dx_d, inp.ddx_d, inp.F_d, inp.F_e
@@ -226,7 +239,8 @@ def law_expr(model: ArmModel, inp: LawInputs, tank: TankLink | None = None) -> L
     dz = ca.mtimes(J_c, dq)
     ddz_cmd = -(g["B_z"] * dz + g["K_z"] * z) * (1 / g["M_z"])
 
-    # singularity: w = sqrt(det(J J^T)), = |J[0,:] x J[1,:]| for n = 3 (Lagrange's identity), |det J| for n = 2
+    # singularity: w = sqrt(det(J J^T)), = |J[0,:] x J[1,:]| for n = 3 (Lagrange's identity), |det
+    # J| for n = 2
     if params.n == 3 and params.is_standard:
         As3, Bs23, Cs2 = null_terms(params, q)
         w = ca.sqrt(As3 ** 2 + (As3 + Bs23) ** 2 + (Cs2 + Bs23) ** 2)  # |N_e|
@@ -235,25 +249,32 @@ def law_expr(model: ArmModel, inp: LawInputs, tank: TankLink | None = None) -> L
     else:
         JJt = ca.mtimes(J, J.T)
         w = ca.sqrt(ca.fmax(JJt[0, 0] * JJt[1, 1] - JJt[0, 1] * JJt[1, 0], 0))
-    lam2 = ca.if_else(w < g["w_0"], (g["lambda_max"] * (1 - w / g["w_0"])) ** 2, 0) if inp.adaptive_damping else 0
+    lam2 = ca.if_else(w < g["w_0"], (g["lambda_max"] * (1 - w / g["w_0"])) ** 2,
+                      0) if inp.adaptive_damping else 0
 
     # 3. weighted DLS, eq. (11)
     W_e = g["W_e"]
     W_c = g["jla"] * g["W_c"]
     A = ca.mtimes(J.T, W_e * J) + W_c * ca.mtimes(J_c.T, J_c) + ca.diag(W_v + lam2)
-    b_z = ca.mtimes(J_c.T, W_c * (ddz_cmd - Jcdot_dq))  # the null-space task's part, scaled by the tank's gamma
+    # the null-space task's part, scaled by the tank's gamma
+    b_z = ca.mtimes(J_c.T, W_c * (ddz_cmd - Jcdot_dq))
     power = dissipation = gamma = None
-    if tank is not None:  # the governed actions' power (unscaled), the force axes' damper's, gamma capped (control.tank)
+    # the governed actions' power (unscaled), the force axes' damper's, gamma capped (control.tank)
+    if tank is not None:
         power = ca.dot(dx, F_act) + governed_power_expr(model, q, dq, A, b_z)
         dissipation = ca.dot((1 - S) * g["B_d"], dx * dx)
-        gamma = tank.gamma if tank.budget is None else capped_scaling_expr(tank.gamma, power, tank.budget[0], tank.on)
+        gamma = tank.gamma if tank.budget is None else capped_scaling_expr(tank.gamma, power,
+                tank.budget[0], tank.on)
     # 1. the outer loop's command, the tank scaling F_act by its gamma
     ddx_cmd = S * ddx_d - (
-        g["B_d"] * (dx - S * dx_d) + g["K_d"] * S * (x - x_d) - (F_act if tank is None else gamma * F_act) + F_e
+        g["B_d"] * (dx - S * dx_d) + g["K_d"] * S * (x - x_d)
+        - (F_act if tank is None else gamma * F_act) + F_e
     ) * (1 / g["M_d"])
-    ddq_cmd = spd_solve(A, ca.mtimes(J.T, W_e * (ddx_cmd - Jdot_dq)) + (b_z if tank is None else gamma * b_z))
+    ddq_cmd = spd_solve(A, ca.mtimes(J.T, W_e * (ddx_cmd - Jdot_dq))
+                        + (b_z if tank is None else gamma * b_z))
 
-    # optional joint-limit barrier: beyond a limit, a joint is pulled back like a stiff spring-damper
+    # optional joint-limit barrier: beyond a limit, a joint is pulled back like a stiff
+    # spring-damper
     # (K_jl = B_jl = 0, the default, turns it off and leaves ddq_cmd bitwise unchanged)
     if beyond is not None:
         ddq_cmd = ddq_cmd - (g["K_jl"] * beyond + g["B_jl"] * ((beyond != 0) * dq))
@@ -265,15 +286,16 @@ def law_expr(model: ArmModel, inp: LawInputs, tank: TankLink | None = None) -> L
 
 @dataclass(frozen=True)
 class SafetyLayer:
-    """The law with its safety layer, as expressions (SX). ``shown`` are the controller's outputs but
-    the fault (its ``tau`` the controller's torque, each other output where finite, else 0) and
-    ``fault`` its fault bits; the parts the device tick reuses: ``ok`` (1 when the law's torque is used: every gain in range, the
-    state finite, the result finite), the safe torque scaled into the limit ``tau_safe`` with its
-    ``over_safe`` (the factor it was divided by, 1 within the limit), the law's torque scaled
-    ``tau_law`` with ``over_law``, the limit in force ``tau_max`` (the build's default where the
-    input is invalid) and the fault bits without bit 1 and 2 (``observed``: 4, 8 and 16); ``law``, the
-    law's own terms (the tank reads its power terms and gamma), and ``applied``, the share of the law's
-    torque that reaches the arm (1 / over_law, 0 under the safe torque)."""
+    """The law with its safety layer, as expressions (SX). ``shown`` are the controller's outputs
+    but the fault (its ``tau`` the controller's torque, each other output where finite, else 0) and
+    ``fault`` its fault bits; the parts the device tick reuses: ``ok`` (1 when the law's torque is
+    used: every gain in range, the state finite, the result finite), the safe torque scaled into the
+    limit ``tau_safe`` with its ``over_safe`` (the factor it was divided by, 1 within the limit),
+    the law's torque scaled ``tau_law`` with ``over_law``, the limit in force ``tau_max`` (the
+    build's default where the input is invalid) and the fault bits without bit 1 and 2
+    (``observed``: 4, 8 and 16); ``law``, the law's own terms (the tank reads its power terms and
+    gamma), and ``applied``, the share of the law's torque that reaches the
+    arm (1 / over_law, 0 under the safe torque)."""
 
     shown: LawTerms
     fault: ca.SX
@@ -294,12 +316,13 @@ class SafetyLayer:
 
 def safety_layer_expr(model: ArmModel, inp: LawInputs, fallback: ControllerGains | None = None,
                       tank: TankLink | None = None, F_raw=None, dq_safe=None) -> SafetyLayer:
-    """The law (steps 1-4) on ``inp`` inside its safety layer (the module's docstring; docs/safety.md)
-    (``inp``'s ``beyond`` and ``adaptive_damping`` are the layer's: the barrier on the arm's limits and
-    the adaptive damping on). ``tank``: the energy tank's link (None: none). ``F_raw``: the
-    reading the force limit judges (the tick's unfiltered one, so that a force step is seen on its
-    own tick, not after the filter's lag; default ``F_e``). ``dq_safe``: the rates the safe torque damps
-    (default ``dq``; the tick's 0 where the joint sensor is implausible: a frozen dq is no rate)."""
+    """The law (steps 1-4) on ``inp`` inside its safety layer (the module's docstring;
+    docs/safety.md) (``inp``'s ``beyond`` and ``adaptive_damping`` are the layer's: the barrier on
+    the arm's limits and the adaptive damping on). ``tank``: the energy tank's link (None: none).
+    ``F_raw``: the reading the force limit judges (the tick's unfiltered one, so that a force step
+    is seen on its own tick, not after the filter's lag; default ``F_e``). ``dq_safe``: the rates
+    the safe torque damps (default ``dq``; the tick's 0 where the joint
+    sensor is implausible: a frozen dq is no rate)."""
     params = model.params
     q, dq, g, F_e = inp.q, inp.dq, inp.g, inp.F_e
     fallback = ControllerGains.for_arm(params) if fallback is None else fallback
@@ -317,9 +340,11 @@ def safety_layer_expr(model: ArmModel, inp: LawInputs, fallback: ControllerGains
 
     lo, hi = ca.DM(params.q_min), ca.DM(params.q_max)
     beyond = q - ca.fmin(ca.fmax(q, lo), hi)  # 0 within the limits
-    law = law_expr(model, dataclasses.replace(inp, F_d=F_d_eff, beyond=beyond, adaptive_damping=True), tank)
+    law = law_expr(model, dataclasses.replace(inp, F_d=F_d_eff, beyond=beyond,
+                                              adaptive_damping=True), tank)
     tau_law, ddq_law, x, dx, Phi, z, w = law.tau, law.ddq_cmd, law.x, law.dx, law.Phi, law.z, law.w
-    # Every state and reference entry is in its range (within +-INPUT_MAX, which also refuses NaN and
+    # Every state and reference entry is in its range (within +-INPUT_MAX, which also refuses NaN
+    # and
     # infinities), and the law's result must be finite (ddq_law needs no check of its own:
     # tau_law = M ddq_law + ..., with M positive definite).
     ok = gains_ok * inputs_ok * finite_expr(tau_law)
@@ -327,7 +352,8 @@ def safety_layer_expr(model: ArmModel, inp: LawInputs, fallback: ControllerGains
     # the safe torque: G(q) - D_safe dq, each entry where its inputs are valid (SR-3)
     damp = -D_safe * (dq if dq_safe is None else dq_safe)
     dq_valid = INPUT_RANGES["dq"]
-    tau_safe = ca.vertcat(*[ca.if_else(in_range(dq_valid, dq[i], ca.floor), damp[i], 0) for i in range(params.n)])
+    tau_safe = ca.vertcat(*[ca.if_else(in_range(dq_valid, dq[i], ca.floor), damp[i], 0)
+                            for i in range(params.n)])
     q_ok = state_ok["q"]
     if params.gravity != 0.0:
         tau_safe = tau_safe + ca.if_else(q_ok, model.G(q), ca.DM.zeros(params.n))
@@ -346,28 +372,32 @@ def safety_layer_expr(model: ArmModel, inp: LawInputs, fallback: ControllerGains
         return ca.if_else(finite_expr(v), v, ca.DM.zeros(v.shape))
 
     return SafetyLayer(
-        shown=LawTerms(tau=tau, ddq_cmd=ca.if_else(ok, ddq_law, ca.DM.zeros(params.n)), x=shown(x), dx=shown(dx),
+        shown=LawTerms(tau=tau, ddq_cmd=ca.if_else(ok, ddq_law, ca.DM.zeros(params.n)), x=shown(x),
+                       dx=shown(dx),
                        Phi=shown(Phi), z=shown(z), w=shown(w)), fault=fault,
-        ok=ok, tau_law=tau_law_s, over_law=over_law, tau_safe=tau_safe_s, over_safe=over_safe, tau_max=tau_max,
+        ok=ok, tau_law=tau_law_s, over_law=over_law, tau_safe=tau_safe_s, over_safe=over_safe,
+        tau_max=tau_max,
         observed=observed, law=law, applied=applied)
 
 
 @dataclass(frozen=True)
 class ControllerTerms:
-    """The controller's ``outputs`` (CONTROLLER_OUTPUTS order), the ``law``'s terms and ``applied``, the
-    share of the law's torque that reaches the arm (1 without the safety layer): what the tank's flows
-    read (``control.tank.tank_flows_expr``)."""
+    """The controller's ``outputs`` (CONTROLLER_OUTPUTS order), the ``law``'s terms and ``applied``,
+    the share of the law's torque that reaches the arm (1 without the safety layer): what the tank's
+    flows read (``control.tank.tank_flows_expr``)."""
 
     outputs: tuple
     law: LawTerms
     applied: ca.SX | float
 
 
-def controller_expr(model: ArmModel, inp: LawInputs, fallback: ControllerGains | None = None, safety: bool = True,
+def controller_expr(model: ArmModel, inp: LawInputs, fallback: ControllerGains | None = None,
+                    safety: bool = True,
                     tank: TankLink | None = None) -> ControllerTerms:
-    """The law with its safety layer, as expressions of ``inp`` (SX). ``safety=False``: the paper's law
-    alone (no limits, no barrier, no adaptive damping, no checks; fault 0 and the rest as the law
-    computes them), the reference SR-10 is tested against. ``tank``: the energy tank's link (None: none)."""
+    """The law with its safety layer, as expressions of ``inp`` (SX). ``safety=False``: the paper's
+    law alone (no limits, no barrier, no adaptive damping, no checks; fault 0 and the rest as the
+    law computes them), the reference SR-10 is tested against.
+    ``tank``: the energy tank's link (None: none)."""
     if not safety:
         law = law_expr(model, dataclasses.replace(inp, beyond=None, adaptive_damping=False), tank)
         return ControllerTerms(law.outputs(), law, 1.0)
@@ -376,13 +406,15 @@ def controller_expr(model: ArmModel, inp: LawInputs, fallback: ControllerGains |
 
 
 def build_controller(
-    params: ArmParams | None = None, gains: ControllerGains | None = None, name: str = "hic_controller"
+    params: ArmParams | None = None, gains: ControllerGains | None = None,
+    name: str = "hic_controller"
 ) -> ca.Function:
-    """The law as one SX Function with named inputs CONTROLLER_INPUTS and outputs CONTROLLER_OUTPUTS.
+    """The law as one SX Function with named inputs
+    CONTROLLER_INPUTS and outputs CONTROLLER_OUTPUTS.
 
     The parameter inputs default to ``gains`` (``ControllerGains.for_arm(params)`` unless given: the
-    paper's values, tau_max the arm's own when it has one) through the Function option ``default_in``,
-    so a call naming only the state and the references works.
+    paper's values, tau_max the arm's own when it has one) through the Function option
+    ``default_in``, so a call naming only the state and the references works.
     """
     params = ArmParams.paper() if params is None else params
     gains = ControllerGains.for_arm(params) if gains is None else gains
@@ -392,8 +424,10 @@ def build_controller(
     n = params.n
     state = state_symbols(n)
     g = gain_symbols(n)
-    outs = controller_expr(model, LawInputs(**{k: state[k] for k in STATE_NAMES}, g=g), fallback=gains).outputs
+    outs = controller_expr(model, LawInputs(**{k: state[k] for k in STATE_NAMES}, g=g),
+                           fallback=gains).outputs
     defaults = [0.0] * len(STATE_NAMES) + [scalar_default(gains, k) for k in GAIN_NAMES]
-    return ca.Function(name, [state[k] for k in STATE_NAMES] + [g[k] for k in GAIN_NAMES], list(outs),
+    return ca.Function(name, [state[k] for k in STATE_NAMES] + [g[k] for k in GAIN_NAMES],
+                       list(outs),
                        list(CONTROLLER_INPUTS), list(CONTROLLER_OUTPUTS), {"default_in": defaults})
 

@@ -2,15 +2,17 @@
 state ``xs`` (the gains' ranges are in their records, ``control.gain_spec``).
 
 Both sides decide from this table and nothing else: ``ControllerGains`` and
-``control.tick.check_tick_params`` (a ``ValueError`` naming the field and the value) and the generated C
-(fault bit 1, through ``in_range`` on the symbols: the safety specification, docs/safety.md, SR-5).
-The predicate ``in_range`` is written once, for Python numbers and for CasADi symbols alike (a
-product of comparisons: a NaN fails every comparison, an infinity the finite bound).
+``control.tick.check_tick_params`` (a ``ValueError`` naming the field and the value) and the
+generated C (fault bit 1, through ``in_range`` on the symbols: the safety specification,
+docs/safety.md, SR-5). The predicate ``in_range`` is written once, for Python numbers and for CasADi
+symbols alike (a product of comparisons: a NaN fails
+every comparison, an infinity the finite bound).
 
 Every bound is a number that float32 represents exactly (``f32_below``: 1e-3 is stored as the
-largest float32 not above it, 0.00099999993108212948), so the float32 build, whose inputs are floats, decides exactly as the
-double one for every float: a rounded bound would let a float within half an ulp of it fall on
-different sides in the two builds. Values beyond float's range are outside every range here.
+largest float32 not above it, 0.00099999993108212948), so the float32 build, whose inputs are
+floats, decides exactly as the double one for every float: a rounded bound would let a float within
+half an ulp of it fall on different sides in the two builds. Values
+beyond float's range are outside every range here.
 
 This module imports nothing of the package: it is parameters, below the symbols.
 """
@@ -24,7 +26,8 @@ import numpy as np
 
 __all__ = ["Range", "f32_below", "POSITIVE", "NON_NEGATIVE", "BINARY", "ranges_table",
            "INPUT_RANGES", "INPUT_MAX", "TICK_RANGES", "TICK_INPUT_RANGES", "STATE_RANGES",
-           "STATE_FIELDS", "TANK_RANGES", "in_range", "check_range", "REAL_MAX", "SEQ_MODULUS", "K_STALE_MAX", "GAIN_MAX"]
+           "STATE_FIELDS", "TANK_RANGES", "in_range", "check_range", "REAL_MAX", "SEQ_MODULUS",
+           "K_STALE_MAX", "GAIN_MAX"]
 
 REAL_MAX = 1.7976931348623157e308
 """The largest double: 'finite' means within +-REAL_MAX (the float32 source's literal becomes FLT_MAX)."""
@@ -69,11 +72,14 @@ class Range:
 
 
 def in_range(r: Range, v, floor=None):
-    """1 where ``v`` is in ``r``, else 0, for a Python number (``floor`` None) or a CasADi expression
-    (``floor`` = ``casadi.floor``): the same comparisons on both. A NaN fails them all."""
-    if r.integer and r.lo == 0 and r.hi == 1:  # {0, 1}: two comparisons, no floor (a call on a Cortex-M4)
+    """1 where ``v`` is in ``r``, else 0, for a Python number (``floor`` None) or a CasADi
+    expression (``floor`` = ``casadi.floor``): the same
+    comparisons on both. A NaN fails them all."""
+    # {0, 1}: two comparisons, no floor (a call on a Cortex-M4)
+    if r.integer and r.lo == 0 and r.hi == 1:
         return (v == 0) + (v == 1)
-    if r.lo == -r.hi and not r.lo_open and not r.integer:  # [-b, b]: |v| <= b, one comparison (NaN fails it)
+    # [-b, b]: |v| <= b, one comparison (NaN fails it)
+    if r.lo == -r.hi and not r.lo_open and not r.integer:
         return abs(v) <= r.hi
     ok = ((v > r.lo) if r.lo_open else (v >= r.lo)) * (v <= r.hi)
     if r.integer:
@@ -104,12 +110,17 @@ BINARY = dict(lo=0.0, hi=1.0, integer=True)
 _FINITE = dict(lo=-REAL_MAX, hi=REAL_MAX)
 
 TANK_RANGES = {
-    "tank": Range(**BINARY, meaning="1 the energy tank governs the non-passive actions, 0 off (control.tank)"),
-    "E_t0": Range(**NON_NEGATIVE, unit="J", meaning="the tank's energy at t = 0 (E_t_min <= E_t0 <= E_t_max)"),
+    "tank": Range(**BINARY,
+                  meaning="1 the energy tank governs the non-passive actions, 0 off (control.tank)"),
+    "E_t0": Range(**NON_NEGATIVE, unit="J",
+                  meaning="the tank's energy at t = 0 (E_t_min <= E_t0 <= E_t_max)"),
     "E_t_max": Range(**POSITIVE, unit="J", meaning="the tank's upper bound: no refill at it"),
-    "E_t_min": Range(**NON_NEGATIVE, unit="J", meaning="the tank's lower bound (< E_t_max); the scaling reaches 0 at "
+    "E_t_min": Range(**NON_NEGATIVE, unit="J",
+                     meaning="the tank's lower bound (< E_t_max); the scaling reaches 0 at "
                                                       "E_t_min + 10 % of the band, above it"),
-    "tank_refill": Range(lo=0.0, hi=1.0, meaning="the fraction of the damping's dissipated power that refills the tank"),
+    "tank_refill": Range(lo=0.0, hi=1.0,
+                         meaning="the fraction of the damping's dissipated power that refills the "
+                                 "tank"),
 }
 """The energy tank's parameters (``control.tank``): closed-loop inputs, packed in this order."""
 
@@ -121,7 +132,8 @@ INPUT_RANGES = {
     "dx_d": Range(**_INPUT, unit="m/s", meaning="desired hand velocity"),
     "ddx_d": Range(**_INPUT, unit="m/s^2", meaning="desired hand acceleration"),
     "F_d": Range(**_INPUT, unit="N", meaning="desired contact force"),
-    "F_e": Range(**_INPUT, unit="N", meaning="measured contact force (the hand on the environment)"),
+    "F_e": Range(**_INPUT, unit="N",
+                 meaning="measured contact force (the hand on the environment)"),
 }
 """The controller's state and reference inputs, each entry alike."""
 
@@ -135,26 +147,31 @@ TICK_RANGES = {
     "v_max": Range(lo=0.0, hi=GAIN_MAX, lo_open=True, unit="m/s",
                    meaning="the hand's speed limit: a hand faster than it latches (bit 128)"),
     "v_ref_max": Range(lo=0.0, hi=GAIN_MAX, lo_open=True, unit="m/s",
-                       meaning="the reference governor's speed: x_d moves at most v_ref_max dt a tick"),
+                       meaning="the reference governor's speed: x_d moves at most v_ref_max dt a "
+                               "tick"),
     "q_tol": Range(lo=0.0, hi=GAIN_MAX, lo_open=True, unit="rad",
-                   meaning="joint sensor plausibility: the leaky sum of q's steps against dq's beyond it latches (bit 512)"),
+                   meaning="joint sensor plausibility: the leaky sum of q's steps against dq's "
+                           "beyond it latches (bit 512)"),
 }
 """The tick's parameters (besides the relation f_c < 0.5 / dt, checked by both sides as a division)."""
 
 TICK_INPUT_RANGES = {
     "F_seq": Range(lo=0.0, hi=float(SEQ_MODULUS - 1), integer=True,
                    meaning="the force reading's sequence counter, modulo 2^16"),
-    "reset": Range(**BINARY, meaning="the operator's reset: the latch clears on a rising edge 0 -> 1"),
+    "reset": Range(**BINARY,
+                   meaning="the operator's reset: the latch clears on a rising edge 0 -> 1"),
 }
 
-STATE_FIELDS = ("F_f", "tau_prev", "E_t", "latch", "seq_prev", "stale_count", "started", "reset_prev", "x_g",
+STATE_FIELDS = ("F_f", "tau_prev", "E_t", "latch", "seq_prev", "stale_count", "started",
+                "reset_prev", "x_g",
                 "q_pred", "e_q")
 """The entries of the tick's state ``xs``, in order (F_f and x_g have 2 entries, tau_prev, q_pred and
 e_q n, the rest 1)."""
 STATE_RANGES = {
     "F_f": Range(**_INPUT, unit="N", meaning="the filtered force"),
     "tau_prev": Range(lo=-GAIN_MAX, hi=GAIN_MAX, unit="N m", meaning="the last tick's torque"),
-    "E_t": Range(**NON_NEGATIVE, unit="J", meaning="the energy tank's energy (E_t0 at the first tick; control.tank)"),
+    "E_t": Range(**NON_NEGATIVE, unit="J",
+                 meaning="the energy tank's energy (E_t0 at the first tick; control.tank)"),
     "latch": Range(**BINARY, meaning="1 latched"),
     "seq_prev": Range(lo=0.0, hi=float(SEQ_MODULUS - 1), integer=True, meaning="the last F_seq"),
     "stale_count": Range(lo=0.0, hi=float(SEQ_MODULUS - 1), integer=True, unit="ticks",
@@ -162,15 +179,19 @@ STATE_RANGES = {
     "started": Range(**BINARY, meaning="1 after the first tick"),
     "reset_prev": Range(**BINARY, meaning="the last tick's reset (for the rising edge)"),
     "x_g": Range(**_INPUT, unit="m", meaning="the governed reference the law saw last tick"),
-    # q + dt dq / 2 of valid entries (|q|, |dq| <= 1e9, dt <= 1): within 1.5e9; 2e9 is exact in float32
-    "q_pred": Range(lo=-2e9, hi=2e9, unit="rad", meaning="the last tick's q + dt dq / 2 (plausibility)"),
-    "e_q": Range(**_INPUT, unit="rad", meaning="the leaky sum of q's steps against dq's (plausibility; clipped to +-1e9)"),
+    # q + dt dq / 2 of valid entries (|q|, |dq| <= 1e9, dt <= 1): within 1.5e9; 2e9 is exact in
+    # float32
+    "q_pred": Range(lo=-2e9, hi=2e9, unit="rad",
+                    meaning="the last tick's q + dt dq / 2 (plausibility)"),
+    "e_q": Range(**_INPUT, unit="rad",
+                 meaning="the leaky sum of q's steps against dq's (plausibility; clipped to +-1e9)"),
 }
 
 
 def ranges_table(table: dict) -> str:
-    """A table of ranges as docs/safety.md prints it: a row a field (its valid values, unit and what it
-    is), in the table's order; the page holds each table's generated form (tests/test_safety_spec.py)."""
+    """A table of ranges as docs/safety.md prints it: a row a field (its valid values, unit and what
+    it is), in the table's order; the page holds each table's
+    generated form (tests/test_safety_spec.py)."""
     rows = ["| field | valid values | unit | what it is |", "| --- | --- | --- | --- |"]
     rows += [f"| `{k}` | {r.describe()} | {r.unit} | {r.meaning} |" for k, r in table.items()]
     return "\n".join(rows)

@@ -1,6 +1,7 @@
-"""The tick's supervisor of the reference and the joint sensor (docs/safety.md): the reference governor
-(SR-12: x_d into the arm's reach, at most v_ref_max a second) and the joint sensor's plausibility
-(SR-13: q's steps against dq's), as expressions (SX) the tick (``control.tick``) composes."""
+"""The tick's supervisor of the reference and the joint sensor (docs/safety.md): the reference
+governor (SR-12: x_d into the arm's reach, at most v_ref_max a second) and the joint sensor's
+plausibility (SR-13: q's steps against dq's), as expressions
+(SX) the tick (``control.tick``) composes."""
 
 from __future__ import annotations
 
@@ -17,15 +18,17 @@ REACH_MARGIN = 0.02
 """The reference governor keeps x_d within (1 - REACH_MARGIN) of the arm's reach from its base: the
 stretched arm is singular."""
 
-def plausibility_expr(q, dq, q_pred_prev, e_prev, started, joints_ok, dt, dt_ok, q_tol, tol_ok, dt_fallback):
-    """SR-13, the joint sensor's plausibility: (q_pred, e_q, implausible). Each tick, q's step against
-    dq's trapezoid, q - (q_prev + dt (dq_prev + dq) / 2), is added to a leaky sum e_q (e_q forgets at
-    1 - dt / T_PLAUSIBLE a tick); ``|e_q|`` above q_tol on a joint is implausible. A sensor frozen while the
-    joint moves at dq adds dt dq a tick (e_q reaches dq T_PLAUSIBLE: caught where ``|dq|`` > q_tol /
-    T_PLAUSIBLE, 0.05 rad/s at the defaults); a step of q beyond q_tol in one tick is caught at once.
-    ``started`` 0 or an invalid q or dq (the tick latches on it): no judgement, e_q kept (0 in the
-    zero and the reset state). q_pred = q + dt dq / 2, the next tick's starting point; e_q is clipped to +-1e9 (its range).
-    ``dt_fallback``: the period judged with where dt is invalid (``dt_ok`` 0: the tick latches)."""
+def plausibility_expr(q, dq, q_pred_prev, e_prev, started, joints_ok, dt, dt_ok, q_tol, tol_ok,
+                      dt_fallback):
+    """SR-13, the joint sensor's plausibility: (q_pred, e_q, implausible). Each tick, q's step
+    against dq's trapezoid, q - (q_prev + dt (dq_prev + dq) / 2), is added to a leaky sum e_q (e_q
+    forgets at 1 - dt / T_PLAUSIBLE a tick); ``|e_q|`` above q_tol on a joint is implausible. A
+    sensor frozen while the joint moves at dq adds dt dq a tick (e_q reaches dq T_PLAUSIBLE: caught
+    where ``|dq|`` > q_tol / T_PLAUSIBLE, 0.05 rad/s at the defaults); a step of q beyond q_tol in
+    one tick is caught at once. ``started`` 0 or an invalid q or dq (the tick latches on it): no
+    judgement, e_q kept (0 in the zero and the reset state). q_pred = q + dt dq / 2, the next tick's
+    starting point; e_q is clipped to +-1e9 (its range). ``dt_fallback``: the period judged with
+    where dt is invalid (``dt_ok`` 0: the tick latches)."""
     h = ca.if_else(dt_ok, dt, dt_fallback)
     lam = ca.fmax(0, 1 - h / T_PLAUSIBLE)
     half = 0.5 * h * dq
@@ -37,19 +40,20 @@ def plausibility_expr(q, dq, q_pred_prev, e_prev, started, joints_ok, dt, dt_ok,
     return q_pred, e, implausible
 
 
-def reference_governor_expr(params: ArmParams, x_d, dx_d, ddx_d, x_prev, x_hand, resume, v_ref_max, dt, tick_ok,
+def reference_governor_expr(params: ArmParams, x_d, dx_d, ddx_d, x_prev, x_hand, resume, v_ref_max,
+                            dt, tick_ok,
                             step_fallback):
     """SR-12, the reference governor: (x_g, dx_g, ddx_g, governed).
 
     x_d is projected radially onto the annulus the arm reaches from its base (its outer radius (1 -
-    REACH_MARGIN) times the links' sum; its inner, where one link is longer than the others together,
-    as much above), then moved at most v_ref_max dt from the tick's start point: the last tick's
-    governed point ``x_prev`` where ``resume`` is 1 (a running, unlatched tick), else the hand
-    ``x_hand`` (the first tick, and the first after a latch: the law never starts from a jump). Where
-    it acts (``governed`` 1: projected, slowed, or dx_d faster than v_ref_max) the law's feed-forward
-    velocity is the governed point's own where it moves (its step over dt), else 0, and its
-    feed-forward acceleration 0; elsewhere x_d, dx_d and ddx_d exactly. Joint limits are not part of
-    the reach: the limit barrier and bit 8 see them.
+    REACH_MARGIN) times the links' sum; its inner, where one link is longer than the others
+    together, as much above), then moved at most v_ref_max dt from the tick's start point: the last
+    tick's governed point ``x_prev`` where ``resume`` is 1 (a running, unlatched tick), else the
+    hand ``x_hand`` (the first tick, and the first after a latch: the law never starts from a jump).
+    Where it acts (``governed`` 1: projected, slowed, or dx_d faster than v_ref_max) the law's
+    feed-forward velocity is the governed point's own where it moves (its step over dt), else 0, and
+    its feed-forward acceleration 0; elsewhere x_d, dx_d and ddx_d exactly. Joint limits are not
+    part of the reach: the limit barrier and bit 8 see them.
 
     Parameters
     ----------

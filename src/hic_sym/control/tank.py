@@ -17,8 +17,8 @@ force axes and 1/2 e'^T S M_d e' + 1/2 e^T S K_d e on the position axes, in the 
 So, action by action:
 
 - the **damping** dissipates sum_i B_d,i v_i^2 >= 0. The tank is refilled from the **force axes'**
-  part only, P_d = sum_i (1 - S_i) B_d,i dx_i^2: the position axes' damper dissipates what the moving
-  reference puts in (next item), which is not the tank's to hand on;
+  part only, P_d = sum_i (1 - S_i) B_d,i dx_i^2: the position axes' damper dissipates what the
+  moving reference puts in (next item), which is not the tank's to hand on;
 - the **spring and the moving reference's feed-forward** (S ddx_d, and dx_d in the damper) on the
   position axes are passive in the error coordinates: they store and dissipate the error's energy.
   The reference itself moves the frame the error is measured in; through it, it does the work
@@ -50,7 +50,8 @@ With M_d unlike the arm's task-space inertia (inertia shaping) and a DLS that do
 task, its mechanical power is not P_F, and in contact it is cancelled by the force feedback's torque
 (-F_e / M_d in ddx_cmd), which is not governed; metered at the joints, that one term of a cancelling
 pair drains the tank in nominal runs (docs/passivity.md has the figures). The tank bounds the energy
-at the model's port; the inertia shaping is an active action it does not govern. The refill P_d is metered in the model too.
+at the model's port; the inertia shaping is an active action it does not
+govern. The refill P_d is metered in the model too.
 
 **The tank.** E_t, in the closed loop's state (``sim.closed_loop``), with::
 
@@ -66,7 +67,8 @@ The **scaling** gamma = s((E_t - E_off) / (E_on - E_off)) and the gate beta = s(
 (E_t_max - E_full)) use the smooth step s(u) = u^2 (3 - 2 u) on u clipped to [0, 1] (C^1, exactly
 1 and 0 at its ends), with the band E_off = E_t_min + 0.1 (E_t_max - E_t_min), E_on = E_t_min +
 0.3 (E_t_max - E_t_min) and E_full = E_t_max - 0.1 (E_t_max - E_t_min): gamma reaches 0 at E_off,
-before E_t_min, and is exactly 1 above E_on: a tank kept above 30 % leaves the law bitwise unchanged.
+before E_t_min, and is exactly 1 above E_on: a tank kept
+above 30 % leaves the law bitwise unchanged.
 
 **The per-step cap.** In continuous time gamma's band stops the draw above E_t_min. Discretised, it
 need not: one step of a stiff wall, a delayed sensor and stiff gains can draw more than the whole
@@ -78,10 +80,10 @@ bitwise elsewhere). Every evaluation of the law within the step (RK4's four stag
 one) then delivers at most P_max; RK4's weights are positive and sum to 1, so the step delivers at
 most h P_max = E_k - E_t_min, and E_t never falls below E_t_min (the tick's Euler update the same
 way, over dt). The refill is capped alike at P_in_max = (E_t_max - E_k) / h, so E_t never exceeds
-E_t_max either (beta closes the refill smoothly in continuous time, but a step may overshoot). The cap
-makes gamma' a minimum of two functions, continuous but not smooth where it acts (a kink for a
-gradient-based tuner; it acts only when a step would overdraw the tank). The energy delivered through the
-governed actions, W_out = int max(gamma' P_np, 0)
+E_t_max either (beta closes the refill smoothly in continuous time, but a step may overshoot). The
+cap makes gamma' a minimum of two functions, continuous but not smooth where it acts (a kink for a
+gradient-based tuner; it acts only when a step would overdraw the tank). The energy delivered
+through the governed actions, W_out = int max(gamma' P_np, 0)
 dt, is then W_out = E_t0 + W_in - E_t <= E_t0 + W_in - E_t_min (W_in the refill) at every step:
 the bound the tests check, with W_out and W_in integrated by the same RK4 as E_t, so it holds to
 rounding, not to the integrator's error. (Ferraguti et al.'s discrete tank does the same over a
@@ -101,12 +103,15 @@ from hic_sym.arm.model import spd_solve
 from hic_sym.control.ranges import TANK_RANGES, check_range
 
 __all__ = ["TankParams", "TANK_NAMES", "N_TANK", "N_TANK_STATE", "smooth_step", "tank_scaling_expr",
-           "tank_gate_expr", "governed_power_expr", "tank_flows_expr", "tank_budget_expr", "capped_scaling_expr",
+           "tank_gate_expr", "governed_power_expr", "tank_flows_expr", "tank_budget_expr",
+           "capped_scaling_expr",
            "TankLink", "OFF_FRACTION", "ON_FRACTION", "FULL_FRACTION"]
 
-TANK_NAMES = tuple(TANK_RANGES)  # tank, E_t0, E_t_max, E_t_min, tank_refill: the ``tank`` input, packed
+# tank, E_t0, E_t_max, E_t_min, tank_refill: the ``tank`` input, packed
+TANK_NAMES = tuple(TANK_RANGES)
 N_TANK = len(TANK_NAMES)
-N_TANK_STATE = 3  # (E_t, W_out, W_in): the tank's energy, the energy it delivered and what refilled it
+# (E_t, W_out, W_in): the tank's energy, the energy it delivered and what refilled it
+N_TANK_STATE = 3
 OFF_FRACTION = 0.1  # gamma = 0 at E_t_min + 0.1 (E_t_max - E_t_min)
 ON_FRACTION = 0.3  # gamma = 1 from E_t_min + 0.3 (E_t_max - E_t_min)
 FULL_FRACTION = 0.1  # no refill at E_t_max; full refill below E_t_max - 0.1 (E_t_max - E_t_min)
@@ -119,7 +124,8 @@ class TankParams:
 
     The defaults (the tank off unless ``tank`` = 1): 0.3 J, full at the start, no refill; with the
     paper's gains the HIC study's draw leaves gamma at 1 and a contact loss empties the tank
-    (docs/passivity.md has the measured table, and why a refill lengthens the travel after a loss)."""
+    (docs/passivity.md has the measured table, and why a
+    refill lengthens the travel after a loss)."""
 
     tank: float = 0.0
     E_t0: float = 0.3
@@ -143,7 +149,8 @@ class TankParams:
 
 def smooth_step(u, lo=0):
     """s(u) = u^2 (3 - 2 u) on u clipped to [lo, 1] (lo 0 or 1): 0 at 0, 1 at 1 (exactly), C^1 in
-    between; 1 exactly for lo = 1 (a NaN u is dropped by the clip: fmax and fmin return the other)."""
+    between; 1 exactly for lo = 1 (a NaN u is dropped by
+    the clip: fmax and fmin return the other)."""
     u = ca.fmin(ca.fmax(u, lo), 1)
     return u * u * (3 - 2 * u)
 
@@ -153,7 +160,8 @@ def tank_scaling_expr(E_t, tank):
     exactly, whatever the band, one operation where a select costs four in the tick), else the
     smooth step from 0 at E_off to 1 at E_on."""
     lo, span = tank[3], tank[2] - tank[3]
-    return smooth_step((E_t - (lo + OFF_FRACTION * span)) / ((ON_FRACTION - OFF_FRACTION) * span), 1 - tank[0])
+    return smooth_step((E_t - (lo + OFF_FRACTION * span)) / ((ON_FRACTION - OFF_FRACTION) * span),
+                       1 - tank[0])
 
 
 def tank_gate_expr(E_t, tank):
@@ -170,26 +178,26 @@ def governed_power_expr(model, q, dq, A, b_g):
 def tank_budget_expr(E_t, tank, dt):
     """The step's budget (W), a 2-vector: P_max = max(E_t - E_t_min, 0) / dt, the most the governed
     actions may deliver over a step of dt (s) that starts with the tank at E_t (J), so that the step
-    cannot take it below E_t_min; and P_in_max = max(E_t_max - E_t, 0) / dt, the most that may refill
-    it, so that the step cannot take it above E_t_max."""
+    cannot take it below E_t_min; and P_in_max = max(E_t_max - E_t, 0) / dt, the most that may
+    refill it, so that the step cannot take it above E_t_max."""
     return ca.vertcat(ca.fmax(E_t - tank[3], 0), ca.fmax(tank[2] - E_t, 0)) * (1 / dt)
 
 
 def capped_scaling_expr(gamma, power, budget, on):
     """gamma, lowered where the governed actions would deliver more than the step's ``budget``
-    (``tank_budget_expr``): gamma P_np <= P_max with the tank on (gamma' = P_max / P_np there, P_np >
-    0 since gamma P_np > P_max >= 0); gamma itself (0 + gamma, exact) where the cap does not act and
-    with the tank off. The division is taken only where it is selected (if_else's branches are
+    (``tank_budget_expr``): gamma P_np <= P_max with the tank on (gamma' = P_max / P_np there, P_np
+    > 0 since gamma P_np > P_max >= 0); gamma itself (0 + gamma, exact) where the cap does not act
+    and with the tank off. The division is taken only where it is selected (if_else's branches are
     selected, not blended: a 0/0 elsewhere does not leak)."""
     return ca.if_else(on * (gamma * power > budget) > 0, budget / power, gamma)
 
 
 @dataclass(frozen=True)
 class TankLink:
-    """What the tank hands the law: ``gamma``, the scaling of the governed actions; ``budget`` (W; None:
-    no cap), the step's (P_max, P_in_max) (``tank_budget_expr``), and ``on``, the ``tank`` input's
-    first entry: the law then caps ``gamma`` (``capped_scaling_expr``). The law hands back its power
-    terms and the gamma it applied (``control.law.LawTerms``), which the flows read."""
+    """What the tank hands the law: ``gamma``, the scaling of the governed actions; ``budget`` (W;
+    None: no cap), the step's (P_max, P_in_max) (``tank_budget_expr``), and ``on``, the ``tank``
+    input's first entry: the law then caps ``gamma`` (``capped_scaling_expr``). The law hands back
+    its power terms and the gamma it applied (``control.law.LawTerms``), which the flows read."""
 
     gamma: ca.SX
     budget: ca.SX | None = None
@@ -199,9 +207,9 @@ class TankLink:
 def tank_flows_expr(terms, applied, budget, E_t, tank):
     """(out, in): the power the tank delivers (>= 0) and the power that refills it (>= 0), with the
     tank on; 0 with it off. ``terms``: the law's ``gamma`` (as applied), ``power`` (P_np) and
-    ``dissipation`` (P_d) (a ``control.law.LawTerms``); ``applied``: the share of the law's torque that
-    reaches the arm (1 / the torque limit's factor, 0 under the safe torque); ``budget``: the link's
-    (P_max, P_in_max), or None."""
+    ``dissipation`` (P_d) (a ``control.law.LawTerms``); ``applied``: the share of the law's torque
+    that reaches the arm (1 / the torque limit's factor, 0 under the safe torque); ``budget``: the
+    link's (P_max, P_in_max), or None."""
     delivered = terms.gamma * terms.power * applied
     on = tank[0]
     positive = ca.fmax(delivered, 0)
@@ -209,6 +217,7 @@ def tank_flows_expr(terms, applied, budget, E_t, tank):
     # a library call on a Cortex-M4F, fewer
     out = on * positive
     back = on * tank_gate_expr(E_t, tank) * (tank[4] * terms.dissipation + (positive - delivered))
-    if budget is not None:  # no step refills the tank past E_t_max (0 with the tank off: min(0, >= 0))
+    # no step refills the tank past E_t_max (0 with the tank off: min(0, >= 0))
+    if budget is not None:
         back = ca.fmin(back, budget[1])
     return out, back

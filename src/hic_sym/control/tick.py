@@ -1,31 +1,33 @@
 """The device tick's graph: ``hic_tick``, one control tick with its state explicit (the device
 runtime that owns the state and calls the compiled tick, ``Device``, is ``sim.device``).
 
-``hic_tick`` is the law of ``hic_controller`` (same inputs, same safety layer) with what a controller
-on a real arm keeps from one tick to the next, in an explicit state vector ``xs`` (in and out, no
-hidden globals):
+``hic_tick`` is the law of ``hic_controller`` (same inputs, same safety layer) with what a
+controller on a real arm keeps from one tick to the next, in an explicit state vector ``xs`` (in and
+out, no hidden globals):
 
-- a first-order low-pass filter on the measured force, F_f += a (F_e - F_f), a = dt / (dt + 1/(2 pi f_c)),
-  started at the first reading; the law sees F_f;
+- a first-order low-pass filter on the measured force, F_f += a (F_e - F_f), a = dt / (dt + 1/(2 pi
+  f_c)), started at the first reading; the law sees F_f;
 - a torque-rate limit: the change of the law's torque vector from the last tick is scaled down
   (direction kept) to at most ``dtau_max`` dt per joint (from 0 at the first tick: the torque ramps
   up), fault bit 64 when it acts; the per-joint torque limit holds after it;
 - fault latching (docs/safety.md, SR-3 and SR-4): an invalid input (a state or reference not finite,
-  a gain, tick parameter, ``F_seq``, ``reset`` or state entry outside its range in ``control.ranges``),
-  a non-finite law result or a stale force sensor latches, and the torque is the safe torque
-  G(q) - D_safe dq **on that very tick** (the rate limit never delays it), scaled into tau_max; the
-  latch clears only on a rising edge of ``reset`` (0 on the last tick, 1 now) on a tick whose inputs
-  are all valid;
-- a stale-sensor watchdog (SR-6): ``F_seq`` is the sensor's counter modulo 2^16 (0..65535); a reading
-  whose counter has not stepped forward for ``k_stale`` ticks is a fault (bit 32);
-- a corrupted state ``xs`` (an entry outside its range) is replaced by the reset state, latched (SR-7);
+  a gain, tick parameter, ``F_seq``, ``reset`` or state entry outside its range in
+  ``control.ranges``), a non-finite law result or a stale force sensor latches, and the torque is
+  the safe torque G(q) - D_safe dq **on that very tick** (the rate limit never delays it), scaled
+  into tau_max; the latch clears only on a rising edge of ``reset`` (0 on the last tick, 1 now) on a
+  tick whose inputs are all valid;
+- a stale-sensor watchdog (SR-6): ``F_seq`` is the sensor's counter modulo 2^16 (0..65535); a
+  reading whose counter has not stepped forward for ``k_stale`` ticks is a fault (bit 32);
+- a corrupted state ``xs`` (an entry outside its range) is
+  replaced by the reset state, latched (SR-7);
 - a speed limit (SR-11): the hand's speed ``|J(q) dq|`` above ``v_max`` latches (bit 128);
 - a reference governor (SR-12, ``reference_governor_expr``): x_d projected into the arm's reach and
   moved at most ``v_ref_max`` dt a tick from the last tick's governed point (``x_g`` in ``xs``; from
   the hand on the first tick and on the first after a latch), bit 256 where it acts; elsewhere the
   law sees x_d, dx_d and ddx_d exactly;
-- the joint sensor's plausibility (SR-13, ``plausibility_expr``): q's steps against dq's, a leaky sum
-  beyond ``q_tol`` latches (bit 512; a frozen or jumping sensor), and the safe torque then damps no rate;
+- the joint sensor's plausibility (SR-13, ``plausibility_expr``): q's steps against dq's, a leaky
+  sum beyond ``q_tol`` latches (bit 512; a frozen or jumping
+  sensor), and the safe torque then damps no rate;
 - the energy tank (``control.tank``; inputs ``tank``, ``E_t0``, ``E_t_max``, ``E_t_min``,
   ``tank_refill``, valid in ``ranges.TANK_RANGES`` with E_t_min < E_t_max and E_t_min <= E_t0 <=
   E_t_max, else a fault that latches, SR-5): E_t in ``xs``, E_t0 at the first tick (as the filter
@@ -46,8 +48,9 @@ hidden globals):
 Tick parameters are valid in the ranges of ``ranges.TICK_RANGES`` with f_c < 1 / (2 dt) (Nyquist).
 
 Defaults (``TICK_DEFAULTS``): ``f_c`` = 100 Hz, ``dtau_max`` = 1000 N m/s, ``k_stale`` = 10 ticks,
-``dt`` = 1 ms, ``v_max`` = 0.5 m/s, ``v_ref_max`` = 0.25 m/s, ``q_tol`` = 0.005 rad; docs/safety.md says
-what each is chosen against (the paper's runs, ISO 10218-1's reduced speed, the device loop's margins).
+``dt`` = 1 ms, ``v_max`` = 0.5 m/s, ``v_ref_max`` = 0.25 m/s, ``q_tol`` = 0.005 rad; docs/safety.md
+says what each is chosen against (the paper's runs, ISO
+10218-1's reduced speed, the device loop's margins).
 
 State layout (``xs``, 3 n + 10 entries, ``ranges.STATE_FIELDS``): F_f (2), tau_prev (n), E_t,
 latch, seq_prev, stale_count, started, reset_prev, x_g (2), q_pred (n), e_q (n). The additional task
@@ -94,9 +97,12 @@ from hic_sym.control.supervisor import plausibility_expr, reference_governor_exp
 from hic_sym.control.tank import TANK_NAMES, TankLink, TankParams, tank_budget_expr, tank_flows_expr, tank_scaling_expr
 from hic_sym.layout import Layout
 
-__all__ = ["FAULT_STALE_SENSOR", "FAULT_RATE_LIMITED", "FAULT_OVER_SPEED", "FAULT_REFERENCE_GOVERNED",
-           "FAULT_JOINT_IMPLAUSIBLE", "TICK_FAULT_BITS", "TICK_PARAMS", "TICK_DEFAULTS", "TICK_INPUTS", "TICK_OUTPUTS",
-           "state_size", "state_layout", "state_index", "reset_state", "build_tick", "torque_output_expr",
+__all__ = ["FAULT_STALE_SENSOR", "FAULT_RATE_LIMITED", "FAULT_OVER_SPEED",
+           "FAULT_REFERENCE_GOVERNED",
+           "FAULT_JOINT_IMPLAUSIBLE", "TICK_FAULT_BITS", "TICK_PARAMS", "TICK_DEFAULTS",
+           "TICK_INPUTS", "TICK_OUTPUTS",
+           "state_size", "state_layout", "state_index", "reset_state", "build_tick",
+           "torque_output_expr",
            "check_tick_params"]
 
 FAULT_STALE_SENSOR = 32
@@ -104,14 +110,19 @@ FAULT_RATE_LIMITED = 64
 FAULT_OVER_SPEED = 128
 FAULT_REFERENCE_GOVERNED = 256
 FAULT_JOINT_IMPLAUSIBLE = 512
-TICK_FAULT_BITS = {**FAULT_BITS, FAULT_STALE_SENSOR: "the force sensor's counter stalled for k_stale ticks (latched)",
+TICK_FAULT_BITS = {**FAULT_BITS,
+                   FAULT_STALE_SENSOR: "the force sensor's counter stalled for k_stale ticks "
+                                       "(latched)",
                    FAULT_RATE_LIMITED: "the torque's change cut by the rate limit dtau_max",
                    FAULT_OVER_SPEED: "the hand faster than v_max (latched)",
-                   FAULT_REFERENCE_GOVERNED: "the reference projected into the reach or slowed to v_ref_max",
-                   FAULT_JOINT_IMPLAUSIBLE: "the joint sensor's q and dq disagree beyond q_tol (latched)"}
+                   FAULT_REFERENCE_GOVERNED: "the reference projected into the reach or slowed to "
+                                             "v_ref_max",
+                   FAULT_JOINT_IMPLAUSIBLE: "the joint sensor's q and dq disagree beyond q_tol "
+                                            "(latched)"}
 """The device tick's fault bits: the law's (``control.law.FAULT_BITS``) and the tick's own."""
 TICK_PARAMS = ("dt", "f_c", "dtau_max", "k_stale", "v_max", "v_ref_max", "q_tol")
-TICK_DEFAULTS = {"dt": 1e-3, "f_c": 100.0, "dtau_max": 1000.0, "k_stale": 10.0, "v_max": 0.5, "v_ref_max": 0.25,
+TICK_DEFAULTS = {"dt": 1e-3, "f_c": 100.0, "dtau_max": 1000.0, "k_stale": 10.0, "v_max": 0.5,
+                 "v_ref_max": 0.25,
                  "q_tol": 0.005}
 DEFAULT_STEP = TICK_DEFAULTS["v_ref_max"] * TICK_DEFAULTS["dt"]
 """The governor's step (m) where a tick parameter is invalid (the tick latches): the defaults'."""
@@ -126,7 +137,8 @@ def state_size(n: int) -> int:
 
 def state_layout(n: int) -> Layout:
     """The fields of ``xs``, in order (``ranges.STATE_FIELDS``)."""
-    return Layout.of(**{name: {"F_f": 2, "tau_prev": n, "x_g": 2, "q_pred": n, "e_q": n}.get(name, 1)
+    return Layout.of(**{name: {"F_f": 2, "tau_prev": n, "x_g": 2, "q_pred": n, "e_q": n}.get(name,
+            1)
                         for name in STATE_FIELDS})
 
 
@@ -136,17 +148,20 @@ def state_index(n: int, name: str) -> int:
 
 
 def reset_state(n: int) -> list[float]:
-    """The state a corrupted ``xs`` is replaced by (SR-7): zeros, latched, and the reset seen as held
-    high, so that only a new rising edge clears it."""
-    return [1.0 if k in ("latch", "reset_prev") else 0.0 for k, size in state_layout(n).fields for _ in range(size)]
+    """The state a corrupted ``xs`` is replaced by (SR-7): zeros, latched, and the reset seen as
+    held high, so that only a new rising edge clears it."""
+    return [1.0 if k in ("latch", "reset_prev") else 0.0 for k,
+            size in state_layout(n).fields for _ in range(size)]
 
 
-def build_tick(params: ArmParams | None = None, gains: ControllerGains | None = None, name: str = "hic_tick",
+def build_tick(params: ArmParams | None = None, gains: ControllerGains | None = None,
+               name: str = "hic_tick",
                tank: bool = True) -> ca.Function:
-    """``hic_tick(controller inputs..., dt, f_c, dtau_max, k_stale, v_max, v_ref_max, q_tol, tank, E_t0, E_t_max,
-    E_t_min, tank_refill, F_seq, reset, xs) -> controller outputs..., latched, F_f, xs_next`` (see the module's
-    docstring and docs/safety.md). ``tank=False``: the law's graph without the tank's link (E_t held;
-    the same inputs and state), the tick as it was before it, which ``tank`` = 0 is held to bitwise."""
+    """``hic_tick(controller inputs..., dt, f_c, dtau_max, k_stale, v_max, v_ref_max, q_tol, tank,
+    E_t0, E_t_max, E_t_min, tank_refill, F_seq, reset, xs) -> controller outputs..., latched, F_f,
+    xs_next`` (see the module's docstring and docs/safety.md). ``tank=False``: the law's graph
+    without the tank's link (E_t held; the same inputs and state), the tick as it was before it,
+    which ``tank`` = 0 is held to bitwise."""
     params = ArmParams.paper() if params is None else params
     gains = ControllerGains.for_arm(params) if gains is None else gains
     n = params.n
@@ -166,40 +181,56 @@ def build_tick(params: ArmParams | None = None, gains: ControllerGains | None = 
     in_k = tick_in["k_stale"]
     tick_ok = all_ok(tick_in) * (f_c < 0.5 / dt)
     tank_ok, tank_p, E_prev = _tank_inputs(tk, v["E_t"], started)
-    # the tank's draw capped to what it holds above E_t_min over the tick (control.tank.tank_budget_expr)
-    link = TankLink(tank_scaling_expr(E_prev, tank_p), tank_budget_expr(E_prev, tank_p, dt), tank_p[0]) if tank else None
+    # the tank's draw capped to what it holds above E_t_min over the tick
+    # (control.tank.tank_budget_expr)
+    link = TankLink(tank_scaling_expr(E_prev, tank_p), tank_budget_expr(E_prev, tank_p, dt),
+                    tank_p[0]) if tank else None
     in_ok = ranges_ok_expr(TICK_INPUT_RANGES, {"F_seq": F_seq, "reset": reset})
     seq_ok, reset_ok = in_ok["F_seq"], in_ok["reset"]
-    advanced, stale_next, stale = _watchdog(F_seq, seq_prev, stale_count, started, seq_ok, k_stale, in_k)
+    advanced, stale_next, stale = _watchdog(F_seq, seq_prev, stale_count, started, seq_ok, k_stale,
+                                            in_k)
     F_f, F_in, F_raw = _force_filter(st["F_e"], F_f_prev, started, tick_ok, dt, f_c)
-    # SR-12: the reference governor (x_d into the reach, at most v_ref_max), from the last tick's x_g
+    # SR-12: the reference governor (x_d into the reach, at most v_ref_max), from the last tick's
+    # x_g
     ref_ok = all_ok(ranges_ok_expr({k: INPUT_RANGES[k] for k in ("x_d", "dx_d", "ddx_d")}, st))
-    # (an invalid q latches the tick, and the next starts from the hand again: x_g is then unspecified, finite)
-    x_g, dx_g, ddx_g, governed = reference_governor_expr(params, st["x_d"], st["dx_d"], st["ddx_d"], v["x_g"],
-                                                         model.fk(st["q"]), started * (1 - latch), tp["v_ref_max"],
+    # (an invalid q latches the tick, and the next starts from the hand again: x_g is then
+    # unspecified, finite)
+    x_g, dx_g, ddx_g, governed = reference_governor_expr(params, st["x_d"], st["dx_d"],
+                                                         st["ddx_d"], v["x_g"],
+                                                         model.fk(st["q"]), started * (1 - latch),
+                                                         tp["v_ref_max"],
                                                          dt, tick_ok, DEFAULT_STEP)
-    # SR-13: q against dq (a frozen or jumping sensor); implausible, the safe torque damps no (frozen) rate
+    # SR-13: q against dq (a frozen or jumping sensor); implausible, the safe torque damps no
+    # (frozen) rate
     joints_ok = all_ok(ranges_ok_expr({k: INPUT_RANGES[k] for k in ("q", "dq")}, st))
-    q_pred, e_q, implausible = plausibility_expr(st["q"], st["dq"], v["q_pred"], v["e_q"], started, joints_ok,
-                                                 dt, tick_in["dt"], tp["q_tol"], tick_in["q_tol"], TICK_DEFAULTS["dt"])
-    layer = safety_layer_expr(model, LawInputs(st["q"], st["dq"], x_g, dx_g, ddx_g, st["F_d"], F_in, g),
+    q_pred, e_q, implausible = plausibility_expr(st["q"], st["dq"], v["q_pred"], v["e_q"], started,
+                                                 joints_ok,
+                                                 dt, tick_in["dt"], tp["q_tol"], tick_in["q_tol"],
+                                                 TICK_DEFAULTS["dt"])
+    layer = safety_layer_expr(model, LawInputs(st["q"], st["dq"], x_g, dx_g, ddx_g, st["F_d"],
+                                               F_in, g),
                               fallback=gains, tank=link, F_raw=F_raw,
                               dq_safe=ca.if_else(implausible, ca.DM.zeros(n), st["dq"]))
     # SR-11: the hand faster than v_max latches (its speed from the valid state, J(q) dq)
-    over_speed = tick_in["v_max"] * joints_ok * (ca.sumsqr(layer.shown.dx) > tp["v_max"] * tp["v_max"])
+    over_speed = tick_in["v_max"] * joints_ok * (ca.sumsqr(layer.shown.dx) > tp["v_max"]
+                                                 * tp["v_max"])
     # SR-3, SR-4: any invalid input latches at once; the latch clears only on a rising edge of
     # reset (0 -> 1) on a tick whose inputs are all valid; a reset held high clears nothing more
-    # (ref_ok: the raw reference valid; the law sees the governor's, which an invalid one never reaches)
-    valid_now = (layer.ok * tick_ok * tank_ok * state_ok * seq_ok * reset_ok * ref_ok * (1 - stale) * (1 - over_speed)
+    # (ref_ok: the raw reference valid; the law sees the governor's, which an invalid one never
+    # reaches)
+    valid_now = (layer.ok * tick_ok * tank_ok * state_ok * seq_ok * reset_ok * ref_ok * (1 - stale)
+                 * (1 - over_speed)
                  * (1 - implausible))
     rising = reset_ok * (reset == 1) * (reset_prev == 0)
     # rate limit on the law's torque, direction of the change kept (from 0 at the first tick: the
-    # torque ramps up); the limit holds after it, direction kept (tau_prev may exceed a lowered tau_max)
+    # torque ramps up); the limit holds after it, direction kept (tau_prev may exceed a lowered
+    # tau_max)
     tau_max = layer.tau_max
     dtau = layer.tau_law - tau_prev
     beta = ca.fmin(1, dtau_max * dt / ca.fmax(ca.mmax(ca.fabs(dtau)), 1e-30))
     tau_rl = tau_prev + beta * dtau
-    # SR-1: the last guard stands before the limit (fmin/fmax drop a NaN): a non-finite torque latches
+    # SR-1: the last guard stands before the limit (fmin/fmax drop a NaN): a non-finite torque
+    # latches
     held = (1 - valid_now) + latch * (1 - rising) > 0
     tau, latched, clipped = torque_output_expr(tau_rl, layer.tau_safe, tau_max, held)
     # SR-3: latched, the safe torque is commanded on this tick: no rate limit delays it
@@ -211,28 +242,38 @@ def build_tick(params: ArmParams | None = None, gains: ControllerGains | None = 
                  + FAULT_RATE_LIMITED * rate_limited * (1 - latched) + FAULT_STALE_SENSOR * stale
                  + FAULT_OVER_SPEED * over_speed + FAULT_REFERENCE_GOVERNED * governed * ref_ok
                  + FAULT_JOINT_IMPLAUSIBLE * implausible)
-    seq_next = ca.if_else(advanced + seq_ok * (1 - started) > 0, F_seq, seq_prev)  # the first reading starts it
+    # the first reading starts it
+    seq_next = ca.if_else(advanced + seq_ok * (1 - started) > 0, F_seq, seq_prev)
     reset_next = ca.if_else(reset_ok, reset, 1)  # an invalid reset counts as held high
     # the tank, once a tick (latched, the safe torque: the governed actions deliver nothing)
-    E_next = _tank_update(layer, link, E_prev, tank_p, dt, latched, tank_ok) if tank else ca.if_else(tank_ok, E_prev, 0)
-    x_g_next = ca.if_else(ref_ok, x_g, v["x_g"])  # an invalid reference leaves the governor where it was
-    # every entry finite by construction, for every input (SR-1; the property and exhaustive tests check
+    E_next = _tank_update(layer, link, E_prev, tank_p, dt, latched,
+                          tank_ok) if tank else ca.if_else(tank_ok, E_prev, 0)
+    # an invalid reference leaves the governor where it was
+    x_g_next = ca.if_else(ref_ok, x_g, v["x_g"])
+    # every entry finite by construction, for every input (SR-1; the property and exhaustive tests
+    # check
     # it): F_f a convex step between valid readings, or kept; tau the limited candidate or the safe
-    # torque (torque_output_expr); E_t clipped (fmin and fmax drop a NaN); the counters and flags whole
+    # torque (torque_output_expr); E_t clipped (fmin and fmax drop a NaN); the counters and flags
+    # whole
     # numbers; x_g projected or kept; q_pred from a valid q and dq with a finite step, or kept; e_q
     # clipped. (A state that is not: SR-7's reset state on the next tick.)
-    xs_next = ca.vertcat(F_f, tau, E_next, latched, seq_next, stale_next, 1, reset_next, x_g_next, q_pred, e_q)
-    outs = [tau, *layer.shown.outputs(fault_out)[1:], latched, F_f, xs_next]  # the law's outputs but the torque
-    return _tick_function(name, [st[k] for k in STATE_NAMES] + [g[k] for k in GAIN_NAMES] + [tp[k] for k in TICK_PARAMS]
+    xs_next = ca.vertcat(F_f, tau, E_next, latched, seq_next, stale_next, 1, reset_next, x_g_next,
+                         q_pred, e_q)
+    # the law's outputs but the torque
+    outs = [tau, *layer.shown.outputs(fault_out)[1:], latched, F_f, xs_next]
+    return _tick_function(name, [st[k] for k in STATE_NAMES] + [g[k] for k in GAIN_NAMES]
+                          + [tp[k] for k in TICK_PARAMS]
                           + [tk[k] for k in TANK_NAMES] + [F_seq, reset, xs], outs, gains)
 
 
 def _tick_function(name: str, ins: list, outs: list, gains: ControllerGains) -> ca.Function:
-    """The tick's Function: its named inputs (``TICK_INPUTS``) and outputs, the defaults of its inputs
-    (zeros for the state and the references, the arm's gains, the tick's and the tank's defaults)."""
+    """The tick's Function: its named inputs (``TICK_INPUTS``) and outputs, the defaults of its
+    inputs (zeros for the state and the references, the arm's
+    gains, the tick's and the tank's defaults)."""
     defaults = ([0.0] * len(STATE_NAMES) + [scalar_default(gains, k) for k in GAIN_NAMES]
                 + [TICK_DEFAULTS[k] for k in TICK_PARAMS] + TankParams().vector() + [0.0, 0.0, 0.0])
-    return ca.Function(name, ins, outs, list(TICK_INPUTS), list(TICK_OUTPUTS), {"default_in": defaults, "cse": True})
+    return ca.Function(name, ins, outs, list(TICK_INPUTS), list(TICK_OUTPUTS),
+                       {"default_in": defaults, "cse": True})
 
 
 def _read_state(xs, n: int):
@@ -246,10 +287,10 @@ def _read_state(xs, n: int):
 
 def _watchdog(F_seq, seq_prev, stale_count, started, seq_ok, k_stale, in_k):
     """SR-6, the watchdog: (advanced, stale_count next, stale). An advance is a step forward of the
-    counter modulo 2^16 (1 .. 2^15 - 1: both are whole numbers in 0..65535), and only an advance moves
-    seq_prev, so that a counter toggling between two values (a stuck double buffer) or running back is
-    no new reading; nor is an invalid F_seq. An invalid k_stale (``in_k`` 0) is a fault of its own,
-    not a stale sensor."""
+    counter modulo 2^16 (1 .. 2^15 - 1: both are whole numbers in 0..65535), and only an advance
+    moves seq_prev, so that a counter toggling between two values (a stuck double buffer) or running
+    back is no new reading; nor is an invalid F_seq. An invalid k_stale (``in_k`` 0) is a fault of
+    its own, not a stale sensor."""
     step = F_seq - seq_prev + SEQ_MODULUS * (F_seq < seq_prev)
     advanced = seq_ok * (step >= 1) * (step < SEQ_MODULUS // 2)
     stale_next = ca.if_else(started * (1 - advanced), ca.fmin(stale_count + 1, SEQ_MODULUS - 1), 0)
@@ -258,9 +299,9 @@ def _watchdog(F_seq, seq_prev, stale_count, started, seq_ok, k_stale, in_k):
 
 def _force_filter(F_e, F_f_prev, started, tick_ok, dt, f_c):
     """The force's low-pass filter: (F_f, the force the law sees, the force the limit judges). A
-    non-finite or out-of-range reading leaves the filter where it was and reaches the law, which flags
-    it; the force limit (bit 4) judges the raw reading where it is valid, so that a step is seen on its
-    own tick, not after the filter's lag."""
+    non-finite or out-of-range reading leaves the filter where it was and reaches the law, which
+    flags it; the force limit (bit 4) judges the raw reading where it is valid, so that a step is
+    seen on its own tick, not after the filter's lag."""
     a = ca.if_else(tick_ok, dt / (dt + 1 / (2 * math.pi * ca.if_else(f_c > 0, f_c, 1))), 1)
     F_ok = ranges_ok_expr({"F_e": INPUT_RANGES["F_e"]}, {"F_e": F_e})["F_e"]
     F_f = ca.if_else(started, F_f_prev + a * (F_e - F_f_prev), F_e)
@@ -269,41 +310,45 @@ def _force_filter(F_e, F_f_prev, started, tick_ok, dt, f_c):
 
 
 def _tank_inputs(tk: dict, E_state, started):
-    """(ok, tank, E_t): the tank's inputs valid, packed, and the tank's energy this tick (E_t0 at the
-    first tick, else the state's, clipped into [E_t_min, E_t_max]).
+    """(ok, tank, E_t): the tank's inputs valid, packed, and the tank's energy this tick (E_t0 at
+    the first tick, else the state's, clipped into [E_t_min, E_t_max]).
     Valid: tank and tank_refill in their ranges, E_t_min >= 0, E_t_max <= 1e9, E_t_min < E_t_max and
     E_t_min <= E_t0 <= E_t_max, which decide exactly as TANK_RANGES and TankParams' relations (the
     other bounds of E_t0, E_t_max and E_t_min follow from these; a NaN fails a comparison), in five
     comparisons where the table and the relations take nine."""
     r = {k: TANK_RANGES[k] for k in ("tank", "tank_refill")}
     lo, hi, e0 = tk["E_t_min"], tk["E_t_max"], tk["E_t0"]
-    ok = (all_ok(ranges_ok_expr(r, tk)) * (lo >= TANK_RANGES["E_t_min"].lo) * (hi <= TANK_RANGES["E_t_max"].hi)
+    ok = (all_ok(ranges_ok_expr(r, tk)) * (lo >= TANK_RANGES["E_t_min"].lo)
+          * (hi <= TANK_RANGES["E_t_max"].hi)
           * (lo < hi) * (lo <= e0) * (e0 <= hi))
-    return ok, ca.vertcat(*[tk[k] for k in TANK_NAMES]), ca.fmin(ca.fmax(ca.if_else(started, E_state, e0), lo), hi)
+    return ok, ca.vertcat(*[tk[k] for k in TANK_NAMES]), ca.fmin(
+        ca.fmax(ca.if_else(started, E_state, e0), lo), hi)
 
 
 def _tank_update(layer, link: TankLink, E_t, tank, dt, hold, ok):
     """E_t after one tick: explicit Euler over dt of the tank's flows (``tank_flows_expr``, the
-    closed loop's), none where ``hold`` (the safe torque: the governed actions deliver nothing), held
-    in [E_t_min, E_t_max] (E_t itself with the tank off: its flows are 0); 0 where the tank's
-    parameters are not valid (``ok`` 0: the tick latches; the state stays finite and in its range)."""
+    closed loop's), none where ``hold`` (the safe torque: the governed actions deliver nothing),
+    held in [E_t_min, E_t_max] (E_t itself with the tank off: its flows are 0); 0 where the tank's
+    parameters are not valid (``ok`` 0: the tick latches;
+    the state stays finite and in its range)."""
     out, back = tank_flows_expr(layer.law, layer.applied, link.budget, E_t, tank)
     E_next = ca.fmin(ca.fmax(E_t + ca.if_else(hold, 0, dt * (back - out)), tank[3]), tank[2])
     return ca.if_else(ok, E_next, 0)
 
 
 def torque_output_expr(tau_candidate, tau_safe, tau_max, held):
-    """The tick's last stage (SR-1, SR-2, SR-3): the safe torque when ``held`` or when the candidate is
-    not finite (checked first: a clip or a scaling would hide a NaN, fmax and fmin drop it), else the
-    candidate scaled into the limit, direction kept: (tau, latched, limited), ``limited`` 1 where the
-    scaling acted."""
+    """The tick's last stage (SR-1, SR-2, SR-3): the safe torque when ``held`` or when the candidate
+    is not finite (checked first: a clip or a scaling would hide a NaN, fmax and fmin drop it), else
+    the candidate scaled into the limit, direction kept: (tau, latched, limited), ``limited`` 1
+    where the scaling acted."""
     latched = (held + (1 - finite_expr(tau_candidate))) > 0
     scaled, over = scale_to_limit(tau_candidate, tau_max)
     return ca.if_else(latched, tau_safe, scaled), latched, over > 1
 
 
 def check_tick_params(dt: float, f_c: float, dtau_max: float, k_stale: float,
-                      v_max: float = TICK_DEFAULTS["v_max"], v_ref_max: float = TICK_DEFAULTS["v_ref_max"],
+                      v_max: float = TICK_DEFAULTS["v_max"],
+                      v_ref_max: float = TICK_DEFAULTS["v_ref_max"],
                       q_tol: float = TICK_DEFAULTS["q_tol"]) -> dict:
     """The tick parameters as floats, or ValueError naming the first invalid one: the table
     ``ranges.TICK_RANGES`` and f_c < 0.5 / dt, the decision the generated C makes (SR-5).
@@ -324,10 +369,12 @@ def check_tick_params(dt: float, f_c: float, dtau_max: float, k_stale: float,
         The reference governor's speed (m/s, SR-12).
     q_tol : float
         The joint sensor's plausibility tolerance (rad, SR-13)."""
-    given = {"dt": dt, "f_c": f_c, "dtau_max": dtau_max, "k_stale": k_stale, "v_max": v_max, "v_ref_max": v_ref_max,
+    given = {"dt": dt, "f_c": f_c, "dtau_max": dtau_max, "k_stale": k_stale, "v_max": v_max,
+             "v_ref_max": v_ref_max,
              "q_tol": q_tol}
     vals = {k: check_range(k, TICK_RANGES[k], given[k]) for k in TICK_PARAMS}
     if not vals["f_c"] < 0.5 / vals["dt"]:
-        raise ValueError(f"f_c must be below 1 / (2 dt) = {0.5 / vals['dt']:g} Hz (Nyquist), got {f_c!r}")
+        raise ValueError(
+            f"f_c must be below 1 / (2 dt) = {0.5 / vals['dt']:g} Hz (Nyquist), got {f_c!r}")
     return vals
 

@@ -8,8 +8,8 @@ one run (``hic_run_metrics``) and a batch of runs as one mapped call (``hic_run_
 
 A batch's inputs are its runs' prepared arguments concatenated input by input (the generated map's
 inputs are the runs' side by side), so a chunk of runs costs one call and the per-run Python is the
-parameter vector alone. A chunk shorter than the map (a batch's last) runs one call a run of the same
-library: a group of runs compiles once, whatever its length.
+parameter vector alone. A chunk shorter than the map (a batch's last) runs one call a run of the
+same library: a group of runs compiles once, whatever its length.
 """
 
 from __future__ import annotations
@@ -32,7 +32,8 @@ from hic_sym.sim.results import SimulationError, divergence_message
 from hic_sym.sim.runs import PreparedRun
 from hic_sym.sim.scenarios import Scenario
 
-__all__ = ["RunMetrics", "metrics_config", "metric_horizon", "metrics_functions", "metrics_library", "metrics_c_function",
+__all__ = ["RunMetrics", "metrics_config", "metric_horizon", "metrics_functions",
+           "metrics_library", "metrics_c_function",
            "metric_inputs", "call_plan", "run_metrics_batch", "metrics_of"]
 
 
@@ -43,9 +44,11 @@ class RunMetrics:
     Attributes
     ----------
     tracking
-        the tracking metric, max ``|S(x - x_d)|`` over the run (m; NaN without a position-controlled axis).
+        the tracking metric, max ``|S(x - x_d)|`` over the run
+        (m; NaN without a position-controlled axis).
     force_rms
-        the force metric, RMS ``|(I - S)(F_e - F_d)|`` from t_settle (N; NaN without a force-controlled axis).
+        the force metric, RMS ``|(I - S)(F_e - F_d)|`` from
+        t_settle (N; NaN without a force-controlled axis).
     position_rms
         RMS ``|S(x - x_d)|`` from t_settle (m).
     excursion
@@ -55,7 +58,8 @@ class RunMetrics:
     effort_rms
         RMS ``|tau|`` from t_settle (N m).
     limits_rms
-        RMS from t_settle of the norm of the joints' excess beyond their limits (deg, 0: within them).
+        RMS from t_settle of the norm of the joints'
+        excess beyond their limits (deg, 0: within them).
     faults
         the OR of the fault bits.
     contact_lost_s
@@ -94,38 +98,44 @@ def metrics_config(config: codegen.BuildConfig) -> codegen.BuildConfig:
     return dataclasses.replace(config, logs=check_logs(METRIC_LOGS))
 
 
-def metric_horizon(config: codegen.BuildConfig, device: bool = False, name: str = "hic_run_metrics") -> ca.Function:
+def metric_horizon(config: codegen.BuildConfig, device: bool = False,
+                   name: str = "hic_run_metrics") -> ca.Function:
     """One run's metric horizon for ``config``: ``build_horizon(..., metrics=True)`` of the closed
     loop logging what the metrics read (``metrics_config``) or, with ``device`` (a run with
     ``sampling="tick"``), the device loop's, ``build_device_horizon(..., metrics=True)``."""
     c = metrics_config(config)
     if device:
         return build_device_horizon(c.ctrl, c.plant, c.N, name, c.uncertain_plant, metrics=True)
-    return build_horizon(build_closed_loop(c.ctrl, c.plant, c.uncertain_plant, c.sampling, c.logs), c.N, name=name,
+    return build_horizon(build_closed_loop(c.ctrl, c.plant, c.uncertain_plant, c.sampling, c.logs),
+                         c.N, name=name,
                          metrics=True)
 
 
-def metrics_functions(config: codegen.BuildConfig, batch: int = 1, device: bool = False) -> list[ca.Function]:
-    """``hic_run_metrics`` (one run: ``metric_horizon``) and, for ``batch`` > 1, ``hic_run_metrics_map``
-    (``batch`` runs, their inputs side by side, one serial map)."""
+def metrics_functions(config: codegen.BuildConfig, batch: int = 1,
+                      device: bool = False) -> list[ca.Function]:
+    """``hic_run_metrics`` (one run: ``metric_horizon``) and, for ``batch`` > 1,
+    ``hic_run_metrics_map`` (``batch`` runs, their inputs side by side, one serial map)."""
     one = metric_horizon(config, device)
     if batch == 1:
         return [one]
     mapped = one.map(int(batch), "serial")
     ins = mapped.mx_in()
-    return [one, ca.Function("hic_run_metrics_map", ins, mapped.call(ins), one.name_in(), one.name_out())]
+    return [one, ca.Function("hic_run_metrics_map", ins, mapped.call(ins), one.name_in(),
+                             one.name_out())]
 
 
 def metrics_library(config: codegen.BuildConfig, batch: int = 1, device: bool = False):
-    """The compiled ``hic_metrics`` unit (``device``: ``hic_device_metrics``) of this config and batch
-    size (``codegen.extra_library``: generated and compiled on first use, regenerated when stale)."""
+    """The compiled ``hic_metrics`` unit (``device``: ``hic_device_metrics``) of this config and
+    batch size (``codegen.extra_library``: generated and
+    compiled on first use, regenerated when stale)."""
     if int(batch) != batch or batch < 1:
         raise ValueError(f"batch must be a positive whole number of runs, got {batch!r}")
     c = metrics_config(config)
     modules = ("sim/metrics", "sim/batch") + ("sim/device_horizon", "control/tick") * bool(device)
     return codegen.extra_library("hic_device_metrics" if device else "hic_metrics",
                                  lambda: metrics_functions(c, int(batch), bool(device)),
-                                 {"metrics": c.describe(), "batch": int(batch), "device": bool(device)}, modules)
+                                 {"metrics": c.describe(), "batch": int(batch),
+                                  "device": bool(device)}, modules)
 
 
 @functools.cache
@@ -158,22 +168,25 @@ def metrics_of(p: PreparedRun, row: np.ndarray, s_end: np.ndarray, t_settle: flo
     diverged = None
     if m["diverged_step"] >= 0:
         k = int(m["diverged_step"])
-        diverged = divergence_message(DIVERGENCE_CHECKS[int(m["diverged_check"])], k, k * float(p.args["h"][0]),
+        diverged = divergence_message(DIVERGENCE_CHECKS[int(m["diverged_check"])], k,
+                                      k * float(p.args["h"][0]),
                                       p.E_max, p.p_max)
         if raise_on_divergence:
             raise SimulationError(diverged)
-    return RunMetrics(tracking=m["tracking"], force_rms=m["force_rms"], position_rms=m["position_rms"],
+    return RunMetrics(tracking=m["tracking"], force_rms=m["force_rms"],
+                      position_rms=m["position_rms"],
                       excursion=m["excursion"], peak_tau=m["peak_tau"], faults=int(m["faults"]),
                       contact_lost_s=m["contact_lost_s"], contact_losses=int(m["contact_losses"]),
-                      t_settle=float(t_settle), diverged=diverged, s_end=s_end, scenario=p.sc, backend=backend,
+                      t_settle=float(t_settle), diverged=diverged, s_end=s_end, scenario=p.sc,
+                      backend=backend,
                       effort_rms=m["effort_rms"], limits_rms=m["limits_rms"])
 
 
 def call_plan(inputs: list, batch: int, threads: int) -> list[tuple[str, list]]:
-    """The calls of a batch's runs, in order: ("map", ``batch`` runs) for each whole map, and ("one",
-    runs) for the rest, one call a run, split evenly over the threads; all of them one call a run,
-    split so, when there are fewer whole maps than threads (a short chunk: its runs spread over the
-    threads, not one thread running a map while the others idle)."""
+    """The calls of a batch's runs, in order: ("map", ``batch`` runs) for each whole map, and
+    ("one", runs) for the rest, one call a run, split evenly over the threads; all of them one call
+    a run, split so, when there are fewer whole maps than threads (a short chunk: its runs spread
+    over the threads, not one thread running a map while the others idle)."""
     if len(inputs) == 1:
         return [("one", list(inputs))]
     whole = len(inputs) // batch if batch > 1 else 0
@@ -191,14 +204,16 @@ def _stacked(inputs: list[dict], names) -> dict:
     return {k: np.concatenate([np.ravel(r[k]) for r in inputs]) for k in names}
 
 
-def run_metrics_batch(preps: list[PreparedRun], t_settle: float = T_SETTLE, backend: str = "compiled",
+def run_metrics_batch(preps: list[PreparedRun], t_settle: float = T_SETTLE,
+                      backend: str = "compiled",
                       threads: int = 1, batch: int | None = None, raise_on_divergence: bool = True,
                       ) -> list[RunMetrics]:
-    """The metrics of prepared runs that share one build config and sampling (``sampling="tick"``: the
-    device loop's): ``batch`` runs a mapped call (default: all of them over ``threads``), the calls on
-    ``threads`` threads (the library releases the GIL), the runs beyond the last whole map (and all of
-    them when there are fewer whole maps than threads) one call each of the same library, spread over
-    the threads (``call_plan``). The interpreted backend maps CasADi's Function instead."""
+    """The metrics of prepared runs that share one build config and sampling (``sampling="tick"``:
+    the device loop's): ``batch`` runs a mapped call (default: all of them over ``threads``), the
+    calls on ``threads`` threads (the library releases the GIL), the runs beyond the last whole map
+    (and all of them when there are fewer whole maps than threads) one call each of the same
+    library, spread over the threads (``call_plan``). The
+    interpreted backend maps CasADi's Function instead."""
     config, device = preps[0].config, preps[0].sampling == "tick"
     T = preps[0].N * float(preps[0].args["h"][0])
     t_settle = check_t_settle(t_settle, T)
@@ -214,7 +229,8 @@ def run_metrics_batch(preps: list[PreparedRun], t_settle: float = T_SETTLE, back
         else:
             parts = call_plan(inputs, batch, int(threads))
 
-            def call(part):  # each thread its own copy of the library it calls (CFunction.thread_copy)
+            # each thread its own copy of the library it calls (CFunction.thread_copy)
+            def call(part):
                 if part[0] == "map":  # one call of the map
                     map_fn = many.thread_copy()
                     out = map_fn(copy=True, **_stacked(part[1], map_fn.names_in))
@@ -226,10 +242,13 @@ def run_metrics_batch(preps: list[PreparedRun], t_settle: float = T_SETTLE, back
             got = on_threads(call, parts, int(threads))
             rows = np.concatenate([m for m, _ in got])
             ends = np.concatenate([s for _, s in got])
-            return [metrics_of(p, r, s, t_settle, "compiled", raise_on_divergence) for p, r, s in zip(preps, rows, ends)]
+            return [metrics_of(p, r, s, t_settle, "compiled", raise_on_divergence) for p, r,
+                    s in zip(preps, rows, ends)]
     fn = _interpreted(config, device).map(len(preps), "serial")
-    args = {k: np.column_stack([np.reshape(i[k], (-1, 1)) if k != "noise" else i[k].T for i in inputs])
+    args = {k: np.column_stack([np.reshape(i[k], (-1, 1)) if k != "noise" else i[k].T
+                                for i in inputs])
             for k in fn.name_in()}
     out = fn.call(args)
     rows, ends = np.asarray(out["metrics"]).T, np.asarray(out["s_end"]).T
-    return [metrics_of(p, r, s, t_settle, "interpreted", raise_on_divergence) for p, r, s in zip(preps, rows, ends)]
+    return [metrics_of(p, r, s, t_settle, "interpreted", raise_on_divergence) for p, r,
+            s in zip(preps, rows, ends)]

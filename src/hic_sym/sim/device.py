@@ -22,19 +22,20 @@ from hic_sym.sim.environment import N_DELAY, N_WALL_FORCE, delay_weights
 from hic_sym.sim.runs import finish, prepare
 
 __all__ = ["Device", "run", "run_prepared", "device_result",
-           "REPLAY_FIELDS", "REPLAY_CONTACT_TICKS", "replay_sequence", "replay_header", "write_replay"]
+           "REPLAY_FIELDS", "REPLAY_CONTACT_TICKS", "replay_sequence", "replay_header",
+           "write_replay"]
 
 
 @dataclass
 class Device:
-    """A controller tick as a device runs it: owns the state, calls the compiled ``hic_tick`` through
-    ``runtime.CFunction``. ``tick(q=..., dq=..., x_d=..., F_e=..., F_seq=...)`` returns the outputs
-    (copies); gains and references not given keep their values (the arm's default gains at the start,
-    ``ControllerGains.for_arm``; the energy tank off: ``set(tank=1, E_t0=...)`` turns it on, its energy
-    in ``state``). ``config``: the generated code whose ``hic_tick`` it calls (its ``ctrl`` is the
-    arm; None: the paper's configuration). ``tick_fn``: a tick to call instead of the compiled library's
-    (None), with ``runtime.CFunction``'s interface (``set``, a call with ``copy=True``, ``inputs``,
-    ``outputs``): the target's, through ``codegen.pil.RemoteTick``.
+    """A controller tick as a device runs it: owns the state, calls the compiled ``hic_tick``
+    through ``runtime.CFunction``. ``tick(q=..., dq=..., x_d=..., F_e=..., F_seq=...)`` returns the
+    outputs (copies); gains and references not given keep their values (the arm's default gains at
+    the start, ``ControllerGains.for_arm``; the energy tank off: ``set(tank=1, E_t0=...)`` turns it
+    on, its energy in ``state``). ``config``: the generated code whose ``hic_tick`` it calls (its
+    ``ctrl`` is the arm; None: the paper's configuration). ``tick_fn``: a tick to call instead of
+    the compiled library's (None), with ``runtime.CFunction``'s interface (``set``, a call with
+    ``copy=True``, ``inputs``, ``outputs``): the target's, through ``codegen.pil.RemoteTick``.
 
     Attributes
     ----------
@@ -76,7 +77,8 @@ class Device:
         for k, v in vals.items():  # kept as the floats the tick gets (a "0.3" given is 0.3)
             setattr(self, k, v)
         if self.config is not None and not isinstance(self.config, BuildConfig):
-            raise ValueError(f"config must be a BuildConfig or None, got {type(self.config).__name__}")
+            raise ValueError(
+                f"config must be a BuildConfig or None, got {type(self.config).__name__}")
         self._fn = c_function("hic_tick", self.config) if self.tick_fn is None else self.tick_fn
         self._fn.set(**vals)
         self.state = np.zeros(self._fn.inputs["xs"].size)
@@ -113,27 +115,29 @@ class Device:
         return bool(self.state[state_index(self._fn.inputs["q"].size, "latch")])
 
 
-def run(scenario="hic", jla: bool = True, raise_on_divergence: bool = True, device=None, python_loop: bool = False,
+def run(scenario="hic", jla: bool = True, raise_on_divergence: bool = True, device=None,
+        python_loop: bool = False,
         **overrides):
-    """The closed loop with the device controller: ``hic_tick`` once per step of h (= dt), its torque
-    held over the step (zero-order hold) on the plant's RK4 step (``hic_plant_step``), the sensor
-    (``hic_plant_sense``) reading the wall's force at the step's start plus ``F_noise[k]`` (delayed by
-    ``F_delay`` ticks, 0 to 3, as the closed loop's sensor: ``environment.sensor_expr``), its counter
-    advancing every tick; a wall's ``t_loss`` takes the wall away from the first tick at or after it
-    (the plant's step has no time: within the step that crosses t_loss, the wall still acts). The
-    tick's parameters dt (= h), f_c, dtau_max and k_stale are overrides (``runs.prepare`` checks them),
-    as every other of ``simulate``'s. Returns a ``SimResult`` (backend "device"), raising
-    ``SimulationError`` on divergence as ``simulate`` does; ``simulate(..., sampling="tick", f_c=...,
-    dtau_max=...)`` calls this. The energy tank's parameters go to the tick; the result's ``tank``
-    holds E_t at each step's start (column 0; W_out and W_in, which the tick does not integrate, are
-    NaN). By default the whole loop runs as one compiled Function, ``hic_device_horizon``
-    (``sim.device_horizon``: the tick's state carried in the horizon, at the horizon's speed; backend
-    "device"); ``python_loop=True`` runs it here in Python, tick by tick through ``Device`` (backend
-    "device-loop"), the reference the compiled horizon is held to, bit for bit
-    (tests/test_device_horizon.py). ``device``: what makes the controller, called as ``Device`` is
-    (None: ``Device``), e.g. one whose tick runs on the target (``hic_sym.target.pil``); a ``device``
-    runs the Python loop."""
-    return run_prepared(prepare(scenario, jla, {**overrides, "sampling": "tick"}), raise_on_divergence, device,
+    """The closed loop with the device controller: ``hic_tick`` once per step of h (= dt), its
+    torque held over the step (zero-order hold) on the plant's RK4 step (``hic_plant_step``), the
+    sensor (``hic_plant_sense``) reading the wall's force at the step's start plus ``F_noise[k]``
+    (delayed by ``F_delay`` ticks, 0 to 3, as the closed loop's sensor:
+    ``environment.sensor_expr``), its counter advancing every tick; a wall's ``t_loss`` takes the
+    wall away from the first tick at or after it (the plant's step has no time: within the step that
+    crosses t_loss, the wall still acts). The tick's parameters dt (= h), f_c, dtau_max and k_stale
+    are overrides (``runs.prepare`` checks them), as every other of ``simulate``'s. Returns a
+    ``SimResult`` (backend "device"), raising ``SimulationError`` on divergence as ``simulate``
+    does; ``simulate(..., sampling="tick", f_c=..., dtau_max=...)`` calls this. The energy tank's
+    parameters go to the tick; the result's ``tank`` holds E_t at each step's start (column 0; W_out
+    and W_in, which the tick does not integrate, are NaN). By default the whole loop runs as one
+    compiled Function, ``hic_device_horizon`` (``sim.device_horizon``: the tick's state carried in
+    the horizon, at the horizon's speed; backend "device"); ``python_loop=True`` runs it here in
+    Python, tick by tick through ``Device`` (backend "device-loop"), the reference the compiled
+    horizon is held to, bit for bit (tests/test_device_horizon.py). ``device``: what makes the
+    controller, called as ``Device`` is (None: ``Device``), e.g. one whose tick runs on the target
+    (``hic_sym.target.pil``); a ``device`` runs the Python loop."""
+    return run_prepared(prepare(scenario, jla, {**overrides, "sampling": "tick"}),
+                        raise_on_divergence, device,
                         python_loop)
 
 
@@ -143,17 +147,25 @@ def run_prepared(run_, raise_on_divergence: bool = True, device=None, python_loo
     from hic_sym.sim.references import reference_expr
 
     if run_.sampling != "tick":
-        raise ValueError(f"the device loop runs a run prepared with sampling='tick', got {run_.sampling!r}")
+        raise ValueError(
+            f"the device loop runs a run prepared with sampling='tick', got {run_.sampling!r}")
     if run_.uncertain_plant and (device is not None or python_loop):
-        raise ValueError("the Python device loop steps the plant generated for the run's arm: it cannot take the "
-                         "plant's inertia as an input (uncertain_plant); run it through the device horizon")
+        raise ValueError(
+            "the Python device loop steps the plant generated for the run's arm: it cannot take "
+            "the "
+                         "plant's inertia as an input (uncertain_plant); run it through the device "
+                         "horizon")
     if device is None and not python_loop:
-        return device_result(run_, compiled_c("hic_device_horizon", run_.config), raise_on_divergence)
+        return device_result(run_, compiled_c("hic_device_horizon", run_.config),
+                             raise_on_divergence)
     make = Device if device is None else device
-    dev = make(**{k: float(run_.args[k][0]) for k in TICK_PARAMS}, config=run_.config)  # the run's arm
+    # the run's arm
+    dev = make(**{k: float(run_.args[k][0]) for k in TICK_PARAMS}, config=run_.config)
     h = float(run_.args["h"][0])
-    dev.set(**{k: run_.args[k] for k in GAIN_NAMES}, **dict(zip(TANK_NAMES, map(float, run_.args["tank"]))))
-    sense, plant = c_function("hic_plant_sense", run_.config), c_function("hic_plant_step", run_.config)
+    dev.set(**{k: run_.args[k] for k in GAIN_NAMES}, **dict(
+        zip(TANK_NAMES, map(float, run_.args["tank"]))))
+    sense, plant = c_function("hic_plant_sense", run_.config), c_function("hic_plant_step",
+            run_.config)
     wall, ref = run_.args["wall"][:N_WALL_FORCE], run_.args["ref"]
     gone = np.array([wall[0], 0.0, 0.0])  # the wall after its t_loss: no stiffness, no damping
     sense.set(wall=wall)
@@ -164,15 +176,19 @@ def run_prepared(run_, raise_on_divergence: bool = True, device=None, python_loo
     # the closed loop's sensor: its weights on the wall's force now and at the last N_DELAY ticks
     weights = np.array([float(w) for w in delay_weights(ca.DM(run_.args["F_delay"][0]))])
     S = np.zeros((N + 1, 2 * n))
-    logs = {k: np.zeros((N + 1, d)) for k, d in (("x", 2), ("x_d", 2), ("F_e", 2), ("F_d", 2), ("tau", n))}
+    logs = {k: np.zeros((N + 1, d)) for k, d in (("x", 2), ("x_d", 2), ("F_e", 2), ("F_d", 2),
+                                                 ("tau", n))}
     Phi, fault, E = (np.zeros(N + 1) for _ in range(3))
-    # E_t at each step's start, as the closed loop logs it (W_out, W_in: the tick does not integrate them)
+    # E_t at each step's start, as the closed loop logs it (W_out, W_in: the tick does not integrate
+    # them)
     tank = np.full((N + 1, 3), np.nan)
     z = np.zeros((N + 1, dev.outputs_size("z")))  # n - 2 entries (one for n = 3, none for n = 2)
-    past = None  # the wall's force at the last N_DELAY ticks, the latest first (filled with the first)
+    # the wall's force at the last N_DELAY ticks, the latest first (filled with the first)
+    past = None
     r_sym, t_sym = ca.SX.sym("ref", len(ref)), ca.SX.sym("t")
     ref_fn = ca.Function("ref", [r_sym, t_sym], list(reference_expr(r_sym, t_sym))).map(N + 1)
-    refs = [np.asarray(v, dtype=float).T for v in ref_fn(ref, h * np.arange(N + 1)[None, :])]  # (N+1, 2) each
+    # (N+1, 2) each
+    refs = [np.asarray(v, dtype=float).T for v in ref_fn(ref, h * np.arange(N + 1)[None, :])]
     for k in range(N + 1):
         if k * h >= t_loss:  # the wall has given way: from the first tick at or after t_loss
             sense.set(wall=gone)
@@ -181,9 +197,12 @@ def run_prepared(run_, raise_on_divergence: bool = True, device=None, python_loo
         pl = sense(s=s)
         F_e, x, E[k] = pl["F_e"].copy(), pl["x"].copy(), float(pl["E"][0])
         past = [F_e] * N_DELAY if past is None else past
-        reading = weights[0] * F_e + sum(w * f for w, f in zip(weights[1:], past)) + (noise[k] if k < N else 0.0)
-        tank[k, 0] = dev.state[state_index(n, "E_t")] if k else run_.args["tank"][1]  # E_t0 at the first tick
-        out = dev.tick(q=s[:n], dq=s[n:], x_d=x_d, dx_d=dx_d, ddx_d=ddx_d, F_d=F_d, F_e=reading, F_seq=k + 1)
+        reading = weights[0] * F_e + sum(w * f for w, f in zip(weights[1:], past)) + (
+            noise[k] if k < N else 0.0)
+        # E_t0 at the first tick
+        tank[k, 0] = dev.state[state_index(n, "E_t")] if k else run_.args["tank"][1]
+        out = dev.tick(q=s[:n], dq=s[n:], x_d=x_d, dx_d=dx_d, ddx_d=ddx_d, F_d=F_d, F_e=reading,
+                       F_seq=k + 1)
         S[k] = s
         for key, v in (("x", x), ("x_d", x_d), ("F_e", F_e), ("F_d", F_d), ("tau", out["tau"])):
             logs[key][k] = v
@@ -191,22 +210,26 @@ def run_prepared(run_, raise_on_divergence: bool = True, device=None, python_loo
         past = [F_e] + past[:-1]
         if k < N:
             s = plant(s=s, tau=out["tau"])["s_next"].copy()
-    out = {"s": S, **logs, "Phi": Phi[:, None], "z": z, "fault": fault[:, None], "E": E[:, None], "tank_state": tank}
+    out = {"s": S, **logs, "Phi": Phi[:, None], "z": z, "fault": fault[:, None], "E": E[:, None],
+           "tank_state": tank}
     return finish(run_, out, "device-loop", raise_on_divergence=raise_on_divergence)
 
 
 def device_result(run_, fn, raise_on_divergence: bool = True):
     """A prepared "tick" run (``runs.prepare``) as one call of ``fn``, the compiled
-    ``hic_device_horizon`` of its config (``runtime.CFunction``: ``copy()`` it for another thread); the
-    ``SimResult`` ``run`` returns."""
+    ``hic_device_horizon`` of its config (``runtime.CFunction``: ``copy()`` it for another thread);
+    the ``SimResult`` ``run`` returns."""
     out = fn(copy=True, **{k: run_.args[k] for k in fn.names_in})
-    tank = np.full((run_.N + 1, 3), np.nan)  # E_t at each step's start (W_out, W_in: not integrated)
+    # E_t at each step's start (W_out, W_in: not integrated)
+    tank = np.full((run_.N + 1, 3), np.nan)
     tank[:, 0] = out["E_t"].ravel()
     logs = {k: out[k] if out[k].ndim == 2 else out[k].reshape(run_.N + 1, -1) for k in LOG_NAMES}
-    return finish(run_, {"s": out["s"], **logs, "tank_state": tank}, "device", raise_on_divergence=raise_on_divergence)
+    return finish(run_, {"s": out["s"], **logs, "tank_state": tank}, "device",
+                  raise_on_divergence=raise_on_divergence)
 
 
-REPLAY_FIELDS = (("q", 3), ("dq", 3), ("x_d", 2), ("dx_d", 2), ("ddx_d", 2), ("F_d", 2), ("F_e", 2), ("F_seq", 1),
+REPLAY_FIELDS = (("q", 3), ("dq", 3), ("x_d", 2), ("dx_d", 2), ("ddx_d", 2), ("F_d", 2),
+                 ("F_e", 2), ("F_seq", 1),
                  ("reset", 1), ("f_c", 1))
 REPLAY_CONTACT_TICKS = 200
 
@@ -225,19 +248,22 @@ def replay_sequence() -> np.ndarray:
     """The recorded tick inputs the firmware replays, one row per tick in ``REPLAY_FIELDS`` order:
     the first 200 ticks of the HIC + JLA scenario run through the device controller (first contact,
     the filter and the rate limit at work), then faults injected into a held state: a NaN or an
-    infinity in q, dq, x_d, F_d and F_e (each followed by valid ticks, still latched), a reset, a force
-    sensor whose counter stops for 12 ticks (stale at the 10th), a reset, f_c above Nyquist, a reset, a
-    joint sensor frozen while it reports a rate (implausible, SR-13), a reset."""
+    infinity in q, dq, x_d, F_d and F_e (each followed by valid ticks, still latched), a reset, a
+    force sensor whose counter stops for 12 ticks (stale at the 10th), a reset, f_c above Nyquist, a
+    reset, a joint sensor frozen while it reports a rate (implausible, SR-13), a reset."""
     r = run("hic", True)
     from hic_sym.sim.references import reference_expr
 
     ref = r.scenario.ref.vector()
     rows = []
     for k in range(REPLAY_CONTACT_TICKS):
-        x_d, dx_d, ddx_d, F_d = (np.asarray(v, dtype=float).ravel() for v in reference_expr(ref, k * r.scenario.h))
-        rows.append(np.concatenate([r.q[k], r.dq[k], x_d, dx_d, ddx_d, F_d, r.F_e[k], [k + 1, 0, TICK_DEFAULTS["f_c"]]]))
+        x_d, dx_d, ddx_d, F_d = (np.asarray(v, dtype=float).ravel()
+                                 for v in reference_expr(ref, k * r.scenario.h))
+        rows.append(np.concatenate([r.q[k], r.dq[k], x_d, dx_d, ddx_d, F_d, r.F_e[k],
+                                    [k + 1, 0, TICK_DEFAULTS["f_c"]]]))
     base = rows[-1].copy()
-    base[_field("dq"):_field("dq") + 3] = 0.0  # the held state at rest: a plausible joint sensor (SR-13)
+    # the held state at rest: a plausible joint sensor (SR-13)
+    base[_field("dq"):_field("dq") + 3] = 0.0
     seq = [REPLAY_CONTACT_TICKS]
 
     def tick(change=None, reset=0.0, advance=True):
@@ -285,8 +311,8 @@ def _c_float(v: float) -> str:
 
 def replay_header(n: int = 3, tick_sha256: str = "") -> str:
     """``hic_tick_replay.h``: the recorded sequence and where each field goes in hic_tick's inputs;
-    ``tick_sha256``, the SHA-256 of the ``hic_tick.c`` it was recorded for (``codegen.target`` refuses
-    a header recorded for another source: the layout of the inputs may differ)."""
+    ``tick_sha256``, the SHA-256 of the ``hic_tick.c`` it was recorded for (``codegen.target``
+    refuses a header recorded for another source: the layout of the inputs may differ)."""
     fn = build_tick()
     sizes_in = [fn.nnz_in(i) for i in range(fn.n_in())]
     offs = np.cumsum([0] + sizes_in).tolist()
@@ -297,7 +323,8 @@ def replay_header(n: int = 3, tick_sha256: str = "") -> str:
     data = replay_sequence()
     out_names = fn.name_out()
     lines = [
-        "/* hic_sym: a recorded sequence of hic_tick inputs (written by python build.py from a simulation;",
+        "/* hic_sym: a recorded sequence of hic_tick inputs (written by python build.py from a "
+        "simulation;",
         " * see hic_sym.sim.device.replay_sequence). Fields per tick: "
         + ", ".join(f"{k}[{s}]" for k, s in REPLAY_FIELDS) + ". */",
         "#ifndef HIC_TICK_REPLAY_H", "#define HIC_TICK_REPLAY_H", "#include <math.h>",
@@ -308,11 +335,13 @@ def replay_header(n: int = 3, tick_sha256: str = "") -> str:
         f"#define HIC_REPLAY_NXS {state_size(n)}", f"#define HIC_REPLAY_NTAU {n}",
         f"#define HIC_REPLAY_S_OFFSET {offs[names.index('S')]}",
         f"#define HIC_REPLAY_TANK_OFFSET {offs[names.index('tank')]}",
-        f"#define HIC_REPLAY_E_T0_OFFSET {offs[names.index('E_t0')]}", f"#define HIC_REPLAY_XS_INPUT {names.index('xs')}",
+        f"#define HIC_REPLAY_E_T0_OFFSET {offs[names.index('E_t0')]}",
+        f"#define HIC_REPLAY_XS_INPUT {names.index('xs')}",
         f"#define HIC_REPLAY_XS_OUTPUT {out_names.index('xs_next')}",
         f"#define HIC_REPLAY_FAULT_OUTPUT {out_names.index('fault')}",
         f"#define HIC_REPLAY_LATCHED_OUTPUT {out_names.index('latched')}",
-        "static const int hic_replay_offset[HIC_REPLAY_FIELDS] = {" + ", ".join(map(str, field_offsets)) + "};",
+        "static const int hic_replay_offset[HIC_REPLAY_FIELDS] = {"
+        + ", ".join(map(str, field_offsets)) + "};",
         "static const float hic_replay[HIC_REPLAY_TICKS][HIC_REPLAY_FIELDS] = {",
     ]
     lines += ["  {" + ", ".join(_c_float(v) for v in row) + "}," for row in data]

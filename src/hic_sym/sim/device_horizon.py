@@ -1,7 +1,7 @@
-"""The device loop as one Function: ``hic_device_horizon``, the closed loop ``sim.device.run`` closes
-in Python (the plant's sense, the force sensor, the wall's loss, the device tick ``hic_tick``, the
-plant's RK4 step with the torque held) over the whole horizon, the tick's state ``xs`` carried in
-``mapaccum``'s accumulator as ``sampling="zoh"`` carries the held torque.
+"""The device loop as one Function: ``hic_device_horizon``, the closed loop ``sim.device.run``
+closes in Python (the plant's sense, the force sensor, the wall's loss, the device tick
+``hic_tick``, the plant's RK4 step with the torque held) over the whole horizon, the tick's state
+``xs`` carried in ``mapaccum``'s accumulator as ``sampling="zoh"`` carries the held torque.
 
 Tick k (t = k h, k = 0..N) does what the Python loop does, from the same CasADi expressions:
 
@@ -9,8 +9,8 @@ Tick k (t = k h, k = 0..N) does what the Python loop does, from the same CasADi 
   (k h < t_loss), exactly the wall's or 0 (the step that crosses t_loss still feels the wall, as
   the plant step has no time);
 - ``plant_sense`` (``sim.plant.build_plant_step``) at the tick's state: F_e, x, E;
-- the sensor's reading ``environment.sensor_expr`` over F_e and the last three ticks' F_e (the buffer
-  starts filled with F_e at s0) plus noise_k (none at k = N);
+- the sensor's reading ``environment.sensor_expr`` over F_e and the last three ticks' F_e (the
+  buffer starts filled with F_e at s0) plus noise_k (none at k = N);
 - ``build_tick``'s tick with F_seq = (k + 1) mod 2^16, reset 0, the state of the last tick (zeros at
   the first: the tick starts from its first reading);
 - ``plant_step`` under the tick's torque, for k < N.
@@ -23,11 +23,11 @@ order of added exact zeros (at most two of its weights are non-zero), and no inp
 the graph could fold (``reset`` is a parameter of the body, given 0). ``E_t`` is the tank's energy
 at each tick's start, as the loop logs it: the state's after the tick before, E_t0 at the first.
 
-With ``uncertain_plant`` the plant's masses, centres of mass and inertias are an input (``inertial``,
-as the closed loop's: a Monte Carlo over patients is one compiled map); with ``metrics`` the logs are
-reduced as the run goes (``sim.metrics.accumulate``, the accumulators carried beside the tick's
-state), the interface of ``closed_loop.build_horizon(..., metrics=True)``: the device study of a
-sweep, a batch or the tuner at the horizon's speed without its logs.
+With ``uncertain_plant`` the plant's masses, centres of mass and inertias are an input
+(``inertial``, as the closed loop's: a Monte Carlo over patients is one compiled map); with
+``metrics`` the logs are reduced as the run goes (``sim.metrics.accumulate``, the accumulators
+carried beside the tick's state), the interface of ``closed_loop.build_horizon(..., metrics=True)``:
+the device study of a sweep, a batch or the tuner at the horizon's speed without its logs.
 """
 
 from __future__ import annotations
@@ -63,20 +63,22 @@ DEVICE_PARAMS = device_params()
 
 
 def _wall_at(wall, t):
-    """The plant's wall (y_wall, K_e, B_e) at tick time t from the loop's (y_wall, K_e, B_e, t_loss):
-    its stiffness and damping times (t < t_loss), exactly the wall's or 0 (SX or MX)."""
+    """The plant's wall (y_wall, K_e, B_e) at tick time t from the loop's (y_wall, K_e, B_e,
+    t_loss): its stiffness and damping times (t < t_loss), exactly the wall's or 0 (SX or MX)."""
     alive = t < wall[3]
     return ca.vertcat(wall[0], wall[1] * alive, wall[2] * alive)
 
 
-def _body(ctrl: ArmParams, plant: ArmParams, sizes: list[int], uncertain_plant: bool, metrics: bool):
+def _body(ctrl: ArmParams, plant: ArmParams, sizes: list[int], uncertain_plant: bool,
+          metrics: bool):
     """One tick as SX: the symbols xk = (s, k, F_past, xs[, the metric accumulators]), p = (h, the
     ``device_params``, reset[, t_settle, E_max, p_max]) and noise, xk_next, the logs by name and
     ``plant_sense``."""
     n = ctrl.n
     lay = step_layout(n, "xs", state_size(n), len(run_metrics.ACCUMULATORS) if metrics else 0)
     xk = ca.SX.sym("xk", lay.size)
-    p_lay = Layout.of(h=1, **dict(zip(device_params(uncertain_plant), sizes)), reset=1, extra=3 * metrics)
+    p_lay = Layout.of(h=1, **dict(zip(device_params(uncertain_plant), sizes)), reset=1,
+                      extra=3 * metrics)
     p = ca.SX.sym("p", p_lay.size)
     nk = ca.SX.sym("nk", 2)
     pv = p_lay.split(p)
@@ -91,13 +93,15 @@ def _body(ctrl: ArmParams, plant: ArmParams, sizes: list[int], uncertain_plant: 
     x_d, dx_d, ddx_d, F_d = reference_expr(pv["ref"], t)
     reading = sensor_expr(F_e, F_past, pv["F_delay"]) + nk
     tank = pv["tank"]
-    tick_in = {"q": s[:n], "dq": s[n:], "x_d": x_d, "dx_d": dx_d, "ddx_d": ddx_d, "F_d": F_d, "F_e": reading,
+    tick_in = {"q": s[:n], "dq": s[n:], "x_d": x_d, "dx_d": dx_d, "ddx_d": ddx_d, "F_d": F_d,
+               "F_e": reading,
                **{g: pv[g] for g in GAIN_NAMES}, **{k_: pv[k_] for k_ in TICK_PARAMS},
                **{name: tank[i] for i, name in enumerate(TANK_NAMES)},
                "F_seq": ca.fmod(k + 1, SEQ_MODULUS), "reset": reset, "xs": xs}
     out = tick.call(tick_in)
     s_next = step.call([s, out["tau"], wall_now, h, *inertial])[0]
-    every = {"x": x, "x_d": x_d, "F_e": F_e, "F_d": F_d, "tau": out["tau"], "Phi": out["Phi"], "z": out["z"],
+    every = {"x": x, "x_d": x_d, "F_e": F_e, "F_d": F_d, "tau": out["tau"], "Phi": out["Phi"],
+             "z": out["z"],
              "fault": out["fault"], "E": E}
     acc = []
     if metrics:
@@ -108,21 +112,23 @@ def _body(ctrl: ArmParams, plant: ArmParams, sizes: list[int], uncertain_plant: 
     return xk, p, nk, xk_next, every, sense
 
 
-def build_device_horizon(ctrl: ArmParams | None = None, plant: ArmParams | None = None, N: int = 4000,
+def build_device_horizon(ctrl: ArmParams | None = None, plant: ArmParams | None = None,
+                         N: int = 4000,
                          name: str = "hic_device_horizon", uncertain_plant: bool = False,
                          metrics: bool = False) -> ca.Function:
-    """``hic_device_horizon(s0, h, gains..., wall, ref, F_delay, tank[, inertial], dt, f_c, dtau_max,
-    k_stale, noise (2 x N)) -> s (2n x N+1), x, x_d, F_e, F_d, tau, Phi, z, fault, E (each . x N+1), E_t
-    (1 x N+1)``: N + 1 ticks of the device loop (see the module's docstring); column k is tick k, at t =
+    """``hic_device_horizon(s0, h, gains..., wall, ref, F_delay, tank[, inertial], dt, f_c,
+    dtau_max, k_stale, noise (2 x N)) -> s (2n x N+1), x, x_d, F_e, F_d, tau, Phi, z, fault, E (each
+    . x N+1), E_t (1 x
+    N+1)``: N + 1 ticks of the device loop (see the module's docstring); column k is tick k, at t =
     k h. ``ctrl``: the controller's arm (the tick's; None: the paper's); ``plant``: the simulated
     arm (None: the controller's; with ``uncertain_plant`` its lengths, the rest the ``inertial``
     input). The tick's parameters (dt = h, f_c, dtau_max, k_stale: checked by the caller,
     ``tick.check_tick_params``) default to ``tick.TICK_DEFAULTS``.
 
-    With ``metrics``: (the same inputs, t_settle, bounds) -> s_end (the state at t = N h), ``metrics``
-    (``sim.metrics.METRIC_NAMES``) and ``window`` (``sim.metrics.window_means``: the tuning cost's
-    terms), bounds = (E_max, p_max) (inf: not checked), as ``closed_loop.build_horizon(...,
-    metrics=True)``."""
+    With ``metrics``: (the same inputs, t_settle, bounds) -> s_end (the state at t = N h),
+    ``metrics`` (``sim.metrics.METRIC_NAMES``) and ``window`` (``sim.metrics.window_means``: the
+    tuning cost's terms), bounds = (E_max, p_max) (inf: not checked), as
+    ``closed_loop.build_horizon(..., metrics=True)``."""
     if int(N) != N or N < 1:
         raise ValueError(f"N must be a positive whole number of steps, got {N!r}")
     N = int(N)
@@ -131,7 +137,8 @@ def build_device_horizon(ctrl: ArmParams | None = None, plant: ArmParams | None 
     names = device_params(uncertain_plant)
     gains = ControllerGains.for_arm(ctrl)
     g_sym = gain_symbols(n)
-    sizes = ([g_sym[g].numel() for g in GAIN_NAMES] + [N_WALL, N_REF, 1, N_TANK] + [3 * n] * uncertain_plant
+    sizes = ([g_sym[g].numel() for g in GAIN_NAMES] + [N_WALL, N_REF, 1, N_TANK] + [3 * n]
+             * uncertain_plant
              + [1] * len(TICK_PARAMS))
     xk, p, nk, xk_next, every, sense = _body(ctrl, plant, sizes, uncertain_plant, metrics)
     log = ca.vertcat(*(every[k] for k in LOG_NAMES))
@@ -139,7 +146,8 @@ def build_device_horizon(ctrl: ArmParams | None = None, plant: ArmParams | None 
     # once per horizon: CasADi's extract_parametric splits it off exactly
     body, e_syms, e_exprs = ca.extract_parametric([xk_next, log] if not metrics else [xk_next], p)
     e = ca.vertcat(*e_syms)
-    invariants = ca.Function("device_invariants", [p], [ca.vertcat(*e_exprs)], ["p"], ["e"], {"cse": True})
+    invariants = ca.Function("device_invariants", [p], [ca.vertcat(*e_exprs)], ["p"], ["e"],
+                             {"cse": True})
     packed = ca.Function("device_tick", [xk, p, e, nk], body, ["xk", "p", "e", "noise"],
                          ["xk_next"] + ["log"] * (not metrics), {"cse": True})
 
@@ -148,8 +156,10 @@ def build_device_horizon(ctrl: ArmParams | None = None, plant: ArmParams | None 
     noise = ca.MX.sym("noise", 2, N)
     named = dict(zip(names, p_in))
     inertial = [named["inertial"]] if uncertain_plant else []
-    F0, _, E0 = sense.call([s0, _wall_at(named["wall"], 0), *inertial])  # the sensor's buffer starts filled with F0
-    defaults = ([0.0, 0.0] + [scalar_default(gains, g) for g in GAIN_NAMES] + [0.0] * (4 + uncertain_plant)
+    # the sensor's buffer starts filled with F0
+    F0, _, E0 = sense.call([s0, _wall_at(named["wall"], 0), *inertial])
+    defaults = ([0.0, 0.0] + [scalar_default(gains, g) for g in GAIN_NAMES] + [0.0]
+                * (4 + uncertain_plant)
                 + [TICK_DEFAULTS[k] for k in TICK_PARAMS] + [0.0])
     x0 = [s0, 0, ca.repmat(F0, N_DELAY, 1), ca.DM.zeros(state_size(n))]
     if metrics:
@@ -161,11 +171,13 @@ def build_device_horizon(ctrl: ArmParams | None = None, plant: ArmParams | None 
         # tick N: its sample accumulated (its plant step is not used)
         x_end = packed.call([x_N, pm, em, ca.DM.zeros(2)])[0]
         acc, S, hs = ca.SX.sym("acc", acc0.numel()), ca.SX.sym("S", 2), ca.SX.sym("h")
-        close = ca.Function("close", [acc, hs, S], list(run_metrics.outputs(acc, hs, S)), {"cse": True})
+        close = ca.Function("close", [acc, hs, S], list(run_metrics.outputs(acc, hs, S)),
+                            {"cse": True})
         lay = step_layout(n, "xs", state_size(n), acc0.numel())
         m, window = close(x_end[lay["acc"]], hm, named["S"])
         return ca.Function(name, [s0, hm, *p_in, noise, settle, bounds], [x_N[lay["s"]], m, window],
-                           ["s0", "h", *names, "noise", "t_settle", "bounds"], ["s_end", "metrics", "window"],
+                           ["s0", "h", *names, "noise", "t_settle", "bounds"],
+                           ["s_end", "metrics", "window"],
                            {"default_in": defaults + [run_metrics.T_SETTLE, math.inf]})
     pm = ca.vertcat(hm, *p_in, 0)  # reset: 0 on every tick
     em = invariants(pm)
@@ -178,4 +190,5 @@ def build_device_horizon(ctrl: ArmParams | None = None, plant: ArmParams | None 
     e_t = lay.index("xs") + state_index(n, "E_t")
     E_t = ca.horzcat(named["tank"][1], X[e_t, :])  # at each tick's start: E_t0, then the state's
     return ca.Function(name, [s0, hm, *p_in, noise], [ca.horzcat(s0, X[lay["s"], :]), *logs, E_t],
-                       ["s0", "h", *names, "noise"], ["s", *LOG_NAMES, "E_t"], {"default_in": defaults})
+                       ["s0", "h", *names, "noise"], ["s", *LOG_NAMES, "E_t"],
+                       {"default_in": defaults})

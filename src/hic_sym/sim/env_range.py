@@ -4,10 +4,10 @@ that tuning (robust over its draws, its corners as stability constraints), the s
 ``--noise``; a scenario file's ``[environment]`` table) read.
 
 The default, ``EnvironmentRange()``, is the range the paper's scenario is certified for: walls from
-1e3 to 1e5 N/m (a soft cushion to a stiff table under a patient's hand), no wall damping, a force-sensor
-delay of 0 to 3 ms (one to three ticks of a 1 kHz bus and filter), link masses and inertias within
-+-30 % of the model's (a patient's arm strapped to the links, an unidentified tool) and white force
-noise of sigma up to 1 N.
+1e3 to 1e5 N/m (a soft cushion to a stiff table under a patient's hand), no wall damping, a
+force-sensor delay of 0 to 3 ms (one to three ticks of a 1 kHz bus and filter), link masses and
+inertias within +-30 % of the model's (a patient's arm strapped to the links, an unidentified tool)
+and white force noise of sigma up to 1 N.
 """
 
 from __future__ import annotations
@@ -28,7 +28,8 @@ ENVIRONMENT_KEYS = ("walls", "wall_damping", "delays", "mass_spread", "noise")
 walls = [LO, HI] (N/m), wall_damping = [LO, HI] (N s/m), delays = [LO, HI] (ms), mass_spread = F (the
 masses and inertias within 1 -+ F), noise = SIGMA (N, the largest force-noise sigma)."""
 
-_FLAGS = {"walls": "walls (--walls)", "wall_damping": "wall_damping (--wall-damping)", "delays": "delays (--delays)",
+_FLAGS = {"walls": "walls (--walls)", "wall_damping": "wall_damping (--wall-damping)",
+          "delays": "delays (--delays)",
           "mass_spread": "mass_spread (--mass-spread)", "noise": "noise (--noise)"}
 """Each field's label in errors: its key in a TOML table and its CLI flag."""
 
@@ -47,8 +48,8 @@ def _pair(where: str, value) -> tuple[float, float]:
 
 
 def parse_range(text: str, flag: str) -> tuple[float, float]:
-    """'LO:HI' (or one number, a range of one point) as (lo, hi); a ValueError names ``flag`` and the
-    text otherwise."""
+    """'LO:HI' (or one number, a range of one point) as (lo, hi); a ValueError names ``flag`` and
+    the text otherwise."""
     parts = str(text).split(":")
     if len(parts) not in (1, 2) or not all(p.strip() for p in parts):
         raise ValueError(f"{flag} must be LO:HI (two numbers), got {text!r}")
@@ -76,7 +77,8 @@ class GridPoint:
 
 @dataclass(frozen=True)
 class EnvironmentRange:
-    """The environments a controller must hold in (see the module's docstring for the default's reasons).
+    """The environments a controller must hold in (see the
+    module's docstring for the default's reasons).
 
     Attributes
     ----------
@@ -90,8 +92,8 @@ class EnvironmentRange:
     mass_spread
         F in [0, 0.9]: every link's mass and inertia within a factor 1 -+ F of the model's.
         The certificate's grid and the tuner's corners scale every link alike (1 - F, 1, 1 + F);
-        the draws (the tuner's cost, its held-out check, ``stability.monte_carlo``) scale each link's
-        mass and inertia by its own factor; a sweep's ``[environment]`` every link alike.
+        the draws (the tuner's cost, its held-out check, ``stability.monte_carlo``) scale each
+        link's mass and inertia by its own factor; a sweep's ``[environment]`` every link alike.
     noise
         the largest force-noise sigma (N), >= 0; draws take sigma uniform in [0, noise].
     """
@@ -110,22 +112,28 @@ class EnvironmentRange:
             object.__setattr__(self, name, (lo, hi))
         spread = finite_number(_FLAGS["mass_spread"], self.mass_spread)
         if not 0 <= spread <= 0.9:
-            raise ValueError(f"{_FLAGS['mass_spread']} must be in [0, 0.9] (masses within 1 -+ F), got {self.mass_spread!r}")
+            raise ValueError(
+                f"{_FLAGS['mass_spread']} must be in [0, 0.9] (masses within 1 -+ F), got "
+                f"{self.mass_spread!r}")
         noise = finite_number(_FLAGS["noise"], self.noise)
         if noise < 0:
-            raise ValueError(f"{_FLAGS['noise']} must be a force-noise sigma >= 0 (N), got {self.noise!r}")
+            raise ValueError(
+                f"{_FLAGS['noise']} must be a force-noise sigma >= 0 (N), got {self.noise!r}")
         object.__setattr__(self, "mass_spread", spread)
         object.__setattr__(self, "noise", noise)
 
     @classmethod
     def from_dict(cls, table: dict, where: str = "[environment]") -> EnvironmentRange:
-        """A range from ``table``, a TOML ``[environment]`` table or a gains.json record (``ENVIRONMENT_KEYS``; a
-        key left out keeps the default); unknown keys are refused, naming ``where``."""
+        """A range from ``table``, a TOML ``[environment]`` table or a gains.json record
+        (``ENVIRONMENT_KEYS``; a key left out keeps the default);
+        unknown keys are refused, naming ``where``."""
         if not isinstance(table, dict):
-            raise ValueError(f"{where} must be a table of {', '.join(ENVIRONMENT_KEYS)}, got {table!r}")
+            raise ValueError(
+                f"{where} must be a table of {', '.join(ENVIRONMENT_KEYS)}, got {table!r}")
         for key in table:
             if key not in ENVIRONMENT_KEYS:
-                raise ValueError(f"{where}: unknown key {key!r} (expected one of {', '.join(ENVIRONMENT_KEYS)})")
+                raise ValueError(
+                    f"{where}: unknown key {key!r} (expected one of {', '.join(ENVIRONMENT_KEYS)})")
         try:
             return cls(**table)
         except ValueError as exc:
@@ -133,9 +141,11 @@ class EnvironmentRange:
 
     def as_dict(self) -> dict:
         """The range as plain data (``from_dict``'s inverse): lists and floats."""
-        return {k: list(v) if isinstance(v, tuple) else v for k, v in dataclasses.asdict(self).items()}
+        return {k: list(v) if isinstance(v, tuple) else v for k,
+                v in dataclasses.asdict(self).items()}
 
-    def with_flags(self, walls=None, delays=None, mass_spread=None, noise=None, wall_damping=None) -> EnvironmentRange:
+    def with_flags(self, walls=None, delays=None, mass_spread=None, noise=None,
+                   wall_damping=None) -> EnvironmentRange:
         """This range with the CLI's flags over it (each a 'LO:HI' text or a number; None keeps it).
 
         Parameters
@@ -164,12 +174,15 @@ class EnvironmentRange:
         return dataclasses.replace(self, **changes)
 
     def check_steps(self, h: float) -> tuple[float, float]:
-        """The delays in steps of ``h``, the loop's time step (s): ValueError naming the delays when the
-        longest exceeds the delay line's ``F_DELAY_MAX`` steps."""
+        """The delays in steps of ``h``, the loop's time step (s): ValueError naming the delays when
+        the longest exceeds the delay line's ``F_DELAY_MAX`` steps."""
         lo, hi = (d * 1e-3 / h for d in self.delays)
         if hi > F_DELAY_MAX * (1 + 1e-12):  # (1e-12: 3 ms / 1 ms is 3 to rounding)
-            raise ValueError(f"{_FLAGS['delays']}: {self.delays[1]:g} ms is {hi:g} steps of h = {h:g} s; the sensor's "
-                             f"delay line holds at most {F_DELAY_MAX:g} steps ({F_DELAY_MAX * h * 1e3:g} ms)")
+            raise ValueError(
+                f"{_FLAGS['delays']}: {self.delays[1]:g} ms is {hi:g} steps of h = {h:g} s; the "
+                f"sensor's "
+                             f"delay line holds at most {F_DELAY_MAX:g} steps "
+                             f"({F_DELAY_MAX * h * 1e3:g} ms)")
         return lo, min(hi, F_DELAY_MAX)
 
     def mass_scales(self) -> tuple[float, ...]:
@@ -182,7 +195,9 @@ class EnvironmentRange:
         delays evenly spaced, both wall dampings (one without a spread), the mass scales; the
         default's 5 x 4 x 3 = 60 points."""
         for name, count in (("n_walls (--n-walls)", n_walls), ("n_delays (--n-delays)", n_delays)):
-            if isinstance(count, bool) or not isinstance(count, (int, float)) or int(count) != count or count < 1:
+            if isinstance(count, bool) or not isinstance(count,
+                                                         (int,
+                                                          float)) or int(count) != count or count < 1:
                 raise ValueError(f"{name} must be a positive whole number, got {count!r}")
         lo, hi = self.walls
         if lo == hi or n_walls == 1:
@@ -204,9 +219,9 @@ class EnvironmentRange:
 
     def draws(self, count: int, seed: int, base: ArmParams, h: float, steps: int) -> list[dict]:
         """``count`` environments drawn from the range (seeded): walls log-uniform (uniform from 0),
-        wall damping and delay uniform, each link's mass and inertia scaled by its own factor uniform
-        in 1 -+ F, the force noise's sigma uniform in [0, noise] and its ``steps`` x 2 samples (N): one
-        dict of ``simulate`` overrides each (K_e, B_e, F_delay, plant, F_noise).
+        wall damping and delay uniform, each link's mass and inertia scaled by its own factor
+        uniform in 1 -+ F, the force noise's sigma uniform in [0, noise] and its ``steps`` x 2
+        samples (N): one dict of ``simulate`` overrides each (K_e, B_e, F_delay, plant, F_noise).
 
         Parameters
         ----------
@@ -242,17 +257,23 @@ class EnvironmentRange:
         return out
 
     def distributions(self, h: float) -> dict:
-        """The range as a sweep's draws (a spec's ``[environment]`` table): {input: (distribution, low,
-        high)} for K_e (log-uniform from a positive bound, else uniform), B_e, F_delay (in steps of ``h``, the
-        run's time step in s), mass_scale (every link alike, 1 -+ F) and noise_sigma (N), each uniform."""
+        """The range as a sweep's draws (a spec's ``[environment]`` table): {input: (distribution,
+        low, high)} for K_e (log-uniform from a positive bound, else uniform), B_e, F_delay (in
+        steps of ``h``, the run's time step in s), mass_scale (every link alike,
+        1 -+ F) and noise_sigma (N), each uniform."""
         lo, hi = self.walls
         d_lo, d_hi = self.check_steps(h)
-        return {"K_e": ("loguniform" if lo > 0 else "uniform", lo, hi), "B_e": ("uniform", *self.wall_damping),
-                "F_delay": ("uniform", d_lo, d_hi), "mass_scale": ("uniform", 1 - self.mass_spread, 1 + self.mass_spread),
+        return {"K_e": ("loguniform" if lo > 0 else "uniform", lo, hi),
+                "B_e": ("uniform", *self.wall_damping),
+                "F_delay": ("uniform", d_lo, d_hi), "mass_scale": ("uniform", 1 - self.mass_spread,
+                1 + self.mass_spread),
                 "noise_sigma": ("uniform", 0.0, self.noise)}
 
     def describe(self) -> str:
         """One line: the range in words and units."""
-        return (f"walls {self.walls[0]:g}..{self.walls[1]:g} N/m, wall damping {self.wall_damping[0]:g}.."
-                f"{self.wall_damping[1]:g} N s/m, delays {self.delays[0]:g}..{self.delays[1]:g} ms, masses "
+        return (
+            f"walls {self.walls[0]:g}..{self.walls[1]:g} N/m, wall damping "
+            f"{self.wall_damping[0]:g}.."
+                f"{self.wall_damping[1]:g} N s/m, delays {self.delays[0]:g}..{self.delays[1]:g} "
+                f"ms, masses "
                 f"+-{self.mass_spread * 100:g} %, force noise sigma <= {self.noise:g} N")

@@ -1,8 +1,8 @@
 """The compliant environment of section III: a unilateral spring-damper wall below the hand.
 
 Convention: F_e is the force the hand exerts on the wall. The wall's surface is y = y_wall; with
-penetration p = y_wall - y > 0 the wall pushes the hand up with f = K_e p + B_e dp/dt, clipped at 0 so
-that it only pushes, never pulls, so F_e = (0, -f). Out of contact F_e = 0. There is no friction.
+penetration p = y_wall - y > 0 the wall pushes the hand up with f = K_e p + B_e dp/dt, clipped at 0
+so that it only pushes, never pulls, so F_e = (0, -f). Out of contact F_e = 0. There is no friction.
 From t_loss on (default never), the wall gives way: f = 0 (a contact loss).
 """
 
@@ -15,7 +15,8 @@ import casadi as ca
 
 from hic_sym.arm.params import floats
 
-__all__ = ["WallParams", "FREE_SPACE", "wall_force_expr", "N_WALL", "N_WALL_FORCE", "N_DELAY", "F_DELAY_MAX",
+__all__ = ["WallParams", "FREE_SPACE", "wall_force_expr", "N_WALL", "N_WALL_FORCE", "N_DELAY",
+           "F_DELAY_MAX",
            "sensor_expr", "sensor_shift", "delay_weights", "check_delay"]
 
 
@@ -71,8 +72,9 @@ N_WALL_FORCE = 3  # (y_wall, K_e, B_e), the plant step's ``wall`` input (no time
 
 
 def wall_force_expr(x, dx, wall, t=None):
-    """F_e (2-vector) for hand position x, velocity dx and packed wall = (y_wall, K_e, B_e[, t_loss]);
-    with t and t_loss, no force from t_loss on (t < inf is 1: the force bitwise as without)."""
+    """F_e (2-vector) for hand position x, velocity dx and packed wall = (y_wall, K_e, B_e[,
+    t_loss]); with t and t_loss, no force from t_loss on (t
+    < inf is 1: the force bitwise as without)."""
     y_wall, K_e, B_e = wall[0], wall[1], wall[2]
     p = y_wall - x[1]
     # out of contact (p <= 0) the force is 0: f times the comparison (0 or 1), not an if_else, which
@@ -93,7 +95,8 @@ def check_delay(F_delay) -> float:
     number = hasattr(F_delay, "__float__") and not isinstance(F_delay, (str, bytes, bool))
     d = float(F_delay) if number else math.nan  # (a string, a bool, None: refused)
     if not 0.0 <= d <= F_DELAY_MAX:  # (a NaN fails too)
-        raise ValueError(f"F_delay must be a number of steps in [0, {F_DELAY_MAX:g}] (a fraction interpolates), "
+        raise ValueError(
+            f"F_delay must be a number of steps in [0, {F_DELAY_MAX:g}] (a fraction interpolates), "
                          f"got {F_delay!r}")
     return d
 
@@ -106,12 +109,12 @@ def delay_weights(F_delay) -> list:
 
 
 def sensor_expr(F_e, F_past, F_delay):
-    """The force sensor's reading without its noise: the wall's force F_delay steps ago, sum_j w_j F_j
-    (``delay_weights``) over F_0 = F_e (now) and F_j = ``F_past`` (2 N_DELAY: the force at the starts
-    of the last N_DELAY steps, the latest first). For F_delay 0 and 1 it is the one-step sensor it
-    extends, (1 - F_delay) F_e + F_delay F_1, bit for bit (the other weights are exactly 0, and x +
-    0 F_j = x for a finite F_j); for a fraction in (0, 1) the weights are those values to rounding
-    (1 - abs(d - 1) is not always d to the last bit)."""
+    """The force sensor's reading without its noise: the wall's force F_delay steps ago, sum_j w_j
+    F_j (``delay_weights``) over F_0 = F_e (now) and F_j = ``F_past`` (2 N_DELAY: the force at the
+    starts of the last N_DELAY steps, the latest first). For F_delay 0 and 1 it is the one-step
+    sensor it extends, (1 - F_delay) F_e + F_delay F_1, bit for bit (the other weights are exactly
+    0, and x + 0 F_j = x for a finite F_j); for a fraction in (0, 1) the weights are those values to
+    rounding (1 - abs(d - 1) is not always d to the last bit)."""
     w = delay_weights(F_delay)
     out = F_e * w[0]
     for j in range(1, N_DELAY + 1):

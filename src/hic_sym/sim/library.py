@@ -53,8 +53,8 @@ def compiled(fn_name: str, config: codegen.BuildConfig | None = None) -> ca.Func
 
 
 def clear_compiled() -> None:
-    """Forget the compiled Functions loaded so far (``compiled`` and ``c_function`` load each once per
-    process): the next call loads, or builds, again, e.g. after the compiler or ``generated/``
+    """Forget the compiled Functions loaded so far (``compiled`` and ``c_function`` load each once
+    per process): the next call loads, or builds, again, e.g. after the compiler or ``generated/``
     changed under a running process."""
     _compiled.cache_clear()
     compiled_c.cache_clear()
@@ -73,15 +73,17 @@ def _interpreted_controller(params: ArmParams) -> ca.Function:
 
 
 @functools.cache
-def interpreted_horizon(ctrl: ArmParams, plant: ArmParams | None, N: int, uncertain_plant: bool = False,
+def interpreted_horizon(ctrl: ArmParams, plant: ArmParams | None, N: int,
+                        uncertain_plant: bool = False,
                          sampling: str = "stage", logs: tuple = LOG_NAMES) -> ca.Function:
-    return build_horizon(build_closed_loop(ctrl, plant, uncertain_plant, sampling, logs), N, name="hic_horizon")
+    return build_horizon(build_closed_loop(ctrl, plant, uncertain_plant, sampling, logs), N,
+                         name="hic_horizon")
 
 
 def controller(backend: str = "compiled", params: ArmParams | None = None) -> ca.Function:
-    """The ``hic_controller`` Function (see ``hic_sym.control.law`` module), for ``params`` (default:
-    the paper's arm; a 2-joint arm's is the non-redundant HIC, its ``z`` with 0 entries). Its parameter
-    inputs default to the arm's gains, ``ControllerGains.for_arm(params)``.
+    """The ``hic_controller`` Function (see ``hic_sym.control.law`` module), for ``params``
+    (default: the paper's arm; a 2-joint arm's is the non-redundant HIC, its ``z`` with 0 entries).
+    Its parameter inputs default to the arm's gains, ``ControllerGains.for_arm(params)``.
 
     Parameters
     ----------
@@ -106,8 +108,9 @@ def controller(backend: str = "compiled", params: ArmParams | None = None) -> ca
 def horizon_function(N: int, backend: str = "compiled", ctrl: ArmParams | None = None,
                      plant: ArmParams | None = None, uncertain_plant: bool = False,
                      sampling: str = "stage", logs=LOG_NAMES) -> ca.Function:
-    """The full-horizon Function for N steps: (s0, h, gains..., wall, ref, F_delay[, inertial], noise)
-    -> s, logs (see ``sim.closed_loop.build_horizon``). ``Function.map`` batches it (e.g. a Monte Carlo).
+    """The full-horizon Function for N steps: (s0, h, gains..., wall, ref, F_delay[, inertial],
+    noise) -> s, logs (see ``sim.closed_loop.build_horizon``).
+    ``Function.map`` batches it (e.g. a Monte Carlo).
 
     Parameters
     ----------
@@ -135,12 +138,14 @@ def horizon_function(N: int, backend: str = "compiled", ctrl: ArmParams | None =
             raise ValueError(f"{name} must be an ArmParams, got {type(v).__name__}")
     if sampling not in SAMPLING:
         raise ValueError(f"sampling must be one of {SAMPLING}, got {sampling!r}")
-    config = codegen.BuildConfig(ctrl=ctrl, plant=plant, N=N, uncertain_plant=uncertain_plant, sampling=sampling,
+    config = codegen.BuildConfig(ctrl=ctrl, plant=plant, N=N, uncertain_plant=uncertain_plant,
+                                 sampling=sampling,
                                  logs=logs)
     if backend == "compiled":
         fn = _compiled_or_none("hic_horizon", config)
         if fn is not None:
             return fn
-    return interpreted_horizon(config.ctrl, config.plant, config.N, config.uncertain_plant, config.sampling,
+    return interpreted_horizon(config.ctrl, config.plant, config.N, config.uncertain_plant,
+                               config.sampling,
                                 config.logs)
 

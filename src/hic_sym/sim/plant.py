@@ -1,5 +1,5 @@
-"""The plant alone: one classical RK4 step (``rk4_step``), the wall's force at the plant's state, the
-plant's vector field under a torque held over a step, and the plant as a device sees it
+"""The plant alone: one classical RK4 step (``rk4_step``), the wall's force at the plant's state,
+the plant's vector field under a torque held over a step, and the plant as a device sees it
 (``build_plant_step``: its sensing and its step), which the closed loop, the device loop and the
 stability map share."""
 
@@ -24,8 +24,8 @@ def rk4_step(ode: ca.Function, s, t, h, p: dict):
 
 
 def wall_function(pmodel: ArmModel, wall, t, t_wall) -> ca.Function:
-    """``wall(s, wall, t) -> F_e``: the wall's force at the plant's state s = (q, dq) (at time t_wall:
-    t, or None for a wall without t_loss)."""
+    """``wall(s, wall, t) -> F_e``: the wall's force at the plant's state s = (q, dq) (at time
+    t_wall: t, or None for a wall without t_loss)."""
     n = pmodel.params.n
     s = ca.SX.sym("s", 2 * n)
     F_e = wall_force_expr(pmodel.fk(s[:n]), ca.mtimes(pmodel.J(s[:n]), s[n:]), wall, t_wall)
@@ -47,12 +47,13 @@ def held_torque_ode(pmodel: ArmModel, wall_fn: ca.Function, t, inertial: list) -
                        ["s", "t", "tau", "wall"] + ["inertial"] * len(inertial), ["ds"])
 
 
-def build_plant_step(plant: ArmParams, uncertain_plant: bool = False) -> tuple[ca.Function, ca.Function]:
-    """The plant alone, as a device sees it: ``plant_sense(s, wall) -> F_e, x, E`` (the wall's force,
-    the hand and the plant's energy at s: the sensor reading and the log) and ``plant_step(s, tau,
-    wall, h) -> s_next`` (one RK4 step with the torque held, the wall acting at every stage). With
-    ``uncertain_plant`` the plant's masses, centres of mass and inertias are a last input of both,
-    ``inertial`` (``plant``'s lengths)."""
+def build_plant_step(plant: ArmParams, uncertain_plant: bool = False) -> tuple[ca.Function,
+        ca.Function]:
+    """The plant alone, as a device sees it: ``plant_sense(s, wall) -> F_e, x, E`` (the wall's
+    force, the hand and the plant's energy at s: the sensor reading and the log) and
+    ``plant_step(s, tau, wall, h) -> s_next`` (one RK4 step with the torque held, the wall acting at
+    every stage). With ``uncertain_plant`` the plant's masses, centres of mass and inertias are a
+    last input of both, ``inertial`` (``plant``'s lengths)."""
     model = ArmModel(plant, symbolic_inertia=True) if uncertain_plant else ArmModel(plant)
     n = plant.n
     s, t, h, tau = ca.SX.sym("s", 2 * n), ca.SX.sym("t"), ca.SX.sym("h"), ca.SX.sym("tau", n)
@@ -62,11 +63,13 @@ def build_plant_step(plant: ArmParams, uncertain_plant: bool = False) -> tuple[c
     q, dq = s[:n], s[n:]
     x = model.fk(q)
     F_e = wall_force_expr(x, ca.mtimes(model.J(q), dq), wall)
-    sense = ca.Function("plant_sense", [s, wall, *inertial], [F_e, x, model.energy(q, dq, *inertial)],
+    sense = ca.Function("plant_sense", [s, wall, *inertial],
+                        [F_e, x, model.energy(q, dq, *inertial)],
                         ["s", "wall", *extra], ["F_e", "x", "E"])
     wall_fn = ca.Function("wall", [s, wall], [F_e])
     s_next = rk4_step(held_torque_ode(model, wall_fn, t, inertial), s, t, h,
                       {"tau": tau, "wall": wall, **dict(zip(extra, inertial))})
-    step = ca.Function("plant_step", [s, tau, wall, h, *inertial], [s_next], ["s", "tau", "wall", "h", *extra],
+    step = ca.Function("plant_step", [s, tau, wall, h, *inertial], [s_next],
+                       ["s", "tau", "wall", "h", *extra],
                        ["s_next"], {"cse": True})
     return sense, step

@@ -49,7 +49,8 @@ class Reference:
 
     def __post_init__(self) -> None:
         for name in ("c", "a", "b", "c_F", "a_F", "b_F"):
-            object.__setattr__(self, name, tuple(float(v) for v in as_vector(name, getattr(self, name), 2)))
+            object.__setattr__(self, name, tuple(float(v)
+                                                 for v in as_vector(name, getattr(self, name), 2)))
         object.__setattr__(self, "w", float(as_vector("w", self.w, 1)[0]))
 
     def vector(self) -> np.ndarray:
@@ -58,18 +59,21 @@ class Reference:
 
     @classmethod
     def circle(cls, centre, radius: float, period: float, F_d=(0.0, 0.0)) -> Reference:
-        """A circle of ``radius`` (m) about ``centre`` (m), once every ``period`` (s), anticlockwise,
-        from centre + (radius, 0); a constant desired force ``F_d`` (N)."""
+        """A circle of ``radius`` (m) about ``centre`` (m), once every ``period`` (s),
+        anticlockwise, from centre + (radius, 0); a constant desired force ``F_d`` (N)."""
         (r,), (P,) = as_vector("radius", radius, 1), as_vector("period", period, 1)
         if r <= 0.0 or P <= 0.0:
-            raise ValueError(f"radius and period must be positive, got radius = {r!r}, period = {P!r}")
+            raise ValueError(
+                f"radius and period must be positive, got radius = {r!r}, period = {P!r}")
         return cls(c=centre, a=(r, 0.0), b=(0.0, r), c_F=F_d, w=2 * math.pi / P)
 
     @classmethod
     def line(cls, start, end, period: float, F_d=(0.0, 0.0)) -> Reference:
-        """Back and forth along the segment from ``start`` to ``end`` (m), smoothly (a cosine in time):
-        at ``start`` at t = 0, at ``end`` at period / 2, back at ``period`` (s); a constant ``F_d`` (N)."""
-        s, e, (P,) = as_vector("start", start, 2), as_vector("end", end, 2), as_vector("period", period, 1)
+        """Back and forth along the segment from ``start`` to ``end`` (m), smoothly (a cosine in
+        time): at ``start`` at t = 0, at ``end`` at period / 2, back
+        at ``period`` (s); a constant ``F_d`` (N)."""
+        s, e, (P,) = as_vector("start", start, 2), as_vector("end", end, 2), as_vector("period",
+                period, 1)
         if P <= 0.0:
             raise ValueError(f"period must be positive, got {P!r}")
         return cls(c=(s + e) / 2, a=(s - e) / 2, c_F=F_d, w=2 * math.pi / P)

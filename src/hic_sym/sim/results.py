@@ -1,5 +1,5 @@
-"""A run's results and its divergence: ``SimResult`` (the time series of a closed-loop run, its CSV),
-``SimulationError`` and the divergence checks every run passes (``check_divergence``)."""
+"""A run's results and its divergence: ``SimResult`` (the time series of a closed-loop run, its
+CSV), ``SimulationError`` and the divergence checks every run passes (``check_divergence``)."""
 
 from __future__ import annotations
 
@@ -47,7 +47,8 @@ class SimResult:
     Phi
         the JLA cost (dimensionless), (N+1,).
     z
-        the additional task's value: one column for n = 3, n - 2 for n >= 4, none (N+1, 0) for n = 2.
+        the additional task's value: one column for n =
+        3, n - 2 for n >= 4, none (N+1, 0) for n = 2.
     fault
         the controller's fault bits a step (``control.law.FAULT_BITS``), (N+1,) integers.
     E
@@ -98,7 +99,8 @@ class SimResult:
     def columns(self) -> list[str]:
         n = self.q.shape[1]
         return (["t"] + [f"q{i + 1}" for i in range(n)] + [f"dq{i + 1}" for i in range(n)]
-                + ["x", "y", "xd", "yd", "Fx", "Fy", "Fdx", "Fdy"] + [f"tau{i + 1}" for i in range(n)])
+                + ["x", "y", "xd", "yd", "Fx", "Fy", "Fdx", "Fdy"]
+                + [f"tau{i + 1}" for i in range(n)])
 
     def table(self, tank: bool = False) -> np.ndarray:
         """The CSV's columns (``columns``), and with ``tank`` the tank's E_t, W_out, W_in last."""
@@ -108,11 +110,13 @@ class SimResult:
 
     def to_csv(self, path, tank: bool = False) -> None:
         """Write the run to the CSV file ``path``: a header of ``columns`` and a row a step (10
-        significant digits); with ``tank`` the tank's E_t, W_out and W_in (J) as the last columns."""
+        significant digits); with ``tank`` the tank's
+        E_t, W_out and W_in (J) as the last columns."""
         path = Path(path)
         with path.open("w", newline="") as f:
             w = csv.writer(f)
-            w.writerow(self.columns + (["E_t", "W_out", "W_in"] if tank and self.tank is not None else []))
+            w.writerow(self.columns + (["E_t", "W_out", "W_in"] if tank and self.tank is not None
+                                       else []))
             for row in self.table(tank):
                 w.writerow([f"{v + 0.0:.10g}" for v in row])  # + 0.0: no "-0" in the file
 
@@ -122,12 +126,14 @@ class SimResult:
         return self.x - self.x_d
 
 
-def check_divergence(t, s, logs, wall: WallParams, E_max: float | None, p_max: float | None) -> None:
+def check_divergence(t, s, logs, wall: WallParams, E_max: float | None,
+                     p_max: float | None) -> None:
     """Raise SimulationError at the first step where the state is non-finite, the plant's energy has
     grown by more than E_max, or the hand is deeper than p_max in the wall before it gives way at
     t_loss (a bound of None: not checked)."""
     E = None if E_max is None else logs["E"].ravel()
-    y = None if p_max is None or wall.K_e <= 0.0 else logs["x"][t < wall.t_loss, 1]  # (no wall after a loss)
+    # (no wall after a loss)
+    y = None if p_max is None or wall.K_e <= 0.0 else logs["x"][t < wall.t_loss, 1]
     # the common case first, with whole-array reductions (a NaN or an infinity makes the sum
     # non-finite); the per-step masks below only when a check trips
     if (math.isfinite(s.sum()) and (E is None or not E.max() - E[0] > E_max)
@@ -150,12 +156,15 @@ def check_divergence(t, s, logs, wall: WallParams, E_max: float | None, p_max: f
         raise SimulationError(divergence_message(check, k, t[k], E_max, p_max))
 
 
-def divergence_message(check: str, k: int, t: float, E_max: float | None, p_max: float | None) -> str:
+def divergence_message(check: str, k: int, t: float, E_max: float | None,
+                       p_max: float | None) -> str:
     """What a diverged run says: which check tripped ("nonfinite", "energy" or "depth", in the order
     they win a tie), at step k, time t (s)."""
     why = {"nonfinite": "the state became non-finite",
-           "energy": f"the energy grew by more than E_max = {E_max:g} J" if E_max is not None else "",
-           "depth": f"the hand went deeper than p_max = {p_max:g} m into the wall" if p_max is not None else ""}[check]
+           "energy": f"the energy grew by more than E_max = {E_max:g} J" if E_max is not None
+           else "",
+           "depth": f"the hand went deeper than p_max = {p_max:g} m into the wall"
+           if p_max is not None else ""}[check]
     return f"simulation diverged: {why} at step {k} (t = {t:.6g} s)"
 
 

@@ -3,9 +3,9 @@ horizon's arguments), ``run_horizon`` (one call of the full-horizon Function, on
 ``finish`` (the divergence checks and the ``SimResult``). ``simulate`` (``sim.simulate``) and the
 device runtime (``sim.device``) build on them.
 
-``backend="compiled"`` calls the generated C (``sim.library``: built first if missing or stale, with a
-message; the interpreted Function with a ``FallbackWarning`` if it cannot be built); ``"interpreted"``
-evaluates the same CasADi graphs in CasADi's SX/MX virtual machines.
+``backend="compiled"`` calls the generated C (``sim.library``: built first if missing or stale, with
+a message; the interpreted Function with a ``FallbackWarning`` if it cannot be built);
+``"interpreted"`` evaluates the same CasADi graphs in CasADi's SX/MX virtual machines.
 """
 
 from __future__ import annotations
@@ -43,7 +43,8 @@ _NO_TANK = TankParams()  # the energy tank's defaults (off): one immutable value
 
 def run_horizon(p: PreparedRun, backend: str):
     """Evaluate the full horizon; returns each output as a (N+1, dim) array, and the backend used.
-    The compiled path calls the library directly (``runtime.CFunction``), with no per-step Python."""
+    The compiled path calls the library directly
+    (``runtime.CFunction``), with no per-step Python."""
     config, args = p.config, p.args
     if backend == "compiled":
         try:
@@ -53,7 +54,8 @@ def run_horizon(p: PreparedRun, backend: str):
                           codegen.FallbackWarning, stacklevel=3)
         else:
             return fn(copy=True, **args), "compiled"
-    fn = interpreted_horizon(config.ctrl, config.plant, config.N, config.uncertain_plant, config.sampling,
+    fn = interpreted_horizon(config.ctrl, config.plant, config.N, config.uncertain_plant,
+                             config.sampling,
                               config.logs)
     out = fn.call({**args, "noise": args["noise"].T})
     return {k: np.asarray(v).T for k, v in out.items()}, "interpreted"
@@ -66,10 +68,13 @@ def _steps(h: float, T: float) -> int:
     if T <= 0:
         raise ValueError(f"T must be positive, got {T!r}")
     if T / h > 1e7:  # 10^4 s at h = 1 ms; the logs are ~30 floats a step
-        raise ValueError(f"T/h = {T / h:.3g} steps is more than the 1e7 a run may have (T = {T!r} s, h = {h!r} s)")
+        raise ValueError(
+            f"T/h = {T / h:.3g} steps is more than the 1e7 a run may have (T = {T!r} s, h = {h!r} "
+            f"s)")
     N = round(T / h)
     if N < 1 or abs(N * h - T) > 1e-9 * T:
-        raise ValueError(f"T must be a whole number of steps h: T = {T!r}, h = {h!r}, T/h = {T / h!r}")
+        raise ValueError(
+            f"T must be a whole number of steps h: T = {T!r}, h = {h!r}, T/h = {T / h!r}")
     return N
 
 
@@ -99,8 +104,10 @@ class PreparedRun:
         configuration's closed-loop unit holds with all its logs: that of "stage" and every log)."""
         plant = None if self.uncertain_plant else self.plant
         tick = self.sampling == "tick"
-        return codegen.BuildConfig(ctrl=self.ctrl, plant=plant, N=self.N, uncertain_plant=self.uncertain_plant,
-                                   sampling="stage" if tick else self.sampling, logs=LOG_NAMES if tick else self.logs)
+        return codegen.BuildConfig(ctrl=self.ctrl, plant=plant, N=self.N,
+                                   uncertain_plant=self.uncertain_plant,
+                                   sampling="stage" if tick else self.sampling,
+                                   logs=LOG_NAMES if tick else self.logs)
 
 
 def _gains(gain_kw: dict) -> ControllerGains:
@@ -133,7 +140,8 @@ def _arm_gains(ctrl: ArmParams) -> ControllerGains:
 
 @functools.lru_cache(maxsize=256)
 def _gain_args(gains: ControllerGains, names=GAIN_NAMES) -> dict:
-    """The gains ``names`` as the horizon's inputs: read-only arrays, shared by the runs with these gains."""
+    """The gains ``names`` as the horizon's inputs: read-only
+    arrays, shared by the runs with these gains."""
     out = {}
     for name in names:
         a = np.array(getattr(gains, name), dtype=float, ndmin=1)
@@ -143,8 +151,8 @@ def _gain_args(gains: ControllerGains, names=GAIN_NAMES) -> dict:
 
 
 def check_joint_gains(gains: dict, n: int) -> None:
-    """The per-joint gains (W_v, tau_max) given as vectors have n entries: a ValueError says so against
-    the arm, not (as ControllerGains would) against each other."""
+    """The per-joint gains (W_v, tau_max) given as vectors have n entries: a ValueError says so
+    against the arm, not (as ControllerGains would) against each other."""
     for name in ("W_v", "tau_max"):
         v = gains.get(name)
         if isinstance(v, (tuple, list, np.ndarray)) and len(v) != n:
@@ -160,7 +168,8 @@ def _no_noise(N: int) -> np.ndarray:
 
 
 def _sensor(overrides: dict, N: int) -> tuple[float, np.ndarray]:
-    """The sensor's F_delay (steps, 0..3: ``environment.check_delay``) and F_noise ((N, 2), or zeros)."""
+    """The sensor's F_delay (steps, 0..3:
+    ``environment.check_delay``) and F_noise ((N, 2), or zeros)."""
     F_delay = check_delay(overrides.get("F_delay", 0))
     noise = _no_noise(N)
     if overrides.get("F_noise") is not None:
@@ -224,7 +233,8 @@ def prepare(scenario, jla: bool, overrides: dict, uncertain_plant: bool = False)
     F_delay, noise = _sensor(ov.sensor, N)
     tank = _NO_TANK if not ov.tank else TankParams(**ov.tank)
     args = {"s0": np.concatenate([q0, dq0]), "h": np.array([h]), "wall": np.array(wall.vector()),
-            "ref": ref.vector(), "F_delay": np.array([float(F_delay)]), "tank": np.array(tank.vector()), "noise": noise}
+            "ref": ref.vector(), "F_delay": np.array([float(F_delay)]),
+            "tank": np.array(tank.vector()), "noise": noise}
     args.update(_gain_args(gains))
     if uncertain_plant:
         pl = plant or ctrl
@@ -237,22 +247,25 @@ def prepare(scenario, jla: bool, overrides: dict, uncertain_plant: bool = False)
     needed = ("E",) * (E_max is not None) + ("x",) * (p_max is not None and wall.K_e > 0.0)
     if not set(needed) <= set(logs):
         logs = check_logs(logs + needed)  # what the divergence checks read is computed too
-    return PreparedRun(sc, ctrl, plant, uncertain_plant, N, args, E_max, p_max, sampling, logs, gains)
+    return PreparedRun(sc, ctrl, plant, uncertain_plant, N, args, E_max, p_max, sampling, logs,
+                       gains)
 
 
 def _tick_args(sampling: str, h: float, given: dict, base: dict | None = None) -> dict:
-    """The device tick's parameters as the device horizon's inputs (``sampling="tick"``: ``given`` on
-    ``base``'s or the defaults, dt = h, checked by ``tick.check_tick_params``); none for another sampling,
-    which may not be given them (a ValueError names the first)."""
+    """The device tick's parameters as the device horizon's inputs (``sampling="tick"``: ``given``
+    on ``base``'s or the defaults, dt = h, checked by ``tick.check_tick_params``); none for another
+    sampling, which may not be given them (a ValueError names the first)."""
     if sampling != "tick":
         if given:
-            raise ValueError(f"{next(iter(given))} is a parameter of the device tick: it needs sampling='tick', "
+            raise ValueError(
+                f"{next(iter(given))} is a parameter of the device tick: it needs sampling='tick', "
                              f"got sampling={sampling!r}")
         return {}
     dt = given.get("dt", h)
     if abs(finite_number("dt", dt) - h) > 1e-12 * h:
         raise ValueError(f"dt must equal the step h = {h:g} s (one tick a step), got {dt!r}")
-    vals = {k: given.get(k, TICK_DEFAULTS[k] if base is None else float(base[k][0])) for k in TICK_PARAMS[1:]}
+    vals = {k: given.get(k, TICK_DEFAULTS[k] if base is None else float(base[k][0]))
+            for k in TICK_PARAMS[1:]}
     return {k: np.array([v]) for k, v in check_tick_params(h, **vals).items()}
 
 
@@ -263,11 +276,14 @@ k_stale: inputs of the generated code, not its shape."""
 
 
 def vary(p: PreparedRun, changes: dict) -> PreparedRun:
-    """``p`` with ``changes`` (overrides among ``VARYING``) validated as ``prepare`` does (the step-size
-    guard again if the wall, the plant or M_d changed), the rest of p kept; ValueError names a bad field."""
+    """``p`` with ``changes`` (overrides among ``VARYING``) validated as ``prepare`` does (the
+    step-size guard again if the wall, the plant or M_d changed), the
+    rest of p kept; ValueError names a bad field."""
     bad = [k for k in changes if k not in VARYING or (k == "plant" and not p.uncertain_plant)]
     if bad:
-        raise ValueError(f"vary changes only {VARYING} (plant with uncertain_plant), got {bad[0]!r}; prepare the run")
+        raise ValueError(
+            f"vary changes only {VARYING} (plant with uncertain_plant), got {bad[0]!r}; prepare "
+            f"the run")
     args, sc, plant = dict(p.args), p.sc, p.plant
     gain_kw = filled({k: changes[k] for k in GAIN_NAMES if k in changes}, p.ctrl.n)
     if gain_kw:
@@ -287,28 +303,32 @@ def vary(p: PreparedRun, changes: dict) -> PreparedRun:
     if "plant" in changes:
         plant = changes["plant"]
         if not isinstance(plant, ArmParams):
-            raise ValueError(f"plant must be an ArmParams (uncertain_plant), got {type(plant).__name__}")
+            raise ValueError(
+                f"plant must be an ArmParams (uncertain_plant), got {type(plant).__name__}")
         _check_inertia_only(plant, p.ctrl)
         args["inertial"] = np.concatenate([plant.masses, plant.com, plant.inertias])
     tick_kw = {k: changes[k] for k in TICK_PARAMS if k in changes}
     if tick_kw:
         args.update(_tick_args(p.sampling, float(p.args["h"][0]), tick_kw, p.args))
     if wall_kw or "plant" in changes or "M_d" in gain_kw:  # what the step-size guard reads changed
-        warn_step_size(float(p.args["h"][0]), sc.wall, plant or p.ctrl, p.args["s0"][:p.ctrl.n], gains.M_d[1])
+        warn_step_size(float(p.args["h"][0]), sc.wall, plant or p.ctrl, p.args["s0"][:p.ctrl.n],
+                       gains.M_d[1])
     return dataclasses.replace(p, sc=sc, plant=plant, args=args, gains=gains)
 
 
-_PLANT_PHYSICS = ("lengths", "gravity", "com_y", "q_offset", "axis_sign", "base", "viscous_friction", "coulomb_friction")
+_PLANT_PHYSICS = ("lengths", "gravity", "com_y", "q_offset", "axis_sign", "base",
+                  "viscous_friction", "coulomb_friction")
 
 
 def _check_inertia_only(plant: ArmParams, ctrl: ArmParams) -> None:
-    """With ``uncertain_plant`` only the plant's masses, centres of mass and inertias are an input: the
-    generated code has the controller's geometry, gravity and friction, so a plant that differs in
-    any of them would be run as the controller's (a ValueError names the first such field)."""
+    """With ``uncertain_plant`` only the plant's masses, centres of mass and inertias are an input:
+    the generated code has the controller's geometry, gravity and friction, so a plant that differs
+    in any of them would be run as the controller's (a ValueError names the first such field)."""
     for name in _PLANT_PHYSICS:
         if getattr(plant, name) != getattr(ctrl, name):
             raise ValueError(f"plant.{name} = {getattr(plant, name)!r} must equal the controller's "
-                             f"{getattr(ctrl, name)!r} when only the plant's inertia is an input (uncertain_plant)")
+                             f"{getattr(ctrl, name)!r} when only the plant's inertia is an input "
+                             f"(uncertain_plant)")
 
 
 def finish(p: PreparedRun, out: dict, used: str, raise_on_divergence: bool = True) -> SimResult:
@@ -327,9 +347,12 @@ def finish(p: PreparedRun, out: dict, used: str, raise_on_divergence: bool = Tru
         diverged = str(exc)
     z = logs["z"]
     return SimResult(
-        t=t, q=s[:, :n], dq=s[:, n:], x=logs["x"], x_d=logs["x_d"], F_e=logs["F_e"], F_d=logs["F_d"],
-        tau=logs["tau"], Phi=column(logs["Phi"]), z=z[:, 0] if z is not None and z.shape[1] == 1 else z,
+        t=t, q=s[:, :n], dq=s[:, n:], x=logs["x"], x_d=logs["x_d"], F_e=logs["F_e"],
+        F_d=logs["F_d"],
+        tau=logs["tau"], Phi=column(logs["Phi"]), z=z[:, 0] if z is not None and z.shape[1] == 1
+        else z,
         fault=None if logs["fault"] is None else logs["fault"].ravel().astype(int),
-        E=column(logs["E"]), scenario=p.sc, backend=used, params=p.ctrl, diverged=diverged, logs=p.logs,
+        E=column(logs["E"]), scenario=p.sc, backend=used, params=p.ctrl, diverged=diverged,
+        logs=p.logs,
         tank=out.get("tank_state"),
     )

@@ -1,8 +1,8 @@
 """Scenario files: a closed-loop case in TOML, read into a ``Scenario`` and checked whole before any
 code is generated (``hic-sym simulate --scenario-file``, a sweep spec's ``scenario_file``).
 
-A file (every field optional but ``reference``; q0, S, h, T and jla default to the paper's HIC case's,
-F_d to (0, 0) and the wall to none: a contact study gives both)::
+A file (every field optional but ``reference``; q0, S, h, T and jla default to the paper's HIC
+case's, F_d to (0, 0) and the wall to none: a contact study gives both)::
 
     name = "press"             # the run's label (default: the file's stem)
     q0 = [1.0472, -1.0472, -1.0472]   # start pose (rad), one per joint
@@ -55,10 +55,13 @@ if sys.version_info >= (3, 11):
 else:  # pragma: no cover
     import tomli as tomllib
 
-__all__ = ["load_scenario_file", "scenario_from_dict", "SCENARIO_KEYS", "REFERENCE_KEYS", "WALL_KEYS"]
+__all__ = ["load_scenario_file", "scenario_from_dict", "SCENARIO_KEYS", "REFERENCE_KEYS",
+           "WALL_KEYS"]
 
-SCENARIO_KEYS = ("name", "q0", "dq0", "S", "F_d", "h", "T", "jla", "reference", "wall", "environment")
-REFERENCE_KEYS = {"circle": ("kind", "centre", "radius", "period"), "line": ("kind", "start", "end", "period")}
+SCENARIO_KEYS = ("name", "q0", "dq0", "S", "F_d", "h", "T", "jla", "reference", "wall",
+                 "environment")
+REFERENCE_KEYS = {"circle": ("kind", "centre", "radius", "period"),
+                  "line": ("kind", "start", "end", "period")}
 WALL_KEYS = ("position", "normal", "stiffness", "damping", "gives_way_at")
 
 
@@ -82,10 +85,12 @@ def _field(where: str, name: str, value, n: int | None = None):
 
 def _reference(table, F_d, where: str) -> Reference:
     if not isinstance(table, dict):
-        raise ValueError(f"{where}reference must be a table (kind = \"circle\" or \"line\"), got {table!r}")
+        raise ValueError(
+            f"{where}reference must be a table (kind = \"circle\" or \"line\"), got {table!r}")
     kind = table.get("kind")
     if not isinstance(kind, str) or kind not in REFERENCE_KEYS:
-        raise ValueError(f"{where}reference.kind must be one of {', '.join(REFERENCE_KEYS)}, got {kind!r}")
+        raise ValueError(
+            f"{where}reference.kind must be one of {', '.join(REFERENCE_KEYS)}, got {kind!r}")
     keys = REFERENCE_KEYS[kind]
     _unknown(table, keys, f"{where}reference ({kind})")
     for key in keys:
@@ -100,7 +105,8 @@ def _reference(table, F_d, where: str) -> Reference:
         if radius <= 0:
             raise ValueError(f"{w}radius must be positive, got {radius!r}")
         return Reference.circle(_field(w, "centre", table["centre"], 2), radius, period, F_d)
-    return Reference.line(_field(w, "start", table["start"], 2), _field(w, "end", table["end"], 2), period, F_d)
+    return Reference.line(_field(w, "start", table["start"], 2), _field(w, "end", table["end"], 2),
+                          period, F_d)
 
 
 def _wall(table, where: str) -> WallParams:
@@ -114,7 +120,8 @@ def _wall(table, where: str) -> WallParams:
     normal = _field(w, "normal", table.get("normal", (0.0, 1.0)), 2)
     length = math.hypot(*normal)
     if length == 0 or abs(normal[0] / length) > 1e-12 or normal[1] < 0:
-        raise ValueError(f"{w}normal must be (0, 1), a floor below the hand (the only wall the generated code "
+        raise ValueError(
+            f"{w}normal must be (0, 1), a floor below the hand (the only wall the generated code "
                          f"models), got {list(normal)}")
     values = {}
     for key, default in (("stiffness", 1.0e4), ("damping", 0.0)):
@@ -126,7 +133,8 @@ def _wall(table, where: str) -> WallParams:
     if not (isinstance(t_loss, float) and t_loss == math.inf):  # inf (TOML's inf): never
         t_loss = _field(w, "gives_way_at", t_loss)
     try:  # the one check of t_loss (WallParams'), under the file's name for it
-        return WallParams(y_wall=position[1], K_e=values["stiffness"], B_e=values["damping"], t_loss=t_loss)
+        return WallParams(y_wall=position[1], K_e=values["stiffness"], B_e=values["damping"],
+                          t_loss=t_loss)
     except ValueError as exc:
         raise ValueError(f"{w}gives_way_at: {exc}") from None
 
@@ -134,13 +142,14 @@ def _wall(table, where: str) -> WallParams:
 def scenario_from_dict(data: dict, name: str = "scenario", where: str = "", n: int | None = None,
                        arm: str = "the arm") -> Scenario:
     """A ``Scenario`` from a scenario file's table (see the module's docstring); ``where`` prefixes
-    the field names in errors (e.g. "scenario.toml: "); ``n``: the joints of the arm it is for (q0 must
-    have n entries; ``arm`` names that arm in the error), None: any."""
+    the field names in errors (e.g. "scenario.toml: "); ``n``: the joints of the arm it is for (q0
+    must have n entries; ``arm`` names that arm in the error), None: any."""
     if not isinstance(data, dict):
         raise ValueError(f"{where}a scenario must be a table, got {data!r}")
     _unknown(data, SCENARIO_KEYS, f"{where}scenario")
     if "reference" not in data:
-        raise ValueError(f"{where}scenario needs a [reference] table (kind = \"circle\" or \"line\")")
+        raise ValueError(
+            f"{where}scenario needs a [reference] table (kind = \"circle\" or \"line\")")
     label = data.get("name", name)
     if not isinstance(label, str) or not label or any(c in label for c in "/\\ \n"):
         raise ValueError(f"{where}name must be a non-empty word (a file name), got {label!r}")
@@ -149,7 +158,9 @@ def scenario_from_dict(data: dict, name: str = "scenario", where: str = "", n: i
         raise ValueError(f"{where}q0 must be a list of at least 2 joint angles (rad), got {q0!r}")
     q0 = _field(where, "q0", q0, len(q0))
     if n is not None and len(q0) != n:
-        raise ValueError(f"{where}q0 has {len(q0)} entries (a {len(q0)}-joint arm's start pose), but {arm} has {n} "
+        raise ValueError(
+            f"{where}q0 has {len(q0)} entries (a {len(q0)}-joint arm's start pose), but {arm} has "
+            f"{n} "
                          f"joints: {list(q0)}")
     dq0 = _field(where, "dq0", data.get("dq0", (0.0,) * len(q0)), len(q0))
     S = _field(where, "S", data.get("S", (1.0, 0.0)), 2)
@@ -170,8 +181,10 @@ def scenario_from_dict(data: dict, name: str = "scenario", where: str = "", n: i
     ref = _reference(data["reference"], F_d, where)
     table = data.get("environment")
     env = EnvironmentRange.from_dict({} if table is None else table, f"{where}[environment]")
-    if table is None or "delays" not in table:  # the default's delays, within the sensor's line at this h
-        env = dataclasses.replace(env, delays=(env.delays[0], min(env.delays[1], F_DELAY_MAX * h * 1e3)))
+    # the default's delays, within the sensor's line at this h
+    if table is None or "delays" not in table:
+        env = dataclasses.replace(env, delays=(env.delays[0],
+                                               min(env.delays[1], F_DELAY_MAX * h * 1e3)))
     try:
         env.check_steps(h)  # the delays within the sensor's line at this h
     except ValueError as exc:
@@ -180,10 +193,10 @@ def scenario_from_dict(data: dict, name: str = "scenario", where: str = "", n: i
 
 
 def load_scenario_file(path, n: int | None = None, arm: str = "the arm") -> Scenario:
-    """The ``Scenario`` the TOML scenario file at ``path`` describes (the module's docstring), checked whole:
-    any error is one ValueError line naming the file (its path, as given), the field and its value.
-    ``n``: the joints of the arm the file is run on (its q0 must have n entries; ``arm`` names that
-    arm in the error, e.g. "the paper's 3-link arm"), None: any arm."""
+    """The ``Scenario`` the TOML scenario file at ``path`` describes (the module's docstring),
+    checked whole: any error is one ValueError line naming the file (its path, as given), the field
+    and its value. ``n``: the joints of the arm the file is run on (its q0 must have n entries;
+    ``arm`` names that arm in the error, e.g. "the paper's 3-link arm"), None: any arm."""
     path = Path(path)
     try:
         data = tomllib.loads(path.read_text())

@@ -70,8 +70,9 @@ class Scenario:
 
     @property
     def redundant(self) -> bool:
-        """Whether the arm it starts (``q0``: one angle a joint) has joints beyond the 2-D task's, the
-        null space the additional (JLA) task acts in: on an arm of two joints, jla changes nothing."""
+        """Whether the arm it starts (``q0``: one angle a joint) has joints beyond the 2-D task's,
+        the null space the additional (JLA) task acts in: on
+        an arm of two joints, jla changes nothing."""
         return len(self.q0) > 2
 
     @property
@@ -85,8 +86,8 @@ class Scenario:
 
 @functools.cache
 def check_jla(jla) -> bool:
-    """``jla`` as a bool: True, False, 1 or 0 (the one table's {0, 1}); anything else, a string such as
-    "false" included, is a ValueError naming it (``bool("false")`` would be True)."""
+    """``jla`` as a bool: True, False, 1 or 0 (the one table's {0, 1}); anything else, a string such
+    as "false" included, is a ValueError naming it (``bool("false")`` would be True)."""
     if isinstance(jla, bool):
         return jla
     if isinstance(jla, (int, float)) and not isinstance(jla, bool) and jla in (0, 1):
@@ -95,13 +96,14 @@ def check_jla(jla) -> bool:
 
 
 def scenario(name: str, jla: bool = True) -> Scenario:
-    """One of the paper's scenarios by ``name`` ("ic" or "hic"), with the additional (JLA) task on or off
-    (``jla``: True, False, 1 or 0); frozen, so one instance serves every call."""
+    """One of the paper's scenarios by ``name`` ("ic" or "hic"), with the additional (JLA) task on
+    or off (``jla``: True, False, 1 or 0); frozen, so one instance serves every call."""
     if name == "ic":
         return Scenario("ic", (1.0, 1.0), FREE_SPACE, Reference.paper_ic(), jla=check_jla(jla))
     if name == "hic":
         wall = WallParams(y_wall=0.1299, K_e=1.0e4, B_e=0.0)
-        return Scenario("hic", (1.0, 0.0), wall, Reference.paper_hic(wall.y_wall), jla=check_jla(jla))
+        return Scenario("hic", (1.0, 0.0), wall, Reference.paper_hic(wall.y_wall),
+                        jla=check_jla(jla))
     raise ValueError(f"scenario must be one of {SCENARIO_NAMES}, got {name!r}")
 
 

@@ -17,7 +17,8 @@ from hic_sym.sim.step_size import prime
 
 __all__ = ["simulate", "simulate_batch", "prepare_batch", "map_size", "check_start_pose"]
 
-def simulate(scenario="hic", jla: bool = True, backend: str = "compiled", on_divergence: str = "raise",
+def simulate(scenario="hic", jla: bool = True, backend: str = "compiled",
+             on_divergence: str = "raise",
              metrics: bool = False, t_settle: float | None = None, python_loop: bool = False,
              **overrides) -> SimResult | RunMetrics:
     """Run a closed-loop scenario over its whole horizon in one Function call.
@@ -34,16 +35,16 @@ def simulate(scenario="hic", jla: bool = True, backend: str = "compiled", on_div
         any of q0, dq0 (rad, rad/s), h, T (s), ctrl and plant (``ArmParams``), ref
         (``Reference``), wall (``WallParams``), a gain, a field of ``ControllerGains`` (its table:
         ``hic_sym.control.gain_spec.GAIN_SPECS``, docs/gains.md; by default
-        ``ControllerGains.for_arm(ctrl)``'s W_v and tau_max, the scenario's S and jla) or of ``WallParams``
-        (y_wall, K_e, B_e, and t_loss: the time from which the wall gives way, default never);
-        the energy tank's tank (0/1), E_t0, E_t_max, E_t_min (J) and tank_refill (see
-        ``hic_sym.control.tank``; the result's ``tank`` holds E_t, W_out and W_in); E_max (J) and
-        p_max (m), the divergence bounds on the energy growth
+        ``ControllerGains.for_arm(ctrl)``'s W_v and tau_max, the scenario's S and jla) or of
+        ``WallParams`` (y_wall, K_e, B_e, and t_loss: the time from which the wall gives way,
+        default never); the energy tank's tank (0/1), E_t0, E_t_max, E_t_min (J) and tank_refill
+        (see ``hic_sym.control.tank``; the result's ``tank`` holds E_t, W_out and W_in); E_max (J)
+        and p_max (m), the divergence bounds on the energy growth
         and on the penetration (defaults 100 J and 0.05 m; None: not checked); logs, the logs
         to compute (names from ``sim.closed_loop.LOG_NAMES``, default all; E and x are computed too
-        when E_max and p_max need them; the others are None in the result); the force sensor's F_delay
-        (steps, 0 to 3, a fraction interpolating between samples) and F_noise, an array (T/h, 2) added to
-        the reading at each step (N); sampling,
+        when E_max and p_max need them; the others are None in the result); the force sensor's
+        F_delay (steps, 0 to 3, a fraction interpolating between samples) and F_noise, an array
+        (T/h, 2) added to the reading at each step (N); sampling,
         "stage" (the controller at every RK4 stage, the default), "zoh" (once per step, its
         torque held: a controller ticking at 1/h) or "tick" (the device controller ``hic_tick``
         once per step, with its force filter, torque-rate limit, latch and watchdog; its
@@ -58,9 +59,9 @@ def simulate(scenario="hic", jla: bool = True, backend: str = "compiled", on_div
         reason (the step and the time) instead of raising.
     metrics
         return the run's metrics (``sim.batch.RunMetrics``: the tracking and force metrics,
-        the force ones from ``t_settle`` (s; None: 0.5 s), the worst excursion, the peak torque, the fault bits,
-        the contact losses), reduced in the generated loop, instead of its logs (``logs`` must then
-        be empty or not given; with ``sampling="tick"`` the device loop's).
+        the force ones from ``t_settle`` (s; None: 0.5 s), the worst excursion, the peak torque, the
+        fault bits, the contact losses), reduced in the generated loop, instead of its logs
+        (``logs`` must then be empty or not given; with ``sampling="tick"`` the device loop's).
 
     Notes
     -----
@@ -74,7 +75,8 @@ def simulate(scenario="hic", jla: bool = True, backend: str = "compiled", on_div
     if metrics:
         overrides = _metric_overrides(overrides)
     p = prepare(scenario, jla, overrides)
-    t_settle = settle_time(t_settle, p.N * float(p.args["h"][0]), metrics)  # given: checked with or without metrics
+    # given: checked with or without metrics
+    t_settle = settle_time(t_settle, p.N * float(p.args["h"][0]), metrics)
     check_start_pose(p)  # before any code is generated
     _check_tick_backend(p, backend, python_loop, metrics)
     if metrics:
@@ -90,18 +92,23 @@ def simulate(scenario="hic", jla: bool = True, backend: str = "compiled", on_div
 def _metric_overrides(overrides: dict) -> dict:
     """A metrics run's overrides without its (empty) logs: ValueError if logs are asked for."""
     if tuple(overrides.get("logs", ())) != ():
-        raise ValueError(f"metrics=True returns no logs: logs must be () or not given, got {overrides['logs']!r}")
+        raise ValueError(
+            f"metrics=True returns no logs: logs must be () or not given, got {overrides['logs']!r}")
     return {k: v for k, v in overrides.items() if k != "logs"}
 
 
-def _check_tick_backend(p: PreparedRun, backend: str, python_loop: bool = False, metrics: bool = False) -> None:
-    """A "tick" run's logs come from the compiled device loop only; python_loop is a "tick" run's and
-    returns logs (ValueErrors say so)."""
+def _check_tick_backend(p: PreparedRun, backend: str, python_loop: bool = False,
+                        metrics: bool = False) -> None:
+    """A "tick" run's logs come from the compiled device loop only; python_loop is a "tick" run's
+    and returns logs (ValueErrors say so)."""
     if python_loop and (p.sampling != "tick" or metrics):
-        raise ValueError("python_loop=True is the device loop's Python reference: it needs sampling='tick' and "
+        raise ValueError(
+            "python_loop=True is the device loop's Python reference: it needs sampling='tick' and "
                          f"logs (metrics=False), got sampling={p.sampling!r}, metrics={metrics!r}")
     if p.sampling == "tick" and backend != "compiled" and not metrics:
-        raise ValueError(f"sampling='tick' runs the compiled hic_tick; backend must be 'compiled', got {backend!r}")
+        raise ValueError(
+            f"sampling='tick' runs the compiled hic_tick; backend must be 'compiled', got "
+            f"{backend!r}")
 
 
 def check_start_pose(p: PreparedRun) -> None:
@@ -111,12 +118,16 @@ def check_start_pose(p: PreparedRun) -> None:
     arm = p.plant or p.ctrl
     for i, (q, lo, hi) in enumerate(zip(p.sc.q0, arm.q_min, arm.q_max)):
         if not lo <= q <= hi:
-            raise ValueError(f"q0[{i}] = {q:.6g} rad is outside {arm.names()[i]}'s limits [{lo:.6g}, {hi:.6g}] rad")
+            raise ValueError(
+                f"q0[{i}] = {q:.6g} rad is outside {arm.names()[i]}'s limits [{lo:.6g}, {hi:.6g}] "
+                f"rad")
     wall = p.sc.wall
     if p.p_max is not None and wall.K_e > 0.0:
         depth = wall.y_wall - _hand_height(arm, tuple(float(v) for v in p.sc.q0))
         if depth > p.p_max:
-            raise ValueError(f"q0 = {[round(float(v), 6) for v in p.sc.q0]} puts the hand {depth:.4g} m into the wall "
+            raise ValueError(
+                f"q0 = {[round(float(v), 6) for v in p.sc.q0]} puts the hand {depth:.4g} m into "
+                f"the wall "
                              f"(y_wall = {wall.y_wall:g} m), deeper than p_max = {p.p_max:g} m")
 
 
@@ -178,9 +189,9 @@ def simulate_batch(scenario="hic", batch=(), jla: bool = True, backend: str = "c
     Notes
     -----
     With ``sampling="tick"`` (in ``common``, for every run) the runs close the loop with the device
-    controller (``simulate``'s), its f_c, dtau_max and k_stale overrides like any other: each run one
-    call of the compiled ``hic_device_horizon``, or with ``metrics`` the same mapped calls of the
-    device loop's metric horizon; with ``uncertain_plant`` the plant's inertia is its input too.
+    controller (``simulate``'s), its f_c, dtau_max and k_stale overrides like any other: each run
+    one call of the compiled ``hic_device_horizon``, or with ``metrics`` the same mapped calls of
+    the device loop's metric horizon; with ``uncertain_plant`` the plant's inertia is its input too.
     """
     check_backend(backend)
     _check_on_divergence(on_divergence)
@@ -195,12 +206,14 @@ def simulate_batch(scenario="hic", batch=(), jla: bool = True, backend: str = "c
     preps = prepare_batch(scenario, jla, common, batch, uncertain_plant, metrics)
     config = preps[0].config
     given = t_settle  # None (not given) goes to the workers as such: each resolves it the same way
-    t_settle = settle_time(t_settle, preps[0].N * float(preps[0].args["h"][0]), metrics)  # given: always checked
+    # given: always checked
+    t_settle = settle_time(t_settle, preps[0].N * float(preps[0].args["h"][0]), metrics)
     _check_tick_backend(preps[0], backend, metrics=metrics)
     if int(threads) != threads or threads < 1:
         raise ValueError(f"threads must be a positive whole number, got {threads!r}")
     if executor is not None:
-        return _on_executor(executor, chunk, progress, scenario, list(batch), jla, backend, uncertain_plant,
+        return _on_executor(executor, chunk, progress, scenario, list(batch), jla, backend,
+                            uncertain_plant,
                             on_divergence, common, metrics, given)
     raise_ = on_divergence == "raise"
     if metrics:
@@ -208,7 +221,8 @@ def simulate_batch(scenario="hic", batch=(), jla: bool = True, backend: str = "c
                 for m in run_metrics_batch(preps[a:a + chunk], t_settle, backend, int(threads),
                                            map_size(chunk, int(threads)), raise_)]
     tick = preps[0].sampling == "tick"
-    fn = None if tick else horizon_function(config.N, backend, config.ctrl, config.plant, config.uncertain_plant,
+    fn = None if tick else horizon_function(config.N, backend, config.ctrl, config.plant,
+                                            config.uncertain_plant,
                                             config.sampling, config.logs)
     if tick or fn.class_name() == "External":
         return _compiled_logs(preps, tick, chunk, progress, int(threads), raise_)
@@ -222,20 +236,23 @@ def _interpreted_logs(preps: list, fn, chunk: int, show: bool, raise_: bool) -> 
     for a in _progress(range(0, len(preps), chunk), show, f"{len(preps)} runs"):
         part = preps[a:a + chunk]
         mapped = fn.map(len(part), "serial")
-        args = {k: np.hstack([np.reshape(p.args[k], (-1, 1)) if k != "noise" else p.args[k].T for p in part])
+        args = {k: np.hstack([np.reshape(p.args[k], (-1, 1)) if k != "noise" else p.args[k].T
+                              for p in part])
                 for k in part[0].args}
-        out = {k: np.asarray(v).T.reshape(len(part), -1, v.size1()) for k, v in mapped.call(args).items()}
+        out = {k: np.asarray(v).T.reshape(len(part), -1, v.size1()) for k,
+               v in mapped.call(args).items()}
         for j, p in enumerate(part):
             cols = {k: v[j] for k, v in out.items()}
             results.append(finish(p, cols, "interpreted", raise_on_divergence=raise_))
     return results
 
 
-def _compiled_logs(preps: list, tick: bool, chunk: int, show: bool, threads: int, raise_: bool) -> list:
-    """``simulate_batch``'s runs with their logs through the compiled library straight through ctypes
-    (``hic_horizon``, or ``hic_device_horizon`` for ``sampling="tick"``), on ``threads`` threads
-    (``runtime.on_threads``, ``CFunction.thread_copy``: an instance with its own buffers a thread), nothing
-    converted."""
+def _compiled_logs(preps: list, tick: bool, chunk: int, show: bool, threads: int,
+                   raise_: bool) -> list:
+    """``simulate_batch``'s runs with their logs through the compiled library straight through
+    ctypes (``hic_horizon``, or ``hic_device_horizon`` for ``sampling="tick"``), on ``threads``
+    threads (``runtime.on_threads``, ``CFunction.thread_copy``: an instance with its own buffers a
+    thread), nothing converted."""
     from hic_sym.sim.device import device_result
 
     base = compiled_c("hic_device_horizon" if tick else "hic_horizon", preps[0].config)
@@ -255,19 +272,21 @@ def _difference(p: PreparedRun, q: PreparedRun) -> str:
     out = [f"sampling {p.sampling!r} against {q.sampling!r}"] if p.sampling != q.sampling else []
     out += [f"T/h = {p.N} steps against {q.N}"] if p.N != q.N else []
     out += ["another controller arm (ctrl)"] if p.ctrl != q.ctrl else []
-    out += ["another plant (give uncertain_plant=True to vary its inertia)"] if p.config.plant != q.config.plant else []
+    out += [
+        "another plant (give uncertain_plant=True to vary its inertia)"] if p.config.plant != q.config.plant else []
     out += [f"logs {p.logs} against {q.logs}"] if p.logs != q.logs and p.sampling != "tick" else []
     return "; ".join(out) or "another build configuration"
 
 
 def map_size(chunk: int, threads: int) -> int:
-    """The runs a mapped call takes when chunks of ``chunk`` runs are split over ``threads`` threads: a
-    chunk's share of the threads, one size (one library) for a whole batch; a shorter chunk's runs
-    beyond its whole maps run one call each (``sim.batch.run_metrics_batch``)."""
+    """The runs a mapped call takes when chunks of ``chunk`` runs are split over ``threads``
+    threads: a chunk's share of the threads, one size (one library) for a whole batch; a shorter
+    chunk's runs beyond its whole maps run one call each (``sim.batch.run_metrics_batch``)."""
     return -(-chunk // threads)
 
 
-def prepare_batch(scenario, jla, common: dict, batch, uncertain_plant: bool, metrics: bool = False) -> list:
+def prepare_batch(scenario, jla, common: dict, batch, uncertain_plant: bool,
+                  metrics: bool = False) -> list:
     """Each run of a batch prepared: the first one by ``prepare``, the others, when they override
     the same ``runs.VARYING`` fields as the first, by ``runs.vary`` on it (what varies, validated;
     the generated code kept), any other run by ``prepare``, and then a ValueError if it needs other
@@ -288,15 +307,19 @@ def prepare_batch(scenario, jla, common: dict, batch, uncertain_plant: bool, met
         if i == 0 and fast and "plant" in keys and len(batch) > 1:
             prime([r.get("plant") for r in batch[1:]], out[0].args["s0"][:out[0].ctrl.n])
         elif i and (out[i].config != out[0].config or out[i].sampling != out[0].sampling):
-            raise ValueError(f"batch[{i}] needs other generated code than batch[0] ({_difference(out[i], out[0])}): "
-                             "runs must share T/h, the controller's model, the plant and the sampling")
+            raise ValueError(
+                f"batch[{i}] needs other generated code than batch[0] "
+                f"({_difference(out[i], out[0])}): "
+                             "runs must share T/h, the controller's model, the plant and the "
+                             "sampling")
     return out
 
 
 def _on_executor(executor, chunk: int, show: bool, scenario, batch: list, *args) -> list:
     """``simulate_batch``'s chunks on an executor (``_batch_chunk``), the results in batch order."""
     if not callable(getattr(executor, "submit", None)):
-        raise ValueError(f"executor must be a concurrent.futures.Executor, got {type(executor).__name__}")
+        raise ValueError(
+            f"executor must be a concurrent.futures.Executor, got {type(executor).__name__}")
     futures = [executor.submit(_batch_chunk, scenario, batch[a:a + chunk], *args, chunk)
                for a in range(0, len(batch), chunk)]
     results = []
@@ -305,12 +328,15 @@ def _on_executor(executor, chunk: int, show: bool, scenario, batch: list, *args)
     return results
 
 
-def _batch_chunk(scenario, batch, jla, backend, uncertain_plant, on_divergence, common, metrics=False,
+def _batch_chunk(scenario, batch, jla, backend, uncertain_plant, on_divergence, common,
+                 metrics=False,
                  t_settle=None, chunk=None) -> list:
     """One chunk of ``simulate_batch`` on an executor's worker: serial, one thread; ``chunk``, the
     batch's (a shorter last chunk runs on the same compiled metric map: one library a batch)."""
-    return simulate_batch(scenario, batch, jla=jla, backend=backend, uncertain_plant=uncertain_plant,
-                          on_divergence=on_divergence, chunk=max(1, len(batch)) if chunk is None else chunk, threads=1,
+    return simulate_batch(scenario, batch, jla=jla, backend=backend,
+                          uncertain_plant=uncertain_plant,
+                          on_divergence=on_divergence, chunk=max(1, len(batch)) if chunk is None
+                          else chunk, threads=1,
                           metrics=metrics, t_settle=t_settle, **common)
 
 

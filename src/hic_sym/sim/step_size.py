@@ -2,9 +2,9 @@
 a ``StepSizeWarning`` before a run whose RK4 step would resolve it badly (``warn_step_size``).
 
 The warning's advice is its criterion: it fires when h w > ``STEP_LIMIT`` and advises the largest
-h (two significant figures, rounded down) with h w <= ``STEP_LIMIT``, and a step that keeps T a whole
-number of steps (h / k), so that the advice followed silences it. A command that prepares many runs
-(a tuning, its robust plants, a PIL run's three loops) says it once: within ``one_warning`` the
+h (two significant figures, rounded down) with h w <= ``STEP_LIMIT``, and a step that keeps T a
+whole number of steps (h / k), so that the advice followed silences it. A command that prepares many
+runs (a tuning, its robust plants, a PIL run's three loops) says it once: within ``one_warning`` the
 guard's findings are held and one warning names the stiffest, whose bound holds every run's;
 ``held`` collects them without a warning (the stability map words them as notes)."""
 
@@ -26,10 +26,12 @@ from hic_sym.arm.params import ArmParams
 from hic_sym.codegen import build as codegen
 from hic_sym.sim.environment import WallParams
 
-__all__ = ["STEP_LIMIT", "StepSizeWarning", "StepFinding", "contact_step_ratio", "step_finding", "warn_step_size",
+__all__ = ["STEP_LIMIT", "StepSizeWarning", "StepFinding", "contact_step_ratio", "step_finding",
+           "warn_step_size",
            "one_warning", "held", "prime"]
 
-# RK4 resolves an oscillation of angular frequency w well while h w <= 2 pi / 10 (ten steps a period);
+# RK4 resolves an oscillation of angular frequency w well while h w <= 2 pi / 10 (ten steps a
+# period);
 # it goes unstable at h w = 2.83.
 STEP_LIMIT = 2 * math.pi / 10
 
@@ -43,8 +45,8 @@ _INERTIAL = ("masses", "com", "inertias")
 
 @functools.lru_cache(maxsize=64)
 def _mass_function(key: tuple) -> ca.Function:
-    """``m_eff_y(q, inertial)``: the effective mass at the hand along y, 1 / (J M^-1 J^T)_yy (kg), of
-    the arm whose other fields are ``key`` (its inertial parameters an input): one Function for
+    """``m_eff_y(q, inertial)``: the effective mass at the hand along y, 1 / (J M^-1 J^T)_yy (kg),
+    of the arm whose other fields are ``key`` (its inertial parameters an input): one Function for
     every plant of that geometry, so a Monte Carlo over the masses builds no model per sample."""
     fields = dict(key)
     n = len(fields["lengths"])
@@ -53,7 +55,8 @@ def _mass_function(key: tuple) -> ca.Function:
     model = arm_model(geometry, symbolic_inertia=True)
     q, inertial = ca.SX.sym("q", n), ca.SX.sym("inertial", 3 * n)
     Jy = model.J(q)[1, :]
-    return ca.Function("m_eff_y", [q, inertial], [1.0 / ca.mtimes(Jy, ca.solve(model.M(q, inertial), Jy.T))])
+    return ca.Function("m_eff_y", [q, inertial], [1.0 / ca.mtimes(Jy,
+            ca.solve(model.M(q, inertial), Jy.T))])
 
 
 _MASSES: dict = {}  # (plant, q0) -> its effective mass (kg): the last few thousand kept
@@ -61,13 +64,14 @@ _MASSES_KEPT = 4096
 
 
 def _geometry(plant: ArmParams) -> tuple:
-    return tuple((f.name, getattr(plant, f.name)) for f in dataclasses.fields(plant) if f.name not in _INERTIAL)
+    return tuple((f.name, getattr(plant, f.name)) for f in dataclasses.fields(plant)
+                 if f.name not in _INERTIAL)
 
 
 def _effective_mass_y(plant: ArmParams, q0: tuple) -> float:
     """The plant's effective mass at the hand along y at q0 (kg): 1 / (J M^-1 J^T)_yy; kept (a run
-    repeated, or a sweep over the gains or the wall, evaluates it once; ``prime`` evaluates a batch's
-    plants in one call)."""
+    repeated, or a sweep over the gains or the wall, evaluates it once; ``prime`` evaluates a
+    batch's plants in one call)."""
     m = _MASSES.get((plant, q0))
     if m is None:
         m = _keep(plant, q0, float(_mass_function(_geometry(plant))(q0, inertial_vector(plant))))
@@ -87,9 +91,9 @@ def _mapped_mass(key: tuple, n: int) -> ca.Function:
 
 
 def prime(plants, q0) -> None:
-    """The effective masses of many plants at q0 (a batch's patients) in one mapped call per geometry,
-    kept for the step-size guard of each run that follows; what is not an ``ArmParams`` is left to
-    the run's own validation."""
+    """The effective masses of many plants at q0 (a batch's patients) in one mapped call per
+    geometry, kept for the step-size guard of each run that follows; what is not an ``ArmParams`` is
+    left to the run's own validation."""
     q0 = tuple(float(v) for v in np.ravel(q0))
     groups: dict = {}
     for pl in plants:
@@ -97,7 +101,8 @@ def prime(plants, q0) -> None:
             groups.setdefault(_geometry(pl), {})[pl] = None
     for key, group in groups.items():
         todo = list(group)
-        out = _mapped_mass(key, len(todo))(q0, np.column_stack([inertial_vector(pl) for pl in todo]))
+        out = _mapped_mass(key, len(todo))(q0, np.column_stack(
+            [inertial_vector(pl) for pl in todo]))
         for pl, m in zip(todo, np.asarray(out).ravel()):
             _keep(pl, q0, float(m))
 
@@ -117,8 +122,8 @@ class StepFinding:
 
     @property
     def bound(self) -> float:
-        """The largest h (s) at which h w <= ``STEP_LIMIT`` holds, to two significant figures rounded
-        down: the criterion itself, so that a step at or below it does not warn."""
+        """The largest h (s) at which h w <= ``STEP_LIMIT`` holds, to two significant figures
+        rounded down: the criterion itself, so that a step at or below it does not warn."""
         w = self.ratio / self.h
         exact = STEP_LIMIT / w
         digits = 1 - math.floor(math.log10(exact))
@@ -129,9 +134,9 @@ class StepFinding:
 
     @property
     def step(self) -> float:
-        """h / k for the smallest k = 2^a 5^b that brings h within ``bound``: a step that keeps a horizon
-        of whole steps of h whole, and whose decimal digits, as printed, are the step itself (h / 3
-        printed as 0.000333333 s would not divide T) (s)."""
+        """h / k for the smallest k = 2^a 5^b that brings h within ``bound``: a step that keeps a
+        horizon of whole steps of h whole, and whose decimal digits, as printed, are the step itself
+        (h / 3 printed as 0.000333333 s would not divide T) (s)."""
         least = math.ceil(self.h / self.bound - 1e-12)
         k = min(2 ** a * 5 ** b for a in range(40) for b in range(20) if 2 ** a * 5 ** b >= least)
         return self.h / k
@@ -142,14 +147,20 @@ class StepFinding:
         other = (f"the hand's effective mass {self.m_eff:.3g} kg" if self.M_d <= self.m_eff
                  else f"M_d = {self.M_d:.3g} kg")
         of = f"; the stiffest of {runs} contacts too stiff for this h" if runs > 1 else ""
-        return (f"h = {self.h:g} s is too large for the wall (K_e = {self.K_e:g} N/m, B_e = {self.B_e:g} N s/m{of}): "
-                f"its contact mode, w = sqrt(K_e / m) + B_e / m with m = {m:.3g} kg ({which}, below {other}), has "
-                f"h w = {self.ratio:.3g}, above {STEP_LIMIT:.2f} (ten steps a period; RK4 is unstable beyond 2.83). "
-                f"Use h <= {self.bound:g} s (h w <= {STEP_LIMIT:.2f}), e.g. h = {self.step:g} s (h / "
+        return (
+            f"h = {self.h:g} s is too large for the wall (K_e = {self.K_e:g} N/m, B_e = "
+            f"{self.B_e:g} N s/m{of}): "
+                f"its contact mode, w = sqrt(K_e / m) + B_e / m with m = {m:.3g} kg ({which}, "
+                f"below {other}), has "
+                f"h w = {self.ratio:.3g}, above {STEP_LIMIT:.2f} (ten steps a period; RK4 is "
+                f"unstable beyond 2.83). "
+                f"Use h <= {self.bound:g} s (h w <= {STEP_LIMIT:.2f}), e.g. h = {self.step:g} s (h "
+                f"/ "
                 f"{round(self.h / self.step)}: T stays a whole number of steps).")
 
 
-_COLLECTORS: list[list] = []  # the open ``held`` lists, innermost last: the guard's findings go there
+# the open ``held`` lists, innermost last: the guard's findings go there
+_COLLECTORS: list[list] = []
 _LOCK = threading.Lock()
 
 
@@ -179,7 +190,8 @@ def one_warning():
         try:
             yield
         except BaseException:
-            with contextlib.suppress(Warning):  # said, but never in place of the body's own exception
+            # said, but never in place of the body's own exception
+            with contextlib.suppress(Warning):
                 _warn_stiffest(found)
             raise
         _warn_stiffest(found)
@@ -191,13 +203,16 @@ def _warn_stiffest(found: list) -> None:
         warnings.warn(worst.message(len(dict.fromkeys(found))), StepSizeWarning, stacklevel=4)
 
 
-def step_finding(h: float, wall: WallParams, plant: ArmParams, q0, M_d: float) -> StepFinding | None:
-    """The ``StepFinding`` of a run whose h w exceeds ``STEP_LIMIT`` (``contact_step_ratio``), else None."""
+def step_finding(h: float, wall: WallParams, plant: ArmParams, q0,
+                 M_d: float) -> StepFinding | None:
+    """The ``StepFinding`` of a run whose h w exceeds
+    ``STEP_LIMIT`` (``contact_step_ratio``), else None."""
     ratio = contact_step_ratio(h, wall, plant, q0, M_d)
     if ratio <= STEP_LIMIT:
         return None
     return StepFinding(float(h), float(wall.K_e), float(wall.B_e),
-                       _effective_mass_y(plant, tuple(float(v) for v in np.ravel(q0))), float(M_d), ratio)
+                       _effective_mass_y(plant, tuple(float(v) for v in np.ravel(q0))), float(M_d),
+                       ratio)
 
 
 def warn_step_size(h: float, wall: WallParams, plant: ArmParams, q0, M_d: float) -> None:

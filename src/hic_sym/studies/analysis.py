@@ -27,7 +27,8 @@ __all__ = ["max_tracking_error", "rms_force_error", "apparent_mass_ratio",
            "log_metrics", "check_t_settle", "T_SETTLE", "TRACKING_METRIC",
            "FORCE_METRIC",
            "force_metric_name", "figures",
-           "tracking_stats", "force_stats", "limit_crossings", "worst_excursion", "WallCrossing", "wall_crossings",
+           "tracking_stats", "force_stats", "limit_crossings", "worst_excursion", "WallCrossing",
+           "wall_crossings",
            "contact_loss_figures",
            "summary_row", "markdown_table",
            "path_distance_to_workspace", "reachable_points", "widened", "joint_needed", "projector",
@@ -53,15 +54,16 @@ force-controlled axes, its root mean square over the samples from t_settle (``T_
 
 
 def figures(value: float, n: int = 3) -> str:
-    """``value`` to ``n`` significant figures, without an exponent, trailing zeros kept (26.2, 0.0123,
-    0.100, 1230): how the summary lines print a metric, so that a small one (a tuned run's) keeps its
-    digits."""
+    """``value`` to ``n`` significant figures, without an exponent, trailing zeros kept (26.2,
+    0.0123, 0.100, 1230): how the summary lines print a metric, so that a small one (a tuned run's)
+    keeps its digits."""
     value = float(value)
     if value == 0.0 or not math.isfinite(value):
         return f"{value:g}"
     digits = n - 1 - math.floor(math.log10(abs(value)))
     rounded = round(value, digits)
-    if rounded and math.floor(math.log10(abs(rounded))) != math.floor(math.log10(abs(value))):  # 9.996 -> 10.0
+    # 9.996 -> 10.0
+    if rounded and math.floor(math.log10(abs(rounded))) != math.floor(math.log10(abs(value))):
         digits -= 1
         rounded = round(value, digits)
     return f"{rounded:.{max(digits, 0)}f}"
@@ -80,7 +82,8 @@ def log_metrics(r: SimResult, t_settle: float = T_SETTLE) -> dict:
     tracking (force) metrics of a run with no position- (force-) controlled axis."""
     check_t_settle(t_settle, r.t[-1])
     S = np.asarray(r.scenario.S, dtype=float)
-    terms = sample_terms(r.x, r.x_d, r.F_e, r.F_d, r.tau, r.q, r.fault[:, None], S, r.params.q_min, r.params.q_max)
+    terms = sample_terms(r.x, r.x_d, r.F_e, r.F_d, r.tau, r.q, r.fault[:, None], S, r.params.q_min,
+                         r.params.q_max)
     out = reduce_logs(terms, r.t, t_settle)
     for names, axes in ((("tracking", "position_rms"), S == 1.0), (("force_rms",), S == 0.0)):
         if not axes.any():
@@ -88,10 +91,11 @@ def log_metrics(r: SimResult, t_settle: float = T_SETTLE) -> dict:
     return out
 
 
-def apparent_mass_ratio(r: SimResult, M_y: float, t_settle: float = T_SETTLE, every: int = 10) -> float:
+def apparent_mass_ratio(r: SimResult, M_y: float, t_settle: float = T_SETTLE,
+                        every: int = 10) -> float:
     """r = M_y (J M^-1 J^T)_yy, the force axis' target mass over the arm's apparent mass along y,
-    averaged over the run's samples from ``t_settle`` (s), every ``every``-th one: the ``mass_ratio`` of
-    ``studies.closed_forms.force_lag_rms``.
+    averaged over the run's samples from ``t_settle`` (s), every ``every``-th one: the
+    ``mass_ratio`` of ``studies.closed_forms.force_lag_rms``.
 
     Parameters
     ----------
@@ -114,7 +118,8 @@ def apparent_mass_ratio(r: SimResult, M_y: float, t_settle: float = T_SETTLE, ev
     qs = r.q[r.t >= t_settle][::int(every)]
     if not len(qs):
         raise ValueError(f"t_settle = {t_settle!r} s leaves no sample of the run")
-    inv = [(np.array(m.J(q)) @ np.linalg.solve(np.array(m.M(q)), np.array(m.J(q)).T))[1, 1] for q in qs]
+    inv = [(np.array(m.J(q)) @ np.linalg.solve(np.array(m.M(q)), np.array(m.J(q)).T))[1, 1]
+           for q in qs]
     return float(M_y * np.mean(inv))
 
 
@@ -160,17 +165,19 @@ def tracking_stats(r: SimResult) -> dict:
 
 def force_stats(r: SimResult, t_start: float = T_SETTLE) -> dict:
     """The force metric and a second, different statistic, on the force-controlled axes from
-    t_start on: ``F_err_rms`` is ``rms_force_error`` (N); ``F_err_max`` the peak of the same norm (N),
-    not the package's metric."""
+    t_start on: ``F_err_rms`` is ``rms_force_error`` (N); ``F_err_max`` the peak of the same norm
+    (N), not the package's metric."""
     r.need("F_e", "F_d")
     f_sq = _terms(r)["f_sq"][r.t >= t_start]
-    F_max = float(np.sqrt(f_sq.max())) if f_sq.size and _axes(r, position=False).any() else float("nan")
+    F_max = float(np.sqrt(f_sq.max())) if f_sq.size and _axes(r,
+            position=False).any() else float("nan")
     return {"F_err_max": F_max, "F_err_rms": rms_force_error(r, t_start), "t_start": t_start}
 
 
 @dataclass(frozen=True)
 class Crossing:
-    """A joint beyond one of its limits: by how much at worst (deg), from when (s), for how long (s)."""
+    """A joint beyond one of its limits: by how much at
+    worst (deg), from when (s), for how long (s)."""
 
     joint: int
     limit: str
@@ -183,10 +190,12 @@ def limit_crossings(r: SimResult) -> list[Crossing]:
     out = []
     dt = r.t[1] - r.t[0]
     for i in range(r.q.shape[1]):
-        for name, excess in (("min", r.params.q_min[i] - r.q[:, i]), ("max", r.q[:, i] - r.params.q_max[i])):
+        for name, excess in (("min", r.params.q_min[i] - r.q[:, i]),
+                             ("max", r.q[:, i] - r.params.q_max[i])):
             beyond = excess > 0
             if beyond.any():
-                out.append(Crossing(i + 1, name, float(excess.max() * _DEG), float(r.t[np.argmax(beyond)]),
+                out.append(Crossing(i + 1, name, float(excess.max() * _DEG),
+                                    float(r.t[np.argmax(beyond)]),
                                     float(beyond.sum() * dt)))
     return out
 
@@ -199,9 +208,9 @@ def worst_excursion(r: SimResult) -> float:
 
 @dataclass(frozen=True)
 class WallCrossing:
-    """A link through the wall: ``link`` (1-based, the link driven by that joint) had a joint other than
-    the base and the hand below the wall's surface from ``first_t`` (s) for ``duration`` (s), at worst
-    ``depth`` (m) below it."""
+    """A link through the wall: ``link`` (1-based, the link driven by that joint) had a joint other
+    than the base and the hand below the wall's surface from ``first_t`` (s) for ``duration`` (s),
+    at worst ``depth`` (m) below it."""
 
     link: int
     first_t: float
@@ -216,9 +225,9 @@ def wall_crossings(r: SimResult) -> tuple[list[WallCrossing], np.ndarray]:
     the wall when one of its ends, other than the base and the hand, is below the surface y = y_wall
     of a wall with K_e > 0 (the links on both sides of an elbow below it are flagged). The base is
     left out, fixed where the user put it (the paper's base is 0.13 m below the surface: the first
-    link always spans the line), and so is the hand, whose penetration is the contact itself (bounded
-    by p_max). Free space (K_e = 0) crosses nothing, nor does anything after the wall gives way
-    (from its t_loss on)."""
+    link always spans the line), and so is the hand, whose penetration is the contact itself
+    (bounded by p_max). Free space (K_e = 0) crosses nothing, nor does anything after the wall gives
+    way (from its t_loss on)."""
     n = r.q.shape[1]
     mask = np.zeros((len(r.t), n), dtype=bool)
     wall = r.scenario.wall
@@ -234,26 +243,31 @@ def wall_crossings(r: SimResult) -> tuple[list[WallCrossing], np.ndarray]:
     for j in range(n):
         if mask[:, j].any():
             ends = [e for e in (j, j + 1) if 1 <= e <= n - 1]
-            out.append(WallCrossing(j + 1, float(r.t[np.argmax(mask[:, j])]), float(mask[:, j].sum() * dt),
+            out.append(WallCrossing(j + 1, float(r.t[np.argmax(mask[:, j])]),
+                                    float(mask[:, j].sum() * dt),
                                     float(max(depth[:, e - 1].max() for e in ends))))
     return out, mask
 
 
 def contact_loss_figures(r: SimResult, at_rest: float = 1e-3) -> dict:
-    """A contact loss's figures (the run's wall's ``t_loss``), along the force axis y from the loss on:
-    ``peak`` the hand's peak speed (m/s), ``travel`` its path length (m), ``down`` how far it went
-    below where it was at the loss (m, towards F_d), and ``rest`` the time from the loss to the last
-    step moving faster than ``at_rest`` (s; None if it is still moving at the horizon's end)."""
+    """A contact loss's figures (the run's wall's ``t_loss``), along the force axis y from the loss
+    on: ``peak`` the hand's peak speed (m/s), ``travel`` its path length (m), ``down`` how far it
+    went below where it was at the loss (m, towards F_d), and ``rest`` the time from the loss to the
+    last step moving faster than ``at_rest`` (s; None if
+    it is still moving at the horizon's end)."""
     t_loss = r.scenario.wall.t_loss
     if not math.isfinite(t_loss) or not 0 <= t_loss < r.t[-1]:
-        raise ValueError(f"contact_loss_figures needs a run whose wall gives way within it; its t_loss is "
+        raise ValueError(
+            f"contact_loss_figures needs a run whose wall gives way within it; its t_loss is "
                          f"{float(t_loss)!r} s and it ends at {float(r.t[-1])!r} s")
     h = r.t[1] - r.t[0]  # (two samples at least: t_loss < the end)
     y = r.x[round(t_loss / h):, 1]
     vy = np.abs(np.diff(y)) / h
     moving = np.nonzero(vy > at_rest)[0]
-    rest = None if len(moving) and moving[-1] == len(vy) - 1 else (float((moving[-1] + 1) * h) if len(moving) else 0.0)
-    return {"peak": float(vy.max()), "travel": float(np.abs(np.diff(y)).sum()), "down": float(y[0] - y.min()),
+    rest = None if len(moving) and moving[-1] == len(vy) - 1 else (
+        float((moving[-1] + 1) * h) if len(moving) else 0.0)
+    return {"peak": float(vy.max()), "travel": float(np.abs(np.diff(y)).sum()),
+            "down": float(y[0] - y.min()),
             "rest": rest}
 
 
@@ -273,8 +287,8 @@ def summary_row(r: SimResult, t_settle: float = T_SETTLE) -> dict:
 
 
 def markdown_table(rows: list[dict]) -> str:
-    """A Markdown table of summary rows (errors in mm and N, angles in deg), each error column headed
-    by its metric (``TRACKING_METRIC``, ``FORCE_METRIC``)."""
+    """A Markdown table of summary rows (errors in mm and N, angles in deg), each error column
+    headed by its metric (``TRACKING_METRIC``, ``FORCE_METRIC``)."""
     force = "rms_force_error" in rows[0]
     n = sum(1 for k in rows[0] if k.endswith("_min"))
     head = ["scenario", f"{TRACKING_METRIC} (mm)"]
@@ -284,7 +298,8 @@ def markdown_table(rows: list[dict]) -> str:
     head += [f"q{i + 1} range (deg)" for i in range(n)] + ["limits crossed"]
     lines = ["| " + " | ".join(head) + " |", "|" + " --- |" * len(head)]
     for r in rows:
-        cross = "; ".join(f"q{c.joint} {c.limit} by {c.excess_deg:.1f} deg from t = {c.first_t:.2f} s "
+        cross = "; ".join(
+            f"q{c.joint} {c.limit} by {c.excess_deg:.1f} deg from t = {c.first_t:.2f} s "
                           f"for {c.duration:.2f} s" for c in r["crossings"]) or "none"
         cells = [r["scenario"], f"{r['max_tracking_error'] * 1e3:.2f}"]
         if force:
@@ -340,5 +355,6 @@ def check_claims(claims: list[Claim], stated: dict[str, str]) -> None:
     assert not missing, f"claims and stated verdicts differ in: {sorted(missing)}"
     for key, c in keys.items():
         derived = "holds" if _OPS[c.op](c.measured, c.threshold) else "does not hold"
-        assert derived == stated[key], (f"{key}: measured {c.measured:.4g} {c.unit} {c.criterion} gives "
+        assert derived == stated[key], (
+            f"{key}: measured {c.measured:.4g} {c.unit} {c.criterion} gives "
                                         f"{derived!r}, the prose says {stated[key]!r}")

@@ -15,8 +15,8 @@ __all__ = ["Objective", "Jacobian", "Iterations", "Margins"]
 
 
 class _OfFreeGains(ca.Callback):
-    """A Callback of x, the log of the tuner's free gain entries, to ``rows`` values, with a Jacobian
-    from ``gradient(x)`` (rows x n_free): what the objective and the constraints share."""
+    """A Callback of x, the log of the tuner's free gain entries, to ``rows`` values, with a
+    Jacobian from ``gradient(x)`` (rows x n_free): what the objective and the constraints share."""
 
     def __init__(self, tuner: LogSpaceTuner, rows: int, name: str, gradient):
         ca.Callback.__init__(self)
@@ -45,7 +45,8 @@ class _OfFreeGains(ca.Callback):
 
 class Objective(_OfFreeGains):
     """IPOPT's objective: x (log of the free gain entries) -> J, with its gradient from the compiled
-    reverse sweep (the last gradient is reused when IPOPT asks for it at the point it just costed)."""
+    reverse sweep (the last gradient is reused when IPOPT
+    asks for it at the point it just costed)."""
 
     def __init__(self, tuner: LogSpaceTuner):
         _OfFreeGains.__init__(self, tuner, 1, "hic_tune_objective", tuner.g)
@@ -83,7 +84,8 @@ class Iterations(ca.Callback):
     def eval(self, arg):
         x = np.asarray(arg[0]).ravel()
         m = self.tuner.metrics.get(x.tobytes(), {})
-        force = (f"; RMS force error {m.get('force_err_N', math.nan):.4g} N" if self.force_axis else "")
+        force = (f"; RMS force error {m.get('force_err_N', math.nan):.4g} N" if self.force_axis
+                 else "")
         rho = f"; worst rho {m['rho']:.5f}" if "rho" in m else ""
         note(f"tune: iteration {self.count:3d}  cost {float(arg[1]):.6g}; max tracking error "
              f"{m.get('tracking_mm', math.nan):.4g} mm{force}{rho}")
@@ -92,8 +94,8 @@ class Iterations(ca.Callback):
 
 
 class Jacobian(ca.Callback):
-    """The Jacobian IPOPT asks a callback for: (x, the callback's output) -> d output / dx, ``rows`` x
-    ``n_free``, from ``fn(x)`` (the objective's gradient row, the margins' sensitivities)."""
+    """The Jacobian IPOPT asks a callback for: (x, the callback's output) -> d output / dx, ``rows``
+    x ``n_free``, from ``fn(x)`` (the objective's gradient row, the margins' sensitivities)."""
 
     def __init__(self, name, n_free: int, rows: int, fn, opts):
         ca.Callback.__init__(self)
@@ -117,9 +119,9 @@ class Jacobian(ca.Callback):
 
 
 class Margins(_OfFreeGains):
-    """IPOPT's constraints of a range tuning: x (log of the free entries) -> the top ``|lambda|`` at each
-    of ``margins``' points (``margin.MarginConstraints``), with their Jacobian in x (the eigenvalue
-    sensitivities times exp(x)); each point's worst rho goes to the progress line."""
+    """IPOPT's constraints of a range tuning: x (log of the free entries) -> the top ``|lambda|`` at
+    each of ``margins``' points (``margin.MarginConstraints``), with their Jacobian in x (the
+    eigenvalue sensitivities times exp(x)); each point's worst rho goes to the progress line."""
 
     def __init__(self, tuner: LogSpaceTuner, margins):
         self.margins = margins

@@ -1,11 +1,11 @@
-"""The tuning cost: its terms and weights, the gains' search bounds, the compiled cost and AD gradient
-(``hic_tune``, generated on demand), its evaluator and the metrics a tuned run reports.
+"""The tuning cost: its terms and weights, the gains' search bounds, the compiled cost and AD
+gradient (``hic_tune``, generated on demand), its evaluator and the metrics a tuned run reports.
 
-The compiled cost is the metric horizon's (``sim.closed_loop.build_horizon(..., metrics=True)``): its
-terms are the run metrics' windowed means from t_settle (``sim.metrics.window_means``), its divergence
-the metrics' (``sim.metrics.DIVERGENCE_CHECKS``), its progress-line tracking the tracking metric, so
-no metric is written here a second time but in ``cost_of``, the numpy cost over a finished run's logs
-that checks it."""
+The compiled cost is the metric horizon's (``sim.closed_loop.build_horizon(..., metrics=True)``):
+its terms are the run metrics' windowed means from t_settle (``sim.metrics.window_means``), its
+divergence the metrics' (``sim.metrics.DIVERGENCE_CHECKS``), its progress-line tracking the tracking
+metric, so no metric is written here a second time but in ``cost_of``, the numpy cost over a
+finished run's logs that checks it."""
 
 from __future__ import annotations
 
@@ -28,14 +28,18 @@ from hic_sym.sim.metrics import METRIC_NAMES, WINDOW_TERMS
 from hic_sym.sim.results import SimResult
 from hic_sym.studies.analysis import check_t_settle
 
-__all__ = ["COST_TERMS", "TERM_UNITS", "DEFAULT_WEIGHTS", "DEFAULT_BOUNDS", "TUNABLE", "overrides_of",
-           "RANGE_WEIGHTS", "cost_functions", "tune_library", "available_threads", "theta_of", "Evaluator", "LogSpaceTuner",
+__all__ = ["COST_TERMS", "TERM_UNITS", "DEFAULT_WEIGHTS", "DEFAULT_BOUNDS", "TUNABLE",
+           "overrides_of",
+           "RANGE_WEIGHTS", "cost_functions", "tune_library", "available_threads", "theta_of",
+           "Evaluator", "LogSpaceTuner",
            "cost_of",
            "run_metrics", "sample_plants", "SAMPLED",
-           "BOUND_MARGIN", "SATURATED", "EXCURSION_TOL_DEG", "IMPEDANCE_HZ", "near_bounds", "tuned_run_warnings"]
+           "BOUND_MARGIN", "SATURATED", "EXCURSION_TOL_DEG", "IMPEDANCE_HZ", "near_bounds",
+           "tuned_run_warnings"]
 
 COST_TERMS = ("position", "force", "effort", "limits", "peak")
-TERM_UNITS = {"position": "mm^2", "force": "N^2", "effort": "(N m)^2", "limits": "deg^2", "peak": "mm^2"}
+TERM_UNITS = {"position": "mm^2", "force": "N^2", "effort": "(N m)^2", "limits": "deg^2",
+              "peak": "mm^2"}
 DEFAULT_WEIGHTS = {"position": 1.0, "force": 1.0, "effort": 1e-6, "limits": 0.0, "peak": 0.0}
 """mm^2 and N^2 count alike; the effort's 1e-4 makes 10 N m of RMS torque cost as much as 0.1 mm of
 RMS error; the joint-limit penalty is off unless asked for (the paper's paths leave the workspace);
@@ -46,51 +50,59 @@ RANGE_WEIGHTS = {**DEFAULT_WEIGHTS, "peak": 1.0}
 windowed means, so a landing that flips the elbow or overshoots before t_settle costs what it
 costs the patient (the means from t_settle alone saw none of it)."""
 
-# Physical bounds (the gain's units) applied to every entry of a free gain; log space needs them > 0.
+# Physical bounds (the gain's units) applied to every entry of a free gain; log space needs them >
+# 0.
 DEFAULT_BOUNDS = TUNING_BOUNDS  # the tuner's bounds, from the gains' table (control.gain_spec)
 TUNABLE = tuple(DEFAULT_BOUNDS)  # every gain input but the selectors S and jla
 _DEG = 180.0 / math.pi
-_TERM_SCALE = {"position": 1e6, "force": 1.0, "effort": 1.0, "limits": _DEG**2}  # m^2 -> mm^2, rad^2 -> deg^2
+# m^2 -> mm^2, rad^2 -> deg^2
+_TERM_SCALE = {"position": 1e6, "force": 1.0, "effort": 1.0, "limits": _DEG**2}
 
 
 def overrides_of(theta, n: int, names=GAIN_NAMES) -> dict:
     """The gains ``names`` of a stacked theta (``GAIN_NAMES`` order, ``theta_of``'s inverse) as
     ``simulate`` overrides: a tuple per vector gain, a float per scalar one."""
     parts = gain_layout(n).split(np.asarray(theta, dtype=float))
-    return {k: tuple(float(u) for u in parts[k]) if parts[k].size > 1 else float(parts[k][0]) for k in names}
+    return {k: tuple(float(u) for u in parts[k]) if parts[k].size > 1 else float(parts[k][0])
+            for k in names}
 
 
 def cost_functions(config: codegen.BuildConfig, device: bool = False) -> list[ca.Function]:
-    """``hic_tune_cost(theta, s0, h, wall, ref, F_delay, tank, [inertial,] noise, t_settle, weights, bounds)
-    -> J, terms, diverged, track`` and ``hic_tune_grad`` (the same, and ``grad``, dJ/dtheta), where theta
-    is every gain input of the controller stacked in ``GAIN_NAMES`` order and bounds = (E_max, p_max).
+    """``hic_tune_cost(theta, s0, h, wall, ref, F_delay, tank, [inertial,] noise, t_settle, weights,
+    bounds) -> J, terms, diverged,
+    track`` and ``hic_tune_grad`` (the same, and ``grad``, dJ/dtheta), where theta is every gain
+    input of the controller stacked in ``GAIN_NAMES`` order and bounds = (E_max, p_max).
 
     One run of the metric horizon (``build_horizon(..., metrics=True)`` of the loop logging
-    ``sim.metrics.METRIC_LOGS``, ``sim.batch.metrics_config``): the terms are its ``window`` means from
-    t_settle (``sim.metrics.window_means``: the squares of the position RMS in mm, of the force metric,
-    of the effort RMS and of the joint-limit RMS in deg; a term over an empty axis set is 0), track is
-    the tracking metric (``TRACKING_METRIC``, m; NaN without a position-controlled axis), for the
-    progress lines, and diverged is the metric horizon's divergence (``sim.metrics.DIVERGENCE_CHECKS``:
-    a non-finite state, the energy past E_max, the hand deeper than p_max), where J is +inf. With
-    ``device`` (a run with ``sampling="tick"``) the run is the device loop's metric horizon
-    (``build_device_horizon(..., metrics=True)``) and the tick's dt, f_c, dtau_max and k_stale are inputs
-    after tank (and inertial)."""
-    horizon = metric_horizon(config, device, "horizon")  # with device, the tick's parameters are inputs too
+    ``sim.metrics.METRIC_LOGS``, ``sim.batch.metrics_config``): the terms are its ``window`` means
+    from t_settle (``sim.metrics.window_means``: the squares of the position RMS in mm, of the force
+    metric, of the effort RMS and of the joint-limit RMS in deg; a term over an empty axis set is
+    0), track is the tracking metric (``TRACKING_METRIC``, m; NaN without a position-controlled
+    axis), for the progress lines, and diverged is the metric horizon's divergence
+    (``sim.metrics.DIVERGENCE_CHECKS``: a non-finite state, the energy past E_max, the hand deeper
+    than p_max), where J is +inf. With ``device`` (a run with ``sampling="tick"``) the run is the
+    device loop's metric horizon (``build_device_horizon(..., metrics=True)``) and the tick's dt,
+    f_c, dtau_max and k_stale are inputs after tank (and inertial)."""
+    # with device, the tick's parameters are inputs too
+    horizon = metric_horizon(config, device, "horizon")
     n = config.ctrl.n
     lay = gain_layout(n)
     theta = ca.MX.sym("theta", lay.size)
     gains = lay.split(theta)
-    ins = {k: ca.MX.sym(k, horizon.sparsity_in(k)) for k in ("s0", "h", "wall", "ref", "F_delay", "tank")}
+    ins = {k: ca.MX.sym(k, horizon.sparsity_in(k)) for k in ("s0", "h", "wall", "ref", "F_delay",
+            "tank")}
     if config.uncertain_plant:
         ins["inertial"] = ca.MX.sym("inertial", horizon.sparsity_in("inertial"))
     ins.update({k: ca.MX.sym(k, horizon.sparsity_in(k)) for k in TICK_PARAMS if device})
     ins["noise"] = ca.MX.sym("noise", horizon.sparsity_in("noise"))
-    settle, weights, bounds = ca.MX.sym("t_settle"), ca.MX.sym("weights", len(COST_TERMS)), ca.MX.sym("bounds", 2)
+    settle, weights, bounds = ca.MX.sym("t_settle"), ca.MX.sym("weights",
+            len(COST_TERMS)), ca.MX.sym("bounds", 2)
     out = horizon(**ins, **gains, t_settle=settle, bounds=bounds)
     metrics = dict(zip(METRIC_NAMES, ca.vertsplit(out["metrics"])))
     means = dict(zip(WINDOW_TERMS, ca.vertsplit(out["window"])))
     track = metrics["tracking"]
-    peak = ca.if_else(track == track, 1e6 * track ** 2, 0)  # (NaN without a position-controlled axis: none)
+    # (NaN without a position-controlled axis: none)
+    peak = ca.if_else(track == track, 1e6 * track ** 2, 0)
     terms = ca.vertcat(*[_TERM_SCALE[k] * means[m] for k, m in zip(COST_TERMS, WINDOW_TERMS)], peak)
     J = ca.dot(weights, terms)
     diverged = metrics["diverged_step"] >= 0
@@ -99,22 +111,26 @@ def cost_functions(config: codegen.BuildConfig, device: bool = False) -> list[ca
     in_names = ["theta", *ins.keys(), "t_settle", "weights", "bounds"]
     cost = ca.Function("hic_tune_cost", in_list, [J_out, terms, diverged, track], in_names,
                        ["J", "terms", "diverged", "track"])
-    grad = ca.Function("hic_tune_grad", in_list, [J_out, terms, diverged, track, ca.gradient(J, theta)], in_names,
+    grad = ca.Function("hic_tune_grad", in_list, [J_out, terms, diverged, track,
+                                                  ca.gradient(J, theta)], in_names,
                        ["J", "terms", "diverged", "track", "grad"])
     return [cost, grad]
 
 
 def tune_library(config: codegen.BuildConfig, device: bool = False) -> Path:
-    """The shared library of the ``hic_tune`` unit (``hic_tune_cost``, ``hic_tune_grad``; ``device``:
-    on the device loop, ``hic_tune_device``) for this build config, generated and compiled on first
-    use, regenerated when stale (``codegen.extra_library``)."""
-    modules = ("studies/cost", "sim/metrics", "sim/batch") + ("sim/device_horizon", "control/tick") * bool(device)
-    return codegen.extra_library("hic_tune_device" if device else "hic_tune", lambda: cost_functions(config, device),
+    """The shared library of the ``hic_tune`` unit (``hic_tune_cost``, ``hic_tune_grad``;
+    ``device``: on the device loop, ``hic_tune_device``) for this build config, generated and
+    compiled on first use, regenerated when stale (``codegen.extra_library``)."""
+    modules = ("studies/cost", "sim/metrics", "sim/batch") + ("sim/device_horizon",
+            "control/tick") * bool(device)
+    return codegen.extra_library("hic_tune_device" if device else "hic_tune",
+                                 lambda: cost_functions(config, device),
                                  {"tune": config.describe(), "device": bool(device)}, modules)
 
 
 def available_threads() -> int:
-    """The threads this process may run on (its CPU affinity; the core count where that is unknown)."""
+    """The threads this process may run on (its CPU
+    affinity; the core count where that is unknown)."""
     try:
         return max(1, len(os.sched_getaffinity(0)))
     except AttributeError:  # not on Linux
@@ -136,12 +152,13 @@ class Evaluator:
     ``cost(theta)`` -> (J, terms), ``grad(theta)`` -> (J, terms, dJ/dtheta); a non-finite J is +inf.
     After each call ``last_metrics`` holds that point's two metrics, ``tracking_mm`` (the tracking
     metric, from the compiled run) and ``force_err_N`` (the force metric: the square root of the
-    force term, the same mean from t_settle; NaN without a force-controlled axis); with plants, their
-    means over the plants. With ``plants`` (inertial vectors, one per row) the run must be prepared with ``uncertain_plant``
-    and J, terms and grad are means over the plants; ``samples`` varies more of each sample's inputs
-    (``SAMPLED``: the wall, the sensor's delay, the noise (N x 2 a sample), the plant's inertia: one row
-    per sample each), the environments of a declared range (``sim.env_range``) (one mapped call on the available threads,
-    ``available_threads``). A run prepared with ``sampling="tick"`` is costed on the device loop
+    force term, the same mean from t_settle; NaN without a force-controlled axis); with plants,
+    their means over the plants. With ``plants`` (inertial vectors, one per row) the run must be
+    prepared with ``uncertain_plant`` and J, terms and grad are means over the plants; ``samples``
+    varies more of each sample's inputs (``SAMPLED``: the wall, the sensor's delay, the noise (N x 2
+    a sample), the plant's inertia: one row per sample each), the environments of a declared range
+    (``sim.env_range``) (one mapped call on the available threads, ``available_threads``). A run
+    prepared with ``sampling="tick"`` is costed on the device loop
     (``cost_functions(..., device=True)``)."""
 
     def __init__(self, run, t_settle: float, weights: dict, plants: np.ndarray | None = None,
@@ -150,7 +167,8 @@ class Evaluator:
         self.run = run
         self.config = run.config
         so = tune_library(self.config, run.sampling == "tick")
-        # the metric horizon's inputs (t_settle, the bounds with inf for a check not made) but the gains
+        # the metric horizon's inputs (t_settle, the bounds with inf for a check not made) but the
+        # gains
         self.fixed = {k: np.asarray(v, dtype=float) for k, v in metric_inputs(run, t_settle).items()
                       if k not in GAIN_NAMES}
         self.fixed["noise"] = self.fixed["noise"].T
@@ -164,11 +182,14 @@ class Evaluator:
         if per:
             m = len(next(iter(per.values())))
             threads = available_threads()
-            self._cost, self._grad = self._cost.map(m, "thread", threads), self._grad.map(m, "thread", threads)
+            self._cost, self._grad = self._cost.map(m, "thread", threads), self._grad.map(m,
+                    "thread", threads)
             for k, v in per.items():  # one column (a block of columns for the noise) per sample
                 if k not in SAMPLED or len(v) != m:
-                    raise ValueError(f"samples[{k!r}]: one row per sample of {', '.join(SAMPLED)}, {m} samples")
-                self.fixed[k] = np.hstack([np.reshape(row, (-1, 2)).T for row in v]) if k == "noise" else v.reshape(m, -1).T
+                    raise ValueError(
+                        f"samples[{k!r}]: one row per sample of {', '.join(SAMPLED)}, {m} samples")
+                self.fixed[k] = np.hstack([np.reshape(row, (-1, 2)).T
+                                           for row in v]) if k == "noise" else v.reshape(m, -1).T
         self.evaluations = 0
         self.last_metrics: dict = {}
         self._force_axis = bool(np.any(np.asarray(run.args["S"]) == 0.0))
@@ -179,8 +200,10 @@ class Evaluator:
         J = np.asarray(out["J"], dtype=float).ravel()
         J = np.where(np.isfinite(J), J, np.inf)
         terms = np.asarray(out["terms"], dtype=float).reshape(len(COST_TERMS), -1)
-        force = float(np.mean(np.sqrt(terms[COST_TERMS.index("force")]))) if self._force_axis else math.nan
-        self.last_metrics = {"tracking_mm": 1e3 * float(np.mean(np.asarray(out["track"], dtype=float))),
+        force = float(
+            np.mean(np.sqrt(terms[COST_TERMS.index("force")]))) if self._force_axis else math.nan
+        self.last_metrics = {"tracking_mm": 1e3 * float(
+            np.mean(np.asarray(out["track"], dtype=float))),
                              "force_err_N": force}
         return J, terms, out
 
@@ -200,12 +223,12 @@ class Evaluator:
 
 @dataclass
 class LogSpaceTuner:
-    """What IPOPT sees of ``ev``, an ``Evaluator``: maps x (the log of the free entries ``idx`` of theta,
-    the others fixed at ``theta0``) to theta, gives J at x (``f``) and its gradient in x (``g``), a
-    point whose run diverges or whose gradient is not finite costed +inf with a NaN gradient (counted
-    in ``rejected``), and records the best point seen (``best_x``, ``best_J``) and each point's two
-    metrics and cost (``metrics``, keyed by ``x.tobytes()``, for the progress lines and a range tuning's
-    best feasible point)."""
+    """What IPOPT sees of ``ev``, an ``Evaluator``: maps x (the log of the free entries ``idx`` of
+    theta, the others fixed at ``theta0``) to theta, gives J at x (``f``) and its gradient in x
+    (``g``), a point whose run diverges or whose gradient is not finite costed +inf with a NaN
+    gradient (counted in ``rejected``), and records the best point seen (``best_x``, ``best_J``) and
+    each point's two metrics and cost (``metrics``, keyed by ``x.tobytes()``, for the progress lines
+    and a range tuning's best feasible point)."""
 
     ev: Evaluator
     theta0: np.ndarray
@@ -247,8 +270,8 @@ class LogSpaceTuner:
         return self._last
 
     def f(self, x) -> float:
-        """J at ``x`` (the log of the free entries); each point is costed with its gradient (one reverse sweep),
-        so that a point whose
+        """J at ``x`` (the log of the free entries); each point is costed with its gradient (one
+        reverse sweep), so that a point whose
         gradient is not finite is never accepted."""
         return self._eval(x)[1]
 
@@ -270,7 +293,8 @@ def cost_of(r: SimResult, t_settle: float, weights: dict | None = None) -> tuple
         "force": float(np.mean(np.sum(((1 - S) * (r.F_e - r.F_d))[m] ** 2, axis=1))),
         "effort": float(np.mean(np.sum(r.tau[m] ** 2, axis=1))),
         "limits": float(np.mean(np.sum((_DEG * beyond[m]) ** 2, axis=1))),
-        "peak": float(np.max(np.linalg.norm(1e3 * S * (r.x - r.x_d), axis=1)) ** 2) if S.any() else 0.0,
+        "peak": float(np.max(np.linalg.norm(1e3 * S * (r.x - r.x_d), axis=1)) ** 2) if S.any()
+        else 0.0,
     }
     J = sum(w[k] * terms[k] for k in COST_TERMS)
     return (math.inf if r.diverged else J), terms
@@ -280,9 +304,9 @@ def run_metrics(r: SimResult, t_settle: float) -> dict:
     """The reported metrics of a run (not the cost, which is a sum of time-averaged squares chosen
     to be smooth for the optimiser): ``tracking_mm``, the tracking metric
     (``analysis.max_tracking_error``, over the whole run, mm); ``force_err_N``, the force metric
-    (``analysis.rms_force_error`` from t_settle on, N; NaN without a force-controlled axis); the worst
-    joint-limit excursion (deg) and the peak torque (N m) over the run. The names are the sweep's
-    columns."""
+    (``analysis.rms_force_error`` from t_settle on, N; NaN without a force-controlled axis); the
+    worst joint-limit excursion (deg) and the peak torque (N m) over the run. The names are the
+    sweep's columns."""
     from hic_sym.studies.analysis import max_tracking_error, rms_force_error, worst_excursion
 
     return {"tracking_mm": max_tracking_error(r) * 1e3, "force_err_N": rms_force_error(r, t_settle),
@@ -295,7 +319,8 @@ def sample_plants(params: ArmParams, count: int, seed: int, spread: float = 0.2)
     rng = np.random.default_rng(seed)
     a = rng.uniform(1 - spread, 1 + spread, (count, params.n))
     b = rng.uniform(1 - spread, 1 + spread, (count, params.n))
-    return [dataclasses.replace(params, masses=tuple(np.array(params.masses) * x), inertias=tuple(np.array(params.inertias) * y))
+    return [dataclasses.replace(params, masses=tuple(np.array(params.masses) * x),
+                                inertias=tuple(np.array(params.inertias) * y))
             for x, y in zip(a, b)]
 
 
@@ -317,14 +342,15 @@ impedance a person can move against (the paper's gains: 3.9 Hz; the nominal tuni
 
 
 def near_bounds(names, values, lo, hi, margin: float = BOUND_MARGIN) -> list[dict]:
-    """The entries within ``margin`` of the bounds' span of a bound, in log space (``BOUND_MARGIN``):
-    [{"gain", "value", "bound", "side"}]."""
+    """The entries within ``margin`` of the bounds' span of a bound, in log space
+    (``BOUND_MARGIN``): [{"gain", "value", "bound", "side"}]."""
     out = []
     for name, v, a, b in zip(names, values, lo, hi):
         frac = (math.log(v) - math.log(a)) / (math.log(b) - math.log(a))
         if frac < margin or frac > 1 - margin:
             side = "lower" if frac < margin else "upper"
-            out.append({"gain": name, "value": float(v), "bound": float(a if side == "lower" else b), "side": side})
+            out.append({"gain": name, "value": float(v),
+                        "bound": float(a if side == "lower" else b), "side": side})
     return out
 
 
@@ -337,10 +363,13 @@ def _saturation(r: SimResult, tau_max) -> dict | None:
     j = int(np.argmax(peak / tm))
     frac = float(sat.mean())
     return {"kind": "saturation", "fraction": frac, "seconds": float(sat.sum() * (r.t[1] - r.t[0])),
-            "first_t": float(r.t[np.argmax(sat)]), "joint": j + 1, "peak_Nm": float(peak[j]), "tau_max_Nm": float(tm[j]),
+            "first_t": float(r.t[np.argmax(sat)]), "joint": j + 1, "peak_Nm": float(peak[j]),
+            "tau_max_Nm": float(tm[j]),
             "message": f"the tuned run's torque is saturated {100 * frac:.2g} % of the time "
-                       f"({sat.sum()} steps from t = {r.t[np.argmax(sat)]:.3f} s): peak |tau_{j + 1}| "
-                       f"{peak[j]:.7g} N m against tau_max {tm[j]:g} N m; its tracking relies on the limit"}
+                       f"({sat.sum()} steps from t = {r.t[np.argmax(sat)]:.3f} s): peak "
+                       f"|tau_{j + 1}| "
+                       f"{peak[j]:.7g} N m against tau_max {tm[j]:g} N m; its tracking relies on "
+                       f"the limit"}
 
 
 def _regime(S, M_d, K_d, impedance_hz: float, at_bound: list[dict]) -> list[dict]:
@@ -353,24 +382,32 @@ def _regime(S, M_d, K_d, impedance_hz: float, at_bound: list[dict]) -> list[dict
         if f > impedance_hz:
             extra = (f"; M_d[{i}] is on its lower bound and K_d[{i}] on its upper one"
                      if (f"M_d[{i}]", "lower") in on and (f"K_d[{i}]", "upper") in on else "")
-            out.append({"kind": "regime", "axis": axis, "natural_hz": f, "limit_hz": float(impedance_hz),
+            out.append({"kind": "regime", "axis": axis, "natural_hz": f,
+                        "limit_hz": float(impedance_hz),
                         "M_d": float(M_d[i]), "K_d": float(K_d[i]),
-                        "message": f"axis {axis}: the target's natural frequency sqrt(K_d/M_d)/2pi = {f:.3g} Hz "
-                                   f"(K_d {K_d[i]:.4g} N/m, M_d {M_d[i]:.3g} kg) exceeds impedance_hz = "
-                                   f"{impedance_hz:g} Hz{extra}: stiff position control, not impedance"})
+                        "message": f"axis {axis}: the target's natural frequency sqrt(K_d/M_d)/2pi "
+                                   f"= {f:.3g} Hz "
+                                   f"(K_d {K_d[i]:.4g} N/m, M_d {M_d[i]:.3g} kg) exceeds "
+                                   f"impedance_hz = "
+                                   f"{impedance_hz:g} Hz{extra}: stiff position control, not "
+                                   f"impedance"})
     return out
 
 
 def tuned_run_warnings(before: SimResult, after: SimResult, gains, at_bound: list[dict],
                        impedance_hz: float = IMPEDANCE_HZ) -> list[dict]:
     """What a tuned run hides, one dict each ({"kind", "message", and its numbers}): gains on their
-    bounds (``at_bound``, from ``near_bounds``), torque saturation in the tuned run (``SATURATED``), a
-    worse joint excursion than before (``EXCURSION_TOL_DEG``), an M_d / K_d pair outside the
-    impedance regime (``IMPEDANCE_HZ``), and links through the wall (``analysis.wall_crossings``)."""
+    bounds (``at_bound``, from ``near_bounds``), torque saturation in the tuned run (``SATURATED``),
+    a worse joint excursion than before (``EXCURSION_TOL_DEG``), an M_d / K_d pair outside the
+    impedance regime (``IMPEDANCE_HZ``), and links
+    through the wall (``analysis.wall_crossings``)."""
     from hic_sym.studies.analysis import wall_crossings, worst_excursion
 
-    out = [{"kind": "bound", **d, "message": f"{d['gain']} = {d['value']:.6g} is on its {d['side']} bound "
-                                            f"{d['bound']:g} (within {100 * BOUND_MARGIN:g} % of the log span): "
+    out = [
+        {"kind": "bound", **d,
+         "message": f"{d['gain']} = {d['value']:.6g} is on its {d['side']} bound "
+                                            f"{d['bound']:g} (within {100 * BOUND_MARGIN:g} % of "
+                                            f"the log span): "
                                             f"the optimum may lie beyond it"} for d in at_bound]
     sat = _saturation(after, gains.tau_max)
     if sat:
@@ -378,11 +415,15 @@ def tuned_run_warnings(before: SimResult, after: SimResult, gains, at_bound: lis
     e0, e1 = worst_excursion(before), worst_excursion(after)
     if e1 > e0 + EXCURSION_TOL_DEG:
         out.append({"kind": "excursion", "before_deg": e0, "after_deg": e1,
-                    "message": f"the worst joint excursion beyond a limit grew from {e0:.1f} deg before tuning "
+                    "message": f"the worst joint excursion beyond a limit grew from {e0:.1f} deg "
+                               f"before tuning "
                                f"to {e1:.1f} deg (the cost's limits weight prices it)"})
     out += _regime(gains.S, gains.M_d, gains.K_d, impedance_hz, at_bound)
     for c in wall_crossings(after)[0]:
-        out.append({"kind": "wall", "link": c.link, "first_t": c.first_t, "seconds": c.duration, "depth_m": c.depth,
-                    "message": f"link {c.link} crosses the wall (the model's wall stops only the hand): from "
-                               f"t = {c.first_t:.3f} s for {c.duration:.3f} s, {c.depth:.3g} m below its surface"})
+        out.append({"kind": "wall", "link": c.link, "first_t": c.first_t, "seconds": c.duration,
+                    "depth_m": c.depth,
+                    "message": f"link {c.link} crosses the wall (the model's wall stops only the "
+                               f"hand): from "
+                               f"t = {c.first_t:.3f} s for {c.duration:.3f} s, {c.depth:.3g} m "
+                               f"below its surface"})
     return out

@@ -23,7 +23,8 @@ from hic_sym.studies.identify import FourierTrajectory, fourier_basis
 __all__ = ["condition_number", "exciting_trajectory", "check_limits", "write_trajectory"]
 
 
-def condition_number(p: ArmParams, traj: FourierTrajectory, samples: int = 100, friction: bool = True) -> float:
+def condition_number(p: ArmParams, traj: FourierTrajectory, samples: int = 100,
+                     friction: bool = True) -> float:
     """The condition number of the base regressor stacked at ``samples`` times over one period."""
     base = base_parameters(p, friction)
     Y = regressor(p, friction)
@@ -55,18 +56,20 @@ class _Objective(ca.Callback):
         return [self.f(np.asarray(arg[0], dtype=float).ravel())]
 
 
-def exciting_trajectory(p: ArmParams, period: float = 10.0, harmonics: int = 5, dq_max=None, ddq_max=None,
+def exciting_trajectory(p: ArmParams, period: float = 10.0, harmonics: int = 5, dq_max=None,
+                        ddq_max=None,
                         tau_max=None, margin: float = 0.05, samples: int = 100, seed: int = 0,
                         max_iter: int = 100, friction: bool = True) -> FourierTrajectory:
     """A Fourier trajectory (``FourierTrajectory``) that minimises the base regressor's condition
     number over one period (``samples`` times), inside the joint limits less ``margin`` of their
-    range at each end, abs(dq) <= dq_max (default the arm's ``dq_max``, else 2 rad/s), abs(ddq) <= ddq_max
-    (default 5 rad/s^2) and abs(ID) <= tau_max (default the arm's ``tau_max``, else no limit). Seeded:
-    the start is a small random trajectory about the middle of the limits."""
+    range at each end, abs(dq) <= dq_max (default the arm's ``dq_max``, else 2 rad/s), abs(ddq) <=
+    ddq_max (default 5 rad/s^2) and abs(ID) <= tau_max (default the arm's ``tau_max``, else no
+    limit). Seeded: the start is a small random trajectory about the middle of the limits."""
     n = p.n
     period, margin = finite_number("period", period), finite_number("margin", margin)
     if period <= 0.0 or not 0.0 <= margin < 0.5:
-        raise ValueError(f"period must be positive and margin in [0, 0.5), got {period!r}, {margin!r}")
+        raise ValueError(
+            f"period must be positive and margin in [0, 0.5), got {period!r}, {margin!r}")
     if int(harmonics) != harmonics or harmonics < 1:
         raise ValueError(f"harmonics must be a positive integer, got {harmonics!r}")
     dq_max = as_vector("dq_max", dq_max if dq_max is not None else (p.dq_max or (2.0,) * n), n)
@@ -96,8 +99,10 @@ def exciting_trajectory(p: ArmParams, period: float = 10.0, harmonics: int = 5, 
     x = ca.MX.sym("x", size)
     q0s = x[:n]
     C = ca.reshape(x[n:], L2, n)  # column j: joint j's (a, b)
-    qs, dqs, ddqs = ca.mtimes(ca.DM(Pq), C) + ca.repmat(q0s.T, samples, 1), ca.mtimes(ca.DM(Pd), C), ca.mtimes(ca.DM(Pdd), C)
-    g, lbg, ubg = [ca.vec(qs), ca.vec(dqs), ca.vec(ddqs)], [np.repeat(lo, samples), np.repeat(-dq_max, samples),
+    qs, dqs, ddqs = ca.mtimes(ca.DM(Pq), C) + ca.repmat(q0s.T, samples, 1), ca.mtimes(ca.DM(Pd),
+            C), ca.mtimes(ca.DM(Pdd), C)
+    g, lbg, ubg = [ca.vec(qs), ca.vec(dqs), ca.vec(ddqs)], [np.repeat(lo, samples),
+                                                            np.repeat(-dq_max, samples),
                                                             np.repeat(-ddq_max, samples)], [
         np.repeat(hi, samples), np.repeat(dq_max, samples), np.repeat(ddq_max, samples)]
     # at rest at t = 0 (a device holding q0 starts it without a step): dq(0) = sum_l a_l = 0 and
@@ -123,9 +128,12 @@ def exciting_trajectory(p: ArmParams, period: float = 10.0, harmonics: int = 5, 
     x0 = np.concatenate([0.5 * (lo + hi), c0.ravel()])
     sol = solver(x0=x0, lbg=np.concatenate(lbg), ubg=np.concatenate(ubg))
     status = solver.stats()["return_status"]
-    if status not in ("Solve_Succeeded", "Solved_To_Acceptable_Level", "Maximum_Iterations_Exceeded"):
-        raise ValueError(f"exciting trajectory: IPOPT ended with {status!r}: the limits may admit no trajectory "
-                         "(a tau_max below what gravity needs, or rate limits too tight for the period)")
+    if status not in ("Solve_Succeeded", "Solved_To_Acceptable_Level",
+                      "Maximum_Iterations_Exceeded"):
+        raise ValueError(
+            f"exciting trajectory: IPOPT ended with {status!r}: the limits may admit no trajectory "
+                         "(a tau_max below what gravity needs, or rate limits too tight for the "
+                         "period)")
     xs = np.asarray(sol["x"]).ravel()
     q0, c = unpack(xs)
     traj = FourierTrajectory(period, tuple(q0), c[:, :harmonics], c[:, harmonics:])
@@ -134,22 +142,25 @@ def exciting_trajectory(p: ArmParams, period: float = 10.0, harmonics: int = 5, 
     return traj
 
 
-def check_limits(p: ArmParams, traj: FourierTrajectory, rate: float = 1000.0, dq_max=None, ddq_max=None) -> None:
-    """``ValueError`` if the trajectory leaves the arm's joint limits (or abs(dq) <= dq_max, abs(ddq) <=
-    ddq_max, when given) anywhere in a period (sampled at ``rate``), naming the joint, the value and
-    the time."""
+def check_limits(p: ArmParams, traj: FourierTrajectory, rate: float = 1000.0, dq_max=None,
+                 ddq_max=None) -> None:
+    """``ValueError`` if the trajectory leaves the arm's joint limits (or abs(dq) <= dq_max,
+    abs(ddq) <= ddq_max, when given) anywhere in a period (sampled at ``rate``), naming the joint,
+    the value and the time."""
     t = np.arange(int(np.ceil(traj.period * rate))) / rate
     q, dq, ddq = traj(t)
     for j in range(p.n):
         for bound, bad in ((p.q_min[j], q[:, j] < p.q_min[j]), (p.q_max[j], q[:, j] > p.q_max[j])):
             if bad.any():
                 k = int(np.argmax(bad))
-                raise ValueError(f"trajectory leaves the joint limits: q{j + 1} = {q[k, j]:.6g} rad at "
+                raise ValueError(
+                    f"trajectory leaves the joint limits: q{j + 1} = {q[k, j]:.6g} rad at "
                                  f"t = {t[k]:.6g} s, the limit is {bound:.6g} rad")
         for name, v, lim in (("dq", dq, dq_max), ("ddq", ddq, ddq_max)):
             if lim is not None and (np.abs(v[:, j]) > lim[j]).any():
                 k = int(np.argmax(np.abs(v[:, j]) > lim[j]))
-                raise ValueError(f"trajectory exceeds a rate limit between its samples: {name}{j + 1} = "
+                raise ValueError(
+                    f"trajectory exceeds a rate limit between its samples: {name}{j + 1} = "
                                  f"{v[k, j]:.6g} at t = {t[k]:.6g} s, the limit is {lim[j]:.6g}")
 
 
@@ -161,4 +172,5 @@ def write_trajectory(p: ArmParams, traj: FourierTrajectory, path, duration: floa
     duration = traj.period if duration is None else finite_number("duration", duration)
     t = np.arange(int(round(duration * rate))) / rate
     header = ",".join(["t"] + [f"q{i + 1}" for i in range(p.n)])
-    np.savetxt(path, np.column_stack([t, traj(t)[0]]), delimiter=",", header=header, comments="", fmt="%.17g")
+    np.savetxt(path, np.column_stack([t, traj(t)[0]]), delimiter=",", header=header, comments="",
+               fmt="%.17g")

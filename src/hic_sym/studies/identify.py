@@ -20,9 +20,9 @@ Jacobian). The estimator (``identify``):
    square roots of diag(sigma^2 (W^T W)^-1) of the weighted problem.
 3. ``Identification.validate(log)``: the torque prediction error on another log, RMS per joint.
 
-``FourierTrajectory`` is the exciting trajectory's form (Swevers et al., 1997), and ``synthetic_log``
-a simulated log (the model's ID plus friction on such a trajectory, with seeded noise) for tests and
-notebooks.
+``FourierTrajectory`` is the exciting trajectory's form (Swevers et al., 1997), and
+``synthetic_log`` a simulated log (the model's ID plus friction on such a trajectory, with seeded
+noise) for tests and notebooks.
 """
 
 from __future__ import annotations
@@ -104,7 +104,8 @@ def synthetic_log(p: ArmParams, traj: FourierTrajectory, duration: float, rate: 
     """A simulated log: the arm playing ``traj`` exactly, tau = the model's ID (with the arm's own
     friction, if it has some) plus seeded Gaussian noise of standard deviation ``tau_noise`` (N m),
     q rounded to ``q_step`` (rad, an encoder's quantisation; 0: none)."""
-    t = np.arange(int(round(finite_number("duration", duration) * finite_number("rate", rate)))) / rate
+    t = np.arange(int(round(finite_number("duration", duration)
+                            * finite_number("rate", rate)))) / rate
     q, dq, ddq = traj(t)
     tau = np.asarray(arm_model(p).ID.map(t.size)(q.T, dq.T, ddq.T)).T
     rng = np.random.default_rng(seed)
@@ -121,13 +122,15 @@ def lowpass(x: np.ndarray, fs: float, cutoff: float) -> np.ndarray:
 
 
 def filtered(log: Log, cutoff: float, tau=None):
-    """(q, dq, ddq, tau, rows) of a log at its full rate: q and tau (the log's, or the ``tau`` given:
-    K x n) zero-phase low-passed at ``cutoff`` Hz, dq and ddq centred differences of the filtered q
-    (module docstring); ``rows`` is the slice of rows to use: the edges dropped, decimated."""
+    """(q, dq, ddq, tau, rows) of a log at its full rate: q and tau (the log's, or the ``tau``
+    given: K x n) zero-phase low-passed at ``cutoff`` Hz, dq and ddq centred differences of the
+    filtered q (module docstring); ``rows`` is the slice of
+    rows to use: the edges dropped, decimated."""
     cutoff = finite_number("cutoff", cutoff)
     fs = 1.0 / log.dt
     if not 0.0 < cutoff < 0.5 * fs:
-        raise ValueError(f"cutoff must be in (0, {0.5 * fs:g}) Hz (half the log's rate), got {cutoff!r}")
+        raise ValueError(
+            f"cutoff must be in (0, {0.5 * fs:g}) Hz (half the log's rate), got {cutoff!r}")
     edge = int(np.ceil(2 * fs / cutoff))
     if log.t.size <= 2 * edge + 10:
         raise ValueError(f"log: {log.t.size} samples is too short for a {cutoff:g} Hz filter "
@@ -175,7 +178,8 @@ class Identification:
 
     def predict(self, q, dq, ddq) -> np.ndarray:
         """The torques (K x n) the identified model gives along (q, dq, ddq) (K x n each)."""
-        W = stacked(regressor(self.params, self.friction, self.eps), q, dq, ddq)[:, list(self.base.independent)]
+        W = stacked(regressor(self.params, self.friction, self.eps), q, dq, ddq)[:,
+                list(self.base.independent)]
         return (W @ self.beta).reshape(-1, self.params.n)
 
     def validate(self, log: Log) -> np.ndarray:
@@ -184,15 +188,17 @@ class Identification:
         return rms_error(self, log)
 
     def poorly_determined(self) -> list[str]:
-        """The base parameters whose 3-sigma interval is wider than their own size (for one near zero,
-        a centre of mass on a link's axis, than a tenth of the largest's): the log hardly excites them,
-        whatever the rank says."""
+        """The base parameters whose 3-sigma interval is wider than their own size (for one near
+        zero, a centre of mass on a link's axis, than a tenth of the largest's): the log hardly
+        excites them, whatever the rank says."""
         scale = np.maximum(np.abs(self.beta), 0.1 * np.abs(self.beta).max())
         return [w for w, s, m in zip(self.base.words, self.std, scale) if 3 * s > m]
 
     def table(self) -> str:
-        """The base parameters as a markdown table: definition, estimate, standard deviation, 3-sigma %."""
-        rows = ["| base parameter | definition | estimate | std | 3 std, % of estimate |", "| --- | --- | --- | --- | --- |"]
+        """The base parameters as a markdown table:
+        definition, estimate, standard deviation, 3-sigma %."""
+        rows = ["| base parameter | definition | estimate | std | 3 std, % of estimate |",
+                "| --- | --- | --- | --- | --- |"]
         for i, (w, v, s) in enumerate(zip(self.base.words, self.beta, self.std)):
             rel = f"{300 * s / abs(v):.2g}" if v else "-"
             rows.append(f"| beta{i + 1} | {w} | {v:.6g} | {s:.2g} | {rel} |")
@@ -234,14 +240,15 @@ def _check_excitation(Wb: np.ndarray, base: BaseParameters) -> None:
     d = np.abs(np.diag(R))
     lost += [base.words[live[piv[k]]] for k in np.flatnonzero(d < RCOND * d[0])]
     if lost:
-        raise ValueError("log: not exciting enough: these parameters cannot be identified: " + "; ".join(lost))
+        raise ValueError("log: not exciting enough: these parameters cannot be identified: "
+                         + "; ".join(lost))
 
 
 def identify(p: ArmParams, log: Log, cutoff: float = 10.0, friction: bool = True,
              eps: float = FRICTION_EPS) -> Identification:
     """The base parameters (and friction) of arm ``p``'s kinematics from ``log`` (its net torques,
-    ``net_torques``) by weighted least squares (module docstring); ``ValueError`` if the log does not
-    fit the arm or does not excite every base parameter."""
+    ``net_torques``) by weighted least squares (module docstring); ``ValueError`` if the log does
+    not fit the arm or does not excite every base parameter."""
     if not isinstance(p, ArmParams):
         raise ValueError(f"p must be an ArmParams, got {type(p).__name__}")
     if not isinstance(log, Log):
@@ -250,7 +257,8 @@ def identify(p: ArmParams, log: Log, cutoff: float = 10.0, friction: bool = True
         raise ValueError(f"log: {log.n} joints, the arm has {p.n}")
     if all(np.ptp(log.q[:, i]) < 1e-6 for i in range(p.n)):  # rad: below an encoder's step
         # (one still joint is the QR's to judge: its torque still measures the links it carries)
-        raise ValueError("log: not exciting enough: no joint moves (each range below 1e-6 rad): no dynamic "
+        raise ValueError(
+            "log: not exciting enough: no joint moves (each range below 1e-6 rad): no dynamic "
                          "parameter can be identified")
     base = base_parameters(p, friction)
     q, dq, ddq, tau, keep = filtered(log, cutoff, net_torques(p, log))
@@ -264,13 +272,15 @@ def identify(p: ArmParams, log: Log, cutoff: float = 10.0, friction: bool = True
     beta = np.linalg.lstsq(W, y, rcond=None)[0]
     res = (y - W @ beta).reshape(-1, n)
     sigma = np.sqrt((res**2).sum(axis=0) * n / (y.size - r))
-    sigma = np.maximum(sigma, 1e-12 * max(sigma.max(), 1e-300))  # a noise-free joint keeps a finite weight
+    # a noise-free joint keeps a finite weight
+    sigma = np.maximum(sigma, 1e-12 * max(sigma.max(), 1e-300))
     w = np.tile(1.0 / sigma, y.size // n)
     Ww, yw = W * w[:, None], y * w
     beta, _, _, _ = np.linalg.lstsq(Ww, yw, rcond=None)
     s2 = float(np.sum((yw - Ww @ beta) ** 2) / (y.size - r))
     cov = s2 * np.linalg.inv(Ww.T @ Ww)
-    ident = Identification(p, base, beta, np.sqrt(np.diag(cov)), sigma, np.zeros(n), float(cutoff), friction, eps)
+    ident = Identification(p, base, beta, np.sqrt(np.diag(cov)), sigma, np.zeros(n), float(cutoff),
+                           friction, eps)
     return Identification(**{**ident.__dict__, "fit_rms": rms_error(ident, log)})
 
 
@@ -285,9 +295,12 @@ def consistent(ident: Identification, prior: ArmParams | None = None) -> ArmPara
 
     prior = ident.params if prior is None else prior
     p, n = ident.params, ident.params.n
-    if ident.friction and ident.eps != FRICTION_EPS:  # the arm's model evaluates its friction with FRICTION_EPS
-        raise ValueError(f"consistent: the friction was identified with eps = {ident.eps:g} rad/s, but an arm's "
-                         f"friction acts with FRICTION_EPS = {FRICTION_EPS:g} rad/s: identify with that eps")
+    # the arm's model evaluates its friction with FRICTION_EPS
+    if ident.friction and ident.eps != FRICTION_EPS:
+        raise ValueError(
+            f"consistent: the friction was identified with eps = {ident.eps:g} rad/s, but an arm's "
+                         f"friction acts with FRICTION_EPS = {FRICTION_EPS:g} rad/s: identify with "
+                         f"that eps")
     if prior.n != n:
         raise ValueError(f"prior: {prior.n} links, the identified arm has {n}")
     x = ca.SX.sym("x", 4 * n)  # per link m, cx, cy, I (about the centre of mass)
@@ -303,21 +316,28 @@ def consistent(ident: Identification, prior: ArmParams | None = None) -> ArmPara
     scale = np.ravel([[m, l, l, m * l * l] for m, l in zip(prior.masses, prior.lengths)])
     objective = ca.sumsqr(resid) + ca.sumsqr((x - x0) / scale)
     solver = ca.nlpsol("consistent", "ipopt", {"x": ca.vertcat(x, f), "f": objective},
-                       {"ipopt.print_level": 0, "ipopt.sb": "yes", "print_time": False, "ipopt.tol": 1e-10})
-    lbx = np.concatenate([np.ravel([[1e-6 * m, -np.inf, -np.inf, 0.0] for m in prior.masses]), np.zeros(f.numel())])
+                       {"ipopt.print_level": 0, "ipopt.sb": "yes", "print_time": False,
+                        "ipopt.tol": 1e-10})
+    lbx = np.concatenate([np.ravel([[1e-6 * m, -np.inf, -np.inf, 0.0] for m in prior.masses]),
+                          np.zeros(f.numel())])
     f0 = np.maximum(ident.beta[-f.numel():], 0.0) if f.numel() else np.zeros(0)
     sol = np.asarray(solver(x0=np.concatenate([x0, f0]), lbx=lbx)["x"]).ravel()
     if not solver.stats()["success"]:
-        raise ValueError(f"consistent: IPOPT found no physically consistent arm ({solver.stats()['return_status']}); "
+        raise ValueError(
+            f"consistent: IPOPT found no physically consistent arm "
+            f"({solver.stats()['return_status']}); "
                          "the identified base parameters may be far from any arm of this kinematics")
-    unknowns = Layout.of(links=4 * n, viscous=n if ident.friction else 0, coulomb=n if ident.friction else 0).split(sol)
+    unknowns = Layout.of(links=4 * n, viscous=n if ident.friction else 0,
+                         coulomb=n if ident.friction else 0).split(sol)
     links = unknowns["links"].reshape(n, 4)
     kinematics = {k: getattr(p, k) for k in ("lengths", "q_offset", "axis_sign", "base", "gravity")}
-    arm = ArmParams(**{**prior.as_dict(), "viscous_friction": None, "coulomb_friction": None, **kinematics,
+    arm = ArmParams(**{**prior.as_dict(), "viscous_friction": None, "coulomb_friction": None,
+                       **kinematics,
                        "masses": links[:, 0], "com": links[:, 1], "com_y": links[:, 2],
                        "inertias": np.maximum(links[:, 3], 0.0)})
     if ident.friction:
-        arm = ArmParams(**{**arm.as_dict(), "viscous_friction": np.maximum(unknowns["viscous"], 0.0),
+        arm = ArmParams(**{**arm.as_dict(), "viscous_friction": np.maximum(unknowns["viscous"],
+                0.0),
                            "coulomb_friction": np.maximum(unknowns["coulomb"], 0.0)})
     return arm
 
@@ -329,30 +349,42 @@ def report(ident: Identification, arm: ArmParams, log_name: str, validation: dic
     the figure with its ``caption`` (what it shows: which log, which window)."""
     n, names = ident.params.n, ident.params.names()
     lines = [f"# Identified arm, from {log_name}", "",
-             f"{ident.base.count} base parameters (of {len(ident.base.names)}), weighted least squares on "
-             f"torques and q low-passed at {ident.cutoff:g} Hz (zero-phase Butterworth, 4th order); "
+             f"{ident.base.count} base parameters (of {len(ident.base.names)}), weighted least "
+             f"squares on "
+             f"torques and q low-passed at {ident.cutoff:g} Hz (zero-phase Butterworth, 4th "
+             f"order); "
              f"Coulomb friction as fc tanh(dq / {ident.eps:g} rad/s)." if ident.friction else
              f"{ident.base.count} base parameters, no friction, filter {ident.cutoff:g} Hz.", "",
              "## Base parameters (estimate +- 3 std)", "", ident.table(), ""]
     if ident.base.unused:
-        lines += [f"Never acting on the torques (kept from the URDF): {', '.join(ident.base.unused)}.", ""]
+        lines += [
+            f"Never acting on the torques (kept from the URDF): {', '.join(ident.base.unused)}.",
+            ""]
     lines += ["## Torque errors, RMS per joint (N m)", "", "| log | " + " | ".join(names) + " |",
               "| --- |" + " --- |" * n,
               f"| {log_name} (fit) | " + " | ".join(f"{v:.4g}" for v in ident.fit_rms) + " |"]
     for name, rms in (validation or {}).items():
         lines.append(f"| {name} (validation) | " + " | ".join(f"{v:.4g}" for v in rms) + " |")
-    lines += ["", f"Residual standard deviation of the filtered torques: {', '.join(f'{v:.3g}' for v in ident.sigma)} N m.",
+    lines += ["",
+              f"Residual standard deviation of the filtered torques: "
+              f"{', '.join(f'{v:.3g}' for v in ident.sigma)} N m.",
               "", "## Physically consistent parameters (identified.urdf)", "",
-              "| link | mass (kg) | com (m) | com_y (m) | inertia about the com (kg m^2) | fv (N m s/rad) | fc (N m) |",
+              "| link | mass (kg) | com (m) | com_y (m) | inertia about the com (kg m^2) | fv (N m "
+              "s/rad) | fc (N m) |",
               "| --- | --- | --- | --- | --- | --- | --- |"]
     fv, fc = (v or (0.0,) * n for v in (arm.viscous_friction, arm.coulomb_friction))
     for k in range(n):
-        lines.append(f"| {k + 1} | {arm.masses[k]:.5g} | {arm.com[k]:.5g} | {arm.com_y[k]:.3g} | {arm.inertias[k]:.5g} | "
+        lines.append(
+            f"| {k + 1} | {arm.masses[k]:.5g} | {arm.com[k]:.5g} | {arm.com_y[k]:.3g} | "
+            f"{arm.inertias[k]:.5g} | "
                      f"{fv[k]:.4g} | {fc[k]:.4g} |")
-    lines += ["", "The combinations the base parameters leave out (e.g. the last links' masses apart from "
+    lines += ["",
+              "The combinations the base parameters leave out (e.g. the last links' masses apart "
+              "from "
               "their first moments) are the URDF's values, moved as little as the fit allows.", ""]
     if ident.params.notes:
         lines += ["The arm's reader noted: " + "; ".join(ident.params.notes) + ".", ""]
     if figure:
-        lines += [f"![measured and predicted torques]({figure})", ""] + ([caption, ""] if caption else [])
+        lines += [f"![measured and predicted torques]({figure})",
+                  ""] + ([caption, ""] if caption else [])
     return "\n".join(lines)

@@ -7,12 +7,13 @@
 low-pass force filter, torque-rate limit and the law), the plant's RK4 step over h with the torque
 held. Its continuous state z = (q, dq, F_past, F_f, tau_prev): the plant, the sensor's last
 ``N_DELAY`` samples, the filter and the torque the rate limit starts from. The tick's discrete state
-(latch, counters) is held at a running, unlatched tick's; the energy tank's E_t at E_t0 (its integrator
-is not a mode of the loop).
+(latch, counters) is held at a running, unlatched tick's; the energy tank's E_t at E_t0 (its
+integrator is not a mode of the loop).
 
-**The operating points.** The contact equilibrium of each frozen reference point (x_d(t_i), F_d(t_i))
-along the scenario's path (dx_d = ddx_d = 0): the hand at rest where K_d S (x - x_d) - (I - S) F_d +
-F_e(x) = 0 (the outer loop's acceleration zero: on the force axis the wall presses F_d, on the position
+**The operating points.** The contact equilibrium of each frozen reference point (x_d(t_i),
+F_d(t_i)) along the scenario's path (dx_d = ddx_d = 0): the hand at rest where K_d S (x - x_d) - (I
+- S) F_d + F_e(x) = 0 (the outer loop's acceleration zero: on the
+  force axis the wall presses F_d, on the position
 axes x = x_d), the self-motion where the additional task's z = 0, the sensor and the filter reading
 F_e, the torque the law's. It is polished by Newton's method on the map itself (a plant that is not
 the controller's model moves it), where the map's I - A is regular.
@@ -37,8 +38,10 @@ from hic_sym.layout import Layout
 from hic_sym.sim.environment import N_DELAY, sensor_expr, sensor_shift, wall_force_expr
 from hic_sym.sim.plant import build_plant_step
 
-__all__ = ["radius_of", "device_step", "STEP_INPUTS", "state_size", "map_layout", "Equilibrium", "OperatingPoint", "rest_pose",
-           "rest_poses", "fixed_point", "contact_equilibrium", "reference_at", "path_points", "point_args", "PATH_SUBSTEPS",
+__all__ = ["radius_of", "device_step", "STEP_INPUTS", "state_size", "map_layout", "Equilibrium",
+           "OperatingPoint", "rest_pose",
+           "rest_poses", "fixed_point", "contact_equilibrium", "reference_at", "path_points",
+           "point_args", "PATH_SUBSTEPS",
            "FIXED_POINT_TOL"]
 
 STEP_INPUTS = ("z", *GAIN_NAMES, "wall", "x_d", "F_d", "F_delay", *TICK_PARAMS, "tank", "inertial")
@@ -48,8 +51,8 @@ frozen reference, the sensor's delay (steps), the tick's parameters, the tank, t
 
 def radius_of(step: ca.Function, z, *args) -> tuple[float, np.ndarray]:
     """(rho, eigenvalues): the spectral radius of the one-step map ``step(z, *args) -> z_next`` (its
-    first input and output) linearized at ``z`` by CasADi's AD, and the eigenvalues of that Jacobian.
-    rho < 1: the fixed point is locally asymptotically stable; > 1: perturbations grow."""
+    first input and output) linearized at ``z`` by CasADi's AD, and the eigenvalues of that
+    Jacobian. rho < 1: the fixed point is locally asymptotically stable; > 1: perturbations grow."""
     zs = ca.MX.sym("z", step.sparsity_in(0))
     z_next = step.call([zs, *(ca.MX(ca.DM(a)) for a in args)])[0]
     A = ca.Function("A", [zs], [ca.jacobian(z_next, zs)])
@@ -58,9 +61,9 @@ def radius_of(step: ca.Function, z, *args) -> tuple[float, np.ndarray]:
 
 
 def map_layout(n: int) -> Layout:
-    """The map's state z = (s = (q, dq), F_past, F_f, tau_prev) for an n-joint arm: the plant's state,
-    the force sensor's buffer (``sim.environment.sensor_expr``) and the tick's filtered force and last
-    torque (the rest of the tick's state is constant at a rest point)."""
+    """The map's state z = (s = (q, dq), F_past, F_f, tau_prev) for an n-joint arm: the plant's
+    state, the force sensor's buffer (``sim.environment.sensor_expr``) and the tick's filtered force
+    and last torque (the rest of the tick's state is constant at a rest point)."""
     return Layout.of(s=2 * n, F_past=2 * N_DELAY, F_f=2, tau_prev=n)
 
 
@@ -71,16 +74,18 @@ def state_size(n: int) -> int:
 
 @functools.lru_cache(maxsize=8)
 def device_step(ctrl: ArmParams, plant: ArmParams | None = None) -> ca.Function:
-    """``device_step(z, gains..., wall, x_d, F_d, F_delay, dt, f_c, dtau_max, k_stale, tank, inertial)
-    -> z_next, A``: one period of the device loop (the module's docstring) for the controller's arm
-    ``ctrl`` and a plant with ``plant``'s lengths (None: the controller's) whose masses, centres of
-    mass and inertias are the input ``inertial`` (``arm.model.inertial_vector``); A = dz_next/dz. Kept
-    per arm pair (the certificate, the tuner's constraints and its final certificate share one)."""
+    """``device_step(z, gains..., wall, x_d, F_d, F_delay, dt, f_c, dtau_max, k_stale, tank,
+    inertial) -> z_next,
+    A``: one period of the device loop (the module's docstring) for the controller's arm ``ctrl``
+    and a plant with ``plant``'s lengths (None: the controller's) whose masses, centres of mass and
+    inertias are the input ``inertial`` (``arm.model.inertial_vector``); A = dz_next/dz. Kept per
+    arm pair (the certificate, the tuner's constraints and its final certificate share one)."""
     plant = ctrl if plant is None else plant
     n = ctrl.n
     z = ca.SX.sym("z", state_size(n))
     g = {k: ca.SX.sym(k, size) for k, size in gain_sizes(n).items()}
-    wall, x_d, F_d, F_delay = ca.SX.sym("wall", 3), ca.SX.sym("x_d", 2), ca.SX.sym("F_d", 2), ca.SX.sym("F_delay")
+    wall, x_d, F_d, F_delay = ca.SX.sym("wall", 3), ca.SX.sym("x_d", 2), ca.SX.sym("F_d",
+            2), ca.SX.sym("F_delay")
     tp = {k: ca.SX.sym(k) for k in TICK_PARAMS}
     tank, inertial = ca.SX.sym("tank", len(TANK_NAMES)), ca.SX.sym("inertial", 3 * n)
     s, F_past, F_f, tau_prev = map_layout(n).split(z).values()
@@ -88,27 +93,35 @@ def device_step(ctrl: ArmParams, plant: ArmParams | None = None) -> ca.Function:
     F_e = sense(s, wall, inertial)[0]
     reading = sensor_expr(F_e, F_past, F_delay)
     layout = state_layout(n)  # the tick's xs at a rest point, field by field
-    running = {"F_f": F_f, "tau_prev": tau_prev, "E_t": tank[1], "latch": 0, "seq_prev": 0, "stale_count": 0,
-               "started": 1, "reset_prev": 0, "x_g": x_d,  # (x_d at rest: the governor passes it as it is)
-               # a joint sensor consistent with the motion (the plausibility check is a comparison: no gradient)
+    running = {"F_f": F_f, "tau_prev": tau_prev, "E_t": tank[1], "latch": 0, "seq_prev": 0,
+               "stale_count": 0,
+               # (x_d at rest: the governor passes it as it is)
+               "started": 1, "reset_prev": 0, "x_g": x_d,
+               # a joint sensor consistent with the motion (the plausibility check is a comparison:
+               # no gradient)
                "q_pred": s[:n] - 0.5 * tp["dt"] * s[n:], "e_q": ca.DM.zeros(n)}
     xs = ca.vertcat(*[running[k] for k in layout.names])
     out = build_tick(ctrl, name="tick").call({
-        "q": s[:n], "dq": s[n:], "x_d": x_d, "dx_d": ca.DM.zeros(2), "ddx_d": ca.DM.zeros(2), "F_d": F_d,
-        "F_e": reading, **g, **tp, **{k: tank[i] for i, k in enumerate(TANK_NAMES)}, "F_seq": 1, "reset": 0, "xs": xs})
+        "q": s[:n], "dq": s[n:], "x_d": x_d, "dx_d": ca.DM.zeros(2), "ddx_d": ca.DM.zeros(2),
+        "F_d": F_d,
+        "F_e": reading, **g, **tp, **{k: tank[i] for i, k in enumerate(TANK_NAMES)}, "F_seq": 1,
+        "reset": 0, "xs": xs})
     xs_next = out["xs_next"]
     tick_next = state_layout(n).split(xs_next)
     s_next = step(s, out["tau"], wall, tp["dt"], inertial)
     z_next = ca.vertcat(s_next, sensor_shift(F_past, F_e), tick_next["F_f"], tick_next["tau_prev"])
-    ins = [z, *(g[k] for k in GAIN_NAMES), wall, x_d, F_d, F_delay, *(tp[k] for k in TICK_PARAMS), tank, inertial]
-    return ca.Function("device_step", ins, [z_next, ca.jacobian(z_next, z)], list(STEP_INPUTS), ["z_next", "A"],
+    ins = [z, *(g[k] for k in GAIN_NAMES), wall, x_d, F_d, F_delay, *(tp[k] for k in TICK_PARAMS),
+           tank, inertial]
+    return ca.Function("device_step", ins, [z_next, ca.jacobian(z_next, z)], list(STEP_INPUTS),
+                       ["z_next", "A"],
                        {"cse": True})
 
 
 @dataclass(frozen=True)
 class Equilibrium:
-    """A fixed point of the device loop's map: the state ``z`` (``device_step``'s), the hand's position
-    ``x`` (m) and force on the wall ``F_e`` (N), the residual ``|z_next - z|`` of the map there."""
+    """A fixed point of the device loop's map: the state ``z`` (``device_step``'s), the hand's
+    position ``x`` (m) and force on the wall ``F_e`` (N), the
+    residual ``|z_next - z|`` of the map there."""
 
     z: np.ndarray
     x: np.ndarray
@@ -128,9 +141,10 @@ class OperatingPoint:
 @functools.lru_cache(maxsize=8)
 def _rest_solvers(ctrl: ArmParams) -> tuple:
     """The rest conditions' root finders for an arm: (ik, statics, check). ``ik(q0, target) -> q``:
-    the hand at ``target`` with the additional task's z = 0 (n - 2 entries); ``statics(q0, S, K_d, wall,
-    x_d, F_d) -> q``: the outer loop's acceleration zero on both axes, K_d S (x - x_d) - (I - S) F_d +
-    F_e(x) = 0, with z = 0; ``check`` the same residual and the hand's x and F_e at q."""
+    the hand at ``target`` with the additional task's z = 0 (n - 2 entries);
+    ``statics(q0, S, K_d, wall, x_d, F_d) -> q``: the outer loop's acceleration zero on both axes,
+    K_d S (x - x_d) - (I - S) F_d + F_e(x) = 0, with z = 0; ``check`` the
+    same residual and the hand's x and F_e at q."""
     n = ctrl.n
     model = ArmModel(ctrl)
     q, target = ca.SX.sym("q", n), ca.SX.sym("target", 2)
@@ -141,23 +155,28 @@ def _rest_solvers(ctrl: ArmParams) -> tuple:
     task = additional_task_expr(ctrl, q, ca.SX.zeros(n), model.J(q))[0]
     rest = ca.vertcat(K_d * S * (x - x_d) - (1 - S) * F_d + F_e, task)
     opts = {"error_on_fail": False, "max_iter": 50, "show_eval_warnings": False}
-    ik = ca.rootfinder("ik", "newton", ca.Function("g", [q, target], [ca.vertcat(x - target, task)]), opts)
-    statics = ca.rootfinder("statics", "newton", ca.Function("g", [q, S, K_d, wall, x_d, F_d], [rest]), opts)
+    ik = ca.rootfinder("ik", "newton", ca.Function("g", [q, target],
+                                                   [ca.vertcat(x - target, task)]), opts)
+    statics = ca.rootfinder("statics", "newton", ca.Function("g", [q, S, K_d, wall, x_d, F_d],
+            [rest]), opts)
     check = ca.Function("check", [q, S, K_d, wall, x_d, F_d], [rest, x, F_e])
     return ik, statics, check
 
 
 def rest_pose(ctrl: ArmParams, args: dict, q_guess, where: str) -> np.ndarray:
     """The joint angles (rad) at which the loop rests for the frozen reference in ``args`` (the rest
-    conditions of ``_rest_solvers``), from ``q_guess``; ValueError naming ``where`` when there is none
-    (a force-controlled axis without a wall, a reference out of reach). ``q_guess``: one pose, or
-    several (rows), tried in turn."""
+    conditions of ``_rest_solvers``), from ``q_guess``; ValueError naming ``where`` when there is
+    none (a force-controlled axis without a wall, a reference out of reach). ``q_guess``: one pose,
+    or several (rows), tried in turn."""
     ik, statics, check = _rest_solvers(ctrl)
-    S, wall, x_d, F_d = (np.asarray(args[k], dtype=float).ravel() for k in ("S", "wall", "x_d", "F_d"))
+    S, wall, x_d, F_d = (np.asarray(args[k], dtype=float).ravel()
+                         for k in ("S", "wall", "x_d", "F_d"))
     if S[0] == 0 or (S[1] == 0 and wall[1] <= 0):
         axis = "x" if S[0] == 0 else "y"
-        raise ValueError(f"{where}: no rest point: the force-controlled axis {axis} meets no wall (S = "
-                         f"{tuple(float(v) for v in S)}, K_e = {wall[1]:g} N/m), so nothing balances F_d there")
+        raise ValueError(
+            f"{where}: no rest point: the force-controlled axis {axis} meets no wall (S = "
+                         f"{tuple(float(v) for v in S)}, K_e = {wall[1]:g} N/m), so nothing "
+                         f"balances F_d there")
     # the hand's rest point: x_d on the position axes, on the force axis the depth that presses F_d
     target = np.array([x_d[0], x_d[1] if S[1] else wall[0] + F_d[1] / wall[1]])
     guesses = [np.asarray(g, dtype=float) for g in np.atleast_2d(np.asarray(q_guess, dtype=float))]
@@ -165,32 +184,39 @@ def rest_pose(ctrl: ArmParams, args: dict, q_guess, where: str) -> np.ndarray:
         q = np.asarray(ik(guess, target)).ravel()
         q = np.asarray(statics(q, S, args["K_d"], wall, x_d, F_d)).ravel()
         r = np.asarray(check(q, S, args["K_d"], wall, x_d, F_d)[0]).ravel()
-        # the rows are forces (N): a position converged to 1e-13 m times the stiffest spring (K_d or the
+        # the rows are forces (N): a position converged to 1e-13 m times the stiffest spring (K_d or
+        # the
         # wall's K_e, up to 1e5 N/m) is ~1e-8 N; 1e-12 m of it, and 1e-9 N, is converged
         tol = 1e-9 + 1e-12 * max(float(np.max(np.abs(args["K_d"]))), float(wall[1]))
         if np.all(np.isfinite(q)) and np.max(np.abs(r)) < tol:
             return q
-    raise ValueError(f"{where}: no rest point of the loop for x_d = {tuple(float(v) for v in np.round(x_d, 4))} m, "
-                     f"F_d = {tuple(float(v) for v in np.round(F_d, 3))} N (the reference out of the arm's reach?)")
+    raise ValueError(
+        f"{where}: no rest point of the loop for x_d = {tuple(float(v) for v in np.round(x_d, 4))} "
+        f"m, "
+                     f"F_d = {tuple(float(v) for v in np.round(F_d, 3))} N (the reference out of "
+                     f"the arm's reach?)")
 
 
 def fixed_point(step: ca.Function, ctrl: ArmParams, args: dict, q) -> Equilibrium:
     """The device loop's fixed point for the frozen reference in ``args`` (``device_step``'s inputs
-    but z, by name) at the rest pose q (rad, ``rest_pose``): at rest, the sensor's line and the filter
-    reading the wall's force, the torque the law's; polished by Newton on the map."""
+    but z, by name) at the rest pose q (rad, ``rest_pose``): at rest, the sensor's line and the
+    filter reading the wall's force, the torque the law's; polished by Newton on the map."""
     n = ctrl.n
     _, _, check = _rest_solvers(ctrl)
-    F_e = np.asarray(check(q, args["S"], args["K_d"], args["wall"], args["x_d"], args["F_d"])[2]).ravel()
+    F_e = np.asarray(check(q, args["S"], args["K_d"], args["wall"], args["x_d"],
+                           args["F_d"])[2]).ravel()
     tau = np.asarray(_law(ctrl)(q=q, dq=np.zeros(n), x_d=args["x_d"], F_d=args["F_d"], F_e=F_e,
                                 **{k: args[k] for k in GAIN_NAMES})["tau"]).ravel()
     lay = map_layout(n)
-    z0 = lay.pack({"s": np.concatenate([q, np.zeros(n)]), "F_past": np.tile(F_e, N_DELAY), "F_f": F_e,
+    z0 = lay.pack({"s": np.concatenate([q, np.zeros(n)]), "F_past": np.tile(F_e, N_DELAY),
+                   "F_f": F_e,
                    "tau_prev": tau}, np.concatenate)
     rest = [args[k] for k in STEP_INPUTS[1:]]
     z = z0
     z = _polish(step, z, rest)
     z_next = np.asarray(step(z, *rest)[0]).ravel()
-    if not np.max(np.abs(z_next - z)) < FIXED_POINT_TOL:  # continuation from the controller's own plant
+    # continuation from the controller's own plant
+    if not np.max(np.abs(z_next - z)) < FIXED_POINT_TOL:
         z, i = z0, STEP_INPUTS.index("inertial") - 1
         for s in np.linspace(0.0, 1.0, CONTINUATION + 1):
             part = list(rest)
@@ -198,14 +224,20 @@ def fixed_point(step: ca.Function, ctrl: ArmParams, args: dict, q) -> Equilibriu
             z = _polish(step, z, part)
         z_next = np.asarray(step(z, *rest)[0]).ravel()
     if not np.max(np.abs(z_next - z)) < FIXED_POINT_TOL:
-        raise ValueError(f"no rest point of the device loop on the wall near q = {tuple(round(float(v), 4) for v in q)} "
-                         f"rad for x_d = {tuple(round(float(v), 4) for v in args['x_d'])} m: Newton on the map, and a "
+        raise ValueError(
+            f"no rest point of the device loop on the wall near q = "
+            f"{tuple(round(float(v), 4) for v in q)} "
+                         f"rad for x_d = {tuple(round(float(v), 4) for v in args['x_d'])} m: "
+                         f"Newton on the map, and a "
                          f"continuation from the controller's own plant, left a residual of "
-                         f"{np.max(np.abs(z_next - z)):.3g}; the hand does not rest pressing F_d there (a plant off "
+                         f"{np.max(np.abs(z_next - z)):.3g}; the hand does not rest pressing F_d "
+                         f"there (a plant off "
                          "the controller's model under gravity can lift it off the wall)")
-    return Equilibrium(z=z, x=np.asarray(check(lay.split(z)["s"][:n], args["S"], args["K_d"], args["wall"], args["x_d"],
+    return Equilibrium(z=z, x=np.asarray(check(lay.split(z)["s"][:n], args["S"], args["K_d"],
+                                               args["wall"], args["x_d"],
                                                args["F_d"])[1]).ravel(),
-                       F_e=np.asarray(lay.split(z_next)["F_past"][:2]), residual=float(np.max(np.abs(z_next - z))))
+                       F_e=np.asarray(lay.split(z_next)["F_past"][:2]),
+                       residual=float(np.max(np.abs(z_next - z))))
 
 
 @functools.lru_cache(maxsize=8)
@@ -254,8 +286,8 @@ def reference_at(ref, t: float) -> OperatingPoint:
 
 
 def path_points(ref, T: float, count: int) -> list[OperatingPoint]:
-    """``count`` frozen points of the reference (a packed ``Reference.vector()``) evenly over one of its
-    periods (2 pi / w, at most T; T for a constant reference), from t = 0."""
+    """``count`` frozen points of the reference (a packed ``Reference.vector()``) evenly over one of
+    its periods (2 pi / w, at most T; T for a constant reference), from t = 0."""
     if int(count) != count or count < 1:
         raise ValueError(f"n_path must be a positive whole number, got {count!r}")
     w = float(np.asarray(ref, dtype=float).ravel()[12])
@@ -275,22 +307,27 @@ can land on no solution; 6 mm steps converge in a few iterations)."""
 
 
 def rest_poses(ctrl: ArmParams, args: dict, ref, ops: list[OperatingPoint], q0) -> list[np.ndarray]:
-    """The rest pose (``rest_pose``) at each of ``ops`` (in time order) on the wall of ``args``, followed
-    along the reference ``ref`` from the pose q0 (rad) at t = 0 by continuation (``PATH_SUBSTEPS``)."""
+    """The rest pose (``rest_pose``) at each of ``ops`` (in time order) on the wall of ``args``,
+    followed along the reference ``ref`` from the pose q0 (rad) at
+    t = 0 by continuation (``PATH_SUBSTEPS``)."""
     out, q, t_prev = [], np.asarray(q0, dtype=float), 0.0
     for op in ops:
         for t in np.linspace(t_prev, op.t, PATH_SUBSTEPS + 1)[1:] if op.t > t_prev else [op.t]:
             at = reference_at(ref, t)
             where = f"the path's point at t = {t:g} s on a wall of {args['wall'][1]:g} N/m"
-            q = rest_pose(ctrl, {**args, "x_d": np.array(at.x_d), "F_d": np.array(at.F_d)}, [q, q0], where)
+            q = rest_pose(ctrl, {**args, "x_d": np.array(at.x_d), "F_d": np.array(at.F_d)},
+                          [q, q0], where)
         out.append(q)
         t_prev = op.t
     return out
 
 
-def point_args(fixed: dict, y_wall: float, point, op: OperatingPoint, h: float, plant: ArmParams) -> dict:
+def point_args(fixed: dict, y_wall: float, point, op: OperatingPoint, h: float,
+               plant: ArmParams) -> dict:
     """``device_step``'s inputs but z, by name, at one environment of a range (``point``: a
     ``sim.env_range.GridPoint``, its wall, delay and the plant of its mass scale: ``plant``) and one
-    frozen reference point ``op``; ``fixed``: the gains, the tick's parameters and the tank, by name."""
+    frozen reference point ``op``; ``fixed``: the gains,
+    the tick's parameters and the tank, by name."""
     return {**fixed, "wall": np.array([y_wall, point.K_e, point.B_e]), "x_d": np.array(op.x_d),
-            "F_d": np.array(op.F_d), "F_delay": point.delay_steps(h), "inertial": inertial_vector(plant)}
+            "F_d": np.array(op.F_d), "F_delay": point.delay_steps(h),
+            "inertial": inertial_vector(plant)}

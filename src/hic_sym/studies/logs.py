@@ -1,16 +1,17 @@
-"""Logs of an arm: ``Log`` (times, q, tau, and where recorded dq and the hand's force F_e), read from
-CSV or from a ROS 2 bag (``read_log``, ``read_bag``), written as CSV (``Log.to_csv``) or as a ROS 2
-bag (``write_bag``), so that identification, a device's recording and a simulated run share one
-representation.
+"""Logs of an arm: ``Log`` (times, q, tau, and where recorded dq and the hand's force F_e), read
+from CSV or from a ROS 2 bag (``read_log``, ``read_bag``), written as CSV (``Log.to_csv``) or as a
+ROS 2 bag (``write_bag``), so that identification, a device's recording and a simulated run share
+one representation.
 
 A bag is read and written with the ``rosbags`` package (pure Python, no ROS install; the ``ros``
 extra): a bag directory (``metadata.yaml`` beside its storage files) or one storage file, MCAP
 (``.mcap``) or SQLite 3 (``.db3``). Its joints come from a ``sensor_msgs/msg/JointState`` topic
 (name, position, velocity, effort), matched to the arm's joints by name (``ArmParams.names``, a
 URDF's joint names) in whatever order each message lists them; the hand's force, where recorded,
-from a ``geometry_msgs/msg/WrenchStamped`` topic: its force's x and y are F_e in the arm's plane (the
-force the hand exerts on its environment, the axes of ``ArmParams.plane``; the frame ``write_bag``
-names ``hic_plane``). Times are the messages' header stamps, from the first joint-state stamp.
+from a ``geometry_msgs/msg/WrenchStamped`` topic: its force's x and y are F_e in the arm's plane
+(the force the hand exerts on its environment, the axes of ``ArmParams.plane``; the frame
+``write_bag`` names ``hic_plane``). Times are the messages'
+header stamps, from the first joint-state stamp.
 """
 
 from __future__ import annotations
@@ -22,21 +23,27 @@ from pathlib import Path
 
 import numpy as np
 
-__all__ = ["Log", "read_log", "is_bag", "read_bag", "write_bag", "write_run_bag", "JOINT_STATE", "WRENCH", "POINT",
+__all__ = ["Log", "read_log", "is_bag", "read_bag", "write_bag", "write_run_bag", "JOINT_STATE",
+           "WRENCH", "POINT",
            "FAULT", "PLANE_FRAME", "RUN_TOPICS"]
 
-UNIFORM = 0.01  # how far (a fraction of the step) a sample's time may sit off the fitted fixed-rate grid
+# how far (a fraction of the step) a sample's time may sit off the fitted fixed-rate grid
+UNIFORM = 0.01
 # t = t0 + k dt: a device's timestamps written to microseconds (or to 9 digits) are on the grid to
 # far less; a dropped or doubled sample is a whole step off
 JOINT_STATE = "sensor_msgs/msg/JointState"
 WRENCH = "geometry_msgs/msg/WrenchStamped"
-POINT = "geometry_msgs/msg/PointStamped"  # the reference and the hand (x, y in the arm's plane; z = 0)
+# the reference and the hand (x, y in the arm's plane; z = 0)
+POINT = "geometry_msgs/msg/PointStamped"
 FAULT = "std_msgs/msg/UInt32"  # the fault bits (docs/safety.md), stamped by the record's time
-RUN_TOPICS = {"joint_states": "/joint_states", "wrench": "/wrench", "reference": "/reference", "hand": "/hand",
+RUN_TOPICS = {"joint_states": "/joint_states", "wrench": "/wrench", "reference": "/reference",
+              "hand": "/hand",
               "fault": "/fault"}  # the topics a run's bag holds (write_run_bag)
-PLANE_FRAME = "hic_plane"  # the frame_id of the wrenches ``write_bag`` writes: the arm's plane's axes
+# the frame_id of the wrenches ``write_bag`` writes: the arm's plane's axes
+PLANE_FRAME = "hic_plane"
 BAG_SUFFIXES = (".mcap", ".db3")
-GAP = 1.5  # a bag's stamps more than this many of their fitted steps apart are a gap (messages dropped)
+# a bag's stamps more than this many of their fitted steps apart are a gap (messages dropped)
+GAP = 1.5
 
 
 @dataclass(frozen=True)
@@ -63,7 +70,8 @@ class Log:
             if v is not None:
                 v = np.atleast_2d(np.asarray(v, dtype=float))
                 if v.shape != (t.size, cols):
-                    raise ValueError(f"log: {name} {v.shape} does not match t ({t.size},) and {cols} columns")
+                    raise ValueError(
+                        f"log: {name} {v.shape} does not match t ({t.size},) and {cols} columns")
                 extra[name] = v
         if t.size < 3:
             raise ValueError(f"log: {t.size} samples, need at least 3")
@@ -74,13 +82,17 @@ class Log:
         dt = np.diff(t)
         if (dt <= 0.0).any():
             k = int(np.argmax(dt <= 0.0))
-            raise ValueError(f"log: t does not increase: {t[k + 1]:.9g} s at row {k + 2} after {t[k]:.9g} s at row {k + 1}")
+            raise ValueError(
+                f"log: t does not increase: {t[k + 1]:.9g} s at row {k + 2} after {t[k]:.9g} s at "
+                f"row {k + 1}")
         k_ = np.arange(t.size)
         step, t0 = np.polyfit(k_, t, 1)  # the fixed-rate grid that fits the timestamps
         off = np.abs(t - (t0 + step * k_))
         if off.max() > UNIFORM * step:
             k = int(np.argmax(off))
-            raise ValueError(f"log: t is not at a fixed rate: row {k + 1} (t = {t[k]:.9g} s) is {off[k]:.3g} s off the "
+            raise ValueError(
+                f"log: t is not at a fixed rate: row {k + 1} (t = {t[k]:.9g} s) is {off[k]:.3g} s "
+                f"off the "
                              f"grid of step {step:.6g} s (a dropped or repeated sample?)")
         for name, v in (("t", t), ("q", q), ("tau", tau), *extra.items()):
             object.__setattr__(self, name, v)
@@ -110,7 +122,8 @@ class Log:
             header, cols = header + [f"dq{i + 1}" for i in range(n)], cols + [self.dq]
         if self.F_e is not None:
             header, cols = header + ["Fx", "Fy"], cols + [self.F_e]
-        np.savetxt(path, np.column_stack(cols), delimiter=",", header=",".join(header), comments="", fmt="%.17g")
+        np.savetxt(path, np.column_stack(cols), delimiter=",", header=",".join(header),
+                   comments="", fmt="%.17g")
 
 
 def is_bag(source) -> bool:
@@ -121,23 +134,26 @@ def is_bag(source) -> bool:
     return path.is_dir() or path.suffix.lower() in BAG_SUFFIXES
 
 
-def read_log(source, n: int, names=None, topic: str | None = None, wrench: str | None = None) -> Log:
+def read_log(source, n: int, names=None, topic: str | None = None,
+             wrench: str | None = None) -> Log:
     """A log from a ROS 2 bag (``is_bag``: ``read_bag`` with the joint ``names``, default
-    ``joint1`` .. ``jointn``, the ``topic`` and the ``wrench`` topic), or from a CSV file (a path) or
-    its text: a header naming the columns, then one row of numbers per sample. The columns ``t``,
+    ``joint1`` .. ``jointn``, the ``topic`` and the ``wrench`` topic), or from a CSV file (a path)
+    or its text: a header naming the columns, then one row of numbers per sample. The columns ``t``,
     ``q1..qn`` and ``tau1..taun`` are needed, in any order; ``dq1..dqn`` and ``Fx,Fy`` (the hand's
     force) are read where present, other columns ignored (``hic-sym simulate``'s CSV is a log).
-    ``ValueError`` on missing or repeated columns, a joint beyond the n-th, unparsable or NaN rows, or
-    a time that is not at a fixed rate."""
+    ``ValueError`` on missing or repeated columns, a joint beyond the n-th, unparsable or NaN rows,
+    or a time that is not at a fixed rate."""
     if is_bag(source):
         return read_bag(source, names or [f"joint{i + 1}" for i in range(n)], topic, wrench)
-    text = Path(source).read_text() if isinstance(source, Path) or "\n" not in str(source) else str(source)
+    text = Path(source).read_text() if isinstance(source,
+                                                  Path) or "\n" not in str(source) else str(source)
     lines = text.strip().splitlines()
     got = [c.strip() for c in lines[0].split(",")] if lines else []
     want = ["t"] + [f"q{i + 1}" for i in range(n)] + [f"tau{i + 1}" for i in range(n)]
     missing = [c for c in want if c not in got]
     if missing:
-        raise ValueError(f"log: the columns must include {','.join(want)} (a {n}-joint arm); missing "
+        raise ValueError(
+            f"log: the columns must include {','.join(want)} (a {n}-joint arm); missing "
                          f"{', '.join(missing)} in {','.join(got) or 'nothing'}")
     beyond = [c for c in got if c in (f"q{n + 1}", f"tau{n + 1}")]
     twice = sorted({c for c in got if got.count(c) > 1})
@@ -163,7 +179,9 @@ def read_log(source, n: int, names=None, topic: str | None = None, wrench: str |
     dq = cols([f"dq{i + 1}" for i in range(n)])
     F_e = cols(["Fx", "Fy"])
     if F_e is None and ("Fx" in got or "Fy" in got):
-        raise ValueError(f"log: the hand's force needs both columns Fx and Fy, got only {'Fx' if 'Fx' in got else 'Fy'}")
+        raise ValueError(
+            f"log: the hand's force needs both columns Fx and Fy, got only "
+            f"{'Fx' if 'Fx' in got else 'Fy'}")
     return Log(data[:, got.index("t")], cols(want[1: n + 1]), cols(want[n + 1:]), dq, F_e)
 
 
@@ -179,12 +197,15 @@ def _rosbags():
         from rosbags.rosbag2 import StoragePlugin, Writer
         from rosbags.typesys import Stores, get_typestore
     except ImportError:
-        raise ValueError("ROS 2 bags need the rosbags package: pip install 'hic_sym[ros]' (or pip install rosbags)") from None
+        raise ValueError(
+            "ROS 2 bags need the rosbags package: pip install 'hic_sym[ros]' (or pip install "
+            "rosbags)") from None
     return AnyReader, Writer, StoragePlugin, get_typestore(Stores.ROS2_HUMBLE)
 
 
 def _choose(topics: dict, asked: str | None, msgtype: str, flag: str) -> str | None:
-    """The topic of ``msgtype``: ``asked``, else the bag's only one (None for a wrench without one)."""
+    """The topic of ``msgtype``: ``asked``, else the bag's
+    only one (None for a wrench without one)."""
     listing = ", ".join(f"{k} ({v})" for k, v in sorted(topics.items())) or "none"
     if asked is not None:
         if asked not in topics:
@@ -197,7 +218,8 @@ def _choose(topics: dict, asked: str | None, msgtype: str, flag: str) -> str | N
         return found[0]
     if not found and msgtype == WRENCH:
         return None
-    raise ValueError(f"bag: {f'{len(found)} {msgtype} topics: choose one with {flag}' if found else f'no {msgtype} topic'}"
+    raise ValueError(
+        f"bag: {f'{len(found)} {msgtype} topics: choose one with {flag}' if found else f'no {msgtype} topic'}"
                      f"; its topics: {listing}")
 
 
@@ -205,12 +227,14 @@ def _increasing(topic: str, ns: np.ndarray) -> None:
     bad = np.flatnonzero(np.diff(ns) <= 0)
     if bad.size:
         k = int(bad[0])
-        raise ValueError(f"bag: topic {topic}: the header stamps do not increase: {_stamp(int(ns[k + 1]))} "
+        raise ValueError(
+            f"bag: topic {topic}: the header stamps do not increase: {_stamp(int(ns[k + 1]))} "
                          f"(message {k + 2}) after {_stamp(int(ns[k]))}")
 
 
 def _joint_rows(topic: str, msgs, names) -> tuple:
-    """(stamps in ns, q, dq or None, tau) of the joint-state messages, columns in ``names``' order."""
+    """(stamps in ns, q, dq or None, tau) of the
+    joint-state messages, columns in ``names``' order."""
     stamps, q, dq, tau, orders = [], [], [], [], {}
     for msg in msgs:
         ns = int(msg.header.stamp.sec) * 10**9 + int(msg.header.stamp.nanosec)
@@ -218,22 +242,27 @@ def _joint_rows(topic: str, msgs, names) -> tuple:
         if key not in orders:
             lost = [j for j in names if j not in key]
             if lost:
-                raise ValueError(f"bag: topic {topic}: joint {lost[0]!r} of the arm is not in the message at {_stamp(ns)} "
+                raise ValueError(
+                    f"bag: topic {topic}: joint {lost[0]!r} of the arm is not in the message at "
+                    f"{_stamp(ns)} "
                                  f"(its joints: {', '.join(key) or 'none'})")
             orders[key] = [key.index(j) for j in names]
         idx = orders[key]
         for field in ("position", "effort"):
             if len(getattr(msg, field)) != len(key):
-                what = "empty" if not len(getattr(msg, field)) else f"{len(getattr(msg, field))} values for {len(key)} names"
+                what = "empty" if not len(getattr(msg,
+                                                  field)) else f"{len(getattr(msg, field))} values for {len(key)} names"
                 raise ValueError(f"bag: topic {topic}: {field} is {what} at {_stamp(ns)} "
                                  "(identification needs every joint's position and effort)")
         stamps.append(ns)
         q.append(np.asarray(msg.position, dtype=float)[idx])
         tau.append(np.asarray(msg.effort, dtype=float)[idx])
-        dq.append(np.asarray(msg.velocity, dtype=float)[idx] if len(msg.velocity) == len(key) else None)
+        dq.append(np.asarray(msg.velocity, dtype=float)[idx] if len(msg.velocity) == len(key)
+                  else None)
     if not stamps:
         raise ValueError(f"bag: topic {topic} has no messages")
-    return np.array(stamps, dtype=np.int64), np.array(q), None if any(v is None for v in dq) else np.array(dq), np.array(tau)
+    return np.array(stamps, dtype=np.int64), np.array(q), None if any(v is None
+            for v in dq) else np.array(dq), np.array(tau)
 
 
 def read_bag(path, names, topic: str | None = None, wrench: str | None = None) -> Log:
@@ -257,10 +286,12 @@ def read_bag(path, names, topic: str | None = None, wrench: str | None = None) -
 
             def msgs(name):
                 conns = [c for c in reader.connections if c.topic == name]
-                return (reader.deserialize(raw, c.msgtype) for c, _, raw in reader.messages(connections=conns))
+                return (reader.deserialize(raw, c.msgtype) for c, _,
+                        raw in reader.messages(connections=conns))
 
             ns, q, dq, tau = _joint_rows(js, msgs(js), names)
-            forces = [(int(m.header.stamp.sec) * 10**9 + int(m.header.stamp.nanosec), m.wrench.force.x, m.wrench.force.y)
+            forces = [(int(m.header.stamp.sec) * 10**9 + int(m.header.stamp.nanosec),
+                       m.wrench.force.x, m.wrench.force.y)
                       for m in (msgs(wr) if wr else ())]
     except Exception as exc:  # rosbags' own errors (a missing or unreadable bag) as one line
         if not type(exc).__module__.startswith("rosbags"):
@@ -276,20 +307,25 @@ def read_bag(path, names, topic: str | None = None, wrench: str | None = None) -
         F = np.array([f[1:] for f in forces], dtype=float)
         if wns.size != ns.size or (wns != ns).any():
             if wns[0] > ns[0] or wns[-1] < ns[-1]:
-                raise ValueError(f"bag: topic {wr}: its stamps ({_stamp(int(wns[0]))} to {_stamp(int(wns[-1]))}) do not "
-                                 f"cover the joint states' ({_stamp(int(ns[0]))} to {_stamp(int(ns[-1]))})")
-            F = np.column_stack([np.interp((ns - ns[0]) * 1e-9, (wns - ns[0]) * 1e-9, F[:, j]) for j in range(2)])
+                raise ValueError(
+                    f"bag: topic {wr}: its stamps ({_stamp(int(wns[0]))} to "
+                    f"{_stamp(int(wns[-1]))}) do not "
+                                 f"cover the joint states' ({_stamp(int(ns[0]))} to "
+                                 f"{_stamp(int(ns[-1]))})")
+            F = np.column_stack([np.interp((ns - ns[0]) * 1e-9, (wns - ns[0]) * 1e-9, F[:, j])
+                                 for j in range(2)])
         F_e = F
     t, (q, tau, dq, F_e) = _on_grid(js, ns, (q, tau, dq, F_e))
     try:
         return Log(t, q, tau, dq, F_e)
     except ValueError as exc:
-        raise ValueError(f"{exc} (topic {js}; t from its first stamp, {_stamp(int(ns[0]))})") from None
+        raise ValueError(
+            f"{exc} (topic {js}; t from its first stamp, {_stamp(int(ns[0]))})") from None
 
 
 def _on_grid(topic: str, ns: np.ndarray, series) -> tuple:
-    """A bag's samples on the fixed-rate grid its stamps fit: a recorder's stamps jitter (a fraction of
-    a step; ``Log`` takes them as they are within ``UNIFORM`` of a step), so each series is
+    """A bag's samples on the fixed-rate grid its stamps fit: a recorder's stamps jitter (a fraction
+    of a step; ``Log`` takes them as they are within ``UNIFORM`` of a step), so each series is
     interpolated linearly onto t0 + k dt, dt their mean step; stamps more than ``GAP`` steps apart
     are messages dropped: ValueError naming the topic and the stamp."""
     t = (ns - ns[0]) * 1e-9
@@ -299,26 +335,29 @@ def _on_grid(topic: str, ns: np.ndarray, series) -> tuple:
     dt = float(np.median(steps))
     k = int(np.argmax(steps))
     if steps[k] > GAP * dt:
-        raise ValueError(f"bag: topic {topic}: a gap of {steps[k]:.6g} s after {_stamp(int(ns[k]))} (its stamps' step "
+        raise ValueError(
+            f"bag: topic {topic}: a gap of {steps[k]:.6g} s after {_stamp(int(ns[k]))} (its "
+            f"stamps' step "
                          f"is {dt:.6g} s): messages dropped; cut the log there or record it again")
     dt = float(t[-1] / (t.size - 1))
     grid = dt * np.arange(t.size)
     if np.abs(t - grid).max() <= UNIFORM * dt:
         return t, series
     grid[-1] = min(grid[-1], t[-1])  # rounding: the last point within the stamps
-    return grid, tuple(None if v is None else np.column_stack([np.interp(grid, t, v[:, j]) for j in range(v.shape[1])])
+    return grid, tuple(None if v is None else np.column_stack(
+        [np.interp(grid, t, v[:, j]) for j in range(v.shape[1])])
                        for v in series)
 
 
 def write_bag(path, log: Log, names, joint_states: str = "/joint_states", wrench: str = "/wrench",
               series: dict | None = None) -> None:
-    """Write ``log`` as a ROS 2 bag in one MCAP file ``path`` (rosbags' rosbag2 writer, MCAP storage;
-    Foxglove, PlotJuggler and ``read_bag`` open it): a ``JOINT_STATE`` message per sample on
-    ``joint_states`` (the joints' ``names``, position q, velocity dq where the log has it, effort
+    """Write ``log`` as a ROS 2 bag in one MCAP file ``path`` (rosbags' rosbag2 writer, MCAP
+    storage; Foxglove, PlotJuggler and ``read_bag`` open it): a ``JOINT_STATE`` message per sample
+    on ``joint_states`` (the joints' ``names``, position q, velocity dq where the log has it, effort
     tau), and where the log has F_e a ``WRENCH`` on ``wrench`` (force x, y; frame ``PLANE_FRAME``),
-    both stamped (header and record) with the log's times to the nanosecond. ``series``: more topics,
-    {topic: (msgtype, values per sample)}: ``POINT`` (x, y per sample, frame ``PLANE_FRAME``) or
-    ``FAULT`` (a whole number per sample, the record's time its stamp)."""
+    both stamped (header and record) with the log's times to the nanosecond. ``series``: more
+    topics, {topic: (msgtype, values per sample)}: ``POINT`` (x, y per sample, frame
+    ``PLANE_FRAME``) or ``FAULT`` (a whole number per sample, the record's time its stamp)."""
     _, Writer, StoragePlugin, store = _rosbags()
     path, names = Path(path), [str(v) for v in names]
     if path.suffix.lower() != ".mcap":
@@ -335,23 +374,29 @@ def write_bag(path, log: Log, names, joint_states: str = "/joint_states", wrench
         bag = Path(tmp) / "bag"
         with Writer(bag, version=9, storage_plugin=StoragePlugin.MCAP) as writer:
             js = writer.add_connection(joint_states, JOINT_STATE, typestore=store)
-            wr = writer.add_connection(wrench, WRENCH, typestore=store) if log.F_e is not None else None
-            more = {topic: (writer.add_connection(topic, kind, typestore=store), kind, np.asarray(v))
+            wr = writer.add_connection(wrench, WRENCH,
+                                       typestore=store) if log.F_e is not None else None
+            more = {topic: (writer.add_connection(topic, kind, typestore=store), kind,
+                            np.asarray(v))
                     for topic, (kind, v) in (series or {}).items()}
             for k, ns in enumerate(stamps):
-                header = Header(stamp=Time(sec=int(ns // 10**9), nanosec=int(ns % 10**9)), frame_id="")
+                header = Header(stamp=Time(sec=int(ns // 10**9), nanosec=int(ns % 10**9)),
+                                frame_id="")
                 msg = JointState(header=header, name=names, position=log.q[k].copy(),
-                                 velocity=empty if log.dq is None else log.dq[k].copy(), effort=log.tau[k].copy())
+                                 velocity=empty if log.dq is None else log.dq[k].copy(),
+                                 effort=log.tau[k].copy())
                 writer.write(js, int(ns), store.serialize_cdr(msg, JOINT_STATE))
                 if wr is not None:
                     force = Vector3(x=float(log.F_e[k, 0]), y=float(log.F_e[k, 1]), z=0.0)
                     w = WrenchStamped(header=Header(stamp=header.stamp, frame_id=PLANE_FRAME),
-                                      wrench=Wrench(force=force, torque=Vector3(x=0.0, y=0.0, z=0.0)))
+                                      wrench=Wrench(force=force,
+                                                    torque=Vector3(x=0.0, y=0.0, z=0.0)))
                     writer.write(wr, int(ns), store.serialize_cdr(w, WRENCH))
                 for conn, kind, v in more.values():
                     if kind == POINT:
                         msg = T[POINT](header=Header(stamp=header.stamp, frame_id=PLANE_FRAME),
-                                       point=T["geometry_msgs/msg/Point"](x=float(v[k, 0]), y=float(v[k, 1]), z=0.0))
+                                       point=T["geometry_msgs/msg/Point"](x=float(v[k, 0]),
+                                y=float(v[k, 1]), z=0.0))
                     else:
                         msg = T[FAULT](data=int(v[k]))
                     writer.write(conn, int(ns), store.serialize_cdr(msg, kind))
@@ -365,4 +410,5 @@ def write_run_bag(path, r) -> None:
     r.need("x", "x_d", "fault")
     series = {RUN_TOPICS["reference"]: (POINT, r.x_d), RUN_TOPICS["hand"]: (POINT, r.x),
               RUN_TOPICS["fault"]: (FAULT, np.asarray(r.fault).astype(np.int64))}
-    write_bag(path, Log.of_run(r), r.params.names(), RUN_TOPICS["joint_states"], RUN_TOPICS["wrench"], series)
+    write_bag(path, Log.of_run(r), r.params.names(), RUN_TOPICS["joint_states"],
+              RUN_TOPICS["wrench"], series)

@@ -1,10 +1,10 @@
 """The paper's printed model (section VI-A), transcribed as printed, for audits.
 
 These are *not* the package's model (``ArmModel`` is the derivation); they exist to compare against
-it. M is printed with four-decimal constants; the derivation gives 0.438125, 0.14125, 0.14125, 0.0058,
-0.0058 and 0.0058 for the constants of M11, M12, M22, M13, M23 and M33, so all but M22 (printed
-0.1415) are the derivation's values rounded. The printed C is the transpose of the Christoffel C
-except its (1,3) entry, and does not keep dM/dt - 2C skew-symmetric.
+it. M is printed with four-decimal constants; the derivation gives 0.438125, 0.14125, 0.14125,
+0.0058, 0.0058 and 0.0058 for the constants of M11, M12, M22, M13, M23 and M33, so all but M22
+(printed 0.1415) are the derivation's values rounded. The printed C is the transpose of the
+Christoffel C except its (1,3) entry, and does not keep dM/dt - 2C skew-symmetric.
 """
 
 from __future__ import annotations
@@ -17,7 +17,8 @@ from hic_sym.sim.plant import rk4_step
 
 __all__ = ["printed_M", "printed_C", "printed_free_step", "PRINTED_INITIAL_HAND"]
 
-# Section VI-B: q0 = (pi/3, -pi/3, -pi/3) "corresponding to the initial position p = [0.4250 0.1299]".
+# Section VI-B: q0 = (pi/3, -pi/3, -pi/3) "corresponding to the initial position p = [0.4250
+# 0.1299]".
 PRINTED_INITIAL_HAND = (0.4250, 0.1299)
 
 
@@ -33,7 +34,8 @@ def _printed_M_expr(q):
     m22 = 0.1415 + 0.025 * c3
     m23 = 0.0058 + 0.0125 * c3
     m33 = 0.0058
-    return ca.vertcat(ca.horzcat(m11, m12, m13), ca.horzcat(m12, m22, m23), ca.horzcat(m13, m23, m33))
+    return ca.vertcat(ca.horzcat(m11, m12, m13), ca.horzcat(m12, m22, m23),
+                      ca.horzcat(m13, m23, m33))
 
 
 def _printed_C_expr(q, dq):
@@ -41,7 +43,8 @@ def _printed_C_expr(q, dq):
     d1, d2, d3 = dq[0], dq[1], dq[2]
     k = 0.0125
     return ca.vertcat(
-        ca.horzcat(-k * (10 * d2 * s2 + d3 * s3 + (d2 + d3) * s23), k * (10 * d1 * s2 - d3 * s3 + d1 * s23),
+        ca.horzcat(-k * (10 * d2 * s2 + d3 * s3 + (d2 + d3) * s23),
+                   k * (10 * d1 * s2 - d3 * s3 + d1 * s23),
                    k * d2 * s3),
         ca.horzcat(-k * (10 * (d1 + d2) * s2 + d3 * s3 + (d1 + d2 + d3) * s23), -k * d3 * s3,
                    k * (d1 + d2) * s3),
@@ -64,4 +67,5 @@ def printed_free_step() -> ca.Function:
     M = model.M(q)
     ddq = spd_solve(M, -ca.mtimes(printed_C(q, dq), dq))
     ode = ca.Function("printed_ode", [s, t], [ca.vertcat(dq, ddq)], ["s", "t"], ["ds"])
-    return ca.Function("printed_free_step", [s, h], [rk4_step(ode, s, t, h, {})], ["s", "h"], ["s_next"])
+    return ca.Function("printed_free_step", [s, h], [rk4_step(ode, s, t, h, {})], ["s", "h"],
+                       ["s_next"])

@@ -15,7 +15,8 @@ import numpy as np
 
 from hic_sym.arm.params import finite_number
 
-__all__ = ["METRICS", "DISTRIBUTIONS", "STUDY_INPUTS", "GRAPH_INPUTS", "SpecError", "Varied", "SweepSpec", "number", "load_spec",
+__all__ = ["METRICS", "DISTRIBUTIONS", "STUDY_INPUTS", "GRAPH_INPUTS", "SpecError", "Varied",
+           "SweepSpec", "number", "load_spec",
            "overrides_of_row", "overrides_of_rows", "dry_check"]
 
 METRICS = ("tracking_mm", "force_err_N", "excursion_deg", "peak_tau_Nm", "faults", "diverged")
@@ -25,7 +26,8 @@ GRAPH_INPUTS = ("T", "h")
 """The inputs a [grid] may cross that change the generated code (the horizon's T/h steps): the sweep
 runs each group of rows that shares them on one compiled library."""
 # not numbers, or fixing N (dt: the tick's, h)
-_NOT_SWEPT = ("ctrl", "plant", "ref", "wall", "gains", "tick", "sensor", "F_noise", "q0", "dq0", "sampling", "h", "T", "dt",
+_NOT_SWEPT = ("ctrl", "plant", "ref", "wall", "gains", "tick", "sensor", "F_noise", "q0", "dq0",
+              "sampling", "h", "T", "dt",
               "logs")
 
 
@@ -45,7 +47,8 @@ class Varied:
     sd: float | None = None
 
     def from_unit(self, u: np.ndarray) -> np.ndarray:
-        """The values at unit-interval points u (inverse CDF), for random draws and Sobol' samples."""
+        """The values at unit-interval points u (inverse
+        CDF), for random draws and Sobol' samples."""
         if self.dist == "uniform":
             return self.low + u * (self.high - self.low)
         if self.dist == "loguniform":
@@ -75,8 +78,8 @@ class SweepSpec:
 
     @property
     def run_scenario(self):
-        """What the runs simulate: the ``Scenario`` of ``scenario_file`` (read again here, so a worker
-        sees the same file), else the scenario's name."""
+        """What the runs simulate: the ``Scenario`` of ``scenario_file`` (read again here, so a
+        worker sees the same file), else the scenario's name."""
         if self.scenario_file is None:
             return self.scenario
         from hic_sym.sim.scenario_file import load_scenario_file
@@ -110,7 +113,8 @@ class SweepSpec:
 
     def as_dict(self) -> dict:
         d = dataclasses.asdict(self)
-        d["vary"] = {v["name"]: {k: x for k, x in v.items() if k != "name" and x is not None} for v in d["vary"]}
+        d["vary"] = {v["name"]: {k: x for k, x in v.items() if k != "name" and x is not None}
+                     for v in d["vary"]}
         d["metrics"] = list(self.metrics)
         if self.scenario_file is not None:
             del d["scenario"]  # the file's
@@ -120,8 +124,8 @@ class SweepSpec:
         return hashlib.sha256(json.dumps(self.as_dict(), sort_keys=True).encode()).hexdigest()
 
     def rows(self, unit: np.ndarray | None = None) -> list[dict]:
-        """Every run's inputs: {"run": i, name: value, ...}. Random draws come from the seed (run i's
-        from its own stream, so a row does not depend on the others), or from ``unit`` (runs x
+        """Every run's inputs: {"run": i, name: value, ...}. Random draws come from the seed (run
+        i's from its own stream, so a row does not depend on the others), or from ``unit`` (runs x
         len(vary) points in [0, 1), e.g. a Sobol' sample) when given."""
         grid_points = list(itertools.product(*self.grid.values())) or [()]
         n_draw = (len(unit) if unit is not None and self.vary else self.runs) if self.repeats else 1
@@ -131,7 +135,8 @@ class SweepSpec:
                 i = g * n_draw + d
                 row = {"run": i, **dict(zip(self.grid, point))}
                 if self.vary:
-                    u = unit[d] if unit is not None else np.random.default_rng([self.seed, i]).random(len(self.vary))
+                    u = unit[d] if unit is not None else np.random.default_rng([self.seed,
+                            i]).random(len(self.vary))
                     for v, x in zip(self.vary, u):
                         row[v.name] = float(v.from_unit(np.asarray(x)))
                 out.append(row)
@@ -152,8 +157,11 @@ def _check_name(where: str, name: str) -> None:
     if name in STUDY_INPUTS:
         return
     if name in GRAPH_INPUTS or name == "sampling":
-        raise SpecError(f"{where}.{name}: {name} changes the generated code: give it in [fixed] or cross it in [grid]"
-                        if name in GRAPH_INPUTS else f"{where}.sampling: give the sampling in [fixed]")
+        raise SpecError(
+            f"{where}.{name}: {name} changes the generated code: give it in [fixed] or cross it in "
+            f"[grid]"
+                        if name in GRAPH_INPUTS
+                        else f"{where}.sampling: give the sampling in [fixed]")
     if name not in OVERRIDES or name in _NOT_SWEPT:
         allowed = sorted(set(OVERRIDES) - set(_NOT_SWEPT)) + list(STUDY_INPUTS)
         raise SpecError(f"{where}: unknown override {name!r} (one of {', '.join(allowed)})")
@@ -161,14 +169,16 @@ def _check_name(where: str, name: str) -> None:
 
 def _environment(table, fixed: dict, grid: dict, varied: list) -> list[Varied]:
     """A spec's ``[environment]`` table (``sim.env_range.EnvironmentRange``'s keys) as its draws
-    (``EnvironmentRange.distributions`` at the spec's h): the range a tuning or ``hic-sym stability``
-    declares, swept as a Monte Carlo; none of its inputs may be set elsewhere in the spec."""
+    (``EnvironmentRange.distributions`` at the spec's h): the range a tuning or
+    ``hic-sym stability`` declares, swept as a Monte Carlo; none of
+    its inputs may be set elsewhere in the spec."""
     if table is None:
         return []
     from hic_sym.sim.env_range import EnvironmentRange
 
     if "h" in grid:
-        raise SpecError("[environment] draws the delay in steps of h: h cannot be in [grid] with it")
+        raise SpecError(
+            "[environment] draws the delay in steps of h: h cannot be in [grid] with it")
     try:
         env = EnvironmentRange.from_dict(table, "[environment]")
         dists = env.distributions(float(fixed.get("h", 1e-3)))
@@ -197,9 +207,11 @@ def load_spec(spec, check: bool = True) -> SweepSpec:
     elif isinstance(spec, str):
         spec = _toml(spec, "the spec")
     if not isinstance(spec, dict):
-        raise SpecError(f"a spec must be a TOML file, a TOML string or a dict, got {type(spec).__name__}")
+        raise SpecError(
+            f"a spec must be a TOML file, a TOML string or a dict, got {type(spec).__name__}")
     d = dict(spec)
-    known = {"scenario", "jla", "chunk", "seed", "runs", "metrics", "fixed", "grid", "vary", "scenario_file", "arm",
+    known = {"scenario", "jla", "chunk", "seed", "runs", "metrics", "fixed", "grid", "vary",
+             "scenario_file", "arm",
              "environment"}
     for k in d:
         if k not in known:
@@ -268,10 +280,13 @@ def load_spec(spec, check: bool = True) -> SweepSpec:
             raise SpecError(f"vary.{k} must be a table with dist = ..., got {p!r}")
         extra = set(p) - {"dist", "low", "high", "mean", "sd"}
         if extra:
-            raise SpecError(f"vary.{k}: unknown field {sorted(extra)[0]!r} (a draw has dist, low, high, mean, sd)")
+            raise SpecError(
+                f"vary.{k}: unknown field {sorted(extra)[0]!r} (a draw has dist, low, high, mean, "
+                f"sd)")
         dist = p.get("dist")
         if dist not in DISTRIBUTIONS:
-            raise SpecError(f"vary.{k}: unknown distribution {dist!r} (one of {', '.join(DISTRIBUTIONS)})")
+            raise SpecError(
+                f"vary.{k}: unknown distribution {dist!r} (one of {', '.join(DISTRIBUTIONS)})")
         foreign = sorted({"mean", "sd"} & set(p)) if dist != "normal" else []
         if foreign:
             raise SpecError(f"vary.{k}: a {dist} distribution takes low and high, not {foreign[0]}")
@@ -289,16 +304,24 @@ def load_spec(spec, check: bool = True) -> SweepSpec:
         if "low" in num and "high" in num and num["low"] > num["high"]:
             raise SpecError(f"vary.{k}: low = {num['low']:g} > high = {num['high']:g}")
         if dist == "normal" and "low" in num and "high" in num and num["low"] == num["high"]:
-            raise SpecError(f"vary.{k}: a truncated normal needs low < high, got {num['low']:g} = {num['high']:g}")
+            raise SpecError(
+                f"vary.{k}: a truncated normal needs low < high, got {num['low']:g} = "
+                f"{num['high']:g}")
         if dist == "loguniform" and num["low"] <= 0:
-            raise SpecError(f"vary.{k}: a loguniform distribution needs low > 0, got {num['low']:g}")
-        vary.append(Varied(k, dist, num.get("low"), num.get("high"), num.get("mean"), num.get("sd")))
+            raise SpecError(
+                f"vary.{k}: a loguniform distribution needs low > 0, got {num['low']:g}")
+        vary.append(Varied(k, dist, num.get("low"), num.get("high"), num.get("mean"),
+                           num.get("sd")))
     vary += _environment(d.get("environment"), fixed, grid, [v.name for v in vary])
-    spec = SweepSpec(scenario, jla, ints["chunk"], ints["seed"], ints["runs"], tuple(metrics), fixed, grid, tuple(vary),
+    spec = SweepSpec(scenario, jla, ints["chunk"], ints["seed"], ints["runs"], tuple(metrics),
+                     fixed, grid, tuple(vary),
                      scenario_file, arm)
     if spec.runs > 1 and not spec.repeats:
-        raise SpecError(f"runs = {spec.runs} repeats the [vary] draws and each run's sensor noise, and this spec has "
-                        "neither ([vary], noise_sigma): its runs would all be the same run; leave runs out, or add them")
+        raise SpecError(
+            f"runs = {spec.runs} repeats the [vary] draws and each run's sensor noise, and this "
+            f"spec has "
+                        "neither ([vary], noise_sigma): its runs would all be the same run; leave "
+                        "runs out, or add them")
     if check:
         dry_check(spec)
     return spec
@@ -331,7 +354,8 @@ def overrides_of_rows(spec: SweepSpec, rows: list[dict]) -> list[dict]:
     out = []
     for row in rows:
         ovr = {} if spec.arm is None else {"ctrl": P}
-        ovr.update(filled({k: v for k, v in {**spec.fixed, **row}.items() if k != "run" and k not in STUDY_INPUTS},
+        ovr.update(filled({k: v for k, v in {**spec.fixed, **row}.items() if k != "run"
+                           and k not in STUDY_INPUTS},
                           P.n))
         values = {**spec.fixed, **row}
         if "mass_scale" in values:
@@ -343,7 +367,8 @@ def overrides_of_rows(spec: SweepSpec, rows: list[dict]) -> list[dict]:
                 sc = spec.run_scenario if spec.scenario_file else named(spec.scenario, spec.jla)
             N = int(round(float(values.get("T", sc.T)) / float(values.get("h", sc.h))))
             rng = np.random.default_rng([spec.seed, 1, int(row["run"])])
-            ovr["F_noise"] = float(values["noise_sigma"]) * rng.standard_normal((N, 2))  # normal(0, 1)'s draws
+            # normal(0, 1)'s draws
+            ovr["F_noise"] = float(values["noise_sigma"]) * rng.standard_normal((N, 2))
         out.append(ovr)
     return out
 
@@ -363,19 +388,24 @@ def dry_check(spec: SweepSpec) -> None:
         probes += [{"run": 0, k: lo}, {"run": 0, k: hi}]
     # and every input at its low end, then at its high end: the checks that join two inputs (the
     # device tick's f_c below 1 / (2 h), say) see the combinations a grid crosses or a draw may give
-    probes += [{"run": 0, **{k: e[i] for k, e in ends.items()}} for i in (0, 1)] if len(ends) > 1 else []
+    probes += [{"run": 0, **{k: e[i] for k, e in ends.items()}}
+               for i in (0, 1)] if len(ends) > 1 else []
     for row in probes:
         try:
             if row.get("mass_scale", 1.0) <= 0:
                 raise ValueError(f"mass_scale must be positive, got {row['mass_scale']!r}")
             if row.get("noise_sigma", 0.0) < 0:
                 raise ValueError(f"noise_sigma must be >= 0, got {row['noise_sigma']!r}")
-            run = prepare(spec.run_scenario, spec.jla, overrides_of_row(spec, row), spec.uncertain_plant)
+            run = prepare(spec.run_scenario, spec.jla, overrides_of_row(spec, row),
+                          spec.uncertain_plant)
             T = run.N * float(np.ravel(run.args["h"])[0])
-            try:  # a sweep's runs return their metrics, from the default t_settle (a spec cannot set it)
+            # a sweep's runs return their metrics, from the default t_settle (a spec cannot set it)
+            try:
                 settle_time(None, T, metrics=True)
             except ValueError:
-                raise ValueError(f"T must be more than the metrics' t_settle = {T_SETTLE:g} s (a sweep's metrics "
+                raise ValueError(
+                    f"T must be more than the metrics' t_settle = {T_SETTLE:g} s (a sweep's "
+                    f"metrics "
                                  f"average from it to T), got T = {T:g} s") from None
         except ValueError as exc:
             raise SpecError(f"the spec's runs would be refused: {exc}") from None

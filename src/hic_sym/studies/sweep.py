@@ -22,11 +22,11 @@ A spec::
     low = 1e3
     high = 1e5
 
-A ``[grid]`` may also cross ``T`` and ``h`` (``spec.GRAPH_INPUTS``, which change the generated code):
-a chunk's rows are grouped by them, each group one compiled library. A chunk runs as one mapped call
-of the generated metric horizon (``simulate_batch(..., metrics=True)``: the metrics reduced in the
-loop, no logs; a shorter chunk or group, one call a run of the same library) and its results are one
-Arrow record batch, written once as the chunk's Parquet file.
+A ``[grid]`` may also cross ``T`` and ``h`` (``spec.GRAPH_INPUTS``, which change the generated
+code): a chunk's rows are grouped by them, each group one compiled library. A chunk runs as one
+mapped call of the generated metric horizon (``simulate_batch(..., metrics=True)``: the metrics
+reduced in the loop, no logs; a shorter chunk or group, one call a run of the same library) and its
+results are one Arrow record batch, written once as the chunk's Parquet file.
 
 Besides simulate's overrides, two study inputs: ``mass_scale``, the patient's arm: every link's mass
 and inertia about its centre of mass scaled by it in the plant (the controller keeps the nominal
@@ -36,12 +36,13 @@ The output ``--out results.parquet`` is a directory (a Parquet dataset, as Dask 
 them): ``_spec.json`` (the spec and its hash) and one ``chunk-NNNNNN.parquet`` per chunk, each
 written to a temporary name and renamed, so a crashed or interrupted sweep leaves only whole chunks;
 a rerun skips the chunks on disk (and refuses a folder written from another spec or by another
-version of the code, whose results would be stale). Read it with ``pyarrow.parquet.read_table(path)``. Each row: ``run``,
-``chunk``, the varied inputs, and the metrics (``tracking_mm``: the tracking metric,
-``analysis.max_tracking_error``, mm; ``force_err_N``: the force metric, ``analysis.rms_force_error``
-from t = 0.5 s, N; ``excursion_deg``: ``analysis.worst_excursion``; ``peak_tau_Nm``: max ``|tau_i|``;
-``faults``: the OR of the safety layer's bits); ``diverged`` and ``diverged_reason`` for a run stopped
-by the simulator's divergence checks (its metrics are then those of the run up to the horizon).
+version of the code, whose results would be stale). Read it with
+``pyarrow.parquet.read_table(path)``. Each row: ``run``, ``chunk``, the varied inputs, and the
+metrics (``tracking_mm``: the tracking metric, ``analysis.max_tracking_error``, mm; ``force_err_N``:
+the force metric, ``analysis.rms_force_error`` from t = 0.5 s, N; ``excursion_deg``:
+``analysis.worst_excursion``; ``peak_tau_Nm``: max ``|tau_i|``; ``faults``: the OR of the safety
+layer's bits); ``diverged`` and ``diverged_reason`` for a run stopped by the simulator's divergence
+checks (its metrics are then those of the run up to the horizon).
 """
 
 from __future__ import annotations
@@ -56,7 +57,8 @@ import numpy as np
 
 from hic_sym.studies.spec import GRAPH_INPUTS, SpecError, SweepSpec, load_spec, overrides_of_row, overrides_of_rows  # noqa: F401 (API)
 
-__all__ = ["run_chunk", "code_hash", "sweep", "read_results", "local_cluster", "connect", "SensitivityResult",
+__all__ = ["run_chunk", "code_hash", "sweep", "read_results", "local_cluster", "connect",
+           "SensitivityResult",
            "sensitivity"]
 
 
@@ -77,8 +79,8 @@ def _metrics(results, names) -> dict:
 
 
 def _groups(rows: list[dict]) -> list[list[int]]:
-    """The rows grouped by the inputs that change the generated code (the horizon: ``GRAPH_INPUTS``),
-    so that each group is one compiled batch; in row order within a group."""
+    """The rows grouped by the inputs that change the generated code (the horizon:
+    ``GRAPH_INPUTS``), so that each group is one compiled batch; in row order within a group."""
     groups: dict = {}
     for i, row in enumerate(rows):
         groups.setdefault(tuple(row.get(k) for k in GRAPH_INPUTS), []).append(i)
@@ -98,7 +100,8 @@ def run_chunk(spec_dict: dict, chunk: int, rows: list[dict]):
     results = [None] * len(rows)
     for group in _groups(rows):
         batch = overrides_of_rows(spec, [rows[i] for i in group])
-        done = simulate_batch(spec.run_scenario, batch, jla=spec.jla, uncertain_plant=spec.uncertain_plant,
+        done = simulate_batch(spec.run_scenario, batch, jla=spec.jla,
+                              uncertain_plant=spec.uncertain_plant,
                               on_divergence="keep", chunk=spec.chunk, threads=1, metrics=True)
         for i, m in zip(group, done):
             results[i] = m
@@ -117,12 +120,14 @@ def _pyarrow():
         import pyarrow as pa
         import pyarrow.parquet as pq
     except ImportError:
-        raise ImportError('the sweep\'s Parquet tables need pyarrow: pip install -e ".[dask]"') from None
+        raise ImportError(
+            'the sweep\'s Parquet tables need pyarrow: pip install -e ".[dask]"') from None
     return pa, pq
 
 
 def _write_chunk(out: Path, i: int, batch) -> None:
-    """One chunk's record batch as its Parquet file, written once (a temporary name, then renamed)."""
+    """One chunk's record batch as its Parquet file,
+    written once (a temporary name, then renamed)."""
     pa, pq = _pyarrow()
 
     path = _chunk_path(out, i)
@@ -139,23 +144,29 @@ def code_hash() -> str:
     here = Path(__file__).parents[1]  # the package's root
     parts = [codegen.source_hash(codegen.BuildConfig())] + [
         hashlib.sha256((here / f"{m}.py").read_bytes()).hexdigest()
-        for m in ("studies/sweep", "studies/analysis", "sim/runs", "sim/simulate", "sim/metrics", "sim/batch")]
+        for m in ("studies/sweep", "studies/analysis", "sim/runs", "sim/simulate", "sim/metrics",
+                  "sim/batch")]
     return hashlib.sha256("".join(parts).encode()).hexdigest()
 
 
 def _prepare_out(spec: SweepSpec, out: Path, unit) -> None:
     marker = out / "_spec.json"
     record = {"spec": spec.as_dict(), "hash": spec.digest(), "code": code_hash(),
-              "unit": None if unit is None else hashlib.sha256(np.ascontiguousarray(unit).tobytes()).hexdigest()}
+              "unit": None if unit is None else hashlib.sha256(
+        np.ascontiguousarray(unit).tobytes()).hexdigest()}
     if out.exists() and not out.is_dir():
         raise SpecError(f"--out {str(out)!r} exists and is not a Parquet dataset directory")
     if marker.exists():
         old = json.loads(marker.read_text())
         if old.get("hash") != record["hash"] or old.get("unit") != record["unit"]:
-            raise SpecError(f"{str(out)!r} holds the results of another spec (hash {old.get('hash', '?')[:12]}); "
+            raise SpecError(
+                f"{str(out)!r} holds the results of another spec (hash "
+                f"{old.get('hash', '?')[:12]}); "
                             "use another --out or delete it")
         if old.get("code") != record["code"]:
-            raise SpecError(f"{str(out)!r} was written by another version of hic_sym's code (its results would be "
+            raise SpecError(
+                f"{str(out)!r} was written by another version of hic_sym's code (its results would "
+                f"be "
                             "stale); use another --out or delete it")
         return
     if out.exists() and any(out.iterdir()):
@@ -173,8 +184,8 @@ def sweep(spec, out, executor=None, progress: bool = False, unit: np.ndarray | N
     """Run a sweep into the Parquet dataset ``out`` (a directory), resuming: chunks already on disk
     are skipped. ``executor``: None (this process), a ``concurrent.futures.Executor`` or a Dask
     ``distributed.Client`` (its futures are retried on another worker if one is lost). Returns
-    {"runs", "chunks", "skipped", "written", "out"}. ``unit``: points in [0, 1) for the varied inputs
-    instead of random draws (``sensitivity`` passes a Sobol' sample)."""
+    {"runs", "chunks", "skipped", "written", "out"}. ``unit``: points in [0, 1) for the varied
+    inputs instead of random draws (``sensitivity`` passes a Sobol' sample)."""
     spec = load_spec(spec)
     out = Path(out)
     rows = spec.rows(unit)
@@ -201,7 +212,8 @@ def sweep(spec, out, executor=None, progress: bool = False, unit: np.ndarray | N
     finally:
         if bar is not None:
             bar.close()
-    return {"runs": len(rows), "chunks": len(chunks), "skipped": len(chunks) - len(todo), "written": written,
+    return {"runs": len(rows), "chunks": len(chunks), "skipped": len(chunks) - len(todo),
+            "written": written,
             "out": out}
 
 
@@ -236,22 +248,27 @@ def read_results(out) -> dict:
     return {k: v[order] for k, v in cols.items()}
 
 
-# --- Dask -------------------------------------------------------------------------------------------
+# --- Dask
+# -------------------------------------------------------------------------------------------
 
 def _need_dask():
     try:
         import distributed
     except ImportError:
-        raise ImportError('Dask is not installed: pip install -e ".[dask]" (or pip install "dask[distributed]")') from None
+        raise ImportError(
+            'Dask is not installed: pip install -e ".[dask]" (or pip install "dask[distributed]")') from None
     return distributed
 
 
 def local_cluster(n_workers: int):
-    """A ``distributed.LocalCluster`` of ``n_workers`` processes, one thread each, and its Client."""
+    """A ``distributed.LocalCluster`` of ``n_workers``
+    processes, one thread each, and its Client."""
     distributed = _need_dask()
     if int(n_workers) != n_workers or n_workers < 1:
-        raise ValueError(f"--local-cluster must be a positive whole number of workers, got {n_workers!r}")
-    cluster = distributed.LocalCluster(n_workers=int(n_workers), threads_per_worker=1, processes=True,
+        raise ValueError(
+            f"--local-cluster must be a positive whole number of workers, got {n_workers!r}")
+    cluster = distributed.LocalCluster(n_workers=int(n_workers), threads_per_worker=1,
+                                       processes=True,
                                        dashboard_address=":0")
     try:
         return cluster, distributed.Client(cluster)
@@ -266,16 +283,18 @@ def connect(address: str, timeout: float = 10.0):
     try:
         return distributed.Client(address, timeout=timeout)
     except (OSError, TimeoutError) as exc:
-        raise ValueError(f"cannot reach the Dask scheduler at {address!r}: {str(exc).splitlines()[0]}") from None
+        raise ValueError(
+            f"cannot reach the Dask scheduler at {address!r}: {str(exc).splitlines()[0]}") from None
 
 
-# --- sensitivity ------------------------------------------------------------------------------------
+# --- sensitivity
+# ------------------------------------------------------------------------------------
 
 @dataclass(frozen=True)
 class SensitivityResult:
     """Sobol' indices of each metric over the varied inputs: first order S1 and total order ST with
-    their 95 % confidence half-widths; ``replaced``: runs whose metric was not finite (a diverged run),
-    set to the largest finite value before the analysis."""
+    their 95 % confidence half-widths; ``replaced``: runs whose metric was not finite (a diverged
+    run), set to the largest finite value before the analysis."""
 
     inputs: tuple[str, ...]
     metrics: tuple[str, ...]
@@ -287,11 +306,12 @@ class SensitivityResult:
     replaced: dict[str, int]  # {metric: runs replaced}
 
 
-def sensitivity(spec, out, n: int = 256, executor=None, progress: bool = False, log10: bool = False) -> SensitivityResult:
+def sensitivity(spec, out, n: int = 256, executor=None, progress: bool = False,
+                log10: bool = False) -> SensitivityResult:
     """Sobol' indices (SALib: Saltelli's sampling, scrambled Sobol' sequence seeded by the spec's
-    seed, n (D + 2) runs for D varied inputs, no second order) of each of the spec's metrics, the runs
-    made by ``sweep`` into ``out`` (so a rerun resumes). ``log10``: the indices of log10(metric +
-    1e-3) instead, for metrics whose few large values would otherwise dominate the variance."""
+    seed, n (D + 2) runs for D varied inputs, no second order) of each of the spec's metrics, the
+    runs made by ``sweep`` into ``out`` (so a rerun resumes). ``log10``: the indices of log10(metric
+    + 1e-3) instead, for metrics whose few large values would otherwise dominate the variance."""
     try:
         from SALib.analyze import sobol as sobol_analyze
         from SALib.sample import sobol as sobol_sample
@@ -309,7 +329,8 @@ def sensitivity(spec, out, n: int = 256, executor=None, progress: bool = False, 
     unit = np.clip(unit, 0.0, np.nextafter(1.0, 0.0))
     sweep(spec, out, executor=executor, progress=progress, unit=unit)
     cols = read_results(out)
-    metrics = tuple(m for m in spec.metrics if m in ("tracking_mm", "force_err_N", "excursion_deg", "peak_tau_Nm"))
+    metrics = tuple(m for m in spec.metrics if m in ("tracking_mm", "force_err_N", "excursion_deg",
+                                                     "peak_tau_Nm"))
     S1, S1c, ST, STc, replaced = {}, {}, {}, {}, {}
     for m in metrics:
         y = np.asarray(cols[m], dtype=float)

@@ -1,6 +1,7 @@
-"""What a tuning run hands over: ``TuneResult`` (the tuned gains, the cost and metrics before and after,
-IPOPT's status, the warnings) and its ``gains.json``, ``TuneError`` (a run that hands over no gains,
-with its best point) and ``load_overrides`` (a ``gains.json`` read back as ``simulate`` overrides)."""
+"""What a tuning run hands over: ``TuneResult`` (the tuned gains, the cost and metrics before and
+after, IPOPT's status, the warnings) and its ``gains.json``, ``TuneError`` (a run that hands over no
+gains, with its best point) and ``load_overrides`` (a
+``gains.json`` read back as ``simulate`` overrides)."""
 
 from __future__ import annotations
 
@@ -17,12 +18,14 @@ RANGE_FAILURES = ("Infeasible_Range", "Unstable_Over_Range")
 
 
 class TuneError(RuntimeError):
-    """IPOPT did not converge (``message``: the one line that says so). ``status`` is its return status;
-    ``best`` the best iterate's overrides (the lowest finite cost seen), ``best_cost`` its cost; ``metrics``
-    the best iterate's ``run_metrics`` (its nominal run re-simulated; {} if that run fails); ``advice`` what
-    to try, in plain words (also in the one-line message); ``iterations`` IPOPT's count."""
+    """IPOPT did not converge (``message``: the one line that says so). ``status`` is its return
+    status; ``best`` the best iterate's overrides (the lowest finite cost seen), ``best_cost`` its
+    cost; ``metrics`` the best iterate's ``run_metrics`` (its nominal run re-simulated; {} if that
+    run fails); ``advice`` what to try, in plain words (also in the
+    one-line message); ``iterations`` IPOPT's count."""
 
-    def __init__(self, message: str, status: str, best: dict, best_cost: float, metrics: dict | None = None,
+    def __init__(self, message: str, status: str, best: dict, best_cost: float,
+                 metrics: dict | None = None,
                  advice: tuple[str, ...] = (), iterations: int = 0):
         super().__init__(message)
         self.status, self.best, self.best_cost = status, best, best_cost
@@ -31,7 +34,8 @@ class TuneError(RuntimeError):
     def to_json(self, path) -> None:
         """Write the best iterate (overrides, cost, metrics, status, advice) as JSON at ``path``;
         ``load_overrides`` reads its overrides."""
-        data = {"overrides": {k: list(v) if isinstance(v, tuple) else v for k, v in self.best.items()},
+        data = {"overrides": {k: list(v) if isinstance(v, tuple) else v for k,
+                              v in self.best.items()},
                 "cost": self.best_cost, "metrics": self.metrics, "status": self.status,
                 "iterations": self.iterations, "advice": list(self.advice)}
         Path(path).write_text(json.dumps(data, indent=2, default=float) + "\n")
@@ -62,7 +66,8 @@ class TuneResult:
     status, success
         IPOPT's return status, and whether it converged.
     iterations
-        IPOPT's count of iterations (the number ``max_iter`` bounds, and gains.json's ``iterations``).
+        IPOPT's count of iterations (the number
+        ``max_iter`` bounds, and gains.json's ``iterations``).
     iteration_history
         IPOPT's history, one entry per iteration from the start (iteration 0):
         obj, inf_pr, inf_du and alpha_pr.
@@ -111,36 +116,43 @@ class TuneResult:
     margin: float | None = None
     certificate: dict | None = None
 
-    def to_json(self, path, scenario: str, jla: bool, fixed: dict | None = None, scenario_file: str | None = None) -> None:
-        """Write the tuned gains as JSON at ``path`` (its folder made if missing) with the run's ``scenario``
-        (its name) and ``jla``, loadable back with ``load_overrides``:
-        ``fixed`` (the run's other gain overrides, held during the search) and the tuned ones over them,
-        so that the file alone replays the tuned run; ``scenario_file``, the TOML the run came from
-        (``hic-sym export`` checks the gains on it)."""
+    def to_json(self, path, scenario: str, jla: bool, fixed: dict | None = None,
+                scenario_file: str | None = None) -> None:
+        """Write the tuned gains as JSON at ``path`` (its folder made if missing) with the run's
+        ``scenario`` (its name) and ``jla``, loadable back with ``load_overrides``:
+        ``fixed`` (the run's other gain overrides, held during the search) and the tuned ones over
+        them, so that the file alone replays the tuned run; ``scenario_file``, the TOML the run came
+        from (``hic-sym export`` checks the gains on it)."""
         gains = {**(fixed or {}), **self.overrides}
         data = {"scenario": scenario, "scenario_file": scenario_file, "jla": jla,
                 "overrides": {k: list(v) if isinstance(v, tuple) else v
                                                                 for k, v in gains.items()},
                 "cost_before": self.cost_before, "cost_after": self.cost_after,
-                "terms_before": self.terms_before, "terms_after": self.terms_after, "weights": self.weights,
-                "t_settle": self.t_settle, "metrics_before": self.metrics_before, "metrics_after": self.metrics_after,
+                "terms_before": self.terms_before, "terms_after": self.terms_after,
+                "weights": self.weights,
+                "t_settle": self.t_settle, "metrics_before": self.metrics_before,
+                "metrics_after": self.metrics_after,
                 "status": self.status, "iterations": self.iterations, "seconds": self.seconds,
-                "robust": self.robust, "warnings": list(self.warnings), "environment": self.environment,
+                "robust": self.robust, "warnings": list(self.warnings),
+                "environment": self.environment,
                 "margin": self.margin, "certificate": self.certificate}
         Path(path).parent.mkdir(parents=True, exist_ok=True)
         Path(path).write_text(json.dumps(data, indent=2, default=float) + "\n")
 
 
 def load_overrides(path) -> dict:
-    """The ``simulate`` overrides saved at ``path`` by ``TuneResult.to_json`` (or ``hic-sym tune``)."""
+    """The ``simulate`` overrides saved at ``path`` by
+    ``TuneResult.to_json`` (or ``hic-sym tune``)."""
     try:
         data = json.loads(Path(path).read_text())
     except OSError as exc:
         raise ValueError(f"cannot read the gains file {str(path)!r}: {exc.strerror}") from None
     except json.JSONDecodeError as exc:
-        raise ValueError(f"{str(path)!r} is not a tuned-gains file: not JSON ({exc.msg}, line {exc.lineno})") from None
+        raise ValueError(
+            f"{str(path)!r} is not a tuned-gains file: not JSON ({exc.msg}, line {exc.lineno})") from None
     ov = data.get("overrides") if isinstance(data, dict) else None
     if not isinstance(ov, dict):
-        raise ValueError(f"{str(path)!r} is not a tuned-gains file: it has no \"overrides\" table of gains "
+        raise ValueError(
+            f"{str(path)!r} is not a tuned-gains file: it has no \"overrides\" table of gains "
                          "(what hic-sym tune writes)")
     return {k: tuple(v) if isinstance(v, list) else v for k, v in ov.items()}

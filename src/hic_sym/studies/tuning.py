@@ -2,10 +2,11 @@
 
 The whole horizon is one CasADi graph, so a cost on the run and its exact gradient with respect to
 every gain come from CasADi's reverse-mode AD through all N RK4 steps. Both are generated to C as
-the unit ``hic_tune`` (``hic_tune_cost``: the cost and its terms; ``hic_tune_grad``: the same and the
-gradient, one forward and one backward sweep), built on first use into ``generated/cache/<hash>/``
-with the staleness rules of the other units (``codegen.extra_library``). IPOPT (``casadi.nlpsol``)
-searches the free gains in log space, within bounds, with a limited-memory (L-BFGS) Hessian.
+the unit ``hic_tune`` (``hic_tune_cost``: the cost and its terms; ``hic_tune_grad``: the same and
+the gradient, one forward and one backward sweep), built on first use into
+``generated/cache/<hash>/`` with the staleness rules of the other units (``codegen.extra_library``).
+IPOPT (``casadi.nlpsol``) searches the free gains in log space, within
+bounds, with a limited-memory (L-BFGS) Hessian.
 
 **The cost**, on the run from ``t_settle`` (default 0.5 s) to T, each term a time average. It is a
 cost, smooth for the optimiser, not the package's metrics: what ``tune`` reports (``run_metrics``)
@@ -27,13 +28,14 @@ saturation, its sensitivities growing exponentially over the steps), so its grad
 **Why limited-memory.** The gradient costs one reverse sweep whatever the number of free gains; an
 exact Hessian would cost one forward-over-reverse sweep per free gain (and second-order code for the
 whole horizon). IPOPT with L-BFGS converges on the problems here in tens of iterations, each one
-gradient, so it is the faster choice (docs/tuning.md; ``hic-sym bench`` times a gradient and a whole tuning).
+gradient, so it is the faster choice (docs/tuning.md;
+``hic-sym bench`` times a gradient and a whole tuning).
 
-**Robust mode** (``robust=N``): the cost is averaged over N plants whose link masses and inertias are
-drawn uniformly within +-20 % (seeded), through the horizon with the plant's inertia as an input,
-the cost and gradient over the plants one mapped call on the available threads; the worst sample
-is reported, and the tuned gains are checked on ``held_out`` plants (their metrics reduced in the
-generated loop, ``simulate_batch(..., metrics=True)``) drawn with another seed.
+**Robust mode** (``robust=N``): the cost is averaged over N plants whose link masses and inertias
+are drawn uniformly within +-20 % (seeded), through the horizon with the plant's inertia as an
+input, the cost and gradient over the plants one mapped call on the available threads; the worst
+sample is reported, and the tuned gains are checked on ``held_out`` plants (their metrics reduced in
+the generated loop, ``simulate_batch(..., metrics=True)``) drawn with another seed.
 """
 
 from __future__ import annotations
@@ -89,7 +91,9 @@ def _check_args(free, bounds, weights, robust, t_settle, held_out, defaults):
         raise ValueError("free must name at least one gain, got none")
     for name in free:
         if name not in TUNABLE:
-            raise ValueError(f"free: unknown or non-tunable gain {name!r}; tunable gains are {', '.join(TUNABLE)}")
+            raise ValueError(
+                f"free: unknown or non-tunable gain {name!r}; tunable gains are "
+                f"{', '.join(TUNABLE)}")
     if len(set(free)) != len(free):
         raise ValueError(f"free names a gain twice: {', '.join(free)}")
     b = {k: DEFAULT_BOUNDS[k] for k in free}
@@ -123,43 +127,57 @@ def _check_args(free, bounds, weights, robust, t_settle, held_out, defaults):
     return free, b, w, t_settle  # t_settle: checked against the run's T by check_t_settle
 
 
-def _advice(status: str, iterations: int, max_iter: int, free, at_bound: list[dict], rejected: int) -> list[str]:
+def _advice(status: str, iterations: int, max_iter: int, free, at_bound: list[dict],
+            rejected: int) -> list[str]:
     """What to try after a failed search, in plain words."""
     out = []
-    if status in ("Maximum_Iterations_Exceeded", "Maximum_CpuTime_Exceeded", "Maximum_WallTime_Exceeded"):
+    if status in ("Maximum_Iterations_Exceeded", "Maximum_CpuTime_Exceeded",
+                  "Maximum_WallTime_Exceeded"):
         out.append(f"raise max_iter (--max-iter; it was {max_iter}; {iterations} iterations ran)")
     for gain in dict.fromkeys(d["gain"].split("[")[0] for d in at_bound):
         d = next(d for d in at_bound if d["gain"].startswith(gain + "[") or d["gain"] == gain)
-        out.append(f"widen the bound on {gain} ({d['gain']} = {d['value']:.4g} is on its {d['side']} bound {d['bound']:g})")
+        out.append(
+            f"widen the bound on {gain} ({d['gain']} = {d['value']:.4g} is on its {d['side']} "
+            f"bound {d['bound']:g})")
     if len(free) > 1:
         out.append(f"free fewer gains ({len(free)} free: {', '.join(free)})")
     if rejected:
-        out.append(f"narrow the bounds or start from other gains ({rejected} trial points diverged)")
+        out.append(
+            f"narrow the bounds or start from other gains ({rejected} trial points diverged)")
     return out
 
 
 def _failure(status, iterations, max_iter, tuner, free, at_bound, best, rerun) -> TuneError:
-    """The TuneError of a failed search: the best iterate, its metrics (``rerun(best)``, re-simulated;
-    {} if that run fails) and the advice, in a one-line message."""
+    """The TuneError of a failed search: the best iterate, its metrics (``rerun(best)``,
+    re-simulated; {} if that run fails) and the advice, in a one-line message."""
     try:
         metrics = rerun(best) if best else {}
     except (SimulationError, ValueError):
         metrics = {}
     advice = _advice(status, iterations, max_iter, free, at_bound, tuner.rejected)
-    m = (f" (max tracking error {metrics['tracking_mm']:.4g} mm, RMS force error {metrics['force_err_N']:.4g} N, "
-         f"worst excursion {metrics['excursion_deg']:.1f} deg, peak torque {metrics['peak_torque_Nm']:.4g} N m)"
+    m = (
+        f" (max tracking error {metrics['tracking_mm']:.4g} mm, RMS force error "
+        f"{metrics['force_err_N']:.4g} N, "
+         f"worst excursion {metrics['excursion_deg']:.1f} deg, peak torque "
+         f"{metrics['peak_torque_Nm']:.4g} N m)"
          if metrics else "")
-    msg = (f"IPOPT stopped with status {status!r} after {iterations} iterations; the best iterate has "
-           f"J = {tuner.best_J:.6g}{m} (kept: TuneError.best; the CLI writes it to best_iterate.json). "
+    msg = (
+        f"IPOPT stopped with status {status!r} after {iterations} iterations; the best iterate has "
+           f"J = {tuner.best_J:.6g}{m} (kept: TuneError.best; the CLI writes it to "
+           f"best_iterate.json). "
            f"Try: {'; '.join(advice) or 'other starting gains'}")
     return TuneError(msg, status, best, tuner.best_J, metrics, tuple(advice), iterations)
 
 
 @one_warning()  # one StepSizeWarning a tuning, for the stiffest of its runs
-def tune(scenario="hic", jla: bool = True, free=("W_v", "B_d", "K_d", "M_d"), bounds: dict | None = None,
-         weights: dict | None = None, robust: int | None = None, t_settle: float | None = None, max_iter: int = 100,
-         tol: float = 1e-6, held_out: int | None = None, seed: int = 0, impedance_hz: float = IMPEDANCE_HZ,
-         env: EnvironmentRange | None = None, margin: float = DEFAULT_MARGIN, **overrides) -> TuneResult:
+def tune(scenario="hic", jla: bool = True, free=("W_v", "B_d", "K_d", "M_d"),
+         bounds: dict | None = None,
+         weights: dict | None = None, robust: int | None = None, t_settle: float | None = None,
+         max_iter: int = 100,
+         tol: float = 1e-6, held_out: int | None = None, seed: int = 0,
+         impedance_hz: float = IMPEDANCE_HZ,
+         env: EnvironmentRange | None = None, margin: float = DEFAULT_MARGIN,
+         **overrides) -> TuneResult:
     """Tune the free gains of a scenario by IPOPT on the compiled closed loop's cost and gradient.
 
     Parameters
@@ -202,8 +220,8 @@ def tune(scenario="hic", jla: bool = True, free=("W_v", "B_d", "K_d", "M_d"), bo
     Progress: one line per IPOPT iteration on stderr (``hic_sym.progress``; off when quiet): the
     cost and the two metrics (with ``robust``, their means over the plants).
 
-    Raises ValueError for bad arguments (naming them), TuneError when IPOPT fails (with its status, the
-    best iterate, its metrics and what to try).
+    Raises ValueError for bad arguments (naming them), TuneError when IPOPT fails (with its status,
+    the best iterate, its metrics and what to try).
     """
     if env is not None:
         if not isinstance(env, EnvironmentRange):
@@ -219,7 +237,8 @@ def tune(scenario="hic", jla: bool = True, free=("W_v", "B_d", "K_d", "M_d"), bo
     impedance_hz = float(impedance_hz)
     if not (math.isfinite(impedance_hz) and impedance_hz > 0):
         raise ValueError(f"impedance_hz must be a positive number (Hz), got {impedance_hz!r}")
-    base = next((overrides[k] for k in ("plant", "ctrl") if overrides.get(k) is not None), ArmParams.paper())
+    base = next((overrides[k] for k in ("plant", "ctrl") if overrides.get(k) is not None),
+                ArmParams.paper())
     plants = sample_plants(base, int(robust), seed) if robust and env is None else None
     # the cost's runs: the device loop with its supervisor's limits opened (SUPERVISOR_OPEN, unless
     # given), so that IPOPT sees the law's cost rather than a latch's step; the held-out check, the
@@ -239,19 +258,25 @@ def tune(scenario="hic", jla: bool = True, free=("W_v", "B_d", "K_d", "M_d"), bo
     x0 = np.clip(np.log(np.maximum(theta0[idx], 1e-300)), lbx, ubx)
 
     t_build = time.perf_counter()
-    ev = Evaluator(run, t_settle, w, None if plants is None else np.array([inertial_vector(p) for p in plants]),
+    ev = Evaluator(run, t_settle, w, None if plants is None
+                   else np.array([inertial_vector(p) for p in plants]),
                    samples=range_samples(env, run, int(robust), seed) if env is not None else None)
     margins = None
     if env is not None:  # start from the best screened candidate that holds the margin
         margins = MarginConstraints(run, env, margin)
         found = screen(ev, margins, theta0, idx, lbx, ubx, seed=seed)
-        note(f"tune: {found['held']} of {found['count']} screened gain sets hold margin {margin:g} over the range's "
+        note(
+            f"tune: {found['held']} of {found['count']} screened gain sets hold margin {margin:g} "
+            f"over the range's "
              f"corners (lowest rho {found['best_rho']:.5f})")
         if found["x"] is None:
             why = margins.worst_words(found["best_theta"], float(run.args["h"][0]))
-            raise TuneError(f"no gains within the bounds hold margin {margin:g} over {env.describe()}: of "
-                            f"{found['count']} screened gain sets none did; the most stable one fails {why} "
-                            "(widen the bounds, free more gains, or narrow the range)", RANGE_FAILURES[0], {},
+            raise TuneError(
+                f"no gains within the bounds hold margin {margin:g} over {env.describe()}: of "
+                            f"{found['count']} screened gain sets none did; the most stable one "
+                            f"fails {why} "
+                            "(widen the bounds, free more gains, or narrow the range)",
+                            RANGE_FAILURES[0], {},
                             math.inf)
         x0 = found["x"]
     build_seconds = time.perf_counter() - t_build
@@ -263,20 +288,28 @@ def tune(scenario="hic", jla: bool = True, free=("W_v", "B_d", "K_d", "M_d"), bo
     t0 = time.perf_counter()
     obj = Objective(tuner)
     x = ca.MX.sym("x", len(idx))
-    opts = {"ipopt.hessian_approximation": "limited-memory", "ipopt.max_iter": int(max_iter), "ipopt.tol": float(tol),
-            "ipopt.print_level": 0, "ipopt.sb": "yes", "print_time": False, "show_eval_warnings": False,
-            # the cost is scaled so that J is O(1..1e3); IPOPT's gradient-based scaling would undo that
+    opts = {"ipopt.hessian_approximation": "limited-memory", "ipopt.max_iter": int(max_iter),
+            "ipopt.tol": float(tol),
+            "ipopt.print_level": 0, "ipopt.sb": "yes", "print_time": False,
+            "show_eval_warnings": False,
+            # the cost is scaled so that J is O(1..1e3); IPOPT's gradient-based scaling would undo
+            # that
             "ipopt.nlp_scaling_method": "none",
             "iteration_callback": Iterations(tuner, bool(np.any(np.asarray(run.args["S"]) == 0.0)))}
-    note(f"tune: IPOPT on {len(idx)} free entries ({', '.join(free)}), at most {int(max_iter)} iterations")
+    note(
+        f"tune: IPOPT on {len(idx)} free entries ({', '.join(free)}), at most {int(max_iter)} "
+        f"iterations")
     nlp, bounds_g = {"x": x, "f": obj(x)}, {}
-    if margins is not None:  # rho_i <= 1 - margin at each point, 10 % inside it: the certificate's grid is finer
+    # rho_i <= 1 - margin at each point, 10 % inside it: the certificate's grid is finer
+    if margins is not None:
         cons = Margins(tuner, margins)
         nlp["g"] = cons(x)
         bounds_g = {"lbg": -np.inf, "ubg": 1.0 - 1.1 * margin}
         opts["ipopt.constr_viol_tol"] = 1e-6 * margin
-        # the barrier's first weight against the cost's scale (J ~ 0.01..10): IPOPT's 0.1 over the points'
-        # slacks of ~1e-3 (-0.1 log 1e-3 each, ~50 in all) would push the gains inward, whatever they cost
+        # the barrier's first weight against the cost's scale (J ~ 0.01..10): IPOPT's 0.1 over the
+        # points'
+        # slacks of ~1e-3 (-0.1 log 1e-3 each, ~50 in all) would push the gains inward, whatever
+        # they cost
         opts["ipopt.mu_init"] = 1e-5
     solver = ca.nlpsol("hic_tune", "ipopt", nlp, opts)
     sol = solver(x0=x0, lbx=lbx, ubx=ubx, **bounds_g)
@@ -294,25 +327,34 @@ def tune(scenario="hic", jla: bool = True, free=("W_v", "B_d", "K_d", "M_d"), bo
     tuned = overrides_of(theta, n, free)
     sim_kw = dict(overrides)
     lo, hi = np.exp(lbx), np.exp(ubx)
-    # for a range, the best iterate at max_iter is a result when it holds the range (certified below)
+    # for a range, the best iterate at max_iter is a result when it holds the range (certified
+    # below)
     if not success and not (env is not None and status == "Maximum_Iterations_Exceeded"):
         best_x = tuner.best_x
         raise _failure(status, int(stats.get("iter_count", 0)), max_iter, tuner, free,
                        near_bounds(x_names, np.exp(best_x), lo, hi) if best_x is not None else [],
                        overrides_of(tuner.theta(best_x), n, free) if best_x is not None else {},
-                       lambda best: run_metrics(simulate(scenario, jla, **{**sim_kw, **best}), t_settle))
+                       lambda best: run_metrics(simulate(scenario, jla, **{**sim_kw, **best}),
+                                                t_settle))
     certificate = checked = None
-    if env is not None:  # the cheapest point seen that holds the whole range, certified and on held-out runs
+    # the cheapest point seen that holds the whole range, certified and on held-out runs
+    if env is not None:
         h = float(run.args["h"][0])
         tests = env.draws(int(held_out), seed + 1, base, h, run.N) if held_out else []
         picked = range_pick(
             tuner, margin, x0, lambda x: overrides_of(tuner.theta(x), n, free),
-            lambda tuned: stability_map(scenario, jla, env=env, margin=margin, **{**sim_kw, **tuned}),
-            (lambda tuned: held_out_check(scenario, jla, tests, sim_kw, tuned, t_settle, seed + 1)) if tests else None)
+            lambda tuned: stability_map(scenario, jla, env=env, margin=margin,
+                                        **{**sim_kw, **tuned}),
+            (lambda tuned: held_out_check(scenario, jla, tests, sim_kw, tuned, t_settle, seed + 1))
+            if tests else None)
         if isinstance(picked, list):  # what each candidate failed: no gains are handed over
-            raise TuneError(f"no tuned gains hold the range, so none are given: of the {len(picked)} cheapest points "
-                            f"that hold margin {margin:g} at its corners, {'; '.join(picked)}", RANGE_FAILURES[1],
-                            {}, math.inf, advice=("narrow the range (--walls, --delays, --mass-spread)",
+            raise TuneError(
+                f"no tuned gains hold the range, so none are given: of the {len(picked)} cheapest "
+                f"points "
+                            f"that hold margin {margin:g} at its corners, {'; '.join(picked)}",
+                            RANGE_FAILURES[1],
+                            {}, math.inf,
+                            advice=("narrow the range (--walls, --delays, --mass-spread)",
                                                   "free more gains", "widen the bounds"),
                             iterations=int(stats.get("iter_count", 0)))
         x_opt, J_opt, certificate, checked = picked
@@ -324,24 +366,30 @@ def tune(scenario="hic", jla: bool = True, free=("W_v", "B_d", "K_d", "M_d"), bo
     robust_info = None
     if plants is not None or env is not None:
         per = ev.per_plant(theta)
-        robust_info = {"plants": len(per), "worst_cost": float(per.max()), "worst_index": int(per.argmax()),
+        robust_info = {"plants": len(per), "worst_cost": float(per.max()),
+                       "worst_index": int(per.argmax()),
                        "mean_cost": float(per.mean())}
         if checked is not None:
             robust_info["held_out"] = checked
         elif held_out:
             tests = [{"plant": p} for p in sample_plants(base, int(held_out), seed + 1)]
-            robust_info["held_out"] = held_out_check(scenario, jla, tests, sim_kw, tuned, t_settle, seed + 1)
+            robust_info["held_out"] = held_out_check(scenario, jla, tests, sim_kw, tuned, t_settle,
+                                                     seed + 1)
     gains = ControllerGains(**overrides_of(theta, n))
-    found = tuned_run_warnings(before, after, gains, near_bounds(x_names, theta[idx], lo, hi), impedance_hz)
+    found = tuned_run_warnings(before, after, gains, near_bounds(x_names, theta[idx], lo, hi),
+                               impedance_hz)
     return TuneResult(
-        gains=gains, overrides=tuned, free=free, x_names=x_names, cost_before=J0, cost_after=float(J_opt),
-        terms_before={k: float(v) for k, v in terms0.items()}, terms_after={k: float(v) for k, v in terms1.items()},
+        gains=gains, overrides=tuned, free=free, x_names=x_names, cost_before=J0,
+        cost_after=float(J_opt),
+        terms_before={k: float(v) for k, v in terms0.items()},
+        terms_after={k: float(v) for k, v in terms1.items()},
         weights=w, t_settle=t_settle, metrics_before=run_metrics(before, t_settle),
         metrics_after=run_metrics(after, t_settle), status=status, success=success,
         iterations=int(stats.get("iter_count", 0)),
         iteration_history={k: list(map(float, v)) for k, v in stats.get("iterations", {}).items()
                            if k in ("obj", "inf_pr", "inf_du", "alpha_pr")},
-        evaluations=ev.evaluations, rejected=tuner.rejected, seconds=seconds, build_seconds=build_seconds, robust=robust_info,
+        evaluations=ev.evaluations, rejected=tuner.rejected, seconds=seconds,
+        build_seconds=build_seconds, robust=robust_info,
         warnings=tuple(found), environment=None if env is None else env.as_dict(),
         margin=None if env is None else margin, certificate=certificate,
     )

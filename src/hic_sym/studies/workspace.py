@@ -14,7 +14,8 @@ import numpy as np
 from hic_sym.arm.model import arm_model
 from hic_sym.arm.params import ArmParams
 
-__all__ = ["ProjectionError", "reachable_points", "projector", "path_distance_to_workspace", "widened", "joint_needed"]
+__all__ = ["ProjectionError", "reachable_points", "projector", "path_distance_to_workspace",
+           "widened", "joint_needed"]
 
 _DEG = 180.0 / np.pi
 
@@ -40,8 +41,8 @@ def reachable_points(params: ArmParams, per_joint: int = 40) -> np.ndarray:
 @functools.cache
 def projector(params: ArmParams) -> ca.Function:
     """The IPOPT problem ``path_distance_to_workspace`` solves per point (cached per arm):
-    min ``|fk(q) - p|^2`` over q, with the hand point p its parameter ``p`` and the joint limits given as
-    ``lbx``/``ubx`` by the caller."""
+    min ``|fk(q) - p|^2`` over q, with the hand point p its parameter ``p`` and the joint limits
+    given as ``lbx``/``ubx`` by the caller."""
     model = arm_model(params)
     q = ca.MX.sym("q", params.n)
     p = ca.MX.sym("p", 2)
@@ -50,7 +51,8 @@ def projector(params: ArmParams) -> ca.Function:
     return ca.nlpsol("project", "ipopt", {"x": q, "p": p, "f": ca.dot(d, d)}, opts)
 
 
-def path_distance_to_workspace(params: ArmParams, points: np.ndarray, starts: int = 4) -> tuple[np.ndarray, np.ndarray]:
+def path_distance_to_workspace(params: ArmParams, points: np.ndarray,
+                               starts: int = 4) -> tuple[np.ndarray, np.ndarray]:
     """For each desired hand point, its distance (m) from the set the hand reaches with every joint
     within its limits, and the closest joint angles. 0 means reachable.
 
@@ -78,7 +80,8 @@ def path_distance_to_workspace(params: ArmParams, points: np.ndarray, starts: in
             if f < best[0]:
                 best = (f, np.array(sol["x"]).ravel())
         if best[1] is None:
-            raise ProjectionError(f"projecting points[{k}] = {p.tolist()} onto the workspace failed from all "
+            raise ProjectionError(
+                f"projecting points[{k}] = {p.tolist()} onto the workspace failed from all "
                                   f"{len(idx)} starts (IPOPT: {sorted(set(statuses))})")
         dist[k] = np.sqrt(max(best[0], 0.0))
         best_q[k] = best[1]
@@ -88,7 +91,8 @@ def path_distance_to_workspace(params: ArmParams, points: np.ndarray, starts: in
 def widened(params: ArmParams, deg: float) -> ArmParams:
     """The same arm with every joint's limits widened by ``deg`` degrees on both sides."""
     d = float(deg) / _DEG
-    return dataclasses.replace(params, q_min=tuple(v - d for v in params.q_min), q_max=tuple(v + d for v in params.q_max))
+    return dataclasses.replace(params, q_min=tuple(v - d for v in params.q_min),
+                               q_max=tuple(v + d for v in params.q_max))
 
 
 @functools.cache
@@ -104,8 +108,8 @@ def _excess_solver(params: ArmParams, joint: int):
 
 
 def joint_needed(params: ArmParams, points: np.ndarray, joint: int, starts: int = 6) -> np.ndarray:
-    """For each hand point, the least angle (rad) by which joint ``joint`` (0-based) must pass one of
-    its limits for the hand to reach the point with every other joint within its limits (0: the
+    """For each hand point, the least angle (rad) by which joint ``joint`` (0-based) must pass one
+    of its limits for the hand to reach the point with every other joint within its limits (0: the
     point is reachable within all the limits; inf: not even then). IPOPT from ``starts`` grid
     samples (the other joints within their limits, the joint free over +-pi around its range): of
     the 5 ``starts`` samples nearest the point, those with the joint least beyond its limits (the
@@ -115,8 +119,10 @@ def joint_needed(params: ArmParams, points: np.ndarray, joint: int, starts: int 
         raise ValueError(f"joint must be in 0..{params.n - 1}, got {joint!r}")
     solver = _excess_solver(params, joint)
     lo, hi = params.q_min[joint], params.q_max[joint]
-    free = dataclasses.replace(params, q_min=tuple(lo - np.pi if i == joint else v for i, v in enumerate(params.q_min)),
-                               q_max=tuple(hi + np.pi if i == joint else v for i, v in enumerate(params.q_max)))
+    free = dataclasses.replace(params, q_min=tuple(lo - np.pi if i == joint else v for i,
+                                                   v in enumerate(params.q_min)),
+                               q_max=tuple(hi + np.pi if i == joint else v for i,
+                                           v in enumerate(params.q_max)))
     Q, X = _joint_grid(free, 25)
     lbx = [*params.q_min, 0.0]
     ubx = [*params.q_max, np.pi]
@@ -127,7 +133,8 @@ def joint_needed(params: ArmParams, points: np.ndarray, joint: int, starts: int 
         near = np.argsort(np.sum((X - p) ** 2, axis=1))[:5 * starts]
         s_near = np.maximum(0.0, np.maximum(lo - Q[near, joint], Q[near, joint] - hi))
         for i, s0 in zip(near[np.argsort(s_near)[:starts]], np.sort(s_near)[:starts]):
-            sol = solver(x0=[*Q[i], s0], p=p, lbx=lbx, ubx=ubx, lbg=[0, 0, lo, -np.inf], ubg=[0, 0, np.inf, hi])
+            sol = solver(x0=[*Q[i], s0], p=p, lbx=lbx, ubx=ubx, lbg=[0, 0, lo, -np.inf],
+                         ubg=[0, 0, np.inf, hi])
             if solver.stats()["success"]:
                 best = min(best, float(sol["f"]))
         out[k] = max(best, 0.0)

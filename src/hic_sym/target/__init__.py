@@ -19,5 +19,7 @@ from hic_sym.target.pil_run import (
 )
 from hic_sym.target.report import BARS, Verification, verify_target
 
-__all__ = ["verify_target", "Verification", "BARS", "pil", "PilResult", "Faults", "NO_FAULTS", "Equivalence",
-           "SameInputs", "equivalence", "same_inputs", "PRECISIONS", "run_ticks", "device_inputs", "EXPORTED_INPUTS"]
+__all__ = ["verify_target", "Verification", "BARS", "pil", "PilResult", "Faults", "NO_FAULTS",
+           "Equivalence",
+           "SameInputs", "equivalence", "same_inputs", "PRECISIONS", "run_ticks", "device_inputs",
+           "EXPORTED_INPUTS"]

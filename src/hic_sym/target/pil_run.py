@@ -34,7 +34,8 @@ from hic_sym.sim.results import SimResult
 from hic_sym.sim.runs import prepare
 from hic_sym.sim.step_size import one_warning
 
-__all__ = ["PRECISIONS", "EXPORTED_INPUTS", "Faults", "NO_FAULTS", "Equivalence", "SameInputs", "LibmProbe", "PilResult",
+__all__ = ["PRECISIONS", "EXPORTED_INPUTS", "Faults", "NO_FAULTS", "Equivalence", "SameInputs",
+           "LibmProbe", "PilResult",
            "pil", "run_ticks", "device_inputs", "equivalence", "same_inputs", "libm_probe"]
 
 PRECISIONS = ("float32", "double")
@@ -46,10 +47,10 @@ EXPORTED_INPUTS = (*GAIN_NAMES, *TICK_PARAMS, *TANK_NAMES)
 class Faults:
     """Faults injected into the tick's inputs, by tick index k (t = k h): ``nan``, the ticks whose
     force reading (its y entry) is NaN (a NaN sample); ``stall``, (first tick, ticks) over which the
-    sensor's counter F_seq stops (stale at the k_stale-th repeat); ``resets``, the ticks at which the
-    operator's reset line is 1 for one tick (a rising edge: it clears the latch on a valid tick).
-    The defaults, for the 4-s HIC run (first contact near t = 0.4 s): a NaN at 1.5 s, a reset at
-    1.6 s, the counter stopped for 15 ms from 2.5 s, a reset at 2.7 s."""
+    sensor's counter F_seq stops (stale at the k_stale-th repeat); ``resets``, the ticks at which
+    the operator's reset line is 1 for one tick (a rising edge: it clears the latch on a valid
+    tick). The defaults, for the 4-s HIC run (first contact near t = 0.4 s): a NaN at 1.5 s, a reset
+    at 1.6 s, the counter stopped for 15 ms from 2.5 s, a reset at 2.7 s."""
 
     nan: tuple[int, ...] = (1500,)
     stall: tuple[int, int] = (2500, 15)
@@ -57,22 +58,28 @@ class Faults:
 
     def check(self, ticks: int) -> None:
         """ValueError naming the field if a tick is outside 0..ticks - 1."""
-        for name, ks in (("nan", self.nan), ("resets", self.resets), ("stall", self.stall[:1] if self.stall[1] else ())):
+        for name, ks in (("nan", self.nan), ("resets", self.resets),
+                         ("stall", self.stall[:1] if self.stall[1] else ())):
             bad = [k for k in ks if not (isinstance(k, (int, np.integer)) and 0 <= k < ticks)]
             if bad:
-                raise ValueError(f"faults.{name}: tick {bad[0]!r} outside the run's 0..{ticks - 1} (the default faults "
-                                 f"are placed for the 4-s run: give --no-faults, or faults=None, for a shorter one)")
+                raise ValueError(
+                    f"faults.{name}: tick {bad[0]!r} outside the run's 0..{ticks - 1} (the default "
+                    f"faults "
+                                 f"are placed for the 4-s run: give --no-faults, or faults=None, "
+                                 f"for a shorter one)")
         if self.stall[1] < 0:
             raise ValueError(f"faults.stall: ticks must be >= 0, got {self.stall[1]!r}")
 
     @classmethod
     def placed(cls, ticks: int) -> Faults:
-        """The default faults at the same fractions of a run of ``ticks`` ticks (for the 4-s run, 4001
-        ticks, the defaults themselves), the counter stopped as long (15 ticks, past k_stale);
+        """The default faults at the same fractions of a run of ``ticks`` ticks (for the 4-s run,
+        4001 ticks, the defaults themselves), the counter stopped as long (15 ticks, past k_stale);
         ValueError for a run too short to hold them apart (below 0.3 s at 1 kHz: 301 ticks)."""
         d, span = cls(), int(ticks) - 1
         if span < 300:
-            raise ValueError(f"the default faults need a run of at least 301 ticks, got {ticks!r} (give --no-faults, "
+            raise ValueError(
+                f"the default faults need a run of at least 301 ticks, got {ticks!r} (give "
+                f"--no-faults, "
                              "or faults=None)")
 
         def at(k: int) -> int:
@@ -124,8 +131,8 @@ class _Injected:
 @dataclass(frozen=True)
 class Equivalence:
     """The largest differences of one run against another over every tick: joint angles (rad), hand
-    position (m), force the hand exerts (N), torque (N m); the ticks whose fault bits or latch differ;
-    ``bitwise``: the torques, fault bits and latches identical to the last bit."""
+    position (m), force the hand exerts (N), torque (N m); the ticks whose fault bits or latch
+    differ; ``bitwise``: the torques, fault bits and latches identical to the last bit."""
 
     q: float
     x: float
@@ -144,16 +151,17 @@ def equivalence(a: SimResult, la: np.ndarray, b: SimResult, lb: np.ndarray) -> E
     fa, fb = a.fault.ravel(), b.fault.ravel()
     return Equivalence(worst(a.q, b.q), worst(a.x, b.x), worst(a.F_e, b.F_e), worst(a.tau, b.tau),
                        int(np.sum(fa != fb)), int(np.sum(la != lb)),
-                       bool(np.array_equal(a.tau, b.tau) and np.array_equal(fa, fb) and np.array_equal(la, lb)))
+                       bool(np.array_equal(a.tau, b.tau) and np.array_equal(fa, fb)
+                            and np.array_equal(la, lb)))
 
 
 @dataclass(frozen=True)
 class SameInputs:
-    """The host's build of the same source fed the very inputs the target received, tick by tick (its
-    own state carried): the outputs' largest difference from the target's (each output by name, in
-    its unit), the torque's in units of the last place of the run's largest torque (the ulp of the
-    precision there), the ticks whose outputs differ at all, the first of them (-1: none) and the
-    outputs that differ on it."""
+    """The host's build of the same source fed the very inputs the target received, tick by tick
+    (its own state carried): the outputs' largest difference from the target's (each output by name,
+    in its unit), the torque's in units of the last place of the run's largest torque (the ulp of
+    the precision there), the ticks whose outputs differ at all, the first of them (-1: none) and
+    the outputs that differ on it."""
 
     outputs: dict
     tau_ulps: float
@@ -182,7 +190,8 @@ def same_inputs(layout, target_out: np.ndarray, host_out: np.ndarray) -> SameInp
             ulp = float(np.spacing(layout.real.type(np.abs(target_out[:, at:at + size]).max())))
             ulps = worst[name] / ulp
         at += size
-    return SameInputs(worst, ulps, int(differ.size), int(differ[0]) if differ.size else -1, tuple(first))
+    return SameInputs(worst, ulps, int(differ.size), int(differ[0]) if differ.size else -1,
+                      tuple(first))
 
 
 @dataclass(frozen=True)
@@ -207,7 +216,8 @@ def libm_probe(target: TickLink, host: TickLink, q: np.ndarray, real) -> LibmPro
     angles = np.concatenate([*q.T, *sums[1:]])
     a, b = target.sin_cos(angles), host.sin_cos(angles)
     same = (a == b) | (np.isnan(a) & np.isnan(b))
-    ulps = np.where(same, 0.0, np.abs(a - b) / np.spacing(np.maximum(np.abs(a), np.abs(b)).astype(real)))
+    ulps = np.where(same, 0.0, np.abs(a - b) / np.spacing(
+        np.maximum(np.abs(a), np.abs(b)).astype(real)))
     return LibmProbe(int(a.size), int(np.sum(~same)), float(np.nanmax(ulps)) if ulps.size else 0.0)
 
 
@@ -255,21 +265,29 @@ class PilResult:
     def summary(self, name: str) -> str:
         """One line: the run's differences, instructions and stack."""
         h, d, ins = self.against_host, self.against_double, self.instructions
-        return (f"{name}: {len(self.target.t)} ticks; max |dtau| target-host {self.precision} {h.tau:.3g} N m (same "
-                f"inputs {self.same.outputs['tau']:.3g}), target-double {d.tau:.3g} N m, hand {d.x * 1e3:.3g} mm, force "
-                f"{d.F_e:.3g} N; fault bits differ on {d.fault_ticks} ticks, the latch on {d.latch_ticks}; instructions "
-                f"min {ins.min():.0f} median {np.median(ins):.0f} max {ins.max():.0f}; stack {self.end.stack_from_top} B")
+        return (
+            f"{name}: {len(self.target.t)} ticks; max |dtau| target-host {self.precision} "
+            f"{h.tau:.3g} N m (same "
+                f"inputs {self.same.outputs['tau']:.3g}), target-double {d.tau:.3g} N m, hand "
+                f"{d.x * 1e3:.3g} mm, force "
+                f"{d.F_e:.3g} N; fault bits differ on {d.fault_ticks} ticks, the latch on "
+                f"{d.latch_ticks}; instructions "
+                f"min {ins.min():.0f} median {np.median(ins):.0f} max {ins.max():.0f}; stack "
+                f"{self.end.stack_from_top} B")
 
     def to_csv(self, path) -> Path:
         """One row per tick: t (s), the injected faults' mask, the instructions on the target, then
-        for each of target, host and double: q (rad), x (m), F_e (N), tau (N m), fault bits, latch."""
+        for each of target, host and double: q (rad), x
+        (m), F_e (N), tau (N m), fault bits, latch."""
         path = Path(path)
         runs = {"target": self.target, "host": self.host, "double": self.double}
         n = self.target.q.shape[1]
         head = ["t", "injected", "instructions"]
         for name in runs:
-            head += [f"{name}_{v}" for v in (*(f"q{i + 1}" for i in range(n)), "x", "y", "F_x", "F_y",
-                                             *(f"tau{i + 1}" for i in range(n)), "fault", "latched")]
+            head += [f"{name}_{v}" for v in (*(f"q{i + 1}" for i in range(n)), "x", "y", "F_x",
+                                             "F_y",
+                                             *(f"tau{i + 1}" for i in range(n)), "fault",
+                                             "latched")]
         mask = self.faults.mask(len(self.target.t))
         with path.open("w", newline="") as f:
             w = csv.writer(f)
@@ -278,13 +296,15 @@ class PilResult:
                 row = [f"{t:.6g}", str(mask[k]), f"{self.instructions[k]:.1f}"]
                 for name, r in runs.items():
                     vals = [*r.q[k], *r.x[k], *r.F_e[k], *r.tau[k]]
-                    row += [f"{v + 0.0:.9g}" for v in vals] + [str(int(r.fault.ravel()[k])), str(int(self.latched[name][k]))]
+                    row += [f"{v + 0.0:.9g}" for v in vals] + [str(int(r.fault.ravel()[k])),
+                            str(int(self.latched[name][k]))]
                 w.writerow(row)
         return path
 
 
 def _loop(scenario, jla, faults, tick_fn, overrides):
-    """sim.device.run with the faults injected (and the tick ``tick_fn``, None: the host's double)."""
+    """sim.device.run with the faults injected (and the
+    tick ``tick_fn``, None: the host's double)."""
     made = []
 
     def make(**kw):
@@ -296,7 +316,8 @@ def _loop(scenario, jla, faults, tick_fn, overrides):
     return r, np.array(made[0].latched), time.perf_counter() - t0
 
 
-def device_inputs(scenario="hic", jla: bool = True, origin="given", **overrides) -> tuple[dict, ExportDefaults]:
+def device_inputs(scenario="hic", jla: bool = True, origin="given", **overrides) -> tuple[dict,
+        ExportDefaults]:
     """(overrides, defaults): ``overrides`` with every gain, tick parameter and tank parameter
     (``EXPORTED_INPUTS``) replaced by ``codegen.export.export_defaults``' value for the run's arm
     and scenario (the paper's gains for the arm, the scenario's S, jla and dt = its step h, then the
@@ -311,20 +332,25 @@ def device_inputs(scenario="hic", jla: bool = True, origin="given", **overrides)
 
 
 @one_warning()  # the four preparations of one run: one StepSizeWarning
-def pil(scenario="hic", jla: bool = True, precision: str = "float32", faults: Faults | None = Faults(),
-        work_dir: Path | None = None, timeout: float = 120.0, origin="given", **overrides) -> PilResult:
-    """The loop closed with the tick on the emulated target, on the host in the same precision and by
-    ``simulate(sampling="tick")`` (double), each with ``faults`` injected (None: none; the default
-    is placed for the 4-s run: ``Faults.placed`` places it in a run of another length); then the
-    host's build fed the target's inputs. ``overrides``: ``simulate``'s (the arm as ``ctrl``: its
-    own tick, generated for it, runs on the target; gains, the energy tank's tank, E_t0, ..., T, h,
+def pil(scenario="hic", jla: bool = True, precision: str = "float32",
+        faults: Faults | None = Faults(),
+        work_dir: Path | None = None, timeout: float = 120.0, origin="given",
+        **overrides) -> PilResult:
+    """The loop closed with the tick on the emulated target, on the host in the same precision and
+    by ``simulate(sampling="tick")`` (double), each with ``faults`` injected (None: none; the
+    default is placed for the 4-s run: ``Faults.placed`` places it in a run of another length); then
+    the host's build fed the target's inputs. ``overrides``: ``simulate``'s (the arm as ``ctrl``:
+    its own tick, generated for it, runs on the target;
+    gains, the energy tank's tank, E_t0, ..., T, h,
     ...); the gains, tick and tank parameters sent are ``device_inputs``' (``origin``: where the
     given ones came from, as ``export_defaults`` takes it). The builds go to ``work_dir`` (None: a
     temporary folder). Raises ``BuildError`` without the ARM toolchain or QEMU."""
     if precision not in PRECISIONS:
         raise ValueError(f"precision must be one of {PRECISIONS}, got {precision!r}")
     if overrides.get("sampling", "tick") != "tick":
-        raise ValueError(f"pil runs the device tick: sampling must be 'tick' or not given, got {overrides['sampling']!r}")
+        raise ValueError(
+            f"pil runs the device tick: sampling must be 'tick' or not given, got "
+            f"{overrides['sampling']!r}")
     faults = NO_FAULTS if faults is None else faults
     if not isinstance(faults, Faults):
         raise ValueError(f"faults must be a Faults or None, got {type(faults).__name__}")
@@ -332,16 +358,20 @@ def pil(scenario="hic", jla: bool = True, precision: str = "float32", faults: Fa
         raise codegen.BuildError(missing_tools())
     overrides, defaults = device_inputs(scenario, jla, origin, **overrides)
     faults.check(run_ticks(scenario, jla, **overrides))
-    config = codegen.BuildConfig(ctrl=overrides.get("ctrl") or codegen.BuildConfig().ctrl)  # the arm's own tick
+    # the arm's own tick
+    config = codegen.BuildConfig(ctrl=overrides.get("ctrl") or codegen.BuildConfig().ctrl)
     with tempfile.TemporaryDirectory(prefix="hic_pil_") as tmp:
         work = Path(work_dir) if work_dir is not None else Path(tmp)
         work.mkdir(parents=True, exist_ok=True)
         runs, latched, seconds, remote, end, instructions, libm, replayed = _closed_loops(
             scenario, jla, precision == "double", faults, work, config, timeout, overrides)
     same = same_inputs(remote.layout, np.array(remote.received), replayed)
-    runs["double"], latched["double"], seconds["double"] = _loop(scenario, jla, faults, None, overrides)
-    return PilResult(precision, runs["target"], runs["host"], runs["double"], latched, instructions, end, faults,
-                     bool(overrides.get("tank", 0)), np.array(remote.sent), same, libm, defaults, seconds)
+    runs["double"], latched["double"], seconds["double"] = _loop(scenario, jla, faults, None,
+            overrides)
+    return PilResult(precision, runs["target"], runs["host"], runs["double"], latched,
+                     instructions, end, faults,
+                     bool(overrides.get("tank", 0)), np.array(remote.sent), same, libm, defaults,
+                     seconds)
 
 
 def _closed_loops(scenario, jla, double, faults, work, config, timeout, overrides):
@@ -353,12 +383,14 @@ def _closed_loops(scenario, jla, double, faults, work, config, timeout, override
     layout = CFunction(lib, "hic_tick", real=np.float64 if double else np.float32)
     with TickLink(qemu_command(elf), timeout) as link:
         remote = RemoteTick(link, layout)
-        runs["target"], latched["target"], seconds["target"] = _loop(scenario, jla, faults, remote, overrides)
+        runs["target"], latched["target"], seconds["target"] = _loop(scenario, jla, faults, remote,
+                overrides)
         end = link.close()
         instructions = link.instructions(remote.counts)
     with TickLink([exe], timeout) as link:
         host = RemoteTick(link, layout.copy())
-        runs["host"], latched["host"], seconds["host"] = _loop(scenario, jla, faults, host, overrides)
+        runs["host"], latched["host"], seconds["host"] = _loop(scenario, jla, faults, host,
+                overrides)
         link.close()
     inputs = np.array(remote.sent)
     with TickLink([exe], timeout) as link:

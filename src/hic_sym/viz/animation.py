@@ -1,13 +1,13 @@
 """The arm animated: ``animate(result)`` gives a ``matplotlib.animation.FuncAnimation`` of a run,
 ``save(anim, path)`` writes it as GIF (Pillow) or MP4 (ffmpeg, when on the PATH).
 
-Each frame draws the links and joints (a joint and the link it drives in red while the joint is beyond
-its limits; a link in red while it crosses the wall, ``analysis.wall_crossings``, listed on the
-animation as ``wall_crossings``), the wall, the desired path, the hand's trace so far, the contact
-force as an arrow from the hand (the force the hand exerts on the wall; by default 300 N draws the
-arm's reach, so the arrow scales with the arm: the legend gives the scale), and the time. Frames are
-subsampled from the run's steps to ``fps`` frames a second of animation, real time by default
-(``speed`` = 1); ``save`` shows a progress bar over them (``hic_sym.progress``).
+Each frame draws the links and joints (a joint and the link it drives in red while the joint is
+beyond its limits; a link in red while it crosses the wall, ``analysis.wall_crossings``, listed on
+the animation as ``wall_crossings``), the wall, the desired path, the hand's trace so far, the
+contact force as an arrow from the hand (the force the hand exerts on the wall; by default 300 N
+draws the arm's reach, so the arrow scales with the arm: the legend gives the scale), and the time.
+Frames are subsampled from the run's steps to ``fps`` frames a second of animation, real time by
+default (``speed`` = 1); ``save`` shows a progress bar over them (``hic_sym.progress``).
 """
 
 from __future__ import annotations
@@ -43,7 +43,8 @@ def arm_points(arm, q) -> np.ndarray:
 
 
 def _frames(t: np.ndarray, fps: float, speed: float) -> np.ndarray:
-    """Indices of the steps shown: one every 1/fps s of animation, speed x real time, last included."""
+    """Indices of the steps shown: one every 1/fps s of
+    animation, speed x real time, last included."""
     shown = np.arange(t[0], t[-1] + 1e-12, speed / fps)
     idx = np.unique(np.clip(np.searchsorted(t, shown - 1e-12), 0, len(t) - 1))
     if idx[-1] != len(t) - 1:
@@ -57,7 +58,8 @@ def _wall_artists(ax, wall) -> list:
         return []
     gives = f", gives way at t = {wall.t_loss:g} s" if np.isfinite(wall.t_loss) else ""
     return [ax.axhspan(ax.get_ylim()[0], wall.y_wall, color="peru", alpha=0.15, lw=0),
-            ax.axhline(wall.y_wall, color="saddlebrown", lw=1.2, label=f"wall, K_e = {wall.K_e:g} N/m{gives}")]
+            ax.axhline(wall.y_wall, color="saddlebrown", lw=1.2,
+                       label=f"wall, K_e = {wall.K_e:g} N/m{gives}")]
 
 
 def _show_wall(arts: list, gone: bool) -> None:
@@ -86,7 +88,8 @@ def _view(r: SimResult, idx, reach: float):
 
 
 def animate(r: SimResult, fps: float = 25.0, speed: float = 1.0, force_scale: float | None = None,
-            title: str | None = None, caption: str | None = None, dpi: float = 80.0, figsize=(6.4, 4.6)):
+            title: str | None = None, caption: str | None = None, dpi: float = 80.0,
+            figsize=(6.4, 4.6)):
     """A ``FuncAnimation`` of the run ``r``.
 
     Parameters
@@ -98,11 +101,13 @@ def animate(r: SimResult, fps: float = 25.0, speed: float = 1.0, force_scale: fl
     speed
         seconds of the run a second of animation (1 = real time).
     force_scale
-        arrow length per newton (m/N); None: the reach / ``FORCE_REACH_N`` (0.002 m/N on the paper's arm).
+        arrow length per newton (m/N); None: the reach /
+        ``FORCE_REACH_N`` (0.002 m/N on the paper's arm).
     title
         the figure's title (default: the scenario's label).
     caption
-        a second line (for example the gains, ``plots.gains_caption``); a diverged run's reason is appended.
+        a second line (for example the gains,
+        ``plots.gains_caption``); a diverged run's reason is appended.
     dpi, figsize
         the figure's resolution (dots per inch, > 0) and size (inches), as matplotlib's.
     """
@@ -133,14 +138,17 @@ def animate(r: SimResult, fps: float = 25.0, speed: float = 1.0, force_scale: fl
     links = [ax.plot([], [], "-", lw=4, color=_OK, solid_capstyle="round")[0] for _ in range(n)]
     joints = ax.scatter(np.zeros(n), np.zeros(n), s=40, c=[_OK] * n, zorder=3, edgecolors="k")
     ax.plot([p.base[0]], [p.base[1]], "ks", ms=11, zorder=2.5)  # the base, under the shoulder joint
-    arrow = ax.quiver([0.0], [0.0], [0.0], [0.0], angles="xy", scale_units="xy", scale=1.0, color="tab:purple",
+    arrow = ax.quiver([0.0], [0.0], [0.0], [0.0], angles="xy", scale_units="xy", scale=1.0,
+                      color="tab:purple",
                       width=0.008, zorder=4)
-    ax.plot([], [], color="tab:purple", lw=2, label=f"contact force (10 N = {10 * force_scale * 100:.3g} cm)")
+    ax.plot([], [], color="tab:purple", lw=2,
+            label=f"contact force (10 N = {10 * force_scale * 100:.3g} cm)")
     ax.plot([], [], "o", color=_BAD, label="joint beyond its limit")
     if crossings:
         ax.plot([], [], "-", lw=4, color=_BAD, label="link through the wall")
     fig.legend(loc="outside lower center", ncol=3, fontsize=7)
-    clock = ax.text(0.98, 0.97, "", transform=ax.transAxes, ha="right", va="top", fontsize=9, family="monospace")
+    clock = ax.text(0.98, 0.97, "", transform=ax.transAxes, ha="right", va="top", fontsize=9,
+                    family="monospace")
 
     def draw(k):
         i = idx[k]
@@ -158,13 +166,15 @@ def animate(r: SimResult, fps: float = 25.0, speed: float = 1.0, force_scale: fl
         q_deg = " ".join(f"{v:6.1f}" for v in np.degrees(r.q[i]))
         gone = r.t[i] >= wall.t_loss
         _show_wall(wall_art, gone)
-        clock.set_text(f"t = {r.t[i]:5.2f} s   |F_e| = {f:5.1f} N" + ("   wall gone" if gone and wall_art else "")
+        clock.set_text(f"t = {r.t[i]:5.2f} s   |F_e| = {f:5.1f} N"
+                       + ("   wall gone" if gone and wall_art else "")
                        + f"\nq = ({q_deg}) deg")
         return [*links, joints, trace, arrow, clock, *wall_art]
 
     anim = FuncAnimation(fig, draw, frames=len(idx), interval=1000.0 / fps, blit=False)
     anim.frame_indices = idx  # the run's steps shown, for tests and captions
-    anim.draw_frame = draw  # draws frame k, returns its artists (links, joints, trace, arrow, text, the wall's)
+    # draws frame k, returns its artists (links, joints, trace, arrow, text, the wall's)
+    anim.draw_frame = draw
     anim.fps = fps
     anim.force_scale = force_scale  # m/N, as the legend states it
     anim.wall_crossings = crossings  # the links through the wall (analysis.WallCrossing), drawn red
@@ -177,9 +187,13 @@ def check_output(path) -> Path:
     path = Path(path)
     suffix = path.suffix.lower()
     if suffix not in FORMATS:
-        raise ValueError(f"unknown animation format {path.suffix or '(none)'!r} for {str(path)!r}: use .gif or .mp4")
+        raise ValueError(
+            f"unknown animation format {path.suffix or '(none)'!r} for {str(path)!r}: use .gif or "
+            f".mp4")
     if suffix == ".mp4" and shutil.which("ffmpeg") is None:
-        raise ValueError(f"cannot write {str(path)!r}: MP4 needs ffmpeg on the PATH (not found); write a .gif instead")
+        raise ValueError(
+            f"cannot write {str(path)!r}: MP4 needs ffmpeg on the PATH (not found); write a .gif "
+            f"instead")
     existed = path.exists()
     try:
         with path.open("ab"):
@@ -198,7 +212,8 @@ def save(anim, path) -> Path:
 
     path = check_output(path)
     writer = PillowWriter(fps=anim.fps) if path.suffix.lower() == ".gif" else FFMpegWriter(fps=anim.fps)
-    with progress(total=len(anim.frame_indices), desc=f"animating {path.name}", unit="frame") as bar:
+    with progress(total=len(anim.frame_indices), desc=f"animating {path.name}",
+                  unit="frame") as bar:
         anim.save(str(path), writer=writer, progress_callback=lambda i, n: bar.update(1))
     plt.close(anim._fig)
     return path

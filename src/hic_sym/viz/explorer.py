@@ -2,10 +2,10 @@
 closed loop and redraws the hand's path, the contact force and the joint angles in place;
 ``Explorer.widgets()`` binds it to ipywidgets sliders.
 
-The callback is plain Python, so tests and benchmarks drive it without a browser. A run that diverges
-is drawn up to where it stopped, with the reason in the figure's title; a value the simulator refuses
-(``ValueError``) or a warning it raises (a step too large for the wall) is shown the same way, never as
-a traceback.
+The callback is plain Python, so tests and benchmarks drive it without a browser. A run that
+diverges is drawn up to where it stopped, with the reason in the figure's title; a value the
+simulator refuses (``ValueError``) or a warning it raises (a step too large for the wall) is shown
+the same way, never as a traceback.
 """
 
 from __future__ import annotations
@@ -25,7 +25,8 @@ _DEG = 180.0 / np.pi
 
 @dataclass(frozen=True)
 class Slider:
-    """One explorer control: the range [lo, hi], the paper's value, log-scaled or not, and the unit."""
+    """One explorer control: the range [lo, hi], the
+    paper's value, log-scaled or not, and the unit."""
 
     lo: float
     hi: float
@@ -36,8 +37,8 @@ class Slider:
 
 
 def sliders_of(specs) -> dict[str, Slider]:
-    """The explorer's controls: a slider per gain of ``specs`` (``control.gain_spec.GAIN_SPECS``) that
-    has one, at the gain's default and in its unit, then the wall's stiffness K_e."""
+    """The explorer's controls: a slider per gain of ``specs`` (``control.gain_spec.GAIN_SPECS``)
+    that has one, at the gain's default and in its unit, then the wall's stiffness K_e."""
     out = {s.name: Slider(s.slider[0], s.slider[1], s.default, s.slider[2], s.unit, s.size != "1")
            for s in specs if s.slider is not None}
     return out | {"K_e": Slider(1e3, 1e5, 1e4, True, "N/m (the wall)", False)}
@@ -49,8 +50,8 @@ SLIDERS = sliders_of(GAIN_SPECS)
 class Explorer:
     """The figure and its callback. ``update(**values)`` returns what it printed: ``e_max_mm``, the
     tracking metric (``analysis.max_tracking_error``, mm), ``force_err_N``, the force metric
-    (``analysis.rms_force_error`` from t = 0.5 s, N, with a wall), the worst joint excursion beyond a
-    limit (deg), ``diverged`` (the reason or None) and the seconds the run and the redraw took."""
+    (``analysis.rms_force_error`` from t = 0.5 s, N, with a wall), the worst joint excursion beyond
+    a limit (deg), ``diverged`` (the reason or None) and the seconds the run and the redraw took."""
 
     def __init__(self, scenario: str = "hic", figsize=(12.0, 3.8)):
         import matplotlib.pyplot as plt
@@ -65,7 +66,8 @@ class Explorer:
                                                                           constrained_layout=True)
         ax = self.ax_path
         ax.plot(base.x_d[:, 0], base.x_d[:, 1], "k--", lw=1, label="desired")
-        self._paper_path, = ax.plot(base.x[:, 0], base.x[:, 1], color="0.7", lw=1, label="paper's gains")
+        self._paper_path, = ax.plot(base.x[:, 0], base.x[:, 1], color="0.7", lw=1,
+                                    label="paper's gains")
         self._path, = ax.plot([], [], color="tab:blue", lw=1.5, label="this run")
         if base.scenario.wall.K_e > 0:
             ax.axhline(base.scenario.wall.y_wall, color="saddlebrown", lw=1, label="wall")
@@ -93,7 +95,8 @@ class Explorer:
         _time_axes(ax, base.t, (-180, 180), "joint angle (deg); limits dashed/dotted")
         self.values = {k: s.default for k, s in SLIDERS.items()} | {"jla": True}
         self.last: dict = {}
-        # Draw the static parts once (the layout computed with a two-line title), then only the lines
+        # Draw the static parts once (the layout computed with a two-line title), then only the
+        # lines
         # and the title on each update, over a saved background (blitting): the redraw costs a few
         # ms instead of a full render of three axes.
         self._title = self.fig.suptitle("\n", fontsize=9)
@@ -115,34 +118,40 @@ class Explorer:
             if k == "jla":
                 continue
             if k not in SLIDERS:
-                raise ValueError(f"unknown explorer control {k!r} (one of {', '.join([*SLIDERS, 'jla'])})")
+                raise ValueError(
+                    f"unknown explorer control {k!r} (one of {', '.join([*SLIDERS, 'jla'])})")
             out[k] = (float(v),) * len(getattr(paper, k)) if SLIDERS[k].vector else float(v)
         if out.get("K_jl", 0.0) > 0:
             out["B_jl"] = 2.0 * np.sqrt(out["K_jl"])  # critically damped barrier
         return out
 
     def update(self, **values) -> dict:
-        """Rerun with these slider values (the others keep theirs) and redraw; returns the figures."""
+        """Rerun with these slider values (the others
+        keep theirs) and redraw; returns the figures."""
         from hic_sym.sim.results import SimulationError
         from hic_sym.sim.simulate import simulate
         from hic_sym.studies.analysis import max_tracking_error, rms_force_error, worst_excursion
 
         t0 = time.perf_counter()
         unknown = sorted(set(values) - set(SLIDERS) - {"jla"})
-        if unknown:  # a caller's mistake, not a slider value: raised, and the state is left as it was
-            raise ValueError(f"unknown explorer control {unknown[0]!r} (one of {', '.join([*SLIDERS, 'jla'])})")
+        # a caller's mistake, not a slider value: raised, and the state is left as it was
+        if unknown:
+            raise ValueError(
+                f"unknown explorer control {unknown[0]!r} (one of {', '.join([*SLIDERS, 'jla'])})")
         self.values = {**self.values, **values}
         jla = bool(self.values["jla"])
         problem, r = None, None
         with warnings.catch_warnings(record=True) as caught:
             warnings.simplefilter("always")
             try:
-                r = simulate(self.scenario, jla=jla, on_divergence="keep", **self.overrides(self.values))
+                r = simulate(self.scenario, jla=jla, on_divergence="keep",
+                             **self.overrides(self.values))
             except (ValueError, SimulationError) as exc:
                 problem = str(exc).splitlines()[0]
         warned = [str(w.message).splitlines()[0] for w in caught]
         t_run = time.perf_counter() - t0
-        stats = {"e_max_mm": float("nan"), "force_err_N": float("nan"), "excursion_deg": float("nan"),
+        stats = {"e_max_mm": float("nan"), "force_err_N": float("nan"),
+                 "excursion_deg": float("nan"),
                  "diverged": None, "problem": problem, "warnings": warned}
         if r is not None:
             stop = len(r.t)
@@ -187,14 +196,16 @@ class Explorer:
         from PIL import Image
 
         buf = io.BytesIO()
-        Image.fromarray(np.asarray(self.fig.canvas.buffer_rgba())).save(buf, format="png", compress_level=1)
+        Image.fromarray(np.asarray(self.fig.canvas.buffer_rgba())).save(buf, format="png",
+                compress_level=1)
         return buf.getvalue()
 
     def caption(self, stats: dict) -> str:
         from hic_sym.studies.analysis import FORCE_METRIC, TRACKING_METRIC
 
         v = self.values
-        gains = ", ".join(f"{k} = {v[k]:.3g}" for k in SLIDERS) + f", JLA {'on' if v['jla'] else 'off'}"
+        gains = ", ".join(
+            f"{k} = {v[k]:.3g}" for k in SLIDERS) + f", JLA {'on' if v['jla'] else 'off'}"
         head = f"{self.scenario.upper()}: {gains}"
         if stats["problem"]:
             return f"{head}\nREFUSED: {stats['problem']}"
@@ -213,14 +224,17 @@ class Explorer:
         try:
             import ipywidgets as w
         except ImportError:
-            raise ImportError("the explorer's sliders need ipywidgets: pip install ipywidgets") from None
+            raise ImportError(
+                "the explorer's sliders need ipywidgets: pip install ipywidgets") from None
         controls = {}
         for k, s in SLIDERS.items():
             if s.log:
-                controls[k] = w.FloatLogSlider(value=s.default, base=10, min=np.log10(s.lo), max=np.log10(s.hi),
+                controls[k] = w.FloatLogSlider(value=s.default, base=10, min=np.log10(s.lo),
+                                               max=np.log10(s.hi),
                                                step=0.05, description=k, continuous_update=False)
             else:
-                controls[k] = w.FloatSlider(value=s.default, min=s.lo, max=s.hi, step=(s.hi - s.lo) / 100,
+                controls[k] = w.FloatSlider(value=s.default, min=s.lo, max=s.hi,
+                                            step=(s.hi - s.lo) / 100,
                                             description=k, continuous_update=False)
             controls[k].tooltip = s.unit
         controls["jla"] = w.Checkbox(value=True, description="JLA")
@@ -235,7 +249,8 @@ class Explorer:
         for c in controls.values():
             c.observe(redraw, names="value")
         redraw()
-        return w.VBox([w.HBox(list(controls.values())[:4]), w.HBox(list(controls.values())[4:]), text, image])
+        return w.VBox([w.HBox(list(controls.values())[:4]), w.HBox(list(controls.values())[4:]),
+                       text, image])
 
 
 def _time_axes(ax, t, ylim, ylabel: str) -> None:

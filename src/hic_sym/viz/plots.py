@@ -1,7 +1,7 @@
 """Figures shared by the CLI and the notebooks (matplotlib only; nothing here computes the model).
-``animate`` and ``arm_points`` (the notebooks' ``arm_points(P.lengths, q)``; ``ArmParams.joint_points``
-for an arm) are ``hic_sym.viz.animation``'s, re-exported: the animation sits below the
-figures, so the imports run one way."""
+``animate`` and ``arm_points`` (the notebooks' ``arm_points(P.lengths, q)``;
+``ArmParams.joint_points`` for an arm) are ``hic_sym.viz.animation``'s, re-exported: the animation
+sits below the figures, so the imports run one way."""
 
 from __future__ import annotations
 
@@ -12,8 +12,10 @@ from hic_sym.sim.results import SimResult
 from hic_sym.studies.analysis import T_SETTLE, TRACKING_METRIC, force_metric_name, max_tracking_error, rms_force_error
 from hic_sym.viz.animation import animate, arm_points
 
-__all__ = ["animate", "arm_points", "plot_tracking_error", "plot_joints", "plot_paths", "plot_force", "plot_force_error",
-           "figure", "before_after_figure", "gains_caption", "stability_figure", "torque_window", "torque_figure"]
+__all__ = ["animate", "arm_points", "plot_tracking_error", "plot_joints", "plot_paths",
+           "plot_force", "plot_force_error",
+           "figure", "before_after_figure", "gains_caption", "stability_figure", "torque_window",
+           "torque_figure"]
 
 _DEG = 180.0 / np.pi
 
@@ -124,9 +126,9 @@ def gains_caption(overrides: dict, digits: int = 3) -> str:
 
 
 def before_after_figure(before: SimResult, after: SimResult, title: str, t_settle: float = 0.5):
-    """Two runs of one scenario side by side: the tracking error on the position-controlled axes, the
-    force error (with a wall) and the joints with their limits; the cost window t >= t_settle shaded.
-    Each run's legend gives its tracking metric and its force metric."""
+    """Two runs of one scenario side by side: the tracking error on the position-controlled axes,
+    the force error (with a wall) and the joints with their limits; the cost window t >= t_settle
+    shaded. Each run's legend gives its tracking metric and its force metric."""
     has_wall = before.scenario.wall.K_e > 0
     ncols = 3 if has_wall else 2
     fig, axes = plt.subplots(1, ncols, figsize=(5.2 * ncols, 4.2), constrained_layout=True)
@@ -201,19 +203,23 @@ def stability_figure(smap, title: str | None = None):
     . not simulated), the stable region's edge (rho = 1) drawn where the grid crosses it."""
     pts = smap.points
     scales = sorted({p.mass_scale for p in pts})
-    fig, axes = plt.subplots(1, len(scales), figsize=(4.2 * len(scales), 3.8), squeeze=False, sharey=True)
+    fig, axes = plt.subplots(1, len(scales), figsize=(4.2 * len(scales), 3.8), squeeze=False,
+                             sharey=True)
     lim = max([1e-6] + [abs(p.margin) for p in pts if np.isfinite(p.margin)])
     for ax, m in zip(axes[0], scales):
         sel = [p for p in pts if p.mass_scale == m]
         K, d = np.array([p.K_e for p in sel]), np.array([p.delay_ms for p in sel])
-        margin = np.array([p.margin if np.isfinite(p.margin) else -lim for p in sel])  # no rest point: the worst colour
-        sc = ax.scatter(K, d, c=margin, cmap="RdYlGn", vmin=-lim, vmax=lim, s=160, edgecolors="k", linewidths=0.5)
+        # no rest point: the worst colour
+        margin = np.array([p.margin if np.isfinite(p.margin) else -lim for p in sel])
+        sc = ax.scatter(K, d, c=margin, cmap="RdYlGn", vmin=-lim, vmax=lim, s=160, edgecolors="k",
+                        linewidths=0.5)
         for p in sel:
             mark = {True: "o", False: "x", None: "."}[p.settled]
             ax.plot(p.K_e, p.delay_ms, mark, color="k", ms=5, mfc="none")
         Ks, ds = sorted(set(K)), sorted(set(d))
         if len(Ks) > 1 and len(ds) > 1 and smap.env.wall_damping[0] == smap.env.wall_damping[1]:
-            grid = np.array([[next(p.rho for p in sel if p.K_e == k and p.delay_ms == t) for k in Ks] for t in ds])
+            grid = np.array([[next(p.rho for p in sel if p.K_e == k and p.delay_ms == t)
+                              for k in Ks] for t in ds])
             if np.all(np.isfinite(grid)) and grid.min() < 1 < grid.max():
                 ax.contour(Ks, ds, grid, levels=[1.0], colors="k", linewidths=1.2)
         ax.set_xscale("log" if min(K) > 0 else "linear")
@@ -224,6 +230,8 @@ def stability_figure(smap, title: str | None = None):
     fig.colorbar(sc, ax=axes[0].tolist(), label=f"margin 1 - rho (required > {smap.margin:g})")
     band = smap.agreement()["excluded"]
     fig.suptitle((title or f"{smap.label}: {'holds' if smap.holds else 'does NOT hold'} the range "
-                  f"(worst rho {smap.worst.rho:.4f})") + f"; o settled, x did not, . not simulated; {band} of "
-                 f"{len(pts)} points within 0.02 of rho = 1 (prediction and simulation not compared there)", fontsize=9)
+                  f"(worst rho {smap.worst.rho:.4f})")
+                  + f"; o settled, x did not, . not simulated; {band} of "
+                 f"{len(pts)} points within 0.02 of rho = 1 (prediction and simulation not "
+                 f"compared there)", fontsize=9)
     return fig
