@@ -27,6 +27,7 @@ ORDER = (
     "arm.urdf_tree",
     "arm.urdf",
     "control.gains",
+    "control.faults",
     "sim.environment",
     "sim.env_range",
     "sim.references",
@@ -42,6 +43,7 @@ ORDER = (
     "sim.metrics",
     "sim.plant",
     "sim.closed_loop",
+    "sim.horizon",
     "sim.device_horizon",
     "codegen.compiler",
     "codegen.config",
@@ -66,16 +68,21 @@ ORDER = (
     "studies.workspace",
     "studies.analysis",
     "studies.cost",
+    "studies.tune_warnings",
     "studies.callbacks",
     "studies.closed_forms",
     "studies.linearize",
+    "studies.stability_result",
     "studies.stability",
+    "studies.monte_carlo",
     "studies.margin",
     "studies.tune_result",
     "studies.tuning",
+    "studies.sweep_spec",
     "studies.spec",
     "studies.sweep",
     "studies.logs",
+    "studies.bags",
     "studies.identify",
     "studies.excite",
     "viz.animation",
@@ -120,11 +127,13 @@ LAYER = {
     "arm.urdf": "parameters",
     "control.tank": "symbols",
     "control.tasks": "symbols",
+    "control.faults": "symbols",
     "control.law": "symbols",
     "control.supervisor": "symbols",
     "control.tick": "symbols",
     "sim.plant": "symbols",
     "sim.closed_loop": "symbols",
+    "sim.horizon": "symbols",
     "sim.metrics": "symbols",
     "sim.device_horizon": "symbols",
     "codegen.compiler": "generated C",
@@ -205,7 +214,8 @@ def graph() -> dict[str, set[str]]:
 
 def test_every_module_has_its_place():
     wings = {"arm", "control", "sim", "codegen", "studies", "viz"}
-    assert set(modules()) - wings == set(ORDER), "a module is missing from ORDER, or ORDER names one that is gone"
+    assert set(modules()) - wings == set(ORDER), \
+        "a module is missing from ORDER, or ORDER names one that is gone"
 
 
 def test_wing_packages_import_nothing():
@@ -275,6 +285,38 @@ def test_no_private_attribute_of_the_package_in_tests():
     assert not found, found
 
 
+def line_length_limit() -> int:
+    """The house's line length: pyproject.toml's ruff line-length (one number, read, not
+    repeated)."""
+    try:
+        import tomllib
+    except ImportError:  # Python 3.10
+        import tomli as tomllib
+    config = tomllib.loads((SRC.parents[1] / "pyproject.toml").read_text())
+    return config["tool"]["ruff"]["line-length"]
+
+
+def test_line_length():
+    """Every line of the package, the tests, the examples, the benchmarks, the scripts and the
+    notebooks' code cells is within the limit (ruff's E501, checked without ruff)."""
+    import json
+
+    root = SRC.parents[1]
+    limit = line_length_limit()
+    assert limit == 100
+    files = [*root.glob("src/**/*.py"), *root.glob("tests/**/*.py"), *root.glob("examples/*.py"),
+             *root.glob("benchmarks/*.py"), *root.glob("docs/*.py"), root / "build.py",
+             root / "conftest.py"]
+    long = [f"{f.relative_to(root)}:{i}" for f in files
+            for i, line in enumerate(f.read_text().splitlines(), 1) if len(line) > limit]
+    for nb in sorted(root.glob("notebooks/*.ipynb")):
+        cells = json.loads(nb.read_text())["cells"]
+        long += [f"{nb.relative_to(root)} cell {k}" for k, c in enumerate(cells)
+                 if c["cell_type"] == "code"
+                 and any(len(line.rstrip("\n")) > limit for line in c["source"])]
+    assert not long, f"{len(long)} lines over {limit} characters: {long[:20]}"
+
+
 def test_module_and_function_sizes():
     long_modules = {n: len(p.read_text().splitlines()) for n, p in modules().items()}
     over = {n: k for n, k in long_modules.items() if k > 400 and n not in LONG_MODULES}
@@ -316,7 +358,8 @@ def architecture() -> str:
 
 def test_docs_architecture_is_current():
     page = (TESTS.parent / "docs" / "architecture.md").read_text()
-    assert architecture() in page, "docs/architecture.md is stale: python tests/test_imports.py > the table there"
+    assert architecture() in page, \
+        "docs/architecture.md is stale: python tests/test_imports.py > the table there"
 
 
 if __name__ == "__main__":

@@ -169,14 +169,16 @@ GAIN_SPECS = (
                                 meaning="joint-limit barrier damping (0 off)"), 0.0,
              "joint-limit barrier damping (with K_jl); 0 turns it off.", bound=(0.1, 1e3)),
 )  # end of GAIN_SPECS: a new gain is appended above this line (the interface order)
-"""Every gain input of the controller, in the generated Functions' (and the C's and the FMU's) order."""
+"""Every gain input of the controller, in the generated
+Functions' (and the C's and the FMU's) order."""
 
 GAIN_NAMES = tuple(s.name for s in GAIN_SPECS)
 """The gain inputs' names, in the table's order."""
 GAIN_RANGES = {s.name: s.range for s in GAIN_SPECS}
 """Every gain's valid values, each entry of a vector gain alike."""
 TUNING_BOUNDS = {s.name: s.bound for s in GAIN_SPECS if s.bound is not None}
-"""The tuner's default bounds, one per tunable gain (every gain input but the selectors S and jla)."""
+"""The tuner's default bounds, one per tunable gain
+(every gain input but the selectors S and jla)."""
 INTERFACE_VERSION = max(s.since for s in GAIN_SPECS)
 """The version of the gains' argument order (the generated manifest records it)."""
 
@@ -209,7 +211,8 @@ def docs_table() -> str:
             "| --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
     for i, s in enumerate(GAIN_SPECS):
         bound = f"[{s.bound[0]:g}, {s.bound[1]:g}]" if s.bound else "not tuned"
-        slider = f"{s.slider[0]:g} to {s.slider[1]:g}{' (log)' if s.slider[2] else ''}" if s.slider else ""
+        slider = (f"{s.slider[0]:g} to {s.slider[1]:g}{' (log)' if s.slider[2] else ''}"
+                  if s.slider else "")
         rows.append(
             f"| {i} | `{s.name}` | {SIZE_RULES[s.size]} | {s.default:g} | {s.range.describe()} | "
             f"{s.unit} | "

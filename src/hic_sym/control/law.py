@@ -75,17 +75,31 @@ import casadi as ca
 
 from hic_sym.arm.model import ArmModel, spd_solve
 from hic_sym.arm.params import ArmParams
+from hic_sym.control.faults import (
+    FAULT_FORCE_LIMIT,
+    FAULT_INVALID_INPUT,
+    FAULT_JOINT_LIMIT,
+    FAULT_NEAR_SINGULARITY,
+    FAULT_TORQUE_SATURATED,
+    all_ok,
+    finite_expr,
+    ranges_ok_expr,
+    scale_to_limit,
+)
 from hic_sym.control.gain_spec import GAIN_NAMES, GAIN_RANGES
-from hic_sym.control.gains import ControllerGains, gain_sizes, most_restrictive_limit, scalar_default, valid_or_default
-from hic_sym.control.ranges import INPUT_RANGES, REAL_MAX, in_range
+from hic_sym.control.gains import (
+    ControllerGains,
+    gain_sizes,
+    most_restrictive_limit,
+    scalar_default,
+    valid_or_default,
+)
+from hic_sym.control.ranges import INPUT_RANGES, in_range
 from hic_sym.control.tank import TankLink, capped_scaling_expr, governed_power_expr
 from hic_sym.control.tasks import additional_task_expr, jla_cost_expr, null_terms
 
 __all__ = ["build_controller", "law_expr", "gain_symbols", "scalar_default", "CONTROLLER_INPUTS",
-           "CONTROLLER_OUTPUTS",
-           "GAIN_NAMES", "FAULT_BITS", "decode_fault",
-           "gain_sizes", "finite_expr", "ranges_ok_expr", "all_ok", "safety_layer_expr",
-           "SafetyLayer", "scale_to_limit",
+           "CONTROLLER_OUTPUTS", "GAIN_NAMES", "gain_sizes", "safety_layer_expr", "SafetyLayer",
            "state_symbols", "STATE_NAMES", "LawInputs", "LawTerms", "ControllerTerms",
            "controller_expr"]
 
@@ -93,28 +107,6 @@ __all__ = ["build_controller", "law_expr", "gain_symbols", "scalar_default", "CO
 STATE_NAMES = ("q", "dq", "x_d", "dx_d", "ddx_d", "F_d", "F_e")
 CONTROLLER_INPUTS = STATE_NAMES + GAIN_NAMES
 CONTROLLER_OUTPUTS = ("tau", "ddq_cmd", "x", "dx", "Phi", "z", "fault", "w")
-
-FAULT_INVALID_INPUT = 1
-FAULT_TORQUE_SATURATED = 2
-FAULT_FORCE_LIMIT = 4
-FAULT_JOINT_LIMIT = 8
-FAULT_NEAR_SINGULARITY = 16
-FAULT_BITS = {
-    FAULT_INVALID_INPUT: "invalid input or result (NaN, Inf, or a gain outside its range); safe "
-                         "torque applied",
-    FAULT_TORQUE_SATURATED: "torque scaled down to tau_max",
-    FAULT_FORCE_LIMIT: "|F_e| > F_max; desired force set to 0",
-    FAULT_JOINT_LIMIT: "a joint outside [q_min, q_max]",
-    FAULT_NEAR_SINGULARITY: "manipulability w < w_0",
-}
-
-
-def decode_fault(fault, bits: dict | None = None) -> list[str]:
-    """The descriptions of the bits set in a fault value, from ``bits`` (bit to text; None: the
-    law's ``FAULT_BITS``; the device tick's are ``control.tick.TICK_FAULT_BITS``)."""
-    f = int(fault)
-    return [text for bit, text in (FAULT_BITS if bits is None else bits).items() if f & bit]
-
 
 def gain_symbols(n: int) -> dict[str, ca.SX]:
     """One SX symbol per gain input, sized for an n-joint arm, by name."""
@@ -125,53 +117,6 @@ def state_symbols(n: int) -> dict[str, ca.SX]:
     """One SX symbol per state and reference input (``STATE_NAMES``), sized for an n-joint arm."""
     sizes = {"q": n, "dq": n, "x_d": 2, "dx_d": 2, "ddx_d": 2, "F_d": 2, "F_e": 2}
     return {name: ca.SX.sym(name, sizes[name]) for name in STATE_NAMES}
-
-
-def finite_expr(*values):
-    """1 if every entry is finite. One sum and one comparison: a NaN or an infinity in any entry
-    makes the sum non-finite (Inf - Inf is NaN); a sum that overflows only errs on the safe side.
-    REAL_MAX is DBL_MAX, and FLT_MAX in the float32 source (its literals are rewritten)."""
-    total = sum(ca.sum1(ca.vec(v)) for v in values)
-    return ca.fabs(total) <= REAL_MAX
-
-
-def ranges_ok_expr(table: dict, values: dict) -> dict:
-    """For each field of ``table`` (a ``hic_sym.control.ranges`` table), 1 if every entry of
-    ``values[name]`` is in its range: the same predicate
-    ``ControllerGains`` and ``check_tick_params`` apply."""
-    out = {}
-    for name, r in table.items():
-        v = values[name]
-        ok = 1
-        for i in range(v.numel()):
-            ok = ok * in_range(r, v[i], ca.floor)
-        out[name] = ok
-    return out
-
-
-LIMIT_MARGIN = 1 - 2.0 ** -20
-"""Where the limit acts it scales to tau_max (1 - 2^-20): the rounding of the two divisions and the
-product (1.5 ulp, 9e-8 relative in float32) then cannot carry a joint above tau_max (SR-2)."""
-
-
-def all_ok(checks: dict):
-    """1 if every check of ``ranges_ok_expr``'s result is 1: their product."""
-    out = 1
-    for v in checks.values():
-        out = out * v
-    return out
-
-
-def scale_to_limit(tau, tau_max):
-    """The torque scaled into the limit, direction kept: (tau / s, s), s = max(1, max_i ``|tau_i|``
-    / tau_max_i / (1 - 2^-20)) (SR-2). A division by the overshoot, not a product with its
-    reciprocal: for a torque far beyond the limit the reciprocal would be a denormal in float32 and
-    lose the precision that keeps the result within the limit (a division's result stays normal; an
-    overshoot beyond float's range gives an infinite s and zero torque). tau_max > 0 always (the
-    build's default replaces an invalid one); within the
-    limit s is 1 and tau unchanged, bit for bit."""
-    s = ca.fmax(1, ca.mmax(ca.fabs(tau) / tau_max) * (1 / LIMIT_MARGIN))
-    return tau / s, s
 
 
 @dataclass(frozen=True)
@@ -239,8 +184,8 @@ def law_expr(model: ArmModel, inp: LawInputs, tank: TankLink | None = None) -> L
     dz = ca.mtimes(J_c, dq)
     ddz_cmd = -(g["B_z"] * dz + g["K_z"] * z) * (1 / g["M_z"])
 
-    # singularity: w = sqrt(det(J J^T)), = |J[0,:] x J[1,:]| for n = 3 (Lagrange's identity), |det
-    # J| for n = 2
+    # singularity: w = sqrt(det(J J^T)), = |J[0,:] x J[1,:]| for n
+    # = 3 (Lagrange's identity), |det J| for n = 2
     if params.n == 3 and params.is_standard:
         As3, Bs23, Cs2 = null_terms(params, q)
         w = ca.sqrt(As3 ** 2 + (As3 + Bs23) ** 2 + (Cs2 + Bs23) ** 2)  # |N_e|
@@ -274,8 +219,8 @@ def law_expr(model: ArmModel, inp: LawInputs, tank: TankLink | None = None) -> L
                         + (b_z if tank is None else gamma * b_z))
 
     # optional joint-limit barrier: beyond a limit, a joint is pulled back like a stiff
-    # spring-damper
-    # (K_jl = B_jl = 0, the default, turns it off and leaves ddq_cmd bitwise unchanged)
+    # spring-damper (K_jl = B_jl = 0, the default, turns
+    # it off and leaves ddq_cmd bitwise unchanged)
     if beyond is not None:
         ddq_cmd = ddq_cmd - (g["K_jl"] * beyond + g["B_jl"] * ((beyond != 0) * dq))
 
@@ -344,8 +289,7 @@ def safety_layer_expr(model: ArmModel, inp: LawInputs, fallback: ControllerGains
                                               adaptive_damping=True), tank)
     tau_law, ddq_law, x, dx, Phi, z, w = law.tau, law.ddq_cmd, law.x, law.dx, law.Phi, law.z, law.w
     # Every state and reference entry is in its range (within +-INPUT_MAX, which also refuses NaN
-    # and
-    # infinities), and the law's result must be finite (ddq_law needs no check of its own:
+    # and infinities), and the law's result must be finite (ddq_law needs no check of its own:
     # tau_law = M ddq_law + ..., with M positive definite).
     ok = gains_ok * inputs_ok * finite_expr(tau_law)
 

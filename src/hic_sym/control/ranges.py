@@ -30,12 +30,13 @@ __all__ = ["Range", "f32_below", "POSITIVE", "NON_NEGATIVE", "BINARY", "ranges_t
            "K_STALE_MAX", "GAIN_MAX"]
 
 REAL_MAX = 1.7976931348623157e308
-"""The largest double: 'finite' means within +-REAL_MAX (the float32 source's literal becomes FLT_MAX)."""
+"""The largest double: 'finite' means within +-REAL_MAX (the
+float32 source's literal becomes FLT_MAX)."""
 GAIN_MAX = 1e9
 """The upper bound of every continuous gain (exact in float32)."""
 INPUT_MAX = 1e9
-"""The bound on every entry of the state and the references (rad, rad/s, m, m/s, m/s^2, N): far beyond
-any arm, and far enough inside float32 that nothing the law computes from them overflows."""
+"""The bound on every entry of the state and the references (rad, rad/s, m, m/s, m/s^2, N): far
+beyond any arm, and far enough inside float32 that nothing the law computes from them overflows."""
 SEQ_MODULUS = 65536
 """The force sensor's sequence counter counts modulo 2^16: 0 .. 65535, exact in float32."""
 K_STALE_MAX = 1000
@@ -110,8 +111,8 @@ BINARY = dict(lo=0.0, hi=1.0, integer=True)
 _FINITE = dict(lo=-REAL_MAX, hi=REAL_MAX)
 
 TANK_RANGES = {
-    "tank": Range(**BINARY,
-                  meaning="1 the energy tank governs the non-passive actions, 0 off (control.tank)"),
+    "tank": Range(**BINARY, meaning="1 the energy tank governs the non-passive actions, 0 off "
+                                    "(control.tank)"),
     "E_t0": Range(**NON_NEGATIVE, unit="J",
                   meaning="the tank's energy at t = 0 (E_t_min <= E_t0 <= E_t_max)"),
     "E_t_max": Range(**POSITIVE, unit="J", meaning="the tank's upper bound: no refill at it"),
@@ -153,7 +154,8 @@ TICK_RANGES = {
                    meaning="joint sensor plausibility: the leaky sum of q's steps against dq's "
                            "beyond it latches (bit 512)"),
 }
-"""The tick's parameters (besides the relation f_c < 0.5 / dt, checked by both sides as a division)."""
+"""The tick's parameters (besides the relation f_c < 0.5 /
+dt, checked by both sides as a division)."""
 
 TICK_INPUT_RANGES = {
     "F_seq": Range(lo=0.0, hi=float(SEQ_MODULUS - 1), integer=True,
@@ -165,8 +167,8 @@ TICK_INPUT_RANGES = {
 STATE_FIELDS = ("F_f", "tau_prev", "E_t", "latch", "seq_prev", "stale_count", "started",
                 "reset_prev", "x_g",
                 "q_pred", "e_q")
-"""The entries of the tick's state ``xs``, in order (F_f and x_g have 2 entries, tau_prev, q_pred and
-e_q n, the rest 1)."""
+"""The entries of the tick's state ``xs``, in order (F_f and x_g have 2 entries, tau_prev, q_pred
+and e_q n, the rest 1)."""
 STATE_RANGES = {
     "F_f": Range(**_INPUT, unit="N", meaning="the filtered force"),
     "tau_prev": Range(lo=-GAIN_MAX, hi=GAIN_MAX, unit="N m", meaning="the last tick's torque"),
@@ -179,12 +181,13 @@ STATE_RANGES = {
     "started": Range(**BINARY, meaning="1 after the first tick"),
     "reset_prev": Range(**BINARY, meaning="the last tick's reset (for the rising edge)"),
     "x_g": Range(**_INPUT, unit="m", meaning="the governed reference the law saw last tick"),
-    # q + dt dq / 2 of valid entries (|q|, |dq| <= 1e9, dt <= 1): within 1.5e9; 2e9 is exact in
-    # float32
+    # q + dt dq / 2 of valid entries (|q|, |dq| <= 1e9, dt
+    # <= 1): within 1.5e9; 2e9 is exact in float32
     "q_pred": Range(lo=-2e9, hi=2e9, unit="rad",
                     meaning="the last tick's q + dt dq / 2 (plausibility)"),
     "e_q": Range(**_INPUT, unit="rad",
-                 meaning="the leaky sum of q's steps against dq's (plausibility; clipped to +-1e9)"),
+                 meaning="the leaky sum of q's steps against dq's (plausibility; clipped to "
+                         "+-1e9)"),
 }
 
 

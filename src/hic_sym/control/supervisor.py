@@ -1,19 +1,24 @@
-"""The tick's supervisor of the reference and the joint sensor (docs/safety.md): the reference
-governor (SR-12: x_d into the arm's reach, at most v_ref_max a second) and the joint sensor's
-plausibility (SR-13: q's steps against dq's), as expressions
-(SX) the tick (``control.tick``) composes."""
+"""The tick's supervisor of its sensors and its reference (docs/safety.md), as expressions (SX)
+the tick (``control.tick``) composes: the force sensor's watchdog (SR-6: its counter must advance)
+and low-pass filter, the reference governor (SR-12: x_d into the arm's reach, at most v_ref_max a
+second) and the joint sensor's plausibility (SR-13: q's steps against dq's)."""
 
 from __future__ import annotations
+
+import math
 
 import casadi as ca
 
 from hic_sym.arm.params import ArmParams
-from hic_sym.control.ranges import INPUT_MAX
+from hic_sym.control.faults import ranges_ok_expr
+from hic_sym.control.ranges import INPUT_MAX, INPUT_RANGES, SEQ_MODULUS
 
-__all__ = ["T_PLAUSIBLE", "REACH_MARGIN", "plausibility_expr", "reference_governor_expr"]
+__all__ = ["T_PLAUSIBLE", "REACH_MARGIN", "plausibility_expr", "reference_governor_expr",
+           "watchdog_expr", "force_filter_expr"]
 
 T_PLAUSIBLE = 0.1
-"""The plausibility sum's time constant (s): it forgets a step of q against dq within about 0.1 s."""
+"""The plausibility sum's time constant (s): it forgets
+a step of q against dq within about 0.1 s."""
 REACH_MARGIN = 0.02
 """The reference governor keeps x_d within (1 - REACH_MARGIN) of the arm's reach from its base: the
 stretched arm is singular."""
@@ -108,3 +113,27 @@ def _into_reach(x, base, r_out: float, r_in: float):
         x_p = ca.if_else(inside, base + rim, x_p)
         outside = outside + inside
     return x_p, outside
+
+
+def watchdog_expr(F_seq, seq_prev, stale_count, started, seq_ok, k_stale, in_k):
+    """SR-6, the watchdog: (advanced, stale_count next, stale). An advance is a step forward of the
+    counter modulo 2^16 (1 .. 2^15 - 1: both are whole numbers in 0..65535), and only an advance
+    moves seq_prev, so that a counter toggling between two values (a stuck double buffer) or running
+    back is no new reading; nor is an invalid F_seq. An invalid k_stale (``in_k`` 0) is a fault of
+    its own, not a stale sensor."""
+    step = F_seq - seq_prev + SEQ_MODULUS * (F_seq < seq_prev)
+    advanced = seq_ok * (step >= 1) * (step < SEQ_MODULUS // 2)
+    stale_next = ca.if_else(started * (1 - advanced), ca.fmin(stale_count + 1, SEQ_MODULUS - 1), 0)
+    return advanced, stale_next, (stale_next >= k_stale) * in_k
+
+
+def force_filter_expr(F_e, F_f_prev, started, tick_ok, dt, f_c):
+    """The force's low-pass filter: (F_f, the force the law sees, the force the limit judges). A
+    non-finite or out-of-range reading leaves the filter where it was and reaches the law, which
+    flags it; the force limit (bit 4) judges the raw reading where it is valid, so that a step is
+    seen on its own tick, not after the filter's lag."""
+    a = ca.if_else(tick_ok, dt / (dt + 1 / (2 * math.pi * ca.if_else(f_c > 0, f_c, 1))), 1)
+    F_ok = ranges_ok_expr({"F_e": INPUT_RANGES["F_e"]}, {"F_e": F_e})["F_e"]
+    F_f = ca.if_else(started, F_f_prev + a * (F_e - F_f_prev), F_e)
+    F_f = ca.if_else(F_ok, F_f, F_f_prev)
+    return F_f, ca.if_else(F_ok, F_f, F_e), ca.if_else(F_ok, F_e, F_f)

@@ -6,13 +6,15 @@ The derivation (docs/passivity.md has it at length, with the figures measured).
 the hand follows, as far as the weighted DLS realises ddx_cmd, the target dynamics of eq. (7) on
 each task axis i::
 
-    M_d,i ddx_i + B_d,i (dx_i - S_i dx_d,i) + K_d,i S_i (x_i - x_d,i) = S_i M_d,i ddx_d,i + (1 - S_i) F_d,i - F_e,i
+    M_d,i ddx_i + B_d,i (dx_i - S_i dx_d,i) + K_d,i S_i (x_i - x_d,i)
+        = S_i M_d,i ddx_d,i + (1 - S_i) F_d,i - F_e,i
 
 Its port with the environment is (dx, F_e). Take the storage H = 1/2 dx^T (1 - S) M_d dx on the
 force axes and 1/2 e'^T S M_d e' + 1/2 e^T S K_d e on the position axes, in the error e = x - x_d
 (e' = de/dt). Along the target dynamics::
 
-    dH/dt = - sum_i B_d,i v_i^2 - dx^T (1 - S) F_e - e'^T S F_e + dx^T (1 - S) F_d,   v_i = dx_i - S_i dx_d,i
+    dH/dt = - sum_i B_d,i v_i^2 - dx^T (1 - S) F_e - e'^T S F_e + dx^T (1 - S) F_d,
+    v_i = dx_i - S_i dx_d,i
 
 So, action by action:
 

@@ -32,7 +32,9 @@ def null_vector_expr(params: ArmParams, q):
     N_e = (r_2 x r_3, r_3 x r_1, r_1 x r_2) (planar cross products). With r_i = sum_{a >= i} l_a
     e(theta_a) and e(a) x e(b) = sin(b - a)::
 
-        N_1 = l2 l3 sin q3,  N_2 = -l1 l3 sin(q2 + q3) - l2 l3 sin q3,  N_3 = l1 l2 sin q2 + l1 l3 sin(q2 + q3)
+        N_1 = l2 l3 sin q3,
+        N_2 = -l1 l3 sin(q2 + q3) - l2 l3 sin q3,
+        N_3 = l1 l2 sin q2 + l1 l3 sin(q2 + q3)
 
     It spans J_e's null space wherever J_e has full rank, and costs a few operations instead of the
     cross product of two AD-built rows (tests check both agree).

@@ -59,33 +59,34 @@ keeps no state: for n = 2 (no additional task) the output ``z`` has 0 entries, t
 
 from __future__ import annotations
 
-import math
+from dataclasses import dataclass
 
 import casadi as ca
 
 from hic_sym.arm.model import ArmModel
 from hic_sym.arm.params import ArmParams
+from hic_sym.control.faults import (
+    FAULT_BITS,
+    FAULT_TORQUE_SATURATED,
+    all_ok,
+    finite_expr,
+    ranges_ok_expr,
+    scale_to_limit,
+)
 from hic_sym.control.gains import ControllerGains
 from hic_sym.control.law import (
     CONTROLLER_INPUTS,
     CONTROLLER_OUTPUTS,
-    FAULT_BITS,
-    FAULT_TORQUE_SATURATED,
     GAIN_NAMES,
     STATE_NAMES,
     LawInputs,
-    all_ok,
-    finite_expr,
     gain_symbols,
-    ranges_ok_expr,
     safety_layer_expr,
     scalar_default,
-    scale_to_limit,
     state_symbols,
 )
 from hic_sym.control.ranges import (
     INPUT_RANGES,
-    SEQ_MODULUS,
     STATE_FIELDS,
     STATE_RANGES,
     TANK_RANGES,
@@ -93,17 +94,26 @@ from hic_sym.control.ranges import (
     TICK_RANGES,
     check_range,
 )
-from hic_sym.control.supervisor import plausibility_expr, reference_governor_expr
-from hic_sym.control.tank import TANK_NAMES, TankLink, TankParams, tank_budget_expr, tank_flows_expr, tank_scaling_expr
+from hic_sym.control.supervisor import (
+    force_filter_expr,
+    plausibility_expr,
+    reference_governor_expr,
+    watchdog_expr,
+)
+from hic_sym.control.tank import (
+    TANK_NAMES,
+    TankLink,
+    TankParams,
+    tank_budget_expr,
+    tank_flows_expr,
+    tank_scaling_expr,
+)
 from hic_sym.layout import Layout
 
 __all__ = ["FAULT_STALE_SENSOR", "FAULT_RATE_LIMITED", "FAULT_OVER_SPEED",
-           "FAULT_REFERENCE_GOVERNED",
-           "FAULT_JOINT_IMPLAUSIBLE", "TICK_FAULT_BITS", "TICK_PARAMS", "TICK_DEFAULTS",
-           "TICK_INPUTS", "TICK_OUTPUTS",
-           "state_size", "state_layout", "state_index", "reset_state", "build_tick",
-           "torque_output_expr",
-           "check_tick_params"]
+           "FAULT_REFERENCE_GOVERNED", "FAULT_JOINT_IMPLAUSIBLE", "TICK_FAULT_BITS", "TICK_PARAMS",
+           "TICK_DEFAULTS", "TICK_INPUTS", "TICK_OUTPUTS", "state_size", "state_layout",
+           "state_index", "reset_state", "build_tick", "torque_output_expr", "check_tick_params"]
 
 FAULT_STALE_SENSOR = 32
 FAULT_RATE_LIMITED = 64
@@ -119,11 +129,10 @@ TICK_FAULT_BITS = {**FAULT_BITS,
                                              "v_ref_max",
                    FAULT_JOINT_IMPLAUSIBLE: "the joint sensor's q and dq disagree beyond q_tol "
                                             "(latched)"}
-"""The device tick's fault bits: the law's (``control.law.FAULT_BITS``) and the tick's own."""
+"""The device tick's fault bits: the law's (``control.faults.FAULT_BITS``) and the tick's own."""
 TICK_PARAMS = ("dt", "f_c", "dtau_max", "k_stale", "v_max", "v_ref_max", "q_tol")
 TICK_DEFAULTS = {"dt": 1e-3, "f_c": 100.0, "dtau_max": 1000.0, "k_stale": 10.0, "v_max": 0.5,
-                 "v_ref_max": 0.25,
-                 "q_tol": 0.005}
+                 "v_ref_max": 0.25, "q_tol": 0.005}
 DEFAULT_STEP = TICK_DEFAULTS["v_ref_max"] * TICK_DEFAULTS["dt"]
 """The governor's step (m) where a tick parameter is invalid (the tick latches): the defaults'."""
 TICK_INPUTS = CONTROLLER_INPUTS + TICK_PARAMS + TANK_NAMES + ("F_seq", "reset", "xs")
@@ -137,9 +146,8 @@ def state_size(n: int) -> int:
 
 def state_layout(n: int) -> Layout:
     """The fields of ``xs``, in order (``ranges.STATE_FIELDS``)."""
-    return Layout.of(**{name: {"F_f": 2, "tau_prev": n, "x_g": 2, "q_pred": n, "e_q": n}.get(name,
-            1)
-                        for name in STATE_FIELDS})
+    sizes = {"F_f": 2, "tau_prev": n, "x_g": 2, "q_pred": n, "e_q": n}
+    return Layout.of(**{name: sizes.get(name, 1) for name in STATE_FIELDS})
 
 
 def state_index(n: int, name: str) -> int:
@@ -150,13 +158,12 @@ def state_index(n: int, name: str) -> int:
 def reset_state(n: int) -> list[float]:
     """The state a corrupted ``xs`` is replaced by (SR-7): zeros, latched, and the reset seen as
     held high, so that only a new rising edge clears it."""
-    return [1.0 if k in ("latch", "reset_prev") else 0.0 for k,
-            size in state_layout(n).fields for _ in range(size)]
+    return [1.0 if k in ("latch", "reset_prev") else 0.0
+            for k, size in state_layout(n).fields for _ in range(size)]
 
 
 def build_tick(params: ArmParams | None = None, gains: ControllerGains | None = None,
-               name: str = "hic_tick",
-               tank: bool = True) -> ca.Function:
+               name: str = "hic_tick", tank: bool = True) -> ca.Function:
     """``hic_tick(controller inputs..., dt, f_c, dtau_max, k_stale, v_max, v_ref_max, q_tol, tank,
     E_t0, E_t_max, E_t_min, tank_refill, F_seq, reset, xs) -> controller outputs..., latched, F_f,
     xs_next`` (see the module's docstring and docs/safety.md). ``tank=False``: the law's graph
@@ -181,67 +188,44 @@ def build_tick(params: ArmParams | None = None, gains: ControllerGains | None = 
     in_k = tick_in["k_stale"]
     tick_ok = all_ok(tick_in) * (f_c < 0.5 / dt)
     tank_ok, tank_p, E_prev = _tank_inputs(tk, v["E_t"], started)
-    # the tank's draw capped to what it holds above E_t_min over the tick
-    # (control.tank.tank_budget_expr)
+    # the tank's draw capped to what it holds above E_t_min over the tick (tank_budget_expr)
     link = TankLink(tank_scaling_expr(E_prev, tank_p), tank_budget_expr(E_prev, tank_p, dt),
                     tank_p[0]) if tank else None
     in_ok = ranges_ok_expr(TICK_INPUT_RANGES, {"F_seq": F_seq, "reset": reset})
     seq_ok, reset_ok = in_ok["F_seq"], in_ok["reset"]
-    advanced, stale_next, stale = _watchdog(F_seq, seq_prev, stale_count, started, seq_ok, k_stale,
-                                            in_k)
-    F_f, F_in, F_raw = _force_filter(st["F_e"], F_f_prev, started, tick_ok, dt, f_c)
-    # SR-12: the reference governor (x_d into the reach, at most v_ref_max), from the last tick's
-    # x_g
+    advanced, stale_next, stale = watchdog_expr(F_seq, seq_prev, stale_count, started, seq_ok,
+                                                k_stale, in_k)
+    F_f, F_in, F_raw = force_filter_expr(st["F_e"], F_f_prev, started, tick_ok, dt, f_c)
+    # SR-12: the reference governor (x_d into the reach, at most v_ref_max), from the last x_g
     ref_ok = all_ok(ranges_ok_expr({k: INPUT_RANGES[k] for k in ("x_d", "dx_d", "ddx_d")}, st))
     # (an invalid q latches the tick, and the next starts from the hand again: x_g is then
     # unspecified, finite)
-    x_g, dx_g, ddx_g, governed = reference_governor_expr(params, st["x_d"], st["dx_d"],
-                                                         st["ddx_d"], v["x_g"],
-                                                         model.fk(st["q"]), started * (1 - latch),
-                                                         tp["v_ref_max"],
-                                                         dt, tick_ok, DEFAULT_STEP)
-    # SR-13: q against dq (a frozen or jumping sensor); implausible, the safe torque damps no
-    # (frozen) rate
+    x_g, dx_g, ddx_g, governed = reference_governor_expr(
+        params, st["x_d"], st["dx_d"], st["ddx_d"], v["x_g"], model.fk(st["q"]),
+        started * (1 - latch), tp["v_ref_max"], dt, tick_ok, DEFAULT_STEP)
+    # SR-13: q against dq (a frozen or jumping sensor);
+    # implausible, the safe torque damps no (frozen) rate
     joints_ok = all_ok(ranges_ok_expr({k: INPUT_RANGES[k] for k in ("q", "dq")}, st))
-    q_pred, e_q, implausible = plausibility_expr(st["q"], st["dq"], v["q_pred"], v["e_q"], started,
-                                                 joints_ok,
-                                                 dt, tick_in["dt"], tp["q_tol"], tick_in["q_tol"],
-                                                 TICK_DEFAULTS["dt"])
-    layer = safety_layer_expr(model, LawInputs(st["q"], st["dq"], x_g, dx_g, ddx_g, st["F_d"],
-                                               F_in, g),
-                              fallback=gains, tank=link, F_raw=F_raw,
-                              dq_safe=ca.if_else(implausible, ca.DM.zeros(n), st["dq"]))
+    q_pred, e_q, implausible = plausibility_expr(
+        st["q"], st["dq"], v["q_pred"], v["e_q"], started, joints_ok, dt, tick_in["dt"],
+        tp["q_tol"], tick_in["q_tol"], TICK_DEFAULTS["dt"])
+    layer = safety_layer_expr(
+        model, LawInputs(st["q"], st["dq"], x_g, dx_g, ddx_g, st["F_d"], F_in, g), fallback=gains,
+        tank=link, F_raw=F_raw, dq_safe=ca.if_else(implausible, ca.DM.zeros(n), st["dq"]))
     # SR-11: the hand faster than v_max latches (its speed from the valid state, J(q) dq)
-    over_speed = tick_in["v_max"] * joints_ok * (ca.sumsqr(layer.shown.dx) > tp["v_max"]
-                                                 * tp["v_max"])
+    over_speed = tick_in["v_max"] * joints_ok * (ca.sumsqr(layer.shown.dx)
+                                                 > tp["v_max"] * tp["v_max"])
     # SR-3, SR-4: any invalid input latches at once; the latch clears only on a rising edge of
     # reset (0 -> 1) on a tick whose inputs are all valid; a reset held high clears nothing more
-    # (ref_ok: the raw reference valid; the law sees the governor's, which an invalid one never
-    # reaches)
+    # (ref_ok: the raw reference valid; the law sees the
+    # governor's, which an invalid one never reaches)
     valid_now = (layer.ok * tick_ok * tank_ok * state_ok * seq_ok * reset_ok * ref_ok * (1 - stale)
                  * (1 - over_speed)
                  * (1 - implausible))
     rising = reset_ok * (reset == 1) * (reset_prev == 0)
-    # rate limit on the law's torque, direction of the change kept (from 0 at the first tick: the
-    # torque ramps up); the limit holds after it, direction kept (tau_prev may exceed a lowered
-    # tau_max)
-    tau_max = layer.tau_max
-    dtau = layer.tau_law - tau_prev
-    beta = ca.fmin(1, dtau_max * dt / ca.fmax(ca.mmax(ca.fabs(dtau)), 1e-30))
-    tau_rl = tau_prev + beta * dtau
-    # SR-1: the last guard stands before the limit (fmin/fmax drop a NaN): a non-finite torque
-    # latches
-    held = (1 - valid_now) + latch * (1 - rising) > 0
-    tau, latched, clipped = torque_output_expr(tau_rl, layer.tau_safe, tau_max, held)
-    # SR-3: latched, the safe torque is commanded on this tick: no rate limit delays it
-    saturated = ca.if_else(latched, layer.over_safe > 1, (layer.over_law > 1) + clipped > 0)
-    # SR-8: bit 64 only where the limit changed the torque (beta < 1 alone would report a change
-    # below the torque's resolution, or none at all: dtau = 0 against the 1e-30 floor)
-    rate_limited = (beta < 1) * (ca.mmax(ca.fabs(tau_rl - layer.tau_law)) > 0)
-    fault_out = (latched + FAULT_TORQUE_SATURATED * saturated + layer.observed
-                 + FAULT_RATE_LIMITED * rate_limited * (1 - latched) + FAULT_STALE_SENSOR * stale
-                 + FAULT_OVER_SPEED * over_speed + FAULT_REFERENCE_GOVERNED * governed * ref_ok
-                 + FAULT_JOINT_IMPLAUSIBLE * implausible)
+    tau, latched, fault_out = _limited_torque(layer, tau_prev, dtau_max * dt, valid_now,
+                                              latch * (1 - rising), Flags(stale, over_speed,
+                                              governed, ref_ok, implausible))
     # the first reading starts it
     seq_next = ca.if_else(advanced + seq_ok * (1 - started) > 0, F_seq, seq_prev)
     reset_next = ca.if_else(reset_ok, reset, 1)  # an invalid reset counts as held high
@@ -251,12 +235,10 @@ def build_tick(params: ArmParams | None = None, gains: ControllerGains | None = 
     # an invalid reference leaves the governor where it was
     x_g_next = ca.if_else(ref_ok, x_g, v["x_g"])
     # every entry finite by construction, for every input (SR-1; the property and exhaustive tests
-    # check
-    # it): F_f a convex step between valid readings, or kept; tau the limited candidate or the safe
-    # torque (torque_output_expr); E_t clipped (fmin and fmax drop a NaN); the counters and flags
-    # whole
-    # numbers; x_g projected or kept; q_pred from a valid q and dq with a finite step, or kept; e_q
-    # clipped. (A state that is not: SR-7's reset state on the next tick.)
+    # check it): F_f a convex step between valid readings, or kept; tau the limited candidate or the
+    # safe torque (torque_output_expr); E_t clipped (fmin and fmax drop a NaN); the counters and
+    # flags whole numbers; x_g projected or kept; q_pred from a valid q and dq with a finite step,
+    # or kept; e_q clipped. (A state that is not: SR-7's reset state on the next tick.)
     xs_next = ca.vertcat(F_f, tau, E_next, latched, seq_next, stale_next, 1, reset_next, x_g_next,
                          q_pred, e_q)
     # the law's outputs but the torque
@@ -276,6 +258,48 @@ def _tick_function(name: str, ins: list, outs: list, gains: ControllerGains) -> 
                        {"default_in": defaults, "cse": True})
 
 
+@dataclass(frozen=True)
+class Flags:
+    """The tick's own conditions on this tick, each 0 or 1 (SX): the force reading stale, the hand
+    over v_max, the reference governed (reported only where the raw reference is valid,
+    ``ref_ok``), the joint sensor implausible."""
+
+    stale: ca.SX
+    over_speed: ca.SX
+    governed: ca.SX
+    ref_ok: ca.SX
+    implausible: ca.SX
+
+
+def _limited_torque(layer, tau_prev, step, valid_now, still_latched, flags: Flags):
+    """(tau, latched, fault bits): the law's torque rate-limited by ``step`` (N m a tick), the safe
+    torque where the tick is not valid now or stays latched, and the tick's fault bits."""
+    stale, over_speed, governed, ref_ok, implausible = (flags.stale, flags.over_speed,
+                                                        flags.governed, flags.ref_ok,
+                                                        flags.implausible)
+    # rate limit on the law's torque, direction of the change kept (from 0 at the first tick: the
+    # torque ramps up); the limit holds after it, direction
+    # kept (tau_prev may exceed a lowered tau_max)
+    tau_max = layer.tau_max
+    dtau = layer.tau_law - tau_prev
+    beta = ca.fmin(1, step / ca.fmax(ca.mmax(ca.fabs(dtau)), 1e-30))
+    tau_rl = tau_prev + beta * dtau
+    # SR-1: the last guard stands before the limit
+    # (fmin/fmax drop a NaN): a non-finite torque latches
+    held = (1 - valid_now) + still_latched > 0
+    tau, latched, clipped = torque_output_expr(tau_rl, layer.tau_safe, tau_max, held)
+    # SR-3: latched, the safe torque is commanded on this tick: no rate limit delays it
+    saturated = ca.if_else(latched, layer.over_safe > 1, (layer.over_law > 1) + clipped > 0)
+    # SR-8: bit 64 only where the limit changed the torque (beta < 1 alone would report a change
+    # below the torque's resolution, or none at all: dtau = 0 against the 1e-30 floor)
+    rate_limited = (beta < 1) * (ca.mmax(ca.fabs(tau_rl - layer.tau_law)) > 0)
+    fault_out = (latched + FAULT_TORQUE_SATURATED * saturated + layer.observed
+                 + FAULT_RATE_LIMITED * rate_limited * (1 - latched) + FAULT_STALE_SENSOR * stale
+                 + FAULT_OVER_SPEED * over_speed + FAULT_REFERENCE_GOVERNED * governed * ref_ok
+                 + FAULT_JOINT_IMPLAUSIBLE * implausible)
+    return tau, latched, fault_out
+
+
 def _read_state(xs, n: int):
     """SR-7: (state_ok, the state's fields by name): every entry of ``xs`` in its range, else the
     fields are the reset state's (latched)."""
@@ -283,30 +307,6 @@ def _read_state(xs, n: int):
     state_ok = all_ok(ranges_ok_expr(STATE_RANGES, layout.split(xs)))
     xs_s = ca.if_else(state_ok, xs, ca.DM(reset_state(n)))
     return state_ok, layout.split(xs_s)
-
-
-def _watchdog(F_seq, seq_prev, stale_count, started, seq_ok, k_stale, in_k):
-    """SR-6, the watchdog: (advanced, stale_count next, stale). An advance is a step forward of the
-    counter modulo 2^16 (1 .. 2^15 - 1: both are whole numbers in 0..65535), and only an advance
-    moves seq_prev, so that a counter toggling between two values (a stuck double buffer) or running
-    back is no new reading; nor is an invalid F_seq. An invalid k_stale (``in_k`` 0) is a fault of
-    its own, not a stale sensor."""
-    step = F_seq - seq_prev + SEQ_MODULUS * (F_seq < seq_prev)
-    advanced = seq_ok * (step >= 1) * (step < SEQ_MODULUS // 2)
-    stale_next = ca.if_else(started * (1 - advanced), ca.fmin(stale_count + 1, SEQ_MODULUS - 1), 0)
-    return advanced, stale_next, (stale_next >= k_stale) * in_k
-
-
-def _force_filter(F_e, F_f_prev, started, tick_ok, dt, f_c):
-    """The force's low-pass filter: (F_f, the force the law sees, the force the limit judges). A
-    non-finite or out-of-range reading leaves the filter where it was and reaches the law, which
-    flags it; the force limit (bit 4) judges the raw reading where it is valid, so that a step is
-    seen on its own tick, not after the filter's lag."""
-    a = ca.if_else(tick_ok, dt / (dt + 1 / (2 * math.pi * ca.if_else(f_c > 0, f_c, 1))), 1)
-    F_ok = ranges_ok_expr({"F_e": INPUT_RANGES["F_e"]}, {"F_e": F_e})["F_e"]
-    F_f = ca.if_else(started, F_f_prev + a * (F_e - F_f_prev), F_e)
-    F_f = ca.if_else(F_ok, F_f, F_f_prev)
-    return F_f, ca.if_else(F_ok, F_f, F_e), ca.if_else(F_ok, F_e, F_f)
 
 
 def _tank_inputs(tk: dict, E_state, started):

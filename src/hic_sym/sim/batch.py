@@ -1,5 +1,5 @@
 """Runs that return their metrics, not their logs: the horizon with the metric accumulators
-(``sim.closed_loop.build_horizon(..., metrics=True)``, or for ``sampling="tick"`` the device loop's,
+(``sim.horizon.build_horizon(..., metrics=True)``, or for ``sampling="tick"`` the device loop's,
 ``sim.device_horizon.build_device_horizon(..., metrics=True)``) generated and compiled as the
 ``hic_metrics`` unit (``hic_device_metrics``; on demand, hash-addressed: ``codegen.extra_library``),
 one run (``hic_run_metrics``) and a batch of runs as one mapped call (``hic_run_metrics_map``,
@@ -25,9 +25,16 @@ import numpy as np
 
 from hic_sym.codegen import build as codegen
 from hic_sym.codegen.runtime import CFunction, on_threads
-from hic_sym.sim.closed_loop import build_closed_loop, build_horizon, check_logs
+from hic_sym.sim.closed_loop import build_closed_loop, check_logs
 from hic_sym.sim.device_horizon import build_device_horizon
-from hic_sym.sim.metrics import DIVERGENCE_CHECKS, METRIC_LOGS, METRIC_NAMES, T_SETTLE, check_t_settle
+from hic_sym.sim.horizon import build_horizon
+from hic_sym.sim.metrics import (
+    DIVERGENCE_CHECKS,
+    METRIC_LOGS,
+    METRIC_NAMES,
+    T_SETTLE,
+    check_t_settle,
+)
 from hic_sym.sim.results import SimulationError, divergence_message
 from hic_sym.sim.runs import PreparedRun
 from hic_sym.sim.scenarios import Scenario

@@ -16,7 +16,14 @@ from hic_sym.codegen.build import BuildConfig, atomic_write, generated_dir, sha2
 from hic_sym.control.law import GAIN_NAMES
 from hic_sym.control.ranges import SEQ_MODULUS
 from hic_sym.control.tank import TANK_NAMES
-from hic_sym.control.tick import TICK_DEFAULTS, TICK_PARAMS, build_tick, check_tick_params, state_index, state_size
+from hic_sym.control.tick import (
+    TICK_DEFAULTS,
+    TICK_PARAMS,
+    build_tick,
+    check_tick_params,
+    state_index,
+    state_size,
+)
 from hic_sym.sim.closed_loop import LOG_NAMES
 from hic_sym.sim.environment import N_DELAY, N_WALL_FORCE, delay_weights
 from hic_sym.sim.runs import finish, prepare
@@ -179,8 +186,8 @@ def run_prepared(run_, raise_on_divergence: bool = True, device=None, python_loo
     logs = {k: np.zeros((N + 1, d)) for k, d in (("x", 2), ("x_d", 2), ("F_e", 2), ("F_d", 2),
                                                  ("tau", n))}
     Phi, fault, E = (np.zeros(N + 1) for _ in range(3))
-    # E_t at each step's start, as the closed loop logs it (W_out, W_in: the tick does not integrate
-    # them)
+    # E_t at each step's start, as the closed loop logs it
+    # (W_out, W_in: the tick does not integrate them)
     tank = np.full((N + 1, 3), np.nan)
     z = np.zeros((N + 1, dev.outputs_size("z")))  # n - 2 entries (one for n = 3, none for n = 2)
     # the wall's force at the last N_DELAY ticks, the latest first (filled with the first)

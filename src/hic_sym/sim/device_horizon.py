@@ -26,7 +26,7 @@ at each tick's start, as the loop logs it: the state's after the tick before, E_
 With ``uncertain_plant`` the plant's masses, centres of mass and inertias are an input
 (``inertial``, as the closed loop's: a Monte Carlo over patients is one compiled map); with
 ``metrics`` the logs are reduced as the run goes (``sim.metrics.accumulate``, the accumulators
-carried beside the tick's state), the interface of ``closed_loop.build_horizon(..., metrics=True)``:
+carried beside the tick's state), the interface of ``horizon.build_horizon(..., metrics=True)``:
 the device study of a sweep, a batch or the tuner at the horizon's speed without its logs.
 """
 
@@ -45,8 +45,9 @@ from hic_sym.control.tank import N_TANK, TANK_NAMES
 from hic_sym.control.tick import TICK_DEFAULTS, TICK_PARAMS, build_tick, state_index, state_size
 from hic_sym.layout import Layout
 from hic_sym.sim import metrics as run_metrics
-from hic_sym.sim.closed_loop import LOG_NAMES, last_state, loop_arms, param_names, step_layout
+from hic_sym.sim.closed_loop import LOG_NAMES, loop_arms, param_names
 from hic_sym.sim.environment import N_DELAY, N_WALL, sensor_expr, sensor_shift
+from hic_sym.sim.horizon import last_state, step_layout
 from hic_sym.sim.plant import build_plant_step
 from hic_sym.sim.references import N_REF, reference_expr
 
@@ -128,7 +129,7 @@ def build_device_horizon(ctrl: ArmParams | None = None, plant: ArmParams | None 
     With ``metrics``: (the same inputs, t_settle, bounds) -> s_end (the state at t = N h),
     ``metrics`` (``sim.metrics.METRIC_NAMES``) and ``window`` (``sim.metrics.window_means``: the
     tuning cost's terms), bounds = (E_max, p_max) (inf: not checked), as
-    ``closed_loop.build_horizon(..., metrics=True)``."""
+    ``horizon.build_horizon(..., metrics=True)``."""
     if int(N) != N or N < 1:
         raise ValueError(f"N must be a positive whole number of steps, got {N!r}")
     N = int(N)

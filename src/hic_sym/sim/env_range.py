@@ -25,8 +25,8 @@ __all__ = ["EnvironmentRange", "parse_range", "ENVIRONMENT_KEYS", "GridPoint"]
 
 ENVIRONMENT_KEYS = ("walls", "wall_damping", "delays", "mass_spread", "noise")
 """The keys of a scenario file's ``[environment]`` table (and of the range's record in gains.json):
-walls = [LO, HI] (N/m), wall_damping = [LO, HI] (N s/m), delays = [LO, HI] (ms), mass_spread = F (the
-masses and inertias within 1 -+ F), noise = SIGMA (N, the largest force-noise sigma)."""
+walls = [LO, HI] (N/m), wall_damping = [LO, HI] (N s/m), delays = [LO, HI] (ms), mass_spread = F
+(the masses and inertias within 1 -+ F), noise = SIGMA (N, the largest force-noise sigma)."""
 
 _FLAGS = {"walls": "walls (--walls)", "wall_damping": "wall_damping (--wall-damping)",
           "delays": "delays (--delays)",
@@ -92,7 +92,7 @@ class EnvironmentRange:
     mass_spread
         F in [0, 0.9]: every link's mass and inertia within a factor 1 -+ F of the model's.
         The certificate's grid and the tuner's corners scale every link alike (1 - F, 1, 1 + F);
-        the draws (the tuner's cost, its held-out check, ``stability.monte_carlo``) scale each
+        the draws (the tuner's cost, its held-out check, ``monte_carlo.monte_carlo``) scale each
         link's mass and inertia by its own factor; a sweep's ``[environment]`` every link alike.
     noise
         the largest force-noise sigma (N), >= 0; draws take sigma uniform in [0, noise].
@@ -195,9 +195,8 @@ class EnvironmentRange:
         delays evenly spaced, both wall dampings (one without a spread), the mass scales; the
         default's 5 x 4 x 3 = 60 points."""
         for name, count in (("n_walls (--n-walls)", n_walls), ("n_delays (--n-delays)", n_delays)):
-            if isinstance(count, bool) or not isinstance(count,
-                                                         (int,
-                                                          float)) or int(count) != count or count < 1:
+            whole = isinstance(count, (int, float)) and not isinstance(count, bool)
+            if not whole or int(count) != count or count < 1:
                 raise ValueError(f"{name} must be a positive whole number, got {count!r}")
         lo, hi = self.walls
         if lo == hi or n_walls == 1:

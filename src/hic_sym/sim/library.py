@@ -12,7 +12,8 @@ from hic_sym.arm.params import ArmParams
 from hic_sym.codegen import build as codegen
 from hic_sym.codegen.runtime import CFunction
 from hic_sym.control.law import build_controller
-from hic_sym.sim.closed_loop import LOG_NAMES, SAMPLING, build_closed_loop, build_horizon
+from hic_sym.sim.closed_loop import LOG_NAMES, SAMPLING, build_closed_loop
+from hic_sym.sim.horizon import build_horizon
 
 __all__ = ["BACKENDS", "compiled", "clear_compiled", "c_function", "controller", "horizon_function"]
 
@@ -109,7 +110,7 @@ def horizon_function(N: int, backend: str = "compiled", ctrl: ArmParams | None =
                      plant: ArmParams | None = None, uncertain_plant: bool = False,
                      sampling: str = "stage", logs=LOG_NAMES) -> ca.Function:
     """The full-horizon Function for N steps: (s0, h, gains..., wall, ref, F_delay[, inertial],
-    noise) -> s, logs (see ``sim.closed_loop.build_horizon``).
+    noise) -> s, logs (see ``sim.horizon.build_horizon``).
     ``Function.map`` batches it (e.g. a Monte Carlo).
 
     Parameters

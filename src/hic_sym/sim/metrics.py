@@ -1,6 +1,6 @@
 """The package's run metrics, defined once per sample: what ``studies.analysis`` reduces over a
 run's logs (numpy) and what the horizon accumulates in its ``mapaccum`` state (CasADi SX,
-``sim.closed_loop.build_horizon(..., metrics=True)``), the same expressions evaluated on either.
+``sim.horizon.build_horizon(..., metrics=True)``), the same expressions evaluated on either.
 
 Per sample k (t_k = k h, the logs at the step's start, the last at t = N h):
 
@@ -18,8 +18,8 @@ The reductions (``ACCUMULATORS``): the running max of e_sq (its root is the trac
 ``TRACKING_METRIC``), the sums of e_sq, f_sq, tau_sq and limits_sq over the window and its sample
 count (their means, ``window_means``, are the tuning cost's terms; their roots the force metric,
 ``FORCE_METRIC``, the position RMS, the effort RMS and the joint-limit RMS), the max excess, the max
-|tau|, the OR of the bits, the time out of contact and the number of contact losses from t_settle, and the first
-sample of each divergence check (``DIVERGENCE_CHECKS``).
+``|tau|``, the OR of the bits, the time out of contact and the number of contact losses from
+t_settle, and the first sample of each divergence check (``DIVERGENCE_CHECKS``).
 ``finalize`` turns them into ``METRIC_NAMES``.
 
 A max is NaN when a sample of it is, as numpy's max of the logs is: C's fmax drops a NaN, so the
@@ -36,7 +36,7 @@ import casadi as ca
 import numpy as np
 
 from hic_sym.arm.params import finite_number
-from hic_sym.control.law import finite_expr
+from hic_sym.control.faults import finite_expr
 from hic_sym.control.tick import TICK_FAULT_BITS
 
 __all__ = ["T_SETTLE", "check_t_settle", "settle_time", "METRIC_NAMES", "METRIC_UNITS",
@@ -167,8 +167,8 @@ def sample_terms(x, x_d, F_e, F_d, tau, q, fault, S, q_min, q_max, bits=_BITS) -
     n = len(q_min)
     qs = [_entry(q, i) for i in range(n)]
     # per joint, the larger of q_min - q and q - q_max (q_min < q_max: at most one is positive; NaN
-    # for
-    # a NaN q), then 0 within the limits: the angle beyond one (a comparison, no libm call a sample)
+    # for a NaN q), then 0 within the limits: the angle
+    # beyond one (a comparison, no libm call a sample)
     beyond = [_where(lo - v > v - hi, lo - v, v - hi) for v, lo, hi in zip(qs, q_min, q_max)]
     out = [_where(b < 0.0, 0.0, b) for b in beyond]
     tau_abs = [abs(_entry(tau, i)) for i in range(n)]
@@ -223,7 +223,7 @@ def accumulate(acc, k, h, logs: dict, s, S, wall, q_min, q_max, t_settle, bounds
     """``update`` after sample k (t = k h) from the sample's logs by name (``METRIC_LOGS``), the
     state s = (q, dq), the selection S, the ``wall`` input, the joint limits (rad), t_settle, bounds
     and the fault bits the loop can set (``sample_terms``): what a horizon
-    (``closed_loop.build_horizon``, ``device_horizon.build_device_horizon``) calls a sample."""
+    (``horizon.build_horizon``, ``device_horizon.build_device_horizon``) calls a sample."""
     terms = sample_terms(logs["x"], logs["x_d"], logs["F_e"], logs["F_d"], logs["tau"],
                          s[:len(q_min)], logs["fault"],
                          S, q_min, q_max, bits)

@@ -30,8 +30,8 @@ __all__ = ["SELECTORS", "RUN_KEYS", "ARM_KEYS", "WALL_FIELDS", "SENSOR_KEYS", "O
            "Overrides", "group"]
 
 SELECTORS = ("S", "jla")
-"""The gains that say what the run is (which axes are force-controlled, the additional task on or off):
-the scenario's unless given by name, also beside a ``gains=`` bundle."""
+"""The gains that say what the run is (which axes are force-controlled, the additional task on or
+off): the scenario's unless given by name, also beside a ``gains=`` bundle."""
 RUN_KEYS = ("q0", "dq0", "h", "T", "ref", "E_max", "p_max", "sampling", "logs")
 """The run's own overrides."""
 ARM_KEYS = ("ctrl", "plant")
@@ -43,7 +43,8 @@ SENSOR_KEYS = ("F_delay", "F_noise")
 OVERRIDES = (*RUN_KEYS, *ARM_KEYS, "gains", "wall", "tick", "sensor", *GAIN_NAMES, *WALL_FIELDS,
              *TANK_NAMES,
              *TICK_PARAMS, *SENSOR_KEYS)
-"""Every override a run takes, flat keywords and bundles ("tank" is both: the flag, or a TankParams)."""
+"""Every override a run takes, flat keywords and bundles
+("tank" is both: the flag, or a TankParams)."""
 
 
 @dataclass(frozen=True)

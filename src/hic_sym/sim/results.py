@@ -50,7 +50,7 @@ class SimResult:
         the additional task's value: one column for n =
         3, n - 2 for n >= 4, none (N+1, 0) for n = 2.
     fault
-        the controller's fault bits a step (``control.law.FAULT_BITS``), (N+1,) integers.
+        the controller's fault bits a step (``control.faults.FAULT_BITS``), (N+1,) integers.
     E
         the plant's energy T + V (J), (N+1,).
     scenario

@@ -36,8 +36,9 @@ from hic_sym.sim.step_size import warn_step_size
 __all__ = ["OVERRIDES", "check_joint_gains", "PreparedRun", "prepare", "finish", "VARYING", "vary"]
 
 SAMPLINGS = (*SAMPLING, "tick")
-"""What ``sampling`` may be: the closed loop's (``closed_loop.SAMPLING``) and "tick", the device loop
-(``sim.device_horizon``), whose tick parameters (``control.tick.TICK_PARAMS``) are overrides too."""
+"""What ``sampling`` may be: the closed loop's (``closed_loop.SAMPLING``) and "tick", the device
+loop (``sim.device_horizon``), whose tick parameters
+(``control.tick.TICK_PARAMS``) are overrides too."""
 _NO_TANK = TankParams()  # the energy tank's defaults (off): one immutable value for every run
 
 
@@ -270,9 +271,9 @@ def _tick_args(sampling: str, h: float, given: dict, base: dict | None = None) -
 
 
 VARYING = (*GAIN_NAMES, *WALL_FIELDS, "F_noise", "plant", *TICK_PARAMS[1:])
-"""The overrides ``vary`` changes on a prepared run: the gains, the wall's fields, the sensor's noise,
-(with ``uncertain_plant``) the plant and (with ``sampling="tick"``) the tick's f_c, dtau_max and
-k_stale: inputs of the generated code, not its shape."""
+"""The overrides ``vary`` changes on a prepared run: the gains, the wall's fields, the sensor's
+noise, (with ``uncertain_plant``) the plant and (with ``sampling="tick"``) the tick's f_c, dtau_max
+and k_stale: inputs of the generated code, not its shape."""
 
 
 def vary(p: PreparedRun, changes: dict) -> PreparedRun:

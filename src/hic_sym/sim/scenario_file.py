@@ -24,7 +24,8 @@ case's, F_d to (0, 0) and the wall to none: a contact study gives both)::
     normal = [0, 1]            # its outward normal: the package's wall is a floor, normal (0, 1)
     stiffness = 1e4            # N/m
     damping = 0                # N s/m
-    gives_way_at = 2.0         # the time (s) from which the wall gives way (contact lost); default never
+    gives_way_at = 2.0         # the time (s) from which the wall gives way (contact lost);
+                               # default never
 
     [environment]              # the range the controller must hold in (tuning, hic-sym stability);
     walls = [1e3, 1e5]         # each key optional, the default the paper's range (sim.env_range;

@@ -92,8 +92,8 @@ def simulate(scenario="hic", jla: bool = True, backend: str = "compiled",
 def _metric_overrides(overrides: dict) -> dict:
     """A metrics run's overrides without its (empty) logs: ValueError if logs are asked for."""
     if tuple(overrides.get("logs", ())) != ():
-        raise ValueError(
-            f"metrics=True returns no logs: logs must be () or not given, got {overrides['logs']!r}")
+        raise ValueError("metrics=True returns no logs: logs must be () or not given, got "
+                         f"{overrides['logs']!r}")
     return {k: v for k, v in overrides.items() if k != "logs"}
 
 
@@ -272,8 +272,8 @@ def _difference(p: PreparedRun, q: PreparedRun) -> str:
     out = [f"sampling {p.sampling!r} against {q.sampling!r}"] if p.sampling != q.sampling else []
     out += [f"T/h = {p.N} steps against {q.N}"] if p.N != q.N else []
     out += ["another controller arm (ctrl)"] if p.ctrl != q.ctrl else []
-    out += [
-        "another plant (give uncertain_plant=True to vary its inertia)"] if p.config.plant != q.config.plant else []
+    if p.config.plant != q.config.plant:
+        out += ["another plant (give uncertain_plant=True to vary its inertia)"]
     out += [f"logs {p.logs} against {q.logs}"] if p.logs != q.logs and p.sampling != "tick" else []
     return "; ".join(out) or "another build configuration"
 

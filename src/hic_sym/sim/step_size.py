@@ -31,8 +31,7 @@ __all__ = ["STEP_LIMIT", "StepSizeWarning", "StepFinding", "contact_step_ratio",
            "one_warning", "held", "prime"]
 
 # RK4 resolves an oscillation of angular frequency w well while h w <= 2 pi / 10 (ten steps a
-# period);
-# it goes unstable at h w = 2.83.
+# period); it goes unstable at h w = 2.83.
 STEP_LIMIT = 2 * math.pi / 10
 
 

@@ -38,8 +38,8 @@ _DEG = 180.0 / np.pi
 
 TRACKING_METRIC = "max |S(x - x_d)|"
 """The package's one tracking-error metric (``max_tracking_error``): the Euclidean norm of x - x_d
-on the position-controlled axes (both for IC, X only for the paper's HIC), its maximum over the whole
-run (t = 0..T)."""
+on the position-controlled axes (both for IC, X only for the paper's HIC), its maximum over the
+whole run (t = 0..T)."""
 
 
 
@@ -49,8 +49,8 @@ def force_metric_name(t_settle: float = T_SETTLE) -> str:
 
 
 FORCE_METRIC = force_metric_name()
-"""The package's one force-error metric (``rms_force_error``): the Euclidean norm of F_e - F_d on the
-force-controlled axes, its root mean square over the samples from t_settle (``T_SETTLE``) on."""
+"""The package's one force-error metric (``rms_force_error``): the Euclidean norm of F_e - F_d on
+the force-controlled axes, its root mean square over the samples from t_settle (``T_SETTLE``) on."""
 
 
 def figures(value: float, n: int = 3) -> str:

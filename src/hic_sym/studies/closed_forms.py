@@ -4,7 +4,8 @@
 The generic stability tool linearizes a sampled loop's one-step map by CasADi's AD and takes the
 spectral radius of the Jacobian; nothing in it knows the loop. This module is the loop it can be
 checked on, solved by hand: a mass m (kg) with physical damping b (N s/m), ``m x'' + b x' = u``, u
-held over each period T (s) (zero-order hold), under a sampled virtual wall acting on a measurement k whole steps old::
+held over each period T (s) (zero-order hold), under a sampled virtual wall acting on a measurement
+k whole steps old::
 
     u_n = -K x_{n-k} - B (x_{n-k} - x_{n-k-1}) / T        (K in N/m, B in N s/m)
 
@@ -124,8 +125,10 @@ def zoh_mass_matrices(m, b, T) -> tuple[np.ndarray, np.ndarray]:
     m, b, T = _bounded("m", m, True), _bounded("b", b, False), _bounded("T", T, True)
     y = b * T / m
     g = -math.expm1(-y) / y if y > 0 else 1.0
-    f = 2.0 * (y
-               + math.expm1(-y)) / y**2 if y >= 1e-3 else 1 - y / 3 + y**2 / 12 - y**3 / 60 + y**4 / 360
+    if y >= 1e-3:
+        f = 2.0 * (y + math.expm1(-y)) / y**2
+    else:
+        f = 1 - y / 3 + y**2 / 12 - y**3 / 60 + y**4 / 360
     Phi = np.array([[1.0, T * g], [0.0, math.exp(-y)]])
     Gamma = np.array([T**2 * f / (2 * m), T * g / m])
     return Phi, Gamma
@@ -197,11 +200,9 @@ def _parametric_map(k: int, substeps: int) -> ca.Function:
         return ca.vertcat(s[1], (u - b * s[1]) / m)
 
     # RK4's error here is far below the tests' tolerances: with u held the plant is linear, and for
-    # b = 0 its
-    # solution is a quadratic in t, which RK4 integrates exactly; for b > 0 the per-substep relative
-    # error of
-    # e^{-a h} (a = b/m, h = T/substeps) is ~(a h)^5/120, e.g. 1e-9 with a = 500 /s, T = 1 ms, 20
-    # substeps.
+    # b = 0 its solution is a quadratic in t, which RK4 integrates exactly; for b > 0 the
+    # per-substep relative error of e^{-a h} (a = b/m, h = T/substeps) is ~(a h)^5/120, e.g. 1e-9
+    # with a = 500 /s, T = 1 ms, 20 substeps.
     s, h = z[:2], T / substeps
     for _ in range(substeps):
         k1 = ode(s)

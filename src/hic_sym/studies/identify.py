@@ -326,7 +326,7 @@ def consistent(ident: Identification, prior: ArmParams | None = None) -> ArmPara
         raise ValueError(
             f"consistent: IPOPT found no physically consistent arm "
             f"({solver.stats()['return_status']}); "
-                         "the identified base parameters may be far from any arm of this kinematics")
+            "the identified base parameters may be far from any arm of this kinematics")
     unknowns = Layout.of(links=4 * n, viscous=n if ident.friction else 0,
                          coulomb=n if ident.friction else 0).split(sol)
     links = unknowns["links"].reshape(n, 4)

@@ -46,7 +46,8 @@ __all__ = ["radius_of", "device_step", "STEP_INPUTS", "state_size", "map_layout"
 
 STEP_INPUTS = ("z", *GAIN_NAMES, "wall", "x_d", "F_d", "F_delay", *TICK_PARAMS, "tank", "inertial")
 """The inputs of ``device_step``, in order: the state, the gains, the wall (y_wall, K_e, B_e), the
-frozen reference, the sensor's delay (steps), the tick's parameters, the tank, the plant's inertia."""
+frozen reference, the sensor's delay (steps), the tick's
+parameters, the tank, the plant's inertia."""
 
 
 def radius_of(step: ca.Function, z, *args) -> tuple[float, np.ndarray]:
@@ -97,8 +98,8 @@ def device_step(ctrl: ArmParams, plant: ArmParams | None = None) -> ca.Function:
                "stale_count": 0,
                # (x_d at rest: the governor passes it as it is)
                "started": 1, "reset_prev": 0, "x_g": x_d,
-               # a joint sensor consistent with the motion (the plausibility check is a comparison:
-               # no gradient)
+               # a joint sensor consistent with the motion (the
+               # plausibility check is a comparison: no gradient)
                "q_pred": s[:n] - 0.5 * tp["dt"] * s[n:], "e_q": ca.DM.zeros(n)}
     xs = ca.vertcat(*[running[k] for k in layout.names])
     out = build_tick(ctrl, name="tick").call({
@@ -185,8 +186,7 @@ def rest_pose(ctrl: ArmParams, args: dict, q_guess, where: str) -> np.ndarray:
         q = np.asarray(statics(q, S, args["K_d"], wall, x_d, F_d)).ravel()
         r = np.asarray(check(q, S, args["K_d"], wall, x_d, F_d)[0]).ravel()
         # the rows are forces (N): a position converged to 1e-13 m times the stiffest spring (K_d or
-        # the
-        # wall's K_e, up to 1e5 N/m) is ~1e-8 N; 1e-12 m of it, and 1e-9 N, is converged
+        # the wall's K_e, up to 1e5 N/m) is ~1e-8 N; 1e-12 m of it, and 1e-9 N, is converged
         tol = 1e-9 + 1e-12 * max(float(np.max(np.abs(args["K_d"]))), float(wall[1]))
         if np.all(np.isfinite(q)) and np.max(np.abs(r)) < tol:
             return q
@@ -297,9 +297,11 @@ def path_points(ref, T: float, count: int) -> list[OperatingPoint]:
 
 CONTINUATION = 8
 """Where Newton from the analytic rest point fails (a plant far off the controller's model under
-gravity), the plant's inertia is moved to its own in 8 steps from the controller's, Newton at each."""
+gravity), the plant's inertia is moved to its own in 8
+steps from the controller's, Newton at each."""
 FIXED_POINT_TOL = 1e-9
-"""A fixed point's largest residual ``|f(z) - z|`` (rad, rad/s, N, N m a tick): Newton reaches ~1e-13."""
+"""A fixed point's largest residual ``|f(z) - z|`` (rad,
+rad/s, N, N m a tick): Newton reaches ~1e-13."""
 PATH_SUBSTEPS = 16
 """Rest poses along the path are followed by continuation: Newton from the pose at the last of 16
 intermediate reference points between two operating points (a 10 cm jump of x_d in one Newton solve

@@ -1,7 +1,7 @@
 """Logs of an arm: ``Log`` (times, q, tau, and where recorded dq and the hand's force F_e), read
 from CSV or from a ROS 2 bag (``read_log``, ``read_bag``), written as CSV (``Log.to_csv``) or as a
-ROS 2 bag (``write_bag``), so that identification, a device's recording and a simulated run share
-one representation.
+ROS 2 bag (``studies.bags.write_bag``), so that identification, a device's recording and a simulated
+run share one representation.
 
 A bag is read and written with the ``rosbags`` package (pure Python, no ROS install; the ``ros``
 extra): a bag directory (``metadata.yaml`` beside its storage files) or one storage file, MCAP
@@ -10,22 +10,19 @@ extra): a bag directory (``metadata.yaml`` beside its storage files) or one stor
 URDF's joint names) in whatever order each message lists them; the hand's force, where recorded,
 from a ``geometry_msgs/msg/WrenchStamped`` topic: its force's x and y are F_e in the arm's plane
 (the force the hand exerts on its environment, the axes of ``ArmParams.plane``; the frame
-``write_bag`` names ``hic_plane``). Times are the messages'
-header stamps, from the first joint-state stamp.
+``bags.write_bag`` names ``hic_plane``). Times are the messages' header stamps, from the first
+joint-state stamp.
 """
 
 from __future__ import annotations
 
-import os
-import tempfile
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
-__all__ = ["Log", "read_log", "is_bag", "read_bag", "write_bag", "write_run_bag", "JOINT_STATE",
-           "WRENCH", "POINT",
-           "FAULT", "PLANE_FRAME", "RUN_TOPICS"]
+__all__ = ["Log", "read_log", "is_bag", "read_bag", "rosbags_modules", "JOINT_STATE", "WRENCH",
+           "POINT", "FAULT", "PLANE_FRAME", "RUN_TOPICS"]
 
 # how far (a fraction of the step) a sample's time may sit off the fitted fixed-rate grid
 UNIFORM = 0.01
@@ -189,7 +186,7 @@ def _stamp(ns: int) -> str:
     return f"{ns // 10**9}.{ns % 10**9:09d} s"
 
 
-def _rosbags():
+def rosbags_modules():
     """rosbags' AnyReader, rosbag2 Writer, StoragePlugin and the ROS 2 type store (``ValueError``
     saying how to install it, if it is not)."""
     try:
@@ -218,9 +215,9 @@ def _choose(topics: dict, asked: str | None, msgtype: str, flag: str) -> str | N
         return found[0]
     if not found and msgtype == WRENCH:
         return None
-    raise ValueError(
-        f"bag: {f'{len(found)} {msgtype} topics: choose one with {flag}' if found else f'no {msgtype} topic'}"
-                     f"; its topics: {listing}")
+    what = (f"{len(found)} {msgtype} topics: choose one with {flag}" if found
+            else f"no {msgtype} topic")
+    raise ValueError(f"bag: {what}; its topics: {listing}")
 
 
 def _increasing(topic: str, ns: np.ndarray) -> None:
@@ -250,8 +247,8 @@ def _joint_rows(topic: str, msgs, names) -> tuple:
         idx = orders[key]
         for field in ("position", "effort"):
             if len(getattr(msg, field)) != len(key):
-                what = "empty" if not len(getattr(msg,
-                                                  field)) else f"{len(getattr(msg, field))} values for {len(key)} names"
+                k = len(getattr(msg, field))
+                what = f"{k} values for {len(key)} names" if k else "empty"
                 raise ValueError(f"bag: topic {topic}: {field} is {what} at {_stamp(ns)} "
                                  "(identification needs every joint's position and effort)")
         stamps.append(ns)
@@ -274,7 +271,7 @@ def read_bag(path, names, topic: str | None = None, wrench: str | None = None) -
     its topics), a joint of ``names`` missing from a message (naming it), an empty position or
     effort, stamps that do not increase or a gap in them (naming the topic and the stamp), or what
     ``Log`` refuses. Jittered stamps are taken onto the grid they fit (``_on_grid``)."""
-    AnyReader, _, _, store = _rosbags()
+    AnyReader, _, _, store = rosbags_modules()
     names = [str(v) for v in names]
     if not Path(path).exists():
         raise ValueError("bag: cannot read it: no such file or folder")
@@ -347,68 +344,3 @@ def _on_grid(topic: str, ns: np.ndarray, series) -> tuple:
     return grid, tuple(None if v is None else np.column_stack(
         [np.interp(grid, t, v[:, j]) for j in range(v.shape[1])])
                        for v in series)
-
-
-def write_bag(path, log: Log, names, joint_states: str = "/joint_states", wrench: str = "/wrench",
-              series: dict | None = None) -> None:
-    """Write ``log`` as a ROS 2 bag in one MCAP file ``path`` (rosbags' rosbag2 writer, MCAP
-    storage; Foxglove, PlotJuggler and ``read_bag`` open it): a ``JOINT_STATE`` message per sample
-    on ``joint_states`` (the joints' ``names``, position q, velocity dq where the log has it, effort
-    tau), and where the log has F_e a ``WRENCH`` on ``wrench`` (force x, y; frame ``PLANE_FRAME``),
-    both stamped (header and record) with the log's times to the nanosecond. ``series``: more
-    topics, {topic: (msgtype, values per sample)}: ``POINT`` (x, y per sample, frame
-    ``PLANE_FRAME``) or ``FAULT`` (a whole number per sample, the record's time its stamp)."""
-    _, Writer, StoragePlugin, store = _rosbags()
-    path, names = Path(path), [str(v) for v in names]
-    if path.suffix.lower() != ".mcap":
-        raise ValueError(f"a bag is written as an .mcap file, got {str(path)!r}")
-    if len(names) != log.n:
-        raise ValueError(f"names: {len(names)} joint names for a {log.n}-joint log")
-    T = store.types
-    Header, Time = T["std_msgs/msg/Header"], T["builtin_interfaces/msg/Time"]
-    JointState, WrenchStamped = T[JOINT_STATE], T[WRENCH]
-    Wrench, Vector3 = T["geometry_msgs/msg/Wrench"], T["geometry_msgs/msg/Vector3"]
-    stamps = np.round(log.t * 1e9).astype(np.int64)
-    empty = np.zeros(0)
-    with tempfile.TemporaryDirectory(dir=path.parent, prefix=f".{path.stem}.") as tmp:
-        bag = Path(tmp) / "bag"
-        with Writer(bag, version=9, storage_plugin=StoragePlugin.MCAP) as writer:
-            js = writer.add_connection(joint_states, JOINT_STATE, typestore=store)
-            wr = writer.add_connection(wrench, WRENCH,
-                                       typestore=store) if log.F_e is not None else None
-            more = {topic: (writer.add_connection(topic, kind, typestore=store), kind,
-                            np.asarray(v))
-                    for topic, (kind, v) in (series or {}).items()}
-            for k, ns in enumerate(stamps):
-                header = Header(stamp=Time(sec=int(ns // 10**9), nanosec=int(ns % 10**9)),
-                                frame_id="")
-                msg = JointState(header=header, name=names, position=log.q[k].copy(),
-                                 velocity=empty if log.dq is None else log.dq[k].copy(),
-                                 effort=log.tau[k].copy())
-                writer.write(js, int(ns), store.serialize_cdr(msg, JOINT_STATE))
-                if wr is not None:
-                    force = Vector3(x=float(log.F_e[k, 0]), y=float(log.F_e[k, 1]), z=0.0)
-                    w = WrenchStamped(header=Header(stamp=header.stamp, frame_id=PLANE_FRAME),
-                                      wrench=Wrench(force=force,
-                                                    torque=Vector3(x=0.0, y=0.0, z=0.0)))
-                    writer.write(wr, int(ns), store.serialize_cdr(w, WRENCH))
-                for conn, kind, v in more.values():
-                    if kind == POINT:
-                        msg = T[POINT](header=Header(stamp=header.stamp, frame_id=PLANE_FRAME),
-                                       point=T["geometry_msgs/msg/Point"](x=float(v[k, 0]),
-                                y=float(v[k, 1]), z=0.0))
-                    else:
-                        msg = T[FAULT](data=int(v[k]))
-                    writer.write(conn, int(ns), store.serialize_cdr(msg, kind))
-        os.replace(bag / "bag.mcap", path)
-
-
-def write_run_bag(path, r) -> None:
-    """A simulated or PIL run (a ``SimResult``) as a ROS 2 bag ``path`` (``write_bag``): its joint
-    states and the hand's force, the reference x_d and the hand x (``POINT``) and the fault bits
-    (``FAULT``) on the ``RUN_TOPICS``, stamped with the run's simulated time."""
-    r.need("x", "x_d", "fault")
-    series = {RUN_TOPICS["reference"]: (POINT, r.x_d), RUN_TOPICS["hand"]: (POINT, r.x),
-              RUN_TOPICS["fault"]: (FAULT, np.asarray(r.fault).astype(np.int64))}
-    write_bag(path, Log.of_run(r), r.params.names(), RUN_TOPICS["joint_states"],
-              RUN_TOPICS["wrench"], series)

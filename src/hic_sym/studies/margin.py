@@ -29,8 +29,16 @@ from hic_sym.arm.model import inertial_vector
 from hic_sym.control.law import GAIN_NAMES
 from hic_sym.control.tick import TICK_PARAMS
 from hic_sym.sim.env_range import EnvironmentRange, GridPoint
-from hic_sym.studies.linearize import STEP_INPUTS, device_step, fixed_point, path_points, point_args, rest_poses
-from hic_sym.studies.stability import draws_metrics, mode_words
+from hic_sym.studies.linearize import (
+    STEP_INPUTS,
+    device_step,
+    fixed_point,
+    path_points,
+    point_args,
+    rest_poses,
+)
+from hic_sym.studies.monte_carlo import draws_metrics
+from hic_sym.studies.stability_result import mode_words
 
 __all__ = ["MarginConstraints", "range_samples", "screen", "SCREEN", "range_pick",
            "held_out_check", "RANGE_CANDIDATES"]
@@ -95,7 +103,7 @@ class MarginConstraints:
 
     def worst_words(self, theta, h: float) -> str:
         """The worst point at theta in words
-        (``stability.mode_words``): where, which mode, its rho."""
+        (``stability_result.mode_words``): where, which mode, its rho."""
         rho = self.radii(theta)
         i = int(np.argmax(rho))
         A = np.asarray(self._A(self.args[i][0], np.asarray(theta, dtype=float), *self.args[i][1:]))
@@ -203,13 +211,14 @@ def screen(ev, margins: MarginConstraints, theta0, idx, lbx, ubx, count: int = S
 RANGE_CANDIDATES = 8
 """A range tuning's candidates: the cheapest 8 points IPOPT saw that hold the margin at the corners,
 cheapest first, each certified over the whole range and run on the held-out draws; the first that
-holds both is the result (the corners and 16 draws are what IPOPT sees: a point can overfit them)."""
+holds both is the result (the corners and 16 draws are
+what IPOPT sees: a point can overfit them)."""
 
 
 def held_out_check(scenario, jla: bool, tests: list, sim_kw: dict, tuned: dict, t_settle: float,
                    seed: int) -> dict:
     """The tuned gains on held-out runs (``tests``: one dict of overrides each;
-    ``stability.draws_metrics``): {"plants" (how many runs), "seed", "diverged", "latched" (the
+    ``monte_carlo.draws_metrics``): {"plants" (how many runs), "seed", "diverged", "latched" (the
     tick's supervisor stopped the run: the hand above v_max, a joint past its margin...),
     "p95_tracking_mm", "p95_force_err_N"}."""
     m = draws_metrics(scenario, jla, tests, t_settle=t_settle, **{**sim_kw, **tuned})

@@ -11,7 +11,8 @@ A spec::
     runs = 1000               # random draws (per grid point, if there is a grid)
     metrics = ["tracking_mm", "force_err_N", "excursion_deg", "peak_tau_Nm", "faults", "diverged"]
 
-    [fixed]                   # simulate's overrides for every run; a number for a vector gain fills it
+    [fixed]                   # simulate's overrides for every run;
+                              # a number for a vector gain fills it
     W_v = 0.1
 
     [grid]                    # crossed: every combination
@@ -22,7 +23,7 @@ A spec::
     low = 1e3
     high = 1e5
 
-A ``[grid]`` may also cross ``T`` and ``h`` (``spec.GRAPH_INPUTS``, which change the generated
+A ``[grid]`` may also cross ``T`` and ``h`` (``sweep_spec.GRAPH_INPUTS``, which change the generated
 code): a chunk's rows are grouped by them, each group one compiled library. A chunk runs as one
 mapped call of the generated metric horizon (``simulate_batch(..., metrics=True)``: the metrics
 reduced in the loop, no logs; a shorter chunk or group, one call a run of the same library) and its
@@ -55,7 +56,12 @@ from pathlib import Path
 
 import numpy as np
 
-from hic_sym.studies.spec import GRAPH_INPUTS, SpecError, SweepSpec, load_spec, overrides_of_row, overrides_of_rows  # noqa: F401 (API)
+from hic_sym.studies.spec import (  # noqa: F401 (API)
+    load_spec,
+    overrides_of_row,
+    overrides_of_rows,
+)
+from hic_sym.studies.sweep_spec import GRAPH_INPUTS, SpecError, SweepSpec  # noqa: F401 (API)
 
 __all__ = ["run_chunk", "code_hash", "sweep", "read_results", "local_cluster", "connect",
            "SensitivityResult",
@@ -255,8 +261,8 @@ def _need_dask():
     try:
         import distributed
     except ImportError:
-        raise ImportError(
-            'Dask is not installed: pip install -e ".[dask]" (or pip install "dask[distributed]")') from None
+        raise ImportError('Dask is not installed: pip install -e ".[dask]" '
+                          '(or pip install "dask[distributed]")') from None
     return distributed
 
 

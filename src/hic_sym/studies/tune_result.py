@@ -10,8 +10,10 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from hic_sym.control.gains import ControllerGains
+from hic_sym.sim.runs import SimulationError
 
-__all__ = ["RANGE_FAILURES", "TuneError", "TuneResult", "load_overrides"]
+__all__ = ["RANGE_FAILURES", "TuneError", "TuneResult", "load_overrides", "search_advice",
+           "search_failure"]
 
 RANGE_FAILURES = ("Infeasible_Range", "Unstable_Over_Range")
 """The statuses of a range tuning whose gains do not hold the range: no gains are handed over."""
@@ -86,8 +88,8 @@ class TuneResult:
     warnings
         what the tuned run hides, one dict each with its ``kind`` ("bound", "saturation",
         "excursion", "regime", "wall"), a one-line ``message`` and its numbers
-        (``cost.tuned_run_warnings``; the CLI prints them on stderr). Not Python warnings: a
-        tuned result with warnings is still a result.
+        (``tune_warnings.tuned_run_warnings``; the CLI prints them on stderr). Not Python warnings:
+        a tuned result with warnings is still a result.
     """
 
     gains: ControllerGains
@@ -148,11 +150,49 @@ def load_overrides(path) -> dict:
     except OSError as exc:
         raise ValueError(f"cannot read the gains file {str(path)!r}: {exc.strerror}") from None
     except json.JSONDecodeError as exc:
-        raise ValueError(
-            f"{str(path)!r} is not a tuned-gains file: not JSON ({exc.msg}, line {exc.lineno})") from None
+        raise ValueError(f"{str(path)!r} is not a tuned-gains file: not JSON ({exc.msg}, line "
+                         f"{exc.lineno})") from None
     ov = data.get("overrides") if isinstance(data, dict) else None
     if not isinstance(ov, dict):
         raise ValueError(
             f"{str(path)!r} is not a tuned-gains file: it has no \"overrides\" table of gains "
                          "(what hic-sym tune writes)")
     return {k: tuple(v) if isinstance(v, list) else v for k, v in ov.items()}
+
+
+def search_advice(status: str, iterations: int, max_iter: int, free, at_bound: list[dict],
+            rejected: int) -> list[str]:
+    """What to try after a failed search, in plain words: more iterations, a wider bound for a gain
+    on its bound, fewer free gains, narrower bounds where trial points diverged."""
+    out = []
+    if status in ("Maximum_Iterations_Exceeded", "Maximum_CpuTime_Exceeded",
+                  "Maximum_WallTime_Exceeded"):
+        out.append(f"raise max_iter (--max-iter; it was {max_iter}; {iterations} iterations ran)")
+    for gain in dict.fromkeys(d["gain"].split("[")[0] for d in at_bound):
+        d = next(d for d in at_bound if d["gain"].startswith(gain + "[") or d["gain"] == gain)
+        out.append(
+            f"widen the bound on {gain} ({d['gain']} = {d['value']:.4g} is on its {d['side']} "
+            f"bound {d['bound']:g})")
+    if len(free) > 1:
+        out.append(f"free fewer gains ({len(free)} free: {', '.join(free)})")
+    if rejected:
+        out.append(
+            f"narrow the bounds or start from other gains ({rejected} trial points diverged)")
+    return out
+
+
+def search_failure(status, iterations, max_iter, tuner, free, at_bound, best, rerun) -> TuneError:
+    """The TuneError of a failed search: the best iterate, its metrics (``rerun(best)``,
+    re-simulated; {} if that run fails) and the advice, in a one-line message."""
+    try:
+        metrics = rerun(best) if best else {}
+    except (SimulationError, ValueError):
+        metrics = {}
+    advice = search_advice(status, iterations, max_iter, free, at_bound, tuner.rejected)
+    m = (f" (max tracking error {metrics['tracking_mm']:.4g} mm, RMS force error "
+         f"{metrics['force_err_N']:.4g} N, worst excursion {metrics['excursion_deg']:.1f} deg, "
+         f"peak torque {metrics['peak_torque_Nm']:.4g} N m)" if metrics else "")
+    msg = (f"IPOPT stopped with status {status!r} after {iterations} iterations; the best iterate "
+           f"has J = {tuner.best_J:.6g}{m} (kept: TuneError.best; the CLI writes it to "
+           f"best_iterate.json). Try: {'; '.join(advice) or 'other starting gains'}")
+    return TuneError(msg, status, best, tuner.best_J, metrics, tuple(advice), iterations)

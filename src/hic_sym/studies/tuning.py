@@ -53,7 +53,7 @@ from hic_sym.control.gains import ControllerGains
 from hic_sym.control.law import gain_sizes
 from hic_sym.progress import note
 from hic_sym.sim.env_range import EnvironmentRange
-from hic_sym.sim.runs import SimulationError, prepare
+from hic_sym.sim.runs import prepare
 from hic_sym.sim.simulate import check_start_pose, simulate
 from hic_sym.sim.step_size import one_warning
 from hic_sym.studies.analysis import check_t_settle
@@ -62,24 +62,38 @@ from hic_sym.studies.cost import (  # noqa: F401 (part of tuning's API)
     COST_TERMS,
     DEFAULT_BOUNDS,
     DEFAULT_WEIGHTS,
-    IMPEDANCE_HZ,
     RANGE_WEIGHTS,
     TERM_UNITS,
     TUNABLE,
     Evaluator,
     LogSpaceTuner,
     cost_of,
-    near_bounds,
     overrides_of,
     run_metrics,
     sample_plants,
     theta_of,
     tune_library,
+)
+from hic_sym.studies.margin import (
+    MarginConstraints,
+    held_out_check,
+    range_pick,
+    range_samples,
+    screen,
+)
+from hic_sym.studies.stability import DEFAULT_MARGIN, SUPERVISOR_OPEN, check_margin, stability_map
+from hic_sym.studies.tune_result import (
+    RANGE_FAILURES,
+    TuneError,
+    TuneResult,
+    load_overrides,
+    search_failure,
+)
+from hic_sym.studies.tune_warnings import (  # noqa: F401 (part of tuning's API)
+    IMPEDANCE_HZ,
+    near_bounds,
     tuned_run_warnings,
 )
-from hic_sym.studies.margin import MarginConstraints, held_out_check, range_pick, range_samples, screen
-from hic_sym.studies.stability import DEFAULT_MARGIN, SUPERVISOR_OPEN, check_margin, stability_map
-from hic_sym.studies.tune_result import RANGE_FAILURES, TuneError, TuneResult, load_overrides
 
 __all__ = ["TuneError", "LogSpaceTuner", "TuneResult", "load_overrides", "tune", "RANGE_FAILURES"]
 
@@ -125,48 +139,6 @@ def _check_args(free, bounds, weights, robust, t_settle, held_out, defaults):
     if int(held_out) != held_out or held_out < 0:
         raise ValueError(f"held_out must be a whole number >= 0, got {held_out!r}")
     return free, b, w, t_settle  # t_settle: checked against the run's T by check_t_settle
-
-
-def _advice(status: str, iterations: int, max_iter: int, free, at_bound: list[dict],
-            rejected: int) -> list[str]:
-    """What to try after a failed search, in plain words."""
-    out = []
-    if status in ("Maximum_Iterations_Exceeded", "Maximum_CpuTime_Exceeded",
-                  "Maximum_WallTime_Exceeded"):
-        out.append(f"raise max_iter (--max-iter; it was {max_iter}; {iterations} iterations ran)")
-    for gain in dict.fromkeys(d["gain"].split("[")[0] for d in at_bound):
-        d = next(d for d in at_bound if d["gain"].startswith(gain + "[") or d["gain"] == gain)
-        out.append(
-            f"widen the bound on {gain} ({d['gain']} = {d['value']:.4g} is on its {d['side']} "
-            f"bound {d['bound']:g})")
-    if len(free) > 1:
-        out.append(f"free fewer gains ({len(free)} free: {', '.join(free)})")
-    if rejected:
-        out.append(
-            f"narrow the bounds or start from other gains ({rejected} trial points diverged)")
-    return out
-
-
-def _failure(status, iterations, max_iter, tuner, free, at_bound, best, rerun) -> TuneError:
-    """The TuneError of a failed search: the best iterate, its metrics (``rerun(best)``,
-    re-simulated; {} if that run fails) and the advice, in a one-line message."""
-    try:
-        metrics = rerun(best) if best else {}
-    except (SimulationError, ValueError):
-        metrics = {}
-    advice = _advice(status, iterations, max_iter, free, at_bound, tuner.rejected)
-    m = (
-        f" (max tracking error {metrics['tracking_mm']:.4g} mm, RMS force error "
-        f"{metrics['force_err_N']:.4g} N, "
-         f"worst excursion {metrics['excursion_deg']:.1f} deg, peak torque "
-         f"{metrics['peak_torque_Nm']:.4g} N m)"
-         if metrics else "")
-    msg = (
-        f"IPOPT stopped with status {status!r} after {iterations} iterations; the best iterate has "
-           f"J = {tuner.best_J:.6g}{m} (kept: TuneError.best; the CLI writes it to "
-           f"best_iterate.json). "
-           f"Try: {'; '.join(advice) or 'other starting gains'}")
-    return TuneError(msg, status, best, tuner.best_J, metrics, tuple(advice), iterations)
 
 
 @one_warning()  # one StepSizeWarning a tuning, for the stiffest of its runs
@@ -292,8 +264,8 @@ def tune(scenario="hic", jla: bool = True, free=("W_v", "B_d", "K_d", "M_d"),
             "ipopt.tol": float(tol),
             "ipopt.print_level": 0, "ipopt.sb": "yes", "print_time": False,
             "show_eval_warnings": False,
-            # the cost is scaled so that J is O(1..1e3); IPOPT's gradient-based scaling would undo
-            # that
+            # the cost is scaled so that J is O(1..1e3);
+            # IPOPT's gradient-based scaling would undo that
             "ipopt.nlp_scaling_method": "none",
             "iteration_callback": Iterations(tuner, bool(np.any(np.asarray(run.args["S"]) == 0.0)))}
     note(
@@ -307,9 +279,8 @@ def tune(scenario="hic", jla: bool = True, free=("W_v", "B_d", "K_d", "M_d"),
         bounds_g = {"lbg": -np.inf, "ubg": 1.0 - 1.1 * margin}
         opts["ipopt.constr_viol_tol"] = 1e-6 * margin
         # the barrier's first weight against the cost's scale (J ~ 0.01..10): IPOPT's 0.1 over the
-        # points'
-        # slacks of ~1e-3 (-0.1 log 1e-3 each, ~50 in all) would push the gains inward, whatever
-        # they cost
+        # points' slacks of ~1e-3 (-0.1 log 1e-3 each, ~50 in all)
+        # would push the gains inward, whatever they cost
         opts["ipopt.mu_init"] = 1e-5
     solver = ca.nlpsol("hic_tune", "ipopt", nlp, opts)
     sol = solver(x0=x0, lbx=lbx, ubx=ubx, **bounds_g)
@@ -327,11 +298,11 @@ def tune(scenario="hic", jla: bool = True, free=("W_v", "B_d", "K_d", "M_d"),
     tuned = overrides_of(theta, n, free)
     sim_kw = dict(overrides)
     lo, hi = np.exp(lbx), np.exp(ubx)
-    # for a range, the best iterate at max_iter is a result when it holds the range (certified
-    # below)
+    # for a range, the best iterate at max_iter is a
+    # result when it holds the range (certified below)
     if not success and not (env is not None and status == "Maximum_Iterations_Exceeded"):
         best_x = tuner.best_x
-        raise _failure(status, int(stats.get("iter_count", 0)), max_iter, tuner, free,
+        raise search_failure(status, int(stats.get("iter_count", 0)), max_iter, tuner, free,
                        near_bounds(x_names, np.exp(best_x), lo, hi) if best_x is not None else [],
                        overrides_of(tuner.theta(best_x), n, free) if best_x is not None else {},
                        lambda best: run_metrics(simulate(scenario, jla, **{**sim_kw, **best}),

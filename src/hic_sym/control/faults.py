@@ -1,0 +1,87 @@
+"""The safety layer's predicates and its fault bits, as expressions (SX).
+
+The checks the controller's safety layer (``control.law.safety_layer_expr``) and the device tick
+(``control.tick``) apply to their inputs and results: a value in its range, a result finite, a
+torque scaled into its limit; and the fault bits they report (docs/safety.md numbers the
+requirements). Apart from the law, so that the tick, the metrics and the CLI read them without the
+law.
+"""
+
+from __future__ import annotations
+
+import casadi as ca
+
+from hic_sym.control.ranges import REAL_MAX, in_range
+
+__all__ = ["FAULT_INVALID_INPUT", "FAULT_TORQUE_SATURATED", "FAULT_FORCE_LIMIT",
+           "FAULT_JOINT_LIMIT", "FAULT_NEAR_SINGULARITY", "FAULT_BITS", "decode_fault",
+           "finite_expr", "ranges_ok_expr", "LIMIT_MARGIN", "all_ok", "scale_to_limit"]
+
+FAULT_INVALID_INPUT = 1
+FAULT_TORQUE_SATURATED = 2
+FAULT_FORCE_LIMIT = 4
+FAULT_JOINT_LIMIT = 8
+FAULT_NEAR_SINGULARITY = 16
+FAULT_BITS = {
+    FAULT_INVALID_INPUT: "invalid input or result (NaN, Inf, or a gain outside its range); safe "
+                         "torque applied",
+    FAULT_TORQUE_SATURATED: "torque scaled down to tau_max",
+    FAULT_FORCE_LIMIT: "|F_e| > F_max; desired force set to 0",
+    FAULT_JOINT_LIMIT: "a joint outside [q_min, q_max]",
+    FAULT_NEAR_SINGULARITY: "manipulability w < w_0",
+}
+
+
+def decode_fault(fault, bits: dict | None = None) -> list[str]:
+    """The descriptions of the bits set in a fault value, from ``bits`` (bit to text; None: the
+    law's ``FAULT_BITS``; the device tick's are ``control.tick.TICK_FAULT_BITS``)."""
+    f = int(fault)
+    return [text for bit, text in (FAULT_BITS if bits is None else bits).items() if f & bit]
+
+
+
+def finite_expr(*values):
+    """1 if every entry is finite. One sum and one comparison: a NaN or an infinity in any entry
+    makes the sum non-finite (Inf - Inf is NaN); a sum that overflows only errs on the safe side.
+    REAL_MAX is DBL_MAX, and FLT_MAX in the float32 source (its literals are rewritten)."""
+    total = sum(ca.sum1(ca.vec(v)) for v in values)
+    return ca.fabs(total) <= REAL_MAX
+
+
+def ranges_ok_expr(table: dict, values: dict) -> dict:
+    """For each field of ``table`` (a ``hic_sym.control.ranges`` table), 1 if every entry of
+    ``values[name]`` is in its range: the same predicate
+    ``ControllerGains`` and ``check_tick_params`` apply."""
+    out = {}
+    for name, r in table.items():
+        v = values[name]
+        ok = 1
+        for i in range(v.numel()):
+            ok = ok * in_range(r, v[i], ca.floor)
+        out[name] = ok
+    return out
+
+
+LIMIT_MARGIN = 1 - 2.0 ** -20
+"""Where the limit acts it scales to tau_max (1 - 2^-20): the rounding of the two divisions and the
+product (1.5 ulp, 9e-8 relative in float32) then cannot carry a joint above tau_max (SR-2)."""
+
+
+def all_ok(checks: dict):
+    """1 if every check of ``ranges_ok_expr``'s result is 1: their product."""
+    out = 1
+    for v in checks.values():
+        out = out * v
+    return out
+
+
+def scale_to_limit(tau, tau_max):
+    """The torque scaled into the limit, direction kept: (tau / s, s), s = max(1, max_i ``|tau_i|``
+    / tau_max_i / (1 - 2^-20)) (SR-2). A division by the overshoot, not a product with its
+    reciprocal: for a torque far beyond the limit the reciprocal would be a denormal in float32 and
+    lose the precision that keeps the result within the limit (a division's result stays normal; an
+    overshoot beyond float's range gives an infinite s and zero torque). tau_max > 0 always (the
+    build's default replaces an invalid one); within the
+    limit s is 1 and tau unchanged, bit for bit."""
+    s = ca.fmax(1, ca.mmax(ca.fabs(tau) / tau_max) * (1 / LIMIT_MARGIN))
+    return tau / s, s
