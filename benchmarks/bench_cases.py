@@ -5,8 +5,8 @@ import pytest
 
 from hic_sym import bench
 
-# the peers come with the 'dev' and 'bench' extras; without them their cases are skipped, with the
-# reason
+# the peers come with the 'dev' and 'bench' extras; without
+# them their cases are skipped, with the reason
 CASES = bench.cases("hic", True, peers=True) + [
     c for c in bench.cases("ic", True, peers=False, python_loops=False, tuning=False) if c.group
     == "horizon"]
@@ -93,8 +93,9 @@ def test_missing_peer_is_a_skipped_case_with_its_reason(monkeypatch, tmp_path):
     skipped = [r for r in rows if r["skip"]]
     assert [r["case"] for r in skipped] == [
         "hic_jla 4 s: MuJoCo RK4, our compiled controller (ctypes)",
-                                            "hic_jla 4 s: MuJoCo RK4, numpy controller"]
-    assert "| hic_jla 4 s: MuJoCo RK4, numpy controller | skipped: mujoco not installed" in (tmp_path / "bench.md").read_text()
+        "hic_jla 4 s: MuJoCo RK4, numpy controller"]
+    assert ("| hic_jla 4 s: MuJoCo RK4, numpy controller | skipped: mujoco not installed"
+            in (tmp_path / "bench.md").read_text())
 
 
 def test_a_missing_compiler_skips_the_c_tables_with_its_reason(monkeypatch):
@@ -157,9 +158,8 @@ def test_each_reference_says_whether_it_is_independent():
     """No horizon is checked against another run of our own graph; the explorer, which is checked
     against simulate (the same code), says so in its "against" column."""
     horizons = {c.name: c.reference for c in CASES if c.group == "horizon"}
-    assert horizons[
-        "hic_jla 4 s: compiled full horizon, controller held over each step (sampling='zoh')"].endswith(
-        "numpy law, torque held over each step")
+    zoh = "hic_jla 4 s: compiled full horizon, controller held over each step (sampling='zoh')"
+    assert horizons[zoh].endswith("numpy law, torque held over each step")
     assert not any("compiled run" in r or "interpreted" in r.split("+")[0]
                    for r in horizons.values()), horizons
     for c in CASES:

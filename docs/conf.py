@@ -32,8 +32,8 @@ html_title = f"hic_sym {release}"
 exclude_patterns = ["_build", ".jupyter_cache", "jupyter_execute", "**/.ipynb_checkpoints",
                     # (myst-nb writes the executed notebooks to jupyter_execute/ beside
                     "verification/report.md"]
-# the output folder, here inside docs/; the latest verification report is included by
-# verification.md)
+# the output folder, here inside docs/; the latest
+# verification report is included by verification.md)
 suppress_warnings = ["myst.header"]  # the README's sections start at level 2 inside the pages
 
 autodoc_member_order = "bysource"

@@ -24,10 +24,12 @@ int main(void) {
   static casadi_real in[128], out[64], q[3] = {1.0, -1.0, -1.0}, F_e[2] = {0.0, -25.0};
   const casadi_real* arg[hic_tick_SZ_ARG]; casadi_real* res[hic_tick_SZ_RES];
   casadi_int i, k = 0;
-  for (i = 0; i < hic_tick_n_in(); ++i) { arg[i] = in + k; hic_tick_default_vec(i, in + k); k += hic_tick_sparsity_in(i)[0]; }
+  for (i = 0; i < hic_tick_n_in(); ++i) {
+    arg[i] = in + k; hic_tick_default_vec(i, in + k); k += hic_tick_sparsity_in(i)[0];
+  }
   for (i = 0; i < 3; ++i) ((casadi_real*)arg[0])[i] = q[i];
   for (i = 0; i < 2; ++i) ((casadi_real*)arg[6])[i] = F_e[i];
-  for (i = 0, k = 0; i < hic_tick_n_out(); ++i) { res[i] = out + k; k += hic_tick_sparsity_out(i)[0]; }
+  for (i = k = 0; i < hic_tick_n_out(); ++i) { res[i] = out + k; k += hic_tick_sparsity_out(i)[0]; }
   if (hic_tick(arg, res, 0, 0, 0)) return 1;
   printf("%.17g %.17g %.17g\n", res[0][0], res[0][1], res[0][2]);
   return 0;
@@ -37,8 +39,7 @@ with tempfile.TemporaryDirectory() as tmp:
     out = Path(tmp)
     export_c(out, gains=gains, scenario=scenario("hic"), origin="hic_range_tuned_gains.json")
     (out / "main.c").write_text(MAIN)
-    cmd = ["gcc", "-std=c99", "-O2", "-Wall", "-Werror", "main.c", "hic_tick.c", "-o", "main",
-           "-lm"]
+    cmd = "gcc -std=c99 -O2 -Wall -Werror main.c hic_tick.c -o main -lm".split()
     subprocess.run(cmd, cwd=out, check=True)
     tau_c = np.array(subprocess.run([str(out / "main")], capture_output=True, text=True,
                                     check=True).stdout.split(), float)

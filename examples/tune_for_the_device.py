@@ -11,7 +11,7 @@ Run: ``python examples/tune_for_the_device.py``.
 """
 
 import hic_sym
-from hic_sym.studies.stability import monte_carlo
+from hic_sym.studies.monte_carlo import monte_carlo
 
 hic_sym.progress.set_quiet(True)  # no per-iteration lines on stderr
 # from the paper's gains, only the joint weights free
@@ -33,8 +33,8 @@ for label, gains in (("paper's gains", {}), ("tuned gains", r.overrides)):
     print(
         f"{label}: certificate {'holds' if m.holds else 'does NOT hold'} over {len(m.points)} "
         f"points "
-          f"(worst rho {m.worst.rho:.5f} at K_e {m.worst.K_e:g} N/m, delay {m.worst.delay_ms:g} "
-          f"ms, "
+          f"(worst rho {m.worst.rho:.5f} at K_e {m.worst.K_e:g} N/m, delay "
+          f"{m.worst.delay_ms:g} ms, "
           f"masses x{m.worst.mass_scale:g}); device runs: {mc['diverged']} of {mc['runs']} "
           f"diverged, "
           f"{mc['latched']} latched"

@@ -1770,4 +1770,4 @@ CASADI_SYMBOL_EXPORT int hic_tick_work_bytes(casadi_int *sz_arg, casadi_int* sz_
 
 /* hic_sym: SHA-256 of the inputs these sources were generated from */
 CASADI_SYMBOL_EXPORT const char* hic_tick_source_hash(void);
-const char* hic_tick_source_hash(void) { return "136de7d40356b7f26b9764879dc36a8f7c14d006a478a2afe9639bad55f03a57"; }
+const char* hic_tick_source_hash(void) { return "eed50ce4e361eb4755cd7b2fa9576a60d96b542ca033e7b34f5ae000bd511fe1"; }

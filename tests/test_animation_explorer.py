@@ -270,8 +270,10 @@ def test_the_wall_fades_once_it_gives_way():
     times = r.t[anim.frame_indices]
     before, after = int(np.nonzero(times < 2.0)[0][-1]), int(np.nonzero(times >= 2.0)[0][0])
     *_, clock, span, line = anim.draw_frame(before)
-    assert line.get_alpha() == 1.0 and line.get_linestyle() == "-" and "wall gone" not in clock.get_text()
+    assert (line.get_alpha() == 1.0 and line.get_linestyle() == "-"
+            and "wall gone" not in clock.get_text())
     assert "gives way at t = 2 s" in line.get_label()
     *_, clock, span, line = anim.draw_frame(after)
-    assert line.get_alpha() == 0.25 and line.get_linestyle() == ":" and "wall gone" in clock.get_text()
+    assert (line.get_alpha() == 0.25 and line.get_linestyle() == ":"
+            and "wall gone" in clock.get_text())
     assert span.get_alpha() < 0.15

@@ -16,8 +16,9 @@ from test_identify import NOISE, Q_STEP, cad_arm, rough, trajectory
 from hic_sym import ArmParams, simulate
 from hic_sym.arm.regressor import friction_parameters
 from hic_sym.cli import main
+from hic_sym.studies.bags import write_bag
 from hic_sym.studies.identify import identify, synthetic_log
-from hic_sym.studies.logs import Log, read_bag, read_log, write_bag
+from hic_sym.studies.logs import Log, read_bag, read_log
 
 STORE = get_typestore(Stores.ROS2_HUMBLE)
 T = STORE.types
@@ -89,9 +90,8 @@ def test_a_hidden_arms_bag_identifies_as_its_csv(tmp_path, capsys):
     rel = from_bag.validate(clean) / np.sqrt(np.mean(clean.tau**2, axis=0))
     # the bar's 3 %: the identified model's torques against the TRUE (noise-free) torques of the
     # validation trajectory, relative to their RMS (measured 0.8 % on each joint); identify's
-    # printed
-    # validation RMS is against the noisy log and sits at the sensor's noise (0.05 N m), 9-58 % of
-    # these small torques, equal for the bag and the CSV (below)
+    # printed validation RMS is against the noisy log and sits at the sensor's noise (0.05 N m),
+    # 9-58 % of these small torques, equal for the bag and the CSV (below)
     assert (rel < 0.03).all(), rel
     printed = []
     for log, val, out in ((bag_a, bag_b, "from_bag"), (tmp_path / "a.csv", tmp_path / "b.csv",
@@ -104,8 +104,8 @@ def test_a_hidden_arms_bag_identifies_as_its_csv(tmp_path, capsys):
     assert printed[0] == printed[1]
     arms = [ArmParams.from_urdf(tmp_path / o / "identified.urdf", gravity=0.0, friction=True)
             for o in ("from_bag", "from_csv")]
-    # IPOPT (tol 1e-10) from one start on base parameters equal to 1e-9: the same arm to far below
-    # 1e-6
+    # IPOPT (tol 1e-10) from one start on base parameters
+    # equal to 1e-9: the same arm to far below 1e-6
     for field in ("masses", "com", "inertias", "viscous_friction", "coulomb_friction"):
         np.testing.assert_allclose(getattr(arms[0], field), getattr(arms[1], field), rtol=1e-6,
                                    atol=1e-9)
@@ -119,8 +119,8 @@ def test_a_simulated_run_round_trips_through_a_bag(tmp_path):
         np.testing.assert_array_equal(getattr(back, name), want, err_msg=name)  # CDR float64: exact
     np.testing.assert_allclose(back.t, r.t, rtol=0, atol=1e-12)  # stamps in whole nanoseconds
     assert np.abs(r.F_e).max() > 1.0  # the check can fail: the run presses on its wall
-    # an independent reader (the mcap library, Foxglove's): the topics, their types and encodings,
-    # the counts
+    # an independent reader (the mcap library, Foxglove's): the
+    # topics, their types and encodings, the counts
     with open(tmp_path / "run.mcap", "rb") as f:
         summary = make_reader(f).get_summary()
     got = {c.topic: (summary.schemas[c.schema_id].name, summary.schemas[c.schema_id].encoding,
@@ -226,8 +226,8 @@ def test_bad_bags_are_one_line_naming_the_topic_joint_or_stamp(tmp_path, capsys)
     assert _bad(tmp_path, capsys,
                 missing) == (
         "bag: topic /joint_states: joint 'joint2' of the arm is not in the message "
-                                               "at 0.000000000 s (its joints: joint3, joint1, "
-                                               "gripper_joint)")
+                                               "at 0.000000000 s (its joints: "
+                                               "joint3, joint1, gripper_joint)")
     no_effort = bag_with_rosbags(tmp_path / "no_effort", log, names, effort=False)
     assert _bad(tmp_path, capsys,
                 no_effort) == ("bag: topic /joint_states: effort is empty at 0.000000000 s "
@@ -276,8 +276,7 @@ def test_sqlite_bags_a_wrench_and_its_own_stamps(tmp_path):
     assert np.abs(got - F).max() > 1e-6
     with pytest.raises(ValueError,
                        match=r"^bag: topic /ft: its stamps \(0\.000000000 s to 0\.990000000 s\) do "
-                             r"not cover "
-                                         r"the joint states' \(0\.000000000 s to 1\.990000000 s\)$"):
+                             r"not cover the joint states' \(0\.000000000 s to 1\.990000000 s\)$"):
         read_bag(_with_wrench(tmp_path / "short", log, log.t[:100], F[:100], p.names()), p.names())
 
 
@@ -381,7 +380,8 @@ def test_identify_warns_of_a_log_that_hardly_excites_the_arm(tmp_path, capsys):
     assert main(["identify", str(tmp_path / "run.mcap"), "--out", str(tmp_path / "a"),
                  "--quiet"]) == 0
     err = capsys.readouterr().err
-    assert "base parameters are poorly determined by" in err and "record an exciting trajectory" in err
+    assert ("base parameters are poorly determined by" in err
+            and "record an exciting trajectory" in err)
     assert main(["identify", str(DATA / "hidden_arm.mcap"), "--out", str(tmp_path / "b"),
                  "--quiet"]) == 0
     assert "poorly determined" not in capsys.readouterr().err

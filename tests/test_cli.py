@@ -57,8 +57,8 @@ def test_reproduce_writes_four_csv_and_png(tmp_path, capsys):
         assert len(rows) == 1 + 4001
         assert (tmp_path / f"{label}.png").stat().st_size > 10_000
         # the printed tracking error is the package's one metric, named, recomputed here from the
-        # CSV: the Euclidean norm of x - x_d on the position-controlled axes (both for IC, X for
-        # HIC)
+        # CSV: the Euclidean norm of x - x_d on the
+        # position-controlled axes (both for IC, X for HIC)
         col = {k: i for i, k in enumerate(rows[0])}
         data = np.array(rows[1:], dtype=float)
         e = data[:, [col["x"], col["y"]]] - data[:, [col["xd"], col["yd"]]]
@@ -89,9 +89,8 @@ def test_bench_command_writes_table_and_chart(tmp_path, capsys):
     # its own floor program ran
     assert "| hic_jla 4 s: the metric horizon from C (hic_run_metrics) |" in table
     # every bar of issue 25 gets a verdict line (met or not met: either may happen on a shared
-    # machine)
-    # five verdicts (the sweep's line holds two), each "met" or "not met", on the lines that say how
-    # they were decided
+    # machine) five verdicts (the sweep's line holds two), each "met" or "not met", on the lines
+    # that say how they were decided
     bars = [line for line in table.splitlines() if line.startswith(
         ("Bar, decided", "Bars, decided"))]
     assert len(bars) == 4 and sum(len(re.findall(r": (?:met|not met)\b", line))
@@ -109,7 +108,8 @@ def test_tune_writes_gains_figure_and_csv(tmp_path, capsys):
     assert main(["tune", "--scenario", "hic", "--free", "W_v", "--nominal", "--out",
                  str(tmp_path)]) == 0
     printed = capsys.readouterr().out
-    assert "Solve_Succeeded" in printed and "max |S(x - x_d)|" in printed and "RMS |(I - S)(F_e - F_d)|" in printed
+    assert ("Solve_Succeeded" in printed and "max |S(x - x_d)|" in printed
+            and "RMS |(I - S)(F_e - F_d)|" in printed)
     ov = tune.load_overrides(tmp_path / "gains.json")
     assert set(ov) == {"W_v"} and len(ov["W_v"]) == 3
     assert (tmp_path / "before_after.png").stat().st_size > 20_000
@@ -152,8 +152,8 @@ def test_export_c_compiles_and_agrees_with_the_controller(tmp_path, capsys):
 
     if shutil.which("gcc") is None:
         pytest.skip("no gcc")
-    # the public 3-link arm of the URDF tests (Drake's, a vertical arm with no hand frame), as
-    # published
+    # the public 3-link arm of the URDF tests (Drake's, a
+    # vertical arm with no hand frame), as published
     urdf = Path(__file__).resolve().parent / "data" / "three_dof_robot.urdf"
     P = hic_sym.ArmParams.from_urdf(urdf, tip_offset=(0.0, 0.0, 0.6))
     out = tmp_path / "arm_c"
@@ -168,7 +168,8 @@ def test_export_c_compiles_and_agrees_with_the_controller(tmp_path, capsys):
     manifest = json.loads((out / "manifest.json").read_text())
     assert manifest["export"]["defaults"]["W_v"] == [5.0, 5.0, 5.0]
     readme = (out / "README.md").read_text()
-    assert "| 13 | `W_v` | 3 | 5.0, 5.0, 5.0 | --gain |" in readme and "-mfpu=fpv4-sp-d16 -mfloat-abi=hard" in readme
+    assert ("| 13 | `W_v` | 3 | 5.0, 5.0, 5.0 | --gain |" in readme
+            and "-mfpu=fpv4-sp-d16 -mfloat-abi=hard" in readme)
     libs = {}
     for unit, extra in (("hic_controller", []), ("hic_tick", []),
                         ("hic_tick_f32", ["-Wdouble-promotion"])):
@@ -256,7 +257,8 @@ def test_scenario_file_errors_are_one_line_naming_the_field(tmp_path, text, need
                            str(path), "--out", "x.csv"],
                           capture_output=True, text=True, cwd=tmp_path)
     lines = proc.stderr.strip().splitlines()
-    assert proc.returncode == 2 and len(lines) == 1 and needle in lines[0] and "bad.toml" in lines[0], proc.stderr
+    assert (proc.returncode == 2 and len(lines) == 1 and needle in lines[0]
+            and "bad.toml" in lines[0]), proc.stderr
     assert not (tmp_path / "x.csv").exists()
 
 
@@ -380,7 +382,8 @@ def test_simulate_ending_at_t_settle_says_no_force_metric_and_keeps_its_output(t
     CSV, then failed on the metric, before)."""
     out = tmp_path / "r.csv"
     assert main(["simulate", "--scenario", "hic", "--T", "0.5", "--out", str(out)]) == 0
-    assert "no force metric (the run ends by t = 0.5 s)" in capsys.readouterr().out and out.is_file()
+    assert ("no force metric (the run ends by t = 0.5 s)" in capsys.readouterr().out
+            and out.is_file())
 
 
 def test_simulate_sampling_and_tick_options(tmp_path, capsys):
@@ -470,19 +473,19 @@ def test_a_verdict_says_when_the_machine_moved_under_it():
     assert verdict(0.9, 0.85, at_most=False, floor_samples=[180.0, 190.0, 200.0]) == "met"
     assert verdict(1.3, 1.25, at_most=True, floor_samples=[5e-3, 5.5e-3]) == "not met"
     # a floor that moved by more (one seen here: about 90 to 190 runs/s within seconds) flags either
-    # verdict,
-    # with the spread: 190 / 92 = 2.0652 by hand
+    # verdict, with the spread: 190 / 92 = 2.0652 by hand
     for ok, value in (("met", 0.9), ("not met", 0.8)):
         word = verdict(value, 0.85, at_most=False, floor_samples=[92.0, 190.0])
-        assert word.startswith(f"{ok} (not reliable") and "2 samples of the C floor" in word and "2.065x" in word, word
+        assert (word.startswith(f"{ok} (not reliable") and "2 samples of the C floor" in word
+                and "2.065x" in word), word
     # just past the threshold is flagged, at it is not
     assert "not reliable" in verdict(1.0, 1.05, True, floor_samples=[1.0, STEADY * 1.001])
     assert verdict(1.0, 1.05, True, floor_samples=[1.0, STEADY]) == "met"
     # a broken reference (a NaN, a zero, an infinity) is said, not dropped; a scalar is one sample
     for bad in (float("nan"), 0.0, float("inf")):
         word = verdict(1.0, 1.05, True, floor_samples=[5e-3, bad])
-        assert word.startswith(
-            "met (not reliable: 1 of the 2 samples of the C floor") and "not positive finite" in word
+        assert (word.startswith("met (not reliable: 1 of the 2 samples of the C floor")
+                and "not positive finite" in word)
     assert verdict(1.0, 1.05, True, floor_samples=5e-3) == "met"
     # no value, no verdict; at_most must be a bool
     assert verdict(float("nan"), 1.05, True) == "not decided (the value is nan)"
@@ -519,7 +522,8 @@ def test_every_scenario_file_error_names_the_file_and_the_field(tmp_path, text, 
                            str(path), "--out", "x.csv"],
                           capture_output=True, text=True, cwd=tmp_path)
     lines = proc.stderr.strip().splitlines()
-    assert proc.returncode == 2 and len(lines) == 1 and str(path) in lines[0] and field in lines[0], proc.stderr
+    assert (proc.returncode == 2 and len(lines) == 1 and str(path) in lines[0]
+            and field in lines[0]), proc.stderr
 
 
 def test_a_start_pose_for_another_arm_names_the_file_and_the_arm(tmp_path, capsys):
@@ -529,14 +533,16 @@ def test_a_start_pose_for_another_arm_names_the_file_and_the_arm(tmp_path, capsy
     assert main(["simulate", "--scenario-file", str(pendulum), "--out",
                  str(tmp_path / "x.csv")]) == 2
     err = capsys.readouterr().err.strip()
-    assert str(pendulum) in err and "q0 has 2 entries" in err and "the paper's 3-link arm" in err and "3 joints" in err
+    assert (str(pendulum) in err and "q0 has 2 entries" in err
+            and "the paper's 3-link arm" in err and "3 joints" in err)
 
 
 def test_load_scenario_file_is_public_and_documented():
     import hic_sym
     from hic_sym.sim import scenario_file
 
-    assert hic_sym.load_scenario_file is scenario_file.load_scenario_file and "load_scenario_file" in hic_sym.__all__
+    assert (hic_sym.load_scenario_file is scenario_file.load_scenario_file
+            and "load_scenario_file" in hic_sym.__all__)
     docs = Path(__file__).parents[1] / "docs"
     assert "hic_sym.sim.scenario_file.load_scenario_file" in (docs / "api.md").read_text()
     assert ".. automodule:: hic_sym.sim.scenario_file" in (docs / "api.md").read_text()
@@ -571,8 +577,8 @@ def test_the_summary_line_gives_three_significant_figures(tmp_path, capsys):
     assert main(["simulate", "--gains", str(gains), "--out", str(tmp_path / "r.csv")]) == 0
     line = capsys.readouterr().out
     m = re.search(
-        r"max \|S\(x - x_d\)\| ([0-9.]+) mm; RMS \|\(I - S\)\(F_e - F_d\)\| from t = 0.5 s "
-        r"([0-9.]+) N", line)
+        r"max \|S\(x - x_d\)\| ([0-9.]+) mm; RMS \|\(I - S\)\(F_e - F_d\)\| "
+        r"from t = 0.5 s ([0-9.]+) N", line)
     r = simulate("hic", **load_overrides(gains))
     for text, value in ((m.group(1), max_tracking_error(r) * 1e3),
                         (m.group(2), rms_force_error(r))):

@@ -73,8 +73,8 @@ def test_hic_force_with_paper_gains(runs, jla):
     assert np.all(r.F_e[:, 1] <= 0)  # never a pull
     assert np.all(r.F_e[r.t >= 0.05, 1] < 0)  # contact is kept once made
     # Regression guard: with W_v = 20 the force error reaches 14.4 N (JLA on) / 11.0 N (off) after
-    # the
-    # first transient: the force does not converge to F_d with the paper's weights. 16 N is margin.
+    # the first transient: the force does not converge to
+    # F_d with the paper's weights. 16 N is margin.
     assert np.abs(e[late]).max() < 16.0
     # the mean force is still near the mean desired force (-30 N)
     assert abs(r.F_e[late, 1].mean() - r.F_d[late, 1].mean()) < 3.0
@@ -101,8 +101,8 @@ def _check_law_at_singularity(f, W_v: float, compare: bool = True) -> None:
     what bounds the torque), and ddq_cmd and tau equal to the numpy law
     (bench.oracle.NumpyController, with its own kinematics and closed-form task derivatives)."""
     from hic_sym.bench.oracle import NumpyController
+    from hic_sym.control.faults import FAULT_INVALID_INPUT, FAULT_TORQUE_SATURATED
     from hic_sym.control.gains import ControllerGains
-    from hic_sym.control.law import FAULT_INVALID_INPUT, FAULT_TORQUE_SATURATED
 
     p = ArmParams.paper()
     model = hic_sym.ArmModel(p)
@@ -111,8 +111,8 @@ def _check_law_at_singularity(f, W_v: float, compare: bool = True) -> None:
     for eps in (0.0, 1e-9, 1e-6, 1e-3):
         for _ in range(10):
             q = np.array([rng.uniform(-1, 1), eps * rng.uniform(-1, 1), eps * rng.uniform(-1, 1)])
-            # the desired hand within 2 cm of the hand: impedance forces of tens of N, as on the
-            # paper's paths
+            # the desired hand within 2 cm of the hand: impedance
+            # forces of tens of N, as on the paper's paths
             x_d = np.array(model.fk(q)).ravel() + rng.uniform(-0.02, 0.02, 2)
             args = {"q": q, "dq": rng.uniform(-0.3, 0.3, 3), "x_d": x_d, "dx_d": [0.0, 0.0],
                     "ddx_d": [0.0, 0.0], "F_e": rng.uniform(-30, 0, 2), "F_d": [0.0, -30.0]}
@@ -127,8 +127,7 @@ def _check_law_at_singularity(f, W_v: float, compare: bool = True) -> None:
                                             ("x_d", "dx_d", "ddx_d", "F_d", "F_e")),
                            np.array(model.M(q)), np.array(model.bias(q, args["dq"])).ravel())
             # same law, two implementations: rounding, amplified by cond(A) <= (|J|^2 w_e + W_v) /
-            # W_v,
-            # at most ~2 for the damped law here
+            # W_v, at most ~2 for the damped law here
             np.testing.assert_allclose(out["ddq_cmd"], ddq, rtol=1e-9, atol=1e-9)
             np.testing.assert_allclose(out["tau"], tau, rtol=1e-9, atol=1e-9)
 
@@ -156,8 +155,8 @@ def test_mismatched_plant_runs_and_differs():
     e_nom = tracking_stats(nominal)["e_max"]
     e_off = tracking_stats(off)["e_max"]
     print(
-        f"IC 1 s, W_v={FAST}: {TRACKING_METRIC} {e_nom:.2e} m nominal, {e_off:.2e} m with a 20 % "
-        f"heavier plant")
+        f"IC 1 s, W_v={FAST}: {TRACKING_METRIC} {e_nom:.2e} m nominal, {e_off:.2e} m "
+        f"with a 20 % heavier plant")
     # computed torque cancels the plant exactly only when the models match: the mismatch leaves a
     # 30x larger error here (3.8e-6 m nominal is the DLS damping's residual); 10x is the guard
     assert e_off > 10 * e_nom

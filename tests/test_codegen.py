@@ -33,7 +33,8 @@ def test_compiled_controller_matches_interpreted():
     compiled = hic_sym.controller("compiled")
     interpreted = hic_sym.controller("interpreted")
     assert compiled.class_name() == "External"
-    assert compiled.name_in() == interpreted.name_in() and compiled.name_out() == interpreted.name_out()
+    assert (compiled.name_in() == interpreted.name_in()
+            and compiled.name_out() == interpreted.name_out())
     rng = np.random.default_rng(21)
     for _ in range(50):
         args = _controller_args(rng)
@@ -301,10 +302,11 @@ def test_float32_tick_sin_cos_fmin_fmax(tmp_path):
         assert ulps.max() <= 1.5, ulps.max()
     x = np.random.default_rng(23).uniform(-8192, 8192, 200_000).astype(np.float32)
     s, c, _, _ = run(x)
-    assert np.abs(s - np.sin(x.astype(float))).max() <= 8e-8 and np.abs(
-        c - np.cos(x.astype(float))).max() <= 8e-8
+    assert (np.abs(s - np.sin(x.astype(float))).max() <= 8e-8
+            and np.abs(c - np.cos(x.astype(float))).max() <= 8e-8)
     s, c, _, _ = run(np.array([0.0, -0.0, np.nan, np.inf, -np.inf, 1e30]))
-    assert s[0] == 0 and not np.signbit(s[0]) and s[1] == 0 and np.signbit(s[1]) and c[0] == c[1] == 1
+    assert (s[0] == 0 and not np.signbit(s[0]) and s[1] == 0 and np.signbit(s[1])
+            and c[0] == c[1] == 1)
     assert np.all(np.isnan(s[2:5])) and np.all(np.isnan(c[2:5]))
     assert abs(s[5] - np.sin(float(np.float32(1e30)))) < 1e-6  # beyond 8192: the C library's
     a = np.array([1.0, np.nan, 2.0, np.nan, -0.0])
@@ -347,7 +349,8 @@ def test_docs_c_interfaces_are_the_generated_ones():
     page = (Path(__file__).resolve().parents[1] / "docs" / "simulate.md").read_text()
     for fn in (build_controller(), build_tick()):
         ins, outs = c_interface(fn)
-        assert f"`{ins}`" in page and f"`{outs}`" in page, f"docs/simulate.md's {fn.name()} interface is stale"
+        assert f"`{ins}`" in page and f"`{outs}`" in page, (
+            f"docs/simulate.md's {fn.name()} interface is stale")
 
 
 
@@ -390,7 +393,7 @@ def test_build_config_names_a_bad_field(field, value):
 
 
 def test_build_config_takes_numpy_whole_numbers():
-    # a horizon length computed with numpy (T / h rounded) is a whole number: taken, stored as an
-    # int
+    # a horizon length computed with numpy (T / h
+    # rounded) is a whole number: taken, stored as an int
     c = codegen.BuildConfig(N=np.int64(10), uncertain_plant=np.bool_(True))
     assert c.N == 10 and type(c.N) is int and c.uncertain_plant is True

@@ -19,8 +19,7 @@ from hic_sym.sim.device import REPLAY_FIELDS, Device, replay_sequence
 
 TOOLS = target.missing_tools()
 # Without the toolchain the target tests skip, saying why; .ci/run sets HIC_SYM_REQUIRE_TARGET=1
-# when it
-# installed it, so that there a missing tool is a failure, not a skip.
+# when it installed it, so that there a missing tool is a failure, not a skip.
 REQUIRE_TARGET = os.environ.get("HIC_SYM_REQUIRE_TARGET") == "1"
 needs_tools = pytest.mark.skipif(TOOLS is not None and not REQUIRE_TARGET,
                                  reason=f"no ARM toolchain or QEMU: {TOOLS}")
@@ -116,8 +115,8 @@ def test_stale_sensor_watchdog():
         xs = out["xs_next"].copy()
         outs.append(out)
     stale = [bool(int(o["fault"][0]) & tick.FAULT_STALE_SENSOR) for o in outs]
-    # the reading of tick 5 repeated: 1 tick not advanced after the first repeat ... 10 at the 10th
-    # repeat
+    # the reading of tick 5 repeated: 1 tick not advanced
+    # after the first repeat ... 10 at the 10th repeat
     assert stale == [False] * 9 + [True] * 3
     assert outs[9]["latched"][0] == 1
 
@@ -150,8 +149,8 @@ def test_float32_matches_double_over_the_recorded_sequence(tmp_path, tank):
     assert dev <= 1e-4
     np.testing.assert_array_equal(f32, f64)
     np.testing.assert_array_equal(l32, l64)
-    # the replay exercises the latch, the stale sensor, the rate limit and the joint sensor's
-    # plausibility
+    # the replay exercises the latch, the stale sensor, the
+    # rate limit and the joint sensor's plausibility
     bits = f64.astype(int)
     for bit in (1, tick.FAULT_STALE_SENSOR, tick.FAULT_RATE_LIMITED, tick.FAULT_REFERENCE_GOVERNED,
                 tick.FAULT_JOINT_IMPLAUSIBLE):
@@ -220,8 +219,8 @@ def test_firmware_on_emulated_cortex_m4f(tmp_path, tank, tick_without_tank):
     dev = np.abs(run.tau - tau64).max()
     base = tick_without_tank.instructions.max()
     print(
-        f"Cortex-M4F (QEMU, tank {tank}): max |dtau| against double {dev:.3g} N m; instructions a "
-        f"tick median "
+        f"Cortex-M4F (QEMU, tank {tank}): max |dtau| against double {dev:.3g} N m; "
+        f"instructions a tick median "
           f"{np.median(run.instructions):.0f}, max {run.instructions.max():.0f} (without the "
           f"tank's graph: median "
           f"{np.median(tick_without_tank.instructions):.0f}, max {base:.0f}); tick .text "

@@ -41,8 +41,8 @@ def scaled(P: ArmParams, s: float) -> ArmParams:
 @pytest.mark.parametrize("case", [
     {"scenario": "hic"},  # defaults: the JLA fault bit (a joint past its limit), first contact
     {"scenario": "ic"},  # no force axis: the force metric is NaN
-    # the sensor 2.5 ticks late and noisy, the wall giving way, the tank on and low, a slow rate
-    # limit
+    # the sensor 2.5 ticks late and noisy, the wall
+    # giving way, the tank on and low, a slow rate limit
     {"scenario": "hic", "F_delay": 2.5, "F_noise": 2.0, "t_loss": 2.0, "tank": 1, "E_t0": 0.06,
      "dtau_max": 250.0,
      "f_c": 60.0, "t_settle": 1.0},
@@ -95,8 +95,8 @@ def test_a_tick_batch_is_its_single_runs():
 
 
 def test_a_tick_batch_of_metrics_is_a_map_and_single_calls_equal_to_single_runs():
-    # chunk 2 on 1 thread: a map of 2 runs and, for the third, one call of the same library's one
-    # run
+    # chunk 2 on 1 thread: a map of 2 runs and, for the
+    # third, one call of the same library's one run
     got = simulate_batch("hic", BATCH, sampling="tick", metrics=True, threads=1, chunk=2)
     for b, m in zip(BATCH, got):
         one = hic_sym.simulate("hic", sampling="tick", metrics=True, **b)
@@ -158,7 +158,8 @@ def test_vary_prepares_the_tick_parameters_as_prepare_does():
     (lambda: simulate_batch("hic", [{}, {"f_c": 50.0}]),
      "batch\\[1\\]: f_c is a parameter of the device tick"),
     (lambda: simulate_batch("hic", [{"sampling": "tick"}, {"sampling": "zoh"}]),
-     "batch\\[1\\] needs other generated code than batch\\[0\\] \\(sampling 'zoh' against 'tick'\\)"),
+     "batch\\[1\\] needs other generated code than batch\\[0\\] "
+     "\\(sampling 'zoh' against 'tick'\\)"),
     (lambda: simulate_batch("hic", [{"f_c": 1e3}], sampling="tick", metrics=True),
      "f_c must be below"),
 ])
@@ -205,8 +206,8 @@ def test_the_tuning_cost_at_tick_sampling_is_the_device_runs(tick_evaluator):
     run, ev = tick_evaluator
     J, terms = ev.cost(tune.theta_of(run.args))
     J_np, terms_np = tune.cost_of(hic_sym.simulate("hic", sampling="tick"), 0.5)
-    # the same device run and the same sums in another order: rounding of O(1e3) sums over 3500
-    # samples
+    # the same device run and the same sums in another
+    # order: rounding of O(1e3) sums over 3500 samples
     for k in tune.COST_TERMS:
         assert terms[k] == pytest.approx(terms_np[k], rel=1e-10, abs=1e-12), k
     assert J == pytest.approx(J_np, rel=1e-10)
@@ -274,10 +275,9 @@ def test_robust_tuning_at_tick_sampling_costs_each_plant_on_the_device_loop():
 
 @pytest.mark.parametrize("kw, why", [
     # a wall too stiff for the step (the step: the logs', below); v_max opened, or the speed limit
-    # latches first.
-    # 1e11 N/m: the state goes non-finite at step 54; at 1e8 and 1e9 the run is chaotic, finite or
-    # not by the
-    # last bits (the model's addition formulas took 1e8 from non-finite to finite)
+    # latches first. 1e11 N/m: the state goes non-finite at step 54; at 1e8 and 1e9 the run is
+    # chaotic, finite or not by the last bits (the model's addition
+    # formulas took 1e8 from non-finite to finite)
     ({"K_e": 1e11, "E_max": None, "p_max": None, "v_max": 1e9}, "non-finite at step "),
     ({"E_max": 0.05}, "energy grew by more than E_max = 0.05 J"),  # the arm's energy passes 0.05 J
 ])
@@ -307,7 +307,8 @@ def test_a_plant_with_other_physics_than_inertia_is_refused_where_only_inertia_i
                        uncertain_plant=True, sampling="tick", metrics=True)
 
 
-def test_a_sweep_whose_tick_filter_passes_nyquist_at_its_longest_step_is_refused_before_it_runs(tmp_path):
+def test_a_sweep_whose_tick_filter_passes_nyquist_at_its_longest_step_is_refused_before_it_runs(
+        tmp_path):
     spec = {"scenario": "hic", "fixed": {"sampling": "tick", "T": 1.0},
             # 400 Hz is below 500 Hz, not below 250 Hz
             "grid": {"f_c": [40.0, 400.0], "h": [1e-3, 2e-3]}}

@@ -35,8 +35,7 @@ def _assert_same_bits(a, b):
     {},
     {"F_delay": 1.5, "noise": 0.5},  # two samples interpolated, noisy
     # (3 ticks of delay make the paper's gains chatter on the wall faster than v_max: latched,
-    # SR-11;
-    # the limit opened, the comparison sees the fault-free run)
+    # SR-11; the limit opened, the comparison sees the fault-free run)
     {"F_delay": 3.0, "noise": 0.2, "v_max": 1e3},
     {"t_loss": 2.0, "tank": 1, "E_t0": 2.0, "E_t_max": 5.0},  # the wall gives way; the tank on
     {"F_delay": 0.7, "noise": 1.0, "t_loss": 1.2345, "tank": 1, "E_t0": 1.0, "E_t_max": 4.0,

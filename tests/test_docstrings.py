@@ -37,12 +37,10 @@ import hic_sym
 PUBLIC_MODULES = ("hic_sym", "hic_sym.studies.paper", "hic_sym.studies.tuning", "hic_sym.arm.urdf")
 
 # Allowlists, empty now: a docstring another change is rewriting (PARALLEL) or one in a module whose
-# bytes
-# are in the generated sources' hash (REGENERATING: fixed with the next change that regenerates) may
-# wait
-# here as (callable, parameter), the parameter None for a missing docstring; an entry that passes
-# the rule
-# fails test_allowlist_is_current, so that it is removed with the fix. No xfail.
+# bytes are in the generated sources' hash (REGENERATING: fixed with the next change that
+# regenerates) may wait here as (callable, parameter), the parameter None for a missing docstring;
+# an entry that passes the rule fails test_allowlist_is_current,
+# so that it is removed with the fix. No xfail.
 PARALLEL: dict = {}
 REGENERATING: dict = {}
 ALLOWLIST = {**PARALLEL, **REGENERATING}
@@ -206,7 +204,8 @@ def test_allowlist_is_current():
 
 
 def test_rule_reads_the_house_conventions():
-    google = "What.\n\nArgs:\n    a, b: two.\n    c (m): three; d: not a head.\n        e: a continuation.\n"
+    google = ("What.\n\nArgs:\n    a, b: two.\n    c (m): three; d: not a head.\n"
+              "        e: a continuation.\n")
     numpy = (
         "What.\n\nParameters\n----------\nx_d, dx_d : casadi.SX\n    The reference.\ny : float\n\n"
              "Returns\n-------\nz : float\n")
@@ -230,15 +229,16 @@ def _sweep(spec):
         return sweep(spec, out)
 
 
-# label: a call with the unknown keyword's dict ``kw`` as keywords (or as the overrides the callable
-# takes)
+# label: a call with the unknown keyword's dict ``kw`` as
+# keywords (or as the overrides the callable takes)
 REFUSALS = {
     "hic_sym.sim.simulate.simulate": lambda kw: hic_sym.simulate("hic", **kw),
     "hic_sym.sim.simulate.simulate_batch": lambda kw: hic_sym.simulate_batch("hic", batch=[{}],
         **kw),
     "hic_sym.studies.tuning.tune": lambda kw: hic_sym.tune("hic", **kw),
     "hic_sym.studies.stability.stability_map": lambda kw: hic_sym.stability_map("hic", **kw),
-    "hic_sym.control.gains.ControllerGains.with_changes": lambda kw: hic_sym.ControllerGains.paper().with_changes(**kw),
+    "hic_sym.control.gains.ControllerGains.with_changes":
+        lambda kw: hic_sym.ControllerGains.paper().with_changes(**kw),
     "hic_sym.sim.device.Device.set": lambda kw: _device().set(**kw),
     "hic_sym.sim.device.Device.tick": lambda kw: _device().tick(**kw),
 }
@@ -262,7 +262,8 @@ REFUSED_WITHIN_S = 10.0
 def test_every_kwargs_callable_is_checked():
     takes_kwargs = {label for label, (obj, _) in CALLABLES.items()
                     if any(p.kind is p.VAR_KEYWORD for p in signature_parameters(obj))}
-    assert takes_kwargs == set(REFUSALS), f"**kwargs callables without a refusal check: {takes_kwargs - set(REFUSALS)}"
+    assert takes_kwargs == set(REFUSALS), (
+        f"**kwargs callables without a refusal check: {takes_kwargs - set(REFUSALS)}")
 
 
 @pytest.mark.parametrize("label", [*sorted(REFUSALS), *OVERRIDE_DICTS])
@@ -272,11 +273,13 @@ def test_unknown_keyword_is_refused(label):
     try:
         call({BOGUS: 1.0})
     except (TypeError, ValueError) as e:
-        assert BOGUS in str(e), f"{label}: the error for the unknown keyword {BOGUS!r} does not name it: {e}"
+        assert BOGUS in str(e), (
+            f"{label}: the error for the unknown keyword {BOGUS!r} does not name it: {e}")
     else:
         pytest.fail(f"{label} accepted the unknown keyword {BOGUS!r}")
     took = time.perf_counter() - t0
-    assert took < REFUSED_WITHIN_S, f"{label}: the unknown keyword {BOGUS!r} was refused only after {took:.1f} s"
+    assert took < REFUSED_WITHIN_S, (
+        f"{label}: the unknown keyword {BOGUS!r} was refused only after {took:.1f} s")
 
 
 GOOGLE_TITLE = re.compile(
@@ -307,7 +310,8 @@ def test_one_docstring_convention():
     # numpydoc's titled, underlined sections; a Google "Args:" title anywhere in the package fails
     google = [f"{where}: {line.strip()}" for where, doc in package_docstrings()
               for line in doc.splitlines() if GOOGLE_TITLE.fullmatch(line)]
-    assert not google, "Google-style sections (write them as numpydoc's, underlined):\n" + "\n".join(google)
+    assert not google, ("Google-style sections (write them as numpydoc's, underlined):\n"
+                        + "\n".join(google))
 
 
 def test_convention_check_catches_a_google_section():
@@ -335,7 +339,8 @@ def stray_lines(doc: str) -> list[str]:
             j = i + 2
             while j < len(lines) and not rule[j]:
                 entry = lines[j]
-                if entry.strip() and _indent(entry) == _indent(line) and not ENTRY_HEAD.fullmatch(entry.strip()):
+                if (entry.strip() and _indent(entry) == _indent(line)
+                        and not ENTRY_HEAD.fullmatch(entry.strip())):
                     bad.append(entry.strip())
                 j += 1
     return bad
@@ -344,11 +349,13 @@ def stray_lines(doc: str) -> list[str]:
 def test_numpydoc_sections_hold_only_entries():
     found = [f"{where}: {line[:70]}" for where, doc in package_docstrings()
              for line in stray_lines(doc)]
-    assert not found, "prose inside a Parameters/Attributes section (move it above, or under Notes):\n" + "\n".join(found)
+    assert not found, ("prose inside a Parameters/Attributes section (move it "
+                       "above, or under Notes):\n" + "\n".join(found))
 
 
 def test_stray_line_check_catches_prose():
-    doc = "What.\n\nParameters\n----------\nx : float\n    The x.\na, b (m)\n    Two.\n\nRaises ValueError on bad x.\n"
+    doc = ("What.\n\nParameters\n----------\nx : float\n    The x.\na, b (m)\n    Two.\n\n"
+           "Raises ValueError on bad x.\n")
     assert stray_lines(doc) == ["Raises ValueError on bad x."]
     assert stray_lines(doc.replace("\nRaises", "\nNotes\n-----\nRaises")) == []
     assert GOOGLE_TITLE.fullmatch("Attributes: period (s); q0 (rad).")

@@ -29,8 +29,7 @@ def test_energy_drift_free_arm(name, bound):
     # RK4's local error is O(h^5); over 4000 steps at h = 1 ms the paper's arm and the 2-link arm in
     # the horizontal plane drift by ~1e-14 (2.4e-14 and 7.7e-15 measured), the faster-moving 5-link
     # arm by ~2e-10. The bounds are the README's "below 1e-13" for the paper's arm (and
-    # docs/audit.md's),
-    # with the 5-link arm's own; a non-conservative bias (see below) gives 5e-2.
+    # docs/audit.md's), with the 5-link arm's own; a non-conservative bias (see below) gives 5e-2.
     assert drift < bound
     assert moved > 0.1  # the run actually moved: a frozen state would pass trivially
 

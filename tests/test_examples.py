@@ -38,7 +38,8 @@ def test_example_runs_and_says_its_one_idea(path, tmp_path):
     if path.name == "export_and_call_from_c.py" and shutil.which("gcc") is None:
         pytest.skip("no gcc")
     lines = path.read_text().splitlines()
-    assert 15 <= len(lines) <= 50, f"{path.name}: {len(lines)} lines (15-50: one idea, read in a minute)"
+    assert 15 <= len(lines) <= 50, (
+        f"{path.name}: {len(lines)} lines (15-50: one idea, read in a minute)")
     doc = ast.get_docstring(ast.parse(path.read_text()))
     assert doc and "One idea" in doc and f"python examples/{path.name}" in doc, path.name
     env = {**os.environ, "MPLBACKEND": "Agg"}

@@ -130,7 +130,8 @@ def test_the_readme_and_manifest_name_each_value_and_its_source(exported):
     assert f"| `K_d` | 2 | {k_d[0]!r}, {k_d[1]!r} | {label} |" in readme
     assert "| `S` | 2 | 1.0, 0.0 | the scenario hic |" in readme
     assert "| `tau_max` | 3 | 30.0, 35.0, 38.0 | --gain |" in readme
-    assert "| `f_c` | 1 | 80.0 | --tick-param |" in readme and "| `dt` | 1 | 0.001 | the scenario hic's step h |" in readme
+    assert ("| `f_c` | 1 | 80.0 | --tick-param |" in readme
+            and "| `dt` | 1 | 0.001 | the scenario hic's step h |" in readme)
     assert manifest["export"]["defaults"]["M_d"] == list(load_overrides(TUNED)["M_d"])
 
 
@@ -155,7 +156,8 @@ def test_export_without_gains_keeps_the_papers_defaults(tmp_path):
     m = export_c(tmp_path / "c")
     paper = hic_sym.ControllerGains.paper(3)
     assert m["export"]["source"] == "the paper's gains"
-    assert m["export"]["defaults"]["K_d"] == list(paper.K_d) and m["export"]["defaults"]["S"] == [1.0, 1.0]
+    assert (m["export"]["defaults"]["K_d"] == list(paper.K_d)
+            and m["export"]["defaults"]["S"] == [1.0, 1.0])
 
 
 @pytest.mark.parametrize("overrides, text", [
@@ -196,7 +198,8 @@ def test_a_gains_files_run_options_are_left_out_of_the_export_and_said(tmp_path,
                                              "k_stale": 12.0})
     assert main(["export", "c", "--gains", str(gains), "--out", str(tmp_path / "c")]) == 0
     err = capsys.readouterr().err
-    assert "the tuning's run options are not compiled into the export: sampling = tick, F_delay = 1.0, t_loss = 2.0" in err
+    assert ("the tuning's run options are not compiled into the export: "
+            "sampling = tick, F_delay = 1.0, t_loss = 2.0" in err)
     defaults = json.loads((tmp_path / "c" / "manifest.json").read_text())["export"]["defaults"]
     # a tick parameter is carried
     assert defaults["k_stale"] == [12.0] and "sampling" not in defaults
@@ -208,7 +211,8 @@ def test_a_gains_file_for_the_papers_scenario_on_another_arm_is_refused_naming_b
     assert main(["export", "c", "--urdf", str(urdf), "--gains", str(TUNED), "--out",
                  str(tmp_path / "c")]) == 2
     err = capsys.readouterr().err.strip().splitlines()[-1]  # the line before it is the arm's note
-    assert err.startswith("hic-sym: error:") and str(TUNED) in err and "its scenario 'hic' is the paper arm's (3 joints)" in err
+    assert (err.startswith("hic-sym: error:") and str(TUNED) in err
+            and "its scenario 'hic' is the paper arm's (3 joints)" in err)
     assert f"the arm of {urdf} has 4" in err and not (tmp_path / "c").exists()
 
 
@@ -218,10 +222,12 @@ def test_a_moved_scenario_file_is_named_with_its_gains_file(tmp_path, capsys):
                  ["simulate", "--gains", str(gains), "--out", str(tmp_path / "r.csv")]):
         assert main(argv) == 2
         err = capsys.readouterr().err
-        assert f"{gains}: its scenario_file" in err and "is not there (moved?)" in err and "--scenario-file" in err
+        assert (f"{gains}: its scenario_file" in err and "is not there (moved?)" in err
+                and "--scenario-file" in err)
 
 
-def test_a_scenario_file_is_labelled_with_its_hash_and_simulate_runs_the_gains_files_scenario(tmp_path, capsys):
+def test_a_scenario_file_is_labelled_with_its_hash_and_simulate_runs_the_gains_files_scenario(
+        tmp_path, capsys):
     """export names the scenario file (path and SHA-256) as S's source; simulate with the gains file
     alone runs the scenario it records, as export does."""
     scen = ROOT / "examples" / "double_pendulum_press.toml"

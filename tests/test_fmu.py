@@ -165,12 +165,10 @@ def _closed_loop(path, run_):
 
 @pytest.mark.parametrize("float32, tol", [
     # the same generated tick in double, compiled apart (-O2 here, the package's -O3): the bar of
-    # the
-    # issue, 1e-9 rad; measured 0 rad (the same operations in the same order)
+    # the issue, 1e-9 rad; measured 0 rad (the same operations in the same order)
     (False, 1e-9),
     # the float32 tick: its torque rounded to float each tick moves the arm apart from the double
-    # run
-    # (measured 2.8e-7 rad over 0.5 s); the issue's bar for float32, 1e-4 rad
+    # run (measured 2.8e-7 rad over 0.5 s); the issue's bar for float32, 1e-4 rad
     (True, 1e-4),
 ])
 def test_closed_loop_through_fmpy_matches_simulate_tick(fmus, float32, tol):
@@ -234,9 +232,8 @@ def test_bad_value_through_fmi_gives_the_safe_torque_and_the_latch(fmus, float32
     assert out["fault"] == int(want["fault"][0])
     if np.all(np.isfinite(inputs["q"])) and "tau_max" not in bad:
         # the paper's arm is horizontal (G = 0): the safe torque is -D_safe dq (O(0.2) N m); float32
-        # rounds it to ~1e-8 N m, double evaluates the same expression apart (1e-12). The gravity
-        # arm
-        # below checks G(q) too.
+        # rounds it to ~1e-8 N m, double evaluates the same expression apart
+        # (1e-12). The gravity arm below checks G(q) too.
         D_safe = ControllerGains.paper(3).D_safe
         assert np.allclose(out["tau"], _safe_torque(ArmParams.paper(), inputs["q"], inputs["dq"],
                                                     D_safe), rtol=0,
@@ -428,4 +425,5 @@ def test_docs_fmu_table_is_the_code_table():
     from hic_sym.codegen.fmu_variables import docs_table
 
     page = (Path(__file__).resolve().parents[1] / "docs" / "fmu.md").read_text()
-    assert docs_table() in page, "docs/fmu.md's variable table is stale: paste codegen.fmu_variables.docs_table() there"
+    assert docs_table() in page, (
+        "docs/fmu.md's variable table is stale: paste codegen.fmu_variables.docs_table() there")

@@ -40,8 +40,8 @@ pytestmark = pytest.mark.skipif(shutil.which(compiler()) is None,
 
 ROOT = Path(__file__).resolve().parents[1]
 DATA = ROOT / "tests" / "data"
-# s: the HIC study's first contact (about 0.1 s) and the slide after it; the pendulum presses from t
-# = 0
+# s: the HIC study's first contact (about 0.1 s) and the
+# slide after it; the pendulum presses from t = 0
 T = 0.5
 PENDULUM = dict(tip_offset=(0.0, 0.0, 0.2), joint_limits={"joint1": (-3.0, 3.0),
                                                           "joint2": (-3.0, 3.0)}, friction=True)
@@ -130,11 +130,11 @@ def _closed_loop(tick_path, plant_path, run_):
 
 
 CASES = {
-    # the paper's arm in the HIC study: free motion, the wall met at about 0.1 s, force control
-    # along y
+    # the paper's arm in the HIC study: free motion, the
+    # wall met at about 0.1 s, force control along y
     "paper-hic": lambda: (named_scenario("hic"), None, {}),
-    # the same with the wall giving way at 0.25 s (the master takes K_e, B_e away, as the device
-    # loop does)
+    # the same with the wall giving way at 0.25 s (the master
+    # takes K_e, B_e away, as the device loop does)
     "paper-hic-wall-lost": lambda: (named_scenario("hic"), None, {"t_loss": 0.25}),
     # a URDF arm with friction and gravity pressing 10 N on its wall
     # (examples/double_pendulum_press.toml)
@@ -169,10 +169,8 @@ def test_the_tick_and_plant_fmus_closed_in_fmpy_match_simulate_tick(case, tmp_pa
     print(f"{case}: max |FMUs - simulate(sampling='tick')| over {run_.N} ticks: "
           + ", ".join(f"{k} {v:.3g}" for k, v in err.items()))
     # the same generated C (the tick, hic_plant_sense, hic_plant_step), compiled apart (-O2 here,
-    # the
-    # package's -O3, no fast-math) on the same inputs in the same order: the bar of the issue is
-    # 1e-9 rad
-    # (measured 0 rad); F_e and x, of the same state, within 1e-9 N and m
+    # the package's -O3, no fast-math) on the same inputs in the same order: the bar of the issue is
+    # 1e-9 rad (measured 0 rad); F_e and x, of the same state, within 1e-9 N and m
     assert err["q"] <= 1e-9 and err["F_e"] <= 1e-9 and err["x"] <= 1e-9
     assert np.max(np.abs(ref.q[-1] - ref.q[0])) > 0.01  # the arm moved: no trivial agreement
     # in contact with the wall: the wall's force in the loop
@@ -197,13 +195,14 @@ def test_the_plant_fmu_validates_and_starts_at_the_scenario(tmp_path):
         ["input"] * 2 + ["parameter"] * 3 + ["output"] * 4
     assert (float(v["y_wall"].start), float(v["K_e"].start),
             float(v["B_e"].start)) == (sc.wall.y_wall, 1e4, 0.0)
-    assert (v["h"].variability, v["K_e"].variability, float(v["q0[2]"].start)) == ("fixed",
-            "tunable", 1.6)
-    assert v["K_e"].unit == "N/m" and v["tau[1]"].unit == "N m" and v["x[2]"].unit == "m" and float(v["K_e"].min) == 0
+    assert (v["h"].variability, v["K_e"].variability, float(v["q0[2]"].start)) == (
+        "fixed", "tunable", 1.6)
+    assert (v["K_e"].unit == "N/m" and v["tau[1]"].unit == "N m" and v["x[2]"].unit == "m"
+            and float(v["K_e"].min) == 0)
     plant = Slave(path, "plant")
     np.testing.assert_array_equal(plant.get("q"), [-0.8, 1.6])
-    # the hand at q0 is on the wall (the file's wall is at the hand's height): 1e-7 m, the file's 8
-    # digits
+    # the hand at q0 is on the wall (the file's wall is at
+    # the hand's height): 1e-7 m, the file's 8 digits
     assert abs(plant.get("x")[1] - sc.wall.y_wall) < 1e-7 and np.all(plant.get("F_e") == 0.0)
     plant.close()
 
@@ -289,8 +288,8 @@ def test_export_plant_fmu_refuses_bad_input(tmp_path):
     with pytest.raises(ValueError, match="give the arm's scenario"):
         export_plant_fmu(tmp_path / "x.fmu", _pendulum())
     with pytest.raises(ValueError,
-                       match=r"scenario hic: q0 has 3 angles, the arm has 2 joints \(joint1, "
-                             r"joint2\)"):
+                       match=r"scenario hic: q0 has 3 angles, the arm has 2 "
+                             r"joints \(joint1, joint2\)"):
         export_plant_fmu(tmp_path / "x.fmu", _pendulum(), named_scenario("hic"))
     assert not (tmp_path / "x.fmu").exists()
 

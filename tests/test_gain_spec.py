@@ -33,8 +33,8 @@ from hic_sym.viz.explorer import SLIDERS
 ROOT = Path(__file__).resolve().parents[1]
 
 
-# interface version 1's gains, in order: the C's and the FMU's arguments (a change here is a new
-# version)
+# interface version 1's gains, in order: the C's and the
+# FMU's arguments (a change here is a new version)
 V1_GAINS = ("S", "M_d", "B_d", "K_d", "W_e", "W_c", "W_v", "M_z", "B_z", "K_z", "jla", "tau_max",
             "F_max", "D_safe",
             "w_0", "lambda_max", "K_jl", "B_jl")
@@ -44,22 +44,26 @@ def test_the_interface_is_versioned():
     """Version 1's gains stay first and in order; every gain after them says a later version, and
     the interface version is the latest; the manifest lists each
     unit's inputs as the Functions have them."""
-    assert GAIN_NAMES[:len(V1_GAINS)] == V1_GAINS, "a gain of version 1 was inserted, removed or moved"
+    assert GAIN_NAMES[:len(V1_GAINS)] == V1_GAINS, (
+        "a gain of version 1 was inserted, removed or moved")
     assert all(s.since > 1 for s in GAIN_SPECS[len(V1_GAINS):]), "an appended gain needs since > 1"
-    assert INTERFACE_VERSION == max(s.since for s in GAIN_SPECS) and (INTERFACE_VERSION == 1) == (
-        len(GAIN_SPECS) == len(V1_GAINS))
+    assert (INTERFACE_VERSION == max(s.since for s in GAIN_SPECS)
+            and (INTERFACE_VERSION == 1) == (len(GAIN_SPECS) == len(V1_GAINS)))
     from hic_sym.control.law import build_controller
     from hic_sym.control.tick import TICK_INPUTS, build_tick
 
     manifest = json.loads((generated_dir() / "manifest.json").read_text())
-    assert manifest["units"]["hic_controller"]["inputs"]["hic_controller"] == build_controller().name_in()
-    assert manifest["units"]["hic_tick"]["inputs"]["hic_tick"] == build_tick().name_in() == list(TICK_INPUTS)
+    assert (manifest["units"]["hic_controller"]["inputs"]["hic_controller"]
+            == build_controller().name_in())
+    assert (manifest["units"]["hic_tick"]["inputs"]["hic_tick"]
+            == build_tick().name_in() == list(TICK_INPUTS))
 
 
 def test_every_record_is_consistent():
     assert len(set(GAIN_NAMES)) == len(GAIN_NAMES), GAIN_NAMES
     since = [s.since for s in GAIN_SPECS]
-    assert since == sorted(since), "a gain is appended, never inserted: `since` must not decrease down the table"
+    assert since == sorted(since), (
+        "a gain is appended, never inserted: `since` must not decrease down the table")
     for s in GAIN_SPECS:
         assert in_range(s.range, s.default), (s.name, s.default, s.range.describe())
         if s.bound is not None:  # the tuner searches in log space inside the valid values
@@ -84,12 +88,12 @@ def test_every_surface_is_the_table():
     assert {k for k in SLIDERS if k != "K_e"} == {s.name for s in GAIN_SPECS if s.slider}
     for k, sl in SLIDERS.items():
         if k != "K_e":
-            assert (sl.lo, sl.hi, sl.log, sl.default, sl.unit) == (*spec_of(k).slider[:2],
-                    spec_of(k).slider[2],
-                                                                    spec_of(k).default,
-                                                                    spec_of(k).unit), k
+            assert (sl.lo, sl.hi, sl.log, sl.default, sl.unit) == (
+                *spec_of(k).slider[:2], spec_of(k).slider[2], spec_of(k).default,
+                spec_of(k).unit), k
     page = (ROOT / "docs" / "gains.md").read_text()
-    assert docs_table() in page, "docs/gains.md's table is stale: paste control.gain_spec.docs_table() there"
+    assert docs_table() in page, (
+        "docs/gains.md's table is stale: paste control.gain_spec.docs_table() there")
     manifest = json.loads((generated_dir() / "manifest.json").read_text())
     assert manifest["gain_interface"] == {"version": INTERFACE_VERSION, "gains": list(GAIN_NAMES)}
 
@@ -108,7 +112,7 @@ def test_a_bad_record_is_refused():
 DUMMY = (
     '    GainSpec("K_dummy", "1", Range(lo=0.0, hi=10.0, unit="N", meaning="a dummy gain"), 2.5, '
     '"a dummy gain.",\n'
-         '             bound=(0.5, 5.0), slider=(0.5, 5.0, True), since=2),\n')
+    '             bound=(0.5, 5.0), slider=(0.5, 5.0, True), since=2),\n')
 ANCHOR = ")  # end of GAIN_SPECS"
 CHECKS = textwrap.dedent("""
     import dataclasses
@@ -133,15 +137,18 @@ CHECKS = textwrap.dedent("""
         assert "K_dummy" in str(exc) and "11" in str(exc), exc
     ctrl = build_controller()
     i = ctrl.index_in("K_dummy")
-    assert i == ctrl.n_in() - 1 and float(ctrl.default_in(i)) == 2.5, "the controller's last input, its default"
+    assert i == ctrl.n_in() - 1 and float(ctrl.default_in(i)) == 2.5, (
+        "the controller's last input, its default")
     bad = ctrl(q=[1.0, -1.0, -1.0], x_d=[0.42, 0.13], K_dummy=11.0)
-    assert int(bad["fault"]) & 1 and not int(ctrl(q=[1.0, -1.0, -1.0], x_d=[0.42, 0.13])["fault"]) & 1, "the C's check"
+    good = ctrl(q=[1.0, -1.0, -1.0], x_d=[0.42, 0.13])
+    assert int(bad["fault"]) & 1 and not int(good["fault"]) & 1, "the C's check"
     tick = build_tick()
     source = tick.generate("dummy_tick.c", {"with_header": False})
     assert "K_dummy" in open(source).read(), "the generated C"
     assert export_defaults(ArmParams.paper()).values["K_dummy"] == [2.5], "the export's defaults"
     fmu = {v.name: v for v in fmu_variables(tick, export_defaults(ArmParams.paper()).values)}
-    assert fmu["K_dummy"].start == 2.5 and fmu["K_dummy"].causality == "parameter", "the FMU variable"
+    assert fmu["K_dummy"].start == 2.5 and fmu["K_dummy"].causality == "parameter", (
+        "the FMU variable")
     assert "| `K_dummy` |" in fmu_table(), "the FMU's docs table"
     assert gain_overrides(["K_dummy=3"]) == {"K_dummy": 3.0}, "the CLI's --gain"
     assert "K_dummy" in TUNABLE and DEFAULT_BOUNDS["K_dummy"] == (0.5, 5.0), "the tuner's bounds"
@@ -149,7 +156,8 @@ CHECKS = textwrap.dedent("""
     assert "| `K_dummy` |" in docs_table(), "the gains' docs table"
     from hic_sym.control.gain_spec import GAIN_RANGES
     from hic_sym.control.ranges import ranges_table
-    assert "| `K_dummy` | [0, 10] | N | a dummy gain |" in ranges_table(GAIN_RANGES), "the safety spec's table"
+    assert "| `K_dummy` | [0, 10] | N | a dummy gain |" in ranges_table(GAIN_RANGES), (
+        "the safety spec's table")
     print("every surface has K_dummy")
 """)
 

@@ -11,14 +11,27 @@ from reference_pinocchio import PinArm
 
 from conftest import ARMS, random_states
 from hic_sym import ArmModel, ArmParams
-from hic_sym.arm.regressor import base_parameters, friction_parameters, inertial_parameters, parameter_names, regressor, stacked
+from hic_sym.arm.regressor import (
+    base_parameters,
+    friction_parameters,
+    inertial_parameters,
+    parameter_names,
+    regressor,
+    stacked,
+)
 from hic_sym.studies.excite import condition_number, exciting_trajectory, write_trajectory
-from hic_sym.studies.identify import FourierTrajectory, Identification, consistent, identify, synthetic_log
+from hic_sym.studies.identify import (
+    FourierTrajectory,
+    Identification,
+    consistent,
+    identify,
+    synthetic_log,
+)
 from hic_sym.studies.logs import Log, read_log
 
 # Y pi and the model's ID (or Pinocchio's regressor) are double-precision evaluations of the same
-# rigid-body sums with O(1) magnitudes and a few hundred operations: rounding is ~1e-15, 1e-10
-# leaves margin.
+# rigid-body sums with O(1) magnitudes and a few hundred
+# operations: rounding is ~1e-15, 1e-10 leaves margin.
 TOL = 1e-10
 
 # an arm with everything the paper's lacks: gravity, angle offsets, a reversed axis, centres of mass
@@ -81,7 +94,8 @@ def test_the_papers_base_parameters_in_words():
                            "my3", "Izz3")
     assert b.words[7:] == tuple(f"f{k}{j}" for k in "vc" for j in (1, 2, 3))
     assert b.unused == ("m1", "mx1", "my1")
-    assert "beta1 = Izz1 + l1^2 (m2 + m3)" in b.describe() and "l1 = 0.25, l2 = 0.25, l3 = 0.1 m" in b.describe()
+    assert ("beta1 = Izz1 + l1^2 (m2 + m3)" in b.describe()
+            and "l1 = 0.25, l2 = 0.25, l3 = 0.1 m" in b.describe())
     # under gravity the first link's first moments act too, and every mass beyond folds into them
     g = base_parameters(ARMS["rand4_g"], friction=False)
     assert g.words[:3] == ("mx1 + l1 (m2 + m3 + m4)", "my1",
@@ -101,8 +115,8 @@ def test_base_parameter_count_is_the_numerical_rank(name):
     # and the base parameters reproduce the torques: Y pi = Y_b (E pi), to rounding (TOL's reason)
     pi = inertial_parameters(p, np.full(p.n, 0.2), np.full(p.n, 0.3))
     np.testing.assert_allclose(W[:, list(b.independent)] @ b.of(pi), W @ pi, atol=TOL, rtol=0)
-    # 3 (n - 1) + 1 inertial combinations in a horizontal plane, 2 more (mx1, my1) under gravity, 2
-    # n friction
+    # 3 (n - 1) + 1 inertial combinations in a horizontal plane,
+    # 2 more (mx1, my1) under gravity, 2 n friction
     assert b.count == 5 * p.n - 2 + (2 if p.gravity else 0), b.describe()
 
 
@@ -134,8 +148,8 @@ def test_noise_free_log_gives_the_truth():
     ident = identify(p, log)
     truth = ident.base.of(friction_parameters(rough(p)))
     # what is left is the filter's and the centred differences' error on a 10 Hz band of a
-    # trajectory
-    # with harmonics up to 0.5 Hz (measured ~1e-4 relative); 1e-3 of the largest parameter bounds it
+    # trajectory with harmonics up to 0.5 Hz (measured ~1e-4
+    # relative); 1e-3 of the largest parameter bounds it
     np.testing.assert_allclose(ident.beta, truth, atol=1e-3 * np.abs(truth).max(), rtol=0)
     # the torque error on the log itself, raw torques (measured 4e-4 N m on joint 1, at the Coulomb
     # steps the filter smooths): a few times that
@@ -152,8 +166,7 @@ def test_noisy_log_is_noise_limited_and_within_three_sigma():
     clean_val = synthetic_log(rough(p), traj, 20.0, 1000.0)
     rms, clean_rms = ident.validate(val), clean.validate(clean_val)
     # the issue's bar: within 1.2 x the noise-free model's error plus the noise, this log's noise
-    # (its
-    # sample RMS, 0.05 +- 0.4 %: NOISE itself would make the bar a coin toss)
+    # (its sample RMS, 0.05 +- 0.4 %: NOISE itself would make the bar a coin toss)
     noise = np.sqrt(np.mean((val.tau - clean_val.tau) ** 2, axis=0))
     assert (rms < 1.2 * clean_rms + noise).all(), (rms, clean_rms, noise)
     z = (ident.beta - ident.base.of(friction_parameters(rough(p)))) / ident.std
@@ -181,8 +194,8 @@ def test_a_log_that_does_not_move_a_joint_is_not_exciting():
                               traj.b * [[1], [1], [0]])
     # joint 3's friction is lost; link 3's inertials are not: joint 3's torque still measures them
     with pytest.raises(ValueError,
-                       match=r"^log: not exciting enough: these parameters cannot be identified: "
-                             r"fv3; fc3$"):
+                       match=r"^log: not exciting enough: these parameters cannot "
+                             r"be identified: fv3; fc3$"):
         identify(p, synthetic_log(rough(p), still, 20.0, 1000.0))
 
 
@@ -208,11 +221,11 @@ def test_log_csv_round_trip_and_bad_logs(tmp_path):
     with pytest.raises(ValueError,
                        match=r"^log: t is not at a fixed rate: row \d+ \(t = [0-9.]+ s\) is "
                              r"[0-9.e-]+ s off "
-                                         r"the grid of step [0-9.]+ s \(a dropped or repeated "
-                                         r"sample\?\)$"):
+                                         r"the grid of step [0-9.]+ s \(a "
+                                         r"dropped or repeated sample\?\)$"):
         read_log("\n".join(lines) + "\n", 3)
-    # a device's timestamps to microseconds (a 300 Hz log): on the grid to far less than 1 % of a
-    # step
+    # a device's timestamps to microseconds (a 300 Hz
+    # log): on the grid to far less than 1 % of a step
     rounded = Log(np.round(np.arange(600) / 300.0, 6), log.q[:1].repeat(600, 0),
                   log.tau[:1].repeat(600, 0))
     assert rounded.dt == pytest.approx(1 / 300.0, rel=1e-6)
@@ -236,14 +249,14 @@ def test_exciting_trajectory_is_better_conditioned_and_inside_the_limits(tmp_pat
     p = ArmParams.paper()
     traj = exciting_trajectory(p, max_iter=20, samples=60, seed=0)  # 20 iterations: ~1.5 s
     # IPOPT's result against the hand-made random trajectory of the tests above (cond 31.4): the
-    # optimum measured 4.8 (60 iterations, at rest at t = 0), 5.3 after 20; below 10 says the
-    # optimiser did its job
+    # optimum measured 4.8 (60 iterations, at rest at t = 0), 5.3
+    # after 20; below 10 says the optimiser did its job
     assert condition_number(p, traj, samples=400) < 10.0 < condition_number(p, trajectory(p),
             samples=400)
     q, dq, ddq = traj(np.linspace(0.0, traj.period, 4001))
     assert (q >= np.asarray(p.q_min)).all() and (q <= np.asarray(p.q_max)).all()
-    # IPOPT holds the rate limits at its 60 samples (tol 1e-4); between them a few % more is
-    # possible
+    # IPOPT holds the rate limits at its 60 samples (tol
+    # 1e-4); between them a few % more is possible
     assert np.abs(dq).max() < 2.0 * 1.05 and np.abs(ddq).max() < 5.0 * 1.05
     write_trajectory(p, traj, tmp_path / "qd.csv", rate=100.0)
     data = np.loadtxt(tmp_path / "qd.csv", delimiter=",", skiprows=1)
@@ -261,8 +274,8 @@ def test_a_trajectory_outside_the_limits_is_refused(tmp_path):
     traj = trajectory(p)
     wide = FourierTrajectory(traj.period, traj.q0, 3 * traj.a, 3 * traj.b)
     with pytest.raises(ValueError,
-                       match=r"^trajectory leaves the joint limits: q\d = -?[\d.]+ rad at t = "
-                             r"[\d.]+ s"):
+                       match=r"^trajectory leaves the joint limits: q\d = "
+                             r"-?[\d.]+ rad at t = [\d.]+ s"):
         write_trajectory(p, wide, tmp_path / "qd.csv")
     assert not (tmp_path / "qd.csv").exists()
 
@@ -320,8 +333,8 @@ def test_identify_command_writes_urdf_and_report(tmp_path, capsys):
     assert text.count("<dynamics damping=") == 3
     back = ArmParams.from_urdf(text, gravity=0.0, friction=True)
     assert back.lengths == truth.lengths and min(back.masses) > 0
-    # the friction read back is the identified one: within 3 sigma of the truth's (the report's
-    # table)
+    # the friction read back is the identified one:
+    # within 3 sigma of the truth's (the report's table)
     assert np.allclose(back.coulomb_friction, FC, rtol=0.05) and np.allclose(back.viscous_friction,
             FV, rtol=0.2)
     assert ArmParams.from_urdf(text, gravity=0.0).has_friction is False  # off unless asked for
@@ -409,12 +422,13 @@ def test_identify_reads_a_chain_without_a_hand_frame(tmp_path, capsys):
     assert main(argv) == 0
     # 5 n - 2, and under gravity mx1, my1
     assert "identified 15 base parameters" in capsys.readouterr().out
-    assert f"The arm's reader noted: gravity 9.81 m/s^2 along the plane's -y: the arm's plane is vertical; {NO_HAND}" in \
-        (tmp_path / "out" / "report.md").read_text()
+    assert (f"The arm's reader noted: gravity 9.81 m/s^2 along the plane's -y: the arm's plane is "
+            f"vertical; {NO_HAND}" in (tmp_path / "out" / "report.md").read_text())
     Log(log.t, log.q, log.tau, F_e=np.zeros((log.t.size, 2))).to_csv(tmp_path / "f.csv")
     argv[1] = str(tmp_path / "f.csv")
     assert main(argv[:-2] + [str(tmp_path / "none"), "--quiet"]) == 2
-    assert "the log has the hand's force, whose torques need the hand point" in capsys.readouterr().err
+    assert ("the log has the hand's force, whose torques need the hand point"
+            in capsys.readouterr().err)
 
 
 def test_the_torque_figure_says_its_window():
@@ -426,10 +440,11 @@ def test_the_torque_figure_says_its_window():
     ident = identify(p, log)
     fig = torque_figure(ident, log, name="a.csv")
     title = fig.axes[0].get_title()
-    assert title == "a.csv: t = 0.2 to 10.2 s of the log's 0 to 30 s (its first 10 s past the filter's edge)", title
+    assert title == ("a.csv: t = 0.2 to 10.2 s of the log's 0 to 30 s "
+                     "(its first 10 s past the filter's edge)"), title
     x = fig.axes[0].lines[0].get_xdata()
     # what it says is what it shows
     assert x[0] == pytest.approx(0.2) and x[-1] == pytest.approx(10.2, abs=2e-3)
     short = synthetic_log(rough(p), trajectory(p), 4.0, 1000.0)
-    assert torque_window(ident,
-                         short)[1] == "t = 0.2 to 3.8 s of the log's 0 to 4 s (less the filter's edges)"
+    assert (torque_window(ident, short)[1]
+            == "t = 0.2 to 3.8 s of the log's 0 to 4 s (less the filter's edges)")

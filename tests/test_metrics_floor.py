@@ -33,7 +33,8 @@ def _log_based(r, t_settle=sim_metrics.T_SETTLE) -> dict:
     out = analysis.log_metrics(r, t_settle)
     assert out["faults"] == int(np.bitwise_or.reduce(r.fault))
     assert out["excursion"] == max((c.excess_deg for c in analysis.limit_crossings(r)), default=0.0)
-    assert out["tracking"] == analysis.max_tracking_error(r) and out["peak_tau"] == float(np.abs(r.tau).max())
+    assert (out["tracking"] == analysis.max_tracking_error(r)
+            and out["peak_tau"] == float(np.abs(r.tau).max()))
     return out
 
 
@@ -72,9 +73,8 @@ def test_accumulated_metrics_are_the_log_based_ones(case):
             np.mean((r.F_e[late, 1] - r.F_d[late, 1]) ** 2)), rtol=SUM_RTOL)
     if "t_loss" in case:
         # the contact from the logs directly (the wall's force is 0 out of contact): the samples out
-        # of
-        # contact from t_settle times h, and the falls from contact to none among them; all out from
-        # the loss on, so at least the 2 s to the end
+        # of contact from t_settle times h, and the falls from contact to none among them; all out
+        # from the loss on, so at least the 2 s to the end
         out, late = r.F_e[:, 1] == 0, r.t >= t_settle
         falls = late[1:] & ~out[:-1] & out[1:]
         assert out[r.t >= 2.0].all() and m.contact_losses == int(falls.sum()) >= 1
@@ -160,8 +160,8 @@ def test_a_batch_is_mapped_calls_equal_to_single_runs():
     P = ArmParams.paper()
     batch = [{"K_e": k, "plant": scaled_plant(P, s)} for k,
              s in ((2e3, 1.0), (1e4, 1.3), (5e4, 1.1))]
-    # chunk 2 on 1 thread: a map of 2 runs and, for the third, one call of the same library's one
-    # run
+    # chunk 2 on 1 thread: a map of 2 runs and, for the
+    # third, one call of the same library's one run
     got = simulate_batch("hic", batch, uncertain_plant=True, metrics=True, threads=1, chunk=2)
     for b, m in zip(batch, got):
         one = hic_sym.simulate("hic", metrics=True, **b)
@@ -223,15 +223,14 @@ def test_metrics_refuse_logs_and_a_bad_t_settle():
                            match=r"t_settle must be in \[0, T\) = \[0, 0.2\) s.*got 0.3"):
             simulate_batch("hic", [{"K_e": 1e4}], metrics=metrics, t_settle=0.3, T=0.2)
     # t_settle not given: a run shorter than its default 0.5 s runs without metrics (nothing reads
-    # it),
-    # here, on an executor's workers too, and is refused with them, naming the default; a given
+    # it), here, on an executor's workers too, and is refused with them, naming the default; a given
     # t_settle inside the run serves the metrics
     short = hic_sym.simulate("hic", T=0.2)
     # the horizon ran to its end (to the float sum of the steps)
     assert short.t[-1] == pytest.approx(0.2)
     with pytest.raises(ValueError,
-                       match=r"t_settle \(not given: the default 0.5 s\) must be in \[0, T\) = "
-                             r"\[0, 0.2\) s"):
+                       match=r"t_settle \(not given: the default 0.5 s\) must be "
+                             r"in \[0, T\) = \[0, 0.2\) s"):
         hic_sym.simulate("hic", metrics=True, T=0.2)
     alone = hic_sym.simulate("hic", T=0.2, K_e=1e4)
     with concurrent.futures.ThreadPoolExecutor(1) as pool:
@@ -247,7 +246,8 @@ def test_metrics_refuse_logs_and_a_bad_t_settle():
         with pytest.raises(ValueError, match=f"metrics must be True or False, got {bad!r}"):
             simulate_batch("hic", [{"K_e": 1e4}], metrics=bad)
     with pytest.raises(ValueError, match="metrics need the loop to log"):
-        from hic_sym.sim.closed_loop import build_closed_loop, build_horizon
+        from hic_sym.sim.closed_loop import build_closed_loop
+        from hic_sym.sim.horizon import build_horizon
 
         build_horizon(build_closed_loop(logs=("x",)), 10, metrics=True)
 
@@ -290,10 +290,10 @@ def test_a_two_link_arm_accumulates_its_own_joints():
 
 
 def test_last_state_is_mapaccums_last_column_bitwise():
-    """closed_loop.last_state (the metric horizons' loop: only the final state kept at every level
+    """horizon.last_state (the metric horizons' loop: only the final state kept at every level
     of the tower) against CasADi's own mapaccum, whose last column it must be bit for bit, for step
     counts that are and are not multiples of the tower's base, with a step that uses every input."""
-    from hic_sym.sim.closed_loop import last_state
+    from hic_sym.sim.horizon import last_state
 
     x, p, e, nk = ca.SX.sym("x", 3), ca.SX.sym("p", 2), ca.SX.sym("e"), ca.SX.sym("noise", 2)
     f = ca.Function("f", [x, p, e, nk], [ca.vertcat(x[0] * p[0] + nk[0], x[1] + e * ca.cos(x[0]),

@@ -68,8 +68,7 @@ def test_forward_dynamics_against_aba(arm):
     for q, dq in zip(*random_states(params, 10, seed=12)):
         tau = rng.uniform(-5, 5, params.n)
         # F_e = 0 here; ddq is M^-1 (...), and M's condition number (< 1e4 for these arms) scales
-        # the
-        # rounding of the 1e-10 check above, so 1e-8 is the matching bound
+        # the rounding of the 1e-10 check above, so 1e-8 is the matching bound
         np.testing.assert_allclose(_np(model.fd(q, dq, tau, [0, 0])).ravel(), ref.aba(q, dq, tau),
                                    atol=1e-8, rtol=0)
 
@@ -212,8 +211,7 @@ def test_against_mujoco(arm):
 
 def test_angle_trig_is_the_cos_and_sin_of_the_sums():
     # the addition formulas chained against numpy's cos and sin of the sum itself, at seeded angles
-    # up
-    # to 3 turns: 1e-14 absolute leaves a few ulps for each of the chain's up to 4 products
+    # up to 3 turns: 1e-14 absolute leaves a few ulps for each of the chain's up to 4 products
     from hic_sym.arm.model import AngleTrig
 
     rng = np.random.default_rng(39)
@@ -235,10 +233,8 @@ def test_angle_trig_is_the_cos_and_sin_of_the_sums():
 
 def test_the_tick_calls_sin_and_cos_once_per_joint():
     # issue 39: the sines and cosines of the links' absolute angles and of their differences come
-    # from
-    # the joint angles' by the addition formulas, shared by the model and the tasks (cse): the
-    # generated
-    # tick, double and float32, calls each n = 3 times a tick (6 of each before)
+    # from the joint angles' by the addition formulas, shared by the model and the tasks (cse): the
+    # generated tick, double and float32, calls each n = 3 times a tick (6 of each before)
     import re
     from pathlib import Path
 

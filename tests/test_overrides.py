@@ -85,8 +85,8 @@ def test_a_bad_bundle_is_refused_naming_it(overrides, message):
 
 def test_every_override_is_in_one_group():
     every = group({k: None for k in OVERRIDES if k not in ("gains", "tick", "sensor", "wall")})
-    named = set(every.run) | set(every.arm) | set(every.gains) | set(every.wall_fields) | set(every.tank) | set(
-        every.tick) | set(every.sensor)
+    named = (set(every.run) | set(every.arm) | set(every.gains) | set(every.wall_fields)
+             | set(every.tank) | set(every.tick) | set(every.sensor))
     assert named == set(OVERRIDES) - {"gains", "tick", "sensor", "wall"}
 
 
@@ -106,6 +106,7 @@ def test_a_long_input_names_its_first_bad_entry_not_every_entry():
     noise = np.zeros((4000, 2))
     noise[17, 1] = np.nan
     with pytest.raises(ValueError,
-                       match=r"F_noise must be finite, got nan at F_noise\[17, 1\] \(1 of 8000") as exc:
+                       match=r"F_noise must be finite, got nan at "
+                             r"F_noise\[17, 1\] \(1 of 8000") as exc:
         prepare("hic", True, {"F_noise": noise})
     assert len(str(exc.value)) < 200

@@ -127,8 +127,8 @@ def test_cli_simulate_with_the_gains_tune_wrote_reproduces_its_metrics(tmp_path,
     file = tmp_path / "circle.toml"
     c = [float(v) for v in sc.ref.c]
     file.write_text(
-        f"q0 = {[float(v) for v in sc.q0]}\nS = [1, 1]\nT = 4.0\njla = true\n[reference]\nkind = "
-        f"\"circle\"\n"
+        f"q0 = {[float(v) for v in sc.q0]}\nS = [1, 1]\nT = 4.0\njla = "
+        f"true\n[reference]\nkind = \"circle\"\n"
                     f"centre = {c}\nradius = 0.1\nperiod = 4.0\n")
     urdf = ["--urdf", str(DATA / "three_dof_robot.urdf"), "--tip-offset", "0,0,0.6",
             "--scenario-file", str(file)]

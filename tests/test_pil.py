@@ -121,8 +121,8 @@ def test_the_report_page(report):
     assert len(rows) == 4002 and rows[0][:3] == ["t", "injected", "instructions"]
     assert report.facts.single_precision_only and report.facts.data == report.facts.bss == 0
     assert report.facts.warnings == ""  # -Wall -Wextra -Wdouble-promotion -Wconversion: clean
-    # measured 96.8 %: what is left is the generated API's helpers a device need not call (checkout,
-    # work, ...)
+    # measured 96.8 %: what is left is the generated API's helpers
+    # a device need not call (checkout, work, ...)
     assert report.coverage.percent >= 90.0
     executed, lines = report.coverage.functions["hic_tick__f0"]  # the tick's body: every line
     assert executed == lines > 500
@@ -204,8 +204,8 @@ def test_the_committed_report_is_of_the_current_tick():
 ROOT = __import__("pathlib").Path(__file__).resolve().parents[1]
 FOUR_LINK = ROOT / "examples" / "four_link.urdf"
 CIRCLE = ROOT / "examples" / "four_link_circle.toml"
-# a gains file for the four-link arm, gains of its own (not the paper's): the inputs PIL sends must
-# be these
+# a gains file for the four-link arm, gains of its own (not the
+# paper's): the inputs PIL sends must be these
 FOUR_LINK_GAINS = {"W_v": [0.05, 0.08, 0.1, 0.12], "B_d": [180.0, 220.0], "K_d": [2500.0, 3500.0],
                    "M_d": [4.0, 6.0]}
 
@@ -243,10 +243,11 @@ def test_pil_of_another_arm_is_identical_to_its_host_build_on_every_tick(tmp_pat
     e = r.against_host
     assert e.bitwise and e.tau == 0.0 and e.q == 0.0 and e.fault_ticks == 0 and e.latch_ticks == 0
     # the faults acted: the NaN sample latched on its tick, the first reset cleared it
-    assert r.latched["target"][r.faults.nan[0]] == 1 and r.latched["target"][r.faults.resets[0]] == 0
+    assert (r.latched["target"][r.faults.nan[0]] == 1
+            and r.latched["target"][r.faults.resets[0]] == 0)
     assert r.libm.evaluations == 2 * 7 * ticks
-    # the inputs sent: the gains file's values, S = (1, 1) of the scenario, dt = its h, rounded to
-    # float32
+    # the inputs sent: the gains file's values, S = (1, 1) of
+    # the scenario, dt = its h, rounded to float32
     layout = CFunction(codegen.library_f32("hic_tick", codegen.BuildConfig(ctrl=arm)), "hic_tick",
                        real=np.float32)
     at = 0
@@ -257,7 +258,8 @@ def test_pil_of_another_arm_is_identical_to_its_host_build_on_every_tick(tmp_pat
             sent = r.inputs[:, at:at + size]
             assert np.array_equal(sent, np.tile(np.float32(want).astype(float), (ticks, 1))), name
         at += size
-    assert r.defaults.origins["W_v"] == "given" and r.defaults.origins["S"] == "the scenario four_link_circle"
+    assert (r.defaults.origins["W_v"] == "given"
+            and r.defaults.origins["S"] == "the scenario four_link_circle")
 
 
 @needs_tools
@@ -268,11 +270,11 @@ def test_cli_pil_runs_the_four_link_arm(tmp_path, capsys):
     is simulate(sampling="tick")'s for the arm."""
     from hic_sym import ArmParams, load_scenario_file
 
-    assert main(["--quiet", "pil", "--urdf", str(FOUR_LINK), "--scenario-file", str(CIRCLE), "--T",
-                 "0.5",
-                 "--no-faults", "--out", str(tmp_path)]) == 0
+    assert main(["--quiet", "pil", "--urdf", str(FOUR_LINK), "--scenario-file", str(CIRCLE),
+                 "--T", "0.5", "--no-faults", "--out", str(tmp_path)]) == 0
     printed = capsys.readouterr().out
-    assert "four_link_circle_jla: 501 ticks; max |dtau| target-host float32 0 N m (same inputs 0)" in printed
+    assert ("four_link_circle_jla: 501 ticks; max |dtau| target-host float32 0 N m "
+            "(same inputs 0)" in printed)
     with (tmp_path / "pil.csv").open() as f:
         rows = list(csv.DictReader(f))
     cols = [k[len("target_"):] for k in rows[0] if k.startswith("target_")]
@@ -296,7 +298,8 @@ def test_pil_of_a_two_joint_arm(tmp_path):
     sc = load_scenario_file(ROOT / "examples" / "double_pendulum_press.toml", arm.n)
     r = pil(sc, faults=None, ctrl=arm, T=0.5, M_d=(0.5, 0.5))
     assert r.target.q.shape == (501, 2) and r.target.z.shape == (501, 0)
-    assert r.same.ticks_differing == 0 and r.against_host.bitwise and r.libm.evaluations == 2 * 3 * 501
+    assert (r.same.ticks_differing == 0 and r.against_host.bitwise
+            and r.libm.evaluations == 2 * 3 * 501)
 
 
 @needs_tools
@@ -309,7 +312,8 @@ def test_verify_target_for_another_arm(tmp_path):
     arm = ArmParams.from_urdf(str(FOUR_LINK))
     v = verify_target(tmp_path, None, load_scenario_file(CIRCLE, arm.n), True, ctrl=arm, T=0.5)
     page = v.page.read_text()
-    assert "an arm of 4 joints (joint1, joint2, joint3, joint4)" in page and "generated/cache/" in page
+    assert ("an arm of 4 joints (joint1, joint2, joint3, joint4)" in page
+            and "generated/cache/" in page)
     assert "## Coverage" in page and "## Bars" in page and v.coverage.runs == tuple(v.runs)
     for r in v.runs.values():
         assert r.same.ticks_differing == 0 and r.against_host.bitwise and r.target.q.shape == (501,
@@ -336,7 +340,10 @@ def test_pil_options_and_the_docs_agree():
 
     page = (ROOT / "docs" / "cli.md").read_text()
     for command in ("pil", "verify-target"):
-        assert options_table(command) in page, f"docs/cli.md's table of {command}'s options is not its --help's"
+        assert options_table(command) in page, (
+            f"docs/cli.md's table of {command}'s options is not its --help's")
     pil_help = command_parser("pil").format_help()
-    assert "[--sampling" not in pil_help and "needs --sampling tick" not in " ".join(pil_help.split())
-    assert "--urdf" in pil_help and "--gains" in pil_help and "--urdf" in command_parser("verify-target").format_help()
+    assert ("[--sampling" not in pil_help
+            and "needs --sampling tick" not in " ".join(pil_help.split()))
+    assert ("--urdf" in pil_help and "--gains" in pil_help
+            and "--urdf" in command_parser("verify-target").format_help())

@@ -36,15 +36,16 @@ BUDGETS = {
     "bench": ["--quick", "--no-peers", "--only", "controller: compiled", "--no-tables"],
     # tables are run once, by test_cli.py::test_bench_command_writes_table_and_chart
 }
-# the README's tuning command (a range tuning, about 2 min): tests/test_stability_cli.py runs it
-# word for word
-README_TUNE = "tune --scenario hic --free W_v,B_d,K_d,M_d --walls 1e3:1e5 --delays 0:3 --mass-spread 0.3 --out DIR"
+# the README's tuning command (a range tuning, about 2 min):
+# tests/test_stability_cli.py runs it word for word
+README_TUNE = ("tune --scenario hic --free W_v,B_d,K_d,M_d --walls 1e3:1e5 --delays 0:3 "
+               "--mass-spread 0.3 --out DIR")
 # commands another test runs with these very arguments (and checks more than the exit code)
 COVERED = {
     "tune --scenario hic --free W_v,B_d,K_d,M_d --nominal --out DIR":
         "test_tuning.py::test_cli_tune_readme_example_prints_the_warnings",
-    "tune --scenario hic --free W_v --nominal --robust 32 --weight limits=1 --bound W_v=1e-3:10 "
-    "--out DIR":
+    "tune --scenario hic --free W_v --nominal --robust 32 --weight limits=1 "
+    "--bound W_v=1e-3:10 --out DIR":
         "test_tuning.py::test_cli_docs_robust_example_converges",
     README_TUNE: "test_stability_cli.py::test_the_readme_range_tuning_holds_its_range",
 }
@@ -117,6 +118,6 @@ def test_each_command_exits_0(cmd, tmp_path):
     else:
         argv = _budgeted(cmd, tmp_path)
     proc = subprocess.run([sys.executable, "-m", "hic_sym", "--quiet", *argv], capture_output=True,
-                          text=True,
-                          cwd=tmp_path, env=env, timeout=900)
-    assert proc.returncode == 0, f"{cmd!r} ran as {argv}: exit {proc.returncode}\n{proc.stderr[-2000:]}"
+                          text=True, cwd=tmp_path, env=env, timeout=900)
+    assert proc.returncode == 0, (
+        f"{cmd!r} ran as {argv}: exit {proc.returncode}\n{proc.stderr[-2000:]}")

@@ -32,7 +32,8 @@ def test_matches_casadi_external(tick):
 
 def test_defaults_are_the_functions(tick):
     fresh = tick.copy()
-    assert fresh.inputs["M_d"][0] == 5.0 and fresh.inputs["W_v"][0] == 20.0 and fresh.inputs["tau_max"][0] == 40.0
+    assert (fresh.inputs["M_d"][0] == 5.0 and fresh.inputs["W_v"][0] == 20.0
+            and fresh.inputs["tau_max"][0] == 40.0)
 
 
 def test_bad_input_names_field(tick):

@@ -17,7 +17,7 @@ from hypothesis import strategies as st
 import hic_sym
 from hic_sym import ArmParams
 from hic_sym.codegen import build as codegen
-from hic_sym.control.law import (
+from hic_sym.control.faults import (
     FAULT_FORCE_LIMIT,
     FAULT_INVALID_INPUT,
     FAULT_JOINT_LIMIT,
@@ -159,8 +159,9 @@ def _near_singular_steps_are_the_laws_own(r) -> np.ndarray:
     singular = (r.fault & FAULT_NEAR_SINGULARITY) > 0
     assert singular.any()  # the path does pass the singularity
     assert not np.any(r.fault & FAULT_INVALID_INPUT)
-    assert not np.any(r.fault[singular] & FAULT_TORQUE_SATURATED), \
-        f"saturated at {np.mean(r.fault[singular] & FAULT_TORQUE_SATURATED > 0) * 100:.0f} % of the near-singular steps"
+    assert not np.any(r.fault[singular] & FAULT_TORQUE_SATURATED), (
+        f"saturated at {np.mean(r.fault[singular] & FAULT_TORQUE_SATURATED > 0) * 100:.0f} % "
+        "of the near-singular steps")
     return singular
 
 
@@ -191,8 +192,8 @@ def test_adaptive_damping_slows_the_arm_at_the_singularity():
     plain = hic_sym.simulate("ic", **common)
     damped = hic_sym.simulate("ic", lambda_max=5.0, **common)
     print(
-        f"max |dq|: {np.abs(plain.dq).max():.2f} rad/s undamped DLS, {np.abs(damped.dq).max():.2f} "
-        f"adaptive")
+        f"max |dq|: {np.abs(plain.dq).max():.2f} rad/s undamped DLS, "
+        f"{np.abs(damped.dq).max():.2f} adaptive")
     assert np.abs(damped.dq).max() < np.abs(plain.dq).max()
 
 
@@ -295,7 +296,12 @@ def test_joint_limit_barrier_trades_the_path_for_the_limits():
     The bound: a run whose joints never pass their limits by more than d degrees keeps the hand in
     the workspace of the limits widened by d, so at every t its error is at least the distance of
     x_d(t) from that workspace. That is checked pointwise, with d the run's own worst excursion."""
-    from hic_sym.studies.analysis import path_distance_to_workspace, tracking_stats, widened, worst_excursion
+    from hic_sym.studies.analysis import (
+        path_distance_to_workspace,
+        tracking_stats,
+        widened,
+        worst_excursion,
+    )
 
     free = hic_sym.simulate("ic", W_v=(0.1,) * 3)
     held = hic_sym.simulate("ic", W_v=(0.1,) * 3, K_jl=2500.0, B_jl=100.0)
@@ -309,8 +315,8 @@ def test_joint_limit_barrier_trades_the_path_for_the_limits():
     bound, _ = path_distance_to_workspace(widened(PAPER, worst["held"]), held.x_d[k])
     e = np.linalg.norm(held.tracking_error()[k], axis=1)
     print(
-        f"bound from the widened workspace: max {bound.max() * 1e3:.1f} mm (within the limits: "
-        f"102.6 mm)")
+        f"bound from the widened workspace: max {bound.max() * 1e3:.1f} mm "
+        f"(within the limits: 102.6 mm)")
     assert bound.max() > 0.05  # 4.5 deg of slack still leaves the path far outside
     # IPOPT's tolerance on the projection, 1e-12 on the squared distance
     assert np.all(e >= bound - 1e-6)
@@ -343,8 +349,8 @@ def test_step_size_advice_followed_silences_the_warning():
     q0 = hic_sym.scenario("hic").q0
     assert step_size.contact_step_ratio(bound, wall, paper, q0, 0.02) <= step_size.STEP_LIMIT
     assert step_size.step_finding(bound, wall, paper, q0, 0.02) is None
-    # w = sqrt(K_e / M_d) = 707.1 rad/s: the exact bound 2 pi / 10 / w = 0.000889 s, to two figures
-    # rounded down
+    # w = sqrt(K_e / M_d) = 707.1 rad/s: the exact bound 2 pi / 10
+    # / w = 0.000889 s, to two figures rounded down
     assert bound == 0.00088 and step == 0.0005
     with warnings.catch_warnings():
         warnings.simplefilter("error", hic_sym.StepSizeWarning)
@@ -377,7 +383,8 @@ def test_step_size_warning_once_for_many_runs_its_bound_holds_them_all():
         with step_size.one_warning():
             for K_e in (1e4, 1e5, 1e5):
                 hic_sym.simulate("hic", M_d=(0.02, 0.02), K_e=K_e, T=0.1)
-    assert len(seen) == 1 and "K_e = 100000 N/m" in str(seen[0].message) and "stiffest of 2" in str(seen[0].message)
+    assert (len(seen) == 1 and "K_e = 100000 N/m" in str(seen[0].message)
+            and "stiffest of 2" in str(seen[0].message))
     bound, step = _advice(str(seen[0].message))
     paper, q0 = hic_sym.ArmParams.paper(), hic_sym.scenario("hic").q0
     for K_e in (1e4, 1e5):

@@ -29,7 +29,8 @@ from hic_sym.control.ranges import (
     TICK_RANGES,
 )
 from hic_sym.control.tank import TankParams
-from hic_sym.sim.closed_loop import build_closed_loop, build_horizon
+from hic_sym.sim.closed_loop import build_closed_loop
+from hic_sym.sim.horizon import build_horizon
 from hic_sym.sim.runs import prepare
 
 BUILDS = {"double": CFunction(codegen.library("hic_tick"), "hic_tick"),
@@ -40,8 +41,8 @@ DEFAULTS = {k: v.copy() for k, v in BUILDS["double"].copy().inputs.items()}
 N = 3
 XS = tick.state_index
 # a regular state (w = 0.09, far from the limits of the law's conditioning), HIC in contact
-# at rest: a constant q with a rate would be a frozen joint sensor (SR-13); a test that moves passes
-# its dq
+# at rest: a constant q with a rate would be a frozen joint
+# sensor (SR-13); a test that moves passes its dq
 STATE = {"q": [1.0, -1.0, -1.0], "dq": [0.0, 0.0, 0.0], "x_d": [0.42, 0.13], "dx_d": [0.0, 0.0],
          "ddx_d": [0.0, 0.0], "F_e": [0.0, -20.0], "F_d": [0.0, -30.0], "S": [1.0, 0.0]}
 # float32: inputs rounded to float (6e-8 relative), a tick's few hundred operations: 1e-5 relative
@@ -289,8 +290,7 @@ def test_tick_table_decides_alike_in_python_and_c(build, name, bound, others):
 
 def _tank_cases():
     # each tank parameter's bounds, with the others where the relations hold; then the relations'
-    # own
-    # boundaries (at values exact in float32, so that both builds compare the same numbers)
+    # own boundaries (at values exact in float32, so that both builds compare the same numbers)
     yield from (("tank", b, {}) for b in (0.0, 0.5, 1.0))
     yield from (("E_t0", b, {"E_t_max": 1e9}) for b in (0.0, 1e9))
     yield from (("E_t_max", b, {"E_t0": 0.0, "E_t_min": 0.0}) for b in (0.0, 1e9))
@@ -347,8 +347,7 @@ def test_state_table_decides_alike_in_python_and_c(build, field):
         xs[XS(N, field)] = v
         accepted = spec_model.state_valid(xs)
         # (q_pred and e_q at their bounds are valid states of a sensor far from plausible: SR-13
-        # would
-        # latch on them; its tolerance opened, the table alone decides)
+        # would latch on them; its tolerance opened, the table alone decides)
         out = call(build, xs, F_seq=6.0, **({"q_tol": 1e9} if field in ("q_pred", "e_q") else {}))
         if not accepted:
             assert out["latched"][0] == 1 and int(out["fault"][0]) & 1, (build, field, v)
@@ -425,16 +424,16 @@ def every_input(draw):
                 dtau_max=draw(st.floats(1e-3, 1e4)),
                 k_stale=float(draw(st.integers(1, 12))),
                 # the hand's speed (up to about 1.5 m/s from these rates) on both sides of v_max, or
-                # the limits opened (so that half the draws exercise the unlatched rules, SR-2,
-                # SR-8, SR-9)
+                # the limits opened (so that half the draws
+                # exercise the unlatched rules, SR-2, SR-8, SR-9)
                 v_max=draw(st.one_of(st.just(1e3), st.floats(0.01, 5.0))),
                 v_ref_max=draw(st.floats(0.01, 5.0)),
                 q_tol=draw(st.sampled_from([1e-6, 1e-3, 0.01, 0.3, 10.0, 1e3, 1e3, 1e3, 1e3])))
     if bad == "tick":
         name = draw(st.sampled_from(list(TICK_RANGES)))
         # beyond a bound, or f_c above Nyquist
-        args[name] = _invalid(draw,
-                              TICK_RANGES[name]) if draw(st.booleans()) or name != "f_c" else 1.0 / dt
+        args[name] = (_invalid(draw, TICK_RANGES[name]) if draw(st.booleans()) or name != "f_c"
+                      else 1.0 / dt)
     args.update(_tank_params(draw, bad == "tank"))
     xs = np.concatenate([[_entry(draw, -100, 100) for _ in range(2)],
                          [_entry(draw, -40, 40) for _ in range(N)],
@@ -513,8 +512,8 @@ def test_property_every_input(build, args):
     if exp.governed is not None:  # (None: an invalid q where the governor starts from the hand)
         assert bool(int(out["fault"][0]) & tick.FAULT_REFERENCE_GOVERNED) == exp.governed, (build,
                 exp)
-        # float32: a point of O(0.5 m) after a square root and a division, 6e-8 relative each: 1e-6
-        # m
+        # float32: a point of O(0.5 m) after a square
+        # root and a division, 6e-8 relative each: 1e-6 m
         np.testing.assert_allclose(out["xs_next"][XS(N, "x_g"):XS(N, "x_g") + 2], exp.x_g,
                                    rtol=RTOL[build],
                                    atol=1e-6 if build == "float32" else 1e-12)
@@ -646,8 +645,8 @@ class TickMachine(RuleBasedStateMachine):
             self.pending = 0 if self.pending is None else self.pending
         if exp.latched:
             if self.pending is not None:
-                # the reaction time: ticks from an invalid input to the safe torque (SR-3 requires
-                # 0)
+                # the reaction time: ticks from an
+                # invalid input to the safe torque (SR-3 requires 0)
                 if np.allclose(out["tau"], exp.safe_tau, rtol=RTOL[self.build], atol=1e-30):
                     self.reactions.append(self.pending)
                     self.pending = None
@@ -695,16 +694,15 @@ class TickMachine(RuleBasedStateMachine):
             self.reset = 0.0
 
     # down to the smallest accepted: the smallest positive float32 (a denormal, 1.4e-45; in the
-    # double
-    # build too), FLT_MIN, then up to the largest
+    # double build too), FLT_MIN, then up to the largest
     @rule(dtau_max=st.sampled_from([1.4e-45, float(np.finfo(np.float32).tiny), 1e-9, 30.0, 1000.0,
                                     1e9]))
     def rate(self, dtau_max):
         self.params["dtau_max"] = dtau_max
         self._tick()
 
-    # the energy tank on or off, from full to below its band (gamma 0 at 0.03 J, 1 from 0.09 J of
-    # [0, 0.3])
+    # the energy tank on or off, from full to below its band
+    # (gamma 0 at 0.03 J, 1 from 0.09 J of [0, 0.3])
     @rule(on=st.sampled_from([0.0, 1.0]), E_t0=st.sampled_from([0.0, 0.02, 0.06, 0.3]),
           refill=st.sampled_from([0.0, 0.5, 1.0]))
     def tank(self, on, E_t0, refill):
@@ -729,8 +727,7 @@ class TickMachine(RuleBasedStateMachine):
         self._tick()
 
     # a joint sensor frozen while it reports a rate (SR-13; the hand's speed 0.1 m/s, SR-11), then
-    # at
-    # rest again; and a reference that jumps (SR-12)
+    # at rest again; and a reference that jumps (SR-12)
     @rule(ticks=st.integers(1, 30))
     def frozen(self, ticks):
         for _ in range(ticks):
@@ -742,8 +739,8 @@ class TickMachine(RuleBasedStateMachine):
 
     @invariant()
     def reaction_is_immediate(self):
-        # every reaction measured is 0 ticks, and none is still pending (a latched tick that did not
-        # command the safe torque)
+        # every reaction measured is 0 ticks, and none is still pending (a
+        # latched tick that did not command the safe torque)
         assert all(r == 0 for r in getattr(self, "reactions", [])) and getattr(self, "pending",
                 None) is None
 
@@ -771,7 +768,8 @@ def test_docs_table_is_the_code_table():
     for table in (GAIN_RANGES, INPUT_RANGES, TICK_RANGES, TICK_INPUT_RANGES, STATE_RANGES,
                   TANK_RANGES):
         first = next(iter(table))
-        assert ranges_table(table) in text, f"docs/safety.md's table of {first}.. is stale: paste ranges.ranges_table(it)"
+        assert ranges_table(table) in text, (
+            f"docs/safety.md's table of {first}.. is stale: paste ranges.ranges_table(it)")
     for k in range(1, 14):
         assert f"| SR-{k} |" in text
 

@@ -20,7 +20,8 @@ from hic_sym.sim.scenario_file import scenario_from_dict
 from hic_sym.studies import linearize as lin
 from hic_sym.studies.cost import theta_of
 from hic_sym.studies.margin import MarginConstraints
-from hic_sym.studies.stability import EXCLUDE_BAND, check_margin, stability_map
+from hic_sym.studies.stability import check_margin, stability_map
+from hic_sym.studies.stability_result import EXCLUDE_BAND
 from hic_sym.studies.tuning import load_overrides
 
 DATA = Path(__file__).parent / "data"
@@ -53,8 +54,8 @@ def test_a_bad_range_names_the_field_and_the_value(kw, text):
 
 def test_a_delay_beyond_the_sensor_line_is_refused():
     with pytest.raises(ValueError,
-                       match=r"delays \(--delays\): 5 ms is 5 steps of h = 0.001 s; .* at most 3 "
-                             r"steps"):
+                       match=r"delays \(--delays\): 5 ms is 5 steps of h = "
+                             r"0.001 s; .* at most 3 steps"):
         EnvironmentRange(delays=(0, 5)).check_steps(1e-3)
     assert EnvironmentRange(delays=(0, 3)).check_steps(1e-3) == (0.0, 3.0)
     # 1 ms is 2 steps at 2 kHz
@@ -153,8 +154,7 @@ def test_the_map_is_the_device_loop(paper_step):
     eq = lin.contact_equilibrium(step, run.ctrl, args, run.sc.q0)
     q0 = tuple(eq.z[:3] + np.array([0.002, -0.001, 0.003]))
     # (the governor opened: the map's tick runs on, its reference at x_d, where the loop's first
-    # tick
-    # would start the reference from the hand, 1 mm off here)
+    # tick would start the reference from the hand, 1 mm off here)
     r = hic_sym.simulate("hic", sampling="tick", python_loop=True, T=0.05, q0=q0, v_ref_max=1e9,
                          ref=Reference(c=tuple(args["x_d"]), c_F=tuple(args["F_d"]), w=0.0))
     F0 = r.F_e[0]
@@ -162,8 +162,8 @@ def test_the_map_is_the_device_loop(paper_step):
     rest = [args[k] for k in lin.STEP_INPUTS[1:]]
     for _ in range(50):
         z = np.asarray(step(z, *rest)[0]).ravel()
-    # the same tick and RK4 step, evaluated by CasADi's VM here and by the compiled C there:
-    # rounding
+    # the same tick and RK4 step, evaluated by CasADi's
+    # VM here and by the compiled C there: rounding
     assert np.max(np.abs(z[:3] - r.q[50])) < 1e-12 and np.max(np.abs(z[3:6] - r.dq[50])) < 1e-9
 
 
@@ -180,9 +180,8 @@ def test_the_jacobian_is_the_derivative_of_the_map(paper_step):
         fd = (np.asarray(step(eq.z + d * v, *rest)[0]) - np.asarray(
             step(eq.z - d * v, *rest)[0])).ravel() / (2 * d)
         # central differences: truncation ~d^2 times the third derivative (1e-9 of |fd| measured
-        # here) and
-        # rounding ~1e-16 |z| / d (the wall's 3e4 N/m amplifies it in the rates): 1e-7 of the
-        # largest entry
+        # here) and rounding ~1e-16 |z| / d (the wall's 3e4 N/m
+        # amplifies it in the rates): 1e-7 of the largest entry
         assert np.allclose(A @ v, fd, rtol=0, atol=1e-7 * np.max(np.abs(fd)))
     assert lin.radius_of(step, eq.z, *rest)[0] == pytest.approx(
         np.max(np.abs(np.linalg.eigvals(A))), rel=1e-12)
@@ -210,10 +209,9 @@ def test_the_margins_gradient_matches_central_differences():
         tm[j] -= d
         fd = (cons.radii(tp) - cons.radii(tm)) / (2 * d)
         # the first-order eigenvalue sensitivity against central differences of the moduli:
-        # truncation
-        # (d/g)^2 times the modulus' curvature, measured at ~2e-5 of the largest entry here;
-        # rounding of the
-        # eigenvalues (~1e-14 for these 17 x 17 Jacobians) over 2 d (~1e-4): 1e-9 absolute
+        # truncation (d/g)^2 times the modulus' curvature, measured at ~2e-5 of the largest entry
+        # here; rounding of the eigenvalues (~1e-14 for these 17 x
+        # 17 Jacobians) over 2 d (~1e-4): 1e-9 absolute
         assert np.allclose(jac[:, j], fd, rtol=0, atol=1e-4 * np.abs(fd).max() + 1e-9), (name, fd,
                 jac[:, j])
         moved.append(th[j] * np.abs(fd).max())
@@ -266,11 +264,12 @@ def test_a_sweep_spec_takes_the_range():
     """A sweep's ``[environment]`` table is the same range, drawn: the bounds the range declares,
     the delay in steps of the spec's h; an input the range
     draws may not be set elsewhere in the spec."""
-    from hic_sym.studies.spec import SpecError, load_spec
+    from hic_sym.studies.spec import load_spec
+    from hic_sym.studies.sweep_spec import SpecError
 
     spec = load_spec('scenario = "hic"\nruns = 8\n[fixed]\nh = 5e-4\nsampling = "tick"\n'
-                     '[environment]\nwalls = [2e3, 5e4]\ndelays = [0, 1]\nmass_spread = 0.2\nnoise '
-                     '= 0.5\n')
+                     '[environment]\nwalls = [2e3, 5e4]\ndelays = [0, '
+                     '1]\nmass_spread = 0.2\nnoise = 0.5\n')
     got = {v.name: (v.dist, v.low, v.high) for v in spec.vary}
     assert got == {"K_e": ("loguniform", 2e3, 5e4), "B_e": ("uniform", 0.0, 0.0),
                    "F_delay": ("uniform", 0.0, 2.0),
@@ -326,8 +325,7 @@ def test_a_light_two_link_arm_from_a_urdf():
     assert not heavy.holds and heavy.worst.rho == math.inf and heavy.worst.mass_scale == 0.7
     assert "no rest point of the device loop on the wall" in heavy.why()
     # the gains a range tuning of this arm found from M_d = 0.5 kg (hic-sym tune ... --gain M_d=0.5,
-    # 20
-    # iterations): inputs here, rounded
+    # 20 iterations): inputs here, rounded
     light = stability_map(sc, False, ctrl=arm, W_v=(0.0661, 0.0424), M_d=(0.420, 0.113),
                           B_d=(191.5, 195.3),
                           K_d=(3671.0, 3000.0))
@@ -341,7 +339,7 @@ def test_a_light_two_link_arm_from_a_urdf():
 
 
 def test_a_real_mode_is_worded_without_a_period():
-    from hic_sym.studies.stability import mode_words
+    from hic_sym.studies.stability_result import mode_words
 
     assert "a real mode (a drift, no oscillation" in mode_words(1e3, 0.0, 1.0, 0.0, 1.0001, 1e-3)
     assert "the contact mode at 85.6 Hz" in mode_words(1e5, 2.0, 0.7, 85.6, 1.27, 1e-3)
@@ -353,4 +351,5 @@ def test_a_map_whose_simulations_all_sit_in_the_band_says_none_cross_checks():
     m = hic_sym.stability_map("hic", n_walls=2, n_delays=2)
     ag = m.agreement()
     assert ag["compared"] == 0 and ag["excluded"] == len(m.points) > 0, ag
-    assert "agree on 0 of 0" not in m.verdict() and "none cross-checks the prediction" in m.verdict()
+    assert ("agree on 0 of 0" not in m.verdict()
+            and "none cross-checks the prediction" in m.verdict())

@@ -16,7 +16,8 @@ from hic_sym.studies.tuning import load_overrides
 
 DATA = Path(__file__).parent / "data"
 STAGE = DATA / "stage_tuned_gains.json"
-README_TUNE = "tune --scenario hic --free W_v,B_d,K_d,M_d --walls 1e3:1e5 --delays 0:3 --mass-spread 0.3 --out DIR"
+README_TUNE = ("tune --scenario hic --free W_v,B_d,K_d,M_d --walls 1e3:1e5 --delays 0:3 "
+               "--mass-spread 0.3 --out DIR")
 
 
 @pytest.fixture(scope="module")
@@ -42,15 +43,13 @@ def test_the_readme_range_tuning_holds_its_range(range_tuned):
     # held-out device runs over the range, another seed
     assert held["plants"] == 1000 and held["diverged"] == 0
     # nominal on the tick: issue 35's 0.1 mm holds (0.092 measured); its 0.03 N does not (0.047 N
-    # measured,
-    # notebook 10: the force axes that meet it latch over the range): the bound below is the
-    # measured
-    # value's, so a worse tuning fails
-    assert data["metrics_after"]["tracking_mm"] < 0.1 and data["metrics_after"]["force_err_N"] < 0.05
+    # measured, notebook 10: the force axes that meet it latch over the range): the bound below is
+    # the measured value's, so a worse tuning fails
+    assert (data["metrics_after"]["tracking_mm"] < 0.1
+            and data["metrics_after"]["force_err_N"] < 0.05)
     # the gains notebook 10 and the docs report (examples/hic_range_tuned_gains.json) are this
-    # command's: the
-    # search is seeded and deterministic; 1e-6 leaves room for another libm's last bits over 100
-    # iterations
+    # command's: the search is seeded and deterministic; 1e-6 leaves room for
+    # another libm's last bits over 100 iterations
     committed = json.loads((Path(__file__).parents[1] / "examples"
                             / "hic_range_tuned_gains.json").read_text())
     for k, v in committed["overrides"].items():

@@ -159,11 +159,11 @@ def test_a_frozen_joint_sensor_latches_within_50_ms(build):
     steps against dq's) latches it within 50 ms (bit 512, measured 15 ms, the hand at 0.24 m/s), and
     the safe torque damps no frozen rate (the paper's arm is horizontal: no torque), so the hand
     coasts: never faster than v_max + 10 %."""
-    t, S, speed, X, fault = closed_loop(build, 1.5, lambda t,
-                                        x0: x0 if t < 0.2 else x0 + np.array([0.0, -0.1]),
-                                        frozen_at=0.35)
+    t, S, speed, X, fault = closed_loop(
+        build, 1.5, lambda t, x0: x0 if t < 0.2 else x0 + np.array([0.0, -0.1]), frozen_at=0.35)
     first = np.flatnonzero(fault & 1)
-    assert first.size and fault[first[0]] & tick.FAULT_JOINT_IMPLAUSIBLE, "the plausibility check latched it"
+    assert first.size and fault[first[0]] & tick.FAULT_JOINT_IMPLAUSIBLE, (
+        "the plausibility check latched it")
     assert 0.35 < t[first[0]] <= 0.35 + 0.05, t[first[0]]
     assert np.all(fault[first[0]:] & 1)
     assert speed.max() <= 1.1 * V_MAX, speed.max()

@@ -124,8 +124,7 @@ def test_sweep_rows_are_the_runs_of_simulate(tmp_path):
                              plant=plant)
         # the metrics written out from the logged columns, not with the functions that compute them:
         # HIC's position axis is X, its force axis Y, the force metric from t = 0.5 s; rel 1e-12:
-        # the
-        # same sums in another order
+        # the same sums in another order
         late = r.t >= 0.5
         assert t["tracking_mm"][i] == pytest.approx(np.abs(r.x[:, 0] - r.x_d[:, 0]).max() * 1e3,
                                                     rel=1e-12)
@@ -198,8 +197,8 @@ def test_noise_and_divergence_columns(tmp_path):
     ({"fixed": {"T": 2.0}, "grid": {"T": [1.0, 2.0]}}, "grid.T is also in fixed"),
     # 10 identical runs a point
     ({"vary": {}, "grid": {"K_e": [1e3, 1e4]}}, "runs = 10 repeats the [vary] draws"),
-    # a run ending by the metrics' t_settle (0.5 s) has no window to average: refused before
-    # _spec.json is written
+    # a run ending by the metrics' t_settle (0.5 s) has no window to
+    # average: refused before _spec.json is written
     ({"fixed": {"T": 0.4}}, "T must be more than the metrics' t_settle = 0.5 s"),
     ({"grid": {"T": [0.3, 1.0]}}, "got T = 0.3 s"),  # a grid that crosses it: its short end
 ])
@@ -233,10 +232,10 @@ def test_unreachable_scheduler_is_one_line(tmp_path, capsys):
     path.write_text(
         'scenario = "hic"\nruns = 2\n[vary.K_e]\ndist = "uniform"\nlow = 1e3\nhigh = 2e3\n')
     assert main(["sweep", str(path), "--out", str(tmp_path / "o.parquet"), "--scheduler",
-                 "tcp://127.0.0.1:9",
-                 "--no-progress"]) == 2
+                 "tcp://127.0.0.1:9", "--no-progress"]) == 2
     err = capsys.readouterr().err.strip()
-    assert "cannot reach the Dask scheduler at 'tcp://127.0.0.1:9'" in err and len(err.splitlines()) == 1
+    assert ("cannot reach the Dask scheduler at 'tcp://127.0.0.1:9'" in err
+            and len(err.splitlines()) == 1)
     assert not (tmp_path / "o.parquet").exists()
 
 
@@ -279,7 +278,8 @@ def test_a_worker_killed_mid_sweep_loses_and_duplicates_no_run(tmp_path, cluster
     held = {a: keys for a, keys in client.processing().items() if keys and a in pids}
     on_disk_at_kill = len(list(out.glob("chunk-*.parquet")))
     victim = sorted(held)[0] if held else None
-    assert victim is not None, "no worker held a chunk when the kill was due: the test would kill an idle one"
+    assert victim is not None, (
+        "no worker held a chunk when the kill was due: the test would kill an idle one")
     # the worker process dies mid-task; its nanny starts another
     os.kill(pids[victim], signal.SIGKILL)
     t.join(timeout=300)

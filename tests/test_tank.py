@@ -14,8 +14,9 @@ from hypothesis import strategies as st
 from hic_sym.arm.params import ArmParams
 from hic_sym.control.gains import ControllerGains
 from hic_sym.control.tank import TankParams, capped_scaling_expr, smooth_step, tank_scaling_expr
-from hic_sym.sim.closed_loop import build_closed_loop, build_horizon
+from hic_sym.sim.closed_loop import build_closed_loop
 from hic_sym.sim.environment import WallParams
+from hic_sym.sim.horizon import build_horizon
 from hic_sym.sim.runs import prepare
 from hic_sym.sim.scenarios import PAPER_SCENARIOS
 from hic_sym.sim.simulate import simulate, simulate_batch
@@ -49,12 +50,12 @@ def test_tank_off_is_bitwise_the_loop_without_it(sc, sampling):
 
 def _energy_bound_holds(r, tank: TankParams) -> None:
     E_t, W_out, W_in = r.tank.T
-    # the bound of issue 22, at every step; 1e-9 J is the issue's tolerance (RK4's rounding on
-    # sums of ~1e-2 J is ~1e-17 J)
+    # the bound of issue 22, at every step; 1e-9 J is the issue's tolerance
+    # (RK4's rounding on sums of ~1e-2 J is ~1e-17 J)
     assert np.all(W_out <= tank.E_t0 + W_in + 1e-9)
     assert np.all(E_t >= tank.E_t_min - 1e-9) and np.all(E_t <= tank.E_t_max + 1e-9)
-    # the bookkeeping: E_t = E_t0 + W_in - W_out (one RK4 on all three; rounding of a few ulps of
-    # 1e-2 J)
+    # the bookkeeping: E_t = E_t0 + W_in - W_out (one RK4 on
+    # all three; rounding of a few ulps of 1e-2 J)
     np.testing.assert_allclose(E_t, tank.E_t0 + W_in - W_out, rtol=0, atol=1e-12)
     assert np.all(np.diff(W_out) >= 0) and np.all(np.diff(W_in) >= 0)
 
@@ -224,8 +225,7 @@ def _random_batch(rng, n_runs: int, N: int, sampling: str) -> list[dict]:
                     "plant": dataclasses.replace(P, masses=tuple(np.array(P.masses) * m),
                                                  inertias=tuple(np.array(P.inertias) * m)),
                     # log-uniform per axis, from the paper's gains (M_d 5, B_d 200, K_d 3000) to
-                    # beyond
-                    # notebook 08's tuned ones (M_d 0.1, B_d 20..240, K_d up to 1e5)
+                    # beyond notebook 08's tuned ones (M_d 0.1, B_d 20..240, K_d up to 1e5)
                     "M_d": tuple(10 ** rng.uniform(-1.3, 1, 2)),
                     "B_d": tuple(10 ** rng.uniform(1, 3, 2)),
                     "K_d": tuple(10 ** rng.uniform(2, 5, 2)),
@@ -421,8 +421,7 @@ def test_null_space_power_is_its_torques_power_at_the_joints(n):
     gamma = ca.SX.sym("gamma")
     link = TankLink(gamma)
     # the law without its safety layer: there the torque limit's factor depends on gamma too, and
-    # the
-    # tank meters at the factor's value (its share ``applied``), not through its derivative
+    # the tank meters at the factor's value (its share ``applied``), not through its derivative
     ctl = controller_expr(model, LawInputs(**st_, g=g), safety=False, tank=link)
     tau = ctl.outputs[0]
     dtau = ca.jacobian(tau, gamma)

@@ -41,8 +41,8 @@ from hic_sym.studies import analysis
 DEG = math.pi / 180
 RODS = dataclasses.replace(ArmParams.uniform_rods((0.35, 0.3), (2.0, 1.5)),
                            q_min=(-90 * DEG, 5 * DEG), q_max=(90 * DEG, 150 * DEG))
-# the general path: the elbow's axis turned (-1) and offset so that q = -100 deg bends it as RODS's
-# +100 deg
+# the general path: the elbow's axis turned (-1) and offset so
+# that q = -100 deg bends it as RODS's +100 deg
 GENERAL = dataclasses.replace(RODS, q_offset=(0.1, -0.2), axis_sign=(1, -1), com_y=(0.01, -0.02),
                               base=(0.05, -0.03),
                               gravity=9.81, q_min=(-90 * DEG, -150 * DEG),
@@ -112,8 +112,8 @@ def test_two_joint_law_is_the_non_redundant_hic(arm, safety):
         assert out["w"][0] == pytest.approx(w, rel=1e-13)
         Phi = np.mean(((inputs["q"] - 0.5 * (lo + hi)) / (hi - lo)) ** 2)  # eq. (15)
         assert out["Phi"][0] == pytest.approx(Phi, rel=1e-14)
-        # z empty; no fault but bit 16 (near a singularity, w < w_0 = 0.01: reported, the torque
-        # unchanged)
+        # z empty; no fault but bit 16 (near a singularity, w
+        # < w_0 = 0.01: reported, the torque unchanged)
         assert out["z"].size == 0 and out["fault"][0] == (16 if safety and w < gains.w_0 else 0)
 
 

@@ -301,7 +301,8 @@ def test_an_implausibly_small_link_inertia_is_noted(tmp_path):
         notes = [n for n in ArmParams.from_urdf(str(path)).notes if "implausibly small" in n]
         assert bool(notes) == noted, (J, notes)
         if noted:
-            assert notes[0].startswith("link 'link3'") and "below 0.001 m l^2 = 1e-05 kg m^2" in notes[0]
+            assert (notes[0].startswith("link 'link3'")
+                    and "below 0.001 m l^2 = 1e-05 kg m^2" in notes[0])
     (tmp_path / "paper.urdf").write_text(paper.to_urdf())
     for urdf in (tmp_path / "paper.urdf", Path(__file__).parents[1] / "examples"
                  / "four_link.urdf"):

@@ -22,8 +22,7 @@ DATA = Path(__file__).resolve().parent / "data"
 # what each file lacks, and nothing more: RRBot's joints are continuous and its link3 carries two
 # sensor frames (no hand); the double pendulum's limits are 0/0 and it has no hand frame; Drake's
 # 3-link arm has no hand frame (its links are 0.6 m cylinders along z, so the hand is 0.6 m up
-# link4).
-# The second entry is the link whose frame (moved by tip_offset) is the hand, for Pinocchio.
+# link4). The second entry is the link whose frame (moved by tip_offset) is the hand, for Pinocchio.
 REAL = {
     "rrbot": ("rrbot.urdf", "link3", dict(tip_link="link3", tip_offset=(0.0, 0.0, 0.95),
                                  joint_limits={"joint1": (-2.5, 2.5), "joint2": (-2.5, 2.5)})),
@@ -115,8 +114,8 @@ def test_what_each_file_becomes(key, gravity, joints, notes):
 def test_rrbot_keeps_the_device_sign_and_merges_its_sensors():
     # RRBot turns about +y of a world whose plane is x-z: seen with the plane's y up and x along the
     # world's x, +y points into the page, so both joints count against the plane's normal; the
-    # sensors (1e-5 kg each) are merged into link3; the column link1 is fixed to the world, not
-    # moved
+    # sensors (1e-5 kg each) are merged into link3; the
+    # column link1 is fixed to the world, not moved
     _, p, _, _ = load("rrbot")
     assert p.axis_sign == (-1, -1)
     assert p.masses == pytest.approx((1.0, 1.0 + 2e-5), abs=1e-15)

@@ -162,8 +162,8 @@ def _stable_for_export(args, arm, record, scenario, overrides: dict) -> bool:
     env, margin, source = env_from_args(args, scenario, record)
     if not record.get("environment"):
         print(
-            f"hic-sym: note: {args.gains} records no environment range: checked against {source} "
-            f"range", file=sys.stderr)
+            f"hic-sym: note: {args.gains} records no environment range: "
+            f"checked against {source} range", file=sys.stderr)
     ov = {**({"ctrl": arm} if arm is not None else {}), **overrides}  # what the export compiles in
     m = stability_map(scenario, scenario.jla, env=env, margin=margin, **ov)
     if m.holds:
@@ -265,8 +265,8 @@ def cmd_identify(args) -> int:
     poor = ident.poorly_determined()
     if poor:
         print(
-            f"hic-sym: warning: {len(poor)} of {ident.base.count} base parameters are poorly "
-            f"determined by "
+            f"hic-sym: warning: {len(poor)} of {ident.base.count} base parameters "
+            f"are poorly determined by "
               f"{args.log} (3 std above their size): {'; '.join(poor)}: the log hardly excites "
               f"them; record an "
               "exciting trajectory (hic_sym.studies.excite.exciting_trajectory)", file=sys.stderr)
@@ -280,7 +280,8 @@ def cmd_identify(args) -> int:
         fig = torque_figure(ident, shown_log, name=shown)
         fig.savefig(out / "torques.png", dpi=110)
         plt.close(fig)
-        caption = f"Measured and predicted torques of {shown} ({'validation' if checks else 'the fit'}), {window}."
+        caption = (f"Measured and predicted torques of {shown} "
+                   f"({'validation' if checks else 'the fit'}), {window}.")
         (out / "report.md").write_text(report(ident, arm, Path(args.log).name, validation,
                                               "torques.png", caption))
     worst = max(validation.values(), key=lambda v: v.max()) if validation else ident.fit_rms
@@ -332,7 +333,7 @@ def cmd_pil(args) -> int:
                 origin=origin,
                 **overrides)  # --tank, --tank-param: the run's
         if bag:
-            from hic_sym.studies.logs import write_run_bag
+            from hic_sym.studies.bags import write_run_bag
 
             write_run_bag(staged.file(args.out), r.target)
             written = [args.out]

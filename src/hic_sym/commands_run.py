@@ -1,6 +1,6 @@
 """The ``hic-sym`` commands that run the model: build, simulate, reproduce, tune, animate, sweep
-(each a function of the parsed arguments returning the
-exit code; the parser is ``hic_sym.cli``'s)."""
+(each a function of the parsed arguments returning the exit code; the parser is
+``hic_sym.cli``'s)."""
 
 from __future__ import annotations
 
@@ -54,7 +54,14 @@ def _save_figure(r, path: Path) -> None:
 def _metrics_line(r) -> str:
     """The run's two metrics, each named: the tracking metric and (with a force-controlled axis) the
     force metric."""
-    from hic_sym.studies.analysis import FORCE_METRIC, T_SETTLE, TRACKING_METRIC, figures, max_tracking_error, rms_force_error
+    from hic_sym.studies.analysis import (
+        FORCE_METRIC,
+        T_SETTLE,
+        TRACKING_METRIC,
+        figures,
+        max_tracking_error,
+        rms_force_error,
+    )
 
     # three significant figures
     line = f"{TRACKING_METRIC} {figures(max_tracking_error(r) * 1e3)} mm"
@@ -65,17 +72,17 @@ def _metrics_line(r) -> str:
 
 
 def _latched_words(r) -> str:
-    """'; LATCHED at t = ... s (the reasons)' where the
-    device tick latched during the run, else ''."""
+    """'; LATCHED at t = ... s (the reasons)' where the device tick latched during the run, else
+    ''."""
     import numpy as np
 
-    from hic_sym.control.law import decode_fault
+    from hic_sym.control.faults import decode_fault
     from hic_sym.control.tick import TICK_FAULT_BITS
 
-    fault = np.asarray(r.fault, dtype=float).ravel() if getattr(r, "fault",
-            None) is not None else np.zeros(0)
-    hit = np.flatnonzero(np.isfinite(fault) & (fault.astype(np.int64) & 1
-                                               == 1)) if fault.size else []
+    fault = (np.asarray(r.fault, dtype=float).ravel() if getattr(r, "fault", None) is not None
+             else np.zeros(0))
+    hit = (np.flatnonzero(np.isfinite(fault) & (fault.astype(np.int64) & 1 == 1)) if fault.size
+           else [])
     if not len(hit):
         return ""
     k = int(hit[0])
@@ -102,15 +109,15 @@ def cmd_simulate(args) -> int:
         tank = bool(overrides.get("tank"))
         # a ROS 2 bag: joint states, wrench, reference, hand, faults (docs/cli.md)
         if out.suffix.lower() == ".mcap":
-            from hic_sym.studies.logs import write_run_bag
+            from hic_sym.studies.bags import write_run_bag
 
             write_run_bag(out, r)
         else:
             r.to_csv(out, tank=tank)  # with --tank, the tank's E_t, W_out, W_in columns
         if plot:
             _save_figure(r, plot)
-        metrics = _metrics_line(r) + (f"; tank: lowest E_t {np.nanmin(r.tank[:, 0]):.4g} J" if tank
-                                      else "")
+        metrics = _metrics_line(r) + (f"; tank: lowest E_t {np.nanmin(r.tank[:, 0]):.4g} J"
+                                      if tank else "")
     print(f"{r.scenario.label} ({r.backend}): {len(r.t)} rows -> {args.out}; {metrics}")
     _warn_wall_crossings(r)
     return 0
@@ -139,7 +146,7 @@ def cmd_reproduce(args) -> int:
             _save_figure(r, tmp / f"{sc.label}.png")
             qr = " ".join(
                 f"q{i + 1}[{np.degrees(r.q[:, i].min()):.1f},{np.degrees(r.q[:, i].max()):.1f}]"
-                          for i in range(r.q.shape[1]))
+                for i in range(r.q.shape[1]))
             print(f"{sc.label}: {_metrics_line(r)}; joint ranges (deg) {qr}")
     print(f"wrote {len(PAPER_SCENARIOS)} CSV and PNG pairs to {args.out}")
     return 0
@@ -160,7 +167,19 @@ def _bounds(items) -> dict:
 
 
 def cmd_tune(args) -> int:
+    out = Path(args.out)
+    r, before = _tune_and_write(args, out)
+    _print_tuned(r, before)
+    print(f"wrote {out / 'gains.json'}, {out / 'before_after.png'} and {out / 'tuned.csv'}")
+    for w in r.warnings:  # also in gains.json
+        print(f"hic-sym: warning: {w['message']}", file=sys.stderr)
+    return 0
 
+
+def _tune_and_write(args, out: Path) -> tuple:
+    """(the tuning's result, the run with the starting gains): the gains tuned, gains.json,
+    tuned.csv and before_after.png staged into ``out`` and committed (a nominal tuning that fails
+    leaves best_iterate.json there)."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -168,10 +187,8 @@ def cmd_tune(args) -> int:
 
     from hic_sym.sim.simulate import simulate
     from hic_sym.studies import tuning as tune
-    from hic_sym.studies.analysis import TRACKING_METRIC, figures, force_metric_name
     from hic_sym.viz.plots import before_after_figure, gains_caption
 
-    out = Path(args.out)
     scenario, jla, overrides = run_from_args(args)
     start = {k: v for k, v in overrides.items() if k != "ctrl"}  # the starting gains
     arm = {k: v for k, v in overrides.items() if k == "ctrl"}
@@ -184,8 +201,7 @@ def cmd_tune(args) -> int:
                                                       env_from_args(args, scenario)[:2]))
             r = tune.tune(scenario, jla, free=args.free, bounds=_bounds(args.bound),
                           weights=key_values(args.weight, "--weight"), robust=args.robust,
-                          t_settle=args.t_settle,
-                          max_iter=args.max_iter, **ranged, **overrides)
+                          t_settle=args.t_settle, max_iter=args.max_iter, **ranged, **overrides)
         except tune.TuneError as exc:
             # a range tuning hands over no uncertified gains, not even as a best iterate
             if exc.best and args.nominal:
@@ -196,60 +212,61 @@ def cmd_tune(args) -> int:
         r.to_json(tmp / "gains.json", name, jla, fixed=start,
                   scenario_file=str(Path(args.scenario_file).resolve()) if args.scenario_file
                   else None)
-        before, after = simulate(scenario, jla, **arm, **start), simulate(scenario, jla, **arm,
-                **r.overrides)
+        before = simulate(scenario, jla, **arm, **start)
+        after = simulate(scenario, jla, **arm, **r.overrides)
         after.to_csv(tmp / "tuned.csv")
-        label = before.scenario.label
-        fig = before_after_figure(before, after, f"{label}: starting gains (before) and tuned: "
-                                  f"{gains_caption(r.overrides)}", r.t_settle)
+        fig = before_after_figure(before, after, f"{before.scenario.label}: starting gains "
+                                  f"(before) and tuned: {gains_caption(r.overrides)}", r.t_settle)
         fig.savefig(tmp / "before_after.png", dpi=110)
         plt.close(fig)
     except BaseException:
         staged.discard()
         raise
     staged.commit()
+    return r, before
+
+
+def _print_tuned(r, before) -> None:
+    """The tuning's summary on stdout: IPOPT's status, the cost and the metrics before and after,
+    the robust and held-out figures, the certificate, the gains."""
+    from hic_sym.studies.analysis import TRACKING_METRIC, figures, force_metric_name
+    from hic_sym.viz.plots import gains_caption
+
     mb, ma = r.metrics_before, r.metrics_after
-    picked = " (the result: the cheapest point seen that holds the range)" if r.certificate and not r.success else ""
-    print(f"{label}: IPOPT {r.status}{picked} in {r.seconds:.1f} s ({r.iterations} iterations, "
-          f"{r.evaluations} evaluations; code built in {r.build_seconds:.1f} s)")
-    force = (
-        f"{force_metric_name(r.t_settle)} {figures(mb['force_err_N'])} -> "
-        f"{figures(ma['force_err_N'])} N, "
-             if 0.0 in before.scenario.S else "")
+    picked = (" (the result: the cheapest point seen that holds the range)"
+              if r.certificate and not r.success else "")
+    print(f"{before.scenario.label}: IPOPT {r.status}{picked} in {r.seconds:.1f} s "
+          f"({r.iterations} iterations, {r.evaluations} evaluations; code built in "
+          f"{r.build_seconds:.1f} s)")
+    force = (f"{force_metric_name(r.t_settle)} {figures(mb['force_err_N'])} -> "
+             f"{figures(ma['force_err_N'])} N, " if 0.0 in before.scenario.S else "")
     print(
         f"  cost (a sum of time-averaged squares, from t = {r.t_settle:g} s) {r.cost_before:.4g} "
         f"-> {r.cost_after:.4g}; "
-          f"{TRACKING_METRIC} {figures(mb['tracking_mm'])} -> {figures(ma['tracking_mm'])} mm, "
-          f"{force}"
-          f"worst joint excursion {figures(mb['excursion_deg'])} -> {figures(ma['excursion_deg'])} "
-          f"deg")
+        f"{TRACKING_METRIC} {figures(mb['tracking_mm'])} -> {figures(ma['tracking_mm'])} mm, "
+        f"{force}"
+        f"worst joint excursion {figures(mb['excursion_deg'])} -> {figures(ma['excursion_deg'])} "
+        "deg")
     if r.robust:
         ho = r.robust.get("held_out", {})
         what = "environments" if r.certificate else "plants"
         print(
             f"  robust over {r.robust['plants']} {what} (worst sample {r.robust['worst_index']}, "
-            f"cost "
-              f"{r.robust['worst_cost']:.4g}); held-out {ho.get('plants', 0)}: 95th percentiles "
-              f"{TRACKING_METRIC} {ho.get('p95_tracking_mm', float('nan')):.4g} mm, "
-              f"force {ho.get('p95_force_err_N', float('nan')):.4g} N")
+            f"cost {r.robust['worst_cost']:.4g}); held-out {ho.get('plants', 0)}: 95th "
+            f"percentiles {TRACKING_METRIC} {ho.get('p95_tracking_mm', float('nan')):.4g} mm, "
+            f"force {ho.get('p95_force_err_N', float('nan')):.4g} N")
     if r.certificate:
         ho = (r.robust or {}).get("held_out", {})
         print(f"  certificate: {r.certificate['verdict']}")
         if ho:
             print(
                 f"  held-out: {ho['diverged']} of {ho['plants']} device runs over the range "
-                f"diverged, "
-                  f"{ho.get('latched', 0)} latched")
+                f"diverged, {ho.get('latched', 0)} latched")
     else:
         print(
             "  tuned on the nominal model only (--nominal): no range, no certificate; 'hic-sym "
-            "stability' "
-              "and 'export' check these gains against the scenario's range")
+            "stability' and 'export' check these gains against the scenario's range")
     print(f"  {gains_caption(r.overrides)}")
-    print(f"wrote {out / 'gains.json'}, {out / 'before_after.png'} and {out / 'tuned.csv'}")
-    for w in r.warnings:  # also in gains.json
-        print(f"hic-sym: warning: {w['message']}", file=sys.stderr)
-    return 0
 
 
 def cmd_animate(args) -> int:
@@ -272,14 +289,15 @@ def cmd_animate(args) -> int:
     run_kw = run_overrides(args)
     gains = {k: v for k, v in overrides.items() if k not in ("ctrl", "T") and k not in run_kw}
     r = simulate(scenario, jla=jla, on_divergence="keep", **overrides)
-    caption = ("; ".join([f"gains: {gains_caption(gains)}" if gains else "the paper's gains"]
-                         + [f"{k} = {v:g}" if not isinstance(v, str) else f"{k} = {v}" for k,
-                            v in run_kw.items()]))
+    caption = "; ".join([f"gains: {gains_caption(gains)}" if gains else "the paper's gains"]
+                        + [f"{k} = {v:g}" if not isinstance(v, str) else f"{k} = {v}"
+                           for k, v in run_kw.items()])
     S = r.scenario.S
     study = {(1.0, 1.0): "position in x and y", (1.0, 0.0): "position in x, force in y",
              (0.0, 1.0): "force in x, position in y", (0.0, 0.0): "force in x and y"}[tuple(S)]
     kind = {(1.0, 1.0): "IC"}.get(tuple(S), "HIC")
-    jla_words = f"JLA {'on' if r.scenario.jla else 'off'}" if r.scenario.redundant else "2 joints, no JLA"
+    jla_words = (f"JLA {'on' if r.scenario.jla else 'off'}" if r.scenario.redundant
+                 else "2 joints, no JLA")
     anim = animation.animate(r, fps=args.fps, speed=args.speed,
                              title=f"{kind}: {study}, {jla_words}", caption=caption)
     with Staged() as staged:
@@ -288,8 +306,8 @@ def cmd_animate(args) -> int:
     print(
         f"{r.scenario.label}: {len(anim.frame_indices)} frames at {args.fps:g} fps "
         f"({args.speed:g}x real time)"
-          f"{'; diverged: ' + r.diverged if r.diverged else ''} -> {path} in "
-          f"{time.perf_counter() - t0:.1f} s")
+        f"{'; diverged: ' + r.diverged if r.diverged else ''} -> {path} in "
+        f"{time.perf_counter() - t0:.1f} s")
     return 0
 
 
@@ -335,16 +353,16 @@ def cmd_sweep(args) -> int:
                 for name in res.inputs:
                     print(
                         f"    {name:12s} S1 {res.S1[m][name]:6.3f} +- {res.S1_conf[m][name]:.3f}   "
-                          f"ST {res.ST[m][name]:6.3f} +- {res.ST_conf[m][name]:.3f}")
+                        f"ST {res.ST[m][name]:6.3f} +- {res.ST_conf[m][name]:.3f}")
             return 0
         done = sweep.sweep(spec, args.out, executor=client, progress=not args.no_progress)
         seconds = time.perf_counter() - t0
         rate = done["written"] and (done["runs"] * done["written"] / done["chunks"]) / seconds
         print(
             f"{done['runs']} run{'s' * (done['runs'] != 1)} in {done['chunks']} "
-            f"chunk{'s' * (done['chunks'] != 1)}: "
-              f"{done['written']} written, {done['skipped']} already on "
-              f"disk; {seconds:.1f} s ({rate:.3g} runs/s) -> {done['out']}")
+            f"chunk{'s' * (done['chunks'] != 1)}: {done['written']} written, "
+            f"{done['skipped']} already on disk; {seconds:.1f} s ({rate:.3g} runs/s) -> "
+            f"{done['out']}")
         return 0
     finally:
         if client is not None:

@@ -45,8 +45,8 @@ def arm_options(gains: bool = True) -> argparse.ArgumentParser:
     g.add_argument("--gains", metavar="FILE",
                    help="gains from a gains.json written by 'hic-sym tune'")
     g.add_argument("--gain", action="append", metavar="NAME=V[,V...]",
-                   help="a gain, e.g. W_v=0.1 or M_d=5,5 (a vector as a comma list; one value "
-                        "fills it); "
+                   help="a gain, e.g. W_v=0.1 or M_d=5,5 (a vector as a comma "
+                        "list; one value fills it); "
                         "repeatable, on top of --gains")
     return p
 
@@ -94,8 +94,8 @@ def recorded_scenario_file(args, record: dict):
     path = record.get("scenario_file")
     if path and not Path(path).is_file():
         raise ValueError(
-            f"{args.gains}: its scenario_file {path!r} is not there (moved?): give the scenario "
-            f"the "
+            f"{args.gains}: its scenario_file {path!r} is not there "
+            f"(moved?): give the scenario the "
                          "gains are for with --scenario-file")
     return path or None
 
@@ -125,8 +125,8 @@ def env_from_args(args, scenario, record: dict | None = None) -> tuple:
 
     record = record or {}
     if record.get("environment"):
-        base, source = EnvironmentRange.from_dict(record["environment"],
-                                                  "the gains file's environment"), "the gains file's"
+        base = EnvironmentRange.from_dict(record["environment"], "the gains file's environment")
+        source = "the gains file's"
     else:
         sc = scenario if isinstance(scenario, Scenario) else named_scenario(scenario)
         base, source = sc.env, f"the {sc.name} scenario's default"
@@ -147,8 +147,8 @@ def _scenario_arguments(g) -> None:
                         "in x, force in y "
                         "on a wall); default hic unless --scenario-file")
     g.add_argument("--scenario-file", metavar="FILE",
-                   help="a scenario in TOML: q0, reference (circle or line), wall, F_d, S, T, h "
-                        "(docs/cli.md)")
+                   help="a scenario in TOML: q0, reference (circle or line), wall, "
+                        "F_d, S, T, h (docs/cli.md)")
     g.add_argument("--no-jla", action="store_true", help="no additional (JLA) task")
 
 
@@ -177,8 +177,8 @@ def run_options(required_out: bool = True, device: bool = False) -> argparse.Arg
                    help="the energy tank on, with its defaults (0.3 J, full, no refill; "
                         "docs/passivity.md)")
     g.add_argument("--tank-param", action="append", metavar="NAME=V",
-                   help="a tank parameter (E_t0, E_t_max, E_t_min in J, tank_refill); repeatable; "
-                        "implies --tank")
+                   help="a tank parameter (E_t0, E_t_max, E_t_min in J, tank_refill); "
+                        "repeatable; implies --tank")
     tick = (
         "a device tick parameter (f_c in Hz, dtau_max in N m/s, k_stale in ticks, v_max and "
         "v_ref_max in m/s, "
@@ -322,8 +322,8 @@ def arm_from_args(args, hand: bool = True):
                               joint_limits=parse_joint_limits(args.joint_limit),
                               gravity=args.gravity,
                               friction=bool(getattr(args, "friction", None)), hand=hand)
-    # the reader's notes: the first says which gravity the arm uses and why (the URDF world's, or
-    # --gravity)
+    # the reader's notes: the first says which gravity the arm
+    # uses and why (the URDF world's, or --gravity)
     note(f"hic-sym: {args.urdf}: {arm.n} joints ({', '.join(arm.names())}); {'; '.join(arm.notes)}")
     return arm
 
@@ -380,8 +380,8 @@ def run_from_args(args):
             raise ValueError(
                 f"--scenario {scenario} is the paper's study of the paper's arm (its start pose "
                 f"and "
-                             f"path); for the arm of {args.urdf} give --scenario-file FILE "
-                             f"(docs/cli.md)")
+                             f"path); for the arm of {args.urdf} give "
+                             f"--scenario-file FILE (docs/cli.md)")
     overrides = {} if arm is None else {"ctrl": arm}
     overrides.update(gains_from_args(args, 3 if arm is None else arm.n))
     from hic_sym.control.tick import TICK_PARAMS

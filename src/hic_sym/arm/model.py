@@ -2,8 +2,8 @@
 
 Conventions:
 
-- q_i is joint i's angle relative to link i-1; the absolute
-  angle of link i is theta_i = q_1 + ... + q_i.
+- q_i is joint i's angle relative to link i-1; the absolute angle of link i is
+  theta_i = q_1 + ... + q_i.
 - The plant is  M(q) ddq + C(q, dq) dq + G(q) + tau_f(dq) = tau - J(q)^T F_e,  where F_e is the
   force the hand exerts on the environment (Anderson & Spong's convention, used throughout the
   package) and tau_f = f_v dq + f_c tanh(dq / FRICTION_EPS) the joints' friction, present only when
@@ -12,10 +12,10 @@ Conventions:
   controller whose arm has friction compensates it in its inner loop.
 
 T is written in relative-angle form: the velocity of link k's centre of mass is
-v_k = sum_a r_ka dtheta_a e_perp(theta_a), so ``|v_k|^2 = sum_ab r_ka r_kb cos(theta_a - theta_b)
-dtheta_a
-dtheta_b``, with r_ka = l_a for a < k and r_kk = com_k. This is the same T as the one built from
-Cartesian positions, with fewer operations, and it leaves M depending on relative angles only.
+v_k = sum_a r_ka dtheta_a e_perp(theta_a), so
+``|v_k|^2 = sum_ab r_ka r_kb cos(theta_a - theta_b) dtheta_a dtheta_b``, with r_ka = l_a for
+a < k and r_kk = com_k. This is the same T as the one built from Cartesian positions, with fewer
+operations, and it leaves M depending on relative angles only.
 
 C comes from M by CasADi's AD (the Christoffel symbols). M itself, and the functions the closed
 loop evaluates at every RK4 stage, are closed forms of the same T, where AD's expressions are longer
@@ -26,7 +26,8 @@ counts the whole step):
   Euler-Lagrange equations in the absolute angles theta = L q (L lower-triangular ones), where
   T = 1/2 sum_a I'_a w_a^2 + sum_{a>b} D_ab cos(theta_a - theta_b) w_a w_b (w = dtheta) gives::
 
-      tau_theta,a = sum_b M_theta,ab ddtheta_b + sum_{b != a} D_ab sin(theta_a - theta_b) w_b^2 + G_theta,a
+      tau_theta,a = sum_b M_theta,ab ddtheta_b
+                    + sum_{b != a} D_ab sin(theta_a - theta_b) w_b^2 + G_theta,a
 
   with M_theta,ab = D_ab cos(theta_a - theta_b), M_theta,aa = I'_a, and tau = L^T tau_theta
   (virtual work). M ddq + bias by AD (Hessian, and dM/dt dq - dT/dq): 105; this form 68. The bias
@@ -187,8 +188,7 @@ class ArmModel:
             extra, extra_name = [], []
 
         # the links' relative angles psi = axis_sign q + q_offset (psi = q on the paper's kind of
-        # arm,
-        # whose graphs stay as they were); derivatives in q are sign times those in psi
+        # arm, whose graphs stay as they were); derivatives in q are sign times those in psi
         sgn, off = params.axis_sign, params.q_offset
         def signed(v):
             return v if all(s_ == 1 for s_ in sgn) else ca.vertcat(
@@ -215,8 +215,7 @@ class ArmModel:
                 D[k][k] = D[k][k] + m[k] * cy[k] ** 2  # |r_kk|^2 = com_k^2 + com_y_k^2
         # A centre of mass off its line adds Di_ab = m_a com_y_a l_b (a > b) to D's imaginary part
         # (D_ab = sum_k m_k r_ka conj(r_kb) with r_kk = com_k + i com_y_k): Pc gains -Di sin(rel)
-        # and
-        # Ps (Pc's -d/d rel) gains Di cos(rel).
+        # and Ps (Pc's -d/d rel) gains Di cos(rel).
         Pc, Ps = {}, {}
         for a in range(n):
             for b in range(a):
@@ -255,8 +254,8 @@ class ArmModel:
                         if times:
                             entry = entry + (Pc[a, b] if times == 1 else 2 * Pc[a, b])
                 M[i, j] = M[j, i] = entry if sgn[i] == sgn[j] else -entry
-        # Christoffel symbols of the first kind: C_kj = sum_i 1/2 (dM_kj/dq_i + dM_ki/dq_j -
-        # dM_ij/dq_k) dq_i
+        # Christoffel symbols of the first kind: C_kj = sum_i
+        # 1/2 (dM_kj/dq_i + dM_ki/dq_j - dM_ij/dq_k) dq_i
         dM = [ca.jacobian(M[:, j], q) for j in range(n)]  # dM[j][k, i] = dM_kj / dq_i
         C = ca.SX(n, n)
         for k in range(n):
@@ -266,8 +265,8 @@ class ArmModel:
                 )
         G = ca.gradient(V, q) if params.gravity != 0.0 else ca.SX.zeros(n, 1)
 
-        # closed forms (module docstring): the hand, J, dJ/dt dq from u_a, v_a = l_a (cos, sin)
-        # theta_a
+        # closed forms (module docstring): the hand, J,
+        # dJ/dt dq from u_a, v_a = l_a (cos, sin) theta_a
         u = [l[a] * ct[a] for a in range(n)]
         v = [l[a] * st[a] for a in range(n)]
         su, sv = _suffix_sums(u), _suffix_sums(v)  # column i of J is the sum over links a >= i
@@ -284,8 +283,8 @@ class ArmModel:
         ddpsi = signed(ddq_in)
         ddtheta = [ca.sum1(ddpsi[: i + 1]) for i in range(n)]
         if params.gravity != 0.0:
-            # dV/dtheta_a = g cos(theta_a) (m_a c_a + l_a sum_{k > a} m_k) - g m_a com_y_a
-            # sin(theta_a)
+            # dV/dtheta_a = g cos(theta_a) (m_a c_a + l_a
+            # sum_{k > a} m_k) - g m_a com_y_a sin(theta_a)
             G_theta = [params.gravity * (m[a] * c[a] + l[a] * sum(m[k] for k in range(a + 1, n)))
                        * ct[a]
                        for a in range(n)]

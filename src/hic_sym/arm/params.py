@@ -233,8 +233,8 @@ class ArmParams:
                 for i, x in enumerate(vals):
                     if x < 0.0:
                         raise ValueError(f"{name}[{i}] must be non-negative, got {x:g}")
-                # no friction is no friction: the paper's arm, its equality and its graphs stay as
-                # they were
+                # no friction is no friction: the paper's arm,
+                # its equality and its graphs stay as they were
                 object.__setattr__(self, name, vals if any(vals) else None)
         object.__setattr__(self, "notes", tuple(str(v) for v in self.notes))
 
@@ -308,8 +308,8 @@ class ArmParams:
         )
 
     # ArmParams.from_urdf, .to_urdf and .to_mjcf (the README's spelling) are bound by
-    # hic_sym.arm.urdf to
-    # its read_urdf, write_urdf and write_mjcf: this module is below urdf and never imports it.
+    # hic_sym.arm.urdf to its read_urdf, write_urdf and write_mjcf:
+    # this module is below urdf and never imports it.
 
     @property
     def has_friction(self) -> bool:
@@ -331,9 +331,8 @@ def _paper_arm() -> ArmParams:
 
 
 # a link's inertia about its joint below this fraction of m l^2 (a uniform rod: 1/3) is implausible:
-# its mass
-# nearly all on the joint's axis, the hand's effective mass along the link three orders below the
-# link's own
+# its mass nearly all on the joint's axis, the hand's effective mass
+# along the link three orders below the link's own
 INERTIA_FLOOR = 1e-3
 
 

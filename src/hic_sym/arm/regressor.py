@@ -8,8 +8,11 @@ Each joint adds viscous and Coulomb friction, tau_f = fv dq + fc tanh(dq / eps) 
 
 T and V are linear in pi_k: link k's joint moves at v_k, the link turns at w_k = dtheta_k, and::
 
-    T_k = 1/2 m_k |v_k|^2 + w_k (mx_k (-v_x s_k + v_y c_k) - my_k (v_x c_k + v_y s_k)) + 1/2 Izz_k w_k^2
-    V_k = g (m_k y_k + mx_k s_k + my_k c_k)      (c_k, s_k = cos, sin theta_k; y_k is joint k's height)
+    T_k = 1/2 m_k |v_k|^2 + w_k (mx_k (-v_x s_k + v_y c_k) - my_k (v_x c_k + v_y s_k))
+          + 1/2 Izz_k w_k^2
+    V_k = g (m_k y_k + mx_k s_k + my_k c_k)
+
+(c_k, s_k = cos, sin theta_k; y_k is joint k's height)
 
 so the Euler-Lagrange equations, tau = d/dt dL/ddq - dL/dq, are linear in pi too, and Y is their
 CasADi Jacobian in a symbolic pi (exact, not a fit). The kinematics are the model's (theta from
@@ -145,8 +148,8 @@ class BaseParameters:
     def describe(self) -> str:
         """The base parameters in words, a line each, with what the names mean."""
         lines = [
-            f"{len(self.names)} parameters, {self.count} identifiable combinations (base "
-            f"parameters):"]
+            f"{len(self.names)} parameters, {self.count} identifiable "
+            f"combinations (base parameters):"]
         lines += [f"  beta{i + 1} = {w}" for i, w in enumerate(self.words)]
         if self.unused:
             lines.append(f"  never acting on the torques: {', '.join(self.unused)}")

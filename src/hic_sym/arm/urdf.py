@@ -26,8 +26,8 @@ naming the file and the joint or link):
   x axis is the base link's x (or y) axis projected into the plane otherwise; x, y and the first
   joint's axis (or its opposite) are right-handed, the origin is the base link's origin (seen along
   the axis). ``plane`` records the embedding in the URDF root's frame: its origin there is that
-  point moved along the axis to the hand's height (the
-  plane through the hand), and its x and y axes.
+  point moved along the axis to the hand's height (the plane through the hand), and its x and y
+  axes.
 - **Geometry at q = 0.** Each joint's in-plane offset (any direction) and the rotations about the
   axis become the links' lengths (joint to joint, the last to the hand), the constant angle offsets
   ``q_offset`` and the base offset ``base``. Offsets along the axis are out of the plane: dropped,
@@ -76,8 +76,7 @@ def _vec(v) -> str:
 
 def read_urdf(source, base_link: str | None = None, tip_link: str | None = None, tip_offset=None,
               joint_limits: dict | None = None, gravity: float | None = None,
-              friction: bool = False,
-              hand: bool = True) -> ArmParams:
+              friction: bool = False, hand: bool = True) -> ArmParams:
     """An ``ArmParams`` from ``source``, a URDF file path or string (the module's docstring says
     what is read, how, and what is refused). ``base_link``: the chain's start (default: the root);
     ``tip_link``: the hand's link (default: the chain's one leaf); ``tip_offset``: the hand in the
@@ -91,14 +90,7 @@ def read_urdf(source, base_link: str | None = None, tip_link: str | None = None,
     base = tree.link("base_link", base_link) or tree.root
     tip = tree.link("tip_link", tip_link)
     offset = np.zeros(3) if tip_offset is None else np.asarray(floats("tip_offset", tip_offset, 3))
-    link = base
-    while link in tree.parent_joint:  # the base must not move
-        j = tree.parent_joint[link]
-        if j.type != "fixed":
-            raise ValueError(
-                f"{name}: base_link {base!r} is below moving joint {j.name!r}; choose a link above "
-                f"it")
-        link = j.parent
+    _check_base(tree, name, base)
     chain, tip, short = tree.chain(base, tip)
     moving = [j for j in chain if j.type != "fixed"]
     # each moving joint's frame in the base's, at q = 0, and its axis there: parallel, or not an arm
@@ -106,29 +98,7 @@ def read_urdf(source, base_link: str | None = None, tip_link: str | None = None,
     T_base = np.linalg.inv(tree.world(base))
     frames = [T_base @ tree.world(j.child) for j in moving]
     axes = [F[:3, :3] @ joint_axis(j) for F, j in zip(frames, moving)]
-    for j, a in zip(moving[1:], axes[1:]):
-        if np.linalg.norm(np.cross(a, axes[0])) > AXIS_TOLERANCE:
-            raise ValueError(
-                f"{name}: not a planar arm: the axis of joint {j.name!r} {_vec(a)} is not parallel "
-                f"to "
-                             f"that of joint {moving[0].name!r} {_vec(axes[0])} (in the frame of "
-                             f"link {base!r})")
-    if short is not None:
-        raise ValueError(f"{name}: {short}")
-    for j in moving:
-        if j.type not in ("revolute", "continuous"):
-            raise ValueError(
-                f"{name}: joint {j.name!r} is {j.type}; hic_sym models revolute joints only")
-    if len(moving) < 2:
-        raise ValueError(
-            f"{name}: the chain from {base!r} to {tip!r} has {len(moving)} moving joints; hic_sym "
-            f"needs at least 2")
-    if (no_hand := chain[-1].type != "fixed" and tip_offset is None) and hand:
-        raise ValueError(
-            f"{name}: the chain ends at link {tip!r}, moved by joint {chain[-1].name!r}: there is "
-            f"no hand "
-                         f"frame; give tip_offset (the hand in the frame of {tip!r}, m; CLI: "
-                         f"--tip-offset X,Y,Z)")
+    no_hand = _check_chain(name, base, tip, chain, moving, axes, short, tip_offset is None, hand)
     E, normal, g_plane, g_note = _plane(axes[0], T_base, gravity)
     notes = [g_note]
     # said in the notes
@@ -139,26 +109,7 @@ def read_urdf(source, base_link: str | None = None, tip_link: str | None = None,
     points3 = [F[:3, 3] for F in frames] + [hand_point[:3]]
     P = [E.T @ p for p in points3]
     height = [float(normal @ p) for p in points3]
-    # each link's vector to the next joint (the hand, for the last) in its own frame, composed of
-    # the
-    # file's origins alone, then turned into the plane: exact for links the file writes along an
-    # axis
-    ends = [moving[i + 1].child for i in range(len(moving) - 1)]
-    rel = [tree.relative(moving[i].child, ends[i])[:3, 3] for i in range(len(ends))]
-    rel.append((tree.relative(moving[-1].child, tip) @ np.append(offset, 1.0))[:3])
-    lengths, angles = [], []
-    for i in range(len(moving)):
-        d = E.T @ (frames[i][:3, :3] @ rel[i])
-        length = float(np.hypot(*d))
-        if length < TOLERANCE:
-            what = f"joint {moving[i + 1].name!r}" if i + 1 < len(moving) else f"the hand ({tip!r})"
-            raise ValueError(
-                f"{name}: link {moving[i].child!r} has no length in the plane: {what} is on the "
-                f"axis of "
-                             f"joint {moving[i].name!r}"
-                             + ("; give tip_offset" if i + 1 == len(moving) else ""))
-        lengths.append(length)
-        angles.append(math.atan2(d[1], d[0]))
+    lengths, angles = _links(tree, name, moving, frames, E, tip, offset)
     q_offset = [angles[0]] + [_wrap(angles[i] - angles[i - 1]) for i in range(1, len(angles))]
     if max(height) - min(height) > TOLERANCE:
         notes.append(
@@ -176,10 +127,9 @@ def read_urdf(source, base_link: str | None = None, tip_link: str | None = None,
                             T_root[:3, :3] @ E[:, 1]])
     try:
         return ArmParams(lengths=tuple(lengths), masses=tuple(masses), com=tuple(com),
-                         inertias=tuple(inertias),
-                         q_min=q_min, q_max=q_max, gravity=g_plane, com_y=_snap(com_y),
-                         q_offset=_snap(q_offset),
-                         axis_sign=tuple(sign), base=_snap(P[0]), tau_max=effort, dq_max=velocity,
+                         inertias=tuple(inertias), q_min=q_min, q_max=q_max, gravity=g_plane,
+                         com_y=_snap(com_y), q_offset=_snap(q_offset), axis_sign=tuple(sign),
+                         base=_snap(P[0]), tau_max=effort, dq_max=velocity,
                          joint_names=tuple(j.name for j in moving),
                          plane=tuple(float(v) for v in plane), notes=tuple(notes),
                          **(_dynamics(moving) if friction else {}))
@@ -187,10 +137,76 @@ def read_urdf(source, base_link: str | None = None, tip_link: str | None = None,
         raise ValueError(f"{name}: {exc}") from None
 
 
+def _check_base(tree, name: str, base: str) -> None:
+    """ValueError if ``base`` is below a moving joint (the base must not move)."""
+    link = base
+    while link in tree.parent_joint:
+        j = tree.parent_joint[link]
+        if j.type != "fixed":
+            raise ValueError(
+                f"{name}: base_link {base!r} is below moving joint {j.name!r}; choose a link above "
+                "it")
+        link = j.parent
+
+
+def _check_chain(name: str, base: str, tip: str, chain, moving, axes, short, no_offset: bool,
+                 hand: bool) -> bool:
+    """ValueError unless the chain from ``base`` to ``tip`` is an arm for hic_sym: parallel axes
+    (``axes``, in the base's frame; checked first), a chain to the tip (``short``: why not, or
+    None), revolute joints only, at least two of them, and a hand frame (or ``hand`` False).
+    Whether the chain has no hand frame (its last joint moving, and no tip offset given)."""
+    for j, a in zip(moving[1:], axes[1:]):
+        if np.linalg.norm(np.cross(a, axes[0])) > AXIS_TOLERANCE:
+            raise ValueError(
+                f"{name}: not a planar arm: the axis of joint {j.name!r} {_vec(a)} is not parallel "
+                f"to that of joint {moving[0].name!r} {_vec(axes[0])} (in "
+                f"the frame of link {base!r})")
+    if short is not None:
+        raise ValueError(f"{name}: {short}")
+    for j in moving:
+        if j.type not in ("revolute", "continuous"):
+            raise ValueError(
+                f"{name}: joint {j.name!r} is {j.type}; hic_sym models revolute joints only")
+    if len(moving) < 2:
+        raise ValueError(
+            f"{name}: the chain from {base!r} to {tip!r} has {len(moving)} moving joints; hic_sym "
+            "needs at least 2")
+    if (no_hand := chain[-1].type != "fixed" and no_offset) and hand:
+        raise ValueError(
+            f"{name}: the chain ends at link {tip!r}, moved by joint {chain[-1].name!r}: there is "
+            f"no hand frame; give tip_offset (the hand in the frame of {tip!r}, m; CLI: "
+            "--tip-offset X,Y,Z)")
+    return no_hand
+
+
+def _links(tree, name: str, moving, frames, E, tip: str, offset) -> tuple[list, list]:
+    """(lengths, angles): each link's length in the plane (joint to joint, the last to the hand)
+    and its direction there at q = 0 (rad); ValueError for a link with no length in the plane."""
+    # each link's vector to the next joint (the hand, for the last) in its own frame, composed of
+    # the file's origins alone, then turned into the plane:
+    # exact for links the file writes along an axis
+    ends = [moving[i + 1].child for i in range(len(moving) - 1)]
+    rel = [tree.relative(moving[i].child, ends[i])[:3, 3] for i in range(len(ends))]
+    rel.append((tree.relative(moving[-1].child, tip) @ np.append(offset, 1.0))[:3])
+    lengths, angles = [], []
+    for i in range(len(moving)):
+        d = E.T @ (frames[i][:3, :3] @ rel[i])
+        length = float(np.hypot(*d))
+        if length < TOLERANCE:
+            what = f"joint {moving[i + 1].name!r}" if i + 1 < len(moving) else f"the hand ({tip!r})"
+            raise ValueError(
+                f"{name}: link {moving[i].child!r} has no length in the plane: {what} is on the "
+                f"axis of joint {moving[i].name!r}"
+                + ("; give tip_offset" if i + 1 == len(moving) else ""))
+        lengths.append(length)
+        angles.append(math.atan2(d[1], d[0]))
+    return lengths, angles
+
+
 def _snap(values) -> tuple[float, ...]:
     """Rotations' rounding (1e-17 where the file says 0) set to 0, so a file's straight links stay
-    straight (the model's closed forms apply): below
-    1e-12 (m or rad), far under any file's digits."""
+    straight (the model's closed forms apply): below 1e-12 (m or rad), far under any file's
+    digits."""
     return tuple(0.0 if abs(float(v)) < 1e-12 else float(v) for v in values)
 
 
@@ -202,23 +218,22 @@ def _wrap(a: float) -> float:
 
 def _placeholder_hand(frames, moving, E, tip: str, notes: list) -> np.ndarray:
     """A hand for a chain without one (``hand=False``), its note appended: in the tip link's frame
-    along its x axis (y, if x is the joint's axis), as far from the
-    last joint as that is from the one before."""
+    along its x axis (y, if x is the joint's axis), as far from the last joint as that is from the
+    one before."""
     a = joint_axis(moving[-1])  # the last joint's axis in its child's (the tip link's) frame
     # x, else y
     u = next(v - (v @ a) * a for v in np.eye(3) if np.linalg.norm(v - (v @ a) * a) > 0.5)
     d = float(np.linalg.norm(E.T @ (frames[-1][:3, 3] - frames[-2][:3, 3])))
     notes.append(
         f"{NO_HAND}: the chain ends at link {tip!r}, moved by joint {moving[-1].name!r}; the hand "
-        f"is a placeholder "
-                 f"{_num(d)} m from that joint (identification needs no hand point; give "
-                 f"tip_offset to place it)")
+        f"is a placeholder {_num(d)} m from that joint (identification needs no hand point; give "
+        "tip_offset to place it)")
     return d * u / np.linalg.norm(u)
 
 
 def _plane(axis, T_base, gravity):
-    """(E, normal, gravity in the plane, the note): E's
-    columns the plane's x and y in the base's frame."""
+    """(E, normal, gravity in the plane, the note): E's columns the plane's x and y in the base's
+    frame."""
     g_world = T_base[:3, :3] @ np.array([0.0, 0.0, -G_WORLD])  # the root's -z, in the base's frame
     g_in = g_world - (g_world @ axis) * axis
     g_mag = float(np.linalg.norm(g_in))
@@ -244,23 +259,25 @@ def _plane(axis, T_base, gravity):
         elif tilt < 1e-6:
             note = f"gravity {_num(g)} m/s^2 along the plane's -y: the arm's plane is vertical"
         else:
-            note = f"gravity {_num(g)} m/s^2 along the plane's -y: the arm's plane is {_num(90 - tilt)} deg from horizontal"
+            note = (f"gravity {_num(g)} m/s^2 along the plane's -y: the arm's plane is "
+                    f"{_num(90 - tilt)} deg from horizontal")
     else:
         g = float(gravity)
-        note = f"gravity {_num(g)} m/s^2 along the plane's -y, as given (the URDF world's would be {_num(g_mag)})"
+        note = (f"gravity {_num(g)} m/s^2 along the plane's -y, as given (the URDF world's would "
+                f"be {_num(g_mag)})")
     return np.column_stack([ex, ey]), normal, g, note
 
 
 def _bodies(tree, chain, moving, frames, E, normal, angles):
     """Each moving link's mass, com, com_y and inertia about the axis, with what is fixed to it
-    merged, computed in the link's own frame (exact for a link alone
-    whose inertial the file writes on an axis)."""
+    merged, computed in the link's own frame (exact for a link alone whose inertial the file
+    writes on an axis)."""
     masses, com, com_y, inertias, held = [], [], [], [], []
     on_chain = {j.name for j in chain}
     for i, j in enumerate(moving):
         parts = [j.child]
-        # the links fixed to this one up to the next moving joint of the chain, and their subtrees
-        # off it
+        # the links fixed to this one up to the next moving
+        # joint of the chain, and their subtrees off it
         stack = [j.child]
         while stack:
             link = stack.pop()
@@ -269,8 +286,8 @@ def _bodies(tree, chain, moving, frames, E, normal, angles):
                     continue  # the next moving link
                 if k.type != "fixed":
                     held.append(
-                        f"joint {k.name!r} is off the chain: held at 0, its links merged into "
-                        f"{j.child!r}")
+                        f"joint {k.name!r} is off the chain: held at 0, its "
+                        f"links merged into {j.child!r}")
                 parts.append(k.child)
                 stack.append(k.child)
         bodies = []
@@ -282,14 +299,14 @@ def _bodies(tree, chain, moving, frames, E, normal, angles):
         if m_total <= 0.0:
             raise ValueError(
                 f"{tree.name}: link {j.child!r} (moved by joint {j.name!r}) has no mass"
-                             + (f" (nor the links fixed to it: {', '.join(parts[1:])})"
-                                if len(parts) > 1 else ""))
+                + (f" (nor the links fixed to it: {', '.join(parts[1:])})"
+                   if len(parts) > 1 else ""))
         if len(bodies) == 1:
             c, I_c = bodies[0][1], bodies[0][2]
         else:  # the merged body: its centre of mass, and the parallel-axis theorem
             c = sum(m * ck for m, ck, _ in bodies) / m_total
-            I_c = sum(Ik + m * ((ck - c) @ (ck - c) * np.eye(3) - np.outer(ck - c, ck - c)) for m,
-                      ck, Ik in bodies)
+            I_c = sum(Ik + m * ((ck - c) @ (ck - c) * np.eye(3) - np.outer(ck - c, ck - c))
+                      for m, ck, Ik in bodies)
         R = frames[i][:3, :3]
         r = E.T @ (R @ c)  # from the joint, in the plane
         ca_, sa = math.cos(angles[i]), math.sin(angles[i])
@@ -302,8 +319,7 @@ def _bodies(tree, chain, moving, frames, E, normal, angles):
         if inertia < -1e-12:
             raise ValueError(
                 f"{tree.name}: link {j.child!r} has a negative inertia about joint {j.name!r}'s "
-                f"axis "
-                             f"({_num(inertia)} kg m^2)")
+                f"axis ({_num(inertia)} kg m^2)")
         inertias.append(max(0.0, inertia))
     return masses, com, com_y, inertias, held
 
@@ -326,16 +342,16 @@ def _limits(name, moving, joint_limits):
             hi = None if lim is None or lim.upper is None else float(lim.upper)
             if j.type == "continuous" or lo is None or hi is None or lo == hi:
                 why = "is continuous" if j.type == "continuous" else (
-                    "has lower = upper = " + _num(lo) + " (no limit)" if lo is not None and lo
-                    == hi else "has no limits")
+                    "has lower = upper = " + _num(lo) + " (no limit)"
+                    if lo is not None and lo == hi else "has no limits")
                 raise ValueError(
                     f"{name}: joint {j.name!r} {why}; the joint-limit task needs them: pass "
-                                 f"joint_limits={{{j.name!r}: (lo, hi)}} in rad (CLI: "
-                                 f"--joint-limit {j.name}=LO:HI)")
+                    f"joint_limits={{{j.name!r}: (lo, hi)}} in rad (CLI: "
+                    f"--joint-limit {j.name}=LO:HI)")
         if not lo < hi:
             raise ValueError(
-                f"{name}: the limits of joint {j.name!r} must have lower < upper, got {_num(lo)} "
-                f"and {_num(hi)}")
+                f"{name}: the limits of joint {j.name!r} must have lower < upper, got "
+                f"{_num(lo)} and {_num(hi)}")
         q_min.append(lo)
         q_max.append(hi)
     return tuple(q_min), tuple(q_max)
@@ -358,16 +374,13 @@ def _dynamics(moving) -> dict:
 
 
 def _from_urdf(cls, source, base_link: str | None = None, tip_link: str | None = None,
-               tip_offset=None,
-               joint_limits: dict | None = None, gravity: float | None = None,
-               friction: bool = False,
-               hand: bool = True) -> ArmParams:
+               tip_offset=None, joint_limits: dict | None = None, gravity: float | None = None,
+               friction: bool = False, hand: bool = True) -> ArmParams:
     """The planar chain of a URDF, ``source`` (a file path or the XML as a string):
     ``hic_sym.arm.urdf.read_urdf``, whose docstring says what ``base_link``, ``tip_link``,
     ``tip_offset``, ``joint_limits``, ``gravity``, ``friction`` and ``hand`` do."""
     return read_urdf(source, base_link=base_link, tip_link=tip_link, tip_offset=tip_offset,
-                     joint_limits=joint_limits,
-                     gravity=gravity, friction=friction, hand=hand)
+                     joint_limits=joint_limits, gravity=gravity, friction=friction, hand=hand)
 
 
 # The README's spelling, bound here and not defined in params: params stays below this module.

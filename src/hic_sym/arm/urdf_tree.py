@@ -52,7 +52,8 @@ def load_urdf(source):
             robot = yourdfpy.URDF.load(io.BytesIO(data), build_scene_graph=False, load_meshes=False,
                                        build_collision_scene_graph=False,
                                        load_collision_meshes=False)
-    except Exception as exc:  # noqa: BLE001 - yourdfpy raises several types; all mean "not a URDF it can read"
+    # yourdfpy raises several types; all mean "not a URDF it can read"
+    except Exception as exc:  # noqa: BLE001
         raise ValueError(f"{name} does not parse as URDF: {str(exc).splitlines()[0]}") from None
     finally:
         log.level = level

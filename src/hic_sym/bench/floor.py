@@ -121,8 +121,8 @@ def c_floor(repeats: int = 50, flags: list[str] | None = None, rounds: int = 1) 
                 round_[key] = statistics.median(own)
             times["ratio"].append(round_["metrics"] / round_["floor"])
     expected = float(ref.q[-1].sum() + ref.dq[-1].sum())
-    # the same generated step on the same inputs, compiled twice: equal but for rounding of an O(1)
-    # sum
+    # the same generated step on the same inputs, compiled
+    # twice: equal but for rounding of an O(1) sum
     worst = max(abs(c - expected) for c in checks)
     if worst > 1e-9 * max(1.0, abs(expected)):
         raise ValueError(
@@ -147,17 +147,17 @@ def c_floor_table(quick: bool = False) -> list[str]:
     floor = f["floor"]
     ratios = ", ".join(f"{r:.3f}" for r in f["ratios"])
     return [
-        "The C floor: the generated hic_horizon linked into a C program (no shared library, no "
-        "Python), "
+        "The C floor: the generated hic_horizon linked into a C program (no "
+        "shared library, no Python), "
             f"the same inputs as simulate, {' '.join(f['flags'])}; its final state checked against "
             f"simulate's "
             f"(deviation {f['deviation']:.1e}); {f['rounds']} rounds, each the floor program, the "
             f"metric horizon "
             "of `simulate(..., metrics=True)` called from C the same way, then as many "
-            "`simulate(\"hic\", jla=True)` and `simulate(\"hic\", jla=True, metrics=True)` calls "
-            "(the metrics "
-            "reduced in the generated loop, no logs; bar: at most 1.05x the floor); medians over "
-            "all rounds:", "",
+            "`simulate(\"hic\", jla=True)` and `simulate(\"hic\", jla=True, "
+            "metrics=True)` calls (the metrics "
+            "reduced in the generated loop, no logs; bar: at most 1.05x the floor); "
+            "medians over all rounds:", "",
             "| case | median | min | / floor | / metric horizon from C |",
             "| --- | ---: | ---: | ---: | ---: |",
             f"| hic_jla 4 s: C floor (hic_horizon from C) | {format_seconds(floor)} | "
@@ -177,7 +177,8 @@ def c_floor_table(quick: bool = False) -> list[str]:
             f"the floor's rounds' medians {format_seconds(min(f['floor_rounds']))} to "
             f"{format_seconds(max(f['floor_rounds']))}.",
             "", "Bar, decided on the unrounded medians: "
-            f"{verdict(f['metrics'] / floor, 1.05, at_most=True, floor_samples=f['floor_rounds'])}."]
+            + verdict(f["metrics"] / floor, 1.05, at_most=True, floor_samples=f["floor_rounds"])
+            + "."]
 
 
 def tick_timing_table(quick: bool = False) -> list[str]:
@@ -186,10 +187,10 @@ def tick_timing_table(quick: bool = False) -> list[str]:
     (with the reason) only if there is no C compiler; a non-finite torque raises ``BuildError``."""
     ticks = 100_000 if quick else 1_000_000
     lines = [
-        f"hic_tick on the host, {ticks} ticks each timed alone (clock_gettime, its own cost "
-        f"included), "
-             "half replaying the recorded run, half random with NaN or Inf in one input entry in "
-             "eight; "
+        f"hic_tick on the host, {ticks} ticks each timed alone (clock_gettime, "
+        f"its own cost included), "
+             "half replaying the recorded run, half random with NaN or Inf in "
+             "one input entry in eight; "
              "built without -fPIC. The max includes the OS preempting the process (a shared VM, "
              "not a real-time "
              "kernel):", "",
@@ -207,6 +208,6 @@ def tick_timing_table(quick: bool = False) -> list[str]:
                     f"| {t.build} | {what} | {med} ns | {p999} ns | {mx} ns | "
                     f"{' '.join(t.flags[:1])} |")
             lines.append(
-                f"| {t.build} | clock alone | {t.clock[0]} ns | {t.clock[1]} ns | {t.clock[2]} ns "
-                f"| |")
+                f"| {t.build} | clock alone | {t.clock[0]} ns | {t.clock[1]} "
+                f"ns | {t.clock[2]} ns | |")
     return lines

@@ -40,8 +40,8 @@ class NumpyController:
     def __init__(self, params: ArmParams, gains: ControllerGains):
         if not (params.n == 2 or (params.n == 3 and params.is_standard)):
             raise ValueError(
-                f"params: NumpyController writes out n = 2 and the standard n = 3 arm, got n = "
-                f"{params.n}"
+                f"params: NumpyController writes out n = 2 and the standard n = "
+                f"3 arm, got n = {params.n}"
                              f"{'' if params.is_standard else ' with offsets, signs or a base'}")
         self.sign, self.offset, self.base = (np.asarray(v, dtype=float) for v in
                                              (params.axis_sign, params.q_offset, params.base))
@@ -57,8 +57,8 @@ class NumpyController:
         th, dth = np.cumsum(self.sign * q + self.offset), np.cumsum(self.sign * dq)
         c, s = np.cos(th), np.sin(th)
         x = self.base + np.array([self.l @ c, self.l @ s])
-        # column i of J is the vector from joint i to the hand, turned by +90 deg (and by the axis
-        # sign)
+        # column i of J is the vector from joint i to the
+        # hand, turned by +90 deg (and by the axis sign)
         rx, ry = np.cumsum((self.l * c)[::-1])[::-1], np.cumsum((self.l * s)[::-1])[::-1]
         J = np.vstack([-ry, rx]) * self.sign
         Jdot_dq = -np.array([np.sum(self.l * dth**2 * c), np.sum(self.l * dth**2 * s)])
@@ -117,8 +117,7 @@ def pinocchio_model(p: ArmParams):
     parent, origin = 0, np.array([p.base[0], p.base[1], 0.0])
     for i in range(p.n):
         # joint i sits at the end of link i - 1 (the base for the first), turned by its angle
-        # offset,
-        # and turns about +z or -z: link i's frame has its x axis along the link
+        # offset, and turns about +z or -z: link i's frame has its x axis along the link
         joint = pin.JointModelRZ() if p.axis_sign[i] == 1 else pin.JointModelRevoluteUnaligned(
             np.array([0.0, 0.0, -1.0]))
         jid = model.addJoint(parent, joint, pin.SE3(rz(p.q_offset[i]), origin), f"j{i + 1}")

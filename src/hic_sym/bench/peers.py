@@ -11,7 +11,15 @@ import numpy as np
 
 from hic_sym.arm.params import ArmParams
 from hic_sym.bench.loops import tick_torque
-from hic_sym.bench.oracle import NumpyController, PinocchioArm, closed_loop_field, law_torque, reference_at, rk4_loop, wall_force
+from hic_sym.bench.oracle import (
+    NumpyController,
+    PinocchioArm,
+    closed_loop_field,
+    law_torque,
+    reference_at,
+    rk4_loop,
+    wall_force,
+)
 from hic_sym.control.gains import ControllerGains
 
 __all__ = ["PEERS", "missing", "loop_pinocchio", "loop_mujoco"]

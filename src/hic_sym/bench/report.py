@@ -65,10 +65,10 @@ def case_table(rows: list[dict], where: str) -> list[str]:
     """The timed cases as Markdown lines: the machine, what the columns mean, one line a case, and
     simulate's speed-up on the loop a user would write (``USER_BASELINE``) if it was timed."""
     lines = [f"Machine: {where}. Median, min and max of n runs, measured side by side in one run; "
-             "ratio = median / median of the compiled full HIC+JLA horizon; deviation = largest "
-             "difference "
-             "(tau in N m, or the state trajectory) from the reference named, computed by another "
-             "path and "
+             "ratio = median / median of the compiled full HIC+JLA horizon; "
+             "deviation = largest difference "
+             "(tau in N m, or the state trajectory) from the reference named, "
+             "computed by another path and "
              "checked before timing.", "",
              "| case | median | min | max | n | ratio | deviation | against |",
              "| --- | ---: | ---: | ---: | ---: | ---: | ---: | --- |"]

@@ -115,8 +115,8 @@ def controller_cases(inp: Inputs, ref) -> list[Case]:
 
     def same_tau(out):
         out = np.asarray(out, dtype=float).ravel()
-        # two implementations of the law: rounding of O(10) N m torques through a well-conditioned
-        # solve
+        # two implementations of the law: rounding of O(10)
+        # N m torques through a well-conditioned solve
         np.testing.assert_allclose(out, tau_np, rtol=1e-10, atol=1e-10)
         return float(np.abs(out - tau_np).max())
 
@@ -307,7 +307,8 @@ def explorer_cases() -> list[Case]:
         w, e = out
         err = abs(e - direct[w]) / direct[w]
         # the same compiled run and metric, reached through the explorer: equal but for rounding
-        assert err <= 1e-12, f"the explorer's tracking error differs from simulate's by {err:.3g} (relative)"
+        assert err <= 1e-12, (
+            f"the explorer's tracking error differs from simulate's by {err:.3g} (relative)")
         return err
 
     ref = "simulate called directly, relative (same code, not independent)"
@@ -350,8 +351,8 @@ def tuning_cases(sc: Scenario) -> list[Case]:
         dev = same_cost(J)
         for i, name in probe.items():
             # central differences with d = 1e-4 g: truncation and rounding ~1e-8 relative
-            assert abs(g[i]
-                       - fd[i]) <= 1e-6 * abs(fd[i]), f"dJ/d{name} = {g[i]!r}, central difference {fd[i]!r}"
+            assert abs(g[i] - fd[i]) <= 1e-6 * abs(fd[i]), (
+                f"dJ/d{name} = {g[i]!r}, central difference {fd[i]!r}")
             dev = max(dev, abs(g[i] - fd[i]))
         return float(dev)
 
@@ -364,10 +365,8 @@ def tuning_cases(sc: Scenario) -> list[Case]:
         m = tune.run_metrics(rerun, r.t_settle)
         assert r.success, r.status
         # the bars a tuned run must meet (named in the case's reference), on the package's two
-        # metrics:
-        # the tracking metric within 0.25 mm (its landing at t = 0.01 s, 0.196 mm, is before
-        # t_settle),
-        # the force metric within 0.01 N
+        # metrics: the tracking metric within 0.25 mm (its landing at t = 0.01 s, 0.196 mm, is
+        # before t_settle), the force metric within 0.01 N
         assert m["tracking_mm"] <= 0.25 and m["force_err_N"] <= 0.01, m
         return float(tune.cost_of(rerun, r.t_settle)[0] - r.cost_after)
 

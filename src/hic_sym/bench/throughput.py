@@ -62,7 +62,9 @@ class _Floor:
 def _samples(rates) -> str:
     """The C floor's samples, as a table cell's note: how many, and their range (runs/s)."""
     rates = [r for r in rates if np.isfinite(r)]
-    return f" (the median of {len(rates)} samples, {min(rates):.0f} to {max(rates):.0f})" if len(rates) > 1 else ""
+    if len(rates) <= 1:
+        return ""
+    return f" (the median of {len(rates)} samples, {min(rates):.0f} to {max(rates):.0f})"
 
 
 def _timed_sweep(spec, out: Path, executor=None) -> float:
@@ -107,8 +109,7 @@ def sweep_throughput(runs: int = 2400, rounds: int = 3) -> dict:
             # one cluster at a time, started and warmed
             for n in (workers if i % 2 == 0 else workers[::-1]):
                 # up (not timed) for its round; 1 then 2 workers, the next round 2 then 1, so that a
-                # drift
-                # of the machine's speed within rounds does not always favour the same one
+                # drift of the machine's speed within rounds does not always favour the same one
                 cluster, client = sweep.local_cluster(n)
                 try:
                     client.wait_for_workers(n)
@@ -138,8 +139,8 @@ def sweep_throughput(runs: int = 2400, rounds: int = 3) -> dict:
 
 
 def _round_ratios(t: dict, top, bottom) -> list[float]:
-    """Each round's ratio of the rate ``top`` to
-    ``bottom`` (keys of ``sweep_throughput``'s rounds)."""
+    """Each round's ratio of the rate ``top`` to ``bottom`` (keys of ``sweep_throughput``'s
+    rounds)."""
     return [r[top] / r[bottom] for r in t["per_round"]]
 
 
@@ -155,49 +156,41 @@ def sweep_throughput_table(quick: bool = False) -> list[str]:
 
     lines = [
         f"Sweep throughput, the 4-s HIC Monte Carlo (bench.SWEEP_SPEC), {t['runs']} runs in "
-        f"{t['rounds']} rounds "
-             "(each round this process, then 1 and 2 Dask workers, their order alternating), "
-             "chunks of 100 (one "
-             "mapped call of the generated metric horizon each), each table checked equal to the "
-             "serial one; the C "
-             f"floor ({_FLOOR_REPEATS} calls of the generated horizon from C) timed between the "
-             f"rounds (bars: one "
-             "worker at least 85 % of the floor, two at least 1.8x one); the machine's load "
-             "average "
-             f"{t['load'][0]:.1f} before, {t['load'][1]:.1f} after, on {os.cpu_count()} cores:", "",
-             "| executor (over all rounds) | runs/s | of the C floor (1 core) | ratio to 1 worker |",
-             "| --- | ---: | ---: | ---: |",
-             f"| the C floor, one core{_samples(t['floor_samples'])} | {floor:.0f} | | |",
-             f"| this process, no Dask (1 thread) | {t['serial']:.0f} | {share(t['serial'])} | |"]
+        f"{t['rounds']} rounds (each round this process, then 1 and 2 Dask workers, their order "
+        "alternating), chunks of 100 (one mapped call of the generated metric horizon each), each "
+        f"table checked equal to the serial one; the C floor ({_FLOOR_REPEATS} calls of the "
+        "generated horizon from C) timed between the rounds (bars: one worker at least 85 % of the "
+        f"floor, two at least 1.8x one); the machine's load average {t['load'][0]:.1f} before, "
+        f"{t['load'][1]:.1f} after, on {os.cpu_count()} cores:", "",
+        "| executor (over all rounds) | runs/s | of the C floor (1 core) | ratio to 1 worker |",
+        "| --- | ---: | ---: | ---: |",
+        f"| the C floor, one core{_samples(t['floor_samples'])} | {floor:.0f} | | |",
+        f"| this process, no Dask (1 thread) | {t['serial']:.0f} | {share(t['serial'])} | |"]
     if "skip" in t:
         return lines + [f"| Dask | skipped: {t['skip']} | | |"]
     for n in (1, 2):
         lines.append(
             f"| Dask LocalCluster, {n} worker{'s' if n > 1 else ''} | {t[n]:.0f} | "
-            f"{share(t[n] / n)}"
-                     f"{' a worker' if n > 1 else ''} | {t[n] / t[1]:.3f} |")
+            f"{share(t[n] / n)}{' a worker' if n > 1 else ''} | {t[n] / t[1]:.3f} |")
     one, two = _round_ratios(t, 1, "floor"), _round_ratios(t, 2, 1)
     if np.isfinite(floor):
+        one_met = verdict(statistics.median(one), 0.85, False, floor_samples=t["floor_samples"])
+        two_met = verdict(statistics.median(two), 1.8, False, floor_samples=t["floor_samples"])
         lines += ["", "Round by round: one worker / the floor "
                   f"{', '.join(f'{x:.3f}' for x in one)} (median {statistics.median(one):.3f}); "
-                  f"two workers / one "
+                  "two workers / one "
                   f"{', '.join(f'{x:.3f}' for x in two)} (median {statistics.median(two):.3f}).",
                   "",
                   "Bars, decided on the unrounded medians of the rounds (the table's columns are "
-                  "over all rounds; "
-                  f"both flagged on the C floor's samples): one worker "
-                  f"{100 * statistics.median(one):.1f} %, at least 85 % "
-                  f"of the floor: "
-                  f"{verdict(statistics.median(one), 0.85, False, floor_samples=t['floor_samples'])}; two "
-                  f"workers {statistics.median(two):.3f}x one, at least 1.8x: "
-                  f"{verdict(statistics.median(two), 1.8, False, floor_samples=t['floor_samples'])}."]
+                  "over all rounds; both flagged on the C floor's samples): one worker "
+                  f"{100 * statistics.median(one):.1f} %, at least 85 % of the floor: {one_met}; "
+                  f"two workers {statistics.median(two):.3f}x one, at least 1.8x: {two_met}."]
     per_core_hour = t[1] * 3600
     lines += ["",
               f"At {t[1]:.0f} runs/s a worker: {per_core_hour:,.0f} runs an hour a core; a "
-              f"10^6-run study takes "
-              f"{1e6 / t[1] / 60:.0f} min on 1 worker, {1e6 / t[1] / 60 / 8:.1f} min on 8, "
-              f"{1e6 / t[1] / 60 / 64:.1f} min "
-              f"on 64 (assuming the workers scale linearly; measured on 2: {t[2] / t[1]:.2f}x one)."]
+              f"10^6-run study takes {1e6 / t[1] / 60:.0f} min on 1 worker, "
+              f"{1e6 / t[1] / 60 / 8:.1f} min on 8, {1e6 / t[1] / 60 / 64:.1f} min on 64 "
+              f"(assuming the workers scale linearly; measured on 2: {t[2] / t[1]:.2f}x one)."]
     return lines
 
 
@@ -319,8 +312,8 @@ def robust_scaling_table(quick: bool = False) -> list[str]:
     r = robust_scaling((1, 8, 32) if quick else (1, 2, 4, 8, 16, 32))
     one = r["times"][1]
     lines = [
-        f"Robust tuning: the cost and its AD gradient (hic_tune_grad) over N plants as one mapped "
-        f"call on "
+        f"Robust tuning: the cost and its AD gradient (hic_tune_grad) over N "
+        f"plants as one mapped call on "
              f"{r['threads']} threads (bar: 32 plants at most 0.6x 32 times one plant's); CPU / "
              f"wall: the "
              "process's CPU time over the wall time (the threads that ran at once, on a shared "

@@ -58,8 +58,8 @@ def verdict(value: float, bound: float, at_most: bool, floor_samples=(),
     bad = [x for x in samples if not (math.isfinite(x) and x > 0)]
     if bad:
         return word + (
-            f" (not reliable: {len(bad)} of the {len(samples)} samples of {samples_of} around it "
-            f"are not "
+            f" (not reliable: {len(bad)} of the {len(samples)} samples of "
+            f"{samples_of} around it are not "
                        f"positive finite numbers: {bad[0]!r})")
     if len(samples) >= 2 and max(samples) / min(samples) > STEADY:
         word += (

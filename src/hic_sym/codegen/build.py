@@ -52,8 +52,9 @@ from hic_sym.control.law import build_controller
 from hic_sym.control.tick import build_tick
 from hic_sym.errors import BuildError, FallbackWarning, HicSymWarning, StaleBuildWarning
 from hic_sym.progress import note
-from hic_sym.sim.closed_loop import build_closed_loop, build_horizon
+from hic_sym.sim.closed_loop import build_closed_loop
 from hic_sym.sim.device_horizon import build_device_horizon
+from hic_sym.sim.horizon import build_horizon
 from hic_sym.sim.plant import build_plant_step
 
 __all__ = ["UNITS", "FLOAT32_UNITS", "DEFAULT_CFLAGS", "HicSymWarning", "StaleBuildWarning",
@@ -274,7 +275,8 @@ def _library_reason(unit: str, out_dir: Path) -> str | None:
     if stamp.get("source_sha256") != sha256_hex((out_dir / f"{unit}.c").read_bytes()):
         return f"stale: {so_path.name} was compiled from another version of {unit}.c"
     if stamp.get("cflags") != cflags():
-        return f"stale: {so_path.name} was compiled with flags {stamp.get('cflags')}, now {cflags()}"
+        return (f"stale: {so_path.name} was compiled with flags {stamp.get('cflags')}, "
+                f"now {cflags()}")
     return None
 
 
@@ -319,8 +321,8 @@ def library(fn_name: str, config: BuildConfig | None = None) -> Path:
     if reason is not None:
         if reason.startswith("no generated sources"):
             note(
-                f"hic-sym: generating C for arm {digest[:12]} (seconds to a minute, once; later "
-                f"runs load it "
+                f"hic-sym: generating C for arm {digest[:12]} (seconds to a minute, "
+                f"once; later runs load it "
                  f"from {out_dir})...")
         elif reason == "missing":
             note(f"hic-sym: compiling {unit} in {out_dir} (once; later runs load it)...")

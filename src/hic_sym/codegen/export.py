@@ -24,7 +24,13 @@ from pathlib import Path
 import numpy as np
 
 from hic_sym.arm.params import ArmParams
-from hic_sym.codegen.build import BuildConfig, atomic_write, source_hash, unit_functions, write_units
+from hic_sym.codegen.build import (
+    BuildConfig,
+    atomic_write,
+    source_hash,
+    unit_functions,
+    write_units,
+)
 from hic_sym.control.gains import ControllerGains, filled
 from hic_sym.control.law import GAIN_NAMES
 from hic_sym.control.tank import TankParams
@@ -39,7 +45,9 @@ __all__ = ["c_interface", "EXPORT_UNITS", "DEFAULT_KEYS", "ExportDefaults", "exp
 EXPORT_UNITS = ("hic_controller", "hic_tick")
 # what an export's defaults may set
 DEFAULT_KEYS = (*GAIN_NAMES, *TICK_PARAMS, *TankParams().__dict__)
-_CORTEX_M4F = "arm-none-eabi-gcc -std=c99 -O2 -mcpu=cortex-m4 -mthumb -mfpu=fpv4-sp-d16 -mfloat-abi=hard"
+_CORTEX_M4F = ("arm-none-eabi-gcc -std=c99 -O2 -mcpu=cortex-m4 -mthumb -mfpu=fpv4-sp-d16 "
+               "-mfloat-abi=hard")
+_HOST_CC = "gcc -std=c99 -O2 -Wall -Wextra -Werror"
 
 
 def export_gains(params: ArmParams, overrides: dict | None = None) -> ControllerGains:
@@ -153,13 +161,15 @@ def defaults_c(fn, defaults: ExportDefaults) -> str:
     lines = ", ".join(repr(float(x)) for x in vals)
     return f"""
 /* hic_sym: every input's default, entry by entry: {defaults.source}.
-   Input i's entries are {name}_defaults[{name}_default_start[i] .. {name}_default_start[i + 1] - 1]. */
+   Input i's entries are
+   {name}_defaults[{name}_default_start[i] .. {name}_default_start[i + 1] - 1]. */
 static const casadi_real {name}_defaults[{len(vals)}] = {{{lines}}};
 static const casadi_int {name}_default_start[{n + 1}] = {{{", ".join(str(k) for k in start)}}};
 static const casadi_real {name}_default_one[{n}] = {{{", ".join(scalars)}}};
 
 /* One number per input (CasADi's API): an input whose entries differ (a per-joint W_v, a per-axis
-   M_d) has none and gives NaN, which the law refuses (it latches): fill it with {name}_default_vec. */
+   M_d) has none and gives NaN, which the law refuses (it latches): fill it with
+   {name}_default_vec. */
 CASADI_SYMBOL_EXPORT casadi_real {name}_default_in(casadi_int i) {{
   if (i < 0 || i >= {n}) return 0;
   return {name}_default_one[i];
@@ -169,18 +179,19 @@ CASADI_SYMBOL_EXPORT casadi_real {name}_default_in(casadi_int i) {{
 CASADI_SYMBOL_EXPORT int {name}_default_vec(casadi_int i, casadi_real* v) {{
   casadi_int k;
   if (i < 0 || i >= {n} || !v) return 1;
-  for (k = {name}_default_start[i]; k < {name}_default_start[i + 1]; ++k) v[k - {name}_default_start[i]] = {name}_defaults[k];
+  for (k = {name}_default_start[i]; k < {name}_default_start[i + 1]; ++k)
+    v[k - {name}_default_start[i]] = {name}_defaults[k];
   return 0;
 }}
 """
 
 
 def with_defaults(src: str, fn, defaults: ExportDefaults) -> str:
-    """``src`` (a unit's generated C) with CasADi's
-    ``<name>_default_in`` replaced by ``defaults_c``."""
+    """``src`` (a unit's generated C) with CasADi's ``<name>_default_in`` replaced by
+    ``defaults_c``."""
     pattern = re.compile(
         rf"\nCASADI_SYMBOL_EXPORT casadi_real {fn.name()}_default_in\(casadi_int i\) {{.*?\n}}\n",
-                         re.DOTALL)
+        re.DOTALL)
     out, count = pattern.subn(lambda _m: defaults_c(fn, defaults), src, count=1)
     if count != 1:
         raise RuntimeError(f"{fn.name()}_default_in not found in the generated source")
@@ -199,8 +210,8 @@ def _io_table(fn, defaults: ExportDefaults) -> str:
         if name in defaults.values:
             d, origin = _fmt(defaults.values[name]), defaults.origins[name]
         else:
-            d, origin = ("—", "the caller's (no default)") if name != "xs" else ("zeros",
-                    "the tick's start")
+            d, origin = (("—", "the caller's (no default)") if name != "xs"
+                         else ("zeros", "the tick's start"))
         rows.append(f"| {i} | `{name}` | {fn.size1_in(i)} | {d} | {origin} |")
     rows += ["", f"`{fn.name()}` outputs, in order:", "", "| # | name | size |",
              "| --- | --- | --- |"]
@@ -209,8 +220,8 @@ def _io_table(fn, defaults: ExportDefaults) -> str:
 
 
 def _frames(params: ArmParams) -> str:
-    """What q, tau, x_d and F_e are for this arm, in words:
-    the joints in order, their sign, the plane."""
+    """What q, tau, x_d and F_e are for this arm, in words: the joints in order, their sign, the
+    plane."""
     signs = ", ".join(
         f"`{name}`" for name in params.names()) + " (each angle and torque as the URDF counts them)"
     plane = ("the arm's x-y plane" if params.plane is None else
@@ -219,17 +230,15 @@ def _frames(params: ArmParams) -> str:
                  *(_fmt(params.plane[3 * k:3 * k + 3]) for k in range(3))))
     return (
         f"\nJoints, in the order of every per-joint vector (q, dq, tau, W_v, tau_max): {signs}. "
-            f"The task space (x, x_d, F_d, F_e: the force the hand exerts, N) is {plane}, in m; "
-            f"the wall "
-            "is a floor y = y_wall below the hand. The tick's state `xs` (out of one tick, into "
-            "the next) "
-            "starts at zeros: the force filter starts at its first reading, the torque ramps from "
-            "0.\n")
+        f"The task space (x, x_d, F_d, F_e: the force the hand exerts, N) is {plane}, in m; the "
+        "wall is a floor y = y_wall below the hand. The tick's state `xs` (out of one tick, into "
+        "the next) starts at zeros: the force filter starts at its first reading, the torque "
+        "ramps from 0.\n")
 
 
 def _readme(params: ArmParams, digest: str, fns: dict, defaults: ExportDefaults) -> str:
-    arm = ", ".join(f"{k} {_fmt(getattr(params, k))}" for k in ("lengths", "masses", "q_min",
-            "q_max", "gravity"))
+    arm = ", ".join(f"{k} {_fmt(getattr(params, k))}"
+                    for k in ("lengths", "masses", "q_min", "q_max", "gravity"))
     return f"""# hic_sym export: the controller and the tick for one arm
 
 Source hash `{digest}` (in `manifest.json`, and returned by each unit's `<unit>_source_hash()`).
@@ -243,10 +252,10 @@ CasADi C API (`<name>`, `<name>_work`, `<name>_incref`, ...; see the headers); c
 `arg[i]` pointing at input i and `res[j]` at output j, in the orders below; pass every one.
 
 The defaults below are compiled into the sources: {defaults.source}. Fill input i with
-`<name>_default_vec(i, buf)` (every entry; 0, or 1 for no such input). `<name>_default_in(i)`, CasADi's
-one number per input, is NaN for an input whose entries differ (a per-joint W_v, a per-axis M_d):
-the law refuses NaN and latches, so a caller filling from it alone never runs other gains silently.
-Vectors are in SI units (m, rad, N, N m, s).
+`<name>_default_vec(i, buf)` (every entry; 0, or 1 for no such input). `<name>_default_in(i)`,
+CasADi's one number per input, is NaN for an input whose entries differ (a per-joint W_v, a
+per-axis M_d): the law refuses NaN and latches, so a caller filling from it alone never runs other
+gains silently. Vectors are in SI units (m, rad, N, N m, s).
 
 {_io_table(fns["hic_controller"], defaults)}
 
@@ -256,8 +265,8 @@ Vectors are in SI units (m, rad, N, N m, s).
 
 Host (a shared library, as the package checks it):
 
-    gcc -std=c99 -O2 -Wall -Wextra -Werror -fPIC -shared hic_controller.c -o libhic_controller.so -lm
-    gcc -std=c99 -O2 -Wall -Wextra -Werror -Wdouble-promotion -fPIC -shared hic_tick_f32.c -o libhic_tick_f32.so -lm
+    {_HOST_CC} -fPIC -shared hic_controller.c -o libhic_controller.so -lm
+    {_HOST_CC} -Wdouble-promotion -fPIC -shared hic_tick_f32.c -o libhic_tick_f32.so -lm
 
 Cortex-M4F (single-precision FPU; use the float32 tick):
 

@@ -58,10 +58,9 @@ _FIRMWARE = Path(__file__).resolve().parent / "firmware"
 
 
 def _model_description(variables: list[FmuVariable], guid: str, model: str, sources: list[str],
-                       step: float,
-                       description: str, refused: str) -> str:
-    """The FMI 2.0 co-simulation model description; ``refused``:
-    what a refused call is, for the log category."""
+                       step: float, description: str, refused: str) -> str:
+    """The FMI 2.0 co-simulation model description; ``refused``: what a refused call is, for the log
+    category."""
     units = sorted({v.units for v in variables if v.units})
     index = {v.vr: k + 1 for k, v in enumerate(variables)}
     outputs = [v for v in variables if v.causality == "output"]
@@ -72,8 +71,9 @@ def _model_description(variables: list[FmuVariable], guid: str, model: str, sour
   description={quoteattr(description)} generationTool="hic_sym (hic_sym.codegen.fmu)"
   variableNamingConvention="structured" numberOfEventIndicators="0">
   <CoSimulation modelIdentifier={quoteattr(model)} canHandleVariableCommunicationStepSize="false"
-    canGetAndSetFMUstate="true" canSerializeFMUstate="false" canNotUseMemoryManagementFunctions="false"
-    canBeInstantiatedOnlyOncePerProcess="false" canInterpolateInputs="false" maxOutputDerivativeOrder="0">
+    canGetAndSetFMUstate="true" canSerializeFMUstate="false"
+    canNotUseMemoryManagementFunctions="false" canBeInstantiatedOnlyOncePerProcess="false"
+    canInterpolateInputs="false" maxOutputDerivativeOrder="0">
     <SourceFiles>
 {files}
     </SourceFiles>
@@ -200,15 +200,15 @@ def _fmu_readme(variables: list[FmuVariable], model: str, text: str) -> str:
         "tick; any other "
         "step is refused (fmi2Error, logged). With fmpy's `simulate_fmu`, pass "
         "`output_interval=dt`.",
-        "- A NaN or out-of-range input or parameter gives, on that tick, the safe torque G(q) - "
-        "D_safe dq "
-        "(scaled into tau_max), `latched` true and fault bit 1; the latch clears on a rising edge "
-        "of `reset` "
+        "- A NaN or out-of-range input or parameter gives, on that tick, the safe "
+        "torque G(q) - D_safe dq "
+        "(scaled into tau_max), `latched` true and fault bit 1; the latch clears on "
+        "a rising edge of `reset` "
         "on a tick whose inputs are all valid.",
         "- Fault bits (`fault`): 1 latched (invalid input, result or stale sensor), 2 torque "
         "scaled to tau_max, "
-        "4 |F_e| > F_max, 8 a joint outside its limits, 16 near a singularity, 32 stale force "
-        "sensor, "
+        "4 |F_e| > F_max, 8 a joint outside its limits, 16 near a "
+        "singularity, 32 stale force sensor, "
         "64 torque rate limited.",
         "- `F_seq`, the force sensor's counter, is taken modulo 2^16 (it may keep counting).", "",
         *variables_table(variables), ""])
@@ -345,7 +345,7 @@ def export_fmu(path, params: ArmParams | None = None, gains: dict | None = None,
     pack_fmu(path, FmuSpec(model, guid, variables, generated, "hic_fmu_tick.c",
                            _tick_config(fn, variables, guid, model),
                            text, _fmu_readme(variables, model, text), d.values["dt"][0],
-                           "a refused call: the step size, a value reference, dt after "
-                           "initialization", float32))
+                           "a refused call: the step size, a value "
+                           "reference, dt after initialization", float32))
     return {"path": str(path), "guid": guid, "model_identifier": model, "source_hash": digest,
             "float32": float32, "variables": [v.name for v in variables]}

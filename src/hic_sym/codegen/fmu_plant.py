@@ -36,7 +36,8 @@ __all__ = ["PLANT_MODEL", "PLANT_FUNCTIONS", "PLANT_OUTPUTS", "plant_scenario", 
            "export_plant_fmu"]
 
 PLANT_MODEL = "hic_plant"
-"""The plant FMU's model identifier (its binary, ``binaries/linux64/hic_plant.so``) and its C unit."""
+"""The plant FMU's model identifier (its binary, ``binaries/linux64/hic_plant.so``) and its C
+unit."""
 PLANT_FUNCTIONS = ("hic_plant_sense", "hic_plant_step")
 """The package's generated plant Functions the FMU runs (the device loop's, ``sim.device.run``)."""
 PLANT_OUTPUTS = ("q", "dq", "F_e", "x")
@@ -70,8 +71,8 @@ def plant_scenario(params: ArmParams, scenario: Scenario | None = None) -> Scena
         raise ValueError(f"scenario must be a Scenario, got {type(scenario).__name__}")
     if len(scenario.q0) != params.n:
         raise ValueError(
-            f"scenario {scenario.name}: q0 has {len(scenario.q0)} angles, the arm has {params.n} "
-            f"joints "
+            f"scenario {scenario.name}: q0 has {len(scenario.q0)} angles, the "
+            f"arm has {params.n} joints "
                          f"({', '.join(params.names())})")
     return scenario
 
@@ -128,22 +129,20 @@ def _plant_config(params: ArmParams, variables: list[FmuVariable], fns, guid: st
 def _readme(variables: list[FmuVariable], text: str, scenario: Scenario) -> str:
     lost = ("" if math.isinf(scenario.wall.t_loss) else
             f" The scenario's wall gives way at {scenario.wall.t_loss:g} s: the FMU has no clock "
-            f"for it; set K_e and B_e "
-            "to 0 from the first step at or after that time, as the device loop does.")
+            "for it; set K_e and B_e to 0 from the first step at or after that time, "
+            "as the device loop does.")
     return "\n".join([
         f"# {PLANT_MODEL}: an FMI 2.0 co-simulation FMU of hic_sym's plant", "", text + ".", "",
         "- Each `fmi2DoStep` of m h (m a whole number, within a relative 1e-6) is m classical RK4 "
-        "steps of h with "
-        "the input `tau` held; any other step is refused (fmi2Error, logged).",
+        "steps of h with the input `tau` held; any other step is refused (fmi2Error, logged).",
         "- The outputs are read at the state: `q`, `dq`, and `F_e`, `x` under the wall's "
-        "parameters as they are "
-        "(tunable: a master may change the wall between steps)." + lost,
+        "parameters as they are (tunable: a master may change the wall between steps)." + lost,
         "- A non-finite input or parameter, a negative K_e or B_e, or h outside (0, 1] s refuses "
-        "the step; so does a "
-        "state that is no longer finite (the plant diverged). The state stays where the step began.",
+        "the step; so does a state that is no longer finite (the plant diverged). The state stays "
+        "where the step began.",
         "- Closed with the tick's FMU (`hic-sym export fmu`): each step, the tick's q, dq, F_e "
-        "from this FMU's "
-        "outputs, this FMU's tau from the tick's; the tick's references and F_seq from the master.", "",
+        "from this FMU's outputs, this FMU's tau from the tick's; the tick's references and F_seq "
+        "from the master.", "",
         *variables_table(variables), ""])
 
 
@@ -180,8 +179,8 @@ def export_plant_fmu(path, params: ArmParams | None = None,
     text = (
         f"hic_sym's plant for a {params.n}-joint arm ({', '.join(params.names())}), {friction}, "
         f"against the wall "
-            f"of the scenario {sc.name}, source hash {digest[:12]}: each doStep is whole RK4 steps "
-            f"of h")
+            f"of the scenario {sc.name}, source hash {digest[:12]}: each "
+            f"doStep is whole RK4 steps of h")
     pack_fmu(path, FmuSpec(PLANT_MODEL, guid, variables, generated, "hic_fmu_plant.c",
                            _plant_config(params, variables, fns, guid), text,
                            _readme(variables, text, sc), float(sc.h),

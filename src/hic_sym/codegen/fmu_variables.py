@@ -32,7 +32,8 @@ OUT_MEANING = {"tau": "the joint torque to command", "F_f": "the filtered contac
 
 
 PER_JOINT = ("q", "dq", "tau", *(s.name for s in GAIN_SPECS if s.size == "joint"))
-"""The variables with an entry a joint: named ``q[1]`` .. even on a one-joint arm (FMI's structured names)."""
+"""The variables with an entry a joint: named ``q[1]`` .. even on a one-joint arm (FMI's
+structured names)."""
 
 
 @dataclass(frozen=True)

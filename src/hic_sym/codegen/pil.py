@@ -29,7 +29,14 @@ from pathlib import Path
 import numpy as np
 
 from hic_sym.codegen import build as codegen
-from hic_sym.codegen.target import CALIBRATION_INSTRUCTIONS, FIRMWARE, STRICT, TARGET_FLAGS, cross_compile, tick_dir
+from hic_sym.codegen.target import (
+    CALIBRATION_INSTRUCTIONS,
+    FIRMWARE,
+    STRICT,
+    TARGET_FLAGS,
+    cross_compile,
+    tick_dir,
+)
 
 __all__ = ["PIL_MAGIC", "tick_sizes", "build_pil_target", "build_pil_host", "qemu_command",
            "LinkEnd", "TickLink", "RemoteTick",
@@ -147,8 +154,7 @@ class TickLink:
 
     def __init__(self, cmd: list, timeout: float = 60.0):
         self.proc = subprocess.Popen([str(c) for c in cmd], stdin=subprocess.PIPE,
-                                     stdout=subprocess.PIPE,
-                                     stderr=subprocess.PIPE, bufsize=0)
+                                     stdout=subprocess.PIPE, stderr=subprocess.PIPE, bufsize=0)
         self.timeout = timeout
         try:
             hello = struct.unpack("<9I", self._read(36))
@@ -157,12 +163,13 @@ class TickLink:
             raise
         if hello[0] != PIL_MAGIC or hello[1] != 1:
             raise codegen.BuildError(f"{cmd[0]}: not a PIL server (hello {hello[:2]})")
-        size, self.n_in, self.n_out, self.xs_input, self.xs_output, self.calibration, self.clock_counts = hello[2:]
+        (size, self.n_in, self.n_out, self.xs_input, self.xs_output, self.calibration,
+         self.clock_counts) = hello[2:]
         self.real = np.dtype({4: "<f4", 8: "<f8"}[size])
 
     def _read(self, n: int) -> bytes:
-        """n bytes from the server, or BuildError if it
-        ends first or says nothing for ``timeout`` s."""
+        """n bytes from the server, or BuildError if it ends first or says nothing for ``timeout``
+        s."""
         data, fd = b"", self.proc.stdout.fileno()
         while len(data) < n:
             if not select.select([fd], [], [], self.timeout)[0]:
@@ -209,7 +216,9 @@ class TickLink:
         """Instructions from SysTick counts (``codegen.target``'s calibration), the clock's own cost
         (an empty timed region) taken off; NaN on the host."""
         c = np.asarray(counts, dtype=float) - self.clock_counts
-        return c * CALIBRATION_INSTRUCTIONS / self.calibration if self.calibration else np.full(c.shape, np.nan)
+        if not self.calibration:
+            return np.full(c.shape, np.nan)
+        return c * CALIBRATION_INSTRUCTIONS / self.calibration
 
     def close(self) -> LinkEnd:
         self.proc.stdin.write(struct.pack("<I", 2))

@@ -33,8 +33,8 @@ TARGET_FLAGS = ["-mcpu=cortex-m4", "-mthumb", "-mfpu=fpv4-sp-d16", "-mfloat-abi=
 STRICT = ["-std=c99", "-O2", "-Wall", "-Wextra", "-Werror", "-Wdouble-promotion"]
 FIRMWARE = Path(__file__).parent / "firmware"
 CALIBRATION_INSTRUCTIONS = 200000  # the firmware's delay loop: 100000 x (subs, bne)
-# the single-precision libm routines the float32 tick may call, and the warnings it must compile
-# clean of
+# the single-precision libm routines the float32 tick may
+# call, and the warnings it must compile clean of
 SINGLE_LIBM = frozenset({"sinf", "cosf", "sqrtf", "fminf", "fmaxf", "floorf", "fabsf", "tanf",
                          "atan2f", "expf", "logf"})
 WARNINGS = ["-Wall", "-Wextra", "-Werror", "-Wdouble-promotion", "-Wconversion"]
@@ -48,7 +48,8 @@ def missing_tools() -> str | None:
                         "qemu-system-arm")
             if shutil.which(t) is None]
     if gone:
-        return f"{', '.join(gone)} not found (apt install gcc-arm-none-eabi libnewlib-arm-none-eabi qemu-system-arm)"
+        return (f"{', '.join(gone)} not found (apt install gcc-arm-none-eabi "
+                "libnewlib-arm-none-eabi qemu-system-arm)")
     return None
 
 

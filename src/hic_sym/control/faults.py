@@ -23,8 +23,8 @@ FAULT_FORCE_LIMIT = 4
 FAULT_JOINT_LIMIT = 8
 FAULT_NEAR_SINGULARITY = 16
 FAULT_BITS = {
-    FAULT_INVALID_INPUT: "invalid input or result (NaN, Inf, or a gain outside its range); safe "
-                         "torque applied",
+    FAULT_INVALID_INPUT: "invalid input or result (NaN, Inf, or a gain outside its "
+                         "range); safe torque applied",
     FAULT_TORQUE_SATURATED: "torque scaled down to tau_max",
     FAULT_FORCE_LIMIT: "|F_e| > F_max; desired force set to 0",
     FAULT_JOINT_LIMIT: "a joint outside [q_min, q_max]",

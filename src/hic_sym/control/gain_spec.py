@@ -141,8 +141,8 @@ GAIN_SPECS = (
              "scenarios.",
              bound=(1.0, 1e3)),
     GainSpec("F_max", "1", Range(**POSITIVE, unit="N", meaning="contact-force limit"), 80.0,
-             "contact-force limit; beyond it the desired force goes to 0. The default is above the "
-             "largest "
+             "contact-force limit; beyond it the desired force goes to 0. The "
+             "default is above the largest "
              "contact force of the paper's scenarios (at first contact).", bound=(1.0, 1e3)),
     GainSpec("D_safe", "1", Range(**POSITIVE, unit="N m s/rad",
                                   meaning="joint damping of the safe torque (it must dissipate)"),
@@ -206,15 +206,15 @@ def docs_table() -> str:
     """The gains' table of the docs (docs/gains.md): each gain's size, default, valid values, unit,
     tuning bound and meaning, in the interface order."""
     rows = [
-        "| # | gain | entries | default | valid values | unit | tuning bound | explorer | what it "
-        "is |",
+        "| # | gain | entries | default | valid values | unit | tuning bound "
+        "| explorer | what it is |",
             "| --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
     for i, s in enumerate(GAIN_SPECS):
         bound = f"[{s.bound[0]:g}, {s.bound[1]:g}]" if s.bound else "not tuned"
         slider = (f"{s.slider[0]:g} to {s.slider[1]:g}{' (log)' if s.slider[2] else ''}"
                   if s.slider else "")
         rows.append(
-            f"| {i} | `{s.name}` | {SIZE_RULES[s.size]} | {s.default:g} | {s.range.describe()} | "
-            f"{s.unit} | "
+            f"| {i} | `{s.name}` | {SIZE_RULES[s.size]} | {s.default:g} | "
+            f"{s.range.describe()} | {s.unit} | "
                     f"{bound} | {slider} | {s.doc} |")
     return "\n".join(rows)

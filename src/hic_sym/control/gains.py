@@ -79,13 +79,13 @@ class _GainMethods:
 
 def _docstring() -> str:
     lines = [
-        "Gains and weights of the HIC + DLS + JLA law; these are inputs of the generated "
-        "controller,",
-             "so changing them never needs new code. Every matrix is diagonal and given by its "
-             "diagonal.",
+        "Gains and weights of the HIC + DLS + JLA law; these are inputs of "
+        "the generated controller,",
+             "so changing them never needs new code. Every matrix is diagonal "
+             "and given by its diagonal.",
              "The fields, their defaults and their valid values are the gains' table,",
-             "``hic_sym.control.gain_spec.GAIN_SPECS`` (the generated C checks the same ranges: "
-             "fault bit 1",
+             "``hic_sym.control.gain_spec.GAIN_SPECS`` (the generated C checks the "
+             "same ranges: fault bit 1",
              "there, a ValueError naming the field and the value here).", "", "Attributes:"]
     for s in GAIN_SPECS:
         unit = f" ({s.unit})" if s.unit else ""

@@ -111,8 +111,8 @@ BINARY = dict(lo=0.0, hi=1.0, integer=True)
 _FINITE = dict(lo=-REAL_MAX, hi=REAL_MAX)
 
 TANK_RANGES = {
-    "tank": Range(**BINARY, meaning="1 the energy tank governs the non-passive actions, 0 off "
-                                    "(control.tank)"),
+    "tank": Range(**BINARY, meaning="1 the energy tank governs the non-passive "
+                                    "actions, 0 off (control.tank)"),
     "E_t0": Range(**NON_NEGATIVE, unit="J",
                   meaning="the tank's energy at t = 0 (E_t_min <= E_t0 <= E_t_max)"),
     "E_t_max": Range(**POSITIVE, unit="J", meaning="the tank's upper bound: no refill at it"),

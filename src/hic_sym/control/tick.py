@@ -125,8 +125,8 @@ TICK_FAULT_BITS = {**FAULT_BITS,
                                        "(latched)",
                    FAULT_RATE_LIMITED: "the torque's change cut by the rate limit dtau_max",
                    FAULT_OVER_SPEED: "the hand faster than v_max (latched)",
-                   FAULT_REFERENCE_GOVERNED: "the reference projected into the reach or slowed to "
-                                             "v_ref_max",
+                   FAULT_REFERENCE_GOVERNED: "the reference projected into the "
+                                             "reach or slowed to v_ref_max",
                    FAULT_JOINT_IMPLAUSIBLE: "the joint sensor's q and dq disagree beyond q_tol "
                                             "(latched)"}
 """The device tick's fault bits: the law's (``control.faults.FAULT_BITS``) and the tick's own."""
@@ -198,8 +198,8 @@ def build_tick(params: ArmParams | None = None, gains: ControllerGains | None = 
     F_f, F_in, F_raw = force_filter_expr(st["F_e"], F_f_prev, started, tick_ok, dt, f_c)
     # SR-12: the reference governor (x_d into the reach, at most v_ref_max), from the last x_g
     ref_ok = all_ok(ranges_ok_expr({k: INPUT_RANGES[k] for k in ("x_d", "dx_d", "ddx_d")}, st))
-    # (an invalid q latches the tick, and the next starts from the hand again: x_g is then
-    # unspecified, finite)
+    # (an invalid q latches the tick, and the next starts from the
+    # hand again: x_g is then unspecified, finite)
     x_g, dx_g, ddx_g, governed = reference_governor_expr(
         params, st["x_d"], st["dx_d"], st["ddx_d"], v["x_g"], model.fk(st["q"]),
         started * (1 - latch), tp["v_ref_max"], dt, tick_ok, DEFAULT_STEP)

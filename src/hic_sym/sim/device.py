@@ -330,8 +330,8 @@ def replay_header(n: int = 3, tick_sha256: str = "") -> str:
     data = replay_sequence()
     out_names = fn.name_out()
     lines = [
-        "/* hic_sym: a recorded sequence of hic_tick inputs (written by python build.py from a "
-        "simulation;",
+        "/* hic_sym: a recorded sequence of hic_tick inputs (written by python "
+        "build.py from a simulation;",
         " * see hic_sym.sim.device.replay_sequence). Fields per tick: "
         + ", ".join(f"{k}[{s}]" for k, s in REPLAY_FIELDS) + ". */",
         "#ifndef HIC_TICK_REPLAY_H", "#define HIC_TICK_REPLAY_H", "#include <math.h>",

@@ -273,6 +273,6 @@ class EnvironmentRange:
         return (
             f"walls {self.walls[0]:g}..{self.walls[1]:g} N/m, wall damping "
             f"{self.wall_damping[0]:g}.."
-                f"{self.wall_damping[1]:g} N s/m, delays {self.delays[0]:g}..{self.delays[1]:g} "
-                f"ms, masses "
+                f"{self.wall_damping[1]:g} N s/m, delays "
+                f"{self.delays[0]:g}..{self.delays[1]:g} ms, masses "
                 f"+-{self.mass_spread * 100:g} %, force noise sigma <= {self.noise:g} N")

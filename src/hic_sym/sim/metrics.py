@@ -97,10 +97,10 @@ def settle_time(t_settle, T: float, metrics: bool) -> float:
                 check_t_settle(T_SETTLE, T)
             except ValueError:
                 raise ValueError(
-                    f"t_settle (not given: the default {T_SETTLE:g} s) must be in [0, T) = [0, "
-                    f"{T:g}) s, "
-                                 "the window the metrics average over: pass a t_settle below T, or "
-                                 "a longer T") from None
+                    f"t_settle (not given: the default {T_SETTLE:g} s) must be "
+                    f"in [0, T) = [0, {T:g}) s, "
+                                 "the window the metrics average over: pass a "
+                                 "t_settle below T, or a longer T") from None
         return T_SETTLE
     return check_t_settle(t_settle, T)
 

@@ -70,8 +70,8 @@ def _steps(h: float, T: float) -> int:
         raise ValueError(f"T must be positive, got {T!r}")
     if T / h > 1e7:  # 10^4 s at h = 1 ms; the logs are ~30 floats a step
         raise ValueError(
-            f"T/h = {T / h:.3g} steps is more than the 1e7 a run may have (T = {T!r} s, h = {h!r} "
-            f"s)")
+            f"T/h = {T / h:.3g} steps is more than the 1e7 a run may have "
+            f"(T = {T!r} s, h = {h!r} s)")
     N = round(T / h)
     if N < 1 or abs(N * h - T) > 1e-9 * T:
         raise ValueError(
@@ -283,8 +283,8 @@ def vary(p: PreparedRun, changes: dict) -> PreparedRun:
     bad = [k for k in changes if k not in VARYING or (k == "plant" and not p.uncertain_plant)]
     if bad:
         raise ValueError(
-            f"vary changes only {VARYING} (plant with uncertain_plant), got {bad[0]!r}; prepare "
-            f"the run")
+            f"vary changes only {VARYING} (plant with uncertain_plant), got "
+            f"{bad[0]!r}; prepare the run")
     args, sc, plant = dict(p.args), p.sc, p.plant
     gain_kw = filled({k: changes[k] for k in GAIN_NAMES if k in changes}, p.ctrl.n)
     if gain_kw:

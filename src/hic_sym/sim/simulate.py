@@ -126,8 +126,8 @@ def check_start_pose(p: PreparedRun) -> None:
         depth = wall.y_wall - _hand_height(arm, tuple(float(v) for v in p.sc.q0))
         if depth > p.p_max:
             raise ValueError(
-                f"q0 = {[round(float(v), 6) for v in p.sc.q0]} puts the hand {depth:.4g} m into "
-                f"the wall "
+                f"q0 = {[round(float(v), 6) for v in p.sc.q0]} puts the hand "
+                f"{depth:.4g} m into the wall "
                              f"(y_wall = {wall.y_wall:g} m), deeper than p_max = {p.p_max:g} m")
 
 

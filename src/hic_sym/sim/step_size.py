@@ -153,8 +153,8 @@ class StepFinding:
                 f"below {other}), has "
                 f"h w = {self.ratio:.3g}, above {STEP_LIMIT:.2f} (ten steps a period; RK4 is "
                 f"unstable beyond 2.83). "
-                f"Use h <= {self.bound:g} s (h w <= {STEP_LIMIT:.2f}), e.g. h = {self.step:g} s (h "
-                f"/ "
+                f"Use h <= {self.bound:g} s (h w <= {STEP_LIMIT:.2f}), e.g. "
+                f"h = {self.step:g} s (h / "
                 f"{round(self.h / self.step)}: T stays a whole number of steps).")
 
 

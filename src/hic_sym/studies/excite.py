@@ -132,8 +132,8 @@ def exciting_trajectory(p: ArmParams, period: float = 10.0, harmonics: int = 5, 
                       "Maximum_Iterations_Exceeded"):
         raise ValueError(
             f"exciting trajectory: IPOPT ended with {status!r}: the limits may admit no trajectory "
-                         "(a tau_max below what gravity needs, or rate limits too tight for the "
-                         "period)")
+                         "(a tau_max below what gravity needs, or rate limits "
+                         "too tight for the period)")
     xs = np.asarray(sol["x"]).ravel()
     q0, c = unpack(xs)
     traj = FourierTrajectory(period, tuple(q0), c[:, :harmonics], c[:, harmonics:])

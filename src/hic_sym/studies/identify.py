@@ -299,8 +299,8 @@ def consistent(ident: Identification, prior: ArmParams | None = None) -> ArmPara
     if ident.friction and ident.eps != FRICTION_EPS:
         raise ValueError(
             f"consistent: the friction was identified with eps = {ident.eps:g} rad/s, but an arm's "
-                         f"friction acts with FRICTION_EPS = {FRICTION_EPS:g} rad/s: identify with "
-                         f"that eps")
+                         f"friction acts with FRICTION_EPS = {FRICTION_EPS:g} "
+                         f"rad/s: identify with that eps")
     if prior.n != n:
         raise ValueError(f"prior: {prior.n} links, the identified arm has {n}")
     x = ca.SX.sym("x", 4 * n)  # per link m, cx, cy, I (about the centre of mass)
@@ -349,10 +349,10 @@ def report(ident: Identification, arm: ArmParams, log_name: str, validation: dic
     the figure with its ``caption`` (what it shows: which log, which window)."""
     n, names = ident.params.n, ident.params.names()
     lines = [f"# Identified arm, from {log_name}", "",
-             f"{ident.base.count} base parameters (of {len(ident.base.names)}), weighted least "
-             f"squares on "
-             f"torques and q low-passed at {ident.cutoff:g} Hz (zero-phase Butterworth, 4th "
-             f"order); "
+             f"{ident.base.count} base parameters (of {len(ident.base.names)}), "
+             f"weighted least squares on "
+             f"torques and q low-passed at {ident.cutoff:g} Hz (zero-phase "
+             f"Butterworth, 4th order); "
              f"Coulomb friction as fc tanh(dq / {ident.eps:g} rad/s)." if ident.friction else
              f"{ident.base.count} base parameters, no friction, filter {ident.cutoff:g} Hz.", "",
              "## Base parameters (estimate +- 3 std)", "", ident.table(), ""]

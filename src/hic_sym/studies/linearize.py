@@ -11,12 +11,12 @@ held. Its continuous state z = (q, dq, F_past, F_f, tau_prev): the plant, the se
 integrator is not a mode of the loop).
 
 **The operating points.** The contact equilibrium of each frozen reference point (x_d(t_i),
-F_d(t_i)) along the scenario's path (dx_d = ddx_d = 0): the hand at rest where K_d S (x - x_d) - (I
-- S) F_d + F_e(x) = 0 (the outer loop's acceleration zero: on the
-  force axis the wall presses F_d, on the position
-axes x = x_d), the self-motion where the additional task's z = 0, the sensor and the filter reading
-F_e, the torque the law's. It is polished by Newton's method on the map itself (a plant that is not
-the controller's model moves it), where the map's I - A is regular.
+F_d(t_i)) along the scenario's path (dx_d = ddx_d = 0): the hand at rest where
+K_d S (x - x_d) - (I - S) F_d + F_e(x) = 0 (the outer loop's acceleration zero: on the force axis
+the wall presses F_d, on the position axes x = x_d), the self-motion where the additional task's
+z = 0, the sensor and the filter reading F_e, the torque the law's. It is polished by Newton's
+method on the map itself (a plant that is not the controller's model moves it), where the map's
+I - A is regular.
 """
 
 from __future__ import annotations

@@ -80,16 +80,16 @@ class Log:
         if (dt <= 0.0).any():
             k = int(np.argmax(dt <= 0.0))
             raise ValueError(
-                f"log: t does not increase: {t[k + 1]:.9g} s at row {k + 2} after {t[k]:.9g} s at "
-                f"row {k + 1}")
+                f"log: t does not increase: {t[k + 1]:.9g} s at row {k + 2} after "
+                f"{t[k]:.9g} s at row {k + 1}")
         k_ = np.arange(t.size)
         step, t0 = np.polyfit(k_, t, 1)  # the fixed-rate grid that fits the timestamps
         off = np.abs(t - (t0 + step * k_))
         if off.max() > UNIFORM * step:
             k = int(np.argmax(off))
             raise ValueError(
-                f"log: t is not at a fixed rate: row {k + 1} (t = {t[k]:.9g} s) is {off[k]:.3g} s "
-                f"off the "
+                f"log: t is not at a fixed rate: row {k + 1} (t = {t[k]:.9g} s) "
+                f"is {off[k]:.3g} s off the "
                              f"grid of step {step:.6g} s (a dropped or repeated sample?)")
         for name, v in (("t", t), ("q", q), ("tau", tau), *extra.items()):
             object.__setattr__(self, name, v)
@@ -240,8 +240,8 @@ def _joint_rows(topic: str, msgs, names) -> tuple:
             lost = [j for j in names if j not in key]
             if lost:
                 raise ValueError(
-                    f"bag: topic {topic}: joint {lost[0]!r} of the arm is not in the message at "
-                    f"{_stamp(ns)} "
+                    f"bag: topic {topic}: joint {lost[0]!r} of the arm is not in the "
+                    f"message at {_stamp(ns)} "
                                  f"(its joints: {', '.join(key) or 'none'})")
             orders[key] = [key.index(j) for j in names]
         idx = orders[key]

@@ -95,8 +95,8 @@ class MarginConstraints:
                         f"the range's corner K_e = {g.K_e:g} N/m, delay {g.delay_ms:g} ms, masses "
                                      f"x{g.mass_scale:g}, path t = {op.t:g} s: {exc}; the range "
                                      f"cannot be held "
-                                     "at the starting gains (start from others, e.g. a lighter M_d "
-                                     "with --gain, "
+                                     "at the starting gains (start from others, e.g. a "
+                                     "lighter M_d with --gain, "
                                      "or narrow the range: --mass-spread, --walls)") from None
                 self.points.append((g, op))
                 self.args.append([eq.z, *(args[k] for k in _SIGNATURE)])
@@ -146,13 +146,12 @@ class MarginConstraints:
 
 def range_samples(env: EnvironmentRange, run, count: int, seed: int) -> dict:
     """The robust cost's samples of ``env`` for the prepared run (an ``Evaluator``'s ``samples``):
-    the range's corners (both wall stiffnesses, both delay bounds, the masses and inertias all at 1
-    - F and all at 1 + F, the largest wall damping and noise
-      sigma) and ``count`` environments drawn from
-    it (``EnvironmentRange.draws``, seeded); each the wall (the run's surface and t_loss, its K_e
-    and B_e), the sensor's delay (steps), the noise and the plant's inertia, one row a sample. The
-    corners are where a gain set that suits the middle of the range diverges first (a stiff wall and
-    a long delay on a light arm): without them the cost can
+    the range's corners (both wall stiffnesses, both delay bounds, the masses and inertias all at
+    1 - F and all at 1 + F, the largest wall damping and noise sigma) and ``count`` environments
+    drawn from it (``EnvironmentRange.draws``, seeded); each the wall (the run's surface and t_loss,
+    its K_e and B_e), the sensor's delay (steps), the noise and the plant's inertia, one row a
+    sample. The corners are where a gain set that suits the middle of the range diverges first (a
+    stiff wall and a long delay on a light arm): without them the cost can
     prefer gains that fail a few per cent of draws."""
     a = run.args
     h = float(a["h"][0])

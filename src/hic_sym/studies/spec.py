@@ -41,8 +41,8 @@ def _check_name(where: str, name: str) -> None:
         return
     if name in GRAPH_INPUTS or name == "sampling":
         raise SpecError(
-            f"{where}.{name}: {name} changes the generated code: give it in [fixed] or cross it in "
-            f"[grid]"
+            f"{where}.{name}: {name} changes the generated code: give it in "
+            f"[fixed] or cross it in [grid]"
                         if name in GRAPH_INPUTS
                         else f"{where}.sampling: give the sampling in [fixed]")
     if name not in OVERRIDES or name in _NOT_SWEPT:
@@ -164,8 +164,8 @@ def load_spec(spec, check: bool = True) -> SweepSpec:
         extra = set(p) - {"dist", "low", "high", "mean", "sd"}
         if extra:
             raise SpecError(
-                f"vary.{k}: unknown field {sorted(extra)[0]!r} (a draw has dist, low, high, mean, "
-                f"sd)")
+                f"vary.{k}: unknown field {sorted(extra)[0]!r} (a draw has "
+                f"dist, low, high, mean, sd)")
         dist = p.get("dist")
         if dist not in DISTRIBUTIONS:
             raise SpecError(

@@ -112,10 +112,10 @@ class StabilityMap:
                  f"({ag['disagreed']} disagree, {ag['excluded']} within {EXCLUDE_BAND:g} of rho = "
                  f"1 not counted)"
                  if ag["compared"]
-                 else f"; every simulated point within {EXCLUDE_BAND:g} of rho = 1: the "
-                      f"simulations "
-                 "cannot tell a slow decay from a slow growth there, so none cross-checks the "
-                 "prediction"
+                 else f"; every simulated point within {EXCLUDE_BAND:g} of "
+                      f"rho = 1: the simulations "
+                 "cannot tell a slow decay from a slow growth there, so none "
+                 "cross-checks the prediction"
                  if ag["excluded"] else "")
         return f"{head}: worst rho {w.rho:.5f} (margin {w.margin:.5f}) at {where}{bad}{uns}{agree}"
 
@@ -124,8 +124,8 @@ class StabilityMap:
         rate and the sensor's delay."""
         w = self.worst
         if not math.isfinite(w.rho):
-            return (f"at K_e {w.K_e:g} N/m, delay {w.delay_ms:g} ms, masses x{w.mass_scale:g}: "
-                    f"{w.why}")
+            return (f"at K_e {w.K_e:g} N/m, delay {w.delay_ms:g} ms, masses "
+                    f"x{w.mass_scale:g}: {w.why}")
         return mode_words(w.K_e, w.delay_ms, w.mass_scale, w.f_mode, w.rho, self.h)
 
     def summary(self) -> dict:
@@ -159,8 +159,8 @@ def mode_words(K_e: float, delay_ms: float, mass_scale: float, f: float, rho: fl
     rate = 1.0 / h
     where = f"at K_e {K_e:g} N/m, delay {delay_ms:g} ms, masses x{mass_scale:g}"
     if not f > 0:  # a real eigenvalue: no period
-        return (f"{where}, a real mode (a drift, no oscillation; the loop at {rate:g} Hz) has rho "
-                f"{rho:.5f}")
+        return (f"{where}, a real mode (a drift, no oscillation; the loop at "
+                f"{rate:g} Hz) has rho {rho:.5f}")
     frac = (f"; the {delay_ms:g} ms delay is {delay_ms * 1e-3 * f * 360:.0f} deg of its period"
             if delay_ms else "")
     kind = "a slow mode" if f < 2 else "the contact mode" if f > 20 else "a mode"

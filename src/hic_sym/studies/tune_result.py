@@ -150,8 +150,8 @@ def load_overrides(path) -> dict:
     except OSError as exc:
         raise ValueError(f"cannot read the gains file {str(path)!r}: {exc.strerror}") from None
     except json.JSONDecodeError as exc:
-        raise ValueError(f"{str(path)!r} is not a tuned-gains file: not JSON ({exc.msg}, line "
-                         f"{exc.lineno})") from None
+        raise ValueError(f"{str(path)!r} is not a tuned-gains file: not JSON "
+                         f"({exc.msg}, line {exc.lineno})") from None
     ov = data.get("overrides") if isinstance(data, dict) else None
     if not isinstance(ov, dict):
         raise ValueError(

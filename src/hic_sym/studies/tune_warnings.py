@@ -57,10 +57,10 @@ def _saturation(r: SimResult, tau_max) -> dict | None:
             "first_t": float(r.t[np.argmax(sat)]), "joint": j + 1, "peak_Nm": float(peak[j]),
             "tau_max_Nm": float(tm[j]),
             "message": f"the tuned run's torque is saturated {100 * frac:.2g} % of the time "
-                       f"({sat.sum()} steps from t = {r.t[np.argmax(sat)]:.3f} s): peak "
-                       f"|tau_{j + 1}| "
-                       f"{peak[j]:.7g} N m against tau_max {tm[j]:g} N m; its tracking relies on "
-                       f"the limit"}
+                       f"({sat.sum()} steps from t = "
+                       f"{r.t[np.argmax(sat)]:.3f} s): peak |tau_{j + 1}| "
+                       f"{peak[j]:.7g} N m against tau_max {tm[j]:g} N m; its "
+                       f"tracking relies on the limit"}
 
 
 def _regime(S, M_d, K_d, impedance_hz: float, at_bound: list[dict]) -> list[dict]:
@@ -80,8 +80,8 @@ def _regime(S, M_d, K_d, impedance_hz: float, at_bound: list[dict]) -> list[dict
                                    f"= {f:.3g} Hz "
                                    f"(K_d {K_d[i]:.4g} N/m, M_d {M_d[i]:.3g} kg) exceeds "
                                    f"impedance_hz = "
-                                   f"{impedance_hz:g} Hz{extra}: stiff position control, not "
-                                   f"impedance"})
+                                   f"{impedance_hz:g} Hz{extra}: stiff "
+                                   f"position control, not impedance"})
     return out
 
 
@@ -106,8 +106,8 @@ def tuned_run_warnings(before: SimResult, after: SimResult, gains, at_bound: lis
     e0, e1 = worst_excursion(before), worst_excursion(after)
     if e1 > e0 + EXCURSION_TOL_DEG:
         out.append({"kind": "excursion", "before_deg": e0, "after_deg": e1,
-                    "message": f"the worst joint excursion beyond a limit grew from {e0:.1f} deg "
-                               f"before tuning "
+                    "message": f"the worst joint excursion beyond a limit grew from "
+                               f"{e0:.1f} deg before tuning "
                                f"to {e1:.1f} deg (the cost's limits weight prices it)"})
     out += _regime(gains.S, gains.M_d, gains.K_d, impedance_hz, at_bound)
     for c in wall_crossings(after)[0]:

@@ -320,8 +320,8 @@ def tune(scenario="hic", jla: bool = True, free=("W_v", "B_d", "K_d", "M_d"),
             if tests else None)
         if isinstance(picked, list):  # what each candidate failed: no gains are handed over
             raise TuneError(
-                f"no tuned gains hold the range, so none are given: of the {len(picked)} cheapest "
-                f"points "
+                f"no tuned gains hold the range, so none are given: of the "
+                f"{len(picked)} cheapest points "
                             f"that hold margin {margin:g} at its corners, {'; '.join(picked)}",
                             RANGE_FAILURES[1],
                             {}, math.inf,

@@ -22,7 +22,14 @@ import numpy as np
 
 from hic_sym.codegen import build as codegen
 from hic_sym.codegen.export import ExportDefaults, export_defaults
-from hic_sym.codegen.pil import LinkEnd, RemoteTick, TickLink, build_pil_host, build_pil_target, qemu_command
+from hic_sym.codegen.pil import (
+    LinkEnd,
+    RemoteTick,
+    TickLink,
+    build_pil_host,
+    build_pil_target,
+    qemu_command,
+)
 from hic_sym.codegen.runtime import CFunction
 from hic_sym.codegen.target import missing_tools
 from hic_sym.control.law import GAIN_NAMES
@@ -33,10 +40,17 @@ from hic_sym.sim.device import run as run_device
 from hic_sym.sim.results import SimResult
 from hic_sym.sim.runs import prepare
 from hic_sym.sim.step_size import one_warning
+from hic_sym.target.compare import (
+    Equivalence,
+    LibmProbe,
+    SameInputs,
+    equivalence,
+    libm_probe,
+    same_inputs,
+)
 
-__all__ = ["PRECISIONS", "EXPORTED_INPUTS", "Faults", "NO_FAULTS", "Equivalence", "SameInputs",
-           "LibmProbe", "PilResult",
-           "pil", "run_ticks", "device_inputs", "equivalence", "same_inputs", "libm_probe"]
+__all__ = ["PRECISIONS", "EXPORTED_INPUTS", "Faults", "NO_FAULTS", "PilResult",
+           "pil", "run_ticks", "device_inputs"]
 
 PRECISIONS = ("float32", "double")
 # the tick's inputs whose values a PIL run takes from the export's defaults (``device_inputs``)
@@ -64,9 +78,8 @@ class Faults:
             if bad:
                 raise ValueError(
                     f"faults.{name}: tick {bad[0]!r} outside the run's 0..{ticks - 1} (the default "
-                    f"faults "
-                                 f"are placed for the 4-s run: give --no-faults, or faults=None, "
-                                 f"for a shorter one)")
+                    "faults are placed for the 4-s run: give --no-faults, or "
+                    "faults=None, for a shorter one)")
         if self.stall[1] < 0:
             raise ValueError(f"faults.stall: ticks must be >= 0, got {self.stall[1]!r}")
 
@@ -79,8 +92,7 @@ class Faults:
         if span < 300:
             raise ValueError(
                 f"the default faults need a run of at least 301 ticks, got {ticks!r} (give "
-                f"--no-faults, "
-                             "or faults=None)")
+                "--no-faults, or faults=None)")
 
         def at(k: int) -> int:
             return int(round(k * span / 4000))
@@ -129,99 +141,6 @@ class _Injected:
 
 
 @dataclass(frozen=True)
-class Equivalence:
-    """The largest differences of one run against another over every tick: joint angles (rad), hand
-    position (m), force the hand exerts (N), torque (N m); the ticks whose fault bits or latch
-    differ; ``bitwise``: the torques, fault bits and latches identical to the last bit."""
-
-    q: float
-    x: float
-    F_e: float
-    tau: float
-    fault_ticks: int
-    latch_ticks: int
-    bitwise: bool
-
-
-def equivalence(a: SimResult, la: np.ndarray, b: SimResult, lb: np.ndarray) -> Equivalence:
-    """``Equivalence`` of run ``a`` (latches ``la``) against ``b`` (``lb``)."""
-    def worst(u, v):
-        return float(np.max(np.abs(u - v)))
-
-    fa, fb = a.fault.ravel(), b.fault.ravel()
-    return Equivalence(worst(a.q, b.q), worst(a.x, b.x), worst(a.F_e, b.F_e), worst(a.tau, b.tau),
-                       int(np.sum(fa != fb)), int(np.sum(la != lb)),
-                       bool(np.array_equal(a.tau, b.tau) and np.array_equal(fa, fb)
-                            and np.array_equal(la, lb)))
-
-
-@dataclass(frozen=True)
-class SameInputs:
-    """The host's build of the same source fed the very inputs the target received, tick by tick
-    (its own state carried): the outputs' largest difference from the target's (each output by name,
-    in its unit), the torque's in units of the last place of the run's largest torque (the ulp of
-    the precision there), the ticks whose outputs differ at all, the first of them (-1: none) and
-    the outputs that differ on it."""
-
-    outputs: dict
-    tau_ulps: float
-    ticks_differing: int
-    first_tick: int
-    first_outputs: tuple[str, ...] = ()
-
-    @property
-    def bitwise(self) -> bool:
-        return self.ticks_differing == 0
-
-
-def same_inputs(layout, target_out: np.ndarray, host_out: np.ndarray) -> SameInputs:
-    """``SameInputs`` from the target's and the host's outputs ((ticks, entries) each) of ``layout``
-    (a CFunction of the build: the outputs' names and sizes, its precision)."""
-    d = np.abs(target_out - host_out)
-    d[np.isnan(target_out) & np.isnan(host_out)] = 0.0
-    differ = np.nonzero(d.max(axis=1) > 0)[0]
-    worst, first, at = {}, [], 0
-    for name in layout.names_out:
-        size = layout.outputs[name].size
-        worst[name] = float(d[:, at:at + size].max()) if size else 0.0
-        if differ.size and size and d[differ[0], at:at + size].max() > 0:
-            first.append(name)
-        if name == "tau":
-            ulp = float(np.spacing(layout.real.type(np.abs(target_out[:, at:at + size]).max())))
-            ulps = worst[name] / ulp
-        at += size
-    return SameInputs(worst, ulps, int(differ.size), int(differ[0]) if differ.size else -1,
-                      tuple(first))
-
-
-@dataclass(frozen=True)
-class LibmProbe:
-    """The target's C library against the host's on the angles the tick takes the sine and cosine
-    of (each joint angle and the partial sums q1 + q2, ..., q1 + ... + qn of each tick, the links'
-    angles of a planar chain, summed in the build's precision): how many of the sines and cosines
-    were evaluated, how many differ, and the largest difference in ulps (of the value)."""
-
-    evaluations: int
-    differing: int
-    ulps: float
-
-
-def libm_probe(target: TickLink, host: TickLink, q: np.ndarray, real) -> LibmProbe:
-    """``LibmProbe`` of the joint angles ``q`` (ticks, n; rad) through the two servers."""
-    real = np.dtype(real).type
-    q = np.asarray(q, dtype=real)
-    sums = [q[:, 0]]
-    for i in range(1, q.shape[1]):
-        sums.append(sums[-1] + q[:, i])  # in the build's precision, as the tick sums them
-    angles = np.concatenate([*q.T, *sums[1:]])
-    a, b = target.sin_cos(angles), host.sin_cos(angles)
-    same = (a == b) | (np.isnan(a) & np.isnan(b))
-    ulps = np.where(same, 0.0, np.abs(a - b) / np.spacing(
-        np.maximum(np.abs(a), np.abs(b)).astype(real)))
-    return LibmProbe(int(a.size), int(np.sum(~same)), float(np.nanmax(ulps)) if ulps.size else 0.0)
-
-
-@dataclass(frozen=True)
 class PilResult:
     """One PIL run. ``target``: the loop closed with the tick on the target; ``host``: with the same
     source in the same precision on the host; ``double``: ``simulate(sampling="tick")``'s run (the
@@ -267,27 +186,24 @@ class PilResult:
         h, d, ins = self.against_host, self.against_double, self.instructions
         return (
             f"{name}: {len(self.target.t)} ticks; max |dtau| target-host {self.precision} "
-            f"{h.tau:.3g} N m (same "
-                f"inputs {self.same.outputs['tau']:.3g}), target-double {d.tau:.3g} N m, hand "
-                f"{d.x * 1e3:.3g} mm, force "
-                f"{d.F_e:.3g} N; fault bits differ on {d.fault_ticks} ticks, the latch on "
-                f"{d.latch_ticks}; instructions "
-                f"min {ins.min():.0f} median {np.median(ins):.0f} max {ins.max():.0f}; stack "
-                f"{self.end.stack_from_top} B")
+            f"{h.tau:.3g} N m (same inputs {self.same.outputs['tau']:.3g}), "
+            f"target-double {d.tau:.3g} N m, hand {d.x * 1e3:.3g} mm, force {d.F_e:.3g} N; "
+            f"fault bits differ on {d.fault_ticks} ticks, the latch on {d.latch_ticks}; "
+            f"instructions min {ins.min():.0f} median {np.median(ins):.0f} max {ins.max():.0f}; "
+            f"stack {self.end.stack_from_top} B")
 
     def to_csv(self, path) -> Path:
-        """One row per tick: t (s), the injected faults' mask, the instructions on the target, then
-        for each of target, host and double: q (rad), x
-        (m), F_e (N), tau (N m), fault bits, latch."""
+        """One row per tick: t (s), the injected faults' mask, the instructions on the target,
+        then for each of target, host and double: q (rad), x (m), F_e (N), tau (N m), fault bits,
+        latch."""
         path = Path(path)
         runs = {"target": self.target, "host": self.host, "double": self.double}
         n = self.target.q.shape[1]
         head = ["t", "injected", "instructions"]
+        columns = (*(f"q{i + 1}" for i in range(n)), "x", "y", "F_x", "F_y",
+                   *(f"tau{i + 1}" for i in range(n)), "fault", "latched")
         for name in runs:
-            head += [f"{name}_{v}" for v in (*(f"q{i + 1}" for i in range(n)), "x", "y", "F_x",
-                                             "F_y",
-                                             *(f"tau{i + 1}" for i in range(n)), "fault",
-                                             "latched")]
+            head += [f"{name}_{v}" for v in columns]
         mask = self.faults.mask(len(self.target.t))
         with path.open("w", newline="") as f:
             w = csv.writer(f)
@@ -296,15 +212,15 @@ class PilResult:
                 row = [f"{t:.6g}", str(mask[k]), f"{self.instructions[k]:.1f}"]
                 for name, r in runs.items():
                     vals = [*r.q[k], *r.x[k], *r.F_e[k], *r.tau[k]]
-                    row += [f"{v + 0.0:.9g}" for v in vals] + [str(int(r.fault.ravel()[k])),
-                            str(int(self.latched[name][k]))]
+                    row += [f"{v + 0.0:.9g}" for v in vals]
+                    row += [str(int(r.fault.ravel()[k])), str(int(self.latched[name][k]))]
                 w.writerow(row)
         return path
 
 
 def _loop(scenario, jla, faults, tick_fn, overrides):
-    """sim.device.run with the faults injected (and the
-    tick ``tick_fn``, None: the host's double)."""
+    """sim.device.run with the faults injected (and the tick ``tick_fn``, None: the host's
+    double)."""
     made = []
 
     def make(**kw):
@@ -316,8 +232,8 @@ def _loop(scenario, jla, faults, tick_fn, overrides):
     return r, np.array(made[0].latched), time.perf_counter() - t0
 
 
-def device_inputs(scenario="hic", jla: bool = True, origin="given", **overrides) -> tuple[dict,
-        ExportDefaults]:
+def device_inputs(scenario="hic", jla: bool = True, origin="given",
+                  **overrides) -> tuple[dict, ExportDefaults]:
     """(overrides, defaults): ``overrides`` with every gain, tick parameter and tank parameter
     (``EXPORTED_INPUTS``) replaced by ``codegen.export.export_defaults``' value for the run's arm
     and scenario (the paper's gains for the arm, the scenario's S, jla and dt = its step h, then the
@@ -340,11 +256,10 @@ def pil(scenario="hic", jla: bool = True, precision: str = "float32",
     by ``simulate(sampling="tick")`` (double), each with ``faults`` injected (None: none; the
     default is placed for the 4-s run: ``Faults.placed`` places it in a run of another length); then
     the host's build fed the target's inputs. ``overrides``: ``simulate``'s (the arm as ``ctrl``:
-    its own tick, generated for it, runs on the target;
-    gains, the energy tank's tank, E_t0, ..., T, h,
-    ...); the gains, tick and tank parameters sent are ``device_inputs``' (``origin``: where the
-    given ones came from, as ``export_defaults`` takes it). The builds go to ``work_dir`` (None: a
-    temporary folder). Raises ``BuildError`` without the ARM toolchain or QEMU."""
+    its own tick, generated for it, runs on the target; gains, the energy tank's tank, E_t0, ...,
+    T, h, ...); the gains, tick and tank parameters sent are ``device_inputs``' (``origin``: where
+    the given ones came from, as ``export_defaults`` takes it). The builds go to ``work_dir``
+    (None: a temporary folder). Raises ``BuildError`` without the ARM toolchain or QEMU."""
     if precision not in PRECISIONS:
         raise ValueError(f"precision must be one of {PRECISIONS}, got {precision!r}")
     if overrides.get("sampling", "tick") != "tick":
@@ -366,12 +281,11 @@ def pil(scenario="hic", jla: bool = True, precision: str = "float32",
         runs, latched, seconds, remote, end, instructions, libm, replayed = _closed_loops(
             scenario, jla, precision == "double", faults, work, config, timeout, overrides)
     same = same_inputs(remote.layout, np.array(remote.received), replayed)
-    runs["double"], latched["double"], seconds["double"] = _loop(scenario, jla, faults, None,
-            overrides)
+    runs["double"], latched["double"], seconds["double"] = _loop(
+        scenario, jla, faults, None, overrides)
     return PilResult(precision, runs["target"], runs["host"], runs["double"], latched,
-                     instructions, end, faults,
-                     bool(overrides.get("tank", 0)), np.array(remote.sent), same, libm, defaults,
-                     seconds)
+                     instructions, end, faults, bool(overrides.get("tank", 0)),
+                     np.array(remote.sent), same, libm, defaults, seconds)
 
 
 def _closed_loops(scenario, jla, double, faults, work, config, timeout, overrides):
@@ -383,14 +297,14 @@ def _closed_loops(scenario, jla, double, faults, work, config, timeout, override
     layout = CFunction(lib, "hic_tick", real=np.float64 if double else np.float32)
     with TickLink(qemu_command(elf), timeout) as link:
         remote = RemoteTick(link, layout)
-        runs["target"], latched["target"], seconds["target"] = _loop(scenario, jla, faults, remote,
-                overrides)
+        runs["target"], latched["target"], seconds["target"] = _loop(
+            scenario, jla, faults, remote, overrides)
         end = link.close()
         instructions = link.instructions(remote.counts)
     with TickLink([exe], timeout) as link:
         host = RemoteTick(link, layout.copy())
-        runs["host"], latched["host"], seconds["host"] = _loop(scenario, jla, faults, host,
-                overrides)
+        runs["host"], latched["host"], seconds["host"] = _loop(
+            scenario, jla, faults, host, overrides)
         link.close()
     inputs = np.array(remote.sent)
     with TickLink([exe], timeout) as link:

@@ -13,6 +13,7 @@ default (``speed`` = 1); ``save`` shows a progress bar over them (``hic_sym.prog
 from __future__ import annotations
 
 import shutil
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -43,8 +44,8 @@ def arm_points(arm, q) -> np.ndarray:
 
 
 def _frames(t: np.ndarray, fps: float, speed: float) -> np.ndarray:
-    """Indices of the steps shown: one every 1/fps s of
-    animation, speed x real time, last included."""
+    """Indices of the steps shown: one every 1/fps s of animation, speed x real time, last
+    included."""
     shown = np.arange(t[0], t[-1] + 1e-12, speed / fps)
     idx = np.unique(np.clip(np.searchsorted(t, shown - 1e-12), 0, len(t) - 1))
     if idx[-1] != len(t) - 1:
@@ -87,6 +88,74 @@ def _view(r: SimResult, idx, reach: float):
     return every.min(axis=0) - 0.08 * reach, every.max(axis=0) + 0.08 * reach
 
 
+@dataclass(frozen=True)
+class _Artists:
+    """What a frame redraws: the wall's artists, the hand's trace, the links, the joints, the force
+    arrow and the clock's text."""
+
+    wall: list
+    trace: object
+    links: list
+    joints: object
+    arrow: object
+    clock: object
+
+
+def _artists(fig, ax, r: SimResult, force_scale: float, crossings) -> _Artists:
+    """The run's static parts drawn on ``ax`` (the wall, the desired path, the base, the legend
+    under ``fig``) and the artists each frame redraws, empty."""
+    p = r.params
+    wall_art = _wall_artists(ax, r.scenario.wall)
+    ax.plot(r.x_d[:, 0], r.x_d[:, 1], "k--", lw=0.8, label="desired path")
+    trace, = ax.plot([], [], color="tab:green", lw=1.2, label="hand")
+    n = len(p.lengths)
+    links = [ax.plot([], [], "-", lw=4, color=_OK, solid_capstyle="round")[0] for _ in range(n)]
+    joints = ax.scatter(np.zeros(n), np.zeros(n), s=40, c=[_OK] * n, zorder=3, edgecolors="k")
+    ax.plot([p.base[0]], [p.base[1]], "ks", ms=11, zorder=2.5)  # the base, under the shoulder joint
+    arrow = ax.quiver([0.0], [0.0], [0.0], [0.0], angles="xy", scale_units="xy", scale=1.0,
+                      color="tab:purple", width=0.008, zorder=4)
+    ax.plot([], [], color="tab:purple", lw=2,
+            label=f"contact force (10 N = {10 * force_scale * 100:.3g} cm)")
+    ax.plot([], [], "o", color=_BAD, label="joint beyond its limit")
+    if crossings:
+        ax.plot([], [], "-", lw=4, color=_BAD, label="link through the wall")
+    fig.legend(loc="outside lower center", ncol=3, fontsize=7)
+    clock = ax.text(0.98, 0.97, "", transform=ax.transAxes, ha="right", va="top", fontsize=9,
+                    family="monospace")
+    return _Artists(wall_art, trace, links, joints, arrow, clock)
+
+
+def _drawer(r: SimResult, idx, through, force_scale: float, a: _Artists):
+    """The function that draws frame k (the run's step ``idx[k]``) and returns its artists (links,
+    joints, trace, arrow, text, the wall's); ``through``: (steps, links), the links through the
+    wall."""
+    p, wall = r.params, r.scenario.wall
+    q_lo, q_hi = np.asarray(p.q_min), np.asarray(p.q_max)
+
+    def draw(k):
+        i = idx[k]
+        pts = p.joint_points(r.q[i])
+        beyond = (r.q[i] < q_lo) | (r.q[i] > q_hi)
+        for j, line in enumerate(a.links):
+            line.set_data(pts[j:j + 2, 0], pts[j:j + 2, 1])
+            line.set_color(_BAD if beyond[j] or through[i, j] else _OK)
+        a.joints.set_offsets(pts[:-1])
+        a.joints.set_facecolors([_BAD if b else _OK for b in beyond])
+        a.trace.set_data(r.x[:i + 1, 0], r.x[:i + 1, 1])
+        a.arrow.set_offsets([pts[-1]])
+        a.arrow.set_UVC([r.F_e[i, 0] * force_scale], [r.F_e[i, 1] * force_scale])
+        f = float(np.hypot(*r.F_e[i]))
+        q_deg = " ".join(f"{v:6.1f}" for v in np.degrees(r.q[i]))
+        gone = r.t[i] >= wall.t_loss
+        _show_wall(a.wall, gone)
+        a.clock.set_text(f"t = {r.t[i]:5.2f} s   |F_e| = {f:5.1f} N"
+                         + ("   wall gone" if gone and a.wall else "")
+                         + f"\nq = ({q_deg}) deg")
+        return [*a.links, a.joints, a.trace, a.arrow, a.clock, *a.wall]
+
+    return draw
+
+
 def animate(r: SimResult, fps: float = 25.0, speed: float = 1.0, force_scale: float | None = None,
             title: str | None = None, caption: str | None = None, dpi: float = 80.0,
             figsize=(6.4, 4.6)):
@@ -101,28 +170,25 @@ def animate(r: SimResult, fps: float = 25.0, speed: float = 1.0, force_scale: fl
     speed
         seconds of the run a second of animation (1 = real time).
     force_scale
-        arrow length per newton (m/N); None: the reach /
-        ``FORCE_REACH_N`` (0.002 m/N on the paper's arm).
+        arrow length per newton (m/N); None: the reach / ``FORCE_REACH_N`` (0.002 m/N on the
+        paper's arm).
     title
         the figure's title (default: the scenario's label).
     caption
-        a second line (for example the gains,
-        ``plots.gains_caption``); a diverged run's reason is appended.
+        a second line (for example the gains, ``plots.gains_caption``); a diverged run's reason is
+        appended.
     dpi, figsize
         the figure's resolution (dots per inch, > 0) and size (inches), as matplotlib's.
     """
     import matplotlib.pyplot as plt
     from matplotlib.animation import FuncAnimation
 
-    p = r.params
-    lengths = np.asarray(p.lengths)
-    reach = float(lengths.sum())
+    reach = float(np.asarray(r.params.lengths).sum())
     if force_scale is None:
         force_scale = reach / FORCE_REACH_N
     for name, v in (("fps", fps), ("speed", speed), ("force_scale", force_scale), ("dpi", dpi)):
         if not (isinstance(v, (int, float)) and np.isfinite(v) and v > 0):
             raise ValueError(f"{name} must be a positive number, got {v!r}")
-    q_lo, q_hi = np.asarray(p.q_min), np.asarray(p.q_max)
     idx = _frames(r.t, fps, speed)
     crossings, through = wall_crossings(r)
     lo, hi = _view(r, idx, reach)
@@ -130,47 +196,7 @@ def animate(r: SimResult, fps: float = 25.0, speed: float = 1.0, force_scale: fl
     ax.set(xlim=(lo[0], hi[0]), ylim=(lo[1], hi[1]), aspect="equal", xlabel="x (m)", ylabel="y (m)")
     ax.grid(alpha=0.3)
     ax.set_title(_title(r, title, caption), fontsize=8)
-    wall = r.scenario.wall
-    wall_art = _wall_artists(ax, wall)
-    ax.plot(r.x_d[:, 0], r.x_d[:, 1], "k--", lw=0.8, label="desired path")
-    trace, = ax.plot([], [], color="tab:green", lw=1.2, label="hand")
-    n = len(lengths)
-    links = [ax.plot([], [], "-", lw=4, color=_OK, solid_capstyle="round")[0] for _ in range(n)]
-    joints = ax.scatter(np.zeros(n), np.zeros(n), s=40, c=[_OK] * n, zorder=3, edgecolors="k")
-    ax.plot([p.base[0]], [p.base[1]], "ks", ms=11, zorder=2.5)  # the base, under the shoulder joint
-    arrow = ax.quiver([0.0], [0.0], [0.0], [0.0], angles="xy", scale_units="xy", scale=1.0,
-                      color="tab:purple",
-                      width=0.008, zorder=4)
-    ax.plot([], [], color="tab:purple", lw=2,
-            label=f"contact force (10 N = {10 * force_scale * 100:.3g} cm)")
-    ax.plot([], [], "o", color=_BAD, label="joint beyond its limit")
-    if crossings:
-        ax.plot([], [], "-", lw=4, color=_BAD, label="link through the wall")
-    fig.legend(loc="outside lower center", ncol=3, fontsize=7)
-    clock = ax.text(0.98, 0.97, "", transform=ax.transAxes, ha="right", va="top", fontsize=9,
-                    family="monospace")
-
-    def draw(k):
-        i = idx[k]
-        pts = p.joint_points(r.q[i])
-        beyond = (r.q[i] < q_lo) | (r.q[i] > q_hi)
-        for j, line in enumerate(links):
-            line.set_data(pts[j:j + 2, 0], pts[j:j + 2, 1])
-            line.set_color(_BAD if beyond[j] or through[i, j] else _OK)
-        joints.set_offsets(pts[:-1])
-        joints.set_facecolors([_BAD if b else _OK for b in beyond])
-        trace.set_data(r.x[:i + 1, 0], r.x[:i + 1, 1])
-        arrow.set_offsets([pts[-1]])
-        arrow.set_UVC([r.F_e[i, 0] * force_scale], [r.F_e[i, 1] * force_scale])
-        f = float(np.hypot(*r.F_e[i]))
-        q_deg = " ".join(f"{v:6.1f}" for v in np.degrees(r.q[i]))
-        gone = r.t[i] >= wall.t_loss
-        _show_wall(wall_art, gone)
-        clock.set_text(f"t = {r.t[i]:5.2f} s   |F_e| = {f:5.1f} N"
-                       + ("   wall gone" if gone and wall_art else "")
-                       + f"\nq = ({q_deg}) deg")
-        return [*links, joints, trace, arrow, clock, *wall_art]
-
+    draw = _drawer(r, idx, through, force_scale, _artists(fig, ax, r, force_scale, crossings))
     anim = FuncAnimation(fig, draw, frames=len(idx), interval=1000.0 / fps, blit=False)
     anim.frame_indices = idx  # the run's steps shown, for tests and captions
     # draws frame k, returns its artists (links, joints, trace, arrow, text, the wall's)
@@ -189,11 +215,11 @@ def check_output(path) -> Path:
     if suffix not in FORMATS:
         raise ValueError(
             f"unknown animation format {path.suffix or '(none)'!r} for {str(path)!r}: use .gif or "
-            f".mp4")
+            ".mp4")
     if suffix == ".mp4" and shutil.which("ffmpeg") is None:
         raise ValueError(
-            f"cannot write {str(path)!r}: MP4 needs ffmpeg on the PATH (not found); write a .gif "
-            f"instead")
+            f"cannot write {str(path)!r}: MP4 needs ffmpeg on the PATH (not "
+            "found); write a .gif instead")
     existed = path.exists()
     try:
         with path.open("ab"):
@@ -211,7 +237,8 @@ def save(anim, path) -> Path:
     from matplotlib.animation import FFMpegWriter, PillowWriter
 
     path = check_output(path)
-    writer = PillowWriter(fps=anim.fps) if path.suffix.lower() == ".gif" else FFMpegWriter(fps=anim.fps)
+    writer = (PillowWriter(fps=anim.fps) if path.suffix.lower() == ".gif"
+              else FFMpegWriter(fps=anim.fps))
     with progress(total=len(anim.frame_indices), desc=f"animating {path.name}",
                   unit="frame") as bar:
         anim.save(str(path), writer=writer, progress_callback=lambda i, n: bar.update(1))

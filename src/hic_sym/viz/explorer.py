@@ -96,9 +96,8 @@ class Explorer:
         self.values = {k: s.default for k, s in SLIDERS.items()} | {"jla": True}
         self.last: dict = {}
         # Draw the static parts once (the layout computed with a two-line title), then only the
-        # lines
-        # and the title on each update, over a saved background (blitting): the redraw costs a few
-        # ms instead of a full render of three axes.
+        # lines and the title on each update, over a saved background (blitting): the redraw costs a
+        # few ms instead of a full render of three axes.
         self._title = self.fig.suptitle("\n", fontsize=9)
         self.fig.canvas.draw()
         self.fig.set_layout_engine("none")
@@ -244,7 +243,8 @@ class Explorer:
         def redraw(change=None):
             stats = self.update(**{k: c.value for k, c in controls.items()})
             image.value = self.png()
-            text.value = f"<pre>{self.caption(stats)}\n(run + redraw {stats['seconds'] * 1e3:.0f} ms)</pre>"
+            text.value = (f"<pre>{self.caption(stats)}\n"
+                          f"(run + redraw {stats['seconds'] * 1e3:.0f} ms)</pre>")
 
         for c in controls.values():
             c.observe(redraw, names="value")

@@ -9,7 +9,13 @@ import matplotlib.pyplot as plt
 import numpy as np
 
 from hic_sym.sim.results import SimResult
-from hic_sym.studies.analysis import T_SETTLE, TRACKING_METRIC, force_metric_name, max_tracking_error, rms_force_error
+from hic_sym.studies.analysis import (
+    T_SETTLE,
+    TRACKING_METRIC,
+    force_metric_name,
+    max_tracking_error,
+    rms_force_error,
+)
 from hic_sym.viz.animation import animate, arm_points
 
 __all__ = ["animate", "arm_points", "plot_tracking_error", "plot_joints", "plot_paths",
@@ -169,7 +175,8 @@ def torque_window(ident, log, seconds: float = 10.0) -> tuple[slice, str]:
     keep = filtered(log, ident.cutoff)[4]
     rows = slice(keep.start, min(keep.stop, keep.start + int(round(seconds / log.dt))))
     t, span = log.t[rows], f"the log's {log.t[0]:.3g} to {log.t[-1]:.3g} s"
-    cut = f"its first {t[-1] - t[0]:.3g} s past the filter's edge" if rows.stop < keep.stop else "less the filter's edges"
+    cut = (f"its first {t[-1] - t[0]:.3g} s past the filter's edge" if rows.stop < keep.stop
+           else "less the filter's edges")
     return rows, f"t = {t[0]:.3g} to {t[-1]:.3g} s of {span} ({cut})"
 
 
@@ -197,10 +204,11 @@ def torque_figure(ident, log, seconds: float = 10.0, name: str | None = None):
 
 
 def stability_figure(smap, title: str | None = None):
-    """The stability map (``studies.stability.StabilityMap``): one panel per mass scale, the wall's
-    stiffness (log) against the sensor's delay, each point coloured by its margin 1 - rho (green
-    holds the required margin, red does not), marked by its device simulation (o settled, x did not,
-    . not simulated), the stable region's edge (rho = 1) drawn where the grid crosses it."""
+    """The stability map (``studies.stability_result.StabilityMap``): one panel per mass scale, the
+    wall's stiffness (log) against the sensor's delay, each point coloured by its margin 1 - rho
+    (green holds the required margin, red does not), marked by its device simulation (o settled, x
+    did not, . not simulated), the stable region's edge (rho = 1) drawn where the grid crosses
+    it."""
     pts = smap.points
     scales = sorted({p.mass_scale for p in pts})
     fig, axes = plt.subplots(1, len(scales), figsize=(4.2 * len(scales), 3.8), squeeze=False,
