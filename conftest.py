@@ -35,8 +35,8 @@ def _nbcache():
 
 
 def pytest_configure(config):
-    """With nbmake and the docs extra installed, wrap
-    nbmake's notebook runner to store its result."""
+    """With nbmake and the docs extra installed, wrap nbmake's notebook runner to store its
+    result."""
     if not getattr(config.option, "nbmake", False):
         return
     try:

@@ -5,8 +5,8 @@ import pytest
 
 from hic_sym import bench
 
-# the peers come with the 'dev' and 'bench' extras; without
-# them their cases are skipped, with the reason
+# the peers come with the 'dev' and 'bench' extras; without them their cases are skipped, with the
+# reason
 CASES = bench.cases("hic", True, peers=True) + [
     c for c in bench.cases("ic", True, peers=False, python_loops=False, tuning=False) if c.group
     == "horizon"]
@@ -49,9 +49,9 @@ def test_numpy_controller_matches_ours():
 
 
 def test_op_counts(benchmark):
-    """Operation counts (n_instructions after cse): the packed horizon body is the one-step Function
-    less the parameter-only parts (hoisted, computed
-    once) plus its bookkeeping; no logs is fewer."""
+    """Operation counts (n_instructions after cse): the packed horizon body is the one-step
+    Function less the parameter-only parts (hoisted, computed once) plus its bookkeeping; no logs
+    is fewer."""
     ops = benchmark(bench.op_counts)
     print(ops)
     assert 0 < ops["controller"] < ops["one step"]
@@ -72,8 +72,8 @@ def test_op_counts(benchmark):
     ids=lambda c: c.name)
 def test_bench_check_fails_on_a_perturbed_result(case):
     """The deviation column means something: each check rejects its own result moved by more than
-    its tolerance (1e-7 relative, well above the 1e-9 to
-    1e-12 tolerances and below any real error)."""
+    its tolerance (1e-7 relative, well above the 1e-9 to 1e-12 tolerances and below any real
+    error)."""
     import numpy as np
 
     result = np.asarray(case.fn(), dtype=float)
@@ -101,12 +101,11 @@ def test_missing_peer_is_a_skipped_case_with_its_reason(monkeypatch, tmp_path):
 def test_a_missing_compiler_skips_the_c_tables_with_its_reason(monkeypatch):
     monkeypatch.setenv("CC", "no-such-cc-for-hic-sym")
     assert bench.c_floor_table(quick=True) == [
-        "C floor: skipped: no C compiler: 'no-such-cc-for-hic-sym' was not found "
-                                               "(set $CC)"]
+        "C floor: skipped: no C compiler: 'no-such-cc-for-hic-sym' was not found (set $CC)"]
     rows = bench.tick_timing_table(quick=True)[-2:]
     assert rows == [
-        f"| {b} | skipped: no C compiler: 'no-such-cc-for-hic-sym' was not found (set $CC) | | | | "
-        f"|"
+        f"| {b} | skipped: no C compiler: 'no-such-cc-for-hic-sym' was not "
+        f"found (set $CC) | | | | |"
                     for b in ("double", "float32")]
 
 
@@ -125,8 +124,8 @@ def test_a_wrong_c_floor_fails_the_table_instead_of_skipping(monkeypatch):
 
     monkeypatch.setattr(floor, "prepare", moved)
     with pytest.raises(ValueError,
-                       match=r"a C floor program's final state \(the sum of q and dq\) is not "
-                             r"simulate's"):
+                       match=r"a C floor program's final state \(the sum of q and dq\) "
+                             r"is not simulate's"):
         bench.c_floor_table(quick=True)
 
 

@@ -23,6 +23,6 @@ def test_identification_of_a_3_link_arm(benchmark):
     benchmark.group = "identification"
     ident = benchmark(identify, p, log)
     z = (ident.beta - ident.base.of(friction_parameters(truth))) / ident.std
-    # about standard normal z-scores
-    # (tests/test_identify.py measured the RMS 1.1): a wrong fit fails
+    # about standard normal z-scores (tests/test_identify.py measured the RMS 1.1): a wrong fit
+    # fails
     assert np.abs(z).max() < 4.0

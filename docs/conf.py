@@ -6,8 +6,8 @@ execution is cached in ``.jupyter_cache/<hash>``, one folder per version of the 
 (``nbcache.py``), so a cache never serves figures of other code. The test command fills that cache
 with nbmake's own execution of each notebook (the root ``conftest.py``), so its docs build executes
 none again. Build: ``sphinx-build -W -b html docs docs/_build`` (warnings are errors: a broken
-reference, a docstring that does not parse, or a public name of
-``hic_sym.__all__`` without a docstring fail it).
+reference, a docstring that does not parse, or a public name of ``hic_sym.__all__`` without a
+docstring fail it).
 """
 
 import importlib.util
@@ -32,8 +32,8 @@ html_title = f"hic_sym {release}"
 exclude_patterns = ["_build", ".jupyter_cache", "jupyter_execute", "**/.ipynb_checkpoints",
                     # (myst-nb writes the executed notebooks to jupyter_execute/ beside
                     "verification/report.md"]
-# the output folder, here inside docs/; the latest
-# verification report is included by verification.md)
+# the output folder, here inside docs/; the latest verification report is included by
+# verification.md)
 suppress_warnings = ["myst.header"]  # the README's sections start at level 2 inside the pages
 
 autodoc_member_order = "bysource"

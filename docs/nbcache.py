@@ -2,8 +2,8 @@
 version of the code (the generated code's source hash and the package's modules), so a cache never
 serves figures of other code. Read by the docs build (``docs/conf.py``, myst-nb's ``cache`` mode)
 and written by the test command too (the root ``conftest.py`` stores nbmake's execution of each
-notebook there, so the docs build in ``tests/test_docs.py`` does
-not execute the notebooks a second time)."""
+notebook there, so the docs build in ``tests/test_docs.py`` does not execute the notebooks a second
+time)."""
 
 import hashlib
 from pathlib import Path

@@ -3,11 +3,11 @@
 One idea: ``identify`` fits the arm's base parameters (the combinations of masses, centres of mass,
 inertias and joint friction the torques see) to a log of q and tau by weighted least squares, from
 any CSV with the columns t, q1..qn, tau1..taun (``read_log``). Here the log is simulated: a hidden
-arm (the paper's, its masses and inertias 25-35 % off the CAD's, centres of mass 1 cm off the
-links' lines, friction in its joints) plays an exciting trajectory designed on the CAD
+arm (the paper's, its masses and inertias 25-35 % off the CAD's, centres of mass 1 cm off the links'
+lines, friction in its joints) plays an exciting trajectory designed on the CAD
 (``exciting_trajectory``), through a 16-bit encoder and a torque sensor with 0.05 N m of seeded
-noise, and a logger writes it to joint_log.csv in the current folder, 6 decimals.
-Run: ``python examples/identify_from_a_log.py``.
+noise, and a logger writes it to joint_log.csv in the current folder, 6 decimals. Run: ``python
+examples/identify_from_a_log.py``.
 """
 
 import numpy as np

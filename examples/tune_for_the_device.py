@@ -1,5 +1,5 @@
-"""Tune the gains on the device loop in seconds, then check them
-over the walls, delays and masses it will meet.
+"""Tune the gains on the device loop in seconds, then check them over the walls, delays and masses
+it will meet.
 
 One idea: ``tune(..., sampling="tick")`` runs IPOPT through the device tick (the 1 kHz ``hic_tick``
 with its force filter, torque-rate limit and latch) on the scenario's one nominal wall and plant, so
@@ -32,12 +32,10 @@ for label, gains in (("paper's gains", {}), ("tuned gains", r.overrides)):
     ok = mc["runs"] - mc["diverged"] - mc["latched"]
     print(
         f"{label}: certificate {'holds' if m.holds else 'does NOT hold'} over {len(m.points)} "
-        f"points "
-          f"(worst rho {m.worst.rho:.5f} at K_e {m.worst.K_e:g} N/m, delay "
-          f"{m.worst.delay_ms:g} ms, "
-          f"masses x{m.worst.mass_scale:g}); device runs: {mc['diverged']} of {mc['runs']} "
-          f"diverged, "
-          f"{mc['latched']} latched"
+        f"points (worst rho {m.worst.rho:.5f} at K_e {m.worst.K_e:g} N/m, delay "
+        f"{m.worst.delay_ms:g} ms, "
+        f"masses x{m.worst.mass_scale:g}); device runs: {mc['diverged']} of {mc['runs']} diverged, "
+        f"{mc['latched']} latched"
           + (f", p95 tracking {mc['p95_tracking_mm']:.3g} mm, p95 force error "
-                                        f"{mc['p95_force_err_N']:.3g} N over the {ok} others" if ok
+             f"{mc['p95_force_err_N']:.3g} N over the {ok} others" if ok
                                         else ""))

@@ -1770,4 +1770,4 @@ CASADI_SYMBOL_EXPORT int hic_tick_work_bytes(casadi_int *sz_arg, casadi_int* sz_
 
 /* hic_sym: SHA-256 of the inputs these sources were generated from */
 CASADI_SYMBOL_EXPORT const char* hic_tick_source_hash(void);
-const char* hic_tick_source_hash(void) { return "eed50ce4e361eb4755cd7b2fa9576a60d96b542ca033e7b34f5ae000bd511fe1"; }
+const char* hic_tick_source_hash(void) { return "4ec85ba77c574ffec50187f377b77b71b81dad33e3d9f5bd8536cdff7c7324f1"; }

@@ -1,5 +1,5 @@
-"""Shared fixtures: the paper's arm and seeded random 2-, 4-
-and 5-link arms, with and without gravity."""
+"""Shared fixtures: the paper's arm and seeded random 2-, 4- and 5-link arms, with and without
+gravity."""
 
 import math
 

@@ -38,8 +38,8 @@ def _entries(value) -> list[float]:
 
 
 def accepts(r, value) -> bool:
-    """The requirement's own reading of a range: lo <= v
-    <= hi (lo < v if open), whole if integer."""
+    """The requirement's own reading of a range: lo <= v <= hi (lo < v if open), whole if
+    integer."""
     v = _one(value)
     if math.isnan(v):
         return False
@@ -139,8 +139,8 @@ def state_valid(xs) -> bool:
 
 def safe_torque(dq, gains: dict, scaled: bool = True) -> np.ndarray:
     """SR-3: -D_safe dq (the default D_safe if the input is invalid), each entry where dq's entry is
-    valid (else 0), scaled into tau_max (``limit``: an invalid
-    entry the most restrictive), direction kept."""
+    valid (else 0), scaled into tau_max (``limit``: an invalid entry the most restrictive),
+    direction kept."""
     D = _one(gains["D_safe"]) if accepts(GAIN_RANGES["D_safe"], gains["D_safe"]) else DEFAULT_D_SAFE
     dq = np.asarray(dq, dtype=float)
     # each entry where its input is valid

@@ -101,8 +101,8 @@ def test_the_two_metrics_against_the_arrays_written_out():
     assert analysis.rms_force_error(hic) == pytest.approx(
         math.sqrt(sum(v * v for v in late) / len(late)), rel=1e-12)
     assert math.isnan(analysis.rms_force_error(ic))  # IC has no force-controlled axis
-    # the same run read with the other selection matrix
-    # gives other numbers: S is what picks the axes
+    # the same run read with the other selection matrix gives other numbers: S is what picks the
+    # axes
     swapped = dataclasses.replace(hic, scenario=dataclasses.replace(hic.scenario, S=(0.0, 1.0)))
     assert analysis.max_tracking_error(swapped) == pytest.approx(
         np.abs(hic.x[:, 1] - hic.x_d[:, 1]).max(), rel=1e-12)

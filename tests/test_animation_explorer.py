@@ -81,9 +81,9 @@ def test_frame_draws_the_arm_the_force_and_the_limits(hic_run):
 
 
 def _elbow_dive(r, t0=1.0, t1=1.5, q1_deg=-40.0):
-    """The run with q1 set to q1_deg from t0 to t1 s: the elbow 0.25 sin(40 deg) = 0.161 m below y =
-    0, 0.29 m below the wall's surface y = 0.1299 (the hand's
-    columns left as run: only the drawing reads q)."""
+    """The run with q1 set to q1_deg from t0 to t1 s: the elbow 0.25 sin(40 deg) = 0.161 m below
+    y = 0, 0.29 m below the wall's surface y = 0.1299 (the hand's columns left as run: only the
+    drawing reads q)."""
     import dataclasses
 
     q = r.q.copy()

@@ -123,8 +123,8 @@ def test_entry_points_name_bad_arguments():
         hic_sym.horizon_function(10, plant="heavy")
     with pytest.raises(ValueError, match=r"batch\[0\]"):
         hic_sym.simulate_batch("ic", [1])
-    # a 2-joint arm is valid (the non-redundant HIC,
-    # tests/test_two_dof.py); gains sized for another arm are not
+    # a 2-joint arm is valid (the non-redundant HIC, tests/test_two_dof.py); gains sized for another
+    # arm are not
     from hic_sym.control.law import build_controller
 
     with pytest.raises(ValueError, match="W_v has 3 entries but the arm has 2 joints"):

@@ -104,8 +104,8 @@ def test_a_hidden_arms_bag_identifies_as_its_csv(tmp_path, capsys):
     assert printed[0] == printed[1]
     arms = [ArmParams.from_urdf(tmp_path / o / "identified.urdf", gravity=0.0, friction=True)
             for o in ("from_bag", "from_csv")]
-    # IPOPT (tol 1e-10) from one start on base parameters
-    # equal to 1e-9: the same arm to far below 1e-6
+    # IPOPT (tol 1e-10) from one start on base parameters equal to 1e-9: the same arm to far below
+    # 1e-6
     for field in ("masses", "com", "inertias", "viscous_friction", "coulomb_friction"):
         np.testing.assert_allclose(getattr(arms[0], field), getattr(arms[1], field), rtol=1e-6,
                                    atol=1e-9)
@@ -119,8 +119,8 @@ def test_a_simulated_run_round_trips_through_a_bag(tmp_path):
         np.testing.assert_array_equal(getattr(back, name), want, err_msg=name)  # CDR float64: exact
     np.testing.assert_allclose(back.t, r.t, rtol=0, atol=1e-12)  # stamps in whole nanoseconds
     assert np.abs(r.F_e).max() > 1.0  # the check can fail: the run presses on its wall
-    # an independent reader (the mcap library, Foxglove's): the
-    # topics, their types and encodings, the counts
+    # an independent reader (the mcap library, Foxglove's): the topics, their types and encodings,
+    # the counts
     with open(tmp_path / "run.mcap", "rb") as f:
         summary = make_reader(f).get_summary()
     got = {c.topic: (summary.schemas[c.schema_id].name, summary.schemas[c.schema_id].encoding,
@@ -226,19 +226,17 @@ def test_bad_bags_are_one_line_naming_the_topic_joint_or_stamp(tmp_path, capsys)
     assert _bad(tmp_path, capsys,
                 missing) == (
         "bag: topic /joint_states: joint 'joint2' of the arm is not in the message "
-                                               "at 0.000000000 s (its joints: "
-                                               "joint3, joint1, gripper_joint)")
+        "at 0.000000000 s (its joints: joint3, joint1, gripper_joint)")
     no_effort = bag_with_rosbags(tmp_path / "no_effort", log, names, effort=False)
     assert _bad(tmp_path, capsys,
                 no_effort) == ("bag: topic /joint_states: effort is empty at 0.000000000 s "
-                                                 "(identification needs every joint's position and "
-                                                 "effort)")
+                               "(identification needs every joint's position and effort)")
     stamps = np.round(log.t * 1e9).astype(np.int64)
     stamps[[5, 6]] = stamps[[6, 5]]  # two messages' header stamps swapped (received in order)
     swapped = bag_with_rosbags(tmp_path / "swapped", log, names, stamps=stamps)
     assert _bad(tmp_path, capsys,
                 swapped) == ("bag: topic /joint_states: the header stamps do not increase: "
-                                               "0.050000000 s (message 7) after 0.060000000 s")
+                             "0.050000000 s (message 7) after 0.060000000 s")
     assert _bad(tmp_path, capsys, tmp_path / "absent.mcap").startswith("bag: cannot read it: ")
     # a second JointState topic: which one is asked for
     two = tmp_path / "two"
@@ -368,14 +366,13 @@ def test_a_recorders_jittered_stamps_are_taken_onto_their_grid_and_a_gap_is_refu
     assert _bad(tmp_path, capsys,
                 bag) == (
         "bag: topic /joint_states: a gap of 0.105 s after 2.495000000 s (its stamps' "
-                                           "step is 0.005 s): messages dropped; cut the log there "
-                                           "or record it again")
+        "step is 0.005 s): messages dropped; cut the log there or record it again")
 
 
 def test_identify_warns_of_a_log_that_hardly_excites_the_arm(tmp_path, capsys):
-    """A 1-s simulated run (a slow slide along a wall) has full rank but hardly excites the arm: the
-    command says which parameters are poorly determined;
-    the hidden arm's exciting log says nothing."""
+    """A 1-s simulated run (a slow slide along a wall) has full rank but hardly excites the arm:
+    the command says which parameters are poorly determined; the hidden arm's exciting log says
+    nothing."""
     assert main(["simulate", "--T", "1", "--out", str(tmp_path / "run.mcap"), "--quiet"]) == 0
     assert main(["identify", str(tmp_path / "run.mcap"), "--out", str(tmp_path / "a"),
                  "--quiet"]) == 0

@@ -57,8 +57,8 @@ def test_reproduce_writes_four_csv_and_png(tmp_path, capsys):
         assert len(rows) == 1 + 4001
         assert (tmp_path / f"{label}.png").stat().st_size > 10_000
         # the printed tracking error is the package's one metric, named, recomputed here from the
-        # CSV: the Euclidean norm of x - x_d on the
-        # position-controlled axes (both for IC, X for HIC)
+        # CSV: the Euclidean norm of x - x_d on the position-controlled axes (both for IC, X for
+        # HIC)
         col = {k: i for i, k in enumerate(rows[0])}
         data = np.array(rows[1:], dtype=float)
         e = data[:, [col["x"], col["y"]]] - data[:, [col["xd"], col["yd"]]]
@@ -152,8 +152,8 @@ def test_export_c_compiles_and_agrees_with_the_controller(tmp_path, capsys):
 
     if shutil.which("gcc") is None:
         pytest.skip("no gcc")
-    # the public 3-link arm of the URDF tests (Drake's, a
-    # vertical arm with no hand frame), as published
+    # the public 3-link arm of the URDF tests (Drake's, a vertical arm with no hand frame), as
+    # published
     urdf = Path(__file__).resolve().parent / "data" / "three_dof_robot.urdf"
     P = hic_sym.ArmParams.from_urdf(urdf, tip_offset=(0.0, 0.0, 0.6))
     out = tmp_path / "arm_c"
@@ -345,8 +345,8 @@ def test_sweep_spec_names_a_scenario_file(tmp_path):
         '0.1799]\nradius = 0.05\nperiod = 2\n')
     spec_path = tmp_path / "spec.toml"
     spec_path.write_text(
-        'scenario_file = "sc/circle.toml"\nruns = 2\n[vary.W_v]\ndist = "uniform"\nlow = 5\nhigh = '
-        '20\n')
+        'scenario_file = "sc/circle.toml"\nruns = 2\n[vary.W_v]\ndist = "uniform"\nlow = 5\nhigh '
+        '= 20\n')
     spec = sweep.load_spec(spec_path)
     sc = spec.run_scenario
     # T above the metrics' t_settle (0.5 s)
@@ -354,8 +354,8 @@ def test_sweep_spec_names_a_scenario_file(tmp_path):
     assert sweep.load_spec(spec.as_dict()) == spec  # what a worker reads back
     (tmp_path / "sc" / "circle.toml").write_text('[reference]\nkind = "circle"\n')
     with pytest.raises(sweep.SpecError,
-                       match="scenario_file: .*sc/circle.toml: reference \\(circle\\) needs "
-                             "'centre'"):
+                       match="scenario_file: .*sc/circle.toml: reference \\(circle\\) "
+                             "needs 'centre'"):
         sweep.load_spec(spec_path)
 
 
@@ -405,11 +405,10 @@ def test_simulate_sampling_and_tick_options(tmp_path, capsys):
     assert not np.allclose(data, hic_sym.simulate("hic").table(), rtol=1e-3)
     for args, needle in (
         (["--tick-param", "f_c=50"], "--tick-param f_c is a parameter of the device tick: it needs "
-                                                      "--sampling tick"),
+                                     "--sampling tick"),
                          (["--sampling", "tick", "--tick-param", "dt=0.002"],
                           "--tick-param must be NAME=V with NAME one of f_c, dtau_max, k_stale, "
-                          "v_max, v_ref_max, "
-                          "q_tol, got 'dt'"),
+                          "v_max, v_ref_max, q_tol, got 'dt'"),
                          (["--sampling", "tick", "--tick-param", "f_c=900"],
                           "f_c must be below 1 / (2 dt) = 500 Hz"),
                          (["--sampling", "tick", "--tick-param", "k_stale=x"],
@@ -527,8 +526,8 @@ def test_every_scenario_file_error_names_the_file_and_the_field(tmp_path, text, 
 
 
 def test_a_start_pose_for_another_arm_names_the_file_and_the_arm(tmp_path, capsys):
-    """A 2-joint scenario file on the paper's 3-link arm (no
-    --urdf): the file, q0 and the arm's joints."""
+    """A 2-joint scenario file on the paper's 3-link arm (no --urdf): the file, q0 and the arm's
+    joints."""
     pendulum = Path(__file__).parents[1] / "examples" / "double_pendulum_press.toml"
     assert main(["simulate", "--scenario-file", str(pendulum), "--out",
                  str(tmp_path / "x.csv")]) == 2
@@ -567,8 +566,8 @@ def test_a_two_joint_run_is_labelled_without_jla():
 
 def test_the_summary_line_gives_three_significant_figures(tmp_path, capsys):
     """A tuned run's metrics (tests/data/stage_tuned_gains.json: 0.2 mm and 0.003 N) printed with
-    three significant figures (not 0.2 mm and 0.00 N), equal
-    to the metrics of the same run in Python."""
+    three significant figures (not 0.2 mm and 0.00 N), equal to the metrics of the same run in
+    Python."""
     from hic_sym import simulate
     from hic_sym.studies.analysis import max_tracking_error, rms_force_error
     from hic_sym.studies.tuning import load_overrides

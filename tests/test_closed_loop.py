@@ -73,8 +73,8 @@ def test_hic_force_with_paper_gains(runs, jla):
     assert np.all(r.F_e[:, 1] <= 0)  # never a pull
     assert np.all(r.F_e[r.t >= 0.05, 1] < 0)  # contact is kept once made
     # Regression guard: with W_v = 20 the force error reaches 14.4 N (JLA on) / 11.0 N (off) after
-    # the first transient: the force does not converge to
-    # F_d with the paper's weights. 16 N is margin.
+    # the first transient: the force does not converge to F_d with the paper's weights. 16 N is
+    # margin.
     assert np.abs(e[late]).max() < 16.0
     # the mean force is still near the mean desired force (-30 N)
     assert abs(r.F_e[late, 1].mean() - r.F_d[late, 1].mean()) < 3.0
@@ -111,8 +111,8 @@ def _check_law_at_singularity(f, W_v: float, compare: bool = True) -> None:
     for eps in (0.0, 1e-9, 1e-6, 1e-3):
         for _ in range(10):
             q = np.array([rng.uniform(-1, 1), eps * rng.uniform(-1, 1), eps * rng.uniform(-1, 1)])
-            # the desired hand within 2 cm of the hand: impedance
-            # forces of tens of N, as on the paper's paths
+            # the desired hand within 2 cm of the hand: impedance forces of tens of N, as on the
+            # paper's paths
             x_d = np.array(model.fk(q)).ravel() + rng.uniform(-0.02, 0.02, 2)
             args = {"q": q, "dq": rng.uniform(-0.3, 0.3, 3), "x_d": x_d, "dx_d": [0.0, 0.0],
                     "ddx_d": [0.0, 0.0], "F_e": rng.uniform(-30, 0, 2), "F_d": [0.0, -30.0]}

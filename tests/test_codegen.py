@@ -100,7 +100,7 @@ def test_a_cpp_program_links_the_c_sources(tmp_path):
     main = tmp_path / "main.cpp"
     main.write_text(
         '#include "hic_controller.h"\n#include <cstdio>\nint main() { std::printf("%s %d\\n", '
-                    "hic_controller_source_hash(), (int) hic_controller_n_in()); return 0; }\n")
+        "hic_controller_source_hash(), (int) hic_controller_n_in()); return 0; }\n")
     exe = tmp_path / "main"
     proc = subprocess.run([cxx, f"-I{gen}", str(main), str(obj), "-o", str(exe), "-lm"],
                           capture_output=True, text=True)
@@ -288,12 +288,12 @@ def _float32_tick_math(tmp_path):
 
 
 def test_float32_tick_sin_cos_fmin_fmax(tmp_path):
-    """The float32 tick's own sin and cos (``codegen.float32.TRIG``: the same bits on every target)
-    against double: within 1.5 ulp for |x| <= 10 (the tick's angles and sums of three of them;
-    Cephes' kernels measure 1.48), within 8e-8 absolute to |x| = 8192 (the reduction's error grows
-    with |x| in ulps near the zeros, not in absolute terms); the sign of a zero kept, NaN for NaN
-    and inf. Its fmin and fmax are C99's: a NaN argument
-    gives the other, else the smaller (larger)."""
+    """The float32 tick's own sin and cos (``codegen.float32.TRIG``: the same bits on every
+    target) against double: within 1.5 ulp for |x| <= 10 (the tick's angles and sums of three of
+    them; Cephes' kernels measure 1.48), within 8e-8 absolute to |x| = 8192 (the reduction's
+    error grows with |x| in ulps near the zeros, not in absolute terms); the sign of a zero kept,
+    NaN for NaN and inf. Its fmin and fmax are C99's: a NaN argument gives the other, else the
+    smaller (larger)."""
     run = _float32_tick_math(tmp_path)
     x = np.linspace(-10, 10, 400_001, dtype=np.float32)
     s, c, _, _ = run(x)
@@ -320,8 +320,8 @@ def test_float32_tick_sin_cos_fmin_fmax(tmp_path):
 def test_the_device_tick_snippet_in_the_docs_has_the_ticks_sizes():
     """docs/simulate.md's C snippet of the device tick: its buffer sizes and argument positions are
     the tick's (76 input entries, 36 output entries, a 19-entry state at input 39, xs_next output
-    10, latched 8 for the paper's arm), so a caller sizing
-    buffers from the page does not overflow them."""
+    10, latched 8 for the paper's arm), so a caller sizing buffers from the page does not overflow
+    them."""
     import re
 
     from hic_sym.control.tick import build_tick, state_size
@@ -340,8 +340,8 @@ def test_the_device_tick_snippet_in_the_docs_has_the_ticks_sizes():
 
 def test_docs_c_interfaces_are_the_generated_ones():
     """docs/simulate.md prints each generated unit's C interface (inputs and outputs in order, with
-    their sizes) as ``codegen.export.c_interface`` draws it
-    from the Function: the page cannot drift."""
+    their sizes) as ``codegen.export.c_interface`` draws it from the Function: the page cannot
+    drift."""
     from hic_sym.codegen.export import c_interface
     from hic_sym.control.law import build_controller
     from hic_sym.control.tick import build_tick
@@ -393,7 +393,7 @@ def test_build_config_names_a_bad_field(field, value):
 
 
 def test_build_config_takes_numpy_whole_numbers():
-    # a horizon length computed with numpy (T / h
-    # rounded) is a whole number: taken, stored as an int
+    # a horizon length computed with numpy (T / h rounded) is a whole number: taken, stored as an
+    # int
     c = codegen.BuildConfig(N=np.int64(10), uncertain_plant=np.bool_(True))
     assert c.N == 10 and type(c.N) is int and c.uncertain_plant is True

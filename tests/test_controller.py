@@ -15,8 +15,8 @@ CTRL = hic_sym.controller("interpreted")
 
 
 def _z(q):
-    """z = N_e . grad Phi with N_e the cross product of
-    J's rows and grad Phi from eq. (15) by hand."""
+    """z = N_e . grad Phi with N_e the cross product of J's rows and grad Phi from eq. (15) by
+    hand."""
     J = np.array(MODEL.J(q))
     lo, hi = np.array(P.q_min), np.array(P.q_max)
     grad = 2 * (q - 0.5 * (lo + hi)) / (3 * (hi - lo) ** 2)

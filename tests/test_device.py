@@ -26,8 +26,8 @@ needs_tools = pytest.mark.skipif(TOOLS is not None and not REQUIRE_TARGET,
 
 
 def test_target_toolchain_present_when_required():
-    """In CI (HIC_SYM_REQUIRE_TARGET=1) the ARM toolchain and
-    QEMU must be there: the target tests run."""
+    """In CI (HIC_SYM_REQUIRE_TARGET=1) the ARM toolchain and QEMU must be there: the target tests
+    run."""
     if not REQUIRE_TARGET:
         pytest.skip("HIC_SYM_REQUIRE_TARGET is not set")
     assert TOOLS is None, TOOLS
@@ -55,8 +55,8 @@ def _ticks(fn, n, xs=None, **inputs):
 
 
 def test_filter_is_the_first_order_closed_form():
-    """F_f starts at the first reading and then follows F_f,k = F (1 -
-    (1 - a)^k), a = dt / (dt + 1/(2 pi f_c))."""
+    """F_f starts at the first reading and then follows F_f,k = F (1 - (1 - a)^k),
+    a = dt / (dt + 1/(2 pi f_c))."""
     fn = builds()["double"]
     xs = np.zeros(fn.inputs["xs"].size)
     out, xs = _ticks(fn, 1, xs, **{**STATE, "F_e": [0.0, 0.0]})
@@ -115,8 +115,8 @@ def test_stale_sensor_watchdog():
         xs = out["xs_next"].copy()
         outs.append(out)
     stale = [bool(int(o["fault"][0]) & tick.FAULT_STALE_SENSOR) for o in outs]
-    # the reading of tick 5 repeated: 1 tick not advanced
-    # after the first repeat ... 10 at the 10th repeat
+    # the reading of tick 5 repeated: 1 tick not advanced after the first repeat ... 10 at the 10th
+    # repeat
     assert stale == [False] * 9 + [True] * 3
     assert outs[9]["latched"][0] == 1
 
@@ -149,8 +149,8 @@ def test_float32_matches_double_over_the_recorded_sequence(tmp_path, tank):
     assert dev <= 1e-4
     np.testing.assert_array_equal(f32, f64)
     np.testing.assert_array_equal(l32, l64)
-    # the replay exercises the latch, the stale sensor, the
-    # rate limit and the joint sensor's plausibility
+    # the replay exercises the latch, the stale sensor, the rate limit and the joint sensor's
+    # plausibility
     bits = f64.astype(int)
     for bit in (1, tick.FAULT_STALE_SENSOR, tick.FAULT_RATE_LIMITED, tick.FAULT_REFERENCE_GOVERNED,
                 tick.FAULT_JOINT_IMPLAUSIBLE):
@@ -158,8 +158,8 @@ def test_float32_matches_double_over_the_recorded_sequence(tmp_path, tank):
 
 
 def test_replay_outputs_are_the_python_device_outputs(tmp_path):
-    """The C replay (double) against the same sequence through
-    the Python Device (float-rounded inputs)."""
+    """The C replay (double) against the same sequence through the Python Device (float-rounded
+    inputs)."""
     seq = replay_sequence().astype(np.float32).astype(float)
     fn = builds()["double"]
     fn.set(S=[1.0, 0.0])
@@ -202,8 +202,8 @@ def test_float32_object_calls_no_double_routine(tmp_path):
 @pytest.fixture(scope="module")
 def tick_without_tank(tmp_path_factory):
     """The replay on the target of the tick generated without the tank's graph
-    (``build_tick(tank=False)``): the reference of issue 22's instruction bar,
-    built by the same toolchain in the same run."""
+    (``build_tick(tank=False)``): the reference of issue 22's instruction bar, built by the same
+    toolchain in the same run."""
     tmp = tmp_path_factory.mktemp("no_tank")
     return target.run_firmware(tmp, source=target.tick_source_without_tank(tmp / "src"))
 
@@ -221,12 +221,12 @@ def test_firmware_on_emulated_cortex_m4f(tmp_path, tank, tick_without_tank):
     print(
         f"Cortex-M4F (QEMU, tank {tank}): max |dtau| against double {dev:.3g} N m; "
         f"instructions a tick median "
-          f"{np.median(run.instructions):.0f}, max {run.instructions.max():.0f} (without the "
-          f"tank's graph: median "
-          f"{np.median(tick_without_tank.instructions):.0f}, max {base:.0f}); tick .text "
-          f"{run.tick_text} B, "
-          f".data {run.tick_data} B, .bss {run.tick_bss} B, stack {run.tick_stack} B; heap symbols "
-          f"{run.heap_symbols}")
+        f"{np.median(run.instructions):.0f}, max {run.instructions.max():.0f} (without the "
+        f"tank's graph: median "
+        f"{np.median(tick_without_tank.instructions):.0f}, max {base:.0f}); tick .text "
+        f"{run.tick_text} B, "
+        f".data {run.tick_data} B, .bss {run.tick_bss} B, stack {run.tick_stack} B; heap symbols "
+        f"{run.heap_symbols}")
     # the float32 bound of the host comparison (newlib's sinf/cosf differ from glibc's)
     assert dev <= 1e-4
     np.testing.assert_array_equal(run.fault, f64)
@@ -258,8 +258,8 @@ def test_host_timing_harness_keeps_every_tick_finite(tmp_path, double):
 
 
 def test_a_stale_replay_header_is_refused(tmp_path):
-    """The replay header records the hic_tick.c it was
-    made for; another source is refused by name."""
+    """The replay header records the hic_tick.c it was made for; another source is refused by
+    name."""
     gen = codegen.generated_dir()
     assert target.check_replay(gen).name == "hic_tick_replay.h"
     (tmp_path / "hic_tick.c").write_bytes((gen / "hic_tick.c").read_bytes() + b"/* edited */\n")

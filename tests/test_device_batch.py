@@ -41,8 +41,8 @@ def scaled(P: ArmParams, s: float) -> ArmParams:
 @pytest.mark.parametrize("case", [
     {"scenario": "hic"},  # defaults: the JLA fault bit (a joint past its limit), first contact
     {"scenario": "ic"},  # no force axis: the force metric is NaN
-    # the sensor 2.5 ticks late and noisy, the wall
-    # giving way, the tank on and low, a slow rate limit
+    # the sensor 2.5 ticks late and noisy, the wall giving way, the tank on and low, a slow rate
+    # limit
     {"scenario": "hic", "F_delay": 2.5, "F_noise": 2.0, "t_loss": 2.0, "tank": 1, "E_t0": 0.06,
      "dtau_max": 250.0,
      "f_c": 60.0, "t_settle": 1.0},
@@ -95,8 +95,8 @@ def test_a_tick_batch_is_its_single_runs():
 
 
 def test_a_tick_batch_of_metrics_is_a_map_and_single_calls_equal_to_single_runs():
-    # chunk 2 on 1 thread: a map of 2 runs and, for the
-    # third, one call of the same library's one run
+    # chunk 2 on 1 thread: a map of 2 runs and, for the third, one call of the same library's one
+    # run
     got = simulate_batch("hic", BATCH, sampling="tick", metrics=True, threads=1, chunk=2)
     for b, m in zip(BATCH, got):
         one = hic_sym.simulate("hic", sampling="tick", metrics=True, **b)
@@ -206,8 +206,8 @@ def test_the_tuning_cost_at_tick_sampling_is_the_device_runs(tick_evaluator):
     run, ev = tick_evaluator
     J, terms = ev.cost(tune.theta_of(run.args))
     J_np, terms_np = tune.cost_of(hic_sym.simulate("hic", sampling="tick"), 0.5)
-    # the same device run and the same sums in another
-    # order: rounding of O(1e3) sums over 3500 samples
+    # the same device run and the same sums in another order: rounding of O(1e3) sums over 3500
+    # samples
     for k in tune.COST_TERMS:
         assert terms[k] == pytest.approx(terms_np[k], rel=1e-10, abs=1e-12), k
     assert J == pytest.approx(J_np, rel=1e-10)
@@ -219,8 +219,8 @@ def test_the_tuning_cost_at_tick_sampling_is_the_device_runs(tick_evaluator):
 def test_the_tick_gradient_matches_central_differences_of_the_device_run(tick_evaluator, name, i):
     """dJ/dgain through the device loop (the force filter, the rate limit, the latch: none acts as a
     kink at these gains) against (J(g + d) - J(g - d)) / 2d of ``simulate(sampling="tick")``'s numpy
-    cost, d = 1e-4 g: truncation ~(d/g)^2 = 1e-8 of the
-    curvature, rounding ~1e-11 J; 1e-6 covers both."""
+    cost, d = 1e-4 g: truncation ~(d/g)^2 = 1e-8 of the curvature, rounding ~1e-11 J; 1e-6 covers
+    both."""
     from hic_sym.control.law import GAIN_NAMES, gain_sizes
     from hic_sym.studies import tuning as tune
 
@@ -276,8 +276,8 @@ def test_robust_tuning_at_tick_sampling_costs_each_plant_on_the_device_loop():
 @pytest.mark.parametrize("kw, why", [
     # a wall too stiff for the step (the step: the logs', below); v_max opened, or the speed limit
     # latches first. 1e11 N/m: the state goes non-finite at step 54; at 1e8 and 1e9 the run is
-    # chaotic, finite or not by the last bits (the model's addition
-    # formulas took 1e8 from non-finite to finite)
+    # chaotic, finite or not by the last bits (the model's addition formulas took 1e8 from
+    # non-finite to finite)
     ({"K_e": 1e11, "E_max": None, "p_max": None, "v_max": 1e9}, "non-finite at step "),
     ({"E_max": 0.05}, "energy grew by more than E_max = 0.05 J"),  # the arm's energy passes 0.05 J
 ])

@@ -78,8 +78,8 @@ def test_a_diverging_run_diverges_the_same_way():
 
 def test_mismatched_plant_steps_the_plant_and_ticks_the_controller():
     """The plant heavier than the controller's model: the horizon steps the plant's arm and ticks
-    the controller's, as the loop does (swapped, the runs would
-    differ), and the plant change is visible."""
+    the controller's, as the loop does (swapped, the runs would differ), and the plant change is
+    visible."""
     p = ArmParams.paper()
     heavy = ArmParams(**{**p.as_dict(), "masses": tuple(1.2 * m for m in p.masses),
                          "inertias": tuple(1.2 * i for i in p.inertias)})
@@ -89,8 +89,8 @@ def test_mismatched_plant_steps_the_plant_and_ticks_the_controller():
 
 
 def test_simulate_tick_takes_the_horizon_and_the_loop_on_request():
-    """``simulate(sampling="tick")`` runs the compiled
-    horizon; ``python_loop=True`` the reference loop."""
+    """``simulate(sampling="tick")`` runs the compiled horizon; ``python_loop=True`` the reference
+    loop."""
     a = hic_sym.simulate("hic", sampling="tick", T=1.0)
     b = hic_sym.simulate("hic", sampling="tick", T=1.0, python_loop=True)
     _assert_same_bits(a, b)
@@ -98,8 +98,8 @@ def test_simulate_tick_takes_the_horizon_and_the_loop_on_request():
 
 @pytest.mark.parametrize("field, value", [("f_c", 600.0), ("dtau_max", -1.0), ("k_stale", 0.0)])
 def test_bad_tick_parameter_is_refused_by_name(field, value):
-    """The horizon checks the tick's parameters as
-    ``Device`` does: a ValueError naming the field."""
+    """The horizon checks the tick's parameters as ``Device`` does: a ValueError naming the
+    field."""
     with pytest.raises(ValueError, match=field):
         run("hic", True, T=0.01, **{field: value})
 

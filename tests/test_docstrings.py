@@ -1,5 +1,5 @@
-"""The public API's docstrings, checked as python-control checks
-its own (``control/tests/docstrings_test.py``).
+"""The public API's docstrings, checked as python-control checks its own
+(``control/tests/docstrings_test.py``).
 
 The public API: the functions and classes of ``hic_sym.__all__`` and of the ``__all__`` of the
 modules it re-exports (``paper``, ``tuning``, ``urdf``), with their classes' public methods (and
@@ -12,12 +12,12 @@ class and static methods) that the package defines, inherited ones included. For
     ``Other Parameters`` underlined with dashes; for a class also ``Attributes:``, its fields being
     its constructor's parameters), an entry's head being the names before its colon (``a, b: ...``,
     ``a (unit): ...``, ``a, b : type``), or failing that it is written as ``name`` (in double
-    backticks) anywhere in the docstring. A name merely in the prose, or in
-    the middle of another entry, is not documented.
+    backticks) anywhere in the docstring. A name merely in the prose, or in the middle of another
+    entry, is not documented.
 
 The convention is numpydoc's (``test_one_docstring_convention``: no Google section title anywhere in
-the package's docstrings); the rule (b) still reads both, so
-that it judges a docstring by its entries alone.
+the package's docstrings); the rule (b) still reads both, so that it judges a docstring by its
+entries alone.
 
 And (c) the callables taking ``**kwargs`` (and the studies' dicts of overrides) refuse an unknown
 keyword before any computation, with a TypeError or ValueError naming it.
@@ -39,8 +39,8 @@ PUBLIC_MODULES = ("hic_sym", "hic_sym.studies.paper", "hic_sym.studies.tuning", 
 # Allowlists, empty now: a docstring another change is rewriting (PARALLEL) or one in a module whose
 # bytes are in the generated sources' hash (REGENERATING: fixed with the next change that
 # regenerates) may wait here as (callable, parameter), the parameter None for a missing docstring;
-# an entry that passes the rule fails test_allowlist_is_current,
-# so that it is removed with the fix. No xfail.
+# an entry that passes the rule fails test_allowlist_is_current, so that it is removed with the fix.
+# No xfail.
 PARALLEL: dict = {}
 REGENERATING: dict = {}
 ALLOWLIST = {**PARALLEL, **REGENERATING}
@@ -55,9 +55,9 @@ def _ours(obj) -> bool:
 
 
 def public_callables() -> dict:
-    """{label: (object, bound)}: the public functions and classes, and their classes' public methods
-    (``bound``: the first parameter is the instance or
-    the class), labelled where they are defined."""
+    """{label: (object, bound)}: the public functions and classes, and their classes' public
+    methods (``bound``: the first parameter is the instance or the class), labelled where they
+    are defined."""
     out = {}
     for modname in PUBLIC_MODULES:
         module = importlib.import_module(modname)
@@ -74,8 +74,8 @@ def public_callables() -> dict:
 
 def public_methods(cls, label: str) -> dict:
     """The public methods of ``cls`` the package defines, its own and those it inherits from the
-    package's classes (a private base's included:
-    ``ControllerGains`` has its methods from one), by MRO."""
+    package's classes (a private base's included: ``ControllerGains`` has its methods from one), by
+    MRO."""
     out, seen = {}, set()
     for klass in cls.__mro__:
         if not _ours(klass):
@@ -121,8 +121,8 @@ def signature_parameters(obj) -> list[inspect.Parameter]:
 
 
 def parameters(obj, bound: bool) -> list[str]:
-    """The parameters to document: the signature's, but self or cls,
-    ``*args``, ``**kwargs`` and ``_private``."""
+    """The parameters to document: the signature's, but self or cls, ``*args``, ``**kwargs`` and
+    ``_private``."""
     params = signature_parameters(obj)[1 if bound else 0:]
     return [p.name for p in params if p.kind not in (p.VAR_POSITIONAL, p.VAR_KEYWORD)
             and not p.name.startswith("_")]
@@ -138,8 +138,8 @@ def _heads(head: str) -> set[str]:
 
 
 def section_names(doc: str, is_class: bool = False) -> set[str]:
-    """The names heading the entries of the docstring's
-    argument sections (see the module's docstring)."""
+    """The names heading the entries of the docstring's argument sections (see the module's
+    docstring)."""
     sections = SECTIONS | ({"Attributes"} if is_class else set())
     lines = doc.splitlines()
     rule = [i + 1 < len(lines) and re.fullmatch(r"\s*-{3,}\s*", lines[i + 1]) is not None
@@ -169,8 +169,8 @@ def section_names(doc: str, is_class: bool = False) -> set[str]:
 
 
 def failures(label: str) -> list[tuple[str, str | None]]:
-    """(label, parameter) for each parameter of ``label`` the rule finds
-    undocumented; (label, None) for no docstring."""
+    """(label, parameter) for each parameter of ``label`` the rule finds undocumented; (label, None)
+    for no docstring."""
     obj, bound = CALLABLES[label]
     doc = docstring(obj)
     if not doc.strip():
@@ -208,7 +208,7 @@ def test_rule_reads_the_house_conventions():
               "        e: a continuation.\n")
     numpy = (
         "What.\n\nParameters\n----------\nx_d, dx_d : casadi.SX\n    The reference.\ny : float\n\n"
-             "Returns\n-------\nz : float\n")
+        "Returns\n-------\nz : float\n")
     assert section_names(google) == {"a", "b", "c"}
     assert section_names(numpy) == {"x_d", "dx_d", "y"}
     assert section_names("What.\n\nAttributes:\n    f: a field.\n") == set()
@@ -229,8 +229,8 @@ def _sweep(spec):
         return sweep(spec, out)
 
 
-# label: a call with the unknown keyword's dict ``kw`` as
-# keywords (or as the overrides the callable takes)
+# label: a call with the unknown keyword's dict ``kw`` as keywords (or as the overrides the callable
+# takes)
 REFUSALS = {
     "hic_sym.sim.simulate.simulate": lambda kw: hic_sym.simulate("hic", **kw),
     "hic_sym.sim.simulate.simulate_batch": lambda kw: hic_sym.simulate_batch("hic", batch=[{}],
@@ -291,8 +291,8 @@ GOOGLE_TITLE = re.compile(
 
 def package_docstrings():
     """(where, docstring) for every module, class and function docstring in ``src/hic_sym``, read
-    from the sources (ast), private ones included: the convention
-    holds for the next reader of any of them."""
+    from the sources (ast), private ones included: the convention holds for the next reader of any
+    of them."""
     import ast
     from pathlib import Path
 
@@ -328,8 +328,8 @@ ENTRY_TITLES = {"Parameters", "Other Parameters", "Attributes"}
 def stray_lines(doc: str) -> list[str]:
     """The lines of a numpydoc Parameters or Attributes section, at the section's indent, that are
     not an entry's head (``name``, ``a, b``, ``name (unit)``, ``name : type``): prose there reads as
-    entries (numpydoc's sections run to the next title;
-    Sphinx's napoleon makes such a line a parameter)."""
+    entries (numpydoc's sections run to the next title; Sphinx's napoleon makes such a line a
+    parameter)."""
     lines = doc.splitlines()
     rule = [i + 1 < len(lines) and re.fullmatch(r"\s*-{3,}\s*", lines[i + 1]) is not None
             for i in range(len(lines))]

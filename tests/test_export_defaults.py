@@ -1,8 +1,8 @@
 """Issue 36: ``export c --gains`` compiles the gains into the sources' defaults. A C main built
 against an export of a URDF arm with a tuned gains file reads every input's default through
-``<name>_default_vec`` (and ``<name>_default_in``) and each equals the file's value, the scenario's
-S and step, the flags' tick parameters; in double bit for
-bit, in float32 to float's rounding of it."""
+``<name>_default_vec`` (and ``<name>_default_in``) and each equals the file's value, the
+scenario's S and step, the flags' tick parameters; in double bit for bit, in float32 to float's
+rounding of it."""
 
 from __future__ import annotations
 
@@ -46,8 +46,8 @@ int main(void) {
 
 
 def _defaults_from_c(folder: Path, unit: str, tmp: Path) -> dict:
-    """{input name: (default_in, default_vec entries)}
-    printed by a C main linked with ``unit``.c."""
+    """{input name: (default_in, default_vec entries)} printed by a C main linked with
+    ``unit``.c."""
     main_c = tmp / f"main_{unit}.c"
     base = unit.replace("_f32", "")
     main_c.write_text(MAIN_C.replace("UNIT.h", f"{unit}.h").replace("UNIT_", f"{base}_"))
@@ -136,8 +136,8 @@ def test_the_readme_and_manifest_name_each_value_and_its_source(exported):
 
 
 def test_the_runtime_fills_an_exports_inputs_from_default_vec(exported, tmp_path):
-    """CFunction on the exported tick starts from the
-    compiled-in defaults, vectors entry by entry."""
+    """CFunction on the exported tick starts from the compiled-in defaults, vectors entry by
+    entry."""
     out, _ = exported
     so = tmp_path / "hic_tick.so"
     proc = subprocess.run(["gcc", "-std=c99", "-O1", "-fPIC", "-shared", str(out / "hic_tick.c"),
@@ -151,8 +151,8 @@ def test_the_runtime_fills_an_exports_inputs_from_default_vec(exported, tmp_path
 
 
 def test_export_without_gains_keeps_the_papers_defaults(tmp_path):
-    """No gains and no scenario: the paper's gains
-    (uniform, so default_in gives each one number)."""
+    """No gains and no scenario: the paper's gains (uniform, so default_in gives each one
+    number)."""
     m = export_c(tmp_path / "c")
     paper = hic_sym.ControllerGains.paper(3)
     assert m["export"]["source"] == "the paper's gains"
@@ -192,8 +192,8 @@ def _tuned_copy(tmp_path, **changes) -> Path:
 
 def test_a_gains_files_run_options_are_left_out_of_the_export_and_said(tmp_path, capsys):
     """A tuning with --sampling tick, --sensor-delay or --wall-gives-way records them beside the
-    gains: the export leaves them out (they are the run's,
-    not the controller's), says so, and exports."""
+    gains: the export leaves them out (they are the run's, not the controller's), says so, and
+    exports."""
     gains = _tuned_copy(tmp_path, overrides={"sampling": "tick", "F_delay": 1.0, "t_loss": 2.0,
                                              "k_stale": 12.0})
     assert main(["export", "c", "--gains", str(gains), "--out", str(tmp_path / "c")]) == 0

@@ -189,8 +189,8 @@ def _safe_torque(arm, q, dq, D_safe):
     return np.array(ca.DM(model.G(q))).ravel() - D_safe * np.asarray(dq)
 
 
-# within the paper arm's joint limits (the law regular); a
-# constant q with these rates is a frozen sensor after some 25 ticks (SR-13): the tests run fewer
+# within the paper arm's joint limits (the law regular); a constant q with these rates is a frozen
+# sensor after some 25 ticks (SR-13): the tests run fewer
 _POSE = {"q": [0.3, -1.2, 0.3], "dq": [0.1, -0.2, 0.05], "x_d": [0.5, 0.3], "F_e": [0.0, 5.0]}
 
 
@@ -232,8 +232,8 @@ def test_bad_value_through_fmi_gives_the_safe_torque_and_the_latch(fmus, float32
     assert out["fault"] == int(want["fault"][0])
     if np.all(np.isfinite(inputs["q"])) and "tau_max" not in bad:
         # the paper's arm is horizontal (G = 0): the safe torque is -D_safe dq (O(0.2) N m); float32
-        # rounds it to ~1e-8 N m, double evaluates the same expression apart
-        # (1e-12). The gravity arm below checks G(q) too.
+        # rounds it to ~1e-8 N m, double evaluates the same expression apart (1e-12). The gravity
+        # arm below checks G(q) too.
         D_safe = ControllerGains.paper(3).D_safe
         assert np.allclose(out["tau"], _safe_torque(ArmParams.paper(), inputs["q"], inputs["dq"],
                                                     D_safe), rtol=0,
@@ -420,8 +420,8 @@ def test_vector_gains_of_any_entries_are_start_values(tmp_path):
 
 def test_docs_fmu_table_is_the_code_table():
     """docs/fmu.md's variable table equals the one drawn from the variables the FMU is built with
-    (value references, starts, ranges, units): regenerate
-    it with codegen.fmu_variables.docs_table()."""
+    (value references, starts, ranges, units): regenerate it with
+    codegen.fmu_variables.docs_table()."""
     from hic_sym.codegen.fmu_variables import docs_table
 
     page = (Path(__file__).resolve().parents[1] / "docs" / "fmu.md").read_text()

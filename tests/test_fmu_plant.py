@@ -40,16 +40,16 @@ pytestmark = pytest.mark.skipif(shutil.which(compiler()) is None,
 
 ROOT = Path(__file__).resolve().parents[1]
 DATA = ROOT / "tests" / "data"
-# s: the HIC study's first contact (about 0.1 s) and the
-# slide after it; the pendulum presses from t = 0
+# s: the HIC study's first contact (about 0.1 s) and the slide after it; the pendulum presses from
+# t = 0
 T = 0.5
 PENDULUM = dict(tip_offset=(0.0, 0.0, 0.2), joint_limits={"joint1": (-3.0, 3.0),
                                                           "joint2": (-3.0, 3.0)}, friction=True)
 
 
 def _pendulum() -> ArmParams:
-    """example-robot-data's double pendulum with its joints'
-    damping as viscous friction (0.05 N m s/rad)."""
+    """example-robot-data's double pendulum with its joints' damping as viscous friction (0.05 N m
+    s/rad)."""
     return ArmParams.from_urdf(DATA / "double_pendulum.urdf", **PENDULUM)
 
 
@@ -104,8 +104,8 @@ def _closed_loop(tick_path, plant_path, run_):
     """The device loop (``sim.device.run``) as a plain FMI master: each tick k, the plant's q, dq
     and F_e (the sensor without delay or noise, as the run has) into the tick with the references at
     k h and the counter k + 1, the tick's tau into the plant, one step of h each; from the first
-    tick at or after the wall's t_loss, the plant's K_e and B_e at
-    0 (the device loop's wall that gave way)."""
+    tick at or after the wall's t_loss, the plant's K_e and B_e at 0 (the device loop's wall that
+    gave way)."""
     tick, plant = Slave(tick_path, "tick"), Slave(plant_path, "plant")
     h, N, t_loss = float(run_.args["h"][0]), run_.N, run_.sc.wall.t_loss
     assert tick.dt == plant.dt == h
@@ -130,11 +130,11 @@ def _closed_loop(tick_path, plant_path, run_):
 
 
 CASES = {
-    # the paper's arm in the HIC study: free motion, the
-    # wall met at about 0.1 s, force control along y
+    # the paper's arm in the HIC study: free motion, the wall met at about 0.1 s, force control
+    # along y
     "paper-hic": lambda: (named_scenario("hic"), None, {}),
-    # the same with the wall giving way at 0.25 s (the master
-    # takes K_e, B_e away, as the device loop does)
+    # the same with the wall giving way at 0.25 s (the master takes K_e, B_e away, as the device
+    # loop does)
     "paper-hic-wall-lost": lambda: (named_scenario("hic"), None, {"t_loss": 0.25}),
     # a URDF arm with friction and gravity pressing 10 N on its wall
     # (examples/double_pendulum_press.toml)
@@ -201,8 +201,8 @@ def test_the_plant_fmu_validates_and_starts_at_the_scenario(tmp_path):
             and float(v["K_e"].min) == 0)
     plant = Slave(path, "plant")
     np.testing.assert_array_equal(plant.get("q"), [-0.8, 1.6])
-    # the hand at q0 is on the wall (the file's wall is at
-    # the hand's height): 1e-7 m, the file's 8 digits
+    # the hand at q0 is on the wall (the file's wall is at the hand's height): 1e-7 m, the file's 8
+    # digits
     assert abs(plant.get("x")[1] - sc.wall.y_wall) < 1e-7 and np.all(plant.get("F_e") == 0.0)
     plant.close()
 
@@ -239,7 +239,7 @@ def test_a_step_of_m_h_is_m_steps_of_h_and_another_step_is_refused(paper_plant):
     # a finite torque whose step overflows: the state would not be finite
     ({"tau": [1e308, 1e308, 1e308]},
      "the plant diverged: its state is not finite at t = 0.002 s (h too coarse for the "
-                                     "wall, or the torque too large)"),
+     "wall, or the torque too large)"),
 ])
 def test_a_bad_input_or_parameter_refuses_the_step_and_keeps_the_state(paper_plant, bad, message):
     logged = []
@@ -312,7 +312,7 @@ def test_cli_export_plant_fmu(tmp_path, capsys):
         assert main(["export", "fmu", "--plant", *extra, "--out", str(out)]) == 2
         assert capsys.readouterr().err.strip() == (
             f"hic-sym: error: {flag} is for the tick's FMU: the plant FMU takes "
-                                                   "the arm and --scenario-file only")
+            "the arm and --scenario-file only")
     assert main(["export", "c", "--plant", "--out", str(tmp_path / "c")]) == 2
     assert "--plant is for 'export fmu'" in capsys.readouterr().err
     # a 2-joint arm needs its scenario

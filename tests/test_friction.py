@@ -65,9 +65,9 @@ def test_the_inner_loop_compensates_the_plants_friction():
 
 
 def test_an_identified_arm_tracks_like_the_truth():
-    """The device of notebook 09 in small: a CAD model 25-35 % off and no friction, the true plant
-    with friction; identified from a noisy log, the arm
-    in the inner loop tracks as the truth does."""
+    """The device of notebook 09 in small: a CAD model 25-35 % off and no friction, the true
+    plant with friction; identified from a noisy log, the arm in the inner loop tracks as the
+    truth does."""
     truth = FRICTION
     cad = ArmParams(**{**PAPER.as_dict(), "masses": tuple(
         np.multiply(PAPER.masses, (1.3, 0.7, 1.25))),

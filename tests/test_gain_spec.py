@@ -33,8 +33,8 @@ from hic_sym.viz.explorer import SLIDERS
 ROOT = Path(__file__).resolve().parents[1]
 
 
-# interface version 1's gains, in order: the C's and the
-# FMU's arguments (a change here is a new version)
+# interface version 1's gains, in order: the C's and the FMU's arguments (a change here is a new
+# version)
 V1_GAINS = ("S", "M_d", "B_d", "K_d", "W_e", "W_c", "W_v", "M_z", "B_z", "K_z", "jla", "tau_max",
             "F_max", "D_safe",
             "w_0", "lambda_max", "K_jl", "B_jl")
@@ -42,8 +42,8 @@ V1_GAINS = ("S", "M_d", "B_d", "K_d", "W_e", "W_c", "W_v", "M_z", "B_z", "K_z", 
 
 def test_the_interface_is_versioned():
     """Version 1's gains stay first and in order; every gain after them says a later version, and
-    the interface version is the latest; the manifest lists each
-    unit's inputs as the Functions have them."""
+    the interface version is the latest; the manifest lists each unit's inputs as the Functions have
+    them."""
     assert GAIN_NAMES[:len(V1_GAINS)] == V1_GAINS, (
         "a gain of version 1 was inserted, removed or moved")
     assert all(s.since > 1 for s in GAIN_SPECS[len(V1_GAINS):]), "an appended gain needs since > 1"
@@ -111,8 +111,7 @@ def test_a_bad_record_is_refused():
 # a scalar gain appended to a copy of the table; the script checks each surface in the copy
 DUMMY = (
     '    GainSpec("K_dummy", "1", Range(lo=0.0, hi=10.0, unit="N", meaning="a dummy gain"), 2.5, '
-    '"a dummy gain.",\n'
-    '             bound=(0.5, 5.0), slider=(0.5, 5.0, True), since=2),\n')
+    '"a dummy gain.",\n             bound=(0.5, 5.0), slider=(0.5, 5.0, True), since=2),\n')
 ANCHOR = ")  # end of GAIN_SPECS"
 CHECKS = textwrap.dedent("""
     import dataclasses

@@ -30,8 +30,8 @@ from hic_sym.studies.identify import (
 from hic_sym.studies.logs import Log, read_log
 
 # Y pi and the model's ID (or Pinocchio's regressor) are double-precision evaluations of the same
-# rigid-body sums with O(1) magnitudes and a few hundred
-# operations: rounding is ~1e-15, 1e-10 leaves margin.
+# rigid-body sums with O(1) magnitudes and a few hundred operations: rounding is ~1e-15, 1e-10
+# leaves margin.
 TOL = 1e-10
 
 # an arm with everything the paper's lacks: gravity, angle offsets, a reversed axis, centres of mass
@@ -63,8 +63,8 @@ def test_regressor_is_the_models_inverse_dynamics(name):
 @pytest.mark.parametrize("name", sorted(CASES))
 def test_regressor_is_pinocchios(name):
     """Pinocchio's pi has 10 entries a body (m, m c, the inertia about the body's origin: xx, xy,
-    yy, xz, yz, zz); ours are its entries 0, 1, 2 and 9,
-    and the others do not act on a planar arm."""
+    yy, xz, yz, zz); ours are its entries 0, 1, 2 and 9, and the others do not act on a planar
+    arm."""
     p = CASES[name]
     Y, ref = regressor(p, friction=False), PinArm(p)
     ours = np.ravel([[10 * k, 10 * k + 1, 10 * k + 2, 10 * k + 9] for k in range(p.n)])
@@ -115,8 +115,8 @@ def test_base_parameter_count_is_the_numerical_rank(name):
     # and the base parameters reproduce the torques: Y pi = Y_b (E pi), to rounding (TOL's reason)
     pi = inertial_parameters(p, np.full(p.n, 0.2), np.full(p.n, 0.3))
     np.testing.assert_allclose(W[:, list(b.independent)] @ b.of(pi), W @ pi, atol=TOL, rtol=0)
-    # 3 (n - 1) + 1 inertial combinations in a horizontal plane,
-    # 2 more (mx1, my1) under gravity, 2 n friction
+    # 3 (n - 1) + 1 inertial combinations in a horizontal plane, 2 more (mx1, my1) under gravity, 2
+    # n friction
     assert b.count == 5 * p.n - 2 + (2 if p.gravity else 0), b.describe()
 
 
@@ -148,8 +148,8 @@ def test_noise_free_log_gives_the_truth():
     ident = identify(p, log)
     truth = ident.base.of(friction_parameters(rough(p)))
     # what is left is the filter's and the centred differences' error on a 10 Hz band of a
-    # trajectory with harmonics up to 0.5 Hz (measured ~1e-4
-    # relative); 1e-3 of the largest parameter bounds it
+    # trajectory with harmonics up to 0.5 Hz (measured ~1e-4 relative); 1e-3 of the largest
+    # parameter bounds it
     np.testing.assert_allclose(ident.beta, truth, atol=1e-3 * np.abs(truth).max(), rtol=0)
     # the torque error on the log itself, raw torques (measured 4e-4 N m on joint 1, at the Coulomb
     # steps the filter smooths): a few times that
@@ -178,8 +178,8 @@ def test_noisy_log_is_noise_limited_and_within_three_sigma():
 
 
 def test_a_wrong_model_fails_validation():
-    """The check can fail: the paper's CAD values (no
-    friction) predict the log's torques far worse."""
+    """The check can fail: the paper's CAD values (no friction) predict the log's torques far
+    worse."""
     p = ArmParams.paper()
     log = synthetic_log(rough(p), trajectory(p), 20.0, 1000.0)
     ident = identify(p, log)
@@ -209,8 +209,7 @@ def test_log_csv_round_trip_and_bad_logs(tmp_path):
     text = path.read_text()
     with pytest.raises(ValueError,
                        match=r"^log: the columns must include t,q1,q2,q3,tau1,tau2,tau3 \(a "
-                             r"3-joint arm\); "
-                                         r"missing q3, tau3 in t,q1,q2,tau1,tau2$"):
+                             r"3-joint arm\); missing q3, tau3 in t,q1,q2,tau1,tau2$"):
         read_log("t,q1,q2,tau1,tau2\n0,1,2,3,4\n", 3)
     lines = text.splitlines()
     lines[5] = ",".join(["nan"] + lines[5].split(",")[1:])
@@ -220,12 +219,11 @@ def test_log_csv_round_trip_and_bad_logs(tmp_path):
     del lines[7]
     with pytest.raises(ValueError,
                        match=r"^log: t is not at a fixed rate: row \d+ \(t = [0-9.]+ s\) is "
-                             r"[0-9.e-]+ s off "
-                                         r"the grid of step [0-9.]+ s \(a "
-                                         r"dropped or repeated sample\?\)$"):
+                             r"[0-9.e-]+ s off the grid of step [0-9.]+ s \(a "
+                             r"dropped or repeated sample\?\)$"):
         read_log("\n".join(lines) + "\n", 3)
-    # a device's timestamps to microseconds (a 300 Hz
-    # log): on the grid to far less than 1 % of a step
+    # a device's timestamps to microseconds (a 300 Hz log): on the grid to far less than 1 % of a
+    # step
     rounded = Log(np.round(np.arange(600) / 300.0, 6), log.q[:1].repeat(600, 0),
                   log.tau[:1].repeat(600, 0))
     assert rounded.dt == pytest.approx(1 / 300.0, rel=1e-6)
@@ -249,14 +247,14 @@ def test_exciting_trajectory_is_better_conditioned_and_inside_the_limits(tmp_pat
     p = ArmParams.paper()
     traj = exciting_trajectory(p, max_iter=20, samples=60, seed=0)  # 20 iterations: ~1.5 s
     # IPOPT's result against the hand-made random trajectory of the tests above (cond 31.4): the
-    # optimum measured 4.8 (60 iterations, at rest at t = 0), 5.3
-    # after 20; below 10 says the optimiser did its job
+    # optimum measured 4.8 (60 iterations, at rest at t = 0), 5.3 after 20; below 10 says the
+    # optimiser did its job
     assert condition_number(p, traj, samples=400) < 10.0 < condition_number(p, trajectory(p),
             samples=400)
     q, dq, ddq = traj(np.linspace(0.0, traj.period, 4001))
     assert (q >= np.asarray(p.q_min)).all() and (q <= np.asarray(p.q_max)).all()
-    # IPOPT holds the rate limits at its 60 samples (tol
-    # 1e-4); between them a few % more is possible
+    # IPOPT holds the rate limits at its 60 samples (tol 1e-4); between them a few % more is
+    # possible
     assert np.abs(dq).max() < 2.0 * 1.05 and np.abs(ddq).max() < 5.0 * 1.05
     write_trajectory(p, traj, tmp_path / "qd.csv", rate=100.0)
     data = np.loadtxt(tmp_path / "qd.csv", delimiter=",", skiprows=1)
@@ -327,14 +325,13 @@ def test_identify_command_writes_urdf_and_report(tmp_path, capsys):
     # the figure's caption says what it shows: which log, which window of it
     assert (
         "Measured and predicted torques of b.csv (validation), t = 0.2 to 9.8 s of the log's 0 to "
-        "10 s "
-            "(less the filter's edges).") in page
+        "10 s (less the filter's edges).") in page
     text = (out / "identified.urdf").read_text()
     assert text.count("<dynamics damping=") == 3
     back = ArmParams.from_urdf(text, gravity=0.0, friction=True)
     assert back.lengths == truth.lengths and min(back.masses) > 0
-    # the friction read back is the identified one:
-    # within 3 sigma of the truth's (the report's table)
+    # the friction read back is the identified one: within 3 sigma of the truth's (the report's
+    # table)
     assert np.allclose(back.coulomb_friction, FC, rtol=0.05) and np.allclose(back.viscous_friction,
             FV, rtol=0.2)
     assert ArmParams.from_urdf(text, gravity=0.0).has_friction is False  # off unless asked for

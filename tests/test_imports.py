@@ -1,10 +1,10 @@
 """The house's rules, read from the source with ast (every import, at module level or inside a
 function), not from what happens to be imported: imports run one way, down a fixed order of layers
-(parameters, symbols, Functions, generated C, the loaded library, results, studies, pictures,
-the target's verification, bench, cli); no circle; no ``_private`` name imported across modules
-(tests included); no module over 400 lines and no function over ~80 lines outside the listed
-exceptions. Run as a script (``python tests/test_imports.py``) it prints the
-import graph by layer (docs/architecture.md)."""
+(parameters, symbols, Functions, generated C, the loaded library, results, studies, pictures, the
+target's verification, bench, cli); no circle; no ``_private`` name imported across modules (tests
+included); no module over 400 lines and no function over ~80 lines outside the listed exceptions.
+Run as a script (``python tests/test_imports.py``) it prints the import graph by layer
+(docs/architecture.md)."""
 
 import ast
 import sys
@@ -168,10 +168,10 @@ LONG_FUNCTIONS = {
     "arm.model.__init__": "the model written out once: M, C, G, fk, J, ID and the energy share "
                           "their products "
     "(cosines, D, Pc, Ps); split, they would be passed between pieces as a dozen arguments",
-    "studies.spec.load_spec": "one validation pass over a spec's fields, in the order the file "
-                              "gives them",
-    "studies.tuning.tune": "the tuning run, start to report: its steps are the function's "
-                           "paragraphs",
+    "studies.spec.load_spec": "one validation pass over a spec's fields, in the "
+                              "order the file gives them",
+    "studies.tuning.tune": "the tuning run, start to report: its steps are "
+                           "the function's paragraphs",
 }
 # modules longer than 400 lines, each with its reason
 LONG_MODULES: dict = {}
@@ -317,6 +317,37 @@ def test_line_length():
                  if c["cell_type"] == "code"
                  and any(len(line.rstrip("\n")) > limit for line in c["source"])]
     assert not long, f"{len(long)} lines over {limit} characters: {long[:20]}"
+
+
+def test_the_source_hash_reads_every_module_the_graphs_are_built_from():
+    """codegen.build.GRAPH_MODULES: every package module codegen.build imports, directly or not, but
+    the build's plumbing (its errors, progress, compiler and configuration), so that an edit to any
+    module that shapes a generated graph marks the generated sources stale."""
+    from hic_sym.codegen.build import GRAPH_MODULES
+
+    plumbing = {"errors", "progress", "codegen.compiler", "codegen.config"}
+    g, seen, todo = graph(), set(), ["codegen.build"]
+    while todo:
+        m = todo.pop()
+        if m not in seen:
+            seen.add(m)
+            todo += sorted(g[m])
+    hashed = {m.replace("/", ".") for m in GRAPH_MODULES}
+    assert seen - plumbing <= hashed, f"not in GRAPH_MODULES: {sorted(seen - plumbing - hashed)}"
+    gone = sorted(hashed - set(modules()))
+    assert not gone, f"GRAPH_MODULES names no module: {gone}"
+
+
+def test_every_module_is_in_the_api_reference():
+    """docs/api.md documents every module of the package but the command line's own (its
+    commands, options and staging: docs/cli.md is their page) and the progress line."""
+    import re
+
+    page = (TESTS.parent / "docs" / "api.md").read_text()
+    documented = set(re.findall(r"automodule:: hic_sym\.?([\w.]*)", page))
+    cli = {"", "__main__", "commands_device", "commands_run", "options", "staging", "progress"}
+    missing = sorted(set(modules()) - documented - cli)
+    assert not missing, f"not in docs/api.md: {missing}"
 
 
 def test_module_and_function_sizes():

@@ -28,8 +28,8 @@ SIZES = {"n", "nf", "nx", "n_acc", "N_DELAY", "N_TANK_STATE", "N_TANK", "N_WALL"
 def hand_offsets(source: str) -> list[tuple[int, str]]:
     """Subscripts whose index or slice bound is arithmetic on a size
     (``xk[2 * n + 1:2 * n + 1 + nf]``). A bare size (``s[:n]``, ``s[n:]``: a plant state's (q, dq),
-    the package's one convention) is no offset; a constant one is the field's
-    own (``F_past[:2]``, the latest reading)."""
+    the package's one convention) is no offset; a constant one is the field's own (``F_past[:2]``,
+    the latest reading)."""
     out = []
     for node in ast.walk(ast.parse(source)):
         if isinstance(node, ast.Subscript):

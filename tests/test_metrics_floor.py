@@ -160,8 +160,8 @@ def test_a_batch_is_mapped_calls_equal_to_single_runs():
     P = ArmParams.paper()
     batch = [{"K_e": k, "plant": scaled_plant(P, s)} for k,
              s in ((2e3, 1.0), (1e4, 1.3), (5e4, 1.1))]
-    # chunk 2 on 1 thread: a map of 2 runs and, for the
-    # third, one call of the same library's one run
+    # chunk 2 on 1 thread: a map of 2 runs and, for the third, one call of the same library's one
+    # run
     got = simulate_batch("hic", batch, uncertain_plant=True, metrics=True, threads=1, chunk=2)
     for b, m in zip(batch, got):
         one = hic_sym.simulate("hic", metrics=True, **b)

@@ -91,8 +91,8 @@ def test_every_override_is_in_one_group():
 
 
 def test_one_number_fills_a_vector_gain_as_the_cli_does():
-    """K_d = 4000 is (4000, 4000) in simulate as in
-    ``--gain K_d=4000`` (control.gains.filled, one rule)."""
+    """K_d = 4000 is (4000, 4000) in simulate as in ``--gain K_d=4000`` (control.gains.filled, one
+    rule)."""
     a, b = prepare("hic", True, {"K_d": 4000.0, "W_v": 0.5}), prepare("hic", True,
             {"K_d": (4000.0,) * 2, "W_v": (0.5,) * 3})
     _same(a, b)
@@ -101,8 +101,8 @@ def test_one_number_fills_a_vector_gain_as_the_cli_does():
 
 
 def test_a_long_input_names_its_first_bad_entry_not_every_entry():
-    """A run's noise with a NaN: the message names the first
-    bad entry and its index, in one short line."""
+    """A run's noise with a NaN: the message names the first bad entry and its index, in one short
+    line."""
     noise = np.zeros((4000, 2))
     noise[17, 1] = np.nan
     with pytest.raises(ValueError,

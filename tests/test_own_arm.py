@@ -23,8 +23,8 @@ def drake_arm():
 
 
 def drake_circle(P):
-    """A 10-cm circle from a bent pose, in free space (the
-    arm stands up: gravity acts on every link)."""
+    """A 10-cm circle from a bent pose, in free space (the arm stands up: gravity acts on every
+    link)."""
     q0 = np.radians([-30.0, 40.0, 40.0])
     x0 = np.array(hic_sym.ArmModel(P).fk(q0)).ravel()
     return Scenario("ic", (1.0, 1.0), FREE_SPACE, Reference(c=tuple(x0 - [0.1, 0.0]), a=(0.1, 0.0),
@@ -55,8 +55,8 @@ def test_two_dof_hic_runs_the_circle_and_wall_study_on_a_public_urdf():
     example-robot-data's double pendulum, a SolidWorks export loaded as published (its 0/0 limits
     given, and the hand 0.2 m up link2, where the file has none). Non-redundant HIC (n = 2), gravity
     from the URDF's world. Measured: 0.31 mm tracking, 0.33 N RMS force error from 0.5 s; bounds 1
-    mm and 1 N leave room for another BLAS, not for a loop that stops tracking (the
-    same run with W_v = 20 lags by millimetres)."""
+    mm and 1 N leave room for another BLAS, not for a loop that stops tracking (the same run with
+    W_v = 20 lags by millimetres)."""
     from hic_sym.sim.environment import WallParams
     from hic_sym.studies import analysis
 
@@ -128,8 +128,7 @@ def test_cli_simulate_with_the_gains_tune_wrote_reproduces_its_metrics(tmp_path,
     c = [float(v) for v in sc.ref.c]
     file.write_text(
         f"q0 = {[float(v) for v in sc.q0]}\nS = [1, 1]\nT = 4.0\njla = "
-        f"true\n[reference]\nkind = \"circle\"\n"
-                    f"centre = {c}\nradius = 0.1\nperiod = 4.0\n")
+        f"true\n[reference]\nkind = \"circle\"\ncentre = {c}\nradius = 0.1\nperiod = 4.0\n")
     urdf = ["--urdf", str(DATA / "three_dof_robot.urdf"), "--tip-offset", "0,0,0.6",
             "--scenario-file", str(file)]
     assert main(["--quiet", "tune", *urdf, "--free", "W_v,K_d", "--nominal", "--gain", "W_v=0.1",
@@ -157,7 +156,7 @@ def test_cli_sweep_takes_the_urdf_arm_and_outputs_refuse_what_is_in_the_way(tmp_
     spec = tmp_path / "press.toml"
     spec.write_text(
         f'scenario_file = "{ROOT / "examples" / "double_pendulum_press.toml"}"\njla = false\n'
-                    "[grid]\nK_e = [5e3, 2e4]\n")
+        "[grid]\nK_e = [5e3, 2e4]\n")
     arm = ["--urdf", str(DATA / "double_pendulum.urdf"), "--tip-offset", "0,0,0.2",
            "--joint-limit", "joint1=-3:3",
            "--joint-limit", "joint2=-3:3", "--gain", "W_v=0.1"]

@@ -68,9 +68,8 @@ def test_float32_target_against_float32_host(report):
         print(
             f"{name}: same inputs max |dtau| {r.same.outputs['tau']:.3g} N m "
             f"({r.same.tau_ulps:.3g} ulps), "
-              f"{r.same.ticks_differing} ticks differ; closed loop {r.against_host}; the "
-              f"libraries' sin and cos "
-              f"differ on {r.libm.differing} of {r.libm.evaluations}")
+            f"{r.same.ticks_differing} ticks differ; closed loop {r.against_host}; the "
+            f"libraries' sin and cos differ on {r.libm.differing} of {r.libm.evaluations}")
         assert r.same.ticks_differing == 0 and r.same.outputs["tau"] == 0.0
         assert r.same.outputs["fault"] == 0 and r.same.outputs["latched"] == 0
         e = r.against_host
@@ -94,10 +93,9 @@ def test_instructions_and_stack_over_the_whole_run(report):
     """Every tick's instructions (not a sample); the worst within issue 38's 3900 with the
     supervisor on (measured 3767 tank off, 3774 on: fminf, fmaxf, sinf and cosf of the float32 tick
     are its own, inline, and the sines and cosines are the joint angles' alone, the rest by the
-    addition formulas, ``arm.model.AngleTrig``; 4170 before those). The stack's
-    high-water mark, painted, within issue 23's 1 KiB, and within a few words of the frame
-    -fstack-usage gives (the painting sees the bytes written; the frame's size may include words the
-    tick never writes)."""
+    addition formulas, ``arm.model.AngleTrig``; 4170 before those). The stack's high-water mark,
+    painted, within issue 23's 1 KiB, and within a few words of the frame -fstack-usage gives (the
+    painting sees the bytes written; the frame's size may include words the tick never writes)."""
     for name, r in report.runs.items():
         ins = r.instructions
         print(
@@ -121,8 +119,8 @@ def test_the_report_page(report):
     assert len(rows) == 4002 and rows[0][:3] == ["t", "injected", "instructions"]
     assert report.facts.single_precision_only and report.facts.data == report.facts.bss == 0
     assert report.facts.warnings == ""  # -Wall -Wextra -Wdouble-promotion -Wconversion: clean
-    # measured 96.8 %: what is left is the generated API's helpers
-    # a device need not call (checkout, work, ...)
+    # measured 96.8 %: what is left is the generated API's helpers a device need not call (checkout,
+    # work, ...)
     assert report.coverage.percent >= 90.0
     executed, lines = report.coverage.functions["hic_tick__f0"]  # the tick's body: every line
     assert executed == lines > 500
@@ -130,8 +128,8 @@ def test_the_report_page(report):
 
 @needs_tools
 def test_the_double_routine_check_can_fail(tmp_path):
-    """The double build for the same target calls the
-    double routines: the report's check sees them."""
+    """The double build for the same target calls the double routines: the report's check sees
+    them."""
     obj = tmp_path / "double.o"
     subprocess.run(["arm-none-eabi-gcc", *target.TARGET_FLAGS, "-std=c99", "-O2", "-c",
                     str(codegen.generated_dir() / "hic_tick.c"), "-o", str(obj)], check=True)
@@ -142,8 +140,8 @@ def test_the_double_routine_check_can_fail(tmp_path):
 
 @needs_tools
 def test_cli_pil_without_faults_is_simulate_tick(tmp_path):
-    """`hic-sym pil` writes its CSV and figure; without faults its
-    double run is simulate(sampling="tick")'s."""
+    """`hic-sym pil` writes its CSV and figure; without faults its double run is
+    simulate(sampling="tick")'s."""
     assert main(["--quiet", "pil", "--T", "0.5", "--no-faults", "--out", str(tmp_path)]) == 0
     with (tmp_path / "pil.csv").open() as f:
         rows = list(csv.DictReader(f))
@@ -179,8 +177,8 @@ def test_the_link_refuses_a_wrong_input_size(tmp_path):
 
 
 def test_a_server_that_ends_or_stays_silent_is_refused(tmp_path):
-    """The link's hello: a program that exits at once, or says
-    nothing within the timeout, is a BuildError."""
+    """The link's hello: a program that exits at once, or says nothing within the timeout, is a
+    BuildError."""
     with pytest.raises(codegen.BuildError, match="ended early"):
         link.TickLink(["true"])
     with pytest.raises(codegen.BuildError, match="sent nothing"):
@@ -204,8 +202,8 @@ def test_the_committed_report_is_of_the_current_tick():
 ROOT = __import__("pathlib").Path(__file__).resolve().parents[1]
 FOUR_LINK = ROOT / "examples" / "four_link.urdf"
 CIRCLE = ROOT / "examples" / "four_link_circle.toml"
-# a gains file for the four-link arm, gains of its own (not the
-# paper's): the inputs PIL sends must be these
+# a gains file for the four-link arm, gains of its own (not the paper's): the inputs PIL sends must
+# be these
 FOUR_LINK_GAINS = {"W_v": [0.05, 0.08, 0.1, 0.12], "B_d": [180.0, 220.0], "K_d": [2500.0, 3500.0],
                    "M_d": [4.0, 6.0]}
 
@@ -226,8 +224,8 @@ def test_pil_of_another_arm_is_identical_to_its_host_build_on_every_tick(tmp_pat
     target, with a gains file of its own and the default faults placed in a 1-s run, against the
     same source built for the host: every output identical on every tick, fed the same inputs and
     closed loop. The inputs sent are the gains file's, the scenario's S and its step h as dt, each
-    in float32 (what export c compiles in); the libm probe asks the
-    4 angles and 3 partial sums of each tick."""
+    in float32 (what export c compiles in); the libm probe asks the 4 angles and 3 partial sums of
+    each tick."""
     from hic_sym import ArmParams, load_scenario_file
     from hic_sym.codegen.runtime import CFunction
     from hic_sym.studies.tuning import load_overrides
@@ -246,8 +244,8 @@ def test_pil_of_another_arm_is_identical_to_its_host_build_on_every_tick(tmp_pat
     assert (r.latched["target"][r.faults.nan[0]] == 1
             and r.latched["target"][r.faults.resets[0]] == 0)
     assert r.libm.evaluations == 2 * 7 * ticks
-    # the inputs sent: the gains file's values, S = (1, 1) of
-    # the scenario, dt = its h, rounded to float32
+    # the inputs sent: the gains file's values, S = (1, 1) of the scenario, dt = its h, rounded to
+    # float32
     layout = CFunction(codegen.library_f32("hic_tick", codegen.BuildConfig(ctrl=arm)), "hic_tick",
                        real=np.float32)
     at = 0
@@ -266,8 +264,8 @@ def test_pil_of_another_arm_is_identical_to_its_host_build_on_every_tick(tmp_pat
 def test_cli_pil_runs_the_four_link_arm(tmp_path, capsys):
     """`hic-sym pil --urdf examples/four_link.urdf --scenario-file examples/four_link_circle.toml`:
     the command runs (0.5 s, no faults) and says the target and the host are identical; the CSV's
-    target and host columns are the same digits, and its double run
-    is simulate(sampling="tick")'s for the arm."""
+    target and host columns are the same digits, and its double run is simulate(sampling="tick")'s
+    for the arm."""
     from hic_sym import ArmParams, load_scenario_file
 
     assert main(["--quiet", "pil", "--urdf", str(FOUR_LINK), "--scenario-file", str(CIRCLE),
@@ -288,8 +286,8 @@ def test_cli_pil_runs_the_four_link_arm(tmp_path, capsys):
 
 @needs_tools
 def test_pil_of_a_two_joint_arm(tmp_path):
-    """A 2-joint arm (no null space: z has no entries)
-    on the target: identical to its host build."""
+    """A 2-joint arm (no null space: z has no entries) on the target: identical to its host
+    build."""
     from hic_sym import ArmParams, load_scenario_file
 
     arm = ArmParams.from_urdf(str(ROOT / "tests" / "data" / "double_pendulum.urdf"),
@@ -305,8 +303,8 @@ def test_pil_of_a_two_joint_arm(tmp_path):
 @needs_tools
 def test_verify_target_for_another_arm(tmp_path):
     """The report for the four-link arm (0.5-s runs): its own tick's source, the arm named, the
-    inputs' source, coverage from the PIL runs alone (the
-    replay is the paper arm's), every section."""
+    inputs' source, coverage from the PIL runs alone (the replay is the paper arm's), every
+    section."""
     from hic_sym import ArmParams, load_scenario_file
 
     arm = ArmParams.from_urdf(str(FOUR_LINK))

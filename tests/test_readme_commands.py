@@ -36,8 +36,8 @@ BUDGETS = {
     "bench": ["--quick", "--no-peers", "--only", "controller: compiled", "--no-tables"],
     # tables are run once, by test_cli.py::test_bench_command_writes_table_and_chart
 }
-# the README's tuning command (a range tuning, about 2 min):
-# tests/test_stability_cli.py runs it word for word
+# the README's tuning command (a range tuning, about 2 min): tests/test_stability_cli.py runs it
+# word for word
 README_TUNE = ("tune --scenario hic --free W_v,B_d,K_d,M_d --walls 1e3:1e5 --delays 0:3 "
                "--mass-spread 0.3 --out DIR")
 # commands another test runs with these very arguments (and checks more than the exit code)

@@ -44,8 +44,8 @@ def test_bad_input_names_field(tick):
 
 
 def test_threads_share_an_instance_safely(tick):
-    """The lock serialises calls on one instance; with
-    copy=True every thread keeps its own result."""
+    """The lock serialises calls on one instance; with copy=True every thread keeps its own
+    result."""
     rng = np.random.default_rng(42)
     qs = rng.uniform(-1, 1, (64, 3))
     expected = [tick(copy=True, q=q, dq=np.zeros(3), x_d=[0.4, 0.13])["tau"] for q in qs]
@@ -74,10 +74,10 @@ def test_horizon_layout_is_one_row_per_time_point():
 
 def test_on_threads_and_thread_copy_give_each_thread_its_own_copy(tick):
     """on_threads runs work on threads; a work that calls tick.thread_copy() gets copies of the
-    base, one a thread: the calling thread's kept from one call to the next (a run-by-run loop must
-    not load the library again each run), a pool thread's one for the call; the base itself is never
-    handed out, the results are in order and equal to a
-    fresh copy's, and a nested call completes."""
+    base, one a thread: the calling thread's kept from one call to the next (a run-by-run loop
+    must not load the library again each run), a pool thread's one for the call; the base itself
+    is never handed out, the results are in order and equal to a fresh copy's, and a nested call
+    completes."""
     from hic_sym.codegen.runtime import on_threads
 
     qs = np.random.default_rng(43).uniform(-1, 1, (8, 3))

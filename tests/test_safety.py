@@ -1,5 +1,5 @@
-"""The safety layer inside the controller Function, and
-the simulator's divergence and step checks."""
+"""The safety layer inside the controller Function, and the simulator's divergence and step
+checks."""
 
 import json
 import math
@@ -207,8 +207,8 @@ def test_step_size_warning():
 def test_divergence_unstable_step_names_step_and_time():
     """With an exact inner loop (W_v -> 0) and no torque limit, IC is the impedance alone, with
     poles of modulus sqrt(K_d / M_d) = 24.5 rad/s: h = 0.1 s puts h |lambda| = 2.4 outside RK4's
-    region on their angle, so the run blows up. (A stiff unilateral
-    wall does not do this: the hand bounces off.)"""
+    region on their angle, so the run blows up. (A stiff unilateral wall does not do this: the hand
+    bounces off.)"""
     with pytest.raises(hic_sym.SimulationError,
                        match=r"diverged: .* at step \d+ \(t = [0-9.]+ s\)"):
         hic_sym.simulate("ic", W_v=(1e-6,) * 3, h=0.1, T=20.0, tau_max=(1e6,) * 3,
@@ -333,10 +333,10 @@ def _advice(message: str) -> tuple[float, float]:
 
 
 def test_step_size_advice_followed_silences_the_warning():
-    """The warning's bound is its criterion: M_d = 0.02 kg on the 1e4 N/m wall at h = 1 ms (h w =
-    0.707 > 0.628); at the h the message advises, and at the whole-step h it suggests, h w <= 0.628
-    and no warning (the old advice, 0.00089 s rounded to the
-    nearest, was still above the criterion: 0.629)."""
+    """The warning's bound is its criterion: M_d = 0.02 kg on the 1e4 N/m wall at h = 1 ms (h
+    w = 0.707 > 0.628); at the h the message advises, and at the whole-step h it suggests, h
+    w <= 0.628 and no warning (the old advice, 0.00089 s rounded to the nearest, was still above the
+    criterion: 0.629)."""
     import warnings
 
     from hic_sym.sim import step_size
@@ -349,8 +349,8 @@ def test_step_size_advice_followed_silences_the_warning():
     q0 = hic_sym.scenario("hic").q0
     assert step_size.contact_step_ratio(bound, wall, paper, q0, 0.02) <= step_size.STEP_LIMIT
     assert step_size.step_finding(bound, wall, paper, q0, 0.02) is None
-    # w = sqrt(K_e / M_d) = 707.1 rad/s: the exact bound 2 pi / 10
-    # / w = 0.000889 s, to two figures rounded down
+    # w = sqrt(K_e / M_d) = 707.1 rad/s: the exact bound 2 pi / 10 / w = 0.000889 s, to two figures
+    # rounded down
     assert bound == 0.00088 and step == 0.0005
     with warnings.catch_warnings():
         warnings.simplefilter("error", hic_sym.StepSizeWarning)
@@ -374,9 +374,9 @@ def test_step_size_advice_is_a_step_that_divides_the_horizon_as_printed():
         hic_sym.simulate("hic", M_d=(0.05, 0.05), K_e=1e5, T=0.6, h=step, on_divergence="keep")
 
 def test_step_size_warning_once_for_many_runs_its_bound_holds_them_all():
-    """Within one_warning (a command, a tuning, a PIL run), the runs' findings give one warning: the
-    stiffest's, saying how many; its advice silences
-    every one of the runs (walls 1e4 and 1e5 N/m)."""
+    """Within one_warning (a command, a tuning, a PIL run), the runs' findings give one warning:
+    the stiffest's, saying how many; its advice silences every one of the runs (walls 1e4 and 1e5
+    N/m)."""
     from hic_sym.sim import step_size
 
     with pytest.warns(hic_sym.StepSizeWarning) as seen:

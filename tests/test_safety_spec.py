@@ -40,9 +40,8 @@ REAL = {"double": np.float64, "float32": np.float32}
 DEFAULTS = {k: v.copy() for k, v in BUILDS["double"].copy().inputs.items()}
 N = 3
 XS = tick.state_index
-# a regular state (w = 0.09, far from the limits of the law's conditioning), HIC in contact
-# at rest: a constant q with a rate would be a frozen joint
-# sensor (SR-13); a test that moves passes its dq
+# a regular state (w = 0.09, far from the limits of the law's conditioning), HIC in contact at rest:
+# a constant q with a rate would be a frozen joint sensor (SR-13); a test that moves passes its dq
 STATE = {"q": [1.0, -1.0, -1.0], "dq": [0.0, 0.0, 0.0], "x_d": [0.42, 0.13], "dx_d": [0.0, 0.0],
          "ddx_d": [0.0, 0.0], "F_e": [0.0, -20.0], "F_d": [0.0, -30.0], "S": [1.0, 0.0]}
 # float32: inputs rounded to float (6e-8 relative), a tick's few hundred operations: 1e-5 relative
@@ -61,8 +60,8 @@ def call(build: str, xs=None, **inputs) -> dict:
 
 
 def running_state(build: str, ticks: int = 300, **inputs) -> np.ndarray:
-    """The state after ``ticks`` valid ticks (filter and
-    rate limit settled), counter at ``ticks``."""
+    """The state after ``ticks`` valid ticks (filter and rate limit settled), counter at
+    ``ticks``."""
     xs = None
     for k in range(ticks):
         xs = call(build, xs, F_seq=float(k + 1), **inputs)["xs_next"]
@@ -88,8 +87,8 @@ def neighbours(build: str, b: float) -> list[float]:
                                          ("D_safe", math.nan)])
 def test_finding_1_invalid_gain_gives_the_safe_torque_not_zero(build, gain, value):
     """SR-3, SR-8: an invalid gain commands -D_safe dq (D_safe's default where it is the invalid
-    one), with bit 1 only (bit 2 was set though nothing
-    saturated); in the tick and in the controller."""
+    one), with bit 1 only (bit 2 was set though nothing saturated); in the tick and in the
+    controller."""
     out = call(build, **{gain: value})
     np.testing.assert_allclose(out["tau"], -1.0 * np.array(STATE["dq"]), rtol=RTOL[build])
     assert int(out["fault"][0]) & 3 == 1 and out["latched"][0] == 1
@@ -111,8 +110,8 @@ def test_finding_1_all_gains_zero_as_a_null_pointer_reads_them(build):
 @pytest.mark.parametrize("build", ["double", "float32"])
 @pytest.mark.parametrize("dtau_max", [1e-9, 1000.0])
 def test_finding_2_latching_is_not_rate_limited(build, dtau_max):
-    """SR-3: from 39 N m, a NaN input commands the safe
-    torque on the same tick, for any dtau_max."""
+    """SR-3: from 39 N m, a NaN input commands the safe torque on the same tick, for any
+    dtau_max."""
     xs = running_state(build, 5, dtau_max=dtau_max)
     xs[XS(N, "tau_prev"):XS(N, "tau_prev") + N] = [39.0, -39.0, 39.0]
     out = call(build, xs, F_seq=6.0, dtau_max=dtau_max, F_e=[0.0, math.nan])
@@ -424,8 +423,8 @@ def every_input(draw):
                 dtau_max=draw(st.floats(1e-3, 1e4)),
                 k_stale=float(draw(st.integers(1, 12))),
                 # the hand's speed (up to about 1.5 m/s from these rates) on both sides of v_max, or
-                # the limits opened (so that half the draws
-                # exercise the unlatched rules, SR-2, SR-8, SR-9)
+                # the limits opened (so that half the draws exercise the unlatched rules, SR-2,
+                # SR-8, SR-9)
                 v_max=draw(st.one_of(st.just(1e3), st.floats(0.01, 5.0))),
                 v_ref_max=draw(st.floats(0.01, 5.0)),
                 q_tol=draw(st.sampled_from([1e-6, 1e-3, 0.01, 0.3, 10.0, 1e3, 1e3, 1e3, 1e3])))
@@ -505,15 +504,15 @@ def test_property_every_input(build, args):
     out = call(build, xs, **a)
     exp = spec_model.tick(a, xs)
     # the hand's speed within 1e-4 of v_max: the builds' rounding (a few ulp of a sum of products in
-    # float32, 1e-6 relative) and the model's decide the comparison apart
-    # (likewise e_q against q_tol, and the governor's distances against its thresholds)
+    # float32, 1e-6 relative) and the model's decide the comparison apart (likewise e_q against
+    # q_tol, and the governor's distances against its thresholds)
     assume(exp.speed_margin > 1e-4 and exp.plausible_margin > 1e-3 and exp.governor_margin > 1e-4)
     # SR-12: the governed point carried, and bit 256 where the governor changed a valid reference
     if exp.governed is not None:  # (None: an invalid q where the governor starts from the hand)
         assert bool(int(out["fault"][0]) & tick.FAULT_REFERENCE_GOVERNED) == exp.governed, (build,
                 exp)
-        # float32: a point of O(0.5 m) after a square
-        # root and a division, 6e-8 relative each: 1e-6 m
+        # float32: a point of O(0.5 m) after a square root and a division, 6e-8 relative each: 1e-6
+        # m
         np.testing.assert_allclose(out["xs_next"][XS(N, "x_g"):XS(N, "x_g") + 2], exp.x_g,
                                    rtol=RTOL[build],
                                    atol=1e-6 if build == "float32" else 1e-12)
@@ -606,8 +605,8 @@ class TickMachine(RuleBasedStateMachine):
     sensor stalling and its counter wrapping, parameter changes (dtau_max down to the smallest
     accepted, k_stale, tau_max lowered, the energy tank on and off), a corrupted state (E_t
     included); E_t stays within its bounds. After every tick the C is checked against
-    ``spec_model``; the reaction time (ticks from an
-    invalid input to the safe torque) is recorded."""
+    ``spec_model``; the reaction time (ticks from an invalid input to the safe torque) is
+    recorded."""
 
     build = "double"
 
@@ -645,8 +644,8 @@ class TickMachine(RuleBasedStateMachine):
             self.pending = 0 if self.pending is None else self.pending
         if exp.latched:
             if self.pending is not None:
-                # the reaction time: ticks from an
-                # invalid input to the safe torque (SR-3 requires 0)
+                # the reaction time: ticks from an invalid input to the safe torque (SR-3 requires
+                # 0)
                 if np.allclose(out["tau"], exp.safe_tau, rtol=RTOL[self.build], atol=1e-30):
                     self.reactions.append(self.pending)
                     self.pending = None
@@ -701,8 +700,8 @@ class TickMachine(RuleBasedStateMachine):
         self.params["dtau_max"] = dtau_max
         self._tick()
 
-    # the energy tank on or off, from full to below its band
-    # (gamma 0 at 0.03 J, 1 from 0.09 J of [0, 0.3])
+    # the energy tank on or off, from full to below its band (gamma 0 at 0.03 J, 1 from 0.09 J of
+    # [0, 0.3])
     @rule(on=st.sampled_from([0.0, 1.0]), E_t0=st.sampled_from([0.0, 0.02, 0.06, 0.3]),
           refill=st.sampled_from([0.0, 0.5, 1.0]))
     def tank(self, on, E_t0, refill):
@@ -739,8 +738,8 @@ class TickMachine(RuleBasedStateMachine):
 
     @invariant()
     def reaction_is_immediate(self):
-        # every reaction measured is 0 ticks, and none is still pending (a
-        # latched tick that did not command the safe torque)
+        # every reaction measured is 0 ticks, and none is still pending (a latched tick that did not
+        # command the safe torque)
         assert all(r == 0 for r in getattr(self, "reactions", [])) and getattr(self, "pending",
                 None) is None
 
@@ -777,8 +776,8 @@ def test_docs_table_is_the_code_table():
 def test_with_changes_decides_every_gain_as_the_constructor():
     """SR-5 for the sweep's path: ControllerGains.with_changes (a varied run's gains, only what
     changed checked) accepts exactly what the constructor accepts, with the same message, and makes
-    the same gains: every gain at and beside each bound of its
-    range, NaN and -inf, on the paper's gains."""
+    the same gains: every gain at and beside each bound of its range, NaN and -inf, on the paper's
+    gains."""
     base = hic_sym.ControllerGains.paper()
     for name, b in _gain_cases():
         for value in (b, b * (1 + 1e-12) + 1e-300, b * (1 - 1e-12) - 1e-300):

@@ -147,8 +147,8 @@ def test_no_rest_point_on_a_force_axis_without_a_wall(paper_step):
 def test_the_map_is_the_device_loop(paper_step):
     """50 steps of the map from the device loop's own start (the sensor's line and the filter at the
     first reading, no torque yet) against ``simulate(sampling="tick", python_loop=True)``, the
-    Python loop over the compiled tick, with the reference
-    frozen: the same operations in another graph."""
+    Python loop over the compiled tick, with the reference frozen: the same operations in another
+    graph."""
     run, step = paper_step
     args = _args(run, 1e4)
     eq = lin.contact_equilibrium(step, run.ctrl, args, run.sc.q0)
@@ -162,8 +162,8 @@ def test_the_map_is_the_device_loop(paper_step):
     rest = [args[k] for k in lin.STEP_INPUTS[1:]]
     for _ in range(50):
         z = np.asarray(step(z, *rest)[0]).ravel()
-    # the same tick and RK4 step, evaluated by CasADi's
-    # VM here and by the compiled C there: rounding
+    # the same tick and RK4 step, evaluated by CasADi's VM here and by the compiled C there:
+    # rounding
     assert np.max(np.abs(z[:3] - r.q[50])) < 1e-12 and np.max(np.abs(z[3:6] - r.dq[50])) < 1e-9
 
 
@@ -180,8 +180,8 @@ def test_the_jacobian_is_the_derivative_of_the_map(paper_step):
         fd = (np.asarray(step(eq.z + d * v, *rest)[0]) - np.asarray(
             step(eq.z - d * v, *rest)[0])).ravel() / (2 * d)
         # central differences: truncation ~d^2 times the third derivative (1e-9 of |fd| measured
-        # here) and rounding ~1e-16 |z| / d (the wall's 3e4 N/m
-        # amplifies it in the rates): 1e-7 of the largest entry
+        # here) and rounding ~1e-16 |z| / d (the wall's 3e4 N/m amplifies it in the rates): 1e-7 of
+        # the largest entry
         assert np.allclose(A @ v, fd, rtol=0, atol=1e-7 * np.max(np.abs(fd)))
     assert lin.radius_of(step, eq.z, *rest)[0] == pytest.approx(
         np.max(np.abs(np.linalg.eigvals(A))), rel=1e-12)
@@ -210,8 +210,8 @@ def test_the_margins_gradient_matches_central_differences():
         fd = (cons.radii(tp) - cons.radii(tm)) / (2 * d)
         # the first-order eigenvalue sensitivity against central differences of the moduli:
         # truncation (d/g)^2 times the modulus' curvature, measured at ~2e-5 of the largest entry
-        # here; rounding of the eigenvalues (~1e-14 for these 17 x
-        # 17 Jacobians) over 2 d (~1e-4): 1e-9 absolute
+        # here; rounding of the eigenvalues (~1e-14 for these 17 x 17 Jacobians) over 2 d (~1e-4):
+        # 1e-9 absolute
         assert np.allclose(jac[:, j], fd, rtol=0, atol=1e-4 * np.abs(fd).max() + 1e-9), (name, fd,
                 jac[:, j])
         moved.append(th[j] * np.abs(fd).max())
@@ -239,8 +239,8 @@ def test_stage_tuned_gains_are_not_stable_over_the_range(stage_map):
 
 def test_the_prediction_agrees_with_simulation(stage_map):
     """rho < 1 iff the device simulation settles, outside +-EXCLUDE_BAND of rho = 1 (the bar: >= 97
-    %); every point is simulated (the worst rest pose
-    inside the joint limits exists at every point)."""
+    %); every point is simulated (the worst rest pose inside the joint limits exists at every
+    point)."""
     ag = stage_map.agreement()
     assert ag["not_simulated"] == 0
     assert ag["compared"] >= 25  # the stiff walls' points are far outside the band
@@ -262,8 +262,8 @@ def test_the_csv_rows_carry_every_point(stage_map):
 
 def test_a_sweep_spec_takes_the_range():
     """A sweep's ``[environment]`` table is the same range, drawn: the bounds the range declares,
-    the delay in steps of the spec's h; an input the range
-    draws may not be set elsewhere in the spec."""
+    the delay in steps of the spec's h; an input the range draws may not be set elsewhere in the
+    spec."""
     from hic_sym.studies.spec import load_spec
     from hic_sym.studies.sweep_spec import SpecError
 
@@ -284,9 +284,9 @@ def test_a_sweep_spec_takes_the_range():
 
 
 def test_a_finer_step_keeps_the_default_range_within_the_sensor_line():
-    """A scenario file at h = 0.5 ms without an [environment] table loads: the default's delays end
-    at the line's 3 steps (1.5 ms); one that asks for 3
-    ms at that h is refused, naming the table."""
+    """A scenario file at h = 0.5 ms without an [environment] table loads: the default's delays
+    end at the line's 3 steps (1.5 ms); one that asks for 3 ms at that h is refused, naming the
+    table."""
     ref = {"kind": "line", "start": [0.425, 0.1299], "end": [0.225, 0.1299], "period": 4.0}
     assert scenario_from_dict({"reference": ref, "h": 5e-4}).env.delays == (0.0, 1.5)
     with pytest.raises(ValueError, match=r"\[environment\]: delays \(--delays\): 3 ms is 6 steps"):

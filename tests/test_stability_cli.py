@@ -1,8 +1,8 @@
 """``hic-sym stability``, the range tuning of the README and the export's check, as a user runs
 them: the README's tuning command word for word (a range tuning, about 2 minutes), its gains
 certified and checked on held-out device runs; the stage-tuned gains refused by ``stability`` (exit
-1) and by ``export`` (exit 1, naming the worst point) unless
-``--allow-unstable``; every bad flag one line."""
+1) and by ``export`` (exit 1, naming the worst point) unless ``--allow-unstable``; every bad flag
+one line."""
 
 import csv
 import json
@@ -48,8 +48,8 @@ def test_the_readme_range_tuning_holds_its_range(range_tuned):
     assert (data["metrics_after"]["tracking_mm"] < 0.1
             and data["metrics_after"]["force_err_N"] < 0.05)
     # the gains notebook 10 and the docs report (examples/hic_range_tuned_gains.json) are this
-    # command's: the search is seeded and deterministic; 1e-6 leaves room for
-    # another libm's last bits over 100 iterations
+    # command's: the search is seeded and deterministic; 1e-6 leaves room for another libm's last
+    # bits over 100 iterations
     committed = json.loads((Path(__file__).parents[1] / "examples"
                             / "hic_range_tuned_gains.json").read_text())
     for k, v in committed["overrides"].items():

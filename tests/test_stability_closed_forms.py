@@ -1,8 +1,8 @@
 """The generic linearization tool ``radius_of`` against the closed forms of a 1-DOF sampled
 impedance loop (``hic_sym.studies.closed_forms``): the Jury test against numpy's roots, the
 hand-derived characteristic polynomial against the AD Jacobian of the RK4 map, stability
-classifications over a grid, the ZOH spring's exact anchor, and the Colgate-Schenkel
-bound as a sufficient, conservative condition."""
+classifications over a grid, the ZOH spring's exact anchor, and the Colgate-Schenkel bound as a
+sufficient, conservative condition."""
 
 import itertools
 import math
@@ -27,8 +27,8 @@ def rho_of(m, b, K, B, k, T=T):
 
 
 def set_distance(a, b) -> float:
-    """The largest distance between two multisets of complex
-    numbers under their best matching (n <= 6)."""
+    """The largest distance between two multisets of complex numbers under their best matching
+    (n <= 6)."""
     a, b = np.asarray(a), np.asarray(b)
     assert a.shape == b.shape
     return min(float(np.max(np.abs(a - b[list(p)]))) for p in itertools.permutations(range(len(b))))
@@ -36,8 +36,8 @@ def set_distance(a, b) -> float:
 
 def random_polynomials(rng, n):
     """n real polynomials of degree 1..6, half with normal coefficients, half from roots of random
-    moduli around 1 (the coefficients alone give mostly unstable
-    ones), leading coefficients of either sign."""
+    moduli around 1 (the coefficients alone give mostly unstable ones), leading coefficients of
+    either sign."""
     out = []
     for i in range(n):
         deg = int(rng.integers(1, 7))
@@ -61,8 +61,8 @@ def test_jury_agrees_with_numpy_roots():
     for c in random_polynomials(rng, 3000):
         r = float(np.max(np.abs(np.roots(c))))
         # np.roots (companion eigenvalues) and the Jury recursion round differently; within 1e-6 of
-        # the circle (their error for these well-scaled degree <= 6
-        # polynomials, with margin) they may legitimately differ
+        # the circle (their error for these well-scaled degree <= 6 polynomials, with margin) they
+        # may legitimately differ
         if abs(r - 1) < 1e-6:
             skipped += 1
             continue
@@ -78,10 +78,10 @@ def test_jury_agrees_with_numpy_roots():
 
 
 def test_zoh_matrices_are_the_exponential():
-    """Against exp([[A, B], [0, 0]] T) by its Taylor series
-    (||.|| T <= 0.5, 40 terms: error < 1e-30)."""
-    # y = b T / m: 0, 0.5, 5e-13 (the series), 3e-3 (just off
-    # it), 0.05 (where a series would be off by 1e-10)
+    """Against exp([[A, B], [0, 0]] T) by its Taylor series (||.|| T <= 0.5, 40 terms:
+    error < 1e-30)."""
+    # y = b T / m: 0, 0.5, 5e-13 (the series), 3e-3 (just off it), 0.05 (where a series would be off
+    # by 1e-10)
     for m, b in [(1.0, 0.0), (0.1, 50.0), (2.0, 1e-9), (3.0, 3e-3 * 3.0 / T), (1.0, 50.0)]:
         M = np.array([[0, 1, 0], [0, -b / m, 1 / m], [0, 0, 0]]) * T
         E, term = np.eye(3), np.eye(3)
@@ -89,12 +89,12 @@ def test_zoh_matrices_are_the_exponential():
             term = term @ M / n
             E = E + term
         Phi, Gamma = zoh_mass_matrices(m, b, T)
-        # 1e-13 relative: rounding of the series' sum and
-        # of expm1; a wrong formula is off by O(b T / m)
+        # 1e-13 relative: rounding of the series' sum and of expm1; a wrong formula is off by O(b
+        # T / m)
         assert np.allclose(Phi, E[:2, :2], rtol=1e-13, atol=0), (m, b)
         assert np.allclose(Gamma, E[:2, 2], rtol=1e-13, atol=0), (m, b)
-    # the series and the direct formula meet at y = 1e-3 (relative
-    # 1e-12: the direct one's ~eps/y cancellation)
+    # the series and the direct formula meet at y = 1e-3 (relative 1e-12: the direct one's ~eps/y
+    # cancellation)
     below, above = (zoh_mass_matrices(1.0, (1e-3 + s) / T, T)[1][0] for s in (-1e-12, 1e-12))
     assert abs(below - above) / above < 1e-12
 
@@ -134,8 +134,8 @@ def test_radius_of_agrees_with_jury_over_a_grid():
         rho, _ = rho_of(1.0, b, K, B, k)
         p = characteristic_polynomial(1.0, b, K, B, T, k)
         # rho and the roots' moduli agree to ~1e-13 here (measured; b <= 0.5: RK4's error is ~1e-22
-        # per substep); only a point within the root test's 1e-6 of
-        # the circle may be classified apart by rounding
+        # per substep); only a point within the root test's 1e-6 of the circle may be classified
+        # apart by rounding
         if abs(rho - 1) < 1e-6:
             counts["excluded"] += 1
             continue
@@ -143,8 +143,8 @@ def test_radius_of_agrees_with_jury_over_a_grid():
         assert (rho < 1) == jury_stable(p), (b, B, k, K, rho)
         counts["stable" if rho < 1 else "unstable"] += 1
     # measured: 317 stable, 665 unstable, 2 excluded (b = 0.5, B = 0, K = 1e3, k = 0: b = K T / 2
-    # exactly, rho = 1 - 2e-8; and k = 2, K = 200, rho = 1 -
-    # 6e-7) of 984; with a 1e-3 margin 131 would be
+    # exactly, rho = 1 - 2e-8; and k = 2, K = 200, rho = 1 - 6e-7) of 984; with a 1e-3 margin 131
+    # would be
     assert counts["excluded"] <= 5, counts
     assert counts["stable"] > 200 and counts["unstable"] > 200, counts
 
@@ -157,8 +157,8 @@ def test_zoh_spring_on_a_mass_is_unstable_exactly(m, K):
     alpha = K * T**2 / (2 * m)
     assert alpha < 8
     p = characteristic_polynomial(m, 0.0, K, 0.0, T, 0)
-    # 1e-12: rounding only (the closed forms hold exactly; T^2
-    # / 2 and the products are the only operations)
+    # 1e-12: rounding only (the closed forms hold exactly; T^2 / 2 and the products are the only
+    # operations)
     assert np.allclose(p, [1.0, alpha - 2, 1 + alpha, 0.0], rtol=0, atol=1e-12)
     rho, _ = rho_of(m, 0.0, K, 0.0, 0)
     # 1e-12: for b = 0 RK4 integrates the held-input plant exactly (its solution is quadratic in t)
@@ -229,8 +229,8 @@ def test_force_lag_is_the_nominal_force_metric(M_y, B_y, f_c, K_e):
     # filter and the wall varied: the force metric (from 0.5 s, no noise) against the lag's closed
     # form with r averaged along the run. 20 %: the closed form drops the contact mode's inertia,
     # the tick's sample and hold and r's variation along the path (1.4 to 2.3 at M_d,y = 2.13 kg);
-    # the tick measured 1.00 to 1.19 times it, the most on
-    # the stiffest wall, where the lag is shortest
+    # the tick measured 1.00 to 1.19 times it, the most on the stiffest wall, where the lag is
+    # shortest
     from pathlib import Path
 
     import hic_sym

@@ -125,9 +125,9 @@ def test_sr6_a_live_counter_that_skips_forward_is_never_stale(build, stride):
 
 @pytest.mark.parametrize("build", list(BUILDS))
 def test_bit_4_judges_the_raw_reading_on_the_step_tick(build):
-    """The fault table's bit 4 is |F_e| > F_max: a 10 -> 100 N step against F_max = 80 sets it (and
-    backs the desired force off) on the tick of the step,
-    not after the filter's lag (the 4th tick)."""
+    """The fault table's bit 4 is |F_e| > F_max: a 10 -> 100 N step against F_max = 80 sets it
+    (and backs the desired force off) on the tick of the step, not after the filter's lag (the
+    4th tick)."""
     xs = running_state(build, 300, F_e=[0.0, -10.0])
     out = call(build, xs, F_seq=301.0, F_e=[0.0, -100.0])
     assert int(out["fault"][0]) & 4 == 4, int(out["fault"][0])
@@ -139,8 +139,8 @@ def test_bit_4_judges_the_raw_reading_on_the_step_tick(build):
 @pytest.mark.parametrize("float32", [False, True])
 def test_the_fmus_counter_is_taken_modulo_2_16_before_the_builds_rounding(float32, tmp_path):
     """A live counter past 2^24 through fmi2SetReal: the float32 FMU rounded it to float first, so
-    2^24 + 1 read as 2^24 and, with k_stale = 1, as frozen; taken
-    modulo 2^16 in double first, it never is."""
+    2^24 + 1 read as 2^24 and, with k_stale = 1, as frozen; taken modulo 2^16 in double first, it
+    never is."""
     from test_fmu import _POSE, Slave
 
     from hic_sym.codegen.fmu import export_fmu

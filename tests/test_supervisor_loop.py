@@ -1,7 +1,7 @@
 """Issue 38's hazards closed on the package's plant (the paper's arm, free space), tick by tick
 through ``hic_sym.Device``, both builds (the double library and the float32 one): the hand's speed
-limit (SR-11), the reference governor (SR-12), each against a
-hazard that the tick before them let through.
+limit (SR-11), the reference governor (SR-12), each against a hazard that the tick before them let
+through.
 
 The hand's true speed is J(q) dq of the plant's state (not what the sensor says); v_max and the
 joint limits are the ones the tick was given.
@@ -38,11 +38,10 @@ def closed_loop(build: str, T: float, x_d_at, F_offset_at=None, noise: float = 0
                 **gains):
     """The device loop on the paper's arm in free space for T s from the paper's start at rest:
     ``x_d_at(t, x0)`` the reference (x0 the hand's start; x_d, or (x_d, dx_d, ddx_d) with its
-    feed-forward, else none), ``F_offset_at(t)`` a bias added to the
-    force reading (N), ``noise`` the force reading's white noise sigma (N, seeded), ``frozen_at``
-    the time from which the joint sensor returns the q and dq it read then (valid, constant).
-    Returns the time, the plant's states, the true hand speeds,
-    the hand's positions and the fault words."""
+    feed-forward, else none), ``F_offset_at(t)`` a bias added to the force reading (N), ``noise``
+    the force reading's white noise sigma (N, seeded), ``frozen_at`` the time from which the joint
+    sensor returns the q and dq it read then (valid, constant). Returns the time, the plant's
+    states, the true hand speeds, the hand's positions and the fault words."""
     h = tick.TICK_DEFAULTS["dt"]
     s = np.array(prepare("ic", True, {}).args["s0"], dtype=float).ravel()
     n = P.n
@@ -103,8 +102,8 @@ def test_a_reference_step_is_slowed_to_v_ref_max(build):
     """A 0.1 m step of x_d at t = 0.2 s (reachable), the paper's gains: raw (the governor's speed
     opened to 1e6 m/s) the hand passes v_max and the tick latches (SR-11); governed, the law's
     reference moves at v_ref_max, the hand never passes v_max (measured 0.37 m/s), nothing latches,
-    and the hand ends within 5 mm of the target (measured 1.7
-    mm: the paper's W_v leaves a small error)."""
+    and the hand ends within 5 mm of the target (measured 1.7 mm: the paper's W_v leaves a small
+    error)."""
     step = np.array([0.0, -0.1])
 
     def ref(t, x0):
@@ -123,12 +122,12 @@ def test_a_reference_step_is_slowed_to_v_ref_max(build):
 
 @pytest.mark.parametrize("build", list(BUILDS))
 def test_a_force_offset_in_free_space_cannot_run_the_hand_away(build):
-    """S = (1, 0), F_d = 0, no contact, a 20 N bias on the force axis from t = 0.3 s: before SR-11
-    the hand reached 1.89 m/s in 113 ms. Now it latches when the hand passes v_max (bit 128, 31 ms
-    after the onset) and the safe torque brakes it: never faster than v_max + 10 %. The issue's
-    other bar, the hand within 5 cm of where it was, holds with D_safe = 5 N m s/rad (measured 3.2
-    cm), not at the default 1 (the braking arm coasts 13
-    cm; docs/safety.md, what is not covered)."""
+    """S = (1, 0), F_d = 0, no contact, a 20 N bias on the force axis from t = 0.3 s: before
+    SR-11 the hand reached 1.89 m/s in 113 ms. Now it latches when the hand passes v_max (bit
+    128, 31 ms after the onset) and the safe torque brakes it: never faster than v_max + 10 %.
+    The issue's other bar, the hand within 5 cm of where it was, holds with D_safe = 5 N m s/rad
+    (measured 3.2 cm), not at the default 1 (the braking arm coasts 13 cm; docs/safety.md, what
+    is not covered)."""
     t, S, speed, X, fault = closed_loop(build, 2.0, lambda t, x0: x0,
                                         F_offset_at=lambda t: np.array(
         [0.0, 20.0 if t >= 0.3 else 0.0]), S=[1.0, 0.0], F_d=[0.0, 0.0], D_safe=5.0)

@@ -197,8 +197,8 @@ def test_noise_and_divergence_columns(tmp_path):
     ({"fixed": {"T": 2.0}, "grid": {"T": [1.0, 2.0]}}, "grid.T is also in fixed"),
     # 10 identical runs a point
     ({"vary": {}, "grid": {"K_e": [1e3, 1e4]}}, "runs = 10 repeats the [vary] draws"),
-    # a run ending by the metrics' t_settle (0.5 s) has no window to
-    # average: refused before _spec.json is written
+    # a run ending by the metrics' t_settle (0.5 s) has no window to average: refused before
+    # _spec.json is written
     ({"fixed": {"T": 0.4}}, "T must be more than the metrics' t_settle = 0.5 s"),
     ({"grid": {"T": [0.3, 1.0]}}, "got T = 0.3 s"),  # a grid that crosses it: its short end
 ])
@@ -320,18 +320,17 @@ def test_the_shipped_example_spec_loads():
 
 
 def test_a_spec_sweeps_the_contact_loss_the_sensor_delay_and_the_tank(tmp_path):
-    """A spec fixing the wall's t_loss and the tank and drawing the sensor's delay over 0..3 steps:
-    each row is simulate's run with the same overrides
-    (rel 1e-12: the same sums in another order)."""
+    """A spec fixing the wall's t_loss and the tank and drawing the sensor's delay over 0..3
+    steps: each row is simulate's run with the same overrides (rel 1e-12: the same sums in
+    another order)."""
     from hic_sym.studies.analysis import max_tracking_error, rms_force_error
 
     _extra("pyarrow")
     path = tmp_path / "loss.toml"
     path.write_text(
         'scenario = "hic"\njla = true\nchunk = 2\nseed = 3\nruns = 5\nmetrics = ["tracking_mm", '
-        '"force_err_N"]\n'
-                    '[fixed]\nt_loss = 2.0\ntank = 1\nE_t0 = 0.2\n[vary.F_delay]\ndist = '
-                    '"uniform"\nlow = 0.0\nhigh = 3.0\n')
+        '"force_err_N"]\n[fixed]\nt_loss = 2.0\ntank = 1\nE_t0 = 0.2\n[vary.F_delay]\ndist = '
+        '"uniform"\nlow = 0.0\nhigh = 3.0\n')
     spec = sweep.load_spec(path)
     sweep.sweep(spec, tmp_path / "r.parquet")
     t = _table(tmp_path / "r.parquet")

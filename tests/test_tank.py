@@ -35,8 +35,8 @@ def _horizon_outputs(fn, args):
 @pytest.mark.parametrize("sc", PAPER_SCENARIOS, ids=lambda s: s.label)
 def test_tank_off_is_bitwise_the_loop_without_it(sc, sampling):
     """With the tank off and no t_loss, every output of the horizon is bitwise that of the loop
-    built without the tank's link and the wall's time
-    (``extensions=False``: the graph as it was before)."""
+    built without the tank's link and the wall's time (``extensions=False``: the graph as it was
+    before)."""
     p = prepare(sc, sc.jla, {"sampling": sampling, "T": 1.0})
     new = build_horizon(build_closed_loop(sampling=sampling), p.N)
     old = build_horizon(build_closed_loop(sampling=sampling, extensions=False), p.N)
@@ -50,12 +50,12 @@ def test_tank_off_is_bitwise_the_loop_without_it(sc, sampling):
 
 def _energy_bound_holds(r, tank: TankParams) -> None:
     E_t, W_out, W_in = r.tank.T
-    # the bound of issue 22, at every step; 1e-9 J is the issue's tolerance
-    # (RK4's rounding on sums of ~1e-2 J is ~1e-17 J)
+    # the bound of issue 22, at every step; 1e-9 J is the issue's tolerance (RK4's rounding on sums
+    # of ~1e-2 J is ~1e-17 J)
     assert np.all(W_out <= tank.E_t0 + W_in + 1e-9)
     assert np.all(E_t >= tank.E_t_min - 1e-9) and np.all(E_t <= tank.E_t_max + 1e-9)
-    # the bookkeeping: E_t = E_t0 + W_in - W_out (one RK4 on
-    # all three; rounding of a few ulps of 1e-2 J)
+    # the bookkeeping: E_t = E_t0 + W_in - W_out (one RK4 on all three; rounding of a few ulps of
+    # 1e-2 J)
     np.testing.assert_allclose(E_t, tank.E_t0 + W_in - W_out, rtol=0, atol=1e-12)
     assert np.all(np.diff(W_out) >= 0) and np.all(np.diff(W_in) >= 0)
 
@@ -197,9 +197,9 @@ def test_device_tick_contact_loss_the_tank_cuts_the_travel_to_a_fifth():
        budget=st.one_of(st.floats(0.0, 1e12), st.just(math.inf)), on=st.sampled_from([0.0, 1.0]))
 def test_capped_scaling_never_delivers_more_than_the_budget(gamma, power, budget, on):
     """The per-step cap (control.tank.capped_scaling_expr), over every scaling, power (NaN and
-    infinities included) and budget: the capped gamma is in [0, gamma], delivers at most the budget
-    (to one rounding of the division), and is gamma
-    itself with the tank off or within the budget."""
+    infinities included) and budget: the capped gamma is in [0, gamma], delivers at most the
+    budget (to one rounding of the division), and is gamma itself with the tank off or within the
+    budget."""
     import casadi as ca
 
     g = float(ca.evalf(capped_scaling_expr(ca.DM(gamma), ca.DM(power), ca.DM(budget), ca.DM(on))))
@@ -271,8 +271,8 @@ TICK_STATE = {"q": [1.0, -1.0, -1.0], "dq": [0.1, -0.2, 0.3], "x_d": [0.42, 0.13
 
 
 def _tick_run(fn, rows, **inputs):
-    """The tick (a casadi Function) over ``rows`` (dicts
-    of inputs), the state carried: the outputs."""
+    """The tick (a casadi Function) over ``rows`` (dicts of inputs), the state carried: the
+    outputs."""
     xs = np.zeros(fn.size1_in("xs"))
     outs = []
     for k, row in enumerate(rows):
@@ -400,9 +400,9 @@ def test_null_space_power_is_its_torques_power_at_the_joints(n):
     derivative of the law's torque with respect to gamma, dq^T dtau/dgamma (the torque is affine in
     gamma), where the force-tracking action is 0 (S = (1, 1), or F_d = 0), so that the null-space
     task is all gamma scales; at seeded random states and gains, for the paper's arm and 2- and
-    4-link arms (n = 2: no null space, both 0). Agreement to
-    1e-9 relative: the same linear algebra in another order (an LDL^T solve against AD through it).
-    The force action is metered at the model's port, dx^T F_act, by definition (control.tank)."""
+    4-link arms (n = 2: no null space, both 0). Agreement to 1e-9 relative: the same linear algebra
+    in another order (an LDL^T solve against AD through it). The force action is metered at the
+    model's port, dx^T F_act, by definition (control.tank)."""
     import casadi as ca
 
     from hic_sym.arm.model import ArmModel

@@ -111,8 +111,8 @@ def test_nominal_tuning_meets_the_bars(readme_tuned):
         f"tuned in {r.seconds:.1f} s, {len(r.iteration_history['obj'])} iterations: {r.overrides}; "
         f"{m}")
     # 0.196 mm, reached at t = 0.01 s: the cost starts at t_settle = 0.5 s, so the first steps'
-    # transient is not tuned (0.0008 mm after 0.5 s); 0.25
-    # mm is that with margin. The force: 0.0033 N.
+    # transient is not tuned (0.0008 mm after 0.5 s); 0.25 mm is that with margin. The force: 0.0033
+    # N.
     assert m["tracking_mm"] <= 0.25 and m["force_err_N"] <= 0.01
     # the paper's: 42.4 mm, 6.44 N
     assert r.metrics_before["tracking_mm"] > 40 and r.metrics_before["force_err_N"] > 6
@@ -155,8 +155,8 @@ def test_robust_mode_averages_over_plants():
     r = tune.tune("hic", True, free=("W_v",), robust=4, held_out=6, tol=1e-4)
     assert r.robust["plants"] == 4
     # the worst and the mean reported, against each plant's cost at the tuned gains from simulate
-    # and the numpy cost (the same 4 plants: seed 0);
-    # rtol 1e-9 as above (compiled against numpy sums)
+    # and the numpy cost (the same 4 plants: seed 0); rtol 1e-9 as above (compiled against numpy
+    # sums)
     tuned = [tune.cost_of(hic_sym.simulate("hic", plant=p, **r.overrides), T_SETTLE)[0]
              for p in plants]
     assert r.robust["worst_index"] == int(np.argmax(tuned))
@@ -222,8 +222,8 @@ def test_failure_advice_names_the_bound_to_widen():
         tune.tune("hic", True, free=("W_v",), bounds={"W_v": (1.0, 20.0)}, max_iter=3)
     err = info.value
     # W_v = 20 (the paper's) starts on the upper bound, and the descent takes W_v toward its optimum
-    # (~0.1, below the bounds): the best iterate has an entry
-    # on one of them, and the advice names W_v once
+    # (~0.1, below the bounds): the best iterate has an entry on one of them, and the advice names
+    # W_v once
     on = [a for a in err.advice if a.startswith("widen the bound on W_v (W_v[")]
     assert len(on) == 1, err.advice
     assert "free fewer gains" not in str(err)  # one gain free: nothing to free less
@@ -260,8 +260,8 @@ def test_tune_unit_is_regenerated_when_edited(tmp_path, monkeypatch):
 
 def test_the_readme_example_warns_of_what_its_success_hides(readme_tuned):
     """The README's tuning converges, but its run saturates the torque, two gains sit on their
-    bounds, the worst excursion grows and the x target is stiff
-    position control: each is in ``warnings``."""
+    bounds, the worst excursion grows and the x target is stiff position control: each is in
+    ``warnings``."""
     r = readme_tuned
     by = {}
     for w in r.warnings:
@@ -269,8 +269,8 @@ def test_the_readme_example_warns_of_what_its_success_hides(readme_tuned):
         assert len(w["message"].splitlines()) == 1
     assert set(by) == {"bound", "saturation", "excursion", "regime"}
     sat = by["saturation"][0]
-    # the law scales the torque vector to the limit, met to
-    # ~1e-6 relative (float rounding of the scale)
+    # the law scales the torque vector to the limit, met to ~1e-6 relative (float rounding of the
+    # scale)
     assert sat["joint"] == 1 and sat["peak_Nm"] == pytest.approx(40.0,
             rel=1e-5) and sat["tau_max_Nm"] == 40.0
     assert 0 < sat["fraction"] < 0.01  # 11 of 4001 steps, all in the landing (0.27 %)
@@ -313,8 +313,8 @@ def test_the_regime_is_a_parameter(quiet_tuned):
 @pytest.mark.parametrize("value, flagged", [(0.1069, "lower"), (0.108, None), (93.4, "upper"),
                                             (93.0, None)])
 def test_on_a_bound_is_one_percent_of_the_log_span(value, flagged):
-    """M_d in (0.1, 100): the log span is ln 1000; 1 % of it is
-    a factor 1000^0.01 = 1.0715 from a bound."""
+    """M_d in (0.1, 100): the log span is ln 1000; 1 % of it is a factor 1000^0.01 = 1.0715 from a
+    bound."""
     got = tune.near_bounds(["M_d[0]"], [value], [0.1], [100.0])
     assert [d["side"] for d in got] == ([flagged] if flagged else [])
 
@@ -329,18 +329,17 @@ def test_progress_lines_give_the_cost_and_both_metrics(capsys, monkeypatch, tmp_
     lines = [x for x in capsys.readouterr().err.splitlines() if x.startswith("tune: iteration")]
     # one a line per IPOPT iteration, iteration 0 the start
     assert len(lines) == len(r.iteration_history["obj"])
-    # iterations: one type, IPOPT's count (iteration 0 is
-    # the start), the same number gains.json records
+    # iterations: one type, IPOPT's count (iteration 0 is the start), the same number gains.json
+    # records
     assert isinstance(r.iterations, int) and r.iterations == len(lines) - 1 > 0
     r.to_json(tmp_path / "gains.json", "hic", True)
     assert json.loads((tmp_path / "gains.json").read_text())["iterations"] == r.iterations
     m = r.metrics_before
-    # iteration 0 is the start: the paper's run, its
-    # metrics from the compiled cost printed to 4 digits
+    # iteration 0 is the start: the paper's run, its metrics from the compiled cost printed to 4
+    # digits
     assert lines[0] == (
         f"tune: iteration   0  cost {r.cost_before:.6g}; max tracking error {m['tracking_mm']:.4g} "
-        f"mm; "
-                        f"RMS force error {m['force_err_N']:.4g} N")
+        f"mm; RMS force error {m['force_err_N']:.4g} N")
     # quiet for this call only (a leaked quiet silenced later tests' notes)
     with progress.quieted(True):
         tune.tune("hic", True, free=("W_v",), tol=1e-4)
@@ -348,9 +347,8 @@ def test_progress_lines_give_the_cost_and_both_metrics(capsys, monkeypatch, tmp_
 
 
 def test_cli_tune_readme_example_prints_the_warnings(tmp_path, capsys):
-    """docs/tuning.md's nominal
-    ``hic-sym tune --scenario hic --free W_v,B_d,K_d,M_d --nominal --out DIR``: exit 0,
-    the warnings on stderr and in gains.json."""
+    """docs/tuning.md's nominal ``hic-sym tune --scenario hic --free W_v,B_d,K_d,M_d --nominal --out
+    DIR``: exit 0, the warnings on stderr and in gains.json."""
     from hic_sym.cli import main
 
     assert main(["tune", "--scenario", "hic", "--free", "W_v,B_d,K_d,M_d", "--nominal", "--out",

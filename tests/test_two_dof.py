@@ -1,7 +1,7 @@
 """2-DOF arms end to end (issue 27): the non-redundant HIC (no additional task, z with 0 entries,
 the DLS on J alone) against a numpy re-derivation, a circle-and-wall study on a 2-link arm, the tick
-(double and float32 builds), the device runtime, the defaults
-an arm's effort gives, and a tiny tuning run.
+(double and float32 builds), the device runtime, the defaults an arm's effort gives, and a tiny
+tuning run.
 
 The arms: uniform rods (0.35, 0.3) m, (2.0, 1.5) kg, shoulder within +-90 deg and the elbow within
 5..150 deg (bent one way, away from the stretched-out singularity); and the same arm with the
@@ -41,8 +41,8 @@ from hic_sym.studies import analysis
 DEG = math.pi / 180
 RODS = dataclasses.replace(ArmParams.uniform_rods((0.35, 0.3), (2.0, 1.5)),
                            q_min=(-90 * DEG, 5 * DEG), q_max=(90 * DEG, 150 * DEG))
-# the general path: the elbow's axis turned (-1) and offset so
-# that q = -100 deg bends it as RODS's +100 deg
+# the general path: the elbow's axis turned (-1) and offset so that q = -100 deg bends it as RODS's
+# +100 deg
 GENERAL = dataclasses.replace(RODS, q_offset=(0.1, -0.2), axis_sign=(1, -1), com_y=(0.01, -0.02),
                               base=(0.05, -0.03),
                               gravity=9.81, q_min=(-90 * DEG, -150 * DEG),
@@ -112,15 +112,15 @@ def test_two_joint_law_is_the_non_redundant_hic(arm, safety):
         assert out["w"][0] == pytest.approx(w, rel=1e-13)
         Phi = np.mean(((inputs["q"] - 0.5 * (lo + hi)) / (hi - lo)) ** 2)  # eq. (15)
         assert out["Phi"][0] == pytest.approx(Phi, rel=1e-14)
-        # z empty; no fault but bit 16 (near a singularity, w
-        # < w_0 = 0.01: reported, the torque unchanged)
+        # z empty; no fault but bit 16 (near a singularity, w < w_0 = 0.01: reported, the torque
+        # unchanged)
         assert out["z"].size == 0 and out["fault"][0] == (16 if safety and w < gains.w_0 else 0)
 
 
 def test_the_unused_gains_change_nothing_for_two_joints():
-    """W_c, M_z, B_z, K_z and jla are inputs for n = 2 (validated), but the law does not read them:
-    the torque is bitwise the same for other valid
-    values; an invalid one is still a fault (bit 1)."""
+    """W_c, M_z, B_z, K_z and jla are inputs for n = 2 (validated), but the law does not read
+    them: the torque is bitwise the same for other valid values; an invalid one is still a fault
+    (bit 1)."""
     fn = hic_sym.controller("interpreted", params=RODS)
     state = next(_random_inputs(RODS, 1, seed=3))
     base = np.array(fn.call(state)["tau"])
@@ -146,8 +146,8 @@ def test_circle_and_wall_on_a_two_link_arm(arm):
     this arm). With W_v = 0.1 the hand tracks the cosine within 0.5 mm (measured 0.066 mm on the
     rods, 0.085 mm on the general arm) and the force converges to F_d: RMS error from 0.5 s below
     0.5 N (measured 0.084 and 0.074 N) and within 1 N at every sample after 1 s (measured 0.14 and
-    0.12 N); no fault, no joint past a limit, the
-    torques within the arm's limits (its efforts for the general arm), z with no columns."""
+    0.12 N); no fault, no joint past a limit, the torques within the arm's limits (its efforts for
+    the general arm), z with no columns."""
     p = ARMS[arm]
     r = hic_sym.simulate(_circle_and_wall(p, Q0[arm]), ctrl=p, W_v=(0.1, 0.1))
     assert r.backend == "compiled" and r.diverged is None
@@ -224,8 +224,8 @@ def test_two_joint_tick_agrees_with_the_controller(ticks, build):
 def test_device_runs_the_two_link_study():
     """``simulate(..., sampling="tick")``: the device runtime calls the n = 2 tick (its arm's build)
     each step of 1 ms, the torque held; the study stays within 1 mm and 1 N RMS of the force (the
-    filter and the rate limit at their defaults; measured 0.061 mm
-    and 0.11 N; the rate limit acts, bit 64)."""
+    filter and the rate limit at their defaults; measured 0.061 mm and 0.11 N; the rate limit acts,
+    bit 64)."""
     r = hic_sym.simulate(_circle_and_wall(RODS, Q0["rods"]), ctrl=RODS, W_v=(0.1, 0.1),
                          sampling="tick")
     assert r.backend == "device" and r.z.shape == (len(r.t), 0)
@@ -236,8 +236,8 @@ def test_device_runs_the_two_link_study():
 
 def test_tiny_tune_on_two_links():
     """Three IPOPT iterations on the n = 2 study's W_v (one per joint) and B_d do not crash and
-    return finite costs and gains within their bounds (a smoke test:
-    0.5 s of the study, not a tuning result)."""
+    return finite costs and gains within their bounds (a smoke test: 0.5 s of the study, not a
+    tuning result)."""
     from hic_sym.studies.tuning import TuneError, tune
 
     sc = dataclasses.replace(_circle_and_wall(RODS, Q0["rods"]), T=0.5)

@@ -79,11 +79,11 @@ BASE = ARMS["rand4"].to_urdf()
     (
     _edit(BASE, '<link name="hand"/>',
           '<link name="hand"/><link name="spur"/><joint name="spur_joint" type="revolute">'
-           '<parent link="link2"/><child link="spur"/><axis xyz="0 0 1"/><limit lower="-1" '
-           'upper="1"/>'
-           '</joint><link name="spur2"/><joint name="spur2_joint" type="revolute"><parent '
-           'link="spur"/><child link="spur2"/>'
-           '<axis xyz="0 0 1"/><limit lower="-1" upper="1"/></joint>'),
+          '<parent link="link2"/><child link="spur"/><axis xyz="0 0 '
+          '1"/><limit lower="-1" upper="1"/>'
+          '</joint><link name="spur2"/><joint name="spur2_joint" type="revolute"><parent '
+          'link="spur"/><child link="spur2"/>'
+          '<axis xyz="0 0 1"/><limit lower="-1" upper="1"/></joint>'),
            "the chain branches at link 'link2'"),
     (BASE.replace(BASE[BASE.index('<link name="link4">'):BASE.index('</link>',
         BASE.index('<link name="link4">')) + 7],

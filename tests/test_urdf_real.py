@@ -1,8 +1,8 @@
 """Real arms' URDFs as they are published (tests/data, sources and licences in
 tests/data/SOURCES.md): each loads given only what the file lacks (the hand point, limits for
 continuous or 0/0 joints), and our model of it agrees with Pinocchio's own parser of the same file,
-with the URDF world's gravity. Arms that are not planar, xacro and malformed XML
-are refused in one line naming the cause."""
+with the URDF world's gravity. Arms that are not planar, xacro and malformed XML are refused in one
+line naming the cause."""
 
 import importlib.util
 import math
@@ -114,8 +114,8 @@ def test_what_each_file_becomes(key, gravity, joints, notes):
 def test_rrbot_keeps_the_device_sign_and_merges_its_sensors():
     # RRBot turns about +y of a world whose plane is x-z: seen with the plane's y up and x along the
     # world's x, +y points into the page, so both joints count against the plane's normal; the
-    # sensors (1e-5 kg each) are merged into link3; the
-    # column link1 is fixed to the world, not moved
+    # sensors (1e-5 kg each) are merged into link3; the column link1 is fixed to the world, not
+    # moved
     _, p, _, _ = load("rrbot")
     assert p.axis_sign == (-1, -1)
     assert p.masses == pytest.approx((1.0, 1.0 + 2e-5), abs=1e-15)
@@ -134,7 +134,7 @@ def test_drake_arm_keeps_effort_and_velocity():
 @pytest.mark.parametrize("file, kwargs, message", [
     ("ur5_robot.urdf", {},
      "not a planar arm: the axis of joint 'shoulder_lift_joint' (0, 1, 0) is not parallel to that "
-                           "of joint 'shoulder_pan_joint' (0, 0, 1)"),
+     "of joint 'shoulder_pan_joint' (0, 0, 1)"),
     ("panda.urdf", {}, "not a planar arm: the axis of joint 'panda_joint2'"),
     ("panda.urdf", {"tip_link": "panda_hand"},
      "not a planar arm: the axis of joint 'panda_joint2'"),
@@ -257,13 +257,12 @@ def test_tilted_and_horizontal_planes_take_the_worlds_gravity(tmp_path, pitch, g
     """The double pendulum on a world joint pitched about y: its axes (x) tilt out of the
     horizontal, so the world's -z lies partly in the plane (9.81 cos 0.5 there, the rest along the
     axes, which no joint feels), or, pitched by -90 deg, the axes are vertical and the plane
-    horizontal (gravity 0). M, G and the hand against Pinocchio's parser
-    with its default gravity (1e-10: rounding)."""
+    horizontal (gravity 0). M, G and the hand against Pinocchio's parser with its default gravity
+    (1e-10: rounding)."""
     text = (DATA / "double_pendulum.urdf").read_text()
     world = (
         f'<link name="world"/><joint name="mount" type="fixed"><parent link="world"/><child '
-        f'link="base_link"/>'
-             f'<origin xyz="0.1 0.2 0.3" rpy="0 {pitch!r} 0"/></joint>')
+        f'link="base_link"/><origin xyz="0.1 0.2 0.3" rpy="0 {pitch!r} 0"/></joint>')
     path = tmp_path / "tilted.urdf"
     # the first link element, inside <robot>
     path.write_text(text.replace("<link", world + "<link", 1))

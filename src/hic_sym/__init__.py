@@ -43,13 +43,9 @@ from hic_sym.studies.tuning import TuneError, TuneResult, tune
 
 __version__ = "0.1.0"
 
-__all__ = [
-    "ArmParams", "ArmModel", "ControllerGains", "WallParams", "Reference", "Scenario", "scenario",
-    "PAPER_SCENARIOS", "load_scenario_file", "controller", "simulate", "simulate_batch",
-    "horizon_function", "SimResult",
-    "SimulationError",
-    "StepSizeWarning", "paper", "BuildError", "HicSymWarning", "StaleBuildWarning",
-    "FallbackWarning", "__version__",
-    "tune", "TuneResult", "TuneError", "tuning", "Device", "urdf", "EnvironmentRange",
-    "stability_map",
-]
+__all__ = ["ArmParams", "ArmModel", "ControllerGains", "WallParams", "Reference", "Scenario",
+           "scenario", "PAPER_SCENARIOS", "load_scenario_file", "controller", "simulate",
+           "simulate_batch", "horizon_function", "SimResult", "SimulationError", "StepSizeWarning",
+           "paper", "BuildError", "HicSymWarning", "StaleBuildWarning", "FallbackWarning",
+           "__version__", "tune", "TuneResult", "TuneError", "tuning", "Device", "urdf",
+           "EnvironmentRange", "stability_map"]

@@ -3,8 +3,8 @@ export, identify, bench, pil, verify-target.
 
 Each command is a function of ``hic_sym.commands_run`` or ``hic_sym.commands_device``; this module
 is the parser (the table of commands and their options) and ``main``. The options they share (the
-arm, its gains, the run) and the staging of outputs (written to temporary names, renamed when the
-command succeeds) are in ``hic_sym.options``."""
+arm, its gains, the run) are in ``hic_sym.options``, the staging of outputs (written to temporary
+names, renamed when the command succeeds) in ``hic_sym.staging``."""
 
 from __future__ import annotations
 
@@ -34,6 +34,11 @@ __all__ = ["main", "parser", "command_parser", "options_table"]
 
 
 class _Parser(argparse.ArgumentParser):
+    def __init__(self, *args, **kwargs):
+        # no abbreviations: export has no --scenario, which argparse would read as --scenario-file
+        kwargs.setdefault("allow_abbrev", False)
+        super().__init__(*args, **kwargs)
+
     def error(self, message: str):  # one line, no usage dump
         # e.g. --walls -1:1e3: argparse reads -1:1e3 as an option
         if "expected one argument" in message:
@@ -180,8 +185,8 @@ def _sweep_command(sub, parents) -> None:
 
 def _identify_command(sub, parents) -> None:
     idf = sub.add_parser("identify", parents=parents,
-                         help="the arm's base inertial parameters and friction from a log; URDF "
-                              "and report")
+                         help="the arm's base inertial parameters and friction "
+                              "from a log; URDF and report")
     idf.add_argument("log",
                      help="the log at a fixed rate: a CSV with columns t,q1..qn,tau1..taun (rad, N "
                           "m; dq1..dqn and Fx,Fy read too: simulate's CSV is one), or a ROS 2 bag "
@@ -212,8 +217,8 @@ def _bench_command(sub, parents) -> None:
     be.add_argument("--only",
                     help="only the cases whose name contains this text (and the reference case)")
     be.add_argument("--no-tables", action="store_true",
-                    help="the cases' table only (no C floor, tick timing, sweep, Monte Carlo or "
-                         "robust tables)")
+                    help="the cases' table only (no C floor, tick timing, sweep, "
+                         "Monte Carlo or robust tables)")
     be.set_defaults(fn=cmd_bench)
 
 

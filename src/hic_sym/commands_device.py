@@ -1,6 +1,6 @@
 """The ``hic-sym`` commands for a device: export, stability, identify, bench, pil, verify-target
-(each a function of the parsed arguments returning the
-exit code; the parser is ``hic_sym.cli``'s)."""
+(each a function of the parsed arguments returning the exit code; the parser is
+``hic_sym.cli``'s)."""
 
 from __future__ import annotations
 
@@ -39,16 +39,15 @@ def _export_scenario(args, record: dict, arm=None):
     name = record.get("scenario") or "hic"
     if not path and name not in ("ic", "hic"):
         raise ValueError(
-            f"{args.gains}: its scenario {name!r} is not one of the paper's and the file records "
-            f"no "
-                         "scenario_file: give the scenario the gains are for with --scenario-file")
+            f"{args.gains}: its scenario {name!r} is not one of the paper's "
+            f"and the file records no "
+            "scenario_file: give the scenario the gains are for with --scenario-file")
     n, which = arm_joints(args, arm)
     sc = load_scenario_file(path, n, which) if path else named_scenario(name)
     if len(sc.q0) != n:  # the paper's scenario on another arm: its start pose is meaningless there
         raise ValueError(
             f"{args.gains}: its scenario {name!r} is the paper arm's ({len(sc.q0)} joints) but "
-                         f"{which} has {n}: give the scenario the gains are for with "
-                         f"--scenario-file")
+            f"{which} has {n}: give the scenario the gains are for with --scenario-file")
     return dataclasses.replace(sc, jla=bool(record["jla"])) if "jla" in record else sc
 
 
@@ -69,8 +68,8 @@ def _export_overrides(args, n: int = 3, record: dict | None = None) -> tuple[dic
         left = {k: v for k, v in file.items() if k not in DEFAULT_KEYS}
         if left:
             note(
-                f"hic-sym: note: {args.gains}: the tuning's run options are not compiled into the "
-                f"export: "
+                f"hic-sym: note: {args.gains}: the tuning's run options are not "
+                f"compiled into the export: "
                  + ", ".join(f"{k} = {v}" for k, v in left.items()))
         file = {k: v for k, v in file.items() if k in DEFAULT_KEYS}
         out.update(file)
@@ -117,8 +116,7 @@ def cmd_export(args) -> int:
     files = sorted(p.name for p in Path(args.out).iterdir() if p.is_file())
     print(
         f"exported the controller and the tick (hash {manifest['source_hash'][:12]}) -> "
-        f"{args.out}: {', '.join(files)}; "
-          f"defaults: {manifest['export']['source']}")
+        f"{args.out}: {', '.join(files)}; defaults: {manifest['export']['source']}")
     return 0
 
 
@@ -128,28 +126,27 @@ _TICK_ONLY = ("float32", "gains", "gain", "tick_param", "allow_unstable", "walls
 
 
 def _export_plant(args) -> int:
-    """``export fmu --plant``: the arm's plant and the
-    scenario's wall as an FMU (``codegen.fmu_plant``)."""
+    """``export fmu --plant``: the arm's plant and the scenario's wall as an FMU
+    (``codegen.fmu_plant``)."""
     from hic_sym.codegen.fmu_plant import export_plant_fmu
     from hic_sym.sim.scenario_file import load_scenario_file
 
     if args.what != "fmu":
         raise ValueError(
-            "--plant is for 'export fmu' (the plant as an FMU; export c writes the controller and "
-            "the tick)")
+            "--plant is for 'export fmu' (the plant as an FMU; export c writes the "
+            "controller and the tick)")
     for name in _TICK_ONLY:
         if getattr(args, name, None) not in (None, False, []):
             raise ValueError(
-                f"--{name.replace('_', '-')} is for the tick's FMU: the plant FMU takes the arm "
-                f"and "
-                             "--scenario-file only")
+                f"--{name.replace('_', '-')} is for the tick's FMU: the "
+                f"plant FMU takes the arm and "
+                "--scenario-file only")
     arm = arm_from_args(args)
     scenario = load_scenario_file(args.scenario_file) if args.scenario_file else None
     out = export_plant_fmu(args.out, arm, scenario)
     print(
         f"exported the plant as an FMI 2.0 co-simulation FMU ({out['model_identifier']}, "
-        f"{len(out['variables'])} "
-          f"variables, hash {out['source_hash'][:12]}) -> {args.out}")
+        f"{len(out['variables'])} variables, hash {out['source_hash'][:12]}) -> {args.out}")
     return 0
 
 
@@ -210,15 +207,13 @@ def cmd_stability(args) -> int:
                                                        "mass_spread", "noise"))
     print(
         f"{m.label}: {len(m.points)} points over {source} "
-        f"range{' with the flags over it' if flags else ''}, "
-          f"in {m.seconds:.1f} s")
+        f"range{' with the flags over it' if flags else ''}, in {m.seconds:.1f} s")
     print(f"  {m.verdict()}")
     if not m.holds:
         print(f"  why: {m.why()}")
     print(
         f"  prediction against simulation: {ag['agreed']} agree, {ag['disagreed']} disagree, "
-        f"{ag['excluded']} within "
-          f"0.02 of rho = 1 and {ag['not_simulated']} not simulated")
+        f"{ag['excluded']} within 0.02 of rho = 1 and {ag['not_simulated']} not simulated")
     for text in m.notes:
         print(f"  note: {text}")
     print(f"wrote {out / 'stability.csv'} and {out / 'stability.png'}")
@@ -253,7 +248,7 @@ def cmd_identify(args) -> int:
             raise ValueError(
                 f"{path}: the log has the hand's force, whose torques need the hand point, but "
                 f"{args.urdf} has "
-                             "no hand frame: give --tip-offset (or --wrench none for a bag)")
+                "no hand frame: give --tip-offset (or --wrench none for a bag)")
         if log.F_e is not None:
             note(f"hic-sym: {path}: the hand's force read (Fx, Fy, or the bag's wrench): "
                  "its torques J^T F_e are taken out of tau")
@@ -267,9 +262,9 @@ def cmd_identify(args) -> int:
         print(
             f"hic-sym: warning: {len(poor)} of {ident.base.count} base parameters "
             f"are poorly determined by "
-              f"{args.log} (3 std above their size): {'; '.join(poor)}: the log hardly excites "
-              f"them; record an "
-              "exciting trajectory (hic_sym.studies.excite.exciting_trajectory)", file=sys.stderr)
+            f"{args.log} (3 std above their size): {'; '.join(poor)}: the log hardly excites "
+            f"them; record an "
+            "exciting trajectory (hic_sym.studies.excite.exciting_trajectory)", file=sys.stderr)
     validation = {name: ident.validate(v) for name, v in checks.items()}
     arm = consistent(ident, prior)
     shown, shown_log = next(iter(checks.items()), (Path(args.log).name, log))
@@ -287,8 +282,7 @@ def cmd_identify(args) -> int:
     worst = max(validation.values(), key=lambda v: v.max()) if validation else ident.fit_rms
     print(f"identified {ident.base.count} base parameters from {args.log}; torque RMS "
           f"{', '.join(f'{v:.3g}' for v in worst)} N m ({'validation' if validation else 'fit'}) "
-          f"-> "
-          f"{Path(args.out) / 'identified.urdf'}, report.md, torques.png")
+          f"-> {Path(args.out) / 'identified.urdf'}, report.md, torques.png")
     return 0
 
 
@@ -306,8 +300,8 @@ def cmd_bench(args) -> int:
 def _pil_run(args) -> tuple:
     """(scenario, jla, overrides, origin, faults) of pil and verify-target: the run's options, the
     arm and its gains (``--gains``, ``--gain``, ``--tick-param``, ``--tank``: each input's origin as
-    ``export c`` labels it), the faults (none with
-    ``--no-faults``, else the defaults placed in the run)."""
+    ``export c`` labels it), the faults (none with ``--no-faults``, else the defaults placed in the
+    run)."""
     from hic_sym.control.tank import TANK_NAMES
     from hic_sym.target import NO_FAULTS, Faults, run_ticks
 

@@ -243,8 +243,8 @@ def _print_tuned(r, before) -> None:
     print(
         f"  cost (a sum of time-averaged squares, from t = {r.t_settle:g} s) {r.cost_before:.4g} "
         f"-> {r.cost_after:.4g}; "
-        f"{TRACKING_METRIC} {figures(mb['tracking_mm'])} -> {figures(ma['tracking_mm'])} mm, "
-        f"{force}"
+        f"{TRACKING_METRIC} {figures(mb['tracking_mm'])} -> {figures(ma['tracking_mm'])} "
+        f"mm, {force}"
         f"worst joint excursion {figures(mb['excursion_deg'])} -> {figures(ma['excursion_deg'])} "
         "deg")
     if r.robust:
@@ -345,8 +345,8 @@ def cmd_sweep(args) -> int:
                                     progress=not args.no_progress)
             seconds = time.perf_counter() - t0
             print(
-                f"Sobol' indices over {res.runs} runs ({seconds:.1f} s); S1 and ST with 95 % "
-                f"half-widths:")
+                f"Sobol' indices over {res.runs} runs ({seconds:.1f} s); S1 and "
+                f"ST with 95 % half-widths:")
             for m in res.metrics:
                 print(f"  {m}" + (f" ({res.replaced[m]} non-finite values replaced)"
                                   if res.replaced[m] else ""))
@@ -361,8 +361,8 @@ def cmd_sweep(args) -> int:
         print(
             f"{done['runs']} run{'s' * (done['runs'] != 1)} in {done['chunks']} "
             f"chunk{'s' * (done['chunks'] != 1)}: {done['written']} written, "
-            f"{done['skipped']} already on disk; {seconds:.1f} s ({rate:.3g} runs/s) -> "
-            f"{done['out']}")
+            f"{done['skipped']} already on disk; {seconds:.1f} s ({rate:.3g} "
+            f"runs/s) -> {done['out']}")
         return 0
     finally:
         if client is not None:

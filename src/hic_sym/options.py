@@ -1,7 +1,7 @@
 """The command line's shared options and its outputs, kept out of ``cli`` so that it stays a table
-of commands: the arm (``--urdf`` and its companions), the gains (``--gains FILE``,
-``--gain NAME=V``), and the run (``--scenario`` or ``--scenario-file``); the
-command's staged outputs are ``staging``'s."""
+of commands: the arm (``--urdf`` and its companions), the gains (``--gains FILE``, ``--gain
+NAME=V``), and the run (``--scenario`` or ``--scenario-file``); the command's staged outputs are
+``staging``'s."""
 
 from __future__ import annotations
 
@@ -12,10 +12,9 @@ from pathlib import Path
 from hic_sym.progress import note
 
 __all__ = ["arm_options", "run_options", "scenario_options", "range_options", "parse_floats",
-           "parse_joint_limits",
-           "gain_overrides", "arm_from_args", "arm_joints", "gains_from_args", "run_from_args",
-           "gains_record",
-           "env_from_args", "tick_param_items", "recorded_scenario_file"]
+           "parse_joint_limits", "gain_overrides", "arm_from_args", "arm_joints", "gains_from_args",
+           "run_from_args", "gains_record", "env_from_args", "tick_param_items",
+           "recorded_scenario_file"]
 
 
 def arm_options(gains: bool = True) -> argparse.ArgumentParser:
@@ -38,16 +37,14 @@ def arm_options(gains: bool = True) -> argparse.ArgumentParser:
                         "projected into it)")
     g.add_argument("--friction", action="store_true", default=None,
                    help="the joints' friction from the URDF's <dynamics damping friction> (an "
-                        "identified.urdf's; "
-                        "default: none)")
+                        "identified.urdf's; default: none)")
     if not gains:
         return p
     g.add_argument("--gains", metavar="FILE",
                    help="gains from a gains.json written by 'hic-sym tune'")
     g.add_argument("--gain", action="append", metavar="NAME=V[,V...]",
                    help="a gain, e.g. W_v=0.1 or M_d=5,5 (a vector as a comma "
-                        "list; one value fills it); "
-                        "repeatable, on top of --gains")
+                        "list; one value fills it); repeatable, on top of --gains")
     return p
 
 
@@ -58,7 +55,7 @@ def range_options() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(add_help=False)
     g = p.add_argument_group(
         "the environment range (docs/stability.md; default the scenario's: walls 1e3:1e5 N/m, "
-                             "delays 0:3 ms, masses +-30 %, noise sigma <= 1 N)")
+        "delays 0:3 ms, masses +-30 %, noise sigma <= 1 N)")
     g.add_argument("--walls", metavar="LO:HI", help="the wall's stiffness K_e (N/m)")
     g.add_argument("--wall-damping", metavar="LO:HI", help="the wall's damping B_e (N s/m)")
     g.add_argument("--delays", metavar="LO:HI",
@@ -68,7 +65,7 @@ def range_options() -> argparse.ArgumentParser:
     g.add_argument("--noise", metavar="SIGMA", help="the largest force-noise sigma (N)")
     g.add_argument("--margin", metavar="M",
                    help="the stability margin 1 - rho to hold at every point, in (0, 1) "
-                                               "(default 0.001, or the gains file's)")
+                        "(default 0.001, or the gains file's)")
     return p
 
 
@@ -89,14 +86,14 @@ def gains_record(path) -> dict:
 
 def recorded_scenario_file(args, record: dict):
     """The scenario file a gains file records (``record``, ``gains_record``), or None; ValueError
-    naming the gains file when it cannot be read there (moved with
-    the gains file: give ``--scenario-file``)."""
+    naming the gains file when it cannot be read there (moved with the gains file: give
+    ``--scenario-file``)."""
     path = record.get("scenario_file")
     if path and not Path(path).is_file():
         raise ValueError(
             f"{args.gains}: its scenario_file {path!r} is not there "
             f"(moved?): give the scenario the "
-                         "gains are for with --scenario-file")
+            "gains are for with --scenario-file")
     return path or None
 
 def tick_param_items(args) -> dict:
@@ -108,8 +105,8 @@ def tick_param_items(args) -> dict:
     for name in ticks:
         if name not in TICK_PARAMS[1:]:
             raise ValueError(
-                f"--tick-param must be NAME=V with NAME one of {', '.join(TICK_PARAMS[1:])}, got "
-                f"{name!r}")
+                f"--tick-param must be NAME=V with NAME one of {', '.join(TICK_PARAMS[1:])}, "
+                f"got {name!r}")
     return ticks
 
 
@@ -144,8 +141,7 @@ def env_from_args(args, scenario, record: dict | None = None) -> tuple:
 def _scenario_arguments(g) -> None:
     g.add_argument("--scenario", choices=("ic", "hic"),
                    help="the paper's case: ic (position in x and y, free space) or hic (position "
-                        "in x, force in y "
-                        "on a wall); default hic unless --scenario-file")
+                        "in x, force in y on a wall); default hic unless --scenario-file")
     g.add_argument("--scenario-file", metavar="FILE",
                    help="a scenario in TOML: q0, reference (circle or line), wall, "
                         "F_d, S, T, h (docs/cli.md)")
@@ -153,8 +149,8 @@ def _scenario_arguments(g) -> None:
 
 
 def scenario_options() -> argparse.ArgumentParser:
-    """The argparse parent of a command that takes a scenario
-    and nothing else of the run (verify-target)."""
+    """The argparse parent of a command that takes a scenario and nothing else of the run
+    (verify-target)."""
     p = argparse.ArgumentParser(add_help=False)
     _scenario_arguments(p.add_argument_group("the run"))
     return p
@@ -168,11 +164,11 @@ def run_options(required_out: bool = True, device: bool = False) -> argparse.Arg
     g = p.add_argument_group("the run")
     _scenario_arguments(g)
     g.add_argument("--wall-gives-way", type=float, metavar="T",
-                   help="the wall gives way at t = T s: a contact loss (the wall's t_loss; default "
-                        "never)")
+                   help="the wall gives way at t = T s: a contact loss (the "
+                        "wall's t_loss; default never)")
     g.add_argument("--sensor-delay", type=float, metavar="STEPS",
-                   help="the force sensor's delay in steps, 0 to 3 (a fraction interpolates; "
-                        "default 0)")
+                   help="the force sensor's delay in steps, 0 to 3 (a fraction "
+                        "interpolates; default 0)")
     g.add_argument("--tank", action="store_true",
                    help="the energy tank on, with its defaults (0.3 J, full, no refill; "
                         "docs/passivity.md)")
@@ -181,9 +177,7 @@ def run_options(required_out: bool = True, device: bool = False) -> argparse.Arg
                         "repeatable; implies --tank")
     tick = (
         "a device tick parameter (f_c in Hz, dtau_max in N m/s, k_stale in ticks, v_max and "
-        "v_ref_max in m/s, "
-            "q_tol in rad); "
-            "repeatable; ")
+        "v_ref_max in m/s, q_tol in rad); repeatable; ")
     if device:
         g.add_argument("--tick-param", action="append", metavar="NAME=V",
                        help=tick
@@ -193,8 +187,7 @@ def run_options(required_out: bool = True, device: bool = False) -> argparse.Arg
                    help="when the controller runs: stage (at every RK4 stage, the paper's; "
                         "default), zoh (once a "
                         "step, its torque held) or tick (the device controller hic_tick once a "
-                        "step: force filter, "
-                        "torque-rate limit, latch, watchdog; docs/device.md)")
+                        "step: force filter, torque-rate limit, latch, watchdog; docs/device.md)")
     g.add_argument("--tick-param", action="append", metavar="NAME=V",
                    help=tick + "needs --sampling tick")
     return p
@@ -228,8 +221,8 @@ def run_overrides(args) -> dict:
     for name, value in key_values(items, "--tank-param").items():
         if name not in TANK_NAMES[1:]:
             raise ValueError(
-                f"--tank-param must be NAME=V with NAME one of {', '.join(TANK_NAMES[1:])}, got "
-                f"{name!r}")
+                f"--tank-param must be NAME=V with NAME one of {', '.join(TANK_NAMES[1:])}, "
+                f"got {name!r}")
         out[name] = value
     if getattr(args, "sampling", None):
         out["sampling"] = args.sampling
@@ -283,8 +276,8 @@ def parse_joint_limits(items) -> dict | None:
 
 def gain_overrides(items, n: int = 3) -> dict:
     """``NAME=V`` or ``NAME=V1,V2,...`` items as simulate's gain overrides for an n-joint arm; one
-    value for a vector gain is repeated over its entries.
-    ValueError names an unknown gain or a bad value."""
+    value for a vector gain is repeated over its entries. ValueError names an unknown gain or a bad
+    value."""
     from hic_sym.control.gains import ControllerGains, filled
     from hic_sym.control.law import GAIN_NAMES
 
@@ -304,10 +297,10 @@ def gain_overrides(items, n: int = 3) -> dict:
 
 
 def arm_from_args(args, hand: bool = True):
-    """The ``ArmParams`` the options name (None: the paper's arm), its reader's notes on stderr with
-    one line saying which gravity it uses; ``hand=False``: a chain without a hand frame is read with
-    a placeholder hand (``arm.urdf.read_urdf``'s), for
-    commands that need no hand point (identify)."""
+    """The ``ArmParams`` the options name (None: the paper's arm), its reader's notes on stderr
+    with one line saying which gravity it uses; ``hand=False``: a chain without a hand frame is
+    read with a placeholder hand (``arm.urdf.read_urdf``'s), for commands that need no hand point
+    (identify)."""
     if not getattr(args, "urdf", None):
         for opt in ("base_link", "tip_link", "tip_offset", "joint_limit", "gravity", "friction"):
             if getattr(args, opt, None) is not None:
@@ -322,8 +315,8 @@ def arm_from_args(args, hand: bool = True):
                               joint_limits=parse_joint_limits(args.joint_limit),
                               gravity=args.gravity,
                               friction=bool(getattr(args, "friction", None)), hand=hand)
-    # the reader's notes: the first says which gravity the arm
-    # uses and why (the URDF world's, or --gravity)
+    # the reader's notes: the first says which gravity the arm uses and why (the URDF world's, or
+    # --gravity)
     note(f"hic-sym: {args.urdf}: {arm.n} joints ({', '.join(arm.names())}); {'; '.join(arm.notes)}")
     return arm
 
@@ -379,9 +372,7 @@ def run_from_args(args):
         if arm != ArmParams.paper():
             raise ValueError(
                 f"--scenario {scenario} is the paper's study of the paper's arm (its start pose "
-                f"and "
-                             f"path); for the arm of {args.urdf} give "
-                             f"--scenario-file FILE (docs/cli.md)")
+                f"and path); for the arm of {args.urdf} give --scenario-file FILE (docs/cli.md)")
     overrides = {} if arm is None else {"ctrl": arm}
     overrides.update(gains_from_args(args, 3 if arm is None else arm.n))
     from hic_sym.control.tick import TICK_PARAMS

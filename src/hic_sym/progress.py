@@ -43,8 +43,8 @@ def quiet() -> bool:
 
 
 def progress(iterable=None, *, total: int | None = None, desc: str = "", unit: str = "it"):
-    """A tqdm bar on stderr over ``iterable`` (or updated
-    by hand, with ``total``), off when quiet."""
+    """A tqdm bar on stderr over ``iterable`` (or updated by hand, with ``total``), off when
+    quiet."""
     return tqdm(iterable, total=total, desc=desc, unit=unit, file=sys.stderr, disable=quiet(),
                 leave=False,
                 dynamic_ncols=True)

@@ -1,6 +1,6 @@
 """A command's outputs, staged: ``Staged`` writes every output to a temporary name beside its target
-and renames it there only when the whole command succeeded,
-so a failed command leaves no partial file."""
+and renames it there only when the whole command succeeded, so a failed command leaves no partial
+file."""
 
 from __future__ import annotations
 

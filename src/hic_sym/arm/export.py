@@ -52,8 +52,7 @@ def write_urdf(p: ArmParams, name: str = "hic_arm") -> str:
                 f'    <origin xyz="{_f(x)} {_f(y)} 0" rpy="0 0 {_f(p.q_offset[i])}"/>',
                 f'    <axis xyz="0 0 {p.axis_sign[i]}"/>',
                 f'    <limit lower="{_f(p.q_min[i])}" upper="{_f(p.q_max[i])}" '
-                f'effort="{_f(effort)}" '
-                f'velocity="{_f(velocity)}"/>',
+                f'effort="{_f(effort)}" velocity="{_f(velocity)}"/>',
                 *([f'    <dynamics damping="{_f(fv[i])}" friction="{_f(fc[i])}"/>']
                   if p.has_friction else []),
                 '  </joint>']
@@ -87,13 +86,12 @@ def write_mjcf(p: ArmParams, h: float = 1e-3) -> str:
         turn = f' axisangle="0 0 1 {p.q_offset[i]!r}"' if p.q_offset[i] else ""
         body = (
             f'<body name="l{i + 1}" pos="{x!r} {y!r} 0"{turn}><joint name="j{i + 1}" type="hinge" '
-                f'axis="0 0 {p.axis_sign[i]}" armature="0" damping="0"/><inertial '
-                f'pos="{p.com[i]!r} {p.com_y[i]!r} 0" '
-                f'mass="{p.masses[i]!r}" diaginertia="{Ixy!r} {Ixy!r} '
-                f'{p.inertias[i]!r}"/>{site}{body}</body>')
+            f'axis="0 0 {p.axis_sign[i]}" armature="0" damping="0"/><inertial '
+            f'pos="{p.com[i]!r} {p.com_y[i]!r} 0" '
+            f'mass="{p.masses[i]!r}" diaginertia="{Ixy!r} {Ixy!r} '
+            f'{p.inertias[i]!r}"/>{site}{body}</body>')
     motors = "".join(f'<motor joint="j{i + 1}" gear="1"/>' for i in range(p.n))
     return (
         f'<mujoco><compiler angle="radian"/><option timestep="{h}" integrator="RK4" gravity="0 '
-        f'{-p.gravity} 0">'
-            f'<flag contact="disable"/></option><worldbody>{body}</worldbody>'
-            f'<actuator>{motors}</actuator></mujoco>')
+        f'{-p.gravity} 0"><flag contact="disable"/></option><worldbody>{body}</worldbody>'
+        f'<actuator>{motors}</actuator></mujoco>')

@@ -11,11 +11,10 @@ Conventions:
   no term is built: the graphs are those without friction). ID and bias include tau_f, so a
   controller whose arm has friction compensates it in its inner loop.
 
-T is written in relative-angle form: the velocity of link k's centre of mass is
-v_k = sum_a r_ka dtheta_a e_perp(theta_a), so
-``|v_k|^2 = sum_ab r_ka r_kb cos(theta_a - theta_b) dtheta_a dtheta_b``, with r_ka = l_a for
-a < k and r_kk = com_k. This is the same T as the one built from Cartesian positions, with fewer
-operations, and it leaves M depending on relative angles only.
+T is written in relative-angle form: the velocity of link k's centre of mass is v_k = sum_a r_ka
+dtheta_a e_perp(theta_a), so ``|v_k|^2 = sum_ab r_ka r_kb cos(theta_a - theta_b) dtheta_a
+dtheta_b``, with r_ka = l_a for a < k and r_kk = com_k. This is the same T as the one built from
+Cartesian positions, with fewer operations, and it leaves M depending on relative angles only.
 
 C comes from M by CasADi's AD (the Christoffel symbols). M itself, and the functions the closed
 loop evaluates at every RK4 stage, are closed forms of the same T, where AD's expressions are longer
@@ -147,8 +146,8 @@ class AngleTrig:
 
 
 class ArmModel:
-    """Symbolic model of a planar arm. Every attribute
-    named like the maths is a ``casadi.Function``:
+    """Symbolic model of a planar arm. Every attribute named like the maths is a
+    ``casadi.Function``:
 
     - ``M(q) -> M``: inertia matrix, the Hessian of T in dq.
     - ``C(q, dq) -> C``: Coriolis matrix from the Christoffel symbols of M (dM/dt - 2C is skew).
@@ -254,8 +253,8 @@ class ArmModel:
                         if times:
                             entry = entry + (Pc[a, b] if times == 1 else 2 * Pc[a, b])
                 M[i, j] = M[j, i] = entry if sgn[i] == sgn[j] else -entry
-        # Christoffel symbols of the first kind: C_kj = sum_i
-        # 1/2 (dM_kj/dq_i + dM_ki/dq_j - dM_ij/dq_k) dq_i
+        # Christoffel symbols of the first kind: C_kj = sum_i 1/2
+        # (dM_kj/dq_i + dM_ki/dq_j - dM_ij/dq_k) dq_i
         dM = [ca.jacobian(M[:, j], q) for j in range(n)]  # dM[j][k, i] = dM_kj / dq_i
         C = ca.SX(n, n)
         for k in range(n):
@@ -265,8 +264,8 @@ class ArmModel:
                 )
         G = ca.gradient(V, q) if params.gravity != 0.0 else ca.SX.zeros(n, 1)
 
-        # closed forms (module docstring): the hand, J,
-        # dJ/dt dq from u_a, v_a = l_a (cos, sin) theta_a
+        # closed forms (module docstring): the hand, J, dJ/dt dq from u_a, v_a = l_a (cos, sin)
+        # theta_a
         u = [l[a] * ct[a] for a in range(n)]
         v = [l[a] * st[a] for a in range(n)]
         su, sv = _suffix_sums(u), _suffix_sums(v)  # column i of J is the sum over links a >= i
@@ -283,8 +282,8 @@ class ArmModel:
         ddpsi = signed(ddq_in)
         ddtheta = [ca.sum1(ddpsi[: i + 1]) for i in range(n)]
         if params.gravity != 0.0:
-            # dV/dtheta_a = g cos(theta_a) (m_a c_a + l_a
-            # sum_{k > a} m_k) - g m_a com_y_a sin(theta_a)
+            # dV/dtheta_a = g cos(theta_a) (m_a c_a + l_a sum_{k > a} m_k) - g m_a com_y_a
+            # sin(theta_a)
             G_theta = [params.gravity * (m[a] * c[a] + l[a] * sum(m[k] for k in range(a + 1, n)))
                        * ct[a]
                        for a in range(n)]

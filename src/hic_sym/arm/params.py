@@ -12,8 +12,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 __all__ = ["as_vector", "check_finite", "finite_number", "floats", "plain", "ArmParams",
-           "FRICTION_EPS", "INERTIA_FLOOR",
-           "small_inertia_notes", "short_number"]
+           "FRICTION_EPS", "INERTIA_FLOOR", "small_inertia_notes", "short_number"]
 
 # rad/s: the Coulomb friction's smooth sign, tanh(dq / FRICTION_EPS) (within 1 % of sign(dq) beyond
 # 2.65 eps)
@@ -34,8 +33,8 @@ def plain(value) -> str:
 
 
 def as_vector(name: str, value, n: int | None = None) -> np.ndarray:
-    """``value`` as a finite 1-D float array (of length ``n`` if
-    given), or ``ValueError`` naming ``name``."""
+    """``value`` as a finite 1-D float array (of length ``n`` if given), or ``ValueError`` naming
+    ``name``."""
     try:
         arr = np.asarray(value, dtype=float).reshape(-1)
     except (TypeError, ValueError):
@@ -58,7 +57,7 @@ def check_finite(name: str, value) -> None:
         at = tuple(int(i) for i in np.argwhere(bad)[0])
         raise ValueError(
             f"{name} must be finite, got {float(arr[at])!r} at {name}[{', '.join(map(str, at))}] "
-                         f"({int(bad.sum())} of {arr.size} entries not finite)")
+            f"({int(bad.sum())} of {arr.size} entries not finite)")
 
 
 def finite_number(name: str, value) -> float:
@@ -122,8 +121,8 @@ class ArmParams:
     com_y
         each link's centre of mass off the link's line, to its left (+90 deg) (m); default 0.
     q_offset
-        constant angles (rad): link i's angle from link i - 1 is
-        axis_sign_i q_i + q_offset_i (link 0 is the plane's x axis); default 0.
+        constant angles (rad): link i's angle from link i - 1 is axis_sign_i q_i + q_offset_i (link
+        0 is the plane's x axis); default 0.
     axis_sign
         +1 or -1 per joint: the joint turns about the plane's normal (+1) or against it;
         q keeps the device's sign either way; default +1.
@@ -140,12 +139,12 @@ class ArmParams:
         the task plane in the frame the arm came from (a URDF's root link): its origin and its
         x and y unit vectors, 9 floats (m, -); None: that frame's x-y plane.
     viscous_friction
-        each joint's viscous friction f_v (N m s/rad), >= 0; None (the default,
-        also for all zeros): none.
+        each joint's viscous friction f_v (N m s/rad), >= 0; None (the default, also for all zeros):
+        none.
     coulomb_friction
-        each joint's Coulomb friction f_c (N m), >= 0, as f_c tanh(dq / FRICTION_EPS);
-        None: none. With either, the model's ID and bias (so the plant, and the controller's
-        inner loop as compensation) add f_v dq + f_c tanh(dq / FRICTION_EPS) (``ArmModel``).
+        each joint's Coulomb friction f_c (N m), >= 0, as f_c tanh(dq / FRICTION_EPS); None: none.
+        With either, the model's ID and bias (so the plant, and the controller's inner loop as
+        compensation) add f_v dq + f_c tanh(dq / FRICTION_EPS) (``ArmModel``).
     notes
         what a reader assumed or dropped, in words (not part of the arm's identity: ignored by
         ``==``, ``hash`` and the code generator's hash).
@@ -233,8 +232,8 @@ class ArmParams:
                 for i, x in enumerate(vals):
                     if x < 0.0:
                         raise ValueError(f"{name}[{i}] must be non-negative, got {x:g}")
-                # no friction is no friction: the paper's arm,
-                # its equality and its graphs stay as they were
+                # no friction is no friction: the paper's arm, its equality and its graphs stay as
+                # they were
                 object.__setattr__(self, name, vals if any(vals) else None)
         object.__setattr__(self, "notes", tuple(str(v) for v in self.notes))
 
@@ -308,8 +307,8 @@ class ArmParams:
         )
 
     # ArmParams.from_urdf, .to_urdf and .to_mjcf (the README's spelling) are bound by
-    # hic_sym.arm.urdf to its read_urdf, write_urdf and write_mjcf:
-    # this module is below urdf and never imports it.
+    # hic_sym.arm.urdf to its read_urdf, write_urdf and write_mjcf: this module is below urdf and
+    # never imports it.
 
     @property
     def has_friction(self) -> bool:
@@ -331,8 +330,8 @@ def _paper_arm() -> ArmParams:
 
 
 # a link's inertia about its joint below this fraction of m l^2 (a uniform rod: 1/3) is implausible:
-# its mass nearly all on the joint's axis, the hand's effective mass
-# along the link three orders below the link's own
+# its mass nearly all on the joint's axis, the hand's effective mass along the link three orders
+# below the link's own
 INERTIA_FLOOR = 1e-3
 
 
@@ -349,10 +348,10 @@ def small_inertia_notes(links, lengths, masses, com, com_y, inertias) -> list[st
     return [
         f"link {name!r}: its inertia about its joint, {short_number(J)} kg m^2 (I "
         f"{short_number(i)} + m |c|^2, c = "
-            f"{short_number(math.hypot(c, cy))} m), is below {INERTIA_FLOOR:g} m l^2 = "
-            f"{short_number(INERTIA_FLOOR * m * l * l)} kg m^2 "
-            f"(m {short_number(m)} kg, l {short_number(l)} m; a uniform rod has m l^2 / 3): "
-            f"implausibly small, check the URDF's "
-            "inertial (the hand is nearly massless along the link)"
+        f"{short_number(math.hypot(c, cy))} m), is below {INERTIA_FLOOR:g} m l^2 = "
+        f"{short_number(INERTIA_FLOOR * m * l * l)} kg m^2 "
+        f"(m {short_number(m)} kg, l {short_number(l)} m; a uniform rod has m l^2 / 3): "
+        f"implausibly small, check the URDF's "
+        "inertial (the hand is nearly massless along the link)"
             for name, l, m, c, cy, i in zip(links, lengths, masses, com, com_y, inertias)
             if (J := i + m * (c * c + cy * cy)) < INERTIA_FLOOR * m * l * l]

@@ -35,8 +35,7 @@ import scipy.linalg
 from hic_sym.arm.params import FRICTION_EPS, ArmParams, finite_number
 
 __all__ = ["LINK_PARAMETERS", "parameter_names", "inertial_parameters", "friction_parameters",
-           "regressor",
-           "BaseParameters", "base_parameters", "stacked"]
+           "regressor", "BaseParameters", "base_parameters", "stacked"]
 
 LINK_PARAMETERS = ("m", "mx", "my", "Izz")  # per link, in this order; then fv, fc per joint
 RANK_TOL = 1e-9  # a column is dependent when QR leaves less than this fraction of its norm
@@ -155,8 +154,7 @@ class BaseParameters:
             lines.append(f"  never acting on the torques: {', '.join(self.unused)}")
         lines.append(
             "  (m_k: link k's mass; mx_k, my_k: its m c_x, m c_y in its frame; Izz_k: its inertia "
-                     "about joint k; fv_k, fc_k: joint k's viscous and Coulomb friction; l_k: its "
-                     "length, "
+            "about joint k; fv_k, fc_k: joint k's viscous and Coulomb friction; l_k: its length, "
                      + ", ".join(f"l{k + 1} = {v:g}" for k, v in enumerate(self.lengths)) + " m)")
         return "\n".join(lines)
 

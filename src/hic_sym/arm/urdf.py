@@ -144,8 +144,8 @@ def _check_base(tree, name: str, base: str) -> None:
         j = tree.parent_joint[link]
         if j.type != "fixed":
             raise ValueError(
-                f"{name}: base_link {base!r} is below moving joint {j.name!r}; choose a link above "
-                "it")
+                f"{name}: base_link {base!r} is below moving joint {j.name!r}; "
+                "choose a link above it")
         link = j.parent
 
 
@@ -183,8 +183,8 @@ def _links(tree, name: str, moving, frames, E, tip: str, offset) -> tuple[list, 
     """(lengths, angles): each link's length in the plane (joint to joint, the last to the hand)
     and its direction there at q = 0 (rad); ValueError for a link with no length in the plane."""
     # each link's vector to the next joint (the hand, for the last) in its own frame, composed of
-    # the file's origins alone, then turned into the plane:
-    # exact for links the file writes along an axis
+    # the file's origins alone, then turned into the plane: exact for links the file writes along an
+    # axis
     ends = [moving[i + 1].child for i in range(len(moving) - 1)]
     rel = [tree.relative(moving[i].child, ends[i])[:3, 3] for i in range(len(ends))]
     rel.append((tree.relative(moving[-1].child, tip) @ np.append(offset, 1.0))[:3])
@@ -276,8 +276,8 @@ def _bodies(tree, chain, moving, frames, E, normal, angles):
     on_chain = {j.name for j in chain}
     for i, j in enumerate(moving):
         parts = [j.child]
-        # the links fixed to this one up to the next moving
-        # joint of the chain, and their subtrees off it
+        # the links fixed to this one up to the next moving joint of the chain, and their subtrees
+        # off it
         stack = [j.child]
         while stack:
             link = stack.pop()

@@ -66,8 +66,8 @@ def origin_matrix(element) -> np.ndarray:
 
 
 def link_inertial(link):
-    """(mass, com, inertia about the com in the link's
-    frame) of a link, zeros without an inertial."""
+    """(mass, com, inertia about the com in the link's frame) of a link, zeros without an
+    inertial."""
     inertial = link.inertial
     if inertial is None or inertial.mass is None:
         return 0.0, np.zeros(3), np.zeros((3, 3))
@@ -91,8 +91,8 @@ class UrdfTree:
         roots = [n for n in self.links if n not in self.parent_joint]
         if len(roots) != 1:
             raise ValueError(
-                f"{name}: the URDF has {len(roots)} root links ({', '.join(roots)}); it must have "
-                f"one")
+                f"{name}: the URDF has {len(roots)} root links ({', '.join(roots)}); "
+                f"it must have one")
         self.root = roots[0]
 
     def link(self, what: str, link: str | None) -> str | None:
@@ -109,8 +109,8 @@ class UrdfTree:
                    for j in self.children.get(link, []))
 
     def relative(self, top: str, link: str) -> np.ndarray:
-        """The frame of ``link`` in that of ``top`` (a
-        link above it) at q = 0: the origins between."""
+        """The frame of ``link`` in that of ``top`` (a link above it) at q = 0: the origins
+        between."""
         T = np.eye(4)
         while link != top:
             j = self.parent_joint[link]

@@ -38,12 +38,9 @@ from hic_sym.bench.throughput import (
 )
 from hic_sym.bench.timing import measure
 
-__all__ = ["Case", "cases", "measure", "run", "NumpyController", "pinocchio_model",
-           "reference_run", "op_counts",
-           "op_counts_by_part", "loop_one_step", "loop_one_step_c", "loop_naive", "loop_naive_c",
-           "loop_pinocchio",
-           "loop_mujoco", "c_floor", "c_floor_table", "missing_compiler", "tick_timing_table",
-           "SWEEP_SPEC",
-           "sweep_throughput", "sweep_throughput_table", "monte_carlo", "monte_carlo_table",
-           "robust_scaling",
+__all__ = ["Case", "cases", "measure", "run", "NumpyController", "pinocchio_model", "reference_run",
+           "op_counts", "op_counts_by_part", "loop_one_step", "loop_one_step_c", "loop_naive",
+           "loop_naive_c", "loop_pinocchio", "loop_mujoco", "c_floor", "c_floor_table",
+           "missing_compiler", "tick_timing_table", "SWEEP_SPEC", "sweep_throughput",
+           "sweep_throughput_table", "monte_carlo", "monte_carlo_table", "robust_scaling",
            "robust_scaling_table", "BASE_CASE", "USER_BASELINE"]

@@ -93,8 +93,8 @@ def c_floor(repeats: int = 50, flags: list[str] | None = None, rounds: int = 1) 
     ``simulate("hic", jla=True, metrics=True)`` (the metrics reduced in the generated loop, no
     logs), each ``repeats`` times, so that all see the same state of a shared machine. Returns the
     medians over all rounds (s; the floor's min too), each round's ratio of the metrics run to the
-    floor, the flags, and the final states' sums checked against simulate's
-    (ValueError if they differ beyond rounding)."""
+    floor, the flags, and the final states' sums checked against simulate's (ValueError if they
+    differ beyond rounding)."""
     ref = simulate("hic", jla=True)
     simulate("hic", jla=True, metrics=True)  # built (once) before it is timed
     times: dict[str, list] = {"floor": [], "metric_floor": [], "simulate": [], "metrics": [],
@@ -121,14 +121,13 @@ def c_floor(repeats: int = 50, flags: list[str] | None = None, rounds: int = 1) 
                 round_[key] = statistics.median(own)
             times["ratio"].append(round_["metrics"] / round_["floor"])
     expected = float(ref.q[-1].sum() + ref.dq[-1].sum())
-    # the same generated step on the same inputs, compiled
-    # twice: equal but for rounding of an O(1) sum
+    # the same generated step on the same inputs, compiled twice: equal but for rounding of an O(1)
+    # sum
     worst = max(abs(c - expected) for c in checks)
     if worst > 1e-9 * max(1.0, abs(expected)):
         raise ValueError(
             f"a C floor program's final state (the sum of q and dq) is not simulate's "
-            f"({expected!r}): "
-                         f"they differ by up to {worst:.3g} ({checks!r})")
+            f"({expected!r}): they differ by up to {worst:.3g} ({checks!r})")
     out = {k: statistics.median(v) for k, v in times.items() if not k.endswith("_min")}
     return {**out, "min": min(times["floor_min"]), "metric_floor_min": min(
         times["metric_floor_min"]),
@@ -149,15 +148,15 @@ def c_floor_table(quick: bool = False) -> list[str]:
     return [
         "The C floor: the generated hic_horizon linked into a C program (no "
         "shared library, no Python), "
-            f"the same inputs as simulate, {' '.join(f['flags'])}; its final state checked against "
-            f"simulate's "
-            f"(deviation {f['deviation']:.1e}); {f['rounds']} rounds, each the floor program, the "
-            f"metric horizon "
-            "of `simulate(..., metrics=True)` called from C the same way, then as many "
-            "`simulate(\"hic\", jla=True)` and `simulate(\"hic\", jla=True, "
-            "metrics=True)` calls (the metrics "
-            "reduced in the generated loop, no logs; bar: at most 1.05x the floor); "
-            "medians over all rounds:", "",
+        f"the same inputs as simulate, {' '.join(f['flags'])}; its final state "
+        f"checked against simulate's "
+        f"(deviation {f['deviation']:.1e}); {f['rounds']} rounds, each the floor program, the "
+        f"metric horizon "
+        "of `simulate(..., metrics=True)` called from C the same way, then as many "
+        "`simulate(\"hic\", jla=True)` and `simulate(\"hic\", jla=True, "
+        "metrics=True)` calls (the metrics "
+        "reduced in the generated loop, no logs; bar: at most 1.05x the floor); "
+        "medians over all rounds:", "",
             "| case | median | min | / floor | / metric horizon from C |",
             "| --- | ---: | ---: | ---: | ---: |",
             f"| hic_jla 4 s: C floor (hic_horizon from C) | {format_seconds(floor)} | "
@@ -166,8 +165,7 @@ def c_floor_table(quick: bool = False) -> list[str]:
             f"{format_seconds(f['metric_floor'])} | "
             f"{format_seconds(f['metric_floor_min'])} | {f['metric_floor'] / floor:.3f} | |",
             f"| hic_jla 4 s: simulate(\"hic\", jla=True), between the floor's rounds | "
-            f"{format_seconds(f['simulate'])} "
-            f"| | {f['simulate'] / floor:.3f} | |",
+            f"{format_seconds(f['simulate'])} | | {f['simulate'] / floor:.3f} | |",
             f"| hic_jla 4 s: simulate(\"hic\", jla=True, metrics=True), the same rounds | "
             f"{format_seconds(f['metrics'])} | | {f['metrics'] / floor:.3f} | "
             f"{f['metrics'] / f['metric_floor']:.3f} |",
@@ -189,11 +187,9 @@ def tick_timing_table(quick: bool = False) -> list[str]:
     lines = [
         f"hic_tick on the host, {ticks} ticks each timed alone (clock_gettime, "
         f"its own cost included), "
-             "half replaying the recorded run, half random with NaN or Inf in "
-             "one input entry in eight; "
-             "built without -fPIC. The max includes the OS preempting the process (a shared VM, "
-             "not a real-time "
-             "kernel):", "",
+        "half replaying the recorded run, half random with NaN or Inf in one input entry in eight; "
+        "built without -fPIC. The max includes the OS preempting the process (a shared VM, "
+        "not a real-time kernel):", "",
              "| build | inputs | median | p99.9 | max | flags |",
              "| --- | --- | ---: | ---: | ---: | --- |"]
     why = missing_compiler()

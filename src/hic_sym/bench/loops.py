@@ -64,8 +64,8 @@ def loop_naive(ctrl: ca.Function, fk: ca.Function, J: ca.Function, fd: ca.Functi
 
 def loop_naive_c(s0, N, h, params):
     """The naive loop of ``loop_naive``, with the controller and the model through
-    ``runtime.CFunction`` (the ~2 us ctypes path the
-    README shows) instead of ``casadi.external``."""
+    ``runtime.CFunction`` (the ~2 us ctypes path the README shows) instead of
+    ``casadi.external``."""
     torque = tick_torque(params)
     fk, J, fd = (c_function(f"hic_{k}") for k in ("fk", "J", "fd"))
 

@@ -1,5 +1,5 @@
-"""The reference the bench and the tests check against:
-code that shares nothing with the CasADi graph.
+"""The reference the bench and the tests check against: code that shares nothing with the CasADi
+graph.
 
 ``NumpyController`` is an independent numpy implementation of the HIC + DLS + JLA law, written from
 the paper's equations (the impedance target, the weighted damped least squares, the additional
@@ -25,8 +25,8 @@ from hic_sym.control.gains import ControllerGains
 from hic_sym.sim.references import reference_expr
 
 __all__ = ["NumpyController", "pinocchio_model", "PinocchioArm", "InterpretedArm", "wall_force",
-           "reference_at",
-           "model_function", "rk4_loop", "closed_loop_field", "law_torque", "reference_run"]
+           "reference_at", "model_function", "rk4_loop", "closed_loop_field", "law_torque",
+           "reference_run"]
 
 
 class NumpyController:
@@ -42,7 +42,7 @@ class NumpyController:
             raise ValueError(
                 f"params: NumpyController writes out n = 2 and the standard n = "
                 f"3 arm, got n = {params.n}"
-                             f"{'' if params.is_standard else ' with offsets, signs or a base'}")
+                f"{'' if params.is_standard else ' with offsets, signs or a base'}")
         self.sign, self.offset, self.base = (np.asarray(v, dtype=float) for v in
                                              (params.axis_sign, params.q_offset, params.base))
         self.l = np.asarray(params.lengths)
@@ -57,16 +57,16 @@ class NumpyController:
         th, dth = np.cumsum(self.sign * q + self.offset), np.cumsum(self.sign * dq)
         c, s = np.cos(th), np.sin(th)
         x = self.base + np.array([self.l @ c, self.l @ s])
-        # column i of J is the vector from joint i to the
-        # hand, turned by +90 deg (and by the axis sign)
+        # column i of J is the vector from joint i to the hand, turned by +90 deg (and by the axis
+        # sign)
         rx, ry = np.cumsum((self.l * c)[::-1])[::-1], np.cumsum((self.l * s)[::-1])[::-1]
         J = np.vstack([-ry, rx]) * self.sign
         Jdot_dq = -np.array([np.sum(self.l * dth**2 * c), np.sum(self.l * dth**2 * s)])
         return x, J, Jdot_dq
 
     def task(self, q, dq):
-        """z = N_e . grad Phi, its gradient J_c and
-        dJ_c/dt dq, in closed form (see control/law.py)."""
+        """z = N_e . grad Phi, its gradient J_c and dJ_c/dt dq, in closed form (see
+        control/law.py)."""
         l1, l2, l3 = self.l
         k = 2.0 / (self.n * self.range**2)
         g = k * (q - self.mid)
@@ -84,8 +84,8 @@ class NumpyController:
         return z, J_c, Jcdot_dq
 
     def __call__(self, q, dq, x_d, dx_d, ddx_d, F_d, F_e, M, h):
-        """(tau, ddq_cmd) for the state, references and
-        measured force, given M(q) and h = C dq + G."""
+        """(tau, ddq_cmd) for the state, references and measured force, given M(q) and h = C
+        dq + G."""
         g = self.g
         S = np.asarray(g.S)
         x, J, Jdot_dq = self.kinematics(q, dq)
@@ -162,8 +162,8 @@ class PinocchioArm:
 
 @functools.cache
 def model_function(name: str) -> ca.Function:
-    """The paper's arm's interpreted ``ArmModel`` Function
-    ``name`` (the package's one model cache)."""
+    """The paper's arm's interpreted ``ArmModel`` Function ``name`` (the package's one model
+    cache)."""
     from hic_sym.arm.model import arm_model
 
     return arm_model(ArmParams.paper()).functions[name]
@@ -208,8 +208,8 @@ def reference_at(t, ref):
 
 def rk4_loop(s0, N, h, field, held=None):
     """N classical RK4 steps of ``field(s, t)`` from s0: the (N + 1, len(s0)) trajectory. With
-    ``held``, u = held(s, t) is computed once at each step's start and the stages call
-    ``field(s, t, u)`` (a zero-order hold)."""
+    ``held``, u = held(s, t) is computed once at each step's start and the stages call ``field(s, t,
+    u)`` (a zero-order hold)."""
     s = np.array(s0, dtype=float)
     out = np.empty((N + 1, s.size))
     out[0] = s
@@ -228,8 +228,8 @@ def rk4_loop(s0, N, h, field, held=None):
 def closed_loop_field(arm, torque, wall):
     """The closed loop on ``arm`` (a ``PinocchioArm``, ``InterpretedArm`` or alike) against the
     wall: (field, sample). ``field(s, t)`` is ds with the controller's torque at s, ``field(s, t,
-    tau)`` ds under a held tau; ``sample(s, t)`` is the controller's torque at s.
-    ``torque(q, dq, t, F_e)`` is the controller."""
+    tau)`` ds under a held tau; ``sample(s, t)`` is the controller's torque at s. ``torque(q, dq, t,
+    F_e)`` is the controller."""
     n = arm.n
 
     def contact(s):

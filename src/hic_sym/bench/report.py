@@ -1,7 +1,7 @@
 """``hic-sym bench``: check and time every case side by side in one run; one Markdown table
-(``bench.md``) with the operation counts, the C floor, the tick's worst case, the sweep throughput,
-the example Monte Carlo and the robust tuning's scaling
-after it, and a bar chart (``bench.png``)."""
+(``bench.md``) with the operation counts, the C floor, the tick's worst case, the sweep
+throughput, the example Monte Carlo and the robust tuning's scaling after it, and a bar chart
+(``bench.png``)."""
 
 from __future__ import annotations
 
@@ -22,7 +22,7 @@ __all__ = ["BASE_CASE", "USER_BASELINE", "run", "time_cases", "machine", "case_t
 #: The case every ratio is a ratio to.
 BASE_CASE = "hic_jla 4 s: compiled full horizon (simulate)"
 #: The loop a user would write after reading the README: a speed-up of simulate is judged against
-# it.
+#: it.
 USER_BASELINE = "hic_jla 4 s: naive Python RK4, compiled controller + model per stage, ctypes"
 
 
@@ -68,8 +68,7 @@ def case_table(rows: list[dict], where: str) -> list[str]:
              "ratio = median / median of the compiled full HIC+JLA horizon; "
              "deviation = largest difference "
              "(tau in N m, or the state trajectory) from the reference named, "
-             "computed by another path and "
-             "checked before timing.", "",
+             "computed by another path and checked before timing.", "",
              "| case | median | min | max | n | ratio | deviation | against |",
              "| --- | ---: | ---: | ---: | ---: | ---: | ---: | --- |"]
     for r in rows:
@@ -78,9 +77,8 @@ def case_table(rows: list[dict], where: str) -> list[str]:
             continue
         lines.append(
             f"| {r['case']} | {format_seconds(r['median'])} | {format_seconds(r['min'])} | "
-                     f"{format_seconds(r['max'])} | {r['n']} | {r['ratio']:.3g} | "
-                     f"{r['deviation']:.1e} | "
-                     f"{r['reference']} |")
+            f"{format_seconds(r['max'])} | {r['n']} | {r['ratio']:.3g} | {r['deviation']:.1e} | "
+            f"{r['reference']} |")
     user = next((r for r in rows if r["case"] == USER_BASELINE and r["skip"] is None), None)
     if user is not None:
         lines += ["",

@@ -1,8 +1,8 @@
 """The benchmark cases: what is timed, and the check each result passes before it is timed.
 
-Each case checks its result against a reference computed by another path, named in its
-``reference`` (the report's "against" column): the controller and one-step cases against the numpy
-law (``oracle.NumpyController``); the horizons (compiled, held, interpreted) and the Python loops
+Each case checks its result against a reference computed by another path, named in its ``reference``
+(the report's "against" column): the controller and one-step cases against the numpy law
+(``oracle.NumpyController``); the horizons (compiled, held, interpreted) and the Python loops
 against ``oracle.reference_run`` (Pinocchio's ABA under the numpy law); the peers against the
 compiled run. Where the reference is the same code (the explorer against ``simulate``), the column
 says so.
@@ -41,8 +41,8 @@ from hic_sym.sim.scenarios import scenario as named_scenario
 from hic_sym.sim.simulate import simulate
 
 __all__ = ["Case", "Inputs", "inputs", "trajectory_check", "cases", "controller_cases",
-           "step_cases",
-           "horizon_cases", "python_loop_cases", "peer_cases", "tuning_cases", "explorer_cases"]
+           "step_cases", "horizon_cases", "python_loop_cases", "peer_cases", "tuning_cases",
+           "explorer_cases"]
 
 
 @dataclass
@@ -62,8 +62,8 @@ class Case:
 @dataclass(frozen=True)
 class Inputs:
     """One scenario's closed-loop inputs as the horizon Function takes them: the scenario, its
-    gains, the parameter arrays by name
-    (``sim.closed_loop.param_names``), the initial state, N steps."""
+    gains, the parameter arrays by name (``sim.closed_loop.param_names``), the initial state, N
+    steps."""
 
     sc: Scenario
     gains: ControllerGains
@@ -115,8 +115,8 @@ def controller_cases(inp: Inputs, ref) -> list[Case]:
 
     def same_tau(out):
         out = np.asarray(out, dtype=float).ravel()
-        # two implementations of the law: rounding of O(10)
-        # N m torques through a well-conditioned solve
+        # two implementations of the law: rounding of O(10) N m torques through a well-conditioned
+        # solve
         np.testing.assert_allclose(out, tau_np, rtol=1e-10, atol=1e-10)
         return float(np.abs(out - tau_np).max())
 
@@ -209,8 +209,8 @@ def horizon_cases(inp: Inputs, vs_numpy: Callable[[object], float], numpy_what: 
 
 
 def _device_traj(r) -> np.ndarray:
-    """A device run's trajectory and what its tick
-    decided: (q, dq, tau, fault bits) a row per step."""
+    """A device run's trajectory and what its tick decided: (q, dq, tau, fault bits) a row per
+    step."""
     return np.column_stack([r.q, r.dq, r.tau, r.fault])
 
 
@@ -280,10 +280,10 @@ def cases(name: str = "hic", jla: bool = True, peers: bool = True, python_loops:
 
 
 def explorer_cases() -> list[Case]:
-    """The live explorer's update (``viz.explorer.Explorer``): the compiled run, the blitted redraw,
-    and the PNG the widget shows; checked against simulate called directly with the same gains,
-    which is the same code: the check is of the
-    explorer's plumbing, not an independent reference."""
+    """The live explorer's update (``viz.explorer.Explorer``): the compiled run, the blitted
+    redraw, and the PNG the widget shows; checked against simulate called directly with the same
+    gains, which is the same code: the check is of the explorer's plumbing, not an independent
+    reference."""
     import matplotlib
 
     matplotlib.use("Agg")

@@ -83,8 +83,8 @@ def sweep_throughput(runs: int = 2400, rounds: int = 3) -> dict:
     round's tables are checked equal to this process's. Returns the rates over all rounds (runs/s:
     ``serial``, ``1``, ``2``, ``floor`` the median of the samples, ``floor_samples``) and each
     round's (``per_round``: its floor the mean of the samples around it), on which the bars are
-    decided: a slower phase of a shared machine then weighs on one
-    round's ratios, not on the whole measurement."""
+    decided: a slower phase of a shared machine then weighs on one round's ratios, not on the whole
+    measurement."""
     import contextlib
 
     per = max(1, int(runs) // int(rounds))
@@ -178,7 +178,7 @@ def sweep_throughput_table(quick: bool = False) -> list[str]:
         two_met = verdict(statistics.median(two), 1.8, False, floor_samples=t["floor_samples"])
         lines += ["", "Round by round: one worker / the floor "
                   f"{', '.join(f'{x:.3f}' for x in one)} (median {statistics.median(one):.3f}); "
-                  "two workers / one "
+                      "two workers / one "
                   f"{', '.join(f'{x:.3f}' for x in two)} (median {statistics.median(two):.3f}).",
                   "",
                   "Bars, decided on the unrounded medians of the rounds (the table's columns are "
@@ -236,19 +236,18 @@ def monte_carlo(runs: int | None = None, workers: int = 2) -> dict:
 
 
 def monte_carlo_table(quick: bool = False) -> list[str]:
-    """``monte_carlo`` (2,000 of the example's runs with
-    ``quick``, else its 10,000) as Markdown lines."""
+    """``monte_carlo`` (2,000 of the example's runs with ``quick``, else its 10,000) as Markdown
+    lines."""
     m = monte_carlo(2000 if quick else None)
     head = "The Monte Carlo of examples/hic_monte_carlo.toml on a 2-worker Dask LocalCluster"
     if "skip" in m:
         return [f"{head}: skipped: {m['skip']}"]
     ideal = m["runs"] / (m["workers"] * m["floor"])
     return [
-        f"{head}, {m['runs']:,} runs in chunks of {m['chunk']} (bar: at most 1.25x runs / (2 x the "
-        f"C floor's "
-            f"rate), plus the cluster's start); the machine's load average {m['load'][0]:.1f} "
-            f"before, "
-            f"{m['load'][1]:.1f} after, on {os.cpu_count()} cores:", "",
+        f"{head}, {m['runs']:,} runs in chunks of {m['chunk']} (bar: at most 1.25x "
+        f"runs / (2 x the C floor's "
+        f"rate), plus the cluster's start); the machine's load average {m['load'][0]:.1f} before, "
+        f"{m['load'][1]:.1f} after, on {os.cpu_count()} cores:", "",
             "| step | time | / (runs / (2 x floor)) |", "| --- | ---: | ---: |",
             f"| the cluster's start (2 processes) | {format_seconds(m['start'])} | |",
             f"| warm-up: 2 chunks a worker (load, or build once, the compiled chunk) | "
@@ -256,8 +255,7 @@ def monte_carlo_table(quick: bool = False) -> list[str]:
             f"| the sweep, {m['runs']:,} runs | {format_seconds(m['sweep'])} | "
             f"{m['sweep'] / ideal:.3f} |",
             f"| runs / (2 x floor), the floor at {m['floor']:.0f} "
-            f"runs/s{_samples(m['floor_samples'])} | "
-            f"{format_seconds(ideal)} | 1.00 |",
+            f"runs/s{_samples(m['floor_samples'])} | {format_seconds(ideal)} | 1.00 |",
             f"| the bar, 1.25x that | {format_seconds(m['bound'])} | 1.25 |",
             "", "Bar, decided on the unrounded value: "
             f"{verdict(m['sweep'], m['bound'], at_most=True, floor_samples=m['floor_samples'])}."]
@@ -267,10 +265,10 @@ def robust_scaling(counts=(1, 2, 4, 8, 16, 32), repeats: int = 3, rounds: int = 
     """The robust tuning's cost and gradient (``studies.cost.Evaluator.grad``) over N plants of
     ``sample_plants`` (seed 1) as one mapped call on the available threads, for each N in
     ``counts``: the median of ``repeats`` calls (s), against N times one plant's. Then ``rounds``
-    rounds of one call with one plant and one with the most plants, side by side (``"pairs"``: each
-    round's ratio of the most plants' time to that many times one plant's; ``"pair_one"``: the
-    one-plant times), so that the bar is decided on ratios
-    whose two times were taken seconds apart."""
+    rounds of one call with one plant and one with the most plants, side by side (``"pairs"``:
+    each round's ratio of the most plants' time to that many times one plant's; ``"pair_one"``:
+    the one-plant times), so that the bar is decided on ratios whose two times were taken seconds
+    apart."""
     from hic_sym.arm.model import inertial_vector
     from hic_sym.arm.params import ArmParams
     from hic_sym.sim.runs import prepare
@@ -314,24 +312,23 @@ def robust_scaling_table(quick: bool = False) -> list[str]:
     lines = [
         f"Robust tuning: the cost and its AD gradient (hic_tune_grad) over N "
         f"plants as one mapped call on "
-             f"{r['threads']} threads (bar: 32 plants at most 0.6x 32 times one plant's); CPU / "
-             f"wall: the "
-             "process's CPU time over the wall time (the threads that ran at once, on a shared "
-             "machine):", "",
+        f"{r['threads']} threads (bar: 32 plants at most 0.6x 32 times one "
+        f"plant's); CPU / wall: the "
+        "process's CPU time over the wall time (the threads that ran at "
+        "once, on a shared machine):", "",
              "| plants N | cost + gradient | per plant | / (N x one plant's) | CPU / wall |",
              "| ---: | ---: | ---: | ---: | ---: |"]
     for N, t in r["times"].items():
         lines.append(
             f"| {N} | {format_seconds(t)} | {format_seconds(t / N)} | {t / (N * one):.3f} | "
-                     f"{r['cpu'][N] / t:.2f} |")
+            f"{r['cpu'][N] / t:.2f} |")
     if r["pairs"]:
         ratios = ", ".join(f"{x:.3f}" for x in r["pairs"])
         lines += ["",
                   f"Side by side, {len(r['pairs'])} rounds of one call with 1 plant then one with "
                   f"{r['most']}, each "
                   f"round's {r['most']}-plant time over {r['most']} times its 1-plant time: "
-                  f"{ratios} (median "
-                  f"{statistics.median(r['pairs']):.3f}); the 1-plant call took "
+                  f"{ratios} (median {statistics.median(r['pairs']):.3f}); the 1-plant call took "
                   f"{format_seconds(min(r['pair_one']))} to "
                   f"{format_seconds(max(r['pair_one']))}; the machine's load average "
                   f"{r['load'][0]:.1f} before, "
@@ -343,6 +340,6 @@ def robust_scaling_table(quick: bool = False) -> list[str]:
         lines += ["",
                   f"Bar, decided on the unrounded median of the rounds (not the table's column, "
                   f"whose two times "
-                  f"were taken seconds apart): {statistics.median(r['pairs']):.3f}, at most 0.6: "
-                  f"{word}."]
+                  f"were taken seconds apart): {statistics.median(r['pairs']):.3f}, "
+                  f"at most 0.6: {word}."]
     return lines

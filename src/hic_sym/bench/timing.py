@@ -59,11 +59,10 @@ def verdict(value: float, bound: float, at_most: bool, floor_samples=(),
     if bad:
         return word + (
             f" (not reliable: {len(bad)} of the {len(samples)} samples of "
-            f"{samples_of} around it are not "
-                       f"positive finite numbers: {bad[0]!r})")
+            f"{samples_of} around it are not positive finite numbers: {bad[0]!r})")
     if len(samples) >= 2 and max(samples) / min(samples) > STEADY:
         word += (
             f" (not reliable: the {len(samples)} samples of {samples_of} around it differ by up to "
-                 f"{max(samples) / min(samples):.3f}x, more than {STEADY}x: the machine's speed "
-                 f"changed under it)")
+            f"{max(samples) / min(samples):.3f}x, more than {STEADY}x: the machine's speed "
+            f"changed under it)")
     return word

@@ -5,17 +5,16 @@
   into one device binary. Each source also exports ``<unit>_source_hash()``, the hash below.
 - A SHA-256 of everything that shaped the sources (the arm parameters, the horizon length, the
   default gains, the CasADi version and the package modules that build the graphs) decides whether
-  to regenerate. It is written to ``manifest.json`` beside
-  the sources, and into each compiled library.
+  to regenerate. It is written to ``manifest.json`` beside the sources, and into each compiled
+  library.
 - Libraries are compiled with ``$CC`` (default ``cc``) and ``$HIC_SYM_CFLAGS`` (default ``-O3``),
-  always with
-  ``-std=c99 -ffp-contract=off -fPIC -shared -fvisibility=hidden -DGCC_HASCLASSVISIBILITY``, into
-  ``lib/`` beside the sources; a stamp beside each library records the source's SHA-256 and the
-  flags. Hidden visibility keeps CasADi's global helpers off the PLT (13 % of the closed loop;
-  docs/benchmarks.md, "The compiler's flags") and ``GCC_HASCLASSVISIBILITY`` exports the ``hic_*``
-  API only. Nothing changes IEEE semantics (no ``-ffast-math``): the safety layer's NaN and infinity
-  checks hold (tests). Every file is written to a temporary name and renamed, so two
-  builds at once never leave a half-written file.
+  always with ``-std=c99 -ffp-contract=off -fPIC -shared -fvisibility=hidden
+  -DGCC_HASCLASSVISIBILITY``, into ``lib/`` beside the sources; a stamp beside each library records
+  the source's SHA-256 and the flags. Hidden visibility keeps CasADi's global helpers off the PLT
+  (13 % of the closed loop; docs/benchmarks.md, "The compiler's flags") and
+  ``GCC_HASCLASSVISIBILITY`` exports the ``hic_*`` API only. Nothing changes IEEE semantics (no
+  ``-ffast-math``): the safety layer's NaN and infinity checks hold (tests). Every file is written
+  to a temporary name and renamed, so two builds at once never leave a half-written file.
 - The paper's configuration lives in the repository's ``generated/`` (sources and manifest
   committed, libraries not). Any other configuration (a mismatched plant, another horizon) is
   generated on first use into ``generated/cache/<hash>/``, which is never committed.
@@ -57,22 +56,21 @@ from hic_sym.sim.device_horizon import build_device_horizon
 from hic_sym.sim.horizon import build_horizon
 from hic_sym.sim.plant import build_plant_step
 
-__all__ = ["UNITS", "FLOAT32_UNITS", "DEFAULT_CFLAGS", "HicSymWarning", "StaleBuildWarning",
-           "FallbackWarning",
-           "BuildError", "BuildConfig", "user_cflags", "cflags", "compiler", "source_hash",
-           "generated_dir",
-           "config_dir", "unit_functions", "sha256_hex", "generate", "write_units", "compile_unit",
-           "build", "library",
+__all__ = ["UNITS", "GRAPH_MODULES", "FLOAT32_UNITS", "DEFAULT_CFLAGS", "HicSymWarning",
+           "StaleBuildWarning", "FallbackWarning", "BuildError", "user_cflags",
+           "cflags", "compiler", "source_hash", "generated_dir", "config_dir", "unit_functions",
+           "sha256_hex", "generate", "write_units", "compile_unit", "build", "library",
            "extra_library", "library_f32", "load", "unit_function_names"]
 
 UNITS = ("hic_controller", "hic_model", "hic_closed_loop", "hic_tick")
-# the package modules (paths from the package's root) whose source shapes the generated graphs
-_GRAPH_MODULES = ("layout", "control/ranges", "control/gain_spec", "arm/params", "control/gains",
-                  "arm/model", "control/law",
-                  "control/tank", "control/tasks", "control/supervisor", "control/tick",
-                  "sim/environment",
-                  "sim/references", "sim/plant", "sim/closed_loop", "sim/device_horizon",
-                  "codegen/build", "codegen/float32")
+GRAPH_MODULES = ("layout", "control/ranges", "control/gain_spec", "arm/params", "control/gains",
+                 "arm/model", "control/faults", "control/law", "control/tank", "control/tasks",
+                 "control/supervisor", "control/tick", "sim/environment", "sim/references",
+                 "sim/metrics", "sim/plant", "sim/closed_loop", "sim/horizon", "sim/device_horizon",
+                 "codegen/build", "codegen/float32")
+"""The package modules (paths from the package's root) whose source shapes the generated graphs:
+their bytes are in the source hash, so an edit to any of them marks ``generated/`` stale
+(``tests/test_imports.py`` checks that every module the builders import is here)."""
 FLOAT32_UNITS = ("hic_tick",)  # also written as <unit>_f32.c / .h, casadi_real = float
 
 
@@ -82,7 +80,7 @@ def _digest(payload: dict, modules: tuple[str, ...] = ()) -> str:
     payload = {
         **payload, "casadi": ca.__version__,
         "modules": {m: hashlib.sha256((here / f"{m}.py").read_bytes()).hexdigest()
-                    for m in (*_GRAPH_MODULES, *modules)},
+                    for m in (*GRAPH_MODULES, *modules)},
     }
     return hashlib.sha256(json.dumps(payload, sort_keys=True).encode()).hexdigest()
 
@@ -118,8 +116,8 @@ def _renamed(fn: ca.Function, name: str) -> ca.Function:
 def unit_functions(config: BuildConfig, units: tuple[str, ...] = UNITS, gains=None) -> dict[str,
         list[ca.Function]]:
     """The Functions of each generated unit of ``units`` (only those are built); ``gains``: the
-    law's and the tick's fallback and defaults
-    (``ControllerGains``; default the paper's for the arm)."""
+    law's and the tick's fallback and defaults (``ControllerGains``; default the paper's for the
+    arm)."""
     def closed_loop():
         loop = build_closed_loop(config.ctrl, config.plant, config.uncertain_plant,
                                  config.sampling, config.logs)
@@ -162,8 +160,8 @@ def _mark_parameters_used(src: str) -> str:
 def generate(config: BuildConfig | None = None, out_dir: Path | None = None,
              units: tuple[str, ...] = UNITS) -> dict:
     """Generate the C source of each unit of ``units`` (default all) and the manifest into
-    ``out_dir``; returns the manifest (the one code generator:
-    ``build`` and ``codegen.export`` call it)."""
+    ``out_dir``; returns the manifest (the one code generator: ``build`` and ``codegen.export`` call
+    it)."""
     config = BuildConfig() if config is None else config
     out_dir = config_dir(config) if out_dir is None else Path(out_dir)
     return write_units(unit_functions(config, units), out_dir, source_hash(config),
@@ -173,9 +171,9 @@ def generate(config: BuildConfig | None = None, out_dir: Path | None = None,
 def write_units(units: dict[str, list[ca.Function]], out_dir: Path, digest: str, describe: dict,
                 edit=None) -> dict:
     """Generate each unit's C source and header (prefix ``<unit>_``, the hash embedded) and the
-    manifest into ``out_dir``, every file written atomically; returns the manifest.
-    ``edit(unit, src, hdr) -> (src, hdr)`` rewrites a double source
-    before its float32 one (the export's defaults)."""
+    manifest into ``out_dir``, every file written atomically; returns the manifest. ``edit(unit,
+    src, hdr) -> (src, hdr)`` rewrites a double source before its float32 one (the export's
+    defaults)."""
     files = {}
     with tempfile.TemporaryDirectory() as tmp:
         for unit, fns in units.items():
@@ -236,8 +234,8 @@ def _library_hash(so_path: Path, unit: str) -> str | None:
 
 def _sources_reason(config: BuildConfig, out_dir: Path, units: tuple[str, ...] = UNITS,
                     expected: str | None = None) -> str | None:
-    """Why the sources of ``units`` in out_dir cannot be used
-    as they are, or None if they are current."""
+    """Why the sources of ``units`` in out_dir cannot be used as they are, or None if they are
+    current."""
     manifest_path = out_dir / "manifest.json"
     if not manifest_path.is_file():
         return f"no generated sources in {out_dir}"
@@ -297,8 +295,8 @@ def build(config: BuildConfig | None = None, out_dir: Path | None = None,
 
 
 def _compiled_current(unit: str, out_dir: Path, force: bool = False) -> Path:
-    """Compile ``<unit>.c`` in out_dir if its library is
-    missing or stale (saying why), or if ``force``."""
+    """Compile ``<unit>.c`` in out_dir if its library is missing or stale (saying why), or if
+    ``force``."""
     why = None if force else _library_reason(unit, out_dir)
     if force or why is not None:
         if why is not None and why != "missing":
@@ -322,8 +320,7 @@ def library(fn_name: str, config: BuildConfig | None = None) -> Path:
         if reason.startswith("no generated sources"):
             note(
                 f"hic-sym: generating C for arm {digest[:12]} (seconds to a minute, "
-                f"once; later runs load it "
-                 f"from {out_dir})...")
+                f"once; later runs load it from {out_dir})...")
         elif reason == "missing":
             note(f"hic-sym: compiling {unit} in {out_dir} (once; later runs load it)...")
         build(config, out_dir)
@@ -361,8 +358,8 @@ def extra_library(unit: str, make_functions, describe: dict, modules: tuple[str,
 
 def library_f32(unit: str = "hic_tick", config: BuildConfig | None = None) -> Path:
     """The host build of ``<unit>_f32.c`` (casadi_real = float) of ``config`` (default: the
-    paper's), compiled like the other units (built first if
-    missing or stale, its embedded hash checked)."""
+    paper's), compiled like the other units (built first if missing or stale, its embedded hash
+    checked)."""
     if unit not in FLOAT32_UNITS:
         raise ValueError(f"unit must be one of {FLOAT32_UNITS}, got {unit!r}")
     out_dir = config_dir(config := BuildConfig() if config is None else config)

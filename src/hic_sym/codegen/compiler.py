@@ -1,7 +1,7 @@
 """The C compiler's side of the code generation: the flags ($HIC_SYM_CFLAGS overrides the
 optimisation, the fixed ones make a C99 shared library exporting only the ``hic_*`` API), the
-compiler ($CC), one unit compiled with its stamp, and the
-atomic writes every generated file goes through.
+compiler ($CC), one unit compiled with its stamp, and the atomic writes every generated file goes
+through.
 
 ``-ffp-contract=off`` is among the fixed flags of the libraries compiled here: GCC's default in C99
 mode, not clang's, it forbids fusing a multiply and an add into one rounding, so that the libraries
@@ -36,8 +36,8 @@ def user_cflags() -> list[str]:
 
 def cflags() -> list[str]:
     """The compiler flags for a library: ``user_cflags``, then the fixed ones (C99 without fused
-    multiply-adds, a shared library, only the ``hic_*``
-    API exported: see the module's docstring)."""
+    multiply-adds, a shared library, only the ``hic_*`` API exported: see the module's
+    docstring)."""
     return user_cflags() + list(FIXED_CFLAGS)
 
 
@@ -59,8 +59,8 @@ def atomic_write(path: Path, data: bytes) -> None:
 
 
 def sha256_hex(data: bytes) -> str:
-    """The SHA-256 of ``data`` as hex: how the manifest
-    and the build stamps name a file's content."""
+    """The SHA-256 of ``data`` as hex: how the manifest and the build stamps name a file's
+    content."""
     return hashlib.sha256(data).hexdigest()
 
 

@@ -38,9 +38,7 @@ from hic_sym.control.tick import TICK_DEFAULTS, TICK_PARAMS, check_tick_params
 from hic_sym.progress import note
 
 __all__ = ["c_interface", "EXPORT_UNITS", "DEFAULT_KEYS", "ExportDefaults", "export_defaults",
-           "export_gains", "export_c",
-           "defaults_c",
-           "file_label"]
+           "export_gains", "export_c", "defaults_c", "file_label"]
 
 EXPORT_UNITS = ("hic_controller", "hic_tick")
 # what an export's defaults may set
@@ -74,8 +72,8 @@ class ExportDefaults:
     values
         input name -> its entries (the gains, the tick's parameters, the tank's), in SI units.
     origins
-        input name -> where its value came from, in words ("the paper's", "the scenario
-        hic", "gains file g.json (sha256 ...)", "--gain", "--tick-param", ...).
+        input name -> where its value came from, in words ("the paper's", "the scenario hic", "gains
+        file g.json (sha256 ...)", "--gain", "--tick-param", ...).
     source
         one line for the whole: what the defaults are.
     """
@@ -116,8 +114,7 @@ def export_defaults(params: ArmParams, overrides: dict | None = None, scenario=N
     if unknown:
         raise ValueError(
             f"defaults: {unknown[0]!r} is no gain, tick parameter or tank parameter (gains: "
-                         f"{', '.join(GAIN_NAMES)}; tick: {', '.join(TICK_PARAMS)}; tank: "
-                         f"{', '.join(tank)})")
+            f"{', '.join(GAIN_NAMES)}; tick: {', '.join(TICK_PARAMS)}; tank: {', '.join(tank)})")
     origins = {k: "the paper's" for k in GAIN_NAMES}
     if params.tau_max is not None:
         origins["tau_max"] = "the arm's efforts"
@@ -225,8 +222,8 @@ def _frames(params: ArmParams) -> str:
     signs = ", ".join(
         f"`{name}`" for name in params.names()) + " (each angle and torque as the URDF counts them)"
     plane = ("the arm's x-y plane" if params.plane is None else
-             "the plane through origin ({}) with x along ({}) and y along ({}) in the URDF's root "
-             "frame".format(
+             "the plane through origin ({}) with x along ({}) and y along ({}) "
+             "in the URDF's root frame".format(
                  *(_fmt(params.plane[3 * k:3 * k + 3]) for k in range(3))))
     return (
         f"\nJoints, in the order of every per-joint vector (q, dq, tau, W_v, tau_max): {signs}. "

@@ -26,8 +26,8 @@ def to_float32(src: str) -> str:
     src = re.sub(r"(?<![\w.])(\d+\.\d*(?:[eE][+-]?\d+)?|\d+[eE][+-]?\d+)(?![\w.])", lit, src)
     # casadi_fmax / casadi_fmin: C99's fmaxf / fminf written inline (the library's, newlib's, tests
     # NaN through __fpclassifyf: a call and two classifications for each of the tick's ~34 uses);
-    # the same values: a NaN argument gives the other, two NaN
-    # a NaN, else the larger (smaller), y on a tie
+    # the same values: a NaN argument gives the other, two NaN a NaN, else the larger (smaller), y
+    # on a tie
     for fn, op in (("fmax", ">"), ("fmin", "<")):
         src = src.replace(f"  return {fn}(x, y);",
                           f"  return x != x ? y : (y != y ? x : (x {op} y ? x : y));")
@@ -41,8 +41,8 @@ def to_float32(src: str) -> str:
 
 
 # Inserted after <math.h>. Float only (-Wdouble-promotion, -Wconversion clean); the library's sinf
-# and cosf beyond |x| = 8192, where the three-part
-# reduction loses its exactness, and for NaN and inf.
+# and cosf beyond |x| = 8192, where the three-part reduction loses its exactness, and for NaN and
+# inf.
 TRIG = """
 /* hic_sym: sin and cos of the float32 tick, written here so that every target computes the same
    bits (glibc's and newlib's sinf and cosf differ in the last bit). The reduction by pi/4 in three

@@ -48,8 +48,8 @@ from hic_sym.control.ranges import (
 from hic_sym.control.tick import TICK_INPUTS, TICK_OUTPUTS, build_tick
 from hic_sym.progress import note
 
-__all__ = ["FMU_HEADERS", "fmu_cflags", "check_fmu_path", "fmu_guid",
-           "config_header", "FmuSpec", "pack_fmu", "export_fmu"]
+__all__ = ["FMU_HEADERS", "fmu_cflags", "check_fmu_path", "fmu_guid", "config_header", "FmuSpec",
+           "pack_fmu", "export_fmu"]
 
 FMU_HEADERS = ("fmi2Functions.h", "fmi2FunctionTypes.h", "fmi2TypesPlatform.h")
 """The FMI 2.0 headers (the Modelica Association's, 2-clause BSD; copied from fmpy 0.3.32's c-code/,
@@ -101,8 +101,8 @@ def _model_description(variables: list[FmuVariable], guid: str, model: str, sour
 
 
 def _c_array(ctype: str, name: str, values) -> tuple[str, str]:
-    """A table's declaration (every file of the wrapper) and its
-    definition (hic_fmu.c's, HIC_FMU_TABLES)."""
+    """A table's declaration (every file of the wrapper) and its definition (hic_fmu.c's,
+    HIC_FMU_TABLES)."""
     return (f"extern const {ctype} {name}[{len(values)}];",
             f"const {ctype} {name}[{len(values)}] = {{{', '.join(values)}}};")
 
@@ -115,8 +115,8 @@ def config_header(guid: str, model: str, header: str, variables: list[FmuVariabl
     sizes of in[] (every input and parameter, vr = position), xs (``n_xs``), out[] (``n_out``) and
     the model's scratch, the work sizes of the generated Functions ``fns`` (the largest), the start
     values, names and fixed flags of in[], where output variable k lives in out[] (``out_var``),
-    then the model's own ``macros`` (lines) and ``tables`` ((C type, name, values as
-    text), declared and defined as the others)."""
+    then the model's own ``macros`` (lines) and ``tables`` ((C type, name, values as text), declared
+    and defined as the others)."""
     inputs = [v for v in variables if v.causality != "output"]
     n_real_out = sum(v.causality == "output" and v.type == "Real" for v in variables)
     sz = {k: max(int(getattr(f, f"sz_{k}")()) for f in fns) for k in ("arg", "res", "iw", "w")}
@@ -143,8 +143,8 @@ def config_header(guid: str, model: str, header: str, variables: list[FmuVariabl
 
 
 def _tick_config(fn, variables: list[FmuVariable], guid: str, model: str) -> str:
-    """The tick's ``hic_fmu_config.h``: where each
-    variable lives in the tick's inputs and outputs."""
+    """The tick's ``hic_fmu_config.h``: where each variable lives in the tick's inputs and
+    outputs."""
     n_args = len(TICK_INPUTS) - 1
     in_sizes = [fn.size1_in(i) for i in range(n_args)]
     out_sizes = [fn.size1_out(i) for i in range(fn.n_out())]
@@ -155,8 +155,8 @@ def _tick_config(fn, variables: list[FmuVariable], guid: str, model: str) -> str
         out_pos += [out_off[k] + j for j in range(out_sizes[k])]
     vr = {v.name: v.vr for v in variables}
     macros = [
-        f"#define HIC_FMU_N_IN_ARGS {n_args} /* the tick's inputs before xs; their entries are "
-        f"in[] */",
+        f"#define HIC_FMU_N_IN_ARGS {n_args} /* the tick's inputs before xs; "
+        f"their entries are in[] */",
         f"#define HIC_FMU_XS_ARG {n_args}", f"#define HIC_FMU_SEQ_ARG {TICK_INPUTS.index('F_seq')}",
         f"#define HIC_FMU_N_OUT_ARGS {fn.n_out()}",
         f"#define HIC_FMU_XS_RES {TICK_OUTPUTS.index('xs_next')}",
@@ -175,8 +175,8 @@ def _tick_config(fn, variables: list[FmuVariable], guid: str, model: str) -> str
 
 def fmu_cflags(float32: bool = False) -> list[str]:
     """The flags the FMU's binary is built with (and its sources are checked with): C99, every
-    warning an error (and no hidden double in the float32
-    build), only the fmi2 functions exported."""
+    warning an error (and no hidden double in the float32 build), only the fmi2 functions
+    exported."""
     return (["-std=c99", "-O2", "-Wall", "-Wextra", "-Werror"] + ["-Wdouble-promotion"] * float32
             + ["-fPIC", "-shared", "-fvisibility=hidden"])
 
@@ -197,19 +197,15 @@ def _fmu_readme(variables: list[FmuVariable], model: str, text: str) -> str:
     return "\n".join([
         f"# {model}: an FMI 2.0 co-simulation FMU of hic_sym's device tick", "", text + ".", "",
         "- Each `fmi2DoStep` whose communication step is the parameter `dt` (default 1 ms) is one "
-        "tick; any other "
-        "step is refused (fmi2Error, logged). With fmpy's `simulate_fmu`, pass "
+        "tick; any other step is refused (fmi2Error, logged). With fmpy's `simulate_fmu`, pass "
         "`output_interval=dt`.",
         "- A NaN or out-of-range input or parameter gives, on that tick, the safe "
         "torque G(q) - D_safe dq "
         "(scaled into tau_max), `latched` true and fault bit 1; the latch clears on "
-        "a rising edge of `reset` "
-        "on a tick whose inputs are all valid.",
+        "a rising edge of `reset` on a tick whose inputs are all valid.",
         "- Fault bits (`fault`): 1 latched (invalid input, result or stale sensor), 2 torque "
-        "scaled to tau_max, "
-        "4 |F_e| > F_max, 8 a joint outside its limits, 16 near a "
-        "singularity, 32 stale force sensor, "
-        "64 torque rate limited.",
+        "scaled to tau_max, 4 |F_e| > F_max, 8 a joint outside its limits, 16 near a "
+        "singularity, 32 stale force sensor, 64 torque rate limited.",
         "- `F_seq`, the force sensor's counter, is taken modulo 2^16 (it may keep counting).", "",
         *variables_table(variables), ""])
 
@@ -223,13 +219,13 @@ def check_fmu_path(path) -> Path:
     if platform.system() != "Linux" or platform.machine() not in ("x86_64", "AMD64"):
         raise ValueError(
             f"the FMU carries a linux64 binary, built here: this is {platform.system()} "
-                         f"{platform.machine()}, not Linux x86_64")
+            f"{platform.machine()}, not Linux x86_64")
     return path
 
 
 def fmu_guid(digest: str, model: str, start) -> str:
-    """The FMU's GUID: a UUID 5 of the sources' hash, the model and the
-    start values (the same FMU, the same GUID)."""
+    """The FMU's GUID: a UUID 5 of the sources' hash, the model and the start values (the same FMU,
+    the same GUID)."""
     return "{" + str(uuid.uuid5(uuid.NAMESPACE_URL, json.dumps([digest, model, start],
             sort_keys=True, default=list))) + "}"
 
@@ -315,9 +311,8 @@ def export_fmu(path, params: ArmParams | None = None, gains: dict | None = None,
     """Write the FMI 2.0 co-simulation FMU of ``params``' tick (default: the paper's arm) to
     ``path`` (a ``.fmu`` file), its parameters' start values
     ``codegen.export.export_defaults(params, gains, scenario, origin)``, the ones the sources
-    compile in; ``float32``: the tick in single precision (``hic_tick_f32.c``).
-    Returns what it wrote: the path, the GUID, the model
-    identifier, the source hash, the variables."""
+    compile in; ``float32``: the tick in single precision (``hic_tick_f32.c``). Returns what it
+    wrote: the path, the GUID, the model identifier, the source hash, the variables."""
     params = ArmParams.paper() if params is None else params
     if not isinstance(params, ArmParams):
         raise ValueError(f"params must be an ArmParams, got {type(params).__name__}")
@@ -340,8 +335,7 @@ def export_fmu(path, params: ArmParams | None = None, gains: dict | None = None,
     text = (
         f"hic_sym's device tick hic_tick ({'float32' if float32 else 'double'}) for a "
         f"{params.n}-joint arm "
-            f"({', '.join(params.names())}), source hash {digest[:12]}: each doStep of dt is one "
-            f"tick")
+        f"({', '.join(params.names())}), source hash {digest[:12]}: each doStep of dt is one tick")
     pack_fmu(path, FmuSpec(model, guid, variables, generated, "hic_fmu_tick.c",
                            _tick_config(fn, variables, guid, model),
                            text, _fmu_readme(variables, model, text), d.values["dt"][0],

@@ -12,8 +12,8 @@ written by ``write_units``; double), wrapped by the tick's wrapper (``firmware/h
 Its variables: the input tau (one per joint); the parameters y_wall, K_e, B_e (tunable: the wall may
 change, or give way, between steps) and h, q0, dq0 (fixed), their starts the scenario's; the outputs
 q, dq, F_e (the force the hand exerts on the wall: what the tick's force input reads) and x (the
-hand), read at the state under the wall as it is. Each
-``doStep`` of m h (m a whole number) is m RK4 steps.
+hand), read at the state under the wall as it is. Each ``doStep`` of m h (m a whole number) is m RK4
+steps.
 """
 
 from __future__ import annotations
@@ -62,24 +62,23 @@ def plant_scenario(params: ArmParams, scenario: Scenario | None = None) -> Scena
     if scenario is None:
         if params != ArmParams.paper():
             raise ValueError(
-                f"the plant FMU of a {params.n}-joint arm ({', '.join(params.names())}) starts "
-                f"from a "
-                             "scenario's wall, step and start pose: give the arm's scenario "
-                             "(--scenario-file FILE)")
+                f"the plant FMU of a {params.n}-joint arm ({', '.join(params.names())}) "
+                f"starts from a "
+                "scenario's wall, step and start pose: give the arm's scenario "
+                "(--scenario-file FILE)")
         scenario = named_scenario("hic")
     if not isinstance(scenario, Scenario):
         raise ValueError(f"scenario must be a Scenario, got {type(scenario).__name__}")
     if len(scenario.q0) != params.n:
         raise ValueError(
             f"scenario {scenario.name}: q0 has {len(scenario.q0)} angles, the "
-            f"arm has {params.n} joints "
-                         f"({', '.join(params.names())})")
+            f"arm has {params.n} joints ({', '.join(params.names())})")
     return scenario
 
 
 def _start_rates(params: ArmParams, sc: Scenario) -> list[float]:
-    """dq0 as the device loop takes it (``sim.runs.prepare``): the
-    scenario's, or zeros if it has another length."""
+    """dq0 as the device loop takes it (``sim.runs.prepare``): the scenario's, or zeros if it has
+    another length."""
     return [float(v) for v in sc.dq0] if len(sc.dq0) == params.n else [0.0] * params.n
 
 
@@ -94,8 +93,7 @@ def plant_variables(params: ArmParams, scenario: Scenario) -> list[FmuVariable]:
              text in _WALL]
     rows.append(("h", "parameter", "fixed", float(scenario.h), _H,
                  "the plant's RK4 step; a doStep is a whole number of them (the device loop's: the "
-                 "tick's dt); "
-                 "valid (0, 1]", ""))
+                 "tick's dt); valid (0, 1]", ""))
     rows += [(f"q0[{j + 1}]", "parameter", "fixed", float(scenario.q0[j]), None,
               f"{name}'s angle at the start", "rad") for j, name in enumerate(params.names())]
     rows += [(f"dq0[{j + 1}]", "parameter", "fixed", v, None, f"{name}'s rate at the start",
@@ -111,13 +109,13 @@ def plant_variables(params: ArmParams, scenario: Scenario) -> list[FmuVariable]:
 
 
 def _plant_config(params: ArmParams, variables: list[FmuVariable], fns, guid: str) -> str:
-    """The plant's ``hic_fmu_config.h``: in[] is (tau, y_wall,
-    K_e, B_e, h, q0, dq0), out[] (q, dq, F_e, x)."""
+    """The plant's ``hic_fmu_config.h``: in[] is (tau, y_wall, K_e, B_e, h, q0, dq0), out[] (q, dq,
+    F_e, x)."""
     n = params.n
     vr = {v.name: v.vr for v in variables}
     macros = [f"#define HIC_FMU_NQ {n}", f"#define HIC_FMU_VR_TAU {vr['tau[1]']}",
-              f"#define HIC_FMU_VR_WALL {vr['y_wall']} /* y_wall, K_e, B_e: the plant Functions' "
-              f"wall */",
+              f"#define HIC_FMU_VR_WALL {vr['y_wall']} /* y_wall, K_e, B_e: the "
+              f"plant Functions' wall */",
               f"#define HIC_FMU_VR_H {vr['h']}",
               f"#define HIC_FMU_VR_S0 {vr['q0[1]']} /* q0 then dq0: s at the start */",
               f"#define HIC_FMU_H_HI {float(_H.hi)!r} /* control.ranges.TICK_RANGES['dt'] */",
@@ -167,9 +165,9 @@ def export_plant_fmu(path, params: ArmParams | None = None,
     note(f"hic-sym: building the plant FMU {PLANT_MODEL} (double) for arm {digest[:12]}...")
     if not math.isinf(sc.wall.t_loss):
         note(
-            f"hic-sym: note: the scenario's wall gives way at {sc.wall.t_loss:g} s; the FMU has no "
-            f"clock for it: "
-             "set K_e and B_e to 0 from then on (its documentation says so)")
+            f"hic-sym: note: the scenario's wall gives way at {sc.wall.t_loss:g} s; the "
+            f"FMU has no clock for it: "
+            "set K_e and B_e to 0 from then on (its documentation says so)")
     with tempfile.TemporaryDirectory(prefix="hic_plant.") as tmp:
         write_units({PLANT_MODEL: fns}, Path(tmp), digest,
                     {**config.describe(), "fmu": PLANT_MODEL})
@@ -178,9 +176,8 @@ def export_plant_fmu(path, params: ArmParams | None = None,
     friction = "with its joints' friction" if params.has_friction else "without friction"
     text = (
         f"hic_sym's plant for a {params.n}-joint arm ({', '.join(params.names())}), {friction}, "
-        f"against the wall "
-            f"of the scenario {sc.name}, source hash {digest[:12]}: each "
-            f"doStep is whole RK4 steps of h")
+        f"against the wall of the scenario {sc.name}, source hash {digest[:12]}: each "
+        f"doStep is whole RK4 steps of h")
     pack_fmu(path, FmuSpec(PLANT_MODEL, guid, variables, generated, "hic_fmu_plant.c",
                            _plant_config(params, variables, fns, guid), text,
                            _readme(variables, text, sc), float(sc.h),

@@ -1,7 +1,7 @@
-"""The tick FMU's variables: one ``FmuVariable`` per entry of the tick's inputs (value reference =
-its position in the tick's flat input) and of its shown outputs, with their start values, ranges,
-units and descriptions drawn from the tables of ranges and
-gains, and docs/fmu.md's table drawn from them."""
+"""The tick FMU's variables: one ``FmuVariable`` per entry of the tick's inputs (value
+reference = its position in the tick's flat input) and of its shown outputs, with their start
+values, ranges, units and descriptions drawn from the tables of ranges and gains, and docs/fmu.md's
+table drawn from them."""
 
 from __future__ import annotations
 
@@ -19,8 +19,7 @@ from hic_sym.control.ranges import INPUT_RANGES, TANK_RANGES, TICK_INPUT_RANGES,
 from hic_sym.control.tick import TICK_INPUTS, TICK_OUTPUTS, build_tick
 
 __all__ = ["FMU_OUTPUTS", "OUT_UNITS", "OUT_MEANING", "PER_JOINT", "FmuVariable", "xml_number",
-           "entry_names", "describe_range",
-           "fmu_variables", "variables_table", "docs_table"]
+           "entry_names", "describe_range", "fmu_variables", "variables_table", "docs_table"]
 
 FMU_OUTPUTS = ("tau", "F_f", "fault", "latched")
 """The tick's outputs the FMU shows, in value-reference order (tau and F_f Real, fault an Integer,
@@ -85,8 +84,8 @@ def xml_number(v: float) -> str:
 
 
 def entry_names(name: str, size: int) -> list[str]:
-    """The FMU's names of a variable's entries: ``name``
-    for a scalar, ``name[1]`` .. for a vector."""
+    """The FMU's names of a variable's entries: ``name`` for a scalar, ``name[1]`` .. for a
+    vector."""
     return [name] if size == 1 and name not in PER_JOINT else [
         f"{name}[{j + 1}]" for j in range(size)]
 
@@ -132,8 +131,7 @@ def variables_table(variables: list[FmuVariable]) -> list[str]:
     """The FMU's variables as a Markdown table (its documentation's)."""
     rows = [
         f"| `{v.name}` | {v.vr} | {v.causality} | {v.type} | "
-        f"{'' if v.start is None else xml_number(v.start)} | "
-            f"{v.description} |" for v in variables]
+        f"{'' if v.start is None else xml_number(v.start)} | {v.description} |" for v in variables]
     return ["| name | value reference | causality | type | start | description |",
             "| --- | --- | --- | --- | --- | --- |", *rows]
 
@@ -142,16 +140,16 @@ def variables_table(variables: list[FmuVariable]) -> list[str]:
 def docs_table(params: ArmParams | None = None) -> str:
     """docs/fmu.md's table of the tick FMU's variables for ``params`` (default: the paper's arm),
     one row per input, parameter or output with its entries' value references, drawn from the
-    variables the FMU is built with (``fmu_variables`` over
-    ``export_defaults``), so the page cannot drift."""
+    variables the FMU is built with (``fmu_variables`` over ``export_defaults``), so the page cannot
+    drift."""
     params = ArmParams.paper() if params is None else params
     variables = fmu_variables(build_tick(params), export_defaults(params).values)
     groups: dict[str, list[FmuVariable]] = {}
     for v in variables:
         groups.setdefault(v.name.split("[")[0], []).append(v)
     rows = [
-        "| variable | entries | value refs | causality | type | start (paper's arm) | valid | unit "
-        "|",
+        "| variable | entries | value refs | causality | type | start "
+        "(paper's arm) | valid | unit |",
             "| --- | --- | --- | --- | --- | --- | --- | --- |"]
     for name, vs in groups.items():
         refs = f"{vs[0].vr}" if len(vs) == 1 else f"{vs[0].vr}–{vs[-1].vr}"

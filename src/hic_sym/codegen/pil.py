@@ -3,17 +3,17 @@ mps2-an386, as ``codegen.target``'s replay) or for the host, and the host's end 
 
 The channel is semihosting on the QEMU process's stdin and stdout (``SYS_READ`` and ``SYS_WRITE`` on
 ``:tt``), with the host driving through a subprocess pipe, in raw bytes (the protocol is in
-``pil.c``). Why semihosting, not a UART on a pty or a socket: under ``-icount`` the
-target's virtual clock advances only with its instructions, so the time the host takes to step
-its plant (or the pipe's latency) is invisible to the target and every run is the same to the
-instruction; a semihosting call is one trap, bit-exact both ways (no line discipline, no baud rate,
-no polling of a UART status register); and the same ``pil.c`` built for the host talks stdio, so
-the host's float32 reference closes the same loop through the same protocol. A real board would
-swap the channel for its UART or a debug probe: only ``read_all`` and ``write_all`` change.
+``pil.c``). Why semihosting, not a UART on a pty or a socket: under ``-icount`` the target's virtual
+clock advances only with its instructions, so the time the host takes to step its plant (or the
+pipe's latency) is invisible to the target and every run is the same to the instruction; a
+semihosting call is one trap, bit-exact both ways (no line discipline, no baud rate, no polling of a
+UART status register); and the same ``pil.c`` built for the host talks stdio, so the host's float32
+reference closes the same loop through the same protocol. A real board would swap the channel for
+its UART or a debug probe: only ``read_all`` and ``write_all`` change.
 
 Instructions a tick: SysTick counts under ``-icount shift=6`` (``ICOUNT_SHIFT``), calibrated as in
-``codegen.target``.
-The stack: painted before the first tick and read back after the last (``pil.c``).
+``codegen.target``. The stack: painted before the first tick and read back after the last
+(``pil.c``).
 """
 
 from __future__ import annotations
@@ -39,8 +39,7 @@ from hic_sym.codegen.target import (
 )
 
 __all__ = ["PIL_MAGIC", "tick_sizes", "build_pil_target", "build_pil_host", "qemu_command",
-           "LinkEnd", "TickLink", "RemoteTick",
-           "Coverage", "tick_coverage"]
+           "LinkEnd", "TickLink", "RemoteTick", "Coverage", "tick_coverage"]
 
 PIL_MAGIC, PIL_DONE = 0x50434948, 0x454E4F44
 # 64 ns of virtual time an instruction: SysTick (25 MHz on mps2-an386, 40 ns a count) resolves 0.625
@@ -67,8 +66,8 @@ def _run(cmd):
 
 def tick_sizes(config: codegen.BuildConfig | None = None) -> tuple[int, int]:
     """(every input's entries together, every output's) of ``config``'s hic_tick (None: the
-    paper's): the arm's sizes the server's buffers are compiled with
-    (``-DHIC_PIL_N_IN``, ``-DHIC_PIL_N_OUT``)."""
+    paper's): the arm's sizes the server's buffers are compiled with (``-DHIC_PIL_N_IN``,
+    ``-DHIC_PIL_N_OUT``)."""
     fn = codegen.load("hic_tick", config)
     return (sum(fn.nnz_in(i) for i in range(fn.n_in())),
             sum(fn.nnz_out(i) for i in range(fn.n_out())))
@@ -187,8 +186,8 @@ class TickLink:
 
     def tick(self, inputs: np.ndarray) -> tuple[np.ndarray, int]:
         """One tick: every input entry (casadi_real; xs's entries are ignored: the state is the
-        server's), the outputs (a float64 copy of the
-        server's casadi_real) and the SysTick counts."""
+        server's), the outputs (a float64 copy of the server's casadi_real) and the SysTick
+        counts."""
         vec = np.asarray(inputs, dtype=self.real).ravel()
         if vec.size != self.n_in:
             raise ValueError(f"inputs must have {self.n_in} entries, got {vec.size}")
@@ -256,7 +255,7 @@ class RemoteTick:
         if sum(b.size for b in self.inputs.values()) != link.n_in:
             raise ValueError(
                 f"layout has {sum(b.size for b in self.inputs.values())} input entries, "
-                             f"the server {link.n_in}")
+                f"the server {link.n_in}")
         self.sent: list[np.ndarray] = []
         self.received: list[np.ndarray] = []
         self.counts: list[int] = []
@@ -284,8 +283,8 @@ class RemoteTick:
 class Coverage:
     """The line coverage of ``hic_tick_f32.c`` (gcov): lines executed, lines with code, the runs it
     was measured over, and per function (name: (executed, lines)) the functions not wholly executed
-    (the generated API's helpers a device need not call) and the tick's
-    body, ``hic_tick__f0`` (CasADi's casadi_f0)."""
+    (the generated API's helpers a device need not call) and the tick's body, ``hic_tick__f0``
+    (CasADi's casadi_f0)."""
 
     executed: int
     lines: int

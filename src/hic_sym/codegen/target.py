@@ -23,18 +23,17 @@ import numpy as np
 
 from hic_sym.codegen import build as codegen
 
-__all__ = ["TARGET_FLAGS", "missing_tools", "tick_dir", "cross_compile",
-           "tick_source_without_tank", "build_firmware",
-           "run_firmware", "FirmwareRun", "parse_replay", "check_replay", "run_host_replay",
-           "TickTiming",
-           "host_tick_timing", "SINGLE_LIBM", "WARNINGS", "ObjectFacts", "object_facts"]
+__all__ = ["TARGET_FLAGS", "missing_tools", "tick_dir", "cross_compile", "tick_source_without_tank",
+           "build_firmware", "run_firmware", "FirmwareRun", "parse_replay", "check_replay",
+           "run_host_replay", "TickTiming", "host_tick_timing", "SINGLE_LIBM", "WARNINGS",
+           "ObjectFacts", "object_facts"]
 
 TARGET_FLAGS = ["-mcpu=cortex-m4", "-mthumb", "-mfpu=fpv4-sp-d16", "-mfloat-abi=hard"]
 STRICT = ["-std=c99", "-O2", "-Wall", "-Wextra", "-Werror", "-Wdouble-promotion"]
 FIRMWARE = Path(__file__).parent / "firmware"
 CALIBRATION_INSTRUCTIONS = 200000  # the firmware's delay loop: 100000 x (subs, bne)
-# the single-precision libm routines the float32 tick may
-# call, and the warnings it must compile clean of
+# the single-precision libm routines the float32 tick may call, and the warnings it must compile
+# clean of
 SINGLE_LIBM = frozenset({"sinf", "cosf", "sqrtf", "fminf", "fmaxf", "floorf", "fabsf", "tanf",
                          "atan2f", "expf", "logf"})
 WARNINGS = ["-Wall", "-Wextra", "-Werror", "-Wdouble-promotion", "-Wconversion"]
@@ -166,8 +165,8 @@ class FirmwareRun:
 
 def run_firmware(out_dir: Path, timeout: float = 120.0, tank: bool = False,
                  source: Path | None = None) -> FirmwareRun:
-    """The replay on QEMU (``build_firmware``'s ``tank`` and
-    ``source``): outputs, instructions a tick, sizes."""
+    """The replay on QEMU (``build_firmware``'s ``tank`` and ``source``): outputs, instructions a
+    tick, sizes."""
     elf = build_firmware(out_dir, tank, source)
     proc = _run(["qemu-system-arm", "-machine", "mps2-an386", "-cpu", "cortex-m4", "-nographic",
                  "-monitor", "none",

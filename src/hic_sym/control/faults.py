@@ -2,9 +2,9 @@
 
 The checks the controller's safety layer (``control.law.safety_layer_expr``) and the device tick
 (``control.tick``) apply to their inputs and results: a value in its range, a result finite, a
-torque scaled into its limit; and the fault bits they report (docs/safety.md numbers the
-requirements). Apart from the law, so that the tick, the metrics and the CLI read them without the
-law.
+torque scaled into its limit; and the fault bits both report, one table each (docs/safety.md
+numbers the requirements). They stand apart from the law so that the tick, the metrics and the CLI
+read them without it.
 """
 
 from __future__ import annotations
@@ -15,7 +15,9 @@ from hic_sym.control.ranges import REAL_MAX, in_range
 
 __all__ = ["FAULT_INVALID_INPUT", "FAULT_TORQUE_SATURATED", "FAULT_FORCE_LIMIT",
            "FAULT_JOINT_LIMIT", "FAULT_NEAR_SINGULARITY", "FAULT_BITS", "decode_fault",
-           "finite_expr", "ranges_ok_expr", "LIMIT_MARGIN", "all_ok", "scale_to_limit"]
+           "finite_expr", "ranges_ok_expr", "LIMIT_MARGIN", "all_ok", "scale_to_limit",
+           "FAULT_STALE_SENSOR", "FAULT_RATE_LIMITED", "FAULT_OVER_SPEED",
+           "FAULT_REFERENCE_GOVERNED", "FAULT_JOINT_IMPLAUSIBLE", "TICK_FAULT_BITS"]
 
 FAULT_INVALID_INPUT = 1
 FAULT_TORQUE_SATURATED = 2
@@ -23,18 +25,33 @@ FAULT_FORCE_LIMIT = 4
 FAULT_JOINT_LIMIT = 8
 FAULT_NEAR_SINGULARITY = 16
 FAULT_BITS = {
-    FAULT_INVALID_INPUT: "invalid input or result (NaN, Inf, or a gain outside its "
-                         "range); safe torque applied",
+    FAULT_INVALID_INPUT: "invalid input or result (NaN, Inf, or a gain outside its range); "
+                         "safe torque applied",
     FAULT_TORQUE_SATURATED: "torque scaled down to tau_max",
     FAULT_FORCE_LIMIT: "|F_e| > F_max; desired force set to 0",
     FAULT_JOINT_LIMIT: "a joint outside [q_min, q_max]",
     FAULT_NEAR_SINGULARITY: "manipulability w < w_0",
 }
 
+FAULT_STALE_SENSOR = 32
+FAULT_RATE_LIMITED = 64
+FAULT_OVER_SPEED = 128
+FAULT_REFERENCE_GOVERNED = 256
+FAULT_JOINT_IMPLAUSIBLE = 512
+TICK_FAULT_BITS = {
+    **FAULT_BITS,
+    FAULT_STALE_SENSOR: "the force sensor's counter stalled for k_stale ticks (latched)",
+    FAULT_RATE_LIMITED: "the torque's change cut by the rate limit dtau_max",
+    FAULT_OVER_SPEED: "the hand faster than v_max (latched)",
+    FAULT_REFERENCE_GOVERNED: "the reference projected into the reach or slowed to v_ref_max",
+    FAULT_JOINT_IMPLAUSIBLE: "the joint sensor's q and dq disagree beyond q_tol (latched)",
+}
+"""The device tick's fault bits (``control.tick``): the law's (``FAULT_BITS``) and its own."""
+
 
 def decode_fault(fault, bits: dict | None = None) -> list[str]:
     """The descriptions of the bits set in a fault value, from ``bits`` (bit to text; None: the
-    law's ``FAULT_BITS``; the device tick's are ``control.tick.TICK_FAULT_BITS``)."""
+    law's ``FAULT_BITS``; the device tick's are ``control.faults.TICK_FAULT_BITS``)."""
     f = int(fault)
     return [text for bit, text in (FAULT_BITS if bits is None else bits).items() if f & bit]
 
@@ -50,8 +67,8 @@ def finite_expr(*values):
 
 def ranges_ok_expr(table: dict, values: dict) -> dict:
     """For each field of ``table`` (a ``hic_sym.control.ranges`` table), 1 if every entry of
-    ``values[name]`` is in its range: the same predicate
-    ``ControllerGains`` and ``check_tick_params`` apply."""
+    ``values[name]`` is in its range: the same predicate ``ControllerGains`` and
+    ``check_tick_params`` apply."""
     out = {}
     for name, r in table.items():
         v = values[name]
@@ -76,12 +93,12 @@ def all_ok(checks: dict):
 
 
 def scale_to_limit(tau, tau_max):
-    """The torque scaled into the limit, direction kept: (tau / s, s), s = max(1, max_i ``|tau_i|``
-    / tau_max_i / (1 - 2^-20)) (SR-2). A division by the overshoot, not a product with its
-    reciprocal: for a torque far beyond the limit the reciprocal would be a denormal in float32 and
-    lose the precision that keeps the result within the limit (a division's result stays normal; an
-    overshoot beyond float's range gives an infinite s and zero torque). tau_max > 0 always (the
-    build's default replaces an invalid one); within the
-    limit s is 1 and tau unchanged, bit for bit."""
+    """The torque scaled into the limit, direction kept: (tau / s, s), s = max(1, max_i
+    ``|tau_i|`` / tau_max_i / (1 - 2^-20)) (SR-2). A division by the overshoot, not a product with
+    its reciprocal: for a torque far beyond the limit the reciprocal would be a denormal in float32
+    and lose the precision that keeps the result within the limit (a division's result stays normal;
+    an overshoot beyond float's range gives an infinite s and zero torque). tau_max > 0 always (the
+    build's default replaces an invalid one); within the limit s is 1 and tau unchanged, bit for
+    bit."""
     s = ca.fmax(1, ca.mmax(ca.fabs(tau) / tau_max) * (1 / LIMIT_MARGIN))
     return tau / s, s

@@ -28,8 +28,7 @@ from hic_sym.control.ranges import BINARY, GAIN_MAX, NON_NEGATIVE, POSITIVE, Ran
 from hic_sym.layout import Layout
 
 __all__ = ["GainSpec", "GAIN_SPECS", "GAIN_NAMES", "GAIN_RANGES", "TUNING_BOUNDS",
-           "INTERFACE_VERSION", "SIZE_RULES",
-           "gain_sizes", "gain_layout", "spec_of", "docs_table"]
+           "INTERFACE_VERSION", "SIZE_RULES", "gain_sizes", "gain_layout", "spec_of", "docs_table"]
 
 SIZE_RULES = {"1": "one number", "axis": "one per task axis (2)", "joint": "one per joint (n)"}
 """The size rules a gain may have: a scalar, one entry per task axis (x, y) or one per joint."""
@@ -42,8 +41,8 @@ class GainSpec:
     Attributes
     ----------
     name
-        the gain's name, as ``ControllerGains`` field,
-        Function input, CLI ``--gain`` and FMU variable.
+        the gain's name, as ``ControllerGains`` field, Function input, CLI ``--gain`` and FMU
+        variable.
     size
         ``"1"``, ``"axis"`` (2 entries) or ``"joint"`` (n entries): ``SIZE_RULES``.
     range
@@ -119,8 +118,7 @@ GAIN_SPECS = (
              Range(**_MASS, meaning="target inertia of the additional task (in the units of z)"),
              5.0,
              "target inertia of the additional task z (its units follow z's); the paper gives "
-             "none, so the "
-             "main task's value is used.", bound=(0.1, 100.0)),
+             "none, so the main task's value is used.", bound=(0.1, 100.0)),
     GainSpec("B_z", "1", Range(**POSITIVE, meaning="target damping of the additional task"), 200.0,
              "target damping of the additional task (the main task's value, as for M_z).",
              bound=(1.0, 1e4)),
@@ -137,8 +135,8 @@ GAIN_SPECS = (
                                        meaning="per-joint torque limit"), 40.0,
              "per-joint torque limit; the torque vector is scaled to respect it. The default "
              "(``for_arm``: the "
-             "arm's own effort when it has one) is about twice the largest torque of the paper's "
-             "scenarios.",
+             "arm's own effort when it has one) is about twice the largest torque "
+             "of the paper's scenarios.",
              bound=(1.0, 1e3)),
     GainSpec("F_max", "1", Range(**POSITIVE, unit="N", meaning="contact-force limit"), 80.0,
              "contact-force limit; beyond it the desired force goes to 0. The "
@@ -157,28 +155,26 @@ GAIN_SPECS = (
     GainSpec("lambda_max", "1",
              Range(**NON_NEGATIVE, meaning="adaptive singularity damping (0 off)"), 0.0,
              "adaptive damping at the singularity (Nakamura-Hanafusa), added to W_v as "
-             "lambda_max^2 (1 - w/w_0)^2 "
-             "for w < w_0; 0 turns it off.", bound=(1e-3, 100.0)),
+             "lambda_max^2 (1 - w/w_0)^2 for w < w_0; 0 turns it off.", bound=(1e-3, 100.0)),
     GainSpec("K_jl", "1", Range(**NON_NEGATIVE, unit="1/s^2",
                                 meaning="joint-limit barrier stiffness (0 off)"), 0.0,
              "joint-limit barrier stiffness: beyond a limit the joint's commanded acceleration "
-             "gets "
-             "-K_jl (q - limit) - B_jl dq; 0 turns it off.", bound=(1.0, 1e5),
+             "gets -K_jl (q - limit) - B_jl dq; 0 turns it off.", bound=(1.0, 1e5),
              slider=(0.0, 5000.0, False)),
     GainSpec("B_jl", "1", Range(**NON_NEGATIVE, unit="1/s",
                                 meaning="joint-limit barrier damping (0 off)"), 0.0,
              "joint-limit barrier damping (with K_jl); 0 turns it off.", bound=(0.1, 1e3)),
 )  # end of GAIN_SPECS: a new gain is appended above this line (the interface order)
-"""Every gain input of the controller, in the generated
-Functions' (and the C's and the FMU's) order."""
+"""Every gain input of the controller, in the generated Functions' (and the C's and the FMU's)
+order."""
 
 GAIN_NAMES = tuple(s.name for s in GAIN_SPECS)
 """The gain inputs' names, in the table's order."""
 GAIN_RANGES = {s.name: s.range for s in GAIN_SPECS}
 """Every gain's valid values, each entry of a vector gain alike."""
 TUNING_BOUNDS = {s.name: s.bound for s in GAIN_SPECS if s.bound is not None}
-"""The tuner's default bounds, one per tunable gain
-(every gain input but the selectors S and jla)."""
+"""The tuner's default bounds, one per tunable gain (every gain input but the selectors S and
+jla)."""
 INTERFACE_VERSION = max(s.since for s in GAIN_SPECS)
 """The version of the gains' argument order (the generated manifest records it)."""
 
@@ -189,8 +185,8 @@ def gain_sizes(n: int) -> dict[str, int]:
 
 
 def gain_layout(n: int) -> Layout:
-    """The gains stacked in one column (the tuner's theta), in
-    ``GAIN_NAMES`` order, for an n-joint arm."""
+    """The gains stacked in one column (the tuner's theta), in ``GAIN_NAMES`` order, for an n-joint
+    arm."""
     return Layout.of(**gain_sizes(n))
 
 
@@ -215,6 +211,5 @@ def docs_table() -> str:
                   if s.slider else "")
         rows.append(
             f"| {i} | `{s.name}` | {SIZE_RULES[s.size]} | {s.default:g} | "
-            f"{s.range.describe()} | {s.unit} | "
-                    f"{bound} | {slider} | {s.doc} |")
+            f"{s.range.describe()} | {s.unit} | {bound} | {slider} | {s.doc} |")
     return "\n".join(rows)

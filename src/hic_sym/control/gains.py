@@ -70,8 +70,8 @@ class _GainMethods:
     def for_arm(cls, params) -> ControllerGains:
         """The default gains of an arm ``params`` (an ``ArmParams``): the paper's, sized for
         ``params.n`` (W_v and tau_max per joint), with tau_max the arm's own limits
-        (``params.tau_max``, a URDF's effort) when it has them; ValueError naming tau_max if
-        one is outside the range the law accepts."""
+        (``params.tau_max``, a URDF's effort) when it has them; ValueError naming tau_max if one is
+        outside the range the law accepts."""
         gains = cls.paper(params.n)
         return gains if params.tau_max is None else dataclasses.replace(gains,
                 tau_max=tuple(params.tau_max))
@@ -94,8 +94,8 @@ def _docstring() -> str:
 
 
 def _gains_class() -> type:
-    """The frozen dataclass of the table's gains: a tuple
-    field per vector gain (3 joints by default)."""
+    """The frozen dataclass of the table's gains: a tuple field per vector gain (3 joints by
+    default)."""
     fields = []
     for s in GAIN_SPECS:
         if s.size == "1":

@@ -23,8 +23,8 @@ The law, per evaluation:
    stationary along the self-motion exactly where z = 0, so z_d = dz_d = ddz_d = 0, S_z = 1, no
    force, and ddz_cmd = -M_z^-1 (B_z dz + K_z z), with J_c = dz/dq and dJ_c/dt from CasADi's AD.
    n = 2 (no redundancy): no additional task, z is a 0 x 1 output, J_c 0 x 2, so step 3 is the DLS
-   on J alone; W_c, M_z, B_z, K_z and jla stay inputs
-   (range-checked, unused); Phi is still reported.
+   on J alone; W_c, M_z, B_z, K_z and jla stay inputs (range-checked, unused); Phi is still
+   reported.
 3. Weighted DLS, eq. (11), with W_c scaled by the on/off weight ``jla``::
 
      ddq_cmd = [J_e^T W_e J_e + J_c^T W_c J_c + W_v]^-1 [J_e^T W_e (ddx_cmd - dJ_e dq)
@@ -47,21 +47,21 @@ docs/safety.md (SR-1 .. SR-10), with the tests that try to break them:
   then, and x, dx, Phi, z, w are 0 where they are not finite.
 - **Torque limit** (SR-2). The torque is divided by s = max(1, max_i ``|tau_i|`` / tau_max_i / (1 -
   2^-20)): the whole vector shrinks, keeping its direction, so the hand is never pushed in a
-  direction the law did not ask for (clipping joints one by one would
-  turn the hand's force). Bit 2 only when s > 1.
+  direction the law did not ask for (clipping joints one by one would turn the hand's force). Bit 2
+  only when s > 1.
 - **Force limit.** If ``|F_e| > F_max``, the desired force in the force-controlled directions goes
   to 0, so those directions follow M_d ddx + B_d dx = -F_e: they back off, compliant. Below the
   limit F_d is clipped to [-F_max, F_max].
 - **Singularity.** w = sqrt(det(J_e J_e^T)) = ``|N_e|`` (the manipulability; ``|det J|`` for n = 2).
   W_v > 0 keeps the DLS finite everywhere, the stretched-out arm included. Optional
-  Nakamura-Hanafusa damping adds lambda^2 = lambda_max^2 (1 - w / w_0)^2 to W_v when w
-  < w_0 (lambda_max = 0, the default, is off).
+  Nakamura-Hanafusa damping adds lambda^2 = lambda_max^2 (1 - w / w_0)^2 to W_v when w < w_0
+  (lambda_max = 0, the default, is off).
 - **Joint-limit barrier** (optional): beyond a limit, ddq_cmd gets -K_jl (q - limit) - B_jl dq for
   that joint: the joint is held near its limit and the hand gives way instead (K_jl = 0, the
   default, is off: the paper's law).
 - **Fault bits** (output ``fault``, an integer-valued double): 1 invalid input or result, 2 torque
-  scaled down, 4 force limit exceeded, 8 a joint outside
-  its limits, 16 near a singularity (w < w_0).
+  scaled down, 4 force limit exceeded, 8 a joint outside its limits, 16 near a singularity
+  (w < w_0).
 - At the defaults the layer leaves the paper's four scenarios bitwise the law alone (SR-10; the law
   alone is ``controller_expr(..., safety=False)``, tested against a horizon built from it).
 """
@@ -158,15 +158,15 @@ class LawTerms:
     gamma: ca.SX | None = None
 
     def outputs(self, fault=0) -> tuple:
-        """The controller's outputs in CONTROLLER_OUTPUTS
-        order, with ``fault`` (the law alone has none)."""
+        """The controller's outputs in CONTROLLER_OUTPUTS order, with ``fault`` (the law alone has
+        none)."""
         return self.tau, self.ddq_cmd, self.x, self.dx, self.Phi, self.z, ca.SX(fault), self.w
 
 
 def law_expr(model: ArmModel, inp: LawInputs, tank: TankLink | None = None) -> LawTerms:
     """The paper's law (steps 1-4 above) on ``inp``, with its optional joint-limit barrier and
-    adaptive damping, and the energy tank's link (``control.tank``;
-    None: no tank, the graph as without one)."""
+    adaptive damping, and the energy tank's link (``control.tank``; None: no tank, the graph as
+    without one)."""
     params = model.params
     g, q, dq, W_v, beyond = inp.g, inp.q, inp.dq, inp.g["W_v"], inp.beyond
     x_d, dx_d, ddx_d, F_d, F_e = inp.x_d, inp.dx_d, inp.ddx_d, inp.F_d, inp.F_e
@@ -184,8 +184,8 @@ def law_expr(model: ArmModel, inp: LawInputs, tank: TankLink | None = None) -> L
     dz = ca.mtimes(J_c, dq)
     ddz_cmd = -(g["B_z"] * dz + g["K_z"] * z) * (1 / g["M_z"])
 
-    # singularity: w = sqrt(det(J J^T)), = |J[0,:] x J[1,:]| for n
-    # = 3 (Lagrange's identity), |det J| for n = 2
+    # singularity: w = sqrt(det(J J^T)), = |J[0,:] x J[1,:]| for n = 3 (Lagrange's identity), |det
+    # J| for n = 2
     if params.n == 3 and params.is_standard:
         As3, Bs23, Cs2 = null_terms(params, q)
         w = ca.sqrt(As3 ** 2 + (As3 + Bs23) ** 2 + (Cs2 + Bs23) ** 2)  # |N_e|
@@ -219,8 +219,8 @@ def law_expr(model: ArmModel, inp: LawInputs, tank: TankLink | None = None) -> L
                         + (b_z if tank is None else gamma * b_z))
 
     # optional joint-limit barrier: beyond a limit, a joint is pulled back like a stiff
-    # spring-damper (K_jl = B_jl = 0, the default, turns
-    # it off and leaves ddq_cmd bitwise unchanged)
+    # spring-damper (K_jl = B_jl = 0, the default, turns it off and leaves ddq_cmd bitwise
+    # unchanged)
     if beyond is not None:
         ddq_cmd = ddq_cmd - (g["K_jl"] * beyond + g["B_jl"] * ((beyond != 0) * dq))
 
@@ -239,8 +239,8 @@ class SafetyLayer:
     the law's torque scaled ``tau_law`` with ``over_law``, the limit in force ``tau_max`` (the
     build's default where the input is invalid) and the fault bits without bit 1 and 2
     (``observed``: 4, 8 and 16); ``law``, the law's own terms (the tank reads its power terms and
-    gamma), and ``applied``, the share of the law's torque that reaches the
-    arm (1 / over_law, 0 under the safe torque)."""
+    gamma), and ``applied``, the share of the law's torque that reaches the arm (1 / over_law, 0
+    under the safe torque)."""
 
     shown: LawTerms
     fault: ca.SX
@@ -266,8 +266,8 @@ def safety_layer_expr(model: ArmModel, inp: LawInputs, fallback: ControllerGains
     the arm's limits and the adaptive damping on). ``tank``: the energy tank's link (None: none).
     ``F_raw``: the reading the force limit judges (the tick's unfiltered one, so that a force step
     is seen on its own tick, not after the filter's lag; default ``F_e``). ``dq_safe``: the rates
-    the safe torque damps (default ``dq``; the tick's 0 where the joint
-    sensor is implausible: a frozen dq is no rate)."""
+    the safe torque damps (default ``dq``; the tick's 0 where the joint sensor is implausible: a
+    frozen dq is no rate)."""
     params = model.params
     q, dq, g, F_e = inp.q, inp.dq, inp.g, inp.F_e
     fallback = ControllerGains.for_arm(params) if fallback is None else fallback
@@ -340,8 +340,8 @@ def controller_expr(model: ArmModel, inp: LawInputs, fallback: ControllerGains |
                     tank: TankLink | None = None) -> ControllerTerms:
     """The law with its safety layer, as expressions of ``inp`` (SX). ``safety=False``: the paper's
     law alone (no limits, no barrier, no adaptive damping, no checks; fault 0 and the rest as the
-    law computes them), the reference SR-10 is tested against.
-    ``tank``: the energy tank's link (None: none)."""
+    law computes them), the reference SR-10 is tested against. ``tank``: the energy tank's link
+    (None: none)."""
     if not safety:
         law = law_expr(model, dataclasses.replace(inp, beyond=None, adaptive_damping=False), tank)
         return ControllerTerms(law.outputs(), law, 1.0)
@@ -353,8 +353,8 @@ def build_controller(
     params: ArmParams | None = None, gains: ControllerGains | None = None,
     name: str = "hic_controller"
 ) -> ca.Function:
-    """The law as one SX Function with named inputs
-    CONTROLLER_INPUTS and outputs CONTROLLER_OUTPUTS.
+    """The law as one SX Function with named inputs CONTROLLER_INPUTS and outputs
+    CONTROLLER_OUTPUTS.
 
     The parameter inputs default to ``gains`` (``ControllerGains.for_arm(params)`` unless given: the
     paper's values, tau_max the arm's own when it has one) through the Function option

@@ -5,14 +5,14 @@ Both sides decide from this table and nothing else: ``ControllerGains`` and
 ``control.tick.check_tick_params`` (a ``ValueError`` naming the field and the value) and the
 generated C (fault bit 1, through ``in_range`` on the symbols: the safety specification,
 docs/safety.md, SR-5). The predicate ``in_range`` is written once, for Python numbers and for CasADi
-symbols alike (a product of comparisons: a NaN fails
-every comparison, an infinity the finite bound).
+symbols alike (a product of comparisons: a NaN fails every comparison, an infinity the finite
+bound).
 
 Every bound is a number that float32 represents exactly (``f32_below``: 1e-3 is stored as the
 largest float32 not above it, 0.00099999993108212948), so the float32 build, whose inputs are
 floats, decides exactly as the double one for every float: a rounded bound would let a float within
-half an ulp of it fall on different sides in the two builds. Values
-beyond float's range are outside every range here.
+half an ulp of it fall on different sides in the two builds. Values beyond float's range are outside
+every range here.
 
 This module imports nothing of the package: it is parameters, below the symbols.
 """
@@ -30,8 +30,8 @@ __all__ = ["Range", "f32_below", "POSITIVE", "NON_NEGATIVE", "BINARY", "ranges_t
            "K_STALE_MAX", "GAIN_MAX"]
 
 REAL_MAX = 1.7976931348623157e308
-"""The largest double: 'finite' means within +-REAL_MAX (the
-float32 source's literal becomes FLT_MAX)."""
+"""The largest double: 'finite' means within +-REAL_MAX (the float32 source's literal becomes
+FLT_MAX)."""
 GAIN_MAX = 1e9
 """The upper bound of every continuous gain (exact in float32)."""
 INPUT_MAX = 1e9
@@ -74,8 +74,8 @@ class Range:
 
 def in_range(r: Range, v, floor=None):
     """1 where ``v`` is in ``r``, else 0, for a Python number (``floor`` None) or a CasADi
-    expression (``floor`` = ``casadi.floor``): the same
-    comparisons on both. A NaN fails them all."""
+    expression (``floor`` = ``casadi.floor``): the same comparisons on both. A NaN fails them
+    all."""
     # {0, 1}: two comparisons, no floor (a call on a Cortex-M4)
     if r.integer and r.lo == 0 and r.hi == 1:
         return (v == 0) + (v == 1)
@@ -118,10 +118,10 @@ TANK_RANGES = {
     "E_t_max": Range(**POSITIVE, unit="J", meaning="the tank's upper bound: no refill at it"),
     "E_t_min": Range(**NON_NEGATIVE, unit="J",
                      meaning="the tank's lower bound (< E_t_max); the scaling reaches 0 at "
-                                                      "E_t_min + 10 % of the band, above it"),
+                             "E_t_min + 10 % of the band, above it"),
     "tank_refill": Range(lo=0.0, hi=1.0,
-                         meaning="the fraction of the damping's dissipated power that refills the "
-                                 "tank"),
+                         meaning="the fraction of the damping's dissipated "
+                                 "power that refills the tank"),
 }
 """The energy tank's parameters (``control.tank``): closed-loop inputs, packed in this order."""
 
@@ -148,14 +148,14 @@ TICK_RANGES = {
     "v_max": Range(lo=0.0, hi=GAIN_MAX, lo_open=True, unit="m/s",
                    meaning="the hand's speed limit: a hand faster than it latches (bit 128)"),
     "v_ref_max": Range(lo=0.0, hi=GAIN_MAX, lo_open=True, unit="m/s",
-                       meaning="the reference governor's speed: x_d moves at most v_ref_max dt a "
-                               "tick"),
+                       meaning="the reference governor's speed: x_d moves at "
+                               "most v_ref_max dt a tick"),
     "q_tol": Range(lo=0.0, hi=GAIN_MAX, lo_open=True, unit="rad",
                    meaning="joint sensor plausibility: the leaky sum of q's steps against dq's "
                            "beyond it latches (bit 512)"),
 }
-"""The tick's parameters (besides the relation f_c < 0.5 /
-dt, checked by both sides as a division)."""
+"""The tick's parameters (besides the relation f_c < 0.5 / dt, checked by both sides as a
+division)."""
 
 TICK_INPUT_RANGES = {
     "F_seq": Range(lo=0.0, hi=float(SEQ_MODULUS - 1), integer=True,
@@ -181,20 +181,20 @@ STATE_RANGES = {
     "started": Range(**BINARY, meaning="1 after the first tick"),
     "reset_prev": Range(**BINARY, meaning="the last tick's reset (for the rising edge)"),
     "x_g": Range(**_INPUT, unit="m", meaning="the governed reference the law saw last tick"),
-    # q + dt dq / 2 of valid entries (|q|, |dq| <= 1e9, dt
-    # <= 1): within 1.5e9; 2e9 is exact in float32
+    # q + dt dq / 2 of valid entries (|q|, |dq| <= 1e9, dt <= 1): within 1.5e9; 2e9 is exact in
+    # float32
     "q_pred": Range(lo=-2e9, hi=2e9, unit="rad",
                     meaning="the last tick's q + dt dq / 2 (plausibility)"),
     "e_q": Range(**_INPUT, unit="rad",
-                 meaning="the leaky sum of q's steps against dq's (plausibility; clipped to "
-                         "+-1e9)"),
+                 meaning="the leaky sum of q's steps against dq's "
+                         "(plausibility; clipped to +-1e9)"),
 }
 
 
 def ranges_table(table: dict) -> str:
     """A table of ranges as docs/safety.md prints it: a row a field (its valid values, unit and what
-    it is), in the table's order; the page holds each table's
-    generated form (tests/test_safety_spec.py)."""
+    it is), in the table's order; the page holds each table's generated form
+    (tests/test_safety_spec.py)."""
     rows = ["| field | valid values | unit | what it is |", "| --- | --- | --- | --- |"]
     rows += [f"| `{k}` | {r.describe()} | {r.unit} | {r.meaning} |" for k, r in table.items()]
     return "\n".join(rows)

@@ -17,8 +17,8 @@ __all__ = ["T_PLAUSIBLE", "REACH_MARGIN", "plausibility_expr", "reference_govern
            "watchdog_expr", "force_filter_expr"]
 
 T_PLAUSIBLE = 0.1
-"""The plausibility sum's time constant (s): it forgets
-a step of q against dq within about 0.1 s."""
+"""The plausibility sum's time constant (s): it forgets a step of q against dq within about 0.1
+s."""
 REACH_MARGIN = 0.02
 """The reference governor keeps x_d within (1 - REACH_MARGIN) of the arm's reach from its base: the
 stretched arm is singular."""

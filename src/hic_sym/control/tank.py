@@ -13,8 +13,8 @@ Its port with the environment is (dx, F_e). Take the storage H = 1/2 dx^T (1 - S
 force axes and 1/2 e'^T S M_d e' + 1/2 e^T S K_d e on the position axes, in the error e = x - x_d
 (e' = de/dt). Along the target dynamics::
 
-    dH/dt = - sum_i B_d,i v_i^2 - dx^T (1 - S) F_e - e'^T S F_e + dx^T (1 - S) F_d,
-    v_i = dx_i - S_i dx_d,i
+    dH/dt = - sum_i B_d,i v_i^2 - dx^T (1 - S) F_e - e'^T S F_e + dx^T (1 - S) F_d, v_i = dx_i - S_i
+    dx_d,i
 
 So, action by action:
 
@@ -52,8 +52,8 @@ With M_d unlike the arm's task-space inertia (inertia shaping) and a DLS that do
 task, its mechanical power is not P_F, and in contact it is cancelled by the force feedback's torque
 (-F_e / M_d in ddx_cmd), which is not governed; metered at the joints, that one term of a cancelling
 pair drains the tank in nominal runs (docs/passivity.md has the figures). The tank bounds the energy
-at the model's port; the inertia shaping is an active action it does not
-govern. The refill P_d is metered in the model too.
+at the model's port; the inertia shaping is an active action it does not govern. The refill P_d is
+metered in the model too.
 
 **The tank.** E_t, in the closed loop's state (``sim.closed_loop``), with::
 
@@ -65,31 +65,30 @@ loss the hand settles at dx = F_d / B_d, where the damper takes out what the for
 with rho = 1 the tank would hardly drain. With W_back the energy the governed actions gave back
 and W_diss the damper's, W_in = rho W_diss + W_back (gated) and W_out <= E_t0 + W_in - E_t_min.
 
-The **scaling** gamma = s((E_t - E_off) / (E_on - E_off)) and the gate beta = s((E_t_max - E_t) /
-(E_t_max - E_full)) use the smooth step s(u) = u^2 (3 - 2 u) on u clipped to [0, 1] (C^1, exactly
-1 and 0 at its ends), with the band E_off = E_t_min + 0.1 (E_t_max - E_t_min), E_on = E_t_min +
-0.3 (E_t_max - E_t_min) and E_full = E_t_max - 0.1 (E_t_max - E_t_min): gamma reaches 0 at E_off,
-before E_t_min, and is exactly 1 above E_on: a tank kept
-above 30 % leaves the law bitwise unchanged.
+The **scaling** gamma = s((E_t - E_off) / (E_on - E_off)) and the gate
+beta = s((E_t_max - E_t) / (E_t_max - E_full)) use the smooth step s(u) = u^2 (3 - 2 u) on u clipped
+to [0, 1] (C^1, exactly 1 and 0 at its ends), with the band E_off = E_t_min + 0.1
+(E_t_max - E_t_min), E_on = E_t_min + 0.3 (E_t_max - E_t_min) and E_full = E_t_max - 0.1
+(E_t_max - E_t_min): gamma reaches 0 at E_off, before E_t_min, and is exactly 1 above E_on: a tank
+kept above 30 % leaves the law bitwise unchanged.
 
 **The per-step cap.** In continuous time gamma's band stops the draw above E_t_min. Discretised, it
 need not: one step of a stiff wall, a delayed sensor and stiff gains can draw more than the whole
-tank (docs/passivity.md). So each step's draw is
-capped by construction: with E_k the tank at the step's start and h the step, the budget P_max =
-max(E_k - E_t_min, 0) / h (``tank_budget_expr``) caps the scaling, gamma' = min(gamma, P_max /
-P_np) where gamma P_np > P_max (``capped_scaling_expr``; it acts only there, so gamma' = gamma
-bitwise elsewhere). Every evaluation of the law within the step (RK4's four stages, or the held
-one) then delivers at most P_max; RK4's weights are positive and sum to 1, so the step delivers at
-most h P_max = E_k - E_t_min, and E_t never falls below E_t_min (the tick's Euler update the same
-way, over dt). The refill is capped alike at P_in_max = (E_t_max - E_k) / h, so E_t never exceeds
-E_t_max either (beta closes the refill smoothly in continuous time, but a step may overshoot). The
-cap makes gamma' a minimum of two functions, continuous but not smooth where it acts (a kink for a
-gradient-based tuner; it acts only when a step would overdraw the tank). The energy delivered
-through the governed actions, W_out = int max(gamma' P_np, 0)
-dt, is then W_out = E_t0 + W_in - E_t <= E_t0 + W_in - E_t_min (W_in the refill) at every step:
-the bound the tests check, with W_out and W_in integrated by the same RK4 as E_t, so it holds to
-rounding, not to the integrator's error. (Ferraguti et al.'s discrete tank does the same over a
-sample: it lets through only what the tank holds.)
+tank (docs/passivity.md). So each step's draw is capped by construction: with E_k the tank at the
+step's start and h the step, the budget P_max = max(E_k - E_t_min, 0) / h (``tank_budget_expr``)
+caps the scaling, gamma' = min(gamma, P_max / P_np) where gamma P_np > P_max
+(``capped_scaling_expr``; it acts only there, so gamma' = gamma bitwise elsewhere). Every evaluation
+of the law within the step (RK4's four stages, or the held one) then delivers at most P_max; RK4's
+weights are positive and sum to 1, so the step delivers at most h P_max = E_k - E_t_min, and E_t
+never falls below E_t_min (the tick's Euler update the same way, over dt). The refill is capped
+alike at P_in_max = (E_t_max - E_k) / h, so E_t never exceeds E_t_max either (beta closes the refill
+smoothly in continuous time, but a step may overshoot). The cap makes gamma' a minimum of two
+functions, continuous but not smooth where it acts (a kink for a gradient-based tuner; it acts only
+when a step would overdraw the tank). The energy delivered through the governed actions, W_out = int
+max(gamma' P_np, 0) dt, is then W_out = E_t0 + W_in - E_t <= E_t0 + W_in - E_t_min (W_in the refill)
+at every step: the bound the tests check, with W_out and W_in integrated by the same RK4 as E_t, so
+it holds to rounding, not to the integrator's error. (Ferraguti et al.'s discrete tank does the same
+over a sample: it lets through only what the tank holds.)
 
 ``tank`` = 0 (the default) turns it off: gamma = 1 exactly (a product by 1 is exact, so every output
 is bitwise the law without the tank) and the tank's flows are 0.
@@ -106,8 +105,7 @@ from hic_sym.control.ranges import TANK_RANGES, check_range
 
 __all__ = ["TankParams", "TANK_NAMES", "N_TANK", "N_TANK_STATE", "smooth_step", "tank_scaling_expr",
            "tank_gate_expr", "governed_power_expr", "tank_flows_expr", "tank_budget_expr",
-           "capped_scaling_expr",
-           "TankLink", "OFF_FRACTION", "ON_FRACTION", "FULL_FRACTION"]
+           "capped_scaling_expr", "TankLink", "OFF_FRACTION", "ON_FRACTION", "FULL_FRACTION"]
 
 # tank, E_t0, E_t_max, E_t_min, tank_refill: the ``tank`` input, packed
 TANK_NAMES = tuple(TANK_RANGES)
@@ -151,8 +149,8 @@ class TankParams:
 
 def smooth_step(u, lo=0):
     """s(u) = u^2 (3 - 2 u) on u clipped to [lo, 1] (lo 0 or 1): 0 at 0, 1 at 1 (exactly), C^1 in
-    between; 1 exactly for lo = 1 (a NaN u is dropped by
-    the clip: fmax and fmin return the other)."""
+    between; 1 exactly for lo = 1 (a NaN u is dropped by the clip: fmax and fmin return the
+    other)."""
     u = ca.fmin(ca.fmax(u, lo), 1)
     return u * u * (3 - 2 * u)
 

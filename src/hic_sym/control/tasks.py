@@ -32,9 +32,8 @@ def null_vector_expr(params: ArmParams, q):
     N_e = (r_2 x r_3, r_3 x r_1, r_1 x r_2) (planar cross products). With r_i = sum_{a >= i} l_a
     e(theta_a) and e(a) x e(b) = sin(b - a)::
 
-        N_1 = l2 l3 sin q3,
-        N_2 = -l1 l3 sin(q2 + q3) - l2 l3 sin q3,
-        N_3 = l1 l2 sin q2 + l1 l3 sin(q2 + q3)
+        N_1 = l2 l3 sin q3, N_2 = -l1 l3 sin(q2 + q3) - l2 l3 sin q3, N_3 = l1 l2 sin q2 + l1 l3
+        sin(q2 + q3)
 
     It spans J_e's null space wherever J_e has full rank, and costs a few operations instead of the
     cross product of two AD-built rows (tests check both agree).
@@ -44,8 +43,8 @@ def null_vector_expr(params: ArmParams, q):
 
 
 def null_terms(params: ArmParams, q):
-    """A s3, B s23, C s2 with A = l2 l3, B = l1 l3, C = l1
-    l2: the products N_e, z, J_c and w share."""
+    """A s3, B s23, C s2 with A = l2 l3, B = l1 l3, C = l1 l2: the products N_e, z, J_c and w
+    share."""
     l1, l2, l3 = params.lengths
     t = AngleTrig(q)  # the model's chains of the same angles: cse shares their sin and cos
     return l2 * l3 * t.sin(2, 2), l1 * l3 * t.sin(1, 2), l1 * l2 * t.sin(1, 1)
@@ -90,14 +89,11 @@ def additional_task_expr(params: ArmParams, q, dq, J, closed_form: bool = True):
     For n >= 4 (and with ``closed_form=False``) J_c and dJ_c/dt dq come from CasADi's AD (jacobian,
     then jtimes of J_c dq): 108 instructions after cse for n = 3 on the closed-form N_e (239 on the
     general basis). For n = 3 they are written out (87, inputs, outputs and constants included):
-    with g = grad Phi, g_i = k_i (q_i - mid_i), k_i = 2 / (n range_i^2), and
-    N_e = (A s3, -B s23 - A s3, C s2 + B s23) (``null_vector_expr``; A = l2 l3, B = l1 l3, C = l1
-    l2, s23 = sin(q2 + q3))::
+    with g = grad Phi, g_i = k_i (q_i - mid_i), k_i = 2 / (n range_i^2), and N_e = (A s3, -B s23 - A
+    s3, C s2 + B s23) (``null_vector_expr``; A = l2 l3, B = l1 l3, C = l1 l2, s23 = sin(q2 + q3))::
 
-        z = A s3 u + B s23 v + C s2 g3,             u = g1 - g2, v = g3 - g2
-        J_c = (A k1 s3,
-               -(A s3 + B s23) k2 + B c23 v + C c2 g3,
-               A c3 u + (B s23 + C s2) k3 + B c23 v)
+        z = A s3 u + B s23 v + C s2 g3,             u = g1 - g2, v = g3 - g2 J_c = (A k1 s3,
+               -(A s3 + B s23) k2 + B c23 v + C c2 g3, A c3 u + (B s23 + C s2) k3 + B c23 v)
         dJ_c/dt dq = -A s3 dq3^2 u + 2 A c3 dq3 du - B s23 w23^2 v + 2 B c23 w23 dv
                      - C s2 dq2^2 g3 + 2 C c2 dq2 k3 dq3
 

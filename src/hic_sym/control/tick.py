@@ -26,31 +26,32 @@ out, no hidden globals):
   the hand on the first tick and on the first after a latch), bit 256 where it acts; elsewhere the
   law sees x_d, dx_d and ddx_d exactly;
 - the joint sensor's plausibility (SR-13, ``plausibility_expr``): q's steps against dq's, a leaky
-  sum beyond ``q_tol`` latches (bit 512; a frozen or jumping
-  sensor), and the safe torque then damps no rate;
+  sum beyond ``q_tol`` latches (bit 512; a frozen or jumping sensor), and the safe torque then damps
+  no rate;
 - the energy tank (``control.tank``; inputs ``tank``, ``E_t0``, ``E_t_max``, ``E_t_min``,
-  ``tank_refill``, valid in ``ranges.TANK_RANGES`` with E_t_min < E_t_max and E_t_min <= E_t0 <=
-  E_t_max, else a fault that latches, SR-5): E_t in ``xs``, E_t0 at the first tick (as the filter
-  starts at the first reading; the reset state's too: a corrupted E_t, a NaN included, is SR-7's
-  reset state, latched, and the tank restarts at E_t0 under the latch an operator's reset must
-  clear), held in [E_t_min, E_t_max]; the law's governed actions scaled by gamma(E_t); once a tick,
-  explicit Euler over dt of the closed loop's flows, E_t += dt (in - out), as ``sim.closed_loop``
-  integrates them with the torque held over the step (``sampling="zoh"``). Under the safe torque
-  (latched) E_t is held. Each tick's draw is capped at what the tank holds above E_t_min and its
-  refill at what fits below E_t_max (``tank.tank_budget_expr`` over dt), so E_t stays in [E_t_min,
-  E_t_max] but for rounding, which the clip to it takes; an E_t read from ``xs`` outside the band (a
-  state in its range but not the tank's: corrupted, or a band changed at run time) is clipped into
-  it before use. The flows are metered on the law's torque: the rate limit, which delays a drop of
-  the torque (gamma falling), lets the applied torque do more work than metered while it acts (at
-  most dtau_max dt per tick of difference in each joint's torque). With ``tank``
-  = 0 the law's graph has products by exactly 1: the torque is bitwise the tick's without the tank.
+  ``tank_refill``, valid in ``ranges.TANK_RANGES`` with E_t_min < E_t_max and
+  E_t_min <= E_t0 <= E_t_max, else a fault that latches, SR-5): E_t in ``xs``, E_t0 at the first
+  tick (as the filter starts at the first reading; the reset state's too: a corrupted E_t, a NaN
+  included, is SR-7's reset state, latched, and the tank restarts at E_t0 under the latch an
+  operator's reset must clear), held in [E_t_min, E_t_max]; the law's governed actions scaled by
+  gamma(E_t); once a tick, explicit Euler over dt of the closed loop's flows, E_t += dt (in - out),
+  as ``sim.closed_loop`` integrates them with the torque held over the step (``sampling="zoh"``).
+  Under the safe torque (latched) E_t is held. Each tick's draw is capped at what the tank holds
+  above E_t_min and its refill at what fits below E_t_max (``tank.tank_budget_expr`` over dt), so
+  E_t stays in [E_t_min, E_t_max] but for rounding, which the clip to it takes; an E_t read from
+  ``xs`` outside the band (a state in its range but not the tank's: corrupted, or a band changed at
+  run time) is clipped into it before use. The flows are metered on the law's torque: the rate
+  limit, which delays a drop of the torque (gamma falling), lets the applied torque do more work
+  than metered while it acts (at most dtau_max dt per tick of difference in each joint's torque).
+  With ``tank`` = 0 the law's graph has products by exactly 1: the torque is bitwise the tick's
+  without the tank.
 
 Tick parameters are valid in the ranges of ``ranges.TICK_RANGES`` with f_c < 1 / (2 dt) (Nyquist).
 
 Defaults (``TICK_DEFAULTS``): ``f_c`` = 100 Hz, ``dtau_max`` = 1000 N m/s, ``k_stale`` = 10 ticks,
 ``dt`` = 1 ms, ``v_max`` = 0.5 m/s, ``v_ref_max`` = 0.25 m/s, ``q_tol`` = 0.005 rad; docs/safety.md
-says what each is chosen against (the paper's runs, ISO
-10218-1's reduced speed, the device loop's margins).
+says what each is chosen against (the paper's runs, ISO 10218-1's reduced speed, the device loop's
+margins).
 
 State layout (``xs``, 3 n + 10 entries, ``ranges.STATE_FIELDS``): F_f (2), tau_prev (n), E_t,
 latch, seq_prev, stale_count, started, reset_prev, x_g (2), q_pred (n), e_q (n). The additional task
@@ -66,8 +67,13 @@ import casadi as ca
 from hic_sym.arm.model import ArmModel
 from hic_sym.arm.params import ArmParams
 from hic_sym.control.faults import (
-    FAULT_BITS,
+    FAULT_JOINT_IMPLAUSIBLE,
+    FAULT_OVER_SPEED,
+    FAULT_RATE_LIMITED,
+    FAULT_REFERENCE_GOVERNED,
+    FAULT_STALE_SENSOR,
     FAULT_TORQUE_SATURATED,
+    TICK_FAULT_BITS,
     all_ok,
     finite_expr,
     ranges_ok_expr,
@@ -115,21 +121,6 @@ __all__ = ["FAULT_STALE_SENSOR", "FAULT_RATE_LIMITED", "FAULT_OVER_SPEED",
            "TICK_DEFAULTS", "TICK_INPUTS", "TICK_OUTPUTS", "state_size", "state_layout",
            "state_index", "reset_state", "build_tick", "torque_output_expr", "check_tick_params"]
 
-FAULT_STALE_SENSOR = 32
-FAULT_RATE_LIMITED = 64
-FAULT_OVER_SPEED = 128
-FAULT_REFERENCE_GOVERNED = 256
-FAULT_JOINT_IMPLAUSIBLE = 512
-TICK_FAULT_BITS = {**FAULT_BITS,
-                   FAULT_STALE_SENSOR: "the force sensor's counter stalled for k_stale ticks "
-                                       "(latched)",
-                   FAULT_RATE_LIMITED: "the torque's change cut by the rate limit dtau_max",
-                   FAULT_OVER_SPEED: "the hand faster than v_max (latched)",
-                   FAULT_REFERENCE_GOVERNED: "the reference projected into the "
-                                             "reach or slowed to v_ref_max",
-                   FAULT_JOINT_IMPLAUSIBLE: "the joint sensor's q and dq disagree beyond q_tol "
-                                            "(latched)"}
-"""The device tick's fault bits: the law's (``control.faults.FAULT_BITS``) and the tick's own."""
 TICK_PARAMS = ("dt", "f_c", "dtau_max", "k_stale", "v_max", "v_ref_max", "q_tol")
 TICK_DEFAULTS = {"dt": 1e-3, "f_c": 100.0, "dtau_max": 1000.0, "k_stale": 10.0, "v_max": 0.5,
                  "v_ref_max": 0.25, "q_tol": 0.005}
@@ -198,13 +189,13 @@ def build_tick(params: ArmParams | None = None, gains: ControllerGains | None = 
     F_f, F_in, F_raw = force_filter_expr(st["F_e"], F_f_prev, started, tick_ok, dt, f_c)
     # SR-12: the reference governor (x_d into the reach, at most v_ref_max), from the last x_g
     ref_ok = all_ok(ranges_ok_expr({k: INPUT_RANGES[k] for k in ("x_d", "dx_d", "ddx_d")}, st))
-    # (an invalid q latches the tick, and the next starts from the
-    # hand again: x_g is then unspecified, finite)
+    # (an invalid q latches the tick, and the next starts from the hand again: x_g is then
+    # unspecified, finite)
     x_g, dx_g, ddx_g, governed = reference_governor_expr(
         params, st["x_d"], st["dx_d"], st["ddx_d"], v["x_g"], model.fk(st["q"]),
         started * (1 - latch), tp["v_ref_max"], dt, tick_ok, DEFAULT_STEP)
-    # SR-13: q against dq (a frozen or jumping sensor);
-    # implausible, the safe torque damps no (frozen) rate
+    # SR-13: q against dq (a frozen or jumping sensor); implausible, the safe torque damps no
+    # (frozen) rate
     joints_ok = all_ok(ranges_ok_expr({k: INPUT_RANGES[k] for k in ("q", "dq")}, st))
     q_pred, e_q, implausible = plausibility_expr(
         st["q"], st["dq"], v["q_pred"], v["e_q"], started, joints_ok, dt, tick_in["dt"],
@@ -215,10 +206,9 @@ def build_tick(params: ArmParams | None = None, gains: ControllerGains | None = 
     # SR-11: the hand faster than v_max latches (its speed from the valid state, J(q) dq)
     over_speed = tick_in["v_max"] * joints_ok * (ca.sumsqr(layer.shown.dx)
                                                  > tp["v_max"] * tp["v_max"])
-    # SR-3, SR-4: any invalid input latches at once; the latch clears only on a rising edge of
-    # reset (0 -> 1) on a tick whose inputs are all valid; a reset held high clears nothing more
-    # (ref_ok: the raw reference valid; the law sees the
-    # governor's, which an invalid one never reaches)
+    # SR-3, SR-4: any invalid input latches at once; the latch clears only on a rising edge of reset
+    # (0 -> 1) on a tick whose inputs are all valid; a reset held high clears nothing more (ref_ok:
+    # the raw reference valid; the law sees the governor's, which an invalid one never reaches)
     valid_now = (layer.ok * tick_ok * tank_ok * state_ok * seq_ok * reset_ok * ref_ok * (1 - stale)
                  * (1 - over_speed)
                  * (1 - implausible))
@@ -250,8 +240,8 @@ def build_tick(params: ArmParams | None = None, gains: ControllerGains | None = 
 
 def _tick_function(name: str, ins: list, outs: list, gains: ControllerGains) -> ca.Function:
     """The tick's Function: its named inputs (``TICK_INPUTS``) and outputs, the defaults of its
-    inputs (zeros for the state and the references, the arm's
-    gains, the tick's and the tank's defaults)."""
+    inputs (zeros for the state and the references, the arm's gains, the tick's and the tank's
+    defaults)."""
     defaults = ([0.0] * len(STATE_NAMES) + [scalar_default(gains, k) for k in GAIN_NAMES]
                 + [TICK_DEFAULTS[k] for k in TICK_PARAMS] + TankParams().vector() + [0.0, 0.0, 0.0])
     return ca.Function(name, ins, outs, list(TICK_INPUTS), list(TICK_OUTPUTS),
@@ -261,8 +251,8 @@ def _tick_function(name: str, ins: list, outs: list, gains: ControllerGains) -> 
 @dataclass(frozen=True)
 class Flags:
     """The tick's own conditions on this tick, each 0 or 1 (SX): the force reading stale, the hand
-    over v_max, the reference governed (reported only where the raw reference is valid,
-    ``ref_ok``), the joint sensor implausible."""
+    over v_max, the reference governed (reported only where the raw reference is valid, ``ref_ok``),
+    the joint sensor implausible."""
 
     stale: ca.SX
     over_speed: ca.SX
@@ -278,14 +268,14 @@ def _limited_torque(layer, tau_prev, step, valid_now, still_latched, flags: Flag
                                                         flags.governed, flags.ref_ok,
                                                         flags.implausible)
     # rate limit on the law's torque, direction of the change kept (from 0 at the first tick: the
-    # torque ramps up); the limit holds after it, direction
-    # kept (tau_prev may exceed a lowered tau_max)
+    # torque ramps up); the limit holds after it, direction kept (tau_prev may exceed a lowered
+    # tau_max)
     tau_max = layer.tau_max
     dtau = layer.tau_law - tau_prev
     beta = ca.fmin(1, step / ca.fmax(ca.mmax(ca.fabs(dtau)), 1e-30))
     tau_rl = tau_prev + beta * dtau
-    # SR-1: the last guard stands before the limit
-    # (fmin/fmax drop a NaN): a non-finite torque latches
+    # SR-1: the last guard stands before the limit (fmin/fmax drop a NaN): a non-finite torque
+    # latches
     held = (1 - valid_now) + still_latched > 0
     tau, latched, clipped = torque_output_expr(tau_rl, layer.tau_safe, tau_max, held)
     # SR-3: latched, the safe torque is commanded on this tick: no rate limit delays it
@@ -311,11 +301,11 @@ def _read_state(xs, n: int):
 
 def _tank_inputs(tk: dict, E_state, started):
     """(ok, tank, E_t): the tank's inputs valid, packed, and the tank's energy this tick (E_t0 at
-    the first tick, else the state's, clipped into [E_t_min, E_t_max]).
-    Valid: tank and tank_refill in their ranges, E_t_min >= 0, E_t_max <= 1e9, E_t_min < E_t_max and
-    E_t_min <= E_t0 <= E_t_max, which decide exactly as TANK_RANGES and TankParams' relations (the
-    other bounds of E_t0, E_t_max and E_t_min follow from these; a NaN fails a comparison), in five
-    comparisons where the table and the relations take nine."""
+    the first tick, else the state's, clipped into [E_t_min, E_t_max]). Valid: tank and tank_refill
+    in their ranges, E_t_min >= 0, E_t_max <= 1e9, E_t_min < E_t_max and E_t_min <= E_t0 <= E_t_max,
+    which decide exactly as TANK_RANGES and TankParams' relations (the other bounds of E_t0, E_t_max
+    and E_t_min follow from these; a NaN fails a comparison), in five comparisons where the table
+    and the relations take nine."""
     r = {k: TANK_RANGES[k] for k in ("tank", "tank_refill")}
     lo, hi, e0 = tk["E_t_min"], tk["E_t_max"], tk["E_t0"]
     ok = (all_ok(ranges_ok_expr(r, tk)) * (lo >= TANK_RANGES["E_t_min"].lo)
@@ -328,9 +318,9 @@ def _tank_inputs(tk: dict, E_state, started):
 def _tank_update(layer, link: TankLink, E_t, tank, dt, hold, ok):
     """E_t after one tick: explicit Euler over dt of the tank's flows (``tank_flows_expr``, the
     closed loop's), none where ``hold`` (the safe torque: the governed actions deliver nothing),
-    held in [E_t_min, E_t_max] (E_t itself with the tank off: its flows are 0); 0 where the tank's
-    parameters are not valid (``ok`` 0: the tick latches;
-    the state stays finite and in its range)."""
+    held in [E_t_min, E_t_max] (E_t itself with the tank off: its flows are 0); 0 where the
+    tank's parameters are not valid (``ok`` 0: the tick latches; the state stays finite and in
+    its range)."""
     out, back = tank_flows_expr(layer.law, layer.applied, link.budget, E_t, tank)
     E_next = ca.fmin(ca.fmax(E_t + ca.if_else(hold, 0, dt * (back - out)), tank[3]), tank[2])
     return ca.if_else(ok, E_next, 0)

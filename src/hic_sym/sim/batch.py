@@ -39,9 +39,8 @@ from hic_sym.sim.results import SimulationError, divergence_message
 from hic_sym.sim.runs import PreparedRun
 from hic_sym.sim.scenarios import Scenario
 
-__all__ = ["RunMetrics", "metrics_config", "metric_horizon", "metrics_functions",
-           "metrics_library", "metrics_c_function",
-           "metric_inputs", "call_plan", "run_metrics_batch", "metrics_of"]
+__all__ = ["RunMetrics", "metrics_config", "metric_horizon", "metrics_functions", "metrics_library",
+           "metrics_c_function", "metric_inputs", "call_plan", "run_metrics_batch", "metrics_of"]
 
 
 @dataclass(frozen=True)
@@ -51,11 +50,11 @@ class RunMetrics:
     Attributes
     ----------
     tracking
-        the tracking metric, max ``|S(x - x_d)|`` over the run
-        (m; NaN without a position-controlled axis).
+        the tracking metric, max ``|S(x - x_d)|`` over the run (m; NaN without a position-controlled
+        axis).
     force_rms
-        the force metric, RMS ``|(I - S)(F_e - F_d)|`` from
-        t_settle (N; NaN without a force-controlled axis).
+        the force metric, RMS ``|(I - S)(F_e - F_d)|`` from t_settle (N; NaN without a
+        force-controlled axis).
     position_rms
         RMS ``|S(x - x_d)|`` from t_settle (m).
     excursion
@@ -65,8 +64,8 @@ class RunMetrics:
     effort_rms
         RMS ``|tau|`` from t_settle (N m).
     limits_rms
-        RMS from t_settle of the norm of the joints'
-        excess beyond their limits (deg, 0: within them).
+        RMS from t_settle of the norm of the joints' excess beyond their limits (deg, 0: within
+        them).
     faults
         the OR of the fault bits.
     contact_lost_s
@@ -133,8 +132,8 @@ def metrics_functions(config: codegen.BuildConfig, batch: int = 1,
 
 def metrics_library(config: codegen.BuildConfig, batch: int = 1, device: bool = False):
     """The compiled ``hic_metrics`` unit (``device``: ``hic_device_metrics``) of this config and
-    batch size (``codegen.extra_library``: generated and
-    compiled on first use, regenerated when stale)."""
+    batch size (``codegen.extra_library``: generated and compiled on first use, regenerated when
+    stale)."""
     if int(batch) != batch or batch < 1:
         raise ValueError(f"batch must be a positive whole number of runs, got {batch!r}")
     c = metrics_config(config)
@@ -219,8 +218,8 @@ def run_metrics_batch(preps: list[PreparedRun], t_settle: float = T_SETTLE,
     the device loop's): ``batch`` runs a mapped call (default: all of them over ``threads``), the
     calls on ``threads`` threads (the library releases the GIL), the runs beyond the last whole map
     (and all of them when there are fewer whole maps than threads) one call each of the same
-    library, spread over the threads (``call_plan``). The
-    interpreted backend maps CasADi's Function instead."""
+    library, spread over the threads (``call_plan``). The interpreted backend maps CasADi's Function
+    instead."""
     config, device = preps[0].config, preps[0].sampling == "tick"
     T = preps[0].N * float(preps[0].args["h"][0])
     t_settle = check_t_settle(t_settle, T)

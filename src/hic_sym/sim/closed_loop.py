@@ -6,8 +6,8 @@ The state is s = (q, dq). At every RK4 stage the wall's force F_e is computed fr
 at the stage state, the controller is evaluated with the sensor's reading of it, and the plant's
 forward dynamics give ddq. The controller and the plant each have their own ``ArmParams``, so a
 study can give the plant a mismatched model; with ``uncertain_plant`` the plant's masses, centres of
-mass and inertias are an input (``inertial``), so a Monte
-Carlo over them runs through one compiled map.
+mass and inertias are an input (``inertial``), so a Monte Carlo over them runs through one compiled
+map.
 
 The force sensor reads the wall's force F_delay steps ago (``environment.sensor_expr``: 0 to 3
 steps, a fraction interpolating between two samples) plus noise_k: its samples are F_e at the stage
@@ -16,15 +16,15 @@ starts filled with the force at s0), and noise_k is the k-th column of the ``noi
 over step k. With F_delay = 0 and no noise the controller sees the true force, as in the paper.
 
 The energy tank (``control.tank``) is in the loop's state too: xt = (E_t, W_out, W_in), the tank's
-energy, the energy it delivered through the governed actions and what refilled it, integrated by
-the same RK4 step as (q, dq) ("stage"), or by the step's Euler increment under the held torque
-("zoh"); its parameters are the ``tank`` input (``TANK_NAMES``), E_t starts at E_t0. Each step's
-draw is capped (``tank.tank_budget_expr``: P_max = (E_t - E_t_min) / h from the step's start, the
-ode's and the log's ``budget`` input, with the refill's P_in_max = (E_t_max - E_t) / h): RK4's
-weights are positive and sum to 1, so a step whose stages each deliver at most P_max delivers at
-most E_t - E_t_min, and E_t never leaves [E_t_min, E_t_max]. With
-the tank off (tank[0] = 0) the law's graph gets products by exactly 1 and the tank's flows are 0:
-every other output is bitwise as without the tank.
+energy, the energy it delivered through the governed actions and what refilled it, integrated by the
+same RK4 step as (q, dq) ("stage"), or by the step's Euler increment under the held torque ("zoh");
+its parameters are the ``tank`` input (``TANK_NAMES``), E_t starts at E_t0. Each step's draw is
+capped (``tank.tank_budget_expr``: P_max = (E_t - E_t_min) / h from the step's start, the ode's and
+the log's ``budget`` input, with the refill's P_in_max = (E_t_max - E_t) / h): RK4's weights are
+positive and sum to 1, so a step whose stages each deliver at most P_max delivers at most
+E_t - E_t_min, and E_t never leaves [E_t_min, E_t_max]. With the tank off (tank[0] = 0) the law's
+graph gets products by exactly 1 and the tank's flows are 0: every other output is bitwise as
+without the tank.
 """
 
 from __future__ import annotations
@@ -93,8 +93,8 @@ class ClosedLoop:
       budget the tank's over the step (W: P_max, P_in_max)
     - ``log(s, t, params..., F_prev, noise, budget) -> logs``: what is logged at a state (s as the
       ode's), the names of ``logs`` (all of x, x_d, F_e, F_d, tau, Phi, z, fault, E by default; F_e
-      is the true wall force; E is the plant's T + V, without the
-      wall's). A log not asked for is not computed.
+      is the true wall force; E is the plant's T + V, without the wall's). A log not asked for is
+      not computed.
     - ``step(s, t, h, params..., F_prev, noise, xt) -> s_next, logs..., xt_next``: one RK4 step
       (controller at every stage, or held over the step: ``sampling``), with the log at the step's
       start; s = (q, dq), xt the tank's state (default 0).
@@ -133,11 +133,11 @@ def build_closed_loop(ctrl: ArmParams | None = None, plant: ArmParams | None = N
       as a controller ticking at 1/h on a device does; RK4 integrates the plant under that torque
       (the wall still acts at every stage). One controller evaluation a step instead of four.
 
-    ``safety=False`` closes the loop with the paper's law alone
-    (``controller_expr(..., safety=False)``: no limits, checks or barrier), the reference the safety
-    layer is held to at the defaults (SR-10). ``extensions=False`` builds the graph without the
-    energy tank's link and the wall's t_loss (the tank's state stays at E_t0): the loop as it was
-    before them, which the defaults are held to bitwise.
+    ``safety=False`` closes the loop with the paper's law alone (``controller_expr(...,
+    safety=False)``: no limits, checks or barrier), the reference the safety layer is held to at the
+    defaults (SR-10). ``extensions=False`` builds the graph without the energy tank's link and the
+    wall's t_loss (the tank's state stays at E_t0): the loop as it was before them, which the
+    defaults are held to bitwise.
     """
     if sampling not in SAMPLING:
         raise ValueError(f"sampling must be one of {SAMPLING}, got {sampling!r}")

@@ -1,7 +1,7 @@
-"""The device runtime: ``Device`` owns the tick's state and calls the compiled ``hic_tick``;
-``run`` closes the loop with it (``simulate(..., sampling="tick")``: one compiled Function,
-``sim.device_horizon``, or tick by tick in Python, the reference); the recorded replay
-the firmware plays (``hic_tick_replay.h``, written by ``python build.py``, above the simulator)."""
+"""The device runtime: ``Device`` owns the tick's state and calls the compiled ``hic_tick``; ``run``
+closes the loop with it (``simulate(..., sampling="tick")``: one compiled Function,
+``sim.device_horizon``, or tick by tick in Python, the reference); the recorded replay the firmware
+plays (``hic_tick_replay.h``, written by ``python build.py``, above the simulator)."""
 
 from __future__ import annotations
 
@@ -28,9 +28,8 @@ from hic_sym.sim.closed_loop import LOG_NAMES
 from hic_sym.sim.environment import N_DELAY, N_WALL_FORCE, delay_weights
 from hic_sym.sim.runs import finish, prepare
 
-__all__ = ["Device", "run", "run_prepared", "device_result",
-           "REPLAY_FIELDS", "REPLAY_CONTACT_TICKS", "replay_sequence", "replay_header",
-           "write_replay"]
+__all__ = ["Device", "run", "run_prepared", "device_result", "REPLAY_FIELDS",
+           "REPLAY_CONTACT_TICKS", "replay_sequence", "replay_header", "write_replay"]
 
 
 @dataclass
@@ -159,9 +158,7 @@ def run_prepared(run_, raise_on_divergence: bool = True, device=None, python_loo
     if run_.uncertain_plant and (device is not None or python_loop):
         raise ValueError(
             "the Python device loop steps the plant generated for the run's arm: it cannot take "
-            "the "
-                         "plant's inertia as an input (uncertain_plant); run it through the device "
-                         "horizon")
+            "the plant's inertia as an input (uncertain_plant); run it through the device horizon")
     if device is None and not python_loop:
         return device_result(run_, compiled_c("hic_device_horizon", run_.config),
                              raise_on_divergence)
@@ -186,8 +183,8 @@ def run_prepared(run_, raise_on_divergence: bool = True, device=None, python_loo
     logs = {k: np.zeros((N + 1, d)) for k, d in (("x", 2), ("x_d", 2), ("F_e", 2), ("F_d", 2),
                                                  ("tau", n))}
     Phi, fault, E = (np.zeros(N + 1) for _ in range(3))
-    # E_t at each step's start, as the closed loop logs it
-    # (W_out, W_in: the tick does not integrate them)
+    # E_t at each step's start, as the closed loop logs it (W_out, W_in: the tick does not integrate
+    # them)
     tank = np.full((N + 1, 3), np.nan)
     z = np.zeros((N + 1, dev.outputs_size("z")))  # n - 2 entries (one for n = 3, none for n = 2)
     # the wall's force at the last N_DELAY ticks, the latest first (filled with the first)

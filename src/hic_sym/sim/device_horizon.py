@@ -119,12 +119,11 @@ def build_device_horizon(ctrl: ArmParams | None = None, plant: ArmParams | None 
                          metrics: bool = False) -> ca.Function:
     """``hic_device_horizon(s0, h, gains..., wall, ref, F_delay, tank[, inertial], dt, f_c,
     dtau_max, k_stale, noise (2 x N)) -> s (2n x N+1), x, x_d, F_e, F_d, tau, Phi, z, fault, E (each
-    . x N+1), E_t (1 x
-    N+1)``: N + 1 ticks of the device loop (see the module's docstring); column k is tick k, at t =
-    k h. ``ctrl``: the controller's arm (the tick's; None: the paper's); ``plant``: the simulated
-    arm (None: the controller's; with ``uncertain_plant`` its lengths, the rest the ``inertial``
-    input). The tick's parameters (dt = h, f_c, dtau_max, k_stale: checked by the caller,
-    ``tick.check_tick_params``) default to ``tick.TICK_DEFAULTS``.
+    . x N+1), E_t (1 x N+1)``: N + 1 ticks of the device loop (see the module's docstring); column k
+    is tick k, at t = k h. ``ctrl``: the controller's arm (the tick's; None: the paper's);
+    ``plant``: the simulated arm (None: the controller's; with ``uncertain_plant`` its lengths, the
+    rest the ``inertial`` input). The tick's parameters (dt = h, f_c, dtau_max, k_stale: checked by
+    the caller, ``tick.check_tick_params``) default to ``tick.TICK_DEFAULTS``.
 
     With ``metrics``: (the same inputs, t_settle, bounds) -> s_end (the state at t = N h),
     ``metrics`` (``sim.metrics.METRIC_NAMES``) and ``window`` (``sim.metrics.window_means``: the

@@ -77,8 +77,8 @@ class GridPoint:
 
 @dataclass(frozen=True)
 class EnvironmentRange:
-    """The environments a controller must hold in (see the
-    module's docstring for the default's reasons).
+    """The environments a controller must hold in (see the module's docstring for the default's
+    reasons).
 
     Attributes
     ----------
@@ -125,8 +125,8 @@ class EnvironmentRange:
     @classmethod
     def from_dict(cls, table: dict, where: str = "[environment]") -> EnvironmentRange:
         """A range from ``table``, a TOML ``[environment]`` table or a gains.json record
-        (``ENVIRONMENT_KEYS``; a key left out keeps the default);
-        unknown keys are refused, naming ``where``."""
+        (``ENVIRONMENT_KEYS``; a key left out keeps the default); unknown keys are refused, naming
+        ``where``."""
         if not isinstance(table, dict):
             raise ValueError(
                 f"{where} must be a table of {', '.join(ENVIRONMENT_KEYS)}, got {table!r}")
@@ -180,9 +180,8 @@ class EnvironmentRange:
         if hi > F_DELAY_MAX * (1 + 1e-12):  # (1e-12: 3 ms / 1 ms is 3 to rounding)
             raise ValueError(
                 f"{_FLAGS['delays']}: {self.delays[1]:g} ms is {hi:g} steps of h = {h:g} s; the "
-                f"sensor's "
-                             f"delay line holds at most {F_DELAY_MAX:g} steps "
-                             f"({F_DELAY_MAX * h * 1e3:g} ms)")
+                f"sensor's delay line holds at most {F_DELAY_MAX:g} steps "
+                f"({F_DELAY_MAX * h * 1e3:g} ms)")
         return lo, min(hi, F_DELAY_MAX)
 
     def mass_scales(self) -> tuple[float, ...]:
@@ -258,8 +257,8 @@ class EnvironmentRange:
     def distributions(self, h: float) -> dict:
         """The range as a sweep's draws (a spec's ``[environment]`` table): {input: (distribution,
         low, high)} for K_e (log-uniform from a positive bound, else uniform), B_e, F_delay (in
-        steps of ``h``, the run's time step in s), mass_scale (every link alike,
-        1 -+ F) and noise_sigma (N), each uniform."""
+        steps of ``h``, the run's time step in s), mass_scale (every link alike, 1 -+ F) and
+        noise_sigma (N), each uniform."""
         lo, hi = self.walls
         d_lo, d_hi = self.check_steps(h)
         return {"K_e": ("loguniform" if lo > 0 else "uniform", lo, hi),
@@ -272,7 +271,6 @@ class EnvironmentRange:
         """One line: the range in words and units."""
         return (
             f"walls {self.walls[0]:g}..{self.walls[1]:g} N/m, wall damping "
-            f"{self.wall_damping[0]:g}.."
-                f"{self.wall_damping[1]:g} N s/m, delays "
-                f"{self.delays[0]:g}..{self.delays[1]:g} ms, masses "
-                f"+-{self.mass_spread * 100:g} %, force noise sigma <= {self.noise:g} N")
+            f"{self.wall_damping[0]:g}..{self.wall_damping[1]:g} N s/m, delays "
+            f"{self.delays[0]:g}..{self.delays[1]:g} ms, masses "
+            f"+-{self.mass_spread * 100:g} %, force noise sigma <= {self.noise:g} N")

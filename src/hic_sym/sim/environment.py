@@ -16,8 +16,7 @@ import casadi as ca
 from hic_sym.arm.params import floats
 
 __all__ = ["WallParams", "FREE_SPACE", "wall_force_expr", "N_WALL", "N_WALL_FORCE", "N_DELAY",
-           "F_DELAY_MAX",
-           "sensor_expr", "sensor_shift", "delay_weights", "check_delay"]
+           "F_DELAY_MAX", "sensor_expr", "sensor_shift", "delay_weights", "check_delay"]
 
 
 @dataclass(frozen=True)
@@ -37,8 +36,8 @@ class WallParams:
     B_e
         damping (N s/m).
     t_loss
-        the time (s) from which the wall gives way (no force: contact lost), >= 0; inf
-        (the default) never.
+        the time (s) from which the wall gives way (no force: contact lost), >= 0; inf (the default)
+        never.
     """
 
     y_wall: float = 0.1299
@@ -73,8 +72,8 @@ N_WALL_FORCE = 3  # (y_wall, K_e, B_e), the plant step's ``wall`` input (no time
 
 def wall_force_expr(x, dx, wall, t=None):
     """F_e (2-vector) for hand position x, velocity dx and packed wall = (y_wall, K_e, B_e[,
-    t_loss]); with t and t_loss, no force from t_loss on (t
-    < inf is 1: the force bitwise as without)."""
+    t_loss]); with t and t_loss, no force from t_loss on (t < inf is 1: the force bitwise as
+    without)."""
     y_wall, K_e, B_e = wall[0], wall[1], wall[2]
     p = y_wall - x[1]
     # out of contact (p <= 0) the force is 0: f times the comparison (0 or 1), not an if_else, which
@@ -97,7 +96,7 @@ def check_delay(F_delay) -> float:
     if not 0.0 <= d <= F_DELAY_MAX:  # (a NaN fails too)
         raise ValueError(
             f"F_delay must be a number of steps in [0, {F_DELAY_MAX:g}] (a fraction interpolates), "
-                         f"got {F_delay!r}")
+            f"got {F_delay!r}")
     return d
 
 

@@ -110,8 +110,8 @@ def horizon_function(N: int, backend: str = "compiled", ctrl: ArmParams | None =
                      plant: ArmParams | None = None, uncertain_plant: bool = False,
                      sampling: str = "stage", logs=LOG_NAMES) -> ca.Function:
     """The full-horizon Function for N steps: (s0, h, gains..., wall, ref, F_delay[, inertial],
-    noise) -> s, logs (see ``sim.horizon.build_horizon``).
-    ``Function.map`` batches it (e.g. a Monte Carlo).
+    noise) -> s, logs (see ``sim.horizon.build_horizon``). ``Function.map`` batches it (e.g. a Monte
+    Carlo).
 
     Parameters
     ----------
@@ -125,8 +125,8 @@ def horizon_function(N: int, backend: str = "compiled", ctrl: ArmParams | None =
     plant
         the arm simulated, if not ``ctrl`` (its lengths the controller's).
     uncertain_plant
-        the plant's masses, centres of mass and inertias are the input ``inertial``,
-        so each call (or each column of a map) may have its own plant.
+        the plant's masses, centres of mass and inertias are the input ``inertial``, so each call
+        (or each column of a map) may have its own plant.
     sampling
         the controller at every RK4 stage ("stage") or once per step, its torque held ("zoh").
     logs

@@ -4,14 +4,15 @@ run's logs (numpy) and what the horizon accumulates in its ``mapaccum`` state (C
 
 Per sample k (t_k = k h, the logs at the step's start, the last at t = N h):
 
-- ``e_sq``: |S (x - x_d)|^2 on the position-controlled axes (S = 1), m^2;
-- ``f_sq``: |(I - S)(F_e - F_d)|^2 on the force-controlled axes (S = 0), N^2;
+- ``e_sq``: ``|S (x - x_d)|^2`` on the position-controlled axes (S = 1), m^2;
+- ``f_sq``: ``|(I - S)(F_e - F_d)|^2`` on the force-controlled axes (S = 0), N^2;
 - ``window``: t_k >= t_settle (the RMS metrics' samples);
 - ``excess``: the largest angle by which a joint is beyond one of its limits, 0 within them (rad);
-- ``tau_abs``: max_i |tau_i| (N m); ``tau_sq``: |tau|^2 (sum over the joints, (N m)^2);
+- ``tau_abs``: ``max_i |tau_i|`` (N m); ``tau_sq``: ``|tau|^2`` (sum over the joints, (N m)^2);
 - ``limits_sq``: the squared excess beyond the joint limits summed over the joints, per joint
   max(0, q_min - q, q - q_max) = q - clip(q, q_min, q_max) (rad^2);
-- ``bits``: the fault bits set (``control.tick.TICK_FAULT_BITS``: the law's and the device tick's);
+- ``bits``: the fault bits set (``control.faults.TICK_FAULT_BITS``: the law's and the device
+  tick's);
 - ``contact``: the wall pushes (F_e,y != 0).
 
 The reductions (``ACCUMULATORS``): the running max of e_sq (its root is the tracking metric,
@@ -19,12 +20,12 @@ The reductions (``ACCUMULATORS``): the running max of e_sq (its root is the trac
 count (their means, ``window_means``, are the tuning cost's terms; their roots the force metric,
 ``FORCE_METRIC``, the position RMS, the effort RMS and the joint-limit RMS), the max excess, the max
 ``|tau|``, the OR of the bits, the time out of contact and the number of contact losses from
-t_settle, and the first sample of each divergence check (``DIVERGENCE_CHECKS``).
-``finalize`` turns them into ``METRIC_NAMES``.
+t_settle, and the first sample of each divergence check (``DIVERGENCE_CHECKS``). ``finalize`` turns
+them into ``METRIC_NAMES``.
 
 A max is NaN when a sample of it is, as numpy's max of the logs is: C's fmax drops a NaN, so the
-accumulators also sum the max's non-negative samples (e_sq, |q_i|, |tau_i|), a sum that is NaN
-exactly when one of them was. The fault bits are peeled off by comparisons, not floor and fmod.
+accumulators also sum the max's non-negative samples (e_sq, ``|q_i|``, ``|tau_i|``), a sum that is
+NaN exactly when one of them was. The fault bits are peeled off by comparisons, not floor and fmod.
 """
 
 from __future__ import annotations
@@ -40,10 +41,8 @@ from hic_sym.control.faults import finite_expr
 from hic_sym.control.tick import TICK_FAULT_BITS
 
 __all__ = ["T_SETTLE", "check_t_settle", "settle_time", "METRIC_NAMES", "METRIC_UNITS",
-           "WINDOW_TERMS", "ACCUMULATORS",
-           "DIVERGENCE_CHECKS", "METRIC_LOGS", "sample_terms", "initial", "update", "accumulate",
-           "window_means", "outputs",
-           "finalize", "reduce_logs"]
+           "WINDOW_TERMS", "ACCUMULATORS", "DIVERGENCE_CHECKS", "METRIC_LOGS", "sample_terms",
+           "initial", "update", "accumulate", "window_means", "outputs", "finalize", "reduce_logs"]
 
 T_SETTLE = 0.5
 """s: where the force metric starts. Every run starts out of balance with its force reference: the
@@ -83,7 +82,7 @@ def check_t_settle(t_settle, T: float) -> float:
     if not 0.0 <= v < T:
         raise ValueError(
             f"t_settle must be in [0, T) = [0, {T:g}) s, the window the metrics average over, "
-                         f"got {t_settle!r}")
+            f"got {t_settle!r}")
     return v
 
 
@@ -99,8 +98,8 @@ def settle_time(t_settle, T: float, metrics: bool) -> float:
                 raise ValueError(
                     f"t_settle (not given: the default {T_SETTLE:g} s) must be "
                     f"in [0, T) = [0, {T:g}) s, "
-                                 "the window the metrics average over: pass a "
-                                 "t_settle below T, or a longer T") from None
+                    "the window the metrics average over: pass a "
+                    "t_settle below T, or a longer T") from None
         return T_SETTLE
     return check_t_settle(t_settle, T)
 
@@ -131,14 +130,14 @@ def _max(*values):
 def _root(v):
     """sqrt(v), the same value bit for bit (NaN stays NaN), with a finite derivative at v = 0
     (sqrt's is inf there): a horizon's reverse sweep multiplies the zero seed of a metric the cost
-    does not read by it (``studies.cost``), and 0 * inf would be a NaN
-    gradient, e.g. with no joint past a limit."""
+    does not read by it (``studies.cost``), and 0 * inf would be a NaN gradient, e.g. with no joint
+    past a limit."""
     zero = v == 0.0
     return ca.if_else(zero, 0.0, ca.sqrt(ca.if_else(zero, 1.0, v)))
 
 
 def _bits(f, bits) -> dict:
-    """Which of ``bits`` (fault bits, ``control.tick.TICK_FAULT_BITS``) are set in f, an
+    """Which of ``bits`` (fault bits, ``control.faults.TICK_FAULT_BITS``) are set in f, an
     integer-valued double of those bits alone, by bit (1.0 or 0.0): the highest first peeled off by
     comparisons (no libm call a step)."""
     out = {}
@@ -157,8 +156,8 @@ def _entry(v, i):
 def sample_terms(x, x_d, F_e, F_d, tau, q, fault, S, q_min, q_max, bits=_BITS) -> dict:
     """The per-sample terms (see the module's docstring) of one sample (SX columns) or of every
     sample at once ((samples, dim) arrays, one entry per sample); ``bits``: the fault bits the loop
-    can set (all of ``control.tick.TICK_FAULT_BITS`` unless told: a horizon without the device tick
-    sets the law's alone, and the others are then not peeled off a step)."""
+    can set (all of ``control.faults.TICK_FAULT_BITS`` unless told: a horizon without the device
+    tick sets the law's alone, and the others are then not peeled off a step)."""
     e_sq = f_sq = 0.0
     for i in range(2):
         pos = _entry(S, i) == 1.0
@@ -167,8 +166,8 @@ def sample_terms(x, x_d, F_e, F_d, tau, q, fault, S, q_min, q_max, bits=_BITS) -
     n = len(q_min)
     qs = [_entry(q, i) for i in range(n)]
     # per joint, the larger of q_min - q and q - q_max (q_min < q_max: at most one is positive; NaN
-    # for a NaN q), then 0 within the limits: the angle
-    # beyond one (a comparison, no libm call a sample)
+    # for a NaN q), then 0 within the limits: the angle beyond one (a comparison, no libm call a
+    # sample)
     beyond = [_where(lo - v > v - hi, lo - v, v - hi) for v, lo, hi in zip(qs, q_min, q_max)]
     out = [_where(b < 0.0, 0.0, b) for b in beyond]
     tau_abs = [abs(_entry(tau, i)) for i in range(n)]
@@ -243,11 +242,11 @@ def window_means(acc) -> dict:
 def finalize(acc, h, S):
     """``METRIC_NAMES`` (an SX column) from the accumulators after the last sample (SX): the
     tracking metric sqrt(max e_sq) (m; NaN without a position-controlled axis), the force metric and
-    the position RMS from t_settle (N, m; NaN without such
-    an axis), the worst excursion (deg), the peak
-    |tau| (N m), the OR of the fault bits, the time out of contact and the losses of contact from
-    t_settle (s, count), the first diverging step and which check (-1, -1: none), the RMS of |tau|
-    and of the joint-limit excess from t_settle (N m, deg)."""
+    the position RMS from t_settle (N, m; NaN without such an axis), the worst excursion (deg), the
+    peak
+    ``|tau|`` (N m), the OR of the fault bits, the time out of contact and the losses of contact
+    from t_settle (s, count), the first diverging step and which check (-1, -1: none), the RMS of
+    ``|tau|`` and of the joint-limit excess from t_settle (N m, deg)."""
     a = dict(zip(ACCUMULATORS, ca.vertsplit(acc)))
     npos = (S[0] == 1.0) + (S[1] == 1.0)
     nforce = (S[0] == 0.0) + (S[1] == 0.0)
@@ -285,9 +284,9 @@ def outputs(acc, h, S) -> tuple:
 def reduce_logs(terms: dict, t: np.ndarray, t_settle: float) -> dict:
     """The log-based reductions of ``sample_terms`` over a run's samples (arrays), as numpy: the
     tracking metric (m), the force metric and the position RMS from t_settle (N, m), the worst
-    excursion (deg), the peak |tau| (N m), the OR of the fault bits, the time out of contact and the
-    number of contact losses from t_settle, the RMS of |tau| and of the joint-limit excess from
-    t_settle (N m, deg). What ``analysis`` reports; the accumulators are held to it."""
+    excursion (deg), the peak ``|tau|`` (N m), the OR of the fault bits, the time out of contact and
+    the number of contact losses from t_settle, the RMS of ``|tau|`` and of the joint-limit excess
+    from t_settle (N m, deg). What ``analysis`` reports; the accumulators are held to it."""
     w = t >= t_settle
     c = np.asarray(terms["contact"], dtype=float)
     prev = np.concatenate([c[:1], c[:-1]])

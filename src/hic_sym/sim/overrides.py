@@ -43,8 +43,8 @@ SENSOR_KEYS = ("F_delay", "F_noise")
 OVERRIDES = (*RUN_KEYS, *ARM_KEYS, "gains", "wall", "tick", "sensor", *GAIN_NAMES, *WALL_FIELDS,
              *TANK_NAMES,
              *TICK_PARAMS, *SENSOR_KEYS)
-"""Every override a run takes, flat keywords and bundles
-("tank" is both: the flag, or a TankParams)."""
+"""Every override a run takes, flat keywords and bundles ("tank" is both: the flag, or a
+TankParams)."""
 
 
 @dataclass(frozen=True)
@@ -64,8 +64,8 @@ class Overrides:
 
 
 def _mapping(name: str, value, allowed) -> dict:
-    """A bundle given as a mapping, its keys among ``allowed``
-    (a ValueError names the first that is not)."""
+    """A bundle given as a mapping, its keys among ``allowed`` (a ValueError names the first that is
+    not)."""
     if not isinstance(value, Mapping):
         raise ValueError(
             f"{name} must be a mapping of {', '.join(allowed)}, got {type(value).__name__}")

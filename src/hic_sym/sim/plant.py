@@ -34,8 +34,8 @@ def wall_function(pmodel: ArmModel, wall, t, t_wall) -> ca.Function:
 
 def held_torque_ode(pmodel: ArmModel, wall_fn: ca.Function, t, inertial: list) -> ca.Function:
     """The plant's vector field under a torque held over the step (a zero-order hold), against the
-    wall's force (``wall_fn``, ``wall_function``'s, or a Function of (s, wall) alone):
-    (s, t, tau, wall[, inertial]) -> ds."""
+    wall's force (``wall_fn``, ``wall_function``'s, or a Function of (s, wall) alone): (s, t, tau,
+    wall[, inertial]) -> ds."""
     n = pmodel.params.n
     s = ca.SX.sym("s", 2 * n)
     wall = ca.SX.sym("wall", wall_fn.size1_in(1))
@@ -50,10 +50,10 @@ def held_torque_ode(pmodel: ArmModel, wall_fn: ca.Function, t, inertial: list) -
 def build_plant_step(plant: ArmParams, uncertain_plant: bool = False) -> tuple[ca.Function,
         ca.Function]:
     """The plant alone, as a device sees it: ``plant_sense(s, wall) -> F_e, x, E`` (the wall's
-    force, the hand and the plant's energy at s: the sensor reading and the log) and
-    ``plant_step(s, tau, wall, h) -> s_next`` (one RK4 step with the torque held, the wall acting at
-    every stage). With ``uncertain_plant`` the plant's masses, centres of mass and inertias are a
-    last input of both, ``inertial`` (``plant``'s lengths)."""
+    force, the hand and the plant's energy at s: the sensor reading and the log) and ``plant_step(s,
+    tau, wall, h) -> s_next`` (one RK4 step with the torque held, the wall acting at every stage).
+    With ``uncertain_plant`` the plant's masses, centres of mass and inertias are a last input of
+    both, ``inertial`` (``plant``'s lengths)."""
     model = ArmModel(plant, symbolic_inertia=True) if uncertain_plant else ArmModel(plant)
     n = plant.n
     s, t, h, tau = ca.SX.sym("s", 2 * n), ca.SX.sym("t"), ca.SX.sym("h"), ca.SX.sym("tau", n)

@@ -3,11 +3,11 @@
 Both of the paper's references (section VI-B and VI-C) belong to one family, a constant plus a
 harmonic of angular frequency w on each axis:
 
-    x_d(t) = c_x + a_x cos(w t) + b_x sin(w t)        (m, per axis)
-    F_d(t) = c_F + a_F cos(w t) + b_F sin(w t)        (N, per axis)
+    x_d(t) = c_x + a_x cos(w t) + b_x sin(w t)        (m, per axis) F_d(t) = c_F + a_F cos(w
+    t) + b_F sin(w t)        (N, per axis)
 
-The coefficients are an input of the generated code, so a study can change them without
-regenerating it; their time derivatives are exact.
+The coefficients are an input of the generated code, so a study can change them without regenerating
+it; their time derivatives are exact.
 """
 
 from __future__ import annotations
@@ -70,8 +70,8 @@ class Reference:
     @classmethod
     def line(cls, start, end, period: float, F_d=(0.0, 0.0)) -> Reference:
         """Back and forth along the segment from ``start`` to ``end`` (m), smoothly (a cosine in
-        time): at ``start`` at t = 0, at ``end`` at period / 2, back
-        at ``period`` (s); a constant ``F_d`` (N)."""
+        time): at ``start`` at t = 0, at ``end`` at period / 2, back at ``period`` (s); a constant
+        ``F_d`` (N)."""
         s, e, (P,) = as_vector("start", start, 2), as_vector("end", end, 2), as_vector("period",
                 period, 1)
         if P <= 0.0:

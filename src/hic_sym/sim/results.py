@@ -47,8 +47,8 @@ class SimResult:
     Phi
         the JLA cost (dimensionless), (N+1,).
     z
-        the additional task's value: one column for n =
-        3, n - 2 for n >= 4, none (N+1, 0) for n = 2.
+        the additional task's value: one column for n = 3, n - 2 for n >= 4, none (N+1, 0) for
+        n = 2.
     fault
         the controller's fault bits a step (``control.faults.FAULT_BITS``), (N+1,) integers.
     E
@@ -110,8 +110,8 @@ class SimResult:
 
     def to_csv(self, path, tank: bool = False) -> None:
         """Write the run to the CSV file ``path``: a header of ``columns`` and a row a step (10
-        significant digits); with ``tank`` the tank's
-        E_t, W_out and W_in (J) as the last columns."""
+        significant digits); with ``tank`` the tank's E_t, W_out and W_in (J) as the last
+        columns."""
         path = Path(path)
         with path.open("w", newline="") as f:
             w = csv.writer(f)

@@ -37,15 +37,15 @@ __all__ = ["OVERRIDES", "check_joint_gains", "PreparedRun", "prepare", "finish",
 
 SAMPLINGS = (*SAMPLING, "tick")
 """What ``sampling`` may be: the closed loop's (``closed_loop.SAMPLING``) and "tick", the device
-loop (``sim.device_horizon``), whose tick parameters
-(``control.tick.TICK_PARAMS``) are overrides too."""
+loop (``sim.device_horizon``), whose tick parameters (``control.tick.TICK_PARAMS``) are overrides
+too."""
 _NO_TANK = TankParams()  # the energy tank's defaults (off): one immutable value for every run
 
 
 def run_horizon(p: PreparedRun, backend: str):
-    """Evaluate the full horizon; returns each output as a (N+1, dim) array, and the backend used.
-    The compiled path calls the library directly
-    (``runtime.CFunction``), with no per-step Python."""
+    """Evaluate the full horizon; returns each output as a (N+1, dim) array, and the backend
+    used. The compiled path calls the library directly (``runtime.CFunction``), with no per-step
+    Python."""
     config, args = p.config, p.args
     if backend == "compiled":
         try:
@@ -141,8 +141,8 @@ def _arm_gains(ctrl: ArmParams) -> ControllerGains:
 
 @functools.lru_cache(maxsize=256)
 def _gain_args(gains: ControllerGains, names=GAIN_NAMES) -> dict:
-    """The gains ``names`` as the horizon's inputs: read-only
-    arrays, shared by the runs with these gains."""
+    """The gains ``names`` as the horizon's inputs: read-only arrays, shared by the runs with these
+    gains."""
     out = {}
     for name in names:
         a = np.array(getattr(gains, name), dtype=float, ndmin=1)
@@ -169,8 +169,8 @@ def _no_noise(N: int) -> np.ndarray:
 
 
 def _sensor(overrides: dict, N: int) -> tuple[float, np.ndarray]:
-    """The sensor's F_delay (steps, 0..3:
-    ``environment.check_delay``) and F_noise ((N, 2), or zeros)."""
+    """The sensor's F_delay (steps, 0..3: ``environment.check_delay``) and F_noise ((N, 2), or
+    zeros)."""
     F_delay = check_delay(overrides.get("F_delay", 0))
     noise = _no_noise(N)
     if overrides.get("F_noise") is not None:
@@ -260,7 +260,7 @@ def _tick_args(sampling: str, h: float, given: dict, base: dict | None = None) -
         if given:
             raise ValueError(
                 f"{next(iter(given))} is a parameter of the device tick: it needs sampling='tick', "
-                             f"got sampling={sampling!r}")
+                f"got sampling={sampling!r}")
         return {}
     dt = given.get("dt", h)
     if abs(finite_number("dt", dt) - h) > 1e-12 * h:
@@ -278,8 +278,8 @@ and k_stale: inputs of the generated code, not its shape."""
 
 def vary(p: PreparedRun, changes: dict) -> PreparedRun:
     """``p`` with ``changes`` (overrides among ``VARYING``) validated as ``prepare`` does (the
-    step-size guard again if the wall, the plant or M_d changed), the
-    rest of p kept; ValueError names a bad field."""
+    step-size guard again if the wall, the plant or M_d changed), the rest of p kept; ValueError
+    names a bad field."""
     bad = [k for k in changes if k not in VARYING or (k == "plant" and not p.uncertain_plant)]
     if bad:
         raise ValueError(

@@ -4,36 +4,29 @@ code is generated (``hic-sym simulate --scenario-file``, a sweep spec's ``scenar
 A file (every field optional but ``reference``; q0, S, h, T and jla default to the paper's HIC
 case's, F_d to (0, 0) and the wall to none: a contact study gives both)::
 
-    name = "press"             # the run's label (default: the file's stem)
-    q0 = [1.0472, -1.0472, -1.0472]   # start pose (rad), one per joint
-    dq0 = [0, 0, 0]            # start rates (rad/s)
+    name = "press"             # the run's label (default: the file's stem) q0 = [1.0472, -1.0472,
+    -1.0472]   # start pose (rad), one per joint dq0 = [0, 0, 0]            # start rates (rad/s)
     S = [1, 0]                 # selection: 1 = position-controlled axis, 0 = force-controlled
-    F_d = [0, -30]             # desired force the hand exerts (N), constant
-    h = 1e-3                   # step (s)
-    T = 4.0                    # horizon (s)
-    jla = true                 # the additional (joint-limit) task
+    F_d = [0, -30]             # desired force the hand exerts (N), constant h = 1e-3 # step (s)
+    T = 4.0                    # horizon (s) jla = true                 # the additional
+    (joint-limit) task
 
-    [reference]                # kind = "circle": centre, radius, period
-    kind = "line"              # or "line": start, end, period (there and back)
-    start = [0.425, 0.1299]    # the paper's start pose puts the hand here
-    end = [0.225, 0.1299]
-    period = 4.0
+    [reference]                # kind = "circle": centre, radius, period kind = "line" # or "line":
+    start, end, period (there and back) start = [0.425, 0.1299]    # the paper's start pose puts the
+    hand here end = [0.225, 0.1299] period = 4.0
 
-    [wall]                     # or wall = "none" (free space)
-    position = [0, 0.1299]     # a point of the surface (m)
-    normal = [0, 1]            # its outward normal: the package's wall is a floor, normal (0, 1)
-    stiffness = 1e4            # N/m
-    damping = 0                # N s/m
+    [wall]                     # or wall = "none" (free space) position = [0, 0.1299]     # a point
+    of the surface (m) normal = [0, 1]            # its outward normal: the package's wall is a
+    floor, normal (0, 1) stiffness = 1e4            # N/m damping = 0                # N s/m
     gives_way_at = 2.0         # the time (s) from which the wall gives way (contact lost);
                                # default never
 
     [environment]              # the range the controller must hold in (tuning, hic-sym stability);
     walls = [1e3, 1e5]         # each key optional, the default the paper's range (sim.env_range;
                                # its delays at most the sensor line's 3 steps of the file's h):
-    wall_damping = [0, 0]      # N s/m
-    delays = [0, 3]            # the force sensor's delay (ms)
-    mass_spread = 0.3          # link masses and inertias within 1 -+ 0.3
-    noise = 1.0                # the largest force-noise sigma (N)
+    wall_damping = [0, 0]      # N s/m delays = [0, 3]            # the force sensor's delay (ms)
+    mass_spread = 0.3          # link masses and inertias within 1 -+ 0.3 noise = 1.0 # the largest
+    force-noise sigma (N)
 
 Every error is one line, a ValueError naming the field and its value; unknown keys are errors.
 """
@@ -123,7 +116,7 @@ def _wall(table, where: str) -> WallParams:
     if length == 0 or abs(normal[0] / length) > 1e-12 or normal[1] < 0:
         raise ValueError(
             f"{w}normal must be (0, 1), a floor below the hand (the only wall the generated code "
-                         f"models), got {list(normal)}")
+            f"models), got {list(normal)}")
     values = {}
     for key, default in (("stiffness", 1.0e4), ("damping", 0.0)):
         v = _field(w, key, table.get(key, default))
@@ -161,8 +154,7 @@ def scenario_from_dict(data: dict, name: str = "scenario", where: str = "", n: i
     if n is not None and len(q0) != n:
         raise ValueError(
             f"{where}q0 has {len(q0)} entries (a {len(q0)}-joint arm's start pose), but {arm} has "
-            f"{n} "
-                         f"joints: {list(q0)}")
+            f"{n} joints: {list(q0)}")
     dq0 = _field(where, "dq0", data.get("dq0", (0.0,) * len(q0)), len(q0))
     S = _field(where, "S", data.get("S", (1.0, 0.0)), 2)
     if any(v not in (0.0, 1.0) for v in S):

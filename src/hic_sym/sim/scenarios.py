@@ -71,8 +71,8 @@ class Scenario:
     @property
     def redundant(self) -> bool:
         """Whether the arm it starts (``q0``: one angle a joint) has joints beyond the 2-D task's,
-        the null space the additional (JLA) task acts in: on
-        an arm of two joints, jla changes nothing."""
+        the null space the additional (JLA) task acts in: on an arm of two joints, jla changes
+        nothing."""
         return len(self.q0) > 2
 
     @property

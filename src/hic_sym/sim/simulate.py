@@ -32,31 +32,30 @@ def simulate(scenario="hic", jla: bool = True, backend: str = "compiled",
     backend
         "compiled" or "interpreted".
     overrides
-        any of q0, dq0 (rad, rad/s), h, T (s), ctrl and plant (``ArmParams``), ref
-        (``Reference``), wall (``WallParams``), a gain, a field of ``ControllerGains`` (its table:
+        any of q0, dq0 (rad, rad/s), h, T (s), ctrl and plant (``ArmParams``), ref (``Reference``),
+        wall (``WallParams``), a gain, a field of ``ControllerGains`` (its table:
         ``hic_sym.control.gain_spec.GAIN_SPECS``, docs/gains.md; by default
         ``ControllerGains.for_arm(ctrl)``'s W_v and tau_max, the scenario's S and jla) or of
         ``WallParams`` (y_wall, K_e, B_e, and t_loss: the time from which the wall gives way,
         default never); the energy tank's tank (0/1), E_t0, E_t_max, E_t_min (J) and tank_refill
         (see ``hic_sym.control.tank``; the result's ``tank`` holds E_t, W_out and W_in); E_max (J)
-        and p_max (m), the divergence bounds on the energy growth
-        and on the penetration (defaults 100 J and 0.05 m; None: not checked); logs, the logs
-        to compute (names from ``sim.closed_loop.LOG_NAMES``, default all; E and x are computed too
-        when E_max and p_max need them; the others are None in the result); the force sensor's
-        F_delay (steps, 0 to 3, a fraction interpolating between samples) and F_noise, an array
-        (T/h, 2) added to the reading at each step (N); sampling,
-        "stage" (the controller at every RK4 stage, the default), "zoh" (once per step, its
-        torque held: a controller ticking at 1/h) or "tick" (the device controller ``hic_tick``
-        once per step, with its force filter, torque-rate limit, latch and watchdog; its
-        parameters f_c, dtau_max, k_stale as overrides: see ``hic_sym.control.tick``), one compiled
-        Function (``sim.device_horizon``).
+        and p_max (m), the divergence bounds on the energy growth and on the penetration (defaults
+        100 J and 0.05 m; None: not checked); logs, the logs to compute (names from
+        ``sim.closed_loop.LOG_NAMES``, default all; E and x are computed too when E_max and p_max
+        need them; the others are None in the result); the force sensor's F_delay (steps, 0 to 3, a
+        fraction interpolating between samples) and F_noise, an array (T/h, 2) added to the reading
+        at each step (N); sampling, "stage" (the controller at every RK4 stage, the default), "zoh"
+        (once per step, its torque held: a controller ticking at 1/h) or "tick" (the device
+        controller ``hic_tick`` once per step, with its force filter, torque-rate limit, latch and
+        watchdog; its parameters f_c, dtau_max, k_stale as overrides: see ``hic_sym.control.tick``),
+        one compiled Function (``sim.device_horizon``).
     python_loop
-        with sampling="tick", run the Python loop over the compiled tick that the
-        device horizon equals bit for bit, the reference (``sim.device.run``).
+        with sampling="tick", run the Python loop over the compiled tick that the device horizon
+        equals bit for bit, the reference (``sim.device.run``).
 
     on_divergence
-        "raise" (the default) or "keep": return the run with ``diverged`` set to the
-        reason (the step and the time) instead of raising.
+        "raise" (the default) or "keep": return the run with ``diverged`` set to the reason (the
+        step and the time) instead of raising.
     metrics
         return the run's metrics (``sim.batch.RunMetrics``: the tracking and force metrics,
         the force ones from ``t_settle`` (s; None: 0.5 s), the worst excursion, the peak torque, the
@@ -104,11 +103,11 @@ def _check_tick_backend(p: PreparedRun, backend: str, python_loop: bool = False,
     if python_loop and (p.sampling != "tick" or metrics):
         raise ValueError(
             "python_loop=True is the device loop's Python reference: it needs sampling='tick' and "
-                         f"logs (metrics=False), got sampling={p.sampling!r}, metrics={metrics!r}")
+            f"logs (metrics=False), got sampling={p.sampling!r}, metrics={metrics!r}")
     if p.sampling == "tick" and backend != "compiled" and not metrics:
         raise ValueError(
-            f"sampling='tick' runs the compiled hic_tick; backend must be 'compiled', got "
-            f"{backend!r}")
+            f"sampling='tick' runs the compiled hic_tick; backend must be "
+            f"'compiled', got {backend!r}")
 
 
 def check_start_pose(p: PreparedRun) -> None:
@@ -128,7 +127,7 @@ def check_start_pose(p: PreparedRun) -> None:
             raise ValueError(
                 f"q0 = {[round(float(v), 6) for v in p.sc.q0]} puts the hand "
                 f"{depth:.4g} m into the wall "
-                             f"(y_wall = {wall.y_wall:g} m), deeper than p_max = {p.p_max:g} m")
+                f"(y_wall = {wall.y_wall:g} m), deeper than p_max = {p.p_max:g} m")
 
 
 @functools.lru_cache(maxsize=1024)  # bounded: a study brings many start poses
@@ -163,8 +162,8 @@ def simulate_batch(scenario="hic", batch=(), jla: bool = True, backend: str = "c
         one dict of overrides per run (as ``simulate``'s), on top of ``common``. All runs share
         the horizon length T/h, the controller's model and, unless ``uncertain_plant``, the plant.
     uncertain_plant
-        the plant's masses, centres of mass and inertias are an input, so each run
-        may give its own ``plant`` (with the controller's lengths).
+        the plant's masses, centres of mass and inertias are an input, so each run may give its own
+        ``plant`` (with the controller's lengths).
     on_divergence
         "raise", or "keep": return the run with ``diverged`` set to the reason.
     progress
@@ -172,9 +171,9 @@ def simulate_batch(scenario="hic", batch=(), jla: bool = True, backend: str = "c
     executor
         a ``concurrent.futures.Executor`` (``ProcessPoolExecutor``, a Dask
         ``Client.get_executor()``, ...) that runs the chunks, each on one thread of its worker; the
-        results come back in batch order whatever order the chunks finish in. Every run is
-        checked here before any chunk is sent. Each worker process builds or loads the compiled
-        library once (the hash-addressed cache; concurrent builds are safe).
+        results come back in batch order whatever order the chunks finish in. Every run is checked
+        here before any chunk is sent. Each worker process builds or loads the compiled library once
+        (the hash-addressed cache; concurrent builds are safe).
     threads
         threads calling the compiled library in this process (1 = serial; ignored with an
         executor, whose workers each run one chunk on one thread).
@@ -310,8 +309,7 @@ def prepare_batch(scenario, jla, common: dict, batch, uncertain_plant: bool,
             raise ValueError(
                 f"batch[{i}] needs other generated code than batch[0] "
                 f"({_difference(out[i], out[0])}): "
-                             "runs must share T/h, the controller's model, the plant and the "
-                             "sampling")
+                "runs must share T/h, the controller's model, the plant and the sampling")
     return out
 
 

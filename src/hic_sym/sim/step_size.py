@@ -27,8 +27,7 @@ from hic_sym.codegen import build as codegen
 from hic_sym.sim.environment import WallParams
 
 __all__ = ["STEP_LIMIT", "StepSizeWarning", "StepFinding", "contact_step_ratio", "step_finding",
-           "warn_step_size",
-           "one_warning", "held", "prime"]
+           "warn_step_size", "one_warning", "held", "prime"]
 
 # RK4 resolves an oscillation of angular frequency w well while h w <= 2 pi / 10 (ten steps a
 # period); it goes unstable at h w = 2.83.
@@ -149,13 +148,12 @@ class StepFinding:
         return (
             f"h = {self.h:g} s is too large for the wall (K_e = {self.K_e:g} N/m, B_e = "
             f"{self.B_e:g} N s/m{of}): "
-                f"its contact mode, w = sqrt(K_e / m) + B_e / m with m = {m:.3g} kg ({which}, "
-                f"below {other}), has "
-                f"h w = {self.ratio:.3g}, above {STEP_LIMIT:.2f} (ten steps a period; RK4 is "
-                f"unstable beyond 2.83). "
-                f"Use h <= {self.bound:g} s (h w <= {STEP_LIMIT:.2f}), e.g. "
-                f"h = {self.step:g} s (h / "
-                f"{round(self.h / self.step)}: T stays a whole number of steps).")
+            f"its contact mode, w = sqrt(K_e / m) + B_e / m with m = {m:.3g} kg ({which}, "
+            f"below {other}), has "
+            f"h w = {self.ratio:.3g}, above {STEP_LIMIT:.2f} (ten steps a period; RK4 is "
+            f"unstable beyond 2.83). Use h <= {self.bound:g} s (h w <= {STEP_LIMIT:.2f}), e.g. "
+            f"h = {self.step:g} s (h / "
+            f"{round(self.h / self.step)}: T stays a whole number of steps).")
 
 
 # the open ``held`` lists, innermost last: the guard's findings go there
@@ -204,8 +202,8 @@ def _warn_stiffest(found: list) -> None:
 
 def step_finding(h: float, wall: WallParams, plant: ArmParams, q0,
                  M_d: float) -> StepFinding | None:
-    """The ``StepFinding`` of a run whose h w exceeds
-    ``STEP_LIMIT`` (``contact_step_ratio``), else None."""
+    """The ``StepFinding`` of a run whose h w exceeds ``STEP_LIMIT`` (``contact_step_ratio``), else
+    None."""
     ratio = contact_step_ratio(h, wall, plant, q0, M_d)
     if ratio <= STEP_LIMIT:
         return None

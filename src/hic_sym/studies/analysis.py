@@ -23,16 +23,12 @@ from hic_sym.studies.workspace import (
     widened,
 )
 
-__all__ = ["max_tracking_error", "rms_force_error", "apparent_mass_ratio",
-           "log_metrics", "check_t_settle", "T_SETTLE", "TRACKING_METRIC",
-           "FORCE_METRIC",
-           "force_metric_name", "figures",
-           "tracking_stats", "force_stats", "limit_crossings", "worst_excursion", "WallCrossing",
-           "wall_crossings",
-           "contact_loss_figures",
-           "summary_row", "markdown_table",
-           "path_distance_to_workspace", "reachable_points", "widened", "joint_needed", "projector",
-           "ProjectionError", "Claim", "check_claims"]
+__all__ = ["max_tracking_error", "rms_force_error", "apparent_mass_ratio", "log_metrics",
+           "check_t_settle", "T_SETTLE", "TRACKING_METRIC", "FORCE_METRIC", "force_metric_name",
+           "figures", "tracking_stats", "force_stats", "limit_crossings", "worst_excursion",
+           "WallCrossing", "wall_crossings", "contact_loss_figures", "summary_row",
+           "markdown_table", "path_distance_to_workspace", "reachable_points", "widened",
+           "joint_needed", "projector", "ProjectionError", "Claim", "check_claims"]
 
 _DEG = 180.0 / np.pi
 
@@ -76,10 +72,10 @@ def _axes(r: SimResult, position: bool) -> np.ndarray:
 
 def log_metrics(r: SimResult, t_settle: float = T_SETTLE) -> dict:
     """The run metrics of a run's logs (``sim.metrics``: the per-sample terms the generated loop
-    accumulates, reduced here by numpy): tracking (m), force_rms and position_rms from t_settle
-    (N, m), excursion (deg), peak_tau (N m), faults, contact_lost_s (s), contact_losses, effort_rms
-    and limits_rms from t_settle (N m, deg). NaN for the
-    tracking (force) metrics of a run with no position- (force-) controlled axis."""
+    accumulates, reduced here by numpy): tracking (m), force_rms and position_rms from t_settle (N,
+    m), excursion (deg), peak_tau (N m), faults, contact_lost_s (s), contact_losses, effort_rms and
+    limits_rms from t_settle (N m, deg). NaN for the tracking (force) metrics of a run with no
+    position- (force-) controlled axis."""
     check_t_settle(t_settle, r.t[-1])
     S = np.asarray(r.scenario.S, dtype=float)
     terms = sample_terms(r.x, r.x_d, r.F_e, r.F_d, r.tau, r.q, r.fault[:, None], S, r.params.q_min,
@@ -176,8 +172,8 @@ def force_stats(r: SimResult, t_start: float = T_SETTLE) -> dict:
 
 @dataclass(frozen=True)
 class Crossing:
-    """A joint beyond one of its limits: by how much at
-    worst (deg), from when (s), for how long (s)."""
+    """A joint beyond one of its limits: by how much at worst (deg), from when (s), for how long
+    (s)."""
 
     joint: int
     limit: str
@@ -250,16 +246,16 @@ def wall_crossings(r: SimResult) -> tuple[list[WallCrossing], np.ndarray]:
 
 
 def contact_loss_figures(r: SimResult, at_rest: float = 1e-3) -> dict:
-    """A contact loss's figures (the run's wall's ``t_loss``), along the force axis y from the loss
-    on: ``peak`` the hand's peak speed (m/s), ``travel`` its path length (m), ``down`` how far it
-    went below where it was at the loss (m, towards F_d), and ``rest`` the time from the loss to the
-    last step moving faster than ``at_rest`` (s; None if
-    it is still moving at the horizon's end)."""
+    """A contact loss's figures (the run's wall's ``t_loss``), along the force axis y from the
+    loss on: ``peak`` the hand's peak speed (m/s), ``travel`` its path length (m), ``down`` how
+    far it went below where it was at the loss (m, towards F_d), and ``rest`` the time from the
+    loss to the last step moving faster than ``at_rest`` (s; None if it is still moving at the
+    horizon's end)."""
     t_loss = r.scenario.wall.t_loss
     if not math.isfinite(t_loss) or not 0 <= t_loss < r.t[-1]:
         raise ValueError(
             f"contact_loss_figures needs a run whose wall gives way within it; its t_loss is "
-                         f"{float(t_loss)!r} s and it ends at {float(r.t[-1])!r} s")
+            f"{float(t_loss)!r} s and it ends at {float(r.t[-1])!r} s")
     h = r.t[1] - r.t[0]  # (two samples at least: t_loss < the end)
     y = r.x[round(t_loss / h):, 1]
     vy = np.abs(np.diff(y)) / h
@@ -300,7 +296,7 @@ def markdown_table(rows: list[dict]) -> str:
     for r in rows:
         cross = "; ".join(
             f"q{c.joint} {c.limit} by {c.excess_deg:.1f} deg from t = {c.first_t:.2f} s "
-                          f"for {c.duration:.2f} s" for c in r["crossings"]) or "none"
+            f"for {c.duration:.2f} s" for c in r["crossings"]) or "none"
         cells = [r["scenario"], f"{r['max_tracking_error'] * 1e3:.2f}"]
         if force:
             cells.append(f"{r['rms_force_error']:.2f}")
@@ -317,8 +313,8 @@ class Claim:
     """A claim of the paper, the number measured for it and the criterion that decides it.
 
     The claim holds when ``measured <op> threshold`` (e.g. "worst excursion <= 0.5 deg"); the
-    criterion is fixed before the number is computed, and ``unit`` is the unit of both.
-    ``reading`` names the interpretation where a claim's wording admits several.
+    criterion is fixed before the number is computed, and ``unit`` is the unit of both. ``reading``
+    names the interpretation where a claim's wording admits several.
     """
 
     text: str
@@ -357,4 +353,4 @@ def check_claims(claims: list[Claim], stated: dict[str, str]) -> None:
         derived = "holds" if _OPS[c.op](c.measured, c.threshold) else "does not hold"
         assert derived == stated[key], (
             f"{key}: measured {c.measured:.4g} {c.unit} {c.criterion} gives "
-                                        f"{derived!r}, the prose says {stated[key]!r}")
+            f"{derived!r}, the prose says {stated[key]!r}")

@@ -44,9 +44,9 @@ class _OfFreeGains(ca.Callback):
 
 
 class Objective(_OfFreeGains):
-    """IPOPT's objective: x (log of the free gain entries) -> J, with its gradient from the compiled
-    reverse sweep (the last gradient is reused when IPOPT
-    asks for it at the point it just costed)."""
+    """IPOPT's objective: x (log of the free gain entries) -> J, with its gradient from the
+    compiled reverse sweep (the last gradient is reused when IPOPT asks for it at the point it
+    just costed)."""
 
     def __init__(self, tuner: LogSpaceTuner):
         _OfFreeGains.__init__(self, tuner, 1, "hic_tune_objective", tuner.g)

@@ -1,5 +1,5 @@
-"""Closed forms of a 1-DOF sampled impedance loop: what
-``studies.linearize.radius_of`` is checked against.
+"""Closed forms of a 1-DOF sampled impedance loop: what ``studies.linearize.radius_of`` is checked
+against.
 
 The generic stability tool linearizes a sampled loop's one-step map by CasADi's AD and takes the
 spectral radius of the Jacobian; nothing in it knows the loop. This module is the loop it can be
@@ -36,15 +36,14 @@ import numpy as np
 from hic_sym.arm.params import finite_number
 
 __all__ = ["jury_stable", "zoh_mass_matrices", "characteristic_polynomial", "impedance_1dof_map",
-           "colgate_passive",
-           "force_lag_rms", "max_force_damping"]
+           "colgate_passive", "force_lag_rms", "max_force_damping"]
 
 MAX_DELAY = 3  # whole steps of measurement delay the loop's closed forms are written for
 
 
 def _bounded(name: str, value, strict: bool) -> float:
-    """``value`` as a finite float, > 0 (``strict``) or >= 0, or a
-    ValueError naming ``name`` and the value."""
+    """``value`` as a finite float, > 0 (``strict``) or >= 0, or a ValueError naming ``name`` and
+    the value."""
     v = finite_number(name, value)
     if v < 0 or (strict and v == 0):
         raise ValueError(f"{name} must be {'>' if strict else '>='} 0, got {value!r}")
@@ -66,14 +65,14 @@ def _loop(m, b, K, B, T, k) -> tuple[float, float, float, float, float, int]:
 
 
 def jury_stable(coeffs) -> bool:
-    """Whether every root of a real polynomial lies
-    strictly inside the unit circle (Jury / Schur-Cohn).
+    """Whether every root of a real polynomial lies strictly inside the unit circle
+    (Jury / Schur-Cohn).
 
     Parameters
     ----------
     coeffs : sequence of float
-        The coefficients a_0, ..., a_n, highest power first (a_0
-        != 0). A constant (n = 0) has no roots: True.
+        The coefficients a_0, ..., a_n, highest power first (a_0 != 0). A constant (n = 0) has no
+        roots: True.
 
     Notes
     -----
@@ -113,14 +112,14 @@ def zoh_mass_matrices(m, b, T) -> tuple[np.ndarray, np.ndarray]:
     Returns
     -------
     Phi : (2, 2) ndarray
-        s_{n+1} = Phi s_n + Gamma u_n:
-        ``[[1, T g], [0, e^{-y}]]`` with y = b T / m, g = (1 - e^{-y}) / y.
+        s_{n+1} = Phi s_n + Gamma u_n: ``[[1, T g], [0, e^{-y}]]`` with y = b T / m,
+        g = (1 - e^{-y}) / y.
     Gamma : (2,) ndarray
         ``[T^2 f / (2 m), T g / m]`` (m/N, m/(N s)), f = 2 (y - 1 + e^{-y}) / y^2, the integral of
         e^{A s} [0, 1/m] over the period. f, g -> 1 as b -> 0 (the double integrator [[1, T], [0,
-        1]], [T^2/(2m), T/m]); g comes from expm1 (no cancellation), f from its series below y =
-        1e-3, where y + expm1(-y) would lose ~eps/y of its digits (the
-        series' first dropped term, y^5/2520, is < 1e-18).
+        1]], [T^2/(2m), T/m]); g comes from expm1 (no cancellation), f from its series below
+        y = 1e-3, where y + expm1(-y) would lose ~eps/y of its digits (the series' first dropped
+        term, y^5/2520, is < 1e-18).
     """
     m, b, T = _bounded("m", m, True), _bounded("b", b, False), _bounded("T", T, True)
     y = b * T / m
@@ -145,12 +144,12 @@ def characteristic_polynomial(m, b, K, B, T, k) -> np.ndarray:
     The plant from u to x, with (Phi, Gamma) = ``zoh_mass_matrices`` and p = Phi[1, 1]:
     zI - Phi = [[z - 1, -Phi01], [0, z - p]] is triangular, so
 
-        P(z) = [1, 0] (zI - Phi)^{-1} Gamma = (Gamma0 z +
-        Phi01 Gamma1 - p Gamma0) / ((z - 1)(z - p)).
+        P(z) = [1, 0] (zI - Phi)^{-1} Gamma = (Gamma0 z + Phi01 Gamma1 - p
+        Gamma0) / ((z - 1)(z - p)).
 
-    The controller, u = -C x, from the delay and the backward difference:
-    C(z) = z^{-k} (K + (B / T)(1 - z^{-1})) = (K z + (B / T)(z - 1)) / z^{k+1}. From X = -P C X, the
-    loop's poles are the zeros of 1 + P C; times den_P z^{k+1}:
+    The controller, u = -C x, from the delay and the backward difference: C(z) = z^{-k}
+    (K + (B / T)(1 - z^{-1})) = (K z + (B / T)(z - 1)) / z^{k+1}. From X = -P C X, the loop's poles
+    are the zeros of 1 + P C; times den_P z^{k+1}:
 
         den_P(z) z^{k+1} + num_P(z) (K z + (B / T)(z - 1)).
 
@@ -167,8 +166,8 @@ def characteristic_polynomial(m, b, K, B, T, k) -> np.ndarray:
 
 
 def impedance_1dof_map(m, b, K, B, T, k, substeps: int = 20) -> ca.Function:
-    """The loop's one-step map ``step(z) -> z_next``
-    (casadi.Function, SX), built as the device loop is.
+    """The loop's one-step map ``step(z) -> z_next`` (casadi.Function, SX), built as the device loop
+    is.
 
     Parameters are those of the loop (module docstring), and ``substeps``: the RK4 steps per period.
 
@@ -176,8 +175,8 @@ def impedance_1dof_map(m, b, K, B, T, k, substeps: int = 20) -> ca.Function:
     -----
     The state, k + 3 entries: z = (x_n, v_n, x_{n-1}, ..., x_{n-k-1}) (m, m/s, then the buffer of
     past positions, m). The controller reads x_{n-k} and x_{n-k-1} from it, its force u_n (N) is
-    held while RK4 integrates the plant over T, and the buffer shifts:
-    z_next = (x_{n+1}, v_{n+1}, x_n, ..., x_{n-k}).
+    held while RK4 integrates the plant over T, and the buffer shifts: z_next = (x_{n+1}, v_{n+1},
+    x_n, ..., x_{n-k}).
     """
     m, b, K, B, T, k = _loop(m, b, K, B, T, k)
     substeps = _whole("substeps", substeps, 1, 10**4)
@@ -189,8 +188,8 @@ def impedance_1dof_map(m, b, K, B, T, k, substeps: int = 20) -> ca.Function:
 @functools.lru_cache(maxsize=16)
 def _parametric_map(k: int, substeps: int) -> ca.Function:
     """``step_p(z, p) -> z_next`` with p = (m, b, K, B, T) symbolic: the RK4 graph built once per
-    (k, substeps), which ``impedance_1dof_map`` evaluates at its numbers (a
-    grid of loops then costs no graph building)."""
+    (k, substeps), which ``impedance_1dof_map`` evaluates at its numbers (a grid of loops then costs
+    no graph building)."""
     z, p = ca.SX.sym("z", k + 3), ca.SX.sym("p", 5)
     m, b, K, B, T = (p[i] for i in range(5))
     past = [z[0]] + [z[1 + j] for j in range(1, k + 2)]  # past[j] = x_{n-j}
@@ -214,8 +213,8 @@ def _parametric_map(k: int, substeps: int) -> ca.Function:
 
 
 def colgate_passive(b, K, B, T) -> bool:
-    """The Colgate-Schenkel sufficient condition for the sampled
-    virtual wall to be passive: b > K T / 2 + ``|B|``.
+    """The Colgate-Schenkel sufficient condition for the sampled virtual wall to be passive: b > K
+    T / 2 + ``|B|``.
 
     J. E. Colgate and G. Schenkel, "Passivity of a class of sampled-data systems: application to
     haptic interfaces", J. Robotic Systems 14(1), 1997. b: physical damping (N s/m, >= 0); K: the
@@ -231,20 +230,20 @@ def colgate_passive(b, K, B, T) -> bool:
 
 def force_lag_rms(B_d, K_e, f_c, amplitude, omega, mass_ratio) -> float:
     """The RMS force error (N) of the force-controlled axis following F_d = F_0 + A sin(omega t) on
-    a wall of stiffness K_e, once the landing has settled and without noise:
-    ``|B_d / K_e + (r - 1) tau_f|`` omega A / sqrt(2), tau_f = 1 / (2 pi f_c) the tick's force
-    filter's time constant and r the ``mass_ratio``.
+    a wall of stiffness K_e, once the landing has settled and without noise: ``|B_d / K_e + (r - 1)
+    tau_f|`` omega A / sqrt(2), tau_f = 1 / (2 pi f_c) the tick's force filter's time constant and r
+    the ``mass_ratio``.
 
     Why: on that axis the law commands M_d y'' = F_d - F_f - B_d y' and feeds the filtered force F_f
-    forward through J^T, while the wall pushes with F_e; the arm's task acceleration then carries
-    (J M^-1 J^T)_yy (F_f - F_e) on top, so M_d y'' = F_d - F_f - B_d y' + r (F_f - F_e) with r = M_d
-    (J M^-1 J^T)_yy, the target's mass over the arm's apparent mass along the axis. Slow against the
-    contact mode the inertia drops out; in the law's signs the wall's force is F_e,y = K_e (y -
-    y_wall) (``sim.environment``), so y' = F_e' / K_e, and the filter's F_f lags F_e by tau_f (F_f =
-    F_e - tau_f F_e'), so F_d - F_e = (B_d / K_e + (r - 1) tau_f) F_e': the damping's lag B_d / K_e
-    and the filter's (r - 1) tau_f, small against the reference's period, add up to a delay of the
-    sinusoid. With r = 1 the feed-forward cancels the filter's lag; below 1 it offsets the
-    damping's. An approximation: the device tick measured 1.00 to 1.19 times it at ten masses,
+    forward through J^T, while the wall pushes with F_e; the arm's task acceleration then carries (J
+    M^-1 J^T)_yy (F_f - F_e) on top, so M_d y'' = F_d - F_f - B_d y' + r (F_f - F_e) with r = M_d (J
+    M^-1 J^T)_yy, the target's mass over the arm's apparent mass along the axis. Slow against the
+    contact mode the inertia drops out; in the law's signs the wall's force is F_e,y = K_e
+    (y - y_wall) (``sim.environment``), so y' = F_e' / K_e, and the filter's F_f lags F_e by tau_f
+    (F_f = F_e - tau_f F_e'), so F_d - F_e = (B_d / K_e + (r - 1) tau_f) F_e': the damping's lag
+    B_d / K_e and the filter's (r - 1) tau_f, small against the reference's period, add up to a
+    delay of the sinusoid. With r = 1 the feed-forward cancels the filter's lag; below 1 it offsets
+    the damping's. An approximation: the device tick measured 1.00 to 1.19 times it at ten masses,
     dampings, filters and walls, r averaged along the run
     (``tests/test_stability_closed_forms.py``).
 
@@ -261,8 +260,8 @@ def force_lag_rms(B_d, K_e, f_c, amplitude, omega, mass_ratio) -> float:
     omega
         its angular frequency (rad/s, >= 0).
     mass_ratio
-        r = M_d (J M^-1 J^T)_yy along the path (>= 0; the paper's arm
-        at M_d,y = 2.13 kg: 1.72 along the HIC path).
+        r = M_d (J M^-1 J^T)_yy along the path (>= 0; the paper's arm at M_d,y = 2.13 kg: 1.72 along
+        the HIC path).
     """
     B_d, K_e, f_c = _bounded("B_d", B_d, False), _bounded("K_e", K_e, True), _bounded("f_c", f_c,
             True)
@@ -274,8 +273,8 @@ def force_lag_rms(B_d, K_e, f_c, amplitude, omega, mass_ratio) -> float:
 def max_force_damping(rms, K_e, f_c, amplitude, omega, mass_ratio) -> float:
     """The largest target damping B_d (N s/m) on the force-controlled axis whose lag
     ``force_lag_rms`` stays within ``rms`` (N) on a wall of stiffness K_e: K_e (rms sqrt(2) / (omega
-    A) - (r - 1) tau_f), negative where the filter's lag alone exceeds it (no damping does). With r
-    < 1 the dampings that meet it are an interval, from K_e (-rms sqrt(2) / (omega A) - (r - 1)
+    A) - (r - 1) tau_f), negative where the filter's lag alone exceeds it (no damping does). With
+    r < 1 the dampings that meet it are an interval, from K_e (-rms sqrt(2) / (omega A) - (r - 1)
     tau_f) (or 0) to this upper end, which is what is returned.
 
     Parameters

@@ -65,9 +65,9 @@ def overrides_of(theta, n: int, names=GAIN_NAMES) -> dict:
 
 def cost_functions(config: codegen.BuildConfig, device: bool = False) -> list[ca.Function]:
     """``hic_tune_cost(theta, s0, h, wall, ref, F_delay, tank, [inertial,] noise, t_settle, weights,
-    bounds) -> J, terms, diverged,
-    track`` and ``hic_tune_grad`` (the same, and ``grad``, dJ/dtheta), where theta is every gain
-    input of the controller stacked in ``GAIN_NAMES`` order and bounds = (E_max, p_max).
+    bounds) -> J, terms, diverged, track`` and ``hic_tune_grad`` (the same, and ``grad``,
+    dJ/dtheta), where theta is every gain input of the controller stacked in ``GAIN_NAMES`` order
+    and bounds = (E_max, p_max).
 
     One run of the metric horizon (``build_horizon(..., metrics=True)`` of the loop logging
     ``sim.metrics.METRIC_LOGS``, ``sim.batch.metrics_config``): the terms are its ``window`` means
@@ -125,8 +125,8 @@ def tune_library(config: codegen.BuildConfig, device: bool = False) -> Path:
 
 
 def available_threads() -> int:
-    """The threads this process may run on (its CPU
-    affinity; the core count where that is unknown)."""
+    """The threads this process may run on (its CPU affinity; the core count where that is
+    unknown)."""
     try:
         return max(1, len(os.sched_getaffinity(0)))
     except AttributeError:  # not on Linux
@@ -163,8 +163,8 @@ class Evaluator:
         self.run = run
         self.config = run.config
         so = tune_library(self.config, run.sampling == "tick")
-        # the metric horizon's inputs (t_settle, the bounds
-        # with inf for a check not made) but the gains
+        # the metric horizon's inputs (t_settle, the bounds with inf for a check not made) but the
+        # gains
         self.fixed = {k: np.asarray(v, dtype=float) for k, v in metric_inputs(run, t_settle).items()
                       if k not in GAIN_NAMES}
         self.fixed["noise"] = self.fixed["noise"].T
@@ -267,8 +267,7 @@ class LogSpaceTuner:
 
     def f(self, x) -> float:
         """J at ``x`` (the log of the free entries); each point is costed with its gradient (one
-        reverse sweep), so that a point whose
-        gradient is not finite is never accepted."""
+        reverse sweep), so that a point whose gradient is not finite is never accepted."""
         return self._eval(x)[1]
 
     def g(self, x) -> np.ndarray:

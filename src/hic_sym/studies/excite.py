@@ -132,8 +132,7 @@ def exciting_trajectory(p: ArmParams, period: float = 10.0, harmonics: int = 5, 
                       "Maximum_Iterations_Exceeded"):
         raise ValueError(
             f"exciting trajectory: IPOPT ended with {status!r}: the limits may admit no trajectory "
-                         "(a tau_max below what gravity needs, or rate limits "
-                         "too tight for the period)")
+            "(a tau_max below what gravity needs, or rate limits too tight for the period)")
     xs = np.asarray(sol["x"]).ravel()
     q0, c = unpack(xs)
     traj = FourierTrajectory(period, tuple(q0), c[:, :harmonics], c[:, harmonics:])
@@ -155,13 +154,13 @@ def check_limits(p: ArmParams, traj: FourierTrajectory, rate: float = 1000.0, dq
                 k = int(np.argmax(bad))
                 raise ValueError(
                     f"trajectory leaves the joint limits: q{j + 1} = {q[k, j]:.6g} rad at "
-                                 f"t = {t[k]:.6g} s, the limit is {bound:.6g} rad")
+                    f"t = {t[k]:.6g} s, the limit is {bound:.6g} rad")
         for name, v, lim in (("dq", dq, dq_max), ("ddq", ddq, ddq_max)):
             if lim is not None and (np.abs(v[:, j]) > lim[j]).any():
                 k = int(np.argmax(np.abs(v[:, j]) > lim[j]))
                 raise ValueError(
                     f"trajectory exceeds a rate limit between its samples: {name}{j + 1} = "
-                                 f"{v[k, j]:.6g} at t = {t[k]:.6g} s, the limit is {lim[j]:.6g}")
+                    f"{v[k, j]:.6g} at t = {t[k]:.6g} s, the limit is {lim[j]:.6g}")
 
 
 def write_trajectory(p: ArmParams, traj: FourierTrajectory, path, duration: float | None = None,

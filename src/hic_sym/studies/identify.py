@@ -39,10 +39,8 @@ from hic_sym.arm.regressor import BaseParameters, base_parameters, regressor, st
 from hic_sym.layout import Layout
 from hic_sym.studies.logs import Log
 
-__all__ = ["FourierTrajectory", "fourier_basis", "net_torques",
-           "synthetic_log", "filtered", "lowpass", "Identification", "identify",
-           "consistent", "report",
-           "RCOND"]
+__all__ = ["FourierTrajectory", "fourier_basis", "net_torques", "synthetic_log", "filtered",
+           "lowpass", "Identification", "identify", "consistent", "report", "RCOND"]
 
 RCOND = 1e-6  # a base parameter the data leave below this fraction of the best-excited one is lost
 
@@ -124,8 +122,8 @@ def lowpass(x: np.ndarray, fs: float, cutoff: float) -> np.ndarray:
 def filtered(log: Log, cutoff: float, tau=None):
     """(q, dq, ddq, tau, rows) of a log at its full rate: q and tau (the log's, or the ``tau``
     given: K x n) zero-phase low-passed at ``cutoff`` Hz, dq and ddq centred differences of the
-    filtered q (module docstring); ``rows`` is the slice of
-    rows to use: the edges dropped, decimated."""
+    filtered q (module docstring); ``rows`` is the slice of rows to use: the edges dropped,
+    decimated."""
     cutoff = finite_number("cutoff", cutoff)
     fs = 1.0 / log.dt
     if not 0.0 < cutoff < 0.5 * fs:
@@ -195,8 +193,8 @@ class Identification:
         return [w for w, s, m in zip(self.base.words, self.std, scale) if 3 * s > m]
 
     def table(self) -> str:
-        """The base parameters as a markdown table:
-        definition, estimate, standard deviation, 3-sigma %."""
+        """The base parameters as a markdown table: definition, estimate, standard deviation,
+        3-sigma %."""
         rows = ["| base parameter | definition | estimate | std | 3 std, % of estimate |",
                 "| --- | --- | --- | --- | --- |"]
         for i, (w, v, s) in enumerate(zip(self.base.words, self.beta, self.std)):
@@ -259,7 +257,7 @@ def identify(p: ArmParams, log: Log, cutoff: float = 10.0, friction: bool = True
         # (one still joint is the QR's to judge: its torque still measures the links it carries)
         raise ValueError(
             "log: not exciting enough: no joint moves (each range below 1e-6 rad): no dynamic "
-                         "parameter can be identified")
+            "parameter can be identified")
     base = base_parameters(p, friction)
     q, dq, ddq, tau, keep = filtered(log, cutoff, net_torques(p, log))
     # the regressor through the torques' filter too (parallel filtering): the Coulomb term's steps
@@ -299,8 +297,7 @@ def consistent(ident: Identification, prior: ArmParams | None = None) -> ArmPara
     if ident.friction and ident.eps != FRICTION_EPS:
         raise ValueError(
             f"consistent: the friction was identified with eps = {ident.eps:g} rad/s, but an arm's "
-                         f"friction acts with FRICTION_EPS = {FRICTION_EPS:g} "
-                         f"rad/s: identify with that eps")
+            f"friction acts with FRICTION_EPS = {FRICTION_EPS:g} rad/s: identify with that eps")
     if prior.n != n:
         raise ValueError(f"prior: {prior.n} links, the identified arm has {n}")
     x = ca.SX.sym("x", 4 * n)  # per link m, cx, cy, I (about the centre of mass)
@@ -376,11 +373,10 @@ def report(ident: Identification, arm: ArmParams, log_name: str, validation: dic
     for k in range(n):
         lines.append(
             f"| {k + 1} | {arm.masses[k]:.5g} | {arm.com[k]:.5g} | {arm.com_y[k]:.3g} | "
-            f"{arm.inertias[k]:.5g} | "
-                     f"{fv[k]:.4g} | {fc[k]:.4g} |")
+            f"{arm.inertias[k]:.5g} | {fv[k]:.4g} | {fc[k]:.4g} |")
     lines += ["",
-              "The combinations the base parameters leave out (e.g. the last links' masses apart "
-              "from "
+              "The combinations the base parameters leave out (e.g. the last "
+              "links' masses apart from "
               "their first moments) are the URDF's values, moved as little as the fit allows.", ""]
     if ident.params.notes:
         lines += ["The arm's reader noted: " + "; ".join(ident.params.notes) + ".", ""]

@@ -11,12 +11,11 @@ held. Its continuous state z = (q, dq, F_past, F_f, tau_prev): the plant, the se
 integrator is not a mode of the loop).
 
 **The operating points.** The contact equilibrium of each frozen reference point (x_d(t_i),
-F_d(t_i)) along the scenario's path (dx_d = ddx_d = 0): the hand at rest where
-K_d S (x - x_d) - (I - S) F_d + F_e(x) = 0 (the outer loop's acceleration zero: on the force axis
-the wall presses F_d, on the position axes x = x_d), the self-motion where the additional task's
-z = 0, the sensor and the filter reading F_e, the torque the law's. It is polished by Newton's
-method on the map itself (a plant that is not the controller's model moves it), where the map's
-I - A is regular.
+F_d(t_i)) along the scenario's path (dx_d = ddx_d = 0): the hand at rest where K_d S
+(x - x_d) - (I - S) F_d + F_e(x) = 0 (the outer loop's acceleration zero: on the force axis the wall
+presses F_d, on the position axes x = x_d), the self-motion where the additional task's z = 0, the
+sensor and the filter reading F_e, the torque the law's. It is polished by Newton's method on the
+map itself (a plant that is not the controller's model moves it), where the map's I - A is regular.
 """
 
 from __future__ import annotations
@@ -39,15 +38,13 @@ from hic_sym.sim.environment import N_DELAY, sensor_expr, sensor_shift, wall_for
 from hic_sym.sim.plant import build_plant_step
 
 __all__ = ["radius_of", "device_step", "STEP_INPUTS", "state_size", "map_layout", "Equilibrium",
-           "OperatingPoint", "rest_pose",
-           "rest_poses", "fixed_point", "contact_equilibrium", "reference_at", "path_points",
-           "point_args", "PATH_SUBSTEPS",
-           "FIXED_POINT_TOL"]
+           "OperatingPoint", "rest_pose", "rest_poses", "fixed_point", "contact_equilibrium",
+           "reference_at", "path_points", "point_args", "PATH_SUBSTEPS", "FIXED_POINT_TOL"]
 
 STEP_INPUTS = ("z", *GAIN_NAMES, "wall", "x_d", "F_d", "F_delay", *TICK_PARAMS, "tank", "inertial")
-"""The inputs of ``device_step``, in order: the state, the gains, the wall (y_wall, K_e, B_e), the
-frozen reference, the sensor's delay (steps), the tick's
-parameters, the tank, the plant's inertia."""
+"""The inputs of ``device_step``, in order: the state, the gains, the wall (y_wall, K_e, B_e),
+the frozen reference, the sensor's delay (steps), the tick's parameters, the tank, the plant's
+inertia."""
 
 
 def radius_of(step: ca.Function, z, *args) -> tuple[float, np.ndarray]:
@@ -76,11 +73,11 @@ def state_size(n: int) -> int:
 @functools.lru_cache(maxsize=8)
 def device_step(ctrl: ArmParams, plant: ArmParams | None = None) -> ca.Function:
     """``device_step(z, gains..., wall, x_d, F_d, F_delay, dt, f_c, dtau_max, k_stale, tank,
-    inertial) -> z_next,
-    A``: one period of the device loop (the module's docstring) for the controller's arm ``ctrl``
-    and a plant with ``plant``'s lengths (None: the controller's) whose masses, centres of mass and
-    inertias are the input ``inertial`` (``arm.model.inertial_vector``); A = dz_next/dz. Kept per
-    arm pair (the certificate, the tuner's constraints and its final certificate share one)."""
+    inertial) -> z_next, A``: one period of the device loop (the module's docstring) for the
+    controller's arm ``ctrl`` and a plant with ``plant``'s lengths (None: the controller's) whose
+    masses, centres of mass and inertias are the input ``inertial`` (``arm.model.inertial_vector``);
+    A = dz_next/dz. Kept per arm pair (the certificate, the tuner's constraints and its final
+    certificate share one)."""
     plant = ctrl if plant is None else plant
     n = ctrl.n
     z = ca.SX.sym("z", state_size(n))
@@ -98,8 +95,8 @@ def device_step(ctrl: ArmParams, plant: ArmParams | None = None) -> ca.Function:
                "stale_count": 0,
                # (x_d at rest: the governor passes it as it is)
                "started": 1, "reset_prev": 0, "x_g": x_d,
-               # a joint sensor consistent with the motion (the
-               # plausibility check is a comparison: no gradient)
+               # a joint sensor consistent with the motion (the plausibility check is a comparison:
+               # no gradient)
                "q_pred": s[:n] - 0.5 * tp["dt"] * s[n:], "e_q": ca.DM.zeros(n)}
     xs = ca.vertcat(*[running[k] for k in layout.names])
     out = build_tick(ctrl, name="tick").call({
@@ -121,8 +118,8 @@ def device_step(ctrl: ArmParams, plant: ArmParams | None = None) -> ca.Function:
 @dataclass(frozen=True)
 class Equilibrium:
     """A fixed point of the device loop's map: the state ``z`` (``device_step``'s), the hand's
-    position ``x`` (m) and force on the wall ``F_e`` (N), the
-    residual ``|z_next - z|`` of the map there."""
+    position ``x`` (m) and force on the wall ``F_e`` (N), the residual ``|z_next - z|`` of the map
+    there."""
 
     z: np.ndarray
     x: np.ndarray
@@ -142,10 +139,10 @@ class OperatingPoint:
 @functools.lru_cache(maxsize=8)
 def _rest_solvers(ctrl: ArmParams) -> tuple:
     """The rest conditions' root finders for an arm: (ik, statics, check). ``ik(q0, target) -> q``:
-    the hand at ``target`` with the additional task's z = 0 (n - 2 entries);
-    ``statics(q0, S, K_d, wall, x_d, F_d) -> q``: the outer loop's acceleration zero on both axes,
-    K_d S (x - x_d) - (I - S) F_d + F_e(x) = 0, with z = 0; ``check`` the
-    same residual and the hand's x and F_e at q."""
+    the hand at ``target`` with the additional task's z = 0 (n - 2 entries); ``statics(q0, S, K_d,
+    wall, x_d, F_d) -> q``: the outer loop's acceleration zero on both axes, K_d S
+    (x - x_d) - (I - S) F_d + F_e(x) = 0, with z = 0; ``check`` the same residual and the hand's x
+    and F_e at q."""
     n = ctrl.n
     model = ArmModel(ctrl)
     q, target = ca.SX.sym("q", n), ca.SX.sym("target", 2)
@@ -176,8 +173,7 @@ def rest_pose(ctrl: ArmParams, args: dict, q_guess, where: str) -> np.ndarray:
         axis = "x" if S[0] == 0 else "y"
         raise ValueError(
             f"{where}: no rest point: the force-controlled axis {axis} meets no wall (S = "
-                         f"{tuple(float(v) for v in S)}, K_e = {wall[1]:g} N/m), so nothing "
-                         f"balances F_d there")
+            f"{tuple(float(v) for v in S)}, K_e = {wall[1]:g} N/m), so nothing balances F_d there")
     # the hand's rest point: x_d on the position axes, on the force axis the depth that presses F_d
     target = np.array([x_d[0], x_d[1] if S[1] else wall[0] + F_d[1] / wall[1]])
     guesses = [np.asarray(g, dtype=float) for g in np.atleast_2d(np.asarray(q_guess, dtype=float))]
@@ -192,9 +188,8 @@ def rest_pose(ctrl: ArmParams, args: dict, q_guess, where: str) -> np.ndarray:
             return q
     raise ValueError(
         f"{where}: no rest point of the loop for x_d = {tuple(float(v) for v in np.round(x_d, 4))} "
-        f"m, "
-                     f"F_d = {tuple(float(v) for v in np.round(F_d, 3))} N (the reference out of "
-                     f"the arm's reach?)")
+        f"m, F_d = {tuple(float(v) for v in np.round(F_d, 3))} N (the reference out of "
+        f"the arm's reach?)")
 
 
 def fixed_point(step: ca.Function, ctrl: ArmParams, args: dict, q) -> Equilibrium:
@@ -227,12 +222,12 @@ def fixed_point(step: ca.Function, ctrl: ArmParams, args: dict, q) -> Equilibriu
         raise ValueError(
             f"no rest point of the device loop on the wall near q = "
             f"{tuple(round(float(v), 4) for v in q)} "
-                         f"rad for x_d = {tuple(round(float(v), 4) for v in args['x_d'])} m: "
-                         f"Newton on the map, and a "
-                         f"continuation from the controller's own plant, left a residual of "
-                         f"{np.max(np.abs(z_next - z)):.3g}; the hand does not rest pressing F_d "
-                         f"there (a plant off "
-                         "the controller's model under gravity can lift it off the wall)")
+            f"rad for x_d = {tuple(round(float(v), 4) for v in args['x_d'])} m: "
+            f"Newton on the map, and a "
+            f"continuation from the controller's own plant, left a residual of "
+            f"{np.max(np.abs(z_next - z)):.3g}; the hand does not rest pressing F_d "
+            f"there (a plant off "
+            "the controller's model under gravity can lift it off the wall)")
     return Equilibrium(z=z, x=np.asarray(check(lay.split(z)["s"][:n], args["S"], args["K_d"],
                                                args["wall"], args["x_d"],
                                                args["F_d"])[1]).ravel(),
@@ -297,11 +292,11 @@ def path_points(ref, T: float, count: int) -> list[OperatingPoint]:
 
 CONTINUATION = 8
 """Where Newton from the analytic rest point fails (a plant far off the controller's model under
-gravity), the plant's inertia is moved to its own in 8
-steps from the controller's, Newton at each."""
+gravity), the plant's inertia is moved to its own in 8 steps from the controller's, Newton at
+each."""
 FIXED_POINT_TOL = 1e-9
-"""A fixed point's largest residual ``|f(z) - z|`` (rad,
-rad/s, N, N m a tick): Newton reaches ~1e-13."""
+"""A fixed point's largest residual ``|f(z) - z|`` (rad, rad/s, N, N m a tick): Newton reaches
+~1e-13."""
 PATH_SUBSTEPS = 16
 """Rest poses along the path are followed by continuation: Newton from the pose at the last of 16
 intermediate reference points between two operating points (a 10 cm jump of x_d in one Newton solve
@@ -310,8 +305,8 @@ can land on no solution; 6 mm steps converge in a few iterations)."""
 
 def rest_poses(ctrl: ArmParams, args: dict, ref, ops: list[OperatingPoint], q0) -> list[np.ndarray]:
     """The rest pose (``rest_pose``) at each of ``ops`` (in time order) on the wall of ``args``,
-    followed along the reference ``ref`` from the pose q0 (rad) at
-    t = 0 by continuation (``PATH_SUBSTEPS``)."""
+    followed along the reference ``ref`` from the pose q0 (rad) at t = 0 by continuation
+    (``PATH_SUBSTEPS``)."""
     out, q, t_prev = [], np.asarray(q0, dtype=float), 0.0
     for op in ops:
         for t in np.linspace(t_prev, op.t, PATH_SUBSTEPS + 1)[1:] if op.t > t_prev else [op.t]:
@@ -328,8 +323,8 @@ def point_args(fixed: dict, y_wall: float, point, op: OperatingPoint, h: float,
                plant: ArmParams) -> dict:
     """``device_step``'s inputs but z, by name, at one environment of a range (``point``: a
     ``sim.env_range.GridPoint``, its wall, delay and the plant of its mass scale: ``plant``) and one
-    frozen reference point ``op``; ``fixed``: the gains,
-    the tick's parameters and the tank, by name."""
+    frozen reference point ``op``; ``fixed``: the gains, the tick's parameters and the tank, by
+    name."""
     return {**fixed, "wall": np.array([y_wall, point.K_e, point.B_e]), "x_d": np.array(op.x_d),
             "F_d": np.array(op.F_d), "F_delay": point.delay_steps(h),
             "inertial": inertial_vector(plant)}

@@ -90,7 +90,7 @@ class Log:
             raise ValueError(
                 f"log: t is not at a fixed rate: row {k + 1} (t = {t[k]:.9g} s) "
                 f"is {off[k]:.3g} s off the "
-                             f"grid of step {step:.6g} s (a dropped or repeated sample?)")
+                f"grid of step {step:.6g} s (a dropped or repeated sample?)")
         for name, v in (("t", t), ("q", q), ("tau", tau), *extra.items()):
             object.__setattr__(self, name, v)
 
@@ -151,7 +151,7 @@ def read_log(source, n: int, names=None, topic: str | None = None,
     if missing:
         raise ValueError(
             f"log: the columns must include {','.join(want)} (a {n}-joint arm); missing "
-                         f"{', '.join(missing)} in {','.join(got) or 'nothing'}")
+            f"{', '.join(missing)} in {','.join(got) or 'nothing'}")
     beyond = [c for c in got if c in (f"q{n + 1}", f"tau{n + 1}")]
     twice = sorted({c for c in got if got.count(c) > 1})
     if beyond or twice:
@@ -195,14 +195,14 @@ def rosbags_modules():
         from rosbags.typesys import Stores, get_typestore
     except ImportError:
         raise ValueError(
-            "ROS 2 bags need the rosbags package: pip install 'hic_sym[ros]' (or pip install "
-            "rosbags)") from None
+            "ROS 2 bags need the rosbags package: pip install 'hic_sym[ros]' "
+            "(or pip install rosbags)") from None
     return AnyReader, Writer, StoragePlugin, get_typestore(Stores.ROS2_HUMBLE)
 
 
 def _choose(topics: dict, asked: str | None, msgtype: str, flag: str) -> str | None:
-    """The topic of ``msgtype``: ``asked``, else the bag's
-    only one (None for a wrench without one)."""
+    """The topic of ``msgtype``: ``asked``, else the bag's only one (None for a wrench without
+    one)."""
     listing = ", ".join(f"{k} ({v})" for k, v in sorted(topics.items())) or "none"
     if asked is not None:
         if asked not in topics:
@@ -226,12 +226,12 @@ def _increasing(topic: str, ns: np.ndarray) -> None:
         k = int(bad[0])
         raise ValueError(
             f"bag: topic {topic}: the header stamps do not increase: {_stamp(int(ns[k + 1]))} "
-                         f"(message {k + 2}) after {_stamp(int(ns[k]))}")
+            f"(message {k + 2}) after {_stamp(int(ns[k]))}")
 
 
 def _joint_rows(topic: str, msgs, names) -> tuple:
-    """(stamps in ns, q, dq or None, tau) of the
-    joint-state messages, columns in ``names``' order."""
+    """(stamps in ns, q, dq or None, tau) of the joint-state messages, columns in ``names``'
+    order."""
     stamps, q, dq, tau, orders = [], [], [], [], {}
     for msg in msgs:
         ns = int(msg.header.stamp.sec) * 10**9 + int(msg.header.stamp.nanosec)
@@ -241,8 +241,7 @@ def _joint_rows(topic: str, msgs, names) -> tuple:
             if lost:
                 raise ValueError(
                     f"bag: topic {topic}: joint {lost[0]!r} of the arm is not in the "
-                    f"message at {_stamp(ns)} "
-                                 f"(its joints: {', '.join(key) or 'none'})")
+                    f"message at {_stamp(ns)} (its joints: {', '.join(key) or 'none'})")
             orders[key] = [key.index(j) for j in names]
         idx = orders[key]
         for field in ("position", "effort"):
@@ -307,8 +306,7 @@ def read_bag(path, names, topic: str | None = None, wrench: str | None = None) -
                 raise ValueError(
                     f"bag: topic {wr}: its stamps ({_stamp(int(wns[0]))} to "
                     f"{_stamp(int(wns[-1]))}) do not "
-                                 f"cover the joint states' ({_stamp(int(ns[0]))} to "
-                                 f"{_stamp(int(ns[-1]))})")
+                    f"cover the joint states' ({_stamp(int(ns[0]))} to {_stamp(int(ns[-1]))})")
             F = np.column_stack([np.interp((ns - ns[0]) * 1e-9, (wns - ns[0]) * 1e-9, F[:, j])
                                  for j in range(2)])
         F_e = F
@@ -334,8 +332,7 @@ def _on_grid(topic: str, ns: np.ndarray, series) -> tuple:
     if steps[k] > GAP * dt:
         raise ValueError(
             f"bag: topic {topic}: a gap of {steps[k]:.6g} s after {_stamp(int(ns[k]))} (its "
-            f"stamps' step "
-                         f"is {dt:.6g} s): messages dropped; cut the log there or record it again")
+            f"stamps' step is {dt:.6g} s): messages dropped; cut the log there or record it again")
     dt = float(t[-1] / (t.size - 1))
     grid = dt * np.arange(t.size)
     if np.abs(t - grid).max() <= UNIFORM * dt:

@@ -29,21 +29,14 @@ from hic_sym.arm.model import inertial_vector
 from hic_sym.control.law import GAIN_NAMES
 from hic_sym.control.tick import TICK_PARAMS
 from hic_sym.sim.env_range import EnvironmentRange, GridPoint
-from hic_sym.studies.linearize import (
-    STEP_INPUTS,
-    device_step,
-    fixed_point,
-    path_points,
-    point_args,
-    rest_poses,
-)
+from hic_sym.studies import linearize as lin
 from hic_sym.studies.monte_carlo import draws_metrics
 from hic_sym.studies.stability_result import mode_words
 
-__all__ = ["MarginConstraints", "range_samples", "screen", "SCREEN", "range_pick",
-           "held_out_check", "RANGE_CANDIDATES"]
+__all__ = ["MarginConstraints", "range_samples", "screen", "SCREEN", "range_pick", "held_out_check",
+           "RANGE_CANDIDATES"]
 
-_SIGNATURE = STEP_INPUTS[1 + len(GAIN_NAMES):]  # the map's inputs after z and the gains
+_SIGNATURE = lin.STEP_INPUTS[1 + len(GAIN_NAMES):]  # the map's inputs after z and the gains
 
 
 class MarginConstraints:
@@ -61,7 +54,7 @@ class MarginConstraints:
         ctrl, base = run.ctrl, run.plant or run.ctrl
         a = run.args
         h = float(a["h"][0])
-        step = device_step(ctrl, base)
+        step = lin.device_step(ctrl, base)
         z = ca.MX.sym("z", step.sparsity_in(0))
         gains = {k: ca.MX.sym(k, step.sparsity_in(k)) for k in GAIN_NAMES}
         theta = ca.vertcat(*gains.values())
@@ -78,32 +71,30 @@ class MarginConstraints:
         own = K_own > 0 and env.walls[0] <= K_own <= env.walls[1]
         points = env.grid(3, 2) + [GridPoint(K_own, B_own, 0.0, 1.0)] * own
         self.points, self.args = [], []
-        ops = path_points(a["ref"], run.N * h, n_path)
+        ops = lin.path_points(a["ref"], run.N * h, n_path)
         poses = {}
         for g in points:
             wall = np.array([y_wall, g.K_e, g.B_e])
             if (g.K_e, g.B_e) not in poses:
-                poses[(g.K_e, g.B_e)] = rest_poses(ctrl, {**fixed, "wall": wall}, a["ref"], ops,
+                poses[(g.K_e, g.B_e)] = lin.rest_poses(ctrl, {**fixed, "wall": wall}, a["ref"], ops,
                                                    run.sc.q0)
             for op, q in zip(ops, poses[(g.K_e, g.B_e)]):
-                args = point_args(fixed, y_wall, g, op, h, env.plant(base, g.mass_scale))
+                args = lin.point_args(fixed, y_wall, g, op, h, env.plant(base, g.mass_scale))
                 try:
-                    eq = fixed_point(step, ctrl, args, q)
+                    eq = lin.fixed_point(step, ctrl, args, q)
                 # the range holds a point where the loop cannot rest: say which
                 except ValueError as exc:
                     raise ValueError(
                         f"the range's corner K_e = {g.K_e:g} N/m, delay {g.delay_ms:g} ms, masses "
-                                     f"x{g.mass_scale:g}, path t = {op.t:g} s: {exc}; the range "
-                                     f"cannot be held "
-                                     "at the starting gains (start from others, e.g. a "
-                                     "lighter M_d with --gain, "
-                                     "or narrow the range: --mass-spread, --walls)") from None
+                        f"x{g.mass_scale:g}, path t = {op.t:g} s: {exc}; the range cannot be held "
+                        "at the starting gains (start from others, e.g. a lighter M_d with --gain, "
+                        "or narrow the range: --mass-spread, --walls)") from None
                 self.points.append((g, op))
                 self.args.append([eq.z, *(args[k] for k in _SIGNATURE)])
 
     def worst_words(self, theta, h: float) -> str:
-        """The worst point at theta in words
-        (``stability_result.mode_words``): where, which mode, its rho."""
+        """The worst point at theta in words (``stability_result.mode_words``): where, which mode,
+        its rho."""
         rho = self.radii(theta)
         i = int(np.argmax(rho))
         A = np.asarray(self._A(self.args[i][0], np.asarray(theta, dtype=float), *self.args[i][1:]))
@@ -114,8 +105,8 @@ class MarginConstraints:
                           abs(float(np.angle(top))) / (2 * math.pi * h), rho[i], h)
 
     def radii(self, theta) -> np.ndarray:
-        """The top ``|lambda|`` at each point (no
-        gradient: one mapped call of the map's Jacobian)."""
+        """The top ``|lambda|`` at each point (no gradient: one mapped call of the map's
+        Jacobian)."""
         m = len(self.args)
         cols = [np.column_stack([np.ravel(a[j]) for a in self.args])
                 for j in range(len(self.args[0]))]
@@ -125,8 +116,8 @@ class MarginConstraints:
                          for block in np.hsplit(A, m)])
 
     def jacobian(self, theta) -> tuple[np.ndarray, np.ndarray]:
-        """(rho, d rho / d theta): each point's top
-        ``|lambda|`` and its gradient, one row a point."""
+        """(rho, d rho / d theta): each point's top ``|lambda|`` and its gradient, one row a
+        point."""
         theta = np.asarray(theta, dtype=float)
         rho, jac = np.zeros(len(self.args)), np.zeros((len(self.args), len(theta)))
         for i, (z, *rest) in enumerate(self.args):
@@ -151,8 +142,8 @@ def range_samples(env: EnvironmentRange, run, count: int, seed: int) -> dict:
     drawn from it (``EnvironmentRange.draws``, seeded); each the wall (the run's surface and t_loss,
     its K_e and B_e), the sensor's delay (steps), the noise and the plant's inertia, one row a
     sample. The corners are where a gain set that suits the middle of the range diverges first (a
-    stiff wall and a long delay on a light arm): without them the cost can
-    prefer gains that fail a few per cent of draws."""
+    stiff wall and a long delay on a light arm): without them the cost can prefer gains that fail a
+    few per cent of draws."""
     a = run.args
     h = float(a["h"][0])
     base = run.plant or run.ctrl
@@ -208,10 +199,10 @@ def screen(ev, margins: MarginConstraints, theta0, idx, lbx, ubx, count: int = S
 
 
 RANGE_CANDIDATES = 8
-"""A range tuning's candidates: the cheapest 8 points IPOPT saw that hold the margin at the corners,
-cheapest first, each certified over the whole range and run on the held-out draws; the first that
-holds both is the result (the corners and 16 draws are
-what IPOPT sees: a point can overfit them)."""
+"""A range tuning's candidates: the cheapest 8 points IPOPT saw that hold the margin at the
+corners, cheapest first, each certified over the whole range and run on the held-out draws; the
+first that holds both is the result (the corners and 16 draws are what IPOPT sees: a point can
+overfit them)."""
 
 
 def held_out_check(scenario, jla: bool, tests: list, sim_kw: dict, tuned: dict, t_settle: float,
@@ -247,8 +238,7 @@ def range_pick(tuner, margin: float, x0, tuned_of, certify, check):
         if result and (result["diverged"] or result.get("latched")):
             failed.append(
                 f"J = {J:.4g}: of {result['plants']} held-out device runs {result['diverged']} "
-                f"diverged and "
-                          f"{result.get('latched', 0)} latched")
+                f"diverged and {result.get('latched', 0)} latched")
             continue
         return x, float(J), cert.summary(), result
     return failed

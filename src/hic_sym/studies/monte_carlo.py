@@ -27,16 +27,16 @@ def draws_metrics(scenario, jla: bool, draws: list, threads: int = 2, t_settle: 
     plant): {"runs", "diverged" (how many), "latched" (how many of the others latched: the tick's
     supervisor stopped them), "tracking_mm" and "force_err_N" (each run's tracking metric and force
     metric from t_settle, NaN where it diverged or latched), ``p50_<metric>`` and ``p95_<metric>``
-    over the runs that did neither}. The step-size guard's warnings for
-    the stiff walls are kept out (``settles``)."""
+    over the runs that did neither}. The step-size guard's warnings for the stiff walls are kept out
+    (``settles``)."""
     with held():
         runs = simulate_batch(scenario, draws, jla=jla, uncertain_plant=True, on_divergence="keep",
                               metrics=True,
                               threads=threads, t_settle=t_settle,
                               **{k: v for k, v in overrides.items() if k != "plant"})
     finished = [r.diverged is None for r in runs]
-    # a run whose tick latched (bit 1: its safe torque took over,
-    # e.g. the hand above v_max) did not do its task
+    # a run whose tick latched (bit 1: its safe torque took over, e.g. the hand above v_max) did not
+    # do its task
     latched = [k and int(r.faults) & 1 == 1 for r, k in zip(runs, finished)]
     ok = [k and not lt for k, lt in zip(finished, latched)]
     out = {"runs": len(runs), "diverged": int(len(runs) - sum(finished)),

@@ -52,9 +52,9 @@ def _check_name(where: str, name: str) -> None:
 
 def _environment(table, fixed: dict, grid: dict, varied: list) -> list[Varied]:
     """A spec's ``[environment]`` table (``sim.env_range.EnvironmentRange``'s keys) as its draws
-    (``EnvironmentRange.distributions`` at the spec's h): the range a tuning or
-    ``hic-sym stability`` declares, swept as a Monte Carlo; none of
-    its inputs may be set elsewhere in the spec."""
+    (``EnvironmentRange.distributions`` at the spec's h): the range a tuning or ``hic-sym
+    stability`` declares, swept as a Monte Carlo; none of its inputs may be set elsewhere in the
+    spec."""
     if table is None:
         return []
     from hic_sym.sim.env_range import EnvironmentRange
@@ -201,10 +201,10 @@ def load_spec(spec, check: bool = True) -> SweepSpec:
                      scenario_file, arm)
     if spec.runs > 1 and not spec.repeats:
         raise SpecError(
-            f"runs = {spec.runs} repeats the [vary] draws and each run's sensor noise, and this "
-            f"spec has "
-                        "neither ([vary], noise_sigma): its runs would all be the same run; leave "
-                        "runs out, or add them")
+            f"runs = {spec.runs} repeats the [vary] draws and each run's sensor "
+            f"noise, and this spec has "
+            "neither ([vary], noise_sigma): its runs would all be the same run; leave "
+            "runs out, or add them")
     if check:
         dry_check(spec)
     return spec
@@ -288,7 +288,6 @@ def dry_check(spec: SweepSpec) -> None:
             except ValueError:
                 raise ValueError(
                     f"T must be more than the metrics' t_settle = {T_SETTLE:g} s (a sweep's "
-                    f"metrics "
-                                 f"average from it to T), got T = {T:g} s") from None
+                    f"metrics average from it to T), got T = {T:g} s") from None
         except ValueError as exc:
             raise SpecError(f"the spec's runs would be refused: {exc}") from None

@@ -64,8 +64,8 @@ SETTLE_FLOOR = 1e-9
 point is found to ~1e-13 and the plant's rounding over 4000 RK4 steps is ~1e-14, so 1e-9 is settled
 to rounding, far below any oscillation a sensor could see."""
 SETTLE_VELOCITY_S = 0.01
-"""The joint rates' weight (s) in the deviation ``|q - q*|`` + 0.01 s
-``|dq|``: a 1 rad/s rate counts as 10 mrad."""
+"""The joint rates' weight (s) in the deviation ``|q - q*|`` + 0.01 s ``|dq|``: a 1 rad/s rate
+counts as 10 mrad."""
 
 
 def stability_map(scenario="hic", jla: bool = True, env: EnvironmentRange | None = None,
@@ -82,8 +82,8 @@ def stability_map(scenario="hic", jla: bool = True, env: EnvironmentRange | None
     n_walls, n_delays
         the grid (``EnvironmentRange.grid``; with the mass scales, 60 points).
     n_path
-        frozen operating points along one period of the reference (``path_points``); a
-        point's rho is the worst over them.
+        frozen operating points along one period of the reference (``path_points``); a point's rho
+        is the worst over them.
     margin
         the margin 1 - rho a point must exceed to hold, in (0, 1).
     simulate
@@ -106,8 +106,8 @@ def stability_map(scenario="hic", jla: bool = True, env: EnvironmentRange | None
     ops = path_points(a["ref"], run.N * h, n_path)
     grid = env.grid(n_walls, n_delays)
     # the rest points depend on the wall (its depth), not on the delay; the plant's masses move them
-    # only through a gravity the controller's model does not
-    # cancel: found once per wall, polished per plant
+    # only through a gravity the controller's model does not cancel: found once per wall, polished
+    # per plant
     rest_q = {}
     for K, B in sorted({(g.K_e, g.B_e) for g in grid}):
         poses = rest_poses(ctrl, {**fixed, "wall": np.array([y_wall, K, B])}, a["ref"], ops,
@@ -165,8 +165,8 @@ def _path_radii(step, ctrl: ArmParams, base: ArmParams, path_args: list, guesses
 
 
 def check_margin(value, name: str = "margin") -> float:
-    """A stability margin 1 - rho as a float in (0, 1);
-    a ValueError names ``name`` and the value."""
+    """A stability margin 1 - rho as a float in (0, 1); a ValueError names ``name`` and the
+    value."""
     ok = hasattr(value, "__float__") and not isinstance(value, (str, bytes, bool))
     v = float(value) if ok else math.nan
     if not 0 < v < 1:  # (a NaN fails too)
@@ -216,9 +216,9 @@ def settles(scenario, jla: bool, points: list, base: ArmParams, env: Environment
         coarse = list(dict.fromkeys(f.message() for f in found))
         if coarse:
             notes.append(
-                "where h is coarse for the wall (below), the plant's RK4 step itself damps or "
-                "amplifies the "
-                         "contact mode: rho there is that of the RK4 model, as are the simulations")
+                "where h is coarse for the wall (below), the plant's RK4 step "
+                "itself damps or amplifies the "
+                "contact mode: rho there is that of the RK4 model, as are the simulations")
         notes.extend(coarse)
     out = []
     for (_, _, eq), r in zip(points, runs):
@@ -244,7 +244,7 @@ def settles(scenario, jla: bool, points: list, base: ArmParams, env: Environment
 
 
 SUPERVISOR_OPEN = MappingProxyType({"v_max": GAIN_MAX, "q_tol": GAIN_MAX})
-"""The tick's supervisor limits opened (to their ranges' top): the overrides with which a study of
-the law on the device loop (the map's check by simulation, the tuner's cost, a notebook's study of
-the filter) keeps the speed limit (SR-11) and the joint
-sensor's plausibility (SR-13) from latching."""
+"""The tick's supervisor limits opened (to their ranges' top): the overrides with which a study
+of the law on the device loop (the map's check by simulation, the tuner's cost, a notebook's
+study of the filter) keeps the speed limit (SR-11) and the joint sensor's plausibility (SR-13)
+from latching."""

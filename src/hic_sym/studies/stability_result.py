@@ -1,6 +1,6 @@
-"""The stability map's record (``studies.stability.stability_map``): each grid point's
-prediction (rho, the margin 1 - rho, the mode) beside its device simulation's outcome, and the map's
-verdict, agreement count, CSV rows and the words that say where and why it fails.
+"""The stability map's record (``studies.stability.stability_map``): each grid point's prediction
+(rho, the margin 1 - rho, the mode) beside its device simulation's outcome, and the map's verdict,
+agreement count, CSV rows and the words that say where and why it fails.
 """
 
 from __future__ import annotations
@@ -14,8 +14,8 @@ __all__ = ["PointResult", "StabilityMap", "mode_words", "EXCLUDE_BAND"]
 
 EXCLUDE_BAND = 0.02
 """Points with ``|rho - 1|`` <= 0.02 are not counted in the prediction's agreement with simulation:
-so near the boundary the decay or growth over the simulated seconds
-is too slow, or too nonlinear, to decide."""
+so near the boundary the decay or growth over the simulated seconds is too slow, or too nonlinear,
+to decide."""
 
 
 @dataclass(frozen=True)
@@ -48,8 +48,8 @@ class PointResult:
 
     @property
     def agrees(self) -> bool | None:
-        """Whether rho < 1 and the simulation agree; None when
-        not simulated or within ``EXCLUDE_BAND``."""
+        """Whether rho < 1 and the simulation agree; None when not simulated or within
+        ``EXCLUDE_BAND``."""
         if self.settled is None or abs(self.rho_simulated - 1.0) <= EXCLUDE_BAND:
             return None
         return (self.rho_simulated < 1.0) == self.settled
@@ -102,20 +102,19 @@ class StabilityMap:
         w, ag = self.worst, self.agreement()
         where = (
             f"K_e {w.K_e:g} N/m, B_e {w.B_e:g} N s/m, delay {w.delay_ms:g} ms, masses "
-            f"x{w.mass_scale:g}, "
-                 f"path t = {w.t_worst:g} s")
+            f"x{w.mass_scale:g}, path t = {w.t_worst:g} s")
         head = ("stable" if self.holds else "NOT stable") + f" over {self.env.describe()}"
         bad = (f"; {len(self.unstable)} of {len(self.points)} points with margin <= {self.margin:g}"
                if self.unstable else "")
         uns = f"; {len(self.unsettled)} simulated points did not settle" if self.unsettled else ""
         agree = (f"; prediction and simulation agree on {ag['agreed']} of {ag['compared']} points "
-                 f"({ag['disagreed']} disagree, {ag['excluded']} within {EXCLUDE_BAND:g} of rho = "
-                 f"1 not counted)"
+                 f"({ag['disagreed']} disagree, {ag['excluded']} within {EXCLUDE_BAND:g} "
+                 f"of rho = 1 not counted)"
                  if ag["compared"]
                  else f"; every simulated point within {EXCLUDE_BAND:g} of "
                       f"rho = 1: the simulations "
-                 "cannot tell a slow decay from a slow growth there, so none "
-                 "cross-checks the prediction"
+                      "cannot tell a slow decay from a slow growth there, so none "
+                      "cross-checks the prediction"
                  if ag["excluded"] else "")
         return f"{head}: worst rho {w.rho:.5f} (margin {w.margin:.5f}) at {where}{bad}{uns}{agree}"
 
@@ -166,5 +165,4 @@ def mode_words(K_e: float, delay_ms: float, mass_scale: float, f: float, rho: fl
     kind = "a slow mode" if f < 2 else "the contact mode" if f > 20 else "a mode"
     return (
         f"{where}, {kind} at {f:.3g} Hz (the loop at {rate:g} Hz, {rate / f:.3g} ticks a "
-        f"period{frac}) "
-            f"has rho {rho:.5f}")
+        f"period{frac}) has rho {rho:.5f}")

@@ -64,8 +64,7 @@ from hic_sym.studies.spec import (  # noqa: F401 (API)
 from hic_sym.studies.sweep_spec import GRAPH_INPUTS, SpecError, SweepSpec  # noqa: F401 (API)
 
 __all__ = ["run_chunk", "code_hash", "sweep", "read_results", "local_cluster", "connect",
-           "SensitivityResult",
-           "sensitivity"]
+           "SensitivityResult", "sensitivity"]
 
 
 def _metrics(results, names) -> dict:
@@ -132,8 +131,8 @@ def _pyarrow():
 
 
 def _write_chunk(out: Path, i: int, batch) -> None:
-    """One chunk's record batch as its Parquet file,
-    written once (a temporary name, then renamed)."""
+    """One chunk's record batch as its Parquet file, written once (a temporary name, then
+    renamed)."""
     pa, pq = _pyarrow()
 
     path = _chunk_path(out, i)
@@ -168,12 +167,12 @@ def _prepare_out(spec: SweepSpec, out: Path, unit) -> None:
             raise SpecError(
                 f"{str(out)!r} holds the results of another spec (hash "
                 f"{old.get('hash', '?')[:12]}); "
-                            "use another --out or delete it")
+                "use another --out or delete it")
         if old.get("code") != record["code"]:
             raise SpecError(
-                f"{str(out)!r} was written by another version of hic_sym's code (its results would "
-                f"be "
-                            "stale); use another --out or delete it")
+                f"{str(out)!r} was written by another version of hic_sym's "
+                f"code (its results would be "
+                "stale); use another --out or delete it")
         return
     if out.exists() and any(out.iterdir()):
         raise SpecError(f"{str(out)!r} is not empty and holds no sweep; use another --out")
@@ -267,8 +266,8 @@ def _need_dask():
 
 
 def local_cluster(n_workers: int):
-    """A ``distributed.LocalCluster`` of ``n_workers``
-    processes, one thread each, and its Client."""
+    """A ``distributed.LocalCluster`` of ``n_workers`` processes, one thread each, and its
+    Client."""
     distributed = _need_dask()
     if int(n_workers) != n_workers or n_workers < 1:
         raise ValueError(

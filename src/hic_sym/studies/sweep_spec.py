@@ -41,8 +41,8 @@ class Varied:
     sd: float | None = None
 
     def from_unit(self, u: np.ndarray) -> np.ndarray:
-        """The values at unit-interval points u (inverse
-        CDF), for random draws and Sobol' samples."""
+        """The values at unit-interval points u (inverse CDF), for random draws and Sobol'
+        samples."""
         if self.dist == "uniform":
             return self.low + u * (self.high - self.low)
         if self.dist == "loguniform":

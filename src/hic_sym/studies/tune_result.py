@@ -1,7 +1,7 @@
 """What a tuning run hands over: ``TuneResult`` (the tuned gains, the cost and metrics before and
 after, IPOPT's status, the warnings) and its ``gains.json``, ``TuneError`` (a run that hands over no
-gains, with its best point) and ``load_overrides`` (a
-``gains.json`` read back as ``simulate`` overrides)."""
+gains, with its best point) and ``load_overrides`` (a ``gains.json`` read back as ``simulate``
+overrides)."""
 
 from __future__ import annotations
 
@@ -23,8 +23,8 @@ class TuneError(RuntimeError):
     """IPOPT did not converge (``message``: the one line that says so). ``status`` is its return
     status; ``best`` the best iterate's overrides (the lowest finite cost seen), ``best_cost`` its
     cost; ``metrics`` the best iterate's ``run_metrics`` (its nominal run re-simulated; {} if that
-    run fails); ``advice`` what to try, in plain words (also in the
-    one-line message); ``iterations`` IPOPT's count."""
+    run fails); ``advice`` what to try, in plain words (also in the one-line message);
+    ``iterations`` IPOPT's count."""
 
     def __init__(self, message: str, status: str, best: dict, best_cost: float,
                  metrics: dict | None = None,
@@ -63,28 +63,27 @@ class TuneResult:
     weights, t_settle
         the cost's weights and where its windowed means start (s).
     metrics_before, metrics_after
-        ``run_metrics`` of the nominal run: the package's tracking and
-        force metrics (mm, N), the worst excursion (deg), the peak torque (N m).
+        ``run_metrics`` of the nominal run: the package's tracking and force metrics (mm, N), the
+        worst excursion (deg), the peak torque (N m).
     status, success
         IPOPT's return status, and whether it converged.
     iterations
-        IPOPT's count of iterations (the number
-        ``max_iter`` bounds, and gains.json's ``iterations``).
+        IPOPT's count of iterations (the number ``max_iter`` bounds, and gains.json's
+        ``iterations``).
     iteration_history
-        IPOPT's history, one entry per iteration from the start (iteration 0):
-        obj, inf_pr, inf_du and alpha_pr.
+        IPOPT's history, one entry per iteration from the start (iteration 0): obj, inf_pr, inf_du
+        and alpha_pr.
     evaluations, rejected
-        cost and gradient calls, and the trial points costed +inf among them
-        (diverged, or a non-finite gradient).
+        cost and gradient calls, and the trial points costed +inf among them (diverged, or a
+        non-finite gradient).
     seconds, build_seconds
         wall time of the search, and of building its code before it (s).
     robust
-        for robust mode, the plants' count, the worst sample's cost and index, and the
-        held-out check's metrics (None otherwise).
+        for robust mode, the plants' count, the worst sample's cost and index, and the held-out
+        check's metrics (None otherwise).
     environment, margin, certificate
-        for a range tuning (``env``), the range
-        (``EnvironmentRange.as_dict``), the margin the gains hold over it, and the certificate's
-        summary (``StabilityMap.summary``); None otherwise.
+        for a range tuning (``env``), the range (``EnvironmentRange.as_dict``), the margin the gains
+        hold over it, and the certificate's summary (``StabilityMap.summary``); None otherwise.
     warnings
         what the tuned run hides, one dict each with its ``kind`` ("bound", "saturation",
         "excursion", "regime", "wall"), a one-line ``message`` and its numbers
@@ -121,10 +120,10 @@ class TuneResult:
     def to_json(self, path, scenario: str, jla: bool, fixed: dict | None = None,
                 scenario_file: str | None = None) -> None:
         """Write the tuned gains as JSON at ``path`` (its folder made if missing) with the run's
-        ``scenario`` (its name) and ``jla``, loadable back with ``load_overrides``:
-        ``fixed`` (the run's other gain overrides, held during the search) and the tuned ones over
-        them, so that the file alone replays the tuned run; ``scenario_file``, the TOML the run came
-        from (``hic-sym export`` checks the gains on it)."""
+        ``scenario`` (its name) and ``jla``, loadable back with ``load_overrides``: ``fixed`` (the
+        run's other gain overrides, held during the search) and the tuned ones over them, so that
+        the file alone replays the tuned run; ``scenario_file``, the TOML the run came from
+        (``hic-sym export`` checks the gains on it)."""
         gains = {**(fixed or {}), **self.overrides}
         data = {"scenario": scenario, "scenario_file": scenario_file, "jla": jla,
                 "overrides": {k: list(v) if isinstance(v, tuple) else v
@@ -143,8 +142,8 @@ class TuneResult:
 
 
 def load_overrides(path) -> dict:
-    """The ``simulate`` overrides saved at ``path`` by
-    ``TuneResult.to_json`` (or ``hic-sym tune``)."""
+    """The ``simulate`` overrides saved at ``path`` by ``TuneResult.to_json`` (or ``hic-sym
+    tune``)."""
     try:
         data = json.loads(Path(path).read_text())
     except OSError as exc:
@@ -156,7 +155,7 @@ def load_overrides(path) -> dict:
     if not isinstance(ov, dict):
         raise ValueError(
             f"{str(path)!r} is not a tuned-gains file: it has no \"overrides\" table of gains "
-                         "(what hic-sym tune writes)")
+            "(what hic-sym tune writes)")
     return {k: tuple(v) if isinstance(v, list) else v for k, v in ov.items()}
 
 

@@ -20,7 +20,7 @@ BOUND_MARGIN = 0.01
 (where IPOPT searches): (log v - log lo) / (log hi - log lo) < 0.01, or the same from hi. For M_d in
 (0.1, 100) that is M_d < 0.107 or > 93.3."""
 SATURATED = 1e-4
-"""A step is torque-saturated when some joint's |tau| >= (1 - 1e-4) tau_max: the law scales the
+"""A step is torque-saturated when some joint's ``|tau|`` >= (1 - 1e-4) tau_max: the law scales the
 torque vector down to the limit, which it meets to ~1e-6 relative (39.99996 N m for 40)."""
 EXCURSION_TOL_DEG = 0.05
 """The tuned run's worst excursion is worse than before when it passes a limit by more than 0.05 deg
@@ -28,8 +28,8 @@ more (``analysis.worst_excursion``, the largest angle by which a joint passes a 
 IMPEDANCE_HZ = 10.0
 """The impedance regime's default bound: the target's natural frequency sqrt(K_d / M_d) / 2 pi (Hz)
 on each position-controlled axis at most 10 Hz. Above it the target is stiff position control, not
-an impedance a person can move against (the paper's gains: 3.9
-Hz; the nominal tuning's x axis: 144 Hz)."""
+an impedance a person can move against (the paper's gains: 3.9 Hz; the nominal tuning's x axis: 144
+Hz)."""
 
 
 def near_bounds(names, values, lo, hi, margin: float = BOUND_MARGIN) -> list[dict]:
@@ -76,30 +76,28 @@ def _regime(S, M_d, K_d, impedance_hz: float, at_bound: list[dict]) -> list[dict
             out.append({"kind": "regime", "axis": axis, "natural_hz": f,
                         "limit_hz": float(impedance_hz),
                         "M_d": float(M_d[i]), "K_d": float(K_d[i]),
-                        "message": f"axis {axis}: the target's natural frequency sqrt(K_d/M_d)/2pi "
-                                   f"= {f:.3g} Hz "
+                        "message": f"axis {axis}: the target's natural frequency "
+                                   f"sqrt(K_d/M_d)/2pi = {f:.3g} Hz "
                                    f"(K_d {K_d[i]:.4g} N/m, M_d {M_d[i]:.3g} kg) exceeds "
-                                   f"impedance_hz = "
-                                   f"{impedance_hz:g} Hz{extra}: stiff "
+                                   f"impedance_hz = {impedance_hz:g} Hz{extra}: stiff "
                                    f"position control, not impedance"})
     return out
 
 
 def tuned_run_warnings(before: SimResult, after: SimResult, gains, at_bound: list[dict],
                        impedance_hz: float = IMPEDANCE_HZ) -> list[dict]:
-    """What a tuned run hides, one dict each ({"kind", "message", and its numbers}): gains on their
-    bounds (``at_bound``, from ``near_bounds``), torque saturation in the tuned run (``SATURATED``),
-    a worse joint excursion than before (``EXCURSION_TOL_DEG``), an M_d / K_d pair outside the
-    impedance regime (``IMPEDANCE_HZ``), and links
-    through the wall (``analysis.wall_crossings``)."""
+    """What a tuned run hides, one dict each ({"kind", "message", and its numbers}): gains on
+    their bounds (``at_bound``, from ``near_bounds``), torque saturation in the tuned run
+    (``SATURATED``), a worse joint excursion than before (``EXCURSION_TOL_DEG``), an M_d / K_d
+    pair outside the impedance regime (``IMPEDANCE_HZ``), and links through the wall
+    (``analysis.wall_crossings``)."""
     from hic_sym.studies.analysis import wall_crossings, worst_excursion
 
     out = [
         {"kind": "bound", **d,
          "message": f"{d['gain']} = {d['value']:.6g} is on its {d['side']} bound "
-                                            f"{d['bound']:g} (within {100 * BOUND_MARGIN:g} % of "
-                                            f"the log span): "
-                                            f"the optimum may lie beyond it"} for d in at_bound]
+                    f"{d['bound']:g} (within {100 * BOUND_MARGIN:g} % of the log span): "
+                    f"the optimum may lie beyond it"} for d in at_bound]
     sat = _saturation(after, gains.tau_max)
     if sat:
         out.append(sat)
@@ -113,8 +111,8 @@ def tuned_run_warnings(before: SimResult, after: SimResult, gains, at_bound: lis
     for c in wall_crossings(after)[0]:
         out.append({"kind": "wall", "link": c.link, "first_t": c.first_t, "seconds": c.duration,
                     "depth_m": c.depth,
-                    "message": f"link {c.link} crosses the wall (the model's wall stops only the "
-                               f"hand): from "
+                    "message": f"link {c.link} crosses the wall (the model's wall "
+                               f"stops only the hand): from "
                                f"t = {c.first_t:.3f} s for {c.duration:.3f} s, {c.depth:.3g} m "
                                f"below its surface"})
     return out

@@ -5,8 +5,8 @@ every gain come from CasADi's reverse-mode AD through all N RK4 steps. Both are 
 the unit ``hic_tune`` (``hic_tune_cost``: the cost and its terms; ``hic_tune_grad``: the same and
 the gradient, one forward and one backward sweep), built on first use into
 ``generated/cache/<hash>/`` with the staleness rules of the other units (``codegen.extra_library``).
-IPOPT (``casadi.nlpsol``) searches the free gains in log space, within
-bounds, with a limited-memory (L-BFGS) Hessian.
+IPOPT (``casadi.nlpsol``) searches the free gains in log space, within bounds, with a limited-memory
+(L-BFGS) Hessian.
 
 **The cost**, on the run from ``t_settle`` (default 0.5 s) to T, each term a time average. It is a
 cost, smooth for the optimiser, not the package's metrics: what ``tune`` reports (``run_metrics``)
@@ -28,8 +28,8 @@ saturation, its sensitivities growing exponentially over the steps), so its grad
 **Why limited-memory.** The gradient costs one reverse sweep whatever the number of free gains; an
 exact Hessian would cost one forward-over-reverse sweep per free gain (and second-order code for the
 whole horizon). IPOPT with L-BFGS converges on the problems here in tens of iterations, each one
-gradient, so it is the faster choice (docs/tuning.md;
-``hic-sym bench`` times a gradient and a whole tuning).
+gradient, so it is the faster choice (docs/tuning.md; ``hic-sym bench`` times a gradient and a whole
+tuning).
 
 **Robust mode** (``robust=N``): the cost is averaged over N plants whose link masses and inertias
 are drawn uniformly within +-20 % (seeded), through the horizon with the plant's inertia as an
@@ -95,7 +95,7 @@ from hic_sym.studies.tune_warnings import (  # noqa: F401 (part of tuning's API)
     tuned_run_warnings,
 )
 
-__all__ = ["TuneError", "LogSpaceTuner", "TuneResult", "load_overrides", "tune", "RANGE_FAILURES"]
+__all__ = ["TuneError", "TuneResult", "load_overrides", "tune", "RANGE_FAILURES"]
 
 def _check_args(free, bounds, weights, robust, t_settle, held_out, defaults):
     if isinstance(free, str):
@@ -173,9 +173,9 @@ def tune(scenario="hic", jla: bool = True, free=("W_v", "B_d", "K_d", "M_d"),
     max_iter, tol
         IPOPT's ``max_iter`` and ``tol``: its iterations' limit and its convergence tolerance.
     impedance_hz
-        the impedance regime asked for: a tuned target whose natural frequency
-        sqrt(K_d / M_d) / 2 pi exceeds it on a position-controlled axis is flagged in
-        ``warnings`` (default ``IMPEDANCE_HZ``, 10 Hz).
+        the impedance regime asked for: a tuned target whose natural frequency sqrt(K_d / M_d) / 2
+        pi exceeds it on a position-controlled axis is flagged in ``warnings`` (default
+        ``IMPEDANCE_HZ``, 10 Hz).
     env
         tune for a declared range of environments (``sim.env_range.EnvironmentRange``): the run
         on the device loop (``sampling="tick"`` unless given), the cost averaged over ``robust``
@@ -239,15 +239,13 @@ def tune(scenario="hic", jla: bool = True, free=("W_v", "B_d", "K_d", "M_d"),
         found = screen(ev, margins, theta0, idx, lbx, ubx, seed=seed)
         note(
             f"tune: {found['held']} of {found['count']} screened gain sets hold margin {margin:g} "
-            f"over the range's "
-             f"corners (lowest rho {found['best_rho']:.5f})")
+            f"over the range's corners (lowest rho {found['best_rho']:.5f})")
         if found["x"] is None:
             why = margins.worst_words(found["best_theta"], float(run.args["h"][0]))
             raise TuneError(
                 f"no gains within the bounds hold margin {margin:g} over {env.describe()}: of "
-                            f"{found['count']} screened gain sets none did; the most stable one "
-                            f"fails {why} "
-                            "(widen the bounds, free more gains, or narrow the range)",
+                f"{found['count']} screened gain sets none did; the most stable one fails {why} "
+                "(widen the bounds, free more gains, or narrow the range)",
                             RANGE_FAILURES[0], {},
                             math.inf)
         x0 = found["x"]
@@ -264,8 +262,8 @@ def tune(scenario="hic", jla: bool = True, free=("W_v", "B_d", "K_d", "M_d"),
             "ipopt.tol": float(tol),
             "ipopt.print_level": 0, "ipopt.sb": "yes", "print_time": False,
             "show_eval_warnings": False,
-            # the cost is scaled so that J is O(1..1e3);
-            # IPOPT's gradient-based scaling would undo that
+            # the cost is scaled so that J is O(1..1e3); IPOPT's gradient-based scaling would undo
+            # that
             "ipopt.nlp_scaling_method": "none",
             "iteration_callback": Iterations(tuner, bool(np.any(np.asarray(run.args["S"]) == 0.0)))}
     note(
@@ -279,8 +277,8 @@ def tune(scenario="hic", jla: bool = True, free=("W_v", "B_d", "K_d", "M_d"),
         bounds_g = {"lbg": -np.inf, "ubg": 1.0 - 1.1 * margin}
         opts["ipopt.constr_viol_tol"] = 1e-6 * margin
         # the barrier's first weight against the cost's scale (J ~ 0.01..10): IPOPT's 0.1 over the
-        # points' slacks of ~1e-3 (-0.1 log 1e-3 each, ~50 in all)
-        # would push the gains inward, whatever they cost
+        # points' slacks of ~1e-3 (-0.1 log 1e-3 each, ~50 in all) would push the gains inward,
+        # whatever they cost
         opts["ipopt.mu_init"] = 1e-5
     solver = ca.nlpsol("hic_tune", "ipopt", nlp, opts)
     sol = solver(x0=x0, lbx=lbx, ubx=ubx, **bounds_g)
@@ -298,8 +296,8 @@ def tune(scenario="hic", jla: bool = True, free=("W_v", "B_d", "K_d", "M_d"),
     tuned = overrides_of(theta, n, free)
     sim_kw = dict(overrides)
     lo, hi = np.exp(lbx), np.exp(ubx)
-    # for a range, the best iterate at max_iter is a
-    # result when it holds the range (certified below)
+    # for a range, the best iterate at max_iter is a result when it holds the range (certified
+    # below)
     if not success and not (env is not None and status == "Maximum_Iterations_Exceeded"):
         best_x = tuner.best_x
         raise search_failure(status, int(stats.get("iter_count", 0)), max_iter, tuner, free,
@@ -322,7 +320,7 @@ def tune(scenario="hic", jla: bool = True, free=("W_v", "B_d", "K_d", "M_d"),
             raise TuneError(
                 f"no tuned gains hold the range, so none are given: of the "
                 f"{len(picked)} cheapest points "
-                            f"that hold margin {margin:g} at its corners, {'; '.join(picked)}",
+                f"that hold margin {margin:g} at its corners, {'; '.join(picked)}",
                             RANGE_FAILURES[1],
                             {}, math.inf,
                             advice=("narrow the range (--walls, --delays, --mass-spread)",

@@ -82,7 +82,7 @@ def path_distance_to_workspace(params: ArmParams, points: np.ndarray,
         if best[1] is None:
             raise ProjectionError(
                 f"projecting points[{k}] = {p.tolist()} onto the workspace failed from all "
-                                  f"{len(idx)} starts (IPOPT: {sorted(set(statuses))})")
+                f"{len(idx)} starts (IPOPT: {sorted(set(statuses))})")
         dist[k] = np.sqrt(max(best[0], 0.0))
         best_q[k] = best[1]
     return dist, best_q

@@ -49,8 +49,8 @@ from hic_sym.target.compare import (
     same_inputs,
 )
 
-__all__ = ["PRECISIONS", "EXPORTED_INPUTS", "Faults", "NO_FAULTS", "PilResult",
-           "pil", "run_ticks", "device_inputs"]
+__all__ = ["PRECISIONS", "EXPORTED_INPUTS", "Faults", "NO_FAULTS", "PilResult", "pil", "run_ticks",
+           "device_inputs"]
 
 PRECISIONS = ("float32", "double")
 # the tick's inputs whose values a PIL run takes from the export's defaults (``device_inputs``)

@@ -28,8 +28,8 @@ __all__ = ["CLOCK_HZ", "PERIOD_S", "BARS", "Verification", "verify_target", "pil
 CLOCK_HZ = 168e6  # an STM32F4's Cortex-M4F at its top clock
 PERIOD_S = 1e-3  # the tick's period (1 kHz)
 # the target's bars (docs/verification.md): the worst tick (instructions), the stack high-water mark
-# (bytes), float32 on the target against float32 on the host (N m), against
-# double on the host: the hand (m) and the force (N)
+# (bytes), float32 on the target against float32 on the host (N m), against double on the host: the
+# hand (m) and the force (N)
 BARS = {"instructions": 3900, "stack": 1024, "tau_same_precision": 1e-6, "hand": 0.05e-3,
         "force": 0.05}
 
@@ -181,8 +181,8 @@ def _body(cov: Coverage) -> str:
         "The tick's body, `hic_tick__f0`: "
         f"{f'{body[0]} of {body[1]} lines' if body else 'not found'}; the functions not wholly "
         f"executed (the generated API's helpers a device need not call): {rest or 'none'}. "
-        "Line coverage of straight-line code: the faults' ternaries sit on lines executed "
-        "either way.")
+        "Line coverage of straight-line code: the faults' ternaries sit on "
+        "lines executed either way.")
 
 
 def _histogram_rows(runs: dict, width: int = 50) -> list[str]:
@@ -352,8 +352,8 @@ def verify_target(out_dir: Path, runs: dict | None = None, scenario="hic", jla: 
     out_dir.mkdir(parents=True, exist_ok=True)
     if runs is None:
         faults = Faults.placed(run_ticks(scenario, jla, **overrides))
-        # the tank on at E_t0 = 0.06 J of 0.3 J, as the
-        # replay's: its scaling acts from the first tick (0.5)
+        # the tank on at E_t0 = 0.06 J of 0.3 J, as the replay's: its scaling acts from the first
+        # tick (0.5)
         runs = {"tank off": pil(scenario, jla, faults=faults, origin=origin,
                                 **{**overrides, "tank": 0}),
                 "tank on (E_t0 = 0.06 J of 0.3)": pil(scenario, jla, faults=faults, origin=origin,

@@ -214,8 +214,8 @@ def check_output(path) -> Path:
     suffix = path.suffix.lower()
     if suffix not in FORMATS:
         raise ValueError(
-            f"unknown animation format {path.suffix or '(none)'!r} for {str(path)!r}: use .gif or "
-            ".mp4")
+            f"unknown animation format {path.suffix or '(none)'!r} for {str(path)!r}: "
+            "use .gif or .mp4")
     if suffix == ".mp4" and shutil.which("ffmpeg") is None:
         raise ValueError(
             f"cannot write {str(path)!r}: MP4 needs ffmpeg on the PATH (not "

@@ -25,8 +25,8 @@ _DEG = 180.0 / np.pi
 
 @dataclass(frozen=True)
 class Slider:
-    """One explorer control: the range [lo, hi], the
-    paper's value, log-scaled or not, and the unit."""
+    """One explorer control: the range [lo, hi], the paper's value, log-scaled or not, and the
+    unit."""
 
     lo: float
     hi: float
@@ -125,8 +125,8 @@ class Explorer:
         return out
 
     def update(self, **values) -> dict:
-        """Rerun with these slider values (the others
-        keep theirs) and redraw; returns the figures."""
+        """Rerun with these slider values (the others keep theirs) and redraw; returns the
+        figures."""
         from hic_sym.sim.results import SimulationError
         from hic_sym.sim.simulate import simulate
         from hic_sym.studies.analysis import max_tracking_error, rms_force_error, worst_excursion

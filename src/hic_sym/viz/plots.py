@@ -19,9 +19,8 @@ from hic_sym.studies.analysis import (
 from hic_sym.viz.animation import animate, arm_points
 
 __all__ = ["animate", "arm_points", "plot_tracking_error", "plot_joints", "plot_paths",
-           "plot_force", "plot_force_error",
-           "figure", "before_after_figure", "gains_caption", "stability_figure", "torque_window",
-           "torque_figure"]
+           "plot_force", "plot_force_error", "figure", "before_after_figure", "gains_caption",
+           "stability_figure", "torque_window", "torque_figure"]
 
 _DEG = 180.0 / np.pi
 
@@ -238,8 +237,8 @@ def stability_figure(smap, title: str | None = None):
     fig.colorbar(sc, ax=axes[0].tolist(), label=f"margin 1 - rho (required > {smap.margin:g})")
     band = smap.agreement()["excluded"]
     fig.suptitle((title or f"{smap.label}: {'holds' if smap.holds else 'does NOT hold'} the range "
-                  f"(worst rho {smap.worst.rho:.4f})")
+                           f"(worst rho {smap.worst.rho:.4f})")
                   + f"; o settled, x did not, . not simulated; {band} of "
-                 f"{len(pts)} points within 0.02 of rho = 1 (prediction and simulation not "
-                 f"compared there)", fontsize=9)
+                    f"{len(pts)} points within 0.02 of rho = 1 (prediction and simulation not "
+                    f"compared there)", fontsize=9)
     return fig
