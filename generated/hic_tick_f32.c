@@ -1770,4 +1770,4 @@ CASADI_SYMBOL_EXPORT int hic_tick_work_bytes(casadi_int *sz_arg, casadi_int* sz_
 
 /* hic_sym: SHA-256 of the inputs these sources were generated from */
 CASADI_SYMBOL_EXPORT const char* hic_tick_source_hash(void);
-const char* hic_tick_source_hash(void) { return "136de7d40356b7f26b9764879dc36a8f7c14d006a478a2afe9639bad55f03a57"; }
+const char* hic_tick_source_hash(void) { return "edcbc4408a2f93e5849b724c4b4eaf02d6529e8309200bedf139aa18c17afbe8"; }

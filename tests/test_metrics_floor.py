@@ -247,7 +247,8 @@ def test_metrics_refuse_logs_and_a_bad_t_settle():
         with pytest.raises(ValueError, match=f"metrics must be True or False, got {bad!r}"):
             simulate_batch("hic", [{"K_e": 1e4}], metrics=bad)
     with pytest.raises(ValueError, match="metrics need the loop to log"):
-        from hic_sym.sim.closed_loop import build_closed_loop, build_horizon
+        from hic_sym.sim.closed_loop import build_closed_loop
+        from hic_sym.sim.horizon import build_horizon
 
         build_horizon(build_closed_loop(logs=("x",)), 10, metrics=True)
 

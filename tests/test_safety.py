@@ -17,7 +17,7 @@ from hypothesis import strategies as st
 import hic_sym
 from hic_sym import ArmParams
 from hic_sym.codegen import build as codegen
-from hic_sym.control.law import (
+from hic_sym.control.faults import (
     FAULT_FORCE_LIMIT,
     FAULT_INVALID_INPUT,
     FAULT_JOINT_LIMIT,

@@ -29,7 +29,8 @@ from hic_sym.control.ranges import (
     TICK_RANGES,
 )
 from hic_sym.control.tank import TankParams
-from hic_sym.sim.closed_loop import build_closed_loop, build_horizon
+from hic_sym.sim.closed_loop import build_closed_loop
+from hic_sym.sim.horizon import build_horizon
 from hic_sym.sim.runs import prepare
 
 BUILDS = {"double": CFunction(codegen.library("hic_tick"), "hic_tick"),

@@ -20,7 +20,8 @@ from hic_sym.sim.scenario_file import scenario_from_dict
 from hic_sym.studies import linearize as lin
 from hic_sym.studies.cost import theta_of
 from hic_sym.studies.margin import MarginConstraints
-from hic_sym.studies.stability import EXCLUDE_BAND, check_margin, stability_map
+from hic_sym.studies.stability import check_margin, stability_map
+from hic_sym.studies.stability_result import EXCLUDE_BAND
 from hic_sym.studies.tuning import load_overrides
 
 DATA = Path(__file__).parent / "data"

@@ -14,7 +14,8 @@ from hypothesis import strategies as st
 from hic_sym.arm.params import ArmParams
 from hic_sym.control.gains import ControllerGains
 from hic_sym.control.tank import TankParams, capped_scaling_expr, smooth_step, tank_scaling_expr
-from hic_sym.sim.closed_loop import build_closed_loop, build_horizon
+from hic_sym.sim.closed_loop import build_closed_loop
+from hic_sym.sim.horizon import build_horizon
 from hic_sym.sim.environment import WallParams
 from hic_sym.sim.runs import prepare
 from hic_sym.sim.scenarios import PAPER_SCENARIOS

@@ -16,7 +16,8 @@ from hic_sym.control.law import (
     law_expr,
 )
 from hic_sym.control.tasks import additional_task_expr
-from hic_sym.sim.closed_loop import build_closed_loop, build_horizon
+from hic_sym.sim.closed_loop import build_closed_loop
+from hic_sym.sim.horizon import build_horizon
 from hic_sym.sim.environment import wall_force_expr
 
 __all__ = ["op_counts", "op_counts_by_part"]

@@ -52,7 +52,8 @@ from hic_sym.control.law import build_controller
 from hic_sym.control.tick import build_tick
 from hic_sym.errors import BuildError, FallbackWarning, HicSymWarning, StaleBuildWarning
 from hic_sym.progress import note
-from hic_sym.sim.closed_loop import build_closed_loop, build_horizon
+from hic_sym.sim.closed_loop import build_closed_loop
+from hic_sym.sim.horizon import build_horizon
 from hic_sym.sim.device_horizon import build_device_horizon
 from hic_sym.sim.plant import build_plant_step
 
