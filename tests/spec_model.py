@@ -73,7 +73,8 @@ def split_state(xs) -> dict:
             "started": float(xs[6 + N]),
             "reset_prev": float(xs[7 + N]), "x_g": xs[8 + N:10 + N],
             "q_pred": xs[10 + N:10 + 2 * N],
-            "e_q": xs[10 + 2 * N:10 + 3 * N]}
+            "e_q": xs[10 + 2 * N:10 + 3 * N], "ticks_on": float(xs[10 + 3 * N]),
+            "F_i": xs[11 + 3 * N:13 + 3 * N]}
 
 
 LENGTHS = (0.25, 0.25, 0.1)  # the paper's arm (Table I)
@@ -182,6 +183,8 @@ class Expected:
     implausible: bool = False  # SR-13
     e_q: np.ndarray | None = None  # the plausibility sum the state must carry
     plausible_margin: float = math.inf  # | max |e_q| - q_tol | / q_tol
+    ticks_on: float = 0.0  # SR-14: the soft start's counter the state must carry
+    F_i: np.ndarray | None = None  # SR-16: the force integral the state must carry
     x_g: np.ndarray | None = None  # SR-12: the governed point the state must carry
     governed: bool = False
     governor_margin: float = math.inf  # the relative distance to the governor's nearest threshold
@@ -195,7 +198,8 @@ def tick(inputs: dict, xs) -> Expected:
                                           "seq_prev": 0.0, "stale_count": 0.0, "started": 0.0,
                                           "reset_prev": 1.0,
                                           "x_g": np.zeros(2), "q_pred": np.zeros(N),
-                                          "e_q": np.zeros(N)}
+                                          "e_q": np.zeros(N), "ticks_on": 0.0,
+                                          "F_i": np.zeros(2)}
     seq, reset = _one(inputs["F_seq"]), _one(inputs["reset"])
     seq_ok = accepts(TICK_INPUT_RANGES["F_seq"], seq)
     reset_ok = accepts(TICK_INPUT_RANGES["reset"], reset)
@@ -230,7 +234,9 @@ def tick(inputs: dict, xs) -> Expected:
                   else None),
         tau_prev=np.asarray(s["tau_prev"]), over_speed=over_speed, speed_margin=margin,
         implausible=implausible, e_q=e_q, plausible_margin=p_margin, x_g=x_g, governed=governed,
-        governor_margin=g_margin)
+        governor_margin=g_margin,
+        ticks_on=0.0 if latched else min(s["ticks_on"] + 1, 2.0 ** 24),
+        F_i=np.zeros(2) if latched else force_integral(inputs, s))
 
 
 T_PLAUSIBLE = 0.1  # s: the plausibility sum's time constant (SR-13)
@@ -254,3 +260,34 @@ def plausibility(inputs: dict, s: dict, joints_ok: bool):
     worst = float(np.max(np.abs(e)))
     return e, worst > tol, abs(worst - tol) / tol
 
+
+def soft_start(inputs: dict, s: dict) -> float:
+    """SR-14: the factor on F_d (and, as s + 1e-3 (1 - s), on K_z) on this tick: the smoothstep of
+    u = min((k + 1) dt / (t_soft + dt), 1), k the state's count (0 in the zero state); 1 where
+    t_soft is 0."""
+    k = s["ticks_on"]
+    t_soft = _one(inputs.get("t_soft", 0.0))
+    if not t_soft > 0:
+        return 1.0
+    dt = _one(inputs["dt"])
+    u = min((k + 1) * dt / (t_soft + dt), 1.0)
+    return u * u * (3 - 2 * u)
+
+
+def force_integral(inputs: dict, s: dict) -> np.ndarray:
+    """SR-16, on an unlatched tick: (1 - S) clip(F_i + dt K_I (s F_d - F_f), +-F_i_max), F_f this
+    tick's filtered force (the first tick's: the reading); with K_I = 0 it holds (0 from the zero
+    state)."""
+    K_I = _one(inputs.get("K_I", 0.0))
+    dt, f_c = _one(inputs["dt"]), _one(inputs["f_c"])
+    F_e = np.asarray(inputs["F_e"], dtype=float)
+    if s["started"]:
+        a = dt / (dt + 1 / (2 * math.pi * f_c))
+        F_f = np.asarray(s["F_f"]) + a * (F_e - np.asarray(s["F_f"]))
+    else:
+        F_f = F_e
+    prev = np.asarray(s["F_i"], dtype=float)
+    lim = _one(inputs.get("F_i_max", 10.0))
+    F_soft = np.asarray(inputs["F_d"], dtype=float) * soft_start(inputs, s)
+    S = np.asarray(inputs["S"], dtype=float)
+    return (1 - S) * np.clip(prev + dt * K_I * (F_soft - F_f), -lim, lim)

@@ -430,7 +430,13 @@ def every_input(draw):
                 # SR-8, SR-9)
                 v_max=draw(st.one_of(st.just(1e3), st.floats(0.01, 5.0))),
                 v_ref_max=draw(st.floats(0.01, 5.0)),
-                q_tol=draw(st.sampled_from([1e-6, 1e-3, 0.01, 0.3, 10.0, 1e3, 1e3, 1e3, 1e3])))
+                q_tol=draw(st.sampled_from([1e-6, 1e-3, 0.01, 0.3, 10.0, 1e3, 1e3, 1e3, 1e3])),
+                # SR-14 to SR-16: off (the defaults) or on, the ramp anywhere in its course, the
+                # integral free or at its bound
+                t_soft=draw(st.sampled_from([0.0, 0.0, 1e-3, 0.05, 0.3, 1e3])),
+                F_axes_only=draw(st.sampled_from([0.0, 1.0])),
+                K_I=draw(st.sampled_from([0.0, 0.0, 1.0, 7.0, 1e3])),
+                F_i_max=draw(st.sampled_from([0.0, 0.5, 10.0, 1e9])))
     if bad == "tick":
         name = draw(st.sampled_from(list(TICK_RANGES)))
         # beyond a bound, or f_c above Nyquist
@@ -449,7 +455,10 @@ def every_input(draw):
                          # q_pred: near the joints or far; e_q: small or large
                          [args["q"][i] + draw(st.sampled_from([0.0, 1e-4, -0.02, 0.5]))
                           for i in range(N)],
-                         [_entry(draw, -0.05, 0.05) for _ in range(N)]])
+                         [_entry(draw, -0.05, 0.05) for _ in range(N)],
+                         # ticks_on: the start, mid-ramp, at the cap; F_i: small or at a bound
+                         [draw(st.sampled_from([0.0, 1.0, 40.0, 1e4, 2.0 ** 24]))],
+                         [_entry(draw, -10, 10) for _ in range(2)]])
     if bad == "xs":
         field = draw(st.sampled_from(STATE_FIELDS))
         xs[XS(N, field)] = _invalid(draw, STATE_RANGES[field])
@@ -535,8 +544,15 @@ def test_property_every_input(build, args):
     assert bool(fault & tick.FAULT_STALE_SENSOR) == exp.stale  # SR-6, SR-8
     nxt = out["xs_next"]
     assert (nxt[XS(N, "latch")], nxt[XS(N, "seq_prev")], nxt[XS(N, "stale_count")],
-            nxt[XS(N, "reset_prev")]) == \
-        (exp.latch, exp.seq_prev, exp.stale_count, exp.reset_prev)
+            nxt[XS(N, "reset_prev")], nxt[XS(N, "ticks_on")]) == \
+        (exp.latch, exp.seq_prev, exp.stale_count, exp.reset_prev, exp.ticks_on)  # SR-14
+    F_i = nxt[XS(N, "F_i"):XS(N, "F_i") + 2]  # SR-16: within its bound, 0 on the position axes
+    assert np.all(F_i[a["S"] == 1] == 0) and (exp.latched or np.all(np.abs(F_i)
+                                                                    <= a["F_i_max"][0]))
+    # float32: a filter step and a product of O(100 N) forces by dt K_I, 6e-8 relative each, on
+    # terms up to 1e9 dt K_I: 1e-5 relative and 1e-4 N; double: a few ulp of O(100 N)
+    np.testing.assert_allclose(F_i, exp.F_i, rtol=RTOL[build],
+                               atol=1e-4 if build == "float32" else 1e-9)
     tmax = spec_model.limit(a)
     rtol = RTOL[build]
     assert np.all(np.abs(out["tau"]) <= tmax), (build, out["tau"], tmax)  # SR-2, strictly

@@ -159,7 +159,7 @@ def test_the_map_is_the_device_loop(paper_step):
     r = hic_sym.simulate("hic", sampling="tick", python_loop=True, T=0.05, q0=q0, v_ref_max=1e9,
                          ref=Reference(c=tuple(args["x_d"]), c_F=tuple(args["F_d"]), w=0.0))
     F0 = r.F_e[0]
-    z = np.concatenate([q0, np.zeros(3), np.tile(F0, 3), F0, np.zeros(3)])
+    z = np.concatenate([q0, np.zeros(3), np.tile(F0, 3), F0, np.zeros(3), np.zeros(2)])
     rest = [args[k] for k in lin.STEP_INPUTS[1:]]
     for _ in range(50):
         z = np.asarray(step(z, *rest)[0]).ravel()
@@ -176,7 +176,8 @@ def test_the_jacobian_is_the_derivative_of_the_map(paper_step):
     A = np.asarray(step(eq.z, *rest)[1])
     rng = np.random.default_rng(3)
     for _ in range(3):
-        v = rng.normal(size=len(eq.z)) * np.r_[np.full(6, 1e-3), np.full(8, 1.0), np.full(3, 0.1)]
+        v = rng.normal(size=len(eq.z)) * np.r_[np.full(6, 1e-3), np.full(8, 1.0), np.full(3, 0.1),
+                                                  np.full(2, 1.0)]
         d = 1e-3  # v is already small (1e-3 rad, 1 N, 0.1 N m): a step of 1e-6 rad in q
         fd = (np.asarray(step(eq.z + d * v, *rest)[0]) - np.asarray(
             step(eq.z - d * v, *rest)[0])).ravel() / (2 * d)
@@ -214,7 +215,7 @@ def test_the_margins_gradient_matches_central_differences():
         # truncation
         # (d/g)^2 times the modulus' curvature, measured at ~2e-5 of the largest entry here;
         # rounding of the
-        # eigenvalues (~1e-14 for these 17 x 17 Jacobians) over 2 d (~1e-4): 1e-9 absolute
+        # eigenvalues (~1e-14 for these 19 x 19 Jacobians) over 2 d (~1e-4): 1e-9 absolute
         assert np.allclose(jac[:, j], fd, rtol=0, atol=1e-4 * np.abs(fd).max() + 1e-9), (name, fd,
                 jac[:, j])
         moved.append(th[j] * np.abs(fd).max())
@@ -342,7 +343,7 @@ def test_a_light_two_link_arm_from_a_urdf():
 
 
 def test_a_real_mode_is_worded_without_a_period():
-    from hic_sym.studies.stability import mode_words
+    from hic_sym.studies.stability_result import mode_words
 
     assert "a real mode (a drift, no oscillation" in mode_words(1e3, 0.0, 1.0, 0.0, 1.0001, 1e-3)
     assert "the contact mode at 85.6 Hz" in mode_words(1e5, 2.0, 0.7, 85.6, 1.27, 1e-3)

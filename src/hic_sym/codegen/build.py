@@ -69,9 +69,10 @@ UNITS = ("hic_controller", "hic_model", "hic_closed_loop", "hic_tick")
 # the package modules (paths from the package's root) whose source shapes the generated graphs
 _GRAPH_MODULES = ("layout", "control/ranges", "control/gain_spec", "arm/params", "control/gains",
                   "arm/model", "control/law",
-                  "control/tank", "control/tasks", "control/supervisor", "control/tick",
-                  "sim/environment",
-                  "sim/references", "sim/plant", "sim/closed_loop", "sim/device_horizon",
+                  "control/faults", "control/tank", "control/tasks", "control/supervisor",
+                  "control/shaping", "control/tick", "sim/environment",
+                  "sim/references", "sim/plant", "sim/closed_loop", "sim/horizon",
+                  "sim/device_horizon",
                   "codegen/build", "codegen/float32")
 FLOAT32_UNITS = ("hic_tick",)  # also written as <unit>_f32.c / .h, casadi_real = float
 

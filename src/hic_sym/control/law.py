@@ -124,7 +124,10 @@ class LawInputs:
     """The law's inputs, as expressions (SX): the state q, dq (rad, rad/s), the references x_d,
     dx_d, ddx_d (m, m/s, m/s^2) and F_d (N), the force reading F_e (N), the gains ``g`` by name
     (``GAIN_NAMES``); ``beyond``, how far each joint is past its limits, signed (rad; None: no
-    joint-limit barrier); ``adaptive_damping``, the singularity's adaptive damping on or off."""
+    joint-limit barrier); ``adaptive_damping``, the singularity's adaptive damping on or off;
+    ``F_law`` the desired force the layer's force limit and the law act on (None: F_d; the tick's
+    soft start and force integral, ``control.shaping``: the ranges still judge F_d) and ``K_z`` the
+    null-space stiffness the law uses (None: g's; the gain table judges g's)."""
 
     q: ca.SX
     dq: ca.SX
@@ -136,6 +139,8 @@ class LawInputs:
     g: dict
     beyond: ca.SX | None = None
     adaptive_damping: bool = True
+    F_law: ca.SX | None = None
+    K_z: ca.SX | None = None
 
 
 @dataclass(frozen=True)
@@ -182,7 +187,8 @@ def law_expr(model: ArmModel, inp: LawInputs, tank: TankLink | None = None) -> L
     Phi = jla_cost_expr(params, q)
     z, J_c, Jcdot_dq = additional_task_expr(params, q, dq, J)
     dz = ca.mtimes(J_c, dq)
-    ddz_cmd = -(g["B_z"] * dz + g["K_z"] * z) * (1 / g["M_z"])
+    K_z = g["K_z"] if inp.K_z is None else inp.K_z
+    ddz_cmd = -(g["B_z"] * dz + K_z * z) * (1 / g["M_z"])
 
     # singularity: w = sqrt(det(J J^T)), = |J[0,:] x J[1,:]| for n
     # = 3 (Lagrange's identity), |det J| for n = 2
@@ -281,7 +287,8 @@ def safety_layer_expr(model: ArmModel, inp: LawInputs, fallback: ControllerGains
     w_0 = valid_or_default(g, in_table, fallback, "w_0")
     # force limit: beyond F_max the force-controlled directions get no desired force
     over = ca.sumsqr(F_e if F_raw is None else F_raw) > F_max * F_max
-    F_d_eff = ca.if_else(over, ca.DM.zeros(2), ca.fmin(ca.fmax(inp.F_d, -F_max), F_max))
+    F_want = inp.F_d if inp.F_law is None else inp.F_law
+    F_d_eff = ca.if_else(over, ca.DM.zeros(2), ca.fmin(ca.fmax(F_want, -F_max), F_max))
 
     lo, hi = ca.DM(params.q_min), ca.DM(params.q_max)
     beyond = q - ca.fmin(ca.fmax(q, lo), hi)  # 0 within the limits

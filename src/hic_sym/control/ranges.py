@@ -76,9 +76,17 @@ def in_range(r: Range, v, floor=None):
     """1 where ``v`` is in ``r``, else 0, for a Python number (``floor`` None) or a CasADi
     expression (``floor`` = ``casadi.floor``): the same
     comparisons on both. A NaN fails them all."""
-    # {0, 1}: two comparisons, no floor (a call on a Cortex-M4)
+    # {0, 1}: v (1 - v) = 0, one comparison, no floor (a call on a Cortex-M4): the product is 0
+    # only at 0 and 1 (elsewhere its magnitude is at least min(|v|, |1 - v|) / 2 ... above any
+    # underflow to 0, or an infinity), a NaN fails
     if r.integer and r.lo == 0 and r.hi == 1:
-        return (v == 0) + (v == 1)
+        return v * (1 - v) == 0
+    # [a, b], b - a >= 2: (v - a) (b - v) >= 0, one comparison. The sign of the product is exact:
+    # each difference has the sign of the exact one (0 only at a bound), and one factor is at least
+    # (b - a) / 2 >= 1 in magnitude, so that the product of a non-zero pair never underflows to 0;
+    # an overflow keeps the sign; a NaN or an infinity fails
+    if r.lo == 0 and not r.lo_open and not r.integer and r.hi - r.lo >= 2:
+        return (v - r.lo) * (r.hi - v) >= 0
     # [-b, b]: |v| <= b, one comparison (NaN fails it)
     if r.lo == -r.hi and not r.lo_open and not r.integer:
         return abs(v) <= r.hi
@@ -153,6 +161,15 @@ TICK_RANGES = {
     "q_tol": Range(lo=0.0, hi=GAIN_MAX, lo_open=True, unit="rad",
                    meaning="joint sensor plausibility: the leaky sum of q's steps against dq's "
                            "beyond it latches (bit 512)"),
+    "t_soft": Range(lo=0.0, hi=1000.0, unit="s",
+                    meaning="soft start: F_d and K_z ramp in over t_soft after the start or a "
+                            "latch (0 off; control.shaping)"),
+    "F_axes_only": Range(**BINARY, meaning="1: the law's force feedback (1 - S) F_f, on the "
+                                           "force-controlled axes only; 0 the paper's, F_f"),
+    "K_I": Range(**NON_NEGATIVE, unit="1/s",
+                 meaning="the force error's integral gain on the force axes (0 off)"),
+    "F_i_max": Range(**NON_NEGATIVE, unit="N",
+                     meaning="the force integral's bound on each axis (anti-windup)"),
 }
 """The tick's parameters (besides the relation f_c < 0.5 /
 dt, checked by both sides as a division)."""
@@ -166,9 +183,9 @@ TICK_INPUT_RANGES = {
 
 STATE_FIELDS = ("F_f", "tau_prev", "E_t", "latch", "seq_prev", "stale_count", "started",
                 "reset_prev", "x_g",
-                "q_pred", "e_q")
-"""The entries of the tick's state ``xs``, in order (F_f and x_g have 2 entries, tau_prev, q_pred
-and e_q n, the rest 1)."""
+                "q_pred", "e_q", "ticks_on", "F_i")
+"""The entries of the tick's state ``xs``, in order (F_f, x_g and F_i have 2 entries, tau_prev,
+q_pred and e_q n, the rest 1)."""
 STATE_RANGES = {
     "F_f": Range(**_INPUT, unit="N", meaning="the filtered force"),
     "tau_prev": Range(lo=-GAIN_MAX, hi=GAIN_MAX, unit="N m", meaning="the last tick's torque"),
@@ -188,6 +205,13 @@ STATE_RANGES = {
     "e_q": Range(**_INPUT, unit="rad",
                  meaning="the leaky sum of q's steps against dq's (plausibility; clipped to "
                          "+-1e9)"),
+    # a count (whole by construction; a fraction from a corrupted state only shifts the ramp,
+    # whose factor stays in [0, 1]: no floor, which is a call on a Cortex-M4)
+    "ticks_on": Range(lo=0.0, hi=2.0 ** 24, unit="ticks",
+                      meaning="the soft start's ticks since the start or the last latch (stops at "
+                              "2^24)"),
+    "F_i": Range(**_INPUT, unit="N",
+                 meaning="the force integral (within +-F_i_max; 0 while latched or K_I = 0)"),
 }
 
 

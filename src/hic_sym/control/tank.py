@@ -102,11 +102,12 @@ from dataclasses import dataclass
 import casadi as ca
 
 from hic_sym.arm.model import spd_solve
+from hic_sym.control.faults import all_ok, ranges_ok_expr
 from hic_sym.control.ranges import TANK_RANGES, check_range
 
 __all__ = ["TankParams", "TANK_NAMES", "N_TANK", "N_TANK_STATE", "smooth_step", "tank_scaling_expr",
            "tank_gate_expr", "governed_power_expr", "tank_flows_expr", "tank_budget_expr",
-           "capped_scaling_expr",
+           "capped_scaling_expr", "tank_inputs_expr", "tank_update_expr",
            "TankLink", "OFF_FRACTION", "ON_FRACTION", "FULL_FRACTION"]
 
 # tank, E_t0, E_t_max, E_t_min, tank_refill: the ``tank`` input, packed
@@ -223,3 +224,30 @@ def tank_flows_expr(terms, applied, budget, E_t, tank):
     if budget is not None:
         back = ca.fmin(back, budget[1])
     return out, back
+
+
+def tank_inputs_expr(tk: dict, E_state, started):
+    """(ok, tank, E_t): the tank's inputs valid, packed, and the tank's energy this tick (E_t0 at
+    the first tick, else the state's, clipped into [E_t_min, E_t_max]).
+    Valid: tank and tank_refill in their ranges, E_t_min >= 0, E_t_max <= 1e9, E_t_min < E_t_max and
+    E_t_min <= E_t0 <= E_t_max, which decide exactly as TANK_RANGES and TankParams' relations (the
+    other bounds of E_t0, E_t_max and E_t_min follow from these; a NaN fails a comparison), in five
+    comparisons where the table and the relations take nine."""
+    r = {k: TANK_RANGES[k] for k in ("tank", "tank_refill")}
+    lo, hi, e0 = tk["E_t_min"], tk["E_t_max"], tk["E_t0"]
+    ok = (all_ok(ranges_ok_expr(r, tk)) * (lo >= TANK_RANGES["E_t_min"].lo)
+          * (hi <= TANK_RANGES["E_t_max"].hi)
+          * (lo < hi) * (lo <= e0) * (e0 <= hi))
+    return ok, ca.vertcat(*[tk[k] for k in TANK_NAMES]), ca.fmin(
+        ca.fmax(ca.if_else(started, E_state, e0), lo), hi)
+
+
+def tank_update_expr(layer, link: TankLink, E_t, tank, dt, hold, ok):
+    """The device tick's E_t after one tick (``layer`` its ``law.SafetyLayer``): explicit Euler
+    over dt of the tank's flows (``tank_flows_expr``, the closed loop's), none where ``hold``
+    (the safe torque: the governed actions deliver nothing), held in [E_t_min, E_t_max] (E_t
+    itself with the tank off: its flows are 0); 0 where the tank's parameters are not valid
+    (``ok`` 0: the tick latches; the state stays finite and in its range)."""
+    out, back = tank_flows_expr(layer.law, layer.applied, link.budget, E_t, tank)
+    E_next = ca.fmin(ca.fmax(E_t + ca.if_else(hold, 0, dt * (back - out)), tank[3]), tank[2])
+    return ca.if_else(ok, E_next, 0)

@@ -48,13 +48,20 @@ out, no hidden globals):
 Tick parameters are valid in the ranges of ``ranges.TICK_RANGES`` with f_c < 1 / (2 dt) (Nyquist).
 
 Defaults (``TICK_DEFAULTS``): ``f_c`` = 100 Hz, ``dtau_max`` = 1000 N m/s, ``k_stale`` = 10 ticks,
-``dt`` = 1 ms, ``v_max`` = 0.5 m/s, ``v_ref_max`` = 0.25 m/s, ``q_tol`` = 0.005 rad; docs/safety.md
+``dt`` = 1 ms, ``v_max`` = 0.5 m/s, ``v_ref_max`` = 0.25 m/s, ``q_tol`` = 0.005 rad, ``t_soft`` = 0
+(off), ``F_axes_only`` = 0 (the paper's law), ``K_I`` = 0 (off), ``F_i_max`` = 10 N; docs/safety.md
 says what each is chosen against (the paper's runs, ISO
 10218-1's reduced speed, the device loop's margins).
 
-State layout (``xs``, 3 n + 10 entries, ``ranges.STATE_FIELDS``): F_f (2), tau_prev (n), E_t,
-latch, seq_prev, stale_count, started, reset_prev, x_g (2), q_pred (n), e_q (n). The additional task
-keeps no state: for n = 2 (no additional task) the output ``z`` has 0 entries, the state 16 entries.
+- the law's inputs shaped (``control.shaping``, SR-14 to SR-16; each off at its default, and off
+  bitwise the tick without it): a soft start of F_d and K_z over ``t_soft`` (state ``ticks_on``),
+  the force feedback on the force axes only (``F_axes_only``), an integral of the force error with
+  gain ``K_I`` within +-``F_i_max`` (state ``F_i``).
+
+State layout (``xs``, 3 n + 13 entries, ``ranges.STATE_FIELDS``): F_f (2), tau_prev (n), E_t,
+latch, seq_prev, stale_count, started, reset_prev, x_g (2), q_pred (n), e_q (n), ticks_on, F_i (2).
+The additional task keeps no state: for n = 2 (no additional task) the output ``z`` has 0 entries,
+the state 19 entries.
 """
 
 from __future__ import annotations
@@ -94,6 +101,12 @@ from hic_sym.control.ranges import (
     TICK_RANGES,
     check_range,
 )
+from hic_sym.control.shaping import (
+    K_Z_FLOOR,
+    force_integral_expr,
+    soft_start_expr,
+    ticks_on_next_expr,
+)
 from hic_sym.control.supervisor import (
     force_filter_expr,
     plausibility_expr,
@@ -105,8 +118,9 @@ from hic_sym.control.tank import (
     TankLink,
     TankParams,
     tank_budget_expr,
-    tank_flows_expr,
+    tank_inputs_expr,
     tank_scaling_expr,
+    tank_update_expr,
 )
 from hic_sym.layout import Layout
 
@@ -130,9 +144,11 @@ TICK_FAULT_BITS = {**FAULT_BITS,
                    FAULT_JOINT_IMPLAUSIBLE: "the joint sensor's q and dq disagree beyond q_tol "
                                             "(latched)"}
 """The device tick's fault bits: the law's (``control.faults.FAULT_BITS``) and the tick's own."""
-TICK_PARAMS = ("dt", "f_c", "dtau_max", "k_stale", "v_max", "v_ref_max", "q_tol")
+TICK_PARAMS = ("dt", "f_c", "dtau_max", "k_stale", "v_max", "v_ref_max", "q_tol", "t_soft",
+               "F_axes_only", "K_I", "F_i_max")
 TICK_DEFAULTS = {"dt": 1e-3, "f_c": 100.0, "dtau_max": 1000.0, "k_stale": 10.0, "v_max": 0.5,
-                 "v_ref_max": 0.25, "q_tol": 0.005}
+                 "v_ref_max": 0.25, "q_tol": 0.005, "t_soft": 0.0, "F_axes_only": 0.0, "K_I": 0.0,
+                 "F_i_max": 10.0}
 DEFAULT_STEP = TICK_DEFAULTS["v_ref_max"] * TICK_DEFAULTS["dt"]
 """The governor's step (m) where a tick parameter is invalid (the tick latches): the defaults'."""
 TICK_INPUTS = CONTROLLER_INPUTS + TICK_PARAMS + TANK_NAMES + ("F_seq", "reset", "xs")
@@ -146,7 +162,7 @@ def state_size(n: int) -> int:
 
 def state_layout(n: int) -> Layout:
     """The fields of ``xs``, in order (``ranges.STATE_FIELDS``)."""
-    sizes = {"F_f": 2, "tau_prev": n, "x_g": 2, "q_pred": n, "e_q": n}
+    sizes = {"F_f": 2, "tau_prev": n, "x_g": 2, "q_pred": n, "e_q": n, "F_i": 2}
     return Layout.of(**{name: sizes.get(name, 1) for name in STATE_FIELDS})
 
 
@@ -163,12 +179,12 @@ def reset_state(n: int) -> list[float]:
 
 
 def build_tick(params: ArmParams | None = None, gains: ControllerGains | None = None,
-               name: str = "hic_tick", tank: bool = True) -> ca.Function:
-    """``hic_tick(controller inputs..., dt, f_c, dtau_max, k_stale, v_max, v_ref_max, q_tol, tank,
-    E_t0, E_t_max, E_t_min, tank_refill, F_seq, reset, xs) -> controller outputs..., latched, F_f,
-    xs_next`` (see the module's docstring and docs/safety.md). ``tank=False``: the law's graph
-    without the tank's link (E_t held; the same inputs and state), the tick as it was before it,
-    which ``tank`` = 0 is held to bitwise."""
+               name: str = "hic_tick", tank: bool = True, shaping: bool = True) -> ca.Function:
+    """``hic_tick(controller inputs..., TICK_PARAMS..., TANK_NAMES..., F_seq, reset, xs) ->
+    controller outputs..., latched, F_f, xs_next`` (the module's docstring, docs/safety.md).
+    ``tank=False``: the law without the tank's link (E_t held; the same inputs and state), which
+    ``tank`` = 0 is held to bitwise; ``shaping=False`` without SR-14 to SR-16 (F_d, the filtered
+    force and K_z as they are; F_i 0), which their defaults are held to bitwise."""
     params = ArmParams.paper() if params is None else params
     gains = ControllerGains.for_arm(params) if gains is None else gains
     n = params.n
@@ -185,43 +201,43 @@ def build_tick(params: ArmParams | None = None, gains: ControllerGains | None = 
 
     # SR-5, SR-6: tick parameters, F_seq and reset in their ranges (the one table)
     tick_in = ranges_ok_expr(TICK_RANGES, tp)
-    in_k = tick_in["k_stale"]
     tick_ok = all_ok(tick_in) * (f_c < 0.5 / dt)
-    tank_ok, tank_p, E_prev = _tank_inputs(tk, v["E_t"], started)
+    tank_ok, tank_p, E_prev = tank_inputs_expr(tk, v["E_t"], started)
     # the tank's draw capped to what it holds above E_t_min over the tick (tank_budget_expr)
     link = TankLink(tank_scaling_expr(E_prev, tank_p), tank_budget_expr(E_prev, tank_p, dt),
                     tank_p[0]) if tank else None
     in_ok = ranges_ok_expr(TICK_INPUT_RANGES, {"F_seq": F_seq, "reset": reset})
     seq_ok, reset_ok = in_ok["F_seq"], in_ok["reset"]
     advanced, stale_next, stale = watchdog_expr(F_seq, seq_prev, stale_count, started, seq_ok,
-                                                k_stale, in_k)
+                                                k_stale, tick_in["k_stale"])
     F_f, F_in, F_raw = force_filter_expr(st["F_e"], F_f_prev, started, tick_ok, dt, f_c)
     # SR-12: the reference governor (x_d into the reach, at most v_ref_max), from the last x_g
     ref_ok = all_ok(ranges_ok_expr({k: INPUT_RANGES[k] for k in ("x_d", "dx_d", "ddx_d")}, st))
-    # (an invalid q latches the tick, and the next starts from the hand again: x_g is then
-    # unspecified, finite)
+    # (an invalid q latches the tick, the next starts from the hand again: x_g finite, unspecified)
     x_g, dx_g, ddx_g, governed = reference_governor_expr(
         params, st["x_d"], st["dx_d"], st["ddx_d"], v["x_g"], model.fk(st["q"]),
         started * (1 - latch), tp["v_ref_max"], dt, tick_ok, DEFAULT_STEP)
-    # SR-13: q against dq (a frozen or jumping sensor);
-    # implausible, the safe torque damps no (frozen) rate
+    # SR-13: q against dq (a frozen or jumping sensor); implausible, the safe torque damps no rate
     joints_ok = all_ok(ranges_ok_expr({k: INPUT_RANGES[k] for k in ("q", "dq")}, st))
     q_pred, e_q, implausible = plausibility_expr(
         st["q"], st["dq"], v["q_pred"], v["e_q"], started, joints_ok, dt, tick_in["dt"],
         tp["q_tol"], tick_in["q_tol"], TICK_DEFAULTS["dt"])
+    # SR-14 to SR-16 (ticks_on, F_i read from xs as it is: invalid, the tick latches; 0 after it)
+    raw = state_layout(n).split(xs)
+    ticks_on, F_fb, F_law, K_z, F_i = _shaped(tp, g, st["F_d"], F_in, raw, shaping)
     layer = safety_layer_expr(
-        model, LawInputs(st["q"], st["dq"], x_g, dx_g, ddx_g, st["F_d"], F_in, g), fallback=gains,
+        model, LawInputs(st["q"], st["dq"], x_g, dx_g, ddx_g, st["F_d"], F_fb, g, F_law=F_law,
+                         K_z=K_z), fallback=gains,
         tank=link, F_raw=F_raw, dq_safe=ca.if_else(implausible, ca.DM.zeros(n), st["dq"]))
     # SR-11: the hand faster than v_max latches (its speed from the valid state, J(q) dq)
     over_speed = tick_in["v_max"] * joints_ok * (ca.sumsqr(layer.shown.dx)
                                                  > tp["v_max"] * tp["v_max"])
     # SR-3, SR-4: any invalid input latches at once; the latch clears only on a rising edge of
     # reset (0 -> 1) on a tick whose inputs are all valid; a reset held high clears nothing more
-    # (ref_ok: the raw reference valid; the law sees the
-    # governor's, which an invalid one never reaches)
+    # (ref_ok: the raw reference valid; the law sees the governor's, which an invalid one never
+    # reaches)
     valid_now = (layer.ok * tick_ok * tank_ok * state_ok * seq_ok * reset_ok * ref_ok * (1 - stale)
-                 * (1 - over_speed)
-                 * (1 - implausible))
+                 * (1 - over_speed) * (1 - implausible))
     rising = reset_ok * (reset == 1) * (reset_prev == 0)
     tau, latched, fault_out = _limited_torque(layer, tau_prev, dtau_max * dt, valid_now,
                                               latch * (1 - rising), Flags(stale, over_speed,
@@ -230,22 +246,40 @@ def build_tick(params: ArmParams | None = None, gains: ControllerGains | None = 
     seq_next = ca.if_else(advanced + seq_ok * (1 - started) > 0, F_seq, seq_prev)
     reset_next = ca.if_else(reset_ok, reset, 1)  # an invalid reset counts as held high
     # the tank, once a tick (latched, the safe torque: the governed actions deliver nothing)
-    E_next = _tank_update(layer, link, E_prev, tank_p, dt, latched,
-                          tank_ok) if tank else ca.if_else(tank_ok, E_prev, 0)
-    # an invalid reference leaves the governor where it was
-    x_g_next = ca.if_else(ref_ok, x_g, v["x_g"])
+    E_next = (tank_update_expr(layer, link, E_prev, tank_p, dt, latched, tank_ok) if tank
+              else ca.if_else(tank_ok, E_prev, 0))
+    x_g_next = ca.if_else(ref_ok, x_g, v["x_g"])  # an invalid reference: the governor's kept
     # every entry finite by construction, for every input (SR-1; the property and exhaustive tests
     # check it): F_f a convex step between valid readings, or kept; tau the limited candidate or the
     # safe torque (torque_output_expr); E_t clipped (fmin and fmax drop a NaN); the counters and
     # flags whole numbers; x_g projected or kept; q_pred from a valid q and dq with a finite step,
-    # or kept; e_q clipped. (A state that is not: SR-7's reset state on the next tick.)
+    # or kept; e_q clipped; ticks_on counted to its cap; F_i clipped (or 0). (A state that is not:
+    # SR-7's reset state on the next tick.)
     xs_next = ca.vertcat(F_f, tau, E_next, latched, seq_next, stale_next, 1, reset_next, x_g_next,
-                         q_pred, e_q)
+                         q_pred, e_q, ticks_on_next_expr(ticks_on, latched),
+                         ca.if_else(latched, ca.DM.zeros(2), F_i))
     # the law's outputs but the torque
     outs = [tau, *layer.shown.outputs(fault_out)[1:], latched, F_f, xs_next]
     return _tick_function(name, [st[k] for k in STATE_NAMES] + [g[k] for k in GAIN_NAMES]
-                          + [tp[k] for k in TICK_PARAMS]
-                          + [tk[k] for k in TANK_NAMES] + [F_seq, reset, xs], outs, gains)
+                          + [tp[k] for k in TICK_PARAMS] + [tk[k] for k in TANK_NAMES]
+                          + [F_seq, reset, xs], outs, gains)
+
+
+def _shaped(tp: dict, g: dict, F_d, F_in, raw: dict, shaping: bool = True):
+    """SR-14 to SR-16 (``control.shaping``): (ticks_on, the force the law feeds back, the desired
+    force it pursues, its K_z, the force integral) on this tick, from the state's ticks_on and F_i
+    (``raw``: xs's fields as read; 0 in the zero and the reset state). Off (the defaults), the
+    law's inputs are F_in, F_d and K_z times exactly 1 and the integral 0 (from the zero state);
+    ``shaping`` False: F_in, None (F_d), None (K_z), 0 (``build_tick``)."""
+    ticks_on = raw["ticks_on"]
+    if not shaping:
+        return ticks_on, F_in, None, None, ca.DM.zeros(2)
+    soft = soft_start_expr(ticks_on, tp["dt"], tp["t_soft"])
+    F_fb = F_in * (1 - tp["F_axes_only"] * g["S"])  # (times exactly 1 where F_axes_only = 0)
+    F_soft = F_d * soft
+    F_i = force_integral_expr(raw["F_i"], F_soft, F_in, g["S"], tp["dt"], tp["K_I"], tp["F_i_max"])
+    # K_z (1e-3 + 0.999 s): 1e-3 + 0.999 is exactly 1 in double and in float (both round to it)
+    return ticks_on, F_fb, F_soft + F_i, g["K_z"] * (K_Z_FLOOR + (1 - K_Z_FLOOR) * soft), F_i
 
 
 def _tick_function(name: str, ins: list, outs: list, gains: ControllerGains) -> ca.Function:
@@ -309,33 +343,6 @@ def _read_state(xs, n: int):
     return state_ok, layout.split(xs_s)
 
 
-def _tank_inputs(tk: dict, E_state, started):
-    """(ok, tank, E_t): the tank's inputs valid, packed, and the tank's energy this tick (E_t0 at
-    the first tick, else the state's, clipped into [E_t_min, E_t_max]).
-    Valid: tank and tank_refill in their ranges, E_t_min >= 0, E_t_max <= 1e9, E_t_min < E_t_max and
-    E_t_min <= E_t0 <= E_t_max, which decide exactly as TANK_RANGES and TankParams' relations (the
-    other bounds of E_t0, E_t_max and E_t_min follow from these; a NaN fails a comparison), in five
-    comparisons where the table and the relations take nine."""
-    r = {k: TANK_RANGES[k] for k in ("tank", "tank_refill")}
-    lo, hi, e0 = tk["E_t_min"], tk["E_t_max"], tk["E_t0"]
-    ok = (all_ok(ranges_ok_expr(r, tk)) * (lo >= TANK_RANGES["E_t_min"].lo)
-          * (hi <= TANK_RANGES["E_t_max"].hi)
-          * (lo < hi) * (lo <= e0) * (e0 <= hi))
-    return ok, ca.vertcat(*[tk[k] for k in TANK_NAMES]), ca.fmin(
-        ca.fmax(ca.if_else(started, E_state, e0), lo), hi)
-
-
-def _tank_update(layer, link: TankLink, E_t, tank, dt, hold, ok):
-    """E_t after one tick: explicit Euler over dt of the tank's flows (``tank_flows_expr``, the
-    closed loop's), none where ``hold`` (the safe torque: the governed actions deliver nothing),
-    held in [E_t_min, E_t_max] (E_t itself with the tank off: its flows are 0); 0 where the tank's
-    parameters are not valid (``ok`` 0: the tick latches;
-    the state stays finite and in its range)."""
-    out, back = tank_flows_expr(layer.law, layer.applied, link.budget, E_t, tank)
-    E_next = ca.fmin(ca.fmax(E_t + ca.if_else(hold, 0, dt * (back - out)), tank[3]), tank[2])
-    return ca.if_else(ok, E_next, 0)
-
-
 def torque_output_expr(tau_candidate, tau_safe, tau_max, held):
     """The tick's last stage (SR-1, SR-2, SR-3): the safe torque when ``held`` or when the candidate
     is not finite (checked first: a clip or a scaling would hide a NaN, fmax and fmin drop it), else
@@ -347,9 +354,7 @@ def torque_output_expr(tau_candidate, tau_safe, tau_max, held):
 
 
 def check_tick_params(dt: float, f_c: float, dtau_max: float, k_stale: float,
-                      v_max: float = TICK_DEFAULTS["v_max"],
-                      v_ref_max: float = TICK_DEFAULTS["v_ref_max"],
-                      q_tol: float = TICK_DEFAULTS["q_tol"]) -> dict:
+                      **others: float) -> dict:
     """The tick parameters as floats, or ValueError naming the first invalid one: the table
     ``ranges.TICK_RANGES`` and f_c < 0.5 / dt, the decision the generated C makes (SR-5).
 
@@ -363,18 +368,17 @@ def check_tick_params(dt: float, f_c: float, dtau_max: float, k_stale: float,
         Torque-rate limit (N m/s).
     k_stale : float
         Watchdog window (ticks, a whole number).
-    v_max : float
-        The hand's speed limit (m/s, SR-11).
-    v_ref_max : float
-        The reference governor's speed (m/s, SR-12).
-    q_tol : float
-        The joint sensor's plausibility tolerance (rad, SR-13)."""
-    given = {"dt": dt, "f_c": f_c, "dtau_max": dtau_max, "k_stale": k_stale, "v_max": v_max,
-             "v_ref_max": v_ref_max,
-             "q_tol": q_tol}
+    **others : float
+        The others of ``TICK_PARAMS`` by name (``TICK_DEFAULTS`` where not given): v_max (m/s,
+        SR-11), v_ref_max (m/s, SR-12), q_tol (rad, SR-13), t_soft (s, SR-14), F_axes_only (0 or
+        1, SR-15), K_I (1/s) and F_i_max (N, SR-16); another name is a ValueError."""
+    unknown = sorted(set(others) - set(TICK_PARAMS))
+    if unknown:
+        raise ValueError(f"{unknown[0]!r} is not a tick parameter ({', '.join(TICK_PARAMS)})")
+    given = {**TICK_DEFAULTS, **others, "dt": dt, "f_c": f_c, "dtau_max": dtau_max,
+             "k_stale": k_stale}
     vals = {k: check_range(k, TICK_RANGES[k], given[k]) for k in TICK_PARAMS}
     if not vals["f_c"] < 0.5 / vals["dt"]:
         raise ValueError(
             f"f_c must be below 1 / (2 dt) = {0.5 / vals['dt']:g} Hz (Nyquist), got {f_c!r}")
     return vals
-

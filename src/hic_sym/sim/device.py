@@ -61,10 +61,19 @@ class Device:
         the reference governor's speed (m/s, SR-12).
     q_tol
         the joint sensor's plausibility tolerance (rad, SR-13).
+    t_soft
+        the soft start's duration (s, SR-14; 0 off).
+    F_axes_only
+        1: the law's force feedback on the force-controlled axes only (SR-15; 0 the paper's).
+    K_I
+        the force integral's gain (1/s, SR-16; 0 off).
+    F_i_max
+        the force integral's bound on each axis (N, SR-16).
 
     Notes
     -----
-    The tick parameters (dt to q_tol) are checked as ``control.tick.check_tick_params`` checks them.
+    The tick parameters (dt to F_i_max) are checked as ``control.tick.check_tick_params`` checks
+    them.
     """
 
     dt: float = TICK_DEFAULTS["dt"]
@@ -74,6 +83,10 @@ class Device:
     v_max: float = TICK_DEFAULTS["v_max"]
     v_ref_max: float = TICK_DEFAULTS["v_ref_max"]
     q_tol: float = TICK_DEFAULTS["q_tol"]
+    t_soft: float = TICK_DEFAULTS["t_soft"]
+    F_axes_only: float = TICK_DEFAULTS["F_axes_only"]
+    K_I: float = TICK_DEFAULTS["K_I"]
+    F_i_max: float = TICK_DEFAULTS["F_i_max"]
     config: BuildConfig | None = None
     tick_fn: object = None
 

@@ -5,10 +5,11 @@
 ``sim.device_horizon``): the plant's sense (the wall's force), the force sensor's delay line
 (``environment.sensor_expr``, a fractional delay interpolating), the device tick ``hic_tick`` (its
 low-pass force filter, torque-rate limit and the law), the plant's RK4 step over h with the torque
-held. Its continuous state z = (q, dq, F_past, F_f, tau_prev): the plant, the sensor's last
-``N_DELAY`` samples, the filter and the torque the rate limit starts from. The tick's discrete state
-(latch, counters) is held at a running, unlatched tick's; the energy tank's E_t at E_t0 (its
-integrator is not a mode of the loop).
+held. Its continuous state z = (q, dq, F_past, F_f, tau_prev, F_i): the plant, the sensor's last
+``N_DELAY`` samples, the filter, the torque the rate limit starts from and the force integral
+(SR-16; with K_I = 0 it holds, a constant: 0 in the map). The tick's discrete state (latch,
+counters) is held at a running, unlatched tick's, the soft start's counter at its cap (the ramp
+complete); the energy tank's E_t at E_t0 (its integrator is not a mode of the loop).
 
 **The operating points.** The contact equilibrium of each frozen reference point (x_d(t_i),
 F_d(t_i)) along the scenario's path (dx_d = ddx_d = 0): the hand at rest where K_d S (x - x_d) - (I
@@ -32,6 +33,7 @@ from hic_sym.arm.model import ArmModel, inertial_vector
 from hic_sym.arm.params import ArmParams
 from hic_sym.control.law import GAIN_NAMES, build_controller, gain_sizes
 from hic_sym.control.tank import TANK_NAMES
+from hic_sym.control.shaping import TICKS_ON_MAX
 from hic_sym.control.tasks import additional_task_expr
 from hic_sym.control.tick import TICK_PARAMS, build_tick, state_layout
 from hic_sym.layout import Layout
@@ -62,10 +64,11 @@ def radius_of(step: ca.Function, z, *args) -> tuple[float, np.ndarray]:
 
 
 def map_layout(n: int) -> Layout:
-    """The map's state z = (s = (q, dq), F_past, F_f, tau_prev) for an n-joint arm: the plant's
-    state, the force sensor's buffer (``sim.environment.sensor_expr``) and the tick's filtered force
-    and last torque (the rest of the tick's state is constant at a rest point)."""
-    return Layout.of(s=2 * n, F_past=2 * N_DELAY, F_f=2, tau_prev=n)
+    """The map's state z = (s = (q, dq), F_past, F_f, tau_prev, F_i) for an n-joint arm: the
+    plant's state, the force sensor's buffer (``sim.environment.sensor_expr``) and the tick's
+    filtered force, last torque and force integral (the rest of the tick's state is constant at a
+    rest point)."""
+    return Layout.of(s=2 * n, F_past=2 * N_DELAY, F_f=2, tau_prev=n, F_i=2)
 
 
 def state_size(n: int) -> int:
@@ -89,7 +92,7 @@ def device_step(ctrl: ArmParams, plant: ArmParams | None = None) -> ca.Function:
             2), ca.SX.sym("F_delay")
     tp = {k: ca.SX.sym(k) for k in TICK_PARAMS}
     tank, inertial = ca.SX.sym("tank", len(TANK_NAMES)), ca.SX.sym("inertial", 3 * n)
-    s, F_past, F_f, tau_prev = map_layout(n).split(z).values()
+    s, F_past, F_f, tau_prev, F_i = map_layout(n).split(z).values()
     sense, step = build_plant_step(plant, uncertain_plant=True)
     F_e = sense(s, wall, inertial)[0]
     reading = sensor_expr(F_e, F_past, F_delay)
@@ -100,7 +103,9 @@ def device_step(ctrl: ArmParams, plant: ArmParams | None = None) -> ca.Function:
                "started": 1, "reset_prev": 0, "x_g": x_d,
                # a joint sensor consistent with the motion (the
                # plausibility check is a comparison: no gradient)
-               "q_pred": s[:n] - 0.5 * tp["dt"] * s[n:], "e_q": ca.DM.zeros(n)}
+               "q_pred": s[:n] - 0.5 * tp["dt"] * s[n:], "e_q": ca.DM.zeros(n),
+               # the soft start complete (its counter at the cap); the force integral a mode
+               "ticks_on": TICKS_ON_MAX, "F_i": F_i}
     xs = ca.vertcat(*[running[k] for k in layout.names])
     out = build_tick(ctrl, name="tick").call({
         "q": s[:n], "dq": s[n:], "x_d": x_d, "dx_d": ca.DM.zeros(2), "ddx_d": ca.DM.zeros(2),
@@ -110,7 +115,10 @@ def device_step(ctrl: ArmParams, plant: ArmParams | None = None) -> ca.Function:
     xs_next = out["xs_next"]
     tick_next = state_layout(n).split(xs_next)
     s_next = step(s, out["tau"], wall, tp["dt"], inertial)
-    z_next = ca.vertcat(s_next, sensor_shift(F_past, F_e), tick_next["F_f"], tick_next["tau_prev"])
+    # (with K_I = 0 the tick's integral holds its value, 0 from the zero state: a constant, not a
+    # mode of the loop, whose eigenvalue 1 would read as marginal stability)
+    z_next = ca.vertcat(s_next, sensor_shift(F_past, F_e), tick_next["F_f"], tick_next["tau_prev"],
+                        ca.if_else(tp["K_I"] > 0, tick_next["F_i"], ca.DM.zeros(2)))
     ins = [z, *(g[k] for k in GAIN_NAMES), wall, x_d, F_d, F_delay, *(tp[k] for k in TICK_PARAMS),
            tank, inertial]
     return ca.Function("device_step", ins, [z_next, ca.jacobian(z_next, z)], list(STEP_INPUTS),
@@ -210,7 +218,7 @@ def fixed_point(step: ca.Function, ctrl: ArmParams, args: dict, q) -> Equilibriu
     lay = map_layout(n)
     z0 = lay.pack({"s": np.concatenate([q, np.zeros(n)]), "F_past": np.tile(F_e, N_DELAY),
                    "F_f": F_e,
-                   "tau_prev": tau}, np.concatenate)
+                   "tau_prev": tau, "F_i": np.zeros(2)}, np.concatenate)
     rest = [args[k] for k in STEP_INPUTS[1:]]
     z = z0
     z = _polish(step, z, rest)
