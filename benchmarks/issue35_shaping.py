@@ -30,9 +30,9 @@ def main() -> None:
     ap.add_argument("--count", type=int, default=1000)
     ap.add_argument("--threads", type=int, default=1)
     a = ap.parse_args()
-    g = load_overrides(a.gains)
+    g = {k: v for k, v in load_overrides(a.gains).items() if k != "sampling"}  # the tick's, here
     g.update({k: float(v) for k, v in (kv.split("=", 1) for kv in a.tick)})
-    ticks = {k: v for k, v in g.items() if not isinstance(v, tuple)}
+    ticks = {k: v for k, v in g.items() if not isinstance(v, (tuple, list))}
     r = hic_sym.simulate("hic", True, sampling="tick", on_divergence="keep", **g)
     nominal = {"tracking_mm": max_tracking_error(r) * 1e3, "force_err_N": rms_force_error(r),
                "latched": bool((r.fault.astype(int) & 1).any()), "diverged": bool(r.diverged)}

@@ -1123,4 +1123,4 @@ CASADI_SYMBOL_EXPORT int hic_controller_work_bytes(casadi_int *sz_arg, casadi_in
 
 /* hic_sym: SHA-256 of the inputs these sources were generated from */
 CASADI_SYMBOL_EXPORT const char* hic_controller_source_hash(void);
-const char* hic_controller_source_hash(void) { return "31d8b25a08164dadebac77c1a51d30463e96b5fca10762a8234098956cf05a96"; }
+const char* hic_controller_source_hash(void) { return "50ff5c56c321b3c0ac4bff4ba391f3be86c65e74bc2f15729fe69c2a1bcf5f0b"; }

@@ -452,10 +452,9 @@ static int casadi_f0(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a097=(a097*a099);
   a078=(a078*a097);
   a097=arg[43]? arg[43][19] : 0;
+  a097=casadi_fabs(a097);
   a099=16777216.;
-  a100=(a099-a097);
-  a100=(a097*a100);
-  a100=(a000<=a100);
+  a100=(a097<=a099);
   a078=(a078*a100);
   a100=arg[43]? arg[43][20] : 0;
   a101=casadi_fabs(a100);
@@ -621,9 +620,9 @@ static int casadi_f0(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a077=(a126?a069:0);
   a130=(a053?a068:0);
   a077=(a077+a130);
-  a130=(a058*a002);
-  a130=(a001-a130);
-  a130=(a077*a130);
+  a130=(a002*a077);
+  a130=(a058*a130);
+  a130=(a077-a130);
   a131=casadi_fabs(a130);
   a131=(a131<=a010);
   a079=(a078?a079:0);
@@ -639,9 +638,9 @@ static int casadi_f0(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a079=(a126?a129:0);
   a132=(a053?a127:0);
   a079=(a079+a132);
-  a058=(a058*a005);
-  a058=(a001-a058);
-  a058=(a079*a058);
+  a132=(a005*a079);
+  a058=(a058*a132);
+  a058=(a079-a058);
   a132=casadi_fabs(a058);
   a132=(a132<=a010);
   a131=(a131*a132);
@@ -1606,7 +1605,7 @@ static int casadi_f0(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   if (res[10]!=0) res[10][17]=a124;
   if (res[10]!=0) res[10][18]=a088;
   a097=casadi_fmin(a097,a099);
-  a097=(a062?a097:0);
+  a097=(a097*a055);
   if (res[10]!=0) res[10][19]=a097;
   a100=(a062?a100:0);
   if (res[10]!=0) res[10][20]=a100;
@@ -1824,4 +1823,4 @@ CASADI_SYMBOL_EXPORT int hic_tick_work_bytes(casadi_int *sz_arg, casadi_int* sz_
 
 /* hic_sym: SHA-256 of the inputs these sources were generated from */
 CASADI_SYMBOL_EXPORT const char* hic_tick_source_hash(void);
-const char* hic_tick_source_hash(void) { return "31d8b25a08164dadebac77c1a51d30463e96b5fca10762a8234098956cf05a96"; }
+const char* hic_tick_source_hash(void) { return "50ff5c56c321b3c0ac4bff4ba391f3be86c65e74bc2f15729fe69c2a1bcf5f0b"; }

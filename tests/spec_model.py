@@ -235,7 +235,7 @@ def tick(inputs: dict, xs) -> Expected:
         tau_prev=np.asarray(s["tau_prev"]), over_speed=over_speed, speed_margin=margin,
         implausible=implausible, e_q=e_q, plausible_margin=p_margin, x_g=x_g, governed=governed,
         governor_margin=g_margin,
-        ticks_on=0.0 if latched else min(s["ticks_on"] + 1, 2.0 ** 24),
+        ticks_on=0.0 if latched else min(abs(s["ticks_on"]) + 1, 2.0 ** 24),
         F_i=np.zeros(2) if latched else force_integral(inputs, s))
 
 
@@ -265,7 +265,7 @@ def soft_start(inputs: dict, s: dict) -> float:
     """SR-14: the factor on F_d (and, as s + 1e-3 (1 - s), on K_z) on this tick: the smoothstep of
     u = min((k + 1) dt / (t_soft + dt), 1), k the state's count (0 in the zero state); 1 where
     t_soft is 0."""
-    k = s["ticks_on"]
+    k = abs(s["ticks_on"])  # (read as its magnitude)
     t_soft = _one(inputs.get("t_soft", 0.0))
     if not t_soft > 0:
         return 1.0

@@ -7,6 +7,7 @@ from pathlib import Path
 import pytest
 
 from hic_sym.cli import main
+from hic_sym.control.tick import TICK_INPUTS
 
 
 def test_simulate_writes_csv(tmp_path, capsys):
@@ -182,7 +183,7 @@ def test_export_c_compiles_and_agrees_with_the_controller(tmp_path, capsys):
     mine = ca.external("hic_controller", str(libs["hic_controller"]))
     ref = hic_sym.controller(params=P)
     tick = ca.external("hic_tick", str(libs["hic_tick"]))
-    assert tick.n_in() == 40 and ca.external("hic_tick",
+    assert tick.n_in() == len(TICK_INPUTS) and ca.external("hic_tick",
                                              str(libs["hic_tick_f32"])).n_out() == tick.n_out()
     rng = np.random.default_rng(28)
     for _ in range(20):
@@ -406,7 +407,7 @@ def test_simulate_sampling_and_tick_options(tmp_path, capsys):
                          (["--sampling", "tick", "--tick-param", "dt=0.002"],
                           "--tick-param must be NAME=V with NAME one of f_c, dtau_max, k_stale, "
                           "v_max, v_ref_max, "
-                          "q_tol, got 'dt'"),
+                          "q_tol, t_soft, F_axes_only, K_I, F_i_max, got 'dt'"),
                          (["--sampling", "tick", "--tick-param", "f_c=900"],
                           "f_c must be below 1 / (2 dt) = 500 Hz"),
                          (["--sampling", "tick", "--tick-param", "k_stale=x"],

@@ -332,7 +332,7 @@ def cmd_pil(args) -> int:
                 origin=origin,
                 **overrides)  # --tank, --tank-param: the run's
         if bag:
-            from hic_sym.studies.logs import write_run_bag
+            from hic_sym.studies.bags import write_run_bag
 
             write_run_bag(staged.file(args.out), r.target)
             written = [args.out]

@@ -69,7 +69,7 @@ def _latched_words(r) -> str:
     device tick latched during the run, else ''."""
     import numpy as np
 
-    from hic_sym.control.law import decode_fault
+    from hic_sym.control.faults import decode_fault
     from hic_sym.control.tick import TICK_FAULT_BITS
 
     fault = np.asarray(r.fault, dtype=float).ravel() if getattr(r, "fault",
@@ -102,7 +102,7 @@ def cmd_simulate(args) -> int:
         tank = bool(overrides.get("tank"))
         # a ROS 2 bag: joint states, wrench, reference, hand, faults (docs/cli.md)
         if out.suffix.lower() == ".mcap":
-            from hic_sym.studies.logs import write_run_bag
+            from hic_sym.studies.bags import write_run_bag
 
             write_run_bag(out, r)
         else:

@@ -205,11 +205,12 @@ STATE_RANGES = {
     "e_q": Range(**_INPUT, unit="rad",
                  meaning="the leaky sum of q's steps against dq's (plausibility; clipped to "
                          "+-1e9)"),
-    # a count (whole by construction; a fraction from a corrupted state only shifts the ramp,
-    # whose factor stays in [0, 1]: no floor, which is a call on a Cortex-M4)
-    "ticks_on": Range(lo=0.0, hi=2.0 ** 24, unit="ticks",
+    # a count (whole and >= 0 by construction; a fraction or a sign from a corrupted state only
+    # shifts the ramp, whose factor stays in (0, 1]: no floor, which is a call on a Cortex-M4, and
+    # one comparison, |k| <= 2^24)
+    "ticks_on": Range(lo=-2.0 ** 24, hi=2.0 ** 24, unit="ticks",
                       meaning="the soft start's ticks since the start or the last latch (stops at "
-                              "2^24)"),
+                              "2^24; read as its magnitude)"),
     "F_i": Range(**_INPUT, unit="N",
                  meaning="the force integral (within +-F_i_max; 0 while latched or K_I = 0)"),
 }

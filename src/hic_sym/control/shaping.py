@@ -34,20 +34,23 @@ K_Z_FLOOR = 1e-3
 
 def soft_start_expr(ticks_on, dt, t_soft):
     """SR-14: the soft start's factor on this tick, in (0, 1]: the smoothstep s(u) = u^2 (3 - 2 u),
-    u = min((k + 1) dt / (t_soft + dt), 1) (k = ``ticks_on``, the ticks before this one): from
-    s(dt / (t_soft + dt)) on the first tick to exactly 1 from k dt >= t_soft on, and exactly 1 where
-    ``t_soft`` is 0 (off: (k + 1) dt / dt >= 1). No division by 0, so that the map's derivatives
-    stay finite (``studies.linearize``). The counter's cap 2^24 completes the ramp for every t_soft
-    in its range (<= 1000 s) where dt >= 60 us (a faster tick with a longer t_soft stops its ramp
-    below full force)."""
-    u = ca.fmin((ticks_on + 1) * dt / (t_soft + dt), 1)
+    u = min((``|k|`` + 1) dt / (t_soft + dt), 1) (k = ``ticks_on``, the ticks before this one, read
+    as its magnitude): from s(dt / (t_soft + dt)) on the first tick to exactly 1 from k dt >= t_soft
+    on, and exactly 1 where ``t_soft`` is 0 (off: (``|k|`` + 1) dt / dt >= 1). No division by 0,
+    so that the map's derivatives stay finite (``studies.linearize``). The counter's cap 2^24
+    completes the ramp for every t_soft in its range (<= 1000 s) where dt >= 60 us (a faster tick
+    with a longer t_soft stops its ramp below full force)."""
+    u = ca.fmin((ca.fabs(ticks_on) + 1) * dt / (t_soft + dt), 1)
     return u * u * (3 - 2 * u)
 
 
-def ticks_on_next_expr(ticks_on, latched):
-    """SR-14: the counter's next value: one more, up to ``TICKS_ON_MAX``; 0 on a latched tick (the
-    ramp restarts when the latch clears; a selection: an invalid count read on it is dropped)."""
-    return ca.if_else(latched, 0, ca.fmin(ticks_on + 1, TICKS_ON_MAX))
+def ticks_on_next_expr(ticks_on, unlatched):
+    """SR-14: the counter's next value: one more, up to ``TICKS_ON_MAX``, times ``unlatched`` (0 on
+    a latched tick: the ramp restarts when the latch clears). The count is read as its magnitude
+    (the tick writes none below 0; the state's range is +-2^24, one comparison): an invalid count
+    read as it is, an infinity or a NaN, gives the cap, not a NaN, before the product by 0 (the tick
+    latches on it)."""
+    return ca.fmin(ca.fabs(ticks_on) + 1, TICKS_ON_MAX) * unlatched
 
 
 def force_integral_expr(F_i_prev, F_d, F_f, S, dt, K_I, F_i_max):

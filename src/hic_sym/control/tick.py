@@ -211,6 +211,9 @@ def build_tick(params: ArmParams | None = None, gains: ControllerGains | None = 
     advanced, stale_next, stale = watchdog_expr(F_seq, seq_prev, stale_count, started, seq_ok,
                                                 k_stale, tick_in["k_stale"])
     F_f, F_in, F_raw = force_filter_expr(st["F_e"], F_f_prev, started, tick_ok, dt, f_c)
+    # SR-14 to SR-16 (ticks_on, F_i read from xs as it is: invalid, the tick latches; 0 after it)
+    raw = state_layout(n).split(xs)
+    ticks_on, F_fb, F_law, K_z, F_i = _shaped(tp, g, st["F_d"], F_in, raw, shaping)
     # SR-12: the reference governor (x_d into the reach, at most v_ref_max), from the last x_g
     ref_ok = all_ok(ranges_ok_expr({k: INPUT_RANGES[k] for k in ("x_d", "dx_d", "ddx_d")}, st))
     # (an invalid q latches the tick, the next starts from the hand again: x_g finite, unspecified)
@@ -222,9 +225,6 @@ def build_tick(params: ArmParams | None = None, gains: ControllerGains | None = 
     q_pred, e_q, implausible = plausibility_expr(
         st["q"], st["dq"], v["q_pred"], v["e_q"], started, joints_ok, dt, tick_in["dt"],
         tp["q_tol"], tick_in["q_tol"], TICK_DEFAULTS["dt"])
-    # SR-14 to SR-16 (ticks_on, F_i read from xs as it is: invalid, the tick latches; 0 after it)
-    raw = state_layout(n).split(xs)
-    ticks_on, F_fb, F_law, K_z, F_i = _shaped(tp, g, st["F_d"], F_in, raw, shaping)
     layer = safety_layer_expr(
         model, LawInputs(st["q"], st["dq"], x_g, dx_g, ddx_g, st["F_d"], F_fb, g, F_law=F_law,
                          K_z=K_z), fallback=gains,
@@ -256,7 +256,7 @@ def build_tick(params: ArmParams | None = None, gains: ControllerGains | None = 
     # or kept; e_q clipped; ticks_on counted to its cap; F_i clipped (or 0). (A state that is not:
     # SR-7's reset state on the next tick.)
     xs_next = ca.vertcat(F_f, tau, E_next, latched, seq_next, stale_next, 1, reset_next, x_g_next,
-                         q_pred, e_q, ticks_on_next_expr(ticks_on, latched),
+                         q_pred, e_q, ticks_on_next_expr(ticks_on, 1 - latched),
                          ca.if_else(latched, ca.DM.zeros(2), F_i))
     # the law's outputs but the torque
     outs = [tau, *layer.shown.outputs(fault_out)[1:], latched, F_f, xs_next]
@@ -275,7 +275,7 @@ def _shaped(tp: dict, g: dict, F_d, F_in, raw: dict, shaping: bool = True):
     if not shaping:
         return ticks_on, F_in, None, None, ca.DM.zeros(2)
     soft = soft_start_expr(ticks_on, tp["dt"], tp["t_soft"])
-    F_fb = F_in * (1 - tp["F_axes_only"] * g["S"])  # (times exactly 1 where F_axes_only = 0)
+    F_fb = F_in - tp["F_axes_only"] * (g["S"] * F_in)  # (minus exactly 0 where F_axes_only = 0)
     F_soft = F_d * soft
     F_i = force_integral_expr(raw["F_i"], F_soft, F_in, g["S"], tp["dt"], tp["K_I"], tp["F_i_max"])
     # K_z (1e-3 + 0.999 s): 1e-3 + 0.999 is exactly 1 in double and in float (both round to it)
