@@ -168,6 +168,39 @@ def test_the_map_is_the_device_loop(paper_step):
     assert np.max(np.abs(z[:3] - r.q[50])) < 1e-12 and np.max(np.abs(z[3:6] - r.dq[50])) < 1e-9
 
 
+@pytest.mark.parametrize("shaping", [{"K_I": 7.0, "F_axes_only": 1.0},
+                                     {"K_I": 50.0, "F_i_max": 0.5}])
+def test_the_map_with_the_force_integral_is_the_device_loop(paper_step, shaping):
+    """SR-15, SR-16 in the certificate: with the force integral on (and the force feedback on the
+    force axes only) the map, its state carrying F_i, is still the device loop over 50 steps (as
+    ``test_the_map_is_the_device_loop``; the soft start off: the map's is complete), F_i included,
+    and its Jacobian's columns for F_i are the map's central differences."""
+    run, step = paper_step
+    args = {**_args(run, 1e4), **{k: np.array([v]) for k, v in shaping.items()}}
+    eq = lin.contact_equilibrium(step, run.ctrl, args, run.sc.q0)
+    q0 = tuple(eq.z[:3] + np.array([0.002, -0.001, 0.003]))
+    r = hic_sym.simulate("hic", sampling="tick", python_loop=True, T=0.05, q0=q0, v_ref_max=1e9,
+                         ref=Reference(c=tuple(args["x_d"]), c_F=tuple(args["F_d"]), w=0.0),
+                         **shaping)
+    F0 = r.F_e[0]
+    z = np.concatenate([q0, np.zeros(3), np.tile(F0, 3), F0, np.zeros(3), np.zeros(2)])
+    rest = [args[k] for k in lin.STEP_INPUTS[1:]]
+    for _ in range(50):
+        z = np.asarray(step(z, *rest)[0]).ravel()
+    # the same tick and RK4 step, evaluated by CasADi's VM here and by the compiled C there:
+    # rounding (as test_the_map_is_the_device_loop)
+    assert np.max(np.abs(z[:3] - r.q[50])) < 1e-12 and np.max(np.abs(z[3:6] - r.dq[50])) < 1e-9
+    assert z[-1] != 0 and z[-2] == 0  # the integral ran on the force axis y, none on x
+    A = np.asarray(step(eq.z, *rest)[1])
+    for j in (len(eq.z) - 1,):  # F_i on y
+        e = np.zeros(len(eq.z))
+        e[j] = 1e-3  # N: the integral's scale
+        fd = (np.asarray(step(eq.z + e, *rest)[0]) - np.asarray(step(eq.z - e, *rest)[0])).ravel()
+        # central differences of a map smooth in F_i (no clip active at the rest point): rounding
+        # ~1e-16 |z| / 1e-3 amplified by the wall's stiffness in the rates, 1e-7 of the largest
+        assert np.allclose(A[:, j] * 2e-3, fd, rtol=0, atol=1e-7 * np.max(np.abs(fd)))
+
+
 def test_the_jacobian_is_the_derivative_of_the_map(paper_step):
     run, step = paper_step
     args = _args(run, 3e4, delay=1.5)
