@@ -162,6 +162,9 @@ def test_export_without_gains_keeps_the_papers_defaults(tmp_path):
     ({"K_x": 1.0}, "defaults: 'K_x' is no gain, tick parameter or tank parameter"),
     ({"K_d": -1.0}, "K_d[0] must be in (0, 1e+09] N/m, got -1.0"),
     ({"f_c": 900.0}, "f_c must be below 1 / (2 dt) = 500 Hz"),
+    ({"F_axes_only": 0.5}, "F_axes_only must be in {0, 1}, got 0.5"),  # SR-15
+    ({"t_soft": -1.0}, "t_soft must be in [0, 1000] s, got -1.0"),  # SR-14
+    ({"K_I": -7.0}, "K_I must be in [0, 1e+09] 1/s, got -7.0"),  # SR-16
 ])
 def test_bad_defaults_name_the_field(overrides, text):
     with pytest.raises(ValueError) as exc:
@@ -242,3 +245,14 @@ def test_a_scenario_file_is_labelled_with_its_hash_and_simulate_runs_the_gains_f
                  str(tmp_path / "r.csv")]) == 0
     out = capsys.readouterr()
     assert "pendulum_press" in out.out and f"the scenario of {gains}: {scen}" in out.err
+
+
+def test_the_shaped_gains_files_tick_settings_are_the_exports_defaults():
+    """examples/hic_range_tuned_shaped_gains.json (``tune --sampling tick --tick-param t_soft=0.3
+    --tick-param F_axes_only=1 --tick-param K_I=7``) records the tick settings it was tuned with:
+    the export's defaults carry them (SR-14 to SR-16 on in the C), the others the tick's."""
+    path = Path(__file__).resolve().parents[1] / "examples" / "hic_range_tuned_shaped_gains.json"
+    g = {k: v for k, v in load_overrides(path).items() if k != "sampling"}
+    values = export_defaults(hic_sym.ArmParams.paper(), g, scenario("hic")).values
+    assert [float(np.ravel(values[k])[0]) for k in ("t_soft", "F_axes_only", "K_I", "F_i_max")] \
+        == [0.3, 1.0, 7.0, 10.0]
