@@ -294,7 +294,7 @@ def test_last_state_is_mapaccums_last_column_bitwise():
     """closed_loop.last_state (the metric horizons' loop: only the final state kept at every level
     of the tower) against CasADi's own mapaccum, whose last column it must be bit for bit, for step
     counts that are and are not multiples of the tower's base, with a step that uses every input."""
-    from hic_sym.sim.closed_loop import last_state
+    from hic_sym.sim.horizon import last_state
 
     x, p, e, nk = ca.SX.sym("x", 3), ca.SX.sym("p", 2), ca.SX.sym("e"), ca.SX.sym("noise", 2)
     f = ca.Function("f", [x, p, e, nk], [ca.vertcat(x[0] * p[0] + nk[0], x[1] + e * ca.cos(x[0]),
