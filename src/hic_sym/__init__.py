@@ -2,8 +2,8 @@
 impedance control, after Wang & Li, "Hybrid impedance control of a 3-DOF robotic arm used for
 rehabilitation treatment".
 
-Convention: F_e is the force the hand exerts on the environment; the plant is
-M(q) ddq + C(q, dq) dq + G(q) = tau - J(q)^T F_e.
+Convention: F_e is the force the hand exerts on the environment; the plant is M(q) ddq + C(q, dq)
+dq + G(q) = tau - J(q)^T F_e.
 
 The package is in wings by concept, its imports running one way (``tests/test_imports.py``):
 

@@ -65,9 +65,9 @@ __all__ = ["UNITS", "GRAPH_MODULES", "FLOAT32_UNITS", "DEFAULT_CFLAGS", "HicSymW
 UNITS = ("hic_controller", "hic_model", "hic_closed_loop", "hic_tick")
 GRAPH_MODULES = ("layout", "control/ranges", "control/gain_spec", "arm/params", "control/gains",
                  "arm/model", "control/faults", "control/law", "control/tank", "control/tasks",
-                 "control/supervisor", "control/tick", "sim/environment", "sim/references",
-                 "sim/metrics", "sim/plant", "sim/closed_loop", "sim/horizon", "sim/device_horizon",
-                 "codegen/build", "codegen/float32")
+                 "control/supervisor", "control/shaping", "control/tick", "sim/environment",
+                 "sim/references", "sim/metrics", "sim/plant", "sim/closed_loop", "sim/horizon",
+                 "sim/device_horizon", "codegen/build", "codegen/float32")
 """The package modules (paths from the package's root) whose source shapes the generated graphs:
 their bytes are in the source hash, so an edit to any of them marks ``generated/`` stale
 (``tests/test_imports.py`` checks that every module the builders import is here)."""

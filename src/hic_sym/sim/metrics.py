@@ -243,10 +243,9 @@ def finalize(acc, h, S):
     """``METRIC_NAMES`` (an SX column) from the accumulators after the last sample (SX): the
     tracking metric sqrt(max e_sq) (m; NaN without a position-controlled axis), the force metric and
     the position RMS from t_settle (N, m; NaN without such an axis), the worst excursion (deg), the
-    peak
-    ``|tau|`` (N m), the OR of the fault bits, the time out of contact and the losses of contact
-    from t_settle (s, count), the first diverging step and which check (-1, -1: none), the RMS of
-    ``|tau|`` and of the joint-limit excess from t_settle (N m, deg)."""
+    peak ``|tau|`` (N m), the OR of the fault bits, the time out of contact and the losses of
+    contact from t_settle (s, count), the first diverging step and which check (-1, -1: none), the
+    RMS of ``|tau|`` and of the joint-limit excess from t_settle (N m, deg)."""
     a = dict(zip(ACCUMULATORS, ca.vertsplit(acc)))
     npos = (S[0] == 1.0) + (S[1] == 1.0)
     nforce = (S[0] == 0.0) + (S[1] == 0.0)
