@@ -1,9 +1,9 @@
-"""Issue 35's four bar figures for a gains file and tick settings: a device-loop Monte Carlo
+"""The device range's four figures for a gains file and tick settings: a device-loop Monte Carlo
 (``studies.monte_carlo.monte_carlo`` over the scenario's declared range, walls 1e3-1e5 N/m, delays
 0-3 ms, noise sigma 0-1 N, masses and inertias +-30 %) and the nominal tick (the scenario's wall, no
 delay). Run on one core:
 
-    OMP_NUM_THREADS=1 taskset -c 1 python benchmarks/issue35_shaping.py \
+    OMP_NUM_THREADS=1 taskset -c 1 python benchmarks/device_range_figures.py \
         --gains examples/hic_range_tuned_gains.json --tick t_soft=0.3 --tick F_axes_only=1 \
         --tick K_I=7 --seed 2026 --seed 1
 
