@@ -600,3 +600,20 @@ def test_command_synopses_name_only_the_commands_options():
         helptext = command_parser(words[1]).format_help()
         for flag in re.findall(r"(--[a-z][a-z0-9-]*)", " ".join(words[2:])):
             assert re.search(rf"(^|[\s\[,]){re.escape(flag)}\b", helptext), (words[1], flag)
+
+
+def test_export_refuses_a_range_it_has_no_gains_to_check_against(tmp_path, capsys):
+    """A range flag without --gains or --scenario-file checks nothing: refused, the flag named (it
+    used to be ignored, and the paper's gains exported)."""
+    assert main(["export", "c", "--walls", "abc", "--out", str(tmp_path / "e")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "--walls abc" in err[0] and "--gains FILE" in err[0]
+    assert not (tmp_path / "e").exists()
+
+
+def test_options_are_not_abbreviated(tmp_path, capsys):
+    """export has no --scenario: argparse's prefix matching would read it as --scenario-file."""
+    with pytest.raises(SystemExit) as exit_:  # argparse's own exit, as for any unknown option
+        main(["export", "c", "--scenario", "hic", "--out", str(tmp_path / "e")])
+    assert exit_.value.code == 2
+    assert "unrecognized arguments: --scenario hic" in capsys.readouterr().err

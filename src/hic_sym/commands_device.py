@@ -17,6 +17,7 @@ from hic_sym.options import (
     run_from_args,
     tick_param_items,
 )
+from hic_sym.progress import note
 from hic_sym.staging import Staged
 
 __all__ = ["cmd_export", "cmd_stability", "cmd_identify", "cmd_bench", "cmd_pil",
@@ -101,8 +102,16 @@ def cmd_export(args) -> int:
         export_defaults(arm or ArmParams.paper(), overrides, scenario, origin)
     except ValueError as exc:
         raise ValueError(f"{args.gains}: {exc}" if args.gains else str(exc)) from None
-    if args.gains and not _stable_for_export(args, arm, record, scenario, overrides):
+    ranged = [k for k in _RANGE_FLAGS if getattr(args, k, None) is not None]
+    if ranged and scenario is None:
+        flag = "--" + ranged[0].replace("_", "-")
+        raise ValueError(f"{flag} {getattr(args, ranged[0])}: a range checks a scenario's gains; "
+                         "give --gains FILE or --scenario-file FILE with it")
+    if (args.gains or ranged) and not _stable_for_export(args, arm, record, scenario, overrides):
         return 1
+    if not (args.gains or ranged):
+        note("hic-sym: note: the exported gains are not checked for stability on the device loop "
+             "(give --gains FILE, or a range such as --walls 1e3:1e5, to check them)")
     if args.what == "fmu":
         from hic_sym.codegen.fmu import export_fmu
 
@@ -120,6 +129,7 @@ def cmd_export(args) -> int:
     return 0
 
 
+_RANGE_FLAGS = ("walls", "wall_damping", "delays", "mass_spread", "noise", "margin")
 _TICK_ONLY = ("float32", "gains", "gain", "tick_param", "allow_unstable", "walls", "wall_damping",
               "delays",
               "mass_spread", "noise", "margin")
@@ -157,7 +167,8 @@ def _stable_for_export(args, arm, record, scenario, overrides: dict) -> bool:
     from hic_sym.studies.stability import stability_map
 
     env, margin, source = env_from_args(args, scenario, record)
-    if not record.get("environment"):
+    what = args.gains or "the exported gains"
+    if args.gains and not record.get("environment"):
         print(
             f"hic-sym: note: {args.gains} records no environment range: "
             f"checked against {source} range", file=sys.stderr)
@@ -166,7 +177,7 @@ def _stable_for_export(args, arm, record, scenario, overrides: dict) -> bool:
     if m.holds:
         print(f"checked: {m.verdict()}")
         return True
-    msg = f"{args.gains}: {m.verdict()}; {m.why()}"
+    msg = f"{what}: {m.verdict()}; {m.why()}"
     if args.allow_unstable:
         print(f"hic-sym: warning: exported although {msg} (--allow-unstable)", file=sys.stderr)
         return True
