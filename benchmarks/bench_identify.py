@@ -6,7 +6,8 @@ import numpy as np
 
 from hic_sym import ArmParams
 from hic_sym.arm.regressor import friction_parameters
-from hic_sym.studies.identify import FourierTrajectory, identify, synthetic_log
+from hic_sym.studies.fourier import FourierTrajectory, synthetic_log
+from hic_sym.studies.identify import identify
 
 
 def test_identification_of_a_3_link_arm(benchmark):

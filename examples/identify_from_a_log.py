@@ -15,7 +15,8 @@ import numpy as np
 import hic_sym
 from hic_sym.arm.regressor import friction_parameters
 from hic_sym.studies.excite import condition_number, exciting_trajectory
-from hic_sym.studies.identify import identify, synthetic_log
+from hic_sym.studies.fourier import synthetic_log
+from hic_sym.studies.identify import identify
 from hic_sym.studies.logs import read_log
 
 cad = hic_sym.ArmParams.paper()  # the lab's belief: the paper's masses and inertias, no friction

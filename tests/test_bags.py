@@ -17,7 +17,8 @@ from hic_sym import ArmParams, simulate
 from hic_sym.arm.regressor import friction_parameters
 from hic_sym.cli import main
 from hic_sym.studies.bags import write_bag
-from hic_sym.studies.identify import identify, synthetic_log
+from hic_sym.studies.fourier import synthetic_log
+from hic_sym.studies.identify import identify
 from hic_sym.studies.logs import Log, read_bag, read_log
 
 STORE = get_typestore(Stores.ROS2_HUMBLE)

@@ -10,7 +10,8 @@ from hic_sym import ArmModel, ArmParams, simulate
 from hic_sym.arm.params import FRICTION_EPS
 from hic_sym.arm.regressor import friction_parameters, regressor
 from hic_sym.studies.analysis import max_tracking_error
-from hic_sym.studies.identify import FourierTrajectory, consistent, identify, synthetic_log
+from hic_sym.studies.fourier import FourierTrajectory, synthetic_log
+from hic_sym.studies.identify import consistent, identify
 
 PAPER = ArmParams.paper()
 FV, FC = (0.5, 0.4, 0.2), (1.0, 0.8, 0.5)  # N m s/rad, N m: a geared joint's (large, to be seen)

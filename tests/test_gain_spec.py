@@ -122,7 +122,7 @@ CHECKS = textwrap.dedent("""
     from hic_sym.control.gains import ControllerGains
     from hic_sym.control.law import build_controller
     from hic_sym.control.tick import build_tick
-    from hic_sym.options import gain_overrides
+    from hic_sym.flag_values import gain_overrides
     from hic_sym.studies.cost import DEFAULT_BOUNDS, TUNABLE
     from hic_sym.viz.explorer import SLIDERS
 

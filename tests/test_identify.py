@@ -20,13 +20,8 @@ from hic_sym.arm.regressor import (
     stacked,
 )
 from hic_sym.studies.excite import condition_number, exciting_trajectory, write_trajectory
-from hic_sym.studies.identify import (
-    FourierTrajectory,
-    Identification,
-    consistent,
-    identify,
-    synthetic_log,
-)
+from hic_sym.studies.fourier import FourierTrajectory, synthetic_log
+from hic_sym.studies.identify import Identification, consistent, identify
 from hic_sym.studies.logs import Log, read_log
 
 # Y pi and the model's ID (or Pinocchio's regressor) are double-precision evaluations of the same

@@ -83,6 +83,7 @@ ORDER = (
     "studies.sweep",
     "studies.logs",
     "studies.bags",
+    "studies.fourier",
     "studies.identify",
     "studies.excite",
     "viz.animation",
@@ -103,6 +104,7 @@ ORDER = (
     "bench.report",
     "bench",
     "staging",
+    "flag_values",
     "options",
     "commands_run", "commands_device", "cli",
     "",
@@ -157,7 +159,7 @@ LAYER = {
     "sim.device": "results",
     "sim.simulate": "results",
     "staging": "cli", "commands_run": "cli", "commands_device": "cli",
-    "options": "cli",
+    "options": "cli", "flag_values": "cli",
     "target.compare": "the target's verification",
     "target.pil_run": "the target's verification",
     "target.report": "the target's verification",
@@ -340,12 +342,14 @@ def test_the_source_hash_reads_every_module_the_graphs_are_built_from():
 
 def test_every_module_is_in_the_api_reference():
     """docs/api.md documents every module of the package but the command line's own (its
-    commands, options and staging: docs/cli.md is their page) and the progress line."""
+    commands, options, flag values and staging: docs/cli.md is their page) and the progress
+    line."""
     import re
 
     page = (TESTS.parent / "docs" / "api.md").read_text()
     documented = set(re.findall(r"automodule:: hic_sym\.?([\w.]*)", page))
-    cli = {"", "__main__", "commands_device", "commands_run", "options", "staging", "progress"}
+    cli = {"", "__main__", "commands_device", "commands_run", "options", "flag_values", "staging",
+           "progress"}
     missing = sorted(set(modules()) - documented - cli)
     assert not missing, f"not in docs/api.md: {missing}"
 

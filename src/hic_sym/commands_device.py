@@ -7,11 +7,11 @@ from __future__ import annotations
 import sys
 from pathlib import Path
 
+from hic_sym.flag_values import gain_overrides
 from hic_sym.options import (
     arm_from_args,
     arm_joints,
     env_from_args,
-    gain_overrides,
     gains_record,
     recorded_scenario_file,
     run_from_args,

@@ -7,11 +7,11 @@ from __future__ import annotations
 import sys
 from pathlib import Path
 
+from hic_sym.flag_values import key_values
 from hic_sym.options import (
     arm_from_args,
     env_from_args,
     gains_from_args,
-    key_values,
     run_from_args,
     run_overrides,
 )

@@ -18,7 +18,7 @@ import numpy as np
 from hic_sym.arm.model import arm_model
 from hic_sym.arm.params import ArmParams, as_vector, finite_number
 from hic_sym.arm.regressor import base_parameters, regressor, stacked
-from hic_sym.studies.identify import FourierTrajectory, fourier_basis
+from hic_sym.studies.fourier import FourierTrajectory, fourier_basis
 
 __all__ = ["condition_number", "exciting_trajectory", "check_limits", "write_trajectory"]
 
