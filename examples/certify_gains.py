@@ -3,8 +3,8 @@
 One idea: ``stability_map`` linearises the sampled loop the device runs (the tick at 1 kHz, its
 force filter, sensor delay, rate limit) at its rest points over a declared range of walls, delays
 and link masses, and reports the spectral radius rho (stable iff rho < 1) at each. Here the paper's
-gains against the range-tuned ones of examples/hic_range_tuned_gains.json. Run: ``python
-examples/certify_gains.py``.
+gains against the range-tuned ones of examples/hic_range_tuned_gains.json.
+Run: ``python examples/certify_gains.py``.
 """
 
 from pathlib import Path

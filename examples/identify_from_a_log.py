@@ -6,8 +6,8 @@ any CSV with the columns t, q1..qn, tau1..taun (``read_log``). Here the log is s
 arm (the paper's, its masses and inertias 25-35 % off the CAD's, centres of mass 1 cm off the links'
 lines, friction in its joints) plays an exciting trajectory designed on the CAD
 (``exciting_trajectory``), through a 16-bit encoder and a torque sensor with 0.05 N m of seeded
-noise, and a logger writes it to joint_log.csv in the current folder, 6 decimals. Run: ``python
-examples/identify_from_a_log.py``.
+noise, and a logger writes it to joint_log.csv in the current folder, 6 decimals.
+Run: ``python examples/identify_from_a_log.py``.
 """
 
 import numpy as np
@@ -27,8 +27,7 @@ hidden = hic_sym.ArmParams(**{
     "viscous_friction": (0.05, 0.04, 0.02), "coulomb_friction": (0.1, 0.08, 0.05)})
 # inside the joint limits, |dq| <= 2 rad/s
 traj = exciting_trajectory(cad, period=10.0, max_iter=20, seed=0)
-print(f"exciting trajectory: condition number {condition_number(cad, traj):.3g} "
-      "of the base regressor")
+print(f"exciting trajectory: condition number {condition_number(cad, traj):.3g} (base regressor)")
 
 # the device plays it for 30 s at 1 kHz; the logger writes t, q, tau as text, 6 decimals
 played = synthetic_log(hidden, traj, 30.0, 1000.0, q_step=2 * np.pi / 2**16, tau_noise=0.05, seed=1)

@@ -207,7 +207,9 @@ def test_capped_scaling_never_delivers_more_than_the_budget(gamma, power, budget
     if on == 0.0 or not gamma * power > budget:
         assert g == gamma  # bitwise: the cap acts only where the draw exceeds the budget
     elif math.isfinite(power):
-        assert g * power <= budget * (1 + 4e-16)  # budget / power * power: one rounding each way
+        # budget / power * power: one rounding each way, relative; a subnormal quotient rounds by
+        # up to half its 4.9e-324 spacing, absolute, which the product scales by the power
+        assert g * power <= budget * (1 + 4e-16) + 2.5e-324 * power
 
 
 def _random_batch(rng, n_runs: int, N: int, sampling: str) -> list[dict]:
