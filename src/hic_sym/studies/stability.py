@@ -115,9 +115,9 @@ def stability_map(scenario="hic", jla: bool = True, env: EnvironmentRange | None
         rest_q.update({(K, B, i): q for i, q in enumerate(poses)})
     results, lost = [], {}
     for g in grid:
-        per, why = _path_radii(step, ctrl, base, [point_args(fixed, y_wall, g, op, h,
-                                                             env.plant(base, g.mass_scale))
-                                                  for op in ops],
+        plant = env.plant(base, g.mass_scale)  # one scaled plant a grid point, not one a path point
+        per, why = _path_radii(step, ctrl, base,
+                               [point_args(fixed, y_wall, g, op, h, plant) for op in ops],
                                [rest_q[(g.K_e, g.B_e, i)] for i in range(len(ops))], h)
         if why is not None:
             lost[len(results)] = f"path t = {ops[why[0]].t:g} s: {why[1]}"
