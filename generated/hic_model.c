@@ -1648,4 +1648,4 @@ CASADI_SYMBOL_EXPORT int hic_energy_work_bytes(casadi_int *sz_arg, casadi_int* s
 
 /* hic_sym: SHA-256 of the inputs these sources were generated from */
 CASADI_SYMBOL_EXPORT const char* hic_model_source_hash(void);
-const char* hic_model_source_hash(void) { return "bc1372666a450ed7e761ca32f431d97386aa3bae4b227e01f852361d7c54cdb7"; }
+const char* hic_model_source_hash(void) { return "48fcd80becf71825cd1328b77ea908c6b7087654dbe380a9fbec666044cb1c10"; }

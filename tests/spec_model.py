@@ -236,7 +236,7 @@ def tick(inputs: dict, xs) -> Expected:
         implausible=implausible, e_q=e_q, plausible_margin=p_margin, x_g=x_g, governed=governed,
         governor_margin=g_margin,
         ticks_on=0.0 if latched else min(abs(s["ticks_on"]) + 1, 2.0 ** 24),
-        F_i=np.zeros(2) if latched else force_integral(inputs, s))
+        F_i=np.zeros(2) if latched or rising else force_integral(inputs, s))
 
 
 T_PLAUSIBLE = 0.1  # s: the plausibility sum's time constant (SR-13)
@@ -275,10 +275,12 @@ def soft_start(inputs: dict, s: dict) -> float:
 
 
 def force_integral(inputs: dict, s: dict) -> np.ndarray:
-    """SR-16, on an unlatched tick: (1 - S) clip(F_i + dt K_I (s F_d - F_f), +-F_i_max), F_f this
-    tick's filtered force (the first tick's: the reading); with K_I = 0 it holds (0 from the zero
-    state)."""
+    """SR-16, on an unlatched tick without a reset edge: (1 - S) clip(F_i + dt K_I (F_soft - F_f),
+    +-F_i_max), F_soft = s F_d + (1 - s) F_fb (SR-14; F_fb the force fed back, SR-15), F_f this
+    tick's filtered force (the first tick's: the reading); 0 with K_I = 0, whatever the state."""
     K_I = _one(inputs.get("K_I", 0.0))
+    if not K_I > 0:
+        return np.zeros(2)
     dt, f_c = _one(inputs["dt"]), _one(inputs["f_c"])
     F_e = np.asarray(inputs["F_e"], dtype=float)
     if s["started"]:
@@ -288,6 +290,8 @@ def force_integral(inputs: dict, s: dict) -> np.ndarray:
         F_f = F_e
     prev = np.asarray(s["F_i"], dtype=float)
     lim = _one(inputs.get("F_i_max", 10.0))
-    F_soft = np.asarray(inputs["F_d"], dtype=float) * soft_start(inputs, s)
     S = np.asarray(inputs["S"], dtype=float)
+    F_fb = F_f - _one(inputs.get("F_axes_only", 0.0)) * (S * F_f)
+    soft = soft_start(inputs, s)
+    F_soft = np.asarray(inputs["F_d"], dtype=float) * soft + F_fb * (1 - soft)
     return (1 - S) * np.clip(prev + dt * K_I * (F_soft - F_f), -lim, lim)

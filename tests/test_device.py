@@ -266,3 +266,51 @@ def test_a_stale_replay_header_is_refused(tmp_path):
     (tmp_path / "hic_tick_replay.h").write_bytes((gen / "hic_tick_replay.h").read_bytes())
     with pytest.raises(codegen.BuildError, match="stale"):
         target.check_replay(tmp_path)
+
+
+FMINMAX_HARNESS = r"""
+#include <math.h>
+#include <stdio.h>
+#include <string.h>
+#define casadi_real float
+%s
+static unsigned bits(float v) { unsigned u; memcpy(&u, &v, sizeof u); return u; }
+int main(void) {
+  float x, y;
+  while (scanf("%%a %%a", &x, &y) == 2) {
+    printf("%%08x %%08x %%08x %%08x\n", bits(casadi_fmax(x, y)), bits(fmaxf(x, y)),
+           bits(casadi_fmin(x, y)), bits(fminf(x, y)));
+  }
+  return 0;
+}
+"""
+
+
+def test_the_float32_ticks_inline_fmin_fmax_are_c99s(tmp_path):
+    """The float32 tick's fminf and fmaxf written inline (``codegen.float32``: one comparison where
+    x wins) against the C library's, over special values (+-0, +-inf, NaN, the smallest and largest
+    floats, subnormals) and seeded random pairs, every ordered pair: the same value (two NaN give a
+    NaN; C99 leaves the sign of a tie of +0 and -0 open, where the inline ones give y's bits)."""
+    src = (codegen.generated_dir() / "hic_tick_f32.c").read_text()
+    funcs = "".join(re.search(rf"casadi_real casadi_{f}\(casadi_real x.*?\n}}\n", src, re.S)
+                    .group(0) for f in ("fmax", "fmin"))
+    assert "y != y" in funcs  # the inline form, not the library's call
+    (tmp_path / "h.c").write_text(FMINMAX_HARNESS % funcs)
+    subprocess.run([os.environ.get("CC", "cc"), "-std=c99", "-O2", "-fno-math-errno", "-Wall",
+                    "-Wextra", "-Werror", str(tmp_path / "h.c"), "-o", str(tmp_path / "h"),
+                    "-lm"], check=True)
+    special = np.array([0.0, -0.0, np.inf, -np.inf, np.nan, 1.0, -1.0, 1.4e-45, -1.4e-45,
+                        1.17549435e-38, 3.4028235e38, -3.4028235e38, 0.5, 2.0], np.float32)
+    rand = np.random.default_rng(2026).standard_normal(200).astype(np.float32)
+    vals = np.concatenate([special, rand[:40]])
+    pairs = [(a, b) for a in vals for b in vals] + list(zip(rand[40:120], rand[120:]))
+    text = "".join(f"{float(a).hex()} {float(b).hex()}\n" for a, b in pairs)
+    out = subprocess.run([str(tmp_path / "h")], input=text, capture_output=True, text=True,
+                         check=True).stdout.split()
+    got = np.array([int(w, 16) for w in out], np.uint32).view(np.float32).reshape(-1, 4)
+    assert len(got) == len(pairs)
+    for (x, y), (mx, mx_lib, mn, mn_lib) in zip(pairs, got):
+        for ours, lib in ((mx, mx_lib), (mn, mn_lib)):
+            assert (np.isnan(ours) and np.isnan(lib)) or ours == lib, (x, y, ours, lib)
+        if x == y:  # a tie (+0 and -0 included): y, bit for bit
+            assert mx.tobytes() == mn.tobytes() == np.float32(y).tobytes(), (x, y)

@@ -266,6 +266,12 @@ def _tick_cases():
     yield from (("k_stale", b, {}) for b in (1.0, 1000.0, 10.5))
     yield from (("F_seq", b, {}) for b in (0.0, 65535.0, 7.5))
     yield from (("reset", b, {}) for b in (0.0, 0.5, 1.0))
+    # the shaping's (SR-14 to SR-16): t_soft [0, 1000] s, F_axes_only {0, 1}, K_I and F_i_max
+    # [0, 1e9]
+    yield from (("t_soft", b, {}) for b in (0.0, 1000.0))
+    yield from (("F_axes_only", b, {}) for b in (0.0, 0.5, 1.0))
+    yield from (("K_I", b, {}) for b in (0.0, 1e9))
+    yield from (("F_i_max", b, {}) for b in (0.0, 1e9))
 
 
 @pytest.mark.parametrize("build", ["double", "float32"])
@@ -656,6 +662,14 @@ class TickMachine(RuleBasedStateMachine):
         assert np.all(np.abs(out["tau"]) <= spec_model.limit(a))
         E_t = out["xs_next"][XS(N, "E_t")]  # the tank's energy within its bounds, every tick
         assert a["E_t_min"][0] <= E_t <= a["E_t_max"][0], (E_t, inputs)
+        # SR-14, SR-16: the soft start's counter exactly; the integral to the build's rounding (a
+        # few operations on numbers below 1e9: RTOL relative, 1e-6 N absolute near 0) and within
+        # +-F_i_max
+        nxt = out["xs_next"]
+        assert nxt[XS(N, "ticks_on")] == exp.ticks_on, (exp.ticks_on, inputs)
+        F_i = nxt[XS(N, "F_i"):XS(N, "F_i") + 2]
+        np.testing.assert_allclose(F_i, exp.F_i, rtol=RTOL[self.build], atol=1e-6)
+        assert np.all(np.abs(F_i) <= a["F_i_max"][0]), F_i
         if exp.invalid:
             self.pending = 0 if self.pending is None else self.pending
         if exp.latched:
@@ -722,6 +736,14 @@ class TickMachine(RuleBasedStateMachine):
           refill=st.sampled_from([0.0, 0.5, 1.0]))
     def tank(self, on, E_t0, refill):
         self.params.update(tank=on, E_t0=E_t0, tank_refill=refill)
+        self._tick()
+
+    # the shaping (SR-14 to SR-16): off, a soft start, the force axes only, an integral tight
+    # enough to saturate
+    @rule(t_soft=st.sampled_from([0.0, 0.005, 0.3]), axes=st.sampled_from([0.0, 1.0]),
+          K_I=st.sampled_from([0.0, 7.0, 1e4]), F_i_max=st.sampled_from([0.0, 0.5, 10.0]))
+    def shaping(self, t_soft, axes, K_I, F_i_max):
+        self.params.update(t_soft=t_soft, F_axes_only=axes, K_I=K_I, F_i_max=F_i_max)
         self._tick()
 
     @rule(k=st.sampled_from([1.0, 3.0, 10.0, 1000.0]))

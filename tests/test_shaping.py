@@ -91,16 +91,16 @@ def _smooth(u: float) -> float:
 @pytest.mark.parametrize("build", ["double", "float32"])
 @pytest.mark.parametrize("k", [0.0, 1.0, 37.0, 150.0, 299.0])
 def test_soft_start_scales_F_d_and_K_z_by_the_smoothstep(build, k):
-    """SR-14: k ticks into the soft start (t_soft = 0.3 s at 1 ms) the law sees F_d s((k + 1) dt /
-    (t_soft + dt)) and K_z (s + 1e-3 (1 - s)): the torque is the tick's without the soft start
-    given those by hand, the counter steps to k + 1."""
+    """SR-14: k ticks into the soft start (t_soft = 0.3 s at 1 ms) the law pursues s F_d + (1 - s)
+    F_f, s = s((k + 1) dt / (t_soft + dt)), and sees K_z (s + 1e-3 (1 - s)): the torque is the
+    tick's without the soft start given those by hand, the counter steps to k + 1."""
     xs = running(build)
     xs[XS(N, "ticks_on")] = k
     s = _smooth((k + 1) * 1e-3 / (0.3 + 1e-3))
     K_z = float(DEFAULTS["K_z"][0])
     out = call(build, xs, F_seq=51.0, t_soft=0.3)
-    ref = call(build, xs, F_seq=51.0, F_d=[0.0, -30.0 * s],
-               K_z=K_z * (K_Z_FLOOR + (1 - K_Z_FLOOR) * s))
+    F_d = s * np.array([0.0, -30.0]) + (1 - s) * out["F_f"]
+    ref = call(build, xs, F_seq=51.0, F_d=F_d, K_z=K_z * (K_Z_FLOOR + (1 - K_Z_FLOOR) * s))
     np.testing.assert_allclose(out["tau"], ref["tau"], rtol=RTOL[build], atol=1e-12)
     assert out["xs_next"][XS(N, "ticks_on")] == k + 1 and out["latched"][0] == 0
     if k == 0:  # the first tick of the ramp: a desired force of 3e-5 of F_d
@@ -123,7 +123,8 @@ def test_soft_start_complete_or_capped_is_bitwise_off(build):
 @pytest.mark.parametrize("build", ["double", "float32"])
 def test_a_latch_restarts_the_soft_start_and_empties_the_integral(build):
     """SR-14, SR-16: a latched tick sets ticks_on and F_i to 0; after the reset's rising edge the
-    ramp counts from 0 again (the first tick after it sees s(dt / (t_soft + dt)) of F_d) and the
+    ramp counts from 0 again (the first tick after it pursues s F_d + (1 - s) F_f, s = s(dt /
+    (t_soft + dt)): nearly the force the hand presses, not 0, so that it stays on the wall) and the
     integral starts from 0."""
     p = {"t_soft": 0.2, "K_I": 50.0}
     xs = running(build, 300, **p)
@@ -135,9 +136,29 @@ def test_a_latch_restarts_the_soft_start_and_empties_the_integral(build):
     out = call(build, xs, F_seq=303.0, reset=1.0, **p)  # the rising edge clears it
     assert out["latched"][0] == 0 and out["xs_next"][XS(N, "ticks_on")] == 1
     f = _smooth(1e-3 / (0.2 + 1e-3))
-    ref = call(build, xs, F_seq=303.0, reset=1.0, F_d=[0.0, -30.0 * f], K_I=p["K_I"],
+    F_d = f * np.array([0.0, -30.0]) + (1 - f) * out["F_f"]
+    ref = call(build, xs, F_seq=303.0, reset=1.0, F_d=F_d, K_I=p["K_I"],
                K_z=DEFAULTS["K_z"] * (K_Z_FLOOR + (1 - K_Z_FLOOR) * f))
     np.testing.assert_allclose(out["tau"], ref["tau"], rtol=RTOL[build], atol=1e-12)
+    # the force pursued is within 3e-4 of the 10 N error of the 20 N pressed (s = 7e-5 here)
+    assert abs(F_d[1] - out["F_f"][1]) < 3e-4 * 10 and out["F_f"][1] < -19.0
+
+
+@pytest.mark.parametrize("build", ["double", "float32"])
+def test_a_reset_edge_empties_the_integral_and_K_I_0_ignores_the_state(build):
+    """SR-16: a rising edge of reset on a running (unlatched) tick stores F_i = 0; with K_I = 0 an
+    F_i in the state (within +-F_i_max, as a corrupted state may hold) does not act: the torque is
+    bitwise the one from F_i = 0, and the state written holds 0."""
+    xs = running(build, 100, K_I=50.0)
+    assert xs[XS(N, "F_i") + 1] != 0
+    out = call(build, xs, F_seq=101.0, reset=1.0, K_I=50.0)
+    assert out["latched"][0] == 0 and np.all(out["xs_next"][XS(N, "F_i"):XS(N, "F_i") + 2] == 0)
+    xs = running(build)
+    clean = call(build, xs, F_seq=51.0)
+    xs[XS(N, "F_i"):XS(N, "F_i") + 2] = [0.0, 9.5]  # F_i_max is 10 N
+    out = call(build, xs, F_seq=51.0)
+    np.testing.assert_array_equal(out["tau"], clean["tau"])
+    assert out["latched"][0] == 0 and np.all(out["xs_next"][XS(N, "F_i"):XS(N, "F_i") + 2] == 0)
 
 
 @pytest.mark.parametrize("build", ["double", "float32"])
@@ -162,8 +183,8 @@ def test_force_feedback_on_the_force_axes_only(build):
 def test_force_integral_accumulates_and_is_bounded(build):
     """SR-16: each tick F_i += dt K_I (F_d - F_f) on the force axis (0 on the position axis) and the
     law sees F_d + F_i (the tick's torque without the integral given F_d + F_i by hand); a constant
-    error winds it to exactly F_i_max and no further (anti-windup); K_I = 0 holds it (0 from the
-    zero state)."""
+    error winds it to exactly F_i_max and no further (anti-windup); K_I = 0 drops it (0 in the
+    state written)."""
     xs = running(build)
     xs[XS(N, "F_i") + 1] = 1.5
     out = call(build, xs, F_seq=51.0, K_I=20.0)
@@ -172,7 +193,7 @@ def test_force_integral_accumulates_and_is_bounded(build):
     np.testing.assert_allclose(out["xs_next"][XS(N, "F_i"):XS(N, "F_i") + 2], [0.0, F_i],
                                rtol=RTOL[build])
     xs_0 = xs.copy()
-    xs_0[XS(N, "F_i") + 1] = 0.0  # (K_I = 0 holds the state's F_i: none in the reference)
+    xs_0[XS(N, "F_i") + 1] = 0.0  # (K_I = 0 ignores the state's F_i: none in the reference)
     ref = call(build, xs_0, F_seq=51.0, F_d=[0.0, -30.0 + F_i])
     np.testing.assert_allclose(out["tau"], ref["tau"], rtol=RTOL[build], atol=1e-12)
     # a constant 10 N error at K_I = 100: 1 N a tick, bound 3.5 N
@@ -180,8 +201,8 @@ def test_force_integral_accumulates_and_is_bounded(build):
     for k in range(8):
         xs = call(build, xs, F_seq=51.0 + k, K_I=100.0, F_i_max=3.5)["xs_next"]
     np.testing.assert_array_equal(xs[XS(N, "F_i"):XS(N, "F_i") + 2], [0.0, -3.5])
-    held = call(build, xs, F_seq=60.0)["xs_next"]  # K_I = 0: held (a latch empties it)
-    np.testing.assert_array_equal(held[XS(N, "F_i"):XS(N, "F_i") + 2], [0.0, -3.5])
+    off = call(build, xs, F_seq=60.0)["xs_next"]  # K_I = 0: dropped
+    np.testing.assert_array_equal(off[XS(N, "F_i"):XS(N, "F_i") + 2], [0.0, 0.0])
     np.testing.assert_array_equal(running(build)[XS(N, "F_i"):XS(N, "F_i") + 2], [0.0, 0.0])
 
 

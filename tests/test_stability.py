@@ -272,9 +272,9 @@ def test_stage_tuned_gains_are_not_stable_over_the_range(stage_map):
 
 
 def test_the_prediction_agrees_with_simulation(stage_map):
-    """rho < 1 iff the device simulation settles, outside +-EXCLUDE_BAND of rho = 1 (the bar: >= 97
-    %); every point is simulated (the worst rest pose inside the joint limits exists at every
-    point)."""
+    """rho < 1 iff the device simulation settles, outside +-EXCLUDE_BAND of 1 over the simulated
+    span (the bar: >= 97 %); every point is simulated (the worst rest pose inside the joint limits
+    exists at every point)."""
     ag = stage_map.agreement()
     assert ag["not_simulated"] == 0
     assert ag["compared"] >= 25  # the stiff walls' points are far outside the band
@@ -282,7 +282,7 @@ def test_the_prediction_agrees_with_simulation(stage_map):
         p for p in stage_map.points if p.agrees is False])
     for p in stage_map.points:
         if p.agrees is None:
-            assert p.settled is None or abs(p.rho_simulated - 1) <= EXCLUDE_BAND
+            assert p.settled is None or abs(p.rho_simulated ** p.span_ticks - 1) <= EXCLUDE_BAND
 
 
 def test_the_csv_rows_carry_every_point(stage_map):
@@ -379,11 +379,19 @@ def test_a_real_mode_is_worded_without_a_period():
     assert "the contact mode at 85.6 Hz" in mode_words(1e5, 2.0, 0.7, 85.6, 1.27, 1e-3)
 
 
-def test_a_map_whose_simulations_all_sit_in_the_band_says_none_cross_checks():
-    """The paper's gains: every point's rho within 0.02 of 1 (1.00006-1.00013), so no simulation is
-    counted for the agreement; the verdict says so instead of "agree on 0 of 0 points"."""
+def test_the_band_is_over_the_simulated_span_not_a_tick():
+    """The paper's gains: every point's rho a tick within 0.02 of 1 (1.00006-1.00008), slow growth;
+    over the default 4-s run's compared span (2000 ticks) rho ** 2000 is 1.14-1.16, outside the
+    band, and every simulation agrees (none settles). Over a 0.2-s run (100 ticks, rho ** 100 within
+    1.0066-1.0076) every point sits in the band: none is counted, and the verdict says so instead
+    of "agree on 0 of 0 points"."""
     m = hic_sym.stability_map("hic", n_walls=2, n_delays=2)
     ag = m.agreement()
-    assert ag["compared"] == 0 and ag["excluded"] == len(m.points) > 0, ag
-    assert ("agree on 0 of 0" not in m.verdict()
-            and "none cross-checks the prediction" in m.verdict())
+    assert ag["compared"] == ag["agreed"] == len(m.points) > 0, ag
+    assert all(p.span_ticks == 2000 and 1 + EXCLUDE_BAND < p.rho_over_span < 1.2 for p in m.points)
+    short = hic_sym.stability_map("hic", n_walls=2, n_delays=2, T=0.2)
+    ag = short.agreement()
+    assert ag["compared"] == 0 and ag["excluded"] == len(short.points) > 0, ag
+    assert all(p.span_ticks == 100 for p in short.points)
+    assert ("agree on 0 of 0" not in short.verdict()
+            and "none cross-checks the prediction" in short.verdict())

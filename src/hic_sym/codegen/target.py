@@ -29,7 +29,7 @@ __all__ = ["TARGET_FLAGS", "missing_tools", "tick_dir", "cross_compile", "tick_s
            "ObjectFacts", "object_facts"]
 
 TARGET_FLAGS = ["-mcpu=cortex-m4", "-mthumb", "-mfpu=fpv4-sp-d16", "-mfloat-abi=hard"]
-STRICT = ["-std=c99", "-O2", "-Wall", "-Wextra", "-Werror", "-Wdouble-promotion"]
+STRICT = ["-std=c99", "-O2", "-fno-math-errno", "-Wall", "-Wextra", "-Werror", "-Wdouble-promotion"]
 FIRMWARE = Path(__file__).parent / "firmware"
 CALIBRATION_INSTRUCTIONS = 200000  # the firmware's delay loop: 100000 x (subs, bne)
 # the single-precision libm routines the float32 tick may call, and the warnings it must compile
@@ -287,7 +287,7 @@ def object_facts(out_dir: Path, config: codegen.BuildConfig | None = None) -> Ob
                                         re.M)))
     dis = _run(["arm-none-eabi-objdump", "-d", obj]).stdout
     doubles = tuple(sorted({m.group(0).split()[-1] for m in DOUBLE_ROUTINE.finditer(dis)}))
-    flags = ["-std=c99", "-O2", *WARNINGS, *TARGET_FLAGS]
+    flags = ["-std=c99", "-O2", "-fno-math-errno", *WARNINGS, *TARGET_FLAGS]
     proc = subprocess.run(["arm-none-eabi-gcc", *[f for f in flags if f != "-Werror"], "-c",
                            str(tick_dir(config) / "hic_tick_f32.c"), "-o",
                            str(Path(out_dir) / "warnings.o")],

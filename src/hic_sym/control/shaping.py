@@ -3,18 +3,22 @@ expressions (SX) the tick (``control.tick``) composes; each is off at its defaul
 the law's inputs bitwise as they are (a product by exactly 1, a selection):
 
 - the **soft start** (SR-14, tick parameter ``t_soft``): over the first t_soft seconds after the
-  tick starts, or after a latch clears, the law sees the desired force F_d scaled by the smoothstep
-  s(u) = u^2 (3 - 2 u), u = (k + 1) dt / (t_soft + dt) (k the ticks before, state ``ticks_on``), and
-  the null-space task's stiffness K_z by s + 1e-3 (1 - s) (so that K_z stays positive, in its
-  range): the landing on a wall and the additional task start from rest rather than from a step;
+  tick starts, or after a latch clears, the law pursues s F_d + (1 - s) F_fb (F_fb the force it
+  feeds back), so that the force error it sees, s (F_fb - F_d), rises from 0 by the smoothstep
+  s(u) = u^2 (3 - 2 u), u = (k + 1) dt / (t_soft + dt) (k the ticks before, state ``ticks_on``),
+  and the null-space task's stiffness K_z is scaled by s + 1e-3 (1 - s) (so that K_z stays
+  positive, in its range): the landing on a wall and the additional task start from rest rather
+  than from a step, and a restart against the wall (after a latch) holds the force the hand
+  presses rather than pulling it off;
 - **force feedback on the force axes only** (SR-15, ``F_axes_only``): the law sees (1 - S) F_f
   instead of the filtered force F_f (its outer loop and the inner loop's J^T F_e), so that a
   reading on a position-controlled axis (noise, friction) does not move that axis; the force limit
   still judges the raw reading;
 - the **force integral** (SR-16, ``K_I``, ``F_i_max``): F_i += dt K_I (1 - S) (F_d - F_f), each
-  entry clipped to +-F_i_max (anti-windup), added to the desired force the law pursues; 0 in
-  the zero and reset states and after a latched tick, held with K_I = 0 (state ``F_i``; so 0 at
-  the default from the start).
+  entry clipped to +-F_i_max (anti-windup: in free space, where F_f stays 0, it winds up to
+  F_i_max, which bounds the force's overshoot on landing), added to the desired force the law
+  pursues; 0 with K_I = 0 (off) whatever the state holds, restarted from 0 after a latched tick and
+  on a reset edge (state ``F_i``).
 """
 
 from __future__ import annotations
@@ -57,8 +61,10 @@ def force_integral_expr(F_i_prev, F_d, F_f, S, dt, K_I, F_i_max):
     dt K_I (F_d - F_f)), each entry clipped to [-F_i_max, F_i_max] (fmin and fmax: a NaN from an
     invalid input, on which the tick latches, becomes a bound; the state then holds 0), 0 on the
     position-controlled axes (no neutral mode there, and nothing wound up where S changes). With
-    K_I = 0 it holds F_i_prev (within the bound): 0 from the zero state, exactly, so that the law
-    sees F_d + 0. ``F_d`` is the desired force the law pursues (after the soft start), ``F_f`` the
-    force it sees."""
+    K_I = 0 (off) it is 0 times that: +-0 whatever the state holds (a corrupted F_i does not act),
+    so that the law sees F_d + (+-0) = F_d. ``F_d`` is the desired force
+    the law pursues (after the soft start), ``F_f`` the force it sees."""
     F_i = ca.fmin(ca.fmax(F_i_prev + (dt * K_I) * (F_d - F_f), -F_i_max), F_i_max)
-    return (1 - S) * F_i
+    # off (K_I = 0): times 0, +-0 whatever the state held, its derivative 0 (no kink at the map's
+    # operating point, as a bound of 0 would put there)
+    return ((1 - S) * (K_I > 0)) * F_i

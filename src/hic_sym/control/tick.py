@@ -242,11 +242,11 @@ def build_tick(params: ArmParams | None = None, gains: ControllerGains | None = 
     # check it): F_f a convex step between valid readings, or kept; tau the limited candidate or the
     # safe torque (torque_output_expr); E_t clipped (fmin and fmax drop a NaN); the counters and
     # flags whole numbers; x_g projected or kept; q_pred from a valid q and dq with a finite step,
-    # or kept; e_q clipped; ticks_on counted to its cap; F_i clipped (or 0). (A state that is not:
-    # SR-7's reset state on the next tick.)
+    # or kept; e_q clipped; ticks_on counted to its cap; F_i clipped (or 0, and 0 after a reset
+    # edge). (A state that is not: SR-7's reset state on the next tick.)
     xs_next = ca.vertcat(F_f, tau, E_next, latched, seq_next, stale_next, 1, reset_next, x_g_next,
                          q_pred, e_q, ticks_on_next_expr(ticks_on, 1 - latched),
-                         ca.if_else(latched, ca.DM.zeros(2), F_i))
+                         ca.if_else(latched, ca.DM.zeros(2), F_i) * (1 - rising))
     # the law's outputs but the torque
     outs = [tau, *layer.shown.outputs(fault_out)[1:], latched, F_f, xs_next]
     return _tick_function(name, [st[k] for k in STATE_NAMES] + [g[k] for k in GAIN_NAMES]
@@ -265,7 +265,10 @@ def _shaped(tp: dict, g: dict, F_d, F_in, raw: dict, shaping: bool = True):
         return ticks_on, F_in, None, None, ca.DM.zeros(2)
     soft = soft_start_expr(ticks_on, tp["dt"], tp["t_soft"])
     F_fb = F_in - tp["F_axes_only"] * (g["S"] * F_in)  # (minus exactly 0 where F_axes_only = 0)
-    F_soft = F_d * soft
+    # the force error the law sees, F_fb - F_soft = soft (F_fb - F_d): 0 at the start whatever the
+    # hand presses (a restart in contact after a latch does not pull it off the wall), in full
+    # from the ramp's end (F_d * 1 + F_fb * 0 = F_d)
+    F_soft = F_d * soft + F_fb * (1 - soft)
     F_i = force_integral_expr(raw["F_i"], F_soft, F_in, g["S"], tp["dt"], tp["K_I"], tp["F_i_max"])
     # K_z (1e-3 + 0.999 s): 1e-3 + 0.999 is exactly 1 in double and in float (both round to it)
     return ticks_on, F_fb, F_soft + F_i, g["K_z"] * (K_Z_FLOOR + (1 - K_Z_FLOOR) * soft), F_i

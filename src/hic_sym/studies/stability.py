@@ -135,10 +135,10 @@ def stability_map(scenario="hic", jla: bool = True, env: EnvironmentRange | None
     sims = dict(zip((k for k, *_ in to_sim), settles(scenario, jla, [t[1:] for t in to_sim], base,
                                                      env, h, threads, ov, notes)))
     none = (None, "not simulated" if not simulate else "every rest pose outside the joint limits",
-            math.nan, math.nan)
+            math.nan, math.nan, math.nan)
     points = tuple(PointResult(g.K_e, g.B_e, g.delay_ms, g.mass_scale, w[0], ops[w[1]].t, w[4],
                                v[0] if v else math.nan, ops[v[1]].t if v else math.nan,
-                               *sims.get(k, (None, lost[k], math.nan, math.nan) if k in lost
+                               *sims.get(k, (None, lost[k], math.nan, math.nan, math.nan) if k in lost
                                          else none))
                    for k, (g, w, v) in enumerate(results))
     return StabilityMap(points, env, run.sc.label, m, time.perf_counter() - t0, h, tuple(notes))
@@ -185,8 +185,9 @@ def settles(scenario, jla: bool, points: list, base: ArmParams, env: Environment
     is that point's small-signal behaviour, the prediction's (the landing from free space and the
     torque's ramp at the device's rate limit are large signals: the tuner's cost and the Monte Carlo
     see them). ``points``: (GridPoint, OperatingPoint, Equilibrium) each. Per point (settled, why,
-    early, late): the deviation ``|q - q*|`` + ``SETTLE_VELOCITY_S`` ``|dq|`` (max over joints, its
-    largest over the run's second and last quarters); settled when it decayed back towards the rest
+    early, late, span): the deviation ``|q - q*|`` + ``SETTLE_VELOCITY_S`` ``|dq|`` (max over
+    joints, its largest over the run's second and last quarters, whose starts are span ticks
+    apart); settled when it decayed back towards the rest
     point (late < early and late below the start's ``NUDGE``: a decay however slow, so that a short
     T decides as a long one) or stays below ``SETTLE_FLOOR``; not when it grew, ended further off
     than it started (a mode that grew, then wound the arm elsewhere), held (a limit cycle) or the
@@ -199,6 +200,7 @@ def settles(scenario, jla: bool, points: list, base: ArmParams, env: Environment
               "F_delay": g.delay_steps(h), "plant": env.plant(base, g.mass_scale),
               "ref": Reference(c=op.x_d, c_F=op.F_d, w=0.0)} for g, op, eq in points]
     runs = []
+    span = math.nan
     if batch:
         common = {k: v for k, v in overrides.items()
                   if k not in ("q0", "dq0", "K_e", "B_e", "F_delay", "plant", "ref", "dtau_max")}
@@ -220,26 +222,28 @@ def settles(scenario, jla: bool, points: list, base: ArmParams, env: Environment
                 "itself damps or amplifies the "
                 "contact mode: rho there is that of the RK4 model, as are the simulations")
         notes.extend(coarse)
+        N = max(len(r.t) for r in runs)  # samples, a tick apart: the quarters' starts N/2 apart
+        span = float(3 * N // 4 - N // 4)
     out = []
     for (_, _, eq), r in zip(points, runs):
         if r.diverged is not None:
-            out.append((False, f"diverged: {r.diverged}", math.nan, math.nan))
+            out.append((False, f"diverged: {r.diverged}", math.nan, math.nan, span))
             continue
         dev = np.max(np.abs(r.q - eq.z[:n]), axis=1) + SETTLE_VELOCITY_S * np.max(np.abs(r.dq),
                 axis=1)
         N = len(dev)
         early, late = float(np.max(dev[N // 4:N // 2])), float(np.max(dev[3 * N // 4:]))
         if not (math.isfinite(early) and math.isfinite(late)):
-            out.append((False, "not finite", early, late))
+            out.append((False, "not finite", early, late, span))
         elif late < SETTLE_FLOOR or (late < early and late < NUDGE):
-            out.append((True, "decayed", early, late))
+            out.append((True, "decayed", early, late, span))
         elif late > early:
-            out.append((False, "grew", early, late))
+            out.append((False, "grew", early, late, span))
         elif late >= NUDGE:
             out.append((False, "left the rest point (it ends further off than it started)", early,
-                        late))
+                        late, span))
         else:
-            out.append((False, "held: a limit cycle or too slow a decay", early, late))
+            out.append((False, "held: a limit cycle or too slow a decay", early, late, span))
     return out
 
 

@@ -13,9 +13,12 @@ from hic_sym.sim.env_range import EnvironmentRange
 __all__ = ["PointResult", "StabilityMap", "mode_words", "EXCLUDE_BAND"]
 
 EXCLUDE_BAND = 0.02
-"""Points with ``|rho - 1|`` <= 0.02 are not counted in the prediction's agreement with simulation:
-so near the boundary the decay or growth over the simulated seconds is too slow, or too nonlinear,
-to decide."""
+"""Points whose rho over the ticks the simulation compares (``PointResult.span_ticks``, half the
+run) is within 0.02 of 1 are not counted in the prediction's agreement with simulation: there the
+decay or growth over the simulated seconds (2 % or less) is too slow, or too nonlinear, to decide.
+The band is taken over the compared span, not over one tick: at 1 kHz a 2 % change a tick is a
+decay rate of 20/s, faster than the slowest mode of every stable point of a compliant loop (rho a
+tick ~0.999), so a band of 0.02 a tick would exclude every stable point and check nothing."""
 
 
 @dataclass(frozen=True)
@@ -25,8 +28,9 @@ class PointResult:
     that mode's frequency f_mode (Hz), and the device simulation's, run at the worst operating point
     whose rest pose is within the joint limits (t_simulated, its rho rho_simulated; a simulation
     cannot start outside them): settled (True: its deviation from the rest point decayed; False: it
-    grew, held a limit cycle or diverged; None: not simulated), why (a few words), and the deviation
-    (rad) over the second and the last quarter of the run."""
+    grew, held a limit cycle or diverged; None: not simulated), why (a few words), the deviation
+    (rad) over the second and the last quarter of the run, and the ticks between those quarters'
+    starts (span_ticks, over which rho_simulated ** span_ticks is the predicted change)."""
 
     K_e: float
     B_e: float
@@ -41,16 +45,23 @@ class PointResult:
     why: str = ""
     deviation_early: float = math.nan
     deviation_late: float = math.nan
+    span_ticks: float = math.nan
 
     @property
     def margin(self) -> float:
         return 1.0 - self.rho
 
     @property
+    def rho_over_span(self) -> float:
+        """The predicted change of the simulated point's slowest mode over the compared span,
+        rho_simulated ** span_ticks (NaN when not simulated)."""
+        return self.rho_simulated ** self.span_ticks
+
+    @property
     def agrees(self) -> bool | None:
-        """Whether rho < 1 and the simulation agree; None when not simulated or within
-        ``EXCLUDE_BAND``."""
-        if self.settled is None or abs(self.rho_simulated - 1.0) <= EXCLUDE_BAND:
+        """Whether rho < 1 and the simulation agree; None when not simulated or when the
+        predicted change over the compared span is within ``EXCLUDE_BAND`` of 1."""
+        if self.settled is None or not abs(self.rho_over_span - 1.0) > EXCLUDE_BAND:
             return None
         return (self.rho_simulated < 1.0) == self.settled
 
@@ -90,7 +101,7 @@ class StabilityMap:
 
     def agreement(self) -> dict:
         """The prediction against the simulations: compared, agreed, disagreed, excluded (within
-        ``EXCLUDE_BAND`` of rho = 1) and not simulated."""
+        ``EXCLUDE_BAND`` of 1 over the compared span) and not simulated."""
         a = [p.agrees for p in self.points]
         return {"compared": sum(v is not None for v in a), "agreed": sum(v is True for v in a),
                 "disagreed": sum(v is False for v in a),
@@ -109,10 +120,10 @@ class StabilityMap:
         uns = f"; {len(self.unsettled)} simulated points did not settle" if self.unsettled else ""
         agree = (f"; prediction and simulation agree on {ag['agreed']} of {ag['compared']} points "
                  f"({ag['disagreed']} disagree, {ag['excluded']} within {EXCLUDE_BAND:g} "
-                 f"of rho = 1 not counted)"
+                 f"of rho = 1 over the simulated span not counted)"
                  if ag["compared"]
                  else f"; every simulated point within {EXCLUDE_BAND:g} of "
-                      f"rho = 1: the simulations "
+                      f"rho = 1 over the simulated span: the simulations "
                       "cannot tell a slow decay from a slow growth there, so none "
                       "cross-checks the prediction"
                  if ag["excluded"] else "")
@@ -147,6 +158,7 @@ class StabilityMap:
                  "rho_simulated": p.rho_simulated, "t_simulated": p.t_simulated,
                  "settled": "" if p.settled is None else int(p.settled), "why": p.why,
                  "deviation_early": p.deviation_early, "deviation_late": p.deviation_late,
+                 "span_ticks": p.span_ticks, "rho_over_span": p.rho_over_span,
                  "agrees": "" if p.agrees is None else int(p.agrees)} for p in self.points]
 
 
