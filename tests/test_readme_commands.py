@@ -36,10 +36,11 @@ BUDGETS = {
     "bench": ["--quick", "--no-peers", "--only", "controller: compiled", "--no-tables"],
     # tables are run once, by test_cli.py::test_bench_command_writes_table_and_chart
 }
-# the README's tuning command (a range tuning, about 2 min): tests/test_stability_cli.py runs it
-# word for word
+# the README's tuning command (a range tuning with the tick's shaping, about 7 min on one core):
+# tests/test_stability_cli.py runs it word for word
 README_TUNE = ("tune --scenario hic --free W_v,B_d,K_d,M_d --walls 1e3:1e5 --delays 0:3 "
-               "--mass-spread 0.3 --out DIR")
+               "--mass-spread 0.3 --sampling tick --tick-param t_soft=0.3 "
+               "--tick-param F_axes_only=1 --tick-param K_I=7 --out DIR")
 # commands another test runs with these very arguments (and checks more than the exit code)
 COVERED = {
     "tune --scenario hic --free W_v,B_d,K_d,M_d --nominal --out DIR":

@@ -1,5 +1,5 @@
 """``hic-sym stability``, the range tuning of the README and the export's check, as a user runs
-them: the README's tuning command word for word (a range tuning, about 2 minutes), its gains
+them: the README's tuning command word for word (a range tuning, about 7 minutes), its gains
 certified and checked on held-out device runs; the stage-tuned gains refused by ``stability`` (exit
 1) and by ``export`` (exit 1, naming the worst point) unless ``--allow-unstable``; every bad flag
 one line."""
@@ -17,7 +17,8 @@ from hic_sym.studies.tuning import load_overrides
 DATA = Path(__file__).parent / "data"
 STAGE = DATA / "stage_tuned_gains.json"
 README_TUNE = ("tune --scenario hic --free W_v,B_d,K_d,M_d --walls 1e3:1e5 --delays 0:3 "
-               "--mass-spread 0.3 --out DIR")
+               "--mass-spread 0.3 --sampling tick --tick-param t_soft=0.3 "
+               "--tick-param F_axes_only=1 --tick-param K_I=7 --out DIR")
 
 
 @pytest.fixture(scope="module")
@@ -29,6 +30,9 @@ def range_tuned(tmp_path_factory):
 
 
 def test_the_readme_range_tuning_holds_its_range(range_tuned):
+    """The README's device tuning (the tick's shaping on, SR-14 to SR-16) against issue 35's bars
+    on its own held-out draws and the nominal tick; notebook 10 checks them again over 1000 device
+    runs at a seed the tuner never saw (2026)."""
     code, out = range_tuned
     assert code == 0
     data = json.loads((out / "gains.json").read_text())
@@ -38,22 +42,24 @@ def test_the_readme_range_tuning_holds_its_range(range_tuned):
     assert data["margin"] == 1e-3
     cert = data["certificate"]
     assert cert["holds"] and cert["points"] == 60 and cert["worst_rho"] < 1 - 1e-3
-    assert cert["agreement"]["disagreed"] == 0
+    # prediction against simulation: every point compared (none in the band), none disagreeing
+    assert cert["agreement"]["compared"] == 60 and cert["agreement"]["disagreed"] == 0
     held = data["robust"]["held_out"]
-    # held-out device runs over the range, another seed
-    assert held["plants"] == 1000 and held["diverged"] == 0
-    # nominal on the tick: issue 35's 0.1 mm holds (0.092 measured); its 0.03 N does not (0.047 N
-    # measured, notebook 10: the force axes that meet it latch over the range): the bound below is
-    # the measured value's, so a worse tuning fails
-    assert (data["metrics_after"]["tracking_mm"] < 0.1
-            and data["metrics_after"]["force_err_N"] < 0.05)
-    # the gains notebook 10 and the docs report (examples/hic_range_tuned_gains.json) are this
-    # command's: the search is seeded and deterministic; 1e-6 leaves room for another libm's last
-    # bits over 100 iterations
+    # held-out device runs over the range, another seed: the bars (0 diverged, p95 0.15 mm, 0.35 N)
+    assert held["plants"] == 1000 and held["diverged"] == 0 and held["latched"] == 0
+    assert held["p95_tracking_mm"] <= 0.15 and held["p95_force_err_N"] <= 0.35
+    # nominal on the tick: the bars 0.1 mm and 0.03 N
+    assert (data["metrics_after"]["tracking_mm"] <= 0.1
+            and data["metrics_after"]["force_err_N"] <= 0.03)
+    assert {k: data["overrides"][k] for k in ("t_soft", "F_axes_only", "K_I")} == {
+        "t_soft": 0.3, "F_axes_only": 1.0, "K_I": 7.0}
+    # the gains notebook 10 and the docs report (examples/hic_range_tuned_shaped_gains.json) are
+    # this command's: the search is seeded and deterministic; 1e-6 leaves room for another libm's
+    # last bits over 100 iterations
     committed = json.loads((Path(__file__).parents[1] / "examples"
-                            / "hic_range_tuned_gains.json").read_text())
-    for k, v in committed["overrides"].items():
-        assert data["overrides"][k] == pytest.approx(v, rel=1e-6), k
+                            / "hic_range_tuned_shaped_gains.json").read_text())
+    for k, v in committed["overrides"].items():  # ("sampling": "tick", a word)
+        assert data["overrides"][k] == (v if isinstance(v, str) else pytest.approx(v, rel=1e-6)), k
 
 
 def test_stability_passes_the_range_tuned_gains_and_refuses_the_stage_tuned(range_tuned, tmp_path,

@@ -138,8 +138,7 @@ def stability_map(scenario="hic", jla: bool = True, env: EnvironmentRange | None
             math.nan, math.nan, math.nan)
     points = tuple(PointResult(g.K_e, g.B_e, g.delay_ms, g.mass_scale, w[0], ops[w[1]].t, w[4],
                                v[0] if v else math.nan, ops[v[1]].t if v else math.nan,
-                               *sims.get(k, (None, lost[k], math.nan, math.nan, math.nan) if k in lost
-                                         else none))
+                               *sims.get(k, (None, lost[k], *none[2:]) if k in lost else none))
                    for k, (g, w, v) in enumerate(results))
     return StabilityMap(points, env, run.sc.label, m, time.perf_counter() - t0, h, tuple(notes))
 

@@ -95,7 +95,16 @@ from hic_sym.studies.tune_warnings import (  # noqa: F401 (part of tuning's API)
     tuned_run_warnings,
 )
 
-__all__ = ["TuneError", "TuneResult", "load_overrides", "tune", "RANGE_FAILURES"]
+__all__ = ["TuneError", "TuneResult", "load_overrides", "tune", "RANGE_FAILURES",
+           "RANGE_SEARCH_ENDS"]
+
+RANGE_SEARCH_ENDS = ("Maximum_Iterations_Exceeded", "Error_In_Step_Computation",
+                     "Restoration_Failed")
+"""IPOPT's ends of a range tuning's search after which the cheapest point it saw that holds the
+range is still the result: the result is accepted on the certificate over the whole range and on
+held-out device runs (``studies.margin.range_pick``), not on IPOPT's convergence, which a cost
+with diverging trial points (a device loop near its stability boundary) seldom reaches. Its status
+is recorded in gains.json."""
 
 def _check_args(free, bounds, weights, robust, t_settle, held_out, defaults):
     if isinstance(free, str):
@@ -296,9 +305,9 @@ def tune(scenario="hic", jla: bool = True, free=("W_v", "B_d", "K_d", "M_d"),
     tuned = overrides_of(theta, n, free)
     sim_kw = dict(overrides)
     lo, hi = np.exp(lbx), np.exp(ubx)
-    # for a range, the best iterate at max_iter is a result when it holds the range (certified
-    # below)
-    if not success and not (env is not None and status == "Maximum_Iterations_Exceeded"):
+    # for a range, the points IPOPT saw are a result when one holds the range (certified and run
+    # on held-out draws below), however its search ended (RANGE_SEARCH_ENDS)
+    if not success and not (env is not None and status in RANGE_SEARCH_ENDS):
         best_x = tuner.best_x
         raise search_failure(status, int(stats.get("iter_count", 0)), max_iter, tuner, free,
                        near_bounds(x_names, np.exp(best_x), lo, hi) if best_x is not None else [],
