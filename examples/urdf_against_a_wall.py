@@ -16,8 +16,9 @@ here = Path(__file__).resolve().parent
 arm = hic_sym.ArmParams.from_urdf(here / "four_link.urdf")
 free = load_scenario_file(here / "four_link_circle.toml")
 
-# the same circle, force-controlled in y against a floor 2 cm below the circle's lowest point
-y_wall = free.ref.c[1] - free.ref.b[1] - 0.02
+# the same circle, force-controlled in y against a floor 1 mm below the hand's start: it presses
+# 10 N from the first instant (a floor further off is a landing, a hard impact)
+y_wall = float(hic_sym.ArmModel(arm).fk(free.q0)[1]) - 1e-3
 wall = hic_sym.WallParams(y_wall=y_wall, K_e=1e4)
 press = dataclasses.replace(free, name="four_link_press", S=(1.0, 0.0), wall=wall,
                             ref=dataclasses.replace(free.ref, c_F=(0.0, -10.0)), T=2.0)

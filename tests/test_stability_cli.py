@@ -114,3 +114,18 @@ def test_bad_range_flags_are_one_line(flags, text, tmp_path, capsys):
         err = capsys.readouterr().err.strip()
         assert len(err.splitlines()) == 1 and text in err, err
         assert not (tmp_path / "x").exists()
+
+
+@pytest.mark.parametrize("flags, text", [
+    (["--sensor-delay", "2"], "--sensor-delay 2 is not an option of stability: the map's delays"),
+    (["--wall-gives-way", "1.5"], "--wall-gives-way 1.5 is not an option of stability"),
+    (["--sampling", "stage"], "--sampling stage: stability maps the device tick"),
+])
+def test_stability_refuses_the_run_options_it_cannot_honour(flags, text, tmp_path, capsys):
+    """A run option the map would ignore (its delays are the range's, its rest points press the
+    wall, it is always the device tick) is one line naming it, exit 2, nothing written."""
+    assert main(["stability", "--gains", str(STAGE), *flags, "--out", str(tmp_path / "x")]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and text in err, err
+    assert not (tmp_path / "x").exists()
+

@@ -82,8 +82,11 @@ def _stability_command(sub, parents) -> None:
                         help="the device loop's stability over an environment range: CSV, map, "
                              "verdict (exit 1: not stable)")
     st.add_argument("--n-walls", type=int, default=5,
-                    help="wall stiffnesses on the grid (log-spaced; default 5)")
-    st.add_argument("--n-delays", type=int, default=4, help="delays on the grid (default 4)")
+                    help="wall stiffnesses on the grid (log-spaced, the range's "
+                         "ends included, so at least 2; default 5)")
+    st.add_argument("--n-delays", type=int, default=4,
+                    help="delays on the grid (evenly spaced, the ends included, so at least 2; "
+                         "default 4)")
     st.add_argument("--n-path", type=int, default=4,
                     help="frozen operating points along the reference (default 4)")
     st.add_argument("--out", required=True, help="folder for stability.csv and stability.png")

@@ -197,6 +197,16 @@ def cmd_stability(args) -> int:
     from hic_sym.studies.stability import stability_map
     from hic_sym.viz.plots import stability_figure
 
+    # the run options the map cannot honour, refused rather than ignored
+    for flag, value, why in (
+            ("--sensor-delay", args.sensor_delay, "the map's delays are the range's (--delays)"),
+            ("--wall-gives-way", args.wall_gives_way,
+             "the map's rest points press the wall: it has no contact loss")):
+        if value is not None:
+            raise ValueError(f"{flag} {value:g} is not an option of stability: {why}")
+    if args.sampling not in (None, "tick"):
+        raise ValueError(f"--sampling {args.sampling}: stability maps the device tick "
+                         f"(sampling tick) only")
     scenario, jla, overrides = run_from_args(args)
     env, margin, source = env_from_args(args, scenario, gains_record(args.gains))
     m = stability_map(scenario, jla, env=env, margin=margin, n_walls=args.n_walls,

@@ -192,7 +192,8 @@ class EnvironmentRange:
     def grid(self, n_walls: int = 5, n_delays: int = 4) -> list[GridPoint]:
         """The grid over the range: ``n_walls`` stiffnesses log-spaced (linear from 0), ``n_delays``
         delays evenly spaced, both wall dampings (one without a spread), the mass scales; the
-        default's 5 x 4 x 3 = 60 points."""
+        default's 5 x 4 x 3 = 60 points. A range's two ends are always on it: a count of 1 gives
+        both (one where the range is a single value)."""
         for name, count in (("n_walls (--n-walls)", n_walls), ("n_delays (--n-delays)", n_delays)):
             whole = isinstance(count, (int, float)) and not isinstance(count, bool)
             if not whole or int(count) != count or count < 1:
