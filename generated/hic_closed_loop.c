@@ -9938,8 +9938,8 @@ static int casadi_f14(const casadi_real** arg, casadi_real** res, casadi_int* iw
   if (res[0]!=0) res[0][18]=a04;
   a14=(a14+a01);
   if (res[0]!=0) res[0][19]=a14;
-  a14=(a01*a11);
-  if (res[0]!=0) res[0][20]=a14;
+  a11=(a01*a11);
+  if (res[0]!=0) res[0][20]=a11;
   a16=(-a16);
   if (res[0]!=0) res[0][21]=a16;
   a11=(a00<a11);
@@ -13045,4 +13045,4 @@ CASADI_SYMBOL_EXPORT int hic_device_horizon_work_bytes(casadi_int *sz_arg, casad
 
 /* hic_sym: SHA-256 of the inputs these sources were generated from */
 CASADI_SYMBOL_EXPORT const char* hic_closed_loop_source_hash(void);
-const char* hic_closed_loop_source_hash(void) { return "48fcd80becf71825cd1328b77ea908c6b7087654dbe380a9fbec666044cb1c10"; }
+const char* hic_closed_loop_source_hash(void) { return "deaa8099c8a134a56e751db3937f04e46bfd63858f54c7fea4824fd4a18ecb8f"; }

@@ -101,7 +101,7 @@ casadi_real casadi_fmax(casadi_real x, casadi_real y) { (void)x; (void)y;
 #if __STDC_VERSION__ < 199901L
   return x>y ? x : y;
 #else
-  return (x > y || y != y) ? x : y;
+  return (isgreater(x, y) || y != y) ? x : y;
 #endif
 }
 
@@ -110,7 +110,7 @@ casadi_real casadi_fmin(casadi_real x, casadi_real y) { (void)x; (void)y;
 #if __STDC_VERSION__ < 199901L
   return x<y ? x : y;
 #else
-  return (x < y || y != y) ? x : y;
+  return (isless(x, y) || y != y) ? x : y;
 #endif
 }
 
@@ -750,9 +750,9 @@ static int casadi_f0(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a134=(a001-a064);
   a137=(a058*a134);
   a125=(a125+a137);
+  a065=(a050*a065);
   a137=(a000<a065);
   a138=(a006*a137);
-  a065=(a050*a065);
   a079=(a125-a079);
   a079=(a065*a079);
   a102=(a102+a079);
@@ -1864,4 +1864,4 @@ CASADI_SYMBOL_EXPORT int hic_tick_work_bytes(casadi_int *sz_arg, casadi_int* sz_
 
 /* hic_sym: SHA-256 of the inputs these sources were generated from */
 CASADI_SYMBOL_EXPORT const char* hic_tick_source_hash(void);
-const char* hic_tick_source_hash(void) { return "48fcd80becf71825cd1328b77ea908c6b7087654dbe380a9fbec666044cb1c10"; }
+const char* hic_tick_source_hash(void) { return "deaa8099c8a134a56e751db3937f04e46bfd63858f54c7fea4824fd4a18ecb8f"; }

@@ -279,9 +279,9 @@ def force_integral(inputs: dict, s: dict) -> np.ndarray:
     +-F_i_max), F_soft = s F_d + (1 - s) F_fb (SR-14; F_fb the force fed back, SR-15), F_f this
     tick's filtered force (the first tick's: the reading); 0 with K_I = 0, whatever the state."""
     K_I = _one(inputs.get("K_I", 0.0))
-    if not K_I > 0:
-        return np.zeros(2)
     dt, f_c = _one(inputs["dt"]), _one(inputs["f_c"])
+    if not dt * K_I > 0:  # (in double: a float32 step that underflows is not modelled; the
+        return np.zeros(2)  # stateful test draws K_I 0, 7 or 1e4)
     F_e = np.asarray(inputs["F_e"], dtype=float)
     if s["started"]:
         a = dt / (dt + 1 / (2 * math.pi * f_c))

@@ -269,6 +269,7 @@ def test_a_stale_replay_header_is_refused(tmp_path):
 
 
 FMINMAX_HARNESS = r"""
+#include <fenv.h>
 #include <math.h>
 #include <stdio.h>
 #include <string.h>
@@ -276,10 +277,14 @@ FMINMAX_HARNESS = r"""
 %s
 static unsigned bits(float v) { unsigned u; memcpy(&u, &v, sizeof u); return u; }
 int main(void) {
-  float x, y;
+  float x, y, mx, mn;
   while (scanf("%%a %%a", &x, &y) == 2) {
-    printf("%%08x %%08x %%08x %%08x\n", bits(casadi_fmax(x, y)), bits(fmaxf(x, y)),
-           bits(casadi_fmin(x, y)), bits(fminf(x, y)));
+    feclearexcept(FE_ALL_EXCEPT);
+    mx = casadi_fmax(x, y);
+    mn = casadi_fmin(x, y);
+    int invalid = fetestexcept(FE_INVALID) != 0;
+    printf("%%08x %%08x %%08x %%08x %%d\n", bits(mx), bits(fmaxf(x, y)), bits(mn),
+           bits(fminf(x, y)), invalid);
   }
   return 0;
 }
@@ -290,11 +295,12 @@ def test_the_float32_ticks_inline_fmin_fmax_are_c99s(tmp_path):
     """The float32 tick's fminf and fmaxf written inline (``codegen.float32``: one comparison where
     x wins) against the C library's, over special values (+-0, +-inf, NaN, the smallest and largest
     floats, subnormals) and seeded random pairs, every ordered pair: the same value (two NaN give a
-    NaN; C99 leaves the sign of a tie of +0 and -0 open, where the inline ones give y's bits)."""
+    NaN; C99 leaves the sign of a tie of +0 and -0 open, where the inline ones give y's bits), and
+    no invalid-operation flag raised, a quiet NaN included (quiet comparisons, as the library's)."""
     src = (codegen.generated_dir() / "hic_tick_f32.c").read_text()
     funcs = "".join(re.search(rf"casadi_real casadi_{f}\(casadi_real x.*?\n}}\n", src, re.S)
                     .group(0) for f in ("fmax", "fmin"))
-    assert "y != y" in funcs  # the inline form, not the library's call
+    assert "y != y" in funcs and "isgreater" in funcs  # the inline form, not the library's call
     (tmp_path / "h.c").write_text(FMINMAX_HARNESS % funcs)
     subprocess.run([os.environ.get("CC", "cc"), "-std=c99", "-O2", "-fno-math-errno", "-Wall",
                     "-Wextra", "-Werror", str(tmp_path / "h.c"), "-o", str(tmp_path / "h"),
@@ -307,8 +313,10 @@ def test_the_float32_ticks_inline_fmin_fmax_are_c99s(tmp_path):
     text = "".join(f"{float(a).hex()} {float(b).hex()}\n" for a, b in pairs)
     out = subprocess.run([str(tmp_path / "h")], input=text, capture_output=True, text=True,
                          check=True).stdout.split()
-    got = np.array([int(w, 16) for w in out], np.uint32).view(np.float32).reshape(-1, 4)
-    assert len(got) == len(pairs)
+    words = np.array(out).reshape(-1, 5)
+    assert len(words) == len(pairs) and np.all(words[:, 4] == "0")  # FE_INVALID never raised
+    got = np.array([int(w, 16) for w in words[:, :4].ravel()], np.uint32).view(
+        np.float32).reshape(-1, 4)
     for (x, y), (mx, mx_lib, mn, mn_lib) in zip(pairs, got):
         for ours, lib in ((mx, mx_lib), (mn, mn_lib)):
             assert (np.isnan(ours) and np.isnan(lib)) or ours == lib, (x, y, ours, lib)

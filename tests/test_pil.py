@@ -91,7 +91,7 @@ def test_float32_target_against_double_host(report):
 @needs_tools
 def test_instructions_and_stack_over_the_whole_run(report):
     """Every tick's instructions (not a sample); the worst within issue 38's 3900 with the
-    supervisor and the shaping's code on (measured 3729 tank off, 3723 on: fminf, fmaxf, sinf and
+    supervisor and the shaping's code on (measured 3727 tank off, 3722 on: fminf, fmaxf, sinf and
     cosf of the float32 tick are its own, inline, fminf and fmaxf one comparison where x wins, sqrtf
     the FPU's without errno, and the sines and cosines are the joint angles' alone, the rest by the
     addition formulas, ``arm.model.AngleTrig``; 4170 before those). The stack's high-water mark,

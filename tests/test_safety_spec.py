@@ -591,11 +591,14 @@ def test_property_every_input(build, args):
 
 
 @pytest.mark.parametrize("build", ["double", "float32"])
-def test_exhaustive_non_finite_entries_of_every_input(build):
+@pytest.mark.parametrize("shaping", [{}, {"t_soft": 0.3, "F_axes_only": 1.0, "K_I": 7.0}],
+                         ids=["defaults", "shaped"])
+def test_exhaustive_non_finite_entries_of_every_input(build, shaping):
     """SR-1, SR-3: NaN, +Inf and -Inf in each entry of each input (gains, tick parameters, F_seq,
-    reset and the state included), after 50 valid ticks: finite outputs, bit 1, latched, the safe
-    torque within the limit."""
-    xs0 = running_state(build, 50)
+    reset and the state included), after 50 valid ticks, at the defaults and with the shaping on
+    (SR-14 to SR-16: the soft start mid-ramp, the integral running): finite outputs, bit 1,
+    latched, the safe torque within the limit."""
+    xs0 = running_state(build, 50, **shaping)
     count = 0
     for name in tick.TICK_INPUTS:
         size = DEFAULTS[name].size
@@ -609,8 +612,8 @@ def test_exhaustive_non_finite_entries_of_every_input(build):
                     base = np.array([51.0])
                 base[j] = bad
                 out = call(build, base if name == "xs" else xs0,
-                           **({} if name == "xs" else {name: base}),
-                           **({"F_seq": 51.0} if name != "F_seq" else {}))
+                           **{**shaping, **({} if name == "xs" else {name: base}),
+                              **({"F_seq": 51.0} if name != "F_seq" else {})})
                 for key, v in out.items():
                     assert np.all(np.isfinite(v)), (build, name, j, bad, key)
                 assert int(out["fault"][0]) & 1 and out["latched"][0] == 1, (build, name, j, bad)

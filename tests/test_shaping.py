@@ -159,6 +159,10 @@ def test_a_reset_edge_empties_the_integral_and_K_I_0_ignores_the_state(build):
     out = call(build, xs, F_seq=51.0)
     np.testing.assert_array_equal(out["tau"], clean["tau"])
     assert out["latched"][0] == 0 and np.all(out["xs_next"][XS(N, "F_i"):XS(N, "F_i") + 2] == 0)
+    if build == "float32":  # a valid K_I whose step dt K_I underflows to 0 in float32 is off too
+        out = call(build, xs, F_seq=51.0, K_I=1e-44)
+        np.testing.assert_array_equal(out["tau"], clean["tau"])
+        assert np.all(out["xs_next"][XS(N, "F_i"):XS(N, "F_i") + 2] == 0)
 
 
 @pytest.mark.parametrize("build", ["double", "float32"])

@@ -282,7 +282,8 @@ def test_the_prediction_agrees_with_simulation(stage_map):
         p for p in stage_map.points if p.agrees is False])
     for p in stage_map.points:
         if p.agrees is None:
-            assert p.settled is None or abs(p.rho_simulated ** p.span_ticks - 1) <= EXCLUDE_BAND
+            assert (p.settled is None or abs(p.rho_simulated ** p.span_ticks - 1) <= EXCLUDE_BAND
+                    or p.window_periods < 1)
 
 
 def test_the_csv_rows_carry_every_point(stage_map):
@@ -379,19 +380,33 @@ def test_a_real_mode_is_worded_without_a_period():
     assert "the contact mode at 85.6 Hz" in mode_words(1e5, 2.0, 0.7, 85.6, 1.27, 1e-3)
 
 
-def test_the_band_is_over_the_simulated_span_not_a_tick():
-    """The paper's gains: every point's rho a tick within 0.02 of 1 (1.00006-1.00008), slow growth;
-    over the default 4-s run's compared span (2000 ticks) rho ** 2000 is 1.14-1.16, outside the
-    band, and every simulation agrees (none settles). Over a 0.2-s run (100 ticks, rho ** 100 within
-    1.0066-1.0076) every point sits in the band: none is counted, and the verdict says so instead
-    of "agree on 0 of 0 points"."""
+def test_what_the_simulations_cannot_decide_is_not_counted():
+    """A point is compared when its predicted change over the compared span, rho ** span_ticks,
+    is outside EXCLUDE_BAND of 1 and its top mode has at least one period in a compared quarter;
+    the band a tick would exclude every stable point of a 1 kHz loop (rho 0.999 a tick)."""
+    from hic_sym.studies.stability_result import PointResult
+
+    def point(rho, settled, periods=math.inf, span=2000.0):
+        return PointResult(1e4, 0.0, 0.0, 1.0, rho, 0.0, rho_simulated=rho, settled=settled,
+                           span_ticks=span, window_periods=periods)
+
+    assert abs(0.999 - 1) <= EXCLUDE_BAND  # inside a tick's band, yet 0.999 ** 2000 = 0.135
+    assert point(0.999, True).agrees is True and point(0.999, False).agrees is False
+    assert point(1.001, False).agrees is True and point(1.001, True).agrees is False
+    assert point(0.99999, True).agrees is None  # 0.98 over the span: in the band
+    assert point(0.999, True, span=10.0).agrees is None  # a short run: 0.99 over it
+    assert point(0.999, True, periods=0.5).agrees is None  # half a period in a quarter
+    assert point(0.999, None).agrees is None  # not simulated
+
+
+def test_a_map_whose_simulations_all_go_uncounted_says_none_cross_checks():
+    """The paper's gains: every point's rho a tick within 0.02 of 1 (slow growth: rho ** 2000 above
+    1.1), but its top mode is the self-motion at about 0.1 Hz, less than one period in a 1-s
+    quarter of the 4-s run: none is counted, and the verdict says so instead of "agree on 0 of 0
+    points"."""
     m = hic_sym.stability_map("hic", n_walls=2, n_delays=2)
     ag = m.agreement()
-    assert ag["compared"] == ag["agreed"] == len(m.points) > 0, ag
-    assert all(p.span_ticks == 2000 and 1 + EXCLUDE_BAND < p.rho_over_span < 1.2 for p in m.points)
-    short = hic_sym.stability_map("hic", n_walls=2, n_delays=2, T=0.2)
-    ag = short.agreement()
-    assert ag["compared"] == 0 and ag["excluded"] == len(short.points) > 0, ag
-    assert all(p.span_ticks == 100 for p in short.points)
-    assert ("agree on 0 of 0" not in short.verdict()
-            and "none cross-checks the prediction" in short.verdict())
+    assert ag["compared"] == 0 and ag["excluded"] == len(m.points) > 0, ag
+    assert all(p.rho_over_span > 1 + EXCLUDE_BAND and p.window_periods < 1 for p in m.points)
+    assert ("agree on 0 of 0" not in m.verdict()
+            and "none cross-checks the prediction" in m.verdict())

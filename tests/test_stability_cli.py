@@ -69,14 +69,19 @@ def test_stability_passes_the_range_tuned_gains_and_refuses_the_stage_tuned(rang
                  str(tmp_path / "ok")]) == 0
     printed = capsys.readouterr().out
     assert "stable over walls 1000..100000 N/m" in printed and "the gains file's range" in printed
+    rows = list(csv.DictReader((tmp_path / "ok" / "stability.csv").open()))
+    agree = [r["agrees"] for r in rows if r["agrees"] != ""]
+    # every point settles; those the simulations decide (>= 12 measured) agree, the bar 97 %
+    assert {r["settled"] for r in rows} == {"1"} and len(agree) >= 10
+    assert agree.count("1") >= 0.97 * len(agree)
     assert main(["stability", "--gains", str(STAGE), "--out", str(tmp_path / "bad")]) == 1
     printed = capsys.readouterr().out
     assert "NOT stable" in printed and "why: at K_e" in printed
     rows = list(csv.DictReader((tmp_path / "bad" / "stability.csv").open()))
     assert len(rows) == 60 and {r["settled"] for r in rows} <= {"0", "1", ""}
     agree = [r["agrees"] for r in rows if r["agrees"] != ""]
-    # the bar: prediction and simulation agree on >= 97 %
-    assert agree.count("1") >= 0.97 * len(agree)
+    # the bar: prediction and simulation agree on >= 97 % (of >= 25 points they decide: 27 measured)
+    assert len(agree) >= 25 and agree.count("1") >= 0.97 * len(agree)
     assert (tmp_path / "bad" / "stability.png").stat().st_size > 20_000
 
 

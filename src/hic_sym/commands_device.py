@@ -195,6 +195,7 @@ def cmd_stability(args) -> int:
     import matplotlib.pyplot as plt
 
     from hic_sym.studies.stability import stability_map
+    from hic_sym.studies.stability_result import EXCLUDE_BAND
     from hic_sym.viz.plots import stability_figure
 
     # the run options the map cannot honour, refused rather than ignored
@@ -234,7 +235,8 @@ def cmd_stability(args) -> int:
         print(f"  why: {m.why()}")
     print(
         f"  prediction against simulation: {ag['agreed']} agree, {ag['disagreed']} disagree, "
-        f"{ag['excluded']} within 0.02 of rho = 1 and {ag['not_simulated']} not simulated")
+        f"{ag['excluded']} not counted (within {EXCLUDE_BAND:g} of rho = 1 over the simulated "
+        f"span, or a mode slower than the run's quarter) and {ag['not_simulated']} not simulated")
     for text in m.notes:
         print(f"  note: {text}")
     print(f"wrote {out / 'stability.csv'} and {out / 'stability.png'}")

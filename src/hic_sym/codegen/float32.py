@@ -26,11 +26,13 @@ def to_float32(src: str) -> str:
     src = re.sub(r"(?<![\w.])(\d+\.\d*(?:[eE][+-]?\d+)?|\d+[eE][+-]?\d+)(?![\w.])", lit, src)
     # casadi_fmax / casadi_fmin: C99's fmaxf / fminf written inline (the library's, newlib's, tests
     # NaN through __fpclassifyf: a call and two classifications for each of the tick's ~60 uses);
-    # the same values: a NaN argument gives the other, two NaN a NaN (y), else the larger
-    # (smaller), y on a tie; one comparison where x wins, two otherwise (x > y is false for a NaN x,
-    # and then y != y tells whether y is the NaN)
-    for fn, op in (("fmax", ">"), ("fmin", "<")):
-        src = src.replace(f"  return {fn}(x, y);", f"  return (x {op} y || y != y) ? x : y;")
+    # the same values: a NaN argument gives the other, two NaN a NaN (x), else the larger
+    # (smaller), y on a tie; one comparison where x wins, two otherwise (isgreater is false for a
+    # NaN x, and then y != y tells whether y is the NaN); both quiet comparisons (isgreater and
+    # isless, C99's, raise no invalid-operation flag on a quiet NaN, as an ordered > would: an FPU
+    # whose invalid-operation interrupt is enabled is not woken by a NaN input)
+    for fn, op in (("fmax", "isgreater"), ("fmin", "isless")):
+        src = src.replace(f"  return {fn}(x, y);", f"  return ({op}(x, y) || y != y) ? x : y;")
     for fn in ("sin", "cos", "sqrt", "fabs", "fmin", "fmax", "floor", "tan", "tanh", "exp", "log",
                "pow", "atan2"):
         src = re.sub(rf"(?<![\w]){fn}\(", f"{fn}f(", src)

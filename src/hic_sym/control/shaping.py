@@ -61,10 +61,12 @@ def force_integral_expr(F_i_prev, F_d, F_f, S, dt, K_I, F_i_max):
     dt K_I (F_d - F_f)), each entry clipped to [-F_i_max, F_i_max] (fmin and fmax: a NaN from an
     invalid input, on which the tick latches, becomes a bound; the state then holds 0), 0 on the
     position-controlled axes (no neutral mode there, and nothing wound up where S changes). With
-    K_I = 0 (off) it is 0 times that: +-0 whatever the state holds (a corrupted F_i does not act),
-    so that the law sees F_d + (+-0) = F_d. ``F_d`` is the desired force
+    K_I = 0 (off), or a step dt K_I that rounds to 0, it is 0 times that: +-0 whatever the state
+    holds (a corrupted F_i does not act), so that the law sees F_d + (+-0) = F_d. ``F_d`` is the desired force
     the law pursues (after the soft start), ``F_f`` the force it sees."""
-    F_i = ca.fmin(ca.fmax(F_i_prev + (dt * K_I) * (F_d - F_f), -F_i_max), F_i_max)
-    # off (K_I = 0): times 0, +-0 whatever the state held, its derivative 0 (no kink at the map's
+    step = dt * K_I
+    F_i = ca.fmin(ca.fmax(F_i_prev + step * (F_d - F_f), -F_i_max), F_i_max)
+    # off (a step dt K_I of 0: K_I = 0, or so small that the product underflows, as 1e-44 does in
+    # float32): times 0, +-0 whatever the state held, its derivative 0 (no kink at the map's
     # operating point, as a bound of 0 would put there)
-    return ((1 - S) * (K_I > 0)) * F_i
+    return ((1 - S) * (step > 0)) * F_i

@@ -2,8 +2,8 @@
 environments drawn from a declared range (``sim.env_range.EnvironmentRange``: walls, wall damping,
 sensor delays, each link's mass and inertia, force noise; seeded), their metrics reduced in the
 generated loop, and how many diverged or latched. What the stability map (``studies.stability``)
-predicts point by point, this measures over the whole range: the tuner's held-out check, the
-margin study (``studies.margin``) and notebook 10 read it.
+predicts point by point, this measures over the whole range: the tuner's held-out check and the
+margin study (``studies.margin``) read it.
 """
 
 from __future__ import annotations

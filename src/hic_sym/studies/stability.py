@@ -136,10 +136,15 @@ def stability_map(scenario="hic", jla: bool = True, env: EnvironmentRange | None
                                                      env, h, threads, ov, notes)))
     none = (None, "not simulated" if not simulate else "every rest pose outside the joint limits",
             math.nan, math.nan, math.nan)
-    points = tuple(PointResult(g.K_e, g.B_e, g.delay_ms, g.mass_scale, w[0], ops[w[1]].t, w[4],
-                               v[0] if v else math.nan, ops[v[1]].t if v else math.nan,
-                               *sims.get(k, (None, lost[k], *none[2:]) if k in lost else none))
-                   for k, (g, w, v) in enumerate(results))
+    points = []
+    for k, (g, w, v) in enumerate(results):
+        sim = sims.get(k, (None, lost[k], *none[2:]) if k in lost else none)
+        # the simulated point's top mode: its periods in a compared quarter (span / 2 ticks)
+        periods = v[4] * sim[4] / 2 * h if v and v[4] > 0 else math.inf
+        points.append(PointResult(g.K_e, g.B_e, g.delay_ms, g.mass_scale, w[0], ops[w[1]].t, w[4],
+                                  v[0] if v else math.nan, ops[v[1]].t if v else math.nan, *sim,
+                                  window_periods=periods))
+    points = tuple(points)
     return StabilityMap(points, env, run.sc.label, m, time.perf_counter() - t0, h, tuple(notes))
 
 

@@ -15,7 +15,8 @@ __all__ = ["PointResult", "StabilityMap", "mode_words", "EXCLUDE_BAND"]
 EXCLUDE_BAND = 0.02
 """Points whose rho over the ticks the simulation compares (``PointResult.span_ticks``, half the
 run) is within 0.02 of 1 are not counted in the prediction's agreement with simulation: there the
-decay or growth over the simulated seconds (2 % or less) is too slow, or too nonlinear, to decide.
+decay or growth over the simulated seconds (2 % or less) is too slow, or too nonlinear, to decide
+(nor are points whose top mode's period exceeds a compared quarter, ``PointResult.agrees``).
 The band is taken over the compared span, not over one tick: at 1 kHz a 2 % change a tick is a
 decay rate of 20/s, faster than the slowest mode of every stable point of a compliant loop (rho a
 tick ~0.999), so a band of 0.02 a tick would exclude every stable point and check nothing."""
@@ -29,8 +30,10 @@ class PointResult:
     whose rest pose is within the joint limits (t_simulated, its rho rho_simulated; a simulation
     cannot start outside them): settled (True: its deviation from the rest point decayed; False: it
     grew, held a limit cycle or diverged; None: not simulated), why (a few words), the deviation
-    (rad) over the second and the last quarter of the run, and the ticks between those quarters'
-    starts (span_ticks, over which rho_simulated ** span_ticks is the predicted change)."""
+    (rad) over the second and the last quarter of the run, the ticks between those quarters'
+    starts (span_ticks, over which rho_simulated ** span_ticks is the predicted change) and how many
+    periods of the simulated point's top mode one such quarter holds (window_periods; inf for a
+    real mode, which has no phase)."""
 
     K_e: float
     B_e: float
@@ -46,6 +49,7 @@ class PointResult:
     deviation_early: float = math.nan
     deviation_late: float = math.nan
     span_ticks: float = math.nan
+    window_periods: float = math.inf
 
     @property
     def margin(self) -> float:
@@ -59,9 +63,12 @@ class PointResult:
 
     @property
     def agrees(self) -> bool | None:
-        """Whether rho < 1 and the simulation agree; None when not simulated or when the
-        predicted change over the compared span is within ``EXCLUDE_BAND`` of 1."""
-        if self.settled is None or not abs(self.rho_over_span - 1.0) > EXCLUDE_BAND:
+        """Whether rho < 1 and the simulation agree; None when not simulated, when the predicted
+        change over the compared span is within ``EXCLUDE_BAND`` of 1, or when the top mode's
+        period is longer than a compared quarter (fewer than one period in it: the quarters'
+        largest deviations then say where the oscillation's phase is, not its envelope)."""
+        if (self.settled is None or not abs(self.rho_over_span - 1.0) > EXCLUDE_BAND
+                or not self.window_periods >= 1.0):
             return None
         return (self.rho_simulated < 1.0) == self.settled
 
@@ -101,7 +108,8 @@ class StabilityMap:
 
     def agreement(self) -> dict:
         """The prediction against the simulations: compared, agreed, disagreed, excluded (within
-        ``EXCLUDE_BAND`` of 1 over the compared span) and not simulated."""
+        ``EXCLUDE_BAND`` of 1 over the compared span, or a mode slower than a compared quarter) and
+        not simulated."""
         a = [p.agrees for p in self.points]
         return {"compared": sum(v is not None for v in a), "agreed": sum(v is True for v in a),
                 "disagreed": sum(v is False for v in a),
@@ -119,12 +127,13 @@ class StabilityMap:
                if self.unstable else "")
         uns = f"; {len(self.unsettled)} simulated points did not settle" if self.unsettled else ""
         agree = (f"; prediction and simulation agree on {ag['agreed']} of {ag['compared']} points "
-                 f"({ag['disagreed']} disagree, {ag['excluded']} within {EXCLUDE_BAND:g} "
-                 f"of rho = 1 over the simulated span not counted)"
+                 f"({ag['disagreed']} disagree; {ag['excluded']} not counted: within "
+                 f"{EXCLUDE_BAND:g} of rho = 1 over the simulated span, or a mode slower than "
+                 f"the run's quarter)"
                  if ag["compared"]
                  else f"; every simulated point within {EXCLUDE_BAND:g} of "
-                      f"rho = 1 over the simulated span: the simulations "
-                      "cannot tell a slow decay from a slow growth there, so none "
+                      f"rho = 1 over the simulated span or with a mode slower than the run's "
+                      "quarter: the simulations cannot decide there, so none "
                       "cross-checks the prediction"
                  if ag["excluded"] else "")
         return f"{head}: worst rho {w.rho:.5f} (margin {w.margin:.5f}) at {where}{bad}{uns}{agree}"
@@ -159,6 +168,7 @@ class StabilityMap:
                  "settled": "" if p.settled is None else int(p.settled), "why": p.why,
                  "deviation_early": p.deviation_early, "deviation_late": p.deviation_late,
                  "span_ticks": p.span_ticks, "rho_over_span": p.rho_over_span,
+                 "window_periods": p.window_periods,
                  "agrees": "" if p.agrees is None else int(p.agrees)} for p in self.points]
 
 
