@@ -1123,4 +1123,4 @@ CASADI_SYMBOL_EXPORT int hic_controller_work_bytes(casadi_int *sz_arg, casadi_in
 
 /* hic_sym: SHA-256 of the inputs these sources were generated from */
 CASADI_SYMBOL_EXPORT const char* hic_controller_source_hash(void);
-const char* hic_controller_source_hash(void) { return "deaa8099c8a134a56e751db3937f04e46bfd63858f54c7fea4824fd4a18ecb8f"; }
+const char* hic_controller_source_hash(void) { return "fffc3f8fe0ee31d23fc4d7cee8c8c977ccee47835de7cc313777e61119f9dbfb"; }

@@ -263,6 +263,7 @@ gains silently. Vectors are in SI units (m, rad, N, N m, s).
 Host (a shared library, as the package checks it):
 
     {_HOST_CC} -fPIC -shared hic_controller.c -o libhic_controller.so -lm
+    {_HOST_CC} -fPIC -shared hic_tick.c -o libhic_tick.so -lm
     {_HOST_CC} -Wdouble-promotion -fPIC -shared hic_tick_f32.c -o libhic_tick_f32.so -lm
 
 Cortex-M4F (single-precision FPU; use the float32 tick):

@@ -45,6 +45,7 @@ from hic_sym.control.ranges import (
     SEQ_MODULUS,
     TICK_RANGES,
 )
+from hic_sym.control.faults import TICK_FAULT_BITS
 from hic_sym.control.tick import TICK_INPUTS, TICK_OUTPUTS, build_tick
 from hic_sym.progress import note
 
@@ -203,9 +204,8 @@ def _fmu_readme(variables: list[FmuVariable], model: str, text: str) -> str:
         "torque G(q) - D_safe dq "
         "(scaled into tau_max), `latched` true and fault bit 1; the latch clears on "
         "a rising edge of `reset` on a tick whose inputs are all valid.",
-        "- Fault bits (`fault`): 1 latched (invalid input, result or stale sensor), 2 torque "
-        "scaled to tau_max, 4 |F_e| > F_max, 8 a joint outside its limits, 16 near a "
-        "singularity, 32 stale force sensor, 64 torque rate limited.",
+        "- Fault bits (`fault`, the tick's table `control.faults.TICK_FAULT_BITS`): "
+        + "; ".join(f"{bit} {text}" for bit, text in TICK_FAULT_BITS.items()) + ".",
         "- `F_seq`, the force sensor's counter, is taken modulo 2^16 (it may keep counting).", "",
         *variables_table(variables), ""])
 

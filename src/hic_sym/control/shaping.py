@@ -62,8 +62,8 @@ def force_integral_expr(F_i_prev, F_d, F_f, S, dt, K_I, F_i_max):
     invalid input, on which the tick latches, becomes a bound; the state then holds 0), 0 on the
     position-controlled axes (no neutral mode there, and nothing wound up where S changes). With
     K_I = 0 (off), or a step dt K_I that rounds to 0, it is 0 times that: +-0 whatever the state
-    holds (a corrupted F_i does not act), so that the law sees F_d + (+-0) = F_d. ``F_d`` is the desired force
-    the law pursues (after the soft start), ``F_f`` the force it sees."""
+    holds (a corrupted F_i does not act), so that the law sees F_d + (+-0) = F_d. ``F_d`` is the
+    desired force the law pursues (after the soft start), ``F_f`` the force it sees."""
     step = dt * K_I
     F_i = ca.fmin(ca.fmax(F_i_prev + step * (F_d - F_f), -F_i_max), F_i_max)
     # off (a step dt K_I of 0: K_I = 0, or so small that the product underflows, as 1e-44 does in

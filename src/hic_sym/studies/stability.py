@@ -193,7 +193,8 @@ def settles(scenario, jla: bool, points: list, base: ArmParams, env: Environment
     joints, its largest over the run's second and last quarters, whose starts are span ticks
     apart); settled when it decayed back towards the rest
     point (late < early and late below the start's ``NUDGE``: a decay however slow, so that a short
-    T decides as a long one) or stays below ``SETTLE_FLOOR``; not when it grew, ended further off
+    T decides as a long one; or late at most half of early: a clear decay after a transient growth
+    above the nudge) or stays below ``SETTLE_FLOOR``; not when it grew, ended further off
     than it started (a mode that grew, then wound the arm elsewhere), held (a limit cycle) or the
     run diverged."""
     notes = [] if notes is None else notes  # the step-size guard's words, appended
@@ -239,7 +240,7 @@ def settles(scenario, jla: bool, points: list, base: ArmParams, env: Environment
         early, late = float(np.max(dev[N // 4:N // 2])), float(np.max(dev[3 * N // 4:]))
         if not (math.isfinite(early) and math.isfinite(late)):
             out.append((False, "not finite", early, late, span))
-        elif late < SETTLE_FLOOR or (late < early and late < NUDGE):
+        elif late < SETTLE_FLOOR or (late < early and (late < NUDGE or late <= 0.5 * early)):
             out.append((True, "decayed", early, late, span))
         elif late > early:
             out.append((False, "grew", early, late, span))

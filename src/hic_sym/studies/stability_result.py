@@ -126,7 +126,8 @@ class StabilityMap:
         bad = (f"; {len(self.unstable)} of {len(self.points)} points with margin <= {self.margin:g}"
                if self.unstable else "")
         uns = f"; {len(self.unsettled)} simulated points did not settle" if self.unsettled else ""
-        agree = (f"; prediction and simulation agree on {ag['agreed']} of {ag['compared']} points "
+        agree = (f"; prediction and simulation (each point's run from its worst rest pose within "
+                 f"the joint limits) agree on {ag['agreed']} of {ag['compared']} points "
                  f"({ag['disagreed']} disagree; {ag['excluded']} not counted: within "
                  f"{EXCLUDE_BAND:g} of rho = 1 over the simulated span, or a mode slower than "
                  f"the run's quarter)"
