@@ -399,6 +399,16 @@ def test_what_the_simulations_cannot_decide_is_not_counted():
     assert point(0.999, None).agrees is None  # not simulated
 
 
+def test_a_run_long_enough_for_the_paper_s_slow_mode_decides_every_point():
+    """The same map of the paper's gains with T = 60 s: a quarter is 15 s, 1.5 to 2.1 periods of
+    the ~0.1-Hz self-motion, and rho ** 30000 is far outside the band: every point is counted, none
+    settles (rho > 1 a tick at each), and prediction and simulation agree on all."""
+    m = hic_sym.stability_map("hic", n_walls=2, n_delays=2, T=60.0)
+    ag = m.agreement()
+    assert ag["compared"] == ag["agreed"] == len(m.points) > 0, ag
+    assert all(p.rho > 1 and p.settled is False and p.window_periods >= 1 for p in m.points)
+
+
 def test_a_map_whose_simulations_all_go_uncounted_says_none_cross_checks():
     """The paper's gains: every point's rho a tick within 0.02 of 1 (slow growth: rho ** 2000 above
     1.1), but its top mode is the self-motion at about 0.1 Hz, less than one period in a 1-s

@@ -134,3 +134,13 @@ def test_stability_refuses_the_run_options_it_cannot_honour(flags, text, tmp_pat
     assert len(err.splitlines()) == 1 and text in err, err
     assert not (tmp_path / "x").exists()
 
+
+def test_export_names_the_flag_a_bad_tick_setting_came_from(tmp_path, capsys):
+    """A --tick-param out of its range is blamed on the flag, not on the gains file beside it."""
+    shaped = Path(__file__).parents[1] / "examples" / "hic_range_tuned_shaped_gains.json"
+    assert main(["export", "c", "--gains", str(shaped), "--tick-param", "K_I=-1", "--out",
+                 str(tmp_path / "c")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()[-1]
+    assert err.startswith("hic-sym: error: --tick-param: K_I must be in [0, 1e+09]"), err
+    assert not (tmp_path / "c").exists()
+

@@ -100,8 +100,12 @@ def cmd_export(args) -> int:
     overrides, origin = _export_overrides(args, 3 if arm is None else arm.n, record)
     try:  # the defaults checked before any work (a gains file of another arm, a value out of range)
         export_defaults(arm or ArmParams.paper(), overrides, scenario, origin)
-    except ValueError as exc:
-        raise ValueError(f"{args.gains}: {exc}" if args.gains else str(exc)) from None
+    except ValueError as exc:  # named by where the value came from: a flag, or the gains file
+        text = str(exc)
+        flag = next((o for k, o in origin.items() if o in ("--gain", "--tick-param")
+                     and text.split(" ", 1)[0].split("[")[0] == k), None)
+        where = flag or args.gains
+        raise ValueError(f"{where}: {text}" if where else text) from None
     ranged = [k for k in _RANGE_FLAGS if getattr(args, k, None) is not None]
     if ranged and scenario is None:
         flag = "--" + ranged[0].replace("_", "-")
