@@ -149,22 +149,31 @@ def test_the_map_is_the_device_loop(paper_step):
     first reading, no torque yet) against ``simulate(sampling="tick", python_loop=True)``, the
     Python loop over the compiled tick, with the reference frozen: the same operations in another
     graph."""
+    z, r, _, _ = _map_and_loop(paper_step, _args(paper_step[0], 1e4), {})
+    # the same tick and RK4 step, evaluated by CasADi's VM here and by the compiled C there:
+    # rounding
+    assert np.max(np.abs(z[:3] - r.q[50])) < 1e-12 and np.max(np.abs(z[3:6] - r.dq[50])) < 1e-9
+
+
+def _map_and_loop(paper_step, args: dict, shaping: dict):
+    """The map stepped 50 times from its contact rest point moved by (2, -1, 3) mm-rad, and the
+    device loop (a Python loop over the compiled tick, ``shaping`` its tick settings) from the
+    same start: (the map's state after 50 steps, the loop's run, the rest point, the map's other
+    inputs)."""
     run, step = paper_step
-    args = _args(run, 1e4)
     eq = lin.contact_equilibrium(step, run.ctrl, args, run.sc.q0)
     q0 = tuple(eq.z[:3] + np.array([0.002, -0.001, 0.003]))
     # (the governor opened: the map's tick runs on, its reference at x_d, where the loop's first
     # tick would start the reference from the hand, 1 mm off here)
     r = hic_sym.simulate("hic", sampling="tick", python_loop=True, T=0.05, q0=q0, v_ref_max=1e9,
-                         ref=Reference(c=tuple(args["x_d"]), c_F=tuple(args["F_d"]), w=0.0))
+                         ref=Reference(c=tuple(args["x_d"]), c_F=tuple(args["F_d"]), w=0.0),
+                         **shaping)
     F0 = r.F_e[0]
     z = np.concatenate([q0, np.zeros(3), np.tile(F0, 3), F0, np.zeros(3), np.zeros(2)])
     rest = [args[k] for k in lin.STEP_INPUTS[1:]]
     for _ in range(50):
         z = np.asarray(step(z, *rest)[0]).ravel()
-    # the same tick and RK4 step, evaluated by CasADi's VM here and by the compiled C there:
-    # rounding
-    assert np.max(np.abs(z[:3] - r.q[50])) < 1e-12 and np.max(np.abs(z[3:6] - r.dq[50])) < 1e-9
+    return z, r, eq, rest
 
 
 @pytest.mark.parametrize("shaping", [{"K_I": 7.0, "F_axes_only": 1.0},
@@ -176,16 +185,7 @@ def test_the_map_with_the_force_integral_is_the_device_loop(paper_step, shaping)
     and its Jacobian's columns for F_i are the map's central differences."""
     run, step = paper_step
     args = {**_args(run, 1e4), **{k: np.array([v]) for k, v in shaping.items()}}
-    eq = lin.contact_equilibrium(step, run.ctrl, args, run.sc.q0)
-    q0 = tuple(eq.z[:3] + np.array([0.002, -0.001, 0.003]))
-    r = hic_sym.simulate("hic", sampling="tick", python_loop=True, T=0.05, q0=q0, v_ref_max=1e9,
-                         ref=Reference(c=tuple(args["x_d"]), c_F=tuple(args["F_d"]), w=0.0),
-                         **shaping)
-    F0 = r.F_e[0]
-    z = np.concatenate([q0, np.zeros(3), np.tile(F0, 3), F0, np.zeros(3), np.zeros(2)])
-    rest = [args[k] for k in lin.STEP_INPUTS[1:]]
-    for _ in range(50):
-        z = np.asarray(step(z, *rest)[0]).ravel()
+    z, r, eq, rest = _map_and_loop(paper_step, args, shaping)
     # the same tick and RK4 step, evaluated by CasADi's VM here and by the compiled C there:
     # rounding (as test_the_map_is_the_device_loop)
     assert np.max(np.abs(z[:3] - r.q[50])) < 1e-12 and np.max(np.abs(z[3:6] - r.dq[50])) < 1e-9
