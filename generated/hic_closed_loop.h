@@ -103,10 +103,10 @@ const casadi_int* hic_device_horizon_sparsity_in(casadi_int i);
 const casadi_int* hic_device_horizon_sparsity_out(casadi_int i);
 int hic_device_horizon_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
 int hic_device_horizon_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
-#define hic_device_horizon_SZ_ARG 71
+#define hic_device_horizon_SZ_ARG 77
 #define hic_device_horizon_SZ_RES 21
 #define hic_device_horizon_SZ_IW 0
-#define hic_device_horizon_SZ_W 1018048
+#define hic_device_horizon_SZ_W 1069190
 void hic_closed_loop__casadi_version(int* major, int* minor, int* patch);
 int hic_closed_loop__casadi_int_size(void);
 int hic_closed_loop__casadi_real_size(void);

@@ -1123,4 +1123,4 @@ CASADI_SYMBOL_EXPORT int hic_controller_work_bytes(casadi_int *sz_arg, casadi_in
 
 /* hic_sym: SHA-256 of the inputs these sources were generated from */
 CASADI_SYMBOL_EXPORT const char* hic_controller_source_hash(void);
-const char* hic_controller_source_hash(void) { return "fffc3f8fe0ee31d23fc4d7cee8c8c977ccee47835de7cc313777e61119f9dbfb"; }
+const char* hic_controller_source_hash(void) { return "9d566a1ad3a02d414037d86842c28e18b88539f1d969260a1a5c8daed156af84"; }

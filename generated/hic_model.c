@@ -32,6 +32,8 @@ extern "C" {
 #define casadi_f0 CASADI_PREFIX(f0)
 #define casadi_f1 CASADI_PREFIX(f1)
 #define casadi_f10 CASADI_PREFIX(f10)
+#define casadi_f11 CASADI_PREFIX(f11)
+#define casadi_f12 CASADI_PREFIX(f12)
 #define casadi_f2 CASADI_PREFIX(f2)
 #define casadi_f3 CASADI_PREFIX(f3)
 #define casadi_f4 CASADI_PREFIX(f4)
@@ -1641,6 +1643,241 @@ CASADI_SYMBOL_EXPORT int hic_energy_work_bytes(casadi_int *sz_arg, casadi_int* s
   return 0;
 }
 
+/* hic_momentum:(q[3],dq[3])->(p[3]) */
+static int casadi_f11(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) { (void)arg; (void)res; (void)iw; (void)w; (void)mem;
+  casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10;
+  a00=2.9687500000000000e-01;
+  a01=arg[1]? arg[1][0] : 0;
+  a00=(a00*a01);
+  a02=1.2500000000000000e-01;
+  a03=arg[0]? arg[0][1] : 0;
+  a04=cos(a03);
+  a02=(a02*a04);
+  a05=arg[1]? arg[1][1] : 0;
+  a06=(a01+a05);
+  a07=(a02*a06);
+  a08=1.2500000000000001e-02;
+  a09=arg[0]? arg[0][2] : 0;
+  a10=cos(a09);
+  a04=(a04*a10);
+  a03=sin(a03);
+  a09=sin(a09);
+  a03=(a03*a09);
+  a04=(a04-a03);
+  a04=(a08*a04);
+  a05=(a01+a05);
+  a03=arg[1]? arg[1][2] : 0;
+  a05=(a05+a03);
+  a03=(a04*a05);
+  a07=(a07+a03);
+  a00=(a00+a07);
+  a07=1.3545000000000001e-01;
+  a07=(a07*a06);
+  a02=(a02*a01);
+  a08=(a08*a10);
+  a10=(a08*a05);
+  a02=(a02+a10);
+  a07=(a07+a02);
+  a02=5.8000000000000005e-03;
+  a02=(a02*a05);
+  a04=(a04*a01);
+  a08=(a08*a06);
+  a04=(a04+a08);
+  a02=(a02+a04);
+  a07=(a07+a02);
+  a00=(a00+a07);
+  if (res[0]!=0) res[0][0]=a00;
+  if (res[0]!=0) res[0][1]=a07;
+  if (res[0]!=0) res[0][2]=a02;
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int hic_momentum(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) { (void)arg; (void)res; (void)iw; (void)w; (void)mem;
+  return casadi_f11(arg, res, iw, w, mem);
+}
+
+CASADI_SYMBOL_EXPORT int hic_momentum_checkout(void) {
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT void hic_momentum_release(int mem) { (void)mem;
+}
+
+CASADI_SYMBOL_EXPORT void hic_momentum_incref(void) {
+}
+
+CASADI_SYMBOL_EXPORT void hic_momentum_decref(void) {
+}
+
+CASADI_SYMBOL_EXPORT casadi_int hic_momentum_n_in(void) { return 2;}
+
+CASADI_SYMBOL_EXPORT casadi_int hic_momentum_n_out(void) { return 1;}
+
+CASADI_SYMBOL_EXPORT casadi_real hic_momentum_default_in(casadi_int i) { (void)i;
+  switch (i) {
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* hic_momentum_name_in(casadi_int i) { (void)i;
+  switch (i) {
+    case 0: return "q";
+    case 1: return "dq";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* hic_momentum_name_out(casadi_int i) { (void)i;
+  switch (i) {
+    case 0: return "p";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* hic_momentum_sparsity_in(casadi_int i) { (void)i;
+  switch (i) {
+    case 0: return casadi_s0;
+    case 1: return casadi_s0;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* hic_momentum_sparsity_out(casadi_int i) { (void)i;
+  switch (i) {
+    case 0: return casadi_s0;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT int hic_momentum_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) { (void)sz_arg; (void)sz_res; (void)sz_iw; (void)sz_w;
+  if (sz_arg) *sz_arg = 2;
+  if (sz_res) *sz_res = 1;
+  if (sz_iw) *sz_iw = 0;
+  if (sz_w) *sz_w = 0;
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int hic_momentum_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) { (void)sz_arg; (void)sz_res; (void)sz_iw; (void)sz_w;
+  if (sz_arg) *sz_arg = 2*sizeof(const casadi_real*);
+  if (sz_res) *sz_res = 1*sizeof(casadi_real*);
+  if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
+  if (sz_w) *sz_w = 0*sizeof(casadi_real);
+  return 0;
+}
+
+/* hic_momentum_rate:(q[3],dq[3])->(dp[3]) */
+static int casadi_f12(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) { (void)arg; (void)res; (void)iw; (void)w; (void)mem;
+  casadi_real a0, a1, a2, a3, a4, a5, a6, a7, a8;
+  a0=0.;
+  if (res[0]!=0) res[0][0]=a0;
+  a0=1.2500000000000000e-01;
+  a1=arg[0]? arg[0][1] : 0;
+  a2=sin(a1);
+  a0=(a0*a2);
+  a3=arg[1]? arg[1][0] : 0;
+  a4=arg[1]? arg[1][1] : 0;
+  a5=(a3+a4);
+  a6=(a5*a3);
+  a0=(a0*a6);
+  a6=1.2500000000000001e-02;
+  a7=arg[0]? arg[0][2] : 0;
+  a8=cos(a7);
+  a2=(a2*a8);
+  a1=cos(a1);
+  a7=sin(a7);
+  a1=(a1*a7);
+  a2=(a2+a1);
+  a2=(a6*a2);
+  a4=(a3+a4);
+  a1=arg[1]? arg[1][2] : 0;
+  a4=(a4+a1);
+  a3=(a4*a3);
+  a2=(a2*a3);
+  a0=(a0+a2);
+  a0=(-a0);
+  if (res[0]!=0) res[0][1]=a0;
+  a6=(a6*a7);
+  a4=(a4*a5);
+  a6=(a6*a4);
+  a2=(a2+a6);
+  a2=(-a2);
+  if (res[0]!=0) res[0][2]=a2;
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int hic_momentum_rate(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) { (void)arg; (void)res; (void)iw; (void)w; (void)mem;
+  return casadi_f12(arg, res, iw, w, mem);
+}
+
+CASADI_SYMBOL_EXPORT int hic_momentum_rate_checkout(void) {
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT void hic_momentum_rate_release(int mem) { (void)mem;
+}
+
+CASADI_SYMBOL_EXPORT void hic_momentum_rate_incref(void) {
+}
+
+CASADI_SYMBOL_EXPORT void hic_momentum_rate_decref(void) {
+}
+
+CASADI_SYMBOL_EXPORT casadi_int hic_momentum_rate_n_in(void) { return 2;}
+
+CASADI_SYMBOL_EXPORT casadi_int hic_momentum_rate_n_out(void) { return 1;}
+
+CASADI_SYMBOL_EXPORT casadi_real hic_momentum_rate_default_in(casadi_int i) { (void)i;
+  switch (i) {
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* hic_momentum_rate_name_in(casadi_int i) { (void)i;
+  switch (i) {
+    case 0: return "q";
+    case 1: return "dq";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* hic_momentum_rate_name_out(casadi_int i) { (void)i;
+  switch (i) {
+    case 0: return "dp";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* hic_momentum_rate_sparsity_in(casadi_int i) { (void)i;
+  switch (i) {
+    case 0: return casadi_s0;
+    case 1: return casadi_s0;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* hic_momentum_rate_sparsity_out(casadi_int i) { (void)i;
+  switch (i) {
+    case 0: return casadi_s0;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT int hic_momentum_rate_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) { (void)sz_arg; (void)sz_res; (void)sz_iw; (void)sz_w;
+  if (sz_arg) *sz_arg = 2;
+  if (sz_res) *sz_res = 1;
+  if (sz_iw) *sz_iw = 0;
+  if (sz_w) *sz_w = 0;
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int hic_momentum_rate_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) { (void)sz_arg; (void)sz_res; (void)sz_iw; (void)sz_w;
+  if (sz_arg) *sz_arg = 2*sizeof(const casadi_real*);
+  if (sz_res) *sz_res = 1*sizeof(casadi_real*);
+  if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
+  if (sz_w) *sz_w = 0*sizeof(casadi_real);
+  return 0;
+}
+
 
 #ifdef __cplusplus
 } /* extern "C" */
@@ -1648,4 +1885,4 @@ CASADI_SYMBOL_EXPORT int hic_energy_work_bytes(casadi_int *sz_arg, casadi_int* s
 
 /* hic_sym: SHA-256 of the inputs these sources were generated from */
 CASADI_SYMBOL_EXPORT const char* hic_model_source_hash(void);
-const char* hic_model_source_hash(void) { return "fffc3f8fe0ee31d23fc4d7cee8c8c977ccee47835de7cc313777e61119f9dbfb"; }
+const char* hic_model_source_hash(void) { return "9d566a1ad3a02d414037d86842c28e18b88539f1d969260a1a5c8daed156af84"; }

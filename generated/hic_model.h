@@ -215,6 +215,42 @@ int hic_energy_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz
 #define hic_energy_SZ_RES 1
 #define hic_energy_SZ_IW 0
 #define hic_energy_SZ_W 0
+int hic_momentum(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
+int hic_momentum_checkout(void);
+void hic_momentum_release(int mem);
+void hic_momentum_incref(void);
+void hic_momentum_decref(void);
+casadi_int hic_momentum_n_in(void);
+casadi_int hic_momentum_n_out(void);
+casadi_real hic_momentum_default_in(casadi_int i);
+const char* hic_momentum_name_in(casadi_int i);
+const char* hic_momentum_name_out(casadi_int i);
+const casadi_int* hic_momentum_sparsity_in(casadi_int i);
+const casadi_int* hic_momentum_sparsity_out(casadi_int i);
+int hic_momentum_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+int hic_momentum_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+#define hic_momentum_SZ_ARG 2
+#define hic_momentum_SZ_RES 1
+#define hic_momentum_SZ_IW 0
+#define hic_momentum_SZ_W 0
+int hic_momentum_rate(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
+int hic_momentum_rate_checkout(void);
+void hic_momentum_rate_release(int mem);
+void hic_momentum_rate_incref(void);
+void hic_momentum_rate_decref(void);
+casadi_int hic_momentum_rate_n_in(void);
+casadi_int hic_momentum_rate_n_out(void);
+casadi_real hic_momentum_rate_default_in(casadi_int i);
+const char* hic_momentum_rate_name_in(casadi_int i);
+const char* hic_momentum_rate_name_out(casadi_int i);
+const casadi_int* hic_momentum_rate_sparsity_in(casadi_int i);
+const casadi_int* hic_momentum_rate_sparsity_out(casadi_int i);
+int hic_momentum_rate_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+int hic_momentum_rate_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+#define hic_momentum_rate_SZ_ARG 2
+#define hic_momentum_rate_SZ_RES 1
+#define hic_momentum_rate_SZ_IW 0
+#define hic_momentum_rate_SZ_W 0
 void hic_model__casadi_version(int* major, int* minor, int* patch);
 int hic_model__casadi_int_size(void);
 int hic_model__casadi_real_size(void);

@@ -31,7 +31,7 @@ const casadi_int* hic_tick_sparsity_in(casadi_int i);
 const casadi_int* hic_tick_sparsity_out(casadi_int i);
 int hic_tick_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
 int hic_tick_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
-#define hic_tick_SZ_ARG 44
+#define hic_tick_SZ_ARG 47
 #define hic_tick_SZ_RES 11
 #define hic_tick_SZ_IW 0
 #define hic_tick_SZ_W 0

@@ -74,7 +74,7 @@ def split_state(xs) -> dict:
             "reset_prev": float(xs[7 + N]), "x_g": xs[8 + N:10 + N],
             "q_pred": xs[10 + N:10 + 2 * N],
             "e_q": xs[10 + 2 * N:10 + 3 * N], "ticks_on": float(xs[10 + 3 * N]),
-            "F_i": xs[11 + 3 * N:13 + 3 * N]}
+            "F_i": xs[11 + 3 * N:13 + 3 * N], "p_hat": xs[13 + 3 * N:13 + 4 * N]}
 
 
 LENGTHS = (0.25, 0.25, 0.1)  # the paper's arm (Table I)
@@ -188,6 +188,9 @@ class Expected:
     x_g: np.ndarray | None = None  # SR-12: the governed point the state must carry
     governed: bool = False
     governor_margin: float = math.inf  # the relative distance to the governor's nearest threshold
+    collided: bool = False  # SR-17
+    p_hat: np.ndarray | None = None  # the observer's estimate the state must carry (None: any)
+    observer_margin: float = math.inf  # the residual's distance to its threshold over its error
 
 
 def tick(inputs: dict, xs) -> Expected:
@@ -199,7 +202,7 @@ def tick(inputs: dict, xs) -> Expected:
                                           "reset_prev": 1.0,
                                           "x_g": np.zeros(2), "q_pred": np.zeros(N),
                                           "e_q": np.zeros(N), "ticks_on": 0.0,
-                                          "F_i": np.zeros(2)}
+                                          "F_i": np.zeros(2), "p_hat": np.zeros(N)}
     seq, reset = _one(inputs["F_seq"]), _one(inputs["reset"])
     seq_ok = accepts(TICK_INPUT_RANGES["F_seq"], seq)
     reset_ok = accepts(TICK_INPUT_RANGES["reset"], reset)
@@ -219,9 +222,11 @@ def tick(inputs: dict, xs) -> Expected:
         speed - _one(inputs["v_max"])) / _one(inputs["v_max"]) if v_ok and joints_ok else math.inf
     e_q, implausible, p_margin = plausibility(inputs, s, joints_ok)
     x_g, governed, g_margin = governor(inputs, s, tick_params_valid(inputs))
+    p_hat, collided, o_margin = observer(inputs, s, joints_ok)
     invalid = (not (gains_valid(inputs) and tick_params_valid(inputs) and tank_params_valid(inputs)
                     and finite_state
-                    and ok_state and seq_ok and reset_ok)) or stale or over_speed or implausible
+                    and ok_state and seq_ok and reset_ok)) or stale or over_speed or implausible \
+        or collided
     rising = reset_ok and reset == 1 and s["reset_prev"] == 0
     latched = invalid or (s["latch"] == 1 and not rising)
     return Expected(
@@ -234,7 +239,7 @@ def tick(inputs: dict, xs) -> Expected:
                   else None),
         tau_prev=np.asarray(s["tau_prev"]), over_speed=over_speed, speed_margin=margin,
         implausible=implausible, e_q=e_q, plausible_margin=p_margin, x_g=x_g, governed=governed,
-        governor_margin=g_margin,
+        governor_margin=g_margin, collided=collided, p_hat=p_hat, observer_margin=o_margin,
         ticks_on=0.0 if latched else min(abs(s["ticks_on"]) + 1, 2.0 ** 24),
         F_i=np.zeros(2) if latched or rising else force_integral(inputs, s))
 
@@ -295,3 +300,74 @@ def force_integral(inputs: dict, s: dict) -> np.ndarray:
     soft = soft_start(inputs, s)
     F_soft = np.asarray(inputs["F_d"], dtype=float) * soft + F_fb * (1 - soft)
     return (1 - S) * np.clip(prev + dt * K_I * (F_soft - F_f), -lim, lim)
+
+
+MASSES, COMS, INERTIAS = (3.0, 2.0, 1.0), (0.125, 0.125, 0.05), (0.0625, 0.0417, 0.0033)
+"""The paper's arm (Table I): the links' masses (kg), centres of mass (m) and inertias (kg m^2)."""
+
+
+def kinetic_energy(q, dq) -> float:
+    """T of the planar 3R arm written out from its links' centres of mass and inertias (J)."""
+    th, w = np.cumsum(np.asarray(q, float)), np.cumsum(np.asarray(dq, float))
+    T, v = 0.0, np.zeros(2)
+    for k in range(N):
+        vk = v + COMS[k] * w[k] * np.array([-math.sin(th[k]), math.cos(th[k])])
+        T += 0.5 * MASSES[k] * float(vk @ vk) + 0.5 * INERTIAS[k] * w[k] ** 2
+        v = v + LENGTHS[k] * w[k] * np.array([-math.sin(th[k]), math.cos(th[k])])
+    return T
+
+
+def _gradient(f, x, h):
+    x = np.asarray(x, float)
+    return np.array([(f(x + h * e) - f(x - h * e)) / (2 * h) for e in np.eye(N)])
+
+
+def jacobian_T(q) -> np.ndarray:
+    """J(q)^T of the hand (3 x 2), written out."""
+    th = np.cumsum(np.asarray(q, dtype=float))
+    J = np.zeros((2, N))
+    for i in range(N):
+        J[0, i] = -sum(LENGTHS[a] * math.sin(th[a]) for a in range(i, N))
+        J[1, i] = sum(LENGTHS[a] * math.cos(th[a]) for a in range(i, N))
+    return J.T
+
+
+def momentum(q, dq) -> np.ndarray:
+    """p = dT/ddq (kg m^2/s): central differences of ``kinetic_energy``, exact but for rounding (T
+    is quadratic in dq)."""
+    scale = 1.0 + float(np.max(np.abs(np.asarray(dq, dtype=float))))
+    return _gradient(lambda v: kinetic_energy(q, v), dq, 1e-3 * scale)
+
+
+def observer(inputs: dict, s: dict, joints_ok: bool):
+    """SR-17: (p_hat next or None where unspecified, collided, the margin to the threshold over the
+    builds' error). p = dT/ddq and dT/dq by central differences of ``kinetic_energy`` (exact for p,
+    T being quadratic in dq), rho = tau_prev - J^T F_e + dT/dq; judged on a tick with valid q, dq,
+    F_e and observer parameters after an unlatched started one, with K_O > 0: p_hat = pred + a (p
+    - pred), pred = p_hat_prev + dt rho, a = K_O dt / (1 + K_O dt), r = K_O (1 - a) (p - pred),
+    collided where max(``|r|`` - r_rel ``|rho|``) > r_max; otherwise (and where the reading is
+    invalid) p_hat = p; clipped to +-1e9."""
+    if not joints_ok:
+        return None, False, math.inf
+    q, dq = np.asarray(inputs["q"], dtype=float), np.asarray(inputs["dq"], dtype=float)
+    scale = 1.0 + float(np.max(np.abs(dq)))
+    p = momentum(q, dq)
+    params = [_one(inputs[k]) for k in ("dt", "K_O", "r_max", "r_rel")]
+    ok = all(accepts(TICK_RANGES[k], v) for k, v in zip(("dt", "K_O", "r_max", "r_rel"), params))
+    F = np.asarray(inputs["F_e"], dtype=float)
+    ok = ok and all(accepts(INPUT_RANGES["F_e"], v) for v in F)
+    dt, K_O, r_max, r_rel = params
+    if not (ok and s["started"] and s["latch"] == 0 and K_O > 0):
+        return np.clip(p, -1e9, 1e9), False, math.inf
+    dT = _gradient(lambda v: kinetic_energy(v, dq), q, 1e-6)
+    rho = np.asarray(s["tau_prev"], dtype=float) - jacobian_T(q) @ F + dT
+    pred = np.asarray(s["p_hat"], dtype=float) + dt * rho
+    a = K_O * dt / (1 + K_O * dt)
+    e = p - pred
+    r = K_O * (1 - a) * e
+    m = float(np.max(np.abs(r) - r_rel * np.abs(rho)))
+    # the builds' error: float32's 6e-8 relative on every term of e and rho (and the differences'
+    # own, 1e-9 of T's scale), times the gains that carry it into r
+    err = 1e-6 * (K_O * (np.abs(p) + np.abs(pred) + dt * np.abs(rho)).max()
+                  + (1 + r_rel) * np.abs(rho).max()) + 1e-6 * scale ** 2
+    return np.clip(pred + a * e, -1e9, 1e9), m > r_max, abs(m - r_max) / (err + 1e-12)

@@ -319,7 +319,7 @@ def test_float32_tick_sin_cos_fmin_fmax(tmp_path):
 
 def test_the_device_tick_snippet_in_the_docs_has_the_ticks_sizes():
     """docs/simulate.md's C snippet of the device tick: its buffer sizes and argument positions are
-    the tick's (76 input entries, 36 output entries, a 19-entry state at input 39, xs_next output
+    the tick's (89 input entries, 42 output entries, a 25-entry state at input 46, xs_next output
     10, latched 8 for the paper's arm), so a caller sizing buffers from the page does not overflow
     them."""
     import re

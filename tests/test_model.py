@@ -61,6 +61,26 @@ def test_closed_forms_against_pinocchio_and_ad(arm):
                                    rtol=0)
 
 
+def test_momentum_and_its_rate_are_the_models(arm):
+    """The momentum observer's model terms (``momentum``, ``momentum_rate``, closed forms) against
+    Pinocchio: p = M dq (crba), and dp/dt with no torque and no force, C^T dq - G - tau_f = dM/dt dq
+    - C dq - G - tau_f (dM/dt along dq by central differences of crba; C dq and G from rnea; the
+    friction, which Pinocchio does not model, the model's bias less Pinocchio's)."""
+    params, model = arm
+    ref = PinArm(params)
+    h = 1e-6
+    for q, dq in zip(*random_states(params, 10, seed=31)):
+        np.testing.assert_allclose(_np(model.momentum(q, dq)).ravel(), ref.M(q) @ dq,
+                                   atol=TOL_PIN, rtol=0)
+        Mdot = (ref.M(q + h * dq) - ref.M(q - h * dq)) / (2 * h)
+        tau_f = _np(model.bias(q, dq)).ravel() - ref.Cdq(q, dq) - ref.G(q)
+        expected = Mdot @ dq - ref.Cdq(q, dq) - ref.G(q) - tau_f
+        # the differences' truncation (h^2 of M's third derivative, 1e-11) and rounding (eps |M| /
+        # h, 1e-10, times |dq| of a few): 1e-7 leaves margin
+        np.testing.assert_allclose(_np(model.momentum_rate(q, dq)).ravel(), expected, atol=1e-7,
+                                   rtol=0)
+
+
 def test_forward_dynamics_against_aba(arm):
     params, model = arm
     ref = PinArm(params)
@@ -241,6 +261,7 @@ def test_the_tick_calls_sin_and_cos_once_per_joint():
     gen = Path(__file__).parents[1] / "generated"
     body = (gen / "hic_tick.c").read_text()
     assert len(re.findall(r"\bsin\(", body)) == 3 and len(re.findall(r"\bcos\(", body)) == 3
+    # float32: each angle's sine and cosine in one call (codegen.float32.share_sincos)
     f32 = (gen / "hic_tick_f32.c").read_text()
-    calls = [line for line in f32.splitlines() if re.search(r"=hic_(sin|cos)f\(", line)]
-    assert len(calls) == 6 and sum("hic_sinf" in c for c in calls) == 3
+    calls = [line for line in f32.splitlines() if re.search(r"hic_(sin|cos|sincos)f\(a", line)]
+    assert len(calls) == 3 and all("hic_sincosf(a" in c for c in calls)

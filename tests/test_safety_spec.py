@@ -53,7 +53,9 @@ def call(build: str, xs=None, **inputs) -> dict:
     buffers between calls, so every call sets all of them)."""
     fn = BUILDS[build]
     args = {k: v.copy() for k, v in DEFAULTS.items()}
-    for k, v in {**STATE, "F_seq": 1.0, **inputs}.items():
+    # the momentum observer off (SR-17) unless asked for: STATE is held while the law applies a
+    # torque, which the observer reads, rightly, as an arm that does not move as it is pushed
+    for k, v in {**STATE, "F_seq": 1.0, "K_O": 0.0, **inputs}.items():
         args[k] = np.atleast_1d(np.asarray(v, dtype=float))
     args["xs"] = np.zeros(tick.state_size(N)) if xs is None else np.asarray(xs, dtype=float)
     return {k: v.astype(float) for k, v in fn(copy=True, **args).items()}
@@ -439,7 +441,11 @@ def every_input(draw):
                 t_soft=draw(st.sampled_from([0.0, 0.0, 1e-3, 0.05, 0.3, 1e3])),
                 F_axes_only=draw(st.sampled_from([0.0, 1.0])),
                 K_I=draw(st.sampled_from([0.0, 0.0, 1.0, 7.0, 1e3])),
-                F_i_max=draw(st.sampled_from([0.0, 0.5, 10.0, 1e9])))
+                F_i_max=draw(st.sampled_from([0.0, 0.5, 10.0, 1e9])),
+                # SR-17: the observer off, at its defaults, fast; its threshold tight or opened
+                K_O=draw(st.sampled_from([0.0, 50.0, 50.0, 1e3])),
+                r_max=draw(st.sampled_from([0.1, 3.0, 3.0, 1e9])),
+                r_rel=draw(st.sampled_from([0.0, 0.3])))
     if bad == "tick":
         name = draw(st.sampled_from(list(TICK_RANGES)))
         # beyond a bound, or f_c above Nyquist
@@ -461,7 +467,10 @@ def every_input(draw):
                          [_entry(draw, -0.05, 0.05) for _ in range(N)],
                          # ticks_on: the start, mid-ramp, at the cap; F_i: small or at a bound
                          [draw(st.sampled_from([0.0, 1.0, 40.0, 1e4, 2.0 ** 24]))],
-                         [_entry(draw, -10, 10) for _ in range(2)]])
+                         [_entry(draw, -10, 10) for _ in range(2)],
+                         # p_hat: the momentum's, near it or far from it (SR-17)
+                         [p + draw(st.sampled_from([0.0, 1e-4, -0.01, 0.3, 30.0]))
+                          for p in spec_model.momentum(args["q"], args["dq"])]])
     if bad == "xs":
         field = draw(st.sampled_from(STATE_FIELDS))
         xs[XS(N, field)] = _invalid(draw, STATE_RANGES[field])
@@ -521,7 +530,16 @@ def test_property_every_input(build, args):
     # the hand's speed within 1e-4 of v_max: the builds' rounding (a few ulp of a sum of products in
     # float32, 1e-6 relative) and the model's decide the comparison apart (likewise e_q against
     # q_tol, and the governor's distances against its thresholds)
-    assume(exp.speed_margin > 1e-4 and exp.plausible_margin > 1e-3 and exp.governor_margin > 1e-4)
+    assume(exp.speed_margin > 1e-4 and exp.plausible_margin > 1e-3 and exp.governor_margin > 1e-4
+           and exp.observer_margin > 1)
+    # SR-17: bit 1024 where the residual passes its threshold, the estimate carried (float32: a
+    # few operations on momenta and torques of O(1 .. 100): 1e-5 relative, 1e-5 absolute; the
+    # model's central differences of T carry eps T / h, 1e-9 of the momentum where dq is 1e6: 1e-7)
+    assert bool(int(out["fault"][0]) & tick.FAULT_UNEXPLAINED_TORQUE) == exp.collided, (build, exp)
+    if exp.p_hat is not None:
+        np.testing.assert_allclose(out["xs_next"][XS(N, "p_hat"):XS(N, "p_hat") + N], exp.p_hat,
+                                   rtol=max(RTOL[build], 1e-7),
+                                   atol=1e-5 if build == "float32" else 1e-9)
     # SR-12: the governed point carried, and bit 256 where the governor changed a valid reference
     if exp.governed is not None:  # (None: an invalid q where the governor starts from the hand)
         assert bool(int(out["fault"][0]) & tick.FAULT_REFERENCE_GOVERNED) == exp.governed, (build,
@@ -652,7 +670,11 @@ class TickMachine(RuleBasedStateMachine):
                                    "reset": self.reset, **inputs})
         exp = spec_model.tick(a, self.xs)
         out = call(self.build, self.xs, **a)
+        if exp.observer_margin <= 1:  # the residual at its threshold within the builds' error:
+            self.xs = out["xs_next"]  # either reading is right; the next tick starts from the C's
+            return out
         assert bool(out["latched"][0]) == exp.latched, (exp, inputs)
+        assert bool(int(out["fault"][0]) & tick.FAULT_UNEXPLAINED_TORQUE) == exp.collided, exp
         assert bool(int(out["fault"][0]) & tick.FAULT_STALE_SENSOR) == exp.stale
         # (clear of rounding)
         if min(exp.speed_margin, exp.plausible_margin, exp.governor_margin) > 1e-4:
@@ -671,7 +693,11 @@ class TickMachine(RuleBasedStateMachine):
         nxt = out["xs_next"]
         assert nxt[XS(N, "ticks_on")] == exp.ticks_on, (exp.ticks_on, inputs)
         F_i = nxt[XS(N, "F_i"):XS(N, "F_i") + 2]
-        np.testing.assert_allclose(F_i, exp.F_i, rtol=RTOL[self.build], atol=1e-6)
+        # (the step dt K_I (F_d - F_f) carries the filtered force's rounding, 6e-8 of O(100 N) in
+        # float32, times dt K_I: 10 at K_I = 1e4)
+        step_gain = a["dt"][0] * a["K_I"][0]
+        np.testing.assert_allclose(F_i, exp.F_i, rtol=RTOL[self.build],
+                                   atol=1e-6 * (1 + 100 * step_gain))
         assert np.all(np.abs(F_i) <= a["F_i_max"][0]), F_i
         if exp.invalid:
             self.pending = 0 if self.pending is None else self.pending
@@ -766,6 +792,13 @@ class TickMachine(RuleBasedStateMachine):
         self.params.update(v_max=v_max, v_ref_max=v_ref_max, q_tol=q_tol)
         self._tick()
 
+    # the momentum observer (SR-17): off, at its defaults, fast; tight, at its default, opened
+    @rule(K_O=st.sampled_from([0.0, 50.0, 1e3]), r_max=st.sampled_from([0.1, 3.0, 1e9]),
+          r_rel=st.sampled_from([0.0, 0.3]))
+    def observer(self, K_O, r_max, r_rel):
+        self.params.update(K_O=K_O, r_max=r_max, r_rel=r_rel)
+        self._tick()
+
     # a joint sensor frozen while it reports a rate (SR-13; the hand's speed 0.1 m/s, SR-11), then
     # at rest again; and a reference that jumps (SR-12)
     @rule(ticks=st.integers(1, 30))
@@ -810,7 +843,7 @@ def test_docs_table_is_the_code_table():
         first = next(iter(table))
         assert ranges_table(table) in text, (
             f"docs/safety.md's table of {first}.. is stale: paste ranges.ranges_table(it)")
-    for k in range(1, 14):
+    for k in range(1, 18):
         assert f"| SR-{k} |" in text
 
 

@@ -1,7 +1,7 @@
 """Issue 38's hazards closed on the package's plant (the paper's arm, free space), tick by tick
 through ``hic_sym.Device``, both builds (the double library and the float32 one): the hand's speed
-limit (SR-11), the reference governor (SR-12), each against a hazard that the tick before them let
-through.
+limit (SR-11), the reference governor (SR-12), the joint sensor's plausibility (SR-13) and the
+momentum observer (SR-17), each against a hazard that the tick before them let through.
 
 The hand's true speed is J(q) dq of the plant's state (not what the sensor says); v_max and the
 joint limits are the ones the tick was given.
@@ -34,14 +34,15 @@ TICK_FNS = {"double": lambda: None,
 
 
 def closed_loop(build: str, T: float, x_d_at, F_offset_at=None, noise: float = 0.0,
-                frozen_at: float | None = None,
+                frozen_at: float | None = None, tau_ext_at=None,
                 **gains):
     """The device loop on the paper's arm in free space for T s from the paper's start at rest:
     ``x_d_at(t, x0)`` the reference (x0 the hand's start; x_d, or (x_d, dx_d, ddx_d) with its
     feed-forward, else none), ``F_offset_at(t)`` a bias added to the force reading (N), ``noise``
     the force reading's white noise sigma (N, seeded), ``frozen_at`` the time from which the joint
-    sensor returns the q and dq it read then (valid, constant). Returns the time, the plant's
-    states, the true hand speeds, the hand's positions and the fault words."""
+    sensor returns the q and dq it read then (valid, constant), ``tau_ext_at(t)`` a joint torque on
+    the plant the force sensor does not see (N m: a collision on a link). Returns the time, the
+    plant's states, the true hand speeds, the hand's positions and the fault words."""
     h = tick.TICK_DEFAULTS["dt"]
     s = np.array(prepare("ic", True, {}).args["s0"], dtype=float).ravel()
     n = P.n
@@ -68,7 +69,10 @@ def closed_loop(build: str, T: float, x_d_at, F_offset_at=None, noise: float = 0
         out = dev.tick(q=read[:n], dq=read[n:], x_d=x_d, dx_d=dx_d, ddx_d=ddx_d, F_e=F, F_seq=k + 1)
         S[k], X[k], fault[k] = s, x, int(out["fault"][0])
         speed[k] = float(np.linalg.norm(np.asarray(MODEL.J(s[:n]), dtype=float) @ s[n:]))
-        s = np.asarray(plant(s=s, tau=out["tau"])["s_next"], dtype=float).ravel().copy()
+        tau = np.asarray(out["tau"], dtype=float).ravel()
+        if tau_ext_at is not None:
+            tau = tau + tau_ext_at(t)
+        s = np.asarray(plant(s=s, tau=tau)["s_next"], dtype=float).ravel().copy()
     return np.arange(N) * h, S, speed, X, fault
 
 
@@ -120,32 +124,91 @@ def test_a_reference_step_is_slowed_to_v_ref_max(build):
     assert np.all(governed[(t > 0.2) & (t < 0.59)]) and not np.any(governed[t > 0.61])
 
 
+def offset_run(build: str, **tick):
+    """S = (1, 0), F_d = 0, no contact, the hand held where it is, a 20 N bias on the force axis
+    from t = 0.3 s (before SR-11 and SR-17 the hand reached 1.89 m/s in 113 ms)."""
+    return closed_loop(build, 2.0, lambda t, x0: x0,
+                       F_offset_at=lambda t: np.array([0.0, 20.0 if t >= 0.3 else 0.0]),
+                       S=[1.0, 0.0], F_d=[0.0, 0.0], **tick)
+
+
 @pytest.mark.parametrize("build", list(BUILDS))
 def test_a_force_offset_in_free_space_cannot_run_the_hand_away(build):
-    """S = (1, 0), F_d = 0, no contact, a 20 N bias on the force axis from t = 0.3 s: before
-    SR-11 the hand reached 1.89 m/s in 113 ms. Now it latches when the hand passes v_max (bit
-    128, 31 ms after the onset) and the safe torque brakes it: never faster than v_max + 10 %.
-    The issue's other bar, the hand within 5 cm of where it was, holds with D_safe = 5 N m s/rad
-    (measured 3.2 cm), not at the default 1 (the braking arm coasts 13 cm; docs/safety.md, what
-    is not covered)."""
-    t, S, speed, X, fault = closed_loop(build, 2.0, lambda t, x0: x0,
-                                        F_offset_at=lambda t: np.array(
-        [0.0, 20.0 if t >= 0.3 else 0.0]), S=[1.0, 0.0], F_d=[0.0, 0.0], D_safe=5.0)
+    """The momentum observer (SR-17) reads the bias as a force the arm's motion contradicts: it
+    latches 9 ms after the onset (bit 1024, measured), before the hand is fast, and the hand stays
+    within the issue's 5 cm of where it was (2.7 cm measured) at the default D_safe."""
+    t, S, speed, X, fault = offset_run(build)
+    assert speed.max() <= 1.1 * V_MAX, speed.max()
+    latched = np.flatnonzero(fault & 1)
+    assert latched.size and fault[latched[0]] & tick.FAULT_UNEXPLAINED_TORQUE
+    assert 0.3 < t[latched[0]] <= 0.3 + 0.05, t[latched[0]]
+    assert np.all(fault[latched[0]:] & 1), "latched until an operator's reset"
+    assert np.linalg.norm(X - X[int(0.3 / 1e-3)], axis=1).max() <= 0.05
+
+
+@pytest.mark.parametrize("build", list(BUILDS))
+def test_without_the_observer_the_speed_limit_still_catches_the_offset(build):
+    """K_O = 0 (the observer off): SR-11 latches when the hand passes v_max (bit 128, 31 ms after
+    the onset) and the safe torque brakes it; the 5 cm bar holds with D_safe = 5 N m s/rad
+    (measured 3.2 cm), not at the default 1 (the braking arm coasts 13 cm; docs/safety.md)."""
+    t, S, speed, X, fault = offset_run(build, K_O=0.0, D_safe=5.0)
     assert speed.max() <= 1.1 * V_MAX, speed.max()
     latched = np.flatnonzero(fault & 1)
     assert latched.size and fault[latched[0]] & tick.FAULT_OVER_SPEED, "the speed limit latched it"
+    assert not np.any(fault & tick.FAULT_UNEXPLAINED_TORQUE)  # off is off
     assert np.all(fault[latched[0]:] & 1), "latched until an operator's reset"
     assert speed[-1] < 0.05 * V_MAX, speed[-1]  # braked
     assert np.linalg.norm(X - X[int(0.3 / 1e-3)], axis=1).max() <= 0.05
 
 
+def push_on_link_2(force: float, t0: float = 0.5, T: float = 0.05):
+    """A push of ``force`` N for T s from t0 at the middle of link 2, square to it, which the force
+    sensor at the hand does not see: the joint torques (N m) J_c^T f at the paper's start, (F (l_2 /
+    2 + l_1 cos q_2), F l_2 / 2, 0)."""
+    q2 = -math.pi / 3  # the paper's start (the reach moves it by a few hundredths)
+    l1, l2 = P.lengths[0], P.lengths[1]
+    tau = np.array([force * (l2 / 2 + l1 * math.cos(q2)), force * l2 / 2, 0.0])
+    return lambda t: tau * (t0 <= t < t0 + T)
+
+
+def reach(t, x0):
+    """0.1 m along x and back over 2 s (the noise test's reach)."""
+    return x0 + np.array([0.05 * (1 - math.cos(math.pi * t)), 0.0])
+
+
+@pytest.mark.parametrize("build", list(BUILDS))
+def test_a_bump_on_a_link_latches_within_50_ms(build):
+    """A 20 N push on link 2 for 50 ms during a reach (5 and 2.5 N m at the shoulder and the elbow),
+    unseen by the force sensor: the observer latches 22 ms after the onset (bit 1024, measured),
+    within the issue's 50 ms. With D_safe = 3 N m s/rad the hand ends within the issue's 5 cm of
+    where it was at the latch (3.6 cm measured: the push goes on for 28 ms after it) and no joint
+    runs on in the null space (every rate below 0.01 rad/s at the end); at the default 1 the push
+    carries the hand 8.6 cm (docs/safety.md)."""
+    t, S, speed, X, fault = closed_loop(build, 1.5, reach, tau_ext_at=push_on_link_2(20.0),
+                                        D_safe=3.0)
+    assert not np.any(fault[t < 0.5] & 1)
+    first = np.flatnonzero(fault & 1)
+    assert first.size and fault[first[0]] & tick.FAULT_UNEXPLAINED_TORQUE
+    assert 0.5 < t[first[0]] <= 0.55, t[first[0]]
+    assert np.linalg.norm(X[first[0]:] - X[first[0]], axis=1).max() <= 0.05
+    assert np.abs(S[-1, P.n:]).max() < 0.01, S[-1, P.n:]
+    assert speed.max() <= 1.1 * V_MAX
+
+
+@pytest.mark.parametrize("build", list(BUILDS))
+def test_a_push_below_the_threshold_does_not_latch(build):
+    """A 10 N push (2.5 and 1.25 N m) stays under r_max = 3 N m: the observer sees it (its residual
+    follows the torque) but does not latch, the tick's law rides it out (the threshold's other
+    side, so that the test above is not passed by any disturbance)."""
+    t, S, speed, X, fault = closed_loop(build, 1.5, reach, tau_ext_at=push_on_link_2(10.0))
+    assert not np.any(fault & 1), np.flatnonzero(fault & 1)[:3]
+
+
 @pytest.mark.parametrize("build", list(BUILDS))
 def test_force_noise_of_3_n_in_free_space_never_latches(build):
     """The issue's false-alarm case: sigma = 3 N of white noise on the force reading, position
-    control on a 0.1 m reach and back: the speed limit and the governor never latch."""
-    def reach(t, x0):
-        return x0 + np.array([0.05 * (1 - math.cos(math.pi * t)), 0.0])
-
+    control on a 0.1 m reach and back: the speed limit, the governor and the observer (its residual
+    0.78 N m at most, measured, against r_max = 3) never latch."""
     t, S, speed, X, fault = closed_loop(build, 2.0, reach, noise=3.0)
     assert not np.any(fault & 1), np.flatnonzero(fault & 1)[:5]
     assert speed.max() < V_MAX

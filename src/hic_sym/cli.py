@@ -69,7 +69,7 @@ def _export_command(sub, parents) -> None:
                          "step h and start state")
     ex.add_argument("--tick-param", action="append", metavar="NAME=V",
                     help="a tick parameter's default (f_c, dtau_max, k_stale, v_max, v_ref_max, "
-                         "q_tol, t_soft, F_axes_only, K_I, F_i_max; dt is the "
+                         "q_tol, t_soft, F_axes_only, K_I, F_i_max, K_O, r_max, r_rel; dt is the "
                          "scenario's step h); repeatable")
     ex.add_argument("--allow-unstable", action="store_true",
                     help="with --gains: export gains that are not stable "

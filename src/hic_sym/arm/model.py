@@ -160,6 +160,10 @@ class ArmModel:
     - ``ID(q, dq, ddq) -> tau``: inverse dynamics M ddq + C dq + G (+ tau_f) (closed form).
     - ``fd(q, dq, tau, F_e) -> ddq``: forward dynamics of the plant above.
     - ``energy(q, dq) -> E``: T + V.
+    - ``momentum(q, dq) -> p``: the generalized momentum M dq (closed form).
+    - ``momentum_rate(q, dq) -> dp``: its rate with no torque and no force at the hand, dT/dq - G
+      (- tau_f) = C^T dq - G (- tau_f) (closed form): the model term of De Luca's momentum
+      observer (``control.supervisor``).
 
     With ``symbolic_inertia`` (True) the masses, centres of mass and inertias are not the numbers of
     ``params`` but an extra last input ``inertial`` = (masses, com, inertias) of every Function, so
@@ -308,6 +312,18 @@ class ArmModel:
                      + ca.DM(params.coulomb_friction or zeros) * ca.tanh(dq / FRICTION_EPS))
             tau_id, h = tau_id + tau_f, h + tau_f
         ddq = spd_solve(M, tau - h - ca.mtimes(J.T, F_e))
+        # the generalized momentum p = dT/ddq = M dq and its rate dp/dt = tau - J^T F_e + dT/dq - G
+        # - tau_f (Lagrange's equations), in closed form from the terms ID shares: p_theta,a =
+        # (D_aa + I_a) dtheta_a + sum_b Pc_ab dtheta_b, and dT/dpsi_k = -sum Ps_ab dtheta_a dtheta_b
+        # over a > b with b < k <= a (Pc_ab's derivative in each angle between the two links)
+        rows_p = [(D[a][a] + inertia[a]) * dtheta[a]
+                  + sum(Pc[a, b] * dtheta[b] for b in range(n) if b != a) for a in range(n)]
+        p_mom = signed(ca.vertcat(*_suffix_sums(rows_p)))
+        pair = {(a, b): Ps[a, b] * (dtheta[a] * dtheta[b]) for a in range(n) for b in range(a)}
+        dT = [-sum(pair[a, b] for (a, b) in pair if b < k <= a) for k in range(n)]
+        dp = signed(ca.vertcat(*[dT[k] - G_k for k, G_k in enumerate(_suffix_sums(G_theta))]))
+        if params.has_friction:
+            dp = dp - tau_f
 
         def fn(name, ins, in_names, out, out_name):
             return ca.Function(name, ins + extra, [out], in_names + extra_name, [out_name])
@@ -324,8 +340,11 @@ class ArmModel:
         self.ID = fn("ID", [q, dq, ddq_in], ["q", "dq", "ddq"], tau_id, "tau")
         self.fd = fn("fd", [q, dq, tau, F_e], ["q", "dq", "tau", "F_e"], ddq, "ddq")
         self.energy = fn("energy", [q, dq], ["q", "dq"], T + V, "E")
+        self.momentum = fn("momentum", [q, dq], ["q", "dq"], p_mom, "p")
+        self.momentum_rate = fn("momentum_rate", [q, dq], ["q", "dq"], dp, "dp")
 
-    FUNCTION_NAMES = ("M", "C", "G", "fk", "J", "Jdot", "Jdot_dq", "bias", "ID", "fd", "energy")
+    FUNCTION_NAMES = ("M", "C", "G", "fk", "J", "Jdot", "Jdot_dq", "bias", "ID", "fd", "energy",
+                      "momentum", "momentum_rate")
 
     @property
     def functions(self) -> dict[str, ca.Function]:

@@ -41,11 +41,11 @@ from hic_sym.codegen.fmu_variables import (
     variables_table,
     xml_number,
 )
+from hic_sym.control.faults import TICK_FAULT_BITS
 from hic_sym.control.ranges import (
     SEQ_MODULUS,
     TICK_RANGES,
 )
-from hic_sym.control.faults import TICK_FAULT_BITS
 from hic_sym.control.tick import TICK_INPUTS, TICK_OUTPUTS, build_tick
 from hic_sym.progress import note
 

@@ -17,7 +17,8 @@ __all__ = ["FAULT_INVALID_INPUT", "FAULT_TORQUE_SATURATED", "FAULT_FORCE_LIMIT",
            "FAULT_JOINT_LIMIT", "FAULT_NEAR_SINGULARITY", "FAULT_BITS", "decode_fault",
            "finite_expr", "ranges_ok_expr", "LIMIT_MARGIN", "all_ok", "scale_to_limit",
            "FAULT_STALE_SENSOR", "FAULT_RATE_LIMITED", "FAULT_OVER_SPEED",
-           "FAULT_REFERENCE_GOVERNED", "FAULT_JOINT_IMPLAUSIBLE", "TICK_FAULT_BITS"]
+           "FAULT_REFERENCE_GOVERNED", "FAULT_JOINT_IMPLAUSIBLE", "FAULT_UNEXPLAINED_TORQUE",
+           "TICK_FAULT_BITS"]
 
 FAULT_INVALID_INPUT = 1
 FAULT_TORQUE_SATURATED = 2
@@ -38,6 +39,7 @@ FAULT_RATE_LIMITED = 64
 FAULT_OVER_SPEED = 128
 FAULT_REFERENCE_GOVERNED = 256
 FAULT_JOINT_IMPLAUSIBLE = 512
+FAULT_UNEXPLAINED_TORQUE = 1024
 TICK_FAULT_BITS = {
     **FAULT_BITS,
     FAULT_STALE_SENSOR: "the force sensor's counter stalled for k_stale ticks (latched)",
@@ -45,6 +47,8 @@ TICK_FAULT_BITS = {
     FAULT_OVER_SPEED: "the hand faster than v_max (latched)",
     FAULT_REFERENCE_GOVERNED: "the reference projected into the reach or slowed to v_ref_max",
     FAULT_JOINT_IMPLAUSIBLE: "the joint sensor's q and dq disagree beyond q_tol (latched)",
+    FAULT_UNEXPLAINED_TORQUE: "the momentum observer's residual beyond r_max: a torque neither "
+                              "the model nor the force sensor explains (latched)",
 }
 """The device tick's fault bits (``control.tick``): the law's (``FAULT_BITS``) and its own."""
 

@@ -170,6 +170,14 @@ TICK_RANGES = {
                  meaning="the force error's integral gain on the force axes (0 off)"),
     "F_i_max": Range(**NON_NEGATIVE, unit="N",
                      meaning="the force integral's bound on each axis (anti-windup)"),
+    "K_O": Range(**NON_NEGATIVE, unit="1/s",
+                 meaning="the momentum observer's gain (0 off): its residual follows an external "
+                         "torque with time constant 1 / K_O"),
+    "r_max": Range(lo=0.0, hi=GAIN_MAX, lo_open=True, unit="N m",
+                   meaning="the observer's residual beyond it on a joint latches (bit 1024)"),
+    "r_rel": Range(**NON_NEGATIVE,
+                   meaning="the observer's threshold grows by r_rel times the torque the model "
+                           "explains on that joint (the model's and the sensor's relative error)"),
 }
 """The tick's parameters (besides the relation f_c < 0.5 / dt, checked by both sides as a
 division)."""
@@ -183,9 +191,9 @@ TICK_INPUT_RANGES = {
 
 STATE_FIELDS = ("F_f", "tau_prev", "E_t", "latch", "seq_prev", "stale_count", "started",
                 "reset_prev", "x_g",
-                "q_pred", "e_q", "ticks_on", "F_i")
+                "q_pred", "e_q", "ticks_on", "F_i", "p_hat")
 """The entries of the tick's state ``xs``, in order (F_f, x_g and F_i have 2 entries, tau_prev,
-q_pred and e_q n, the rest 1)."""
+q_pred, e_q and p_hat n, the rest 1)."""
 STATE_RANGES = {
     "F_f": Range(**_INPUT, unit="N", meaning="the filtered force"),
     "tau_prev": Range(lo=-GAIN_MAX, hi=GAIN_MAX, unit="N m", meaning="the last tick's torque"),
@@ -213,6 +221,8 @@ STATE_RANGES = {
                               "2^24; read as its magnitude)"),
     "F_i": Range(**_INPUT, unit="N",
                  meaning="the force integral (within +-F_i_max; 0 while latched or K_I = 0)"),
+    "p_hat": Range(lo=-GAIN_MAX, hi=GAIN_MAX, unit="kg m^2/s",
+                   meaning="the momentum observer's estimate of M(q) dq (clipped to +-1e9)"),
 }
 
 

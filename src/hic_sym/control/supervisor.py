@@ -1,7 +1,8 @@
 """The tick's supervisor of its sensors and its reference (docs/safety.md), as expressions (SX)
 the tick (``control.tick``) composes: the force sensor's watchdog (SR-6: its counter must advance)
 and low-pass filter, the reference governor (SR-12: x_d into the arm's reach, at most v_ref_max a
-second) and the joint sensor's plausibility (SR-13: q's steps against dq's)."""
+second), the joint sensor's plausibility (SR-13: q's steps against dq's) and the momentum observer
+(SR-17: an external torque that neither the model nor the force sensor explains)."""
 
 from __future__ import annotations
 
@@ -9,12 +10,13 @@ import math
 
 import casadi as ca
 
+from hic_sym.arm.model import ArmModel
 from hic_sym.arm.params import ArmParams
-from hic_sym.control.faults import ranges_ok_expr
-from hic_sym.control.ranges import INPUT_MAX, INPUT_RANGES, SEQ_MODULUS
+from hic_sym.control.faults import all_ok, ranges_ok_expr
+from hic_sym.control.ranges import GAIN_MAX, INPUT_MAX, INPUT_RANGES, SEQ_MODULUS, TICK_RANGES
 
 __all__ = ["T_PLAUSIBLE", "REACH_MARGIN", "plausibility_expr", "reference_governor_expr",
-           "watchdog_expr", "force_filter_expr"]
+           "watchdog_expr", "force_filter_expr", "momentum_observer_expr"]
 
 T_PLAUSIBLE = 0.1
 """The plausibility sum's time constant (s): it forgets a step of q against dq within about 0.1
@@ -137,3 +139,58 @@ def force_filter_expr(F_e, F_f_prev, started, tick_ok, dt, f_c):
     F_f = ca.if_else(started, F_f_prev + a * (F_e - F_f_prev), F_e)
     F_f = ca.if_else(F_ok, F_f, F_f_prev)
     return F_f, ca.if_else(F_ok, F_f, F_e), ca.if_else(F_ok, F_e, F_f)
+
+
+def momentum_observer_expr(model: ArmModel, st: dict, tau_prev, F_raw, p_hat_prev, resume,
+                           tp: dict):
+    """SR-17, the generalized-momentum observer (De Luca and Haddadin): (p_hat, r, collided).
+
+    The residual r estimates the joint torque acting on the arm that neither the model nor the
+    force sensor explains: a collision on a link, a joint sensor that reads wrong while torque is
+    applied, a force reading the arm's motion contradicts (an offset in free space). With p = M(q)
+    dq and its model rate rho = tau_prev - J(q)^T F_e + ``momentum_rate(q, dq)`` (tau_prev the
+    torque applied over the last tick), the observer's estimate of p steps implicitly, p_hat =
+    p_hat_prev + dt (rho + r), r = K_O (p - p_hat): r = K_O (p - p_hat_prev - dt rho) / (1 + K_O
+    dt), a first-order low-pass of the external torque with time constant 1 / K_O, stable for every
+    K_O dt >= 0 (no relation to dt to check). ``collided`` where max_i ``|r_i|`` - r_rel
+    ``|rho_i|`` > r_max (r_rel: the model's and the sensor's relative error). Judged on a tick with
+    ``resume`` and a valid reading ``st["F_e"]`` and valid dt, K_O, r_max and r_rel; elsewhere r =
+    0 and p_hat = p (the observer restarts from the momentum: on the first tick, and on the first
+    after a latch, which an invalid input always sets); K_O = 0 is off.
+
+    Parameters
+    ----------
+    model : ArmModel
+        The controller's model (its momentum, momentum_rate and J).
+    st : dict
+        The tick's state and reference inputs (``control.law.state_symbols``): q (rad), dq (rad/s),
+        F_e (N).
+    tau_prev : casadi.SX
+        The last tick's torque (N m).
+    F_raw : casadi.SX
+        The force reading the law judges (N, the raw reading where valid).
+    p_hat_prev : casadi.SX
+        The last tick's estimate of p (kg m^2/s, the state's ``p_hat``).
+    resume : casadi.SX
+        1 on a tick with a valid q and dq after an unlatched started one.
+    tp : dict
+        The tick parameters (``control.tick.TICK_PARAMS``): dt (s), K_O (1/s), r_max (N m),
+        r_rel."""
+    names = ("dt", "K_O", "r_max", "r_rel")
+    dt, K_O, r_max, r_rel = (tp[k] for k in names)
+    judged = resume * all_ok(ranges_ok_expr({"F_e": INPUT_RANGES["F_e"]}, st)) * all_ok(
+        ranges_ok_expr({k: TICK_RANGES[k] for k in names}, tp))
+    q, dq = st["q"], st["dq"]
+    p = model.momentum(q, dq)
+    rho = tau_prev - ca.mtimes(model.J(q).T, F_raw) + model.momentum_rate(q, dq)
+    pred = p_hat_prev + dt * rho
+    # p_hat = pred + a (p - pred), a = K_O dt / (1 + K_O dt), and r = K_O (p - p_hat) = K_O (1 - a)
+    # (p - pred); not judged or K_O = 0: p_hat = p (the restart; pred may be anything there)
+    on = judged * (K_O > 0)
+    k_dt = K_O * dt
+    a = k_dt / (1 + k_dt)
+    e = p - pred
+    r = (K_O * (1 - a)) * e
+    # p_hat within the state's range (a p beyond it, |dq| near 1e9, leaves a residual that latches)
+    p_hat = ca.fmin(ca.fmax(ca.if_else(on, pred + a * e, p), -GAIN_MAX), GAIN_MAX)
+    return p_hat, r, on * (ca.mmax(ca.fabs(r) - r_rel * ca.fabs(rho)) > r_max)

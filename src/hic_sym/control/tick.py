@@ -50,19 +50,24 @@ Tick parameters are valid in the ranges of ``ranges.TICK_RANGES`` with f_c < 1 /
 
 Defaults (``TICK_DEFAULTS``): ``f_c`` = 100 Hz, ``dtau_max`` = 1000 N m/s, ``k_stale`` = 10 ticks,
 ``dt`` = 1 ms, ``v_max`` = 0.5 m/s, ``v_ref_max`` = 0.25 m/s, ``q_tol`` = 0.005 rad, ``t_soft`` = 0
-(off), ``F_axes_only`` = 0 (the paper's law), ``K_I`` = 0 (off), ``F_i_max`` = 10 N; docs/safety.md
+(off), ``F_axes_only`` = 0 (the paper's law), ``K_I`` = 0 (off), ``F_i_max`` = 10 N, ``K_O`` = 50
+1/s, ``r_max`` = 5 N m; docs/safety.md
 says what each is chosen against (the paper's runs, ISO 10218-1's reduced speed, the device loop's
 margins).
 
+- the momentum observer (SR-17, ``momentum_observer_expr``): the residual r of the generalized
+  momentum p = M(q) dq against the model's rate, the applied torque and J^T F_e (state ``p_hat``);
+  ``|r_i|`` above ``r_max`` on a joint latches (bit 1024: a collision on a link, a wrong joint
+  sensor while torque acts, a force reading the motion contradicts); ``K_O`` = 0 turns it off;
 - the law's inputs shaped (``control.shaping``, SR-14 to SR-16; each off at its default, and off
   bitwise the tick without it): a soft start of F_d and K_z over ``t_soft`` (state ``ticks_on``),
   the force feedback on the force axes only (``F_axes_only``), an integral of the force error with
   gain ``K_I`` within +-``F_i_max`` (state ``F_i``).
 
-State layout (``xs``, 3 n + 13 entries, ``ranges.STATE_FIELDS``): F_f (2), tau_prev (n), E_t,
-latch, seq_prev, stale_count, started, reset_prev, x_g (2), q_pred (n), e_q (n), ticks_on, F_i (2).
-The additional task keeps no state: for n = 2 (no additional task) the output ``z`` has 0 entries,
-the state 19 entries.
+State layout (``xs``, 4 n + 13 entries, ``ranges.STATE_FIELDS``): F_f (2), tau_prev (n), E_t,
+latch, seq_prev, stale_count, started, reset_prev, x_g (2), q_pred (n), e_q (n), ticks_on, F_i (2),
+p_hat (n). The additional task keeps no state: for n = 2 (no additional task) the output ``z`` has
+0 entries, the state 21 entries.
 """
 
 from __future__ import annotations
@@ -80,6 +85,7 @@ from hic_sym.control.faults import (
     FAULT_REFERENCE_GOVERNED,
     FAULT_STALE_SENSOR,
     FAULT_TORQUE_SATURATED,
+    FAULT_UNEXPLAINED_TORQUE,
     TICK_FAULT_BITS,
     all_ok,
     finite_expr,
@@ -114,6 +120,7 @@ from hic_sym.control.shaping import (
 )
 from hic_sym.control.supervisor import (
     force_filter_expr,
+    momentum_observer_expr,
     plausibility_expr,
     reference_governor_expr,
     watchdog_expr,
@@ -130,15 +137,16 @@ from hic_sym.control.tank import (
 from hic_sym.layout import Layout
 
 __all__ = ["FAULT_STALE_SENSOR", "FAULT_RATE_LIMITED", "FAULT_OVER_SPEED",
-           "FAULT_REFERENCE_GOVERNED", "FAULT_JOINT_IMPLAUSIBLE", "TICK_FAULT_BITS", "TICK_PARAMS",
+           "FAULT_REFERENCE_GOVERNED", "FAULT_JOINT_IMPLAUSIBLE", "FAULT_UNEXPLAINED_TORQUE",
+           "TICK_FAULT_BITS", "TICK_PARAMS",
            "TICK_DEFAULTS", "TICK_INPUTS", "TICK_OUTPUTS", "state_size", "state_layout",
            "state_index", "reset_state", "build_tick", "torque_output_expr", "check_tick_params"]
 
 TICK_PARAMS = ("dt", "f_c", "dtau_max", "k_stale", "v_max", "v_ref_max", "q_tol", "t_soft",
-               "F_axes_only", "K_I", "F_i_max")
+               "F_axes_only", "K_I", "F_i_max", "K_O", "r_max", "r_rel")
 TICK_DEFAULTS = {"dt": 1e-3, "f_c": 100.0, "dtau_max": 1000.0, "k_stale": 10.0, "v_max": 0.5,
                  "v_ref_max": 0.25, "q_tol": 0.005, "t_soft": 0.0, "F_axes_only": 0.0, "K_I": 0.0,
-                 "F_i_max": 10.0}
+                 "F_i_max": 10.0, "K_O": 50.0, "r_max": 3.0, "r_rel": 0.3}
 DEFAULT_STEP = TICK_DEFAULTS["v_ref_max"] * TICK_DEFAULTS["dt"]
 """The governor's step (m) where a tick parameter is invalid (the tick latches): the defaults'."""
 TICK_INPUTS = CONTROLLER_INPUTS + TICK_PARAMS + TANK_NAMES + ("F_seq", "reset", "xs")
@@ -152,7 +160,7 @@ def state_size(n: int) -> int:
 
 def state_layout(n: int) -> Layout:
     """The fields of ``xs``, in order (``ranges.STATE_FIELDS``)."""
-    sizes = {"F_f": 2, "tau_prev": n, "x_g": 2, "q_pred": n, "e_q": n, "F_i": 2}
+    sizes = {"F_f": 2, "tau_prev": n, "x_g": 2, "q_pred": n, "e_q": n, "F_i": 2, "p_hat": n}
     return Layout.of(**{name: sizes.get(name, 1) for name in STATE_FIELDS})
 
 
@@ -181,8 +189,7 @@ def build_tick(params: ArmParams | None = None, gains: ControllerGains | None = 
     model = ArmModel(params)
     st = state_symbols(n)
     g = gain_symbols(n)
-    tp = {k: ca.SX.sym(k) for k in TICK_PARAMS}
-    tk = {k: ca.SX.sym(k) for k in TANK_NAMES}
+    tp, tk = ({k: ca.SX.sym(k) for k in names} for names in (TICK_PARAMS, TANK_NAMES))
     F_seq, reset, xs = ca.SX.sym("F_seq"), ca.SX.sym("reset"), ca.SX.sym("xs", state_size(n))
     state_ok, v = _read_state(xs, n)
     F_f_prev, tau_prev = v["F_f"], v["tau_prev"]
@@ -196,8 +203,7 @@ def build_tick(params: ArmParams | None = None, gains: ControllerGains | None = 
     # the tank's draw capped to what it holds above E_t_min over the tick (tank_budget_expr)
     link = TankLink(tank_scaling_expr(E_prev, tank_p), tank_budget_expr(E_prev, tank_p, dt),
                     tank_p[0]) if tank else None
-    in_ok = ranges_ok_expr(TICK_INPUT_RANGES, {"F_seq": F_seq, "reset": reset})
-    seq_ok, reset_ok = in_ok["F_seq"], in_ok["reset"]
+    seq_ok, reset_ok = ranges_ok_expr(TICK_INPUT_RANGES, {"F_seq": F_seq, "reset": reset}).values()
     advanced, stale_next, stale = watchdog_expr(F_seq, seq_prev, stale_count, started, seq_ok,
                                                 k_stale, tick_in["k_stale"])
     F_f, F_in, F_raw = force_filter_expr(st["F_e"], F_f_prev, started, tick_ok, dt, f_c)
@@ -215,6 +221,9 @@ def build_tick(params: ArmParams | None = None, gains: ControllerGains | None = 
     q_pred, e_q, implausible = plausibility_expr(
         st["q"], st["dq"], v["q_pred"], v["e_q"], started, joints_ok, dt, tick_in["dt"],
         tp["q_tol"], tick_in["q_tol"], TICK_DEFAULTS["dt"])
+    # SR-17: the momentum observer (restarted on the first tick and after a latch)
+    p_hat, _, collided = momentum_observer_expr(model, st, tau_prev, F_raw, v["p_hat"],
+                                                started * (1 - latch) * joints_ok, tp)
     layer = safety_layer_expr(
         model, LawInputs(st["q"], st["dq"], x_g, dx_g, ddx_g, st["F_d"], F_fb, g, F_law=F_law,
                          K_z=K_z), fallback=gains,
@@ -226,11 +235,11 @@ def build_tick(params: ArmParams | None = None, gains: ControllerGains | None = 
     # (0 -> 1) on a tick whose inputs are all valid; a reset held high clears nothing more (ref_ok:
     # the raw reference valid; the law sees the governor's, which an invalid one never reaches)
     valid_now = (layer.ok * tick_ok * tank_ok * state_ok * seq_ok * reset_ok * ref_ok * (1 - stale)
-                 * (1 - over_speed) * (1 - implausible))
+                 * (1 - over_speed) * (1 - implausible) * (1 - collided))
     rising = reset_ok * (reset == 1) * (reset_prev == 0)
     tau, latched, fault_out = _limited_torque(layer, tau_prev, dtau_max * dt, valid_now,
                                               latch * (1 - rising), Flags(stale, over_speed,
-                                              governed, ref_ok, implausible))
+                                              governed, ref_ok, implausible, collided))
     # the first reading starts it
     seq_next = ca.if_else(advanced + seq_ok * (1 - started) > 0, F_seq, seq_prev)
     reset_next = ca.if_else(reset_ok, reset, 1)  # an invalid reset counts as held high
@@ -246,7 +255,7 @@ def build_tick(params: ArmParams | None = None, gains: ControllerGains | None = 
     # edge). (A state that is not: SR-7's reset state on the next tick.)
     xs_next = ca.vertcat(F_f, tau, E_next, latched, seq_next, stale_next, 1, reset_next, x_g_next,
                          q_pred, e_q, ticks_on_next_expr(ticks_on, 1 - latched),
-                         ca.if_else(latched, ca.DM.zeros(2), F_i) * (1 - rising))
+                         ca.if_else(latched, ca.DM.zeros(2), F_i) * (1 - rising), p_hat)
     # the law's outputs but the torque
     outs = [tau, *layer.shown.outputs(fault_out)[1:], latched, F_f, xs_next]
     return _tick_function(name, [st[k] for k in STATE_NAMES] + [g[k] for k in GAIN_NAMES]
@@ -288,13 +297,14 @@ def _tick_function(name: str, ins: list, outs: list, gains: ControllerGains) -> 
 class Flags:
     """The tick's own conditions on this tick, each 0 or 1 (SX): the force reading stale, the hand
     over v_max, the reference governed (reported only where the raw reference is valid, ``ref_ok``),
-    the joint sensor implausible."""
+    the joint sensor implausible, an external torque the observer cannot explain."""
 
     stale: ca.SX
     over_speed: ca.SX
     governed: ca.SX
     ref_ok: ca.SX
     implausible: ca.SX
+    collided: ca.SX
 
 
 def _limited_torque(layer, tau_prev, step, valid_now, still_latched, flags: Flags):
@@ -322,7 +332,8 @@ def _limited_torque(layer, tau_prev, step, valid_now, still_latched, flags: Flag
     fault_out = (latched + FAULT_TORQUE_SATURATED * saturated + layer.observed
                  + FAULT_RATE_LIMITED * rate_limited * (1 - latched) + FAULT_STALE_SENSOR * stale
                  + FAULT_OVER_SPEED * over_speed + FAULT_REFERENCE_GOVERNED * governed * ref_ok
-                 + FAULT_JOINT_IMPLAUSIBLE * implausible)
+                 + FAULT_JOINT_IMPLAUSIBLE * implausible
+                 + FAULT_UNEXPLAINED_TORQUE * flags.collided)
     return tau, latched, fault_out
 
 
@@ -363,7 +374,8 @@ def check_tick_params(dt: float, f_c: float, dtau_max: float, k_stale: float,
     **others : float
         The others of ``TICK_PARAMS`` by name (``TICK_DEFAULTS`` where not given): v_max (m/s,
         SR-11), v_ref_max (m/s, SR-12), q_tol (rad, SR-13), t_soft (s, SR-14), F_axes_only (0 or
-        1, SR-15), K_I (1/s) and F_i_max (N, SR-16); another name is a ValueError."""
+        1, SR-15), K_I (1/s) and F_i_max (N, SR-16), K_O (1/s) and r_max (N m, SR-17); another
+        name is a ValueError."""
     unknown = sorted(set(others) - set(TICK_PARAMS))
     if unknown:
         raise ValueError(f"{unknown[0]!r} is not a tick parameter ({', '.join(TICK_PARAMS)})")

@@ -68,10 +68,16 @@ class Device:
         the force integral's gain (1/s, SR-16; 0 off).
     F_i_max
         the force integral's bound on each axis (N, SR-16).
+    K_O
+        the momentum observer's gain (1/s, SR-17; 0 off).
+    r_max
+        the observer's residual threshold (N m, SR-17).
+    r_rel
+        the threshold's growth with the torque the model explains (SR-17).
 
     Notes
     -----
-    The tick parameters (dt to F_i_max) are checked as ``control.tick.check_tick_params`` checks
+    The tick parameters (dt to r_rel) are checked as ``control.tick.check_tick_params`` checks
     them.
     """
 
@@ -86,6 +92,9 @@ class Device:
     F_axes_only: float = TICK_DEFAULTS["F_axes_only"]
     K_I: float = TICK_DEFAULTS["K_I"]
     F_i_max: float = TICK_DEFAULTS["F_i_max"]
+    K_O: float = TICK_DEFAULTS["K_O"]
+    r_max: float = TICK_DEFAULTS["r_max"]
+    r_rel: float = TICK_DEFAULTS["r_rel"]
     config: BuildConfig | None = None
     tick_fn: object = None
 

@@ -28,7 +28,7 @@ from dataclasses import dataclass
 import casadi as ca
 import numpy as np
 
-from hic_sym.arm.model import ArmModel, inertial_vector
+from hic_sym.arm.model import ArmModel, arm_model, inertial_vector
 from hic_sym.arm.params import ArmParams
 from hic_sym.control.law import GAIN_NAMES, build_controller, gain_sizes
 from hic_sym.control.shaping import TICKS_ON_MAX
@@ -102,7 +102,10 @@ def device_step(ctrl: ArmParams, plant: ArmParams | None = None) -> ca.Function:
                # no gradient)
                "q_pred": s[:n] - 0.5 * tp["dt"] * s[n:], "e_q": ca.DM.zeros(n),
                # the soft start complete (its counter at the cap); the force integral a mode
-               "ticks_on": TICKS_ON_MAX, "F_i": F_i}
+               "ticks_on": TICKS_ON_MAX, "F_i": F_i,
+               # the momentum observer at the state's momentum (its residual a comparison: no
+               # gradient; about 0 at a rest point, where the torque balances the force)
+               "p_hat": arm_model(ctrl).momentum(s[:n], s[n:])}
     xs = ca.vertcat(*[running[k] for k in layout.names])
     out = build_tick(ctrl, name="tick").call({
         "q": s[:n], "dq": s[n:], "x_d": x_d, "dx_d": ca.DM.zeros(2), "ddx_d": ca.DM.zeros(2),

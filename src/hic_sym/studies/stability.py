@@ -252,8 +252,8 @@ def settles(scenario, jla: bool, points: list, base: ArmParams, env: Environment
     return out
 
 
-SUPERVISOR_OPEN = MappingProxyType({"v_max": GAIN_MAX, "q_tol": GAIN_MAX})
+SUPERVISOR_OPEN = MappingProxyType({"v_max": GAIN_MAX, "q_tol": GAIN_MAX, "r_max": GAIN_MAX})
 """The tick's supervisor limits opened (to their ranges' top): the overrides with which a study
 of the law on the device loop (the map's check by simulation, the tuner's cost, a notebook's
-study of the filter) keeps the speed limit (SR-11) and the joint sensor's plausibility (SR-13)
-from latching."""
+study of the filter) keeps the speed limit (SR-11), the joint sensor's plausibility (SR-13) and
+the momentum observer (SR-17) from latching."""

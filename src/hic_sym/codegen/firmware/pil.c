@@ -131,9 +131,11 @@ static int entries(int i, int in) {
 }
 
 int main(void) {
+  /* the harness's buffers and the tick's argument tables static: the stack's high-water mark is
+     then the tick's and the few words the harness's own calls need */
   static casadi_real in[HIC_PIL_N_IN], res_buf[HIC_PIL_RES], xs[HIC_PIL_N_IN];
-  const casadi_real *arg[hic_tick_SZ_ARG];
-  casadi_real *res[hic_tick_SZ_RES];
+  static const casadi_real *arg[hic_tick_SZ_ARG];
+  static casadi_real *res[hic_tick_SZ_RES];
   int i, n_in = 0, n_out = 0, i_xs = index_of("xs", 1), o_xs = index_of("xs_next", 0), nxs;
   unsigned long painted = 0, sp_call = 0;
   uint32_t cmd;
