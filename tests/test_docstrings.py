@@ -24,11 +24,11 @@ keyword before any computation, with a TypeError or ValueError naming it.
 """
 
 import dataclasses
+import functools
 import importlib
 import inspect
 import re
 import tempfile
-import time
 
 import pytest
 
@@ -218,7 +218,10 @@ def test_rule_reads_the_house_conventions():
 BOGUS = "not_a_keyword_xyz"
 
 
+@functools.cache
 def _device():
+    """One Device for the refusal checks (made before the spy is armed; a refused call leaves it
+    as it was)."""
     return hic_sym.Device()
 
 
@@ -255,8 +258,57 @@ OVERRIDE_DICTS = {
     "sweep's fixed": lambda kw: _sweep({"scenario": "hic", "runs": 2, "fixed": kw}),
     "EnvironmentRange.from_dict": lambda kw: hic_sym.EnvironmentRange.from_dict(kw),
 }
-# a tuning, a study or a sweep takes minutes: refused within this, the check runs before them
-REFUSED_WITHIN_S = 10.0
+# what a refused call must not have reached: a tuning, a study or a sweep takes minutes, and the
+# check runs before them. (module, class or None, attribute) of every entry point that builds, loads
+# or runs generated code or a CasADi Function.
+NOT_REACHED = (
+    *(("hic_sym.codegen.build", None, f) for f in
+      ("generate", "build", "library", "extra_library", "library_f32", "load")),
+    ("casadi", None, "external"),
+    ("casadi", None, "integrator"),
+    ("casadi", "Function", "__init__"),
+    ("casadi", "Function", "__call__"),
+    ("casadi", "Function", "call"),
+    ("hic_sym.codegen.runtime", "CFunction", "__call__"),
+    ("hic_sym.codegen.runtime", "CFunction", "eval"),
+)
+# labels whose call needs an object made before the spies are armed
+SETUP = {"hic_sym.sim.device.Device.set": _device, "hic_sym.sim.device.Device.tick": _device}
+
+
+class Reached(BaseException):
+    """Raised by a spied entry point: a BaseException, so no ``except Exception`` in the package
+    turns it into the refusal the test waits for."""
+
+
+def _arm_spies(monkeypatch) -> list:
+    """Replace every ``NOT_REACHED`` entry point by a spy that records its name and raises
+    ``Reached``; the list of the names reached (empty while none is)."""
+    reached = []
+    for module, cls, attr in NOT_REACHED:
+        target = importlib.import_module(module)
+        target = target if cls is None else getattr(target, cls)
+        name = ".".join(k for k in (module, cls, attr) if k)
+
+        def spy(*args, _name=name, **kwargs):
+            reached.append(_name)
+            raise Reached(_name)
+
+        monkeypatch.setattr(target, attr, spy)
+    return reached
+
+
+def test_spies_catch_a_run(monkeypatch):
+    """The spies see a compiled and an interpreted run (else the refusal check proves nothing)."""
+    import casadi
+
+    reached = _arm_spies(monkeypatch)
+    x = casadi.SX.sym("x")
+    with pytest.raises(Reached):
+        hic_sym.simulate("hic")
+    with pytest.raises(Reached):
+        casadi.Function("f", [x], [2 * x])
+    assert reached, "the spies recorded nothing"
 
 
 def test_every_kwargs_callable_is_checked():
@@ -267,19 +319,23 @@ def test_every_kwargs_callable_is_checked():
 
 
 @pytest.mark.parametrize("label", [*sorted(REFUSALS), *OVERRIDE_DICTS])
-def test_unknown_keyword_is_refused(label):
+def test_unknown_keyword_is_refused(label, monkeypatch):
+    """Refused with an error naming it, before anything is built, loaded or run (no timing: the
+    spies on ``NOT_REACHED`` say whether the call got that far)."""
     call = REFUSALS.get(label) or OVERRIDE_DICTS[label]
-    t0 = time.perf_counter()
+    SETUP.get(label, lambda: None)()
+    reached = _arm_spies(monkeypatch)
     try:
         call({BOGUS: 1.0})
+    except Reached:
+        pytest.fail(f"{label}: with the unknown keyword {BOGUS!r} the call reached {reached[0]} "
+                    "before refusing it")
     except (TypeError, ValueError) as e:
         assert BOGUS in str(e), (
             f"{label}: the error for the unknown keyword {BOGUS!r} does not name it: {e}")
     else:
         pytest.fail(f"{label} accepted the unknown keyword {BOGUS!r}")
-    took = time.perf_counter() - t0
-    assert took < REFUSED_WITHIN_S, (
-        f"{label}: the unknown keyword {BOGUS!r} was refused only after {took:.1f} s")
+    assert not reached, f"{label}: reached {reached} before refusing {BOGUS!r}"
 
 
 GOOGLE_TITLE = re.compile(
