@@ -16,29 +16,42 @@ from hic_sym.control import law, tank
 from hic_sym.layout import Layout
 
 SRC = Path(__file__).resolve().parents[1] / "src" / "hic_sym"
-# the modules that pack states (the closed loop's and the device loop's step, the tick's xs, the
-# linearized map's z, the certificate and the tuner's margin, the identification's unknowns)
-PACKING = ("sim/closed_loop.py", "sim/device_horizon.py", "sim/device.py", "control/tick.py",
-           "studies/linearize.py",
-           "studies/stability.py", "studies/margin.py", "studies/identify.py")
+# the modules checked: every one of the simulation and the controller, and the studies that pack
+# states (the linearized map's z, the certificate and the tuner's margin, the identification's
+# unknowns)
+PACKING = tuple(sorted(str(p.relative_to(SRC)) for d in ("sim", "control")
+                       for p in (SRC / d).glob("*.py"))) + (
+    "studies/linearize.py", "studies/stability.py", "studies/margin.py", "studies/identify.py")
 # the names of sizes a hand-computed offset is made of
 SIZES = {"n", "nf", "nx", "n_acc", "N_DELAY", "N_TANK_STATE", "N_TANK", "N_WALL", "N_REF"}
 
 
+def _names(node) -> set[str]:
+    return {x.id for x in ast.walk(node) if isinstance(x, ast.Name)}
+
+
 def hand_offsets(source: str) -> list[tuple[int, str]]:
-    """Subscripts whose index or slice bound is arithmetic on a size
-    (``xk[2 * n + 1:2 * n + 1 + nf]``). A bare size (``s[:n]``, ``s[n:]``: a plant state's (q, dq),
-    the package's one convention) is no offset; a constant one is the field's own (``F_past[:2]``,
-    the latest reading)."""
+    """Packed-state offsets computed by hand:
+
+    - subscripts whose index or slice bound is arithmetic on a size
+      (``xk[2 * n + 1:2 * n + 1 + nf]``). A bare size (``s[:n]``, ``s[n:]``: a plant state's
+      (q, dq), the package's one convention) is no offset; a constant one is the field's own
+      (``F_past[:2]``, the latest reading);
+    - a symbol sized by a sum with a size (``ca.SX.sym("s", 2 * n + N_TANK_STATE)``: a packed
+      column's length);
+    - offsets from a running sum of sizes (``np.cumsum([0] + sizes)``)."""
     out = []
     for node in ast.walk(ast.parse(source)):
         if isinstance(node, ast.Subscript):
             parts = node.slice.elts if isinstance(node.slice, ast.Tuple) else [node.slice]
             bounds = [b for p in parts for b in ((p.lower, p.upper, p.step)
                                                  if isinstance(p, ast.Slice) else (p,))]
-            if any(isinstance(b, ast.BinOp) and {x.id for x in ast.walk(b)
-                                                 if isinstance(x, ast.Name)} & SIZES
-                   for b in bounds):
+            if any(isinstance(b, ast.BinOp) and _names(b) & SIZES for b in bounds):
+                out.append((node.lineno, ast.unparse(node)))
+        elif isinstance(node, ast.Call) and isinstance(node.func, ast.Attribute):
+            size = node.args[1] if node.func.attr == "sym" and len(node.args) > 1 else None
+            if (isinstance(size, ast.BinOp) and isinstance(size.op, ast.Add)
+                    and _names(size) & SIZES) or node.func.attr == "cumsum":
                 out.append((node.lineno, ast.unparse(node)))
     return out
 
@@ -53,6 +66,17 @@ def test_the_offset_check_can_fail():
     assert hand_offsets("sk, F = xk[:2 * n], xk[2 * n + 1:2 * n + 1 + nf]") == [
         (1, "xk[:2 * n]"), (1, "xk[2 * n + 1:2 * n + 1 + nf]")]
     assert hand_offsets("q, dq, F = s[:n], s[n:], F_past[:2]") == []
+    assert hand_offsets('sa = ca.SX.sym("s", 2 * n + N_TANK_STATE)') == [
+        (1, "ca.SX.sym('s', 2 * n + N_TANK_STATE)")]
+    assert hand_offsets('s = ca.SX.sym("s", 2 * n)') == []
+    assert hand_offsets("offs = np.cumsum([0] + sizes).tolist()") == [
+        (1, "np.cumsum([0] + sizes)")]
+
+
+def test_the_check_covers_the_simulation_and_the_controller():
+    for d in ("sim", "control"):
+        for path in (SRC / d).glob("*.py"):
+            assert str(path.relative_to(SRC)) in PACKING, path
 
 
 def test_the_law_takes_records_and_mutates_none():

@@ -51,7 +51,7 @@ from hic_sym.sim.plant import held_torque_ode, rk4_step, wall_function
 from hic_sym.sim.references import N_REF, reference_expr
 
 __all__ = ["ClosedLoop", "build_closed_loop", "build_free_step", "param_names", "param_defaults",
-           "LOG_NAMES", "check_logs", "loop_arms"]
+           "param_layout", "loop_state_layout", "LOG_NAMES", "check_logs", "loop_arms"]
 
 LOG_NAMES = ("x", "x_d", "F_e", "F_d", "tau", "Phi", "z", "fault", "E")
 
@@ -75,6 +75,19 @@ def param_names(uncertain_plant: bool = False) -> tuple[str, ...]:
     """The closed loop's parameter inputs, in order."""
     return GAIN_NAMES + ("wall", "ref", "F_delay", "tank") + (
         ("inertial",) if uncertain_plant else ())
+
+
+def param_layout(n: int, uncertain_plant: bool = False) -> Layout:
+    """The closed loop's parameters packed in ``param_names`` order, each its symbol's size, for an
+    n-joint arm."""
+    syms = _parameter_symbols(n, uncertain_plant)
+    return Layout.of(**{k: syms[k].numel() for k in param_names(uncertain_plant)})
+
+
+def loop_state_layout(n: int) -> Layout:
+    """The closed loop's state with the tank's, s = (q, dq, xt): the plant's and the tank's
+    ``N_TANK_STATE`` (E_t, W_out, W_in)."""
+    return Layout.of(q=n, dq=n, xt=N_TANK_STATE)
 
 
 def param_defaults(ctrl: ArmParams, uncertain_plant: bool) -> list[float]:
@@ -149,7 +162,8 @@ def build_closed_loop(ctrl: ArmParams | None = None, plant: ArmParams | None = N
               else cmodel if plant == ctrl else ArmModel(plant))
     names = param_names(uncertain_plant)
 
-    sa = ca.SX.sym("s", 2 * n + N_TANK_STATE)  # (q, dq, xt)
+    state = loop_state_layout(n)
+    sa = ca.SX.sym("s", state.size)  # (q, dq, xt)
     t, h = ca.SX.sym("t"), ca.SX.sym("h")
     params = _parameter_symbols(n, uncertain_plant)
     g = {k: params[k] for k in GAIN_NAMES}
@@ -159,7 +173,7 @@ def build_closed_loop(ctrl: ArmParams | None = None, plant: ArmParams | None = N
     budget = ca.SX.sym("budget", 2)
     p_in = [params[k] for k in names]
 
-    q, dq, xt = Layout.of(q=n, dq=n, xt=N_TANK_STATE).split(sa).values()
+    q, dq, xt = state.split(sa).values()
     x_true = pmodel.fk(q)
     t_wall = t if extensions else None
     F_e = wall_force_expr(x_true, ca.mtimes(pmodel.J(q), dq), params["wall"], t_wall)
@@ -182,7 +196,8 @@ def build_closed_loop(ctrl: ArmParams | None = None, plant: ArmParams | None = N
              "fault": fault, **({"E": pmodel.energy(q, dq, *inertial)} if "E" in logs else {})}
     log = ca.Function("log", ins, [every[k] for k in logs], in_names, list(logs))
 
-    s, xt0 = ca.SX.sym("s", 2 * n), ca.SX.sym("xt", N_TANK_STATE)  # the step's state and the tank's
+    # the step's state and the tank's
+    s, xt0 = ca.SX.sym("s", 2 * n), ca.SX.sym("xt", state.sizes["xt"])
     s_a = ca.vertcat(s, xt0)
     rest = p_in + [F_prev, noise, tank_budget_expr(xt0[0], params["tank"], h)]
     start = log.call([s_a, t] + rest)

@@ -24,6 +24,7 @@ from hic_sym.control.tick import (
     state_index,
     state_size,
 )
+from hic_sym.layout import Layout
 from hic_sym.sim.closed_loop import LOG_NAMES
 from hic_sym.sim.environment import N_DELAY, N_WALL_FORCE, delay_weights
 from hic_sym.sim.runs import finish, prepare
@@ -331,12 +332,10 @@ def replay_header(n: int = 3, tick_sha256: str = "") -> str:
     ``tick_sha256``, the SHA-256 of the ``hic_tick.c`` it was recorded for (``codegen.target``
     refuses a header recorded for another source: the layout of the inputs may differ)."""
     fn = build_tick()
-    sizes_in = [fn.nnz_in(i) for i in range(fn.n_in())]
-    offs = np.cumsum([0] + sizes_in).tolist()
-    names = fn.name_in()
+    ins = Layout.of(**{name: fn.nnz_in(name) for name in fn.name_in()})  # the inputs, packed
     field_offsets = []
     for name, size in REPLAY_FIELDS:
-        field_offsets += [offs[names.index(name)] + j for j in range(size)]
+        field_offsets += [ins.index(name) + j for j in range(size)]
     data = replay_sequence()
     out_names = fn.name_out()
     lines = [
@@ -347,13 +346,13 @@ def replay_header(n: int = 3, tick_sha256: str = "") -> str:
         "#ifndef HIC_TICK_REPLAY_H", "#define HIC_TICK_REPLAY_H", "#include <math.h>",
         f'#define HIC_REPLAY_TICK_SHA256 "{tick_sha256}"',
         f"#define HIC_REPLAY_TICKS {len(data)}", f"#define HIC_REPLAY_FIELDS {data.shape[1]}",
-        f"#define HIC_REPLAY_N_IN_TOTAL {offs[-1]}",
+        f"#define HIC_REPLAY_N_IN_TOTAL {ins.size}",
         f"#define HIC_REPLAY_N_OUT_TOTAL {sum(fn.nnz_out(i) for i in range(fn.n_out()))}",
         f"#define HIC_REPLAY_NXS {state_size(n)}", f"#define HIC_REPLAY_NTAU {n}",
-        f"#define HIC_REPLAY_S_OFFSET {offs[names.index('S')]}",
-        f"#define HIC_REPLAY_TANK_OFFSET {offs[names.index('tank')]}",
-        f"#define HIC_REPLAY_E_T0_OFFSET {offs[names.index('E_t0')]}",
-        f"#define HIC_REPLAY_XS_INPUT {names.index('xs')}",
+        f"#define HIC_REPLAY_S_OFFSET {ins.index('S')}",
+        f"#define HIC_REPLAY_TANK_OFFSET {ins.index('tank')}",
+        f"#define HIC_REPLAY_E_T0_OFFSET {ins.index('E_t0')}",
+        f"#define HIC_REPLAY_XS_INPUT {ins.names.index('xs')}",
         f"#define HIC_REPLAY_XS_OUTPUT {out_names.index('xs_next')}",
         f"#define HIC_REPLAY_FAULT_OUTPUT {out_names.index('fault')}",
         f"#define HIC_REPLAY_LATCHED_OUTPUT {out_names.index('latched')}",

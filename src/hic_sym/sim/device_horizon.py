@@ -35,21 +35,25 @@ from __future__ import annotations
 import math
 
 import casadi as ca
-import numpy as np
 
 from hic_sym.arm.params import ArmParams
-from hic_sym.control.gains import ControllerGains
-from hic_sym.control.law import GAIN_NAMES, gain_symbols, scalar_default
+from hic_sym.control.law import GAIN_NAMES
 from hic_sym.control.ranges import SEQ_MODULUS
-from hic_sym.control.tank import N_TANK, TANK_NAMES
+from hic_sym.control.tank import TANK_NAMES
 from hic_sym.control.tick import TICK_DEFAULTS, TICK_PARAMS, build_tick, state_index, state_size
 from hic_sym.layout import Layout
 from hic_sym.sim import metrics as run_metrics
-from hic_sym.sim.closed_loop import LOG_NAMES, loop_arms, param_names
-from hic_sym.sim.environment import N_DELAY, N_WALL, sensor_expr, sensor_shift
+from hic_sym.sim.closed_loop import (
+    LOG_NAMES,
+    loop_arms,
+    param_defaults,
+    param_layout,
+    param_names,
+)
+from hic_sym.sim.environment import N_DELAY, sensor_expr, sensor_shift
 from hic_sym.sim.horizon import last_state, step_layout
 from hic_sym.sim.plant import build_plant_step
-from hic_sym.sim.references import N_REF, reference_expr
+from hic_sym.sim.references import reference_expr
 
 __all__ = ["DEVICE_PARAMS", "device_params", "build_device_horizon"]
 
@@ -109,7 +113,8 @@ def _body(ctrl: ArmParams, plant: ArmParams, sizes: list[int], uncertain_plant: 
         extra = pv["extra"]
         acc = [run_metrics.accumulate(acc_k, k, h, every, s, pv["S"], pv["wall"], ctrl.q_min,
                                       ctrl.q_max, extra[0], extra[1:3])]
-    xk_next = ca.vertcat(s_next, k + 1, sensor_shift(F_past, F_e), out["xs_next"], *acc)
+    xk_next = lay.pack({"s": s_next, "k": k + 1, "F_past": sensor_shift(F_past, F_e),
+                        "xs": out["xs_next"], "acc": ca.vcat(acc)}, ca.vcat)
     return xk, p, nk, xk_next, every, sense
 
 
@@ -135,11 +140,8 @@ def build_device_horizon(ctrl: ArmParams | None = None, plant: ArmParams | None 
     ctrl, plant = loop_arms(ctrl, plant)
     n = ctrl.n
     names = device_params(uncertain_plant)
-    gains = ControllerGains.for_arm(ctrl)
-    g_sym = gain_symbols(n)
-    sizes = ([g_sym[g].numel() for g in GAIN_NAMES] + [N_WALL, N_REF, 1, N_TANK] + [3 * n]
-             * uncertain_plant
-             + [1] * len(TICK_PARAMS))
+    param_sizes = {**param_layout(n, uncertain_plant).sizes, **dict.fromkeys(TICK_PARAMS, 1)}
+    sizes = [param_sizes[k] for k in names]
     xk, p, nk, xk_next, every, sense = _body(ctrl, plant, sizes, uncertain_plant, metrics)
     log = ca.vertcat(*(every[k] for k in LOG_NAMES))
     # what depends on the parameters alone (the gains' checks, the sensor's weights, h / 6, ...),
@@ -158,22 +160,24 @@ def build_device_horizon(ctrl: ArmParams | None = None, plant: ArmParams | None 
     inertial = [named["inertial"]] if uncertain_plant else []
     # the sensor's buffer starts filled with F0
     F0, _, E0 = sense.call([s0, _wall_at(named["wall"], 0), *inertial])
-    defaults = ([0.0, 0.0] + [scalar_default(gains, g) for g in GAIN_NAMES] + [0.0]
-                * (4 + uncertain_plant)
-                + [TICK_DEFAULTS[k] for k in TICK_PARAMS] + [0.0])
-    x0 = [s0, 0, ca.repmat(F0, N_DELAY, 1), ca.DM.zeros(state_size(n))]
+    # by input: the loop's parameters' (the gains'), the tick's; 0 for s0, h and the noise
+    by_name = {**dict(zip(param_names(uncertain_plant), param_defaults(ctrl, uncertain_plant))),
+               **{k: TICK_DEFAULTS[k] for k in TICK_PARAMS}}
+    defaults = [by_name.get(k, 0.0) for k in ("s0", "h", *names, "noise")]
+    x0 = {"s": s0, "k": 0, "F_past": ca.repmat(F0, N_DELAY, 1), "xs": ca.DM.zeros(state_size(n))}
     if metrics:
         settle, bounds = ca.MX.sym("t_settle"), ca.MX.sym("bounds", 2)
         pm = ca.vertcat(hm, *p_in, 0, settle, bounds)  # reset: 0 on every tick
         em = invariants(pm)
         acc0 = ca.vertcat(*run_metrics.initial(F0[1] != 0, E0))
-        x_N = last_state(packed, N, "device_ticks")(ca.vertcat(*x0, acc0), pm, em, noise)
+        lay = step_layout(n, "xs", state_size(n), acc0.numel())
+        x_N = last_state(packed, N, "device_ticks")(lay.pack({**x0, "acc": acc0}, ca.vcat), pm, em,
+                                                    noise)
         # tick N: its sample accumulated (its plant step is not used)
         x_end = packed.call([x_N, pm, em, ca.DM.zeros(2)])[0]
         acc, S, hs = ca.SX.sym("acc", acc0.numel()), ca.SX.sym("S", 2), ca.SX.sym("h")
         close = ca.Function("close", [acc, hs, S], list(run_metrics.outputs(acc, hs, S)),
                             {"cse": True})
-        lay = step_layout(n, "xs", state_size(n), acc0.numel())
         m, window = close(x_end[lay["acc"]], hm, named["S"])
         return ca.Function(name, [s0, hm, *p_in, noise, settle, bounds], [x_N[lay["s"]], m, window],
                            ["s0", "h", *names, "noise", "t_settle", "bounds"],
@@ -181,12 +185,13 @@ def build_device_horizon(ctrl: ArmParams | None = None, plant: ArmParams | None 
                            {"default_in": defaults + [run_metrics.T_SETTLE, math.inf]})
     pm = ca.vertcat(hm, *p_in, 0)  # reset: 0 on every tick
     em = invariants(pm)
-    X, L = packed.mapaccum("device_ticks", N)(ca.vertcat(*x0), pm, em, noise)
+    lay = step_layout(n, "xs", state_size(n), 0)
+    X, L = packed.mapaccum("device_ticks", N)(lay.pack({**x0, "acc": ca.DM.zeros(0, 1)}, ca.vcat),
+                                              pm, em, noise)
     last = packed.call([X[:, -1], pm, em, ca.DM.zeros(2)])[1]  # tick N: logged, no noise, no step
     L = ca.horzcat(L, last)
-    rows = np.cumsum([0] + [every[k].numel() for k in LOG_NAMES]).tolist()
-    logs = [L[a:b, :] for a, b in zip(rows[:-1], rows[1:])]
-    lay = step_layout(n, "xs", state_size(n), 0)
+    rows = Layout.of(**{k: every[k].numel() for k in LOG_NAMES})
+    logs = [L[rows[k], :] for k in LOG_NAMES]
     e_t = lay.index("xs") + state_index(n, "E_t")
     E_t = ca.horzcat(named["tank"][1], X[e_t, :])  # at each tick's start: E_t0, then the state's
     return ca.Function(name, [s0, hm, *p_in, noise], [ca.horzcat(s0, X[lay["s"], :]), *logs, E_t],

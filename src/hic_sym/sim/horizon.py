@@ -10,7 +10,6 @@ from __future__ import annotations
 import math
 
 import casadi as ca
-import numpy as np
 
 from hic_sym.arm.params import ArmParams
 from hic_sym.control.faults import FAULT_BITS
@@ -57,16 +56,16 @@ def build_horizon(loop: ClosedLoop, N: int, name: str = "horizon",
     N = int(N)
     n = loop.n
     names = loop.param_names
-    sizes = [loop.step.size1_in(k) for k in names]
     n_acc = len(run_metrics.ACCUMULATORS) if metrics else 0
     lay = step_layout(n, "xt", N_TANK_STATE, n_acc)
     xk = ca.SX.sym("xk", lay.size)
     # (h, the parameters[, t_settle, E_max, p_max])
-    p = ca.SX.sym("p", 1 + sum(sizes) + 3 * metrics)
+    p_lay = Layout.of(h=1, **{k: loop.step.size1_in(k) for k in names}, extra=3 * metrics)
+    p = ca.SX.sym("p", p_lay.size)
     nk = ca.SX.sym("nk", 2)
-    split = np.cumsum([1] + sizes).tolist()
-    h = p[0]
-    pv = [p[a:b] for a, b in zip(split[:-1], split[1:])]
+    p_parts = p_lay.split(p)
+    h = p_parts["h"]
+    pv = [p_parts[k] for k in names]
     sk, k, F_prev, xt, acc = (xk[lay[f]] for f in lay.names)
     out = loop.step.call([sk, k * h, h, *pv, F_prev, nk, xt])  # s_next, the logs, xt_next
     # the step's own F_e at its start (shared by cse)
@@ -74,10 +73,12 @@ def build_horizon(loop: ClosedLoop, N: int, name: str = "horizon",
     F_next = sensor_shift(F_prev, F_now)  # the buffer, shifted: the latest first
     if metrics:
         acc_next = _accumulate(loop, acc, k, h, dict(zip(loop.logs, out[1:-1])), sk,
-                               dict(zip(names, pv)), p[split[-1]:])
-        exprs = [ca.vertcat(out[0], k + 1, F_next, out[-1], acc_next)]
+                               dict(zip(names, pv)), p_parts["extra"])
+        exprs = [lay.pack({"s": out[0], "k": k + 1, "F_past": F_next, "xt": out[-1],
+                           "acc": acc_next}, ca.vcat)]
     else:
-        exprs = [ca.vertcat(out[0], k + 1, F_next, out[-1]), ca.vertcat(*out[1:-1])]
+        exprs = [lay.pack({"s": out[0], "k": k + 1, "F_past": F_next, "xt": out[-1],
+                           "acc": ca.SX(0, 1)}, ca.vcat), ca.vertcat(*out[1:-1])]
     # what depends on the parameters alone (the gains' checks and products, h / 6, ...) is computed
     # once per horizon, not once per step: CasADi's extract_parametric splits it off exactly
     body, e_syms, e_exprs = ca.extract_parametric(exprs, p)
@@ -99,14 +100,15 @@ def build_horizon(loop: ClosedLoop, N: int, name: str = "horizon",
         return _metric_horizon(loop, N, name, packed, invariants, (s0, hm, p_in, noise, F0, xt0),
                                defaults)
     pm = ca.vertcat(hm, *p_in)
-    X, L = packed.mapaccum("steps", N)(ca.vertcat(s0, 0, ca.repmat(F0, N_DELAY, 1), xt0), pm,
-                                       invariants(pm), noise)
+    x0 = lay.pack({"s": s0, "k": 0, "F_past": ca.repmat(F0, N_DELAY, 1), "xt": xt0,
+                   "acc": ca.DM.zeros(0, 1)}, ca.vcat)
+    X, L = packed.mapaccum("steps", N)(x0, pm, invariants(pm), noise)
     xt_end = X[lay["xt"], -1]
     final = loop.log.call([ca.vertcat(X[lay["s"], -1], xt_end), N * hm, *p_in, X[lay["F_past"], -1],
                            ca.DM.zeros(2), tank_budget_expr(xt_end[0], named["tank"], hm)])
     L = ca.horzcat(L, ca.vertcat(*final)) if loop.logs else L
-    rows = np.cumsum([0] + [loop.log.size1_out(i) for i in range(loop.log.n_out())]).tolist()
-    logs = [L[a:b, :] for a, b in zip(rows[:-1], rows[1:])]
+    rows = Layout.of(**{k: loop.log.size1_out(k) for k in loop.logs})
+    logs = [L[rows[k], :] for k in rows]
     s_all = ca.horzcat(s0, X[lay["s"], :])
     tank_all = ca.horzcat(xt0, X[lay["xt"], :])
     return ca.Function(
@@ -167,9 +169,9 @@ def _metric_horizon(loop: ClosedLoop, N: int, name: str, packed: ca.Function,
     start = loop.log.call([ca.vertcat(s0, xt0), 0, *p_in, F_buf, ca.DM.zeros(2),
                            tank_budget_expr(xt0[0], tank, hm)])  # the plant's energy at s0
     acc0 = ca.vertcat(*run_metrics.initial(F0[1] != 0, start[loop.logs.index("E")]))
-    x_end = last_state(packed, N, "steps")(ca.vertcat(s0, 0, F_buf, xt0, acc0), pm, invariants(pm),
-                                           noise)
     lay = step_layout(n, "xt", N_TANK_STATE, len(run_metrics.ACCUMULATORS))
+    x0 = lay.pack({"s": s0, "k": 0, "F_past": F_buf, "xt": xt0, "acc": acc0}, ca.vcat)
+    x_end = last_state(packed, N, "steps")(x0, pm, invariants(pm), noise)
     s_end, xt_end = x_end[lay["s"]], x_end[lay["xt"]]
     final = loop.log.call([ca.vertcat(s_end, xt_end), N * hm, *p_in, x_end[lay["F_past"]],
                            ca.DM.zeros(2),
