@@ -1833,4 +1833,4 @@ CASADI_SYMBOL_EXPORT int hic_tick_work_bytes(casadi_int *sz_arg, casadi_int* sz_
 
 /* hic_sym: SHA-256 of the inputs these sources were generated from */
 CASADI_SYMBOL_EXPORT const char* hic_tick_source_hash(void);
-const char* hic_tick_source_hash(void) { return "a3e8f2c460861bbe1aead8fa99148d29c91bf73b355d065f5b294b69d84b5d50"; }
+const char* hic_tick_source_hash(void) { return "baf5696328868f55c7babb4d7a84139a80f2fd69959de55bbdacb0bfc8e7d115"; }

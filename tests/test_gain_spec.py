@@ -4,6 +4,7 @@ C, the FMU, the CLI, the tuner, the explorer, the docs) with nothing else edited
 
 from __future__ import annotations
 
+import ast
 import dataclasses
 import json
 import shutil
@@ -20,6 +21,7 @@ from hic_sym.control.gain_spec import (
     GAIN_RANGES,
     GAIN_SPECS,
     INTERFACE_VERSION,
+    JOINT_GAINS,
     TUNING_BOUNDS,
     GainSpec,
     docs_table,
@@ -159,6 +161,21 @@ CHECKS = textwrap.dedent("""
         "the safety spec's table")
     print("every surface has K_dummy")
 """)
+
+
+def test_the_per_joint_gains_are_the_table_s():
+    """The runs' per-joint gains (sized and defaulted against the arm) are the records of size
+    rule "joint", named nowhere else in sim.runs; a short vector of each is refused naming it."""
+    from hic_sym.sim.runs import prepare
+
+    assert JOINT_GAINS == tuple(s.name for s in GAIN_SPECS if s.size == "joint")
+    source = (ROOT / "src" / "hic_sym" / "sim" / "runs.py").read_text()
+    named = [node.value for node in ast.walk(ast.parse(source))
+             if isinstance(node, ast.Constant) and node.value in JOINT_GAINS]
+    assert not named, f"sim/runs.py names per-joint gains by hand: {named}"
+    for name in JOINT_GAINS:
+        with pytest.raises(ValueError, match=f"{name} has 2 entries but the arm has 3 joints"):
+            prepare("hic", False, {name: (1.0, 1.0)})
 
 
 def test_an_appended_gain_reaches_every_surface(tmp_path):

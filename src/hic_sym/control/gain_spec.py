@@ -28,7 +28,8 @@ from hic_sym.control.ranges import BINARY, GAIN_MAX, NON_NEGATIVE, POSITIVE, Ran
 from hic_sym.layout import Layout
 
 __all__ = ["GainSpec", "GAIN_SPECS", "GAIN_NAMES", "GAIN_RANGES", "TUNING_BOUNDS",
-           "INTERFACE_VERSION", "SIZE_RULES", "gain_sizes", "gain_layout", "spec_of", "docs_table"]
+           "INTERFACE_VERSION", "JOINT_GAINS", "SIZE_RULES", "gain_sizes", "gain_layout", "spec_of",
+           "docs_table"]
 
 SIZE_RULES = {"1": "one number", "axis": "one per task axis (2)", "joint": "one per joint (n)"}
 """The size rules a gain may have: a scalar, one entry per task axis (x, y) or one per joint."""
@@ -175,6 +176,8 @@ GAIN_RANGES = {s.name: s.range for s in GAIN_SPECS}
 TUNING_BOUNDS = {s.name: s.bound for s in GAIN_SPECS if s.bound is not None}
 """The tuner's default bounds, one per tunable gain (every gain input but the selectors S and
 jla)."""
+JOINT_GAINS = tuple(s.name for s in GAIN_SPECS if s.size == "joint")
+"""The per-joint gains (size rule "joint": n entries), in the table's order."""
 INTERFACE_VERSION = max(s.since for s in GAIN_SPECS)
 """The version of the gains' argument order (the generated manifest records it)."""
 
@@ -204,7 +207,7 @@ def docs_table() -> str:
     rows = [
         "| # | gain | entries | default | valid values | unit | tuning bound "
         "| explorer | what it is |",
-            "| --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
+        "| --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
     for i, s in enumerate(GAIN_SPECS):
         bound = f"[{s.bound[0]:g}, {s.bound[1]:g}]" if s.bound else "not tuned"
         slider = (f"{s.slider[0]:g} to {s.slider[1]:g}{' (log)' if s.slider[2] else ''}"

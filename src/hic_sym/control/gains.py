@@ -73,20 +73,21 @@ class _GainMethods:
         (``params.tau_max``, a URDF's effort) when it has them; ValueError naming tau_max if one is
         outside the range the law accepts."""
         gains = cls.paper(params.n)
-        return gains if params.tau_max is None else dataclasses.replace(gains,
-                tau_max=tuple(params.tau_max))
+        if params.tau_max is None:
+            return gains
+        return dataclasses.replace(gains, tau_max=tuple(params.tau_max))
 
 
 def _docstring() -> str:
     lines = [
-        "Gains and weights of the HIC + DLS + JLA law; these are inputs of "
-        "the generated controller,",
-             "so changing them never needs new code. Every matrix is diagonal "
-             "and given by its diagonal.",
-             "The fields, their defaults and their valid values are the gains' table,",
-             "``hic_sym.control.gain_spec.GAIN_SPECS`` (the generated C checks the "
-             "same ranges: fault bit 1",
-             "there, a ValueError naming the field and the value here).", "", "Attributes:"]
+        "Gains and weights of the HIC + DLS + JLA law; these are inputs of the generated "
+        "controller,",
+        "so changing them never needs new code. Every matrix is diagonal and given by its "
+        "diagonal.",
+        "The fields, their defaults and their valid values are the gains' table,",
+        "``hic_sym.control.gain_spec.GAIN_SPECS`` (the generated C checks the same ranges: "
+        "fault bit 1",
+        "there, a ValueError naming the field and the value here).", "", "Attributes:"]
     for s in GAIN_SPECS:
         unit = f" ({s.unit})" if s.unit else ""
         lines.append(f"    {s.name}: {SIZE_RULES[s.size]}{unit}, default {s.default:g}; {s.doc}")

@@ -19,6 +19,7 @@ import numpy as np
 
 from hic_sym.arm.params import ArmParams, as_vector, check_finite, finite_number, plain
 from hic_sym.codegen import build as codegen
+from hic_sym.control.gain_spec import JOINT_GAINS
 from hic_sym.control.gains import ControllerGains, filled
 from hic_sym.control.law import GAIN_NAMES
 from hic_sym.control.tank import TankParams
@@ -152,9 +153,10 @@ def _gain_args(gains: ControllerGains, names=GAIN_NAMES) -> dict:
 
 
 def check_joint_gains(gains: dict, n: int) -> None:
-    """The per-joint gains (W_v, tau_max) given as vectors have n entries: a ValueError says so
-    against the arm, not (as ControllerGains would) against each other."""
-    for name in ("W_v", "tau_max"):
+    """The per-joint gains (``gain_spec.JOINT_GAINS``: W_v, tau_max) given as vectors have n
+    entries: a ValueError says so against the arm, not (as ControllerGains would) against each
+    other."""
+    for name in JOINT_GAINS:
         v = gains.get(name)
         if isinstance(v, (tuple, list, np.ndarray)) and len(v) != n:
             raise ValueError(f"{name} has {len(v)} entries but the arm has {n} joints: {plain(v)}")
@@ -209,8 +211,8 @@ def prepare(scenario, jla: bool, overrides: dict, uncertain_plant: bool = False)
     gain_kw.setdefault("S", sc.S)
     gain_kw.setdefault("jla", 1.0 if sc.jla else 0.0)
     arm_gains = _arm_gains(ctrl)  # the paper's gains for n joints, tau_max the arm's effort
-    gain_kw.setdefault("W_v", arm_gains.W_v)
-    gain_kw.setdefault("tau_max", arm_gains.tau_max)
+    for name in JOINT_GAINS:
+        gain_kw.setdefault(name, getattr(arm_gains, name))
     gains = _gains(gain_kw)
     wall = sc.wall if ov.wall is None else ov.wall
     if ov.wall_fields:
