@@ -1648,4 +1648,4 @@ CASADI_SYMBOL_EXPORT int hic_energy_work_bytes(casadi_int *sz_arg, casadi_int* s
 
 /* hic_sym: SHA-256 of the inputs these sources were generated from */
 CASADI_SYMBOL_EXPORT const char* hic_model_source_hash(void);
-const char* hic_model_source_hash(void) { return "baf5696328868f55c7babb4d7a84139a80f2fd69959de55bbdacb0bfc8e7d115"; }
+const char* hic_model_source_hash(void) { return "852eedde19776e1be2acbea5b3edc28c9b422357d7001785580c8f6c6fcb009d"; }

@@ -162,8 +162,7 @@ def build_closed_loop(ctrl: ArmParams | None = None, plant: ArmParams | None = N
               else cmodel if plant == ctrl else ArmModel(plant))
     names = param_names(uncertain_plant)
 
-    state = loop_state_layout(n)
-    sa = ca.SX.sym("s", state.size)  # (q, dq, xt)
+    sa = ca.SX.sym("s", (state := loop_state_layout(n)).size)  # (q, dq, xt)
     t, h = ca.SX.sym("t"), ca.SX.sym("h")
     params = _parameter_symbols(n, uncertain_plant)
     g = {k: params[k] for k in GAIN_NAMES}
@@ -196,8 +195,7 @@ def build_closed_loop(ctrl: ArmParams | None = None, plant: ArmParams | None = N
              "fault": fault, **({"E": pmodel.energy(q, dq, *inertial)} if "E" in logs else {})}
     log = ca.Function("log", ins, [every[k] for k in logs], in_names, list(logs))
 
-    # the step's state and the tank's
-    s, xt0 = ca.SX.sym("s", 2 * n), ca.SX.sym("xt", state.sizes["xt"])
+    s, xt0 = ca.SX.sym("s", 2 * n), ca.SX.sym("xt", state.sizes["xt"])  # the plant's, the tank's
     s_a = ca.vertcat(s, xt0)
     rest = p_in + [F_prev, noise, tank_budget_expr(xt0[0], params["tank"], h)]
     start = log.call([s_a, t] + rest)

@@ -34,7 +34,8 @@ from hic_sym.sim.scenarios import Scenario, check_jla
 from hic_sym.sim.scenarios import scenario as named_scenario
 from hic_sym.sim.step_size import warn_step_size
 
-__all__ = ["OVERRIDES", "check_joint_gains", "PreparedRun", "prepare", "finish", "VARYING", "vary"]
+__all__ = ["OVERRIDES", "check_joint_gains", "check_selectors", "PreparedRun", "prepare", "finish",
+           "VARYING", "vary"]
 
 SAMPLINGS = (*SAMPLING, "tick")
 """What ``sampling`` may be: the closed loop's (``closed_loop.SAMPLING``) and "tick", the device
@@ -162,6 +163,18 @@ def check_joint_gains(gains: dict, n: int) -> None:
             raise ValueError(f"{name} has {len(v)} entries but the arm has {n} joints: {plain(v)}")
 
 
+def check_selectors(bundled: dict, used: dict, sc: Scenario) -> None:
+    """A ``gains=`` bundle's selectors (``bundled``: its S and jla not given by name) are the run's
+    (``used``): a ValueError names the first that differs, its value and the run's."""
+    for name, v in bundled.items():
+        if not np.array_equal(np.asarray(v, dtype=float), np.asarray(used[name], dtype=float)):
+            raise ValueError(
+                f"gains: the bundle's {name} = {plain(v)} is not the run's {name} = "
+                f"{plain(used[name])} (the {sc.name!r} scenario's, or given by name); a gains= "
+                f"bundle does not change what the run is: give {name}= by name to change it, or "
+                f"build the bundle with {name}={plain(used[name])}")
+
+
 @functools.lru_cache(maxsize=8)
 def _no_noise(N: int) -> np.ndarray:
     """A read-only (N, 2) of zeros: the noise of every run without any, shared."""
@@ -210,6 +223,7 @@ def prepare(scenario, jla: bool, overrides: dict, uncertain_plant: bool = False)
     check_joint_gains(gain_kw, n)
     gain_kw.setdefault("S", sc.S)
     gain_kw.setdefault("jla", 1.0 if sc.jla else 0.0)
+    check_selectors(ov.selectors, gain_kw, sc)
     arm_gains = _arm_gains(ctrl)  # the paper's gains for n joints, tau_max the arm's effort
     for name in JOINT_GAINS:
         gain_kw.setdefault(name, getattr(arm_gains, name))
