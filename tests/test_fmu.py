@@ -427,3 +427,22 @@ def test_docs_fmu_table_is_the_code_table():
     page = (Path(__file__).resolve().parents[1] / "docs" / "fmu.md").read_text()
     assert docs_table() in page, (
         "docs/fmu.md's variable table is stale: paste codegen.fmu_variables.docs_table() there")
+
+
+def test_the_model_description_carries_the_gain_interface_version(fmus):
+    """The tick FMU's ``version`` attribute and description say the gains' interface version
+    (``control.gain_spec.INTERFACE_VERSION``: the order of the gain parameters), as docs/fmu.md
+    does."""
+    import xml.etree.ElementTree as ET
+
+    from hic_sym.codegen.fmu import gain_version
+    from hic_sym.control.gain_spec import INTERFACE_VERSION
+
+    assert gain_version() == f"gain interface {INTERFACE_VERSION}"
+    for path in fmus.values():
+        with zipfile.ZipFile(path) as z:
+            root = ET.fromstring(z.read("modelDescription.xml"))
+        assert root.get("version") == gain_version(), path
+        assert gain_version() in root.get("description"), path
+    page = (Path(__file__).resolve().parents[1] / "docs" / "fmu.md").read_text()
+    assert f"`version` attribute is the gains' interface version, `{gain_version()}`" in page

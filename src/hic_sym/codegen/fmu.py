@@ -41,16 +41,17 @@ from hic_sym.codegen.fmu_variables import (
     variables_table,
     xml_number,
 )
+from hic_sym.control.faults import TICK_FAULT_BITS
+from hic_sym.control.gain_spec import INTERFACE_VERSION
 from hic_sym.control.ranges import (
     SEQ_MODULUS,
     TICK_RANGES,
 )
-from hic_sym.control.faults import TICK_FAULT_BITS
 from hic_sym.control.tick import TICK_INPUTS, TICK_OUTPUTS, build_tick
 from hic_sym.progress import note
 
 __all__ = ["FMU_HEADERS", "fmu_cflags", "check_fmu_path", "fmu_guid", "config_header", "FmuSpec",
-           "pack_fmu", "export_fmu"]
+           "pack_fmu", "gain_version", "export_fmu"]
 
 FMU_HEADERS = ("fmi2Functions.h", "fmi2FunctionTypes.h", "fmi2TypesPlatform.h")
 """The FMI 2.0 headers (the Modelica Association's, 2-clause BSD; copied from fmpy 0.3.32's c-code/,
@@ -59,17 +60,19 @@ _FIRMWARE = Path(__file__).resolve().parent / "firmware"
 
 
 def _model_description(variables: list[FmuVariable], guid: str, model: str, sources: list[str],
-                       step: float, description: str, refused: str) -> str:
+                       step: float, description: str, refused: str, version: str | None = None
+                       ) -> str:
     """The FMI 2.0 co-simulation model description; ``refused``: what a refused call is, for the log
-    category."""
+    category; ``version``: the model's ``version`` attribute (None: none)."""
     units = sorted({v.units for v in variables if v.units})
     index = {v.vr: k + 1 for k, v in enumerate(variables)}
     outputs = [v for v in variables if v.causality == "output"]
     unknowns = "\n".join(f'      <Unknown index="{index[v.vr]}"/>' for v in outputs)
     files = "\n".join(f"        <File name={quoteattr(s)}/>" for s in sources)
+    version_attr = "" if version is None else f" version={quoteattr(version)}"
     return f"""<?xml version="1.0" encoding="UTF-8"?>
 <fmiModelDescription fmiVersion="2.0" modelName={quoteattr(model)} guid={quoteattr(guid)}
-  description={quoteattr(description)} generationTool="hic_sym (hic_sym.codegen.fmu)"
+  description={quoteattr(description)}{version_attr} generationTool="hic_sym (hic_sym.codegen.fmu)"
   variableNamingConvention="structured" numberOfEventIndicators="0">
   <CoSimulation modelIdentifier={quoteattr(model)} canHandleVariableCommunicationStepSize="false"
     canGetAndSetFMUstate="true" canSerializeFMUstate="false"
@@ -258,6 +261,8 @@ class FmuSpec:
         what a refused call is, in words (the log category's description).
     float32
         the binary built with ``fmu_cflags(True)``.
+    version
+        the model description's ``version`` attribute (the tick's: ``gain_version``), or None.
     """
 
     model: str
@@ -271,6 +276,7 @@ class FmuSpec:
     step: float
     refused: str
     float32: bool = False
+    version: str | None = None
 
 
 def pack_fmu(path: Path, spec: FmuSpec) -> None:
@@ -293,16 +299,22 @@ def pack_fmu(path: Path, spec: FmuSpec) -> None:
         _compile(src, sources, so, spec.float32)
         buf = io.BytesIO()
         with zipfile.ZipFile(buf, "w", zipfile.ZIP_DEFLATED) as z:
-            z.writestr("modelDescription.xml", _model_description(spec.variables, spec.guid,
-                    spec.model, sources,
-                                                                  spec.step, spec.description,
-                                                                  spec.refused))
+            z.writestr("modelDescription.xml", _model_description(
+                spec.variables, spec.guid, spec.model, sources, spec.step, spec.description,
+                spec.refused, spec.version))
             for f in sorted(src.iterdir()):
                 z.write(f, f"sources/{f.name}")
             z.write(so, f"binaries/linux64/{spec.model}.so")
             z.writestr("documentation/README.md", spec.readme)
     path.parent.mkdir(parents=True, exist_ok=True)
     atomic_write(path, buf.getvalue())
+
+
+def gain_version() -> str:
+    """The tick FMU's ``version`` attribute: the version of the gains' argument order
+    (``control.gain_spec.INTERFACE_VERSION``, also in the generated manifest), as
+    ``"gain interface <version>"``; its parameters' value references follow that order."""
+    return f"gain interface {INTERFACE_VERSION}"
 
 
 def export_fmu(path, params: ArmParams | None = None, gains: dict | None = None,
@@ -335,11 +347,12 @@ def export_fmu(path, params: ArmParams | None = None, gains: dict | None = None,
     text = (
         f"hic_sym's device tick hic_tick ({'float32' if float32 else 'double'}) for a "
         f"{params.n}-joint arm "
-        f"({', '.join(params.names())}), source hash {digest[:12]}: each doStep of dt is one tick")
+        f"({', '.join(params.names())}), source hash {digest[:12]}, "
+        f"{gain_version()}: each doStep of dt is one tick")
     pack_fmu(path, FmuSpec(model, guid, variables, generated, "hic_fmu_tick.c",
                            _tick_config(fn, variables, guid, model),
                            text, _fmu_readme(variables, model, text), d.values["dt"][0],
                            "a refused call: the step size, a value "
-                           "reference, dt after initialization", float32))
+                           "reference, dt after initialization", float32, gain_version()))
     return {"path": str(path), "guid": guid, "model_identifier": model, "source_hash": digest,
             "float32": float32, "variables": [v.name for v in variables]}
