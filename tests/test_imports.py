@@ -78,6 +78,7 @@ ORDER = (
     "studies.monte_carlo",
     "studies.margin",
     "studies.tune_result",
+    "studies.tune_search",
     "studies.tuning",
     "studies.sweep_spec",
     "studies.spec",
@@ -172,10 +173,6 @@ LONG_FUNCTIONS = {
     "arm.model.__init__": "the model written out once: M, C, G, fk, J, ID and the energy share "
                           "their products "
     "(cosines, D, Pc, Ps); split, they would be passed between pieces as a dozen arguments",
-    "studies.spec.load_spec": "one validation pass over a spec's fields, in the "
-                              "order the file gives them",
-    "studies.tuning.tune": "the tuning run, start to report: its steps are "
-                           "the function's paragraphs",
 }
 # modules longer than 400 lines, each with its reason
 LONG_MODULES: dict = {}

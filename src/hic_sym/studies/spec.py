@@ -79,44 +79,14 @@ def load_spec(spec, check: bool = True) -> SweepSpec:
     bad field (unknown override, distribution or metric, low > high, a non-positive chunk, ...)."""
     if isinstance(spec, SweepSpec):
         return spec
-    path = None
-    if isinstance(spec, (str, Path)) and not (isinstance(spec, str) and "\n" in spec):
-        path = Path(spec)
-        try:
-            text = path.read_text()
-        except OSError as exc:
-            raise SpecError(f"cannot read the spec {str(path)!r}: {exc.strerror}") from None
-        spec = _toml(text, str(path))
-    elif isinstance(spec, str):
-        spec = _toml(spec, "the spec")
-    if not isinstance(spec, dict):
-        raise SpecError(
-            f"a spec must be a TOML file, a TOML string or a dict, got {type(spec).__name__}")
-    d = dict(spec)
+    d, path = _spec_dict(spec)
     known = {"scenario", "jla", "chunk", "seed", "runs", "metrics", "fixed", "grid", "vary",
              "scenario_file", "arm",
              "environment"}
     for k in d:
         if k not in known:
             raise SpecError(f"unknown spec field {k!r} (one of {', '.join(sorted(known))})")
-    scenario = d.get("scenario", "hic")
-    if scenario not in ("ic", "hic"):
-        raise SpecError(f"scenario must be 'ic' or 'hic', got {scenario!r}")
-    scenario_file = d.get("scenario_file")
-    if scenario_file is not None:
-        if "scenario" in d:
-            raise SpecError("give scenario or scenario_file, not both")
-        base = path.parent if isinstance(path, Path) else Path.cwd()
-        scenario_file = str((base / str(scenario_file)).resolve())
-        try:
-            from hic_sym.sim.scenario_file import load_scenario_file
-
-            file_jla = load_scenario_file(scenario_file).jla
-        except ValueError as exc:
-            raise SpecError(f"scenario_file: {exc}") from None
-    jla = d.get("jla", True if scenario_file is None else file_jla)
-    if not isinstance(jla, bool):
-        raise SpecError(f"jla must be true or false, got {jla!r}")
+    scenario, scenario_file, jla = _scenario_of(d, path)
     arm = d.get("arm")
     if arm is not None:
         from hic_sym.arm.params import ArmParams
@@ -137,6 +107,68 @@ def load_spec(spec, check: bool = True) -> SweepSpec:
     for m in metrics:
         if m not in METRICS:
             raise SpecError(f"unknown metric {m!r} (one of {', '.join(METRICS)})")
+    fixed, grid = _fixed_and_grid(d)
+    vary = [_varied(k, p, fixed, grid) for k, p in dict(d.get("vary", {})).items()]
+    vary += _environment(d.get("environment"), fixed, grid, [v.name for v in vary])
+    spec = SweepSpec(scenario, jla, ints["chunk"], ints["seed"], ints["runs"], tuple(metrics),
+                     fixed, grid, tuple(vary),
+                     scenario_file, arm)
+    if spec.runs > 1 and not spec.repeats:
+        raise SpecError(
+            f"runs = {spec.runs} repeats the [vary] draws and each run's sensor "
+            f"noise, and this spec has "
+            "neither ([vary], noise_sigma): its runs would all be the same run; leave "
+            "runs out, or add them")
+    if check:
+        dry_check(spec)
+    return spec
+
+
+def _spec_dict(spec) -> tuple[dict, Path | None]:
+    """A spec given as a TOML file path, a TOML string or a dict, as a dict, and its file's path
+    (None if it has none)."""
+    path = None
+    if isinstance(spec, (str, Path)) and not (isinstance(spec, str) and "\n" in spec):
+        path = Path(spec)
+        try:
+            text = path.read_text()
+        except OSError as exc:
+            raise SpecError(f"cannot read the spec {str(path)!r}: {exc.strerror}") from None
+        spec = _toml(text, str(path))
+    elif isinstance(spec, str):
+        spec = _toml(spec, "the spec")
+    if not isinstance(spec, dict):
+        raise SpecError(
+            f"a spec must be a TOML file, a TOML string or a dict, got {type(spec).__name__}")
+    d = dict(spec)
+    return d, path
+
+
+def _scenario_of(d: dict, path: Path | None) -> tuple[str, str | None, bool]:
+    """The spec's scenario, its scenario file (resolved from the spec's folder) and jla."""
+    scenario = d.get("scenario", "hic")
+    if scenario not in ("ic", "hic"):
+        raise SpecError(f"scenario must be 'ic' or 'hic', got {scenario!r}")
+    scenario_file = d.get("scenario_file")
+    if scenario_file is not None:
+        if "scenario" in d:
+            raise SpecError("give scenario or scenario_file, not both")
+        base = path.parent if isinstance(path, Path) else Path.cwd()
+        scenario_file = str((base / str(scenario_file)).resolve())
+        try:
+            from hic_sym.sim.scenario_file import load_scenario_file
+
+            file_jla = load_scenario_file(scenario_file).jla
+        except ValueError as exc:
+            raise SpecError(f"scenario_file: {exc}") from None
+    jla = d.get("jla", True if scenario_file is None else file_jla)
+    if not isinstance(jla, bool):
+        raise SpecError(f"jla must be true or false, got {jla!r}")
+    return scenario, scenario_file, jla
+
+
+def _fixed_and_grid(d: dict) -> tuple[dict, dict]:
+    """The spec's fixed overrides and its grid, checked."""
     fixed = {}
     for k, v in dict(d.get("fixed", {})).items():
         if k in ("h", "T", "sampling"):
@@ -154,60 +186,49 @@ def load_spec(spec, check: bool = True) -> SweepSpec:
         if not isinstance(vals, (list, tuple)) or not vals:
             raise SpecError(f"grid.{k} must be a non-empty list of numbers, got {vals!r}")
         grid[k] = tuple(number(f"grid.{k}", x) for x in vals)
-    vary = []
-    for k, p in dict(d.get("vary", {})).items():
-        _check_name("vary", k)
-        if k in grid or k in fixed:
-            raise SpecError(f"vary.{k} is also in {'grid' if k in grid else 'fixed'}")
-        if not isinstance(p, dict):
-            raise SpecError(f"vary.{k} must be a table with dist = ..., got {p!r}")
-        extra = set(p) - {"dist", "low", "high", "mean", "sd"}
-        if extra:
-            raise SpecError(
-                f"vary.{k}: unknown field {sorted(extra)[0]!r} (a draw has "
-                f"dist, low, high, mean, sd)")
-        dist = p.get("dist")
-        if dist not in DISTRIBUTIONS:
-            raise SpecError(
-                f"vary.{k}: unknown distribution {dist!r} (one of {', '.join(DISTRIBUTIONS)})")
-        foreign = sorted({"mean", "sd"} & set(p)) if dist != "normal" else []
-        if foreign:
-            raise SpecError(f"vary.{k}: a {dist} distribution takes low and high, not {foreign[0]}")
-        num = {f: number(f"vary.{k}.{f}", p[f]) for f in ("low", "high", "mean", "sd") if f in p}
-        if dist in ("uniform", "loguniform"):
-            for f in ("low", "high"):
-                if f not in num:
-                    raise SpecError(f"vary.{k}: a {dist} distribution needs {f}")
-        else:
-            for f in ("mean", "sd"):
-                if f not in num:
-                    raise SpecError(f"vary.{k}: a normal distribution needs {f}")
-            if num["sd"] <= 0:
-                raise SpecError(f"vary.{k}.sd must be positive, got {num['sd']!r}")
-        if "low" in num and "high" in num and num["low"] > num["high"]:
-            raise SpecError(f"vary.{k}: low = {num['low']:g} > high = {num['high']:g}")
-        if dist == "normal" and "low" in num and "high" in num and num["low"] == num["high"]:
-            raise SpecError(
-                f"vary.{k}: a truncated normal needs low < high, got {num['low']:g} = "
-                f"{num['high']:g}")
-        if dist == "loguniform" and num["low"] <= 0:
-            raise SpecError(
-                f"vary.{k}: a loguniform distribution needs low > 0, got {num['low']:g}")
-        vary.append(Varied(k, dist, num.get("low"), num.get("high"), num.get("mean"),
-                           num.get("sd")))
-    vary += _environment(d.get("environment"), fixed, grid, [v.name for v in vary])
-    spec = SweepSpec(scenario, jla, ints["chunk"], ints["seed"], ints["runs"], tuple(metrics),
-                     fixed, grid, tuple(vary),
-                     scenario_file, arm)
-    if spec.runs > 1 and not spec.repeats:
+    return fixed, grid
+
+
+def _varied(k: str, p, fixed: dict, grid: dict) -> Varied:
+    """The draw of ``vary.k`` (its table ``p``), checked."""
+    _check_name("vary", k)
+    if k in grid or k in fixed:
+        raise SpecError(f"vary.{k} is also in {'grid' if k in grid else 'fixed'}")
+    if not isinstance(p, dict):
+        raise SpecError(f"vary.{k} must be a table with dist = ..., got {p!r}")
+    extra = set(p) - {"dist", "low", "high", "mean", "sd"}
+    if extra:
         raise SpecError(
-            f"runs = {spec.runs} repeats the [vary] draws and each run's sensor "
-            f"noise, and this spec has "
-            "neither ([vary], noise_sigma): its runs would all be the same run; leave "
-            "runs out, or add them")
-    if check:
-        dry_check(spec)
-    return spec
+            f"vary.{k}: unknown field {sorted(extra)[0]!r} (a draw has "
+            f"dist, low, high, mean, sd)")
+    dist = p.get("dist")
+    if dist not in DISTRIBUTIONS:
+        raise SpecError(
+            f"vary.{k}: unknown distribution {dist!r} (one of {', '.join(DISTRIBUTIONS)})")
+    foreign = sorted({"mean", "sd"} & set(p)) if dist != "normal" else []
+    if foreign:
+        raise SpecError(f"vary.{k}: a {dist} distribution takes low and high, not {foreign[0]}")
+    num = {f: number(f"vary.{k}.{f}", p[f]) for f in ("low", "high", "mean", "sd") if f in p}
+    if dist in ("uniform", "loguniform"):
+        for f in ("low", "high"):
+            if f not in num:
+                raise SpecError(f"vary.{k}: a {dist} distribution needs {f}")
+    else:
+        for f in ("mean", "sd"):
+            if f not in num:
+                raise SpecError(f"vary.{k}: a normal distribution needs {f}")
+        if num["sd"] <= 0:
+            raise SpecError(f"vary.{k}.sd must be positive, got {num['sd']!r}")
+    if "low" in num and "high" in num and num["low"] > num["high"]:
+        raise SpecError(f"vary.{k}: low = {num['low']:g} > high = {num['high']:g}")
+    if dist == "normal" and "low" in num and "high" in num and num["low"] == num["high"]:
+        raise SpecError(
+            f"vary.{k}: a truncated normal needs low < high, got {num['low']:g} = "
+            f"{num['high']:g}")
+    if dist == "loguniform" and num["low"] <= 0:
+        raise SpecError(
+            f"vary.{k}: a loguniform distribution needs low > 0, got {num['low']:g}")
+    return Varied(k, dist, num.get("low"), num.get("high"), num.get("mean"), num.get("sd"))
 
 
 def _toml(text: str, where: str) -> dict:
