@@ -2015,4 +2015,4 @@ CASADI_SYMBOL_EXPORT int hic_tick_work_bytes(casadi_int *sz_arg, casadi_int* sz_
 
 /* hic_sym: SHA-256 of the inputs these sources were generated from */
 CASADI_SYMBOL_EXPORT const char* hic_tick_source_hash(void);
-const char* hic_tick_source_hash(void) { return "9d566a1ad3a02d414037d86842c28e18b88539f1d969260a1a5c8daed156af84"; }
+const char* hic_tick_source_hash(void) { return "7882de529cd0671d98ea7ebeeca17910c63721f468316fb475669cc9eda3e470"; }
