@@ -409,7 +409,8 @@ def test_simulate_sampling_and_tick_options(tmp_path, capsys):
                                      "--sampling tick"),
                          (["--sampling", "tick", "--tick-param", "dt=0.002"],
                           "--tick-param must be NAME=V with NAME one of f_c, dtau_max, k_stale, "
-                          "v_max, v_ref_max, q_tol, t_soft, F_axes_only, K_I, F_i_max, got 'dt'"),
+                          "v_max, v_ref_max, q_tol, t_soft, F_axes_only, K_I, F_i_max, K_O, "
+                          "r_max, r_rel, got 'dt'"),
                          (["--sampling", "tick", "--tick-param", "f_c=900"],
                           "f_c must be below 1 / (2 dt) = 500 Hz"),
                          (["--sampling", "tick", "--tick-param", "k_stale=x"],

@@ -16,12 +16,8 @@ from hic_sym.control import law, tank
 from hic_sym.layout import Layout
 
 SRC = Path(__file__).resolve().parents[1] / "src" / "hic_sym"
-# the modules checked: every one of the simulation and the controller, and the studies that pack
-# states (the linearized map's z, the certificate and the tuner's margin, the identification's
-# unknowns)
-PACKING = tuple(sorted(str(p.relative_to(SRC)) for d in ("sim", "control")
-                       for p in (SRC / d).glob("*.py"))) + (
-    "studies/linearize.py", "studies/stability.py", "studies/margin.py", "studies/identify.py")
+# the modules checked: every module of the package
+PACKING = tuple(sorted(str(p.relative_to(SRC)) for p in SRC.rglob("*.py")))
 # the names of sizes a hand-computed offset is made of
 SIZES = {"n", "nf", "nx", "n_acc", "N_DELAY", "N_TANK_STATE", "N_TANK", "N_WALL", "N_REF"}
 
@@ -39,7 +35,8 @@ def hand_offsets(source: str) -> list[tuple[int, str]]:
       (``F_past[:2]``, the latest reading);
     - a symbol sized by a sum with a size (``ca.SX.sym("s", 2 * n + N_TANK_STATE)``: a packed
       column's length);
-    - offsets from a running sum of sizes (``np.cumsum([0] + sizes)``)."""
+    - offsets from a running sum of sizes (``np.cumsum([0] + sizes)``; a running sum of anything
+      else, the links' absolute angles, is no offset)."""
     out = []
     for node in ast.walk(ast.parse(source)):
         if isinstance(node, ast.Subscript):
@@ -50,8 +47,11 @@ def hand_offsets(source: str) -> list[tuple[int, str]]:
                 out.append((node.lineno, ast.unparse(node)))
         elif isinstance(node, ast.Call) and isinstance(node.func, ast.Attribute):
             size = node.args[1] if node.func.attr == "sym" and len(node.args) > 1 else None
+            first = node.args[0] if node.args else None
+            offsets = (node.func.attr == "cumsum" and isinstance(first, ast.BinOp)
+                       and isinstance(first.left, ast.List))
             if (isinstance(size, ast.BinOp) and isinstance(size.op, ast.Add)
-                    and _names(size) & SIZES) or node.func.attr == "cumsum":
+                    and _names(size) & SIZES) or offsets:
                 out.append((node.lineno, ast.unparse(node)))
     return out
 
@@ -71,12 +71,13 @@ def test_the_offset_check_can_fail():
     assert hand_offsets('s = ca.SX.sym("s", 2 * n)') == []
     assert hand_offsets("offs = np.cumsum([0] + sizes).tolist()") == [
         (1, "np.cumsum([0] + sizes)")]
+    assert hand_offsets("theta = np.cumsum(q)") == []  # the links' absolute angles
 
 
-def test_the_check_covers_the_simulation_and_the_controller():
-    for d in ("sim", "control"):
-        for path in (SRC / d).glob("*.py"):
-            assert str(path.relative_to(SRC)) in PACKING, path
+def test_the_check_covers_every_module():
+    for path in SRC.rglob("*.py"):
+        assert str(path.relative_to(SRC)) in PACKING, path
+    assert len(PACKING) > 80
 
 
 def test_the_law_takes_records_and_mutates_none():

@@ -50,6 +50,7 @@ import casadi as ca
 import numpy as np
 
 from hic_sym.arm.params import FRICTION_EPS, ArmParams
+from hic_sym.layout import Layout
 
 __all__ = ["ArmModel", "AngleTrig", "arm_model", "inertial_vector", "spd_solve"]
 
@@ -184,7 +185,8 @@ class ArmModel:
         l = params.lengths
         if symbolic_inertia:
             inertial = ca.SX.sym("inertial", 3 * n)
-            m, c, inertia = ([inertial[j * n + i] for i in range(n)] for j in range(3))
+            parts = Layout.of(masses=n, com=n, inertias=n).split(inertial)  # inertial_vector's
+            m, c, inertia = ([parts[k][i] for i in range(n)] for k in parts)
             extra, extra_name = [inertial], ["inertial"]
         else:
             m, c, inertia = params.masses, params.com, params.inertias

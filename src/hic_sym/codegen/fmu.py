@@ -29,8 +29,6 @@ from dataclasses import dataclass
 from pathlib import Path
 from xml.sax.saxutils import quoteattr
 
-import numpy as np
-
 from hic_sym.arm.params import ArmParams
 from hic_sym.codegen.build import BuildError, atomic_write, compiler
 from hic_sym.codegen.export import export_c, export_defaults
@@ -48,6 +46,7 @@ from hic_sym.control.ranges import (
     TICK_RANGES,
 )
 from hic_sym.control.tick import TICK_INPUTS, TICK_OUTPUTS, build_tick
+from hic_sym.layout import Layout
 from hic_sym.progress import note
 
 __all__ = ["FMU_HEADERS", "fmu_cflags", "check_fmu_path", "fmu_guid", "config_header", "FmuSpec",
@@ -152,11 +151,9 @@ def _tick_config(fn, variables: list[FmuVariable], guid: str, model: str) -> str
     n_args = len(TICK_INPUTS) - 1
     in_sizes = [fn.size1_in(i) for i in range(n_args)]
     out_sizes = [fn.size1_out(i) for i in range(fn.n_out())]
-    in_off, out_off = np.cumsum([0] + in_sizes).tolist(), np.cumsum([0] + out_sizes).tolist()
-    out_pos = []
-    for name in FMU_OUTPUTS:
-        k = TICK_OUTPUTS.index(name)
-        out_pos += [out_off[k] + j for j in range(out_sizes[k])]
+    ins = Layout.of(**dict(zip(TICK_INPUTS[:n_args], in_sizes)))
+    outs = Layout.of(**dict(zip(TICK_OUTPUTS, out_sizes)))
+    out_pos = [j for name in FMU_OUTPUTS for j in range(outs[name].start, outs[name].stop)]
     vr = {v.name: v.vr for v in variables}
     macros = [
         f"#define HIC_FMU_N_IN_ARGS {n_args} /* the tick's inputs before xs; "
@@ -170,10 +167,10 @@ def _tick_config(fn, variables: list[FmuVariable], guid: str, model: str) -> str
         f"control.ranges.TICK_RANGES['dt'] */",
         f"#define HIC_FMU_DT_HI {float(TICK_RANGES['dt'].hi)!r}",
         f"#define HIC_FMU_VR_FAULT {vr['fault']}", f"#define HIC_FMU_VR_LATCHED {vr['latched']}"]
-    tables = [("int", "hic_fmu_in_offset", [str(v) for v in in_off[:-1]]),
-              ("int", "hic_fmu_out_offset", [str(v) for v in out_off[:-1]])]
+    tables = [("int", "hic_fmu_in_offset", [str(ins.index(k)) for k in ins]),
+              ("int", "hic_fmu_out_offset", [str(outs.index(k)) for k in outs])]
     return config_header(guid, model, f"{model}.h", variables, [fn], fn.size1_in(n_args),
-                         out_off[-1], out_pos, 1,
+                         outs.size, out_pos, 1,
                          macros, tables)
 
 

@@ -232,7 +232,7 @@ def wall_crossings(r: SimResult) -> tuple[list[WallCrossing], np.ndarray]:
     pts = np.stack([r.params.joint_points(q) for q in r.q])  # (N+1, n+1, 2)
     depth = wall.y_wall - pts[:, 1:n, 1]  # the joints between the base and the hand, > 0: below
     below = (depth > 0) & (r.t < wall.t_loss)[:, None]
-    mask[:, :n - 1] |= below  # the link ending at that joint
+    mask[:, :-1] |= below  # the link ending at that joint
     mask[:, 1:] |= below  # and the link it drives
     dt = r.t[1] - r.t[0] if len(r.t) > 1 else 0.0
     out = []

@@ -21,6 +21,8 @@ from pathlib import Path
 
 import numpy as np
 
+from hic_sym.layout import Layout
+
 __all__ = ["Log", "read_log", "is_bag", "read_bag", "rosbags_modules", "JOINT_STATE", "WRENCH",
            "POINT", "FAULT", "PLANE_FRAME", "RUN_TOPICS"]
 
@@ -179,7 +181,8 @@ def read_log(source, n: int, names=None, topic: str | None = None,
         raise ValueError(
             f"log: the hand's force needs both columns Fx and Fy, got only "
             f"{'Fx' if 'Fx' in got else 'Fy'}")
-    return Log(data[:, got.index("t")], cols(want[1: n + 1]), cols(want[n + 1:]), dq, F_e)
+    columns = Layout.of(t=1, q=n, tau=n).split(want)  # (want's order)
+    return Log(data[:, got.index("t")], cols(columns["q"]), cols(columns["tau"]), dq, F_e)
 
 
 def _stamp(ns: int) -> str:

@@ -35,6 +35,7 @@ from hic_sym.codegen.target import missing_tools
 from hic_sym.control.law import GAIN_NAMES
 from hic_sym.control.tank import TANK_NAMES
 from hic_sym.control.tick import TICK_PARAMS
+from hic_sym.layout import Layout
 from hic_sym.sim.device import Device
 from hic_sym.sim.device import run as run_device
 from hic_sym.sim.results import SimResult
@@ -311,9 +312,9 @@ def _closed_loops(scenario, jla, double, faults, work, config, timeout, override
         replayed = np.array([link.tick(v)[0] for v in inputs])
         link.close()
     names = list(layout.names_in)  # the probe in sessions of their own: the PIL's stack is measured
-    at, n = sum(layout.inputs[k].size for k in names[:names.index("q")]), layout.inputs["q"].size
+    q = Layout.of(**{k: layout.inputs[k].size for k in names})["q"]
     with TickLink(qemu_command(elf), timeout) as t_link, TickLink([exe], timeout) as h_link:
-        libm = libm_probe(t_link, h_link, inputs[:, at:at + n], layout.real)
+        libm = libm_probe(t_link, h_link, inputs[:, q], layout.real)
         t_link.close()
         h_link.close()
     return runs, latched, seconds, remote, end, instructions, libm, replayed
