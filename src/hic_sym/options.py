@@ -178,7 +178,7 @@ def run_options(required_out: bool = True, device: bool = False) -> argparse.Arg
     tick = (
         "a device tick parameter (f_c in Hz, dtau_max in N m/s, k_stale in ticks, v_max and "
         "v_ref_max in m/s, q_tol in rad, t_soft in s, F_axes_only 0 or 1, K_I in 1/s, F_i_max "
-        "in N; docs/safety.md); repeatable; ")
+        "in N, K_O in 1/s, r_max in N m, r_rel; docs/safety.md); repeatable; ")
     if device:
         g.add_argument("--tick-param", action="append", metavar="NAME=V",
                        help=tick
