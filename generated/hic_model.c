@@ -1885,4 +1885,4 @@ CASADI_SYMBOL_EXPORT int hic_momentum_rate_work_bytes(casadi_int *sz_arg, casadi
 
 /* hic_sym: SHA-256 of the inputs these sources were generated from */
 CASADI_SYMBOL_EXPORT const char* hic_model_source_hash(void);
-const char* hic_model_source_hash(void) { return "0faf077389b371ba424a31c389cf9010e96d7310eb1e635b37567abee9006a33"; }
+const char* hic_model_source_hash(void) { return "080b315e39e0da6f4ddfcc0bdbf8597dbd65627ddeda6ac983bd50b2a0b58a0b"; }

@@ -146,6 +146,14 @@ def test_decode_fault():
     assert len(both) == 2 and "invalid input" in both[0] and "joint outside" in both[1]
     assert decode_fault(0) == []
     assert len(decode_fault(31)) == 5  # the five documented bits
+    # a tick's output as it comes (shape (1,)), and the tick's own table: bit 1 is its latch
+    from hic_sym.control.faults import TICK_FAULT_BITS
+
+    latched = decode_fault(np.array([1025.0]), TICK_FAULT_BITS)
+    assert len(latched) == 2 and "safe torque held" in latched[0] and "observer" in latched[1]
+    for bad in (1.5, -1, math.nan, math.inf, [1, 2], "x"):
+        with pytest.raises(ValueError, match="fault must be one whole number"):
+            decode_fault(bad)
 
 
 # x_d from 0.7 to 0.2

@@ -9,6 +9,7 @@ import argparse
 import dataclasses
 from pathlib import Path
 
+from hic_sym.control.ranges import TICK_RANGES
 from hic_sym.flag_values import gain_overrides, key_values, parse_floats, parse_joint_limits
 from hic_sym.progress import note
 
@@ -175,10 +176,10 @@ def run_options(required_out: bool = True, device: bool = False) -> argparse.Arg
     g.add_argument("--tank-param", action="append", metavar="NAME=V",
                    help="a tank parameter (E_t0, E_t_max, E_t_min in J, tank_refill); "
                         "repeatable; implies --tank")
-    tick = (
-        "a device tick parameter (f_c in Hz, dtau_max in N m/s, k_stale in ticks, v_max and "
-        "v_ref_max in m/s, q_tol in rad, t_soft in s, F_axes_only 0 or 1, K_I in 1/s, F_i_max "
-        "in N, K_O in 1/s, r_max in N m, r_rel; docs/safety.md); repeatable; ")
+    # every tick parameter but dt (the scenario's step), with its unit, from the one table
+    tick = ("a device tick parameter (" + ", ".join(
+        f"{k} in {r.unit}" if r.unit else k for k, r in TICK_RANGES.items() if k != "dt")
+        + "; docs/safety.md); repeatable; ")
     if device:
         g.add_argument("--tick-param", action="append", metavar="NAME=V",
                        help=tick
@@ -188,7 +189,8 @@ def run_options(required_out: bool = True, device: bool = False) -> argparse.Arg
                    help="when the controller runs: stage (at every RK4 stage, the paper's; "
                         "default), zoh (once a "
                         "step, its torque held) or tick (the device controller hic_tick once a "
-                        "step: force filter, torque-rate limit, latch, watchdog; docs/device.md)")
+                        "step: force filter, torque-rate limit, latch, watchdog, the supervisor's "
+                        "limits and observer; docs/device.md)")
     g.add_argument("--tick-param", action="append", metavar="NAME=V",
                    help=tick + "needs --sampling tick")
     return p

@@ -97,6 +97,14 @@ def file_label(path) -> str:
     return f"{path} (sha256 {hashlib.sha256(data).hexdigest()[:12]})"
 
 
+def _selection(S) -> str:
+    """S as the exported README states it: its entries and what they make of each axis."""
+    axes = ["position" if v == 1 else "force" for v in S]
+    return (f"({', '.join(f'{v:g}' for v in S)}): {axes[0]} control along x, {axes[1]} along y"
+            + (" (the paper's IC scenario; a --scenario-file or a gains file with S sets another)"
+               if all(v == 1 for v in S) else ""))
+
+
 def export_defaults(params: ArmParams, overrides: dict | None = None, scenario=None,
                     origin="given") -> ExportDefaults:
     """The exported sources' defaults for ``params``: the paper's gains (tau_max the arm's own
@@ -243,12 +251,14 @@ The arm ({params.n} joints): {arm}.
 {_frames(params)}
 
 Files: `hic_controller.c/.h` (the control law, double), `hic_tick.c/.h` (the device tick: force
-filter, torque-rate limit, latch and watchdog around the law; double) and `hic_tick_f32.c/.h` (the
+filter, torque-rate limit, latch, watchdog, the supervisor's limits and the momentum observer around
+the law; double) and `hic_tick_f32.c/.h` (the
 same with `casadi_real` = float and no hidden double, for a single-precision FPU). Each exports the
 CasADi C API (`<name>`, `<name>_work`, `<name>_incref`, ...; see the headers); call a function with
 `arg[i]` pointing at input i and `res[j]` at output j, in the orders below; pass every one.
 
-The defaults below are compiled into the sources: {defaults.source}. Fill input i with
+The defaults below are compiled into the sources: {defaults.source}. Their selection matrix is
+S = {_selection(defaults.values["S"])}. Fill input i with
 `<name>_default_vec(i, buf)` (every entry; 0, or 1 for no such input). `<name>_default_in(i)`,
 CasADi's one number per input, is NaN for an input whose entries differ (a per-joint W_v, a
 per-axis M_d): the law refuses NaN and latches, so a caller filling from it alone never runs other

@@ -9,7 +9,10 @@ read them without it.
 
 from __future__ import annotations
 
+import math
+
 import casadi as ca
+import numpy as np
 
 from hic_sym.control.ranges import REAL_MAX, in_range
 
@@ -42,6 +45,9 @@ FAULT_JOINT_IMPLAUSIBLE = 512
 FAULT_UNEXPLAINED_TORQUE = 1024
 TICK_FAULT_BITS = {
     **FAULT_BITS,
+    FAULT_INVALID_INPUT: "the safe torque held: an invalid input or result (NaN, Inf, a value "
+                         "outside its range), or a fault that latches (32, 128, 512, 1024), until "
+                         "a rising edge of reset on valid inputs",
     FAULT_STALE_SENSOR: "the force sensor's counter stalled for k_stale ticks (latched)",
     FAULT_RATE_LIMITED: "the torque's change cut by the rate limit dtau_max",
     FAULT_OVER_SPEED: "the hand faster than v_max (latched)",
@@ -55,8 +61,22 @@ TICK_FAULT_BITS = {
 
 def decode_fault(fault, bits: dict | None = None) -> list[str]:
     """The descriptions of the bits set in a fault value, from ``bits`` (bit to text; None: the
-    law's ``FAULT_BITS``; the device tick's are ``control.faults.TICK_FAULT_BITS``)."""
-    f = int(fault)
+    law's ``FAULT_BITS``; the device tick's are ``control.faults.TICK_FAULT_BITS``).
+
+    Parameters
+    ----------
+    fault : int, float or array of one entry
+        The fault output of the controller or the tick (a ``Device.tick`` output's ``fault``, of
+        shape (1,), as it is): a whole number >= 0, else a ValueError naming it.
+    bits : dict or None
+        Bit to text."""
+    try:
+        v = np.asarray(fault, dtype=float).ravel()
+    except (TypeError, ValueError):
+        v = np.array([math.nan])
+    if v.size != 1 or not (np.isfinite(v[0]) and v[0] >= 0 and v[0] == np.floor(v[0])):
+        raise ValueError(f"fault must be one whole number >= 0, got {fault!r}")
+    f = int(v[0])
     return [text for bit, text in (FAULT_BITS if bits is None else bits).items() if f & bit]
 
 
