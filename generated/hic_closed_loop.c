@@ -13213,4 +13213,4 @@ CASADI_SYMBOL_EXPORT int hic_device_horizon_work_bytes(casadi_int *sz_arg, casad
 
 /* hic_sym: SHA-256 of the inputs these sources were generated from */
 CASADI_SYMBOL_EXPORT const char* hic_closed_loop_source_hash(void);
-const char* hic_closed_loop_source_hash(void) { return "080b315e39e0da6f4ddfcc0bdbf8597dbd65627ddeda6ac983bd50b2a0b58a0b"; }
+const char* hic_closed_loop_source_hash(void) { return "233db827151f42b5d098c73c150791a4829ad13820985ed7cab3a8d3309d3098"; }

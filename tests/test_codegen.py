@@ -319,8 +319,8 @@ def test_float32_tick_sin_cos_fmin_fmax(tmp_path):
 
 def test_the_device_tick_snippet_in_the_docs_has_the_ticks_sizes():
     """docs/simulate.md's C snippet of the device tick: its buffer sizes and argument positions are
-    the tick's (89 input entries, 42 output entries, a 25-entry state at input 46, xs_next output
-    10, latched 8 for the paper's arm), so a caller sizing buffers from the page does not overflow
+    the tick's (its input and output entries, its state's size and position, those of xs_next and
+    latched, for the paper's arm), so a caller sizing buffers from the page does not overflow
     them."""
     import re
 
@@ -350,7 +350,7 @@ def test_docs_c_interfaces_are_the_generated_ones():
     for fn in (build_controller(), build_tick()):
         ins, outs = c_interface(fn)
         assert f"`{ins}`" in page and f"`{outs}`" in page, (
-            f"docs/simulate.md's {fn.name()} interface is stale")
+            f"docs/simulate.md's {fn.name()} interface is stale: run python -m hic_sym.docs_tables")
 
 
 

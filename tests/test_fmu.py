@@ -426,7 +426,7 @@ def test_docs_fmu_table_is_the_code_table():
 
     page = (Path(__file__).resolve().parents[1] / "docs" / "fmu.md").read_text()
     assert docs_table() in page, (
-        "docs/fmu.md's variable table is stale: paste codegen.fmu_variables.docs_table() there")
+        "docs/fmu.md's variable table is stale: run python -m hic_sym.docs_tables")
 
 
 def test_the_model_description_carries_the_gain_interface_version(fmus):

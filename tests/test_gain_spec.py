@@ -95,7 +95,7 @@ def test_every_surface_is_the_table():
                 spec_of(k).unit), k
     page = (ROOT / "docs" / "gains.md").read_text()
     assert docs_table() in page, (
-        "docs/gains.md's table is stale: paste control.gain_spec.docs_table() there")
+        "docs/gains.md's table is stale: run python -m hic_sym.docs_tables")
     manifest = json.loads((generated_dir() / "manifest.json").read_text())
     assert manifest["gain_interface"] == {"version": INTERFACE_VERSION, "gains": list(GAIN_NAMES)}
 
@@ -159,6 +159,13 @@ CHECKS = textwrap.dedent("""
     from hic_sym.control.ranges import ranges_table
     assert "| `K_dummy` | [0, 10] | N | a dummy gain |" in ranges_table(GAIN_RANGES), (
         "the safety spec's table")
+    # the pages: one command rewrites every table drawn from the code (no hand's paste)
+    from hic_sym.docs_tables import DOCS, stale, write
+    assert sorted(write()) == ["fmu.md", "gains.md", "safety.md", "simulate.md"], "the pages"
+    assert not stale()
+    for page in ("gains.md", "safety.md", "fmu.md"):
+        assert "| `K_dummy` |" in (DOCS / page).read_text(), page
+    assert " K_dummy " in (DOCS / "simulate.md").read_text(), "the C interfaces"
     print("every surface has K_dummy")
 """)
 
@@ -186,6 +193,9 @@ def test_an_appended_gain_reaches_every_surface(tmp_path):
     text = spec_file.read_text()
     assert text.count(ANCHOR) == 1, "the table's end marker is the seam this test appends at"
     spec_file.write_text(text.replace(ANCHOR, DUMMY + ANCHOR))
+    (tmp_path / "docs").mkdir()
+    for page in ("gains.md", "safety.md", "fmu.md", "simulate.md"):  # what docs_tables writes
+        shutil.copy(ROOT / "docs" / page, tmp_path / "docs" / page)
     env = {"PYTHONPATH": str(copy), "HIC_SYM_GENERATED": str(tmp_path / "generated"),
            "PATH": "/usr/bin:/bin"}
     proc = subprocess.run([sys.executable, "-c", CHECKS], cwd=tmp_path, capture_output=True,

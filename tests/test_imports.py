@@ -105,6 +105,7 @@ ORDER = (
     "bench.throughput",
     "bench.report",
     "bench",
+    "docs_tables",
     "staging",
     "flag_values",
     "options",
@@ -167,6 +168,7 @@ LAYER = {
     "target.pil_run": "the target's verification",
     "target.report": "the target's verification",
     "target": "the target's verification",
+    "docs_tables": "the docs' tables",
 }
 # functions longer than ~80 lines, each with its reason
 LONG_FUNCTIONS = {

@@ -842,7 +842,7 @@ def test_docs_table_is_the_code_table():
                   TANK_RANGES):
         first = next(iter(table))
         assert ranges_table(table) in text, (
-            f"docs/safety.md's table of {first}.. is stale: paste ranges.ranges_table(it)")
+            f"docs/safety.md's table of {first}.. is stale: run python -m hic_sym.docs_tables")
     for k in range(1, 18):
         assert f"| SR-{k} |" in text
 

@@ -17,7 +17,7 @@ __all__ = ["ControllerGains", "gain_sizes", "filled", "scalar_default", "valid_o
 
 _SPEC = {s.name: s for s in GAIN_SPECS}
 _VECTOR_GAINS = tuple(s.name for s in GAIN_SPECS if s.size != "1")
-# a per-joint gain's length is the arm's
+# an axis gain's length, 2 (a per-joint gain's is the arm's n, known where it is filled)
 _GAIN_LENGTH = {s.name: 2 for s in GAIN_SPECS if s.size == "axis"}
 
 

@@ -28,6 +28,11 @@ out, no hidden globals):
 - the joint sensor's plausibility (SR-13, ``plausibility_expr``): q's steps against dq's, a leaky
   sum beyond ``q_tol`` latches (bit 512; a frozen or jumping sensor), and the safe torque then damps
   no rate;
+- the momentum observer (SR-17, ``momentum_observer_expr``): the residual r of the generalized
+  momentum p = M(q) dq against the model's rate, the applied torque and J^T F_e (state ``p_hat``);
+  ``|r_i|`` - ``r_rel`` ``|rho_i|`` above ``r_max`` on a joint latches (bit 1024: a collision on a
+  link, a wrong joint sensor while torque acts, a force reading the motion contradicts); ``K_O`` =
+  0 turns it off;
 - the energy tank (``control.tank``; inputs ``tank``, ``E_t0``, ``E_t_max``, ``E_t_min``,
   ``tank_refill``, valid in ``ranges.TANK_RANGES`` with E_t_min < E_t_max and
   E_t_min <= E_t0 <= E_t_max, else a fault that latches, SR-5): E_t in ``xs``, E_t0 at the first
@@ -51,14 +56,9 @@ Tick parameters are valid in the ranges of ``ranges.TICK_RANGES`` with f_c < 1 /
 Defaults (``TICK_DEFAULTS``): ``f_c`` = 100 Hz, ``dtau_max`` = 1000 N m/s, ``k_stale`` = 10 ticks,
 ``dt`` = 1 ms, ``v_max`` = 0.5 m/s, ``v_ref_max`` = 0.25 m/s, ``q_tol`` = 0.005 rad, ``t_soft`` = 0
 (off), ``F_axes_only`` = 0 (the paper's law), ``K_I`` = 0 (off), ``F_i_max`` = 10 N, ``K_O`` = 50
-1/s, ``r_max`` = 5 N m; docs/safety.md
-says what each is chosen against (the paper's runs, ISO 10218-1's reduced speed, the device loop's
-margins).
+1/s, ``r_max`` = 3 N m, ``r_rel`` = 0.3; docs/safety.md says what each is chosen against (the
+paper's runs, ISO 10218-1's reduced speed, the device loop's margins).
 
-- the momentum observer (SR-17, ``momentum_observer_expr``): the residual r of the generalized
-  momentum p = M(q) dq against the model's rate, the applied torque and J^T F_e (state ``p_hat``);
-  ``|r_i|`` above ``r_max`` on a joint latches (bit 1024: a collision on a link, a wrong joint
-  sensor while torque acts, a force reading the motion contradicts); ``K_O`` = 0 turns it off;
 - the law's inputs shaped (``control.shaping``, SR-14 to SR-16; each off at its default, and off
   bitwise the tick without it): a soft start of F_d and K_z over ``t_soft`` (state ``ticks_on``),
   the force feedback on the force axes only (``F_axes_only``), an integral of the force error with

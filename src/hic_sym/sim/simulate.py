@@ -46,9 +46,14 @@ def simulate(scenario="hic", jla: bool = True, backend: str = "compiled",
         fraction interpolating between samples) and F_noise, an array (T/h, 2) added to the reading
         at each step (N); sampling, "stage" (the controller at every RK4 stage, the default), "zoh"
         (once per step, its torque held: a controller ticking at 1/h) or "tick" (the device
-        controller ``hic_tick`` once per step, with its force filter, torque-rate limit, latch and
-        watchdog; its parameters f_c, dtau_max, k_stale as overrides: see ``hic_sym.control.tick``),
-        one compiled Function (``sim.device_horizon``).
+        controller ``hic_tick`` once per step, with its force filter, torque-rate limit, latch,
+        watchdog, the supervisor's limits and its momentum observer; its parameters,
+        ``control.tick.TICK_PARAMS`` but dt, as overrides: see ``hic_sym.control.tick``), one
+        compiled Function (``sim.device_horizon``). The same overrides come in typed bundles too:
+        ``gains=`` (a ``ControllerGains``, its S and jla the run's), ``wall=`` (``WallParams``),
+        ``tank=`` (``TankParams``, or the 0/1 flag), ``tick=`` (``sim.overrides.TickParams`` or a
+        mapping) and ``sensor=`` (``sim.overrides.SensorParams`` or a mapping); a flat keyword
+        given beside its bundle wins.
     python_loop
         with sampling="tick", run the Python loop over the compiled tick that the device horizon
         equals bit for bit, the reference (``sim.device.run``).
