@@ -534,12 +534,14 @@ def test_property_every_input(build, args):
            and exp.observer_margin > 1)
     # SR-17: bit 1024 where the residual passes its threshold, the estimate carried (float32: a
     # few operations on momenta and torques of O(1 .. 100): 1e-5 relative, 1e-5 absolute; the
-    # model's central differences of T carry eps T / h, 1e-9 of the momentum where dq is 1e6: 1e-7)
+    # model's central differences of T carry eps T / h, 1e-9 of the momentum where dq is 1e6, and
+    # the entries share T's scale: 1e-7 of the largest entry)
     assert bool(int(out["fault"][0]) & tick.FAULT_UNEXPLAINED_TORQUE) == exp.collided, (build, exp)
     if exp.p_hat is not None:
+        scale = float(np.abs(exp.p_hat).max())
         np.testing.assert_allclose(out["xs_next"][XS(N, "p_hat"):XS(N, "p_hat") + N], exp.p_hat,
                                    rtol=max(RTOL[build], 1e-7),
-                                   atol=1e-5 if build == "float32" else 1e-9)
+                                   atol=(1e-5 if build == "float32" else 1e-9) + 1e-7 * scale)
     # SR-12: the governed point carried, and bit 256 where the governor changed a valid reference
     if exp.governed is not None:  # (None: an invalid q where the governor starts from the hand)
         assert bool(int(out["fault"][0]) & tick.FAULT_REFERENCE_GOVERNED) == exp.governed, (build,

@@ -204,16 +204,16 @@ def test_two_joint_tick_agrees_with_the_controller(ticks, build):
     through) equals the controller at 20 seeded states: to 1e-12 relative in double (the tick's
     graph is cse'd, the same operations possibly grouped otherwise; measured 0, bitwise) and 1e-5
     relative to the largest entry in float32 (float's 6e-8 amplified by the DLS; measured 4e-7);
-    x and Phi alike; z and the tick's state layout: 0 and 3 n + 13 = 19 entries (E_t, the governor's
-    x_g, the plausibility's q_pred and e_q, the soft start's ticks_on and the force integral's F_i
-    included)."""
+    x and Phi alike; z and the tick's state layout: 0 and 4 n + 13 = 21 entries (E_t, the governor's
+    x_g, the plausibility's q_pred and e_q, the soft start's ticks_on, the force integral's F_i and
+    the momentum observer's p_hat included)."""
     tick = ticks[build]
     ctrl = hic_sym.controller("compiled", params=RODS)
     tol = 1e-12 if build == "double" else 1e-5
-    assert tick.outputs["z"].size == 0 and tick.inputs["xs"].size == 19
+    assert tick.outputs["z"].size == 0 and tick.inputs["xs"].size == 21
     for inputs in _random_inputs(RODS, 20, seed=11):
         # (the supervisor opened: the governor would start the reference from the hand, SR-12)
-        out = tick(copy=True, **inputs, dtau_max=1e9, v_max=1e9, v_ref_max=1e9, xs=np.zeros(19),
+        out = tick(copy=True, **inputs, dtau_max=1e9, v_max=1e9, v_ref_max=1e9, xs=np.zeros(21),
                    F_seq=1.0, reset=0.0)
         ref = {k: np.array(v).ravel() for k, v in ctrl.call(inputs).items()}
         for k in ("tau", "ddq_cmd", "x", "Phi", "w"):
