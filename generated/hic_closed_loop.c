@@ -10010,8 +10010,8 @@ static int casadi_f14(const casadi_real** arg, casadi_real** res, casadi_int* iw
   a29=(a03-a29);
   a29=casadi_fmax(a00,a29);
   if (res[0]!=0) res[0][37]=a29;
-  a15=(a21*a15);
-  if (res[0]!=0) res[0][38]=a15;
+  a29=(a21*a15);
+  if (res[0]!=0) res[0][38]=a29;
   a02=(a02*a18);
   a02=(a02*a20);
   a02=(a02*a19);
@@ -10059,6 +10059,9 @@ static int casadi_f14(const casadi_real** arg, casadi_real** res, casadi_int* iw
   a39=(!a39);
   a39=(a39?a03:0);
   a38=(a38+a39);
+  a39=3.4884088915145594e-03;
+  a39=(a39/a15);
+  a38=casadi_fmin(a38,a39);
   if (res[0]!=0) res[0][47]=a38;
   a38=arg[0]? arg[0][0] : 0;
   a21=(a21*a38);
@@ -13213,4 +13216,4 @@ CASADI_SYMBOL_EXPORT int hic_device_horizon_work_bytes(casadi_int *sz_arg, casad
 
 /* hic_sym: SHA-256 of the inputs these sources were generated from */
 CASADI_SYMBOL_EXPORT const char* hic_closed_loop_source_hash(void);
-const char* hic_closed_loop_source_hash(void) { return "233db827151f42b5d098c73c150791a4829ad13820985ed7cab3a8d3309d3098"; }
+const char* hic_closed_loop_source_hash(void) { return "febc448003c5141880a942549b6b9c337854706868284d1114ddaa03f1753716"; }

@@ -1298,34 +1298,34 @@ static int casadi_f0(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a081=(a124*a099);
   a081=(a084?a081:0);
   a073=(a073*a059);
-  a059=(a073*a043);
-  a018=(a039-a059);
+  a018=(a073*a043);
+  a134=(a039-a018);
   a097=(a084?a097:0);
-  a018=(a018-a097);
-  a081=(a081+a018);
-  a018=-1000000000.f;
-  a081=casadi_fmax(a081,a018);
+  a134=(a134-a097);
+  a081=(a081+a134);
+  a134=-1000000000.f;
+  a081=casadi_fmax(a081,a134);
   a081=casadi_fmin(a081,a010);
   a081=(a094?a081:0);
-  a134=(!a094);
+  a080=(!a094);
   a099=(a084?a099:0);
-  a099=(a134?(0.f+a099):(a081+0.f));
+  a099=(a080?(0.f+a099):(a081+0.f));
   a081=a099;
   a099=casadi_fabs(a081);
-  a080=(a124*a100);
-  a080=(a084?a080:0);
-  a141=(a073*a045);
-  a155=(a041-a141);
+  a141=(a124*a100);
+  a141=(a084?a141:0);
+  a155=(a073*a045);
+  a117=(a041-a155);
   a101=(a084?a101:0);
-  a155=(a155-a101);
-  a080=(a080+a155);
-  a080=casadi_fmax(a080,a018);
-  a080=casadi_fmin(a080,a010);
-  a080=(a094?a080:0);
+  a117=(a117-a101);
+  a141=(a141+a117);
+  a141=casadi_fmax(a141,a134);
+  a141=casadi_fmin(a141,a010);
+  a141=(a094?a141:0);
   a100=(a084?a100:0);
-  a100=(a134?(0.f+a100):(a080+0.f));
-  a080=a100;
-  a100=casadi_fabs(a080);
+  a100=(a080?(0.f+a100):(a141+0.f));
+  a141=a100;
+  a100=casadi_fabs(a141);
   a099=casadi_fmax(a099,a100);
   a124=(a124*a104);
   a124=(a084?a124:0);
@@ -1334,14 +1334,14 @@ static int casadi_f0(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a102=(a084?a102:0);
   a100=(a100-a102);
   a124=(a124+a100);
-  a124=casadi_fmax(a124,a018);
+  a124=casadi_fmax(a124,a134);
   a124=casadi_fmin(a124,a010);
   a094=(a094?a124:0);
   a104=(a084?a104:0);
-  a134=(a134?(0.f+a104):(a094+0.f));
-  a094=a134;
-  a134=casadi_fabs(a094);
-  a099=casadi_fmax(a099,a134);
+  a080=(a080?(0.f+a104):(a094+0.f));
+  a094=a080;
+  a080=casadi_fabs(a094);
+  a099=casadi_fmax(a099,a080);
   a062=(a062<a099);
   a063=(a063*a062);
   a062=(a084?a063:0);
@@ -1515,6 +1515,9 @@ static int casadi_f0(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a033=(!a033);
   a033=(a033?a001:0);
 
+  a033=3.4884088915145594e-03f;
+  a033=(a033/a059);
+  a032=casadi_fmin(a032,a033);
   a043=(a032*a043);
   a043=(-a043);
   a043=(a062?a043:0);
@@ -1740,24 +1743,24 @@ static int casadi_f0(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a135=(a135?a098:0);
 
   if (res[10]!=0) res[10][12]=a078;
-  a039=(a039+a059);
+  a039=(a039+a018);
   a039=(a047?(a039+0.f):(0.f+a097));
-  a059=(!a047);
-  a097=(a059?a097:0);
+  a018=(!a047);
+  a097=(a018?a097:0);
 
   if (res[10]!=0) res[10][13]=a039;
-  a041=(a041+a141);
+  a041=(a041+a155);
   a041=(a047?(a041+0.f):(0.f+a101));
-  a101=(a059?a101:0);
+  a101=(a018?a101:0);
 
   if (res[10]!=0) res[10][14]=a041;
   a042=(a042+a073);
   a047=(a047?(a042+0.f):(0.f+a102));
-  a059=(a059?a102:0);
+  a018=(a018?a102:0);
 
   if (res[10]!=0) res[10][15]=a047;
   if (res[10]!=0) res[10][16]=a081;
-  if (res[10]!=0) res[10][17]=a080;
+  if (res[10]!=0) res[10][17]=a141;
   if (res[10]!=0) res[10][18]=a094;
   a103=casadi_fmin(a103,a105);
   a103=(a103*a055);
@@ -1775,7 +1778,7 @@ static int casadi_f0(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a156=(!a084);
   a079=(a156?a079:0);
 
-  a107=casadi_fmax(a107,a018);
+  a107=casadi_fmax(a107,a134);
   a107=casadi_fmin(a107,a010);
   if (res[10]!=0) res[10][22]=a107;
   a108=(a051*a108);
@@ -1783,7 +1786,7 @@ static int casadi_f0(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a110=(a084?(a110+0.f):(0.f+a122));
   a122=(a156?a122:0);
 
-  a110=casadi_fmax(a110,a018);
+  a110=casadi_fmax(a110,a134);
   a110=casadi_fmin(a110,a010);
   if (res[10]!=0) res[10][23]=a110;
   a051=(a051*a172);
@@ -1791,7 +1794,7 @@ static int casadi_f0(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a084=(a084?(a111+0.f):(0.f+a029));
   a156=(a156?a029:0);
 
-  a084=casadi_fmax(a084,a018);
+  a084=casadi_fmax(a084,a134);
   a084=casadi_fmin(a084,a010);
   if (res[10]!=0) res[10][24]=a084;
   return 0;
@@ -2015,4 +2018,4 @@ CASADI_SYMBOL_EXPORT int hic_tick_work_bytes(casadi_int *sz_arg, casadi_int* sz_
 
 /* hic_sym: SHA-256 of the inputs these sources were generated from */
 CASADI_SYMBOL_EXPORT const char* hic_tick_source_hash(void);
-const char* hic_tick_source_hash(void) { return "233db827151f42b5d098c73c150791a4829ad13820985ed7cab3a8d3309d3098"; }
+const char* hic_tick_source_hash(void) { return "febc448003c5141880a942549b6b9c337854706868284d1114ddaa03f1753716"; }

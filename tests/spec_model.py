@@ -14,6 +14,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from hic_sym.arm.params import ArmParams
 from hic_sym.control.gain_spec import GAIN_RANGES
 from hic_sym.control.ranges import (
     INPUT_RANGES,
@@ -23,8 +24,12 @@ from hic_sym.control.ranges import (
     TICK_INPUT_RANGES,
     TICK_RANGES,
 )
+from hic_sym.control.supervisor import inertia_floor
 
 N = 3
+# the specification's bound on M's eigenvalues for the paper's arm (SR-3's damping cap), held to a
+# grid by tests/test_supervisor.py
+INERTIA_FLOOR = inertia_floor(ArmParams.paper())
 DEFAULT_TAU_MAX = np.array([40.0] * N)  # the build's defaults: the fallbacks of SR-2 and SR-3
 DEFAULT_D_SAFE = 1.0
 
@@ -139,10 +144,12 @@ def state_valid(xs) -> bool:
 
 
 def safe_torque(dq, gains: dict, scaled: bool = True) -> np.ndarray:
-    """SR-3: -D_safe dq (the default D_safe if the input is invalid), each entry where dq's entry is
-    valid (else 0), scaled into tau_max (``limit``: an invalid entry the most restrictive),
-    direction kept."""
+    """SR-3: -D dq, D = min(D_safe, the arm's inertia floor / dt) (the default D_safe if the input
+    is invalid, the default dt of 1 ms if dt is), each entry where dq's entry is valid (else 0),
+    scaled into tau_max (``limit``: an invalid entry the most restrictive), direction kept."""
     D = _one(gains["D_safe"]) if accepts(GAIN_RANGES["D_safe"], gains["D_safe"]) else DEFAULT_D_SAFE
+    dt = _one(gains["dt"]) if accepts(TICK_RANGES["dt"], gains["dt"]) else 1e-3
+    D = min(D, INERTIA_FLOOR / dt)
     dq = np.asarray(dq, dtype=float)
     # each entry where its input is valid
     valid = np.array([accepts(INPUT_RANGES["dq"], v) for v in dq])

@@ -236,10 +236,12 @@ def test_firmware_on_emulated_cortex_m4f(tmp_path, tank, tick_without_tank):
         np.testing.assert_array_equal(tick_without_tank.tau, run.tau)
     # issue 22's bar: with the tank, at most 15 % more instructions than the tick without its graph,
     # measured side by side (this build: see docs/passivity.md). Regression bounds about 10 % above
-    # this build's measured 18827 B of .text (fminf/fmaxf inline; the supervisor's SR-11 to SR-13
-    # added 3.7 kB) and 584 B of stack
+    # this build's measured 19299 B of .text (fminf/fmaxf inline; the supervisor's SR-11 to SR-13
+    # added 3.7 kB, the observer and its rewrites 0.5 kB) and 648 B of stack (584 before the
+    # observer, SR-17: its state and the shared sine-cosine pairs; the 1 KiB bar is
+    # tests/test_pil.py's)
     assert run.instructions.max() <= 1.15 * base
-    assert run.tick_text <= 20700 and run.tick_stack <= 640
+    assert run.tick_text <= 21200 and run.tick_stack <= 712
     assert run.tick_data == 0 and run.tick_bss == 0 and run.heap_symbols == ()
 
 

@@ -186,3 +186,51 @@ def test_the_governed_path_keeps_out_of_the_hole_around_the_base():
     np.testing.assert_allclose(np.linalg.norm(points[-1]), rim, rtol=1e-9)
     p, h = points[-1], x_hand
     assert p[0] * h[1] - p[1] * h[0] == pytest.approx(0.0, abs=1e-9) and p @ h > 0
+
+
+def test_the_inertia_floor_bounds_every_eigenvalue_of_the_mass_matrix():
+    """SR-3's damping cap rests on ``inertia_floor``: below M's smallest eigenvalue everywhere (the
+    paper's arm's M, Pinocchio's crba, on a 181 x 181 grid of q2, q3 over a whole turn: M does not
+    depend on q1) and within 10 % of it (FLOOR_MARGIN's 5 % and the samples' miss)."""
+    from reference_pinocchio import PinArm
+
+    from hic_sym.control.supervisor import inertia_floor
+
+    P = hic_sym.ArmParams.paper()
+    ref = PinArm(P)
+    grid = np.linspace(-math.pi, math.pi, 181)
+    smallest = min(float(np.linalg.eigvalsh(ref.M(np.array([0.0, a, b]))).min())
+                   for a in grid for b in grid)
+    floor = inertia_floor(P)
+    assert 0.9 * smallest <= floor <= smallest, (floor, smallest)
+
+
+@pytest.mark.parametrize("build", list(BUILDS))
+def test_sr3_the_latched_safe_torque_cannot_chatter(build):
+    """The issue's finding: D_safe = 400 (valid) and dq alternating +-0.1 rad/s, one encoder count a
+    tick, gave 80 N m steps every latched tick. The safe damping is capped at the inertia floor over
+    dt (SR-3): 3.49 N m s/rad at 1 kHz, so the steps are at most 2 x 0.1 x 3.49 = 0.7 N m, and a
+    D_safe below the cap (1, the default) is untouched."""
+    from hic_sym.control.supervisor import inertia_floor
+
+    cap = inertia_floor(hic_sym.ArmParams.paper()) / 1e-3
+    xs = running_state(build, 5)
+    xs[tick_index("latch")] = 1.0  # latched: the safe torque
+    taus = []
+    for k in range(6):
+        dq = [0.1 * (-1) ** k, 0.0, 0.0]
+        out = call(build, xs, F_seq=float(6 + k), dq=dq, D_safe=400.0)
+        assert out["latched"][0] == 1
+        taus.append(out["tau"][0])
+        xs = out["xs_next"]
+        # -D dq with D the cap (float32: 6e-8 relative on each factor)
+        assert abs(out["tau"][0] + cap * dq[0]) <= 1e-5 * cap * 0.1, (out["tau"][0], cap)
+    assert np.max(np.abs(np.diff(taus))) <= 2 * 0.1 * cap * (1 + 1e-5)
+    low = call(build, xs, F_seq=12.0, dq=[0.1, 0.0, 0.0], D_safe=1.0)
+    assert abs(low["tau"][0] + 0.1) <= 1e-6, low["tau"]  # below the cap: -D_safe dq
+
+
+def tick_index(name: str) -> int:
+    from hic_sym.control.tick import state_index
+
+    return state_index(3, name)

@@ -150,7 +150,8 @@ def test_a_force_offset_in_free_space_cannot_run_the_hand_away(build):
 def test_without_the_observer_the_speed_limit_still_catches_the_offset(build):
     """K_O = 0 (the observer off): SR-11 latches when the hand passes v_max (bit 128, 31 ms after
     the onset) and the safe torque brakes it; the 5 cm bar holds with D_safe = 5 N m s/rad
-    (measured 3.2 cm), not at the default 1 (the braking arm coasts 13 cm; docs/safety.md)."""
+    (capped at 3.49 by SR-3; measured 4.4 cm), not at the default 1 (the braking arm coasts 13 cm;
+    docs/safety.md)."""
     t, S, speed, X, fault = offset_run(build, K_O=0.0, D_safe=5.0)
     assert speed.max() <= 1.1 * V_MAX, speed.max()
     latched = np.flatnonzero(fault & 1)
@@ -301,3 +302,26 @@ def test_bit_256_only_where_the_governor_changed_a_valid_reference(build):
         out = call(build, **bad)
         f = int(out["fault"][0])
         assert f & 1 and not f & tick.FAULT_REFERENCE_GOVERNED, (bad, f)
+
+
+@pytest.mark.parametrize("build", list(BUILDS))
+@pytest.mark.parametrize("D_safe", [1.0, 10.0, 400.0])
+def test_the_latched_safe_torque_brakes_for_every_damping(build, D_safe):
+    """A NaN force reading at t = 0.3 s of a reach latches the tick; the safe torque -D dq then
+    brakes the arm, its damping capped at the arm's inertia floor over a tick (SR-3: 3.49 N m s/rad
+    at 1 kHz). Before the cap D_safe = 10 N m s/rad no longer stopped the paper's arm (D dt above
+    twice M's smallest eigenvalue, 0.0037 kg m^2) and 400 chattered; a cap along dq alone let the
+    hand speed up to 0.105 m/s. Now the hand is never faster than at the latch (0.020 m/s) and is at
+    half of it or less 0.5 s after (measured 0.0078 m/s at D_safe = 1, 0.0012 capped); 10 and 400
+    are the same run (both at the cap)."""
+    def nan_once(t):
+        return np.array([math.nan, 0.0]) if abs(t - 0.3) < 5e-4 else np.zeros(2)
+
+    t, S, speed, X, fault = closed_loop(build, 0.8, reach, F_offset_at=nan_once, D_safe=D_safe)
+    k = np.flatnonzero(fault & 1)
+    assert k.size and abs(t[k[0]] - 0.3) < 1e-3 and np.all(fault[k[0]:] & 1)
+    assert speed[k[0]:].max() <= 1.01 * speed[k[0]] + 1e-9, (speed[k[0]], speed[k[0]:].max())
+    assert speed[-1] <= 0.5 * speed[k[0]], (speed[-1], speed[k[0]])
+    if D_safe > 3.5:
+        capped = closed_loop(build, 0.8, reach, F_offset_at=nan_once, D_safe=3.5)[1]
+        np.testing.assert_array_equal(S, capped)  # (3.5 is above the cap too)

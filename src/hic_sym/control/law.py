@@ -266,14 +266,16 @@ class SafetyLayer:
 
 
 def safety_layer_expr(model: ArmModel, inp: LawInputs, fallback: ControllerGains | None = None,
-                      tank: TankLink | None = None, F_raw=None, dq_safe=None) -> SafetyLayer:
+                      tank: TankLink | None = None, F_raw=None, dq_safe=None,
+                      D_cap=None) -> SafetyLayer:
     """The law (steps 1-4) on ``inp`` inside its safety layer (the module's docstring;
     docs/safety.md) (``inp``'s ``beyond`` and ``adaptive_damping`` are the layer's: the barrier on
     the arm's limits and the adaptive damping on). ``tank``: the energy tank's link (None: none).
     ``F_raw``: the reading the force limit judges (the tick's unfiltered one, so that a force step
     is seen on its own tick, not after the filter's lag; default ``F_e``). ``dq_safe``: the rates
     the safe torque damps (default ``dq``; the tick's 0 where the joint sensor is implausible: a
-    frozen dq is no rate)."""
+    frozen dq is no rate). ``D_cap``: the largest damping the safe torque applies (N m s/rad; the
+    tick's, ``control.supervisor.damping_cap_expr``; None: D_safe as it is)."""
     params = model.params
     q, dq, g, F_e = inp.q, inp.dq, inp.g, inp.F_e
     fallback = ControllerGains.for_arm(params) if fallback is None else fallback
@@ -300,8 +302,10 @@ def safety_layer_expr(model: ArmModel, inp: LawInputs, fallback: ControllerGains
     # tau_law = M ddq_law + ..., with M positive definite).
     ok = gains_ok * inputs_ok * finite_expr(tau_law)
 
-    # the safe torque: G(q) - D_safe dq, each entry where its inputs are valid (SR-3)
-    damp = -D_safe * (dq if dq_safe is None else dq_safe)
+    # the safe torque: G(q) - D dq, D = D_safe (at most D_cap), each entry where its inputs are
+    # valid (SR-3)
+    damp = -(D_safe if D_cap is None else ca.fmin(D_safe, D_cap)) * (dq if dq_safe is None
+                                                                       else dq_safe)
     dq_valid = INPUT_RANGES["dq"]
     tau_safe = ca.vertcat(*[ca.if_else(in_range(dq_valid, dq[i], ca.floor), damp[i], 0)
                             for i in range(params.n)])

@@ -6,17 +6,20 @@ second), the joint sensor's plausibility (SR-13: q's steps against dq's) and the
 
 from __future__ import annotations
 
+import functools
 import math
 
 import casadi as ca
+import numpy as np
 
-from hic_sym.arm.model import ArmModel
+from hic_sym.arm.model import ArmModel, arm_model
 from hic_sym.arm.params import ArmParams
 from hic_sym.control.faults import all_ok, ranges_ok_expr
 from hic_sym.control.ranges import GAIN_MAX, INPUT_MAX, INPUT_RANGES, SEQ_MODULUS, TICK_RANGES
 
 __all__ = ["T_PLAUSIBLE", "REACH_MARGIN", "plausibility_expr", "reference_governor_expr",
-           "watchdog_expr", "force_filter_expr", "momentum_observer_expr"]
+           "watchdog_expr", "force_filter_expr", "momentum_observer_expr", "inertia_floor",
+           "damping_cap_expr", "FLOOR_SAMPLES", "FLOOR_MARGIN"]
 
 T_PLAUSIBLE = 0.1
 """The plausibility sum's time constant (s): it forgets a step of q against dq within about 0.1
@@ -194,3 +197,32 @@ def momentum_observer_expr(model: ArmModel, st: dict, tau_prev, F_raw, p_hat_pre
     # p_hat within the state's range (a p beyond it, |dq| near 1e9, leaves a residual that latches)
     p_hat = ca.fmin(ca.fmax(ca.if_else(on, pred + a * e, p), -GAIN_MAX), GAIN_MAX)
     return p_hat, r, on * (ca.mmax(ca.fabs(r) - r_rel * ca.fabs(rho)) > r_max)
+
+
+FLOOR_SAMPLES = 4096
+"""The joint configurations (seeded, each joint over a whole turn) the inertia floor is the
+smallest eigenvalue of M over."""
+FLOOR_MARGIN = 0.95
+"""The floor is this share of the smallest eigenvalue found: the samples miss the true minimum by
+less (0.02 % on the paper's arm against a 361 x 361 grid)."""
+
+
+@functools.cache
+def inertia_floor(params: ArmParams) -> float:
+    """A lower bound of M(q)'s smallest eigenvalue over every configuration (kg m^2): FLOOR_MARGIN
+    times the smallest over FLOOR_SAMPLES seeded configurations, each joint over a whole turn (the
+    arm may leave its limits). 0.00349 kg m^2 on the paper's arm (its minimum 0.003671)."""
+    model = arm_model(params)
+    q = np.random.default_rng(0).uniform(-math.pi, math.pi, (params.n, FLOOR_SAMPLES))
+    Ms = np.array(model.M.map(FLOOR_SAMPLES)(q)).reshape(params.n, FLOOR_SAMPLES, params.n)
+    return FLOOR_MARGIN * float(np.linalg.eigvalsh(Ms.transpose(1, 0, 2)).min())
+
+
+def damping_cap_expr(params: ArmParams, dt):
+    """SR-3: the largest damping (N m s/rad) the safe torque -D dq applies over a tick of ``dt`` s,
+    ``inertia_floor`` / dt: held over a tick, a damping D takes each of the arm's modes from dq to
+    (1 - D dt / lambda) dq, lambda an eigenvalue of M; at the cap no mode's rate reverses, so the
+    latched arm slows without the chatter a stronger D gives (D_safe = 10 N m s/rad no longer
+    stopped the paper's arm at 1 kHz, 400 chattered at 80 N m a tick)."""
+    return inertia_floor(params) / dt
+

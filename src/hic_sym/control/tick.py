@@ -13,7 +13,8 @@ out, no hidden globals):
 - fault latching (docs/safety.md, SR-3 and SR-4): an invalid input (a state or reference not finite,
   a gain, tick parameter, ``F_seq``, ``reset`` or state entry outside its range in
   ``control.ranges``), a non-finite law result or a stale force sensor latches, and the torque is
-  the safe torque G(q) - D_safe dq **on that very tick** (the rate limit never delays it), scaled
+  the safe torque G(q) - D dq **on that very tick** (the rate limit never delays it; D = D_safe,
+  at most the arm's inertia floor over dt, ``supervisor.damping_cap_expr``), scaled
   into tau_max; the latch clears only on a rising edge of ``reset`` (0 on the last tick, 1 now) on a
   tick whose inputs are all valid;
 - a stale-sensor watchdog (SR-6): ``F_seq`` is the sensor's counter modulo 2^16 (0..65535); a
@@ -119,6 +120,7 @@ from hic_sym.control.shaping import (
     ticks_on_next_expr,
 )
 from hic_sym.control.supervisor import (
+    damping_cap_expr,
     force_filter_expr,
     momentum_observer_expr,
     plausibility_expr,
@@ -185,10 +187,8 @@ def build_tick(params: ArmParams | None = None, gains: ControllerGains | None = 
     force and K_z as they are; F_i 0), which their defaults are held to bitwise."""
     params = ArmParams.paper() if params is None else params
     gains = ControllerGains.for_arm(params) if gains is None else gains
-    n = params.n
-    model = ArmModel(params)
-    st = state_symbols(n)
-    g = gain_symbols(n)
+    n, model = params.n, ArmModel(params)
+    st, g = state_symbols(n), gain_symbols(n)
     tp, tk = ({k: ca.SX.sym(k) for k in names} for names in (TICK_PARAMS, TANK_NAMES))
     F_seq, reset, xs = ca.SX.sym("F_seq"), ca.SX.sym("reset"), ca.SX.sym("xs", state_size(n))
     state_ok, v = _read_state(xs, n)
@@ -226,8 +226,9 @@ def build_tick(params: ArmParams | None = None, gains: ControllerGains | None = 
                                                 started * (1 - latch) * joints_ok, tp)
     layer = safety_layer_expr(
         model, LawInputs(st["q"], st["dq"], x_g, dx_g, ddx_g, st["F_d"], F_fb, g, F_law=F_law,
-                         K_z=K_z), fallback=gains,
-        tank=link, F_raw=F_raw, dq_safe=ca.if_else(implausible, ca.DM.zeros(n), st["dq"]))
+                         K_z=K_z), fallback=gains, tank=link, F_raw=F_raw,
+        dq_safe=ca.if_else(implausible, ca.DM.zeros(n), st["dq"]),
+        D_cap=damping_cap_expr(params, ca.if_else(tick_in["dt"], dt, TICK_DEFAULTS["dt"])))
     # SR-11: the hand faster than v_max latches (its speed from the valid state, J(q) dq)
     over_speed = tick_in["v_max"] * joints_ok * (ca.sumsqr(layer.shown.dx)
                                                  > tp["v_max"] * tp["v_max"])
