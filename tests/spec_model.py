@@ -130,12 +130,9 @@ def governor(inputs: dict, s: dict, tick_ok: bool):
 
 
 def hand_speed(q, dq) -> float:
-    """|J(q) dq| of the planar 3R arm, written out (m/s): SR-11's speed."""
-    th = np.cumsum(np.asarray(q, dtype=float))
-    dth = np.cumsum(np.asarray(dq, dtype=float))
-    vx = -sum(l * math.sin(t) * w for l, t, w in zip(LENGTHS, th, dth))
-    vy = sum(l * math.cos(t) * w for l, t, w in zip(LENGTHS, th, dth))
-    return math.hypot(vx, vy)
+    """|J(q) dq| of the planar 3R arm (m/s): SR-11's speed, from ``jacobian_T``."""
+    v = jacobian_T(q).T @ np.asarray(dq, dtype=float)
+    return math.hypot(v[0], v[1])
 
 
 def state_valid(xs) -> bool:
