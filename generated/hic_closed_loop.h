@@ -52,7 +52,7 @@ int hic_horizon_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *s
 #define hic_horizon_SZ_ARG 52
 #define hic_horizon_SZ_RES 21
 #define hic_horizon_SZ_IW 0
-#define hic_horizon_SZ_W 760231
+#define hic_horizon_SZ_W 760232
 int hic_plant_sense(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
 int hic_plant_sense_checkout(void);
 void hic_plant_sense_release(int mem);
@@ -106,7 +106,7 @@ int hic_device_horizon_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi
 #define hic_device_horizon_SZ_ARG 77
 #define hic_device_horizon_SZ_RES 21
 #define hic_device_horizon_SZ_IW 0
-#define hic_device_horizon_SZ_W 1069190
+#define hic_device_horizon_SZ_W 1064086
 void hic_closed_loop__casadi_version(int* major, int* minor, int* patch);
 int hic_closed_loop__casadi_int_size(void);
 int hic_closed_loop__casadi_real_size(void);

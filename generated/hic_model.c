@@ -1885,4 +1885,4 @@ CASADI_SYMBOL_EXPORT int hic_momentum_rate_work_bytes(casadi_int *sz_arg, casadi
 
 /* hic_sym: SHA-256 of the inputs these sources were generated from */
 CASADI_SYMBOL_EXPORT const char* hic_model_source_hash(void);
-const char* hic_model_source_hash(void) { return "febc448003c5141880a942549b6b9c337854706868284d1114ddaa03f1753716"; }
+const char* hic_model_source_hash(void) { return "89388be1287388a40748fc0c12df3389b65647cada6153412011a7d2fecffa8c"; }

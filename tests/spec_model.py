@@ -10,7 +10,7 @@ finite, which the tests ensure by drawing states and valid gains where the law i
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -100,8 +100,9 @@ def governor(inputs: dict, s: dict, tick_ok: bool):
     """SR-12: (x_g next, governed, the margin to the governor's thresholds). A valid reference is
     projected onto |x| <= REACH, then moved from the start point (the last x_g on a running
     unlatched tick, else the hand; unspecified, None, where q is invalid there) by at most v_ref_max
-    dt (the defaults' where a tick parameter is invalid); governed where projected, slowed, or
-    |dx_d| > v_ref_max. An invalid reference: x_g kept, not governed."""
+    dt (the defaults' where a tick parameter is invalid), 0 where the limit barrier is on (K_jl >
+    0) and a joint is not within its limits; governed where projected, slowed, or |dx_d| >
+    v_ref_max. An invalid reference: x_g kept, not governed."""
     ref = [np.asarray(inputs[k], dtype=float) for k in ("x_d", "dx_d", "ddx_d")]
     if not all(accepts(INPUT_RANGES[k], v) for k, r in zip(("x_d", "dx_d", "ddx_d"), ref)
                for v in r):
@@ -117,6 +118,13 @@ def governor(inputs: dict, s: dict, tick_ok: bool):
     else:  # no hand to start from: the tick latches on the q; this tick's x_g is unspecified
         return None, None, math.inf
     lim = _one(inputs["v_ref_max"]) * _one(inputs["dt"]) if tick_ok else 0.25e-3
+    # the limit barrier on and a joint not within its limits (a NaN is not within): x_g holds
+    # (K_jl times their number not <= 0: a NaN K_jl, on a tick that latches, holds too)
+    past = sum(not lo <= v <= hi for v, lo, hi in zip(_entries(inputs["q"]),
+                                                     ArmParams.paper().q_min,
+                                                     ArmParams.paper().q_max))
+    if not _one(inputs["K_jl"]) * past <= 0:
+        lim = 0.0
     dist = float(np.linalg.norm(x_p - start))
     slowed = dist > lim
     x_g = start + (x_p - start) * (lim / dist) if slowed else x_p
@@ -195,6 +203,7 @@ class Expected:
     collided: bool = False  # SR-17
     p_hat: np.ndarray | None = None  # the observer's estimate the state must carry (None: any)
     observer_margin: float = math.inf  # the residual's distance to its threshold over its error
+    E_kept: float | None = None  # SR-18: the tank's energy an overdrawn tick keeps (None: any)
 
 
 def tick(inputs: dict, xs) -> Expected:
@@ -246,6 +255,21 @@ def tick(inputs: dict, xs) -> Expected:
         governor_margin=g_margin, collided=collided, p_hat=p_hat, observer_margin=o_margin,
         ticks_on=0.0 if latched else min(abs(s["ticks_on"]) + 1, 2.0 ** 24),
         F_i=np.zeros(2) if latched or rising else force_integral(inputs, s))
+
+
+def overdrawn(inputs: dict, xs, exp: Expected) -> Expected:
+    """SR-18: the tick that reports bit 2048 (the tank cannot pay for the torque the rate limit
+    holds). The model cannot tell the law's torque, so it does not predict the bit; it requires what
+    the bit needs (the tank's parameters valid, the tank on, a tick that would otherwise run the
+    law) and reads the tick as latched: the safe torque, the soft start's counter and the force
+    integral 0, and the tank's energy kept as the tick read it (E_t0 at the first tick, else the
+    state's, clipped into [E_t_min, E_t_max])."""
+    assert tank_params_valid(inputs) and _one(inputs["tank"]) == 1 and not exp.latched, exp
+    s = split_state(xs)
+    E = min(max(s["E_t"] if s["started"] else _one(inputs["E_t0"]), _one(inputs["E_t_min"])),
+            _one(inputs["E_t_max"]))
+    return replace(exp, latched=True, latch=1.0, ticks_on=0.0, F_i=np.zeros(2), E_kept=E,
+                   safe_tau=safe_torque(np.zeros(N) if exp.implausible else inputs["dq"], inputs))
 
 
 T_PLAUSIBLE = 0.1  # s: the plausibility sum's time constant (SR-13)

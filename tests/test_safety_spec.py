@@ -188,6 +188,28 @@ def test_finding_5_the_c_refuses_what_python_refuses(build, field, value):
     assert int(out["fault"][0]) & 1 and out["latched"][0] == 1
 
 
+def test_float32_decides_as_double_on_valid_joint_angles():
+    """Issue 38: the float32 build latched on valid inputs (q2 = -346736.8 rad, where the double
+    build ran the law; measured, from about 3e5 rad). The joint angles' range is now +-Q_MAX = 1e4
+    rad: the issue's angle is invalid in both builds (bit 1, latched), and over 3000 seeded draws
+    of valid angles (log-uniform up to Q_MAX), rates and forces (up to 1e9), both builds latch
+    alike on the first tick (each given the same float32-representable inputs)."""
+    from hic_sym.control.ranges import Q_MAX
+
+    for build in BUILDS:
+        out = call(build, q=[1.0, -346736.8, -1.0])
+        assert out["latched"][0] == 1 and int(out["fault"][0]) & 1, build
+    rng = np.random.default_rng(38)
+    f32 = np.float32
+    for _ in range(3000):
+        q = rng.uniform(-1, 1, 3) * 10 ** rng.uniform(-1, math.log10(Q_MAX), 3)
+        dq = rng.uniform(-1, 1, 3) * 10 ** rng.uniform(-3, 9, 3) * (rng.random() < 0.7)
+        F = rng.uniform(-1, 1, 2) * 10 ** rng.uniform(-3, 9, 2) * (rng.random() < 0.5)
+        ins = {k: v.astype(f32).astype(float) for k, v in {"q": q, "dq": dq, "F_e": F}.items()}
+        d, f = call("double", **ins), call("float32", **ins)
+        assert d["latched"][0] == f["latched"][0], (ins, d["fault"], f["fault"])
+
+
 def test_finding_6_the_last_guard_stands_before_the_clip():
     """SR-1: a NaN torque candidate leaves as the safe torque and latches. The order before (clip,
     then check) turned it into -tau_max: fmax drops a NaN."""
@@ -532,6 +554,9 @@ def test_property_every_input(build, args):
     # q_tol, and the governor's distances against its thresholds)
     assume(exp.speed_margin > 1e-4 and exp.plausible_margin > 1e-3 and exp.governor_margin > 1e-4
            and exp.observer_margin > 1)
+    if int(out["fault"][0]) & tick.FAULT_TANK_OVERDRAWN:  # SR-18 (the model checks what it needs)
+        exp = spec_model.overdrawn(a, xs, exp)
+        assert out["xs_next"][XS(N, "E_t")] == REAL[build](exp.E_kept), (build, exp)
     # SR-17: bit 1024 where the residual passes its threshold, the estimate carried (float32: a
     # few operations on momenta and torques of O(1 .. 100): 1e-5 relative, 1e-5 absolute; the
     # model's central differences of T carry eps T / h, 1e-9 of the momentum where dq is 1e6, and
@@ -675,6 +700,9 @@ class TickMachine(RuleBasedStateMachine):
         if exp.observer_margin <= 1:  # the residual at its threshold within the builds' error:
             self.xs = out["xs_next"]  # either reading is right; the next tick starts from the C's
             return out
+        if int(out["fault"][0]) & tick.FAULT_TANK_OVERDRAWN:  # SR-18 (the model checks its needs)
+            exp = spec_model.overdrawn(a, self.xs, exp)
+            assert out["xs_next"][XS(N, "E_t")] == REAL[self.build](exp.E_kept), exp
         assert bool(out["latched"][0]) == exp.latched, (exp, inputs)
         assert bool(int(out["fault"][0]) & tick.FAULT_UNEXPLAINED_TORQUE) == exp.collided, exp
         assert bool(int(out["fault"][0]) & tick.FAULT_STALE_SENSOR) == exp.stale

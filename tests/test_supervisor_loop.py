@@ -83,22 +83,26 @@ def beyond_limits(S) -> float:
 
 
 @pytest.mark.parametrize("build", list(BUILDS))
-def test_an_unreachable_reference_is_projected_and_slowed(build):
-    """x_d = (2, 0) m from t = 0.2 s (the arm reaches 0.6 m): before SR-12, 40 N m, the hand at 4
-    m/s, a joint 0.66 rad past its limit. Now the law sees a point within the reach that moves at
-    v_ref_max: the hand never faster than v_max + 10 %, no joint more than 0.05 rad past its limit
-    (the limit barrier on, K_jl = 1000, B_jl = 50, as the issue's trial), bit 256 while it acts."""
+@pytest.mark.parametrize("target", [(2.0, 0.0), (0.0, 2.0), (-2.0, 0.0), (0.0, -2.0)])
+def test_an_unreachable_reference_is_projected_and_slowed(build, target):
+    """x_d 2 m away from t = 0.2 s in four directions (the arm reaches 0.6 m): before SR-12, at
+    (2, 0) m, 40 N m, the hand at 4 m/s, a joint 0.66 rad past its limit. Now the law sees a point
+    within the reach that moves at v_ref_max and holds while a joint is past its limit: the hand
+    never faster than v_max + 10 %, no joint more than 0.05 rad past its limit (the limit barrier
+    on, K_jl = 1000, B_jl = 50, as the issue's trial; measured at most 0.026 rad and 0.502 m/s;
+    without the hold (0, 2) m drove joint 1 0.195 rad past its limit), bit 256 while it acts.
+    (The barrier off, the paper's law, nothing holds the joints: docs/safety.md has the figures.)"""
     t, S, speed, X, fault = closed_loop(build, 2.0, lambda t,
-                                        x0: x0 if t < 0.2 else np.array([2.0, 0.0]),
+                                        x0: x0 if t < 0.2 else np.array(target),
                                         K_jl=1000.0, B_jl=50.0)
     assert speed.max() <= 1.1 * V_MAX, speed.max()
     assert beyond_limits(S) <= LIMIT_SLACK, beyond_limits(S)
     assert np.all(
         fault[t >= 0.2]
         & tick.FAULT_REFERENCE_GOVERNED), "the governor acts while x_d is out of reach"
-    reach = sum(P.lengths)
-    # the hand went out towards it, to within the governor's margin of the reach (the stretched arm)
-    assert np.linalg.norm(X[-1]) >= 0.9 * reach and X[-1][0] > 0.5, X[-1]
+    if target == (2.0, 0.0):  # within the joints' reach along x: out to the stretched arm
+        # (to within the governor's margin of the reach)
+        assert np.linalg.norm(X[-1]) >= 0.9 * sum(P.lengths) and X[-1][0] > 0.5, X[-1]
 
 
 @pytest.mark.parametrize("build", list(BUILDS))

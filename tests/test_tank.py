@@ -515,3 +515,73 @@ def test_tick_reads_an_out_of_band_E_t_clipped():
             {**TICK_STATE, "F_seq": 2.0, **tank, "xs": xs_e}).items()}
     assert np.array_equal(outs[1e6]["tau"], outs[1e-6]["tau"]) and outs[1e6]["latched"][0] == 0
     assert 0.0 <= outs[1e6]["xs_next"][i] <= 1e-6
+
+
+def _tick_fn(build: str):
+    """The compiled tick of ``build`` ("double" or "float32") as a callable of keyword inputs."""
+    from hic_sym.codegen import build as codegen
+    from hic_sym.codegen.runtime import CFunction
+
+    return (CFunction(codegen.library("hic_tick"), "hic_tick") if build == "double"
+            else CFunction(codegen.library_f32(), "hic_tick", real=np.float32))
+
+
+@pytest.mark.parametrize("build", ["double", "float32"])
+def test_sr18_the_tank_pays_for_the_torque_the_rate_limit_holds(build):
+    """SR-18 (issue 38: a tank of 0.28 J delivered 1.49 J at the default dtau_max, 125 J at 10 N
+    m/s, because it metered the law's torque and the rate limit held more). One tick, the state's
+    tau_prev 5 N m above the law's torque along dq, so the rate limit (1 N m a tick) holds 4 N m
+    of it: against the same tick with the limit opened (dtau_max = 1e9 N m/s: the law's torque and
+    the tank's draw for the governed actions alone), the tank pays dt max((tau - tau_law) . dq, 0)
+    more; a tank that cannot pay it latches (bit 2048) with the safe torque and keeps E_t; the
+    tank off, nothing of it."""
+    from hic_sym.control import tick
+
+    fn = _tick_fn(build)
+    q0, dq = np.array(TICK_STATE["q"]), np.array(TICK_STATE["dq"])
+
+    def call(xs, k, **kw):  # q advances with dq: a plausible joint sensor (SR-13)
+        return {key: v.astype(float) for key, v in fn(
+            copy=True, **{**TICK_STATE, "tank": 1.0, "E_t_max": 0.3, "reset": 0.0,
+                          "dtau_max": 1000.0, **kw, "q": q0 + k * 1e-3 * dq}, xs=xs,
+            F_seq=float(k + 1)).items()}  # (every input the test varies given: the C keeps them)
+
+    xs = np.zeros(fn.inputs["xs"].size)
+    for k in range(20):
+        xs = call(xs, k)["xs_next"]
+    iE, iT = tick.state_index(3, "E_t"), tick.state_index(3, "tau_prev")
+    tau_law = call(xs, 20, dtau_max=1e9)["tau"]
+    xs[iT:iT + 3] = tau_law + 5.0 * dq / np.linalg.norm(dq)
+    # double: rounding of a few operations on 0.2 J; float32: a few ulps of 0.2 J (1.5e-8 each)
+    tol = 1e-12 if build == "double" else 2e-7
+    xs[iE] = 0.2
+    law, held = call(xs, 20, dtau_max=1e9), call(xs, 20)
+    P_lag = max(0.0, float((held["tau"] - law["tau"]) @ dq))
+    assert P_lag > 1.0 and held["latched"][0] == 0  # the limit holds about 4 N m along dq
+    assert held["xs_next"][iE] == pytest.approx(law["xs_next"][iE] - 1e-3 * P_lag, abs=tol)
+    assert not int(held["fault"][0]) & tick.FAULT_TANK_OVERDRAWN
+    xs[iE] = 1e-4  # less than the tick's lag (1e-3 P_lag, about 1.6e-3 J)
+    empty = call(xs, 20)
+    assert empty["latched"][0] == 1 and int(empty["fault"][0]) & tick.FAULT_TANK_OVERDRAWN
+    np.testing.assert_allclose(empty["tau"], -1.0 * dq, rtol=1e-6)  # D_safe = 1 (float32: 6e-8)
+    E_kept = xs[iE] if build == "double" else float(np.float32(xs[iE]))  # (as the build stores it)
+    assert empty["xs_next"][iE] == E_kept  # latched: the tank keeps its energy
+    off = call(xs, 20, tank=0.0)
+    assert off["latched"][0] == 0 and not int(off["fault"][0]) & tick.FAULT_TANK_OVERDRAWN
+    assert off["xs_next"][iE] == E_kept  # off: E_t held
+
+
+def test_sr18_a_contact_loss_under_a_slow_rate_limit_latches_on_the_tank():
+    """The device loop (sampling="tick"), the HIC study's wall lost at t_loss with the tank on
+    (0.28 J) and dtau_max = 10 N m/s, the rate limit holding the pressing torque: the tank's latch
+    (bit 2048) comes within 10 ms of the loss (measured 8 ms), before the hand's speed limit
+    (SR-11, 10 ms without the tank), and the tank never goes below E_t_min = 0."""
+    from hic_sym.control import tick
+
+    r = simulate("hic", sampling="tick", t_loss=T_LOSS, tank=1, E_t0=0.28, E_t_max=0.3,
+                 dtau_max=10.0)
+    fault = r.fault.astype(int)
+    first = np.flatnonzero(fault & 1)
+    assert first.size and fault[first[0]] & tick.FAULT_TANK_OVERDRAWN, np.unique(fault)
+    assert T_LOSS <= r.t[first[0]] <= T_LOSS + 0.010, r.t[first[0]]
+    assert np.all(r.tank[:, 0] >= 0.0)

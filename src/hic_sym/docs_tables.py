@@ -76,12 +76,12 @@ def _replace_table(text: str, table: str) -> str:
     table = table.rstrip("\n")
     header = table.split("\n")[0] + "\n" + table.split("\n")[1]
     starts = [m.start() for m in re.finditer(re.escape(header), text)]
-    # (the pages' tables of one kind share a header: the one to replace begins with the same
-    # first row)
-    first_row = table.split("\n")[2]
-    at = [s for s in starts if text.startswith(first_row, s + len(header) + 1)]
+    # (the pages' tables of one kind share a header: the one to replace begins with a row of the
+    # same first cell, whose other cells may have changed)
+    first_cell = "|".join(table.split("\n")[2].split("|")[:2]) + "|"
+    at = [s for s in starts if text.startswith(first_cell, s + len(header) + 1)]
     if not at:
-        raise ValueError(f"no table beginning {first_row[:40]!r} to replace")
+        raise ValueError(f"no table beginning {first_cell!r} to replace")
     end = text.find("\n\n", at[0])
     return text[:at[0]] + table + (text[end:] if end >= 0 else "\n")
 

@@ -21,7 +21,7 @@ __all__ = ["FAULT_INVALID_INPUT", "FAULT_TORQUE_SATURATED", "FAULT_FORCE_LIMIT",
            "finite_expr", "ranges_ok_expr", "LIMIT_MARGIN", "all_ok", "scale_to_limit",
            "FAULT_STALE_SENSOR", "FAULT_RATE_LIMITED", "FAULT_OVER_SPEED",
            "FAULT_REFERENCE_GOVERNED", "FAULT_JOINT_IMPLAUSIBLE", "FAULT_UNEXPLAINED_TORQUE",
-           "TICK_FAULT_BITS"]
+           "FAULT_TANK_OVERDRAWN", "TICK_FAULT_BITS"]
 
 FAULT_INVALID_INPUT = 1
 FAULT_TORQUE_SATURATED = 2
@@ -43,11 +43,12 @@ FAULT_OVER_SPEED = 128
 FAULT_REFERENCE_GOVERNED = 256
 FAULT_JOINT_IMPLAUSIBLE = 512
 FAULT_UNEXPLAINED_TORQUE = 1024
+FAULT_TANK_OVERDRAWN = 2048
 TICK_FAULT_BITS = {
     **FAULT_BITS,
     FAULT_INVALID_INPUT: "the safe torque held: an invalid input or result (NaN, Inf, a value "
-                         "outside its range), or a fault that latches (32, 128, 512, 1024), until "
-                         "a rising edge of reset on valid inputs",
+                         "outside its range), or a fault that latches (32, 128, 512, 1024, "
+                         "2048), until a rising edge of reset on valid inputs",
     FAULT_STALE_SENSOR: "the force sensor's counter stalled for k_stale ticks (latched)",
     FAULT_RATE_LIMITED: "the torque's change cut by the rate limit dtau_max",
     FAULT_OVER_SPEED: "the hand faster than v_max (latched)",
@@ -55,6 +56,8 @@ TICK_FAULT_BITS = {
     FAULT_JOINT_IMPLAUSIBLE: "the joint sensor's q and dq disagree beyond q_tol (latched)",
     FAULT_UNEXPLAINED_TORQUE: "the momentum observer's residual beyond r_max: a torque neither "
                               "the model nor the force sensor explains (latched)",
+    FAULT_TANK_OVERDRAWN: "the energy tank cannot pay for the torque the rate limit holds "
+                          "(latched)",
 }
 """The device tick's fault bits (``control.tick``): the law's (``FAULT_BITS``) and its own."""
 

@@ -25,7 +25,7 @@ from dataclasses import dataclass
 import numpy as np
 
 __all__ = ["Range", "f32_below", "POSITIVE", "NON_NEGATIVE", "BINARY", "ranges_table",
-           "INPUT_RANGES", "INPUT_MAX", "TICK_RANGES", "TICK_INPUT_RANGES", "STATE_RANGES",
+           "INPUT_RANGES", "INPUT_MAX", "Q_MAX", "TICK_RANGES", "TICK_INPUT_RANGES", "STATE_RANGES",
            "STATE_FIELDS", "TANK_RANGES", "in_range", "check_range", "REAL_MAX", "SEQ_MODULUS",
            "K_STALE_MAX", "GAIN_MAX"]
 
@@ -36,7 +36,14 @@ GAIN_MAX = 1e9
 """The upper bound of every continuous gain (exact in float32)."""
 INPUT_MAX = 1e9
 """The bound on every entry of the state and the references (rad, rad/s, m, m/s, m/s^2, N): far
-beyond any arm, and far enough inside float32 that nothing the law computes from them overflows."""
+beyond any arm, and far enough inside float32 that nothing the law computes from them overflows
+(but the joint angles, ``Q_MAX``)."""
+Q_MAX = 1e4
+"""The bound on the joint angles (rad, 1592 turns): the float32 build latched on valid angles from
+about 3e5 rad (issue 38: q2 = -346736.8, where the double build ran the law; measured, a float
+intermediate of the law overflowing at such angles), and none of 6000 seeded draws up to 1e5 rad
+(rates and forces drawn up to 1e9) latched in one build and not the other
+(``tests/test_safety_spec.py::test_float32_decides_as_double_on_valid_joint_angles``)."""
 SEQ_MODULUS = 65536
 """The force sensor's sequence counter counts modulo 2^16: 0 .. 65535, exact in float32."""
 K_STALE_MAX = 1000
@@ -135,7 +142,7 @@ TANK_RANGES = {
 
 _INPUT = dict(lo=-INPUT_MAX, hi=INPUT_MAX)
 INPUT_RANGES = {
-    "q": Range(**_INPUT, unit="rad", meaning="joint angles"),
+    "q": Range(lo=-Q_MAX, hi=Q_MAX, unit="rad", meaning="joint angles"),
     "dq": Range(**_INPUT, unit="rad/s", meaning="joint rates"),
     "x_d": Range(**_INPUT, unit="m", meaning="desired hand position"),
     "dx_d": Range(**_INPUT, unit="m/s", meaning="desired hand velocity"),

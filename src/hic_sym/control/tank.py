@@ -107,7 +107,7 @@ from hic_sym.control.ranges import TANK_RANGES, check_range
 __all__ = ["TankParams", "TANK_NAMES", "N_TANK", "N_TANK_STATE", "smooth_step", "tank_scaling_expr",
            "tank_gate_expr", "governed_power_expr", "tank_flows_expr", "tank_budget_expr",
            "capped_scaling_expr", "tank_inputs_expr", "tank_update_expr",
-           "TankLink", "OFF_FRACTION", "ON_FRACTION", "FULL_FRACTION"]
+           "rate_limit_draw_expr", "TankLink", "OFF_FRACTION", "ON_FRACTION", "FULL_FRACTION"]
 
 # tank, E_t0, E_t_max, E_t_min, tank_refill: the ``tank`` input, packed
 TANK_NAMES = tuple(TANK_RANGES)
@@ -241,12 +241,43 @@ def tank_inputs_expr(tk: dict, E_state, started):
         ca.fmax(ca.if_else(started, E_state, e0), lo), hi)
 
 
-def tank_update_expr(layer, link: TankLink, E_t, tank, dt, hold, ok):
+def rate_limit_draw_expr(layer, link: TankLink, E_t, tank, dq):
+    """What the device tick's rate limit costs the tank (SR-18), as a function of its ``beta`` and
+    ``dtau`` (tau_rl = tau_prev + beta dtau, dtau = tau_law - tau_prev, N m; the lag tau_rl -
+    tau_law = (beta - 1) dtau, exactly 0 where the limit does not act), returning (P_lag,
+    overdrawn).
+    ``layer`` is the tick's ``law.SafetyLayer``, ``link`` its ``TankLink``, ``E_t`` the tank's
+    energy this tick (J), ``tank`` its packed parameters, ``dq`` the joint rates (rad/s).
+
+    P_lag = max((tau_rl - tau_law) . dq, 0) with the tank on (0 off) is the power the arm gets
+    besides the law's where the rate limit holds a torque the law lowers (gamma falling as the
+    tank empties, a contact lost); the tank pays for it. A negative lag power (the limit
+    withholding a torque that would drive the arm) is not credited. ``overdrawn`` is 1 where
+    P_lag > 0 and the governed actions' draw (``tank_flows_expr``) plus P_lag is above the tick's
+    budget P_max (``tank_budget_expr``): the tank cannot pay for the torque the rate limit holds,
+    and the tick latches (the safe torque, which takes energy out, rather than a torque the tank
+    does not cover). Requiring P_lag > 0 keeps a capped gamma's rounding (its budget delivered to
+    the last bit) from latching on its own."""
+    out = tank_flows_expr(layer.law, layer.applied, link.budget, E_t, tank)[0]
+
+    def draw(beta, dtau):
+        # (lag . dq = (beta - 1) dtau . dq; a NaN gives 0)
+        p = (beta - 1) * ca.dot(dtau, dq)
+        pos = p > 0
+        power = ca.if_else(pos, tank[0] * p, 0)
+        # (the tank off, out and power are 0, and 0 > P_max >= 0 is false: no tank, no latch)
+        return power, pos * (out + power > link.budget[0])
+    return draw
+
+
+def tank_update_expr(layer, link: TankLink, E_t, tank, dt, hold, ok, lag_power=0):
     """The device tick's E_t after one tick (``layer`` its ``law.SafetyLayer``): explicit Euler
-    over dt of the tank's flows (``tank_flows_expr``, the closed loop's), none where ``hold``
-    (the safe torque: the governed actions deliver nothing), held in [E_t_min, E_t_max] (E_t
-    itself with the tank off: its flows are 0); 0 where the tank's parameters are not valid
-    (``ok`` 0: the tick latches; the state stays finite and in its range)."""
+    over dt of the tank's flows (``tank_flows_expr``, the closed loop's) and of the rate limit's
+    ``lag_power`` (``rate_limit_draw_expr``), none where ``hold`` (the safe torque: the governed
+    actions deliver nothing), held in [E_t_min, E_t_max] (E_t itself with the tank off: its flows
+    are 0); 0 where the tank's parameters are not valid (``ok`` 0: the tick latches; the state
+    stays finite and in its range)."""
     out, back = tank_flows_expr(layer.law, layer.applied, link.budget, E_t, tank)
-    E_next = ca.fmin(ca.fmax(E_t + ca.if_else(hold, 0, dt * (back - out)), tank[3]), tank[2])
+    E_next = ca.fmin(ca.fmax(E_t + ca.if_else(hold, 0, dt * (back - (out + lag_power))), tank[3]),
+                     tank[2])
     return ca.if_else(ok, E_next, 0)

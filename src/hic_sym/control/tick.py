@@ -46,11 +46,10 @@ out, no hidden globals):
   above E_t_min and its refill at what fits below E_t_max (``tank.tank_budget_expr`` over dt), so
   E_t stays in [E_t_min, E_t_max] but for rounding, which the clip to it takes; an E_t read from
   ``xs`` outside the band (a state in its range but not the tank's: corrupted, or a band changed at
-  run time) is clipped into it before use. The flows are metered on the law's torque: the rate
-  limit, which delays a drop of the torque (gamma falling), lets the applied torque do more work
-  than metered while it acts (at most dtau_max dt per tick of difference in each joint's torque).
-  With ``tank`` = 0 the law's graph has products by exactly 1: the torque is bitwise the tick's
-  without the tank.
+  run time) is clipped into it before use. The tank also pays for the rate limit's lag (SR-18,
+  ``tank.rate_limit_draw_expr``): the power the held torque delivers beyond the law's; where it
+  cannot, the tick latches (bit 2048). With ``tank`` = 0 the law's graph has products by exactly
+  1: the torque is bitwise the tick's without the tank.
 
 Tick parameters are valid in the ranges of ``ranges.TICK_RANGES`` with f_c < 1 / (2 dt) (Nyquist).
 
@@ -85,6 +84,7 @@ from hic_sym.control.faults import (
     FAULT_RATE_LIMITED,
     FAULT_REFERENCE_GOVERNED,
     FAULT_STALE_SENSOR,
+    FAULT_TANK_OVERDRAWN,
     FAULT_TORQUE_SATURATED,
     FAULT_UNEXPLAINED_TORQUE,
     TICK_FAULT_BITS,
@@ -122,6 +122,7 @@ from hic_sym.control.shaping import (
 from hic_sym.control.supervisor import (
     damping_cap_expr,
     force_filter_expr,
+    limit_hold_expr,
     momentum_observer_expr,
     plausibility_expr,
     reference_governor_expr,
@@ -131,6 +132,7 @@ from hic_sym.control.tank import (
     TANK_NAMES,
     TankLink,
     TankParams,
+    rate_limit_draw_expr,
     tank_budget_expr,
     tank_inputs_expr,
     tank_scaling_expr,
@@ -140,7 +142,7 @@ from hic_sym.layout import Layout
 
 __all__ = ["FAULT_STALE_SENSOR", "FAULT_RATE_LIMITED", "FAULT_OVER_SPEED",
            "FAULT_REFERENCE_GOVERNED", "FAULT_JOINT_IMPLAUSIBLE", "FAULT_UNEXPLAINED_TORQUE",
-           "TICK_FAULT_BITS", "TICK_PARAMS",
+           "FAULT_TANK_OVERDRAWN", "TICK_FAULT_BITS", "TICK_PARAMS",
            "TICK_DEFAULTS", "TICK_INPUTS", "TICK_OUTPUTS", "state_size", "state_layout",
            "state_index", "reset_state", "build_tick", "torque_output_expr", "check_tick_params"]
 
@@ -212,10 +214,10 @@ def build_tick(params: ArmParams | None = None, gains: ControllerGains | None = 
     ticks_on, F_fb, F_law, K_z, F_i = _shaped(tp, g, st["F_d"], F_in, raw, shaping)
     # SR-12: the reference governor (x_d into the reach, at most v_ref_max), from the last x_g
     ref_ok = all_ok(ranges_ok_expr({k: INPUT_RANGES[k] for k in ("x_d", "dx_d", "ddx_d")}, st))
-    # (an invalid q latches the tick, the next starts from the hand again: x_g finite, unspecified)
     x_g, dx_g, ddx_g, governed = reference_governor_expr(
         params, st["x_d"], st["dx_d"], st["ddx_d"], v["x_g"], model.fk(st["q"]),
-        started * (1 - latch), tp["v_ref_max"], dt, tick_ok, DEFAULT_STEP)
+        started * (1 - latch), tp["v_ref_max"], dt, tick_ok, DEFAULT_STEP,
+        limit_hold_expr(params, st["q"], g["K_jl"]))
     # SR-13: q against dq (a frozen or jumping sensor); implausible, the safe torque damps no rate
     joints_ok = all_ok(ranges_ok_expr({k: INPUT_RANGES[k] for k in ("q", "dq")}, st))
     q_pred, e_q, implausible = plausibility_expr(
@@ -238,14 +240,16 @@ def build_tick(params: ArmParams | None = None, gains: ControllerGains | None = 
     valid_now = (layer.ok * tick_ok * tank_ok * state_ok * seq_ok * reset_ok * ref_ok * (1 - stale)
                  * (1 - over_speed) * (1 - implausible) * (1 - collided))
     rising = reset_ok * (reset == 1) * (reset_prev == 0)
-    tau, latched, fault_out = _limited_torque(layer, tau_prev, dtau_max * dt, valid_now,
-                                              latch * (1 - rising), Flags(stale, over_speed,
-                                              governed, ref_ok, implausible, collided))
+    # SR-18: the tank pays for the torque the rate limit holds beyond the law's, or the tick latches
+    draw = rate_limit_draw_expr(layer, link, E_prev, tank_p, st["dq"]) if tank else None
+    tau, latched, fault_out, P_lag = _limited_torque(
+        layer, tau_prev, dtau_max * dt, valid_now, latch * (1 - rising),
+        Flags(stale, over_speed, governed, ref_ok, implausible, collided), draw)
     # the first reading starts it
     seq_next = ca.if_else(advanced + seq_ok * (1 - started) > 0, F_seq, seq_prev)
     reset_next = ca.if_else(reset_ok, reset, 1)  # an invalid reset counts as held high
     # the tank, once a tick (latched, the safe torque: the governed actions deliver nothing)
-    E_next = (tank_update_expr(layer, link, E_prev, tank_p, dt, latched, tank_ok) if tank
+    E_next = (tank_update_expr(layer, link, E_prev, tank_p, dt, latched, tank_ok, P_lag) if tank
               else ca.if_else(tank_ok, E_prev, 0))
     x_g_next = ca.if_else(ref_ok, x_g, v["x_g"])  # an invalid reference: the governor's kept
     # every entry finite by construction, for every input (SR-1; the property and exhaustive tests
@@ -257,8 +261,7 @@ def build_tick(params: ArmParams | None = None, gains: ControllerGains | None = 
     xs_next = ca.vertcat(F_f, tau, E_next, latched, seq_next, stale_next, 1, reset_next, x_g_next,
                          q_pred, e_q, ticks_on_next_expr(ticks_on, 1 - latched),
                          ca.if_else(latched, ca.DM.zeros(2), F_i) * (1 - rising), p_hat)
-    # the law's outputs but the torque
-    outs = [tau, *layer.shown.outputs(fault_out)[1:], latched, F_f, xs_next]
+    outs = [tau, *layer.shown.outputs(fault_out)[1:], latched, F_f, xs_next]  # the law's but tau
     return _tick_function(name, [st[k] for k in STATE_NAMES] + [g[k] for k in GAIN_NAMES]
                           + [tp[k] for k in TICK_PARAMS] + [tk[k] for k in TANK_NAMES]
                           + [F_seq, reset, xs], outs, gains)
@@ -308,9 +311,11 @@ class Flags:
     collided: ca.SX
 
 
-def _limited_torque(layer, tau_prev, step, valid_now, still_latched, flags: Flags):
-    """(tau, latched, fault bits): the law's torque rate-limited by ``step`` (N m a tick), the safe
-    torque where the tick is not valid now or stays latched, and the tick's fault bits."""
+def _limited_torque(layer, tau_prev, step, valid_now, still_latched, flags: Flags, draw=None):
+    """(tau, latched, fault bits, P_lag): the law's torque rate-limited by ``step`` (N m a tick),
+    the safe torque where the tick is not valid now, stays latched, or the tank cannot pay for
+    the rate limit's lag (``draw``: (beta, dtau) -> (P_lag, overdrawn),
+    ``tank.rate_limit_draw_expr``; None: no tank, P_lag 0), and the tick's fault bits."""
     stale, over_speed, governed, ref_ok, implausible = (flags.stale, flags.over_speed,
                                                         flags.governed, flags.ref_ok,
                                                         flags.implausible)
@@ -324,18 +329,22 @@ def _limited_torque(layer, tau_prev, step, valid_now, still_latched, flags: Flag
     # SR-1: the last guard stands before the limit (fmin/fmax drop a NaN): a non-finite torque
     # latches
     held = (1 - valid_now) + still_latched > 0
-    tau, latched, clipped = torque_output_expr(tau_rl, layer.tau_safe, tau_max, held)
+    # SR-18, judged where the law runs
+    P_lag, overdrawn = draw(beta, dtau) if draw is not None else (0, 0)
+    overdrawn = overdrawn * (1 - held)
+    tau, latched, clipped = torque_output_expr(tau_rl, layer.tau_safe, tau_max, held + overdrawn)
     # SR-3: latched, the safe torque is commanded on this tick: no rate limit delays it
     saturated = ca.if_else(latched, layer.over_safe > 1, (layer.over_law > 1) + clipped > 0)
     # SR-8: bit 64 only where the limit changed the torque (beta < 1 alone would report a change
-    # below the torque's resolution, or none at all: dtau = 0 against the 1e-30 floor)
-    rate_limited = (beta < 1) * (ca.mmax(ca.fabs(tau_rl - layer.tau_law)) > 0)
+    # below the torque's resolution, or none at all: dtau = 0 against the 1e-30 floor; a NaN
+    # compares unequal, but a tick with one latches, where the bit is not reported)
+    rate_limited = (beta < 1) * (ca.sum1(tau_rl != layer.tau_law) > 0)
     fault_out = (latched + FAULT_TORQUE_SATURATED * saturated + layer.observed
                  + FAULT_RATE_LIMITED * rate_limited * (1 - latched) + FAULT_STALE_SENSOR * stale
                  + FAULT_OVER_SPEED * over_speed + FAULT_REFERENCE_GOVERNED * governed * ref_ok
                  + FAULT_JOINT_IMPLAUSIBLE * implausible
-                 + FAULT_UNEXPLAINED_TORQUE * flags.collided)
-    return tau, latched, fault_out
+                 + FAULT_UNEXPLAINED_TORQUE * flags.collided + FAULT_TANK_OVERDRAWN * overdrawn)
+    return tau, latched, fault_out, P_lag
 
 
 def _read_state(xs, n: int):
