@@ -845,7 +845,8 @@ static int casadi_f0(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a05=(a05<=a08);
   a28=(a29?a28:0);
   a29=(!a29);
-  a29=(a29?a01:0);
+  a23=3.;
+  a29=(a29?a23:0);
   a28=(a28+a29);
   a40=(a28*a40);
   a40=(-a40);
@@ -920,17 +921,16 @@ static int casadi_f0(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a39=(a39/a73);
   a39=casadi_sq(a39);
   a35=(a35+a39);
-  a39=3.;
-  a35=(a35/a39);
-  a39=casadi_fabs(a35);
-  a39=(a39<=a63);
-  a39=(a39?a35:0);
-  if (res[4]!=0) res[4][0]=a39;
-  a39=casadi_fabs(a14);
-  a39=(a39<=a63);
-  a39=(a39?a14:0);
-  if (res[5]!=0) res[5][0]=a39;
-  a39=(a01-a02);
+  a35=(a35/a23);
+  a23=casadi_fabs(a35);
+  a23=(a23<=a63);
+  a23=(a23?a35:0);
+  if (res[4]!=0) res[4][0]=a23;
+  a23=casadi_fabs(a14);
+  a23=(a23<=a63);
+  a23=(a23?a14:0);
+  if (res[5]!=0) res[5][0]=a23;
+  a23=(a01-a02);
   a56=(a01<a56);
   a56=(a02?a56:0);
   a02=(!a02);
@@ -938,7 +938,7 @@ static int casadi_f0(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a02=(a02?a01:0);
   a56=(a56+a02);
   a56=(2.*a56);
-  a39=(a39+a56);
+  a23=(a23+a56);
   a56=4.;
   a56=(a56*a27);
   a27=8.;
@@ -961,8 +961,8 @@ static int casadi_f0(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a27=(a27*a30);
   a36=(a36?a27:0);
   a56=(a56+a36);
-  a39=(a39+a56);
-  if (res[6]!=0) res[6][0]=a39;
+  a23=(a23+a56);
+  if (res[6]!=0) res[6][0]=a23;
   a63=(a17<=a63);
   a63=(a63?a17:0);
   if (res[7]!=0) res[7][0]=a63;
@@ -1005,7 +1005,7 @@ CASADI_SYMBOL_EXPORT casadi_real hic_controller_default_in(casadi_int i) { (void
     case 17: return 1.;
     case 18: return 40.;
     case 19: return 80.;
-    case 20: return 1.;
+    case 20: return 3.;
     case 21: return 1.0000000000000000e-02;
     default: return 0;
   }
@@ -1124,4 +1124,4 @@ CASADI_SYMBOL_EXPORT int hic_controller_work_bytes(casadi_int *sz_arg, casadi_in
 
 /* hic_sym: SHA-256 of the inputs these sources were generated from */
 CASADI_SYMBOL_EXPORT const char* hic_controller_source_hash(void);
-const char* hic_controller_source_hash(void) { return "89388be1287388a40748fc0c12df3389b65647cada6153412011a7d2fecffa8c"; }
+const char* hic_controller_source_hash(void) { return "33cf53345a01373b21a528575cece799b22dc04da9a1a8c62f3bb9bda3705c83"; }

@@ -1885,4 +1885,4 @@ CASADI_SYMBOL_EXPORT int hic_momentum_rate_work_bytes(casadi_int *sz_arg, casadi
 
 /* hic_sym: SHA-256 of the inputs these sources were generated from */
 CASADI_SYMBOL_EXPORT const char* hic_model_source_hash(void);
-const char* hic_model_source_hash(void) { return "89388be1287388a40748fc0c12df3389b65647cada6153412011a7d2fecffa8c"; }
+const char* hic_model_source_hash(void) { return "33cf53345a01373b21a528575cece799b22dc04da9a1a8c62f3bb9bda3705c83"; }

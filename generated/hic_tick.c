@@ -1512,7 +1512,7 @@ static int casadi_f0(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a070=(!a070);
   a032=(a033?a032:0);
   a033=(!a033);
-  a033=(a033?a001:0);
+  a033=(a033?a156:0);
   a032=(a032+a033);
   a033=3.4884088915145594e-03;
   a033=(a033/a067);
@@ -1828,7 +1828,7 @@ CASADI_SYMBOL_EXPORT casadi_real hic_tick_default_in(casadi_int i) { (void)i;
     case 17: return 1.;
     case 18: return 40.;
     case 19: return 80.;
-    case 20: return 1.;
+    case 20: return 3.;
     case 21: return 1.0000000000000000e-02;
     case 25: return 1.0000000000000000e-03;
     case 26: return 100.;
@@ -2010,4 +2010,4 @@ CASADI_SYMBOL_EXPORT int hic_tick_work_bytes(casadi_int *sz_arg, casadi_int* sz_
 
 /* hic_sym: SHA-256 of the inputs these sources were generated from */
 CASADI_SYMBOL_EXPORT const char* hic_tick_source_hash(void);
-const char* hic_tick_source_hash(void) { return "89388be1287388a40748fc0c12df3389b65647cada6153412011a7d2fecffa8c"; }
+const char* hic_tick_source_hash(void) { return "33cf53345a01373b21a528575cece799b22dc04da9a1a8c62f3bb9bda3705c83"; }

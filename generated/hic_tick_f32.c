@@ -1539,9 +1539,9 @@ static int casadi_f0(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a062=(a062+a075);
   a062=(a000<a062);
   a070=(!a070);
-  a032=(a033?(a032+0.f):(0.f+a001));
+  a032=(a033?(a032+0.f):(0.f+a156));
   a033=(!a033);
-  a033=(a033?a001:0);
+  a033=(a033?a156:0);
 
   a033=3.4884088915145594e-03f;
   a033=(a033/a067);
@@ -1857,7 +1857,7 @@ CASADI_SYMBOL_EXPORT casadi_real hic_tick_default_in(casadi_int i) { (void)i;
     case 17: return 1.f;
     case 18: return 40.f;
     case 19: return 80.f;
-    case 20: return 1.f;
+    case 20: return 3.f;
     case 21: return 1.0000000000000000e-02f;
     case 25: return 1.0000000000000000e-03f;
     case 26: return 100.f;
@@ -2039,4 +2039,4 @@ CASADI_SYMBOL_EXPORT int hic_tick_work_bytes(casadi_int *sz_arg, casadi_int* sz_
 
 /* hic_sym: SHA-256 of the inputs these sources were generated from */
 CASADI_SYMBOL_EXPORT const char* hic_tick_source_hash(void);
-const char* hic_tick_source_hash(void) { return "89388be1287388a40748fc0c12df3389b65647cada6153412011a7d2fecffa8c"; }
+const char* hic_tick_source_hash(void) { return "33cf53345a01373b21a528575cece799b22dc04da9a1a8c62f3bb9bda3705c83"; }

@@ -31,7 +31,7 @@ N = 3
 # grid by tests/test_supervisor.py
 INERTIA_FLOOR = inertia_floor(ArmParams.paper())
 DEFAULT_TAU_MAX = np.array([40.0] * N)  # the build's defaults: the fallbacks of SR-2 and SR-3
-DEFAULT_D_SAFE = 1.0
+DEFAULT_D_SAFE = 3.0  # (the gain table's default since issue 38; tests/test_supervisor.py holds it)
 
 
 def _one(value) -> float:

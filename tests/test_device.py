@@ -17,6 +17,8 @@ from hic_sym.codegen.runtime import CFunction
 from hic_sym.control import tick
 from hic_sym.sim.device import REPLAY_FIELDS, Device, replay_sequence
 
+D_SAFE = hic_sym.ControllerGains().D_safe  # the safe torque's default damping (N m s/rad)
+
 TOOLS = target.missing_tools()
 # Without the toolchain the target tests skip, saying why; .ci/run sets HIC_SYM_REQUIRE_TARGET=1
 # when it installed it, so that there a missing tool is a failure, not a skip.
@@ -91,11 +93,11 @@ def test_latch_holds_the_safe_torque_until_reset():
     _, xs = _ticks(fn, 300, **STATE)
     bad, xs = _ticks(fn, 1, xs, **{**STATE, "F_e": [0.0, math.nan], "_seq0": 300})
     assert int(bad[0]["fault"][0]) & 1 and bad[0]["latched"][0] == 1
-    # D_safe = 1, at once
-    np.testing.assert_allclose(bad[0]["tau"], -1.0 * np.array(STATE["dq"]), rtol=1e-12)
+    # -D_safe dq (the default D_safe), at once
+    np.testing.assert_allclose(bad[0]["tau"], -D_SAFE * np.array(STATE["dq"]), rtol=1e-12)
     held, xs = _ticks(fn, 100, xs, **{**STATE, "_seq0": 301})  # valid again, but latched
     assert all(o["latched"][0] == 1 for o in held)
-    np.testing.assert_allclose(held[-1]["tau"], -1.0 * np.array(STATE["dq"]), rtol=1e-12)
+    np.testing.assert_allclose(held[-1]["tau"], -D_SAFE * np.array(STATE["dq"]), rtol=1e-12)
     still, xs = _ticks(fn, 1, xs, **{**STATE, "q": [math.inf, -1, -1], "reset": 1.0, "_seq0": 401})
     assert still[0]["latched"][0] == 1  # a reset with an invalid input does not clear
     high, xs = _ticks(fn, 1, xs, **{**STATE, "reset": 1.0, "_seq0": 402})

@@ -99,8 +99,9 @@ def test_property_finite_bounded_and_flagged(case):
         assert bool(fault & FAULT_NEAR_SINGULARITY) == (_manipulability(q) < W_0)
     if injected:
         dq = args["dq"]
-        # D_safe = 1, per entry (SR-3)
-        expected = np.where(np.abs(dq) <= 1e9, -1.0 * np.where(np.isfinite(dq), dq, 0.0), 0.0)
+        # -D_safe dq (the default), per entry (SR-3)
+        D = hic_sym.ControllerGains().D_safe
+        expected = np.where(np.abs(dq) <= 1e9, -D * np.where(np.isfinite(dq), dq, 0.0), 0.0)
         over = max(1.0, np.max(np.abs(expected) / TAU_MAX) / (1 - 2.0 ** -20))  # SR-2's margin
         np.testing.assert_allclose(tau, expected / over, rtol=1e-12, atol=0)
 

@@ -33,6 +33,7 @@ from hic_sym.sim.closed_loop import build_closed_loop
 from hic_sym.sim.horizon import build_horizon
 from hic_sym.sim.runs import prepare
 
+D_SAFE = hic_sym.ControllerGains().D_safe  # the safe torque's default damping (N m s/rad)
 BUILDS = {"double": CFunction(codegen.library("hic_tick"), "hic_tick"),
           "float32": CFunction(codegen.library_f32(), "hic_tick", real=np.float32)}
 REAL = {"double": np.float64, "float32": np.float32}
@@ -92,20 +93,20 @@ def test_finding_1_invalid_gain_gives_the_safe_torque_not_zero(build, gain, valu
     one), with bit 1 only (bit 2 was set though nothing saturated); in the tick and in the
     controller."""
     out = call(build, **{gain: value})
-    np.testing.assert_allclose(out["tau"], -1.0 * np.array(STATE["dq"]), rtol=RTOL[build])
+    np.testing.assert_allclose(out["tau"], -D_SAFE * np.array(STATE["dq"]), rtol=RTOL[build])
     assert int(out["fault"][0]) & 3 == 1 and out["latched"][0] == 1
     ctrl = {k: np.asarray(v, dtype=float).ravel() for k, v in
             hic_sym.controller("compiled").call({**STATE, gain: value}).items()}
-    np.testing.assert_allclose(ctrl["tau"], -1.0 * np.array(STATE["dq"]), rtol=1e-12)
+    np.testing.assert_allclose(ctrl["tau"], -D_SAFE * np.array(STATE["dq"]), rtol=1e-12)
     assert int(ctrl["fault"][0]) & 3 == 1
 
 
 @pytest.mark.parametrize("build", ["double", "float32"])
 def test_finding_1_all_gains_zero_as_a_null_pointer_reads_them(build):
     """A NULL input pointer reads zeros: every gain 0 is invalid and gives the build's safe torque
-    (D_safe = 1 by default), not zero torque."""
+    (D_safe = 3 by default), not zero torque."""
     out = call(build, **{k: np.zeros(v.size) for k, v in DEFAULTS.items() if k in GAIN_RANGES})
-    np.testing.assert_allclose(out["tau"], -1.0 * np.array(STATE["dq"]), rtol=RTOL[build])
+    np.testing.assert_allclose(out["tau"], -D_SAFE * np.array(STATE["dq"]), rtol=RTOL[build])
     assert int(out["fault"][0]) & 1
 
 
@@ -118,7 +119,7 @@ def test_finding_2_latching_is_not_rate_limited(build, dtau_max):
     xs[XS(N, "tau_prev"):XS(N, "tau_prev") + N] = [39.0, -39.0, 39.0]
     out = call(build, xs, F_seq=6.0, dtau_max=dtau_max, F_e=[0.0, math.nan])
     assert out["latched"][0] == 1
-    np.testing.assert_allclose(out["tau"], -1.0 * np.array(STATE["dq"]), rtol=RTOL[build])
+    np.testing.assert_allclose(out["tau"], -D_SAFE * np.array(STATE["dq"]), rtol=RTOL[build])
 
 
 @pytest.mark.parametrize("build", ["double", "float32"])

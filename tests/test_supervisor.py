@@ -44,7 +44,7 @@ def _limits_hold(tau, tau_max) -> bool:
 def test_sr2_an_invalid_limit_entry_takes_the_most_restrictive_value(build, joint, bad):
     tau_max = [0.5, 0.5, 0.5]
     tau_max[joint] = bad
-    dq = [10.0, -10.0, 10.0]  # the safe torque -D_safe dq = 10 N m a joint, 20 times the limits
+    dq = [10.0, -10.0, 10.0]  # the safe torque -D_safe dq = 30 N m a joint, 60 times the limits
     out = call(build, tau_max=tau_max, dq=dq)
     assert out["latched"][0] == 1  # an invalid gain latches (SR-3)
     assert np.all(np.abs(out["tau"]) <= 0.5 * (1 + SLACK)), out["tau"]
@@ -210,7 +210,7 @@ def test_sr3_the_latched_safe_torque_cannot_chatter(build):
     """The issue's finding: D_safe = 400 (valid) and dq alternating +-0.1 rad/s, one encoder count a
     tick, gave 80 N m steps every latched tick. The safe damping is capped at the inertia floor over
     dt (SR-3): 3.49 N m s/rad at 1 kHz, so the steps are at most 2 x 0.1 x 3.49 = 0.7 N m, and a
-    D_safe below the cap (1, the default) is untouched."""
+    D_safe below the cap (1; the default is 3) is untouched."""
     from hic_sym.control.supervisor import inertia_floor
 
     cap = inertia_floor(hic_sym.ArmParams.paper()) / 1e-3
@@ -234,3 +234,13 @@ def tick_index(name: str) -> int:
     from hic_sym.control.tick import state_index
 
     return state_index(3, name)
+
+
+def test_the_spec_models_fallbacks_are_the_builds_defaults():
+    """The specification's model (tests/spec_model.py) writes the build's defaults out, SR-2's and
+    SR-3's fallbacks: they are the gain table's (D_safe 3 N m s/rad since issue 38)."""
+    import spec_model
+
+    g = hic_sym.ControllerGains.for_arm(hic_sym.ArmParams.paper())
+    assert spec_model.DEFAULT_D_SAFE == g.D_safe == 3.0
+    assert np.array_equal(spec_model.DEFAULT_TAU_MAX, np.asarray(g.tau_max, dtype=float))

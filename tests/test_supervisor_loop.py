@@ -140,7 +140,8 @@ def offset_run(build: str, **tick):
 def test_a_force_offset_in_free_space_cannot_run_the_hand_away(build):
     """The momentum observer (SR-17) reads the bias as a force the arm's motion contradicts: it
     latches 9 ms after the onset (bit 1024, measured), before the hand is fast, and the hand stays
-    within the issue's 5 cm of where it was (2.7 cm measured) at the default D_safe."""
+    within the issue's 5 cm of where it was (1.0 cm measured; 2.7 cm at D_safe = 1) at the default
+    D_safe."""
     t, S, speed, X, fault = offset_run(build)
     assert speed.max() <= 1.1 * V_MAX, speed.max()
     latched = np.flatnonzero(fault & 1)
@@ -154,8 +155,8 @@ def test_a_force_offset_in_free_space_cannot_run_the_hand_away(build):
 def test_without_the_observer_the_speed_limit_still_catches_the_offset(build):
     """K_O = 0 (the observer off): SR-11 latches when the hand passes v_max (bit 128, 31 ms after
     the onset) and the safe torque brakes it; the 5 cm bar holds with D_safe = 5 N m s/rad
-    (capped at 3.49 by SR-3; measured 4.4 cm), not at the default 1 (the braking arm coasts 13 cm;
-    docs/safety.md)."""
+    (capped at 3.49 by SR-3; measured 4.4 cm), at the default 3 only just (4.99 cm), and not at 1
+    (the braking arm coasts 13 cm; docs/safety.md)."""
     t, S, speed, X, fault = offset_run(build, K_O=0.0, D_safe=5.0)
     assert speed.max() <= 1.1 * V_MAX, speed.max()
     latched = np.flatnonzero(fault & 1)
@@ -185,12 +186,11 @@ def reach(t, x0):
 def test_a_bump_on_a_link_latches_within_50_ms(build):
     """A 20 N push on link 2 for 50 ms during a reach (5 and 2.5 N m at the shoulder and the elbow),
     unseen by the force sensor: the observer latches 22 ms after the onset (bit 1024, measured),
-    within the issue's 50 ms. With D_safe = 3 N m s/rad the hand ends within the issue's 5 cm of
-    where it was at the latch (3.6 cm measured: the push goes on for 28 ms after it) and no joint
-    runs on in the null space (every rate below 0.01 rad/s at the end); at the default 1 the push
-    carries the hand 8.6 cm (docs/safety.md)."""
-    t, S, speed, X, fault = closed_loop(build, 1.5, reach, tau_ext_at=push_on_link_2(20.0),
-                                        D_safe=3.0)
+    within the issue's 50 ms. At the default D_safe = 3 N m s/rad the hand ends within the issue's
+    5 cm of where it was at the latch (3.6 cm measured: the push goes on for 28 ms after it) and no
+    joint runs on in the null space (every rate below 0.01 rad/s at the end); at D_safe = 1 (the
+    default before issue 38) the push carried the hand 8.6 cm (docs/safety.md)."""
+    t, S, speed, X, fault = closed_loop(build, 1.5, reach, tau_ext_at=push_on_link_2(20.0))
     assert not np.any(fault[t < 0.5] & 1)
     first = np.flatnonzero(fault & 1)
     assert first.size and fault[first[0]] & tick.FAULT_UNEXPLAINED_TORQUE

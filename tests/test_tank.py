@@ -360,8 +360,9 @@ def test_tick_corrupted_E_t_is_the_reset_state_latched(build, bad):
                                              q=q0 + 20 * 1e-3 * dq).items()}
     assert all(np.all(np.isfinite(v)) for v in out.values())
     assert int(out["fault"][0]) & 1 and out["latched"][0] == 1
-    # D_safe = 1 (float32: 6e-8)
-    np.testing.assert_allclose(out["tau"], -1.0 * np.array(TICK_STATE["dq"]), rtol=1e-6)
+    # -D_safe dq, the default D_safe (float32: 6e-8)
+    np.testing.assert_allclose(out["tau"], -ControllerGains().D_safe * np.array(TICK_STATE["dq"]),
+                               rtol=1e-6)
     nxt = out["xs_next"]
     assert nxt[i] == 0.125  # restarted at E_t0, held under the latch
     np.testing.assert_array_equal(nxt[tick.state_index(3, "latch"):tick.state_index(3, "x_g")],
@@ -563,7 +564,8 @@ def test_sr18_the_tank_pays_for_the_torque_the_rate_limit_holds(build):
     xs[iE] = 1e-4  # less than the tick's lag (1e-3 P_lag, about 1.6e-3 J)
     empty = call(xs, 20)
     assert empty["latched"][0] == 1 and int(empty["fault"][0]) & tick.FAULT_TANK_OVERDRAWN
-    np.testing.assert_allclose(empty["tau"], -1.0 * dq, rtol=1e-6)  # D_safe = 1 (float32: 6e-8)
+    # -D_safe dq, the default D_safe (float32: 6e-8)
+    np.testing.assert_allclose(empty["tau"], -ControllerGains().D_safe * dq, rtol=1e-6)
     E_kept = xs[iE] if build == "double" else float(np.float32(xs[iE]))  # (as the build stores it)
     assert empty["xs_next"][iE] == E_kept  # latched: the tank keeps its energy
     off = call(xs, 20, tank=0.0)
