@@ -248,7 +248,7 @@ static int casadi_f0(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a02=(a02*a35);
   a35=arg[0]? arg[0][0] : 0;
   a36=casadi_fabs(a35);
-  a37=10000.;
+  a37=64.;
   a36=(a36<=a37);
   a38=arg[0]? arg[0][1] : 0;
   a39=casadi_fabs(a38);
@@ -1124,4 +1124,4 @@ CASADI_SYMBOL_EXPORT int hic_controller_work_bytes(casadi_int *sz_arg, casadi_in
 
 /* hic_sym: SHA-256 of the inputs these sources were generated from */
 CASADI_SYMBOL_EXPORT const char* hic_controller_source_hash(void);
-const char* hic_controller_source_hash(void) { return "33cf53345a01373b21a528575cece799b22dc04da9a1a8c62f3bb9bda3705c83"; }
+const char* hic_controller_source_hash(void) { return "fb5d91f8e8f1063e14cf6ee9116c20cf04dc4fb67028a2a4fcae411c1fc91b4c"; }

@@ -100,9 +100,8 @@ def governor(inputs: dict, s: dict, tick_ok: bool):
     """SR-12: (x_g next, governed, the margin to the governor's thresholds). A valid reference is
     projected onto |x| <= REACH, then moved from the start point (the last x_g on a running
     unlatched tick, else the hand; unspecified, None, where q is invalid there) by at most v_ref_max
-    dt (the defaults' where a tick parameter is invalid), 0 where the limit barrier is on (K_jl >
-    0) and a joint is not within its limits; governed where projected, slowed, or |dx_d| >
-    v_ref_max. An invalid reference: x_g kept, not governed."""
+    dt (the defaults' where a tick parameter is invalid); governed where projected, slowed, or
+    |dx_d| > v_ref_max. An invalid reference: x_g kept, not governed."""
     ref = [np.asarray(inputs[k], dtype=float) for k in ("x_d", "dx_d", "ddx_d")]
     if not all(accepts(INPUT_RANGES[k], v) for k, r in zip(("x_d", "dx_d", "ddx_d"), ref)
                for v in r):
@@ -118,13 +117,6 @@ def governor(inputs: dict, s: dict, tick_ok: bool):
     else:  # no hand to start from: the tick latches on the q; this tick's x_g is unspecified
         return None, None, math.inf
     lim = _one(inputs["v_ref_max"]) * _one(inputs["dt"]) if tick_ok else 0.25e-3
-    # the limit barrier on and a joint not within its limits (a NaN is not within): x_g holds
-    # (K_jl times their number not <= 0: a NaN K_jl, on a tick that latches, holds too)
-    past = sum(not lo <= v <= hi for v, lo, hi in zip(_entries(inputs["q"]),
-                                                     ArmParams.paper().q_min,
-                                                     ArmParams.paper().q_max))
-    if not _one(inputs["K_jl"]) * past <= 0:
-        lim = 0.0
     dist = float(np.linalg.norm(x_p - start))
     slowed = dist > lim
     x_g = start + (x_p - start) * (lim / dist) if slowed else x_p

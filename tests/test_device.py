@@ -135,6 +135,25 @@ def test_invalid_tick_parameter_faults_in_c_and_raises_in_python(field, value):
         Device(**{field: value})
 
 
+@pytest.mark.parametrize("field, value, label", [("K_jl", -1.0, "K_jl"),
+                                                 ("D_safe", math.nan, "D_safe"),
+                                                 ("S", [1.0, 0.5], "S[1]"),
+                                                 ("tau_max", [5.0, 5.0, -1.0], "tau_max[2]"),
+                                                 ("tank", 0.5, "tank"), ("E_t0", -5.0, "E_t0"),
+                                                 ("jla", "on", "jla")])
+def test_device_set_refuses_a_gain_or_tank_parameter_outside_its_range(field, value, label):
+    """Device.set checks gains and the tank's parameters against the one range table, as
+    ControllerGains and TankParams do (the C would only latch, with bit 1: the value the tick
+    refuses, named in Python); the state it keeps is untouched, and a valid set is taken."""
+    dev = Device()
+    with pytest.raises(ValueError, match=rf"{re.escape(label)} must be"):
+        dev.set(**{field: value})
+    assert not np.any(dev.state)
+    dev.set(K_jl=10.0, S=[1.0, 0.0], tau_max=[5.0, 5.0, 5.0], tank=1.0, E_t0=0.2)
+    out = dev.tick(**STATE, F_seq=1.0)
+    assert out["latched"][0] == 0 and not int(out["fault"][0]) & 1
+
+
 @pytest.mark.parametrize("tank", [False, True])
 def test_float32_matches_double_over_the_recorded_sequence(tmp_path, tank):
     """The replay program on the host, float32 build against double (printed as float), with the

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import json
 import math
+import re
 import shutil
 import subprocess
 from pathlib import Path
@@ -158,6 +159,27 @@ def test_export_without_gains_keeps_the_papers_defaults(tmp_path):
     assert m["export"]["source"] == "the paper's gains"
     assert (m["export"]["defaults"]["K_d"] == list(paper.K_d)
             and m["export"]["defaults"]["S"] == [1.0, 1.0])
+
+
+def test_the_exported_readme_decodes_every_fault_bit_and_says_whose_defaults(tmp_path):
+    """An integrator holding only the export can read the fault word: the README has one row per
+    bit of the tick (control.faults.TICK_FAULT_BITS, 2048 included), the controller's text where
+    the controller sets it, each cell's | escaped (the table stays a table); and the safety layer's
+    defaults are labelled the package's, not the paper's (its law has no safety layer)."""
+    from hic_sym.control.faults import FAULT_BITS, TICK_FAULT_BITS
+
+    export_c(tmp_path / "c")
+    text = (tmp_path / "c" / "README.md").read_text()
+    rows = [line for line in text.splitlines() if re.match(r"\| \d+ \| ", line)
+            and "`" not in line]
+    assert [int(r.split("|")[1]) for r in rows] == list(TICK_FAULT_BITS)
+    for row, (bit, tick_text) in zip(rows, TICK_FAULT_BITS.items()):
+        assert len(re.findall(r"(?<!\\)\|", row)) == 4, row  # three cells: no | left unescaped
+        assert tick_text.replace("|", "\\|") in row
+        assert (FAULT_BITS[bit].replace("|", "\\|") in row if bit in FAULT_BITS
+                else "(not set by the controller)" in row), row
+    d_safe = next(line for line in text.splitlines() if "`D_safe`" in line)
+    assert "the package's (the safety layer)" in d_safe and "the paper's" not in d_safe
 
 
 @pytest.mark.parametrize("overrides, text", [

@@ -1,5 +1,6 @@
-"""The float32 tick's two instruction-saving rewrites (``codegen.float32``: a sine and a cosine of
-one angle computed together, an if-else's two selects and sum as one select) change no bit: the
+"""The float32 tick's instruction-saving rewrites (``codegen.float32``: a sine and a cosine of one
+angle computed together, an if-else's two selects and sum as one select, floorf(x) == x inline)
+change no bit: the
 generated ``hic_tick_f32.c`` against the same source without them (``to_float32(...,
 rewrite=False)``), both compiled on the host, over seeded inputs of every kind (in range, out of
 range, NaN, infinities, signed zeros), every output compared bit for bit."""
@@ -14,7 +15,7 @@ import pytest
 
 from hic_sym.codegen import build as codegen
 from hic_sym.codegen.compiler import FIXED_CFLAGS
-from hic_sym.codegen.float32 import fuse_selects, share_sincos, to_float32
+from hic_sym.codegen.float32 import WHOLE, fuse_selects, share_sincos, to_float32, whole_tests
 from hic_sym.codegen.runtime import CFunction
 
 SPECIAL = np.array([np.nan, np.inf, -np.inf, 0.0, -0.0, 1e30, -1e30, 1e-40, 1.0, -1.0])
@@ -44,6 +45,45 @@ def test_the_rewrites_act_on_the_tick():
     assert src.count("+0.f)") >= 20
     plain = to_float32((codegen.generated_dir() / "hic_tick.c").read_text(), rewrite=False)
     assert "hic_sincosf(a" not in plain and "+0.f)" not in plain
+    assert src.count("=hic_is_whole(a") == 4 and "floorf(a" not in src  # the four whole-tests
+    assert "hic_is_whole" not in plain and plain.count("=floorf(a") == 4
+
+
+def test_the_whole_number_test_is_floorfs_on_every_kind_of_float(tmp_path):
+    """``hic_is_whole(x)`` (``WHOLE``) against the C library's floorf(x) == x, on the host: the
+    special values (signed zeros, infinities, NaN, the largest float, denormals, the edges of the
+    cast at +-2^23 and +-2^31) and 2^22 seeded bit patterns, compiled with the target's warnings;
+    and the rewrite takes exactly CasADi's two-line pattern."""
+    prog = tmp_path / "whole.c"
+    prog.write_text("#include <math.h>\n#include <stdio.h>\n#include <string.h>\n"
+                    "#include <stdint.h>\n" + WHOLE + r"""
+static int differs(float x) { return hic_is_whole(x) != (floorf(x) == x ? 1.0f : 0.0f); }
+int main(void) {
+  const float special[] = {0.0f, -0.0f, INFINITY, -INFINITY, NAN, 3.40282347e+38f,
+    -3.40282347e+38f, 1e-45f, -1e-45f, 1.17549435e-38f, 0.5f, -0.5f, 1.5f, -1.5f, 8388608.0f,
+    -8388608.0f, 8388607.5f, -8388607.5f, 8388609.0f, 16777216.0f, 2147483648.0f,
+    -2147483648.0f, 4294967296.0f, 65535.0f, 65536.0f, 1.0f, -1.0f, 0.99999994f};
+  long bad = 0;
+  uint32_t s = 2612u;
+  for (size_t i = 0; i < sizeof special / sizeof special[0]; i++) bad += differs(special[i]);
+  for (long i = 0; i < (1L << 22); i++) {
+    float x;
+    s = s * 1664525u + 1013904223u;
+    memcpy(&x, &s, sizeof x);
+    bad += differs(x);
+  }
+  printf("%ld\n", bad);
+  return 0;
+}
+""")
+    exe = tmp_path / "whole"
+    subprocess.run(["cc", "-std=c99", "-O2", "-fno-math-errno", "-Wall", "-Wextra", "-Werror",
+                    "-Wdouble-promotion", "-Wconversion", str(prog), "-o", str(exe), "-lm"],
+                   check=True)
+    assert subprocess.run([str(exe)], capture_output=True, text=True,
+                          check=True).stdout.strip() == "0"
+    src = "  a1=floorf(a0);\n  a1=(a1==a0);\n  a2=floorf(a0);\n  a3=(a2==a1);"
+    assert whole_tests(src) == "  a1=hic_is_whole(a0);\n  a2=floorf(a0);\n  a3=(a2==a1);"
 
 
 def test_fuse_selects_keeps_what_it_cannot_prove():

@@ -446,3 +446,37 @@ def test_the_model_description_carries_the_gain_interface_version(fmus):
         assert gain_version() in root.get("description"), path
     page = (Path(__file__).resolve().parents[1] / "docs" / "fmu.md").read_text()
     assert f"`version` attribute is the gains' interface version, `{gain_version()}`" in page
+
+
+@pytest.mark.parametrize("float32", [False, True])
+def test_a_force_offset_in_free_space_latches_through_the_fmu(fmus, float32):
+    """Issue 38's force-sensor hazard closed through the FMU (fmpy) on the package's plant, the
+    paper's arm in free space: S = (1, 0), F_d = 0, the hand held where it starts, a 20 N bias on
+    the force axis from t = 0.3 s. The momentum observer (SR-17) latches within the issue's 50 ms
+    (bit 1024; 9 ms through Device, tests/test_supervisor_loop.py), the hand never faster than
+    v_max + 10 % and within 5 cm of where it was, as through the package's own Device."""
+    ctrl = Slave(fmus[float32])
+    sense, plant = c_function("hic_plant_sense"), c_function("hic_plant_step")
+    sense.set(wall=[0.0, 0.0, 0.0])
+    plant.set(wall=[0.0, 0.0, 0.0], h=ctrl.dt)
+    s = np.array(prepare("ic", True, {}).args["s0"], dtype=float).ravel()
+    n = s.size // 2
+    s[n:] = 0.0
+    model, x0 = ArmModel(ArmParams.paper()), np.array(sense(s=s)["x"], dtype=float).ravel()
+    X, speed, faults = [], [], []
+    for k in range(600):
+        t = k * ctrl.dt
+        out = ctrl.step(q=s[:n], dq=s[n:], x_d=x0, dx_d=0.0, ddx_d=0.0, F_d=0.0, S=[1.0, 0.0],
+                        F_e=[0.0, 20.0 if t >= 0.3 else 0.0], F_seq=k + 1)
+        X.append(np.array(sense(s=s)["x"], dtype=float).ravel())
+        speed.append(float(np.linalg.norm(np.asarray(model.J(s[:n]), dtype=float) @ s[n:])))
+        faults.append(out["fault"])
+        s = np.asarray(plant(s=s, tau=out["tau"])["s_next"], dtype=float).ravel().copy()
+    ctrl.close()
+    faults = np.array(faults)
+    first = np.flatnonzero(faults & 1)
+    assert first.size and faults[first[0]] & 1024 and 0.3 < first[0] * ctrl.dt <= 0.35, first[:1]
+    from hic_sym.control.tick import TICK_DEFAULTS
+
+    assert max(speed) <= 1.1 * TICK_DEFAULTS["v_max"] and np.all(faults[first[0]:] & 1)
+    assert np.linalg.norm(np.array(X) - X[300], axis=1).max() <= 0.05

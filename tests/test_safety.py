@@ -18,6 +18,7 @@ import hic_sym
 from hic_sym import ArmParams
 from hic_sym.codegen import build as codegen
 from hic_sym.control.faults import (
+    FAULT_BITS,
     FAULT_FORCE_LIMIT,
     FAULT_INVALID_INPUT,
     FAULT_JOINT_LIMIT,
@@ -152,6 +153,12 @@ def test_decode_fault():
 
     latched = decode_fault(np.array([1025.0]), TICK_FAULT_BITS)
     assert len(latched) == 2 and "safe torque held" in latched[0] and "observer" in latched[1]
+    tank = decode_fault(2049, TICK_FAULT_BITS)
+    assert len(tank) == 2 and "tank cannot pay" in tank[1]
+    # a bit the table lacks is said, not dropped: the tick's 2048 against the law's table, 4096
+    assert decode_fault(2048 | 1) == [FAULT_BITS[1], "bit 2048: not a bit of this table (the "
+                                      "device tick's are control.faults.TICK_FAULT_BITS)"]
+    assert decode_fault(4096, TICK_FAULT_BITS)[0].startswith("bit 4096: not a bit")
     for bad in (1.5, -1, math.nan, math.inf, [1, 2], "x"):
         with pytest.raises(ValueError, match="fault must be one whole number"):
             decode_fault(bad)

@@ -190,25 +190,42 @@ def test_finding_5_the_c_refuses_what_python_refuses(build, field, value):
 
 
 def test_float32_decides_as_double_on_valid_joint_angles():
-    """Issue 38: the float32 build latched on valid inputs (q2 = -346736.8 rad, where the double
-    build ran the law; measured, from about 3e5 rad). The joint angles' range is now +-Q_MAX = 1e4
-    rad: the issue's angle is invalid in both builds (bit 1, latched), and over 3000 seeded draws
-    of valid angles (log-uniform up to Q_MAX), rates and forces (up to 1e9), both builds latch
-    alike on the first tick (each given the same float32-representable inputs)."""
+    """Issue 38: the float32 build latched on valid inputs where the double build ran the law: q2 =
+    -346736.8 rad on the first tick, and on running ticks from about 600 rad (SR-13's sum carrying
+    q's rounding). The joint angles' range is now +-Q_MAX = 64 rad: the issue's angle and 600 rad
+    are invalid in both builds (bit 1, latched); within it, over 2000 seeded first ticks of valid
+    angles, rates and forces (up to 1e9) and over running ticks at +-63.9 rad (each joint, rates
+    of 0.02 to 0.5 rad/s, 300 ticks, the observer on), both builds latch alike (each given the same
+    float32-representable inputs)."""
     from hic_sym.control.ranges import Q_MAX
 
     for build in BUILDS:
-        out = call(build, q=[1.0, -346736.8, -1.0])
-        assert out["latched"][0] == 1 and int(out["fault"][0]) & 1, build
+        for bad in (-346736.8, 600.0):
+            out = call(build, q=[1.0, bad, -1.0])
+            assert out["latched"][0] == 1 and int(out["fault"][0]) & 1, (build, bad)
     rng = np.random.default_rng(38)
     f32 = np.float32
-    for _ in range(3000):
+    for _ in range(2000):
         q = rng.uniform(-1, 1, 3) * 10 ** rng.uniform(-1, math.log10(Q_MAX), 3)
         dq = rng.uniform(-1, 1, 3) * 10 ** rng.uniform(-3, 9, 3) * (rng.random() < 0.7)
         F = rng.uniform(-1, 1, 2) * 10 ** rng.uniform(-3, 9, 2) * (rng.random() < 0.5)
         ins = {k: v.astype(f32).astype(float) for k, v in {"q": q, "dq": dq, "F_e": F}.items()}
         d, f = call("double", **ins), call("float32", **ins)
         assert d["latched"][0] == f["latched"][0], (ins, d["fault"], f["fault"])
+    for q0, dq1, j in ((s * 63.9, r, j) for s in (1, -1) for r in (0.02, 0.055, 0.5)
+                       for j in range(3)):
+        first = {}
+        for build in BUILDS:
+            xs, first[build] = None, None
+            for k in range(300):  # q advances with dq (a plausible sensor), rounded to float
+                q, dq = np.array([1.0, -1.0, -1.0]), np.zeros(3)
+                q[j], dq[j] = q0 + k * 1e-3 * dq1, dq1
+                out = call(build, xs, q=q.astype(f32).astype(float), dq=dq, F_seq=float(k + 1),
+                           K_O=50.0)
+                xs = out["xs_next"]
+                if out["latched"][0] and first[build] is None:
+                    first[build] = k
+        assert first["double"] == first["float32"], (q0, dq1, j, first)
 
 
 def test_finding_6_the_last_guard_stands_before_the_clip():
@@ -532,6 +549,39 @@ def _tank_params(draw, invalid: bool) -> dict:
     return tp
 
 
+def _sr18(build: str, a: dict, xs, out: dict, exp):
+    """SR-18 on one tick of the property test: the model cannot tell the law's torque, so the tick
+    is called again with the rate limit opened (dtau_max = 1e9 N m/s: its torque is the law's) and
+    the rate limit's lag power recomputed from it and SR-9's step, P = max(min((tau - tau_law) . dq,
+    tau . dq), 0). Bit 2048 only with the tank on, where P > 0; set wherever the tank could not
+    pay P alone (P dt above E_t - E_t_min, beyond the builds' rounding); where set, the model's
+    reading of an overdrawn tick (``spec_model.overdrawn``: latched, E_t kept)."""
+    bit = bool(int(out["fault"][0]) & tick.FAULT_TANK_OVERDRAWN)
+    on = spec_model.tank_params_valid(a) and a["tank"][0] == 1 and not exp.latched
+    if not on:
+        assert not bit, (build, exp)
+        return exp
+    law = call(build, xs, **{**a, "dtau_max": 1e9})
+    s = spec_model.split_state(xs)
+    # the rate-limited torque, SR-9's step from tau_prev (0 at the first tick), before any latch
+    prev = np.asarray(s["tau_prev"]) if s["started"] else np.zeros(N)
+    dq, tau_law = a["dq"], law["tau"]
+    dtau = tau_law - prev
+    step = a["dtau_max"][0] * a["dt"][0]
+    tau = prev + min(1.0, step / max(float(np.abs(dtau).max()), 1e-30)) * dtau
+    P = max(min(float((tau - tau_law) @ dq), float(tau @ dq)), 0.0)
+    E = min(max(s["E_t"] if s["started"] else a["E_t0"][0], a["E_t_min"][0]), a["E_t_max"][0])
+    # the builds' rounding of the torques' difference (a few ulp of the torques, times dq)
+    err = 1e-5 * float(np.abs(tau) @ np.abs(dq) + np.abs(tau_law) @ np.abs(dq))
+    if bit:
+        assert P + err > 0, (build, P, exp)
+        exp = spec_model.overdrawn(a, xs, exp)
+        assert out["xs_next"][XS(N, "E_t")] == REAL[build](exp.E_kept), (build, exp)
+    elif not law["latched"][0]:
+        assert (P - err) * a["dt"][0] <= (E - a["E_t_min"][0]) * 1.001, (build, P, E, exp)
+    return exp
+
+
 def _as_build(build, args):
     """The inputs as the build sees them (float32 rounds them)."""
     # beyond FLT_MAX a float32 input is an infinity, as on the device
@@ -555,9 +605,7 @@ def test_property_every_input(build, args):
     # q_tol, and the governor's distances against its thresholds)
     assume(exp.speed_margin > 1e-4 and exp.plausible_margin > 1e-3 and exp.governor_margin > 1e-4
            and exp.observer_margin > 1)
-    if int(out["fault"][0]) & tick.FAULT_TANK_OVERDRAWN:  # SR-18 (the model checks what it needs)
-        exp = spec_model.overdrawn(a, xs, exp)
-        assert out["xs_next"][XS(N, "E_t")] == REAL[build](exp.E_kept), (build, exp)
+    exp = _sr18(build, a, xs, out, exp)
     # SR-17: bit 1024 where the residual passes its threshold, the estimate carried (float32: a
     # few operations on momenta and torques of O(1 .. 100): 1e-5 relative, 1e-5 absolute; the
     # model's central differences of T carry eps T / h, 1e-9 of the momentum where dq is 1e6, and

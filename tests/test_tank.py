@@ -573,11 +573,94 @@ def test_sr18_the_tank_pays_for_the_torque_the_rate_limit_holds(build):
     assert off["xs_next"][iE] == E_kept  # off: E_t held
 
 
+_SR18_STATE: dict = {}
+
+
+def _sr18_tick(build: str, xs=None, **kw) -> dict:
+    """One tick of ``build`` at TICK_STATE (position control on both axes, no additional task: no
+    governed action, so the tank's draw is the rate limit's alone), the observer off, the speed
+    limit open; from a running state (20 plausible ticks) where ``xs`` is None."""
+    fn = _tick_fn(build)
+    base = {**TICK_STATE, "S": [1.0, 1.0], "jla": 0.0, "tank": 1.0, "E_t0": 0.3, "E_t_max": 0.3,
+            "E_t_min": 0.0, "K_O": 0.0, "v_max": 1e9, "reset": 0.0, "dtau_max": 1000.0}
+    if xs is None:
+        if build not in _SR18_STATE:
+            q0, dq = np.array(TICK_STATE["q"]), np.array(TICK_STATE["dq"])
+            x = np.zeros(fn.inputs["xs"].size)
+            for k in range(20):
+                x = fn(copy=True, **{**base, "q": q0 + k * 1e-3 * dq}, xs=x,
+                       F_seq=float(k + 1))["xs_next"].astype(float)
+            _SR18_STATE[build] = x
+        xs = _SR18_STATE[build]
+    q = np.array(TICK_STATE["q"]) + 20 * 1e-3 * np.array(TICK_STATE["dq"])
+    return {k: v.astype(float) for k, v in fn(copy=True, **{**base, "q": q, **kw}, xs=xs,
+                                              F_seq=21.0).items()}
+
+
+@settings(max_examples=300, deadline=None, derandomize=True)
+@given(build=st.sampled_from(["double", "float32"]),
+       offset=st.lists(st.floats(-20.0, 20.0), min_size=3, max_size=3),
+       E_exp=st.floats(-6.0, -0.6), dtau_max=st.sampled_from([10.0, 100.0, 1000.0]))
+def test_sr18_latches_where_the_tank_cannot_pay_the_lag_and_only_there(build, offset, E_exp,
+                                                                       dtau_max):
+    """SR-18 over drawn lags, energies and rate limits, both builds: with no governed action the
+    tank's draw is the rate limit's lag power alone, P = max(min((tau - tau_law) . dq, tau . dq),
+    0), recomputed here from the law's torque (the same tick with the rate limit opened) and
+    SR-9's rate-limited step from it; the tick latches with bit 2048 where P dt > E_t and runs the
+    rate-limited torque where P dt < E_t, E_t then lower by P dt (within 1e-4 of P dt and the
+    builds' rounding)."""
+    from hic_sym.control import tick
+
+    iE, iT = tick.state_index(3, "E_t"), tick.state_index(3, "tau_prev")
+    E = 10.0 ** E_exp  # (log-uniform: a tick's lag, up to about 6e-3 J, against 1e-6 .. 0.25 J)
+    law0 = _sr18_tick(build, dtau_max=1e9)
+    xs = _SR18_STATE[build].copy()
+    xs[iT:iT + 3] = law0["tau"] + np.asarray(offset)
+    xs[iE] = E
+    law, out = _sr18_tick(build, xs, dtau_max=1e9), _sr18_tick(build, xs, dtau_max=dtau_max)
+    assert law["latched"][0] == 0
+    dq = np.asarray(TICK_STATE["dq"], dtype=float)
+    # the rate-limited torque (SR-9: the step from tau_prev scaled to dtau_max dt at most; the
+    # output is the safe torque where the tick latches)
+    dtau = law["tau"] - xs[iT:iT + 3]
+    tau_rl = xs[iT:iT + 3] + min(1.0, dtau_max * 1e-3 / max(np.abs(dtau).max(), 1e-30)) * dtau
+    P = max(min(float((tau_rl - law["tau"]) @ dq), float(tau_rl @ dq)), 0.0)
+    E_read = float(np.float32(E)) if build == "float32" else E
+    # the builds' rounding: of the torques' difference (float32: 1e-6 of 20 N m times |dq|) and of E
+    tol = (1e-5 if build == "float32" else 1e-12) * (1 + 20 * float(np.abs(dq).sum())) * 1e-3
+    bit = bool(int(out["fault"][0]) & tick.FAULT_TANK_OVERDRAWN)
+    if P * 1e-3 > E_read + tol:
+        assert bit and out["latched"][0] == 1 and out["xs_next"][iE] == E_read, (P, E_read)
+    elif P * 1e-3 < E_read - tol:
+        assert not bit and out["latched"][0] == 0, (P, E_read, out["fault"])
+        assert out["xs_next"][iE] == pytest.approx(E_read - 1e-3 * P, abs=tol + 1e-4 * P * 1e-3)
+
+
+def test_sr18_a_braking_torque_the_rate_limit_holds_costs_nothing():
+    """The review's case: the first tick of an arm that moves (dq = (0.5, -0.5, 0.5) rad/s), the
+    torque ramping from 0 at dtau_max = 100 N m/s towards the law's, which brakes: the rate limit
+    withholds braking, but the torque it applies brakes too (tau . dq <= 0), so an all but empty
+    tank (1e-4 J) pays nothing and does not latch (the first rule, charging the withheld braking,
+    latched it with bit 2048, both builds)."""
+    from hic_sym.control import tick
+
+    for build in ("double", "float32"):
+        fn = _tick_fn(build)
+        dq = np.array([0.5, -0.5, 0.5])
+        out = {k: v.astype(float) for k, v in fn(
+            copy=True, **{**TICK_STATE, "S": [1.0, 1.0], "jla": 0.0, "tank": 1.0, "E_t0": 1e-4,
+                          "E_t_max": 0.3, "E_t_min": 0.0, "K_O": 0.0, "v_max": 1e9, "reset": 0.0,
+                          "dtau_max": 100.0, "dq": dq}, xs=np.zeros(fn.inputs["xs"].size),
+            F_seq=1.0).items()}
+        assert float(out["tau"] @ dq) <= 0 and int(out["fault"][0]) & tick.FAULT_RATE_LIMITED
+        assert out["latched"][0] == 0 and not int(out["fault"][0]) & tick.FAULT_TANK_OVERDRAWN
+
+
 def test_sr18_a_contact_loss_under_a_slow_rate_limit_latches_on_the_tank():
     """The device loop (sampling="tick"), the HIC study's wall lost at t_loss with the tank on
     (0.28 J) and dtau_max = 10 N m/s, the rate limit holding the pressing torque: the tank's latch
     (bit 2048) comes within 10 ms of the loss (measured 8 ms), before the hand's speed limit
-    (SR-11, 10 ms without the tank), and the tank never goes below E_t_min = 0."""
+    (SR-11, 10 ms without the tank), and the tank keeps its energy from then on."""
     from hic_sym.control import tick
 
     r = simulate("hic", sampling="tick", t_loss=T_LOSS, tank=1, E_t0=0.28, E_t_max=0.3,
@@ -586,4 +669,4 @@ def test_sr18_a_contact_loss_under_a_slow_rate_limit_latches_on_the_tank():
     first = np.flatnonzero(fault & 1)
     assert first.size and fault[first[0]] & tick.FAULT_TANK_OVERDRAWN, np.unique(fault)
     assert T_LOSS <= r.t[first[0]] <= T_LOSS + 0.010, r.t[first[0]]
-    assert np.all(r.tank[:, 0] >= 0.0)
+    assert np.all(r.tank[first[0] + 1:, 0] == r.tank[first[0] + 1, 0])  # latched: E_t kept

@@ -31,6 +31,8 @@ from hic_sym.codegen.build import (
     unit_functions,
     write_units,
 )
+from hic_sym.control.faults import FAULT_BITS, TICK_FAULT_BITS
+from hic_sym.control.gain_spec import SAFETY_GAINS
 from hic_sym.control.gains import ControllerGains, filled
 from hic_sym.control.law import GAIN_NAMES
 from hic_sym.control.tank import TankParams
@@ -123,7 +125,8 @@ def export_defaults(params: ArmParams, overrides: dict | None = None, scenario=N
         raise ValueError(
             f"defaults: {unknown[0]!r} is no gain, tick parameter or tank parameter (gains: "
             f"{', '.join(GAIN_NAMES)}; tick: {', '.join(TICK_PARAMS)}; tank: {', '.join(tank)})")
-    origins = {k: "the paper's" for k in GAIN_NAMES}
+    origins = {k: "the package's (the safety layer)" if k in SAFETY_GAINS else "the paper's"
+               for k in GAIN_NAMES}
     if params.tau_max is not None:
         origins["tau_max"] = "the arm's efforts"
     origins.update({k: "the tick's default" for k in TICK_PARAMS})
@@ -142,7 +145,7 @@ def export_defaults(params: ArmParams, overrides: dict | None = None, scenario=N
     values = {k: [float(v) for v in np.atleast_1d(getattr(g, k))] for k in GAIN_NAMES}
     values.update({k: [float(v)] for k, v in {**tp, **tk}.items()})
     given = [o for o in dict.fromkeys(origins.values())
-             if o not in ("the paper's", "the tick's default",
+             if o not in ("the paper's", "the tick's default", "the package's (the safety layer)",
                                                                        "the tank's default (off)")]
     return ExportDefaults(values, origins, "the paper's gains" + "".join(f", {o}" for o in given))
 
@@ -241,6 +244,18 @@ def _frames(params: ArmParams) -> str:
         "ramps from 0.\n")
 
 
+def _fault_table() -> str:
+    """The ``fault`` output's bits, the controller's and the tick's (``control.faults``)."""
+    def cell(text: str) -> str:  # (a | in a cell ends it)
+        return text.replace("|", "\\|")
+
+    rows = "\n".join(f"| {bit} | {cell(FAULT_BITS.get(bit, '(not set by the controller)'))} | "
+                     f"{cell(text)} |" for bit, text in TICK_FAULT_BITS.items())
+    return ("## The fault word\n\n`fault` is a sum of bits (docs/safety.md has the rules): bit 1 "
+            "is the latch in the tick, an invalid input in the controller.\n\n"
+            "| bit | hic_controller | hic_tick |\n| --- | --- | --- |\n" + rows)
+
+
 def _readme(params: ArmParams, digest: str, fns: dict, defaults: ExportDefaults) -> str:
     arm = ", ".join(f"{k} {_fmt(getattr(params, k))}"
                     for k in ("lengths", "masses", "q_min", "q_max", "gravity"))
@@ -267,6 +282,8 @@ gains silently. Vectors are in SI units (m, rad, N, N m, s).
 {_io_table(fns["hic_controller"], defaults)}
 
 {_io_table(fns["hic_tick"], defaults)}
+
+{_fault_table()}
 
 ## Compiling
 

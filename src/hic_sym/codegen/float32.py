@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import re
 
-__all__ = ["to_float32", "TRIG", "share_sincos", "fuse_selects"]
+__all__ = ["to_float32", "TRIG", "WHOLE", "share_sincos", "fuse_selects", "whole_tests"]
 
 
 def to_float32(src: str, rewrite: bool = True) -> str:
@@ -13,10 +13,11 @@ def to_float32(src: str, rewrite: bool = True) -> str:
     math functions their float versions (sqrtf, fabsf, floorf, tanhf: a friction arm's Coulomb
     term), but for fmin and fmax, written inline with C99's values, and sin and cos, the package's
     own (``TRIG``: the same bits on every target, where the libraries' differ in the last bit).
-    ``rewrite`` (True): the two bit-exact rewrites that save the Cortex-M4F's instructions, a sine
-    and a cosine of one angle computed together (``share_sincos``) and an if-else's two selects
-    and sum as one select (``fuse_selects``); False the source without them (the tests' reference,
-    which they equal bit for bit)."""
+    ``rewrite`` (True): the three bit-exact rewrites that save the Cortex-M4F's instructions, a
+    sine and a cosine of one angle computed together (``share_sincos``), an if-else's two selects
+    and sum as one select (``fuse_selects``) and a test of a whole number without a call of
+    floorf (``whole_tests``); False the source without them (the tests' reference, which they
+    equal bit for bit)."""
 
     flt_max, flt_min = 3.4028234663852886e38, 1.1754943508222875e-38
 
@@ -47,7 +48,9 @@ def to_float32(src: str, rewrite: bool = True) -> str:
         src = re.sub(rf"(?<![\w]){fn}f\(", f"hic_{fn}f(", src)
     if rewrite:
         src = share_sincos(fuse_selects(src))  # (fuse first: it reads plain assignments)
-    return src.replace("#include <math.h>\n", "#include <math.h>\n" + TRIG, 1)
+        src = whole_tests(src)
+    extra = TRIG + (WHOLE if "hic_is_whole(" in src else "")
+    return src.replace("#include <math.h>\n", "#include <math.h>\n" + extra, 1)
 
 
 # Inserted after <math.h>. Float only (-Wdouble-promotion, -Wconversion clean); the library's sinf
@@ -84,6 +87,26 @@ static inline float hic_sinf(float x) { float s, c; hic_sincosf(x, &s, &c); retu
 static inline float hic_cosf(float x) { float s, c; hic_sincosf(x, &s, &c); return c; }
 """
 
+
+
+WHOLE = """
+/* hic_sym: floorf(x) == x (x a whole number) without a call of newlib's floorf: within +-2^23 x is
+   whole where its truncation is (the cast to int is exact there), beyond it every float is whole,
+   an infinity too (floorf(inf) == inf), and a NaN is not. */
+static inline float hic_is_whole(float x) {
+  int whole = (x < 8388608.0f && x > -8388608.0f) ? (float)(int)x == x : x == x;
+  return whole ? 1.0f : 0.0f;
+}
+"""
+
+
+def whole_tests(src: str) -> str:
+    """The generated float32 source with CasADi's test of a whole number, ``b=floorf(a);
+    b=(b==a);`` (the counters', the reset's and the flags'), as ``b=hic_is_whole(a);`` (``WHOLE``):
+    the same 0 or 1 for every float, NaN, infinities and signed zeros included, without the
+    library's floorf (a call on a Cortex-M4F, which has no rounding instruction)."""
+    return re.sub(r"^  (a\d+)=floorf\((a\d+)\);\n  \1=\(\1==\2\);$", r"  \1=hic_is_whole(\2);",
+                  src, flags=re.M)
 
 
 _ASSIGN = re.compile(r"^  (a\d+)=(.*);$")

@@ -64,7 +64,8 @@ TICK_FAULT_BITS = {
 
 def decode_fault(fault, bits: dict | None = None) -> list[str]:
     """The descriptions of the bits set in a fault value, from ``bits`` (bit to text; None: the
-    law's ``FAULT_BITS``; the device tick's are ``control.faults.TICK_FAULT_BITS``).
+    law's ``FAULT_BITS``; the device tick's are ``control.faults.TICK_FAULT_BITS``); a bit set that
+    the table does not hold is listed as such (``"bit 2048: not a bit of this table ..."``).
 
     Parameters
     ----------
@@ -79,8 +80,13 @@ def decode_fault(fault, bits: dict | None = None) -> list[str]:
         v = np.array([math.nan])
     if v.size != 1 or not (np.isfinite(v[0]) and v[0] >= 0 and v[0] == np.floor(v[0])):
         raise ValueError(f"fault must be one whole number >= 0, got {fault!r}")
-    f = int(v[0])
-    return [text for bit, text in (FAULT_BITS if bits is None else bits).items() if f & bit]
+    f, table = int(v[0]), FAULT_BITS if bits is None else bits
+    known = [text for bit, text in table.items() if f & bit]
+    # a bit the table does not hold is said, not dropped (the law's table lacks the tick's own)
+    rest = f & ~sum(table)
+    return known + [f"bit {1 << k}: not a bit of this table (the device tick's are "
+                    f"control.faults.TICK_FAULT_BITS)" for k in range(rest.bit_length())
+                    if rest >> k & 1]
 
 
 

@@ -29,7 +29,7 @@ from hic_sym.layout import Layout
 
 __all__ = ["GainSpec", "GAIN_SPECS", "GAIN_NAMES", "GAIN_RANGES", "TUNING_BOUNDS",
            "INTERFACE_VERSION", "JOINT_GAINS", "SIZE_RULES", "gain_sizes", "gain_layout", "spec_of",
-           "docs_table"]
+           "docs_table", "SAFETY_GAINS"]
 
 SIZE_RULES = {"1": "one number", "axis": "one per task axis (2)", "joint": "one per joint (n)"}
 """The size rules a gain may have: a scalar, one entry per task axis (x, y) or one per joint."""
@@ -175,6 +175,9 @@ order."""
 GAIN_NAMES = tuple(s.name for s in GAIN_SPECS)
 """The gain inputs' names, in the table's order."""
 GAIN_RANGES = {s.name: s.range for s in GAIN_SPECS}
+SAFETY_GAINS = ("tau_max", "F_max", "D_safe", "w_0", "lambda_max", "K_jl", "B_jl")
+"""The safety layer's gains: the package's, not the paper's (its law has none of them); their
+defaults are the package's."""
 """Every gain's valid values, each entry of a vector gain alike."""
 TUNING_BOUNDS = {s.name: s.bound for s in GAIN_SPECS if s.bound is not None}
 """The tuner's default bounds, one per tunable gain (every gain input but the selectors S and

@@ -38,12 +38,17 @@ INPUT_MAX = 1e9
 """The bound on every entry of the state and the references (rad, rad/s, m, m/s, m/s^2, N): far
 beyond any arm, and far enough inside float32 that nothing the law computes from them overflows
 (but the joint angles, ``Q_MAX``)."""
-Q_MAX = 1e4
-"""The bound on the joint angles (rad, 1592 turns): the float32 build latched on valid angles from
-about 3e5 rad (issue 38: q2 = -346736.8, where the double build ran the law; measured, a float
-intermediate of the law overflowing at such angles), and none of 6000 seeded draws up to 1e5 rad
-(rates and forces drawn up to 1e9) latched in one build and not the other
-(``tests/test_safety_spec.py::test_float32_decides_as_double_on_valid_joint_angles``)."""
+Q_MAX = 64.0
+"""The bound on the joint angles (rad, about 10 turns): far beyond a rehabilitation arm's, and where
+float32 still computes the tick as double does. Measured (issue 38): the float32 build latched on
+valid angles where the double build ran the law, at q2 = -346736.8 rad on the first tick (a float
+intermediate of the law overflowing) and, on running ticks, from about 600 rad (the joint sensor's
+plausibility sum, SR-13, carrying q's rounding: its half step dt dq / 2 below half an ulp of q);
+over running ticks from 16 to 512 rad (rates 0.003 to 2 rad/s, each joint, both signs) both builds
+latched alike (``tests/test_safety_spec.py::test_float32_decides_as_double_on_valid_joint_angles``
+runs the worst of them at 63.9 rad). The float32 sum carries q's rounding: at most 3.1e-4 rad
+measured at 63.9 rad (9.8e-6 at 1 rad) over those rates, 6 % of the default q_tol; a q_tol set
+near that latches valid inputs in float32 at such angles."""
 SEQ_MODULUS = 65536
 """The force sensor's sequence counter counts modulo 2^16: 0 .. 65535, exact in float32."""
 K_STALE_MAX = 1000

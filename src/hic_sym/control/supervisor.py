@@ -18,8 +18,8 @@ from hic_sym.control.faults import all_ok, ranges_ok_expr
 from hic_sym.control.ranges import GAIN_MAX, INPUT_MAX, INPUT_RANGES, SEQ_MODULUS, TICK_RANGES
 
 __all__ = ["T_PLAUSIBLE", "REACH_MARGIN", "plausibility_expr", "reference_governor_expr",
-           "limit_hold_expr", "watchdog_expr", "force_filter_expr", "momentum_observer_expr",
-           "inertia_floor", "damping_cap_expr", "FLOOR_SAMPLES", "FLOOR_MARGIN"]
+           "watchdog_expr", "force_filter_expr", "momentum_observer_expr", "inertia_floor",
+           "damping_cap_expr", "FLOOR_SAMPLES", "FLOOR_MARGIN"]
 
 T_PLAUSIBLE = 0.1
 """The plausibility sum's time constant (s): it forgets a step of q against dq within about 0.1
@@ -52,7 +52,7 @@ def plausibility_expr(q, dq, q_pred_prev, e_prev, started, joints_ok, dt, dt_ok,
 
 def reference_governor_expr(params: ArmParams, x_d, dx_d, ddx_d, x_prev, x_hand, resume, v_ref_max,
                             dt, tick_ok,
-                            step_fallback, hold=0):
+                            step_fallback):
     """SR-12, the reference governor: (x_g, dx_g, ddx_g, governed).
 
     x_d is projected radially onto the annulus the arm reaches from its base (its outer radius (1 -
@@ -63,11 +63,8 @@ def reference_governor_expr(params: ArmParams, x_d, dx_d, ddx_d, x_prev, x_hand,
     Where it acts (``governed`` 1: projected, slowed, or dx_d faster than v_ref_max) the law's
     feed-forward velocity is the governed point's own where it moves (its step over dt), else 0, and
     its feed-forward acceleration 0; elsewhere x_d, dx_d and ddx_d exactly. Joint limits are not
-    part of the reach: the limit barrier and bit 8 see them; but where ``hold`` is not <= 0
-    (``limit_hold_expr``: the barrier on and a joint past its limit) the governed point stays
-    where it was (governed, no feed-forward), so that a reference outside what the joints reach
-    does not pull a joint on against the barrier. (An invalid q latches the tick, and the next
-    starts from the hand again: x_g is finite there, unspecified.)
+    part of the reach: the limit barrier and bit 8 see them. (An invalid q latches the tick, and
+    the next starts from the hand again: x_g is finite there, unspecified.)
 
     Parameters
     ----------
@@ -86,17 +83,14 @@ def reference_governor_expr(params: ArmParams, x_d, dx_d, ddx_d, x_prev, x_hand,
     tick_ok : casadi.SX
         0 where a tick parameter is invalid (the tick latches): ``step_fallback`` then.
     step_fallback : float
-        The step (m) a tick with invalid parameters moves at most: the defaults' v_ref_max dt.
-    hold : casadi.SX or float
-        Not <= 0 (> 0, or NaN) to keep the governed point where it was (``limit_hold_expr``); 0
-        (the default) not."""
+        The step (m) a tick with invalid parameters moves at most: the defaults' v_ref_max dt."""
     lengths = list(params.lengths)
     r_out = (1 - REACH_MARGIN) * sum(lengths)
     r_in = max(0.0, 2 * max(lengths) - sum(lengths))
     r_in = r_in + REACH_MARGIN * sum(lengths) if r_in > 0 else 0.0
     base = ca.DM(params.base)
     x_p, outside = _into_reach(x_d, base, r_out, r_in)
-    lim = (hold <= 0) * ca.if_else(tick_ok, v_ref_max * dt, step_fallback)
+    lim = ca.if_else(tick_ok, v_ref_max * dt, step_fallback)
     x_start = ca.if_else(resume, x_prev, x_hand)
     move = x_p - x_start
     dist2 = ca.sumsqr(move)
@@ -110,21 +104,6 @@ def reference_governor_expr(params: ArmParams, x_d, dx_d, ddx_d, x_prev, x_hand,
     governed = (outside + slowed + fast) > 0
     dx_g = ca.if_else(slowed, move * (k / dt), ca.if_else(governed, ca.DM.zeros(2), dx_d))
     return x_g, dx_g, ca.if_else(governed, ca.DM.zeros(2), ddx_d), governed
-
-
-def limit_hold_expr(params: ArmParams, q, K_jl):
-    """The reference governor's hold (SR-12): K_jl (1/s^2) times the number of joints of ``q``
-    (rad) past ``params``' limits, > 0 where the joint-limit barrier is on and a joint is past its
-    limit, and the governor then holds its point (as where it is NaN: an invalid K_jl, on a tick
-    that latches). Measured on the paper's arm in free space with the barrier at K_jl = 1000, B_jl =
-    50, x_d = (0, 2) m (out of reach, past q1's limit of 80 deg): a joint 0.195 rad past its limit
-    and the hand latched at v_max without the hold, 0.019 rad and no latch with it. With the
-    barrier off (the paper's law, the default) it is 0: SR-10's scenarios, whose joint 1 runs up to
-    0.63 rad past its printed limit, are unchanged."""
-    lo, hi = ca.DM(params.q_min), ca.DM(params.q_max)
-    # (the law's own test for bit 8, node for node: once CSE has merged them it costs nothing)
-    beyond = q - ca.fmin(ca.fmax(q, lo), hi)
-    return K_jl * ca.sum1(beyond != 0)
 
 
 def _into_reach(x, base, r_out: float, r_in: float):

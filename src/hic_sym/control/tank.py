@@ -242,30 +242,33 @@ def tank_inputs_expr(tk: dict, E_state, started):
 
 
 def rate_limit_draw_expr(layer, link: TankLink, E_t, tank, dq):
-    """What the device tick's rate limit costs the tank (SR-18), as a function of its ``beta`` and
-    ``dtau`` (tau_rl = tau_prev + beta dtau, dtau = tau_law - tau_prev, N m; the lag tau_rl -
-    tau_law = (beta - 1) dtau, exactly 0 where the limit does not act), returning (P_lag,
-    overdrawn).
-    ``layer`` is the tick's ``law.SafetyLayer``, ``link`` its ``TankLink``, ``E_t`` the tank's
-    energy this tick (J), ``tank`` its packed parameters, ``dq`` the joint rates (rad/s).
+    """What the device tick's rate limit costs the tank (SR-18), as a function of its ``beta``,
+    ``dtau`` and ``tau_prev`` (tau_rl = tau_prev + beta dtau, dtau = tau_law - tau_prev, N m; the
+    lag tau_rl - tau_law = (beta - 1) dtau, exactly 0 where the limit does not act), returning
+    (P_lag, overdrawn). ``layer`` is the tick's ``law.SafetyLayer``, ``link`` its ``TankLink``,
+    ``E_t`` the tank's energy this tick (J), ``tank`` its packed parameters, ``dq`` the joint
+    rates (rad/s).
 
-    P_lag = max((tau_rl - tau_law) . dq, 0) with the tank on (0 off) is the power the arm gets
-    besides the law's where the rate limit holds a torque the law lowers (gamma falling as the
-    tank empties, a contact lost); the tank pays for it. A negative lag power (the limit
-    withholding a torque that would drive the arm) is not credited. ``overdrawn`` is 1 where
-    P_lag > 0 and the governed actions' draw (``tank_flows_expr``) plus P_lag is above the tick's
-    budget P_max (``tank_budget_expr``): the tank cannot pay for the torque the rate limit holds,
-    and the tick latches (the safe torque, which takes energy out, rather than a torque the tank
-    does not cover). Requiring P_lag > 0 keeps a capped gamma's rounding (its budget delivered to
-    the last bit) from latching on its own."""
+    P_lag = max(min((tau_rl - tau_law) . dq, tau_rl . dq), 0) with the tank on (0 off) is the
+    power the arm gets besides the law's where the rate limit holds a torque the law lowers (gamma
+    falling as the tank empties, a contact lost), and no more than the held torque itself
+    delivers: a torque that brakes the arm (tau_rl . dq <= 0) costs nothing, whatever braking the
+    limit withholds, and a negative lag power (the limit withholding a torque that would drive the
+    arm) is not credited. ``overdrawn`` is 1 where P_lag > 0 and the governed actions' draw
+    (``tank_flows_expr``) plus P_lag is above the tick's budget P_max (``tank_budget_expr``): the
+    tank cannot pay for the torque the rate limit holds, and the tick latches (the safe torque,
+    which takes energy out, rather than a torque the tank does not cover). Requiring P_lag > 0
+    keeps a capped gamma's rounding (its budget delivered to the last bit) from latching on its
+    own; with the tank off, out and P_lag are 0 and 0 > P_max >= 0 is false."""
     out = tank_flows_expr(layer.law, layer.applied, link.budget, E_t, tank)[0]
 
-    def draw(beta, dtau):
-        # (lag . dq = (beta - 1) dtau . dq; a NaN gives 0)
-        p = (beta - 1) * ca.dot(dtau, dq)
-        pos = p > 0
-        power = ca.if_else(pos, tank[0] * p, 0)
-        # (the tank off, out and power are 0, and 0 > P_max >= 0 is false: no tank, no latch)
+    def draw(beta, dtau, tau_prev):
+        d = ca.dot(dtau, dq)
+        lag, held = (beta - 1) * d, ca.dot(tau_prev, dq) + beta * d  # lag . dq, tau_rl . dq
+        # the smaller, where positive (a NaN lag comes with a NaN held, from d: no draw)
+        least = ca.if_else(lag < held, lag, held)
+        pos = least > 0
+        power = ca.if_else(pos, tank[0] * least, 0)
         return power, pos * (out + power > link.budget[0])
     return draw
 

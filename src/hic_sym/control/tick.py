@@ -122,7 +122,6 @@ from hic_sym.control.shaping import (
 from hic_sym.control.supervisor import (
     damping_cap_expr,
     force_filter_expr,
-    limit_hold_expr,
     momentum_observer_expr,
     plausibility_expr,
     reference_governor_expr,
@@ -216,8 +215,7 @@ def build_tick(params: ArmParams | None = None, gains: ControllerGains | None = 
     ref_ok = all_ok(ranges_ok_expr({k: INPUT_RANGES[k] for k in ("x_d", "dx_d", "ddx_d")}, st))
     x_g, dx_g, ddx_g, governed = reference_governor_expr(
         params, st["x_d"], st["dx_d"], st["ddx_d"], v["x_g"], model.fk(st["q"]),
-        started * (1 - latch), tp["v_ref_max"], dt, tick_ok, DEFAULT_STEP,
-        limit_hold_expr(params, st["q"], g["K_jl"]))
+        started * (1 - latch), tp["v_ref_max"], dt, tick_ok, DEFAULT_STEP)
     # SR-13: q against dq (a frozen or jumping sensor); implausible, the safe torque damps no rate
     joints_ok = all_ok(ranges_ok_expr({k: INPUT_RANGES[k] for k in ("q", "dq")}, st))
     q_pred, e_q, implausible = plausibility_expr(
@@ -314,7 +312,7 @@ class Flags:
 def _limited_torque(layer, tau_prev, step, valid_now, still_latched, flags: Flags, draw=None):
     """(tau, latched, fault bits, P_lag): the law's torque rate-limited by ``step`` (N m a tick),
     the safe torque where the tick is not valid now, stays latched, or the tank cannot pay for
-    the rate limit's lag (``draw``: (beta, dtau) -> (P_lag, overdrawn),
+    the rate limit's lag (``draw``: (beta, dtau, tau_prev) -> (P_lag, overdrawn),
     ``tank.rate_limit_draw_expr``; None: no tank, P_lag 0), and the tick's fault bits."""
     stale, over_speed, governed, ref_ok, implausible = (flags.stale, flags.over_speed,
                                                         flags.governed, flags.ref_ok,
@@ -330,7 +328,7 @@ def _limited_torque(layer, tau_prev, step, valid_now, still_latched, flags: Flag
     # latches
     held = (1 - valid_now) + still_latched > 0
     # SR-18, judged where the law runs
-    P_lag, overdrawn = draw(beta, dtau) if draw is not None else (0, 0)
+    P_lag, overdrawn = draw(beta, dtau, tau_prev) if draw is not None else (0, 0)
     overdrawn = overdrawn * (1 - held)
     tau, latched, clipped = torque_output_expr(tau_rl, layer.tau_safe, tau_max, held + overdrawn)
     # SR-3: latched, the safe torque is commanded on this tick: no rate limit delays it

@@ -13,8 +13,9 @@ import casadi as ca
 import numpy as np
 
 from hic_sym.codegen.build import BuildConfig, atomic_write, generated_dir, sha256_hex
+from hic_sym.control.gain_spec import GAIN_RANGES
 from hic_sym.control.law import GAIN_NAMES
-from hic_sym.control.ranges import SEQ_MODULUS
+from hic_sym.control.ranges import SEQ_MODULUS, TANK_RANGES, check_range
 from hic_sym.control.tank import TANK_NAMES
 from hic_sym.control.tick import (
     TICK_DEFAULTS,
@@ -113,7 +114,17 @@ class Device:
         self.state = np.zeros(self._fn.inputs["xs"].size)
 
     def set(self, **inputs) -> None:
-        """Set inputs (gains, references) for the following ticks; tick parameters are checked."""
+        """Set inputs (gains, references) for the following ticks. Tick parameters are checked as
+        ``check_tick_params`` checks them, and each entry of a gain or a tank parameter against its
+        range (``GAIN_RANGES``, ``TANK_RANGES``): a ValueError names the field, the entry and the
+        value (the relations between the tank's parameters, E_t_min < E_t_max and E_t0 between
+        them, the tick judges: an invalid set latches it, SR-5). The sensor readings and the
+        references are not checked: the tick judges those (SR-3)."""
+        for name, value in inputs.items():
+            r = GAIN_RANGES.get(name) or TANK_RANGES.get(name)
+            entries = np.ravel(np.asarray(value, dtype=object)) if r is not None else ()
+            for i, v in enumerate(entries):
+                check_range(name, r, v, i if len(entries) > 1 else None)
         tp = {k: inputs.pop(k) for k in TICK_PARAMS if k in inputs}
         if tp:
             vals = check_tick_params(**{k: tp.get(k, getattr(self, k)) for k in TICK_PARAMS})
