@@ -1124,4 +1124,4 @@ CASADI_SYMBOL_EXPORT int hic_controller_work_bytes(casadi_int *sz_arg, casadi_in
 
 /* hic_sym: SHA-256 of the inputs these sources were generated from */
 CASADI_SYMBOL_EXPORT const char* hic_controller_source_hash(void);
-const char* hic_controller_source_hash(void) { return "fb5d91f8e8f1063e14cf6ee9116c20cf04dc4fb67028a2a4fcae411c1fc91b4c"; }
+const char* hic_controller_source_hash(void) { return "238ae3f868b22e4577d346a84936f9ce1ed8cc08f25aff5099e2bdfbe9b096de"; }

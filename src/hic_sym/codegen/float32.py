@@ -210,7 +210,7 @@ def fuse_selects(src: str) -> str:
                              f"{term(b[0], not first_true)});")
                 break
         else:  # the later select, from its own condition and the earlier one's result
-            (x1, line1), (x2, line2) = sorted(zip((p, q), (sel[0][0], sel[1][0])),
+            (x1, _), (x2, line2) = sorted(zip((p, q), (sel[0][0], sel[1][0])),
                                               key=lambda t: t[1])
             if not visible(*x1, line2):
                 continue

@@ -147,9 +147,8 @@ GAIN_SPECS = (
                                   meaning="joint damping of the safe torque (it must dissipate)"),
              3.0,
              "joint damping of the safe torque G(q) - D dq, commanded on an invalid input or a "
-             "latch, D = min(D_safe, the arm's inertia floor / dt) (SR-3). The default is below "
-             "the paper's arm's cap at 1 kHz (3.49): a 20 N push on link 2 stops within 3.6 cm of "
-             "where the observer latched (8.6 cm at 1).",
+             "latch, D = min(D_safe, the arm's inertia floor / dt) (SR-3). The default brakes "
+             "close to the paper's arm's cap at 1 kHz (3.49); docs/safety.md has what it stops.",
              bound=(1e-3, 100.0)),
     GainSpec("w_0", "1",
              Range(**POSITIVE, unit="m^2",

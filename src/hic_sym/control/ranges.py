@@ -40,15 +40,9 @@ beyond any arm, and far enough inside float32 that nothing the law computes from
 (but the joint angles, ``Q_MAX``)."""
 Q_MAX = 64.0
 """The bound on the joint angles (rad, about 10 turns): far beyond a rehabilitation arm's, and where
-float32 still computes the tick as double does. Measured (issue 38): the float32 build latched on
-valid angles where the double build ran the law, at q2 = -346736.8 rad on the first tick (a float
-intermediate of the law overflowing) and, on running ticks, from about 600 rad (the joint sensor's
-plausibility sum, SR-13, carrying q's rounding: its half step dt dq / 2 below half an ulp of q);
-over running ticks from 16 to 512 rad (rates 0.003 to 2 rad/s, each joint, both signs) both builds
-latched alike (``tests/test_safety_spec.py::test_float32_decides_as_double_on_valid_joint_angles``
-runs the worst of them at 63.9 rad). The float32 sum carries q's rounding: at most 3.1e-4 rad
-measured at 63.9 rad (9.8e-6 at 1 rad) over those rates, 6 % of the default q_tol; a q_tol set
-near that latches valid inputs in float32 at such angles."""
+the float32 tick still decides as the double one does (beyond it, the joint sensor's plausibility
+sum, SR-13, carries q's rounding up to a false latch: docs/safety.md has the measurements,
+``tests/test_safety_spec.py::test_float32_decides_as_double_on_valid_joint_angles`` the test)."""
 SEQ_MODULUS = 65536
 """The force sensor's sequence counter counts modulo 2^16: 0 .. 65535, exact in float32."""
 K_STALE_MAX = 1000

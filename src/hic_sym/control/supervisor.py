@@ -204,15 +204,15 @@ FLOOR_SAMPLES = 4096
 """The joint configurations (seeded, each joint over a whole turn) the inertia floor is the
 smallest eigenvalue of M over."""
 FLOOR_MARGIN = 0.95
-"""The floor is this share of the smallest eigenvalue found: the samples miss the true minimum by
-less (0.02 % on the paper's arm against a 361 x 361 grid)."""
+"""The floor is this share of the smallest eigenvalue found, a margin for the samples missing the
+true minimum (tests/test_supervisor.py holds the floor below a fine grid's)."""
 
 
 @functools.cache
 def inertia_floor(params: ArmParams) -> float:
     """A lower bound of M(q)'s smallest eigenvalue over every configuration (kg m^2): FLOOR_MARGIN
     times the smallest over FLOOR_SAMPLES seeded configurations, each joint over a whole turn (the
-    arm may leave its limits). 0.00349 kg m^2 on the paper's arm (its minimum 0.003671)."""
+    arm may leave its limits); docs/safety.md (SR-3) has the paper's arm's."""
     model = arm_model(params)
     q = np.random.default_rng(0).uniform(-math.pi, math.pi, (params.n, FLOOR_SAMPLES))
     Ms = np.array(model.M.map(FLOOR_SAMPLES)(q)).reshape(params.n, FLOOR_SAMPLES, params.n)
@@ -223,7 +223,6 @@ def damping_cap_expr(params: ArmParams, dt):
     """SR-3: the largest damping (N m s/rad) the safe torque -D dq applies over a tick of ``dt`` s,
     ``inertia_floor`` / dt: held over a tick, a damping D takes each of the arm's modes from dq to
     (1 - D dt / lambda) dq, lambda an eigenvalue of M; at the cap no mode's rate reverses, so the
-    latched arm slows without the chatter a stronger D gives (D_safe = 10 N m s/rad no longer
-    stopped the paper's arm at 1 kHz, 400 chattered at 80 N m a tick)."""
+    latched arm slows without the chatter a stronger D gives (docs/safety.md, SR-3)."""
     return inertia_floor(params) / dt
 
