@@ -249,6 +249,24 @@ def tick(inputs: dict, xs) -> Expected:
         F_i=np.zeros(2) if latched or rising else force_integral(inputs, s))
 
 
+def tank_energy(inputs: dict, xs) -> float:
+    """The tank's energy the tick reads (J): E_t0 at the first tick, else the state's, clipped into
+    [E_t_min, E_t_max]."""
+    s = split_state(xs)
+    return min(max(s["E_t"] if s["started"] else _one(inputs["E_t0"]), _one(inputs["E_t_min"])),
+               _one(inputs["E_t_max"]))
+
+
+def lag_power(tau_prev, tau_law, dq, step: float) -> float:
+    """SR-18's charge (W) from SR-9's rate-limited torque tau_rl, the step from ``tau_prev`` towards
+    ``tau_law`` scaled to ``step`` (N m) at most on its largest entry: max(min((tau_rl - tau_law) .
+    dq, tau_rl . dq), 0)."""
+    prev, law, dq = (np.asarray(v, dtype=float) for v in (tau_prev, tau_law, dq))
+    dtau = law - prev
+    tau_rl = prev + min(1.0, step / max(float(np.abs(dtau).max()), 1e-30)) * dtau
+    return max(min(float((tau_rl - law) @ dq), float(tau_rl @ dq)), 0.0)
+
+
 def overdrawn(inputs: dict, xs, exp: Expected) -> Expected:
     """SR-18: the tick that reports bit 2048 (the tank cannot pay for the torque the rate limit
     holds). The model cannot tell the law's torque, so it does not predict the bit; it requires what
@@ -257,10 +275,8 @@ def overdrawn(inputs: dict, xs, exp: Expected) -> Expected:
     integral 0, and the tank's energy kept as the tick read it (E_t0 at the first tick, else the
     state's, clipped into [E_t_min, E_t_max])."""
     assert tank_params_valid(inputs) and _one(inputs["tank"]) == 1 and not exp.latched, exp
-    s = split_state(xs)
-    E = min(max(s["E_t"] if s["started"] else _one(inputs["E_t0"]), _one(inputs["E_t_min"])),
-            _one(inputs["E_t_max"]))
-    return replace(exp, latched=True, latch=1.0, ticks_on=0.0, F_i=np.zeros(2), E_kept=E,
+    return replace(exp, latched=True, latch=1.0, ticks_on=0.0, F_i=np.zeros(2),
+                   E_kept=tank_energy(inputs, xs),
                    safe_tau=safe_torque(np.zeros(N) if exp.implausible else inputs["dq"], inputs))
 
 

@@ -563,16 +563,15 @@ def _sr18(build: str, a: dict, xs, out: dict, exp):
         return exp
     law = call(build, xs, **{**a, "dtau_max": 1e9})
     s = spec_model.split_state(xs)
-    # the rate-limited torque, SR-9's step from tau_prev (0 at the first tick), before any latch
+    # SR-9's step from tau_prev (0 at the first tick), before any latch
     prev = np.asarray(s["tau_prev"]) if s["started"] else np.zeros(N)
     dq, tau_law = a["dq"], law["tau"]
-    dtau = tau_law - prev
-    step = a["dtau_max"][0] * a["dt"][0]
-    tau = prev + min(1.0, step / max(float(np.abs(dtau).max()), 1e-30)) * dtau
-    P = max(min(float((tau - tau_law) @ dq), float(tau @ dq)), 0.0)
-    E = min(max(s["E_t"] if s["started"] else a["E_t0"][0], a["E_t_min"][0]), a["E_t_max"][0])
-    # the builds' rounding of the torques' difference (a few ulp of the torques, times dq)
-    err = 1e-5 * float(np.abs(tau) @ np.abs(dq) + np.abs(tau_law) @ np.abs(dq))
+    P = spec_model.lag_power(prev, tau_law, dq, a["dtau_max"][0] * a["dt"][0])
+    E = spec_model.tank_energy(a, xs)
+    # the builds' rounding of the torques' difference (a few ulp of the torques, times dq; the
+    # rate-limited torque lies between tau_prev and tau_law)
+    err = 1e-5 * float(np.maximum(np.abs(prev), np.abs(tau_law)) @ np.abs(dq)
+                       + np.abs(tau_law) @ np.abs(dq))
     if bit:
         assert P + err > 0, (build, P, exp)
         exp = spec_model.overdrawn(a, xs, exp)

@@ -609,6 +609,8 @@ def test_sr18_latches_where_the_tank_cannot_pay_the_lag_and_only_there(build, of
     SR-9's rate-limited step from it; the tick latches with bit 2048 where P dt > E_t and runs the
     rate-limited torque where P dt < E_t, E_t then lower by P dt (within 1e-4 of P dt and the
     builds' rounding)."""
+    import spec_model
+
     from hic_sym.control import tick
 
     iE, iT = tick.state_index(3, "E_t"), tick.state_index(3, "tau_prev")
@@ -620,11 +622,8 @@ def test_sr18_latches_where_the_tank_cannot_pay_the_lag_and_only_there(build, of
     law, out = _sr18_tick(build, xs, dtau_max=1e9), _sr18_tick(build, xs, dtau_max=dtau_max)
     assert law["latched"][0] == 0
     dq = np.asarray(TICK_STATE["dq"], dtype=float)
-    # the rate-limited torque (SR-9: the step from tau_prev scaled to dtau_max dt at most; the
-    # output is the safe torque where the tick latches)
-    dtau = law["tau"] - xs[iT:iT + 3]
-    tau_rl = xs[iT:iT + 3] + min(1.0, dtau_max * 1e-3 / max(np.abs(dtau).max(), 1e-30)) * dtau
-    P = max(min(float((tau_rl - law["tau"]) @ dq), float(tau_rl @ dq)), 0.0)
+    # from SR-9's rate-limited torque (the output is the safe torque where the tick latches)
+    P = spec_model.lag_power(xs[iT:iT + 3], law["tau"], dq, dtau_max * 1e-3)
     E_read = float(np.float32(E)) if build == "float32" else E
     # the builds' rounding: of the torques' difference (float32: 1e-6 of 20 N m times |dq|) and of E
     tol = (1e-5 if build == "float32" else 1e-12) * (1 + 20 * float(np.abs(dq).sum())) * 1e-3
