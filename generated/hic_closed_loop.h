@@ -106,7 +106,7 @@ int hic_device_horizon_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi
 #define hic_device_horizon_SZ_ARG 77
 #define hic_device_horizon_SZ_RES 21
 #define hic_device_horizon_SZ_IW 0
-#define hic_device_horizon_SZ_W 1069191
+#define hic_device_horizon_SZ_W 1079415
 void hic_closed_loop__casadi_version(int* major, int* minor, int* patch);
 int hic_closed_loop__casadi_int_size(void);
 int hic_closed_loop__casadi_real_size(void);

@@ -849,14 +849,12 @@ static int casadi_f0(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a29=(a29?a23:0);
   a28=(a28+a29);
   a40=(a28*a40);
-  a40=(-a40);
   a05=(a05?a40:0);
   a40=casadi_fabs(a05);
   a40=(a40/a53);
   a53=casadi_fabs(a41);
   a53=(a53<=a08);
   a41=(a28*a41);
-  a41=(-a41);
   a53=(a53?a41:0);
   a41=casadi_fabs(a53);
   a41=(a41/a25);
@@ -864,7 +862,6 @@ static int casadi_f0(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a41=casadi_fabs(a42);
   a41=(a41<=a08);
   a28=(a28*a42);
-  a28=(-a28);
   a41=(a41?a28:0);
   a28=casadi_fabs(a41);
   a28=(a28/a26);
@@ -872,18 +869,21 @@ static int casadi_f0(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a60=(a60*a40);
   a60=casadi_fmax(a01,a60);
   a05=(a05/a60);
+  a05=(-a05);
   a05=(a74?a05:0);
   a37=(a37+a05);
   if (res[0]!=0) res[0][0]=a37;
   a34=(a34/a56);
   a34=(a02?a34:0);
   a53=(a53/a60);
+  a53=(-a53);
   a53=(a74?a53:0);
   a34=(a34+a53);
   if (res[0]!=0) res[0][1]=a34;
   a45=(a45/a56);
   a45=(a02?a45:0);
   a41=(a41/a60);
+  a41=(-a41);
   a74=(a74?a41:0);
   a45=(a45+a74);
   if (res[0]!=0) res[0][2]=a45;
@@ -1124,4 +1124,4 @@ CASADI_SYMBOL_EXPORT int hic_controller_work_bytes(casadi_int *sz_arg, casadi_in
 
 /* hic_sym: SHA-256 of the inputs these sources were generated from */
 CASADI_SYMBOL_EXPORT const char* hic_controller_source_hash(void);
-const char* hic_controller_source_hash(void) { return "238ae3f868b22e4577d346a84936f9ce1ed8cc08f25aff5099e2bdfbe9b096de"; }
+const char* hic_controller_source_hash(void) { return "283c9311f9304039d602183e1b0cb53047209e76c5a3306cb30e82227a021430"; }

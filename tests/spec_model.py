@@ -24,7 +24,7 @@ from hic_sym.control.ranges import (
     TICK_INPUT_RANGES,
     TICK_RANGES,
 )
-from hic_sym.control.supervisor import inertia_floor
+from hic_sym.control.supervisor import inertia_ceiling, inertia_floor
 
 N = 3
 # the specification's bound on M's eigenvalues for the paper's arm (SR-3's damping cap), held to a
@@ -32,6 +32,9 @@ N = 3
 INERTIA_FLOOR = inertia_floor(ArmParams.paper())
 DEFAULT_TAU_MAX = np.array([40.0] * N)  # the build's defaults: the fallbacks of SR-2 and SR-3
 DEFAULT_D_SAFE = 3.0  # (the gain table's default since issue 38; tests/test_supervisor.py holds it)
+# SR-19's spring: each joint's largest inertia and the bound rho on the arm's modes (held to a grid
+# by tests/test_supervisor.py)
+INERTIA_CEILING, RHO = inertia_ceiling(ArmParams.paper())
 
 
 def _one(value) -> float:
@@ -140,17 +143,42 @@ def state_valid(xs) -> bool:
     return all(accepts(STATE_RANGES[k], v) for k in STATE_RANGES for v in _entries(parts[k]))
 
 
-def safe_torque(dq, gains: dict, scaled: bool = True) -> np.ndarray:
+def spring_cap_margin(gains: dict) -> float:
+    """How far K_jl dt^2 is from SR-19's cap 1 / (4 rho), relative (inf: no spring to judge)."""
+    K, dt = _one(gains["K_jl"]), _one(gains["dt"])
+    if not accepts(GAIN_RANGES["K_jl"], gains["K_jl"]) or K == 0:
+        return math.inf
+    dt = dt if accepts(TICK_RANGES["dt"], gains["dt"]) else 1e-3
+    return abs(K * dt * dt * 4 * RHO - 1)
+
+
+def limit_spring(q, gains: dict) -> np.ndarray:
+    """SR-19: -M_ii,max K_jl (q_i - its limit) on a joint past its limit, where every joint angle is
+    valid, K_jl is valid and K_jl dt^2 <= 1 / (4 rho) (dt the default 1 ms if invalid); else 0."""
+    P = ArmParams.paper()
+    q = np.asarray(q, dtype=float)
+    K, dt = _one(gains["K_jl"]), _one(gains["dt"])
+    dt = dt if accepts(TICK_RANGES["dt"], gains["dt"]) else 1e-3
+    if not (all(accepts(INPUT_RANGES["q"], v) for v in q) and accepts(GAIN_RANGES["K_jl"], K)
+            and K * dt * dt <= 0.25 / RHO):
+        return np.zeros(N)
+    beyond = q - np.clip(q, P.q_min, P.q_max)
+    return -np.asarray(INERTIA_CEILING) * (K * beyond)
+
+
+def safe_torque(dq, gains: dict, scaled: bool = True, q=None) -> np.ndarray:
     """SR-3: -D dq, D = min(D_safe, the arm's inertia floor / dt) (the default D_safe if the input
     is invalid, the default dt of 1 ms if dt is), each entry where dq's entry is valid (else 0),
-    scaled into tau_max (``limit``: an invalid entry the most restrictive), direction kept."""
+    plus SR-19's spring at ``q`` (``limit_spring``; None: the inputs' q), scaled into tau_max
+    (``limit``: an invalid entry the most restrictive), direction kept."""
     D = _one(gains["D_safe"]) if accepts(GAIN_RANGES["D_safe"], gains["D_safe"]) else DEFAULT_D_SAFE
     dt = _one(gains["dt"]) if accepts(TICK_RANGES["dt"], gains["dt"]) else 1e-3
     D = min(D, INERTIA_FLOOR / dt)
     dq = np.asarray(dq, dtype=float)
     # each entry where its input is valid
     valid = np.array([accepts(INPUT_RANGES["dq"], v) for v in dq])
-    tau = np.where(valid, -D * np.where(valid, dq, 0.0), 0.0)
+    tau = limit_spring(gains["q"] if q is None else q, gains) - np.where(
+        valid, D * np.where(valid, dq, 0.0), 0.0)
     if not scaled:
         return tau
     tmax = limit(gains)

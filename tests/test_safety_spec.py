@@ -456,6 +456,9 @@ def every_input(draw):
     args = {}
     args["q"] = [draw(st.floats(a + 0.2, b - 0.05)) for a, b in zip(P.q_min, P.q_max)]
     args["q"][1] = draw(st.floats(-2.0, -0.3))  # the elbow bent: the law regular
+    if draw(st.booleans()):  # SR-19: the shoulder or the wrist past a limit (or just within it)
+        j = draw(st.sampled_from([0, 2]))
+        args["q"][j] = draw(st.sampled_from([P.q_min[j], P.q_max[j]])) + draw(st.floats(-0.5, 0.5))
     args["dq"] = [_entry(draw, -3, 3, big=1e6) for _ in range(N)]
     for k, (a, b) in {"x_d": (-0.5, 0.5), "dx_d": (-1, 1), "ddx_d": (-5, 5), "F_d": (-100, 100),
                       "F_e": (-100, 100)}.items():
@@ -658,7 +661,10 @@ def test_property_every_input(build, args):
     q_valid = all(spec_model.accepts(INPUT_RANGES["q"], v) for v in a["q"])
     if not q_valid:
         assert not fault & 8  # SR-8: an invalid joint is not a joint outside its limits
-    if exp.latched:  # SR-3: the safe torque on this very tick
+    # SR-19's cap K_jl dt^2 <= 1 / (4 rho) is judged in the build's arithmetic: within its
+    # rounding (float32: a few ulp of 6e-8 each) either side may hold
+    cap_clear = spec_model.spring_cap_margin(a) > 1e-5
+    if exp.latched and cap_clear:  # SR-3: the safe torque on this very tick
         np.testing.assert_allclose(out["tau"], exp.safe_tau, rtol=rtol, atol=1e-30)
         assert not fault & tick.FAULT_RATE_LIMITED  # SR-8
     elif np.all(np.abs(exp.tau_prev) <= tmax):  # SR-9 (from above a lowered limit the clip jumps)
@@ -674,7 +680,7 @@ def test_property_every_input(build, args):
         alpha_f = dt / (dt + 1 / (2 * math.pi * a["f_c"][0]))
         np.testing.assert_allclose(out["F_f"], xs[:2] + alpha_f * (a["F_e"] - xs[:2]), rtol=rtol,
                                    atol=1e6 * rtol)
-    if exp.latched:  # SR-8: bit 2 exactly when the safe torque had to be scaled down
+    if exp.latched and cap_clear:  # SR-8: bit 2 exactly when the safe torque had to be scaled down
         # SR-13: no rate damped from an implausible sensor
         rates = np.zeros(N) if exp.implausible else a["dq"]
         unscaled = spec_model.safe_torque(rates, a, scaled=False) * (1 - 2.0 ** -20)

@@ -15,6 +15,8 @@ import math
 
 import numpy as np
 import pytest
+from hypothesis import assume, given, settings
+from hypothesis import strategies as st
 from test_safety_spec import BUILDS, DEFAULTS, STATE, call, running_state
 
 import hic_sym
@@ -205,6 +207,28 @@ def test_the_inertia_floor_bounds_every_eigenvalue_of_the_mass_matrix():
     assert 0.9 * smallest <= floor <= smallest, (floor, smallest)
 
 
+def test_the_inertia_ceiling_is_each_joints_largest_inertia_and_bounds_the_springs_modes():
+    """SR-19's spring and its cap rest on ``inertia_ceiling``: each joint's M_ii,max within 0.1 %
+    of the largest M_ii on a 121 x 121 grid of q2, q3 over a whole turn (Pinocchio's crba: M does
+    not depend on q1; the samples miss the maximum by little, M_ii being smooth and flat there),
+    and rho at least the grid's largest eigenvalue of M^-1 diag(M_ii,max) (FLOOR_MARGIN's 5 %
+    covering the samples' miss) and within 10 % of it."""
+    from reference_pinocchio import PinArm
+
+    from hic_sym.control.supervisor import inertia_ceiling
+
+    P = hic_sym.ArmParams.paper()
+    ref = PinArm(P)
+    grid = np.linspace(-math.pi, math.pi, 121)
+    Ms = [ref.M(np.array([0.0, a, b])) for a in grid for b in grid]
+    top = np.max([np.diag(M) for M in Ms], axis=0)
+    ceiling, rho = inertia_ceiling(P)
+    np.testing.assert_allclose(ceiling, top, rtol=1e-3)
+    worst = max(float(np.linalg.eigvals(np.linalg.solve(M, np.diag(ceiling))).real.max())
+                for M in Ms)
+    assert worst <= rho <= 1.1 * worst, (rho, worst)
+
+
 @pytest.mark.parametrize("build", list(BUILDS))
 def test_sr3_the_latched_safe_torque_cannot_chatter(build):
     """The issue's finding: D_safe = 400 (valid) and dq alternating +-0.1 rad/s, one encoder count a
@@ -244,3 +268,70 @@ def test_the_spec_models_fallbacks_are_the_builds_defaults():
     g = hic_sym.ControllerGains.for_arm(hic_sym.ArmParams.paper())
     assert spec_model.DEFAULT_D_SAFE == g.D_safe == 3.0
     assert np.array_equal(spec_model.DEFAULT_TAU_MAX, np.asarray(g.tau_max, dtype=float))
+
+
+def _sr19_inputs(q, K_jl: float, dt: float) -> dict:
+    """The spec model's inputs for SR-19 (its spring and SR-3's damping): the defaults, STATE,
+    then these."""
+    return {**{k: v.copy() for k, v in DEFAULTS.items()}, **{k: np.asarray(v, dtype=float)
+                                                            for k, v in STATE.items()},
+            "q": np.asarray(q, dtype=float), "K_jl": np.array([K_jl]), "dt": np.array([dt])}
+
+
+@settings(max_examples=200, deadline=None, derandomize=True)
+@given(build=st.sampled_from(list(BUILDS)), joint=st.sampled_from([0, 2]),
+       upper=st.booleans(), excess=st.floats(1e-3, 0.5), K_exp=st.floats(0.0, 6.0),
+       dt=st.floats(2e-4, 4.9e-3))
+def test_sr19_the_latched_safe_torque_holds_a_joint_past_its_limit(build, joint, upper, excess,
+                                                                    K_exp, dt):
+    """SR-19 (issue 38: x_d at (0, 2) m, the barrier on, SR-11 latched and the merely damped arm
+    carried joint 1 0.129 rad past its limit): latched, at rest, with a joint past its limit by
+    ``excess``, the safe torque is the limit barrier's spring, -M_ii,max K_jl (q_i - its limit),
+    where K_jl dt^2 <= 1 / (4 rho), scaled into tau_max (spec_model.safe_torque), pushing the
+    joint back; above the cap none (K_jl log-uniform over 1 .. 1e6 1/s^2, both sides of the cap at
+    every dt drawn)."""
+    import spec_model
+
+    P = hic_sym.ArmParams.paper()
+    q = np.array(STATE["q"], dtype=float)
+    q[joint] = (P.q_max[joint] + excess) if upper else (P.q_min[joint] - excess)
+    K = 10.0 ** K_exp
+    inputs = _sr19_inputs(q, K, dt)
+    assume(spec_model.spring_cap_margin(inputs) > 1e-5)  # clear of the cap's rounding
+    xs = running_state(build, 5)
+    xs[tick_index("latch")] = 1.0
+    out = call(build, xs, F_seq=6.0, q=q, dq=[0.0, 0.0, 0.0], K_jl=K, dt=dt)
+    assert out["latched"][0] == 1
+    want = spec_model.safe_torque(np.zeros(3), inputs)
+    # double: a few roundings; float32: 6e-8 relative a factor, a dozen factors, and q and its
+    # limit stored as floats (about 2 ulp of 2 rad, 2.4e-7 rad, on the excess, times M_ii,max K)
+    f32 = build == "float32"
+    np.testing.assert_allclose(out["tau"], want, rtol=1e-5 if f32 else 1e-12,
+                               atol=0.74 * K * 2.4e-7 if f32 else 1e-30)
+    under_cap = K * dt * dt <= 0.25 / spec_model.RHO
+    assert (out["tau"][joint] * (1 if upper else -1) < 0) == under_cap, (out["tau"], K, dt)
+
+
+@pytest.mark.parametrize("build", list(BUILDS))
+@pytest.mark.parametrize("case", ["q NaN", "q 100 rad", "K_jl 0", "K_jl above the cap",
+                                  "K_jl invalid"])
+def test_sr19_no_spring_where_its_inputs_do_not_allow_one(build, case):
+    """SR-19's spring only from a valid q (an invalid q's other entries are no guide: q NaN or past
+    SR-3's 64 rad on another joint), a valid K_jl (-5: invalid, the build's 0) and one under the cap
+    (1e9 1/s^2 at 1 ms; 1 / (4 rho dt^2) is 2.9e4): latched at rest with joint 1 0.2 rad past its
+    limit, the safe torque is 0 (SR-3's damping of no rate)."""
+    P = hic_sym.ArmParams.paper()
+    q = [P.q_max[0] + 0.2, -1.0, -1.0]
+    K = {"K_jl 0": 0.0, "K_jl above the cap": 1e9, "K_jl invalid": -5.0}.get(case, 1000.0)
+    if case == "q NaN":
+        q[2] = math.nan
+    elif case == "q 100 rad":
+        q[2] = 100.0
+    xs = running_state(build, 5)
+    xs[tick_index("latch")] = 1.0
+    out = call(build, xs, F_seq=6.0, q=q, dq=[0.0, 0.0, 0.0], K_jl=K)
+    assert out["latched"][0] == 1
+    assert np.all(out["tau"] == 0.0), out["tau"]
+    ok = call(build, xs, F_seq=6.0, q=[P.q_max[0] + 0.2, -1.0, -1.0], dq=[0.0, 0.0, 0.0],
+              K_jl=1000.0)
+    assert ok["tau"][0] < 0.0, ok["tau"]  # (the same tick allowed: the spring acts)

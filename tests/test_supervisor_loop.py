@@ -83,15 +83,16 @@ def beyond_limits(S) -> float:
 
 
 @pytest.mark.parametrize("build", list(BUILDS))
-@pytest.mark.parametrize("target", [(2.0, 0.0), (-2.0, 0.0), (0.0, -2.0)])
+@pytest.mark.parametrize("target", [(2.0, 0.0), (-2.0, 0.0), (0.0, -2.0), (0.0, 2.0)])
 def test_an_unreachable_reference_is_projected_and_slowed(build, target):
     """x_d 2 m away from t = 0.2 s (the arm reaches 0.6 m): before SR-12, at (2, 0) m, 40 N m, the
     hand at 4 m/s, a joint 0.66 rad past its limit. Now the law sees a point within the reach that
     moves at v_ref_max: the hand never faster than v_max + 10 %, no joint more than 0.05 rad past
     its limit (the limit barrier on, K_jl = 1000, B_jl = 50, as the issue's trial; measured 0.026
-    rad at most, 0.500 m/s, where at (-2, 0) m the speed limit latches), bit 256 while it acts.
-    Not at (0, 2) m, beyond joint 1's limit of 80 deg: the speed limit latches and the braking arm
-    carries joint 1 0.129 rad past; nor with the barrier off, the paper's law (docs/safety.md)."""
+    rad at most, 0.500 m/s, where at (-2, 0) and (0, 2) m the speed limit latches), bit 256 while
+    it acts. At (0, 2) m, beyond joint 1's limit of 80 deg, the latched arm is held by SR-19's
+    spring: 0.019 rad past (0.129 rad merely damped, before SR-19). Not with the barrier off, the
+    paper's law (docs/safety.md)."""
     t, S, speed, X, fault = closed_loop(build, 2.0, lambda t,
                                         x0: x0 if t < 0.2 else np.array(target),
                                         K_jl=1000.0, B_jl=50.0)
@@ -352,3 +353,34 @@ def test_no_false_latch_over_the_paper_scenarios_and_the_declared_range_with_noi
     mc = monte_carlo("hic", True, count=1000, seed=2026, threads=1,
                      env=EnvironmentRange(noise=3.0), **gains)
     assert mc["runs"] == 1000 and mc["latched"] == 0 and mc["diverged"] == 0, mc
+
+
+@pytest.mark.parametrize("build", list(BUILDS))
+def test_the_latched_limit_spring_at_its_cap_brings_the_joint_back_without_chatter(build):
+    """SR-19 at its stiffest: latched from the start (an operator's reset never given), joint 1
+    0.1 rad past its limit at rest, K_jl just under the cap 1 / (4 rho dt^2) (2.9e4 1/s^2 at 1
+    kHz). The spring, scaled into tau_max, pushes the joint back, SR-3's damping slows it, and the
+    loop does not chatter: within 0.2 s the joint is within its limit and stays there (the spring
+    is one-sided), and the torque on joint 1 changes sign on no more than 2 ticks of the 1000."""
+    import spec_model
+
+    h = tick.TICK_DEFAULTS["dt"]
+    K = 0.99 * 0.25 / spec_model.RHO / (h * h)
+    s = np.array([P.q_max[0] + 0.1, -1.0, -0.5, 0.0, 0.0, 0.0])
+    dev = Device(tick_fn=TICK_FNS[build]())
+    dev.set(K_jl=K)
+    plant = c_function("hic_plant_step")
+    plant.set(wall=FREE, h=h)
+    excess, tau1 = [], []
+    for k in range(1000):
+        out = dev.tick(q=s[:3], dq=s[3:], x_d=[0.3, 0.3], dx_d=[0.0, 0.0], ddx_d=[0.0, 0.0],
+                       F_e=[math.nan, 0.0], F_seq=k + 1)  # a NaN force reading: latched (SR-3)
+        assert out["latched"][0] == 1
+        tau = np.asarray(out["tau"], dtype=float).ravel()
+        excess.append(s[0] - P.q_max[0])
+        tau1.append(tau[0])
+        s = np.asarray(plant(s=s, tau=tau)["s_next"], dtype=float).ravel().copy()
+    excess = np.array(excess)
+    assert excess.max() <= 0.1 + 1e-12 and np.all(excess[200:] <= 0.0), excess[[0, 100, 200, -1]]
+    flips = np.sum(np.sign(tau1[1:]) * np.sign(tau1[:-1]) < 0)
+    assert flips <= 2, flips

@@ -45,8 +45,8 @@ __all__ = ["c_interface", "EXPORT_UNITS", "DEFAULT_KEYS", "ExportDefaults", "exp
 EXPORT_UNITS = ("hic_controller", "hic_tick")
 # what an export's defaults may set
 DEFAULT_KEYS = (*GAIN_NAMES, *TICK_PARAMS, *TankParams().__dict__)
-_CORTEX_M4F = ("arm-none-eabi-gcc -std=c99 -O2 -fno-math-errno -mcpu=cortex-m4 -mthumb "
-               "-mfpu=fpv4-sp-d16 -mfloat-abi=hard")
+_CORTEX_M4F = ("arm-none-eabi-gcc -std=c99 -O3 -fno-schedule-insns2 -fno-math-errno "
+               "-mcpu=cortex-m4 -mthumb -mfpu=fpv4-sp-d16 -mfloat-abi=hard")
 _HOST_CC = "gcc -std=c99 -O2 -Wall -Wextra -Werror"
 
 

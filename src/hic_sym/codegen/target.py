@@ -23,13 +23,19 @@ import numpy as np
 
 from hic_sym.codegen import build as codegen
 
-__all__ = ["TARGET_FLAGS", "missing_tools", "tick_dir", "cross_compile", "tick_source_without_tank",
+__all__ = ["TARGET_FLAGS", "TARGET_OPT", "missing_tools", "tick_dir", "cross_compile",
+           "tick_source_without_tank",
            "build_firmware", "run_firmware", "FirmwareRun", "parse_replay", "check_replay",
            "run_host_replay", "TickTiming", "host_tick_timing", "SINGLE_LIBM", "WARNINGS",
            "ObjectFacts", "object_facts"]
 
 TARGET_FLAGS = ["-mcpu=cortex-m4", "-mthumb", "-mfpu=fpv4-sp-d16", "-mfloat-abi=hard"]
 STRICT = ["-std=c99", "-O2", "-fno-math-errno", "-Wall", "-Wextra", "-Werror", "-Wdouble-promotion"]
+# the tick's optimisation for the Cortex-M4F, after STRICT's -O2: -O3, and no scheduling after the
+# register allocation, which on this straight-line code splits Thumb-2's IT blocks (more IT
+# instructions) to hide latencies that an in-order core with single-cycle FPU operations barely has
+# (docs/verification/report.md measures the tick; docs/device.md has the three builds' counts)
+TARGET_OPT = ["-O3", "-fno-schedule-insns2"]
 FIRMWARE = Path(__file__).parent / "firmware"
 CALIBRATION_INSTRUCTIONS = 200000  # the firmware's delay loop: 100000 x (subs, bne)
 # the single-precision libm routines the float32 tick may call, and the warnings it must compile
@@ -82,7 +88,8 @@ def cross_compile(out_dir: Path, source: Path | None = None,
     out_dir.mkdir(parents=True, exist_ok=True)
     obj = out_dir / "hic_tick_f32.o"
     src = gen / "hic_tick_f32.c" if source is None else Path(source)
-    _run(["arm-none-eabi-gcc", *STRICT, *TARGET_FLAGS, "-fstack-usage", "-c", src, "-o", obj])
+    _run(["arm-none-eabi-gcc", *STRICT, *TARGET_OPT, *TARGET_FLAGS, "-fstack-usage", "-c", src,
+          "-o", obj])
     return obj
 
 
@@ -287,7 +294,7 @@ def object_facts(out_dir: Path, config: codegen.BuildConfig | None = None) -> Ob
                                         re.M)))
     dis = _run(["arm-none-eabi-objdump", "-d", obj]).stdout
     doubles = tuple(sorted({m.group(0).split()[-1] for m in DOUBLE_ROUTINE.finditer(dis)}))
-    flags = ["-std=c99", "-O2", "-fno-math-errno", *WARNINGS, *TARGET_FLAGS]
+    flags = ["-std=c99", *TARGET_OPT, "-fno-math-errno", *WARNINGS, *TARGET_FLAGS]
     proc = subprocess.run(["arm-none-eabi-gcc", *[f for f in flags if f != "-Werror"], "-c",
                            str(tick_dir(config) / "hic_tick_f32.c"), "-o",
                            str(Path(out_dir) / "warnings.o")],

@@ -101,7 +101,7 @@ from hic_sym.control.tasks import additional_task_expr, jla_cost_expr, null_term
 __all__ = ["build_controller", "law_expr", "gain_symbols", "scalar_default", "CONTROLLER_INPUTS",
            "CONTROLLER_OUTPUTS", "GAIN_NAMES", "gain_sizes", "safety_layer_expr", "SafetyLayer",
            "state_symbols", "STATE_NAMES", "LawInputs", "LawTerms", "ControllerTerms",
-           "controller_expr"]
+           "controller_expr", "beyond_limits_expr"]
 
 # Parameter inputs, in order, that a study changes without regenerating code.
 STATE_NAMES = ("q", "dq", "x_d", "dx_d", "ddx_d", "F_d", "F_e")
@@ -265,9 +265,14 @@ class SafetyLayer:
         return self.shown.outputs(self.fault)
 
 
+def beyond_limits_expr(params: ArmParams, q):
+    """How far each joint is past its limits, signed (rad; 0 within [q_min, q_max])."""
+    return q - ca.fmin(ca.fmax(q, ca.DM(params.q_min)), ca.DM(params.q_max))
+
+
 def safety_layer_expr(model: ArmModel, inp: LawInputs, fallback: ControllerGains | None = None,
                       tank: TankLink | None = None, F_raw=None, dq_safe=None,
-                      D_cap=None) -> SafetyLayer:
+                      D_cap=None, tau_spring=None) -> SafetyLayer:
     """The law (steps 1-4) on ``inp`` inside its safety layer (the module's docstring;
     docs/safety.md) (``inp``'s ``beyond`` and ``adaptive_damping`` are the layer's: the barrier on
     the arm's limits and the adaptive damping on). ``tank``: the energy tank's link (None: none).
@@ -275,7 +280,9 @@ def safety_layer_expr(model: ArmModel, inp: LawInputs, fallback: ControllerGains
     is seen on its own tick, not after the filter's lag; default ``F_e``). ``dq_safe``: the rates
     the safe torque damps (default ``dq``; the tick's 0 where the joint sensor is implausible: a
     frozen dq is no rate). ``D_cap``: the largest damping the safe torque applies (N m s/rad; the
-    tick's, ``control.supervisor.damping_cap_expr``; None: D_safe as it is)."""
+    tick's, ``control.supervisor.damping_cap_expr``; None: D_safe as it is). ``tau_spring``: a
+    torque the safe torque adds where q is valid (the tick's limit spring, SR-19,
+    ``control.supervisor.limit_spring_expr``; None: none)."""
     params = model.params
     q, dq, g, F_e = inp.q, inp.dq, inp.g, inp.F_e
     fallback = ControllerGains.for_arm(params) if fallback is None else fallback
@@ -292,8 +299,7 @@ def safety_layer_expr(model: ArmModel, inp: LawInputs, fallback: ControllerGains
     F_want = inp.F_d if inp.F_law is None else inp.F_law
     F_d_eff = ca.if_else(over, ca.DM.zeros(2), ca.fmin(ca.fmax(F_want, -F_max), F_max))
 
-    lo, hi = ca.DM(params.q_min), ca.DM(params.q_max)
-    beyond = q - ca.fmin(ca.fmax(q, lo), hi)  # 0 within the limits
+    beyond = beyond_limits_expr(params, q)
     law = law_expr(model, dataclasses.replace(inp, F_d=F_d_eff, beyond=beyond,
                                               adaptive_damping=True), tank)
     tau_law, ddq_law, x, dx, Phi, z, w = law.tau, law.ddq_cmd, law.x, law.dx, law.Phi, law.z, law.w
@@ -304,14 +310,16 @@ def safety_layer_expr(model: ArmModel, inp: LawInputs, fallback: ControllerGains
 
     # the safe torque: G(q) - D dq, D = D_safe (at most D_cap), each entry where its inputs are
     # valid (SR-3)
-    damp = -(D_safe if D_cap is None else ca.fmin(D_safe, D_cap)) * (dq if dq_safe is None
-                                                                       else dq_safe)
+    rate = (D_safe if D_cap is None else ca.fmin(D_safe, D_cap)) * (dq if dq_safe is None
+                                                                    else dq_safe)
     dq_valid = INPUT_RANGES["dq"]
-    tau_safe = ca.vertcat(*[ca.if_else(in_range(dq_valid, dq[i], ca.floor), damp[i], 0)
-                            for i in range(params.n)])
+    damped = ca.vertcat(*[ca.if_else(in_range(dq_valid, dq[i], ca.floor), rate[i], 0)
+                          for i in range(params.n)])
     q_ok = state_ok["q"]
-    if params.gravity != 0.0:
-        tau_safe = tau_safe + ca.if_else(q_ok, model.G(q), ca.DM.zeros(params.n))
+    tau_safe = (ca.if_else(q_ok, model.G(q), ca.DM.zeros(params.n)) - damped
+                if params.gravity != 0.0 else -damped)
+    if tau_spring is not None:
+        tau_safe = tau_spring + tau_safe
     tau_law_s, over_law = scale_to_limit(tau_law, tau_max)
     tau_safe_s, over_safe = scale_to_limit(tau_safe, tau_max)
     tau = ca.if_else(ok, tau_law_s, tau_safe_s)

@@ -15,11 +15,14 @@ import numpy as np
 from hic_sym.arm.model import ArmModel, arm_model
 from hic_sym.arm.params import ArmParams
 from hic_sym.control.faults import all_ok, ranges_ok_expr
+from hic_sym.control.gain_spec import GAIN_RANGES
+from hic_sym.control.law import beyond_limits_expr
 from hic_sym.control.ranges import GAIN_MAX, INPUT_MAX, INPUT_RANGES, SEQ_MODULUS, TICK_RANGES
 
 __all__ = ["T_PLAUSIBLE", "REACH_MARGIN", "plausibility_expr", "reference_governor_expr",
            "watchdog_expr", "force_filter_expr", "momentum_observer_expr", "inertia_floor",
-           "damping_cap_expr", "FLOOR_SAMPLES", "FLOOR_MARGIN"]
+           "damping_cap_expr", "FLOOR_SAMPLES", "FLOOR_MARGIN", "inertia_ceiling",
+           "limit_spring_expr"]
 
 T_PLAUSIBLE = 0.1
 """The plausibility sum's time constant (s): it forgets a step of q against dq within about 0.1
@@ -226,3 +229,34 @@ def damping_cap_expr(params: ArmParams, dt):
     latched arm slows without the chatter a stronger D gives (docs/safety.md, SR-3)."""
     return inertia_floor(params) / dt
 
+
+
+@functools.cache
+def inertia_ceiling(params: ArmParams) -> tuple[tuple[float, ...], float]:
+    """Each joint's largest inertia M_ii(q) over the FLOOR_SAMPLES configurations (kg m^2), and
+    rho, the largest eigenvalue of M(q)^-1 diag(those) over them divided by FLOOR_MARGIN (a margin
+    for the samples missing the true maximum): the spring k diag(M_ii) on the arm's modes is at
+    most rho k. docs/safety.md (SR-19) has the paper's arm's."""
+    model = arm_model(params)
+    q = np.random.default_rng(0).uniform(-math.pi, math.pi, (params.n, FLOOR_SAMPLES))
+    Ms = np.array(model.M.map(FLOOR_SAMPLES)(q)).reshape(params.n, FLOOR_SAMPLES, params.n)
+    Ms = Ms.transpose(1, 0, 2)
+    top = np.einsum("kii->ki", Ms).max(axis=0)
+    rho = max(float(np.linalg.eigvals(np.linalg.solve(M, np.diag(top))).real.max()) for M in Ms)
+    return tuple(float(m) for m in top), rho / FLOOR_MARGIN
+
+
+def limit_spring_expr(params: ArmParams, g: dict, q, dt):
+    """SR-19: the safe torque's spring on a joint past its limit, -M_ii,max K_jl beyond_i (N m):
+    the limit barrier's stiffness ``K_jl`` (1/s^2) in the joint's largest inertia
+    (``inertia_ceiling``), so that a latched arm is held at its limits as the law's barrier holds
+    it; 0 where q is invalid, K_jl is invalid, or K_jl is above 1 / (4 rho dt^2): held over a tick,
+    a stiffer spring would move a mode of the arm by more than omega dt = 1/2 and chatter as a
+    stronger damping does (SR-3). ``g``: the gains' symbols; ``q`` the joint angles (rad); ``dt``
+    the tick (s, valid). The product K_jl beyond is the law's barrier's own (one expression)."""
+    top, rho = inertia_ceiling(params)
+    K_jl = g["K_jl"]
+    ok = (ranges_ok_expr(GAIN_RANGES, g)["K_jl"] * all_ok(ranges_ok_expr(
+        {"q": INPUT_RANGES["q"]}, {"q": q})) * (K_jl * (dt * dt) <= 0.25 / rho))
+    return ca.if_else(ok, -ca.DM(top) * (K_jl * beyond_limits_expr(params, q)),
+                      ca.DM.zeros(params.n))

@@ -14,7 +14,8 @@ out, no hidden globals):
   a gain, tick parameter, ``F_seq``, ``reset`` or state entry outside its range in
   ``control.ranges``), a non-finite law result or a stale force sensor latches, and the torque is
   the safe torque G(q) - D dq **on that very tick** (the rate limit never delays it; D = D_safe,
-  at most the arm's inertia floor over dt, ``supervisor.damping_cap_expr``), scaled
+  at most the arm's inertia floor over dt, ``supervisor.damping_cap_expr``; SR-19's limit spring
+  on a joint past its limit, ``supervisor.limit_spring_expr``), scaled
   into tau_max; the latch clears only on a rising edge of ``reset`` (0 on the last tick, 1 now) on a
   tick whose inputs are all valid;
 - a stale-sensor watchdog (SR-6): ``F_seq`` is the sensor's counter modulo 2^16 (0..65535); a
@@ -122,6 +123,7 @@ from hic_sym.control.shaping import (
 from hic_sym.control.supervisor import (
     damping_cap_expr,
     force_filter_expr,
+    limit_spring_expr,
     momentum_observer_expr,
     plausibility_expr,
     reference_governor_expr,
@@ -224,11 +226,13 @@ def build_tick(params: ArmParams | None = None, gains: ControllerGains | None = 
     # SR-17: the momentum observer (restarted on the first tick and after a latch)
     p_hat, _, collided = momentum_observer_expr(model, st, tau_prev, F_raw, v["p_hat"],
                                                 started * (1 - latch) * joints_ok, tp)
+    dt_safe = ca.if_else(tick_in["dt"], dt, TICK_DEFAULTS["dt"])  # SR-3, SR-19: the safe torque's
     layer = safety_layer_expr(
         model, LawInputs(st["q"], st["dq"], x_g, dx_g, ddx_g, st["F_d"], F_fb, g, F_law=F_law,
                          K_z=K_z), fallback=gains, tank=link, F_raw=F_raw,
         dq_safe=ca.if_else(implausible, ca.DM.zeros(n), st["dq"]),
-        D_cap=damping_cap_expr(params, ca.if_else(tick_in["dt"], dt, TICK_DEFAULTS["dt"])))
+        D_cap=damping_cap_expr(params, dt_safe),
+        tau_spring=limit_spring_expr(params, g, st["q"], dt_safe))
     # SR-11: the hand faster than v_max latches (its speed from the valid state, J(q) dq)
     over_speed = tick_in["v_max"] * joints_ok * (ca.sumsqr(layer.shown.dx)
                                                  > tp["v_max"] * tp["v_max"])
@@ -243,12 +247,10 @@ def build_tick(params: ArmParams | None = None, gains: ControllerGains | None = 
     tau, latched, fault_out, P_lag = _limited_torque(
         layer, tau_prev, dtau_max * dt, valid_now, latch * (1 - rising),
         Flags(stale, over_speed, governed, ref_ok, implausible, collided), draw)
-    # the first reading starts it
-    seq_next = ca.if_else(advanced + seq_ok * (1 - started) > 0, F_seq, seq_prev)
+    seq_next = ca.if_else(advanced + seq_ok * (1 - started) > 0, F_seq, seq_prev)  # or the first
     reset_next = ca.if_else(reset_ok, reset, 1)  # an invalid reset counts as held high
-    # the tank, once a tick (latched, the safe torque: the governed actions deliver nothing)
     E_next = (tank_update_expr(layer, link, E_prev, tank_p, dt, latched, tank_ok, P_lag) if tank
-              else ca.if_else(tank_ok, E_prev, 0))
+              else ca.if_else(tank_ok, E_prev, 0))  # once a tick (latched: nothing delivered)
     x_g_next = ca.if_else(ref_ok, x_g, v["x_g"])  # an invalid reference: the governor's kept
     # every entry finite by construction, for every input (SR-1; the property and exhaustive tests
     # check it): F_f a convex step between valid readings, or kept; tau the limited candidate or the
