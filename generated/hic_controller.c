@@ -1124,4 +1124,4 @@ CASADI_SYMBOL_EXPORT int hic_controller_work_bytes(casadi_int *sz_arg, casadi_in
 
 /* hic_sym: SHA-256 of the inputs these sources were generated from */
 CASADI_SYMBOL_EXPORT const char* hic_controller_source_hash(void);
-const char* hic_controller_source_hash(void) { return "283c9311f9304039d602183e1b0cb53047209e76c5a3306cb30e82227a021430"; }
+const char* hic_controller_source_hash(void) { return "c77a142199b85a1f0b7aaf238a11b4bcdcea974d1a5851c2ee4709f62275b6d0"; }

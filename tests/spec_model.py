@@ -32,7 +32,7 @@ N = 3
 INERTIA_FLOOR = inertia_floor(ArmParams.paper())
 DEFAULT_TAU_MAX = np.array([40.0] * N)  # the build's defaults: the fallbacks of SR-2 and SR-3
 DEFAULT_D_SAFE = 3.0  # (the gain table's default since issue 38; tests/test_supervisor.py holds it)
-# SR-19's spring: each joint's largest inertia and the bound rho on the arm's modes (held to a grid
+# SR-19's brake: each joint's largest inertia and the bound rho on the arm's modes (held to a grid
 # by tests/test_supervisor.py)
 INERTIA_CEILING, RHO = inertia_ceiling(ArmParams.paper())
 
@@ -143,41 +143,41 @@ def state_valid(xs) -> bool:
     return all(accepts(STATE_RANGES[k], v) for k in STATE_RANGES for v in _entries(parts[k]))
 
 
-def spring_cap_margin(gains: dict) -> float:
-    """How far K_jl dt^2 is from SR-19's cap 1 / (4 rho), relative (inf: no spring to judge)."""
-    K, dt = _one(gains["K_jl"]), _one(gains["dt"])
-    if not accepts(GAIN_RANGES["K_jl"], gains["K_jl"]) or K == 0:
-        return math.inf
-    dt = dt if accepts(TICK_RANGES["dt"], gains["dt"]) else 1e-3
-    return abs(K * dt * dt * 4 * RHO - 1)
+def safe_damping(gains: dict) -> tuple[float, float]:
+    """SR-3's damping D = min(D_safe, the cap) and the cap, the inertia floor / dt (N m s/rad; the
+    default D_safe if the input is invalid, the default dt of 1 ms if dt is)."""
+    D = _one(gains["D_safe"]) if accepts(GAIN_RANGES["D_safe"], gains["D_safe"]) else DEFAULT_D_SAFE
+    dt = _one(gains["dt"]) if accepts(TICK_RANGES["dt"], gains["dt"]) else 1e-3
+    cap = INERTIA_FLOOR / dt
+    return min(D, cap), cap
 
 
-def limit_spring(q, gains: dict) -> np.ndarray:
-    """SR-19: -M_ii,max K_jl (q_i - its limit) on a joint past its limit, where every joint angle is
-    valid, K_jl is valid and K_jl dt^2 <= 1 / (4 rho) (dt the default 1 ms if invalid); else 0."""
+def limit_brake(q, dq, gains: dict) -> np.ndarray:
+    """SR-19: -M_ii,max B dq_i on a joint past its limit, B = min(B_jl, (cap - D) / (rho floor))
+    (SR-3's damping D and its cap, ``safe_damping``), where every joint angle and rate is valid and
+    B_jl is valid; else 0 (the caller passes dq = 0 for an implausible joint sensor)."""
     P = ArmParams.paper()
-    q = np.asarray(q, dtype=float)
-    K, dt = _one(gains["K_jl"]), _one(gains["dt"])
-    dt = dt if accepts(TICK_RANGES["dt"], gains["dt"]) else 1e-3
-    if not (all(accepts(INPUT_RANGES["q"], v) for v in q) and accepts(GAIN_RANGES["K_jl"], K)
-            and K * dt * dt <= 0.25 / RHO):
+    q, dq = np.asarray(q, dtype=float), np.asarray(dq, dtype=float)
+    if not (all(accepts(INPUT_RANGES["q"], v) for v in q)
+            and all(accepts(INPUT_RANGES["dq"], v) for v in dq)
+            and accepts(GAIN_RANGES["B_jl"], gains["B_jl"])):
         return np.zeros(N)
-    beyond = q - np.clip(q, P.q_min, P.q_max)
-    return -np.asarray(INERTIA_CEILING) * (K * beyond)
+    D, cap = safe_damping(gains)
+    B = min(_one(gains["B_jl"]), (cap - D) / (RHO * INERTIA_FLOOR))
+    past = (q - np.clip(q, P.q_min, P.q_max)) != 0
+    return -np.asarray(INERTIA_CEILING) * (B * (past * dq))
 
 
 def safe_torque(dq, gains: dict, scaled: bool = True, q=None) -> np.ndarray:
     """SR-3: -D dq, D = min(D_safe, the arm's inertia floor / dt) (the default D_safe if the input
     is invalid, the default dt of 1 ms if dt is), each entry where dq's entry is valid (else 0),
-    plus SR-19's spring at ``q`` (``limit_spring``; None: the inputs' q), scaled into tau_max
+    plus SR-19's brake at ``q`` (``limit_brake``; None: the inputs' q), scaled into tau_max
     (``limit``: an invalid entry the most restrictive), direction kept."""
-    D = _one(gains["D_safe"]) if accepts(GAIN_RANGES["D_safe"], gains["D_safe"]) else DEFAULT_D_SAFE
-    dt = _one(gains["dt"]) if accepts(TICK_RANGES["dt"], gains["dt"]) else 1e-3
-    D = min(D, INERTIA_FLOOR / dt)
+    D, _ = safe_damping(gains)
     dq = np.asarray(dq, dtype=float)
     # each entry where its input is valid
     valid = np.array([accepts(INPUT_RANGES["dq"], v) for v in dq])
-    tau = limit_spring(gains["q"] if q is None else q, gains) - np.where(
+    tau = limit_brake(gains["q"] if q is None else q, dq, gains) - np.where(
         valid, D * np.where(valid, dq, 0.0), 0.0)
     if not scaled:
         return tau

@@ -135,6 +135,27 @@ def test_invalid_tick_parameter_faults_in_c_and_raises_in_python(field, value):
         Device(**{field: value})
 
 
+def test_a_tick_parameter_assigned_to_the_device_is_checked_and_reaches_the_tick():
+    """A new user's finding: ``dev.dt = 0`` was accepted and ignored (the tick kept 1 ms). An
+    assignment goes through ``set``: refused, naming the field and value, or sent to the tick (a
+    200 Hz f_c above Nyquist at 2.5 ms: refused; dt = 2 ms: the tick's own input)."""
+    dev = Device()
+    with pytest.raises(ValueError, match=r"dt must be in \(0, 1\] s, got 0"):
+        dev.dt = 0.0
+    assert dev.dt == 1e-3
+    dev.dt = 2e-3
+    assert dev.dt == 2e-3
+    # the tick's filter step a = dt / (dt + 1 / (2 pi f_c)) with the new dt: F_f = a F_e after a
+    # first reading of 0 (rounding: a few ulp)
+    dev.tick(**{**STATE, "F_e": [0.0, 0.0]}, F_seq=1.0)
+    out = dev.tick(**{**STATE, "F_e": [10.0, 0.0]}, F_seq=2.0)
+    fc = tick.TICK_DEFAULTS["f_c"]
+    assert out["F_f"][0] == pytest.approx(10.0 * 2e-3 / (2e-3 + 1 / (2 * math.pi * fc)), rel=1e-12)
+    with pytest.raises(ValueError, match="f_c"):
+        dev.f_c = 250.0  # Nyquist at 2 ms: 250 Hz
+    assert dev.f_c == tick.TICK_DEFAULTS["f_c"]
+
+
 @pytest.mark.parametrize("field, value, label", [("K_jl", -1.0, "K_jl"),
                                                  ("D_safe", math.nan, "D_safe"),
                                                  ("S", [1.0, 0.5], "S[1]"),

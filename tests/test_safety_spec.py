@@ -661,10 +661,7 @@ def test_property_every_input(build, args):
     q_valid = all(spec_model.accepts(INPUT_RANGES["q"], v) for v in a["q"])
     if not q_valid:
         assert not fault & 8  # SR-8: an invalid joint is not a joint outside its limits
-    # SR-19's cap K_jl dt^2 <= 1 / (4 rho) is judged in the build's arithmetic: within its
-    # rounding (float32: a few ulp of 6e-8 each) either side may hold
-    cap_clear = spec_model.spring_cap_margin(a) > 1e-5
-    if exp.latched and cap_clear:  # SR-3: the safe torque on this very tick
+    if exp.latched:  # SR-3: the safe torque on this very tick
         np.testing.assert_allclose(out["tau"], exp.safe_tau, rtol=rtol, atol=1e-30)
         assert not fault & tick.FAULT_RATE_LIMITED  # SR-8
     elif np.all(np.abs(exp.tau_prev) <= tmax):  # SR-9 (from above a lowered limit the clip jumps)
@@ -680,7 +677,7 @@ def test_property_every_input(build, args):
         alpha_f = dt / (dt + 1 / (2 * math.pi * a["f_c"][0]))
         np.testing.assert_allclose(out["F_f"], xs[:2] + alpha_f * (a["F_e"] - xs[:2]), rtol=rtol,
                                    atol=1e6 * rtol)
-    if exp.latched and cap_clear:  # SR-8: bit 2 exactly when the safe torque had to be scaled down
+    if exp.latched:  # SR-8: bit 2 exactly when the safe torque had to be scaled down
         # SR-13: no rate damped from an implausible sensor
         rates = np.zeros(N) if exp.implausible else a["dq"]
         unscaled = spec_model.safe_torque(rates, a, scaled=False) * (1 - 2.0 ** -20)

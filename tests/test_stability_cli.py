@@ -95,6 +95,11 @@ def test_export_refuses_gains_that_are_not_stable_over_their_range(tmp_path, cap
                  str(tmp_path / "c")]) == 0
     assert "exported although" in capsys.readouterr().err and (
         tmp_path / "c" / "hic_tick.c").is_file()
+    # the export says so itself: its manifest and README record the failed check
+    said = json.loads((tmp_path / "c" / "manifest.json").read_text())["export"]["stability"]
+    assert said.startswith("NOT stable over the range, exported with --allow-unstable") and \
+        "worst rho" in said, said
+    assert "NOT stable over the range" in (tmp_path / "c" / "README.md").read_text()
 
 
 def test_export_accepts_the_range_tuned_gains(range_tuned, tmp_path, capsys):
@@ -102,6 +107,8 @@ def test_export_accepts_the_range_tuned_gains(range_tuned, tmp_path, capsys):
     assert main(["export", "c", "--gains", str(out / "gains.json"), "--out",
                  str(tmp_path / "c")]) == 0
     assert "checked: stable over walls 1000..100000 N/m" in capsys.readouterr().out
+    said = json.loads((tmp_path / "c" / "manifest.json").read_text())["export"]["stability"]
+    assert said.startswith("checked: stable over walls 1000..100000 N/m"), said
     assert load_overrides(out / "gains.json")["K_d"]  # the tuned gains, read back
 
 

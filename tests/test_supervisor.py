@@ -15,7 +15,7 @@ import math
 
 import numpy as np
 import pytest
-from hypothesis import assume, given, settings
+from hypothesis import given, settings
 from hypothesis import strategies as st
 from test_safety_spec import BUILDS, DEFAULTS, STATE, call, running_state
 
@@ -207,8 +207,8 @@ def test_the_inertia_floor_bounds_every_eigenvalue_of_the_mass_matrix():
     assert 0.9 * smallest <= floor <= smallest, (floor, smallest)
 
 
-def test_the_inertia_ceiling_is_each_joints_largest_inertia_and_bounds_the_springs_modes():
-    """SR-19's spring and its cap rest on ``inertia_ceiling``: each joint's M_ii,max within 0.1 %
+def test_the_inertia_ceiling_is_each_joints_largest_inertia_and_bounds_the_brakes_modes():
+    """SR-19's brake and its cap rest on ``inertia_ceiling``: each joint's M_ii,max within 0.1 %
     of the largest M_ii on a 121 x 121 grid of q2, q3 over a whole turn (Pinocchio's crba: M does
     not depend on q1; the samples miss the maximum by little, M_ii being smooth and flat there),
     and rho at least the grid's largest eigenvalue of M^-1 diag(M_ii,max) (FLOOR_MARGIN's 5 %
@@ -270,68 +270,91 @@ def test_the_spec_models_fallbacks_are_the_builds_defaults():
     assert np.array_equal(spec_model.DEFAULT_TAU_MAX, np.asarray(g.tau_max, dtype=float))
 
 
-def _sr19_inputs(q, K_jl: float, dt: float) -> dict:
-    """The spec model's inputs for SR-19 (its spring and SR-3's damping): the defaults, STATE,
+def _sr19_inputs(q, dq, B_jl: float, dt: float) -> dict:
+    """The spec model's inputs for SR-19 (its brake and SR-3's damping): the defaults, STATE,
     then these."""
     return {**{k: v.copy() for k, v in DEFAULTS.items()}, **{k: np.asarray(v, dtype=float)
                                                             for k, v in STATE.items()},
-            "q": np.asarray(q, dtype=float), "K_jl": np.array([K_jl]), "dt": np.array([dt])}
+            "q": np.asarray(q, dtype=float), "dq": np.asarray(dq, dtype=float),
+            "B_jl": np.array([B_jl]), "dt": np.array([dt])}
+
+
+def _latched_at(build, q, dt):
+    """A latched state whose joint sensor has read q at rest (SR-13: a next reading at q with a
+    small rate is plausible)."""
+    xs = running_state(build, 5, q=list(q), dt=dt)
+    xs[tick_index("latch")] = 1.0
+    return xs
 
 
 @settings(max_examples=200, deadline=None, derandomize=True)
 @given(build=st.sampled_from(list(BUILDS)), joint=st.sampled_from([0, 2]),
-       upper=st.booleans(), excess=st.floats(1e-3, 0.5), K_exp=st.floats(0.0, 6.0),
-       dt=st.floats(2e-4, 4.9e-3))
-def test_sr19_the_latched_safe_torque_holds_a_joint_past_its_limit(build, joint, upper, excess,
-                                                                    K_exp, dt):
-    """SR-19 (issue 38: x_d at (0, 2) m, the barrier on, SR-11 latched and the merely damped arm
-    carried joint 1 0.129 rad past its limit): latched, at rest, with a joint past its limit by
-    ``excess``, the safe torque is the limit barrier's spring, -M_ii,max K_jl (q_i - its limit),
-    where K_jl dt^2 <= 1 / (4 rho), scaled into tau_max (spec_model.safe_torque), pushing the
-    joint back; above the cap none (K_jl log-uniform over 1 .. 1e6 1/s^2, both sides of the cap at
-    every dt drawn)."""
+       upper=st.booleans(), excess=st.floats(1e-3, 0.5), rate=st.floats(-2.0, 2.0),
+       B_exp=st.floats(-1.0, 4.0), D_exp=st.floats(-3.0, 1.0), dt=st.floats(2e-4, 4.9e-3))
+def test_sr19_the_latched_safe_torque_brakes_a_joint_past_its_limit(build, joint, upper, excess,
+                                                                    rate, B_exp, D_exp, dt):
+    """SR-19 (issue 38: x_d at (0, 2) m, the barrier on, SR-11 latched and the arm, damped by
+    D_safe alone, coasted 0.129 rad past joint 1's limit): latched, a joint past its limit by
+    ``excess`` moving at ``rate``, the safe torque adds the barrier's damping -M_ii,max B dq on that
+    joint, B = min(B_jl, (cap - D) / (rho floor)): the headroom SR-3's damping D leaves under its
+    cap (B_jl log-uniform over 0.1 .. 1e4 1/s, D_safe over 1e-3 .. 10 N m s/rad, and the tick,
+    so that both bind), scaled into tau_max (spec_model.safe_torque): it opposes the joint's rate,
+    never pushes it, and with D stays within SR-3's cap on every mode of the arm."""
     import spec_model
 
     P = hic_sym.ArmParams.paper()
     q = np.array(STATE["q"], dtype=float)
     q[joint] = (P.q_max[joint] + excess) if upper else (P.q_min[joint] - excess)
-    K = 10.0 ** K_exp
-    inputs = _sr19_inputs(q, K, dt)
-    assume(spec_model.spring_cap_margin(inputs) > 1e-5)  # clear of the cap's rounding
-    xs = running_state(build, 5)
-    xs[tick_index("latch")] = 1.0
-    out = call(build, xs, F_seq=6.0, q=q, dq=[0.0, 0.0, 0.0], K_jl=K, dt=dt)
-    assert out["latched"][0] == 1
-    want = spec_model.safe_torque(np.zeros(3), inputs)
-    # double: a few roundings; float32: 6e-8 relative a factor, a dozen factors, and q and its
-    # limit stored as floats (about 2 ulp of 2 rad, 2.4e-7 rad, on the excess, times M_ii,max K)
+    dq = np.zeros(3)
+    dq[joint] = float(np.float32(rate)) if build == "float32" else rate  # (as the build reads it)
+    B, D_safe = 10.0 ** B_exp, 10.0 ** D_exp
+    inputs = {**_sr19_inputs(q, dq, B, dt), "D_safe": np.array([D_safe])}
+    out = call(build, _latched_at(build, q, dt), F_seq=6.0, q=q, dq=dq, B_jl=B, dt=dt,
+               D_safe=D_safe)
+    assert out["latched"][0] == 1 and not int(out["fault"][0]) & 512  # plausible
+    want = spec_model.safe_torque(dq, inputs)
+    # double: a few roundings; float32: 6e-8 relative a factor, a dozen factors (and the
+    # headroom cap - D, a difference of two O(1) numbers: 1e-6 N m s/rad times the rate)
     f32 = build == "float32"
     np.testing.assert_allclose(out["tau"], want, rtol=1e-5 if f32 else 1e-12,
-                               atol=0.74 * K * 2.4e-7 if f32 else 1e-30)
-    under_cap = K * dt * dt <= 0.25 / spec_model.RHO
-    assert (out["tau"][joint] * (1 if upper else -1) < 0) == under_cap, (out["tau"], K, dt)
+                               atol=1e-6 * abs(rate) + 1e-30 if f32 else 1e-12)
+    assert out["tau"][joint] * rate <= 0.0  # a damper: never along the rate
+    D, cap = spec_model.safe_damping(inputs)
+    # on every mode within SR-3's cap: D + rho M_ii,max B <= cap (in the floor's units)
+    B_eff = min(B, (cap - D) / (spec_model.RHO * spec_model.INERTIA_FLOOR))
+    assert D + spec_model.RHO * spec_model.INERTIA_FLOOR * B_eff <= cap * (1 + 1e-12)
+    brake = spec_model.INERTIA_CEILING[joint] * B_eff * abs(rate)
+    if brake > 1e-3 and abs(want[joint]) < 40.0 * (1 - 1e-6):  # (not scaled)
+        assert abs(out["tau"][joint]) - D * abs(rate) >= 0.5 * brake, (out["tau"], B, dt)
 
 
 @pytest.mark.parametrize("build", list(BUILDS))
-@pytest.mark.parametrize("case", ["q NaN", "q 100 rad", "K_jl 0", "K_jl above the cap",
-                                  "K_jl invalid"])
-def test_sr19_no_spring_where_its_inputs_do_not_allow_one(build, case):
-    """SR-19's spring only from a valid q (an invalid q's other entries are no guide: q NaN or past
-    SR-3's 64 rad on another joint), a valid K_jl (-5: invalid, the build's 0) and one under the cap
-    (1e9 1/s^2 at 1 ms; 1 / (4 rho dt^2) is 2.9e4): latched at rest with joint 1 0.2 rad past its
-    limit, the safe torque is 0 (SR-3's damping of no rate)."""
+@pytest.mark.parametrize("case", ["q NaN", "q 100 rad", "dq NaN", "B_jl 0", "B_jl invalid",
+                                  "D_safe at the cap"])
+def test_sr19_no_brake_where_its_inputs_do_not_allow_one(build, case):
+    """SR-19's brake only from a valid joint sensor (an invalid q or dq's other entries are no
+    guide: q NaN or past SR-3's 64 rad, dq NaN, on another joint), a valid B_jl (-5: invalid, the
+    build's 0), and within the headroom SR-3's damping leaves under its cap (none with D_safe at
+    the cap, 3.49 N m s/rad at 1 kHz): latched with joint 1 0.2 rad past its limit moving out at 1
+    rad/s, its torque is SR-3's damping alone, -D dq; the same tick with B_jl = 50 at the default
+    D_safe brakes harder, with the headroom's B (16 1/s: -3 - 0.738 x 16)."""
+    import spec_model
+
     P = hic_sym.ArmParams.paper()
-    q = [P.q_max[0] + 0.2, -1.0, -1.0]
-    K = {"K_jl 0": 0.0, "K_jl above the cap": 1e9, "K_jl invalid": -5.0}.get(case, 1000.0)
+    q, dq = [P.q_max[0] + 0.2, -1.0, -1.0], [1.0, 0.0, 0.0]
+    B = {"B_jl 0": 0.0, "B_jl invalid": -5.0}.get(case, 50.0)
+    D_safe = 1e3 if case == "D_safe at the cap" else 3.0
+    bad_q, bad_dq = list(q), list(dq)
     if case == "q NaN":
-        q[2] = math.nan
+        bad_q[2] = math.nan
     elif case == "q 100 rad":
-        q[2] = 100.0
-    xs = running_state(build, 5)
-    xs[tick_index("latch")] = 1.0
-    out = call(build, xs, F_seq=6.0, q=q, dq=[0.0, 0.0, 0.0], K_jl=K)
+        bad_q[2] = 100.0
+    elif case == "dq NaN":
+        bad_dq[2] = math.nan
+    xs = _latched_at(build, q, 1e-3)
+    out = call(build, xs, F_seq=6.0, q=bad_q, dq=bad_dq, B_jl=B, D_safe=D_safe)
     assert out["latched"][0] == 1
-    assert np.all(out["tau"] == 0.0), out["tau"]
-    ok = call(build, xs, F_seq=6.0, q=[P.q_max[0] + 0.2, -1.0, -1.0], dq=[0.0, 0.0, 0.0],
-              K_jl=1000.0)
-    assert ok["tau"][0] < 0.0, ok["tau"]  # (the same tick allowed: the spring acts)
+    D = min(D_safe, spec_model.INERTIA_FLOOR / 1e-3)
+    assert out["tau"][0] == pytest.approx(-D, rel=1e-6), out["tau"]  # float32: 6e-8 a factor
+    ok = call(build, xs, F_seq=6.0, q=q, dq=dq, B_jl=50.0)
+    assert ok["tau"][0] < -10.0, ok["tau"]

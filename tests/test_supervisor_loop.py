@@ -90,9 +90,9 @@ def test_an_unreachable_reference_is_projected_and_slowed(build, target):
     moves at v_ref_max: the hand never faster than v_max + 10 %, no joint more than 0.05 rad past
     its limit (the limit barrier on, K_jl = 1000, B_jl = 50, as the issue's trial; measured 0.026
     rad at most, 0.500 m/s, where at (-2, 0) and (0, 2) m the speed limit latches), bit 256 while
-    it acts. At (0, 2) m, beyond joint 1's limit of 80 deg, the latched arm is held by SR-19's
-    spring: 0.019 rad past (0.129 rad merely damped, before SR-19). Not with the barrier off, the
-    paper's law (docs/safety.md)."""
+    it acts. At (0, 2) m, beyond joint 1's limit of 80 deg, the latched arm is stopped by SR-19's
+    brake: 0.037 rad past (0.129 rad damped by D_safe alone, before SR-19). Not with the barrier
+    off, the paper's law (docs/safety.md)."""
     t, S, speed, X, fault = closed_loop(build, 2.0, lambda t,
                                         x0: x0 if t < 0.2 else np.array(target),
                                         K_jl=1000.0, B_jl=50.0)
@@ -355,32 +355,46 @@ def test_no_false_latch_over_the_paper_scenarios_and_the_declared_range_with_noi
     assert mc["runs"] == 1000 and mc["latched"] == 0 and mc["diverged"] == 0, mc
 
 
-@pytest.mark.parametrize("build", list(BUILDS))
-def test_the_latched_limit_spring_at_its_cap_brings_the_joint_back_without_chatter(build):
-    """SR-19 at its stiffest: latched from the start (an operator's reset never given), joint 1
-    0.1 rad past its limit at rest, K_jl just under the cap 1 / (4 rho dt^2) (2.9e4 1/s^2 at 1
-    kHz). The spring, scaled into tau_max, pushes the joint back, SR-3's damping slows it, and the
-    loop does not chatter: within 0.2 s the joint is within its limit and stays there (the spring
-    is one-sided), and the torque on joint 1 changes sign on no more than 2 ticks of the 1000."""
-    import spec_model
-
+def _latched_coast(build: str, B_jl: float, D_safe: float = 3.0, T: float = 1.0):
+    """The latched device loop (a NaN force reading every tick, SR-3) from joint 1 at its limit
+    moving out at 2 rad/s: joint 1's excursion past its limit, its torque and the true hand speed a
+    tick."""
     h = tick.TICK_DEFAULTS["dt"]
-    K = 0.99 * 0.25 / spec_model.RHO / (h * h)
-    s = np.array([P.q_max[0] + 0.1, -1.0, -0.5, 0.0, 0.0, 0.0])
+    s = np.array([P.q_max[0], -1.0, -0.5, 2.0, 0.0, 0.0])
     dev = Device(tick_fn=TICK_FNS[build]())
-    dev.set(K_jl=K)
+    dev.set(B_jl=B_jl, D_safe=D_safe)
     plant = c_function("hic_plant_step")
     plant.set(wall=FREE, h=h)
-    excess, tau1 = [], []
-    for k in range(1000):
+    excess, tau1, speed = [], [], []
+    for k in range(int(round(T / h))):
         out = dev.tick(q=s[:3], dq=s[3:], x_d=[0.3, 0.3], dx_d=[0.0, 0.0], ddx_d=[0.0, 0.0],
-                       F_e=[math.nan, 0.0], F_seq=k + 1)  # a NaN force reading: latched (SR-3)
+                       F_e=[math.nan, 0.0], F_seq=k + 1)
         assert out["latched"][0] == 1
         tau = np.asarray(out["tau"], dtype=float).ravel()
         excess.append(s[0] - P.q_max[0])
         tau1.append(tau[0])
+        speed.append(float(np.linalg.norm(np.asarray(MODEL.J(s[:3]), dtype=float) @ s[3:])))
         s = np.asarray(plant(s=s, tau=tau)["s_next"], dtype=float).ravel().copy()
-    excess = np.array(excess)
-    assert excess.max() <= 0.1 + 1e-12 and np.all(excess[200:] <= 0.0), excess[[0, 100, 200, -1]]
-    flips = np.sum(np.sign(tau1[1:]) * np.sign(tau1[:-1]) < 0)
-    assert flips <= 2, flips
+    return np.array(excess), np.array(tau1), np.array(speed)
+
+
+@pytest.mark.parametrize("build", list(BUILDS))
+@pytest.mark.parametrize("D_safe, B_jl, bound", [(3.0, 50.0, 0.1), (3.0, 1e4, 0.1),
+                                                 (1.0, 50.0, LIMIT_SLACK)])
+def test_the_latched_limit_brake_stops_a_coasting_joint_without_chatter(build, D_safe, B_jl,
+                                                                        bound):
+    """SR-19: latched, joint 1 crossing its limit outward at 2 rad/s. Damped by D_safe alone (B_jl =
+    0) it coasts on (measured 0.39 rad past after 1 s); braked it stops within ``bound`` of the
+    limit and stays, the hand never faster than at the start, and the torque never changes sign (a
+    damper held over a tick that reversed a mode's rate would make it alternate). At the default
+    D_safe (3 N m s/rad of SR-3's 3.49 cap at 1 kHz) the brake has the headroom's 16 1/s, B_jl 50
+    or 1e4 alike (measured 0.081 rad); with D_safe = 1 all of B_jl = 50 (measured 0.040 rad)."""
+    free, _, _ = _latched_coast(build, 0.0, D_safe)
+    excess, tau1, speed = _latched_coast(build, B_jl, D_safe)
+    assert free[-1] > 0.3, free[-1]
+    # stays: under 2e-3 rad of creep in the last half second (the weakly damped other joints still
+    # move: 1.2e-3 rad measured at D_safe = 1)
+    assert excess.max() <= bound and excess[-1] - excess[len(excess) // 2] < 2e-3, \
+        (excess.max(), excess[-1])
+    assert speed.max() <= speed[0] * (1 + 1e-9), (speed.max(), speed[0])
+    assert np.all(tau1 <= 0.0), tau1.max()

@@ -111,9 +111,12 @@ def cmd_export(args) -> int:
         flag = "--" + ranged[0].replace("_", "-")
         raise ValueError(f"{flag} {getattr(args, ranged[0])}: a range checks a scenario's gains; "
                          "give --gains FILE or --scenario-file FILE with it")
-    if (args.gains or ranged) and not _stable_for_export(args, arm, record, scenario, overrides):
-        return 1
-    if not (args.gains or ranged):
+    verdict = "not checked (no gains file or range given)"
+    if args.gains or ranged:
+        verdict = _stable_for_export(args, arm, record, scenario, overrides)
+        if verdict is None:
+            return 1
+    else:
         note("hic-sym: note: the exported gains are not checked for stability on the device loop "
              "(give --gains FILE, or a range such as --walls 1e3:1e5, to check them)")
     if args.what == "fmu":
@@ -125,7 +128,7 @@ def cmd_export(args) -> int:
               f"{len(out['variables'])} variables, hash {out['source_hash'][:12]}) -> {args.out}")
         return 0
     with Staged() as staged:
-        manifest = export_c(staged.folder(args.out), arm, overrides, scenario, origin)
+        manifest = export_c(staged.folder(args.out), arm, overrides, scenario, origin, verdict)
     files = sorted(p.name for p in Path(args.out).iterdir() if p.is_file())
     print(
         f"exported the controller and the tick (hash {manifest['source_hash'][:12]}) -> "
@@ -164,10 +167,11 @@ def _export_plant(args) -> int:
     return 0
 
 
-def _stable_for_export(args, arm, record, scenario, overrides: dict) -> bool:
-    """Whether the gains file's gains hold its recorded range (or, without one, the scenario's; said
-    so) on the device loop: the stability map of ``hic-sym stability``, printed when they do not.
-    ``--allow-unstable`` exports them anyway, saying so."""
+def _stable_for_export(args, arm, record, scenario, overrides: dict) -> str | None:
+    """The verdict on whether the gains file's gains hold its recorded range (or, without one, the
+    scenario's; said so) on the device loop: the stability map of ``hic-sym stability``, printed
+    when they do not, and None (refused). ``--allow-unstable`` exports them anyway, saying so, and
+    the verdict says it too (the export's manifest and README record it)."""
     from hic_sym.studies.stability import stability_map
 
     env, margin, source = env_from_args(args, scenario, record)
@@ -180,14 +184,14 @@ def _stable_for_export(args, arm, record, scenario, overrides: dict) -> bool:
     m = stability_map(scenario, scenario.jla, env=env, margin=margin, **ov)
     if m.holds:
         print(f"checked: {m.verdict()}")
-        return True
+        return f"checked: {m.verdict()}"
     msg = f"{what}: {m.verdict()}; {m.why()}"
     if args.allow_unstable:
         print(f"hic-sym: warning: exported although {msg} (--allow-unstable)", file=sys.stderr)
-        return True
+        return f"NOT stable over the range, exported with --allow-unstable: {msg}"
     print(f"hic-sym: error: refusing to export gains that are not stable over the range: {msg} "
           "(--allow-unstable to export them anyway)", file=sys.stderr)
-    return False
+    return None
 
 
 def cmd_stability(args) -> int:

@@ -64,8 +64,10 @@ def sha256_hex(data: bytes) -> str:
     return hashlib.sha256(data).hexdigest()
 
 
-def compile_unit(c_path: Path, so_path: Path, flags: list[str] | None = None) -> None:
-    """Compile one source into a shared library (temporary name, then an atomic rename)."""
+def compile_unit(c_path: Path, so_path: Path, flags: list[str] | None = None,
+                 libs: list[str] | None = None) -> None:
+    """Compile one source into a shared library (temporary name, then an atomic rename), linked
+    with ``libs`` (e.g. ["-lmvec"]) and libm."""
     flags = cflags() if flags is None else flags
     cc = compiler()
     if shutil.which(cc) is None:
@@ -74,7 +76,7 @@ def compile_unit(c_path: Path, so_path: Path, flags: list[str] | None = None) ->
     fd, tmp = tempfile.mkstemp(dir=so_path.parent, prefix=f".{so_path.name}.", suffix=".tmp")
     os.close(fd)
     try:
-        cmd = [cc, *flags, str(c_path), "-o", tmp, "-lm"]
+        cmd = [cc, *flags, str(c_path), "-o", tmp, *(libs or []), "-lm"]
         proc = subprocess.run(cmd, capture_output=True, text=True)
         if proc.returncode != 0:
             raise BuildError(

@@ -256,13 +256,15 @@ def _fault_table() -> str:
             "| bit | hic_controller | hic_tick |\n| --- | --- | --- |\n" + rows)
 
 
-def _readme(params: ArmParams, digest: str, fns: dict, defaults: ExportDefaults) -> str:
+def _readme(params: ArmParams, digest: str, fns: dict, defaults: ExportDefaults,
+            stability: str) -> str:
     arm = ", ".join(f"{k} {_fmt(getattr(params, k))}"
                     for k in ("lengths", "masses", "q_min", "q_max", "gravity"))
     return f"""# hic_sym export: the controller and the tick for one arm
 
 Source hash `{digest}` (in `manifest.json`, and returned by each unit's `<unit>_source_hash()`).
 The arm ({params.n} joints): {arm}.
+Stability of the compiled-in gains on the device loop: {stability}.
 {_frames(params)}
 
 Files: `hic_controller.c/.h` (the control law, double), `hic_tick.c/.h` (the device tick: force
@@ -302,11 +304,14 @@ Link with `-lm` (sinf, cosf, sqrtf, ...).
 
 
 def export_c(out_dir, params: ArmParams | None = None, gains: dict | None = None, scenario=None,
-             origin="given") -> dict:
+             origin="given", stability: str = "not checked") -> dict:
     """Write the controller and the tick for ``params`` (default: the paper's arm) into ``out_dir``:
     the C sources and headers (the tick also in float32), ``manifest.json`` and ``README.md``, with
     ``export_defaults(params, gains, scenario, origin)`` compiled in as the defaults (the law's
-    safety fallback, tau_max, D_safe, F_max and w_0, among them). Returns the manifest."""
+    safety fallback, tau_max, D_safe, F_max and w_0, among them). ``stability``: what the caller's
+    stability check of those gains found (``hic-sym export c``'s verdict, a failed one exported
+    with --allow-unstable included), written into the manifest and the README. Returns the
+    manifest."""
     params = ArmParams.paper() if params is None else params
     if not isinstance(params, ArmParams):
         raise ValueError(f"params must be an ArmParams, got {type(params).__name__}")
@@ -330,10 +335,10 @@ def export_c(out_dir, params: ArmParams | None = None, gains: dict | None = None
     manifest = write_units(fns, out_dir, digest, {**config.describe(), "gains_default": d.values},
                            edit=edit)
     manifest["export"] = {"units": list(EXPORT_UNITS), "defaults": d.values, "origins": d.origins,
-                          "source": d.source}
+                          "source": d.source, "stability": stability}
     atomic_write(out_dir / "manifest.json", (json.dumps(manifest, indent=2, sort_keys=True,
                                                         default=list) + "\n").encode())
-    atomic_write(out_dir / "README.md", _readme(params, digest, by_unit, d).encode())
+    atomic_write(out_dir / "README.md", _readme(params, digest, by_unit, d, stability).encode())
     return manifest
 
 

@@ -34,7 +34,7 @@ STRICT = ["-std=c99", "-O2", "-fno-math-errno", "-Wall", "-Wextra", "-Werror", "
 # the tick's optimisation for the Cortex-M4F, after STRICT's -O2: -O3, and no scheduling after the
 # register allocation, which on this straight-line code splits Thumb-2's IT blocks (more IT
 # instructions) to hide latencies that an in-order core with single-cycle FPU operations barely has
-# (docs/verification/report.md measures the tick; docs/device.md has the three builds' counts)
+# (docs/verification/report.md measures the tick; docs/verification.md has the builds' counts)
 TARGET_OPT = ["-O3", "-fno-schedule-insns2"]
 FIRMWARE = Path(__file__).parent / "firmware"
 CALIBRATION_INSTRUCTIONS = 200000  # the firmware's delay loop: 100000 x (subs, bne)

@@ -272,7 +272,7 @@ def beyond_limits_expr(params: ArmParams, q):
 
 def safety_layer_expr(model: ArmModel, inp: LawInputs, fallback: ControllerGains | None = None,
                       tank: TankLink | None = None, F_raw=None, dq_safe=None,
-                      D_cap=None, tau_spring=None) -> SafetyLayer:
+                      D_cap=None, tau_limit=None) -> SafetyLayer:
     """The law (steps 1-4) on ``inp`` inside its safety layer (the module's docstring;
     docs/safety.md) (``inp``'s ``beyond`` and ``adaptive_damping`` are the layer's: the barrier on
     the arm's limits and the adaptive damping on). ``tank``: the energy tank's link (None: none).
@@ -280,9 +280,9 @@ def safety_layer_expr(model: ArmModel, inp: LawInputs, fallback: ControllerGains
     is seen on its own tick, not after the filter's lag; default ``F_e``). ``dq_safe``: the rates
     the safe torque damps (default ``dq``; the tick's 0 where the joint sensor is implausible: a
     frozen dq is no rate). ``D_cap``: the largest damping the safe torque applies (N m s/rad; the
-    tick's, ``control.supervisor.damping_cap_expr``; None: D_safe as it is). ``tau_spring``: a
-    torque the safe torque adds where q is valid (the tick's limit spring, SR-19,
-    ``control.supervisor.limit_spring_expr``; None: none)."""
+    tick's, ``control.supervisor.damping_cap_expr``; None: D_safe as it is). ``tau_limit``: a
+    torque the safe torque adds, a function of its damping D (the tick's limit brake, SR-19,
+    ``control.supervisor.limit_brake_expr``, 0 where q or dq is invalid; None: none)."""
     params = model.params
     q, dq, g, F_e = inp.q, inp.dq, inp.g, inp.F_e
     fallback = ControllerGains.for_arm(params) if fallback is None else fallback
@@ -310,16 +310,16 @@ def safety_layer_expr(model: ArmModel, inp: LawInputs, fallback: ControllerGains
 
     # the safe torque: G(q) - D dq, D = D_safe (at most D_cap), each entry where its inputs are
     # valid (SR-3)
-    rate = (D_safe if D_cap is None else ca.fmin(D_safe, D_cap)) * (dq if dq_safe is None
-                                                                    else dq_safe)
+    D = D_safe if D_cap is None else ca.fmin(D_safe, D_cap)
+    rate = D * (dq if dq_safe is None else dq_safe)
     dq_valid = INPUT_RANGES["dq"]
     damped = ca.vertcat(*[ca.if_else(in_range(dq_valid, dq[i], ca.floor), rate[i], 0)
                           for i in range(params.n)])
     q_ok = state_ok["q"]
     tau_safe = (ca.if_else(q_ok, model.G(q), ca.DM.zeros(params.n)) - damped
                 if params.gravity != 0.0 else -damped)
-    if tau_spring is not None:
-        tau_safe = tau_spring + tau_safe
+    if tau_limit is not None:
+        tau_safe = tau_limit(D) + tau_safe
     tau_law_s, over_law = scale_to_limit(tau_law, tau_max)
     tau_safe_s, over_safe = scale_to_limit(tau_safe, tau_max)
     tau = ca.if_else(ok, tau_law_s, tau_safe_s)

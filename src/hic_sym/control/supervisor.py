@@ -22,7 +22,7 @@ from hic_sym.control.ranges import GAIN_MAX, INPUT_MAX, INPUT_RANGES, SEQ_MODULU
 __all__ = ["T_PLAUSIBLE", "REACH_MARGIN", "plausibility_expr", "reference_governor_expr",
            "watchdog_expr", "force_filter_expr", "momentum_observer_expr", "inertia_floor",
            "damping_cap_expr", "FLOOR_SAMPLES", "FLOOR_MARGIN", "inertia_ceiling",
-           "limit_spring_expr"]
+           "limit_brake_expr"]
 
 T_PLAUSIBLE = 0.1
 """The plausibility sum's time constant (s): it forgets a step of q against dq within about 0.1
@@ -235,8 +235,8 @@ def damping_cap_expr(params: ArmParams, dt):
 def inertia_ceiling(params: ArmParams) -> tuple[tuple[float, ...], float]:
     """Each joint's largest inertia M_ii(q) over the FLOOR_SAMPLES configurations (kg m^2), and
     rho, the largest eigenvalue of M(q)^-1 diag(those) over them divided by FLOOR_MARGIN (a margin
-    for the samples missing the true maximum): the spring k diag(M_ii) on the arm's modes is at
-    most rho k. docs/safety.md (SR-19) has the paper's arm's."""
+    for the samples missing the true maximum): a damping B diag(M_ii) is at most rho B on the arm's
+    modes. docs/safety.md (SR-19) has the paper's arm's."""
     model = arm_model(params)
     q = np.random.default_rng(0).uniform(-math.pi, math.pi, (params.n, FLOOR_SAMPLES))
     Ms = np.array(model.M.map(FLOOR_SAMPLES)(q)).reshape(params.n, FLOOR_SAMPLES, params.n)
@@ -246,17 +246,20 @@ def inertia_ceiling(params: ArmParams) -> tuple[tuple[float, ...], float]:
     return tuple(float(m) for m in top), rho / FLOOR_MARGIN
 
 
-def limit_spring_expr(params: ArmParams, g: dict, q, dt):
-    """SR-19: the safe torque's spring on a joint past its limit, -M_ii,max K_jl beyond_i (N m):
-    the limit barrier's stiffness ``K_jl`` (1/s^2) in the joint's largest inertia
-    (``inertia_ceiling``), so that a latched arm is held at its limits as the law's barrier holds
-    it; 0 where q is invalid, K_jl is invalid, or K_jl is above 1 / (4 rho dt^2): held over a tick,
-    a stiffer spring would move a mode of the arm by more than omega dt = 1/2 and chatter as a
-    stronger damping does (SR-3). ``g``: the gains' symbols; ``q`` the joint angles (rad); ``dt``
-    the tick (s, valid). The product K_jl beyond is the law's barrier's own (one expression)."""
+def limit_brake_expr(params: ArmParams, g: dict, q, dq, D, D_cap, plausible):
+    """SR-19: the safe torque's brake on a joint past its limit, -M_ii,max B dq_i (N m): the limit
+    barrier's damping ``B_jl`` (1/s) in the joint's largest inertia (``inertia_ceiling``), so
+    that a latched arm that coasts past a limit is stopped there as the law's barrier stops it. A
+    damper: it never pushes a joint (no energy into the arm). B is B_jl at most (D_cap - D) /
+    (rho floor): with SR-3's damping ``D`` (N m s/rad) it stays within SR-3's cap ``D_cap`` on
+    every mode of the arm (held over a tick, no mode's rate reversed; ``floor``, SR-3's inertia
+    floor, is D_cap dt). 0 where q or dq is invalid, the joint sensor implausible (``plausible``
+    0: a frozen dq is no rate) or B_jl invalid. ``g``: the gains' symbols; ``q``, ``dq`` the joint
+    sensor (rad, rad/s)."""
     top, rho = inertia_ceiling(params)
-    K_jl = g["K_jl"]
-    ok = (ranges_ok_expr(GAIN_RANGES, g)["K_jl"] * all_ok(ranges_ok_expr(
-        {"q": INPUT_RANGES["q"]}, {"q": q})) * (K_jl * (dt * dt) <= 0.25 / rho))
-    return ca.if_else(ok, -ca.DM(top) * (K_jl * beyond_limits_expr(params, q)),
-                      ca.DM.zeros(params.n))
+    B = g["B_jl"]
+    joints = all_ok(ranges_ok_expr({k: INPUT_RANGES[k] for k in ("q", "dq")}, {"q": q, "dq": dq}))
+    ok = ranges_ok_expr(GAIN_RANGES, g)["B_jl"] * joints * plausible
+    B = ca.fmin(B, (D_cap - D) * (1 / (rho * inertia_floor(params))))  # the headroom under it
+    beyond = beyond_limits_expr(params, q)
+    return ca.if_else(ok, -ca.DM(top) * (B * ((beyond != 0) * dq)), ca.DM.zeros(params.n))

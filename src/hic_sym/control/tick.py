@@ -14,8 +14,8 @@ out, no hidden globals):
   a gain, tick parameter, ``F_seq``, ``reset`` or state entry outside its range in
   ``control.ranges``), a non-finite law result or a stale force sensor latches, and the torque is
   the safe torque G(q) - D dq **on that very tick** (the rate limit never delays it; D = D_safe,
-  at most the arm's inertia floor over dt, ``supervisor.damping_cap_expr``; SR-19's limit spring
-  on a joint past its limit, ``supervisor.limit_spring_expr``), scaled
+  at most the arm's inertia floor over dt, ``supervisor.damping_cap_expr``; SR-19's limit brake
+  on a joint past its limit, ``supervisor.limit_brake_expr``), scaled
   into tau_max; the latch clears only on a rising edge of ``reset`` (0 on the last tick, 1 now) on a
   tick whose inputs are all valid;
 - a stale-sensor watchdog (SR-6): ``F_seq`` is the sensor's counter modulo 2^16 (0..65535); a
@@ -123,7 +123,7 @@ from hic_sym.control.shaping import (
 from hic_sym.control.supervisor import (
     damping_cap_expr,
     force_filter_expr,
-    limit_spring_expr,
+    limit_brake_expr,
     momentum_observer_expr,
     plausibility_expr,
     reference_governor_expr,
@@ -231,8 +231,8 @@ def build_tick(params: ArmParams | None = None, gains: ControllerGains | None = 
         model, LawInputs(st["q"], st["dq"], x_g, dx_g, ddx_g, st["F_d"], F_fb, g, F_law=F_law,
                          K_z=K_z), fallback=gains, tank=link, F_raw=F_raw,
         dq_safe=ca.if_else(implausible, ca.DM.zeros(n), st["dq"]),
-        D_cap=damping_cap_expr(params, dt_safe),
-        tau_spring=limit_spring_expr(params, g, st["q"], dt_safe))
+        D_cap=(D_cap := damping_cap_expr(params, dt_safe)), tau_limit=lambda D: limit_brake_expr(
+            params, g, st["q"], st["dq"], D, D_cap, 1 - implausible))
     # SR-11: the hand faster than v_max latches (its speed from the valid state, J(q) dq)
     over_speed = tick_in["v_max"] * joints_ok * (ca.sumsqr(layer.shown.dx)
                                                  > tp["v_max"] * tp["v_max"])

@@ -129,9 +129,15 @@ class Device:
         if tp:
             vals = check_tick_params(**{k: tp.get(k, getattr(self, k)) for k in TICK_PARAMS})
             for k, v in vals.items():
-                setattr(self, k, v)
+                object.__setattr__(self, k, v)
             self._fn.set(**vals)
         self._fn.set(**inputs)
+
+    def __setattr__(self, name: str, value) -> None:
+        """A tick parameter assigned after construction goes through ``set`` (checked, sent)."""
+        if name in TICK_PARAMS and "_fn" in self.__dict__:
+            return self.set(**{name: value})
+        object.__setattr__(self, name, value)
 
     def tick(self, reset: bool = False, **inputs) -> dict:
         """One tick. ``reset`` is the operator's reset line: the latch clears on its rising edge
