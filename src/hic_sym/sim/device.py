@@ -36,14 +36,13 @@ __all__ = ["Device", "run", "run_prepared", "device_result", "REPLAY_FIELDS",
 
 @dataclass
 class Device:
-    """A controller tick as a device runs it: owns the state, calls the compiled ``hic_tick``
-    through ``runtime.CFunction``. ``tick(q=..., dq=..., x_d=..., F_e=..., F_seq=...)`` returns the
-    outputs (copies); gains and references not given keep their values (the arm's default gains at
-    the start, ``ControllerGains.for_arm``; the energy tank off: ``set(tank=1, E_t0=...)`` turns it
-    on, its energy in ``state``). ``config``: the generated code whose ``hic_tick`` it calls (its
-    ``ctrl`` is the arm; None: the paper's configuration). ``tick_fn``: a tick to call instead of
-    the compiled library's (None), with ``runtime.CFunction``'s interface (``set``, a call with
-    ``copy=True``, ``inputs``, ``outputs``): the target's, through ``codegen.pil.RemoteTick``.
+    """A controller tick as a device runs it: owns the state, calls the compiled ``hic_tick``.
+    ``tick(q=..., dq=..., x_d=..., F_e=..., F_seq=...)`` returns the outputs (copies); gains and
+    references not given keep their values (the arm's default gains, the tank off: ``set(tank=1,
+    E_t0=...)``, its energy in ``state``). ``config``: the generated code it calls (None: the
+    paper's). ``tick_fn``: a tick with ``runtime.CFunction``'s interface to call instead: the
+    float32 build's, ``CFunction(codegen.build.library_f32(), "hic_tick", real=numpy.float32)``, or
+    the target's, ``codegen.pil.RemoteTick``.
 
     Attributes
     ----------
@@ -128,16 +127,14 @@ class Device:
         tp = {k: inputs.pop(k) for k in TICK_PARAMS if k in inputs}
         if tp:
             vals = check_tick_params(**{k: tp.get(k, getattr(self, k)) for k in TICK_PARAMS})
-            for k, v in vals.items():
-                object.__setattr__(self, k, v)
+            self.__dict__.update(vals)  # (not __setattr__: that routes here)
             self._fn.set(**vals)
         self._fn.set(**inputs)
 
     def __setattr__(self, name: str, value) -> None:
         """A tick parameter assigned after construction goes through ``set`` (checked, sent)."""
-        if name in TICK_PARAMS and "_fn" in self.__dict__:
-            return self.set(**{name: value})
-        object.__setattr__(self, name, value)
+        self.set(**{name: value}) if name in TICK_PARAMS and "_fn" in self.__dict__ else \
+            object.__setattr__(self, name, value)
 
     def tick(self, reset: bool = False, **inputs) -> dict:
         """One tick. ``reset`` is the operator's reset line: the latch clears on its rising edge
