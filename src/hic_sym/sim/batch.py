@@ -19,11 +19,13 @@ import functools
 import math
 import warnings
 from dataclasses import dataclass
+from pathlib import Path
 
 import casadi as ca
 import numpy as np
 
 from hic_sym.codegen import build as codegen
+from hic_sym.codegen.lanes import LaneFunction, lane_target, lanes_library
 from hic_sym.codegen.runtime import CFunction, on_threads
 from hic_sym.sim.closed_loop import build_closed_loop, check_logs
 from hic_sym.sim.device_horizon import build_device_horizon
@@ -40,7 +42,8 @@ from hic_sym.sim.runs import PreparedRun
 from hic_sym.sim.scenarios import Scenario
 
 __all__ = ["RunMetrics", "metrics_config", "metric_horizon", "metrics_functions", "metrics_library",
-           "metrics_c_function", "metric_inputs", "call_plan", "run_metrics_batch", "metrics_of"]
+           "metrics_c_function", "metric_inputs", "call_plan", "run_metrics_batch", "metrics_of",
+           "metrics_lanes"]
 
 
 @dataclass(frozen=True)
@@ -210,20 +213,66 @@ def _stacked(inputs: list[dict], names) -> dict:
     return {k: np.concatenate([np.ravel(r[k]) for r in inputs]) for k in names}
 
 
+@functools.cache
+def metrics_lanes(config: codegen.BuildConfig, device: bool = False) -> tuple:
+    """The lane library of the metric horizon (``codegen.lanes``: W runs a call, built for this
+    machine) and the scalar Function's input and output sizes: (path, sizes_in, sizes_out)."""
+    one = metrics_c_function(config, 1, device)
+    unit = "hic_device_metrics" if device else "hic_metrics"
+    so = lanes_library(Path(one.so_path).parent.parent, unit)
+    return (so, {k: int(one.inputs[k].size) for k in one.names_in},
+            {k: int(np.asarray(one.outputs[k]).size) for k in one.names_out})
+
+
+def _lane_rows(config, device: bool, inputs: list[dict], threads: int):
+    """The metric horizon's ``metrics`` and ``s_end`` rows of ``inputs`` through the lane library,
+    W runs a call (the last call's empty lanes hold copies of its last run, dropped), the calls
+    split over ``threads`` threads, each with its own ``LaneFunction``."""
+    so, sizes_in, sizes_out = metrics_lanes(config, device)
+    W = lane_target().width
+    blocks = [inputs[i:i + W] for i in range(0, len(inputs), W)]
+    k = max(1, min(int(threads), len(blocks)))
+    cuts = np.linspace(0, len(blocks), k + 1).round().astype(int)
+
+    def call(part):
+        fn = LaneFunction(so, "hic_run_metrics", sizes_in, sizes_out, W)
+        rows, ends = [], []
+        for block in part:
+            full = block + [block[-1]] * (W - len(block))
+            out = fn(**{n: np.stack([np.ravel(r[n]) for r in full]) for n in sizes_in})
+            rows.append(out["metrics"][:len(block)])
+            ends.append(out["s_end"][:len(block)])
+        return np.concatenate(rows), np.concatenate(ends)
+
+    got = on_threads(call, [blocks[a:b] for a, b in zip(cuts[:-1], cuts[1:])], k)
+    return np.concatenate([m for m, _ in got]), np.concatenate([e for _, e in got])
+
+
 def run_metrics_batch(preps: list[PreparedRun], t_settle: float = T_SETTLE,
                       backend: str = "compiled",
                       threads: int = 1, batch: int | None = None, raise_on_divergence: bool = True,
-                      ) -> list[RunMetrics]:
+                      lanes: bool = True) -> list[RunMetrics]:
     """The metrics of prepared runs that share one build config and sampling (``sampling="tick"``:
-    the device loop's): ``batch`` runs a mapped call (default: all of them over ``threads``), the
-    calls on ``threads`` threads (the library releases the GIL), the runs beyond the last whole map
-    (and all of them when there are fewer whole maps than threads) one call each of the same
-    library, spread over the threads (``call_plan``). The interpreted backend maps CasADi's Function
-    instead."""
+    the device loop's). Compiled, two runs or more: the lane library (``lanes``, the default; W
+    runs a call, ``codegen.lanes``; the calls on ``threads`` threads), else (``lanes`` False, one
+    run, or no lane library: said with a FallbackWarning) the scalar library: ``batch`` runs a
+    mapped call (default: all of them over ``threads``), the calls on ``threads`` threads (the
+    library releases the GIL), the runs beyond the last whole map (and all of them when there are
+    fewer whole maps than threads) one call each of the same library, spread over the threads
+    (``call_plan``). The interpreted backend maps CasADi's Function instead."""
     config, device = preps[0].config, preps[0].sampling == "tick"
     T = preps[0].N * float(preps[0].args["h"][0])
     t_settle = check_t_settle(t_settle, T)
     inputs = [metric_inputs(p, t_settle) for p in preps]
+    if backend == "compiled" and lanes and len(preps) > 1:
+        try:
+            rows, ends = _lane_rows(config, device, inputs, int(threads))
+        except codegen.BuildError as exc:
+            warnings.warn(f"lane library unavailable ({exc}); using the scalar one",
+                          codegen.FallbackWarning, stacklevel=2)
+        else:
+            return [metrics_of(p, r, s, t_settle, "compiled", raise_on_divergence) for p, r,
+                    s in zip(preps, rows, ends)]
     if backend == "compiled":
         batch = -(-len(preps) // int(threads)) if batch is None else int(batch)
         try:
