@@ -97,12 +97,17 @@ def test_a_tick_batch_is_its_single_runs():
 def test_a_tick_batch_of_metrics_is_a_map_and_single_calls_equal_to_single_runs():
     # chunk 2 on 1 thread: a map of 2 runs and, for the third, one call of the same library's one
     # run
-    got = simulate_batch("hic", BATCH, sampling="tick", metrics=True, threads=1, chunk=2)
-    for b, m in zip(BATCH, got):
+    got = simulate_batch("hic", BATCH, sampling="tick", metrics=True, threads=1, chunk=2,
+                         lanes=False)
+    fast = simulate_batch("hic", BATCH, sampling="tick", metrics=True, threads=1, chunk=2)
+    for b, m, f in zip(BATCH, got, fast):
         one = hic_sym.simulate("hic", sampling="tick", metrics=True, **b)
         assert (m.tracking, m.force_rms, m.peak_tau, m.faults) == (one.tracking, one.force_rms,
                 one.peak_tau, one.faults)
         np.testing.assert_array_equal(m.s_end, one.s_end)
+        # the default, the lanes: to 1e-9 (glibc's vector sin and cos, tests/test_lanes.py)
+        assert (f.tracking, f.force_rms, f.peak_tau) == pytest.approx(
+            (one.tracking, one.force_rms, one.peak_tau), rel=1e-9) and f.faults == one.faults
     assert len({m.force_rms for m in got}) == 3
 
 

@@ -104,6 +104,7 @@ ORDER = (
     "bench.suite",
     "bench.floor",
     "bench.throughput",
+    "bench.lanes",
     "bench.report",
     "bench",
     "docs_tables",

@@ -10,6 +10,7 @@ import platform
 from pathlib import Path
 
 from hic_sym.bench.floor import c_floor_table, tick_timing_table
+from hic_sym.bench.lanes import lane_rates_table
 from hic_sym.bench.ops import op_counts
 from hic_sym.bench.suite import Case, cases
 from hic_sym.bench.throughput import monte_carlo_table, robust_scaling_table, sweep_throughput_table
@@ -127,7 +128,7 @@ def run(out_dir: Path | None = None, peers: bool = True, quick: bool = False,
     lines += [f"| {k} | {v} |" for k, v in op_counts().items()]
     if tables:
         lines += ["", *c_floor_table(quick), "", *tick_timing_table(quick), "",
-                  *sweep_throughput_table(quick), "",
+                  *sweep_throughput_table(quick), "", *lane_rates_table(quick), "",
                   *monte_carlo_table(quick), "", *robust_scaling_table(quick)]
     text = "\n".join(lines)
     print(text)

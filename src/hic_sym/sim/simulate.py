@@ -154,7 +154,8 @@ def _check_on_divergence(on_divergence) -> None:
 def simulate_batch(scenario="hic", batch=(), jla: bool = True, backend: str = "compiled",
                    uncertain_plant: bool = False, on_divergence: str = "raise", chunk: int = 50,
                    progress: bool = False, executor=None, threads: int = 2, metrics: bool = False,
-                   t_settle: float | None = None, **common) -> list[SimResult] | list[RunMetrics]:
+                   t_settle: float | None = None, lanes: bool = True,
+                   **common) -> list[SimResult] | list[RunMetrics]:
     """Run many variants of one scenario through the full-horizon Function, ``chunk`` at a time: the
     compiled library called through ctypes on ``threads`` threads (the interpreted Function mapped
     over the chunk, serially).
@@ -189,6 +190,11 @@ def simulate_batch(scenario="hic", batch=(), jla: bool = True, backend: str = "c
         spread over the threads: one library a batch).
     t_settle
         with ``metrics``, where the windowed (force) metrics start (s, in [0, T); None: 0.5 s).
+    lanes
+        with ``metrics``, the runs W at a time through the lane library (``codegen.lanes``: a
+        SIMD lane a run; the default), equal to the scalar path to 1e-9 relative (glibc's vector
+        sin and cos differ from libm's in the last bits); False: the scalar library, bitwise
+        ``simulate``'s.
 
     Notes
     -----
@@ -218,12 +224,12 @@ def simulate_batch(scenario="hic", batch=(), jla: bool = True, backend: str = "c
     if executor is not None:
         return _on_executor(executor, chunk, progress, scenario, list(batch), jla, backend,
                             uncertain_plant,
-                            on_divergence, common, metrics, given)
+                            on_divergence, common, metrics, given, bool(lanes))
     raise_ = on_divergence == "raise"
     if metrics:
         return [m for a in _progress(range(0, len(preps), chunk), progress, f"{len(preps)} runs")
                 for m in run_metrics_batch(preps[a:a + chunk], t_settle, backend, int(threads),
-                                           map_size(chunk, int(threads)), raise_)]
+                                           map_size(chunk, int(threads)), raise_, bool(lanes))]
     tick = preps[0].sampling == "tick"
     fn = None if tick else horizon_function(config.N, backend, config.ctrl, config.plant,
                                             config.uncertain_plant,
@@ -332,15 +338,14 @@ def _on_executor(executor, chunk: int, show: bool, scenario, batch: list, *args)
 
 
 def _batch_chunk(scenario, batch, jla, backend, uncertain_plant, on_divergence, common,
-                 metrics=False,
-                 t_settle=None, chunk=None) -> list:
+                 metrics=False, t_settle=None, lanes=True, chunk=None) -> list:
     """One chunk of ``simulate_batch`` on an executor's worker: serial, one thread; ``chunk``, the
     batch's (a shorter last chunk runs on the same compiled metric map: one library a batch)."""
     return simulate_batch(scenario, batch, jla=jla, backend=backend,
                           uncertain_plant=uncertain_plant,
                           on_divergence=on_divergence, chunk=max(1, len(batch)) if chunk is None
                           else chunk, threads=1,
-                          metrics=metrics, t_settle=t_settle, **common)
+                          metrics=metrics, t_settle=t_settle, lanes=lanes, **common)
 
 
 def _progress(items, show: bool, desc: str):
