@@ -191,9 +191,8 @@ def simulate_batch(scenario="hic", batch=(), jla: bool = True, backend: str = "c
     t_settle
         with ``metrics``, where the windowed (force) metrics start (s, in [0, T); None: 0.5 s).
     lanes
-        with ``metrics``, the runs W at a time through the lane library (``codegen.lanes``: a
-        SIMD lane a run; the default), equal to the scalar path to 1e-9 relative (glibc's vector
-        sin and cos differ from libm's in the last bits); False: the scalar library, bitwise
+        with ``metrics``, W runs a call of the lane library (``codegen.lanes``, a SIMD lane a run:
+        the scalar path's results to 1e-9 relative); False: the scalar library, bitwise
         ``simulate``'s.
 
     Notes
