@@ -330,7 +330,7 @@ def test_sr19_the_latched_safe_torque_brakes_a_joint_past_its_limit(build, joint
 
 @pytest.mark.parametrize("build", list(BUILDS))
 @pytest.mark.parametrize("case", ["q NaN", "q 100 rad", "dq NaN", "B_jl 0", "B_jl invalid",
-                                  "D_safe at the cap"])
+                                  "D_safe at the cap", "implausible"])
 def test_sr19_no_brake_where_its_inputs_do_not_allow_one(build, case):
     """SR-19's brake only from a valid joint sensor (an invalid q or dq's other entries are no
     guide: q NaN or past SR-3's 64 rad, dq NaN, on another joint), a valid B_jl (-5: invalid, the
@@ -351,10 +351,16 @@ def test_sr19_no_brake_where_its_inputs_do_not_allow_one(build, case):
         bad_q[2] = 100.0
     elif case == "dq NaN":
         bad_dq[2] = math.nan
+    elif case == "implausible":  # q jumps 0.3 rad on joint 3 with no rate: SR-13, bit 512
+        bad_q[2] += 0.3
     xs = _latched_at(build, q, 1e-3)
     out = call(build, xs, F_seq=6.0, q=bad_q, dq=bad_dq, B_jl=B, D_safe=D_safe)
     assert out["latched"][0] == 1
     D = min(D_safe, spec_model.INERTIA_FLOOR / 1e-3)
+    if case == "implausible":  # SR-13: no rate damped, and no brake (a review measured 12.6 m/s
+        # of the hand with the brake on a frozen sensor's rate)
+        assert int(out["fault"][0]) & 512 and np.all(out["tau"] == 0.0), (out["fault"], out["tau"])
+        return
     assert out["tau"][0] == pytest.approx(-D, rel=1e-6), out["tau"]  # float32: 6e-8 a factor
     ok = call(build, xs, F_seq=6.0, q=q, dq=dq, B_jl=50.0)
     assert ok["tau"][0] < -10.0, ok["tau"]

@@ -91,8 +91,8 @@ def test_an_unreachable_reference_is_projected_and_slowed(build, target):
     its limit (the limit barrier on, K_jl = 1000, B_jl = 50, as the issue's trial; measured 0.026
     rad at most, 0.500 m/s, where at (-2, 0) and (0, 2) m the speed limit latches), bit 256 while
     it acts. At (0, 2) m, beyond joint 1's limit of 80 deg, the latched arm is stopped by SR-19's
-    brake: 0.037 rad past (0.129 rad damped by D_safe alone, before SR-19). Not with the barrier
-    off, the paper's law (docs/safety.md)."""
+    brake: 0.037 rad past (0.148 rad with the brake off, damped by D_safe alone). Not with the
+    barrier off, the paper's law (docs/safety.md)."""
     t, S, speed, X, fault = closed_loop(build, 2.0, lambda t,
                                         x0: x0 if t < 0.2 else np.array(target),
                                         K_jl=1000.0, B_jl=50.0)
@@ -388,7 +388,7 @@ def test_the_latched_limit_brake_stops_a_coasting_joint_without_chatter(build, D
     limit and stays, the hand never faster than at the start, and the torque never changes sign (a
     damper held over a tick that reversed a mode's rate would make it alternate). At the default
     D_safe (3 N m s/rad of SR-3's 3.49 cap at 1 kHz) the brake has the headroom's 16 1/s, B_jl 50
-    or 1e4 alike (measured 0.081 rad); with D_safe = 1 all of B_jl = 50 (measured 0.040 rad)."""
+    or 1e4 alike (measured 0.081 rad); with D_safe = 1 all of B_jl = 50 (measured 0.036 rad)."""
     free, _, _ = _latched_coast(build, 0.0, D_safe)
     excess, tau1, speed = _latched_coast(build, B_jl, D_safe)
     assert free[-1] > 0.3, free[-1]
