@@ -267,7 +267,7 @@ def run_metrics_batch(preps: list[PreparedRun], t_settle: float = T_SETTLE,
     if backend == "compiled" and lanes and len(preps) > 1:
         try:
             rows, ends = _lane_rows(config, device, inputs, int(threads))
-        except codegen.BuildError as exc:
+        except (codegen.BuildError, OSError) as exc:  # (OSError: a library that does not load)
             warnings.warn(f"lane library unavailable ({exc}); using the scalar one",
                           codegen.FallbackWarning, stacklevel=2)
         else:
