@@ -121,7 +121,7 @@ def test_the_plants_inertia_as_an_input_is_the_plant_built_in():
     logs = simulate_batch("hic", [{"plant": p} for p in plants], uncertain_plant=True,
                           sampling="tick")
     mets = simulate_batch("hic", [{"plant": p} for p in plants], uncertain_plant=True,
-                          sampling="tick", metrics=True)
+                          sampling="tick", metrics=True, lanes=False)  # (bitwise: the scalar path)
     for p, r, m in zip(plants, logs, mets):
         one = hic_sym.simulate("hic", sampling="tick", plant=p)
         np.testing.assert_array_equal(r.q, one.q)
@@ -192,8 +192,10 @@ def test_a_sweep_of_the_tick_parameters_runs_the_device_loop(tmp_path):
                                               cols["force_err_N"]):
         one = hic_sym.simulate("hic", sampling="tick", T=1.0, metrics=True, f_c=f_c,
                                dtau_max=dtau_max)
-        assert tracking == 1e3 * one.tracking  # the same run and the same product (m to mm): exact
-        assert force == one.force_rms
+        # the same run (the sweep's through the lanes, glibc's vector sin and cos: 1e-9) and the
+        # same product (m to mm)
+        assert tracking == pytest.approx(1e3 * one.tracking, rel=1e-9)
+        assert force == pytest.approx(one.force_rms, rel=1e-9)
     assert len(set(cols["force_err_N"])) == 4
 
 

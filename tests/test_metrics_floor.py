@@ -162,12 +162,17 @@ def test_a_batch_is_mapped_calls_equal_to_single_runs():
              s in ((2e3, 1.0), (1e4, 1.3), (5e4, 1.1))]
     # chunk 2 on 1 thread: a map of 2 runs and, for the third, one call of the same library's one
     # run
-    got = simulate_batch("hic", batch, uncertain_plant=True, metrics=True, threads=1, chunk=2)
-    for b, m in zip(batch, got):
+    got = simulate_batch("hic", batch, uncertain_plant=True, metrics=True, threads=1, chunk=2,
+                         lanes=False)
+    fast = simulate_batch("hic", batch, uncertain_plant=True, metrics=True, threads=1, chunk=2)
+    for b, m, f in zip(batch, got, fast):
         one = hic_sym.simulate("hic", metrics=True, **b)
         # the same generated step and accumulators, run by the map or alone: bitwise
         assert (m.tracking, m.force_rms, m.peak_tau) == (one.tracking, one.force_rms, one.peak_tau)
         np.testing.assert_array_equal(m.s_end, one.s_end)
+        # the default, the lanes: to 1e-9 (glibc's vector sin and cos, tests/test_lanes.py)
+        assert (f.tracking, f.force_rms, f.peak_tau) == pytest.approx(
+            (one.tracking, one.force_rms, one.peak_tau), rel=1e-9)
     assert [map_size(c, 2) for c in (1, 4, 50)] == [1, 2, 25]  # a chunk's share of the threads
 
 

@@ -202,11 +202,12 @@ def lanes_library(out_dir: Path, unit: str) -> Path:
     return so_path
 
 
-def _aligned(n: int) -> np.ndarray:
-    """n doubles at a 64-byte boundary (a vector of 8 doubles' alignment)."""
-    raw = np.zeros(n + 8)
-    off = (-raw.ctypes.data % 64) // 8
-    return raw[off:off + n]
+def _aligned(count: int) -> np.ndarray:
+    """``count`` doubles at a 64-byte boundary (a vector of 8 doubles' alignment): a memory
+    alignment, not a packed state's offset."""
+    raw = np.zeros(count + 8)
+    skip = (-raw.ctypes.data % 64) // 8
+    return raw[skip:skip + count]
 
 
 class LaneFunction:

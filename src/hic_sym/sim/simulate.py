@@ -185,9 +185,9 @@ def simulate_batch(scenario="hic", batch=(), jla: bool = True, backend: str = "c
         executor, whose workers each run one chunk on one thread).
     metrics
         return each run's ``RunMetrics`` (as ``simulate(..., metrics=True)``, t_settle in s)
-        instead of its logs: a chunk's share of each thread is one mapped call of the generated
-        metric horizon (``sim.batch``; a shorter chunk's runs one call each of the same library,
-        spread over the threads: one library a batch).
+        instead of its logs: W runs a call of the lane library (``lanes``), or with ``lanes``
+        False a chunk's share of each thread one mapped call of the generated metric horizon
+        (``sim.batch``; a shorter chunk's runs one call each of the same library).
     t_settle
         with ``metrics``, where the windowed (force) metrics start (s, in [0, T); None: 0.5 s).
     lanes
